@@ -1,0 +1,197 @@
+"""The Collision Grid Map: a 2-channel grid over the sensor's x-y plane.
+
+Channel 0 holds the number of points per cell, channel 1 their mean depth z (metres, 0 where empty); see
+``spec.py`` for the frame, the layout and the exact binning rule. ``backend="native"`` runs the C++ kernel
+(filter, bin and accumulate in one pass); ``backend="reference"`` the NumPy oracle of the same contract.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import Literal
+
+import numpy as np
+
+from freespace.core.camera import PinholeIntrinsics
+from freespace.core.errors import FreespaceInputError
+from freespace.grid import reference
+from freespace.grid.spec import GridSpec
+
+Backend = Literal["native", "reference"]
+BACKENDS: tuple[str, ...] = ("native", "reference")
+
+
+def _native():  # noqa: ANN202 - module object
+    try:
+        from freespace import _native
+    except ImportError as exc:  # pragma: no cover - only when the package was not built
+        raise FreespaceInputError(
+            "the native kernel freespace._native is not built; reinstall freespace or use backend='reference'"
+        ) from exc
+    return _native
+
+
+def _check_backend(backend: str) -> None:
+    if backend not in BACKENDS:
+        raise FreespaceInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
+
+
+def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, float, float, int, int]:
+    return (spec.x_min, spec.x_max, spec.y_min, spec.y_max, spec.z_min, spec.z_max, spec.resolution,
+            spec.width, spec.height)
+
+
+def check_points(points: object, name: str = "points") -> np.ndarray:
+    """Return ``points`` as an (N, 3) float32/float64 array, or raise FreespaceInputError saying what came."""
+    if not isinstance(points, np.ndarray):
+        raise FreespaceInputError(f"{name} must be a NumPy array (N, 3), got {type(points).__name__}")
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype not in (np.float32, np.float64):
+        raise FreespaceInputError(
+            f"{name} must be (N, 3) float32 or float64, got {points.shape} {points.dtype}"
+        )
+    return points
+
+
+class Accumulator:
+    """Per-cell point count (H, W) uint32 and z sum (H, W) float64 of one grid, filled by the kernel.
+
+    Args:
+        spec: the grid.
+        backend: "native" (C++ kernel) or "reference" (NumPy).
+    """
+
+    def __init__(self, spec: GridSpec = GridSpec(), backend: Backend = "native") -> None:
+        _check_backend(backend)
+        self.spec = spec
+        self.backend = backend
+        self.count = np.zeros((spec.height, spec.width), dtype=np.uint32)
+        self.sum_z = np.zeros((spec.height, spec.width), dtype=np.float64)
+
+    def add_points(self, points: np.ndarray) -> int:
+        """Bin (N, 3) points (metres, sensor frame) into the grid; returns how many counted."""
+        points = check_points(points)
+        if self.backend == "reference":
+            count, sum_z = reference.reference_accumulate(points, self.spec)
+            self.count += count.astype(np.uint32)
+            self.sum_z += sum_z
+            return int(count.sum())
+        pts = np.ascontiguousarray(points)
+        return int(_native().accumulate_points(pts, _grid_tuple(self.spec), self.count, self.sum_z))
+
+    def add_depth(
+        self, depth: np.ndarray, intrinsics: PinholeIntrinsics, depth_scale: float = 0.001, stride: int = 1
+    ) -> int:
+        """Bin a z16 depth image (H, W) uint16 (metres = value * depth_scale, 0 = no depth) without a cloud."""
+        depth = check_depth_z16(depth, intrinsics, depth_scale, stride)
+        if self.backend == "reference":
+            pts = reference.reference_depth_points(depth, intrinsics, depth_scale, stride)
+            return self.add_points(pts)
+        return int(
+            _native().accumulate_depth(
+                np.ascontiguousarray(depth), float(depth_scale), float(intrinsics.fx), float(intrinsics.fy),
+                float(intrinsics.cx), float(intrinsics.cy), int(stride), _grid_tuple(self.spec),
+                self.count, self.sum_z,
+            )
+        )
+
+    def finalize(self, out: np.ndarray | None = None) -> np.ndarray:
+        """(2, H, W) float32 CGM: count and mean z; written into ``out`` when given."""
+        if out is None:
+            out = np.empty(self.spec.shape, dtype=np.float32)
+        if self.backend == "reference":
+            out[...] = reference.reference_finalize(self.count, self.sum_z)
+        else:
+            _native().finalize(self.count, self.sum_z, out)
+        return out
+
+
+def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int) -> np.ndarray:
+    """Validate a z16 depth image and its parameters; returns the array."""
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
+        got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
+        raise FreespaceInputError(f"depth must be a (H, W) uint16 z16 image, got {got}")
+    if not isinstance(intrinsics, PinholeIntrinsics):
+        raise FreespaceInputError(f"intrinsics must be PinholeIntrinsics, got {type(intrinsics).__name__}")
+    if intrinsics.width and intrinsics.height and depth.shape != (intrinsics.height, intrinsics.width):
+        raise FreespaceInputError(
+            f"depth image is {depth.shape[1]}x{depth.shape[0]} but the intrinsics are for "
+            f"{intrinsics.width}x{intrinsics.height}"
+        )
+    if not (np.isfinite(depth_scale) and depth_scale > 0):
+        raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}")
+    if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
+        raise FreespaceInputError(f"stride must be an integer >= 1, got {stride!r}")
+    return depth
+
+
+def collision_grid_map(points: np.ndarray, spec: GridSpec = GridSpec(), backend: Backend = "native") -> np.ndarray:
+    """Collision Grid Map of one point cloud.
+
+    Args:
+        points: (N, 3) float32 or float64, metres, sensor frame (x right, y down, z forward); rows with NaN or
+            inf and points outside the spec's region are dropped; any strides.
+        spec: region and resolution; default the paper's 150 x 100 cells of 0.01 m.
+        backend: "native" (C++ kernel) or "reference" (NumPy).
+
+    Returns:
+        (2, H, W) float32: channel 0 the number of points per cell, channel 1 their mean z in metres (0 where
+        the cell is empty). H runs along y, W along x.
+    """
+    _check_backend(backend)
+    points = check_points(points)
+    if backend == "reference":
+        return reference.reference_cgm(points, spec)
+    out = np.empty(spec.shape, dtype=np.float32)
+    _native().cgm_points(np.ascontiguousarray(points), _grid_tuple(spec), out)
+    return out
+
+
+def depth_to_cgm(
+    depth: np.ndarray,
+    intrinsics: PinholeIntrinsics,
+    spec: GridSpec = GridSpec(),
+    depth_scale: float = 0.001,
+    stride: int = 1,
+    backend: Backend = "native",
+) -> np.ndarray:
+    """Collision Grid Map straight from an organized z16 depth image, in one pass, without the (N, 3) cloud.
+
+    Args:
+        depth: (H, W) uint16; metres = value * depth_scale; 0 = no depth.
+        intrinsics: pinhole intrinsics of the depth image, pixels.
+        spec: grid region and resolution.
+        depth_scale: metres per depth unit (RealSense D435 default 0.001).
+        stride: use every stride-th pixel along rows and columns (1 = all).
+        backend: "native" or "reference".
+
+    Returns:
+        (2, H, W) float32 CGM, as :func:`collision_grid_map` of the back-projected cloud.
+    """
+    _check_backend(backend)
+    depth = check_depth_z16(depth, intrinsics, depth_scale, stride)
+    if backend == "reference":
+        return reference.reference_depth_cgm(depth, intrinsics, depth_scale, spec, stride)
+    out = np.empty(spec.shape, dtype=np.float32)
+    _native().cgm_depth(
+        np.ascontiguousarray(depth), float(depth_scale), float(intrinsics.fx), float(intrinsics.fy),
+        float(intrinsics.cx), float(intrinsics.cy), int(stride), _grid_tuple(spec), out,
+    )
+    return out
+
+
+def collision_grid_maps(
+    clouds: Iterable[np.ndarray],
+    spec: GridSpec = GridSpec(),
+    backend: Backend = "native",
+) -> np.ndarray:
+    """Batch of CGMs for a data set: (B, 2, H, W) float32, one map per (N_i, 3) cloud (metres)."""
+    _check_backend(backend)
+    items = list(clouds)
+    out = np.empty((len(items), *spec.shape), dtype=np.float32)
+    for i, cloud in enumerate(items):
+        points = check_points(cloud, f"cloud {i}")
+        if backend == "reference":
+            out[i] = reference.reference_cgm(points, spec)
+        else:
+            _native().cgm_points(np.ascontiguousarray(points), _grid_tuple(spec), out[i])
+    return out

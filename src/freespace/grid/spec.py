@@ -1,0 +1,101 @@
+"""GridSpec: the region and resolution of a Collision Grid Map.
+
+Conventions (sensor frame, metres): x right, y down, z forward. A CGM is laid out (C, H, W) with H along y and
+W along x. A point (x, y, z) counts when ``x_min <= x < x_max``, ``y_min <= y < y_max`` and
+``z_min < z <= z_max``; its cell is ``ix = floor((x - x_min) / res)``, ``iy = floor((y - y_min) / res)``
+(computed in float64; a point just below ``x_max`` whose quotient rounds up to W is put in the last cell).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+from freespace.core.errors import FreespaceInputError
+
+#: Cells per axis above which a spec is refused (a 1e5 x 1e5 map would be 80 GB).
+MAX_CELLS_PER_AXIS = 20_000
+
+
+@dataclass(frozen=True)
+class GridSpec:
+    """Region and resolution of a CGM; the default is the paper's 150 x 100 cells of 0.01 m.
+
+    Attributes:
+        x_min, x_max: extent along x (right), metres; half-open ``[x_min, x_max)``.
+        y_min, y_max: extent along y (down), metres; half-open ``[y_min, y_max)``.
+        z_min, z_max: depth range (forward), metres; ``(z_min, z_max]``.
+        resolution: cell edge, metres; the x and y extents must be whole multiples of it.
+    """
+
+    x_min: float = -0.75
+    x_max: float = 0.75
+    y_min: float = -0.5
+    y_max: float = 0.5
+    z_min: float = 0.0
+    z_max: float = 2.0
+    resolution: float = 0.01
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+                raise FreespaceInputError(f"GridSpec.{f.name} must be a finite number, got {value!r}")
+            object.__setattr__(self, f.name, float(value))
+        if self.resolution <= 0:
+            raise FreespaceInputError(f"GridSpec.resolution must be > 0 m, got {self.resolution}")
+        for lo, hi in (("x_min", "x_max"), ("y_min", "y_max"), ("z_min", "z_max")):
+            if not getattr(self, lo) < getattr(self, hi):
+                raise FreespaceInputError(
+                    f"GridSpec needs {lo} < {hi}, got {getattr(self, lo)} and {getattr(self, hi)}"
+                )
+        for axis in ("x", "y"):
+            span = (getattr(self, f"{axis}_max") - getattr(self, f"{axis}_min")) / self.resolution
+            cells = round(span)
+            if cells < 1 or abs(span - cells) > 1e-6 * max(1.0, span):
+                raise FreespaceInputError(
+                    f"GridSpec {axis} extent must be a whole number of {self.resolution} m cells, got {span:.6g}"
+                )
+            if cells > MAX_CELLS_PER_AXIS:
+                raise FreespaceInputError(
+                    f"GridSpec has {cells} cells along {axis}; at most {MAX_CELLS_PER_AXIS} are allowed"
+                )
+
+    @property
+    def width(self) -> int:
+        """W: number of cells along x."""
+        return round((self.x_max - self.x_min) / self.resolution)
+
+    @property
+    def height(self) -> int:
+        """H: number of cells along y."""
+        return round((self.y_max - self.y_min) / self.resolution)
+
+    @property
+    def shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of a CGM made with this spec."""
+        return (2, self.height, self.width)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: Any) -> GridSpec:
+        """Build from a dict of the fields above (unknown keys are an error, missing ones take defaults)."""
+        if not isinstance(data, dict):
+            raise FreespaceInputError(f"a grid spec must be a JSON object, got {type(data).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise FreespaceInputError(f"unknown grid spec keys {unknown}; known: {sorted(known)}")
+        return cls(**data)
+
+    def cell_centers(self) -> tuple[Any, Any]:
+        """x centres (W,) and y centres (H,) of the cells, metres."""
+        import numpy as np
+
+        res = self.resolution
+        xs = self.x_min + (np.arange(self.width) + 0.5) * res
+        ys = self.y_min + (np.arange(self.height) + 0.5) * res
+        return xs, ys

@@ -1,0 +1,233 @@
+// Python bindings of freespace._native. Every entry point checks shape, dtype, contiguity and writability
+// of what it is given and raises ValueError / TypeError rather than reading or writing out of bounds.
+#include <nanobind/nanobind.h>
+#include <nanobind/ndarray.h>
+#include <nanobind/stl/string.h>
+#include <nanobind/stl/tuple.h>
+
+#include <cmath>
+#include <cstdint>
+#include <limits>
+#include <stdexcept>
+#include <string>
+#include <tuple>
+
+#include "cgm.hpp"
+
+namespace nb = nanobind;
+using namespace freespace;
+
+namespace {
+
+using AnyIn = nb::ndarray<nb::ro, nb::device::cpu>;
+using AnyOut = nb::ndarray<nb::device::cpu>;
+using GridTuple = std::tuple<double, double, double, double, double, double, double, std::int64_t, std::int64_t>;
+
+constexpr std::int64_t kMaxCells = 20000;
+
+GridParams parse_grid(const GridTuple& t) {
+    GridParams g{std::get<0>(t), std::get<1>(t), std::get<2>(t), std::get<3>(t), std::get<4>(t),
+                 std::get<5>(t), std::get<6>(t), std::get<7>(t), std::get<8>(t)};
+    const double vals[] = {g.x_min, g.x_max, g.y_min, g.y_max, g.z_min, g.z_max, g.res};
+    for (double v : vals)
+        if (!std::isfinite(v)) throw std::invalid_argument("grid: every bound and the resolution must be finite");
+    if (!(g.res > 0)) throw std::invalid_argument("grid: resolution must be > 0");
+    if (!(g.x_min < g.x_max && g.y_min < g.y_max && g.z_min < g.z_max))
+        throw std::invalid_argument("grid: need x_min < x_max, y_min < y_max, z_min < z_max");
+    if (g.width < 1 || g.height < 1 || g.width > kMaxCells || g.height > kMaxCells)
+        throw std::invalid_argument("grid: width and height must be in [1, 20000] cells");
+    return g;
+}
+
+std::string shape_str(const nb::ndarray<nb::ro, nb::device::cpu>& a) {
+    std::string s = "(";
+    for (size_t i = 0; i < a.ndim(); ++i) s += (i ? ", " : "") + std::to_string(a.shape(i));
+    return s + (a.ndim() == 1 ? ",)" : ")");
+}
+
+bool c_contiguous(std::size_t ndim, const std::int64_t* strides, const std::size_t* shape) {
+    std::int64_t expect = 1;
+    for (std::size_t i = ndim; i-- > 0;) {
+        if (shape[i] != 1 && strides[i] != expect) return false;
+        expect *= static_cast<std::int64_t>(shape[i]);
+    }
+    return true;
+}
+
+template <typename A>
+bool is_c_contig(const A& a) {
+    std::int64_t strides[8];
+    std::size_t shape[8];
+    if (a.ndim() > 8) return false;
+    for (std::size_t i = 0; i < a.ndim(); ++i) {
+        strides[i] = a.stride(i);
+        shape[i] = a.shape(i);
+    }
+    return c_contiguous(a.ndim(), strides, shape);
+}
+
+// The two accumulators of one grid: count uint32 (H, W) and sum_z float64 (H, W), both C-contiguous.
+void check_accumulators(const AnyOut& count, const AnyOut& sum_z, const GridParams& g) {
+    auto check = [&](const AnyOut& a, const char* name, nb::dlpack::dtype dt, const char* dts) {
+        if (a.ndim() != 2 || static_cast<std::int64_t>(a.shape(0)) != g.height ||
+            static_cast<std::int64_t>(a.shape(1)) != g.width)
+            throw std::invalid_argument(std::string(name) + " must have shape (H, W) = (" +
+                                        std::to_string(g.height) + ", " + std::to_string(g.width) + ")");
+        if (a.dtype() != dt) throw nb::type_error((std::string(name) + " must be " + dts).c_str());
+        if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+    };
+    check(count, "count", nb::dtype<std::uint32_t>(), "uint32");
+    check(sum_z, "sum_z", nb::dtype<double>(), "float64");
+}
+
+void check_out(const AnyOut& out, const GridParams& g) {
+    if (out.ndim() != 3 || out.shape(0) != 2 || static_cast<std::int64_t>(out.shape(1)) != g.height ||
+        static_cast<std::int64_t>(out.shape(2)) != g.width)
+        throw std::invalid_argument("out must have shape (2, H, W) = (2, " + std::to_string(g.height) + ", " +
+                                    std::to_string(g.width) + ")");
+    if (out.dtype() != nb::dtype<float>()) throw nb::type_error("out must be float32");
+    if (!is_c_contig(out)) throw std::invalid_argument("out must be C-contiguous");
+}
+
+// Checked view of an (N, 3) float32 / float64 C-contiguous cloud.
+struct Points {
+    const void* data;
+    std::int64_t n;
+    bool f32;
+};
+
+Points check_points(const AnyIn& points) {
+    if (points.ndim() != 2 || points.shape(1) != 3)
+        throw std::invalid_argument("points must have shape (N, 3), got " + shape_str(points));
+    const bool f32 = points.dtype() == nb::dtype<float>();
+    if (!f32 && points.dtype() != nb::dtype<double>()) throw nb::type_error("points must be float32 or float64");
+    const auto n = static_cast<std::int64_t>(points.shape(0));
+    if (n > 0 && !is_c_contig(points)) throw std::invalid_argument("points must be C-contiguous");
+    return {points.data(), n, f32};
+}
+
+std::int64_t run_points(const Points& p, const GridParams& g, std::uint32_t* count, double* sum_z, float* out) {
+    nb::gil_scoped_release release;
+    if (p.f32) return accumulate_points(static_cast<const float*>(p.data), p.n, g, count, sum_z, out);
+    return accumulate_points(static_cast<const double*>(p.data), p.n, g, count, sum_z, out);
+}
+
+std::int64_t py_accumulate_points(AnyIn points, const GridTuple& grid, AnyOut count, AnyOut sum_z) {
+    const GridParams g = parse_grid(grid);
+    check_accumulators(count, sum_z, g);
+    const Points p = check_points(points);
+    return run_points(p, g, static_cast<std::uint32_t*>(count.data()), static_cast<double*>(sum_z.data()), nullptr);
+}
+
+std::int64_t py_cgm_points(AnyIn points, const GridTuple& grid, AnyOut out) {
+    const GridParams g = parse_grid(grid);
+    check_out(out, g);
+    const Points p = check_points(points);
+    return run_points(p, g, nullptr, nullptr, static_cast<float*>(out.data()));
+}
+
+struct DepthArgs {
+    double scale, fx, fy, cx, cy;
+    std::int64_t stride;
+};
+
+void check_depth(const AnyIn& depth, const DepthArgs& a) {
+    if (depth.ndim() != 2) throw std::invalid_argument("depth must have shape (H, W), got " + shape_str(depth));
+    if (depth.dtype() != nb::dtype<std::uint16_t>()) throw nb::type_error("depth must be uint16 (z16)");
+    if (!is_c_contig(depth)) throw std::invalid_argument("depth must be C-contiguous");
+    const double vals[] = {a.scale, a.fx, a.fy, a.cx, a.cy};
+    for (double v : vals)
+        if (!std::isfinite(v)) throw std::invalid_argument("depth scale and intrinsics must be finite");
+    if (!(a.scale > 0) || !(a.fx > 0) || !(a.fy > 0)) throw std::invalid_argument("depth scale, fx, fy must be > 0");
+    if (a.stride < 1) throw std::invalid_argument("stride must be >= 1");
+    // Every ray slope and every depth must be finite so that x = z * slope is finite (never NaN or inf).
+    const double rows = static_cast<double>(depth.shape(0)), cols = static_cast<double>(depth.shape(1));
+    const double slopes[] = {(0.0 - a.cx) / a.fx, (cols - a.cx) / a.fx, (0.0 - a.cy) / a.fy,
+                             (rows - a.cy) / a.fy, 65535.0 * a.scale};
+    for (double v : slopes)
+        if (!std::isfinite(v) || std::fabs(v) > 1e12)
+            throw std::invalid_argument("depth scale or intrinsics give non-finite ray slopes or depths");
+}
+
+std::int64_t run_depth(const AnyIn& depth, const DepthArgs& a, const GridParams& g, std::uint32_t* count,
+                       double* sum_z, float* out) {
+    const auto rows = static_cast<std::int64_t>(depth.shape(0));
+    const auto cols = static_cast<std::int64_t>(depth.shape(1));
+    const auto* data = static_cast<const std::uint16_t*>(depth.data());
+    nb::gil_scoped_release release;
+    return accumulate_depth(data, rows, cols, a.scale, a.fx, a.fy, a.cx, a.cy, a.stride, g, count, sum_z, out);
+}
+
+std::int64_t py_accumulate_depth(AnyIn depth, double scale, double fx, double fy, double cx, double cy,
+                                 std::int64_t stride, const GridTuple& grid, AnyOut count, AnyOut sum_z) {
+    const GridParams g = parse_grid(grid);
+    check_accumulators(count, sum_z, g);
+    const DepthArgs a{scale, fx, fy, cx, cy, stride};
+    check_depth(depth, a);
+    return run_depth(depth, a, g, static_cast<std::uint32_t*>(count.data()), static_cast<double*>(sum_z.data()),
+                     nullptr);
+}
+
+std::int64_t py_cgm_depth(AnyIn depth, double scale, double fx, double fy, double cx, double cy,
+                          std::int64_t stride, const GridTuple& grid, AnyOut out) {
+    const GridParams g = parse_grid(grid);
+    check_out(out, g);
+    const DepthArgs a{scale, fx, fy, cx, cy, stride};
+    check_depth(depth, a);
+    return run_depth(depth, a, g, nullptr, nullptr, static_cast<float*>(out.data()));
+}
+
+void py_finalize(AnyOut count, AnyOut sum_z, AnyOut out) {
+    if (count.ndim() != 2) throw std::invalid_argument("count must have shape (H, W)");
+    const GridParams g{0, 1, 0, 1, 0, 1, 1, static_cast<std::int64_t>(count.shape(1)),
+                       static_cast<std::int64_t>(count.shape(0))};
+    check_accumulators(count, sum_z, g);
+    check_out(out, g);
+    const auto* c = static_cast<const std::uint32_t*>(count.data());
+    const auto* s = static_cast<const double*>(sum_z.data());
+    auto* o = static_cast<float*>(out.data());
+    nb::gil_scoped_release release;
+    finalize(c, s, g.width * g.height, o);
+}
+
+nb::bytes py_lzf_decompress(nb::bytes data, std::int64_t expected_size) {
+    // Callers check expected_size against the file before asking; the cap is a second guard.
+    if (expected_size < 0 || expected_size > (std::int64_t{1} << 34))
+        throw std::invalid_argument("lzf: expected size out of range");
+    std::string out(static_cast<std::size_t>(expected_size), '\0');
+    const auto* in = reinterpret_cast<const std::uint8_t*>(data.c_str());
+    const std::size_t in_len = data.size();
+    std::int64_t written;
+    {
+        nb::gil_scoped_release release;
+        written = lzf_decompress(in, in_len, reinterpret_cast<std::uint8_t*>(out.data()), out.size());
+    }
+    if (written < 0) throw std::invalid_argument("lzf: malformed compressed stream");
+    if (written != expected_size)
+        throw std::invalid_argument("lzf: stream holds " + std::to_string(written) + " bytes, expected " +
+                                    std::to_string(expected_size));
+    return nb::bytes(out.data(), out.size());
+}
+
+}  // namespace
+
+NB_MODULE(_native, m) {
+    m.doc() = "freespace native kernels: Collision Grid Map accumulation and LZF decompression.";
+    m.def("accumulate_points", &py_accumulate_points, nb::arg("points"), nb::arg("grid"), nb::arg("count"),
+          nb::arg("sum_z"),
+          "Bin (N, 3) float32/float64 points into count (H, W) uint32 and sum_z (H, W) float64; returns the "
+          "number of points kept. grid = (x_min, x_max, y_min, y_max, z_min, z_max, res, W, H).");
+    m.def("accumulate_depth", &py_accumulate_depth, nb::arg("depth"), nb::arg("scale"), nb::arg("fx"),
+          nb::arg("fy"), nb::arg("cx"), nb::arg("cy"), nb::arg("stride"), nb::arg("grid"), nb::arg("count"),
+          nb::arg("sum_z"),
+          "Bin a z16 depth image (H, W) uint16 straight into the accumulators, without building the cloud.");
+    m.def("cgm_points", &py_cgm_points, nb::arg("points"), nb::arg("grid"), nb::arg("out"),
+          "Write the CGM of (N, 3) points into out (2, H, W) float32; returns the number of points kept.");
+    m.def("cgm_depth", &py_cgm_depth, nb::arg("depth"), nb::arg("scale"), nb::arg("fx"), nb::arg("fy"),
+          nb::arg("cx"), nb::arg("cy"), nb::arg("stride"), nb::arg("grid"), nb::arg("out"),
+          "Write the CGM of a z16 depth image (H, W) uint16 into out (2, H, W) float32.");
+    m.def("finalize", &py_finalize, nb::arg("count"), nb::arg("sum_z"), nb::arg("out"),
+          "Write out (2, H, W) float32: count and mean z (0 where empty).");
+    m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
+          "Decompress an LZF stream that must expand to exactly expected_size bytes.");
+}
