@@ -1,0 +1,51 @@
+"""The ``freespace`` command line: one module per command group; the only place that reads argv.
+
+Every command returns an exit code: 0 on success, 2 on a user mistake (bad argument or input file), printed as
+one line ``freespace: error: ...`` on stderr without a traceback.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Sequence
+
+from freespace import __version__
+from freespace.core.errors import FreespaceError
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+
+
+def error(message: str) -> None:
+    """Print one error line on stderr."""
+    print(f"freespace: error: {message}", file=sys.stderr)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    from freespace.cli import bench, cgm, demo
+
+    parser = argparse.ArgumentParser(
+        prog="freespace",
+        description="Where a machine that moves can go without hitting something, and how far.",
+    )
+    parser.add_argument("--version", action="version", version=f"freespace {__version__}")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub.required = True
+    for module in (demo, cgm, bench):
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Run the command line; returns the exit code."""
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        return int(args.run(args) or EXIT_OK)
+    except FreespaceError as exc:
+        error(str(exc))
+        return EXIT_USAGE
+    except KeyboardInterrupt:
+        error("interrupted")
+        return 130

@@ -1,0 +1,179 @@
+"""``freespace cgm build`` and ``freespace cgm info``: Collision Grid Maps from files, and what a CGM file holds."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli.options import add_depth_options, add_grid_options, grid_from_args
+from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.grid import GridSpec, collision_grid_map, load_cgm, save_cgm
+from freespace.grid.storage import SUFFIX
+
+#: KITTI velodyne (x forward, y left, z up) -> sensor frame (x right, y down, z forward).
+KITTI_TO_SENSOR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("cgm", help="Collision Grid Maps: build from clouds and depth images, inspect files")
+    cg = p.add_subparsers(dest="cgm_command", metavar="SUBCOMMAND")
+    cg.required = True
+
+    b = cg.add_parser(
+        "build",
+        help="one CGM per input cloud or depth image",
+        description="Build one CGM (<stem>.cgm.npz) per input: PLY, PCD, NPY/NPZ, KITTI .bin, LAS/LAZ, or a 16-bit "
+        "depth image (PNG, PGM) with intrinsics. Folders are expanded to the supported files inside them.",
+    )
+    b.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
+    b.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    b.add_argument("--plot", action="store_true", help="also write <stem>.png with both channels")
+    b.add_argument("--float16", action="store_true", help="store float16 (half the bytes)")
+    b.add_argument(
+        "--keep-kitti-frame",
+        action="store_true",
+        help="bin KITTI velodyne clouds as stored (x forward, z up) instead of turning them into the sensor frame",
+    )
+    add_grid_options(b)
+    add_depth_options(b)
+    b.set_defaults(run=run_build)
+
+    i = cg.add_parser("info", help="spec and bytes per frame of CGM files")
+    i.add_argument("files", nargs="+", metavar="FILE")
+    i.add_argument("--json", action="store_true", help="one JSON object per file")
+    i.set_defaults(run=run_info)
+
+
+def _expand(inputs: list[str]) -> list[Path]:
+    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
+
+    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
+    paths: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
+        else:
+            paths.append(p)  # missing files are reported by the reader, one line each
+    return paths
+
+
+def _depth_encoding(args: argparse.Namespace):  # noqa: ANN202 - DepthEncoding | str | None
+    from freespace.io import DEPTH_ENCODINGS, DepthEncoding
+
+    if args.depth_scale is None:
+        return args.depth_encoding
+    base = DEPTH_ENCODINGS[args.depth_encoding] if args.depth_encoding else DepthEncoding()
+    return dataclasses.replace(base, scale=args.depth_scale)
+
+
+def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespace) -> dict:
+    """Read one input, write its CGM (and picture); returns what was written."""
+    from freespace.io import read_points
+
+    cloud = read_points(path, intrinsics=args.intrinsics, depth_encoding=_depth_encoding(args))
+    points = cloud.points
+    if cloud.frame == "kitti_velodyne" and not args.keep_kitti_frame:
+        points = points.astype(np.float64) @ KITTI_TO_SENSOR.T
+    cgm = collision_grid_map(points, spec)
+    target = out_dir / f"{path.name.split('.')[0]}{SUFFIX}"
+    meta = {
+        "source": str(path),
+        "points": len(cloud),
+        "points_in_grid": int(cgm[0].sum()),
+        "raw_cloud_bytes": 12 * len(cloud),  # float32 x, y, z per point
+    }
+    written = [save_cgm(target, cgm, spec, float16=args.float16, meta=meta)]
+    if args.plot:
+        from freespace.eval.figures import plot_cgm
+
+        try:
+            written.append(plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")),
+                                    title=path.name))
+        except BaseException:
+            written[0].unlink(missing_ok=True)  # all or nothing for this input
+            raise
+    return {**meta, "outputs": [str(w) for w in written]}
+
+
+def run_build(args: argparse.Namespace) -> int:
+    spec = grid_from_args(args)
+    out_dir = Path(args.out)
+    if out_dir.exists() and not out_dir.is_dir():
+        raise FreespaceInputError("--out must be a folder, it is a file", out_dir)
+    paths = _expand(args.inputs)
+    stems: dict[str, Path] = {}
+    for p in paths:
+        stem = p.name.split(".")[0]
+        if stem in stems and stems[stem] != p:
+            raise FreespaceInputError(f"{p} and {stems[stem]} would both write {stem}{SUFFIX}")
+        stems[stem] = p
+    out_dir.mkdir(parents=True, exist_ok=True)
+    failed = 0
+    for path in tqdm(paths, desc="cgm build", unit="file", disable=None, file=sys.stderr, leave=False):
+        try:
+            result = build_one(path, out_dir, spec, args)
+        except FreespaceError as exc:
+            message = str(exc)
+            error(message if str(path) in message else f"{path}: {message}")
+            failed += 1
+            continue
+        print(f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
+              "points in the grid)")
+    return EXIT_USAGE if failed else EXIT_OK
+
+
+def describe(path: Path) -> dict:
+    """What `cgm info` reports of one file (sizes in bytes)."""
+    f = load_cgm(path)
+    on_disk = path.stat().st_size
+    s = f.spec
+    info = {
+        "file": str(path),
+        "spec": s.to_dict(),
+        "cells": [s.height, s.width],
+        "frames": f.frames,
+        "stored_dtype": f.stored_dtype,
+        "bytes_on_disk": on_disk,
+        "bytes_per_frame": on_disk / f.frames,
+        "bytes_per_frame_uncompressed": int(np.prod(s.shape)) * (2 if f.stored_dtype == "float16" else 4),
+    }
+    raw = f.meta.get("raw_cloud_bytes")
+    if isinstance(raw, int) and raw > 0:
+        info["raw_cloud_bytes"] = raw
+        info["raw_over_cgm"] = raw / info["bytes_per_frame"]
+    if "source" in f.meta:
+        info["source"] = f.meta["source"]
+    return info
+
+
+def run_info(args: argparse.Namespace) -> int:
+    failed = 0
+    for name in args.files:
+        try:
+            info = describe(Path(name))
+        except FreespaceError as exc:
+            error(str(exc))
+            failed += 1
+            continue
+        if args.json:
+            print(json.dumps(info))
+            continue
+        s = info["spec"]
+        print(f"{info['file']}")
+        print(f"  grid        {info['cells'][1]} x {info['cells'][0]} cells of {s['resolution']} m: "
+              f"x [{s['x_min']}, {s['x_max']}) y [{s['y_min']}, {s['y_max']}) z ({s['z_min']}, {s['z_max']}] m")
+        print(f"  frames      {info['frames']} ({info['stored_dtype']})")
+        print(f"  per frame   {info['bytes_per_frame'] / 1000:.1f} KB on disk (compressed), "
+              f"{info['bytes_per_frame_uncompressed'] / 1000:.1f} KB in memory")
+        if "raw_cloud_bytes" in info:
+            print(f"  raw cloud   {info['raw_cloud_bytes'] / 1000:.1f} KB as float32 xyz "
+                  f"({info['raw_over_cgm']:.0f}x the CGM); source {info.get('source', '?')}")
+    return EXIT_USAGE if failed else EXIT_OK

@@ -1,0 +1,62 @@
+"""Options several commands share: the grid spec, depth-image intrinsics and encoding."""
+
+from __future__ import annotations
+
+import argparse
+import json
+from pathlib import Path
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid import GridSpec
+
+
+def add_grid_options(parser: argparse.ArgumentParser) -> None:
+    d = GridSpec()
+    g = parser.add_argument_group("grid (sensor frame: x right, y down, z forward, metres)")
+    g.add_argument("--grid", metavar="JSON", help="grid spec as a JSON file with GridSpec's fields")
+    g.add_argument("--x-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.x_min} {d.x_max}")
+    g.add_argument("--y-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.y_min} {d.y_max}")
+    g.add_argument("--z-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.z_min} {d.z_max}")
+    g.add_argument("--resolution", type=float, metavar="M", help=f"cell size, default {d.resolution} m")
+
+
+def grid_from_args(args: argparse.Namespace) -> GridSpec:
+    """GridSpec from --grid JSON, then the range flags on top."""
+    fields: dict[str, float] = {}
+    if args.grid:
+        path = Path(args.grid)
+        try:
+            data = json.loads(path.read_text(encoding="utf-8"))
+        except OSError as exc:
+            raise FreespaceInputError(f"cannot read grid spec ({exc.strerror})", path) from exc
+        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+            raise FreespaceInputError(f"grid spec is not JSON ({exc})", path) from exc
+        fields.update(GridSpec.from_dict(data).to_dict())
+    for axis in ("x", "y", "z"):
+        pair = getattr(args, f"{axis}_range")
+        if pair is not None:
+            fields[f"{axis}_min"], fields[f"{axis}_max"] = pair
+    if args.resolution is not None:
+        fields["resolution"] = args.resolution
+    return GridSpec(**fields)
+
+
+def add_depth_options(parser: argparse.ArgumentParser) -> None:
+    from freespace.core.camera import PRESETS
+    from freespace.io import DEPTH_ENCODINGS
+
+    g = parser.add_argument_group("depth images (.png, .pgm)")
+    g.add_argument(
+        "--intrinsics",
+        metavar="NAME|JSON",
+        help=f"a preset ({', '.join(PRESETS)}) or a JSON file {{fx, fy, cx, cy[, width, height, depth_scale]}}; "
+        "default: <stem>.json or intrinsics.json beside the image",
+    )
+    g.add_argument(
+        "--depth-encoding",
+        metavar="NAME",
+        choices=sorted(DEPTH_ENCODINGS),
+        help=f"how raw samples become metres: {', '.join(DEPTH_ENCODINGS)}; default z16 (mm) or the JSON's "
+        "depth_scale",
+    )
+    g.add_argument("--depth-scale", type=float, metavar="M", help="linear encoding: metres per unit")
