@@ -1,0 +1,1 @@
+"""Evaluation: metrics, tables and figures (``freespace.eval.figures`` draws CGMs and depth images)."""
