@@ -54,7 +54,8 @@ def frames(seed: int) -> dict[str, np.ndarray]:
     """z16 depth frames (480, 848): a rendered fence scene with a cow's head, and uniform noise."""
     from freespace.core.camera import PRESETS
     from freespace.synth.depth_camera import D435Config, render_depth
-    from freespace.synth.fence import fence_scene, render_scene
+    from freespace.synth.fence import fence_scene
+    from freespace.synth.raycast import render_scene
 
     intr = PRESETS["d435-848x480"]
     rng = np.random.default_rng(seed)

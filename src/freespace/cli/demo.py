@@ -53,7 +53,8 @@ def generated(out: Path, seed: int) -> list[dict]:
     from freespace.core.camera import PRESETS
     from freespace.eval.figures import plot_cgm, plot_depth
     from freespace.synth.depth_camera import D435Config, render_depth
-    from freespace.synth.fence import fence_scene, render_scene
+    from freespace.synth.fence import fence_scene
+    from freespace.synth.raycast import render_scene
 
     intr = PRESETS["d435-848x480"]
     camera = D435Config()
@@ -70,7 +71,7 @@ def generated(out: Path, seed: int) -> list[dict]:
                 cgm = depth_to_cgm(z16, intr, spec, camera.depth_scale)
                 path = save_cgm(out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed})
                 plot_depth(z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)")
-                plot_cgm(cgm, spec, out / f"{name}.png", title=f"{name}: single-frame CGM")
+                plot_cgm(cgm, spec, out / f"{name}.png", title=f"{name}: single-frame CGM", count_scale="log")
                 rows.append(_row(name, cgm, path, int((z16 > 0).sum())))
         fused_cgm = fused.cgm()
         save_cgm(out / f"{name}_fused{SUFFIX}", fused_cgm, spec, meta={"source": "generated", "frames": 5})
@@ -92,7 +93,7 @@ def real(out: Path, data: Path) -> list[dict]:
         cgm = depth_to_cgm(z16, intr, ROOM_SPEC, scale)
         name = f"real_{stem.split('_')[0].lower()}"
         cgm_path = save_cgm(out / f"{name}{SUFFIX}", cgm, ROOM_SPEC, meta={"source": str(path)})
-        plot_cgm(cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM")
+        plot_cgm(cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log")
         rows.append(_row(name, cgm, cgm_path, int((z16 > 0).sum())))
     return rows
 
