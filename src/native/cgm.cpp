@@ -1,11 +1,13 @@
 // Collision Grid Map kernels. Each call bins into thread-local scratch accumulators (the grid plus kTrash
 // spare cells), then either adds them to the caller's count / sum_z or writes the finished (2, H, W) map.
 //
-// Binning runs in two passes over a chunk of input. Pass 1 is branch-free so that it vectorises: range test
+// Binning runs in two passes over a span of input. Pass 1 is branch-free so that it vectorises: range test
 // and cell by the exact division of the contract; an input that does not count is sent to one of the spare
 // cells (rotating, so that they do not form one long chain of dependent additions). Pass 2 adds every input
 // to its cell in input order, so that the sums match the NumPy reference bit for bit. A fused loop with a
 // skip branch ran about 4x slower: noisy frames made the branch mispredict, and it could not vectorise.
+#include <cmath>
+#include <limits>
 #include <vector>
 
 #include "cgm.hpp"
@@ -62,7 +64,7 @@ struct Binner {
 };
 
 template <typename T>
-FREESPACE_CLONES void cells_of_points(const T* __restrict xyz, std::int64_t n, Binner b,
+inline void cells_of_points(const T* __restrict xyz, std::int64_t n, Binner b,
                                       std::int32_t* __restrict cr, double* __restrict zr) {
     for (std::int64_t i = 0; i < n; ++i) {
         const double z = static_cast<double>(xyz[3 * i + 2]);
@@ -72,7 +74,7 @@ FREESPACE_CLONES void cells_of_points(const T* __restrict xyz, std::int64_t n, B
 }
 
 // x = z * ax[k], y = z * ay, z = d * scale: the reference's operation order.
-FREESPACE_CLONES void cells_of_depth_row(const std::uint16_t* __restrict d, const double* __restrict ax,
+inline void cells_of_depth_row(const std::uint16_t* __restrict d, const double* __restrict ax,
                                          std::int64_t n, double ay, double scale, Binner b,
                                          std::int32_t* __restrict cr, double* __restrict zr) {
     for (std::int64_t k = 0; k < n; ++k) {
@@ -89,6 +91,108 @@ inline void add_in_order(const std::int32_t* cr, const double* zr, std::int64_t 
         c[cr[i]] += 1;
         sz[cr[i]] += zr[i];
     }
+}
+
+// A cheap test first drops blocks of kBlock inputs in which none can count, before any division (uint16
+// compares for depth, compares in the input's own type for clouds): frames from depth cameras hold long runs
+// of pixels beyond the grid, or with no depth (far walls, sky, misses). The rest goes through the two passes
+// in spans of consecutive kept blocks, long enough to vectorise well. The test is conservative: it never
+// drops an input that counts (the exact test is Binner's).
+constexpr std::int64_t kBlock = 64;
+
+// Bounds in the input's type T with x >= x_lo <=> double(x) >= x_min, x < x_hi <=> double(x) < x_max (same for
+// y), z > z_lo <=> double(z) > z_min, z <= z_hi <=> double(z) <= z_max.
+template <typename T>
+struct Prefilter {
+    T x_lo, x_hi, y_lo, y_hi, z_lo, z_hi;
+    static T up(double v) {  // smallest T >= v
+        const T t = static_cast<T>(v);
+        return static_cast<double>(t) < v ? std::nextafter(t, std::numeric_limits<T>::infinity()) : t;
+    }
+    static T down(double v) {  // largest T <= v
+        const T t = static_cast<T>(v);
+        return static_cast<double>(t) > v ? std::nextafter(t, -std::numeric_limits<T>::infinity()) : t;
+    }
+    explicit Prefilter(const GridParams& g)
+        : x_lo(up(g.x_min)), x_hi(up(g.x_max)), y_lo(up(g.y_min)), y_hi(up(g.y_max)), z_lo(down(g.z_min)),
+          z_hi(down(g.z_max)) {}
+};
+
+template <typename T>
+inline bool any_point_in(const T* __restrict p, std::int64_t n, Prefilter<T> f) {
+    int any = 0;
+    for (std::int64_t j = 0; j < n; ++j) {
+        const T x = p[3 * j], y = p[3 * j + 1], z = p[3 * j + 2];
+        any |= (z > f.z_lo) & (z <= f.z_hi) & (x >= f.x_lo) & (x < f.x_hi) & (y >= f.y_lo) & (y < f.y_hi) ? 1 : 0;
+    }
+    return any != 0;
+}
+
+inline bool any_depth_in(const std::uint16_t* __restrict d, std::int64_t n, std::int32_t d_lo,
+                         std::int32_t d_hi) {
+    int any = 0;
+    for (std::int64_t j = 0; j < n; ++j) {
+        const std::int32_t v = d[j];
+        any |= (v > d_lo) & (v <= d_hi) ? 1 : 0;
+    }
+    return any != 0;
+}
+
+// Calls run(start, count) for each maximal span of consecutive blocks of [0, n) in which keep(start, count)
+// is true.
+template <typename Keep, typename Run>
+inline void for_kept_spans(std::int64_t n, Keep keep, Run run) {
+    std::int64_t span = -1;
+    for (std::int64_t b = 0; b < n; b += kBlock) {
+        const std::int64_t m = n - b < kBlock ? n - b : kBlock;
+        if (keep(b, m)) {
+            if (span < 0) span = b;
+        } else if (span >= 0) {
+            run(span, b - span);
+            span = -1;
+        }
+    }
+    if (span >= 0) run(span, n - span);
+}
+
+// The raw depth interval (d_lo, d_hi] whose z = d * scale lies in (z_min, z_max]; z grows with d, so bisection
+// finds the exact ends. d_lo >= 0: d = 0 ("no depth") never counts.
+void depth_interval(double scale, double z_min, double z_max, std::int32_t& d_lo, std::int32_t& d_hi) {
+    auto last_true = [](auto pred) {  // largest d in [-1, 65535] with pred(d), for pred true then false
+        std::int32_t lo = -1, hi = 65536;
+        while (hi - lo > 1) {
+            const std::int32_t mid = (lo + hi) / 2;
+            (pred(mid) ? lo : hi) = mid;
+        }
+        return lo;
+    };
+    d_lo = last_true([&](std::int32_t d) { return static_cast<double>(d) * scale <= z_min; });
+    d_lo = d_lo < 0 ? 0 : d_lo;
+    d_hi = last_true([&](std::int32_t d) { return static_cast<double>(d) * scale <= z_max; });
+}
+
+// One chunk of a cloud and one row of a depth image: prefilter, pass 1 and pass 2 in one function, so that
+// each is one dispatch of the target clones and everything inside inlines into the same target.
+template <typename T>
+FREESPACE_CLONES void bin_points_chunk(const T* __restrict chunk, std::int64_t n, const Binner& b,
+                                       const Prefilter<T>& pre, std::int32_t* cr, double* zr, Scratch& s) {
+    for_kept_spans(
+        n, [&](std::int64_t b0, std::int64_t m) { return any_point_in(chunk + 3 * b0, m, pre); },
+        [&](std::int64_t b0, std::int64_t m) {
+            cells_of_points(chunk + 3 * b0, m, b, cr, zr);
+            add_in_order(cr, zr, m, s);
+        });
+}
+
+FREESPACE_CLONES void bin_depth_row(const std::uint16_t* __restrict row, const double* __restrict ax,
+                                    std::int64_t n, double ay, double scale, std::int32_t d_lo, std::int32_t d_hi,
+                                    const Binner& b, std::int32_t* cr, double* zr, Scratch& s) {
+    for_kept_spans(
+        n, [&](std::int64_t k0, std::int64_t m) { return any_depth_in(row + k0, m, d_lo, d_hi); },
+        [&](std::int64_t k0, std::int64_t m) {
+            cells_of_depth_row(row + k0, ax + k0, m, ay, scale, b, cr, zr);
+            add_in_order(cr, zr, m, s);
+        });
 }
 
 // Scratch -> caller: add to count / sum_z when given, write the finished map to out when given.
@@ -115,11 +219,9 @@ std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g
     const Binner b(g);
     std::int32_t cr[kChunk];
     double zr[kChunk];
-    for (std::int64_t start = 0; start < n; start += kChunk) {
-        const std::int64_t m = n - start < kChunk ? n - start : kChunk;
-        cells_of_points(xyz + 3 * start, m, b, cr, zr);
-        add_in_order(cr, zr, m, s);
-    }
+    const Prefilter<T> pre(g);
+    for (std::int64_t start = 0; start < n; start += kChunk)
+        bin_points_chunk(xyz + 3 * start, n - start < kChunk ? n - start : kChunk, b, pre, cr, zr, s);
     return emit(s, cells, count, sum_z, out);
 }
 
@@ -140,6 +242,8 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
     std::vector<std::uint16_t> d_row(static_cast<std::size_t>(n_u));
     std::vector<std::int32_t> cr(static_cast<std::size_t>(n_u));
     std::vector<double> zr(static_cast<std::size_t>(n_u));
+    std::int32_t d_lo, d_hi;
+    depth_interval(scale, g.z_min, g.z_max, d_lo, d_hi);
     for (std::int64_t v = 0; v < rows; v += stride) {
         const double ay = (static_cast<double>(v) - cy) / fy;
         const std::uint16_t* row = depth + v * cols;
@@ -147,8 +251,7 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
             for (std::int64_t k = 0; k < n_u; ++k) d_row[k] = row[k * stride];
             row = d_row.data();
         }
-        cells_of_depth_row(row, ax.data(), n_u, ay, scale, b, cr.data(), zr.data());
-        add_in_order(cr.data(), zr.data(), n_u, s);
+        bin_depth_row(row, ax.data(), n_u, ay, scale, d_lo, d_hi, b, cr.data(), zr.data(), s);
     }
     return emit(s, cells, count, sum_z, out);
 }
