@@ -234,3 +234,17 @@ def test_batch():
     assert collision_grid_maps([]).shape == (0, 2, 100, 150)
     with pytest.raises(FreespaceInputError, match="cloud 1"):
         collision_grid_maps([clouds[1], np.zeros((3, 2))])
+
+
+@pytest.mark.parametrize("scale", [0.001, 1 / 5000, 0.000123457, 1 / 256])
+@pytest.mark.parametrize("z_range", [(0.0, 2.0), (0.5, 1.25), (-1.0, 0.3)])
+def test_depth_every_raw_value_at_the_range_limits(scale, z_range):
+    # Every raw value 0..65535 once, so that the native prefilter's integer interval is checked at its ends.
+    depth = np.arange(65536, dtype=np.uint16).reshape(256, 256)
+    intr = PinholeIntrinsics(1e6, 1e6, 127.5, 127.5)  # rays nearly parallel: x, y stay inside the grid
+    spec = GridSpec(z_min=z_range[0], z_max=z_range[1])
+    a = depth_to_cgm(depth, intr, spec, depth_scale=scale)
+    b = depth_to_cgm(depth, intr, spec, depth_scale=scale, backend="reference")
+    np.testing.assert_array_equal(a, b)
+    z = np.arange(1, 65536) * scale
+    assert a[0].sum() == np.count_nonzero((z > z_range[0]) & (z <= z_range[1]))
