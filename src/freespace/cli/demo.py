@@ -15,7 +15,7 @@ import numpy as np
 
 from freespace.cli import EXIT_OK
 from freespace.grid import FusedCGM, GridSpec, LogOddsConfig, depth_to_cgm, save_cgm
-from freespace.grid.storage import SUFFIX
+from freespace.grid.storage import SUFFIX, encode_cgm
 
 #: Grid for room-sized RGB-D frames (the real samples are 2-4 m away, beyond the paper's 2 m grid).
 ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_max=5.0, resolution=0.02)
@@ -39,12 +39,13 @@ def find_sample_data(explicit: str | None = None) -> Path | None:
     return next((c for c in candidates if (c / "rgbd").is_dir()), None)
 
 
-def _row(name: str, cgm: np.ndarray, cgm_path: Path, raw_points: int) -> dict:
+def _row(name: str, cgm: np.ndarray, spec: GridSpec, cgm_path: Path, raw_points: int) -> dict:
     return {
         "sample": name,
         "in_grid": int(cgm[0].sum()),
         "cells": int((cgm[0] > 0).sum()),
         "cgm_kb": cgm_path.stat().st_size / 1000,
+        "cgm16_kb": len(encode_cgm(cgm, spec, float16=True)) / 1000,
         "raw_kb": 12 * raw_points / 1000,
     }
 
@@ -72,7 +73,7 @@ def generated(out: Path, seed: int) -> list[dict]:
                 path = save_cgm(out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed})
                 plot_depth(z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)")
                 plot_cgm(cgm, spec, out / f"{name}.png", title=f"{name}: single-frame CGM", count_scale="log")
-                rows.append(_row(name, cgm, path, int((z16 > 0).sum())))
+                rows.append(_row(name, cgm, spec, path, int((z16 > 0).sum())))
         fused_cgm = fused.cgm()
         save_cgm(out / f"{name}_fused{SUFFIX}", fused_cgm, spec, meta={"source": "generated", "frames": 5})
         plot_cgm(fused_cgm, spec, out / f"{name}_fused.png", title=f"{name}: 5 frames fused (log-odds)")
@@ -94,7 +95,7 @@ def real(out: Path, data: Path) -> list[dict]:
         name = f"real_{stem.split('_')[0].lower()}"
         cgm_path = save_cgm(out / f"{name}{SUFFIX}", cgm, ROOM_SPEC, meta={"source": str(path)})
         plot_cgm(cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log")
-        rows.append(_row(name, cgm, cgm_path, int((z16 > 0).sum())))
+        rows.append(_row(name, cgm, ROOM_SPEC, cgm_path, int((z16 > 0).sum())))
     return rows
 
 
@@ -108,10 +109,13 @@ def run(args: argparse.Namespace) -> int:
         print("real sample: not found (looked for shared/data/rgbd beside the project; pass --data DIR); skipped")
     else:
         rows += real(out, data)
-    print(f"{'sample':<18}{'points in grid':>15}{'cells hit':>11}{'CGM KB':>9}{'raw cloud KB':>14}{'ratio':>8}")
+    print("Bytes per frame (the paper's Table 1: 5.7 KB per CGM against 4508.9 KB per raw cloud):")
+    print(f"{'sample':<18}{'points in grid':>15}{'cells hit':>11}{'CGM KB':>9}{'f16 KB':>9}{'raw cloud KB':>14}"
+          f"{'raw/CGM':>9}")
     for r in rows:
-        print(f"{r['sample']:<18}{r['in_grid']:>15}{r['cells']:>11}{r['cgm_kb']:>9.1f}{r['raw_kb']:>14.1f}"
-              f"{r['raw_kb'] / r['cgm_kb']:>7.0f}x")
-    print("(KB = 1000 bytes; CGM = compressed float32 .cgm.npz; raw cloud = float32 x, y, z of every valid pixel)")
+        print(f"{r['sample']:<18}{r['in_grid']:>15}{r['cells']:>11}{r['cgm_kb']:>9.1f}{r['cgm16_kb']:>9.1f}"
+              f"{r['raw_kb']:>14.1f}{r['raw_kb'] / r['cgm_kb']:>8.0f}x")
+    print("(KB = 1000 bytes; CGM = compressed .cgm.npz, float32 and float16; raw cloud = float32 x, y, z of every "
+          "valid pixel)")
     print(f"pictures: {', '.join(sorted(p.name for p in out.glob('*.png')))}")
     return EXIT_OK

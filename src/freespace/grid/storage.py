@@ -7,6 +7,7 @@ File layout (``<name>.cgm.npz``): array ``cgm`` of shape (2, H, W) or (B, 2, H, 
 
 from __future__ import annotations
 
+import io
 import json
 import zipfile
 from dataclasses import dataclass, field
@@ -46,15 +47,10 @@ class CGMFile:
         return 1 if self.cgm.ndim == 3 else int(self.cgm.shape[0])
 
 
-def save_cgm(
-    path: str | PathLike[str],
-    cgm: np.ndarray,
-    spec: GridSpec,
-    *,
-    float16: bool = False,
-    meta: dict[str, Any] | None = None,
-) -> Path:
-    """Write one CGM (2, H, W) or a batch (B, 2, H, W) with its spec, atomically; returns the path."""
+def encode_cgm(
+    cgm: np.ndarray, spec: GridSpec, *, float16: bool = False, meta: dict[str, Any] | None = None
+) -> bytes:
+    """The bytes of a CGM file holding one CGM (2, H, W) or a batch (B, 2, H, W) with its spec."""
     if not isinstance(cgm, np.ndarray) or cgm.ndim not in (3, 4) or cgm.shape[-3:] != spec.shape:
         got = cgm.shape if isinstance(cgm, np.ndarray) else type(cgm).__name__
         raise FreespaceInputError(f"cgm must be {spec.shape} or (B, *{spec.shape}) for this spec, got {got}")
@@ -64,9 +60,24 @@ def save_cgm(
         header_bytes = json.dumps(header, sort_keys=True).encode("utf-8")
     except TypeError as exc:
         raise FreespaceInputError(f"meta must be JSON-serialisable: {exc}") from exc
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, cgm=data, header=np.frombuffer(header_bytes, dtype=np.uint8))
+    return buffer.getvalue()
+
+
+def save_cgm(
+    path: str | PathLike[str],
+    cgm: np.ndarray,
+    spec: GridSpec,
+    *,
+    float16: bool = False,
+    meta: dict[str, Any] | None = None,
+) -> Path:
+    """Write one CGM (2, H, W) or a batch (B, 2, H, W) with its spec, atomically; returns the path."""
+    data = encode_cgm(cgm, spec, float16=float16, meta=meta)
     path = Path(path)
-    with atomic_write(path) as tmp, open(tmp, "wb") as f:
-        np.savez_compressed(f, cgm=data, header=np.frombuffer(header_bytes, dtype=np.uint8))
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(data)
     return path
 
 
