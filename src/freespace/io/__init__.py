@@ -1,0 +1,168 @@
+"""Readers and writers of point clouds and depth images, and :func:`read_points`, which picks one by suffix.
+
+Every reader checks what a file claims (counts, sizes, types) against what it holds before allocating, and
+rejects a malformed file with a :class:`~freespace.core.errors.FreespaceInputError` that names the file.
+"""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable, Mapping
+from pathlib import Path
+from types import MappingProxyType
+
+import numpy as np
+
+from freespace.core.camera import PRESETS, PinholeIntrinsics
+from freespace.core.errors import FreespaceInputError
+from freespace.io.cloud import Frame, PointCloud, check_file
+from freespace.io.depth import (
+    DEPTH_ENCODINGS,
+    DepthEncoding,
+    _back_project,
+    decode_depth,
+    depth_to_points,
+    is_linear,
+    read_depth_raw,
+    read_intrinsics_json,
+    to_z16,
+)
+from freespace.io.kitti import read_kitti_bin
+from freespace.io.las import read_las
+from freespace.io.lzf import lzf_compress, lzf_decompress
+from freespace.io.npy import read_npy
+from freespace.io.pcd import read_pcd, write_pcd
+from freespace.io.ply import read_ply, write_ply
+
+#: Point cloud suffix -> reader (read-only).
+CLOUD_READERS: Mapping[str, Callable[[Path], PointCloud]] = MappingProxyType(
+    {
+        ".ply": read_ply,
+        ".pcd": read_pcd,
+        ".npy": read_npy,
+        ".npz": read_npy,
+        ".bin": read_kitti_bin,
+        ".las": read_las,
+        ".laz": read_las,
+    }
+)
+DEPTH_SUFFIXES = (".png", ".pgm")
+
+
+def read_points(
+    path: str | os.PathLike[str],
+    *,
+    intrinsics: PinholeIntrinsics | str | None = None,
+    depth_encoding: DepthEncoding | str | None = None,
+) -> PointCloud:
+    """Read a point cloud from any supported file, chosen by its suffix (case-insensitive).
+
+    * ``.ply .pcd .npy .npz .bin .las .laz``: :func:`read_ply`, :func:`read_pcd`, :func:`read_npy`,
+      :func:`read_kitti_bin` (KITTI frame, not re-axed: see ``frame``), :func:`read_las`.
+    * ``.png .pgm``: a depth image, back-projected with the intrinsics into the sensor frame (x right, y down,
+      z forward, metres); ``points`` float64, fields ``u``, ``v`` (int32 pixel column and row).
+
+    Args:
+        path: the file.
+        intrinsics: depth images only: a :class:`PinholeIntrinsics`, a preset name from
+            :data:`freespace.core.camera.PRESETS` (e.g. ``"primesense"``), or a JSON file path; default: the
+            sidecar ``<stem>.json``, else ``intrinsics.json``, in the image's folder.
+        depth_encoding: depth images only: a :class:`DepthEncoding` or a name in :data:`DEPTH_ENCODINGS`;
+            default: linear with the JSON's ``depth_scale`` when it has one, else ``"z16"`` (millimetres).
+
+    Raises:
+        FreespaceInputError: naming the file: missing, a directory, an unknown suffix, no intrinsics for a
+            depth image, or anything its reader rejects.
+    """
+    p = check_file(path)
+    suffix = p.suffix.lower()
+    reader = CLOUD_READERS.get(suffix)
+    if reader is not None:
+        return reader(p)
+    if suffix in DEPTH_SUFFIXES:
+        return _read_depth_cloud(p, intrinsics, depth_encoding)
+    known = " ".join((*CLOUD_READERS, *DEPTH_SUFFIXES))
+    raise FreespaceInputError(f"unknown point cloud suffix {p.suffix!r}; supported: {known}", p)
+
+
+def _read_depth_cloud(
+    p: Path, intrinsics: PinholeIntrinsics | str | None, depth_encoding: DepthEncoding | str | None
+) -> PointCloud:
+    camera, depth_scale = _resolve_intrinsics(p, intrinsics)
+    if isinstance(depth_encoding, DepthEncoding):
+        encoding = depth_encoding
+    elif isinstance(depth_encoding, str):
+        if depth_encoding not in DEPTH_ENCODINGS:
+            raise FreespaceInputError(
+                f"unknown depth encoding {depth_encoding!r}; named encodings: {', '.join(DEPTH_ENCODINGS)}", p
+            )
+        encoding = DEPTH_ENCODINGS[depth_encoding]
+    elif depth_encoding is None:
+        encoding = DepthEncoding(scale=depth_scale) if depth_scale is not None else DEPTH_ENCODINGS["z16"]
+    else:
+        raise FreespaceInputError(
+            f"depth_encoding must be a DepthEncoding or a name, got {type(depth_encoding).__name__}", p
+        )
+    raw = read_depth_raw(p, byte_order=encoding.byte_order)
+    depth = decode_depth(raw, encoding, dtype=np.float64)
+    try:
+        points, u, v = _back_project(depth, camera)
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(exc.reason, p) from exc
+    return PointCloud(points=points, fields={"u": u, "v": v}, path=str(p), frame="sensor")
+
+
+def _resolve_intrinsics(
+    p: Path, intrinsics: PinholeIntrinsics | str | None
+) -> tuple[PinholeIntrinsics, float | None]:
+    if isinstance(intrinsics, PinholeIntrinsics):
+        return intrinsics, None
+    if isinstance(intrinsics, str | os.PathLike):
+        if isinstance(intrinsics, str) and intrinsics in PRESETS:
+            return PRESETS[intrinsics], None
+        if Path(intrinsics).suffix.lower() == ".json" or Path(intrinsics).exists():
+            return read_intrinsics_json(intrinsics)
+        raise FreespaceInputError(
+            f"intrinsics {str(intrinsics)!r} is neither a preset ({', '.join(PRESETS)}) nor a JSON file", p
+        )
+    if intrinsics is not None:
+        raise FreespaceInputError(
+            f"intrinsics must be PinholeIntrinsics, a preset name or a JSON path, "
+            f"got {type(intrinsics).__name__}",
+            p,
+        )
+    for sidecar in (p.with_suffix(".json"), p.parent / "intrinsics.json"):
+        if sidecar.is_file():
+            return read_intrinsics_json(sidecar)
+    raise FreespaceInputError(
+        f"a depth image needs intrinsics: pass intrinsics= (PinholeIntrinsics, a preset such as "
+        f"'primesense', "
+        f"or a JSON file) or put {p.stem}.json or intrinsics.json beside it",
+        p,
+    )
+
+
+__all__ = [
+    "CLOUD_READERS",
+    "DEPTH_ENCODINGS",
+    "DEPTH_SUFFIXES",
+    "DepthEncoding",
+    "Frame",
+    "PointCloud",
+    "decode_depth",
+    "depth_to_points",
+    "is_linear",
+    "lzf_compress",
+    "lzf_decompress",
+    "read_depth_raw",
+    "read_intrinsics_json",
+    "read_kitti_bin",
+    "read_las",
+    "read_npy",
+    "read_pcd",
+    "read_ply",
+    "read_points",
+    "to_z16",
+    "write_pcd",
+    "write_ply",
+]
