@@ -55,8 +55,11 @@ def test_build_folder_grid_options_and_plot(tmp_path, cloud):
 @pytest.mark.parametrize(
     "name, content",
     [
-        ("trunc.ply", b"ply\nformat binary_little_endian 1.0\nelement vertex 100\nproperty float x\n"
-                      b"property float y\nproperty float z\nend_header\n" + b"\0" * 40),
+        (
+            "trunc.ply",
+            b"ply\nformat binary_little_endian 1.0\nelement vertex 100\nproperty float x\n"
+            b"property float y\nproperty float z\nend_header\n" + b"\0" * 40,
+        ),
         ("garbage.pcd", b"\x00\x01\x02 not a pcd"),
         ("empty.npy", b""),
         ("odd.bin", b"\0" * 17),
@@ -85,8 +88,11 @@ def test_missing_input(tmp_path, capsys):
 def test_subprocess_error_has_no_traceback(tmp_path):
     bad = tmp_path / "bad.ply"
     bad.write_bytes(b"ply\nformat ascii 1.0\nelement vertex 2\nproperty float x\nend_header\n1\n")
-    r = subprocess.run([sys.executable, "-m", "freespace", "cgm", "build", str(bad), "--out", str(tmp_path / "o")],
-                       capture_output=True, text=True)
+    r = subprocess.run(
+        [sys.executable, "-m", "freespace", "cgm", "build", str(bad), "--out", str(tmp_path / "o")],
+        capture_output=True,
+        text=True,
+    )
     assert r.returncode == 2 and "bad.ply" in r.stderr and "Traceback" not in r.stderr
     assert len(r.stderr.strip().splitlines()) == 1
 
@@ -103,7 +109,9 @@ def test_depth_png_with_sidecar_intrinsics(tmp_path):
 
     depth = np.full((48, 64), 1000, dtype=np.uint16)
     Image.fromarray(depth).save(tmp_path / "d.png")
-    (tmp_path / "d.json").write_text(json.dumps({"fx": 50, "fy": 50, "cx": 31.5, "cy": 23.5, "depth_scale": 0.001}))
+    (tmp_path / "d.json").write_text(
+        json.dumps({"fx": 50, "fy": 50, "cx": 31.5, "cy": 23.5, "depth_scale": 0.001})
+    )
     out = tmp_path / "out"
     assert main(["cgm", "build", str(tmp_path / "d.png"), "--out", str(out)]) == 0
     f = load_cgm(out / "d.cgm.npz")

@@ -74,14 +74,14 @@ def test_depth_validation():
     good = (ok, 0.001, 50.0, 50.0, 32.0, 24.0, 1, GRID, out)
     _native.cgm_depth(*good)
     bad_cases = [
-        (np.zeros((48, 64), np.int16),) + good[1:],
-        (np.zeros((48, 64, 1), np.uint16),) + good[1:],
-        (np.zeros((48, 128), np.uint16)[:, ::2],) + good[1:],
-        good[:1] + (0.0,) + good[2:],
-        good[:2] + (0.0,) + good[3:],
-        good[:2] + (1e-300,) + good[3:],  # ray slopes overflow
-        good[:4] + (float("inf"),) + good[5:],
-        good[:6] + (0,) + good[7:],
+        (np.zeros((48, 64), np.int16), *good[1:]),
+        (np.zeros((48, 64, 1), np.uint16), *good[1:]),
+        (np.zeros((48, 128), np.uint16)[:, ::2], *good[1:]),
+        (*good[:1], 0.0, *good[2:]),
+        (*good[:2], 0.0, *good[3:]),
+        (*good[:2], 1e-300, *good[3:]),  # ray slopes overflow
+        (*good[:4], float("inf"), *good[5:]),
+        (*good[:6], 0, *good[7:]),
     ]
     for args in bad_cases:
         with pytest.raises((ValueError, TypeError)):

@@ -41,7 +41,7 @@ def test_batch_and_spec_inside(tmp_path):
 
 
 def test_save_refuses_wrong_shape(tmp_path):
-    with pytest.raises(FreespaceInputError, match="shape|must be"):
+    with pytest.raises(FreespaceInputError, match=r"must be"):
         save_cgm(tmp_path / "x.cgm.npz", np.zeros((2, 10, 10), np.float32), GridSpec())
     assert not list(tmp_path.iterdir())
 
@@ -57,25 +57,39 @@ def _write_npz(path, **arrays):
         lambda p: p.write_bytes(b""),
         lambda p: p.write_bytes(b"PK\x03\x04garbage"),
         lambda p: _write_npz(p, other=np.zeros(3)),
-        lambda p: _write_npz(p, cgm=np.zeros((2, 100, 150), np.float32), header=np.frombuffer(b"\xff", np.uint8)),
         lambda p: _write_npz(
-            p, cgm=np.zeros((2, 100, 150), np.float32),
-            header=np.frombuffer(json.dumps({"format": "other"}).encode(), np.uint8)),
+            p, cgm=np.zeros((2, 100, 150), np.float32), header=np.frombuffer(b"\xff", np.uint8)
+        ),
         lambda p: _write_npz(
-            p, cgm=np.zeros((2, 10, 10), np.float32),
-            header=np.frombuffer(json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(),
-                                 np.uint8)),
+            p,
+            cgm=np.zeros((2, 100, 150), np.float32),
+            header=np.frombuffer(json.dumps({"format": "other"}).encode(), np.uint8),
+        ),
         lambda p: _write_npz(
-            p, cgm=np.zeros((2, 100, 150), np.int32),
-            header=np.frombuffer(json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(),
-                                 np.uint8)),
+            p,
+            cgm=np.zeros((2, 10, 10), np.float32),
+            header=np.frombuffer(
+                json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8
+            ),
+        ),
         lambda p: _write_npz(
-            p, cgm=np.zeros((2, 100, 150), np.float32),
-            header=np.frombuffer(json.dumps({"format": "freespace-cgm", "version": 1,
-                                             "spec": {"resolution": -1}}).encode(), np.uint8)),
+            p,
+            cgm=np.zeros((2, 100, 150), np.int32),
+            header=np.frombuffer(
+                json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8
+            ),
+        ),
         lambda p: _write_npz(
-            p, cgm=np.array([object()], dtype=object),
-            header=np.frombuffer(b"{}", np.uint8)),
+            p,
+            cgm=np.zeros((2, 100, 150), np.float32),
+            header=np.frombuffer(
+                json.dumps({"format": "freespace-cgm", "version": 1, "spec": {"resolution": -1}}).encode(),
+                np.uint8,
+            ),
+        ),
+        lambda p: _write_npz(
+            p, cgm=np.array([object()], dtype=object), header=np.frombuffer(b"{}", np.uint8)
+        ),
     ],
 )
 def test_load_refuses_malformed(tmp_path, make):
@@ -84,7 +98,7 @@ def test_load_refuses_malformed(tmp_path, make):
         make(path)
     except ValueError:  # numpy refusing to write the object array without pickle: write it with pickle
         np.savez(path, cgm=np.array([object()], dtype=object), header=np.frombuffer(b"{}", np.uint8))
-    with pytest.raises(FreespaceInputError, match="bad.cgm.npz"):
+    with pytest.raises(FreespaceInputError, match=r"bad\.cgm\.npz"):
         load_cgm(path)
 
 
@@ -97,6 +111,6 @@ def test_truncated_zip(tmp_path):
     good = save_cgm(tmp_path / "g.cgm.npz", _cgm(), GridSpec())
     bad = tmp_path / "bad.cgm.npz"
     bad.write_bytes(good.read_bytes()[:200])
-    with pytest.raises(FreespaceInputError, match="bad.cgm.npz"):
+    with pytest.raises(FreespaceInputError, match=r"bad\.cgm\.npz"):
         load_cgm(bad)
     assert zipfile.is_zipfile(good)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import random
 
+import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
@@ -116,3 +117,18 @@ def test_garbage_never_escapes(stream: bytes, size: int) -> None:
     except FreespaceInputError:
         return
     assert len(out) == size
+
+
+def test_native_and_python_decoders_agree():
+    import os
+
+    from freespace.io.lzf import _native_decompress, _python_decompress
+
+    native = _native_decompress()
+    if native is None:
+        pytest.skip("freespace._native is not built")
+    rng = np.random.default_rng(5)
+    for size in (0, 1, 100, 5000):
+        raw = bytes(rng.integers(0, 4, size, dtype=np.uint8)) + os.urandom(size // 10)
+        packed = lzf_compress(raw)
+        assert native(packed, len(raw)) == _python_decompress(packed, len(raw)) == raw

@@ -81,17 +81,19 @@ def measure(seed: int, min_time: float) -> dict:
         t_nat = best_time(lambda p=pts: collision_grid_map(p, backend="native"), min_time)
         d_ref = best_time(lambda d=depth: depth_to_cgm(d, intr, backend="reference"), min_time)
         d_nat = best_time(lambda d=depth: depth_to_cgm(d, intr, backend="native"), min_time)
-        rows.append({
-            "input": kind,
-            "points": n,
-            "points_in_grid": int(collision_grid_map(pts)[0].sum()),
-            "reference_points_per_s": n / t_ref,
-            "native_points_per_s": n / t_nat,
-            "points_ratio": t_ref / t_nat,
-            "reference_depth_fps": 1 / d_ref,
-            "native_depth_fps": 1 / d_nat,
-            "depth_ratio": d_ref / d_nat,
-        })
+        rows.append(
+            {
+                "input": kind,
+                "points": n,
+                "points_in_grid": int(collision_grid_map(pts)[0].sum()),
+                "reference_points_per_s": n / t_ref,
+                "native_points_per_s": n / t_nat,
+                "points_ratio": t_ref / t_nat,
+                "reference_depth_fps": 1 / d_ref,
+                "native_depth_fps": 1 / d_nat,
+                "depth_ratio": d_ref / d_nat,
+            }
+        )
     return {"frame": f"{intr.width}x{intr.height}", "rows": rows}
 
 
@@ -110,14 +112,20 @@ def run_cgm(args: argparse.Namespace) -> int:
     print(f"freespace bench cgm: {result['frame']} frames, {where}, best of 3 rounds")
     print(f"{'input':<16}{'path':<20}{'reference':>16}{'native':>16}{'ratio':>9}")
     for r in result["rows"]:
-        print(f"{r['input']:<16}{'cloud -> CGM':<20}{r['reference_points_per_s'] / 1e6:>11.1f} Mp/s"
-              f"{r['native_points_per_s'] / 1e6:>11.1f} Mp/s{r['points_ratio']:>8.1f}x")
-        print(f"{'':<16}{'z16 depth -> CGM':<20}{r['reference_depth_fps']:>12.0f} fps"
-              f"{r['native_depth_fps']:>12.0f} fps{r['depth_ratio']:>8.1f}x")
+        print(
+            f"{r['input']:<16}{'cloud -> CGM':<20}{r['reference_points_per_s'] / 1e6:>11.1f} Mp/s"
+            f"{r['native_points_per_s'] / 1e6:>11.1f} Mp/s{r['points_ratio']:>8.1f}x"
+        )
+        print(
+            f"{'':<16}{'z16 depth -> CGM':<20}{r['reference_depth_fps']:>12.0f} fps"
+            f"{r['native_depth_fps']:>12.0f} fps{r['depth_ratio']:>8.1f}x"
+        )
     worst_ratio = min(r["points_ratio"] for r in result["rows"])
     worst_fps = min(r["native_depth_fps"] for r in result["rows"])
-    print(f"targets: native >= {TARGET_POINTS_RATIO:.0f}x reference on clouds: worst {worst_ratio:.1f}x "
-          f"({'met' if worst_ratio >= TARGET_POINTS_RATIO else 'NOT met'}); depth -> CGM >= "
-          f"{TARGET_DEPTH_FPS:.0f} fps: worst {worst_fps:.0f} fps "
-          f"({'met' if worst_fps >= TARGET_DEPTH_FPS else 'NOT met'})")
+    print(
+        f"targets: native >= {TARGET_POINTS_RATIO:.0f}x reference on clouds: worst {worst_ratio:.1f}x "
+        f"({'met' if worst_ratio >= TARGET_POINTS_RATIO else 'NOT met'}); depth -> CGM >= "
+        f"{TARGET_DEPTH_FPS:.0f} fps: worst {worst_fps:.0f} fps "
+        f"({'met' if worst_fps >= TARGET_DEPTH_FPS else 'NOT met'})"
+    )
     return EXIT_OK

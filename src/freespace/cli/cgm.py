@@ -65,7 +65,7 @@ def _expand(inputs: list[str]) -> list[Path]:
     return paths
 
 
-def _depth_encoding(args: argparse.Namespace):  # noqa: ANN202 - DepthEncoding | str | None
+def _depth_encoding(args: argparse.Namespace):
     from freespace.io import DEPTH_ENCODINGS, DepthEncoding
 
     if args.depth_scale is None:
@@ -95,8 +95,9 @@ def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespac
         from freespace.eval.figures import plot_cgm
 
         try:
-            written.append(plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")),
-                                    title=path.name))
+            written.append(
+                plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")), title=path.name)
+            )
         except BaseException:
             written[0].unlink(missing_ok=True)  # all or nothing for this input
             raise
@@ -125,8 +126,10 @@ def run_build(args: argparse.Namespace) -> int:
             error(message if str(path) in message else f"{path}: {message}")
             failed += 1
             continue
-        print(f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
-              "points in the grid)")
+        print(
+            f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
+            "points in the grid)"
+        )
     return EXIT_USAGE if failed else EXIT_OK
 
 
@@ -168,12 +171,18 @@ def run_info(args: argparse.Namespace) -> int:
             continue
         s = info["spec"]
         print(f"{info['file']}")
-        print(f"  grid        {info['cells'][1]} x {info['cells'][0]} cells of {s['resolution']} m: "
-              f"x [{s['x_min']}, {s['x_max']}) y [{s['y_min']}, {s['y_max']}) z ({s['z_min']}, {s['z_max']}] m")
+        print(
+            f"  grid        {info['cells'][1]} x {info['cells'][0]} cells of {s['resolution']} m: "
+            f"x [{s['x_min']}, {s['x_max']}) y [{s['y_min']}, {s['y_max']}) z ({s['z_min']}, {s['z_max']}] m"
+        )
         print(f"  frames      {info['frames']} ({info['stored_dtype']})")
-        print(f"  per frame   {info['bytes_per_frame'] / 1000:.1f} KB on disk (compressed), "
-              f"{info['bytes_per_frame_uncompressed'] / 1000:.1f} KB in memory")
+        print(
+            f"  per frame   {info['bytes_per_frame'] / 1000:.1f} KB on disk (compressed), "
+            f"{info['bytes_per_frame_uncompressed'] / 1000:.1f} KB in memory"
+        )
         if "raw_cloud_bytes" in info:
-            print(f"  raw cloud   {info['raw_cloud_bytes'] / 1000:.1f} KB as float32 xyz "
-                  f"({info['raw_over_cgm']:.0f}x the CGM); source {info.get('source', '?')}")
+            print(
+                f"  raw cloud   {info['raw_cloud_bytes'] / 1000:.1f} KB as float32 xyz "
+                f"({info['raw_over_cgm']:.0f}x the CGM); source {info.get('source', '?')}"
+            )
     return EXIT_USAGE if failed else EXIT_OK

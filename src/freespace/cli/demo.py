@@ -22,7 +22,9 @@ ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("demo", help="the main job on built-in data: CGMs of generated and real frames, pictures")
+    p = sub.add_parser(
+        "demo", help="the main job on built-in data: CGMs of generated and real frames, pictures"
+    )
     p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generated scenes")
     p.add_argument("--data", metavar="DIR", help="sample data folder (default: ../shared/data if found)")
@@ -70,8 +72,12 @@ def generated(out: Path, seed: int) -> list[dict]:
             fused.integrate_depth(z16, intr, camera.depth_scale)
             if frame == 0:
                 cgm = depth_to_cgm(z16, intr, spec, camera.depth_scale)
-                path = save_cgm(out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed})
-                plot_depth(z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)")
+                path = save_cgm(
+                    out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed}
+                )
+                plot_depth(
+                    z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)"
+                )
                 plot_cgm(cgm, spec, out / f"{name}.png", title=f"{name}: single-frame CGM", count_scale="log")
                 rows.append(_row(name, cgm, spec, path, int((z16 > 0).sum())))
         fused_cgm = fused.cgm()
@@ -94,7 +100,9 @@ def real(out: Path, data: Path) -> list[dict]:
         cgm = depth_to_cgm(z16, intr, ROOM_SPEC, scale)
         name = f"real_{stem.split('_')[0].lower()}"
         cgm_path = save_cgm(out / f"{name}{SUFFIX}", cgm, ROOM_SPEC, meta={"source": str(path)})
-        plot_cgm(cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log")
+        plot_cgm(
+            cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log"
+        )
         rows.append(_row(name, cgm, ROOM_SPEC, cgm_path, int((z16 > 0).sum())))
     return rows
 
@@ -106,16 +114,24 @@ def run(args: argparse.Namespace) -> int:
     rows = generated(out, args.seed)
     data = find_sample_data(args.data)
     if data is None:
-        print("real sample: not found (looked for shared/data/rgbd beside the project; pass --data DIR); skipped")
+        print(
+            "real sample: not found (looked for shared/data/rgbd beside the project; pass --data DIR); skipped"
+        )
     else:
         rows += real(out, data)
     print("Bytes per frame (the paper's Table 1: 5.7 KB per CGM against 4508.9 KB per raw cloud):")
-    print(f"{'sample':<18}{'points in grid':>15}{'cells hit':>11}{'CGM KB':>9}{'f16 KB':>9}{'raw cloud KB':>14}"
-          f"{'raw/CGM':>9}")
+    print(
+        f"{'sample':<18}{'points in grid':>15}{'cells hit':>11}{'CGM KB':>9}{'f16 KB':>9}{'raw cloud KB':>14}"
+        f"{'raw/CGM':>9}"
+    )
     for r in rows:
-        print(f"{r['sample']:<18}{r['in_grid']:>15}{r['cells']:>11}{r['cgm_kb']:>9.1f}{r['cgm16_kb']:>9.1f}"
-              f"{r['raw_kb']:>14.1f}{r['raw_kb'] / r['cgm_kb']:>8.0f}x")
-    print("(KB = 1000 bytes; CGM = compressed .cgm.npz, float32 and float16; raw cloud = float32 x, y, z of every "
-          "valid pixel)")
+        print(
+            f"{r['sample']:<18}{r['in_grid']:>15}{r['cells']:>11}{r['cgm_kb']:>9.1f}{r['cgm16_kb']:>9.1f}"
+            f"{r['raw_kb']:>14.1f}{r['raw_kb'] / r['cgm_kb']:>8.0f}x"
+        )
+    print(
+        "(KB = 1000 bytes; CGM = compressed .cgm.npz, float32 and float16; raw cloud = float32 x, y, z of every "
+        "valid pixel)"
+    )
     print(f"pictures: {', '.join(sorted(p.name for p in out.glob('*.png')))}")
     return EXIT_OK

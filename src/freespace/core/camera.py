@@ -39,7 +39,9 @@ class PinholeIntrinsics:
         for name in ("width", "height"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value > 100_000:
-                raise FreespaceInputError(f"intrinsics {name} must be an integer in [0, 100000], got {value!r}")
+                raise FreespaceInputError(
+                    f"intrinsics {name} must be an integer in [0, 100000], got {value!r}"
+                )
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PinholeIntrinsics:
@@ -50,8 +52,12 @@ class PinholeIntrinsics:
         if missing:
             raise FreespaceInputError(f"intrinsics lack {', '.join(missing)}")
         return cls(
-            fx=data["fx"], fy=data["fy"], cx=data["cx"], cy=data["cy"],
-            width=data.get("width", 0), height=data.get("height", 0),
+            fx=data["fx"],
+            fy=data["fy"],
+            cx=data["cx"],
+            cy=data["cy"],
+            width=data.get("width", 0),
+            height=data.get("height", 0),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -60,9 +66,12 @@ class PinholeIntrinsics:
     def scaled(self, factor: float) -> PinholeIntrinsics:
         """Intrinsics of the same camera at ``factor`` times the resolution (pixel-centre convention)."""
         return PinholeIntrinsics(
-            fx=self.fx * factor, fy=self.fy * factor,
-            cx=(self.cx + 0.5) * factor - 0.5, cy=(self.cy + 0.5) * factor - 0.5,
-            width=round(self.width * factor), height=round(self.height * factor),
+            fx=self.fx * factor,
+            fy=self.fy * factor,
+            cx=(self.cx + 0.5) * factor - 0.5,
+            cy=(self.cy + 0.5) * factor - 0.5,
+            width=round(self.width * factor),
+            height=round(self.height * factor),
         )
 
 

@@ -21,7 +21,7 @@ Backend = Literal["native", "reference"]
 BACKENDS: tuple[str, ...] = ("native", "reference")
 
 
-def _native():  # noqa: ANN202 - module object
+def _native():
     try:
         from freespace import _native
     except ImportError as exc:  # pragma: no cover - only when the package was not built
@@ -37,8 +37,17 @@ def _check_backend(backend: str) -> None:
 
 
 def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, float, float, int, int]:
-    return (spec.x_min, spec.x_max, spec.y_min, spec.y_max, spec.z_min, spec.z_max, spec.resolution,
-            spec.width, spec.height)
+    return (
+        spec.x_min,
+        spec.x_max,
+        spec.y_min,
+        spec.y_max,
+        spec.z_min,
+        spec.z_max,
+        spec.resolution,
+        spec.width,
+        spec.height,
+    )
 
 
 def check_points(points: object, name: str = "points") -> np.ndarray:
@@ -88,9 +97,16 @@ class Accumulator:
             return self.add_points(pts)
         return int(
             _native().accumulate_depth(
-                np.ascontiguousarray(depth), float(depth_scale), float(intrinsics.fx), float(intrinsics.fy),
-                float(intrinsics.cx), float(intrinsics.cy), int(stride), _grid_tuple(self.spec),
-                self.count, self.sum_z,
+                np.ascontiguousarray(depth),
+                float(depth_scale),
+                float(intrinsics.fx),
+                float(intrinsics.fy),
+                float(intrinsics.cx),
+                float(intrinsics.cy),
+                int(stride),
+                _grid_tuple(self.spec),
+                self.count,
+                self.sum_z,
             )
         )
 
@@ -105,7 +121,9 @@ class Accumulator:
         return out
 
 
-def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int) -> np.ndarray:
+def check_depth_z16(
+    depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int
+) -> np.ndarray:
     """Validate a z16 depth image and its parameters; returns the array."""
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
         got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
@@ -118,13 +136,17 @@ def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: f
             f"{intrinsics.width}x{intrinsics.height}"
         )
     if not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}")
+        raise FreespaceInputError(
+            f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}"
+        )
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
         raise FreespaceInputError(f"stride must be an integer >= 1, got {stride!r}")
     return depth
 
 
-def collision_grid_map(points: np.ndarray, spec: GridSpec = GridSpec(), backend: Backend = "native") -> np.ndarray:
+def collision_grid_map(
+    points: np.ndarray, spec: GridSpec = GridSpec(), backend: Backend = "native"
+) -> np.ndarray:
     """Collision Grid Map of one point cloud.
 
     Args:
@@ -173,8 +195,15 @@ def depth_to_cgm(
         return reference.reference_depth_cgm(depth, intrinsics, depth_scale, spec, stride)
     out = np.empty(spec.shape, dtype=np.float32)
     _native().cgm_depth(
-        np.ascontiguousarray(depth), float(depth_scale), float(intrinsics.fx), float(intrinsics.fy),
-        float(intrinsics.cx), float(intrinsics.cy), int(stride), _grid_tuple(spec), out,
+        np.ascontiguousarray(depth),
+        float(depth_scale),
+        float(intrinsics.fx),
+        float(intrinsics.fy),
+        float(intrinsics.cx),
+        float(intrinsics.cy),
+        int(stride),
+        _grid_tuple(spec),
+        out,
     )
     return out
 

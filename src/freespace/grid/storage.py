@@ -91,7 +91,9 @@ def load_cgm(path: str | PathLike[str]) -> CGMFile:
             if not isinstance(z, np.lib.npyio.NpzFile):
                 raise FreespaceInputError("not a CGM file (a bare .npy array, no header)", path)
             if "cgm" not in z.files or "header" not in z.files:
-                raise FreespaceInputError(f"not a CGM file: arrays {z.files}, expected 'cgm' and 'header'", path)
+                raise FreespaceInputError(
+                    f"not a CGM file: arrays {z.files}, expected 'cgm' and 'header'", path
+                )
             header_raw = z["header"]
             cgm = z["cgm"]
     except FreespaceInputError:
@@ -105,8 +107,9 @@ def load_cgm(path: str | PathLike[str]) -> CGMFile:
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise FreespaceInputError(f"not a CGM file (header format is not {FORMAT!r})", path)
     if header.get("version") != VERSION:
-        raise FreespaceInputError(f"CGM file version {header.get('version')!r}; this freespace reads {VERSION}",
-                                  path)
+        raise FreespaceInputError(
+            f"CGM file version {header.get('version')!r}; this freespace reads {VERSION}", path
+        )
     try:
         spec = GridSpec.from_dict(header.get("spec"))
     except FreespaceInputError as exc:

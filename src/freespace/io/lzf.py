@@ -26,6 +26,9 @@ _MAX_MATCH = 7 + 255 + 2  # longest back-reference
 def lzf_decompress(data: bytes, expected_size: int) -> bytes:
     """Decompress an LZF stream that must expand to exactly ``expected_size`` bytes.
 
+    Runs in the native kernel (``freespace._native``) when it is built, else in Python; a stream the kernel
+    refuses is decoded again in Python, which says where and why it is malformed.
+
     Args:
         data: the compressed stream.
         expected_size: the decompressed size the container (e.g. a PCD file) promises, bytes.
@@ -47,6 +50,26 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             f"LZF stream of {n_in} bytes cannot expand to the claimed {expected_size} bytes "
             f"(at most {MAX_RATIO}x)"
         )
+    native = _native_decompress()
+    if native is not None:
+        try:
+            return native(data, expected_size)
+        except ValueError:
+            pass  # malformed: the Python decoder below finds the place and raises with it
+    return _python_decompress(data, expected_size)
+
+
+def _native_decompress():
+    try:
+        from freespace import _native
+    except ImportError:  # a source tree without the built extension
+        return None
+    return _native.lzf_decompress
+
+
+def _python_decompress(data: bytes, expected_size: int) -> bytes:
+    """The reference decoder, byte by byte (slow: about 1 MB/s)."""
+    n_in = len(data)
     out = bytearray()
     ip = 0
     while ip < n_in:
