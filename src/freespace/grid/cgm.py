@@ -50,6 +50,15 @@ def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, floa
     )
 
 
+def _depth_args(
+    depth: np.ndarray, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int
+) -> tuple[np.ndarray, float, float, float, float, float, int]:
+    """The kernel's leading depth arguments: image, scale, fx, fy, cx, cy, stride."""
+    i = intrinsics
+    return (np.ascontiguousarray(depth), float(depth_scale), float(i.fx), float(i.fy), float(i.cx), float(i.cy),
+            int(stride))
+
+
 def check_points(points: object, name: str = "points") -> np.ndarray:
     """Return ``points`` as an (N, 3) float32/float64 array, or raise FreespaceInputError saying what came."""
     if not isinstance(points, np.ndarray):
@@ -95,20 +104,8 @@ class Accumulator:
         if self.backend == "reference":
             pts = reference.reference_depth_points(depth, intrinsics, depth_scale, stride)
             return self.add_points(pts)
-        return int(
-            _native().accumulate_depth(
-                np.ascontiguousarray(depth),
-                float(depth_scale),
-                float(intrinsics.fx),
-                float(intrinsics.fy),
-                float(intrinsics.cx),
-                float(intrinsics.cy),
-                int(stride),
-                _grid_tuple(self.spec),
-                self.count,
-                self.sum_z,
-            )
-        )
+        args = _depth_args(depth, intrinsics, depth_scale, stride)
+        return int(_native().accumulate_depth(*args, _grid_tuple(self.spec), self.count, self.sum_z))
 
     def finalize(self, out: np.ndarray | None = None) -> np.ndarray:
         """(2, H, W) float32 CGM: count and mean z; written into ``out`` when given."""
@@ -194,17 +191,7 @@ def depth_to_cgm(
     if backend == "reference":
         return reference.reference_depth_cgm(depth, intrinsics, depth_scale, spec, stride)
     out = np.empty(spec.shape, dtype=np.float32)
-    _native().cgm_depth(
-        np.ascontiguousarray(depth),
-        float(depth_scale),
-        float(intrinsics.fx),
-        float(intrinsics.fy),
-        float(intrinsics.cx),
-        float(intrinsics.cy),
-        int(stride),
-        _grid_tuple(spec),
-        out,
-    )
+    _native().cgm_depth(*_depth_args(depth, intrinsics, depth_scale, stride), _grid_tuple(spec), out)
     return out
 
 

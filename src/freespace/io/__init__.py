@@ -135,9 +135,8 @@ def _resolve_intrinsics(
         if sidecar.is_file():
             return read_intrinsics_json(sidecar)
     raise FreespaceInputError(
-        f"a depth image needs intrinsics: pass intrinsics= (PinholeIntrinsics, a preset such as "
-        f"'primesense', "
-        f"or a JSON file) or put {p.stem}.json or intrinsics.json beside it",
+        f"a depth image needs intrinsics: give a preset such as 'primesense' or a JSON file (--intrinsics, or "
+        f"intrinsics= in Python), or put {p.stem}.json or intrinsics.json beside it",
         p,
     )
 
