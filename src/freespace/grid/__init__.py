@@ -12,7 +12,7 @@ from freespace.grid.cgm import (
 )
 from freespace.grid.fusion import FusedCGM, LogOddsConfig
 from freespace.grid.spec import GridSpec
-from freespace.grid.storage import CGMFile, load_cgm, save_cgm
+from freespace.grid.storage import CGMFile, encode_cgm, load_cgm, save_cgm
 
 __all__ = [
     "BACKENDS",
@@ -24,6 +24,7 @@ __all__ = [
     "collision_grid_map",
     "collision_grid_maps",
     "depth_to_cgm",
+    "encode_cgm",
     "load_cgm",
     "save_cgm",
 ]
