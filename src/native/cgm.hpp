@@ -1,4 +1,4 @@
-// Collision Grid Map kernels: filter, bin and accumulate in one pass.
+// Collision Grid Map kernels: filter, bin and accumulate in one sweep over the input (no intermediate cloud).
 // Contract (same as freespace/grid/reference.py, the test oracle):
 //   a point counts when x_min <= x < x_max, y_min <= y < y_max, z_min < z <= z_max (float64 compares);
 //   ix = floor((x - x_min) / res), iy = floor((y - y_min) / res), clamped to W-1 / H-1 (rounding at the top edge);
