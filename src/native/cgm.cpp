@@ -1,8 +1,8 @@
 // Collision Grid Map kernels. Each call bins into thread-local scratch accumulators (the grid plus kTrash
 // spare cells), then either adds them to the caller's count / sum_z or writes the finished (2, H, W) map.
 //
-// Binning sweeps the input once, in spans of at most 1024 inputs (a cloud chunk or a depth row, which stay
-// in cache); each span goes through two passes. Pass 1 is branch-free so that it vectorises: range test
+// Binning sweeps the input once, a cloud chunk of 1024 points or a depth row at a time (they stay in cache),
+// skipping the blocks a cheap prefilter rules out (see Prefilter); each kept span goes through two passes. Pass 1 is branch-free so that it vectorises: range test
 // and cell by the exact division of the contract; an input that does not count is sent to one of the spare
 // cells (rotating, so that they do not form one long chain of dependent additions). Pass 2 adds every input
 // to its cell in input order, so that the sums match the NumPy reference bit for bit. A fused loop with a
