@@ -1,0 +1,38 @@
+"""Models: the registry and factory, CGMNet, VoxNet, checkpoints as safetensors + JSON, int8 inference.
+
+Build a model by name (``create_model("cgmnet", dropout=0.0)``), save and load it with its config, class table and
+metrics (``save_checkpoint`` / ``load_checkpoint``). Importing this package registers every model module below.
+"""
+
+from freespace.models.cgmnet import CGMNet, CGMNetConfig, channel_statistics
+from freespace.models.checkpoint import (
+    load_checkpoint,
+    load_optimizer_state,
+    load_tensors,
+    optimizer_state_to_tensors,
+    save_checkpoint,
+    save_tensors,
+)
+from freespace.models.quantize import quantize_dynamic_int8
+from freespace.models.registry import MODELS, ModelEntry, create_model, list_models, register_model
+from freespace.models.voxnet import VoxNet, VoxNetConfig
+
+__all__ = [
+    "MODELS",
+    "CGMNet",
+    "CGMNetConfig",
+    "ModelEntry",
+    "VoxNet",
+    "VoxNetConfig",
+    "channel_statistics",
+    "create_model",
+    "list_models",
+    "load_checkpoint",
+    "load_optimizer_state",
+    "load_tensors",
+    "optimizer_state_to_tensors",
+    "quantize_dynamic_int8",
+    "register_model",
+    "save_checkpoint",
+    "save_tensors",
+]

@@ -1,0 +1,215 @@
+"""CGMNet: the collision classifier of Jo & Moon (2020), a small CNN over one Collision Grid Map.
+
+As in the paper's network figure, for the default 150 x 100 grid (valid convolutions, no padding)::
+
+    CGM (B, 2, 100, 150)   channel 0: hit count per cell (or fused log-odds), channel 1: mean depth z, metres
+    normalise              count transform on channel 0, then (x - mean) / std per channel (buffers)
+    conv 3x3, 20, ReLU     (B, 20, 98, 148)
+    max-pool 2x2           (B, 20, 49, 74)
+    conv 3x3, 40, ReLU     (B, 40, 47, 72)
+    max-pool 2x2           (B, 40, 23, 36)
+    flatten                (B, 33120)
+    FC 1024, ReLU, dropout (B, 1024)      33120 * 1024 = 33.9 M weights, the paper's "34 M"
+    FC 2                   (B, 2)         logits of ("no_collision", "collision")
+
+The network returns logits; the softmax belongs to the loss (``cross_entropy``) or to ``predict_proba``.
+
+Input normalisation is part of the model, so a checkpoint cannot be fed the wrong scaling: channel 0 first goes
+through ``count_transform`` ("log1p" for hit counts, which span 1 to several hundred per cell, so that a near
+object's dense cells do not dwarf the rest; "none" for fused log-odds, which are already bounded), then both
+channels are standardised with the config's ``mean`` and ``std``. The defaults (log1p, mean 0, std 1) take raw
+CGMs straight from ``collision_grid_map`` to values of order 1 (log1p counts 0..6, depth 0..2 m); a training run
+should set them to its training split's statistics (``channel_statistics``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid.spec import GridSpec
+from freespace.models._checks import (
+    check_input,
+    check_normalisation_buffers,
+    class_names,
+    float_tuple,
+    positive_int,
+    probability,
+)
+from freespace.models.registry import register_model
+
+InputKind = Literal["counts", "log_odds"]
+CountTransform = Literal["none", "log1p"]
+INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
+COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p")
+
+
+def _feature_size(n: int) -> int:
+    """Cells left along one axis after conv3 (valid), pool2, conv3 (valid), pool2."""
+    return ((n - 2) // 2 - 2) // 2
+
+
+@dataclass(frozen=True)
+class CGMNetConfig:
+    """What a CGMNet is and what it expects to be fed.
+
+    Attributes:
+        grid: the GridSpec of its input CGMs; (H, W) = (grid.height, grid.width). A dict is accepted (JSON form).
+        input_kind: "counts" (single-frame CGM, channel 0 = hits per cell) or "log_odds" (fused CGM, channel 0 =
+            clamped log-odds of occupancy).
+        count_transform: applied to channel 0 before normalisation: "log1p" (log(1 + x)) or "none". Default
+            (None) resolves to "log1p" for counts and "none" for log-odds (log1p is refused there: log-odds
+            go negative).
+        mean, std: per-channel standardisation applied after the count transform, (channel 0, channel 1);
+            channel 1 is in metres.
+        conv1_channels, conv2_channels: filters of the two 3x3 convolutions (paper: 20 and 40).
+        hidden: units of the first fully connected layer (paper: 1024).
+        dropout: dropout probability after FC 1024 during training. The paper names none; 0.5 (AlexNet's) is
+            our default because that layer holds 34 M of the 34 M weights and the data sets are a few thousand
+            frames. 0.0 reproduces the paper's figure literally; inference is unaffected either way.
+        classes: output class names, in logit order.
+    """
+
+    grid: GridSpec = GridSpec()
+    input_kind: InputKind = "counts"
+    count_transform: CountTransform | None = None
+    mean: tuple[float, float] = (0.0, 0.0)
+    std: tuple[float, float] = (1.0, 1.0)
+    conv1_channels: int = 20
+    conv2_channels: int = 40
+    hidden: int = 1024
+    dropout: float = 0.5
+    classes: tuple[str, ...] = ("no_collision", "collision")
+
+    def __post_init__(self) -> None:
+        owner = "CGMNetConfig"
+        grid = self.grid
+        if isinstance(grid, dict):
+            grid = GridSpec.from_dict(grid)
+        if not isinstance(grid, GridSpec):
+            raise FreespaceInputError(f"{owner}.grid must be a GridSpec or its dict, got {type(grid).__name__}")
+        object.__setattr__(self, "grid", grid)
+        if self.input_kind not in INPUT_KINDS:
+            raise FreespaceInputError(f"{owner}.input_kind must be one of {INPUT_KINDS}, got {self.input_kind!r}")
+        transform = self.count_transform
+        if transform is None:
+            transform = "log1p" if self.input_kind == "counts" else "none"
+        if transform not in COUNT_TRANSFORMS:
+            raise FreespaceInputError(f"{owner}.count_transform must be one of {COUNT_TRANSFORMS}, got {transform!r}")
+        if transform == "log1p" and self.input_kind == "log_odds":
+            raise FreespaceInputError(f"{owner}: count_transform 'log1p' needs counts; log-odds go below -1")
+        object.__setattr__(self, "count_transform", transform)
+        object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 2))
+        object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 2, positive=True))
+        for name in ("conv1_channels", "conv2_channels", "hidden"):
+            positive_int(owner, name, getattr(self, name))
+        object.__setattr__(self, "dropout", probability(owner, "dropout", self.dropout))
+        object.__setattr__(self, "classes", class_names(owner, self.classes))
+        if min(self.feature_shape) < 1:
+            raise FreespaceInputError(
+                f"{owner}: a {grid.height} x {grid.width} cell grid is too small for CGMNet's two conv + pool "
+                "stages; it needs at least 10 x 10 cells"
+            )
+
+    @property
+    def input_shape(self) -> tuple[int, int, int]:
+        """(C, H, W) of one input CGM: (2, grid.height, grid.width)."""
+        return self.grid.shape
+
+    @property
+    def feature_shape(self) -> tuple[int, int]:
+        """(H', W') of the feature map entering FC 1024: (23, 36) for the paper's grid."""
+        return (_feature_size(self.grid.height), _feature_size(self.grid.width))
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.classes)
+
+
+@register_model("cgmnet", task="collision")
+class CGMNet(nn.Module):
+    """CGMNet (Jo & Moon 2020): two valid 3x3 conv + 2x2 max-pool stages, FC 1024, FC 2 over a (2, H, W) CGM.
+
+    Args:
+        config: the architecture and its input contract; ``CGMNetConfig()`` is the paper's network.
+
+    Buffers ``mean`` and ``std`` (1, 2, 1, 1) hold the normalisation; they are in the state dict, so a checkpoint
+    carries them with the weights as well as in its config. ``load_state_dict`` refuses a state dict whose buffers
+    differ from this model's config: change normalisation through the config, never by editing the buffers.
+    """
+
+    Config = CGMNetConfig
+
+    def __init__(self, config: CGMNetConfig = CGMNetConfig()) -> None:
+        super().__init__()
+        if not isinstance(config, CGMNetConfig):
+            raise FreespaceInputError(f"CGMNet needs a CGMNetConfig, got {type(config).__name__}")
+        self.config = config
+        c = config
+        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32).view(1, 2, 1, 1))
+        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32).view(1, 2, 1, 1))
+        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        self.conv1 = nn.Conv2d(2, c.conv1_channels, kernel_size=3)
+        self.conv2 = nn.Conv2d(c.conv1_channels, c.conv2_channels, kernel_size=3)
+        self.pool = nn.MaxPool2d(2)
+        fh, fw = c.feature_shape
+        self.fc1 = nn.Linear(c.conv2_channels * fh * fw, c.hidden)
+        self.dropout = nn.Dropout(c.dropout)
+        self.fc2 = nn.Linear(c.hidden, c.num_classes)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """Count transform on channel 0, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
+
+        The input is cast to the model's float dtype (float32 unless ``.double()``/``.half()`` was called).
+        """
+        x = x.to(self.mean.dtype)
+        if self.config.count_transform == "log1p":
+            # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
+            x = torch.cat([torch.log1p(x[:, :1].clamp_min(0)), x[:, 1:]], dim=1)
+        return (x - self.mean) / self.std
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (B, num_classes) of raw CGMs ``x`` (B, 2, H, W) float (channel 1 in metres)."""
+        check_input("CGMNet", x, self.config.input_shape)
+        x = self.normalize(x)
+        x = self.pool(torch.relu(self.conv1(x)))  # (B, 20, (H-2)/2, (W-2)/2)
+        x = self.pool(torch.relu(self.conv2(x)))  # (B, 40, H', W')
+        x = torch.flatten(x, 1)  # (B, 40 * H' * W')
+        x = self.dropout(torch.relu(self.fc1(x)))  # (B, 1024)
+        return self.fc2(x)  # (B, num_classes)
+
+    def predict_proba(self, x: torch.Tensor) -> torch.Tensor:
+        """Class probabilities (B, num_classes), softmax of ``forward``; the caller chooses eval mode / no_grad."""
+        return torch.softmax(self.forward(x), dim=1)
+
+
+def channel_statistics(
+    cgms: torch.Tensor, count_transform: CountTransform = "log1p"
+) -> tuple[tuple[float, float], tuple[float, float]]:
+    """Per-channel (mean, std) of a training set of CGMs after the count transform, for ``CGMNetConfig``.
+
+    Args:
+        cgms: (N, 2, H, W) float CGMs (every cell counts, empty ones included, as the network sees them).
+        count_transform: "log1p" or "none", as the config will use.
+
+    Returns:
+        ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
+    """
+    if not isinstance(cgms, torch.Tensor) or cgms.ndim != 4 or cgms.shape[1] != 2 or len(cgms) == 0:
+        got = tuple(cgms.shape) if isinstance(cgms, torch.Tensor) else type(cgms).__name__
+        raise FreespaceInputError(f"cgms must be a non-empty (N, 2, H, W) tensor, got {got}")
+    if count_transform not in COUNT_TRANSFORMS:
+        raise FreespaceInputError(f"count_transform must be one of {COUNT_TRANSFORMS}, got {count_transform!r}")
+    x = cgms.to(torch.float64)
+    if count_transform == "log1p":
+        x = torch.cat([torch.log1p(x[:, :1].clamp_min(0)), x[:, 1:]], dim=1)
+    mean = x.mean(dim=(0, 2, 3))
+    std = x.std(dim=(0, 2, 3), correction=0)
+    if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):
+        raise FreespaceInputError("cgms hold NaN or infinite values; their statistics are not finite")
+    std = torch.where(std > 0, std, torch.ones_like(std))
+    return (float(mean[0]), float(mean[1])), (float(std[0]), float(std[1]))

@@ -1,0 +1,134 @@
+"""VoxNet (Maturana & Scherer, IROS 2015): a 3D CNN over a voxel occupancy grid, here as a collision classifier.
+
+For the paper's 32^3 grid (valid convolutions, no padding)::
+
+    hit grid (B, 1, 32, 32, 32)    1 where a voxel holds a point, 0 elsewhere (the paper's "hit grid")
+    normalise                      (x - mean) / std (buffers; default 0 and 1: a hit grid is fed as is)
+    conv3d 5^3 stride 2, 32        (B, 32, 14, 14, 14)   LeakyReLU 0.1, dropout 0.2
+    conv3d 3^3, 32                 (B, 32, 12, 12, 12)   LeakyReLU 0.1
+    max-pool 2^3                   (B, 32, 6, 6, 6)      dropout 0.3
+    FC 128                         (B, 128)              ReLU, dropout 0.4
+    FC 2                           (B, 2)                logits of ("no_collision", "collision")
+
+The second dropout follows the pool, as in the authors' code (``voxnet/models``: conv, drop, conv, pool, drop, fc,
+drop, fc). The network returns logits; the softmax belongs to the loss or to ``predict_proba``.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.models._checks import (
+    check_input,
+    check_normalisation_buffers,
+    class_names,
+    finite_float,
+    positive_int,
+    probability,
+)
+from freespace.models.registry import register_model
+
+
+def _feature_size(n: int) -> int:
+    """Voxels left along one axis after conv 5 stride 2, conv 3, pool 2 (all valid)."""
+    return ((n - 5) // 2 + 1 - 2) // 2
+
+
+@dataclass(frozen=True)
+class VoxNetConfig:
+    """What a VoxNet is and what it expects to be fed.
+
+    Attributes:
+        grid_size: voxels per edge of the cubic input grid (paper: 32; at least 11).
+        conv_channels: filters of both 3D convolutions (paper: 32).
+        hidden: units of the first fully connected layer (paper: 128).
+        dropout: the three dropout probabilities (after conv 1, after the pool, after FC 128); paper 0.2, 0.3, 0.4.
+        mean, std: scalar standardisation of the input, applied in ``forward``.
+        classes: output class names, in logit order.
+    """
+
+    grid_size: int = 32
+    conv_channels: int = 32
+    hidden: int = 128
+    dropout: tuple[float, float, float] = (0.2, 0.3, 0.4)
+    mean: float = 0.0
+    std: float = 1.0
+    classes: tuple[str, ...] = ("no_collision", "collision")
+
+    def __post_init__(self) -> None:
+        owner = "VoxNetConfig"
+        for name in ("grid_size", "conv_channels", "hidden"):
+            positive_int(owner, name, getattr(self, name))
+        if self.grid_size < 11:
+            raise FreespaceInputError(f"{owner}.grid_size must be >= 11 for two convolutions and a pool, got "
+                                      f"{self.grid_size}")
+        d = self.dropout
+        if not isinstance(d, tuple | list) or len(d) != 3:
+            raise FreespaceInputError(f"{owner}.dropout must be three probabilities in [0, 1), got {d!r}")
+        object.__setattr__(self, "dropout", tuple(probability(owner, f"dropout[{i}]", p) for i, p in enumerate(d)))
+        object.__setattr__(self, "mean", finite_float(owner, "mean", self.mean))
+        object.__setattr__(self, "std", finite_float(owner, "std", self.std, positive=True))
+        object.__setattr__(self, "classes", class_names(owner, self.classes))
+
+    @property
+    def input_shape(self) -> tuple[int, int, int, int]:
+        """(C, D, H, W) of one input grid: (1, n, n, n)."""
+        n = self.grid_size
+        return (1, n, n, n)
+
+    @property
+    def feature_size(self) -> int:
+        """Voxels per edge entering FC 128: 6 for the paper's 32."""
+        return _feature_size(self.grid_size)
+
+    @property
+    def num_classes(self) -> int:
+        return len(self.classes)
+
+
+@register_model("voxnet", task="collision")
+class VoxNet(nn.Module):
+    """VoxNet (Maturana & Scherer 2015): conv3d 5^3/2, conv3d 3^3, max-pool, FC 128, FC 2 over a (1, n, n, n) grid.
+
+    Args:
+        config: the architecture and its input contract; ``VoxNetConfig()`` is the paper's network.
+    """
+
+    Config = VoxNetConfig
+
+    def __init__(self, config: VoxNetConfig = VoxNetConfig()) -> None:
+        super().__init__()
+        if not isinstance(config, VoxNetConfig):
+            raise FreespaceInputError(f"VoxNet needs a VoxNetConfig, got {type(config).__name__}")
+        self.config = config
+        c = config
+        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32))
+        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32))
+        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        self.conv1 = nn.Conv3d(1, c.conv_channels, kernel_size=5, stride=2)
+        self.drop1 = nn.Dropout(c.dropout[0])
+        self.conv2 = nn.Conv3d(c.conv_channels, c.conv_channels, kernel_size=3)
+        self.pool = nn.MaxPool3d(2)
+        self.drop2 = nn.Dropout(c.dropout[1])
+        self.fc1 = nn.Linear(c.conv_channels * c.feature_size**3, c.hidden)
+        self.drop3 = nn.Dropout(c.dropout[2])
+        self.fc2 = nn.Linear(c.hidden, c.num_classes)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (B, num_classes) of voxel grids ``x`` (B, 1, n, n, n) float."""
+        check_input("VoxNet", x, self.config.input_shape)
+        x = (x.to(self.mean.dtype) - self.mean) / self.std  # the model's float dtype, float32 by default
+        x = self.drop1(nn.functional.leaky_relu(self.conv1(x), 0.1))  # (B, 32, 14, 14, 14)
+        x = nn.functional.leaky_relu(self.conv2(x), 0.1)  # (B, 32, 12, 12, 12)
+        x = self.drop2(self.pool(x))  # (B, 32, 6, 6, 6)
+        x = torch.flatten(x, 1)  # (B, 6912)
+        x = self.drop3(torch.relu(self.fc1(x)))  # (B, 128)
+        return self.fc2(x)  # (B, num_classes)
+
+    def predict_proba(self, x: torch.Tensor) -> torch.Tensor:
+        """Class probabilities (B, num_classes), softmax of ``forward``; the caller chooses eval mode / no_grad."""
+        return torch.softmax(self.forward(x), dim=1)

@@ -1,0 +1,180 @@
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid import GridSpec, collision_grid_map
+from freespace.models import CGMNet, CGMNetConfig, channel_statistics
+
+
+@pytest.fixture(scope="module")
+def paper_net() -> CGMNet:
+    torch.manual_seed(0)
+    return CGMNet(CGMNetConfig()).eval()
+
+
+def test_paper_network_sizes(paper_net):
+    c = paper_net.config
+    assert c.input_shape == (2, 100, 150)
+    assert c.feature_shape == (23, 36)
+    # By hand: 100x150 -conv3-> 98x148 -pool-> 49x74 -conv3-> 47x72 -pool-> 23x36, 40 channels.
+    assert paper_net.fc1.weight.numel() == 40 * 23 * 36 * 1024 == 33_914_880
+    assert paper_net.fc1.bias.numel() == 1024
+    assert (paper_net.conv1.out_channels, paper_net.conv2.out_channels) == (20, 40)
+    assert paper_net.conv1.padding == (0, 0) and paper_net.conv2.padding == (0, 0)
+    assert paper_net.fc2.out_features == 2
+    total = (2 * 9 * 20 + 20) + (20 * 9 * 40 + 40) + (33_914_880 + 1024) + (1024 * 2 + 2)
+    assert sum(p.numel() for p in paper_net.parameters()) == total
+
+
+def test_paper_network_takes_a_raw_cgm(paper_net):
+    rng = np.random.default_rng(0)
+    points = np.column_stack([rng.uniform(-0.7, 0.7, 5000), rng.uniform(-0.5, 0.5, 5000), rng.uniform(0.3, 1.9, 5000)])
+    cgm = collision_grid_map(points, GridSpec(), backend="reference")
+    assert cgm[0].max() > 1  # counts, not occupancy
+    with torch.no_grad():
+        logits = paper_net(torch.from_numpy(cgm)[None])
+    assert logits.shape == (1, 2) and logits.dtype == torch.float32
+    assert bool(torch.isfinite(logits).all())
+
+
+def test_smoke_shape_dtype(make_cgmnet, make_cgms):
+    net = make_cgmnet().eval()
+    x = make_cgms(3)
+    out = net(x)
+    assert out.shape == (3, 2) and out.dtype == torch.float32
+    p = net.predict_proba(x)
+    assert torch.allclose(p.sum(1), torch.ones(3)) and bool((p >= 0).all())
+    assert net(x.double()).dtype == torch.float32  # cast to the model's dtype
+    assert net.double()(x).dtype == torch.float64
+
+
+def test_gradient_reaches_every_parameter(make_cgmnet, make_cgms, device):
+    net = make_cgmnet().to(device).train()
+    x, y = make_cgms(8).to(device), torch.tensor([0, 1] * 4, device=device)
+    torch.nn.functional.cross_entropy(net(x), y).backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None, name
+        assert bool(p.grad.abs().sum() > 0), name
+    assert {n for n, _ in net.named_parameters()} >= {"conv1.weight", "conv2.bias", "fc1.weight", "fc2.bias"}
+    assert "mean" not in dict(net.named_parameters())  # a buffer, not learnt
+
+
+def test_eval_is_deterministic_train_is_not(make_cgmnet, make_cgms):
+    net = make_cgmnet(dropout=0.5)
+    x = make_cgms(4)
+    net.eval()
+    assert torch.equal(net(x), net(x))
+    net.train()
+    torch.manual_seed(1)
+    a = net(x)
+    assert not torch.equal(a, net(x))  # dropout
+
+
+def test_normalisation_by_hand(make_cgmnet, small_grid):
+    net = make_cgmnet(mean=(1.0, 0.5), std=(2.0, 0.25))
+    x = torch.zeros(1, 2, *small_grid.shape[1:])
+    x[0, 0, 3, 4], x[0, 1, 3, 4] = 3.0, 1.5
+    n = net.normalize(x)
+    assert n[0, 0, 3, 4].item() == pytest.approx((math.log(4.0) - 1.0) / 2.0)
+    assert n[0, 1, 3, 4].item() == pytest.approx((1.5 - 0.5) / 0.25)
+    assert n[0, 0, 0, 0].item() == pytest.approx(-0.5) and n[0, 1, 0, 0].item() == pytest.approx(-2.0)
+    raw = make_cgmnet(input_kind="log_odds", mean=(1.0, 0.5), std=(2.0, 0.25))
+    x[0, 0, 3, 4] = -1.5  # log-odds go negative: no log1p
+    assert raw.config.count_transform == "none"
+    assert raw.normalize(x)[0, 0, 3, 4].item() == pytest.approx((-1.5 - 1.0) / 2.0)
+
+
+def test_normalisation_buffers_are_state(make_cgmnet):
+    net = make_cgmnet(mean=(0.25, 1.0), std=(0.5, 0.75))
+    sd = net.state_dict()
+    assert torch.equal(sd["mean"], torch.tensor([0.25, 1.0]).view(1, 2, 1, 1))
+    assert torch.equal(sd["std"], torch.tensor([0.5, 0.75]).view(1, 2, 1, 1))
+    same = make_cgmnet(mean=(0.25, 1.0), std=(0.5, 0.75))
+    same.load_state_dict(sd)
+    assert torch.equal(same.mean, sd["mean"]) and torch.equal(same.std, sd["std"])
+
+
+def test_state_dict_cannot_change_the_normalisation(make_cgmnet):
+    # The buffers always equal the config, so a checkpoint's JSON never misstates what the model computes.
+    other = make_cgmnet()
+    before = {k: v.clone() for k, v in other.state_dict().items()}
+    with pytest.raises(FreespaceInputError, match=r"normalisation buffer 'mean' = \[0\.25, 1\.0\] differs"):
+        other.load_state_dict(make_cgmnet(mean=(0.25, 1.0)).state_dict())
+    for key, value in other.state_dict().items():
+        assert torch.equal(value, before[key]), key  # refused before anything was copied
+
+
+def test_config_resolves_and_is_frozen(small_grid):
+    c = CGMNetConfig()
+    assert c.count_transform == "log1p" and c.input_kind == "counts"
+    assert c == CGMNetConfig(count_transform="log1p")
+    assert CGMNetConfig(input_kind="log_odds").count_transform == "none"
+    assert CGMNetConfig(grid=small_grid.to_dict()).grid == small_grid
+    assert CGMNetConfig(grid=small_grid).feature_shape == (2, 3)
+    with pytest.raises(AttributeError):
+        c.hidden = 3  # type: ignore[misc]
+
+
+@pytest.mark.parametrize(
+    "kwargs",
+    [
+        {"input_kind": "occupancy"},
+        {"count_transform": "sqrt"},
+        {"input_kind": "log_odds", "count_transform": "log1p"},
+        {"mean": (0.0,)},
+        {"mean": (0.0, float("nan"))},
+        {"std": (1.0, 0.0)},
+        {"std": "one"},
+        {"dropout": -0.1},
+        {"dropout": True},
+        {"conv1_channels": 0},
+        {"classes": ("collision",)},
+        {"classes": ("a", "a")},
+        {"grid": GridSpec(x_min=0.0, x_max=0.09, y_min=0.0, y_max=0.5)},  # 9 cells wide: too small
+    ],
+)
+def test_config_errors(kwargs):
+    with pytest.raises(FreespaceInputError, match=r"CGMNetConfig|GridSpec"):
+        CGMNetConfig(**kwargs)
+
+
+def test_ten_cells_is_the_smallest_grid():
+    net = CGMNet(CGMNetConfig(grid=GridSpec(x_min=0.0, x_max=0.1, y_min=0.0, y_max=0.1), hidden=4))
+    assert net.config.feature_shape == (1, 1)
+    assert net(torch.zeros(1, 2, 10, 10)).shape == (1, 2)
+
+
+@pytest.mark.parametrize(
+    "x",
+    [
+        torch.zeros(2, 100, 150),
+        torch.zeros(1, 3, 16, 20),
+        torch.zeros(1, 2, 20, 16),
+        torch.zeros(1, 2, 16, 20, dtype=torch.int64),
+        np.zeros((1, 2, 16, 20), np.float32),
+    ],
+)
+def test_forward_input_errors(x, make_cgmnet):
+    with pytest.raises(FreespaceInputError, match=r"CGMNet input must be a float tensor \(B, 2, 16, 20\)"):
+        make_cgmnet()(x)
+
+
+def test_channel_statistics_by_hand():
+    x = torch.zeros(2, 2, 1, 2)
+    x[0, 0, 0, 0], x[0, 1, 0, 0] = math.e - 1.0, 1.0  # log1p -> 1
+    x[1, 0, 0, 1], x[1, 1, 0, 1] = math.e**3 - 1.0, 3.0  # log1p -> 3
+    (m0, m1), (s0, s1) = channel_statistics(x)
+    assert m0 == pytest.approx(1.0) and m1 == pytest.approx(1.0)
+    assert s0 == pytest.approx(math.sqrt((0 + 4 + 1 + 1) / 4)) and s1 == pytest.approx(s0)
+    (m0, _), (s0, _) = channel_statistics(x, "none")
+    assert m0 == pytest.approx((math.e - 1 + math.e**3 - 1) / 4)
+    assert channel_statistics(torch.zeros(1, 2, 3, 3))[1] == (1.0, 1.0)  # a constant channel keeps std 1
+    with pytest.raises(FreespaceInputError, match=r"\(N, 2, H, W\)"):
+        channel_statistics(torch.zeros(2, 3, 4, 4))
+    with pytest.raises(FreespaceInputError, match="count_transform"):
+        channel_statistics(x, "log")
+    with pytest.raises(FreespaceInputError, match="NaN"):
+        channel_statistics(torch.full((1, 2, 2, 2), float("nan")))
