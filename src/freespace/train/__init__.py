@@ -1,0 +1,1 @@
+"""Training loops: schedules, resumable runs (and, in later issues, distributed set-up)."""

@@ -1,0 +1,188 @@
+"""Resumable, deterministic training of a frame classifier (CGMNet on CGMs, VoxNet on voxel grids).
+
+Adam on cross-entropy (the paper's optimiser). Each epoch shuffles with a generator seeded from (seed, epoch) and
+reseeds torch's global generator (dropout) the same way, so a run resumed from the checkpoint of epoch k
+continues exactly as if it had never stopped. After every epoch the run directory holds:
+
+* ``model.safetensors`` + ``model.json``: weights and config, with the history so far in the metadata;
+* ``optimizer.safetensors`` + ``optimizer.json``: Adam's state and the epoch reached, for ``resume``.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+
+
+@dataclass(frozen=True)
+class TrainConfig:
+    """How to train.
+
+    Attributes:
+        epochs: passes over the training split.
+        batch_size: frames per step.
+        lr: Adam learning rate.
+        weight_decay: Adam's L2 term.
+        seed: seeds initialisation, shuffling and dropout.
+        threads: torch intra-op threads (None: torch's default).
+    """
+
+    epochs: int = 12
+    batch_size: int = 32
+    lr: float = 1e-3
+    weight_decay: float = 0.0
+    seed: int = 0
+    threads: int | None = None
+
+    def __post_init__(self) -> None:
+        for name in ("epochs", "batch_size"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
+                raise FreespaceInputError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
+        if not (math.isfinite(self.lr) and self.lr > 0):
+            raise FreespaceInputError(f"TrainConfig.lr must be > 0, got {self.lr}")
+        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
+            raise FreespaceInputError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay}")
+
+
+@dataclass
+class History:
+    """Per-epoch learning curves (the paper's Figure 12): loss and accuracy on both splits, seconds."""
+
+    epoch: list[int] = field(default_factory=list)
+    train_loss: list[float] = field(default_factory=list)
+    train_accuracy: list[float] = field(default_factory=list)
+    test_loss: list[float] = field(default_factory=list)
+    test_accuracy: list[float] = field(default_factory=list)
+    seconds: list[float] = field(default_factory=list)
+
+    def to_dict(self) -> dict[str, list]:
+        return asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, list]) -> History:
+        return cls(**{k: list(v) for k, v in data.items() if k in cls.__dataclass_fields__})
+
+
+@torch.no_grad()
+def predict_proba(model: nn.Module, inputs: torch.Tensor, batch_size: int = 256) -> np.ndarray:
+    """(N,) P(collision) of (N, ...) inputs, in eval mode."""
+    model.eval()
+    out = [torch.softmax(model(inputs[i : i + batch_size]), dim=1)[:, 1] for i in range(0, len(inputs), batch_size)]
+    return torch.cat(out).numpy() if out else np.zeros(0, dtype=np.float32)
+
+
+@torch.no_grad()
+def _evaluate(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch_size: int) -> tuple[float, float]:
+    model.eval()
+    loss, correct = 0.0, 0
+    for i in range(0, len(x), batch_size):
+        logits = model(x[i : i + batch_size])
+        loss += float(nn.functional.cross_entropy(logits, y[i : i + batch_size], reduction="sum"))
+        correct += int((logits.argmax(1) == y[i : i + batch_size]).sum())
+    n = max(len(x), 1)
+    return loss / n, correct / n
+
+
+def _epoch_seed(seed: int, epoch: int, stream: int) -> int:
+    """A seed for one random stream (0: dropout, 1: shuffling) of one epoch."""
+    return int(np.random.SeedSequence([seed, epoch, stream]).generate_state(1)[0])
+
+
+def train_classifier(
+    model: nn.Module,
+    train: tuple[torch.Tensor, torch.Tensor],
+    test: tuple[torch.Tensor, torch.Tensor],
+    config: TrainConfig,
+    run_dir: str | Path,
+    *,
+    resume: bool = False,
+    metadata: dict[str, Any] | None = None,
+    log: Callable[[str], None] | None = print,
+) -> History:
+    """Train ``model`` and write its checkpoint to ``run_dir`` after every epoch.
+
+    Args:
+        model: a registered freespace model (its config is what the checkpoint records).
+        train, test: (inputs (N, ...) float32, labels (N,) int64 class indices: 0 no_collision, 1 collision).
+        config: epochs, batch size, learning rate, seed.
+        run_dir: folder of the checkpoint.
+        resume: continue from the checkpoint in ``run_dir`` (same config) instead of starting over.
+        metadata: extra provenance saved in the checkpoint (data set card, grid spec...).
+        log: where one line per epoch goes (None: silent).
+
+    Returns:
+        The learning curves of the whole run (resumed epochs included).
+    """
+    from freespace.models.checkpoint import (
+        load_optimizer_state,
+        load_tensors,
+        optimizer_state_to_tensors,
+        save_checkpoint,
+        save_tensors,
+    )
+
+    run_dir = Path(run_dir)
+    x_train, y_train = train
+    x_test, y_test = test
+    if len(x_train) == 0:
+        raise FreespaceInputError("the training split is empty")
+    if config.threads:
+        torch.set_num_threads(config.threads)
+    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay)
+    history = History()
+    start = 0
+    if resume:
+        state_path = run_dir / "optimizer.safetensors"
+        if not state_path.is_file():
+            raise FreespaceInputError("no optimizer state to resume from", state_path)
+        from freespace.models.checkpoint import load_checkpoint
+
+        saved, info = load_checkpoint(run_dir)
+        model.load_state_dict(saved.state_dict())
+        tensors, meta = load_tensors(state_path)
+        load_optimizer_state(optimizer, tensors, meta["optimizer"])
+        if meta.get("train_config") != asdict(config):
+            raise FreespaceInputError("resume needs the same training config as the run it continues", state_path)
+        history = History.from_dict(info["metadata"]["history"])
+        start = int(meta["epoch"])
+    for epoch in range(start, config.epochs):
+        t0 = time.perf_counter()
+        torch.manual_seed(_epoch_seed(config.seed, epoch, 0))  # dropout of this epoch
+        shuffle = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch, 1))
+        order = torch.randperm(len(x_train), generator=shuffle)
+        model.train()
+        for i in range(0, len(order), config.batch_size):
+            idx = order[i : i + config.batch_size]
+            loss = nn.functional.cross_entropy(model(x_train[idx]), y_train[idx])
+            optimizer.zero_grad(set_to_none=True)
+            loss.backward()
+            optimizer.step()
+        train_loss, train_acc = _evaluate(model, x_train, y_train, 256)
+        test_loss, test_acc = _evaluate(model, x_test, y_test, 256) if len(x_test) else (float("nan"),) * 2
+        history.epoch.append(epoch + 1)
+        history.train_loss.append(train_loss)
+        history.train_accuracy.append(train_acc)
+        history.test_loss.append(test_loss)
+        history.test_accuracy.append(test_acc)
+        history.seconds.append(time.perf_counter() - t0)
+        meta = {**(metadata or {}), "history": history.to_dict(), "train_config": asdict(config),
+                "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1}}
+        save_checkpoint(run_dir, model, metadata=meta)
+        tensors, opt_meta = optimizer_state_to_tensors(optimizer)
+        save_tensors(run_dir / "optimizer.safetensors", tensors,
+                     {"optimizer": opt_meta, "epoch": epoch + 1, "train_config": asdict(config)})
+        if log is not None:
+            log(f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
+                f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)")
+    return history

@@ -1,0 +1,93 @@
+import numpy as np
+import pytest
+import torch
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid import GridSpec
+from freespace.models import create_model, load_checkpoint
+from freespace.train.classifier import TrainConfig, predict_proba, train_classifier
+
+SPEC = GridSpec(x_min=0, x_max=0.2, y_min=0, y_max=0.16, resolution=0.01)  # (2, 16, 20)
+
+
+def _data(n, seed):
+    """Separable toy CGMs: class 1 has a near blob (mean depth 0.5 m), class 0 only a far wall (1.0 m)."""
+    rng = np.random.default_rng(seed)
+    x = np.zeros((n, *SPEC.shape), np.float32)
+    x[:, 0, 10:14] = rng.integers(1, 5, (n, 4, 20))
+    x[:, 1, 10:14] = 1.0
+    y = rng.integers(0, 2, n)
+    for i in np.flatnonzero(y):
+        r, c = rng.integers(0, 8), rng.integers(0, 14)
+        x[i, 0, r : r + 4, c : c + 4] = 20
+        x[i, 1, r : r + 4, c : c + 4] = 0.5
+    return torch.from_numpy(x), torch.from_numpy(y.astype(np.int64))
+
+
+def _model():
+    torch.manual_seed(0)
+    return create_model("cgmnet", grid=SPEC, hidden=32, dropout=0.5)
+
+
+def test_learns_and_checkpoints(tmp_path):
+    train, test = _data(96, 0), _data(32, 1)
+    model = _model()
+    h = train_classifier(model, train, test, TrainConfig(epochs=6, batch_size=16, seed=1), tmp_path, log=None)
+    assert h.epoch == [1, 2, 3, 4, 5, 6] and h.test_accuracy[-1] >= 0.9
+    loaded, info = load_checkpoint(tmp_path)
+    assert info["metadata"]["metrics"]["epochs"] == 6
+    np.testing.assert_array_equal(predict_proba(loaded, test[0]), predict_proba(model, test[0]))
+
+
+def test_resume_needs_the_same_config(tmp_path):
+    train, test = _data(64, 2), _data(16, 3)
+    train_classifier(_model(), train, test, TrainConfig(epochs=2, batch_size=8, seed=3), tmp_path, log=None)
+    with pytest.raises(FreespaceInputError, match="same training config"):
+        train_classifier(_model(), train, test, TrainConfig(epochs=4, batch_size=8, seed=3), tmp_path, resume=True,
+                         log=None)
+
+
+def test_resume_bit_identical(tmp_path):
+    train, test = _data(64, 4), _data(16, 5)
+    cfg = TrainConfig(epochs=4, batch_size=8, seed=7)
+    a = _model()
+    h_a = train_classifier(a, train, test, cfg, tmp_path / "a", log=None)
+    # the same run interrupted after epoch 2 (as by a crash), then resumed from its checkpoint
+    b = _model()
+    cfg2 = TrainConfig(epochs=4, batch_size=8, seed=7)
+    _train_until(b, train, test, cfg2, tmp_path / "b", stop_after=2)
+    c = _model()
+    h_c = train_classifier(c, train, test, cfg2, tmp_path / "b", resume=True, log=None)
+    assert h_c.epoch == [1, 2, 3, 4]
+    for pa, pc in zip(a.state_dict().values(), c.state_dict().values(), strict=True):
+        torch.testing.assert_close(pa, pc, rtol=0, atol=0)
+    assert h_a.test_loss == h_c.test_loss
+
+
+def _train_until(model, train, test, cfg, run_dir, stop_after):
+    """Run train_classifier and interrupt it after `stop_after` epochs (as a crash would)."""
+
+    class Stop(Exception):
+        pass
+
+    seen = []
+
+    def log(line):
+        seen.append(line)
+        if len(seen) == stop_after:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train_classifier(model, train, test, cfg, run_dir, log=log)
+
+
+def test_errors(tmp_path):
+    with pytest.raises(FreespaceInputError):
+        TrainConfig(epochs=0)
+    with pytest.raises(FreespaceInputError):
+        TrainConfig(lr=-1.0)
+    empty = (torch.zeros((0, *SPEC.shape)), torch.zeros(0, dtype=torch.int64))
+    with pytest.raises(FreespaceInputError, match="empty"):
+        train_classifier(_model(), empty, empty, TrainConfig(), tmp_path, log=None)
+    with pytest.raises(FreespaceInputError, match="resume"):
+        train_classifier(_model(), _data(8, 0), _data(8, 1), TrainConfig(), tmp_path / "none", resume=True, log=None)
