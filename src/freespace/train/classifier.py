@@ -152,8 +152,10 @@ def train_classifier(
         model.load_state_dict(saved.state_dict())
         tensors, meta = load_tensors(state_path)
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
-        if meta.get("train_config") != asdict(config):
-            raise FreespaceInputError("resume needs the same training config as the run it continues", state_path)
+        saved_cfg = dict(meta.get("train_config") or {})
+        if {**saved_cfg, "epochs": config.epochs} != asdict(config):  # only the number of epochs may grow
+            raise FreespaceInputError("resume needs the same training config as the run it continues "
+                                      "(only --epochs may change)", state_path)
         history = History.from_dict(info["metadata"]["history"])
         start = int(meta["epoch"])
     for epoch in range(start, config.epochs):
