@@ -1,0 +1,164 @@
+"""``freespace collision train | eval | predict``: the paper's collision classifiers on barn data sets."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli.options import add_depth_options
+from freespace.core.errors import FreespaceError, FreespaceInputError
+
+MODELS = ("cgmnet", "voxnet", "rule")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("collision", help="collision prediction: train, evaluate, predict")
+    cs = p.add_subparsers(dest="collision_command", metavar="SUBCOMMAND")
+    cs.required = True
+
+    t = cs.add_parser("train", help="train CGMNet or VoxNet, or tune the geometric rule, on a barn data set")
+    t.add_argument("--model", required=True, choices=MODELS)
+    t.add_argument("--data", required=True, metavar="DIR", help="a data set from `freespace barn generate`")
+    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
+    t.add_argument("--epochs", type=int, default=12)
+    t.add_argument("--batch-size", type=int, default=32)
+    t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    t.set_defaults(run=run_train)
+
+    e = cs.add_parser("eval", help="accuracy (95 %% interval), Figure 13 confusion matrix, calibration")
+    e.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
+    e.add_argument("--data", required=True, metavar="DIR")
+    e.add_argument("--split", default="test", choices=("test", "train"))
+    e.add_argument("--json", action="store_true", help="print one JSON array")
+    e.set_defaults(run=run_eval)
+
+    r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
+    r.add_argument("inputs", nargs="+", metavar="INPUT", help="clouds, depth images or folders of them")
+    r.add_argument("--checkpoint", required=True, metavar="PATH")
+    r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
+    add_depth_options(r)
+    r.set_defaults(run=run_predict)
+
+
+def _tensor_inputs(kind: str, split: object) -> object:
+    import torch
+
+    if kind == "voxnet":
+        return torch.from_numpy(split.voxels.astype(np.float32))[:, None]
+    return torch.from_numpy(split.cgm)
+
+
+def run_train(args: argparse.Namespace) -> int:
+    import torch
+
+    from freespace.io.barn import load_barn_dataset
+    from freespace.models import channel_statistics, create_model
+    from freespace.models.rule import FenceRule
+    from freespace.train.classifier import TrainConfig, train_classifier
+
+    data = load_barn_dataset(args.data)
+    out = Path(args.out)
+    if args.model == "rule":
+        rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
+        path = rule.save(out / "rule.json")
+        train_acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
+        print(f"rule: margin {rule.margin} m, min_cells {rule.min_cells} (training accuracy {100 * train_acc:.1f} %)"
+              f" -> {path}")
+        return EXIT_OK
+    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
+                         threads=args.threads)
+    torch.manual_seed(args.seed)  # initial weights
+    if args.model == "cgmnet":
+        mean, std = channel_statistics(torch.from_numpy(data.train.cgm))
+        model = create_model("cgmnet", grid=data.spec, mean=mean, std=std)
+    else:
+        model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
+    y_train = torch.from_numpy(data.train.labels.astype(np.int64))
+    y_test = torch.from_numpy(data.test.labels.astype(np.int64))
+    metadata = {"grid_spec": data.spec.to_dict(), "data": str(args.data), "data_card": data.card}
+    history = train_classifier(
+        model, (_tensor_inputs(args.model, data.train), y_train), (_tensor_inputs(args.model, data.test), y_test),
+        config, out, resume=args.resume, metadata=metadata,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
+    print(f"{args.model}: {history.epoch[-1]} epochs, test accuracy {100 * history.test_accuracy[-1]:.1f} %, "
+          f"checkpoint in {out}/")
+    return EXIT_OK
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from freespace.eval.collision import evaluate, load_collision_model
+    from freespace.eval.metrics import markdown_confusion
+    from freespace.io.barn import load_barn_dataset
+
+    data = load_barn_dataset(args.data)
+    split = data.test if args.split == "test" else data.train
+    results = []
+    for path in args.checkpoint:
+        model = load_collision_model(path)
+        results.append(evaluate(model, split, name=f"{model.kind} ({path})"))
+    if args.json:
+        print(json.dumps([r.to_dict() for r in results]))
+        return EXIT_OK
+    for r in results:
+        print(f"{r.name}: accuracy {r.accuracy}, ECE {r.ece:.3f}, {1000 * r.seconds_per_frame:.2f} ms/frame")
+        print(markdown_confusion(r.confusion))
+    return EXIT_OK
+
+
+def _expand(inputs: list[str]) -> list[Path]:
+    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
+
+    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
+    paths: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
+        else:
+            paths.append(p)
+    return paths
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    from freespace.cli.cgm import _depth_encoding
+    from freespace.eval.collision import load_collision_model
+    from freespace.eval.intrusion import nearest_intrusion
+    from freespace.grid import collision_grid_map
+    from freespace.io import read_points
+
+    model = load_collision_model(args.checkpoint)
+    rows, failed = [], 0
+    for path in _expand(args.inputs):
+        try:
+            cloud = read_points(path, intrinsics=args.intrinsics, depth_encoding=_depth_encoding(args))
+            if cloud.frame == "kitti_velodyne":
+                raise FreespaceInputError("a KITTI LiDAR cloud is not a depth-camera frame of the fence", path)
+            x = model.inputs_from_points(cloud.points)
+            p = float(model.predict_proba(x[None])[0])
+            cgm = x if model.kind != "voxnet" else collision_grid_map(cloud.points, model.spec)
+            hit = nearest_intrusion(cloud.points, cgm, model.spec)
+        except FreespaceError as exc:
+            message = str(exc)
+            error(message if str(path) in message else f"{path}: {message}")
+            failed += 1
+            continue
+        rows.append({"path": str(path), "label": "collision" if p >= 0.5 else "no_collision", "probability": p,
+                     "nearest": None if hit is None else hit.to_dict()})
+    if args.json:
+        print(json.dumps(rows))
+    else:
+        for r in rows:
+            near = r["nearest"]
+            where = "" if near is None else (f", nearest intruding point x {near['x']:+.3f} y {near['y']:+.3f} "
+                                             f"z {near['z']:.3f} m ({near['distance']:.3f} m away)")
+            print(f"{r['path']}: {r['label']} (P(collision) {r['probability']:.3f}){where}")
+    return EXIT_USAGE if failed else EXIT_OK
