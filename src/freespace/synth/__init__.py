@@ -1,8 +1,22 @@
 """Simulators and sensor models: procedural scenes by ray casting and a RealSense D435 depth model.
 
-Frame: sensor frame, metres: x right, y down, z forward.
+Frame: sensor frame, metres: x right, y down, z forward. Barn scenes for collision prediction are in
+:mod:`freespace.synth.barn`; the data set generator is :func:`freespace.synth.barn_dataset.generate_barn_dataset`.
 """
 
+from freespace.synth.barn import (
+    CLASSES,
+    FENCE_KINDS,
+    BarnConfig,
+    BarnFrame,
+    BarnLayout,
+    Cow,
+    FeedPile,
+    Fence,
+    barn_frame,
+    barn_scene,
+    face_depth,
+)
 from freespace.synth.depth_camera import RESOLUTIONS, D435Config, render_depth
 from freespace.synth.fence import FenceConfig, fence_face_z, fence_scene
 from freespace.synth.raycast import (
@@ -19,16 +33,27 @@ from freespace.synth.raycast import (
 )
 
 __all__ = [
+    "CLASSES",
+    "FENCE_KINDS",
     "RESOLUTIONS",
+    "BarnConfig",
+    "BarnFrame",
+    "BarnLayout",
     "Box",
+    "Cow",
     "Cylinder",
     "D435Config",
     "Ellipsoid",
+    "FeedPile",
+    "Fence",
     "FenceConfig",
     "Plane",
     "Primitive",
     "Scene",
+    "barn_frame",
+    "barn_scene",
     "cast_rays",
+    "face_depth",
     "fence_face_z",
     "fence_scene",
     "pixel_rays",

@@ -1,0 +1,55 @@
+"""``freespace barn generate``: the barn collision data set (D435 frames of a feed fence with cows) on disk."""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+from freespace.cli import EXIT_OK
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("barn", help="barn feed-fence data sets for collision prediction")
+    bs = p.add_subparsers(dest="barn_command", metavar="ACTION")
+    bs.required = True
+    g = bs.add_parser(
+        "generate",
+        help="generate a data set: CGMs and voxel grids of collision / no-collision frames, train and test splits",
+    )
+    g.add_argument("--per-class", type=int, required=True, metavar="N", help="frames per class (the paper: 2000)")
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    g.add_argument("--seed", type=int, required=True, metavar="S", help="seed of the whole set (integer >= 0)")
+    g.add_argument("--test-fraction", type=float, default=0.1, metavar="F",
+                   help="share of each class in the test split (default 0.1: 1800 + 200 per class at N=2000)")
+    g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
+    g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
+    g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
+    g.set_defaults(run=run)
+
+
+def run(args: argparse.Namespace) -> int:
+    from freespace.io.barn import load_barn_dataset
+    from freespace.synth.barn_dataset import generate_barn_dataset
+
+    t0 = time.perf_counter()
+    out = generate_barn_dataset(
+        Path(args.out), args.per_class, args.seed, test_fraction=args.test_fraction, voxel_size=args.voxel_size,
+        save_clouds=args.save_clouds, workers=args.workers,
+    )
+    seconds = time.perf_counter() - t0
+    data = load_barn_dataset(out)
+    total = len(data.train) + len(data.test)
+    print(f"freespace barn generate -> {out}/ ({total} frames in {seconds:.1f} s, "
+          f"{1000 * seconds / max(total, 1):.0f} ms per frame with {args.workers} worker(s))")
+    print(f"{'split':<7}{'no_collision':>14}{'collision':>11}{'CGM bytes/frame':>17}{'voxel bytes/frame':>19}")
+    for name, split in (("train", data.train), ("test", data.test)):
+        counts = data.card["counts"][name]
+        n = max(len(split), 1)
+        cgm_bytes = data.card["files"][f"{name}.cgm.npz"]["bytes"] / n
+        vox_bytes = data.card["files"][f"{name}.vox.npz"]["bytes"] / n
+        print(f"{name:<7}{counts['no_collision']:>14}{counts['collision']:>11}{cgm_bytes:>17.0f}{vox_bytes:>19.0f}")
+    c, h, w = data.spec.shape
+    print(f"(compressed file size / frames; a CGM is ({c}, {h}, {w}) float32 = {4 * c * h * w} bytes raw; "
+          f"labels: 0 no_collision, 1 collision)")
+    return EXIT_OK

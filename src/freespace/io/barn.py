@@ -1,0 +1,203 @@
+"""Read the barn collision data set written by :func:`freespace.synth.barn_dataset.generate_barn_dataset`.
+
+Labels are int64 class indices into ``card["classes"]`` = ``["no_collision", "collision"]``: 0 no collision,
+1 collision. Every array of a split is in the same (shuffled) order: ``cgm[i]``, ``voxels[i]``, ``labels[i]`` and
+``frames[i]`` describe one frame.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import zipfile
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid.spec import GridSpec
+from freespace.grid.storage import load_cgm
+from freespace.synth.barn import CLASSES
+
+#: The data set's format name and version in ``card.json`` (the generator writes these).
+FORMAT = "freespace-barn"
+VERSION = 1
+SPLITS: tuple[str, ...] = ("train", "test")
+CARD = "card.json"
+#: The data files of a set, each listed in the card with its size and SHA-256.
+DATA_FILES: tuple[str, ...] = tuple(f"{split}.{kind}.npz" for split in SPLITS for kind in ("cgm", "vox"))
+
+
+@dataclass(frozen=True)
+class BarnSplit:
+    """One split of the data set, arrays in the same order.
+
+    Attributes:
+        cgm: (B, 2, H, W) float32 Collision Grid Maps: channel 0 points per cell, channel 1 mean depth z (m).
+        voxels: (B, D, D, D) uint8 occupancy (1 = hit), laid out (z, y, x) over the grid's region.
+        labels: (B,) int64: 0 no_collision, 1 collision.
+        frames: per-frame metadata (seed, fence kind, distance, protrusion_m, ...), as the generator wrote it.
+    """
+
+    cgm: np.ndarray
+    voxels: np.ndarray
+    labels: np.ndarray
+    frames: list[dict[str, Any]]
+
+    def __len__(self) -> int:
+        return int(self.labels.shape[0])
+
+
+@dataclass(frozen=True)
+class BarnDataset:
+    """A loaded data set.
+
+    Attributes:
+        path: the folder.
+        card: ``card.json`` as a dict (counts, spec, camera, scene config, label rule, ...).
+        spec: the grid the CGMs were made on (the voxels span its region).
+        train, test: the splits.
+    """
+
+    path: Path
+    card: dict[str, Any]
+    spec: GridSpec
+    train: BarnSplit
+    test: BarnSplit
+
+    @property
+    def classes(self) -> tuple[str, ...]:
+        """Class names by label."""
+        return tuple(self.card["classes"])
+
+
+def _read_card(path: Path) -> dict[str, Any]:
+    if not path.is_file():
+        raise FreespaceInputError(
+            "no such file: not a barn data set, or its generation did not finish (card.json is written last)",
+            path,
+        )
+    try:
+        card = json.loads(path.read_text(encoding="utf-8"))
+    except OSError as exc:
+        raise FreespaceInputError(f"cannot read ({exc.strerror})", path) from exc
+    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FreespaceInputError(f"not JSON ({exc})", path) from exc
+    if not isinstance(card, dict) or card.get("format") != FORMAT:
+        raise FreespaceInputError(f"not a barn data set card (format is not {FORMAT!r})", path)
+    if card.get("version") != VERSION:
+        raise FreespaceInputError(
+            f"barn data set version {card.get('version')!r}; this freespace reads {VERSION}", path
+        )
+    missing = [k for k in ("counts", "spec", "voxel_size", "classes", "files") if k not in card]
+    if missing:
+        raise FreespaceInputError(f"card lacks {', '.join(missing)}", path)
+    if card["classes"] != list(CLASSES):
+        raise FreespaceInputError(f"classes must be {list(CLASSES)}, got {card['classes']!r}", path)
+    return card
+
+
+def _check_file(folder: Path, name: str, entry: object, card_path: Path) -> None:
+    path = folder / name
+    if not path.is_file():
+        raise FreespaceInputError("no such file (listed in card.json)", path)
+    if not (isinstance(entry, dict) and isinstance(entry.get("bytes"), int) and isinstance(entry.get("sha256"), str)):
+        raise FreespaceInputError(f"files entry for {name} must be {{bytes, sha256}}, got {entry!r}", card_path)
+    if path.stat().st_size != entry["bytes"]:
+        raise FreespaceInputError(
+            f"{path.stat().st_size} bytes, card.json says {entry['bytes']}: changed or half-written", path
+        )
+    digest = hashlib.sha256()
+    with path.open("rb") as f:
+        for block in iter(lambda: f.read(1 << 20), b""):
+            digest.update(block)
+    if digest.hexdigest() != entry["sha256"]:
+        raise FreespaceInputError("SHA-256 does not match card.json: the file changed after generation", path)
+
+
+def _read_voxels(path: Path, size: int) -> tuple[np.ndarray, np.ndarray]:
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            if not isinstance(z, np.lib.npyio.NpzFile) or not {"voxels", "labels"} <= set(z.files):
+                got = z.files if isinstance(z, np.lib.npyio.NpzFile) else "a bare array"
+                raise FreespaceInputError(f"not a voxel file: arrays {got}, expected 'voxels' and 'labels'", path)
+            voxels, labels = z["voxels"], z["labels"]
+    except FreespaceInputError:
+        raise
+    except (OSError, ValueError, EOFError, zipfile.BadZipFile, KeyError) as exc:
+        raise FreespaceInputError(f"unreadable voxel file ({exc})", path) from exc
+    if voxels.dtype != np.uint8 or voxels.ndim != 4 or voxels.shape[1:] != (size,) * 3:
+        raise FreespaceInputError(
+            f"voxels must be (B, {size}, {size}, {size}) uint8, got {voxels.shape} {voxels.dtype}", path
+        )
+    if labels.dtype.kind not in "iu" or labels.shape != (voxels.shape[0],):
+        raise FreespaceInputError(
+            f"labels must be ({voxels.shape[0]},) integers, got {labels.shape} {labels.dtype}", path
+        )
+    return voxels, labels.astype(np.int64)
+
+
+def _read_split(folder: Path, split: str, card: dict[str, Any], spec: GridSpec) -> BarnSplit:
+    cgm_path, vox_path = folder / f"{split}.cgm.npz", folder / f"{split}.vox.npz"
+    cgm_file = load_cgm(cgm_path)
+    if cgm_file.spec != spec:
+        raise FreespaceInputError(f"grid spec {cgm_file.spec} differs from card.json's {spec}", cgm_path)
+    cgm = cgm_file.cgm
+    if cgm.ndim != 4:
+        raise FreespaceInputError(f"expected a batch (B, 2, H, W) of CGMs, got {cgm.shape}", cgm_path)
+    labels_meta, frames = cgm_file.meta.get("labels"), cgm_file.meta.get("frames")
+    if not isinstance(labels_meta, list) or not isinstance(frames, list) or not (
+        len(labels_meta) == len(frames) == cgm.shape[0]
+    ):
+        raise FreespaceInputError(
+            f"meta must hold 'labels' and 'frames' lists of {cgm.shape[0]} entries (one per CGM)", cgm_path
+        )
+    if not all(isinstance(v, int) and not isinstance(v, bool) and v in (0, 1) for v in labels_meta):
+        raise FreespaceInputError("meta labels must be 0 or 1", cgm_path)
+    voxels, labels = _read_voxels(vox_path, int(card["voxel_size"]))
+    if labels.tolist() != labels_meta:
+        raise FreespaceInputError(f"labels differ from those in {cgm_path.name}", vox_path)
+    expected = card["counts"].get(split) if isinstance(card["counts"], dict) else None
+    have = {name: int(np.count_nonzero(labels == k)) for k, name in enumerate(CLASSES)}
+    if expected != have:
+        raise FreespaceInputError(f"{split} holds {have} frames per class, card.json says {expected}", vox_path)
+    return BarnSplit(cgm=cgm, voxels=voxels, labels=labels, frames=frames)
+
+
+def load_barn_dataset(path: str | os.PathLike[str]) -> BarnDataset:
+    """Load a barn data set folder (``card.json``, ``{train,test}.cgm.npz``, ``{train,test}.vox.npz``).
+
+    Every file is checked against the card (size and SHA-256) and against the others (spec, shapes, labels,
+    counts) before anything is returned.
+
+    Raises:
+        FreespaceInputError: naming the file that is missing, malformed or inconsistent.
+    """
+    folder = Path(path)
+    if not folder.is_dir():
+        raise FreespaceInputError("no such folder" if not folder.exists() else "not a folder", folder)
+    card_path = folder / CARD
+    card = _read_card(card_path)
+    try:
+        spec = GridSpec.from_dict(card["spec"])
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(f"bad grid spec: {exc}", card_path) from exc
+    size = card["voxel_size"]
+    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+        raise FreespaceInputError(f"voxel_size must be an integer >= 1, got {size!r}", card_path)
+    if not isinstance(card["files"], dict):
+        raise FreespaceInputError("files must be a JSON object", card_path)
+    for name in DATA_FILES:  # only these names: a card cannot point the reader elsewhere
+        if name not in card["files"]:
+            raise FreespaceInputError(f"files lacks {name}", card_path)
+        _check_file(folder, name, card["files"][name], card_path)
+    train, test = (_read_split(folder, split, card, spec) for split in SPLITS)
+    return BarnDataset(path=folder, card=card, spec=spec, train=train, test=test)
+
+
+__all__ = [
+    "CARD", "CLASSES", "DATA_FILES", "FORMAT", "SPLITS", "VERSION", "BarnDataset", "BarnSplit", "load_barn_dataset",
+]

@@ -1,0 +1,1006 @@
+"""Barn scenes for collision prediction (Jo & Moon 2020): a D435 on a feeding robot's end effector looks at the
+feed fence from 0.4 to 1.5 m; behind the fence 0-3 cows, whose heads may reach through toward the robot.
+
+Frames (metres)
+---------------
+*Fence frame F*: origin where the optical axis meets the fence's front face; x along the fence, y down (gravity),
+z the face normal pointing away from the sensor, into the pen. The front face is the plane z_F = 0 and every
+fence part (posts, rails, headlock bars, curb) lies in ``0 <= z_F <= fence_back``. The alley floor is the plane
+``y_F = floor_y``; heights are metres above it.
+
+*Sensor frame S*: x right, y down, z forward. The optical axis in F is
+``a = (sin(yaw) cos(pitch), sin(pitch), cos(yaw) cos(pitch))`` (yaw > 0 turns the sensor toward +x_F, pitch > 0
+looks down), the sensor's x axis is horizontal (:func:`~freespace.synth.raycast.frame_from_axis`), and the sensor
+sits at ``-distance * a``, so the optical axis meets the face ``distance`` metres away:
+``p_S = R^T (p_F + distance * a)`` with R's columns the sensor axes in F.
+
+Protrusion and the label rule
+-----------------------------
+The *protrusion* of a point p (sensor frame) is ``z_face(p_x, p_y) - p_z``: how far p lies in front of the face
+plane along the sensor's z axis (> 0 toward the sensor), where ``z_face(x, y)`` is the depth of the face plane
+at sensor (x, y) (:func:`face_depth`). It is the perpendicular distance divided by ``n_z = cos(yaw) cos(pitch)``.
+
+**Collision (label 1)** iff at least ``min_pixels`` (10) pixels of the ideal (noise-free) depth image see a cow
+(any part named ``cow_*``: skull, muzzle, ears, neck, body, legs) at points p with protrusion(p) >=
+``threshold_m`` (0.05 m), each p inside the label region, the default :class:`~freespace.grid.GridSpec`
+(``-0.75 <= x < 0.75``, ``-0.5 <= y < 0.5``, ``0 < z <= 2``), and each pixel one the D435 can measure: its ideal
+depth within the camera's range and seen by both imagers (not in the stereo shadow or the band without depth at
+the left border, :func:`measurable`) (:func:`visible_protrusion`). A pixel sees p only when p is in the field of
+view and nothing is in front of it, so "visible to the depth camera, in the grid and 5 cm out" is what the rule
+asks; noise and random dropouts play no part in it.
+
+**No collision (label 0)** frames from :func:`barn_frame` satisfy more: no cow part anywhere, seen or not,
+protrudes ``threshold_m`` or more (the analytic maximum over the solids, ``protrusion_all_m``). A scene whose
+only protrusion >= ``threshold_m`` is outside the view, hidden, in the stereo shadow, outside the region or seen
+by fewer than ``min_pixels`` pixels is neither class and is drawn again, so the negative class never holds a
+head through the fence where the grid does not see it. The label is always computed from the geometry after
+the scene is built, never taken from the drawn protrusion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from collections.abc import Sequence
+from dataclasses import dataclass, field, fields
+from typing import Any
+
+import numpy as np
+
+from freespace.core.camera import PinholeIntrinsics
+from freespace.core.errors import FreespaceInputError
+from freespace.grid.spec import GridSpec
+from freespace.synth.depth_camera import D435Config, render_depth, stereo_occlusion
+from freespace.synth.raycast import (
+    Box,
+    Cylinder,
+    Ellipsoid,
+    Plane,
+    Primitive,
+    Scene,
+    axis_angle,
+    frame_from_axis,
+    render_scene_ids,
+)
+
+Range = tuple[float, float]
+
+FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock")
+#: Class names by label: ``CLASSES[label]``.
+CLASSES: tuple[str, ...] = ("no_collision", "collision")
+COLLISION_THRESHOLD_M = 0.05
+#: Pixels that must see a protrusion >= the threshold for a collision (a few pixels are one random dropout away
+#: from nothing; 10 pixels are about 2 x 2 cm at 1.5 m).
+COLLISION_MIN_PIXELS = 10
+#: Names of cow primitives start with this; only they can make a collision.
+COW_PREFIX = "cow_"
+#: Half length of rails, curbs and rows of posts along the fence, metres (more than a D435 sees at 1.5 m).
+FENCE_HALF_LENGTH_M = 4.0
+
+_EY = np.array([0.0, 1.0, 0.0])
+
+
+def _finite(value: object, name: str) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise FreespaceInputError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise FreespaceInputError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+def _positive_tuple(value: object, n: int | None, name: str) -> tuple[float, ...]:
+    try:
+        items = tuple(_finite(v, name) for v in value)  # type: ignore[union-attr]
+    except TypeError:
+        raise FreespaceInputError(f"{name} must be a tuple of numbers, got {value!r}") from None
+    if (n is not None and len(items) != n) or not items or min(items) <= 0:
+        raise FreespaceInputError(f"{name} must be {n or 'some'} numbers > 0 (metres), got {value!r}")
+    return items
+
+
+# --- Scene description ---------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Fence:
+    """A feed fence; every part lies between the front face z_F = 0 and ``fence_back_m``.
+
+    Attributes:
+        kind: ``"post_and_rail"`` (posts, bottom/neck/top rail; heads pass between bottom and neck rail),
+            ``"neck_rail"`` (posts far apart and one high rail, often over a concrete curb) or ``"headlock"``
+            (bottom and top rail with a fixed vertical bar and a vertical or diagonal locking bar per stall).
+        rail_heights_m: rail centres above the floor, ascending (post_and_rail: 3; neck_rail: 1; headlock: 2).
+        rail_radius_m: pipe radius of the rails.
+        post_spacing_m, post_phase_m: posts stand at ``x_F = phase + k * spacing``.
+        post_size_m: post width (along x) and depth (along z).
+        curb_height_m, curb_depth_m: concrete curb under the fence, flush with the face; height 0 = none.
+        stall_width_m, stall_phase_m: headlock: the fixed bar of stall k at ``x_F = phase + k * width``.
+        bar_radius_m: headlock bar radius.
+        lock_width_m: headlock: opening between the fixed and the locking bar at the bottom and the top rail
+            (equal: a vertical locking bar; the top wider: a diagonal one).
+    """
+
+    kind: str = "post_and_rail"
+    rail_heights_m: tuple[float, ...] = (0.42, 1.12, 1.38)
+    rail_radius_m: float = 0.035
+    post_spacing_m: float = 1.1
+    post_phase_m: float = 0.55
+    post_size_m: tuple[float, float] = (0.08, 0.08)
+    curb_height_m: float = 0.0
+    curb_depth_m: float = 0.2
+    stall_width_m: float = 0.68
+    stall_phase_m: float = 0.0
+    bar_radius_m: float = 0.024
+    lock_width_m: tuple[float, float] = (0.19, 0.33)
+
+    def __post_init__(self) -> None:
+        if self.kind not in FENCE_KINDS:
+            raise FreespaceInputError(f"Fence.kind must be one of {FENCE_KINDS}, got {self.kind!r}")
+        heights = _positive_tuple(self.rail_heights_m, None, "Fence.rail_heights_m")
+        need = {"post_and_rail": 3, "neck_rail": 1, "headlock": 2}[self.kind]
+        if len(heights) != need or list(heights) != sorted(heights):
+            raise FreespaceInputError(
+                f"Fence.rail_heights_m for {self.kind} must be {need} ascending heights, got {self.rail_heights_m}"
+            )
+        object.__setattr__(self, "rail_heights_m", heights)
+        object.__setattr__(self, "post_size_m", _positive_tuple(self.post_size_m, 2, "Fence.post_size_m"))
+        object.__setattr__(self, "lock_width_m", _positive_tuple(self.lock_width_m, 2, "Fence.lock_width_m"))
+        for name in ("rail_radius_m", "post_spacing_m", "curb_depth_m", "stall_width_m", "bar_radius_m"):
+            if _finite(getattr(self, name), f"Fence.{name}") <= 0:
+                raise FreespaceInputError(f"Fence.{name} must be > 0 m, got {getattr(self, name)}")
+            object.__setattr__(self, name, float(getattr(self, name)))
+        for name in ("post_phase_m", "curb_height_m", "stall_phase_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"Fence.{name}"))
+        if self.curb_height_m < 0:
+            raise FreespaceInputError(f"Fence.curb_height_m must be >= 0, got {self.curb_height_m}")
+        if self.post_spacing_m < 0.5:
+            raise FreespaceInputError(f"Fence.post_spacing_m must be >= 0.5 m, got {self.post_spacing_m}")
+        if self.kind == "headlock" and max(self.lock_width_m) >= self.stall_width_m:
+            raise FreespaceInputError(
+                f"Fence.lock_width_m {self.lock_width_m} must be narrower than the stall {self.stall_width_m}"
+            )
+
+    @property
+    def back_m(self) -> float:
+        """Thickness of the fence: the largest z_F of any part, metres."""
+        parts = [self.post_size_m[1], 2 * self.rail_radius_m]
+        if self.kind == "headlock":
+            parts.append(2 * self.bar_radius_m)
+        if self.curb_height_m > 0:
+            parts.append(self.curb_depth_m)
+        return max(parts)
+
+    def head_heights(self) -> tuple[float, float]:
+        """Heights (m above the floor) a skull centre can have in the fence's openings."""
+        h = self.rail_heights_m
+        if self.kind == "post_and_rail":
+            return h[0] + 0.12, h[1] - 0.12
+        if self.kind == "neck_rail":
+            return max(self.curb_height_m, 0.15) + 0.12, h[0] - 0.15
+        return h[0] + 0.15, h[1] - 0.25
+
+    def head_x(self, x_m: float, height_m: float) -> float:
+        """The x_F nearest ``x_m`` where a head at ``height_m`` fits through: a headlock's opening centre, or
+        at least 0.2 m from a post."""
+        if self.kind == "headlock":
+            bottom, top = self.rail_heights_m
+            t = min(max((height_m - bottom) / (top - bottom), 0.0), 1.0)
+            half = (self.lock_width_m[0] + t * (self.lock_width_m[1] - self.lock_width_m[0])) / 2
+            k = round((x_m - self.stall_phase_m - half) / self.stall_width_m)
+            return self.stall_phase_m + k * self.stall_width_m + half
+        post = self.post_phase_m + round((x_m - self.post_phase_m) / self.post_spacing_m) * self.post_spacing_m
+        margin = 0.2
+        if abs(x_m - post) < margin:
+            return post + math.copysign(margin, x_m - post if x_m != post else 1.0)
+        return x_m
+
+
+@dataclass(frozen=True)
+class Cow:
+    """A cow behind the fence. The head is placed exactly; neck, body and legs follow it.
+
+    Attributes:
+        x_m: skull centre along the fence (x_F), metres.
+        height_m: skull centre above the floor, metres.
+        protrusion_m: protrusion of the head's (skull, muzzle, ears, neck) most protruding point, metres along
+            the sensor's z axis (see the module notes); < 0 behind the face.
+        scale: size factor of every part (a heifer ~0.85, a big cow ~1.15).
+        head_pitch_deg: snout below the horizontal, degrees (eating: 30-60).
+        head_yaw_deg: snout turned toward +x_F, degrees.
+        head_roll_deg: head turned about the snout, degrees.
+        skull_m, muzzle_m: ellipsoid semi-axes (across, up-down, along the snout) at scale 1, metres.
+        ear_m: ear semi-axes (width, thickness, length) at scale 1, metres.
+        neck_radius_m, neck_length_m: at scale 1; the neck runs back from the skull, rising ``neck_rise_m``.
+        body_m: body semi-axes (half width, half height, half length) at scale 1, metres.
+        body_height_m: body centre above the floor at scale 1, metres.
+        body_dx_m: body centre offset along x_F from the skull, metres.
+        body_yaw_deg: body turned about the vertical, degrees.
+    """
+
+    x_m: float = 0.0
+    height_m: float = 0.8
+    protrusion_m: float = 0.1
+    scale: float = 1.0
+    head_pitch_deg: float = 30.0
+    head_yaw_deg: float = 0.0
+    head_roll_deg: float = 0.0
+    skull_m: tuple[float, float, float] = (0.11, 0.13, 0.21)
+    muzzle_m: tuple[float, float, float] = (0.078, 0.068, 0.10)
+    ear_m: tuple[float, float, float] = (0.045, 0.015, 0.085)
+    neck_radius_m: float = 0.14
+    neck_length_m: float = 0.55
+    neck_rise_m: float = 0.15
+    body_m: tuple[float, float, float] = (0.34, 0.40, 0.90)
+    body_height_m: float = 1.08
+    body_dx_m: float = 0.0
+    body_yaw_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for f in fields(self):
+            value = getattr(self, f.name)
+            if isinstance(value, tuple):
+                object.__setattr__(self, f.name, _positive_tuple(value, 3, f"Cow.{f.name}"))
+            else:
+                object.__setattr__(self, f.name, _finite(value, f"Cow.{f.name}"))
+        for name in ("scale", "neck_radius_m", "neck_length_m", "body_height_m"):
+            if getattr(self, name) <= 0:
+                raise FreespaceInputError(f"Cow.{name} must be > 0, got {getattr(self, name)}")
+        if not -89 < self.head_pitch_deg < 89:
+            raise FreespaceInputError(f"Cow.head_pitch_deg must lie in (-89, 89), got {self.head_pitch_deg}")
+
+
+@dataclass(frozen=True)
+class FeedPile:
+    """A heap of feed on the alley floor: an ellipsoid partly sunk into the floor.
+
+    Attributes:
+        x_m, z_m: centre along the fence and across it (z_F < 0: in front of the face), metres.
+        radii_m: semi-axes (along the fence, height, across), metres; the heap stands ``height * (1 - sink)``.
+        sink: fraction of the height semi-axis below the floor, in [0, 1).
+        yaw_deg: turn about the vertical, degrees.
+    """
+
+    x_m: float = 0.0
+    z_m: float = -0.25
+    radii_m: tuple[float, float, float] = (0.35, 0.15, 0.2)
+    sink: float = 0.3
+    yaw_deg: float = 0.0
+
+    def __post_init__(self) -> None:
+        for name in ("x_m", "z_m", "sink", "yaw_deg"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"FeedPile.{name}"))
+        object.__setattr__(self, "radii_m", _positive_tuple(self.radii_m, 3, "FeedPile.radii_m"))
+        if not 0 <= self.sink < 1:
+            raise FreespaceInputError(f"FeedPile.sink must lie in [0, 1), got {self.sink}")
+
+
+@dataclass(frozen=True)
+class BarnLayout:
+    """Everything :func:`barn_scene` builds a scene from (the sensor pose, fence, cows, feed).
+
+    Attributes:
+        distance_m: depth of the fence's front face on the optical axis, metres (> 0.1).
+        yaw_deg, pitch_deg: sensor yaw (toward +x_F) and pitch (> 0 looks down), degrees, each in [-45, 45].
+        sensor_height_m: sensor centre above the alley floor, metres (> 0).
+        wall_behind_m: the barn's back wall, metres behind the face (> fence and cows).
+        fence: the feed fence.
+        cows: the cows behind it (any number).
+        feed: heaps of feed on the floor.
+    """
+
+    distance_m: float = 1.0
+    yaw_deg: float = 0.0
+    pitch_deg: float = 0.0
+    sensor_height_m: float = 0.8
+    wall_behind_m: float = 4.0
+    fence: Fence = Fence()
+    cows: tuple[Cow, ...] = ()
+    feed: tuple[FeedPile, ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"BarnLayout.{name}"))
+        if self.distance_m <= 0.1 or self.sensor_height_m <= 0 or self.wall_behind_m <= 0.5:
+            raise FreespaceInputError(
+                "BarnLayout needs distance_m > 0.1, sensor_height_m > 0 and wall_behind_m > 0.5, got "
+                f"{self.distance_m}, {self.sensor_height_m}, {self.wall_behind_m}"
+            )
+        if not (-45 <= self.yaw_deg <= 45 and -45 <= self.pitch_deg <= 45):
+            raise FreespaceInputError(
+                f"BarnLayout yaw_deg and pitch_deg must lie in [-45, 45], got {self.yaw_deg}, {self.pitch_deg}"
+            )
+        if not isinstance(self.fence, Fence):
+            raise FreespaceInputError(f"BarnLayout.fence must be a Fence, got {type(self.fence).__name__}")
+        for name, kind in (("cows", Cow), ("feed", FeedPile)):
+            items = tuple(getattr(self, name))
+            if not all(isinstance(i, kind) for i in items):
+                raise FreespaceInputError(f"BarnLayout.{name} must hold {kind.__name__} objects only")
+            object.__setattr__(self, name, items)
+
+
+# --- Geometry ------------------------------------------------------------------------------------------------
+
+
+class _Pose:
+    """Sensor pose in the fence frame and the F -> S transform of points, rotations and the face plane."""
+
+    def __init__(self, distance_m: float, yaw_deg: float, pitch_deg: float, sensor_height_m: float) -> None:
+        yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
+        axis = np.array([math.sin(yaw) * math.cos(pitch), math.sin(pitch), math.cos(yaw) * math.cos(pitch)])
+        self.rot = frame_from_axis(axis)  # (3, 3) columns: sensor x, y, z in F
+        self.centre = -distance_m * axis  # (3,) sensor centre in F
+        self.floor_y = sensor_height_m + float(self.centre[1])
+        self.normal = self.rot[2, :].copy()  # F's +z (face normal, away from the sensor) in S
+        self.offset = float(distance_m * self.normal[2])  # n . q for q on the face: the face holds (0, 0, d)
+
+    def point(self, p_f: Sequence[float] | np.ndarray) -> np.ndarray:
+        """(3,) F point -> (3,) S point, metres."""
+        return self.rot.T @ (np.asarray(p_f, dtype=np.float64) - self.centre)
+
+    def rotation(self, r_f: np.ndarray) -> np.ndarray:
+        return self.rot.T @ r_f
+
+    def protrusion(self, points_s: np.ndarray) -> np.ndarray:
+        """(..., 3) S points -> (...) protrusion along the sensor's z axis, metres."""
+        return (self.offset - points_s @ self.normal) / self.normal[2]
+
+    def face_point_f(self, x_s: float, y_s: float) -> np.ndarray:
+        """(3,) F point of the face plane whose sensor coordinates are (x_s, y_s, z_face)."""
+        n = self.normal
+        z = (self.offset - n[0] * x_s - n[1] * y_s) / n[2]
+        return self.centre + self.rot @ np.array([x_s, y_s, z])
+
+
+class _Parts:
+    """Primitives in the sensor frame, given in F coordinates."""
+
+    def __init__(self, pose: _Pose) -> None:
+        self.pose = pose
+        self.names: list[str] = []
+        self.prims: list[Primitive] = []
+
+    def _add(self, name: str, prim: Primitive) -> None:
+        self.names.append(name)
+        self.prims.append(prim)
+
+    def plane(self, name: str, point_f: Sequence[float], normal_f: Sequence[float]) -> None:
+        n = self.pose.rotation(np.asarray(normal_f, dtype=np.float64))
+        self._add(name, Plane(point=tuple(self.pose.point(point_f)), normal=tuple(n)))  # type: ignore[arg-type]
+
+    def box(self, name: str, centre_f: Sequence[float], half: Sequence[float]) -> None:
+        self._add(name, Box(center=tuple(self.pose.point(centre_f)), half_size=tuple(half),  # type: ignore[arg-type]
+                            rotation=self.pose.rotation(np.eye(3))))  # type: ignore[arg-type]
+
+    def cylinder(self, name: str, p0_f: Sequence[float], p1_f: Sequence[float], radius: float) -> None:
+        self._add(name, Cylinder.between(self.pose.point(p0_f), self.pose.point(p1_f), radius))
+
+    def ellipsoid(self, name: str, centre_f: Sequence[float], radii: Sequence[float], rot_f: np.ndarray) -> None:
+        self._add(name, Ellipsoid(center=tuple(self.pose.point(centre_f)), radii=tuple(radii),  # type: ignore[arg-type]
+                                  rotation=self.pose.rotation(rot_f)))  # type: ignore[arg-type]
+
+    def max_protrusion(self, start: int = 0) -> float:
+        """Analytic largest protrusion over the solids from index ``start`` on (-inf when none)."""
+        n = self.pose.normal
+        values = [(self.pose.offset + p.support(-n)) / n[2] for p in self.prims[start:]]
+        return max(values, default=-math.inf)
+
+
+def _visible_x(pose: _Pose, intrinsics: PinholeIntrinsics, depth_m: float) -> tuple[float, float]:
+    """x_F range (metres) of the slab 0 <= z_F <= depth_m the image can see, with a margin; at most the fence."""
+    xs = []
+    for u in (-0.5, intrinsics.width - 0.5):
+        for v in (-0.5, intrinsics.height - 0.5):
+            ray = pose.rot @ np.array([(u - intrinsics.cx) / intrinsics.fx, (v - intrinsics.cy) / intrinsics.fy, 1.0])
+            if ray[2] <= 0.05:  # grazing or away from the fence: it may see any x
+                return -FENCE_HALF_LENGTH_M, FENCE_HALF_LENGTH_M
+            xs += [float(pose.centre[0] + (z - pose.centre[2]) / ray[2] * ray[0]) for z in (0.0, depth_m)]
+    # The x extremes of the view on a plane lie on its corner rays; the margin covers a post's width.
+    return max(min(xs) - 0.3, -FENCE_HALF_LENGTH_M), min(max(xs) + 0.3, FENCE_HALF_LENGTH_M)
+
+
+def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> None:
+    """Append the fence's solids, only as far along x as the camera can see them."""
+    fy = parts.pose.floor_y
+    x_lo, x_hi = _visible_x(parts.pose, intrinsics, fence.back_m)
+
+    def at_x(phase: float, step: float) -> list[float]:
+        first, last = math.ceil((x_lo - 0.5 - phase) / step), math.floor((x_hi + 0.5 - phase) / step)
+        return [phase + k * step for k in range(first, last + 1)]
+
+    r = fence.rail_radius_m
+    w, depth = fence.post_size_m
+    post_top = fence.rail_heights_m[-1] + r
+    for x in at_x(fence.post_phase_m, fence.post_spacing_m):
+        parts.box("post", (x, fy - post_top / 2, depth / 2), (w / 2, post_top / 2, depth / 2))
+    for h in fence.rail_heights_m:
+        parts.cylinder("rail", (x_lo, fy - h, r), (x_hi, fy - h, r), r)
+    if fence.curb_height_m > 0:
+        ch, cd = fence.curb_height_m, fence.curb_depth_m
+        parts.box("curb", ((x_lo + x_hi) / 2, fy - ch / 2, cd / 2), ((x_hi - x_lo) / 2, ch / 2, cd / 2))
+    if fence.kind == "headlock":
+        bottom, top = fence.rail_heights_m
+        br = fence.bar_radius_m
+        wb, wt = fence.lock_width_m
+        for x in at_x(fence.stall_phase_m, fence.stall_width_m):
+            parts.cylinder("bar", (x, fy - bottom, br), (x, fy - top, br), br)  # fixed bar
+            parts.cylinder("bar", (x + wb, fy - bottom, br), (x + wt, fy - top, br), br)  # locking bar
+
+
+def _cow_parts(cow: Cow, fence_back: float, parts: _Parts) -> None:
+    """Append one cow's solids: the head placed at ``cow.protrusion_m`` exactly, then body and legs behind."""
+    pose, s = parts.pose, cow.scale
+    hp, hy = math.radians(cow.head_pitch_deg), math.radians(cow.head_yaw_deg)
+    snout = np.array([math.sin(hy) * math.cos(hp), math.sin(hp), -math.cos(hy) * math.cos(hp)])  # F, unit
+    head_rot = axis_angle(snout, math.radians(cow.head_roll_deg)) @ frame_from_axis(snout)  # columns: across, down
+    skull, muzzle, ear = (s * np.asarray(v) for v in (cow.skull_m, cow.muzzle_m, cow.ear_m))
+    neck_r = s * cow.neck_radius_m
+
+    def head(z_c: float, out: _Parts) -> np.ndarray:
+        """Skull, muzzle, ears and neck with the skull centre at z_F = z_c; returns the neck's end (F)."""
+        c = np.array([cow.x_m, pose.floor_y - cow.height_m, z_c])
+        out.ellipsoid("cow_skull", c, skull, head_rot)
+        out.ellipsoid("cow_muzzle", c + snout * (0.75 * skull[2] + 0.4 * muzzle[2]) + head_rot[:, 1] * 0.02 * s,
+                      muzzle, head_rot)
+        for side in (-1.0, 1.0):
+            direction = side * 0.85 * head_rot[:, 0] - 0.35 * head_rot[:, 1] - 0.4 * snout  # out, up and back
+            direction /= np.linalg.norm(direction)
+            root = (c + side * 0.8 * skull[0] * head_rot[:, 0] - 0.45 * skull[1] * head_rot[:, 1]
+                    - 0.3 * skull[2] * snout)
+            out.ellipsoid("cow_ear", root + 0.85 * ear[2] * direction, ear, frame_from_axis(direction))
+        neck_end = c + np.array([0.0, -s * cow.neck_rise_m, s * cow.neck_length_m])
+        out.cylinder("cow_neck", c - 0.1 * s * snout, neck_end, neck_r)
+        return neck_end
+
+    trial = _Parts(pose)
+    head(0.0, trial)
+    # Moving the cow by dz along z_F changes every protrusion by -dz / n_z: one shift is exact.
+    dz = (trial.max_protrusion() - cow.protrusion_m) * pose.normal[2]
+    neck_end = head(dz, parts)
+
+    body = s * np.asarray(cow.body_m)
+    body_rot = axis_angle(_EY, math.radians(cow.body_yaw_deg))
+    body_z = max(neck_end[2] + 0.8 * body[2], fence_back + 0.08 + body[2])  # always wholly behind the fence
+    centre = np.array([cow.x_m + cow.body_dx_m, pose.floor_y - s * cow.body_height_m, body_z])
+    shoulder = centre + body_rot @ np.array([0.0, -0.45 * body[1], -0.75 * body[2]])
+    if np.linalg.norm(shoulder - neck_end) > 1e-3:
+        parts.cylinder("cow_neck", neck_end, shoulder, 1.1 * neck_r)
+    parts.ellipsoid("cow_body", centre, body, body_rot)
+    for sx in (-1.0, 1.0):
+        for sz in (-1.0, 1.0):
+            top = centre + body_rot @ np.array([sx * 0.55 * body[0], 0.5 * body[1], sz * 0.6 * body[2]])
+            if pose.floor_y - top[1] > 0.05:
+                parts.cylinder("cow_leg", top, (top[0], pose.floor_y, top[2]), 0.06 * s)
+
+
+def barn_scene(layout: BarnLayout, intrinsics: PinholeIntrinsics | None = None) -> Scene:
+    """Build the scene of ``layout`` in the sensor frame (x right, y down, z forward, metres).
+
+    Args:
+        layout: the sensor pose, fence, cows and feed.
+        intrinsics: the camera the scene is for: rails, curb and posts are built only as far along the fence
+            as it sees (faster to render); default the D435 at 848x480. Pass the camera you render with.
+
+    Returns:
+        A :class:`~freespace.synth.raycast.Scene` with primitives named ``floor``, ``back_wall``, ``post``,
+        ``rail``, ``curb``, ``bar``, ``feed`` and ``cow_skull``, ``cow_muzzle``, ``cow_ear``, ``cow_neck``,
+        ``cow_body``, ``cow_leg``, and ``info``: ``fence_distance_m``, ``fence_yaw_rad``, ``fence_pitch_rad``,
+        ``sensor_height_m``, ``fence_back_m``, the face plane ``face_nx``, ``face_ny``, ``face_nz`` (unit normal
+        in S, away from the sensor) and ``face_offset_m`` (``n . p`` on the face), ``n_cows``,
+        ``protrusion_all_m`` (analytic largest protrusion of any cow part, -inf without cows) and
+        ``feed_protrusion_m`` (the same for the feed, -inf without feed), metres.
+    """
+    if not isinstance(layout, BarnLayout):
+        raise FreespaceInputError(f"layout must be a BarnLayout, got {type(layout).__name__}")
+    pose = _Pose(layout.distance_m, layout.yaw_deg, layout.pitch_deg, layout.sensor_height_m)
+    parts = _Parts(pose)
+    parts.plane("floor", (0.0, pose.floor_y, 0.0), (0.0, -1.0, 0.0))
+    parts.plane("back_wall", (0.0, 0.0, layout.wall_behind_m), (0.0, 0.0, 1.0))
+    _fence_parts(layout.fence, parts, intrinsics if intrinsics is not None else D435Config().intrinsics)
+    first_feed = len(parts.prims)
+    for pile in layout.feed:
+        centre = (pile.x_m, pose.floor_y + pile.sink * pile.radii_m[1], pile.z_m)
+        parts.ellipsoid("feed", centre, pile.radii_m, axis_angle(_EY, math.radians(pile.yaw_deg)))
+    feed_protrusion = parts.max_protrusion(first_feed)
+    first_cow = len(parts.prims)
+    for cow in layout.cows:
+        _cow_parts(cow, layout.fence.back_m, parts)
+    n = pose.normal
+    info = {
+        "fence_distance_m": layout.distance_m,
+        "fence_yaw_rad": math.radians(layout.yaw_deg),
+        "fence_pitch_rad": math.radians(layout.pitch_deg),
+        "sensor_height_m": layout.sensor_height_m,
+        "fence_back_m": layout.fence.back_m,
+        "face_nx": float(n[0]),
+        "face_ny": float(n[1]),
+        "face_nz": float(n[2]),
+        "face_offset_m": pose.offset,
+        "n_cows": float(len(layout.cows)),
+        "protrusion_all_m": parts.max_protrusion(first_cow),
+        "feed_protrusion_m": feed_protrusion,
+    }
+    return Scene(primitives=tuple(parts.prims), names=tuple(parts.names), info=info)
+
+
+def _face(scene: Scene) -> tuple[np.ndarray, float]:
+    keys = ("face_nx", "face_ny", "face_nz", "face_offset_m")
+    if not isinstance(scene, Scene) or not set(keys) <= scene.info.keys():
+        raise FreespaceInputError("needs a Scene made by barn_scene (with the face plane in its info)")
+    return np.array([scene.info[k] for k in keys[:3]]), float(scene.info["face_offset_m"])
+
+
+def face_depth(scene: Scene, x_m: np.ndarray | float, y_m: np.ndarray | float) -> np.ndarray:
+    """Depth z (metres) of the fence's front-face plane at sensor (x, y) (metres; any shapes that broadcast).
+
+    ``z = (offset - n_x x - n_y y) / n_z``: with pitch the face depth depends on y as well as x.
+    """
+    n, offset = _face(scene)
+    return (offset - n[0] * np.asarray(x_m, dtype=np.float64) - n[1] * np.asarray(y_m, dtype=np.float64)) / n[2]
+
+
+def protrusion(scene: Scene, points: np.ndarray) -> np.ndarray:
+    """Protrusion (metres, > 0 in front of the face, along the sensor's z) of (N, 3) sensor-frame points."""
+    pts = np.asarray(points, dtype=np.float64)
+    if pts.ndim != 2 or pts.shape[1] != 3:
+        raise FreespaceInputError(f"points must be (N, 3), got {pts.shape}")
+    return face_depth(scene, pts[:, 0], pts[:, 1]) - pts[:, 2]
+
+
+@dataclass(frozen=True)
+class Visibility:
+    """What the sensor sees of the cows, from the ideal depth image (see the label rule in the module notes).
+
+    Attributes:
+        label: 1 (collision) when ``pixels >= min_pixels``, else 0.
+        protrusion_m: largest protrusion over measurable cow pixels inside the region, metres; None when no cow
+            is seen there.
+        point_m: (x, y, z) sensor-frame metres of that most protruding seen point; None likewise.
+        pixels: number of measurable cow pixels inside the region with protrusion >= the threshold.
+    """
+
+    label: int
+    protrusion_m: float | None
+    point_m: tuple[float, float, float] | None
+    pixels: int
+
+
+def measurable(ideal_depth_m: np.ndarray, camera: D435Config) -> np.ndarray:
+    """(H, W) bool: pixels whose surface the D435 can measure, from the geometry alone.
+
+    In range (``min_range_m <= z <= max_range_m``) and, with ``camera.stereo_shadow``, seen by both imagers
+    (:func:`~freespace.synth.depth_camera.stereo_occlusion`: the same pixels :func:`render_depth` drops).
+
+    Args:
+        ideal_depth_m: (H, W) ideal depth, metres, ``inf`` on a miss.
+        camera: the D435 model.
+    """
+    z = np.asarray(ideal_depth_m, dtype=np.float64)
+    surface = np.isfinite(z) & (z > 0)
+    ok = surface & (z >= camera.min_range_m) & (z <= camera.max_range_m)
+    if camera.stereo_shadow:
+        ok &= ~stereo_occlusion(np.where(surface, z, np.inf), camera.intrinsics.fx, camera.baseline_m)
+    return ok
+
+
+def visible_protrusion(
+    scene: Scene,
+    depth_m: np.ndarray,
+    ids: np.ndarray,
+    intrinsics: PinholeIntrinsics,
+    *,
+    valid: np.ndarray | None = None,
+    region: GridSpec = GridSpec(),
+    threshold_m: float = COLLISION_THRESHOLD_M,
+    min_pixels: int = COLLISION_MIN_PIXELS,
+) -> Visibility:
+    """Apply the label rule to an ideal render of ``scene``.
+
+    Args:
+        scene: a scene from :func:`barn_scene`.
+        depth_m, ids: (H, W) ideal depth (metres, ``inf`` on a miss) and primitive indices (-1 on a miss), as
+            :func:`~freespace.synth.raycast.render_scene_ids` returns them.
+        intrinsics: the camera they were rendered with.
+        valid: (H, W) bool, the pixels the depth camera can measure (:func:`measurable`); default all.
+        region: the x/y/z region (sensor frame) a protrusion must lie in; default the default GridSpec's.
+        threshold_m: protrusion that makes a collision, metres.
+        min_pixels: pixels that must see it.
+    """
+    n, offset = _face(scene)
+    if depth_m.shape != ids.shape or depth_m.ndim != 2 or (valid is not None and valid.shape != ids.shape):
+        raise FreespaceInputError(
+            f"depth_m, ids and valid must be the same (H, W), got {depth_m.shape}, {ids.shape} and "
+            f"{None if valid is None else valid.shape}"
+        )
+    cow_ids = np.array([i for i, name in enumerate(scene.names) if name.startswith(COW_PREFIX)], dtype=np.int64)
+    mask = np.isin(ids, cow_ids)
+    if valid is not None:
+        mask &= valid
+    v, u = np.nonzero(mask)
+    z = depth_m[v, u]
+    x = z * ((u - intrinsics.cx) / intrinsics.fx)
+    y = z * ((v - intrinsics.cy) / intrinsics.fy)
+    inside = ((x >= region.x_min) & (x < region.x_max) & (y >= region.y_min) & (y < region.y_max)
+              & (z > region.z_min) & (z <= region.z_max))
+    x, y, z = x[inside], y[inside], z[inside]
+    if z.size == 0:
+        return Visibility(0, None, None, 0)
+    delta = (offset - n[0] * x - n[1] * y - n[2] * z) / n[2]
+    best = int(np.argmax(delta))
+    pixels = int(np.count_nonzero(delta >= threshold_m))
+    point = (float(x[best]), float(y[best]), float(z[best]))
+    return Visibility(int(pixels >= min_pixels), float(delta[best]), point, pixels)
+
+
+# --- Random barn frames -------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class BarnConfig:
+    """How :func:`barn_frame` draws scenes: ranges ``(low, high)`` drawn uniformly (low == high fixes one).
+
+    Attributes:
+        fence_kinds: the fence kinds drawn from, uniformly.
+        distance_m: depth of the fence's front face on the optical axis, metres.
+        yaw_deg, pitch_deg: sensor yaw and pitch relative to the fence (pitch > 0 looks down), degrees.
+        sensor_height_m: sensor above the alley floor, metres.
+        wall_behind_m: barn wall behind the fence's face, metres.
+        max_cows: 0..max_cows cows (collision frames: at least 1).
+        feed_probability: chance of feed heaped on the floor in front of the fence.
+        through_m: protrusion of a head through the fence (>= threshold_m), metres.
+        hard_through_m: the same for the hard positives, just past the threshold.
+        slight_m: protrusion of a head slightly past the face (< threshold_m): the hard negatives.
+        inside_m: protrusion of a head inside the fence (< 0: behind the face).
+        hard_fraction: share of frames of each class that are hard cases: a collision frame's head in
+            ``hard_through_m``; a no-collision frame with a head in view in ``slight_m``.
+        threshold_m: protrusion that is a collision, metres (the paper's 5 cm).
+        min_pixels: measurable pixels that must see a protrusion >= threshold_m for a collision.
+        min_head_depth_m: no cow comes nearer the sensor than this depth, metres (the D435 sees from 0.28 m).
+        subpixel, dropout_fraction: per-frame ranges of the D435 model's noise and dropout parameters.
+        max_tries: scenes drawn at most before giving up on a frame.
+        label_region: the region a collision must be seen in (sensor frame); the default GridSpec's.
+        camera: the D435 model (its subpixel and dropout_fraction are replaced per frame).
+    """
+
+    fence_kinds: tuple[str, ...] = FENCE_KINDS
+    distance_m: Range = (0.4, 1.5)
+    yaw_deg: Range = (-15.0, 15.0)
+    pitch_deg: Range = (-5.0, 30.0)
+    sensor_height_m: Range = (0.4, 1.1)
+    wall_behind_m: Range = (3.0, 6.0)
+    max_cows: int = 3
+    feed_probability: float = 0.7
+    through_m: Range = (0.05, 0.30)
+    hard_through_m: Range = (0.05, 0.07)
+    slight_m: Range = (0.0, 0.045)
+    inside_m: Range = (-0.40, -0.005)
+    hard_fraction: float = 0.2
+    threshold_m: float = COLLISION_THRESHOLD_M
+    min_pixels: int = COLLISION_MIN_PIXELS
+    min_head_depth_m: float = 0.32
+    subpixel: Range = (0.05, 0.10)
+    dropout_fraction: Range = (0.0, 0.004)
+    max_tries: int = 40
+    label_region: GridSpec = GridSpec()
+    camera: D435Config = field(default_factory=D435Config)
+
+    def __post_init__(self) -> None:
+        kinds = tuple(self.fence_kinds) if isinstance(self.fence_kinds, tuple | list) else ()
+        if not kinds or any(k not in FENCE_KINDS for k in kinds):
+            raise FreespaceInputError(f"BarnConfig.fence_kinds must be some of {FENCE_KINDS}, got {self.fence_kinds!r}")
+        object.__setattr__(self, "fence_kinds", kinds)
+        ranges = ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m", "through_m",
+                  "hard_through_m", "slight_m", "inside_m", "subpixel", "dropout_fraction")
+        for name in ranges:
+            value = getattr(self, name)
+            try:
+                lo, hi = (_finite(v, f"BarnConfig.{name}") for v in value)
+            except (TypeError, ValueError):
+                raise FreespaceInputError(f"BarnConfig.{name} must be a (low, high) pair, got {value!r}") from None
+            if lo > hi:
+                raise FreespaceInputError(f"BarnConfig.{name} must have low <= high, got {value!r}")
+            object.__setattr__(self, name, (lo, hi))
+        for name in ("feed_probability", "hard_fraction", "threshold_m", "min_head_depth_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"BarnConfig.{name}"))
+        for name in ("max_cows", "max_tries", "min_pixels"):
+            value = getattr(self, name)
+            low = 0 if name == "max_cows" else 1
+            if isinstance(value, bool) or not isinstance(value, int) or value < low:
+                raise FreespaceInputError(f"BarnConfig.{name} must be an integer >= {low}, got {value!r}")
+        t = self.threshold_m
+        checks = [
+            (self.distance_m[0] > self.min_head_depth_m + 0.05, "distance_m must start beyond min_head_depth_m + 0.05"),
+            (0 < self.sensor_height_m[0], "sensor_height_m must be > 0"),
+            (self.wall_behind_m[0] > 2.5, "wall_behind_m must be > 2.5 m (behind the cows)"),
+            (-45 <= self.yaw_deg[0] and self.yaw_deg[1] <= 45, "yaw_deg must lie in [-45, 45]"),
+            (-45 <= self.pitch_deg[0] and self.pitch_deg[1] <= 45, "pitch_deg must lie in [-45, 45]"),
+            (t > 0, "threshold_m must be > 0"),
+            (self.through_m[0] >= t and self.hard_through_m[0] >= t, "through_m and hard_through_m must be >= "
+             "threshold_m"),
+            (self.slight_m[1] < t and self.inside_m[1] < t, "slight_m and inside_m must be < threshold_m"),
+            (0 <= self.feed_probability <= 1 and 0 <= self.hard_fraction <= 1,
+             "feed_probability and hard_fraction must lie in [0, 1]"),
+            (self.min_head_depth_m >= self.camera.min_range_m if isinstance(self.camera, D435Config) else False,
+             "min_head_depth_m must be >= camera.min_range_m, and camera a D435Config"),
+            (0 <= self.subpixel[0] and 0 <= self.dropout_fraction[0] and self.dropout_fraction[1] <= 1,
+             "subpixel must be >= 0 and dropout_fraction in [0, 1]"),
+        ]
+        for ok, message in checks:
+            if not ok:
+                raise FreespaceInputError(f"BarnConfig: {message}; got {self!r}")
+        if not isinstance(self.label_region, GridSpec):
+            raise FreespaceInputError(f"BarnConfig.label_region must be a GridSpec, got {self.label_region!r}")
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready fields except ``camera`` (ranges as lists, label_region as GridSpec fields)."""
+        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "camera"}
+        out["label_region"] = self.label_region.to_dict()
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
+@dataclass(frozen=True)
+class BarnFrame:
+    """One generated frame.
+
+    Attributes:
+        scene: the scene, sensor frame, metres.
+        depth: (480, 848) uint16 z16 depth from the D435 model (metres = value * camera.depth_scale, 0 = none).
+        label: 0 no_collision, 1 collision (``CLASSES[label]``).
+        metadata: JSON-ready facts about the frame (see :func:`barn_frame`).
+        camera: the D435 model the frame was taken with (this frame's noise parameters).
+        layout: what the scene was built from (``barn_scene(layout, camera.intrinsics) == scene``).
+    """
+
+    scene: Scene
+    depth: np.ndarray
+    label: int
+    metadata: dict[str, Any]
+    camera: D435Config
+    layout: BarnLayout
+
+
+def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
+    def u(lo: float, hi: float) -> float:
+        return float(rng.uniform(lo, hi))
+
+    if kind == "post_and_rail":
+        spacing = u(0.9, 1.3)
+        return Fence(kind=kind, rail_heights_m=(u(0.35, 0.50), u(1.05, 1.20), u(1.30, 1.45)),
+                     rail_radius_m=u(0.024, 0.045), post_spacing_m=spacing, post_phase_m=u(0.0, spacing),
+                     post_size_m=(u(0.06, 0.10), u(0.06, 0.10)))
+    if kind == "neck_rail":
+        spacing = u(2.0, 3.0)
+        curb = u(0.15, 0.50) if rng.random() < 0.8 else 0.0
+        return Fence(kind=kind, rail_heights_m=(u(1.10, 1.30),), rail_radius_m=u(0.03, 0.05), post_spacing_m=spacing,
+                     post_phase_m=u(0.0, spacing), post_size_m=(u(0.08, 0.12), u(0.08, 0.12)), curb_height_m=curb,
+                     curb_depth_m=u(0.12, 0.25))
+    stall = u(0.60, 0.76)
+    phase = u(0.0, stall)
+    bottom, top = u(0.40, 0.55), u(1.25, 1.40)
+    lock = (u(0.16, 0.21), u(0.30, 0.38)) if rng.random() < 0.6 else (u(0.20, 0.26),) * 2
+    curb = u(0.10, bottom - 0.05) if rng.random() < 0.5 else 0.0
+    post_every = int(rng.integers(3, 6))
+    return Fence(kind=kind, rail_heights_m=(bottom, top), rail_radius_m=u(0.025, 0.04),
+                 post_spacing_m=stall * post_every, post_phase_m=phase + (lock[1] + stall) / 2,
+                 post_size_m=(u(0.08, 0.12), u(0.08, 0.12)), curb_height_m=curb, curb_depth_m=u(0.12, 0.25),
+                 stall_width_m=stall, stall_phase_m=phase, bar_radius_m=u(0.018, 0.028), lock_width_m=lock)
+
+
+def _draw_cow_shape(rng: np.random.Generator) -> dict[str, Any]:
+    """Cow fields other than the placement (x_m, height_m, protrusion_m)."""
+    def u(lo: float, hi: float) -> float:
+        return float(rng.uniform(lo, hi))
+
+    return {
+        "scale": u(0.85, 1.15),
+        "head_pitch_deg": u(5.0, 60.0),
+        "head_yaw_deg": u(-25.0, 25.0),
+        "head_roll_deg": u(-10.0, 10.0),
+        "skull_m": (u(0.10, 0.12), u(0.12, 0.14), u(0.19, 0.23)),
+        "muzzle_m": (u(0.07, 0.085), u(0.06, 0.075), u(0.09, 0.11)),
+        "ear_m": (u(0.04, 0.05), 0.015, u(0.075, 0.095)),
+        "neck_radius_m": u(0.12, 0.16),
+        "neck_length_m": u(0.45, 0.65),
+        "neck_rise_m": u(0.0, 0.30),
+        "body_m": (u(0.30, 0.38), u(0.35, 0.45), u(0.80, 1.00)),
+        "body_height_m": u(1.00, 1.15),
+        "body_dx_m": u(-0.15, 0.15),
+        "body_yaw_deg": u(-12.0, 12.0),
+    }
+
+
+def _extreme_point(prim: Primitive, direction: np.ndarray) -> np.ndarray | None:
+    """The point of an ellipsoid furthest along ``direction`` (S, metres); None for other solids."""
+    if not isinstance(prim, Ellipsoid):
+        return None
+    rot, radii = np.asarray(prim.rotation), np.asarray(prim.radii)
+    local = rot.T @ direction
+    return np.asarray(prim.center) + rot @ (radii * radii * local / np.linalg.norm(radii * local))
+
+
+def _place_cow(
+    rng: np.random.Generator,
+    pose: _Pose,
+    fence: Fence,
+    others: list[Cow],
+    target: Range,
+    in_view: bool,
+    config: BarnConfig,
+) -> Cow | None:
+    """A cow at a free place in the fence with protrusion drawn from ``target``; with ``in_view`` its most
+    protruding head point lies (analytically) inside the label region. None when no place is found."""
+    shape = _draw_cow_shape(rng)
+    lo_h, hi_h = fence.head_heights()
+    region, margin = config.label_region, 0.02
+    for _ in range(12):
+        if in_view:  # aim the skull at a face point the grid sees; the muzzle ends up lower
+            p = pose.face_point_f(float(rng.uniform(region.x_min + 0.15, region.x_max - 0.15)),
+                                  float(rng.uniform(region.y_min + 0.08, region.y_max - 0.2)))
+            x, height = float(p[0]), pose.floor_y - float(p[1])
+        else:
+            x, height = float(rng.uniform(-2.5, 2.5)), float(rng.uniform(lo_h, hi_h))
+        height = min(max(height, lo_h), hi_h)
+        x = fence.head_x(x, height)
+        if any(abs(x - o.x_m) < 0.32 * (o.scale + shape["scale"]) for o in others):
+            continue
+        face_z = float(pose.point((x, pose.floor_y - height, 0.0))[2])
+        hi = min(target[1], face_z - config.min_head_depth_m - 0.05)  # the muzzle may reach ~5 cm nearer
+        if hi < target[0]:
+            continue
+        cow = Cow(x_m=x, height_m=height, protrusion_m=float(rng.uniform(target[0], hi)), **shape)
+        if not in_view:
+            return cow
+        parts = _Parts(pose)
+        _cow_parts(cow, fence.back_m, parts)
+        head = [p for p, n in zip(parts.prims, parts.names, strict=True) if n in ("cow_skull", "cow_muzzle")]
+        tips = [_extreme_point(p, -pose.normal) for p in head]
+        tip = max((t for t in tips if t is not None), key=lambda t: float(pose.protrusion(t)))
+        k = config.camera.intrinsics
+        u_tip = k.cx + k.fx * tip[0] / tip[2]  # the right imager does not see u < f B / z (left band)
+        if (region.x_min + margin <= tip[0] < region.x_max - margin and region.y_min + margin <= tip[1]
+                < region.y_max - margin and config.min_head_depth_m <= tip[2] <= region.z_max - margin
+                and u_tip > k.fx * config.camera.baseline_m / tip[2] + 5):
+            return cow
+    return None
+
+
+def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) -> tuple[BarnLayout, bool] | None:
+    """One random layout for the class and whether it is a hard case; None when the draw cannot be placed."""
+    def u(r: Range) -> float:
+        return float(rng.uniform(r[0], r[1]))
+
+    kind = config.fence_kinds[int(rng.integers(len(config.fence_kinds)))]
+    distance, yaw, pitch = u(config.distance_m), u(config.yaw_deg), u(config.pitch_deg)
+    height, wall = u(config.sensor_height_m), u(config.wall_behind_m)
+    fence = _draw_fence(rng, kind)
+    pose = _Pose(distance, yaw, pitch, height)
+    if pose.floor_y <= 0.05:  # the floor would be above the sensor
+        return None
+    hard = bool(rng.random() < config.hard_fraction)
+    if collision:
+        n_cows = int(rng.integers(1, max(config.max_cows, 1) + 1))
+        others = rng.choice(["inside", "slight", "through"], size=n_cows - 1, p=[0.5, 0.2, 0.3]).tolist()
+        states = ["through", *others]
+    else:
+        n_cows = int(rng.integers(0, config.max_cows + 1))
+        if hard:
+            n_cows = max(n_cows, 1)
+        states = (["slight"] if hard else []) + ["inside"] * (n_cows - int(hard))
+    ranges = {"through": config.through_m, "slight": config.slight_m, "inside": config.inside_m}
+    cows: list[Cow] = []
+    for i, state in enumerate(states):
+        key = i == 0 and (collision or hard)
+        target = config.hard_through_m if (key and collision and hard) else ranges[state]
+        cow = _place_cow(rng, pose, fence, cows, target, key, config)
+        if cow is None and key:
+            return None
+        if cow is not None:
+            cows.append(cow)
+    feed: list[FeedPile] = []
+    if rng.random() < config.feed_probability:
+        centre = u((-0.6, 0.6))
+        for _ in range(int(rng.integers(1, 7))):
+            radii = (u((0.15, 0.50)), u((0.05, 0.25)), u((0.12, 0.30)))
+            z = max(u((-0.45, -0.05)), float(pose.centre[2]) + 0.15 + radii[2])  # not under the sensor
+            feed.append(FeedPile(x_m=centre + u((-1.2, 1.2)), z_m=z, radii_m=radii, sink=u((0.2, 0.6)),
+                                 yaw_deg=u((-30.0, 30.0))))
+    layout = BarnLayout(distance_m=distance, yaw_deg=yaw, pitch_deg=pitch, sensor_height_m=height,
+                        wall_behind_m=wall, fence=fence, cows=tuple(cows), feed=tuple(feed))
+    return layout, hard
+
+
+def _none_if_inf(value: float) -> float | None:
+    return None if not math.isfinite(value) else float(value)
+
+
+def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) -> BarnFrame:
+    """A random barn frame of the requested class, as a D435 on the feeding robot sees it.
+
+    Scenes are drawn (at most ``config.max_tries``) until the label computed from the geometry (module notes)
+    is the requested one; a no-collision frame must also have no cow part protruding ``threshold_m`` anywhere.
+    Everything comes from ``numpy.random.SeedSequence(seed)``: one child stream draws the scenes, the other
+    the D435's noise, so the same seed and class give the same bytes.
+
+    Args:
+        seed: integer >= 0.
+        collision: the class wanted: True collision (label 1), False no collision (label 0).
+        config: the ranges drawn from and the camera model.
+
+    Returns:
+        A :class:`BarnFrame`. ``metadata`` holds: ``seed``, ``label``, ``class``, ``fence_kind``,
+        ``fence_distance_m``, ``yaw_deg``, ``pitch_deg``, ``sensor_height_m``, ``fence_back_m``, ``n_cows``,
+        ``cow_protrusions_m`` (per cow, as placed), ``protrusion_m`` (largest protrusion seen inside the label
+        region: what the label uses; None when no cow is seen there), ``protrusion_all_m`` (analytic, any cow
+        part, seen or not; None without cows), ``head_x_m``, ``head_y_m``, ``head_z_m`` (sensor frame, the
+        most protruding seen point; None likewise), ``collision_pixels``, ``hard_case``, ``feed``,
+        ``n_feed_piles``, ``feed_protrusion_m`` (None without feed), ``subpixel``, ``dropout_fraction``
+        (this frame's D435 noise) and ``tries`` (scenes drawn). Lengths in metres, angles in degrees.
+
+    Raises:
+        FreespaceInputError: bad arguments, or no scene of the class in ``config.max_tries`` draws.
+    """
+    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
+        raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
+    if not isinstance(collision, bool | np.bool_):
+        raise FreespaceInputError(f"collision must be True or False, got {collision!r}")
+    if not isinstance(config, BarnConfig):
+        raise FreespaceInputError(f"config must be a BarnConfig, got {type(config).__name__}")
+    collision = bool(collision)
+    if collision and config.max_cows < 1:
+        raise FreespaceInputError("collision frames need BarnConfig.max_cows >= 1")
+    scene_seq, noise_seq = np.random.SeedSequence(int(seed)).spawn(2)
+    rng = np.random.default_rng(scene_seq)
+    intrinsics = config.camera.intrinsics
+    tries = 0
+    while True:
+        tries += 1
+        if tries > config.max_tries:
+            raise FreespaceInputError(
+                f"no {CLASSES[int(collision)]} scene in {config.max_tries} draws for seed {seed}; widen the BarnConfig"
+            )
+        drawn = _draw_layout(rng, collision, config)
+        if drawn is None:
+            continue
+        layout, hard = drawn
+        scene = barn_scene(layout, intrinsics)
+        if not collision and scene.info["protrusion_all_m"] >= config.threshold_m:
+            continue
+        ideal, ids = render_scene_ids(scene, intrinsics)
+        seen = visible_protrusion(scene, ideal, ids, intrinsics, valid=measurable(ideal, config.camera),
+                                  region=config.label_region, threshold_m=config.threshold_m,
+                                  min_pixels=config.min_pixels)
+        if seen.label == int(collision):
+            break
+
+    noise = np.random.default_rng(noise_seq)
+    camera = dataclasses.replace(config.camera, subpixel=float(noise.uniform(*config.subpixel)),
+                                 dropout_fraction=float(noise.uniform(*config.dropout_fraction)))
+    depth = render_depth(ideal, camera, noise)
+    point: Sequence[float | None] = seen.point_m if seen.point_m is not None else (None, None, None)
+    metadata: dict[str, Any] = {
+        "seed": int(seed),
+        "label": seen.label,
+        "class": CLASSES[seen.label],
+        "fence_kind": layout.fence.kind,
+        "fence_distance_m": layout.distance_m,
+        "yaw_deg": layout.yaw_deg,
+        "pitch_deg": layout.pitch_deg,
+        "sensor_height_m": layout.sensor_height_m,
+        "fence_back_m": layout.fence.back_m,
+        "n_cows": len(layout.cows),
+        "cow_protrusions_m": [c.protrusion_m for c in layout.cows],
+        "protrusion_m": seen.protrusion_m,
+        "protrusion_all_m": _none_if_inf(scene.info["protrusion_all_m"]),
+        "head_x_m": point[0],
+        "head_y_m": point[1],
+        "head_z_m": point[2],
+        "collision_pixels": seen.pixels,
+        "hard_case": hard,
+        "feed": bool(layout.feed),
+        "n_feed_piles": len(layout.feed),
+        "feed_protrusion_m": _none_if_inf(scene.info["feed_protrusion_m"]),
+        "subpixel": camera.subpixel,
+        "dropout_fraction": camera.dropout_fraction,
+        "tries": tries,
+    }
+    return BarnFrame(scene=scene, depth=depth, label=seen.label, metadata=metadata, camera=camera, layout=layout)
+

@@ -1,0 +1,275 @@
+"""Generate the barn collision data set: :func:`barn_frame` frames turned into CGMs and voxel grids, on disk.
+
+Split: ``per_class`` frames of each class; of those, ``n_test = round(per_class * test_fraction)`` (at least 1
+when ``test_fraction > 0`` and ``per_class >= 2``, at most ``per_class - 1``) go to the test split and the rest to
+train, so the paper's per_class=2000 gives 1800 + 200 per class. Frame ``index`` of class ``label`` in ``split``
+has the seed ``SeedSequence(seed, spawn_key=(split_id, label, index)).generate_state(1, uint64) >> 11`` (53
+bits: exact in any JSON reader), split_id 0 train, 1 test: train and test seeds come from disjoint spawn keys
+(and are checked to differ). Each split is then shuffled with ``SeedSequence(seed, spawn_key=(split_id, 2, 0))``
+so the classes interleave. A frame depends on its seed only, so ``workers`` does not change any byte.
+
+Files in ``out_dir`` (each written atomically; ``card.json`` is removed first and written last, with the size and
+SHA-256 of every other file, so a folder holds a complete data set exactly when its card is there and matches):
+
+* ``card.json``: what the set is (format ``freespace-barn`` version 1; see :func:`generate_barn_dataset`).
+* ``train.cgm.npz``, ``test.cgm.npz``: CGM files (:mod:`freespace.grid.storage`) of the (B, 2, H, W) float32
+  batch, ``meta = {"labels": [...], "frames": [per-frame metadata]}``.
+* ``train.vox.npz``, ``test.vox.npz``: arrays ``voxels`` (B, D, D, D) uint8 occupancy laid out (z, y, x)
+  (:func:`~freespace.grid.voxel.voxel_grid`) and ``labels`` (B,) int64, the same order.
+* with ``save_clouds``: ``clouds/<split>_<index>.ply``, the back-projected z16 cloud of every valid pixel
+  (binary PLY, float32 x, y, z, sensor frame, metres).
+
+The NPZ files are written with fixed zip timestamps, so the same arguments give the same bytes.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import hashlib
+import io
+import json
+import multiprocessing
+import os
+import sys
+import zipfile
+from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+from tqdm import tqdm
+
+from freespace import __version__
+from freespace.core.atomic import atomic_write
+from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.grid.cgm import depth_to_cgm
+from freespace.grid.spec import GridSpec
+from freespace.grid.storage import encode_cgm
+from freespace.grid.voxel import MAX_VOXELS_PER_AXIS, voxel_grid
+from freespace.io.barn import CARD, FORMAT, SPLITS, VERSION
+from freespace.io.depth import depth_to_points
+from freespace.io.ply import write_ply
+from freespace.synth.barn import CLASSES, BarnConfig, barn_frame
+
+LABEL_RULE = (
+    "label 1 (collision) iff at least min_pixels (10) pixels of the ideal, noise-free depth image see a cow part "
+    "(skull, muzzle, ears, neck, body or legs) at points p with protrusion(p) >= threshold_m (0.05 m), where "
+    "protrusion(p) = z_face(p_x, p_y) - p_z is the distance in front of the fence's front-face plane along the "
+    "sensor's z axis, each p inside label_region (sensor frame, default GridSpec: -0.75 <= x < 0.75, "
+    "-0.5 <= y < 0.5, 0 < z <= 2 m) and each pixel measurable by the D435 (in range, seen by both imagers). "
+    "label 0 (no_collision) frames have no cow part anywhere, seen or not, protruding threshold_m or more (feed, "
+    "floor and fence in front of or at the face never count). Scenes with a protrusion >= threshold_m only where "
+    "the rule does not see it are in neither class. Computed from the scene geometry, not from drawn parameters."
+)
+SPLIT_RULE = (
+    "per class: n_test = round(per_class * test_fraction), at least 1 when test_fraction > 0 and per_class >= 2, at "
+    "most per_class - 1; n_train = per_class - n_test. Frame seed = SeedSequence(seed, spawn_key=(split_id, label, "
+    "index)).generate_state(1, uint64)[0] >> 11, split_id 0 train / 1 test; each split shuffled with "
+    "SeedSequence(seed, spawn_key=(split_id, 2, 0))."
+)
+
+_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+#: The scene configuration used when none is given.
+DEFAULT_CONFIG = BarnConfig()
+
+
+def split_counts(per_class: int, test_fraction: float) -> dict[str, int]:
+    """Frames per class in each split: ``{"train": n, "test": n}`` (rule in the module notes)."""
+    n_test = round(per_class * test_fraction)
+    if test_fraction > 0 and per_class >= 2:
+        n_test = min(max(n_test, 1), per_class - 1)
+    return {"train": per_class - n_test, "test": n_test}
+
+
+def frame_seed(seed: int, split: str, label: int, index: int) -> int:
+    """The seed of frame ``index`` of class ``label`` in ``split``: a 53-bit integer from numpy's SeedSequence."""
+    key = (SPLITS.index(split), int(label), int(index))
+    return int(np.random.SeedSequence(int(seed), spawn_key=key).generate_state(1, np.uint64)[0] >> np.uint64(11))
+
+
+def _order(seed: int, split: str, n_per_class: int) -> list[tuple[int, int]]:
+    """(label, class index) of each position of the split, classes interleaved by a seeded shuffle."""
+    items = [(label, i) for label in (0, 1) for i in range(n_per_class)]
+    rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SPLITS.index(split), 2, 0)))
+    return [items[k] for k in rng.permutation(len(items))]
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A compressed NPZ (as ``np.savez_compressed`` writes it, never pickled) with fixed zip timestamps, so the
+    same arrays always give the same bytes."""
+    buffer = io.BytesIO()
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, array in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(array), allow_pickle=False)
+    return buffer.getvalue()
+
+
+def _restamped(data: bytes) -> bytes:
+    """The NPZ ``data`` rewritten by :func:`npz_bytes` (``np.savez_compressed`` stamps the current time)."""
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        return npz_bytes({name: z[name] for name in z.files})
+
+
+@dataclass(frozen=True)
+class _Settings:
+    spec: GridSpec
+    voxel_size: int
+    config: BarnConfig
+    clouds_dir: str | None
+
+
+def _make_frame(settings: _Settings, job: tuple[str, int, int, int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+    """One frame's CGM (2, H, W) float32, voxels (D, D, D) uint8 and metadata; top level, so spawn can pickle it."""
+    split, index, seed, label = job
+    frame = barn_frame(seed, bool(label), settings.config)
+    camera = frame.camera
+    cgm = depth_to_cgm(frame.depth, camera.intrinsics, settings.spec, camera.depth_scale)
+    points = depth_to_points(frame.depth.astype(np.float64) * camera.depth_scale, camera.intrinsics)
+    voxels = voxel_grid(points, settings.spec, settings.voxel_size).astype(np.uint8)
+    meta = {**frame.metadata, "split": split, "index": index}
+    if settings.clouds_dir is not None:
+        name = f"{split}_{index}.ply"
+        write_ply(Path(settings.clouds_dir) / name, points.astype(np.float32))
+        meta["cloud"] = f"clouds/{name}"
+    return cgm, voxels, meta
+
+
+def _write(path: Path, data: bytes) -> dict[str, Any]:
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(data)
+    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+
+
+def _check_int(value: object, name: str, low: int, high: int | None = None) -> int:
+    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low or (
+        high is not None and value > high
+    ):
+        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
+        raise FreespaceInputError(f"{name} must be an integer {bound}, got {value!r}")
+    return int(value)
+
+
+def generate_barn_dataset(
+    out_dir: str | os.PathLike[str],
+    per_class: int,
+    seed: int,
+    *,
+    test_fraction: float = 0.1,
+    spec: GridSpec = GridSpec(),
+    voxel_size: int = 32,
+    save_clouds: bool = False,
+    workers: int = 1,
+    progress: bool = True,
+    config: BarnConfig = DEFAULT_CONFIG,
+) -> Path:
+    """Generate ``per_class`` frames of each class, split into train and test, and write them to ``out_dir``.
+
+    Args:
+        out_dir: output folder (created); an earlier data set there is replaced file by file.
+        per_class: frames per class, >= 1 (the paper: 2000).
+        seed: integer >= 0; every frame's seed derives from it (module notes).
+        test_fraction: share of each class in the test split, in [0, 1).
+        spec: the CGM grid; the voxel grid spans the same region.
+        voxel_size: voxels per axis (VoxNet: 32).
+        save_clouds: also write each frame's point cloud as ``clouds/<split>_<index>.ply``.
+        workers: processes (spawned); the output does not depend on it.
+        progress: a tqdm bar on stderr (shown only on a terminal).
+        config: how scenes are drawn and the D435 model.
+
+    Returns:
+        ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``per_class``,
+        ``test_fraction``, ``counts`` ({split: {class name: frames}}), ``spec``, ``voxel_size``, ``camera``
+        (D435Config fields), ``scene_config`` (BarnConfig fields), ``classes`` (names by label),
+        ``label_rule``, ``split_rule``, ``created_with`` (freespace version), ``clouds`` (bool) and ``files``
+        ({name: {"bytes", "sha256"}}).
+    """
+    per_class = _check_int(per_class, "per_class", 1)
+    seed = _check_int(seed, "seed", 0)
+    voxel_size = _check_int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS)
+    workers = _check_int(workers, "workers", 1)
+    if isinstance(test_fraction, bool) or not isinstance(test_fraction, int | float) or not 0 <= test_fraction < 1:
+        raise FreespaceInputError(f"test_fraction must be a number in [0, 1), got {test_fraction!r}")
+    if not isinstance(spec, GridSpec):
+        raise FreespaceInputError(f"spec must be a GridSpec, got {type(spec).__name__}")
+    if not isinstance(config, BarnConfig):
+        raise FreespaceInputError(f"config must be a BarnConfig, got {type(config).__name__}")
+    out = Path(out_dir)
+    if out.exists() and not out.is_dir():
+        raise FreespaceInputError("not a folder", out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / CARD).unlink(missing_ok=True)  # until the new card is written, the folder is no data set
+
+    counts = split_counts(per_class, float(test_fraction))
+    jobs: dict[str, list[tuple[str, int, int, int]]] = {}
+    for split in SPLITS:
+        order = _order(seed, split, counts[split])
+        jobs[split] = [(split, pos, frame_seed(seed, split, label, i), label) for pos, (label, i) in enumerate(order)]
+    seeds = [job[2] for split in SPLITS for job in jobs[split]]
+    if len(set(seeds)) != len(seeds):  # 53-bit hashes: astronomically unlikely, but never silently
+        raise FreespaceInputError(f"seed {seed} gives two frames the same frame seed; choose another seed")
+
+    clouds_dir = out / "clouds" if save_clouds else None
+    if clouds_dir is not None:
+        clouds_dir.mkdir(exist_ok=True)
+    make = functools.partial(_make_frame, _Settings(spec, voxel_size, config, None if clouds_dir is None
+                                                    else str(clouds_dir)))
+    bar = tqdm(total=len(seeds), desc="barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
+    files: dict[str, dict[str, Any]] = {}
+    # A pool of spawned processes (fork is unsafe with threads); unlike multiprocessing.Pool it raises
+    # BrokenProcessPool instead of hanging when a worker dies.
+    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1 else None
+    try:
+        for split in SPLITS:
+            results = []
+            stream = pool.map(make, jobs[split], chunksize=4) if pool is not None else map(make, jobs[split])
+            try:
+                for result in stream:
+                    results.append(result)
+                    bar.update(1)
+            except BrokenProcessPool as exc:
+                raise FreespaceError(
+                    "a worker process died (out of memory, or a script without an `if __name__ == \"__main__\":` "
+                    "guard, which spawned workers need); try workers=1"
+                ) from exc
+            n = len(results)
+            cgm = np.stack([r[0] for r in results]) if n else np.zeros((0, *spec.shape), np.float32)
+            voxels = np.stack([r[1] for r in results]) if n else np.zeros((0, *(voxel_size,) * 3), np.uint8)
+            labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)
+            frames = [r[2] for r in results]
+            meta = {"labels": labels.tolist(), "frames": frames}
+            cgm_bytes = _restamped(encode_cgm(cgm, spec, meta=meta))
+            files[f"{split}.cgm.npz"] = _write(out / f"{split}.cgm.npz", cgm_bytes)
+            vox_bytes = npz_bytes({"voxels": voxels, "labels": labels})
+            files[f"{split}.vox.npz"] = _write(out / f"{split}.vox.npz", vox_bytes)
+    finally:
+        bar.close()
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+    card = {
+        "format": FORMAT,
+        "version": VERSION,
+        "seed": seed,
+        "per_class": per_class,
+        "test_fraction": float(test_fraction),
+        "counts": {split: {name: counts[split] for name in CLASSES} for split in SPLITS},
+        "spec": spec.to_dict(),
+        "voxel_size": voxel_size,
+        "camera": dataclasses.asdict(config.camera),
+        "scene_config": config.to_dict(),
+        "classes": list(CLASSES),
+        "label_rule": LABEL_RULE,
+        "split_rule": SPLIT_RULE,
+        "created_with": __version__,
+        "clouds": bool(save_clouds),
+        "files": files,
+    }
+    _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    return out
