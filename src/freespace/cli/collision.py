@@ -38,6 +38,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--data", required=True, metavar="DIR")
     e.add_argument("--split", default="test", choices=("test", "train"))
     e.add_argument("--json", action="store_true", help="print one JSON array")
+    e.add_argument("--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR")
     e.set_defaults(run=run_eval)
 
     r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
@@ -101,10 +102,17 @@ def run_eval(args: argparse.Namespace) -> int:
 
     data = load_barn_dataset(args.data)
     split = data.test if args.split == "test" else data.train
-    results = []
+    results, models = [], {}
     for path in args.checkpoint:
         model = load_collision_model(path)
-        results.append(evaluate(model, split, name=f"{model.kind} ({path})"))
+        name = model.kind if model.kind not in models else f"{model.kind} ({path})"
+        models[name] = model
+        results.append(evaluate(model, split, name=name))
+    if args.report:
+        from freespace.eval.report_collision import write_report
+
+        report = write_report(args.report, data, models, {r.name: r for r in results})
+        print(f"report: {report}", file=sys.stderr)
     if args.json:
         print(json.dumps([r.to_dict() for r in results]))
         return EXIT_OK
