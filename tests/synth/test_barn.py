@@ -212,6 +212,11 @@ def test_config_ranges_are_used() -> None:
     assert m["n_cows"] == 1 and not m["feed"] and m["subpixel"] == 0.07
 
 
+def test_fence_alone() -> None:
+    m = barn_frame(2, False, BarnConfig(max_cows=0, hard_fraction=1.0)).metadata
+    assert m["n_cows"] == 0 and m["protrusion_m"] is None and m["protrusion_all_m"] is None and not m["hard_case"]
+
+
 def test_impossible_class_gives_up() -> None:
     # At 0.45 m no head can come 5 cm out and stay beyond 0.38 m from the sensor.
     config = BarnConfig(distance_m=(0.45, 0.45), min_head_depth_m=0.38, max_tries=3)

@@ -11,10 +11,10 @@ import numpy as np
 import pytest
 
 from freespace.core.errors import FreespaceInputError
-from freespace.grid import load_cgm
+from freespace.grid import GridSpec, encode_cgm, load_cgm
 from freespace.io import read_ply
 from freespace.synth import barn_dataset
-from freespace.synth.barn_dataset import frame_seed, generate_barn_dataset, npz_bytes, split_counts
+from freespace.synth.barn_dataset import cgm_file_bytes, frame_seed, generate_barn_dataset, npz_bytes, split_counts
 
 FILES = ("card.json", "train.cgm.npz", "test.cgm.npz", "train.vox.npz", "test.vox.npz")
 
@@ -118,6 +118,20 @@ def test_npz_bytes_are_stable_and_loadable() -> None:
     assert data == npz_bytes({k: v.copy() for k, v in arrays.items()})
     with np.load(io.BytesIO(data), allow_pickle=False) as z:
         assert z.files == ["a", "b"] and z["a"].tolist() == [[0, 1, 2], [3, 4, 5]]
+
+
+def test_cgm_file_is_what_encode_cgm_writes() -> None:
+    spec = GridSpec()
+    cgm = np.random.default_rng(0).random((3, *spec.shape)).astype(np.float32)
+    meta = {"labels": [0, 1, 0], "frames": [{"seed": 1}, {"seed": 2}, {"seed": 3}]}
+    ours, theirs = cgm_file_bytes(cgm, spec, meta), encode_cgm(cgm, spec, meta=meta)
+    with np.load(io.BytesIO(ours)) as a, np.load(io.BytesIO(theirs)) as b:
+        assert a.files == b.files
+        for name in a.files:
+            assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes()
+    assert ours == cgm_file_bytes(cgm.copy(), spec, meta)  # same bytes, whatever the clock says
+    with pytest.raises(FreespaceInputError):
+        cgm_file_bytes(cgm.astype(np.float16), spec, meta)
 
 
 @pytest.mark.parametrize(

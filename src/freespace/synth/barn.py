@@ -726,7 +726,7 @@ class BarnConfig:
         ]
         for ok, message in checks:
             if not ok:
-                raise FreespaceInputError(f"BarnConfig: {message}; got {self!r}")
+                raise FreespaceInputError(f"BarnConfig: {message}")
         if not isinstance(self.label_region, GridSpec):
             raise FreespaceInputError(f"BarnConfig.label_region must be a GridSpec, got {self.label_region!r}")
 
@@ -875,7 +875,7 @@ def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) 
     pose = _Pose(distance, yaw, pitch, height)
     if pose.floor_y <= 0.05:  # the floor would be above the sensor
         return None
-    hard = bool(rng.random() < config.hard_fraction)
+    hard = bool(rng.random() < config.hard_fraction) and config.max_cows >= 1
     if collision:
         n_cows = int(rng.integers(1, max(config.max_cows, 1) + 1))
         others = rng.choice(["inside", "slight", "through"], size=n_cows - 1, p=[0.5, 0.2, 0.3]).tolist()

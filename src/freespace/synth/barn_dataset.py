@@ -45,9 +45,9 @@ from tqdm import tqdm
 from freespace import __version__
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.grid import storage
 from freespace.grid.cgm import depth_to_cgm
 from freespace.grid.spec import GridSpec
-from freespace.grid.storage import encode_cgm
 from freespace.grid.voxel import MAX_VOXELS_PER_AXIS, voxel_grid
 from freespace.io.barn import CARD, FORMAT, SPLITS, VERSION
 from freespace.io.depth import depth_to_points
@@ -111,10 +111,15 @@ def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
     return buffer.getvalue()
 
 
-def _restamped(data: bytes) -> bytes:
-    """The NPZ ``data`` rewritten by :func:`npz_bytes` (``np.savez_compressed`` stamps the current time)."""
-    with np.load(io.BytesIO(data), allow_pickle=False) as z:
-        return npz_bytes({name: z[name] for name in z.files})
+def cgm_file_bytes(cgm: np.ndarray, spec: GridSpec, meta: dict[str, Any]) -> bytes:
+    """The bytes :func:`~freespace.grid.storage.encode_cgm` gives for a float32 batch, but with fixed zip
+    timestamps (``np.savez_compressed`` stamps the current time): the same header and arrays, so
+    :func:`~freespace.grid.storage.load_cgm` reads it; a test pins the two to the same arrays."""
+    if cgm.dtype != np.float32 or cgm.ndim != 4 or cgm.shape[1:] != spec.shape:
+        raise FreespaceInputError(f"cgm must be (B, *{spec.shape}) float32, got {cgm.shape} {cgm.dtype}")
+    header = {"format": storage.FORMAT, "version": storage.VERSION, "spec": spec.to_dict(), "meta": meta}
+    header_bytes = json.dumps(header, sort_keys=True).encode("utf-8")
+    return npz_bytes({"cgm": cgm, "header": np.frombuffer(header_bytes, dtype=np.uint8)})
 
 
 @dataclass(frozen=True)
@@ -227,24 +232,24 @@ def generate_barn_dataset(
     pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1 else None
     try:
         for split in SPLITS:
-            results = []
+            n = len(jobs[split])
+            cgm = np.empty((n, *spec.shape), dtype=np.float32)  # filled in place: the train split is ~0.5 GB
+            voxels = np.empty((n, *(voxel_size,) * 3), dtype=np.uint8)
+            frames = []
             stream = pool.map(make, jobs[split], chunksize=4) if pool is not None else map(make, jobs[split])
             try:
-                for result in stream:
-                    results.append(result)
+                for i, (frame_cgm, frame_voxels, frame_meta) in enumerate(stream):
+                    cgm[i], voxels[i] = frame_cgm, frame_voxels
+                    frames.append(frame_meta)
                     bar.update(1)
             except BrokenProcessPool as exc:
                 raise FreespaceError(
                     "a worker process died (out of memory, or a script without an `if __name__ == \"__main__\":` "
                     "guard, which spawned workers need); try workers=1"
                 ) from exc
-            n = len(results)
-            cgm = np.stack([r[0] for r in results]) if n else np.zeros((0, *spec.shape), np.float32)
-            voxels = np.stack([r[1] for r in results]) if n else np.zeros((0, *(voxel_size,) * 3), np.uint8)
             labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)
-            frames = [r[2] for r in results]
             meta = {"labels": labels.tolist(), "frames": frames}
-            cgm_bytes = _restamped(encode_cgm(cgm, spec, meta=meta))
+            cgm_bytes = cgm_file_bytes(cgm, spec, meta)
             files[f"{split}.cgm.npz"] = _write(out / f"{split}.cgm.npz", cgm_bytes)
             vox_bytes = npz_bytes({"voxels": voxels, "labels": labels})
             files[f"{split}.vox.npz"] = _write(out / f"{split}.vox.npz", vox_bytes)
