@@ -13,11 +13,12 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, depth_to_cgm
+from freespace.grid.storage import npz_bytes
 from freespace.grid.voxel import voxel_grid
 from freespace.io.barn import load_barn_dataset
 from freespace.io.depth import depth_to_points
 from freespace.synth.barn import barn_frame
-from freespace.synth.barn_dataset import generate_barn_dataset, npz_bytes
+from freespace.synth.barn_dataset import generate_barn_dataset
 
 
 @pytest.fixture(scope="module")

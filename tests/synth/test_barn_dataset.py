@@ -12,9 +12,10 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, encode_cgm, load_cgm
+from freespace.grid.storage import npz_bytes
 from freespace.io import read_ply
 from freespace.synth import barn_dataset
-from freespace.synth.barn_dataset import cgm_file_bytes, frame_seed, generate_barn_dataset, npz_bytes, split_counts
+from freespace.synth.barn_dataset import frame_seed, generate_barn_dataset, split_counts
 
 FILES = ("card.json", "train.cgm.npz", "test.cgm.npz", "train.vox.npz", "test.vox.npz")
 
@@ -120,18 +121,13 @@ def test_npz_bytes_are_stable_and_loadable() -> None:
         assert z.files == ["a", "b"] and z["a"].tolist() == [[0, 1, 2], [3, 4, 5]]
 
 
-def test_cgm_file_is_what_encode_cgm_writes() -> None:
+def test_cgm_files_do_not_depend_on_the_clock(monkeypatch) -> None:
     spec = GridSpec()
     cgm = np.random.default_rng(0).random((3, *spec.shape)).astype(np.float32)
     meta = {"labels": [0, 1, 0], "frames": [{"seed": 1}, {"seed": 2}, {"seed": 3}]}
-    ours, theirs = cgm_file_bytes(cgm, spec, meta), encode_cgm(cgm, spec, meta=meta)
-    with np.load(io.BytesIO(ours)) as a, np.load(io.BytesIO(theirs)) as b:
-        assert a.files == b.files
-        for name in a.files:
-            assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes()
-    assert ours == cgm_file_bytes(cgm.copy(), spec, meta)  # same bytes, whatever the clock says
-    with pytest.raises(FreespaceInputError):
-        cgm_file_bytes(cgm.astype(np.float16), spec, meta)
+    first = encode_cgm(cgm, spec, meta=meta)
+    monkeypatch.setattr("time.time", lambda: 2_000_000_000.0)  # another day
+    assert encode_cgm(cgm.copy(), spec, meta=meta) == first
 
 
 @pytest.mark.parametrize(

@@ -21,6 +21,9 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 
+#: Zip member timestamp: fixed, so that the same arrays always give the same bytes (np.savez stamps the clock).
+ZIP_TIME = (1980, 1, 1, 0, 0, 0)
+
 FORMAT = "freespace-cgm"
 VERSION = 1
 SUFFIX = ".cgm.npz"
@@ -60,8 +63,20 @@ def encode_cgm(
         header_bytes = json.dumps(header, sort_keys=True).encode("utf-8")
     except TypeError as exc:
         raise FreespaceInputError(f"meta must be JSON-serialisable: {exc}") from exc
+    return npz_bytes({"cgm": data, "header": np.frombuffer(header_bytes, dtype=np.uint8)})
+
+
+def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
+    """A compressed NPZ, as ``np.savez_compressed`` writes it (never pickled), but deterministic: every zip member
+    has the fixed timestamp :data:`ZIP_TIME`, so the same arrays give the same bytes at any time."""
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, cgm=data, header=np.frombuffer(header_bytes, dtype=np.uint8))
+    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
+        for name, array in arrays.items():
+            info = zipfile.ZipInfo(f"{name}.npy", date_time=ZIP_TIME)
+            info.compress_type = zipfile.ZIP_DEFLATED
+            info.external_attr = 0o644 << 16
+            with zf.open(info, "w", force_zip64=True) as f:
+                np.lib.format.write_array(f, np.ascontiguousarray(array), allow_pickle=False)
     return buffer.getvalue()
 
 

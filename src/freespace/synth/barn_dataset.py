@@ -27,12 +27,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import hashlib
-import io
 import json
 import multiprocessing
 import os
 import sys
-import zipfile
 from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
@@ -71,7 +69,6 @@ SPLIT_RULE = (
     "SeedSequence(seed, spawn_key=(split_id, 2, 0))."
 )
 
-_ZIP_TIME = (1980, 1, 1, 0, 0, 0)
 #: The scene configuration used when none is given.
 DEFAULT_CONFIG = BarnConfig()
 
@@ -95,31 +92,6 @@ def _order(seed: int, split: str, n_per_class: int) -> list[tuple[int, int]]:
     items = [(label, i) for label in (0, 1) for i in range(n_per_class)]
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SPLITS.index(split), 2, 0)))
     return [items[k] for k in rng.permutation(len(items))]
-
-
-def npz_bytes(arrays: dict[str, np.ndarray]) -> bytes:
-    """A compressed NPZ (as ``np.savez_compressed`` writes it, never pickled) with fixed zip timestamps, so the
-    same arrays always give the same bytes."""
-    buffer = io.BytesIO()
-    with zipfile.ZipFile(buffer, "w", compression=zipfile.ZIP_DEFLATED) as zf:
-        for name, array in arrays.items():
-            info = zipfile.ZipInfo(f"{name}.npy", date_time=_ZIP_TIME)
-            info.compress_type = zipfile.ZIP_DEFLATED
-            info.external_attr = 0o644 << 16
-            with zf.open(info, "w", force_zip64=True) as f:
-                np.lib.format.write_array(f, np.ascontiguousarray(array), allow_pickle=False)
-    return buffer.getvalue()
-
-
-def cgm_file_bytes(cgm: np.ndarray, spec: GridSpec, meta: dict[str, Any]) -> bytes:
-    """The bytes :func:`~freespace.grid.storage.encode_cgm` gives for a float32 batch, but with fixed zip
-    timestamps (``np.savez_compressed`` stamps the current time): the same header and arrays, so
-    :func:`~freespace.grid.storage.load_cgm` reads it; a test pins the two to the same arrays."""
-    if cgm.dtype != np.float32 or cgm.ndim != 4 or cgm.shape[1:] != spec.shape:
-        raise FreespaceInputError(f"cgm must be (B, *{spec.shape}) float32, got {cgm.shape} {cgm.dtype}")
-    header = {"format": storage.FORMAT, "version": storage.VERSION, "spec": spec.to_dict(), "meta": meta}
-    header_bytes = json.dumps(header, sort_keys=True).encode("utf-8")
-    return npz_bytes({"cgm": cgm, "header": np.frombuffer(header_bytes, dtype=np.uint8)})
 
 
 @dataclass(frozen=True)
@@ -249,9 +221,9 @@ def generate_barn_dataset(
                 ) from exc
             labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)
             meta = {"labels": labels.tolist(), "frames": frames}
-            cgm_bytes = cgm_file_bytes(cgm, spec, meta)
+            cgm_bytes = storage.encode_cgm(cgm, spec, meta=meta)
             files[f"{split}.cgm.npz"] = _write(out / f"{split}.cgm.npz", cgm_bytes)
-            vox_bytes = npz_bytes({"voxels": voxels, "labels": labels})
+            vox_bytes = storage.npz_bytes({"voxels": voxels, "labels": labels})
             files[f"{split}.vox.npz"] = _write(out / f"{split}.vox.npz", vox_bytes)
     finally:
         bar.close()

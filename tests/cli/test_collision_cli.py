@@ -1,0 +1,93 @@
+"""`freespace collision train | eval | predict` on a tiny generated data set."""
+
+import json
+
+import numpy as np
+import pytest
+
+from freespace.cli import main
+from freespace.io import write_ply
+from freespace.synth.barn import barn_frame
+from freespace.synth.barn_dataset import generate_barn_dataset
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return generate_barn_dataset(tmp_path_factory.mktemp("barn"), per_class=4, seed=11, progress=False)
+
+
+@pytest.fixture(scope="module")
+def runs(tiny, tmp_path_factory):
+    out = tmp_path_factory.mktemp("runs")
+    for model, epochs in (("cgmnet", 2), ("voxnet", 2), ("rule", 1)):
+        rc = main(["collision", "train", "--model", model, "--data", str(tiny), "--out", str(out / model),
+                   "--epochs", str(epochs), "--batch-size", "4"])
+        assert rc == 0
+    return out
+
+
+def test_train_writes_checkpoints(runs):
+    for name in ("model.safetensors", "model.json", "optimizer.safetensors"):
+        assert (runs / "cgmnet" / name).is_file()
+    info = json.loads((runs / "cgmnet" / "model.json").read_text())
+    assert info["architecture"] == "cgmnet" and info["metadata"]["metrics"]["epochs"] == 2
+    assert (runs / "rule" / "rule.json").is_file()
+
+
+def test_eval_json(runs, tiny, capsys):
+    capsys.readouterr()
+    paths = [str(runs / m) for m in ("cgmnet", "voxnet", "rule")]
+    assert main(["collision", "eval", "--checkpoint", *paths, "--data", str(tiny), "--json"]) == 0
+    results = json.loads(capsys.readouterr().out)
+    assert len(results) == 3
+    for r in results:
+        assert 0 <= r["accuracy"] <= 1 and r["ci95"][0] <= r["accuracy"] <= r["ci95"][1]
+        assert np.array(r["confusion_figure13"]).sum() == r["n"] == 2  # 10 % of 4 per class, at least 1 each
+
+
+def test_resume_extends_the_run(runs, tiny):
+    rc = main(["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(runs / "cgmnet"),
+               "--epochs", "3", "--batch-size", "4", "--resume"])
+    assert rc == 0
+    info = json.loads((runs / "cgmnet" / "model.json").read_text())
+    assert info["metadata"]["history"]["epoch"] == [1, 2, 3]
+
+
+@pytest.mark.parametrize("model", ["cgmnet", "voxnet", "rule"])
+def test_predict_json_on_binary_ply_and_depth_png(runs, tmp_path, capsys, model):
+    from PIL import Image
+
+    frame = barn_frame(5, collision=True)
+    from freespace.grid.reference import reference_depth_points
+
+    intr = frame.camera.intrinsics
+    pts = reference_depth_points(frame.depth, intr, frame.camera.depth_scale).astype(np.float32)
+    write_ply(tmp_path / "frame.ply", pts)  # a binary PLY in the sensor frame, as other programs write
+    Image.fromarray(frame.depth).save(tmp_path / "frame_depth.png")
+
+    (tmp_path / "frame_depth.json").write_text(json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx,
+                                                           "cy": intr.cy, "depth_scale": 0.001}))
+    capsys.readouterr()
+    rc = main(["collision", "predict", "--checkpoint", str(runs / model), str(tmp_path / "frame.ply"),
+               str(tmp_path / "frame_depth.png"), "--json"])
+    assert rc == 0
+    rows = json.loads(capsys.readouterr().out)
+    assert [r["path"] for r in rows] == [str(tmp_path / "frame.ply"), str(tmp_path / "frame_depth.png")]
+    for r in rows:
+        assert r["label"] in ("collision", "no_collision") and 0 <= r["probability"] <= 1
+        assert r["nearest"] is None or set(r["nearest"]) >= {"x", "y", "z", "distance"}
+    assert rows[0]["probability"] == pytest.approx(rows[1]["probability"], abs=1e-5)  # same frame, two formats
+
+
+def test_predict_bad_input(runs, tmp_path, capsys):
+    bad = tmp_path / "bad.ply"
+    bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\nproperty float x\nend_header\n")
+    capsys.readouterr()
+    assert main(["collision", "predict", "--checkpoint", str(runs / "cgmnet"), str(bad), "--json"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bad.ply" in err[0]
+
+
+def test_train_bad_data_folder(tmp_path, capsys):
+    assert main(["collision", "train", "--model", "cgmnet", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
+    assert "card.json" in capsys.readouterr().err
