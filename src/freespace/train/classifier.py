@@ -33,8 +33,10 @@ class TrainConfig:
         batch_size: frames per step.
         lr: Adam learning rate.
         weight_decay: Adam's L2 term.
-        seed: seeds initialisation, shuffling and dropout.
+        seed: seeds initialisation, shuffling, augmentation and dropout.
         threads: torch intra-op threads (None: torch's default).
+        hflip: augment by mirroring each training frame left-right (the last axis, x) with probability 0.5: a
+            mirrored barn is as real as the original, and the label does not change.
     """
 
     epochs: int = 12
@@ -43,6 +45,7 @@ class TrainConfig:
     weight_decay: float = 0.0
     seed: int = 0
     threads: int | None = None
+    hflip: bool = True
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -164,9 +167,14 @@ def train_classifier(
         shuffle = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch, 1))
         order = torch.randperm(len(x_train), generator=shuffle)
         model.train()
+        flips = torch.rand(len(order), generator=shuffle) < 0.5
         for i in range(0, len(order), config.batch_size):
             idx = order[i : i + config.batch_size]
-            loss = nn.functional.cross_entropy(model(x_train[idx]), y_train[idx])
+            xb = x_train[idx]
+            if config.hflip:
+                flip = flips[i : i + config.batch_size]
+                xb = torch.where(flip.view(-1, *([1] * (xb.ndim - 1))), xb.flip(-1), xb)
+            loss = nn.functional.cross_entropy(model(xb), y_train[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
