@@ -28,6 +28,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--epochs", type=int, default=12)
     t.add_argument("--batch-size", type=int, default=32)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    t.add_argument("--weight-decay", type=float, default=0.0, help="Adam L2 term")
+    t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -75,7 +77,7 @@ def run_train(args: argparse.Namespace) -> int:
               f" -> {path}")
         return EXIT_OK
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         threads=args.threads)
+                         threads=args.threads, weight_decay=args.weight_decay, hflip=not args.no_hflip)
     torch.manual_seed(args.seed)  # initial weights
     if args.model == "cgmnet":
         mean, std = channel_statistics(torch.from_numpy(data.train.cgm))
