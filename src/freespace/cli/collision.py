@@ -7,8 +7,6 @@ import json
 import sys
 from pathlib import Path
 
-import numpy as np
-
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import add_depth_options
 from freespace.core.errors import FreespaceError, FreespaceInputError
@@ -51,49 +49,21 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(run=run_predict)
 
 
-def _tensor_inputs(kind: str, split: object) -> object:
-    import torch
-
-    if kind == "voxnet":
-        return torch.from_numpy(split.voxels.astype(np.float32))[:, None]
-    return torch.from_numpy(split.cgm)
-
-
 def run_train(args: argparse.Namespace) -> int:
-    import torch
-
     from freespace.io.barn import load_barn_dataset
-    from freespace.models import channel_statistics, create_model
-    from freespace.models.rule import FenceRule
-    from freespace.train.classifier import TrainConfig, train_classifier
+    from freespace.train.classifier import TrainConfig
+    from freespace.train.collision import train_collision_model
 
     data = load_barn_dataset(args.data)
-    out = Path(args.out)
-    if args.model == "rule":
-        rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
-        path = rule.save(out / "rule.json")
-        train_acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
-        print(f"rule: margin {rule.margin} m, min_cells {rule.min_cells} (training accuracy {100 * train_acc:.1f} %)"
-              f" -> {path}")
-        return EXIT_OK
     config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
                          threads=args.threads, weight_decay=args.weight_decay, hflip=not args.no_hflip)
-    torch.manual_seed(args.seed)  # initial weights
-    if args.model == "cgmnet":
-        mean, std = channel_statistics(torch.from_numpy(data.train.cgm))
-        model = create_model("cgmnet", grid=data.spec, mean=mean, std=std)
+    history = train_collision_model(args.model, data, args.out, config, resume=args.resume,
+                                    log=lambda line: print(line, file=sys.stderr, flush=True))
+    if history is None:
+        print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")
     else:
-        model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
-    y_train = torch.from_numpy(data.train.labels.astype(np.int64))
-    y_test = torch.from_numpy(data.test.labels.astype(np.int64))
-    metadata = {"grid_spec": data.spec.to_dict(), "data": str(args.data), "data_card": data.card}
-    history = train_classifier(
-        model, (_tensor_inputs(args.model, data.train), y_train), (_tensor_inputs(args.model, data.test), y_test),
-        config, out, resume=args.resume, metadata=metadata,
-        log=lambda line: print(line, file=sys.stderr, flush=True),
-    )
-    print(f"{args.model}: {history.epoch[-1]} epochs, test accuracy {100 * history.test_accuracy[-1]:.1f} %, "
-          f"checkpoint in {out}/")
+        print(f"{args.model}: {history.epoch[-1]} epochs, test accuracy {100 * history.test_accuracy[-1]:.1f} %, "
+              f"checkpoint in {args.out}/")
     return EXIT_OK
 
 
