@@ -1,14 +1,18 @@
 """``freespace demo``: the main job on built-in data, end to end.
 
-For now (foundation): Collision Grid Maps of generated D435 frames of a feed fence (with and without a cow's
-head through it, single frames and fused over several frames) and of a real RGB-D frame from the sample data
-(``../shared/data/rgbd``, when present), each saved with its picture, plus a table of bytes per frame.
+1. Collision Grid Maps of generated D435 frames of a feed fence (with and without a cow's head through it,
+   single frames and fused over several frames) and of real RGB-D frames from the sample data
+   (``../shared/data/rgbd``, when present), each saved with its picture, plus a table of bytes per frame.
+2. The collision slice on a reduced data set: generate barn frames, train CGMNet and VoxNet, tune the geometric
+   rule, evaluate all three on held-out frames and write the report (``collision/report/report.md``).
+   ``--full`` runs the paper-sized reproduction instead (2000 frames per class).
 """
 
 from __future__ import annotations
 
 import argparse
 import os
+import time
 from pathlib import Path
 
 import numpy as np
@@ -28,6 +32,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generated scenes")
     p.add_argument("--data", metavar="DIR", help="sample data folder (default: ../shared/data if found)")
+    p.add_argument("--per-class", type=int, default=150, metavar="N", help="barn frames per class (default 150)")
+    p.add_argument("--epochs", type=int, default=8, metavar="N", help="training epochs (default 8)")
+    p.add_argument("--workers", type=int, default=2, metavar="N", help="processes generating frames (default 2)")
+    p.add_argument("--full", action="store_true", help="the paper-sized run: 2000 frames per class, 12 epochs")
     p.set_defaults(run=run)
 
 
@@ -107,6 +115,32 @@ def real(out: Path, data: Path) -> list[dict]:
     return rows
 
 
+def collision_slice(out: Path, seed: int, per_class: int, epochs: int, workers: int) -> list[str]:
+    """Generate, train, evaluate and report; returns the lines of the summary table."""
+    from freespace.eval.collision import evaluate, load_collision_model
+    from freespace.eval.report_collision import write_report
+    from freespace.io.barn import load_barn_dataset
+    from freespace.synth.barn_dataset import generate_barn_dataset
+    from freespace.train.classifier import TrainConfig
+    from freespace.train.collision import train_collision_model
+
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    data = load_barn_dataset(generate_barn_dataset(out / "data", per_class, seed, workers=workers))
+    print(f"barn data set: {len(data.train)} training and {len(data.test)} test frames "
+          f"({time.perf_counter() - t0:.0f} s)")
+    config = TrainConfig(epochs=epochs, seed=seed)
+    models, evaluations = {}, {}
+    for kind in ("cgmnet", "voxnet", "rule"):
+        t0 = time.perf_counter()
+        train_collision_model(kind, data, out / kind, config, log=None)
+        models[kind] = load_collision_model(out / kind)
+        evaluations[kind] = evaluate(models[kind], data.test, name=kind)
+        print(f"{kind}: trained in {time.perf_counter() - t0:.0f} s, test accuracy {evaluations[kind].accuracy}")
+    report = write_report(out / "report", data, models, evaluations)
+    return [f"collision report: {report}"]
+
+
 def run(args: argparse.Namespace) -> int:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -134,4 +168,7 @@ def run(args: argparse.Namespace) -> int:
         "valid pixel)"
     )
     print(f"pictures: {', '.join(sorted(p.name for p in out.glob('*.png')))}")
+    per_class, epochs = (2000, 12) if args.full else (args.per_class, args.epochs)
+    for line in collision_slice(out / "collision", args.seed, per_class, epochs, args.workers):
+        print(line)
     return EXIT_OK
