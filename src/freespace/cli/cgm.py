@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, add_grid_options, grid_from_args
+from freespace.cli.options import add_depth_options, add_grid_options, expand_inputs, grid_from_args
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map, load_cgm, save_cgm
 from freespace.grid.storage import SUFFIX
@@ -49,20 +49,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     i.add_argument("files", nargs="+", metavar="FILE")
     i.add_argument("--json", action="store_true", help="one JSON object per file")
     i.set_defaults(run=run_info)
-
-
-def _expand(inputs: list[str]) -> list[Path]:
-    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
-
-    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
-    paths: list[Path] = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
-        else:
-            paths.append(p)  # missing files are reported by the reader, one line each
-    return paths
 
 
 def _depth_encoding(args: argparse.Namespace):
@@ -109,7 +95,7 @@ def run_build(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise FreespaceInputError("--out must be a folder, it is a file", out_dir)
-    paths = _expand(args.inputs)
+    paths = expand_inputs(args.inputs)
     stems: dict[str, Path] = {}
     for p in paths:
         stem = p.name.split(".")[0]

@@ -8,7 +8,7 @@ import sys
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options
+from freespace.cli.options import add_depth_options, expand_inputs
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 MODELS = ("cgmnet", "voxnet", "rule")
@@ -94,20 +94,6 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _expand(inputs: list[str]) -> list[Path]:
-    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
-
-    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
-    paths: list[Path] = []
-    for item in inputs:
-        p = Path(item)
-        if p.is_dir():
-            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
-        else:
-            paths.append(p)
-    return paths
-
-
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
     from freespace.eval.collision import load_collision_model
@@ -117,7 +103,7 @@ def run_predict(args: argparse.Namespace) -> int:
 
     model = load_collision_model(args.checkpoint)
     rows, failed = [], 0
-    for path in _expand(args.inputs):
+    for path in expand_inputs(args.inputs):
         try:
             cloud = read_points(path, intrinsics=args.intrinsics, depth_encoding=_depth_encoding(args))
             if cloud.frame == "kitti_velodyne":

@@ -47,6 +47,24 @@ def grid_from_args(args: argparse.Namespace) -> GridSpec:
     return GridSpec(**fields)
 
 
+def expand_inputs(inputs: list[str]) -> list[Path]:
+    """Files as given, folders expanded to the supported clouds and depth images inside them (sorted).
+
+    Missing files stay in the list: their reader reports them, one line each.
+    """
+    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
+
+    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
+    paths: list[Path] = []
+    for item in inputs:
+        p = Path(item)
+        if p.is_dir():
+            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
+        else:
+            paths.append(p)
+    return paths
+
+
 def add_depth_options(parser: argparse.ArgumentParser) -> None:
     from freespace.core.camera import PRESETS
     from freespace.io import DEPTH_ENCODINGS

@@ -53,12 +53,10 @@ def nearest_intrusion(points: np.ndarray, cgm: np.ndarray, spec: GridSpec = Grid
         return None
     a, b = line
     p = points.astype(np.float64)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
+    x, z = p[:, 0], p[:, 2]
     with np.errstate(invalid="ignore"):
-        inside = (x >= spec.x_min) & (x < spec.x_max) & (y >= spec.y_min) & (y < spec.y_max) & (z > spec.z_min) & (
-            z <= spec.z_max)
         in_front = (a + b * x) - z
-        hit = inside & (in_front > margin)
+        hit = spec.contains(p) & (in_front > margin)
     if not hit.any():
         return None
     q = p[hit]

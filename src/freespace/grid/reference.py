@@ -26,13 +26,8 @@ def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray
         count: (H, W) int64; sum_z: (H, W) float64, summed in point order.
     """
     p = np.asarray(points, dtype=np.float64)
-    x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    keep = (
-        (x >= spec.x_min) & (x < spec.x_max)
-        & (y >= spec.y_min) & (y < spec.y_max)
-        & (z > spec.z_min) & (z <= spec.z_max)
-    )  # NaN compares False everywhere, so NaN rows drop out here
-    x, y, z = x[keep], y[keep], z[keep]
+    keep = spec.contains(p)  # NaN rows drop out here
+    x, y, z = p[keep, 0], p[keep, 1], p[keep, 2]
     h, w = spec.height, spec.width
     flat = _cell(y, spec.y_min, spec.resolution, h) * w + _cell(x, spec.x_min, spec.resolution, w)
     count = np.bincount(flat, minlength=h * w).reshape(h, w)

@@ -91,6 +91,21 @@ class GridSpec:
             raise FreespaceInputError(f"unknown grid spec keys {unknown}; known: {sorted(known)}")
         return cls(**data)
 
+    def contains(self, points: Any) -> Any:
+        """(N,) bool: which of the (N, 3) points (metres) lie in the region, by the contract's float64 compares.
+
+        NaN compares False everywhere, so rows with NaN are never inside.
+        """
+        import numpy as np
+
+        p = np.asarray(points, dtype=np.float64)
+        x, y, z = p[:, 0], p[:, 1], p[:, 2]
+        with np.errstate(invalid="ignore"):
+            return (
+                (x >= self.x_min) & (x < self.x_max) & (y >= self.y_min) & (y < self.y_max)
+                & (z > self.z_min) & (z <= self.z_max)
+            )
+
     def cell_centers(self) -> tuple[Any, Any]:
         """x centres (W,) and y centres (H,) of the cells, metres."""
         import numpy as np

@@ -43,11 +43,7 @@ def voxel_grid(points: np.ndarray, spec: GridSpec = GridSpec(), size: int = 32) 
     size = int(size)
     p = np.asarray(points, dtype=np.float64)
     x, y, z = p[:, 0], p[:, 1], p[:, 2]
-    keep = (
-        (x >= spec.x_min) & (x < spec.x_max)
-        & (y >= spec.y_min) & (y < spec.y_max)
-        & (z > spec.z_min) & (z <= spec.z_max)
-    )  # NaN compares False everywhere, so NaN rows drop out here
+    keep = spec.contains(p)  # the CGM's region test: NaN rows drop out here
 
     def cell(values: np.ndarray, lo: float, hi: float) -> np.ndarray:
         idx = np.floor((values[keep] - lo) / ((hi - lo) / size)).astype(np.int64)
