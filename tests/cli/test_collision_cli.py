@@ -91,3 +91,54 @@ def test_predict_bad_input(runs, tmp_path, capsys):
 def test_train_bad_data_folder(tmp_path, capsys):
     assert main(["collision", "train", "--model", "cgmnet", "--data", str(tmp_path), "--out", str(tmp_path / "r")]) == 2
     assert "card.json" in capsys.readouterr().err
+
+
+def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys):
+    capsys.readouterr()
+    args = ["bench", "predict", "--checkpoint", str(runs / "cgmnet"), "--data", str(tiny), "--frames", "2",
+            "--iters", "3", "--all-cores", "--json"]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["frame"] == "848x480" and [r["variant"] for r in result["rows"]] == ["float32", "int8"]
+    for r in result["rows"]:
+        assert 0 < r["cgm_build"]["median_ms"] <= r["total"]["median_ms"]
+        assert 0.0 <= r["test_accuracy"] <= 1.0
+    assert result["test_frames"] == 2 * 1 and 0 <= result["int8_disagreements"] <= result["test_frames"]
+
+
+def test_bench_predict_refuses_a_voxnet(runs, capsys):
+    assert main(["bench", "predict", "--checkpoint", str(runs / "voxnet"), "--iters", "1", "--frames", "1"]) == 2
+    assert "voxnet" in capsys.readouterr().err
+
+
+def test_robustness_sweep_over_noise(runs, tmp_path, capsys):
+    capsys.readouterr()
+    paths = [str(runs / m) for m in ("cgmnet", "voxnet", "rule")]
+    args = ["collision", "robustness", "--checkpoint", *paths, "--levels", "0.05", "0.4", "--per-class", "2",
+            "--seed", "500", "--out", str(tmp_path / "rob"), "--json"]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert [r["level"] for r in result["rows"]] == [0.05, 0.4]
+    for row in result["rows"]:
+        assert set(row["models"]) == {"cgmnet", "voxnet", "rule"}
+        assert all(m["n"] == 4 for m in row["models"].values())
+    md = (tmp_path / "rob" / "robustness.md").read_text()
+    assert "| subpixel (px) | frames | cgmnet | voxnet | rule |" in md and "| 0.4 | 4 |" in md
+
+
+def test_robustness_refuses_the_training_seed(runs, capsys):
+    # the tiny data set was generated with seed 11
+    args = ["collision", "robustness", "--checkpoint", str(runs / "cgmnet"), "--levels", "0.1", "--seed", "11"]
+    assert main(args) == 2
+    assert "seed" in capsys.readouterr().err
+
+
+def test_generate_with_fixed_noise(tmp_path, capsys):
+    out = tmp_path / "noisy"
+    assert main(["barn", "generate", "--per-class", "2", "--out", str(out), "--seed", "4", "--subpixel", "0.3",
+                 "0.3", "--distance", "0.9", "0.9"]) == 0
+    card = json.loads((out / "card.json").read_text())
+    assert card["scene_config"]["subpixel"] == [0.3, 0.3] and card["scene_config"]["distance_m"] == [0.9, 0.9]
+    assert main(["barn", "generate", "--per-class", "2", "--out", str(tmp_path / "bad"), "--seed", "4",
+                 "--distance", "1.0", "0.5"]) == 2
+    assert "distance_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()

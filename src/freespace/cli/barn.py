@@ -25,7 +25,38 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
+    add_scene_options(g)
     g.set_defaults(run=run)
+
+
+#: Scene ranges that the command line can change: (BarnConfig field, option, what it is).
+SCENE_RANGES: tuple[tuple[str, str, str], ...] = (
+    ("distance_m", "--distance", "fence distance on the optical axis, metres"),
+    ("subpixel", "--subpixel", "D435 stereo subpixel error (depth noise sigma = subpixel * z^2 / (f * b))"),
+    ("dropout_fraction", "--dropout", "share of pixels dropped at random"),
+    ("yaw_deg", "--yaw", "sensor yaw to the fence, degrees"),
+    ("pitch_deg", "--pitch", "sensor pitch (> 0 looks down), degrees"),
+)
+
+
+def add_scene_options(parser: argparse.ArgumentParser) -> None:
+    """``--distance LO HI`` etc.: ranges the scenes are drawn from (default: ``BarnConfig``'s)."""
+    from freespace.synth.barn import BarnConfig
+
+    defaults = BarnConfig()
+    for name, option, text in SCENE_RANGES:
+        lo, hi = getattr(defaults, name)
+        parser.add_argument(option, type=float, nargs=2, metavar=("LO", "HI"), default=None,
+                            help=f"{text}, drawn uniformly (default {lo:g} {hi:g}; LO = HI fixes it)")
+
+
+def scene_config(args: argparse.Namespace, **overrides: object):  # noqa: ANN201 - BarnConfig, imported late
+    """The BarnConfig of the parsed scene options (FreespaceInputError on a bad range)."""
+    from freespace.synth.barn import BarnConfig
+
+    fields = {name: tuple(getattr(args, option[2:])) for name, option, _ in SCENE_RANGES
+              if getattr(args, option[2:], None) is not None}
+    return BarnConfig(**fields, **overrides)
 
 
 def run(args: argparse.Namespace) -> int:
@@ -35,7 +66,7 @@ def run(args: argparse.Namespace) -> int:
     t0 = time.perf_counter()
     out = generate_barn_dataset(
         Path(args.out), args.per_class, args.seed, test_fraction=args.test_fraction, voxel_size=args.voxel_size,
-        save_clouds=args.save_clouds, workers=args.workers,
+        save_clouds=args.save_clouds, workers=args.workers, config=scene_config(args),
     )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)

@@ -32,6 +32,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--all-cores", action="store_true", help="do not pin the process to one core")
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     c.set_defaults(run=run_cgm)
+    r = bs.add_parser("predict", help="ms per frame of collision prediction (depth -> CGM -> CGMNet), float32 vs int8")
+    r.add_argument("--checkpoint", metavar="PATH", help="a trained CGMNet run (default: the paper's network, "
+                   "untrained weights: speed does not depend on them)")
+    r.add_argument("--data", metavar="DIR", help="a barn data set: also report test accuracy of float32 and int8")
+    r.add_argument("--frames", type=int, default=20, metavar="N", help="simulated 848x480 frames to cycle through")
+    r.add_argument("--iters", type=int, default=200, metavar="N", help="timed predictions per variant")
+    r.add_argument("--seed", type=int, default=0)
+    r.add_argument("--all-cores", action="store_true", help="do not pin to one core and one torch thread")
+    r.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    r.set_defaults(run=run_predict)
 
 
 def best_time(fn: Callable[[], object], min_time: float) -> float:
@@ -97,12 +107,17 @@ def measure(seed: int, min_time: float) -> dict:
     return {"frame": f"{intr.width}x{intr.height}", "rows": rows}
 
 
+def _pin(all_cores: bool) -> int | None:
+    """Pin the process to its lowest CPU (None when ``all_cores`` or the OS cannot)."""
+    if all_cores or not hasattr(os, "sched_setaffinity"):
+        return None
+    cpu = min(os.sched_getaffinity(0))
+    os.sched_setaffinity(0, {cpu})
+    return cpu
+
+
 def run_cgm(args: argparse.Namespace) -> int:
-    pinned = None
-    if not args.all_cores and hasattr(os, "sched_setaffinity"):
-        cpu = min(os.sched_getaffinity(0))
-        os.sched_setaffinity(0, {cpu})
-        pinned = cpu
+    pinned = _pin(args.all_cores)
     result = measure(args.seed, args.min_time)
     result["pinned_cpu"] = pinned
     if args.json:
@@ -128,4 +143,109 @@ def run_cgm(args: argparse.Namespace) -> int:
         f"{TARGET_DEPTH_FPS:.0f} fps: worst {worst_fps:.0f} fps "
         f"({'met' if worst_fps >= TARGET_DEPTH_FPS else 'NOT met'})"
     )
+    return EXIT_OK
+
+
+TARGET_PREDICT_MS = 5.0
+
+
+def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
+    ms = np.sort(np.asarray(times_s)) * 1e3
+    return {"median_ms": float(np.median(ms)), "p10_ms": float(np.percentile(ms, 10)),
+            "p90_ms": float(np.percentile(ms, 90))}
+
+
+def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, iters: int, seed: int) -> dict:
+    """Per-frame latency of z16 depth (480, 848) -> CGM (native) -> CGMNet -> P(collision), float32 and int8.
+
+    Frames are simulated D435 barn frames (both classes). With ``data``, both variants are also evaluated on the
+    data set's test split (accuracy, and how often int8 and float32 disagree).
+    """
+    import torch
+
+    from freespace.core.errors import FreespaceInputError
+    from freespace.eval.collision import CollisionModel, load_collision_model
+    from freespace.grid import depth_to_cgm
+    from freespace.models import CGMNet, CGMNetConfig, quantize_dynamic_int8
+    from freespace.synth.barn import BarnConfig, barn_frame
+
+    if n_frames < 1 or iters < 1:
+        raise FreespaceInputError("--frames and --iters must be >= 1")
+    if checkpoint:
+        model = load_collision_model(checkpoint)
+        if model.kind != "cgmnet":
+            raise FreespaceInputError(f"bench predict times CGMNet; this checkpoint is a {model.kind}", checkpoint)
+    else:
+        torch.manual_seed(seed)
+        net = CGMNet(CGMNetConfig()).eval()
+        model = CollisionModel("cgmnet", net.config.grid, net=net)
+    config = BarnConfig(label_region=model.spec)
+    shots = [barn_frame(seed * 1_000_003 + i, collision=bool(i % 2), config=config) for i in range(n_frames)]
+    intr, scale = shots[0].camera.intrinsics, shots[0].camera.depth_scale
+    variants = {"float32": model.net.eval(), "int8": quantize_dynamic_int8(model.net)}
+    rows = []
+    with torch.inference_mode():
+        for name, net in variants.items():
+            def predict(depth: np.ndarray, net=net) -> float:
+                cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
+                return float(torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)[0, 1])
+
+            for shot in shots[: min(5, n_frames)]:  # warm up
+                predict(shot.depth)
+            build, total = [], []
+            for i in range(iters):
+                depth = shots[i % n_frames].depth
+                t0 = time.perf_counter()
+                cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
+                t1 = time.perf_counter()
+                torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)
+                t2 = time.perf_counter()
+                build.append(t1 - t0)
+                total.append(t2 - t0)
+            row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
+            rows.append(row)
+    result: dict = {"frame": f"{intr.width}x{intr.height}", "rows": rows, "checkpoint": checkpoint,
+                    "torch_threads": torch.get_num_threads()}
+    if data:
+        from freespace.io.barn import load_barn_dataset
+
+        split = load_barn_dataset(data).test
+        x = torch.from_numpy(np.ascontiguousarray(model.inputs_from_split(split), dtype=np.float32))
+        y = np.asarray(split.labels, dtype=np.int64)
+        preds = {}
+        with torch.inference_mode():
+            for name, net in variants.items():
+                preds[name] = torch.cat([net(x[i : i + 128]).argmax(1) for i in range(0, len(x), 128)]).numpy()
+        for row in rows:
+            row["test_accuracy"] = float((preds[row["variant"]] == y).mean())
+        result["test_frames"] = len(y)
+        result["int8_disagreements"] = int((preds["int8"] != preds["float32"]).sum())
+    return result
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    import torch
+
+    pinned = _pin(args.all_cores)
+    if not args.all_cores:
+        torch.set_num_threads(1)
+    result = measure_predict(args.checkpoint, args.data, args.frames, args.iters, args.seed)
+    result["pinned_cpu"] = pinned
+    if args.json:
+        print(json.dumps(result))
+        return EXIT_OK
+    where = f"one core (CPU {pinned}), {result['torch_threads']} torch thread(s)" if pinned is not None else \
+        f"all cores, {result['torch_threads']} torch thread(s)"
+    weights = result["checkpoint"] or "untrained paper CGMNet"
+    print(f"freespace bench predict: {result['frame']} z16 depth -> CGM -> CGMNet ({weights}), {where}, batch 1")
+    print(f"{'variant':<10}{'CGM build':>12}{'total median':>15}{'p10':>9}{'p90':>9}{'test accuracy':>16}")
+    for r in result["rows"]:
+        acc = f"{100 * r['test_accuracy']:.1f} %" if "test_accuracy" in r else "-"
+        print(f"{r['variant']:<10}{r['cgm_build']['median_ms']:>9.2f} ms{r['total']['median_ms']:>12.2f} ms"
+              f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>16}")
+    f32, i8 = (r["total"]["median_ms"] for r in result["rows"])
+    print(f"float32 / int8: {f32 / i8:.2f}x; target <= {TARGET_PREDICT_MS:.0f} ms per frame: float32 "
+          f"{'met' if f32 <= TARGET_PREDICT_MS else 'NOT met'}, int8 {'met' if i8 <= TARGET_PREDICT_MS else 'NOT met'}")
+    if "int8_disagreements" in result:
+        print(f"int8 and float32 disagree on {result['int8_disagreements']} of {result['test_frames']} test frames")
     return EXIT_OK

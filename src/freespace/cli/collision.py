@@ -48,6 +48,24 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_depth_options(r)
     r.set_defaults(run=run_predict)
 
+    from freespace.cli.barn import add_scene_options
+    from freespace.eval.robustness import SWEEPS
+
+    s = cs.add_parser("robustness", help="accuracy against sensor noise (or fence distance) on freshly generated "
+                      "frames, one data set per level")
+    s.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
+    s.add_argument("--sweep", default="subpixel", choices=tuple(SWEEPS),
+                   help="the setting fixed at each level (default subpixel: the D435 depth noise)")
+    s.add_argument("--levels", type=float, nargs="+", default=[0.05, 0.1, 0.2, 0.3], metavar="V",
+                   help="values of the setting (default 0.05 0.1 0.2 0.3; training draws subpixel in 0.05..0.1)")
+    s.add_argument("--per-class", type=int, default=100, metavar="N", help="frames per class per level")
+    s.add_argument("--seed", type=int, default=90_000, help="seed of the first level's frames (level k: seed + k)")
+    s.add_argument("--workers", type=int, default=1, metavar="W", help="processes generating frames")
+    s.add_argument("--out", metavar="DIR", help="also write robustness.md and robustness.json into DIR")
+    s.add_argument("--json", action="store_true", help="print one JSON object")
+    add_scene_options(s)
+    s.set_defaults(run=run_robustness)
+
 
 def run_train(args: argparse.Namespace) -> int:
     from freespace.io.barn import load_barn_dataset
@@ -128,3 +146,32 @@ def run_predict(args: argparse.Namespace) -> int:
                                              f"z {near['z']:.3f} m ({near['distance']:.3f} m away)")
             print(f"{r['path']}: {r['label']} (P(collision) {r['probability']:.3f}){where}")
     return EXIT_USAGE if failed else EXIT_OK
+
+
+def run_robustness(args: argparse.Namespace) -> int:
+    from freespace.cli.barn import scene_config
+    from freespace.core.atomic import atomic_write
+    from freespace.eval.collision import load_collision_model
+    from freespace.eval.robustness import markdown_sweep, sweep
+
+    models = {}
+    for path in args.checkpoint:
+        model = load_collision_model(path)
+        card = (model.info.get("metadata") or {}).get("data_card") or {}
+        if card.get("seed") is not None and int(card["seed"]) in range(args.seed, args.seed + len(args.levels)):
+            raise FreespaceInputError(f"--seed {args.seed} overlaps the seed {card['seed']} of the data this model "
+                                      "was trained on; choose another", path)
+        models[model.kind if model.kind not in models else f"{model.kind} ({path})"] = model
+    rows = sweep(models, args.sweep, args.levels, args.per_class, args.seed, config=scene_config(args),
+                 workers=args.workers, log=lambda line: print(line, file=sys.stderr, flush=True))
+    table = markdown_sweep(args.sweep, rows)
+    result = {"sweep": args.sweep, "per_class": args.per_class, "seed": args.seed, "rows": [r.to_dict() for r in rows]}
+    if args.out:
+        out = Path(args.out)
+        out.mkdir(parents=True, exist_ok=True)
+        with atomic_write(out / "robustness.md") as tmp:
+            tmp.write_text(f"# Robustness: accuracy against {args.sweep}\n\n{table}\n", encoding="utf-8")
+        with atomic_write(out / "robustness.json") as tmp:
+            tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+    print(json.dumps(result) if args.json else table)
+    return EXIT_OK
