@@ -65,8 +65,10 @@ def main() -> None:
     x = _cgms(args.batch, h, w)
 
     fc_mb = model.fc1.weight.numel() * 4 / 1e6
-    print(f"CGMNet {c}x{h}x{w}, batch {args.batch}, {args.threads} thread(s), torch {torch.__version__}, "
-          f"{platform.processor() or platform.machine()}, quantized engine {torch.backends.quantized.engine}")
+    print(
+        f"CGMNet {c}x{h}x{w}, batch {args.batch}, {args.threads} thread(s), torch {torch.__version__}, "
+        f"{platform.processor() or platform.machine()}, quantized engine {torch.backends.quantized.engine}"
+    )
     print(f"FC 1024 weights: {model.fc1.weight.numel() / 1e6:.1f} M = {fc_mb:.1f} MB float32, {fc_mb / 4:.1f} MB int8")
     results = {}
     # Interleave two rounds so that a drifting clock or a noisy neighbour shows up as a round-to-round spread.
@@ -77,15 +79,19 @@ def main() -> None:
             print(f"round {round_} {name:>10}: median {med:6.2f} ms  (p10 {p10:6.2f}, p90 {p90:6.2f})")
     f32, i8, conv = (min(results[k]) for k in ("float32", "int8", "convs only"))
     print(f"best-round medians: float32 {f32:.2f} ms, int8 {i8:.2f} ms, convs alone {conv:.2f} ms")
-    print(f"speed-up float32 / int8: {f32 / i8:.2f}x; FC part float32 ~{f32 - conv:.2f} ms, int8 ~{i8 - conv:.2f} ms "
-          f"({fc_mb / max(f32 - conv, 1e-9):.1f} GB/s effective weight read in float32)")
+    print(
+        f"speed-up float32 / int8: {f32 / i8:.2f}x; FC part float32 ~{f32 - conv:.2f} ms, int8 ~{i8 - conv:.2f} ms "
+        f"({fc_mb / max(f32 - conv, 1e-9):.1f} GB/s effective weight read in float32)"
+    )
 
     with torch.inference_mode():
         xs = _cgms(64, h, w)
         a, b = model(xs), int8(xs)
     same = int((a.argmax(1) == b.argmax(1)).sum())
-    print(f"int8 vs float32 on 64 random CGMs (untrained weights): max |logit diff| {float((a - b).abs().max()):.4f} "
-          f"(logits {float(a.min()):.3f}..{float(a.max()):.3f}), same argmax {same}/64")
+    print(
+        f"int8 vs float32 on 64 random CGMs (untrained weights): max |logit diff| {float((a - b).abs().max()):.4f} "
+        f"(logits {float(a.min()):.3f}..{float(a.max()):.3f}), same argmax {same}/64"
+    )
 
 
 if __name__ == "__main__":

@@ -109,9 +109,7 @@ def test_depth_png_with_sidecar_intrinsics(tmp_path):
 
     depth = np.full((48, 64), 1000, dtype=np.uint16)
     Image.fromarray(depth).save(tmp_path / "d.png")
-    (tmp_path / "d.json").write_text(
-        json.dumps({"fx": 50, "fy": 50, "cx": 31.5, "cy": 23.5, "depth_scale": 0.001})
-    )
+    (tmp_path / "d.json").write_text(json.dumps({"fx": 50, "fy": 50, "cx": 31.5, "cy": 23.5, "depth_scale": 0.001}))
     out = tmp_path / "out"
     assert main(["cgm", "build", str(tmp_path / "d.png"), "--out", str(out)]) == 0
     f = load_cgm(out / "d.cgm.npz")

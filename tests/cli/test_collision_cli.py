@@ -20,8 +20,22 @@ def tiny(tmp_path_factory):
 def runs(tiny, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
     for model, epochs in (("cgmnet", 2), ("voxnet", 2), ("rule", 1)):
-        rc = main(["collision", "train", "--model", model, "--data", str(tiny), "--out", str(out / model),
-                   "--epochs", str(epochs), "--batch-size", "4"])
+        rc = main(
+            [
+                "collision",
+                "train",
+                "--model",
+                model,
+                "--data",
+                str(tiny),
+                "--out",
+                str(out / model),
+                "--epochs",
+                str(epochs),
+                "--batch-size",
+                "4",
+            ]
+        )
         assert rc == 0
     return out
 
@@ -46,8 +60,23 @@ def test_eval_json(runs, tiny, capsys):
 
 
 def test_resume_extends_the_run(runs, tiny):
-    rc = main(["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(runs / "cgmnet"),
-               "--epochs", "3", "--batch-size", "4", "--resume"])
+    rc = main(
+        [
+            "collision",
+            "train",
+            "--model",
+            "cgmnet",
+            "--data",
+            str(tiny),
+            "--out",
+            str(runs / "cgmnet"),
+            "--epochs",
+            "3",
+            "--batch-size",
+            "4",
+            "--resume",
+        ]
+    )
     assert rc == 0
     info = json.loads((runs / "cgmnet" / "model.json").read_text())
     assert info["metadata"]["history"]["epoch"] == [1, 2, 3]
@@ -65,11 +94,21 @@ def test_predict_json_on_binary_ply_and_depth_png(runs, tmp_path, capsys, model)
     write_ply(tmp_path / "frame.ply", pts)  # a binary PLY in the sensor frame, as other programs write
     Image.fromarray(frame.depth).save(tmp_path / "frame_depth.png")
 
-    (tmp_path / "frame_depth.json").write_text(json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx,
-                                                           "cy": intr.cy, "depth_scale": 0.001}))
+    (tmp_path / "frame_depth.json").write_text(
+        json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "depth_scale": 0.001})
+    )
     capsys.readouterr()
-    rc = main(["collision", "predict", "--checkpoint", str(runs / model), str(tmp_path / "frame.ply"),
-               str(tmp_path / "frame_depth.png"), "--json"])
+    rc = main(
+        [
+            "collision",
+            "predict",
+            "--checkpoint",
+            str(runs / model),
+            str(tmp_path / "frame.ply"),
+            str(tmp_path / "frame_depth.png"),
+            "--json",
+        ]
+    )
     assert rc == 0
     rows = json.loads(capsys.readouterr().out)
     assert [r["path"] for r in rows] == [str(tmp_path / "frame.ply"), str(tmp_path / "frame_depth.png")]
@@ -95,8 +134,20 @@ def test_train_bad_data_folder(tmp_path, capsys):
 
 def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys):
     capsys.readouterr()
-    args = ["bench", "predict", "--checkpoint", str(runs / "cgmnet"), "--data", str(tiny), "--frames", "2",
-            "--iters", "3", "--all-cores", "--json"]
+    args = [
+        "bench",
+        "predict",
+        "--checkpoint",
+        str(runs / "cgmnet"),
+        "--data",
+        str(tiny),
+        "--frames",
+        "2",
+        "--iters",
+        "3",
+        "--all-cores",
+        "--json",
+    ]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     assert result["frame"] == "848x480" and [r["variant"] for r in result["rows"]] == ["float32", "int8"]
@@ -114,8 +165,22 @@ def test_bench_predict_refuses_a_voxnet(runs, capsys):
 def test_robustness_sweep_over_noise(runs, tmp_path, capsys):
     capsys.readouterr()
     paths = [str(runs / m) for m in ("cgmnet", "voxnet", "rule")]
-    args = ["collision", "robustness", "--checkpoint", *paths, "--levels", "0.05", "0.4", "--per-class", "2",
-            "--seed", "500", "--out", str(tmp_path / "rob"), "--json"]
+    args = [
+        "collision",
+        "robustness",
+        "--checkpoint",
+        *paths,
+        "--levels",
+        "0.05",
+        "0.4",
+        "--per-class",
+        "2",
+        "--seed",
+        "500",
+        "--out",
+        str(tmp_path / "rob"),
+        "--json",
+    ]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
     assert [r["level"] for r in result["rows"]] == [0.05, 0.4]
@@ -135,10 +200,45 @@ def test_robustness_refuses_the_training_seed(runs, capsys):
 
 def test_generate_with_fixed_noise(tmp_path, capsys):
     out = tmp_path / "noisy"
-    assert main(["barn", "generate", "--per-class", "2", "--out", str(out), "--seed", "4", "--subpixel", "0.3",
-                 "0.3", "--distance", "0.9", "0.9"]) == 0
+    assert (
+        main(
+            [
+                "barn",
+                "generate",
+                "--per-class",
+                "2",
+                "--out",
+                str(out),
+                "--seed",
+                "4",
+                "--subpixel",
+                "0.3",
+                "0.3",
+                "--distance",
+                "0.9",
+                "0.9",
+            ]
+        )
+        == 0
+    )
     card = json.loads((out / "card.json").read_text())
     assert card["scene_config"]["subpixel"] == [0.3, 0.3] and card["scene_config"]["distance_m"] == [0.9, 0.9]
-    assert main(["barn", "generate", "--per-class", "2", "--out", str(tmp_path / "bad"), "--seed", "4",
-                 "--distance", "1.0", "0.5"]) == 2
+    assert (
+        main(
+            [
+                "barn",
+                "generate",
+                "--per-class",
+                "2",
+                "--out",
+                str(tmp_path / "bad"),
+                "--seed",
+                "4",
+                "--distance",
+                "1.0",
+                "0.5",
+            ]
+        )
+        == 2
+    )
     assert "distance_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()

@@ -12,8 +12,13 @@ def _is_png(path, min_side=200):
 
 
 def test_all_figures(tmp_path):
-    h = {"epoch": [1, 2, 3], "train_loss": [0.7, 0.4, 0.2], "test_loss": [0.7, 0.5, 0.3],
-         "train_accuracy": [0.5, 0.8, 0.9], "test_accuracy": [0.5, 0.7, 0.85]}
+    h = {
+        "epoch": [1, 2, 3],
+        "train_loss": [0.7, 0.4, 0.2],
+        "test_loss": [0.7, 0.5, 0.3],
+        "train_accuracy": [0.5, 0.8, 0.9],
+        "test_accuracy": [0.5, 0.7, 0.85],
+    }
     _is_png(plot_learning_curves({"cgmnet": h, "voxnet": h}, tmp_path / "lc.png"))
     _is_png(plot_filters(np.random.default_rng(0).normal(size=(20, 2, 3, 3)), tmp_path / "f.png"), 100)
     _is_png(plot_feature_maps(np.random.default_rng(0).random((20, 49, 74)), tmp_path / "m.png"))

@@ -52,7 +52,4 @@ def test_wrong_encoding_gives_an_implausible_map(shared_data):
     """Decoding SUN's bit-rotated depth as plain millimetres puts nearly nothing in a room-sized grid."""
     right = read_points(shared_data / "rgbd" / "SUN_depth.png", intrinsics="primesense", depth_encoding="sun")
     wrong = read_points(shared_data / "rgbd" / "SUN_depth.png", intrinsics="primesense", depth_encoding="z16")
-    assert (
-        collision_grid_map(wrong.points, ROOM)[0].sum()
-        < 0.2 * collision_grid_map(right.points, ROOM)[0].sum()
-    )
+    assert collision_grid_map(wrong.points, ROOM)[0].sum() < 0.2 * collision_grid_map(right.points, ROOM)[0].sum()

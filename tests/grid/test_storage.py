@@ -57,9 +57,7 @@ def _write_npz(path, **arrays):
         lambda p: p.write_bytes(b""),
         lambda p: p.write_bytes(b"PK\x03\x04garbage"),
         lambda p: _write_npz(p, other=np.zeros(3)),
-        lambda p: _write_npz(
-            p, cgm=np.zeros((2, 100, 150), np.float32), header=np.frombuffer(b"\xff", np.uint8)
-        ),
+        lambda p: _write_npz(p, cgm=np.zeros((2, 100, 150), np.float32), header=np.frombuffer(b"\xff", np.uint8)),
         lambda p: _write_npz(
             p,
             cgm=np.zeros((2, 100, 150), np.float32),
@@ -68,16 +66,12 @@ def _write_npz(path, **arrays):
         lambda p: _write_npz(
             p,
             cgm=np.zeros((2, 10, 10), np.float32),
-            header=np.frombuffer(
-                json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8
-            ),
+            header=np.frombuffer(json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8),
         ),
         lambda p: _write_npz(
             p,
             cgm=np.zeros((2, 100, 150), np.int32),
-            header=np.frombuffer(
-                json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8
-            ),
+            header=np.frombuffer(json.dumps({"format": "freespace-cgm", "version": 1, "spec": {}}).encode(), np.uint8),
         ),
         lambda p: _write_npz(
             p,
@@ -87,9 +81,7 @@ def _write_npz(path, **arrays):
                 np.uint8,
             ),
         ),
-        lambda p: _write_npz(
-            p, cgm=np.array([object()], dtype=object), header=np.frombuffer(b"{}", np.uint8)
-        ),
+        lambda p: _write_npz(p, cgm=np.array([object()], dtype=object), header=np.frombuffer(b"{}", np.uint8)),
     ],
 )
 def test_load_refuses_malformed(tmp_path, make):

@@ -14,19 +14,21 @@ SPEC = GridSpec()  # x [-0.75, 0.75), y [-0.5, 0.5), z (0, 2]
 
 def test_hand_made_cloud_at_size_4() -> None:
     # Voxels of 0.375 m (x) by 0.25 m (y) by 0.5 m (z); layout (z, y, x).
-    points = np.array([
-        [-0.75, -0.5, 0.01],   # lowest corner of the region -> [0, 0, 0]
-        [0.7499, 0.4999, 2.0],  # z = z_max is inside; highest corner -> [3, 3, 3]
-        [0.0, 0.0, 1.0],        # on voxel faces: floor -> [2, 2, 2]
-        [0.0, 0.0, 1.0],        # a second hit of the same voxel: still 1
-        [-0.1, 0.3, 0.6],       # x 1, y 3, z 1 -> [1, 3, 1]
-        [0.0, 0.0, 0.0],        # z = z_min is outside (the region is (z_min, z_max])
-        [0.75, 0.0, 1.0],       # x = x_max is outside
-        [0.0, 0.5, 1.0],        # y = y_max is outside
-        [0.0, 0.0, 2.0001],     # beyond z_max
-        [np.nan, 0.0, 1.0],     # NaN rows are dropped
-        [0.0, np.inf, 1.0],
-    ])
+    points = np.array(
+        [
+            [-0.75, -0.5, 0.01],  # lowest corner of the region -> [0, 0, 0]
+            [0.7499, 0.4999, 2.0],  # z = z_max is inside; highest corner -> [3, 3, 3]
+            [0.0, 0.0, 1.0],  # on voxel faces: floor -> [2, 2, 2]
+            [0.0, 0.0, 1.0],  # a second hit of the same voxel: still 1
+            [-0.1, 0.3, 0.6],  # x 1, y 3, z 1 -> [1, 3, 1]
+            [0.0, 0.0, 0.0],  # z = z_min is outside (the region is (z_min, z_max])
+            [0.75, 0.0, 1.0],  # x = x_max is outside
+            [0.0, 0.5, 1.0],  # y = y_max is outside
+            [0.0, 0.0, 2.0001],  # beyond z_max
+            [np.nan, 0.0, 1.0],  # NaN rows are dropped
+            [0.0, np.inf, 1.0],
+        ]
+    )
     grid = voxel_grid(points, SPEC, size=4)
     expected = np.zeros((4, 4, 4), dtype=np.float32)
     for iz, iy, ix in ((0, 0, 0), (3, 3, 3), (2, 2, 2), (1, 3, 1)):

@@ -128,9 +128,7 @@ def test_malformed_npz(tmp_path: Path, rejects) -> None:
     rejects(read_npy, _zip(tmp_path, {"readme.txt": b"hi"}), "no .npy arrays")
     rejects(read_npy, _zip(tmp_path, {"a.npy": _GOOD, "b.npy": _GOOD}), "none is named 'points'")
     rejects(read_npy, _zip(tmp_path, {"points.npy": _GOOD[:-8]}), "truncated")
-    rejects(
-        read_npy, _zip(tmp_path, {"points.npy": _GOOD.replace(b"(3, 3)", b"(1000000000000, 3)")}), "truncated"
-    )
+    rejects(read_npy, _zip(tmp_path, {"points.npy": _GOOD.replace(b"(3, 3)", b"(1000000000000, 3)")}), "truncated")
     rejects(read_npy, _zip(tmp_path, {"points.npy": _npy_bytes(np.array([None]))}), "objects")
     rejects(read_npy, _zip(tmp_path, {"points.npy": _GOOD}, zipfile.ZIP_BZIP2), "compression")
     path = _zip(tmp_path, {"points.npy": _GOOD})

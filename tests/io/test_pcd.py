@@ -95,9 +95,7 @@ def test_organized_cloud_with_nan(tmp_path: Path) -> None:
 
 def test_v06_header_without_count_and_points(tmp_path: Path) -> None:
     data = _header("ascii", count=None, points=None, version=".6")
-    np.testing.assert_array_equal(
-        read_pcd(_write(tmp_path, data + b"1 2 3\n-0.5 0.25 4\n0 -1 2.5\n")).points, THREE
-    )
+    np.testing.assert_array_equal(read_pcd(_write(tmp_path, data + b"1 2 3\n-0.5 0.25 4\n0 -1 2.5\n")).points, THREE)
 
 
 def test_double_and_integer_xyz(tmp_path: Path) -> None:
@@ -117,9 +115,7 @@ def test_ascii_padding_field_tokens_are_skipped(tmp_path: Path) -> None:
 
 
 def test_ascii_64_bit_integers_are_exact(tmp_path: Path) -> None:
-    data = _header(
-        "ascii", fields="x y z id", size="4 4 4 8", type_="F F F U", count="1 1 1 1", width=1, points=1
-    )
+    data = _header("ascii", fields="x y z id", size="4 4 4 8", type_="F F F U", count="1 1 1 1", width=1, points=1)
     cloud = read_pcd(_write(tmp_path, data + b"1 2 3 18446744073709551615\n"))
     assert cloud.fields["id"].dtype == np.uint64 and int(cloud.fields["id"][0]) == 2**64 - 1
 

@@ -87,9 +87,7 @@ def test_face_element_before_vertex_ascii(tmp_path: Path) -> None:
 
 @pytest.mark.parametrize("uniform", [True, False], ids=["triangles", "mixed"])
 def test_face_element_after_vertex_is_checked(tmp_path: Path, uniform: bool) -> None:
-    header = _header(
-        "binary_big_endian", *VERTEX_XYZ, "element face 2", "property list uchar uint vertex_indices"
-    )
+    header = _header("binary_big_endian", *VERTEX_XYZ, "element face 2", "property list uchar uint vertex_indices")
     body = b"".join(struct.pack(">fff", *row) for row in THREE.tolist())
     faces = struct.pack(">B3I", 3, 0, 1, 2) + (
         struct.pack(">B3I", 3, 2, 1, 0) if uniform else struct.pack(">B2I", 2, 2, 1)
@@ -148,9 +146,7 @@ def test_all_scalar_type_names(tmp_path: Path) -> None:
 
 def test_integer_xyz_give_float32(tmp_path: Path) -> None:
     lines = ("element vertex 1", "property short x", "property short y", "property short z")
-    cloud = read_ply(
-        _write(tmp_path, _header("binary_little_endian", *lines) + struct.pack("<3h", -1, 2, 300))
-    )
+    cloud = read_ply(_write(tmp_path, _header("binary_little_endian", *lines) + struct.pack("<3h", -1, 2, 300)))
     assert cloud.points.dtype == np.float32
     np.testing.assert_array_equal(cloud.points, [[-1, 2, 300]])
 
@@ -210,9 +206,7 @@ def test_writer_leaves_no_temporary_files(tmp_path: Path) -> None:
         (THREE, {"i": np.zeros((3, 2), np.float32)}, "must be (3,)"),
     ],
 )
-def test_writer_rejects_bad_input(
-    tmp_path: Path, points: np.ndarray, fields: dict | None, fragment: str
-) -> None:
+def test_writer_rejects_bad_input(tmp_path: Path, points: np.ndarray, fields: dict | None, fragment: str) -> None:
     with pytest.raises(FreespaceInputError, match=re.escape(fragment)):
         write_ply(tmp_path / "x.ply", points, fields)
     assert not list(tmp_path.iterdir())
@@ -277,16 +271,12 @@ def test_malformed(tmp_path: Path, rejects, data: bytes, fragment: str) -> None:
 
 
 def test_face_counts_that_overrun(tmp_path: Path, rejects) -> None:
-    header = _header(
-        "binary_little_endian", "element face 1000000000", "property list uchar int v", *VERTEX_XYZ
-    )
+    header = _header("binary_little_endian", "element face 1000000000", "property list uchar int v", *VERTEX_XYZ)
     rejects(read_ply, _write(tmp_path, header + b"\x03" + bytes(12), "bad.ply"), "at least 1 bytes")
     header = _header("binary_little_endian", "element face 1", "property list uchar int v", *VERTEX_XYZ)
     rejects(read_ply, _write(tmp_path, header + b"\xff" + bytes(12), "bad2.ply"), "truncated")
     header = _header("binary_little_endian", "element face 1", "property list char int v", *VERTEX_XYZ)
-    rejects(
-        read_ply, _write(tmp_path, header + b"\xff" + THREE.tobytes(), "bad3.ply"), "negative list length"
-    )
+    rejects(read_ply, _write(tmp_path, header + b"\xff" + THREE.tobytes(), "bad3.ply"), "negative list length")
 
 
 def test_missing_and_directory(tmp_path: Path, rejects) -> None:

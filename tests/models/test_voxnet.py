@@ -69,16 +69,25 @@ def test_config():
 
 @pytest.mark.parametrize(
     "kwargs",
-    [{"grid_size": 10}, {"grid_size": 32.0}, {"hidden": 0}, {"dropout": (0.1, 0.2)}, {"dropout": (0.1, 0.2, 1.0)},
-     {"std": 0.0}, {"mean": float("inf")}, {"classes": ["x"]}],
+    [
+        {"grid_size": 10},
+        {"grid_size": 32.0},
+        {"hidden": 0},
+        {"dropout": (0.1, 0.2)},
+        {"dropout": (0.1, 0.2, 1.0)},
+        {"std": 0.0},
+        {"mean": float("inf")},
+        {"classes": ["x"]},
+    ],
 )
 def test_config_errors(kwargs):
     with pytest.raises(FreespaceInputError, match="VoxNetConfig"):
         VoxNetConfig(**kwargs)
 
 
-@pytest.mark.parametrize("x", [torch.zeros(1, 12, 12, 12), torch.zeros(1, 1, 12, 12, 11), torch.zeros(1, 1, 12, 12, 12,
-                                                                                                          dtype=torch.bool)])
+@pytest.mark.parametrize(
+    "x", [torch.zeros(1, 12, 12, 12), torch.zeros(1, 1, 12, 12, 11), torch.zeros(1, 1, 12, 12, 12, dtype=torch.bool)]
+)
 def test_forward_input_errors(x):
     with pytest.raises(FreespaceInputError, match=r"VoxNet input must be a float tensor \(B, 1, 12, 12, 12\)"):
         create_model("voxnet", grid_size=12)(x)

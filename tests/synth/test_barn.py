@@ -97,8 +97,9 @@ def test_label_comes_from_the_geometry_not_the_parameter() -> None:
     _, _, seen = look(BarnLayout(distance_m=1.0, cows=(cow,)))
     assert seen.label == 1
     # The same head moved out of the label region (y >= 0.5 m below the optical axis) is not a collision.
-    _, _, low = look(BarnLayout(distance_m=1.0, sensor_height_m=1.45, cows=(Cow(x_m=0.0, height_m=0.6,
-                                                                                   protrusion_m=0.10),)))
+    _, _, low = look(
+        BarnLayout(distance_m=1.0, sensor_height_m=1.45, cows=(Cow(x_m=0.0, height_m=0.6, protrusion_m=0.10),))
+    )
     assert low.label == 0
     # A smaller region or a higher threshold changes the label of the same render.
     scene = barn_scene(BarnLayout(distance_m=1.0, cows=(cow,)), K)
@@ -146,15 +147,19 @@ def test_yaw_and_pitch_move_the_face_plane() -> None:
 
 
 def test_fence_kinds_build() -> None:
-    for fence in (Fence(), Fence(kind="neck_rail", rail_heights_m=(1.2,), post_spacing_m=2.5, curb_height_m=0.4),
-                  Fence(kind="headlock", rail_heights_m=(0.5, 1.3), post_spacing_m=2.04, stall_width_m=0.68)):
+    for fence in (
+        Fence(),
+        Fence(kind="neck_rail", rail_heights_m=(1.2,), post_spacing_m=2.5, curb_height_m=0.4),
+        Fence(kind="headlock", rail_heights_m=(0.5, 1.3), post_spacing_m=2.04, stall_width_m=0.68),
+    ):
         scene = barn_scene(BarnLayout(fence=fence, cows=(Cow(x_m=fence.head_x(0.0, 0.8), protrusion_m=-0.1),)), K)
         assert {"floor", "back_wall", "post", "rail"} <= set(scene.names)
         assert ("bar" in scene.names) == (fence.kind == "headlock")
         assert ("curb" in scene.names) == (fence.curb_height_m > 0)
         assert scene.info["protrusion_all_m"] == pytest.approx(-0.1, abs=1e-9)
-    lock = Fence(kind="headlock", rail_heights_m=(0.5, 1.3), stall_width_m=0.7, stall_phase_m=0.1,
-                 lock_width_m=(0.2, 0.3))
+    lock = Fence(
+        kind="headlock", rail_heights_m=(0.5, 1.3), stall_width_m=0.7, stall_phase_m=0.1, lock_width_m=(0.2, 0.3)
+    )
     assert lock.head_x(0.4, 0.5) == pytest.approx(0.1 + 0.1)  # nearest opening centre at the bottom rail
     assert lock.head_x(0.7, 0.5) == pytest.approx(0.1 + 0.7 + 0.1)
     assert lock.head_x(0.4, 1.3) == pytest.approx(0.1 + 0.15)  # wider at the top
@@ -205,8 +210,15 @@ def test_same_seed_same_bytes_other_seed_other_frame() -> None:
 
 
 def test_config_ranges_are_used() -> None:
-    config = BarnConfig(fence_kinds=("neck_rail",), distance_m=(0.8, 0.8), yaw_deg=(5.0, 5.0), pitch_deg=(0.0, 0.0),
-                        max_cows=1, feed_probability=0.0, subpixel=(0.07, 0.07))
+    config = BarnConfig(
+        fence_kinds=("neck_rail",),
+        distance_m=(0.8, 0.8),
+        yaw_deg=(5.0, 5.0),
+        pitch_deg=(0.0, 0.0),
+        max_cows=1,
+        feed_probability=0.0,
+        subpixel=(0.07, 0.07),
+    )
     m = barn_frame(3, True, config).metadata
     assert m["fence_kind"] == "neck_rail" and m["fence_distance_m"] == 0.8 and m["yaw_deg"] == 5.0
     assert m["n_cows"] == 1 and not m["feed"] and m["subpixel"] == 0.07

@@ -27,8 +27,9 @@ def contents(folder: Path) -> dict[str, bytes]:
 @pytest.fixture(scope="module")
 def small(tmp_path_factory: pytest.TempPathFactory) -> Path:
     """3 frames per class, one of each in test."""
-    return generate_barn_dataset(tmp_path_factory.mktemp("barn") / "set", 3, 5, test_fraction=0.34,
-                                 save_clouds=True, progress=False)
+    return generate_barn_dataset(
+        tmp_path_factory.mktemp("barn") / "set", 3, 5, test_fraction=0.34, save_clouds=True, progress=False
+    )
 
 
 def test_split_counts() -> None:

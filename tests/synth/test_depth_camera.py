@@ -74,8 +74,12 @@ def test_range_gating() -> None:
     assert np.mean(render_depth(wall(0.3), D435Config(), rng()) > 0) > 0.85
     assert np.all(render_depth(wall(12.0), D435Config(), rng()) == 0)
     assert np.all(render_depth(wall(6.0), D435Config(max_range_m=5.0), rng()) == 0)
-    assert np.all(render_depth(wall(0.2), D435Config(min_range_m=0.1, stereo_shadow=False, subpixel=0.0,
-                                                     dropout_fraction=0.0), rng()) == 200)
+    assert np.all(
+        render_depth(
+            wall(0.2), D435Config(min_range_m=0.1, stereo_shadow=False, subpixel=0.0, dropout_fraction=0.0), rng()
+        )
+        == 200
+    )
 
 
 def test_no_surface_gives_no_depth() -> None:

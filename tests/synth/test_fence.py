@@ -35,8 +35,18 @@ def shot(scene: Scene, cfg: D435Config = CFG, seed: int = 0) -> np.ndarray:
 
 def test_scene_contents_and_info() -> None:
     scene = fence_scene(0, head=True)
-    assert {"floor", "back_wall", "post", "rail_top", "rail_neck", "rail_bottom", "skull", "muzzle", "neck",
-            "body"} == set(scene.names)
+    assert {
+        "floor",
+        "back_wall",
+        "post",
+        "rail_top",
+        "rail_neck",
+        "rail_bottom",
+        "skull",
+        "muzzle",
+        "neck",
+        "body",
+    } == set(scene.names)
     assert 10 <= len(scene.primitives) <= 20
     for seed in range(20):
         info = fence_scene(seed, head=True).info

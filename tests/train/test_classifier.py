@@ -43,11 +43,13 @@ def test_resume_needs_the_same_config(tmp_path):
     train, test = _data(64, 2), _data(16, 3)
     train_classifier(_model(), train, test, TrainConfig(epochs=2, batch_size=8, seed=3), tmp_path, log=None)
     with pytest.raises(FreespaceInputError, match="same training config"):
-        train_classifier(_model(), train, test, TrainConfig(epochs=4, batch_size=8, seed=3, lr=0.01), tmp_path,
-                         resume=True, log=None)
+        train_classifier(
+            _model(), train, test, TrainConfig(epochs=4, batch_size=8, seed=3, lr=0.01), tmp_path, resume=True, log=None
+        )
     # more epochs is the one change allowed: the run goes on from epoch 2
-    h = train_classifier(_model(), train, test, TrainConfig(epochs=3, batch_size=8, seed=3), tmp_path, resume=True,
-                         log=None)
+    h = train_classifier(
+        _model(), train, test, TrainConfig(epochs=3, batch_size=8, seed=3), tmp_path, resume=True, log=None
+    )
     assert h.epoch == [1, 2, 3]
 
 

@@ -5,8 +5,12 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK
+
+if TYPE_CHECKING:
+    from freespace.synth.barn import BarnConfig
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -20,8 +24,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--per-class", type=int, required=True, metavar="N", help="frames per class (the paper: 2000)")
     g.add_argument("--out", required=True, metavar="DIR", help="output folder")
     g.add_argument("--seed", type=int, required=True, metavar="S", help="seed of the whole set (integer >= 0)")
-    g.add_argument("--test-fraction", type=float, default=0.1, metavar="F",
-                   help="share of each class in the test split (default 0.1: 1800 + 200 per class at N=2000)")
+    g.add_argument(
+        "--test-fraction",
+        type=float,
+        default=0.1,
+        metavar="F",
+        help="share of each class in the test split (default 0.1: 1800 + 200 per class at N=2000)",
+    )
     g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
@@ -46,16 +55,25 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
     defaults = BarnConfig()
     for name, option, text in SCENE_RANGES:
         lo, hi = getattr(defaults, name)
-        parser.add_argument(option, type=float, nargs=2, metavar=("LO", "HI"), default=None,
-                            help=f"{text}, drawn uniformly (default {lo:g} {hi:g}; LO = HI fixes it)")
+        parser.add_argument(
+            option,
+            type=float,
+            nargs=2,
+            metavar=("LO", "HI"),
+            default=None,
+            help=f"{text}, drawn uniformly (default {lo:g} {hi:g}; LO = HI fixes it)",
+        )
 
 
-def scene_config(args: argparse.Namespace, **overrides: object):  # noqa: ANN201 - BarnConfig, imported late
+def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
     """The BarnConfig of the parsed scene options (FreespaceInputError on a bad range)."""
     from freespace.synth.barn import BarnConfig
 
-    fields = {name: tuple(getattr(args, option[2:])) for name, option, _ in SCENE_RANGES
-              if getattr(args, option[2:], None) is not None}
+    fields = {
+        name: tuple(getattr(args, option[2:]))
+        for name, option, _ in SCENE_RANGES
+        if getattr(args, option[2:], None) is not None
+    }
     return BarnConfig(**fields, **overrides)
 
 
@@ -65,14 +83,22 @@ def run(args: argparse.Namespace) -> int:
 
     t0 = time.perf_counter()
     out = generate_barn_dataset(
-        Path(args.out), args.per_class, args.seed, test_fraction=args.test_fraction, voxel_size=args.voxel_size,
-        save_clouds=args.save_clouds, workers=args.workers, config=scene_config(args),
+        Path(args.out),
+        args.per_class,
+        args.seed,
+        test_fraction=args.test_fraction,
+        voxel_size=args.voxel_size,
+        save_clouds=args.save_clouds,
+        workers=args.workers,
+        config=scene_config(args),
     )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)
     total = len(data.train) + len(data.test)
-    print(f"freespace barn generate -> {out}/ ({total} frames in {seconds:.1f} s, "
-          f"{1000 * seconds / max(total, 1):.0f} ms per frame with {args.workers} worker(s))")
+    print(
+        f"freespace barn generate -> {out}/ ({total} frames in {seconds:.1f} s, "
+        f"{1000 * seconds / max(total, 1):.0f} ms per frame with {args.workers} worker(s))"
+    )
     print(f"{'split':<7}{'no_collision':>14}{'collision':>11}{'CGM bytes/frame':>17}{'voxel bytes/frame':>19}")
     for name, split in (("train", data.train), ("test", data.test)):
         counts = data.card["counts"][name]
@@ -81,6 +107,8 @@ def run(args: argparse.Namespace) -> int:
         vox_bytes = data.card["files"][f"{name}.vox.npz"]["bytes"] / n
         print(f"{name:<7}{counts['no_collision']:>14}{counts['collision']:>11}{cgm_bytes:>17.0f}{vox_bytes:>19.0f}")
     c, h, w = data.spec.shape
-    print(f"(compressed file size / frames; a CGM is ({c}, {h}, {w}) float32 = {4 * c * h * w} bytes raw; "
-          f"labels: 0 no_collision, 1 collision)")
+    print(
+        f"(compressed file size / frames; a CGM is ({c}, {h}, {w}) float32 = {4 * c * h * w} bytes raw; "
+        f"labels: 0 no_collision, 1 collision)"
+    )
     return EXIT_OK

@@ -33,8 +33,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     c.set_defaults(run=run_cgm)
     r = bs.add_parser("predict", help="ms per frame of collision prediction (depth -> CGM -> CGMNet), float32 vs int8")
-    r.add_argument("--checkpoint", metavar="PATH", help="a trained CGMNet run (default: the paper's network, "
-                   "untrained weights: speed does not depend on them)")
+    r.add_argument(
+        "--checkpoint",
+        metavar="PATH",
+        help="a trained CGMNet run (default: the paper's network, untrained weights: speed does not depend on them)",
+    )
     r.add_argument("--data", metavar="DIR", help="a barn data set: also report test accuracy of float32 and int8")
     r.add_argument("--frames", type=int, default=20, metavar="N", help="simulated 848x480 frames to cycle through")
     r.add_argument("--iters", type=int, default=200, metavar="N", help="timed predictions per variant")
@@ -151,8 +154,11 @@ TARGET_PREDICT_MS = 5.0
 
 def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
     ms = np.sort(np.asarray(times_s)) * 1e3
-    return {"median_ms": float(np.median(ms)), "p10_ms": float(np.percentile(ms, 10)),
-            "p90_ms": float(np.percentile(ms, 90))}
+    return {
+        "median_ms": float(np.median(ms)),
+        "p10_ms": float(np.percentile(ms, 10)),
+        "p90_ms": float(np.percentile(ms, 90)),
+    }
 
 
 def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, iters: int, seed: int) -> dict:
@@ -186,6 +192,7 @@ def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, ite
     rows = []
     with torch.inference_mode():
         for name, net in variants.items():
+
             def predict(depth: np.ndarray, net=net) -> float:
                 cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
                 return float(torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)[0, 1])
@@ -204,8 +211,12 @@ def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, ite
                 total.append(t2 - t0)
             row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
             rows.append(row)
-    result: dict = {"frame": f"{intr.width}x{intr.height}", "rows": rows, "checkpoint": checkpoint,
-                    "torch_threads": torch.get_num_threads()}
+    result: dict = {
+        "frame": f"{intr.width}x{intr.height}",
+        "rows": rows,
+        "checkpoint": checkpoint,
+        "torch_threads": torch.get_num_threads(),
+    }
     if data:
         from freespace.io.barn import load_barn_dataset
 
@@ -234,18 +245,25 @@ def run_predict(args: argparse.Namespace) -> int:
     if args.json:
         print(json.dumps(result))
         return EXIT_OK
-    where = f"one core (CPU {pinned}), {result['torch_threads']} torch thread(s)" if pinned is not None else \
-        f"all cores, {result['torch_threads']} torch thread(s)"
+    where = (
+        f"one core (CPU {pinned}), {result['torch_threads']} torch thread(s)"
+        if pinned is not None
+        else f"all cores, {result['torch_threads']} torch thread(s)"
+    )
     weights = result["checkpoint"] or "untrained paper CGMNet"
     print(f"freespace bench predict: {result['frame']} z16 depth -> CGM -> CGMNet ({weights}), {where}, batch 1")
     print(f"{'variant':<10}{'CGM build':>12}{'total median':>15}{'p10':>9}{'p90':>9}{'test accuracy':>16}")
     for r in result["rows"]:
         acc = f"{100 * r['test_accuracy']:.1f} %" if "test_accuracy" in r else "-"
-        print(f"{r['variant']:<10}{r['cgm_build']['median_ms']:>9.2f} ms{r['total']['median_ms']:>12.2f} ms"
-              f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>16}")
+        print(
+            f"{r['variant']:<10}{r['cgm_build']['median_ms']:>9.2f} ms{r['total']['median_ms']:>12.2f} ms"
+            f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>16}"
+        )
     f32, i8 = (r["total"]["median_ms"] for r in result["rows"])
-    print(f"float32 / int8: {f32 / i8:.2f}x; target <= {TARGET_PREDICT_MS:.0f} ms per frame: float32 "
-          f"{'met' if f32 <= TARGET_PREDICT_MS else 'NOT met'}, int8 {'met' if i8 <= TARGET_PREDICT_MS else 'NOT met'}")
+    print(
+        f"float32 / int8: {f32 / i8:.2f}x; target <= {TARGET_PREDICT_MS:.0f} ms per frame: float32 "
+        f"{'met' if f32 <= TARGET_PREDICT_MS else 'NOT met'}, int8 {'met' if i8 <= TARGET_PREDICT_MS else 'NOT met'}"
+    )
     if "int8_disagreements" in result:
         print(f"int8 and float32 disagree on {result['int8_disagreements']} of {result['test_frames']} test frames")
     return EXIT_OK

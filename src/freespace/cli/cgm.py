@@ -81,9 +81,7 @@ def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespac
         from freespace.eval.figures import plot_cgm
 
         try:
-            written.append(
-                plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")), title=path.name)
-            )
+            written.append(plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")), title=path.name))
         except BaseException:
             written[0].unlink(missing_ok=True)  # all or nothing for this input
             raise

@@ -51,13 +51,25 @@ def register(sub: argparse._SubParsersAction) -> None:
     from freespace.cli.barn import add_scene_options
     from freespace.eval.robustness import SWEEPS
 
-    s = cs.add_parser("robustness", help="accuracy against sensor noise (or fence distance) on freshly generated "
-                      "frames, one data set per level")
+    s = cs.add_parser(
+        "robustness",
+        help="accuracy against sensor noise (or fence distance) on freshly generated frames, one data set per level",
+    )
     s.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
-    s.add_argument("--sweep", default="subpixel", choices=tuple(SWEEPS),
-                   help="the setting fixed at each level (default subpixel: the D435 depth noise)")
-    s.add_argument("--levels", type=float, nargs="+", default=[0.05, 0.1, 0.2, 0.3], metavar="V",
-                   help="values of the setting (default 0.05 0.1 0.2 0.3; training draws subpixel in 0.05..0.1)")
+    s.add_argument(
+        "--sweep",
+        default="subpixel",
+        choices=tuple(SWEEPS),
+        help="the setting fixed at each level (default subpixel: the D435 depth noise)",
+    )
+    s.add_argument(
+        "--levels",
+        type=float,
+        nargs="+",
+        default=[0.05, 0.1, 0.2, 0.3],
+        metavar="V",
+        help="values of the setting (default 0.05 0.1 0.2 0.3; training draws subpixel in 0.05..0.1)",
+    )
     s.add_argument("--per-class", type=int, default=100, metavar="N", help="frames per class per level")
     s.add_argument("--seed", type=int, default=90_000, help="seed of the first level's frames (level k: seed + k)")
     s.add_argument("--workers", type=int, default=1, metavar="W", help="processes generating frames")
@@ -73,15 +85,30 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.collision import train_collision_model
 
     data = load_barn_dataset(args.data)
-    config = TrainConfig(epochs=args.epochs, batch_size=args.batch_size, lr=args.lr, seed=args.seed,
-                         threads=args.threads, weight_decay=args.weight_decay, hflip=not args.no_hflip)
-    history = train_collision_model(args.model, data, args.out, config, resume=args.resume,
-                                    log=lambda line: print(line, file=sys.stderr, flush=True))
+    config = TrainConfig(
+        epochs=args.epochs,
+        batch_size=args.batch_size,
+        lr=args.lr,
+        seed=args.seed,
+        threads=args.threads,
+        weight_decay=args.weight_decay,
+        hflip=not args.no_hflip,
+    )
+    history = train_collision_model(
+        args.model,
+        data,
+        args.out,
+        config,
+        resume=args.resume,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")
     else:
-        print(f"{args.model}: {history.epoch[-1]} epochs, test accuracy {100 * history.test_accuracy[-1]:.1f} %, "
-              f"checkpoint in {args.out}/")
+        print(
+            f"{args.model}: {history.epoch[-1]} epochs, test accuracy {100 * history.test_accuracy[-1]:.1f} %, "
+            f"checkpoint in {args.out}/"
+        )
     return EXIT_OK
 
 
@@ -135,15 +162,27 @@ def run_predict(args: argparse.Namespace) -> int:
             error(message if str(path) in message else f"{path}: {message}")
             failed += 1
             continue
-        rows.append({"path": str(path), "label": "collision" if p >= 0.5 else "no_collision", "probability": p,
-                     "nearest": None if hit is None else hit.to_dict()})
+        rows.append(
+            {
+                "path": str(path),
+                "label": "collision" if p >= 0.5 else "no_collision",
+                "probability": p,
+                "nearest": None if hit is None else hit.to_dict(),
+            }
+        )
     if args.json:
         print(json.dumps(rows))
     else:
         for r in rows:
             near = r["nearest"]
-            where = "" if near is None else (f", nearest intruding point x {near['x']:+.3f} y {near['y']:+.3f} "
-                                             f"z {near['z']:.3f} m ({near['distance']:.3f} m away)")
+            where = (
+                ""
+                if near is None
+                else (
+                    f", nearest intruding point x {near['x']:+.3f} y {near['y']:+.3f} "
+                    f"z {near['z']:.3f} m ({near['distance']:.3f} m away)"
+                )
+            )
             print(f"{r['path']}: {r['label']} (P(collision) {r['probability']:.3f}){where}")
     return EXIT_USAGE if failed else EXIT_OK
 
@@ -159,11 +198,22 @@ def run_robustness(args: argparse.Namespace) -> int:
         model = load_collision_model(path)
         card = (model.info.get("metadata") or {}).get("data_card") or {}
         if card.get("seed") is not None and int(card["seed"]) in range(args.seed, args.seed + len(args.levels)):
-            raise FreespaceInputError(f"--seed {args.seed} overlaps the seed {card['seed']} of the data this model "
-                                      "was trained on; choose another", path)
+            raise FreespaceInputError(
+                f"--seed {args.seed} overlaps the seed {card['seed']} of the data this model "
+                "was trained on; choose another",
+                path,
+            )
         models[model.kind if model.kind not in models else f"{model.kind} ({path})"] = model
-    rows = sweep(models, args.sweep, args.levels, args.per_class, args.seed, config=scene_config(args),
-                 workers=args.workers, log=lambda line: print(line, file=sys.stderr, flush=True))
+    rows = sweep(
+        models,
+        args.sweep,
+        args.levels,
+        args.per_class,
+        args.seed,
+        config=scene_config(args),
+        workers=args.workers,
+        log=lambda line: print(line, file=sys.stderr, flush=True),
+    )
     table = markdown_sweep(args.sweep, rows)
     result = {"sweep": args.sweep, "per_class": args.per_class, "seed": args.seed, "rows": [r.to_dict() for r in rows]}
     if args.out:

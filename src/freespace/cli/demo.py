@@ -26,9 +26,7 @@ ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
-        "demo", help="the main job on built-in data: CGMs of generated and real frames, pictures"
-    )
+    p = sub.add_parser("demo", help="the main job on built-in data: CGMs of generated and real frames, pictures")
     p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
     p.add_argument("--seed", type=int, default=0, help="seed of the generated scenes")
     p.add_argument("--data", metavar="DIR", help="sample data folder (default: ../shared/data if found)")
@@ -80,12 +78,8 @@ def generated(out: Path, seed: int) -> list[dict]:
             fused.integrate_depth(z16, intr, camera.depth_scale)
             if frame == 0:
                 cgm = depth_to_cgm(z16, intr, spec, camera.depth_scale)
-                path = save_cgm(
-                    out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed}
-                )
-                plot_depth(
-                    z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)"
-                )
+                path = save_cgm(out / f"{name}{SUFFIX}", cgm, spec, meta={"source": "generated", "seed": seed})
+                plot_depth(z16 * camera.depth_scale, out / f"{name}_depth.png", title=f"{name}: D435 depth (m)")
                 plot_cgm(cgm, spec, out / f"{name}.png", title=f"{name}: single-frame CGM", count_scale="log")
                 rows.append(_row(name, cgm, spec, path, int((z16 > 0).sum())))
         fused_cgm = fused.cgm()
@@ -108,9 +102,7 @@ def real(out: Path, data: Path) -> list[dict]:
         cgm = depth_to_cgm(z16, intr, ROOM_SPEC, scale)
         name = f"real_{stem.split('_')[0].lower()}"
         cgm_path = save_cgm(out / f"{name}{SUFFIX}", cgm, ROOM_SPEC, meta={"source": str(path)})
-        plot_cgm(
-            cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log"
-        )
+        plot_cgm(cgm, ROOM_SPEC, out / f"{name}.png", title=f"{stem} ({encoding} encoding): CGM", count_scale="log")
         rows.append(_row(name, cgm, ROOM_SPEC, cgm_path, int((z16 > 0).sum())))
     return rows
 
@@ -127,8 +119,9 @@ def collision_slice(out: Path, seed: int, per_class: int, epochs: int, workers: 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
     data = load_barn_dataset(generate_barn_dataset(out / "data", per_class, seed, workers=workers))
-    print(f"barn data set: {len(data.train)} training and {len(data.test)} test frames "
-          f"({time.perf_counter() - t0:.0f} s)")
+    print(
+        f"barn data set: {len(data.train)} training and {len(data.test)} test frames ({time.perf_counter() - t0:.0f} s)"
+    )
     config = TrainConfig(epochs=epochs, seed=seed)
     models, evaluations = {}, {}
     for kind in ("cgmnet", "voxnet", "rule"):
@@ -148,9 +141,7 @@ def run(args: argparse.Namespace) -> int:
     rows = generated(out, args.seed)
     data = find_sample_data(args.data)
     if data is None:
-        print(
-            "real sample: not found (looked for shared/data/rgbd beside the project; pass --data DIR); skipped"
-        )
+        print("real sample: not found (looked for shared/data/rgbd beside the project; pass --data DIR); skipped")
     else:
         rows += real(out, data)
     print("Bytes per frame (the paper's Table 1: 5.7 KB per CGM against 4508.9 KB per raw cloud):")

@@ -14,15 +14,9 @@ def add_grid_options(parser: argparse.ArgumentParser) -> None:
     d = GridSpec()
     g = parser.add_argument_group("grid (sensor frame: x right, y down, z forward, metres)")
     g.add_argument("--grid", metavar="JSON", help="grid spec as a JSON file with GridSpec's fields")
-    g.add_argument(
-        "--x-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.x_min} {d.x_max}"
-    )
-    g.add_argument(
-        "--y-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.y_min} {d.y_max}"
-    )
-    g.add_argument(
-        "--z-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.z_min} {d.z_max}"
-    )
+    g.add_argument("--x-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.x_min} {d.x_max}")
+    g.add_argument("--y-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.y_min} {d.y_max}")
+    g.add_argument("--z-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.z_min} {d.z_max}")
     g.add_argument("--resolution", type=float, metavar="M", help=f"cell size, default {d.resolution} m")
 
 
@@ -80,7 +74,6 @@ def add_depth_options(parser: argparse.ArgumentParser) -> None:
         "--depth-encoding",
         metavar="NAME",
         choices=sorted(DEPTH_ENCODINGS),
-        help=f"how raw samples become metres: {', '.join(DEPTH_ENCODINGS)}; default z16 (mm) or the JSON's "
-        "depth_scale",
+        help=f"how raw samples become metres: {', '.join(DEPTH_ENCODINGS)}; default z16 (mm) or the JSON's depth_scale",
     )
     g.add_argument("--depth-scale", type=float, metavar="M", help="linear encoding: metres per unit")

@@ -39,9 +39,7 @@ class PinholeIntrinsics:
         for name in ("width", "height"):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int) or value < 0 or value > 100_000:
-                raise FreespaceInputError(
-                    f"intrinsics {name} must be an integer in [0, 100000], got {value!r}"
-                )
+                raise FreespaceInputError(f"intrinsics {name} must be an integer in [0, 100000], got {value!r}")
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> PinholeIntrinsics:

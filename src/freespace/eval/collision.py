@@ -100,8 +100,9 @@ def load_collision_model(path: str | PathLike[str]) -> CollisionModel:
         spec_dict = meta.get("grid_spec")
         if not isinstance(spec_dict, dict):
             raise FreespaceInputError("VoxNet checkpoint lacks metadata.grid_spec (the voxel grid's region)", p)
-        return CollisionModel("voxnet", GridSpec.from_dict(spec_dict), net=net, info=info,
-                              voxel_size=net.config.grid_size, path=str(p))
+        return CollisionModel(
+            "voxnet", GridSpec.from_dict(spec_dict), net=net, info=info, voxel_size=net.config.grid_size, path=str(p)
+        )
     raise FreespaceInputError(f"checkpoint architecture {arch!r} is not a collision model", p)
 
 
@@ -119,9 +120,15 @@ class Evaluation:
 
     def to_dict(self) -> dict[str, Any]:
         lo, hi = self.accuracy.interval
-        return {"model": self.name, "accuracy": self.accuracy.value, "ci95": [lo, hi], "n": self.accuracy.total,
-                "confusion_figure13": self.confusion.tolist(), "ece": self.ece,
-                "seconds_per_frame": self.seconds_per_frame}
+        return {
+            "model": self.name,
+            "accuracy": self.accuracy.value,
+            "ci95": [lo, hi],
+            "n": self.accuracy.total,
+            "confusion_figure13": self.confusion.tolist(),
+            "ece": self.ece,
+            "seconds_per_frame": self.seconds_per_frame,
+        }
 
 
 def evaluate(model: CollisionModel, split: Any, name: str | None = None) -> Evaluation:
@@ -132,5 +139,6 @@ def evaluate(model: CollisionModel, split: Any, name: str | None = None) -> Eval
     dt = (time.perf_counter() - t0) / max(len(inputs), 1)
     y = np.asarray(split.labels, dtype=np.int64)
     pred = (p >= 0.5).astype(np.int64)
-    return Evaluation(name or model.kind, accuracy(y, pred), confusion_figure13(y, pred),
-                      expected_calibration_error(y, p), p, y, dt)
+    return Evaluation(
+        name or model.kind, accuracy(y, pred), confusion_figure13(y, pred), expected_calibration_error(y, p), p, y, dt
+    )

@@ -63,8 +63,7 @@ def plot_cgm(
         raise FreespaceInputError(f"spec must be a GridSpec, got {type(spec).__name__}")
     if not isinstance(cgm, np.ndarray) or cgm.shape != spec.shape or cgm.dtype.kind not in "fiu":
         got = f"{cgm.shape} {cgm.dtype}" if isinstance(cgm, np.ndarray) else type(cgm).__name__
-        raise FreespaceInputError(f"cgm must be a (2, H, W) = {spec.shape} float array for this GridSpec, "
-                                  f"got {got}")
+        raise FreespaceInputError(f"cgm must be a (2, H, W) = {spec.shape} float array for this GridSpec, got {got}")
     if not np.all(np.isfinite(cgm)):
         raise FreespaceInputError("cgm must be finite; it holds NaN or inf")
     if count_scale not in ("linear", "log"):
@@ -126,14 +125,12 @@ def plot_depth(
         The path written.
     """
     if not isinstance(depth_m, np.ndarray) or depth_m.ndim != 2 or depth_m.dtype.kind not in "fiu":
-        got = (f"{depth_m.shape} {depth_m.dtype}" if isinstance(depth_m, np.ndarray)
-               else type(depth_m).__name__)
+        got = f"{depth_m.shape} {depth_m.dtype}" if isinstance(depth_m, np.ndarray) else type(depth_m).__name__
         raise FreespaceInputError(f"depth_m must be an (H, W) float (metres) or z16 integer array, got {got}")
     if depth_m.size == 0:
         raise FreespaceInputError(f"depth_m must not be empty, got shape {depth_m.shape}")
     if not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), "
-                                  f"got {depth_scale}")
+        raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}")
     _check_path(path)
 
     z = depth_m.astype(np.float64) * (depth_scale if depth_m.dtype.kind in "iu" else 1.0)

@@ -19,8 +19,9 @@ from freespace.core.errors import FreespaceInputError
 from freespace.eval.figures import _save
 
 
-def plot_learning_curves(histories: Mapping[str, Mapping[str, Sequence[float]]], path: str | os.PathLike[str],
-                         title: str = "") -> Path:
+def plot_learning_curves(
+    histories: Mapping[str, Mapping[str, Sequence[float]]], path: str | os.PathLike[str], title: str = ""
+) -> Path:
     """Loss and accuracy per epoch, training and test, one line pair per model.
 
     Args:
@@ -106,8 +107,14 @@ def plot_confusion(matrix: np.ndarray, path: str | os.PathLike[str], title: str 
     total = max(int(m.sum()), 1)
     for r in range(2):
         for c in range(2):
-            ax.text(c, r, f"{int(m[r, c])}\n{100 * m[r, c] / total:.1f} %", ha="center", va="center",
-                    color="white" if m[r, c] > m.max() / 2 else "black")
+            ax.text(
+                c,
+                r,
+                f"{int(m[r, c])}\n{100 * m[r, c] / total:.1f} %",
+                ha="center",
+                va="center",
+                color="white" if m[r, c] > m.max() / 2 else "black",
+            )
     ax.set_xticks([0, 1], ["collision", "no collision"])
     ax.set_yticks([0, 1], ["collision", "no collision"])
     ax.set_xlabel("true situation")

@@ -30,12 +30,19 @@ class Intrusion:
     points: int
 
     def to_dict(self) -> dict[str, float | int]:
-        return {"x": self.x, "y": self.y, "z": self.z, "distance": self.distance,
-                "depth_in_front": self.depth_in_front, "points": self.points}
+        return {
+            "x": self.x,
+            "y": self.y,
+            "z": self.z,
+            "distance": self.distance,
+            "depth_in_front": self.depth_in_front,
+            "points": self.points,
+        }
 
 
-def nearest_intrusion(points: np.ndarray, cgm: np.ndarray, spec: GridSpec = GridSpec(),
-                      margin: float = 0.04) -> Intrusion | None:
+def nearest_intrusion(
+    points: np.ndarray, cgm: np.ndarray, spec: GridSpec = GridSpec(), margin: float = 0.04
+) -> Intrusion | None:
     """The nearest point of the grid region that lies more than ``margin`` in front of the fence line.
 
     Args:
@@ -62,5 +69,6 @@ def nearest_intrusion(points: np.ndarray, cgm: np.ndarray, spec: GridSpec = Grid
     q = p[hit]
     d = np.linalg.norm(q, axis=1)
     k = int(d.argmin())
-    return Intrusion(float(q[k, 0]), float(q[k, 1]), float(q[k, 2]), float(d[k]), float(in_front[hit][k]),
-                     int(hit.sum()))
+    return Intrusion(
+        float(q[k, 0]), float(q[k, 1]), float(q[k, 2]), float(d[k]), float(in_front[hit][k]), int(hit.sum())
+    )

@@ -107,9 +107,11 @@ def expected_calibration_error(y_true: object, p_collision: object, bins: int = 
 
 def markdown_confusion(m: np.ndarray) -> str:
     """The Figure 13 matrix as a Markdown table."""
-    return "\n".join([
-        "| detected \\ true | collision | no collision |",
-        "|---|---:|---:|",
-        f"| collision | {m[0, 0]} | {m[0, 1]} |",
-        f"| no collision | {m[1, 0]} | {m[1, 1]} |",
-    ])
+    return "\n".join(
+        [
+            "| detected \\ true | collision | no collision |",
+            "|---|---:|---:|",
+            f"| collision | {m[0, 0]} | {m[0, 1]} |",
+            f"| no collision | {m[1, 0]} | {m[1, 1]} |",
+        ]
+    )

@@ -40,12 +40,18 @@ def table1(data: Any) -> list[tuple[str, float, str]]:
     vox = test.voxels
     rows.append((f"voxel grid {vox.shape[1]}^3, uint8", float(np.prod(vox.shape[1:])), "uncompressed"))
     packed = [len(np.packbits(v)) for v in vox[: min(len(vox), 64)]]
-    rows.append((f"voxel grid {vox.shape[1]}^3, 1 bit per voxel", float(np.mean(packed)) if packed else 0.0,
-                 "packed bits"))
+    rows.append(
+        (f"voxel grid {vox.shape[1]}^3, 1 bit per voxel", float(np.mean(packed)) if packed else 0.0, "packed bits")
+    )
     for f16 in (False, True):
         sizes = [len(encode_cgm(c, data.spec, float16=f16)) for c in test.cgm[: min(n, 64)]]
-        rows.append((f"CGM {data.spec.shape}, compressed {'float16' if f16 else 'float32'}",
-                     float(np.mean(sizes)) if sizes else 0.0, "one .cgm.npz per frame, mean"))
+        rows.append(
+            (
+                f"CGM {data.spec.shape}, compressed {'float16' if f16 else 'float32'}",
+                float(np.mean(sizes)) if sizes else 0.0,
+                "one .cgm.npz per frame, mean",
+            )
+        )
     return rows
 
 
@@ -60,12 +66,15 @@ def _number(value: object) -> float:
     return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else float("nan")
 
 
-def robustness(evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str, edges: Sequence[float],
-               unit: str) -> str:
+def robustness(
+    evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str, edges: Sequence[float], unit: str
+) -> str:
     """A Markdown table of accuracy per bin of a per-frame metadata value (fence distance, protrusion...)."""
     values = np.array([_number(f.get(key)) if isinstance(f, dict) else np.nan for f in frames])
-    lines = [f"| {key} [{unit}] | frames | " + " | ".join(e.name for e in evaluations) + " |",
-             "|---|---:|" + "---:|" * len(evaluations)]
+    lines = [
+        f"| {key} [{unit}] | frames | " + " | ".join(e.name for e in evaluations) + " |",
+        "|---|---:|" + "---:|" * len(evaluations),
+    ]
     for label, sel in _bins(values, edges):
         if not sel.any():
             continue
@@ -87,40 +96,66 @@ def _cgmnet_maps(model: CollisionModel, cgm: np.ndarray) -> tuple[np.ndarray, np
     return a1[0].numpy(), a2[0].numpy()
 
 
-def write_report(out_dir: str | Path, data: Any, models: dict[str, CollisionModel],
-                 evaluations: dict[str, Evaluation], extra_sections: Sequence[str] = ()) -> Path:
+def write_report(
+    out_dir: str | Path,
+    data: Any,
+    models: dict[str, CollisionModel],
+    evaluations: dict[str, Evaluation],
+    extra_sections: Sequence[str] = (),
+) -> Path:
     """Write every figure and ``report.md`` into ``out_dir``; returns the Markdown file's path."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     md: list[str] = ["# Collision prediction report", ""]
     card = data.card
     counts = card.get("counts", {})
-    md += [f"Data set: `{card.get('format', '?')}` seed {card.get('seed')}, per class {card.get('per_class')}; "
-           f"counts {json.dumps(counts)}. Test frames come from seeds never used for training.", ""]
+    md += [
+        f"Data set: `{card.get('format', '?')}` seed {card.get('seed')}, per class {card.get('per_class')}; "
+        f"counts {json.dumps(counts)}. Test frames come from seeds never used for training.",
+        "",
+    ]
 
     md += ["## Table 1: bytes per frame", "", "| representation | KB per frame | measured as |", "|---|---:|---|"]
     for name, nbytes, how in table1(data):
         md.append(f"| {name} | {_kb(nbytes)} | {how} |")
-    md += [f"| paper: raw cloud / CGM | {_kb(PAPER_BYTES['raw cloud'])} / {_kb(PAPER_BYTES['CGM'])} | Jo & Moon, "
-           "Table 1 |", "", "KB = 1000 bytes.", ""]
+    md += [
+        f"| paper: raw cloud / CGM | {_kb(PAPER_BYTES['raw cloud'])} / {_kb(PAPER_BYTES['CGM'])} | Jo & Moon, "
+        "Table 1 |",
+        "",
+        "KB = 1000 bytes.",
+        "",
+    ]
 
-    md += ["## Table 2: accuracy on the test split", "",
-           "| model | accuracy | 95 % interval | ECE | ms per frame | paper |", "|---|---:|---:|---:|---:|---:|"]
+    md += [
+        "## Table 2: accuracy on the test split",
+        "",
+        "| model | accuracy | 95 % interval | ECE | ms per frame | paper |",
+        "|---|---:|---:|---:|---:|---:|",
+    ]
     for name, e in evaluations.items():
         lo, hi = e.accuracy.interval
         paper = PAPER_ACCURACY.get(models[name].kind if name in models else "", None)
-        md.append(f"| {name} | {100 * e.accuracy.value:.1f} % | {100 * lo:.1f}-{100 * hi:.1f} % | {e.ece:.3f} | "
-                  f"{1000 * e.seconds_per_frame:.2f} | {'' if paper is None else f'{100 * paper:.1f} %'} |")
-    md += ["", "ECE: expected calibration error of the predicted class's probability (10 bins). "
-           "ms per frame: batched inference on the stored inputs of the test split.", ""]
+        md.append(
+            f"| {name} | {100 * e.accuracy.value:.1f} % | {100 * lo:.1f}-{100 * hi:.1f} % | {e.ece:.3f} | "
+            f"{1000 * e.seconds_per_frame:.2f} | {'' if paper is None else f'{100 * paper:.1f} %'} |"
+        )
+    md += [
+        "",
+        "ECE: expected calibration error of the predicted class's probability (10 bins). "
+        "ms per frame: batched inference on the stored inputs of the test split.",
+        "",
+    ]
 
     md += ["## Figure 13: confusion matrices (rows: detected; columns: true situation)", ""]
     for name, e in evaluations.items():
         png = plot_confusion(e.confusion, out / f"confusion_{name}.png", title=f"{name}: test split")
         md += [f"### {name}", "", markdown_confusion(e.confusion), "", f"![{name}]({png.name})", ""]
 
-    histories = {n: m.info["metadata"]["history"] for n, m in models.items()
-                 if m.net is not None and "history" in (m.info.get("metadata") or {})}
+    histories = {
+        n: m.info["metadata"]["history"]
+        for n, m in models.items()
+        if m.net is not None and "history" in (m.info.get("metadata") or {})
+    }
     if histories:
         png = plot_learning_curves(histories, out / "learning_curves.png", title="Figure 12: learning curves")
         md += ["## Figure 12: learning curves", "", f"![learning curves]({png.name})", ""]
@@ -131,8 +166,9 @@ def write_report(out_dir: str | Path, data: Any, models: dict[str, CollisionMode
     for cls, i in examples.items():
         if not (labels == (1 if cls == "collision" else 0)).any():
             continue
-        png = plot_cgm(data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"test frame {i}: {cls}",
-                       count_scale="log")
+        png = plot_cgm(
+            data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"test frame {i}: {cls}", count_scale="log"
+        )
         md += [f"![{cls}]({png.name})", ""]
 
     cgmnet = next((m for m in models.values() if m.kind == "cgmnet"), None)
@@ -150,8 +186,10 @@ def write_report(out_dir: str | Path, data: Any, models: dict[str, CollisionMode
     frames = data.test.frames
     evs = list(evaluations.values())
     md += ["## Robustness", ""]
-    for key, edges, unit in (("fence_distance_m", (0.4, 0.6, 0.8, 1.0, 1.2, 1.5001), "m"),
-                             ("protrusion_m", (-1.0, 0.0, 0.05, 0.1, 0.2, 1.0), "m")):
+    for key, edges, unit in (
+        ("fence_distance_m", (0.4, 0.6, 0.8, 1.0, 1.2, 1.5001), "m"),
+        ("protrusion_m", (-1.0, 0.0, 0.05, 0.1, 0.2, 1.0), "m"),
+    ):
         if any(isinstance(f, dict) and key in f for f in frames):
             md += [robustness(evs, frames, key, edges, unit), ""]
     md += list(extra_sections)

@@ -87,9 +87,17 @@ def sweep(
         level = float(level)
         cfg = dataclasses.replace(config, **{field_name: (level, level)})
         with tempfile.TemporaryDirectory(prefix="freespace-sweep-") as tmp:
-            generate_barn_dataset(tmp, per_class, seed + k, test_fraction=0.0, spec=spec,
-                                  voxel_size=voxel_size, workers=workers,
-                                  progress=False, config=cfg)
+            generate_barn_dataset(
+                tmp,
+                per_class,
+                seed + k,
+                test_fraction=0.0,
+                spec=spec,
+                voxel_size=voxel_size,
+                workers=workers,
+                progress=False,
+                config=cfg,
+            )
             split = load_barn_dataset(tmp).train
             evals = {name: evaluate(model, split, name=name) for name, model in models.items()}
         rows.append(SweepRow(level, evals))

@@ -55,8 +55,15 @@ def _depth_args(
 ) -> tuple[np.ndarray, float, float, float, float, float, int]:
     """The kernel's leading depth arguments: image, scale, fx, fy, cx, cy, stride."""
     i = intrinsics
-    return (np.ascontiguousarray(depth), float(depth_scale), float(i.fx), float(i.fy), float(i.cx), float(i.cy),
-            int(stride))
+    return (
+        np.ascontiguousarray(depth),
+        float(depth_scale),
+        float(i.fx),
+        float(i.fy),
+        float(i.cx),
+        float(i.cy),
+        int(stride),
+    )
 
 
 def check_points(points: object, name: str = "points") -> np.ndarray:
@@ -64,9 +71,7 @@ def check_points(points: object, name: str = "points") -> np.ndarray:
     if not isinstance(points, np.ndarray):
         raise FreespaceInputError(f"{name} must be a NumPy array (N, 3), got {type(points).__name__}")
     if points.ndim != 2 or points.shape[1] != 3 or points.dtype not in (np.float32, np.float64):
-        raise FreespaceInputError(
-            f"{name} must be (N, 3) float32 or float64, got {points.shape} {points.dtype}"
-        )
+        raise FreespaceInputError(f"{name} must be (N, 3) float32 or float64, got {points.shape} {points.dtype}")
     return points
 
 
@@ -118,9 +123,7 @@ class Accumulator:
         return out
 
 
-def check_depth_z16(
-    depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int
-) -> np.ndarray:
+def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int) -> np.ndarray:
     """Validate a z16 depth image and its parameters; returns the array."""
     if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
         got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
@@ -133,17 +136,13 @@ def check_depth_z16(
             f"{intrinsics.width}x{intrinsics.height}"
         )
     if not (np.isfinite(depth_scale) and depth_scale > 0):
-        raise FreespaceInputError(
-            f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}"
-        )
+        raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}")
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
         raise FreespaceInputError(f"stride must be an integer >= 1, got {stride!r}")
     return depth
 
 
-def collision_grid_map(
-    points: np.ndarray, spec: GridSpec = GridSpec(), backend: Backend = "native"
-) -> np.ndarray:
+def collision_grid_map(points: np.ndarray, spec: GridSpec = GridSpec(), backend: Backend = "native") -> np.ndarray:
     """Collision Grid Map of one point cloud.
 
     Args:

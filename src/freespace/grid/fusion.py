@@ -70,12 +70,8 @@ class LogOddsConfig:
 def _check_pose(pose: object, name: str) -> np.ndarray:
     if not isinstance(pose, np.ndarray) or pose.shape != (4, 4) or not np.all(np.isfinite(pose)):
         raise FreespaceInputError(f"{name} must be a finite (4, 4) array")
-    if not np.allclose(pose[3], [0, 0, 0, 1]) or not np.allclose(
-        pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5
-    ):
-        raise FreespaceInputError(
-            f"{name} must be a rigid transform (rotation, translation, last row 0 0 0 1)"
-        )
+    if not np.allclose(pose[3], [0, 0, 0, 1]) or not np.allclose(pose[:3, :3] @ pose[:3, :3].T, np.eye(3), atol=1e-5):
+        raise FreespaceInputError(f"{name} must be a rigid transform (rotation, translation, last row 0 0 0 1)")
     return pose.astype(np.float64)
 
 
@@ -100,9 +96,7 @@ class FusedCGM:
         self.spec = spec
         self.config = config
         self.backend = backend
-        self.map_from_world = (
-            np.eye(4) if map_from_world is None else _check_pose(map_from_world, "map_from_world")
-        )
+        self.map_from_world = np.eye(4) if map_from_world is None else _check_pose(map_from_world, "map_from_world")
         self.reset()
 
     def reset(self) -> None:

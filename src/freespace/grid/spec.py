@@ -102,8 +102,12 @@ class GridSpec:
         x, y, z = p[:, 0], p[:, 1], p[:, 2]
         with np.errstate(invalid="ignore"):
             return (
-                (x >= self.x_min) & (x < self.x_max) & (y >= self.y_min) & (y < self.y_max)
-                & (z > self.z_min) & (z <= self.z_max)
+                (x >= self.x_min)
+                & (x < self.x_max)
+                & (y >= self.y_min)
+                & (y < self.y_max)
+                & (z > self.z_min)
+                & (z <= self.z_max)
             )
 
     def cell_centers(self) -> tuple[Any, Any]:

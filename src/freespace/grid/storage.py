@@ -50,9 +50,7 @@ class CGMFile:
         return 1 if self.cgm.ndim == 3 else int(self.cgm.shape[0])
 
 
-def encode_cgm(
-    cgm: np.ndarray, spec: GridSpec, *, float16: bool = False, meta: dict[str, Any] | None = None
-) -> bytes:
+def encode_cgm(cgm: np.ndarray, spec: GridSpec, *, float16: bool = False, meta: dict[str, Any] | None = None) -> bytes:
     """The bytes of a CGM file holding one CGM (2, H, W) or a batch (B, 2, H, W) with its spec."""
     if not isinstance(cgm, np.ndarray) or cgm.ndim not in (3, 4) or cgm.shape[-3:] != spec.shape:
         got = cgm.shape if isinstance(cgm, np.ndarray) else type(cgm).__name__
@@ -106,9 +104,7 @@ def load_cgm(path: str | PathLike[str]) -> CGMFile:
             if not isinstance(z, np.lib.npyio.NpzFile):
                 raise FreespaceInputError("not a CGM file (a bare .npy array, no header)", path)
             if "cgm" not in z.files or "header" not in z.files:
-                raise FreespaceInputError(
-                    f"not a CGM file: arrays {z.files}, expected 'cgm' and 'header'", path
-                )
+                raise FreespaceInputError(f"not a CGM file: arrays {z.files}, expected 'cgm' and 'header'", path)
             header_raw = z["header"]
             cgm = z["cgm"]
     except FreespaceInputError:
@@ -122,9 +118,7 @@ def load_cgm(path: str | PathLike[str]) -> CGMFile:
     if not isinstance(header, dict) or header.get("format") != FORMAT:
         raise FreespaceInputError(f"not a CGM file (header format is not {FORMAT!r})", path)
     if header.get("version") != VERSION:
-        raise FreespaceInputError(
-            f"CGM file version {header.get('version')!r}; this freespace reads {VERSION}", path
-        )
+        raise FreespaceInputError(f"CGM file version {header.get('version')!r}; this freespace reads {VERSION}", path)
     try:
         spec = GridSpec.from_dict(header.get("spec"))
     except FreespaceInputError as exc:

@@ -112,9 +112,7 @@ def _read_depth_cloud(
     return PointCloud(points=points, fields={"u": u, "v": v}, path=str(p), frame="sensor")
 
 
-def _resolve_intrinsics(
-    p: Path, intrinsics: PinholeIntrinsics | str | None
-) -> tuple[PinholeIntrinsics, float | None]:
+def _resolve_intrinsics(p: Path, intrinsics: PinholeIntrinsics | str | None) -> tuple[PinholeIntrinsics, float | None]:
     if isinstance(intrinsics, PinholeIntrinsics):
         return intrinsics, None
     if isinstance(intrinsics, str | os.PathLike):
@@ -127,8 +125,7 @@ def _resolve_intrinsics(
         )
     if intrinsics is not None:
         raise FreespaceInputError(
-            f"intrinsics must be PinholeIntrinsics, a preset name or a JSON path, "
-            f"got {type(intrinsics).__name__}",
+            f"intrinsics must be PinholeIntrinsics, a preset name or a JSON path, got {type(intrinsics).__name__}",
             p,
         )
     for sidecar in (p.with_suffix(".json"), p.parent / "intrinsics.json"):

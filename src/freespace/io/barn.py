@@ -149,8 +149,10 @@ def _read_split(folder: Path, split: str, card: dict[str, Any], spec: GridSpec) 
     if cgm.ndim != 4:
         raise FreespaceInputError(f"expected a batch (B, 2, H, W) of CGMs, got {cgm.shape}", cgm_path)
     labels_meta, frames = cgm_file.meta.get("labels"), cgm_file.meta.get("frames")
-    if not isinstance(labels_meta, list) or not isinstance(frames, list) or not (
-        len(labels_meta) == len(frames) == cgm.shape[0]
+    if (
+        not isinstance(labels_meta, list)
+        or not isinstance(frames, list)
+        or not (len(labels_meta) == len(frames) == cgm.shape[0])
     ):
         raise FreespaceInputError(
             f"meta must hold 'labels' and 'frames' lists of {cgm.shape[0]} entries (one per CGM)", cgm_path
@@ -199,5 +201,13 @@ def load_barn_dataset(path: str | os.PathLike[str]) -> BarnDataset:
 
 
 __all__ = [
-    "CARD", "CLASSES", "DATA_FILES", "FORMAT", "SPLITS", "VERSION", "BarnDataset", "BarnSplit", "load_barn_dataset",
+    "CARD",
+    "CLASSES",
+    "DATA_FILES",
+    "FORMAT",
+    "SPLITS",
+    "VERSION",
+    "BarnDataset",
+    "BarnSplit",
+    "load_barn_dataset",
 ]

@@ -46,9 +46,7 @@ class PointCloud:
     def __post_init__(self) -> None:
         pts = self.points
         if not isinstance(pts, np.ndarray) or pts.ndim != 2 or pts.shape[1] != 3:
-            raise FreespaceInputError(
-                f"PointCloud points must be (N, 3), got {_describe(pts)}", self.path or None
-            )
+            raise FreespaceInputError(f"PointCloud points must be (N, 3), got {_describe(pts)}", self.path or None)
         if pts.dtype not in (np.float32, np.float64) or not pts.dtype.isnative or not pts.flags.c_contiguous:
             raise FreespaceInputError(
                 f"PointCloud points must be C-contiguous native float32 or float64, got {_describe(pts)}",
@@ -57,8 +55,7 @@ class PointCloud:
         for name, values in self.fields.items():
             if not isinstance(values, np.ndarray) or values.ndim not in (1, 2) or len(values) != len(pts):
                 raise FreespaceInputError(
-                    f"PointCloud field {name!r} must be ({len(pts)},) or ({len(pts)}, k), "
-                    f"got {_describe(values)}",
+                    f"PointCloud field {name!r} must be ({len(pts)},) or ({len(pts)}, k), got {_describe(values)}",
                     self.path or None,
                 )
         if self.organized is not None:
@@ -135,13 +132,9 @@ def checked_points(points: object, what: str = "points") -> np.ndarray:
         what: how to name the argument in the error.
     """
     if not isinstance(points, np.ndarray) or points.ndim != 2 or points.shape[1] != 3:
-        raise FreespaceInputError(
-            f"{what} must be an (N, 3) float32 or float64 array, got {_describe(points)}"
-        )
+        raise FreespaceInputError(f"{what} must be an (N, 3) float32 or float64 array, got {_describe(points)}")
     if points.dtype.kind != "f" or points.dtype.itemsize not in (4, 8):
-        raise FreespaceInputError(
-            f"{what} must be an (N, 3) float32 or float64 array, got {_describe(points)}"
-        )
+        raise FreespaceInputError(f"{what} must be an (N, 3) float32 or float64 array, got {_describe(points)}")
     return np.ascontiguousarray(points, dtype=points.dtype.newbyteorder("="))
 
 
@@ -159,25 +152,15 @@ def checked_fields(
     """
     out: dict[str, np.ndarray] = {}
     for name, values in (fields or {}).items():
-        if (
-            not isinstance(name, str)
-            or not name
-            or not name.isascii()
-            or not name.isprintable()
-            or " " in name
-        ):
-            raise FreespaceInputError(
-                f"{format_name} field names must be printable ASCII without spaces, got {name!r}"
-            )
+        if not isinstance(name, str) or not name or not name.isascii() or not name.isprintable() or " " in name:
+            raise FreespaceInputError(f"{format_name} field names must be printable ASCII without spaces, got {name!r}")
         if name in ("x", "y", "z", "_"):
             raise FreespaceInputError(f"{format_name} field name {name!r} is reserved")
         values = np.asarray(values)
         ok_shape = values.ndim == 1 or (allow_2d and values.ndim == 2 and values.shape[1] >= 1)
         if not ok_shape or len(values) != n:
             shape = f"({n},) or ({n}, k)" if allow_2d else f"({n},)"
-            raise FreespaceInputError(
-                f"{format_name} field {name!r} must be {shape}, got {_describe(values)}"
-            )
+            raise FreespaceInputError(f"{format_name} field {name!r} must be {shape}, got {_describe(values)}")
         code = f"{values.dtype.kind}{values.dtype.itemsize}"
         if code not in allowed:
             raise FreespaceInputError(

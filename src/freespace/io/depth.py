@@ -70,9 +70,7 @@ class DepthEncoding:
 
     def __post_init__(self) -> None:
         if not _is_number(self.scale) or not self.scale > 0 or not math.isfinite(self.scale):
-            raise FreespaceInputError(
-                f"depth scale must be a finite number > 0 (metres per unit), got {self.scale!r}"
-            )
+            raise FreespaceInputError(f"depth scale must be a finite number > 0 (metres per unit), got {self.scale!r}")
         r = self.rotate_right_bits
         if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= 15:
             raise FreespaceInputError(f"depth rotate_right_bits must be an integer in 0..15, got {r!r}")
@@ -88,13 +86,9 @@ class DepthEncoding:
         if not isinstance(self.invalid, tuple) or not all(
             isinstance(v, int) and not isinstance(v, bool) and 0 <= v <= 0xFFFF for v in self.invalid
         ):
-            raise FreespaceInputError(
-                f"depth invalid must be a tuple of integers in 0..65535, got {self.invalid!r}"
-            )
+            raise FreespaceInputError(f"depth invalid must be a tuple of integers in 0..65535, got {self.invalid!r}")
         if self.byte_order not in ("native", "little", "big"):
-            raise FreespaceInputError(
-                f"depth byte_order must be 'native', 'little' or 'big', got {self.byte_order!r}"
-            )
+            raise FreespaceInputError(f"depth byte_order must be 'native', 'little' or 'big', got {self.byte_order!r}")
 
 
 def _is_number(value: object) -> bool:
@@ -133,9 +127,7 @@ def _rotated(raw: np.ndarray, bits: int) -> np.ndarray:
     return ((raw >> np.uint16(bits)) | (raw << np.uint16(16 - bits))).astype(np.uint16)
 
 
-def decode_depth(
-    raw: np.ndarray, encoding: DepthEncoding, dtype: type[np.floating] = np.float32
-) -> np.ndarray:
+def decode_depth(raw: np.ndarray, encoding: DepthEncoding, dtype: type[np.floating] = np.float32) -> np.ndarray:
     """Raw samples -> metres.
 
     Args:
@@ -243,8 +235,7 @@ def _read_png16(p: os.PathLike[str]) -> np.ndarray:
             if mode not in ("I;16", "I;16B", "I;16L", "I"):
                 what = "an 8-bit greyscale" if mode in ("L", "1") else f"a colour or 8-bit (mode {mode})"
                 raise FreespaceInputError(
-                    f"is {what} PNG; depth must be a 16-bit single-channel PNG "
-                    "(a visualisation, not raw depth?)",
+                    f"is {what} PNG; depth must be a 16-bit single-channel PNG (a visualisation, not raw depth?)",
                     p,
                 )
             image.load()
@@ -277,9 +268,7 @@ def _read_pgm16(data: bytes, p: os.PathLike[str], byte_order: ByteOrder) -> np.n
             pos += 1
         if pos == start or pos - start > 9:
             name = ("width", "height", "maxval")[len(values)]
-            raise FreespaceInputError(
-                f"PGM header: expected the {name} as a decimal number at byte {start}", p
-            )
+            raise FreespaceInputError(f"PGM header: expected the {name} as a decimal number at byte {start}", p)
         values.append(int(data[start:pos]))
     width, height, maxval = values
     if pos >= len(data) or data[pos] not in _WHITESPACE:
@@ -306,8 +295,7 @@ def _read_pgm16(data: bytes, p: os.PathLike[str], byte_order: ByteOrder) -> np.n
     raw = raw.astype(np.uint16)
     if maxval < 0xFFFF and raw.size and int(raw.max()) > maxval:
         raise FreespaceInputError(
-            f"PGM sample {int(raw.max())} exceeds maxval {maxval} "
-            "(wrong byte order? try byte_order='little')",
+            f"PGM sample {int(raw.max())} exceeds maxval {maxval} (wrong byte order? try byte_order='little')",
             p,
         )
     return raw
@@ -360,9 +348,7 @@ def read_intrinsics_json(path: str | os.PathLike[str]) -> tuple[PinholeIntrinsic
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, p) from exc
     depth_scale = inner.get("depth_scale", obj.get("depth_scale"))
-    if depth_scale is not None and (
-        not _is_number(depth_scale) or not math.isfinite(depth_scale) or depth_scale <= 0
-    ):
+    if depth_scale is not None and (not _is_number(depth_scale) or not math.isfinite(depth_scale) or depth_scale <= 0):
         raise FreespaceInputError(f"depth_scale must be a finite number > 0, got {depth_scale!r}", p)
     return intrinsics, None if depth_scale is None else float(depth_scale)
 
@@ -384,22 +370,17 @@ def depth_to_points(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> np.nd
     return _back_project(depth_m, intrinsics)[0]
 
 
-def _back_project(
-    depth_m: np.ndarray, intrinsics: PinholeIntrinsics
-) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def _back_project(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(points (N, 3) float64, u (N,) int32, v (N,) int32) of the valid pixels."""
     if not isinstance(depth_m, np.ndarray) or depth_m.ndim != 2 or depth_m.dtype.kind != "f":
-        got = (
-            f"{depth_m.shape} {depth_m.dtype}" if isinstance(depth_m, np.ndarray) else type(depth_m).__name__
-        )
+        got = f"{depth_m.shape} {depth_m.dtype}" if isinstance(depth_m, np.ndarray) else type(depth_m).__name__
         raise FreespaceInputError(
             f"depth must be an (H, W) float array in metres, got {got} (decode raw samples with decode_depth)"
         )
     height, width = depth_m.shape
     if intrinsics.width and (intrinsics.width, intrinsics.height) != (width, height):
         raise FreespaceInputError(
-            f"depth image is {width} x {height} but the intrinsics are for "
-            f"{intrinsics.width} x {intrinsics.height}"
+            f"depth image is {width} x {height} but the intrinsics are for {intrinsics.width} x {intrinsics.height}"
         )
     z = depth_m.astype(np.float64, copy=False)
     with np.errstate(invalid="ignore"):

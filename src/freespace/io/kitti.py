@@ -44,16 +44,14 @@ def read_kitti_bin(path: str | os.PathLike[str]) -> PointCloud:
     if not finite.all():
         k = int(np.argmin(finite))
         raise FreespaceInputError(
-            f"KITTI velodyne record {k} holds a non-finite value {records[k].tolist()}: "
-            "not float32 point data?",
+            f"KITTI velodyne record {k} holds a non-finite value {records[k].tolist()}: not float32 point data?",
             p,
         )
     far = np.abs(records[:, :3]).max(axis=1, initial=0.0) > MAX_RANGE_M
     if far.any():
         k = int(np.argmax(far))
         raise FreespaceInputError(
-            f"KITTI velodyne record {k} lies {float(np.abs(records[k, :3]).max()):.3g} m away: "
-            "not float32 point data?",
+            f"KITTI velodyne record {k} lies {float(np.abs(records[k, :3]).max()):.3g} m away: not float32 point data?",
             p,
         )
     points = np.array(records[:, :3], dtype=np.float32, order="C")

@@ -40,8 +40,7 @@ def _check_header(f: BinaryIO, size: int, p: os.PathLike[str]) -> None:
     (count,) = struct.unpack_from("<I", head, 107)
     if not _HEADER_MIN <= header_size <= size or not header_size <= point_offset <= size:
         raise FreespaceInputError(
-            f"LAS header size {header_size} or point data offset {point_offset} does not fit the "
-            f"{size}-byte file",
+            f"LAS header size {header_size} or point data offset {point_offset} does not fit the {size}-byte file",
             p,
         )
     if n_vlrs * _VLR_HEADER > point_offset - header_size:

@@ -47,8 +47,7 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
     n_in = len(data)
     if expected_size > MAX_RATIO * n_in:
         raise FreespaceInputError(
-            f"LZF stream of {n_in} bytes cannot expand to the claimed {expected_size} bytes "
-            f"(at most {MAX_RATIO}x)"
+            f"LZF stream of {n_in} bytes cannot expand to the claimed {expected_size} bytes (at most {MAX_RATIO}x)"
         )
     native = _native_decompress()
     if native is not None:
@@ -90,9 +89,7 @@ def _python_decompress(data: bytes, expected_size: int) -> bytes:
         length = ctrl >> 5
         if length == 7:
             if ip >= n_in:
-                raise FreespaceInputError(
-                    f"LZF stream truncated inside a back-reference at input byte {ip - 1}"
-                )
+                raise FreespaceInputError(f"LZF stream truncated inside a back-reference at input byte {ip - 1}")
             length += data[ip]
             ip += 1
         if ip >= n_in:

@@ -106,9 +106,7 @@ def _read_member(archive: zipfile.ZipFile, info: zipfile.ZipInfo, p: Path) -> np
                 p,
             )
     else:
-        raise FreespaceInputError(
-            f"npz {what} uses an unsupported compression method {info.compress_type}", p
-        )
+        raise FreespaceInputError(f"npz {what} uses an unsupported compression method {info.compress_type}", p)
     with archive.open(info) as member:
         # zipfile stops at file_size and checks the CRC at the end of the member.
         data = member.read(_MAX_HEADER)
@@ -152,9 +150,7 @@ def _read_header(f: IO[bytes], p: Path, what: str) -> _NpyHeader:
     except FreespaceInputError:
         raise
     except Exception as exc:  # NumPy's header parser raises ValueError, SyntaxError, tokenize errors, ...
-        raise FreespaceInputError(
-            f"npy {what} has a malformed header ({type(exc).__name__}: {exc})", p
-        ) from exc
+        raise FreespaceInputError(f"npy {what} has a malformed header ({type(exc).__name__}: {exc})", p) from exc
     if dtype.hasobject:
         raise FreespaceInputError(f"npy {what} holds Python objects; pickles are never loaded", p)
     if any(not isinstance(d, int) or d < 0 for d in shape):

@@ -136,9 +136,7 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> _Header:
         try:
             line = raw.decode("utf-8")
         except UnicodeDecodeError as exc:
-            raise FreespaceInputError(
-                f"PCD header line {line_no} is not UTF-8 text (not a PCD file?)", path
-            ) from exc
+            raise FreespaceInputError(f"PCD header line {line_no} is not UTF-8 text (not a PCD file?)", path) from exc
         tokens = line.split()
         if not tokens or tokens[0].startswith("#"):
             continue
@@ -157,9 +155,7 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> _Header:
 
 def _build_header(entries: dict[str, list[str]], body: int, path: os.PathLike[str]) -> _Header:
     if "VERSION" in entries and (len(entries["VERSION"]) != 1 or entries["VERSION"][0] not in _VERSIONS):
-        raise FreespaceInputError(
-            f"PCD VERSION {' '.join(entries['VERSION'])!r} is not supported (0.7 or 0.6)", path
-        )
+        raise FreespaceInputError(f"PCD VERSION {' '.join(entries['VERSION'])!r} is not supported (0.7 or 0.6)", path)
     for key in ("FIELDS", "SIZE", "TYPE"):
         if key not in entries:
             raise FreespaceInputError(f"PCD header has no {key} line", path)
@@ -169,30 +165,23 @@ def _build_header(entries: dict[str, list[str]], body: int, path: os.PathLike[st
     counts = [_uint(s, "COUNT", path) for s in entries["COUNT"]] if "COUNT" in entries else [1] * len(names)
     for key, values in (("SIZE", sizes), ("TYPE", types), ("COUNT", counts)):
         if len(values) != len(names):
-            raise FreespaceInputError(
-                f"PCD {key} has {len(values)} entries but FIELDS has {len(names)}", path
-            )
+            raise FreespaceInputError(f"PCD {key} has {len(values)} entries but FIELDS has {len(names)}", path)
     fields = []
     for name, size, type_, count in zip(names, sizes, types, counts, strict=True):
         code = PCD_TYPES.get((type_.upper(), size))
         if code is None:
             raise FreespaceInputError(
-                f"PCD field {name!r} has TYPE {type_!r} SIZE {size}: "
-                "not one of I1 I2 I4 I8 U1 U2 U4 U8 F4 F8",
+                f"PCD field {name!r} has TYPE {type_!r} SIZE {size}: not one of I1 I2 I4 I8 U1 U2 U4 U8 F4 F8",
                 path,
             )
         if not 1 <= count <= _MAX_COUNT:
-            raise FreespaceInputError(
-                f"PCD field {name!r} has COUNT {count}, must be in 1..{_MAX_COUNT}", path
-            )
+            raise FreespaceInputError(f"PCD field {name!r} has COUNT {count}, must be in 1..{_MAX_COUNT}", path)
         if name != "_" and any(f.name == name for f in fields):
             raise FreespaceInputError(f"PCD FIELDS names {name!r} twice", path)
         fields.append(_Field(name, code, count))
     record = sum(f.nbytes for f in fields)
     if record > _MAX_RECORD:
-        raise FreespaceInputError(
-            f"PCD point record of {record} bytes is absurd (at most {_MAX_RECORD})", path
-        )
+        raise FreespaceInputError(f"PCD point record of {record} bytes is absurd (at most {_MAX_RECORD})", path)
     by_name = {f.name: f for f in fields}
     missing = [c for c in "xyz" if c not in by_name]
     if missing:
@@ -212,9 +201,7 @@ def _build_header(entries: dict[str, list[str]], body: int, path: os.PathLike[st
     if points is None:
         points = width * height
     if width * height != points:
-        raise FreespaceInputError(
-            f"PCD WIDTH x HEIGHT = {width} x {height} does not match POINTS {points}", path
-        )
+        raise FreespaceInputError(f"PCD WIDTH x HEIGHT = {width} x {height} does not match POINTS {points}", path)
     if "VIEWPOINT" in entries:
         viewpoint = entries["VIEWPOINT"]
         try:
@@ -273,9 +260,7 @@ def _read_compressed(data: bytes, header: _Header, path: os.PathLike[str]) -> di
     if header.points == 0 and start >= len(data):
         return {f.name: np.empty(0, dtype=f.code) for f in header.fields if f.name != "_"}
     if len(data) - start < 8:
-        raise FreespaceInputError(
-            "PCD binary_compressed payload is truncated: no room for its two uint32 sizes", path
-        )
+        raise FreespaceInputError("PCD binary_compressed payload is truncated: no room for its two uint32 sizes", path)
     compressed, uncompressed = struct.unpack_from("<II", data, start)
     packed = [f for f in header.fields if f.name != "_"]
     expected = header.points * sum(f.nbytes for f in packed)
@@ -314,9 +299,7 @@ def _read_ascii(data: bytes, header: _Header, path: os.PathLike[str]) -> dict[st
     try:
         text = data[header.body :].decode("utf-8")
     except UnicodeDecodeError as exc:
-        raise FreespaceInputError(
-            "PCD ascii payload is not text (binary data after DATA ascii?)", path
-        ) from exc
+        raise FreespaceInputError("PCD ascii payload is not text (binary data after DATA ascii?)", path) from exc
     rows = [line.split() for line in text.split("\n") if line.strip()]
     if len(rows) != header.points:
         raise FreespaceInputError(
@@ -346,8 +329,7 @@ def _parse_column(block: np.ndarray, field: _Field, path: os.PathLike[str]) -> n
         values = block.astype(np.uint64 if dtype == np.uint64 else np.int64)
     except (ValueError, OverflowError) as exc:
         raise FreespaceInputError(
-            f"PCD ascii field {field.name!r} ({field.code}) holds a value that is not a number "
-            f"of that type ({exc})",
+            f"PCD ascii field {field.name!r} ({field.code}) holds a value that is not a number of that type ({exc})",
             path,
         ) from exc
     info = np.iinfo(dtype)
@@ -421,9 +403,7 @@ def write_pcd(
             table[name] = v.reshape(n, -1)
         body = table.tobytes()
     else:
-        raw = b"".join(
-            np.ascontiguousarray(v, dtype="<" + v.dtype.str[1:]).tobytes() for v in columns.values()
-        )
+        raw = b"".join(np.ascontiguousarray(v, dtype="<" + v.dtype.str[1:]).tobytes() for v in columns.values())
         compressed = lzf_compress(raw)
         body = struct.pack("<II", len(compressed), len(raw)) + compressed
     with atomic_write(path) as tmp:

@@ -194,9 +194,7 @@ def _parse_property(tokens: list[str], line: str, line_no: int, path: os.PathLik
                 f"PLY header line {line_no}: list count type must be an integer type, got {tokens[2]!r}", path
             )
         if code is None:
-            raise FreespaceInputError(
-                f"PLY header line {line_no}: unknown list item type {tokens[3]!r}", path
-            )
+            raise FreespaceInputError(f"PLY header line {line_no}: unknown list item type {tokens[3]!r}", path)
         return _Property(tokens[4], code, count_code)
     raise FreespaceInputError(
         f"PLY header line {line_no}: expected 'property <type> <name>' or "
@@ -273,9 +271,7 @@ def _binary_list_element(
     if dtype is not None:
         rows = np.frombuffer(data, dtype=dtype, count=n, offset=pos)
         if all(np.all(rows[f"c{i}"] == first[i]) for i, q in enumerate(props) if q.count_code is not None):
-            columns = (
-                {q.name: rows[f"p{i}"] for i, q in enumerate(props) if q.count_code is None} if keep else {}
-            )
+            columns = {q.name: rows[f"p{i}"] for i, q in enumerate(props) if q.count_code is None} if keep else {}
             return columns, pos + n * dtype.itemsize
     # Slow path: list lengths vary (mixed polygons); walk row by row, remembering where the scalars are.
     row_pos = pos
@@ -320,9 +316,7 @@ def _walk_row(
         else:
             csize = np.dtype(q.count_code).itemsize
             if pos + csize > len(data):
-                raise FreespaceInputError(
-                    f"PLY element {element.name!r} is truncated (inside a list count)", path
-                )
+                raise FreespaceInputError(f"PLY element {element.name!r} is truncated (inside a list count)", path)
             count = int.from_bytes(data[pos : pos + csize], byteorder, signed=q.count_code[0] == "i")
             if count < 0:
                 raise FreespaceInputError(
@@ -332,8 +326,7 @@ def _walk_row(
             size = count * np.dtype(q.code).itemsize
         if pos + size > len(data):
             raise FreespaceInputError(
-                f"PLY element {element.name!r} is truncated "
-                f"(a row of {q.name!r} runs past the end of the file)",
+                f"PLY element {element.name!r} is truncated (a row of {q.name!r} runs past the end of the file)",
                 path,
             )
         pos += size
@@ -344,9 +337,7 @@ def _walk_row(
 # --- ascii --------------------------------------------------------------------------------------------------
 
 
-def _read_ascii_body(
-    data: bytes, pos: int, elements: list[_Element], path: os.PathLike[str]
-) -> dict[str, np.ndarray]:
+def _read_ascii_body(data: bytes, pos: int, elements: list[_Element], path: os.PathLike[str]) -> dict[str, np.ndarray]:
     try:
         text = data[pos:].decode("utf-8")
     except UnicodeDecodeError as exc:
@@ -374,9 +365,7 @@ def _read_ascii_body(
     return columns
 
 
-def _ascii_vertex(
-    rows: list[str], first_row: int, element: _Element, path: os.PathLike[str]
-) -> dict[str, np.ndarray]:
+def _ascii_vertex(rows: list[str], first_row: int, element: _Element, path: os.PathLike[str]) -> dict[str, np.ndarray]:
     props = element.properties
     tokens = [r.split() for r in rows]
     if element.has_lists:
@@ -395,8 +384,7 @@ def _ascii_vertex(
                     i += 1 + count
             if i != len(toks):
                 raise FreespaceInputError(
-                    f"PLY ascii vertex row {first_row + k + 1} has {len(toks)} values, "
-                    f"its properties need {i}",
+                    f"PLY ascii vertex row {first_row + k + 1} has {len(toks)} values, its properties need {i}",
                     path,
                 )
             scalar_tokens.append(kept)

@@ -373,8 +373,12 @@ def optimizer_state_to_tensors(optimizer: torch.optim.Optimizer) -> tuple[dict[s
         raise FreespaceInputError(f"expected a torch.optim.Optimizer, got {type(optimizer).__name__}")
     tensors: dict[str, torch.Tensor] = {}
     encoded = _encode(optimizer.state_dict(), "", tensors)
-    meta = {"format": OPTIMIZER_FORMAT, "version": VERSION, "optimizer": type(optimizer).__qualname__,
-            "state_dict": encoded}
+    meta = {
+        "format": OPTIMIZER_FORMAT,
+        "version": VERSION,
+        "optimizer": type(optimizer).__qualname__,
+        "state_dict": encoded,
+    }
     return tensors, meta
 
 

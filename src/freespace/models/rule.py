@@ -79,8 +79,9 @@ class FenceRule:
         """(B,) class indices (1 = collision) of a batch (B, 2, H, W)."""
         return np.array([int(self.score(c) >= self.min_cells) for c in cgms], dtype=np.int64)
 
-    def fit(self, cgms: np.ndarray, labels: np.ndarray,
-            margins: tuple[float, ...] = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08)) -> FenceRule:
+    def fit(
+        self, cgms: np.ndarray, labels: np.ndarray, margins: tuple[float, ...] = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08)
+    ) -> FenceRule:
         """A copy with ``margin`` and ``min_cells`` that maximise accuracy on (cgms, labels): training data only."""
         labels = np.asarray(labels)
         best = (-1.0, self)
@@ -100,8 +101,12 @@ class FenceRule:
 
     def save(self, path: str | PathLike[str]) -> Path:
         """Write the rule as JSON (it has no weights)."""
-        data = {"format": "freespace-rule", "version": 1, "architecture": "fence_rule",
-                "config": {**asdict(self), "spec": self.spec.to_dict()}}
+        data = {
+            "format": "freespace-rule",
+            "version": 1,
+            "architecture": "fence_rule",
+            "config": {**asdict(self), "spec": self.spec.to_dict()},
+        }
         with atomic_write(path) as tmp:
             tmp.write_text(json.dumps(data, indent=2), encoding="utf-8")
         return Path(path)
@@ -114,8 +119,9 @@ class FenceRule:
             cfg = data["config"]
             if data.get("format") != "freespace-rule":
                 raise KeyError("format")
-            return cls(spec=GridSpec.from_dict(cfg["spec"]), margin=float(cfg["margin"]),
-                       min_cells=int(cfg["min_cells"]))
+            return cls(
+                spec=GridSpec.from_dict(cfg["spec"]), margin=float(cfg["margin"]), min_cells=int(cfg["min_cells"])
+            )
         except OSError as exc:
             raise FreespaceInputError(f"cannot read rule ({exc.strerror})", p) from exc
         except (ValueError, KeyError, TypeError) as exc:

@@ -64,8 +64,9 @@ class VoxNetConfig:
         for name in ("grid_size", "conv_channels", "hidden"):
             positive_int(owner, name, getattr(self, name))
         if self.grid_size < 11:
-            raise FreespaceInputError(f"{owner}.grid_size must be >= 11 for two convolutions and a pool, got "
-                                      f"{self.grid_size}")
+            raise FreespaceInputError(
+                f"{owner}.grid_size must be >= 11 for two convolutions and a pool, got {self.grid_size}"
+            )
         d = self.dropout
         if not isinstance(d, tuple | list) or len(d) != 3:
             raise FreespaceInputError(f"{owner}.dropout must be three probabilities in [0, 1), got {d!r}")

@@ -368,15 +368,27 @@ class _Parts:
         self._add(name, Plane(point=tuple(self.pose.point(point_f)), normal=tuple(n)))  # type: ignore[arg-type]
 
     def box(self, name: str, centre_f: Sequence[float], half: Sequence[float]) -> None:
-        self._add(name, Box(center=tuple(self.pose.point(centre_f)), half_size=tuple(half),  # type: ignore[arg-type]
-                            rotation=self.pose.rotation(np.eye(3))))  # type: ignore[arg-type]
+        self._add(
+            name,
+            Box(
+                center=tuple(self.pose.point(centre_f)),
+                half_size=tuple(half),  # type: ignore[arg-type]
+                rotation=self.pose.rotation(np.eye(3)),
+            ),
+        )  # type: ignore[arg-type]
 
     def cylinder(self, name: str, p0_f: Sequence[float], p1_f: Sequence[float], radius: float) -> None:
         self._add(name, Cylinder.between(self.pose.point(p0_f), self.pose.point(p1_f), radius))
 
     def ellipsoid(self, name: str, centre_f: Sequence[float], radii: Sequence[float], rot_f: np.ndarray) -> None:
-        self._add(name, Ellipsoid(center=tuple(self.pose.point(centre_f)), radii=tuple(radii),  # type: ignore[arg-type]
-                                  rotation=self.pose.rotation(rot_f)))  # type: ignore[arg-type]
+        self._add(
+            name,
+            Ellipsoid(
+                center=tuple(self.pose.point(centre_f)),
+                radii=tuple(radii),  # type: ignore[arg-type]
+                rotation=self.pose.rotation(rot_f),
+            ),
+        )  # type: ignore[arg-type]
 
     def max_protrusion(self, start: int = 0) -> float:
         """Analytic largest protrusion over the solids from index ``start`` on (-inf when none)."""
@@ -439,13 +451,15 @@ def _cow_parts(cow: Cow, fence_back: float, parts: _Parts) -> None:
         """Skull, muzzle, ears and neck with the skull centre at z_F = z_c; returns the neck's end (F)."""
         c = np.array([cow.x_m, pose.floor_y - cow.height_m, z_c])
         out.ellipsoid("cow_skull", c, skull, head_rot)
-        out.ellipsoid("cow_muzzle", c + snout * (0.75 * skull[2] + 0.4 * muzzle[2]) + head_rot[:, 1] * 0.02 * s,
-                      muzzle, head_rot)
+        out.ellipsoid(
+            "cow_muzzle", c + snout * (0.75 * skull[2] + 0.4 * muzzle[2]) + head_rot[:, 1] * 0.02 * s, muzzle, head_rot
+        )
         for side in (-1.0, 1.0):
             direction = side * 0.85 * head_rot[:, 0] - 0.35 * head_rot[:, 1] - 0.4 * snout  # out, up and back
             direction /= np.linalg.norm(direction)
-            root = (c + side * 0.8 * skull[0] * head_rot[:, 0] - 0.45 * skull[1] * head_rot[:, 1]
-                    - 0.3 * skull[2] * snout)
+            root = (
+                c + side * 0.8 * skull[0] * head_rot[:, 0] - 0.45 * skull[1] * head_rot[:, 1] - 0.3 * skull[2] * snout
+            )
             out.ellipsoid("cow_ear", root + 0.85 * ear[2] * direction, ear, frame_from_axis(direction))
         neck_end = c + np.array([0.0, -s * cow.neck_rise_m, s * cow.neck_length_m])
         out.cylinder("cow_neck", c - 0.1 * s * snout, neck_end, neck_r)
@@ -619,8 +633,14 @@ def visible_protrusion(
     z = depth_m[v, u]
     x = z * ((u - intrinsics.cx) / intrinsics.fx)
     y = z * ((v - intrinsics.cy) / intrinsics.fy)
-    inside = ((x >= region.x_min) & (x < region.x_max) & (y >= region.y_min) & (y < region.y_max)
-              & (z > region.z_min) & (z <= region.z_max))
+    inside = (
+        (x >= region.x_min)
+        & (x < region.x_max)
+        & (y >= region.y_min)
+        & (y < region.y_max)
+        & (z > region.z_min)
+        & (z <= region.z_max)
+    )
     x, y, z = x[inside], y[inside], z[inside]
     if z.size == 0:
         return Visibility(0, None, None, 0)
@@ -688,8 +708,19 @@ class BarnConfig:
         if not kinds or any(k not in FENCE_KINDS for k in kinds):
             raise FreespaceInputError(f"BarnConfig.fence_kinds must be some of {FENCE_KINDS}, got {self.fence_kinds!r}")
         object.__setattr__(self, "fence_kinds", kinds)
-        ranges = ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m", "through_m",
-                  "hard_through_m", "slight_m", "inside_m", "subpixel", "dropout_fraction")
+        ranges = (
+            "distance_m",
+            "yaw_deg",
+            "pitch_deg",
+            "sensor_height_m",
+            "wall_behind_m",
+            "through_m",
+            "hard_through_m",
+            "slight_m",
+            "inside_m",
+            "subpixel",
+            "dropout_fraction",
+        )
         for name in ranges:
             value = getattr(self, name)
             try:
@@ -714,15 +745,23 @@ class BarnConfig:
             (-45 <= self.yaw_deg[0] and self.yaw_deg[1] <= 45, "yaw_deg must lie in [-45, 45]"),
             (-45 <= self.pitch_deg[0] and self.pitch_deg[1] <= 45, "pitch_deg must lie in [-45, 45]"),
             (t > 0, "threshold_m must be > 0"),
-            (self.through_m[0] >= t and self.hard_through_m[0] >= t, "through_m and hard_through_m must be >= "
-             "threshold_m"),
+            (
+                self.through_m[0] >= t and self.hard_through_m[0] >= t,
+                "through_m and hard_through_m must be >= threshold_m",
+            ),
             (self.slight_m[1] < t and self.inside_m[1] < t, "slight_m and inside_m must be < threshold_m"),
-            (0 <= self.feed_probability <= 1 and 0 <= self.hard_fraction <= 1,
-             "feed_probability and hard_fraction must lie in [0, 1]"),
-            (self.min_head_depth_m >= self.camera.min_range_m if isinstance(self.camera, D435Config) else False,
-             "min_head_depth_m must be >= camera.min_range_m, and camera a D435Config"),
-            (0 <= self.subpixel[0] and 0 <= self.dropout_fraction[0] and self.dropout_fraction[1] <= 1,
-             "subpixel must be >= 0 and dropout_fraction in [0, 1]"),
+            (
+                0 <= self.feed_probability <= 1 and 0 <= self.hard_fraction <= 1,
+                "feed_probability and hard_fraction must lie in [0, 1]",
+            ),
+            (
+                self.min_head_depth_m >= self.camera.min_range_m if isinstance(self.camera, D435Config) else False,
+                "min_head_depth_m must be >= camera.min_range_m, and camera a D435Config",
+            ),
+            (
+                0 <= self.subpixel[0] and 0 <= self.dropout_fraction[0] and self.dropout_fraction[1] <= 1,
+                "subpixel must be >= 0 and dropout_fraction in [0, 1]",
+            ),
         ]
         for ok, message in checks:
             if not ok:
@@ -764,29 +803,52 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
 
     if kind == "post_and_rail":
         spacing = u(0.9, 1.3)
-        return Fence(kind=kind, rail_heights_m=(u(0.35, 0.50), u(1.05, 1.20), u(1.30, 1.45)),
-                     rail_radius_m=u(0.024, 0.045), post_spacing_m=spacing, post_phase_m=u(0.0, spacing),
-                     post_size_m=(u(0.06, 0.10), u(0.06, 0.10)))
+        return Fence(
+            kind=kind,
+            rail_heights_m=(u(0.35, 0.50), u(1.05, 1.20), u(1.30, 1.45)),
+            rail_radius_m=u(0.024, 0.045),
+            post_spacing_m=spacing,
+            post_phase_m=u(0.0, spacing),
+            post_size_m=(u(0.06, 0.10), u(0.06, 0.10)),
+        )
     if kind == "neck_rail":
         spacing = u(2.0, 3.0)
         curb = u(0.15, 0.50) if rng.random() < 0.8 else 0.0
-        return Fence(kind=kind, rail_heights_m=(u(1.10, 1.30),), rail_radius_m=u(0.03, 0.05), post_spacing_m=spacing,
-                     post_phase_m=u(0.0, spacing), post_size_m=(u(0.08, 0.12), u(0.08, 0.12)), curb_height_m=curb,
-                     curb_depth_m=u(0.12, 0.25))
+        return Fence(
+            kind=kind,
+            rail_heights_m=(u(1.10, 1.30),),
+            rail_radius_m=u(0.03, 0.05),
+            post_spacing_m=spacing,
+            post_phase_m=u(0.0, spacing),
+            post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+            curb_height_m=curb,
+            curb_depth_m=u(0.12, 0.25),
+        )
     stall = u(0.60, 0.76)
     phase = u(0.0, stall)
     bottom, top = u(0.40, 0.55), u(1.25, 1.40)
     lock = (u(0.16, 0.21), u(0.30, 0.38)) if rng.random() < 0.6 else (u(0.20, 0.26),) * 2
     curb = u(0.10, bottom - 0.05) if rng.random() < 0.5 else 0.0
     post_every = int(rng.integers(3, 6))
-    return Fence(kind=kind, rail_heights_m=(bottom, top), rail_radius_m=u(0.025, 0.04),
-                 post_spacing_m=stall * post_every, post_phase_m=phase + (lock[1] + stall) / 2,
-                 post_size_m=(u(0.08, 0.12), u(0.08, 0.12)), curb_height_m=curb, curb_depth_m=u(0.12, 0.25),
-                 stall_width_m=stall, stall_phase_m=phase, bar_radius_m=u(0.018, 0.028), lock_width_m=lock)
+    return Fence(
+        kind=kind,
+        rail_heights_m=(bottom, top),
+        rail_radius_m=u(0.025, 0.04),
+        post_spacing_m=stall * post_every,
+        post_phase_m=phase + (lock[1] + stall) / 2,
+        post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+        curb_height_m=curb,
+        curb_depth_m=u(0.12, 0.25),
+        stall_width_m=stall,
+        stall_phase_m=phase,
+        bar_radius_m=u(0.018, 0.028),
+        lock_width_m=lock,
+    )
 
 
 def _draw_cow_shape(rng: np.random.Generator) -> dict[str, Any]:
     """Cow fields other than the placement (x_m, height_m, protrusion_m)."""
+
     def u(lo: float, hi: float) -> float:
         return float(rng.uniform(lo, hi))
 
@@ -833,8 +895,10 @@ def _place_cow(
     region, margin = config.label_region, 0.02
     for _ in range(12):
         if in_view:  # aim the skull at a face point the grid sees; the muzzle ends up lower
-            p = pose.face_point_f(float(rng.uniform(region.x_min + 0.15, region.x_max - 0.15)),
-                                  float(rng.uniform(region.y_min + 0.08, region.y_max - 0.2)))
+            p = pose.face_point_f(
+                float(rng.uniform(region.x_min + 0.15, region.x_max - 0.15)),
+                float(rng.uniform(region.y_min + 0.08, region.y_max - 0.2)),
+            )
             x, height = float(p[0]), pose.floor_y - float(p[1])
         else:
             x, height = float(rng.uniform(-2.5, 2.5)), float(rng.uniform(lo_h, hi_h))
@@ -856,15 +920,19 @@ def _place_cow(
         tip = max((t for t in tips if t is not None), key=lambda t: float(pose.protrusion(t)))
         k = config.camera.intrinsics
         u_tip = k.cx + k.fx * tip[0] / tip[2]  # the right imager does not see u < f B / z (left band)
-        if (region.x_min + margin <= tip[0] < region.x_max - margin and region.y_min + margin <= tip[1]
-                < region.y_max - margin and config.min_head_depth_m <= tip[2] <= region.z_max - margin
-                and u_tip > k.fx * config.camera.baseline_m / tip[2] + 5):
+        if (
+            region.x_min + margin <= tip[0] < region.x_max - margin
+            and region.y_min + margin <= tip[1] < region.y_max - margin
+            and config.min_head_depth_m <= tip[2] <= region.z_max - margin
+            and u_tip > k.fx * config.camera.baseline_m / tip[2] + 5
+        ):
             return cow
     return None
 
 
 def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) -> tuple[BarnLayout, bool] | None:
     """One random layout for the class and whether it is a hard case; None when the draw cannot be placed."""
+
     def u(r: Range) -> float:
         return float(rng.uniform(r[0], r[1]))
 
@@ -901,10 +969,21 @@ def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) 
         for _ in range(int(rng.integers(1, 7))):
             radii = (u((0.15, 0.50)), u((0.05, 0.25)), u((0.12, 0.30)))
             z = max(u((-0.45, -0.05)), float(pose.centre[2]) + 0.15 + radii[2])  # not under the sensor
-            feed.append(FeedPile(x_m=centre + u((-1.2, 1.2)), z_m=z, radii_m=radii, sink=u((0.2, 0.6)),
-                                 yaw_deg=u((-30.0, 30.0))))
-    layout = BarnLayout(distance_m=distance, yaw_deg=yaw, pitch_deg=pitch, sensor_height_m=height,
-                        wall_behind_m=wall, fence=fence, cows=tuple(cows), feed=tuple(feed))
+            feed.append(
+                FeedPile(
+                    x_m=centre + u((-1.2, 1.2)), z_m=z, radii_m=radii, sink=u((0.2, 0.6)), yaw_deg=u((-30.0, 30.0))
+                )
+            )
+    layout = BarnLayout(
+        distance_m=distance,
+        yaw_deg=yaw,
+        pitch_deg=pitch,
+        sensor_height_m=height,
+        wall_behind_m=wall,
+        fence=fence,
+        cows=tuple(cows),
+        feed=tuple(feed),
+    )
     return layout, hard
 
 
@@ -965,15 +1044,25 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
         if not collision and scene.info["protrusion_all_m"] >= config.threshold_m:
             continue
         ideal, ids = render_scene_ids(scene, intrinsics)
-        seen = visible_protrusion(scene, ideal, ids, intrinsics, valid=measurable(ideal, config.camera),
-                                  region=config.label_region, threshold_m=config.threshold_m,
-                                  min_pixels=config.min_pixels)
+        seen = visible_protrusion(
+            scene,
+            ideal,
+            ids,
+            intrinsics,
+            valid=measurable(ideal, config.camera),
+            region=config.label_region,
+            threshold_m=config.threshold_m,
+            min_pixels=config.min_pixels,
+        )
         if seen.label == int(collision):
             break
 
     noise = np.random.default_rng(noise_seq)
-    camera = dataclasses.replace(config.camera, subpixel=float(noise.uniform(*config.subpixel)),
-                                 dropout_fraction=float(noise.uniform(*config.dropout_fraction)))
+    camera = dataclasses.replace(
+        config.camera,
+        subpixel=float(noise.uniform(*config.subpixel)),
+        dropout_fraction=float(noise.uniform(*config.dropout_fraction)),
+    )
     depth = render_depth(ideal, camera, noise)
     point: Sequence[float | None] = seen.point_m if seen.point_m is not None else (None, None, None)
     metadata: dict[str, Any] = {
@@ -1003,4 +1092,3 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
         "tries": tries,
     }
     return BarnFrame(scene=scene, depth=depth, label=seen.label, metadata=metadata, camera=camera, layout=layout)
-

@@ -125,8 +125,11 @@ def _write(path: Path, data: bytes) -> dict[str, Any]:
 
 
 def _check_int(value: object, name: str, low: int, high: int | None = None) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low or (
-        high is not None and value > high
+    if (
+        isinstance(value, bool)
+        or not isinstance(value, int | np.integer)
+        or value < low
+        or (high is not None and value > high)
     ):
         bound = f">= {low}" if high is None else f"in [{low}, {high}]"
         raise FreespaceInputError(f"{name} must be an integer {bound}, got {value!r}")
@@ -195,8 +198,9 @@ def generate_barn_dataset(
     clouds_dir = out / "clouds" if save_clouds else None
     if clouds_dir is not None:
         clouds_dir.mkdir(exist_ok=True)
-    make = functools.partial(_make_frame, _Settings(spec, voxel_size, config, None if clouds_dir is None
-                                                    else str(clouds_dir)))
+    make = functools.partial(
+        _make_frame, _Settings(spec, voxel_size, config, None if clouds_dir is None else str(clouds_dir))
+    )
     bar = tqdm(total=len(seeds), desc="barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
     files: dict[str, dict[str, Any]] = {}
     # A pool of spawned processes (fork is unsafe with threads); unlike multiprocessing.Pool it raises
@@ -216,7 +220,7 @@ def generate_barn_dataset(
                     bar.update(1)
             except BrokenProcessPool as exc:
                 raise FreespaceError(
-                    "a worker process died (out of memory, or a script without an `if __name__ == \"__main__\":` "
+                    'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` '
                     "guard, which spawned workers need); try workers=1"
                 ) from exc
             labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)

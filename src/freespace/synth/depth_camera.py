@@ -71,11 +71,17 @@ class D435Config:
 
     def __post_init__(self) -> None:
         if self.resolution not in RESOLUTIONS:
-            raise FreespaceInputError(
-                f"D435Config.resolution must be one of {RESOLUTIONS}, got {self.resolution!r}"
-            )
-        for name in ("min_range_m", "max_range_m", "baseline_m", "subpixel", "depth_scale", "edge_jump_m",
-                     "edge_dropout_prob", "dropout_fraction"):
+            raise FreespaceInputError(f"D435Config.resolution must be one of {RESOLUTIONS}, got {self.resolution!r}")
+        for name in (
+            "min_range_m",
+            "max_range_m",
+            "baseline_m",
+            "subpixel",
+            "depth_scale",
+            "edge_jump_m",
+            "edge_dropout_prob",
+            "dropout_fraction",
+        ):
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise FreespaceInputError(f"D435Config.{name} must be a finite number, got {value!r}")
@@ -88,8 +94,7 @@ class D435Config:
                 raise FreespaceInputError(f"D435Config.{name} must be >= 0, got {getattr(self, name)}")
         if not 0 <= self.min_range_m < self.max_range_m:
             raise FreespaceInputError(
-                f"D435Config needs 0 <= min_range_m < max_range_m, got {self.min_range_m} and "
-                f"{self.max_range_m}"
+                f"D435Config needs 0 <= min_range_m < max_range_m, got {self.min_range_m} and {self.max_range_m}"
             )
         if self.max_range_m / self.depth_scale > 65535:
             raise FreespaceInputError(
@@ -100,9 +105,7 @@ class D435Config:
             if not 0 <= getattr(self, name) <= 1:
                 raise FreespaceInputError(f"D435Config.{name} must be in [0, 1], got {getattr(self, name)}")
         if not isinstance(self.stereo_shadow, bool):
-            raise FreespaceInputError(
-                f"D435Config.stereo_shadow must be True or False, got {self.stereo_shadow!r}"
-            )
+            raise FreespaceInputError(f"D435Config.stereo_shadow must be True or False, got {self.stereo_shadow!r}")
         r = self.edge_radius_px
         if isinstance(r, bool) or not isinstance(r, int) or not 0 <= r <= 16:
             raise FreespaceInputError(f"D435Config.edge_radius_px must be an integer in [0, 16], got {r!r}")
@@ -202,8 +205,11 @@ def render_depth(ideal_depth_m: np.ndarray, config: D435Config, rng: np.random.G
         or ideal_depth_m.shape != (k.height, k.width)
         or ideal_depth_m.dtype.kind not in "fiu"
     ):
-        got = (f"{ideal_depth_m.shape} {ideal_depth_m.dtype}" if isinstance(ideal_depth_m, np.ndarray)
-               else type(ideal_depth_m).__name__)
+        got = (
+            f"{ideal_depth_m.shape} {ideal_depth_m.dtype}"
+            if isinstance(ideal_depth_m, np.ndarray)
+            else type(ideal_depth_m).__name__
+        )
         raise FreespaceInputError(
             f"ideal_depth_m must be a ({k.height}, {k.width}) float array in metres for the D435 at "
             f"{config.resolution}, got {got}"

@@ -67,17 +67,17 @@ class FenceConfig:
             try:
                 lo, hi = (float(v) for v in value)
             except (TypeError, ValueError):
-                raise FreespaceInputError(
-                    f"FenceConfig.{f.name} must be a (low, high) pair, got {value!r}"
-                ) from None
+                raise FreespaceInputError(f"FenceConfig.{f.name} must be a (low, high) pair, got {value!r}") from None
             if not (math.isfinite(lo) and math.isfinite(hi) and lo <= hi):
-                raise FreespaceInputError(
-                    f"FenceConfig.{f.name} must be finite with low <= high, got {value!r}"
-                )
+                raise FreespaceInputError(f"FenceConfig.{f.name} must be finite with low <= high, got {value!r}")
             object.__setattr__(self, f.name, (lo, hi))
         checks = (
-            ("distance_m", 0.0, "> 0"), ("floor_below_m", 0.0, "> 0"), ("post_spacing_m", 0.3, "> 0.3"),
-            ("wall_behind_m", 0.5, "> 0.5"), ("protrusion_m", 0.0, "> 0"), ("behind_m", 0.0, "> 0"),
+            ("distance_m", 0.0, "> 0"),
+            ("floor_below_m", 0.0, "> 0"),
+            ("post_spacing_m", 0.3, "> 0.3"),
+            ("wall_behind_m", 0.5, "> 0.5"),
+            ("protrusion_m", 0.0, "> 0"),
+            ("behind_m", 0.0, "> 0"),
         )
         for name, bound, text in checks:
             if getattr(self, name)[0] <= bound:
@@ -166,16 +166,20 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
         x_k = head_x + spacing * (k + 0.5) + post_jitter
         if abs(x_k) > RAIL_HALF_LENGTH_M:
             continue
-        add("post", Box(
-            center=place([x_k, floor_y - post_top / 2, post_d / 2]),
-            half_size=(post_w / 2, post_top / 2, post_d / 2),
-            rotation=rot,  # type: ignore[arg-type]
-        ))
+        add(
+            "post",
+            Box(
+                center=place([x_k, floor_y - post_top / 2, post_d / 2]),
+                half_size=(post_w / 2, post_top / 2, post_d / 2),
+                rotation=rot,  # type: ignore[arg-type]
+            ),
+        )
     for name, height in (("rail_top", top_h), ("rail_neck", neck_h), ("rail_bottom", bottom_h)):
         y = floor_y - height
-        add(name, Cylinder.between(
-            place([-RAIL_HALF_LENGTH_M, y, rail_r]), place([RAIL_HALF_LENGTH_M, y, rail_r]), rail_r
-        ))
+        add(
+            name,
+            Cylinder.between(place([-RAIL_HALF_LENGTH_M, y, rail_r]), place([RAIL_HALF_LENGTH_M, y, rail_r]), rail_r),
+        )
     fence_back = max(post_d, 2 * rail_r)
 
     # --- The cow. Skull centre height: in view (see head_x) and inside the gap between neck and bottom rail
@@ -185,9 +189,13 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
     if max(y_lo, -y_lim) < min(y_hi, y_lim):
         y_lo, y_hi = max(y_lo, -y_lim), min(y_hi, y_lim)
     head_y = y_lo + head_y_t * (y_hi - y_lo)
-    snout = np.array([  # unit, F frame: toward the sensor (-z_F), pitched down (+y), turned by head_yaw
-        math.sin(head_yaw) * math.cos(pitch), math.sin(pitch), -math.cos(head_yaw) * math.cos(pitch)
-    ])
+    snout = np.array(
+        [  # unit, F frame: toward the sensor (-z_F), pitched down (+y), turned by head_yaw
+            math.sin(head_yaw) * math.cos(pitch),
+            math.sin(pitch),
+            -math.cos(head_yaw) * math.cos(pitch),
+        ]
+    )
     head_rot_f = frame_from_axis(snout)
     head_rot = rot @ head_rot_f
 
@@ -244,7 +252,8 @@ def fence_face_z(scene: Scene, x_m: np.ndarray | float) -> np.ndarray:
         float64 array of the shape of ``x_m``.
     """
     if not isinstance(scene, Scene) or not {"fence_distance_m", "fence_yaw_rad"} <= scene.info.keys():
-        raise FreespaceInputError("fence_face_z needs a Scene made by fence_scene (with fence_distance_m and "
-                                  "fence_yaw_rad in its info)")
+        raise FreespaceInputError(
+            "fence_face_z needs a Scene made by fence_scene (with fence_distance_m and fence_yaw_rad in its info)"
+        )
     d, yaw = scene.info["fence_distance_m"], scene.info["fence_yaw_rad"]
     return d - np.asarray(x_m, dtype=np.float64) * math.tan(yaw)

@@ -253,7 +253,9 @@ class Cylinder:
         if length == 0:
             raise FreespaceInputError(f"Cylinder end points must differ, got {p0!r} twice")
         return cls(
-            center=tuple((a + b) / 2), radius=radius, half_length=length / 2,  # type: ignore[arg-type]
+            center=tuple((a + b) / 2),
+            radius=radius,
+            half_length=length / 2,  # type: ignore[arg-type]
             rotation=frame_from_axis(b - a),  # type: ignore[arg-type]
         )
 
@@ -313,8 +315,9 @@ class Scene:
         prims = tuple(self.primitives)
         for i, p in enumerate(prims):
             if not isinstance(p, Primitive):
-                raise FreespaceInputError(f"Scene primitive {i} must be a Plane, Box, Ellipsoid or Cylinder, "
-                                          f"got {type(p).__name__}")
+                raise FreespaceInputError(
+                    f"Scene primitive {i} must be a Plane, Box, Ellipsoid or Cylinder, got {type(p).__name__}"
+                )
         names = tuple(self.names) or tuple(type(p).__name__.lower() for p in prims)
         if len(names) != len(prims):
             raise FreespaceInputError(f"Scene has {len(prims)} primitives but {len(names)} names")
@@ -418,8 +421,10 @@ def _pieces(prim: Primitive) -> list[Primitive]:
     centre = np.asarray(prim.center)
     if isinstance(prim, Cylinder):
         axis, half = rot[:, 2], prim.half_length
-        inside = abs(float(-centre @ axis)) <= half and float(np.linalg.norm(
-            -centre - (-centre @ axis) * axis)) <= prim.radius
+        inside = (
+            abs(float(-centre @ axis)) <= half
+            and float(np.linalg.norm(-centre - (-centre @ axis) * axis)) <= prim.radius
+        )
     else:
         k = int(np.argmax(prim.half_size))
         axis, half = rot[:, k], prim.half_size[k]
@@ -429,12 +434,25 @@ def _pieces(prim: Primitive) -> list[Primitive]:
     step = 2 * half / n
     offsets = -half + step * (np.arange(n) + 0.5)
     if isinstance(prim, Cylinder):
-        return [Cylinder(center=tuple(centre + o * axis), radius=prim.radius, half_length=step / 2,  # type: ignore[arg-type]
-                         rotation=prim.rotation) for o in offsets]
+        return [
+            Cylinder(
+                center=tuple(centre + o * axis),
+                radius=prim.radius,
+                half_length=step / 2,  # type: ignore[arg-type]
+                rotation=prim.rotation,
+            )
+            for o in offsets
+        ]
     sizes_k = list(prim.half_size)
     sizes_k[k] = step / 2
-    return [Box(center=tuple(centre + o * axis), half_size=tuple(sizes_k),  # type: ignore[arg-type]
-                rotation=prim.rotation) for o in offsets]
+    return [
+        Box(
+            center=tuple(centre + o * axis),
+            half_size=tuple(sizes_k),  # type: ignore[arg-type]
+            rotation=prim.rotation,
+        )
+        for o in offsets
+    ]
 
 
 def render_scene_ids(scene: Scene, intrinsics: PinholeIntrinsics) -> tuple[np.ndarray, np.ndarray]:

@@ -157,8 +157,9 @@ def train_classifier(
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
         saved_cfg = dict(meta.get("train_config") or {})
         if {**saved_cfg, "epochs": config.epochs} != asdict(config):  # only the number of epochs may grow
-            raise FreespaceInputError("resume needs the same training config as the run it continues "
-                                      "(only --epochs may change)", state_path)
+            raise FreespaceInputError(
+                "resume needs the same training config as the run it continues (only --epochs may change)", state_path
+            )
         history = History.from_dict(info["metadata"]["history"])
         start = int(meta["epoch"])
     for epoch in range(start, config.epochs):
@@ -186,13 +187,22 @@ def train_classifier(
         history.test_loss.append(test_loss)
         history.test_accuracy.append(test_acc)
         history.seconds.append(time.perf_counter() - t0)
-        meta = {**(metadata or {}), "history": history.to_dict(), "train_config": asdict(config),
-                "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1}}
+        meta = {
+            **(metadata or {}),
+            "history": history.to_dict(),
+            "train_config": asdict(config),
+            "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1},
+        }
         save_checkpoint(run_dir, model, metadata=meta)
         tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-        save_tensors(run_dir / "optimizer.safetensors", tensors,
-                     {"optimizer": opt_meta, "epoch": epoch + 1, "train_config": asdict(config)})
+        save_tensors(
+            run_dir / "optimizer.safetensors",
+            tensors,
+            {"optimizer": opt_meta, "epoch": epoch + 1, "train_config": asdict(config)},
+        )
         if log is not None:
-            log(f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
-                f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)")
+            log(
+                f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
+                f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)"
+            )
     return history

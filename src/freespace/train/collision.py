@@ -56,5 +56,13 @@ def train_collision_model(
     else:
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
     metadata = {"grid_spec": data.spec.to_dict(), "data": str(data.path), "data_card": data.card}
-    return train_classifier(model, split_tensors(kind, data.train), split_tensors(kind, data.test), config, run_dir,
-                            resume=resume, metadata=metadata, log=log)
+    return train_classifier(
+        model,
+        split_tensors(kind, data.train),
+        split_tensors(kind, data.test),
+        config,
+        run_dir,
+        resume=resume,
+        metadata=metadata,
+        log=log,
+    )
