@@ -1,4 +1,4 @@
-"""Models: the registry and factory, CGMNet, VoxNet, checkpoints as safetensors + JSON, int8 inference.
+"""Models: the registry and factory, CGMNet, VoxNet, DeepLabV3+, checkpoints as safetensors + JSON, int8 inference.
 
 Build a model by name (``create_model("cgmnet", dropout=0.0)``), save and load it with its config, class table and
 metrics (``save_checkpoint`` / ``load_checkpoint``). Importing this package registers every model module below.
@@ -13,6 +13,7 @@ from freespace.models.checkpoint import (
     save_checkpoint,
     save_tensors,
 )
+from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.quantize import quantize_dynamic_int8
 from freespace.models.registry import MODELS, ModelEntry, create_model, list_models, register_model
 from freespace.models.voxnet import VoxNet, VoxNetConfig
@@ -21,6 +22,8 @@ __all__ = [
     "MODELS",
     "CGMNet",
     "CGMNetConfig",
+    "DeepLabV3Plus",
+    "DeepLabV3PlusConfig",
     "ModelEntry",
     "VoxNet",
     "VoxNetConfig",

@@ -1,0 +1,892 @@
+"""Road image data sets (BDD100K, KITTI road, Cityscapes) read into one :class:`RoadSample` form.
+
+A loader finds the files of a split up front (cheap: names and paths) and returns a :class:`RoadDataset`, a
+sequence whose items are read from disk when indexed. Every file is checked when it is read, and a malformed one
+raises :class:`~freespace.core.errors.FreespaceInputError` naming it: a missing folder, an image and label of
+different sizes, label values outside the source's range, a corrupt or truncated image, a label that is not 8-bit,
+unreadable JSON.
+
+Images of a split that have no label file are left out of the data set and listed in
+:attr:`RoadDataset.unlabelled`; a split with no labelled image at all is an error.
+
+Layouts read (``root`` is the folder that holds them):
+
+BDD100K (``format="bdd100k"``), images ``images/100k/{split}/<name>.jpg`` and, per image, the first drivable
+label found of
+
+1. ``drivable_maps/labels/{split}/<name>_drivable_id.png`` (2018; 8-bit: 0 background, 1 direct, 2 alternative);
+2. ``drivable_maps/color_labels/{split}/<name>_drivable_color.png`` (2018; RGB: direct red, alternative blue);
+3. ``labels/drivable/masks/{split}/<name>.png`` (later release; 8-bit: 0 direct, 1 alternative, 2 background,
+   as the BDD100K toolkit documents and writes them, ``doc/source/format.rst`` and ``label/to_mask.py``);
+4. ``labels/drivable/colormaps/{split}/<name>.png`` (later release; palette PNG whose indices are the mask values,
+   or RGB in the toolkit's colours, :data:`~freespace.drive.labels.BDD_LATER_COLORS`).
+
+Frame attributes and object labels come from the first of: the ``labels_json`` argument;
+``labels/bdd100k_labels_images_{split}.json`` (2018, one file); ``labels/det_20/det_{split}.json`` (later, one
+file); ``labels/100k/{split}/<name>.json`` (2018, one file per image, read with its image). Each is the BDD100K
+format: frames ``{"name", "attributes": {"weather", "scene", "timeofday"}, "labels": [{"category", "box2d":
+{"x1", "y1", "x2", "y2"}} or {"category", "poly2d": [{"vertices", "types", "closed"}]}]}`` (the per-image 2018
+files hold the labels in ``frames[*].objects``). Labels whose category the scheme counts as an obstacle are cut
+out of the drivable area (``obstacle_policy``, see :func:`~freespace.drive.labels.merge_bdd`).
+
+KITTI road (``format="kitti"``): ``{training,testing}/image_2/<cat>_<id>.png``,
+``training/gt_image_2/<cat>_road_<id>.png`` (and ``<cat>_lane_<id>.png`` where there is one: ``um``),
+``training/calib/<cat>_<id>.txt``.
+
+Cityscapes (``format="cityscapes"``): ``leftImg8bit/{split}/<city>/<name>_leftImg8bit.png`` with
+``gtFine/{split}/<city>/<name>_gtFine_labelIds.png``.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import zlib
+from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal, overload
+
+import numpy as np
+
+from freespace.core.errors import FreespaceInputError
+from freespace.drive.labels import (
+    DEFAULT_SCHEME,
+    OBSTACLE_POLICIES,
+    LabelScheme,
+    Obstacle,
+    ObstaclePolicy,
+    bdd_color_to_drivable_id,
+    bdd_mask_to_drivable_id,
+    cityscapes_to_classes,
+    get_scheme,
+    kitti_to_classes,
+    merge_bdd,
+    rasterize_obstacles,
+)
+
+#: Largest image accepted, pixels per side and in all.
+MAX_SIDE = 16_384
+MAX_PIXELS = 1 << 27
+#: Largest single labels JSON read (the 2018 BDD100K train file is about 1.1 GB; leave room).
+MAX_JSON_BYTES = 4 << 30
+
+RoadFormat = Literal["bdd100k", "kitti", "cityscapes"]
+FORMATS: tuple[str, ...] = ("bdd100k", "kitti", "cityscapes")
+LabelKind = Literal["bdd_id", "bdd_color", "bdd_mask", "bdd_colormap", "kitti", "cityscapes"]
+
+
+# --- conditions ---
+
+#: Condition tag -> (attribute key, values that set it); values are compared lower-case.
+CONDITION_RULES: Mapping[str, tuple[str, tuple[str, ...]]] = MappingProxyType(
+    {
+        "night": ("timeofday", ("night",)),
+        "glare": ("timeofday", ("dawn/dusk",)),
+        "rain": ("weather", ("rainy",)),
+        "snow": ("weather", ("snowy",)),
+        "fog": ("weather", ("foggy",)),
+        "construction": ("scene", ("construction", "construction zone")),
+        "tunnel": ("scene", ("tunnel",)),
+    }
+)
+CONDITIONS: tuple[str, ...] = ("night", "glare", "rain", "snow", "fog", "unmarked", "construction", "tunnel")
+
+
+def conditions(attributes: Mapping[str, Any]) -> frozenset[str]:
+    """The condition tags of a frame, for splitting an evaluation by condition.
+
+    From BDD100K frame attributes (lower-cased): ``night`` (timeofday "night"), ``glare`` (timeofday
+    "dawn/dusk": a low sun in or near the view), ``rain`` (weather "rainy"), ``snow`` ("snowy"), ``fog``
+    ("foggy"), ``tunnel`` (scene "tunnel"), ``construction`` (scene "construction" or "construction zone").
+    BDD100K has no attribute for an unmarked road or a construction site, so these come from explicit tags:
+    ``attributes["tags"]`` (a list of strings, or one comma-separated string) adds every tag it names
+    (lower-cased, e.g. ``"unmarked"``, ``"construction"``, ``"glare"``), and a true boolean attribute named like a
+    tag (``{"unmarked": true}``) adds that tag.
+
+    Args:
+        attributes: a frame's attributes (``timeofday``, ``weather``, ``scene``, ``tags``, ...).
+
+    Returns:
+        The tags, e.g. ``frozenset({"night", "rain"})``; empty for a clear daytime frame.
+    """
+    tags: set[str] = set()
+    for tag, (key, values) in CONDITION_RULES.items():
+        value = attributes.get(key)
+        if isinstance(value, str) and value.strip().lower() in values:
+            tags.add(tag)
+    explicit = attributes.get("tags")
+    if isinstance(explicit, str):
+        explicit = explicit.split(",")
+    if isinstance(explicit, list | tuple | set | frozenset):
+        tags.update(t.strip().lower() for t in explicit if isinstance(t, str) and t.strip())
+    for tag in CONDITIONS:
+        if attributes.get(tag) is True:
+            tags.add(tag)
+    return frozenset(tags)
+
+
+# --- samples and data sets ---
+
+
+@dataclass(frozen=True)
+class RoadSample:
+    """One road image and its labels in a scheme's classes.
+
+    Attributes:
+        image: (H, W, 3) uint8 RGB.
+        labels: (H, W) uint8 class ids of ``scheme`` (``scheme.ignore_index`` where not to learn or count).
+        name: the frame's name (file stem without the data set's suffixes, e.g. ``0a0a0b1a-7c39d841``,
+            ``um_000000``, ``aachen_000000_000019``).
+        attributes: frame attributes (BDD100K: ``timeofday``, ``weather``, ``scene``; KITTI: ``category``;
+            Cityscapes: ``city``; plus ``tags`` where given).
+        conditions: tags from :func:`conditions` (night, rain, ...).
+        source: the data set format (``bdd100k``, ``kitti``, ``cityscapes``).
+        image_path: the image file.
+        label_path: the main label file.
+        calib: KITTI only: the calibration matrices by name (``P2`` (3, 4), ``R0_rect`` (3, 3), ...); else empty.
+    """
+
+    image: np.ndarray
+    labels: np.ndarray
+    name: str
+    attributes: dict[str, Any]
+    conditions: frozenset[str]
+    source: str
+    image_path: Path
+    label_path: Path
+    calib: dict[str, np.ndarray] = field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SampleRef:
+    """Where a sample's files are, found by a loader; read by :meth:`RoadDataset.__getitem__`.
+
+    Attributes:
+        name: the frame's name.
+        image: the image file.
+        label: the main label file.
+        kind: how to read ``label``.
+        lane: KITTI: the ego lane file, when there is one.
+        calib: KITTI: the calibration file, when there is one.
+        meta: BDD100K: attributes and obstacles from a single labels file, already parsed; or None.
+        meta_json: BDD100K: a per-image labels JSON to read with the sample; or None.
+        attributes: attributes known without reading a file (KITTI category, Cityscapes city).
+    """
+
+    name: str
+    image: Path
+    label: Path
+    kind: LabelKind
+    lane: Path | None = None
+    calib: Path | None = None
+    meta: tuple[Mapping[str, Any], tuple[Obstacle, ...]] | None = None
+    meta_json: Path | None = None
+    attributes: Mapping[str, Any] = field(default_factory=dict)
+
+
+class RoadDataset(Sequence[RoadSample]):
+    """A split of a road data set: the samples' file references, read into :class:`RoadSample` on indexing.
+
+    Args:
+        refs: the samples' files.
+        scheme: the label scheme the class maps are given in.
+        source: the format name.
+        obstacle_policy: BDD100K: where obstacles override the drivable area (see
+            :func:`~freespace.drive.labels.merge_bdd`).
+        unlabelled: names of the split's images left out for lack of a label file.
+    """
+
+    def __init__(
+        self,
+        refs: Sequence[SampleRef],
+        scheme: LabelScheme,
+        source: str,
+        *,
+        obstacle_policy: ObstaclePolicy = "drivable",
+        unlabelled: Sequence[str] = (),
+    ) -> None:
+        if obstacle_policy not in OBSTACLE_POLICIES:
+            raise FreespaceInputError(f"obstacle policy must be one of {OBSTACLE_POLICIES}, got {obstacle_policy!r}")
+        self.refs: tuple[SampleRef, ...] = tuple(refs)
+        self.scheme = scheme
+        self.source = source
+        self.obstacle_policy: ObstaclePolicy = obstacle_policy
+        self.unlabelled: tuple[str, ...] = tuple(unlabelled)
+
+    def __len__(self) -> int:
+        return len(self.refs)
+
+    @overload
+    def __getitem__(self, index: int) -> RoadSample: ...
+
+    @overload
+    def __getitem__(self, index: slice) -> RoadDataset: ...
+
+    def __getitem__(self, index: int | slice) -> RoadSample | RoadDataset:
+        if isinstance(index, slice):
+            return self.subset(range(len(self))[index])
+        if not isinstance(index, int | np.integer) or isinstance(index, bool):
+            raise TypeError(f"RoadDataset indices must be integers or slices, got {type(index).__name__}")
+        n = len(self.refs)
+        if not -n <= index < n:
+            raise IndexError(f"sample index {index} out of range for {n} samples")
+        ref = self.refs[int(index)]
+        return load_sample(ref, self.scheme, obstacle_policy=self.obstacle_policy, source=self.source)
+
+    def __iter__(self) -> Iterator[RoadSample]:
+        for i in range(len(self)):
+            yield self[i]
+
+    def __repr__(self) -> str:
+        return f"RoadDataset({self.source!r}, {len(self)} samples, scheme {self.scheme.name!r})"
+
+    @property
+    def names(self) -> tuple[str, ...]:
+        """The samples' names, in order."""
+        return tuple(r.name for r in self.refs)
+
+    def subset(self, indices: Iterable[int]) -> RoadDataset:
+        """A data set of the samples at ``indices`` (same scheme and policy)."""
+        refs = [self.refs[i] for i in indices]
+        return RoadDataset(
+            refs, self.scheme, self.source, obstacle_policy=self.obstacle_policy, unlabelled=self.unlabelled
+        )
+
+
+def load_sample(
+    ref: SampleRef,
+    scheme: LabelScheme = DEFAULT_SCHEME,
+    *,
+    obstacle_policy: ObstaclePolicy = "drivable",
+    source: str = "",
+) -> RoadSample:
+    """Read one sample's files and map its labels to ``scheme``.
+
+    Raises:
+        FreespaceInputError: naming the file at fault (see the module docstring).
+    """
+    image = read_rgb(ref.image)
+    shape = image.shape[:2]
+    attributes: dict[str, Any] = dict(ref.attributes)
+    calib: dict[str, np.ndarray] = {}
+    if ref.kind in ("bdd_id", "bdd_color", "bdd_mask", "bdd_colormap"):
+        drivable = _read_bdd_drivable(ref.label, ref.kind)
+        _check_same_size(drivable.shape, shape, ref.label, ref.image)
+        obstacles: tuple[Obstacle, ...] = ()
+        if ref.meta is not None:
+            meta_attributes, obstacles = ref.meta
+            attributes.update(meta_attributes)
+        elif ref.meta_json is not None:
+            data = read_json(ref.meta_json)
+            frame = data if isinstance(data, Mapping) else None
+            if frame is None:
+                raise FreespaceInputError("a per-image BDD100K labels file must hold one JSON object", ref.meta_json)
+            meta_attributes, obstacles = _parse_bdd_frame(frame, scheme, ref.meta_json)
+            attributes.update(meta_attributes)
+        mask = rasterize_obstacles(shape, obstacles) if obstacles and obstacle_policy != "none" else None
+        labels = merge_bdd(drivable, mask, scheme, policy=obstacle_policy)
+        source = source or "bdd100k"
+    elif ref.kind == "kitti":
+        road = read_label_rgb(ref.label)
+        _check_same_size(road.shape[:2], shape, ref.label, ref.image)
+        labels = _named(ref.label, kitti_to_classes, road, None, scheme)  # checks the road file's colours
+        if ref.lane is not None:
+            lane = read_label_rgb(ref.lane)
+            _check_same_size(lane.shape[:2], shape, ref.lane, ref.image)
+            _named(ref.lane, kitti_to_classes, lane, None, scheme)  # checks the lane file's colours
+            labels = kitti_to_classes(road, lane, scheme)
+        if ref.calib is not None:
+            calib = read_kitti_calib(ref.calib)
+        source = source or "kitti"
+    elif ref.kind == "cityscapes":
+        ids = read_label_ids(ref.label)
+        _check_same_size(ids.shape, shape, ref.label, ref.image)
+        labels = _named(ref.label, cityscapes_to_classes, ids, scheme)
+        source = source or "cityscapes"
+    else:
+        raise FreespaceInputError(f"unknown label kind {ref.kind!r}", ref.label)
+    return RoadSample(
+        image=image,
+        labels=labels,
+        name=ref.name,
+        attributes=attributes,
+        conditions=conditions(attributes),
+        source=source,
+        image_path=ref.image,
+        label_path=ref.label,
+        calib=calib,
+    )
+
+
+def _named(path: Path, fn: Callable[..., np.ndarray], *args: Any) -> np.ndarray:
+    """Call ``fn(*args)``; an input error it raises without a file is raised again naming ``path``."""
+    try:
+        return fn(*args)
+    except FreespaceInputError as exc:
+        if exc.path is not None:
+            raise
+        raise FreespaceInputError(exc.reason, path) from exc
+
+
+def _check_same_size(label_shape: tuple[int, ...], image_shape: tuple[int, ...], label: Path, image: Path) -> None:
+    if tuple(label_shape[:2]) != tuple(image_shape[:2]):
+        raise FreespaceInputError(
+            f"label is {label_shape[1]}x{label_shape[0]} pixels but its image {image.name} is "
+            f"{image_shape[1]}x{image_shape[0]} (width x height): they must match",
+            label,
+        )
+
+
+# --- file readers ---
+
+
+_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
+
+
+def _check_png_chunks(data: bytes, path: Path) -> None:
+    """Walk a PNG's chunks: each must fit the file and match its CRC, and IEND must end it.
+
+    Pillow decodes a PNG cut after its last complete IDAT without complaint, and does not check IDAT CRCs; a
+    label cut short or bit-flipped must not pass as a valid map.
+    """
+    pos = len(_PNG_MAGIC)
+    while pos + 12 <= len(data):
+        length = int.from_bytes(data[pos : pos + 4], "big")
+        kind = data[pos + 4 : pos + 8]
+        end = pos + 12 + length
+        if end > len(data):
+            raise FreespaceInputError(
+                f"PNG is truncated: chunk {kind.decode('latin-1')!r} at byte {pos} needs {length} bytes, "
+                f"the file ends first",
+                path,
+            )
+        crc = int.from_bytes(data[end - 4 : end], "big")
+        if zlib.crc32(data[pos + 4 : end - 4]) != crc:
+            raise FreespaceInputError(f"PNG is corrupt: CRC mismatch in chunk {kind.decode('latin-1')!r}", path)
+        if kind == b"IEND":
+            return
+        pos = end
+    raise FreespaceInputError("PNG is truncated: no IEND chunk", path)
+
+
+def _open_image(path: Path) -> Any:
+    """Read the file, check a PNG's chunks, open it with Pillow and check the size; the caller loads it."""
+    from PIL import Image
+
+    if not path.exists():
+        raise FreespaceInputError("no such file", path)
+    if not path.is_file():
+        raise FreespaceInputError("is not a regular file", path)
+    try:
+        data = path.read_bytes()
+    except OSError as exc:
+        raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", path) from exc
+    if not data:
+        raise FreespaceInputError("file is empty", path)
+    if data.startswith(_PNG_MAGIC):
+        _check_png_chunks(data, path)
+    try:
+        image = Image.open(io.BytesIO(data))
+    except Exception as exc:  # UnidentifiedImageError, OSError, ...
+        reason = f"cannot read image: not an image, or corrupt or truncated ({type(exc).__name__}: {exc})"
+        raise FreespaceInputError(reason, path) from exc
+    width, height = image.size
+    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE) or width * height > MAX_PIXELS:
+        image.close()
+        raise FreespaceInputError(
+            f"image of {width} x {height} pixels is empty or absurdly large (at most {MAX_SIDE} per side)", path
+        )
+    return image
+
+
+def _decode(path: Path, convert: Callable[[Any], np.ndarray]) -> np.ndarray:
+    image = _open_image(path)
+    try:
+        with image:
+            image.load()
+            return convert(image)
+    except FreespaceInputError:
+        raise
+    except Exception as exc:  # Pillow raises OSError (truncated), SyntaxError, ValueError, zlib errors, ...
+        reason = f"cannot decode image, corrupt or truncated ({type(exc).__name__}: {exc})"
+        raise FreespaceInputError(reason, path) from exc
+
+
+def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read a photo (JPEG, PNG, ...) as RGB.
+
+    8-bit greyscale, palette and CMYK images are converted to RGB, an alpha channel is dropped.
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+
+    Raises:
+        FreespaceInputError: naming the file: missing, empty, not an image, corrupt or truncated, absurd
+            dimensions, or more than 8 bits per sample (16-bit PNG, float TIFF).
+    """
+    p = Path(path)
+
+    def convert(image: Any) -> np.ndarray:
+        if image.mode not in ("RGB", "RGBA", "L", "LA", "P", "PA", "CMYK", "YCbCr", "1"):
+            raise FreespaceInputError(f"image mode {image.mode} is not 8-bit; expected an 8-bit RGB photo", p)
+        return np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
+
+    return _decode(p, convert)
+
+
+def read_label_ids(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read an 8-bit single-channel label PNG (greyscale, or palette whose indices are the labels).
+
+    Returns:
+        (H, W) uint8 label values, as stored.
+
+    Raises:
+        FreespaceInputError: naming the file: missing, not a PNG, corrupt or truncated, colour, or not 8-bit.
+    """
+    p = Path(path)
+
+    def convert(image: Any) -> np.ndarray:
+        if image.format != "PNG":
+            raise FreespaceInputError(f"label must be a PNG file, got {image.format or 'an unknown format'}", p)
+        if image.mode not in ("L", "P"):
+            what = "colour (RGB)" if image.mode in ("RGB", "RGBA") else f"mode {image.mode}, not 8-bit"
+            raise FreespaceInputError(f"label image is {what}; expected an 8-bit single-channel PNG of label values", p)
+        return np.ascontiguousarray(np.asarray(image, dtype=np.uint8))
+
+    return _decode(p, convert)
+
+
+def read_label_rgb(path: str | os.PathLike[str]) -> np.ndarray:
+    """Read an 8-bit colour label PNG (RGB, RGBA with the alpha dropped, or palette converted to RGB).
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+
+    Raises:
+        FreespaceInputError: naming the file: missing, not a PNG, corrupt or truncated, or not 8-bit RGB.
+    """
+    p = Path(path)
+
+    def convert(image: Any) -> np.ndarray:
+        if image.format != "PNG":
+            raise FreespaceInputError(f"label must be a PNG file, got {image.format or 'an unknown format'}", p)
+        if image.mode not in ("RGB", "RGBA", "P"):
+            raise FreespaceInputError(f"colour label image is mode {image.mode}; expected an 8-bit RGB PNG", p)
+        return np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
+
+    return _decode(p, convert)
+
+
+def _read_bdd_drivable(path: Path, kind: LabelKind) -> np.ndarray:
+    """Read any BDD100K drivable label as (H, W) uint8 2018 ids (0 background, 1 direct, 2 alternative)."""
+    try:
+        if kind == "bdd_id":
+            ids = read_label_ids(path)
+            if ids.size and int(ids.max()) > 2:
+                bad = np.unique(ids[ids > 2])[:8].tolist()
+                raise FreespaceInputError(
+                    f"drivable id map holds values {bad} outside 0 background, 1 direct, 2 alternative"
+                )
+            return ids
+        if kind == "bdd_color":
+            return bdd_color_to_drivable_id(read_label_rgb(path))
+        if kind == "bdd_mask":
+            return bdd_mask_to_drivable_id(read_label_ids(path))
+        if kind == "bdd_colormap":
+            with _open_image(path) as probe:
+                palette_mode = probe.mode == "P"
+            if palette_mode:  # the toolkit's to_color: a palette put on the mask, indices = mask values
+                return bdd_mask_to_drivable_id(read_label_ids(path))
+            return bdd_color_to_drivable_id(read_label_rgb(path), later=True)
+    except FreespaceInputError as exc:
+        if exc.path is not None:
+            raise
+        raise FreespaceInputError(exc.reason, path) from exc
+    except Exception as exc:
+        raise FreespaceInputError(f"cannot read image ({type(exc).__name__}: {exc})", path) from exc
+    raise FreespaceInputError(f"unknown BDD100K label kind {kind!r}", path)
+
+
+def read_json(path: str | os.PathLike[str]) -> Any:
+    """Read a JSON file.
+
+    Raises:
+        FreespaceInputError: naming the file: missing, empty, too large, not UTF-8, or not valid JSON.
+    """
+    p = Path(path)
+    try:
+        if not p.is_file():
+            raise FreespaceInputError("no such file", p)
+        size = p.stat().st_size
+        if size == 0:
+            raise FreespaceInputError("JSON file is empty", p)
+        if size > MAX_JSON_BYTES:
+            raise FreespaceInputError(f"JSON file of {size} bytes is larger than {MAX_JSON_BYTES}", p)
+        with p.open("rb") as f:
+            return json.load(f)
+    except FreespaceInputError:
+        raise
+    except json.JSONDecodeError as exc:
+        raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from exc
+    except UnicodeDecodeError as exc:
+        raise FreespaceInputError(f"JSON is not UTF-8 text: {exc.reason}", p) from exc
+    except (OSError, ValueError, RecursionError) as exc:
+        raise FreespaceInputError(f"cannot read JSON ({type(exc).__name__}: {exc})", p) from exc
+
+
+def read_kitti_calib(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
+    """Read a KITTI calibration text file (``P0: v v v ...`` lines) into matrices.
+
+    Twelve values become a (3, 4) matrix (``P0``..``P3``, ``Tr_velo_to_cam``, ``Tr_imu_to_velo``,
+    ``Tr_cam_to_road``), nine a (3, 3) (``R0_rect``), anything else a flat vector. Projection matrices are in
+    pixels, transforms in metres.
+
+    Returns:
+        name -> float64 array.
+
+    Raises:
+        FreespaceInputError: naming the file: missing, not text, a line without ``name:``, non-numeric values,
+            a duplicate name, or no matrices at all.
+    """
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except FileNotFoundError:
+        raise FreespaceInputError("no such file", p) from None
+    except (OSError, UnicodeDecodeError) as exc:
+        raise FreespaceInputError(f"cannot read calibration text ({type(exc).__name__}: {exc})", p) from exc
+    out: dict[str, np.ndarray] = {}
+    for number, line in enumerate(text.splitlines(), start=1):
+        if not line.strip():
+            continue
+        name, sep, rest = line.partition(":")
+        name = name.strip()
+        if not sep or not name or " " in name:
+            raise FreespaceInputError(f"line {number}: expected 'NAME: numbers', got {line.strip()[:60]!r}", p)
+        try:
+            values = np.array([float(v) for v in rest.split()], dtype=np.float64)
+        except ValueError:
+            raise FreespaceInputError(f"line {number} ({name}): values must be numbers", p) from None
+        if not np.isfinite(values).all():
+            raise FreespaceInputError(f"line {number} ({name}): values must be finite", p)
+        if name in out:
+            raise FreespaceInputError(f"line {number}: {name} appears twice", p)
+        out[name] = values.reshape(3, 4) if values.size == 12 else values.reshape(3, 3) if values.size == 9 else values
+    if not out:
+        raise FreespaceInputError("calibration file holds no matrices", p)
+    return out
+
+
+# --- BDD100K labels JSON ---
+
+
+def _number(value: object, what: str, path: Path) -> float:
+    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
+        raise FreespaceInputError(f"{what} must be a finite number, got {value!r}", path)
+    return float(value)
+
+
+def _parse_bdd_label(label: object, scheme: LabelScheme, where: str, path: Path) -> Obstacle | None:
+    if not isinstance(label, Mapping):
+        raise FreespaceInputError(f"{where}: a label must be an object, got {type(label).__name__}", path)
+    category = label.get("category")
+    if not isinstance(category, str):
+        raise FreespaceInputError(f"{where}: label 'category' must be a string, got {category!r}", path)
+    if not scheme.is_bdd_obstacle(category):
+        return None
+    box = None
+    raw_box = label.get("box2d")
+    if raw_box is not None:
+        if not isinstance(raw_box, Mapping):
+            raise FreespaceInputError(f"{where}: box2d must be an object with x1, y1, x2, y2", path)
+        try:
+            x1, y1, x2, y2 = (_number(raw_box[k], f"{where}: box2d {k}", path) for k in ("x1", "y1", "x2", "y2"))
+        except KeyError as exc:
+            raise FreespaceInputError(f"{where}: box2d lacks {exc.args[0]!r}", path) from None
+        if x2 < x1 or y2 < y1:
+            raise FreespaceInputError(f"{where}: box2d has x2 < x1 or y2 < y1 ({x1}, {y1}, {x2}, {y2})", path)
+        box = (x1, y1, x2, y2)
+    polygons: list[np.ndarray] = []
+    raw_polys = label.get("poly2d")
+    if raw_polys is not None:
+        if isinstance(raw_polys, Mapping):
+            raw_polys = [raw_polys]
+        if not isinstance(raw_polys, list):
+            raise FreespaceInputError(f"{where}: poly2d must be a list of polygons", path)
+        for poly in raw_polys:
+            vertices = poly.get("vertices") if isinstance(poly, Mapping) else None
+            if not isinstance(vertices, list) or len(vertices) < 3:
+                raise FreespaceInputError(f"{where}: a poly2d needs 'vertices', a list of at least 3 [x, y]", path)
+            pts = []
+            for v in vertices:
+                if not isinstance(v, list | tuple) or len(v) != 2:
+                    raise FreespaceInputError(f"{where}: poly2d vertex must be [x, y], got {v!r}", path)
+                pts.append((_number(v[0], f"{where}: vertex x", path), _number(v[1], f"{where}: vertex y", path)))
+            polygons.append(np.asarray(pts, dtype=np.float64))
+    if box is None and not polygons:
+        return None  # an obstacle category without geometry (e.g. a tag-only label): nothing to cut out
+    return Obstacle(category=category, box=box, polygons=tuple(polygons))
+
+
+def _parse_bdd_frame(
+    frame: Mapping[str, Any], scheme: LabelScheme, path: Path
+) -> tuple[dict[str, Any], tuple[Obstacle, ...]]:
+    name = frame.get("name", "?")
+    where = f"frame {name!r}"
+    attributes = frame.get("attributes") or {}
+    if not isinstance(attributes, Mapping):
+        raise FreespaceInputError(f"{where}: 'attributes' must be an object, got {type(attributes).__name__}", path)
+    labels = frame.get("labels")
+    if labels is None and isinstance(frame.get("frames"), list):  # 2018 per-image files: frames[*].objects
+        labels = [ob for f in frame["frames"] if isinstance(f, Mapping) for ob in (f.get("objects") or [])]
+    labels = labels or []
+    if not isinstance(labels, list):
+        raise FreespaceInputError(f"{where}: 'labels' must be a list, got {type(labels).__name__}", path)
+    obstacles = []
+    for i, label in enumerate(labels):
+        ob = _parse_bdd_label(label, scheme, f"{where} label {i}", path)
+        if ob is not None:
+            obstacles.append(ob)
+    return dict(attributes), tuple(obstacles)
+
+
+def read_bdd_labels(
+    path: str | os.PathLike[str], scheme: LabelScheme = DEFAULT_SCHEME
+) -> dict[str, tuple[dict[str, Any], tuple[Obstacle, ...]]]:
+    """Read a BDD100K labels JSON (a list of frames) into name -> (attributes, obstacles).
+
+    Names are file stems (``"0a0a0b1a-7c39d841.jpg"`` -> ``"0a0a0b1a-7c39d841"``); only labels whose category
+    ``scheme`` counts as an obstacle are kept.
+
+    Raises:
+        FreespaceInputError: naming the file: unreadable JSON, not a list of frame objects, a frame without a
+            string ``name``, malformed boxes or polygons.
+    """
+    p = Path(path)
+    data = read_json(p)
+    if isinstance(data, Mapping) and "frames" in data and isinstance(data["frames"], list):
+        data = data["frames"]  # Scalabel dataset form {"frames": [...], "config": ...}
+    if not isinstance(data, list):
+        raise FreespaceInputError(f"BDD100K labels must be a JSON list of frames, got {type(data).__name__}", p)
+    out: dict[str, tuple[dict[str, Any], tuple[Obstacle, ...]]] = {}
+    for i, frame in enumerate(data):
+        if not isinstance(frame, Mapping) or not isinstance(frame.get("name"), str):
+            raise FreespaceInputError(f"frame {i} must be an object with a string 'name'", p)
+        out[Path(frame["name"]).stem] = _parse_bdd_frame(frame, scheme, p)
+    return out
+
+
+# --- loaders ---
+
+
+def _require_dir(path: Path, what: str) -> Path:
+    if not path.is_dir():
+        raise FreespaceInputError(f"missing folder: expected {what} here", path)
+    return path
+
+
+def _finish(refs: list[SampleRef], unlabelled: list[str], folder: Path, what: str) -> None:
+    if not refs:
+        detail = f" ({len(unlabelled)} images, none with a label)" if unlabelled else " (no images found)"
+        raise FreespaceInputError(f"no labelled {what} samples{detail}", folder)
+
+
+def load_bdd100k(
+    root: str | os.PathLike[str],
+    split: str = "train",
+    scheme: LabelScheme | str = "default",
+    *,
+    labels_json: str | os.PathLike[str] | None = None,
+    obstacle_policy: ObstaclePolicy = "drivable",
+) -> RoadDataset:
+    """Find a BDD100K split's images, drivable labels and (optional) frame labels; see the module docstring.
+
+    Args:
+        root: the ``bdd100k`` folder.
+        split: ``train``, ``val`` (or any folder name under ``images/100k``).
+        scheme: a :class:`LabelScheme`, a built-in name, or a JSON file.
+        labels_json: a BDD100K labels file to use instead of the ones looked for under ``root/labels``.
+        obstacle_policy: where obstacle labels override the drivable area (:func:`~freespace.drive.labels.merge_bdd`).
+
+    Raises:
+        FreespaceInputError: missing image folder, no drivable label folder of either layout, no labelled image,
+            or a labels JSON that does not parse.
+    """
+    s = get_scheme(scheme)
+    base = Path(root)
+    _require_dir(base, "the BDD100K root folder")
+    images_dir = _require_dir(base / "images" / "100k" / split, f"the BDD100K {split} images")
+    folders: list[tuple[LabelKind, Path, str]] = [
+        ("bdd_id", base / "drivable_maps" / "labels" / split, "{}_drivable_id.png"),
+        ("bdd_color", base / "drivable_maps" / "color_labels" / split, "{}_drivable_color.png"),
+        ("bdd_mask", base / "labels" / "drivable" / "masks" / split, "{}.png"),
+        ("bdd_colormap", base / "labels" / "drivable" / "colormaps" / split, "{}.png"),
+    ]
+    folders = [f for f in folders if f[1].is_dir()]
+    if not folders:
+        raise FreespaceInputError(
+            f"no drivable labels for split {split!r}: expected drivable_maps/labels/{split}, "
+            f"drivable_maps/color_labels/{split}, labels/drivable/masks/{split} or labels/drivable/colormaps/{split}",
+            base,
+        )
+    meta: dict[str, tuple[dict[str, Any], tuple[Obstacle, ...]]] | None = None
+    per_image_dir: Path | None = None
+    if labels_json is not None:
+        meta = read_bdd_labels(labels_json, s)
+    else:
+        candidates = (
+            base / "labels" / f"bdd100k_labels_images_{split}.json",
+            base / "labels" / "det_20" / f"det_{split}.json",
+        )
+        for candidate in candidates:
+            if candidate.is_file():
+                meta = read_bdd_labels(candidate, s)
+                break
+        else:
+            if (base / "labels" / "100k" / split).is_dir():
+                per_image_dir = base / "labels" / "100k" / split
+    refs: list[SampleRef] = []
+    unlabelled: list[str] = []
+    suffixes = {".jpg", ".jpeg", ".png"}
+    for image in sorted(p for p in images_dir.iterdir() if p.suffix.lower() in suffixes and not p.name.startswith(".")):
+        name = image.stem
+        found = [(kind, folder / pattern.format(name)) for kind, folder, pattern in folders]
+        found = [(kind, label) for kind, label in found if label.is_file()]
+        if not found:
+            unlabelled.append(name)
+            continue
+        kind, label = found[0]
+        frame_meta = meta.get(name) if meta is not None else None
+        meta_json = None
+        if per_image_dir is not None and (per_image_dir / f"{name}.json").is_file():
+            meta_json = per_image_dir / f"{name}.json"
+        refs.append(SampleRef(name=name, image=image, label=label, kind=kind, meta=frame_meta, meta_json=meta_json))
+    _finish(refs, unlabelled, images_dir, "BDD100K")
+    return RoadDataset(refs, s, "bdd100k", obstacle_policy=obstacle_policy, unlabelled=unlabelled)
+
+
+def load_kitti_road(
+    root: str | os.PathLike[str],
+    split: str = "training",
+    scheme: LabelScheme | str = "default",
+    *,
+    with_lane: bool = True,
+) -> RoadDataset:
+    """Find the KITTI road benchmark's images, road (and ego-lane) ground truth and calibration.
+
+    Args:
+        root: the folder holding ``training/`` (``data_road``).
+        split: ``training`` (``train`` is accepted); ``testing`` has no ground truth and is refused.
+        scheme: a :class:`LabelScheme`, a built-in name, or a JSON file.
+        with_lane: use ``<cat>_lane_<id>.png`` where it exists (``um``): the ego lane becomes ``ego_lane``, the
+            rest of the road ``other_road``; without it road is ``road`` (lane unknown).
+
+    Raises:
+        FreespaceInputError: missing folders, or no image with road ground truth.
+    """
+    s = get_scheme(scheme)
+    base = Path(root)
+    split = {"train": "training", "test": "testing"}.get(split, split)
+    if split != "training":
+        raise FreespaceInputError(f"KITTI road split {split!r} has no ground truth; use 'training'", base)
+    images_dir = _require_dir(base / split / "image_2", "KITTI road images (image_2)")
+    gt_dir = _require_dir(base / split / "gt_image_2", "KITTI road ground truth (gt_image_2)")
+    calib_dir = base / split / "calib"
+    refs: list[SampleRef] = []
+    unlabelled: list[str] = []
+    for image in sorted(images_dir.glob("*.png")):
+        name = image.stem
+        category, sep, number = name.rpartition("_")
+        if not sep or not category:
+            raise FreespaceInputError("KITTI road image names must be <category>_<id>.png, e.g. um_000000.png", image)
+        road = gt_dir / f"{category}_road_{number}.png"
+        if not road.is_file():
+            unlabelled.append(name)
+            continue
+        lane = gt_dir / f"{category}_lane_{number}.png"
+        calib = calib_dir / f"{name}.txt"
+        refs.append(
+            SampleRef(
+                name=name,
+                image=image,
+                label=road,
+                kind="kitti",
+                lane=lane if with_lane and lane.is_file() else None,
+                calib=calib if calib.is_file() else None,
+                attributes={"category": category},
+            )
+        )
+    _finish(refs, unlabelled, images_dir, "KITTI road")
+    return RoadDataset(refs, s, "kitti", unlabelled=unlabelled)
+
+
+def load_cityscapes(
+    root: str | os.PathLike[str], split: str = "train", scheme: LabelScheme | str = "default"
+) -> RoadDataset:
+    """Find a Cityscapes split's ``leftImg8bit`` images and ``gtFine`` labelIds maps.
+
+    Args:
+        root: the folder holding ``leftImg8bit/`` and ``gtFine/``.
+        split: ``train``, ``val`` or ``test`` (whose labels are blank).
+        scheme: a :class:`LabelScheme`, a built-in name, or a JSON file.
+
+    Raises:
+        FreespaceInputError: missing folders, or no image with a labelIds map.
+    """
+    s = get_scheme(scheme)
+    base = Path(root)
+    images_dir = _require_dir(base / "leftImg8bit" / split, f"the Cityscapes {split} images (leftImg8bit)")
+    gt_dir = _require_dir(base / "gtFine" / split, f"the Cityscapes {split} labels (gtFine)")
+    refs: list[SampleRef] = []
+    unlabelled: list[str] = []
+    suffix = "_leftImg8bit.png"
+    for image in sorted(images_dir.glob(f"*/*{suffix}")):
+        city = image.parent.name
+        name = image.name[: -len(suffix)]
+        label = gt_dir / city / f"{name}_gtFine_labelIds.png"
+        if not label.is_file():
+            unlabelled.append(name)
+            continue
+        refs.append(SampleRef(name=name, image=image, label=label, kind="cityscapes", attributes={"city": city}))
+    _finish(refs, unlabelled, images_dir, "Cityscapes")
+    return RoadDataset(refs, s, "cityscapes", unlabelled=unlabelled)
+
+
+def load_road_dataset(
+    root: str | os.PathLike[str],
+    format: RoadFormat | str = "bdd100k",
+    split: str = "train",
+    scheme: LabelScheme | str = "default",
+    **options: Any,
+) -> RoadDataset:
+    """Load a road data set split of any supported format.
+
+    Args:
+        root: the data set's root folder.
+        format: ``bdd100k`` (:func:`load_bdd100k`), ``kitti`` (:func:`load_kitti_road`; ``train`` means
+            ``training``) or ``cityscapes`` (:func:`load_cityscapes`).
+        split: the split name.
+        scheme: a :class:`LabelScheme`, a built-in name, or a JSON file.
+        options: passed to the format's loader (``labels_json``, ``obstacle_policy``, ``with_lane``).
+
+    Raises:
+        FreespaceInputError: an unknown format, an option the format's loader does not take, or anything the
+            loader rejects.
+    """
+    loaders: dict[str, tuple[Callable[..., RoadDataset], tuple[str, ...]]] = {
+        "bdd100k": (load_bdd100k, ("labels_json", "obstacle_policy")),
+        "kitti": (load_kitti_road, ("with_lane",)),
+        "cityscapes": (load_cityscapes, ()),
+    }
+    key = str(format).lower()
+    if key not in loaders:
+        raise FreespaceInputError(f"unknown road data set format {format!r}; expected one of {', '.join(FORMATS)}")
+    loader, allowed = loaders[key]
+    unknown = sorted(set(options) - set(allowed))
+    if unknown:
+        raise FreespaceInputError(f"format {key!r} takes options {list(allowed) or 'none'}, got unknown {unknown}")
+    return loader(root, split, scheme, **options)

@@ -1,0 +1,744 @@
+"""The class merge table of drivable free-space segmentation, as data, and the vectorised merges it drives.
+
+Every source data set has its own label space; a :class:`LabelScheme` says, per source, which of our classes each
+source label becomes (or the ignore index). The merges are 256-entry lookup tables applied to whole maps.
+
+Source label spaces (the names the tables use):
+
+* BDD100K drivable maps, 2018 release (``*_drivable_id.png``): 0 ``background``, 1 ``direct`` (the lane the car
+  drives in: ego lane), 2 ``alternative`` (any other lane it could move to). The later release
+  (``labels/drivable/masks``) stores 0 direct, 1 alternative, 2 background (BDD100K toolkit ``label/label.py``
+  ``drivables`` and ``label/to_mask.py``, background drawn as ``len(drivables) - 1``);
+  :func:`bdd_mask_to_drivable_id` turns it into the 2018 ids, which every merge here takes.
+* BDD100K object categories (``labels[*].category`` in the detection JSON): those listed in
+  ``bdd_obstacle_categories`` become class ``obstacle`` where they cover the drivable area (see :func:`merge_bdd`).
+* KITTI road (``gt_image_2``): magenta (255, 0, 255) road, red (255, 0, 0) not road, black (0, 0, 0) outside the
+  evaluated area; ``um_lane`` files mark the ego lane in magenta. Source names: ``not_road``, ``road`` (lane not
+  known: no lane file), ``ego_lane``, ``other_road`` (road outside the ego lane, where a lane file is given),
+  ``invalid``.
+* Cityscapes ``gtFine_labelIds``: ids 0..33 (7 road, 24 person, 26 car, ...); ids a table leaves out become the
+  scheme's ``background`` class.
+
+A source that does not say which lane a road pixel belongs to (Cityscapes, KITTI without a lane file) maps its
+road to the ignore index in the four-class ``default`` scheme: neither lane class would be true. Use ``binary`` or
+``drivable_obstacles`` to train or evaluate drivable area on such sources.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+from collections.abc import Iterable, Mapping
+from dataclasses import dataclass, field
+from functools import cached_property
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any, Literal
+
+import numpy as np
+
+from freespace.core.errors import FreespaceInputError
+
+#: 2018 BDD100K drivable ids, in id order.
+BDD_DRIVABLE_NAMES: tuple[str, ...] = ("background", "direct", "alternative")
+#: Later BDD100K drivable mask value -> 2018 id (0 direct -> 1, 1 alternative -> 2, 2 background -> 0).
+BDD_MASK_TO_ID: tuple[int, ...] = (1, 2, 0)
+#: 2018 ``*_drivable_color.png`` colour per 2018 id.
+BDD_2018_COLORS: tuple[tuple[int, int, int], ...] = ((0, 0, 0), (255, 0, 0), (0, 0, 255))
+#: Later ``labels/drivable/colormaps`` colour per 2018 id (the toolkit's palette: direct (219, 94, 86),
+#: alternative (86, 211, 219), background black).
+BDD_LATER_COLORS: tuple[tuple[int, int, int], ...] = ((0, 0, 0), (219, 94, 86), (86, 211, 219))
+#: KITTI road ``gt_image_2`` colours.
+KITTI_ROAD_COLOR = (255, 0, 255)
+KITTI_NOT_ROAD_COLOR = (255, 0, 0)
+KITTI_INVALID_COLOR = (0, 0, 0)
+#: KITTI source label names a scheme's ``kitti`` table must map.
+KITTI_SOURCE_NAMES: tuple[str, ...] = ("not_road", "road", "ego_lane", "other_road", "invalid")
+#: Cityscapes labelIds range (0..33; the license plate, -1, is not drawn in labelIds images).
+CITYSCAPES_MAX_ID = 33
+CITYSCAPES_NAMES: tuple[str, ...] = (
+    "unlabeled", "ego vehicle", "rectification border", "out of roi", "static", "dynamic", "ground", "road",
+    "sidewalk", "parking", "rail track", "building", "wall", "fence", "guard rail", "bridge", "tunnel", "pole",
+    "polegroup", "traffic light", "traffic sign", "vegetation", "terrain", "sky", "person", "rider", "car", "truck",
+    "bus", "caravan", "trailer", "train", "motorcycle", "bicycle",
+)  # fmt: skip
+
+#: BDD100K categories (2018 and later names) that are obstacles on the road.
+BDD_OBSTACLE_CATEGORIES: tuple[str, ...] = (
+    "car", "truck", "bus", "train", "trailer", "motorcycle", "motor", "bicycle", "bike", "person", "pedestrian",
+    "rider", "other vehicle", "other person", "traffic cone",
+)  # fmt: skip
+#: Cityscapes obstacle ids: dynamic, person, rider, car, truck, bus, caravan, trailer, train, motorcycle, bicycle.
+CITYSCAPES_OBSTACLE_IDS: tuple[int, ...] = (5, 24, 25, 26, 27, 28, 29, 30, 31, 32, 33)
+#: Cityscapes ids no scheme should learn from: unlabeled, ego vehicle, rectification border, out of roi, and the
+#: ambiguous flat classes parking and rail track (Cityscapes ignores them in evaluation too).
+CITYSCAPES_IGNORE_IDS: tuple[int, ...] = (0, 1, 2, 3, 9, 10)
+CITYSCAPES_ROAD_ID = 7
+
+#: What "ignore" is called where a table may name classes (JSON).
+IGNORE_NAME = "ignore"
+
+
+@dataclass(frozen=True)
+class LabelScheme:
+    """Our classes and the tables that map every source label space onto them.
+
+    Class ids are the positions in ``classes``; every table value is a class id or ``ignore_index``.
+
+    Attributes:
+        name: the scheme's name (``"default"``, ``"binary"``, ... or a user's).
+        classes: class names by id, unique, non-empty; at most ``ignore_index`` of them.
+        palette: an RGB colour (0..255 each) per class, for overlays.
+        ignore_index: the label of pixels no loss or metric counts; 1..255, greater than every class id.
+        background: the class of source labels no table names (Cityscapes ids left out).
+        obstacle: the class BDD100K obstacles cut out of the drivable area become (``binary``: background).
+        bdd_drivable: 2018 BDD100K drivable name (``background``, ``direct``, ``alternative``) -> class.
+        bdd_obstacle_categories: BDD100K label categories that are obstacles (case-insensitive).
+        kitti: KITTI source name (see :data:`KITTI_SOURCE_NAMES`) -> class.
+        cityscapes: Cityscapes labelId (0..33) -> class; ids left out become ``background``.
+    """
+
+    name: str
+    classes: tuple[str, ...]
+    palette: tuple[tuple[int, int, int], ...]
+    bdd_drivable: Mapping[str, int]
+    kitti: Mapping[str, int]
+    cityscapes: Mapping[int, int]
+    obstacle: int
+    background: int = 0
+    ignore_index: int = 255
+    bdd_obstacle_categories: tuple[str, ...] = BDD_OBSTACLE_CATEGORIES
+    _hash: int = field(default=0, init=False, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        _validate(self)
+        # Immutable views and a normal form, so two equal schemes compare and hash equal.
+        object.__setattr__(self, "classes", tuple(self.classes))
+        object.__setattr__(self, "palette", tuple(tuple(int(c) for c in rgb) for rgb in self.palette))
+        drivable = {k: int(self.bdd_drivable[k]) for k in BDD_DRIVABLE_NAMES}
+        object.__setattr__(self, "bdd_drivable", MappingProxyType(drivable))
+        object.__setattr__(self, "kitti", MappingProxyType({k: int(self.kitti[k]) for k in KITTI_SOURCE_NAMES}))
+        object.__setattr__(
+            self, "cityscapes", MappingProxyType({int(k): int(v) for k, v in sorted(self.cityscapes.items())})
+        )
+        object.__setattr__(
+            self, "bdd_obstacle_categories", tuple(sorted({c.strip().lower() for c in self.bdd_obstacle_categories}))
+        )
+        object.__setattr__(self, "_hash", hash(json.dumps(self.to_dict(), sort_keys=True)))
+
+    def __hash__(self) -> int:
+        return self._hash
+
+    def __reduce__(self) -> tuple[Any, tuple[dict[str, Any]]]:
+        # Mapping proxies do not pickle; rebuild from the dict form (DataLoader workers pickle datasets).
+        return (LabelScheme.from_dict, (self.to_dict(),))
+
+    @property
+    def num_classes(self) -> int:
+        """Number of classes (the ignore index excluded)."""
+        return len(self.classes)
+
+    def class_id(self, name: str) -> int:
+        """The id of class ``name``; ``"ignore"`` gives ``ignore_index``.
+
+        Raises:
+            FreespaceInputError: no class of that name.
+        """
+        if name == IGNORE_NAME:
+            return self.ignore_index
+        try:
+            return self.classes.index(name)
+        except ValueError:
+            raise FreespaceInputError(
+                f"scheme {self.name!r} has no class {name!r}; classes: {', '.join(self.classes)}"
+            ) from None
+
+    # --- lookup tables (256 entries, uint8; a source value with no entry maps to UNMAPPED) ---
+
+    @cached_property
+    def bdd_lut(self) -> np.ndarray:
+        """(256,) int16: 2018 BDD100K drivable id -> class; -1 for values outside 0..2."""
+        return _lut({i: self.bdd_drivable[n] for i, n in enumerate(BDD_DRIVABLE_NAMES)})
+
+    @cached_property
+    def cityscapes_lut(self) -> np.ndarray:
+        """(256,) int16: Cityscapes labelId -> class; -1 for values outside 0..33."""
+        table = {i: self.background for i in range(CITYSCAPES_MAX_ID + 1)}
+        table.update(self.cityscapes)
+        return _lut(table)
+
+    @cached_property
+    def palette_array(self) -> np.ndarray:
+        """(num_classes, 3) uint8 RGB colour per class."""
+        return np.asarray(self.palette, dtype=np.uint8).reshape(-1, 3)
+
+    @cached_property
+    def _obstacle_set(self) -> frozenset[str]:
+        return frozenset(self.bdd_obstacle_categories)
+
+    def is_bdd_obstacle(self, category: str) -> bool:
+        """Whether a BDD100K label category is an obstacle under this scheme (case-insensitive)."""
+        return category.strip().lower() in self._obstacle_set
+
+    # --- JSON ---
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict :meth:`from_dict` reads back to an equal scheme (class ids, not names, as values)."""
+        return {
+            "name": self.name,
+            "classes": list(self.classes),
+            "palette": [list(rgb) for rgb in self.palette],
+            "ignore_index": self.ignore_index,
+            "background": self.background,
+            "obstacle": self.obstacle,
+            "bdd_drivable": dict(self.bdd_drivable),
+            "bdd_obstacle_categories": list(self.bdd_obstacle_categories),
+            "kitti": dict(self.kitti),
+            "cityscapes": {str(k): v for k, v in self.cityscapes.items()},
+        }
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> LabelScheme:
+        """Build a scheme from a dict like :meth:`to_dict`'s.
+
+        Table values and ``background`` / ``obstacle`` may be class ids or class names (``"ignore"`` for the
+        ignore index). ``palette`` defaults to a grey ramp, ``bdd_obstacle_categories`` to
+        :data:`BDD_OBSTACLE_CATEGORIES`, ``cityscapes`` to ``{}`` (all background), ``ignore_index`` to 255,
+        ``background`` to 0.
+
+        Raises:
+            FreespaceInputError: naming ``path`` when given: unknown keys, missing keys, wrong types, unknown
+                class names or ids, duplicate class names, ids out of range.
+        """
+        if not isinstance(data, Mapping):
+            raise FreespaceInputError(f"a label scheme must be a JSON object, got {type(data).__name__}", path)
+        known = {
+            "name", "classes", "palette", "ignore_index", "background", "obstacle", "bdd_drivable",
+            "bdd_obstacle_categories", "kitti", "cityscapes",
+        }  # fmt: skip
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise FreespaceInputError(
+                f"label scheme has unknown keys {unknown}; expected some of {sorted(known)}", path
+            )
+        for key in ("classes", "bdd_drivable", "kitti", "obstacle"):
+            if key not in data:
+                raise FreespaceInputError(f"label scheme lacks {key!r}", path)
+        try:
+            classes = data["classes"]
+            if not isinstance(classes, list | tuple) or not all(isinstance(c, str) for c in classes):
+                raise FreespaceInputError(f"'classes' must be a list of names, got {classes!r}")
+            ignore_index = data.get("ignore_index", 255)
+            if isinstance(ignore_index, bool) or not isinstance(ignore_index, int):
+                raise FreespaceInputError(f"'ignore_index' must be an integer, got {ignore_index!r}")
+
+            def resolve(value: object, where: str) -> int:
+                if isinstance(value, str):
+                    if value == IGNORE_NAME:
+                        return ignore_index
+                    if value not in classes:
+                        raise FreespaceInputError(
+                            f"{where}: unknown class {value!r}; classes: {', '.join(classes)} (or 'ignore')"
+                        )
+                    return list(classes).index(value)
+                if isinstance(value, bool) or not isinstance(value, int):
+                    raise FreespaceInputError(f"{where}: expected a class id or name, got {value!r}")
+                return value
+
+            def table(key: str) -> dict[str, int]:
+                raw = data.get(key, {})
+                if not isinstance(raw, Mapping):
+                    raise FreespaceInputError(f"{key!r} must be an object (source label -> class), got {raw!r}")
+                return {str(k): resolve(v, f"{key}[{k!r}]") for k, v in raw.items()}
+
+            cityscapes: dict[int, int] = {}
+            for key, value in table("cityscapes").items():
+                try:
+                    cityscapes[int(key)] = value
+                except ValueError:
+                    raise FreespaceInputError(
+                        f"cityscapes: keys must be labelIds 0..{CITYSCAPES_MAX_ID}, got {key!r}"
+                    ) from None
+            categories = data.get("bdd_obstacle_categories", BDD_OBSTACLE_CATEGORIES)
+            if not isinstance(categories, list | tuple) or not all(isinstance(c, str) for c in categories):
+                raise FreespaceInputError(f"'bdd_obstacle_categories' must be a list of names, got {categories!r}")
+            palette = data.get("palette")
+            if palette is None:
+                n = max(len(classes), 1)
+                palette = [[round(255 * i / max(n - 1, 1))] * 3 for i in range(len(classes))]
+            name = data.get("name", "custom")
+            if not isinstance(name, str):
+                raise FreespaceInputError(f"'name' must be a string, got {name!r}")
+            return cls(
+                name=name,
+                classes=tuple(classes),
+                palette=tuple(tuple(rgb) if isinstance(rgb, list | tuple) else rgb for rgb in palette),
+                ignore_index=ignore_index,
+                background=resolve(data.get("background", 0), "background"),
+                obstacle=resolve(data["obstacle"], "obstacle"),
+                bdd_drivable=table("bdd_drivable"),
+                bdd_obstacle_categories=tuple(categories),
+                kitti=table("kitti"),
+                cityscapes=cityscapes,
+            )
+        except FreespaceInputError as exc:
+            if path is None:
+                raise
+            raise FreespaceInputError(exc.reason, path) from exc
+
+    @classmethod
+    def from_json(cls, path: str | os.PathLike[str]) -> LabelScheme:
+        """Read a scheme from a JSON file (see :meth:`from_dict`).
+
+        Raises:
+            FreespaceInputError: naming the file: missing, unreadable, not JSON, or an invalid scheme.
+        """
+        p = Path(path)
+        if not p.is_file():
+            raise FreespaceInputError("no such label scheme file", p)
+        try:
+            text = p.read_text(encoding="utf-8")
+        except (OSError, UnicodeDecodeError) as exc:
+            raise FreespaceInputError(f"cannot read label scheme: {exc}", p) from exc
+        try:
+            data = json.loads(text)
+        except json.JSONDecodeError as exc:
+            raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from exc
+        return cls.from_dict(data, p)
+
+    def save_json(self, path: str | os.PathLike[str]) -> None:
+        """Write :meth:`to_dict` to ``path`` as JSON (atomically)."""
+        from freespace.core.atomic import atomic_write
+
+        with atomic_write(path) as tmp:
+            tmp.write_text(json.dumps(self.to_dict(), indent=2) + "\n", encoding="utf-8")
+
+
+def _is_int(value: object) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _validate(s: LabelScheme) -> None:
+    where = f"label scheme {s.name!r}"
+    if not isinstance(s.name, str) or not s.name:
+        raise FreespaceInputError(f"label scheme name must be a non-empty string, got {s.name!r}")
+    if not _is_int(s.ignore_index) or not 1 <= s.ignore_index <= 255:
+        raise FreespaceInputError(f"{where}: ignore_index must be an integer in 1..255, got {s.ignore_index!r}")
+    classes = tuple(s.classes)
+    if not classes:
+        raise FreespaceInputError(f"{where}: needs at least one class")
+    if len(classes) > s.ignore_index:
+        raise FreespaceInputError(
+            f"{where}: {len(classes)} classes need ids 0..{len(classes) - 1}, which must stay below "
+            f"ignore_index {s.ignore_index}"
+        )
+    for c in classes:
+        if not isinstance(c, str) or not c.strip():
+            raise FreespaceInputError(f"{where}: class names must be non-empty strings, got {c!r}")
+    if IGNORE_NAME in classes:
+        raise FreespaceInputError(f"{where}: {IGNORE_NAME!r} is reserved for the ignore index, not a class name")
+    duplicates = sorted({c for c in classes if classes.count(c) > 1})
+    if duplicates:
+        raise FreespaceInputError(f"{where}: duplicate class names {duplicates}")
+    palette = tuple(s.palette)
+    if len(palette) != len(classes):
+        raise FreespaceInputError(f"{where}: palette has {len(palette)} colours for {len(classes)} classes")
+    for i, rgb in enumerate(palette):
+        if not isinstance(rgb, tuple | list) or len(rgb) != 3 or not all(_is_int(c) and 0 <= c <= 255 for c in rgb):
+            raise FreespaceInputError(f"{where}: palette[{i}] must be 3 integers in 0..255, got {rgb!r}")
+
+    def check_id(value: object, what: str, allow_ignore: bool = True) -> None:
+        ok = _is_int(value) and (0 <= value < len(classes) or (allow_ignore and value == s.ignore_index))
+        if not ok:
+            extra = f" or the ignore index {s.ignore_index}" if allow_ignore else ""
+            raise FreespaceInputError(f"{where}: {what} is {value!r}, not a class id (0..{len(classes) - 1}{extra})")
+
+    check_id(s.background, "background", allow_ignore=False)
+    check_id(s.obstacle, "obstacle")
+    _check_table(s.bdd_drivable, BDD_DRIVABLE_NAMES, "bdd_drivable", where)
+    for k, v in s.bdd_drivable.items():
+        check_id(v, f"bdd_drivable[{k!r}]")
+    _check_table(s.kitti, KITTI_SOURCE_NAMES, "kitti", where)
+    for k, v in s.kitti.items():
+        check_id(v, f"kitti[{k!r}]")
+    if not isinstance(s.cityscapes, Mapping):
+        raise FreespaceInputError(f"{where}: cityscapes must be a mapping labelId -> class id")
+    for k, v in s.cityscapes.items():
+        if not _is_int(k) or not 0 <= k <= CITYSCAPES_MAX_ID:
+            raise FreespaceInputError(f"{where}: cityscapes labelId {k!r} is outside 0..{CITYSCAPES_MAX_ID}")
+        check_id(v, f"cityscapes[{k}]")
+    if isinstance(s.bdd_obstacle_categories, str) or not all(
+        isinstance(c, str) and c.strip() for c in s.bdd_obstacle_categories
+    ):
+        raise FreespaceInputError(f"{where}: bdd_obstacle_categories must be a sequence of non-empty names")
+
+
+def _check_table(table: object, names: tuple[str, ...], key: str, where: str) -> None:
+    if not isinstance(table, Mapping):
+        raise FreespaceInputError(f"{where}: {key} must be a mapping source label -> class id")
+    missing = [n for n in names if n not in table]
+    unknown = sorted(str(k) for k in table if k not in names)
+    if missing or unknown:
+        raise FreespaceInputError(
+            f"{where}: {key} must map exactly {list(names)}; missing {missing}, unknown {unknown}"
+        )
+
+
+def _lut(table: Mapping[int, int]) -> np.ndarray:
+    lut = np.full(256, -1, dtype=np.int16)
+    for source, target in table.items():
+        lut[source] = target
+    lut.setflags(write=False)
+    return lut
+
+
+# --- built-in schemes ---
+
+
+def _cityscapes_table(road: int, obstacle: int, ignore: int) -> dict[int, int]:
+    table = {i: ignore for i in CITYSCAPES_IGNORE_IDS}
+    table[CITYSCAPES_ROAD_ID] = road
+    table.update({i: obstacle for i in CITYSCAPES_OBSTACLE_IDS})
+    return table
+
+
+_BLACK, _GREEN, _BLUE, _ORANGE = (0, 0, 0), (0, 200, 83), (41, 121, 255), (255, 145, 0)
+
+
+def _builtin() -> dict[str, LabelScheme]:
+    ign = 255
+    default = LabelScheme(
+        name="default",
+        classes=("background", "ego_lane", "other_lanes", "obstacle"),
+        palette=(_BLACK, _GREEN, _BLUE, _ORANGE),
+        bdd_drivable={"background": 0, "direct": 1, "alternative": 2},
+        kitti={"not_road": 0, "road": ign, "ego_lane": 1, "other_road": 2, "invalid": ign},
+        cityscapes=_cityscapes_table(road=ign, obstacle=3, ignore=ign),
+        obstacle=3,
+    )
+    binary = LabelScheme(
+        name="binary",
+        classes=("background", "drivable"),
+        palette=(_BLACK, _GREEN),
+        bdd_drivable={"background": 0, "direct": 1, "alternative": 1},
+        kitti={"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": ign},
+        cityscapes=_cityscapes_table(road=1, obstacle=0, ignore=ign),
+        obstacle=0,
+    )
+    drivable_obstacles = LabelScheme(
+        name="drivable_obstacles",
+        classes=("background", "drivable", "obstacle"),
+        palette=(_BLACK, _GREEN, _ORANGE),
+        bdd_drivable={"background": 0, "direct": 1, "alternative": 1},
+        kitti={"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": ign},
+        cityscapes=_cityscapes_table(road=1, obstacle=2, ignore=ign),
+        obstacle=2,
+    )
+    return {s.name: s for s in (default, binary, drivable_obstacles)}
+
+
+#: Built-in schemes by name (read-only): ``default`` (background, ego_lane, other_lanes, obstacle), ``binary``
+#: (background, drivable = direct + alternative; obstacles cut out to background), ``drivable_obstacles``
+#: (background, drivable, obstacle).
+SCHEMES: Mapping[str, LabelScheme] = MappingProxyType(_builtin())
+DEFAULT_SCHEME = SCHEMES["default"]
+
+
+def get_scheme(scheme: LabelScheme | str | os.PathLike[str] = "default") -> LabelScheme:
+    """Return ``scheme`` itself, the built-in scheme of that name, or the scheme read from that JSON file.
+
+    Raises:
+        FreespaceInputError: a name that is neither built in nor an existing ``.json`` file, or a bad file.
+    """
+    if isinstance(scheme, LabelScheme):
+        return scheme
+    if isinstance(scheme, str) and scheme in SCHEMES:
+        return SCHEMES[scheme]
+    p = Path(scheme)
+    if p.suffix.lower() == ".json" or p.exists():
+        return LabelScheme.from_json(p)
+    raise FreespaceInputError(
+        f"unknown label scheme {str(scheme)!r}: expected one of {', '.join(SCHEMES)} or a JSON file path"
+    )
+
+
+# --- merges ---
+
+ObstaclePolicy = Literal["drivable", "box", "none"]
+OBSTACLE_POLICIES: tuple[str, ...] = ("drivable", "box", "none")
+
+
+def _check_map(array: object, what: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
+    if not isinstance(array, np.ndarray) or array.ndim != 2 or array.dtype != np.uint8:
+        got = f"{array.shape} {array.dtype}" if isinstance(array, np.ndarray) else type(array).__name__
+        raise FreespaceInputError(f"{what} must be an (H, W) uint8 array, got {got}")
+    if shape is not None and array.shape != shape:
+        raise FreespaceInputError(f"{what} is {array.shape[0]}x{array.shape[1]}, expected {shape[0]}x{shape[1]}")
+    return array
+
+
+def _apply_lut(values: np.ndarray, lut: np.ndarray, what: str, valid: str) -> np.ndarray:
+    out = lut[values]
+    if out.size and int(out.min()) < 0:
+        bad = np.unique(values[out < 0])
+        raise FreespaceInputError(
+            f"{what} holds values {bad[:8].tolist()}{' ...' if bad.size > 8 else ''} outside {valid}"
+        )
+    return out.astype(np.uint8)
+
+
+def merge_bdd(
+    drivable_id: np.ndarray,
+    obstacle_mask: np.ndarray | None = None,
+    scheme: LabelScheme = DEFAULT_SCHEME,
+    *,
+    policy: ObstaclePolicy = "drivable",
+) -> np.ndarray:
+    """Map a BDD100K drivable map to the scheme's classes and cut the obstacles out of it.
+
+    Args:
+        drivable_id: (H, W) uint8 2018 drivable ids: 0 background, 1 direct, 2 alternative (later-release masks:
+            convert with :func:`bdd_mask_to_drivable_id` first).
+        obstacle_mask: (H, W) bool, True on obstacle pixels (boxes or polygons of the categories in
+            ``scheme.bdd_obstacle_categories``, see :func:`rasterize_obstacles`); None for none.
+        scheme: the label scheme.
+        policy: where an obstacle overrides the drivable map: ``"drivable"`` (default) only where it covers the
+            drivable area (direct or alternative: a 2D box also covers sky and buildings behind the object, and
+            only the road it hides matters for free space); ``"box"`` the whole mask; ``"none"`` nowhere.
+
+    Returns:
+        (H, W) uint8 class ids of ``scheme`` (``scheme.ignore_index`` where a table says ignore).
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, ids outside 0..2, unknown policy.
+    """
+    if policy not in OBSTACLE_POLICIES:
+        raise FreespaceInputError(f"obstacle policy must be one of {OBSTACLE_POLICIES}, got {policy!r}")
+    _check_map(drivable_id, "BDD100K drivable id map")
+    out = _apply_lut(drivable_id, scheme.bdd_lut, "BDD100K drivable id map", "0 background, 1 direct, 2 alternative")
+    if obstacle_mask is None or policy == "none":
+        return out
+    if not isinstance(obstacle_mask, np.ndarray) or obstacle_mask.dtype != np.bool_:
+        raise FreespaceInputError("obstacle_mask must be a bool array")
+    if obstacle_mask.shape != drivable_id.shape:
+        raise FreespaceInputError(
+            f"obstacle_mask is {obstacle_mask.shape}, the drivable map {drivable_id.shape}: they must match"
+        )
+    cut = obstacle_mask & (drivable_id != 0) if policy == "drivable" else obstacle_mask
+    out[cut] = scheme.obstacle
+    return out
+
+
+def bdd_mask_to_drivable_id(mask: np.ndarray) -> np.ndarray:
+    """Later BDD100K drivable mask (0 direct, 1 alternative, 2 background) -> 2018 ids (0 bg, 1 direct, 2 alt).
+
+    Args:
+        mask: (H, W) uint8.
+
+    Returns:
+        (H, W) uint8 2018 ids.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, values outside 0..2.
+    """
+    _check_map(mask, "BDD100K drivable mask")
+    lut = _lut(dict(enumerate(BDD_MASK_TO_ID)))
+    return _apply_lut(mask, lut, "BDD100K drivable mask", "0 direct, 1 alternative, 2 background")
+
+
+def _colors_to_index(rgb: np.ndarray, colors: Iterable[tuple[int, int, int]], what: str) -> np.ndarray:
+    """(H, W, 3) uint8 -> (H, W) uint8 index of each pixel's colour in ``colors``, or raise on another colour."""
+    if not isinstance(rgb, np.ndarray) or rgb.ndim != 3 or rgb.shape[2] != 3 or rgb.dtype != np.uint8:
+        got = f"{rgb.shape} {rgb.dtype}" if isinstance(rgb, np.ndarray) else type(rgb).__name__
+        raise FreespaceInputError(f"{what} must be an (H, W, 3) uint8 RGB array, got {got}")
+    packed = (rgb[..., 0].astype(np.uint32) << 16) | (rgb[..., 1].astype(np.uint32) << 8) | rgb[..., 2]
+    keys = np.array([(r << 16) | (g << 8) | b for r, g, b in colors], dtype=np.uint32)
+    order = np.argsort(keys)
+    pos = np.searchsorted(keys[order], packed).clip(0, len(keys) - 1)
+    found = keys[order][pos] == packed
+    if not found.all():
+        bad = np.unique(packed[~found])[:4]
+        shown = ", ".join(str(((int(v) >> 16) & 255, (int(v) >> 8) & 255, int(v) & 255)) for v in bad)
+        expected = ", ".join(str(tuple(c)) for c in colors)
+        raise FreespaceInputError(
+            f"{what}: {int((~found).sum())} pixels have colours outside the legend ({expected}), e.g. {shown}"
+        )
+    return order[pos].astype(np.uint8)
+
+
+def bdd_color_to_drivable_id(rgb: np.ndarray, *, later: bool = False) -> np.ndarray:
+    """A BDD100K drivable colour label -> 2018 ids.
+
+    Args:
+        rgb: (H, W, 3) uint8 RGB. 2018 ``*_drivable_color.png``: background black, direct red (255, 0, 0),
+            alternative blue (0, 0, 255); ``later=True``: the later colormaps' colours
+            (:data:`BDD_LATER_COLORS`: direct (219, 94, 86), alternative (86, 211, 219)).
+
+    Returns:
+        (H, W) uint8: 0 background, 1 direct, 2 alternative.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, or a pixel of another colour.
+    """
+    colors = BDD_LATER_COLORS if later else BDD_2018_COLORS
+    return _colors_to_index(rgb, colors, "BDD100K drivable colour label")
+
+
+def kitti_to_classes(
+    road_rgb: np.ndarray, lane_rgb: np.ndarray | None, scheme: LabelScheme = DEFAULT_SCHEME
+) -> np.ndarray:
+    """Map KITTI road ground truth (and the ego lane, where given) to the scheme's classes.
+
+    Args:
+        road_rgb: (H, W, 3) uint8 ``<cat>_road_<id>.png``: magenta road, red not road, black invalid.
+        lane_rgb: (H, W, 3) uint8 ``um_lane_<id>.png`` (magenta = ego lane), or None.
+        scheme: the label scheme; its ``kitti`` table maps ``invalid`` (black in the road file), ``ego_lane``
+            (magenta in the lane file), ``other_road`` (road, not ego lane, with a lane file), ``road`` (road,
+            no lane file) and ``not_road``.
+
+    Returns:
+        (H, W) uint8 class ids.
+
+    Raises:
+        FreespaceInputError: wrong shapes or dtypes, or colours other than magenta, red and black.
+    """
+    legend = (KITTI_INVALID_COLOR, KITTI_NOT_ROAD_COLOR, KITTI_ROAD_COLOR)
+    road = _colors_to_index(road_rgb, legend, "KITTI road ground truth")
+    t = scheme.kitti
+    out = np.full(road.shape, t["not_road"], dtype=np.uint8)
+    if lane_rgb is None:
+        out[road == 2] = t["road"]
+    else:
+        if not isinstance(lane_rgb, np.ndarray) or lane_rgb.shape != road_rgb.shape:
+            got = lane_rgb.shape if isinstance(lane_rgb, np.ndarray) else type(lane_rgb).__name__
+            raise FreespaceInputError(f"KITTI lane ground truth is {got}, the road ground truth {road_rgb.shape}")
+        lane = _colors_to_index(lane_rgb, legend, "KITTI lane ground truth")
+        out[road == 2] = t["other_road"]
+        out[lane == 2] = t["ego_lane"]
+    out[road == 0] = t["invalid"]
+    return out
+
+
+def cityscapes_to_classes(label_ids: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME) -> np.ndarray:
+    """Map a Cityscapes ``gtFine_labelIds`` map to the scheme's classes.
+
+    Args:
+        label_ids: (H, W) uint8 labelIds 0..33.
+        scheme: the label scheme (``cityscapes`` table; ids it leaves out become ``background``).
+
+    Returns:
+        (H, W) uint8 class ids.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, or ids above 33.
+    """
+    _check_map(label_ids, "Cityscapes labelIds map")
+    return _apply_lut(label_ids, scheme.cityscapes_lut, "Cityscapes labelIds map", f"0..{CITYSCAPES_MAX_ID}")
+
+
+def colorize(
+    class_map: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME, ignore_color: tuple[int, int, int] = (128, 128, 128)
+) -> np.ndarray:
+    """Paint a class map with the scheme's palette.
+
+    Args:
+        class_map: (H, W) uint8 class ids or the ignore index.
+        scheme: the label scheme.
+        ignore_color: RGB of ignored pixels.
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, or values that are neither class ids nor the ignore index.
+    """
+    _check_map(class_map, "class map")
+    lut = np.full((256, 3), -1, dtype=np.int16)
+    lut[: scheme.num_classes] = scheme.palette_array
+    lut[scheme.ignore_index] = ignore_color
+    out = lut[class_map]
+    if out.size and int(out.min()) < 0:
+        bad = np.unique(class_map[out[..., 0] < 0])[:8].tolist()
+        raise FreespaceInputError(
+            f"class map holds values {bad} that are neither class ids 0..{scheme.num_classes - 1} nor the "
+            f"ignore index {scheme.ignore_index}"
+        )
+    return out.astype(np.uint8)
+
+
+def overlay(
+    image: np.ndarray, class_map: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME, alpha: float = 0.5
+) -> np.ndarray:
+    """Blend the class colours over an image; background (class 0) and ignored pixels stay as they are.
+
+    Args:
+        image: (H, W, 3) uint8 RGB.
+        class_map: (H, W) uint8 class ids or the ignore index.
+        scheme: the label scheme.
+        alpha: weight of the class colour, 0..1.
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+    """
+    if not isinstance(image, np.ndarray) or image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise FreespaceInputError("image must be an (H, W, 3) uint8 RGB array")
+    if not 0.0 <= alpha <= 1.0:
+        raise FreespaceInputError(f"alpha must be in 0..1, got {alpha}")
+    colours = colorize(_check_map(class_map, "class map", image.shape[:2]), scheme)
+    paint = (class_map != scheme.background) & (class_map != scheme.ignore_index)
+    out = image.copy()
+    blended = (1.0 - alpha) * image[paint] + alpha * colours[paint]
+    out[paint] = np.clip(np.rint(blended), 0, 255).astype(np.uint8)
+    return out
+
+
+@dataclass(frozen=True)
+class Obstacle:
+    """One BDD100K object label, in image pixels (x right, y down; (0, 0) is the top-left pixel's corner).
+
+    Attributes:
+        category: the label's category, as in the file (``"car"``, ``"pedestrian"``, ...).
+        box: (x1, y1, x2, y2) pixels, x1 <= x2, y1 <= y2, or None.
+        polygons: closed polygons, each (N, 2) float64 (x, y) pixels, N >= 3 (Bezier control points are taken
+            as vertices: a slight over-approximation of a curved edge).
+    """
+
+    category: str
+    box: tuple[float, float, float, float] | None = None
+    polygons: tuple[np.ndarray, ...] = ()
+
+
+def rasterize_obstacles(shape: tuple[int, int], obstacles: Iterable[Obstacle]) -> np.ndarray:
+    """Paint obstacle boxes and polygons into a mask.
+
+    A pixel (row r, column c) is in a box when its centre (c + 0.5, r + 0.5) is inside [x1, x2] x [y1, y2];
+    polygons are filled with Pillow (outline included). Boxes and polygons off the image are clipped.
+
+    Args:
+        shape: (H, W) of the image.
+        obstacles: the obstacles to paint (filter the categories first, e.g. with ``scheme.is_bdd_obstacle``).
+
+    Returns:
+        (H, W) bool, True on obstacle pixels.
+    """
+    height, width = shape
+    mask = np.zeros((height, width), dtype=bool)
+    polygons: list[np.ndarray] = []
+    for ob in obstacles:
+        if ob.box is not None:
+            x1, y1, x2, y2 = ob.box
+            c0, c1 = max(int(np.ceil(x1 - 0.5)), 0), min(int(np.floor(x2 - 0.5)), width - 1)
+            r0, r1 = max(int(np.ceil(y1 - 0.5)), 0), min(int(np.floor(y2 - 0.5)), height - 1)
+            if c0 <= c1 and r0 <= r1:
+                mask[r0 : r1 + 1, c0 : c1 + 1] = True
+        polygons.extend(ob.polygons)
+    if polygons:
+        from PIL import Image, ImageDraw
+
+        canvas = Image.new("L", (width, height), 0)
+        draw = ImageDraw.Draw(canvas)
+        for poly in polygons:
+            # Pillow's pixel (i, j) covers [i, i+1) x [j, j+1) with its centre at (i, j): shift by half a pixel.
+            draw.polygon([(float(x) - 0.5, float(y) - 0.5) for x, y in poly], fill=1, outline=1)
+        mask |= np.asarray(canvas, dtype=np.uint8) > 0
+    return mask

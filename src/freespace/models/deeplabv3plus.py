@@ -1,0 +1,301 @@
+"""DeepLabV3+ (Chen et al., ECCV 2018) for drivable-space segmentation of road images.
+
+For a 640 x 360 image, the MobileNetV2 backbone at width 1.0 and output stride 16 (the defaults)::
+
+    image (B, 3, 360, 640)       RGB float in [0, 1]
+    normalise                    (x - mean) / std per channel (buffers; ImageNet statistics by default)
+    backbone                     low (B, 24, 90, 160) at stride 4, high (B, 320, 23, 40) at stride 16
+    ASPP                         five branches of 256 on high: 1x1 conv; 3x3 atrous at rates 6, 12, 18 (12, 24, 36
+                                 at output stride 8); image pooling (global mean, 1x1 conv, upsample)
+                                 -> concat (B, 1280, 23, 40) -> 1x1 conv 256 -> dropout   (B, 256, 23, 40)
+    decoder                      low -> 1x1 conv 48 (B, 48, 90, 160); ASPP upsampled x4 to (90, 160), concat
+                                 (B, 304, 90, 160) -> two 3x3 convs 256 -> 1x1 classifier (B, 4, 90, 160)
+    upsample                     bilinear to the input size: logits (B, 4, 360, 640)
+
+Every 3x3 convolution of the ASPP and the decoder is depthwise separable by default (``separable``: depthwise 3x3,
+dilated, BN, ReLU, then pointwise 1x1, BN, ReLU), as in the paper's Xception variant. Upsampling is bilinear with
+``align_corners=False`` and always goes to the exact size of the map it joins (stride-4 map, then the input), so H
+and W need not be multiples of 16: stride-2 layers round up, a 65 x 97 image gives 17 x 25 and 5 x 7 maps.
+
+The network returns logits of ``classes`` (default background, ego lane, other lanes, obstacle); the softmax
+belongs to the loss (``cross_entropy``) or to ``predict_proba``.
+
+Input normalisation is part of the model, so a checkpoint cannot be fed the wrong scaling: ``forward`` takes RGB
+as floats in [0, 1] (``uint8 / 255``) and applies ``(x - mean) / std`` with the config's per-channel statistics,
+ImageNet's by default, which are the ones ImageNet-pretrained backbones expect.
+
+BatchNorm and batch size 1: in eval mode BN uses its running statistics, so any batch works. In train mode BN
+needs more than one value per channel; the image-pooling branch is a (B, C, 1, 1) map, so it has no BN (its 1x1
+conv has a bias and a ReLU), as detectron2's ASPP does; the original TF code has BN there, which fails for a batch
+of 1. Every other BN sees at least ceil(H / os) * ceil(W / os) values per image, so training with batch 1 works
+for images larger than the output stride; ``forward`` refuses smaller ones with a clear error. Know that with batch
+1 the image-pooling branch learns nothing: its output is constant over the image, and the train-mode BN after the
+ASPP projection subtracts each channel's mean over the batch and pixels, so that constant and its gradient vanish.
+Batches of 2 or more (or frozen BN statistics) let it learn.
+
+ONNX: only standard ops (convolutions, BN, ReLU, ReLU6, mean, bilinear resize, concat, add), nothing in place.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+from typing import Literal
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.models import backbones
+from freespace.models._checks import (
+    check_normalisation_buffers,
+    class_names,
+    finite_float,
+    float_tuple,
+    positive_int,
+    probability,
+)
+from freespace.models.backbones import OUTPUT_STRIDES, RESNET_PRESETS, MobileNetV2Backbone, ResNetBackbone
+from freespace.models.registry import register_model
+
+BackboneName = Literal["mobilenetv2", "resnet"]
+BACKBONES: tuple[str, ...] = ("mobilenetv2", "resnet")
+DEFAULT_CLASSES: tuple[str, ...] = ("background", "ego_lane", "other_lanes", "obstacle")
+IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
+IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+
+
+@dataclass(frozen=True)
+class DeepLabV3PlusConfig:
+    """What a DeepLabV3+ is and what it expects to be fed.
+
+    Attributes:
+        backbone: "mobilenetv2" (light, the default) or "resnet" (heavy).
+        width: MobileNetV2 width multiplier (1.0 the paper's network; 0.5 and 0.75 lighter).
+        resnet_depth: 18 or 34 (basic blocks), 50 or 101 (bottlenecks).
+        resnet_layers: ResNet blocks per stage; None (the default) resolves to the depth's, e.g. (3, 4, 6, 3).
+        output_stride: 16 or 8, input size / high-level map size; 8 is finer and about 3x dearer.
+        aspp_rates: dilation rates of the ASPP's 3x3 branches at output stride 16; at 8 they are doubled.
+        aspp_channels: channels of each ASPP branch and of its projection (paper: 256).
+        low_level_channels: channels the stride-4 features are projected to before the concat (paper: 48).
+        decoder_channels: channels of the decoder's two 3x3 convolutions (paper: 256).
+        separable: depthwise separable 3x3 convolutions in the ASPP and decoder (paper: yes); False: plain 3x3.
+        dropout: dropout probability after the ASPP projection, in training (TF DeepLab: 0.1).
+        num_classes: number of logits; None resolves to ``len(classes)``.
+        classes: class names in logit order; None resolves to DEFAULT_CLASSES when ``num_classes`` is None or 4,
+            else to "class_0", "class_1"...
+        mean, std: per-RGB-channel normalisation of input in [0, 1], applied in ``forward`` (ImageNet's).
+    """
+
+    backbone: BackboneName = "mobilenetv2"
+    width: float = 1.0
+    resnet_depth: int = 50
+    resnet_layers: tuple[int, int, int, int] | None = None
+    output_stride: int = 16
+    aspp_rates: tuple[int, ...] = (6, 12, 18)
+    aspp_channels: int = 256
+    low_level_channels: int = 48
+    decoder_channels: int = 256
+    separable: bool = True
+    dropout: float = 0.1
+    num_classes: int | None = None
+    classes: tuple[str, ...] | None = None
+    mean: tuple[float, float, float] = IMAGENET_MEAN
+    std: tuple[float, float, float] = IMAGENET_STD
+
+    def __post_init__(self) -> None:
+        owner = "DeepLabV3PlusConfig"
+        if self.backbone not in BACKBONES:
+            raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
+        object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
+        if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
+            raise FreespaceInputError(
+                f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {self.resnet_depth!r}"
+            )
+        layers = RESNET_PRESETS[self.resnet_depth][1] if self.resnet_layers is None else self.resnet_layers
+        if not isinstance(layers, tuple | list) or len(layers) != 4:
+            raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
+        object.__setattr__(
+            self, "resnet_layers", tuple(positive_int(owner, f"resnet_layers[{i}]", n) for i, n in enumerate(layers))
+        )
+        if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
+            raise FreespaceInputError(
+                f"{owner}.output_stride must be one of {OUTPUT_STRIDES}, got {self.output_stride!r}"
+            )
+        rates = self.aspp_rates
+        if not isinstance(rates, tuple | list) or not rates:
+            raise FreespaceInputError(f"{owner}.aspp_rates must be one or more integers >= 1, got {rates!r}")
+        object.__setattr__(
+            self, "aspp_rates", tuple(positive_int(owner, f"aspp_rates[{i}]", r) for i, r in enumerate(rates))
+        )
+        for name in ("aspp_channels", "low_level_channels", "decoder_channels"):
+            positive_int(owner, name, getattr(self, name))
+        if not isinstance(self.separable, bool):
+            raise FreespaceInputError(f"{owner}.separable must be true or false, got {self.separable!r}")
+        object.__setattr__(self, "dropout", probability(owner, "dropout", self.dropout))
+
+        n, classes = self.num_classes, self.classes
+        if n is not None and positive_int(owner, "num_classes", n) < 2:
+            raise FreespaceInputError(f"{owner}.num_classes must be at least 2, got {n}")
+        if classes is None:
+            classes = DEFAULT_CLASSES if n in (None, len(DEFAULT_CLASSES)) else tuple(f"class_{i}" for i in range(n))
+        classes = class_names(owner, classes)
+        if n is not None and n != len(classes):
+            raise FreespaceInputError(f"{owner}.num_classes is {n} but classes names {len(classes)}: {classes}")
+        object.__setattr__(self, "classes", classes)
+        object.__setattr__(self, "num_classes", len(classes))
+        object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 3))
+        object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 3, positive=True))
+
+    @property
+    def atrous_rates(self) -> tuple[int, ...]:
+        """Dilations of the ASPP's 3x3 branches at this output stride: ``aspp_rates`` x 16 / output_stride."""
+        return tuple(r * 16 // self.output_stride for r in self.aspp_rates)
+
+
+def _conv1x1_bn_relu(cin: int, cout: int) -> nn.Sequential:
+    return nn.Sequential(nn.Conv2d(cin, cout, 1, bias=False), nn.BatchNorm2d(cout), nn.ReLU())
+
+
+def _conv3x3_bn_relu(cin: int, cout: int, dilation: int = 1, separable: bool = True) -> nn.Sequential:
+    """3x3 (dilated) conv + BN + ReLU; separable: depthwise 3x3 + BN + ReLU, then pointwise 1x1 + BN + ReLU."""
+    if not separable:
+        return nn.Sequential(
+            nn.Conv2d(cin, cout, 3, padding=dilation, dilation=dilation, bias=False), nn.BatchNorm2d(cout), nn.ReLU()
+        )
+    return nn.Sequential(
+        nn.Conv2d(cin, cin, 3, padding=dilation, dilation=dilation, groups=cin, bias=False),
+        nn.BatchNorm2d(cin),
+        nn.ReLU(),
+        *_conv1x1_bn_relu(cin, cout),
+    )
+
+
+def _resize(x: torch.Tensor, size: torch.Size | tuple[int, int]) -> torch.Tensor:
+    return F.interpolate(x, size=size, mode="bilinear", align_corners=False)
+
+
+class ImagePooling(nn.Module):
+    """ASPP's image-level branch: global average, 1x1 conv (bias, ReLU, no BN: see the module docstring), upsample."""
+
+    def __init__(self, cin: int, cout: int) -> None:
+        super().__init__()
+        self.conv = nn.Conv2d(cin, cout, 1)
+        self.relu = nn.ReLU()
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        y = self.relu(self.conv(x.mean(dim=(2, 3), keepdim=True)))  # (B, cout, 1, 1)
+        return _resize(y, x.shape[-2:])  # (B, cout, h, w)
+
+
+class ASPP(nn.Module):
+    """Atrous Spatial Pyramid Pooling: 1x1 conv, one 3x3 conv per rate, image pooling; concat, 1x1, dropout."""
+
+    def __init__(self, cin: int, cout: int, rates: tuple[int, ...], separable: bool, dropout: float) -> None:
+        super().__init__()
+        self.branches = nn.ModuleList(
+            [_conv1x1_bn_relu(cin, cout), *(_conv3x3_bn_relu(cin, cout, r, separable) for r in rates)]
+        )
+        self.pooling = ImagePooling(cin, cout)
+        self.project = nn.Sequential(*_conv1x1_bn_relu(cout * (len(rates) + 2), cout), nn.Dropout(dropout))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """(B, cin, h, w) -> (B, cout, h, w)."""
+        return self.project(torch.cat([*(b(x) for b in self.branches), self.pooling(x)], dim=1))
+
+
+class Decoder(nn.Module):
+    """DeepLabV3+ decoder: low-level 1x1 projection, concat with the upsampled ASPP map, two 3x3, 1x1 classifier."""
+
+    def __init__(self, low_in: int, aspp_in: int, low_out: int, channels: int, num_classes: int, separable: bool):
+        super().__init__()
+        self.project_low = _conv1x1_bn_relu(low_in, low_out)
+        self.fuse = nn.Sequential(
+            _conv3x3_bn_relu(aspp_in + low_out, channels, separable=separable),
+            _conv3x3_bn_relu(channels, channels, separable=separable),
+        )
+        self.classifier = nn.Conv2d(channels, num_classes, 1)
+
+    def forward(self, low: torch.Tensor, high: torch.Tensor) -> torch.Tensor:
+        """low (B, low_in, H/4, W/4), high (B, aspp_in, H/os, W/os) -> logits (B, num_classes, H/4, W/4)."""
+        high = _resize(high, low.shape[-2:])  # x4 (x2 at os 8), to the exact stride-4 size
+        return self.classifier(self.fuse(torch.cat([high, self.project_low(low)], dim=1)))
+
+
+@register_model("deeplabv3plus", task="segmentation")
+class DeepLabV3Plus(nn.Module):
+    """DeepLabV3+ (Chen et al. 2018): atrous backbone, ASPP and a stride-4 decoder; per-pixel class logits.
+
+    Args:
+        config: the architecture and its input contract; ``DeepLabV3PlusConfig()`` is MobileNetV2 1.0 at
+            output stride 16 with the paper's head, for the four drivable-space classes.
+
+    Buffers ``mean`` and ``std`` (1, 3, 1, 1) hold the normalisation; they are in the state dict, so a checkpoint
+    carries them with the weights as well as in its config. ``load_state_dict`` refuses a state dict whose buffers
+    differ from this model's config: change normalisation through the config, never by editing the buffers.
+    """
+
+    Config = DeepLabV3PlusConfig
+
+    def __init__(self, config: DeepLabV3PlusConfig = DeepLabV3PlusConfig()) -> None:
+        super().__init__()
+        if not isinstance(config, DeepLabV3PlusConfig):
+            raise FreespaceInputError(f"DeepLabV3Plus needs a DeepLabV3PlusConfig, got {type(config).__name__}")
+        self.config = c = config
+        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32).view(1, 3, 1, 1))
+        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32).view(1, 3, 1, 1))
+        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        if c.backbone == "mobilenetv2":
+            self.backbone = MobileNetV2Backbone(c.width, c.output_stride)
+        else:
+            self.backbone = ResNetBackbone(c.resnet_depth, c.resnet_layers, c.output_stride)
+        self.aspp = ASPP(self.backbone.out_channels, c.aspp_channels, c.atrous_rates, c.separable, c.dropout)
+        self.decoder = Decoder(
+            self.backbone.low_level_channels,
+            c.aspp_channels,
+            c.low_level_channels,
+            c.decoder_channels,
+            c.num_classes,
+            c.separable,
+        )
+        backbones.init_weights(self.aspp)
+        backbones.init_weights(self.decoder)
+
+    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+        """(x - mean) / std per RGB channel of ``x`` (B, 3, H, W) in [0, 1], cast to the model's float dtype."""
+        return (x.to(self.mean.dtype) - self.mean) / self.std
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        """Logits (B, num_classes, H, W) of RGB images ``x`` (B, 3, H, W), float in [0, 1], any H and W."""
+        _check_image(x)
+        if self.training and x.shape[0] == 1:
+            os_ = self.config.output_stride
+            if -(-x.shape[2] // os_) * -(-x.shape[3] // os_) == 1:
+                raise FreespaceInputError(
+                    f"DeepLabV3Plus cannot train BatchNorm on one {x.shape[2]} x {x.shape[3]} image: its features "
+                    f"are 1 x 1 at output stride {os_}; use a larger image, a larger batch or eval mode"
+                )
+        size = x.shape[-2:]
+        low, high = self.backbone(self.normalize(x))  # (B, C_low, H/4, W/4), (B, C_high, H/os, W/os)
+        logits = self.decoder(low, self.aspp(high))  # (B, num_classes, H/4, W/4)
+        return _resize(logits, size)  # (B, num_classes, H, W)
+
+    def predict_proba(self, x: torch.Tensor) -> torch.Tensor:
+        """Per-pixel class probabilities (B, num_classes, H, W); the caller chooses eval mode / no_grad."""
+        return torch.softmax(self.forward(x), dim=1)
+
+    def load_backbone_weights(self, path: str | os.PathLike[str], *, strict: bool = True) -> list[str]:
+        """Fill the backbone from a local ``.safetensors`` file (e.g. ImageNet weights); see ``load_backbone_weights``
+        in ``freespace.models.backbones`` for the names, ``strict`` and the errors. Returns the skipped names."""
+        return backbones.load_backbone_weights(self.backbone, path, strict=strict)
+
+
+def _check_image(x: object) -> None:
+    if isinstance(x, torch.Tensor) and x.ndim == 4 and x.shape[1] == 3 and x.numel() > 0 and x.is_floating_point():
+        return
+    got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
+    raise FreespaceInputError(
+        f"DeepLabV3Plus input must be a non-empty float tensor (B, 3, H, W) of RGB in [0, 1] (uint8 images: "
+        f"x.float() / 255), got {got}"
+    )

@@ -1,0 +1,252 @@
+"""The class merge table: built-in schemes, merges worked by hand, JSON round trip and validation errors."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from freespace.core.errors import FreespaceInputError
+from freespace.drive.labels import (
+    BDD_2018_COLORS,
+    BDD_LATER_COLORS,
+    DEFAULT_SCHEME,
+    SCHEMES,
+    LabelScheme,
+    Obstacle,
+    bdd_color_to_drivable_id,
+    bdd_mask_to_drivable_id,
+    cityscapes_to_classes,
+    colorize,
+    get_scheme,
+    kitti_to_classes,
+    merge_bdd,
+    overlay,
+    rasterize_obstacles,
+)
+
+MAGENTA, RED, BLACK = (255, 0, 255), (255, 0, 0), (0, 0, 0)
+
+
+def test_builtin_schemes() -> None:
+    assert set(SCHEMES) == {"default", "binary", "drivable_obstacles"}
+    d = SCHEMES["default"]
+    assert d.classes == ("background", "ego_lane", "other_lanes", "obstacle")
+    assert d.ignore_index == 255 and d.num_classes == 4 and d.obstacle == 3
+    assert dict(d.bdd_drivable) == {"background": 0, "direct": 1, "alternative": 2}
+    assert SCHEMES["binary"].classes == ("background", "drivable")
+    assert dict(SCHEMES["binary"].bdd_drivable) == {"background": 0, "direct": 1, "alternative": 1}
+    assert SCHEMES["drivable_obstacles"].classes == ("background", "drivable", "obstacle")
+    for s in SCHEMES.values():
+        assert s.palette_array.shape == (s.num_classes, 3) and s.palette_array.dtype == np.uint8
+        assert all(s.cityscapes[i] == s.ignore_index for i in (0, 1, 2, 3))  # ego vehicle, borders, out of roi
+    # Road without a lane split: ignore in the 4-class scheme, drivable where there is one drivable class.
+    assert d.cityscapes[7] == 255 and d.kitti["road"] == 255
+    assert SCHEMES["binary"].cityscapes[7] == 1 and SCHEMES["drivable_obstacles"].cityscapes[7] == 1
+    assert d.is_bdd_obstacle("Car") and d.is_bdd_obstacle("pedestrian") and not d.is_bdd_obstacle("traffic sign")
+    assert get_scheme("binary") is SCHEMES["binary"] and get_scheme(d) is d
+
+
+def test_merge_bdd_by_hand() -> None:
+    drivable = np.array([[0, 1, 2], [1, 1, 2]], dtype=np.uint8)
+    np.testing.assert_array_equal(merge_bdd(drivable), drivable)  # default: ids coincide
+    np.testing.assert_array_equal(merge_bdd(drivable, None, SCHEMES["binary"]), [[0, 1, 1], [1, 1, 1]])
+    obstacle = np.array([[True, True, False], [False, False, True]])
+    # "drivable": only where the obstacle covers direct or alternative; the background pixel stays background.
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle), [[0, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="box"), [[3, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="none"), drivable)
+    # binary cuts obstacles out to background, drivable_obstacles to its class 2.
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["binary"]), [[0, 0, 1], [1, 1, 0]])
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["drivable_obstacles"]), [[0, 2, 1], [1, 1, 2]])
+    assert merge_bdd(drivable).dtype == np.uint8
+
+
+def test_merge_bdd_rejects() -> None:
+    with pytest.raises(FreespaceInputError, match=r"values \[3, 7\] outside"):
+        merge_bdd(np.array([[0, 3, 7]], dtype=np.uint8))
+    with pytest.raises(FreespaceInputError, match="uint8"):
+        merge_bdd(np.zeros((2, 2), dtype=np.int32))
+    with pytest.raises(FreespaceInputError, match="must match"):
+        merge_bdd(np.zeros((2, 2), np.uint8), np.zeros((2, 3), bool))
+    with pytest.raises(FreespaceInputError, match="policy"):
+        merge_bdd(np.zeros((2, 2), np.uint8), policy="everywhere")  # type: ignore[arg-type]
+
+
+def test_bdd_mask_and_colors() -> None:
+    # Later masks: 0 direct, 1 alternative, 2 background -> 2018 ids 1, 2, 0.
+    np.testing.assert_array_equal(bdd_mask_to_drivable_id(np.array([[0, 1, 2]], np.uint8)), [[1, 2, 0]])
+    with pytest.raises(FreespaceInputError, match="outside"):
+        bdd_mask_to_drivable_id(np.array([[255]], np.uint8))
+    rgb = np.array([[BDD_2018_COLORS[0], BDD_2018_COLORS[1], BDD_2018_COLORS[2]]], np.uint8)
+    np.testing.assert_array_equal(bdd_color_to_drivable_id(rgb), [[0, 1, 2]])
+    later = np.array([[BDD_LATER_COLORS[2], BDD_LATER_COLORS[1], BDD_LATER_COLORS[0]]], np.uint8)
+    np.testing.assert_array_equal(bdd_color_to_drivable_id(later, later=True), [[2, 1, 0]])
+    with pytest.raises(FreespaceInputError, match=r"1 pixels have colours outside.*\(0, 255, 0\)"):
+        bdd_color_to_drivable_id(np.array([[[0, 255, 0], [0, 0, 0]]], np.uint8))
+
+
+def test_kitti_by_hand() -> None:
+    road = np.array([[MAGENTA, MAGENTA, RED, BLACK]], np.uint8)
+    lane = np.array([[MAGENTA, RED, RED, BLACK]], np.uint8)
+    d = DEFAULT_SCHEME
+    # No lane file: road's lane is unknown -> ignore in the 4-class scheme, drivable in binary.
+    np.testing.assert_array_equal(kitti_to_classes(road, None, d), [[255, 255, 0, 255]])
+    np.testing.assert_array_equal(kitti_to_classes(road, lane, d), [[1, 2, 0, 255]])
+    np.testing.assert_array_equal(kitti_to_classes(road, None, SCHEMES["binary"]), [[1, 1, 0, 255]])
+    with pytest.raises(FreespaceInputError, match="KITTI road ground truth"):
+        kitti_to_classes(np.array([[[0, 128, 0]]], np.uint8), None, d)
+
+
+def test_cityscapes_by_hand() -> None:
+    ids = np.array([[7, 26, 24, 0, 1, 3, 8, 23, 33]], np.uint8)
+    np.testing.assert_array_equal(cityscapes_to_classes(ids), [[255, 3, 3, 255, 255, 255, 0, 0, 3]])
+    np.testing.assert_array_equal(cityscapes_to_classes(ids, SCHEMES["binary"]), [[1, 0, 0, 255, 255, 255, 0, 0, 0]])
+    np.testing.assert_array_equal(
+        cityscapes_to_classes(ids, SCHEMES["drivable_obstacles"]), [[1, 2, 2, 255, 255, 255, 0, 0, 2]]
+    )
+    with pytest.raises(FreespaceInputError, match=r"\[34\] outside 0..33"):
+        cityscapes_to_classes(np.array([[34]], np.uint8))
+
+
+def test_rasterize_obstacles() -> None:
+    # Box (1, 0)-(3, 2): pixel centres x in {1.5, 2.5}, y in {0.5, 1.5}.
+    mask = rasterize_obstacles((3, 5), [Obstacle("car", box=(1.0, 0.0, 3.0, 2.0))])
+    expected = np.zeros((3, 5), bool)
+    expected[0:2, 1:3] = True
+    np.testing.assert_array_equal(mask, expected)
+    # Off-image boxes are clipped; a triangle covers the pixels whose centres it holds.
+    assert not rasterize_obstacles((3, 5), [Obstacle("car", box=(10, 10, 20, 20))]).any()
+    square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
+    poly = rasterize_obstacles((3, 3), [Obstacle("person", polygons=(square,))])
+    assert poly[:2, :2].all() and poly.dtype == bool
+
+
+def test_colorize_and_overlay() -> None:
+    classes = np.array([[0, 1], [3, 255]], np.uint8)
+    rgb = colorize(classes)
+    assert rgb.shape == (2, 2, 3) and rgb.dtype == np.uint8
+    assert tuple(rgb[0, 1]) == DEFAULT_SCHEME.palette[1] and tuple(rgb[1, 1]) == (128, 128, 128)
+    with pytest.raises(FreespaceInputError, match="neither class ids"):
+        colorize(np.array([[9]], np.uint8))
+    image = np.full((2, 2, 3), 100, np.uint8)
+    out = overlay(image, classes, alpha=1.0)
+    assert tuple(out[0, 0]) == (100, 100, 100) and tuple(out[1, 1]) == (100, 100, 100)  # background, ignore
+    assert tuple(out[0, 1]) == DEFAULT_SCHEME.palette[1]
+
+
+def test_json_round_trip(tmp_path: Path) -> None:
+    for scheme in SCHEMES.values():
+        path = tmp_path / f"{scheme.name}.json"
+        scheme.save_json(path)
+        back = LabelScheme.from_json(path)
+        assert back == scheme and hash(back) == hash(scheme)
+        assert get_scheme(path) == scheme
+
+
+def test_from_dict_accepts_names() -> None:
+    data = {
+        "name": "mine",
+        "classes": ["bg", "road", "thing"],
+        "obstacle": "thing",
+        "bdd_drivable": {"background": "bg", "direct": "road", "alternative": "ignore"},
+        "kitti": {"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": "ignore"},
+        "cityscapes": {"7": "road", "26": "thing"},
+    }
+    s = LabelScheme.from_dict(data)
+    assert s.obstacle == 2 and s.bdd_drivable["alternative"] == 255 and s.cityscapes == {7: 1, 26: 2}
+    np.testing.assert_array_equal(cityscapes_to_classes(np.array([[7, 26, 11]], np.uint8), s), [[1, 2, 0]])
+    assert s.palette_array.shape == (3, 3)
+
+
+def _base() -> dict:
+    return DEFAULT_SCHEME.to_dict()
+
+
+@pytest.mark.parametrize(
+    ("change", "fragment"),
+    [
+        (lambda d: d.update(classes=["a", "b", "a", "c"]), "duplicate class names ['a']"),
+        (lambda d: d.update(classes=[]), "at least one class"),
+        (lambda d: d["bdd_drivable"].update(direct=7), "bdd_drivable['direct'] is 7, not a class id"),
+        (lambda d: d["bdd_drivable"].update(direct="lane"), "unknown class 'lane'"),
+        (lambda d: d["bdd_drivable"].pop("alternative"), "missing ['alternative']"),
+        (lambda d: d["kitti"].update(sky=0), "unknown ['sky']"),
+        (lambda d: d["cityscapes"].update({"40": 0}), "labelId 40 is outside 0..33"),
+        (lambda d: d["cityscapes"].update({"road": 0}), "keys must be labelIds"),
+        (lambda d: d.update(obstacle=4), "obstacle is 4, not a class id"),
+        (lambda d: d.update(background=255), "background is 255"),
+        (lambda d: d.update(ignore_index=2), "must stay below ignore_index 2"),
+        (lambda d: d.update(ignore_index=300), "ignore_index must be an integer in 1..255"),
+        (lambda d: d.update(palette=[[0, 0, 0]]), "palette has 1 colours for 4 classes"),
+        (lambda d: d.update(palette=[[0, 0, 0], [0, 0, 0], [0, 0, 0], [0, 0, 256]]), "palette[3]"),
+        (lambda d: d.update(colour="red"), "unknown keys ['colour']"),
+        (lambda d: d.pop("kitti"), "lacks 'kitti'"),
+        (lambda d: d.update(classes=["background", "ignore", "x", "y"]), "reserved"),
+    ],
+)
+def test_validation_errors(tmp_path: Path, change, fragment: str) -> None:
+    data = _base()
+    change(data)
+    path = tmp_path / "scheme.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(FreespaceInputError) as info:
+        LabelScheme.from_json(path)
+    assert fragment in str(info.value) and "scheme.json" in str(info.value)
+
+
+def test_bad_json_files(tmp_path: Path) -> None:
+    bad = tmp_path / "bad.json"
+    bad.write_text("{not json")
+    with pytest.raises(FreespaceInputError, match=r"bad\.json: not valid JSON"):
+        LabelScheme.from_json(bad)
+    listed = tmp_path / "list.json"
+    listed.write_text("[1, 2]")
+    with pytest.raises(FreespaceInputError, match="must be a JSON object"):
+        LabelScheme.from_json(listed)
+    with pytest.raises(FreespaceInputError, match="no such label scheme file"):
+        LabelScheme.from_json(tmp_path / "missing.json")
+    with pytest.raises(FreespaceInputError, match="unknown label scheme 'fancy'"):
+        get_scheme("fancy")
+
+
+def test_scheme_is_immutable() -> None:
+    with pytest.raises(AttributeError):
+        DEFAULT_SCHEME.ignore_index = 0  # type: ignore[misc]
+    with pytest.raises(TypeError):
+        DEFAULT_SCHEME.bdd_drivable["direct"] = 0  # type: ignore[index]
+
+
+@pytest.mark.shared
+def test_real_bdd_maps(shared_data: Path) -> None:
+    """The 7 real BDD100K frames: id maps hold 0..2, the colour labels agree, the merge keeps the layout."""
+    from PIL import Image
+
+    root = shared_data / "bdd100k" / "drivable_maps"
+    id_files = sorted((root / "labels" / "train").glob("*_drivable_id.png"))
+    assert len(id_files) == 7
+    saw_alternative = False
+    for id_file in id_files:
+        with Image.open(id_file) as im:
+            ids = np.asarray(im)
+        assert ids.dtype == np.uint8 and ids.shape == (720, 1280)
+        assert set(np.unique(ids).tolist()) <= {0, 1, 2}
+        assert (ids == 1).any(), "every sample has an ego lane"
+        saw_alternative |= bool((ids == 2).any())
+        color_file = root / "color_labels" / "train" / id_file.name.replace("_drivable_id", "_drivable_color")
+        with Image.open(color_file) as im:
+            colour = np.asarray(im.convert("RGB"))
+        np.testing.assert_array_equal(bdd_color_to_drivable_id(colour), ids)
+        merged = merge_bdd(ids, None, DEFAULT_SCHEME)
+        np.testing.assert_array_equal(merged, ids)
+        binary = merge_bdd(ids, None, SCHEMES["binary"])
+        np.testing.assert_array_equal(binary, (ids > 0).astype(np.uint8))
+        # A box over the bottom rows (the hood and the road ahead) cuts only drivable pixels out.
+        box = rasterize_obstacles(ids.shape, [Obstacle("car", box=(400, 500, 900, 720))])
+        cut = merge_bdd(ids, box, DEFAULT_SCHEME)
+        assert set(np.unique(cut).tolist()) <= {0, 1, 2, 3}
+        np.testing.assert_array_equal(cut == 3, box & (ids > 0))
+        np.testing.assert_array_equal(cut[~box], ids[~box])
+    assert saw_alternative
