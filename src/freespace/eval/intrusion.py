@@ -1,4 +1,4 @@
-"""Where a head comes through: the nearest point in front of the fence line (the paper names it future work)."""
+"""Where a head comes through: the nearest point in front of the fence plane (the paper names it future work)."""
 
 from __future__ import annotations
 
@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 
 from freespace.grid.cgm import check_points
+from freespace.grid.plane import fit_fence_plane
 from freespace.grid.spec import GridSpec
-from freespace.models.rule import FenceRule
 
 
 @dataclass(frozen=True)
@@ -41,29 +41,28 @@ class Intrusion:
 
 
 def nearest_intrusion(
-    points: np.ndarray, cgm: np.ndarray, spec: GridSpec = GridSpec(), margin: float = 0.04
+    points: np.ndarray, cgm: np.ndarray, spec: GridSpec = GridSpec(), margin: float = 0.04, max_front: float = 2.0
 ) -> Intrusion | None:
-    """The nearest point of the grid region that lies more than ``margin`` in front of the fence line.
+    """The nearest point of the grid region between ``margin`` and ``max_front`` in front of the fence plane.
 
     Args:
         points: (N, 3) cloud in the sensor frame, metres.
-        cgm: (2, H, W) its CGM on ``spec`` (the fence line is found on it, as by :class:`FenceRule`).
+        cgm: (2, H, W) its CGM on ``spec`` (the fence plane is found on it, as by ``FenceRule``).
         spec: the grid.
-        margin: metres in front of the fence line from which a point intrudes.
+        margin: metres in front of the fence plane from which a point intrudes.
+        max_front: metres in front of the plane beyond which a point does not count (the floor near the sensor).
 
     Returns:
-        The nearest intruding point, or None when there is none (or no fence line).
+        The nearest intruding point, or None when there is none (or no fence plane).
     """
     points = check_points(points)
-    line = FenceRule(spec=spec, margin=margin).fence_line(cgm)
-    if line is None:
+    plane = fit_fence_plane(cgm, spec)
+    if plane is None:
         return None
-    a, b = line
     p = points.astype(np.float64)
-    x, z = p[:, 0], p[:, 2]
     with np.errstate(invalid="ignore"):
-        in_front = (a + b * x) - z
-        hit = spec.contains(p) & (in_front > margin)
+        in_front = plane.depth(p[:, 0], p[:, 1]) - p[:, 2]
+        hit = spec.contains(p) & (in_front > margin) & (in_front < max_front)
     if not hit.any():
         return None
     q = p[hit]

@@ -1,14 +1,15 @@
-"""A geometric collision rule with no learning: does anything stand nearer than the fence line?
+"""A geometric collision rule with no learning: does anything stand in front of the fence plane?
 
 It tells whether the networks earn their keep. From a CGM alone:
 
-1. Fence line: the feed fence is the one long surface across the view, so in the (x, z) plane of the occupied
-   cells it is a line ``z = a + b * x``. A Hough vote finds it: for each slope b in a small range, a histogram of
-   ``z - b * x`` over occupied cells (each cell one vote, so that near objects, which get more points per cell,
-   do not outvote the fence); the strongest peak over all slopes gives (a, b).
-2. Score: the number of occupied cells whose mean depth lies more than ``margin`` in front of the line.
-3. Collision when the score reaches ``min_cells``. ``margin`` and ``min_cells`` are tuned on the training
-   split only (:meth:`FenceRule.fit`), by grid search for the best training accuracy.
+1. Fence plane: the feed fence is the one large surface across the view; in the sensor frame it is a plane
+   ``z = a + b x + c y`` (yaw tilts it along x, pitch along y). A Hough vote over the occupied cells finds it
+   (:func:`freespace.grid.plane.fit_fence_plane`; each cell one vote, so that near objects, which get more points
+   per cell, do not outvote the fence; the floor is too steep for the vote's slope range).
+2. Score: the number of occupied cells whose mean depth lies between ``margin`` and ``max_front`` in front of the
+   plane (``max_front`` keeps out the floor near the sensor, which lies far in front of the fence).
+3. Collision when the score reaches ``min_cells``. ``margin``, ``max_front`` and ``min_cells`` are tuned on the
+   training split only (:meth:`FenceRule.fit`), by grid search for the best training accuracy.
 """
 
 from __future__ import annotations
@@ -22,10 +23,11 @@ import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.grid.plane import FencePlane, fit_fence_plane
 from freespace.grid.spec import GridSpec
 
-SLOPES = np.linspace(-0.25, 0.25, 21)  # dz/dx of the fence line: yaw up to about 14 degrees
-BIN_M = 0.02  # histogram bin of the Hough vote, metres
+MARGINS: tuple[float, ...] = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08)
+MAX_FRONTS: tuple[float, ...] = (0.15, 0.25, 0.35, 0.5, 2.0)
 
 
 @dataclass(frozen=True)
@@ -34,64 +36,65 @@ class FenceRule:
 
     Attributes:
         spec: grid of the CGMs it reads.
-        margin: metres in front of the fence line from which a cell counts as intruding.
+        margin: metres in front of the fence plane from which a cell counts as intruding.
         min_cells: intruding cells needed to call a collision.
+        max_front: metres in front of the fence plane beyond which a cell does not count (floor, sensor side).
     """
 
     spec: GridSpec = GridSpec()
     margin: float = 0.04
     min_cells: int = 5
+    max_front: float = 2.0
 
-    def fence_line(self, cgm: np.ndarray) -> tuple[float, float] | None:
-        """(a, b) of the fence line z = a + b x (metres), or None when the map is empty."""
-        count, mean_z = cgm[0], cgm[1]
-        occupied = count > 0
-        if not occupied.any():
+    def fence_plane(self, cgm: np.ndarray) -> FencePlane | None:
+        """The fence plane of ``cgm`` (metres, sensor frame), or None when the map is empty."""
+        self._check(cgm)
+        return fit_fence_plane(cgm, self.spec)
+
+    def relative_depth(self, cgm: np.ndarray) -> np.ndarray | None:
+        """(H, W) mean depth minus the fence plane's depth, metres (NaN where empty); None for an empty map."""
+        plane = self.fence_plane(cgm)
+        if plane is None:
             return None
-        xs, _ = self.spec.cell_centers()
-        x = np.broadcast_to(xs[None, :], count.shape)[occupied]
-        z = mean_z[occupied].astype(np.float64)
-        best = (-1, 0.0, 0.0)
-        for b in SLOPES:
-            r = z - b * x
-            lo = r.min()
-            idx = np.floor((r - lo) / BIN_M).astype(np.int64)
-            hist = np.bincount(idx)
-            k = int(hist.argmax())
-            votes = int(hist[k]) + int(hist[k + 1]) if k + 1 < len(hist) else int(hist[k])
-            if votes > best[0]:
-                sel = (idx == k) | (idx == k + 1)
-                best = (votes, float(np.median(r[sel])), float(b))
-        return best[1], best[2]
+        return np.where(cgm[0] > 0, cgm[1].astype(np.float64) - plane.grid_depth(self.spec), np.nan)
+
+    def _score(self, rel: np.ndarray | None, margin: float, max_front: float) -> int:
+        if rel is None:
+            return 0
+        with np.errstate(invalid="ignore"):
+            return int(((rel < -margin) & (rel > -max_front)).sum())
 
     def score(self, cgm: np.ndarray) -> int:
-        """Occupied cells more than ``margin`` in front of the fence line."""
-        self._check(cgm)
-        line = self.fence_line(cgm)
-        if line is None:
-            return 0
-        a, b = line
-        xs, _ = self.spec.cell_centers()
-        fence_z = a + b * xs[None, :]
-        return int(((cgm[0] > 0) & (cgm[1] < fence_z - self.margin)).sum())
+        """Occupied cells between ``margin`` and ``max_front`` in front of the fence plane."""
+        return self._score(self.relative_depth(cgm), self.margin, self.max_front)
 
     def predict(self, cgms: np.ndarray) -> np.ndarray:
         """(B,) class indices (1 = collision) of a batch (B, 2, H, W)."""
         return np.array([int(self.score(c) >= self.min_cells) for c in cgms], dtype=np.int64)
 
     def fit(
-        self, cgms: np.ndarray, labels: np.ndarray, margins: tuple[float, ...] = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08)
+        self,
+        cgms: np.ndarray,
+        labels: np.ndarray,
+        margins: tuple[float, ...] = MARGINS,
+        max_fronts: tuple[float, ...] = MAX_FRONTS,
     ) -> FenceRule:
-        """A copy with ``margin`` and ``min_cells`` that maximise accuracy on (cgms, labels): training data only."""
+        """A copy with ``margin``, ``max_front`` and ``min_cells`` that maximise accuracy on (cgms, labels).
+
+        Give it training data only. The fence plane is fitted once per map and reused for every candidate.
+        """
         labels = np.asarray(labels)
+        rels = [self.relative_depth(c) for c in cgms]
         best = (-1.0, self)
         for margin in margins:
-            trial = replace(self, margin=margin)
-            scores = np.array([trial.score(c) for c in cgms])
-            for k in np.unique(np.concatenate([scores, scores + 1])):
-                acc = float(((scores >= k).astype(np.int64) == labels).mean())
-                if acc > best[0]:
-                    best = (acc, replace(trial, min_cells=int(max(k, 1))))
+            for max_front in max_fronts:
+                if max_front <= margin:
+                    continue
+                scores = np.array([self._score(r, margin, max_front) for r in rels])
+                for k in np.unique(np.concatenate([scores, scores + 1])):
+                    acc = float(((scores >= k).astype(np.int64) == labels).mean())
+                    if acc > best[0]:
+                        best = (acc, replace(self, margin=margin, max_front=max_front, min_cells=int(max(k, 1))))
         return best[1]
 
     def _check(self, cgm: np.ndarray) -> None:
@@ -120,7 +123,10 @@ class FenceRule:
             if data.get("format") != "freespace-rule":
                 raise KeyError("format")
             return cls(
-                spec=GridSpec.from_dict(cfg["spec"]), margin=float(cfg["margin"]), min_cells=int(cfg["min_cells"])
+                spec=GridSpec.from_dict(cfg["spec"]),
+                margin=float(cfg["margin"]),
+                min_cells=int(cfg["min_cells"]),
+                max_front=float(cfg.get("max_front", 2.0)),
             )
         except OSError as exc:
             raise FreespaceInputError(f"cannot read rule ({exc.strerror})", p) from exc

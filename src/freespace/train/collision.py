@@ -47,7 +47,10 @@ def train_collision_model(
         rule.save(run_dir / "rule.json")
         if log is not None:
             acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
-            log(f"rule: margin {rule.margin} m, min_cells {rule.min_cells}, training accuracy {100 * acc:.1f} %")
+            log(
+                f"rule: margin {rule.margin} m, max_front {rule.max_front} m, min_cells {rule.min_cells}, "
+                f"training accuracy {100 * acc:.1f} %"
+            )
         return None
     torch.manual_seed(config.seed)  # initial weights
     if kind == "cgmnet":

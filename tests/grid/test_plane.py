@@ -1,0 +1,53 @@
+import numpy as np
+import pytest
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid import GridSpec, collision_grid_map
+from freespace.grid.plane import fit_fence_plane, plane_relative_depth
+
+SPEC = GridSpec()
+
+
+def plane_cloud(a, b, c, rng, n=40_000):
+    """Points on z = a + b x + c y over the whole grid, plus a floor-like steep plane and clutter."""
+    x = rng.uniform(-0.75, 0.75, n)
+    y = rng.uniform(-0.5, 0.5, n)
+    fence = np.stack([x, y, a + b * x + c * y], axis=1)
+    yf = rng.uniform(0.3, 0.5, n // 4)  # floor: z changes fast with y
+    xf = rng.uniform(-0.75, 0.75, n // 4)
+    floor = np.stack([xf, yf, 0.3 + 3.0 * (0.5 - yf)], axis=1)
+    clutter = rng.uniform([-0.75, -0.5, 0.3], [0.75, 0.5, 2.0], (n // 20, 3))
+    return np.concatenate([fence, floor, clutter])
+
+
+@pytest.mark.parametrize("a, b, c", [(1.0, 0.0, 0.0), (0.7, 0.2, 0.35), (1.4, -0.25, -0.1), (0.5, 0.1, 0.55)])
+def test_recovers_a_tilted_fence_plane_beside_floor_and_clutter(a, b, c):
+    cgm = collision_grid_map(plane_cloud(a, b, c, np.random.default_rng(0)), SPEC)
+    plane = fit_fence_plane(cgm, SPEC)
+    assert plane.a == pytest.approx(a, abs=0.005)
+    assert plane.b == pytest.approx(b, abs=0.01) and plane.c == pytest.approx(c, abs=0.01)
+    assert plane.support > 0.6 * plane.cells
+
+
+def test_relative_depth_of_a_block_in_front():
+    cgm = collision_grid_map(plane_cloud(1.0, 0.1, 0.2, np.random.default_rng(1)), SPEC)
+    plane = fit_fence_plane(cgm, SPEC)
+    cgm[0, 40:50, 70:80] = 12
+    cgm[1, 40:50, 70:80] = plane.grid_depth(SPEC)[40:50, 70:80] - 0.12  # a head 12 cm out
+    rel = plane_relative_depth(cgm, SPEC, plane)
+    assert rel.dtype == np.float32 and rel.shape == SPEC.shape[1:]
+    np.testing.assert_allclose(rel[40:50, 70:80], -0.12, atol=1e-5)
+    assert np.all(rel[cgm[0] == 0] == 0)
+
+
+def test_empty_and_wrong_shape():
+    empty = np.zeros(SPEC.shape, np.float32)
+    assert fit_fence_plane(empty, SPEC) is None
+    assert not plane_relative_depth(empty, SPEC).any()
+    with pytest.raises(FreespaceInputError, match="shape"):
+        fit_fence_plane(np.zeros((2, 5, 5), np.float32), SPEC)
+
+
+def test_deterministic():
+    cgm = collision_grid_map(plane_cloud(0.9, 0.05, 0.3, np.random.default_rng(2)), SPEC)
+    assert fit_fence_plane(cgm, SPEC) == fit_fence_plane(cgm.copy(), SPEC)
