@@ -1,0 +1,441 @@
+"""Drivable-space segmentation at inference and its scores: one road image in, one class map out.
+
+A model is fed the way it was trained (``freespace.train.segmentation``)::
+
+    image (H, W, 3) uint8 RGB
+    resize to the model's input size (h, w)      bilinear (Pillow: antialiased when shrinking), as in training
+    (1, 3, h, w) float in [0, 1]                 the model normalises inside
+    logits (1, C, h, w) -> argmax                class ids (h, w)
+    resize back to (H, W)                        nearest: class ids stay class ids
+
+so the class map is always at the input image's size, whatever the model was trained at. The input size comes
+from the checkpoint (``metadata["input_size"]``, the training's ``base_size``); a model without one sees every
+image at its own size.
+
+``evaluate_segmentation`` runs a model over a :class:`~freespace.drive.datasets.RoadDataset` and counts a pixel
+confusion matrix at the labels' resolution: per-class IoU, mIoU, pixel accuracy, the binary drivable IoU (every
+drivable class as one) and the same split by frame condition (night, rain, ...). Frames per second time only the
+model's forward pass at batch 1 (the first frame, a warm-up, is left out when there are more), synchronised on
+CUDA, so resizing and file decoding do not count.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+from torch import nn
+
+from freespace.core.atomic import atomic_write
+from freespace.core.errors import FreespaceInputError
+from freespace.drive.datasets import RoadDataset
+from freespace.drive.labels import SCHEMES, LabelScheme, overlay
+from freespace.drive.metrics import ALL, ConfusionMatrix, binary_drivable_iou
+
+PathLike = str | os.PathLike[str]
+
+
+# --------------------------------------------------------------------------------------------------- resizing
+
+
+def _check_size(size: object, what: str) -> tuple[int, int]:
+    if (
+        not isinstance(size, tuple | list)
+        or len(size) != 2
+        or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= 1 for v in size)
+    ):
+        raise FreespaceInputError(f"{what} must be (height, width) in pixels, two integers >= 1, got {size!r}")
+    return int(size[0]), int(size[1])
+
+
+def check_rgb(image: object, what: str = "image") -> np.ndarray:
+    """``image`` if it is a non-empty (H, W, 3) uint8 RGB array; else FreespaceInputError saying what came."""
+    if isinstance(image, np.ndarray) and image.ndim == 3 and image.shape[2] == 3 and image.dtype == np.uint8:
+        if image.shape[0] and image.shape[1]:
+            return image
+    got = f"{image.shape} {image.dtype}" if isinstance(image, np.ndarray) else type(image).__name__
+    raise FreespaceInputError(f"{what} must be an (H, W, 3) uint8 RGB array, got {got}")
+
+
+def resize_image(image: np.ndarray, size: Sequence[int]) -> np.ndarray:
+    """(H, W, 3) uint8 RGB -> (h, w, 3) uint8, bilinear (Pillow's, antialiased when shrinking); ``size`` (h, w)."""
+    h, w = _check_size(size, "size")
+    check_rgb(image)
+    if image.shape[:2] == (h, w):
+        return image
+    return np.asarray(Image.fromarray(image).resize((w, h), Image.Resampling.BILINEAR), dtype=np.uint8)
+
+
+def resize_labels(labels: np.ndarray, size: Sequence[int]) -> np.ndarray:
+    """(H, W) uint8 class ids -> (h, w), nearest neighbour (no new values appear); ``size`` (h, w)."""
+    h, w = _check_size(size, "size")
+    if not isinstance(labels, np.ndarray) or labels.ndim != 2 or labels.dtype != np.uint8:
+        got = f"{labels.shape} {labels.dtype}" if isinstance(labels, np.ndarray) else type(labels).__name__
+        raise FreespaceInputError(f"labels must be an (H, W) uint8 class map, got {got}")
+    if labels.shape == (h, w):
+        return labels
+    return np.asarray(Image.fromarray(labels).resize((w, h), Image.Resampling.NEAREST), dtype=np.uint8)
+
+
+# --------------------------------------------------------------------------------------------------- one image
+
+
+def _device_of(model: nn.Module) -> torch.device:
+    for p in model.parameters():
+        return p.device
+    return torch.device("cpu")
+
+
+def _sync(device: torch.device) -> None:
+    if device.type == "cuda":
+        torch.cuda.synchronize(device)
+
+
+@torch.no_grad()
+def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None) -> tuple[np.ndarray, float]:
+    """(class map (H, W) uint8 at the image's size, seconds of the forward pass)."""
+    h, w = image.shape[:2]
+    x = image if input_size is None else resize_image(image, input_size)
+    if not x.flags.writeable:  # torch wants writable memory (read-only arrays come from np.asarray(PIL image))
+        x = x.copy()
+    device = _device_of(model)
+    t = torch.from_numpy(np.ascontiguousarray(x)).to(device).permute(2, 0, 1)[None].float().div_(255.0)
+    model.eval()
+    _sync(device)
+    t0 = time.perf_counter()
+    logits = model(t)  # (1, C, h, w)
+    _sync(device)
+    seconds = time.perf_counter() - t0
+    pred = logits[0].argmax(0).to(torch.uint8).cpu().numpy()  # (h, w)
+    return resize_labels(pred, (h, w)), seconds
+
+
+def segment_image(model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None) -> np.ndarray:
+    """The class map of one road image, at the image's size.
+
+    Args:
+        model: a segmentation network taking (B, 3, h, w) RGB floats in [0, 1] and giving logits (B, C, h, w),
+            e.g. a DeepLabV3Plus; it is put in eval mode and run on its own device.
+        image: (H, W, 3) uint8 RGB.
+        input_size: (h, w) the model was trained at (the image is resized to it, bilinear, and the prediction
+            back, nearest); None: the image's own size.
+
+    Returns:
+        (H, W) uint8 class ids 0..C-1.
+
+    Raises:
+        FreespaceInputError: ``image`` is not (H, W, 3) uint8, or ``input_size`` is not two integers >= 1.
+    """
+    check_rgb(image)
+    size = None if input_size is None else _check_size(input_size, "input_size")
+    return _predict(model, image, size)[0]
+
+
+@dataclass(frozen=True)
+class Segmenter:
+    """A segmentation model with what feeding it and reading its output need.
+
+    Attributes:
+        model: the network (eval mode), logits in ``scheme``'s class order.
+        scheme: the label scheme of its classes (ids, palette, ignore index).
+        input_size: (h, w) images are resized to, or None (each image at its own size).
+        info: the checkpoint's JSON card (empty for a model not loaded from one).
+        path: the checkpoint it came from, or None.
+    """
+
+    model: nn.Module
+    scheme: LabelScheme
+    input_size: tuple[int, int] | None = None
+    info: Mapping[str, Any] = field(default_factory=dict)
+    path: Path | None = None
+
+    def __post_init__(self) -> None:
+        classes = tuple(getattr(getattr(self.model, "config", None), "classes", ()) or ())
+        if classes and classes != self.scheme.classes:
+            raise FreespaceInputError(
+                f"the model's classes {list(classes)} differ from scheme {self.scheme.name!r}'s "
+                f"{list(self.scheme.classes)}",
+                self.path,
+            )
+        if self.input_size is not None:
+            object.__setattr__(self, "input_size", _check_size(self.input_size, "input_size"))
+
+    def segment(self, image: np.ndarray) -> np.ndarray:
+        """(H, W) uint8 class ids of an (H, W, 3) uint8 RGB image; see :func:`segment_image`."""
+        return segment_image(self.model, image, self.input_size)
+
+
+def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Segmenter:
+    """Load a segmentation checkpoint (a run folder, its ``model.json`` or ``model.safetensors``).
+
+    The label scheme is the one training recorded (``metadata["scheme"]``); a checkpoint without one is matched
+    with the built-in scheme of the same classes. The input size is ``metadata["input_size"]`` (None when absent).
+
+    Raises:
+        FreespaceInputError: naming the file: missing or malformed checkpoint, not a segmentation model, a
+            scheme that does not describe its classes.
+    """
+    from freespace.models.checkpoint import load_checkpoint
+
+    p = Path(path)
+    if not p.exists():
+        raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
+    model, info = load_checkpoint(p, device=device)
+    json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
+    if info.get("task") != "segmentation":
+        raise FreespaceInputError(
+            f"expected a segmentation checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",
+            json_path,
+        )
+    meta = info.get("metadata") or {}
+    classes = tuple(info.get("classes") or ())
+    if isinstance(meta.get("scheme"), Mapping):
+        scheme = LabelScheme.from_dict(meta["scheme"], json_path)
+    else:
+        matches = [s for s in SCHEMES.values() if s.classes == classes]
+        if not matches:
+            raise FreespaceInputError(
+                f"the checkpoint records no label scheme and no built-in scheme has its classes {list(classes)}",
+                json_path,
+            )
+        scheme = matches[0]
+    size = meta.get("input_size")
+    try:
+        return Segmenter(model, scheme, None if size is None else tuple(size), info, json_path)
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(exc.reason, json_path) from exc
+
+
+# --------------------------------------------------------------------------------------------------- data sets
+
+
+def drivable_ids(scheme: LabelScheme) -> tuple[int, ...]:
+    """The classes that are drivable: those BDD100K's ``direct`` and ``alternative`` areas map to (ignore left out).
+
+    ``default``: (1, 2), ego lane and other lanes; ``binary`` and ``drivable_obstacles``: (1,).
+    """
+    ids = {scheme.bdd_drivable["direct"], scheme.bdd_drivable["alternative"]} - {scheme.ignore_index}
+    return tuple(sorted(ids))
+
+
+def _clean(x: float) -> float | None:
+    return None if x is None or (isinstance(x, float) and math.isnan(x)) else float(x)
+
+
+@dataclass
+class SegEvalResult:
+    """What ``evaluate_segmentation`` found.
+
+    Attributes:
+        classes: class names by id.
+        confusion: the whole set's pixel confusion matrix (rows target, columns prediction).
+        conditions: condition tag -> the confusion matrix of the frames carrying it.
+        condition_frames: condition tag -> number of frames.
+        frames: frames evaluated.
+        forward_seconds: seconds of forward passes counted in ``frames_per_second``.
+        timed_frames: frames those seconds cover.
+        drivable: the class ids the binary drivable IoU merges.
+        overlays: overlay pictures written, if any.
+    """
+
+    classes: tuple[str, ...]
+    confusion: ConfusionMatrix
+    conditions: dict[str, ConfusionMatrix] = field(default_factory=dict)
+    condition_frames: dict[str, int] = field(default_factory=dict)
+    frames: int = 0
+    forward_seconds: float = 0.0
+    timed_frames: int = 0
+    drivable: tuple[int, ...] = ()
+    overlays: list[Path] = field(default_factory=list)
+
+    @property
+    def frames_per_second(self) -> float:
+        """Model forward passes per second at batch 1 (NaN when nothing was timed)."""
+        return self.timed_frames / self.forward_seconds if self.forward_seconds > 0 else float("nan")
+
+    def _binary(self, cm: ConfusionMatrix) -> float:
+        return binary_drivable_iou(cm, self.drivable) if self.drivable else float("nan")
+
+    def summary(self, cm: ConfusionMatrix) -> dict[str, Any]:
+        """Per-class IoU, mIoU, pixel accuracy and binary drivable IoU of one matrix (NaN as None)."""
+        return {
+            "iou": {n: _clean(v) for n, v in zip(self.classes, cm.iou(), strict=True)},
+            "miou": _clean(cm.miou()),
+            "pixel_accuracy": _clean(cm.pixel_accuracy()),
+            "binary_drivable_iou": _clean(self._binary(cm)),
+            "pixels": cm.total,
+        }
+
+    @property
+    def miou(self) -> float:
+        return self.confusion.miou()
+
+    @property
+    def pixel_accuracy(self) -> float:
+        return self.confusion.pixel_accuracy()
+
+    @property
+    def binary_drivable_iou(self) -> float:
+        return self._binary(self.confusion)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready summary: the whole set's scores, frames/s, then per condition (NaN as None)."""
+        return {
+            "frames": self.frames,
+            "classes": list(self.classes),
+            **self.summary(self.confusion),
+            "drivable_classes": [self.classes[i] for i in self.drivable],
+            "frames_per_second": _clean(self.frames_per_second),
+            "conditions": {
+                tag: {"frames": self.condition_frames.get(tag, 0), **self.summary(cm)}
+                for tag, cm in sorted(self.conditions.items())
+            },
+            "confusion": self.confusion.matrix.tolist(),
+            "overlays": [str(p) for p in self.overlays],
+        }
+
+    def to_text(self) -> str:
+        """A few readable lines: per-class IoU, the whole set's scores, per condition, frames/s."""
+
+        def pct(x: float | None) -> str:
+            return "  n/a" if x is None else f"{100 * x:5.1f}"
+
+        d = self.to_dict()
+        width = max(len(c) for c in self.classes)
+        lines = [f"{self.frames} frames, {d['pixels']} labelled pixels"]
+        lines += [f"  IoU {name:<{width}}  {pct(v)} %" for name, v in d["iou"].items()]
+        lines.append(
+            f"mIoU {pct(d['miou'])} %, pixel accuracy {pct(d['pixel_accuracy'])} %, "
+            f"binary drivable IoU {pct(d['binary_drivable_iou'])} % ({' + '.join(d['drivable_classes']) or 'none'})"
+        )
+        for tag, c in d["conditions"].items():
+            lines.append(
+                f"  {tag}: {c['frames']} frames, mIoU {pct(c['miou'])} %, pixel accuracy {pct(c['pixel_accuracy'])} "
+                f"%, binary drivable IoU {pct(c['binary_drivable_iou'])} %"
+            )
+        fps = d["frames_per_second"]
+        lines.append(f"{'n/a' if fps is None else f'{fps:.1f}'} frames/s (model forward, batch 1)")
+        return "\n".join(lines)
+
+    def to_markdown(self) -> str:
+        """The report's tables: per class, then per condition."""
+        d = self.to_dict()
+
+        def pct(x: float | None) -> str:
+            return "n/a" if x is None else f"{100 * x:.1f}"
+
+        fps = "n/a" if d["frames_per_second"] is None else f"{d['frames_per_second']:.1f}"
+        out = [
+            "# Drivable-space segmentation",
+            "",
+            f"{self.frames} frames; {pct(d['miou'])} % mIoU, {pct(d['pixel_accuracy'])} % pixel accuracy, "
+            f"{pct(d['binary_drivable_iou'])} % binary drivable IoU; "
+            f"{fps} frames/s.",
+            "",
+            "| class | IoU % |",
+            "|---|---:|",
+            *(f"| {n} | {pct(v)} |" for n, v in d["iou"].items()),
+            "",
+            "| condition | frames | mIoU % | pixel accuracy % | binary drivable IoU % |",
+            "|---|---:|---:|---:|---:|",
+            *(
+                f"| {t} | {c['frames']} | {pct(c['miou'])} | {pct(c['pixel_accuracy'])} | "
+                f"{pct(c['binary_drivable_iou'])} |"
+                for t, c in d["conditions"].items()
+            ),
+        ]
+        if self.overlays:
+            out += ["", "Overlays (left: labels, right: prediction):", ""]
+            out += [f"![{p.stem}](overlays/{p.name})" for p in self.overlays]
+        return "\n".join(out) + "\n"
+
+
+def png_bytes(array: np.ndarray) -> bytes:
+    """PNG file bytes of an (H, W) uint8 (8-bit greyscale) or (H, W, 3) uint8 (RGB) array."""
+    buf = io.BytesIO()
+    Image.fromarray(array).save(buf, format="PNG")
+    return buf.getvalue()
+
+
+def _write_bytes(path: Path, data: bytes) -> None:
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(data)
+
+
+def evaluate_segmentation(
+    segmenter: Segmenter,
+    dataset: RoadDataset,
+    *,
+    report_dir: PathLike | None = None,
+    overlays: int = 4,
+    limit: int | None = None,
+    log: Callable[[str], None] | None = None,
+) -> SegEvalResult:
+    """Score a segmenter on a road data set split; optionally write a report folder.
+
+    Args:
+        segmenter: the model and its scheme; the data set's scheme must have the same classes and ignore index.
+        dataset: the frames, labels (H, W) uint8 in the scheme's ids with ``ignore_index`` not counted.
+        report_dir: when given, ``report.json``, ``report.md`` and ``overlays/<name>.png`` (labels | prediction
+            blended over the image) for the first ``overlays`` frames are written there.
+        overlays: number of overlay pictures (0: none).
+        limit: evaluate only the first ``limit`` frames (None: all).
+        log: progress lines (None: silent).
+
+    Raises:
+        FreespaceInputError: schemes that disagree, an empty data set, or a frame that cannot be read.
+    """
+    scheme = segmenter.scheme
+    ds = dataset.scheme
+    if ds.classes != scheme.classes or ds.ignore_index != scheme.ignore_index:
+        raise FreespaceInputError(
+            f"the data set's scheme {ds.name!r} ({list(ds.classes)}, ignore {ds.ignore_index}) differs from the "
+            f"model's {scheme.name!r} ({list(scheme.classes)}, ignore {scheme.ignore_index})"
+        )
+    n = len(dataset) if limit is None else min(len(dataset), max(int(limit), 0))
+    if n == 0:
+        raise FreespaceInputError("nothing to evaluate: the data set is empty")
+    c, ign = scheme.num_classes, scheme.ignore_index
+    result = SegEvalResult(
+        classes=scheme.classes, confusion=ConfusionMatrix(c, ign), drivable=drivable_ids(scheme), frames=n
+    )
+    out = None if report_dir is None else Path(report_dir)
+    for i in range(n):
+        sample = dataset[i]
+        pred, seconds = _predict(segmenter.model, sample.image, segmenter.input_size)
+        if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
+            result.forward_seconds += seconds
+            result.timed_frames += 1
+        frame = ConfusionMatrix(c, ign).update(pred, sample.labels)
+        result.confusion += frame
+        for tag in sorted(sample.conditions):
+            if tag == ALL:
+                continue
+            if tag not in result.conditions:
+                result.conditions[tag] = ConfusionMatrix(c, ign)
+                result.condition_frames[tag] = 0
+            result.conditions[tag] += frame
+            result.condition_frames[tag] += 1
+        if out is not None and i < overlays:
+            picture = np.concatenate(
+                [overlay(sample.image, sample.labels, scheme), overlay(sample.image, pred, scheme)], axis=1
+            )
+            path = out / "overlays" / f"{sample.name}.png"
+            _write_bytes(path, png_bytes(picture))
+            result.overlays.append(path)
+        if log is not None and (i + 1) % 100 == 0:
+            log(f"evaluated {i + 1}/{n} frames")
+    if out is not None:
+        _write_bytes(out / "report.json", (json.dumps(result.to_dict(), indent=2) + "\n").encode())
+        _write_bytes(out / "report.md", result.to_markdown().encode())
+    return result

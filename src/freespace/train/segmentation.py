@@ -1,0 +1,912 @@
+"""Resumable, deterministic, optionally distributed training of DeepLabV3+ on road images (drivable space).
+
+The recipe is DeepLab's (Chen et al. 2018 and the DeepLab reference training): SGD with momentum 0.9, the "poly"
+learning rate ``lr * (1 - i / max_iter) ** 0.9`` at iteration i (0-based), weight decay on the convolution weights
+(BatchNorm's scale and shift and the biases are not decayed, as in TF DeepLab), and per-pixel cross-entropy that
+skips the ignore label (255), on batches of random crops of randomly scaled, mirrored and colour-jittered frames.
+
+Augmentation, per frame (:func:`augment_sample`; image and labels always move together)::
+
+    frame (H, W, 3) uint8, labels (H, W) uint8
+    resize to s * base_size, s ~ U(scale_range)     image bilinear, labels nearest (one resize, not two)
+    colour jitter (image only)                      brightness, contrast, saturation x U(1 - j, 1 + j)
+    random crop of crop_size                        offsets uniform; where the frame is smaller than the crop it
+                                                    is padded at the bottom / right: image with the model's mean
+                                                    colour (zero after normalisation), labels with the ignore index
+    horizontal flip with probability 1/2            both arrays (``hflip``)
+
+Mirroring and traffic: a flip keeps every class where it belongs (the ego lane is still the lane the car is in;
+nothing swaps), but a mirrored frame of right-hand traffic shows left-hand traffic: oncoming lanes, kerbs and the
+centre line move to the wrong side. ``hflip`` (on by default, as in DeepLab) doubles the variety of lane layouts
+and makes the model symmetric, at the price of that prior; switch it off for a single-country deployment with
+enough data, or when "other lanes" should learn that oncoming traffic is on the left.
+
+Determinism: every random draw is a function of (seed, iteration, slot), never of the process that draws it:
+
+* the frames: an endless stream of per-epoch permutations seeded by (seed, epoch); iteration i takes the global
+  batch of stream slots ``i * B .. i * B + B - 1``;
+* each slot's augmentation: its own generator seeded by (seed, slot);
+* dropout: torch's generator reseeded at every iteration from (seed, iteration, rank);
+* the initial weights: seeded by ``seed`` (in a forked generator: the caller's RNG is left alone).
+
+So ``resume`` continues exactly (the checkpoint holds weights, SGD momentum, the GradScaler and the iteration), and
+a run gives the same weights whatever its number of DataLoader workers.
+
+Distributed data parallel, under ``torchrun`` (env ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK``): the process group is
+initialised (NCCL on CUDA, one GPU per process ``cuda:LOCAL_RANK``; gloo on the CPU), the model wrapped in
+``DistributedDataParallel``, and rank r trains on slots ``r * B / W .. (r + 1) * B / W - 1`` of each global
+batch (B a multiple of the world size W). The loss is the global batch's mean over labelled pixels: each rank sums
+its cross-entropy, the labelled-pixel count is summed over ranks (one small all-reduce) and each rank's sum is
+divided by count / W, so DDP's gradient average is exactly the single-process gradient of the same batch, even
+when the ranks' crops hold different numbers of ignored pixels. Only rank 0 evaluates and writes files.
+
+BatchNorm under DDP: on CUDA it becomes ``SyncBatchNorm`` (``sync_bn``): statistics over the global batch, as in
+one process. ``SyncBatchNorm`` runs only on GPUs, so on the CPU (gloo) each rank normalises with the statistics of
+its own B / W crops, and the running statistics are those of rank 0 (DDP broadcasts its buffers at each forward).
+A CPU run on W processes then matches a one-process run only with ``freeze_bn`` (BatchNorm in eval mode: running
+statistics, which are not updated; scale and shift still learn), which is also what fine-tuning with small
+batches wants. Dropout draws differ between ranks and a single process; set the model's ``dropout`` to 0 to compare.
+
+Mixed precision only on CUDA: ``torch.autocast`` in bfloat16 where the GPU has it (``amp = "auto"``), else float16
+with a ``GradScaler``; the loss is computed in float32. On the CPU everything is float32.
+
+After every ``checkpoint_every`` iterations and at the end, the run folder holds (written by rank 0, each file
+atomically):
+
+* ``model.safetensors`` + ``model.json``: weights and config; the metadata carries the training config, the label
+  scheme (classes, palette, ignore index), ``input_size`` (base_size: what inference resizes frames to), the
+  normalisation, the backbone, the iteration, the history of loss and learning rate, and ``metrics`` (training
+  loss; validation scores when a validation split was given);
+* ``optimizer.safetensors`` + ``optimizer.json``: SGD's momentum, the GradScaler, the iteration reached.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from contextlib import nullcontext
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+import torch.distributed as dist
+import torch.nn.functional as F
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.drive.datasets import RoadDataset
+from freespace.drive.labels import LabelScheme, get_scheme
+from freespace.eval.segmentation import Segmenter, evaluate_segmentation, resize_image, resize_labels
+from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
+from freespace.models.registry import build_config, config_to_dict
+
+PathLike = str | os.PathLike[str]
+
+DEFAULT_ITERATIONS = 30_000
+AMP_MODES: tuple[str, ...] = ("auto", "bf16", "fp16", "off")
+#: Weight decay by backbone when ``weight_decay`` is None (DeepLab: 4e-5 for MobileNetV2, 1e-4 for ResNet).
+DEFAULT_WEIGHT_DECAY: Mapping[str, float] = {"mobilenetv2": 4e-5, "resnet": 1e-4}
+#: Training-config keys that may change when a run is resumed (the rest must be as saved).
+RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "epochs", "checkpoint_every", "log_every", "eval_every", "workers")
+#: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
+_INIT, _SHUFFLE, _AUGMENT, _DROPOUT = 0, 1, 2, 3
+#: Luma weights of the saturation and contrast jitter (ITU-R BT.601).
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+#: The fields of DeepLabV3PlusConfig a training config may set (the classes come from the scheme).
+_MODEL_FIELDS: tuple[str, ...] = tuple(
+    f.name for f in dataclasses.fields(DeepLabV3PlusConfig) if f.name not in ("classes", "num_classes")
+)
+
+
+# --------------------------------------------------------------------------------------------------- config
+
+
+def _int(owner: str, name: str, value: object, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise FreespaceInputError(f"{owner}.{name} must be an integer >= {lo}, got {value!r}")
+    return value
+
+
+def _float(owner: str, name: str, value: object, lo: float, hi: float, *, lo_open: bool, hi_open: bool) -> float:
+    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    if ok:
+        ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not ok:
+        interval = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+        raise FreespaceInputError(f"{owner}.{name} must be a number in {interval}, got {value!r}")
+    return float(value)
+
+
+def _size(owner: str, name: str, value: object) -> tuple[int, int]:
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise FreespaceInputError(f"{owner}.{name} must be [height, width] in pixels, got {value!r}")
+    return _int(owner, f"{name}[0]", value[0], 1), _int(owner, f"{name}[1]", value[1], 1)
+
+
+def _bool(owner: str, name: str, value: object) -> bool:
+    if not isinstance(value, bool):
+        raise FreespaceInputError(f"{owner}.{name} must be true or false, got {value!r}")
+    return value
+
+
+@dataclass(frozen=True)
+class SegTrainConfig:
+    """How to train a DeepLabV3+ for drivable space; JSON / TOML through :meth:`from_dict` (``[model]`` a table).
+
+    Attributes:
+        model: the architecture (backbone, width, output_stride, aspp_channels, dropout, mean, std...); its
+            classes are replaced by the scheme's (:meth:`model_config`).
+        scheme: the label scheme: a built-in name (``default``, ``binary``, ``drivable_obstacles``) or a JSON file.
+        base_size: (height, width) in pixels frames are resized to before the random scale, and the input size
+            recorded for inference; None: each frame at its own size.
+        crop_size: (height, width) of the training crops (every crop of a batch has this size).
+        scale_range: (min, max) of the random scale factor (DeepLab: 0.5 to 2.0); (1, 1) for none.
+        hflip: mirror half the crops left-right (see the module docstring for the right-hand-traffic trade-off).
+        color_jitter: j: brightness, contrast and saturation each scaled by U(1 - j, 1 + j); 0 for none.
+        batch_size: global batch (crops per iteration over all processes); a multiple of the world size.
+        iterations: SGD steps (max_iter of the poly schedule); None with ``epochs`` None: 30 000.
+        epochs: instead of ``iterations``: ceil(epochs * frames / batch_size) steps.
+        lr: SGD's base learning rate, the poly schedule's value at iteration 0 (DeepLab: 0.01).
+        momentum: SGD momentum.
+        weight_decay: L2 on convolution weights; None: 4e-5 for MobileNetV2, 1e-4 for ResNet.
+        poly_power: exponent of the poly schedule.
+        amp: mixed precision on CUDA: ``auto`` (bf16 if supported, else fp16), ``bf16``, ``fp16``, ``off``;
+            ignored on the CPU (float32).
+        freeze_bn: BatchNorm in eval mode (running statistics, not updated); scale and shift still learn.
+        sync_bn: under DDP on CUDA, BatchNorm statistics over the global batch (SyncBatchNorm).
+        deterministic: on CUDA, cuDNN in deterministic mode without autotuning (slower, reproducible up to the
+            atomics of bilinear upsampling's backward pass); off: cuDNN autotunes.
+        backbone_weights: a LOCAL ``.safetensors`` of ImageNet backbone weights to start from (torchvision names;
+            the classifier head they carry is skipped), or None (random initialisation).
+        seed: seeds initialisation, frame order, augmentation and dropout.
+        checkpoint_every: write the checkpoint every this many iterations (and at the end).
+        log_every: record the mean loss in the history (and log a line) every this many iterations.
+        eval_every: score the validation split every this many iterations (0: only at the end).
+        workers: DataLoader worker processes decoding and augmenting frames (0: in the training process).
+    """
+
+    model: DeepLabV3PlusConfig = field(default_factory=DeepLabV3PlusConfig)
+    scheme: str = "default"
+    base_size: tuple[int, int] | None = (360, 640)
+    crop_size: tuple[int, int] = (360, 640)
+    scale_range: tuple[float, float] = (0.5, 2.0)
+    hflip: bool = True
+    color_jitter: float = 0.2
+    batch_size: int = 8
+    iterations: int | None = None
+    epochs: int | None = None
+    lr: float = 0.01
+    momentum: float = 0.9
+    weight_decay: float | None = None
+    poly_power: float = 0.9
+    amp: str = "auto"
+    freeze_bn: bool = False
+    sync_bn: bool = True
+    deterministic: bool = True
+    backbone_weights: str | None = None
+    seed: int = 0
+    checkpoint_every: int = 1000
+    log_every: int = 50
+    eval_every: int = 0
+    workers: int = 4
+
+    def __post_init__(self) -> None:
+        o = "SegTrainConfig"
+        if not isinstance(self.model, DeepLabV3PlusConfig):
+            raise FreespaceInputError(f"{o}.model must be a DeepLabV3PlusConfig, got {type(self.model).__name__}")
+        if not isinstance(self.scheme, str) or not self.scheme:
+            raise FreespaceInputError(f"{o}.scheme must be a scheme name or a JSON file path, got {self.scheme!r}")
+        if self.base_size is not None:
+            object.__setattr__(self, "base_size", _size(o, "base_size", self.base_size))
+        object.__setattr__(self, "crop_size", _size(o, "crop_size", self.crop_size))
+        sr = self.scale_range
+        if not isinstance(sr, tuple | list) or len(sr) != 2:
+            raise FreespaceInputError(f"{o}.scale_range must be [min, max], got {sr!r}")
+        lo = _float(o, "scale_range[0]", sr[0], 0.0, 8.0, lo_open=True, hi_open=False)
+        hi = _float(o, "scale_range[1]", sr[1], 0.0, 8.0, lo_open=True, hi_open=False)
+        if hi < lo:
+            raise FreespaceInputError(f"{o}.scale_range must have min <= max, got {list(sr)}")
+        object.__setattr__(self, "scale_range", (lo, hi))
+        for name in ("hflip", "freeze_bn", "sync_bn", "deterministic"):
+            _bool(o, name, getattr(self, name))
+        object.__setattr__(
+            self, "color_jitter", _float(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True)
+        )
+        _int(o, "batch_size", self.batch_size, 1)
+        for name in ("iterations", "epochs"):
+            if getattr(self, name) is not None:
+                _int(o, name, getattr(self, name), 1)
+        if self.iterations is not None and self.epochs is not None:
+            raise FreespaceInputError(f"{o}: give iterations or epochs, not both")
+        object.__setattr__(self, "lr", _float(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
+        object.__setattr__(
+            self, "momentum", _float(o, "momentum", self.momentum, 0.0, 1.0, lo_open=False, hi_open=True)
+        )
+        if self.weight_decay is not None:
+            object.__setattr__(
+                self,
+                "weight_decay",
+                _float(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
+            )
+        object.__setattr__(
+            self, "poly_power", _float(o, "poly_power", self.poly_power, 0.0, math.inf, lo_open=False, hi_open=True)
+        )
+        if self.amp not in AMP_MODES:
+            raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
+        if self.backbone_weights is not None and (
+            not isinstance(self.backbone_weights, str) or not self.backbone_weights
+        ):
+            raise FreespaceInputError(
+                f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
+            )
+        _int(o, "seed", self.seed, 0)
+        _int(o, "checkpoint_every", self.checkpoint_every, 1)
+        _int(o, "log_every", self.log_every, 1)
+        _int(o, "eval_every", self.eval_every, 0)
+        _int(o, "workers", self.workers, 0)
+
+    # --- derived values ---
+
+    @property
+    def resolved_weight_decay(self) -> float:
+        """``weight_decay``, or the backbone's default when it is None."""
+        return DEFAULT_WEIGHT_DECAY[self.model.backbone] if self.weight_decay is None else self.weight_decay
+
+    def max_iterations(self, frames: int) -> int:
+        """max_iter of the poly schedule for a training split of ``frames`` frames."""
+        if self.epochs is not None:
+            return max(1, math.ceil(self.epochs * frames / self.batch_size))
+        return DEFAULT_ITERATIONS if self.iterations is None else self.iterations
+
+    def model_config(self, scheme: LabelScheme) -> DeepLabV3PlusConfig:
+        """``model`` with the scheme's classes (the logits follow the scheme's class ids)."""
+        return dataclasses.replace(self.model, classes=scheme.classes, num_classes=None)
+
+    # --- dict / file forms ---
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (``model`` without its classes, tuples as lists) that :meth:`from_dict` reads back."""
+        out: dict[str, Any] = {}
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if f.name == "model":
+                value = {k: v for k, v in config_to_dict(value).items() if k in _MODEL_FIELDS}
+            out[f.name] = value
+        return json.loads(json.dumps(out))  # tuples -> lists, as a file gives them
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], path: PathLike | None = None) -> SegTrainConfig:
+        """Build a config from a dict (a parsed JSON or TOML file): the fields above, ``model`` a table.
+
+        Keys left out keep their defaults; ``base_size = []`` stands for None (TOML has no null).
+
+        Raises:
+            FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones), a model table
+                naming the classes, or any invalid value.
+        """
+        try:
+            if not isinstance(data, Mapping):
+                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
+            known = [f.name for f in dataclasses.fields(cls)]
+            unknown = sorted(set(data) - set(known))
+            if unknown:
+                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
+            kwargs = dict(data)
+            if kwargs.get("base_size") == []:  # TOML has no null: an empty list means each frame at its own size
+                kwargs["base_size"] = None
+            if "model" in kwargs:
+                table = kwargs["model"]
+                if not isinstance(table, Mapping):
+                    raise FreespaceInputError(f"'model' must be a table of DeepLabV3+ fields, got {table!r}")
+                named = sorted({"classes", "num_classes"} & set(table))
+                if named:
+                    raise FreespaceInputError(f"model.{named[0]}: the classes come from 'scheme', not the model table")
+                unknown = sorted(set(table) - set(_MODEL_FIELDS))
+                if unknown:
+                    raise FreespaceInputError(f"unknown model key(s) {unknown}; known: {list(_MODEL_FIELDS)}")
+                kwargs["model"] = build_config("deeplabv3plus", **table)
+            return cls(**kwargs)
+        except FreespaceInputError as exc:
+            if path is None:
+                raise
+            raise FreespaceInputError(exc.reason, path) from exc
+
+
+# --------------------------------------------------------------------------------------------------- schedule
+
+
+def poly_lr(base_lr: float, iteration: int, max_iter: int, power: float = 0.9) -> float:
+    """DeepLab's poly learning rate ``base_lr * (1 - iteration / max_iter) ** power`` (0 from max_iter on).
+
+    Args:
+        base_lr: learning rate at iteration 0.
+        iteration: 0-based step index.
+        max_iter: the run's number of steps (>= 1).
+        power: the exponent (0.9).
+    """
+    if max_iter < 1 or iteration < 0:
+        raise FreespaceInputError(f"poly_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
+    return base_lr * max(0.0, 1.0 - iteration / max_iter) ** power
+
+
+def _seed(*words: int) -> int:
+    """A 32-bit seed of a random stream named by ``words`` (seed, stream, ...)."""
+    return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0])
+
+
+# --------------------------------------------------------------------------------------------------- augmentation
+
+
+def augment_sample(
+    image: np.ndarray,
+    labels: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    crop_size: Sequence[int],
+    base_size: Sequence[int] | None = None,
+    scale_range: Sequence[float] = (0.5, 2.0),
+    hflip: bool = True,
+    color_jitter: float = 0.0,
+    ignore_index: int = 255,
+    fill: Sequence[float] = (0.485, 0.456, 0.406),
+) -> tuple[np.ndarray, np.ndarray]:
+    """One training crop of a frame: random scale, colour jitter (image only), random crop, random mirror.
+
+    Args:
+        image: (H, W, 3) uint8 RGB.
+        labels: (H, W) uint8 class ids or ``ignore_index``.
+        rng: the crop's random generator (scale, jitter, offsets, flip are drawn from it in that order).
+        crop_size: (h, w) of the crop.
+        base_size: (h, w) the frame is scaled from (None: its own size); the random scale multiplies it.
+        scale_range: (min, max) of the uniform random scale.
+        hflip: mirror left-right with probability 1/2.
+        color_jitter: brightness, contrast, saturation factors drawn from U(1 - j, 1 + j).
+        ignore_index: the label of padding.
+        fill: RGB in [0, 1] of image padding (the model's mean: zero after its normalisation).
+
+    Returns:
+        (image (3, h, w) float32 in [0, 1], labels (h, w) int64), aligned pixel for pixel.
+    """
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
+    if labels.shape != image.shape[:2] or labels.dtype != np.uint8:
+        raise FreespaceInputError(f"labels must be (H, W) uint8 of the image's size, got {labels.shape} {labels.dtype}")
+    ch, cw = int(crop_size[0]), int(crop_size[1])
+    bh, bw = image.shape[:2] if base_size is None else (int(base_size[0]), int(base_size[1]))
+    lo, hi = float(scale_range[0]), float(scale_range[1])
+    s = float(rng.uniform(lo, hi)) if hi > lo else lo
+    size = (max(1, round(bh * s)), max(1, round(bw * s)))
+    img = resize_image(image, size)
+    lab = resize_labels(labels, size)
+
+    x = img.astype(np.float32) / 255.0  # (h, w, 3)
+    if color_jitter > 0:
+        b, c, sat = rng.uniform(1.0 - color_jitter, 1.0 + color_jitter, size=3)
+        x = x * np.float32(b)
+        grey = x @ _LUMA  # (h, w)
+        x = (x - grey.mean()) * np.float32(c) + grey.mean()
+        grey = (x @ _LUMA)[..., None]
+        x = np.clip(grey + (x - grey) * np.float32(sat), 0.0, 1.0)
+
+    h, w = size
+    y0 = int(rng.integers(0, h - ch + 1)) if h > ch else 0
+    x0 = int(rng.integers(0, w - cw + 1)) if w > cw else 0
+    x = x[y0 : y0 + ch, x0 : x0 + cw]
+    lab = lab[y0 : y0 + ch, x0 : x0 + cw]
+    if x.shape[:2] != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
+        out_x = np.empty((ch, cw, 3), dtype=np.float32)
+        out_x[...] = np.asarray(fill, dtype=np.float32)
+        out_x[: x.shape[0], : x.shape[1]] = x
+        out_l = np.full((ch, cw), ignore_index, dtype=np.uint8)
+        out_l[: lab.shape[0], : lab.shape[1]] = lab
+        x, lab = out_x, out_l
+    if hflip and rng.random() < 0.5:
+        x, lab = x[:, ::-1], lab[:, ::-1]
+    return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32), lab.astype(np.int64)
+
+
+class SlotData(torch.utils.data.Dataset):
+    """The training stream as a map-style data set: item ``k`` is the augmented crop of global slot ``k``.
+
+    Slot k belongs to epoch ``k // n`` (n frames) and takes frame ``perm_e[k % n]`` of that epoch's seeded
+    permutation; its augmentation draws from a generator seeded by (seed, k). So any process, any worker, at any
+    time, builds the same crop for the same slot.
+
+    Args:
+        data: the training split.
+        config: crop, scale, flip, jitter and seed.
+        fill: RGB padding colour in [0, 1].
+    """
+
+    def __init__(self, data: RoadDataset, config: SegTrainConfig, fill: Sequence[float]) -> None:
+        self.data = data
+        self.config = config
+        self.fill = tuple(float(v) for v in fill)
+        self._perms: dict[int, np.ndarray] = {}
+
+    def __len__(self) -> int:  # the stream is endless; a sampler picks the slots
+        return 2**62
+
+    def frame_of(self, slot: int) -> int:
+        """Index in ``data`` of the frame slot ``slot`` shows."""
+        epoch, pos = divmod(int(slot), len(self.data))
+        perm = self._perms.get(epoch)
+        if perm is None:
+            perm = np.random.default_rng(_seed(self.config.seed, _SHUFFLE, epoch)).permutation(len(self.data))
+            self._perms = {epoch: perm}  # keep only the current epoch's
+        return int(perm[pos])
+
+    def __getitem__(self, slot: int) -> tuple[torch.Tensor, torch.Tensor]:
+        c = self.config
+        sample = self.data[self.frame_of(slot)]
+        rng = np.random.default_rng(_seed(c.seed, _AUGMENT, int(slot)))
+        image, labels = augment_sample(
+            sample.image,
+            sample.labels,
+            rng,
+            crop_size=c.crop_size,
+            base_size=c.base_size,
+            scale_range=c.scale_range,
+            hflip=c.hflip,
+            color_jitter=c.color_jitter,
+            ignore_index=self.data.scheme.ignore_index,
+            fill=self.fill,
+        )
+        return torch.from_numpy(image), torch.from_numpy(labels)
+
+
+class RankSlots(Sequence[int]):
+    """The stream slots one process trains on: ``i * batch + first + j`` for iterations ``start <= i < end`` and
+    ``0 <= j < per_rank``, in that order (a DataLoader sampler computed on the fly, not a list of millions)."""
+
+    def __init__(self, start: int, end: int, batch: int, first: int, per_rank: int) -> None:
+        self.start, self.end, self.batch, self.first, self.per_rank = start, end, batch, first, per_rank
+
+    def __len__(self) -> int:
+        return max(0, self.end - self.start) * self.per_rank
+
+    def __getitem__(self, index: int) -> int:  # type: ignore[override]
+        if not 0 <= index < len(self):
+            raise IndexError(index)
+        i, j = divmod(index, self.per_rank)
+        return (self.start + i) * self.batch + self.first + j
+
+    def __iter__(self):
+        for i in range(self.start, self.end):
+            base = i * self.batch + self.first
+            yield from range(base, base + self.per_rank)
+
+
+# --------------------------------------------------------------------------------------------------- devices
+
+
+@dataclass(frozen=True)
+class DistEnv:
+    """Where this process stands in a ``torchrun`` launch (rank 0 of 1 when not launched by it)."""
+
+    rank: int = 0
+    world_size: int = 1
+    local_rank: int = 0
+
+    @property
+    def distributed(self) -> bool:
+        return self.world_size > 1
+
+    @property
+    def is_main(self) -> bool:
+        """Rank 0: the process that logs, evaluates and writes."""
+        return self.rank == 0
+
+
+def distributed_env(environ: Mapping[str, str] | None = None) -> DistEnv:
+    """The launch's ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK`` (torchrun sets them; absent: one process).
+
+    Raises:
+        FreespaceInputError: values that are not integers, or a rank outside 0..WORLD_SIZE-1.
+    """
+    env = os.environ if environ is None else environ
+    values = {}
+    for key, default in (("RANK", 0), ("WORLD_SIZE", 1), ("LOCAL_RANK", 0)):
+        raw = env.get(key)
+        try:
+            values[key] = default if raw in (None, "") else int(raw)
+        except ValueError:
+            raise FreespaceInputError(f"environment variable {key} must be an integer, got {raw!r}") from None
+    rank, world, local = values["RANK"], values["WORLD_SIZE"], values["LOCAL_RANK"]
+    if world < 1 or not 0 <= rank < world or local < 0:
+        raise FreespaceInputError(f"bad distributed launch: RANK {rank}, WORLD_SIZE {world}, LOCAL_RANK {local}")
+    return DistEnv(rank, world, local)
+
+
+def resolve_device(device: str | torch.device | None, env: DistEnv | None = None) -> torch.device:
+    """The training device: ``device`` as given, else CUDA when there is one (``cuda:LOCAL_RANK`` under DDP).
+
+    Raises:
+        FreespaceInputError: an unknown device name, or CUDA asked for where there is none.
+    """
+    env = DistEnv() if env is None else env
+    if device is None:
+        device = "cuda" if torch.cuda.is_available() else "cpu"
+    try:
+        dev = torch.device(device)
+    except (RuntimeError, TypeError) as exc:
+        raise FreespaceInputError(f"unknown device {str(device)!r} (cpu, cuda, cuda:N)") from exc
+    if dev.type == "cuda":
+        if not torch.cuda.is_available():
+            raise FreespaceInputError(f"device {str(device)!r} asked for, but no CUDA device is available")
+        if dev.index is None:
+            dev = torch.device("cuda", env.local_rank if env.distributed else torch.cuda.current_device())
+    elif dev.type != "cpu":
+        raise FreespaceInputError(f"training runs on cpu or cuda, got {str(device)!r}")
+    return dev
+
+
+def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
+    """The autocast dtype of ``amp`` on ``device``: None (float32) on the CPU or with ``off``."""
+    if amp not in AMP_MODES:
+        raise FreespaceInputError(f"amp must be one of {AMP_MODES}, got {amp!r}")
+    if device.type != "cuda" or amp == "off":
+        return None
+    if amp == "bf16" or (amp == "auto" and torch.cuda.is_bf16_supported()):
+        return torch.bfloat16
+    return torch.float16
+
+
+# --------------------------------------------------------------------------------------------------- model
+
+
+def _is_local_path(path: PathLike) -> bool:
+    return "://" not in str(path)
+
+
+def _load_init(model: DeepLabV3Plus, path: PathLike) -> None:
+    """Copy the weights of checkpoint ``path`` into ``model`` (same architecture and classes)."""
+    from freespace.models.checkpoint import load_checkpoint
+
+    if not _is_local_path(path):
+        raise FreespaceInputError("--init takes a local checkpoint (folder, .json or .safetensors), not a URL", path)
+    saved, info = load_checkpoint(path)
+    if info.get("architecture") != "deeplabv3plus":
+        raise FreespaceInputError(f"--init needs a deeplabv3plus checkpoint, got {info.get('architecture')!r}", path)
+    want, got = model.config, saved.config
+    if got.classes != want.classes:
+        raise FreespaceInputError(
+            f"the checkpoint's classes {list(got.classes)} differ from the label scheme's {list(want.classes)}; "
+            "fine-tuning needs the same classes in the same order (train with the checkpoint's scheme)",
+            path,
+        )
+    differ = [
+        f"{f.name} {getattr(got, f.name)!r} (config: {getattr(want, f.name)!r})"
+        for f in dataclasses.fields(want)
+        if f.name != "dropout" and getattr(got, f.name) != getattr(want, f.name)
+    ]
+    if differ:
+        raise FreespaceInputError(
+            "the checkpoint's architecture differs from the training config's model: " + ", ".join(differ), path
+        )
+    model.load_state_dict(saved.state_dict())
+
+
+def build_model(config: SegTrainConfig, scheme: LabelScheme, *, init: PathLike | None = None) -> DeepLabV3Plus:
+    """The network a run starts from: seeded initialisation, then ImageNet backbone weights or an ``init`` checkpoint.
+
+    Args:
+        config: the model fields and the seed.
+        scheme: gives the classes.
+        init: a local checkpoint to fine-tune from (its architecture and classes must be the config's).
+
+    Raises:
+        FreespaceInputError: a checkpoint or weights file that is missing, malformed, or does not fit.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(_seed(config.seed, _INIT))
+        model = DeepLabV3Plus(config.model_config(scheme))
+    if config.backbone_weights is not None:
+        if not _is_local_path(config.backbone_weights):
+            raise FreespaceInputError("backbone_weights must be a local .safetensors file", config.backbone_weights)
+        model.load_backbone_weights(config.backbone_weights, strict=False)
+    if init is not None:
+        _load_init(model, init)
+    return model
+
+
+def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    """Convolution weights decay; BatchNorm scale / shift and biases (1-D tensors) do not."""
+    decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
+    rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
+def _train_mode(model: nn.Module, freeze_bn: bool) -> None:
+    model.train()
+    if freeze_bn:
+        for m in model.modules():
+            if isinstance(m, nn.modules.batchnorm._BatchNorm):
+                m.eval()
+
+
+# --------------------------------------------------------------------------------------------------- the loop
+
+
+@dataclass
+class SegTrainResult:
+    """What a run reached.
+
+    Attributes:
+        model: the trained network (eval mode, unwrapped from DDP).
+        iteration: steps done (resumed ones included).
+        max_iterations: the poly schedule's max_iter.
+        history: ``iteration``, ``loss`` (mean over the logging interval), ``lr`` lists.
+        metrics: ``train_loss`` and, when a validation split was scored, ``val`` (its summary dict).
+    """
+
+    model: DeepLabV3Plus
+    iteration: int
+    max_iterations: int
+    history: dict[str, list[float]]
+    metrics: dict[str, Any]
+
+
+def _comparable(config: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in RESUMABLE_CHANGES}
+
+
+def train_segmentation(
+    train: RoadDataset,
+    config: SegTrainConfig,
+    run_dir: PathLike,
+    *,
+    val: RoadDataset | None = None,
+    resume: bool = False,
+    init: PathLike | None = None,
+    device: str | torch.device | None = None,
+    stop_after: int | None = None,
+    metadata: dict[str, Any] | None = None,
+    log: Callable[[str], None] | None = print,
+) -> SegTrainResult:
+    """Train a DeepLabV3+ on a road data set split; checkpoints land in ``run_dir`` (see the module docstring).
+
+    Args:
+        train: the training split; its scheme gives the classes and the ignore index.
+        config: the recipe.
+        run_dir: folder of the checkpoint; a fresh run refuses a folder that already holds one.
+        val: a split to score at the end (and every ``eval_every`` iterations), on rank 0.
+        resume: continue the run in ``run_dir`` exactly (same config but for :data:`RESUMABLE_CHANGES`).
+        init: a local checkpoint to start from (fine-tuning); ignored when resuming (the run's weights win).
+        device: ``cpu``, ``cuda``, ``cuda:N``; None: CUDA when there is one.
+        stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
+        metadata: extra provenance for the checkpoint (data set root, format, splits...).
+        log: where progress lines go (rank 0 only; None: silent).
+
+    Raises:
+        FreespaceInputError: an empty split, a scheme other than the config's, a batch that does not split over
+            the processes, nothing to resume, a run folder already in use, a checkpoint that does not fit.
+    """
+    from freespace.models.checkpoint import (
+        load_checkpoint,
+        load_optimizer_state,
+        load_tensors,
+        optimizer_state_to_tensors,
+        save_checkpoint,
+        save_tensors,
+    )
+
+    env = distributed_env()
+    dev = resolve_device(device, env)
+    log = log if env.is_main else None
+    run_dir = Path(run_dir)
+    scheme = train.scheme
+    if len(train) == 0:
+        raise FreespaceInputError("the training split is empty")
+    expected = get_scheme(config.scheme)
+    if expected != scheme:
+        raise FreespaceInputError(
+            f"the training data is labelled in scheme {scheme.name!r}, the config names {config.scheme!r}"
+        )
+    if val is not None and (val.scheme.classes, val.scheme.ignore_index) != (scheme.classes, scheme.ignore_index):
+        raise FreespaceInputError(f"the validation split's scheme {val.scheme.name!r} differs from the training one")
+    if config.batch_size % env.world_size:
+        raise FreespaceInputError(
+            f"batch_size {config.batch_size} does not split over {env.world_size} processes; use a multiple"
+        )
+    if stop_after is not None and (isinstance(stop_after, bool) or not isinstance(stop_after, int) or stop_after < 0):
+        raise FreespaceInputError(f"stop_after must be an integer >= 0, got {stop_after!r}")
+    max_iter = config.max_iterations(len(train))
+    state_path = run_dir / "optimizer.safetensors"
+    if resume and not (run_dir / "model.json").is_file():
+        raise FreespaceInputError(
+            "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
+        )
+    if not resume and (run_dir / "model.json").exists():
+        raise FreespaceInputError(
+            "the run folder already holds a run; add --resume to continue it, or choose another", run_dir
+        )
+
+    if dev.type == "cuda":
+        torch.cuda.set_device(dev)
+        torch.backends.cudnn.deterministic = config.deterministic
+        torch.backends.cudnn.benchmark = not config.deterministic
+    started_group = False
+    if env.distributed and not dist.is_initialized():
+        backend = "nccl" if dev.type == "cuda" else "gloo"
+        dist.init_process_group(backend, rank=env.rank, world_size=env.world_size)
+        started_group = True
+    try:
+        # On the device before the optimizer exists: a loaded optimizer state follows its parameters' device.
+        model = build_model(config, scheme, init=None if resume else init).to(dev)
+        optimizer = torch.optim.SGD(
+            _param_groups(model, config.resolved_weight_decay), lr=config.lr, momentum=config.momentum
+        )
+        amp_dtype = resolve_amp(config.amp, dev)
+        scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
+        history: dict[str, list[float]] = {"iteration": [], "loss": [], "lr": []}
+        loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
+        start, init_used, metrics = 0, None if init is None else str(init), {}
+        if resume:
+            if not state_path.is_file():
+                raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
+            saved, info = load_checkpoint(run_dir)
+            tensors, meta = load_tensors(state_path)
+            saved_meta = info.get("metadata") or {}
+            if meta.get("iteration") != saved_meta.get("iteration"):
+                raise FreespaceInputError(
+                    f"model.json is at iteration {saved_meta.get('iteration')}, the optimizer state at "
+                    f"{meta.get('iteration')}: the last save was cut short; restart the run",
+                    state_path,
+                )
+            now, then = config.to_dict(), dict(meta.get("train_config") or {})
+            if _comparable(now) != _comparable(then):
+                keys = sorted(
+                    k for k in set(now) | set(then) if k not in RESUMABLE_CHANGES and now.get(k) != then.get(k)
+                )
+                raise FreespaceInputError(
+                    f"resume needs the training config of the run it continues; these differ: {keys} (only "
+                    f"{list(RESUMABLE_CHANGES)} may change)",
+                    state_path,
+                )
+            model.load_state_dict(saved.state_dict())
+            load_optimizer_state(optimizer, tensors, meta["optimizer"])
+            if scaler.is_enabled() and meta.get("scaler"):
+                scaler.load_state_dict(meta["scaler"])
+            start = int(meta["iteration"])
+            history = {k: list(v) for k, v in (saved_meta.get("history") or history).items()}
+            loss_acc = list(meta.get("loss_acc") or loss_acc)
+            init_used = saved_meta.get("init")
+            metrics = dict(saved_meta.get("metrics") or {})
+        if env.distributed and dev.type == "cuda" and config.sync_bn and not config.freeze_bn:
+            model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+        net: nn.Module = model
+        if env.distributed:
+            net = nn.parallel.DistributedDataParallel(model, device_ids=[dev.index] if dev.type == "cuda" else None)
+
+        end = max_iter if stop_after is None else min(max_iter, max(stop_after, start))
+        per_rank = config.batch_size // env.world_size
+        first = env.rank * per_rank
+        slots = RankSlots(start, end, config.batch_size, first, per_rank)
+        loader = torch.utils.data.DataLoader(
+            SlotData(train, config, model.config.mean),
+            batch_size=per_rank,
+            sampler=slots,
+            num_workers=config.workers,
+            pin_memory=dev.type == "cuda",
+        )
+        ignore = scheme.ignore_index
+        run_meta = {
+            **(metadata or {}),
+            "scheme": scheme.to_dict(),
+            "input_size": None if config.base_size is None else list(config.base_size),
+            "normalisation": {
+                "input": "RGB float in [0, 1] (uint8 / 255)",
+                "mean": list(model.config.mean),
+                "std": list(model.config.std),
+            },
+            "backbone": {
+                "name": model.config.backbone,
+                **(
+                    {"width": model.config.width}
+                    if model.config.backbone == "mobilenetv2"
+                    else {"depth": model.config.resnet_depth}
+                ),
+                "output_stride": model.config.output_stride,
+            },
+            "max_iterations": max_iter,
+            "world_size": env.world_size,
+            "init": init_used,
+        }
+
+        def evaluate() -> dict[str, Any]:
+            result = evaluate_segmentation(Segmenter(model, scheme, config.base_size), val)
+            summary = {k: v for k, v in result.to_dict().items() if k not in ("confusion", "overlays")}
+            if log is not None:
+                log(f"val: {result.to_text()}")
+            return summary
+
+        def save(iteration: int) -> None:
+            meta = {
+                **run_meta,
+                "train_config": config.to_dict(),
+                "iteration": iteration,
+                "history": history,
+                "metrics": metrics,
+            }
+            save_checkpoint(run_dir, model, metadata=meta)
+            tensors, opt_meta = optimizer_state_to_tensors(optimizer)
+            save_tensors(
+                state_path,
+                tensors,
+                {
+                    "optimizer": opt_meta,
+                    "iteration": iteration,
+                    "train_config": config.to_dict(),
+                    "scaler": scaler.state_dict() if scaler.is_enabled() else {},
+                    "loss_acc": loss_acc,
+                },
+            )
+
+        if log is not None:
+            where = f"{env.world_size} processes" if env.distributed else "1 process"
+            log(
+                f"training {model.config.backbone} on {len(train)} frames, iterations {start}..{end} of {max_iter}, "
+                f"batch {config.batch_size} ({where}, {dev}), amp {amp_dtype or 'off'}"
+            )
+        t0 = time.perf_counter()
+        it = start
+        for images, labels in loader:
+            torch.manual_seed(_seed(config.seed, _DROPOUT, it, env.rank))
+            lr = poly_lr(config.lr, it, max_iter, config.poly_power)
+            for group in optimizer.param_groups:
+                group["lr"] = lr
+            images = images.to(dev, non_blocking=True)  # (b, 3, h, w)
+            labels = labels.to(dev, non_blocking=True)  # (b, h, w)
+            _train_mode(net, config.freeze_bn)
+            autocast = nullcontext() if amp_dtype is None else torch.autocast(dev.type, dtype=amp_dtype)
+            with autocast:
+                logits = net(images)  # (b, C, h, w)
+            ce_sum = F.cross_entropy(logits.float(), labels, ignore_index=ignore, reduction="sum")
+            stats = torch.stack([ce_sum.detach().double(), (labels != ignore).sum().double()])
+            if env.distributed:
+                dist.all_reduce(stats)  # global (loss sum, labelled pixels)
+            count = float(stats[1].clamp_min(1.0))
+            loss = ce_sum / (count / env.world_size)  # DDP averages over ranks: the global mean's gradient
+            optimizer.zero_grad(set_to_none=True)
+            scaler.scale(loss).backward()
+            scaler.step(optimizer)
+            scaler.update()
+            it += 1
+            loss_acc[0] += float(stats[0]) / count
+            loss_acc[1] += 1
+            if it % config.log_every == 0 or it == end:
+                mean = loss_acc[0] / max(loss_acc[1], 1)
+                history["iteration"].append(it)
+                history["loss"].append(mean)
+                history["lr"].append(lr)
+                loss_acc = [0.0, 0]
+                metrics["train_loss"] = mean
+                metrics["iteration"] = it
+                if log is not None:
+                    log(f"iteration {it}/{max_iter}: loss {mean:.4f}, lr {lr:.3g} ({time.perf_counter() - t0:.1f} s)")
+            evaluating = (
+                val is not None
+                and env.is_main
+                and (it == max_iter or (config.eval_every and it % config.eval_every == 0))
+            )
+            if evaluating:
+                metrics["val"] = evaluate()
+                metrics["val_iteration"] = it
+            if env.is_main and (it % config.checkpoint_every == 0 or it == end):
+                save(it)
+        if it == start and env.is_main and not (run_dir / "model.json").is_file():
+            save(it)  # stop_after 0 on a fresh run: the initial weights
+        if env.distributed:
+            dist.barrier()  # every rank leaves once rank 0 has written
+        model.eval()
+        return SegTrainResult(model, it, max_iter, history, metrics)
+    finally:
+        if started_group:
+            dist.destroy_process_group()

@@ -1,0 +1,272 @@
+"""`freespace drive train | eval | segment | generate` on a tiny BDD100K-layout data set written here."""
+
+from __future__ import annotations
+
+import json
+import sys
+import types
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from freespace.cli import main
+
+H, W = 32, 48
+TINY_TOML = """\
+base_size = [32, 48]
+crop_size = [24, 40]
+scale_range = [0.75, 1.25]
+batch_size = 4
+iterations = 2
+workers = 0
+log_every = 1
+[model]
+width = 0.25
+aspp_channels = 8
+low_level_channels = 8
+decoder_channels = 8
+aspp_rates = [1, 2, 3]
+"""
+
+
+def write_bdd(root: Path, n_train: int = 4, n_val: int = 2, seed: int = 0) -> Path:
+    """A BDD100K 2018 layout of H x W frames: road below a horizon, ego lane in the middle, other lane left."""
+    rng = np.random.default_rng(seed)
+    for split, n in (("train", n_train), ("val", n_val)):
+        (root / "images" / "100k" / split).mkdir(parents=True, exist_ok=True)
+        (root / "drivable_maps" / "labels" / split).mkdir(parents=True, exist_ok=True)
+        frames = []
+        for i in range(n):
+            name = f"{split}{i}"
+            ids = np.zeros((H, W), np.uint8)
+            ids[H // 2 :, W // 3 : 2 * W // 3] = 1
+            ids[H // 2 :, : W // 3] = 2
+            image = np.stack([ids * 80, 255 - ids * 60, np.full_like(ids, 100)], -1).astype(np.int16)
+            image = np.clip(image + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
+            Image.fromarray(image).save(root / "images" / "100k" / split / f"{name}.jpg", quality=95)
+            Image.fromarray(ids).save(root / "drivable_maps" / "labels" / split / f"{name}_drivable_id.png")
+            night = split == "val" and i == 0
+            frames.append({"name": f"{name}.jpg", "attributes": {"timeofday": "night" if night else "daytime"}})
+        (root / "labels").mkdir(exist_ok=True)
+        (root / "labels" / f"bdd100k_labels_images_{split}.json").write_text(json.dumps(frames))
+    return root
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory) -> Path:
+    return write_bdd(tmp_path_factory.mktemp("bdd"))
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cfg") / "tiny.toml"
+    path.write_text(TINY_TOML)
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(tiny, config, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "tiny"
+    assert main(["drive", "train", "--config", str(config), "--data", str(tiny), "--out", str(out)]) == 0
+    return out
+
+
+def _error_lines(capsys) -> list[str]:
+    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+
+
+# --------------------------------------------------------------------------------------------------- train
+
+
+def test_train_writes_the_checkpoint(run):
+    for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
+        assert (run / name).is_file()
+    info = json.loads((run / "model.json").read_text())
+    meta = info["metadata"]
+    assert info["classes"] == ["background", "ego_lane", "other_lanes", "obstacle"]
+    assert meta["input_size"] == [H, W] and meta["iteration"] == 2
+    assert meta["data"]["format"] == "bdd100k" and meta["data"]["frames"] == 4 and meta["data"]["val_frames"] == 2
+    assert meta["metrics"]["val"]["frames"] == 2
+
+
+def test_train_resume_continues_the_run(tiny, config, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["drive", "train", "--config", str(config), "--data", str(tiny), "--out", str(out), "--no-val"]
+    assert main([*args, "--iterations", "1"]) == 0
+    assert main([*args, "--iterations", "1"]) == 2  # a fresh run does not overwrite one
+    assert "already holds a run" in _error_lines(capsys)[0]
+    assert main([*args, "--iterations", "3", "--resume"]) == 0
+    assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 3
+    assert "3/3 iterations" in capsys.readouterr().out
+
+
+def test_train_init_needs_the_same_classes(run, tiny, config, tmp_path, capsys):
+    binary = tmp_path / "binary.toml"
+    binary.write_text('scheme = "binary"\n' + TINY_TOML)
+    args = ["drive", "train", "--data", str(tiny), "--out", str(tmp_path / "fine"), "--no-val", "--init", str(run)]
+    assert main([*args, "--config", str(binary)]) == 2
+    (line,) = _error_lines(capsys)
+    assert "classes" in line and "'drivable'" in line and str(run) in line
+    assert main([*args, "--config", str(config), "--iterations", "1"]) == 0
+    assert json.loads((tmp_path / "fine" / "model.json").read_text())["metadata"]["init"] == str(run)
+
+
+@pytest.mark.parametrize(
+    ("setup", "needle"),
+    [
+        ("missing_data", "missing folder"),
+        ("bad_key", "unknown training config key(s) ['learning_rate']"),
+        ("bad_model_key", "unknown model key(s) ['depth']"),
+        ("bad_toml", "not valid TOML"),
+        ("yaml", "a training config is a .toml or .json file"),
+        ("missing_init", "--init checkpoint not found"),
+    ],
+)
+def test_train_user_mistakes_exit_2_with_one_line(setup, needle, tiny, config, tmp_path, capsys):
+    cfg, data, extra = config, tiny, []
+    if setup == "missing_data":
+        data = tmp_path / "nope"
+    elif setup == "bad_key":
+        cfg = tmp_path / "bad.toml"
+        cfg.write_text("learning_rate = 0.1\n")
+    elif setup == "bad_model_key":
+        cfg = tmp_path / "bad.json"
+        cfg.write_text(json.dumps({"model": {"depth": 50}}))
+    elif setup == "bad_toml":
+        cfg = tmp_path / "bad.toml"
+        cfg.write_text("lr = = 1\n")
+    elif setup == "yaml":
+        cfg = tmp_path / "cfg.yaml"
+        cfg.write_text("lr: 0.1\n")
+    elif setup == "missing_init":
+        extra = ["--init", str(tmp_path / "no_such_run")]
+    rc = main(["drive", "train", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o"), *extra])
+    assert rc == 2
+    (line,) = _error_lines(capsys)
+    assert needle in line
+    assert not (tmp_path / "o" / "model.json").exists()
+
+
+# --------------------------------------------------------------------------------------------------- eval
+
+
+def test_eval_json(run, tiny, capsys):
+    capsys.readouterr()
+    assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--format", "bdd100k", "--json"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["frames"] == 2 and set(result["iou"]) == {"background", "ego_lane", "other_lanes", "obstacle"}
+    for key in ("miou", "pixel_accuracy", "binary_drivable_iou"):
+        assert 0 <= result[key] <= 1
+    assert result["drivable_classes"] == ["ego_lane", "other_lanes"]
+    assert result["conditions"]["night"]["frames"] == 1 and result["frames_per_second"] > 0
+    assert np.array(result["confusion"]).sum() == result["pixels"] == 2 * H * W
+
+
+def test_eval_text_and_report(run, tiny, tmp_path, capsys):
+    report = tmp_path / "report"
+    assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--report", str(report)]) == 0
+    out = capsys.readouterr().out
+    assert "mIoU" in out and "IoU ego_lane" in out and "night: 1 frames" in out and "frames/s" in out
+    assert json.loads((report / "report.json").read_text())["frames"] == 2
+    assert "| condition |" in (report / "report.md").read_text()
+    pictures = sorted((report / "overlays").glob("*.png"))
+    assert [p.stem for p in pictures] == ["val0", "val1"]
+    assert Image.open(pictures[0]).size == (2 * W, H)  # labels | prediction
+
+
+def test_eval_missing_checkpoint_exits_2(tiny, tmp_path, capsys):
+    assert main(["drive", "eval", "--checkpoint", str(tmp_path / "none"), "--data", str(tiny)]) == 2
+    (line,) = _error_lines(capsys)
+    assert "checkpoint not found" in line and str(tmp_path / "none") in line
+
+
+# --------------------------------------------------------------------------------------------------- segment
+
+
+def test_segment_writes_maps_at_the_input_size_and_reports_bad_images(run, tmp_path, capsys):
+    rng = np.random.default_rng(1)
+    good_png = tmp_path / "in" / "wide.png"
+    good_png.parent.mkdir()
+    Image.fromarray(rng.integers(0, 256, (50, 70, 3), dtype=np.uint8)).save(good_png)
+    good_jpg = tmp_path / "in" / "small.jpg"
+    Image.fromarray(rng.integers(0, 256, (20, 30, 3), dtype=np.uint8)).save(good_jpg)
+    bad = tmp_path / "in" / "broken.jpg"
+    bad.write_bytes(b"not a jpeg at all")
+    missing = tmp_path / "in" / "missing.png"
+    out = tmp_path / "out"
+    capsys.readouterr()
+    args = ["drive", "segment", "--checkpoint", str(run), str(good_png), str(bad), str(missing), str(good_jpg)]
+    rc = main([*args, "--out", str(out)])
+    assert rc == 2
+    lines = _error_lines(capsys)
+    assert len(lines) == 2 and str(bad) in lines[0] and str(missing) in lines[1]
+    for path, (h, w) in ((good_png, (50, 70)), (good_jpg, (20, 30))):
+        classes = Image.open(out / f"{path.stem}.png")
+        assert classes.mode == "L" and classes.size == (w, h)
+        assert np.asarray(classes).max() < 4
+        assert Image.open(out / f"{path.stem}_overlay.png").size == (w, h)
+    assert sorted(p.name for p in out.iterdir()) == ["small.png", "small_overlay.png", "wide.png", "wide_overlay.png"]
+
+
+def test_segment_a_folder_all_good(run, tiny, tmp_path):
+    out = tmp_path / "out"
+    assert (
+        main(["drive", "segment", "--checkpoint", str(run), str(tiny / "images" / "100k" / "val"), "--out", str(out)])
+        == 0
+    )
+    assert sorted(p.name for p in out.glob("*.png") if "overlay" not in p.name) == ["val0.png", "val1.png"]
+
+
+def test_segment_refuses_to_overwrite_its_input(run, tmp_path, capsys):
+    image = tmp_path / "frame.png"
+    Image.fromarray(np.zeros((H, W, 3), np.uint8)).save(image)
+    before = image.read_bytes()
+    assert main(["drive", "segment", "--checkpoint", str(run), str(image), "--out", str(tmp_path)]) == 2
+    assert "overwrite" in _error_lines(capsys)[0] and image.read_bytes() == before
+
+
+# --------------------------------------------------------------------------------------------------- generate
+
+
+def test_generate_calls_the_simulator(monkeypatch, tmp_path, capsys):
+    calls = []
+
+    @dataclass(frozen=True)
+    class RoadConfig:
+        width: int = 1280
+        height: int = 720
+
+    def generate_road_dataset(out_dir, n, seed, *, val_fraction=0.1, config=RoadConfig(), workers=1, progress=True):
+        calls.append((Path(out_dir), n, seed, val_fraction, config, workers, progress))
+        return Path(out_dir)
+
+    fake = types.ModuleType("freespace.synth.road_dataset")
+    fake.RoadConfig = RoadConfig
+    fake.generate_road_dataset = generate_road_dataset
+    monkeypatch.setitem(sys.modules, "freespace.synth.road_dataset", fake)
+    out = tmp_path / "roads"
+    args = ["drive", "generate", "--n", "5", "--out", str(out), "--seed", "3", "--workers", "2"]
+    assert main([*args, "--width", "64", "--height", "48"]) == 0
+    assert calls == [(out, 5, 3, 0.1, RoadConfig(64, 48), 2, True)]
+    assert str(out) in capsys.readouterr().out
+    assert main(["drive", "generate", "--n", "0", "--out", str(out)]) == 2
+    assert "--n must be >= 1" in _error_lines(capsys)[0]
+
+
+def test_generate_without_the_simulator_exits_2(monkeypatch, tmp_path, capsys):
+    monkeypatch.setitem(sys.modules, "freespace.synth.road_dataset", None)  # import fails
+    assert main(["drive", "generate", "--n", "2", "--out", str(tmp_path / "r")]) == 2
+    assert "road simulator is not available" in _error_lines(capsys)[0]

@@ -1,0 +1,159 @@
+"""Segmentation at inference: class maps at the input size, scores worked by hand, the report, checkpoints."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.drive import SCHEMES, load_road_dataset
+from freespace.eval.segmentation import (
+    Segmenter,
+    drivable_ids,
+    evaluate_segmentation,
+    load_segmenter,
+    resize_image,
+    resize_labels,
+    segment_image,
+)
+from freespace.models import create_model
+from freespace.models.checkpoint import save_checkpoint
+
+H, W = 8, 12
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+class RedIsEgoLane(nn.Module):
+    """Logits (B, 4, h, w): ego lane (1) where red > 0.5, else background (0); records the sizes it was fed."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dummy = nn.Parameter(torch.zeros(1))
+        self.seen: list[tuple[int, int]] = []
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.seen.append(tuple(x.shape[-2:]))
+        ego = (x[:, 0] > 0.5).float()
+        return torch.stack([1 - ego, ego, 0 * ego, 0 * ego], dim=1) + self.dummy
+
+
+def _left_half_red(h: int, w: int) -> np.ndarray:
+    image = np.zeros((h, w, 3), np.uint8)
+    image[:, : w // 2, 0] = 255
+    return image
+
+
+def test_resizing_keeps_dtypes_and_class_ids():
+    image = np.random.default_rng(0).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    assert resize_image(image, (4, 6)).shape == (4, 6, 3) and resize_image(image, (H, W)) is image
+    labels = np.random.default_rng(0).integers(0, 3, (H, W), dtype=np.uint8)
+    up = resize_labels(labels, (16, 24))
+    assert up.dtype == np.uint8 and set(np.unique(up)) <= {0, 1, 2}
+    np.testing.assert_array_equal(up[::2, ::2], labels)  # x2 nearest: each label becomes a 2 x 2 block
+    with pytest.raises(FreespaceInputError, match="height, width"):
+        resize_image(image, (0, 4))
+
+
+@pytest.mark.parametrize("input_size", [None, (4, 6), (16, 24)])
+def test_segment_image_answers_at_the_image_size(input_size):
+    model = RedIsEgoLane()
+    out = segment_image(model, _left_half_red(H, W), input_size)
+    assert out.shape == (H, W) and out.dtype == np.uint8
+    assert model.seen == [input_size or (H, W)]
+    expected = np.zeros((H, W), np.uint8)
+    expected[:, : W // 2] = 1
+    np.testing.assert_array_equal(out, expected)
+
+
+def test_segment_image_checks_its_input():
+    with pytest.raises(FreespaceInputError, match=r"\(H, W, 3\) uint8 RGB array, got \(8, 12\) uint8"):
+        segment_image(RedIsEgoLane(), np.zeros((H, W), np.uint8))
+    with pytest.raises(FreespaceInputError, match="float32"):
+        segment_image(RedIsEgoLane(), np.zeros((H, W, 3), np.float32))
+
+
+def test_drivable_ids_of_the_built_in_schemes():
+    assert drivable_ids(SCHEMES["default"]) == (1, 2)
+    assert drivable_ids(SCHEMES["binary"]) == (1,)
+    assert drivable_ids(SCHEMES["drivable_obstacles"]) == (1,)
+
+
+@pytest.fixture
+def tiny(tmp_path) -> Path:
+    """Two BDD100K frames, H x W: left half red; labels: left half ego lane (1), right half other lanes (2) on
+    frame a, with its bottom row ignored; frame b (night) all background."""
+    for d in ("images/100k/val", "drivable_maps/labels/val", "labels"):
+        (tmp_path / d).mkdir(parents=True)
+    a = np.zeros((H, W), np.uint8)
+    a[:, : W // 2], a[:, W // 2 :] = 1, 2
+    for name, ids in (("a", a), ("b", np.zeros((H, W), np.uint8))):
+        Image.fromarray(_left_half_red(H, W)).save(tmp_path / "images/100k/val" / f"{name}.png")
+        Image.fromarray(ids).save(tmp_path / "drivable_maps/labels/val" / f"{name}_drivable_id.png")
+    frames = [{"name": "a.png", "attributes": {}}, {"name": "b.png", "attributes": {"timeofday": "night"}}]
+    (tmp_path / "labels/bdd100k_labels_images_val.json").write_text(json.dumps(frames))
+    return tmp_path
+
+
+def test_evaluate_by_hand(tiny, tmp_path):
+    data = load_road_dataset(tiny, "bdd100k", "val")
+    result = evaluate_segmentation(Segmenter(RedIsEgoLane(), data.scheme), data, report_dir=tmp_path / "r")
+    # a: left ego lane predicted ego lane (48 px), right other lanes predicted background (48 px)
+    # b: left background predicted ego lane (48 px), right background predicted background (48 px)
+    expected = np.zeros((4, 4), np.int64)
+    expected[1, 1], expected[2, 0], expected[0, 1], expected[0, 0] = 48, 48, 48, 48
+    np.testing.assert_array_equal(result.confusion.matrix, expected)
+    d = result.to_dict()
+    assert d["iou"] == {"background": 48 / 144, "ego_lane": 48 / 96, "other_lanes": 0.0, "obstacle": None}
+    assert d["miou"] == pytest.approx((1 / 3 + 1 / 2 + 0) / 3)
+    assert d["pixel_accuracy"] == 0.5
+    assert d["binary_drivable_iou"] == pytest.approx(48 / 144)  # drivable: a's 96 px; predicted: 96 px, 48 shared
+    night = d["conditions"]["night"]
+    assert night["frames"] == 1 and night["pixel_accuracy"] == 0.5 and night["binary_drivable_iou"] == 0.0
+    assert result.frames == 2 and result.timed_frames == 1 and result.frames_per_second > 0
+    saved = json.loads((tmp_path / "r" / "report.json").read_text())
+    assert saved["iou"] == d["iou"] and saved["frames"] == 2
+    assert [p.name for p in result.overlays] == ["a.png", "b.png"]
+    assert Image.open(result.overlays[0]).size == (2 * W, H)
+
+
+def test_evaluate_refuses_another_scheme(tiny):
+    data = load_road_dataset(tiny, "bdd100k", "val", "binary")
+    with pytest.raises(FreespaceInputError, match="differs from the model's"):
+        evaluate_segmentation(Segmenter(RedIsEgoLane(), SCHEMES["default"]), data)
+
+
+def test_load_segmenter(tmp_path):
+    torch.manual_seed(0)
+    model = create_model("deeplabv3plus", width=0.25, aspp_channels=8, low_level_channels=8, decoder_channels=8)
+    save_checkpoint(tmp_path / "plain", model)  # no training metadata: the built-in scheme of its classes
+    s = load_segmenter(tmp_path / "plain")
+    assert s.scheme is SCHEMES["default"] and s.input_size is None
+    assert s.segment(np.zeros((20, 30, 3), np.uint8)).shape == (20, 30)
+    meta = {"scheme": SCHEMES["default"].to_dict(), "input_size": [16, 24]}
+    save_checkpoint(tmp_path / "card", model, metadata=meta)
+    assert load_segmenter(tmp_path / "card" / "model.safetensors").input_size == (16, 24)
+
+    from freespace.grid import GridSpec
+
+    grid = GridSpec(x_min=-0.1, x_max=0.1, y_min=-0.08, y_max=0.08)
+    save_checkpoint(tmp_path / "cgm", create_model("cgmnet", grid=grid, hidden=8))
+    with pytest.raises(FreespaceInputError, match="expected a segmentation checkpoint"):
+        load_segmenter(tmp_path / "cgm")
+    odd = create_model("deeplabv3plus", width=0.25, aspp_channels=8, classes=("road", "sky", "car"))
+    save_checkpoint(tmp_path / "odd", odd)
+    with pytest.raises(FreespaceInputError, match="no built-in scheme has its classes"):
+        load_segmenter(tmp_path / "odd")
