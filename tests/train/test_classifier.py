@@ -5,7 +5,7 @@ import torch
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec
 from freespace.models import create_model, load_checkpoint
-from freespace.train.classifier import TrainConfig, predict_proba, train_classifier
+from freespace.train.classifier import TrainConfig, predict_proba, shift_batch, train_classifier
 
 SPEC = GridSpec(x_min=0, x_max=0.2, y_min=0, y_max=0.16, resolution=0.01)  # (2, 16, 20)
 
@@ -97,3 +97,20 @@ def test_errors(tmp_path):
         train_classifier(_model(), empty, empty, TrainConfig(), tmp_path, log=None)
     with pytest.raises(FreespaceInputError, match="resume"):
         train_classifier(_model(), _data(8, 0), _data(8, 1), TrainConfig(), tmp_path / "none", resume=True, log=None)
+
+
+def test_cosine_schedule_and_validation():
+    cfg = TrainConfig(epochs=4, lr=0.01)
+    assert [round(cfg.epoch_lr(e), 6) for e in range(4)] == [0.01, 0.008536, 0.005, 0.001464]
+    assert TrainConfig(epochs=4, lr=0.01, lr_schedule="constant").epoch_lr(3) == 0.01
+    for bad in ({"lr_schedule": "step"}, {"shift": 0.5}, {"shift": -0.1}):
+        with pytest.raises(FreespaceInputError):
+            TrainConfig(**bad)
+
+
+def test_shift_batch_moves_cells_and_empties_the_rest():
+    x = torch.arange(2 * 3 * 4, dtype=torch.float32).reshape(1, 2, 3, 4) + 1
+    out = shift_batch(x, 1, -2)
+    assert out.shape == x.shape and out[0, :, 0].abs().sum() == 0 and out[0, :, :, 2:].abs().sum() == 0
+    torch.testing.assert_close(out[0, :, 1:, :2], x[0, :, :2, 2:])
+    assert shift_batch(x, 0, 0).equal(x) and shift_batch(x, 3, 0).abs().sum() == 0

@@ -31,21 +31,32 @@ class TrainConfig:
     Attributes:
         epochs: passes over the training split.
         batch_size: frames per step.
-        lr: Adam learning rate.
-        weight_decay: Adam's L2 term.
+        lr: Adam learning rate (the peak of the schedule).
+        lr_schedule: "cosine" (from ``lr`` at the first epoch down to 0 after the last, one value per epoch,
+            computed from ``epochs``: a resume with more epochs follows the longer schedule from there on) or
+            "constant".
+        weight_decay: Adam's L2 term. 5e-4 by default: with FC 1024's 34 M weights and a few thousand frames the
+            paper's network memorises its training split without it.
         seed: seeds initialisation, shuffling, augmentation and dropout.
         threads: torch intra-op threads (None: torch's default).
         hflip: augment by mirroring each training frame left-right (the last axis, x) with probability 0.5: a
             mirrored barn is as real as the original, and the label does not change.
+        shift: augment by moving each batch across the grid by a random whole number of cells, up to this share
+            of the grid's width (x, last axis) and height (y, second last), emptying the cells moved in: a sensor
+            a few centimetres to the side sees the same situation. 0 turns it off. The barn simulator keeps the
+            most protruding head point at least 15 cm inside the label region, so 5 % (7 cm x, 5 cm y on the
+            paper's grid) leaves every label true.
     """
 
     epochs: int = 12
     batch_size: int = 32
     lr: float = 1e-3
-    weight_decay: float = 0.0
+    lr_schedule: str = "cosine"
+    weight_decay: float = 5e-4
     seed: int = 0
     threads: int | None = None
     hflip: bool = True
+    shift: float = 0.05
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -56,6 +67,35 @@ class TrainConfig:
             raise FreespaceInputError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
             raise FreespaceInputError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise FreespaceInputError(
+                f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}"
+            )
+        if not (isinstance(self.shift, int | float) and math.isfinite(self.shift) and 0 <= self.shift < 0.5):
+            raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
+
+    def epoch_lr(self, epoch: int) -> float:
+        """Learning rate of epoch ``epoch`` (0-based)."""
+        if self.lr_schedule == "constant":
+            return self.lr
+        return self.lr * 0.5 * (1.0 + math.cos(math.pi * epoch / self.epochs))
+
+
+LR_SCHEDULES: tuple[str, ...] = ("cosine", "constant")
+
+
+def shift_batch(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
+    """``x`` (..., H, W) moved by ``dy`` rows and ``dx`` columns, the cells moved in set to 0 (a copy)."""
+    out = torch.zeros_like(x)
+    h, w = x.shape[-2:]
+    if abs(dy) >= h or abs(dx) >= w:
+        return out
+    src_y = slice(max(-dy, 0), h - max(dy, 0))
+    dst_y = slice(max(dy, 0), h - max(-dy, 0))
+    src_x = slice(max(-dx, 0), w - max(dx, 0))
+    dst_x = slice(max(dx, 0), w - max(-dx, 0))
+    out[..., dst_y, dst_x] = x[..., src_y, src_x]
+    return out
 
 
 @dataclass
@@ -156,7 +196,8 @@ def train_classifier(
         tensors, meta = load_tensors(state_path)
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
         saved_cfg = dict(meta.get("train_config") or {})
-        if {**saved_cfg, "epochs": config.epochs} != asdict(config):  # only the number of epochs may grow
+        # only the number of epochs may grow (fields added since the run started take their defaults)
+        if {**asdict(TrainConfig()), **saved_cfg, "epochs": config.epochs} != asdict(config):
             raise FreespaceInputError(
                 "resume needs the same training config as the run it continues (only --epochs may change)", state_path
             )
@@ -169,12 +210,22 @@ def train_classifier(
         order = torch.randperm(len(x_train), generator=shuffle)
         model.train()
         flips = torch.rand(len(order), generator=shuffle) < 0.5
+        n_batches = -(-len(order) // config.batch_size)
+        h, w = x_train.shape[-2:]
+        max_dy, max_dx = round(config.shift * h), round(config.shift * w)
+        dys = torch.randint(-max_dy, max_dy + 1, (n_batches,), generator=shuffle).tolist()
+        dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
+        for group in optimizer.param_groups:
+            group["lr"] = config.epoch_lr(epoch)
         for i in range(0, len(order), config.batch_size):
             idx = order[i : i + config.batch_size]
             xb = x_train[idx]
             if config.hflip:
                 flip = flips[i : i + config.batch_size]
                 xb = torch.where(flip.view(-1, *([1] * (xb.ndim - 1))), xb.flip(-1), xb)
+            b = i // config.batch_size
+            if dys[b] or dxs[b]:
+                xb = shift_batch(xb, dys[b], dxs[b])
             loss = nn.functional.cross_entropy(model(xb), y_train[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
