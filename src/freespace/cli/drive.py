@@ -1,8 +1,12 @@
-"""``freespace drive train | eval | segment | generate``: drivable-space segmentation of road images (DeepLabV3+).
+"""``freespace drive train | eval | segment | measure | generate``: drivable-space segmentation of road images.
 
 Training configs are TOML or JSON files with :class:`~freespace.train.segmentation.SegTrainConfig`'s fields (a
 ``[model]`` table for the network); without ``--config`` the built-in default trains (MobileNetV2 1.0, output
 stride 16, 360 x 640 frames). Under ``torchrun`` the same ``train`` command runs data-parallel on every process.
+
+``measure`` turns a segmentation (a freespace checkpoint, or any segmentation ONNX model through onnxruntime) and a
+camera calibration into metres: the free distance ahead in the ego lane (or a vehicle-wide corridor of a binary
+drivable map) and the free-space boundary's distance per image column (:mod:`freespace.eval.measure`).
 """
 
 from __future__ import annotations
@@ -19,6 +23,17 @@ from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes")
+#: The choices of ``measure``'s ONNX options (as in :mod:`freespace.eval.onnx_segmenter`, not imported here: the
+#: CLI starts without torch and onnxruntime).
+ONNX_LAYOUTS = ("nchw", "nhwc")
+ONNX_KINDS = ("logits", "probabilities", "binary", "ids")
+ONNX_ACTIVATIONS = ("auto", "sigmoid", "none")
+#: ``measure`` options that only mean something with ``--onnx`` (argparse dest names).
+ONNX_ONLY = (
+    "onnx_input_size", "onnx_layout", "onnx_output_layout", "onnx_scale", "onnx_mean", "onnx_std", "onnx_input",
+    "onnx_output", "onnx_kind", "onnx_binary_activation", "drivable_channels", "ego_channel", "other_channel",
+    "obstacle_channels",
+)  # fmt: skip
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
 
 
@@ -71,6 +86,47 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     s.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     s.set_defaults(run=run_segment)
+
+    m = ds.add_parser(
+        "measure", help="free distance ahead and the free-space boundary in metres, from a calibrated camera"
+    )
+    m.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
+    m.add_argument(
+        "--calib", required=True, metavar="FILE", help="road camera calibration: freespace JSON, or a KITTI calib .txt"
+    )
+    m.add_argument("--checkpoint", metavar="PATH", help="a freespace segmentation checkpoint (run folder or file)")
+    m.add_argument("--onnx", metavar="MODEL.onnx", help="any segmentation ONNX model, run with onnxruntime (CPU)")
+    m.add_argument(
+        "--corridor-m", type=float, default=1.8, metavar="M", help="width of the corridor ahead, metres (1.8)"
+    )
+    m.add_argument("--bottom-ignore-rows", type=int, default=0, metavar="N", help="bottom rows to skip (the hood)")
+    m.add_argument("--max-distance-m", type=float, metavar="M", help="ignore ground farther than this for free ahead")
+    m.add_argument("--out", metavar="DIR", help="write <stem>_measure.png (overlay) and <stem>.json here")
+    m.add_argument("--json", action="store_true", help="print one JSON array, one object per image")
+    m.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N, for --checkpoint (default: cuda if any)")
+    m.add_argument("--threads", type=int, metavar="T", help="torch / onnxruntime CPU threads")
+    o = m.add_argument_group("ONNX model (with --onnx; defaults from a freespace-exported model's metadata)")
+    o.add_argument("--onnx-input-size", nargs=2, type=int, metavar=("H", "W"), help="default: the model's static size")
+    o.add_argument("--onnx-layout", choices=ONNX_LAYOUTS, help="input layout (default nchw, or nhwc by its shape)")
+    o.add_argument("--onnx-output-layout", choices=ONNX_LAYOUTS, help="layout of a 4-D output (default: the input's)")
+    o.add_argument("--onnx-scale", type=float, metavar="S", help="pixels are divided by S: 255 -> [0, 1] (default), 1")
+    o.add_argument("--onnx-mean", nargs="+", type=float, metavar="M", help="mean per RGB channel, after the scaling")
+    o.add_argument("--onnx-std", nargs="+", type=float, metavar="S", help="std per RGB channel, after the scaling")
+    o.add_argument("--onnx-input", metavar="NAME", help="graph input (default: the first)")
+    o.add_argument("--onnx-output", metavar="NAME", help="graph output (default: the first)")
+    o.add_argument(
+        "--onnx-kind", choices=ONNX_KINDS, help="what the output is (default: ids if integer, binary if 1 channel)"
+    )
+    o.add_argument(
+        "--onnx-binary-activation",
+        choices=ONNX_ACTIVATIONS,
+        help="one-channel output: sigmoid (logits), none (probabilities), auto (by its range; the default)",
+    )
+    o.add_argument("--drivable-channels", nargs="+", type=int, metavar="K", help="output channels that are drivable")
+    o.add_argument("--ego-channel", type=int, metavar="K", help="the ego-lane channel (then lanes are told apart)")
+    o.add_argument("--other-channel", type=int, metavar="K", help="the other-lanes channel")
+    o.add_argument("--obstacle-channels", nargs="+", type=int, metavar="K", help="obstacle channels")
+    m.set_defaults(run=run_measure)
 
     g = ds.add_parser("generate", help="simulated road frames with drivable labels, in the BDD100K 2018 layout")
     g.add_argument("--n", required=True, type=int, metavar="N", help="number of frames")
@@ -277,6 +333,168 @@ def run_segment(args: argparse.Namespace) -> int:
         print(f"{path}: {targets[0]} ({image.shape[1]} x {image.shape[0]}), {targets[1].name}")
     if done == 0 and failed == 0:
         raise FreespaceInputError("no images found", " ".join(args.images))
+    return EXIT_USAGE if failed else EXIT_OK
+
+
+class _Cameras:
+    """The road camera of ``--calib`` for each image size (a KITTI calibration holds no image size; a JSON one is
+    rescaled to an image of the same aspect ratio)."""
+
+    def __init__(self, calib: str) -> None:
+        from freespace.geometry import RoadCamera
+
+        self.path = Path(calib)
+        self.kitti = self.path.suffix.lower() == ".txt"
+        self.camera = RoadCamera.from_kitti(self.path) if self.kitti else RoadCamera.from_json(self.path)
+        self._by_size = {self.camera.shape: self.camera}
+
+    def for_size(self, shape: tuple[int, int]):
+        from dataclasses import replace
+
+        from freespace.geometry import RoadCamera
+
+        if shape in self._by_size:
+            return self._by_size[shape]
+        h, w = shape
+        if self.kitti:
+            camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
+        else:
+            ch, cw = self.camera.shape
+            if w * ch != h * cw:
+                raise FreespaceInputError(
+                    f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch} (another aspect ratio)"
+                )
+            camera = replace(self.camera, intrinsics=self.camera.intrinsics.scaled(w / cw))
+            if camera.shape != shape:
+                raise FreespaceInputError(f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch}")
+        self._by_size[shape] = camera
+        return camera
+
+
+def _measure_segmenter(args: argparse.Namespace):
+    """A function image (H, W, 3) uint8 -> (class map in measure's ids, ego_available, scheme for the colours)."""
+    from freespace.drive import SCHEMES
+    from freespace.eval.measure import standard_class_map
+
+    if (args.checkpoint is None) == (args.onnx is None):
+        raise FreespaceInputError("give exactly one of --checkpoint PATH or --onnx MODEL.onnx")
+    if args.onnx is None:
+        given = [f"--{name.replace('_', '-')}" for name in ONNX_ONLY if getattr(args, name) is not None]
+        if given:
+            raise FreespaceInputError(f"{', '.join(given)} only apply to --onnx models")
+        from freespace.eval.segmentation import load_segmenter
+
+        segmenter = load_segmenter(args.checkpoint, device=_eval_device(args))
+
+        def segment_checkpoint(image):
+            class_map, ego = standard_class_map(segmenter.segment(image), segmenter.scheme)
+            return class_map, ego, SCHEMES["default"] if ego else SCHEMES["binary"]
+
+        return segment_checkpoint
+
+    from freespace.eval.onnx_segmenter import load_onnx_segmenter
+
+    onnx = load_onnx_segmenter(
+        args.onnx,
+        input_size=None if args.onnx_input_size is None else tuple(args.onnx_input_size),
+        layout=args.onnx_layout,
+        output_layout=args.onnx_output_layout,
+        scale=args.onnx_scale,
+        mean=None if args.onnx_mean is None else tuple(args.onnx_mean),
+        std=None if args.onnx_std is None else tuple(args.onnx_std),
+        input_name=args.onnx_input,
+        output_name=args.onnx_output,
+        output_kind=args.onnx_kind,
+        binary_activation=args.onnx_binary_activation or "auto",
+        drivable_channels=None if args.drivable_channels is None else tuple(args.drivable_channels),
+        ego_channel=args.ego_channel,
+        other_channel=args.other_channel,
+        obstacle_channels=None if args.obstacle_channels is None else tuple(args.obstacle_channels),
+        threads=args.threads,
+    )
+
+    def segment_onnx(image):
+        class_map = onnx.segment(image)
+        return class_map, onnx.ego_available, onnx.scheme
+
+    return segment_onnx
+
+
+def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
+    ahead = record["free_ahead_m"]
+    where = "in ego lane" if record["ego_available"] else f"in a {record['corridor_m']:g} m corridor"
+    text = f"{path}: free ahead {where}: " + ("none" if ahead is None else f"{ahead:.1f} m")
+    columns = record["boundary"]
+    seen = sum(c["row"] is not None for c in columns)
+    nearest = record["nearest_boundary_m"]
+    text += f"; boundary in {seen}/{len(columns)} columns"
+    if nearest is not None:
+        text += f", nearest {nearest:.1f} m"
+    if written:
+        text += f"; {', '.join(str(p) for p in written)}"
+    return text
+
+
+def run_measure(args: argparse.Namespace) -> int:
+    from freespace.core.atomic import atomic_write
+    from freespace.drive import read_rgb
+    from freespace.eval.measure import draw_measurement, measure_free_space
+    from freespace.eval.segmentation import png_bytes
+
+    _positive("--threads", args.threads)
+    _positive("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
+    if not args.corridor_m > 0 or args.corridor_m == float("inf"):
+        raise FreespaceInputError(f"--corridor-m must be a positive number of metres, got {args.corridor_m}")
+    if args.max_distance_m is not None and not args.max_distance_m > 0:
+        raise FreespaceInputError(f"--max-distance-m must be a positive number of metres, got {args.max_distance_m}")
+    segment = _measure_segmenter(args)
+    cameras = _Cameras(args.calib)
+    out = None if args.out is None else Path(args.out)
+    records: list[dict] = []
+    failed, stems = 0, set()
+    for path in _expand_images(args.images):
+        targets: tuple[Path, ...] = ()
+        try:
+            if out is not None:
+                if path.stem in stems:
+                    raise FreespaceInputError(
+                        f"another input is also named {path.stem!r}; its outputs would collide", path
+                    )
+                targets = (out / f"{path.stem}_measure.png", out / f"{path.stem}.json")
+                if any(t.resolve() == path.resolve() for t in targets):
+                    raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
+            image = read_rgb(path)
+            camera = cameras.for_size(image.shape[:2])
+            class_map, ego, scheme = segment(image)
+            measurement = measure_free_space(
+                class_map,
+                camera,
+                ego_available=ego,
+                corridor_m=args.corridor_m,
+                bottom_ignore_rows=args.bottom_ignore_rows,
+                max_distance_m=args.max_distance_m,
+            )
+            record = {"path": str(path), **measurement.to_dict()}
+            blobs: tuple[bytes, ...] = ()
+            if out is not None:
+                picture = draw_measurement(image, class_map, measurement, camera, scheme)
+                blobs = (png_bytes(picture), (json.dumps(record, indent=2) + "\n").encode())
+        except FreespaceError as exc:
+            message = str(exc)
+            error(message if str(path) in message else f"{path}: {message}")
+            failed += 1
+            continue
+        stems.add(path.stem)
+        for target, blob in zip(targets, blobs, strict=True):
+            with atomic_write(target) as tmp:
+                tmp.write_bytes(blob)
+        records.append(record)
+        if not args.json:
+            print(_measure_line(path, record, targets), flush=True)
+    if not records and failed == 0:
+        raise FreespaceInputError("no images found", " ".join(args.images))
+    if args.json:
+        print(json.dumps(records))
     return EXIT_USAGE if failed else EXIT_OK
 
 

@@ -1,0 +1,477 @@
+"""How far the road is free: the free distance ahead, the free-space boundary per column, and a picture of both.
+
+From a class map (what a segmenter says each pixel is) and a calibrated road camera
+(:class:`~freespace.geometry.camera.RoadCamera`), metres in the road frame (X right, Y forward, Z up)::
+
+    class_map (H, W) uint8      ``default`` ids (0 background, 1 ego lane, 2 other lanes, 3 obstacle) when
+                                ``ego_available``, else binary (0 not drivable, 1 drivable)
+    free ahead                  :func:`~freespace.geometry.freespace.free_ahead` in a straight corridor of
+                                ``corridor_m`` (the vehicle's width) centred ahead: free = the ego lane (class 1)
+                                with an ego lane, the drivable area (class 1) in a binary map; the distance Y of
+                                the nearest corridor pixel that is not free (None when nothing is free)
+    boundary                    :func:`~freespace.geometry.freespace.free_boundary` over every drivable class
+                                ({1, 2} with an ego lane, {1} binary): per column the last free row reachable from
+                                the bottom, and its flat-ground distance Y (None at or above the horizon, or
+                                where the column has no free pixel)
+    depth (optional)            a metric depth map ``depth_m`` (H, W), z along the optical axis in metres (e.g. a
+                                depth network's): each boundary pixel is back-projected, ``p_cam = z * ((u - cx) /
+                                fx, (v - cy) / fy, 1)``, moved to the road frame, ``p_road = R p_cam + (0, 0, h)``,
+                                and its Y is the column's depth distance; unlike flat ground it needs no road plane
+    fused (with depth)          per column, :class:`FusionRule`
+
+Fusion rule (:class:`FusionRule`, defaults 20 m and 25 %): flat-ground geometry is exact on a flat road and its
+error grows with the square of the distance (a pitch error e moves a point at Y by about ``Y^2 e / h``: 1 degree at
+1.5 m height is 0.5 m at 7 m but 10 m at 30 m; :func:`~freespace.geometry.ground.pitch_error_sensitivity`), while
+a depth network's error is roughly a constant fraction of the distance. So per column:
+
+* geometry when it is at most ``geometry_trust_m`` (20 m) **and** the depth distance agrees with it within
+  ``max_disagreement`` (25 %) of the geometric distance;
+* otherwise the depth distance: beyond 20 m, or where the two disagree by more than 25 %, which flat ground cannot
+  explain (a slope, a crest, the car pitching under braking);
+* where only one of them exists (geometry has none at or above the horizon; depth none where it is 0, NaN or
+  negative), that one; neither: None.
+
+``fused_source`` records which one each column took.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from PIL import Image, ImageDraw, ImageFont
+
+from freespace.core.errors import FreespaceInputError
+from freespace.drive.labels import LabelScheme, overlay
+from freespace.eval.onnx_segmenter import ClassMapping
+from freespace.eval.segmentation import check_rgb, drivable_ids
+from freespace.geometry.camera import RoadCamera
+from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, boundary_distances, free_ahead, free_boundary
+from freespace.geometry.ground import ground_to_pixel
+
+#: The ego-lane id (``default`` scheme) and the drivable id (``binary``): the class free_ahead counts as free.
+EGO_OR_DRIVABLE = 1
+#: Drivable ids of the boundary: ego lane + other lanes (``default``), drivable (``binary``).
+DRIVABLE_WITH_EGO: tuple[int, ...] = (1, 2)
+DRIVABLE_BINARY: tuple[int, ...] = (1,)
+#: Drawing colours (RGB).
+RING_COLOUR = (255, 255, 255)
+BOUNDARY_COLOUR = (255, 48, 48)
+CAPTION_COLOUR = (255, 255, 255)
+CAPTION_BACKGROUND = (0, 0, 0)
+_DECIMALS = 3  # JSON distances to the millimetre
+#: Rings closer than this to the previous one straight ahead (pixels) are not drawn, nor any beyond them.
+MIN_RING_GAP_PX = 4.0
+
+
+@dataclass(frozen=True)
+class FusionRule:
+    """When to trust flat-ground geometry and when the depth map (module docstring).
+
+    Attributes:
+        geometry_trust_m: geometry is used up to this distance, metres (> 0).
+        max_disagreement: largest relative difference |depth - geometry| / geometry at which geometry is still
+            used (> 0; 0.25 = 25 %).
+    """
+
+    geometry_trust_m: float = 20.0
+    max_disagreement: float = 0.25
+
+    def __post_init__(self) -> None:
+        for name in ("geometry_trust_m", "max_disagreement"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+                raise FreespaceInputError(f"FusionRule.{name} must be a positive number, got {v!r}")
+            object.__setattr__(self, name, float(v))
+
+    def to_dict(self) -> dict[str, float]:
+        return {"geometry_trust_m": self.geometry_trust_m, "max_disagreement": self.max_disagreement}
+
+
+def fuse_distances(
+    geometry_m: np.ndarray, depth_m: np.ndarray, rule: FusionRule | None = None
+) -> tuple[np.ndarray, np.ndarray]:
+    """Per-column fused distance and its source (:class:`FusionRule`).
+
+    Args:
+        geometry_m: (W,) flat-ground distances, metres, NaN where none.
+        depth_m: (W,) depth-map distances, metres, NaN where none.
+        rule: the thresholds; None: ``FusionRule()`` (20 m, 25 %).
+
+    Returns:
+        ``(fused (W,) float64 metres, NaN where neither; source (W,) object: "geometry", "depth" or None)``.
+    """
+    rule = FusionRule() if rule is None else rule
+    g = np.asarray(geometry_m, dtype=np.float64)
+    d = np.asarray(depth_m, dtype=np.float64)
+    if g.shape != d.shape or g.ndim != 1:
+        raise FreespaceInputError(f"geometry and depth distances must be (W,) alike, got {g.shape} and {d.shape}")
+    has_g, has_d = np.isfinite(g), np.isfinite(d)
+    with np.errstate(invalid="ignore"):
+        agree = np.abs(d - g) <= rule.max_disagreement * np.abs(g)
+    use_geometry = has_g & (~has_d | ((g <= rule.geometry_trust_m) & agree))
+    use_depth = has_d & ~use_geometry
+    fused = np.where(use_geometry, g, np.where(use_depth, d, np.nan))
+    source = np.full(g.shape, None, dtype=object)
+    source[use_geometry] = "geometry"
+    source[use_depth] = "depth"
+    return fused, source
+
+
+def depth_ground_distance(camera: RoadCamera, depth_m: np.ndarray) -> np.ndarray:
+    """Longitudinal road distance Y of every pixel of a metric depth map, without the flat-ground assumption.
+
+    Pixel (u, v) with depth z (metres along the optical axis) is the camera point
+    ``z * ((u - cx) / fx, (v - cy) / fy, 1)``; in the road frame ``R @ p_cam + (0, 0, h)``, whose Y (forward)
+    is returned. The centre's Y is 0, so Y is ``z * (R @ d_cam)_Y``.
+
+    Args:
+        camera: the road camera (its image size is the depth map's).
+        depth_m: (H, W) float depth, metres, z along the optical axis; 0, negative or non-finite = no depth.
+
+    Returns:
+        (H, W) float64 metres, NaN where there is no depth.
+    """
+    if not isinstance(camera, RoadCamera):
+        raise FreespaceInputError(f"camera must be a RoadCamera, got {type(camera).__name__}")
+    z = np.asarray(depth_m)
+    if z.shape != camera.shape or not np.issubdtype(z.dtype, np.floating):
+        raise FreespaceInputError(
+            f"depth_m must be a float (H, W) = {camera.shape} map in metres, got {z.shape} {z.dtype}"
+        )
+    k = camera.intrinsics
+    height, width = camera.shape
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(width, dtype=np.float64), indexing="ij")
+    r = camera.rotation
+    forward = r[1, 0] * (u - k.cx) / k.fx + r[1, 1] * (v - k.cy) / k.fy + r[1, 2]  # (R d_cam)_Y, d_cam z = 1
+    z = z.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(z) & (z > 0)
+    return np.where(valid, z * forward, np.nan)
+
+
+def standard_class_map(class_map: np.ndarray, scheme: LabelScheme) -> tuple[np.ndarray, bool]:
+    """A class map of any label scheme in the form :func:`measure_free_space` takes.
+
+    Schemes with an ``ego_lane`` class give ``default`` ids (``ego_lane`` 1, ``other_lanes`` and ``drivable`` 2,
+    ``obstacle`` 3, anything else 0), with ``ego_available`` True; the others give binary ids (1 for the scheme's
+    drivable classes: those BDD100K's direct and alternative areas map to), False.
+
+    Args:
+        class_map: (H, W) uint8 ids of ``scheme`` (the ignore index becomes 0).
+        scheme: the label scheme.
+
+    Returns:
+        ``(class map (H, W) uint8, ego_available)``.
+    """
+    if not isinstance(class_map, np.ndarray) or class_map.ndim != 2 or class_map.dtype != np.uint8:
+        got = f"{class_map.shape} {class_map.dtype}" if isinstance(class_map, np.ndarray) else type(class_map).__name__
+        raise FreespaceInputError(f"class_map must be an (H, W) uint8 array, got {got}")
+    mapping = ClassMapping.from_classes(scheme.classes)
+    if mapping is None or not mapping.ego_available:
+        mapping = ClassMapping(drivable=drivable_ids(scheme))
+    lut = np.zeros(256, dtype=np.uint8)
+    table = mapping.lut(scheme.num_classes)
+    lut[: table.size] = table
+    return lut[class_map], mapping.ego_available
+
+
+def _clean(x: float) -> float | None:
+    return None if x is None or not math.isfinite(x) else round(float(x), _DECIMALS)
+
+
+@dataclass(frozen=True, eq=False)
+class FreeSpaceMeasurement:
+    """What :func:`measure_free_space` found (metres, road frame: Y forward).
+
+    Attributes:
+        free_ahead_m: free distance straight ahead in the corridor (ego lane or drivable area), metres; None
+            when nothing is free.
+        ego_available: whether the class map had an ego lane (else the corridor runs over the drivable area).
+        corridor_m: the corridor's width, metres.
+        image_size: (H, W) of the class map, pixels.
+        boundary_rows: (W,) int64 last free row per column; H where the column has no free pixel.
+        geometry_m: (W,) float64 flat-ground distance of each boundary pixel, NaN where none.
+        depth_distance_m: (W,) float64 depth-map distance of each boundary pixel, NaN where none; None without a
+            depth map.
+        fused_m: (W,) float64 fused distance (:class:`FusionRule`); None without a depth map.
+        fused_source: (W,) object "geometry" / "depth" / None per column; None without a depth map.
+        fusion: the rule used, or None without a depth map.
+        free_ids: the class ids the boundary counted as free.
+    """
+
+    free_ahead_m: float | None
+    ego_available: bool
+    corridor_m: float
+    image_size: tuple[int, int]
+    boundary_rows: np.ndarray
+    geometry_m: np.ndarray
+    depth_distance_m: np.ndarray | None = None
+    fused_m: np.ndarray | None = None
+    fused_source: np.ndarray | None = None
+    fusion: FusionRule | None = None
+    free_ids: tuple[int, ...] = field(default=DRIVABLE_WITH_EGO)
+
+    @property
+    def distances_m(self) -> np.ndarray:
+        """(W,) the best per-column distance: fused with a depth map, else flat-ground geometry (NaN: none)."""
+        return self.geometry_m if self.fused_m is None else self.fused_m
+
+    def nearest_boundary_m(self) -> float | None:
+        """The nearest boundary distance over all columns (:attr:`distances_m`), metres; None when none."""
+        d = self.distances_m[np.isfinite(self.distances_m)]
+        return float(d.min()) if d.size else None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready: ``free_ahead_m``, basis, corridor, image size, per-column ``boundary`` entries
+        ``{"column", "row", "distance_m"}`` (plus ``depth_distance_m``, ``fused_distance_m``, ``fused_source``
+        with a depth map); NaN and missing rows as null, metres to the millimetre."""
+        height, _ = self.image_size
+        columns = []
+        for u, row in enumerate(self.boundary_rows.tolist()):
+            entry: dict[str, Any] = {
+                "column": u,
+                "row": None if row >= height else int(row),
+                "distance_m": _clean(self.geometry_m[u]),
+            }
+            if self.depth_distance_m is not None and self.fused_m is not None and self.fused_source is not None:
+                entry["depth_distance_m"] = _clean(self.depth_distance_m[u])
+                entry["fused_distance_m"] = _clean(self.fused_m[u])
+                entry["fused_source"] = self.fused_source[u]
+            columns.append(entry)
+        nearest = self.nearest_boundary_m()
+        return {
+            "free_ahead_m": None if self.free_ahead_m is None else _clean(self.free_ahead_m),
+            "free_ahead_basis": "ego_lane" if self.ego_available else "drivable_corridor",
+            "ego_available": self.ego_available,
+            "corridor_m": self.corridor_m,
+            "image_size": list(self.image_size),
+            "nearest_boundary_m": None if nearest is None else _clean(nearest),
+            "fusion": None if self.fusion is None else self.fusion.to_dict(),
+            "boundary": columns,
+        }
+
+
+def measure_free_space(
+    class_map: np.ndarray,
+    camera: RoadCamera,
+    *,
+    ego_available: bool,
+    corridor_m: float = DEFAULT_CORRIDOR_M,
+    bottom_ignore_rows: int = 0,
+    ignore_mask: np.ndarray | None = None,
+    depth_m: np.ndarray | None = None,
+    max_distance_m: float | None = None,
+    fusion: FusionRule | None = None,
+) -> FreeSpaceMeasurement:
+    """Free distance ahead and the per-column free-space boundary of one class map (module docstring).
+
+    Args:
+        class_map: (H, W) uint8: ``default`` ids (0 background, 1 ego lane, 2 other lanes, 3 obstacle) when
+            ``ego_available``, else binary (1 drivable); H, W the camera's image size.
+        camera: the road camera.
+        ego_available: whether the map distinguishes the ego lane.
+        corridor_m: width of the straight corridor ahead (the vehicle's), metres.
+        bottom_ignore_rows: bottom rows to skip (the car's hood).
+        ignore_mask: (H, W) bool, True where a pixel is skipped; None: none.
+        depth_m: (H, W) float metric depth, metres along the optical axis, for the depth and fused distances;
+            None: geometry only.
+        max_distance_m: ground points beyond this do not count for ``free_ahead_m`` (None: all below the
+            horizon; without a block in the corridor the result is then its farthest free pixel).
+        fusion: the rule of the fused distance; None: ``FusionRule()`` (20 m, 25 %).
+
+    Returns:
+        :class:`FreeSpaceMeasurement`.
+
+    Raises:
+        FreespaceInputError: a class map, mask or depth map of the wrong shape or type, bad corridor or rows.
+    """
+    if not isinstance(camera, RoadCamera):
+        raise FreespaceInputError(f"camera must be a RoadCamera, got {type(camera).__name__}")
+    if not isinstance(class_map, np.ndarray) or class_map.ndim != 2 or not np.issubdtype(class_map.dtype, np.integer):
+        got = f"{class_map.shape} {class_map.dtype}" if isinstance(class_map, np.ndarray) else type(class_map).__name__
+        raise FreespaceInputError(f"class_map must be an (H, W) integer array, got {got}")
+    if class_map.shape != camera.shape:
+        raise FreespaceInputError(
+            f"class_map is {class_map.shape[0]} x {class_map.shape[1]} (H x W), the camera's image is "
+            f"{camera.shape[0]} x {camera.shape[1]}"
+        )
+    if not isinstance(ego_available, bool | np.bool_):
+        raise FreespaceInputError(f"ego_available must be True or False, got {ego_available!r}")
+    fusion = FusionRule() if fusion is None else fusion
+    if not isinstance(fusion, FusionRule):
+        raise FreespaceInputError(f"fusion must be a FusionRule, got {type(fusion).__name__}")
+    ahead = free_ahead(
+        camera,
+        class_map,
+        {EGO_OR_DRIVABLE},
+        corridor_m,
+        bottom_ignore_rows=bottom_ignore_rows,
+        ignore_mask=ignore_mask,
+        max_distance_m=max_distance_m,
+    )
+    free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
+    rows = free_boundary(class_map, free_ids, bottom_ignore_rows, ignore_mask)
+    geometry = boundary_distances(camera, rows)
+    depth_d = fused = source = None
+    if depth_m is not None:
+        ground = depth_ground_distance(camera, depth_m)
+        height, width = camera.shape
+        has = rows < height
+        depth_d = np.full(width, np.nan)
+        depth_d[has] = ground[rows[has], np.arange(width)[has]]
+        fused, source = fuse_distances(geometry, depth_d, fusion)
+    return FreeSpaceMeasurement(
+        free_ahead_m=ahead,
+        ego_available=bool(ego_available),
+        corridor_m=float(corridor_m),
+        image_size=camera.shape,
+        boundary_rows=rows,
+        geometry_m=geometry,
+        depth_distance_m=depth_d,
+        fused_m=fused,
+        fused_source=source,
+        fusion=None if depth_m is None else fusion,
+        free_ids=free_ids,
+    )
+
+
+# --------------------------------------------------------------------------------------------------- drawing
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, stop) index ranges of the True runs of a 1-D mask."""
+    edges = np.diff(np.concatenate([[0], mask.astype(np.int8), [0]]))
+    return list(zip(np.flatnonzero(edges == 1).tolist(), np.flatnonzero(edges == -1).tolist(), strict=True))
+
+
+def ring_points(camera: RoadCamera, radius_m: float, samples: int = 721) -> tuple[np.ndarray, np.ndarray]:
+    """Image points of the ground circle of ``radius_m`` around the point below the camera, in front of it.
+
+    The circle X = r sin(a), Y = r cos(a) for a in (-90, 90) degrees (``samples`` angles, odd: a = 0, straight
+    ahead, is the middle one), projected with :func:`~freespace.geometry.ground.ground_to_pixel`.
+
+    Returns:
+        ``(u, v)`` (samples,) float64 pixels, NaN where a point is behind the image plane.
+    """
+    a = np.linspace(-0.4999 * math.pi, 0.4999 * math.pi, samples)
+    a[samples // 2] = 0.0
+    return ground_to_pixel(camera, radius_m * np.sin(a), radius_m * np.cos(a))
+
+
+def _polyline(draw: ImageDraw.ImageDraw, u: np.ndarray, v: np.ndarray, keep: np.ndarray, colour, width: int) -> None:
+    for start, stop in _runs(keep):
+        pts = [(round(float(x)), round(float(y))) for x, y in zip(u[start:stop], v[start:stop], strict=True)]
+        if len(pts) == 1:
+            draw.point(pts, fill=colour)
+        else:
+            draw.line(pts, fill=colour, width=width)
+
+
+def draw_measurement(
+    image: np.ndarray,
+    class_map: np.ndarray,
+    measurement: FreeSpaceMeasurement,
+    camera: RoadCamera,
+    scheme: LabelScheme,
+    *,
+    ring_step_m: float = 10.0,
+    max_ring_m: float = 100.0,
+) -> np.ndarray:
+    """A picture of a measurement: class colours, the boundary, distance rings and the free distance.
+
+    Drawn over ``overlay(image, class_map, scheme)``: distance rings every ``ring_step_m`` (ground circles
+    around the point below the camera, 1 px white, labelled "10 m", "20 m"... next to their straight-ahead point
+    or the visible point nearest to it; rings crowding the horizon, closer than :data:`MIN_RING_GAP_PX` to the
+    previous one, are left out, and labels that would overlap a nearer one),
+    the free-space boundary (2 px red polyline through each column's last free row, broken where a column has
+    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none") in the top-left corner, in
+    Pillow's default font (H / 40 pixels high, at least 10).
+
+    Args:
+        image: (H, W, 3) uint8 RGB, the camera's image size.
+        class_map: (H, W) uint8 ids of ``scheme``.
+        measurement: from :func:`measure_free_space` on that map.
+        camera: the road camera.
+        scheme: the class map's scheme (``SCHEMES["default"]`` or ``SCHEMES["binary"]``), for its colours.
+        ring_step_m: ring spacing, metres (> 0).
+        max_ring_m: the farthest ring, metres.
+
+    Returns:
+        (H, W, 3) uint8 RGB.
+    """
+    check_rgb(image)
+    if image.shape[:2] != camera.shape or measurement.image_size != camera.shape:
+        raise FreespaceInputError(
+            f"image {image.shape[:2]}, measurement {measurement.image_size} and camera {camera.shape} sizes differ"
+        )
+    if isinstance(ring_step_m, bool) or not isinstance(ring_step_m, int | float) or not ring_step_m > 0:
+        raise FreespaceInputError(f"ring_step_m must be a positive number of metres, got {ring_step_m!r}")
+    if isinstance(max_ring_m, bool) or not isinstance(max_ring_m, int | float) or not max_ring_m > 0:
+        raise FreespaceInputError(f"max_ring_m must be a positive number of metres, got {max_ring_m!r}")
+    height, width = camera.shape
+    picture = Image.fromarray(overlay(image, class_map, scheme))
+    draw = ImageDraw.Draw(picture)
+    try:  # Pillow >= 10.1: the default (FreeType) font at a size that reads at this resolution
+        font = ImageFont.load_default(size=max(10, height // 40))
+    except TypeError:  # older Pillow: its fixed bitmap font
+        font = ImageFont.load_default()
+
+    n_rings = math.floor(max_ring_m / ring_step_m + 1e-9)
+    labels: list[tuple[int, int, int, int]] = []
+    last_mid: float | None = None
+    for i in range(1, n_rings + 1):
+        radius = i * ring_step_m
+        u, v = ring_points(camera, radius)
+        mid = len(u) // 2
+        # Rings crowd toward the horizon: stop once the next one is closer than MIN_RING_GAP_PX straight ahead.
+        if last_mid is not None and np.isfinite(v[mid]) and abs(v[mid] - last_mid) < MIN_RING_GAP_PX:
+            break
+        with np.errstate(invalid="ignore"):
+            near = np.isfinite(u) & np.isfinite(v) & (u > -width) & (u < 2 * width) & (v > -height) & (v < 2 * height)
+            inside = near & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
+        if np.isfinite(v[mid]):
+            last_mid = float(v[mid])
+        if not inside.any():
+            continue
+        _polyline(draw, u, v, near, RING_COLOUR, 1)
+        visible = np.flatnonzero(inside)
+        at = mid if inside[mid] else int(visible[np.argmin(np.abs(visible - mid))])
+        label = f"{radius:g} m"
+        left, top, right, bottom = draw.textbbox((0, 0), label, font=font)
+        x = min(max(round(float(u[at])) + 3, 0), max(width - (right - left), 0))
+        y = min(max(round(float(v[at])) - (bottom - top) - 3, 0), max(height - (bottom - top), 0))
+        box = (x + left, y + top, x + right, y + bottom)
+        if any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in labels):
+            continue  # would overwrite a nearer ring's label
+        labels.append(box)
+        draw.text((x, y), label, fill=RING_COLOUR, font=font)
+
+    rows = measurement.boundary_rows
+    has = rows < height
+    _polyline(draw, np.arange(width, dtype=np.float64), rows.astype(np.float64), has, BOUNDARY_COLOUR, 2)
+
+    ahead = measurement.free_ahead_m
+    caption = f"free ahead in ego lane: {'none' if ahead is None else f'{ahead:.1f} m'}"
+    if not measurement.ego_available:
+        caption += f" ({measurement.corridor_m:g} m corridor)"
+    left, top, right, bottom = draw.textbbox((4, 4), caption, font=font)
+    draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=CAPTION_BACKGROUND)
+    draw.text((4, 4), caption, fill=CAPTION_COLOUR, font=font)
+    return np.asarray(picture, dtype=np.uint8).copy()
+
+
+__all__ = [
+    "BOUNDARY_COLOUR",
+    "RING_COLOUR",
+    "FreeSpaceMeasurement",
+    "FusionRule",
+    "depth_ground_distance",
+    "draw_measurement",
+    "fuse_distances",
+    "measure_free_space",
+    "ring_points",
+    "standard_class_map",
+]

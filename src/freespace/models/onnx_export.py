@@ -1,0 +1,423 @@
+"""Export a registered freespace model to ONNX, with its input contract in the file, checked by onnxruntime.
+
+What the file holds::
+
+    graph       input "input" (B, C, H, W) float32 (VoxNet: (B, 1, n, n, n)), output "logits"
+                (segmentation: (B, classes, H, W); collision: (B, classes)); B is dynamic by default
+    opset       17 by default (the legacy TorchScript exporter, ``torch.onnx.export(..., dynamo=False)``)
+    metadata    metadata_props, all strings (JSON where structured):
+                freespace.format        "freespace-onnx", freespace.version "1"
+                freespace.architecture  registry name ("deeplabv3plus", "cgmnet", "voxnet")
+                freespace.task          "segmentation" | "collision" | "depth"
+                freespace.classes       JSON list, the output channels' (logits') order
+                freespace.input_kind    "rgb" (RGB in [0, 1]), "cgm_counts", "cgm_log_odds", "voxels"
+                freespace.input_layout  "NCHW" (VoxNet: "NCDHW")
+                freespace.input_shape   JSON list of the traced shape, batch first (-1 when dynamic)
+                freespace.input_scale   "255" for images: feed pixel / 255; "1" for grids: raw values
+                freespace.normalisation prose: what the model does to its input inside, and what not to do outside
+                freespace.config        JSON of the model config
+                freespace.grid          JSON GridSpec (CGMNet only: the region and resolution of its CGMs)
+                freespace.torch_version, freespace.freespace_version
+                ...                     plus the caller's ``metadata`` keys, verbatim
+
+Normalisation stays inside the graph (the models' ``mean`` / ``std`` buffers, CGMNet's count transform), so an
+ONNX consumer feeds what the torch model takes: RGB floats in [0, 1] for DeepLabV3+, raw CGMs for CGMNet.
+
+The file is written atomically: exported to a temporary name beside the target, metadata added, checked with
+``onnx.checker``, run through onnxruntime (``verify``), and only then renamed; a failure anywhere leaves nothing.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import warnings
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from torch import nn
+
+import freespace
+from freespace.core.atomic import atomic_write
+from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.models.registry import config_to_dict, entry_of
+
+PathLike = str | os.PathLike[str]
+
+ONNX_FORMAT = "freespace-onnx"
+ONNX_VERSION = 1
+#: Prefix of the metadata keys this module writes; the caller's own keys may not start with it.
+META_PREFIX = "freespace."
+INPUT_NAME = "input"
+OUTPUT_NAME = "logits"
+DEFAULT_OPSET = 17
+#: Largest |onnxruntime - torch| accepted by ``verify`` (float32 convolutions reordered by onnxruntime).
+DEFAULT_ATOL = 1e-4
+
+
+@dataclass(frozen=True)
+class OnnxExport:
+    """What :func:`export_onnx` wrote.
+
+    Attributes:
+        path: the ONNX file.
+        architecture: registry name of the model.
+        input_name, output_name: graph input and output names.
+        input_shape: the traced input shape, batch first (the batch is dynamic when ``dynamic_batch``).
+        output_shape: torch's output shape for that input.
+        opset: ONNX opset version.
+        dynamic_batch: whether the batch dimension is symbolic.
+        metadata: every metadata_props entry written (key -> string).
+        max_abs_diff: largest |onnxruntime - torch| over the verification batches; None when not verified.
+    """
+
+    path: Path
+    architecture: str
+    input_name: str
+    output_name: str
+    input_shape: tuple[int, ...]
+    output_shape: tuple[int, ...]
+    opset: int
+    dynamic_batch: bool
+    metadata: Mapping[str, str] = field(default_factory=dict)
+    max_abs_diff: float | None = None
+
+    def to_dict(self) -> dict[str, Any]:
+        """JSON-ready summary."""
+        return {
+            "path": str(self.path),
+            "architecture": self.architecture,
+            "input_name": self.input_name,
+            "output_name": self.output_name,
+            "input_shape": list(self.input_shape),
+            "output_shape": list(self.output_shape),
+            "opset": self.opset,
+            "dynamic_batch": self.dynamic_batch,
+            "max_abs_diff": self.max_abs_diff,
+            "metadata": dict(self.metadata),
+        }
+
+
+def _onnx_modules() -> tuple[Any, Any]:
+    try:
+        import onnx
+        import onnxruntime
+    except ImportError as exc:
+        raise FreespaceError(
+            f"ONNX export needs the onnx and onnxruntime packages (pip install 'freespace[onnx]'): {exc}"
+        ) from exc
+    return onnx, onnxruntime
+
+
+def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
+    """(input kind, layout, scale a consumer divides raw values by, normalisation note) of a registered model."""
+    config = model.config
+    name = entry_of(model).name
+    mean, std = getattr(config, "mean", None), getattr(config, "std", None)
+    mean, std = (list(v) if isinstance(v, tuple) else v for v in (mean, std))
+    if name == "deeplabv3plus":
+        note = (
+            f"feed RGB as float in [0, 1] (uint8 / 255), NCHW; the model subtracts mean {mean} and divides by std "
+            f"{std} inside: apply no mean/std outside"
+        )
+        return "rgb", "NCHW", 255.0, note
+    if name == "cgmnet":
+        kind = "cgm_counts" if config.input_kind == "counts" else "cgm_log_odds"
+        note = (
+            f"feed raw CGMs (channel 0 {'hit counts' if kind == 'cgm_counts' else 'log-odds'}, channel 1 mean depth "
+            f"in metres); inside: count transform {config.count_transform!r} on channel 0, then (x - {mean}) / {std}"
+        )
+        return kind, "NCHW", 1.0, note
+    if name == "voxnet":
+        note = f"feed raw voxel grids (B, 1, n, n, n); inside: (x - {config.mean}) / {config.std}"
+        return "voxels", "NCDHW", 1.0, note
+    return "tensor", "NCHW", 1.0, "the model's own forward contract; see its config"
+
+
+def _check_shape(input_shape: object, model: nn.Module) -> tuple[int, ...]:
+    if input_shape is None:
+        fixed = getattr(model.config, "input_shape", None)
+        if fixed is None:
+            raise FreespaceInputError(
+                f"{entry_of(model).name} has no fixed input size: give input_shape (B, C, H, W), e.g. (1, 3, 360, 640)"
+            )
+        return (1, *tuple(int(v) for v in fixed))
+    if (
+        not isinstance(input_shape, tuple | list)
+        or len(input_shape) < 2
+        or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= 1 for v in input_shape)
+    ):
+        raise FreespaceInputError(f"input_shape must be integers >= 1, batch first (B, C, H, W), got {input_shape!r}")
+    shape = tuple(int(v) for v in input_shape)
+    fixed = getattr(model.config, "input_shape", None)
+    if fixed is not None and tuple(fixed) != shape[1:]:
+        raise FreespaceInputError(
+            f"{entry_of(model).name} takes (B, {', '.join(map(str, fixed))}) by its config, got input_shape {shape}"
+        )
+    return shape
+
+
+def example_input(model: nn.Module, shape: Sequence[int], seed: int = 0) -> torch.Tensor:
+    """A plausible float32 input of ``shape`` for a registered model (used to trace and to verify).
+
+    RGB images: uniform [0, 1]; CGMs of counts: hit counts 0..20 on about 30 % of the cells with mean depth
+    0.2..2 m there; log-odds CGMs: N(0, 2) on channel 0, depth 0..2 m on channel 1; anything else: uniform [0, 1].
+    """
+    g = torch.Generator().manual_seed(seed)
+    kind = _input_kind(model)[0]
+    if kind == "cgm_counts":
+        b, _, h, w = shape
+        hit = torch.rand(b, h, w, generator=g) < 0.3
+        counts = torch.randint(0, 21, (b, h, w), generator=g).float() * hit
+        depth = (0.2 + 1.8 * torch.rand(b, h, w, generator=g)) * hit
+        return torch.stack([counts, depth], dim=1)
+    if kind == "cgm_log_odds":
+        b, _, h, w = shape
+        return torch.stack([2.0 * torch.randn(b, h, w, generator=g), 2.0 * torch.rand(b, h, w, generator=g)], dim=1)
+    return torch.rand(*shape, generator=g)
+
+
+def _prop_value(value: Any, key: str) -> str:
+    if isinstance(value, str):
+        return value
+    try:
+        return json.dumps(value, allow_nan=False)
+    except (TypeError, ValueError) as exc:
+        raise FreespaceInputError(f"metadata {key!r} must be a string or JSON-serialisable, got {value!r}") from exc
+
+
+def _metadata(
+    model: nn.Module, shape: tuple[int, ...], dynamic_batch: bool, extra: Mapping[str, Any] | None
+) -> dict[str, str]:
+    entry = entry_of(model)
+    kind, layout, scale, note = _input_kind(model)
+    config = model.config
+    props = {
+        "format": ONNX_FORMAT,
+        "version": str(ONNX_VERSION),
+        "architecture": entry.name,
+        "task": entry.task,
+        "classes": json.dumps(list(getattr(config, "classes", ()) or ())),
+        "input_kind": kind,
+        "input_layout": layout,
+        "input_shape": json.dumps([-1 if dynamic_batch else shape[0], *shape[1:]]),
+        "input_scale": f"{scale:g}",
+        "normalisation": note,
+        "config": json.dumps(config_to_dict(config), allow_nan=False),
+        "torch_version": torch.__version__,
+        "freespace_version": freespace.__version__,
+    }
+    grid = getattr(config, "grid", None)
+    if grid is not None:
+        props["grid"] = json.dumps(grid.to_dict())
+    out = {META_PREFIX + k: v for k, v in props.items()}
+    if extra is not None:
+        if not isinstance(extra, Mapping):
+            raise FreespaceInputError(f"metadata must be a dict of key -> value, got {type(extra).__name__}")
+        for key, value in extra.items():
+            if not isinstance(key, str) or not key or key.startswith(META_PREFIX):
+                raise FreespaceInputError(
+                    f"metadata keys must be non-empty strings not starting with {META_PREFIX!r} (those are "
+                    f"written by the exporter), got {key!r}"
+                )
+            out[key] = _prop_value(value, key)
+    return out
+
+
+def _check_target(path: PathLike) -> Path:
+    p = Path(path)
+    if p.suffix.lower() != ".onnx":
+        raise FreespaceInputError(f"the ONNX file name must end in .onnx, got {p.name!r}", p)
+    if p.is_dir():
+        raise FreespaceInputError("is a folder; give the .onnx file to write", p)
+    if p.parent.exists() and not p.parent.is_dir():
+        raise FreespaceInputError(f"{p.parent} is not a folder", p)
+    return p
+
+
+def _run_onnxruntime(ort: Any, path: Path, name: str, x: np.ndarray) -> np.ndarray:
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = max(1, torch.get_num_threads())
+    options.inter_op_num_threads = 1
+    session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    return session.run(None, {name: x})[0]
+
+
+def export_onnx(
+    model: nn.Module,
+    path: PathLike,
+    input_shape: Sequence[int] | None = None,
+    *,
+    opset: int = DEFAULT_OPSET,
+    dynamic_batch: bool = True,
+    metadata: Mapping[str, Any] | None = None,
+    verify: bool = True,
+    atol: float = DEFAULT_ATOL,
+) -> OnnxExport:
+    """Export a registered model to an ONNX file, atomically, with freespace metadata; optionally verified.
+
+    Args:
+        model: a float model built by ``create_model`` (or loaded by ``load_checkpoint``); exported in eval mode
+            (its training flag is restored afterwards), on its own device.
+        path: the ``.onnx`` file to write (folders are created).
+        input_shape: the traced input shape, batch first: DeepLabV3+ (B, 3, H, W), CGMNet (B, 2, H, W) (H, W its
+            grid's), VoxNet (B, 1, n, n, n). None: the model config's fixed shape with B = 1 (DeepLabV3+ has
+            none: give it).
+        opset: ONNX opset version (>= 11; 17 by default).
+        dynamic_batch: make the batch dimension symbolic ("batch"); H and W stay as traced.
+        metadata: extra metadata_props, key -> string (other values are stored as JSON); keys may not start
+            with ``"freespace."``.
+        verify: run the file with onnxruntime (CPU) on a seeded example input at batch B (and at B + 1 when the
+            batch is dynamic) and compare with torch; refuse to write it when they differ by more than ``atol``.
+        atol: the largest accepted absolute difference of any output value.
+
+    Returns:
+        :class:`OnnxExport` (with ``max_abs_diff`` when verified).
+
+    Raises:
+        FreespaceInputError: an unregistered model, a bad ``input_shape``, ``path`` or ``metadata``, a model
+            torch cannot export, or (``verify``) outputs that differ from torch's by more than ``atol``.
+        FreespaceError: onnx or onnxruntime not installed.
+    """
+    onnx, ort = _onnx_modules()
+    entry = entry_of(model)
+    target = _check_target(path)
+    if isinstance(opset, bool) or not isinstance(opset, int) or not 11 <= opset <= 23:
+        raise FreespaceInputError(f"opset must be an integer in [11, 23], got {opset!r}")
+    if isinstance(atol, bool) or not isinstance(atol, int | float) or not atol >= 0:
+        raise FreespaceInputError(f"atol must be a number >= 0, got {atol!r}")
+    shape = _check_shape(input_shape, model)
+    props = _metadata(model, shape, dynamic_batch, metadata)
+    device = next((p.device for p in model.parameters()), torch.device("cpu"))
+    x = example_input(model, shape).to(device)
+    dynamic_axes = {INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}} if dynamic_batch else None
+
+    was_training = model.training
+    model.eval()
+    try:
+        with torch.no_grad():
+            reference = model(x)
+        if not isinstance(reference, torch.Tensor):
+            raise FreespaceInputError(f"{entry.name} returns a {type(reference).__name__}; one tensor is exported")
+        with atomic_write(target) as tmp:
+            with warnings.catch_warnings():
+                # The legacy exporter warns that it is deprecated, and tracing warns about Python-side shape checks
+                # (constants in the trace, which is right for our fixed-size inputs).
+                warnings.simplefilter("ignore", DeprecationWarning)
+                warnings.simplefilter("ignore", torch.jit.TracerWarning)
+                warnings.simplefilter("ignore", UserWarning)
+                try:
+                    torch.onnx.export(
+                        model,
+                        (x,),
+                        str(tmp),
+                        dynamo=False,
+                        opset_version=opset,
+                        input_names=[INPUT_NAME],
+                        output_names=[OUTPUT_NAME],
+                        dynamic_axes=dynamic_axes,
+                        do_constant_folding=True,
+                    )
+                except FreespaceError:
+                    raise
+                except Exception as exc:  # torch raises RuntimeError, torch.onnx.errors.*, TypeError, ...
+                    raise FreespaceInputError(
+                        f"torch cannot export {entry.name} to ONNX opset {opset}: {type(exc).__name__}: {exc}", target
+                    ) from exc
+            proto = onnx.load(str(tmp))
+            del proto.metadata_props[:]
+            for key, value in props.items():
+                entry_prop = proto.metadata_props.add()
+                entry_prop.key, entry_prop.value = key, value
+            proto.producer_name = "freespace"
+            proto.producer_version = freespace.__version__
+            proto.doc_string = f"freespace {entry.name} ({entry.task}); {props[META_PREFIX + 'normalisation']}"
+            try:
+                onnx.checker.check_model(proto)
+            except onnx.checker.ValidationError as exc:
+                raise FreespaceInputError(f"the exported graph is not valid ONNX: {exc}", target) from exc
+            onnx.save(proto, str(tmp))
+            max_diff = None
+            if verify:
+                max_diff = _verify(model, ort, tmp, x, reference, dynamic_batch, target)
+                if not max_diff <= atol:
+                    raise FreespaceInputError(
+                        f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} (> {atol:g}); not written",
+                        target,
+                    )
+    finally:
+        model.train(was_training)
+    return OnnxExport(
+        path=target,
+        architecture=entry.name,
+        input_name=INPUT_NAME,
+        output_name=OUTPUT_NAME,
+        input_shape=shape,
+        output_shape=tuple(reference.shape),
+        opset=opset,
+        dynamic_batch=dynamic_batch,
+        metadata=props,
+        max_abs_diff=max_diff,
+    )
+
+
+def _verify(
+    model: nn.Module,
+    ort: Any,
+    path: Path,
+    x: torch.Tensor,
+    reference: torch.Tensor,
+    dynamic_batch: bool,
+    target: Path,
+) -> float:
+    """Largest |onnxruntime - torch| at the traced batch and, with a dynamic batch, at one more (NaN -> inf)."""
+    batches = [(x, reference)]
+    if dynamic_batch:
+        x2 = example_input(model, (x.shape[0] + 1, *x.shape[1:]), seed=1).to(x.device)
+        with torch.no_grad():
+            batches.append((x2, model(x2)))
+    worst = 0.0
+    for inp, ref in batches:
+        try:
+            got = _run_onnxruntime(ort, path, INPUT_NAME, inp.detach().cpu().numpy().astype(np.float32))
+        except Exception as exc:  # onnxruntime's Fail, InvalidArgument, RuntimeException...
+            raise FreespaceInputError(f"onnxruntime cannot run the exported model: {exc}", target) from exc
+        want = ref.detach().float().cpu().numpy()
+        if got.shape != want.shape:
+            raise FreespaceInputError(f"onnxruntime gives shape {got.shape}, torch {want.shape}", target)
+        diff = float(np.abs(got.astype(np.float64) - want).max()) if want.size else 0.0
+        worst = max(worst, diff if math.isfinite(diff) else math.inf)
+    return worst
+
+
+def read_onnx_metadata(path: PathLike) -> dict[str, str]:
+    """The metadata_props of an ONNX file (key -> string); FreespaceInputError naming it when unreadable."""
+    onnx, _ = _onnx_modules()
+    p = Path(path)
+    if not p.is_file():
+        raise FreespaceInputError("ONNX model not found", p)
+    try:
+        proto = onnx.load(str(p), load_external_data=False)
+    except Exception as exc:  # google.protobuf.message.DecodeError and friends
+        raise FreespaceInputError(f"not an ONNX model ({type(exc).__name__}: {exc})", p) from exc
+    return {prop.key: prop.value for prop in proto.metadata_props}
+
+
+__all__ = [
+    "DEFAULT_ATOL",
+    "DEFAULT_OPSET",
+    "INPUT_NAME",
+    "META_PREFIX",
+    "ONNX_FORMAT",
+    "ONNX_VERSION",
+    "OUTPUT_NAME",
+    "OnnxExport",
+    "example_input",
+    "export_onnx",
+    "read_onnx_metadata",
+]

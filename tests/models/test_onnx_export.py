@@ -1,0 +1,181 @@
+"""ONNX export of registered models: onnxruntime agrees with torch, metadata, dynamic batch, errors, the CLI."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from torch import nn
+
+from freespace.cli import main
+from freespace.core.errors import FreespaceInputError
+from freespace.models import create_model, save_checkpoint
+from freespace.models import onnx_export as onnx_export_module
+from freespace.models.onnx_export import export_onnx, read_onnx_metadata
+
+onnx = pytest.importorskip("onnx")
+ort = pytest.importorskip("onnxruntime")
+
+H, W = 32, 48
+TINY_DEEPLAB = {"width": 0.25, "aspp_channels": 8, "low_level_channels": 8, "decoder_channels": 8, "aspp_rates": [1, 2]}
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+def _session(path: Path):
+    options = ort.SessionOptions()
+    options.intra_op_num_threads = 1
+    return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+
+
+def _deeplab() -> nn.Module:
+    torch.manual_seed(0)
+    return create_model("deeplabv3plus", **TINY_DEEPLAB).eval()
+
+
+@pytest.fixture(scope="module")
+def deeplab_onnx(tmp_path_factory):
+    model = _deeplab()
+    path = tmp_path_factory.mktemp("onnx") / "deeplab.onnx"
+    result = export_onnx(model, path, (1, 3, H, W), metadata={"run": "tiny", "metrics": {"miou": 0.5}})
+    return model, path, result
+
+
+def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device):
+    model = make_cgmnet().to(device)  # exported on its own device, verified on onnxruntime's CPU
+    model.train()
+    result = export_onnx(model, tmp_path / "cgm.onnx")  # the grid fixes the input: (1, 2, 16, 20)
+    assert model.training  # the training flag is restored
+    assert result.input_shape == (1, 2, 16, 20) and result.output_shape == (1, 2)
+    assert result.max_abs_diff is not None and result.max_abs_diff <= 1e-4
+    x = make_cgms(3)  # another batch size than traced: the batch is dynamic
+    (got,) = _session(tmp_path / "cgm.onnx").run(None, {"input": x.numpy()})
+    with torch.no_grad():
+        want = model.eval()(x.to(device)).cpu().numpy()
+    assert got.shape == (3, 2)
+    np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+    meta = read_onnx_metadata(tmp_path / "cgm.onnx")
+    assert meta["freespace.architecture"] == "cgmnet" and meta["freespace.task"] == "collision"
+    assert json.loads(meta["freespace.classes"]) == ["no_collision", "collision"]
+    assert meta["freespace.input_kind"] == "cgm_counts" and meta["freespace.input_scale"] == "1"
+    assert json.loads(meta["freespace.grid"]) == small_grid.to_dict()
+    assert json.loads(meta["freespace.input_shape"]) == [-1, 2, 16, 20]
+    assert "log1p" in meta["freespace.normalisation"]
+
+
+def test_deeplab_export_matches_torch_and_carries_metadata(deeplab_onnx):
+    model, path, result = deeplab_onnx
+    assert result.max_abs_diff is not None and result.max_abs_diff <= 1e-4
+    session = _session(path)
+    (inp,) = session.get_inputs()
+    assert inp.name == "input" and inp.shape[1:] == [3, H, W] and not isinstance(inp.shape[0], int)
+    x = torch.rand(2, 3, H, W, generator=torch.Generator().manual_seed(5))
+    (got,) = session.run(None, {"input": x.numpy()})
+    with torch.no_grad():
+        want = model(x).numpy()
+    assert got.shape == (2, 4, H, W)
+    np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+    meta = {p.key: p.value for p in onnx.load(str(path)).metadata_props}
+    assert meta["freespace.format"] == "freespace-onnx" and meta["freespace.version"] == "1"
+    assert meta["freespace.architecture"] == "deeplabv3plus" and meta["freespace.task"] == "segmentation"
+    assert json.loads(meta["freespace.classes"]) == ["background", "ego_lane", "other_lanes", "obstacle"]
+    assert meta["freespace.input_kind"] == "rgb" and meta["freespace.input_layout"] == "NCHW"
+    assert meta["freespace.input_scale"] == "255" and "inside" in meta["freespace.normalisation"]
+    assert json.loads(meta["freespace.config"])["width"] == 0.25
+    assert "freespace.grid" not in meta
+    assert meta["run"] == "tiny" and json.loads(meta["metrics"]) == {"miou": 0.5}  # the caller's, verbatim
+
+
+def test_static_batch(tmp_path):
+    model = _deeplab()
+    path = tmp_path / "static.onnx"
+    result = export_onnx(model, path, (1, 3, 16, 24), dynamic_batch=False, verify=False)
+    assert result.max_abs_diff is None and not result.dynamic_batch
+    session = _session(path)
+    assert session.get_inputs()[0].shape == [1, 3, 16, 24]
+    assert json.loads(read_onnx_metadata(path)["freespace.input_shape"]) == [1, 3, 16, 24]
+    with pytest.raises(Exception, match=r"(?i)dimension|shape"):
+        session.run(None, {"input": np.zeros((2, 3, 16, 24), np.float32)})
+
+
+def test_export_errors_name_the_problem(tmp_path, make_cgmnet):
+    model = make_cgmnet()
+    with pytest.raises(FreespaceInputError, match=r"must end in \.onnx"):
+        export_onnx(model, tmp_path / "model.txt")
+    (tmp_path / "dir.onnx").mkdir()
+    with pytest.raises(FreespaceInputError, match="is a folder") as info:
+        export_onnx(model, tmp_path / "dir.onnx")
+    assert str(tmp_path / "dir.onnx") in str(info.value)
+    (tmp_path / "file").write_text("x")
+    with pytest.raises(FreespaceInputError, match="not a folder"):
+        export_onnx(model, tmp_path / "file" / "m.onnx")
+    with pytest.raises(FreespaceInputError, match=r"takes \(B, 2, 16, 20\)"):
+        export_onnx(model, tmp_path / "m.onnx", (1, 2, 32, 32))
+    with pytest.raises(FreespaceInputError, match="no fixed input size"):
+        export_onnx(_deeplab(), tmp_path / "m.onnx")
+    with pytest.raises(FreespaceInputError, match=r"not starting with 'freespace\.'"):
+        export_onnx(model, tmp_path / "m.onnx", metadata={"freespace.architecture": "mine"})
+    with pytest.raises(FreespaceInputError, match="not a registered freespace model"):
+        export_onnx(nn.Conv2d(3, 1, 1), tmp_path / "m.onnx", (1, 3, 8, 8))
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["dir.onnx", "file"]  # nothing written
+
+
+def test_a_failed_verification_leaves_nothing(tmp_path, make_cgmnet, monkeypatch):
+    monkeypatch.setattr(onnx_export_module, "_verify", lambda *args: 0.5)
+    with pytest.raises(FreespaceInputError, match=r"differ from torch's by up to 0\.5") as info:
+        export_onnx(make_cgmnet(), tmp_path / "m.onnx")
+    assert str(tmp_path / "m.onnx") in str(info.value)
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_read_metadata_of_a_bad_file(tmp_path):
+    with pytest.raises(FreespaceInputError, match="not found"):
+        read_onnx_metadata(tmp_path / "none.onnx")
+    (tmp_path / "bad.onnx").write_bytes(b"\xff\xfenot a protobuf" * 10)
+    with pytest.raises(FreespaceInputError, match="not an ONNX model") as info:
+        read_onnx_metadata(tmp_path / "bad.onnx")
+    assert "bad.onnx" in str(info.value)
+
+
+# --------------------------------------------------------------------------------------------------- CLI
+
+
+def _error_lines(capsys) -> list[str]:
+    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+
+
+def test_cli_exports_a_checkpoint(tmp_path, capsys):
+    save_checkpoint(tmp_path / "run", _deeplab(), metadata={"input_size": [16, 24]})
+    out = tmp_path / "m.onnx"
+    assert main(["export", "onnx", "--checkpoint", str(tmp_path / "run"), "--out", str(out), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["input_shape"] == [1, 3, 16, 24] and doc["max_abs_diff"] <= 1e-4 and doc["dynamic_batch"]
+    meta = read_onnx_metadata(out)
+    assert meta["checkpoint"] == str(tmp_path / "run") and json.loads(meta["training_input_size"]) == [16, 24]
+    assert main(["export", "onnx", "--checkpoint", str(tmp_path / "run"), "--out", str(out), "--height", "8"]) == 2
+    assert "give both --height and --width" in _error_lines(capsys)[0]
+
+
+def test_cli_user_mistakes(tmp_path, make_cgmnet, capsys):
+    assert main(["export", "onnx", "--checkpoint", str(tmp_path / "none"), "--out", str(tmp_path / "m.onnx")]) == 2
+    (line,) = _error_lines(capsys)
+    assert "checkpoint not found" in line and str(tmp_path / "none") in line
+    save_checkpoint(tmp_path / "plain", _deeplab())  # no input size recorded
+    assert main(["export", "onnx", "--checkpoint", str(tmp_path / "plain"), "--out", str(tmp_path / "m.onnx")]) == 2
+    assert "give --height and --width" in _error_lines(capsys)[0]
+    save_checkpoint(tmp_path / "cgm", make_cgmnet())
+    args = ["export", "onnx", "--checkpoint", str(tmp_path / "cgm"), "--out", str(tmp_path / "c.onnx")]
+    assert main([*args, "--height", "10"]) == 2
+    assert "16 x 20" in _error_lines(capsys)[0]
+    assert main(args) == 0
+    assert "cgmnet" in capsys.readouterr().out
