@@ -3,9 +3,6 @@
 from __future__ import annotations
 
 import json
-import sys
-import types
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -241,32 +238,15 @@ def test_segment_refuses_to_overwrite_its_input(run, tmp_path, capsys):
 # --------------------------------------------------------------------------------------------------- generate
 
 
-def test_generate_calls_the_simulator(monkeypatch, tmp_path, capsys):
-    calls = []
+def test_generate_writes_a_loadable_data_set_with_obstacles(tmp_path, capsys):
+    from freespace.drive import load_road_dataset
 
-    @dataclass(frozen=True)
-    class RoadConfig:
-        width: int = 1280
-        height: int = 720
-
-    def generate_road_dataset(out_dir, n, seed, *, val_fraction=0.1, config=RoadConfig(), workers=1, progress=True):
-        calls.append((Path(out_dir), n, seed, val_fraction, config, workers, progress))
-        return Path(out_dir)
-
-    fake = types.ModuleType("freespace.synth.road_dataset")
-    fake.RoadConfig = RoadConfig
-    fake.generate_road_dataset = generate_road_dataset
-    monkeypatch.setitem(sys.modules, "freespace.synth.road_dataset", fake)
     out = tmp_path / "roads"
-    args = ["drive", "generate", "--n", "5", "--out", str(out), "--seed", "3", "--workers", "2"]
-    assert main([*args, "--width", "64", "--height", "48"]) == 0
-    assert calls == [(out, 5, 3, 0.1, RoadConfig(64, 48), 2, True)]
+    args = ["drive", "generate", "--n", "3", "--out", str(out), "--seed", "3", "--width", "96", "--height", "64"]
+    assert main(args) == 0
     assert str(out) in capsys.readouterr().out
+    train = load_road_dataset(out, "bdd100k", "train")
+    assert len(train) == 2 and train[0].image.shape == (64, 96, 3) and train[0].labels.shape == (64, 96)
+    assert len(load_road_dataset(out, "bdd100k", "val")) == 1
     assert main(["drive", "generate", "--n", "0", "--out", str(out)]) == 2
     assert "--n must be >= 1" in _error_lines(capsys)[0]
-
-
-def test_generate_without_the_simulator_exits_2(monkeypatch, tmp_path, capsys):
-    monkeypatch.setitem(sys.modules, "freespace.synth.road_dataset", None)  # import fails
-    assert main(["drive", "generate", "--n", "2", "--out", str(tmp_path / "r")]) == 2
-    assert "road simulator is not available" in _error_lines(capsys)[0]

@@ -13,7 +13,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import importlib
 import json
 import sys
 import tomllib
@@ -506,25 +505,11 @@ def run_generate(args: argparse.Namespace) -> int:
     _positive("--seed", args.seed, 0)
     if not 0.0 <= args.val_fraction < 1.0:
         raise FreespaceInputError(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
-    try:
-        road_dataset = importlib.import_module("freespace.synth.road_dataset")
-    except ImportError as exc:
-        raise FreespaceError(f"the road simulator is not available (freespace.synth.road_dataset: {exc})") from exc
-    kwargs = {"val_fraction": args.val_fraction, "workers": args.workers, "progress": True}
+    from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
+
     sizes = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
-    if sizes:
-        config_cls = getattr(road_dataset, "RoadConfig", None)
-        if config_cls is None:
-            try:
-                config_cls = importlib.import_module("freespace.synth.road_scene").RoadConfig
-            except (ImportError, AttributeError) as exc:
-                raise FreespaceError(
-                    f"the road simulator has no RoadConfig to set --width / --height on: {exc}"
-                ) from exc
-        try:
-            kwargs["config"] = dataclasses.replace(config_cls(), **sizes)
-        except TypeError as exc:
-            raise FreespaceError(f"the road simulator's RoadConfig takes no {sorted(sizes)}: {exc}") from exc
-    root = road_dataset.generate_road_dataset(Path(args.out), args.n, args.seed, **kwargs)
+    config = dataclasses.replace(DATASET_CONFIG, **sizes)
+    kwargs = {"val_fraction": args.val_fraction, "workers": args.workers, "progress": True, "config": config}
+    root = generate_road_dataset(Path(args.out), args.n, args.seed, **kwargs)
     print(f"{args.n} road frames (seed {args.seed}) in {root}")
     return EXIT_OK

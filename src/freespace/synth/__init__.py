@@ -31,10 +31,14 @@ from freespace.synth.raycast import (
     render_scene,
     render_scene_ids,
 )
+from freespace.synth.road import OBSTACLE_CATEGORIES, RoadFrame, road_frame
+from freespace.synth.road_dataset import generate_road_dataset
+from freespace.synth.road_scene import RoadConfig, RoadScene, road_scene
 
 __all__ = [
     "CLASSES",
     "FENCE_KINDS",
+    "OBSTACLE_CATEGORIES",
     "RESOLUTIONS",
     "BarnConfig",
     "BarnFrame",
@@ -49,6 +53,9 @@ __all__ = [
     "FenceConfig",
     "Plane",
     "Primitive",
+    "RoadConfig",
+    "RoadFrame",
+    "RoadScene",
     "Scene",
     "barn_frame",
     "barn_scene",
@@ -56,8 +63,11 @@ __all__ = [
     "face_depth",
     "fence_face_z",
     "fence_scene",
+    "generate_road_dataset",
     "pixel_rays",
     "render_depth",
     "render_scene",
     "render_scene_ids",
+    "road_frame",
+    "road_scene",
 ]
