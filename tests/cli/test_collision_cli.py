@@ -150,10 +150,11 @@ def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys):
     ]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
-    assert result["frame"] == "848x480" and [r["variant"] for r in result["rows"]] == ["float32", "int8"]
+    names = ["float32", "int8", "onnxruntime float32", "onnxruntime int8"]
+    assert result["frame"] == "848x480" and [r["variant"] for r in result["rows"]] == names
     for r in result["rows"]:
         assert 0 < r["cgm_build"]["median_ms"] <= r["total"]["median_ms"]
-        assert 0.0 <= r["test_accuracy"] <= 1.0
+        assert 0.0 <= r["test_accuracy"] <= 1.0 and 0 <= r["disagreements"] <= result["test_frames"]
     assert result["test_frames"] == 2 * 1 and 0 <= result["int8_disagreements"] <= result["test_frames"]
 
 

@@ -13,10 +13,14 @@ import json
 import os
 import time
 from collections.abc import Callable
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from freespace.cli import EXIT_OK
+
+if TYPE_CHECKING:
+    import torch
 
 TARGET_POINTS_RATIO = 10.0
 TARGET_DEPTH_FPS = 1000.0
@@ -161,11 +165,54 @@ def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
     }
 
 
-def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, iters: int, seed: int) -> dict:
-    """Per-frame latency of z16 depth (480, 848) -> CGM (native) -> CGMNet -> P(collision), float32 and int8.
+class _OrtNet:
+    """An onnxruntime session that reads and returns torch tensors, like the module it was exported from."""
 
-    Frames are simulated D435 barn frames (both classes). With ``data``, both variants are also evaluated on the
-    data set's test split (accuracy, and how often int8 and float32 disagree).
+    def __init__(self, path: str) -> None:
+        import onnxruntime as ort
+
+        options = ort.SessionOptions()
+        options.intra_op_num_threads = 1
+        options.inter_op_num_threads = 1
+        self.session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
+        self.name = self.session.get_inputs()[0].name
+
+    def __call__(self, x: torch.Tensor) -> torch.Tensor:
+        import torch
+
+        return torch.from_numpy(self.session.run(None, {self.name: x.numpy()})[0])
+
+
+def _onnxruntime_variants(net: torch.nn.Module, tmp_dir: str) -> dict:
+    """CGMNet through onnxruntime, float32 and dynamically quantized int8; none when onnx is not installed."""
+    try:
+        from onnxruntime.quantization import QuantType, quantize_dynamic
+
+        from freespace.models.onnx_export import export_onnx
+    except ImportError:
+        return {}
+    import logging
+    import warnings
+
+    f32 = os.path.join(tmp_dir, "cgmnet.onnx")
+    i8 = os.path.join(tmp_dir, "cgmnet.int8.onnx")
+    export_onnx(net, f32)
+    logging.getLogger("root").setLevel(logging.ERROR)  # the quantizer's advice to pre-process
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        quantize_dynamic(f32, i8, weight_type=QuantType.QInt8)
+    return {"onnxruntime float32": _OrtNet(f32), "onnxruntime int8": _OrtNet(i8)}
+
+
+def measure_predict(
+    checkpoint: str | None, data: str | None, n_frames: int, iters: int, seed: int, tmp_dir: str
+) -> dict:
+    """Per-frame latency of z16 depth (480, 848) -> CGM (native) -> CGMNet -> P(collision), per variant.
+
+    Variants: torch float32, torch dynamic int8 (``quantize_dynamic_int8``), and when onnxruntime is installed
+    the network exported to ONNX, float32 and dynamically quantized int8 (one intra-op thread). Frames are
+    simulated D435 barn frames (both classes). With ``data``, every variant is also evaluated on the data set's
+    test split (accuracy, and how often each disagrees with torch float32).
     """
     import torch
 
@@ -189,6 +236,7 @@ def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, ite
     shots = [barn_frame(seed * 1_000_003 + i, collision=bool(i % 2), config=config) for i in range(n_frames)]
     intr, scale = shots[0].camera.intrinsics, shots[0].camera.depth_scale
     variants = {"float32": model.net.eval(), "int8": quantize_dynamic_int8(model.net)}
+    variants.update(_onnxruntime_variants(model.net, tmp_dir))
     rows = []
     with torch.inference_mode():
         for name, net in variants.items():
@@ -231,6 +279,8 @@ def measure_predict(checkpoint: str | None, data: str | None, n_frames: int, ite
             row["test_accuracy"] = float((preds[row["variant"]] == y).mean())
         result["test_frames"] = len(y)
         result["int8_disagreements"] = int((preds["int8"] != preds["float32"]).sum())
+        for row in rows:
+            row["disagreements"] = int((preds[row["variant"]] != preds["float32"]).sum())
     return result
 
 
@@ -240,7 +290,10 @@ def run_predict(args: argparse.Namespace) -> int:
     pinned = _pin(args.all_cores)
     if not args.all_cores:
         torch.set_num_threads(1)
-    result = measure_predict(args.checkpoint, args.data, args.frames, args.iters, args.seed)
+    import tempfile
+
+    with tempfile.TemporaryDirectory(prefix="freespace-bench-") as tmp:
+        result = measure_predict(args.checkpoint, args.data, args.frames, args.iters, args.seed, tmp)
     result["pinned_cpu"] = pinned
     if args.json:
         print(json.dumps(result))
