@@ -42,7 +42,7 @@ def _cgms(n: int, h: int, w: int) -> torch.Tensor:
 
 def _convs(model: CGMNet):
     def run(x: torch.Tensor) -> torch.Tensor:
-        x = model.normalize(x)
+        x = model.normalize(x).contiguous(memory_format=torch.channels_last)  # as CGMNet.forward
         x = model.pool(torch.relu(model.conv1(x)))
         return model.pool(torch.relu(model.conv2(x)))
 

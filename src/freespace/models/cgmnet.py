@@ -175,7 +175,9 @@ class CGMNet(nn.Module):
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (B, num_classes) of raw CGMs ``x`` (B, 2, H, W) float (channel 1 in metres)."""
         check_input("CGMNet", x, self.config.input_shape)
-        x = self.normalize(x)
+        # Channels-last: the same values, but max-pooling a (B, 20, 98, 148) map is 3x faster in this layout on a
+        # CPU (1.3 of the 3.4 ms of a batch-1 forward on one core were the first pool in NCHW).
+        x = self.normalize(x).contiguous(memory_format=torch.channels_last)
         x = self.pool(torch.relu(self.conv1(x)))  # (B, 20, (H-2)/2, (W-2)/2)
         x = self.pool(torch.relu(self.conv2(x)))  # (B, 40, H', W')
         x = torch.flatten(x, 1)  # (B, 40 * H' * W')
