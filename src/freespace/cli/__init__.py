@@ -23,7 +23,7 @@ def error(message: str) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from freespace.cli import barn, bench, cgm, collision, demo, drive, export
+    from freespace.cli import barn, bench, cgm, collision, demo, depth, drive, export
 
     parser = argparse.ArgumentParser(
         prog="freespace",
@@ -32,7 +32,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--version", action="version", version=f"freespace {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND")
     sub.required = True
-    for module in (demo, cgm, collision, barn, bench, drive, export):
+    for module in (demo, cgm, collision, barn, bench, drive, depth, export):
         module.register(sub)
     return parser
 

@@ -1,4 +1,4 @@
-"""Models: the registry and factory, CGMNet, VoxNet, DeepLabV3+, checkpoints as safetensors + JSON, int8 inference.
+"""Models: registry and factory, CGMNet, VoxNet, DeepLabV3+, DepthNet, safetensors + JSON checkpoints, int8.
 
 Build a model by name (``create_model("cgmnet", dropout=0.0)``), save and load it with its config, class table and
 metrics (``save_checkpoint`` / ``load_checkpoint``). Importing this package registers every model module below.
@@ -14,6 +14,7 @@ from freespace.models.checkpoint import (
     save_tensors,
 )
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
+from freespace.models.depthnet import DepthNet, DepthNetConfig
 from freespace.models.quantize import quantize_dynamic_int8
 from freespace.models.registry import MODELS, ModelEntry, create_model, list_models, register_model
 from freespace.models.voxnet import VoxNet, VoxNetConfig
@@ -24,6 +25,8 @@ __all__ = [
     "CGMNetConfig",
     "DeepLabV3Plus",
     "DeepLabV3PlusConfig",
+    "DepthNet",
+    "DepthNetConfig",
     "ModelEntry",
     "VoxNet",
     "VoxNetConfig",

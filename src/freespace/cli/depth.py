@@ -1,0 +1,276 @@
+"""``freespace depth train | eval | predict``: metric monocular depth of road images (DepthNet).
+
+Data sets are the road simulator's (``freespace drive generate``): ``images/100k/{split}/<name>.jpg`` with
+``depth/{split}/<name>_depth.png`` (uint16, metres * 256, 0 = no depth, KITTI's encoding). Training configs are
+TOML or JSON files with :class:`~freespace.train.depth.DepthTrainConfig`'s fields (a ``[model]`` table for the
+network); flags override them. ``--resume`` continues the run in RUN_DIR with the config it was started with
+(``--iterations`` may extend it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import sys
+import tomllib
+from pathlib import Path
+
+from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.core.errors import FreespaceError, FreespaceInputError
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("depth", help="metric monocular depth of road images: train, evaluate, predict")
+    ds = p.add_subparsers(dest="depth_command", metavar="SUBCOMMAND")
+    ds.required = True
+
+    t = ds.add_parser("train", help="train DepthNet on a simulated road data set with depth maps (resumable)")
+    t.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
+    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
+    t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
+    t.add_argument("--split", default="train", help="training split (default train)")
+    t.add_argument("--val-split", default="val", help="split scored at the end when present (default val)")
+    t.add_argument("--no-val", action="store_true", help="do not score a validation split")
+    t.add_argument("--iterations", type=int, metavar="N", help="optimiser steps (overrides the config)")
+    t.add_argument("--batch-size", type=int, metavar="B", help="frames per step (overrides the config)")
+    t.add_argument("--lr", type=float, metavar="LR", help="base learning rate (overrides the config)")
+    t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
+    t.add_argument("--height", type=int, metavar="H", help="input height frames are resized to (with --width)")
+    t.add_argument("--width", type=int, metavar="W", help="input width frames are resized to (with --height)")
+    t.add_argument("--init", metavar="CKPT", help="start from a local depthnet (or deeplabv3plus backbone) checkpoint")
+    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
+    t.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    t.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    t.set_defaults(run=run_train)
+
+    e = ds.add_parser("eval", help="AbsRel, SqRel, RMSE, RMSE log, delta 1-3, metric and median-scaled")
+    e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
+    e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
+    e.add_argument("--split", default="val", help="split to score (default val)")
+    e.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
+    e.add_argument("--max-depth", type=float, default=80.0, metavar="M", help="valid ground truth below M (80 m)")
+    e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR")
+    e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
+    e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    e.set_defaults(run=run_eval)
+
+    r = ds.add_parser("predict", help="depth map (uint16 PNG, metres * 256) and a colour picture of each image")
+    r.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
+    r.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
+    r.add_argument("--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here")
+    r.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    r.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    r.set_defaults(run=run_predict)
+
+
+def _positive(name: str, value: float | None, lo: float = 1) -> None:
+    if value is not None and value < lo:
+        raise FreespaceInputError(f"{name} must be >= {lo}, got {value}")
+
+
+def _stderr(line: str) -> None:
+    print(line, file=sys.stderr, flush=True)
+
+
+def _device(args: argparse.Namespace):
+    """The device of ``--device`` (after ``--threads``, which sets torch's CPU threads)."""
+    import torch
+
+    from freespace.train.segmentation import resolve_device
+
+    _positive("--threads", args.threads)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    return resolve_device(args.device)
+
+
+def load_train_config(path: str | Path):
+    """A DepthTrainConfig from a TOML or JSON file."""
+    from freespace.train.depth import DepthTrainConfig
+
+    p = Path(path)
+    try:
+        text = p.read_text(encoding="utf-8")
+    except OSError as exc:
+        raise FreespaceInputError(f"cannot read the training config ({exc.strerror or exc})", p) from exc
+    except UnicodeDecodeError as exc:
+        raise FreespaceInputError(f"the training config is not UTF-8 text ({exc})", p) from exc
+    try:
+        data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
+    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
+        raise FreespaceInputError(f"not valid {p.suffix[1:].upper() or 'JSON'}: {exc}", p) from exc
+    return DepthTrainConfig.from_dict(data, p)
+
+
+def _saved_config(run_dir: Path):
+    """The training config a run in ``run_dir`` was started with."""
+    from freespace.train.depth import DepthTrainConfig
+
+    card = run_dir / "model.json"
+    if not card.is_file():
+        raise FreespaceInputError(
+            "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
+        )
+    try:
+        doc = json.loads(card.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
+        raise FreespaceInputError(f"cannot read the run's checkpoint card: {exc}", card) from exc
+    saved = (doc.get("metadata") or {}).get("train_config") if isinstance(doc, dict) else None
+    if not isinstance(saved, dict):
+        raise FreespaceInputError("the checkpoint records no training config to resume with", card)
+    return DepthTrainConfig.from_dict(saved, card)
+
+
+# --------------------------------------------------------------------------------------------------- commands
+
+
+def run_train(args: argparse.Namespace) -> int:
+    from freespace.io.depth_maps import load_depth_dataset
+    from freespace.train.depth import DepthTrainConfig, train_depth
+
+    for name in ("iterations", "batch_size", "height", "width"):
+        _positive(f"--{name.replace('_', '-')}", getattr(args, name))
+    _positive("--seed", args.seed, 0)
+    if args.lr is not None and not args.lr > 0:
+        raise FreespaceInputError(f"--lr must be > 0, got {args.lr}")
+    if (args.height is None) != (args.width is None):
+        raise FreespaceInputError("--height and --width go together")
+    if args.init is not None and not Path(args.init).exists():
+        raise FreespaceInputError("--init checkpoint not found", args.init)
+    run_dir = Path(args.out)
+    if args.resume and args.config is None:
+        config = _saved_config(run_dir)
+    else:
+        config = load_train_config(args.config) if args.config else DepthTrainConfig()
+    changes: dict = {}
+    if args.iterations is not None:
+        changes["iterations"] = args.iterations
+    if args.batch_size is not None:
+        changes["batch_size"] = args.batch_size
+    if args.lr is not None:
+        changes["lr"] = args.lr
+    if args.seed is not None:
+        changes["seed"] = args.seed
+    if args.height is not None:
+        changes["input_size"] = (args.height, args.width)
+    config = dataclasses.replace(config, **changes)
+    device = _device(args)
+
+    root = Path(args.data)
+    train = load_depth_dataset(root, args.split)
+    val = None
+    if not args.no_val and (root / "depth" / args.val_split).is_dir():
+        val = load_depth_dataset(root, args.val_split)
+    elif not args.no_val:
+        _stderr(f"no {args.val_split!r} split in {root}: the checkpoint records the training loss only")
+    metadata = {
+        "data": {
+            "root": str(root),
+            "split": args.split,
+            "frames": len(train),
+            "val_split": None if val is None else args.val_split,
+            "val_frames": 0 if val is None else len(val),
+        },
+        "config_file": args.config,
+    }
+    result = train_depth(
+        train,
+        config,
+        run_dir,
+        val=val,
+        resume=args.resume,
+        init=args.init,
+        device=device,
+        metadata=metadata,
+        log=_stderr,
+    )
+    val_metrics = (result.metrics.get("val") or {}).get("metric") or {}
+    abs_rel = val_metrics.get("abs_rel")
+    score = "" if abs_rel is None else f", val AbsRel {abs_rel:.4f}"
+    loss = result.metrics.get("train_loss")
+    loss_text = "" if loss is None else f", loss {loss:.4f}"
+    print(
+        f"depthnet: {result.iteration}/{result.max_iterations} iterations{loss_text}{score}, checkpoint in {run_dir}/"
+    )
+    return EXIT_OK
+
+
+def run_eval(args: argparse.Namespace) -> int:
+    from freespace.eval.depth_eval import evaluate_depth_model, load_depth_model
+
+    _positive("--limit", args.limit)
+    _positive("--pictures", args.pictures, 0)
+    if not args.max_depth > 0:
+        raise FreespaceInputError(f"--max-depth must be > 0, got {args.max_depth}")
+    predictor = load_depth_model(args.checkpoint, device=_device(args))
+    result = evaluate_depth_model(
+        predictor,
+        args.data,
+        args.split,
+        max_depth=args.max_depth,
+        limit=args.limit,
+        report_dir=args.report,
+        pictures=args.pictures if args.report else 0,
+        log=None if args.json else _stderr,
+    )
+    if args.report:
+        _stderr(f"report: {Path(args.report) / 'report.md'}")
+    if args.json:
+        doc = result.to_dict()
+        doc.pop("per_frame")
+        print(json.dumps(doc))
+    else:
+        print(result.to_text())
+    return EXIT_OK
+
+
+def _expand_images(items: list[str]) -> list[Path]:
+    paths: list[Path] = []
+    for item in items:
+        p = Path(item)
+        if p.is_dir():
+            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES))
+        else:
+            paths.append(p)
+    return paths
+
+
+def run_predict(args: argparse.Namespace) -> int:
+    from freespace.drive import read_rgb
+    from freespace.eval.depth_eval import colorize_depth, load_depth_model, write_png
+    from freespace.io.depth_maps import write_depth_png
+
+    predictor = load_depth_model(args.checkpoint, device=_device(args))
+    lo, hi = predictor.depth_range or (0.5, 80.0)
+    out = Path(args.out)
+    failed, done, stems = 0, 0, set()
+    for path in _expand_images(args.images):
+        try:
+            if path.stem in stems:
+                raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
+            targets = (out / f"{path.stem}_depth.png", out / f"{path.stem}_depth_color.png")
+            if path.exists() and any(t.exists() and t.resolve() == path.resolve() for t in targets):
+                raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
+            image = read_rgb(path)
+            depth = predictor.predict(image)  # (H, W) float32 metres
+        except FreespaceError as exc:
+            message = str(exc)
+            error(message if str(path) in message else f"{path}: {message}")
+            failed += 1
+            continue
+        stems.add(path.stem)
+        write_depth_png(targets[0], depth)
+        write_png(targets[1], colorize_depth(depth, lo, hi))
+        done += 1
+        print(
+            f"{path}: {targets[0]} ({image.shape[1]} x {image.shape[0]}, {float(depth.min()):.1f}..."
+            f"{float(depth.max()):.1f} m), {targets[1].name}"
+        )
+    if done == 0 and failed == 0:
+        raise FreespaceInputError("no images found", " ".join(args.images))
+    return EXIT_USAGE if failed else EXIT_OK

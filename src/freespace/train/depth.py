@@ -1,0 +1,769 @@
+"""Resumable, deterministic training of DepthNet on simulated (or KITTI-encoded) metric depth maps.
+
+**Loss** (:func:`silog_loss`): the scale-invariant log loss of Eigen et al. (NIPS 2014, Eq. 4), per image over its
+valid pixels (ground truth > 0 and finite), with g_i = ln d_i - ln d*_i and n valid pixels::
+
+    L = (1/n) sum g_i^2  -  lambda (1/n^2) (sum g_i)^2   (+ w_L1 (1/n) sum |g_i|)
+
+then the mean over the batch's images that have a valid pixel. ``lambda = 0.85`` (as BTS and AdaBins use): at
+lambda = 1 the loss is blind to a global scale (the variance of g); at 0.85 it is 0.85 var(g) + 0.15 mean(g)^2,
+mostly about the shape of the scene but still pulling the scale to the metric one the simulator knows. The optional
+L1 term on log depth (``l1_log_weight``, 0 by default) adds a robust per-pixel pull; BerHu was not chosen because it
+mixes metres into a loss that is otherwise relative. Ground truth is clipped to the model's
+[min_depth_m, max_depth_m] first: a 150 m pixel teaches "as far as the output goes" rather than an error the
+bounded output could never remove, and the loss stays finite.
+
+**Augmentation** (:func:`augment_depth_sample`), per frame, all of it metric-preserving::
+
+    frame (H, W, 3) uint8, depth (H, W) metres
+    resize the whole frame to input_size         image bilinear, depth nearest (no invented depths at edges, 0 stays
+                                                 0); the field of view is kept, so depths stay true. Inference does
+                                                 the same resize, so the network always sees one pixel scale.
+    random crop of crop_size (optional)          WITHOUT rescaling: a zoom (DeepLab's random scale) would make
+                                                 things look nearer than their label says; a crop moves the
+                                                 principal point only. Padding, where the frame is smaller:
+                                                 the model's mean colour, depth 0 (no loss there)
+    colour jitter (image only)                   brightness, contrast, saturation x U(1 - j, 1 + j)
+    horizontal flip with probability 1/2         both arrays: a mirrored scene is as deep
+
+**Optimiser**: AdamW (decoupled weight decay on convolution weights only; BatchNorm and biases not decayed), the
+learning rate on a cosine schedule ``lr * (1 + cos(pi i / max_iter)) / 2`` (or DeepLab's ``poly``).
+
+**Determinism**: as in :mod:`freespace.train.segmentation`, every random draw is a function of (seed, iteration,
+slot): frames come from an endless stream of per-epoch permutations seeded by (seed, epoch), iteration i takes
+stream slots ``i * B .. i * B + B - 1``, each slot's augmentation has its own generator seeded by (seed, slot), and
+the initial weights are seeded by ``seed`` (in a forked generator). DepthNet has no dropout. So ``resume``
+continues bit for bit (the run folder holds weights, BatchNorm statistics, AdamW's moments and the iteration).
+
+After every ``checkpoint_every`` iterations and at the end, the run folder holds (each file atomically):
+
+* ``model.safetensors`` + ``model.json``: weights and config (the depth range and parametrisation included); the
+  metadata carries ``input_size``, the normalisation, the depth range and encoding, the backbone, the training
+  config, the iteration, the loss / learning-rate history and ``metrics`` (training loss; validation AbsRel and
+  the other Eigen metrics, metric and median-scaled, when a validation split was given);
+* ``optimizer.safetensors`` + ``optimizer.json``: AdamW's state and the iteration reached.
+
+Starting points (``init``): a DepthNet checkpoint of the same architecture (fine-tuning), or a DeepLabV3+
+segmentation checkpoint whose backbone matches: its ``backbone.*`` weights fill the encoder (the decoder starts
+fresh), so the drivable-space network's features can be shared.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import math
+import os
+import time
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+from PIL import Image
+from torch import nn
+
+from freespace.core.errors import FreespaceInputError
+from freespace.eval.segmentation import resize_image
+from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
+from freespace.models.depthnet import DepthNet, DepthNetConfig
+from freespace.models.registry import build_config, config_to_dict
+from freespace.train.segmentation import poly_lr, resolve_device
+
+PathLike = str | os.PathLike[str]
+
+SCHEDULES: tuple[str, ...] = ("cosine", "poly")
+#: Training-config keys that may change when a run is resumed (the rest must be as saved).
+RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "checkpoint_every", "log_every", "eval_every")
+#: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
+_INIT, _SHUFFLE, _AUGMENT = 0, 1, 2
+#: Luma weights of the saturation and contrast jitter (ITU-R BT.601).
+_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
+_MODEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DepthNetConfig))
+#: Frames kept decoded (and resized) in memory by a run; 1000 frames of 320 x 180 are about 400 MB.
+FRAME_CACHE = 1000
+
+
+# --------------------------------------------------------------------------------------------------- config
+
+
+def _int(owner: str, name: str, value: object, lo: int) -> int:
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
+        raise FreespaceInputError(f"{owner}.{name} must be an integer >= {lo}, got {value!r}")
+    return value
+
+
+def _float(owner: str, name: str, value: object, lo: float, hi: float, *, lo_open: bool, hi_open: bool) -> float:
+    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    if ok:
+        ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not ok:
+        interval = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+        raise FreespaceInputError(f"{owner}.{name} must be a number in {interval}, got {value!r}")
+    return float(value)
+
+
+def _size(owner: str, name: str, value: object) -> tuple[int, int]:
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise FreespaceInputError(f"{owner}.{name} must be [height, width] in pixels, got {value!r}")
+    return _int(owner, f"{name}[0]", value[0], 1), _int(owner, f"{name}[1]", value[1], 1)
+
+
+@dataclass(frozen=True)
+class DepthTrainConfig:
+    """How to train a DepthNet; JSON through :meth:`to_dict` / :meth:`from_dict` (``model`` a table).
+
+    Attributes:
+        model: the architecture and its depth range (:class:`~freespace.models.depthnet.DepthNetConfig`).
+        input_size: (height, width) pixels every frame is resized to, whole (training and inference); None: each
+            frame at its own size (then every frame of a batch must have one size, or ``crop_size`` set).
+        crop_size: (height, width) of random crops of the resized frame, without rescaling; None: the whole frame.
+        hflip: mirror half the frames left-right.
+        color_jitter: j: brightness, contrast and saturation each scaled by U(1 - j, 1 + j); 0 for none.
+        batch_size: frames per iteration.
+        iterations: optimiser steps (the schedule's max_iter).
+        lr: AdamW's base learning rate (the schedule's value at iteration 0).
+        weight_decay: AdamW's decoupled weight decay on convolution weights.
+        schedule: "cosine" (default) or "poly" (power 0.9).
+        si_lambda: lambda of the scale-invariant log loss, in [0, 1] (0.85; 1: blind to a global scale).
+        l1_log_weight: weight of the extra L1 loss on log depth (0: none).
+        backbone_weights: a LOCAL ``.safetensors`` of ImageNet backbone weights (torchvision names), or None.
+        seed: seeds initialisation, frame order and augmentation.
+        checkpoint_every: write the checkpoint every this many iterations (and at the end).
+        log_every: record the mean loss in the history (and log a line) every this many iterations.
+        eval_every: score the validation split every this many iterations (0: only at the end).
+    """
+
+    model: DepthNetConfig = field(default_factory=DepthNetConfig)
+    input_size: tuple[int, int] | None = (180, 320)
+    crop_size: tuple[int, int] | None = None
+    hflip: bool = True
+    color_jitter: float = 0.2
+    batch_size: int = 8
+    iterations: int = 2000
+    lr: float = 1e-3
+    weight_decay: float = 1e-4
+    schedule: str = "cosine"
+    si_lambda: float = 0.85
+    l1_log_weight: float = 0.0
+    backbone_weights: str | None = None
+    seed: int = 0
+    checkpoint_every: int = 500
+    log_every: int = 50
+    eval_every: int = 0
+
+    def __post_init__(self) -> None:
+        o = "DepthTrainConfig"
+        if not isinstance(self.model, DepthNetConfig):
+            raise FreespaceInputError(f"{o}.model must be a DepthNetConfig, got {type(self.model).__name__}")
+        for name in ("input_size", "crop_size"):
+            if getattr(self, name) is not None:
+                object.__setattr__(self, name, _size(o, name, getattr(self, name)))
+        if not isinstance(self.hflip, bool):
+            raise FreespaceInputError(f"{o}.hflip must be true or false, got {self.hflip!r}")
+        object.__setattr__(
+            self, "color_jitter", _float(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True)
+        )
+        _int(o, "batch_size", self.batch_size, 1)
+        _int(o, "iterations", self.iterations, 1)
+        object.__setattr__(self, "lr", _float(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
+        object.__setattr__(
+            self,
+            "weight_decay",
+            _float(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
+        )
+        if self.schedule not in SCHEDULES:
+            raise FreespaceInputError(f"{o}.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
+        object.__setattr__(
+            self, "si_lambda", _float(o, "si_lambda", self.si_lambda, 0.0, 1.0, lo_open=False, hi_open=False)
+        )
+        object.__setattr__(
+            self,
+            "l1_log_weight",
+            _float(o, "l1_log_weight", self.l1_log_weight, 0.0, math.inf, lo_open=False, hi_open=True),
+        )
+        if self.backbone_weights is not None and (
+            not isinstance(self.backbone_weights, str) or not self.backbone_weights
+        ):
+            raise FreespaceInputError(
+                f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
+            )
+        _int(o, "seed", self.seed, 0)
+        _int(o, "checkpoint_every", self.checkpoint_every, 1)
+        _int(o, "log_every", self.log_every, 1)
+        _int(o, "eval_every", self.eval_every, 0)
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready dict (``model`` a dict, tuples as lists) that :meth:`from_dict` reads back."""
+        out = {f.name: getattr(self, f.name) for f in dataclasses.fields(self)}
+        out["model"] = config_to_dict(self.model)
+        return json.loads(json.dumps(out))
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], path: PathLike | None = None) -> DepthTrainConfig:
+        """A config from a dict (a parsed JSON or TOML file, or a checkpoint's ``train_config``).
+
+        Keys left out keep their defaults; ``input_size = []`` or ``crop_size = []`` stand for None (TOML).
+
+        Raises:
+            FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones) or bad values.
+        """
+        try:
+            if not isinstance(data, Mapping):
+                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
+            known = [f.name for f in dataclasses.fields(cls)]
+            unknown = sorted(set(data) - set(known))
+            if unknown:
+                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
+            kwargs = dict(data)
+            for key in ("input_size", "crop_size"):
+                if kwargs.get(key) == []:
+                    kwargs[key] = None
+            if "model" in kwargs:
+                table = kwargs["model"]
+                if not isinstance(table, Mapping):
+                    raise FreespaceInputError(f"'model' must be a table of DepthNet fields, got {table!r}")
+                kwargs["model"] = build_config("depthnet", **table)
+            return cls(**kwargs)
+        except FreespaceInputError as exc:
+            if path is None:
+                raise
+            raise FreespaceInputError(exc.reason, path) from exc
+
+
+# --------------------------------------------------------------------------------------------------- loss
+
+
+def silog_loss(
+    pred: torch.Tensor,
+    gt: torch.Tensor,
+    *,
+    si_lambda: float = 0.85,
+    l1_log_weight: float = 0.0,
+    clip: tuple[float, float] | None = None,
+) -> torch.Tensor:
+    """Scale-invariant log loss (Eigen et al. 2014, Eq. 4) per image over valid pixels, mean over images.
+
+    Args:
+        pred: (B, 1, H, W) or (B, H, W) predicted depth, metres, > 0 (a DepthNet's output is).
+        gt: ground truth of the same shape, metres; 0, negative or non-finite = no depth (not counted).
+        si_lambda: lambda in [0, 1].
+        l1_log_weight: weight of an added mean |ln pred - ln gt|.
+        clip: (min, max) metres the ground truth is clipped to before the log (None: none).
+
+    Returns:
+        A scalar: the mean over the images that have a valid pixel (0, still attached to ``pred``'s graph, when
+        none has).
+
+    Raises:
+        FreespaceInputError: shapes differ or are not (B, [1,] H, W).
+    """
+    if pred.shape != gt.shape or pred.ndim not in (3, 4) or (pred.ndim == 4 and pred.shape[1] != 1):
+        raise FreespaceInputError(
+            f"pred and gt must both be (B, 1, H, W) or (B, H, W) depth maps, got {tuple(pred.shape)} and "
+            f"{tuple(gt.shape)}"
+        )
+    gt = gt.to(pred.dtype)
+    valid = torch.isfinite(gt) & (gt > 0)
+    target = torch.where(valid, gt, torch.ones_like(gt))
+    if clip is not None:
+        target = target.clamp(clip[0], clip[1])
+    g = torch.where(valid, torch.log(pred) - torch.log(target), torch.zeros_like(pred))
+    dims = tuple(range(1, g.ndim))
+    n = valid.sum(dim=dims).to(pred.dtype)  # (B,)
+    has = n > 0
+    n = n.clamp_min(1.0)
+    mean_g = g.sum(dim=dims) / n
+    per_image = (g * g).sum(dim=dims) / n - si_lambda * mean_g * mean_g
+    if l1_log_weight:
+        per_image = per_image + l1_log_weight * g.abs().sum(dim=dims) / n
+    if not bool(has.any()):
+        return (pred * 0.0).sum()
+    return per_image[has].mean()
+
+
+def cosine_lr(base_lr: float, iteration: int, max_iter: int) -> float:
+    """``base_lr * (1 + cos(pi * iteration / max_iter)) / 2`` (0 from max_iter on), iteration 0-based."""
+    if max_iter < 1 or iteration < 0:
+        raise FreespaceInputError(f"cosine_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
+    return base_lr * 0.5 * (1.0 + math.cos(math.pi * min(iteration, max_iter) / max_iter))
+
+
+def learning_rate(config: DepthTrainConfig, iteration: int) -> float:
+    """The config's schedule at ``iteration`` (0-based)."""
+    if config.schedule == "poly":
+        return poly_lr(config.lr, iteration, config.iterations, 0.9)
+    return cosine_lr(config.lr, iteration, config.iterations)
+
+
+def _seed(*words: int) -> int:
+    """A 32-bit seed of a random stream named by ``words`` (seed, stream, ...)."""
+    return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0])
+
+
+# --------------------------------------------------------------------------------------------------- augmentation
+
+
+def resize_depth(depth: np.ndarray, size: Sequence[int]) -> np.ndarray:
+    """(H, W) float32 metres -> (h, w), nearest neighbour: no depth is invented between a car and the sky."""
+    h, w = int(size[0]), int(size[1])
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.float32:
+        got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
+        raise FreespaceInputError(f"depth must be an (H, W) float32 map of metres, got {got}")
+    if depth.shape == (h, w):
+        return depth
+    return np.asarray(Image.fromarray(depth).resize((w, h), Image.Resampling.NEAREST), dtype=np.float32)
+
+
+def resize_frame(image: np.ndarray, depth: np.ndarray, size: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray]:
+    """The whole frame at ``size`` (h, w): image bilinear, depth nearest; None: as it is."""
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
+    if depth.shape != image.shape[:2]:
+        raise FreespaceInputError(f"depth must be the image's size {image.shape[:2]}, got {depth.shape}")
+    if size is None:
+        return image, depth
+    return resize_image(image, size), resize_depth(depth, size)
+
+
+def augment_depth_sample(
+    image: np.ndarray,
+    depth: np.ndarray,
+    rng: np.random.Generator,
+    *,
+    crop_size: Sequence[int] | None = None,
+    hflip: bool = True,
+    color_jitter: float = 0.0,
+    fill: Sequence[float] = (0.485, 0.456, 0.406),
+) -> tuple[np.ndarray, np.ndarray]:
+    """One training sample of a (resized) frame: crop without rescaling, colour jitter, mirror.
+
+    Args:
+        image: (H, W, 3) uint8 RGB, already at the input size (:func:`resize_frame`).
+        depth: (H, W) float32 metres, 0 = no depth.
+        rng: the sample's generator (crop offsets, jitter factors, flip are drawn from it in that order).
+        crop_size: (h, w) of the crop, or None (the whole frame).
+        hflip: mirror left-right with probability 1/2.
+        color_jitter: brightness, contrast, saturation factors drawn from U(1 - j, 1 + j).
+        fill: RGB in [0, 1] of image padding where the frame is smaller than the crop (depth padding is 0).
+
+    Returns:
+        (image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres), aligned pixel for pixel.
+    """
+    if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
+        raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
+    if depth.shape != image.shape[:2] or depth.dtype != np.float32:
+        raise FreespaceInputError(f"depth must be (H, W) float32 of the image's size, got {depth.shape} {depth.dtype}")
+    x = image.astype(np.float32) / 255.0  # (H, W, 3)
+    d = depth
+    if crop_size is not None:
+        ch, cw = int(crop_size[0]), int(crop_size[1])
+        h, w = d.shape
+        y0 = int(rng.integers(0, h - ch + 1)) if h > ch else 0
+        x0 = int(rng.integers(0, w - cw + 1)) if w > cw else 0
+        x, d = x[y0 : y0 + ch, x0 : x0 + cw], d[y0 : y0 + ch, x0 : x0 + cw]
+        if d.shape != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
+            px = np.empty((ch, cw, 3), dtype=np.float32)
+            px[...] = np.asarray(fill, dtype=np.float32)
+            px[: x.shape[0], : x.shape[1]] = x
+            pd = np.zeros((ch, cw), dtype=np.float32)
+            pd[: d.shape[0], : d.shape[1]] = d
+            x, d = px, pd
+    if color_jitter > 0:
+        b, c, sat = rng.uniform(1.0 - color_jitter, 1.0 + color_jitter, size=3)
+        x = x * np.float32(b)
+        grey = x @ _LUMA  # (h, w)
+        x = (x - grey.mean()) * np.float32(c) + grey.mean()
+        grey = (x @ _LUMA)[..., None]
+        x = np.clip(grey + (x - grey) * np.float32(sat), 0.0, 1.0)
+    if hflip and rng.random() < 0.5:
+        x, d = x[:, ::-1], d[:, ::-1]
+    return (
+        np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32),
+        np.ascontiguousarray(d[None], dtype=np.float32),
+    )
+
+
+class DepthSlots:
+    """The training stream: slot ``k`` is the augmented sample of frame ``perm_e[k % n]`` of epoch ``k // n``.
+
+    Frames are decoded and resized once and kept (up to :data:`FRAME_CACHE`); that changes no value.
+
+    Args:
+        frames: the training frames.
+        config: input size, crop, flip, jitter and seed.
+        fill: RGB padding colour in [0, 1].
+    """
+
+    def __init__(self, frames: Sequence[DepthFrame], config: DepthTrainConfig, fill: Sequence[float]) -> None:
+        self.frames = frames
+        self.config = config
+        self.fill = tuple(float(v) for v in fill)
+        self._perm: tuple[int, np.ndarray] | None = None
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+
+    def frame_of(self, slot: int) -> int:
+        """Index in ``frames`` of the frame slot ``slot`` shows."""
+        epoch, pos = divmod(int(slot), len(self.frames))
+        if self._perm is None or self._perm[0] != epoch:
+            rng = np.random.default_rng(_seed(self.config.seed, _SHUFFLE, epoch))
+            self._perm = (epoch, rng.permutation(len(self.frames)))
+        return int(self._perm[1][pos])
+
+    def _frame(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+        hit = self._cache.get(index)
+        if hit is None:
+            f = self.frames[index]
+            try:
+                hit = resize_frame(f.image, f.depth, self.config.input_size)
+            except FreespaceInputError as exc:
+                raise FreespaceInputError(exc.reason, getattr(f, "depth_path", None)) from None
+            if len(self._cache) < FRAME_CACHE:
+                self._cache[index] = hit
+        return hit
+
+    def sample(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
+        """(image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres) of stream slot ``slot``."""
+        c = self.config
+        image, depth = self._frame(self.frame_of(slot))
+        rng = np.random.default_rng(_seed(c.seed, _AUGMENT, int(slot)))
+        return augment_depth_sample(
+            image, depth, rng, crop_size=c.crop_size, hflip=c.hflip, color_jitter=c.color_jitter, fill=self.fill
+        )
+
+    def batch(self, iteration: int) -> tuple[torch.Tensor, torch.Tensor]:
+        """(images (B, 3, h, w), depths (B, 1, h, w)) of iteration ``iteration`` (slots i * B .. i * B + B - 1)."""
+        b = self.config.batch_size
+        samples = [self.sample(iteration * b + j) for j in range(b)]
+        shapes = {s[1].shape for s in samples}
+        if len(shapes) > 1:
+            raise FreespaceInputError(
+                f"frames of different sizes {sorted(shapes)} cannot share a batch; set input_size or crop_size"
+            )
+        return torch.from_numpy(np.stack([s[0] for s in samples])), torch.from_numpy(np.stack([s[1] for s in samples]))
+
+
+# --------------------------------------------------------------------------------------------------- model
+
+
+def _is_local_path(path: PathLike) -> bool:
+    return "://" not in str(path)
+
+
+_BACKBONE_FIELDS = {
+    "mobilenetv2": ("backbone", "width", "output_stride"),
+    "resnet": ("backbone", "resnet_depth", "resnet_layers", "output_stride"),
+}
+
+
+def _load_init(model: DepthNet, path: PathLike) -> str:
+    """Copy checkpoint ``path`` into ``model``: all of a DepthNet's, or a DeepLabV3+'s backbone; returns which."""
+    from freespace.models.checkpoint import load_checkpoint
+
+    if not _is_local_path(path):
+        raise FreespaceInputError("init takes a local checkpoint (folder, .json or .safetensors), not a URL", path)
+    saved, info = load_checkpoint(path)
+    arch = info.get("architecture")
+    want = model.config
+    if arch == "depthnet":
+        differ = [
+            f"{f.name} {getattr(saved.config, f.name)!r} (config: {getattr(want, f.name)!r})"
+            for f in dataclasses.fields(want)
+            if getattr(saved.config, f.name) != getattr(want, f.name)
+        ]
+        if differ:
+            raise FreespaceInputError(
+                "the checkpoint's DepthNet differs from the training config's model: " + ", ".join(differ), path
+            )
+        model.load_state_dict(saved.state_dict())
+        return "depthnet"
+    if arch == "deeplabv3plus":
+        keys = _BACKBONE_FIELDS[want.backbone]
+        differ = [
+            f"{k} {getattr(saved.config, k)!r} (config: {getattr(want, k)!r})"
+            for k in keys
+            if getattr(saved.config, k) != getattr(want, k)
+        ]
+        if differ:
+            raise FreespaceInputError(
+                "the segmentation checkpoint's backbone differs from the DepthNet's: " + ", ".join(differ), path
+            )
+        model.backbone.load_state_dict(saved.backbone.state_dict())
+        return "deeplabv3plus backbone"
+    raise FreespaceInputError(f"init needs a depthnet or deeplabv3plus checkpoint, got {arch!r}", path)
+
+
+def build_model(config: DepthTrainConfig, *, init: PathLike | None = None) -> DepthNet:
+    """The network a run starts from: seeded initialisation, then ImageNet backbone weights and / or ``init``.
+
+    Raises:
+        FreespaceInputError: a checkpoint or weights file that is missing, malformed, or does not fit.
+    """
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(_seed(config.seed, _INIT))
+        model = DepthNet(config.model)
+    if config.backbone_weights is not None:
+        if not _is_local_path(config.backbone_weights):
+            raise FreespaceInputError("backbone_weights must be a local .safetensors file", config.backbone_weights)
+        model.load_backbone_weights(config.backbone_weights, strict=False)
+    if init is not None:
+        _load_init(model, init)
+    return model
+
+
+def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    """Convolution weights decay; BatchNorm scale / shift and biases (1-D tensors) do not."""
+    decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
+    rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
+# --------------------------------------------------------------------------------------------------- the loop
+
+
+@dataclass
+class DepthTrainResult:
+    """What a run reached.
+
+    Attributes:
+        model: the trained network (eval mode).
+        iteration: steps done (resumed ones included).
+        max_iterations: the schedule's max_iter.
+        history: ``iteration``, ``loss`` (mean over the logging interval), ``lr`` lists.
+        metrics: ``train_loss`` and, when a validation split was scored, ``val`` (metric and median-scaled Eigen
+            metrics).
+    """
+
+    model: DepthNet
+    iteration: int
+    max_iterations: int
+    history: dict[str, list[float]]
+    metrics: dict[str, Any]
+
+
+def _comparable(config: Mapping[str, Any]) -> dict[str, Any]:
+    return {k: v for k, v in config.items() if k not in RESUMABLE_CHANGES}
+
+
+def _as_frames(data: DepthDataset | Sequence[DepthFrame] | PathLike, split: str) -> Sequence[DepthFrame]:
+    if isinstance(data, str | os.PathLike):
+        return load_depth_dataset(data, split)
+    if not isinstance(data, Sequence):
+        raise FreespaceInputError(f"training data must be a data set folder or a sequence of frames, got {data!r}")
+    return data
+
+
+def train_depth(
+    train: DepthDataset | Sequence[DepthFrame] | PathLike,
+    config: DepthTrainConfig,
+    run_dir: PathLike,
+    *,
+    val: DepthDataset | PathLike | None = None,
+    resume: bool = False,
+    init: PathLike | None = None,
+    device: str | torch.device | None = None,
+    stop_after: int | None = None,
+    metadata: dict[str, Any] | None = None,
+    log: Callable[[str], None] | None = print,
+) -> DepthTrainResult:
+    """Train a DepthNet; checkpoints land in ``run_dir`` (see the module docstring).
+
+    Args:
+        train: the training frames: a :class:`DepthDataset`, any sequence of :class:`DepthFrame`, or a data set
+            folder (its ``train`` split).
+        config: the recipe.
+        run_dir: folder of the checkpoint; a fresh run refuses a folder that already holds one.
+        val: frames to score at the end (and every ``eval_every`` iterations): a DepthDataset or a folder (its
+            ``val`` split).
+        resume: continue the run in ``run_dir`` exactly (same config but for :data:`RESUMABLE_CHANGES`).
+        init: a local DepthNet checkpoint (fine-tuning) or DeepLabV3+ checkpoint (its backbone) to start from;
+            ignored when resuming.
+        device: ``cpu``, ``cuda``, ``cuda:N``; None: CUDA when there is one.
+        stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
+        metadata: extra provenance for the checkpoint (data set root, splits...).
+        log: where progress lines go (None: silent).
+
+    Raises:
+        FreespaceInputError: empty training data, nothing to resume, a run folder already in use, a resumed run
+            of another config, a checkpoint that does not fit, an unreadable frame.
+    """
+    from freespace.eval.depth_eval import evaluate_depth_model
+    from freespace.models.checkpoint import (
+        load_checkpoint,
+        load_optimizer_state,
+        load_tensors,
+        optimizer_state_to_tensors,
+        save_checkpoint,
+        save_tensors,
+    )
+
+    if not isinstance(config, DepthTrainConfig):
+        raise FreespaceInputError(f"config must be a DepthTrainConfig, got {type(config).__name__}")
+    frames = _as_frames(train, "train")
+    if len(frames) == 0:
+        raise FreespaceInputError("the training data holds no frame")
+    val_data = None if val is None else (val if isinstance(val, DepthDataset) else load_depth_dataset(val, "val"))
+    if stop_after is not None and (isinstance(stop_after, bool) or not isinstance(stop_after, int) or stop_after < 0):
+        raise FreespaceInputError(f"stop_after must be an integer >= 0, got {stop_after!r}")
+    dev = resolve_device(device)
+    run_dir = Path(run_dir)
+    state_path = run_dir / "optimizer.safetensors"
+    if resume and not (run_dir / "model.json").is_file():
+        raise FreespaceInputError(
+            "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
+        )
+    if not resume and (run_dir / "model.json").exists():
+        raise FreespaceInputError(
+            "the run folder already holds a run; add --resume to continue it, or choose another", run_dir
+        )
+    if dev.type == "cuda":
+        torch.backends.cudnn.deterministic = True
+        torch.backends.cudnn.benchmark = False
+
+    model = build_model(config, init=None if resume else init).to(dev)
+    optimizer = torch.optim.AdamW(_param_groups(model, config.weight_decay), lr=config.lr)
+    history: dict[str, list[float]] = {"iteration": [], "loss": [], "lr": []}
+    loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
+    start, init_used, metrics = 0, None if init is None else str(init), {}
+    if resume:
+        if not state_path.is_file():
+            raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
+        saved, info = load_checkpoint(run_dir)
+        tensors, meta = load_tensors(state_path)
+        saved_meta = info.get("metadata") or {}
+        if meta.get("iteration") != saved_meta.get("iteration"):
+            raise FreespaceInputError(
+                f"model.json is at iteration {saved_meta.get('iteration')}, the optimizer state at "
+                f"{meta.get('iteration')}: the last save was cut short; restart the run",
+                state_path,
+            )
+        now, then = config.to_dict(), dict(meta.get("train_config") or {})
+        if _comparable(now) != _comparable(then):
+            keys = sorted(k for k in set(now) | set(then) if k not in RESUMABLE_CHANGES and now.get(k) != then.get(k))
+            raise FreespaceInputError(
+                f"resume needs the training config of the run it continues; these differ: {keys} (only "
+                f"{list(RESUMABLE_CHANGES)} may change)",
+                state_path,
+            )
+        model.load_state_dict(saved.state_dict())
+        load_optimizer_state(optimizer, tensors, meta["optimizer"])
+        start = int(meta["iteration"])
+        history = {k: list(v) for k, v in (saved_meta.get("history") or history).items()}
+        loss_acc = list(meta.get("loss_acc") or loss_acc)
+        init_used = saved_meta.get("init")
+        metrics = dict(saved_meta.get("metrics") or {})
+
+    max_iter = config.iterations
+    end = max_iter if stop_after is None else min(max_iter, max(stop_after, start))
+    slots = DepthSlots(frames, config, model.config.mean)
+    mc = model.config
+    run_meta = {
+        **(metadata or {}),
+        "input_size": None if config.input_size is None else list(config.input_size),
+        "normalisation": {"input": "RGB float in [0, 1] (uint8 / 255)", "mean": list(mc.mean), "std": list(mc.std)},
+        "depth": {
+            "unit": "metres",
+            "min_depth_m": mc.min_depth_m,
+            "max_depth_m": mc.max_depth_m,
+            "output": mc.output,
+            "png_encoding": "uint16, metres * 256, 0 = no depth",
+        },
+        "backbone": {
+            "name": mc.backbone,
+            **({"width": mc.width} if mc.backbone == "mobilenetv2" else {"depth": mc.resnet_depth}),
+            "output_stride": mc.output_stride,
+        },
+        "loss": {"name": "silog", "lambda": config.si_lambda, "l1_log_weight": config.l1_log_weight},
+        "frames": len(frames),
+        "max_iterations": max_iter,
+        "init": init_used,
+    }
+
+    def evaluate() -> dict[str, Any]:
+        result = evaluate_depth_model(model, val_data, input_size=config.input_size, max_depth=mc.max_depth_m)
+        summary = {k: result.to_dict()[k] for k in ("frames", "metric", "median_scaled", "min_depth", "max_depth")}
+        model.train()
+        if log is not None:
+            m, s = result.metric.mean, result.median_scaled.mean
+            log(
+                f"val: AbsRel {m.abs_rel:.4f}, RMSE {m.rmse:.3f} m, d1 {m.a1:.3f} "
+                f"(median-scaled AbsRel {s.abs_rel:.4f})"
+            )
+        return summary
+
+    def save(iteration: int) -> None:
+        meta = {**run_meta, "train_config": config.to_dict(), "iteration": iteration, "history": history}
+        save_checkpoint(run_dir, model, metadata={**meta, "metrics": metrics})
+        tensors, opt_meta = optimizer_state_to_tensors(optimizer)
+        save_tensors(
+            state_path,
+            tensors,
+            {"optimizer": opt_meta, "iteration": iteration, "train_config": config.to_dict(), "loss_acc": loss_acc},
+        )
+
+    if log is not None:
+        log(
+            f"training depthnet ({mc.backbone}) on {len(frames)} frames, iterations {start}..{end} of {max_iter}, "
+            f"batch {config.batch_size}, {dev}"
+        )
+    t0 = time.perf_counter()
+    it = start
+    model.train()
+    while it < end:
+        lr = learning_rate(config, it)
+        for group in optimizer.param_groups:
+            group["lr"] = lr
+        images, depths = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)
+        images, depths = images.to(dev), depths.to(dev)
+        pred = model(images)  # (B, 1, h, w) metres
+        loss = silog_loss(
+            pred,
+            depths,
+            si_lambda=config.si_lambda,
+            l1_log_weight=config.l1_log_weight,
+            clip=(mc.min_depth_m, mc.max_depth_m),
+        )
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        it += 1
+        loss_acc[0] += float(loss.detach())
+        loss_acc[1] += 1
+        if it % config.log_every == 0 or it == end:
+            mean = loss_acc[0] / max(loss_acc[1], 1)
+            history["iteration"].append(it)
+            history["loss"].append(mean)
+            history["lr"].append(lr)
+            loss_acc = [0.0, 0]
+            metrics["train_loss"] = mean
+            metrics["iteration"] = it
+            if log is not None:
+                log(f"iteration {it}/{max_iter}: loss {mean:.4f}, lr {lr:.3g} ({time.perf_counter() - t0:.1f} s)")
+        if val_data is not None and (it == max_iter or (config.eval_every and it % config.eval_every == 0)):
+            metrics["val"] = evaluate()
+            metrics["val_iteration"] = it
+        if it % config.checkpoint_every == 0 or it == end:
+            save(it)
+    if it == start and not (run_dir / "model.json").is_file():
+        save(it)  # stop_after 0 on a fresh run: the initial weights
+    model.eval()
+    return DepthTrainResult(model, it, max_iter, history, metrics)
+
+
+__all__ = [
+    "RESUMABLE_CHANGES",
+    "SCHEDULES",
+    "DepthSlots",
+    "DepthTrainConfig",
+    "DepthTrainResult",
+    "augment_depth_sample",
+    "build_model",
+    "cosine_lr",
+    "learning_rate",
+    "resize_depth",
+    "resize_frame",
+    "silog_loss",
+    "train_depth",
+]

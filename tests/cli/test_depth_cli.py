@@ -1,0 +1,151 @@
+"""`freespace depth train | eval | predict` on a tiny simulated road data set with depth maps."""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from PIL import Image
+
+from freespace.cli import main
+from freespace.io.depth_maps import read_depth_png
+from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
+
+TINY_TOML = """\
+input_size = [48, 64]
+batch_size = 2
+iterations = 2
+log_every = 1
+[model]
+width = 0.25
+decoder_channels = [8, 8, 8]
+"""
+
+
+@pytest.fixture(scope="module", autouse=True)
+def one_thread():
+    """One torch thread: the shared CPU cores are busy, and the convolutions are tiny."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="module")
+def sim(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("sim")
+    config = dataclasses.replace(DATASET_CONFIG, width=64, height=48)
+    return generate_road_dataset(root, n=4, seed=1, config=config, progress=False)
+
+
+@pytest.fixture(scope="module")
+def config(tmp_path_factory) -> Path:
+    path = tmp_path_factory.mktemp("cfg") / "tiny.toml"
+    path.write_text(TINY_TOML)
+    return path
+
+
+@pytest.fixture(scope="module")
+def run(sim, config, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "depth"
+    assert main(["depth", "train", "--config", str(config), "--data", str(sim), "--out", str(out)]) == 0
+    return out
+
+
+def _error_lines(capsys) -> list[str]:
+    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+
+
+def test_train_writes_the_checkpoint(run):
+    for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
+        assert (run / name).is_file()
+    meta = json.loads((run / "model.json").read_text())["metadata"]
+    assert meta["input_size"] == [48, 64] and meta["iteration"] == 2
+    assert meta["data"]["frames"] == 3 and meta["data"]["val_frames"] == 1
+    assert meta["metrics"]["val"]["metric"]["abs_rel"] > 0
+
+
+def test_train_resume_and_flags(sim, config, tmp_path, capsys):
+    out = tmp_path / "run"
+    args = ["depth", "train", "--data", str(sim), "--out", str(out), "--no-val", "--threads", "1"]
+    assert (
+        main([*args, "--config", str(config), "--iterations", "1", "--seed", "3", "--height", "40", "--width", "56"])
+        == 0
+    )
+    assert main([*args, "--config", str(config), "--iterations", "1"]) == 2
+    assert "already holds a run" in _error_lines(capsys)[0]
+    assert main([*args, "--resume", "--iterations", "2"]) == 0  # the run's own config, extended
+    meta = json.loads((out / "model.json").read_text())["metadata"]
+    assert meta["iteration"] == 2 and meta["input_size"] == [40, 56] and meta["train_config"]["seed"] == 3
+    assert "2/2 iterations" in capsys.readouterr().out
+
+
+def test_eval_json_prints_both_protocols(run, sim, capsys):
+    assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--json"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["frames"] == 1
+    for key in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
+        assert key in doc["metric"] and key in doc["median_scaled"]
+    assert doc["metric"]["scale"] == 1.0
+
+
+def test_eval_text_and_report(run, sim, tmp_path, capsys):
+    report = tmp_path / "report"
+    args = ["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--split", "train", "--report", str(report)]
+    assert main([*args, "--pictures", "2"]) == 0
+    out = capsys.readouterr().out
+    assert "abs_rel" in out and "median scaling" in out
+    assert json.loads((report / "report.json").read_text())["frames"] == 3
+    assert "AbsRel error" in (report / "report.md").read_text()
+    pictures = sorted((report / "pictures").glob("*.png"))
+    assert len(pictures) == 2
+    assert np.asarray(Image.open(pictures[0])).shape == (48, 4 * 64, 3)
+
+
+def test_predict_writes_depth_png_and_colour(run, sim, tmp_path, capsys):
+    images = sorted((sim / "images" / "100k" / "train").glob("*.jpg"))[:2]
+    out = tmp_path / "pred"
+    assert main(["depth", "predict", "--checkpoint", str(run), *map(str, images), "--out", str(out)]) == 0
+    for image in images:
+        raw = Image.open(out / f"{image.stem}_depth.png")
+        assert raw.mode.startswith("I;16") and raw.size == (64, 48)
+        depth = read_depth_png(out / f"{image.stem}_depth.png")
+        assert depth.min() >= 0.5 - 1 / 256 and depth.max() <= 80.0 + 1 / 256
+        assert np.asarray(Image.open(out / f"{image.stem}_depth_color.png")).shape == (48, 64, 3)
+    assert capsys.readouterr().out.count("_depth.png") == 2
+
+
+@pytest.mark.parametrize(
+    ("argv", "needle"),
+    [
+        (["depth", "train", "--data", "{tmp}/nope", "--out", "{tmp}/r"], "depth data set folder not found"),
+        (["depth", "train", "--data", "{sim}", "--out", "{tmp}/r", "--height", "40"], "--height and --width"),
+        (["depth", "train", "--data", "{sim}", "--out", "{tmp}/r", "--iterations", "0"], "--iterations must be"),
+        (["depth", "train", "--data", "{sim}", "--out", "{tmp}/r", "--resume"], "nothing to resume"),
+        (["depth", "train", "--data", "{sim}", "--out", "{tmp}/r", "--init", "{tmp}/no"], "--init checkpoint not"),
+        (["depth", "eval", "--checkpoint", "{tmp}/none", "--data", "{sim}"], "checkpoint not found"),
+        (["depth", "eval", "--checkpoint", "{run}", "--data", "{sim}", "--split", "test"], "no folder of depth maps"),
+        (["depth", "predict", "--checkpoint", "{run}", "{tmp}/missing.jpg", "--out", "{tmp}/p"], "missing.jpg"),
+    ],
+)
+def test_user_mistakes_exit_2_with_one_line(argv, needle, run, sim, tmp_path, capsys):
+    args = [a.format(tmp=tmp_path, sim=sim, run=run) for a in argv]
+    assert main(args) == 2
+    lines = _error_lines(capsys)
+    assert len(lines) == 1 and needle in lines[0]
+
+
+def test_eval_refuses_a_depth_png_that_is_not_16_bit(run, sim, tmp_path, capsys):
+    bad = tmp_path / "bad"
+    for folder in ("images/100k/val", "depth/val"):
+        (bad / folder).mkdir(parents=True)
+    image = next((sim / "images" / "100k" / "val").glob("*.jpg"))
+    (bad / "images/100k/val" / image.name).write_bytes(image.read_bytes())
+    Image.fromarray(np.zeros((48, 64), np.uint8)).save(bad / "depth/val" / f"{image.stem}_depth.png")
+    assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(bad)]) == 2
+    (line,) = _error_lines(capsys)
+    assert "16-bit" in line and f"{image.stem}_depth.png" in line
