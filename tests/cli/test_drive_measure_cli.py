@@ -22,6 +22,7 @@ pytest.importorskip("onnxruntime")
 
 H, W = 32, 48
 F, CY, CAM_H = 40.0, 7.5, 1.5  # level camera: row v sees the road at CAM_H * F / (v - CY)
+# free_ahead stops at the near edge of the first non-free pixel's footprint: for row v, CAM_H * F / (v + 0.5 - CY)
 
 
 @pytest.fixture(scope="module", autouse=True)
@@ -83,7 +84,8 @@ def test_onnx_binary_json_schema(files, capsys):
     assert [Path(r["path"]).name for r in records] == ["a.png", "b.png"]
     for r in records:
         assert r["ego_available"] is False and r["free_ahead_basis"] == "drivable_corridor"
-        assert r["free_ahead_m"] == pytest.approx(CAM_H * F / (H / 2 - 1 - CY), abs=1e-3)  # row 15 blocks
+        # row 15 blocks from its near edge, row 15.5: 7.5 m
+        assert r["free_ahead_m"] == pytest.approx(CAM_H * F / (H / 2 - 1 + 0.5 - CY), abs=1e-3)
         assert len(r["boundary"]) == W
         assert all(set(c) == {"column", "row", "distance_m"} for c in r["boundary"])
         assert [c["column"] for c in r["boundary"]] == list(range(W))
@@ -96,7 +98,7 @@ def test_out_writes_overlays_and_json(files, tmp_path, capsys):
     args = _measure(files, "a.png", "big.png", extra=("--onnx", str(files["onnx"]), "--out", str(out)))
     assert main(args) == 0
     text = capsys.readouterr().out
-    assert "free ahead in a 1.8 m corridor: 8.0 m" in text
+    assert "free ahead in a 1.8 m corridor: 7.5 m" in text
     for stem, size in (("a", (H, W)), ("big", (2 * H, 2 * W))):
         picture = np.asarray(Image.open(out / f"{stem}_measure.png"))
         assert picture.shape == (*size, 3)
@@ -142,7 +144,7 @@ def test_kitti_calibration_text(files, tmp_path, capsys):
     args = ["drive", "measure", str(files["dir"] / "a.png"), "--calib", str(calib), "--onnx", str(files["onnx"])]
     assert main([*args, "--json"]) == 0
     (record,) = json.loads(capsys.readouterr().out)
-    assert record["free_ahead_m"] == pytest.approx(1.73 * F / (H / 2 - 1 - CY), abs=1e-3)
+    assert record["free_ahead_m"] == pytest.approx(1.73 * F / (H / 2 - 1 + 0.5 - CY), abs=1e-3)  # row 15.5
 
 
 @pytest.mark.parametrize(

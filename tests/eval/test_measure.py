@@ -24,7 +24,8 @@ from freespace.eval.measure import (
 )
 from freespace.geometry import RoadCamera, pixel_to_ground
 
-# A level camera 1.5 m over the road, 40 x 48 pixels, horizon at row 9.5: row v sees the road at h fy / (v - cy).
+# A level camera 1.5 m over the road, 40 x 48 pixels, horizon at row 9.5: row v sees the road at h fy / (v - cy);
+# its pixels' footprints start at their near edge, row v + 0.5 (free_ahead stops there at a non-free pixel).
 H, W, F, CX, CY, CAM_H = 40, 48, 100.0, 23.5, 9.5, 1.5
 CAMERA = RoadCamera(PinholeIntrinsics(F, F, CX, CY, W, H), height_m=CAM_H)
 
@@ -32,6 +33,11 @@ CAMERA = RoadCamera(PinholeIntrinsics(F, F, CX, CY, W, H), height_m=CAM_H)
 def distance(v: float) -> float:
     """Flat-ground distance of row v straight ahead for the level camera, metres."""
     return CAM_H * F / (v - CY)
+
+
+def near_edge(v: int) -> float:
+    """Near edge of row v's ground footprint (its bottom corners, row v + 0.5) for the level camera, metres."""
+    return CAM_H * F / (v + 0.5 - CY)
 
 
 def ego_map(top: int = 25) -> np.ndarray:
@@ -43,8 +49,8 @@ def ego_map(top: int = 25) -> np.ndarray:
 
 def test_free_ahead_in_the_ego_lane_is_the_closed_form():
     m = measure_free_space(ego_map(25), CAMERA, ego_available=True)
-    # the nearest non-free corridor pixel is row 24, just above the lane's end
-    assert m.free_ahead_m == pytest.approx(distance(24), rel=1e-9)
+    # the nearest non-free corridor pixel is row 24, just above the lane's end: its footprint starts at 10 m
+    assert m.free_ahead_m == pytest.approx(near_edge(24), rel=1e-9) and near_edge(24) == pytest.approx(10.0)
     assert m.boundary_rows.dtype == np.int64 and m.boundary_rows.shape == (W,)
     assert (m.boundary_rows == 25).all()
     np.testing.assert_allclose(m.geometry_m, distance(25), rtol=1e-9)  # level camera: one row, one distance
@@ -55,7 +61,7 @@ def test_other_lanes_bound_the_boundary_not_free_ahead():
     cmap = ego_map(25)
     cmap[20:25] = 2  # other lanes beyond the ego lane's end: drivable, not the ego lane
     m = measure_free_space(cmap, CAMERA, ego_available=True)
-    assert m.free_ahead_m == pytest.approx(distance(24))
+    assert m.free_ahead_m == pytest.approx(near_edge(24))
     assert (m.boundary_rows == 20).all()
     # read as a binary map, class 2 is not drivable at all
     b = measure_free_space(cmap, CAMERA, ego_available=False)
@@ -66,11 +72,16 @@ def test_binary_corridor_width_decides_what_blocks():
     cmap = ego_map(25)  # binary: 1 drivable
     cmap[32, 40] = 0  # a small obstacle 6.7 m ahead, 1.1 m to the right of the camera
     lateral = (40 - CX) / F * distance(32)
-    assert 0.9 < lateral < 1.5
+    inner = (40 - 0.5 - CX) / F * near_edge(32)  # its footprint's inner edge: corner (39.5, 32.5), 1.04 m
+    assert 0.9 < inner < lateral < 1.5
     narrow = measure_free_space(cmap, CAMERA, ego_available=False, corridor_m=1.8)
-    assert narrow.free_ahead_m == pytest.approx(distance(24))  # outside the 1.8 m corridor
+    assert narrow.free_ahead_m == pytest.approx(near_edge(24))  # outside the 1.8 m corridor
+    # 2.15 m (|X| <= 1.075): its centre is outside, its footprint reaches in
+    assert 2 * inner < 2.15 < 2 * lateral
+    grazing = measure_free_space(cmap, CAMERA, ego_available=False, corridor_m=2.15)
+    assert grazing.free_ahead_m == pytest.approx(near_edge(32))
     wide = measure_free_space(cmap, CAMERA, ego_available=False, corridor_m=3.0)
-    assert wide.free_ahead_m == pytest.approx(distance(32))
+    assert wide.free_ahead_m == pytest.approx(near_edge(32))
     assert wide.boundary_rows[40] == 33 and wide.geometry_m[40] == pytest.approx(distance(33))
 
 
@@ -96,7 +107,7 @@ def test_hood_rows_are_skipped():
     cmap[36:] = 0  # the hood, not road
     assert measure_free_space(cmap, CAMERA, ego_available=True).free_ahead_m is None
     m = measure_free_space(cmap, CAMERA, ego_available=True, bottom_ignore_rows=4)
-    assert m.free_ahead_m == pytest.approx(distance(24)) and (m.boundary_rows == 25).all()
+    assert m.free_ahead_m == pytest.approx(near_edge(24)) and (m.boundary_rows == 25).all()
 
 
 def test_json_shape():
@@ -104,7 +115,7 @@ def test_json_shape():
     d = json.loads(json.dumps(m.to_dict(), allow_nan=False))
     assert set(d) >= {"free_ahead_m", "ego_available", "corridor_m", "image_size", "boundary", "nearest_boundary_m"}
     assert d["image_size"] == [H, W] and d["corridor_m"] == 1.8 and d["free_ahead_basis"] == "ego_lane"
-    assert d["free_ahead_m"] == round(distance(24), 3) and d["fusion"] is None
+    assert d["free_ahead_m"] == round(near_edge(24), 3) and d["fusion"] is None
     assert len(d["boundary"]) == W
     assert d["boundary"][7] == {"column": 7, "row": 25, "distance_m": round(distance(25), 3)}
 

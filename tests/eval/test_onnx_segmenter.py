@@ -198,7 +198,8 @@ def test_the_bottom_half_model_through_the_cli(models, tmp_path, capsys):
     (record,) = json.loads(capsys.readouterr().out)
     assert record["ego_available"] is False
     assert {c["row"] for c in record["boundary"]} == {H // 2}
-    assert record["free_ahead_m"] == pytest.approx(1.5 * 20.0 / (H // 2 - 1 - 3.5), abs=1e-3)
+    # row 7 blocks from the near edge of its footprint, row 7.5
+    assert record["free_ahead_m"] == pytest.approx(1.5 * 20.0 / (H // 2 - 1 + 0.5 - 3.5), abs=1e-3)
 
 
 # --------------------------------------------------------------------------------------------------- errors

@@ -2,10 +2,14 @@
 
 The small camera used throughout: 5 x 6 pixels, fx = fy = 10, cx = 2, cy = 2, h = 1.5 m, level. Row v is
 ``15 / (v - 2)`` metres ahead (row 3: 15 m, row 4: 7.5 m, row 5: 5 m; rows 0..2 at or above the horizon) and
-column u is ``Y (u - 2) / 10`` metres to the right.
+column u is ``Y (u - 2) / 10`` metres to the right. A pixel's ground footprint (its corners u +- 0.5, v +- 0.5 on
+the road) spans ``15 / (v - 1.5)`` (its near edge) to ``15 / (v - 2.5)`` metres ahead (row 3: 10..30 m, row 4:
+6..10 m, row 5: 4.29..6 m) and ``X = Y (u - 2 +- 0.5) / 10`` across.
 """
 
 from __future__ import annotations
+
+import math
 
 import numpy as np
 import pytest
@@ -102,19 +106,25 @@ def test_boundary_distances_pitched_row() -> None:
 
 
 # ------------------------------------------------------------------------------------------------- free_ahead
-# Corridor 1.8 m (|X| <= 0.9): row 5 (5 m) columns 1..3, row 4 (7.5 m) columns 1..3, row 3 (15 m) column 2.
+# Corridor 1.8 m (|X| <= 0.9). A pixel counts when its footprint overlaps it: row 5 all columns (column 0 reaches
+# X = -0.15 * 15 / 3.5 = -0.64 m), row 4 columns 1..3 (columns 0 and 4 end at X = -+0.15 * 6 = -+0.9 m, touching
+# it: left out of the tests), row 3 columns 1..3 (column 0: X <= -1.5 m). A non-free one stops the free space at
+# its near edge; with nothing blocking, the farthest free pixel centre in the strip is returned.
 
 
 def test_free_ahead_binary() -> None:
     free = np.ones((6, 5), np.uint8)
-    assert free_ahead(SMALL, free, {1}) == pytest.approx(15.0)  # nothing blocks: farthest free corridor point
+    assert free_ahead(SMALL, free, {1}) == pytest.approx(15.0)  # nothing blocks: farthest free centre in the strip
     blocked = free.copy()
-    blocked[4, 3] = 0
-    assert free_ahead(SMALL, blocked, {1}) == pytest.approx(7.5)
+    blocked[4, 3] = 0  # centre X = +0.75 m at 7.5 m
+    assert free_ahead(SMALL, blocked, {1}) == pytest.approx(15 / 2.5)  # its near edge (row 4.5): 6 m
     outside = free.copy()
-    outside[4, 0] = 0  # X = -1.5 m at 7.5 m: outside
-    outside[3, 1] = 0  # X = -1.5 m at 15 m: outside
+    outside[3, 0] = 0  # footprint X <= -1.5 m (10..30 m): outside
+    outside[3, 4] = 0  # footprint X >= +1.5 m: outside
     assert free_ahead(SMALL, outside, {1}) == pytest.approx(15.0)
+    side = free.copy()
+    side[5, 0] = 0  # centre X = -1.0 m, outside, but its footprint reaches X = -0.64 m at its near edge, 4.29 m
+    assert free_ahead(SMALL, side, {1}) is None  # no free centre nearer than 15 / 3.5 m
     near = free.copy()
     near[5, 2] = 0  # the nearest corridor row is blocked: nothing free before it
     assert free_ahead(SMALL, near, {1}) is None
@@ -124,12 +134,15 @@ def test_free_ahead_binary() -> None:
 
 def test_free_ahead_corridor_width_and_offset() -> None:
     cmap = np.ones((6, 5), np.uint8)
-    cmap[4, 0] = 0  # X = -1.5 m at 7.5 m
-    assert free_ahead(SMALL, cmap, {1}) == pytest.approx(15.0)
-    assert free_ahead(SMALL, cmap, {1}, corridor_m=3.2) == pytest.approx(7.5)  # |X| <= 1.6 reaches it
+    cmap[4, 0] = 0  # centre X = -1.5 m at 7.5 m; footprint X -2.5..-0.9 m (corner u = 0.5, v = 4.5: X = -0.15 * 6)
+    assert free_ahead(SMALL, cmap, {1}, corridor_m=1.78) == pytest.approx(15.0)  # |X| <= 0.89 misses it
+    assert free_ahead(SMALL, cmap, {1}, corridor_m=1.82) == pytest.approx(6.0)  # |X| <= 0.91 reaches its near edge
+    assert free_ahead(SMALL, cmap, {1}, corridor_m=3.2) == pytest.approx(6.0)  # |X| <= 1.6 reaches its centre too
     cmap = np.ones((6, 5), np.uint8)
-    cmap[3, 3] = 0  # X = +1.5 m at 15 m
-    assert free_ahead(SMALL, cmap, {1}, corridor_offset_m=1.5, max_distance_m=20.0) == pytest.approx(15.0)
+    cmap[3, 4] = 0  # centre X = +3 m at 15 m; footprint X +1.5..+7.5 m over 10..30 m
+    assert free_ahead(SMALL, cmap, {1}, max_distance_m=20.0) == pytest.approx(15.0)  # outside |X| <= 0.9
+    # X in 0.6..2.4 m reaches it; the nearer rows' footprints overlap that corridor too (row 5 column 4: 0.64..1.5 m)
+    assert free_ahead(SMALL, cmap, {1}, corridor_offset_m=1.5, max_distance_m=20.0) == pytest.approx(10.0)
     with pytest.raises(FreespaceInputError, match="corridor_m"):
         free_ahead(SMALL, cmap, {1}, corridor_m=0.0)
     with pytest.raises(FreespaceInputError, match="corridor_offset_m"):
@@ -139,20 +152,70 @@ def test_free_ahead_corridor_width_and_offset() -> None:
 def test_free_ahead_four_class_ego_lane() -> None:
     # default scheme: 0 background, 1 ego lane, 2 other lanes, 3 obstacle.
     cmap = grid(["00000", "00000", "00100", "01110", "01120", "01110"])
-    assert free_ahead(SMALL, cmap, {1}) == pytest.approx(7.5)  # the other lane at (4, 3) leaves the ego lane
-    assert free_ahead(SMALL, cmap, {1, 2}) == pytest.approx(15.0)  # drivable: free through the corridor
-    cmap[3, 2] = 3  # an obstacle in the ego lane at 15 m
-    assert free_ahead(SMALL, cmap, {1, 2}) == pytest.approx(15.0)
+    # The lane is 3 pixels, 1.29 m, wide at its near edge (4.29 m): a 1.8 m corridor does not fit in it, the
+    # background footprints at (5, 0) and (5, 4) reach X = -+0.64 m there.
+    assert free_ahead(SMALL, cmap, {1}) is None
+    assert free_ahead(SMALL, cmap, {1, 2}) is None
+    # 1.2 m (|X| <= 0.6): columns 1..3 of rows 3..5 (row 5 columns 0 and 4 end at -+0.64 m, row 4's at -+0.9 m).
+    assert free_ahead(SMALL, cmap, {1}, 1.2) == pytest.approx(15 / 2.5)  # the other lane at (4, 3): row 4's near edge
+    assert free_ahead(SMALL, cmap, {1, 2}, 1.2) == pytest.approx(15.0)  # drivable: free through the corridor
+    cmap[3, 2] = 3  # an obstacle in the ego lane at 15 m: its footprint from 10 m
+    assert free_ahead(SMALL, cmap, {1, 2}, 1.2) == pytest.approx(15 / 1.5)
     cmap[4, 2] = 3
-    assert free_ahead(SMALL, cmap, {1, 2}) == pytest.approx(7.5)
+    assert free_ahead(SMALL, cmap, {1, 2}, 1.2) == pytest.approx(15 / 2.5)
 
 
 def test_free_ahead_hood() -> None:
     cmap = grid(["00000", "00000", "00100", "11311", "11111", "00000"])  # bottom row: hood
     assert free_ahead(SMALL, cmap, {1}) is None
-    assert free_ahead(SMALL, cmap, {1}, bottom_ignore_rows=1) == pytest.approx(15.0)
+    # The obstacle at (3, 2), 15 m: its footprint from row 3.5, 10 m.
+    assert free_ahead(SMALL, cmap, {1}, bottom_ignore_rows=1) == pytest.approx(15 / 1.5)
     with pytest.raises(FreespaceInputError, match="camera's image"):
         free_ahead(SMALL, np.ones((4, 5), np.uint8), {1})
+
+
+# A level camera 1.5 m up, 320 x 200 pixels, f = 1000: rows 10.5 and below (the horizon is row 9.5) hold whole
+# footprints, about 1 cm across and 10 cm long at 12 m. Pixel corner (u, v) is on the road at Y = 1500 / (v - 9.5),
+# X = Y (u - 159.5) / 1000.
+LANE_CAM = RoadCamera(PinholeIntrinsics(1000.0, 1000.0, 159.5, 9.5, 320, 200), 1.5)
+
+
+@pytest.mark.parametrize(("edge_m", "angle_deg", "side"), [(12.0, 3.0, 1.0), (25.0, 1.0, -1.0), (8.3, 6.0, 1.0)])
+def test_free_ahead_finds_a_shallow_lane_edge_at_the_first_pixel_it_touches(
+    edge_m: float, angle_deg: float, side: float
+) -> None:
+    """A lane edge crossing the corridor's edge at a shallow angle: never found late.
+
+    The ego lane is the road between X = -3.5 side and the straight edge ``side X = 0.9 + s (edge_m - Y)``
+    (s = tan angle): it crosses the corridor's edge side X = 0.9 at Y = edge_m, the true free distance. A pixel is
+    labelled ego lane only when its whole footprint is in the lane (all four corners: footprint and lane are
+    convex), background when any of it is not.
+    """
+    s = math.tan(math.radians(angle_deg))
+    h, w = LANE_CAM.shape
+    f, cx, cy, cam_h = 1000.0, 159.5, 9.5, 1.5
+    cv = np.arange(h + 1, dtype=np.float64)[:, None] - 0.5  # corner rows and columns
+    cu = np.arange(w + 1, dtype=np.float64)[None, :] - 0.5
+    with np.errstate(divide="ignore"):
+        corner_y = np.where(cv > cy, cam_h * f / (cv - cy), np.nan) * np.ones_like(cu)
+    corner_x = side * corner_y * (cu - cx) / f  # side X: the lane's edge on the positive side
+    in_lane = (corner_x >= -3.5) & (corner_x <= 0.9 + s * (edge_m - corner_y))  # False for NaN (above the horizon)
+    ego = in_lane[:-1, :-1] & in_lane[:-1, 1:] & in_lane[1:, :-1] & in_lane[1:, 1:]
+    cmap = np.where(ego, 1, 0).astype(np.uint8)
+    got = free_ahead(LANE_CAM, cmap, {1})
+    assert got is not None and got <= edge_m  # never long
+    # Exactly the first pixel touched: the nearest footprint that overlaps |X| <= 0.9 and is not all lane; its
+    # near edge is its bottom corners' Y (level camera).
+    corners = np.stack([corner_x[:-1, :-1], corner_x[:-1, 1:], corner_x[1:, :-1], corner_x[1:, 1:]])
+    overlap = (corners.min(axis=0) <= 0.9) & (corners.max(axis=0) >= -0.9)
+    touched = overlap & ~ego & (np.arange(h)[:, None] > cy)  # pixel centres below the horizon
+    assert got == pytest.approx(float(corner_y[1:, :-1][touched].min()), rel=1e-12)
+    # Short by less than one pixel footprint along the edge: the lateral extent of a footprint on the corridor's
+    # edge near the truth (its width Y / f plus its sides' slant, 0.9 / Y over its length, one row) over the slope,
+    # plus one row (10 % margin: the touched footprint is nearer, and smaller).
+    row_m = edge_m**2 / (cam_h * f)
+    extent_m = edge_m / f + 0.9 / edge_m * row_m
+    assert edge_m - got < 1.1 * (extent_m / s + row_m)
 
 
 # ----------------------------------------------------------------------------------------------- birdseye_polygon

@@ -8,7 +8,9 @@ From a class map (what a segmenter says each pixel is) and a calibrated road cam
     free ahead                  :func:`~freespace.geometry.freespace.free_ahead` in a straight corridor of
                                 ``corridor_m`` (the vehicle's width) centred ahead: free = the ego lane (class 1)
                                 with an ego lane, the drivable area (class 1) in a binary map; the distance Y of
-                                the nearest corridor pixel that is not free (None when nothing is free)
+                                the near edge of the ground footprint of the nearest corridor pixel that is not
+                                free (a pixel is in the corridor when its footprint overlaps it; None when nothing
+                                is free)
     boundary                    :func:`~freespace.geometry.freespace.free_boundary` over every drivable class
                                 ({1, 2} with an ego lane, {1} binary): per column the last free row reachable from
                                 the bottom, and its flat-ground distance Y (None at or above the horizon, or

@@ -18,6 +18,7 @@ right; Y longitudinal, forward); pixels at or above the horizon have none (NaN).
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Iterable
 
 import numpy as np
@@ -151,17 +152,22 @@ def free_ahead(
     """Free distance straight ahead, metres: how far the ego corridor is free before the first non-free point.
 
     The corridor is the road strip ``|X - corridor_offset_m| <= corridor_m / 2`` (lateral X, metres) ahead of
-    the camera, along road Y. Every pixel centre below the horizon whose ground point lies in it (and that is not
-    ignored, nor beyond ``max_distance_m``) is looked at; the result is the longitudinal distance Y of the nearest
-    non-free one. Use it
+    the camera, along road Y. Every pixel whose centre is below the horizon (and that is not ignored, nor with its
+    centre beyond ``max_distance_m``) and whose ground footprint overlaps the strip is looked at; the result is the
+    longitudinal distance Y of the near edge of the nearest non-free one's footprint. Use it
 
     * with a four-class map (``default`` scheme): ``free_ids={ego_lane}``, so leaving the ego lane (its end, an
       obstacle in it, or its edge where the lane curves away from the straight corridor) ends the free space;
     * with a binary drivable map: ``free_ids={drivable}``, corridor of the vehicle's width.
 
     The corridor is straight: on a curve it reports where the straight path leaves the lane (shorter than the
-    distance along the lane: conservative). Pixels are points, so the result is within one pixel's ground
-    footprint of the true edge.
+    distance along the lane: conservative). A pixel is in the corridor when its ground footprint (the quadrilateral
+    of its four corners on the road) overlaps the strip, and a non-free pixel stops the free space at the near edge
+    of its footprint (the smallest Y of its corners), so where every pixel that any non-free ground touches is
+    labelled non-free the result errs short by at most one pixel's footprint, never long: a lane edge that meets
+    the corridor at a shallow angle is found at the first pixel it touches, not when it covers a pixel centre.
+    With labels sampled at pixel centres (a renderer's, a segmenter's) the first non-free pixel may be partly
+    free, and the true edge may then lie up to about half a footprint beyond the result as well as before it.
 
     Args:
         camera: the road camera; its image size must be the class map's.
@@ -173,8 +179,10 @@ def free_ahead(
         max_distance_m: ignore ground points farther than this, metres; None: all below the horizon.
 
     Returns:
-        The distance in metres; when no non-free point is seen in the corridor, the farthest free corridor
-        point's distance (the free space reaches at least that far; set ``max_distance_m`` to bound it).
+        The distance in metres; when no non-free pixel is seen in the corridor, the distance of the farthest free
+        pixel centre whose ground point lies in the strip (the free space reaches at least that far; set
+        ``max_distance_m`` to bound it), or, where no free pixel centre does (a strip narrower than the pixels'
+        footprints), the farthest near edge of a free footprint that overlaps it.
         None when nothing is free: no free corridor pixel nearer than the nearest non-free one (including a
         corridor that is not visible at all).
     """
@@ -192,15 +200,44 @@ def free_ahead(
     if free.shape != camera.shape:
         raise FreespaceInputError(f"class_map is {free.shape}, the camera's image (H, W) is {camera.shape}")
     longitudinal, lateral = ground_distance(camera, _check_max_distance(max_distance_m))
+    near, lat_lo, lat_hi = _footprints(camera)
     with np.errstate(invalid="ignore"):
-        corridor = np.isfinite(longitudinal) & ~ignored & (np.abs(lateral - corridor_offset_m) <= width_m / 2.0)
+        half = width_m / 2.0
+        overlaps = (lat_hi >= corridor_offset_m - half) & (lat_lo <= corridor_offset_m + half)
+        corridor = np.isfinite(longitudinal) & ~ignored & overlaps
+        centre_in = np.abs(lateral - corridor_offset_m) <= half
     blocked = corridor & ~free
     open_ = corridor & free
-    nearest_block = float(longitudinal[blocked].min()) if blocked.any() else float("inf")
-    free_before = longitudinal[open_ & (longitudinal < nearest_block)]
-    if free_before.size == 0:
+    if blocked.any():
+        # A blocked pixel counts from the near edge of its footprint: the answer errs short, never long.
+        nearest_block = float(near[blocked].min())
+        return nearest_block if (open_ & (longitudinal < nearest_block)).any() else None
+    if not open_.any():
         return None
-    return nearest_block if np.isfinite(nearest_block) else float(free_before.max())
+    # Nothing blocks: a free pixel's centre is a corridor distance only when it lies in the strip (a footprint
+    # that merely overlaps it can have its centre far to the side, near the horizon thousands of metres away).
+    inside = open_ & centre_in
+    return float(longitudinal[inside].max()) if inside.any() else float(near[open_].max())
+
+
+def _footprints(camera: RoadCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(H, W) near-edge longitudinal distance and lateral extent (low, high) of each pixel's ground footprint.
+
+    From the ground points of the pixel's four corners (u +- 0.5, v +- 0.5) and of its centre, metres; points at
+    or above the horizon are left out (a pixel whose points all are gets NaN). Below the horizon the footprint is
+    the convex quadrilateral of the corners (the centre inside it changes nothing); for a pixel the horizon
+    crosses (an unbounded footprint) the points below it give part of its extent, the centre included.
+    """
+    h, w = camera.shape
+    cu = np.arange(w + 1, dtype=np.float64) - 0.5
+    cv = np.arange(h + 1, dtype=np.float64) - 0.5
+    x, y = pixel_to_ground(camera, cu[None, :], cv[:, None])  # (H + 1, W + 1) corner ground points
+    centre_x, centre_y = pixel_to_ground(camera, cu[None, 1:] - 0.5, cv[1:, None] - 0.5)  # (H, W) pixel centres
+    corners_x = np.stack([x[:-1, :-1], x[:-1, 1:], x[1:, :-1], x[1:, 1:], centre_x])  # (5, H, W)
+    corners_y = np.stack([y[:-1, :-1], y[:-1, 1:], y[1:, :-1], y[1:, 1:], centre_y])
+    with np.errstate(invalid="ignore"), warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels above the horizon
+        return np.nanmin(corners_y, axis=0), np.nanmin(corners_x, axis=0), np.nanmax(corners_x, axis=0)
 
 
 def birdseye_polygon(
