@@ -6,23 +6,80 @@
 2. The collision slice on a reduced data set: generate barn frames, train CGMNet and VoxNet, tune the geometric
    rule, evaluate all three on held-out frames and write the report (``collision/report/report.md``).
    ``--full`` runs the paper-sized reproduction instead (2000 frames per class).
+3. The drive slice (``drive/``; ``--skip-drive`` leaves it out): simulate road frames in the BDD100K layout
+   (``--drive-frames``, 1 in 7 for validation, at ``--drive-size``), train the light DeepLabV3+ (the ``light``
+   preset of :data:`~freespace.train.segmentation.MODEL_PRESETS`) for ``--drive-iterations`` seeded iterations,
+   score it on the simulated validation frames (per-class IoU, mIoU, binary drivable IoU, per condition; overlays
+   in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
+   calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K
+   sample is there (``bdd100k/`` in the sample data), the model segments and measures those frames too, with the
+   assumed dashcam :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays,
+   a measurement picture per frame): after minutes of training on simulated frames only, expect low scores there.
+   ``drive/summary.json`` holds every score and measurement. Default size: 56 frames at 320 x 180 and 150
+   iterations of batch 8, about 2 minutes on 2 idle cores; ``--full``: 700 frames at 640 x 360 and 2000
+   iterations (a checkpoint at the real input size, hours on 2 cores).
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import json
 import os
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from freespace.cli import EXIT_OK
+from freespace.core.atomic import atomic_write
+from freespace.core.errors import FreespaceInputError
 from freespace.grid import FusedCGM, GridSpec, LogOddsConfig, depth_to_cgm, save_cgm
 from freespace.grid.storage import SUFFIX, encode_cgm
 
+if TYPE_CHECKING:
+    from freespace.eval.segmentation import SegEvalResult, Segmenter
+    from freespace.geometry import RoadCamera
+
 #: Grid for room-sized RGB-D frames (the real samples are 2-4 m away, beyond the paper's 2 m grid).
 ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_max=5.0, resolution=0.02)
+
+
+@dataclasses.dataclass(frozen=True)
+class DriveSize:
+    """How big the drive slice is.
+
+    Attributes:
+        frames: simulated frames, >= 2; one in seven (at least one) are the validation split.
+        width, height: image size of the simulated frames and the model's input, pixels.
+        iterations: SGD steps of the training (batch ``batch``).
+        batch: crops per step.
+    """
+
+    frames: int = 56
+    width: int = 320
+    height: int = 180
+    iterations: int = 150
+    batch: int = 8
+
+
+#: The drive slice's default: 48 training and 8 validation frames at 320 x 180, 150 steps of batch 8: about
+#: 2 minutes on 2 idle cores (5 to 10 s to simulate, 100 s to train, 6 s to score and draw, measured once).
+DRIVE_DEFAULT = DriveSize()
+#: ``--full``: 600 training and 100 validation frames at 640 x 360 (the light model's real input size), 2000 steps:
+#: about 1.5 hours on 2 cores (4x the default's pixels: 2 to 3 s a step), minutes on a GPU.
+DRIVE_FULL = DriveSize(frames=700, width=640, height=360, iterations=2000, batch=8)
+#: Learning rate of the short drive training (DeepLab's 0.01 is for 30 000 steps from ImageNet weights). At the
+#: default size 0.05 reached 39 % mIoU on the 8 validation frames, 0.02 36 %, 0.1 38 %; 200 steps, or batch 4 for
+#: 300 steps, did no better (38 %, 37 %): differences of that size are noise on 8 frames.
+DRIVE_LR = 0.05
+#: Share of the bottom rows skipped as the car's hood in the BDD100K sample: the hood and dashboard cover the bottom
+#: 10 to 25 % of its frames and are labelled background, which would end the free space a few metres ahead. With
+#: the assumed camera (1.3 m high, level) the nearest ground seen is then about 7 m ahead.
+BDD_HOOD_FRACTION = 0.25
+#: Rows the simulated frame's hood mask grows upwards before measuring (one cell of the decoder's stride-4 map).
+HOOD_MARGIN_PX = 4
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -33,8 +90,46 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--per-class", type=int, default=150, metavar="N", help="barn frames per class (default 150)")
     p.add_argument("--epochs", type=int, default=8, metavar="N", help="training epochs (default 8)")
     p.add_argument("--workers", type=int, default=2, metavar="N", help="processes generating frames (default 2)")
-    p.add_argument("--full", action="store_true", help="the paper-sized run: 2000 frames per class, 12 epochs")
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="the paper-sized run: 2000 frames per class, 12 epochs; drive slice 700 frames at 640x360, 2000 "
+        "iterations (the --drive-* sizes are then ignored)",
+    )
+    d = DRIVE_DEFAULT
+    p.add_argument("--skip-drive", action="store_true", help="leave out the drive slice (road segmentation)")
+    p.add_argument(
+        "--drive-frames", type=int, default=d.frames, metavar="N", help=f"simulated road frames (default {d.frames})"
+    )
+    p.add_argument(
+        "--drive-size",
+        type=_size,
+        default=(d.width, d.height),
+        metavar="WxH",
+        help=f"road frame and model input size (default {d.width}x{d.height})",
+    )
+    p.add_argument(
+        "--drive-iterations",
+        type=int,
+        default=d.iterations,
+        metavar="N",
+        help=f"training steps of the drive model (default {d.iterations})",
+    )
+    p.add_argument(
+        "--drive-batch", type=int, default=d.batch, metavar="N", help=f"crops per training step (default {d.batch})"
+    )
     p.set_defaults(run=run)
+
+
+def _size(text: str) -> tuple[int, int]:
+    """``"320x180"`` -> (320, 180)."""
+    try:
+        w, h = (int(v) for v in text.lower().split("x"))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected WIDTHxHEIGHT in pixels, e.g. 320x180, got {text!r}") from None
+    if w < 16 or h < 16:
+        raise argparse.ArgumentTypeError(f"the road frames need at least 16 x 16 pixels, got {text!r}")
+    return w, h
 
 
 def find_sample_data(explicit: str | None = None) -> Path | None:
@@ -134,7 +229,240 @@ def collision_slice(out: Path, seed: int, per_class: int, epochs: int, workers: 
     return [f"collision report: {report}"]
 
 
+def _write(path: Path, data: bytes) -> Path:
+    with atomic_write(path) as tmp:
+        tmp.write_bytes(data)
+    return path
+
+
+def _pct(x: float | None) -> str:
+    return "n/a" if x is None else f"{100 * x:.1f}"
+
+
+def _scores(result: SegEvalResult) -> dict[str, Any]:
+    """A SegEvalResult's scores without what changes from run to run (frames/s, the overlay paths)."""
+    skip = ("confusion", "frames_per_second", "overlays")
+    return {k: v for k, v in result.to_dict().items() if k not in skip}
+
+
+def _score_rows(label: str, summary: dict[str, Any]) -> list[tuple[str, int, dict[str, Any]]]:
+    """(row label, frames, scores) of a data set and of each of its conditions."""
+    rows = [(label, summary["frames"], summary)]
+    rows += [(f"  {tag}", c["frames"], c) for tag, c in summary["conditions"].items()]
+    return rows
+
+
+def _score_table(rows: list[tuple[str, int, dict[str, Any]]], classes: tuple[str, ...]) -> list[str]:
+    """The summary table: frames, mIoU, binary drivable IoU and per-class IoU (percent) per row."""
+    head = f"{'':<20}{'frames':>7}{'mIoU %':>8}{'drivable IoU %':>16}" + "".join(f"{c + ' %':>15}" for c in classes)
+    lines = [head]
+    for label, frames, c in rows:
+        lines.append(
+            f"{label:<20}{frames:>7}{_pct(c['miou']):>8}{_pct(c['binary_drivable_iou']):>16}"
+            + "".join(f"{_pct(c['iou'][name]):>15}" for name in classes)
+        )
+    return lines
+
+
+def _measure(
+    segmenter: Segmenter,
+    image: np.ndarray,
+    labels: np.ndarray,
+    camera: RoadCamera,
+    *,
+    draw_labels: bool,
+    **options: Any,
+) -> dict[str, dict[str, Any]]:
+    """Free space measured on the model's class map and on the labels (metres, ``measure_free_space``'s record).
+
+    Args:
+        segmenter: the model.
+        image: (H, W, 3) uint8 RGB at the camera's size.
+        labels: (H, W) uint8 ids of the segmenter's scheme (its ignore index counts as not free).
+        camera: the road camera.
+        draw_labels: also draw the labels' measurement (the prediction's is always drawn).
+        options: for :func:`~freespace.eval.measure.measure_free_space` (``ignore_mask``, ``bottom_ignore_rows``).
+
+    Returns:
+        ``{"prediction": {"record", "picture"}, "labels": {"record"[, "picture"]}}``; pictures (H, W, 3) uint8.
+    """
+    from freespace.drive import SCHEMES
+    from freespace.eval.measure import draw_measurement, measure_free_space, standard_class_map
+
+    out: dict[str, dict[str, Any]] = {}
+    for key, ids in (("prediction", segmenter.segment(image)), ("labels", labels)):
+        class_map, ego = standard_class_map(ids, segmenter.scheme)
+        measurement = measure_free_space(class_map, camera, ego_available=ego, **options)
+        out[key] = {"record": measurement.to_dict()}
+        if key == "prediction" or draw_labels:
+            scheme = SCHEMES["default"] if ego else SCHEMES["binary"]
+            out[key]["picture"] = draw_measurement(image, class_map, measurement, camera, scheme)
+    return out
+
+
+def _ahead(record: dict[str, Any]) -> str:
+    ahead = record["free_ahead_m"]
+    return "none" if ahead is None else f"{ahead:.1f} m"
+
+
+def check_drive_size(size: DriveSize) -> DriveSize:
+    """``size`` when the drive slice can run it.
+
+    Raises:
+        FreespaceInputError: fewer than 2 frames, iterations or batch below 1, an image side below 16 pixels.
+    """
+    if size.frames < 2:
+        raise FreespaceInputError(f"--drive-frames must be at least 2 (training and validation), got {size.frames}")
+    for name, value in (("--drive-iterations", size.iterations), ("--drive-batch", size.batch)):
+        if value < 1:
+            raise FreespaceInputError(f"{name} must be at least 1, got {value}")
+    if min(size.width, size.height) < 16:
+        raise FreespaceInputError(f"--drive-size must be at least 16x16 pixels, got {size.width}x{size.height}")
+    return size
+
+
+def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path | None) -> list[str]:
+    """Simulate road frames, train the light DeepLabV3+, score it, measure free space; returns summary lines.
+
+    Args:
+        out: the slice's folder (``data/``, ``model/``, ``report/``, ``measure_*``, ``bdd/``).
+        seed: seeds the simulated frames and the training (same seed, same pictures).
+        size: frames, image size, iterations and batch.
+        workers: processes simulating frames.
+        data: the sample data folder (its ``bdd100k/`` is segmented and measured when present), or None.
+
+    Raises:
+        FreespaceInputError: a size :func:`check_drive_size` refuses.
+    """
+    from freespace.drive import load_road_dataset
+    from freespace.eval.segmentation import evaluate_segmentation, load_segmenter, png_bytes
+    from freespace.geometry import RoadCamera
+    from freespace.io import read_depth_raw
+    from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
+    from freespace.train.segmentation import SegTrainConfig, train_segmentation
+
+    check_drive_size(size)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    n_val = max(1, round(size.frames / 7))
+    config = dataclasses.replace(DATASET_CONFIG, width=size.width, height=size.height)
+    root = generate_road_dataset(
+        out / "data",
+        size.frames,
+        seed,
+        val_fraction=n_val / size.frames,
+        config=config,
+        workers=workers,
+        progress=False,
+    )
+    train, val = (load_road_dataset(root, "bdd100k", split) for split in ("train", "val"))
+    print(
+        f"road data set: {len(train)} training and {len(val)} validation frames at {size.width}x{size.height} "
+        f"({time.perf_counter() - t0:.0f} s)",
+        flush=True,
+    )
+
+    t0 = time.perf_counter()
+    hw = (size.height, size.width)
+    train_config = SegTrainConfig(
+        base_size=hw,
+        crop_size=hw,
+        batch_size=size.batch,
+        iterations=size.iterations,
+        lr=DRIVE_LR,
+        seed=seed,
+        workers=0,  # frames decode and augment in this process: no worker start-up for a short run
+        log_every=max(1, size.iterations // 5),
+        checkpoint_every=size.iterations,
+    )
+    run_dir = out / "model"
+    for name in ("model.json", "model.safetensors", "optimizer.json", "optimizer.safetensors"):
+        (run_dir / name).unlink(missing_ok=True)  # a fresh run each time the demo runs
+    result = train_segmentation(
+        train, train_config, run_dir, metadata={"data": str(root), "format": "bdd100k"}, log=None
+    )
+    segmenter = load_segmenter(run_dir)
+    m = train_config.model
+    params = sum(p.numel() for p in segmenter.model.parameters()) / 1e6
+    print(
+        f"light model (mobilenetv2 x{m.width:g}, ASPP {m.aspp_channels}, decoder {m.decoder_channels}, "
+        f"{params:.2f} M parameters): {result.iteration} iterations of batch {size.batch} in "
+        f"{time.perf_counter() - t0:.0f} s, final loss {result.metrics['train_loss']:.3f}",
+        flush=True,
+    )
+
+    t0 = time.perf_counter()
+    sim = evaluate_segmentation(segmenter, val, report_dir=out / "report", overlays=min(4, len(val)))
+    rows = _score_rows("simulated val", sim.to_dict())
+    records: dict[str, Any] = {"simulated_val": _scores(sim)}
+
+    # One validation frame measured with the simulator's own calibration. Its hood is skipped, as a real system masks
+    # its car: the pixels without depth (0 in the depth PNG) in the lower half of the image (above, they are sky),
+    # grown by HOOD_MARGIN_PX rows upwards: the model's stride-4 logits blur the hood's edge over about 4 pixels,
+    # and one blurred background pixel in the corridor would end the free space at the hood.
+    sample = val[0]
+    calib = root / "calib" / "val" / f"{sample.name}.json"
+    camera_dict = json.loads(calib.read_text())
+    camera_dict.pop("seed", None)  # the frame's seed, provenance the camera reader does not take
+    camera = RoadCamera.from_dict(camera_dict, calib)
+    hood = read_depth_raw(root / "depth" / "val" / f"{sample.name}_depth.png") == 0  # (H, W) bool
+    hood[: size.height // 2] = False
+    for k in range(1, HOOD_MARGIN_PX + 1):
+        hood[:-k] |= hood[k:]
+    measured = _measure(segmenter, sample.image, sample.labels, camera, draw_labels=True, ignore_mask=hood)
+    for key, stem in (("prediction", f"measure_{sample.name}"), ("labels", f"measure_{sample.name}_labels")):
+        _write(out / f"{stem}.png", png_bytes(measured[key]["picture"]))
+    records["measurement"] = {"frame": sample.name, **{k: v["record"] for k, v in measured.items()}}
+    measure_line = (
+        f"free ahead in ego lane ({sample.name}, simulator calibration): {_ahead(measured['prediction']['record'])} "
+        f"predicted, {_ahead(measured['labels']['record'])} from the labels; drive/measure_{sample.name}.png"
+    )
+
+    bdd_lines: list[str] = []
+    bdd = None if data is None else data / "bdd100k"
+    if bdd is not None and bdd.is_dir():
+        real = load_road_dataset(bdd, "bdd100k", "train")
+        scored = evaluate_segmentation(segmenter, real, report_dir=out / "bdd", overlays=min(4, len(real)))
+        rows += _score_rows("BDD100K sample", scored.to_dict())
+        records["bdd100k_sample"] = _scores(scored)
+        records["bdd100k_measurements"] = []
+        for sample in real:
+            h, w = sample.image.shape[:2]
+            hood_rows = round(BDD_HOOD_FRACTION * h)
+            camera = RoadCamera.bdd_default(w, h)
+            measured = _measure(
+                segmenter, sample.image, sample.labels, camera, draw_labels=False, bottom_ignore_rows=hood_rows
+            )
+            _write(out / "bdd" / f"{sample.name}_measure.png", png_bytes(measured["prediction"]["picture"]))
+            records["bdd100k_measurements"].append(
+                {"frame": sample.name, "bottom_ignore_rows": hood_rows, **{k: v["record"] for k, v in measured.items()}}
+            )
+            bdd_lines.append(
+                f"  {sample.name}: free ahead {_ahead(measured['prediction']['record'])} predicted, "
+                f"{_ahead(measured['labels']['record'])} from the labels"
+            )
+        bdd_lines.insert(
+            0,
+            f"BDD100K sample, assumed dashcam (RoadCamera.bdd_default, bottom {BDD_HOOD_FRACTION:.0%} of the rows "
+            f"skipped as the hood); pictures in {out / 'bdd'}/:",
+        )
+    else:
+        bdd_lines.append("BDD100K sample: not found (looked for bdd100k/ in the sample data); skipped")
+    lines = [f"scored and measured in {time.perf_counter() - t0:.0f} s (pixel IoU at the labels' resolution):"]
+    lines += _score_table(rows, segmenter.scheme.classes)
+    lines.append(measure_line)
+    lines += bdd_lines
+    _write(out / "summary.json", (json.dumps(records, indent=2) + "\n").encode())
+    lines.append(f"drive report: {out / 'report' / 'report.md'}, summary: {out / 'summary.json'}")
+    return lines
+
+
 def run(args: argparse.Namespace) -> int:
+    start = time.perf_counter()
+    w, h = args.drive_size
+    size = DRIVE_FULL if args.full else DriveSize(args.drive_frames, w, h, args.drive_iterations, args.drive_batch)
+    if not args.skip_drive:
+        check_drive_size(size)  # before minutes of the other slices
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     print(f"freespace demo -> {out}/")
@@ -162,4 +490,17 @@ def run(args: argparse.Namespace) -> int:
     per_class, epochs = (2000, 12) if args.full else (args.per_class, args.epochs)
     for line in collision_slice(out / "collision", args.seed, per_class, epochs, args.workers):
         print(line)
+    if args.skip_drive:
+        print(f"demo done in {time.perf_counter() - start:.0f} s (drive slice skipped)")
+        return EXIT_OK
+    drive_start = time.perf_counter()
+    print(
+        f"drive slice: {size.frames} simulated road frames at {size.width}x{size.height}, light DeepLabV3+ "
+        f"trained {size.iterations} iterations of batch {size.batch}"
+    )
+    for line in drive_slice(out / "drive", args.seed, size, args.workers, data):
+        print(line)
+    drive_s = time.perf_counter() - drive_start
+    total = time.perf_counter() - start
+    print(f"demo done in {total:.0f} s (drive slice {drive_s:.0f} s, {100 * drive_s / total:.0f} %)")
     return EXIT_OK
