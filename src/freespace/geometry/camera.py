@@ -89,7 +89,7 @@ R_LEVEL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 #: KITTI velodyne (x forward, y left, z up) -> road (X right, Y forward, Z up), rotation part.
 R_ROAD_FROM_VELO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
-_META_KEYS = frozenset({"format", "version", "name", "source", "comment"})
+_META_KEYS = frozenset({"format", "version", "name", "source", "comment", "seed"})  # "seed": the simulator writes it
 #: Keys of the road simulator's camera calibration (``freespace.synth.road_scene.RoadCamera.to_dict``).
 _SIM_KEYS = frozenset(
     {"width", "height", "intrinsics", "fx", "fy", "cx", "cy", "camera_height_m", "pitch_deg", "roll_deg", "yaw_deg",
