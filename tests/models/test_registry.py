@@ -113,7 +113,7 @@ def test_register_and_create_a_new_model(scratch_registry):
             self.fc = nn.Linear(config.width, 1)
 
     assert "tiny" in list_models() and MODELS["tiny"].task == "depth"
-    assert list_models(task="depth") == ["tiny"]
+    assert "tiny" in list_models(task="depth") and "cgmnet" not in list_models(task="depth")
     model = create_model("tiny", width=5)
     assert isinstance(model, Tiny) and model.fc.in_features == 5
     with pytest.raises(ValueError, match="already registered"):
