@@ -17,9 +17,8 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs
 from freespace.core.errors import FreespaceError, FreespaceInputError
-
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -229,17 +228,6 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _expand_images(items: list[str]) -> list[Path]:
-    paths: list[Path] = []
-    for item in items:
-        p = Path(item)
-        if p.is_dir():
-            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES))
-        else:
-            paths.append(p)
-    return paths
-
-
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.drive import read_rgb
     from freespace.eval.depth_eval import colorize_depth, load_depth_model, write_png
@@ -249,7 +237,7 @@ def run_predict(args: argparse.Namespace) -> int:
     lo, hi = predictor.depth_range or (0.5, 80.0)
     out = Path(args.out)
     failed, done, stems = 0, 0, set()
-    for path in _expand_images(args.images):
+    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
         try:
             if path.stem in stems:
                 raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)

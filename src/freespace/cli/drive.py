@@ -19,6 +19,7 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes")
@@ -33,7 +34,6 @@ ONNX_ONLY = (
     "onnx_output", "onnx_kind", "onnx_binary_activation", "drivable_channels", "ego_channel", "other_channel",
     "obstacle_channels",
 )  # fmt: skip
-IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -290,17 +290,6 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def _expand_images(items: list[str]) -> list[Path]:
-    paths: list[Path] = []
-    for item in items:
-        p = Path(item)
-        if p.is_dir():
-            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in IMAGE_SUFFIXES))
-        else:
-            paths.append(p)
-    return paths
-
-
 def run_segment(args: argparse.Namespace) -> int:
     from freespace.core.atomic import atomic_write
     from freespace.drive import overlay, read_rgb
@@ -309,7 +298,7 @@ def run_segment(args: argparse.Namespace) -> int:
     segmenter = load_segmenter(args.checkpoint, device=_eval_device(args))
     out = Path(args.out)
     failed, done, stems = 0, 0, set()
-    for path in _expand_images(args.images):
+    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
         try:
             if path.stem in stems:
                 raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
@@ -451,7 +440,7 @@ def run_measure(args: argparse.Namespace) -> int:
     out = None if args.out is None else Path(args.out)
     records: list[dict] = []
     failed, stems = 0, set()
-    for path in _expand_images(args.images):
+    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
         targets: tuple[Path, ...] = ()
         try:
             if out is not None:

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+from collections.abc import Iterable
 from pathlib import Path
 
 from freespace.core.errors import FreespaceInputError
@@ -41,14 +42,21 @@ def grid_from_args(args: argparse.Namespace) -> GridSpec:
     return GridSpec(**fields)
 
 
-def expand_inputs(inputs: list[str]) -> list[Path]:
-    """Files as given, folders expanded to the supported clouds and depth images inside them (sorted).
+#: Suffixes of the road images that `drive segment | measure` and `depth predict` take from a folder.
+IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
 
-    Missing files stay in the list: their reader reports them, one line each.
+
+def expand_inputs(inputs: list[str], suffixes: Iterable[str] | None = None) -> list[Path]:
+    """Files as given, folders expanded to the files inside them with one of ``suffixes`` (sorted).
+
+    ``suffixes`` defaults to the supported clouds and depth images. Missing files stay in the list: their reader
+    reports them, one line each.
     """
-    from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
+    if suffixes is None:
+        from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
 
-    suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
+        suffixes = {*CLOUD_READERS, *DEPTH_SUFFIXES}
+    suffixes = {s.lower() for s in suffixes}
     paths: list[Path] = []
     for item in inputs:
         p = Path(item)

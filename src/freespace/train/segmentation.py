@@ -86,6 +86,7 @@ from freespace.drive.labels import LabelScheme, get_scheme
 from freespace.eval.segmentation import Segmenter, evaluate_segmentation, resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
+from freespace.train._common import _float, _int, _is_local_path, _param_groups, _seed, _size
 
 PathLike = str | os.PathLike[str]
 
@@ -170,28 +171,6 @@ def _light_model() -> DeepLabV3PlusConfig:
 
 
 # --------------------------------------------------------------------------------------------------- config
-
-
-def _int(owner: str, name: str, value: object, lo: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int) or value < lo:
-        raise FreespaceInputError(f"{owner}.{name} must be an integer >= {lo}, got {value!r}")
-    return value
-
-
-def _float(owner: str, name: str, value: object, lo: float, hi: float, *, lo_open: bool, hi_open: bool) -> float:
-    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
-    if ok:
-        ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
-    if not ok:
-        interval = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
-        raise FreespaceInputError(f"{owner}.{name} must be a number in {interval}, got {value!r}")
-    return float(value)
-
-
-def _size(owner: str, name: str, value: object) -> tuple[int, int]:
-    if not isinstance(value, tuple | list) or len(value) != 2:
-        raise FreespaceInputError(f"{owner}.{name} must be [height, width] in pixels, got {value!r}")
-    return _int(owner, f"{name}[0]", value[0], 1), _int(owner, f"{name}[1]", value[1], 1)
 
 
 def _bool(owner: str, name: str, value: object) -> bool:
@@ -401,11 +380,6 @@ def poly_lr(base_lr: float, iteration: int, max_iter: int, power: float = 0.9) -
     if max_iter < 1 or iteration < 0:
         raise FreespaceInputError(f"poly_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
     return base_lr * max(0.0, 1.0 - iteration / max_iter) ** power
-
-
-def _seed(*words: int) -> int:
-    """A 32-bit seed of a random stream named by ``words`` (seed, stream, ...)."""
-    return int(np.random.SeedSequence([int(w) for w in words]).generate_state(1)[0])
 
 
 # --------------------------------------------------------------------------------------------------- augmentation
@@ -629,10 +603,6 @@ def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
 # --------------------------------------------------------------------------------------------------- model
 
 
-def _is_local_path(path: PathLike) -> bool:
-    return "://" not in str(path)
-
-
 def _load_init(model: DeepLabV3Plus, path: PathLike) -> None:
     """Copy the weights of checkpoint ``path`` into ``model`` (same architecture and classes)."""
     from freespace.models.checkpoint import load_checkpoint
@@ -682,13 +652,6 @@ def build_model(config: SegTrainConfig, scheme: LabelScheme, *, init: PathLike |
     if init is not None:
         _load_init(model, init)
     return model
-
-
-def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
-    """Convolution weights decay; BatchNorm scale / shift and biases (1-D tensors) do not."""
-    decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
-    rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
 
 
 def _train_mode(model: nn.Module, freeze_bn: bool) -> None:
