@@ -5,8 +5,8 @@ A model is fed the way it was trained (``freespace.train.segmentation``)::
     image (H, W, 3) uint8 RGB
     resize to the model's input size (h, w)      bilinear (Pillow: antialiased when shrinking), as in training
     (1, 3, h, w) float in [0, 1]                 the model normalises inside
-    logits (1, C, h, w) -> argmax                class ids (h, w)
-    resize back to (H, W)                        nearest: class ids stay class ids
+    logits (1, C, h, w)
+    resize logits to (H, W), argmax              bilinear on the logits (DeepLab's way), then class ids (H, W)
 
 so the class map is always at the input image's size, whatever the model was trained at. The input size comes
 from the checkpoint (``metadata["input_size"]``, the training's ``base_size``); a model without one sees every
@@ -33,6 +33,7 @@ from typing import Any
 
 import numpy as np
 import torch
+import torch.nn.functional as F
 from PIL import Image
 from torch import nn
 
@@ -116,8 +117,10 @@ def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | 
     logits = model(t)  # (1, C, h, w)
     _sync(device)
     seconds = time.perf_counter() - t0
-    pred = logits[0].argmax(0).to(torch.uint8).cpu().numpy()  # (h, w)
-    return resize_labels(pred, (h, w)), seconds
+    if logits.shape[-2:] != (h, w):  # boundaries at the image's resolution, not the model's
+        logits = F.interpolate(logits, size=(h, w), mode="bilinear", align_corners=False)
+    pred = logits[0].argmax(0).to(torch.uint8).cpu().numpy()  # (H, W)
+    return pred, seconds
 
 
 def segment_image(model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None) -> np.ndarray:
