@@ -319,8 +319,9 @@ def test_reads_the_calibration_files_the_road_data_set_writes(tmp_path):
 
     from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 
-    generate_road_dataset(tmp_path, 2, 1, config=dataclasses.replace(DATASET_CONFIG, width=64, height=48),
-                          progress=False)
+    generate_road_dataset(
+        tmp_path, 2, 1, config=dataclasses.replace(DATASET_CONFIG, width=64, height=48), progress=False
+    )
     for path in sorted(tmp_path.glob("calib/*/*.json")):
         camera = RoadCamera.from_json(path)
         assert camera.shape == (48, 64) and 0.5 < camera.height_m < 3.0

@@ -305,17 +305,22 @@ def run_predict(args: argparse.Namespace) -> int:
     )
     weights = result["checkpoint"] or "untrained paper CGMNet"
     print(f"freespace bench predict: {result['frame']} z16 depth -> CGM -> CGMNet ({weights}), {where}, batch 1")
-    print(f"{'variant':<22}{'CGM build':>12}{'total median':>15}{'p10':>9}{'p90':>9}{'test accuracy':>15}"
-          f"{'differs':>9}")
+    print(
+        f"{'variant':<22}{'CGM build':>12}{'total median':>15}{'p10':>9}{'p90':>9}{'test accuracy':>15}{'differs':>9}"
+    )
     f32 = result["rows"][0]["total"]["median_ms"]
     for r in result["rows"]:
         acc = f"{100 * r['test_accuracy']:.1f} %" if "test_accuracy" in r else "-"
         differs = str(r["disagreements"]) if "disagreements" in r else "-"
-        print(f"{r['variant']:<22}{r['cgm_build']['median_ms']:>9.2f} ms{r['total']['median_ms']:>12.2f} ms"
-              f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>15}{differs:>9}")
+        print(
+            f"{r['variant']:<22}{r['cgm_build']['median_ms']:>9.2f} ms{r['total']['median_ms']:>12.2f} ms"
+            f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>15}{differs:>9}"
+        )
     print("(differs: test frames whose label differs from torch float32's)" if "test_frames" in result else "")
     for r in result["rows"]:
         ms = r["total"]["median_ms"]
-        print(f"{r['variant']}: {f32 / ms:.2f}x torch float32; target <= {TARGET_PREDICT_MS:.0f} ms per frame "
-              f"{'met' if ms <= TARGET_PREDICT_MS else 'NOT met'}")
+        print(
+            f"{r['variant']}: {f32 / ms:.2f}x torch float32; target <= {TARGET_PREDICT_MS:.0f} ms per frame "
+            f"{'met' if ms <= TARGET_PREDICT_MS else 'NOT met'}"
+        )
     return EXIT_OK

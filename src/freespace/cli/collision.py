@@ -27,10 +27,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--batch-size", type=int, default=32)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
     t.add_argument("--weight-decay", type=float, default=5e-4, help="Adam L2 term (default 5e-4)")
-    t.add_argument("--lr-schedule", default="cosine", choices=("cosine", "constant"),
-                   help="learning rate per epoch (default cosine: from --lr down to 0)")
-    t.add_argument("--shift", type=float, default=0.05, metavar="F",
-                   help="shift augmentation: up to this share of the grid per batch (default 0.05; 0 = off)")
+    t.add_argument(
+        "--lr-schedule",
+        default="cosine",
+        choices=("cosine", "constant"),
+        help="learning rate per epoch (default cosine: from --lr down to 0)",
+    )
+    t.add_argument(
+        "--shift",
+        type=float,
+        default=0.05,
+        metavar="F",
+        help="shift augmentation: up to this share of the grid per batch (default 0.05; 0 = off)",
+    )
     t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
