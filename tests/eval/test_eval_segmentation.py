@@ -157,3 +157,16 @@ def test_load_segmenter(tmp_path):
     save_checkpoint(tmp_path / "odd", odd)
     with pytest.raises(FreespaceInputError, match="no built-in scheme has its classes"):
         load_segmenter(tmp_path / "odd")
+
+
+def test_overlays_picture_every_condition_once(tiny, tmp_path):
+    data = load_road_dataset(tiny, "bdd100k", "val")
+    seg = Segmenter(RedIsEgoLane(), data.scheme)
+    result = evaluate_segmentation(seg, data, report_dir=tmp_path / "r", overlays=1)
+    # frame a is the first frame; frame b is pictured because it is the first (and only) night frame
+    assert [p.name for p in result.overlays] == ["a.png", "b.png"]
+    assert "night" in result.overlay_conditions[1] and "night" not in result.overlay_conditions[0]
+    report = (tmp_path / "r" / "report.md").read_text()
+    assert "![b](overlays/b.png)" in report and "night" in report
+    none = evaluate_segmentation(seg, data, report_dir=tmp_path / "r0", overlays=0)
+    assert none.overlays == [] and not (tmp_path / "r0" / "overlays").exists()

@@ -249,6 +249,7 @@ class SegEvalResult:
         timed_frames: frames those seconds cover.
         drivable: the class ids the binary drivable IoU merges.
         overlays: overlay pictures written, if any.
+        overlay_conditions: the condition tags of each overlay's frame.
     """
 
     classes: tuple[str, ...]
@@ -260,6 +261,7 @@ class SegEvalResult:
     timed_frames: int = 0
     drivable: tuple[int, ...] = ()
     overlays: list[Path] = field(default_factory=list)
+    overlay_conditions: list[tuple[str, ...]] = field(default_factory=list)
 
     @property
     def frames_per_second(self) -> float:
@@ -359,7 +361,9 @@ class SegEvalResult:
         ]
         if self.overlays:
             out += ["", "Overlays (left: labels, right: prediction):", ""]
-            out += [f"![{p.stem}](overlays/{p.name})" for p in self.overlays]
+            tags = self.overlay_conditions or [()] * len(self.overlays)
+            for p, t in zip(self.overlays, tags, strict=True):
+                out += [f"{p.stem}: {', '.join(t) or 'no condition tag'}", "", f"![{p.stem}](overlays/{p.name})", ""]
         return "\n".join(out) + "\n"
 
 
@@ -391,7 +395,8 @@ def evaluate_segmentation(
         dataset: the frames, labels (H, W) uint8 in the scheme's ids with ``ignore_index`` not counted.
         report_dir: when given, ``report.json``, ``report.md`` and ``overlays/<name>.png`` (labels | prediction
             blended over the image) for the first ``overlays`` frames are written there.
-        overlays: number of overlay pictures (0: none).
+        overlays: overlay pictures of the first frames (0: none); with any, the first frame of every condition
+            (night, glare, rain, unmarked, construction...) is pictured as well.
         limit: evaluate only the first ``limit`` frames (None: all).
         log: progress lines (None: silent).
 
@@ -413,6 +418,7 @@ def evaluate_segmentation(
         classes=scheme.classes, confusion=ConfusionMatrix(c, ign), drivable=drivable_ids(scheme), frames=n
     )
     out = None if report_dir is None else Path(report_dir)
+    pictured: set[str] = set()
     for i in range(n):
         sample = dataset[i]
         pred, seconds = _predict(segmenter.model, sample.image, segmenter.input_size)
@@ -429,13 +435,18 @@ def evaluate_segmentation(
                 result.condition_frames[tag] = 0
             result.conditions[tag] += frame
             result.condition_frames[tag] += 1
-        if out is not None and i < overlays:
+        # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
+        # figures: night, glare, rain, unmarked roads, construction...).
+        new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)
+        if out is not None and overlays > 0 and (i < overlays or new_tags):
             picture = np.concatenate(
                 [overlay(sample.image, sample.labels, scheme), overlay(sample.image, pred, scheme)], axis=1
             )
             path = out / "overlays" / f"{sample.name}.png"
             _write_bytes(path, png_bytes(picture))
             result.overlays.append(path)
+            result.overlay_conditions.append(tuple(sorted(t for t in sample.conditions if t != ALL)))
+            pictured.update(new_tags)
         if log is not None and (i + 1) % 100 == 0:
             log(f"evaluated {i + 1}/{n} frames")
     if out is not None:
