@@ -9,7 +9,7 @@ grazing lane edge or an edge across the corridor), the pitch sensitivity and the
 also writes every row and every frame. Never asserts.
 
 Usage: ``python benchmarks/eval_distance.py [--n 200] [--seed 70000] [--width 640] [--height 360]
-[--workers 2] [--json out.json]`` (about 0.4 s a frame at 640 x 360 on one core).
+[--workers 2] [--depth-checkpoint RUN] [--json out.json]`` (about 0.4 s a frame at 640 x 360 on one core).
 """
 
 from __future__ import annotations
@@ -41,12 +41,17 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--height", type=int, default=EVAL_CONFIG.height, help="image height, pixels (360)")
     parser.add_argument("--corridor", type=float, default=None, help="corridor width, metres (default 1.8)")
     parser.add_argument("--workers", type=int, default=1, help="processes (default 1)")
+    parser.add_argument(
+        "--depth-checkpoint", metavar="PATH", default=None, help="a depth network: also its and the fused estimate"
+    )
     parser.add_argument("--json", metavar="PATH", default=None, help="also write the rows and frames as JSON")
     args = parser.parse_args(argv)
     try:
         config = replace(EVAL_CONFIG, width=args.width, height=args.height)
         start = time.perf_counter()
-        frames = evaluate_distances(args.n, args.seed, config, args.corridor, workers=args.workers)
+        frames = evaluate_distances(
+            args.n, args.seed, config, args.corridor, depth_checkpoint=args.depth_checkpoint, workers=args.workers
+        )
         seconds = time.perf_counter() - start
     except FreespaceInputError as err:
         print(f"error: {err}", file=sys.stderr)
@@ -73,6 +78,9 @@ def main(argv: list[str] | None = None) -> int:
     if "depth" in rows:
         print("\n## True depth map (no road plane): the bound for a depth network\n")
         print(markdown_distance_table(rows["depth"]))
+    if "depthnet" in rows:
+        print(f"\n## Depth network ({args.depth_checkpoint}) and the fusion with the geometry\n")
+        print(markdown_distance_table(rows["depthnet"] + rows["fused"]))
     print()
     tol = f"{TARGET_TOLERANCE * 100:g} %"
     for method, share in summary.target_share_pct.items():

@@ -301,3 +301,28 @@ def test_evaluate_and_summarize() -> None:
     for bad in ({"n": 0}, {"n": 1, "seed": -1}, {"n": 1, "workers": 0}):
         with pytest.raises(FreespaceInputError):
             evaluate_distances(**bad)  # type: ignore[arg-type]
+
+
+def test_depth_network_and_fused_estimates(tmp_path) -> None:
+    import torch
+
+    from freespace.eval.measure import FusionRule, fuse_distances
+    from freespace.models import save_checkpoint
+    from freespace.models.depthnet import DepthNet, DepthNetConfig
+
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "depth", DepthNet(DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8))),
+                    metadata={"input_size": [90, 160]})  # fmt: skip
+    frame = evaluate_frame(LEAD_SEED, TELE, pitch_errors_deg=(), depth=False, depth_checkpoint=str(tmp_path / "depth"))
+    e = frame.estimates
+    assert set(e) == {"geometry", "depthnet", "fused"}
+    assert e["geometry"] == evaluate_frame(LEAD_SEED, TELE, pitch_errors_deg=(), depth=False).estimates["geometry"]
+    # the fused value follows the per-column rule of `drive measure`, applied to the two scalars
+    pair = [np.array([np.nan if v is None else v]) for v in (e["geometry"], e["depthnet"])]
+    want = fuse_distances(*pair, FusionRule())[0][0]
+    assert (e["fused"] is None and not np.isfinite(want)) or e["fused"] == pytest.approx(want)
+    assert e["fused"] in (e["geometry"], e["depthnet"])
+    summary = summarize([frame])
+    assert {"depthnet", "fused"} <= set(summary.rows)
+    with pytest.raises(FreespaceInputError):
+        evaluate_distances(1, LEAD_SEED, TELE, depth_checkpoint=tmp_path / "missing")

@@ -40,7 +40,11 @@ deployed system knows from its fixed mount):
   many degrees (+: the camera believed to look further down, so distances shrink), the sensitivity that
   :func:`~freespace.geometry.ground.pitch_error_sensitivity` predicts;
 * ``"depth"``: :func:`depth_free_ahead` with the true depth map: every non-free pixel is back-projected with its
-  true depth, which needs no road plane: an upper bound for what a depth network could do.
+  true depth, which needs no road plane: an upper bound for what a depth network could do;
+* with a depth checkpoint (``depth_checkpoint``): ``"depthnet"``, :func:`depth_free_ahead` with the network's
+  depth map of the rendered image, and ``"fused"``, the geometry and the depth network combined by
+  :class:`~freespace.eval.measure.FusionRule` (geometry up to 20 m where the two agree within 25 %, the depth
+  network otherwise), the rule ``freespace drive measure`` applies per column.
 
 An estimate of None (nothing free before the first block) is a free distance of 0 (error -100 %).
 
@@ -63,6 +67,7 @@ up to the whole width) and ``"lead/obstacle"`` (an edge across the corridor: wit
 
 from __future__ import annotations
 
+import functools
 import math
 import os
 from collections import Counter
@@ -74,6 +79,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.eval.measure import FusionRule, fuse_distances
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, free_ahead
 from freespace.geometry.ground import ground_distance, ground_to_pixel, pixel_to_ground
@@ -420,8 +426,12 @@ def estimate_free_ahead(
     *,
     pitch_errors_deg: Sequence[float] = PITCH_ERRORS_DEG,
     depth: bool = True,
+    depth_checkpoint: str | None = None,
 ) -> tuple[dict[str, float | None], RoadCamera, np.ndarray]:
     """Render a scene and estimate its free distance ahead every way (module docstring).
+
+    ``depth_checkpoint``: a local depth-network checkpoint for the ``"depthnet"`` and ``"fused"`` estimates
+    (loaded once per process), or None.
 
     Returns:
         ``(method -> metres or None, the camera read from the frame's calibration, the (H, W) bool hood mask)``.
@@ -437,7 +447,23 @@ def estimate_free_ahead(
         estimates[pitch_method(error)] = free_ahead(believed, class_map, {EGO_LANE}, corridor_m, ignore_mask=hood)
     if depth:
         estimates["depth"] = depth_free_ahead(camera, class_map, frame.depth, {EGO_LANE}, corridor_m)
+    if depth_checkpoint is not None:
+        predicted = _depth_predictor(str(depth_checkpoint)).predict(frame.image)
+        net = depth_free_ahead(camera, class_map, predicted, {EGO_LANE}, corridor_m)
+        estimates["depthnet"] = net
+        geometry = estimates["geometry"]
+        as_array = [np.array([np.nan if v is None else v], np.float64) for v in (geometry, net)]
+        fused, _ = fuse_distances(*as_array, FusionRule())
+        estimates["fused"] = None if not np.isfinite(fused[0]) else float(fused[0])
     return estimates, camera, hood
+
+
+@functools.lru_cache(maxsize=2)
+def _depth_predictor(path: str) -> Any:
+    """The depth checkpoint at ``path``, loaded once per process (one CPU thread per evaluating process)."""
+    from freespace.eval.depth_eval import load_depth_model
+
+    return load_depth_model(path)
 
 
 def evaluate_frame(
@@ -447,6 +473,7 @@ def evaluate_frame(
     *,
     pitch_errors_deg: Sequence[float] = PITCH_ERRORS_DEG,
     depth: bool = True,
+    depth_checkpoint: str | None = None,
 ) -> FrameDistances:
     """Simulate frame ``seed`` and compare its estimates with its ground truth (module docstring).
 
@@ -456,6 +483,7 @@ def evaluate_frame(
         corridor_m: corridor width, metres; None: 1.8 m.
         pitch_errors_deg: pitch errors of the sensitivity estimates, degrees.
         depth: also the true-depth estimate.
+        depth_checkpoint: a local depth-network checkpoint: also the ``"depthnet"`` and ``"fused"`` estimates.
 
     Returns:
         :class:`FrameDistances`.
@@ -463,7 +491,7 @@ def evaluate_frame(
     scene = road_scene(seed, config)
     truth = ground_truth_free_ahead(scene, corridor_m)
     estimates, camera, hood = estimate_free_ahead(
-        scene, config, corridor_m, pitch_errors_deg=pitch_errors_deg, depth=depth
+        scene, config, corridor_m, pitch_errors_deg=pitch_errors_deg, depth=depth, depth_checkpoint=depth_checkpoint
     )
     footprint = None if truth.distance_m is None else row_footprint_m(camera, truth.distance_m)
     return FrameDistances(
@@ -478,9 +506,15 @@ def evaluate_frame(
     )
 
 
-def _evaluate_job(job: tuple[int, RoadConfig, float | None, tuple[float, ...], bool]) -> FrameDistances:
-    seed, config, corridor_m, pitch_errors, depth = job
-    return evaluate_frame(seed, config, corridor_m, pitch_errors_deg=pitch_errors, depth=depth)
+def _evaluate_job(job: tuple[int, RoadConfig, float | None, tuple[float, ...], bool, str | None]) -> FrameDistances:
+    seed, config, corridor_m, pitch_errors, depth, depth_checkpoint = job
+    if depth_checkpoint is not None and _depth_predictor.cache_info().currsize == 0:
+        import torch
+
+        torch.set_num_threads(1)  # one process per core
+    return evaluate_frame(
+        seed, config, corridor_m, pitch_errors_deg=pitch_errors, depth=depth, depth_checkpoint=depth_checkpoint
+    )
 
 
 def evaluate_distances(
@@ -491,6 +525,7 @@ def evaluate_distances(
     *,
     pitch_errors_deg: Sequence[float] = PITCH_ERRORS_DEG,
     depth: bool = True,
+    depth_checkpoint: str | os.PathLike[str] | None = None,
     workers: int = 1,
 ) -> list[FrameDistances]:
     """:func:`evaluate_frame` on seeds ``seed .. seed + n - 1``, in that order, on ``workers`` processes.
@@ -501,7 +536,10 @@ def evaluate_distances(
     for name, value, low in (("n", n, 1), ("seed", seed, 0), ("workers", workers, 1)):
         if isinstance(value, bool) or not isinstance(value, int) or value < low:
             raise FreespaceInputError(f"{name} must be an integer >= {low}, got {value!r}")
-    jobs = [(seed + i, config, corridor_m, tuple(pitch_errors_deg), depth) for i in range(n)]
+    ckpt = None if depth_checkpoint is None else str(depth_checkpoint)
+    if ckpt is not None:
+        _depth_predictor(ckpt)  # a bad checkpoint fails here, once, with its own message
+    jobs = [(seed + i, config, corridor_m, tuple(pitch_errors_deg), depth, ckpt) for i in range(n)]
     if workers == 1:
         return [_evaluate_job(job) for job in jobs]
     with ProcessPoolExecutor(max_workers=min(workers, n, os.cpu_count() or 1)) as pool:
