@@ -42,9 +42,10 @@ deployed system knows from its fixed mount):
 * ``"depth"``: :func:`depth_free_ahead` with the true depth map: every non-free pixel is back-projected with its
   true depth, which needs no road plane: an upper bound for what a depth network could do;
 * with a depth checkpoint (``depth_checkpoint``): ``"depthnet"``, :func:`depth_free_ahead` with the network's
-  depth map of the rendered image, and ``"fused"``, the geometry and the depth network combined by
-  :class:`~freespace.eval.measure.FusionRule` (geometry up to 20 m where the two agree within 25 %, the depth
-  network otherwise), the rule ``freespace drive measure`` applies per column.
+  depth map of the rendered image (the hood masked out, as the true depth map has no depth there), and
+  ``"fused"``, the geometry and the depth network combined by :class:`~freespace.eval.measure.FusionRule`
+  (geometry up to 20 m where the two agree within 25 %, the depth network otherwise), the rule
+  ``freespace drive measure`` applies per column.
 
 An estimate of None (nothing free before the first block) is a free distance of 0 (error -100 %).
 
@@ -449,6 +450,7 @@ def estimate_free_ahead(
         estimates["depth"] = depth_free_ahead(camera, class_map, frame.depth, {EGO_LANE}, corridor_m)
     if depth_checkpoint is not None:
         predicted = _depth_predictor(str(depth_checkpoint)).predict(frame.image)
+        predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
         net = depth_free_ahead(camera, class_map, predicted, {EGO_LANE}, corridor_m)
         estimates["depthnet"] = net
         geometry = estimates["geometry"]
