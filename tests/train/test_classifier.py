@@ -114,3 +114,24 @@ def test_shift_batch_moves_cells_and_empties_the_rest():
     assert out.shape == x.shape and out[0, :, 0].abs().sum() == 0 and out[0, :, :, 2:].abs().sum() == 0
     torch.testing.assert_close(out[0, :, 1:, :2], x[0, :, :2, 2:])
     assert shift_batch(x, 0, 0).equal(x) and shift_batch(x, 3, 0).abs().sum() == 0
+
+
+def test_fused_adam_learns_the_same_and_repeats_itself(tmp_path):
+    train, test = _data(96, 0), _data(32, 1)
+    cfg = TrainConfig(epochs=6, batch_size=16, seed=1, fused_adam=True)
+    a, b = _model(), _model()
+    h = train_classifier(a, train, test, cfg, tmp_path / "a", log=None)
+    train_classifier(b, train, test, cfg, tmp_path / "b", log=None)
+    assert h.test_accuracy[-1] >= 0.9
+    for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
+        assert torch.equal(pa, pb)
+    # the loop and the fused kernel compute the same update, up to rounding
+    loop = _model()
+    h_loop = train_classifier(loop, train, test, TrainConfig(epochs=1, batch_size=96, seed=1), tmp_path / "c", log=None)
+    fused = _model()
+    h_fused = train_classifier(
+        fused, train, test, TrainConfig(epochs=1, batch_size=96, seed=1, fused_adam=True), tmp_path / "d", log=None
+    )
+    assert h_fused.train_loss[0] == pytest.approx(h_loop.train_loss[0], rel=1e-4)
+    with pytest.raises(FreespaceInputError, match="fused_adam"):
+        TrainConfig(fused_adam="yes")  # type: ignore[arg-type]

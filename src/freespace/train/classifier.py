@@ -46,6 +46,10 @@ class TrainConfig:
             a few centimetres to the side sees the same situation. 0 turns it off. The barn simulator keeps the
             most protruding head point at least 15 cm inside the label region, so 5 % (7 cm x, 5 cm y on the
             paper's grid) leaves every label true.
+        fused_adam: Adam as one fused kernel over all parameters. With FC 1024's 34 M weights torch's per-tensor
+            loop is half of a CGMNet step (0.43 s of 1.1 s at batch 32 on one core, against 0.05 s fused); the
+            results differ from the loop's in the last bits, so the README's figures (made with the loop) keep
+            it off by default until they are remade.
     """
 
     epochs: int = 12
@@ -57,6 +61,7 @@ class TrainConfig:
     threads: int | None = None
     hflip: bool = True
     shift: float = 0.05
+    fused_adam: bool = False
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -71,6 +76,8 @@ class TrainConfig:
             raise FreespaceInputError(
                 f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}"
             )
+        if not isinstance(self.fused_adam, bool):
+            raise FreespaceInputError(f"TrainConfig.fused_adam must be true or false, got {self.fused_adam!r}")
         if not (isinstance(self.shift, int | float) and math.isfinite(self.shift) and 0 <= self.shift < 0.5):
             raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
 
@@ -182,9 +189,9 @@ def train_classifier(
         raise FreespaceInputError("the training split is empty")
     if config.threads:
         torch.set_num_threads(config.threads)
-    # fused: one kernel over all parameters; with FC 1024's 34 M weights the per-tensor loop was half of a step
-    # (0.43 s of 1.1 s at batch 32 on one core, against 0.05 s fused)
-    optimizer = torch.optim.Adam(model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True)
+    optimizer = torch.optim.Adam(
+        model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True if config.fused_adam else None
+    )
     history = History()
     start = 0
     if resume:
