@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 from os import PathLike
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -48,3 +49,42 @@ def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]
     decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
     rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
     return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
+def load_resume_state(
+    run_dir: PathLike, state_path: PathLike, config: dict[str, Any], resumable: tuple[str, ...]
+) -> tuple[nn.Module, dict[str, Any], dict[str, Any], dict[str, Any]]:
+    """What a resumed run continues from: (saved model, its card's metadata, optimizer tensors, optimizer meta).
+
+    Args:
+        run_dir: the run folder (``model.json`` + ``model.safetensors``).
+        state_path: its ``optimizer.safetensors``.
+        config: the training config of the resuming run, as a dict (``to_dict()``).
+        resumable: config keys that may differ from the saved run's.
+
+    Raises:
+        FreespaceInputError: the optimizer state is missing, the model and optimizer were saved at different
+            iterations (a save cut short), or the config differs in a key outside ``resumable``.
+    """
+    from freespace.models.checkpoint import load_checkpoint, load_tensors
+
+    if not Path(state_path).is_file():
+        raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
+    saved, info = load_checkpoint(run_dir)
+    tensors, meta = load_tensors(state_path)
+    saved_meta = info.get("metadata") or {}
+    if meta.get("iteration") != saved_meta.get("iteration"):
+        raise FreespaceInputError(
+            f"model.json is at iteration {saved_meta.get('iteration')}, the optimizer state at "
+            f"{meta.get('iteration')}: the last save was cut short; restart the run",
+            state_path,
+        )
+    then = dict(meta.get("train_config") or {})
+    keys = sorted(k for k in set(config) | set(then) if k not in resumable and config.get(k) != then.get(k))
+    if keys:
+        raise FreespaceInputError(
+            f"resume needs the training config of the run it continues; these differ: {keys} (only "
+            f"{list(resumable)} may change)",
+            state_path,
+        )
+    return saved, saved_meta, tensors, meta

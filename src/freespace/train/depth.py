@@ -69,7 +69,15 @@ from freespace.eval.segmentation import resize_image
 from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.models.depthnet import DepthNet, DepthNetConfig
 from freespace.models.registry import build_config, config_to_dict
-from freespace.train._common import _float, _int, _is_local_path, _param_groups, _seed, _size
+from freespace.train._common import (
+    _float,
+    _int,
+    _is_local_path,
+    _param_groups,
+    _seed,
+    _size,
+    load_resume_state,
+)
 from freespace.train.segmentation import poly_lr, resolve_device
 
 PathLike = str | os.PathLike[str]
@@ -505,10 +513,6 @@ class DepthTrainResult:
     metrics: dict[str, Any]
 
 
-def _comparable(config: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in config.items() if k not in RESUMABLE_CHANGES}
-
-
 def _as_frames(data: DepthDataset | Sequence[DepthFrame] | PathLike, split: str) -> Sequence[DepthFrame]:
     if isinstance(data, str | os.PathLike):
         return load_depth_dataset(data, split)
@@ -553,9 +557,7 @@ def train_depth(
     """
     from freespace.eval.depth_eval import evaluate_depth_model
     from freespace.models.checkpoint import (
-        load_checkpoint,
         load_optimizer_state,
-        load_tensors,
         optimizer_state_to_tensors,
         save_checkpoint,
         save_tensors,
@@ -590,25 +592,7 @@ def train_depth(
     loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
     start, init_used, metrics = 0, None if init is None else str(init), {}
     if resume:
-        if not state_path.is_file():
-            raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
-        saved, info = load_checkpoint(run_dir)
-        tensors, meta = load_tensors(state_path)
-        saved_meta = info.get("metadata") or {}
-        if meta.get("iteration") != saved_meta.get("iteration"):
-            raise FreespaceInputError(
-                f"model.json is at iteration {saved_meta.get('iteration')}, the optimizer state at "
-                f"{meta.get('iteration')}: the last save was cut short; restart the run",
-                state_path,
-            )
-        now, then = config.to_dict(), dict(meta.get("train_config") or {})
-        if _comparable(now) != _comparable(then):
-            keys = sorted(k for k in set(now) | set(then) if k not in RESUMABLE_CHANGES and now.get(k) != then.get(k))
-            raise FreespaceInputError(
-                f"resume needs the training config of the run it continues; these differ: {keys} (only "
-                f"{list(RESUMABLE_CHANGES)} may change)",
-                state_path,
-            )
+        saved, saved_meta, tensors, meta = load_resume_state(run_dir, state_path, config.to_dict(), RESUMABLE_CHANGES)
         model.load_state_dict(saved.state_dict())
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
         start = int(meta["iteration"])

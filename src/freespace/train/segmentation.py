@@ -86,7 +86,15 @@ from freespace.drive.labels import LabelScheme, get_scheme
 from freespace.eval.segmentation import Segmenter, evaluate_segmentation, resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
-from freespace.train._common import _float, _int, _is_local_path, _param_groups, _seed, _size
+from freespace.train._common import (
+    _float,
+    _int,
+    _is_local_path,
+    _param_groups,
+    _seed,
+    _size,
+    load_resume_state,
+)
 
 PathLike = str | os.PathLike[str]
 
@@ -684,10 +692,6 @@ class SegTrainResult:
     metrics: dict[str, Any]
 
 
-def _comparable(config: Mapping[str, Any]) -> dict[str, Any]:
-    return {k: v for k, v in config.items() if k not in RESUMABLE_CHANGES}
-
-
 def train_segmentation(
     train: RoadDataset,
     config: SegTrainConfig,
@@ -720,9 +724,7 @@ def train_segmentation(
             the processes, nothing to resume, a run folder already in use, a checkpoint that does not fit.
     """
     from freespace.models.checkpoint import (
-        load_checkpoint,
         load_optimizer_state,
-        load_tensors,
         optimizer_state_to_tensors,
         save_checkpoint,
         save_tensors,
@@ -780,27 +782,9 @@ def train_segmentation(
         loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
         start, init_used, metrics = 0, None if init is None else str(init), {}
         if resume:
-            if not state_path.is_file():
-                raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
-            saved, info = load_checkpoint(run_dir)
-            tensors, meta = load_tensors(state_path)
-            saved_meta = info.get("metadata") or {}
-            if meta.get("iteration") != saved_meta.get("iteration"):
-                raise FreespaceInputError(
-                    f"model.json is at iteration {saved_meta.get('iteration')}, the optimizer state at "
-                    f"{meta.get('iteration')}: the last save was cut short; restart the run",
-                    state_path,
-                )
-            now, then = config.to_dict(), dict(meta.get("train_config") or {})
-            if _comparable(now) != _comparable(then):
-                keys = sorted(
-                    k for k in set(now) | set(then) if k not in RESUMABLE_CHANGES and now.get(k) != then.get(k)
-                )
-                raise FreespaceInputError(
-                    f"resume needs the training config of the run it continues; these differ: {keys} (only "
-                    f"{list(RESUMABLE_CHANGES)} may change)",
-                    state_path,
-                )
+            saved, saved_meta, tensors, meta = load_resume_state(
+                run_dir, state_path, config.to_dict(), RESUMABLE_CHANGES
+            )
             model.load_state_dict(saved.state_dict())
             load_optimizer_state(optimizer, tensors, meta["optimizer"])
             if scaler.is_enabled() and meta.get("scaler"):
