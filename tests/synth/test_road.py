@@ -270,3 +270,34 @@ def test_config_round_trip_and_bad_arguments() -> None:
         road_frame(-1)
     with pytest.raises(FreespaceInputError, match="RoadConfig"):
         road_frame(0, {"width": 100})  # type: ignore[arg-type]
+
+
+def _centre_kind(road) -> str:
+    """What the image shows between the directions: 'median', 'solid' (double solid), 'crossable' or 'unmarked'."""
+    median = [b for b in road.bands if b.d0 < 0.0 < b.d1 and b.d1 - b.d0 > 0.4]
+    if median and (median[0].material != "asphalt" or road.markings):
+        return "median"  # barrier, grass, or painted lines either side
+    if not road.markings:
+        return "unmarked"
+    near = [m for m in road.markings if abs(m.d) < 0.4]
+    if not near:
+        return "crossable"  # no centre line
+    return "crossable" if any(m.dash > 0 for m in near) else "solid"
+
+
+def test_alternative_labels_follow_what_the_image_shows():
+    """Opposite lanes are 'alternative' exactly where the centre line may be crossed; shoulders never are."""
+    seen = set()
+    for seed in range(120):
+        road = road_scene(seed, RoadConfig(**SMALL, vehicle_density=0.0, pedestrian_density=0.0)).road
+        if not road.opposite_lanes:
+            continue
+        kind = _centre_kind(road)
+        seen.add(kind)
+        by_lane = {(b.d0, b.d1): b.label for b in road.bands}
+        labels = {by_lane[lane] for lane in road.opposite_lanes}
+        assert labels == ({2} if kind in ("crossable", "unmarked") else {0}), (seed, kind, labels)
+        for b in road.bands:
+            if b.material == "shoulder":
+                assert b.label == 0, (seed, b)
+    assert {"median", "solid", "crossable"} <= seen  # every case was met

@@ -125,13 +125,15 @@ def test_fused_adam_learns_the_same_and_repeats_itself(tmp_path):
     assert h.test_accuracy[-1] >= 0.9
     for pa, pb in zip(a.parameters(), b.parameters(), strict=True):
         assert torch.equal(pa, pb)
-    # the loop and the fused kernel compute the same update, up to rounding
-    loop = _model()
-    h_loop = train_classifier(loop, train, test, TrainConfig(epochs=1, batch_size=96, seed=1), tmp_path / "c", log=None)
-    fused = _model()
-    h_fused = train_classifier(
-        fused, train, test, TrainConfig(epochs=1, batch_size=96, seed=1, fused_adam=True), tmp_path / "d", log=None
-    )
-    assert h_fused.train_loss[0] == pytest.approx(h_loop.train_loss[0], rel=1e-4)
+    # the loop and the fused kernel compute the same updates, up to rounding (3 steps of batch 32)
+    loop, fused = _model(), _model()
+    one = {"epochs": 1, "batch_size": 32, "seed": 1}
+    train_classifier(loop, train, test, TrainConfig(**one, fused_adam=False), tmp_path / "c", log=None)
+    train_classifier(fused, train, test, TrainConfig(**one, fused_adam=True), tmp_path / "d", log=None)
+    start = _model()
+    for pl, pf, p0 in zip(loop.parameters(), fused.parameters(), start.parameters(), strict=True):
+        assert not torch.equal(pl, p0)  # the step moved the weights
+        torch.testing.assert_close(pf, pl, rtol=1e-4, atol=1e-6)
+    assert TrainConfig().fused_adam  # the default
     with pytest.raises(FreespaceInputError, match="fused_adam"):
         TrainConfig(fused_adam="yes")  # type: ignore[arg-type]

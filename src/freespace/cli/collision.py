@@ -42,7 +42,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
     t.add_argument(
-        "--fused-adam", action="store_true", help="Adam as one fused kernel: CGMNet steps about 2.5x faster on a CPU"
+        "--fused-adam",
+        action=argparse.BooleanOptionalAction,
+        default=True,
+        help="Adam as one fused kernel (default; CGMNet steps about 2.5x faster on a CPU); --no-fused-adam: the loop",
     )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")

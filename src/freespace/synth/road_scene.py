@@ -101,9 +101,12 @@ class RoadConfig:
         p_hood: probability that the car's hood shows at the bottom (BDD100K: most frames).
         vehicle_density, pedestrian_density: multipliers of the numbers of vehicles and pedestrians (0: none).
         p_lead_vehicle: probability of a vehicle ahead in the ego lane.
-        p_opposite_alternative: probability that the opposite lanes are labelled ``alternative`` (BDD100K
-            annotators rarely mark lanes beyond a double yellow line).
-        p_shoulder_alternative: probability that shoulders and parking strips are labelled ``alternative``.
+        Which road is ``alternative`` follows what the image shows (BDD100K's annotators mark the lanes one may
+        move into): lanes of the ego direction beside the ego lane always; the opposite lanes when the centre
+        line may be crossed (dashed, dashed on the ego side of a double line, no centre line, or no markings at
+        all), never behind a solid double line, a painted, grass or barrier median; parking strips (2.1-2.6 m of
+        asphalt beyond the outer lane) when their side's lanes are alternative. Highway shoulders, the narrow
+        asphalt strips at a kerb and everything off the road are background.
         p_intersection: probability of a crossing street (labelled ``alternative``) in city and residential scenes.
         drivable_under_objects: False (BDD100K's convention): the drivable map holds the visible road only, objects
             occlude it. True: the road hidden by vehicles, people and cones is labelled too, so the loader's
@@ -142,8 +145,6 @@ class RoadConfig:
     vehicle_density: float = 1.0
     pedestrian_density: float = 1.0
     p_lead_vehicle: float = 0.6
-    p_opposite_alternative: float = 0.2
-    p_shoulder_alternative: float = 0.25
     p_intersection: float = 0.15
     drivable_under_objects: bool = False
     ego_stops_at_lead: bool = True
@@ -180,7 +181,7 @@ class RoadConfig:
         set_(self, "max_curvature", _nonneg(self.max_curvature, "RoadConfig.max_curvature", 0.05))
         for name in (
             "p_straight", "p_night", "p_glare", "p_rain", "p_unmarked", "p_construction", "p_hood",
-            "p_lead_vehicle", "p_opposite_alternative", "p_shoulder_alternative", "p_intersection",
+            "p_lead_vehicle", "p_intersection",
         ):  # fmt: skip
             set_(self, name, _prob(getattr(self, name), f"RoadConfig.{name}"))
         w = self.scene_weights
@@ -815,8 +816,10 @@ def _layout(
     else:
         n_ego = int(rng.integers(lo_e, min(hi_e, 2) + 1)) if hi_e >= lo_e else lo_e
         n_other = int(rng.integers(lo_o, min(hi_o, 2) + 1)) if hi_o >= lo_o else lo_o
-    opp_label = ALTERNATIVE if rng.random() < config.p_opposite_alternative else BACKGROUND
-    shoulder_label = ALTERNATIVE if rng.random() < config.p_shoulder_alternative else BACKGROUND
+    # Two draws that once picked the opposite lanes' and shoulders' labels at random, kept so that a seed's
+    # scenes stay as they were; the labels now follow the markings (below).
+    rng.random()
+    rng.random()
     bands: list[Band] = []
     marks: list[Marking] = []
     walls: list[Wall] = []
@@ -841,13 +844,10 @@ def _layout(
         bands.append(Band(a, b, "asphalt", ALTERNATIVE))  # the ego lane is relabelled below
         if i > 0:
             marks.append(Marking(a, line_w, "white", dash, gap, phase_e))
-    for i, (a, b) in enumerate(other_lanes):
-        bands.append(Band(a, b, "asphalt", opp_label if median_kind != "barrier" and median_kind != "grass" else 0))
-        if i > 0:
-            marks.append(Marking(b, line_w, "white", dash, gap, phase_e + 3.0))
     if median > 0:
         mat = {"barrier": "shoulder", "grass": "grass", "painted": "asphalt"}[median_kind]
-        bands.append(Band(-half, half, mat, BACKGROUND))
+        # unmarked, a painted median is asphalt like the lanes either side of it
+        bands.append(Band(-half, half, mat, ALTERNATIVE if unmarked and median_kind == "painted" else BACKGROUND))
         if median_kind == "barrier":
             walls.append(Wall(0.0, -0.81, 0.0, "barrier", 0.0, s_end, gaps))
         if median_kind != "grass":
@@ -857,7 +857,8 @@ def _layout(
         else:
             marks.append(Marking(half + 0.3, line_w, "yellow" if yellow else "white"))
             marks.append(Marking(-half - 0.3, line_w, "yellow" if yellow else "white"))
-    elif n_other > 0:
+    centre = "median" if median > 0 else "none"
+    if median == 0 and n_other > 0:
         centre = _choice(rng, ("double", "dashed", "none", "double_dashed"), (0.55, 0.25, 0.12, 0.08))
         color = "yellow" if yellow else "white"
         if centre == "double":
@@ -866,6 +867,16 @@ def _layout(
             marks.append(Marking(0.0, line_w, color, dash, gap, phase_e))
         elif centre == "double_dashed":
             marks += [Marking(-0.1 - line_w / 2, line_w, color), Marking(0.1 + line_w / 2, line_w, color, dash, gap)]
+    # The opposite lanes are alternative where the image shows that one may cross into them.
+    crossable = n_other > 0 and (
+        (median == 0 and centre in ("dashed", "double_dashed", "none"))
+        or (unmarked and median_kind in ("none", "painted"))
+    )
+    opp_label = ALTERNATIVE if crossable else BACKGROUND
+    for i, (a, b) in enumerate(other_lanes):
+        bands.append(Band(a, b, "asphalt", opp_label))
+        if i > 0:
+            marks.append(Marking(b, line_w, "white", dash, gap, phase_e + 3.0))
     right = ego_lanes[-1][1]
     left = other_lanes[-1][0] if other_lanes else (ego_lanes[0][0] if median == 0 else -half)
     if not other_lanes and median == 0:
@@ -888,18 +899,18 @@ def _layout(
             edge_line = (line_w + 0.05, "white" if sign > 0 or not yellow else "yellow")
             marks.append(Marking(d - sign * 0.15 - sign * edge_line[0] / 2, edge_line[0], edge_line[1]))
             sh = rng.uniform(2.4, 3.6) if sign > 0 else rng.uniform(0.8, 2.0)
-            band(sh, "shoulder", shoulder_label if labelled else BACKGROUND)
+            band(sh, "shoulder", BACKGROUND)
             road_edge = d
             if rng.random() < 0.5:
                 walls.append(Wall(d + sign * 0.6, -0.78, -0.45, "guardrail", 0.0, s_end, gaps))
             band(rng.uniform(2.0, 8.0), _choice(rng, ("grass", "dirt", "gravel"), (0.6, 0.25, 0.15)), BACKGROUND)
             return road_edge, d, parking, sidewalk
         if rng.random() < (0.7 if scene == "city street" else 0.45):
-            parking = band(rng.uniform(2.1, 2.6), "asphalt", shoulder_label if labelled else BACKGROUND)
+            parking = band(rng.uniform(2.1, 2.6), "asphalt", ALTERNATIVE if labelled else BACKGROUND)
             if rng.random() < 0.5:
                 marks.append(Marking(parking[0] if sign > 0 else parking[1], line_w, "white"))
         else:
-            band(rng.uniform(0.2, 0.8), "asphalt", shoulder_label if labelled else BACKGROUND)
+            band(rng.uniform(0.2, 0.8), "asphalt", BACKGROUND)
         road_edge = d
         band(0.3, "gutter", BACKGROUND)
         walls.append(Wall(d - sign * 0.3, -rng.uniform(0.12, 0.18), 0.0, "kerb", 0.0, s_end, gaps))
@@ -913,7 +924,7 @@ def _layout(
         return road_edge, d, parking, sidewalk
 
     r_edge, r_far, park_r, walk_r = side(+1, right, True)
-    l_edge, l_far, park_l, walk_l = side(-1, left, opp_label == ALTERNATIVE)
+    l_edge, l_far, park_l, walk_l = side(-1, left, opp_label == ALTERNATIVE or n_other == 0)
     bands.sort(key=lambda b: b.d0)
     if unmarked:
         marks = []

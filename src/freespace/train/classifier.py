@@ -47,9 +47,8 @@ class TrainConfig:
             most protruding head point at least 15 cm inside the label region, so 5 % (7 cm x, 5 cm y on the
             paper's grid) leaves every label true.
         fused_adam: Adam as one fused kernel over all parameters. With FC 1024's 34 M weights torch's per-tensor
-            loop is half of a CGMNet step (0.43 s of 1.1 s at batch 32 on one core, against 0.05 s fused); the
-            results differ from the loop's in the last bits, so the README's figures (made with the loop) keep
-            it off by default until they are remade.
+            loop is half of a CGMNet step (0.43 s of 1.1 s at batch 32 on one core, against 0.05 s fused). On
+            by default; False runs torch's per-tensor loop (the same update up to rounding in the last bits).
     """
 
     epochs: int = 12
@@ -61,7 +60,7 @@ class TrainConfig:
     threads: int | None = None
     hflip: bool = True
     shift: float = 0.05
-    fused_adam: bool = False
+    fused_adam: bool = True
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
