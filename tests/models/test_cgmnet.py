@@ -7,6 +7,7 @@ import torch
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map
 from freespace.models import CGMNet, CGMNetConfig, channel_statistics
+from freespace.models.cgmnet import cgm_features
 
 
 @pytest.fixture(scope="module")
@@ -134,6 +135,7 @@ def test_config_resolves_and_is_frozen(small_grid):
         {"classes": ("collision",)},
         {"classes": ("a", "a")},
         {"grid": GridSpec(x_min=0.0, x_max=0.09, y_min=0.0, y_max=0.5)},  # 9 cells wide: too small
+        {"depth_reference": "plane"},
     ],
 )
 def test_config_errors(kwargs):
@@ -178,3 +180,27 @@ def test_channel_statistics_by_hand():
         channel_statistics(x, "log")
     with pytest.raises(FreespaceInputError, match="NaN"):
         channel_statistics(torch.full((1, 2, 2, 2), float("nan")))
+
+
+def test_frame_mean_depth_reference_by_hand(make_cgmnet, small_grid):
+    """Depth from the map's mean depth over cells with depth, empty cells at 0; 'sensor' is the paper's CGM."""
+    x = torch.zeros(2, 2, *small_grid.shape[1:])
+    x[0, :, 1, 1] = torch.tensor([4.0, 1.0])
+    x[0, :, 2, 5] = torch.tensor([1.0, 1.3])
+    x[0, :, 3, 7] = torch.tensor([9.0, 1.6])  # mean depth 1.3 m, each cell one vote
+    x[1] = x[0]
+    x[1, 1] = torch.where(x[1, 1] > 0, x[1, 1] + 0.7, x[1, 1])  # the same scene 0.7 m further away
+    f = cgm_features(x, "log1p", "frame_mean")
+    assert f[0, 1, 1, 1].item() == pytest.approx(-0.3) and f[0, 1, 2, 5].item() == pytest.approx(0.0, abs=1e-6)
+    assert f[0, 1, 3, 7].item() == pytest.approx(0.3) and f[0, 1, 0, 0].item() == 0.0
+    torch.testing.assert_close(f[0], f[1])  # the distance is gone
+    assert f[0, 0, 1, 1].item() == pytest.approx(math.log(5.0))
+    torch.testing.assert_close(cgm_features(x, "none", "sensor"), x)
+    assert cgm_features(torch.zeros(1, 2, 3, 3), "log1p", "frame_mean").abs().sum() == 0  # empty map: no NaN
+    net = make_cgmnet(depth_reference="frame_mean", mean=(0.0, 0.1), std=(1.0, 0.5))
+    assert net.normalize(x)[0, 1, 1, 1].item() == pytest.approx((-0.3 - 0.1) / 0.5)
+    (_, m1), (_, s1) = channel_statistics(x, depth_reference="frame_mean")
+    cells = x.shape[0] * x.shape[2] * x.shape[3]
+    assert m1 == pytest.approx(0.0, abs=1e-9) and s1 == pytest.approx(math.sqrt(4 * 0.09 / cells))
+    with pytest.raises(FreespaceInputError, match="depth_reference"):
+        channel_statistics(x, depth_reference="plane")

@@ -51,8 +51,11 @@ def deeplab_onnx(tmp_path_factory):
     return model, path, result
 
 
-def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device):
-    model = make_cgmnet().to(device)  # exported on its own device, verified on onnxruntime's CPU
+@pytest.mark.parametrize("depth_reference", ["sensor", "frame_mean"])
+def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference):
+    model = make_cgmnet(depth_reference=depth_reference).to(
+        device
+    )  # exported on its own device, verified on onnxruntime's CPU
     model.train()
     result = export_onnx(model, tmp_path / "cgm.onnx")  # the grid fixes the input: (1, 2, 16, 20)
     assert model.training  # the training flag is restored

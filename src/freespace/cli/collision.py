@@ -47,6 +47,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         default=True,
         help="Adam as one fused kernel (default; CGMNet steps about 2.5x faster on a CPU); --no-fused-adam: the loop",
     )
+    t.add_argument(
+        "--depth-reference",
+        choices=("sensor", "frame_mean"),
+        default="sensor",
+        help="CGMNet: depth channel from the sensor (default, the paper's) or from each map's mean depth",
+    )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -123,6 +129,7 @@ def run_train(args: argparse.Namespace) -> int:
         config,
         resume=args.resume,
         log=lambda line: print(line, file=sys.stderr, flush=True),
+        depth_reference=args.depth_reference,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

@@ -44,8 +44,30 @@ from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
 CountTransform = Literal["none", "log1p"]
+DepthReference = Literal["sensor", "frame_mean"]
 INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
 COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p")
+DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean")
+
+
+def cgm_features(x: torch.Tensor, count_transform: str, depth_reference: str = "sensor") -> torch.Tensor:
+    """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
+
+    Channel 0 goes through ``count_transform`` ("log1p": log(1 + max(x, 0)); "none"). Channel 1 (mean depth z,
+    metres) stays as it is for ``depth_reference`` "sensor" (the paper's CGM); "frame_mean" subtracts each map's
+    mean depth over its cells with depth (> 0), each cell one vote, and leaves empty cells at 0, so that the
+    channel holds depth relative to the scene (a fence 0.4 m or 1.5 m away looks alike) and an empty cell reads
+    as "at the scene's depth" instead of as a surface at the sensor.
+    """
+    c0, c1 = x[:, :1], x[:, 1:]
+    if count_transform == "log1p":
+        # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
+        c0 = torch.log1p(c0.clamp_min(0))
+    if depth_reference == "frame_mean":
+        seen = (c1 > 0).to(c1.dtype)
+        ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
+        c1 = (c1 - ref) * seen
+    return torch.cat([c0, c1], dim=1)
 
 
 def _feature_size(n: int) -> int:
@@ -72,6 +94,8 @@ class CGMNetConfig:
             our default because that layer holds 34 M of the 34 M weights and the data sets are a few thousand
             frames. 0.0 reproduces the paper's figure literally; inference is unaffected either way.
         classes: output class names, in logit order.
+        depth_reference: what channel 1's depth is measured from before standardisation (:func:`cgm_features`):
+            "sensor" (the paper's CGM, metres from the sensor) or "frame_mean" (metres from the map's mean depth).
     """
 
     grid: GridSpec = GridSpec()
@@ -84,9 +108,14 @@ class CGMNetConfig:
     hidden: int = 1024
     dropout: float = 0.5
     classes: tuple[str, ...] = ("no_collision", "collision")
+    depth_reference: DepthReference = "sensor"
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
+        if self.depth_reference not in DEPTH_REFERENCES:
+            raise FreespaceInputError(
+                f"{owner}.depth_reference must be one of {DEPTH_REFERENCES}, got {self.depth_reference!r}"
+            )
         grid = self.grid
         if isinstance(grid, dict):
             grid = GridSpec.from_dict(grid)
@@ -162,14 +191,11 @@ class CGMNet(nn.Module):
         self.fc2 = nn.Linear(c.hidden, c.num_classes)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
-        """Count transform on channel 0, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
+        """:func:`cgm_features`, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
 
         The input is cast to the model's float dtype (float32 unless ``.double()``/``.half()`` was called).
         """
-        x = x.to(self.mean.dtype)
-        if self.config.count_transform == "log1p":
-            # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
-            x = torch.cat([torch.log1p(x[:, :1].clamp_min(0)), x[:, 1:]], dim=1)
+        x = cgm_features(x.to(self.mean.dtype), self.config.count_transform, self.config.depth_reference)
         return (x - self.mean) / self.std
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -190,13 +216,14 @@ class CGMNet(nn.Module):
 
 
 def channel_statistics(
-    cgms: torch.Tensor, count_transform: CountTransform = "log1p"
+    cgms: torch.Tensor, count_transform: CountTransform = "log1p", depth_reference: DepthReference = "sensor"
 ) -> tuple[tuple[float, float], tuple[float, float]]:
-    """Per-channel (mean, std) of a training set of CGMs after the count transform, for ``CGMNetConfig``.
+    """Per-channel (mean, std) of a training set of CGMs after :func:`cgm_features`, for ``CGMNetConfig``.
 
     Args:
         cgms: (N, 2, H, W) float CGMs (every cell counts, empty ones included, as the network sees them).
         count_transform: "log1p" or "none", as the config will use.
+        depth_reference: "sensor" or "frame_mean", as the config will use.
 
     Returns:
         ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
@@ -206,9 +233,9 @@ def channel_statistics(
         raise FreespaceInputError(f"cgms must be a non-empty (N, 2, H, W) tensor, got {got}")
     if count_transform not in COUNT_TRANSFORMS:
         raise FreespaceInputError(f"count_transform must be one of {COUNT_TRANSFORMS}, got {count_transform!r}")
-    x = cgms.to(torch.float64)
-    if count_transform == "log1p":
-        x = torch.cat([torch.log1p(x[:, :1].clamp_min(0)), x[:, 1:]], dim=1)
+    if depth_reference not in DEPTH_REFERENCES:
+        raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
+    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
     if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):
