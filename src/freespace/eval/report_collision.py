@@ -86,6 +86,23 @@ def robustness(
     return "\n".join(lines)
 
 
+def robustness_by_kind(evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str) -> str:
+    """A Markdown table of accuracy per value of a categorical per-frame metadata entry (fence kind, feed...)."""
+    values = [str(f.get(key)) if isinstance(f, dict) else "None" for f in frames]
+    lines = [
+        f"| {key} | frames | " + " | ".join(e.name for e in evaluations) + " |",
+        "|---|---:|" + "---:|" * len(evaluations),
+    ]
+    for value in sorted(set(values)):
+        sel = np.array([v == value for v in values])
+        cells = []
+        for e in evaluations:
+            acc = accuracy(e.labels[sel], (e.probabilities[sel] >= 0.5).astype(np.int64))
+            cells.append(f"{100 * acc.value:.1f} %")
+        lines.append(f"| {value} | {int(sel.sum())} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _cgmnet_maps(model: CollisionModel, cgm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     net = model.net
     assert net is not None
@@ -192,6 +209,9 @@ def write_report(
     ):
         if any(isinstance(f, dict) and key in f for f in frames):
             md += [robustness(evs, frames, key, edges, unit), ""]
+    for key in ("fence_kind", "feed", "hard_case"):
+        if any(isinstance(f, dict) and key in f for f in frames):
+            md += [robustness_by_kind(evs, frames, key), ""]
     md += list(extra_sections)
     path = out / "report.md"
     with atomic_write(path) as tmp:
