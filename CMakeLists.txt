@@ -13,6 +13,7 @@ find_package(nanobind CONFIG REQUIRED)
 nanobind_add_module(_native NB_STATIC
   src/native/module.cpp
   src/native/cgm.cpp
+  src/native/plane.cpp
   src/native/lzf.cpp)
 target_include_directories(_native PRIVATE src/native)
 # Bit-exact agreement with the NumPy reference needs IEEE arithmetic: no FMA contraction, no fast-math.

@@ -209,10 +209,44 @@ nb::bytes py_lzf_decompress(nb::bytes data, std::int64_t expected_size) {
     return nb::bytes(out.data(), out.size());
 }
 
+// A 1-D float64 C-contiguous array's data, checked.
+const double* vector_f64(const AnyIn& a, const char* name, std::int64_t* n) {
+    if (a.ndim() != 1) throw std::invalid_argument(std::string(name) + " must be 1-D, got " + shape_str(a));
+    if (a.dtype() != nb::dtype<double>()) throw nb::type_error((std::string(name) + " must be float64").c_str());
+    if (a.shape(0) > 1 && a.stride(0) != 1) throw std::invalid_argument(std::string(name) + " must be contiguous");
+    *n = static_cast<std::int64_t>(a.shape(0));
+    return static_cast<const double*>(a.data());
+}
+
+std::tuple<std::int64_t, std::int64_t, std::int64_t> py_plane_vote(AnyIn x, AnyIn y, AnyIn z, AnyIn slopes_x,
+                                                                   AnyIn slopes_y, double lo, double bin_m,
+                                                                   std::int64_t n_bins) {
+    std::int64_t n, ny, nz, n_b, n_c;
+    const double* px = vector_f64(x, "x", &n);
+    const double* py = vector_f64(y, "y", &ny);
+    const double* pz = vector_f64(z, "z", &nz);
+    const double* pb = vector_f64(slopes_x, "slopes_x", &n_b);
+    const double* pc = vector_f64(slopes_y, "slopes_y", &n_c);
+    if (ny != n || nz != n) throw std::invalid_argument("x, y and z must have the same length");
+    if (n < 1 || n_b < 1 || n_c < 1) throw std::invalid_argument("plane_vote needs at least one cell and slope");
+    if (!std::isfinite(lo) || !std::isfinite(bin_m) || !(bin_m > 0))
+        throw std::invalid_argument("plane_vote: lo must be finite and bin_m finite and > 0");
+    if (n_bins < 2 || n_bins > (std::int64_t{1} << 24))
+        throw std::invalid_argument("plane_vote: n_bins must be in [2, 2^24]");
+    PlaneVote v{};
+    bool ok;
+    {
+        nb::gil_scoped_release release;
+        ok = plane_vote(px, py, pz, n, pb, n_b, pc, n_c, lo, bin_m, n_bins, &v);
+    }
+    if (!ok) throw std::invalid_argument("plane_vote: a residual depth falls outside the bins (or is not finite)");
+    return {v.slope, v.bin, v.votes};
+}
+
 }  // namespace
 
 NB_MODULE(_native, m) {
-    m.doc() = "freespace native kernels: Collision Grid Map accumulation and LZF decompression.";
+    m.doc() = "freespace native kernels: Collision Grid Map accumulation, the fence-plane vote, LZF decompression.";
     m.def("accumulate_points", &py_accumulate_points, nb::arg("points"), nb::arg("grid"), nb::arg("count"),
           nb::arg("sum_z"),
           "Bin (N, 3) float32/float64 points into count (H, W) uint32 and sum_z (H, W) float64; returns the "
@@ -228,6 +262,10 @@ NB_MODULE(_native, m) {
           "Write the CGM of a z16 depth image (H, W) uint16 into out (2, H, W) float32.");
     m.def("finalize", &py_finalize, nb::arg("count"), nb::arg("sum_z"), nb::arg("out"),
           "Write out (2, H, W) float32: count and mean z (0 where empty).");
+    m.def("plane_vote", &py_plane_vote, nb::arg("x"), nb::arg("y"), nb::arg("z"), nb::arg("slopes_x"),
+          nb::arg("slopes_y"), nb::arg("lo"), nb::arg("bin_m"), nb::arg("n_bins"),
+          "Fence-plane Hough vote over cells x, y, z (float64, metres): (slope index, bin, votes) of the best "
+          "pair of adjacent bins; slope index = i_x * len(slopes_y) + i_y.");
     m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
           "Decompress an LZF stream that must expand to exactly expected_size bytes.");
 }

@@ -51,3 +51,40 @@ def test_empty_and_wrong_shape():
 def test_deterministic():
     cgm = collision_grid_map(plane_cloud(0.9, 0.05, 0.3, np.random.default_rng(2)), SPEC)
     assert fit_fence_plane(cgm, SPEC) == fit_fence_plane(cgm.copy(), SPEC)
+
+
+def test_native_vote_picks_the_reference_plane():
+    """The C++ vote and the NumPy oracle bin the same residuals: the same plane, to the last bit."""
+    rng = np.random.default_rng(5)
+    for trial in range(12):
+        a, b, c = rng.uniform(0.45, 1.5), rng.uniform(-0.28, 0.28), rng.uniform(-0.7, 0.7)
+        cloud = plane_cloud(a, b, c, rng, n=int(rng.integers(300, 30_000)))
+        if trial % 3 == 0:  # a sparse, cluttered map with no dominant plane: ties and near-ties
+            cloud = rng.uniform([-0.75, -0.5, 0.3], [0.75, 0.5, 2.0], (int(rng.integers(5, 400)), 3))
+        cgm = collision_grid_map(cloud, SPEC)
+        native = fit_fence_plane(cgm, SPEC, backend="native")
+        assert native == fit_fence_plane(cgm, SPEC, backend="reference"), trial
+    with pytest.raises(FreespaceInputError, match="backend"):
+        fit_fence_plane(cgm, SPEC, backend="gpu")
+
+
+def test_native_vote_refuses_what_it_cannot_bin():
+    from freespace import _native
+
+    v = np.array([0.1, 0.2, 0.3])
+    slopes = np.array([0.0, 0.1])
+    assert _native.plane_vote(v, v, v + 1.0, slopes, slopes, 0.0, 0.02, 200)[2] >= 1
+    with pytest.raises(ValueError, match="same length"):
+        _native.plane_vote(v, v[:2], v, slopes, slopes, 0.0, 0.02, 200)
+    with pytest.raises(ValueError, match="outside the bins"):
+        _native.plane_vote(v, v, v + 10.0, slopes, slopes, 0.0, 0.02, 200)  # residual beyond the last bin
+    with pytest.raises(ValueError, match="outside the bins"):
+        _native.plane_vote(v, v, np.array([0.1, np.nan, 0.3]), slopes, slopes, 0.0, 0.02, 200)
+    with pytest.raises(ValueError, match="bin_m"):
+        _native.plane_vote(v, v, v, slopes, slopes, 0.0, 0.0, 200)
+    with pytest.raises(ValueError, match="n_bins"):
+        _native.plane_vote(v, v, v, slopes, slopes, 0.0, 0.02, 1)
+    with pytest.raises(TypeError):
+        _native.plane_vote(v.astype(np.float32), v, v, slopes, slopes, 0.0, 0.02, 200)
+    with pytest.raises(ValueError, match="contiguous"):
+        _native.plane_vote(np.zeros(6)[::2], v, v, slopes, slopes, 0.0, 0.02, 200)
