@@ -66,16 +66,13 @@ def _number(value: object) -> float:
     return float(value) if isinstance(value, int | float) and not isinstance(value, bool) else float("nan")
 
 
-def robustness(
-    evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str, edges: Sequence[float], unit: str
-) -> str:
-    """A Markdown table of accuracy per bin of a per-frame metadata value (fence distance, protrusion...)."""
-    values = np.array([_number(f.get(key)) if isinstance(f, dict) else np.nan for f in frames])
+def _accuracy_table(evaluations: Sequence[Evaluation], title: str, groups: Sequence[tuple[str, np.ndarray]]) -> str:
+    """A Markdown table: one row per (label, frame mask) group with at least one frame, one column per model."""
     lines = [
-        f"| {key} [{unit}] | frames | " + " | ".join(e.name for e in evaluations) + " |",
+        f"| {title} | frames | " + " | ".join(e.name for e in evaluations) + " |",
         "|---|---:|" + "---:|" * len(evaluations),
     ]
-    for label, sel in _bins(values, edges):
+    for label, sel in groups:
         if not sel.any():
             continue
         cells = []
@@ -86,21 +83,18 @@ def robustness(
     return "\n".join(lines)
 
 
+def robustness(
+    evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str, edges: Sequence[float], unit: str
+) -> str:
+    """A Markdown table of accuracy per bin of a per-frame metadata value (fence distance, protrusion...)."""
+    values = np.array([_number(f.get(key)) if isinstance(f, dict) else np.nan for f in frames])
+    return _accuracy_table(evaluations, f"{key} [{unit}]", _bins(values, edges))
+
+
 def robustness_by_kind(evaluations: Sequence[Evaluation], frames: Sequence[dict], key: str) -> str:
     """A Markdown table of accuracy per value of a categorical per-frame metadata entry (fence kind, feed...)."""
-    values = [str(f.get(key)) if isinstance(f, dict) else "None" for f in frames]
-    lines = [
-        f"| {key} | frames | " + " | ".join(e.name for e in evaluations) + " |",
-        "|---|---:|" + "---:|" * len(evaluations),
-    ]
-    for value in sorted(set(values)):
-        sel = np.array([v == value for v in values])
-        cells = []
-        for e in evaluations:
-            acc = accuracy(e.labels[sel], (e.probabilities[sel] >= 0.5).astype(np.int64))
-            cells.append(f"{100 * acc.value:.1f} %")
-        lines.append(f"| {value} | {int(sel.sum())} | " + " | ".join(cells) + " |")
-    return "\n".join(lines)
+    values = np.array([str(f.get(key)) if isinstance(f, dict) else "None" for f in frames])
+    return _accuracy_table(evaluations, key, [(v, values == v) for v in sorted(set(values))])
 
 
 def _cgmnet_maps(model: CollisionModel, cgm: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
