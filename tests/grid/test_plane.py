@@ -57,10 +57,11 @@ def test_native_vote_picks_the_reference_plane():
     """The C++ vote and the NumPy oracle bin the same residuals: the same plane, to the last bit."""
     rng = np.random.default_rng(5)
     for trial in range(12):
-        a, b, c = rng.uniform(0.45, 1.5), rng.uniform(-0.28, 0.28), rng.uniform(-0.7, 0.7)
-        cloud = plane_cloud(a, b, c, rng, n=int(rng.integers(300, 30_000)))
         if trial % 3 == 0:  # a sparse, cluttered map with no dominant plane: ties and near-ties
             cloud = rng.uniform([-0.75, -0.5, 0.3], [0.75, 0.5, 2.0], (int(rng.integers(5, 400)), 3))
+        else:
+            a, b, c = rng.uniform(0.45, 1.5), rng.uniform(-0.28, 0.28), rng.uniform(-0.7, 0.7)
+            cloud = plane_cloud(a, b, c, rng, n=int(rng.integers(300, 30_000)))
         cgm = collision_grid_map(cloud, SPEC)
         native = fit_fence_plane(cgm, SPEC, backend="native")
         assert native == fit_fence_plane(cgm, SPEC, backend="reference"), trial

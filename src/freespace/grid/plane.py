@@ -12,8 +12,9 @@ get more points per cell, do not outvote the fence). The strongest pair of adjac
 a least-squares fit to its cells refines (a, b, c). :func:`plane_relative_depth` turns channel 1 into the depth
 relative to that plane (negative: in front of the fence, towards the sensor).
 
-The vote runs in the C++ kernel (``backend="native"``, about 20x faster) or in NumPy (``"reference"``, the
-oracle); both bin the same residuals with the same float64 operations, so they pick the same plane.
+The vote runs in the C++ kernel (``backend="native"``; the whole fit then took 12 ms against 50 ms per paper
+test map on a loaded 2-core machine) or in NumPy (``"reference"``, the oracle); both bin the same residuals
+with the same float64 operations, so they pick the same plane.
 """
 
 from __future__ import annotations

@@ -857,7 +857,7 @@ def _layout(
         else:
             marks.append(Marking(half + 0.3, line_w, "yellow" if yellow else "white"))
             marks.append(Marking(-half - 0.3, line_w, "yellow" if yellow else "white"))
-    centre = "median" if median > 0 else "none"
+    centre = "none"  # the centre line of a road without a median
     if median == 0 and n_other > 0:
         centre = _choice(rng, ("double", "dashed", "none", "double_dashed"), (0.55, 0.25, 0.12, 0.08))
         color = "yellow" if yellow else "white"

@@ -4,13 +4,16 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
 from freespace.train.classifier import History, TrainConfig, train_classifier
+
+if TYPE_CHECKING:
+    from freespace.models.cgmnet import DepthReference
 
 KINDS = ("cgmnet", "voxnet", "rule")
 
@@ -29,7 +32,7 @@ def train_collision_model(
     *,
     resume: bool = False,
     log: Callable[[str], None] | None = print,
-    depth_reference: str = "sensor",
+    depth_reference: DepthReference = "sensor",
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
