@@ -98,8 +98,10 @@ def test_bdd2018(bdd2018: Path) -> None:
     expected = IDS.copy()
     box = np.zeros((H, W), bool)
     box[1:3, 1:4] = True
-    expected[box & (IDS > 0)] = 3  # the car cuts only drivable pixels out
+    expected[box] = 3  # the car stands on the road (row 3 under it is drivable): all of it is an obstacle
     np.testing.assert_array_equal(a.labels, expected)
+    cut = load_bdd100k(bdd2018, obstacle_policy="drivable")[0].labels
+    np.testing.assert_array_equal(cut, np.where(box & (IDS > 0), 3, IDS))  # only the drivable pixels it covers
     assert a.attributes["timeofday"] == "night" and a.conditions == {"night", "rain"}
     assert a.source == "bdd100k" and a.label_path.name == "a_drivable_id.png"
     np.testing.assert_array_equal(b.labels, IDS)  # read from the colour label, no obstacles
@@ -112,6 +114,20 @@ def test_bdd2018(bdd2018: Path) -> None:
     np.testing.assert_array_equal(binary, np.where(box, 0, IDS > 0).astype(np.uint8))
     # Slicing keeps the set lazy and the names.
     assert data[1:].names == ("b",) and len(list(data)) == 2
+
+
+def test_on_drivable_attribute_decides(bdd2018: Path) -> None:
+    """A label that says whether its object stands on the drivable area (``onDrivable``) overrides the map."""
+    path = bdd2018 / "labels" / "bdd100k_labels_images_train.json"
+    frames = json.loads(path.read_text())
+    frames[0]["labels"][0]["attributes"] = {"onDrivable": False}
+    path.write_text(json.dumps(frames))
+    np.testing.assert_array_equal(load_bdd100k(bdd2018)[0].labels, IDS)  # the map alone would make it an obstacle
+    frames[0]["labels"][0]["attributes"] = {"onDrivable": "yes"}
+    path.write_text(json.dumps(frames))
+    with pytest.raises(FreespaceInputError, match="onDrivable") as info:
+        load_bdd100k(bdd2018)[0]
+    assert "bdd100k_labels_images_train.json" in str(info.value)
 
 
 def test_pickles(bdd2018: Path) -> None:

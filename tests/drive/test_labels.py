@@ -25,6 +25,7 @@ from freespace.drive.labels import (
     merge_bdd,
     overlay,
     rasterize_obstacles,
+    standing_obstacles,
 )
 
 MAGENTA, RED, BLACK = (255, 0, 255), (255, 0, 0), (0, 0, 0)
@@ -55,13 +56,52 @@ def test_merge_bdd_by_hand() -> None:
     np.testing.assert_array_equal(merge_bdd(drivable, None, SCHEMES["binary"]), [[0, 1, 1], [1, 1, 1]])
     obstacle = np.array([[True, True, False], [False, False, True]])
     # "drivable": only where the obstacle covers direct or alternative; the background pixel stays background.
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle), [[0, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="drivable"), [[0, 3, 2], [1, 1, 3]])
+    # "standing" (default), a 2-D mask being one object: under its lowest pixels (row 1 under (0, 0) and (0, 1);
+    # nothing under (1, 2)) 2 of 2 probe pixels are drivable, so the whole mask is an obstacle.
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle), [[3, 3, 2], [1, 1, 3]])
     np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="box"), [[3, 3, 2], [1, 1, 3]])
     np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="none"), drivable)
     # binary cuts obstacles out to background, drivable_obstacles to its class 2.
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["binary"]), [[0, 0, 1], [1, 1, 0]])
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["drivable_obstacles"]), [[0, 2, 1], [1, 1, 2]])
+    cut = {"policy": "drivable"}
+    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["binary"], **cut), [[0, 0, 1], [1, 1, 0]])
+    np.testing.assert_array_equal(
+        merge_bdd(drivable, obstacle, SCHEMES["drivable_obstacles"], **cut), [[0, 2, 1], [1, 1, 2]]
+    )
     assert merge_bdd(drivable).dtype == np.uint8
+
+
+def test_standing_obstacles_by_hand() -> None:
+    """Object by object: what lies under an object decides, nearest first, whole objects or nothing."""
+    drivable = np.zeros((10, 12), np.uint8)
+    drivable[6:, :8] = 1  # the road: rows 6..9, columns 0..7; columns 8..11 are pavement (background)
+    drivable[6:, 6:8] = 2
+    masks = np.zeros((5, 10, 12), bool)
+    masks[0, 2:6, 1:3] = True  # a car whose wheels touch the road at row 5: rows 6, 7 under it are drivable
+    masks[1, 0:2, 1:3] = True  # a car behind it: under it is car 0 (listed first, found nearer, standing)
+    masks[2, 3:6, 9:11] = True  # a pedestrian on the pavement: under him is background
+    masks[3, 7:10, 4:6] = True  # cut by the bottom edge: the probe looks beside its lowest rows (columns 2, 3, 6, 7)
+    masks[4, 1:4, 5:7] = True  # floating over background (a sign): rows 4, 5 under it are background
+    # Reach: 1 % of 10 rows, at least 2 rows.
+    got = standing_obstacles(drivable, masks)
+    np.testing.assert_array_equal(got, masks[0] | masks[1] | masks[3])
+    # The order of the list does not matter: the queue stands whichever comes first.
+    np.testing.assert_array_equal(standing_obstacles(drivable, masks[::-1]), got)
+    # Half of the probe on the road is enough, less is not.
+    half = np.zeros((1, 10, 12), bool)
+    half[0, 3:6, 6:10] = True  # columns 6, 7 over road, 8, 9 over pavement: 4 of 8 probe pixels drivable
+    assert standing_obstacles(drivable, half).sum() == 12
+    half[0, 3:6, 10] = True  # now 4 of 10
+    assert not standing_obstacles(drivable, half).any()
+    # Through merge_bdd: whole objects become class 3, the rest keeps the map's class.
+    out = merge_bdd(drivable, masks)
+    assert (out[masks[0] | masks[1] | masks[3]] == 3).all() and (out[masks[2]] == 0).all()
+    assert not standing_obstacles(drivable, np.zeros((0, 10, 12), bool)).any()
+    # rasterize_obstacles(separate=True) gives one mask per object.
+    obs = [Obstacle("car", box=(1.0, 2.0, 3.0, 6.0)), Obstacle("car", box=(1.0, 0.0, 3.0, 2.0))]
+    sep = rasterize_obstacles((10, 12), obs, separate=True)
+    np.testing.assert_array_equal(sep, masks[:2])
+    assert rasterize_obstacles((10, 12), [], separate=True).shape == (0, 10, 12)
 
 
 def test_merge_bdd_rejects() -> None:
@@ -243,10 +283,20 @@ def test_real_bdd_maps(shared_data: Path) -> None:
         np.testing.assert_array_equal(merged, ids)
         binary = merge_bdd(ids, None, SCHEMES["binary"])
         np.testing.assert_array_equal(binary, (ids > 0).astype(np.uint8))
-        # A box over the bottom rows (the hood and the road ahead) cuts only drivable pixels out.
+        # A box over the bottom rows (the hood and the road ahead): "drivable" cuts only drivable pixels out.
         box = rasterize_obstacles(ids.shape, [Obstacle("car", box=(400, 500, 900, 720))])
-        cut = merge_bdd(ids, box, DEFAULT_SCHEME)
+        cut = merge_bdd(ids, box, DEFAULT_SCHEME, policy="drivable")
         assert set(np.unique(cut).tolist()) <= {0, 1, 2, 3}
         np.testing.assert_array_equal(cut == 3, box & (ids > 0))
         np.testing.assert_array_equal(cut[~box], ids[~box])
+        # "standing": a car whose bottom edge sits on the ego lane's far end is all obstacle; one in the sky is not.
+        rows, cols = np.nonzero(ids == 1)
+        top = int(rows.min())
+        c = int(np.median(cols[rows < top + 10]))
+        car = Obstacle("car", box=(c - 30, top - 40, c + 30, top + 2))
+        sky = Obstacle("car", box=(c - 30, 0, c + 30, 40))
+        masks = rasterize_obstacles(ids.shape, [car, sky], separate=True)
+        stood = merge_bdd(ids, masks, DEFAULT_SCHEME)
+        np.testing.assert_array_equal(stood == 3, masks[0])
+        np.testing.assert_array_equal(stood[~masks[0]], ids[~masks[0]])
     assert saw_alternative

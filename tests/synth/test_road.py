@@ -162,15 +162,27 @@ def test_class_maps_hold_the_expected_classes() -> None:
     f = road_frame(8, cfg)
     assert set(np.unique(f.drivable_id)) == {0, 1, 2}
     assert set(np.unique(f.class_map("on_road"))) == {0, 1, 2, 3}
-    # BDD100K convention: vehicles occlude the drivable area, so the loader's default policy finds no obstacle.
-    assert not (f.class_map() == 3).any()
+    # BDD100K convention: vehicles occlude the drivable area, so the "drivable" policy finds no obstacle; the
+    # default, "standing", takes whole objects: the lead vehicle in the ego lane is one, every pixel of it.
+    assert not (f.class_map("drivable") == 3).any()
+    standing = f.class_map() == 3
+    rows, cols = np.nonzero(f.drivable_id == 1)
+    top = rows.min()
+    above = f.instance_map[top - 10 : top, cols[rows == top].min() : cols[rows == top].max() + 1]
+    lead = int(np.bincount(above[above >= 0]).argmax())  # what ends the ego lane, seen over its far end
+    assert f.objects[lead]["category"] in ("car", "truck", "bus") and f.objects[lead]["attributes"]["onDrivable"]
+    assert standing[f.instance_map == lead].all()
+    np.testing.assert_array_equal(f.class_map("none")[~standing], f.class_map()[~standing])
+    for i, ob in enumerate(f.objects):  # an object is an obstacle all over or nowhere
+        pixels = f.instance_map == i
+        assert standing[pixels].all() or not standing[pixels].any(), ob["category"]
     np.testing.assert_array_equal(f.class_map("none"), f.drivable_id)
     assert ((f.class_map("box") == 3) == f.obstacle_mask()).all()
     # Objects never sit on visible drivable area; the ground behind them is in road_hidden.
     assert not (f.obstacle_mask() & (f.drivable_id > 0)).any()
     under = road_frame(8, RoadConfig(**{**cfg.to_dict(), "drivable_under_objects": True}))
-    assert set(np.unique(under.class_map())) == {0, 1, 2, 3}
-    np.testing.assert_array_equal(under.class_map(), f.class_map("on_road"))
+    assert set(np.unique(under.class_map("drivable"))) == {0, 1, 2, 3}
+    np.testing.assert_array_equal(under.class_map("drivable"), f.class_map("on_road"))
     with pytest.raises(FreespaceInputError):
         f.class_map("sometimes")  # type: ignore[arg-type]
 

@@ -107,13 +107,15 @@ def test_same_bytes_for_one_and_two_workers(tmp_path: Path) -> None:
 def test_amodal_round_trip(tmp_path: Path) -> None:
     cfg = RoadConfig(width=160, height=90, drivable_under_objects=True, p_lead_vehicle=1.0, p_hood=0.0)
     out = generate_road_dataset(tmp_path / "set", 2, 3, val_fraction=0.0, config=cfg, progress=False)
-    ds = load_road_dataset(out, "bdd100k", "train")
+    ds = load_road_dataset(out, "bdd100k", "train", obstacle_policy="drivable")
+    standing = load_road_dataset(out, "bdd100k", "train")
     total = 0
     for i in range(2):
         f = road_frame(frame_seed(3, i), cfg)
-        np.testing.assert_array_equal(ds[i].labels, f.class_map())
-        np.testing.assert_array_equal(f.class_map(), f.class_map("on_road"))
-        total += int((f.class_map() == 3).sum())
+        np.testing.assert_array_equal(ds[i].labels, f.class_map("drivable"))
+        np.testing.assert_array_equal(f.class_map("drivable"), f.class_map("on_road"))
+        np.testing.assert_array_equal(standing[i].labels, f.class_map())  # the default policy reads these maps too
+        total += int((f.class_map("drivable") == 3).sum())
     assert total > 0
 
 

@@ -38,6 +38,7 @@ from freespace.drive.labels import (
     merge_bdd,
     overlay,
     rasterize_obstacles,
+    standing_obstacles,
 )
 from freespace.drive.metrics import (
     ConditionalConfusion,
@@ -80,4 +81,5 @@ __all__ = [
     "read_label_ids",
     "read_label_rgb",
     "read_rgb",
+    "standing_obstacles",
 ]

@@ -26,8 +26,9 @@ Frame attributes and object labels come from the first of: the ``labels_json`` a
 file); ``labels/100k/{split}/<name>.json`` (2018, one file per image, read with its image). Each is the BDD100K
 format: frames ``{"name", "attributes": {"weather", "scene", "timeofday"}, "labels": [{"category", "box2d":
 {"x1", "y1", "x2", "y2"}} or {"category", "poly2d": [{"vertices", "types", "closed"}]}]}`` (the per-image 2018
-files hold the labels in ``frames[*].objects``). Labels whose category the scheme counts as an obstacle are cut
-out of the drivable area (``obstacle_policy``, see :func:`~freespace.drive.labels.merge_bdd`).
+files hold the labels in ``frames[*].objects``). Labels whose category the scheme counts as an obstacle become
+its obstacle class where they stand on the drivable area (``obstacle_policy``, see
+:func:`~freespace.drive.labels.merge_bdd`).
 
 KITTI road (``format="kitti"``): ``{training,testing}/image_2/<cat>_<id>.png``,
 ``training/gt_image_2/<cat>_road_<id>.png`` (and ``<cat>_lane_<id>.png`` where there is one: ``um``),
@@ -206,7 +207,7 @@ class RoadDataset(Sequence[RoadSample]):
         scheme: LabelScheme,
         source: str,
         *,
-        obstacle_policy: ObstaclePolicy = "drivable",
+        obstacle_policy: ObstaclePolicy = "standing",
         unlabelled: Sequence[str] = (),
     ) -> None:
         if obstacle_policy not in OBSTACLE_POLICIES:
@@ -261,7 +262,7 @@ def load_sample(
     ref: SampleRef,
     scheme: LabelScheme = DEFAULT_SCHEME,
     *,
-    obstacle_policy: ObstaclePolicy = "drivable",
+    obstacle_policy: ObstaclePolicy = "standing",
     source: str = "",
 ) -> RoadSample:
     """Read one sample's files and map its labels to ``scheme``.
@@ -287,8 +288,9 @@ def load_sample(
                 raise FreespaceInputError("a per-image BDD100K labels file must hold one JSON object", ref.meta_json)
             meta_attributes, obstacles = _parse_bdd_frame(frame, scheme, ref.meta_json)
             attributes.update(meta_attributes)
-        mask = rasterize_obstacles(shape, obstacles) if obstacles and obstacle_policy != "none" else None
-        labels = merge_bdd(drivable, mask, scheme, policy=obstacle_policy)
+        mask = rasterize_obstacles(shape, obstacles, separate=True) if obstacles and obstacle_policy != "none" else None
+        known = tuple(ob.on_drivable for ob in obstacles) if mask is not None else None
+        labels = merge_bdd(drivable, mask, scheme, policy=obstacle_policy, on_drivable=known)
         source = source or "bdd100k"
     elif ref.kind == "kitti":
         road = read_label_rgb(ref.label)
@@ -629,7 +631,11 @@ def _parse_bdd_label(label: object, scheme: LabelScheme, where: str, path: Path)
             polygons.append(np.asarray(pts, dtype=np.float64))
     if box is None and not polygons:
         return None  # an obstacle category without geometry (e.g. a tag-only label): nothing to cut out
-    return Obstacle(category=category, box=box, polygons=tuple(polygons))
+    attributes = label.get("attributes")
+    on_drivable = attributes.get("onDrivable") if isinstance(attributes, Mapping) else None
+    if on_drivable is not None and not isinstance(on_drivable, bool):
+        raise FreespaceInputError(f"{where}: attribute 'onDrivable' must be true or false, got {on_drivable!r}", path)
+    return Obstacle(category=category, box=box, polygons=tuple(polygons), on_drivable=on_drivable)
 
 
 def _parse_bdd_frame(
@@ -701,7 +707,7 @@ def load_bdd100k(
     scheme: LabelScheme | str = "default",
     *,
     labels_json: str | os.PathLike[str] | None = None,
-    obstacle_policy: ObstaclePolicy = "drivable",
+    obstacle_policy: ObstaclePolicy = "standing",
 ) -> RoadDataset:
     """Find a BDD100K split's images, drivable labels and (optional) frame labels; see the module docstring.
 

@@ -11,7 +11,8 @@ Source label spaces (the names the tables use):
   ``drivables`` and ``label/to_mask.py``, background drawn as ``len(drivables) - 1``);
   :func:`bdd_mask_to_drivable_id` turns it into the 2018 ids, which every merge here takes.
 * BDD100K object categories (``labels[*].category`` in the detection JSON): those listed in
-  ``bdd_obstacle_categories`` become class ``obstacle`` where they cover the drivable area (see :func:`merge_bdd`).
+  ``bdd_obstacle_categories`` become class ``obstacle`` where they stand on the drivable area (see
+  :func:`merge_bdd`).
 * KITTI road (``gt_image_2``): magenta (255, 0, 255) road, red (255, 0, 0) not road, black (0, 0, 0) outside the
   evaluated area; ``um_lane`` files mark the ego lane in magenta. Source names: ``not_road``, ``road`` (lane not
   known: no lane file), ``ego_lane``, ``other_road`` (road outside the ego lane, where a lane file is given),
@@ -28,7 +29,7 @@ from __future__ import annotations
 
 import json
 import os
-from collections.abc import Iterable, Mapping
+from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
 from functools import cached_property
 from pathlib import Path
@@ -464,8 +465,15 @@ def get_scheme(scheme: LabelScheme | str | os.PathLike[str] = "default") -> Labe
 
 # --- merges ---
 
-ObstaclePolicy = Literal["drivable", "box", "none"]
-OBSTACLE_POLICIES: tuple[str, ...] = ("drivable", "box", "none")
+ObstaclePolicy = Literal["standing", "drivable", "box", "none"]
+OBSTACLE_POLICIES: tuple[str, ...] = ("standing", "drivable", "box", "none")
+#: ``"standing"`` policy: the ground-contact probe under an object reaches this share of the image height below
+#: its lowest pixel in each column (at least :data:`STANDING_MIN_ROWS` rows).
+STANDING_REACH = 0.02
+STANDING_MIN_ROWS = 2
+#: ``"standing"`` policy: an object stands on the drivable area when at least this share of its probe pixels is
+#: drivable or belongs to a nearer object that does.
+STANDING_SUPPORT = 0.5
 
 
 def _check_map(array: object, what: str, shape: tuple[int, ...] | None = None) -> np.ndarray:
@@ -492,19 +500,30 @@ def merge_bdd(
     obstacle_mask: np.ndarray | None = None,
     scheme: LabelScheme = DEFAULT_SCHEME,
     *,
-    policy: ObstaclePolicy = "drivable",
+    policy: ObstaclePolicy = "standing",
+    on_drivable: Sequence[bool | None] | None = None,
 ) -> np.ndarray:
     """Map a BDD100K drivable map to the scheme's classes and cut the obstacles out of it.
 
     Args:
         drivable_id: (H, W) uint8 2018 drivable ids: 0 background, 1 direct, 2 alternative (later-release masks:
             convert with :func:`bdd_mask_to_drivable_id` first).
-        obstacle_mask: (H, W) bool, True on obstacle pixels (boxes or polygons of the categories in
-            ``scheme.bdd_obstacle_categories``, see :func:`rasterize_obstacles`); None for none.
+        obstacle_mask: the obstacles (boxes or polygons of the categories in ``scheme.bdd_obstacle_categories``,
+            see :func:`rasterize_obstacles`): (N, H, W) bool, one mask per object, or (H, W) bool, all of them in
+            one mask (for ``"standing"``: one object); None for none.
         scheme: the label scheme.
-        policy: where an obstacle overrides the drivable map: ``"drivable"`` (default) only where it covers the
-            drivable area (direct or alternative: a 2D box also covers sky and buildings behind the object, and
-            only the road it hides matters for free space); ``"box"`` the whole mask; ``"none"`` nowhere.
+        policy: where an obstacle overrides the drivable map:
+
+            * ``"standing"`` (default): the whole of every object that stands on the drivable area
+              (:func:`standing_obstacles`: a car in a drivable lane, a pedestrian crossing it, a cone on it),
+              nothing of the others (a pedestrian on the pavement, a car parked on the verge or beyond a solid
+              line): the class says what blocks the drivable area, object by object, as the image shows it;
+            * ``"drivable"``: only the pixels where a mask covers the drivable area (direct or alternative; with
+              BDD100K's maps, which leave the road under objects out, that is the part of a 2D box around the
+              object, and no pixel of a tight polygon);
+            * ``"box"``: every mask pixel; ``"none"``: nowhere.
+        on_drivable: ``"standing"``: per mask, whether its object stands on the drivable area where the labels
+            say so (``Obstacle.on_drivable``), None where they do not; None: the map decides for all.
 
     Returns:
         (H, W) uint8 class ids of ``scheme`` (``scheme.ignore_index`` where a table says ignore).
@@ -520,13 +539,86 @@ def merge_bdd(
         return out
     if not isinstance(obstacle_mask, np.ndarray) or obstacle_mask.dtype != np.bool_:
         raise FreespaceInputError("obstacle_mask must be a bool array")
-    if obstacle_mask.shape != drivable_id.shape:
+    if obstacle_mask.ndim not in (2, 3) or obstacle_mask.shape[-2:] != drivable_id.shape:
         raise FreespaceInputError(
             f"obstacle_mask is {obstacle_mask.shape}, the drivable map {drivable_id.shape}: they must match"
         )
-    cut = obstacle_mask & (drivable_id != 0) if policy == "drivable" else obstacle_mask
+    masks = obstacle_mask if obstacle_mask.ndim == 3 else obstacle_mask[None]
+    if policy == "standing":
+        cut = standing_obstacles(drivable_id, masks, on_drivable)
+    else:
+        cut = masks.any(axis=0)
+        if policy == "drivable":
+            cut &= drivable_id != 0
     out[cut] = scheme.obstacle
     return out
+
+
+def standing_obstacles(
+    drivable_id: np.ndarray, masks: np.ndarray, on_drivable: Sequence[bool | None] | None = None
+) -> np.ndarray:
+    """The union of the objects that stand on the drivable area (the ``"standing"`` obstacle policy).
+
+    Where the labels say whether an object stands on the drivable area (``on_drivable[i]`` True or False), that
+    decides; the others are read off the map:
+
+    An object stands on the drivable area when what lies just under it is drivable: in each of its columns, the
+    probe takes the pixels from its lowest pixel down :data:`STANDING_REACH` of the image height (at least
+    :data:`STANDING_MIN_ROWS` rows, clipped to the image, the object's own pixels left out); an object cut by the
+    image's bottom edge in every column probes the same reach beside its lowest rows instead. It stands when at
+    least :data:`STANDING_SUPPORT` of its probe pixels are drivable (ids 1, 2) or belong to an object already found
+    standing. Objects are taken nearest first (lowest bottom edge first), so a queue of cars whose wheels hide
+    behind the car ahead stands on the road through it. A hand label that stops a few rows above the wheels still
+    finds the road in the probe; a pedestrian on the pavement or a car on the verge or beyond a solid line (not
+    drivable) does not stand, and neither does an object on nothing but sky or buildings.
+
+    Args:
+        drivable_id: (H, W) uint8 2018 drivable ids (0 background, 1 direct, 2 alternative): the visible road,
+            as BDD100K draws it (the road under objects left out, or drawn: either works).
+        masks: (N, H, W) bool, one mask per object.
+        on_drivable: N entries, True, False or None (read off the map); None: all read off the map.
+
+    Returns:
+        (H, W) bool, True on the pixels of the standing objects.
+
+    Raises:
+        FreespaceInputError: ``on_drivable`` not of length N.
+    """
+    H, W = drivable_id.shape
+    known: list[bool | None] = [None] * len(masks) if on_drivable is None else list(on_drivable)
+    if len(known) != len(masks):
+        raise FreespaceInputError(f"on_drivable has {len(known)} entries for {len(masks)} obstacle masks")
+    reach = max(STANDING_MIN_ROWS, round(STANDING_REACH * H))
+    drivable = drivable_id != 0
+    standing = np.zeros((H, W), dtype=bool)
+    bottoms: list[tuple[int, int]] = []
+    for i, m in enumerate(masks):
+        rows = np.flatnonzero(m.any(axis=1))
+        if rows.size:
+            bottoms.append((int(rows[-1]), i))
+    steps = np.arange(1, reach + 1)
+    for _, i in sorted(bottoms, key=lambda b: (-b[0], b[1])):
+        m = masks[i]
+        if known[i] is not None:
+            if known[i]:
+                standing |= m
+            continue
+        cols = np.flatnonzero(m.any(axis=0))
+        lowest = H - 1 - np.argmax(m[::-1, cols], axis=0)  # lowest pixel of each column
+        rr = (lowest[:, None] + steps[None, :]).ravel()
+        cc = np.repeat(cols, reach)
+        inside = rr < H
+        rr, cc = rr[inside], cc[inside]
+        if rr.size == 0:  # cut by the bottom edge everywhere: probe beside its lowest rows
+            band = np.arange(max(H - reach, 0), H)
+            side = np.concatenate([np.arange(cols[0] - reach, cols[0]), np.arange(cols[-1] + 1, cols[-1] + reach + 1)])
+            side = side[(side >= 0) & (side < W)]
+            rr, cc = np.repeat(band, side.size), np.tile(side, band.size)
+        keep = ~m[rr, cc]
+        rr, cc = rr[keep], cc[keep]
+        if rr.size and float(np.mean(drivable[rr, cc] | standing[rr, cc])) >= STANDING_SUPPORT:
+            standing |= m
+    return standing
 
 
 def bdd_mask_to_drivable_id(mask: np.ndarray) -> np.ndarray:
@@ -701,15 +793,19 @@ class Obstacle:
         box: (x1, y1, x2, y2) pixels, x1 <= x2, y1 <= y2, or None.
         polygons: closed polygons, each (N, 2) float64 (x, y) pixels, N >= 3 (Bezier control points are taken
             as vertices: a slight over-approximation of a curved edge).
+        on_drivable: whether the object stands on the drivable area, where its label says so (attribute
+            ``onDrivable``: the simulator writes it, as it knows where each object stands); None: not given, the
+            ``"standing"`` policy reads it off the drivable map (:func:`standing_obstacles`).
     """
 
     category: str
     box: tuple[float, float, float, float] | None = None
     polygons: tuple[np.ndarray, ...] = ()
+    on_drivable: bool | None = None
 
 
-def rasterize_obstacles(shape: tuple[int, int], obstacles: Iterable[Obstacle]) -> np.ndarray:
-    """Paint obstacle boxes and polygons into a mask.
+def rasterize_obstacles(shape: tuple[int, int], obstacles: Iterable[Obstacle], *, separate: bool = False) -> np.ndarray:
+    """Paint obstacle boxes and polygons into a mask, or one mask per obstacle.
 
     A pixel (row r, column c) is in a box when its centre (c + 0.5, r + 0.5) is inside [x1, x2] x [y1, y2];
     polygons are filled with Pillow (outline included). Boxes and polygons off the image are clipped.
@@ -717,10 +813,14 @@ def rasterize_obstacles(shape: tuple[int, int], obstacles: Iterable[Obstacle]) -
     Args:
         shape: (H, W) of the image.
         obstacles: the obstacles to paint (filter the categories first, e.g. with ``scheme.is_bdd_obstacle``).
+        separate: one mask per obstacle (its box and polygons together) instead of one for all.
 
     Returns:
-        (H, W) bool, True on obstacle pixels.
+        (H, W) bool, True on obstacle pixels; with ``separate``, (N, H, W) bool, N = the number of obstacles.
     """
+    if separate:
+        masks = [rasterize_obstacles(shape, [ob]) for ob in obstacles]
+        return np.stack(masks) if masks else np.zeros((0, *shape), dtype=bool)
     height, width = shape
     mask = np.zeros((height, width), dtype=bool)
     polygons: list[np.ndarray] = []

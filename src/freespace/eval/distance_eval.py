@@ -28,9 +28,9 @@ the class map, the calibration, the pixel sampling and :func:`free_ahead`. The s
 world's y = 0 everywhere: no hills, crests or slopes), so every frame is a flat road: there is no non-flat subset
 to report apart; a slope would bend flat-ground distances far more than anything measured here.
 
-**Estimates** (:func:`evaluate_frame`), each on the ground-truth class map (:meth:`RoadFrame.class_map`,
-``"drivable"`` policy; the data sets' configuration :data:`~freespace.synth.road_dataset.DATASET_CONFIG`, with
-the road under objects labelled so objects on the road are class 3) with the car's hood ignored (the mask a
+**Estimates** (:func:`evaluate_frame`), each on the ground-truth class map (:meth:`RoadFrame.class_map`, its
+default ``"standing"`` policy: every object standing on the drivable area is class 3, as the data sets' loader
+labels it, with :data:`~freespace.synth.road_dataset.DATASET_CONFIG`) with the car's hood ignored (the mask a
 deployed system knows from its fixed mount):
 
 * ``"geometry"``: ``free_ahead(camera, class_map, {1}, corridor_m, ignore_mask=hood)``, the camera read from the
@@ -92,7 +92,7 @@ from freespace.synth.road_scene import DIRECT, Part, RoadConfig, RoadScene, road
 
 #: First seed of the held-out frames (frame i has seed ``DEFAULT_SEED + i``).
 DEFAULT_SEED = 70000
-#: The simulator configuration of the evaluation: the data sets' (objects on the road are obstacles, class 3).
+#: The simulator configuration of the evaluation: the data sets' (objects standing on the road are class 3).
 EVAL_CONFIG: RoadConfig = DATASET_CONFIG
 #: The ego-lane class of the 4-class map: the free class of the free distance ahead.
 EGO_LANE = 1

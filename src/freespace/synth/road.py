@@ -21,16 +21,20 @@ Ground truth, per pixel (H, W):
   :func:`freespace.drive.datasets.load_road_dataset` builds from the written files.
 
 Objects (``objects``): BDD100K-style dicts ``{"category", "box2d": {"x1", "y1", "x2", "y2"}, "poly2d": [{"vertices",
-"types", "closed"}], "attributes": {"truncated", "distance_m", "oncoming", "pixels"}}`` for every object with at
-least one visible pixel. ``poly2d`` traces the visible mask exactly, one polygon per connected piece (see
+"types", "closed"}], "attributes": {"truncated", "distance_m", "oncoming", "pixels", "onDrivable"}}`` for every
+object with at least one visible pixel; ``onDrivable``: the lane under the object's centre is drivable (the ego
+lane past the vehicle ahead too), which the loader's ``"standing"`` obstacle policy takes as given. ``poly2d``
+traces the visible mask exactly, one polygon per connected piece (see
 :func:`freespace.synth.road_post.mask_polygons`): filled as the loader fills polygons it gives back the mask, holes
 included. ``box2d`` is the mask's pixel extent (x2 = last column + 1, y2 = last row + 1). Coordinates: the top-left
 pixel's corner is (0, 0), as in BDD100K (the camera's intrinsics use pixel centres at integers instead).
 
-Obstacles and the loader: the loader's default obstacle policy (``"drivable"``) marks an obstacle only where its
-polygon covers drivable area. BDD100K's maps, and ours by default, leave the road under objects out, so tight
-polygons give no obstacle pixel there; ``RoadConfig.drivable_under_objects=True`` writes the road behind objects
-into the map, and then the loader's default merge marks exactly the objects in front of road as obstacles.
+Obstacles and the loader: the loader's default obstacle policy (``"standing"``) makes the whole of every object
+that stands on the drivable area an obstacle (:func:`freespace.drive.labels.standing_obstacles`: what lies just
+under it is drivable), and nothing of the others. BDD100K's maps, and the data sets' by default, leave the road
+under objects out. ``RoadConfig.drivable_under_objects=True`` writes the road behind objects into the map; the
+loader's ``"drivable"`` policy then marks exactly the object pixels in front of road as obstacles (the top of a
+car against the sky stays background: a label nothing in the image shows).
 """
 
 from __future__ import annotations
@@ -41,6 +45,7 @@ from typing import Any, Literal
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.drive.labels import standing_obstacles
 from freespace.synth.road_post import develop, draw_hood, hood_mask, mask_polygons
 from freespace.synth.road_render import GROUND, PART, cast, ground_coords, ground_labels, pixel_directions, shade
 from freespace.synth.road_scene import (
@@ -61,7 +66,7 @@ OBSTACLE_CATEGORIES: tuple[str, ...] = ("car", "truck", "bus", "person", "traffi
 #: Our four classes.
 CLASS_NAMES: tuple[str, ...] = ("background", "ego_lane", "other_lanes", "obstacle")
 
-ClassPolicy = Literal["drivable", "box", "none", "on_road"]
+ClassPolicy = Literal["standing", "drivable", "box", "none", "on_road"]
 
 __all__ = [
     "ALTERNATIVE",
@@ -115,13 +120,15 @@ class RoadFrame:
         lut[np.asarray(ids) + 1] = True
         return lut[self.instance_map.astype(np.int64) + 1]
 
-    def class_map(self, policy: ClassPolicy = "drivable") -> np.ndarray:
+    def class_map(self, policy: ClassPolicy = "standing") -> np.ndarray:
         """The 4-class map: 0 background, 1 ego lane, 2 other lanes, 3 obstacle; (H, W) uint8.
 
         The drivable ids become classes 0, 1, 2; obstacle pixels (:meth:`obstacle_mask`) become 3 where the policy
         says, as :func:`freespace.drive.labels.merge_bdd` does with the written labels:
 
-        * ``"drivable"`` (the loader's default): where they cover drivable area. With BDD100K-style maps
+        * ``"standing"`` (the loader's default): every pixel of each object that stands on the drivable area
+          (:func:`freespace.drive.labels.standing_obstacles`, object by object).
+        * ``"drivable"``: where they cover drivable area. With BDD100K-style maps
           (``drivable_under_objects=False``) objects are never on the visible drivable area, so no pixel is an
           obstacle; with ``drivable_under_objects=True`` exactly the object pixels in front of road are.
         * ``"box"``: every obstacle pixel.
@@ -131,13 +138,20 @@ class RoadFrame:
         Raises:
             FreespaceInputError: an unknown policy.
         """
-        if policy not in ("drivable", "box", "none", "on_road"):
-            raise FreespaceInputError(f"policy must be 'drivable', 'box', 'none' or 'on_road', got {policy!r}")
+        if policy not in ("standing", "drivable", "box", "none", "on_road"):
+            raise FreespaceInputError(
+                f"policy must be 'standing', 'drivable', 'box', 'none' or 'on_road', got {policy!r}"
+            )
         out = self.drivable_id.copy()
         if policy == "none":
             return out
         mask = self.obstacle_mask()
-        if policy == "drivable":
+        if policy == "standing":
+            ids = [i for i, ob in enumerate(self.objects) if ob["category"] in OBSTACLE_CATEGORIES]
+            masks = self.instance_map[None] == np.asarray(ids, dtype=np.int16).reshape(-1, 1, 1)
+            known = [self.objects[i]["attributes"].get("onDrivable") for i in ids]
+            mask = standing_obstacles(self.drivable_id, masks, known)
+        elif policy == "drivable":
             mask &= self.drivable_id != BACKGROUND
         elif policy == "on_road":
             mask &= (self.road_hidden != BACKGROUND) | (self.drivable_id != BACKGROUND)
@@ -202,6 +216,10 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
     objects: list[dict[str, Any]] = []
     instance = np.full((H, W), -1, dtype=np.int16)
     seen = np.unique(obj_of_pixel[obj_of_pixel >= 0])
+    # Where each object stands: the lane label under its centre, the ego lane past the vehicle ahead included.
+    centre_s = np.array([ob.s for ob in scene.objects], dtype=np.float32)
+    centre_d = np.array([ob.d for ob in scene.objects], dtype=np.float32)
+    on_drivable = ground_labels(scene, centre_s, centre_d, stop_at_lead=False) != BACKGROUND
     for k in seen.tolist():
         ob = scene.objects[k]
         mask = obj_of_pixel == k
@@ -227,6 +245,7 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
                     "distance_m": round(float(np.hypot(x, z)), 3),
                     "oncoming": bool(ob.oncoming),
                     "pixels": int(mask.sum()),
+                    "onDrivable": bool(on_drivable[k]),
                 },
             }
         )

@@ -173,9 +173,10 @@ def _check_int(value: object, name: str, low: int) -> int:
     return int(value)
 
 
-#: What :func:`generate_road_dataset` draws by default: the simulator's defaults, with the road behind objects in
-#: the drivable maps, so that the loader's default obstacle policy gives the 4-class scheme its obstacles.
-DATASET_CONFIG = RoadConfig(drivable_under_objects=True)
+#: What :func:`generate_road_dataset` draws by default: the simulator's defaults, BDD100K's convention (the drivable
+#: maps hold the visible road; the loader's default ``"standing"`` policy makes each object standing on it an
+#: obstacle, class 3, from the written polygons).
+DATASET_CONFIG = RoadConfig()
 
 
 def generate_road_dataset(

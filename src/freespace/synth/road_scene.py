@@ -108,11 +108,11 @@ class RoadConfig:
         asphalt beyond the outer lane) when their side's lanes are alternative. Highway shoulders, the narrow
         asphalt strips at a kerb and everything off the road are background.
         p_intersection: probability of a crossing street (labelled ``alternative``) in city and residential scenes.
-        drivable_under_objects: False (BDD100K's convention): the drivable map holds the visible road only, objects
-            occlude it. True: the road hidden by vehicles, people and cones is labelled too, so the loader's
-            ``drivable`` obstacle policy turns exactly those object pixels into obstacles (class 3). Data sets
-            written by :func:`freespace.synth.road_dataset.generate_road_dataset` use True by default
-            (``DATASET_CONFIG``), since the default 4-class scheme needs obstacles.
+        drivable_under_objects: False (BDD100K's convention, and the data sets' default): the drivable map holds
+            the visible road only, objects occlude it, and the loader's default ``"standing"`` policy makes each
+            object standing on the drivable area an obstacle (class 3). True: the road hidden by vehicles, people
+            and cones is labelled too, so the loader's ``"drivable"`` policy turns exactly those object pixels
+            into obstacles.
         ego_stops_at_lead: the ego lane's label ends at the rear of the vehicle ahead in it (BDD100K's habit).
         jpeg_quality: JPEG quality range the data set writer draws from (BDD100K frames look like ~75..90).
         noise: sensor noise multiplier (0: none).
