@@ -204,3 +204,32 @@ def test_frame_mean_depth_reference_by_hand(make_cgmnet, small_grid):
     assert m1 == pytest.approx(0.0, abs=1e-9) and s1 == pytest.approx(math.sqrt(4 * 0.09 / cells))
     with pytest.raises(FreespaceInputError, match="depth_reference"):
         channel_statistics(x, depth_reference="plane")
+
+
+def test_fence_plane_depth_reference_by_hand(make_cgmnet):
+    """Depth from each map's fitted fence plane: a yawed, pitched fence reads 0, a head 8 cm in front -0.08."""
+    from freespace.grid.spec import GridSpec
+
+    grid = GridSpec()
+    xs, ys = grid.cell_centers()
+    x = torch.zeros(2, 2, *grid.shape[1:], dtype=torch.float64)
+    fence = torch.from_numpy(0.9 + 0.2 * xs[None, :] + 0.1 * ys[:, None])  # z = 0.9 + 0.2 x + 0.1 y, metres
+    rows = slice(None, None, 3)  # rails on every third row
+    x[0, 0, rows] = 3.0
+    x[0, 1, rows] = fence[rows]
+    x[0, :, 50:56, 70:78] = torch.stack([torch.full((6, 8), 5.0), fence[50:56, 70:78] - 0.08])  # a head
+    x[1, :, ::3] = x[0, :, ::3]
+    x[1, 1] = torch.where(x[1, 0] > 0, x[1, 1] + 0.5, x[1, 1])  # the same scene 0.5 m further away
+    f = cgm_features(x, "none", "fence_plane", grid)
+    on_rail = x[0, 0] > 0
+    on_rail[50:56, 70:78] = False
+    assert f[0, 1][on_rail].abs().max().item() < 1e-6
+    torch.testing.assert_close(f[0, 1, 50:56, 70:78], torch.full((6, 8), -0.08, dtype=torch.float64))
+    assert (f[:, 1][x[:, 0] == 0] == 0).all()  # empty cells at 0
+    np.testing.assert_allclose(f[1, 1][x[1, 0] > 0].numpy(), f[0, 1][x[1, 0] > 0].numpy(), atol=1e-6)
+    assert cgm_features(torch.zeros(1, 2, *grid.shape[1:]), "none", "fence_plane", grid).abs().sum() == 0
+    with pytest.raises(FreespaceInputError, match="grid"):
+        cgm_features(x, "none", "fence_plane")
+    net = make_cgmnet(depth_reference="fence_plane")
+    with torch.no_grad():
+        assert torch.isfinite(net(torch.zeros(1, 2, *net.config.input_shape[1:]))).all()

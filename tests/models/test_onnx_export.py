@@ -51,6 +51,13 @@ def deeplab_onnx(tmp_path_factory):
     return model, path, result
 
 
+def test_fence_plane_cgmnet_is_refused(tmp_path, make_cgmnet):
+    """Its plane is fitted outside the graph: an export would freeze one map's plane into it."""
+    with pytest.raises(FreespaceInputError, match="fence_plane"):
+        export_onnx(make_cgmnet(depth_reference="fence_plane"), tmp_path / "cgm.onnx")
+    assert not (tmp_path / "cgm.onnx").exists()
+
+
 @pytest.mark.parametrize("depth_reference", ["sensor", "frame_mean"])
 def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference):
     model = make_cgmnet(depth_reference=depth_reference).to(

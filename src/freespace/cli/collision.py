@@ -49,9 +49,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument(
         "--depth-reference",
-        choices=("sensor", "frame_mean"),
+        choices=("sensor", "frame_mean", "fence_plane"),
         default="sensor",
-        help="CGMNet: depth channel from the sensor (default, the paper's) or from each map's mean depth",
+        help="CGMNet: depth channel from the sensor (default, the paper's), from each map's mean depth, or from "
+        "each map's fitted fence plane (not exportable to ONNX)",
     )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")

@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Literal
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -44,20 +45,28 @@ from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
 CountTransform = Literal["none", "log1p"]
-DepthReference = Literal["sensor", "frame_mean"]
+DepthReference = Literal["sensor", "frame_mean", "fence_plane"]
 INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
 COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p")
-DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean")
+DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean", "fence_plane")
 
 
-def cgm_features(x: torch.Tensor, count_transform: str, depth_reference: str = "sensor") -> torch.Tensor:
+def cgm_features(
+    x: torch.Tensor, count_transform: str, depth_reference: str = "sensor", grid: GridSpec | None = None
+) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
     Channel 0 goes through ``count_transform`` ("log1p": log(1 + max(x, 0)); "none"). Channel 1 (mean depth z,
     metres) stays as it is for ``depth_reference`` "sensor" (the paper's CGM); "frame_mean" subtracts each map's
     mean depth over its cells with depth (> 0), each cell one vote, and leaves empty cells at 0, so that the
     channel holds depth relative to the scene (a fence 0.4 m or 1.5 m away looks alike) and an empty cell reads
-    as "at the scene's depth" instead of as a surface at the sensor.
+    as "at the scene's depth" instead of as a surface at the sensor. "fence_plane" subtracts the depth of each
+    map's fence plane at the cell (:func:`fence_plane_depth` on ``grid``; negative: in front of the fence,
+    towards the sensor), empty cells at 0, so that the fence's distance and the sensor's yaw and pitch are gone
+    and a head's protrusion is the channel's value itself.
+
+    Raises:
+        FreespaceInputError: "fence_plane" without ``grid``.
     """
     c0, c1 = x[:, :1], x[:, 1:]
     if count_transform == "log1p":
@@ -67,7 +76,29 @@ def cgm_features(x: torch.Tensor, count_transform: str, depth_reference: str = "
         seen = (c1 > 0).to(c1.dtype)
         ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
         c1 = (c1 - ref) * seen
+    elif depth_reference == "fence_plane":
+        if grid is None:
+            raise FreespaceInputError("depth_reference 'fence_plane' needs the CGMs' grid")
+        seen = (c1 > 0).to(c1.dtype)
+        c1 = (c1 - fence_plane_depth(x, grid)) * seen
     return torch.cat([c0, c1], dim=1)
+
+
+def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec) -> torch.Tensor:
+    """Depth of each map's fence plane at its cell centres: (B, 2, H, W) CGMs -> (B, 1, H, W), metres.
+
+    The plane is :func:`freespace.grid.plane.fit_fence_plane` (a Hough vote over the occupied cells, C++), fitted
+    to each map apart, outside autograd (it depends on the data only). A map without an occupied cell gets 0.
+    """
+    from freespace.grid.plane import fit_fence_plane
+
+    maps = cgms.detach().to("cpu", torch.float32).numpy()
+    out = np.zeros((maps.shape[0], 1, *maps.shape[2:]), dtype=np.float64)
+    for i, cgm in enumerate(maps):
+        plane = fit_fence_plane(cgm, grid)
+        if plane is not None:
+            out[i, 0] = plane.grid_depth(grid)
+    return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
 
 
 def _feature_size(n: int) -> int:
@@ -95,7 +126,9 @@ class CGMNetConfig:
             frames. 0.0 reproduces the paper's figure literally; inference is unaffected either way.
         classes: output class names, in logit order.
         depth_reference: what channel 1's depth is measured from before standardisation (:func:`cgm_features`):
-            "sensor" (the paper's CGM, metres from the sensor) or "frame_mean" (metres from the map's mean depth).
+            "sensor" (the paper's CGM, metres from the sensor), "frame_mean" (metres from the map's mean depth) or
+            "fence_plane" (metres from the map's fitted fence plane; not exportable to ONNX: the plane is fitted
+            outside the graph).
     """
 
     grid: GridSpec = GridSpec()
@@ -195,7 +228,8 @@ class CGMNet(nn.Module):
 
         The input is cast to the model's float dtype (float32 unless ``.double()``/``.half()`` was called).
         """
-        x = cgm_features(x.to(self.mean.dtype), self.config.count_transform, self.config.depth_reference)
+        c = self.config
+        x = cgm_features(x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid)
         return (x - self.mean) / self.std
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -216,14 +250,18 @@ class CGMNet(nn.Module):
 
 
 def channel_statistics(
-    cgms: torch.Tensor, count_transform: CountTransform = "log1p", depth_reference: DepthReference = "sensor"
+    cgms: torch.Tensor,
+    count_transform: CountTransform = "log1p",
+    depth_reference: DepthReference = "sensor",
+    grid: GridSpec | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Per-channel (mean, std) of a training set of CGMs after :func:`cgm_features`, for ``CGMNetConfig``.
 
     Args:
         cgms: (N, 2, H, W) float CGMs (every cell counts, empty ones included, as the network sees them).
         count_transform: "log1p" or "none", as the config will use.
-        depth_reference: "sensor" or "frame_mean", as the config will use.
+        depth_reference: "sensor", "frame_mean" or "fence_plane", as the config will use.
+        grid: the CGMs' grid ("fence_plane" needs it).
 
     Returns:
         ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
@@ -235,7 +273,7 @@ def channel_statistics(
         raise FreespaceInputError(f"count_transform must be one of {COUNT_TRANSFORMS}, got {count_transform!r}")
     if depth_reference not in DEPTH_REFERENCES:
         raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
-    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference)
+    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
     if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):

@@ -127,6 +127,11 @@ def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
         )
         return "rgb", "NCHW", 255.0, note
     if name == "cgmnet":
+        if config.depth_reference == "fence_plane":
+            raise FreespaceInputError(
+                "a CGMNet with depth_reference 'fence_plane' cannot be exported to ONNX: its fence plane is fitted "
+                "by a Hough vote outside the graph (train with 'sensor' or 'frame_mean' to export)"
+            )
         kind = "cgm_counts" if config.input_kind == "counts" else "cgm_log_odds"
         note = (
             f"feed raw CGMs (channel 0 {'hit counts' if kind == 'cgm_counts' else 'log-odds'}, channel 1 mean depth "

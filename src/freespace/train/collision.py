@@ -59,7 +59,9 @@ def train_collision_model(
         return None
     torch.manual_seed(config.seed)  # initial weights
     if kind == "cgmnet":
-        mean, std = channel_statistics(torch.from_numpy(data.train.cgm), depth_reference=depth_reference)
+        mean, std = channel_statistics(
+            torch.from_numpy(data.train.cgm), depth_reference=depth_reference, grid=data.spec
+        )
         model = create_model("cgmnet", grid=data.spec, mean=mean, std=std, depth_reference=depth_reference)
     else:
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
