@@ -245,13 +245,15 @@ def test_generate_with_fixed_noise(tmp_path, capsys):
     assert "distance_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()
 
 
-def test_depth_reference_and_the_adam_loop_reach_the_checkpoint(tiny, tmp_path, capsys):
+@pytest.mark.parametrize("reference", ["frame_mean", "fence_plane"])
+def test_depth_reference_and_the_adam_loop_reach_the_checkpoint(tiny, tmp_path, capsys, reference):
     out = tmp_path / "fm"
     args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--epochs", "1"]
-    assert main([*args, "--batch-size", "4", "--depth-reference", "frame_mean", "--no-fused-adam"]) == 0
+    assert main([*args, "--batch-size", "4", "--depth-reference", reference, "--no-fused-adam"]) == 0
     info = json.loads((out / "model.json").read_text())
-    assert info["config"]["depth_reference"] == "frame_mean"
-    assert info["config"]["mean"][1] == pytest.approx(0.0, abs=0.05)  # depth from each map's mean: centred
+    assert info["config"]["depth_reference"] == reference
+    # Depth from the map's mean: centred; from the fence plane: cows and walls behind it pull the mean up a little.
+    assert info["config"]["mean"][1] == pytest.approx(0.0, abs=0.05 if reference == "frame_mean" else 0.2)
     assert info["metadata"]["train_config"]["fused_adam"] is False
     capsys.readouterr()
     assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--json"]) == 0
