@@ -72,15 +72,15 @@ def cgm_features(
     if count_transform == "log1p":
         # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
         c0 = torch.log1p(c0.clamp_min(0))
-    if depth_reference == "frame_mean":
+    if depth_reference in ("frame_mean", "fence_plane"):
         seen = (c1 > 0).to(c1.dtype)
-        ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
-        c1 = (c1 - ref) * seen
-    elif depth_reference == "fence_plane":
-        if grid is None:
+        if depth_reference == "frame_mean":
+            ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
+        elif grid is None:
             raise FreespaceInputError("depth_reference 'fence_plane' needs the CGMs' grid")
-        seen = (c1 > 0).to(c1.dtype)
-        c1 = (c1 - fence_plane_depth(x, grid)) * seen
+        else:
+            ref = fence_plane_depth(x, grid)
+        c1 = (c1 - ref) * seen
     return torch.cat([c0, c1], dim=1)
 
 

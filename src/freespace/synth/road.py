@@ -111,9 +111,13 @@ class RoadFrame:
     instance_map: np.ndarray = field(repr=False)
     road_hidden: np.ndarray = field(repr=False)
 
+    def _obstacle_ids(self) -> list[int]:
+        """Indices into ``objects`` of those whose category is in :data:`OBSTACLE_CATEGORIES`."""
+        return [i for i, ob in enumerate(self.objects) if ob["category"] in OBSTACLE_CATEGORIES]
+
     def obstacle_mask(self) -> np.ndarray:
         """(H, W) bool: pixels of objects whose category is in :data:`OBSTACLE_CATEGORIES`."""
-        ids = [i for i, ob in enumerate(self.objects) if ob["category"] in OBSTACLE_CATEGORIES]
+        ids = self._obstacle_ids()
         if not ids:
             return np.zeros(self.drivable_id.shape, dtype=bool)
         lut = np.zeros(len(self.objects) + 1, dtype=bool)
@@ -145,16 +149,17 @@ class RoadFrame:
         out = self.drivable_id.copy()
         if policy == "none":
             return out
-        mask = self.obstacle_mask()
         if policy == "standing":
-            ids = [i for i, ob in enumerate(self.objects) if ob["category"] in OBSTACLE_CATEGORIES]
+            ids = self._obstacle_ids()
             masks = self.instance_map[None] == np.asarray(ids, dtype=np.int16).reshape(-1, 1, 1)
             known = [self.objects[i]["attributes"].get("onDrivable") for i in ids]
             mask = standing_obstacles(self.drivable_id, masks, known)
-        elif policy == "drivable":
-            mask &= self.drivable_id != BACKGROUND
-        elif policy == "on_road":
-            mask &= (self.road_hidden != BACKGROUND) | (self.drivable_id != BACKGROUND)
+        else:
+            mask = self.obstacle_mask()
+            if policy == "drivable":
+                mask &= self.drivable_id != BACKGROUND
+            elif policy == "on_road":
+                mask &= (self.road_hidden != BACKGROUND) | (self.drivable_id != BACKGROUND)
         out[mask] = 3
         return out
 
