@@ -39,6 +39,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
     t.add_argument("--height", type=int, metavar="H", help="input height frames are resized to (with --width)")
     t.add_argument("--width", type=int, metavar="W", help="input width frames are resized to (with --height)")
+    t.add_argument(
+        "--ground-prior",
+        action="store_true",
+        help="the model takes each frame's flat-ground depth from calib/<split>/<name>.json (model.ground_prior)",
+    )
     t.add_argument("--init", metavar="CKPT", help="start from a local depthnet (or deeplabv3plus backbone) checkpoint")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
     t.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
@@ -62,6 +67,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
     r.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
     r.add_argument("--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here")
+    r.add_argument(
+        "--calib", metavar="FILE", help="road camera calibration (JSON or KITTI .txt); a ground-prior model needs it"
+    )
     r.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     r.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     r.set_defaults(run=run_predict)
@@ -157,6 +165,8 @@ def run_train(args: argparse.Namespace) -> int:
         changes["seed"] = args.seed
     if args.height is not None:
         changes["input_size"] = (args.height, args.width)
+    if args.ground_prior:
+        changes["model"] = dataclasses.replace(config.model, ground_prior=True)
     config = dataclasses.replace(config, **changes)
     device = _device(args)
 
@@ -229,11 +239,18 @@ def run_eval(args: argparse.Namespace) -> int:
 
 
 def run_predict(args: argparse.Namespace) -> int:
+    from freespace.cli.options import CalibrationCameras
     from freespace.drive import read_rgb
     from freespace.eval.depth_eval import colorize_depth, load_depth_model, write_png
     from freespace.io.depth_maps import write_depth_png
 
     predictor = load_depth_model(args.checkpoint, device=_device(args))
+    if predictor.needs_camera and args.calib is None:
+        raise FreespaceInputError(
+            "this depth model takes the flat road's depth from the camera calibration (ground prior); give --calib",
+            predictor.path,
+        )
+    cameras = None if args.calib is None else CalibrationCameras(args.calib)
     lo, hi = predictor.depth_range or (0.5, 80.0)
     out = Path(args.out)
     failed, done, stems = 0, 0, set()
@@ -245,7 +262,8 @@ def run_predict(args: argparse.Namespace) -> int:
             if path.exists() and any(t.exists() and t.resolve() == path.resolve() for t in targets):
                 raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
             image = read_rgb(path)
-            depth = predictor.predict(image)  # (H, W) float32 metres
+            camera = None if cameras is None or not predictor.needs_camera else cameras.for_size(image.shape[:2])
+            depth = predictor.predict(image, camera)  # (H, W) float32 metres
         except FreespaceError as exc:
             message = str(exc)
             error(message if str(path) in message else f"{path}: {message}")

@@ -19,7 +19,7 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs
+from freespace.cli.options import IMAGE_SUFFIXES, CalibrationCameras, expand_inputs
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes")
@@ -95,6 +95,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     m.add_argument("--checkpoint", metavar="PATH", help="a freespace segmentation checkpoint (run folder or file)")
     m.add_argument("--onnx", metavar="MODEL.onnx", help="any segmentation ONNX model, run with onnxruntime (CPU)")
+    m.add_argument(
+        "--depth-checkpoint",
+        metavar="PATH",
+        help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule)",
+    )
     m.add_argument(
         "--corridor-m", type=float, default=1.8, metavar="M", help="width of the corridor ahead, metres (1.8)"
     )
@@ -324,41 +329,6 @@ def run_segment(args: argparse.Namespace) -> int:
     return EXIT_USAGE if failed else EXIT_OK
 
 
-class _Cameras:
-    """The road camera of ``--calib`` for each image size (a KITTI calibration holds no image size; a JSON one is
-    rescaled to an image of the same aspect ratio)."""
-
-    def __init__(self, calib: str) -> None:
-        from freespace.geometry import RoadCamera
-
-        self.path = Path(calib)
-        self.kitti = self.path.suffix.lower() == ".txt"
-        self.camera = RoadCamera.from_kitti(self.path) if self.kitti else RoadCamera.from_json(self.path)
-        self._by_size = {self.camera.shape: self.camera}
-
-    def for_size(self, shape: tuple[int, int]):
-        from dataclasses import replace
-
-        from freespace.geometry import RoadCamera
-
-        if shape in self._by_size:
-            return self._by_size[shape]
-        h, w = shape
-        if self.kitti:
-            camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
-        else:
-            ch, cw = self.camera.shape
-            if w * ch != h * cw:
-                raise FreespaceInputError(
-                    f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch} (another aspect ratio)"
-                )
-            camera = replace(self.camera, intrinsics=self.camera.intrinsics.scaled(w / cw))
-            if camera.shape != shape:
-                raise FreespaceInputError(f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch}")
-        self._by_size[shape] = camera
-        return camera
-
-
 def _measure_segmenter(args: argparse.Namespace):
     """A function image (H, W, 3) uint8 -> (class map in measure's ids, ego_available, scheme for the colours)."""
     from freespace.drive import SCHEMES
@@ -436,7 +406,12 @@ def run_measure(args: argparse.Namespace) -> int:
     if args.max_distance_m is not None and not args.max_distance_m > 0:
         raise FreespaceInputError(f"--max-distance-m must be a positive number of metres, got {args.max_distance_m}")
     segment = _measure_segmenter(args)
-    cameras = _Cameras(args.calib)
+    cameras = CalibrationCameras(args.calib)
+    depth_model = None
+    if args.depth_checkpoint is not None:
+        from freespace.eval.depth_eval import load_depth_model
+
+        depth_model = load_depth_model(args.depth_checkpoint, device=_eval_device(args))
     out = None if args.out is None else Path(args.out)
     records: list[dict] = []
     failed, stems = 0, set()
@@ -454,6 +429,7 @@ def run_measure(args: argparse.Namespace) -> int:
             image = read_rgb(path)
             camera = cameras.for_size(image.shape[:2])
             class_map, ego, scheme = segment(image)
+            depth_m = None if depth_model is None else depth_model.predict(image, camera)  # (H, W) metres
             measurement = measure_free_space(
                 class_map,
                 camera,
@@ -461,6 +437,7 @@ def run_measure(args: argparse.Namespace) -> int:
                 corridor_m=args.corridor_m,
                 bottom_ignore_rows=args.bottom_ignore_rows,
                 max_distance_m=args.max_distance_m,
+                depth_m=depth_m,
             )
             record = {"path": str(path), **measurement.to_dict()}
             blobs: tuple[bytes, ...] = ()

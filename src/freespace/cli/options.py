@@ -6,9 +6,13 @@ import argparse
 import json
 from collections.abc import Iterable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec
+
+if TYPE_CHECKING:
+    from freespace.geometry import RoadCamera
 
 
 def add_grid_options(parser: argparse.ArgumentParser) -> None:
@@ -85,3 +89,39 @@ def add_depth_options(parser: argparse.ArgumentParser) -> None:
         help=f"how raw samples become metres: {', '.join(DEPTH_ENCODINGS)}; default z16 (mm) or the JSON's depth_scale",
     )
     g.add_argument("--depth-scale", type=float, metavar="M", help="linear encoding: metres per unit")
+
+
+class CalibrationCameras:
+    """The road camera of ``--calib`` for each image size (a KITTI calibration holds no image size; a JSON one is
+    rescaled to an image of the same aspect ratio). ``drive measure`` and ``depth predict`` share it."""
+
+    def __init__(self, calib: str) -> None:
+        from freespace.geometry import RoadCamera
+
+        self.path = Path(calib)
+        self.kitti = self.path.suffix.lower() == ".txt"
+        self.camera = RoadCamera.from_kitti(self.path) if self.kitti else RoadCamera.from_json(self.path)
+        self._by_size = {self.camera.shape: self.camera}
+
+    def for_size(self, shape: tuple[int, int]) -> RoadCamera:
+        """The camera for images of ``shape`` (H, W); FreespaceInputError when the aspect ratio differs."""
+        from dataclasses import replace
+
+        from freespace.geometry import RoadCamera
+
+        if shape in self._by_size:
+            return self._by_size[shape]
+        h, w = shape
+        if self.kitti:
+            camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
+        else:
+            ch, cw = self.camera.shape
+            if w * ch != h * cw:
+                raise FreespaceInputError(
+                    f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch} (another aspect ratio)"
+                )
+            camera = replace(self.camera, intrinsics=self.camera.intrinsics.scaled(w / cw))
+            if camera.shape != shape:
+                raise FreespaceInputError(f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch}")
+        self._by_size[shape] = camera
+        return camera

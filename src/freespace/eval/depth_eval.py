@@ -47,6 +47,8 @@ from freespace.eval.depth_metrics import (
     mean_depth_metrics,
 )
 from freespace.eval.segmentation import check_rgb, png_bytes, resize_image
+from freespace.geometry.camera import RoadCamera
+from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.depth_maps import DepthDataset, load_depth_dataset
 
 PathLike = str | os.PathLike[str]
@@ -77,8 +79,49 @@ def _device_of(model: nn.Module) -> torch.device:
 # --------------------------------------------------------------------------------------------------- one image
 
 
+def needs_ground_prior(model: nn.Module) -> bool:
+    """Whether a depth model takes the flat-ground prior of a calibrated camera as a second input."""
+    return bool(getattr(model, "needs_ground_prior", False))
+
+
+def _ground_input(
+    model: nn.Module, camera: RoadCamera | None, shape: tuple[int, int], size: tuple[int, int], device: torch.device
+) -> torch.Tensor | None:
+    """The (1, 1, h, w) ground prior a ground-prior model needs for an image of ``shape`` fed at ``size``."""
+    if not needs_ground_prior(model):
+        return None
+    if camera is None:
+        raise FreespaceInputError(
+            "this depth model takes the flat-ground prior of a calibrated camera (ground_prior); give the camera "
+            "calibration (--calib FILE, or calib/<split>/<name>.json beside the depth maps)"
+        )
+    camera = camera_for_image(camera, shape)
+    g = ground_inverse_depth(camera, size)
+    return torch.from_numpy(g).to(device)[None, None]
+
+
+def camera_for_image(camera: RoadCamera, shape: tuple[int, int]) -> RoadCamera:
+    """``camera`` for an image of ``shape`` (H, W): as it is, or rescaled to the same aspect ratio.
+
+    Raises:
+        FreespaceInputError: the image has another aspect ratio than the calibration.
+    """
+    from dataclasses import replace
+
+    if camera.shape == tuple(shape):
+        return camera
+    h, w = shape
+    ch, cw = camera.shape
+    scaled = replace(camera, intrinsics=camera.intrinsics.scaled(w / cw)) if w * ch == h * cw else None
+    if scaled is None or scaled.shape != (h, w):
+        raise FreespaceInputError(f"the image is {w} x {h}, the camera calibration is for {cw} x {ch} images")
+    return scaled
+
+
 @torch.no_grad()
-def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None) -> tuple[np.ndarray, float]:
+def _predict(
+    model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None, camera: RoadCamera | None = None
+) -> tuple[np.ndarray, float]:
     """(depth (H, W) float32 metres at the image's size, seconds of the forward pass)."""
     h, w = image.shape[:2]
     x = image if input_size is None else resize_image(image, input_size)
@@ -86,11 +129,12 @@ def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | 
         x = x.copy()
     device = _device_of(model)
     t = torch.from_numpy(np.ascontiguousarray(x)).to(device).permute(2, 0, 1)[None].float().div_(255.0)
+    ground = _ground_input(model, camera, (h, w), x.shape[:2], device)
     model.eval()
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     t0 = time.perf_counter()
-    depth = model(t)  # (1, 1, h, w) metres
+    depth = model(t) if ground is None else model(t, ground)  # (1, 1, h, w) metres
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     seconds = time.perf_counter() - t0
@@ -101,7 +145,12 @@ def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | 
     return depth[0, 0].float().cpu().numpy().astype(np.float32), seconds
 
 
-def predict_depth(model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None) -> np.ndarray:
+def predict_depth(
+    model: nn.Module,
+    image: np.ndarray,
+    input_size: Sequence[int] | None = None,
+    camera: RoadCamera | None = None,
+) -> np.ndarray:
     """The metric depth map of one road image, at the image's size.
 
     Args:
@@ -110,16 +159,19 @@ def predict_depth(model: nn.Module, image: np.ndarray, input_size: Sequence[int]
         image: (H, W, 3) uint8 RGB.
         input_size: (h, w) the model was trained at (the image is resized to it, bilinear, and the depth back,
             bilinear); None: the image's own size.
+        camera: the image's road camera (rescaled to the image when it has the same aspect ratio); required by a
+            ground-prior model, ignored by others.
 
     Returns:
         (H, W) float32 metres.
 
     Raises:
-        FreespaceInputError: ``image`` is not (H, W, 3) uint8, or ``input_size`` is not two integers >= 1.
+        FreespaceInputError: ``image`` is not (H, W, 3) uint8, ``input_size`` is not two integers >= 1, or a
+            ground-prior model has no camera (or one of another aspect ratio).
     """
     check_rgb(image)
     size = None if input_size is None else _check_size(input_size, "input_size")
-    return _predict(model, image, size)[0]
+    return _predict(model, image, size, camera)[0]
 
 
 @dataclass(frozen=True)
@@ -150,9 +202,15 @@ class DepthPredictor:
             return None
         return float(c.min_depth_m), float(c.max_depth_m)
 
-    def predict(self, image: np.ndarray) -> np.ndarray:
-        """(H, W) float32 metres of an (H, W, 3) uint8 RGB image; see :func:`predict_depth`."""
-        return predict_depth(self.model, image, self.input_size)
+    @property
+    def needs_camera(self) -> bool:
+        """Whether :meth:`predict` needs the image's camera (a ground-prior model)."""
+        return needs_ground_prior(self.model)
+
+    def predict(self, image: np.ndarray, camera: RoadCamera | None = None) -> np.ndarray:
+        """(H, W) float32 metres of an (H, W, 3) uint8 RGB image (and its camera, for a ground-prior model); see
+        :func:`predict_depth`."""
+        return predict_depth(self.model, image, self.input_size, camera)
 
 
 def load_depth_model(path: PathLike, *, device: str | torch.device = "cpu") -> DepthPredictor:
@@ -406,7 +464,8 @@ def evaluate_depth_model(
     seconds, timed = 0.0, 0
     for i in range(n):
         frame = dataset[i]
-        pred, dt = _predict(net, frame.image, size)
+        camera = frame.camera() if needs_ground_prior(net) else None
+        pred, dt = _predict(net, frame.image, size, camera)
         if i > 0 or n == 1:  # the first forward pass warms up
             seconds += dt
             timed += 1
@@ -451,10 +510,12 @@ def evaluate_depth_model(
 __all__ = [
     "DepthEvalResult",
     "DepthPredictor",
+    "camera_for_image",
     "colorize_depth",
     "depth_picture",
     "evaluate_depth_model",
     "load_depth_model",
+    "needs_ground_prior",
     "predict_depth",
     "write_png",
 ]

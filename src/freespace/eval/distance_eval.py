@@ -80,7 +80,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.measure import FusionRule, fuse_distances
+from freespace.eval.measure import DEPTH_MAX_HEIGHT_M, FusionRule, depth_free_ahead, fuse_distances
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, free_ahead
 from freespace.geometry.ground import ground_distance, ground_to_pixel, pixel_to_ground
@@ -105,8 +105,6 @@ TARGET_RANGE_M = 40.0
 TARGET_TOLERANCE = 0.05
 #: Pitch errors of the sensitivity estimates, degrees (believed pitch = true pitch + error).
 PITCH_ERRORS_DEG: tuple[float, ...] = (0.5, -0.5, 1.0, -1.0)
-#: Non-free pixels higher than this above the road (metres) do not block the depth estimate (tree crowns, lamps).
-DEPTH_MAX_HEIGHT_M = 2.0
 #: Ground-truth search: coarse step along the strip, lateral spacing of its lines, fine step (metres).
 _COARSE_M, _LATERAL_M, _FINE_M = 0.02, 0.02, 1e-4
 _ROWS_PER_CHUNK = 500
@@ -281,65 +279,6 @@ def ground_truth_free_ahead(
 # ---------------------------------------------------------------------------------------------- estimates
 
 
-def depth_free_ahead(
-    camera: RoadCamera,
-    class_map: np.ndarray,
-    depth_m: np.ndarray,
-    free_ids: Iterable[int],
-    corridor_m: float | None = None,
-    *,
-    corridor_offset_m: float = 0.0,
-    max_height_m: float = DEPTH_MAX_HEIGHT_M,
-) -> float | None:
-    """Free distance ahead from a metric depth map: :func:`free_ahead` without the flat-ground assumption.
-
-    Each pixel with depth z (metres along the optical axis) is the road point ``R @ (z d_cam) + (0, 0, h)``
-    (:mod:`freespace.geometry.camera`); the pixels whose point is in the corridor ``|X - corridor_offset_m| <=
-    corridor_m / 2``, ahead (Y > 0) and at most ``max_height_m`` above the road count, and the result is the Y
-    of the nearest non-free one, as in :func:`free_ahead` (the farthest free one when none is blocked; None when
-    no free one is nearer than the nearest block).
-
-    Args:
-        camera: the road camera (its image size is the maps').
-        class_map: (H, W) integer class ids.
-        depth_m: (H, W) float metres; 0, negative or non-finite: no depth (sky, hood): skipped.
-        free_ids: the free class ids.
-        corridor_m: corridor width, metres; None: 1.8 m.
-        corridor_offset_m: lateral position of the corridor's centre line, metres.
-        max_height_m: highest point that counts, metres above the road (overhanging tree crowns do not block).
-
-    Returns:
-        Metres, or None.
-    """
-    if not isinstance(camera, RoadCamera):
-        raise FreespaceInputError(f"camera must be a RoadCamera, got {type(camera).__name__}")
-    cmap, z = np.asarray(class_map), np.asarray(depth_m)
-    if cmap.shape != camera.shape or not np.issubdtype(cmap.dtype, np.integer):
-        raise FreespaceInputError(f"class_map must be {camera.shape} integer ids, got {cmap.shape} {cmap.dtype}")
-    if z.shape != camera.shape or not np.issubdtype(z.dtype, np.floating):
-        raise FreespaceInputError(f"depth_m must be a {camera.shape} float map in metres, got {z.shape} {z.dtype}")
-    width = DEFAULT_CORRIDOR_M if corridor_m is None else float(corridor_m)
-    if not 0 < width < math.inf:
-        raise FreespaceInputError(f"corridor_m must be a positive number of metres or None, got {corridor_m!r}")
-    k = camera.intrinsics
-    height, w = camera.shape
-    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(w, dtype=np.float64), indexing="ij")
-    ray = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1) @ camera.rotation.T
-    zz = z.astype(np.float64)
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(zz) & (zz > 0)
-    zz = np.where(valid, zz, 0.0)
-    lateral, longitudinal, up = zz * ray[..., 0], zz * ray[..., 1], zz * ray[..., 2] + camera.height_m
-    corridor = valid & (longitudinal > 0) & (up <= max_height_m) & (np.abs(lateral - corridor_offset_m) <= width / 2)
-    free = np.isin(cmap, sorted({int(i) for i in free_ids}))
-    blocked = corridor & ~free
-    nearest = float(longitudinal[blocked].min()) if blocked.any() else math.inf
-    before = longitudinal[corridor & free & (longitudinal < nearest)]
-    if before.size == 0:
-        return None
-    return nearest if math.isfinite(nearest) else float(before.max())
-
-
 def blind_distance_m(
     camera: RoadCamera, ignore_mask: np.ndarray | None = None, corridor_m: float | None = None
 ) -> float | None:
@@ -449,7 +388,7 @@ def estimate_free_ahead(
     if depth:
         estimates["depth"] = depth_free_ahead(camera, class_map, frame.depth, {EGO_LANE}, corridor_m)
     if depth_checkpoint is not None:
-        predicted = _depth_predictor(str(depth_checkpoint)).predict(frame.image)
+        predicted = _depth_predictor(str(depth_checkpoint)).predict(frame.image, camera)
         predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
         net = depth_free_ahead(camera, class_map, predicted, {EGO_LANE}, corridor_m)
         estimates["depthnet"] = net

@@ -39,6 +39,7 @@ a depth network's error is roughly a constant fraction of the distance. So per c
 from __future__ import annotations
 
 import math
+from collections.abc import Iterable
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -64,6 +65,8 @@ BOUNDARY_COLOUR = (255, 48, 48)
 CAPTION_COLOUR = (255, 255, 255)
 CAPTION_BACKGROUND = (0, 0, 0)
 _DECIMALS = 3  # JSON distances to the millimetre
+#: Non-free pixels higher than this above the road (metres) do not block the depth estimate (tree crowns, lamps).
+DEPTH_MAX_HEIGHT_M = 2.0
 #: Rings closer than this to the previous one straight ahead (pixels) are not drawn, nor any beyond them.
 MIN_RING_GAP_PX = 4.0
 
@@ -184,6 +187,65 @@ def _clean(x: float) -> float | None:
     return None if x is None or not math.isfinite(x) else round(float(x), _DECIMALS)
 
 
+def depth_free_ahead(
+    camera: RoadCamera,
+    class_map: np.ndarray,
+    depth_m: np.ndarray,
+    free_ids: Iterable[int],
+    corridor_m: float | None = None,
+    *,
+    corridor_offset_m: float = 0.0,
+    max_height_m: float = DEPTH_MAX_HEIGHT_M,
+) -> float | None:
+    """Free distance ahead from a metric depth map: :func:`free_ahead` without the flat-ground assumption.
+
+    Each pixel with depth z (metres along the optical axis) is the road point ``R @ (z d_cam) + (0, 0, h)``
+    (:mod:`freespace.geometry.camera`); the pixels whose point is in the corridor ``|X - corridor_offset_m| <=
+    corridor_m / 2``, ahead (Y > 0) and at most ``max_height_m`` above the road count, and the result is the Y
+    of the nearest non-free one, as in :func:`free_ahead` (the farthest free one when none is blocked; None when
+    no free one is nearer than the nearest block).
+
+    Args:
+        camera: the road camera (its image size is the maps').
+        class_map: (H, W) integer class ids.
+        depth_m: (H, W) float metres; 0, negative or non-finite: no depth (sky, hood): skipped.
+        free_ids: the free class ids.
+        corridor_m: corridor width, metres; None: 1.8 m.
+        corridor_offset_m: lateral position of the corridor's centre line, metres.
+        max_height_m: highest point that counts, metres above the road (overhanging tree crowns do not block).
+
+    Returns:
+        Metres, or None.
+    """
+    if not isinstance(camera, RoadCamera):
+        raise FreespaceInputError(f"camera must be a RoadCamera, got {type(camera).__name__}")
+    cmap, z = np.asarray(class_map), np.asarray(depth_m)
+    if cmap.shape != camera.shape or not np.issubdtype(cmap.dtype, np.integer):
+        raise FreespaceInputError(f"class_map must be {camera.shape} integer ids, got {cmap.shape} {cmap.dtype}")
+    if z.shape != camera.shape or not np.issubdtype(z.dtype, np.floating):
+        raise FreespaceInputError(f"depth_m must be a {camera.shape} float map in metres, got {z.shape} {z.dtype}")
+    width = DEFAULT_CORRIDOR_M if corridor_m is None else float(corridor_m)
+    if not 0 < width < math.inf:
+        raise FreespaceInputError(f"corridor_m must be a positive number of metres or None, got {corridor_m!r}")
+    k = camera.intrinsics
+    height, w = camera.shape
+    v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(w, dtype=np.float64), indexing="ij")
+    ray = np.stack([(u - k.cx) / k.fx, (v - k.cy) / k.fy, np.ones_like(u)], axis=-1) @ camera.rotation.T
+    zz = z.astype(np.float64)
+    with np.errstate(invalid="ignore"):
+        valid = np.isfinite(zz) & (zz > 0)
+    zz = np.where(valid, zz, 0.0)
+    lateral, longitudinal, up = zz * ray[..., 0], zz * ray[..., 1], zz * ray[..., 2] + camera.height_m
+    corridor = valid & (longitudinal > 0) & (up <= max_height_m) & (np.abs(lateral - corridor_offset_m) <= width / 2)
+    free = np.isin(cmap, sorted({int(i) for i in free_ids}))
+    blocked = corridor & ~free
+    nearest = float(longitudinal[blocked].min()) if blocked.any() else math.inf
+    before = longitudinal[corridor & free & (longitudinal < nearest)]
+    if before.size == 0:
+        return None
+    return nearest if math.isfinite(nearest) else float(before.max())
+
+
 @dataclass(frozen=True, eq=False)
 class FreeSpaceMeasurement:
     """What :func:`measure_free_space` found (metres, road frame: Y forward).
@@ -202,6 +264,9 @@ class FreeSpaceMeasurement:
         fused_source: (W,) object "geometry" / "depth" / None per column; None without a depth map.
         fusion: the rule used, or None without a depth map.
         free_ids: the class ids the boundary counted as free.
+        free_ahead_depth_m: free distance ahead from the depth map (:func:`depth_free_ahead`, no flat-ground
+            assumption), metres; None without a depth map or when nothing is free by it.
+        free_ahead_fused_m: the two free distances ahead fused by ``fusion``; None without a depth map.
     """
 
     free_ahead_m: float | None
@@ -215,6 +280,8 @@ class FreeSpaceMeasurement:
     fused_source: np.ndarray | None = None
     fusion: FusionRule | None = None
     free_ids: tuple[int, ...] = field(default=DRIVABLE_WITH_EGO)
+    free_ahead_depth_m: float | None = None
+    free_ahead_fused_m: float | None = None
 
     @property
     def distances_m(self) -> np.ndarray:
@@ -252,6 +319,14 @@ class FreeSpaceMeasurement:
             "image_size": list(self.image_size),
             "nearest_boundary_m": None if nearest is None else _clean(nearest),
             "fusion": None if self.fusion is None else self.fusion.to_dict(),
+            **(
+                {}
+                if self.depth_distance_m is None
+                else {
+                    "free_ahead_depth_m": _clean(self.free_ahead_depth_m),
+                    "free_ahead_fused_m": _clean(self.free_ahead_fused_m),
+                }
+            ),
             "boundary": columns,
         }
 
@@ -317,9 +392,18 @@ def measure_free_space(
     free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
     rows = free_boundary(class_map, free_ids, bottom_ignore_rows, ignore_mask)
     geometry = boundary_distances(camera, rows)
-    depth_d = fused = source = None
+    depth_d = fused = source = ahead_depth = ahead_fused = None
     if depth_m is not None:
         ground = depth_ground_distance(camera, depth_m)
+        z = np.array(depth_m, dtype=np.float64)  # the ignored pixels (hood) carry no depth
+        if bottom_ignore_rows:
+            z[z.shape[0] - bottom_ignore_rows :] = 0.0
+        if ignore_mask is not None:
+            z[np.asarray(ignore_mask, dtype=bool)] = 0.0
+        ahead_depth = depth_free_ahead(camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m)
+        pair = [np.array([np.nan if v is None else v], np.float64) for v in (ahead, ahead_depth)]
+        both, _ = fuse_distances(*pair, fusion)
+        ahead_fused = float(both[0]) if np.isfinite(both[0]) else None
         height, width = camera.shape
         has = rows < height
         depth_d = np.full(width, np.nan)
@@ -337,6 +421,8 @@ def measure_free_space(
         fused_source=source,
         fusion=None if depth_m is None else fusion,
         free_ids=free_ids,
+        free_ahead_depth_m=ahead_depth,
+        free_ahead_fused_m=ahead_fused,
     )
 
 
@@ -467,9 +553,11 @@ def draw_measurement(
 
 __all__ = [
     "BOUNDARY_COLOUR",
+    "DEPTH_MAX_HEIGHT_M",
     "RING_COLOUR",
     "FreeSpaceMeasurement",
     "FusionRule",
+    "depth_free_ahead",
     "depth_ground_distance",
     "draw_measurement",
     "fuse_distances",

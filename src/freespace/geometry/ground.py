@@ -111,6 +111,42 @@ def ground_distance(camera: RoadCamera, max_distance_m: float | None = None) -> 
     return GroundDistance(longitudinal=longitudinal, lateral=lateral)
 
 
+def ground_inverse_depth(camera: RoadCamera, size: Sequence[int] | None = None) -> np.ndarray:
+    """Inverse depth of the flat road at every pixel centre: the ground prior of a calibrated camera.
+
+    Pixel (u, v)'s ray ``t * d_cam`` (camera z component 1) meets the road at ``t = h / (-d_Z)``, and its depth
+    along the optical axis is ``z = t``; so ``1 / z = max(0, -d_Z) / h``, affine in (u, v) below the horizon and
+    0 at or above it (no ground there: "infinitely far", never a negative or huge number). Being affine, it
+    survives bilinear resizing, cropping and mirroring of the image exactly, which is what lets a depth network
+    take it as a second input (``freespace.models.depthnet``, ``ground_prior``).
+
+    Args:
+        camera: the road camera; its image size is the frame's.
+        size: (h, w) of a resized copy of the whole frame (the field of view kept): the map is evaluated at the
+            resized pixel centres, ``u_src = (u + 0.5) * W / w - 0.5`` (and alike for v), as a bilinear resize
+            samples; None: the camera's own (H, W).
+
+    Returns:
+        (h, w) float32, 1 / metres; 0 at or above the horizon.
+    """
+    camera = _check_camera(camera)
+    height, width = camera.shape
+    if size is None:
+        h, w = height, width
+    else:
+        if (
+            not isinstance(size, tuple | list)
+            or len(size) != 2
+            or not all(isinstance(n, int | np.integer) and not isinstance(n, bool) and n >= 1 for n in size)
+        ):
+            raise FreespaceInputError(f"size must be (height, width), two integers >= 1, got {size!r}")
+        h, w = int(size[0]), int(size[1])
+    v = (np.arange(h, dtype=np.float64) + 0.5) * (height / h) - 0.5
+    u = (np.arange(w, dtype=np.float64) + 0.5) * (width / w) - 0.5
+    _, _, d_z = _rays(camera, u[None, :], v[:, None])
+    return (np.maximum(-d_z, 0.0) / camera.height_m).astype(np.float32)
+
+
 def pixel_to_ground(camera: RoadCamera, u: object, v: object) -> tuple[np.ndarray, np.ndarray]:
     """Where the rays of pixels (u, v) meet the road.
 

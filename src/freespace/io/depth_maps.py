@@ -12,6 +12,7 @@ BDD100K layout by default::
 
     images/100k/{split}/<name>.jpg            RGB photo (.jpg, .jpeg or .png)
     depth/{split}/<name>_depth.png            uint16, metres * 256, 0 = no depth
+    calib/{split}/<name>.json                 the road camera (optional; a ground-prior DepthNet needs it)
 
 Frames are read on indexing (:class:`DepthDataset`), nothing is loaded up front.
 """
@@ -22,12 +23,16 @@ import os
 from collections.abc import Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.io.depth import read_depth_raw
+
+if TYPE_CHECKING:
+    from freespace.geometry.camera import RoadCamera
 
 PathLike = str | os.PathLike[str]
 
@@ -112,6 +117,7 @@ class DepthFrame:
         depth: (H, W) float32 metres, 0 = no depth; the image's size.
         name: the frame's name (image file stem).
         image_path, depth_path: the files.
+        calib_path: the frame's camera calibration (freespace / simulator JSON, or a KITTI calib .txt), or None.
     """
 
     image: np.ndarray
@@ -119,13 +125,44 @@ class DepthFrame:
     name: str
     image_path: Path
     depth_path: Path
+    calib_path: Path | None = None
+
+    def camera(self) -> RoadCamera:
+        """The frame's road camera, read from ``calib_path``, at the image's size.
+
+        Raises:
+            FreespaceInputError: naming the frame's depth map when it has no calibration, or the calibration file
+                when it cannot be read or does not describe an image of this size.
+        """
+        from freespace.geometry.camera import RoadCamera
+
+        if self.calib_path is None:
+            raise FreespaceInputError(
+                f"frame {self.name} has no camera calibration (expected calib/<split>/{self.name}.json beside the "
+                "depth maps); a ground-prior depth model needs one per frame",
+                self.depth_path,
+            )
+        path = Path(self.calib_path)
+        h, w = self.image.shape[:2]
+        if path.suffix.lower() == ".txt":  # KITTI: the file holds no image size
+            camera = RoadCamera.from_kitti(path, image_size=(w, h))
+        else:
+            camera = RoadCamera.from_json(path)
+        if camera.shape != self.image.shape[:2]:
+            raise FreespaceInputError(
+                f"the calibration is for {camera.shape[1]} x {camera.shape[0]} images, frame {self.name} is "
+                f"{self.image.shape[1]} x {self.image.shape[0]}",
+                path,
+            )
+        return camera
 
 
 class DepthDataset(Sequence[DepthFrame]):
     """A split's (image, depth map) file pairs, read into :class:`DepthFrame` on indexing.
 
     Args:
-        pairs: (name, image file, depth file) per frame, in order.
+        pairs: (name, image file, depth file) or (name, image file, depth file, calibration file or None) per
+            frame, in order.
         scale: depth PNG units per metre.
         root: the data set folder (recorded in checkpoints and reports), or None.
         split: the split name, or None.
@@ -139,7 +176,8 @@ class DepthDataset(Sequence[DepthFrame]):
         root: Path | None = None,
         split: str | None = None,
     ) -> None:
-        self.pairs: tuple[tuple[str, Path, Path], ...] = tuple((str(n), Path(i), Path(d)) for n, i, d in pairs)
+        self.pairs: tuple[tuple[str, Path, Path], ...] = tuple((str(p[0]), Path(p[1]), Path(p[2])) for p in pairs)
+        self.calibs: tuple[Path | None, ...] = tuple(None if len(p) < 4 or p[3] is None else Path(p[3]) for p in pairs)
         self.scale = _check_scale(scale)
         self.root = root
         self.split = split
@@ -164,7 +202,14 @@ class DepthDataset(Sequence[DepthFrame]):
                 f"{image.shape[1]} x {image.shape[0]}",
                 depth_path,
             )
-        return DepthFrame(image=image, depth=depth, name=name, image_path=image_path, depth_path=depth_path)
+        return DepthFrame(
+            image=image,
+            depth=depth,
+            name=name,
+            image_path=image_path,
+            depth_path=depth_path,
+            calib_path=self.calibs[int(index)],
+        )
 
     def __iter__(self) -> Iterator[DepthFrame]:
         for i in range(len(self)):
@@ -180,7 +225,9 @@ class DepthDataset(Sequence[DepthFrame]):
 
     def subset(self, indices: Sequence[int]) -> DepthDataset:
         """The frames at ``indices``, as a data set."""
-        return DepthDataset([self.pairs[i] for i in indices], scale=self.scale, root=self.root, split=self.split)
+        return DepthDataset(
+            [(*self.pairs[i], self.calibs[i]) for i in indices], scale=self.scale, root=self.root, split=self.split
+        )
 
 
 def load_depth_dataset(
@@ -191,6 +238,7 @@ def load_depth_dataset(
     depth: str = "depth/{split}",
     depth_suffix: str = "_depth.png",
     scale: float = DEPTH_PNG_SCALE,
+    calib: str = "calib/{split}",
 ) -> DepthDataset:
     """The (image, depth map) pairs of a split: every ``<name><depth_suffix>`` in the depth folder with its image.
 
@@ -200,6 +248,8 @@ def load_depth_dataset(
         images, depth: folders of the images and depth maps, relative to ``root``.
         depth_suffix: what follows the frame name in a depth map's file name.
         scale: depth PNG units per metre (256: KITTI and the simulator).
+        calib: folder of per-frame camera calibrations ``<name>.json`` (or ``<name>.txt``, KITTI), relative to
+            ``root``; frames without one (or without the folder) get ``calib_path`` None.
 
     Returns:
         The pairs, sorted by name.
@@ -215,6 +265,7 @@ def load_depth_dataset(
         raise FreespaceInputError(f"split must be a plain folder name such as 'train', got {split!r}", base)
     image_dir = base / images.format(split=split)
     depth_dir = base / depth.format(split=split)
+    calib_dir = base / calib.format(split=split)
     for folder, what in ((depth_dir, "depth maps"), (image_dir, "images")):
         if not folder.is_dir():
             raise FreespaceInputError(f"no folder of {what} for split {split!r}", folder)
@@ -228,7 +279,10 @@ def load_depth_dataset(
             raise FreespaceInputError(
                 f"depth map without an image: expected {name}{'|'.join(IMAGE_SUFFIXES)} in {image_dir}", depth_path
             )
-        pairs.append((name, image_path, depth_path))
+        calib_path = next(
+            (calib_dir / f"{name}{s}" for s in (".json", ".txt") if (calib_dir / f"{name}{s}").is_file()), None
+        )
+        pairs.append((name, image_path, depth_path, calib_path))
     if not pairs:
         raise FreespaceInputError(f"no depth maps (*{depth_suffix}) for split {split!r}", depth_dir)
     return DepthDataset(pairs, scale=scale, root=base, split=split)

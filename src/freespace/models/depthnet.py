@@ -37,6 +37,26 @@ All three are bounded: the depth never leaves [min_depth_m, max_depth_m] and is 
 (sqrt(0.5 * 80) = 6.3 m by default) and its weights near zero, so training starts from a flat, mid-range guess
 whatever the parametrisation, where the log loss is symmetric.
 
+**Ground prior** (``ground_prior = True``; off by default): a calibrated road camera knows the depth of the flat
+road at every pixel, ``1 / z = max(0, -d_Z) / h`` (:func:`freespace.geometry.ground_inverse_depth`, affine in the
+pixel coordinates, 0 at and above the horizon). Such a DepthNet takes that map as a second input ``ground``
+(B, 1, H, W), 1 / metres, and uses it twice, after GEDepth (Yang et al., "Gated Ground Embedding", ICCV 2023):
+
+* as a feature: ``q = clamp(min_depth_m * ground, 0, 1)`` (1 at the range's near end, 0 at the horizon),
+  resized to and concatenated with the input of ``reduce``, of every decoder stage and of the head; an object's
+  depth is the road's depth where it stands, so the decoder can read it off the row of its base;
+* as an answer: the head gives two maps, the free depth logit ``x`` and a gate logit ``g``, and
+  ``ln depth = sigmoid(g) ln d_ground + (1 - sigmoid(g)) ln depth_from_logits(x)``, with
+  ``d_ground = clamp(1 / ground, min_depth_m, max_depth_m)`` (max where there is no ground). Road pixels can
+  copy the geometry exactly (gate near 1); anything else, or a road that is not the calibrated plane (a hill, a
+  pitch error the training taught), takes the free branch. Still bounded: both terms lie in the range.
+
+The prior comes from the calibration (camera height, pitch, roll, intrinsics): this model needs one for every
+image at training and inference (``freespace depth train`` reads ``calib/<split>/<name>.json``; ``predict`` and
+``drive measure`` take ``--calib``). Its depth is then no independent check of the flat-ground geometry where
+the calibration is wrong, unless trained with calibration noise (``prior_pitch_jitter_deg`` in
+:mod:`freespace.train.depth`).
+
 BatchNorm and batch size 1: as in DeepLabV3+, every BN sees at least ceil(H / 16) * ceil(W / 16) values per image;
 ``forward`` refuses to train on one image whose deepest map is 1 x 1.
 
@@ -85,6 +105,8 @@ class DepthNetConfig:
         min_depth_m, max_depth_m: the range of the bounded output, metres (0 < min < max).
         output: the output parametrisation, "disparity" (default), "log" or "linear" (module docstring).
         mean, std: per-RGB-channel normalisation of input in [0, 1], applied in ``forward`` (ImageNet's).
+        ground_prior: take the flat-ground inverse depth of a calibrated camera as a second input, as a feature
+            and as a gated answer (module docstring, "Ground prior").
     """
 
     backbone: BackboneName = "mobilenetv2"
@@ -98,9 +120,12 @@ class DepthNetConfig:
     output: OutputName = "disparity"
     mean: tuple[float, float, float] = IMAGENET_MEAN
     std: tuple[float, float, float] = IMAGENET_STD
+    ground_prior: bool = False
 
     def __post_init__(self) -> None:
         owner = "DepthNetConfig"
+        if not isinstance(self.ground_prior, bool):
+            raise FreespaceInputError(f"{owner}.ground_prior must be true or false, got {self.ground_prior!r}")
         if self.backbone not in BACKBONES:
             raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
         object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
@@ -289,17 +314,22 @@ class DepthNet(nn.Module):
         self.encoder = Encoder(backbone)
         c2, c4, c8, deep = self.encoder.channels
         ch = c.decoder_channels
-        self.reduce = _conv_bn_relu(deep, ch[0], kernel_size=1)
-        self.up8 = UpStage(ch[0], c8, ch[0])
-        self.up4 = UpStage(ch[0], c4, ch[1])
-        self.up2 = UpStage(ch[1], c2, ch[2])
-        self.up1 = UpStage(ch[2], 0, ch[3]) if len(ch) == 4 else None
-        self.head = nn.Conv2d(ch[-1], 1, 3, padding=1)
+        e = 1 if c.ground_prior else 0  # the prior feature joins every stage
+        self.reduce = _conv_bn_relu(deep + e, ch[0], kernel_size=1)
+        self.up8 = UpStage(ch[0], c8 + e, ch[0])
+        self.up4 = UpStage(ch[0], c4 + e, ch[1])
+        self.up2 = UpStage(ch[1], c2 + e, ch[2])
+        self.up1 = UpStage(ch[2], e, ch[3]) if len(ch) == 4 else None
+        self.head = nn.Conv2d(ch[-1] + e, 1 + e, 3, padding=1)  # (free depth logit[, gate logit])
         for m in (self.reduce, self.up8, self.up4, self.up2, self.up1):
             if m is not None:
                 backbones.init_weights(m)
         nn.init.normal_(self.head.weight, std=1e-3)  # a flat start at the geometric middle of the range
-        nn.init.constant_(self.head.bias, logit_of_depth(self.initial_depth_m, c.min_depth_m, c.max_depth_m, c.output))
+        nn.init.constant_(
+            self.head.bias[:1], logit_of_depth(self.initial_depth_m, c.min_depth_m, c.max_depth_m, c.output)
+        )
+        if e:
+            nn.init.constant_(self.head.bias[1:], 0.0)  # the gate starts half open
 
     @property
     def backbone(self) -> MobileNetV2Backbone | ResNetBackbone:
@@ -315,9 +345,11 @@ class DepthNet(nn.Module):
         """(x - mean) / std per RGB channel of ``x`` (B, 3, H, W) in [0, 1], cast to the model's float dtype."""
         return (x.to(self.mean.dtype) - self.mean) / self.std
 
-    def logits(self, x: torch.Tensor) -> torch.Tensor:
-        """Pre-activation output (B, 1, H, W) of RGB images ``x`` (B, 3, H, W), float in [0, 1]."""
+    def logits(self, x: torch.Tensor, ground: torch.Tensor | None = None) -> torch.Tensor:
+        """Pre-activation output of RGB images ``x`` (B, 3, H, W), float in [0, 1]: (B, 1, H, W) free depth
+        logits, or with the ground prior ``ground`` (B, 1, H, W) 1 / metres, (B, 2, H, W): free depth and gate."""
         _check_image(x)
+        q = self._prior_feature(x, ground)
         if self.training and x.shape[0] == 1:
             os_ = self.config.output_stride
             if -(-x.shape[2] // os_) * -(-x.shape[3] // os_) == 1:
@@ -327,18 +359,66 @@ class DepthNet(nn.Module):
                 )
         size = x.shape[-2:]
         s2, s4, s8, deep = self.encoder(self.normalize(x))
-        y = self.reduce(deep)  # (B, ch0, H/os, W/os)
-        y = self.up8(y, s8, s8.shape[-2:])  # (B, ch0, H/8, W/8)
-        y = self.up4(y, s4, s4.shape[-2:])  # (B, ch1, H/4, W/4)
-        y = self.up2(y, s2, s2.shape[-2:])  # (B, ch2, H/2, W/2)
-        if self.up1 is not None:
-            y = self.up1(y, None, size)  # (B, ch3, H, W)
-        return _resize(self.head(y), size)  # (B, 1, H, W)
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Depth (B, 1, H, W), metres in [min_depth_m, max_depth_m], of RGB images ``x`` (B, 3, H, W) in [0, 1]."""
+        def join(t: torch.Tensor | None, at: torch.Size | tuple[int, int]) -> torch.Tensor | None:
+            if q is None:
+                return t
+            qa = q if q.shape[-2:] == at else _resize(q, at)  # affine in (u, v): resizing keeps it exact
+            return qa if t is None else torch.cat([t, qa], dim=1)
+
+        y = self.reduce(join(deep, deep.shape[-2:]))  # (B, ch0, H/os, W/os)
+        y = self.up8(y, join(s8, s8.shape[-2:]), s8.shape[-2:])  # (B, ch0, H/8, W/8)
+        y = self.up4(y, join(s4, s4.shape[-2:]), s4.shape[-2:])  # (B, ch1, H/4, W/4)
+        y = self.up2(y, join(s2, s2.shape[-2:]), s2.shape[-2:])  # (B, ch2, H/2, W/2)
+        if self.up1 is not None:
+            y = self.up1(y, join(None, size), size)  # (B, ch3, H, W)
+        y = join(y, y.shape[-2:])
+        return _resize(self.head(y), size)  # (B, 1 or 2, H, W)
+
+    def _prior_feature(self, x: torch.Tensor, ground: torch.Tensor | None) -> torch.Tensor | None:
+        """The prior feature q (B, 1, H, W) in [0, 1] (module docstring), or None for a model without a prior."""
         c = self.config
-        return depth_from_logits(self.logits(x), c.min_depth_m, c.max_depth_m, c.output)
+        if not c.ground_prior:
+            if ground is not None:
+                raise FreespaceInputError(
+                    "this DepthNet has no ground prior (ground_prior = false); pass no ground map"
+                )
+            return None
+        b, _, h, w = x.shape
+        if (
+            not isinstance(ground, torch.Tensor)
+            or ground.ndim != 4
+            or tuple(ground.shape) != (b, 1, h, w)
+            or not ground.is_floating_point()
+        ):
+            got = f"{tuple(ground.shape)} {ground.dtype}" if isinstance(ground, torch.Tensor) else type(ground).__name__
+            raise FreespaceInputError(
+                f"this DepthNet takes a ground prior: a float (B, 1, H, W) = {(b, 1, h, w)} map of the flat road's "
+                f"inverse depth, 1 / metres (freespace.geometry.ground_inverse_depth of the camera), got {got}"
+            )
+        return torch.clamp(ground.to(self.mean.dtype) * c.min_depth_m, 0.0, 1.0)
+
+    def forward(self, x: torch.Tensor, ground: torch.Tensor | None = None) -> torch.Tensor:
+        """Depth (B, 1, H, W), metres in [min_depth_m, max_depth_m], of RGB images ``x`` (B, 3, H, W) in [0, 1].
+
+        ``ground`` (B, 1, H, W), 1 / metres: the flat road's inverse depth, required by a ``ground_prior`` model
+        and refused by any other."""
+        c = self.config
+        out = self.logits(x, ground)
+        free = depth_from_logits(out[:, :1], c.min_depth_m, c.max_depth_m, c.output)
+        if not c.ground_prior:
+            return free
+        assert ground is not None  # checked in logits
+        g = ground.to(free.dtype)
+        road = torch.where(g > 0, 1.0 / torch.clamp(g, min=1e-12), torch.full_like(g, c.max_depth_m))
+        road = torch.clamp(road, c.min_depth_m, c.max_depth_m)  # (B, 1, H, W) metres
+        gate = torch.sigmoid(out[:, 1:2])
+        return torch.exp(gate * torch.log(road) + (1.0 - gate) * torch.log(free))
+
+    @property
+    def needs_ground_prior(self) -> bool:
+        """Whether ``forward`` takes the flat-ground inverse depth of a calibrated camera (``ground``)."""
+        return self.config.ground_prior
 
     def load_backbone_weights(self, path: str | os.PathLike[str], *, strict: bool = True) -> list[str]:
         """Fill the encoder from a local ``.safetensors`` file (ImageNet or a DeepLabV3+ model's ``backbone.*``);

@@ -26,6 +26,15 @@ bounded output could never remove, and the loss stays finite.
     colour jitter (image only)                   brightness, contrast, saturation x U(1 - j, 1 + j)
     horizontal flip with probability 1/2         both arrays: a mirrored scene is as deep
 
+**Ground prior** (a DepthNet with ``ground_prior``): each frame's camera comes from ``calib/<split>/<name>.json``
+(:meth:`freespace.io.depth_maps.DepthFrame.camera`); its flat-ground inverse depth is evaluated at the resized
+frame's pixel centres (:func:`freespace.geometry.ground_inverse_depth`) and cropped (padding 0: no ground) and
+mirrored with the image, which keeps it exact (it is affine in the pixel coordinates). With
+``prior_pitch_jitter_deg`` / ``prior_height_jitter`` the prior is computed from a camera whose pitch is off by
+U(-j, j) degrees and whose height is off by a factor U(1 - k, 1 + k), drawn per sample from its own stream
+(seed, slot): the network then learns when the image contradicts the calibration, as it must for a hill or a
+braking car; with both 0 (the default) it may trust the calibration fully.
+
 **Optimiser**: AdamW (decoupled weight decay on convolution weights only; BatchNorm and biases not decayed), the
 learning rate on a cosine schedule ``lr * (1 + cos(pi i / max_iter)) / 2`` (or DeepLab's ``poly``).
 
@@ -58,7 +67,7 @@ import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
@@ -66,6 +75,7 @@ from PIL import Image
 
 from freespace.core.errors import FreespaceInputError
 from freespace.eval.segmentation import resize_image
+from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.models.depthnet import DepthNet, DepthNetConfig
 from freespace.models.registry import build_config, config_to_dict
@@ -80,13 +90,16 @@ from freespace.train._common import (
 )
 from freespace.train.segmentation import poly_lr, resolve_device
 
+if TYPE_CHECKING:
+    from freespace.geometry.camera import RoadCamera
+
 PathLike = str | os.PathLike[str]
 
 SCHEDULES: tuple[str, ...] = ("cosine", "poly")
 #: Training-config keys that may change when a run is resumed (the rest must be as saved).
 RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "checkpoint_every", "log_every", "eval_every")
 #: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
-_INIT, _SHUFFLE, _AUGMENT = 0, 1, 2
+_INIT, _SHUFFLE, _AUGMENT, _PRIOR = 0, 1, 2, 3
 #: Luma weights of the saturation and contrast jitter (ITU-R BT.601).
 _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _MODEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DepthNetConfig))
@@ -120,6 +133,9 @@ class DepthTrainConfig:
         checkpoint_every: write the checkpoint every this many iterations (and at the end).
         log_every: record the mean loss in the history (and log a line) every this many iterations.
         eval_every: score the validation split every this many iterations (0: only at the end).
+        prior_pitch_jitter_deg: a ground-prior model's training prior comes from a camera pitched off by
+            U(-j, j) degrees (0: the true calibration).
+        prior_height_jitter: ... and at a height off by a factor U(1 - k, 1 + k), 0 <= k < 1 (0: the true one).
     """
 
     model: DepthNetConfig = field(default_factory=DepthNetConfig)
@@ -139,6 +155,8 @@ class DepthTrainConfig:
     checkpoint_every: int = 500
     log_every: int = 50
     eval_every: int = 0
+    prior_pitch_jitter_deg: float = 0.0
+    prior_height_jitter: float = 0.0
 
     def __post_init__(self) -> None:
         o = "DepthTrainConfig"
@@ -180,6 +198,16 @@ class DepthTrainConfig:
         _int(o, "checkpoint_every", self.checkpoint_every, 1)
         _int(o, "log_every", self.log_every, 1)
         _int(o, "eval_every", self.eval_every, 0)
+        object.__setattr__(
+            self,
+            "prior_pitch_jitter_deg",
+            _float(o, "prior_pitch_jitter_deg", self.prior_pitch_jitter_deg, 0.0, 10.0, lo_open=False, hi_open=False),
+        )
+        object.__setattr__(
+            self,
+            "prior_height_jitter",
+            _float(o, "prior_height_jitter", self.prior_height_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
+        )
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (``model`` a dict, tuples as lists) that :meth:`from_dict` reads back."""
@@ -318,7 +346,8 @@ def augment_depth_sample(
     hflip: bool = True,
     color_jitter: float = 0.0,
     fill: Sequence[float] = (0.485, 0.456, 0.406),
-) -> tuple[np.ndarray, np.ndarray]:
+    ground: np.ndarray | None = None,
+) -> tuple[np.ndarray, ...]:
     """One training sample of a (resized) frame: crop without rescaling, colour jitter, mirror.
 
     Args:
@@ -329,28 +358,41 @@ def augment_depth_sample(
         hflip: mirror left-right with probability 1/2.
         color_jitter: brightness, contrast, saturation factors drawn from U(1 - j, 1 + j).
         fill: RGB in [0, 1] of image padding where the frame is smaller than the crop (depth padding is 0).
+        ground: (H, W) float32 flat-ground inverse depth (1 / metres) of the resized frame, cropped (padding 0)
+            and mirrored with it; None: none.
 
     Returns:
-        (image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres), aligned pixel for pixel.
+        (image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres), aligned pixel for pixel; with
+        ``ground``, a third array, the ground prior (1, h, w) float32.
     """
     if image.ndim != 3 or image.shape[2] != 3 or image.dtype != np.uint8:
         raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
     if depth.shape != image.shape[:2] or depth.dtype != np.float32:
         raise FreespaceInputError(f"depth must be (H, W) float32 of the image's size, got {depth.shape} {depth.dtype}")
+    if ground is not None and (ground.shape != depth.shape or ground.dtype != np.float32):
+        raise FreespaceInputError(
+            f"ground must be (H, W) float32 of the image's size, got {ground.shape} {ground.dtype}"
+        )
     x = image.astype(np.float32) / 255.0  # (H, W, 3)
-    d = depth
+    d, gp = depth, ground
     if crop_size is not None:
         ch, cw = int(crop_size[0]), int(crop_size[1])
         h, w = d.shape
         y0 = int(rng.integers(0, h - ch + 1)) if h > ch else 0
         x0 = int(rng.integers(0, w - cw + 1)) if w > cw else 0
         x, d = x[y0 : y0 + ch, x0 : x0 + cw], d[y0 : y0 + ch, x0 : x0 + cw]
+        if gp is not None:
+            gp = gp[y0 : y0 + ch, x0 : x0 + cw]
         if d.shape != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
             px = np.empty((ch, cw, 3), dtype=np.float32)
             px[...] = np.asarray(fill, dtype=np.float32)
             px[: x.shape[0], : x.shape[1]] = x
             pd = np.zeros((ch, cw), dtype=np.float32)
             pd[: d.shape[0], : d.shape[1]] = d
+            if gp is not None:
+                pg = np.zeros((ch, cw), dtype=np.float32)
+                pg[: gp.shape[0], : gp.shape[1]] = gp
+                gp = pg
             x, d = px, pd
     if color_jitter > 0:
         b, c, sat = rng.uniform(1.0 - color_jitter, 1.0 + color_jitter, size=3)
@@ -361,10 +403,13 @@ def augment_depth_sample(
         x = np.clip(grey + (x - grey) * np.float32(sat), 0.0, 1.0)
     if hflip and rng.random() < 0.5:
         x, d = x[:, ::-1], d[:, ::-1]
-    return (
+        if gp is not None:
+            gp = gp[:, ::-1]
+    out = (
         np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32),
         np.ascontiguousarray(d[None], dtype=np.float32),
     )
+    return out if gp is None else (*out, np.ascontiguousarray(gp[None], dtype=np.float32))
 
 
 class DepthSlots:
@@ -376,14 +421,19 @@ class DepthSlots:
         frames: the training frames.
         config: input size, crop, flip, jitter and seed.
         fill: RGB padding colour in [0, 1].
+        ground_prior: also give each sample its flat-ground prior (module docstring); every frame then needs its
+            camera (:meth:`DepthFrame.camera`).
     """
 
-    def __init__(self, frames: Sequence[DepthFrame], config: DepthTrainConfig, fill: Sequence[float]) -> None:
+    def __init__(
+        self, frames: Sequence[DepthFrame], config: DepthTrainConfig, fill: Sequence[float], ground_prior: bool = False
+    ) -> None:
         self.frames = frames
         self.config = config
         self.fill = tuple(float(v) for v in fill)
+        self.ground_prior = bool(ground_prior)
         self._perm: tuple[int, np.ndarray] | None = None
-        self._cache: dict[int, tuple[np.ndarray, np.ndarray]] = {}
+        self._cache: dict[int, tuple[np.ndarray, np.ndarray, RoadCamera | None]] = {}
 
     def frame_of(self, slot: int) -> int:
         """Index in ``frames`` of the frame slot ``slot`` shows."""
@@ -393,29 +443,59 @@ class DepthSlots:
             self._perm = (epoch, rng.permutation(len(self.frames)))
         return int(self._perm[1][pos])
 
-    def _frame(self, index: int) -> tuple[np.ndarray, np.ndarray]:
+    def _frame(self, index: int) -> tuple[np.ndarray, np.ndarray, RoadCamera | None]:
         hit = self._cache.get(index)
         if hit is None:
             f = self.frames[index]
             try:
-                hit = resize_frame(f.image, f.depth, self.config.input_size)
+                image, depth = resize_frame(f.image, f.depth, self.config.input_size)
             except FreespaceInputError as exc:
                 raise FreespaceInputError(exc.reason, getattr(f, "depth_path", None)) from None
+            camera = None
+            if self.ground_prior:
+                if not isinstance(f, DepthFrame):
+                    raise FreespaceInputError(f"a ground-prior model trains on DepthFrames with cameras, got {f!r}")
+                camera = f.camera()
+            hit = (image, depth, camera)
             if len(self._cache) < FRAME_CACHE:
                 self._cache[index] = hit
         return hit
 
-    def sample(self, slot: int) -> tuple[np.ndarray, np.ndarray]:
-        """(image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres) of stream slot ``slot``."""
+    def ground(self, camera: RoadCamera, slot: int, size: tuple[int, int]) -> np.ndarray:
+        """(h, w) float32 flat-ground inverse depth of ``camera`` at ``size``, with slot ``slot``'s calibration
+        noise (``prior_pitch_jitter_deg``, ``prior_height_jitter``)."""
         c = self.config
-        image, depth = self._frame(self.frame_of(slot))
+        if c.prior_pitch_jitter_deg > 0 or c.prior_height_jitter > 0:
+            rng = np.random.default_rng(_seed(c.seed, _PRIOR, int(slot)))
+            pitch, scale = rng.uniform(-1.0, 1.0, size=2)
+            camera = dataclasses.replace(
+                camera,
+                pitch_rad=camera.pitch_rad + math.radians(c.prior_pitch_jitter_deg * pitch),
+                height_m=camera.height_m * (1.0 + c.prior_height_jitter * scale),
+            )
+        return ground_inverse_depth(camera, size)
+
+    def sample(self, slot: int) -> tuple[np.ndarray, ...]:
+        """(image (3, h, w) float32 in [0, 1], depth (1, h, w) float32 metres[, ground (1, h, w) float32
+        1 / metres]) of stream slot ``slot``."""
+        c = self.config
+        image, depth, camera = self._frame(self.frame_of(slot))
+        ground = None if camera is None else self.ground(camera, slot, depth.shape)
         rng = np.random.default_rng(_seed(c.seed, _AUGMENT, int(slot)))
         return augment_depth_sample(
-            image, depth, rng, crop_size=c.crop_size, hflip=c.hflip, color_jitter=c.color_jitter, fill=self.fill
+            image,
+            depth,
+            rng,
+            crop_size=c.crop_size,
+            hflip=c.hflip,
+            color_jitter=c.color_jitter,
+            fill=self.fill,
+            ground=ground,
         )
 
-    def batch(self, iteration: int) -> tuple[torch.Tensor, torch.Tensor]:
-        """(images (B, 3, h, w), depths (B, 1, h, w)) of iteration ``iteration`` (slots i * B .. i * B + B - 1)."""
+    def batch(self, iteration: int) -> tuple[torch.Tensor, ...]:
+        """(images (B, 3, h, w), depths (B, 1, h, w)[, grounds (B, 1, h, w)]) of iteration ``iteration`` (slots
+        i * B .. i * B + B - 1); the grounds only with ``ground_prior``."""
         b = self.config.batch_size
         samples = [self.sample(iteration * b + j) for j in range(b)]
         shapes = {s[1].shape for s in samples}
@@ -423,7 +503,7 @@ class DepthSlots:
             raise FreespaceInputError(
                 f"frames of different sizes {sorted(shapes)} cannot share a batch; set input_size or crop_size"
             )
-        return torch.from_numpy(np.stack([s[0] for s in samples])), torch.from_numpy(np.stack([s[1] for s in samples]))
+        return tuple(torch.from_numpy(np.stack([s[k] for s in samples])) for k in range(len(samples[0])))
 
 
 # --------------------------------------------------------------------------------------------------- model
@@ -603,7 +683,7 @@ def train_depth(
 
     max_iter = config.iterations
     end = max_iter if stop_after is None else min(max_iter, max(stop_after, start))
-    slots = DepthSlots(frames, config, model.config.mean)
+    slots = DepthSlots(frames, config, model.config.mean, ground_prior=model.config.ground_prior)
     mc = model.config
     run_meta = {
         **(metadata or {}),
@@ -622,6 +702,16 @@ def train_depth(
             "output_stride": mc.output_stride,
         },
         "loss": {"name": "silog", "lambda": config.si_lambda, "l1_log_weight": config.l1_log_weight},
+        "ground_prior": (
+            {
+                "input": "flat-ground inverse depth, 1 / metres (freespace.geometry.ground_inverse_depth)",
+                "calibration": "calib/<split>/<name>.json per frame",
+                "pitch_jitter_deg": config.prior_pitch_jitter_deg,
+                "height_jitter": config.prior_height_jitter,
+            }
+            if mc.ground_prior
+            else None
+        ),
         "frames": len(frames),
         "max_iterations": max_iter,
         "init": init_used,
@@ -661,9 +751,9 @@ def train_depth(
         lr = learning_rate(config, it)
         for group in optimizer.param_groups:
             group["lr"] = lr
-        images, depths = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)
+        images, depths, *grounds = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)[, (B, 1, h, w)]
         images, depths = images.to(dev), depths.to(dev)
-        pred = model(images)  # (B, 1, h, w) metres
+        pred = model(images, grounds[0].to(dev) if grounds else None)  # (B, 1, h, w) metres
         loss = silog_loss(
             pred,
             depths,
