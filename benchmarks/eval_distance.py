@@ -81,6 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     if "depthnet" in rows:
         print(f"\n## Depth network ({args.depth_checkpoint}) and the fusion with the geometry\n")
         print(markdown_distance_table(rows["depthnet"] + rows["fused"]))
+        print("\n## Depth network and fusion with the pitch believed off (geometry, back-projection and prior)\n")
+        off = [m for m in rows if m.startswith(("depthnet pitch", "fused pitch"))]
+        print(markdown_distance_table([r for m in sorted(off, key=lambda m: (m.split()[1], m)) for r in rows[m]]))
     print()
     tol = f"{TARGET_TOLERANCE * 100:g} %"
     for method, share in summary.target_share_pct.items():

@@ -326,3 +326,26 @@ def test_depth_network_and_fused_estimates(tmp_path) -> None:
     assert {"depthnet", "fused"} <= set(summary.rows)
     with pytest.raises(FreespaceInputError):
         evaluate_distances(1, LEAD_SEED, TELE, depth_checkpoint=tmp_path / "missing")
+
+
+def test_depth_and_fusion_under_a_pitch_error_with_a_ground_prior_network(tmp_path) -> None:
+    import torch
+
+    from freespace.models import save_checkpoint
+    from freespace.models.depthnet import DepthNet, DepthNetConfig
+
+    torch.manual_seed(0)
+    net = DepthNet(DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8), ground_prior=True)).eval()
+    with torch.no_grad():  # a network that copies its prior: its distance moves with the believed pitch
+        net.head.weight.zero_()
+        net.head.bias[1] = 40.0
+    save_checkpoint(tmp_path / "prior", net, metadata={"input_size": [90, 160]})
+    frame = evaluate_frame(
+        LEAD_SEED, TELE, pitch_errors_deg=(1.0,), depth=False, depth_checkpoint=str(tmp_path / "prior")
+    )
+    e = frame.estimates
+    assert {"depthnet pitch+1.0", "fused pitch+1.0", "pitch+1.0"} <= set(e)
+    assert e["depthnet"] is not None and e["depthnet pitch+1.0"] is not None
+    # believed to look further down: the road (and what stands on it) seems nearer
+    assert e["depthnet pitch+1.0"] < e["depthnet"]
+    assert e["fused pitch+1.0"] in (e["pitch+1.0"], e["depthnet pitch+1.0"])

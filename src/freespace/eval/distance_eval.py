@@ -45,7 +45,9 @@ deployed system knows from its fixed mount):
   depth map of the rendered image (the hood masked out, as the true depth map has no depth there), and
   ``"fused"``, the geometry and the depth network combined by :class:`~freespace.eval.measure.FusionRule`
   (geometry up to 20 m where the two agree within 25 %, the depth network otherwise), the rule
-  ``freespace drive measure`` applies per column.
+  ``freespace drive measure`` applies per column; and for every pitch error, ``"depthnet pitch+1.0"`` and
+  ``"fused pitch+1.0"``: the same with the whole system believing the wrong pitch (the geometry, the depth
+  map's back-projection and, for a ground-prior network, the prior it is fed), which is what the fusion is for.
 
 An estimate of None (nothing free before the first block) is a free distance of 0 (error -100 %).
 
@@ -388,14 +390,25 @@ def estimate_free_ahead(
     if depth:
         estimates["depth"] = depth_free_ahead(camera, class_map, frame.depth, {EGO_LANE}, corridor_m)
     if depth_checkpoint is not None:
-        predicted = _depth_predictor(str(depth_checkpoint)).predict(frame.image, camera)
-        predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
-        net = depth_free_ahead(camera, class_map, predicted, {EGO_LANE}, corridor_m)
-        estimates["depthnet"] = net
-        geometry = estimates["geometry"]
-        as_array = [np.array([np.nan if v is None else v], np.float64) for v in (geometry, net)]
-        fused, _ = fuse_distances(*as_array, FusionRule())
-        estimates["fused"] = None if not np.isfinite(fused[0]) else float(fused[0])
+        predictor = _depth_predictor(str(depth_checkpoint))
+        plain = None
+        for error in (0.0, *pitch_errors_deg):
+            # The whole system believes the pitch: the geometry, the depth back-projection and, for a
+            # ground-prior network, the prior it is fed.
+            believed = camera if error == 0.0 else camera.with_pitch(camera.pitch_rad + math.radians(error))
+            if predictor.needs_camera or plain is None:
+                predicted = predictor.predict(frame.image, believed)
+                predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
+                plain = plain if predictor.needs_camera else predicted
+            else:
+                predicted = plain
+            net = depth_free_ahead(believed, class_map, predicted, {EGO_LANE}, corridor_m)
+            geometry = estimates["geometry" if error == 0.0 else pitch_method(error)]
+            as_array = [np.array([np.nan if v is None else v], np.float64) for v in (geometry, net)]
+            fused, _ = fuse_distances(*as_array, FusionRule())
+            suffix = "" if error == 0.0 else f" {pitch_method(error)}"
+            estimates[f"depthnet{suffix}"] = net
+            estimates[f"fused{suffix}"] = None if not np.isfinite(fused[0]) else float(fused[0])
     return estimates, camera, hood
 
 
