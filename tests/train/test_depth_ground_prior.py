@@ -197,7 +197,7 @@ def test_train_and_evaluate_with_calibrations(sim, tmp_path):
     other = dataclasses.replace(
         bigger, intrinsics=dataclasses.replace(bigger.intrinsics, width=bigger.intrinsics.width + 2)
     )
-    with pytest.raises(FreespaceInputError, match="calibration is for"):
+    with pytest.raises(FreespaceInputError, match="aspect ratio"):
         predictor.predict(frame.image, other)
 
 

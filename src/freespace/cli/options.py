@@ -105,8 +105,6 @@ class CalibrationCameras:
 
     def for_size(self, shape: tuple[int, int]) -> RoadCamera:
         """The camera for images of ``shape`` (H, W); FreespaceInputError when the aspect ratio differs."""
-        from dataclasses import replace
-
         from freespace.geometry import RoadCamera
 
         if shape in self._by_size:
@@ -115,13 +113,9 @@ class CalibrationCameras:
         if self.kitti:
             camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
         else:
-            ch, cw = self.camera.shape
-            if w * ch != h * cw:
-                raise FreespaceInputError(
-                    f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch} (another aspect ratio)"
-                )
-            camera = replace(self.camera, intrinsics=self.camera.intrinsics.scaled(w / cw))
-            if camera.shape != shape:
-                raise FreespaceInputError(f"the image is {w} x {h}, the calibration {self.path} is for {cw} x {ch}")
+            try:
+                camera = self.camera.for_image_size(shape)
+            except FreespaceInputError as exc:
+                raise FreespaceInputError(exc.reason, self.path) from None
         self._by_size[shape] = camera
         return camera

@@ -95,27 +95,9 @@ def _ground_input(
             "this depth model takes the flat-ground prior of a calibrated camera (ground_prior); give the camera "
             "calibration (--calib FILE, or calib/<split>/<name>.json beside the depth maps)"
         )
-    camera = camera_for_image(camera, shape)
+    camera = camera.for_image_size(shape)
     g = ground_inverse_depth(camera, size)
     return torch.from_numpy(g).to(device)[None, None]
-
-
-def camera_for_image(camera: RoadCamera, shape: tuple[int, int]) -> RoadCamera:
-    """``camera`` for an image of ``shape`` (H, W): as it is, or rescaled to the same aspect ratio.
-
-    Raises:
-        FreespaceInputError: the image has another aspect ratio than the calibration.
-    """
-    from dataclasses import replace
-
-    if camera.shape == tuple(shape):
-        return camera
-    h, w = shape
-    ch, cw = camera.shape
-    scaled = replace(camera, intrinsics=camera.intrinsics.scaled(w / cw)) if w * ch == h * cw else None
-    if scaled is None or scaled.shape != (h, w):
-        raise FreespaceInputError(f"the image is {w} x {h}, the camera calibration is for {cw} x {ch} images")
-    return scaled
 
 
 @torch.no_grad()
@@ -510,7 +492,6 @@ def evaluate_depth_model(
 __all__ = [
     "DepthEvalResult",
     "DepthPredictor",
-    "camera_for_image",
     "colorize_depth",
     "depth_picture",
     "evaluate_depth_model",

@@ -211,6 +211,26 @@ class RoadCamera:
         """The same camera at ``factor`` times the image resolution (pose unchanged)."""
         return replace(self, intrinsics=self.intrinsics.scaled(factor))
 
+    def for_image_size(self, shape: tuple[int, int]) -> RoadCamera:
+        """This camera for images of ``shape`` (H, W) pixels: itself, or rescaled (same field of view and pose)
+        to an image of the same aspect ratio.
+
+        Raises:
+            FreespaceInputError: an image of another aspect ratio (or one the scaling cannot reach exactly).
+        """
+        h, w = int(shape[0]), int(shape[1])
+        if self.shape == (h, w):
+            return self
+        ch, cw = self.shape
+        if w * ch != h * cw:
+            raise FreespaceInputError(
+                f"the image is {w} x {h}, the calibration is for {cw} x {ch} images (another aspect ratio)"
+            )
+        camera = self.scaled(w / cw)
+        if camera.shape != (h, w):
+            raise FreespaceInputError(f"the image is {w} x {h}, the calibration is for {cw} x {ch} images")
+        return camera
+
     # ----------------------------------------------------------------------------------------------- loaders
 
     @classmethod
