@@ -253,3 +253,27 @@ def test_measure_with_the_true_depth_agrees_with_flat_ground():
     assert m.free_ahead_fused_m == pytest.approx(m.free_ahead_m, rel=1e-9)  # near and agreeing: the geometry
     plain = measure_free_space(class_map, cam, ego_available=True)
     assert plain.free_ahead_depth_m is None and "free_ahead_depth_m" not in plain.to_dict()
+
+
+def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
+    from freespace.train.depth import gate_loss
+
+    ground = torch.tensor([[[[0.1, 0.1, 0.0, 0.05]]]])  # the road at 10 m, 10 m, none, 20 m
+    target = torch.tensor([[[[10.1, 5.0, 30.0, 0.0]]]])  # right within 2 %, wrong (a car), sky-like, no depth
+    logits = torch.tensor([[[[0.0, 2.0, -1.0, 5.0]]]], requires_grad=True)
+    loss = gate_loss(logits, ground, target)
+    # targets 1, 0, 0 on the three valid pixels; the fourth has no depth and no loss
+    want = (math.log(2.0) + math.log1p(math.exp(2.0)) + math.log1p(math.exp(-1.0))) / 3
+    assert float(loss) == pytest.approx(want, rel=1e-5)
+    loss.backward()
+    assert float(logits.grad[0, 0, 0, 3]) == 0.0
+    assert float(gate_loss(logits, ground, torch.zeros_like(target))) == 0.0
+    with pytest.raises(FreespaceInputError, match="match"):
+        gate_loss(logits, ground[..., :2], target)
+    config = dataclasses.replace(PRIOR, gate_weight=0.5, iterations=2)
+    result = train_depth(sim, config, tmp_path / "gated", log=None)
+    card = json.loads((tmp_path / "gated" / "model.json").read_text())
+    assert card["metadata"]["ground_prior"]["gate_weight"] == 0.5
+    assert math.isfinite(result.metrics["train_loss"])
+    with pytest.raises(FreespaceInputError, match="gate_weight"):
+        DepthTrainConfig(gate_weight=-1.0)

@@ -403,12 +403,18 @@ class DepthNet(nn.Module):
 
         ``ground`` (B, 1, H, W), 1 / metres: the flat road's inverse depth, required by a ``ground_prior`` model
         and refused by any other."""
+        return self.decode(self.logits(x, ground), ground)
+
+    def decode(self, out: torch.Tensor, ground: torch.Tensor | None = None) -> torch.Tensor:
+        """Depth (B, 1, H, W) metres of the head's output ``out`` (:meth:`logits`: (B, 1, H, W), or (B, 2, H, W)
+        with the ground prior ``ground`` (B, 1, H, W) 1 / metres): the activation of ``forward``, apart so that
+        training can also read the gate logit ``out[:, 1]`` without a second pass."""
         c = self.config
-        out = self.logits(x, ground)
         free = depth_from_logits(out[:, :1], c.min_depth_m, c.max_depth_m, c.output)
         if not c.ground_prior:
             return free
-        assert ground is not None  # checked in logits
+        if ground is None:
+            raise FreespaceInputError("decoding a ground-prior DepthNet's output needs its ground map")
         g = ground.to(free.dtype)
         road = torch.where(g > 0, 1.0 / torch.clamp(g, min=1e-12), torch.full_like(g, c.max_depth_m))
         road = torch.clamp(road, c.min_depth_m, c.max_depth_m)  # (B, 1, H, W) metres

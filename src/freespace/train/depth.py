@@ -33,7 +33,10 @@ mirrored with the image, which keeps it exact (it is affine in the pixel coordin
 ``prior_pitch_jitter_deg`` / ``prior_height_jitter`` the prior is computed from a camera whose pitch is off by
 U(-j, j) degrees and whose height is off by a factor U(1 - k, 1 + k), drawn per sample from its own stream
 (seed, slot): the network then learns when the image contradicts the calibration, as it must for a hill or a
-braking car; with both 0 (the default) it may trust the calibration fully.
+braking car; with both 0 (the default) it may trust the calibration fully. ``gate_weight`` > 0 adds a supervised
+gate: a binary cross-entropy, weighted so, between the gate logit and "the prior is right here" (valid ground truth
+within ``gate_tolerance`` (2 %) of the prior's depth, i.e. visible flat road), over the valid pixels; without it
+the free branch and the gate both learn the road and the gate opens only slowly.
 
 **Optimiser**: AdamW (decoupled weight decay on convolution weights only; BatchNorm and biases not decayed), the
 learning rate on a cosine schedule ``lr * (1 + cos(pi i / max_iter)) / 2`` (or DeepLab's ``poly``).
@@ -136,6 +139,8 @@ class DepthTrainConfig:
         prior_pitch_jitter_deg: a ground-prior model's training prior comes from a camera pitched off by
             U(-j, j) degrees (0: the true calibration).
         prior_height_jitter: ... and at a height off by a factor U(1 - k, 1 + k), 0 <= k < 1 (0: the true one).
+        gate_weight: weight of the supervised gate loss of a ground-prior model (0: none; module docstring).
+        gate_tolerance: relative depth difference within which the prior counts as right, for that loss.
     """
 
     model: DepthNetConfig = field(default_factory=DepthNetConfig)
@@ -157,6 +162,8 @@ class DepthTrainConfig:
     eval_every: int = 0
     prior_pitch_jitter_deg: float = 0.0
     prior_height_jitter: float = 0.0
+    gate_weight: float = 0.0
+    gate_tolerance: float = 0.02
 
     def __post_init__(self) -> None:
         o = "DepthTrainConfig"
@@ -207,6 +214,14 @@ class DepthTrainConfig:
             self,
             "prior_height_jitter",
             _float(o, "prior_height_jitter", self.prior_height_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
+        )
+        object.__setattr__(
+            self, "gate_weight", _float(o, "gate_weight", self.gate_weight, 0.0, math.inf, lo_open=False, hi_open=True)
+        )
+        object.__setattr__(
+            self,
+            "gate_tolerance",
+            _float(o, "gate_tolerance", self.gate_tolerance, 0.0, 1.0, lo_open=True, hi_open=True),
         )
 
     def to_dict(self) -> dict[str, Any]:
@@ -296,6 +311,42 @@ def silog_loss(
     if not bool(has.any()):
         return (pred * 0.0).sum()
     return per_image[has].mean()
+
+
+def gate_loss(
+    gate_logits: torch.Tensor,
+    ground: torch.Tensor,
+    target: torch.Tensor,
+    *,
+    tolerance: float = 0.02,
+    clip: tuple[float, float] = (0.5, 80.0),
+) -> torch.Tensor:
+    """Binary cross-entropy of a ground-prior DepthNet's gate against "the prior is right here".
+
+    Args:
+        gate_logits: (B, 1, H, W) the head's gate channel (``DepthNet.logits(x, ground)[:, 1:2]``).
+        ground: (B, 1, H, W) the prior fed, 1 / metres (0: no ground).
+        target: (B, 1, H, W) ground-truth depth, metres; 0 or non-finite = no depth (no loss there).
+        tolerance: the prior counts as right where ``|gt - d_ground| <= tolerance * gt``, with d_ground the
+            prior's depth clipped to ``clip`` (as the model clips it).
+        clip: the model's (min_depth_m, max_depth_m).
+
+    Returns:
+        Scalar: mean over the valid pixels (0, still differentiable, when there is none).
+    """
+    if gate_logits.shape != target.shape or ground.shape != target.shape:
+        raise FreespaceInputError(
+            f"gate logits, ground and target must match, got {tuple(gate_logits.shape)}, {tuple(ground.shape)}, "
+            f"{tuple(target.shape)}"
+        )
+    gt = target.to(gate_logits.dtype)
+    valid = torch.isfinite(gt) & (gt > 0)
+    g = ground.to(gate_logits.dtype)
+    road = torch.where(g > 0, 1.0 / torch.clamp(g, min=1e-12), torch.full_like(g, clip[1])).clamp(*clip)
+    right = (torch.abs(torch.where(valid, gt, road) - road) <= tolerance * torch.where(valid, gt, road)).to(g.dtype)
+    bce = torch.nn.functional.binary_cross_entropy_with_logits(gate_logits, right, reduction="none")
+    n = valid.sum()
+    return torch.where(valid, bce, torch.zeros_like(bce)).sum() / torch.clamp(n, min=1)
 
 
 def cosine_lr(base_lr: float, iteration: int, max_iter: int) -> float:
@@ -708,6 +759,8 @@ def train_depth(
                 "calibration": "calib/<split>/<name>.json per frame",
                 "pitch_jitter_deg": config.prior_pitch_jitter_deg,
                 "height_jitter": config.prior_height_jitter,
+                "gate_weight": config.gate_weight,
+                "gate_tolerance": config.gate_tolerance,
             }
             if mc.ground_prior
             else None
@@ -753,7 +806,9 @@ def train_depth(
             group["lr"] = lr
         images, depths, *grounds = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)[, (B, 1, h, w)]
         images, depths = images.to(dev), depths.to(dev)
-        pred = model(images, grounds[0].to(dev) if grounds else None)  # (B, 1, h, w) metres
+        ground = grounds[0].to(dev) if grounds else None
+        out = model.logits(images, ground)  # (B, 1 or 2, h, w)
+        pred = model.decode(out, ground)  # (B, 1, h, w) metres
         loss = silog_loss(
             pred,
             depths,
@@ -761,6 +816,10 @@ def train_depth(
             l1_log_weight=config.l1_log_weight,
             clip=(mc.min_depth_m, mc.max_depth_m),
         )
+        if ground is not None and config.gate_weight > 0:
+            loss = loss + config.gate_weight * gate_loss(
+                out[:, 1:2], ground, depths, tolerance=config.gate_tolerance, clip=(mc.min_depth_m, mc.max_depth_m)
+            )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
@@ -797,6 +856,7 @@ __all__ = [
     "augment_depth_sample",
     "build_model",
     "cosine_lr",
+    "gate_loss",
     "learning_rate",
     "resize_depth",
     "resize_frame",
