@@ -264,7 +264,7 @@ def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
     loss = gate_loss(logits, ground, target)
     # targets 1, 0, 0 on the three valid pixels; the fourth has no depth and no loss
     want = (math.log(2.0) + math.log1p(math.exp(2.0)) + math.log1p(math.exp(-1.0))) / 3
-    assert float(loss) == pytest.approx(want, rel=1e-5)
+    assert float(loss.detach()) == pytest.approx(want, rel=1e-5)
     loss.backward()
     assert float(logits.grad[0, 0, 0, 3]) == 0.0
     assert float(gate_loss(logits, ground, torch.zeros_like(target))) == 0.0
