@@ -475,8 +475,9 @@ def draw_measurement(
     or the visible point nearest to it; rings crowding the horizon, closer than :data:`MIN_RING_GAP_PX` to the
     previous one, are left out, and labels that would overlap a nearer one),
     the free-space boundary (2 px red polyline through each column's last free row, broken where a column has
-    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none") in the top-left corner, in
-    Pillow's default font (H / 40 pixels high, at least 10).
+    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none"; measured with a depth map, followed
+    by "; depth 22.9 m, fused 23.4 m") in the top-left corner, in Pillow's default font (H / 40 pixels high, at
+    least 10).
 
     Args:
         image: (H, W, 3) uint8 RGB, the camera's image size.
@@ -545,6 +546,10 @@ def draw_measurement(
     caption = f"free ahead in ego lane: {'none' if ahead is None else f'{ahead:.1f} m'}"
     if not measurement.ego_available:
         caption += f" ({measurement.corridor_m:g} m corridor)"
+    if measurement.depth_distance_m is not None:  # measured with a depth map too: its and the fused figure
+        depth_ahead, fused_ahead = measurement.free_ahead_depth_m, measurement.free_ahead_fused_m
+        caption += f"; depth {'none' if depth_ahead is None else f'{depth_ahead:.1f} m'}"
+        caption += f", fused {'none' if fused_ahead is None else f'{fused_ahead:.1f} m'}"
     left, top, right, bottom = draw.textbbox((4, 4), caption, font=font)
     draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=CAPTION_BACKGROUND)
     draw.text((4, 4), caption, fill=CAPTION_COLOUR, font=font)
