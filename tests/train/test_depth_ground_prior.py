@@ -277,3 +277,20 @@ def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
     assert math.isfinite(result.metrics["train_loss"])
     with pytest.raises(FreespaceInputError, match="gate_weight"):
         DepthTrainConfig(gate_weight=-1.0)
+
+
+def test_error_regions_benchmark_runs(sim, tmp_path, capsys):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / "depth_error_regions.py"
+    spec = importlib.util.spec_from_file_location("depth_error_regions", path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    torch.manual_seed(0)
+    save_checkpoint(tmp_path / "prior", DepthNet(PRIOR_MODEL), metadata={"input_size": [24, 32]})
+    assert module.main(["--checkpoint", str(tmp_path / "prior"), "--data", str(sim), "--split", "train"]) == 0
+    out = capsys.readouterr().out
+    assert "| flat road" in out and "| the rest |" in out
+    regions = module.region_errors(str(tmp_path / "prior"), str(sim), "train", 1, 80.0)
+    assert regions["flat"].any() and (~regions["flat"]).any()  # the simulator's road is the calibrated plane
+    assert module.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(sim)]) == 2
