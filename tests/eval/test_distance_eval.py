@@ -349,3 +349,8 @@ def test_depth_and_fusion_under_a_pitch_error_with_a_ground_prior_network(tmp_pa
     # believed to look further down: the road (and what stands on it) seems nearer
     assert e["depthnet pitch+1.0"] < e["depthnet"]
     assert e["fused pitch+1.0"] in (e["pitch+1.0"], e["depthnet pitch+1.0"])
+    # two worker processes (fresh ones: torch does not survive fork) give the same figures as one
+    ckpt = str(tmp_path / "prior")
+    one = evaluate_distances(2, LEAD_SEED, TELE, pitch_errors_deg=(), depth=False, depth_checkpoint=ckpt)
+    two = evaluate_distances(2, LEAD_SEED, TELE, pitch_errors_deg=(), depth=False, depth_checkpoint=ckpt, workers=2)
+    assert [f.estimates for f in one] == [f.estimates for f in two]

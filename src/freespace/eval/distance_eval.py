@@ -72,6 +72,7 @@ from __future__ import annotations
 
 import functools
 import math
+import multiprocessing
 import os
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
@@ -496,7 +497,10 @@ def evaluate_distances(
     jobs = [(seed + i, config, corridor_m, tuple(pitch_errors_deg), depth, ckpt) for i in range(n)]
     if workers == 1:
         return [_evaluate_job(job) for job in jobs]
-    with ProcessPoolExecutor(max_workers=min(workers, n, os.cpu_count() or 1)) as pool:
+    # With a depth network, fresh ("spawn") workers: a forked child would inherit the parent's torch, thread pool
+    # and loaded model, and torch's OpenMP pool does not survive fork (the workers hang on their first forward).
+    context = multiprocessing.get_context("spawn") if ckpt is not None else None
+    with ProcessPoolExecutor(max_workers=min(workers, n, os.cpu_count() or 1), mp_context=context) as pool:
         return list(pool.map(_evaluate_job, jobs, chunksize=max(1, n // (4 * workers))))
 
 
