@@ -267,7 +267,7 @@ def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
     assert float(loss.detach()) == pytest.approx(want, rel=1e-5)
     loss.backward()
     assert float(logits.grad[0, 0, 0, 3]) == 0.0
-    assert float(gate_loss(logits, ground, torch.zeros_like(target))) == 0.0
+    assert float(gate_loss(logits, ground, torch.zeros_like(target)).detach()) == 0.0
     with pytest.raises(FreespaceInputError, match="match"):
         gate_loss(logits, ground[..., :2], target)
     config = dataclasses.replace(PRIOR, gate_weight=0.5, iterations=2)
