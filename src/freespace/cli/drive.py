@@ -6,7 +6,9 @@ stride 16, 360 x 640 frames). Under ``torchrun`` the same ``train`` command runs
 
 ``measure`` turns a segmentation (a freespace checkpoint, or any segmentation ONNX model through onnxruntime) and a
 camera calibration into metres: the free distance ahead in the ego lane (or a vehicle-wide corridor of a binary
-drivable map) and the free-space boundary's distance per image column (:mod:`freespace.eval.measure`).
+drivable map) and the free-space boundary's distance per image column (:mod:`freespace.eval.measure`). With
+``--depth-checkpoint`` a depth network's map adds the depth and the fused distances (``FusionRule``); a
+ground-prior DepthNet is fed the same ``--calib``.
 """
 
 from __future__ import annotations
