@@ -19,3 +19,16 @@ def shared_data() -> Path:
             pytest.fail(f"CI is set but the shared sample data folder {SHARED_DATA} is missing")
         pytest.skip(f"shared sample data not found at {SHARED_DATA}")
     return SHARED_DATA
+
+
+@pytest.fixture(scope="module")
+def one_torch_thread():
+    """One torch intra-op thread for a test module, restored afterwards: the shared CPU cores are busy, and
+    thread hand-offs cost more than the tiny convolutions of the unit tests. Use it with
+    ``pytestmark = pytest.mark.usefixtures("one_torch_thread")``."""
+    import torch
+
+    before = torch.get_num_threads()
+    torch.set_num_threads(1)
+    yield
+    torch.set_num_threads(before)

@@ -25,13 +25,7 @@ F, CY, CAM_H = 40.0, 7.5, 1.5  # level camera: row v sees the road at CAM_H * F 
 # free_ahead stops at the near edge of the first non-free pixel's footprint: for row v, CAM_H * F / (v + 0.5 - CY)
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class BottomHalf(nn.Module):

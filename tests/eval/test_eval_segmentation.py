@@ -28,13 +28,7 @@ from freespace.models.checkpoint import save_checkpoint
 H, W = 8, 12
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class RedIsEgoLane(nn.Module):

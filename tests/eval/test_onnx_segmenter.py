@@ -25,13 +25,7 @@ pytest.importorskip("onnxruntime")
 H, W = 16, 24
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 class BottomHalf(nn.Module):

@@ -26,14 +26,7 @@ TINY = {
 HEAD = {"aspp_channels": 32, "decoder_channels": 32, "low_level_channels": 16}
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """Tiny convolutions spend more time handing work between threads than computing it (badly so on a busy
-    machine), so these tests run on one intra-op thread; the setting is restored afterwards."""
-    saved = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(saved)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def tiny(backbone: str, seed: int = 0, **overrides) -> DeepLabV3Plus:

@@ -15,12 +15,7 @@ TINY = DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8))
 TINY_RESNET = DepthNetConfig(backbone="resnet", resnet_depth=18, resnet_layers=(1, 1, 1, 1), decoder_channels=(8, 8, 8))
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _model(config: DepthNetConfig = TINY, seed: int = 0) -> DepthNet:

@@ -23,13 +23,7 @@ H, W = 32, 48
 TINY_DEEPLAB = {"width": 0.25, "aspp_channels": 8, "low_level_channels": 8, "decoder_channels": 8, "aspp_rates": [1, 2]}
 
 
-@pytest.fixture(scope="module", autouse=True)
-def one_thread():
-    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 def _session(path: Path):

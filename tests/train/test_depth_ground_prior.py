@@ -29,12 +29,7 @@ PRIOR_MODEL = DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8), ground_prio
 PRIOR = DepthTrainConfig(model=PRIOR_MODEL, input_size=(24, 32), batch_size=2, iterations=3, log_every=1)
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

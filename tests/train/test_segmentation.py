@@ -77,13 +77,7 @@ def write_bdd(root: Path, n_train: int = 6, n_val: int = 2, seed: int = 0) -> Pa
     return root
 
 
-@pytest.fixture(autouse=True)
-def one_thread():
-    """One torch thread: the shared CPU cores are busy, and thread hand-offs cost more than the tiny convolutions."""
-    before = torch.get_num_threads()
-    torch.set_num_threads(1)
-    yield
-    torch.set_num_threads(before)
+pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")

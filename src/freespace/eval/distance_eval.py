@@ -83,7 +83,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.measure import DEPTH_MAX_HEIGHT_M, FusionRule, depth_free_ahead, fuse_distances
+from freespace.eval.measure import DEPTH_MAX_HEIGHT_M, depth_free_ahead, fuse_distance
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, free_ahead
 from freespace.geometry.ground import ground_distance, ground_to_pixel, pixel_to_ground
@@ -392,24 +392,20 @@ def estimate_free_ahead(
         estimates["depth"] = depth_free_ahead(camera, class_map, frame.depth, {EGO_LANE}, corridor_m)
     if depth_checkpoint is not None:
         predictor = _depth_predictor(str(depth_checkpoint))
-        plain = None
+        # A network that reads no calibration gives one depth map whatever the pitch is believed to be.
+        plain = None if predictor.needs_camera else predictor.predict(frame.image)
         for error in (0.0, *pitch_errors_deg):
             # The whole system believes the pitch: the geometry, the depth back-projection and, for a
             # ground-prior network, the prior it is fed.
             believed = camera if error == 0.0 else camera.with_pitch(camera.pitch_rad + math.radians(error))
-            if predictor.needs_camera or plain is None:
-                predicted = predictor.predict(frame.image, believed)
-                predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
-                plain = plain if predictor.needs_camera else predicted
-            else:
-                predicted = plain
+            predicted = predictor.predict(frame.image, believed) if plain is None else plain.copy()
+            predicted[hood] = 0.0  # no depth on the car's own hood (the mask the geometry ignores too)
             net = depth_free_ahead(believed, class_map, predicted, {EGO_LANE}, corridor_m)
-            geometry = estimates["geometry" if error == 0.0 else pitch_method(error)]
-            as_array = [np.array([np.nan if v is None else v], np.float64) for v in (geometry, net)]
-            fused, _ = fuse_distances(*as_array, FusionRule())
             suffix = "" if error == 0.0 else f" {pitch_method(error)}"
             estimates[f"depthnet{suffix}"] = net
-            estimates[f"fused{suffix}"] = None if not np.isfinite(fused[0]) else float(fused[0])
+            estimates[f"fused{suffix}"] = fuse_distance(
+                estimates["geometry" if error == 0.0 else pitch_method(error)], net
+            )
     return estimates, camera, hood
 
 

@@ -125,6 +125,13 @@ def fuse_distances(
     return fused, source
 
 
+def fuse_distance(geometry_m: float | None, depth_m: float | None, rule: FusionRule | None = None) -> float | None:
+    """:func:`fuse_distances` of one pair of distances (metres, None: none); None when neither is there."""
+    pair = [np.array([np.nan if v is None else v], np.float64) for v in (geometry_m, depth_m)]
+    fused, _ = fuse_distances(*pair, rule)
+    return float(fused[0]) if np.isfinite(fused[0]) else None
+
+
 def depth_ground_distance(camera: RoadCamera, depth_m: np.ndarray) -> np.ndarray:
     """Longitudinal road distance Y of every pixel of a metric depth map, without the flat-ground assumption.
 
@@ -401,9 +408,7 @@ def measure_free_space(
         if ignore_mask is not None:
             z[np.asarray(ignore_mask, dtype=bool)] = 0.0
         ahead_depth = depth_free_ahead(camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m)
-        pair = [np.array([np.nan if v is None else v], np.float64) for v in (ahead, ahead_depth)]
-        both, _ = fuse_distances(*pair, fusion)
-        ahead_fused = float(both[0]) if np.isfinite(both[0]) else None
+        ahead_fused = fuse_distance(ahead, ahead_depth, fusion)
         height, width = camera.shape
         has = rows < height
         depth_d = np.full(width, np.nan)
@@ -565,6 +570,7 @@ __all__ = [
     "depth_free_ahead",
     "depth_ground_distance",
     "draw_measurement",
+    "fuse_distance",
     "fuse_distances",
     "measure_free_space",
     "ring_points",

@@ -188,6 +188,13 @@ def depth_from_logits(x: torch.Tensor, min_depth: float, max_depth: float, outpu
     raise FreespaceInputError(f"output must be one of {OUTPUTS}, got {output!r}")
 
 
+def road_depth(ground: torch.Tensor, min_depth: float, max_depth: float) -> torch.Tensor:
+    """Depth of the flat road (metres, clipped to [min_depth, max_depth]) of its inverse depth ``ground``
+    (1 / metres, any shape); ``max_depth`` where there is no ground (``ground <= 0``)."""
+    road = torch.where(ground > 0, 1.0 / torch.clamp(ground, min=1e-12), torch.full_like(ground, max_depth))
+    return torch.clamp(road, min_depth, max_depth)
+
+
 def logit_of_depth(depth: float, min_depth: float, max_depth: float, output: str = "disparity") -> float:
     """The logit whose :func:`depth_from_logits` is ``depth`` (metres, strictly inside the range)."""
     if not min_depth < depth < max_depth:
@@ -415,9 +422,7 @@ class DepthNet(nn.Module):
             return free
         if ground is None:
             raise FreespaceInputError("decoding a ground-prior DepthNet's output needs its ground map")
-        g = ground.to(free.dtype)
-        road = torch.where(g > 0, 1.0 / torch.clamp(g, min=1e-12), torch.full_like(g, c.max_depth_m))
-        road = torch.clamp(road, c.min_depth_m, c.max_depth_m)  # (B, 1, H, W) metres
+        road = road_depth(ground.to(free.dtype), c.min_depth_m, c.max_depth_m)  # (B, 1, H, W) metres
         gate = torch.sigmoid(out[:, 1:2])
         return torch.exp(gate * torch.log(road) + (1.0 - gate) * torch.log(free))
 
@@ -448,4 +453,5 @@ __all__ = [
     "DepthNetConfig",
     "depth_from_logits",
     "logit_of_depth",
+    "road_depth",
 ]

@@ -80,7 +80,7 @@ from freespace.core.errors import FreespaceInputError
 from freespace.eval.segmentation import resize_image
 from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
-from freespace.models.depthnet import DepthNet, DepthNetConfig
+from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
 from freespace.train._common import (
     _float,
@@ -341,9 +341,8 @@ def gate_loss(
         )
     gt = target.to(gate_logits.dtype)
     valid = torch.isfinite(gt) & (gt > 0)
-    g = ground.to(gate_logits.dtype)
-    road = torch.where(g > 0, 1.0 / torch.clamp(g, min=1e-12), torch.full_like(g, clip[1])).clamp(*clip)
-    right = (torch.abs(torch.where(valid, gt, road) - road) <= tolerance * torch.where(valid, gt, road)).to(g.dtype)
+    road = road_depth(ground.to(gate_logits.dtype), *clip)
+    right = (torch.abs(torch.where(valid, gt, road) - road) <= tolerance * torch.where(valid, gt, road)).to(gt.dtype)
     bce = torch.nn.functional.binary_cross_entropy_with_logits(gate_logits, right, reduction="none")
     n = valid.sum()
     return torch.where(valid, bce, torch.zeros_like(bce)).sum() / torch.clamp(n, min=1)
