@@ -258,3 +258,13 @@ def test_depth_reference_and_the_adam_loop_reach_the_checkpoint(tiny, tmp_path, 
     capsys.readouterr()
     assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--json"]) == 0
     assert json.loads(capsys.readouterr().out)[0]["n"] == 2
+
+
+def test_depth_clip_reaches_the_checkpoint_and_a_bad_one_is_refused(tiny, tmp_path, capsys):
+    out = tmp_path / "clip"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--epochs", "1", "--batch-size", "4"]
+    assert main([*args, "--out", str(out), "--depth-reference", "frame_mean", "--depth-clip", "-0.3", "0.1"]) == 0
+    assert json.loads((out / "model.json").read_text())["config"]["depth_clip"] == [-0.3, 0.1]
+    capsys.readouterr()
+    assert main([*args, "--out", str(tmp_path / "bad"), "--depth-clip", "0.1", "-0.3"]) == 2
+    assert "depth_clip" in capsys.readouterr().err and not (tmp_path / "bad").exists()

@@ -136,6 +136,10 @@ def test_config_resolves_and_is_frozen(small_grid):
         {"classes": ("a", "a")},
         {"grid": GridSpec(x_min=0.0, x_max=0.09, y_min=0.0, y_max=0.5)},  # 9 cells wide: too small
         {"depth_reference": "plane"},
+        {"depth_clip": (0.1, -0.3)},
+        {"depth_clip": (0.0,)},
+        {"depth_clip": (-0.3, float("inf"))},
+        {"depth_clip": "narrow"},
     ],
 )
 def test_config_errors(kwargs):
@@ -233,3 +237,25 @@ def test_fence_plane_depth_reference_by_hand(make_cgmnet):
     net = make_cgmnet(depth_reference="fence_plane")
     with torch.no_grad():
         assert torch.isfinite(net(torch.zeros(1, 2, *net.config.input_shape[1:]))).all()
+
+
+def test_depth_clip_by_hand(make_cgmnet, small_grid):
+    """The clamp acts on channel 1 after the reference, on cells with depth only; the config carries it."""
+    x = torch.zeros(1, 2, *small_grid.shape[1:])
+    x[0, :, 1, 1] = torch.tensor([4.0, 0.5])
+    x[0, :, 2, 5] = torch.tensor([1.0, 1.0])
+    x[0, :, 3, 7] = torch.tensor([9.0, 2.5])  # mean depth 4 / 3 m: -0.83, -0.33 and +1.17 m from it
+    f = cgm_features(x, "none", "frame_mean", depth_clip=(-0.3, 0.1))
+    assert f[0, 1, 1, 1].item() == pytest.approx(-0.3) and f[0, 1, 2, 5].item() == pytest.approx(-0.3)
+    assert f[0, 1, 3, 7].item() == pytest.approx(0.1) and f[0, 1, 0, 0].item() == 0.0  # empty cells stay 0
+    torch.testing.assert_close(f[:, 0], x[:, 0])  # channel 0 untouched
+    s = cgm_features(x, "none", "sensor", depth_clip=(0.0, 1.2))
+    assert s[0, 1, 3, 7].item() == pytest.approx(1.2) and s[0, 1, 1, 1].item() == pytest.approx(0.5)
+    net = make_cgmnet(depth_reference="frame_mean", depth_clip=[-0.3, 0.1])  # a JSON list is accepted
+    assert net.config.depth_clip == (-0.3, 0.1)
+    assert net.normalize(x)[0, 1, 3, 7].item() == pytest.approx(0.1)
+    (_, m1), _ = channel_statistics(x, "none", "frame_mean", depth_clip=(-0.3, 0.1))
+    (_, m0), _ = channel_statistics(x, "none", "frame_mean")
+    assert m1 == pytest.approx((-0.3 - 0.3 + 0.1) / x[0, 0].numel()) and m0 == pytest.approx(0.0, abs=1e-9)
+    with pytest.raises(FreespaceInputError, match="depth_clip"):
+        channel_statistics(x, depth_clip=(1.0, 1.0))

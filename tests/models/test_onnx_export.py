@@ -52,9 +52,11 @@ def test_fence_plane_cgmnet_is_refused(tmp_path, make_cgmnet):
     assert not (tmp_path / "cgm.onnx").exists()
 
 
-@pytest.mark.parametrize("depth_reference", ["sensor", "frame_mean"])
-def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference):
-    model = make_cgmnet(depth_reference=depth_reference).to(
+@pytest.mark.parametrize(
+    ("depth_reference", "depth_clip"), [("sensor", None), ("frame_mean", None), ("frame_mean", (-0.3, 0.1))]
+)
+def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference, depth_clip):
+    model = make_cgmnet(depth_reference=depth_reference, depth_clip=depth_clip).to(
         device
     )  # exported on its own device, verified on onnxruntime's CPU
     model.train()

@@ -54,6 +54,15 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="CGMNet: depth channel from the sensor (default, the paper's), from each map's mean depth, or from "
         "each map's fitted fence plane (not exportable to ONNX)",
     )
+    t.add_argument(
+        "--depth-clip",
+        type=float,
+        nargs=2,
+        metavar=("LO", "HI"),
+        default=None,
+        help="CGMNet: clamp the depth channel to [LO, HI] metres after its reference (e.g. -0.3 0.1 with "
+        "fence_plane: heads up to 30 cm out, everything 10 cm behind the face alike); default: no clamp",
+    )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -131,6 +140,7 @@ def run_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         log=lambda line: print(line, file=sys.stderr, flush=True),
         depth_reference=args.depth_reference,
+        depth_clip=None if args.depth_clip is None else tuple(args.depth_clip),
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

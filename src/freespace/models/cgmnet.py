@@ -52,7 +52,11 @@ DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean", "fence_plane")
 
 
 def cgm_features(
-    x: torch.Tensor, count_transform: str, depth_reference: str = "sensor", grid: GridSpec | None = None
+    x: torch.Tensor,
+    count_transform: str,
+    depth_reference: str = "sensor",
+    grid: GridSpec | None = None,
+    depth_clip: tuple[float, float] | None = None,
 ) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
@@ -64,6 +68,12 @@ def cgm_features(
     map's fence plane at the cell (:func:`fence_plane_depth` on ``grid``; negative: in front of the fence,
     towards the sensor), empty cells at 0, so that the fence's distance and the sensor's yaw and pitch are gone
     and a head's protrusion is the channel's value itself.
+
+    ``depth_clip`` (lo, hi), metres, then clamps channel 1 of every cell with depth to [lo, hi] (empty cells stay
+    0). With a relative reference it keeps the band where a collision is decided: (-0.3, 0.1) around the fence
+    plane keeps a head's protrusion to 30 cm and reads everything more than 10 cm behind the face (cow bodies, the
+    back wall) as "behind", so that their depths neither dominate the channel's standardisation nor are there to
+    be memorised.
 
     Raises:
         FreespaceInputError: "fence_plane" without ``grid``.
@@ -81,6 +91,8 @@ def cgm_features(
         else:
             ref = fence_plane_depth(x, grid)
         c1 = (c1 - ref) * seen
+    if depth_clip is not None:
+        c1 = c1.clamp(depth_clip[0], depth_clip[1]) * (x[:, 1:] > 0).to(c1.dtype)
     return torch.cat([c0, c1], dim=1)
 
 
@@ -99,6 +111,21 @@ def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec) -> torch.Tensor:
         if plane is not None:
             out[i, 0] = plane.grid_depth(grid)
     return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
+
+
+def check_depth_clip(value: object, name: str) -> tuple[float, float] | None:
+    """``value`` as a (lo, hi) pair of finite floats with lo < hi (metres), or None.
+
+    Raises:
+        FreespaceInputError: anything else, named ``name``.
+    """
+    if value is None:
+        return None
+    ok = isinstance(value, tuple | list) and len(value) == 2
+    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in value)
+    if not ok or not value[0] < value[1]:
+        raise FreespaceInputError(f"{name} must be two finite numbers lo < hi (metres) or null, got {value!r}")
+    return (float(value[0]), float(value[1]))
 
 
 def _feature_size(n: int) -> int:
@@ -129,6 +156,8 @@ class CGMNetConfig:
             "sensor" (the paper's CGM, metres from the sensor), "frame_mean" (metres from the map's mean depth) or
             "fence_plane" (metres from the map's fitted fence plane; not exportable to ONNX: the plane is fitted
             outside the graph).
+        depth_clip: None, or (lo, hi) in metres: channel 1 of the cells with depth is clamped to [lo, hi] after
+            the depth reference (:func:`cgm_features`). None (the paper's CGM) leaves it as it is.
     """
 
     grid: GridSpec = GridSpec()
@@ -142,9 +171,11 @@ class CGMNetConfig:
     dropout: float = 0.5
     classes: tuple[str, ...] = ("no_collision", "collision")
     depth_reference: DepthReference = "sensor"
+    depth_clip: tuple[float, float] | None = None
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
+        object.__setattr__(self, "depth_clip", check_depth_clip(self.depth_clip, f"{owner}.depth_clip"))
         if self.depth_reference not in DEPTH_REFERENCES:
             raise FreespaceInputError(
                 f"{owner}.depth_reference must be one of {DEPTH_REFERENCES}, got {self.depth_reference!r}"
@@ -229,7 +260,7 @@ class CGMNet(nn.Module):
         The input is cast to the model's float dtype (float32 unless ``.double()``/``.half()`` was called).
         """
         c = self.config
-        x = cgm_features(x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid)
+        x = cgm_features(x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid, c.depth_clip)
         return (x - self.mean) / self.std
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
@@ -254,6 +285,7 @@ def channel_statistics(
     count_transform: CountTransform = "log1p",
     depth_reference: DepthReference = "sensor",
     grid: GridSpec | None = None,
+    depth_clip: tuple[float, float] | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Per-channel (mean, std) of a training set of CGMs after :func:`cgm_features`, for ``CGMNetConfig``.
 
@@ -262,6 +294,7 @@ def channel_statistics(
         count_transform: "log1p" or "none", as the config will use.
         depth_reference: "sensor", "frame_mean" or "fence_plane", as the config will use.
         grid: the CGMs' grid ("fence_plane" needs it).
+        depth_clip: channel 1's clamp (metres) or None, as the config will use.
 
     Returns:
         ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
@@ -273,7 +306,8 @@ def channel_statistics(
         raise FreespaceInputError(f"count_transform must be one of {COUNT_TRANSFORMS}, got {count_transform!r}")
     if depth_reference not in DEPTH_REFERENCES:
         raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
-    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid)
+    depth_clip = check_depth_clip(depth_clip, "depth_clip")
+    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
     if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):

@@ -133,10 +133,11 @@ def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
                 "by a Hough vote outside the graph (train with 'sensor' or 'frame_mean' to export)"
             )
         kind = "cgm_counts" if config.input_kind == "counts" else "cgm_log_odds"
+        clip = "" if config.depth_clip is None else f", clamped to {list(config.depth_clip)} m"
         note = (
             f"feed raw CGMs (channel 0 {'hit counts' if kind == 'cgm_counts' else 'log-odds'}, channel 1 mean depth "
             f"in metres); inside: count transform {config.count_transform!r} on channel 0, depth reference "
-            f"{config.depth_reference!r} on channel 1, then (x - {mean}) / {std}"
+            f"{config.depth_reference!r} on channel 1{clip}, then (x - {mean}) / {std}"
         )
         return kind, "NCHW", 1.0, note
     if name == "voxnet":

@@ -33,13 +33,15 @@ def train_collision_model(
     resume: bool = False,
     log: Callable[[str], None] | None = print,
     depth_reference: DepthReference = "sensor",
+    depth_clip: tuple[float, float] | None = None,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
     CGMNet's input normalisation comes from the training split's channel statistics and is stored with its
     weights; VoxNet's grid region is stored in the checkpoint's metadata. The rule is tuned on the training split
     and saved as ``rule.json`` (returns None: it has no learning curve). ``depth_reference`` is CGMNet's
-    (:class:`~freespace.models.cgmnet.CGMNetConfig`): "sensor" (the paper's) or "frame_mean".
+    (:class:`~freespace.models.cgmnet.CGMNetConfig`): "sensor" (the paper's), "frame_mean" or "fence_plane";
+    ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none).
     """
     from freespace.models import channel_statistics, create_model
     from freespace.models.rule import FenceRule
@@ -60,9 +62,11 @@ def train_collision_model(
     torch.manual_seed(config.seed)  # initial weights
     if kind == "cgmnet":
         mean, std = channel_statistics(
-            torch.from_numpy(data.train.cgm), depth_reference=depth_reference, grid=data.spec
+            torch.from_numpy(data.train.cgm), depth_reference=depth_reference, grid=data.spec, depth_clip=depth_clip
         )
-        model = create_model("cgmnet", grid=data.spec, mean=mean, std=std, depth_reference=depth_reference)
+        model = create_model(
+            "cgmnet", grid=data.spec, mean=mean, std=std, depth_reference=depth_reference, depth_clip=depth_clip
+        )
     else:
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
     metadata = {"grid_spec": data.spec.to_dict(), "data": str(data.path), "data_card": data.card}
