@@ -268,3 +268,6 @@ def test_depth_clip_reaches_the_checkpoint_and_a_bad_one_is_refused(tiny, tmp_pa
     capsys.readouterr()
     assert main([*args, "--out", str(tmp_path / "bad"), "--depth-clip", "0.1", "-0.3"]) == 2
     assert "depth_clip" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+    vox = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "vox")]
+    assert main([*vox, "--depth-clip", "-0.3", "0.1"]) == 2
+    assert "CGMNet's options" in capsys.readouterr().err and not (tmp_path / "vox").exists()

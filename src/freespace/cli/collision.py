@@ -119,6 +119,9 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.classifier import TrainConfig
     from freespace.train.collision import train_collision_model
 
+    if args.model != "cgmnet" and (args.depth_reference != "sensor" or args.depth_clip is not None):
+        error(f"--depth-reference and --depth-clip are CGMNet's options; {args.model} has no depth channel")
+        return EXIT_USAGE
     data = load_barn_dataset(args.data)
     config = TrainConfig(
         epochs=args.epochs,
