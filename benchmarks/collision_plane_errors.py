@@ -1,0 +1,84 @@
+"""How often the fence plane is wrong, and what that costs the collision models.
+
+For each frame of a barn data set split, :func:`freespace.grid.plane.fit_fence_plane` is fitted to its CGM and
+its depth on the optical axis (``a``, metres) is compared with the simulator's true front face there
+(``fence_distance_m`` in the frame's metadata). Frames whose plane is more than ``--tolerance`` off are "bad
+plane" frames; the script prints how many there are (split by where the wrong plane lies and by fence kind),
+and each checkpoint's accuracy on the good-plane and bad-plane frames, hard cases apart. Never asserts.
+
+Usage: ``python benchmarks/collision_plane_errors.py --data paper/data --checkpoint paper/cgmnet_fpc [more...]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+
+import numpy as np
+
+from freespace.core.errors import FreespaceError
+from freespace.eval.collision import load_collision_model
+from freespace.grid.plane import fit_fence_plane
+from freespace.io.barn import load_barn_dataset
+
+
+def plane_errors(split: object, spec: object) -> np.ndarray:
+    """(N,) fitted minus true depth of the fence face on the optical axis, metres (NaN: no plane, no truth)."""
+    out = np.full(len(split.labels), np.nan)
+    for i, (cgm, frame) in enumerate(zip(split.cgm, split.frames, strict=True)):
+        plane = fit_fence_plane(cgm, spec)
+        truth = frame.get("fence_distance_m")
+        if plane is not None and truth is not None:
+            out[i] = plane.a - float(truth)
+    return out
+
+
+def _pct(ok: np.ndarray) -> str:
+    return f"{100 * ok.mean():.1f} %" if len(ok) else "-"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True, help="a data set from `freespace barn generate`")
+    parser.add_argument("--checkpoint", nargs="*", default=[], help="collision models to split the accuracy of")
+    parser.add_argument("--split", default="test", choices=("test", "train"))
+    parser.add_argument("--tolerance", type=float, default=0.02, help="metres (default 0.02)")
+    args = parser.parse_args(argv)
+    try:
+        data = load_barn_dataset(args.data)
+        split = data.test if args.split == "test" else data.train
+        err = plane_errors(split, data.spec)
+        models = [load_collision_model(p) for p in args.checkpoint]
+    except FreespaceError as exc:
+        print(f"collision_plane_errors: error: {exc}", file=sys.stderr)
+        return 2
+    bad = ~(np.abs(err) <= args.tolerance)  # NaN counts as bad
+    kinds = [str(f.get("fence_kind")) for f in split.frames]
+    hard = np.array([bool(f.get("hard_case")) for f in split.frames])
+    n = len(err)
+    print(f"{args.split} split: {n} frames; fitted plane more than {100 * args.tolerance:.0f} cm off the true face")
+    print(f"on the optical axis: {int(bad.sum())} ({100 * bad.mean():.1f} %)")
+    print(f"- behind the face (back wall, cows): {int((err > args.tolerance).sum())}")
+    print(f"- in front of it (feed, heads, floor): {int((err < -args.tolerance).sum())}")
+    print(f"- no plane: {int(np.isnan(err).sum())}")
+    print(f"median |error| of the good ones: {1000 * np.median(np.abs(err[~bad])):.1f} mm\n")
+    all_kinds, bad_kinds = Counter(kinds), Counter(k for k, b in zip(kinds, bad, strict=True) if b)
+    print("| fence kind | frames | bad plane |")
+    print("|---|---:|---:|")
+    for k in sorted(all_kinds):
+        print(f"| {k} | {all_kinds[k]} | {bad_kinds[k]} ({100 * bad_kinds[k] / all_kinds[k]:.0f} %) |")
+    if not models:
+        return 0
+    print("\n| model | all | good plane | good, not hard | good, hard | bad plane | bad, not hard | bad, hard |")
+    print("|---|---:|---:|---:|---:|---:|---:|---:|")
+    labels = np.asarray(split.labels)
+    for path, model in zip(args.checkpoint, models, strict=True):
+        ok = (model.predict_proba(model.inputs_from_split(split)) >= 0.5).astype(int) == labels
+        cells = [ok, ok[~bad], ok[~bad & ~hard], ok[~bad & hard], ok[bad], ok[bad & ~hard], ok[bad & hard]]
+        print(f"| {model.kind} ({path}) | " + " | ".join(f"{_pct(c)} ({len(c)})" for c in cells) + " |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
