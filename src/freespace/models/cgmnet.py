@@ -82,8 +82,10 @@ def cgm_features(
     if count_transform == "log1p":
         # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
         c0 = torch.log1p(c0.clamp_min(0))
+    if depth_reference == "sensor" and depth_clip is None:
+        return torch.cat([c0, c1], dim=1)  # the paper's CGM
+    seen = (c1 > 0).to(c1.dtype)  # cells with depth
     if depth_reference in ("frame_mean", "fence_plane"):
-        seen = (c1 > 0).to(c1.dtype)
         if depth_reference == "frame_mean":
             ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
         elif grid is None:
@@ -92,7 +94,7 @@ def cgm_features(
             ref = fence_plane_depth(x, grid)
         c1 = (c1 - ref) * seen
     if depth_clip is not None:
-        c1 = c1.clamp(depth_clip[0], depth_clip[1]) * (x[:, 1:] > 0).to(c1.dtype)
+        c1 = c1.clamp(depth_clip[0], depth_clip[1]) * seen
     return torch.cat([c0, c1], dim=1)
 
 
@@ -113,19 +115,18 @@ def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec) -> torch.Tensor:
     return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
 
 
-def check_depth_clip(value: object, name: str) -> tuple[float, float] | None:
-    """``value`` as a (lo, hi) pair of finite floats with lo < hi (metres), or None.
+def check_depth_clip(owner: str, value: object) -> tuple[float, float] | None:
+    """``value`` (``owner``'s depth_clip) as a (lo, hi) pair of finite floats with lo < hi (metres), or None.
 
     Raises:
-        FreespaceInputError: anything else, named ``name``.
+        FreespaceInputError: anything else.
     """
     if value is None:
         return None
-    ok = isinstance(value, tuple | list) and len(value) == 2
-    ok = ok and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in value)
-    if not ok or not value[0] < value[1]:
-        raise FreespaceInputError(f"{name} must be two finite numbers lo < hi (metres) or null, got {value!r}")
-    return (float(value[0]), float(value[1]))
+    lo, hi = float_tuple(owner, "depth_clip", value, 2)
+    if not lo < hi:
+        raise FreespaceInputError(f"{owner}.depth_clip must be lo < hi (metres), got {value!r}")
+    return (lo, hi)
 
 
 def _feature_size(n: int) -> int:
@@ -175,7 +176,7 @@ class CGMNetConfig:
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
-        object.__setattr__(self, "depth_clip", check_depth_clip(self.depth_clip, f"{owner}.depth_clip"))
+        object.__setattr__(self, "depth_clip", check_depth_clip(owner, self.depth_clip))
         if self.depth_reference not in DEPTH_REFERENCES:
             raise FreespaceInputError(
                 f"{owner}.depth_reference must be one of {DEPTH_REFERENCES}, got {self.depth_reference!r}"
@@ -306,7 +307,7 @@ def channel_statistics(
         raise FreespaceInputError(f"count_transform must be one of {COUNT_TRANSFORMS}, got {count_transform!r}")
     if depth_reference not in DEPTH_REFERENCES:
         raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
-    depth_clip = check_depth_clip(depth_clip, "depth_clip")
+    depth_clip = check_depth_clip("channel_statistics", depth_clip)
     x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
