@@ -4,7 +4,10 @@ For each frame of a barn data set split, :func:`freespace.grid.plane.fit_fence_p
 its depth on the optical axis (``a``, metres) is compared with the simulator's true front face there
 (``fence_distance_m`` in the frame's metadata). Frames whose plane is more than ``--tolerance`` off are "bad
 plane" frames; the script prints how many there are (split by where the wrong plane lies and by fence kind),
-and each checkpoint's accuracy on the good-plane and bad-plane frames, hard cases apart. Never asserts.
+and each checkpoint's accuracy on the good-plane and bad-plane frames, hard cases apart. As a baseline in the
+same run it also counts the bad planes of the plain vote: every occupied cell votes and the largest vote wins
+(``max_slope_x = max_slope_y = inf``, ``candidates = 1``; the fit before the surface filter and the
+selection). Never asserts.
 
 Usage: ``python benchmarks/collision_plane_errors.py --data paper/data --checkpoint paper/cgmnet_fpc [more...]``
 """
@@ -22,12 +25,18 @@ from freespace.eval.collision import load_collision_model
 from freespace.grid.plane import fit_fence_plane
 from freespace.io.barn import load_barn_dataset
 
+#: fit_fence_plane options of the plain vote (the baseline).
+PLAIN_VOTE: dict[str, float] = {"max_slope_x": float("inf"), "max_slope_y": float("inf"), "candidates": 1}
 
-def plane_errors(split: object, spec: object) -> np.ndarray:
-    """(N,) fitted minus true depth of the fence face on the optical axis, metres (NaN: no plane, no truth)."""
+
+def plane_errors(split: object, spec: object, **options: float) -> np.ndarray:
+    """(N,) fitted minus true depth of the fence face on the optical axis, metres (NaN: no plane, no truth).
+
+    ``options`` go to :func:`fit_fence_plane`.
+    """
     out = np.full(len(split.labels), np.nan)
     for i, (cgm, frame) in enumerate(zip(split.cgm, split.frames, strict=True)):
-        plane = fit_fence_plane(cgm, spec)
+        plane = fit_fence_plane(cgm, spec, **options)
         truth = frame.get("fence_distance_m")
         if plane is not None and truth is not None:
             out[i] = plane.a - float(truth)
@@ -49,6 +58,7 @@ def main(argv: list[str] | None = None) -> int:
         data = load_barn_dataset(args.data)
         split = data.test if args.split == "test" else data.train
         err = plane_errors(split, data.spec)
+        err_plain = plane_errors(split, data.spec, **PLAIN_VOTE)
         models = [load_collision_model(p) for p in args.checkpoint]
     except FreespaceError as exc:
         print(f"collision_plane_errors: error: {exc}", file=sys.stderr)
@@ -62,12 +72,20 @@ def main(argv: list[str] | None = None) -> int:
     print(f"- behind the face (back wall, cows): {int((err > args.tolerance).sum())}")
     print(f"- in front of it (feed, heads, floor): {int((err < -args.tolerance).sum())}")
     print(f"- no plane: {int(np.isnan(err).sum())}")
-    print(f"median |error| of the good ones: {1000 * np.median(np.abs(err[~bad])):.1f} mm\n")
+    print(f"median |error| of the good ones: {1000 * np.median(np.abs(err[~bad])):.1f} mm")
+    bad_plain = ~(np.abs(err_plain) <= args.tolerance)
+    print(
+        f"baseline, the plain vote (all cells, largest vote): {int(bad_plain.sum())} ({100 * bad_plain.mean():.1f} %)"
+    )
+    print(f"bad planes, this fit / the plain vote: {bad.sum() / max(int(bad_plain.sum()), 1):.2f}\n")
     all_kinds, bad_kinds = Counter(kinds), Counter(k for k, b in zip(kinds, bad, strict=True) if b)
-    print("| fence kind | frames | bad plane |")
-    print("|---|---:|---:|")
+    plain_kinds = Counter(k for k, b in zip(kinds, bad_plain, strict=True) if b)
+    print("| fence kind | frames | bad plane | bad plane, plain vote |")
+    print("|---|---:|---:|---:|")
     for k in sorted(all_kinds):
-        print(f"| {k} | {all_kinds[k]} | {bad_kinds[k]} ({100 * bad_kinds[k] / all_kinds[k]:.0f} %) |")
+        share, share_plain = bad_kinds[k] / all_kinds[k], plain_kinds[k] / all_kinds[k]
+        cells = (f"{bad_kinds[k]} ({100 * share:.0f} %)", f"{plain_kinds[k]} ({100 * share_plain:.0f} %)")
+        print(f"| {k} | {all_kinds[k]} | {cells[0]} | {cells[1]} |")
     if not models:
         return 0
     print("\n| model | all | good plane | good, not hard | good, hard | bad plane | bad, not hard | bad, hard |")

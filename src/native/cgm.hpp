@@ -31,16 +31,13 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
 void finalize(const std::uint32_t* count, const double* sum_z, std::int64_t cells, float* out);
 
 // Winner of the fence-plane Hough vote: slope index s = ib * n_c + ic, bin j, and its votes (bins j and j + 1).
-struct PlaneVote {
-    std::int64_t slope, bin, votes;
-};
-
 // The vote of freespace.grid.plane.fit_fence_plane over n cells (x, y, z in metres) and the slope grid
-// b[n_b] x c[n_c]; bins of bin_m from lo, n_bins of them (>= 2). Returns false, leaving out untouched, when a
-// residual falls outside the bins (or is NaN).
+// b[n_b] x c[n_c]; bins of bin_m from lo, n_bins of them (>= 2). For every pair of adjacent bins j, j + 1
+// (n_bins - 1 of them) it writes the most cells any slope pair puts there (votes_out[j]) and that slope pair's
+// index ib * n_c + ic (slope_out[j]). Returns false when a residual falls outside the bins (or is NaN).
 bool plane_vote(const double* x, const double* y, const double* z, std::int64_t n, const double* b,
                 std::int64_t n_b, const double* c, std::int64_t n_c, double lo, double bin_m, std::int64_t n_bins,
-                PlaneVote* out);
+                std::int64_t* votes_out, std::int64_t* slope_out);
 
 // LZF decompression (liblzf format, as used by PCD binary_compressed). Returns bytes written, or -1 on a
 // malformed stream (back-reference before the start, output overrun, truncated input).

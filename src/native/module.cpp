@@ -3,6 +3,7 @@
 #include <nanobind/nanobind.h>
 #include <nanobind/ndarray.h>
 #include <nanobind/stl/string.h>
+#include <nanobind/stl/pair.h>
 #include <nanobind/stl/tuple.h>
 
 #include <cmath>
@@ -218,9 +219,9 @@ const double* vector_f64(const AnyIn& a, const char* name, std::int64_t* n) {
     return static_cast<const double*>(a.data());
 }
 
-std::tuple<std::int64_t, std::int64_t, std::int64_t> py_plane_vote(AnyIn x, AnyIn y, AnyIn z, AnyIn slopes_x,
-                                                                   AnyIn slopes_y, double lo, double bin_m,
-                                                                   std::int64_t n_bins) {
+std::pair<nb::ndarray<nb::numpy, std::int64_t, nb::ndim<1>>, nb::ndarray<nb::numpy, std::int64_t, nb::ndim<1>>>
+py_plane_vote(AnyIn x, AnyIn y, AnyIn z, AnyIn slopes_x, AnyIn slopes_y, double lo, double bin_m,
+              std::int64_t n_bins) {
     std::int64_t n, ny, nz, n_b, n_c;
     const double* px = vector_f64(x, "x", &n);
     const double* py = vector_f64(y, "y", &ny);
@@ -233,14 +234,19 @@ std::tuple<std::int64_t, std::int64_t, std::int64_t> py_plane_vote(AnyIn x, AnyI
         throw std::invalid_argument("plane_vote: lo must be finite and bin_m finite and > 0");
     if (n_bins < 2 || n_bins > (std::int64_t{1} << 24))
         throw std::invalid_argument("plane_vote: n_bins must be in [2, 2^24]");
-    PlaneVote v{};
+    const auto m = static_cast<std::size_t>(n_bins - 1);
+    auto* votes = new std::int64_t[m];
+    auto* slope = new std::int64_t[m];
+    nb::capsule own_votes(votes, [](void* p) noexcept { delete[] static_cast<std::int64_t*>(p); });
+    nb::capsule own_slope(slope, [](void* p) noexcept { delete[] static_cast<std::int64_t*>(p); });
     bool ok;
     {
         nb::gil_scoped_release release;
-        ok = plane_vote(px, py, pz, n, pb, n_b, pc, n_c, lo, bin_m, n_bins, &v);
+        ok = plane_vote(px, py, pz, n, pb, n_b, pc, n_c, lo, bin_m, n_bins, votes, slope);
     }
     if (!ok) throw std::invalid_argument("plane_vote: a residual depth falls outside the bins (or is not finite)");
-    return {v.slope, v.bin, v.votes};
+    return {nb::ndarray<nb::numpy, std::int64_t, nb::ndim<1>>(votes, {m}, own_votes),
+            nb::ndarray<nb::numpy, std::int64_t, nb::ndim<1>>(slope, {m}, own_slope)};
 }
 
 }  // namespace
@@ -264,8 +270,9 @@ NB_MODULE(_native, m) {
           "Write out (2, H, W) float32: count and mean z (0 where empty).");
     m.def("plane_vote", &py_plane_vote, nb::arg("x"), nb::arg("y"), nb::arg("z"), nb::arg("slopes_x"),
           nb::arg("slopes_y"), nb::arg("lo"), nb::arg("bin_m"), nb::arg("n_bins"),
-          "Fence-plane Hough vote over cells x, y, z (float64, metres): (slope index, bin, votes) of the best "
-          "pair of adjacent bins; slope index = i_x * len(slopes_y) + i_y.");
+          "Fence-plane Hough vote over cells x, y, z (float64, metres): (votes, slope), each int64 (n_bins - 1,): "
+          "for every pair of adjacent bins the most cells any slope puts there and that slope's index "
+          "i_x * len(slopes_y) + i_y.");
     m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
           "Decompress an LZF stream that must expand to exactly expected_size bytes.");
 }

@@ -1,7 +1,7 @@
 // The Hough vote of freespace.grid.plane.fit_fence_plane (its NumPy code is the oracle): for every slope pair
-// (b[ib], c[ic]), a histogram of the residual depth r = (z - b x) - c y in bins of bin_m from lo; the winner is
-// the slope pair and bin j with the most cells in bins j and j + 1, the first in (ib, ic, j) order on ties,
-// as numpy.argmax takes it. Same operations in the same order as the NumPy code, so the same bins.
+// (b[ib], c[ic]), a histogram of the residual depth r = (z - b x) - c y in bins of bin_m from lo; for every bin
+// j, the slope pair with the most cells in bins j and j + 1 (the first in (ib, ic) order on ties, as
+// numpy.argmax takes it) and that count. Same operations in the same order as the NumPy code, so the same bins.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -13,7 +13,7 @@ namespace freespace {
 
 bool plane_vote(const double* x, const double* y, const double* z, std::int64_t n, const double* b,
                 std::int64_t n_b, const double* c, std::int64_t n_c, double lo, double bin_m, std::int64_t n_bins,
-                PlaneVote* out) {
+                std::int64_t* votes_out, std::int64_t* slope_out) {
     // Four interleaved histograms: the fence's cells fall in one bin, and one counter incremented back to back
     // would serialise on its memory; the four are summed before the scan.
     const auto nbins = static_cast<std::size_t>(n_bins);
@@ -21,7 +21,10 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
     std::vector<double> q(static_cast<std::size_t>(n));
     std::vector<std::int32_t> k(static_cast<std::size_t>(n));
     const double top = static_cast<double>(n_bins);
-    PlaneVote best{0, 0, -1};
+    for (std::int64_t j = 0; j + 1 < n_bins; ++j) {
+        votes_out[j] = -1;
+        slope_out[j] = 0;
+    }
     for (std::int64_t ib = 0; ib < n_b; ++ib) {
         for (std::int64_t ic = 0; ic < n_c; ++ic) {
             const double bb = b[ib], cc = c[ic];
@@ -49,11 +52,13 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
             const std::int64_t s = ib * n_c + ic;
             for (std::int64_t j = 0; j + 1 < n_bins; ++j) {
                 const std::int64_t votes = std::int64_t{hist[j]} + hist[j + 1];
-                if (votes > best.votes) best = PlaneVote{s, j, votes};
+                if (votes > votes_out[j]) {
+                    votes_out[j] = votes;
+                    slope_out[j] = s;
+                }
             }
         }
     }
-    *out = best;
     return true;
 }
 

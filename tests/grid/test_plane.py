@@ -3,7 +3,7 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map
-from freespace.grid.plane import fit_fence_plane, plane_relative_depth
+from freespace.grid.plane import fit_fence_plane, local_slopes, plane_relative_depth
 
 SPEC = GridSpec()
 
@@ -27,6 +27,48 @@ def test_recovers_a_tilted_fence_plane_beside_floor_and_clutter(a, b, c):
     assert plane.a == pytest.approx(a, abs=0.005)
     assert plane.b == pytest.approx(b, abs=0.01) and plane.c == pytest.approx(c, abs=0.01)
     assert plane.support > 0.6 * plane.cells
+
+
+def fence_before_a_cow(d, rng, n=60_000):
+    """Three rails across the view and two posts at depth d, a cow's flank 0.6 m behind them with more cells
+    than the fence (hidden where the fence is in front), and the alley floor at the bottom."""
+    x = rng.uniform(-0.75, 0.75, n)
+    y = rng.uniform(-0.5, 0.5, n)
+    rail = np.zeros(n, bool)
+    for yc in (-0.3, 0.0, 0.25):
+        rail |= np.abs(y - yc) <= 0.035
+    fence = (rail | (np.abs(np.abs(x) - 0.55) <= 0.05)) & (y < 0.35)
+    flank = ~fence & (np.abs(x) <= 0.45) & (y < 0.35)
+    floor = y >= 0.35
+    z = np.where(fence, d, np.where(flank, d + 0.6 + 0.2 * x**2, d + 0.05 - 3.0 * (y - 0.35)))
+    keep = fence | flank | floor
+    return np.stack([x[keep], y[keep], z[keep]], axis=1), int(fence.sum()), int(flank.sum())
+
+
+def test_picks_the_fence_over_a_larger_cow_behind_it():
+    """The largest vote is the cow; the rows and columns the fence spans, with the cow behind it, win."""
+    cloud, n_fence, n_flank = fence_before_a_cow(0.8, np.random.default_rng(3))
+    assert n_flank > n_fence
+    cgm = collision_grid_map(cloud, SPEC)
+    largest_vote = fit_fence_plane(cgm, SPEC, candidates=1)
+    assert largest_vote.a == pytest.approx(1.4, abs=0.02)
+    for backend in ("native", "reference"):
+        plane = fit_fence_plane(cgm, SPEC, backend=backend)
+        assert plane.a == pytest.approx(0.8, abs=0.005)
+        assert abs(plane.b) < 0.01 and abs(plane.c) < 0.01
+
+
+def test_local_slopes_by_hand():
+    cgm = np.zeros(SPEC.shape, np.float32)
+    cgm[0, 10:13, 20:23] = 1
+    cgm[1, 10:13, 20:23] = 1.0 + 0.02 * np.arange(3)[:, None] + 0.005 * np.arange(3)[None, :]
+    cgm[0, 30, 40:60] = 1  # a rail one cell high
+    cgm[1, 30, 40:60] = 0.8
+    gx, gy = local_slopes(cgm, SPEC)
+    assert gy[11, 21] == pytest.approx(2.0) and gx[11, 21] == pytest.approx(0.5)  # central
+    assert gy[10, 21] == pytest.approx(2.0) and gx[11, 22] == pytest.approx(0.5)  # one-sided at the edges
+    assert gx[30, 50] == 0 and np.isnan(gy[30, 50])  # no neighbour above or below: no dz/dy
+    assert np.isnan(gx[50, 50]) and np.isnan(gy[50, 50])  # empty
 
 
 def test_relative_depth_of_a_block_in_front():
@@ -69,12 +111,31 @@ def test_native_vote_picks_the_reference_plane():
         fit_fence_plane(cgm, SPEC, backend="gpu")
 
 
+def test_native_vote_arrays_equal_the_reference():
+    """Per pair of adjacent bins, the best votes and the slope that gives them: C++ and NumPy alike."""
+    from freespace.grid.plane import _vote
+
+    rng = np.random.default_rng(8)
+    x, y = rng.uniform(-0.75, 0.75, 500), rng.uniform(-0.5, 0.5, 500)
+    z = np.where(rng.random(500) < 0.6, 1.0 + 0.1 * x - 0.2 * y, rng.uniform(0.4, 2.0, 500))
+    b, c = np.linspace(-0.3, 0.3, 7), np.linspace(-0.8, 0.8, 9)
+    lo, n_bins = -1.0, 200
+    native = _vote(x, y, z, b, c, lo, n_bins, 0.02, "native")
+    reference = _vote(x, y, z, b, c, lo, n_bins, 0.02, "reference")
+    np.testing.assert_array_equal(native[0], reference[0])
+    np.testing.assert_array_equal(native[1], reference[1])
+    k = int(np.argmax(native[0]))
+    assert native[0][k] >= 300 and (native[1][k] // len(c), native[1][k] % len(c)) == (4, 3)  # b = 0.1, c = -0.2
+
+
 def test_native_vote_refuses_what_it_cannot_bin():
     from freespace import _native
 
     v = np.array([0.1, 0.2, 0.3])
     slopes = np.array([0.0, 0.1])
-    assert _native.plane_vote(v, v, v + 1.0, slopes, slopes, 0.0, 0.02, 200)[2] >= 1
+    votes, slope = _native.plane_vote(v, v, 1.0 + 0.1 * v, slopes, slopes, 0.0, 0.02, 200)  # z = 1 + 0.1 x
+    assert votes.shape == slope.shape == (199,) and votes.dtype == slope.dtype == np.int64
+    assert votes.max() == 3 and slope.min() >= 0 and slope.max() <= 3  # all three cells on one plane
     with pytest.raises(ValueError, match="same length"):
         _native.plane_vote(v, v[:2], v, slopes, slopes, 0.0, 0.02, 200)
     with pytest.raises(ValueError, match="outside the bins"):

@@ -2,19 +2,35 @@
 
 A feed fence is a vertical surface; seen by a sensor yawed by psi and pitched by theta it is, in the sensor frame,
 a plane whose depth changes linearly across the map: ``z = a + b x + c y`` with ``b ~ tan(psi)`` and
-``c ~ tan(theta)`` (x right, y down, z forward, metres). The floor is a plane too, but a steep one in this
-parametrisation (``|c| = 1 / tan(theta)``, larger than 1.7 for pitches up to 30 degrees), so bounding the slopes
-keeps it out.
+``c ~ tan(theta)`` (x right, y down, z forward, metres).
 
-:func:`fit_fence_plane` finds the plane by a Hough vote over the occupied cells of a CGM: for every (b, c) of a
-slope grid, a histogram of ``z - b x - c y`` in ``bin_m`` bins; each cell is one vote (so that near surfaces, which
-get more points per cell, do not outvote the fence). The strongest pair of adjacent bins over all slopes wins, and
-a least-squares fit to its cells refines (a, b, c). :func:`plane_relative_depth` turns channel 1 into the depth
-relative to that plane (negative: in front of the fence, towards the sensor).
+:func:`fit_fence_plane` finds it in three steps:
 
-The vote runs in the C++ kernel (``backend="native"``; the whole fit then took 12 ms against 50 ms per paper
-test map on a loaded 2-core machine) or in NumPy (``"reference"``, the oracle); both bin the same residuals
-with the same float64 operations, so they pick the same plane.
+1. **Surface cells.** The alley floor (and the steep fronts of feed heaps, and silhouette edges) change depth
+   fast from row to row: the floor's ``dz/dy`` is ``-1 / tan(theta)``, beyond -1.7 for pitches up to 30 degrees,
+   while a fence's is ``tan(theta)``. Cells whose local slope (:func:`local_slopes`, from their occupied
+   neighbours) is steeper than ``max_slope_x`` along x or ``max_slope_y`` along y do not vote; cells with no
+   neighbour to judge by (a thin rail) do. Left in, the floor crosses every candidate plane in a line of cells
+   across the whole map, which looks like a rail.
+2. **Hough vote.** For every (b, c) of a slope grid, a histogram of ``z - b x - c y`` in ``bin_m`` bins; each cell
+   is one vote (so that near surfaces, which get more points per cell, do not outvote the fence). For every pair
+   of adjacent bins the best slope pair is kept; the ``candidates`` strongest local maxima over the offset are the
+   candidate planes, each refined by least squares on its cells; one that ends within two bins of a stronger
+   one over the whole map is the same plane and is dropped.
+3. **Selection.** A fence's cells are rails across the whole width and posts or bars down the whole height,
+   with the cows, the barn and the floor behind them; a cow's body is a blob, partly hidden behind the rails.
+   Each candidate scores ``rows * cols * (1 - 0.7 * front / (front + behind + 10))``: the rows and columns its cells
+   span, times how rarely the cells two steps outside its outline lie more than 3 cm in front of it rather than
+   behind. The best score wins.
+
+On the paper-sized simulated test split this puts the plane more than 2 cm off the true face on the optical
+axis in 13 % of frames, against 17 % for the largest vote over all cells (``benchmarks/collision_plane_errors.py``);
+most of what is left are frames that show almost none of the fence (a neck rail above the view).
+:func:`plane_relative_depth` turns channel 1 into the depth relative to the plane (negative: in front of the
+fence, towards the sensor).
+
+The vote runs in the C++ kernel (``backend="native"``) or in NumPy (``"reference"``, the oracle); both bin the
+same residuals with the same float64 operations, so they pick the same plane.
 """
 
 from __future__ import annotations
@@ -33,6 +49,17 @@ SLOPES_X: np.ndarray = np.linspace(-0.3, 0.3, 13)
 SLOPES_Y: np.ndarray = np.linspace(-0.8, 0.8, 33)
 #: Histogram bin of the vote, metres.
 BIN_M: float = 0.02
+#: Largest local |dz/dx| and |dz/dy| of a cell that votes (step 1 of the module notes).
+MAX_SLOPE_X: float = 0.6
+MAX_SLOPE_Y: float = 0.8
+#: Candidate planes scored (step 2).
+CANDIDATES: int = 8
+#: A neighbour this much nearer than a candidate plane counts as in front of it, metres (step 3).
+FRONT_M: float = 0.03
+#: Weight of the share of neighbours in front in a candidate's score (step 3).
+FRONT_WEIGHT: float = 0.7
+#: Local |dz/dy| beyond which a neighbour is floor-like and not counted in step 3.
+FLOOR_SLOPE_Y: float = 1.3
 
 
 @dataclass(frozen=True)
@@ -70,6 +97,67 @@ def _check_cgm(cgm: np.ndarray, spec: GridSpec) -> np.ndarray:
     return cgm
 
 
+def local_slopes(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> tuple[np.ndarray, np.ndarray]:
+    """(H, W) float64 slopes ``dz/dx`` and ``dz/dy`` of channel 1 (dimensionless): central differences, or
+    the one-sided difference where only one neighbour along that axis is occupied (the previous one first).
+
+    NaN where the cell is empty or has no occupied neighbour along that axis (a rail one cell high has no
+    ``dz/dy``).
+    """
+    _check_cgm(cgm, spec)
+    z = np.where(cgm[0] > 0, cgm[1].astype(np.float64), np.nan)
+    gx = np.full(z.shape, np.nan)
+    gy = np.full(z.shape, np.nan)
+    for g in (gx, gy.T):  # gy.T is a view: x and y by the same code
+        zz = z if g is gx else z.T
+        step = (zz[:, 1:] - zz[:, :-1]) / spec.resolution  # slope between neighbours j and j + 1
+        g[:, 1:-1] = (zz[:, 2:] - zz[:, :-2]) / (2 * spec.resolution)
+        before = np.full(zz.shape, np.nan)
+        before[:, 1:] = step
+        after = np.full(zz.shape, np.nan)
+        after[:, :-1] = step
+        missing = np.isnan(g)  # no central difference: the one-sided one, where there is a neighbour
+        g[missing] = np.where(np.isnan(before[missing]), after[missing], before[missing])
+    return gx, gy
+
+
+def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
+    """4-neighbour dilation of a boolean (H, W) mask, ``steps`` times."""
+    out = mask.copy()
+    for _ in range(steps):
+        grown = out.copy()
+        grown[1:] |= out[:-1]
+        grown[:-1] |= out[1:]
+        grown[:, 1:] |= out[:, :-1]
+        grown[:, :-1] |= out[:, 1:]
+        out = grown
+    return out
+
+
+def _vote(
+    xv: np.ndarray,
+    yv: np.ndarray,
+    zv: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    lo: float,
+    n_bins: int,
+    bin_m: float,
+    backend: Backend,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(n_bins - 1,) int64 best votes per pair of adjacent bins and the slope index that gives them."""
+    if backend == "native":
+        votes, slope = _native().plane_vote(*(np.ascontiguousarray(v) for v in (xv, yv, zv, b, c)), lo, bin_m, n_bins)
+        return np.asarray(votes), np.asarray(slope)
+    bb, cc = (v.reshape(-1) for v in np.meshgrid(b, c, indexing="ij"))  # (S,)
+    r = zv[None, :] - bb[:, None] * xv[None, :] - cc[:, None] * yv[None, :]  # (S, n) residual depth, metres
+    idx = ((r - lo) / bin_m).astype(np.int64)  # >= 0 by construction of lo
+    flat = idx + (np.arange(len(bb)) * n_bins)[:, None]
+    hist = np.bincount(flat.reshape(-1), minlength=len(bb) * n_bins).reshape(len(bb), n_bins)
+    pairs = hist[:, :-1] + hist[:, 1:]  # two adjacent bins: a plane on a bin edge still wins
+    return pairs.max(axis=0), pairs.argmax(axis=0)
+
+
 def fit_fence_plane(
     cgm: np.ndarray,
     spec: GridSpec = GridSpec(),
@@ -78,9 +166,12 @@ def fit_fence_plane(
     slopes_y: np.ndarray = SLOPES_Y,
     bin_m: float = BIN_M,
     max_votes: int = 2048,
+    max_slope_x: float = MAX_SLOPE_X,
+    max_slope_y: float = MAX_SLOPE_Y,
+    candidates: int = CANDIDATES,
     backend: Backend = "native",
 ) -> FencePlane | None:
-    """The dominant plane of a CGM's occupied cells (module notes); None when no cell is occupied.
+    """The fence plane of a CGM's occupied cells (module notes); None when no cell is occupied.
 
     Args:
         cgm: (2, H, W) CGM on ``spec``: channel 0 > 0 marks an occupied cell, channel 1 its mean depth, metres.
@@ -88,10 +179,13 @@ def fit_fence_plane(
         slopes_x, slopes_y: the (b, c) grid of the vote.
         bin_m: histogram bin, metres.
         max_votes: the vote uses at most this many cells (every k-th); the refinement uses them all.
+        max_slope_x, max_slope_y: largest local |dz/dx|, |dz/dy| of a voting cell. Both infinite, or fewer
+            than 3 cells passing: every occupied cell votes.
+        candidates: local maxima of the vote that are refined and scored.
         backend: "native" (the C++ vote) or "reference" (NumPy); the same plane either way.
 
     Returns:
-        The refined plane with its support, or None for an empty map.
+        The chosen plane with its support, or None for an empty map.
     """
     _check_cgm(cgm, spec)
     _check_backend(backend)
@@ -99,43 +193,79 @@ def fit_fence_plane(
     n = int(occupied.sum())
     if n == 0:
         return None
+    gx, gy = local_slopes(cgm, spec)
+    with np.errstate(invalid="ignore"):
+        surface = occupied & ~(np.abs(gx) > max_slope_x) & ~(np.abs(gy) > max_slope_y)  # NaN: unknown, votes
+        neighbours = occupied & ~(np.abs(gy) > FLOOR_SLOPE_Y)  # every occupied cell but floor-like ones
+    if int(surface.sum()) < 3 or (np.isinf(max_slope_x) and np.isinf(max_slope_y)):
+        surface = occupied
     xs, ys = spec.cell_centers()
-    iy, ix = np.nonzero(occupied)
+    iy, ix = np.nonzero(surface)
     x, y = xs[ix], ys[iy]
-    z = cgm[1][occupied].astype(np.float64)
+    z = cgm[1][surface].astype(np.float64)
     b = np.asarray(slopes_x, dtype=np.float64)
     c = np.asarray(slopes_y, dtype=np.float64)
     bb, cc = (v.reshape(-1) for v in np.meshgrid(b, c, indexing="ij"))  # (S,)
-    # The vote runs on at most max_votes cells (every k-th occupied cell, row-major: deterministic); the
-    # refinement below uses every cell.
-    step = max(1, -(-n // max_votes))
+    # The vote runs on at most max_votes cells (every k-th, row-major: deterministic); the refinement uses all.
+    step = max(1, -(-len(z) // max_votes))
     xv, yv, zv = x[::step], y[::step], z[::step]
     lo = float(zv.min()) - np.abs(b).max() * np.abs(xv).max() - np.abs(c).max() * np.abs(yv).max()
     hi = float(zv.max()) + np.abs(b).max() * np.abs(xv).max() + np.abs(c).max() * np.abs(yv).max()
     n_bins = int((hi - lo) / bin_m) + 2
-    if backend == "native":
-        s, k, _ = _native().plane_vote(*(np.ascontiguousarray(v) for v in (xv, yv, zv, b, c)), lo, bin_m, n_bins)
-    else:
-        r = zv[None, :] - bb[:, None] * xv[None, :] - cc[:, None] * yv[None, :]  # (S, n) residual depth, metres
-        idx = ((r - lo) / bin_m).astype(np.int64)  # >= 0 by construction of lo
-        flat = idx + (np.arange(len(bb)) * n_bins)[:, None]
-        hist = np.bincount(flat.reshape(-1), minlength=len(bb) * n_bins).reshape(len(bb), n_bins)
-        pairs = hist[:, :-1] + hist[:, 1:]  # two adjacent bins: a plane on a bin edge still wins
-        s, k = np.unravel_index(int(np.argmax(pairs)), pairs.shape)
-    r_all = z - bb[s] * x - cc[s] * y
-    idx_all = ((r_all - lo) / bin_m).astype(np.int64)
-    inliers = (idx_all == k) | (idx_all == k + 1)
-    a0 = float(np.median(r_all[inliers]))
-    # Refine by least squares on the cells within one bin of the voted plane (at least 3, else keep the vote).
-    near = np.abs(r_all - a0) <= bin_m
-    a, b_fit, c_fit = a0, float(bb[s]), float(cc[s])
-    if int(near.sum()) >= 3:
-        design = np.stack([np.ones(int(near.sum())), x[near], y[near]], axis=1)
-        sol, *_ = np.linalg.lstsq(design, z[near], rcond=None)
-        bounded = abs(sol[1]) <= 2 * np.abs(b).max() + 1e-9 and abs(sol[2]) <= 2 * np.abs(c).max() + 1e-9
-        if np.all(np.isfinite(sol)) and bounded:
-            a, b_fit, c_fit = (float(v) for v in sol)
-    support = int((np.abs(z - (a + b_fit * x + c_fit * y)) <= bin_m).sum())
+    votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, backend)
+    # Candidates: local maxima of the best vote over the offset, strongest first (ties: nearest first).
+    left = np.concatenate([[-1], votes[:-1]])
+    right = np.concatenate([votes[1:], [-1]])
+    peaks = np.nonzero((votes > 0) & (votes >= left) & (votes >= right))[0]
+    peaks = peaks[np.argsort(-votes[peaks], kind="stable")][: max(1, int(candidates))]
+    cell_x, cell_y = xs[None, :], ys[:, None]
+    depth = cgm[1].astype(np.float64)
+    best: tuple[float, float, float, float] | None = None  # score, a, b, c
+    corners = np.array(
+        [[spec.x_min, spec.y_min], [spec.x_min, spec.y_max], [spec.x_max, spec.y_min], [spec.x_max, spec.y_max]]
+    )
+    seen: list[np.ndarray] = []  # corner depths of the candidates refined so far
+    for k in peaks:
+        s = int(slope[k])
+        r = z - bb[s] * x - cc[s] * y
+        idx = ((r - lo) / bin_m).astype(np.int64)
+        inliers = (idx == k) | (idx == k + 1)
+        a0 = float(np.median(r[inliers])) if inliers.any() else float(lo + (k + 1) * bin_m)
+        near = np.abs(r - a0) <= bin_m
+        a_k, b_k, c_k = a0, float(bb[s]), float(cc[s])
+        # Least squares on the cells within one bin, then once more on those within half a bin of that fit
+        # (cells that mix the fence with what is in front of or behind it drop out); at least 3 cells, bounded
+        # slopes, else the previous estimate stays.
+        for _ in range(2):
+            if int(near.sum()) < 3:
+                break
+            design = np.stack([np.ones(int(near.sum())), x[near], y[near]], axis=1)
+            sol, *_ = np.linalg.lstsq(design, z[near], rcond=None)
+            bounded = abs(sol[1]) <= 2 * np.abs(b).max() + 1e-9 and abs(sol[2]) <= 2 * np.abs(c).max() + 1e-9
+            if not (np.all(np.isfinite(sol)) and bounded):
+                break
+            a_k, b_k, c_k = (float(v) for v in sol)
+            near = np.abs(z - (a_k + b_k * x + c_k * y)) <= bin_m / 2
+        at_corners = a_k + b_k * corners[:, 0] + c_k * corners[:, 1]
+        if any(np.abs(at_corners - other).max() <= 2 * bin_m for other in seen):
+            continue  # the same plane as a stronger candidate, refined to slightly other slopes
+        seen.append(at_corners)
+        rel = depth - (a_k + b_k * cell_x + c_k * cell_y)  # (H, W) metres
+        on_plane = surface & (np.abs(rel) <= bin_m)
+        rows = int(on_plane.any(axis=1).sum())
+        cols = int(on_plane.any(axis=0).sum())
+        inner = _dilate(on_plane, 1)
+        ring = _dilate(inner, 1) & ~inner & neighbours  # cells two steps outside the plane's outline
+        front = int((rel[ring] < -FRONT_M).sum())
+        behind = int((rel[ring] > FRONT_M).sum())
+        score = rows * cols * (1.0 - FRONT_WEIGHT * front / (front + behind + 10.0))
+        if best is None or score > best[0]:
+            best = (score, a_k, b_k, c_k)
+    assert best is not None  # the vote has at least one cell, so at least one peak
+    _, a, b_fit, c_fit = best
+    all_iy, all_ix = np.nonzero(occupied)
+    all_rel = depth[occupied] - (a + b_fit * xs[all_ix] + c_fit * ys[all_iy])
+    support = int((np.abs(all_rel) <= bin_m).sum())
     return FencePlane(a, b_fit, c_fit, support, n)
 
 

@@ -101,7 +101,8 @@ def cgm_features(
 def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec) -> torch.Tensor:
     """Depth of each map's fence plane at its cell centres: (B, 2, H, W) CGMs -> (B, 1, H, W), metres.
 
-    The plane is :func:`freespace.grid.plane.fit_fence_plane` (a Hough vote over the occupied cells, C++), fitted
+    The plane is :func:`freespace.grid.plane.fit_fence_plane` (a Hough vote over the cells, C++, then a choice
+    among its candidates by the rows and columns they span), fitted
     to each map apart, outside autograd (it depends on the data only). A map without an occupied cell gets 0.
     """
     from freespace.grid.plane import fit_fence_plane

@@ -3,9 +3,9 @@
 It tells whether the networks earn their keep. From a CGM alone:
 
 1. Fence plane: the feed fence is the one large surface across the view; in the sensor frame it is a plane
-   ``z = a + b x + c y`` (yaw tilts it along x, pitch along y). A Hough vote over the occupied cells finds it
-   (:func:`freespace.grid.plane.fit_fence_plane`; each cell one vote, so that near objects, which get more points
-   per cell, do not outvote the fence; the floor is too steep for the vote's slope range).
+   ``z = a + b x + c y`` (yaw tilts it along x, pitch along y). :func:`freespace.grid.plane.fit_fence_plane`
+   finds it: a Hough vote over the occupied cells whose local slope could be a fence's (the floor's cannot),
+   each cell one vote, then the candidate whose cells span the most rows and columns with the least in front.
 2. Score: the number of occupied cells whose mean depth lies between ``margin`` and ``max_front`` in front of the
    plane (``max_front`` keeps out the floor near the sensor, which lies far in front of the fence).
 3. Collision when the score reaches ``min_cells``. ``margin``, ``max_front`` and ``min_cells`` are tuned on the
