@@ -43,6 +43,20 @@ def plane_errors(split: object, spec: object, **options: float) -> np.ndarray:
     return out
 
 
+def face_cells(split: object, spec: object, band_m: float = 0.015) -> np.ndarray:
+    """(N,) occupied cells within ``band_m`` of the true face, approximated as ``z = d + tan(yaw) x + tan(pitch) y``
+    from the frame's metadata (exact for yaw or pitch alone; -1 where the metadata lacks them)."""
+    xs, ys = spec.cell_centers()
+    out = np.full(len(split.labels), -1, dtype=np.int64)
+    for i, (cgm, frame) in enumerate(zip(split.cgm, split.frames, strict=True)):
+        d, yaw, pitch = (frame.get(k) for k in ("fence_distance_m", "yaw_deg", "pitch_deg"))
+        if d is None or yaw is None or pitch is None:
+            continue
+        face = float(d) + np.tan(np.radians(float(yaw))) * xs[None, :] + np.tan(np.radians(float(pitch))) * ys[:, None]
+        out[i] = int(((cgm[0] > 0) & (np.abs(cgm[1] - face) <= band_m)).sum())
+    return out
+
+
 def _pct(ok: np.ndarray) -> str:
     return f"{100 * ok.mean():.1f} %" if len(ok) else "-"
 
@@ -59,6 +73,7 @@ def main(argv: list[str] | None = None) -> int:
         split = data.test if args.split == "test" else data.train
         err = plane_errors(split, data.spec)
         err_plain = plane_errors(split, data.spec, **PLAIN_VOTE)
+        seen = face_cells(split, data.spec)
         models = [load_collision_model(p) for p in args.checkpoint]
     except FreespaceError as exc:
         print(f"collision_plane_errors: error: {exc}", file=sys.stderr)
@@ -77,6 +92,7 @@ def main(argv: list[str] | None = None) -> int:
     print(
         f"baseline, the plain vote (all cells, largest vote): {int(bad_plain.sum())} ({100 * bad_plain.mean():.1f} %)"
     )
+    print(f"median |error| of its good ones: {1000 * np.median(np.abs(err_plain[~bad_plain])):.1f} mm")
     print(f"bad planes, this fit / the plain vote: {bad.sum() / max(int(bad_plain.sum()), 1):.2f}\n")
     all_kinds, bad_kinds = Counter(kinds), Counter(k for k, b in zip(kinds, bad, strict=True) if b)
     plain_kinds = Counter(k for k, b in zip(kinds, bad_plain, strict=True) if b)
@@ -86,6 +102,12 @@ def main(argv: list[str] | None = None) -> int:
         share, share_plain = bad_kinds[k] / all_kinds[k], plain_kinds[k] / all_kinds[k]
         cells = (f"{bad_kinds[k]} ({100 * share:.0f} %)", f"{plain_kinds[k]} ({100 * share_plain:.0f} %)")
         print(f"| {k} | {all_kinds[k]} | {cells[0]} | {cells[1]} |")
+    print("\n| cells of the true face in the map (within 1.5 cm) | frames | bad plane | bad plane, plain vote |")
+    print("|---|---:|---:|---:|")
+    for lo, hi in ((0, 100), (100, 300), (300, 1000), (1000, None)):
+        sel = (seen >= lo) & ((seen < hi) if hi is not None else True)
+        name = f"{lo}-{hi - 1}" if hi is not None else f"{lo} or more"
+        print(f"| {name} | {int(sel.sum())} | {int(bad[sel].sum())} | {int(bad_plain[sel].sum())} |")
     if not models:
         return 0
     print("\n| model | all | good plane | good, not hard | good, hard | bad plane | bad, not hard | bad, hard |")
