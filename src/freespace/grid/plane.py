@@ -24,7 +24,7 @@ a plane whose depth changes linearly across the map: ``z = a + b x + c y`` with 
    behind. The best score wins.
 
 On the paper-sized simulated test split this puts the plane more than 2 cm off the true face on the optical
-axis in 13 % of frames, against 17 % for the largest vote over all cells (``benchmarks/collision_plane_errors.py``);
+axis in 12 % of frames, against 16 % for the largest vote over all cells (``benchmarks/collision_plane_errors.py``);
 most of what is left are frames that show almost none of the fence (a neck rail above the view).
 :func:`plane_relative_depth` turns channel 1 into the depth relative to the plane (negative: in front of the
 fence, towards the sensor).
