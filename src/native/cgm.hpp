@@ -30,7 +30,6 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
 // out[0] = count, out[1] = mean z (float32, 0 where empty); out is (2, H, W) row-major.
 void finalize(const std::uint32_t* count, const double* sum_z, std::int64_t cells, float* out);
 
-// Winner of the fence-plane Hough vote: slope index s = ib * n_c + ic, bin j, and its votes (bins j and j + 1).
 // The vote of freespace.grid.plane.fit_fence_plane over n cells (x, y, z in metres) and the slope grid
 // b[n_b] x c[n_c]; bins of bin_m from lo, n_bins of them (>= 2). For every pair of adjacent bins j, j + 1
 // (n_bins - 1 of them) it writes the most cells any slope pair puts there (votes_out[j]) and that slope pair's

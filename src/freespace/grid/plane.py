@@ -121,17 +121,54 @@ def local_slopes(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> tuple[np.ndarr
     return gx, gy
 
 
-def _dilate(mask: np.ndarray, steps: int) -> np.ndarray:
-    """4-neighbour dilation of a boolean (H, W) mask, ``steps`` times."""
-    out = mask.copy()
-    for _ in range(steps):
-        grown = out.copy()
-        grown[1:] |= out[:-1]
-        grown[:-1] |= out[1:]
-        grown[:, 1:] |= out[:, :-1]
-        grown[:, :-1] |= out[:, 1:]
-        out = grown
-    return out
+def _dilate(mask: np.ndarray) -> np.ndarray:
+    """One step of 4-neighbour dilation of a boolean (H, W) mask."""
+    grown = mask.copy()
+    grown[1:] |= mask[:-1]
+    grown[:-1] |= mask[1:]
+    grown[:, 1:] |= mask[:, :-1]
+    grown[:, :-1] |= mask[:, 1:]
+    return grown
+
+
+def _refine(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    a0: float,
+    b0: float,
+    c0: float,
+    bin_m: float,
+    max_b: float,
+    max_c: float,
+) -> tuple[float, float, float]:
+    """Least squares on the cells within one bin of ``z = a0 + b0 x + c0 y``, then once more on those within half
+    a bin of that fit (cells that mix the fence with what is in front of or behind it drop out). Each step needs
+    3 cells, finite slopes within (max_b, max_c); else the previous estimate stays."""
+    a, b, c = a0, b0, c0
+    near = np.abs(z - b * x - c * y - a) <= bin_m
+    for _ in range(2):
+        if int(near.sum()) < 3:
+            break
+        design = np.stack([np.ones(int(near.sum())), x[near], y[near]], axis=1)
+        sol, *_ = np.linalg.lstsq(design, z[near], rcond=None)
+        if not (np.all(np.isfinite(sol)) and abs(sol[1]) <= max_b and abs(sol[2]) <= max_c):
+            break
+        a, b, c = (float(v) for v in sol)
+        near = np.abs(z - (a + b * x + c * y)) <= bin_m / 2
+    return a, b, c
+
+
+def _score(rel: np.ndarray, surface: np.ndarray, neighbours: np.ndarray, bin_m: float) -> float:
+    """Step 3 of the module notes for a candidate whose (H, W) relative depth is ``rel``, metres."""
+    on_plane = surface & (np.abs(rel) <= bin_m)
+    rows = int(on_plane.any(axis=1).sum())
+    cols = int(on_plane.any(axis=0).sum())
+    inner = _dilate(on_plane)
+    ring = _dilate(inner) & ~inner & neighbours  # cells two steps outside the plane's outline
+    front = int((rel[ring] < -FRONT_M).sum())
+    behind = int((rel[ring] > FRONT_M).sum())
+    return rows * cols * (1.0 - FRONT_WEIGHT * front / (front + behind + 10.0))
 
 
 def _vote(
@@ -218,55 +255,32 @@ def fit_fence_plane(
     right = np.concatenate([votes[1:], [-1]])
     peaks = np.nonzero((votes > 0) & (votes >= left) & (votes >= right))[0]
     peaks = peaks[np.argsort(-votes[peaks], kind="stable")][: max(1, int(candidates))]
-    cell_x, cell_y = xs[None, :], ys[:, None]
     depth = cgm[1].astype(np.float64)
-    best: tuple[float, float, float, float] | None = None  # score, a, b, c
+    max_b, max_c = 2 * np.abs(b).max() + 1e-9, 2 * np.abs(c).max() + 1e-9  # bounds of a refined slope
     corners = np.array(
         [[spec.x_min, spec.y_min], [spec.x_min, spec.y_max], [spec.x_max, spec.y_min], [spec.x_max, spec.y_max]]
     )
     seen: list[np.ndarray] = []  # corner depths of the candidates refined so far
+    best: tuple[float, FencePlane] | None = None  # score, plane
     for k in peaks:
         s = int(slope[k])
         r = z - bb[s] * x - cc[s] * y
         idx = ((r - lo) / bin_m).astype(np.int64)
         inliers = (idx == k) | (idx == k + 1)
         a0 = float(np.median(r[inliers])) if inliers.any() else float(lo + (k + 1) * bin_m)
-        near = np.abs(r - a0) <= bin_m
-        a_k, b_k, c_k = a0, float(bb[s]), float(cc[s])
-        # Least squares on the cells within one bin, then once more on those within half a bin of that fit
-        # (cells that mix the fence with what is in front of or behind it drop out); at least 3 cells, bounded
-        # slopes, else the previous estimate stays.
-        for _ in range(2):
-            if int(near.sum()) < 3:
-                break
-            design = np.stack([np.ones(int(near.sum())), x[near], y[near]], axis=1)
-            sol, *_ = np.linalg.lstsq(design, z[near], rcond=None)
-            bounded = abs(sol[1]) <= 2 * np.abs(b).max() + 1e-9 and abs(sol[2]) <= 2 * np.abs(c).max() + 1e-9
-            if not (np.all(np.isfinite(sol)) and bounded):
-                break
-            a_k, b_k, c_k = (float(v) for v in sol)
-            near = np.abs(z - (a_k + b_k * x + c_k * y)) <= bin_m / 2
+        a_k, b_k, c_k = _refine(x, y, z, a0, float(bb[s]), float(cc[s]), bin_m, max_b, max_c)
         at_corners = a_k + b_k * corners[:, 0] + c_k * corners[:, 1]
         if any(np.abs(at_corners - other).max() <= 2 * bin_m for other in seen):
             continue  # the same plane as a stronger candidate, refined to slightly other slopes
         seen.append(at_corners)
-        rel = depth - (a_k + b_k * cell_x + c_k * cell_y)  # (H, W) metres
-        on_plane = surface & (np.abs(rel) <= bin_m)
-        rows = int(on_plane.any(axis=1).sum())
-        cols = int(on_plane.any(axis=0).sum())
-        inner = _dilate(on_plane, 1)
-        ring = _dilate(inner, 1) & ~inner & neighbours  # cells two steps outside the plane's outline
-        front = int((rel[ring] < -FRONT_M).sum())
-        behind = int((rel[ring] > FRONT_M).sum())
-        score = rows * cols * (1.0 - FRONT_WEIGHT * front / (front + behind + 10.0))
+        plane = FencePlane(a_k, b_k, c_k, 0, n)
+        score = _score(depth - plane.grid_depth(spec), surface, neighbours, bin_m)
         if best is None or score > best[0]:
-            best = (score, a_k, b_k, c_k)
+            best = (score, plane)
     assert best is not None  # the vote has at least one cell, so at least one peak
-    _, a, b_fit, c_fit = best
-    all_iy, all_ix = np.nonzero(occupied)
-    all_rel = depth[occupied] - (a + b_fit * xs[all_ix] + c_fit * ys[all_iy])
-    support = int((np.abs(all_rel) <= bin_m).sum())
-    return FencePlane(a, b_fit, c_fit, support, n)
+    plane = best[1]
+    support = int((np.abs(depth - plane.grid_depth(spec))[occupied] <= bin_m).sum())
+    return FencePlane(plane.a, plane.b, plane.c, support, n)
 
 
 def plane_relative_depth(cgm: np.ndarray, spec: GridSpec = GridSpec(), plane: FencePlane | None = None) -> np.ndarray:
