@@ -259,3 +259,22 @@ def test_depth_clip_by_hand(make_cgmnet, small_grid):
     assert m1 == pytest.approx((-0.3 - 0.3 + 0.1) / x[0, 0].numel()) and m0 == pytest.approx(0.0, abs=1e-9)
     with pytest.raises(FreespaceInputError, match="depth_clip"):
         channel_statistics(x, depth_clip=(1.0, 1.0))
+
+
+def test_fence_plane_side_input_is_what_forward_fits(make_cgmnet):
+    """forward(x, side_input(x)) == forward(x); the side input moves with a mirrored map; other references: None."""
+    net = make_cgmnet(depth_reference="fence_plane", depth_clip=(-0.3, 0.1)).eval()
+    grid = net.config.grid
+    xs, ys = grid.cell_centers()
+    x = torch.zeros(2, 2, *grid.shape[1:])
+    x[:, 0, ::3] = 3.0
+    x[0, 1, ::3] = torch.from_numpy(0.9 + 0.2 * xs[None, :] + 0.0 * ys[::3, None]).float()
+    x[1, 1, ::3] = torch.from_numpy(1.2 - 0.1 * xs[None, :] + 0.0 * ys[::3, None]).float()
+    side = net.side_input(x)
+    assert side.shape == (2, 1, *grid.shape[1:])
+    with torch.no_grad():
+        torch.testing.assert_close(net(x, side), net(x))
+        torch.testing.assert_close(net(x.flip(-1), side.flip(-1)), net(x.flip(-1)), atol=1e-5, rtol=1e-5)
+    with pytest.raises(FreespaceInputError, match="reference must be"):
+        net(x, side[:, :, :-1])
+    assert make_cgmnet().side_input(x) is None and make_cgmnet(depth_reference="frame_mean").side_input(x) is None

@@ -137,3 +137,40 @@ def test_fused_adam_learns_the_same_and_repeats_itself(tmp_path):
     assert TrainConfig().fused_adam  # the default
     with pytest.raises(FreespaceInputError, match="fused_adam"):
         TrainConfig(fused_adam="yes")  # type: ignore[arg-type]
+
+
+def test_fence_plane_planes_are_fitted_once_per_frame(tmp_path, monkeypatch):
+    """A fence-plane CGMNet's training fits each frame's plane once, not once per epoch and evaluation."""
+    import freespace.models.cgmnet as cgmnet_module
+
+    calls = []
+    real = cgmnet_module.fence_plane_depth
+
+    def counting(cgms, grid):
+        calls.append(len(cgms))
+        return real(cgms, grid)
+
+    monkeypatch.setattr(cgmnet_module, "fence_plane_depth", counting)
+    train, test = _data(24, 8), _data(8, 9)
+    torch.manual_seed(0)
+    model = create_model("cgmnet", grid=SPEC, hidden=16, depth_reference="fence_plane", depth_clip=(-0.3, 0.1))
+    h = train_classifier(model, train, test, TrainConfig(epochs=3, batch_size=8, seed=1), tmp_path, log=None)
+    assert h.epoch == [1, 2, 3] and sum(calls) == 24 + 8
+
+
+def test_training_curve_running_or_evaluated(tmp_path):
+    """eval_train=True: the curve's training accuracy is the final model's on the split; default: the batches' mean."""
+    train, test = _data(48, 10), _data(16, 11)
+    cfg = TrainConfig(epochs=2, batch_size=8, seed=2)
+    h_run = train_classifier(_model(), train, test, cfg, tmp_path / "run", log=None)
+    model = _model()
+    h_eval = train_classifier(
+        model, train, test, TrainConfig(**{**cfg.__dict__, "eval_train": True}), tmp_path / "ev", log=None
+    )
+    acc = float((predict_proba(model, train[0]) > 0.5).astype(np.int64).__eq__(train[1].numpy()).mean())
+    assert h_eval.train_accuracy[-1] == pytest.approx(acc)
+    # the same weights either way (the metric does not touch the run); only the curve's training figures differ
+    assert h_run.test_accuracy == h_eval.test_accuracy and h_run.test_loss == h_eval.test_loss
+    assert h_run.train_loss != h_eval.train_loss and all(0 <= a <= 1 for a in h_run.train_accuracy)
+    with pytest.raises(FreespaceInputError, match="eval_train"):
+        TrainConfig(eval_train=1)

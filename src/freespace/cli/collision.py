@@ -48,6 +48,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="Adam as one fused kernel (default; CGMNet steps about 2.5x faster on a CPU); --no-fused-adam: the loop",
     )
     t.add_argument(
+        "--eval-train",
+        action="store_true",
+        help="learning curve: evaluate the whole training split after each epoch (costs a third of an epoch); "
+        "default: the mean over the epoch's training batches",
+    )
+    t.add_argument(
         "--depth-reference",
         choices=("sensor", "frame_mean", "fence_plane"),
         default="sensor",
@@ -134,6 +140,7 @@ def run_train(args: argparse.Namespace) -> int:
         fused_adam=args.fused_adam,
         lr_schedule=args.lr_schedule,
         shift=args.shift,
+        eval_train=args.eval_train,
     )
     history = train_collision_model(
         args.model,

@@ -57,6 +57,7 @@ def cgm_features(
     depth_reference: str = "sensor",
     grid: GridSpec | None = None,
     depth_clip: tuple[float, float] | None = None,
+    reference: torch.Tensor | None = None,
 ) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
@@ -75,8 +76,12 @@ def cgm_features(
     back wall) as "behind", so that their depths neither dominate the channel's standardisation nor are there to
     be memorised.
 
+    ``reference`` (B, 1, H, W), metres: the fence-plane depth of each map, computed before
+    (:func:`fence_plane_depth` of these maps, or of the maps they were mirrored or shifted from, moved with them),
+    so that a training run fits each plane once instead of once per epoch. Only "fence_plane" reads it.
+
     Raises:
-        FreespaceInputError: "fence_plane" without ``grid``.
+        FreespaceInputError: "fence_plane" without ``grid`` or ``reference``; a ``reference`` of the wrong shape.
     """
     c0, c1 = x[:, :1], x[:, 1:]
     if count_transform == "log1p":
@@ -88,6 +93,12 @@ def cgm_features(
     if depth_reference in ("frame_mean", "fence_plane"):
         if depth_reference == "frame_mean":
             ref = (c1 * seen).sum(dim=(2, 3), keepdim=True) / seen.sum(dim=(2, 3), keepdim=True).clamp_min(1.0)
+        elif reference is not None:
+            if tuple(reference.shape) != (x.shape[0], 1, *x.shape[2:]):
+                raise FreespaceInputError(
+                    f"reference must be (B, 1, H, W) = {(x.shape[0], 1, *x.shape[2:])}, got {tuple(reference.shape)}"
+                )
+            ref = reference.to(c1.dtype)
         elif grid is None:
             raise FreespaceInputError("depth_reference 'fence_plane' needs the CGMs' grid")
         else:
@@ -256,21 +267,41 @@ class CGMNet(nn.Module):
         self.dropout = nn.Dropout(c.dropout)
         self.fc2 = nn.Linear(c.hidden, c.num_classes)
 
-    def normalize(self, x: torch.Tensor) -> torch.Tensor:
+    def side_input(self, x: torch.Tensor) -> torch.Tensor | None:
+        """What ``forward`` derives from ``x`` outside autograd, for ``forward(x, side)`` to reuse; None if nothing.
+
+        For ``depth_reference`` "fence_plane": the maps' fence-plane depths (B, 1, H, W), metres
+        (:func:`fence_plane_depth`, about 20 ms a map). A training run computes them once per frame and mirrors
+        and shifts them with the frame, instead of fitting every plane again in every epoch (the fit was two
+        thirds of an epoch's time). Other references cost nothing and return None.
+        """
+        c = self.config
+        if c.depth_reference != "fence_plane":
+            return None
+        check_input("CGMNet", x, c.input_shape)
+        return fence_plane_depth(x.to(self.mean.dtype), c.grid)
+
+    def normalize(self, x: torch.Tensor, side: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`cgm_features`, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
 
         The input is cast to the model's float dtype (float32 unless ``.double()``/``.half()`` was called).
+        ``side`` is :meth:`side_input` of ``x`` (None: computed here).
         """
         c = self.config
-        x = cgm_features(x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid, c.depth_clip)
+        x = cgm_features(
+            x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid, c.depth_clip, reference=side
+        )
         return (x - self.mean) / self.std
 
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits (B, num_classes) of raw CGMs ``x`` (B, 2, H, W) float (channel 1 in metres)."""
+    def forward(self, x: torch.Tensor, side: torch.Tensor | None = None) -> torch.Tensor:
+        """Logits (B, num_classes) of raw CGMs ``x`` (B, 2, H, W) float (channel 1 in metres).
+
+        ``side`` (B, 1, H, W): :meth:`side_input` of ``x``, computed before (None: computed here when needed).
+        """
         check_input("CGMNet", x, self.config.input_shape)
         # Channels-last: the same values, but max-pooling a (B, 20, 98, 148) map is 3x faster in this layout on a
         # CPU (1.3 of the 3.4 ms of a batch-1 forward on one core were the first pool in NCHW).
-        x = self.normalize(x).contiguous(memory_format=torch.channels_last)
+        x = self.normalize(x, side).contiguous(memory_format=torch.channels_last)
         x = self.pool(torch.relu(self.conv1(x)))  # (B, 20, (H-2)/2, (W-2)/2)
         x = self.pool(torch.relu(self.conv2(x)))  # (B, 40, H', W')
         x = torch.flatten(x, 1)  # (B, 40 * H' * W')
@@ -288,6 +319,7 @@ def channel_statistics(
     depth_reference: DepthReference = "sensor",
     grid: GridSpec | None = None,
     depth_clip: tuple[float, float] | None = None,
+    reference: torch.Tensor | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Per-channel (mean, std) of a training set of CGMs after :func:`cgm_features`, for ``CGMNetConfig``.
 
@@ -297,6 +329,7 @@ def channel_statistics(
         depth_reference: "sensor", "frame_mean" or "fence_plane", as the config will use.
         grid: the CGMs' grid ("fence_plane" needs it).
         depth_clip: channel 1's clamp (metres) or None, as the config will use.
+        reference: (N, 1, H, W) fence-plane depths of ``cgms`` (metres), fitted before; None fits them here.
 
     Returns:
         ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
@@ -309,7 +342,7 @@ def channel_statistics(
     if depth_reference not in DEPTH_REFERENCES:
         raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
     depth_clip = check_depth_clip("channel_statistics", depth_clip)
-    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip)
+    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip, reference)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
     if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):

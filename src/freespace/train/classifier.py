@@ -49,6 +49,10 @@ class TrainConfig:
         fused_adam: Adam as one fused kernel over all parameters. With FC 1024's 34 M weights torch's per-tensor
             loop is half of a CGMNet step (0.43 s of 1.1 s at batch 32 on one core, against 0.05 s fused). On
             by default; False runs torch's per-tensor loop (the same update up to rounding in the last bits).
+        eval_train: after each epoch, evaluate the whole training split in eval mode for the learning curve's
+            training loss and accuracy (a third of a CGMNet epoch). False (default): the mean over the epoch's
+            batches as they were trained (train mode: dropout and augmentation on, weights changing), the
+            figure most training logs show; it reads a little below the eval-mode one.
     """
 
     epochs: int = 12
@@ -61,6 +65,7 @@ class TrainConfig:
     hflip: bool = True
     shift: float = 0.05
     fused_adam: bool = True
+    eval_train: bool = False
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -75,8 +80,9 @@ class TrainConfig:
             raise FreespaceInputError(
                 f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}"
             )
-        if not isinstance(self.fused_adam, bool):
-            raise FreespaceInputError(f"TrainConfig.fused_adam must be true or false, got {self.fused_adam!r}")
+        for name in ("fused_adam", "eval_train", "hflip"):
+            if not isinstance(getattr(self, name), bool):
+                raise FreespaceInputError(f"TrainConfig.{name} must be true or false, got {getattr(self, name)!r}")
         if not (isinstance(self.shift, int | float) and math.isfinite(self.shift) and 0 <= self.shift < 0.5):
             raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
 
@@ -132,11 +138,33 @@ def predict_proba(model: nn.Module, inputs: torch.Tensor, batch_size: int = 256)
 
 
 @torch.no_grad()
-def _evaluate(model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch_size: int) -> tuple[float, float]:
+def side_inputs(model: nn.Module, x: torch.Tensor, batch_size: int = 256) -> torch.Tensor | None:
+    """``model.side_input`` of (N, ...) inputs ``x`` in batches (None: the model has none, or needs none).
+
+    A side input is what a model derives from its input outside autograd and independent of its weights (CGMNet's
+    fence-plane depth): a training run computes it once per frame instead of once per frame and epoch.
+    """
+    fn = getattr(model, "side_input", None)
+    if fn is None or len(x) == 0:
+        return None
+    parts = [fn(x[i : i + batch_size]) for i in range(0, len(x), batch_size)]
+    if any(p is None for p in parts):
+        return None
+    return torch.cat(parts)
+
+
+def _call(model: nn.Module, x: torch.Tensor, side: torch.Tensor | None) -> torch.Tensor:
+    return model(x) if side is None else model(x, side)
+
+
+@torch.no_grad()
+def _evaluate(
+    model: nn.Module, x: torch.Tensor, y: torch.Tensor, batch_size: int, side: torch.Tensor | None = None
+) -> tuple[float, float]:
     model.eval()
     loss, correct = 0.0, 0
     for i in range(0, len(x), batch_size):
-        logits = model(x[i : i + batch_size])
+        logits = _call(model, x[i : i + batch_size], None if side is None else side[i : i + batch_size])
         loss += float(nn.functional.cross_entropy(logits, y[i : i + batch_size], reduction="sum"))
         correct += int((logits.argmax(1) == y[i : i + batch_size]).sum())
     n = max(len(x), 1)
@@ -158,6 +186,7 @@ def train_classifier(
     resume: bool = False,
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
+    side: tuple[torch.Tensor | None, torch.Tensor | None] | None = None,
 ) -> History:
     """Train ``model`` and write its checkpoint to ``run_dir`` after every epoch.
 
@@ -169,6 +198,8 @@ def train_classifier(
         resume: continue from the checkpoint in ``run_dir`` (same config) instead of starting over.
         metadata: extra provenance saved in the checkpoint (data set card, grid spec...).
         log: where one line per epoch goes (None: silent).
+        side: (train, test) side inputs of the model (:func:`side_inputs`), computed before; None computes them
+            here, once. They are mirrored and shifted with their frames.
 
     Returns:
         The learning curves of the whole run (resumed epochs included).
@@ -211,6 +242,12 @@ def train_classifier(
             )
         history = History.from_dict(info["metadata"]["history"])
         start = int(meta["epoch"])
+    if side is None and start < config.epochs:
+        t0 = time.perf_counter()
+        side = (side_inputs(model, x_train), side_inputs(model, x_test))
+        if side[0] is not None and log is not None:
+            log(f"side inputs of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
+    s_train, s_test = side if side is not None else (None, None)
     for epoch in range(start, config.epochs):
         t0 = time.perf_counter()
         torch.manual_seed(_epoch_seed(config.seed, epoch, 0))  # dropout of this epoch
@@ -225,21 +262,33 @@ def train_classifier(
         dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
         for group in optimizer.param_groups:
             group["lr"] = config.epoch_lr(epoch)
+        run_loss, run_correct = 0.0, 0
         for i in range(0, len(order), config.batch_size):
             idx = order[i : i + config.batch_size]
             xb = x_train[idx]
+            sb = None if s_train is None else s_train[idx]
             if config.hflip:
                 flip = flips[i : i + config.batch_size]
                 xb = torch.where(flip.view(-1, *([1] * (xb.ndim - 1))), xb.flip(-1), xb)
+                if sb is not None:
+                    sb = torch.where(flip.view(-1, *([1] * (sb.ndim - 1))), sb.flip(-1), sb)
             b = i // config.batch_size
             if dys[b] or dxs[b]:
                 xb = shift_batch(xb, dys[b], dxs[b])
-            loss = nn.functional.cross_entropy(model(xb), y_train[idx])
+                if sb is not None:
+                    sb = shift_batch(sb, dys[b], dxs[b])
+            logits = _call(model, xb, sb)
+            loss = nn.functional.cross_entropy(logits, y_train[idx])
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
-        train_loss, train_acc = _evaluate(model, x_train, y_train, 256)
-        test_loss, test_acc = _evaluate(model, x_test, y_test, 256) if len(x_test) else (float("nan"),) * 2
+            run_loss += float(loss.detach()) * len(idx)
+            run_correct += int((logits.detach().argmax(1) == y_train[idx]).sum())
+        if config.eval_train:
+            train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
+        else:
+            train_loss, train_acc = run_loss / len(order), run_correct / len(order)
+        test_loss, test_acc = _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
         history.epoch.append(epoch + 1)
         history.train_loss.append(train_loss)
         history.train_accuracy.append(train_acc)

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -10,7 +11,7 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.train.classifier import History, TrainConfig, train_classifier
+from freespace.train.classifier import History, TrainConfig, side_inputs, train_classifier
 
 if TYPE_CHECKING:
     from freespace.models.cgmnet import DepthReference
@@ -59,24 +60,36 @@ def train_collision_model(
                 f"training accuracy {100 * acc:.1f} %"
             )
         return None
-    torch.manual_seed(config.seed)  # initial weights
+    x_train, y_train = split_tensors(kind, data.train)
+    x_test, y_test = split_tensors(kind, data.test)
+    side = None
     if kind == "cgmnet":
+        # fence-plane depths once per frame: for the statistics and for every epoch (normalisation aside, they
+        # depend on the maps only, so a model with default normalisation computes the same ones)
+        t0 = time.perf_counter()
+        probe = create_model("cgmnet", grid=data.spec, depth_reference=depth_reference, depth_clip=depth_clip)
+        side = (side_inputs(probe, x_train), side_inputs(probe, x_test))
+        if side[0] is not None and log is not None:
+            log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
         mean, std = channel_statistics(
-            torch.from_numpy(data.train.cgm), depth_reference=depth_reference, grid=data.spec, depth_clip=depth_clip
+            x_train, depth_reference=depth_reference, grid=data.spec, depth_clip=depth_clip, reference=side[0]
         )
+        torch.manual_seed(config.seed)  # initial weights
         model = create_model(
             "cgmnet", grid=data.spec, mean=mean, std=std, depth_reference=depth_reference, depth_clip=depth_clip
         )
     else:
+        torch.manual_seed(config.seed)  # initial weights
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
     metadata = {"grid_spec": data.spec.to_dict(), "data": str(data.path), "data_card": data.card}
     return train_classifier(
         model,
-        split_tensors(kind, data.train),
-        split_tensors(kind, data.test),
+        (x_train, y_train),
+        (x_test, y_test),
         config,
         run_dir,
         resume=resume,
         metadata=metadata,
         log=log,
+        side=side,
     )
