@@ -195,6 +195,7 @@ def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Seg
         raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
     model, info = load_checkpoint(p, device=device)
     json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
+    model = model.to(memory_format=torch.channels_last)  # the layout DeepLabV3Plus computes in (faster on a CPU)
     if info.get("task") != "segmentation":
         raise FreespaceInputError(
             f"expected a segmentation checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",

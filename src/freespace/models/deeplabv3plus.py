@@ -277,7 +277,11 @@ class DeepLabV3Plus(nn.Module):
                     f"are 1 x 1 at output stride {os_}; use a larger image, a larger batch or eval mode"
                 )
         size = x.shape[-2:]
-        low, high = self.backbone(self.normalize(x))  # (B, C_low, H/4, W/4), (B, C_high, H/os, W/os)
+        # channels-last: the same values; on a CPU the depthwise convolutions and BatchNorms run faster in this
+        # layout (a light training step at 8 x 180 x 320: 1.49 s -> 1.13 s, 1.00 s with the weights channels-last
+        # too, as training and load_segmenter keep them); on a GPU it is the layout AMP prefers
+        x = self.normalize(x).contiguous(memory_format=torch.channels_last)
+        low, high = self.backbone(x)  # (B, C_low, H/4, W/4), (B, C_high, H/os, W/os)
         logits = self.decoder(low, self.aspp(high))  # (B, num_classes, H/4, W/4)
         return _resize(logits, size)  # (B, num_classes, H, W)
 

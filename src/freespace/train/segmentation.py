@@ -772,7 +772,8 @@ def train_segmentation(
         started_group = True
     try:
         # On the device before the optimizer exists: a loaded optimizer state follows its parameters' device.
-        model = build_model(config, scheme, init=None if resume else init).to(dev)
+        # weights channels-last like the activations (DeepLabV3Plus.forward): a third off a CPU step
+        model = build_model(config, scheme, init=None if resume else init).to(dev, memory_format=torch.channels_last)
         optimizer = torch.optim.SGD(
             _param_groups(model, config.resolved_weight_decay), lr=config.lr, momentum=config.momentum
         )
