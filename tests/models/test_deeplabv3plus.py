@@ -287,3 +287,18 @@ def test_load_backbone_weights(tmp_path):
         target.load_backbone_weights(tmp_path / "junk.safetensors")
     with pytest.raises(FreespaceInputError, match=r"\.safetensors file only"):
         target.load_backbone_weights(tmp_path / "weights.pt")
+
+
+def test_weights_layout_does_not_change_the_output(tmp_path):
+    """Channels-last weights (as training and load_segmenter keep them) give the plain layout's logits and save
+    the same checkpoint bytes."""
+    net = tiny("mobilenetv2").eval()
+    x = images(2, 65, 97)
+    with torch.no_grad():
+        plain = net(x)
+        cl = net.to(memory_format=torch.channels_last)
+        assert cl.backbone.features[0][0].weight.is_contiguous(memory_format=torch.channels_last)
+        torch.testing.assert_close(cl(x), plain, rtol=1e-5, atol=1e-5)
+    a = save_checkpoint(tmp_path / "cl", cl)
+    b = save_checkpoint(tmp_path / "plain", cl.to(memory_format=torch.contiguous_format))
+    assert a.with_suffix(".safetensors").read_bytes() == b.with_suffix(".safetensors").read_bytes()
