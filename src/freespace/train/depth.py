@@ -716,7 +716,8 @@ def train_depth(
         torch.backends.cudnn.deterministic = True
         torch.backends.cudnn.benchmark = False
 
-    model = build_model(config, init=None if resume else init).to(dev)
+    # weights channels-last like the activations (DepthNet.logits)
+    model = build_model(config, init=None if resume else init).to(dev, memory_format=torch.channels_last)
     optimizer = torch.optim.AdamW(_param_groups(model, config.weight_decay), lr=config.lr)
     history: dict[str, list[float]] = {"iteration": [], "loss": [], "lr": []}
     loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
