@@ -195,7 +195,6 @@ def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Seg
         raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
     model, info = load_checkpoint(p, device=device)
     json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
-    model = model.to(memory_format=torch.channels_last)  # the layout DeepLabV3Plus computes in (faster on a CPU)
     if info.get("task") != "segmentation":
         raise FreespaceInputError(
             f"expected a segmentation checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",
@@ -214,6 +213,7 @@ def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Seg
             )
         scheme = matches[0]
     size = meta.get("input_size")
+    model = model.to(memory_format=torch.channels_last)  # the layout DeepLabV3Plus computes in (faster on a CPU)
     try:
         return Segmenter(model, scheme, None if size is None else tuple(size), info, json_path)
     except FreespaceInputError as exc:

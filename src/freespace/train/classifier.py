@@ -110,6 +110,13 @@ def shift_batch(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
     return out
 
 
+def _augment(t: torch.Tensor, flip: torch.Tensor | None, dy: int, dx: int) -> torch.Tensor:
+    """A batch ``t`` (B, ..., H, W) with frames ``flip`` (B,) bool mirrored left-right (None: none), then shifted."""
+    if flip is not None:
+        t = torch.where(flip.view(-1, *([1] * (t.ndim - 1))), t.flip(-1), t)
+    return shift_batch(t, dy, dx) if dy or dx else t
+
+
 @dataclass
 class History:
     """Per-epoch learning curves (the paper's Figure 12): loss and accuracy on both splits, seconds."""
@@ -265,18 +272,10 @@ def train_classifier(
         run_loss, run_correct = 0.0, 0
         for i in range(0, len(order), config.batch_size):
             idx = order[i : i + config.batch_size]
-            xb = x_train[idx]
-            sb = None if s_train is None else s_train[idx]
-            if config.hflip:
-                flip = flips[i : i + config.batch_size]
-                xb = torch.where(flip.view(-1, *([1] * (xb.ndim - 1))), xb.flip(-1), xb)
-                if sb is not None:
-                    sb = torch.where(flip.view(-1, *([1] * (sb.ndim - 1))), sb.flip(-1), sb)
             b = i // config.batch_size
-            if dys[b] or dxs[b]:
-                xb = shift_batch(xb, dys[b], dxs[b])
-                if sb is not None:
-                    sb = shift_batch(sb, dys[b], dxs[b])
+            flip = flips[i : i + config.batch_size] if config.hflip else None
+            xb = _augment(x_train[idx], flip, dys[b], dxs[b])
+            sb = None if s_train is None else _augment(s_train[idx], flip, dys[b], dxs[b])  # moves with its frame
             logits = _call(model, xb, sb)
             loss = nn.functional.cross_entropy(logits, y_train[idx])
             optimizer.zero_grad(set_to_none=True)

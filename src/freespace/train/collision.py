@@ -11,7 +11,7 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.train.classifier import History, TrainConfig, side_inputs, train_classifier
+from freespace.train.classifier import History, TrainConfig, train_classifier
 
 if TYPE_CHECKING:
     from freespace.models.cgmnet import DepthReference
@@ -64,15 +64,20 @@ def train_collision_model(
     x_test, y_test = split_tensors(kind, data.test)
     side = None
     if kind == "cgmnet":
-        # fence-plane depths once per frame: for the statistics and for every epoch (normalisation aside, they
-        # depend on the maps only, so a model with default normalisation computes the same ones)
-        t0 = time.perf_counter()
-        probe = create_model("cgmnet", grid=data.spec, depth_reference=depth_reference, depth_clip=depth_clip)
-        side = (side_inputs(probe, x_train), side_inputs(probe, x_test))
-        if side[0] is not None and log is not None:
-            log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
+        if depth_reference == "fence_plane":
+            # the model's side input (CGMNet.side_input), once per frame: for the statistics and every epoch
+            from freespace.models.cgmnet import fence_plane_depth
+
+            t0 = time.perf_counter()
+            side = (fence_plane_depth(x_train, data.spec), fence_plane_depth(x_test, data.spec))
+            if log is not None:
+                log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
         mean, std = channel_statistics(
-            x_train, depth_reference=depth_reference, grid=data.spec, depth_clip=depth_clip, reference=side[0]
+            x_train,
+            depth_reference=depth_reference,
+            grid=data.spec,
+            depth_clip=depth_clip,
+            reference=None if side is None else side[0],
         )
         torch.manual_seed(config.seed)  # initial weights
         model = create_model(
