@@ -6,7 +6,8 @@ Times, at 640 x 360 (W x H) on ``--threads`` torch threads (2 by default, the ta
 * light variants: MobileNetV2 at widths 0.35 / 0.5 / 0.75 / 1.0 with the paper's 256-channel ASPP and decoder,
   the same with 128 and (from width 0.5) 96 channels, and the light default on a 512 x 288 input; the light
   default again with its BatchNorm folded into the convolutions (what an inference runtime does);
-* ResNet-50 at output stride 16 and 8 (``MODEL_PRESETS["heavy"]``, marked "(heavy)");
+* ResNet-50 at output stride 16 and 8 (``MODEL_PRESETS["heavy"]``, marked "(heavy)"), and Xception-65 (the
+  thesis's backbone, ``configs/drive/xception65_os16.toml``) at output stride 16;
 * with ``onnxruntime`` installed, the light default exported by :func:`freespace.models.onnx_export.export_onnx`
   and run by onnxruntime on the same number of threads.
 
@@ -92,6 +93,7 @@ def variants(heavy: bool = True) -> list[tuple[str, dict[str, Any], tuple[int, i
             fields = {"backbone": "resnet", "resnet_depth": 50, "output_stride": stride}
             name = f"resnet-50 os{stride}" + (" (heavy)" if DeepLabV3PlusConfig(**fields) == heavy_preset else "")
             out.append((name, fields, FULL))
+        out.append(("xception-65 os16", {"backbone": "xception", "xception_depth": 65, "output_stride": 16}, FULL))
     return out
 
 
@@ -200,7 +202,7 @@ def main() -> None:
     parser.add_argument("--warmup", type=int, default=3, help="untimed forwards first (default 3)")
     parser.add_argument("--max-seconds", type=float, default=15.0, help="per variant and layout (default 15)")
     parser.add_argument("--only", default="", help="time only the variants whose label contains this text")
-    parser.add_argument("--no-heavy", action="store_true", help="skip the ResNet-50 variants")
+    parser.add_argument("--no-heavy", action="store_true", help="skip the ResNet-50 and Xception-65 variants")
     parser.add_argument("--no-onnx", action="store_true", help="skip onnxruntime")
     parser.add_argument("--fold-bn", action="store_true", help="fold BatchNorm into the convolutions of every variant")
     parser.add_argument("--json", action="store_true", help="print the rows as JSON instead of a table")

@@ -16,13 +16,16 @@ from freespace.models import (
     load_checkpoint,
     save_checkpoint,
 )
-from freespace.models.backbones import MobileNetV2Backbone, ResNetBackbone, make_divisible
+from freespace.models.backbones import MobileNetV2Backbone, ResNetBackbone, XceptionBackbone, make_divisible
 
-#: Tiny networks: MobileNetV2 0.5 and a one-block-per-stage ResNet-18, with 32-channel heads.
+#: Tiny networks: MobileNetV2 0.5, a one-block-per-stage ResNet-18 and an Xception with one middle-flow block, with
+#: 32-channel heads.
 TINY = {
     "mobilenetv2": {"backbone": "mobilenetv2", "width": 0.5},
     "resnet": {"backbone": "resnet", "resnet_depth": 18, "resnet_layers": (1, 1, 1, 1)},
+    "xception": {"backbone": "xception", "xception_middle_blocks": 1},
 }
+BACKBONE_NAMES = list(TINY)
 HEAD = {"aspp_channels": 32, "decoder_channels": 32, "low_level_channels": 16}
 
 
@@ -55,7 +58,7 @@ def test_defaults():
     assert 2.6e6 < sum(p.numel() for p in net.parameters()) < 2.8e6
 
 
-@pytest.mark.parametrize("backbone", ["mobilenetv2", "resnet"])
+@pytest.mark.parametrize("backbone", BACKBONE_NAMES)
 @pytest.mark.parametrize("output_stride", [16, 8])
 @pytest.mark.parametrize(("h", "w"), [(64, 96), (65, 97)])
 def test_output_shape(backbone, output_stride, h, w):
@@ -111,7 +114,52 @@ def test_backbones_trade_stride_for_dilation():
     assert [make_divisible(c * 0.75) for c in (32, 24, 320)] == [24, 24, 240]
 
 
-@pytest.mark.parametrize("backbone", ["mobilenetv2", "resnet"])
+def test_xception65_is_the_papers_network():
+    """Xception-65 as DeepLabV3+ uses it: 16 middle-flow blocks, 65 weight layers counted as the name does (the
+    stem's 2 convolutions, 3 separable convolutions in each of the 3 + 16 + 2 blocks; 2 + 63 = 65), 256-channel
+    stride-4 low-level features, 2048 channels at the output stride, and the published size of about 41 M
+    parameters for the whole DeepLabV3+ (37.9 M of them in the backbone)."""
+    c = DeepLabV3PlusConfig(backbone="xception")
+    assert (c.xception_depth, c.xception_middle_blocks) == (65, 16)
+    assert DeepLabV3PlusConfig(backbone="xception", xception_depth=41).xception_middle_blocks == 8
+    b = XceptionBackbone(65, output_stride=16)
+    depthwise = [m for m in b.modules() if isinstance(m, torch.nn.Conv2d) and m.groups > 1]
+    assert len(b.middle_flow) == 16 and len(depthwise) == 3 * (3 + 16 + 2)
+    assert 2 + len(depthwise) == 65
+    assert (b.low_level_channels, b.out_channels) == (256, 2048)
+    assert 37.8e6 < sum(p.numel() for p in b.parameters()) < 37.95e6
+    net = DeepLabV3Plus(c)
+    assert 40.9e6 < sum(p.numel() for p in net.parameters()) < 41.2e6
+    x = torch.zeros(1, 3, 64, 96)
+    with torch.no_grad():
+        low, high = b.eval()(x)
+    assert low.shape == (1, 256, 16, 24) and high.shape == (1, 2048, 4, 6)
+
+
+def test_xception_trades_stride_for_dilation():
+    # Depthwise dilations and strides of the entry, middle and exit flows' separable convolutions.
+    def plan(b: XceptionBackbone) -> tuple[list[int], list[int]]:
+        convs = [m for m in b.modules() if isinstance(m, torch.nn.Conv2d) and m.groups > 1]
+        return [m.dilation[0] for m in convs], [m.stride[0] for m in convs]
+
+    d16, s16 = plan(XceptionBackbone(65, 2, 16))
+    d8, s8 = plan(XceptionBackbone(65, 2, 8))
+    # entry (3 blocks), middle (2), exit (2): 21 separable convolutions
+    assert d16 == [1] * 9 + [1] * 6 + [1, 1, 1] + [2, 2, 2]
+    assert s16 == [1, 1, 2, 1, 1, 2, 1, 1, 2] + [1] * 12
+    assert d8 == [1] * 9 + [2] * 6 + [2, 2, 2] + [4, 4, 4]
+    assert s8 == [1, 1, 2, 1, 1, 2] + [1] * 15
+    # the strided blocks' 1x1 shortcuts stride with them
+    b8 = XceptionBackbone(65, 2, 8)
+    assert [blk.shortcut[0].stride[0] for blk in b8.entry_flow[2:]] == [2, 2, 1]
+    assert b8.exit_flow[0].shortcut[0].stride[0] == 1 and b8.exit_flow[1].shortcut is None
+    with pytest.raises(FreespaceInputError, match="depth must be one of"):
+        XceptionBackbone(71)
+    with pytest.raises(FreespaceInputError, match="middle_blocks"):
+        XceptionBackbone(65, 0)
+
+
+@pytest.mark.parametrize("backbone", BACKBONE_NAMES)
 def test_gradient_reaches_every_parameter(backbone, device):
     net = tiny(backbone, dropout=0.0).to(device).train()
     x = images(2, 48, 64).to(device)
@@ -151,7 +199,9 @@ def test_batch_of_one_trains():
 @pytest.mark.parametrize(
     ("overrides", "match"),
     [
-        ({"backbone": "xception"}, "backbone must be one of"),
+        ({"backbone": "xception71"}, "backbone must be one of"),
+        ({"xception_depth": 71}, "xception_depth must be one of"),
+        ({"xception_middle_blocks": 0}, "xception_middle_blocks"),
         ({"width": 0}, "width must be a positive"),
         ({"width": float("nan")}, "width must be a positive"),
         ({"resnet_depth": 42}, "resnet_depth must be one of"),
@@ -195,7 +245,7 @@ def test_config_json_round_trip():
     assert DeepLabV3PlusConfig(**doc) == c
 
 
-@pytest.mark.parametrize("backbone", ["mobilenetv2", "resnet"])
+@pytest.mark.parametrize("backbone", BACKBONE_NAMES)
 def test_checkpoint_round_trip(tmp_path, backbone):
     net = tiny(backbone, output_stride=8, classes=("free", "lane", "car")).eval()
     json_path = save_checkpoint(tmp_path, net, metadata={"miou": 0.5})

@@ -102,6 +102,19 @@ def test_deeplab_export_matches_torch_and_carries_metadata(deeplab_onnx):
     assert meta["run"] == "tiny" and json.loads(meta["metrics"]) == {"miou": 0.5}  # the caller's, verbatim
 
 
+def test_xception_deeplab_exports(tmp_path):
+    """The heavy backbone is standard ONNX ops too (separable convolutions, dilation, residual sums)."""
+    torch.manual_seed(0)
+    head = {"aspp_channels": 8, "low_level_channels": 8, "decoder_channels": 8, "aspp_rates": [1, 2]}
+    model = create_model("deeplabv3plus", backbone="xception", xception_middle_blocks=1, output_stride=8, **head).eval()
+    result = export_onnx(model, tmp_path / "x.onnx", (1, 3, H, W))
+    assert result.max_abs_diff is not None and result.max_abs_diff <= 1e-4
+    x = torch.rand(1, 3, H, W, generator=torch.Generator().manual_seed(6))
+    (got,) = _session(tmp_path / "x.onnx").run(None, {"input": x.numpy()})
+    with torch.no_grad():
+        np.testing.assert_allclose(got, model(x).numpy(), atol=1e-4, rtol=0)
+
+
 def test_static_batch(tmp_path):
     model = _deeplab()
     path = tmp_path / "static.onnx"

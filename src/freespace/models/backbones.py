@@ -1,4 +1,4 @@
-"""Atrous image backbones for segmentation heads: MobileNetV2 (light) and ResNet (heavy), in plain torch.
+"""Atrous image backbones for segmentation heads: MobileNetV2 (light), ResNet and Xception (heavy), in plain torch.
 
 Each backbone maps a normalised image (B, 3, H, W) to two feature maps::
 
@@ -13,7 +13,9 @@ keeps the previous dilation and the following blocks use the multiplied one.
 Module and parameter names follow torchvision's ``mobilenet_v2`` (``features.N...``) and ``resnet`` (``conv1``,
 ``layer1``...), so ImageNet weights converted to safetensors load with ``load_backbone_weights(..., strict=False)``
 (``strict=False`` skips the classifier head they carry: MobileNetV2's last 1x1 conv and ``classifier``, ResNet's
-``fc``). Every op is a standard ONNX op: no in-place activations or additions.
+``fc``). Xception has no torchvision counterpart; its names are its own (``entry_flow.N``, ``middle_flow.N``,
+``exit_flow.N``, see :class:`XceptionBackbone`). Every op is a standard ONNX op: no in-place activations or
+additions.
 """
 
 from __future__ import annotations
@@ -37,6 +39,8 @@ RESNET_PRESETS: dict[int, tuple[str, tuple[int, int, int, int]]] = {
     101: ("bottleneck", (3, 4, 23, 3)),
 }
 OUTPUT_STRIDES: tuple[int, ...] = (8, 16)
+#: Xception depth -> middle-flow blocks (DeepLab's xception_41 and xception_65; the entry and exit flows are shared).
+XCEPTION_PRESETS: dict[int, int] = {41: 8, 65: 16}
 
 #: MobileNetV2's inverted-residual stages (Sandler et al. 2018, Table 2): expansion t, channels c, blocks n, stride s.
 MOBILENETV2_STAGES: tuple[tuple[int, int, int, int], ...] = (
@@ -270,6 +274,156 @@ class ResNetBackbone(nn.Module):
         x = self.maxpool(self.relu(self.bn1(self.conv1(x))))  # (B, 64, H/4, W/4)
         low = self.layer1(x)
         return low, self.layer4(self.layer3(self.layer2(low)))
+
+
+# --------------------------------------------------------------------------------------------------- Xception
+
+
+class SeparableConv(nn.Module):
+    """Depthwise 3x3 (strided or dilated) + BN + ReLU, then pointwise 1x1 + BN: one Xception separable convolution.
+
+    The BN and ReLU after the depthwise convolution are DeepLabV3+'s change to Xception (Chen et al. 2018, Sec. 3.2,
+    "similar to MobileNet design"). ``pre_activation``: a ReLU before the depthwise convolution (Xception's order:
+    each module's input, the sum of the previous residual, is activated here); otherwise a ReLU after the pointwise
+    BN (the exit flow's last block).
+    """
+
+    def __init__(self, cin: int, cout: int, stride: int = 1, dilation: int = 1, pre_activation: bool = True) -> None:
+        super().__init__()
+        self.pre_activation = pre_activation
+        self.relu = nn.ReLU()
+        self.depthwise = nn.Conv2d(cin, cin, 3, stride, padding=dilation, dilation=dilation, groups=cin, bias=False)
+        self.bn_depth = nn.BatchNorm2d(cin)
+        self.pointwise = nn.Conv2d(cin, cout, 1, bias=False)
+        self.bn_point = nn.BatchNorm2d(cout)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if self.pre_activation:
+            x = self.relu(x)
+        x = self.relu(self.bn_depth(self.depthwise(x)))
+        x = self.bn_point(self.pointwise(x))
+        return x if self.pre_activation else self.relu(x)
+
+
+class XceptionBlock(nn.Module):
+    """Three separable convolutions (the last one strided) and a shortcut: 1x1 conv + BN ("conv"), the input
+    itself ("sum") or none ("none"), as in DeepLab's ``xception_module``."""
+
+    def __init__(
+        self,
+        cin: int,
+        channels: tuple[int, int, int],
+        stride: int,
+        dilation: int,
+        skip: str,
+        pre_activation: bool = True,
+    ) -> None:
+        super().__init__()
+        if skip not in ("conv", "sum", "none"):
+            raise FreespaceInputError(f"XceptionBlock skip must be 'conv', 'sum' or 'none', got {skip!r}")
+        if skip == "sum" and (stride != 1 or cin != channels[2]):
+            raise FreespaceInputError("an XceptionBlock with a 'sum' shortcut keeps its resolution and channels")
+        ins = (cin, channels[0], channels[1])
+        self.convs = nn.ModuleList(
+            SeparableConv(a, b, stride if i == 2 else 1, dilation, pre_activation)
+            for i, (a, b) in enumerate(zip(ins, channels, strict=True))
+        )
+        self.skip = skip
+        self.shortcut = (
+            nn.Sequential(nn.Conv2d(cin, channels[2], 1, stride, bias=False), nn.BatchNorm2d(channels[2]))
+            if skip == "conv"
+            else None
+        )
+
+    def forward_mid(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(the block's output, the output of its second separable convolution, before the strided third)."""
+        mid = self.convs[1](self.convs[0](x))
+        out = self.convs[2](mid)
+        if self.shortcut is not None:
+            out = out + self.shortcut(x)
+        elif self.skip == "sum":
+            out = out + x
+        return out, mid
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return self.forward_mid(x)[0]
+
+
+class XceptionBackbone(nn.Module):
+    """Aligned Xception (DeepLab's ``xception_41`` / ``xception_65``, Chen et al. 2018), atrous at output stride 16
+    or 8: the thesis's backbone.
+
+    ::
+
+        entry_flow.0   conv 3x3 32, stride 2, BN, ReLU                           (B, 32, H/2, W/2)
+        entry_flow.1   conv 3x3 64, BN, ReLU
+        entry_flow.2   block 128, 128, 128, stride 2, conv shortcut              (B, 128, H/4, W/4)
+        entry_flow.3   block 256, 256, 256, stride 2, conv shortcut              low: its 2nd conv (B, 256, H/4, W/4)
+        entry_flow.4   block 728 x 3, stride 2, conv shortcut                    (B, 728, H/16, W/16)
+        middle_flow.N  N blocks 728 x 3, sum shortcut (16 for Xception-65, 8 for -41)
+        exit_flow.0    block 728, 1024, 1024, stride 2, conv shortcut
+        exit_flow.1    block 1536, 1536, 2048, no shortcut, ReLU after each      high (B, 2048, H/os, W/os)
+
+    Every 3x3 of the blocks is a :class:`SeparableConv`. Past the output stride a block keeps stride 1 and the
+    blocks after it dilate by the stride it skipped (TF-slim's rule, which DeepLab uses): at output stride 16 the
+    exit flow's first block runs at rate 1 and its last at 2; at 8 the entry flow's last block is not strided, the
+    middle flow and the exit flow's first block run at rate 2 and the last one at 4.
+
+    Args:
+        depth: 65 (the thesis's and DeepLabV3+'s) or 41; sets ``middle_blocks``.
+        middle_blocks: middle-flow blocks, overriding the depth's (e.g. 1 for a tiny test network).
+        output_stride: 16 or 8.
+
+    Attributes:
+        low_level_channels: 256 (the stride-4 map).
+        out_channels: 2048.
+    """
+
+    def __init__(self, depth: int = 65, middle_blocks: int | None = None, output_stride: int = 16) -> None:
+        super().__init__()
+        if isinstance(depth, bool) or depth not in XCEPTION_PRESETS:
+            raise FreespaceInputError(
+                f"XceptionBackbone depth must be one of {sorted(XCEPTION_PRESETS)}, got {depth!r}"
+            )
+        middle_blocks = XCEPTION_PRESETS[depth] if middle_blocks is None else middle_blocks
+        if isinstance(middle_blocks, bool) or not isinstance(middle_blocks, int) or middle_blocks < 1:
+            raise FreespaceInputError(f"XceptionBackbone middle_blocks must be an integer >= 1, got {middle_blocks!r}")
+        _check_output_stride("XceptionBackbone", output_stride)
+        self._stride, self._dilation, self._output_stride = 2, 1, output_stride
+
+        def block(cin: int, channels: tuple[int, int, int], stride: int, skip: str, **kw: bool) -> XceptionBlock:
+            dilation = self._dilation
+            if stride > 1 and self._stride >= output_stride:  # atrous: keep the resolution, dilate what follows
+                self._dilation *= stride
+                stride = 1
+            else:
+                self._stride *= stride
+            return XceptionBlock(cin, channels, stride, dilation, skip, **kw)
+
+        stem = [
+            nn.Sequential(nn.Conv2d(3, 32, 3, 2, padding=1, bias=False), nn.BatchNorm2d(32), nn.ReLU()),
+            nn.Sequential(nn.Conv2d(32, 64, 3, padding=1, bias=False), nn.BatchNorm2d(64), nn.ReLU()),
+        ]
+        self.entry_flow = nn.Sequential(
+            *stem,
+            block(64, (128, 128, 128), 2, "conv"),
+            block(128, (256, 256, 256), 2, "conv"),
+            block(256, (728, 728, 728), 2, "conv"),
+        )
+        self.middle_flow = nn.Sequential(*(block(728, (728, 728, 728), 1, "sum") for _ in range(middle_blocks)))
+        exit_first = block(728, (728, 1024, 1024), 2, "conv")
+        self.exit_flow = nn.Sequential(exit_first, block(1024, (1536, 1536, 2048), 1, "none", pre_activation=False))
+        self.low_level_channels, self.out_channels = 256, 2048
+        self.depth, self.middle_blocks, self.output_stride = depth, middle_blocks, output_stride
+        init_weights(self)
+
+    def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """(low (B, 256, H/4, W/4), high (B, 2048, H/os, W/os)) of a normalised image ``x`` (B, 3, H, W)."""
+        for layer in self.entry_flow[:3]:
+            x = layer(x)
+        x, low = self.entry_flow[3].forward_mid(x)  # low: the 2nd block's stride-4 map, before its strided conv
+        x = self.entry_flow[4](x)
+        return low, self.exit_flow(self.middle_flow(x))
 
 
 # --------------------------------------------------------------------------------------------------- weights

@@ -56,11 +56,18 @@ from freespace.models._checks import (
     positive_int,
     probability,
 )
-from freespace.models.backbones import OUTPUT_STRIDES, RESNET_PRESETS, MobileNetV2Backbone, ResNetBackbone
+from freespace.models.backbones import (
+    OUTPUT_STRIDES,
+    RESNET_PRESETS,
+    XCEPTION_PRESETS,
+    MobileNetV2Backbone,
+    ResNetBackbone,
+    XceptionBackbone,
+)
 from freespace.models.registry import register_model
 
-BackboneName = Literal["mobilenetv2", "resnet"]
-BACKBONES: tuple[str, ...] = ("mobilenetv2", "resnet")
+BackboneName = Literal["mobilenetv2", "resnet", "xception"]
+BACKBONES: tuple[str, ...] = ("mobilenetv2", "resnet", "xception")
 DEFAULT_CLASSES: tuple[str, ...] = ("background", "ego_lane", "other_lanes", "obstacle")
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
@@ -71,10 +78,12 @@ class DeepLabV3PlusConfig:
     """What a DeepLabV3+ is and what it expects to be fed.
 
     Attributes:
-        backbone: "mobilenetv2" (light, the default) or "resnet" (heavy).
+        backbone: "mobilenetv2" (light, the default), "resnet" or "xception" (heavy; Xception-65 is the thesis's).
         width: MobileNetV2 width multiplier (1.0 the paper's network; 0.5 and 0.75 lighter).
         resnet_depth: 18 or 34 (basic blocks), 50 or 101 (bottlenecks).
         resnet_layers: ResNet blocks per stage; None (the default) resolves to the depth's, e.g. (3, 4, 6, 3).
+        xception_depth: 65 (the default) or 41.
+        xception_middle_blocks: Xception middle-flow blocks; None (the default) resolves to the depth's (16, 8).
         output_stride: 16 or 8, input size / high-level map size; 8 is finer and about 3x dearer.
         aspp_rates: dilation rates of the ASPP's 3x3 branches at output stride 16; at 8 they are doubled.
         aspp_channels: channels of each ASPP branch and of its projection (paper: 256).
@@ -92,6 +101,8 @@ class DeepLabV3PlusConfig:
     width: float = 1.0
     resnet_depth: int = 50
     resnet_layers: tuple[int, int, int, int] | None = None
+    xception_depth: int = 65
+    xception_middle_blocks: int | None = None
     output_stride: int = 16
     aspp_rates: tuple[int, ...] = (6, 12, 18)
     aspp_channels: int = 256
@@ -119,6 +130,13 @@ class DeepLabV3PlusConfig:
         object.__setattr__(
             self, "resnet_layers", tuple(positive_int(owner, f"resnet_layers[{i}]", n) for i, n in enumerate(layers))
         )
+        if isinstance(self.xception_depth, bool) or self.xception_depth not in XCEPTION_PRESETS:
+            raise FreespaceInputError(
+                f"{owner}.xception_depth must be one of {sorted(XCEPTION_PRESETS)}, got {self.xception_depth!r}"
+            )
+        middle = self.xception_middle_blocks
+        middle = XCEPTION_PRESETS[self.xception_depth] if middle is None else middle
+        object.__setattr__(self, "xception_middle_blocks", positive_int(owner, "xception_middle_blocks", middle))
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
                 f"{owner}.output_stride must be one of {OUTPUT_STRIDES}, got {self.output_stride!r}"
@@ -248,8 +266,10 @@ class DeepLabV3Plus(nn.Module):
         self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
         if c.backbone == "mobilenetv2":
             self.backbone = MobileNetV2Backbone(c.width, c.output_stride)
-        else:
+        elif c.backbone == "resnet":
             self.backbone = ResNetBackbone(c.resnet_depth, c.resnet_layers, c.output_stride)
+        else:
+            self.backbone = XceptionBackbone(c.xception_depth, c.xception_middle_blocks, c.output_stride)
         self.aspp = ASPP(self.backbone.out_channels, c.aspp_channels, c.atrous_rates, c.separable, c.dropout)
         self.decoder = Decoder(
             self.backbone.low_level_channels,

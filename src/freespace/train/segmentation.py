@@ -100,8 +100,8 @@ PathLike = str | os.PathLike[str]
 
 DEFAULT_ITERATIONS = 30_000
 AMP_MODES: tuple[str, ...] = ("auto", "bf16", "fp16", "off")
-#: Weight decay by backbone when ``weight_decay`` is None (DeepLab: 4e-5 for MobileNetV2, 1e-4 for ResNet).
-DEFAULT_WEIGHT_DECAY: Mapping[str, float] = {"mobilenetv2": 4e-5, "resnet": 1e-4}
+#: Weight decay by backbone when ``weight_decay`` is None (DeepLab: 4e-5 for MobileNetV2 and Xception, 1e-4 for ResNet).
+DEFAULT_WEIGHT_DECAY: Mapping[str, float] = {"mobilenetv2": 4e-5, "resnet": 1e-4, "xception": 4e-5}
 #: Training-config keys that may change when a run is resumed (the rest must be as saved).
 RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "epochs", "checkpoint_every", "log_every", "eval_every", "workers")
 #: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
@@ -161,6 +161,15 @@ MODEL_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
         ),
     }
 )
+
+
+def _backbone_facts(model: DeepLabV3PlusConfig) -> dict[str, Any]:
+    """What sizes the backbone, for a checkpoint's metadata: MobileNetV2's width, ResNet's or Xception's depth."""
+    if model.backbone == "mobilenetv2":
+        return {"width": model.width}
+    if model.backbone == "resnet":
+        return {"depth": model.resnet_depth}
+    return {"depth": model.xception_depth, "middle_blocks": model.xception_middle_blocks}
 
 
 def preset_model(name: str) -> DeepLabV3PlusConfig:
@@ -824,11 +833,7 @@ def train_segmentation(
             },
             "backbone": {
                 "name": model.config.backbone,
-                **(
-                    {"width": model.config.width}
-                    if model.config.backbone == "mobilenetv2"
-                    else {"depth": model.config.resnet_depth}
-                ),
+                **_backbone_facts(model.config),
                 "output_stride": model.config.output_stride,
             },
             "max_iterations": max_iter,
