@@ -19,7 +19,13 @@ def tiny(tmp_path_factory):
 @pytest.fixture(scope="module")
 def runs(tiny, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    for model, epochs in (("cgmnet", 2), ("voxnet", 2), ("rule", 1)):
+    fence_plane = ["--depth-reference", "fence_plane", "--depth-clip", "-0.3", "0.1"]
+    for name, model, epochs, extra in (
+        ("cgmnet", "cgmnet", 2, []),
+        ("voxnet", "voxnet", 2, []),
+        ("rule", "rule", 1, []),
+        ("cgmnet_fp", "cgmnet", 1, fence_plane),
+    ):
         rc = main(
             [
                 "collision",
@@ -29,11 +35,12 @@ def runs(tiny, tmp_path_factory):
                 "--data",
                 str(tiny),
                 "--out",
-                str(out / model),
+                str(out / name),
                 "--epochs",
                 str(epochs),
                 "--batch-size",
                 "4",
+                *extra,
             ]
         )
         assert rc == 0
@@ -132,13 +139,15 @@ def test_train_bad_data_folder(tmp_path, capsys):
     assert "card.json" in capsys.readouterr().err
 
 
-def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys):
+@pytest.mark.parametrize("run", ["cgmnet", "cgmnet_fp"])
+def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys, run):
+    """Also for a fence-plane CGMNet: its ONNX graph takes the plane, fitted per frame inside the timing."""
     capsys.readouterr()
     args = [
         "bench",
         "predict",
         "--checkpoint",
-        str(runs / "cgmnet"),
+        str(runs / run),
         "--data",
         str(tiny),
         "--frames",

@@ -45,11 +45,44 @@ def deeplab_onnx(tmp_path_factory):
     return model, path, result
 
 
-def test_fence_plane_cgmnet_is_refused(tmp_path, make_cgmnet):
-    """Its plane is fitted outside the graph: an export would freeze one map's plane into it."""
-    with pytest.raises(FreespaceInputError, match="fence_plane"):
-        export_onnx(make_cgmnet(depth_reference="fence_plane"), tmp_path / "cgm.onnx")
-    assert not (tmp_path / "cgm.onnx").exists()
+def _ramp_cgms(n: int, grid) -> torch.Tensor:
+    """(n, 2, H, W) maps of a fence-like plane (depth rising across the map) with a near blob: planes to fit."""
+    _, h, w = grid.shape
+    yy, xx = torch.meshgrid(torch.arange(h), torch.arange(w), indexing="ij")
+    maps = []
+    for i in range(n):
+        depth = 0.8 + 0.1 * i + 0.004 * xx + 0.002 * yy
+        depth = torch.where((yy - 8).abs() + (xx - 5 - i).abs() < 3, depth - 0.1, depth)
+        maps.append(torch.stack([torch.full((h, w), 5.0), depth.float()]))
+    return torch.stack(maps)
+
+
+@pytest.mark.parametrize("depth_clip", [None, (-0.3, 0.1)])
+def test_fence_plane_cgmnet_exports_with_its_plane_as_a_second_input(tmp_path, make_cgmnet, small_grid, depth_clip):
+    """The plane is a Hough vote, not a graph: the file takes it as input "fence_plane_depth" (not a constant)."""
+    from freespace.models.cgmnet import fence_plane_depth
+
+    model = make_cgmnet(depth_reference="fence_plane", depth_clip=depth_clip).eval()
+    result = export_onnx(model, tmp_path / "cgm.onnx")
+    assert result.side_inputs == ("fence_plane_depth",) and result.max_abs_diff <= 1e-4
+    session = _session(tmp_path / "cgm.onnx")
+    inputs = session.get_inputs()
+    assert [i.name for i in inputs] == ["input", "fence_plane_depth"]
+    assert inputs[1].shape[1:] == [1, 16, 20] and not isinstance(inputs[1].shape[0], int)
+    x = _ramp_cgms(3, small_grid)
+    side = fence_plane_depth(x, small_grid)
+    assert bool((side > 0).all())  # a plane was fitted to every map
+    (got,) = session.run(None, {"input": x.numpy(), "fence_plane_depth": side.numpy()})
+    with torch.no_grad():
+        want = model(x).numpy()  # torch fits the planes itself
+    np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+    # the graph reads the plane it is given: another plane, other logits
+    (moved,) = session.run(None, {"input": x.numpy(), "fence_plane_depth": (side + 0.05).numpy()})
+    assert float(np.abs(moved - got).max()) > 1e-3
+    meta = read_onnx_metadata(tmp_path / "cgm.onnx")
+    assert json.loads(meta["freespace.side_inputs"]) == ["fence_plane_depth"]
+    assert "fence_plane_depth" in meta["freespace.normalisation"]
+    assert json.loads(meta["freespace.config"])["depth_reference"] == "fence_plane"
 
 
 @pytest.mark.parametrize(
@@ -98,7 +131,7 @@ def test_deeplab_export_matches_torch_and_carries_metadata(deeplab_onnx):
     assert meta["freespace.input_kind"] == "rgb" and meta["freespace.input_layout"] == "NCHW"
     assert meta["freespace.input_scale"] == "255" and "inside" in meta["freespace.normalisation"]
     assert json.loads(meta["freespace.config"])["width"] == 0.25
-    assert "freespace.grid" not in meta
+    assert "freespace.grid" not in meta and json.loads(meta["freespace.side_inputs"]) == []
     assert meta["run"] == "tiny" and json.loads(meta["metrics"]) == {"miou": 0.5}  # the caller's, verbatim
 
 

@@ -166,21 +166,33 @@ def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
 
 
 class _OrtNet:
-    """An onnxruntime session that reads and returns torch tensors, like the module it was exported from."""
+    """An onnxruntime session that reads and returns torch tensors, like the module it was exported from.
 
-    def __init__(self, path: str) -> None:
+    A fence-plane CGMNet's graph has a second input; ``side`` computes it from the CGMs (the model's
+    ``side_input``: the plane fit, timed with the rest as it is part of every prediction).
+    """
+
+    def __init__(self, path: str, side: Callable[[torch.Tensor], torch.Tensor | None] | None = None) -> None:
         import onnxruntime as ort
 
         options = ort.SessionOptions()
         options.intra_op_num_threads = 1
         options.inter_op_num_threads = 1
         self.session = ort.InferenceSession(path, options, providers=["CPUExecutionProvider"])
-        self.name = self.session.get_inputs()[0].name
+        self.names = [i.name for i in self.session.get_inputs()]
+        self.side = side
 
     def __call__(self, x: torch.Tensor) -> torch.Tensor:
         import torch
 
-        return torch.from_numpy(self.session.run(None, {self.name: x.numpy()})[0])
+        from freespace.core.errors import FreespaceInputError
+
+        feed = {self.names[0]: x.numpy()}
+        if len(self.names) > 1:
+            if self.side is None:
+                raise FreespaceInputError(f"the ONNX graph takes {self.names}; no side input was given")
+            feed[self.names[1]] = self.side(x).numpy()
+        return torch.from_numpy(self.session.run(None, feed)[0])
 
 
 def _onnxruntime_variants(net: torch.nn.Module, tmp_dir: str) -> dict:
@@ -201,7 +213,8 @@ def _onnxruntime_variants(net: torch.nn.Module, tmp_dir: str) -> dict:
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         quantize_dynamic(f32, i8, weight_type=QuantType.QInt8)
-    return {"onnxruntime float32": _OrtNet(f32), "onnxruntime int8": _OrtNet(i8)}
+    side = getattr(net, "side_input", None)
+    return {"onnxruntime float32": _OrtNet(f32, side), "onnxruntime int8": _OrtNet(i8, side)}
 
 
 def measure_predict(

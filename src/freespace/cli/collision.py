@@ -58,7 +58,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         choices=("sensor", "frame_mean", "fence_plane"),
         default="sensor",
         help="CGMNet: depth channel from the sensor (default, the paper's), from each map's mean depth, or from "
-        "each map's fitted fence plane (not exportable to ONNX)",
+        "each map's fitted fence plane (its ONNX file takes the plane as a second input)",
     )
     t.add_argument(
         "--depth-clip",

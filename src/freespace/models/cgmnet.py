@@ -167,8 +167,8 @@ class CGMNetConfig:
         classes: output class names, in logit order.
         depth_reference: what channel 1's depth is measured from before standardisation (:func:`cgm_features`):
             "sensor" (the paper's CGM, metres from the sensor), "frame_mean" (metres from the map's mean depth) or
-            "fence_plane" (metres from the map's fitted fence plane; not exportable to ONNX: the plane is fitted
-            outside the graph).
+            "fence_plane" (metres from the map's fitted fence plane; the plane is fitted outside the graph, so
+            its ONNX file takes it as a second input, ``fence_plane_depth``).
         depth_clip: None, or (lo, hi) in metres: channel 1 of the cells with depth is clamped to [lo, hi] after
             the depth reference (:func:`cgm_features`). None (the paper's CGM) leaves it as it is.
     """

@@ -3,7 +3,10 @@
 What the file holds::
 
     graph       input "input" (B, C, H, W) float32 (VoxNet: (B, 1, n, n, n)), output "logits"
-                (segmentation: (B, classes, H, W); collision: (B, classes)); B is dynamic by default
+                (segmentation: (B, classes, H, W); collision: (B, classes)); B is dynamic by default.
+                A CGMNet measuring depth from the fence plane has a second input, "fence_plane_depth"
+                (B, 1, H, W) float32: its plane is a Hough vote and a choice among candidates, which is no
+                graph; the consumer fits it (freespace.models.cgmnet.fence_plane_depth) and feeds it
     opset       17 by default (the legacy TorchScript exporter, ``torch.onnx.export(..., dynamo=False)``)
     metadata    metadata_props, all strings (JSON where structured):
                 freespace.format        "freespace-onnx", freespace.version "1"
@@ -17,6 +20,7 @@ What the file holds::
                 freespace.normalisation prose: what the model does to its input inside, and what not to do outside
                 freespace.config        JSON of the model config
                 freespace.grid          JSON GridSpec (CGMNet only: the region and resolution of its CGMs)
+                freespace.side_inputs   JSON list of the inputs after "input" ([] for most models)
                 freespace.torch_version, freespace.freespace_version
                 ...                     plus the caller's ``metadata`` keys, verbatim
 
@@ -55,6 +59,8 @@ ONNX_VERSION = 1
 META_PREFIX = "freespace."
 INPUT_NAME = "input"
 OUTPUT_NAME = "logits"
+#: The second input of a fence-plane CGMNet: its fence plane's depth per cell, metres (B, 1, H, W).
+SIDE_INPUT_NAME = "fence_plane_depth"
 DEFAULT_OPSET = 17
 #: Largest |onnxruntime - torch| accepted by ``verify`` (float32 convolutions reordered by onnxruntime).
 DEFAULT_ATOL = 1e-4
@@ -72,6 +78,8 @@ class OnnxExport:
         output_shape: torch's output shape for that input.
         opset: ONNX opset version.
         dynamic_batch: whether the batch dimension is symbolic.
+        side_inputs: names of the graph's inputs after ``input_name`` (a fence-plane CGMNet's
+            ``fence_plane_depth``; empty for the other models).
         metadata: every metadata_props entry written (key -> string).
         max_abs_diff: largest |onnxruntime - torch| over the verification batches; None when not verified.
     """
@@ -84,6 +92,7 @@ class OnnxExport:
     output_shape: tuple[int, ...]
     opset: int
     dynamic_batch: bool
+    side_inputs: tuple[str, ...] = ()
     metadata: Mapping[str, str] = field(default_factory=dict)
     max_abs_diff: float | None = None
 
@@ -98,6 +107,7 @@ class OnnxExport:
             "output_shape": list(self.output_shape),
             "opset": self.opset,
             "dynamic_batch": self.dynamic_batch,
+            "side_inputs": list(self.side_inputs),
             "max_abs_diff": self.max_abs_diff,
             "metadata": dict(self.metadata),
         }
@@ -127,11 +137,6 @@ def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
         )
         return "rgb", "NCHW", 255.0, note
     if name == "cgmnet":
-        if config.depth_reference == "fence_plane":
-            raise FreespaceInputError(
-                "a CGMNet with depth_reference 'fence_plane' cannot be exported to ONNX: its fence plane is fitted "
-                "by a Hough vote outside the graph (train with 'sensor' or 'frame_mean' to export)"
-            )
         kind = "cgm_counts" if config.input_kind == "counts" else "cgm_log_odds"
         clip = "" if config.depth_clip is None else f", clamped to {list(config.depth_clip)} m"
         note = (
@@ -139,11 +144,41 @@ def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
             f"in metres); inside: count transform {config.count_transform!r} on channel 0, depth reference "
             f"{config.depth_reference!r} on channel 1{clip}, then (x - {mean}) / {std}"
         )
+        if config.depth_reference == "fence_plane":
+            note += (
+                f"; feed '{SIDE_INPUT_NAME}' (B, 1, H, W) too: the depth in metres of each map's fence plane at its "
+                "cell centres (freespace.models.cgmnet.fence_plane_depth of the same CGMs), which the graph "
+                "subtracts from channel 1 where a cell is seen"
+            )
         return kind, "NCHW", 1.0, note
     if name == "voxnet":
         note = f"feed raw voxel grids (B, 1, n, n, n); inside: (x - {config.mean}) / {config.std}"
         return "voxels", "NCDHW", 1.0, note
     return "tensor", "NCHW", 1.0, "the model's own forward contract; see its config"
+
+
+def _has_side_input(model: nn.Module) -> bool:
+    """Whether the model takes a second input (a CGMNet measuring depth from the fence plane)."""
+    return getattr(model.config, "depth_reference", None) == "fence_plane" and hasattr(model, "side_input")
+
+
+class _WithSide(nn.Module):
+    """``model(x, side)`` as a two-input module, so that tracing sees the side input as a graph input."""
+
+    def __init__(self, model: nn.Module) -> None:
+        super().__init__()
+        self.model = model
+
+    def forward(self, x: torch.Tensor, side: torch.Tensor) -> torch.Tensor:
+        return self.model(x, side)
+
+
+def _inputs(model: nn.Module, x: torch.Tensor) -> tuple[torch.Tensor, ...]:
+    """The graph's inputs for ``x``: ``(x,)``, or ``(x, side)`` with the side input computed as torch would."""
+    if not _has_side_input(model):
+        return (x,)
+    with torch.no_grad():
+        return (x, model.side_input(x))
 
 
 def _check_shape(input_shape: object, model: nn.Module) -> tuple[int, ...]:
@@ -222,6 +257,7 @@ def _metadata(
     grid = getattr(config, "grid", None)
     if grid is not None:
         props["grid"] = json.dumps(grid.to_dict())
+    props["side_inputs"] = json.dumps([SIDE_INPUT_NAME] if _has_side_input(model) else [])
     out = {META_PREFIX + k: v for k, v in props.items()}
     if extra is not None:
         if not isinstance(extra, Mapping):
@@ -247,12 +283,12 @@ def _check_target(path: PathLike) -> Path:
     return p
 
 
-def _run_onnxruntime(ort: Any, path: Path, name: str, x: np.ndarray) -> np.ndarray:
+def _run_onnxruntime(ort: Any, path: Path, feed: Mapping[str, np.ndarray]) -> np.ndarray:
     options = ort.SessionOptions()
     options.intra_op_num_threads = max(1, torch.get_num_threads())
     options.inter_op_num_threads = 1
     session = ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
-    return session.run(None, {name: x})[0]
+    return session.run(None, dict(feed))[0]
 
 
 def export_onnx(
@@ -302,13 +338,15 @@ def export_onnx(
     props = _metadata(model, shape, dynamic_batch, metadata)
     device = next((p.device for p in model.parameters()), torch.device("cpu"))
     x = example_input(model, shape).to(device)
-    dynamic_axes = {INPUT_NAME: {0: "batch"}, OUTPUT_NAME: {0: "batch"}} if dynamic_batch else None
+    names = [INPUT_NAME, SIDE_INPUT_NAME] if _has_side_input(model) else [INPUT_NAME]
+    dynamic_axes = {**{n: {0: "batch"} for n in names}, OUTPUT_NAME: {0: "batch"}} if dynamic_batch else None
 
     was_training = model.training
     model.eval()
     try:
+        args = _inputs(model, x)
         with torch.no_grad():
-            reference = model(x)
+            reference = model(*args)
         if not isinstance(reference, torch.Tensor):
             raise FreespaceInputError(f"{entry.name} returns a {type(reference).__name__}; one tensor is exported")
         with atomic_write(target) as tmp:
@@ -320,12 +358,12 @@ def export_onnx(
                 warnings.simplefilter("ignore", UserWarning)
                 try:
                     torch.onnx.export(
-                        model,
-                        (x,),
+                        model if len(args) == 1 else _WithSide(model).eval(),  # eval: the exporter restores it
+                        args,
                         str(tmp),
                         dynamo=False,
                         opset_version=opset,
-                        input_names=[INPUT_NAME],
+                        input_names=names,
                         output_names=[OUTPUT_NAME],
                         dynamic_axes=dynamic_axes,
                         do_constant_folding=True,
@@ -368,6 +406,7 @@ def export_onnx(
         output_shape=tuple(reference.shape),
         opset=opset,
         dynamic_batch=dynamic_batch,
+        side_inputs=tuple(names[1:]),
         metadata=props,
         max_abs_diff=max_diff,
     )
@@ -383,15 +422,18 @@ def _verify(
     target: Path,
 ) -> float:
     """Largest |onnxruntime - torch| at the traced batch and, with a dynamic batch, at one more (NaN -> inf)."""
-    batches = [(x, reference)]
+    names = [INPUT_NAME, SIDE_INPUT_NAME]
+    batches = [(_inputs(model, x), reference)]
     if dynamic_batch:
         x2 = example_input(model, (x.shape[0] + 1, *x.shape[1:]), seed=1).to(x.device)
+        args = _inputs(model, x2)
         with torch.no_grad():
-            batches.append((x2, model(x2)))
+            batches.append((args, model(*args)))
     worst = 0.0
     for inp, ref in batches:
+        feed = {n: t.detach().cpu().numpy().astype(np.float32) for n, t in zip(names, inp, strict=False)}
         try:
-            got = _run_onnxruntime(ort, path, INPUT_NAME, inp.detach().cpu().numpy().astype(np.float32))
+            got = _run_onnxruntime(ort, path, feed)
         except Exception as exc:  # onnxruntime's Fail, InvalidArgument, RuntimeException...
             raise FreespaceInputError(f"onnxruntime cannot run the exported model: {exc}", target) from exc
         want = ref.detach().float().cpu().numpy()
@@ -423,6 +465,7 @@ __all__ = [
     "ONNX_FORMAT",
     "ONNX_VERSION",
     "OUTPUT_NAME",
+    "SIDE_INPUT_NAME",
     "OnnxExport",
     "example_input",
     "export_onnx",
