@@ -293,6 +293,23 @@ def test_resume_continues_exactly(train_split, tmp_path):
     assert not torch.equal(other.model.state_dict()["decoder.classifier.weight"], a["decoder.classifier.weight"])
 
 
+def test_resume_of_a_run_saved_before_a_config_field_existed(train_split, tmp_path):
+    """A run saved by an older freespace (its config without fields added since) resumes: they take defaults."""
+    from freespace.models.checkpoint import load_tensors, save_tensors
+
+    train_segmentation(train_split, TINY, tmp_path / "old", stop_after=2, log=None)
+    state = tmp_path / "old" / "optimizer.safetensors"
+    tensors, meta = load_tensors(state)
+    for key in ("xception_depth", "xception_middle_blocks"):  # added with the Xception backbone
+        del meta["train_config"]["model"][key]
+    save_tensors(state, tensors, meta)
+    rest = train_segmentation(train_split, TINY, tmp_path / "old", resume=True, log=None)
+    assert rest.iteration == 4
+    full = train_segmentation(train_split, TINY, tmp_path / "full", log=None)
+    a, c = _state(tmp_path / "full"), _state(tmp_path / "old")
+    assert all(torch.equal(a[k], c[k]) for k in a) and full.history == rest.history
+
+
 def test_resume_refuses_another_config_and_fresh_runs_refuse_a_used_folder(train_split, tmp_path, monkeypatch):
     train_segmentation(train_split, replace(TINY, iterations=1), tmp_path / "run", log=None)
     with pytest.raises(FreespaceInputError, match="already holds a run"):

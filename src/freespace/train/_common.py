@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -52,7 +53,11 @@ def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]
 
 
 def load_resume_state(
-    run_dir: PathLike, state_path: PathLike, config: dict[str, Any], resumable: tuple[str, ...]
+    run_dir: PathLike,
+    state_path: PathLike,
+    config: dict[str, Any],
+    resumable: tuple[str, ...],
+    normalize: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> tuple[nn.Module, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """What a resumed run continues from: (saved model, its card's metadata, optimizer tensors, optimizer meta).
 
@@ -61,6 +66,8 @@ def load_resume_state(
         state_path: its ``optimizer.safetensors``.
         config: the training config of the resuming run, as a dict (``to_dict()``).
         resumable: config keys that may differ from the saved run's.
+        normalize: the saved config dict read back through the config class (``from_dict(d).to_dict()``), so
+            that fields added to the class since the run was saved take their defaults instead of differing.
 
     Raises:
         FreespaceInputError: the optimizer state is missing, the model and optimizer were saved at different
@@ -80,6 +87,11 @@ def load_resume_state(
             state_path,
         )
     then = dict(meta.get("train_config") or {})
+    if normalize is not None:
+        try:
+            then = normalize(then)
+        except FreespaceInputError as exc:
+            raise FreespaceInputError(f"the saved training config no longer loads: {exc}", state_path) from exc
     keys = sorted(k for k in set(config) | set(then) if k not in resumable and config.get(k) != then.get(k))
     if keys:
         raise FreespaceInputError(
