@@ -12,6 +12,9 @@ For a 640 x 360 image, the MobileNetV2 backbone at width 1.0 and output stride 1
                                  (B, 304, 90, 160) -> two 3x3 convs 256 -> 1x1 classifier (B, 4, 90, 160)
     upsample                     bilinear to the input size: logits (B, 4, 360, 640)
 
+The heavy backbones give low (B, 256, H/4, W/4) and high (B, 2048, H/os, W/os) maps: ResNet-50/101 and Xception-65
+(the thesis's, DeepLab's aligned Xception; :class:`~freespace.models.backbones.XceptionBackbone`).
+
 Every 3x3 convolution of the ASPP and the decoder is depthwise separable by default (``separable``: depthwise 3x3,
 dilated, BN, ReLU, then pointwise 1x1, BN, ReLU), as in the paper's Xception variant. Upsampling is bilinear with
 ``align_corners=False`` and always goes to the exact size of the map it joins (stride-4 map, then the input), so H
