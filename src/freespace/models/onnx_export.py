@@ -389,7 +389,7 @@ def export_onnx(
             onnx.save(proto, str(tmp))
             max_diff = None
             if verify:
-                max_diff = _verify(model, ort, tmp, x, reference, dynamic_batch, target)
+                max_diff = _verify(model, ort, tmp, names, x, reference, dynamic_batch, target)
                 if not max_diff <= atol:
                     raise FreespaceInputError(
                         f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} (> {atol:g}); not written",
@@ -416,13 +416,13 @@ def _verify(
     model: nn.Module,
     ort: Any,
     path: Path,
+    names: Sequence[str],
     x: torch.Tensor,
     reference: torch.Tensor,
     dynamic_batch: bool,
     target: Path,
 ) -> float:
     """Largest |onnxruntime - torch| at the traced batch and, with a dynamic batch, at one more (NaN -> inf)."""
-    names = [INPUT_NAME, SIDE_INPUT_NAME]
     batches = [(_inputs(model, x), reference)]
     if dynamic_batch:
         x2 = example_input(model, (x.shape[0] + 1, *x.shape[1:]), seed=1).to(x.device)
@@ -431,7 +431,7 @@ def _verify(
             batches.append((args, model(*args)))
     worst = 0.0
     for inp, ref in batches:
-        feed = {n: t.detach().cpu().numpy().astype(np.float32) for n, t in zip(names, inp, strict=False)}
+        feed = {n: t.detach().cpu().numpy().astype(np.float32) for n, t in zip(names, inp, strict=True)}
         try:
             got = _run_onnxruntime(ort, path, feed)
         except Exception as exc:  # onnxruntime's Fail, InvalidArgument, RuntimeException...

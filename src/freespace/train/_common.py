@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from os import PathLike
 from pathlib import Path
 from typing import Any
@@ -55,19 +54,18 @@ def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]
 def load_resume_state(
     run_dir: PathLike,
     state_path: PathLike,
-    config: dict[str, Any],
+    config: Any,
     resumable: tuple[str, ...],
-    normalize: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
 ) -> tuple[nn.Module, dict[str, Any], dict[str, Any], dict[str, Any]]:
     """What a resumed run continues from: (saved model, its card's metadata, optimizer tensors, optimizer meta).
 
     Args:
         run_dir: the run folder (``model.json`` + ``model.safetensors``).
         state_path: its ``optimizer.safetensors``.
-        config: the training config of the resuming run, as a dict (``to_dict()``).
+        config: the training config of the resuming run (a config class with ``to_dict`` and ``from_dict``).
+            The saved config is read back through the same class, so that fields added to it since the run
+            was saved take their defaults instead of differing.
         resumable: config keys that may differ from the saved run's.
-        normalize: the saved config dict read back through the config class (``from_dict(d).to_dict()``), so
-            that fields added to the class since the run was saved take their defaults instead of differing.
 
     Raises:
         FreespaceInputError: the optimizer state is missing, the model and optimizer were saved at different
@@ -86,13 +84,12 @@ def load_resume_state(
             f"{meta.get('iteration')}: the last save was cut short; restart the run",
             state_path,
         )
-    then = dict(meta.get("train_config") or {})
-    if normalize is not None:
-        try:
-            then = normalize(then)
-        except FreespaceInputError as exc:
-            raise FreespaceInputError(f"the saved training config no longer loads: {exc}", state_path) from exc
-    keys = sorted(k for k in set(config) | set(then) if k not in resumable and config.get(k) != then.get(k))
+    try:
+        then = type(config).from_dict(dict(meta.get("train_config") or {})).to_dict()
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(f"the saved training config no longer loads: {exc}", state_path) from exc
+    now = config.to_dict()
+    keys = sorted(k for k in set(now) | set(then) if k not in resumable and now.get(k) != then.get(k))
     if keys:
         raise FreespaceInputError(
             f"resume needs the training config of the run it continues; these differ: {keys} (only "

@@ -723,9 +723,7 @@ def train_depth(
     loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
     start, init_used, metrics = 0, None if init is None else str(init), {}
     if resume:
-        saved, saved_meta, tensors, meta = load_resume_state(
-            run_dir, state_path, config.to_dict(), RESUMABLE_CHANGES, lambda d: DepthTrainConfig.from_dict(d).to_dict()
-        )
+        saved, saved_meta, tensors, meta = load_resume_state(run_dir, state_path, config, RESUMABLE_CHANGES)
         model.load_state_dict(saved.state_dict())
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
         start = int(meta["iteration"])

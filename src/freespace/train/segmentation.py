@@ -163,11 +163,6 @@ MODEL_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
 )
 
 
-def _normalized_config(saved: dict[str, Any]) -> dict[str, Any]:
-    """A saved run's config read back through :class:`SegTrainConfig`: fields added since take their defaults."""
-    return SegTrainConfig.from_dict(saved).to_dict()
-
-
 def _backbone_facts(model: DeepLabV3PlusConfig) -> dict[str, Any]:
     """What sizes the backbone, for a checkpoint's metadata: MobileNetV2's width, ResNet's or Xception's depth."""
     if model.backbone == "mobilenetv2":
@@ -797,9 +792,7 @@ def train_segmentation(
         loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
         start, init_used, metrics = 0, None if init is None else str(init), {}
         if resume:
-            saved, saved_meta, tensors, meta = load_resume_state(
-                run_dir, state_path, config.to_dict(), RESUMABLE_CHANGES, _normalized_config
-            )
+            saved, saved_meta, tensors, meta = load_resume_state(run_dir, state_path, config, RESUMABLE_CHANGES)
             model.load_state_dict(saved.state_dict())
             load_optimizer_state(optimizer, tensors, meta["optimizer"])
             if scaler.is_enabled() and meta.get("scaler"):
