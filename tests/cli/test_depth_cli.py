@@ -77,6 +77,21 @@ def test_train_resume_and_flags(sim, config, tmp_path, capsys):
     assert "2/2 iterations" in capsys.readouterr().out
 
 
+def test_train_on_two_folders_reads_every_frame(sim, config, tmp_path, capsys):
+    other = generate_road_dataset(
+        tmp_path / "sim2", n=3, seed=2, config=dataclasses.replace(DATASET_CONFIG, width=64, height=48), progress=False
+    )
+    out = tmp_path / "run"
+    args = ["depth", "train", "--config", str(config), "--data", str(sim), str(other), "--out", str(out)]
+    assert main(args) == 0
+    data = json.loads((out / "model.json").read_text())["metadata"]["data"]
+    assert data["root"] == [str(sim), str(other)]
+    assert data["frames"] == 3 + 2 and data["val_frames"] == 1 + 1
+    assert main([*args[:6], str(sim), "--out", str(tmp_path / "twice")]) == 2
+    assert "same folder twice" in _error_lines(capsys)[0]
+    assert not (tmp_path / "twice").exists()
+
+
 def test_eval_json_prints_both_protocols(run, sim, capsys):
     assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)

@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.io.depth_maps import load_depth_dataset
+from freespace.io.depth_maps import DepthDataset, concat_depth_datasets, load_depth_dataset
 from freespace.models import save_checkpoint
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.depthnet import DepthNetConfig
@@ -296,6 +296,21 @@ def test_depth_dataset_pairs_and_errors(sim, tmp_path):
     (tmp_path / "depth" / "val" / "x_depth.png").write_bytes((sim / "depth/train/sim-000000_depth.png").read_bytes())
     with pytest.raises(FreespaceInputError, match="without an image"):
         load_depth_dataset(tmp_path, "val")
+
+
+def test_concat_depth_datasets_keeps_order_files_and_calibrations(sim):
+    train, val = load_depth_dataset(sim, "train"), load_depth_dataset(sim, "val")
+    both = concat_depth_datasets([train, val])
+    assert len(both) == len(train) + len(val) and both.names == train.names + val.names
+    assert both.root == sim and both.split is None
+    assert both.calibs == train.calibs + val.calibs and all(c is not None for c in both.calibs)
+    assert np.array_equal(both[len(train)].depth, val[0].depth)
+    assert concat_depth_datasets([train]) is train
+    with pytest.raises(ValueError, match="at least one"):
+        concat_depth_datasets([])
+    other = DepthDataset(list(train.pairs), scale=100.0, root=Path("elsewhere"))
+    with pytest.raises(FreespaceInputError, match="scale 100.0 differs"):
+        concat_depth_datasets([train, other])
 
 
 def test_predict_depth_resizes_in_and_out(sim):

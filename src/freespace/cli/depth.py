@@ -27,7 +27,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     ds.required = True
 
     t = ds.add_parser("train", help="train DepthNet on a simulated road data set with depth maps (resumable)")
-    t.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
+    t.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR",
+        help="the data set's root folder; several train on all their frames together",
+    )
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
     t.add_argument("--split", default="train", help="training split (default train)")
@@ -137,7 +143,7 @@ def _saved_config(run_dir: Path):
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from freespace.io.depth_maps import load_depth_dataset
+    from freespace.io.depth_maps import concat_depth_datasets, load_depth_dataset
     from freespace.train.depth import DepthTrainConfig, train_depth
 
     for name in ("iterations", "batch_size", "height", "width"):
@@ -170,16 +176,24 @@ def run_train(args: argparse.Namespace) -> int:
     config = dataclasses.replace(config, **changes)
     device = _device(args)
 
-    root = Path(args.data)
-    train = load_depth_dataset(root, args.split)
+    roots = [Path(d) for d in args.data]
+    if len(set(r.resolve() for r in roots)) != len(roots):
+        raise FreespaceInputError("--data names the same folder twice: its frames would count double", roots[0])
+    train = concat_depth_datasets([load_depth_dataset(r, args.split) for r in roots])
     val = None
-    if not args.no_val and (root / "depth" / args.val_split).is_dir():
-        val = load_depth_dataset(root, args.val_split)
-    elif not args.no_val:
-        _stderr(f"no {args.val_split!r} split in {root}: the checkpoint records the training loss only")
+    if not args.no_val:
+        with_val = [r for r in roots if (r / "depth" / args.val_split).is_dir()]
+        if with_val:
+            val = concat_depth_datasets([load_depth_dataset(r, args.val_split) for r in with_val])
+            for r in roots:
+                if r not in with_val:
+                    _stderr(f"no {args.val_split!r} split in {r}: the other folders' are scored")
+        else:
+            where = ", ".join(str(r) for r in roots)
+            _stderr(f"no {args.val_split!r} split in {where}: the checkpoint records the training loss only")
     metadata = {
         "data": {
-            "root": str(root),
+            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
             "split": args.split,
             "frames": len(train),
             "val_split": None if val is None else args.val_split,

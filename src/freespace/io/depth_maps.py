@@ -288,10 +288,50 @@ def load_depth_dataset(
     return DepthDataset(pairs, scale=scale, root=base, split=split)
 
 
+def concat_depth_datasets(datasets: Sequence[DepthDataset]) -> DepthDataset:
+    """The frames of several data sets, one after another, as one data set (training on several folders).
+
+    Frames keep their files; names may repeat across folders (training indexes frames, it does not key them by
+    name). The result's ``root`` is the common one, or None when they differ; its ``split`` likewise.
+
+    Args:
+        datasets: one or more data sets with the same depth PNG scale.
+
+    Returns:
+        One data set of ``sum(len(d) for d in datasets)`` frames, in the given order.
+
+    Raises:
+        ValueError: no data set given.
+        FreespaceInputError: the data sets store depth at different scales (naming the second one's root).
+    """
+    if not datasets:
+        raise ValueError("concat_depth_datasets needs at least one data set")
+    first = datasets[0]
+    for d in datasets[1:]:
+        if d.scale != first.scale:
+            raise FreespaceInputError(
+                f"depth PNG scale {d.scale} differs from the first data set's {first.scale}: one training run "
+                "reads one encoding",
+                d.root,
+            )
+    if len(datasets) == 1:
+        return first
+    pairs = [(*d.pairs[i], d.calibs[i]) for d in datasets for i in range(len(d))]
+    roots = {d.root for d in datasets}
+    splits = {d.split for d in datasets}
+    return DepthDataset(
+        pairs,
+        scale=first.scale,
+        root=roots.pop() if len(roots) == 1 else None,
+        split=splits.pop() if len(splits) == 1 else None,
+    )
+
+
 __all__ = [
     "DEPTH_PNG_SCALE",
     "DepthDataset",
     "DepthFrame",
+    "concat_depth_datasets",
     "encode_depth_png",
     "load_depth_dataset",
     "read_depth_png",
