@@ -309,7 +309,7 @@ def test_concat_depth_datasets_keeps_order_files_and_calibrations(sim):
     with pytest.raises(ValueError, match="at least one"):
         concat_depth_datasets([])
     other = DepthDataset(list(train.pairs), scale=100.0, root=Path("elsewhere"))
-    with pytest.raises(FreespaceInputError, match="scale 100.0 differs"):
+    with pytest.raises(FreespaceInputError, match=r"scale 100\.0 differs"):
         concat_depth_datasets([train, other])
 
 
