@@ -103,6 +103,36 @@ def test_train_resume_continues_the_run(tiny, config, tmp_path, capsys):
     assert "3/3 iterations" in capsys.readouterr().out
 
 
+def test_train_on_two_folders_reads_every_frame(tiny, config, tmp_path, capsys):
+    other = write_bdd(tmp_path / "other", n_train=3, n_val=0, seed=1)
+    for split in ("val",):  # a folder without a val split: the first folder's val frames are scored
+        for sub in ("images/100k", "drivable_maps/labels"):
+            (other / sub / split).rmdir()
+    out = tmp_path / "run"
+    args = ["drive", "train", "--config", str(config), "--data", str(tiny), str(other), "--out", str(out)]
+    assert main(args) == 0
+    assert "the other folders' are scored" in capsys.readouterr().err
+    data = json.loads((out / "model.json").read_text())["metadata"]["data"]
+    assert data["root"] == [str(tiny), str(other)] and data["frames"] == 4 + 3 and data["val_frames"] == 2
+    assert main([*args[:6], str(tiny), "--out", str(tmp_path / "twice")]) == 2
+    assert "same folder twice" in _error_lines(capsys)[0]
+    assert not (tmp_path / "twice").exists()
+
+
+def test_concat_road_datasets_refuses_other_schemes(tiny):
+    from freespace.core.errors import FreespaceInputError
+    from freespace.drive import concat_road_datasets, load_road_dataset
+
+    a = load_road_dataset(tiny, "bdd100k", "train")
+    both = concat_road_datasets([a, load_road_dataset(tiny, "bdd100k", "val")])
+    assert len(both) == 6 and both.names[4:] == ("val0", "val1")
+    assert np.array_equal(both[4].labels, load_road_dataset(tiny, "bdd100k", "val")[0].labels)
+    with pytest.raises(FreespaceInputError, match="label scheme 'default' and 'binary'"):
+        concat_road_datasets([a, load_road_dataset(tiny, "bdd100k", "train", "binary")])
+    with pytest.raises(ValueError, match="at least one"):
+        concat_road_datasets([])
+
+
 def test_train_init_needs_the_same_classes(run, tiny, config, tmp_path, capsys):
     binary = tmp_path / "binary.toml"
     binary.write_text('scheme = "binary"\n' + TINY_TOML)

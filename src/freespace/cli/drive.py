@@ -45,7 +45,13 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     t = ds.add_parser("train", help="train DeepLabV3+ on a road data set (resumable; data-parallel under torchrun)")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
-    t.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
+    t.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR",
+        help="the data set's root folder; several (of one format) train on all their frames together",
+    )
     t.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
     t.add_argument("--split", default="train", help="training split (default train)")
     t.add_argument(
@@ -204,7 +210,7 @@ def _eval_device(args: argparse.Namespace):
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
-    from freespace.drive import get_scheme, load_road_dataset
+    from freespace.drive import concat_road_datasets, get_scheme, load_road_dataset
     from freespace.train.segmentation import SegTrainConfig, distributed_env, train_segmentation
 
     config = load_train_config(args.config) if args.config else SegTrainConfig()
@@ -228,18 +234,26 @@ def run_train(args: argparse.Namespace) -> int:
         raise FreespaceInputError("--init checkpoint not found", args.init)
 
     scheme = get_scheme(config.scheme)
-    root = Path(args.data)
-    train = load_road_dataset(root, args.format, args.split, scheme)
+    roots = [Path(d) for d in args.data]
+    if len({r.resolve() for r in roots}) != len(roots):
+        raise FreespaceInputError("--data names the same folder twice: its frames would count double", roots[0])
+    train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
+    with_val = [] if args.no_val else [r for r in roots if _has_split(r, args.format, args.val_split)]
     val = None
-    if not args.no_val and _has_split(root, args.format, args.val_split):
-        val = load_road_dataset(root, args.format, args.val_split, scheme)
+    if with_val:
+        val = concat_road_datasets([load_road_dataset(r, args.format, args.val_split, scheme) for r in with_val])
     env = distributed_env()
     log = _stderr if env.is_main else None
-    if log is not None and val is None and not args.no_val:
-        log(f"no {args.val_split!r} split in {root}: the checkpoint records the training loss only")
+    if log is not None and not args.no_val:
+        if val is None:
+            where = ", ".join(str(r) for r in roots)
+            log(f"no {args.val_split!r} split in {where}: the checkpoint records the training loss only")
+        for r in roots:
+            if val is not None and r not in with_val:
+                log(f"no {args.val_split!r} split in {r}: the other folders' are scored")
     metadata = {
         "data": {
-            "root": str(root),
+            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
             "format": args.format,
             "split": args.split,
             "frames": len(train),

@@ -258,6 +258,43 @@ class RoadDataset(Sequence[RoadSample]):
         )
 
 
+def concat_road_datasets(datasets: Sequence[RoadDataset]) -> RoadDataset:
+    """The samples of several data sets of one format, one after another, as one data set.
+
+    Args:
+        datasets: one or more data sets with the same source format, label scheme and obstacle policy.
+
+    Returns:
+        One data set of ``sum(len(d) for d in datasets)`` samples, in the given order.
+
+    Raises:
+        ValueError: no data set given.
+        FreespaceInputError: the data sets differ in format, scheme or obstacle policy.
+    """
+    if not datasets:
+        raise ValueError("concat_road_datasets needs at least one data set")
+    first = datasets[0]
+    for d in datasets[1:]:
+        for what, a, b in (
+            ("format", first.source, d.source),
+            ("label scheme", first.scheme.name, d.scheme.name),
+            ("obstacle policy", first.obstacle_policy, d.obstacle_policy),
+        ):
+            if a != b:
+                raise FreespaceInputError(f"cannot join road data sets of {what} {a!r} and {b!r}")
+        if d.scheme != first.scheme:
+            raise FreespaceInputError(f"cannot join road data sets whose schemes named {first.scheme.name!r} differ")
+    if len(datasets) == 1:
+        return first
+    return RoadDataset(
+        [r for d in datasets for r in d.refs],
+        first.scheme,
+        first.source,
+        obstacle_policy=first.obstacle_policy,
+        unlabelled=[n for d in datasets for n in d.unlabelled],
+    )
+
+
 def load_sample(
     ref: SampleRef,
     scheme: LabelScheme = DEFAULT_SCHEME,
