@@ -83,6 +83,16 @@ def test_missing_input(tmp_path, capsys):
     assert main(["cgm", "build", str(tmp_path / "nope.ply"), "--out", str(tmp_path / "o")]) == 2
     err = capsys.readouterr().err
     assert "nope.ply" in err and err.count("\n") == 1
+    assert not (tmp_path / "o").exists()  # nothing built: no empty output folder left behind
+
+
+def test_a_folder_without_inputs_is_an_error(tmp_path, capsys):
+    (tmp_path / "in").mkdir()
+    (tmp_path / "in" / "notes.txt").write_text("not a cloud")
+    assert main(["cgm", "build", str(tmp_path / "in"), "--out", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "in: no input files in this folder" in err and ".ply" in err
+    assert not (tmp_path / "o").exists()
 
 
 def test_subprocess_error_has_no_traceback(tmp_path):

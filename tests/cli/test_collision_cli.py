@@ -132,6 +132,10 @@ def test_predict_bad_input(runs, tmp_path, capsys):
     assert main(["collision", "predict", "--checkpoint", str(runs / "cgmnet"), str(bad), "--json"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "bad.ply" in err[0]
+    empty = tmp_path / "empty"
+    empty.mkdir()
+    assert main(["collision", "predict", "--checkpoint", str(runs / "cgmnet"), str(empty), "--json"]) == 2
+    assert "no input files in this folder" in capsys.readouterr().err
 
 
 def test_train_bad_data_folder(tmp_path, capsys):

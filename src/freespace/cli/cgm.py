@@ -100,6 +100,7 @@ def run_build(args: argparse.Namespace) -> int:
         if stem in stems and stems[stem] != p:
             raise FreespaceInputError(f"{p} and {stems[stem]} would both write {stem}{SUFFIX}")
         stems[stem] = p
+    created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     failed = 0
     for path in tqdm(paths, desc="cgm build", unit="file", disable=None, file=sys.stderr, leave=False):
@@ -114,6 +115,8 @@ def run_build(args: argparse.Namespace) -> int:
             f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
             "points in the grid)"
         )
+    if created and failed and not any(out_dir.iterdir()):
+        out_dir.rmdir()  # every input failed: leave no empty folder behind
     return EXIT_USAGE if failed else EXIT_OK
 
 

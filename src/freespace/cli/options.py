@@ -55,6 +55,10 @@ def expand_inputs(inputs: list[str], suffixes: Iterable[str] | None = None) -> l
 
     ``suffixes`` defaults to the supported clouds and depth images. Missing files stay in the list: their reader
     reports them, one line each.
+
+    Raises:
+        FreespaceInputError: naming a folder that holds no file of those kinds (a wrong folder is a mistake to
+            report, not an empty result).
     """
     if suffixes is None:
         from freespace.io import CLOUD_READERS, DEPTH_SUFFIXES
@@ -65,7 +69,12 @@ def expand_inputs(inputs: list[str], suffixes: Iterable[str] | None = None) -> l
     for item in inputs:
         p = Path(item)
         if p.is_dir():
-            paths.extend(sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes))
+            found = sorted(q for q in p.iterdir() if q.is_file() and q.suffix.lower() in suffixes)
+            if not found:
+                raise FreespaceInputError(
+                    f"no input files in this folder (looked for {', '.join(sorted(suffixes))})", p
+                )
+            paths.extend(found)
         else:
             paths.append(p)
     return paths
