@@ -88,7 +88,7 @@ def test_train_on_two_folders_reads_every_frame(sim, config, tmp_path, capsys):
     assert data["root"] == [str(sim), str(other)]
     assert data["frames"] == 3 + 2 and data["val_frames"] == 1 + 1
     assert main([*args[:6], str(sim), "--out", str(tmp_path / "twice")]) == 2
-    assert "same folder twice" in _error_lines(capsys)[0]
+    assert "names this folder twice" in _error_lines(capsys)[0]
     assert not (tmp_path / "twice").exists()
 
 

@@ -115,7 +115,7 @@ def test_train_on_two_folders_reads_every_frame(tiny, config, tmp_path, capsys):
     data = json.loads((out / "model.json").read_text())["metadata"]["data"]
     assert data["root"] == [str(tiny), str(other)] and data["frames"] == 4 + 3 and data["val_frames"] == 2
     assert main([*args[:6], str(tiny), "--out", str(tmp_path / "twice")]) == 2
-    assert "same folder twice" in _error_lines(capsys)[0]
+    assert "names this folder twice" in _error_lines(capsys)[0]
     assert not (tmp_path / "twice").exists()
 
 

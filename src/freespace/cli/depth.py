@@ -17,7 +17,7 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs
+from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, refuse_repeated_folders
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 
@@ -177,8 +177,7 @@ def run_train(args: argparse.Namespace) -> int:
     device = _device(args)
 
     roots = [Path(d) for d in args.data]
-    if len(set(r.resolve() for r in roots)) != len(roots):
-        raise FreespaceInputError("--data names the same folder twice: its frames would count double", roots[0])
+    refuse_repeated_folders(roots)
     train = concat_depth_datasets([load_depth_dataset(r, args.split) for r in roots])
     val = None
     if not args.no_val:

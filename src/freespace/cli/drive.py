@@ -21,7 +21,7 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, CalibrationCameras, expand_inputs
+from freespace.cli.options import IMAGE_SUFFIXES, CalibrationCameras, expand_inputs, refuse_repeated_folders
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes")
@@ -235,8 +235,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     scheme = get_scheme(config.scheme)
     roots = [Path(d) for d in args.data]
-    if len({r.resolve() for r in roots}) != len(roots):
-        raise FreespaceInputError("--data names the same folder twice: its frames would count double", roots[0])
+    refuse_repeated_folders(roots)
     train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
     with_val = [] if args.no_val else [r for r in roots if _has_split(r, args.format, args.val_split)]
     val = None

@@ -80,6 +80,16 @@ def expand_inputs(inputs: list[str], suffixes: Iterable[str] | None = None) -> l
     return paths
 
 
+def refuse_repeated_folders(roots: list[Path]) -> None:
+    """Refuse a ``--data`` list that names one folder twice (its frames would count double), naming it."""
+    seen: set[Path] = set()
+    for r in roots:
+        key = r.resolve()
+        if key in seen:
+            raise FreespaceInputError("--data names this folder twice: its frames would count double", r)
+        seen.add(key)
+
+
 def add_depth_options(parser: argparse.ArgumentParser) -> None:
     from freespace.core.camera import PRESETS
     from freespace.io import DEPTH_ENCODINGS
