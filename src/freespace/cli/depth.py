@@ -17,7 +17,7 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, refuse_repeated_folders
+from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, folders_with_split, refuse_repeated_folders
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 
@@ -179,17 +179,12 @@ def run_train(args: argparse.Namespace) -> int:
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
     train = concat_depth_datasets([load_depth_dataset(r, args.split) for r in roots])
-    val = None
-    if not args.no_val:
-        with_val = [r for r in roots if (r / "depth" / args.val_split).is_dir()]
-        if with_val:
-            val = concat_depth_datasets([load_depth_dataset(r, args.val_split) for r in with_val])
-            for r in roots:
-                if r not in with_val:
-                    _stderr(f"no {args.val_split!r} split in {r}: the other folders' are scored")
-        else:
-            where = ", ".join(str(r) for r in roots)
-            _stderr(f"no {args.val_split!r} split in {where}: the checkpoint records the training loss only")
+    with_val = (
+        []
+        if args.no_val
+        else folders_with_split(roots, args.val_split, lambda r: (r / "depth" / args.val_split).is_dir(), _stderr)
+    )
+    val = concat_depth_datasets([load_depth_dataset(r, args.val_split) for r in with_val]) if with_val else None
     metadata = {
         "data": {
             "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],

@@ -21,7 +21,13 @@ import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, CalibrationCameras, expand_inputs, refuse_repeated_folders
+from freespace.cli.options import (
+    IMAGE_SUFFIXES,
+    CalibrationCameras,
+    expand_inputs,
+    folders_with_split,
+    refuse_repeated_folders,
+)
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes")
@@ -237,19 +243,16 @@ def run_train(args: argparse.Namespace) -> int:
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
     train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
-    with_val = [] if args.no_val else [r for r in roots if _has_split(r, args.format, args.val_split)]
+    env = distributed_env()
+    log = _stderr if env.is_main else None
+    with_val = (
+        []
+        if args.no_val
+        else folders_with_split(roots, args.val_split, lambda r: _has_split(r, args.format, args.val_split), log)
+    )
     val = None
     if with_val:
         val = concat_road_datasets([load_road_dataset(r, args.format, args.val_split, scheme) for r in with_val])
-    env = distributed_env()
-    log = _stderr if env.is_main else None
-    if log is not None and not args.no_val:
-        if val is None:
-            where = ", ".join(str(r) for r in roots)
-            log(f"no {args.val_split!r} split in {where}: the checkpoint records the training loss only")
-        for r in roots:
-            if val is not None and r not in with_val:
-                log(f"no {args.val_split!r} split in {r}: the other folders' are scored")
     metadata = {
         "data": {
             "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],

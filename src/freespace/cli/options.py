@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
-from collections.abc import Iterable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -88,6 +88,29 @@ def refuse_repeated_folders(roots: list[Path]) -> None:
         if key in seen:
             raise FreespaceInputError("--data names this folder twice: its frames would count double", r)
         seen.add(key)
+
+
+def folders_with_split(
+    roots: list[Path], split: str, has_split: Callable[[Path], bool], log: Callable[[str], None] | None
+) -> list[Path]:
+    """The ``--data`` folders that hold ``split`` (the validation split), saying on ``log`` which do not.
+
+    Args:
+        roots: the training folders, in order.
+        split: the split's name (for the messages).
+        has_split: whether a folder holds the split.
+        log: where the messages go, or None (other torchrun processes).
+    """
+    found = [r for r in roots if has_split(r)]
+    if log is not None:
+        if not found:
+            where = ", ".join(str(r) for r in roots)
+            log(f"no {split!r} split in {where}: the checkpoint records the training loss only")
+        else:
+            for r in roots:
+                if r not in found:
+                    log(f"no {split!r} split in {r}: the other folders' are scored")
+    return found
 
 
 def add_depth_options(parser: argparse.ArgumentParser) -> None:
