@@ -19,12 +19,11 @@ def tiny(tmp_path_factory):
 @pytest.fixture(scope="module")
 def runs(tiny, tmp_path_factory):
     out = tmp_path_factory.mktemp("runs")
-    fence_plane = ["--depth-reference", "fence_plane", "--depth-clip", "-0.3", "0.1"]
     for name, model, epochs, extra in (
-        ("cgmnet", "cgmnet", 2, []),
+        ("cgmnet", "cgmnet", 2, []),  # the default: depth from the fence plane, clamped
         ("voxnet", "voxnet", 2, []),
         ("rule", "rule", 1, []),
-        ("cgmnet_fp", "cgmnet", 1, fence_plane),
+        ("cgmnet_sensor", "cgmnet", 1, ["--depth-reference", "sensor"]),  # the paper's CGM
     ):
         rc = main(
             [
@@ -52,6 +51,13 @@ def test_train_writes_checkpoints(runs):
         assert (runs / "cgmnet" / name).is_file()
     info = json.loads((runs / "cgmnet" / "model.json").read_text())
     assert info["architecture"] == "cgmnet" and info["metadata"]["metrics"]["epochs"] == 2
+    # the defaults of collision train (RECIPES): fence plane, clamped to [-0.3, 0.1] m, weight decay 1e-4
+    assert info["config"]["depth_reference"] == "fence_plane" and info["config"]["depth_clip"] == [-0.3, 0.1]
+    assert info["metadata"]["train_config"]["weight_decay"] == 1e-4
+    sensor = json.loads((runs / "cgmnet_sensor" / "model.json").read_text())
+    assert sensor["config"]["depth_reference"] == "sensor" and sensor["config"]["depth_clip"] is None
+    voxnet = json.loads((runs / "voxnet" / "model.json").read_text())
+    assert voxnet["metadata"]["train_config"]["weight_decay"] == 5e-4
     assert (runs / "rule" / "rule.json").is_file()
 
 
@@ -143,9 +149,10 @@ def test_train_bad_data_folder(tmp_path, capsys):
     assert "card.json" in capsys.readouterr().err
 
 
-@pytest.mark.parametrize("run", ["cgmnet", "cgmnet_fp"])
+@pytest.mark.parametrize("run", ["cgmnet", "cgmnet_sensor"])
 def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys, run):
-    """Also for a fence-plane CGMNet: its ONNX graph takes the plane, fitted per frame inside the timing."""
+    """The fence-plane CGMNet (the default: its ONNX graph takes the plane, fitted per frame inside the timing)
+    and the paper's."""
     capsys.readouterr()
     args = [
         "bench",
@@ -284,3 +291,36 @@ def test_depth_clip_reaches_the_checkpoint_and_a_bad_one_is_refused(tiny, tmp_pa
     vox = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "vox")]
     assert main([*vox, "--depth-clip", "-0.3", "0.1"]) == 2
     assert "CGMNet's options" in capsys.readouterr().err and not (tmp_path / "vox").exists()
+
+
+def test_resume_keeps_the_runs_depth_input_and_refuses_another(tiny, tmp_path, capsys):
+    """What a resume does not give comes from the run; a depth input other than the run's is refused."""
+    out = tmp_path / "paper"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
+    assert main([*args, "--epochs", "1", "--depth-reference", "sensor", "--weight-decay", "0.002"]) == 0
+    assert main([*args, "--epochs", "2", "--resume"]) == 0  # no --depth-reference, no --weight-decay: the run's
+    info = json.loads((out / "model.json").read_text())
+    assert info["config"]["depth_reference"] == "sensor" and info["config"]["depth_clip"] is None
+    assert info["metadata"]["train_config"]["weight_decay"] == 0.002
+    assert info["metadata"]["history"]["epoch"] == [1, 2]
+    before = (out / "model.safetensors").read_bytes()
+    capsys.readouterr()
+    assert main([*args, "--epochs", "3", "--resume", "--depth-reference", "fence_plane"]) == 2
+    err = capsys.readouterr().err
+    assert "model.json" in err and "'sensor'" in err and "Traceback" not in err
+    assert main([*args, "--epochs", "3", "--resume", "--depth-clip", "-0.3", "0.1"]) == 2
+    assert (out / "model.safetensors").read_bytes() == before  # nothing written
+
+
+def test_no_depth_clip_and_conflicting_clip_options(tiny, tmp_path, capsys):
+    out = tmp_path / "noclip"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--epochs", "1", "--batch-size", "4"]
+    assert main([*args, "--out", str(out), "--no-depth-clip"]) == 0
+    info = json.loads((out / "model.json").read_text())
+    assert info["config"]["depth_reference"] == "fence_plane" and info["config"]["depth_clip"] is None
+    capsys.readouterr()
+    bad = tmp_path / "both"
+    assert main([*args, "--out", str(bad), "--no-depth-clip", "--depth-clip", "-0.3", "0.1"]) == 2
+    assert "exclude each other" in capsys.readouterr().err and not bad.exists()
+    vox = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "vox")]
+    assert main([*vox, "--no-depth-clip"]) == 2 and not (tmp_path / "vox").exists()

@@ -23,10 +23,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--model", required=True, choices=MODELS)
     t.add_argument("--data", required=True, metavar="DIR", help="a data set from `freespace barn generate`")
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
-    t.add_argument("--epochs", type=int, default=12)
+    t.add_argument(
+        "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 20, VoxNet 12)"
+    )
     t.add_argument("--batch-size", type=int, default=32)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
-    t.add_argument("--weight-decay", type=float, default=5e-4, help="Adam L2 term (default 5e-4)")
+    t.add_argument("--weight-decay", type=float, default=None, help="Adam L2 term (default: CGMNet 1e-4, VoxNet 5e-4)")
     t.add_argument(
         "--lr-schedule",
         default="cosine",
@@ -56,9 +58,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--depth-reference",
         choices=("sensor", "frame_mean", "fence_plane"),
-        default="sensor",
-        help="CGMNet: depth channel from the sensor (default, the paper's), from each map's mean depth, or from "
-        "each map's fitted fence plane (its ONNX file takes the plane as a second input)",
+        default=None,
+        help="CGMNet: depth channel from each map's fitted fence plane (default; its ONNX file takes the plane as "
+        "a second input), from the sensor (the paper's CGM) or from each map's mean depth",
     )
     t.add_argument(
         "--depth-clip",
@@ -66,9 +68,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         nargs=2,
         metavar=("LO", "HI"),
         default=None,
-        help="CGMNet: clamp the depth channel to [LO, HI] metres after its reference (e.g. -0.3 0.1 with "
-        "fence_plane: heads up to 30 cm out, everything 10 cm behind the face alike); default: no clamp",
+        help="CGMNet: clamp the depth channel to [LO, HI] metres after its reference (default -0.3 0.1 with "
+        "fence_plane: heads up to 30 cm out, everything 10 cm behind the face alike; none with the others)",
     )
+    t.add_argument("--no-depth-clip", action="store_true", help="CGMNet: no clamp of the depth channel")
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -123,19 +126,33 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run_train(args: argparse.Namespace) -> int:
     from freespace.io.barn import load_barn_dataset
     from freespace.train.classifier import TrainConfig
-    from freespace.train.collision import train_collision_model
+    from freespace.train.collision import AUTO, resolve_recipe, train_collision_model
 
-    if args.model != "cgmnet" and (args.depth_reference != "sensor" or args.depth_clip is not None):
+    if args.model != "cgmnet" and (
+        args.depth_reference is not None or args.depth_clip is not None or args.no_depth_clip
+    ):
         error(f"--depth-reference and --depth-clip are CGMNet's options; {args.model} has no depth channel")
         return EXIT_USAGE
+    if args.depth_clip is not None and args.no_depth_clip:
+        error("--depth-clip and --no-depth-clip exclude each other")
+        return EXIT_USAGE
+    recipe = resolve_recipe(
+        args.model,
+        args.out,
+        resume=args.resume,
+        epochs=args.epochs,
+        weight_decay=args.weight_decay,
+        depth_reference=args.depth_reference,
+        depth_clip=None if args.no_depth_clip else (AUTO if args.depth_clip is None else tuple(args.depth_clip)),
+    )
     data = load_barn_dataset(args.data)
     config = TrainConfig(
-        epochs=args.epochs,
+        epochs=recipe["epochs"],
         batch_size=args.batch_size,
         lr=args.lr,
         seed=args.seed,
         threads=args.threads,
-        weight_decay=args.weight_decay,
+        weight_decay=recipe["weight_decay"],
         hflip=not args.no_hflip,
         fused_adam=args.fused_adam,
         lr_schedule=args.lr_schedule,
@@ -149,8 +166,8 @@ def run_train(args: argparse.Namespace) -> int:
         config,
         resume=args.resume,
         log=lambda line: print(line, file=sys.stderr, flush=True),
-        depth_reference=args.depth_reference,
-        depth_clip=None if args.depth_clip is None else tuple(args.depth_clip),
+        depth_reference=recipe.get("depth_reference"),
+        depth_clip=recipe.get("depth_clip", AUTO),
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

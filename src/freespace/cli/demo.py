@@ -93,7 +93,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--full",
         action="store_true",
-        help="the paper-sized run: 2000 frames per class, 12 epochs; drive slice 700 frames at 640x360, 2000 "
+        help="the paper-sized run: 2000 frames per class, each model's default epochs (CGMNet 20, VoxNet 12); "
+        "drive slice 700 frames at 640x360, 2000 "
         "iterations (the --drive-* sizes are then ignored)",
     )
     d = DRIVE_DEFAULT
@@ -202,14 +203,18 @@ def real(out: Path, data: Path) -> list[dict]:
     return rows
 
 
-def collision_slice(out: Path, seed: int, per_class: int, epochs: int, workers: int) -> list[str]:
-    """Generate, train, evaluate and report; returns the lines of the summary table."""
+def collision_slice(out: Path, seed: int, per_class: int, epochs: int | None, workers: int) -> list[str]:
+    """Generate, train, evaluate and report; returns the lines of the summary table.
+
+    Each model trains with ``freespace collision train``'s defaults (:data:`freespace.train.collision.RECIPES`),
+    ``epochs`` (None: the model's default) and ``seed``.
+    """
     from freespace.eval.collision import evaluate, load_collision_model
     from freespace.eval.report_collision import write_report
     from freespace.io.barn import load_barn_dataset
     from freespace.synth.barn_dataset import generate_barn_dataset
     from freespace.train.classifier import TrainConfig
-    from freespace.train.collision import train_collision_model
+    from freespace.train.collision import resolve_recipe, train_collision_model
 
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
@@ -217,10 +222,11 @@ def collision_slice(out: Path, seed: int, per_class: int, epochs: int, workers: 
     print(
         f"barn data set: {len(data.train)} training and {len(data.test)} test frames ({time.perf_counter() - t0:.0f} s)"
     )
-    config = TrainConfig(epochs=epochs, seed=seed)
     models, evaluations = {}, {}
     for kind in ("cgmnet", "voxnet", "rule"):
         t0 = time.perf_counter()
+        recipe = resolve_recipe(kind, epochs=epochs)
+        config = TrainConfig(epochs=recipe["epochs"], weight_decay=recipe["weight_decay"], seed=seed)
         train_collision_model(kind, data, out / kind, config, log=None)
         models[kind] = load_collision_model(out / kind)
         evaluations[kind] = evaluate(models[kind], data.test, name=kind)
@@ -487,7 +493,7 @@ def run(args: argparse.Namespace) -> int:
         "valid pixel)"
     )
     print(f"pictures: {', '.join(sorted(p.name for p in out.glob('*.png')))}")
-    per_class, epochs = (2000, 12) if args.full else (args.per_class, args.epochs)
+    per_class, epochs = (2000, None) if args.full else (args.per_class, args.epochs)
     for line in collision_slice(out / "collision", args.seed, per_class, epochs, args.workers):
         print(line)
     if args.skip_drive:

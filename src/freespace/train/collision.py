@@ -18,6 +18,126 @@ if TYPE_CHECKING:
 
 KINDS = ("cgmnet", "voxnet", "rule")
 
+#: What ``freespace collision train`` and the demo use for a setting that is not given, per model. CGMNet
+#: measures its depth channel from each map's fitted fence plane, clamped to [-0.3, 0.1] m, with Adam weight decay
+#: 1e-4 over 20 epochs: 90.2 % on the paper-sized test split, against 78.5 % for the paper's depth from the sensor
+#: with 5e-4 and 12 epochs (README, "Collision prediction at the paper's size"). ``depth_reference="sensor"``
+#: gives the paper's CGM. VoxNet keeps 12 epochs and 5e-4.
+RECIPES: dict[str, dict[str, Any]] = {
+    "cgmnet": {"epochs": 20, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
+    "voxnet": {"epochs": 12, "weight_decay": 5e-4},
+    "rule": {},
+}
+#: CGMNet's clamp of channel 1 (metres, after its reference) when none is given, per depth reference: a head
+#: protrudes at most 30 cm, and everything more than 10 cm behind the fence face then reads alike.
+DEFAULT_DEPTH_CLIP: dict[str, tuple[float, float] | None] = {
+    "sensor": None,
+    "frame_mean": None,
+    "fence_plane": (-0.3, 0.1),
+}
+#: ``depth_clip`` of :func:`resolve_recipe`: the depth reference's default clamp.
+AUTO = "auto"
+
+
+def _saved_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
+    """(model config, training config) of the run in ``run_dir``, from its JSON files (no weights read)."""
+    import json
+
+    found = []
+    for name, key in (("model.json", "config"), ("optimizer.json", "meta")):
+        path = run_dir / name
+        if not path.is_file():
+            raise FreespaceInputError(
+                f"nothing to resume: no {name} (a run folder holds model.* and optimizer.*)", path
+            )
+        try:
+            doc = json.loads(path.read_text(encoding="utf-8"))
+            part = doc[key] if key == "config" else doc[key].get("train_config") or {}
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+            raise FreespaceInputError(f"not a readable run file ({exc.__class__.__name__})", path) from None
+        if not isinstance(part, dict):
+            raise FreespaceInputError(f"'{key}' must be a JSON object", path)
+        found.append(part)
+    return found[0], found[1]
+
+
+def _as_clip(clip: Any) -> Any:
+    """A clamp as a tuple of floats for comparison (None and anything unusual as they are)."""
+    try:
+        return None if clip is None or clip == AUTO else tuple(float(v) for v in clip)
+    except (TypeError, ValueError):
+        return clip
+
+
+def resolve_recipe(
+    kind: str,
+    run_dir: str | Path | None = None,
+    *,
+    resume: bool = False,
+    epochs: int | None = None,
+    weight_decay: float | None = None,
+    depth_reference: DepthReference | None = None,
+    depth_clip: tuple[float, float] | str | None = AUTO,
+) -> dict[str, Any]:
+    """The settings a training run of ``kind`` uses: those given, the rest from :data:`RECIPES` (a fresh run) or
+    from the run being resumed in ``run_dir`` (its model config and training config).
+
+    Args:
+        kind: "cgmnet", "voxnet" or "rule".
+        run_dir: the run folder; read when ``resume``.
+        resume: continue the run in ``run_dir``: what is not given comes from it, and a depth reference or clamp
+            other than its own is refused (its weights were trained on that input).
+        epochs, weight_decay: None: the default.
+        depth_reference: CGMNet's; None: the default (``fence_plane``, or the resumed run's).
+        depth_clip: (lo, hi) metres, None for no clamp, or :data:`AUTO`: the depth reference's default
+            (:data:`DEFAULT_DEPTH_CLIP`), or the resumed run's.
+
+    Returns:
+        {"epochs", "weight_decay"} and, for CGMNet, {"depth_reference", "depth_clip"} (a tuple or None).
+
+    Raises:
+        FreespaceInputError: an unknown kind, a depth option for a model without a depth channel, a resumed run
+            that cannot be read or whose depth input differs.
+    """
+    if kind not in KINDS:
+        raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
+    if kind != "cgmnet" and (depth_reference is not None or depth_clip != AUTO):
+        raise FreespaceInputError(f"depth reference and depth clip are CGMNet's settings; {kind} has no depth channel")
+    if resume and kind != "rule":
+        if run_dir is None:
+            raise FreespaceInputError("resume needs the run folder")
+        model_cfg, train_cfg = _saved_run(Path(run_dir))
+        base: dict[str, Any] = {
+            "epochs": train_cfg.get("epochs", RECIPES[kind]["epochs"]),
+            "weight_decay": train_cfg.get("weight_decay", RECIPES[kind]["weight_decay"]),
+        }
+        if kind == "cgmnet":
+            saved_ref = model_cfg.get("depth_reference", "sensor")
+            saved_clip, given_clip = _as_clip(model_cfg.get("depth_clip")), _as_clip(depth_clip)
+            if (depth_reference is not None and depth_reference != saved_ref) or (
+                depth_clip != AUTO and given_clip != saved_clip
+            ):
+                raise FreespaceInputError(
+                    f"resume needs the run's own depth input: depth reference {saved_ref!r}, depth clip "
+                    f"{saved_clip} (its weights were trained on it)",
+                    Path(run_dir) / "model.json",
+                )
+            base.update(depth_reference=saved_ref, depth_clip=saved_clip)
+    else:
+        plain = TrainConfig()
+        base = {"epochs": plain.epochs, "weight_decay": plain.weight_decay}
+        base.update({k: v for k, v in RECIPES[kind].items() if k in base})
+        if kind == "cgmnet":
+            ref = depth_reference if depth_reference is not None else RECIPES["cgmnet"]["depth_reference"]
+            if ref not in DEFAULT_DEPTH_CLIP:
+                raise FreespaceInputError(f"depth reference must be one of {tuple(DEFAULT_DEPTH_CLIP)}, got {ref!r}")
+            base.update(depth_reference=ref, depth_clip=DEFAULT_DEPTH_CLIP[ref] if depth_clip == AUTO else depth_clip)
+    if epochs is not None:
+        base["epochs"] = epochs
+    if weight_decay is not None:
+        base["weight_decay"] = weight_decay
+    return base
+
 
 def split_tensors(kind: str, split: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """(inputs, labels) of a data set split as the model reads them: CGMs (N, 2, H, W) or voxels (N, 1, D, D, D)."""
@@ -29,12 +149,12 @@ def train_collision_model(
     kind: str,
     data: Any,
     run_dir: str | Path,
-    config: TrainConfig = TrainConfig(),
+    config: TrainConfig | None = None,
     *,
     resume: bool = False,
     log: Callable[[str], None] | None = print,
-    depth_reference: DepthReference = "sensor",
-    depth_clip: tuple[float, float] | None = None,
+    depth_reference: DepthReference | None = None,
+    depth_clip: tuple[float, float] | str | None = AUTO,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -42,7 +162,9 @@ def train_collision_model(
     weights; VoxNet's grid region is stored in the checkpoint's metadata. The rule is tuned on the training split
     and saved as ``rule.json`` (returns None: it has no learning curve). ``depth_reference`` is CGMNet's
     (:class:`~freespace.models.cgmnet.CGMNetConfig`): "sensor" (the paper's), "frame_mean" or "fence_plane";
-    ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none).
+    ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none). What is not given
+    comes from :func:`resolve_recipe`: :data:`RECIPES` for a fresh run (``config`` None: its epochs and weight
+    decay), the run's own settings when resuming.
     """
     from freespace.models import channel_statistics, create_model
     from freespace.models.rule import FenceRule
@@ -50,6 +172,10 @@ def train_collision_model(
     if kind not in KINDS:
         raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
     run_dir = Path(run_dir)
+    recipe = resolve_recipe(kind, run_dir, resume=resume, depth_reference=depth_reference, depth_clip=depth_clip)
+    if config is None:
+        config = TrainConfig(epochs=recipe["epochs"], weight_decay=recipe["weight_decay"])
+    depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
     if kind == "rule":
         rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
         rule.save(run_dir / "rule.json")
