@@ -1,6 +1,7 @@
 """`freespace collision train | eval | predict` on a tiny generated data set."""
 
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -324,3 +325,23 @@ def test_no_depth_clip_and_conflicting_clip_options(tiny, tmp_path, capsys):
     assert "exclude each other" in capsys.readouterr().err and not bad.exists()
     vox = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "vox")]
     assert main([*vox, "--no-depth-clip"]) == 2 and not (tmp_path / "vox").exists()
+
+
+def test_train_on_several_data_sets(tiny, tmp_path, capsys):
+    """--data takes several sets: all their training frames, the learning curve on all their test frames."""
+    import shutil
+
+    other = generate_barn_dataset(tmp_path / "other", per_class=4, seed=12, progress=False)
+    out = tmp_path / "two"
+    args = ["collision", "train", "--model", "voxnet", "--epochs", "1", "--batch-size", "4"]
+    assert main([*args, "--data", str(tiny), str(other), "--out", str(out)]) == 0
+    info = json.loads((out / "model.json").read_text())
+    assert info["metadata"]["data"] == [str(tiny), str(other)]
+    assert info["metadata"]["data_card"]["counts"]["train"] == {"collision": 6, "no_collision": 6}  # 3 + 3 each
+    capsys.readouterr()
+    assert main([*args, "--data", str(tiny), str(tiny), "--out", str(tmp_path / "twice")]) == 2
+    assert "twice" in capsys.readouterr().err and not (tmp_path / "twice").exists()
+    copy = Path(shutil.copytree(tiny, tmp_path / "copy"))
+    assert main([*args, "--data", str(tiny), str(copy), "--out", str(tmp_path / "same")]) == 2
+    err = capsys.readouterr().err
+    assert "the same frames" in err and "card.json" in err and not (tmp_path / "same").exists()

@@ -145,3 +145,35 @@ def test_cgm_meta_must_match(copy: Path) -> None:
     rewrite(copy, "train.cgm.npz", encode_cgm(np.zeros((2, *other.shape), np.float32), other, meta=stored.meta))
     with pytest.raises(FreespaceInputError, match="differs from card"):
         load_barn_dataset(copy)
+
+
+def test_concat_joins_splits_in_order_and_refuses_what_does_not_fit(dataset: Path, copy: Path, tmp_path: Path) -> None:
+    from freespace.io.barn import concat_barn_datasets
+
+    other = generate_barn_dataset(tmp_path / "other", 2, 2, test_fraction=0.5, progress=False)
+    a, b = load_barn_dataset(dataset), load_barn_dataset(other)
+    both = concat_barn_datasets([a, b])
+    for split in ("train", "test"):
+        x, y, j = getattr(a, split), getattr(b, split), getattr(both, split)
+        assert len(j) == len(x) + len(y) == 4
+        np.testing.assert_array_equal(j.cgm, np.concatenate([x.cgm, y.cgm]))
+        np.testing.assert_array_equal(j.voxels, np.concatenate([x.voxels, y.voxels]))
+        assert j.labels.tolist() == x.labels.tolist() + y.labels.tolist()
+        assert [f["seed"] for f in j.frames] == [f["seed"] for f in x.frames + y.frames]
+    assert both.card["counts"]["train"] == {"collision": 2, "no_collision": 2}
+    assert [s["seed"] for s in both.card["sources"]] == [1, 2] and both.spec == a.spec
+    assert concat_barn_datasets([a]) is a
+    # the same seed and counts again: the same frames
+    with pytest.raises(FreespaceInputError, match="the same frames") as info:
+        concat_barn_datasets([a, load_barn_dataset(copy)])
+    assert str(copy / "card.json") in str(info.value)
+    coarse = generate_barn_dataset(
+        tmp_path / "coarse", 2, 3, test_fraction=0.5, spec=GridSpec(resolution=0.02), progress=False
+    )
+    with pytest.raises(FreespaceInputError, match="grid spec"):
+        concat_barn_datasets([a, load_barn_dataset(coarse)])
+    small = generate_barn_dataset(tmp_path / "small", 2, 4, test_fraction=0.5, voxel_size=16, progress=False)
+    with pytest.raises(FreespaceInputError, match="voxel size"):
+        concat_barn_datasets([a, load_barn_dataset(small)])
+    with pytest.raises(FreespaceInputError, match="no barn data set"):
+        concat_barn_datasets([])

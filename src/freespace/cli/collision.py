@@ -21,7 +21,14 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     t = cs.add_parser("train", help="train CGMNet or VoxNet, or tune the geometric rule, on a barn data set")
     t.add_argument("--model", required=True, choices=MODELS)
-    t.add_argument("--data", required=True, metavar="DIR", help="a data set from `freespace barn generate`")
+    t.add_argument(
+        "--data",
+        required=True,
+        nargs="+",
+        metavar="DIR",
+        help="a data set from `freespace barn generate`; several (of one grid) train on all their training frames "
+        "and score the learning curve on all their test frames",
+    )
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument(
         "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 20, VoxNet 12)"
@@ -124,7 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from freespace.io.barn import load_barn_dataset
+    from freespace.cli.options import refuse_repeated_folders
+    from freespace.io.barn import concat_barn_datasets, load_barn_dataset
     from freespace.train.classifier import TrainConfig
     from freespace.train.collision import AUTO, resolve_recipe, train_collision_model
 
@@ -145,7 +153,9 @@ def run_train(args: argparse.Namespace) -> int:
         depth_reference=args.depth_reference,
         depth_clip=None if args.no_depth_clip else (AUTO if args.depth_clip is None else tuple(args.depth_clip)),
     )
-    data = load_barn_dataset(args.data)
+    roots = [Path(d) for d in args.data]
+    refuse_repeated_folders(roots)
+    data = concat_barn_datasets([load_barn_dataset(r) for r in roots])
     config = TrainConfig(
         epochs=recipe["epochs"],
         batch_size=args.batch_size,

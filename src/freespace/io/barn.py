@@ -200,6 +200,67 @@ def load_barn_dataset(path: str | os.PathLike[str]) -> BarnDataset:
     return BarnDataset(path=folder, card=card, spec=spec, train=train, test=test)
 
 
+def concat_barn_datasets(datasets: list[BarnDataset] | tuple[BarnDataset, ...]) -> BarnDataset:
+    """Several loaded barn data sets as one: their training splits joined, and their test splits, in order.
+
+    Every set must share the grid spec and the voxel size (the models read them as one input). Frame seeds come
+    from each set's own seed, so sets of different seeds hold different frames; two sets with the same seed,
+    counts and scene config hold the same frames and are refused.
+
+    Returns:
+        A :class:`BarnDataset` whose ``path`` is the first set's and whose ``card`` is the first's, with
+        ``counts`` summed and ``sources`` (path, seed and counts of each set) added. One set is returned as it is.
+
+    Raises:
+        FreespaceInputError: no set, a set that differs in spec or voxel size, or the same frames twice (naming the
+            set's card).
+    """
+    sets = list(datasets)
+    if not sets:
+        raise FreespaceInputError("no barn data set to join")
+    if len(sets) == 1:
+        return sets[0]
+    first = sets[0]
+    seen: dict[str, Path] = {}
+    for d in sets:
+        card_path = d.path / CARD
+        if d.spec != first.spec:
+            raise FreespaceInputError(
+                f"grid spec {d.spec.to_dict()} differs from {first.path}'s {first.spec.to_dict()}", card_path
+            )
+        if d.card["voxel_size"] != first.card["voxel_size"]:
+            raise FreespaceInputError(
+                f"voxel size {d.card['voxel_size']} differs from {first.path}'s {first.card['voxel_size']}", card_path
+            )
+        key = json.dumps({k: d.card.get(k) for k in ("seed", "counts", "scene_config", "camera")}, sort_keys=True)
+        if key in seen:
+            raise FreespaceInputError(
+                f"the same frames as {seen[key]} (same seed {d.card.get('seed')!r}, counts and scene): they would "
+                "count double",
+                card_path,
+            )
+        seen[key] = d.path
+
+    def join(split: str) -> BarnSplit:
+        parts = [getattr(d, split) for d in sets]
+        return BarnSplit(
+            cgm=np.concatenate([p.cgm for p in parts]),
+            voxels=np.concatenate([p.voxels for p in parts]),
+            labels=np.concatenate([p.labels for p in parts]),
+            frames=[f for p in parts for f in p.frames],
+        )
+
+    counts: dict[str, dict[str, int]] = {}
+    for d in sets:
+        for split, per_class in d.card["counts"].items():
+            into = counts.setdefault(split, {})
+            for name, n in per_class.items():
+                into[name] = into.get(name, 0) + int(n)
+    sources = [{"path": str(d.path), "seed": d.card.get("seed"), "counts": d.card["counts"]} for d in sets]
+    card = {**first.card, "counts": counts, "sources": sources}
+    return BarnDataset(path=first.path, card=card, spec=first.spec, train=join("train"), test=join("test"))
+
+
 __all__ = [
     "CARD",
     "CLASSES",
@@ -209,5 +270,6 @@ __all__ = [
     "VERSION",
     "BarnDataset",
     "BarnSplit",
+    "concat_barn_datasets",
     "load_barn_dataset",
 ]

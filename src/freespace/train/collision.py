@@ -212,7 +212,9 @@ def train_collision_model(
     else:
         torch.manual_seed(config.seed)  # initial weights
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
-    metadata = {"grid_spec": data.spec.to_dict(), "data": str(data.path), "data_card": data.card}
+    sources = data.card.get("sources")
+    where = [s["path"] for s in sources] if sources else str(data.path)  # several sets (concat_barn_datasets)
+    metadata = {"grid_spec": data.spec.to_dict(), "data": where, "data_card": data.card}
     return train_classifier(
         model,
         (x_train, y_train),
