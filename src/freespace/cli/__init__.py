@@ -7,7 +7,9 @@ one line ``freespace: error: ...`` on stderr without a traceback.
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
+import threading
 from collections.abc import Sequence
 
 from freespace import __version__
@@ -37,10 +39,22 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, raised in the main thread so that ``finally`` blocks run: temporary files are removed and worker
+    pools shut down, as for Ctrl-C."""
+
+
+def _on_sigterm(signum: int, frame: object) -> None:
+    raise Terminated
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code."""
+    """Run the command line; returns the exit code (130 after Ctrl-C, 143 after SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    installed, previous = threading.current_thread() is threading.main_thread(), None
+    if installed:
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.run(args) or EXIT_OK)
     except FreespaceError as exc:
@@ -49,3 +63,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         error("interrupted")
         return 130
+    except Terminated:
+        error("terminated")
+        return 143
+    finally:
+        if installed:
+            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)

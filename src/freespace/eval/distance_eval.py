@@ -76,13 +76,13 @@ import multiprocessing
 import os
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.pool import process_pool
 from freespace.eval.measure import DEPTH_MAX_HEIGHT_M, depth_free_ahead, fuse_distance
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, free_ahead
@@ -495,8 +495,8 @@ def evaluate_distances(
         return [_evaluate_job(job) for job in jobs]
     # With a depth network, fresh ("spawn") workers: a forked child would inherit the parent's torch, thread pool
     # and loaded model, and torch's OpenMP pool does not survive fork (the workers hang on their first forward).
-    context = multiprocessing.get_context("spawn") if ckpt is not None else None
-    with ProcessPoolExecutor(max_workers=min(workers, n, os.cpu_count() or 1), mp_context=context) as pool:
+    context = multiprocessing.get_context("spawn" if ckpt is not None else None)
+    with process_pool(min(workers, n, os.cpu_count() or 1), context) as pool:
         return list(pool.map(_evaluate_job, jobs, chunksize=max(1, n // (4 * workers))))
 
 

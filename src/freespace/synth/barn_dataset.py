@@ -28,10 +28,8 @@ import dataclasses
 import functools
 import hashlib
 import json
-import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -43,6 +41,7 @@ from tqdm import tqdm
 from freespace import __version__
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.pool import process_pool
 from freespace.grid import storage
 from freespace.grid.cgm import depth_to_cgm
 from freespace.grid.spec import GridSpec
@@ -204,8 +203,9 @@ def generate_barn_dataset(
     bar = tqdm(total=len(seeds), desc="barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
     files: dict[str, dict[str, Any]] = {}
     # A pool of spawned processes (fork is unsafe with threads); unlike multiprocessing.Pool it raises
-    # BrokenProcessPool instead of hanging when a worker dies.
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1 else None
+    # BrokenProcessPool instead of hanging when a worker dies, and its workers end with this process
+    # (freespace.core.pool).
+    pool = process_pool(workers) if workers > 1 else None
     try:
         for split in SPLITS:
             n = len(jobs[split])

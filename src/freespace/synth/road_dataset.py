@@ -32,10 +32,8 @@ import functools
 import hashlib
 import io
 import json
-import multiprocessing
 import os
 import sys
-from concurrent.futures import ProcessPoolExecutor
 from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
@@ -48,6 +46,7 @@ from tqdm import tqdm
 from freespace import __version__
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.pool import process_pool
 from freespace.synth.road import RoadFrame, road_frame
 from freespace.synth.road_scene import RoadConfig
 
@@ -233,7 +232,7 @@ def generate_road_dataset(
     bar = tqdm(total=n, desc="road frames", unit="frame", file=sys.stderr, disable=None if progress else True)
     files: dict[str, dict[str, Any]] = {}
     entries: dict[str, list[dict[str, Any]]] = {split: [] for split in SPLITS}
-    pool = ProcessPoolExecutor(workers, mp_context=multiprocessing.get_context("spawn")) if workers > 1 else None
+    pool = process_pool(workers) if workers > 1 else None
     try:
         stream = pool.map(make, jobs, chunksize=2) if pool is not None else map(make, jobs)
         try:

@@ -1,0 +1,47 @@
+"""Worker processes that do not outlive their parent.
+
+A :class:`~concurrent.futures.ProcessPoolExecutor`'s workers wait on a queue. When the parent ends without
+shutting the pool down (SIGKILL, or SIGTERM with no handler) nothing tells them, and they wait for ever, each
+holding its memory. :func:`process_pool` gives every worker a watchdog thread that ends the worker once its
+parent is gone (its parent pid changes), and makes it ignore SIGINT: a Ctrl-C reaches the whole process group,
+and the parent alone decides (it shuts the pool down) instead of every worker printing a traceback.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import signal
+import threading
+import time
+from concurrent.futures import ProcessPoolExecutor
+from multiprocessing.context import BaseContext
+
+#: Seconds between the watchdog's looks at the parent.
+WATCH_INTERVAL_S: float = 0.5
+
+
+def _watch_parent(parent_pid: int) -> None:
+    """Worker initializer: ignore SIGINT, and end this process once ``parent_pid`` is no longer its parent."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
+
+    def watch() -> None:
+        while os.getppid() == parent_pid:
+            time.sleep(WATCH_INTERVAL_S)
+        os._exit(1)  # the parent is gone: nobody will read what this worker makes
+
+    threading.Thread(target=watch, name="freespace-parent-watch", daemon=True).start()
+
+
+def process_pool(workers: int, context: BaseContext | None = None) -> ProcessPoolExecutor:
+    """A pool of ``workers`` processes (spawned unless ``context`` says otherwise) that end with their parent.
+
+    Args:
+        workers: processes, >= 1.
+        context: a multiprocessing context; None: "spawn" (fork is unsafe in a process that runs threads).
+    """
+    ctx = context if context is not None else multiprocessing.get_context("spawn")
+    return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_watch_parent, initargs=(os.getpid(),))
+
+
+__all__ = ["WATCH_INTERVAL_S", "process_pool"]

@@ -1,0 +1,93 @@
+"""Worker processes end with their parent (freespace.core.pool), and SIGTERM stops a command cleanly."""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import textwrap
+import time
+from pathlib import Path
+
+import pytest
+
+from freespace.core.pool import process_pool
+
+
+def _alive(pid: int) -> bool:
+    """Whether ``pid`` runs (a zombie, dead but not yet reaped, counts as gone)."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (FileNotFoundError, ProcessLookupError):
+        return False
+    return state != "Z"
+
+
+def _children(pid: int) -> list[int]:
+    found = []
+    for task in Path(f"/proc/{pid}/task").iterdir():
+        text = (task / "children").read_text() if (task / "children").exists() else ""
+        found += [int(c) for c in text.split()]
+    return found
+
+
+def _wait_gone(pids: list[int], timeout_s: float = 10.0) -> list[int]:
+    end = time.monotonic() + timeout_s
+    while time.monotonic() < end and any(_alive(p) for p in pids):
+        time.sleep(0.1)
+    return [p for p in pids if _alive(p)]
+
+
+def test_pool_runs_work():
+    with process_pool(2) as pool:
+        assert list(pool.map(abs, [-1, -2, 3])) == [1, 2, 3]
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_workers_end_when_the_parent_dies_without_shutting_down(tmp_path):
+    """The parent ends abruptly (os._exit: like SIGKILL, no cleanup at all); its workers must not stay behind."""
+    script = textwrap.dedent(
+        """
+        import os, sys
+        from freespace.core.pool import process_pool
+        if __name__ == "__main__":
+            pool = process_pool(2)
+            futures = [pool.submit(os.getpid) for _ in range(8)]
+            pids = sorted({f.result() for f in futures})
+            print(" ".join(map(str, pids)), flush=True)
+            os._exit(0)
+        """
+    )
+    path = tmp_path / "die.py"
+    path.write_text(script)
+    out = subprocess.run([sys.executable, str(path)], capture_output=True, text=True, timeout=60, check=True)
+    pids = [int(p) for p in out.stdout.split()]
+    assert pids and os.getpid() not in pids
+    assert _wait_gone(pids) == []
+
+
+@pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc (Linux)")
+def test_sigterm_stops_a_generation_cleanly(tmp_path):
+    """SIGTERM to `barn generate --workers 2`: exit 143 with one line, no card, no temporary file, no worker left."""
+    out = tmp_path / "barn"
+    cmd = [sys.executable, "-m", "freespace", "barn", "generate", "--per-class", "300", "--out", str(out)]
+    proc = subprocess.Popen([*cmd, "--seed", "1", "--workers", "2"], stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 60
+        workers: list[int] = []
+        while time.monotonic() < end and len(workers) < 2 and proc.poll() is None:
+            time.sleep(0.2)
+            workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
+        assert proc.poll() is None, "the generation ended before it could be stopped"
+        time.sleep(1.0)  # the workers are making frames
+        proc.send_signal(signal.SIGTERM)
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            proc.kill()
+    assert proc.returncode == 143
+    assert "freespace: error: terminated" in err and "Traceback" not in err
+    assert not (out / "card.json").exists()
+    assert not [p for p in out.rglob(".*") if p.is_file()]  # atomic_write's temporary names start with "."
+    assert _wait_gone(workers) == []
