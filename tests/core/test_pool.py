@@ -68,8 +68,12 @@ def test_workers_end_when_the_parent_dies_without_shutting_down(tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc/self/task").exists(), reason="needs /proc (Linux)")
-def test_sigterm_stops_a_generation_cleanly(tmp_path):
-    """SIGTERM to `barn generate --workers 2`: exit 143 with one line, no card, no temporary file, no worker left."""
+@pytest.mark.parametrize(
+    ("signum", "code", "line"), [(signal.SIGTERM, 143, "terminated"), (signal.SIGINT, 130, "interrupted")]
+)
+def test_a_signal_stops_a_generation_cleanly(tmp_path, signum, code, line):
+    """SIGTERM (or Ctrl-C's SIGINT) to `barn generate --workers 2`: exit 143 (130) with one line, no card, no
+    temporary file, no worker left."""
     out = tmp_path / "barn"
     cmd = [sys.executable, "-m", "freespace", "barn", "generate", "--per-class", "300", "--out", str(out)]
     proc = subprocess.Popen([*cmd, "--seed", "1", "--workers", "2"], stderr=subprocess.PIPE, text=True)
@@ -81,13 +85,13 @@ def test_sigterm_stops_a_generation_cleanly(tmp_path):
             workers = [c for c in _children(proc.pid) if "spawn_main" in Path(f"/proc/{c}/cmdline").read_text()]
         assert proc.poll() is None, "the generation ended before it could be stopped"
         time.sleep(1.0)  # the workers are making frames
-        proc.send_signal(signal.SIGTERM)
+        proc.send_signal(signum)
         _, err = proc.communicate(timeout=60)
     finally:
         if proc.poll() is None:
             proc.kill()
-    assert proc.returncode == 143
-    assert "freespace: error: terminated" in err and "Traceback" not in err
+    assert proc.returncode == code
+    assert f"freespace: error: {line}" in err and "Traceback" not in err
     assert not (out / "card.json").exists()
     assert not [p for p in out.rglob(".*") if p.is_file()]  # atomic_write's temporary names start with "."
     assert _wait_gone(workers) == []
