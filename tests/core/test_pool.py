@@ -49,7 +49,7 @@ def test_workers_end_when_the_parent_dies_without_shutting_down(tmp_path):
     """The parent ends abruptly (os._exit: like SIGKILL, no cleanup at all); its workers must not stay behind."""
     script = textwrap.dedent(
         """
-        import os, sys
+        import os
         from freespace.core.pool import process_pool
         if __name__ == "__main__":
             pool = process_pool(2)
