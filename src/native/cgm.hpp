@@ -38,6 +38,32 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
                 std::int64_t n_b, const double* c, std::int64_t n_c, double lo, double bin_m, std::int64_t n_bins,
                 std::int64_t* votes_out, std::int64_t* slope_out);
 
+// Least squares z = a + b x + c y over the cells with use[i] != 0 (centred normal equations). False, leaving
+// a, b, c alone, with fewer than 3 cells, with cells on one line (b and c not fixed), or a non-finite result.
+constexpr double kLsqDegenerate = 1e-10;
+bool lsq_plane(const double* x, const double* y, const double* z, const std::uint8_t* use, std::int64_t n,
+               double* a, double* b, double* c);
+
+struct PlaneFitParams {
+    double bin_m;
+    std::int64_t max_votes;  // >= 1
+    double max_slope_x, max_slope_y, floor_slope_y, front_m, front_weight;
+    std::int64_t candidates;
+    double resolution;
+};
+
+struct PlaneFit {
+    double a = 0, b = 0, c = 0;
+    std::int64_t support = 0, cells = 0;
+};
+
+// freespace.grid.plane.fit_fence_plane on an (h, w) map: depth[h*w] (metres, float64), occupied[h*w] (0 / 1),
+// cell centres xs[w], ys[h], the slope grid sb[n_b] x sc[n_c], the map's corners (x, y) * 4. Returns 1 with
+// the plane in out, 0 for a map with no occupied cell, -1 when the vote cannot bin the residuals.
+int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, const double* xs,
+              const double* ys, const double* sb, std::int64_t n_b, const double* sc, std::int64_t n_c,
+              const double* corners, const PlaneFitParams& p, PlaneFit* out);
+
 // LZF decompression (liblzf format, as used by PCD binary_compressed). Returns bytes written, or -1 on a
 // malformed stream (back-reference before the start, output overrun, truncated input).
 std::int64_t lzf_decompress(const std::uint8_t* in, std::size_t in_len, std::uint8_t* out, std::size_t out_len);

@@ -249,6 +249,64 @@ py_plane_vote(AnyIn x, AnyIn y, AnyIn z, AnyIn slopes_x, AnyIn slopes_y, double 
             nb::ndarray<nb::numpy, std::int64_t, nb::ndim<1>>(slope, {m}, own_slope)};
 }
 
+// A C-contiguous array's data with the given dtype, checked.
+template <typename T>
+const T* array_of(const AnyIn& a, const char* name, std::size_t ndim, const char* dtype_name) {
+    if (a.ndim() != ndim)
+        throw std::invalid_argument(std::string(name) + " must be " + std::to_string(ndim) + "-D, got " + shape_str(a));
+    if (a.dtype() != nb::dtype<T>()) throw nb::type_error((std::string(name) + " must be " + dtype_name).c_str());
+    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+    return static_cast<const T*>(a.data());
+}
+
+// (a, b, c, support, cells) of the fence plane, or None for a map with no occupied cell.
+nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn slopes_y,
+                        AnyIn corners, double bin_m, std::int64_t max_votes, double max_slope_x, double max_slope_y,
+                        double floor_slope_y, double front_m, double front_weight, std::int64_t candidates,
+                        double resolution) {
+    const double* pd = array_of<double>(depth, "depth", 2, "float64");
+    const std::uint8_t* po = array_of<std::uint8_t>(occupied, "occupied", 2, "uint8");
+    const auto h = static_cast<std::int64_t>(depth.shape(0)), w = static_cast<std::int64_t>(depth.shape(1));
+    if (occupied.shape(0) != depth.shape(0) || occupied.shape(1) != depth.shape(1))
+        throw std::invalid_argument("occupied must have the shape of depth");
+    if (h < 1 || w < 1 || h > kMaxCells || w > kMaxCells)
+        throw std::invalid_argument("fit_plane: the map must be 1 to 20000 cells along each axis");
+    std::int64_t nx, ny, n_b, n_c, n_corners;
+    const double* px = vector_f64(xs, "xs", &nx);
+    const double* py = vector_f64(ys, "ys", &ny);
+    const double* pb = vector_f64(slopes_x, "slopes_x", &n_b);
+    const double* pc = vector_f64(slopes_y, "slopes_y", &n_c);
+    const double* pk = vector_f64(corners, "corners", &n_corners);
+    if (nx != w || ny != h) throw std::invalid_argument("xs and ys must have one entry per column and row");
+    if (n_b < 1 || n_c < 1) throw std::invalid_argument("fit_plane needs at least one slope along each axis");
+    if (n_corners != 8) throw std::invalid_argument("corners must hold 4 (x, y) pairs");
+    const std::pair<const double*, std::int64_t> vectors[] = {{px, nx}, {py, ny}, {pb, n_b}, {pc, n_c}, {pk, 8}};
+    for (const auto& [v, len] : vectors)
+        for (std::int64_t i = 0; i < len; ++i)
+            if (!std::isfinite(v[i]))
+                throw std::invalid_argument("fit_plane: cell centres, slopes and corners must be finite");
+    if (!std::isfinite(bin_m) || !(bin_m > 0) || !std::isfinite(resolution) || !(resolution > 0))
+        throw std::invalid_argument("fit_plane: bin_m and resolution must be finite and > 0");
+    if (max_votes < 1) throw std::invalid_argument("fit_plane: max_votes must be >= 1");
+    if (std::isnan(max_slope_x) || std::isnan(max_slope_y) || std::isnan(floor_slope_y) || !std::isfinite(front_m) ||
+        !std::isfinite(front_weight))
+        throw std::invalid_argument("fit_plane: slope limits must not be NaN; front_m, front_weight finite");
+    for (std::int64_t i = 0; i < h * w; ++i)
+        if (po[i] && !std::isfinite(pd[i]))
+            throw std::invalid_argument("fit_plane: an occupied cell's depth is not finite");
+    const PlaneFitParams params{bin_m, max_votes, max_slope_x, max_slope_y, floor_slope_y, front_m,
+                                front_weight, candidates, resolution};
+    PlaneFit fit;
+    int status;
+    {
+        nb::gil_scoped_release release;
+        status = fit_plane(pd, po, h, w, px, py, pb, n_b, pc, n_c, pk, params, &fit);
+    }
+    if (status < 0) throw std::invalid_argument("fit_plane: a residual depth falls outside the vote's bins");
+    if (status == 0) return nb::none();
+    return nb::make_tuple(fit.a, fit.b, fit.c, fit.support, fit.cells);
+}
+
 }  // namespace
 
 NB_MODULE(_native, m) {
@@ -273,6 +331,12 @@ NB_MODULE(_native, m) {
           "Fence-plane Hough vote over cells x, y, z (float64, metres): (votes, slope), each int64 (n_bins - 1,): "
           "for every pair of adjacent bins the most cells any slope puts there and that slope's index "
           "i_x * len(slopes_y) + i_y.");
+    m.def("fit_plane", &py_fit_plane, nb::arg("depth"), nb::arg("occupied"), nb::arg("xs"), nb::arg("ys"),
+          nb::arg("slopes_x"), nb::arg("slopes_y"), nb::arg("corners"), nb::arg("bin_m"), nb::arg("max_votes"),
+          nb::arg("max_slope_x"), nb::arg("max_slope_y"), nb::arg("floor_slope_y"), nb::arg("front_m"),
+          nb::arg("front_weight"), nb::arg("candidates"), nb::arg("resolution"),
+          "The whole fence-plane fit of freespace.grid.plane.fit_fence_plane on depth (H, W) float64 and "
+          "occupied (H, W) uint8: (a, b, c, support, cells), or None when no cell is occupied.");
     m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
           "Decompress an LZF stream that must expand to exactly expected_size bytes.");
 }

@@ -3,6 +3,8 @@
 // j, the slope pair with the most cells in bins j and j + 1 (the first in (ib, ic) order on ties, as
 // numpy.argmax takes it) and that count. Same operations in the same order as the NumPy code, so the same bins.
 #include <algorithm>
+#include <array>
+#include <limits>
 #include <cmath>
 #include <cstdint>
 #include <vector>
@@ -60,6 +62,239 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
         }
     }
     return true;
+}
+
+}  // namespace freespace
+
+// ---------------------------------------------------------------------------------------------------------------
+// The whole fit of freespace.grid.plane.fit_fence_plane (its NumPy code, backend="reference", is the oracle):
+// surface cells by local slope, the vote above, candidate planes refined by least squares and scored by the
+// rows and columns they span. Same steps, same order, same float64 operations; sums run in another order than
+// NumPy's pairwise ones, so a refined plane agrees with the oracle to rounding (about 1e-12 m), not to the bit.
+
+namespace freespace {
+
+namespace {
+
+constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
+
+// Slopes of z (NaN where empty) along one axis: n lines of m cells, cell j of line i at z[i * s_line + j * s_cell].
+void axis_slopes(const double* z, std::int64_t n, std::int64_t m, std::int64_t s_line, std::int64_t s_cell,
+                 double res, double* g) {
+    for (std::int64_t i = 0; i < n; ++i) {
+        const double* zl = z + i * s_line;
+        double* gl = g + i * s_line;
+        for (std::int64_t j = 0; j < m; ++j) {
+            double v = kNaN;
+            if (j >= 1 && j + 1 < m) v = (zl[(j + 1) * s_cell] - zl[(j - 1) * s_cell]) / (2 * res);
+            if (std::isnan(v)) {  // no central difference: the one-sided one, the previous neighbour first
+                const double before = j >= 1 ? (zl[j * s_cell] - zl[(j - 1) * s_cell]) / res : kNaN;
+                const double after = j + 1 < m ? (zl[(j + 1) * s_cell] - zl[j * s_cell]) / res : kNaN;
+                v = std::isnan(before) ? after : before;
+            }
+            gl[j * s_cell] = v;
+        }
+    }
+}
+
+// One step of 4-neighbour dilation of an (h, w) mask.
+void dilate(const std::vector<std::uint8_t>& in, std::int64_t h, std::int64_t w, std::vector<std::uint8_t>& out) {
+    out = in;
+    for (std::int64_t i = 0; i < h; ++i)
+        for (std::int64_t j = 0; j < w; ++j) {
+            if (!in[i * w + j]) continue;
+            if (i > 0) out[(i - 1) * w + j] = 1;
+            if (i + 1 < h) out[(i + 1) * w + j] = 1;
+            if (j > 0) out[i * w + j - 1] = 1;
+            if (j + 1 < w) out[i * w + j + 1] = 1;
+        }
+}
+
+}  // namespace
+
+bool lsq_plane(const double* x, const double* y, const double* z, const std::uint8_t* use, std::int64_t n,
+               double* a, double* b, double* c) {
+    double sx = 0, sy = 0, sz = 0;
+    std::int64_t k = 0;
+    for (std::int64_t i = 0; i < n; ++i)
+        if (use[i]) {
+            sx += x[i];
+            sy += y[i];
+            sz += z[i];
+            ++k;
+        }
+    if (k < 3) return false;
+    const double xm = sx / k, ym = sy / k, zm = sz / k;
+    double sxx = 0, sxy = 0, syy = 0, sxz = 0, syz = 0;
+    for (std::int64_t i = 0; i < n; ++i)
+        if (use[i]) {
+            const double dx = x[i] - xm, dy = y[i] - ym, dz = z[i] - zm;
+            sxx += dx * dx;
+            sxy += dx * dy;
+            syy += dy * dy;
+            sxz += dx * dz;
+            syz += dy * dz;
+        }
+    const double det = sxx * syy - sxy * sxy;
+    if (!(det > kLsqDegenerate * (sxx + syy) * (sxx + syy))) return false;  // the cells lie on one line: b and c are not fixed
+    *b = (syy * sxz - sxy * syz) / det;
+    *c = (sxx * syz - sxy * sxz) / det;
+    *a = zm - *b * xm - *c * ym;
+    return std::isfinite(*a) && std::isfinite(*b) && std::isfinite(*c);
+}
+
+int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, const double* xs,
+              const double* ys, const double* sb, std::int64_t n_b, const double* sc, std::int64_t n_c,
+              const double* corners, const PlaneFitParams& p, PlaneFit* out) {
+    const std::int64_t cells = h * w;
+    std::int64_t n_occ = 0;
+    for (std::int64_t i = 0; i < cells; ++i) n_occ += occupied[i] ? 1 : 0;
+    out->cells = n_occ;
+    if (n_occ == 0) return 0;
+    // 1. surface cells
+    std::vector<double> zn(static_cast<std::size_t>(cells)), gx(zn.size()), gy(zn.size());
+    for (std::int64_t i = 0; i < cells; ++i) zn[i] = occupied[i] ? depth[i] : kNaN;
+    axis_slopes(zn.data(), h, w, w, 1, p.resolution, gx.data());
+    axis_slopes(zn.data(), w, h, 1, w, p.resolution, gy.data());
+    std::vector<std::uint8_t> surface(zn.size()), neighbours(zn.size());
+    std::int64_t n_surf = 0;
+    for (std::int64_t i = 0; i < cells; ++i) {
+        surface[i] = occupied[i] && !(std::fabs(gx[i]) > p.max_slope_x) && !(std::fabs(gy[i]) > p.max_slope_y);
+        neighbours[i] = occupied[i] && !(std::fabs(gy[i]) > p.floor_slope_y);
+        n_surf += surface[i];
+    }
+    if (n_surf < 3 || (std::isinf(p.max_slope_x) && std::isinf(p.max_slope_y))) {
+        for (std::int64_t i = 0; i < cells; ++i) surface[i] = occupied[i];
+        n_surf = n_occ;
+    }
+    std::vector<double> x, y, z;
+    x.reserve(n_surf);
+    y.reserve(n_surf);
+    z.reserve(n_surf);
+    for (std::int64_t i = 0; i < h; ++i)
+        for (std::int64_t j = 0; j < w; ++j)
+            if (surface[i * w + j]) {
+                x.push_back(xs[j]);
+                y.push_back(ys[i]);
+                z.push_back(depth[i * w + j]);
+            }
+    const auto n = static_cast<std::int64_t>(z.size());
+    // 2. the vote, on every step-th cell
+    const std::int64_t step = std::max<std::int64_t>(1, (n + p.max_votes - 1) / p.max_votes);
+    std::vector<double> xv, yv, zv;
+    for (std::int64_t i = 0; i < n; i += step) {
+        xv.push_back(x[i]);
+        yv.push_back(y[i]);
+        zv.push_back(z[i]);
+    }
+    double b_max = 0, c_max = 0, x_max = 0, y_max = 0;
+    for (std::int64_t i = 0; i < n_b; ++i) b_max = std::max(b_max, std::fabs(sb[i]));
+    for (std::int64_t i = 0; i < n_c; ++i) c_max = std::max(c_max, std::fabs(sc[i]));
+    for (double v : xv) x_max = std::max(x_max, std::fabs(v));
+    for (double v : yv) y_max = std::max(y_max, std::fabs(v));
+    const double z_lo = *std::min_element(zv.begin(), zv.end()), z_hi = *std::max_element(zv.begin(), zv.end());
+    const double lo = z_lo - b_max * x_max - c_max * y_max;
+    const double hi = z_hi + b_max * x_max + c_max * y_max;
+    const double span = (hi - lo) / p.bin_m;
+    if (!std::isfinite(span) || span > double(std::int64_t{1} << 24)) return -1;
+    const std::int64_t n_bins = static_cast<std::int64_t>(span) + 2;
+    std::vector<std::int64_t> votes(static_cast<std::size_t>(n_bins - 1)), slope(votes.size());
+    if (!plane_vote(xv.data(), yv.data(), zv.data(), static_cast<std::int64_t>(zv.size()), sb, n_b, sc, n_c, lo,
+                    p.bin_m, n_bins, votes.data(), slope.data()))
+        return -1;
+    // candidates: local maxima over the offset, strongest first (ties: nearest first)
+    const auto m = static_cast<std::int64_t>(votes.size());
+    std::vector<std::int64_t> peaks;
+    for (std::int64_t j = 0; j < m; ++j) {
+        const std::int64_t left = j > 0 ? votes[j - 1] : -1, right = j + 1 < m ? votes[j + 1] : -1;
+        if (votes[j] > 0 && votes[j] >= left && votes[j] >= right) peaks.push_back(j);
+    }
+    std::stable_sort(peaks.begin(), peaks.end(), [&](std::int64_t u, std::int64_t v) { return votes[u] > votes[v]; });
+    if (static_cast<std::int64_t>(peaks.size()) > std::max<std::int64_t>(1, p.candidates))
+        peaks.resize(static_cast<std::size_t>(std::max<std::int64_t>(1, p.candidates)));
+    const double max_b = 2 * b_max + 1e-9, max_c = 2 * c_max + 1e-9;
+    // 3. refine and score each candidate
+    std::vector<std::array<double, 4>> seen;
+    std::vector<double> r(static_cast<std::size_t>(n)), picked;
+    std::vector<std::uint8_t> near(static_cast<std::size_t>(n));
+    std::vector<std::uint8_t> on_plane(zn.size()), inner, grown;
+    std::vector<double> rel(zn.size());
+    bool have = false;
+    double best_score = 0, best_a = 0, best_b = 0, best_c = 0;
+    for (const std::int64_t k : peaks) {
+        const std::int64_t s = slope[k];
+        const double bb = sb[s / n_c], cc = sc[s % n_c];
+        picked.clear();
+        for (std::int64_t i = 0; i < n; ++i) {
+            r[i] = z[i] - bb * x[i] - cc * y[i];
+            const auto idx = static_cast<std::int64_t>((r[i] - lo) / p.bin_m);  // toward zero, as astype
+            if (idx == k || idx == k + 1) picked.push_back(r[i]);
+        }
+        double a0;
+        if (picked.empty()) {
+            a0 = lo + double(k + 1) * p.bin_m;
+        } else {  // the median, as numpy.median takes it (the mean of the middle two for an even count)
+            const std::size_t half = picked.size() / 2;
+            std::nth_element(picked.begin(), picked.begin() + half, picked.end());
+            a0 = picked[half];
+            if (picked.size() % 2 == 0) a0 = (*std::max_element(picked.begin(), picked.begin() + half) + a0) / 2;
+        }
+        double a = a0, b = bb, c = cc;
+        for (std::int64_t i = 0; i < n; ++i) near[i] = std::fabs(z[i] - b * x[i] - c * y[i] - a) <= p.bin_m;
+        for (int pass = 0; pass < 2; ++pass) {
+            double na, nb_, nc;
+            if (!lsq_plane(x.data(), y.data(), z.data(), near.data(), n, &na, &nb_, &nc)) break;
+            if (!(std::fabs(nb_) <= max_b && std::fabs(nc) <= max_c)) break;
+            a = na, b = nb_, c = nc;
+            for (std::int64_t i = 0; i < n; ++i) near[i] = std::fabs(z[i] - (a + b * x[i] + c * y[i])) <= p.bin_m / 2;
+        }
+        std::array<double, 4> at;
+        for (int q = 0; q < 4; ++q) at[q] = a + b * corners[2 * q] + c * corners[2 * q + 1];
+        bool same = false;
+        for (const auto& other : seen) {
+            double d = 0;
+            for (int q = 0; q < 4; ++q) d = std::max(d, std::fabs(at[q] - other[q]));
+            same = same || d <= 2 * p.bin_m;
+        }
+        if (same) continue;  // the same plane as a stronger candidate, refined to slightly other slopes
+        seen.push_back(at);
+        std::int64_t rows = 0, cols = 0;
+        std::vector<std::uint8_t> col_hit(static_cast<std::size_t>(w), 0);
+        for (std::int64_t i = 0; i < h; ++i) {
+            bool row_hit = false;
+            for (std::int64_t j = 0; j < w; ++j) {
+                const std::int64_t q = i * w + j;
+                rel[q] = depth[q] - (a + b * xs[j] + c * ys[i]);
+                on_plane[q] = surface[q] && std::fabs(rel[q]) <= p.bin_m;
+                row_hit = row_hit || on_plane[q];
+                col_hit[j] = col_hit[j] || on_plane[q];
+            }
+            rows += row_hit;
+        }
+        for (std::int64_t j = 0; j < w; ++j) cols += col_hit[j];
+        dilate(on_plane, h, w, inner);
+        dilate(inner, h, w, grown);
+        std::int64_t front = 0, behind = 0;
+        for (std::int64_t q = 0; q < cells; ++q) {
+            if (!(grown[q] && !inner[q] && neighbours[q])) continue;
+            front += rel[q] < -p.front_m;
+            behind += rel[q] > p.front_m;
+        }
+        const double score = double(rows * cols) * (1.0 - p.front_weight * double(front) / (double(front + behind) + 10.0));
+        if (!have || score > best_score) {
+            have = true;
+            best_score = score, best_a = a, best_b = b, best_c = c;
+        }
+    }
+    if (!have) return -1;  // cannot happen: the first candidate is never a duplicate
+    std::int64_t support = 0;
+    for (std::int64_t i = 0; i < h; ++i)
+        for (std::int64_t j = 0; j < w; ++j) {
+            const std::int64_t q = i * w + j;
+            support += occupied[q] && std::fabs(depth[q] - (best_a + best_b * xs[j] + best_c * ys[i])) <= p.bin_m;
+        }
+    out->a = best_a, out->b = best_b, out->c = best_c, out->support = support;
+    return 1;
 }
 
 }  // namespace freespace

@@ -95,8 +95,18 @@ def test_deterministic():
     assert fit_fence_plane(cgm, SPEC) == fit_fence_plane(cgm.copy(), SPEC)
 
 
-def test_native_vote_picks_the_reference_plane():
-    """The C++ vote and the NumPy oracle bin the same residuals: the same plane, to the last bit."""
+def assert_same_plane(native, reference, context):
+    """The C++ fit and the NumPy oracle: the same candidate, the same support, the plane equal to rounding."""
+    assert (native is None) == (reference is None), context
+    if native is None:
+        return
+    assert (native.support, native.cells) == (reference.support, reference.cells), context
+    for got, want in ((native.a, reference.a), (native.b, reference.b), (native.c, reference.c)):
+        assert got == pytest.approx(want, abs=1e-10), context
+
+
+def test_native_fit_picks_the_reference_plane():
+    """The C++ fit and the NumPy oracle vote on the same residuals and refine alike: the same plane."""
     rng = np.random.default_rng(5)
     for trial in range(12):
         if trial % 3 == 0:  # a sparse, cluttered map with no dominant plane: ties and near-ties
@@ -106,9 +116,88 @@ def test_native_vote_picks_the_reference_plane():
             cloud = plane_cloud(a, b, c, rng, n=int(rng.integers(300, 30_000)))
         cgm = collision_grid_map(cloud, SPEC)
         native = fit_fence_plane(cgm, SPEC, backend="native")
-        assert native == fit_fence_plane(cgm, SPEC, backend="reference"), trial
+        assert_same_plane(native, fit_fence_plane(cgm, SPEC, backend="reference"), trial)
+        for options in ({"candidates": 1}, {"max_slope_x": np.inf, "max_slope_y": np.inf}, {"max_votes": 97}):
+            native = fit_fence_plane(cgm, SPEC, backend="native", **options)
+            assert_same_plane(native, fit_fence_plane(cgm, SPEC, backend="reference", **options), (trial, options))
     with pytest.raises(FreespaceInputError, match="backend"):
         fit_fence_plane(cgm, SPEC, backend="gpu")
+
+
+@pytest.mark.parametrize("shape", ["row", "column", "diagonal", "few", "one cell"])
+def test_native_fit_on_maps_with_no_plane_to_fit(shape):
+    """Cells on one line (a rail one cell high, a lone post), fewer than 3 cells: no least squares is possible
+    and the vote's plane stays, in C++ as in NumPy; a grid of another size and place too."""
+    spec = GridSpec(x_min=-0.2, x_max=0.3, y_min=0.0, y_max=0.2, resolution=0.02)
+    cgm = np.zeros(spec.shape, np.float32)
+    h, w = spec.shape[1:]
+    cells = {
+        "row": [(4, j) for j in range(w)],
+        "column": [(i, 7) for i in range(h)],
+        "diagonal": [(i, i) for i in range(min(h, w))],
+        "few": [(2, 3), (5, 9)],
+        "one cell": [(0, 0)],
+    }[shape]
+    for i, j in cells:
+        cgm[0, i, j] = 3.0
+        cgm[1, i, j] = 0.9 + 0.01 * j
+    native = fit_fence_plane(cgm, spec, backend="native")
+    assert_same_plane(native, fit_fence_plane(cgm, spec, backend="reference"), shape)
+    assert native.cells == len(cells) and native.support >= 1
+
+
+def test_lsq_plane_by_hand():
+    from freespace.grid.plane import lsq_plane
+
+    x = np.array([0.0, 1.0, 0.0, 1.0, 0.5])
+    y = np.array([0.0, 0.0, 1.0, 1.0, 0.5])
+    a, b, c = lsq_plane(x, y, 2.0 + 0.5 * x - 0.25 * y)
+    assert (a, b, c) == pytest.approx((2.0, 0.5, -0.25), abs=1e-12)
+    # a saddle: corners 0.1 above and below z = 1 by turns; the best plane is z = 1, level
+    a, b, c = lsq_plane(x[:4], y[:4], np.array([1.1, 0.9, 0.9, 1.1]))
+    assert (a, b, c) == pytest.approx((1.0, 0.0, 0.0), abs=1e-12)
+    # one corner 0.4 up: normal equations by hand give a = 0.9, b = c = 0.2 (residuals +0.1, -0.1, -0.1, +0.1)
+    a, b, c = lsq_plane(x[:4], y[:4], np.array([1.0, 1.0, 1.0, 1.4]))
+    assert (a, b, c) == pytest.approx((0.9, 0.2, 0.2), abs=1e-12)
+    assert lsq_plane(x[:2], y[:2], x[:2]) is None  # two cells
+    assert lsq_plane(np.arange(5.0), 2 * np.arange(5.0), np.ones(5)) is None  # on one line
+
+
+def test_fit_refuses_bad_options_and_depths():
+    cgm = collision_grid_map(plane_cloud(0.9, 0.05, 0.3, np.random.default_rng(2), n=5000), SPEC)
+    for bad in (0, -3, 2.5, True):
+        with pytest.raises(FreespaceInputError, match="max_votes"):
+            fit_fence_plane(cgm, SPEC, max_votes=bad)
+    broken = cgm.copy()
+    broken[1][broken[0] > 0] = np.where(np.arange(int((broken[0] > 0).sum())) == 7, np.nan, 1.0)
+    for backend in ("native", "reference"):
+        with pytest.raises(FreespaceInputError, match="not finite"):
+            fit_fence_plane(broken, SPEC, backend=backend)
+
+
+def test_native_fit_plane_checks_its_arrays():
+    from freespace import _native
+
+    depth = np.ones((3, 4))
+    occupied = np.ones((3, 4), np.uint8)
+    xs, ys = np.arange(4.0), np.arange(3.0)
+    slopes = np.array([0.0])
+    corners = np.zeros(8)
+    args = (0.02, 16, 0.6, 0.8, 1.3, 0.03, 0.7, 8, 1.0)
+    assert _native.fit_plane(depth, occupied, xs, ys, slopes, slopes, corners, *args)[4] == 12
+    assert _native.fit_plane(depth, 0 * occupied, xs, ys, slopes, slopes, corners, *args) is None
+    with pytest.raises(ValueError, match="one entry per column"):
+        _native.fit_plane(depth, occupied, ys, xs, slopes, slopes, corners, *args)
+    with pytest.raises(ValueError, match="shape of depth"):
+        _native.fit_plane(depth, occupied[:2], xs, ys, slopes, slopes, corners, *args)
+    with pytest.raises(TypeError):
+        _native.fit_plane(depth.astype(np.float32), occupied, xs, ys, slopes, slopes, corners, *args)
+    with pytest.raises(ValueError, match="corners"):
+        _native.fit_plane(depth, occupied, xs, ys, slopes, slopes, corners[:6], *args)
+    with pytest.raises(ValueError, match="max_votes"):
+        _native.fit_plane(depth, occupied, xs, ys, slopes, slopes, corners, 0.02, 0, *args[2:])
+    with pytest.raises(ValueError, match="C-contiguous"):
+        _native.fit_plane(np.ones((4, 3)).T, np.ones((4, 3), np.uint8).T, xs, ys, slopes, slopes, corners, *args)
 
 
 def test_native_vote_arrays_equal_the_reference():

@@ -29,8 +29,10 @@ most of what is left are frames that show almost none of the fence (a neck rail 
 :func:`plane_relative_depth` turns channel 1 into the depth relative to the plane (negative: in front of the
 fence, towards the sensor).
 
-The vote runs in the C++ kernel (``backend="native"``) or in NumPy (``"reference"``, the oracle); both bin the
-same residuals with the same float64 operations, so they pick the same plane.
+The fit runs in the C++ kernel (``backend="native"``, all three steps: 3.5 ms a frame against 10 ms with only
+the vote in C++, on the paper-sized test split, one loaded core) or in NumPy (``"reference"``, the oracle). Both vote on the same residuals with
+the same float64 operations, so they find the same candidates; the least squares of the refinement sums in
+another order, so the planes agree to rounding (about 1e-13 m), not to the bit.
 """
 
 from __future__ import annotations
@@ -144,19 +146,40 @@ def _refine(
 ) -> tuple[float, float, float]:
     """Least squares on the cells within one bin of ``z = a0 + b0 x + c0 y``, then once more on those within half
     a bin of that fit (cells that mix the fence with what is in front of or behind it drop out). Each step needs
-    3 cells, finite slopes within (max_b, max_c); else the previous estimate stays."""
+    3 cells not on one line (:func:`lsq_plane`), slopes within (max_b, max_c); else the previous estimate stays."""
     a, b, c = a0, b0, c0
     near = np.abs(z - b * x - c * y - a) <= bin_m
     for _ in range(2):
-        if int(near.sum()) < 3:
+        sol = lsq_plane(x[near], y[near], z[near])
+        if sol is None or not (abs(sol[1]) <= max_b and abs(sol[2]) <= max_c):
             break
-        design = np.stack([np.ones(int(near.sum())), x[near], y[near]], axis=1)
-        sol, *_ = np.linalg.lstsq(design, z[near], rcond=None)
-        if not (np.all(np.isfinite(sol)) and abs(sol[1]) <= max_b and abs(sol[2]) <= max_c):
-            break
-        a, b, c = (float(v) for v in sol)
+        a, b, c = sol
         near = np.abs(z - (a + b * x + c * y)) <= bin_m / 2
     return a, b, c
+
+
+#: :func:`lsq_plane` calls cells on one line when ``sxx syy - sxy^2 <= LSQ_DEGENERATE (sxx + syy)^2`` (centred
+#: sums; the C++ kernel's ``kLsqDegenerate``).
+LSQ_DEGENERATE: float = 1e-10
+
+
+def lsq_plane(x: np.ndarray, y: np.ndarray, z: np.ndarray) -> tuple[float, float, float] | None:
+    """Least-squares ``(a, b, c)`` of ``z = a + b x + c y`` over cells x, y, z (N,) metres, from the centred
+    normal equations; None with fewer than 3 cells, cells on one line (b and c are not fixed), or a non-finite
+    result. The C++ kernel solves the same equations (its sums run in another order: equal to rounding)."""
+    if len(z) < 3:
+        return None
+    xm, ym, zm = float(np.mean(x)), float(np.mean(y)), float(np.mean(z))
+    dx, dy, dz = x - xm, y - ym, z - zm
+    sxx, sxy, syy = float(dx @ dx), float(dx @ dy), float(dy @ dy)
+    sxz, syz = float(dx @ dz), float(dy @ dz)
+    det = sxx * syy - sxy * sxy
+    if not det > LSQ_DEGENERATE * (sxx + syy) ** 2:
+        return None
+    b = (syy * sxz - sxy * syz) / det
+    c = (sxx * syz - sxy * sxz) / det
+    a = zm - b * xm - c * ym
+    return (a, b, c) if np.isfinite([a, b, c]).all() else None
 
 
 def _score(rel: np.ndarray, surface: np.ndarray, neighbours: np.ndarray, bin_m: float) -> float:
@@ -219,17 +242,25 @@ def fit_fence_plane(
         max_slope_x, max_slope_y: largest local |dz/dx|, |dz/dy| of a voting cell. Both infinite, or fewer
             than 3 cells passing: every occupied cell votes.
         candidates: local maxima of the vote that are refined and scored.
-        backend: "native" (the C++ vote) or "reference" (NumPy); the same plane either way.
+        backend: "native" (all in C++) or "reference" (NumPy); the same plane either way, to rounding.
 
     Returns:
         The chosen plane with its support, or None for an empty map.
     """
     _check_cgm(cgm, spec)
     _check_backend(backend)
+    if isinstance(max_votes, bool) or not isinstance(max_votes, int | np.integer) or max_votes < 1:
+        raise FreespaceInputError(f"max_votes must be an integer >= 1, got {max_votes!r}")
     occupied = cgm[0] > 0
     n = int(occupied.sum())
     if n == 0:
         return None
+    if not np.isfinite(cgm[1][occupied]).all():
+        raise FreespaceInputError("cannot fit a fence plane: an occupied cell's depth (channel 1) is not finite")
+    if backend == "native":
+        return _fit_native(
+            cgm, spec, occupied, slopes_x, slopes_y, bin_m, int(max_votes), max_slope_x, max_slope_y, candidates
+        )
     gx, gy = local_slopes(cgm, spec)
     with np.errstate(invalid="ignore"):
         surface = occupied & ~(np.abs(gx) > max_slope_x) & ~(np.abs(gy) > max_slope_y)  # NaN: unknown, votes
@@ -249,7 +280,7 @@ def fit_fence_plane(
     lo = float(zv.min()) - np.abs(b).max() * np.abs(xv).max() - np.abs(c).max() * np.abs(yv).max()
     hi = float(zv.max()) + np.abs(b).max() * np.abs(xv).max() + np.abs(c).max() * np.abs(yv).max()
     n_bins = int((hi - lo) / bin_m) + 2
-    votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, backend)
+    votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, "reference")
     # Candidates: local maxima of the best vote over the offset, strongest first (ties: nearest first).
     left = np.concatenate([[-1], votes[:-1]])
     right = np.concatenate([votes[1:], [-1]])
@@ -257,9 +288,7 @@ def fit_fence_plane(
     peaks = peaks[np.argsort(-votes[peaks], kind="stable")][: max(1, int(candidates))]
     depth = cgm[1].astype(np.float64)
     max_b, max_c = 2 * np.abs(b).max() + 1e-9, 2 * np.abs(c).max() + 1e-9  # bounds of a refined slope
-    corners = np.array(
-        [[spec.x_min, spec.y_min], [spec.x_min, spec.y_max], [spec.x_max, spec.y_min], [spec.x_max, spec.y_max]]
-    )
+    corners = _corners(spec)
     seen: list[np.ndarray] = []  # corner depths of the candidates refined so far
     best: tuple[float, FencePlane] | None = None  # score, plane
     for k in peaks:
@@ -281,6 +310,54 @@ def fit_fence_plane(
     plane = best[1]
     support = int((np.abs(depth - plane.grid_depth(spec))[occupied] <= bin_m).sum())
     return FencePlane(plane.a, plane.b, plane.c, support, n)
+
+
+def _corners(spec: GridSpec) -> np.ndarray:
+    """(4, 2) float64 corners (x, y) of the map, metres."""
+    return np.array(
+        [[spec.x_min, spec.y_min], [spec.x_min, spec.y_max], [spec.x_max, spec.y_min], [spec.x_max, spec.y_max]],
+        dtype=np.float64,
+    )
+
+
+def _fit_native(
+    cgm: np.ndarray,
+    spec: GridSpec,
+    occupied: np.ndarray,
+    slopes_x: np.ndarray,
+    slopes_y: np.ndarray,
+    bin_m: float,
+    max_votes: int,
+    max_slope_x: float,
+    max_slope_y: float,
+    candidates: int,
+) -> FencePlane:
+    """:func:`fit_fence_plane`'s three steps in the C++ kernel, on a map with at least one occupied cell."""
+    xs, ys = spec.cell_centers()
+    try:
+        fit = _native().fit_plane(
+            np.ascontiguousarray(cgm[1], dtype=np.float64),
+            np.ascontiguousarray(occupied, dtype=np.uint8),
+            np.ascontiguousarray(xs, dtype=np.float64),
+            np.ascontiguousarray(ys, dtype=np.float64),
+            np.ascontiguousarray(slopes_x, dtype=np.float64).reshape(-1),
+            np.ascontiguousarray(slopes_y, dtype=np.float64).reshape(-1),
+            _corners(spec).reshape(-1),
+            float(bin_m),
+            max_votes,
+            float(max_slope_x),
+            float(max_slope_y),
+            float(FLOOR_SLOPE_Y),
+            float(FRONT_M),
+            float(FRONT_WEIGHT),
+            int(candidates),
+            float(spec.resolution),
+        )
+    except ValueError as exc:
+        raise FreespaceInputError(f"cannot fit a fence plane: {exc}") from None
+    assert fit is not None  # the map has an occupied cell
+    a, b, c, support, cells = fit
+    return FencePlane(float(a), float(b), float(c), int(support), int(cells))
 
 
 def plane_relative_depth(cgm: np.ndarray, spec: GridSpec = GridSpec(), plane: FencePlane | None = None) -> np.ndarray:
