@@ -20,7 +20,7 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
     // would serialise on its memory; the four are summed before the scan.
     const auto nbins = static_cast<std::size_t>(n_bins);
     std::vector<std::int32_t> hist(4 * nbins);
-    std::vector<double> q(static_cast<std::size_t>(n));
+    std::vector<double> q(static_cast<std::size_t>(n)), zb(static_cast<std::size_t>(n));
     std::vector<std::int32_t> k(static_cast<std::size_t>(n));
     const double top = static_cast<double>(n_bins);
     for (std::int64_t j = 0; j + 1 < n_bins; ++j) {
@@ -28,10 +28,12 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
         slope_out[j] = 0;
     }
     for (std::int64_t ib = 0; ib < n_b; ++ib) {
+        const double bb = b[ib];
+        for (std::int64_t i = 0; i < n; ++i) zb[i] = z[i] - bb * x[i];  // the first step of every c's residual
         for (std::int64_t ic = 0; ic < n_c; ++ic) {
-            const double bb = b[ib], cc = c[ic];
+            const double cc = c[ic];
             // Three simple loops, each of which the compiler vectorises: residual bins, their range, the cast.
-            for (std::int64_t i = 0; i < n; ++i) q[i] = ((z[i] - bb * x[i]) - cc * y[i] - lo) / bin_m;
+            for (std::int64_t i = 0; i < n; ++i) q[i] = (zb[i] - cc * y[i] - lo) / bin_m;
             double q_min = q[0], q_max = q[0], q_sum = 0.0;
             for (std::int64_t i = 0; i < n; ++i) {
                 q_min = q[i] < q_min ? q[i] : q_min;
