@@ -4,10 +4,11 @@ For each frame of a barn data set split, :func:`freespace.grid.plane.fit_fence_p
 its depth on the optical axis (``a``, metres) is compared with the simulator's true front face there
 (``fence_distance_m`` in the frame's metadata). Frames whose plane is more than ``--tolerance`` off are "bad
 plane" frames; the script prints how many there are (split by where the wrong plane lies and by fence kind),
-and each checkpoint's accuracy on the good-plane and bad-plane frames, hard cases apart. As a baseline in the
-same run it also counts the bad planes of the plain vote: every occupied cell votes and the largest vote wins
-(``max_slope_x = max_slope_y = inf``, ``candidates = 1``; the fit before the surface filter and the
-selection). Never asserts.
+and each checkpoint's accuracy on the good-plane and bad-plane frames, hard cases apart; for a fence-plane
+CGMNet also its accuracy when given the true face instead of its fit (what a perfect fit would be worth without
+retraining). As a baseline in the same run it also counts the bad planes of the plain vote: every occupied cell
+votes and the largest vote wins (``max_slope_x = max_slope_y = inf``, ``candidates = 1``; the fit before the
+surface filter and the selection). Never asserts.
 
 Usage: ``python benchmarks/collision_plane_errors.py --data paper/data --checkpoint paper/cgmnet_fpc [more...]``
 """
@@ -44,17 +45,47 @@ def plane_errors(split: object, spec: object, **options: float) -> np.ndarray:
 
 
 def face_cells(split: object, spec: object, band_m: float = 0.015) -> np.ndarray:
-    """(N,) occupied cells within ``band_m`` of the true face, approximated as ``z = d + tan(yaw) x + tan(pitch) y``
-    from the frame's metadata (exact for yaw or pitch alone; -1 where the metadata lacks them)."""
-    xs, ys = spec.cell_centers()
+    """(N,) occupied cells within ``band_m`` of the true face (:func:`true_face_depth`; -1 where the metadata
+    lacks it)."""
+    face, known = true_face_depth(split, spec)
     out = np.full(len(split.labels), -1, dtype=np.int64)
-    for i, (cgm, frame) in enumerate(zip(split.cgm, split.frames, strict=True)):
+    for i, cgm in enumerate(split.cgm):
+        if known[i]:
+            out[i] = int(((cgm[0] > 0) & (np.abs(cgm[1] - face[i, 0]) <= band_m)).sum())
+    return out
+
+
+def true_face_depth(split: object, spec: object) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 1, H, W) float32 depth of the true fence face at the cell centres, metres, approximated as
+    ``z = d + tan(yaw) x + tan(pitch) y`` from the frame's metadata (exact for yaw or pitch alone), and (N,) bool:
+    the frames whose metadata has it."""
+    xs, ys = spec.cell_centers()
+    out = np.zeros((len(split.labels), 1, len(ys), len(xs)), dtype=np.float32)
+    known = np.zeros(len(split.labels), dtype=bool)
+    for i, frame in enumerate(split.frames):
         d, yaw, pitch = (frame.get(k) for k in ("fence_distance_m", "yaw_deg", "pitch_deg"))
         if d is None or yaw is None or pitch is None:
             continue
-        face = float(d) + np.tan(np.radians(float(yaw))) * xs[None, :] + np.tan(np.radians(float(pitch))) * ys[:, None]
-        out[i] = int(((cgm[0] > 0) & (np.abs(cgm[1] - face) <= band_m)).sum())
-    return out
+        known[i] = True
+        out[i, 0] = (
+            float(d) + np.tan(np.radians(float(yaw))) * xs[None, :] + np.tan(np.radians(float(pitch))) * ys[:, None]
+        )
+    return out, known
+
+
+def proba_with_plane(model: object, cgms: np.ndarray, plane_depth: np.ndarray, batch_size: int = 128) -> np.ndarray:
+    """(N,) P(collision) of a fence-plane CGMNet given the planes' depth (N, 1, H, W) instead of its own fit."""
+    import torch
+
+    x = torch.from_numpy(np.ascontiguousarray(cgms, dtype=np.float32))
+    side = torch.from_numpy(np.ascontiguousarray(plane_depth, dtype=np.float32))
+    model.net.eval()
+    with torch.no_grad():
+        parts = [
+            torch.softmax(model.net(x[i : i + batch_size], side[i : i + batch_size]), dim=1)[:, 1].double().numpy()
+            for i in range(0, len(x), batch_size)
+        ]
+    return np.concatenate(parts) if parts else np.zeros(0)
 
 
 def _pct(ok: np.ndarray) -> str:
@@ -117,7 +148,40 @@ def main(argv: list[str] | None = None) -> int:
         ok = (model.predict_proba(model.inputs_from_split(split)) >= 0.5).astype(int) == labels
         cells = [ok, ok[~bad], ok[~bad & ~hard], ok[~bad & hard], ok[bad], ok[bad & ~hard], ok[bad & hard]]
         print(f"| {model.kind} ({path}) | " + " | ".join(f"{_pct(c)} ({len(c)})" for c in cells) + " |")
+    plane_models = [
+        (path, m)
+        for path, m in zip(args.checkpoint, models, strict=True)
+        if m.kind == "cgmnet" and getattr(m.net.config, "depth_reference", None) == "fence_plane"
+    ]
+    if not plane_models:
+        return 0
+    # What a perfect fit would give, without retraining: the true face in place of the fitted plane where the
+    # fit is bad (and everywhere, for comparison). The face is approximated from the metadata (exact for yaw or
+    # pitch alone), so "everywhere" also moves the good planes by up to a few millimetres.
+    true_depth, known = true_face_depth(split, data.spec)
+    fitted_depth = np.stack(_fitted_depth(split, data.spec))
+    where_bad = np.where((bad & known)[:, None, None, None], true_depth, fitted_depth)
+    print("\n| model, plane given to it | all | bad-plane frames |")
+    print("|---|---:|---:|")
+    for path, model in plane_models:
+        for name, depth in (
+            ("its own fit", fitted_depth),
+            ("the true face where the fit is bad", where_bad),
+            ("the true face everywhere", np.where(known[:, None, None, None], true_depth, fitted_depth)),
+        ):
+            ok = (proba_with_plane(model, split.cgm, depth) >= 0.5).astype(int) == labels
+            print(f"| {model.kind} ({path}), {name} | {_pct(ok)} | {_pct(ok[bad])} |")
     return 0
+
+
+def _fitted_depth(split: object, spec: object) -> list[np.ndarray]:
+    """(1, H, W) float32 depth of each frame's fitted plane at the cell centres, metres (0: no plane)."""
+    out = []
+    for cgm in split.cgm:
+        plane = fit_fence_plane(cgm, spec)
+        shape = (1, *spec.shape[1:])
+        out.append(np.zeros(shape, np.float32) if plane is None else plane.grid_depth(spec)[None].astype(np.float32))
+    return out
 
 
 if __name__ == "__main__":
