@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import time
 from collections import Counter
 
 import numpy as np
@@ -88,6 +89,20 @@ def proba_with_plane(model: object, cgms: np.ndarray, plane_depth: np.ndarray, b
     return np.concatenate(parts) if parts else np.zeros(0)
 
 
+def fit_times(split: object, spec: object, frames: int = 100) -> dict[str, float]:
+    """Median milliseconds a frame of :func:`fit_fence_plane` per backend over the first ``frames`` maps, one
+    after the other on the calling thread ("native": all in C++; "reference": NumPy)."""
+    out = {}
+    for backend in ("native", "reference"):
+        times = []
+        for cgm in split.cgm[:frames]:
+            t0 = time.perf_counter()
+            fit_fence_plane(cgm, spec, backend=backend)
+            times.append(time.perf_counter() - t0)
+        out[backend] = 1000 * float(np.median(times)) if times else float("nan")
+    return out
+
+
 def _pct(ok: np.ndarray) -> str:
     return f"{100 * ok.mean():.1f} %" if len(ok) else "-"
 
@@ -124,7 +139,12 @@ def main(argv: list[str] | None = None) -> int:
         f"baseline, the plain vote (all cells, largest vote): {int(bad_plain.sum())} ({100 * bad_plain.mean():.1f} %)"
     )
     print(f"median |error| of its good ones: {1000 * np.median(np.abs(err_plain[~bad_plain])):.1f} mm")
-    print(f"bad planes, this fit / the plain vote: {bad.sum() / max(int(bad_plain.sum()), 1):.2f}\n")
+    print(f"bad planes, this fit / the plain vote: {bad.sum() / max(int(bad_plain.sum()), 1):.2f}")
+    ms = fit_times(split, data.spec)
+    print(
+        f"fit per frame (median of {min(100, n)}): C++ {ms['native']:.2f} ms, NumPy reference {ms['reference']:.2f} ms,"
+        f" reference / C++ {ms['reference'] / ms['native']:.1f}x\n"
+    )
     all_kinds, bad_kinds = Counter(kinds), Counter(k for k, b in zip(kinds, bad, strict=True) if b)
     plain_kinds = Counter(k for k, b in zip(kinds, bad_plain, strict=True) if b)
     print("| fence kind | frames | bad plane | bad plane, plain vote |")
