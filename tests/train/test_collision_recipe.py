@@ -10,7 +10,7 @@ from freespace.train.collision import AUTO, RECIPES, resolve_recipe
 
 def test_fresh_runs_take_each_models_recipe():
     assert resolve_recipe("cgmnet") == {
-        "epochs": 20,
+        "epochs": 16,
         "weight_decay": 1e-4,
         "depth_reference": "fence_plane",
         "depth_clip": (-0.3, 0.1),
@@ -65,7 +65,7 @@ def test_a_resume_takes_the_runs_settings(tmp_path):
         resolve_recipe("cgmnet", run, resume=True, depth_clip=(-0.3, 0.1))
     clipped = _run(tmp_path, {"depth_reference": "fence_plane", "depth_clip": [-0.3, 0.1]}, {})
     r = resolve_recipe("cgmnet", clipped, resume=True, depth_clip=(-0.3, 0.1))
-    assert r["depth_clip"] == (-0.3, 0.1) and r["epochs"] == 20  # a run that did not save them: the defaults
+    assert r["depth_clip"] == (-0.3, 0.1) and r["epochs"] == 16  # a run that did not save them: the defaults
 
 
 def test_a_resume_of_a_missing_or_broken_run_names_the_file(tmp_path):

@@ -31,7 +31,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument(
-        "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 20, VoxNet 12)"
+        "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 16, VoxNet 12)"
     )
     t.add_argument("--batch-size", type=int, default=32)
     t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")

@@ -93,7 +93,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--full",
         action="store_true",
-        help="the paper-sized run: 2000 frames per class, each model's default epochs (CGMNet 20, VoxNet 12); "
+        help="the paper-sized run: 2000 frames per class, each model's default epochs (CGMNet 16, VoxNet 12); "
         "drive slice 700 frames at 640x360, 2000 "
         "iterations (the --drive-* sizes are then ignored)",
     )

@@ -20,11 +20,12 @@ KINDS = ("cgmnet", "voxnet", "rule")
 
 #: What ``freespace collision train`` and the demo use for a setting that is not given, per model. CGMNet
 #: measures its depth channel from each map's fitted fence plane, clamped to [-0.3, 0.1] m, with Adam weight decay
-#: 1e-4 over 20 epochs: 89.8-90.2 % on the paper-sized test split (two runs), against 78.5 % for the paper's depth
-#: from the sensor with 5e-4 and 12 epochs (README, "Collision prediction at the paper's size").
+#: 1e-4 over 16 epochs: 89.5 % on the paper-sized test split, against 89.8-90.2 % with 20 epochs (two runs; one
+#: frame of 400 apart from the first, at four fifths of the time) and 78.5 % for the paper's depth from the sensor
+#: with 5e-4 and 12 epochs (README, "Collision prediction at the paper's size").
 #: ``depth_reference="sensor"`` gives the paper's CGM. VoxNet keeps 12 epochs and 5e-4.
 RECIPES: dict[str, dict[str, Any]] = {
-    "cgmnet": {"epochs": 20, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
+    "cgmnet": {"epochs": 16, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
     "voxnet": {"epochs": 12, "weight_decay": 5e-4},
     "rule": {},
 }
