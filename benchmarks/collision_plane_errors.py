@@ -179,7 +179,11 @@ def main(argv: list[str] | None = None) -> int:
     # fit is bad (and everywhere, for comparison). The face is approximated from the metadata (exact for yaw or
     # pitch alone), so "everywhere" also moves the good planes by up to a few millimetres.
     true_depth, known = true_face_depth(split, data.spec)
-    fitted_depth = np.stack(_fitted_depth(split, data.spec))
+    import torch
+
+    from freespace.models.cgmnet import fence_plane_depth
+
+    fitted_depth = fence_plane_depth(torch.from_numpy(np.asarray(split.cgm, dtype=np.float32)), data.spec).numpy()
     where_bad = np.where((bad & known)[:, None, None, None], true_depth, fitted_depth)
     print("\n| model, plane given to it | all | bad-plane frames |")
     print("|---|---:|---:|")
@@ -192,16 +196,6 @@ def main(argv: list[str] | None = None) -> int:
             ok = (proba_with_plane(model, split.cgm, depth) >= 0.5).astype(int) == labels
             print(f"| {model.kind} ({path}), {name} | {_pct(ok)} | {_pct(ok[bad])} |")
     return 0
-
-
-def _fitted_depth(split: object, spec: object) -> list[np.ndarray]:
-    """(1, H, W) float32 depth of each frame's fitted plane at the cell centres, metres (0: no plane)."""
-    out = []
-    for cgm in split.cgm:
-        plane = fit_fence_plane(cgm, spec)
-        shape = (1, *spec.shape[1:])
-        out.append(np.zeros(shape, np.float32) if plane is None else plane.grid_depth(spec)[None].astype(np.float32))
-    return out
 
 
 if __name__ == "__main__":

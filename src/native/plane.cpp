@@ -72,7 +72,7 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
 // The whole fit of freespace.grid.plane.fit_fence_plane (its NumPy code, backend="reference", is the oracle):
 // surface cells by local slope, the vote above, candidate planes refined by least squares and scored by the
 // rows and columns they span. Same steps, same order, same float64 operations; sums run in another order than
-// NumPy's pairwise ones, so a refined plane agrees with the oracle to rounding (about 1e-12 m), not to the bit.
+// NumPy's pairwise ones, so a refined plane agrees with the oracle to rounding (about 1e-13 m), not to the bit.
 
 namespace freespace {
 

@@ -29,10 +29,11 @@ most of what is left are frames that show almost none of the fence (a neck rail 
 :func:`plane_relative_depth` turns channel 1 into the depth relative to the plane (negative: in front of the
 fence, towards the sensor).
 
-The fit runs in the C++ kernel (``backend="native"``, all three steps: 3.7 ms a frame against 10 ms with only
-the vote in C++, on the paper-sized test split, one loaded core) or in NumPy (``"reference"``, the oracle). Both
-vote on the same residuals with the same float64 operations, so they find the same candidates; the least squares
-of the refinement sums in another order, so the planes agree to rounding (about 1e-13 m), not to the bit.
+The fit runs in the C++ kernel (``backend="native"``, all three steps: 3.1 ms a frame on the paper-sized test
+split, against 14.3 ms in NumPy, ``benchmarks/collision_plane_errors.py``, and 8.6 ms for the earlier code with
+only the vote in C++) or in NumPy (``"reference"``, the oracle). Both vote on the same residuals with the same
+float64 operations, so they find the same candidates; the least squares of the refinement sums in another order,
+so the planes agree to rounding (about 1e-13 m), not to the bit.
 """
 
 from __future__ import annotations
