@@ -78,6 +78,7 @@ def test_onnx_binary_json_schema(files, capsys):
     assert [Path(r["path"]).name for r in records] == ["a.png", "b.png"]
     for r in records:
         assert r["ego_available"] is False and r["free_ahead_basis"] == "drivable_corridor"
+        assert r["free_ahead_ended"] is True and r["max_distance_m"] == 100.0
         # row 15 blocks from its near edge, row 15.5: 7.5 m
         assert r["free_ahead_m"] == pytest.approx(CAM_H * F / (H / 2 - 1 + 0.5 - CY), abs=1e-3)
         assert len(r["boundary"]) == W
@@ -158,3 +159,34 @@ def test_user_mistakes_exit_2_with_one_line(files, extra, needle, capsys):
     assert main(args) == 2
     lines = _error_lines(capsys.readouterr().err)
     assert len(lines) == 1 and needle in lines[0]
+
+
+class AllFree(nn.Module):
+    """One logit channel, positive everywhere: the road is free up to the horizon."""
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return 1.0 + 0.0 * x[:, :1]
+
+
+def test_free_to_the_range_limit_reads_as_a_lower_bound(files, tmp_path, capsys):
+    onnx_path = tmp_path / "free.onnx"
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(AllFree().eval(), (torch.zeros(1, 3, H, W),), str(onnx_path), dynamo=False, opset_version=17)
+    wide = ("--corridor-m", "3.2")  # |X| <= 1.6 m holds row 8's centres (X = +-1.5 m at 120 m)
+    base = _measure(files, "a.png", extra=("--onnx", str(onnx_path), "--onnx-kind", "binary", *wide))
+    # rows 8, 9, 10 see the road at 120, 40 and 24 m: the default 100 m limit leaves row 9's 40 m the farthest
+    assert main([*base, "--json"]) == 0
+    (record,) = json.loads(capsys.readouterr().out)
+    assert record["free_ahead_m"] == pytest.approx(CAM_H * F / (9 - CY), abs=1e-3)
+    assert record["free_ahead_ended"] is False and record["max_distance_m"] == 100.0
+    assert main(base) == 0
+    assert "free ahead in a 3.2 m corridor: at least 40.0 m" in capsys.readouterr().out
+    # no limit: the row next to the horizon, 120 m; the JSON says so with null
+    assert main([*base, "--json", "--max-distance-m", "inf"]) == 0
+    (record,) = json.loads(capsys.readouterr().out)
+    assert record["free_ahead_m"] == pytest.approx(CAM_H * F / (8 - CY), abs=1e-3)
+    assert record["max_distance_m"] is None and record["free_ahead_ended"] is False
+    assert main([*base, "--max-distance-m", "0"]) == 2
+    lines = _error_lines(capsys.readouterr().err)
+    assert len(lines) == 1 and "--max-distance-m must be a positive number" in lines[0]

@@ -15,8 +15,10 @@ from freespace.eval.measure import (
     BOUNDARY_COLOUR,
     RING_COLOUR,
     FusionRule,
+    depth_free_ahead,
     depth_ground_distance,
     draw_measurement,
+    format_free_ahead,
     fuse_distances,
     measure_free_space,
     ring_points,
@@ -118,6 +120,40 @@ def test_json_shape():
     assert d["free_ahead_m"] == round(near_edge(24), 3) and d["fusion"] is None
     assert len(d["boundary"]) == W
     assert d["boundary"][7] == {"column": 7, "row": 25, "distance_m": round(distance(25), 3)}
+
+
+def test_free_to_the_horizon_is_bounded_by_the_range_limit():
+    cmap = ego_map(10)  # ego lane from row 10 (300 m on flat ground) down: nothing ends it
+    wide = {"ego_available": True, "corridor_m": 3.2}  # |X| <= 1.6 m holds row 10's centres (X = +-1.5 m)
+    m = measure_free_space(cmap, CAMERA, **wide)  # the default limit, 100 m: row 11 sees 100 m, row 12 60 m
+    assert m.free_ahead_m <= 100.0 and m.free_ahead_m >= distance(12) - 1e-9
+    assert m.free_ahead_ended is False and m.max_distance_m == 100.0
+    d = m.to_dict()
+    assert d["free_ahead_ended"] is False and d["max_distance_m"] == 100.0
+    unbounded = measure_free_space(cmap, CAMERA, **wide, max_distance_m=None)
+    assert unbounded.free_ahead_m == pytest.approx(distance(10)) and unbounded.free_ahead_ended is False
+    assert unbounded.to_dict()["max_distance_m"] is None
+    near = measure_free_space(cmap, CAMERA, **wide, max_distance_m=120.0)
+    assert near.free_ahead_m == pytest.approx(distance(11)) and distance(11) <= 120.0 < distance(10)
+    ended = measure_free_space(ego_map(25), CAMERA, ego_available=True)
+    assert ended.free_ahead_ended is True and ended.to_dict()["free_ahead_ended"] is True
+    assert format_free_ahead(near.free_ahead_m, near.free_ahead_ended) == "at least 100.0 m"
+    assert format_free_ahead(ended.free_ahead_m, ended.free_ahead_ended) == "10.0 m"
+    assert format_free_ahead(None, False) == "none"
+    with pytest.raises(FreespaceInputError, match="max_distance_m"):
+        measure_free_space(cmap, CAMERA, ego_available=True, max_distance_m=0.0)
+
+
+def test_depth_free_ahead_range_limit():
+    # a level camera over a flat road: a road pixel's depth is its distance ahead
+    rows = np.arange(H, dtype=np.float64)[:, None]
+    with np.errstate(divide="ignore"):
+        z = np.where(rows > CY, CAM_H * F / (rows - CY), 0.0) * np.ones((1, W))
+    cmap = ego_map(10)
+    assert depth_free_ahead(CAMERA, cmap, z, {1}, 3.2) == pytest.approx(distance(10))
+    assert depth_free_ahead(CAMERA, cmap, z, {1}, 3.2, max_distance_m=120.0) == pytest.approx(distance(11))
+    m = measure_free_space(cmap, CAMERA, ego_available=True, corridor_m=3.2, depth_m=z, max_distance_m=120.0)
+    assert m.free_ahead_depth_m == pytest.approx(distance(11))
 
 
 # --------------------------------------------------------------------------------------------------- depth

@@ -17,7 +17,13 @@ import pytest
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.geometry.camera import RoadCamera
-from freespace.geometry.freespace import birdseye_polygon, boundary_distances, free_ahead, free_boundary
+from freespace.geometry.freespace import (
+    birdseye_polygon,
+    boundary_distances,
+    free_ahead,
+    free_ahead_extent,
+    free_boundary,
+)
 
 SMALL = RoadCamera(PinholeIntrinsics(10.0, 10.0, 2.0, 2.0, 5, 6), 1.5)
 
@@ -130,6 +136,12 @@ def test_free_ahead_binary() -> None:
     assert free_ahead(SMALL, near, {1}) is None
     assert free_ahead(SMALL, np.zeros((6, 5), np.uint8), {1}) is None
     assert free_ahead(SMALL, free, {1}, max_distance_m=10.0) == pytest.approx(7.5)
+    # whether the end was seen: not where nothing blocks (a lower bound), yes at a block
+    assert free_ahead_extent(SMALL, free, {1}) == (pytest.approx(15.0), False)
+    assert free_ahead_extent(SMALL, free, {1}, max_distance_m=10.0) == (pytest.approx(7.5), False)
+    assert free_ahead_extent(SMALL, blocked, {1}) == (pytest.approx(6.0), True)
+    assert free_ahead_extent(SMALL, near, {1}) == (None, True)
+    assert free_ahead_extent(SMALL, np.full((6, 5), 1, np.uint8), {2}) == (None, True)
 
 
 def test_free_ahead_corridor_width_and_offset() -> None:

@@ -235,6 +235,19 @@ def test_cli_train_predict_and_measure_with_the_prior(sim, tmp_path, capsys):
     (record,) = json.loads(capsys.readouterr().out)
     assert "free_ahead_depth_m" in record and "free_ahead_fused_m" in record
     assert all("fused_distance_m" in column for column in record["boundary"])
+    # flip averaging: in eval's JSON, in predict, in measure; refused without a depth network
+    eval_args = ["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--json"]
+    assert main(eval_args) == 0 and json.loads(capsys.readouterr().out)["flip_average"] is False
+    assert main([*eval_args, "--flip-average"]) == 0
+    doc = json.loads(capsys.readouterr().out)
+    assert doc["flip_average"] is True and math.isfinite(doc["metric"]["abs_rel"])
+    assert main([*argv, str(calib), "--flip-average"]) == 0
+    capsys.readouterr()
+    assert main([*measure, "--depth-checkpoint", str(run), "--depth-flip-average"]) == 0
+    (flipped,) = json.loads(capsys.readouterr().out)
+    assert flipped["free_ahead_m"] == record["free_ahead_m"]  # the geometry does not change
+    assert main([*measure, "--depth-flip-average"]) == 2
+    assert "--depth-checkpoint" in capsys.readouterr().err
 
 
 def test_measure_with_the_true_depth_agrees_with_flat_ground():

@@ -307,8 +307,9 @@ def _measure(
 
 
 def _ahead(record: dict[str, Any]) -> str:
-    ahead = record["free_ahead_m"]
-    return "none" if ahead is None else f"{ahead:.1f} m"
+    from freespace.eval.measure import format_free_ahead
+
+    return format_free_ahead(record["free_ahead_m"], record["free_ahead_ended"])
 
 
 def check_drive_size(size: DriveSize) -> DriveSize:

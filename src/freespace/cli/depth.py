@@ -63,6 +63,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
     e.add_argument("--max-depth", type=float, default=80.0, metavar="M", help="valid ground truth below M (80 m)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
+    e.add_argument(
+        "--flip-average",
+        action="store_true",
+        help="average each prediction with the mirrored image's (in inverse depth; twice the time)",
+    )
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR")
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
     e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
@@ -75,6 +80,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here")
     r.add_argument(
         "--calib", metavar="FILE", help="road camera calibration (JSON or KITTI .txt); a ground-prior model needs it"
+    )
+    r.add_argument(
+        "--flip-average",
+        action="store_true",
+        help="average each prediction with the mirrored image's (in inverse depth; twice the time)",
     )
     r.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     r.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
@@ -224,7 +234,7 @@ def run_eval(args: argparse.Namespace) -> int:
     _positive("--pictures", args.pictures, 0)
     if not args.max_depth > 0:
         raise FreespaceInputError(f"--max-depth must be > 0, got {args.max_depth}")
-    predictor = load_depth_model(args.checkpoint, device=_device(args))
+    predictor = load_depth_model(args.checkpoint, device=_device(args), flip_average=args.flip_average)
     result = evaluate_depth_model(
         predictor,
         args.data,
@@ -238,7 +248,7 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.report:
         _stderr(f"report: {Path(args.report) / 'report.md'}")
     if args.json:
-        doc = result.to_dict()
+        doc = {**result.to_dict(), "flip_average": bool(args.flip_average)}
         doc.pop("per_frame")
         print(json.dumps(doc))
     else:
@@ -252,7 +262,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.eval.depth_eval import colorize_depth, load_depth_model, write_png
     from freespace.io.depth_maps import write_depth_png
 
-    predictor = load_depth_model(args.checkpoint, device=_device(args))
+    predictor = load_depth_model(args.checkpoint, device=_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:
         raise FreespaceInputError(
             "this depth model takes the flat road's depth from the camera calibration (ground prior); give --calib",

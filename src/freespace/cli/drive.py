@@ -115,10 +115,21 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule)",
     )
     m.add_argument(
+        "--depth-flip-average",
+        action="store_true",
+        help="average the depth network's map with the mirrored image's (twice its time)",
+    )
+    m.add_argument(
         "--corridor-m", type=float, default=1.8, metavar="M", help="width of the corridor ahead, metres (1.8)"
     )
     m.add_argument("--bottom-ignore-rows", type=int, default=0, metavar="N", help="bottom rows to skip (the hood)")
-    m.add_argument("--max-distance-m", type=float, metavar="M", help="ignore ground farther than this for free ahead")
+    m.add_argument(
+        "--max-distance-m",
+        type=float,
+        default=100.0,
+        metavar="M",
+        help="range limit of free ahead, metres (100; inf: to the horizon); free that far reads 'at least M'",
+    )
     m.add_argument("--out", metavar="DIR", help="write <stem>_measure.png (overlay) and <stem>.json here")
     m.add_argument("--json", action="store_true", help="print one JSON array, one object per image")
     m.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N, for --checkpoint (default: cuda if any)")
@@ -397,9 +408,10 @@ def _measure_segmenter(args: argparse.Namespace):
 
 
 def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
-    ahead = record["free_ahead_m"]
+    from freespace.eval.measure import format_free_ahead
+
     where = "in ego lane" if record["ego_available"] else f"in a {record['corridor_m']:g} m corridor"
-    text = f"{path}: free ahead {where}: " + ("none" if ahead is None else f"{ahead:.1f} m")
+    text = f"{path}: free ahead {where}: " + format_free_ahead(record["free_ahead_m"], record["free_ahead_ended"])
     columns = record["boundary"]
     seen = sum(c["row"] is not None for c in columns)
     nearest = record["nearest_boundary_m"]
@@ -421,15 +433,20 @@ def run_measure(args: argparse.Namespace) -> int:
     _positive("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
     if not args.corridor_m > 0 or args.corridor_m == float("inf"):
         raise FreespaceInputError(f"--corridor-m must be a positive number of metres, got {args.corridor_m}")
-    if args.max_distance_m is not None and not args.max_distance_m > 0:
+    if not args.max_distance_m > 0:  # NaN fails too
         raise FreespaceInputError(f"--max-distance-m must be a positive number of metres, got {args.max_distance_m}")
+    max_distance_m = None if args.max_distance_m == float("inf") else args.max_distance_m
+    if args.depth_flip_average and args.depth_checkpoint is None:
+        raise FreespaceInputError("--depth-flip-average applies to a depth network: give --depth-checkpoint too")
     segment = _measure_segmenter(args)
     cameras = CalibrationCameras(args.calib)
     depth_model = None
     if args.depth_checkpoint is not None:
         from freespace.eval.depth_eval import load_depth_model
 
-        depth_model = load_depth_model(args.depth_checkpoint, device=_eval_device(args))
+        depth_model = load_depth_model(
+            args.depth_checkpoint, device=_eval_device(args), flip_average=args.depth_flip_average
+        )
     out = None if args.out is None else Path(args.out)
     records: list[dict] = []
     failed, stems = 0, set()
@@ -454,7 +471,7 @@ def run_measure(args: argparse.Namespace) -> int:
                 ego_available=ego,
                 corridor_m=args.corridor_m,
                 bottom_ignore_rows=args.bottom_ignore_rows,
-                max_distance_m=args.max_distance_m,
+                max_distance_m=max_distance_m,
                 depth_m=depth_m,
             )
             record = {"path": str(path), **measurement.to_dict()}

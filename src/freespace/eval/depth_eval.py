@@ -100,11 +100,27 @@ def _ground_input(
     return torch.from_numpy(g).to(device)[None, None]
 
 
+def _forward(model: nn.Module, t: torch.Tensor, ground: torch.Tensor | None, flip_average: bool) -> torch.Tensor:
+    """(1, 1, h, w) metres; with ``flip_average`` the harmonic mean of the image's and its mirror's depth."""
+    depth = model(t) if ground is None else model(t, ground)
+    if not flip_average:
+        return depth
+    t_m = torch.flip(t, dims=[-1])
+    mirrored = model(t_m) if ground is None else model(t_m, torch.flip(ground, dims=[-1]))
+    if mirrored.shape != depth.shape:
+        raise FreespaceInputError(f"a depth model must return (B, 1, h, w) metres, got {tuple(mirrored.shape)}")
+    return 2.0 / (1.0 / depth + 1.0 / torch.flip(mirrored, dims=[-1]))
+
+
 @torch.no_grad()
 def _predict(
-    model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None, camera: RoadCamera | None = None
+    model: nn.Module,
+    image: np.ndarray,
+    input_size: tuple[int, int] | None,
+    camera: RoadCamera | None = None,
+    flip_average: bool = False,
 ) -> tuple[np.ndarray, float]:
-    """(depth (H, W) float32 metres at the image's size, seconds of the forward pass)."""
+    """(depth (H, W) float32 metres at the image's size, seconds of the forward pass(es))."""
     h, w = image.shape[:2]
     x = image if input_size is None else resize_image(image, input_size)
     if not x.flags.writeable:
@@ -116,7 +132,7 @@ def _predict(
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     t0 = time.perf_counter()
-    depth = model(t) if ground is None else model(t, ground)  # (1, 1, h, w) metres
+    depth = _forward(model, t, ground, flip_average)  # (1, 1, h, w) metres
     if device.type == "cuda":
         torch.cuda.synchronize(device)
     seconds = time.perf_counter() - t0
@@ -132,6 +148,7 @@ def predict_depth(
     image: np.ndarray,
     input_size: Sequence[int] | None = None,
     camera: RoadCamera | None = None,
+    flip_average: bool = False,
 ) -> np.ndarray:
     """The metric depth map of one road image, at the image's size.
 
@@ -143,6 +160,9 @@ def predict_depth(
             bilinear); None: the image's own size.
         camera: the image's road camera (rescaled to the image when it has the same aspect ratio); required by a
             ground-prior model, ignored by others.
+        flip_average: also run the left-right mirrored image (and mirrored ground prior) and average the two
+            predictions in inverse depth, ``2 / (1 / d + 1 / mirror(d_mirrored))`` (the disparity averaging of
+            Godard et al.'s post-processing, without its edge ramp): twice the cost.
 
     Returns:
         (H, W) float32 metres.
@@ -153,7 +173,7 @@ def predict_depth(
     """
     check_rgb(image)
     size = None if input_size is None else _check_size(input_size, "input_size")
-    return _predict(model, image, size, camera)[0]
+    return _predict(model, image, size, camera, bool(flip_average))[0]
 
 
 @dataclass(frozen=True)
@@ -165,12 +185,14 @@ class DepthPredictor:
         input_size: (h, w) images are resized to, or None (each image at its own size).
         info: the checkpoint's JSON card (empty for a model not loaded from one).
         path: the checkpoint it came from, or None.
+        flip_average: average each prediction with its left-right mirror's (:func:`predict_depth`).
     """
 
     model: nn.Module
     input_size: tuple[int, int] | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
     path: Path | None = None
+    flip_average: bool = False
 
     def __post_init__(self) -> None:
         if self.input_size is not None:
@@ -192,13 +214,16 @@ class DepthPredictor:
     def predict(self, image: np.ndarray, camera: RoadCamera | None = None) -> np.ndarray:
         """(H, W) float32 metres of an (H, W, 3) uint8 RGB image (and its camera, for a ground-prior model); see
         :func:`predict_depth`."""
-        return predict_depth(self.model, image, self.input_size, camera)
+        return predict_depth(self.model, image, self.input_size, camera, self.flip_average)
 
 
-def load_depth_model(path: PathLike, *, device: str | torch.device = "cpu") -> DepthPredictor:
+def load_depth_model(
+    path: PathLike, *, device: str | torch.device = "cpu", flip_average: bool = False
+) -> DepthPredictor:
     """Load a depth checkpoint (a run folder, its ``model.json`` or ``model.safetensors``).
 
-    The input size is ``metadata["input_size"]`` (None when absent).
+    The input size is ``metadata["input_size"]`` (None when absent); ``flip_average`` as in
+    :func:`predict_depth`.
 
     Raises:
         FreespaceInputError: naming the file: missing or malformed checkpoint, or not a depth model.
@@ -218,7 +243,7 @@ def load_depth_model(path: PathLike, *, device: str | torch.device = "cpu") -> D
         )
     size = (info.get("metadata") or {}).get("input_size")
     try:
-        return DepthPredictor(model, None if size is None else tuple(size), info, json_path)
+        return DepthPredictor(model, None if size is None else tuple(size), info, json_path, bool(flip_average))
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, json_path) from exc
 
@@ -432,10 +457,10 @@ def evaluate_depth_model(
     """
     if isinstance(model, DepthPredictor):
         size = model.input_size if input_size is None else _check_size(input_size, "input_size")
-        net, depth_range = model.model, model.depth_range
+        net, depth_range, flip = model.model, model.depth_range, model.flip_average
     else:
         size = None if input_size is None else _check_size(input_size, "input_size")
-        net, depth_range = model, DepthPredictor(model).depth_range
+        net, depth_range, flip = model, DepthPredictor(model).depth_range, False
     dataset = data if isinstance(data, DepthDataset) else load_depth_dataset(data, split)
     n = len(dataset) if limit is None else min(len(dataset), max(int(limit), 0))
     if n == 0:
@@ -447,7 +472,7 @@ def evaluate_depth_model(
     for i in range(n):
         frame = dataset[i]
         camera = frame.camera() if needs_ground_prior(net) else None
-        pred, dt = _predict(net, frame.image, size, camera)
+        pred, dt = _predict(net, frame.image, size, camera, flip)
         if i > 0 or n == 1:  # the first forward pass warms up
             seconds += dt
             timed += 1

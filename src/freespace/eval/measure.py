@@ -10,7 +10,8 @@ From a class map (what a segmenter says each pixel is) and a calibrated road cam
                                 with an ego lane, the drivable area (class 1) in a binary map; the distance Y of
                                 the near edge of the ground footprint of the nearest corridor pixel that is not
                                 free (a pixel is in the corridor when its footprint overlaps it; None when nothing
-                                is free)
+                                is free); ground beyond ``max_distance_m`` (100 m) does not count, and a corridor
+                                free that far reads as a lower bound (``free_ahead_ended`` False)
     boundary                    :func:`~freespace.geometry.freespace.free_boundary` over every drivable class
                                 ({1, 2} with an ego lane, {1} binary): per column the last free row reachable from
                                 the bottom, and its flat-ground distance Y (None at or above the horizon, or
@@ -51,8 +52,14 @@ from freespace.drive.labels import LabelScheme, overlay
 from freespace.eval.onnx_segmenter import ClassMapping
 from freespace.eval.segmentation import check_rgb, drivable_ids
 from freespace.geometry.camera import RoadCamera
-from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, boundary_distances, free_ahead, free_boundary
-from freespace.geometry.ground import ground_to_pixel
+from freespace.geometry.freespace import (
+    DEFAULT_CORRIDOR_M,
+    DEFAULT_MAX_DISTANCE_M,
+    boundary_distances,
+    free_ahead_extent,
+    free_boundary,
+)
+from freespace.geometry.ground import _check_max_distance, ground_to_pixel
 
 #: The ego-lane id (``default`` scheme) and the drivable id (``binary``): the class free_ahead counts as free.
 EGO_OR_DRIVABLE = 1
@@ -203,6 +210,7 @@ def depth_free_ahead(
     *,
     corridor_offset_m: float = 0.0,
     max_height_m: float = DEPTH_MAX_HEIGHT_M,
+    max_distance_m: float | None = None,
 ) -> float | None:
     """Free distance ahead from a metric depth map: :func:`free_ahead` without the flat-ground assumption.
 
@@ -220,6 +228,7 @@ def depth_free_ahead(
         corridor_m: corridor width, metres; None: 1.8 m.
         corridor_offset_m: lateral position of the corridor's centre line, metres.
         max_height_m: highest point that counts, metres above the road (overhanging tree crowns do not block).
+        max_distance_m: points farther ahead than this (Y, metres) do not count; None: all.
 
     Returns:
         Metres, or None.
@@ -234,6 +243,7 @@ def depth_free_ahead(
     width = DEFAULT_CORRIDOR_M if corridor_m is None else float(corridor_m)
     if not 0 < width < math.inf:
         raise FreespaceInputError(f"corridor_m must be a positive number of metres or None, got {corridor_m!r}")
+    far = _check_max_distance(max_distance_m)
     k = camera.intrinsics
     height, w = camera.shape
     v, u = np.meshgrid(np.arange(height, dtype=np.float64), np.arange(w, dtype=np.float64), indexing="ij")
@@ -244,6 +254,8 @@ def depth_free_ahead(
     zz = np.where(valid, zz, 0.0)
     lateral, longitudinal, up = zz * ray[..., 0], zz * ray[..., 1], zz * ray[..., 2] + camera.height_m
     corridor = valid & (longitudinal > 0) & (up <= max_height_m) & (np.abs(lateral - corridor_offset_m) <= width / 2)
+    if far is not None:
+        corridor &= longitudinal <= far
     free = np.isin(cmap, sorted({int(i) for i in free_ids}))
     blocked = corridor & ~free
     nearest = float(longitudinal[blocked].min()) if blocked.any() else math.inf
@@ -274,6 +286,9 @@ class FreeSpaceMeasurement:
         free_ahead_depth_m: free distance ahead from the depth map (:func:`depth_free_ahead`, no flat-ground
             assumption), metres; None without a depth map or when nothing is free by it.
         free_ahead_fused_m: the two free distances ahead fused by ``fusion``; None without a depth map.
+        free_ahead_ended: whether the corridor's free space was seen to end within range (a non-free pixel in it);
+            False: ``free_ahead_m`` is a lower bound (free up to the range limit, the horizon or the image edge).
+        max_distance_m: the range limit of ``free_ahead_m`` (and of the depth free distance), metres; None: none.
     """
 
     free_ahead_m: float | None
@@ -289,6 +304,8 @@ class FreeSpaceMeasurement:
     free_ids: tuple[int, ...] = field(default=DRIVABLE_WITH_EGO)
     free_ahead_depth_m: float | None = None
     free_ahead_fused_m: float | None = None
+    free_ahead_ended: bool = True
+    max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M
 
     @property
     def distances_m(self) -> np.ndarray:
@@ -320,6 +337,8 @@ class FreeSpaceMeasurement:
         nearest = self.nearest_boundary_m()
         return {
             "free_ahead_m": None if self.free_ahead_m is None else _clean(self.free_ahead_m),
+            "free_ahead_ended": self.free_ahead_ended,
+            "max_distance_m": self.max_distance_m,
             "free_ahead_basis": "ego_lane" if self.ego_available else "drivable_corridor",
             "ego_available": self.ego_available,
             "corridor_m": self.corridor_m,
@@ -347,7 +366,7 @@ def measure_free_space(
     bottom_ignore_rows: int = 0,
     ignore_mask: np.ndarray | None = None,
     depth_m: np.ndarray | None = None,
-    max_distance_m: float | None = None,
+    max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,
     fusion: FusionRule | None = None,
 ) -> FreeSpaceMeasurement:
     """Free distance ahead and the per-column free-space boundary of one class map (module docstring).
@@ -362,8 +381,10 @@ def measure_free_space(
         ignore_mask: (H, W) bool, True where a pixel is skipped; None: none.
         depth_m: (H, W) float metric depth, metres along the optical axis, for the depth and fused distances;
             None: geometry only.
-        max_distance_m: ground points beyond this do not count for ``free_ahead_m`` (None: all below the
-            horizon; without a block in the corridor the result is then its farthest free pixel).
+        max_distance_m: ground points beyond this (metres ahead) do not count for ``free_ahead_m`` and the depth
+            free distance: a corridor free as far as that reads ``max_distance_m`` at most, with
+            ``free_ahead_ended`` False. Default 100 m (:data:`DEFAULT_MAX_DISTANCE_M`); None: all below the
+            horizon, where the rows next to it reach hundreds of metres on flat ground.
         fusion: the rule of the fused distance; None: ``FusionRule()`` (20 m, 25 %).
 
     Returns:
@@ -387,7 +408,8 @@ def measure_free_space(
     fusion = FusionRule() if fusion is None else fusion
     if not isinstance(fusion, FusionRule):
         raise FreespaceInputError(f"fusion must be a FusionRule, got {type(fusion).__name__}")
-    ahead = free_ahead(
+    max_distance_m = _check_max_distance(max_distance_m)
+    ahead, ended = free_ahead_extent(
         camera,
         class_map,
         {EGO_OR_DRIVABLE},
@@ -407,7 +429,9 @@ def measure_free_space(
             z[z.shape[0] - bottom_ignore_rows :] = 0.0
         if ignore_mask is not None:
             z[np.asarray(ignore_mask, dtype=bool)] = 0.0
-        ahead_depth = depth_free_ahead(camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m)
+        ahead_depth = depth_free_ahead(
+            camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m, max_distance_m=max_distance_m
+        )
         ahead_fused = fuse_distance(ahead, ahead_depth, fusion)
         height, width = camera.shape
         has = rows < height
@@ -428,7 +452,16 @@ def measure_free_space(
         free_ids=free_ids,
         free_ahead_depth_m=ahead_depth,
         free_ahead_fused_m=ahead_fused,
+        free_ahead_ended=bool(ended),
+        max_distance_m=max_distance_m,
     )
+
+
+def format_free_ahead(distance_m: float | None, ended: bool = True) -> str:
+    """``"23.4 m"``, ``"none"`` (nothing free), or ``"at least 100.0 m"`` where the end was not seen."""
+    if distance_m is None:
+        return "none"
+    return f"{distance_m:.1f} m" if ended else f"at least {distance_m:.1f} m"
 
 
 # --------------------------------------------------------------------------------------------------- drawing
@@ -480,7 +513,8 @@ def draw_measurement(
     or the visible point nearest to it; rings crowding the horizon, closer than :data:`MIN_RING_GAP_PX` to the
     previous one, are left out, and labels that would overlap a nearer one),
     the free-space boundary (2 px red polyline through each column's last free row, broken where a column has
-    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none"; measured with a depth map, followed
+    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none", or "...: at least 100.0 m" where
+    the corridor is free to the range limit, :func:`format_free_ahead`; measured with a depth map, followed
     by "; depth 22.9 m, fused 23.4 m") in the top-left corner, in Pillow's default font (H / 40 pixels high, at
     least 10).
 
@@ -547,8 +581,7 @@ def draw_measurement(
     has = rows < height
     _polyline(draw, np.arange(width, dtype=np.float64), rows.astype(np.float64), has, BOUNDARY_COLOUR, 2)
 
-    ahead = measurement.free_ahead_m
-    caption = f"free ahead in ego lane: {'none' if ahead is None else f'{ahead:.1f} m'}"
+    caption = f"free ahead in ego lane: {format_free_ahead(measurement.free_ahead_m, measurement.free_ahead_ended)}"
     if not measurement.ego_available:
         caption += f" ({measurement.corridor_m:g} m corridor)"
     if measurement.depth_distance_m is not None:  # measured with a depth map too: its and the fused figure
@@ -570,6 +603,7 @@ __all__ = [
     "depth_free_ahead",
     "depth_ground_distance",
     "draw_measurement",
+    "format_free_ahead",
     "fuse_distance",
     "fuse_distances",
     "measure_free_space",

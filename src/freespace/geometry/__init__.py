@@ -9,14 +9,17 @@ longitudinal, lateral = ground_distance(camera)         # (H, W) metres, NaN at 
 boundary = free_boundary(class_map, {1, 2})             # (W,) last free row per column (H: none)
 metres = boundary_distances(camera, boundary)           # (W,) metres
 ahead = free_ahead(camera, class_map, {1})              # float metres or None
+ahead, ended = free_ahead_extent(camera, class_map, {1}, max_distance_m=100.0)  # ended: False = lower bound
 """
 
 from freespace.geometry.camera import RoadCamera, angles_from_rotation, rotation_road_from_camera
 from freespace.geometry.freespace import (
     DEFAULT_CORRIDOR_M,
+    DEFAULT_MAX_DISTANCE_M,
     birdseye_polygon,
     boundary_distances,
     free_ahead,
+    free_ahead_extent,
     free_boundary,
 )
 from freespace.geometry.ground import (
@@ -34,6 +37,7 @@ from freespace.geometry.lidar import kitti_velo_to_image, project_velodyne
 
 __all__ = [
     "DEFAULT_CORRIDOR_M",
+    "DEFAULT_MAX_DISTANCE_M",
     "GroundDistance",
     "PitchErrorRow",
     "RoadCamera",
@@ -42,6 +46,7 @@ __all__ = [
     "boundary_distances",
     "format_pitch_sensitivity",
     "free_ahead",
+    "free_ahead_extent",
     "free_boundary",
     "ground_distance",
     "ground_inverse_depth",

@@ -27,6 +27,11 @@ from freespace.core.errors import FreespaceInputError
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.ground import _check_camera, _check_max_distance, ground_distance, pixel_to_ground
 
+#: Default far limit of the free distance ahead and of the bird's-eye polygon, metres. The flat-ground model puts
+#: rows just below the horizon hundreds of metres away, where one pixel spans tens of metres and a small pitch
+#: error moves the point without bound; 100 m is beyond a car's stopping distance at motorway speed.
+DEFAULT_MAX_DISTANCE_M = 100.0
+
 #: Default ego corridor width, metres: a passenger car's width (about 1.8 m without mirrors).
 DEFAULT_CORRIDOR_M = 1.8
 
@@ -186,6 +191,36 @@ def free_ahead(
         None when nothing is free: no free corridor pixel nearer than the nearest non-free one (including a
         corridor that is not visible at all).
     """
+    return free_ahead_extent(
+        camera,
+        class_map,
+        free_ids,
+        corridor_m,
+        corridor_offset_m=corridor_offset_m,
+        bottom_ignore_rows=bottom_ignore_rows,
+        ignore_mask=ignore_mask,
+        max_distance_m=max_distance_m,
+    )[0]
+
+
+def free_ahead_extent(
+    camera: RoadCamera,
+    class_map: np.ndarray,
+    free_ids: Iterable[int],
+    corridor_m: float | None = None,
+    *,
+    corridor_offset_m: float = 0.0,
+    bottom_ignore_rows: int = 0,
+    ignore_mask: np.ndarray | None = None,
+    max_distance_m: float | None = None,
+) -> tuple[float | None, bool]:
+    """:func:`free_ahead` and whether its end was seen: ``(distance_m, ended)``.
+
+    ``ended`` is True when a non-free pixel lies in the corridor within range (the distance is where the free
+    space ends), False when none does (the distance is a lower bound: the free space reaches at least that far,
+    up to ``max_distance_m`` or the horizon), or when nothing is free and no block is seen either. Arguments as
+    :func:`free_ahead`.
+    """
     camera = _check_camera(camera)
     width_m = DEFAULT_CORRIDOR_M if corridor_m is None else corridor_m
     if isinstance(width_m, bool) or not isinstance(width_m, int | float) or not 0 < width_m < float("inf"):
@@ -211,13 +246,13 @@ def free_ahead(
     if blocked.any():
         # A blocked pixel counts from the near edge of its footprint: the answer errs short, never long.
         nearest_block = float(near[blocked].min())
-        return nearest_block if (open_ & (longitudinal < nearest_block)).any() else None
+        return (nearest_block if (open_ & (longitudinal < nearest_block)).any() else None), True
     if not open_.any():
-        return None
+        return None, False
     # Nothing blocks: a free pixel's centre is a corridor distance only when it lies in the strip (a footprint
     # that merely overlaps it can have its centre far to the side, near the horizon thousands of metres away).
     inside = open_ & centre_in
-    return float(longitudinal[inside].max()) if inside.any() else float(near[open_].max())
+    return (float(longitudinal[inside].max()) if inside.any() else float(near[open_].max())), False
 
 
 def _footprints(camera: RoadCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -245,7 +280,7 @@ def birdseye_polygon(
     boundary: np.ndarray,
     *,
     bottom_row: int | None = None,
-    max_distance_m: float = 100.0,
+    max_distance_m: float = DEFAULT_MAX_DISTANCE_M,
 ) -> np.ndarray:
     """The free space on the road as a polygon in metres (bird's-eye view).
 
@@ -310,4 +345,12 @@ def _row_at_distance(camera: RoadCamera, u: np.ndarray, distance_m: float) -> np
     return k.cy + k.fy * y
 
 
-__all__ = ["DEFAULT_CORRIDOR_M", "birdseye_polygon", "boundary_distances", "free_ahead", "free_boundary"]
+__all__ = [
+    "DEFAULT_CORRIDOR_M",
+    "DEFAULT_MAX_DISTANCE_M",
+    "birdseye_polygon",
+    "boundary_distances",
+    "free_ahead",
+    "free_ahead_extent",
+    "free_boundary",
+]
