@@ -30,15 +30,19 @@ constexpr std::int64_t kChunk = 1024;
 struct Scratch {
     std::vector<std::uint32_t> count;
     std::vector<double> sum_z;
-    void reset(std::int64_t cells) {
+    std::vector<double> min_z;  // only when track_min
+    bool track_min = false;
+    void reset(std::int64_t cells, bool with_min) {
+        track_min = with_min;
         count.assign(static_cast<std::size_t>(cells + kTrash), 0);
         sum_z.assign(static_cast<std::size_t>(cells + kTrash), 0.0);
+        if (with_min) min_z.assign(static_cast<std::size_t>(cells + kTrash), std::numeric_limits<double>::infinity());
     }
 };
 
-Scratch& scratch(std::int64_t cells) {
+Scratch& scratch(std::int64_t cells, bool with_min) {
     thread_local Scratch s;
-    s.reset(cells);
+    s.reset(cells, with_min);
     return s;
 }
 
@@ -85,13 +89,23 @@ inline void cells_of_depth_row(const std::uint16_t* __restrict d, const double* 
     }
 }
 
-inline void add_in_order(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
+template <bool kMin>
+inline void add_in_order_t(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
     std::uint32_t* __restrict c = s.count.data();
     double* __restrict sz = s.sum_z.data();
+    double* __restrict mz = s.min_z.data();
     for (std::int64_t i = 0; i < n; ++i) {
         c[cr[i]] += 1;
         sz[cr[i]] += zr[i];
+        if constexpr (kMin) mz[cr[i]] = zr[i] < mz[cr[i]] ? zr[i] : mz[cr[i]];
     }
+}
+
+inline void add_in_order(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
+    if (s.track_min)
+        add_in_order_t<true>(cr, zr, n, s);
+    else
+        add_in_order_t<false>(cr, zr, n, s);
 }
 
 // A cheap test first drops blocks of kBlock inputs in which none can count, before any division (uint16
@@ -196,8 +210,9 @@ FREESPACE_CLONES void bin_depth_row(const std::uint16_t* __restrict row, const d
         });
 }
 
-// Scratch -> caller: add to count / sum_z when given, write the finished map to out when given.
-std::int64_t emit(const Scratch& s, std::int64_t cells, std::uint32_t* count, double* sum_z, float* out) {
+// Scratch -> caller: add to count / sum_z and lower min_z when given, write the finished map to out when given.
+std::int64_t emit(const Scratch& s, std::int64_t cells, const GridParams& g, std::uint32_t* count, double* sum_z,
+                  double* min_z, float* out) {
     std::int64_t kept = 0;
     for (std::int64_t c = 0; c < cells; ++c) kept += s.count[c];
     if (count != nullptr) {
@@ -206,7 +221,9 @@ std::int64_t emit(const Scratch& s, std::int64_t cells, std::uint32_t* count, do
             sum_z[c] += s.sum_z[c];
         }
     }
-    if (out != nullptr) finalize(s.count.data(), s.sum_z.data(), cells, out);
+    if (min_z != nullptr)
+        for (std::int64_t c = 0; c < cells; ++c) min_z[c] = s.min_z[c] < min_z[c] ? s.min_z[c] : min_z[c];
+    if (out != nullptr) finalize(s.count.data(), s.sum_z.data(), g.nearest ? s.min_z.data() : nullptr, cells, out);
     return kept;
 }
 
@@ -214,28 +231,29 @@ std::int64_t emit(const Scratch& s, std::int64_t cells, std::uint32_t* count, do
 
 template <typename T>
 std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g, std::uint32_t* count,
-                               double* sum_z, float* out) {
+                               double* sum_z, double* min_z, float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells);
+    Scratch& s = scratch(cells, min_z != nullptr || (out != nullptr && g.nearest));
     const Binner b(g);
     std::int32_t cr[kChunk];
     double zr[kChunk];
     const Prefilter<T> pre(g);
     for (std::int64_t start = 0; start < n; start += kChunk)
         bin_points_chunk(xyz + 3 * start, n - start < kChunk ? n - start : kChunk, b, pre, cr, zr, s);
-    return emit(s, cells, count, sum_z, out);
+    return emit(s, cells, g, count, sum_z, min_z, out);
 }
 
 template std::int64_t accumulate_points<float>(const float*, std::int64_t, const GridParams&, std::uint32_t*,
-                                               double*, float*);
+                                               double*, double*, float*);
 template std::int64_t accumulate_points<double>(const double*, std::int64_t, const GridParams&,
-                                                std::uint32_t*, double*, float*);
+                                                std::uint32_t*, double*, double*, float*);
 
 std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std::int64_t cols, double scale,
                               double fx, double fy, double cx, double cy, std::int64_t stride,
-                              const GridParams& g, std::uint32_t* count, double* sum_z, float* out) {
+                              const GridParams& g, std::uint32_t* count, double* sum_z, double* min_z,
+                              float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells);
+    Scratch& s = scratch(cells, min_z != nullptr || (out != nullptr && g.nearest));
     const Binner b(g);
     const std::int64_t n_u = (cols + stride - 1) / stride;
     std::vector<double> ax(static_cast<std::size_t>(n_u));
@@ -254,16 +272,19 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
         }
         bin_depth_row(row, ax.data(), n_u, ay, scale, d_lo, d_hi, b, cr.data(), zr.data(), s);
     }
-    return emit(s, cells, count, sum_z, out);
+    return emit(s, cells, g, count, sum_z, min_z, out);
 }
 
-void finalize(const std::uint32_t* count, const double* sum_z, std::int64_t cells, float* out) {
+void finalize(const std::uint32_t* count, const double* sum_z, const double* min_z, std::int64_t cells, float* out) {
     float* out_count = out;
-    float* out_mean = out + cells;
+    float* out_depth = out + cells;
     for (std::int64_t c = 0; c < cells; ++c) {
         const std::uint32_t k = count[c];
         out_count[c] = static_cast<float>(k);
-        out_mean[c] = k ? static_cast<float>(sum_z[c] / static_cast<double>(k)) : 0.0f;
+        if (min_z != nullptr)
+            out_depth[c] = k ? static_cast<float>(min_z[c]) : 0.0f;
+        else
+            out_depth[c] = k ? static_cast<float>(sum_z[c] / static_cast<double>(k)) : 0.0f;
     }
 }
 

@@ -2,7 +2,8 @@
 // Contract (same as freespace/grid/reference.py, the test oracle):
 //   a point counts when x_min <= x < x_max, y_min <= y < y_max, z_min < z <= z_max (float64 compares);
 //   ix = floor((x - x_min) / res), iy = floor((y - y_min) / res), clamped to W-1 / H-1 (rounding at the top edge);
-//   channel 0 = count, channel 1 = sum(z) / count in float64, stored as float32 (0 where empty).
+//   channel 0 = count, channel 1 = sum(z) / count in float64, stored as float32 (0 where empty); with
+//   `nearest`, channel 1 = min(z) of the cell's points instead (the point nearest the sensor along z).
 #pragma once
 
 #include <cstddef>
@@ -13,22 +14,26 @@ namespace freespace {
 struct GridParams {
     double x_min, x_max, y_min, y_max, z_min, z_max, res;
     std::int64_t width, height;
+    bool nearest = false;  // channel 1 of a finished map: min z instead of mean z
 };
 
-// Bin N points (row-major xyz, metres). Adds to count[H*W] and sum_z[H*W] when they are not null; writes the
-// finished map into out[2*H*W] when it is not null. Returns the number of points that counted.
+// Bin N points (row-major xyz, metres). Adds to count[H*W] and sum_z[H*W] when they are not null, and lowers
+// min_z[H*W] to each cell's smallest z when it is not null (the caller starts it at +inf); writes the finished
+// map into out[2*H*W] when it is not null. Returns the number of points that counted.
 template <typename T>
 std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g, std::uint32_t* count,
-                               double* sum_z, float* out);
+                               double* sum_z, double* min_z, float* out);
 
 // Bin an organized z16 depth image (rows x cols, row-major) with pinhole intrinsics; outputs as above.
 // z = d * scale; x = z * ((u - cx) / fx); y = z * ((v - cy) / fy); every `stride`-th pixel in u and v.
 std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std::int64_t cols, double scale,
                               double fx, double fy, double cx, double cy, std::int64_t stride,
-                              const GridParams& g, std::uint32_t* count, double* sum_z, float* out);
+                              const GridParams& g, std::uint32_t* count, double* sum_z, double* min_z,
+                              float* out);
 
-// out[0] = count, out[1] = mean z (float32, 0 where empty); out is (2, H, W) row-major.
-void finalize(const std::uint32_t* count, const double* sum_z, std::int64_t cells, float* out);
+// out[0] = count, out[1] = mean z, or min_z where min_z is not null (float32, 0 where empty); out is (2, H, W)
+// row-major.
+void finalize(const std::uint32_t* count, const double* sum_z, const double* min_z, std::int64_t cells, float* out);
 
 // The vote of freespace.grid.plane.fit_fence_plane over n cells (x, y, z in metres) and the slope grid
 // b[n_b] x c[n_c]; bins of bin_m from lo, n_bins of them (>= 2). For every pair of adjacent bins j, j + 1

@@ -22,13 +22,16 @@ namespace {
 
 using AnyIn = nb::ndarray<nb::ro, nb::device::cpu>;
 using AnyOut = nb::ndarray<nb::device::cpu>;
-using GridTuple = std::tuple<double, double, double, double, double, double, double, std::int64_t, std::int64_t>;
+// (x_min, x_max, y_min, y_max, z_min, z_max, res, W, H, nearest): nearest 1 = channel 1 is min z, 0 = mean z.
+using GridTuple =
+    std::tuple<double, double, double, double, double, double, double, std::int64_t, std::int64_t, std::int64_t>;
 
 constexpr std::int64_t kMaxCells = 20000;
 
 GridParams parse_grid(const GridTuple& t) {
     GridParams g{std::get<0>(t), std::get<1>(t), std::get<2>(t), std::get<3>(t), std::get<4>(t),
-                 std::get<5>(t), std::get<6>(t), std::get<7>(t), std::get<8>(t)};
+                 std::get<5>(t), std::get<6>(t), std::get<7>(t), std::get<8>(t), std::get<9>(t) != 0};
+    if (std::get<9>(t) != 0 && std::get<9>(t) != 1) throw std::invalid_argument("grid: nearest must be 0 or 1");
     const double vals[] = {g.x_min, g.x_max, g.y_min, g.y_max, g.z_min, g.z_max, g.res};
     for (double v : vals)
         if (!std::isfinite(v)) throw std::invalid_argument("grid: every bound and the resolution must be finite");
@@ -67,8 +70,8 @@ bool is_c_contig(const A& a) {
     return c_contiguous(a.ndim(), strides, shape);
 }
 
-// The two accumulators of one grid: count uint32 (H, W) and sum_z float64 (H, W), both C-contiguous.
-void check_accumulators(const AnyOut& count, const AnyOut& sum_z, const GridParams& g) {
+// The accumulators of one grid: count uint32 (H, W), sum_z and min_z float64 (H, W), all C-contiguous.
+void check_accumulators(const AnyOut& count, const AnyOut& sum_z, const AnyOut& min_z, const GridParams& g) {
     auto check = [&](const AnyOut& a, const char* name, nb::dlpack::dtype dt, const char* dts) {
         if (a.ndim() != 2 || static_cast<std::int64_t>(a.shape(0)) != g.height ||
             static_cast<std::int64_t>(a.shape(1)) != g.width)
@@ -79,6 +82,7 @@ void check_accumulators(const AnyOut& count, const AnyOut& sum_z, const GridPara
     };
     check(count, "count", nb::dtype<std::uint32_t>(), "uint32");
     check(sum_z, "sum_z", nb::dtype<double>(), "float64");
+    check(min_z, "min_z", nb::dtype<double>(), "float64");
 }
 
 void check_out(const AnyOut& out, const GridParams& g) {
@@ -107,24 +111,26 @@ Points check_points(const AnyIn& points) {
     return {points.data(), n, f32};
 }
 
-std::int64_t run_points(const Points& p, const GridParams& g, std::uint32_t* count, double* sum_z, float* out) {
+std::int64_t run_points(const Points& p, const GridParams& g, std::uint32_t* count, double* sum_z, double* min_z,
+                        float* out) {
     nb::gil_scoped_release release;
-    if (p.f32) return accumulate_points(static_cast<const float*>(p.data), p.n, g, count, sum_z, out);
-    return accumulate_points(static_cast<const double*>(p.data), p.n, g, count, sum_z, out);
+    if (p.f32) return accumulate_points(static_cast<const float*>(p.data), p.n, g, count, sum_z, min_z, out);
+    return accumulate_points(static_cast<const double*>(p.data), p.n, g, count, sum_z, min_z, out);
 }
 
-std::int64_t py_accumulate_points(AnyIn points, const GridTuple& grid, AnyOut count, AnyOut sum_z) {
+std::int64_t py_accumulate_points(AnyIn points, const GridTuple& grid, AnyOut count, AnyOut sum_z, AnyOut min_z) {
     const GridParams g = parse_grid(grid);
-    check_accumulators(count, sum_z, g);
+    check_accumulators(count, sum_z, min_z, g);
     const Points p = check_points(points);
-    return run_points(p, g, static_cast<std::uint32_t*>(count.data()), static_cast<double*>(sum_z.data()), nullptr);
+    return run_points(p, g, static_cast<std::uint32_t*>(count.data()), static_cast<double*>(sum_z.data()),
+                      static_cast<double*>(min_z.data()), nullptr);
 }
 
 std::int64_t py_cgm_points(AnyIn points, const GridTuple& grid, AnyOut out) {
     const GridParams g = parse_grid(grid);
     check_out(out, g);
     const Points p = check_points(points);
-    return run_points(p, g, nullptr, nullptr, static_cast<float*>(out.data()));
+    return run_points(p, g, nullptr, nullptr, nullptr, static_cast<float*>(out.data()));
 }
 
 struct DepthArgs {
@@ -151,22 +157,24 @@ void check_depth(const AnyIn& depth, const DepthArgs& a) {
 }
 
 std::int64_t run_depth(const AnyIn& depth, const DepthArgs& a, const GridParams& g, std::uint32_t* count,
-                       double* sum_z, float* out) {
+                       double* sum_z, double* min_z, float* out) {
     const auto rows = static_cast<std::int64_t>(depth.shape(0));
     const auto cols = static_cast<std::int64_t>(depth.shape(1));
     const auto* data = static_cast<const std::uint16_t*>(depth.data());
     nb::gil_scoped_release release;
-    return accumulate_depth(data, rows, cols, a.scale, a.fx, a.fy, a.cx, a.cy, a.stride, g, count, sum_z, out);
+    return accumulate_depth(data, rows, cols, a.scale, a.fx, a.fy, a.cx, a.cy, a.stride, g, count, sum_z, min_z,
+                            out);
 }
 
 std::int64_t py_accumulate_depth(AnyIn depth, double scale, double fx, double fy, double cx, double cy,
-                                 std::int64_t stride, const GridTuple& grid, AnyOut count, AnyOut sum_z) {
+                                 std::int64_t stride, const GridTuple& grid, AnyOut count, AnyOut sum_z,
+                                 AnyOut min_z) {
     const GridParams g = parse_grid(grid);
-    check_accumulators(count, sum_z, g);
+    check_accumulators(count, sum_z, min_z, g);
     const DepthArgs a{scale, fx, fy, cx, cy, stride};
     check_depth(depth, a);
     return run_depth(depth, a, g, static_cast<std::uint32_t*>(count.data()), static_cast<double*>(sum_z.data()),
-                     nullptr);
+                     static_cast<double*>(min_z.data()), nullptr);
 }
 
 std::int64_t py_cgm_depth(AnyIn depth, double scale, double fx, double fy, double cx, double cy,
@@ -175,20 +183,21 @@ std::int64_t py_cgm_depth(AnyIn depth, double scale, double fx, double fy, doubl
     check_out(out, g);
     const DepthArgs a{scale, fx, fy, cx, cy, stride};
     check_depth(depth, a);
-    return run_depth(depth, a, g, nullptr, nullptr, static_cast<float*>(out.data()));
+    return run_depth(depth, a, g, nullptr, nullptr, nullptr, static_cast<float*>(out.data()));
 }
 
-void py_finalize(AnyOut count, AnyOut sum_z, AnyOut out) {
+void py_finalize(AnyOut count, AnyOut sum_z, AnyOut min_z, AnyOut out, bool nearest) {
     if (count.ndim() != 2) throw std::invalid_argument("count must have shape (H, W)");
     const GridParams g{0, 1, 0, 1, 0, 1, 1, static_cast<std::int64_t>(count.shape(1)),
-                       static_cast<std::int64_t>(count.shape(0))};
-    check_accumulators(count, sum_z, g);
+                       static_cast<std::int64_t>(count.shape(0)), nearest};
+    check_accumulators(count, sum_z, min_z, g);
     check_out(out, g);
     const auto* c = static_cast<const std::uint32_t*>(count.data());
     const auto* s = static_cast<const double*>(sum_z.data());
+    const auto* mz = static_cast<const double*>(min_z.data());
     auto* o = static_cast<float*>(out.data());
     nb::gil_scoped_release release;
-    finalize(c, s, g.width * g.height, o);
+    finalize(c, s, nearest ? mz : nullptr, g.width * g.height, o);
 }
 
 nb::bytes py_lzf_decompress(nb::bytes data, std::int64_t expected_size) {
@@ -312,20 +321,23 @@ nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn s
 NB_MODULE(_native, m) {
     m.doc() = "freespace native kernels: Collision Grid Map accumulation, the fence-plane vote, LZF decompression.";
     m.def("accumulate_points", &py_accumulate_points, nb::arg("points"), nb::arg("grid"), nb::arg("count"),
-          nb::arg("sum_z"),
-          "Bin (N, 3) float32/float64 points into count (H, W) uint32 and sum_z (H, W) float64; returns the "
-          "number of points kept. grid = (x_min, x_max, y_min, y_max, z_min, z_max, res, W, H).");
+          nb::arg("sum_z"), nb::arg("min_z"),
+          "Bin (N, 3) float32/float64 points into count (H, W) uint32, sum_z (H, W) float64 and min_z (H, W) "
+          "float64 (lowered to each cell's smallest z; start it at +inf); returns the number of points kept. "
+          "grid = (x_min, x_max, y_min, y_max, z_min, z_max, res, W, H, nearest).");
     m.def("accumulate_depth", &py_accumulate_depth, nb::arg("depth"), nb::arg("scale"), nb::arg("fx"),
           nb::arg("fy"), nb::arg("cx"), nb::arg("cy"), nb::arg("stride"), nb::arg("grid"), nb::arg("count"),
-          nb::arg("sum_z"),
+          nb::arg("sum_z"), nb::arg("min_z"),
           "Bin a z16 depth image (H, W) uint16 straight into the accumulators, without building the cloud.");
     m.def("cgm_points", &py_cgm_points, nb::arg("points"), nb::arg("grid"), nb::arg("out"),
-          "Write the CGM of (N, 3) points into out (2, H, W) float32; returns the number of points kept.");
+          "Write the CGM of (N, 3) points into out (2, H, W) float32 (channel 1: mean z, or min z where the "
+          "grid's nearest is 1); returns the number of points kept.");
     m.def("cgm_depth", &py_cgm_depth, nb::arg("depth"), nb::arg("scale"), nb::arg("fx"), nb::arg("fy"),
           nb::arg("cx"), nb::arg("cy"), nb::arg("stride"), nb::arg("grid"), nb::arg("out"),
           "Write the CGM of a z16 depth image (H, W) uint16 into out (2, H, W) float32.");
-    m.def("finalize", &py_finalize, nb::arg("count"), nb::arg("sum_z"), nb::arg("out"),
-          "Write out (2, H, W) float32: count and mean z (0 where empty).");
+    m.def("finalize", &py_finalize, nb::arg("count"), nb::arg("sum_z"), nb::arg("min_z"), nb::arg("out"),
+          nb::arg("nearest"),
+          "Write out (2, H, W) float32: count and mean z, or min z with nearest (0 where empty).");
     m.def("plane_vote", &py_plane_vote, nb::arg("x"), nb::arg("y"), nb::arg("z"), nb::arg("slopes_x"),
           nb::arg("slopes_y"), nb::arg("lo"), nb::arg("bin_m"), nb::arg("n_bins"),
           "Fence-plane Hough vote over cells x, y, z (float64, metres): (votes, slope), each int64 (n_bins - 1,): "

@@ -151,3 +151,19 @@ def test_info(tmp_path, cloud, capsys):
     assert main(["cgm", "info", str(tmp_path / "o" / "x.cgm.npz")]) == 0
     assert "KB on disk" in capsys.readouterr().out
     assert main(["cgm", "info", str(src)]) == 2
+
+
+def test_build_nearest_cell_depth_and_info(tmp_path, cloud, capsys):
+    write_ply(tmp_path / "a.ply", cloud)
+    out = tmp_path / "out"
+    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "nearest"]) == 0
+    f = load_cgm(out / "a.cgm.npz")
+    spec = GridSpec(cell_depth="nearest")
+    assert f.spec == spec
+    np.testing.assert_array_equal(f.cgm, collision_grid_map(cloud, spec, backend="reference"))
+    capsys.readouterr()
+    assert main(["cgm", "info", str(out / "a.cgm.npz")]) == 0
+    assert "the nearest (smallest) z of each cell" in capsys.readouterr().out
+    with pytest.raises(SystemExit) as info:
+        main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "median"])
+    assert info.value.code == 2

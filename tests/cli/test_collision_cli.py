@@ -345,3 +345,50 @@ def test_train_on_several_data_sets(tiny, tmp_path, capsys):
     assert main([*args, "--data", str(tiny), str(copy), "--out", str(tmp_path / "same")]) == 2
     err = capsys.readouterr().err
     assert "the same frames" in err and "card.json" in err and not (tmp_path / "same").exists()
+
+
+def test_nearest_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
+    """`barn generate --cell-depth nearest`: the maps, the checkpoint's grid and predict all use the nearest z."""
+    from PIL import Image
+
+    from freespace.grid import GridSpec, depth_to_cgm
+    from freespace.io.barn import load_barn_dataset
+
+    near = tmp_path / "near"
+    assert (
+        main(["barn", "generate", "--per-class", "4", "--seed", "11", "--out", str(near), "--cell-depth", "nearest"])
+        == 0
+    )
+    mean, nearest = load_barn_dataset(tiny), load_barn_dataset(near)
+    assert nearest.spec == GridSpec(cell_depth="nearest") and nearest.card["spec"]["cell_depth"] == "nearest"
+    assert "cell_depth" not in mean.card["spec"]
+    # the same frames: the same counts, and a cell's nearest z is at most its mean
+    a, b = mean.train.cgm, nearest.train.cgm
+    np.testing.assert_array_equal(a[:, 0], b[:, 0])
+    hit = a[:, 0] > 0
+    assert (b[:, 1][hit] <= a[:, 1][hit] + 1e-6).all() and (b[:, 1][hit] < a[:, 1][hit] - 1e-4).any()
+    # mixing a mean and a nearest set is refused: their grids differ
+    args = ["collision", "train", "--model", "cgmnet", "--epochs", "1", "--batch-size", "4"]
+    capsys.readouterr()
+    assert main([*args, "--data", str(tiny), str(near), "--out", str(tmp_path / "mixed")]) == 2
+    assert "grid spec" in capsys.readouterr().err
+    run = tmp_path / "run"
+    assert main([*args, "--data", str(near), "--out", str(run)]) == 0
+    info = json.loads((run / "model.json").read_text())
+    assert info["config"]["grid"]["cell_depth"] == "nearest"
+    # predict builds the nearest map of a depth image: the same probability as the map itself
+    frame = barn_frame(5, collision=True)
+    intr = frame.camera.intrinsics
+    Image.fromarray(frame.depth).save(tmp_path / "f_depth.png")
+    (tmp_path / "f_depth.json").write_text(
+        json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "depth_scale": 0.001})
+    )
+    from freespace.eval.collision import load_collision_model
+
+    model = load_collision_model(run)
+    cgm = depth_to_cgm(frame.depth, intr, GridSpec(cell_depth="nearest"), 0.001)
+    expected = float(model.predict_proba(cgm[None])[0])
+    capsys.readouterr()
+    assert main(["collision", "predict", "--checkpoint", str(run), str(tmp_path / "f_depth.png"), "--json"]) == 0
+    (row,) = json.loads(capsys.readouterr().out)
+    assert row["probability"] == pytest.approx(expected, abs=1e-5)

@@ -8,7 +8,7 @@ from hypothesis.extra import numpy as hnp
 
 from freespace.core.camera import PRESETS, PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.grid import GridSpec, collision_grid_map, collision_grid_maps, depth_to_cgm
+from freespace.grid import Accumulator, GridSpec, collision_grid_map, collision_grid_maps, depth_to_cgm
 from freespace.grid.reference import reference_depth_points
 
 BACKENDS = ("native", "reference")
@@ -51,6 +51,32 @@ def test_hand_worked_small_cloud(backend):
     count[1, 1], mean[1, 1] = 1, 2.0
     np.testing.assert_array_equal(cgm[0], count)
     np.testing.assert_allclose(cgm[1], mean, rtol=1e-7)
+    # the nearest point of each cell: (0, 0) holds z = 1.0 and 2.0, the others one point each
+    nearest = collision_grid_map(pts, GridSpec(**spec.to_dict(), cell_depth="nearest"), backend=backend)
+    np.testing.assert_array_equal(nearest[0], count)
+    want = mean.copy()
+    want[0, 0] = 1.0
+    np.testing.assert_allclose(nearest[1], want, rtol=1e-7)
+
+
+@pytest.mark.parametrize("backend", BACKENDS)
+def test_accumulator_nearest_over_two_clouds_is_the_cgm_of_both(backend):
+    spec = GridSpec(cell_depth="nearest")
+    rng = np.random.default_rng(3)
+    a = rng.uniform([-0.8, -0.6, 0.0], [0.8, 0.6, 2.2], (5000, 3))
+    b = rng.uniform([-0.8, -0.6, 0.0], [0.8, 0.6, 2.2], (5000, 3)).astype(np.float32)
+    acc = Accumulator(spec, backend)
+    acc.add_points(a)
+    acc.add_points(b)
+    both = collision_grid_map(np.concatenate([a, b.astype(np.float64)]), spec, backend)
+    np.testing.assert_array_equal(acc.finalize(), both)
+    assert np.isinf(acc.min_z[acc.count == 0]).all() and (both[1][both[0] == 0] == 0).all()
+    # the same accumulator read as a mean map
+    mean = Accumulator(GridSpec(), backend)
+    mean.add_points(a)
+    mean.add_points(b)
+    np.testing.assert_array_equal(mean.min_z, acc.min_z)
+    assert_same(mean.finalize(), collision_grid_map(np.concatenate([a, b.astype(np.float64)]), backend=backend))
 
 
 @pytest.mark.parametrize("backend", BACKENDS)
@@ -97,6 +123,8 @@ SPECS = st.sampled_from(
         GridSpec(x_min=-1, x_max=1, y_min=-0.5, y_max=0.5, z_min=0.2, z_max=3, resolution=0.05),
         GridSpec(x_min=0, x_max=0.03, y_min=-0.02, y_max=0, z_min=-1, z_max=1, resolution=0.01),
         GridSpec(x_min=-3.0, x_max=3.0, y_min=-2.0, y_max=2.0, z_min=0, z_max=10, resolution=0.1),
+        GridSpec(cell_depth="nearest"),
+        GridSpec(x_min=0, x_max=0.03, y_min=-0.02, y_max=0, z_min=-1, z_max=1, resolution=0.01, cell_depth="nearest"),
     ]
 )
 
@@ -184,11 +212,13 @@ def _scene_depth(h=120, w=160, seed=0):
 
 
 @pytest.mark.parametrize("stride", [1, 2, 3])
-def test_depth_native_matches_reference(stride):
+@pytest.mark.parametrize("cell_depth", ["mean", "nearest"])
+def test_depth_native_matches_reference(stride, cell_depth):
     intr = PinholeIntrinsics(140.0, 140.0, 79.5, 59.5, 160, 120)
+    spec = GridSpec(cell_depth=cell_depth)
     for depth in (_scene_depth(), np.random.default_rng(1).integers(0, 4000, (120, 160)).astype(np.uint16)):
-        a = depth_to_cgm(depth, intr, stride=stride)
-        b = depth_to_cgm(depth, intr, stride=stride, backend="reference")
+        a = depth_to_cgm(depth, intr, spec, stride=stride)
+        b = depth_to_cgm(depth, intr, spec, stride=stride, backend="reference")
         assert_same(a, b)
         np.testing.assert_array_equal(a, b)
         assert a[0].sum() > 0

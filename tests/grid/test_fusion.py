@@ -60,6 +60,22 @@ def test_decay_makes_a_withdrawn_head_fade():
     assert m.mean_depth[0, 0] == pytest.approx(1.0)
 
 
+def test_nearest_is_the_decayed_mean_of_each_frames_nearest_z():
+    spec = GridSpec(x_min=0, x_max=0.02, y_min=0, y_max=0.01, z_min=0, z_max=3, resolution=0.01, cell_depth="nearest")
+    m = FusedCGM(spec, LogOddsConfig(decay=0.5))
+    m.integrate(np.array([[0.005, 0.005, 1.0], [0.005, 0.005, 1.4]]))  # cell 0 nearest 1.0
+    m.integrate(np.array([[0.005, 0.005, 2.0], [0.015, 0.005, 0.8]]))  # cell 0 nearest 2.0, cell 1 0.8
+    # cell 0: weights 0.5 (decayed) and 1 for the frames' nearest 1.0 and 2.0; cell 1: one frame
+    assert m.nearest_depth[0, 0] == pytest.approx((0.5 * 1.0 + 2.0) / 1.5)
+    assert m.nearest_depth[0, 1] == pytest.approx(0.8)
+    np.testing.assert_array_equal(m.cgm()[1], m.nearest_depth)
+    assert m.mean_depth[0, 0] == pytest.approx((0.5 * 2.4 + 2.0) / 2.0)  # the mean is still kept
+    one = FusedCGM(GridSpec(cell_depth="nearest"))
+    pts = np.random.default_rng(1).uniform([-0.8, -0.6, 0], [0.8, 0.6, 2.2], (5000, 3))
+    one.integrate(pts)
+    np.testing.assert_array_equal(one.cgm()[1], collision_grid_map(pts, GridSpec(cell_depth="nearest"))[1])
+
+
 def test_single_frame_channel_one_matches_cgm():
     rng = np.random.default_rng(0)
     pts = rng.uniform([-0.8, -0.6, 0], [0.8, 0.6, 2.2], (5000, 3))

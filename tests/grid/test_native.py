@@ -11,7 +11,7 @@ GRID = _grid_tuple(GridSpec())
 
 
 def _acc():
-    return np.zeros((100, 150), np.uint32), np.zeros((100, 150), np.float64)
+    return np.zeros((100, 150), np.uint32), np.zeros((100, 150), np.float64), np.full((100, 150), np.inf)
 
 
 @pytest.mark.parametrize(
@@ -55,12 +55,14 @@ def test_read_only_out_refused():
 @pytest.mark.parametrize(
     "grid",
     [
-        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 151, 100),  # W disagrees with the accumulators
-        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.0, 150, 100),
-        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, float("nan"), 150, 100),
-        (0.75, -0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 150, 100),
-        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 0, 100),
-        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 10**9, 100),
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 151, 100, 0),  # W disagrees with the accumulators
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.0, 150, 100, 0),
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, float("nan"), 150, 100, 0),
+        (0.75, -0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 150, 100, 0),
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 0, 100, 0),
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 10**9, 100, 0),
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 150, 100, 2),  # nearest is 0 or 1
+        (-0.75, 0.75, -0.5, 0.5, 0.0, 2.0, 0.01, 150, 100),  # the nearest flag missing
     ],
 )
 def test_grid_validation(grid):
@@ -102,3 +104,12 @@ def test_lzf():
             _native.lzf_decompress(stream, size)
     with pytest.raises(ValueError):
         _native.lzf_decompress(b"", -1)
+
+
+def test_accumulator_validation():
+    count, sum_z, _ = _acc()
+    for bad in (np.zeros((100, 150), np.float32), np.zeros((100, 151)), np.zeros((150, 100)).T):
+        with pytest.raises((ValueError, TypeError)):
+            _native.accumulate_points(np.zeros((1, 3)), GRID, count, sum_z, bad)
+        with pytest.raises((ValueError, TypeError)):
+            _native.finalize(count, sum_z, bad, np.zeros((2, 100, 150), np.float32), True)

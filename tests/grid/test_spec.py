@@ -32,6 +32,8 @@ def test_frozen():
         {"z_max": math.inf},
         {"resolution": "0.01"},
         {"x_min": -1000.0, "x_max": 1000.0, "resolution": 0.01},  # 200000 cells
+        {"cell_depth": "median"},
+        {"cell_depth": 1},
     ],
 )
 def test_invalid_specs_are_refused(kwargs):
@@ -44,6 +46,15 @@ def test_round_trip_dict_and_unknown_keys():
     assert GridSpec.from_dict(spec.to_dict()) == spec
     with pytest.raises(FreespaceInputError, match="unknown"):
         GridSpec.from_dict({"res": 0.01})
+
+
+def test_cell_depth_default_is_the_papers_mean_and_is_left_out_of_the_dict():
+    assert GridSpec().cell_depth == "mean" and not GridSpec().nearest
+    assert "cell_depth" not in GridSpec().to_dict()  # earlier files and checkpoints keep their bytes
+    nearest = GridSpec(cell_depth="nearest")
+    assert nearest.nearest and nearest.to_dict()["cell_depth"] == "nearest"
+    assert GridSpec.from_dict(nearest.to_dict()) == nearest and nearest != GridSpec()
+    assert nearest.shape == GridSpec().shape
 
 
 def test_cell_centres():

@@ -8,6 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK
+from freespace.cli.options import add_cell_depth_option
 
 if TYPE_CHECKING:
     from freespace.synth.barn import BarnConfig
@@ -34,6 +35,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
+    add_cell_depth_option(g)
     add_scene_options(g)
     g.set_defaults(run=run)
 
@@ -78,6 +80,7 @@ def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
 
 
 def run(args: argparse.Namespace) -> int:
+    from freespace.grid import GridSpec
     from freespace.io.barn import load_barn_dataset
     from freespace.synth.barn_dataset import generate_barn_dataset
 
@@ -91,6 +94,7 @@ def run(args: argparse.Namespace) -> int:
         save_clouds=args.save_clouds,
         workers=args.workers,
         config=scene_config(args),
+        spec=GridSpec(cell_depth=args.cell_depth or "mean"),
     )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)

@@ -162,6 +162,8 @@ def run_info(args: argparse.Namespace) -> int:
             f"  grid        {info['cells'][1]} x {info['cells'][0]} cells of {s['resolution']} m: "
             f"x [{s['x_min']}, {s['x_max']}) y [{s['y_min']}, {s['y_max']}) z ({s['z_min']}, {s['z_max']}] m"
         )
+        which = "nearest (smallest)" if s.get("cell_depth") == "nearest" else "mean"
+        print(f"  channel 1   the {which} z of each cell's points, metres (0 where empty)")
         print(f"  frames      {info['frames']} ({info['stored_dtype']})")
         print(
             f"  per frame   {info['bytes_per_frame'] / 1000:.1f} KB on disk (compressed), "

@@ -23,11 +23,24 @@ def add_grid_options(parser: argparse.ArgumentParser) -> None:
     g.add_argument("--y-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.y_min} {d.y_max}")
     g.add_argument("--z-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.z_min} {d.z_max}")
     g.add_argument("--resolution", type=float, metavar="M", help=f"cell size, default {d.resolution} m")
+    add_cell_depth_option(g)
+
+
+def add_cell_depth_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--cell-depth mean|nearest``: what channel 1 of a CGM holds (GridSpec.cell_depth)."""
+    from freespace.grid.spec import CELL_DEPTHS
+
+    parser.add_argument(
+        "--cell-depth",
+        choices=CELL_DEPTHS,
+        default=None,
+        help="channel 1 per cell: the mean z of its points (the paper's, default) or the nearest (smallest) z",
+    )
 
 
 def grid_from_args(args: argparse.Namespace) -> GridSpec:
     """GridSpec from --grid JSON, then the range flags on top."""
-    fields: dict[str, float] = {}
+    fields: dict[str, float | str] = {}
     if args.grid:
         path = Path(args.grid)
         try:
@@ -43,6 +56,8 @@ def grid_from_args(args: argparse.Namespace) -> GridSpec:
             fields[f"{axis}_min"], fields[f"{axis}_max"] = pair
     if args.resolution is not None:
         fields["resolution"] = args.resolution
+    if args.cell_depth is not None:
+        fields["cell_depth"] = args.cell_depth
     return GridSpec(**fields)
 
 

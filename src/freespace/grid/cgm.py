@@ -1,7 +1,8 @@
 """The Collision Grid Map: a 2-channel grid over the sensor's x-y plane.
 
-Channel 0 holds the number of points per cell, channel 1 their mean depth z (metres, 0 where empty); see
-``spec.py`` for the frame, the layout and the exact binning rule. ``backend="native"`` runs the C++ kernel
+Channel 0 holds the number of points per cell, channel 1 their mean depth z, or their nearest (smallest) z where
+the spec's ``cell_depth`` is ``"nearest"`` (metres, 0 where empty); see ``spec.py`` for the frame, the layout and
+the exact binning rule. ``backend="native"`` runs the C++ kernel
 (filter, bin and accumulate in one pass); ``backend="reference"`` the NumPy oracle of the same contract.
 """
 
@@ -36,7 +37,7 @@ def _check_backend(backend: str) -> None:
         raise FreespaceInputError(f"backend must be one of {BACKENDS}, got {backend!r}")
 
 
-def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, float, float, int, int]:
+def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, float, float, int, int, int]:
     return (
         spec.x_min,
         spec.x_max,
@@ -47,6 +48,7 @@ def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, floa
         spec.resolution,
         spec.width,
         spec.height,
+        int(spec.nearest),
     )
 
 
@@ -76,7 +78,8 @@ def check_points(points: object, name: str = "points") -> np.ndarray:
 
 
 class Accumulator:
-    """Per-cell point count (H, W) uint32 and z sum (H, W) float64 of one grid, filled by the kernel.
+    """Per-cell point count (H, W) uint32, z sum (H, W) float64 and smallest z (H, W) float64 (+inf where no
+    point fell) of one grid, filled by the kernel.
 
     Args:
         spec: the grid.
@@ -89,17 +92,19 @@ class Accumulator:
         self.backend = backend
         self.count = np.zeros((spec.height, spec.width), dtype=np.uint32)
         self.sum_z = np.zeros((spec.height, spec.width), dtype=np.float64)
+        self.min_z = np.full((spec.height, spec.width), np.inf, dtype=np.float64)
 
     def add_points(self, points: np.ndarray) -> int:
         """Bin (N, 3) points (metres, sensor frame) into the grid; returns how many counted."""
         points = check_points(points)
         if self.backend == "reference":
-            count, sum_z = reference.reference_accumulate(points, self.spec)
+            count, sum_z, min_z = reference.reference_accumulate(points, self.spec)
             self.count += count.astype(np.uint32)
             self.sum_z += sum_z
+            np.minimum(self.min_z, min_z, out=self.min_z)
             return int(count.sum())
         pts = np.ascontiguousarray(points)
-        return int(_native().accumulate_points(pts, _grid_tuple(self.spec), self.count, self.sum_z))
+        return int(_native().accumulate_points(pts, _grid_tuple(self.spec), self.count, self.sum_z, self.min_z))
 
     def add_depth(
         self, depth: np.ndarray, intrinsics: PinholeIntrinsics, depth_scale: float = 0.001, stride: int = 1
@@ -110,16 +115,19 @@ class Accumulator:
             pts = reference.reference_depth_points(depth, intrinsics, depth_scale, stride)
             return self.add_points(pts)
         args = _depth_args(depth, intrinsics, depth_scale, stride)
-        return int(_native().accumulate_depth(*args, _grid_tuple(self.spec), self.count, self.sum_z))
+        grid = _grid_tuple(self.spec)
+        return int(_native().accumulate_depth(*args, grid, self.count, self.sum_z, self.min_z))
 
     def finalize(self, out: np.ndarray | None = None) -> np.ndarray:
-        """(2, H, W) float32 CGM: count and mean z; written into ``out`` when given."""
+        """(2, H, W) float32 CGM: count and mean z (nearest z by the spec's ``cell_depth``); written into ``out``
+        when given."""
         if out is None:
             out = np.empty(self.spec.shape, dtype=np.float32)
+        nearest = self.spec.nearest
         if self.backend == "reference":
-            out[...] = reference.reference_finalize(self.count, self.sum_z)
+            out[...] = reference.reference_finalize(self.count, self.sum_z, self.min_z, nearest)
         else:
-            _native().finalize(self.count, self.sum_z, out)
+            _native().finalize(self.count, self.sum_z, self.min_z, out, nearest)
         return out
 
 
@@ -152,8 +160,9 @@ def collision_grid_map(points: np.ndarray, spec: GridSpec = GridSpec(), backend:
         backend: "native" (C++ kernel) or "reference" (NumPy).
 
     Returns:
-        (2, H, W) float32: channel 0 the number of points per cell, channel 1 their mean z in metres (0 where
-        the cell is empty). H runs along y, W along x.
+        (2, H, W) float32: channel 0 the number of points per cell, channel 1 their mean z in metres, or their
+        smallest z where ``spec.cell_depth`` is ``"nearest"`` (0 where the cell is empty). H runs along y, W
+        along x.
     """
     _check_backend(backend)
     points = check_points(points)

@@ -9,8 +9,10 @@ clamping probabilities 0.12 and 0.97).
 
 What the CNN is fed: ``FusedCGM.cgm()``, a (2, H, W) float32 array whose channel 0 is the clamped log-odds
 (0 = never hit, > 0 = occupied evidence) and channel 1 the (decay-weighted) mean depth z in metres of the points
-that fell in the cell (0 where none). A single-frame CGM has hit counts in channel 0 instead; a model's config
-records which of the two it was trained on, with its normalisation.
+that fell in the cell (0 where none); for a spec whose ``cell_depth`` is ``"nearest"``, the (decay-weighted) mean
+over the frames that hit the cell of each frame's nearest z there (a minimum over all frames would never forget a
+head that withdrew, nor average out the sensor's noise). A single-frame CGM has hit counts in channel 0 instead; a
+model's config records which of the two it was trained on, with its normalisation.
 """
 
 from __future__ import annotations
@@ -105,6 +107,8 @@ class FusedCGM:
         self.log_odds = np.zeros(shape, dtype=np.float64)
         self._weight = np.zeros(shape, dtype=np.float64)  # decayed point count per cell
         self._sum_z = np.zeros(shape, dtype=np.float64)  # decayed z sum per cell, metres
+        self._near_weight = np.zeros(shape, dtype=np.float64)  # decayed number of frames that hit the cell
+        self._near_sum = np.zeros(shape, dtype=np.float64)  # decayed sum of those frames' nearest z, metres
         self.frames = 0
 
     def _map_from_sensor(self, world_from_sensor: np.ndarray | None) -> np.ndarray | None:
@@ -122,6 +126,8 @@ class FusedCGM:
             self.log_odds *= keep
             self._weight *= keep
             self._sum_z *= keep
+            self._near_weight *= keep
+            self._near_sum *= keep
         increment = cfg.hit * (acc.count if cfg.per_point else hit)
         self.log_odds += increment
         if cfg.miss:
@@ -129,6 +135,8 @@ class FusedCGM:
         np.clip(self.log_odds, cfg.clamp_min, cfg.clamp_max, out=self.log_odds)
         self._weight += acc.count
         self._sum_z += acc.sum_z
+        self._near_weight += hit
+        self._near_sum += np.where(hit, acc.min_z, 0.0)
         self.frames += 1
 
     def integrate(self, points: np.ndarray, world_from_sensor: np.ndarray | None = None) -> None:
@@ -172,6 +180,17 @@ class FusedCGM:
         out[w] = (self._sum_z[w] / self._weight[w]).astype(np.float32)
         return out
 
+    @property
+    def nearest_depth(self) -> np.ndarray:
+        """(H, W) float32 decay-weighted mean over the frames that hit each cell of the frame's nearest z there,
+        metres (0 where no point fell)."""
+        out = np.zeros(self.log_odds.shape, dtype=np.float32)
+        w = self._near_weight > 0
+        out[w] = (self._near_sum[w] / self._near_weight[w]).astype(np.float32)
+        return out
+
     def cgm(self) -> np.ndarray:
-        """(2, H, W) float32: clamped log-odds and mean depth (metres): what the CNN is fed."""
-        return np.stack([self.log_odds.astype(np.float32), self.mean_depth])
+        """(2, H, W) float32: clamped log-odds and the depth channel (metres; mean, or nearest by the spec's
+        ``cell_depth``): what the CNN is fed."""
+        depth = self.nearest_depth if self.spec.nearest else self.mean_depth
+        return np.stack([self.log_odds.astype(np.float32), depth])

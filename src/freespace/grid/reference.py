@@ -19,11 +19,12 @@ def _cell(values: np.ndarray, lo: float, res: float, n: int) -> np.ndarray:
     return idx
 
 
-def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
-    """Count and z-sum per cell of (N, 3) points (metres, sensor frame).
+def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Count, z-sum and smallest z per cell of (N, 3) points (metres, sensor frame).
 
     Returns:
-        count: (H, W) int64; sum_z: (H, W) float64, summed in point order.
+        count: (H, W) int64; sum_z: (H, W) float64, summed in point order; min_z: (H, W) float64, +inf where
+        the cell is empty.
     """
     p = np.asarray(points, dtype=np.float64)
     keep = spec.contains(p)  # NaN rows drop out here
@@ -32,21 +33,30 @@ def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray
     flat = _cell(y, spec.y_min, spec.resolution, h) * w + _cell(x, spec.x_min, spec.resolution, w)
     count = np.bincount(flat, minlength=h * w).reshape(h, w)
     sum_z = np.bincount(flat, weights=z, minlength=h * w).reshape(h, w)
-    return count, sum_z
+    min_z = np.full(h * w, np.inf)
+    np.minimum.at(min_z, flat, z)
+    return count, sum_z, min_z.reshape(h, w)
 
 
-def reference_finalize(count: np.ndarray, sum_z: np.ndarray) -> np.ndarray:
-    """(2, H, W) float32: channel 0 count, channel 1 mean z (0 where empty)."""
+def reference_finalize(
+    count: np.ndarray, sum_z: np.ndarray, min_z: np.ndarray | None = None, nearest: bool = False
+) -> np.ndarray:
+    """(2, H, W) float32: channel 0 count, channel 1 mean z, or ``min_z`` with ``nearest`` (0 where empty)."""
     out = np.zeros((2, *count.shape), dtype=np.float32)
     out[0] = count
     hit = count > 0
-    out[1][hit] = (sum_z[hit] / count[hit]).astype(np.float32)
+    if nearest:
+        if min_z is None:
+            raise ValueError("nearest needs min_z")
+        out[1][hit] = min_z[hit].astype(np.float32)
+    else:
+        out[1][hit] = (sum_z[hit] / count[hit]).astype(np.float32)
     return out
 
 
 def reference_cgm(points: np.ndarray, spec: GridSpec) -> np.ndarray:
-    """CGM of (N, 3) float32/float64 points (metres): (2, H, W) float32."""
-    return reference_finalize(*reference_accumulate(points, spec))
+    """CGM of (N, 3) float32/float64 points (metres): (2, H, W) float32, channel 1 by ``spec.cell_depth``."""
+    return reference_finalize(*reference_accumulate(points, spec), nearest=spec.nearest)
 
 
 def reference_depth_points(

@@ -4,6 +4,11 @@ Conventions (sensor frame, metres): x right, y down, z forward. A CGM is laid ou
 W along x. A point (x, y, z) counts when ``x_min <= x < x_max``, ``y_min <= y < y_max`` and
 ``z_min < z <= z_max``; its cell is ``ix = floor((x - x_min) / res)``, ``iy = floor((y - y_min) / res)``
 (computed in float64; a point just below ``x_max`` whose quotient rounds up to W is put in the last cell).
+
+Channel 0 of a CGM is the number of points per cell; channel 1 their depth, by ``cell_depth``: ``"mean"`` (the
+paper's: the mean z of the cell's points) or ``"nearest"`` (their smallest z, the point nearest the sensor: a nose
+tip keeps its depth where the mean would blend it with the rail or the head behind it in the same cell). Both are
+0 where the cell is empty.
 """
 
 from __future__ import annotations
@@ -17,6 +22,9 @@ from freespace.core.errors import FreespaceInputError
 #: Cells per axis above which a spec is refused (a 1e5 x 1e5 map would be 80 GB).
 MAX_CELLS_PER_AXIS = 20_000
 
+#: What channel 1 of a CGM holds per cell (module docstring).
+CELL_DEPTHS: tuple[str, ...] = ("mean", "nearest")
+
 
 @dataclass(frozen=True)
 class GridSpec:
@@ -27,6 +35,7 @@ class GridSpec:
         y_min, y_max: extent along y (down), metres; half-open ``[y_min, y_max)``.
         z_min, z_max: depth range (forward), metres; ``(z_min, z_max]``.
         resolution: cell edge, metres; the x and y extents must be whole multiples of it.
+        cell_depth: channel 1 per cell, ``"mean"`` z (the paper's) or ``"nearest"`` (smallest) z of its points.
     """
 
     x_min: float = -0.75
@@ -36,9 +45,14 @@ class GridSpec:
     z_min: float = 0.0
     z_max: float = 2.0
     resolution: float = 0.01
+    cell_depth: str = "mean"
 
     def __post_init__(self) -> None:
+        if self.cell_depth not in CELL_DEPTHS:
+            raise FreespaceInputError(f"GridSpec.cell_depth must be one of {CELL_DEPTHS}, got {self.cell_depth!r}")
         for f in fields(self):
+            if f.name == "cell_depth":
+                continue
             value = getattr(self, f.name)
             if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
                 raise FreespaceInputError(f"GridSpec.{f.name} must be a finite number, got {value!r}")
@@ -77,8 +91,18 @@ class GridSpec:
         """(C, H, W) of a CGM made with this spec."""
         return (2, self.height, self.width)
 
-    def to_dict(self) -> dict[str, float]:
-        return asdict(self)
+    @property
+    def nearest(self) -> bool:
+        """Whether channel 1 is each cell's nearest (smallest) z rather than the mean."""
+        return self.cell_depth == "nearest"
+
+    def to_dict(self) -> dict[str, float | str]:
+        """The fields as a JSON-ready dict; ``cell_depth`` only where it is not the paper's ``"mean"`` (so the
+        specs of earlier files and checkpoints read and write the same bytes)."""
+        out = asdict(self)
+        if self.cell_depth == "mean":
+            del out["cell_depth"]
+        return out
 
     @classmethod
     def from_dict(cls, data: Any) -> GridSpec:
