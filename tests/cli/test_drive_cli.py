@@ -103,6 +103,19 @@ def test_train_resume_continues_the_run(tiny, config, tmp_path, capsys):
     assert "3/3 iterations" in capsys.readouterr().out
 
 
+def test_train_stop_after_then_resume_keeps_the_schedule(tiny, config, tmp_path, capsys):
+    out = tmp_path / "parts"
+    args = ["drive", "train", "--config", str(config), "--data", str(tiny), "--out", str(out), "--no-val"]
+    assert main([*args, "--iterations", "4", "--stop-after", "2"]) == 0
+    meta = json.loads((out / "model.json").read_text())["metadata"]
+    assert meta["iteration"] == 2 and meta["max_iterations"] == 4
+    assert "2/4 iterations" in capsys.readouterr().out
+    assert main([*args, "--iterations", "4", "--resume"]) == 0  # the same schedule, from iteration 2 on
+    assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 4
+    assert "4/4 iterations" in capsys.readouterr().out
+    assert main([*args, "--iterations", "4", "--stop-after", "0"]) == 2
+
+
 def test_train_on_two_folders_reads_every_frame(tiny, config, tmp_path, capsys):
     other = write_bdd(tmp_path / "other", n_train=3, n_val=0, seed=1)
     for split in ("val",):  # a folder without a val split: the first folder's val frames are scored

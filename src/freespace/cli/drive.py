@@ -70,6 +70,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--init", metavar="CKPT", help="start from this local checkpoint (fine-tuning, same classes)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
     t.add_argument("--iterations", type=int, metavar="N", help="SGD steps (overrides the config's iterations/epochs)")
+    t.add_argument(
+        "--stop-after",
+        type=int,
+        metavar="N",
+        help="stop with a checkpoint once N steps of the schedule are done (--resume goes on; for long runs in parts)",
+    )
     t.add_argument("--batch-size", type=int, metavar="B", help="global batch (overrides the config)")
     t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
     t.add_argument("--workers", type=int, metavar="W", help="DataLoader workers (overrides the config)")
@@ -231,7 +237,7 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.segmentation import SegTrainConfig, distributed_env, train_segmentation
 
     config = load_train_config(args.config) if args.config else SegTrainConfig()
-    for name in ("iterations", "batch_size", "threads"):
+    for name in ("iterations", "batch_size", "threads", "stop_after"):
         _positive(f"--{name.replace('_', '-')}", getattr(args, name))
     _positive("--workers", args.workers, 0)
     _positive("--seed", args.seed, 0)
@@ -285,6 +291,7 @@ def run_train(args: argparse.Namespace) -> int:
         device=args.device,
         metadata=metadata,
         log=log,
+        stop_after=args.stop_after,
     )
     if env.is_main:
         val_metrics = result.metrics.get("val") or {}
