@@ -98,6 +98,9 @@ def test_bench_prints_figures(capsys):
     assert result["frame"] == "848x480" and [r["input"] for r in result["rows"]] == ["scene-like", "uniform noise"]
     for r in result["rows"]:
         assert r["points"] == 848 * 480 and r["native_points_per_s"] > 0 and r["points_ratio"] > 0
+    assert result["cell_depth"] == "mean"
+    assert main(["bench", "cgm", "--min-time", "0.01", "--all-cores", "--json", "--cell-depth", "nearest"]) == 0
+    assert json.loads(capsys.readouterr().out)["cell_depth"] == "nearest"
 
 
 def test_encoding_is_deterministic():

@@ -18,6 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from freespace.cli import EXIT_OK
+from freespace.cli.options import add_cell_depth_option
 
 if TYPE_CHECKING:
     import torch
@@ -35,6 +36,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     c.add_argument("--min-time", type=float, default=0.4, metavar="S", help="seconds per measurement")
     c.add_argument("--all-cores", action="store_true", help="do not pin the process to one core")
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    add_cell_depth_option(c)
     c.set_defaults(run=run_cgm)
     r = bs.add_parser("predict", help="ms per frame of collision prediction (depth -> CGM -> CGMNet), float32 vs int8")
     r.add_argument(
@@ -81,12 +83,13 @@ def frames(seed: int) -> dict[str, np.ndarray]:
     return {"scene-like": scene, "uniform noise": noise}
 
 
-def measure(seed: int, min_time: float) -> dict:
+def measure(seed: int, min_time: float, cell_depth: str = "mean") -> dict:
     from freespace.core.camera import PRESETS
-    from freespace.grid import collision_grid_map, depth_to_cgm
+    from freespace.grid import GridSpec, collision_grid_map, depth_to_cgm
     from freespace.grid.reference import reference_depth_points
 
     intr = PRESETS["d435-848x480"]
+    spec = GridSpec(cell_depth=cell_depth)
     rows = []
     for kind, depth in frames(seed).items():
         # The cloud of the same frame, every pixel a point (invalid pixels as NaN rows), float32 as sensors give.
@@ -94,10 +97,10 @@ def measure(seed: int, min_time: float) -> dict:
         pts = np.full((n, 3), np.nan, dtype=np.float32)
         valid = depth.reshape(-1) != 0
         pts[valid] = reference_depth_points(depth, intr, 0.001).astype(np.float32)
-        t_ref = best_time(lambda p=pts: collision_grid_map(p, backend="reference"), min_time)
-        t_nat = best_time(lambda p=pts: collision_grid_map(p, backend="native"), min_time)
-        d_ref = best_time(lambda d=depth: depth_to_cgm(d, intr, backend="reference"), min_time)
-        d_nat = best_time(lambda d=depth: depth_to_cgm(d, intr, backend="native"), min_time)
+        t_ref = best_time(lambda p=pts: collision_grid_map(p, spec, backend="reference"), min_time)
+        t_nat = best_time(lambda p=pts: collision_grid_map(p, spec, backend="native"), min_time)
+        d_ref = best_time(lambda d=depth: depth_to_cgm(d, intr, spec, backend="reference"), min_time)
+        d_nat = best_time(lambda d=depth: depth_to_cgm(d, intr, spec, backend="native"), min_time)
         rows.append(
             {
                 "input": kind,
@@ -111,7 +114,7 @@ def measure(seed: int, min_time: float) -> dict:
                 "depth_ratio": d_ref / d_nat,
             }
         )
-    return {"frame": f"{intr.width}x{intr.height}", "rows": rows}
+    return {"frame": f"{intr.width}x{intr.height}", "cell_depth": cell_depth, "rows": rows}
 
 
 def _pin(all_cores: bool) -> int | None:
@@ -125,13 +128,16 @@ def _pin(all_cores: bool) -> int | None:
 
 def run_cgm(args: argparse.Namespace) -> int:
     pinned = _pin(args.all_cores)
-    result = measure(args.seed, args.min_time)
+    result = measure(args.seed, args.min_time, args.cell_depth or "mean")
     result["pinned_cpu"] = pinned
     if args.json:
         print(json.dumps(result))
         return EXIT_OK
     where = f"one core (CPU {pinned})" if pinned is not None else "all cores"
-    print(f"freespace bench cgm: {result['frame']} frames, {where}, best of 3 rounds")
+    print(
+        f"freespace bench cgm: {result['frame']} frames, channel 1 the {result['cell_depth']} z, {where}, "
+        "best of 3 rounds"
+    )
     print(f"{'input':<16}{'path':<20}{'reference':>16}{'native':>16}{'ratio':>9}")
     for r in result["rows"]:
         print(

@@ -19,7 +19,7 @@ What the file holds::
                 freespace.input_scale   "255" for images: feed pixel / 255; "1" for grids: raw values
                 freespace.normalisation prose: what the model does to its input inside, and what not to do outside
                 freespace.config        JSON of the model config
-                freespace.grid          JSON GridSpec (CGMNet only: the region and resolution of its CGMs)
+                freespace.grid          JSON GridSpec (CGMNet only: region, resolution, cell depth of its CGMs)
                 freespace.side_inputs   JSON list of the inputs after "input" ([] for most models)
                 freespace.torch_version, freespace.freespace_version
                 ...                     plus the caller's ``metadata`` keys, verbatim

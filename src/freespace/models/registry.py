@@ -154,7 +154,15 @@ def create_model(name: str, config: Any = None, **overrides: Any) -> nn.Module:
 
 
 def config_to_dict(config: Any) -> dict[str, Any]:
-    """A config as a JSON-ready dict (nested dataclasses such as GridSpec become dicts, tuples stay sequences)."""
+    """A config as a JSON-ready dict (nested dataclasses become dicts, a GridSpec by its own ``to_dict``, tuples
+    stay sequences)."""
     if not dataclasses.is_dataclass(config) or isinstance(config, type):
         raise FreespaceInputError(f"a model config is a dataclass instance, got {type(config).__qualname__}")
-    return dataclasses.asdict(config)
+    from freespace.grid.spec import GridSpec
+
+    out = dataclasses.asdict(config)
+    for f in dataclasses.fields(config):
+        value = getattr(config, f.name)
+        if isinstance(value, GridSpec):
+            out[f.name] = value.to_dict()
+    return out
