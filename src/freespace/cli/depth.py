@@ -20,6 +20,8 @@ from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, folders_with_split, refuse_repeated_folders
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
+FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inverse depth; twice the time)"
+
 
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("depth", help="metric monocular depth of road images: train, evaluate, predict")
@@ -66,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument(
         "--flip-average",
         action="store_true",
-        help="average each prediction with the mirrored image's (in inverse depth; twice the time)",
+        help=FLIP_AVERAGE_HELP,
     )
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR")
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
@@ -84,7 +86,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument(
         "--flip-average",
         action="store_true",
-        help="average each prediction with the mirrored image's (in inverse depth; twice the time)",
+        help=FLIP_AVERAGE_HELP,
     )
     r.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     r.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")

@@ -28,8 +28,8 @@ from freespace.geometry.camera import RoadCamera
 from freespace.geometry.ground import _check_camera, _check_max_distance, ground_distance, pixel_to_ground
 
 #: Default far limit of the free distance ahead and of the bird's-eye polygon, metres. The flat-ground model puts
-#: rows just below the horizon hundreds of metres away, where one pixel spans tens of metres and a small pitch
-#: error moves the point without bound; 100 m is beyond a car's stopping distance at motorway speed.
+#: rows just below the horizon hundreds of metres away, where one pixel spans tens of metres and a tenth of a
+#: degree of pitch moves the point by hundreds; 100 m is beyond a car's stopping distance at motorway speed.
 DEFAULT_MAX_DISTANCE_M = 100.0
 
 #: Default ego corridor width, metres: a passenger car's width (about 1.8 m without mirrors).
