@@ -14,10 +14,13 @@ nanobind_add_module(_native NB_STATIC
   src/native/module.cpp
   src/native/cgm.cpp
   src/native/plane.cpp
+  src/native/cgmnet.cpp
   src/native/lzf.cpp)
 target_include_directories(_native PRIVATE src/native)
 # Bit-exact agreement with the NumPy reference needs IEEE arithmetic: no FMA contraction, no fast-math.
 if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
   target_compile_options(_native PRIVATE -O3 -ffp-contract=off -fno-fast-math -Wall -Wextra)
 endif()
+# The network kernels match torch to rounding, not to the bit: let them contract multiply-adds to FMA.
+set_source_files_properties(src/native/cgmnet.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=fast")
 install(TARGETS _native LIBRARY DESTINATION freespace)

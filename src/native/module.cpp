@@ -5,15 +5,19 @@
 #include <nanobind/stl/string.h>
 #include <nanobind/stl/pair.h>
 #include <nanobind/stl/tuple.h>
+#include <nanobind/stl/vector.h>
+#include <nanobind/stl/optional.h>
 
 #include <cmath>
 #include <cstdint>
 #include <limits>
+#include <optional>
 #include <stdexcept>
 #include <string>
 #include <tuple>
 
 #include "cgm.hpp"
+#include "cgmnet.hpp"
 
 namespace nb = nanobind;
 using namespace freespace;
@@ -316,10 +320,123 @@ nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn s
     return nb::make_tuple(fit.a, fit.b, fit.c, fit.support, fit.cells);
 }
 
+
+// A float32 C-contiguous array of exactly `shape`, checked; its data.
+const float* f32_array(const AnyIn& a, const char* name, std::initializer_list<std::int64_t> shape) {
+    std::string want = "(";
+    std::size_t i = 0;
+    bool ok = a.ndim() == shape.size();
+    for (std::int64_t s : shape) {
+        want += (i ? ", " : "") + std::to_string(s);
+        if (ok && static_cast<std::int64_t>(a.shape(i)) != s) ok = false;
+        ++i;
+    }
+    want += shape.size() == 1 ? ",)" : ")";
+    if (!ok) throw std::invalid_argument(std::string(name) + " must have shape " + want + ", got " + shape_str(a));
+    if (a.dtype() != nb::dtype<float>()) throw nb::type_error((std::string(name) + " must be float32").c_str());
+    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+    return static_cast<const float*>(a.data());
+}
+
+// (log1p, depth_reference 0/1/2, clip, clip_lo, clip_hi, mean0, mean1, std0, std1)
+using NormTuple = std::tuple<bool, std::int64_t, bool, double, double, double, double, double, double>;
+
+CGMNetEngine* make_engine(std::int64_t height, std::int64_t width, const NormTuple& nt, AnyIn w1, AnyIn b1,
+                          AnyIn w2, AnyIn b2, AnyIn fc1_w, AnyIn fc1_b, AnyIn fc2_w, AnyIn fc2_b, bool int8) {
+    CGMNetNorm n;
+    n.log1p = std::get<0>(nt);
+    n.depth_reference = static_cast<int>(std::get<1>(nt));
+    n.clip = std::get<2>(nt);
+    n.clip_lo = static_cast<float>(std::get<3>(nt));
+    n.clip_hi = static_cast<float>(std::get<4>(nt));
+    n.mean[0] = static_cast<float>(std::get<5>(nt));
+    n.mean[1] = static_cast<float>(std::get<6>(nt));
+    n.std_[0] = static_cast<float>(std::get<7>(nt));
+    n.std_[1] = static_cast<float>(std::get<8>(nt));
+    if (std::get<1>(nt) < 0 || std::get<1>(nt) > 2) throw std::invalid_argument("depth_reference must be 0, 1 or 2");
+    if (!(n.std_[0] > 0) || !(n.std_[1] > 0) || !std::isfinite(n.mean[0]) || !std::isfinite(n.mean[1]) ||
+        !std::isfinite(n.std_[0]) || !std::isfinite(n.std_[1]))
+        throw std::invalid_argument("normalisation: finite means and positive finite stds");
+    if (n.clip && !(n.clip_lo < n.clip_hi)) throw std::invalid_argument("depth clip must be lo < hi");
+    if (height < 10 || width < 10 || height > kMaxCells || width > kMaxCells)
+        throw std::invalid_argument("the grid must be 10 to 20000 cells a side");
+    if (w1.ndim() != 4 || w2.ndim() != 4 || fc1_w.ndim() != 2 || fc2_w.ndim() != 2)
+        throw std::invalid_argument("conv weights must be 4-D, fc weights 2-D");
+    const auto c1 = static_cast<std::int64_t>(w1.shape(0));
+    const auto c2 = static_cast<std::int64_t>(w2.shape(0));
+    const auto hidden = static_cast<std::int64_t>(fc1_w.shape(0));
+    const auto classes = static_cast<std::int64_t>(fc2_w.shape(0));
+    const std::int64_t h2 = ((height - 2) / 2 - 2) / 2, w2s = ((width - 2) / 2 - 2) / 2;
+    const float* pw1 = f32_array(w1, "conv1 weight", {c1, 2, 3, 3});
+    const float* pb1 = f32_array(b1, "conv1 bias", {c1});
+    const float* pw2 = f32_array(w2, "conv2 weight", {c2, c1, 3, 3});
+    const float* pb2 = f32_array(b2, "conv2 bias", {c2});
+    const float* pf1 = f32_array(fc1_w, "fc1 weight", {hidden, c2 * h2 * w2s});
+    const float* pfb1 = f32_array(fc1_b, "fc1 bias", {hidden});
+    const float* pf2 = f32_array(fc2_w, "fc2 weight", {classes, hidden});
+    const float* pfb2 = f32_array(fc2_b, "fc2 bias", {classes});
+    nb::gil_scoped_release release;
+    return new CGMNetEngine(height, width, n, c1, pw1, pb1, c2, pw2, pb2, hidden, pf1, pfb1, classes, pf2, pfb2,
+                            int8);
+}
+
+const float* engine_inputs(const CGMNetEngine& e, const AnyIn& cgm, const std::optional<AnyIn>& reference,
+                           const float** ref) {
+    const float* x = f32_array(cgm, "cgm", {2, e.height(), e.width()});
+    *ref = nullptr;
+    if (reference.has_value()) *ref = f32_array(*reference, "reference", {e.height(), e.width()});
+    return x;
+}
+
+std::pair<std::vector<float>, std::int64_t> engine_forward(const CGMNetEngine& e, AnyIn cgm,
+                                                           std::optional<AnyIn> reference) {
+    const float* ref;
+    const float* x = engine_inputs(e, cgm, reference, &ref);
+    if (e.needs_reference() && ref == nullptr) throw std::invalid_argument("this network needs the fence-plane reference map");
+    std::vector<float> logits(static_cast<std::size_t>(e.classes()));
+    std::int64_t rows;
+    {
+        nb::gil_scoped_release release;
+        rows = e.forward(x, ref, logits.data());
+    }
+    return {logits, rows};
+}
+
+void engine_features(const CGMNetEngine& e, AnyIn cgm, std::optional<AnyIn> reference, AnyOut out) {
+    const float* ref;
+    const float* x = engine_inputs(e, cgm, reference, &ref);
+    if (e.needs_reference() && ref == nullptr) throw std::invalid_argument("this network needs the fence-plane reference map");
+    if (out.ndim() != 1 || static_cast<std::int64_t>(out.shape(0)) != e.feature_count() ||
+        out.dtype() != nb::dtype<float>() || !is_c_contig(out))
+        throw std::invalid_argument("out must be a contiguous float32 array of " + std::to_string(e.feature_count()));
+    auto* o = static_cast<float*>(out.data());
+    nb::gil_scoped_release release;
+    e.features(x, ref, o);
+}
+
+void engine_set_reference(CGMNetEngine& e, AnyIn r) {
+    const float* p = f32_array(r, "reference vector", {e.feature_count()});
+    nb::gil_scoped_release release;
+    e.set_reference(p);
+}
+
 }  // namespace
 
 NB_MODULE(_native, m) {
     m.doc() = "freespace native kernels: Collision Grid Map accumulation, the fence-plane vote, LZF decompression.";
+    nb::class_<CGMNetEngine>(m, "CGMNetEngine")
+        .def(nb::new_(&make_engine), nb::arg("height"), nb::arg("width"), nb::arg("norm"), nb::arg("conv1_w"),
+             nb::arg("conv1_b"), nb::arg("conv2_w"), nb::arg("conv2_b"), nb::arg("fc1_w"), nb::arg("fc1_b"),
+             nb::arg("fc2_w"), nb::arg("fc2_b"), nb::arg("int8"),
+             "CGMNet batch-1 inference from its float32 weights in torch's layout (fc1 kept float32 or int8).")
+        .def("forward", &engine_forward, nb::arg("cgm"), nb::arg("reference").none() = nb::none(),
+             "(logits, FC 1 weight rows read) of one raw (2, H, W) float32 CGM")
+        .def("features", &engine_features, nb::arg("cgm"), nb::arg("reference").none(), nb::arg("out"),
+             "the features entering FC 1, torch's flatten order, into out")
+        .def("set_reference", &engine_set_reference, nb::arg("vector"),
+             "FC 1's reference vector (features, torch order): rows where a feature equals it are skipped")
+        .def_prop_ro("feature_count", &CGMNetEngine::feature_count)
+        .def_prop_ro("int8", &CGMNetEngine::int8);
     m.def("accumulate_points", &py_accumulate_points, nb::arg("points"), nb::arg("grid"), nb::arg("count"),
           nb::arg("sum_z"), nb::arg("min_z"),
           "Bin (N, 3) float32/float64 points into count (H, W) uint32, sum_z (H, W) float64 and min_z (H, W) "

@@ -13,14 +13,22 @@
 
 namespace freespace {
 
-bool plane_vote(const double* x, const double* y, const double* z, std::int64_t n, const double* b,
-                std::int64_t n_b, const double* c, std::int64_t n_c, double lo, double bin_m, std::int64_t n_bins,
-                std::int64_t* votes_out, std::int64_t* slope_out) {
+// AVX2 where the CPU has it, as cgm.cpp's pass 1 (same IEEE results: no FMA contraction, CMakeLists.txt).
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define FREESPACE_VOTE_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#else
+#define FREESPACE_VOTE_CLONES
+#endif
+
+FREESPACE_VOTE_CLONES bool plane_vote(const double* x, const double* y, const double* z, std::int64_t n,
+                                      const double* b, std::int64_t n_b, const double* c, std::int64_t n_c,
+                                      double lo, double bin_m, std::int64_t n_bins, std::int64_t* votes_out,
+                                      std::int64_t* slope_out) {
     // Four interleaved histograms: the fence's cells fall in one bin, and one counter incremented back to back
     // would serialise on its memory; the four are summed before the scan.
     const auto nbins = static_cast<std::size_t>(n_bins);
     std::vector<std::int32_t> hist(4 * nbins);
-    std::vector<double> q(static_cast<std::size_t>(n)), zb(static_cast<std::size_t>(n));
+    std::vector<double> zb(static_cast<std::size_t>(n));
     std::vector<std::int32_t> k(static_cast<std::size_t>(n));
     const double top = static_cast<double>(n_bins);
     for (std::int64_t j = 0; j + 1 < n_bins; ++j) {
@@ -32,17 +40,17 @@ bool plane_vote(const double* x, const double* y, const double* z, std::int64_t 
         for (std::int64_t i = 0; i < n; ++i) zb[i] = z[i] - bb * x[i];  // the first step of every c's residual
         for (std::int64_t ic = 0; ic < n_c; ++ic) {
             const double cc = c[ic];
-            // Three simple loops, each of which the compiler vectorises: residual bins, their range, the cast.
-            for (std::int64_t i = 0; i < n; ++i) q[i] = (zb[i] - cc * y[i] - lo) / bin_m;
-            double q_min = q[0], q_max = q[0], q_sum = 0.0;
+            // One loop that vectorises: the residual's bin, whether it lies in the bins (NaN fails both
+            // compares), and the cast (toward zero, as astype), of 0 where it does not, so that every cast is
+            // defined. (A running min, max and sum here was a serial chain of additions: half the fit's time.)
+            int inside = 1;
             for (std::int64_t i = 0; i < n; ++i) {
-                q_min = q[i] < q_min ? q[i] : q_min;
-                q_max = q[i] > q_max ? q[i] : q_max;
-                q_sum += q[i];
+                const double qi = (zb[i] - cc * y[i] - lo) / bin_m;
+                const int ok = (qi > -1.0) & (qi < top);
+                inside &= ok;
+                k[i] = static_cast<std::int32_t>(ok ? qi : 0.0);
             }
-            // a residual outside the bins (or NaN, which the sum carries) is refused
-            if (!(q_min > -1.0) || !(q_max < top) || !std::isfinite(q_sum)) return false;
-            for (std::int64_t i = 0; i < n; ++i) k[i] = static_cast<std::int32_t>(q[i]);  // toward zero, as astype
+            if (!inside) return false;  // a residual outside the bins, or NaN, is refused
             std::fill(hist.begin(), hist.end(), 0);
             std::int64_t i = 0;
             for (; i + 4 <= n; i += 4) {
@@ -100,16 +108,18 @@ void axis_slopes(const double* z, std::int64_t n, std::int64_t m, std::int64_t s
 }
 
 // One step of 4-neighbour dilation of an (h, w) mask.
+// Written as an OR of the shifted rows, with no branch, so that it vectorises (masks hold 0 or 1).
 void dilate(const std::vector<std::uint8_t>& in, std::int64_t h, std::int64_t w, std::vector<std::uint8_t>& out) {
-    out = in;
-    for (std::int64_t i = 0; i < h; ++i)
-        for (std::int64_t j = 0; j < w; ++j) {
-            if (!in[i * w + j]) continue;
-            if (i > 0) out[(i - 1) * w + j] = 1;
-            if (i + 1 < h) out[(i + 1) * w + j] = 1;
-            if (j > 0) out[i * w + j - 1] = 1;
-            if (j + 1 < w) out[i * w + j + 1] = 1;
-        }
+    out.resize(in.size());
+    for (std::int64_t i = 0; i < h; ++i) {
+        const std::uint8_t* row = in.data() + i * w;
+        const std::uint8_t* up = i > 0 ? row - w : row;
+        const std::uint8_t* down = i + 1 < h ? row + w : row;
+        std::uint8_t* o = out.data() + i * w;
+        for (std::int64_t j = 0; j < w; ++j) o[j] = row[j] | up[j] | down[j];
+        for (std::int64_t j = 1; j < w; ++j) o[j] |= row[j - 1];
+        for (std::int64_t j = 0; j + 1 < w; ++j) o[j] |= row[j + 1];
+    }
 }
 
 }  // namespace
@@ -145,7 +155,7 @@ bool lsq_plane(const double* x, const double* y, const double* z, const std::uin
     return std::isfinite(*a) && std::isfinite(*b) && std::isfinite(*c);
 }
 
-int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, const double* xs,
+FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, const double* xs,
               const double* ys, const double* sb, std::int64_t n_b, const double* sc, std::int64_t n_c,
               const double* corners, const PlaneFitParams& p, PlaneFit* out) {
     const std::int64_t cells = h * w;
@@ -261,15 +271,17 @@ int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h,
         if (same) continue;  // the same plane as a stronger candidate, refined to slightly other slopes
         seen.push_back(at);
         std::int64_t rows = 0, cols = 0;
+        // (bitwise, branch-free loops over the grid, so that they vectorise; masks hold 0 or 1)
         std::vector<std::uint8_t> col_hit(static_cast<std::size_t>(w), 0);
         for (std::int64_t i = 0; i < h; ++i) {
-            bool row_hit = false;
+            std::uint8_t row_hit = 0;
             for (std::int64_t j = 0; j < w; ++j) {
                 const std::int64_t q = i * w + j;
                 rel[q] = depth[q] - (a + b * xs[j] + c * ys[i]);
-                on_plane[q] = surface[q] && std::fabs(rel[q]) <= p.bin_m;
-                row_hit = row_hit || on_plane[q];
-                col_hit[j] = col_hit[j] || on_plane[q];
+                const std::uint8_t on = surface[q] & static_cast<std::uint8_t>(std::fabs(rel[q]) <= p.bin_m);
+                on_plane[q] = on;
+                row_hit |= on;
+                col_hit[j] |= on;
             }
             rows += row_hit;
         }
@@ -278,9 +290,9 @@ int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h,
         dilate(inner, h, w, grown);
         std::int64_t front = 0, behind = 0;
         for (std::int64_t q = 0; q < cells; ++q) {
-            if (!(grown[q] && !inner[q] && neighbours[q])) continue;
-            front += rel[q] < -p.front_m;
-            behind += rel[q] > p.front_m;
+            const std::int64_t ring = grown[q] & (inner[q] ^ 1) & neighbours[q];
+            front += ring & static_cast<std::int64_t>(rel[q] < -p.front_m);
+            behind += ring & static_cast<std::int64_t>(rel[q] > p.front_m);
         }
         const double score = double(rows * cols) * (1.0 - p.front_weight * double(front) / (double(front + behind) + 10.0));
         if (!have || score > best_score) {

@@ -171,12 +171,51 @@ def test_bench_predict_times_float32_and_int8_with_accuracy(runs, tiny, capsys, 
     ]
     assert main(args) == 0
     result = json.loads(capsys.readouterr().out)
-    names = ["float32", "int8", "onnxruntime float32", "onnxruntime int8"]
+    names = ["float32", "int8", "onnxruntime float32", "onnxruntime int8", "native float32", "native int8"]
     assert result["frame"] == "848x480" and [r["variant"] for r in result["rows"]] == names
     for r in result["rows"]:
         assert 0 < r["cgm_build"]["median_ms"] <= r["total"]["median_ms"]
         assert 0.0 <= r["test_accuracy"] <= 1.0 and 0 <= r["disagreements"] <= result["test_frames"]
     assert result["test_frames"] == 2 * 1 and 0 <= result["int8_disagreements"] <= result["test_frames"]
+    native = result["rows"][4]
+    assert native["disagreements"] == 0  # the same network to float rounding
+    assert native["fc1_rows"] == 33120 and 0 < native["fc1_rows_read"] < native["fc1_rows"]
+
+
+def test_native_engines_agree_with_torch_in_predict_and_eval(runs, tiny, tmp_path, capsys):
+    frames = []
+    for i, collision in enumerate((True, False, True)):
+        frame = barn_frame(40 + i, collision=collision)
+        from freespace.grid.reference import reference_depth_points
+
+        pts = reference_depth_points(frame.depth, frame.camera.intrinsics, frame.camera.depth_scale)
+        frames.append(tmp_path / f"f{i}.ply")
+        write_ply(frames[-1], pts.astype(np.float32))
+    for run in ("cgmnet", "cgmnet_sensor"):
+        got = {}
+        for engine in ("torch", "native", "native-int8"):
+            capsys.readouterr()
+            args = ["collision", "predict", "--checkpoint", str(runs / run), *map(str, frames), "--json"]
+            assert main([*args, "--engine", engine]) == 0
+            got[engine] = json.loads(capsys.readouterr().out)
+        for a, b in zip(got["torch"], got["native"], strict=True):
+            assert a["label"] == b["label"] and a["nearest"] == b["nearest"]
+            assert b["probability"] == pytest.approx(a["probability"], abs=1e-5)
+        for a, b in zip(got["torch"], got["native-int8"], strict=True):
+            assert b["probability"] == pytest.approx(a["probability"], abs=0.02)
+    capsys.readouterr()
+    paths = [str(runs / m) for m in ("cgmnet", "voxnet", "rule")]
+    evals = {}
+    for engine in ("torch", "native"):
+        assert (
+            main(["collision", "eval", "--checkpoint", *paths, "--data", str(tiny), "--json", "--engine", engine]) == 0
+        )
+        evals[engine] = json.loads(capsys.readouterr().out)
+    for a, b in zip(evals["torch"], evals["native"], strict=True):
+        assert a["accuracy"] == b["accuracy"] and a["confusion_figure13"] == b["confusion_figure13"]
+    with pytest.raises(SystemExit) as exc:
+        main(["collision", "predict", "--checkpoint", str(runs / "cgmnet"), str(frames[0]), "--engine", "gpu"])
+    assert exc.value.code == 2 and "invalid choice: 'gpu'" in capsys.readouterr().err
 
 
 def test_bench_predict_refuses_a_voxnet(runs, capsys):

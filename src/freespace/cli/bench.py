@@ -228,8 +228,10 @@ def measure_predict(
 ) -> dict:
     """Per-frame latency of z16 depth (480, 848) -> CGM (native) -> CGMNet -> P(collision), per variant.
 
-    Variants: torch float32, torch dynamic int8 (``quantize_dynamic_int8``), and when onnxruntime is installed
-    the network exported to ONNX, float32 and dynamically quantized int8 (one intra-op thread). Frames are
+    Variants: torch float32, torch dynamic int8 (``quantize_dynamic_int8``), when onnxruntime is installed
+    the network exported to ONNX, float32 and dynamically quantized int8 (one intra-op thread), and the C++
+    batch-1 kernel (:class:`~freespace.models.NativeCGMNet`) with FC 1 in float32 and in int8. Each row also
+    gives the FC 1 weight rows the native kernel read per frame (median), of the features entering FC 1. Frames are
     simulated D435 barn frames (both classes). With ``data``, every variant is also evaluated on the data set's
     test split (accuracy, and how often each disagrees with torch float32).
     """
@@ -238,7 +240,7 @@ def measure_predict(
     from freespace.core.errors import FreespaceInputError
     from freespace.eval.collision import CollisionModel, load_collision_model
     from freespace.grid import depth_to_cgm
-    from freespace.models import CGMNet, CGMNetConfig, quantize_dynamic_int8
+    from freespace.models import CGMNet, CGMNetConfig, NativeCGMNet, quantize_dynamic_int8
     from freespace.synth.barn import BarnConfig, barn_frame
 
     if n_frames < 1 or iters < 1:
@@ -256,13 +258,19 @@ def measure_predict(
     intr, scale = shots[0].camera.intrinsics, shots[0].camera.depth_scale
     variants = {"float32": model.net.eval(), "int8": quantize_dynamic_int8(model.net)}
     variants.update(_onnxruntime_variants(model.net, tmp_dir))
+    variants["native float32"] = NativeCGMNet(model.net, weights="float32")
+    variants["native int8"] = NativeCGMNet(model.net, weights="int8")
     rows = []
     with torch.inference_mode():
         for name, net in variants.items():
 
-            def predict(depth: np.ndarray, net=net) -> float:
-                cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
+            def classify(cgm: np.ndarray, net=net) -> float:
+                if isinstance(net, NativeCGMNet):  # numpy in and out, one map, as collision predict calls it
+                    return float(net.predict_proba(cgm)[1])
                 return float(torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)[0, 1])
+
+            def predict(depth: np.ndarray) -> float:
+                return classify(depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec))
 
             for shot in shots[: min(5, n_frames)]:  # warm up
                 predict(shot.depth)
@@ -272,11 +280,18 @@ def measure_predict(
                 t0 = time.perf_counter()
                 cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
                 t1 = time.perf_counter()
-                torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)
+                classify(cgm)
                 t2 = time.perf_counter()
                 build.append(t1 - t0)
                 total.append(t2 - t0)
             row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
+            if isinstance(net, NativeCGMNet):
+                rows_read = []
+                for shot in shots:
+                    net.logits(depth_to_cgm(shot.depth, intr, depth_scale=scale, spec=model.spec))
+                    rows_read.append(net.rows_read)
+                row["fc1_rows_read"] = float(np.median(rows_read))
+                row["fc1_rows"] = net.feature_count
             rows.append(row)
     result: dict = {
         "frame": f"{intr.width}x{intr.height}",
@@ -336,6 +351,12 @@ def run_predict(args: argparse.Namespace) -> int:
             f"{r['total']['p10_ms']:>9.2f}{r['total']['p90_ms']:>9.2f}{acc:>15}{differs:>9}"
         )
     print("(differs: test frames whose label differs from torch float32's)" if "test_frames" in result else "")
+    for r in result["rows"]:
+        if "fc1_rows_read" in r:
+            print(
+                f"{r['variant']}: FC 1 read {r['fc1_rows_read']:.0f} of {r['fc1_rows']} weight rows a frame (median; "
+                "the rest equal the empty map's features)"
+            )
     for r in result["rows"]:
         ms = r["total"]["median_ms"]
         print(

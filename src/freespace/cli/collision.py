@@ -14,6 +14,20 @@ from freespace.core.errors import FreespaceError, FreespaceInputError
 MODELS = ("cgmnet", "voxnet", "rule")
 
 
+def add_engine_option(p: argparse.ArgumentParser) -> None:
+    """``--engine``: what runs a CGMNet checkpoint (VoxNet and the rule run as they are)."""
+    from freespace.eval.collision import ENGINES
+
+    p.add_argument(
+        "--engine",
+        default="torch",
+        choices=ENGINES,
+        help="what runs a CGMNet: its torch module (default), or the C++ batch-1 kernel with FC 1 in float32 "
+        "(native: the same results to float rounding, faster a frame) or in int8 (native-int8: the fastest; "
+        "bench predict reports its accuracy); VoxNet and the rule run as they are",
+    )
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("collision", help="collision prediction: train, evaluate, predict")
     cs = p.add_subparsers(dest="collision_command", metavar="SUBCOMMAND")
@@ -90,12 +104,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--split", default="test", choices=("test", "train"))
     e.add_argument("--json", action="store_true", help="print one JSON array")
     e.add_argument("--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR")
+    add_engine_option(e)
     e.set_defaults(run=run_eval)
 
     r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
     r.add_argument("inputs", nargs="+", metavar="INPUT", help="clouds, depth images or folders of them")
     r.add_argument("--checkpoint", required=True, metavar="PATH")
     r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
+    add_engine_option(r)
     add_depth_options(r)
     r.set_defaults(run=run_predict)
 
@@ -198,7 +214,7 @@ def run_eval(args: argparse.Namespace) -> int:
     split = data.test if args.split == "test" else data.train
     results, models = [], {}
     for path in args.checkpoint:
-        model = load_collision_model(path)
+        model = load_collision_model(path, engine=args.engine)
         name = model.kind if model.kind not in models else f"{model.kind} ({path})"
         models[name] = model
         results.append(evaluate(model, split, name=name))
@@ -223,7 +239,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.grid import collision_grid_map
     from freespace.io import read_points
 
-    model = load_collision_model(args.checkpoint)
+    model = load_collision_model(args.checkpoint, engine=args.engine)
     rows, failed = [], 0
     for path in expand_inputs(args.inputs):
         try:

@@ -21,6 +21,8 @@ from freespace.grid import GridSpec, collision_grid_map
 from freespace.models.rule import FenceRule
 
 Kind = Literal["cgmnet", "voxnet", "rule"]
+Engine = Literal["torch", "native", "native-int8"]
+ENGINES: tuple[str, ...] = ("torch", "native", "native-int8")
 RULE_FILE = "rule.json"
 
 
@@ -36,6 +38,9 @@ class CollisionModel:
         info: the checkpoint's JSON (metadata, metrics, history).
         voxel_size: voxels per edge (VoxNet).
         path: where it was loaded from.
+        engine: what runs a CGMNet: "torch" (the module), "native" (the C++ batch-1 kernel,
+            :class:`~freespace.models.NativeCGMNet`, FC 1 in float32) or "native-int8" (FC 1 in int8). VoxNet and
+            the rule always run as they are.
     """
 
     kind: Kind
@@ -45,6 +50,16 @@ class CollisionModel:
     info: dict[str, Any] = field(default_factory=dict)
     voxel_size: int = 32
     path: str = ""
+    engine: Engine = "torch"
+    _runner: Any = field(default=None, repr=False, compare=False)
+
+    def __post_init__(self) -> None:
+        if self.engine not in ENGINES:
+            raise FreespaceInputError(f"engine must be one of {ENGINES}, got {self.engine!r}")
+        if self.engine != "torch" and self.kind == "cgmnet" and self.net is not None:
+            from freespace.models import NativeCGMNet
+
+            self._runner = NativeCGMNet(self.net, weights="int8" if self.engine == "native-int8" else "float32")
 
     def inputs_from_points(self, points: np.ndarray) -> np.ndarray:
         """The model's input for one cloud: a CGM (2, H, W) or a voxel grid (D, D, D)."""
@@ -74,17 +89,23 @@ class CollisionModel:
         x = torch.from_numpy(np.ascontiguousarray(inputs, dtype=np.float32))
         if self.kind == "voxnet":
             x = x[:, None]
-        self.net.eval()
+        net = self._runner if self._runner is not None else self.net.eval()
         out = []
         with torch.no_grad():
             for i in range(0, len(x), batch_size):
-                out.append(torch.softmax(self.net(x[i : i + batch_size]), dim=1)[:, 1].double().numpy())
+                out.append(torch.softmax(net(x[i : i + batch_size]), dim=1)[:, 1].double().numpy())
         return np.concatenate(out) if out else np.zeros(0)
 
 
-def load_collision_model(path: str | PathLike[str]) -> CollisionModel:
-    """Load a run folder, a checkpoint file (.json / .safetensors) or a rule file (rule.json)."""
+def load_collision_model(path: str | PathLike[str], engine: Engine = "torch") -> CollisionModel:
+    """Load a run folder, a checkpoint file (.json / .safetensors) or a rule file (rule.json).
+
+    ``engine`` chooses what runs a CGMNet ("torch", "native", "native-int8"; see :class:`CollisionModel`).
+    """
     from freespace.models import load_checkpoint
+
+    if engine not in ENGINES:
+        raise FreespaceInputError(f"engine must be one of {ENGINES}, got {engine!r}")
 
     p = Path(path)
     rule_path = p / RULE_FILE if p.is_dir() else p
@@ -95,7 +116,7 @@ def load_collision_model(path: str | PathLike[str]) -> CollisionModel:
     arch = info.get("architecture")
     meta = info.get("metadata") or {}
     if arch == "cgmnet":
-        return CollisionModel("cgmnet", net.config.grid, net=net, info=info, path=str(p))
+        return CollisionModel("cgmnet", net.config.grid, net=net, info=info, path=str(p), engine=engine)
     if arch == "voxnet":
         spec_dict = meta.get("grid_spec")
         if not isinstance(spec_dict, dict):

@@ -1,4 +1,5 @@
-"""Models: registry and factory, CGMNet, VoxNet, DeepLabV3+, DepthNet, safetensors + JSON checkpoints, int8.
+"""Models: registry and factory, CGMNet, VoxNet, DeepLabV3+, DepthNet, safetensors + JSON checkpoints, int8, and
+CGMNet's C++ batch-1 kernel (``NativeCGMNet``).
 
 Build a model by name (``create_model("cgmnet", dropout=0.0)``), save and load it with its config, class table and
 metrics (``save_checkpoint`` / ``load_checkpoint``). Importing this package registers every model module below.
@@ -15,6 +16,7 @@ from freespace.models.checkpoint import (
 )
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.depthnet import DepthNet, DepthNetConfig
+from freespace.models.native_cgmnet import NativeCGMNet
 from freespace.models.quantize import quantize_dynamic_int8
 from freespace.models.registry import MODELS, ModelEntry, create_model, list_models, register_model
 from freespace.models.voxnet import VoxNet, VoxNetConfig
@@ -28,6 +30,7 @@ __all__ = [
     "DepthNet",
     "DepthNetConfig",
     "ModelEntry",
+    "NativeCGMNet",
     "VoxNet",
     "VoxNetConfig",
     "channel_statistics",

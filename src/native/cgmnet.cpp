@@ -1,0 +1,458 @@
+// CGMNet batch-1 inference (see cgmnet.hpp). Built with FMA contraction allowed (CMakeLists.txt): this file
+// matches its torch oracle to float rounding, not to the bit.
+#include "cgmnet.hpp"
+
+#include <algorithm>
+#include <cmath>
+#include <cstring>
+#include <limits>
+#include <stdexcept>
+
+#if defined(__x86_64__)
+#include <immintrin.h>
+#endif
+
+#if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
+#define FREESPACE_NN_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
+#else
+#define FREESPACE_NN_CLONES
+#endif
+
+namespace freespace {
+namespace {
+
+constexpr std::int64_t kLanes = 16;  // output channels per block: one AVX-512 register, two AVX2 ones
+
+std::int64_t pad16(std::int64_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
+
+// Buffers of one forward pass, kept per thread between calls: a fresh allocation of the 0.5 MB conv 1 map on
+// every call went to mmap and page faults.
+struct Scratch {
+    std::vector<float> x, mid, out2, f, val, acc;
+    std::vector<std::int32_t> idx;
+};
+
+Scratch& scratch() {
+    thread_local Scratch s;
+    return s;
+}
+
+template <typename T>
+T* sized(std::vector<T>& v, std::int64_t n) {
+    if (v.size() < static_cast<std::size_t>(n)) v.resize(static_cast<std::size_t>(n));
+    return v.data();
+}
+
+// 16 floats as one value (GCC / Clang vector extension: AVX-512, two AVX2 or four SSE registers, by the clone);
+// written out because the auto-vectoriser turned the lane loops of conv_pool into scalar code.
+typedef float VF __attribute__((vector_size(kLanes * sizeof(float))));
+typedef std::int8_t VI8 __attribute__((vector_size(kLanes)));
+
+inline VF load_vf(const float* p) {
+    VF v;
+    std::memcpy(&v, p, sizeof(VF));
+    return v;
+}
+
+inline VF load_vf(const std::int8_t* p) {
+    VI8 v;
+    std::memcpy(&v, p, sizeof(VI8));
+    return __builtin_convertvector(v, VF);
+}
+
+// One fused conv 3x3 (valid) + max-pool 2x2 + bias + ReLU stage. in: (rows, cols, in_stride) channel-last with
+// in_ch real channels, or channel-first (in_ch, rows, cols) when chw; w: [tap][out_p] with tap = (ky, kx, ci)
+// for channel-last input and (ci, ky, kx) for channel-first; out: (rows_out, cols_out, out_p) channel-last,
+// rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2. The four conv outputs of a pool window share each
+// weight load; max(relu(a + b)) = relu(max(a) + b), so the bias and ReLU come after the max.
+FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows, std::int64_t cols,
+                                   std::int64_t in_ch, std::int64_t in_stride, bool chw, const float* __restrict w,
+                                   const float* __restrict bias, std::int64_t out_p, float* __restrict out) {
+    const std::int64_t rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2;
+    const std::int64_t taps = 9 * in_ch;
+    // offset of tap t from a window's top-left input, in floats
+    std::vector<std::int64_t> off(static_cast<std::size_t>(taps));
+    for (std::int64_t t = 0; t < taps; ++t) {
+        if (chw) {
+            const std::int64_t ci = t / 9, ky = (t / 3) % 3, kx = t % 3;
+            off[t] = ci * rows * cols + ky * cols + kx;
+        } else {
+            const std::int64_t ky = t / (3 * in_ch), kx = (t / in_ch) % 3, ci = t % in_ch;
+            off[t] = (ky * cols + kx) * in_stride + ci;
+        }
+    }
+    const std::int64_t px_step = chw ? 1 : in_stride;  // one column to the right
+    const std::int64_t row_step = chw ? cols : cols * in_stride;
+    // Two pool windows side by side at a time: eight independent sums per weight load keep both FMA ports busy
+    // (four chains of dependent FMAs would wait on the FMA latency).
+    auto window = [&](std::int64_t py, std::int64_t px, std::int64_t cb, VF& m) {
+        const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
+        const float* p01 = p00 + px_step;
+        const float* p10 = p00 + row_step;
+        const float* p11 = p10 + px_step;
+        VF a00 = {}, a01 = {}, a10 = {}, a11 = {};
+        for (std::int64_t t = 0; t < taps; ++t) {
+            const VF wt = load_vf(w + t * out_p + cb);
+            const std::int64_t k = off[t];
+            a00 += p00[k] * wt;
+            a01 += p01[k] * wt;
+            a10 += p10[k] * wt;
+            a11 += p11[k] * wt;
+        }
+        const VF m0 = a00 > a01 ? a00 : a01, m1 = a10 > a11 ? a10 : a11;
+        m = m0 > m1 ? m0 : m1;
+    };
+    auto store = [&](std::int64_t py, std::int64_t px, std::int64_t cb, VF m) {
+        m += load_vf(bias + cb);
+        m = m > 0.0f ? m : VF{};
+        std::memcpy(out + (py * cols_out + px) * out_p + cb, &m, sizeof(VF));
+    };
+    for (std::int64_t py = 0; py < rows_out; ++py) {
+        std::int64_t px = 0;
+        for (; px + 2 <= cols_out; px += 2) {
+            const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
+            const float* p01 = p00 + px_step;
+            const float* p10 = p00 + row_step;
+            const float* p11 = p10 + px_step;
+            const std::int64_t next = 2 * px_step;  // the window to the right
+            for (std::int64_t cb = 0; cb < out_p; cb += kLanes) {
+                VF a00 = {}, a01 = {}, a10 = {}, a11 = {}, b00 = {}, b01 = {}, b10 = {}, b11 = {};
+                for (std::int64_t t = 0; t < taps; ++t) {
+                    const VF wt = load_vf(w + t * out_p + cb);
+                    const std::int64_t k = off[t], j = k + next;
+                    a00 += p00[k] * wt;
+                    a01 += p01[k] * wt;
+                    a10 += p10[k] * wt;
+                    a11 += p11[k] * wt;
+                    b00 += p00[j] * wt;
+                    b01 += p01[j] * wt;
+                    b10 += p10[j] * wt;
+                    b11 += p11[j] * wt;
+                }
+                const VF ma0 = a00 > a01 ? a00 : a01, ma1 = a10 > a11 ? a10 : a11;
+                const VF mb0 = b00 > b01 ? b00 : b01, mb1 = b10 > b11 ? b10 : b11;
+                store(py, px, cb, ma0 > ma1 ? ma0 : ma1);
+                store(py, px + 1, cb, mb0 > mb1 ? mb0 : mb1);
+            }
+        }
+        for (; px < cols_out; ++px) {
+            for (std::int64_t cb = 0; cb < out_p; cb += kLanes) {
+                VF m;
+                window(py, px, cb, m);
+                store(py, px, cb, m);
+            }
+        }
+    }
+}
+
+// acc[o] += sum over the n rows of val[r] * W[idx[r]][o], o < hidden; W row-major (features, hidden) of T.
+template <typename T>
+inline void fc_rows_t(const T* __restrict wmat, std::int64_t hidden, const std::int32_t* __restrict idx,
+                      const float* __restrict val, std::int64_t n, float* __restrict acc) {
+    constexpr std::int64_t kAhead = 8;  // rows prefetched ahead: they are scattered, the prefetcher cannot guess
+    const std::int64_t row_bytes = hidden * static_cast<std::int64_t>(sizeof(T));
+    auto prefetch = [&](std::int64_t r) {
+        if (r < n) {
+            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
+            for (std::int64_t b = 0; b < row_bytes; b += 64) __builtin_prefetch(p + b, 0, 0);
+        }
+    };
+    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
+    std::int64_t r = 0;
+    const bool blocks = hidden % kLanes == 0;
+    for (; r + 4 <= n; r += 4) {
+        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
+        const T* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const T* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
+        const T* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
+        const T* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
+        const float v0 = val[r], v1 = val[r + 1], v2 = val[r + 2], v3 = val[r + 3];
+        std::int64_t o = 0;
+        if (blocks) {
+            for (; o < hidden; o += kLanes) {
+                VF a = load_vf(acc + o);
+                a += v0 * load_vf(w0 + o) + v1 * load_vf(w1 + o) + v2 * load_vf(w2 + o) + v3 * load_vf(w3 + o);
+                std::memcpy(acc + o, &a, sizeof(VF));
+            }
+        }
+        for (; o < hidden; ++o)
+            acc[o] += v0 * static_cast<float>(w0[o]) + v1 * static_cast<float>(w1[o]) +
+                      v2 * static_cast<float>(w2[o]) + v3 * static_cast<float>(w3[o]);
+    }
+    for (; r < n; ++r) {
+        const T* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const float v0 = val[r];
+        for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
+    }
+}
+
+FREESPACE_NN_CLONES void fc_rows_f32(const float* wmat, std::int64_t hidden, const std::int32_t* idx,
+                                     const float* val, std::int64_t n, float* acc) {
+    fc_rows_t(wmat, hidden, idx, val, n, acc);
+}
+
+#if defined(__x86_64__) && (defined(__GNUC__) || defined(__clang__))
+// int8 -> float32 conversion written with intrinsics: GCC lowers __builtin_convertvector of 16 int8 to 16
+// floats to one scalar conversion per element, which made the int8 path slower than float32.
+#define FREESPACE_HAVE_X86_I8 1
+// (macros, not lambdas: a lambda does not inherit its function's target attribute)
+#define FREESPACE_LOAD16(p) \
+    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))))
+#define FREESPACE_LOAD8(p) \
+    _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))))
+__attribute__((target("avx512f,avx512bw,fma"))) void fc_rows_i8_avx512(const std::int8_t* __restrict wmat,
+                                                                          std::int64_t hidden,
+                                                                          const std::int32_t* __restrict idx,
+                                                                          const float* __restrict val,
+                                                                          std::int64_t n, float* __restrict acc) {
+    constexpr std::int64_t kAhead = 8;
+    auto prefetch = [&](std::int64_t r) {
+        if (r < n) {
+            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
+            for (std::int64_t b = 0; b < hidden; b += 64) _mm_prefetch(p + b, _MM_HINT_NTA);
+        }
+    };
+    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
+    std::int64_t r = 0;
+    for (; r + 4 <= n; r += 4) {
+        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
+        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const std::int8_t* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
+        const std::int8_t* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
+        const std::int8_t* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
+        const __m512 v0 = _mm512_set1_ps(val[r]), v1 = _mm512_set1_ps(val[r + 1]);
+        const __m512 v2 = _mm512_set1_ps(val[r + 2]), v3 = _mm512_set1_ps(val[r + 3]);
+        for (std::int64_t o = 0; o < hidden; o += 16) {  // hidden % 16 == 0 (the caller checks)
+            __m512 a = _mm512_loadu_ps(acc + o);
+            a = _mm512_fmadd_ps(v0, FREESPACE_LOAD16(w0 + o), a);
+            a = _mm512_fmadd_ps(v1, FREESPACE_LOAD16(w1 + o), a);
+            a = _mm512_fmadd_ps(v2, FREESPACE_LOAD16(w2 + o), a);
+            a = _mm512_fmadd_ps(v3, FREESPACE_LOAD16(w3 + o), a);
+            _mm512_storeu_ps(acc + o, a);
+        }
+    }
+    for (; r < n; ++r) {
+        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const float v0 = val[r];
+        for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
+    }
+}
+
+__attribute__((target("avx2,fma"))) void fc_rows_i8_avx2(const std::int8_t* __restrict wmat, std::int64_t hidden,
+                                                          const std::int32_t* __restrict idx,
+                                                          const float* __restrict val, std::int64_t n,
+                                                          float* __restrict acc) {
+    constexpr std::int64_t kAhead = 8;
+    auto prefetch = [&](std::int64_t r) {
+        if (r < n) {
+            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
+            for (std::int64_t b = 0; b < hidden; b += 64) _mm_prefetch(p + b, _MM_HINT_NTA);
+        }
+    };
+    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
+    std::int64_t r = 0;
+    for (; r + 4 <= n; r += 4) {
+        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
+        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const std::int8_t* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
+        const std::int8_t* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
+        const std::int8_t* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
+        const __m256 v0 = _mm256_set1_ps(val[r]), v1 = _mm256_set1_ps(val[r + 1]);
+        const __m256 v2 = _mm256_set1_ps(val[r + 2]), v3 = _mm256_set1_ps(val[r + 3]);
+        for (std::int64_t o = 0; o < hidden; o += 8) {
+            __m256 a = _mm256_loadu_ps(acc + o);
+            a = _mm256_fmadd_ps(v0, FREESPACE_LOAD8(w0 + o), a);
+            a = _mm256_fmadd_ps(v1, FREESPACE_LOAD8(w1 + o), a);
+            a = _mm256_fmadd_ps(v2, FREESPACE_LOAD8(w2 + o), a);
+            a = _mm256_fmadd_ps(v3, FREESPACE_LOAD8(w3 + o), a);
+            _mm256_storeu_ps(acc + o, a);
+        }
+    }
+    for (; r < n; ++r) {
+        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const float v0 = val[r];
+        for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
+    }
+}
+#endif
+
+void fc_rows_i8(const std::int8_t* wmat, std::int64_t hidden, const std::int32_t* idx, const float* val,
+                std::int64_t n, float* acc) {
+#ifdef FREESPACE_HAVE_X86_I8
+    static const int isa = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") ? 2
+                           : __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")   ? 1
+                                                                                                 : 0;
+    if (isa == 2 && hidden % 16 == 0) return fc_rows_i8_avx512(wmat, hidden, idx, val, n, acc);
+    if (isa >= 1 && hidden % 8 == 0) return fc_rows_i8_avx2(wmat, hidden, idx, val, n, acc);
+#endif
+    fc_rows_t(wmat, hidden, idx, val, n, acc);
+}
+
+}  // namespace
+
+CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNetNorm& norm, std::int64_t c1,
+                           const float* w1, const float* b1, std::int64_t c2, const float* w2, const float* b2,
+                           std::int64_t hidden, const float* fc1_w, const float* fc1_b, std::int64_t classes,
+                           const float* fc2_w, const float* fc2_b, bool int8)
+    : h_(height), w_(width), norm_(norm), c1_(c1), c2_(c2), hidden_(hidden), classes_(classes), int8_(int8) {
+    if (height < 10 || width < 10) throw std::invalid_argument("CGMNetEngine: the grid needs at least 10 x 10 cells");
+    if (c1 < 1 || c2 < 1 || hidden < 1 || classes < 1)
+        throw std::invalid_argument("CGMNetEngine: channel, hidden and class counts must be >= 1");
+    if (norm.depth_reference < 0 || norm.depth_reference > 2)
+        throw std::invalid_argument("CGMNetEngine: depth_reference must be 0, 1 or 2");
+    h1_ = (h_ - 2) / 2;
+    w1_ = (w_ - 2) / 2;
+    h2_ = (h1_ - 2) / 2;
+    w2_ = (w1_ - 2) / 2;
+    if (h2_ < 1 || w2_ < 1) throw std::invalid_argument("CGMNetEngine: the grid is too small for two conv stages");
+    c1p_ = pad16(c1);
+    c2p_ = pad16(c2);
+    // conv1: torch (c1, 2, 3, 3) -> [ci, ky, kx][c1p] (channel-first input)
+    k1_.assign(static_cast<std::size_t>(18 * c1p_), 0.0f);
+    kb1_.assign(static_cast<std::size_t>(c1p_), 0.0f);
+    for (std::int64_t co = 0; co < c1; ++co) {
+        kb1_[co] = b1[co];
+        for (std::int64_t t = 0; t < 18; ++t) k1_[t * c1p_ + co] = w1[co * 18 + t];
+    }
+    // conv2: torch (c2, c1, 3, 3) -> [ky, kx, ci][c2p] (channel-last input)
+    k2_.assign(static_cast<std::size_t>(9 * c1 * c2p_), 0.0f);
+    kb2_.assign(static_cast<std::size_t>(c2p_), 0.0f);
+    for (std::int64_t co = 0; co < c2; ++co) {
+        kb2_[co] = b2[co];
+        for (std::int64_t ci = 0; ci < c1; ++ci)
+            for (std::int64_t k = 0; k < 9; ++k)
+                k2_[(k * c1 + ci) * c2p_ + co] = w2[(co * c1 + ci) * 9 + k];
+    }
+    // fc1: torch (hidden, c2 * h2 * w2), feature index c * h2 * w2 + y * w2 + x -> (features in HWC, hidden)
+    const std::int64_t nf = feature_count();
+    to_torch_.resize(static_cast<std::size_t>(nf));
+    for (std::int64_t y = 0; y < h2_; ++y)
+        for (std::int64_t x = 0; x < w2_; ++x)
+            for (std::int64_t c = 0; c < c2_; ++c) to_torch_[(y * w2_ + x) * c2_ + c] = c * h2_ * w2_ + y * w2_ + x;
+    fc1_scale_.assign(static_cast<std::size_t>(hidden), 1.0f);
+    if (int8) {
+        for (std::int64_t o = 0; o < hidden; ++o) {
+            float m = 0.0f;
+            for (std::int64_t j = 0; j < nf; ++j) m = std::max(m, std::fabs(fc1_w[o * nf + j]));
+            if (!std::isfinite(m)) throw std::invalid_argument("CGMNetEngine: fc1 weights must be finite");
+            fc1_scale_[o] = m > 0.0f ? m / 127.0f : 1.0f;
+        }
+        fc1_q_.resize(static_cast<std::size_t>(nf * hidden));
+        for (std::int64_t j = 0; j < nf; ++j) {
+            const std::int64_t src = to_torch_[j];
+            for (std::int64_t o = 0; o < hidden; ++o) {
+                const float q = std::nearbyint(fc1_w[o * nf + src] / fc1_scale_[o]);
+                fc1_q_[j * hidden + o] = static_cast<std::int8_t>(std::min(127.0f, std::max(-127.0f, q)));
+            }
+        }
+    } else {
+        fc1_f_.resize(static_cast<std::size_t>(nf * hidden));
+        for (std::int64_t j = 0; j < nf; ++j) {
+            const std::int64_t src = to_torch_[j];
+            for (std::int64_t o = 0; o < hidden; ++o) fc1_f_[j * hidden + o] = fc1_w[o * nf + src];
+        }
+    }
+    fc1_b_.assign(fc1_b, fc1_b + hidden);
+    fc1_b_eff_ = fc1_b_;
+    ref_hwc_.assign(static_cast<std::size_t>(nf), 0.0f);
+    fc2_w_.assign(fc2_w, fc2_w + classes * hidden);
+    fc2_b_.assign(fc2_b, fc2_b + classes);
+}
+
+void CGMNetEngine::set_reference(const float* r) {
+    const std::int64_t nf = feature_count();
+    std::vector<double> b(fc1_b_.begin(), fc1_b_.end());
+    for (std::int64_t j = 0; j < nf; ++j) {
+        const float v = r[to_torch_[j]];
+        if (!std::isfinite(v)) throw std::invalid_argument("CGMNetEngine: the reference vector must be finite");
+        ref_hwc_[j] = v;
+        if (v == 0.0f) continue;
+        for (std::int64_t o = 0; o < hidden_; ++o) {
+            const double wv = int8_ ? static_cast<double>(fc1_q_[j * hidden_ + o]) * fc1_scale_[o]
+                                    : static_cast<double>(fc1_f_[j * hidden_ + o]);
+            b[o] += static_cast<double>(v) * wv;
+        }
+    }
+    for (std::int64_t o = 0; o < hidden_; ++o) fc1_b_eff_[o] = static_cast<float>(b[o]);
+}
+
+void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float* out_hwc) const {
+    const std::int64_t cells = h_ * w_;
+    Scratch& sc = scratch();
+    float* x = sized(sc.x, 2 * cells);
+    const CGMNetNorm& n = norm_;
+    const float* c0 = cgm;
+    const float* c1 = cgm + cells;
+    float frame_ref = 0.0f;
+    if (n.depth_reference == 1) {
+        float sum = 0.0f, seen = 0.0f;
+        for (std::int64_t i = 0; i < cells; ++i)
+            if (c1[i] > 0.0f) {
+                sum += c1[i];
+                seen += 1.0f;
+            }
+        frame_ref = sum / std::max(seen, 1.0f);
+    }
+    const bool plain = n.depth_reference == 0 && !n.clip;
+    const float inv0 = 1.0f / n.std_[0], inv1 = 1.0f / n.std_[1];
+    for (std::int64_t i = 0; i < cells; ++i) {
+        float v0 = c0[i];
+        if (n.log1p) v0 = v0 > 0.0f ? std::log1p(v0) : 0.0f;  // empty cells (most of a map) skip the call
+        float v1 = c1[i];
+        if (!plain) {
+            const float seen = v1 > 0.0f ? 1.0f : 0.0f;
+            if (n.depth_reference == 1) v1 = (v1 - frame_ref) * seen;
+            if (n.depth_reference == 2) v1 = (v1 - reference[i]) * seen;
+            if (n.clip) v1 = std::min(std::max(v1, n.clip_lo), n.clip_hi) * seen;
+        }
+        x[i] = (v0 - n.mean[0]) * inv0;
+        x[cells + i] = (v1 - n.mean[1]) * inv1;
+    }
+    float* mid = sized(sc.mid, h1_ * w1_ * c1p_);
+    conv_pool(x, h_, w_, 2, 1, true, k1_.data(), kb1_.data(), c1p_, mid);
+    float* out2 = sized(sc.out2, h2_ * w2_ * c2p_);
+    conv_pool(mid, h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2);
+    for (std::int64_t p = 0; p < h2_ * w2_; ++p)
+        for (std::int64_t c = 0; c < c2_; ++c) out_hwc[p * c2_ + c] = out2[p * c2p_ + c];
+}
+
+void CGMNetEngine::features(const float* cgm, const float* reference, float* out) const {
+    const std::int64_t nf = feature_count();
+    std::vector<float> f(static_cast<std::size_t>(nf));
+    features_hwc(cgm, reference, f.data());
+    for (std::int64_t j = 0; j < nf; ++j) out[to_torch_[j]] = f[j];
+}
+
+std::int64_t CGMNetEngine::forward(const float* cgm, const float* reference, float* logits) const {
+    const std::int64_t nf = feature_count();
+    Scratch& sc = scratch();
+    float* f = sized(sc.f, nf);
+    features_hwc(cgm, reference, f);
+    std::int32_t* idx = sized(sc.idx, nf);
+    float* val = sized(sc.val, nf);
+    std::int64_t n = 0;
+    for (std::int64_t j = 0; j < nf; ++j) {
+        const float d = f[j] - ref_hwc_[j];  // 0 exactly when f[j] == r[j] (finite floats)
+        idx[n] = static_cast<std::int32_t>(j);
+        val[n] = d;
+        n += d != 0.0f ? 1 : 0;
+    }
+    float* acc = sized(sc.acc, hidden_);
+    std::fill(acc, acc + hidden_, 0.0f);
+    if (int8_)
+        fc_rows_i8(fc1_q_.data(), hidden_, idx, val, n, acc);
+    else
+        fc_rows_f32(fc1_f_.data(), hidden_, idx, val, n, acc);
+    for (std::int64_t o = 0; o < hidden_; ++o) {
+        const float v = acc[o] * fc1_scale_[o] + fc1_b_eff_[o];
+        acc[o] = v > 0.0f ? v : 0.0f;
+    }
+    for (std::int64_t c = 0; c < classes_; ++c) {
+        double s = fc2_b_[c];
+        for (std::int64_t o = 0; o < hidden_; ++o) s += static_cast<double>(fc2_w_[c * hidden_ + o]) * acc[o];
+        logits[c] = static_cast<float>(s);
+    }
+    return n;
+}
+
+}  // namespace freespace

@@ -1,0 +1,109 @@
+// CGMNet inference for one map at a time (batch 1) on one CPU core: the forward pass of
+// freespace.models.cgmnet.CGMNet (its torch module is the oracle), written for latency.
+//
+//   raw CGM (2, H, W) --normalise--> (2, H, W) --conv 3x3 C1 + ReLU + max-pool 2--> (H1, W1, C1)
+//   --conv 3x3 C2 + ReLU + max-pool 2--> features (H2, W2, C2) --FC hidden + ReLU--> --FC classes--> logits
+//
+// The convolution + ReLU + pool stages are fused (the full-size conv maps are never stored) and vectorise over
+// output channels, 16 at a time. FC 1 (hidden x features weights, 34 M for the paper's grid) reads only the
+// weight rows of features that differ from a reference vector: y = W f = W r + W (f - r), with W r folded into
+// the bias once. Features are ReLU outputs (many are 0) and every cell of an empty grid region gives the same
+// feature value, so with r chosen as each feature's most common value most rows are skipped, and the result is
+// the same linear map (up to float rounding in the summation order). Its weights are float32 or int8 with one
+// scale per output unit (activations stay float32).
+#pragma once
+
+#include <cstdint>
+#include <cstdlib>
+#include <memory>
+#include <new>
+#include <vector>
+
+#if defined(__linux__)
+#include <sys/mman.h>
+#endif
+
+namespace freespace {
+
+// An array of T on 2 MiB aligned memory, advised to the kernel as huge pages (Linux): FC 1 reads scattered
+// weight rows of a 34-135 MB matrix, and with 4 KiB pages nearly every row is a TLB miss.
+template <typename T>
+class HugeArray {
+   public:
+    void resize(std::size_t n) {
+        constexpr std::size_t kHuge = std::size_t{2} << 20;
+        const std::size_t bytes = (n * sizeof(T) + kHuge - 1) / kHuge * kHuge;
+        void* p = bytes ? std::aligned_alloc(kHuge, bytes) : nullptr;
+        if (bytes && p == nullptr) throw std::bad_alloc();
+#if defined(__linux__) && defined(MADV_HUGEPAGE)
+        if (p != nullptr) madvise(p, bytes, MADV_HUGEPAGE);  // advice only: ignored where unsupported
+#endif
+        data_.reset(static_cast<T*>(p));
+        size_ = n;
+    }
+    T* data() { return data_.get(); }
+    const T* data() const { return data_.get(); }
+    T& operator[](std::size_t i) { return data_.get()[i]; }
+    const T& operator[](std::size_t i) const { return data_.get()[i]; }
+    std::size_t size() const { return size_; }
+
+   private:
+    struct Free {
+        void operator()(T* p) const { std::free(p); }
+    };
+    std::unique_ptr<T, Free> data_;
+    std::size_t size_ = 0;
+};
+
+struct CGMNetNorm {
+    bool log1p = true;      // channel 0: log(1 + max(x, 0)), else as it is
+    int depth_reference = 0;  // 0 sensor, 1 frame mean, 2 fence plane (a reference map is given per call)
+    bool clip = false;      // clamp channel 1 of the cells with depth to [clip_lo, clip_hi]
+    float clip_lo = 0.0f, clip_hi = 0.0f;
+    float mean[2] = {0.0f, 0.0f};
+    float std_[2] = {1.0f, 1.0f};
+};
+
+class CGMNetEngine {
+   public:
+    // conv1 (c1, 2, 3, 3), conv2 (c2, c1, 3, 3), fc1 (hidden, c2 * h2 * w2) in torch's layout and flatten order
+    // (channel-major), fc2 (classes, hidden); all float32, row-major. fc1 is kept as float32 (int8 = false) or
+    // quantised to int8 with one symmetric scale per hidden unit (int8 = true).
+    CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNetNorm& norm, std::int64_t c1, const float* w1,
+                 const float* b1, std::int64_t c2, const float* w2, const float* b2, std::int64_t hidden,
+                 const float* fc1_w, const float* fc1_b, std::int64_t classes, const float* fc2_w,
+                 const float* fc2_b, bool int8);
+
+    std::int64_t height() const { return h_; }
+    std::int64_t width() const { return w_; }
+    std::int64_t feature_count() const { return static_cast<std::int64_t>(c2_ * h2_ * w2_); }
+    std::int64_t classes() const { return classes_; }
+    std::int64_t hidden() const { return hidden_; }
+    bool int8() const { return int8_; }
+    bool needs_reference() const { return norm_.depth_reference == 2; }
+
+    // Features entering FC 1 of one raw CGM (2, H, W), in torch's flatten order (c2, h2, w2); reference is the
+    // (H, W) fence-plane depth for depth_reference 2, else unused (may be null).
+    void features(const float* cgm, const float* reference, float* out) const;
+    // Sets FC 1's reference vector r (feature_count, torch order); folds W r into the bias.
+    void set_reference(const float* r);
+    // Logits (classes) of one raw CGM; returns how many FC 1 weight rows were read.
+    std::int64_t forward(const float* cgm, const float* reference, float* logits) const;
+
+   private:
+    void features_hwc(const float* cgm, const float* reference, float* out_hwc) const;
+    std::int64_t h_, w_, h1_, w1_, h2_, w2_;
+    CGMNetNorm norm_;
+    std::int64_t c1_, c1p_, c2_, c2p_, hidden_, classes_;
+    bool int8_;
+    std::vector<float> k1_, kb1_, k2_, kb2_;   // repacked: w1 [ci][ky][kx][c1p], w2 [ky][kx][ci][c2p]
+    HugeArray<float> fc1_f_;                   // (features in HWC order, hidden), float path
+    HugeArray<std::int8_t> fc1_q_;             // the same, int8 path
+    std::vector<float> fc1_scale_;             // (hidden), int8 path (1 for float)
+    std::vector<float> fc1_b_, fc1_b_eff_;     // bias, and bias + W r
+    std::vector<float> ref_hwc_;               // r in HWC order
+    std::vector<float> fc2_w_, fc2_b_;
+    std::vector<std::int64_t> to_torch_;       // HWC feature index -> torch flatten index
+};
+
+}  // namespace freespace
