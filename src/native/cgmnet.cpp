@@ -23,7 +23,7 @@ namespace {
 
 constexpr std::int64_t kLanes = 16;  // output channels per block: one AVX-512 register, two AVX2 ones
 
-std::int64_t pad16(std::int64_t n) { return (n + kLanes - 1) / kLanes * kLanes; }
+std::int64_t pad8(std::int64_t n) { return (n + 7) / 8 * 8; }
 
 // Buffers of one forward pass, kept per thread between calls: a fresh allocation of the 0.5 MB conv 1 map on
 // every call went to mmap and page faults.
@@ -46,6 +46,7 @@ T* sized(std::vector<T>& v, std::int64_t n) {
 // 16 floats as one value (GCC / Clang vector extension: AVX-512, two AVX2 or four SSE registers, by the clone);
 // written out because the auto-vectoriser turned the lane loops of conv_pool into scalar code.
 typedef float VF __attribute__((vector_size(kLanes * sizeof(float))));
+typedef float VF8 __attribute__((vector_size(8 * sizeof(float))));  // the last block of 8 channels
 typedef std::int8_t VI8 __attribute__((vector_size(kLanes)));
 
 inline VF load_vf(const float* p) {
@@ -60,11 +61,63 @@ inline VF load_vf(const std::int8_t* p) {
     return __builtin_convertvector(v, VF);
 }
 
+template <typename V>
+__attribute__((always_inline)) inline V load_v(const float* p) {
+    V v;
+    std::memcpy(&v, p, sizeof(V));
+    return v;
+}
+
+template <typename V>
+__attribute__((always_inline)) inline V vmax(V a, V b) {
+    return a > b ? a : b;
+}
+
+// The pooled outputs of `count` (1 or 2) pool windows side by side, for the output channels [cb, cb + lanes of
+// V): the four conv outputs of a window share each weight load, and two windows make eight independent sums
+// (four chains of dependent FMAs would wait on the FMA latency). max(relu(a + b)) = relu(max(a) + b), so the
+// bias and ReLU come after the max. Always inlined, so that it is compiled for each clone's target (out of
+// line it ran 4x slower, in the baseline target).
+template <typename V, int kCount>
+__attribute__((always_inline)) inline void conv_windows(const float* p00, std::int64_t px_step, std::int64_t row_step, const std::int64_t* off,
+                         std::int64_t taps, const float* w, std::int64_t out_p, std::int64_t cb, const float* bias,
+                         float* o) {
+    const float* p01 = p00 + px_step;
+    const float* p10 = p00 + row_step;
+    const float* p11 = p10 + px_step;
+    const std::int64_t next = 2 * px_step;  // the window to the right
+    V a00 = {}, a01 = {}, a10 = {}, a11 = {}, b00 = {}, b01 = {}, b10 = {}, b11 = {};
+    for (std::int64_t t = 0; t < taps; ++t) {
+        const V wt = load_v<V>(w + t * out_p + cb);
+        const std::int64_t k = off[t];
+        a00 += p00[k] * wt;
+        a01 += p01[k] * wt;
+        a10 += p10[k] * wt;
+        a11 += p11[k] * wt;
+        if constexpr (kCount == 2) {
+            const std::int64_t j = k + next;
+            b00 += p00[j] * wt;
+            b01 += p01[j] * wt;
+            b10 += p10[j] * wt;
+            b11 += p11[j] * wt;
+        }
+    }
+    const V bv = load_v<V>(bias + cb);
+    V m = vmax(vmax(a00, a01), vmax(a10, a11)) + bv;
+    m = m > 0.0f ? m : V{};
+    std::memcpy(o + cb, &m, sizeof(V));
+    if constexpr (kCount == 2) {
+        V mb = vmax(vmax(b00, b01), vmax(b10, b11)) + bv;
+        mb = mb > 0.0f ? mb : V{};
+        std::memcpy(o + out_p + cb, &mb, sizeof(V));
+    }
+}
+
 // One fused conv 3x3 (valid) + max-pool 2x2 + bias + ReLU stage. in: (rows, cols, in_stride) channel-last with
 // in_ch real channels, or channel-first (in_ch, rows, cols) when chw; w: [tap][out_p] with tap = (ky, kx, ci)
 // for channel-last input and (ci, ky, kx) for channel-first; out: (rows_out, cols_out, out_p) channel-last,
-// rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2. The four conv outputs of a pool window share each
-// weight load; max(relu(a + b)) = relu(max(a) + b), so the bias and ReLU come after the max.
+// rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2; out_p a multiple of 8 (blocks of 16 channels, then one
+// of 8 where out_p leaves it).
 FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows, std::int64_t cols,
                                    std::int64_t in_ch, std::int64_t in_stride, bool chw, const float* __restrict w,
                                    const float* __restrict bias, std::int64_t out_p, float* __restrict out) {
@@ -83,64 +136,22 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
     }
     const std::int64_t px_step = chw ? 1 : in_stride;  // one column to the right
     const std::int64_t row_step = chw ? cols : cols * in_stride;
-    // Two pool windows side by side at a time: eight independent sums per weight load keep both FMA ports busy
-    // (four chains of dependent FMAs would wait on the FMA latency).
-    auto window = [&](std::int64_t py, std::int64_t px, std::int64_t cb, VF& m) {
-        const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
-        const float* p01 = p00 + px_step;
-        const float* p10 = p00 + row_step;
-        const float* p11 = p10 + px_step;
-        VF a00 = {}, a01 = {}, a10 = {}, a11 = {};
-        for (std::int64_t t = 0; t < taps; ++t) {
-            const VF wt = load_vf(w + t * out_p + cb);
-            const std::int64_t k = off[t];
-            a00 += p00[k] * wt;
-            a01 += p01[k] * wt;
-            a10 += p10[k] * wt;
-            a11 += p11[k] * wt;
-        }
-        const VF m0 = a00 > a01 ? a00 : a01, m1 = a10 > a11 ? a10 : a11;
-        m = m0 > m1 ? m0 : m1;
-    };
-    auto store = [&](std::int64_t py, std::int64_t px, std::int64_t cb, VF m) {
-        m += load_vf(bias + cb);
-        m = m > 0.0f ? m : VF{};
-        std::memcpy(out + (py * cols_out + px) * out_p + cb, &m, sizeof(VF));
-    };
+    const std::int64_t full = out_p / kLanes * kLanes;
     for (std::int64_t py = 0; py < rows_out; ++py) {
         std::int64_t px = 0;
         for (; px + 2 <= cols_out; px += 2) {
             const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
-            const float* p01 = p00 + px_step;
-            const float* p10 = p00 + row_step;
-            const float* p11 = p10 + px_step;
-            const std::int64_t next = 2 * px_step;  // the window to the right
-            for (std::int64_t cb = 0; cb < out_p; cb += kLanes) {
-                VF a00 = {}, a01 = {}, a10 = {}, a11 = {}, b00 = {}, b01 = {}, b10 = {}, b11 = {};
-                for (std::int64_t t = 0; t < taps; ++t) {
-                    const VF wt = load_vf(w + t * out_p + cb);
-                    const std::int64_t k = off[t], j = k + next;
-                    a00 += p00[k] * wt;
-                    a01 += p01[k] * wt;
-                    a10 += p10[k] * wt;
-                    a11 += p11[k] * wt;
-                    b00 += p00[j] * wt;
-                    b01 += p01[j] * wt;
-                    b10 += p10[j] * wt;
-                    b11 += p11[j] * wt;
-                }
-                const VF ma0 = a00 > a01 ? a00 : a01, ma1 = a10 > a11 ? a10 : a11;
-                const VF mb0 = b00 > b01 ? b00 : b01, mb1 = b10 > b11 ? b10 : b11;
-                store(py, px, cb, ma0 > ma1 ? ma0 : ma1);
-                store(py, px + 1, cb, mb0 > mb1 ? mb0 : mb1);
-            }
+            float* o = out + (py * cols_out + px) * out_p;
+            for (std::int64_t cb = 0; cb < full; cb += kLanes)
+                conv_windows<VF, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
+            if (full < out_p) conv_windows<VF8, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
         }
         for (; px < cols_out; ++px) {
-            for (std::int64_t cb = 0; cb < out_p; cb += kLanes) {
-                VF m;
-                window(py, px, cb, m);
-                store(py, px, cb, m);
-            }
+            const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
+            float* o = out + (py * cols_out + px) * out_p;
+            for (std::int64_t cb = 0; cb < full; cb += kLanes)
+                conv_windows<VF, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
+            if (full < out_p) conv_windows<VF8, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
         }
     }
 }
@@ -149,12 +160,14 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
 template <typename T>
 inline void fc_rows_t(const T* __restrict wmat, std::int64_t hidden, const std::int32_t* __restrict idx,
                       const float* __restrict val, std::int64_t n, float* __restrict acc) {
-    constexpr std::int64_t kAhead = 8;  // rows prefetched ahead: they are scattered, the prefetcher cannot guess
+    // Rows are scattered, so the hardware prefetcher cannot guess the next one: about 8 KB of rows ahead are
+    // prefetched into L1 (more would evict them before their turn: 8 float32 rows of 1024 are 32 KB).
     const std::int64_t row_bytes = hidden * static_cast<std::int64_t>(sizeof(T));
+    const std::int64_t kAhead = std::max<std::int64_t>(1, 8192 / std::max<std::int64_t>(1, row_bytes));
     auto prefetch = [&](std::int64_t r) {
         if (r < n) {
             const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
-            for (std::int64_t b = 0; b < row_bytes; b += 64) __builtin_prefetch(p + b, 0, 0);
+            for (std::int64_t b = 0; b < row_bytes; b += 64) __builtin_prefetch(p + b, 0, 3);
         }
     };
     for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
@@ -305,8 +318,8 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
     h2_ = (h1_ - 2) / 2;
     w2_ = (w1_ - 2) / 2;
     if (h2_ < 1 || w2_ < 1) throw std::invalid_argument("CGMNetEngine: the grid is too small for two conv stages");
-    c1p_ = pad16(c1);
-    c2p_ = pad16(c2);
+    c1p_ = pad8(c1);
+    c2p_ = pad8(c2);
     // conv1: torch (c1, 2, 3, 3) -> [ci, ky, kx][c1p] (channel-first input)
     k1_.assign(static_cast<std::size_t>(18 * c1p_), 0.0f);
     kb1_.assign(static_cast<std::size_t>(c1p_), 0.0f);
