@@ -29,20 +29,23 @@ constexpr std::int64_t kChunk = 1024;
 
 struct Scratch {
     std::vector<std::uint32_t> count;
-    std::vector<double> sum_z;
+    std::vector<double> sum_z;  // only when track_sum
     std::vector<double> min_z;  // only when track_min
-    bool track_min = false;
-    void reset(std::int64_t cells, bool with_min) {
+    bool track_sum = true, track_min = false;
+    void reset(std::int64_t cells, bool with_sum, bool with_min) {
+        track_sum = with_sum;
         track_min = with_min;
         count.assign(static_cast<std::size_t>(cells + kTrash), 0);
-        sum_z.assign(static_cast<std::size_t>(cells + kTrash), 0.0);
+        if (with_sum) sum_z.assign(static_cast<std::size_t>(cells + kTrash), 0.0);
         if (with_min) min_z.assign(static_cast<std::size_t>(cells + kTrash), std::numeric_limits<double>::infinity());
     }
 };
 
-Scratch& scratch(std::int64_t cells, bool with_min) {
+// with_sum: the sums of z are needed (accumulators asked for, or a map of mean depths); a finished map of
+// nearest depths needs only counts and minima, and skips the sums' chain of dependent additions.
+Scratch& scratch(std::int64_t cells, bool with_sum, bool with_min) {
     thread_local Scratch s;
-    s.reset(cells, with_min);
+    s.reset(cells, with_sum, with_min);
     return s;
 }
 
@@ -89,23 +92,25 @@ inline void cells_of_depth_row(const std::uint16_t* __restrict d, const double* 
     }
 }
 
-template <bool kMin>
+template <bool kSum, bool kMin>
 inline void add_in_order_t(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
     std::uint32_t* __restrict c = s.count.data();
     double* __restrict sz = s.sum_z.data();
     double* __restrict mz = s.min_z.data();
     for (std::int64_t i = 0; i < n; ++i) {
         c[cr[i]] += 1;
-        sz[cr[i]] += zr[i];
+        if constexpr (kSum) sz[cr[i]] += zr[i];
         if constexpr (kMin) mz[cr[i]] = zr[i] < mz[cr[i]] ? zr[i] : mz[cr[i]];
     }
 }
 
 inline void add_in_order(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
-    if (s.track_min)
-        add_in_order_t<true>(cr, zr, n, s);
+    if (s.track_sum && s.track_min)
+        add_in_order_t<true, true>(cr, zr, n, s);
+    else if (s.track_min)
+        add_in_order_t<false, true>(cr, zr, n, s);
     else
-        add_in_order_t<false>(cr, zr, n, s);
+        add_in_order_t<true, false>(cr, zr, n, s);
 }
 
 // A cheap test first drops blocks of kBlock inputs in which none can count, before any division (uint16
@@ -233,7 +238,8 @@ template <typename T>
 std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g, std::uint32_t* count,
                                double* sum_z, double* min_z, float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells, min_z != nullptr || (out != nullptr && g.nearest));
+    Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
+                         min_z != nullptr || (out != nullptr && g.nearest));
     const Binner b(g);
     std::int32_t cr[kChunk];
     double zr[kChunk];
@@ -253,7 +259,8 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
                               const GridParams& g, std::uint32_t* count, double* sum_z, double* min_z,
                               float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells, min_z != nullptr || (out != nullptr && g.nearest));
+    Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
+                         min_z != nullptr || (out != nullptr && g.nearest));
     const Binner b(g);
     const std::int64_t n_u = (cols + stride - 1) / stride;
     std::vector<double> ax(static_cast<std::size_t>(n_u));

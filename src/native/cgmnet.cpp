@@ -351,18 +351,26 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
             fc1_scale_[o] = m > 0.0f ? m / 127.0f : 1.0f;
         }
         fc1_q_.resize(static_cast<std::size_t>(nf * hidden));
-        for (std::int64_t j = 0; j < nf; ++j) {
-            const std::int64_t src = to_torch_[j];
-            for (std::int64_t o = 0; o < hidden; ++o) {
-                const float q = std::nearbyint(fc1_w[o * nf + src] / fc1_scale_[o]);
-                fc1_q_[j * hidden + o] = static_cast<std::int8_t>(std::min(127.0f, std::max(-127.0f, q)));
-            }
-        }
     } else {
         fc1_f_.resize(static_cast<std::size_t>(nf * hidden));
+    }
+    // The transpose in blocks of 16 hidden units: 16 source rows read side by side, 16 contiguous outputs
+    // written per feature (one unit at a time, every write went to another cache line).
+    constexpr std::int64_t kBlock = 16;
+    for (std::int64_t o0 = 0; o0 < hidden; o0 += kBlock) {
+        const std::int64_t o1 = std::min(hidden, o0 + kBlock);
+        float inv[kBlock];
+        for (std::int64_t o = o0; o < o1; ++o) inv[o - o0] = 1.0f / fc1_scale_[o];
         for (std::int64_t j = 0; j < nf; ++j) {
             const std::int64_t src = to_torch_[j];
-            for (std::int64_t o = 0; o < hidden; ++o) fc1_f_[j * hidden + o] = fc1_w[o * nf + src];
+            if (int8) {
+                for (std::int64_t o = o0; o < o1; ++o) {
+                    const float q = std::nearbyint(fc1_w[o * nf + src] * inv[o - o0]);
+                    fc1_q_[j * hidden + o] = static_cast<std::int8_t>(std::min(127.0f, std::max(-127.0f, q)));
+                }
+            } else {
+                for (std::int64_t o = o0; o < o1; ++o) fc1_f_[j * hidden + o] = fc1_w[o * nf + src];
+            }
         }
     }
     fc1_b_.assign(fc1_b, fc1_b + hidden);
