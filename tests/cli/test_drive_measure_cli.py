@@ -82,7 +82,7 @@ def test_onnx_binary_json_schema(files, capsys):
         # row 15 blocks from its near edge, row 15.5: 7.5 m
         assert r["free_ahead_m"] == pytest.approx(CAM_H * F / (H / 2 - 1 + 0.5 - CY), abs=1e-3)
         assert len(r["boundary"]) == W
-        assert all(set(c) == {"column", "row", "distance_m"} for c in r["boundary"])
+        assert all(set(c) == {"column", "row", "distance_m", "beyond_range"} for c in r["boundary"])
         assert [c["column"] for c in r["boundary"]] == list(range(W))
         assert {c["row"] for c in r["boundary"]} == {H // 2}
         assert r["boundary"][0]["distance_m"] == pytest.approx(CAM_H * F / (H / 2 - CY), abs=1e-3)

@@ -101,7 +101,7 @@ def test_free_up_to_the_horizon_has_a_row_but_no_distance():
     m = measure_free_space(cmap, CAMERA, ego_available=True)
     assert m.boundary_rows[0] == 5 and math.isnan(m.geometry_m[0])
     entry = m.to_dict()["boundary"][0]
-    assert entry == {"column": 0, "row": 5, "distance_m": None}
+    assert entry == {"column": 0, "row": 5, "distance_m": None, "beyond_range": True}  # free to the horizon
 
 
 def test_hood_rows_are_skipped():
@@ -119,7 +119,11 @@ def test_json_shape():
     assert d["image_size"] == [H, W] and d["corridor_m"] == 1.8 and d["free_ahead_basis"] == "ego_lane"
     assert d["free_ahead_m"] == round(near_edge(24), 3) and d["fusion"] is None
     assert len(d["boundary"]) == W
-    assert d["boundary"][7] == {"column": 7, "row": 25, "distance_m": round(distance(25), 3)}
+    assert d["boundary"][7] == {"column": 7, "row": 25, "distance_m": round(distance(25), 3), "beyond_range": False}
+
+
+def unbounded_dict(cmap, kwargs):
+    return measure_free_space(cmap, CAMERA, **kwargs, max_distance_m=None).to_dict()
 
 
 def test_free_to_the_horizon_is_bounded_by_the_range_limit():
@@ -130,6 +134,9 @@ def test_free_to_the_horizon_is_bounded_by_the_range_limit():
     assert m.free_ahead_ended is False and m.max_distance_m == 100.0
     d = m.to_dict()
     assert d["free_ahead_ended"] is False and d["max_distance_m"] == 100.0
+    # every column's boundary is row 10's 300 m: reported, and flagged as past the 100 m range
+    assert all(c["beyond_range"] and c["distance_m"] == round(distance(10), 3) for c in d["boundary"])
+    assert not any(c["beyond_range"] for c in unbounded_dict(cmap, wide)["boundary"])
     unbounded = measure_free_space(cmap, CAMERA, **wide, max_distance_m=None)
     assert unbounded.free_ahead_m == pytest.approx(distance(10)) and unbounded.free_ahead_ended is False
     assert unbounded.to_dict()["max_distance_m"] is None
@@ -176,7 +183,7 @@ def test_depth_distance_and_fusion_rule():
     np.testing.assert_allclose(m2.fused_m, 1.5 * m.geometry_m, rtol=1e-9)
     d = m2.to_dict()
     assert d["fusion"] == {"geometry_trust_m": 20.0, "max_disagreement": 0.25}
-    fields = {"column", "row", "distance_m", "depth_distance_m", "fused_distance_m", "fused_source"}
+    fields = {"column", "row", "distance_m", "beyond_range", "depth_distance_m", "fused_distance_m", "fused_source"}
     assert set(d["boundary"][0]) == fields
 
 

@@ -319,15 +319,23 @@ class FreeSpaceMeasurement:
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready: ``free_ahead_m``, basis, corridor, image size, per-column ``boundary`` entries
-        ``{"column", "row", "distance_m"}`` (plus ``depth_distance_m``, ``fused_distance_m``, ``fused_source``
-        with a depth map); NaN and missing rows as null, metres to the millimetre."""
+        ``{"column", "row", "distance_m", "beyond_range"}`` (plus ``depth_distance_m``, ``fused_distance_m``,
+        ``fused_source`` with a depth map; ``beyond_range``: the column's free space reaches past
+        ``max_distance_m``, its best distance farther or its row above the horizon); NaN and missing rows as
+        null, metres to the millimetre."""
         height, _ = self.image_size
         columns = []
+        best = self.distances_m
+        far = self.max_distance_m
         for u, row in enumerate(self.boundary_rows.tolist()):
             entry: dict[str, Any] = {
                 "column": u,
                 "row": None if row >= height else int(row),
                 "distance_m": _clean(self.geometry_m[u]),
+                # near the horizon a pixel spans tens of metres of road: past the range limit a distance is
+                # reported, but flagged as beyond the range that free_ahead_m counts; a column free up to the
+                # horizon (a row, no ground distance) reaches past any range
+                "beyond_range": bool(far is not None and row < height and (not np.isfinite(best[u]) or best[u] > far)),
             }
             if self.depth_distance_m is not None and self.fused_m is not None and self.fused_source is not None:
                 entry["depth_distance_m"] = _clean(self.depth_distance_m[u])
