@@ -22,6 +22,7 @@ def test_demo_writes_maps_and_pictures_deterministically(tmp_path, shared_data, 
     assert "3 training and 1 validation frames at 64x36" in out and "2 iterations of batch 2" in out
     assert "simulated val" in out and "BDD100K sample" in out and "free ahead in ego lane" in out
     assert "drive slice" in out and "demo done in" in out
+    assert "cgmnet, C++ kernel with int8 FC 1" in out
     assert main(["demo", "--out", str(b), "--data", str(shared_data), *tiny]) == 0
     names = sorted(p.name for p in a.iterdir() if p.is_file())
     assert {"fence_with_head.cgm.npz", "fence_with_head.png", "real_tum.png", "real_sun.cgm.npz"} <= set(names)

@@ -231,6 +231,12 @@ def collision_slice(out: Path, seed: int, per_class: int, epochs: int | None, wo
         models[kind] = load_collision_model(out / kind)
         evaluations[kind] = evaluate(models[kind], data.test, name=kind)
         print(f"{kind}: trained in {time.perf_counter() - t0:.0f} s, test accuracy {evaluations[kind].accuracy}")
+        if kind == "cgmnet":  # the real-time path: the C++ kernel, FC 1 in int8, one map at a time
+            fast = evaluate(load_collision_model(out / kind, engine="native-int8"), data.test, name=kind)
+            print(
+                f"cgmnet, C++ kernel with int8 FC 1 (collision predict --engine native-int8): test accuracy "
+                f"{fast.accuracy}, {1e3 * fast.seconds_per_frame:.1f} ms a map (plane fit included, CGM build not)"
+            )
     report = write_report(out / "report", data, models, evaluations)
     return [f"collision report: {report}"]
 
