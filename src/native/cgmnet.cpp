@@ -49,23 +49,19 @@ typedef float VF __attribute__((vector_size(kLanes * sizeof(float))));
 typedef float VF8 __attribute__((vector_size(8 * sizeof(float))));  // the last block of 8 channels
 typedef std::int8_t VI8 __attribute__((vector_size(kLanes)));
 
-inline VF load_vf(const float* p) {
-    VF v;
-    std::memcpy(&v, p, sizeof(VF));
-    return v;
-}
-
-inline VF load_vf(const std::int8_t* p) {
-    VI8 v;
-    std::memcpy(&v, p, sizeof(VI8));
-    return __builtin_convertvector(v, VF);
-}
-
 template <typename V>
 __attribute__((always_inline)) inline V load_v(const float* p) {
     V v;
     std::memcpy(&v, p, sizeof(V));
     return v;
+}
+
+inline VF load_vf(const float* p) { return load_v<VF>(p); }
+
+inline VF load_vf(const std::int8_t* p) {
+    VI8 v;
+    std::memcpy(&v, p, sizeof(VI8));
+    return __builtin_convertvector(v, VF);
 }
 
 template <typename V>
@@ -157,49 +153,69 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
 }
 
 // acc[o] += sum over the n rows of val[r] * W[idx[r]][o], o < hidden; W row-major (features, hidden) of T.
-template <typename T>
-inline void fc_rows_t(const T* __restrict wmat, std::int64_t hidden, const std::int32_t* __restrict idx,
-                      const float* __restrict val, std::int64_t n, float* __restrict acc) {
-    // Rows are scattered, so the hardware prefetcher cannot guess the next one: about 8 KB of rows ahead are
-    // prefetched into L1 (more would evict them before their turn: 8 float32 rows of 1024 are 32 KB).
+// Rows come four at a time to quad(acc, o, w0..w3, v0..v3), which adds them to acc[o, o + its width) and
+// returns that width (the caller's blocks); what is left of a row, and the last rows, are added one by one.
+// Rows are scattered, so the hardware prefetcher cannot guess the next one: about 8 KB of rows ahead are
+// prefetched into L1 (more would evict them before their turn: 8 float32 rows of 1024 are 32 KB). Its callers
+// are flattened, so that it and quad are compiled inline for their target.
+template <typename T, typename Quad>
+inline void fc_rows_with(const T* __restrict wmat, std::int64_t hidden,
+                                                        const std::int32_t* __restrict idx,
+                                                        const float* __restrict val, std::int64_t n,
+                                                        float* __restrict acc, Quad quad) {
     const std::int64_t row_bytes = hidden * static_cast<std::int64_t>(sizeof(T));
-    const std::int64_t kAhead = std::max<std::int64_t>(1, 8192 / std::max<std::int64_t>(1, row_bytes));
+    const std::int64_t ahead = std::max<std::int64_t>(1, 8192 / std::max<std::int64_t>(1, row_bytes));
+    auto row = [&](std::int64_t r) { return wmat + static_cast<std::int64_t>(idx[r]) * hidden; };
     auto prefetch = [&](std::int64_t r) {
         if (r < n) {
-            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
+            const char* p = reinterpret_cast<const char*>(row(r));
             for (std::int64_t b = 0; b < row_bytes; b += 64) __builtin_prefetch(p + b, 0, 3);
         }
     };
-    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
+    for (std::int64_t r = 0; r < ahead; ++r) prefetch(r);
     std::int64_t r = 0;
-    const bool blocks = hidden % kLanes == 0;
     for (; r + 4 <= n; r += 4) {
-        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
-        const T* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
-        const T* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
-        const T* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
-        const T* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
+        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + ahead + k);
+        const T *w0 = row(r), *w1 = row(r + 1), *w2 = row(r + 2), *w3 = row(r + 3);
         const float v0 = val[r], v1 = val[r + 1], v2 = val[r + 2], v3 = val[r + 3];
         std::int64_t o = 0;
-        if (blocks) {
-            for (; o < hidden; o += kLanes) {
-                VF a = load_vf(acc + o);
-                a += v0 * load_vf(w0 + o) + v1 * load_vf(w1 + o) + v2 * load_vf(w2 + o) + v3 * load_vf(w3 + o);
-                std::memcpy(acc + o, &a, sizeof(VF));
-            }
+        while (o < hidden) {
+            const std::int64_t width = quad(acc, o, hidden, w0, w1, w2, w3, v0, v1, v2, v3);
+            if (width == 0) break;
+            o += width;
         }
         for (; o < hidden; ++o)
             acc[o] += v0 * static_cast<float>(w0[o]) + v1 * static_cast<float>(w1[o]) +
                       v2 * static_cast<float>(w2[o]) + v3 * static_cast<float>(w3[o]);
     }
     for (; r < n; ++r) {
-        const T* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
+        const T* w0 = row(r);
         const float v0 = val[r];
         for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
     }
 }
 
-FREESPACE_NN_CLONES void fc_rows_f32(const float* wmat, std::int64_t hidden, const std::int32_t* idx,
+// The portable quad: blocks of kLanes in the vector extension (0: none left, the scalar loop finishes).
+struct PortableQuad {
+    template <typename T>
+    __attribute__((always_inline)) std::int64_t operator()(float* acc, std::int64_t o, std::int64_t hidden,
+                                                           const T* w0, const T* w1, const T* w2, const T* w3,
+                                                           float v0, float v1, float v2, float v3) const {
+        if (o + kLanes > hidden) return 0;
+        VF a = load_v<VF>(acc + o);
+        a += v0 * load_vf(w0 + o) + v1 * load_vf(w1 + o) + v2 * load_vf(w2 + o) + v3 * load_vf(w3 + o);
+        std::memcpy(acc + o, &a, sizeof(VF));
+        return kLanes;
+    }
+};
+
+template <typename T>
+inline void fc_rows_t(const T* wmat, std::int64_t hidden, const std::int32_t* idx, const float* val,
+                      std::int64_t n, float* acc) {
+    fc_rows_with(wmat, hidden, idx, val, n, acc, PortableQuad{});
+}
+
+FREESPACE_NN_CLONES __attribute__((flatten)) void fc_rows_f32(const float* wmat, std::int64_t hidden, const std::int32_t* idx,
                                      const float* val, std::int64_t n, float* acc) {
     fc_rows_t(wmat, hidden, idx, val, n, acc);
 }
@@ -208,84 +224,53 @@ FREESPACE_NN_CLONES void fc_rows_f32(const float* wmat, std::int64_t hidden, con
 // int8 -> float32 conversion written with intrinsics: GCC lowers __builtin_convertvector of 16 int8 to 16
 // floats to one scalar conversion per element, which made the int8 path slower than float32.
 #define FREESPACE_HAVE_X86_I8 1
-// (macros, not lambdas: a lambda does not inherit its function's target attribute)
-#define FREESPACE_LOAD16(p) \
-    _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))))
-#define FREESPACE_LOAD8(p) \
-    _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))))
-__attribute__((target("avx512f,avx512bw,fma"))) void fc_rows_i8_avx512(const std::int8_t* __restrict wmat,
-                                                                          std::int64_t hidden,
-                                                                          const std::int32_t* __restrict idx,
-                                                                          const float* __restrict val,
-                                                                          std::int64_t n, float* __restrict acc) {
-    constexpr std::int64_t kAhead = 8;
-    auto prefetch = [&](std::int64_t r) {
-        if (r < n) {
-            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
-            for (std::int64_t b = 0; b < hidden; b += 64) _mm_prefetch(p + b, _MM_HINT_NTA);
-        }
-    };
-    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
-    std::int64_t r = 0;
-    for (; r + 4 <= n; r += 4) {
-        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
-        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
-        const std::int8_t* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
-        const std::int8_t* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
-        const std::int8_t* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
-        const __m512 v0 = _mm512_set1_ps(val[r]), v1 = _mm512_set1_ps(val[r + 1]);
-        const __m512 v2 = _mm512_set1_ps(val[r + 2]), v3 = _mm512_set1_ps(val[r + 3]);
-        for (std::int64_t o = 0; o < hidden; o += 16) {  // hidden % 16 == 0 (the caller checks)
-            __m512 a = _mm512_loadu_ps(acc + o);
-            a = _mm512_fmadd_ps(v0, FREESPACE_LOAD16(w0 + o), a);
-            a = _mm512_fmadd_ps(v1, FREESPACE_LOAD16(w1 + o), a);
-            a = _mm512_fmadd_ps(v2, FREESPACE_LOAD16(w2 + o), a);
-            a = _mm512_fmadd_ps(v3, FREESPACE_LOAD16(w3 + o), a);
-            _mm512_storeu_ps(acc + o, a);
-        }
+
+struct Avx512Quad {
+    __attribute__((target("avx512f,avx512bw,fma"))) std::int64_t operator()(
+        float* acc, std::int64_t o, std::int64_t hidden, const std::int8_t* w0, const std::int8_t* w1,
+        const std::int8_t* w2, const std::int8_t* w3, float v0, float v1, float v2, float v3) const {
+        if (o + 16 > hidden) return 0;
+        auto load = [](const std::int8_t* p) __attribute__((target("avx512f,avx512bw"), always_inline)) {
+            return _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))));
+        };
+        __m512 a = _mm512_loadu_ps(acc + o);
+        a = _mm512_fmadd_ps(_mm512_set1_ps(v0), load(w0 + o), a);
+        a = _mm512_fmadd_ps(_mm512_set1_ps(v1), load(w1 + o), a);
+        a = _mm512_fmadd_ps(_mm512_set1_ps(v2), load(w2 + o), a);
+        a = _mm512_fmadd_ps(_mm512_set1_ps(v3), load(w3 + o), a);
+        _mm512_storeu_ps(acc + o, a);
+        return 16;
     }
-    for (; r < n; ++r) {
-        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
-        const float v0 = val[r];
-        for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
+};
+
+struct Avx2Quad {
+    __attribute__((target("avx2,fma"))) std::int64_t operator()(
+        float* acc, std::int64_t o, std::int64_t hidden, const std::int8_t* w0, const std::int8_t* w1,
+        const std::int8_t* w2, const std::int8_t* w3, float v0, float v1, float v2, float v3) const {
+        if (o + 8 > hidden) return 0;
+        auto load = [](const std::int8_t* p) __attribute__((target("avx2"), always_inline)) {
+            return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
+        };
+        __m256 a = _mm256_loadu_ps(acc + o);
+        a = _mm256_fmadd_ps(_mm256_set1_ps(v0), load(w0 + o), a);
+        a = _mm256_fmadd_ps(_mm256_set1_ps(v1), load(w1 + o), a);
+        a = _mm256_fmadd_ps(_mm256_set1_ps(v2), load(w2 + o), a);
+        a = _mm256_fmadd_ps(_mm256_set1_ps(v3), load(w3 + o), a);
+        _mm256_storeu_ps(acc + o, a);
+        return 8;
     }
+};
+
+__attribute__((target("avx512f,avx512bw,fma"), flatten)) void fc_rows_i8_avx512(const std::int8_t* wmat, std::int64_t hidden,
+                                                                          const std::int32_t* idx, const float* val,
+                                                                          std::int64_t n, float* acc) {
+    fc_rows_with(wmat, hidden, idx, val, n, acc, Avx512Quad{});
 }
 
-__attribute__((target("avx2,fma"))) void fc_rows_i8_avx2(const std::int8_t* __restrict wmat, std::int64_t hidden,
-                                                          const std::int32_t* __restrict idx,
-                                                          const float* __restrict val, std::int64_t n,
-                                                          float* __restrict acc) {
-    constexpr std::int64_t kAhead = 8;
-    auto prefetch = [&](std::int64_t r) {
-        if (r < n) {
-            const char* p = reinterpret_cast<const char*>(wmat + static_cast<std::int64_t>(idx[r]) * hidden);
-            for (std::int64_t b = 0; b < hidden; b += 64) _mm_prefetch(p + b, _MM_HINT_NTA);
-        }
-    };
-    for (std::int64_t r = 0; r < kAhead; ++r) prefetch(r);
-    std::int64_t r = 0;
-    for (; r + 4 <= n; r += 4) {
-        for (std::int64_t k = 0; k < 4; ++k) prefetch(r + kAhead + k);
-        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
-        const std::int8_t* w1 = wmat + static_cast<std::int64_t>(idx[r + 1]) * hidden;
-        const std::int8_t* w2 = wmat + static_cast<std::int64_t>(idx[r + 2]) * hidden;
-        const std::int8_t* w3 = wmat + static_cast<std::int64_t>(idx[r + 3]) * hidden;
-        const __m256 v0 = _mm256_set1_ps(val[r]), v1 = _mm256_set1_ps(val[r + 1]);
-        const __m256 v2 = _mm256_set1_ps(val[r + 2]), v3 = _mm256_set1_ps(val[r + 3]);
-        for (std::int64_t o = 0; o < hidden; o += 8) {
-            __m256 a = _mm256_loadu_ps(acc + o);
-            a = _mm256_fmadd_ps(v0, FREESPACE_LOAD8(w0 + o), a);
-            a = _mm256_fmadd_ps(v1, FREESPACE_LOAD8(w1 + o), a);
-            a = _mm256_fmadd_ps(v2, FREESPACE_LOAD8(w2 + o), a);
-            a = _mm256_fmadd_ps(v3, FREESPACE_LOAD8(w3 + o), a);
-            _mm256_storeu_ps(acc + o, a);
-        }
-    }
-    for (; r < n; ++r) {
-        const std::int8_t* w0 = wmat + static_cast<std::int64_t>(idx[r]) * hidden;
-        const float v0 = val[r];
-        for (std::int64_t o = 0; o < hidden; ++o) acc[o] += v0 * static_cast<float>(w0[o]);
-    }
+__attribute__((target("avx2,fma"), flatten)) void fc_rows_i8_avx2(const std::int8_t* wmat, std::int64_t hidden,
+                                                          const std::int32_t* idx, const float* val,
+                                                          std::int64_t n, float* acc) {
+    fc_rows_with(wmat, hidden, idx, val, n, acc, Avx2Quad{});
 }
 #endif
 
@@ -295,8 +280,8 @@ void fc_rows_i8(const std::int8_t* wmat, std::int64_t hidden, const std::int32_t
     static const int isa = __builtin_cpu_supports("avx512f") && __builtin_cpu_supports("avx512bw") ? 2
                            : __builtin_cpu_supports("avx2") && __builtin_cpu_supports("fma")   ? 1
                                                                                                  : 0;
-    if (isa == 2 && hidden % 16 == 0) return fc_rows_i8_avx512(wmat, hidden, idx, val, n, acc);
-    if (isa >= 1 && hidden % 8 == 0) return fc_rows_i8_avx2(wmat, hidden, idx, val, n, acc);
+    if (isa == 2) return fc_rows_i8_avx512(wmat, hidden, idx, val, n, acc);
+    if (isa == 1) return fc_rows_i8_avx2(wmat, hidden, idx, val, n, acc);
 #endif
     fc_rows_t(wmat, hidden, idx, val, n, acc);
 }
