@@ -23,4 +23,7 @@ if(CMAKE_CXX_COMPILER_ID MATCHES "GNU|Clang")
 endif()
 # The network kernels match torch to rounding, not to the bit: let them contract multiply-adds to FMA.
 set_source_files_properties(src/native/cgmnet.cpp PROPERTIES COMPILE_OPTIONS "-ffp-contract=fast")
+# The plane fit's selects between slopes (NaN tests) vectorise only when FP operations are known not to trap;
+# that changes no result (same operations, same rounding, no contraction).
+set_source_files_properties(src/native/plane.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
 install(TARGETS _native LIBRARY DESTINATION freespace)

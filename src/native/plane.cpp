@@ -88,24 +88,46 @@ namespace {
 
 constexpr double kNaN = std::numeric_limits<double>::quiet_NaN();
 
-// Slopes of z (NaN where empty) along one axis: n lines of m cells, cell j of line i at z[i * s_line + j * s_cell].
-void axis_slopes(const double* z, std::int64_t n, std::int64_t m, std::int64_t s_line, std::int64_t s_cell,
-                 double res, double* g) {
-    for (std::int64_t i = 0; i < n; ++i) {
-        const double* zl = z + i * s_line;
-        double* gl = g + i * s_line;
-        for (std::int64_t j = 0; j < m; ++j) {
-            double v = kNaN;
-            if (j >= 1 && j + 1 < m) v = (zl[(j + 1) * s_cell] - zl[(j - 1) * s_cell]) / (2 * res);
-            if (std::isnan(v)) {  // no central difference: the one-sided one, the previous neighbour first
-                const double before = j >= 1 ? (zl[j * s_cell] - zl[(j - 1) * s_cell]) / res : kNaN;
-                const double after = j + 1 < m ? (zl[(j + 1) * s_cell] - zl[j * s_cell]) / res : kNaN;
-                v = std::isnan(before) ? after : before;
-            }
-            gl[j * s_cell] = v;
-        }
-    }
+// One axis's slope at a cell from its value c and its neighbours before (b4) and after (af), NaN where empty
+// or off the grid: the central difference, else the one-sided one, the previous neighbour first (as
+// local_slopes). All three are computed and one selected, with no branch, so that the loops vectorise.
+inline double slope_at(double b4, double c, double af, double res) {
+    const double central = (af - b4) / (2 * res), before = (c - b4) / res, after = (af - c) / res;
+    return std::isnan(central) ? (std::isnan(before) ? after : before) : central;
 }
+
+// The fit's two masks from the slopes of z (NaN where empty): surface (occupied, |dz/dx| <= max_x and
+// |dz/dy| <= max_y, a NaN slope passing) and neighbours (occupied, |dz/dy| <= floor_y). ``pad`` is z with a
+// border of NaN, (h + 2) x (w + 2). Returns the surface count.
+std::int64_t slope_masks(const double* pad, const std::uint8_t* occupied, std::int64_t h, std::int64_t w,
+                         double res, double max_x, double max_y, double floor_y, std::uint8_t* surface,
+                         std::uint8_t* neighbours) {
+    const std::int64_t pw = w + 2;
+    std::vector<double> gx(static_cast<std::size_t>(w)), gy(gx.size());  // one row's slopes
+    std::int64_t n = 0;
+    for (std::int64_t i = 0; i < h; ++i) {
+        const double* row = pad + (i + 1) * pw + 1;
+        const std::uint8_t* occ = occupied + i * w;
+        std::uint8_t* su = surface + i * w;
+        std::uint8_t* ne = neighbours + i * w;
+        // (three loops of one width each, so that each vectorises)
+        for (std::int64_t j = 0; j < w; ++j) gx[j] = slope_at(row[j - 1], row[j], row[j + 1], res);
+        for (std::int64_t j = 0; j < w; ++j) gy[j] = slope_at(row[j - pw], row[j], row[j + pw], res);
+        for (std::int64_t j = 0; j < w; ++j) {
+            const std::uint8_t o = occ[j] != 0;
+            su[j] = o & !(std::fabs(gx[j]) > max_x) & !(std::fabs(gy[j]) > max_y);
+            ne[j] = o & !(std::fabs(gy[j]) > floor_y);
+        }
+        for (std::int64_t j = 0; j < w; ++j) n += su[j];
+    }
+    return n;
+}
+
+// Buffers of one fit, kept per thread between calls (no allocation, no zeroing in the steady state).
+struct FitScratch {
+    std::vector<double> pad, x, y, z, r, picked, rel;
+    std::vector<std::uint8_t> surface, neighbours, near, on_plane, inner, grown, col_hit;
+};
 
 // One step of 4-neighbour dilation of an (h, w) mask.
 // Written as an OR of the shifted rows, with no branch, so that it vectorises (masks hold 0 or 1).
@@ -126,6 +148,7 @@ void dilate(const std::vector<std::uint8_t>& in, std::int64_t h, std::int64_t w,
 
 bool lsq_plane(const double* x, const double* y, const double* z, const std::uint8_t* use, std::int64_t n,
                double* a, double* b, double* c) {
+    // (A branch on use[i] here, not a 0/1 mask: the sums are serial chains, and most candidates hold few cells.)
     double sx = 0, sy = 0, sz = 0;
     std::int64_t k = 0;
     for (std::int64_t i = 0; i < n; ++i)
@@ -164,33 +187,43 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
     out->cells = n_occ;
     if (n_occ == 0) return 0;
     // 1. surface cells
-    std::vector<double> zn(static_cast<std::size_t>(cells)), gx(zn.size()), gy(zn.size());
-    for (std::int64_t i = 0; i < cells; ++i) zn[i] = occupied[i] ? depth[i] : kNaN;
-    axis_slopes(zn.data(), h, w, w, 1, p.resolution, gx.data());
-    axis_slopes(zn.data(), w, h, 1, w, p.resolution, gy.data());
-    std::vector<std::uint8_t> surface(zn.size()), neighbours(zn.size());
-    std::int64_t n_surf = 0;
-    for (std::int64_t i = 0; i < cells; ++i) {
-        surface[i] = occupied[i] && !(std::fabs(gx[i]) > p.max_slope_x) && !(std::fabs(gy[i]) > p.max_slope_y);
-        neighbours[i] = occupied[i] && !(std::fabs(gy[i]) > p.floor_slope_y);
-        n_surf += surface[i];
+    thread_local FitScratch t;
+    const std::int64_t pw = w + 2;
+    t.pad.assign(static_cast<std::size_t>((h + 2) * pw), kNaN);
+    for (std::int64_t i = 0; i < h; ++i) {
+        double* row = t.pad.data() + (i + 1) * pw + 1;
+        for (std::int64_t j = 0; j < w; ++j) row[j] = occupied[i * w + j] ? depth[i * w + j] : kNaN;
     }
+    t.surface.resize(static_cast<std::size_t>(cells));
+    t.neighbours.resize(t.surface.size());
+    std::uint8_t* surface = t.surface.data();
+    const std::uint8_t* neighbours = t.neighbours.data();
+    std::int64_t n_surf = slope_masks(t.pad.data(), occupied, h, w, p.resolution, p.max_slope_x, p.max_slope_y,
+                                      p.floor_slope_y, surface, t.neighbours.data());
     if (n_surf < 3 || (std::isinf(p.max_slope_x) && std::isinf(p.max_slope_y))) {
-        for (std::int64_t i = 0; i < cells; ++i) surface[i] = occupied[i];
+        for (std::int64_t i = 0; i < cells; ++i) surface[i] = occupied[i] != 0;
         n_surf = n_occ;
     }
-    std::vector<double> x, y, z;
-    x.reserve(n_surf);
-    y.reserve(n_surf);
-    z.reserve(n_surf);
-    for (std::int64_t i = 0; i < h; ++i)
-        for (std::int64_t j = 0; j < w; ++j)
-            if (surface[i * w + j]) {
-                x.push_back(xs[j]);
-                y.push_back(ys[i]);
-                z.push_back(depth[i * w + j]);
+    // the surface cells' coordinates in row-major order, written without a branch (every cell written at the
+    // next free slot, which advances only past a surface cell)
+    t.x.resize(static_cast<std::size_t>(n_surf) + 1);
+    t.y.resize(t.x.size());
+    t.z.resize(t.x.size());
+    {
+        std::int64_t at = 0;
+        for (std::int64_t i = 0; i < h; ++i)
+            for (std::int64_t j = 0; j < w; ++j) {
+                t.x[at] = xs[j];
+                t.y[at] = ys[i];
+                t.z[at] = depth[i * w + j];
+                at += surface[i * w + j];
+                at -= at > n_surf;  // never past the spare slot
             }
-    const auto n = static_cast<std::int64_t>(z.size());
+    }
+    const double* x = t.x.data();
+    const double* y = t.y.data();
+    const double* z = t.z.data();
+    const std::int64_t n = n_surf;
     // 2. the vote, on every step-th cell
     const std::int64_t step = std::max<std::int64_t>(1, (n + p.max_votes - 1) / p.max_votes);
     std::vector<double> xv, yv, zv;
@@ -227,21 +260,38 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
     const double max_b = 2 * b_max + 1e-9, max_c = 2 * c_max + 1e-9;
     // 3. refine and score each candidate
     std::vector<std::array<double, 4>> seen;
-    std::vector<double> r(static_cast<std::size_t>(n)), picked;
-    std::vector<std::uint8_t> near(static_cast<std::size_t>(n));
-    std::vector<std::uint8_t> on_plane(zn.size()), inner, grown;
-    std::vector<double> rel(zn.size());
+    t.r.resize(static_cast<std::size_t>(n));
+    t.near.resize(t.r.size());
+    t.on_plane.resize(static_cast<std::size_t>(cells));
+    t.rel.resize(t.on_plane.size());
+    double* r = t.r.data();
+    double* rel = t.rel.data();
+    std::uint8_t* near = t.near.data();
+    std::uint8_t* on_plane = t.on_plane.data();
+    std::vector<double>& picked = t.picked;
     bool have = false;
     double best_score = 0, best_a = 0, best_b = 0, best_c = 0;
     for (const std::int64_t k : peaks) {
         const std::int64_t s = slope[k];
         const double bb = sb[s / n_c], cc = sc[s % n_c];
-        picked.clear();
+        // the residuals of the cells in bins k and k + 1: computed in one loop that vectorises, then gathered
+        // without a branch (each written at the next free slot, which advances only past a chosen one)
+        // (The bin as int32, toward zero as astype, of the quotient clamped to [-2, 2^30]: the same test for
+        // bins k and k + 1 < 2^25, and a conversion that vectorises, as one to int64 does not without AVX-512.)
+        const auto k32 = static_cast<std::int32_t>(k);
         for (std::int64_t i = 0; i < n; ++i) {
             r[i] = z[i] - bb * x[i] - cc * y[i];
-            const auto idx = static_cast<std::int64_t>((r[i] - lo) / p.bin_m);  // toward zero, as astype
-            if (idx == k || idx == k + 1) picked.push_back(r[i]);
+            const double q = std::min(std::max((r[i] - lo) / p.bin_m, -2.0), double(1 << 30));
+            const auto idx = static_cast<std::int32_t>(q);
+            near[i] = (idx == k32) | (idx == k32 + 1);
         }
+        picked.resize(static_cast<std::size_t>(n) + 1);
+        std::size_t n_picked = 0;
+        for (std::int64_t i = 0; i < n; ++i) {
+            picked[n_picked] = r[i];
+            n_picked += near[i];
+        }
+        picked.resize(n_picked);
         double a0;
         if (picked.empty()) {
             a0 = lo + double(k + 1) * p.bin_m;
@@ -255,7 +305,7 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
         for (std::int64_t i = 0; i < n; ++i) near[i] = std::fabs(z[i] - b * x[i] - c * y[i] - a) <= p.bin_m;
         for (int pass = 0; pass < 2; ++pass) {
             double na, nb_, nc;
-            if (!lsq_plane(x.data(), y.data(), z.data(), near.data(), n, &na, &nb_, &nc)) break;
+            if (!lsq_plane(x, y, z, near, n, &na, &nb_, &nc)) break;
             if (!(std::fabs(nb_) <= max_b && std::fabs(nc) <= max_c)) break;
             a = na, b = nb_, c = nc;
             for (std::int64_t i = 0; i < n; ++i) near[i] = std::fabs(z[i] - (a + b * x[i] + c * y[i])) <= p.bin_m / 2;
@@ -272,22 +322,27 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
         seen.push_back(at);
         std::int64_t rows = 0, cols = 0;
         // (bitwise, branch-free loops over the grid, so that they vectorise; masks hold 0 or 1)
-        std::vector<std::uint8_t> col_hit(static_cast<std::size_t>(w), 0);
+        t.col_hit.assign(static_cast<std::size_t>(w), 0);
+        std::uint8_t* col_hit = t.col_hit.data();
         for (std::int64_t i = 0; i < h; ++i) {
+            const double* d_row = depth + i * w;
+            const std::uint8_t* s_row = surface + i * w;
+            double* r_row = rel + i * w;
+            std::uint8_t* on = on_plane + i * w;
+            for (std::int64_t j = 0; j < w; ++j) r_row[j] = d_row[j] - (a + b * xs[j] + c * ys[i]);
+            for (std::int64_t j = 0; j < w; ++j) on[j] = s_row[j] & static_cast<std::uint8_t>(std::fabs(r_row[j]) <= p.bin_m);
             std::uint8_t row_hit = 0;
             for (std::int64_t j = 0; j < w; ++j) {
-                const std::int64_t q = i * w + j;
-                rel[q] = depth[q] - (a + b * xs[j] + c * ys[i]);
-                const std::uint8_t on = surface[q] & static_cast<std::uint8_t>(std::fabs(rel[q]) <= p.bin_m);
-                on_plane[q] = on;
-                row_hit |= on;
-                col_hit[j] |= on;
+                row_hit |= on[j];
+                col_hit[j] |= on[j];
             }
             rows += row_hit;
         }
         for (std::int64_t j = 0; j < w; ++j) cols += col_hit[j];
-        dilate(on_plane, h, w, inner);
-        dilate(inner, h, w, grown);
+        dilate(t.on_plane, h, w, t.inner);
+        dilate(t.inner, h, w, t.grown);
+        const std::uint8_t* inner = t.inner.data();
+        const std::uint8_t* grown = t.grown.data();
         std::int64_t front = 0, behind = 0;
         for (std::int64_t q = 0; q < cells; ++q) {
             const std::int64_t ring = grown[q] & (inner[q] ^ 1) & neighbours[q];
@@ -305,7 +360,7 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
     for (std::int64_t i = 0; i < h; ++i)
         for (std::int64_t j = 0; j < w; ++j) {
             const std::int64_t q = i * w + j;
-            support += occupied[q] && std::fabs(depth[q] - (best_a + best_b * xs[j] + best_c * ys[i])) <= p.bin_m;
+            support += (occupied[q] != 0) & (std::fabs(depth[q] - (best_a + best_b * xs[j] + best_c * ys[i])) <= p.bin_m);
         }
     out->a = best_a, out->b = best_b, out->c = best_c, out->support = support;
     return 1;

@@ -146,6 +146,28 @@ def test_native_fit_on_maps_with_no_plane_to_fit(shape):
     assert native.cells == len(cells) and native.support >= 1
 
 
+@pytest.mark.parametrize("hw", [(1, 40), (40, 1), (2, 2), (3, 17), (17, 3)])
+def test_native_fit_on_thin_grids(hw):
+    """Grids one to three cells thick: the C++ slopes at the border (a NaN frame around the map) and its
+    surface and neighbour masks give the NumPy oracle's plane, with steep cells that must be left out."""
+    h, w = hw
+    spec = GridSpec(x_min=0.0, x_max=w * 0.02, y_min=-0.1, y_max=-0.1 + h * 0.02, resolution=0.02)
+    rng = np.random.default_rng(h * 100 + w)
+    for trial in range(6):
+        cgm = np.zeros(spec.shape, np.float32)
+        occupied = rng.random((h, w)) < 0.8
+        occupied.flat[:3] = True
+        cgm[0][occupied] = rng.integers(1, 5, int(occupied.sum()))
+        xs, ys = spec.cell_centers()
+        depth = 0.9 + 0.1 * xs[None, :] - 0.2 * ys[:, None] + np.zeros((h, w))
+        steep = rng.random((h, w)) < 0.2  # 5-15 cm steps: local slopes beyond the limits
+        depth = depth + steep * rng.uniform(0.05, 0.15, (h, w))
+        cgm[1][occupied] = depth[occupied]
+        native = fit_fence_plane(cgm, spec, backend="native")
+        assert_same_plane(native, fit_fence_plane(cgm, spec, backend="reference"), (hw, trial))
+        assert native.cells == int(occupied.sum())
+
+
 def test_lsq_plane_by_hand():
     from freespace.grid.plane import lsq_plane
 

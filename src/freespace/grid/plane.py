@@ -13,7 +13,8 @@ a plane whose depth changes linearly across the map: ``z = a + b x + c y`` with 
    neighbour to judge by (a thin rail) do. Left in, the floor crosses every candidate plane in a line of cells
    across the whole map, which looks like a rail.
 2. **Hough vote.** For every (b, c) of a slope grid, a histogram of ``z - b x - c y`` in ``bin_m`` bins; each cell
-   is one vote (so that near surfaces, which get more points per cell, do not outvote the fence). For every pair
+   is one vote (so that near surfaces, which get more points per cell, do not outvote the fence); at most
+   ``max_votes`` cells vote (every k-th in row-major order), the refinement below uses them all. For every pair
    of adjacent bins the best slope pair is kept; the ``candidates`` strongest local maxima over the offset are the
    candidate planes, each refined by least squares on its cells; one that ends within two bins of a stronger
    one over the whole map is the same plane and is dropped.
@@ -57,6 +58,10 @@ MAX_SLOPE_X: float = 0.6
 MAX_SLOPE_Y: float = 0.8
 #: Candidate planes scored (step 2).
 CANDIDATES: int = 8
+#: Most cells that vote (step 2; every k-th surface cell). 2048 until session 16: 512 finds as many good planes
+#: on the paper-sized nearest-depth data set (31 of its 400 test planes more than 2 cm off either way, 63 and 62
+#: of 600 training ones) at a quarter of the vote's cost; the refinement uses every surface cell.
+MAX_VOTES: int = 512
 #: A neighbour this much nearer than a candidate plane counts as in front of it, metres (step 3).
 FRONT_M: float = 0.03
 #: Weight of the share of neighbours in front in a candidate's score (step 3).
@@ -226,7 +231,7 @@ def fit_fence_plane(
     slopes_x: np.ndarray = SLOPES_X,
     slopes_y: np.ndarray = SLOPES_Y,
     bin_m: float = BIN_M,
-    max_votes: int = 2048,
+    max_votes: int = MAX_VOTES,
     max_slope_x: float = MAX_SLOPE_X,
     max_slope_y: float = MAX_SLOPE_Y,
     candidates: int = CANDIDATES,
