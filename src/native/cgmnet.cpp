@@ -30,6 +30,7 @@ std::int64_t pad8(std::int64_t n) { return (n + 7) / 8 * 8; }
 struct Scratch {
     std::vector<float> x, mid, out2, f, val, acc;
     std::vector<std::int32_t> idx;
+    std::vector<std::uint8_t> busy, live1, live2, row_any;
 };
 
 Scratch& scratch() {
@@ -113,10 +114,12 @@ __attribute__((always_inline)) inline void conv_windows(const float* p00, std::i
 // in_ch real channels, or channel-first (in_ch, rows, cols) when chw; w: [tap][out_p] with tap = (ky, kx, ci)
 // for channel-last input and (ci, ky, kx) for channel-first; out: (rows_out, cols_out, out_p) channel-last,
 // rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2; out_p a multiple of 8 (blocks of 16 channels, then one
-// of 8 where out_p leaves it).
+// of 8 where out_p leaves it). live (rows_out, cols_out), or null for all: where it is 0 the output's 4 x 4
+// input window holds only an empty map's values, and the output is empty_out (out_p), that window's result.
 FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows, std::int64_t cols,
                                    std::int64_t in_ch, std::int64_t in_stride, bool chw, const float* __restrict w,
-                                   const float* __restrict bias, std::int64_t out_p, float* __restrict out) {
+                                   const float* __restrict bias, std::int64_t out_p, float* __restrict out,
+                                   const std::uint8_t* live, const float* empty_out) {
     const std::int64_t rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2;
     const std::int64_t taps = 9 * in_ch;
     // offset of tap t from a window's top-left input, in floats
@@ -133,23 +136,51 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
     const std::int64_t px_step = chw ? 1 : in_stride;  // one column to the right
     const std::int64_t row_step = chw ? cols : cols * in_stride;
     const std::int64_t full = out_p / kLanes * kLanes;
+    const auto one = [&](std::int64_t py, std::int64_t px) {
+        float* o = out + (py * cols_out + px) * out_p;
+        if (live != nullptr && !live[py * cols_out + px]) {
+            std::memcpy(o, empty_out, static_cast<std::size_t>(out_p) * sizeof(float));
+            return;
+        }
+        const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
+        for (std::int64_t cb = 0; cb < full; cb += kLanes)
+            conv_windows<VF, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
+        if (full < out_p) conv_windows<VF8, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
+    };
     for (std::int64_t py = 0; py < rows_out; ++py) {
         std::int64_t px = 0;
         for (; px + 2 <= cols_out; px += 2) {
+            if (live != nullptr && !(live[py * cols_out + px] & live[py * cols_out + px + 1])) {
+                one(py, px);  // one of the two or neither to compute
+                one(py, px + 1);
+                continue;
+            }
             const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
             float* o = out + (py * cols_out + px) * out_p;
             for (std::int64_t cb = 0; cb < full; cb += kLanes)
                 conv_windows<VF, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
             if (full < out_p) conv_windows<VF8, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
         }
-        for (; px < cols_out; ++px) {
-            const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
-            float* o = out + (py * cols_out + px) * out_p;
-            for (std::int64_t cb = 0; cb < full; cb += kLanes)
-                conv_windows<VF, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
-            if (full < out_p) conv_windows<VF8, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
-        }
+        for (; px < cols_out; ++px) one(py, px);
     }
+}
+
+// out (rows_out, cols_out) = (rows - 2) / 2 x (cols - 2) / 2: whether the 4 x 4 window [2 py, 2 py + 4) x
+// [2 px, 2 px + 4) of busy (rows, cols; 0 or 1) holds a 1 (a pooled conv output that must be computed).
+void live_windows(const std::uint8_t* busy, std::int64_t rows, std::int64_t cols, std::uint8_t* out,
+                  std::vector<std::uint8_t>& row_any) {
+    const std::int64_t rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2;
+    row_any.resize(static_cast<std::size_t>(rows * cols_out));
+    for (std::int64_t r = 0; r < rows; ++r)
+        for (std::int64_t px = 0; px < cols_out; ++px) {
+            const std::uint8_t* b = busy + r * cols + 2 * px;
+            row_any[r * cols_out + px] = b[0] | b[1] | b[2] | b[3];
+        }
+    for (std::int64_t py = 0; py < rows_out; ++py)
+        for (std::int64_t px = 0; px < cols_out; ++px) {
+            const std::uint8_t* a = row_any.data() + 2 * py * cols_out + px;
+            out[py * cols_out + px] = a[0] | a[cols_out] | a[2 * cols_out] | a[3 * cols_out];
+        }
 }
 
 // acc[o] += sum over the n rows of val[r] * W[idx[r]][o], o < hidden; W row-major (features, hidden) of T.
@@ -363,6 +394,7 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
     ref_hwc_.assign(static_cast<std::size_t>(nf), 0.0f);
     fc2_w_.assign(fc2_w, fc2_w + classes * hidden);
     fc2_b_.assign(fc2_b, fc2_b + classes);
+    empty_outputs();
 }
 
 void CGMNetEngine::set_reference(const float* r) {
@@ -382,10 +414,8 @@ void CGMNetEngine::set_reference(const float* r) {
     for (std::int64_t o = 0; o < hidden_; ++o) fc1_b_eff_[o] = static_cast<float>(b[o]);
 }
 
-void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float* out_hwc) const {
+void CGMNetEngine::normalize(const float* cgm, const float* reference, float* x) const {
     const std::int64_t cells = h_ * w_;
-    Scratch& sc = scratch();
-    float* x = sized(sc.x, 2 * cells);
     const CGMNetNorm& n = norm_;
     const float* c0 = cgm;
     const float* c1 = cgm + cells;
@@ -414,10 +444,42 @@ void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float*
         x[i] = (v0 - n.mean[0]) * inv0;
         x[cells + i] = (v1 - n.mean[1]) * inv1;
     }
+}
+
+void CGMNetEngine::empty_outputs() {
+    // An empty map (no hits, no depth) through both stages: every window of it gives the same outputs, which
+    // the stages then write wherever a window holds only empty cells, instead of computing them again.
+    const std::int64_t cells = h_ * w_;
+    const std::vector<float> zeros(static_cast<std::size_t>(2 * cells), 0.0f);
+    std::vector<float> x(zeros.size()), mid(static_cast<std::size_t>(h1_ * w1_ * c1p_)),
+        out2(static_cast<std::size_t>(h2_ * w2_ * c2p_));
+    normalize(zeros.data(), zeros.data(), x.data());
+    x_empty_[0] = x[0];
+    x_empty_[1] = x[cells];
+    conv_pool(x.data(), h_, w_, 2, 1, true, k1_.data(), kb1_.data(), c1p_, mid.data(), nullptr, nullptr);
+    conv_pool(mid.data(), h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2.data(), nullptr, nullptr);
+    e1_.assign(mid.begin(), mid.begin() + c1p_);
+    e2_.assign(out2.begin(), out2.begin() + c2p_);
+}
+
+void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float* out_hwc) const {
+    const std::int64_t cells = h_ * w_;
+    Scratch& sc = scratch();
+    float* x = sized(sc.x, 2 * cells);
+    normalize(cgm, reference, x);
+    // cells whose normalised values are not an empty cell's (NaN never is); then the pooled outputs of each
+    // stage whose windows hold one
+    std::uint8_t* busy = sized(sc.busy, cells);
+    for (std::int64_t i = 0; i < cells; ++i)
+        busy[i] = static_cast<std::uint8_t>(!(x[i] == x_empty_[0]) | !(x[cells + i] == x_empty_[1]));
+    std::uint8_t* live1 = sized(sc.live1, h1_ * w1_);
+    std::uint8_t* live2 = sized(sc.live2, h2_ * w2_);
+    live_windows(busy, h_, w_, live1, sc.row_any);
+    live_windows(live1, h1_, w1_, live2, sc.row_any);
     float* mid = sized(sc.mid, h1_ * w1_ * c1p_);
-    conv_pool(x, h_, w_, 2, 1, true, k1_.data(), kb1_.data(), c1p_, mid);
+    conv_pool(x, h_, w_, 2, 1, true, k1_.data(), kb1_.data(), c1p_, mid, live1, e1_.data());
     float* out2 = sized(sc.out2, h2_ * w2_ * c2p_);
-    conv_pool(mid, h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2);
+    conv_pool(mid, h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2, live2, e2_.data());
     for (std::int64_t p = 0; p < h2_ * w2_; ++p)
         for (std::int64_t c = 0; c < c2_; ++c) out_hwc[p * c2_ + c] = out2[p * c2p_ + c];
 }

@@ -91,12 +91,16 @@ class CGMNetEngine {
     std::int64_t forward(const float* cgm, const float* reference, float* logits) const;
 
    private:
+    void normalize(const float* cgm, const float* reference, float* x) const;  // (2, H, W) -> x (2, H, W)
+    void empty_outputs();  // x_empty_, e1_, e2_ from an empty map
     void features_hwc(const float* cgm, const float* reference, float* out_hwc) const;
     std::int64_t h_, w_, h1_, w1_, h2_, w2_;
     CGMNetNorm norm_;
     std::int64_t c1_, c1p_, c2_, c2p_, hidden_, classes_;
     bool int8_;
     std::vector<float> k1_, kb1_, k2_, kb2_;   // repacked: w1 [ci][ky][kx][c1p], w2 [ky][kx][ci][c2p]
+    float x_empty_[2] = {0.0f, 0.0f};          // an empty cell's normalised channels
+    std::vector<float> e1_, e2_;               // an empty window's pooled outputs of stage 1 (c1p), 2 (c2p)
     HugeArray<float> fc1_f_;                   // (features in HWC order, hidden), float path
     HugeArray<std::int8_t> fc1_q_;             // the same, int8 path
     std::vector<float> fc1_scale_;             // (hidden), int8 path (1 for float)

@@ -15,7 +15,7 @@ namespace freespace {
 
 // AVX2 where the CPU has it, as cgm.cpp's pass 1 (same IEEE results: no FMA contraction, CMakeLists.txt).
 #if defined(__x86_64__) && defined(__GNUC__) && !defined(__clang__)
-#define FREESPACE_VOTE_CLONES __attribute__((target_clones("arch=x86-64-v3", "default")))
+#define FREESPACE_VOTE_CLONES __attribute__((target_clones("arch=x86-64-v4", "arch=x86-64-v3", "default")))
 #else
 #define FREESPACE_VOTE_CLONES
 #endif

@@ -68,6 +68,8 @@ FRONT_M: float = 0.03
 FRONT_WEIGHT: float = 0.7
 #: Local |dz/dy| beyond which a neighbour is floor-like and not counted in step 3.
 FLOOR_SLOPE_Y: float = 1.3
+#: The error for a map whose occupied cell has a depth that is not finite.
+NOT_FINITE = "cannot fit a fence plane: an occupied cell's depth (channel 1) is not finite"
 
 
 @dataclass(frozen=True)
@@ -258,15 +260,15 @@ def fit_fence_plane(
     if isinstance(max_votes, bool) or not isinstance(max_votes, int | np.integer) or max_votes < 1:
         raise FreespaceInputError(f"max_votes must be an integer >= 1, got {max_votes!r}")
     occupied = cgm[0] > 0
+    if backend == "native":  # the kernel tests for no occupied cell and for depths that are not finite itself
+        return _fit_native(
+            cgm, spec, occupied, slopes_x, slopes_y, bin_m, int(max_votes), max_slope_x, max_slope_y, candidates
+        )
     n = int(occupied.sum())
     if n == 0:
         return None
     if not np.isfinite(cgm[1][occupied]).all():
-        raise FreespaceInputError("cannot fit a fence plane: an occupied cell's depth (channel 1) is not finite")
-    if backend == "native":
-        return _fit_native(
-            cgm, spec, occupied, slopes_x, slopes_y, bin_m, int(max_votes), max_slope_x, max_slope_y, candidates
-        )
+        raise FreespaceInputError(NOT_FINITE)
     gx, gy = local_slopes(cgm, spec)
     with np.errstate(invalid="ignore"):
         surface = occupied & ~(np.abs(gx) > max_slope_x) & ~(np.abs(gy) > max_slope_y)  # NaN: unknown, votes
@@ -337,8 +339,8 @@ def _fit_native(
     max_slope_x: float,
     max_slope_y: float,
     candidates: int,
-) -> FencePlane:
-    """:func:`fit_fence_plane`'s three steps in the C++ kernel, on a map with at least one occupied cell."""
+) -> FencePlane | None:
+    """:func:`fit_fence_plane`'s three steps in the C++ kernel; None for a map with no occupied cell."""
     xs, ys = spec.cell_centers()
     try:
         fit = _native().fit_plane(
@@ -360,8 +362,11 @@ def _fit_native(
             float(spec.resolution),
         )
     except ValueError as exc:
+        if "not finite" in str(exc) and "depth" in str(exc):
+            raise FreespaceInputError(NOT_FINITE) from None
         raise FreespaceInputError(f"cannot fit a fence plane: {exc}") from None
-    assert fit is not None  # the map has an occupied cell
+    if fit is None:  # no occupied cell
+        return None
     a, b, c, support, cells = fit
     return FencePlane(float(a), float(b), float(c), int(support), int(cells))
 
