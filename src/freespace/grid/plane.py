@@ -56,8 +56,10 @@ BIN_M: float = 0.02
 #: Largest local |dz/dx| and |dz/dy| of a cell that votes (step 1 of the module notes).
 MAX_SLOPE_X: float = 0.6
 MAX_SLOPE_Y: float = 0.8
-#: Candidate planes scored (step 2).
-CANDIDATES: int = 8
+#: Candidate planes scored (step 2). 8 until session 16: on the paper-sized nearest-depth data set's 3600
+#: training frames, planes more than 2 cm off the true face for 1, 2, 3, 4, 8 candidates: 320, 323, 333, 348,
+#: 362 (test split: 36, 27, 26, 28, 31 of 400). 2 is a quarter of the refinement's work.
+CANDIDATES: int = 2
 #: Most cells that vote (step 2; every k-th surface cell). 2048 until session 16: 512 finds as many good planes
 #: on the paper-sized nearest-depth data set (31 of its 400 test planes more than 2 cm off either way, 63 and 62
 #: of 600 training ones) at a quarter of the vote's cost; the refinement uses every surface cell.
