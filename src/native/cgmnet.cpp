@@ -433,7 +433,14 @@ void CGMNetEngine::normalize(const float* cgm, const float* reference, float* x)
     const float inv0 = 1.0f / n.std_[0], inv1 = 1.0f / n.std_[1];
     for (std::int64_t i = 0; i < cells; ++i) {
         float v0 = c0[i];
-        if (n.log1p) v0 = v0 > 0.0f ? std::log1p(v0) : 0.0f;  // empty cells (most of a map) skip the call
+        if (n.log1p) {  // empty cells (most of a map) skip the call, and small whole counts read log1p_lut_
+            const bool small = v0 > 0.0f && v0 < static_cast<float>(kLog1pLut);
+            const auto k = static_cast<std::int32_t>(small ? v0 : 0.0f);
+            if (small && static_cast<float>(k) == v0)
+                v0 = log1p_lut_[k];
+            else
+                v0 = v0 > 0.0f ? std::log1p(v0) : 0.0f;
+        }
         float v1 = c1[i];
         if (!plain) {
             const float seen = v1 > 0.0f ? 1.0f : 0.0f;
@@ -447,6 +454,7 @@ void CGMNetEngine::normalize(const float* cgm, const float* reference, float* x)
 }
 
 void CGMNetEngine::empty_outputs() {
+    for (std::int32_t k = 0; k < kLog1pLut; ++k) log1p_lut_[k] = std::log1p(static_cast<float>(k));
     // An empty map (no hits, no depth) through both stages: every window of it gives the same outputs, which
     // the stages then write wherever a window holds only empty cells, instead of computing them again.
     const std::int64_t cells = h_ * w_;

@@ -100,6 +100,8 @@ class CGMNetEngine {
     bool int8_;
     std::vector<float> k1_, kb1_, k2_, kb2_;   // repacked: w1 [ci][ky][kx][c1p], w2 [ky][kx][ci][c2p]
     float x_empty_[2] = {0.0f, 0.0f};          // an empty cell's normalised channels
+    static constexpr std::int32_t kLog1pLut = 256;
+    float log1p_lut_[kLog1pLut] = {};           // log1p of the counts 0..255 (hit counts are whole numbers)
     std::vector<float> e1_, e2_;               // an empty window's pooled outputs of stage 1 (c1p), 2 (c2p)
     HugeArray<float> fc1_f_;                   // (features in HWC order, hidden), float path
     HugeArray<std::int8_t> fc1_q_;             // the same, int8 path
