@@ -24,14 +24,16 @@ a plane whose depth changes linearly across the map: ``z = a + b x + c y`` with 
    span, times how rarely the cells two steps outside its outline lie more than 3 cm in front of it rather than
    behind. The best score wins.
 
-On the paper-sized simulated test split this puts the plane more than 2 cm off the true face on the optical
-axis in 12 % of frames, against 16 % for the largest vote over all cells (``benchmarks/collision_plane_errors.py``);
-most of what is left are frames that show almost none of the fence (a neck rail above the view).
+On the paper-sized simulated test split of nearest depths this puts the plane more than 2 cm off the true face
+on the optical axis in 6.8 % of frames (27 of 400), against 10.5 % for the largest vote over all cells
+(``benchmarks/collision_plane_errors.py``); 26 of the 27 are neck rails, 11 of them frames that show fewer than
+300 cells of the fence's face (a neck rail mostly above the view).
 :func:`plane_relative_depth` turns channel 1 into the depth relative to the plane (negative: in front of the
 fence, towards the sensor).
 
-The fit runs in the C++ kernel (``backend="native"``, all three steps: 3.1 ms a frame on the paper-sized test
-split, against 14.3 ms in NumPy, ``benchmarks/collision_plane_errors.py``, and 8.6 ms for the earlier code with
+The fit runs in the C++ kernel (``backend="native"``, all three steps: 0.9 ms a frame on that test split, against
+6.9 ms in NumPy, ``benchmarks/collision_plane_errors.py``; 2.5 ms with the 2048 voting cells and 8 candidates of
+session 15, 8.6 ms for the first code with
 only the vote in C++) or in NumPy (``"reference"``, the oracle). Both vote on the same residuals with the same
 float64 operations, so they find the same candidates; the least squares of the refinement sums in another order,
 so the planes agree to rounding (about 1e-13 m), not to the bit.
