@@ -69,6 +69,10 @@ int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h,
               const double* ys, const double* sb, std::int64_t n_b, const double* sc, std::int64_t n_c,
               const double* corners, const PlaneFitParams& p, PlaneFit* out);
 
+// float32 of the plane's depth a + b x + c y, computed in float64 in that order (as FencePlane.depth, then
+// astype(float32)); defined in plane.cpp, which is compiled without FMA contraction.
+float plane_depth_at(double a, double b, double c, double x, double y);
+
 // LZF decompression (liblzf format, as used by PCD binary_compressed). Returns bytes written, or -1 on a
 // malformed stream (back-reference before the start, output overrun, truncated input).
 std::int64_t lzf_decompress(const std::uint8_t* in, std::size_t in_len, std::uint8_t* out, std::size_t out_len);

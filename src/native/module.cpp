@@ -273,27 +273,31 @@ const T* array_of(const AnyIn& a, const char* name, std::size_t ndim, const char
 }
 
 // (a, b, c, support, cells) of the fence plane, or None for a map with no occupied cell.
-nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn slopes_y,
-                        AnyIn corners, double bin_m, std::int64_t max_votes, double max_slope_x, double max_slope_y,
-                        double floor_slope_y, double front_m, double front_weight, std::int64_t candidates,
-                        double resolution) {
-    const double* pd = array_of<double>(depth, "depth", 2, "float64");
-    const std::uint8_t* po = array_of<std::uint8_t>(occupied, "occupied", 2, "uint8");
-    const auto h = static_cast<std::int64_t>(depth.shape(0)), w = static_cast<std::int64_t>(depth.shape(1));
-    if (occupied.shape(0) != depth.shape(0) || occupied.shape(1) != depth.shape(1))
-        throw std::invalid_argument("occupied must have the shape of depth");
+// The fit's vectors and scalars, checked: cell centres xs (w) and ys (h), slopes, corners.
+struct PlaneInputs {
+    const double *xs, *ys, *sb, *sc, *corners;
+    std::int64_t n_b, n_c;
+    PlaneFitParams params;
+};
+
+PlaneInputs plane_inputs(std::int64_t h, std::int64_t w, AnyIn& xs, AnyIn& ys, AnyIn& slopes_x, AnyIn& slopes_y,
+                         AnyIn& corners, double bin_m, std::int64_t max_votes, double max_slope_x,
+                         double max_slope_y, double floor_slope_y, double front_m, double front_weight,
+                         std::int64_t candidates, double resolution) {
     if (h < 1 || w < 1 || h > kMaxCells || w > kMaxCells)
         throw std::invalid_argument("fit_plane: the map must be 1 to 20000 cells along each axis");
-    std::int64_t nx, ny, n_b, n_c, n_corners;
-    const double* px = vector_f64(xs, "xs", &nx);
-    const double* py = vector_f64(ys, "ys", &ny);
-    const double* pb = vector_f64(slopes_x, "slopes_x", &n_b);
-    const double* pc = vector_f64(slopes_y, "slopes_y", &n_c);
-    const double* pk = vector_f64(corners, "corners", &n_corners);
+    PlaneInputs in{};
+    std::int64_t nx, ny, n_corners;
+    in.xs = vector_f64(xs, "xs", &nx);
+    in.ys = vector_f64(ys, "ys", &ny);
+    in.sb = vector_f64(slopes_x, "slopes_x", &in.n_b);
+    in.sc = vector_f64(slopes_y, "slopes_y", &in.n_c);
+    in.corners = vector_f64(corners, "corners", &n_corners);
     if (nx != w || ny != h) throw std::invalid_argument("xs and ys must have one entry per column and row");
-    if (n_b < 1 || n_c < 1) throw std::invalid_argument("fit_plane needs at least one slope along each axis");
+    if (in.n_b < 1 || in.n_c < 1) throw std::invalid_argument("fit_plane needs at least one slope along each axis");
     if (n_corners != 8) throw std::invalid_argument("corners must hold 4 (x, y) pairs");
-    const std::pair<const double*, std::int64_t> vectors[] = {{px, nx}, {py, ny}, {pb, n_b}, {pc, n_c}, {pk, 8}};
+    const std::pair<const double*, std::int64_t> vectors[] = {
+        {in.xs, nx}, {in.ys, ny}, {in.sb, in.n_b}, {in.sc, in.n_c}, {in.corners, 8}};
     for (const auto& [v, len] : vectors)
         for (std::int64_t i = 0; i < len; ++i)
             if (!std::isfinite(v[i]))
@@ -304,20 +308,78 @@ nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn s
     if (std::isnan(max_slope_x) || std::isnan(max_slope_y) || std::isnan(floor_slope_y) || !std::isfinite(front_m) ||
         !std::isfinite(front_weight))
         throw std::invalid_argument("fit_plane: slope limits must not be NaN; front_m, front_weight finite");
+    in.params = PlaneFitParams{bin_m,   max_votes,    max_slope_x, max_slope_y, floor_slope_y,
+                               front_m, front_weight, candidates,  resolution};
+    return in;
+}
+
+// Runs the fit (GIL released) on checked inputs; None for no occupied cell, else (a, b, c, support, cells).
+nb::object run_fit(const double* pd, const std::uint8_t* po, std::int64_t h, std::int64_t w, const PlaneInputs& in,
+                   PlaneFit* fit) {
     for (std::int64_t i = 0; i < h * w; ++i)
         if (po[i] && !std::isfinite(pd[i]))
             throw std::invalid_argument("fit_plane: an occupied cell's depth is not finite");
-    const PlaneFitParams params{bin_m, max_votes, max_slope_x, max_slope_y, floor_slope_y, front_m,
-                                front_weight, candidates, resolution};
-    PlaneFit fit;
     int status;
     {
         nb::gil_scoped_release release;
-        status = fit_plane(pd, po, h, w, px, py, pb, n_b, pc, n_c, pk, params, &fit);
+        status = fit_plane(pd, po, h, w, in.xs, in.ys, in.sb, in.n_b, in.sc, in.n_c, in.corners, in.params, fit);
     }
     if (status < 0) throw std::invalid_argument("fit_plane: a residual depth falls outside the vote's bins");
     if (status == 0) return nb::none();
-    return nb::make_tuple(fit.a, fit.b, fit.c, fit.support, fit.cells);
+    return nb::make_tuple(fit->a, fit->b, fit->c, fit->support, fit->cells);
+}
+
+nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn slopes_y,
+                        AnyIn corners, double bin_m, std::int64_t max_votes, double max_slope_x, double max_slope_y,
+                        double floor_slope_y, double front_m, double front_weight, std::int64_t candidates,
+                        double resolution) {
+    const double* pd = array_of<double>(depth, "depth", 2, "float64");
+    const std::uint8_t* po = array_of<std::uint8_t>(occupied, "occupied", 2, "uint8");
+    const auto h = static_cast<std::int64_t>(depth.shape(0)), w = static_cast<std::int64_t>(depth.shape(1));
+    if (occupied.shape(0) != depth.shape(0) || occupied.shape(1) != depth.shape(1))
+        throw std::invalid_argument("occupied must have the shape of depth");
+    const PlaneInputs in = plane_inputs(h, w, xs, ys, slopes_x, slopes_y, corners, bin_m, max_votes, max_slope_x,
+                                        max_slope_y, floor_slope_y, front_m, front_weight, candidates, resolution);
+    PlaneFit fit;
+    return run_fit(pd, po, h, w, in, &fit);
+}
+
+// The fit on a float32 CGM (2, H, W) (occupied: channel 0 > 0; depth: channel 1, widened to float64), and the
+// plane's depth at the cell centres written to out (H, W) float32, as float32(a + b x + c y) in float64 (zeros
+// for a map with no occupied cell): freespace.models.NativeCGMNet.side_input in one call.
+nb::object py_fence_depth(AnyIn cgm, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn slopes_y, AnyIn corners,
+                          double bin_m, std::int64_t max_votes, double max_slope_x, double max_slope_y,
+                          double floor_slope_y, double front_m, double front_weight, std::int64_t candidates,
+                          double resolution, AnyOut out) {
+    if (cgm.ndim() != 3 || cgm.shape(0) != 2) throw std::invalid_argument("cgm must have shape (2, H, W), got " + shape_str(cgm));
+    if (cgm.dtype() != nb::dtype<float>()) throw nb::type_error("cgm must be float32");
+    if (!is_c_contig(cgm)) throw std::invalid_argument("cgm must be C-contiguous");
+    const auto h = static_cast<std::int64_t>(cgm.shape(1)), w = static_cast<std::int64_t>(cgm.shape(2));
+    if (out.ndim() != 2 || static_cast<std::int64_t>(out.shape(0)) != h || static_cast<std::int64_t>(out.shape(1)) != w ||
+        out.dtype() != nb::dtype<float>() || !is_c_contig(out))
+        throw std::invalid_argument("out must be a C-contiguous float32 array of the map's (H, W)");
+    const PlaneInputs in = plane_inputs(h, w, xs, ys, slopes_x, slopes_y, corners, bin_m, max_votes, max_slope_x,
+                                        max_slope_y, floor_slope_y, front_m, front_weight, candidates, resolution);
+    const auto* c = static_cast<const float*>(cgm.data());
+    const std::int64_t cells = h * w;
+    thread_local std::vector<double> depth;
+    thread_local std::vector<std::uint8_t> occupied;
+    depth.resize(static_cast<std::size_t>(cells));
+    occupied.resize(depth.size());
+    for (std::int64_t i = 0; i < cells; ++i) {
+        occupied[i] = c[i] > 0.0f;
+        depth[i] = static_cast<double>(c[cells + i]);
+    }
+    PlaneFit fit;
+    nb::object result = run_fit(depth.data(), occupied.data(), h, w, in, &fit);
+    auto* o = static_cast<float*>(out.data());
+    if (result.is_none()) {
+        std::fill(o, o + cells, 0.0f);
+    } else {
+        for (std::int64_t i = 0; i < h; ++i)
+            for (std::int64_t j = 0; j < w; ++j) o[i * w + j] = plane_depth_at(fit.a, fit.b, fit.c, in.xs[j], in.ys[i]);
+    }
+    return result;
 }
 
 
@@ -466,6 +528,12 @@ NB_MODULE(_native, m) {
           nb::arg("front_weight"), nb::arg("candidates"), nb::arg("resolution"),
           "The whole fence-plane fit of freespace.grid.plane.fit_fence_plane on depth (H, W) float64 and "
           "occupied (H, W) uint8: (a, b, c, support, cells), or None when no cell is occupied.");
+    m.def("fence_depth", &py_fence_depth, nb::arg("cgm"), nb::arg("xs"), nb::arg("ys"), nb::arg("slopes_x"),
+          nb::arg("slopes_y"), nb::arg("corners"), nb::arg("bin_m"), nb::arg("max_votes"), nb::arg("max_slope_x"),
+          nb::arg("max_slope_y"), nb::arg("floor_slope_y"), nb::arg("front_m"), nb::arg("front_weight"),
+          nb::arg("candidates"), nb::arg("resolution"), nb::arg("out"),
+          "fit_plane on a float32 CGM (2, H, W), and the plane's depth at the cell centres into out (H, W) "
+          "float32 (zeros when no cell is occupied): (a, b, c, support, cells) or None.");
     m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
           "Decompress an LZF stream that must expand to exactly expected_size bytes.");
 }

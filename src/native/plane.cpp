@@ -146,6 +146,10 @@ void dilate(const std::vector<std::uint8_t>& in, std::int64_t h, std::int64_t w,
 
 }  // namespace
 
+float plane_depth_at(double a, double b, double c, double x, double y) {
+    return static_cast<float>(a + b * x + c * y);
+}
+
 bool lsq_plane(const double* x, const double* y, const double* z, const std::uint8_t* use, std::int64_t n,
                double* a, double* b, double* c) {
     // (A branch on use[i] here, not a 0/1 mask: the sums are serial chains, and most candidates hold few cells.)

@@ -168,6 +168,27 @@ def test_native_fit_on_thin_grids(hw):
         assert native.cells == int(occupied.sum())
 
 
+def test_fence_depth_f32_is_the_fit_s_plane_depth():
+    """One C++ call gives float32 of fit_fence_plane's plane depth at the cell centres, bit for bit; zeros for an
+    empty map; a clear error for a bad depth or shape."""
+    from freespace.grid.plane import fence_depth_f32
+
+    rng = np.random.default_rng(11)
+    for trial in range(6):
+        a, b, c = rng.uniform(0.45, 1.5), rng.uniform(-0.28, 0.28), rng.uniform(-0.7, 0.7)
+        cgm = collision_grid_map(plane_cloud(a, b, c, rng, n=int(rng.integers(300, 20_000))), SPEC)
+        want = fit_fence_plane(cgm, SPEC).grid_depth(SPEC).astype(np.float32)
+        got = fence_depth_f32(cgm, SPEC)
+        assert got.dtype == np.float32 and got.shape == SPEC.shape[1:]
+        np.testing.assert_array_equal(got, want, err_msg=str(trial))
+    assert not fence_depth_f32(np.zeros(SPEC.shape, np.float32), SPEC).any()
+    cgm[1][cgm[0] > 0] = np.nan
+    with pytest.raises(FreespaceInputError, match="not finite"):
+        fence_depth_f32(cgm, SPEC)
+    with pytest.raises(FreespaceInputError, match="shape"):
+        fence_depth_f32(cgm[:, 1:], SPEC)
+
+
 def test_lsq_plane_by_hand():
     from freespace.grid.plane import lsq_plane
 

@@ -41,6 +41,7 @@ so the planes agree to rounding (about 1e-13 m), not to the bit.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -373,6 +374,60 @@ def _fit_native(
         return None
     a, b, c, support, cells = fit
     return FencePlane(float(a), float(b), float(c), int(support), int(cells))
+
+
+@functools.lru_cache(maxsize=8)
+def _fit_vectors(spec: GridSpec) -> tuple[np.ndarray, ...]:
+    """(xs, ys, slopes_x, slopes_y, corners) of the default fit on ``spec``, float64, read-only."""
+    xs, ys = spec.cell_centers()
+    out = tuple(
+        np.ascontiguousarray(v, dtype=np.float64).reshape(-1) for v in (xs, ys, SLOPES_X, SLOPES_Y, _corners(spec))
+    )
+    for v in out:
+        v.setflags(write=False)
+    return out
+
+
+def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
+    """(H, W) float32 depth of a CGM's fence plane at the cell centres, metres; zeros for an empty map.
+
+    The same values as ``fit_fence_plane(cgm, spec).grid_depth(spec).astype(np.float32)`` with the default fit,
+    in one C++ call (the fit and the plane's depth, no arrays between them in Python): what a fence-plane CGMNet
+    reads beside its map (:meth:`freespace.models.NativeCGMNet.side_input`).
+
+    Args:
+        cgm: (2, H, W) CGM on ``spec`` (float32 is read as it is, anything else is converted).
+
+    Raises:
+        FreespaceInputError: a map of the wrong shape, or an occupied cell whose depth is not finite.
+    """
+    _check_cgm(cgm, spec)
+    out = np.empty(spec.shape[1:], dtype=np.float32)
+    xs, ys, sx, sy, corners = _fit_vectors(spec)
+    try:
+        _native().fence_depth(
+            np.ascontiguousarray(cgm, dtype=np.float32),
+            xs,
+            ys,
+            sx,
+            sy,
+            corners,
+            float(BIN_M),
+            MAX_VOTES,
+            float(MAX_SLOPE_X),
+            float(MAX_SLOPE_Y),
+            float(FLOOR_SLOPE_Y),
+            float(FRONT_M),
+            float(FRONT_WEIGHT),
+            int(CANDIDATES),
+            float(spec.resolution),
+            out,
+        )
+    except ValueError as exc:
+        if "not finite" in str(exc) and "depth" in str(exc):
+            raise FreespaceInputError(NOT_FINITE) from None
+        raise FreespaceInputError(f"cannot fit a fence plane: {exc}") from None
+    return out
 
 
 def plane_relative_depth(cgm: np.ndarray, spec: GridSpec = GridSpec(), plane: FencePlane | None = None) -> np.ndarray:

@@ -271,9 +271,9 @@ class CGMNet(nn.Module):
         """What ``forward`` derives from ``x`` outside autograd, for ``forward(x, side)`` to reuse; None if nothing.
 
         For ``depth_reference`` "fence_plane": the maps' fence-plane depths (B, 1, H, W), metres
-        (:func:`fence_plane_depth`, under a millisecond a map in C++). A training run computes them once per frame and mirrors
-        and shifts them with the frame, instead of fitting every plane again in every epoch (the fit was two
-        thirds of an epoch's time). Other references cost nothing and return None.
+        (:func:`fence_plane_depth`, under a millisecond a map in C++). A training run computes them once per
+        frame and mirrors and shifts them with the frame, instead of fitting every plane again in every epoch
+        (the fit was two thirds of an epoch's time). Other references cost nothing and return None.
         """
         c = self.config
         if c.depth_reference != "fence_plane":

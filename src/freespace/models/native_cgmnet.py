@@ -148,14 +148,11 @@ class NativeCGMNet:
         """(H, W) float32 fence-plane depth of one raw CGM (metres) for a ``fence_plane`` network, else None."""
         if self.config.depth_reference != "fence_plane":
             return None
-        from freespace.grid.plane import fit_fence_plane
+        from freespace.grid.plane import fence_depth_f32
 
-        # what CGMNet.side_input gives (fence_plane_depth), without its batch and tensor round trips
-        grid = self.config.grid
-        plane = fit_fence_plane(np.asarray(cgm, dtype=np.float32), grid)
-        if plane is None:
-            return np.zeros(grid.shape[1:], dtype=np.float32)
-        return np.ascontiguousarray(plane.grid_depth(grid), dtype=np.float32)
+        # what CGMNet.side_input gives (fence_plane_depth), without its batch and tensor round trips: the fit
+        # and the plane's depth in one C++ call
+        return fence_depth_f32(np.asarray(cgm, dtype=np.float32), self.config.grid)
 
     def _check(self, cgm: np.ndarray, side: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         cgm = np.ascontiguousarray(cgm, dtype=np.float32)
