@@ -27,14 +27,28 @@ namespace {
 constexpr std::int32_t kTrash = 8;
 constexpr std::int64_t kChunk = 1024;
 
+// A cell of a finished map of nearest depths: its count and its minimum z rounded to float32, in one 8-byte
+// word (one load and one store an input instead of two). Rounding is monotone, so the minimum of the rounded
+// depths is the rounded minimum: the map's float32 depth is the same.
+struct CountMin {
+    std::uint32_t count;
+    float min_z;
+};
+
 struct Scratch {
     std::vector<std::uint32_t> count;
     std::vector<double> sum_z;  // only when track_sum
     std::vector<double> min_z;  // only when track_min
-    bool track_sum = true, track_min = false;
-    void reset(std::int64_t cells, bool with_sum, bool with_min) {
-        track_sum = with_sum;
-        track_min = with_min;
+    std::vector<CountMin> packed;  // only when use_packed: counts and minima, nothing else
+    bool track_sum = true, track_min = false, use_packed = false;
+    void reset(std::int64_t cells, bool with_sum, bool with_min, bool with_packed = false) {
+        use_packed = with_packed;
+        track_sum = with_sum && !with_packed;
+        track_min = with_min && !with_packed;
+        if (with_packed) {
+            packed.assign(static_cast<std::size_t>(cells + kTrash), CountMin{0, std::numeric_limits<float>::infinity()});
+            return;
+        }
         count.assign(static_cast<std::size_t>(cells + kTrash), 0);
         if (with_sum) sum_z.assign(static_cast<std::size_t>(cells + kTrash), 0.0);
         if (with_min) min_z.assign(static_cast<std::size_t>(cells + kTrash), std::numeric_limits<double>::infinity());
@@ -43,9 +57,9 @@ struct Scratch {
 
 // with_sum: the sums of z are needed (accumulators asked for, or a map of mean depths); a finished map of
 // nearest depths needs only counts and minima, and skips the sums' chain of dependent additions.
-Scratch& scratch(std::int64_t cells, bool with_sum, bool with_min) {
+Scratch& scratch(std::int64_t cells, bool with_sum, bool with_min, bool with_packed = false) {
     thread_local Scratch s;
-    s.reset(cells, with_sum, with_min);
+    s.reset(cells, with_sum, with_min, with_packed);
     return s;
 }
 
@@ -104,8 +118,21 @@ inline void add_in_order_t(const std::int32_t* cr, const double* zr, std::int64_
     }
 }
 
+inline void add_packed(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
+    CountMin* __restrict p = s.packed.data();
+    for (std::int64_t i = 0; i < n; ++i) {
+        CountMin v = p[cr[i]];
+        const float z = static_cast<float>(zr[i]);
+        v.count += 1;
+        v.min_z = z < v.min_z ? z : v.min_z;
+        p[cr[i]] = v;
+    }
+}
+
 inline void add_in_order(const std::int32_t* cr, const double* zr, std::int64_t n, Scratch& s) {
-    if (s.track_sum && s.track_min)
+    if (s.use_packed)
+        add_packed(cr, zr, n, s);
+    else if (s.track_sum && s.track_min)
         add_in_order_t<true, true>(cr, zr, n, s);
     else if (s.track_min)
         add_in_order_t<false, true>(cr, zr, n, s);
@@ -218,6 +245,16 @@ FREESPACE_CLONES void bin_depth_row(const std::uint16_t* __restrict row, const d
 // Scratch -> caller: add to count / sum_z and lower min_z when given, write the finished map to out when given.
 std::int64_t emit(const Scratch& s, std::int64_t cells, const GridParams& g, std::uint32_t* count, double* sum_z,
                   double* min_z, float* out) {
+    if (s.use_packed) {  // a finished map of nearest depths, no accumulators
+        std::int64_t kept = 0;
+        for (std::int64_t c = 0; c < cells; ++c) {
+            const CountMin v = s.packed[c];
+            kept += v.count;
+            out[c] = static_cast<float>(v.count);
+            out[cells + c] = v.count ? v.min_z : 0.0f;
+        }
+        return kept;
+    }
     std::int64_t kept = 0;
     for (std::int64_t c = 0; c < cells; ++c) kept += s.count[c];
     if (count != nullptr) {
@@ -239,7 +276,8 @@ std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g
                                double* sum_z, double* min_z, float* out) {
     const std::int64_t cells = g.width * g.height;
     Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
-                         min_z != nullptr || (out != nullptr && g.nearest));
+                         min_z != nullptr || (out != nullptr && g.nearest),
+                         out != nullptr && g.nearest && count == nullptr && sum_z == nullptr && min_z == nullptr);
     const Binner b(g);
     std::int32_t cr[kChunk];
     double zr[kChunk];
@@ -260,7 +298,8 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
                               float* out) {
     const std::int64_t cells = g.width * g.height;
     Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
-                         min_z != nullptr || (out != nullptr && g.nearest));
+                         min_z != nullptr || (out != nullptr && g.nearest),
+                         out != nullptr && g.nearest && count == nullptr && sum_z == nullptr && min_z == nullptr);
     const Binner b(g);
     const std::int64_t n_u = (cols + stride - 1) / stride;
     std::vector<double> ax(static_cast<std::size_t>(n_u));
