@@ -153,8 +153,14 @@ class Evaluation:
 
 
 def evaluate(model: CollisionModel, split: Any, name: str | None = None) -> Evaluation:
-    """Accuracy (95 % interval), Figure 13 confusion matrix and calibration of ``model`` on a split."""
+    """Accuracy (95 % interval), Figure 13 confusion matrix and calibration of ``model`` on a split.
+
+    ``seconds_per_frame`` is the mean over the split after one warm-up frame (first-call costs: buffers, page
+    faults), of the stored inputs (no CGM build).
+    """
     inputs = model.inputs_from_split(split)
+    if len(inputs):
+        model.predict_proba(inputs[:1])  # warm-up, not timed
     t0 = time.perf_counter()
     p = model.predict_proba(inputs)
     dt = (time.perf_counter() - t0) / max(len(inputs), 1)
