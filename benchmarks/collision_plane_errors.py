@@ -8,9 +8,11 @@ and each checkpoint's accuracy on the good-plane and bad-plane frames, hard case
 CGMNet also its accuracy when given the true face instead of its fit (what a perfect fit would be worth without
 retraining). As a baseline in the same run it also counts the bad planes of the plain vote: every occupied cell
 votes and the largest vote wins (``max_slope_x = max_slope_y = inf``, ``candidates = 1``; the fit before the
-surface filter and the selection). Never asserts.
+surface filter and the selection). ``--candidates`` and ``--max-votes`` add the bad-plane count of the fit with
+that setting changed (a sweep of the defaults). Never asserts.
 
 Usage: ``python benchmarks/collision_plane_errors.py --data paper/data --checkpoint paper/cgmnet_fpc [more...]``
+(sweep: ``--split train --candidates 1 2 3 4 8 --max-votes 512 2048``)
 """
 
 from __future__ import annotations
@@ -113,6 +115,22 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--checkpoint", nargs="*", default=[], help="collision models to split the accuracy of")
     parser.add_argument("--split", default="test", choices=("test", "train"))
     parser.add_argument("--tolerance", type=float, default=0.02, help="metres (default 0.02)")
+    parser.add_argument(
+        "--candidates",
+        type=int,
+        nargs="*",
+        default=[],
+        metavar="N",
+        help="also count the bad planes with each of these candidate counts",
+    )
+    parser.add_argument(
+        "--max-votes",
+        type=int,
+        nargs="*",
+        default=[],
+        metavar="N",
+        help="also count the bad planes with each of these voting-cell limits",
+    )
     args = parser.parse_args(argv)
     try:
         data = load_barn_dataset(args.data)
@@ -140,6 +158,10 @@ def main(argv: list[str] | None = None) -> int:
     )
     print(f"median |error| of its good ones: {1000 * np.median(np.abs(err_plain[~bad_plain])):.1f} mm")
     print(f"bad planes, this fit / the plain vote: {bad.sum() / max(int(bad_plain.sum()), 1):.2f}")
+    for option, values in (("candidates", args.candidates), ("max_votes", args.max_votes)):
+        for v in values:  # the fit with one setting changed, the rest at their defaults
+            e = plane_errors(split, data.spec, **{option: v})
+            print(f"with {option} = {v}: {int((~(np.abs(e) <= args.tolerance)).sum())} bad planes of {n}")
     ms = fit_times(split, data.spec)
     print(
         f"fit per frame (median of {min(100, n)}): C++ {ms['native']:.2f} ms, NumPy reference {ms['reference']:.2f} ms,"

@@ -63,6 +63,15 @@ Scratch& scratch(std::int64_t cells, bool with_sum, bool with_min, bool with_pac
     return s;
 }
 
+// The scratch a call needs: sums for accumulators or a mean map, minima for accumulators or a nearest map, and
+// the packed cells for a finished nearest map with no accumulators.
+Scratch& scratch_for(std::int64_t cells, const GridParams& g, const std::uint32_t* count, const double* sum_z,
+                     const double* min_z, const float* out) {
+    const bool map_only = out != nullptr && count == nullptr && sum_z == nullptr && min_z == nullptr;
+    return scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
+                   min_z != nullptr || (out != nullptr && g.nearest), map_only && g.nearest);
+}
+
 // Cell of (x, y, z) metres, or a spare cell; every conversion stays in range whatever the input (NaN and
 // inf fail the comparisons, and the clamps are written so that NaN lands on 0).
 struct Binner {
@@ -275,9 +284,7 @@ template <typename T>
 std::int64_t accumulate_points(const T* xyz, std::int64_t n, const GridParams& g, std::uint32_t* count,
                                double* sum_z, double* min_z, float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
-                         min_z != nullptr || (out != nullptr && g.nearest),
-                         out != nullptr && g.nearest && count == nullptr && sum_z == nullptr && min_z == nullptr);
+    Scratch& s = scratch_for(cells, g, count, sum_z, min_z, out);
     const Binner b(g);
     std::int32_t cr[kChunk];
     double zr[kChunk];
@@ -297,9 +304,7 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
                               const GridParams& g, std::uint32_t* count, double* sum_z, double* min_z,
                               float* out) {
     const std::int64_t cells = g.width * g.height;
-    Scratch& s = scratch(cells, count != nullptr || (out != nullptr && !g.nearest),
-                         min_z != nullptr || (out != nullptr && g.nearest),
-                         out != nullptr && g.nearest && count == nullptr && sum_z == nullptr && min_z == nullptr);
+    Scratch& s = scratch_for(cells, g, count, sum_z, min_z, out);
     const Binner b(g);
     const std::int64_t n_u = (cols + stride - 1) / stride;
     std::vector<double> ax(static_cast<std::size_t>(n_u));

@@ -220,8 +220,7 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
                 t.x[at] = xs[j];
                 t.y[at] = ys[i];
                 t.z[at] = depth[i * w + j];
-                at += surface[i * w + j];
-                at -= at > n_surf;  // never past the spare slot
+                at += surface[i * w + j];  // ends at n_surf: the last write lands in the spare slot
             }
     }
     const double* x = t.x.data();

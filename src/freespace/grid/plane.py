@@ -60,12 +60,13 @@ BIN_M: float = 0.02
 MAX_SLOPE_X: float = 0.6
 MAX_SLOPE_Y: float = 0.8
 #: Candidate planes scored (step 2). 8 until session 16: on the paper-sized nearest-depth data set's 3600
-#: training frames, planes more than 2 cm off the true face for 1, 2, 3, 4, 8 candidates: 320, 323, 333, 348,
-#: 362 (test split: 36, 27, 26, 28, 31 of 400). 2 is a quarter of the refinement's work.
+#: training frames, planes more than 2 cm off the true face (or none) for 1, 2, 3, 4, 8 candidates: 324, 327,
+#: 337, 352, 366 (test split: 36, 27, 26, 28, 31 of 400; ``benchmarks/collision_plane_errors.py --candidates``).
+#: 2 is a quarter of the refinement's work.
 CANDIDATES: int = 2
 #: Most cells that vote (step 2; every k-th surface cell). 2048 until session 16: 512 finds as many good planes
-#: on the paper-sized nearest-depth data set (31 of its 400 test planes more than 2 cm off either way, 63 and 62
-#: of 600 training ones) at a quarter of the vote's cost; the refinement uses every surface cell.
+#: on that data set (327 bad of 3600 training planes against 331, 27 of 400 test ones against 28;
+#: ``--max-votes``) at a quarter of the vote's cost; the refinement uses every surface cell.
 MAX_VOTES: int = 512
 #: A neighbour this much nearer than a candidate plane counts as in front of it, metres (step 3).
 FRONT_M: float = 0.03
@@ -333,6 +334,13 @@ def _corners(spec: GridSpec) -> np.ndarray:
     )
 
 
+def _fit_error(exc: ValueError) -> FreespaceInputError:
+    """The user-facing error of the C++ fit's ValueError."""
+    if "not finite" in str(exc) and "depth" in str(exc):
+        return FreespaceInputError(NOT_FINITE)
+    return FreespaceInputError(f"cannot fit a fence plane: {exc}")
+
+
 def _fit_native(
     cgm: np.ndarray,
     spec: GridSpec,
@@ -367,9 +375,7 @@ def _fit_native(
             float(spec.resolution),
         )
     except ValueError as exc:
-        if "not finite" in str(exc) and "depth" in str(exc):
-            raise FreespaceInputError(NOT_FINITE) from None
-        raise FreespaceInputError(f"cannot fit a fence plane: {exc}") from None
+        raise _fit_error(exc) from None
     if fit is None:  # no occupied cell
         return None
     a, b, c, support, cells = fit
@@ -424,9 +430,7 @@ def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
             out,
         )
     except ValueError as exc:
-        if "not finite" in str(exc) and "depth" in str(exc):
-            raise FreespaceInputError(NOT_FINITE) from None
-        raise FreespaceInputError(f"cannot fit a fence plane: {exc}") from None
+        raise _fit_error(exc) from None
     return out
 
 
