@@ -69,6 +69,12 @@ int fit_plane(const double* depth, const std::uint8_t* occupied, std::int64_t h,
               const double* ys, const double* sb, std::int64_t n_b, const double* sc, std::int64_t n_c,
               const double* corners, const PlaneFitParams& p, PlaneFit* out);
 
+// The floor-like cells of an (h, w) map: occupied cells whose dz/dy (local_slopes: central difference, else
+// one-sided, along rows) is below -floor_slope get out = float32(depth - behind_m), the rest of out is left
+// alone (freespace.grid.plane.floor_cells, as fence_plane_depth refers them).
+void refer_floor(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, double res,
+                 double floor_slope, double behind_m, float* out);
+
 // float32 of the plane's depth a + b x + c y, computed in float64 in that order (as FencePlane.depth, then
 // astype(float32)); defined in plane.cpp, which is compiled without FMA contraction.
 float plane_depth_at(double a, double b, double c, double x, double y);

@@ -346,15 +346,18 @@ nb::object py_fit_plane(AnyIn depth, AnyIn occupied, AnyIn xs, AnyIn ys, AnyIn s
 
 // The fit on a float32 CGM (2, H, W) (occupied: channel 0 > 0; depth: channel 1, widened to float64), and the
 // plane's depth at the cell centres written to out (H, W) float32, as float32(a + b x + c y) in float64 (zeros
-// for a map with no occupied cell): freespace.models.NativeCGMNet.side_input in one call.
+// for a map with no occupied cell), and where floor_cells_slope is not NaN the floor-like cells at their own
+// depth - floor_behind_m (refer_floor): freespace.models.NativeCGMNet.side_input in one call.
 nb::object py_fence_depth(AnyIn cgm, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn slopes_y, AnyIn corners,
                           double bin_m, std::int64_t max_votes, double max_slope_x, double max_slope_y,
                           double floor_slope_y, double front_m, double front_weight, std::int64_t candidates,
-                          double resolution, AnyOut out) {
+                          double resolution, double floor_cells_slope, double floor_behind_m, AnyOut out) {
     if (cgm.ndim() != 3 || cgm.shape(0) != 2) throw std::invalid_argument("cgm must have shape (2, H, W), got " + shape_str(cgm));
     if (cgm.dtype() != nb::dtype<float>()) throw nb::type_error("cgm must be float32");
     if (!is_c_contig(cgm)) throw std::invalid_argument("cgm must be C-contiguous");
     const auto h = static_cast<std::int64_t>(cgm.shape(1)), w = static_cast<std::int64_t>(cgm.shape(2));
+    if (!std::isfinite(floor_behind_m))
+        throw std::invalid_argument("fence_depth: floor_behind_m must be finite (floor_cells_slope NaN: no floor)");
     if (out.ndim() != 2 || static_cast<std::int64_t>(out.shape(0)) != h || static_cast<std::int64_t>(out.shape(1)) != w ||
         out.dtype() != nb::dtype<float>() || !is_c_contig(out))
         throw std::invalid_argument("out must be a C-contiguous float32 array of the map's (H, W)");
@@ -378,6 +381,8 @@ nb::object py_fence_depth(AnyIn cgm, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn s
     } else {
         for (std::int64_t i = 0; i < h; ++i)
             for (std::int64_t j = 0; j < w; ++j) o[i * w + j] = plane_depth_at(fit.a, fit.b, fit.c, in.xs[j], in.ys[i]);
+        if (!std::isnan(floor_cells_slope))
+            refer_floor(depth.data(), occupied.data(), h, w, resolution, floor_cells_slope, floor_behind_m, o);
     }
     return result;
 }
@@ -531,9 +536,11 @@ NB_MODULE(_native, m) {
     m.def("fence_depth", &py_fence_depth, nb::arg("cgm"), nb::arg("xs"), nb::arg("ys"), nb::arg("slopes_x"),
           nb::arg("slopes_y"), nb::arg("corners"), nb::arg("bin_m"), nb::arg("max_votes"), nb::arg("max_slope_x"),
           nb::arg("max_slope_y"), nb::arg("floor_slope_y"), nb::arg("front_m"), nb::arg("front_weight"),
-          nb::arg("candidates"), nb::arg("resolution"), nb::arg("out"),
+          nb::arg("candidates"), nb::arg("resolution"), nb::arg("floor_cells_slope"), nb::arg("floor_behind_m"),
+          nb::arg("out"),
           "fit_plane on a float32 CGM (2, H, W), and the plane's depth at the cell centres into out (H, W) "
-          "float32 (zeros when no cell is occupied): (a, b, c, support, cells) or None.");
+          "float32 (zeros when no cell is occupied), the floor-like cells (dz/dy < -floor_cells_slope; NaN: none) "
+          "at their own depth - floor_behind_m: (a, b, c, support, cells) or None.");
     m.def("lzf_decompress", &py_lzf_decompress, nb::arg("data"), nb::arg("expected_size"),
           "Decompress an LZF stream that must expand to exactly expected_size bytes.");
 }

@@ -146,6 +146,20 @@ void dilate(const std::vector<std::uint8_t>& in, std::int64_t h, std::int64_t w,
 
 }  // namespace
 
+void refer_floor(const double* depth, const std::uint8_t* occupied, std::int64_t h, std::int64_t w, double res,
+                 double floor_slope, double behind_m, float* out) {
+    for (std::int64_t i = 0; i < h; ++i) {
+        const double* row = depth + i * w;
+        const std::uint8_t* occ = occupied + i * w;
+        for (std::int64_t j = 0; j < w; ++j) {
+            if (!occ[j]) continue;
+            const double up = i > 0 && occ[j - w] ? row[j - w] : kNaN;
+            const double down = i + 1 < h && occ[j + w] ? row[j + w] : kNaN;
+            if (slope_at(up, row[j], down, res) < -floor_slope) out[i * w + j] = static_cast<float>(row[j] - behind_m);
+        }
+    }
+}
+
 float plane_depth_at(double a, double b, double c, double x, double y) {
     return static_cast<float>(a + b * x + c * y);
 }

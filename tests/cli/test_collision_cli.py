@@ -129,7 +129,10 @@ def test_predict_json_on_binary_ply_and_depth_png(runs, tmp_path, capsys, model)
     for r in rows:
         assert r["label"] in ("collision", "no_collision") and 0 <= r["probability"] <= 1
         assert r["nearest"] is None or set(r["nearest"]) >= {"x", "y", "z", "distance"}
-    assert rows[0]["probability"] == pytest.approx(rows[1]["probability"], abs=1e-5)  # same frame, two formats
+    # same frame, two formats: the PLY's float32 points move some cell depths by an ulp, which can tip a cell
+    # across CGMNet's floor-slope threshold (0.001 in P for this frame); the answer stays the same
+    assert rows[0]["label"] == rows[1]["label"]
+    assert rows[0]["probability"] == pytest.approx(rows[1]["probability"], abs=0.01)
 
 
 def test_predict_bad_input(runs, tmp_path, capsys):

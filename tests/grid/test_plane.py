@@ -189,6 +189,49 @@ def test_fence_depth_f32_is_the_fit_s_plane_depth():
         fence_depth_f32(cgm[:, 1:], SPEC)
 
 
+def test_floor_cells_by_hand():
+    """A column of cells whose depth falls 2 cm a row (dz/dy = -2, a floor seen from above), one rising 2 cm a
+    row (+2: not floor), one falling 1 cm a row (-1: steeper than a fence, not a floor), and a lone cell."""
+    from freespace.grid.plane import FLOOR_BEHIND_M, floor_cells, reference_depth
+
+    spec = GridSpec(x_min=0.0, x_max=0.05, y_min=0.0, y_max=0.06, resolution=0.01)  # 6 rows, 5 columns
+    cgm = np.zeros(spec.shape, np.float32)
+    rows = np.arange(6)
+    cgm[0][:, 0] = cgm[0][:, 1] = cgm[0][:, 2] = 3
+    cgm[1][:, 0] = 1.5 - 0.02 * rows
+    cgm[1][:, 1] = 1.0 + 0.02 * rows
+    cgm[1][:, 2] = 1.2 - 0.01 * rows
+    cgm[0, 3, 4], cgm[1, 3, 4] = 2, 0.9  # no neighbour along y: no slope, not floor
+    want = np.zeros(spec.shape[1:], bool)
+    want[:, 0] = True  # every row, the first and last by their one-sided difference
+    np.testing.assert_array_equal(floor_cells(cgm, spec), want)
+    assert not floor_cells(cgm, spec, floor_slope=2.5).any()
+    assert floor_cells(cgm, spec, floor_slope=0.5)[:, 2].all()
+    plane = fit_fence_plane(cgm, spec)
+    ref = reference_depth(cgm, spec, plane, 1.3)
+    np.testing.assert_array_equal(ref[:, 0], cgm[1][:, 0].astype(np.float64) - FLOOR_BEHIND_M)
+    np.testing.assert_array_equal(ref[:, 1:], plane.grid_depth(spec)[:, 1:])
+    np.testing.assert_array_equal(reference_depth(cgm, spec, plane), plane.grid_depth(spec))
+    assert not reference_depth(np.zeros(spec.shape, np.float32), spec, None, 1.3).any()
+
+
+def test_fence_depth_f32_refers_the_floor_as_numpy_does():
+    """The C++ call's floor-like cells are the NumPy ones, bit for bit, on maps with a floor and clutter."""
+    from freespace.grid.plane import fence_depth_f32, reference_depth
+
+    rng = np.random.default_rng(12)
+    floors = 0
+    for trial in range(6):
+        a, b, c = rng.uniform(0.45, 1.5), rng.uniform(-0.28, 0.28), rng.uniform(-0.1, 0.6)
+        cgm = collision_grid_map(plane_cloud(a, b, c, rng, n=int(rng.integers(2_000, 30_000))), SPEC)
+        for slope in (1.3, 2.5):
+            want = reference_depth(cgm, SPEC, fit_fence_plane(cgm, SPEC), slope).astype(np.float32)
+            got = fence_depth_f32(cgm, SPEC, slope)
+            np.testing.assert_array_equal(got, want, err_msg=f"{trial} {slope}")
+            floors += int((got != fence_depth_f32(cgm, SPEC)).sum())
+    assert floors > 1000  # the floor of plane_cloud (dz/dy = -3) is there to refer
+
+
 def test_lsq_plane_by_hand():
     from freespace.grid.plane import lsq_plane
 

@@ -140,6 +140,10 @@ def test_config_resolves_and_is_frozen(small_grid):
         {"depth_clip": (0.0,)},
         {"depth_clip": (-0.3, float("inf"))},
         {"depth_clip": "narrow"},
+        {"floor_slope": 1.3},  # needs the fence plane
+        {"depth_reference": "fence_plane", "floor_slope": 0.0},
+        {"depth_reference": "fence_plane", "floor_slope": float("nan")},
+        {"depth_reference": "fence_plane", "floor_slope": True},
     ],
 )
 def test_config_errors(kwargs):
@@ -278,3 +282,32 @@ def test_fence_plane_side_input_is_what_forward_fits(make_cgmnet):
     with pytest.raises(FreespaceInputError, match="reference must be"):
         net(x, side[:, :, :-1])
     assert make_cgmnet().side_input(x) is None and make_cgmnet(depth_reference="frame_mean").side_input(x) is None
+
+
+def test_floor_cells_read_as_behind_the_fence(make_cgmnet):
+    """With a floor slope, the floor in front of the fence (depth falling 2.5 cm a row) reads as the clamp's far
+    end, not as anything from 0 to 30 cm out; the fence and a head in front of it read as before."""
+    from freespace.grid.spec import GridSpec
+
+    grid = GridSpec()
+    xs, ys = grid.cell_centers()
+    x = torch.zeros(1, 2, *grid.shape[1:])
+    fence = torch.from_numpy(0.9 + 0.1 * ys[:, None] + 0 * xs[None, :]).float()
+    x[0, 0, 10:70:3], x[0, 1, 10:70:3] = 3.0, fence[10:70:3]  # rails
+    x[0, :, 30:36, 60:68] = torch.stack([torch.full((6, 8), 5.0), fence[30:36, 60:68] - 0.06])  # a head
+    floor_rows = torch.arange(75, 100)
+    x[0, 0, 75:] = 4.0
+    x[0, 1, 75:] = (0.9 - 0.025 * (floor_rows - 74)).float()[:, None]  # the floor, nearer row by row
+    clip = (-0.3, 0.1)
+    plain = make_cgmnet(grid=grid, depth_reference="fence_plane", depth_clip=clip).eval()
+    floored = make_cgmnet(grid=grid, depth_reference="fence_plane", depth_clip=clip, floor_slope=1.3).eval()
+    a, b = plain.normalize(x), floored.normalize(x)
+    a1 = a[0, 1] * plain.std[0, 1] + plain.mean[0, 1]  # back to metres
+    b1 = b[0, 1] * floored.std[0, 1] + floored.mean[0, 1]
+    assert a1[75:].min() < -0.25  # without: the floor crosses the band where a collision is decided
+    torch.testing.assert_close(b1[75:], torch.full((25, 150), 0.1), atol=1e-6, rtol=0)
+    torch.testing.assert_close(b1[:75], a1[:75], atol=1e-6, rtol=0)  # fence and head as before
+    assert b1[30:36, 60:68].max().item() == pytest.approx(-0.06, abs=1e-5)
+    side = floored.side_input(x)
+    with torch.no_grad():
+        torch.testing.assert_close(floored(x, side), floored(x))

@@ -94,6 +94,15 @@ def test_a_fence_plane_network_fits_its_plane_when_not_given_one(make_cgmnet, ma
     assert NativeCGMNet(make_cgmnet()).side_input(x[0].numpy()) is None
 
 
+def test_a_floor_slope_network_refers_the_floor_as_torch_does(make_cgmnet, make_cgms):
+    net = make_cgmnet(depth_reference="fence_plane", depth_clip=(-0.3, 0.1), floor_slope=1.3).eval()
+    x = make_cgms(4, seed=10)
+    fast = NativeCGMNet(net)
+    np.testing.assert_allclose(fast(x).numpy(), torch_logits(net, x), rtol=1e-4, atol=1e-5)
+    for cgm, side in zip(x, net.side_input(x), strict=True):
+        np.testing.assert_array_equal(fast.side_input(cgm.numpy()), side[0].numpy())
+
+
 def test_the_papers_grid(make_cgms):
     torch.manual_seed(0)
     net = create_model("cgmnet").eval()  # 150 x 100 cells, FC 1024 over 33,120 features

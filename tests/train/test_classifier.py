@@ -146,9 +146,9 @@ def test_fence_plane_planes_are_fitted_once_per_frame(tmp_path, monkeypatch):
     calls = []
     real = cgmnet_module.fence_plane_depth
 
-    def counting(cgms, grid):
+    def counting(cgms, grid, floor_slope=None):
         calls.append(len(cgms))
-        return real(cgms, grid)
+        return real(cgms, grid, floor_slope)
 
     monkeypatch.setattr(cgmnet_module, "fence_plane_depth", counting)
     train, test = _data(24, 8), _data(8, 9)

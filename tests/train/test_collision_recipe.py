@@ -14,6 +14,7 @@ def test_fresh_runs_take_each_models_recipe():
         "weight_decay": 1e-4,
         "depth_reference": "fence_plane",
         "depth_clip": (-0.3, 0.1),
+        "floor_slope": 1.3,
     }
     assert resolve_recipe("voxnet") == {"epochs": 12, "weight_decay": 5e-4}
     assert set(resolve_recipe("rule")) == {"epochs", "weight_decay"}  # the rule trains nothing; plain values
@@ -22,8 +23,10 @@ def test_fresh_runs_take_each_models_recipe():
 
 def test_what_is_given_wins_and_the_clamp_follows_the_reference():
     r = resolve_recipe("cgmnet", epochs=3, weight_decay=0.0, depth_reference="sensor")
-    assert r == {"epochs": 3, "weight_decay": 0.0, "depth_reference": "sensor", "depth_clip": None}
+    assert r == {"epochs": 3, "weight_decay": 0.0, "depth_reference": "sensor", "depth_clip": None, "floor_slope": None}
     assert resolve_recipe("cgmnet", depth_reference="frame_mean")["depth_clip"] is None
+    assert resolve_recipe("cgmnet", floor_slope=None)["floor_slope"] is None  # every cell from the plane
+    assert resolve_recipe("cgmnet", floor_slope=2.0)["floor_slope"] == 2.0
     assert resolve_recipe("cgmnet", depth_clip=None)["depth_clip"] is None  # fence plane, no clamp
     assert resolve_recipe("cgmnet", depth_reference="sensor", depth_clip=(0.0, 2.0))["depth_clip"] == (0.0, 2.0)
 
@@ -35,6 +38,8 @@ def test_what_is_given_wins_and_the_clamp_follows_the_reference():
         ("voxnet", {"depth_reference": "sensor"}, "no depth channel"),
         ("voxnet", {"depth_clip": None}, "no depth channel"),
         ("cgmnet", {"depth_reference": "plane"}, "depth reference must be one of"),
+        ("voxnet", {"floor_slope": 1.3}, "no depth channel"),
+        ("cgmnet", {"depth_reference": "sensor", "floor_slope": 1.3}, "needs the fence_plane"),
     ],
 )
 def test_bad_settings_are_refused(kind, kwargs, match):
@@ -55,8 +60,11 @@ def test_a_resume_takes_the_runs_settings(tmp_path):
         "weight_decay": 5e-4,
         "depth_reference": "sensor",
         "depth_clip": None,
+        "floor_slope": None,  # a run from before the floor slope: none
     }
     assert resolve_recipe("cgmnet", run, resume=True, epochs=20)["epochs"] == 20
+    with pytest.raises(FreespaceInputError, match="floor slope None"):
+        resolve_recipe("cgmnet", run, resume=True, floor_slope=1.3)
     # the same input, spelt out, is fine; another one is not
     assert resolve_recipe("cgmnet", run, resume=True, depth_reference="sensor", depth_clip=None)["depth_clip"] is None
     with pytest.raises(FreespaceInputError, match="depth reference 'sensor'"):

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import sys
 from pathlib import Path
 
@@ -93,6 +94,17 @@ def register(sub: argparse._SubParsersAction) -> None:
         "fence_plane: heads up to 30 cm out, everything 10 cm behind the face alike; none with the others)",
     )
     t.add_argument("--no-depth-clip", action="store_true", help="CGMNet: no clamp of the depth channel")
+    t.add_argument(
+        "--floor-slope",
+        type=float,
+        default=None,
+        metavar="S",
+        help="CGMNet with fence_plane: cells whose local dz/dy is below -S (the floor and feed on it, seen from "
+        "above) read as behind the fence (default 1.3)",
+    )
+    t.add_argument(
+        "--no-floor-slope", action="store_true", help="CGMNet: measure every cell from the fence plane, floor included"
+    )
     t.add_argument("--seed", type=int, default=0)
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -152,14 +164,24 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.classifier import TrainConfig
     from freespace.train.collision import AUTO, resolve_recipe, train_collision_model
 
+    depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
-        args.depth_reference is not None or args.depth_clip is not None or args.no_depth_clip
+        any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope
     ):
-        error(f"--depth-reference and --depth-clip are CGMNet's options; {args.model} has no depth channel")
+        error(
+            f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
+        )
         return EXIT_USAGE
     if args.depth_clip is not None and args.no_depth_clip:
         error("--depth-clip and --no-depth-clip exclude each other")
         return EXIT_USAGE
+    if args.floor_slope is not None and args.no_floor_slope:
+        error("--floor-slope and --no-floor-slope exclude each other")
+        return EXIT_USAGE
+    if args.floor_slope is not None and not (math.isfinite(args.floor_slope) and args.floor_slope > 0):
+        error(f"--floor-slope must be a slope > 0, got {args.floor_slope}")
+        return EXIT_USAGE
+    floor_slope = None if args.no_floor_slope else (AUTO if args.floor_slope is None else args.floor_slope)
     recipe = resolve_recipe(
         args.model,
         args.out,
@@ -168,6 +190,7 @@ def run_train(args: argparse.Namespace) -> int:
         weight_decay=args.weight_decay,
         depth_reference=args.depth_reference,
         depth_clip=None if args.no_depth_clip else (AUTO if args.depth_clip is None else tuple(args.depth_clip)),
+        floor_slope=floor_slope,
     )
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
@@ -194,6 +217,7 @@ def run_train(args: argparse.Namespace) -> int:
         log=lambda line: print(line, file=sys.stderr, flush=True),
         depth_reference=recipe.get("depth_reference"),
         depth_clip=recipe.get("depth_clip", AUTO),
+        floor_slope=recipe.get("floor_slope", AUTO),
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

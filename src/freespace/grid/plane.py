@@ -74,6 +74,13 @@ FRONT_M: float = 0.03
 FRONT_WEIGHT: float = 0.7
 #: Local |dz/dy| beyond which a neighbour is floor-like and not counted in step 3.
 FLOOR_SLOPE_Y: float = 1.3
+#: A fence-plane CGMNet's floor-like cells (:func:`floor_cells`): local dz/dy below minus this. The alley floor
+#: seen from a sensor pitched down by at most 30 degrees has dz/dy = -1 / tan(pitch), below -1.7; a fence's is
+#: tan(pitch), a head's front faces the sensor. The value the fit's score uses for floor-like neighbours.
+FLOOR_CELLS_SLOPE: float = 1.3
+#: How far behind the fence face a floor-like cell reads in a fence-plane CGMNet's depth channel, metres (its
+#: reference depth is its own depth minus this; after the clamp of channel 1 that is the clamp's far end).
+FLOOR_BEHIND_M: float = 1.0
 #: The error for a map whose occupied cell has a depth that is not finite.
 NOT_FINITE = "cannot fit a fence plane: an occupied cell's depth (channel 1) is not finite"
 
@@ -117,8 +124,9 @@ def local_slopes(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> tuple[np.ndarr
     """(H, W) float64 slopes ``dz/dx`` and ``dz/dy`` of channel 1 (dimensionless): central differences, or
     the one-sided difference where only one neighbour along that axis is occupied (the previous one first).
 
-    NaN where the cell is empty or has no occupied neighbour along that axis (a rail one cell high has no
-    ``dz/dy``).
+    NaN where the cell has no occupied neighbour along that axis (a rail one cell high has no ``dz/dy``), or is
+    empty with at most one; an empty cell between two occupied ones gets their central difference (callers
+    mask with the occupancy, as the C++ fit does).
     """
     _check_cgm(cgm, spec)
     z = np.where(cgm[0] > 0, cgm[1].astype(np.float64), np.nan)
@@ -394,15 +402,43 @@ def _fit_vectors(spec: GridSpec) -> tuple[np.ndarray, ...]:
     return out
 
 
-def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
+def floor_cells(cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: float = FLOOR_CELLS_SLOPE) -> np.ndarray:
+    """(H, W) bool: the occupied cells whose local ``dz/dy`` (:func:`local_slopes`) is below ``-floor_slope``.
+
+    Depth falls fast down the map where the sensor looks down on a horizontal surface: the alley floor in front
+    of the fence and feed heaped on it. Those cells are never a cow's head; in a fence-plane CGMNet's depth
+    channel they would read as "in front of the fence" by anything from 0 to the clamp, the band where a
+    collision is decided (:func:`reference_depth` refers them behind the fence instead).
+    """
+    _, gy = local_slopes(cgm, spec)
+    with np.errstate(invalid="ignore"):
+        return (cgm[0] > 0) & (gy < -float(floor_slope))  # NaN (no neighbour along y): False
+
+
+def reference_depth(
+    cgm: np.ndarray, spec: GridSpec, plane: FencePlane | None, floor_slope: float | None = None
+) -> np.ndarray:
+    """(H, W) float64 reference depth of a fence-plane CGMNet's channel 1, metres: the plane's depth at the cell
+    centres (zeros without a plane), and, with ``floor_slope``, the floor-like cells (:func:`floor_cells`) at
+    their own depth minus :data:`FLOOR_BEHIND_M`, so that they read as behind the fence."""
+    out = plane.grid_depth(spec) if plane is not None else np.zeros(spec.shape[1:])
+    if floor_slope is not None and plane is not None:
+        floor = floor_cells(cgm, spec, floor_slope)
+        out[floor] = np.asarray(cgm[1], dtype=np.float64)[floor] - FLOOR_BEHIND_M
+    return out
+
+
+def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: float | None = None) -> np.ndarray:
     """(H, W) float32 depth of a CGM's fence plane at the cell centres, metres; zeros for an empty map.
 
-    The same values as ``fit_fence_plane(cgm, spec).grid_depth(spec).astype(np.float32)`` with the default fit,
-    in one C++ call (the fit and the plane's depth, no arrays between them in Python): what a fence-plane CGMNet
-    reads beside its map (:meth:`freespace.models.NativeCGMNet.side_input`).
+    The same values as ``reference_depth(cgm, spec, fit_fence_plane(cgm, spec), floor_slope).astype(np.float32)``
+    with the default fit, in one C++ call (the fit, the plane's depth and the floor-like cells, no arrays between
+    them in Python): what a fence-plane CGMNet reads beside its map
+    (:meth:`freespace.models.NativeCGMNet.side_input`).
 
     Args:
         cgm: (2, H, W) CGM on ``spec`` (float32 is read as it is, anything else is converted).
+        floor_slope: None, or refer the floor-like cells behind the fence (:func:`reference_depth`).
 
     Raises:
         FreespaceInputError: a map of the wrong shape, or an occupied cell whose depth is not finite.
@@ -427,6 +463,8 @@ def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> np.ndarray:
             float(FRONT_WEIGHT),
             int(CANDIDATES),
             float(spec.resolution),
+            float("nan") if floor_slope is None else float(floor_slope),
+            float(FLOOR_BEHIND_M),
             out,
         )
     except ValueError as exc:

@@ -24,6 +24,7 @@ should set them to its training split's statistics (``channel_statistics``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 from typing import Literal
 
@@ -58,6 +59,7 @@ def cgm_features(
     grid: GridSpec | None = None,
     depth_clip: tuple[float, float] | None = None,
     reference: torch.Tensor | None = None,
+    floor_slope: float | None = None,
 ) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
@@ -79,6 +81,7 @@ def cgm_features(
     ``reference`` (B, 1, H, W), metres: the fence-plane depth of each map, computed before
     (:func:`fence_plane_depth` of these maps, or of the maps they were mirrored or shifted from, moved with them),
     so that a training run fits each plane once instead of once per epoch. Only "fence_plane" reads it.
+    ``floor_slope``: what :func:`fence_plane_depth` is given when ``reference`` is None.
 
     Raises:
         FreespaceInputError: "fence_plane" without ``grid`` or ``reference``; a ``reference`` of the wrong shape.
@@ -102,28 +105,28 @@ def cgm_features(
         elif grid is None:
             raise FreespaceInputError("depth_reference 'fence_plane' needs the CGMs' grid")
         else:
-            ref = fence_plane_depth(x, grid)
+            ref = fence_plane_depth(x, grid, floor_slope)
         c1 = (c1 - ref) * seen
     if depth_clip is not None:
         c1 = c1.clamp(depth_clip[0], depth_clip[1]) * seen
     return torch.cat([c0, c1], dim=1)
 
 
-def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec) -> torch.Tensor:
+def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec, floor_slope: float | None = None) -> torch.Tensor:
     """Depth of each map's fence plane at its cell centres: (B, 2, H, W) CGMs -> (B, 1, H, W), metres.
 
     The plane is :func:`freespace.grid.plane.fit_fence_plane` (a Hough vote over the cells, C++, then a choice
     among its candidates by the rows and columns they span), fitted
     to each map apart, outside autograd (it depends on the data only). A map without an occupied cell gets 0.
+    With ``floor_slope`` (:attr:`CGMNetConfig.floor_slope`) the floor-like cells get their own depth minus
+    :data:`~freespace.grid.plane.FLOOR_BEHIND_M` instead (:func:`freespace.grid.plane.reference_depth`).
     """
-    from freespace.grid.plane import fit_fence_plane
+    from freespace.grid.plane import fit_fence_plane, reference_depth
 
     maps = cgms.detach().to("cpu", torch.float32).numpy()
     out = np.zeros((maps.shape[0], 1, *maps.shape[2:]), dtype=np.float64)
     for i, cgm in enumerate(maps):
-        plane = fit_fence_plane(cgm, grid)
-        if plane is not None:
-            out[i, 0] = plane.grid_depth(grid)
+        out[i, 0] = reference_depth(cgm, grid, fit_fence_plane(cgm, grid), floor_slope)
     return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
 
 
@@ -171,6 +174,13 @@ class CGMNetConfig:
             its ONNX file takes it as a second input, ``fence_plane_depth``).
         depth_clip: None, or (lo, hi) in metres: channel 1 of the cells with depth is clamped to [lo, hi] after
             the depth reference (:func:`cgm_features`). None (the paper's CGM) leaves it as it is.
+        floor_slope: "fence_plane" only. None: every cell's depth is measured from the fence plane. A slope s
+            (:data:`~freespace.grid.plane.FLOOR_CELLS_SLOPE` in ``freespace collision train``'s recipe): cells
+            whose local dz/dy is below -s (the alley floor and feed heaped on it, seen from above;
+            :func:`freespace.grid.plane.floor_cells`) read as 1 m behind the fence (with the clamp: its far
+            end), so that the floor in front of the fence, which crosses every depth from the face to the
+            clamp, does not look like a head a few centimetres out. Part of the side input
+            (:func:`fence_plane_depth`), so the ONNX file's caller computes it the same way.
     """
 
     grid: GridSpec = GridSpec()
@@ -185,9 +195,17 @@ class CGMNetConfig:
     classes: tuple[str, ...] = ("no_collision", "collision")
     depth_reference: DepthReference = "sensor"
     depth_clip: tuple[float, float] | None = None
+    floor_slope: float | None = None
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
+        if self.floor_slope is not None:
+            v = self.floor_slope
+            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
+                raise FreespaceInputError(f"{owner}.floor_slope must be None or a slope > 0, got {v!r}")
+            if self.depth_reference != "fence_plane":
+                raise FreespaceInputError(f"{owner}.floor_slope needs depth_reference 'fence_plane'")
+            object.__setattr__(self, "floor_slope", float(v))
         object.__setattr__(self, "depth_clip", check_depth_clip(owner, self.depth_clip))
         if self.depth_reference not in DEPTH_REFERENCES:
             raise FreespaceInputError(
@@ -279,7 +297,7 @@ class CGMNet(nn.Module):
         if c.depth_reference != "fence_plane":
             return None
         check_input("CGMNet", x, c.input_shape)
-        return fence_plane_depth(x.to(self.mean.dtype), c.grid)
+        return fence_plane_depth(x.to(self.mean.dtype), c.grid, c.floor_slope)
 
     def normalize(self, x: torch.Tensor, side: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`cgm_features`, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
@@ -289,7 +307,13 @@ class CGMNet(nn.Module):
         """
         c = self.config
         x = cgm_features(
-            x.to(self.mean.dtype), c.count_transform, c.depth_reference, c.grid, c.depth_clip, reference=side
+            x.to(self.mean.dtype),
+            c.count_transform,
+            c.depth_reference,
+            c.grid,
+            c.depth_clip,
+            reference=side,
+            floor_slope=c.floor_slope,
         )
         return (x - self.mean) / self.std
 
@@ -320,6 +344,7 @@ def channel_statistics(
     grid: GridSpec | None = None,
     depth_clip: tuple[float, float] | None = None,
     reference: torch.Tensor | None = None,
+    floor_slope: float | None = None,
 ) -> tuple[tuple[float, float], tuple[float, float]]:
     """Per-channel (mean, std) of a training set of CGMs after :func:`cgm_features`, for ``CGMNetConfig``.
 
@@ -330,6 +355,7 @@ def channel_statistics(
         grid: the CGMs' grid ("fence_plane" needs it).
         depth_clip: channel 1's clamp (metres) or None, as the config will use.
         reference: (N, 1, H, W) fence-plane depths of ``cgms`` (metres), fitted before; None fits them here.
+        floor_slope: the config's :attr:`CGMNetConfig.floor_slope`, for the fit here (``reference`` None).
 
     Returns:
         ((mean0, mean1), (std0, std1)); a std of 0 (a constant channel) is returned as 1.
@@ -342,7 +368,7 @@ def channel_statistics(
     if depth_reference not in DEPTH_REFERENCES:
         raise FreespaceInputError(f"depth_reference must be one of {DEPTH_REFERENCES}, got {depth_reference!r}")
     depth_clip = check_depth_clip("channel_statistics", depth_clip)
-    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip, reference)
+    x = cgm_features(cgms.to(torch.float64), count_transform, depth_reference, grid, depth_clip, reference, floor_slope)
     mean = x.mean(dim=(0, 2, 3))
     std = x.std(dim=(0, 2, 3), correction=0)
     if not bool(torch.isfinite(mean).all() and torch.isfinite(std).all()):

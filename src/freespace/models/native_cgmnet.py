@@ -152,7 +152,7 @@ class NativeCGMNet:
 
         # what CGMNet.side_input gives (fence_plane_depth), without its batch and tensor round trips: the fit
         # and the plane's depth in one C++ call
-        return fence_depth_f32(np.asarray(cgm, dtype=np.float32), self.config.grid)
+        return fence_depth_f32(np.asarray(cgm, dtype=np.float32), self.config.grid, self.config.floor_slope)
 
     def _check(self, cgm: np.ndarray, side: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         cgm = np.ascontiguousarray(cgm, dtype=np.float32)

@@ -11,6 +11,7 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
+from freespace.grid.plane import FLOOR_CELLS_SLOPE
 from freespace.train.classifier import History, TrainConfig, train_classifier
 
 if TYPE_CHECKING:
@@ -79,6 +80,7 @@ def resolve_recipe(
     weight_decay: float | None = None,
     depth_reference: DepthReference | None = None,
     depth_clip: tuple[float, float] | str | None = AUTO,
+    floor_slope: float | str | None = AUTO,
 ) -> dict[str, Any]:
     """The settings a training run of ``kind`` uses: those given, the rest from :data:`RECIPES` (a fresh run) or
     from the run being resumed in ``run_dir`` (its model config and training config).
@@ -92,9 +94,13 @@ def resolve_recipe(
         depth_reference: CGMNet's; None: the default (``fence_plane``, or the resumed run's).
         depth_clip: (lo, hi) metres, None for no clamp, or :data:`AUTO`: the depth reference's default
             (:data:`DEFAULT_DEPTH_CLIP`), or the resumed run's.
+        floor_slope: CGMNet's :attr:`~freespace.models.cgmnet.CGMNetConfig.floor_slope`: a slope, None for none,
+            or :data:`AUTO`: :data:`~freespace.grid.plane.FLOOR_CELLS_SLOPE` with the fence plane (none with the
+            other references), or the resumed run's.
 
     Returns:
-        {"epochs", "weight_decay"} and, for CGMNet, {"depth_reference", "depth_clip"} (a tuple or None).
+        {"epochs", "weight_decay"} and, for CGMNet, {"depth_reference", "depth_clip"} (a tuple or None) and
+        {"floor_slope"} (a float or None).
 
     Raises:
         FreespaceInputError: an unknown kind, a depth option for a model without a depth channel, a resumed run
@@ -102,8 +108,10 @@ def resolve_recipe(
     """
     if kind not in KINDS:
         raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
-    if kind != "cgmnet" and (depth_reference is not None or depth_clip != AUTO):
-        raise FreespaceInputError(f"depth reference and depth clip are CGMNet's settings; {kind} has no depth channel")
+    if kind != "cgmnet" and (depth_reference is not None or depth_clip != AUTO or floor_slope != AUTO):
+        raise FreespaceInputError(
+            f"depth reference, depth clip and floor slope are CGMNet's settings; {kind} has no depth channel"
+        )
     if resume and kind != "rule":
         if run_dir is None:
             raise FreespaceInputError("resume needs the run folder")
@@ -123,7 +131,14 @@ def resolve_recipe(
                     f"{saved_clip} (its weights were trained on it)",
                     Path(run_dir) / "model.json",
                 )
-            base.update(depth_reference=saved_ref, depth_clip=saved_clip)
+            saved_floor = model_cfg.get("floor_slope")
+            if floor_slope != AUTO and floor_slope != saved_floor:
+                raise FreespaceInputError(
+                    f"resume needs the run's own depth input: floor slope {saved_floor} (its weights were trained "
+                    "on it)",
+                    Path(run_dir) / "model.json",
+                )
+            base.update(depth_reference=saved_ref, depth_clip=saved_clip, floor_slope=saved_floor)
     else:
         plain = TrainConfig()
         base = {"epochs": plain.epochs, "weight_decay": plain.weight_decay}
@@ -133,6 +148,11 @@ def resolve_recipe(
             if ref not in DEFAULT_DEPTH_CLIP:
                 raise FreespaceInputError(f"depth reference must be one of {tuple(DEFAULT_DEPTH_CLIP)}, got {ref!r}")
             base.update(depth_reference=ref, depth_clip=DEFAULT_DEPTH_CLIP[ref] if depth_clip == AUTO else depth_clip)
+            if floor_slope == AUTO:
+                floor_slope = FLOOR_CELLS_SLOPE if ref == "fence_plane" else None
+            elif floor_slope is not None and ref != "fence_plane":
+                raise FreespaceInputError(f"a floor slope needs the fence_plane depth reference, not {ref!r}")
+            base["floor_slope"] = floor_slope
     if epochs is not None:
         base["epochs"] = epochs
     if weight_decay is not None:
@@ -156,6 +176,7 @@ def train_collision_model(
     log: Callable[[str], None] | None = print,
     depth_reference: DepthReference | None = None,
     depth_clip: tuple[float, float] | str | None = AUTO,
+    floor_slope: float | str | None = AUTO,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -173,10 +194,13 @@ def train_collision_model(
     if kind not in KINDS:
         raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
     run_dir = Path(run_dir)
-    recipe = resolve_recipe(kind, run_dir, resume=resume, depth_reference=depth_reference, depth_clip=depth_clip)
+    recipe = resolve_recipe(
+        kind, run_dir, resume=resume, depth_reference=depth_reference, depth_clip=depth_clip, floor_slope=floor_slope
+    )
     if config is None:
         config = TrainConfig(epochs=recipe["epochs"], weight_decay=recipe["weight_decay"])
     depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
+    floor_slope = recipe.get("floor_slope")
     if kind == "rule":
         rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
         rule.save(run_dir / "rule.json")
@@ -196,7 +220,10 @@ def train_collision_model(
             from freespace.models.cgmnet import fence_plane_depth
 
             t0 = time.perf_counter()
-            side = (fence_plane_depth(x_train, data.spec), fence_plane_depth(x_test, data.spec))
+            side = (
+                fence_plane_depth(x_train, data.spec, floor_slope),
+                fence_plane_depth(x_test, data.spec, floor_slope),
+            )
             if log is not None:
                 log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
         mean, std = channel_statistics(
@@ -208,7 +235,13 @@ def train_collision_model(
         )
         torch.manual_seed(config.seed)  # initial weights
         model = create_model(
-            "cgmnet", grid=data.spec, mean=mean, std=std, depth_reference=depth_reference, depth_clip=depth_clip
+            "cgmnet",
+            grid=data.spec,
+            mean=mean,
+            std=std,
+            depth_reference=depth_reference,
+            depth_clip=depth_clip,
+            floor_slope=floor_slope,
         )
     else:
         torch.manual_seed(config.seed)  # initial weights
