@@ -29,3 +29,19 @@ def test_no_intrusion():
     assert nearest_intrusion(pts, collision_grid_map(pts)) is None
     empty = np.zeros((0, 3))
     assert nearest_intrusion(empty, collision_grid_map(empty)) is None
+
+
+def test_the_floor_in_front_of_the_fence_does_not_intrude():
+    """A floor sloping up to the sensor below the rails (dz/dy = -3) is in front of the fence but is not a head:
+    with it counted, its nearest point would be the answer."""
+    pts = _fence_cloud(True)
+    xs = np.linspace(-0.7, 0.7, 150)
+    ys = np.linspace(0.36, 0.49, 14)
+    gx, gy = np.meshgrid(xs, ys)
+    floor = np.stack([gx.ravel(), gy.ravel(), (1.0 - 3.0 * (gy - 0.35)).ravel()], 1)
+    cloud = np.concatenate([pts, np.repeat(floor, 3, axis=0)])
+    cgm = collision_grid_map(cloud)
+    hit = nearest_intrusion(cloud, cgm)
+    assert (hit.x, hit.y, hit.z) == pytest.approx((0.12, 0.01, 0.80)) and hit.points == 15
+    counted = nearest_intrusion(cloud, cgm, floor_slope=None)
+    assert counted.y > 0.35 and counted.points > 15

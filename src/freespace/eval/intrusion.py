@@ -7,7 +7,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from freespace.grid.cgm import check_points
-from freespace.grid.plane import fit_fence_plane
+from freespace.grid.plane import FLOOR_CELLS_SLOPE, fit_fence_plane, floor_cells
 from freespace.grid.spec import GridSpec
 
 
@@ -41,7 +41,12 @@ class Intrusion:
 
 
 def nearest_intrusion(
-    points: np.ndarray, cgm: np.ndarray, spec: GridSpec = GridSpec(), margin: float = 0.04, max_front: float = 2.0
+    points: np.ndarray,
+    cgm: np.ndarray,
+    spec: GridSpec = GridSpec(),
+    margin: float = 0.04,
+    max_front: float = 2.0,
+    floor_slope: float | None = FLOOR_CELLS_SLOPE,
 ) -> Intrusion | None:
     """The nearest point of the grid region between ``margin`` and ``max_front`` in front of the fence plane.
 
@@ -50,7 +55,10 @@ def nearest_intrusion(
         cgm: (2, H, W) its CGM on ``spec`` (the fence plane is found on it, as by ``FenceRule``).
         spec: the grid.
         margin: metres in front of the fence plane from which a point intrudes.
-        max_front: metres in front of the plane beyond which a point does not count (the floor near the sensor).
+        max_front: metres in front of the plane beyond which a point does not count.
+        floor_slope: points in the CGM's floor-like cells (:func:`freespace.grid.plane.floor_cells`: the alley
+            floor and feed on it, seen from above) do not intrude; None counts them (the floor in front of the
+            fence is then usually the nearest "intrusion").
 
     Returns:
         The nearest intruding point, or None when there is none (or no fence plane).
@@ -63,6 +71,12 @@ def nearest_intrusion(
     with np.errstate(invalid="ignore"):
         in_front = plane.depth(p[:, 0], p[:, 1]) - p[:, 2]
         hit = spec.contains(p) & (in_front > margin) & (in_front < max_front)
+    if floor_slope is not None and hit.any():
+        floor = floor_cells(cgm, spec, floor_slope)
+        q = p[hit]
+        row = np.clip(np.floor((q[:, 1] - spec.y_min) / spec.resolution).astype(np.int64), 0, spec.height - 1)
+        col = np.clip(np.floor((q[:, 0] - spec.x_min) / spec.resolution).astype(np.int64), 0, spec.width - 1)
+        hit[np.flatnonzero(hit)[floor[row, col]]] = False
     if not hit.any():
         return None
     q = p[hit]
