@@ -26,7 +26,7 @@ import numpy as np
 
 from freespace.core.errors import FreespaceError
 from freespace.eval.collision import load_collision_model
-from freespace.grid.plane import fit_fence_plane
+from freespace.grid.plane import FLOOR_BEHIND_M, fit_fence_plane, floor_cells
 from freespace.io.barn import load_barn_dataset
 
 #: fit_fence_plane options of the plain vote (the baseline).
@@ -74,6 +74,18 @@ def true_face_depth(split: object, spec: object) -> tuple[np.ndarray, np.ndarray
             float(d) + np.tan(np.radians(float(yaw))) * xs[None, :] + np.tan(np.radians(float(pitch))) * ys[:, None]
         )
     return out, known
+
+
+def with_floor(depth: np.ndarray, cgms: np.ndarray, spec: object, floor_slope: float | None) -> np.ndarray:
+    """(N, 1, H, W) plane depths ``depth`` with each map's floor-like cells referred behind the fence, as a
+    fence-plane CGMNet with ``floor_slope`` reads them (:func:`freespace.grid.plane.reference_depth`)."""
+    out = np.array(depth, dtype=np.float32)
+    if floor_slope is None:
+        return out
+    for i, cgm in enumerate(cgms):
+        floor = floor_cells(cgm, spec, floor_slope)
+        out[i, 0][floor] = (np.asarray(cgm[1], dtype=np.float64)[floor] - FLOOR_BEHIND_M).astype(np.float32)
+    return out
 
 
 def proba_with_plane(model: object, cgms: np.ndarray, plane_depth: np.ndarray, batch_size: int = 128) -> np.ndarray:
@@ -205,15 +217,18 @@ def main(argv: list[str] | None = None) -> int:
 
     from freespace.models.cgmnet import fence_plane_depth
 
-    fitted_depth = fence_plane_depth(torch.from_numpy(np.asarray(split.cgm, dtype=np.float32)), data.spec).numpy()
-    where_bad = np.where((bad & known)[:, None, None, None], true_depth, fitted_depth)
+    maps = torch.from_numpy(np.asarray(split.cgm, dtype=np.float32))
     print("\n| model, plane given to it | all | bad-plane frames |")
     print("|---|---:|---:|")
     for path, model in plane_models:
+        floor_slope = model.net.config.floor_slope  # the model's floor-like cells, whichever plane it is given
+        fitted_depth = fence_plane_depth(maps, data.spec, floor_slope).numpy()
+        face = with_floor(true_depth, split.cgm, data.spec, floor_slope)
+        where_bad = np.where((bad & known)[:, None, None, None], face, fitted_depth)
         for name, depth in (
             ("its own fit", fitted_depth),
             ("the true face where the fit is bad", where_bad),
-            ("the true face everywhere", np.where(known[:, None, None, None], true_depth, fitted_depth)),
+            ("the true face everywhere", np.where(known[:, None, None, None], face, fitted_depth)),
         ):
             ok = (proba_with_plane(model, split.cgm, depth) >= 0.5).astype(int) == labels
             print(f"| {model.kind} ({path}), {name} | {_pct(ok)} | {_pct(ok[bad])} |")
