@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import sys
 from pathlib import Path
 
@@ -177,9 +176,6 @@ def run_train(args: argparse.Namespace) -> int:
         return EXIT_USAGE
     if args.floor_slope is not None and args.no_floor_slope:
         error("--floor-slope and --no-floor-slope exclude each other")
-        return EXIT_USAGE
-    if args.floor_slope is not None and not (math.isfinite(args.floor_slope) and args.floor_slope > 0):
-        error(f"--floor-slope must be a slope > 0, got {args.floor_slope}")
         return EXIT_USAGE
     floor_slope = None if args.no_floor_slope else (AUTO if args.floor_slope is None else args.floor_slope)
     recipe = resolve_recipe(

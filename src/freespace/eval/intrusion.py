@@ -8,6 +8,7 @@ import numpy as np
 
 from freespace.grid.cgm import check_points
 from freespace.grid.plane import FLOOR_CELLS_SLOPE, fit_fence_plane, floor_cells
+from freespace.grid.reference import cell_rows_cols
 from freespace.grid.spec import GridSpec
 
 
@@ -72,11 +73,8 @@ def nearest_intrusion(
         in_front = plane.depth(p[:, 0], p[:, 1]) - p[:, 2]
         hit = spec.contains(p) & (in_front > margin) & (in_front < max_front)
     if floor_slope is not None and hit.any():
-        floor = floor_cells(cgm, spec, floor_slope)
-        q = p[hit]
-        row = np.clip(np.floor((q[:, 1] - spec.y_min) / spec.resolution).astype(np.int64), 0, spec.height - 1)
-        col = np.clip(np.floor((q[:, 0] - spec.x_min) / spec.resolution).astype(np.int64), 0, spec.width - 1)
-        hit[np.flatnonzero(hit)[floor[row, col]]] = False
+        row, col = cell_rows_cols(p[hit], spec)
+        hit[np.flatnonzero(hit)[floor_cells(cgm, spec, floor_slope)[row, col]]] = False
     if not hit.any():
         return None
     q = p[hit]

@@ -19,6 +19,16 @@ def _cell(values: np.ndarray, lo: float, res: float, n: int) -> np.ndarray:
     return idx
 
 
+def cell_rows_cols(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray]:
+    """(N,) int64 row and column of the cell of each (N, 3) point inside the region (metres), by the CGM's rule:
+    floor((v - lo) / resolution) in float64, clamped to the grid."""
+    p = np.asarray(points, dtype=np.float64)
+    return (
+        _cell(p[:, 1], spec.y_min, spec.resolution, spec.height),
+        _cell(p[:, 0], spec.x_min, spec.resolution, spec.width),
+    )
+
+
 def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Count, z-sum and smallest z per cell of (N, 3) points (metres, sensor frame).
 
@@ -28,9 +38,10 @@ def reference_accumulate(points: np.ndarray, spec: GridSpec) -> tuple[np.ndarray
     """
     p = np.asarray(points, dtype=np.float64)
     keep = spec.contains(p)  # NaN rows drop out here
-    x, y, z = p[keep, 0], p[keep, 1], p[keep, 2]
+    z = p[keep, 2]
     h, w = spec.height, spec.width
-    flat = _cell(y, spec.y_min, spec.resolution, h) * w + _cell(x, spec.x_min, spec.resolution, w)
+    row, col = cell_rows_cols(p[keep], spec)
+    flat = row * w + col
     count = np.bincount(flat, minlength=h * w).reshape(h, w)
     sum_z = np.bincount(flat, weights=z, minlength=h * w).reshape(h, w)
     min_z = np.full(h * w, np.inf)

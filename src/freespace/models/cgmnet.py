@@ -130,6 +130,21 @@ def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec, floor_slope: float | N
     return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
 
 
+def check_floor_slope(owner: str, value: object, depth_reference: str) -> float | None:
+    """``value`` (``owner``'s floor_slope) as a float slope > 0, or None; a slope needs the fence plane.
+
+    Raises:
+        FreespaceInputError: anything else, or a slope with another depth reference.
+    """
+    if value is None:
+        return None
+    if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
+        raise FreespaceInputError(f"{owner}.floor_slope must be None or a slope > 0, got {value!r}")
+    if depth_reference != "fence_plane":
+        raise FreespaceInputError(f"{owner}.floor_slope needs the fence_plane depth reference, not {depth_reference!r}")
+    return float(value)
+
+
 def check_depth_clip(owner: str, value: object) -> tuple[float, float] | None:
     """``value`` (``owner``'s depth_clip) as a (lo, hi) pair of finite floats with lo < hi (metres), or None.
 
@@ -199,13 +214,7 @@ class CGMNetConfig:
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
-        if self.floor_slope is not None:
-            v = self.floor_slope
-            if isinstance(v, bool) or not isinstance(v, int | float) or not (math.isfinite(v) and v > 0):
-                raise FreespaceInputError(f"{owner}.floor_slope must be None or a slope > 0, got {v!r}")
-            if self.depth_reference != "fence_plane":
-                raise FreespaceInputError(f"{owner}.floor_slope needs depth_reference 'fence_plane'")
-            object.__setattr__(self, "floor_slope", float(v))
+        object.__setattr__(self, "floor_slope", check_floor_slope(owner, self.floor_slope, self.depth_reference))
         object.__setattr__(self, "depth_clip", check_depth_clip(owner, self.depth_clip))
         if self.depth_reference not in DEPTH_REFERENCES:
             raise FreespaceInputError(

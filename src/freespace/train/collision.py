@@ -12,6 +12,7 @@ import torch
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.plane import FLOOR_CELLS_SLOPE
+from freespace.models.cgmnet import check_floor_slope
 from freespace.train.classifier import History, TrainConfig, train_classifier
 
 if TYPE_CHECKING:
@@ -152,9 +153,7 @@ def resolve_recipe(
             base.update(depth_reference=ref, depth_clip=DEFAULT_DEPTH_CLIP[ref] if depth_clip == AUTO else depth_clip)
             if floor_slope == AUTO:
                 floor_slope = FLOOR_CELLS_SLOPE if ref == "fence_plane" else None
-            elif floor_slope is not None and ref != "fence_plane":
-                raise FreespaceInputError(f"a floor slope needs the fence_plane depth reference, not {ref!r}")
-            base["floor_slope"] = floor_slope
+            base["floor_slope"] = check_floor_slope("resolve_recipe", floor_slope, ref)
     if epochs is not None:
         base["epochs"] = epochs
     if weight_decay is not None:
