@@ -26,6 +26,7 @@ import numpy as np
 
 from freespace.core.errors import FreespaceError
 from freespace.eval.collision import load_collision_model
+from freespace.eval.collision_errors import true_face_depth
 from freespace.grid.plane import FLOOR_BEHIND_M, fit_fence_plane, floor_cells
 from freespace.io.barn import load_barn_dataset
 
@@ -50,30 +51,12 @@ def plane_errors(split: object, spec: object, **options: float) -> np.ndarray:
 def face_cells(split: object, spec: object, band_m: float = 0.015) -> np.ndarray:
     """(N,) occupied cells within ``band_m`` of the true face (:func:`true_face_depth`; -1 where the metadata
     lacks it)."""
-    face, known = true_face_depth(split, spec)
+    face, known = true_face_depth(split.frames, spec)
     out = np.full(len(split.labels), -1, dtype=np.int64)
     for i, cgm in enumerate(split.cgm):
         if known[i]:
             out[i] = int(((cgm[0] > 0) & (np.abs(cgm[1] - face[i, 0]) <= band_m)).sum())
     return out
-
-
-def true_face_depth(split: object, spec: object) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 1, H, W) float32 depth of the true fence face at the cell centres, metres, approximated as
-    ``z = d + tan(yaw) x + tan(pitch) y`` from the frame's metadata (exact for yaw or pitch alone), and (N,) bool:
-    the frames whose metadata has it."""
-    xs, ys = spec.cell_centers()
-    out = np.zeros((len(split.labels), 1, len(ys), len(xs)), dtype=np.float32)
-    known = np.zeros(len(split.labels), dtype=bool)
-    for i, frame in enumerate(split.frames):
-        d, yaw, pitch = (frame.get(k) for k in ("fence_distance_m", "yaw_deg", "pitch_deg"))
-        if d is None or yaw is None or pitch is None:
-            continue
-        known[i] = True
-        out[i, 0] = (
-            float(d) + np.tan(np.radians(float(yaw))) * xs[None, :] + np.tan(np.radians(float(pitch))) * ys[:, None]
-        )
-    return out, known
 
 
 def with_floor(depth: np.ndarray, cgms: np.ndarray, spec: object, floor_slope: float | None) -> np.ndarray:
@@ -212,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     # What a perfect fit would give, without retraining: the true face in place of the fitted plane where the
     # fit is bad (and everywhere, for comparison). The face is approximated from the metadata (exact for yaw or
     # pitch alone), so "everywhere" also moves the good planes by up to a few millimetres.
-    true_depth, known = true_face_depth(split, data.spec)
+    true_depth, known = true_face_depth(split.frames, data.spec)
     import torch
 
     from freespace.models.cgmnet import fence_plane_depth

@@ -1,0 +1,155 @@
+"""Why a collision model gets the frames it gets wrong: each misclassified frame of a barn data set split, and
+what its map shows of the deciding head.
+
+For every frame with a seen head point in the simulator's metadata, :func:`freespace.eval.collision_errors.
+head_reading` reads the head's protrusion off the CGM (the largest depth in front of a reference over the occupied
+cells within ``--window`` of the head point, floor-like cells left out), against the true fence face and against
+the plane fitted to the map (:func:`freespace.grid.plane.fit_fence_plane`, what a fence-plane CGMNet is given),
+and the script first prints how far those readings are from the metadata's ``protrusion_m`` by fence distance:
+how precisely the map itself resolves a protrusion, the information every model has (frames whose plane is off
+left out of the second). Then, for each checkpoint, its misclassified frames,
+each sorted into the first that holds of:
+
+- **plane off**: the fitted plane is more than ``--tolerance`` off the true face on the optical axis;
+- **head at the edge**: the head point lies within ``--edge`` of the map's border (part of the head is outside);
+- **map misleads**: the map's reading against the fitted plane lies beyond ``--band`` on the wrong side of the
+  label's threshold (the cells' noise and the nearest-depth bias move the head across the line);
+- **at the line**: that reading is within ``--band`` of the threshold (the map barely tells);
+- **no head**: a false alarm on a frame with no head seen in the label region (feed, floor, cows behind);
+- **other**: the map shows the head clearly on the other side of the line, the model still got it wrong.
+
+One row per error with the frame's index, truth, P(collision), protrusion (metadata), the map's reading against
+the true face and against the fitted plane, the plane's error, fence kind, distance
+and hard-case flag. Prints figures, never asserts. Usage:
+``python benchmarks/collision_errors.py --data paper/data_nearest --checkpoint paper/cgmnet_floor``
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections import Counter
+
+import numpy as np
+
+from freespace.core.errors import FreespaceError
+from freespace.eval.collision import load_collision_model
+from freespace.eval.collision_errors import head_reading, true_face_depth
+from freespace.grid.plane import FLOOR_CELLS_SLOPE, fit_fence_plane
+from freespace.io.barn import load_barn_dataset
+
+CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "map misleads", "at the line", "no head", "other")
+
+
+def fitted_planes(cgms: np.ndarray, frames: list, spec: object) -> tuple[np.ndarray, np.ndarray]:
+    """(N, 1, H, W) float32 depth of the plane fitted to each map (0 for an empty map), metres, and (N,) its
+    error on the optical axis against the true face (NaN: no plane or no truth)."""
+    depth = np.zeros((len(cgms), 1, *spec.shape[1:]), dtype=np.float32)
+    err = np.full(len(cgms), np.nan)
+    for i, (cgm, frame) in enumerate(zip(cgms, frames, strict=True)):
+        plane = fit_fence_plane(cgm, spec)
+        if plane is None:
+            continue
+        depth[i, 0] = plane.grid_depth(spec)
+        if frame.get("fence_distance_m") is not None:
+            err[i] = plane.a - float(frame["fence_distance_m"])
+    return depth, err
+
+
+def at_edge(frames: list, spec: object, edge_m: float) -> np.ndarray:
+    """(N,) bool: the head point lies within ``edge_m`` of the grid's border."""
+    out = np.zeros(len(frames), dtype=bool)
+    for i, f in enumerate(frames):
+        x, y = f.get("head_x_m"), f.get("head_y_m")
+        if x is not None and y is not None:
+            out[i] = min(x - spec.x_min, spec.x_max - x, y - spec.y_min, spec.y_max - y) < edge_m
+    return out
+
+
+def _cm(v: float) -> str:
+    return "-" if v is None or not np.isfinite(v) else f"{100 * v:+.1f}"
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("--data", required=True, help="a data set from `freespace barn generate`")
+    parser.add_argument("--checkpoint", nargs="*", default=[], help="collision models whose errors to sort")
+    parser.add_argument("--split", default="test", choices=("test", "train"))
+    parser.add_argument("--window", type=float, default=0.05, help="head window half-width, metres (0.05)")
+    parser.add_argument("--tolerance", type=float, default=0.02, help="plane off beyond this, metres (0.02)")
+    parser.add_argument("--edge", type=float, default=0.03, help="head point this near the border, metres (0.03)")
+    parser.add_argument("--band", type=float, default=0.01, help="reading this near the threshold, metres (0.01)")
+    args = parser.parse_args(argv)
+    try:
+        data = load_barn_dataset(args.data)
+        split = data.test if args.split == "test" else data.train
+        models = [load_collision_model(p) for p in args.checkpoint]
+        frames = list(split.frames)
+        face, known = true_face_depth(frames, data.spec)
+        reading = head_reading(split.cgm, face, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
+        plane_depth, plane_err = fitted_planes(split.cgm, frames, data.spec)
+        seen = head_reading(split.cgm, plane_depth, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
+    except FreespaceError as exc:
+        print(f"collision_errors: error: {exc}", file=sys.stderr)
+        return 2
+    threshold = float(data.card.get("scene_config", {}).get("threshold_m", 0.05))
+    spec = data.spec
+    prot = np.array([np.nan if f.get("protrusion_m") is None else float(f["protrusion_m"]) for f in frames])
+    dist = np.array([np.nan if f.get("fence_distance_m") is None else float(f["fence_distance_m"]) for f in frames])
+    print(f"the map's reading of the head (window +-{100 * args.window:.0f} cm) minus its protrusion, cm:\n")
+    print("| fence distance | against | frames | median | 10th pct | 90th pct | within 1 cm |")
+    print("|---|---|---:|---:|---:|---:|---:|")
+    good_plane = np.abs(plane_err) <= args.tolerance
+    for lo, hi in ((0.0, 0.7), (0.7, 1.1), (1.1, 9.9)):
+        for name, r, keep in (("true face", reading, known), ("fitted plane", seen, good_plane)):
+            e = r - prot
+            sel = np.isfinite(e) & keep & (dist >= lo) & (dist < hi)
+            if not sel.any():
+                continue
+            band = f"{lo:.1f}-{hi:.1f} m" if hi < 9 else f"{lo:.1f} m and beyond"
+            p10, p50, p90 = np.percentile(e[sel], [10, 50, 90])
+            share = 100 * np.mean(np.abs(e[sel]) <= 0.01)
+            print(f"| {band} | {name} | {int(sel.sum())} | {_cm(p50)} | {_cm(p10)} | {_cm(p90)} | {share:.0f} % |")
+    if not models:
+        return 0
+    edge = at_edge(frames, spec, args.edge)
+    labels = np.asarray(split.labels)
+    for path, model in zip(args.checkpoint, models, strict=True):
+        inputs = model.inputs_from_split(split)
+        p = model.predict_proba(inputs)
+        wrong = np.nonzero((p >= 0.5).astype(int) != labels)[0]
+        cats = []
+        for i in wrong:
+            if not abs(plane_err[i]) <= args.tolerance:
+                cats.append("plane off")
+            elif edge[i]:
+                cats.append("head at the edge")
+            elif np.isfinite(seen[i]) and abs(seen[i] - threshold) <= args.band:
+                cats.append("at the line")
+            elif np.isfinite(seen[i]) and (seen[i] >= threshold) != (labels[i] == 1):
+                cats.append("map misleads")
+            elif labels[i] == 0 and not np.isfinite(prot[i]):
+                cats.append("no head")
+            else:
+                cats.append("other")
+        acc = 100 * (1 - len(wrong) / max(len(labels), 1))
+        print(f"\n{model.kind} ({path}): {acc:.1f} %, {len(wrong)} errors")
+        count = Counter(cats)
+        print(" · ".join(f"{c}: {count[c]}" for c in CATEGORIES))
+        print(
+            "\n| frame | truth | P(collision) | protrusion cm | map vs face cm | map vs fitted plane cm | plane off cm "
+            "| fence | distance m | hard | why |"
+        )
+        print("|---:|---|---:|---:|---:|---:|---:|---|---:|---|---|")
+        for i, cat in zip(wrong, cats, strict=True):
+            f = frames[i]
+            truth = "collision" if labels[i] == 1 else "no collision"
+            print(
+                f"| {i} | {truth} | {p[i]:.2f} | {_cm(prot[i])} | {_cm(reading[i])} | {_cm(seen[i])} "
+                f"| {_cm(plane_err[i])} | {f.get('fence_kind')} | {dist[i]:.2f} | {bool(f.get('hard_case'))} | {cat} |"
+            )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
