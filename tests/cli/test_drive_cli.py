@@ -208,6 +208,19 @@ def test_eval_json(run, tiny, capsys):
     assert np.array(result["confusion"]).sum() == result["pixels"] == 2 * H * W
 
 
+def test_eval_and_segment_flip_average(run, tiny, tmp_path, capsys):
+    capsys.readouterr()
+    argv = ["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--json", "--flip-average"]
+    assert main(argv) == 0
+    flipped = json.loads(capsys.readouterr().out)
+    assert flipped["flip_average"] is True and flipped["frames"] == 2
+    image = next((tiny / "images/100k/val").iterdir())
+    out = tmp_path / "seg"
+    assert main(["drive", "segment", "--checkpoint", str(run), str(image), "--out", str(out), "--flip-average"]) == 0
+    classes = np.asarray(Image.open(out / f"{image.stem}.png"))
+    assert classes.shape == (H, W) and classes.max() < 4
+
+
 def test_eval_text_and_report(run, tiny, tmp_path, capsys):
     report = tmp_path / "report"
     assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--report", str(report)]) == 0

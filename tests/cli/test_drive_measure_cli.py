@@ -148,6 +148,7 @@ def test_kitti_calibration_text(files, tmp_path, capsys):
         ((), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
         (("--checkpoint", "RUN", "--onnx", "ONNX"), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
         (("--checkpoint", "RUN", "--onnx-kind", "binary"), "--onnx-kind only apply to --onnx models"),
+        (("--onnx", "ONNX", "--flip-average"), "--flip-average applies to a --checkpoint model"),
         (("--onnx", "MISSING"), "ONNX model not found"),
         (("--onnx", "ONNX", "--corridor-m", "0"), "--corridor-m must be a positive number"),
         (("--onnx", "ONNX", "--drivable-channels", "3"), "names channel 3"),

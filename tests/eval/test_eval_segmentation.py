@@ -80,6 +80,57 @@ def test_segment_image_checks_its_input():
         segment_image(RedIsEgoLane(), np.zeros((H, W, 3), np.float32))
 
 
+class FixedLogits(nn.Module):
+    """Logits (B, 2, h, w) that ignore the image: channel 0 = 3 (u / w)^2 across the columns, channel 1 = 1;
+    so class 0 right of u = 0.58 w, class 1 left of it (not mirror-symmetric)."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dummy = nn.Parameter(torch.zeros(1))
+        self.calls = 0
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.calls += 1
+        h, w = x.shape[-2:]
+        u = torch.arange(w, dtype=torch.float32) / w
+        c0 = (3 * u**2).expand(x.shape[0], h, w)
+        return torch.stack([c0, torch.ones_like(c0)], dim=1) + self.dummy
+
+
+def test_flip_average_averages_the_image_and_its_mirror():
+    image = np.random.default_rng(1).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    model = FixedLogits()
+    plain = segment_image(model, image)
+    assert plain[0, 0] == 1 and plain[0, -1] == 0  # not symmetric
+    model.calls = 0
+    both = segment_image(model, image, flip_average=True)
+    assert model.calls == 2
+    np.testing.assert_array_equal(both, both[:, ::-1])  # mean of a map and its mirror: symmetric
+    # by hand: p0(u) = (sigmoid(3 (u/w)^2 - 1) + sigmoid(3 ((w - 1 - u)/w)^2 - 1)) / 2
+    u = np.arange(W) / W
+    sig = 1 / (1 + np.exp(-(3 * u**2 - 1)))
+    p0 = (sig + sig[::-1]) / 2
+    np.testing.assert_array_equal(both[0], np.where(p0 > 0.5, 0, 1).astype(np.uint8))
+    assert both[0, 0] == 0 and both[0, W // 2] == 1
+
+
+@pytest.mark.parametrize("input_size", [None, (4, 6)])
+def test_flip_average_of_a_mirror_symmetric_model_changes_nothing(input_size):
+    image = _left_half_red(H, W)
+    out = segment_image(RedIsEgoLane(), image, input_size, flip_average=True)
+    np.testing.assert_array_equal(out, segment_image(RedIsEgoLane(), image, input_size))
+
+
+def test_flip_average_is_recorded(tiny):
+    data = load_road_dataset(tiny, "bdd100k", "val")
+    model = RedIsEgoLane()
+    result = evaluate_segmentation(Segmenter(model, data.scheme, flip_average=True), data)
+    assert result.to_dict()["flip_average"] is True and len(model.seen) == 4  # two frames, two passes each
+    assert evaluate_segmentation(Segmenter(RedIsEgoLane(), data.scheme), data).to_dict()["flip_average"] is False
+    with pytest.raises(FreespaceInputError, match="flip_average"):
+        Segmenter(RedIsEgoLane(), data.scheme, flip_average="yes")
+
+
 def test_drivable_ids_of_the_built_in_schemes():
     assert drivable_ids(SCHEMES["default"]) == (1, 2)
     assert drivable_ids(SCHEMES["binary"]) == (1,)

@@ -44,6 +44,9 @@ ONNX_ONLY = (
 )  # fmt: skip
 
 
+FLIP_HELP = "also segment the left-right mirrored image and average the two (test-time flipping, twice the time)"
+
+
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("drive", help="drivable-space segmentation of road images: train, evaluate, segment, generate")
     ds = p.add_subparsers(dest="drive_command", metavar="SUBCOMMAND")
@@ -92,6 +95,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and overlay pictures into DIR")
     e.add_argument("--overlays", type=int, default=4, metavar="N", help="overlay pictures in the report (default 4)")
+    e.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
     e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     e.set_defaults(run=run_eval)
@@ -102,6 +106,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument(
         "--out", required=True, metavar="DIR", help="<stem>.png (class ids) and <stem>_overlay.png land here"
     )
+    s.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
     s.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     s.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     s.set_defaults(run=run_segment)
@@ -120,6 +125,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="PATH",
         help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule)",
     )
+    m.add_argument("--flip-average", action="store_true", help=FLIP_HELP + "; a --checkpoint model only")
     m.add_argument(
         "--depth-flip-average",
         action="store_true",
@@ -312,7 +318,7 @@ def run_eval(args: argparse.Namespace) -> int:
 
     _positive("--limit", args.limit)
     _positive("--overlays", args.overlays, 0)
-    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args))
+    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
     data = load_road_dataset(args.data, args.format, args.split, segmenter.scheme)
     result = evaluate_segmentation(
         segmenter,
@@ -336,7 +342,7 @@ def run_segment(args: argparse.Namespace) -> int:
     from freespace.drive import overlay, read_rgb
     from freespace.eval.segmentation import load_segmenter, png_bytes
 
-    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args))
+    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
     out = Path(args.out)
     failed, done, stems = 0, 0, set()
     for path in expand_inputs(args.images, IMAGE_SUFFIXES):
@@ -378,7 +384,7 @@ def _measure_segmenter(args: argparse.Namespace):
             raise FreespaceInputError(f"{', '.join(given)} only apply to --onnx models")
         from freespace.eval.segmentation import load_segmenter
 
-        segmenter = load_segmenter(args.checkpoint, device=_eval_device(args))
+        segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
 
         def segment_checkpoint(image):
             class_map, ego = standard_class_map(segmenter.segment(image), segmenter.scheme)
@@ -386,6 +392,8 @@ def _measure_segmenter(args: argparse.Namespace):
 
         return segment_checkpoint
 
+    if args.flip_average:
+        raise FreespaceInputError("--flip-average applies to a --checkpoint model, not to an --onnx one")
     from freespace.eval.onnx_segmenter import load_onnx_segmenter
 
     onnx = load_onnx_segmenter(

@@ -103,8 +103,10 @@ def _sync(device: torch.device) -> None:
 
 
 @torch.no_grad()
-def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None) -> tuple[np.ndarray, float]:
-    """(class map (H, W) uint8 at the image's size, seconds of the forward pass)."""
+def _predict(
+    model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None, flip_average: bool = False
+) -> tuple[np.ndarray, float]:
+    """(class map (H, W) uint8 at the image's size, seconds of the forward pass(es))."""
     h, w = image.shape[:2]
     x = image if input_size is None else resize_image(image, input_size)
     if not x.flags.writeable:  # torch wants writable memory (read-only arrays come from np.asarray(PIL image))
@@ -115,6 +117,9 @@ def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | 
     _sync(device)
     t0 = time.perf_counter()
     logits = model(t)  # (1, C, h, w)
+    if flip_average:  # the mean of the class probabilities of the image and of its mirror, mirrored back
+        mirrored = model(torch.flip(t, dims=[-1]))
+        logits = (torch.softmax(logits, dim=1) + torch.flip(torch.softmax(mirrored, dim=1), dims=[-1])) / 2
     _sync(device)
     seconds = time.perf_counter() - t0
     if logits.shape[-2:] != (h, w):  # boundaries at the image's resolution, not the model's
@@ -123,7 +128,9 @@ def _predict(model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | 
     return pred, seconds
 
 
-def segment_image(model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None) -> np.ndarray:
+def segment_image(
+    model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None, flip_average: bool = False
+) -> np.ndarray:
     """The class map of one road image, at the image's size.
 
     Args:
@@ -132,6 +139,9 @@ def segment_image(model: nn.Module, image: np.ndarray, input_size: Sequence[int]
         image: (H, W, 3) uint8 RGB.
         input_size: (h, w) the model was trained at (the image is resized to it, bilinear, and the prediction
             back, nearest); None: the image's own size.
+        flip_average: also run the left-right mirrored image and take the class of the mean of the two
+            softmaxes (the mirror's mirrored back): test-time flipping, twice the forward cost. A road mirrored
+            is still a road (training mirrors too), and ego and other lanes keep their meaning.
 
     Returns:
         (H, W) uint8 class ids 0..C-1.
@@ -141,7 +151,7 @@ def segment_image(model: nn.Module, image: np.ndarray, input_size: Sequence[int]
     """
     check_rgb(image)
     size = None if input_size is None else _check_size(input_size, "input_size")
-    return _predict(model, image, size)[0]
+    return _predict(model, image, size, bool(flip_average))[0]
 
 
 @dataclass(frozen=True)
@@ -154,6 +164,7 @@ class Segmenter:
         input_size: (h, w) images are resized to, or None (each image at its own size).
         info: the checkpoint's JSON card (empty for a model not loaded from one).
         path: the checkpoint it came from, or None.
+        flip_average: segment each image and its mirror and average (:func:`segment_image`).
     """
 
     model: nn.Module
@@ -161,6 +172,7 @@ class Segmenter:
     input_size: tuple[int, int] | None = None
     info: Mapping[str, Any] = field(default_factory=dict)
     path: Path | None = None
+    flip_average: bool = False
 
     def __post_init__(self) -> None:
         classes = tuple(getattr(getattr(self.model, "config", None), "classes", ()) or ())
@@ -172,17 +184,20 @@ class Segmenter:
             )
         if self.input_size is not None:
             object.__setattr__(self, "input_size", _check_size(self.input_size, "input_size"))
+        if not isinstance(self.flip_average, bool):
+            raise FreespaceInputError(f"flip_average must be true or false, got {self.flip_average!r}")
 
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) uint8 class ids of an (H, W, 3) uint8 RGB image; see :func:`segment_image`."""
-        return segment_image(self.model, image, self.input_size)
+        return segment_image(self.model, image, self.input_size, self.flip_average)
 
 
-def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Segmenter:
+def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu", flip_average: bool = False) -> Segmenter:
     """Load a segmentation checkpoint (a run folder, its ``model.json`` or ``model.safetensors``).
 
     The label scheme is the one training recorded (``metadata["scheme"]``); a checkpoint without one is matched
     with the built-in scheme of the same classes. The input size is ``metadata["input_size"]`` (None when absent).
+    ``flip_average``: the segmenter averages each image with its mirror (:func:`segment_image`).
 
     Raises:
         FreespaceInputError: naming the file: missing or malformed checkpoint, not a segmentation model, a
@@ -215,7 +230,7 @@ def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu") -> Seg
     size = meta.get("input_size")
     model = model.to(memory_format=torch.channels_last)  # the layout DeepLabV3Plus computes in (faster on a CPU)
     try:
-        return Segmenter(model, scheme, None if size is None else tuple(size), info, json_path)
+        return Segmenter(model, scheme, None if size is None else tuple(size), info, json_path, flip_average)
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, json_path) from exc
 
@@ -251,6 +266,7 @@ class SegEvalResult:
         drivable: the class ids the binary drivable IoU merges.
         overlays: overlay pictures written, if any.
         overlay_conditions: the condition tags of each overlay's frame.
+        flip_average: whether each frame was averaged with its mirror (frames/s then counts both passes).
     """
 
     classes: tuple[str, ...]
@@ -263,6 +279,7 @@ class SegEvalResult:
     drivable: tuple[int, ...] = ()
     overlays: list[Path] = field(default_factory=list)
     overlay_conditions: list[tuple[str, ...]] = field(default_factory=list)
+    flip_average: bool = False
 
     @property
     def frames_per_second(self) -> float:
@@ -302,6 +319,7 @@ class SegEvalResult:
             **self.summary(self.confusion),
             "drivable_classes": [self.classes[i] for i in self.drivable],
             "frames_per_second": _clean(self.frames_per_second),
+            "flip_average": self.flip_average,
             "conditions": {
                 tag: {"frames": self.condition_frames.get(tag, 0), **self.summary(cm)}
                 for tag, cm in sorted(self.conditions.items())
@@ -416,13 +434,17 @@ def evaluate_segmentation(
         raise FreespaceInputError("nothing to evaluate: the data set is empty")
     c, ign = scheme.num_classes, scheme.ignore_index
     result = SegEvalResult(
-        classes=scheme.classes, confusion=ConfusionMatrix(c, ign), drivable=drivable_ids(scheme), frames=n
+        classes=scheme.classes,
+        confusion=ConfusionMatrix(c, ign),
+        drivable=drivable_ids(scheme),
+        frames=n,
+        flip_average=segmenter.flip_average,
     )
     out = None if report_dir is None else Path(report_dir)
     pictured: set[str] = set()
     for i in range(n):
         sample = dataset[i]
-        pred, seconds = _predict(segmenter.model, sample.image, segmenter.input_size)
+        pred, seconds = _predict(segmenter.model, sample.image, segmenter.input_size, segmenter.flip_average)
         if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
             result.forward_seconds += seconds
             result.timed_frames += 1
