@@ -7,14 +7,17 @@ cells within ``--window`` of the head point, floor-like cells left out), against
 the plane fitted to the map (:func:`freespace.grid.plane.fit_fence_plane`, what a fence-plane CGMNet is given),
 and the script first prints how far those readings are from the metadata's ``protrusion_m`` by fence distance:
 how precisely the map itself resolves a protrusion, the information every model has (frames whose plane is off
-left out of the second). Then, for each checkpoint, its misclassified frames,
+left out of the second). The **head-point oracle** is told where the deciding head is (the metadata's point) and
+calls a collision when the map reads at least a threshold in front of the fitted plane there (the training
+split's best): what these maps allow a model that finds the head. Then, for each checkpoint, its misclassified frames,
 each sorted into the first that holds of:
 
 - **plane off**: the fitted plane is more than ``--tolerance`` off the true face on the optical axis;
 - **head at the edge**: the head point lies within ``--edge`` of the map's border (part of the head is outside);
-- **map misleads**: the map's reading against the fitted plane lies beyond ``--band`` on the wrong side of the
-  label's threshold (the cells' noise and the nearest-depth bias move the head across the line);
-- **at the line**: that reading is within ``--band`` of the threshold (the map barely tells);
+- **at the line**: the map's reading against the fitted plane is within ``--band`` of the head-point oracle's
+  threshold (below; the map barely tells);
+- **map misleads**: that reading lies beyond ``--band`` on the wrong side of the oracle's threshold (the cells'
+  noise and the nearest-depth bias move the head across the line);
 - **no head**: a false alarm on a frame with no head seen in the label region (feed, floor, cows behind);
 - **other**: the map shows the head clearly on the other side of the line, the model still got it wrong.
 
@@ -38,7 +41,7 @@ from freespace.eval.collision_errors import head_reading, true_face_depth
 from freespace.grid.plane import FLOOR_CELLS_SLOPE, fit_fence_plane
 from freespace.io.barn import load_barn_dataset
 
-CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "map misleads", "at the line", "no head", "other")
+CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "at the line", "map misleads", "no head", "other")
 
 
 def fitted_planes(cgms: np.ndarray, frames: list, spec: object) -> tuple[np.ndarray, np.ndarray]:
@@ -78,7 +81,9 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--window", type=float, default=0.05, help="head window half-width, metres (0.05)")
     parser.add_argument("--tolerance", type=float, default=0.02, help="plane off beyond this, metres (0.02)")
     parser.add_argument("--edge", type=float, default=0.03, help="head point this near the border, metres (0.03)")
-    parser.add_argument("--band", type=float, default=0.01, help="reading this near the threshold, metres (0.01)")
+    parser.add_argument(
+        "--band", type=float, default=0.005, help="reading this near the oracle's threshold, metres (0.005)"
+    )
     args = parser.parse_args(argv)
     try:
         data = load_barn_dataset(args.data)
@@ -89,6 +94,9 @@ def main(argv: list[str] | None = None) -> int:
         reading = head_reading(split.cgm, face, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
         plane_depth, plane_err = fitted_planes(split.cgm, frames, data.spec)
         seen = head_reading(split.cgm, plane_depth, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
+        train_frames = list(data.train.frames)
+        train_planes, _ = fitted_planes(data.train.cgm, train_frames, data.spec)
+        train_seen = head_reading(data.train.cgm, train_planes, train_frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
     except FreespaceError as exc:
         print(f"collision_errors: error: {exc}", file=sys.stderr)
         return 2
@@ -110,10 +118,24 @@ def main(argv: list[str] | None = None) -> int:
             p10, p50, p90 = np.percentile(e[sel], [10, 50, 90])
             share = 100 * np.mean(np.abs(e[sel]) <= 0.01)
             print(f"| {band} | {name} | {int(sel.sum())} | {_cm(p50)} | {_cm(p10)} | {_cm(p90)} | {share:.0f} % |")
+    labels = np.asarray(split.labels)
+    # The head-point oracle: told where the deciding head is, it thresholds the map's reading against the fitted
+    # plane (no head point, or no cell there: no collision); the threshold is the training split's best.
+    train_labels = np.asarray(data.train.labels)
+    candidates = np.round(np.arange(0.0, 0.1001, 0.0005), 4)
+    train_acc = [float(np.mean((np.nan_to_num(train_seen, nan=-1.0) >= t) == (train_labels == 1))) for t in candidates]
+    t_best = float(candidates[int(np.argmax(train_acc))])
+    ok = (np.nan_to_num(seen, nan=-1.0) >= t_best) == (labels == 1)
+    print(
+        f"\nhead-point oracle (the metadata's head point; collision when the map reads >= {100 * t_best:.2f} cm in "
+        f"front of the fitted plane there, the training split's best threshold; the label's is "
+        f"{100 * threshold:.0f} cm): {100 * ok.mean():.1f} % of {len(ok)}; good plane "
+        f"{100 * ok[good_plane].mean():.1f} % ({int(good_plane.sum())}), plane off "
+        f"{100 * ok[~good_plane].mean():.1f} % ({int((~good_plane).sum())})"
+    )
     if not models:
         return 0
     edge = at_edge(frames, spec, args.edge)
-    labels = np.asarray(split.labels)
     for path, model in zip(args.checkpoint, models, strict=True):
         inputs = model.inputs_from_split(split)
         p = model.predict_proba(inputs)
@@ -124,16 +146,19 @@ def main(argv: list[str] | None = None) -> int:
                 cats.append("plane off")
             elif edge[i]:
                 cats.append("head at the edge")
-            elif np.isfinite(seen[i]) and abs(seen[i] - threshold) <= args.band:
+            elif np.isfinite(seen[i]) and abs(seen[i] - t_best) <= args.band:
                 cats.append("at the line")
-            elif np.isfinite(seen[i]) and (seen[i] >= threshold) != (labels[i] == 1):
+            elif np.isfinite(seen[i]) and (seen[i] >= t_best) != (labels[i] == 1):
                 cats.append("map misleads")
             elif labels[i] == 0 and not np.isfinite(prot[i]):
                 cats.append("no head")
             else:
                 cats.append("other")
-        acc = 100 * (1 - len(wrong) / max(len(labels), 1))
-        print(f"\n{model.kind} ({path}): {acc:.1f} %, {len(wrong)} errors")
+        right = (p >= 0.5).astype(int) == labels
+        print(
+            f"\n{model.kind} ({path}): {100 * right.mean():.1f} %, {len(wrong)} errors; good plane "
+            f"{100 * right[good_plane].mean():.1f} %, plane off {100 * right[~good_plane].mean():.1f} %"
+        )
         count = Counter(cats)
         print(" · ".join(f"{c}: {count[c]}" for c in CATEGORIES))
         print(
