@@ -104,8 +104,9 @@ def test_out_writes_overlays_and_json(files, tmp_path, capsys):
     assert big["free_ahead_m"] == pytest.approx(json.loads((out / "a.json").read_text())["free_ahead_m"], rel=0.1)
 
 
-def test_checkpoint_json_schema(files, capsys):
-    args = _measure(files, "a.png", extra=("--checkpoint", str(files["run"]), "--json", "--device", "cpu"))
+@pytest.mark.parametrize("flip", [(), ("--flip-average",)])
+def test_checkpoint_json_schema(files, capsys, flip):
+    args = _measure(files, "a.png", extra=("--checkpoint", str(files["run"]), "--json", "--device", "cpu", *flip))
     assert main(args) == 0
     (record,) = json.loads(capsys.readouterr().out)
     assert record["ego_available"] is True and record["free_ahead_basis"] == "ego_lane"
