@@ -174,3 +174,36 @@ def test_training_curve_running_or_evaluated(tmp_path):
     assert h_run.train_loss != h_eval.train_loss and all(0 <= a <= 1 for a in h_run.train_accuracy)
     with pytest.raises(FreespaceInputError, match="eval_train"):
         TrainConfig(eval_train=1)
+
+
+def _flushed() -> bool:
+    """Whether subnormal float32 arithmetic is flushed to zero on this thread right now."""
+    return float(torch.tensor([1e-39], dtype=torch.float32).mul(1.0)) == 0.0
+
+
+def test_training_flushes_subnormals_and_restores_the_setting(tmp_path, monkeypatch):
+    if not torch.set_flush_denormal(False):
+        pytest.skip("this CPU cannot flush subnormals")
+    from freespace.models.cgmnet import CGMNet
+
+    seen = []
+    forward = CGMNet.forward
+
+    def recording(self, *args, **kwargs):
+        seen.append(_flushed())
+        return forward(self, *args, **kwargs)
+
+    monkeypatch.setattr(CGMNet, "forward", recording)
+    assert not _flushed()
+    train, test = _data(32, 0), _data(8, 1)
+    train_classifier(_model(), train, test, TrainConfig(epochs=1, batch_size=16), tmp_path, log=None)
+    assert seen and all(seen)  # every forward pass of the run: flushed
+    assert not _flushed()  # and back as it was afterwards
+
+    def failing(self, *args, **kwargs):
+        raise RuntimeError("boom")
+
+    monkeypatch.setattr(CGMNet, "forward", failing)
+    with pytest.raises(RuntimeError, match="boom"):
+        train_classifier(_model(), train, test, TrainConfig(epochs=1, batch_size=16), tmp_path / "b", log=None)
+    assert not _flushed()  # also after an error

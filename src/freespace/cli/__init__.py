@@ -52,6 +52,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     """Run the command line; returns the exit code (130 after Ctrl-C, 143 after SIGTERM)."""
     parser = build_parser()
     args = parser.parse_args(argv)
+    from freespace.core.memory import retain_unless_disabled
+
+    retain_unless_disabled()  # training steps reuse their large blocks instead of page-faulting them in anew
     installed, previous = threading.current_thread() is threading.main_thread(), None
     if installed:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)

@@ -471,6 +471,9 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
 
 
 def run(args: argparse.Namespace) -> int:
+    from freespace.train.classifier import flush_subnormals_from_now_on
+
+    flush_subnormals_from_now_on()  # before torch starts its worker threads (CGMNet's training keeps its speed)
     start = time.perf_counter()
     w, h = args.drive_size
     size = DRIVE_FULL if args.full else DriveSize(args.drive_frames, w, h, args.drive_iterations, args.drive_batch)

@@ -10,6 +10,7 @@ continues exactly as if it had never stopped. After every epoch the run director
 
 from __future__ import annotations
 
+import functools
 import math
 import time
 from collections.abc import Callable
@@ -183,6 +184,44 @@ def _epoch_seed(seed: int, epoch: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, epoch, stream]).generate_state(1)[0])
 
 
+def flush_subnormals_from_now_on() -> bool:
+    """Flush subnormal floats to zero on this thread, and so on every torch worker thread started after it.
+
+    Call it before the process's first parallel torch operation for a CGMNet training to keep its speed
+    (:func:`_flushing_denormals`). Returns False where the CPU cannot flush (nothing changes then).
+    """
+    return bool(torch.set_flush_denormal(True))
+
+
+def _flushing_denormals(fn: Callable[..., History]) -> Callable[..., History]:
+    """Run ``fn`` with subnormal floats flushed to zero (x86 FTZ / DAZ), as it was before afterwards.
+
+    Adam's first moment of an FC 1024 weight whose input feature stays 0 (most of CGMNet's 33,120 features are
+    0 after ReLU and max-pooling in most frames) decays by beta1 = 0.9 a step into the subnormal range after
+    about 800 steps, and arithmetic on subnormals is many times slower: on this project's VM 19 % of FC 1's
+    first moments were subnormal after 14 epochs, and a step took 0.41 s against 0.18 s with them flushed (a
+    paper-sized run's epochs grew from 21 s to 65 s from epoch 11 on). A moment below 1.2e-38 moves its weight
+    by about lr * 1e-30; flushed, the run is the same to that.
+
+    The setting is per thread: torch's worker threads take it from the thread that starts them, so it reaches
+    them only when it is in effect before the process's first parallel torch operation
+    (:func:`flush_subnormals_from_now_on`, which ``freespace collision train`` and ``freespace demo`` call first
+    thing). Here it covers the calling thread, and is undone there afterwards.
+    """
+
+    @functools.wraps(fn)
+    def run(*args: Any, **kwargs: Any) -> History:
+        flushing = torch.set_flush_denormal(True)  # False where the CPU cannot (then nothing changes)
+        try:
+            return fn(*args, **kwargs)
+        finally:
+            if flushing:
+                torch.set_flush_denormal(False)
+
+    return run
+
+
+@_flushing_denormals
 def train_classifier(
     model: nn.Module,
     train: tuple[torch.Tensor, torch.Tensor],
