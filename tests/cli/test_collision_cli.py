@@ -313,6 +313,11 @@ def test_depth_reference_and_the_adam_loop_reach_the_checkpoint(tiny, tmp_path, 
     out = tmp_path / "fm"
     args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--epochs", "1"]
     assert main([*args, "--batch-size", "4", "--depth-reference", reference, "--no-fused-adam"]) == 0
+    # the command flushed subnormal floats while it trained, and left this thread as it was
+    assert float(np.float32(1e-39) * np.float32(1.0)) != 0.0
+    import torch
+
+    assert float(torch.tensor([1e-39], dtype=torch.float32).mul(1.0)) != 0.0
     info = json.loads((out / "model.json").read_text())
     assert info["config"]["depth_reference"] == reference
     # Depth from the map's mean: centred; from the fence plane: cows and walls behind it pull the mean up a little.

@@ -158,11 +158,16 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run_train(args: argparse.Namespace) -> int:
+    from freespace.train.classifier import subnormals_flushed
+
+    with subnormals_flushed():  # before torch starts its worker threads, so that they flush too
+        return _run_train(args)
+
+
+def _run_train(args: argparse.Namespace) -> int:
     from freespace.cli.options import refuse_repeated_folders
     from freespace.io.barn import concat_barn_datasets, load_barn_dataset
-    from freespace.train.classifier import TrainConfig, flush_subnormals_from_now_on
-
-    flush_subnormals_from_now_on()  # before torch starts its worker threads, so that they flush too
+    from freespace.train.classifier import TrainConfig
     from freespace.train.collision import AUTO, resolve_recipe, train_collision_model
 
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)

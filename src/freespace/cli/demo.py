@@ -471,9 +471,13 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
 
 
 def run(args: argparse.Namespace) -> int:
-    from freespace.train.classifier import flush_subnormals_from_now_on
+    from freespace.train.classifier import subnormals_flushed
 
-    flush_subnormals_from_now_on()  # before torch starts its worker threads (CGMNet's training keeps its speed)
+    with subnormals_flushed():  # before torch starts its worker threads (CGMNet's training keeps its speed)
+        return _run(args)
+
+
+def _run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     w, h = args.drive_size
     size = DRIVE_FULL if args.full else DriveSize(args.drive_frames, w, h, args.drive_iterations, args.drive_batch)

@@ -10,10 +10,11 @@ continues exactly as if it had never stopped. After every epoch the run director
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
@@ -184,13 +185,22 @@ def _epoch_seed(seed: int, epoch: int, stream: int) -> int:
     return int(np.random.SeedSequence([seed, epoch, stream]).generate_state(1)[0])
 
 
-def flush_subnormals_from_now_on() -> bool:
-    """Flush subnormal floats to zero on this thread, and so on every torch worker thread started after it.
+@contextlib.contextmanager
+def subnormals_flushed() -> Iterator[bool]:
+    """Flush subnormal floats to zero on this thread while the block runs, and so on every torch worker thread
+    started in it (threads take the setting from the thread that starts them, and keep it); undone on this
+    thread afterwards.
 
-    Call it before the process's first parallel torch operation for a CGMNet training to keep its speed
-    (:func:`_flushing_denormals`). Returns False where the CPU cannot flush (nothing changes then).
+    Enter it before the process's first parallel torch operation for a CGMNet training to keep its speed
+    (:func:`_flushing_denormals`); ``freespace collision train`` and ``freespace demo`` run inside it. Yields
+    False where the CPU cannot flush (nothing changes then).
     """
-    return bool(torch.set_flush_denormal(True))
+    flushing = bool(torch.set_flush_denormal(True))
+    try:
+        yield flushing
+    finally:
+        if flushing:
+            torch.set_flush_denormal(False)
 
 
 def _flushing_denormals(fn: Callable[..., History]) -> Callable[..., History]:
@@ -205,8 +215,8 @@ def _flushing_denormals(fn: Callable[..., History]) -> Callable[..., History]:
 
     The setting is per thread: torch's worker threads take it from the thread that starts them, so it reaches
     them only when it is in effect before the process's first parallel torch operation
-    (:func:`flush_subnormals_from_now_on`, which ``freespace collision train`` and ``freespace demo`` call first
-    thing). Here it covers the calling thread, and is undone there afterwards.
+    (:func:`subnormals_flushed`, inside which ``freespace collision train`` and ``freespace demo`` run). Here
+    it covers the calling thread, and is undone there afterwards.
     """
 
     @functools.wraps(fn)
