@@ -139,7 +139,8 @@ def main(argv: list[str] | None = None) -> int:
     for path, model in zip(args.checkpoint, models, strict=True):
         inputs = model.inputs_from_split(split)
         p = model.predict_proba(inputs)
-        wrong = np.nonzero((p >= 0.5).astype(int) != labels)[0]
+        right = (p >= 0.5).astype(int) == labels
+        wrong = np.flatnonzero(~right)
         cats = []
         for i in wrong:
             if not abs(plane_err[i]) <= args.tolerance:
@@ -154,7 +155,6 @@ def main(argv: list[str] | None = None) -> int:
                 cats.append("no head")
             else:
                 cats.append("other")
-        right = (p >= 0.5).astype(int) == labels
         print(
             f"\n{model.kind} ({path}): {100 * right.mean():.1f} %, {len(wrong)} errors; good plane "
             f"{100 * right[good_plane].mean():.1f} %, plane off {100 * right[~good_plane].mean():.1f} %"

@@ -221,12 +221,8 @@ def _flushing_denormals(fn: Callable[..., History]) -> Callable[..., History]:
 
     @functools.wraps(fn)
     def run(*args: Any, **kwargs: Any) -> History:
-        flushing = torch.set_flush_denormal(True)  # False where the CPU cannot (then nothing changes)
-        try:
+        with subnormals_flushed():
             return fn(*args, **kwargs)
-        finally:
-            if flushing:
-                torch.set_flush_denormal(False)
 
     return run
 
