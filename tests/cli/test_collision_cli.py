@@ -73,6 +73,24 @@ def test_eval_json(runs, tiny, capsys):
         assert np.array(r["confusion_figure13"]).sum() == r["n"] == 2  # 10 % of 4 per class, at least 1 each
 
 
+def test_eval_all_frames_is_both_splits_and_the_report_says_so(runs, tiny, tmp_path, capsys):
+    """--split all evaluates every frame (a set generated only to evaluate on): its counts are the two splits'."""
+    path = str(runs / "cgmnet")
+    got = {}
+    for split in ("test", "train", "all"):
+        capsys.readouterr()
+        argv = ["collision", "eval", "--checkpoint", path, "--data", str(tiny), "--split", split, "--json"]
+        assert main(argv + (["--report", str(tmp_path / "report")] if split == "all" else [])) == 0
+        got[split] = json.loads(capsys.readouterr().out)[0]
+    assert got["all"]["n"] == got["test"]["n"] + got["train"]["n"]
+    np.testing.assert_array_equal(
+        np.array(got["all"]["confusion_figure13"]),
+        np.array(got["test"]["confusion_figure13"]) + np.array(got["train"]["confusion_figure13"]),
+    )
+    page = (tmp_path / "report" / "report.md").read_text()
+    assert "Table 2: accuracy on the whole set (test and training splits)" in page
+
+
 def test_resume_extends_the_run(runs, tiny):
     rc = main(
         [

@@ -147,6 +147,19 @@ def test_cgm_meta_must_match(copy: Path) -> None:
         load_barn_dataset(copy)
 
 
+def test_split_by_name_and_all_frames(dataset: Path) -> None:
+    data = load_barn_dataset(dataset)
+    assert data.split("test") is data.test and data.split("train") is data.train
+    every = data.split("all")  # the test frames first, then the training ones
+    assert len(every) == len(data.test) + len(data.train)
+    np.testing.assert_array_equal(every.cgm, np.concatenate([data.test.cgm, data.train.cgm]))
+    np.testing.assert_array_equal(every.voxels, np.concatenate([data.test.voxels, data.train.voxels]))
+    assert every.labels.tolist() == data.test.labels.tolist() + data.train.labels.tolist()
+    assert [f["seed"] for f in every.frames] == [f["seed"] for f in data.test.frames + data.train.frames]
+    with pytest.raises(FreespaceInputError, match="split must be one of"):
+        data.split("val")
+
+
 def test_concat_joins_splits_in_order_and_refuses_what_does_not_fit(dataset: Path, copy: Path, tmp_path: Path) -> None:
     from freespace.io.barn import concat_barn_datasets
 

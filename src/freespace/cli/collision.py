@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import json
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
@@ -112,7 +113,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     e = cs.add_parser("eval", help="accuracy (95 %% interval), Figure 13 confusion matrix, calibration")
     e.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
     e.add_argument("--data", required=True, metavar="DIR")
-    e.add_argument("--split", default="test", choices=("test", "train"))
+    e.add_argument(
+        "--split",
+        default="test",
+        choices=("test", "train", "all"),
+        help="frames to evaluate (default test; all: both splits, for a set generated only to evaluate on)",
+    )
     e.add_argument("--json", action="store_true", help="print one JSON array")
     e.add_argument("--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR")
     add_engine_option(e)
@@ -238,7 +244,7 @@ def run_eval(args: argparse.Namespace) -> int:
     from freespace.io.barn import load_barn_dataset
 
     data = load_barn_dataset(args.data)
-    split = data.test if args.split == "test" else data.train
+    split = data.split(args.split)
     results, models = [], {}
     for path in args.checkpoint:
         model = load_collision_model(path, engine=args.engine)
@@ -248,7 +254,9 @@ def run_eval(args: argparse.Namespace) -> int:
     if args.report:
         from freespace.eval.report_collision import write_report
 
-        report = write_report(args.report, data, models, {r.name: r for r in results})
+        view = data if args.split == "test" else replace(data, test=split)  # the report shows what was evaluated
+        where = {"test": "test split", "train": "training split", "all": "whole set (test and training splits)"}
+        report = write_report(args.report, view, models, {r.name: r for r in results}, split_name=where[args.split])
         print(f"report: {report}", file=sys.stderr)
     if args.json:
         print(json.dumps([r.to_dict() for r in results]))

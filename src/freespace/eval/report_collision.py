@@ -113,8 +113,13 @@ def write_report(
     models: dict[str, CollisionModel],
     evaluations: dict[str, Evaluation],
     extra_sections: Sequence[str] = (),
+    split_name: str = "test split",
 ) -> Path:
-    """Write every figure and ``report.md`` into ``out_dir``; returns the Markdown file's path."""
+    """Write every figure and ``report.md`` into ``out_dir``; returns the Markdown file's path.
+
+    ``data.test`` is what the evaluations ran on and what the figures and robustness tables show; ``split_name``
+    names it in the page ("test split"; ``freespace collision eval --split`` passes the one it evaluated).
+    """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     md: list[str] = ["# Collision prediction report", ""]
@@ -138,7 +143,7 @@ def write_report(
     ]
 
     md += [
-        "## Table 2: accuracy on the test split",
+        f"## Table 2: accuracy on the {split_name}",
         "",
         "| model | accuracy | 95 % interval | ECE | ms per frame | paper |",
         "|---|---:|---:|---:|---:|---:|",
@@ -153,13 +158,13 @@ def write_report(
     md += [
         "",
         "ECE: expected calibration error of the predicted class's probability (10 bins). "
-        "ms per frame: batched inference on the stored inputs of the test split.",
+        f"ms per frame: batched inference on the stored inputs of the {split_name}.",
         "",
     ]
 
     md += ["## Figure 13: confusion matrices (rows: detected; columns: true situation)", ""]
     for name, e in evaluations.items():
-        png = plot_confusion(e.confusion, out / f"confusion_{name}.png", title=f"{name}: test split")
+        png = plot_confusion(e.confusion, out / f"confusion_{name}.png", title=f"{name}: {split_name}")
         md += [f"### {name}", "", markdown_confusion(e.confusion), "", f"![{name}]({png.name})", ""]
 
     histories = {
@@ -173,12 +178,12 @@ def write_report(
 
     labels = np.asarray(data.test.labels)
     examples = {"collision": int(np.argmax(labels == 1)), "no_collision": int(np.argmax(labels == 0))}
-    md += ["## Figures 6 and 7: CGM channels of a test frame of each class", ""]
+    md += [f"## Figures 6 and 7: CGM channels of a frame of each class ({split_name})", ""]
     for cls, i in examples.items():
         if not (labels == (1 if cls == "collision" else 0)).any():
             continue
         png = plot_cgm(
-            data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"test frame {i}: {cls}", count_scale="log"
+            data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"frame {i}: {cls}", count_scale="log"
         )
         md += [f"![{cls}]({png.name})", ""]
 

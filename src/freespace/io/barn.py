@@ -11,6 +11,7 @@ import hashlib
 import json
 import os
 import zipfile
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -51,6 +52,24 @@ class BarnSplit:
         return int(self.labels.shape[0])
 
 
+def join_splits(parts: Sequence[BarnSplit]) -> BarnSplit:
+    """Several splits as one, frames in the order given (arrays concatenated; at least one split)."""
+    if not parts:
+        raise FreespaceInputError("no barn split to join")
+    if len(parts) == 1:
+        return parts[0]
+    return BarnSplit(
+        cgm=np.concatenate([p.cgm for p in parts]),
+        voxels=np.concatenate([p.voxels for p in parts]),
+        labels=np.concatenate([p.labels for p in parts]),
+        frames=[f for p in parts for f in p.frames],
+    )
+
+
+#: What :meth:`BarnDataset.split` takes: a split, or "all" (the test frames, then the training ones).
+SPLIT_CHOICES: tuple[str, ...] = ("test", "train", "all")
+
+
 @dataclass(frozen=True)
 class BarnDataset:
     """A loaded data set.
@@ -72,6 +91,18 @@ class BarnDataset:
     def classes(self) -> tuple[str, ...]:
         """Class names by label."""
         return tuple(self.card["classes"])
+
+    def split(self, name: str) -> BarnSplit:
+        """The split ``name``: "test", "train" or "all" (every frame of the set, the test split first).
+
+        "all" is for a set generated only to evaluate on (a fresh seed): none of its frames was trained on, so
+        both of its splits are held out.
+        """
+        if name not in SPLIT_CHOICES:
+            raise FreespaceInputError(f"split must be one of {SPLIT_CHOICES}, got {name!r}")
+        if name == "all":
+            return join_splits([self.test, self.train])
+        return self.test if name == "test" else self.train
 
 
 def _read_card(path: Path) -> dict[str, Any]:
@@ -242,13 +273,7 @@ def concat_barn_datasets(datasets: list[BarnDataset] | tuple[BarnDataset, ...]) 
         seen[key] = d.path
 
     def join(split: str) -> BarnSplit:
-        parts = [getattr(d, split) for d in sets]
-        return BarnSplit(
-            cgm=np.concatenate([p.cgm for p in parts]),
-            voxels=np.concatenate([p.voxels for p in parts]),
-            labels=np.concatenate([p.labels for p in parts]),
-            frames=[f for p in parts for f in p.frames],
-        )
+        return join_splits([getattr(d, split) for d in sets])
 
     counts: dict[str, dict[str, int]] = {}
     for d in sets:
@@ -267,9 +292,11 @@ __all__ = [
     "DATA_FILES",
     "FORMAT",
     "SPLITS",
+    "SPLIT_CHOICES",
     "VERSION",
     "BarnDataset",
     "BarnSplit",
     "concat_barn_datasets",
+    "join_splits",
     "load_barn_dataset",
 ]
