@@ -412,21 +412,26 @@ def test_train_on_several_data_sets(tiny, tmp_path, capsys):
     assert "the same frames" in err and "card.json" in err and not (tmp_path / "same").exists()
 
 
-def test_nearest_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
-    """`barn generate --cell-depth nearest`: the maps, the checkpoint's grid and predict all use the nearest z."""
+def test_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
+    """`barn generate` keeps each cell's nearest z by default (`--cell-depth mean`: the paper's mean); the maps,
+    the checkpoint's grid and predict all use the set's choice."""
     from PIL import Image
 
+    from freespace.cli.barn import BARN_CELL_DEPTH
     from freespace.grid import GridSpec, depth_to_cgm
     from freespace.io.barn import load_barn_dataset
+    from freespace.synth.barn_dataset import BARN_SPEC
 
-    near = tmp_path / "near"
+    assert BARN_CELL_DEPTH == BARN_SPEC.cell_depth == "nearest" and BARN_SPEC == GridSpec(cell_depth="nearest")
+    near, paper = tmp_path / "near", tmp_path / "paper"
+    assert main(["barn", "generate", "--per-class", "4", "--seed", "11", "--out", str(near)]) == 0
     assert (
-        main(["barn", "generate", "--per-class", "4", "--seed", "11", "--out", str(near), "--cell-depth", "nearest"])
-        == 0
+        main(["barn", "generate", "--per-class", "4", "--seed", "11", "--out", str(paper), "--cell-depth", "mean"]) == 0
     )
-    mean, nearest = load_barn_dataset(tiny), load_barn_dataset(near)
+    mean, nearest = load_barn_dataset(paper), load_barn_dataset(near)
     assert nearest.spec == GridSpec(cell_depth="nearest") and nearest.card["spec"]["cell_depth"] == "nearest"
-    assert "cell_depth" not in mean.card["spec"]
+    assert mean.spec == GridSpec() and "cell_depth" not in mean.card["spec"]
+    np.testing.assert_array_equal(nearest.train.cgm, load_barn_dataset(tiny).train.cgm)  # the library's default
     # the same frames: the same counts, and a cell's nearest z is at most its mean
     a, b = mean.train.cgm, nearest.train.cgm
     np.testing.assert_array_equal(a[:, 0], b[:, 0])
@@ -435,7 +440,7 @@ def test_nearest_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
     # mixing a mean and a nearest set is refused: their grids differ
     args = ["collision", "train", "--model", "cgmnet", "--epochs", "1", "--batch-size", "4"]
     capsys.readouterr()
-    assert main([*args, "--data", str(tiny), str(near), "--out", str(tmp_path / "mixed")]) == 2
+    assert main([*args, "--data", str(paper), str(near), "--out", str(tmp_path / "mixed")]) == 2
     assert "grid spec" in capsys.readouterr().err
     run = tmp_path / "run"
     assert main([*args, "--data", str(near), "--out", str(run)]) == 0

@@ -33,7 +33,7 @@ def copy(dataset: Path, tmp_path: Path) -> Path:
 
 def test_round_trip(dataset: Path) -> None:
     data = load_barn_dataset(dataset)
-    assert data.classes == ("no_collision", "collision") and data.spec == GridSpec()
+    assert data.classes == ("no_collision", "collision") and data.spec == GridSpec(cell_depth="nearest")
     assert data.card["counts"]["train"] == {"collision": 1, "no_collision": 1}
     for split in (data.train, data.test):
         assert len(split) == 2 and sorted(split.labels.tolist()) == [0, 1]

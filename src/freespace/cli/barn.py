@@ -10,6 +10,10 @@ from typing import TYPE_CHECKING
 from freespace.cli import EXIT_OK
 from freespace.cli.options import add_cell_depth_option
 
+#: ``freespace.synth.barn_dataset.BARN_SPEC.cell_depth``, named here so that building the parser imports no
+#: simulator (a test keeps the two the same).
+BARN_CELL_DEPTH = "nearest"
+
 if TYPE_CHECKING:
     from freespace.synth.barn import BarnConfig
 
@@ -35,7 +39,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
-    add_cell_depth_option(g)
+    add_cell_depth_option(g, default=BARN_CELL_DEPTH)
     add_scene_options(g)
     g.set_defaults(run=run)
 
@@ -94,7 +98,7 @@ def run(args: argparse.Namespace) -> int:
         save_clouds=args.save_clouds,
         workers=args.workers,
         config=scene_config(args),
-        spec=GridSpec(cell_depth=args.cell_depth or "mean"),
+        spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
     )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)

@@ -26,15 +26,18 @@ def add_grid_options(parser: argparse.ArgumentParser) -> None:
     add_cell_depth_option(g)
 
 
-def add_cell_depth_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
-    """``--cell-depth mean|nearest``: what channel 1 of a CGM holds (GridSpec.cell_depth)."""
+def add_cell_depth_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup, default: str = "mean") -> None:
+    """``--cell-depth mean|nearest``: what channel 1 of a CGM holds (GridSpec.cell_depth); the parsed value is
+    None when not given, and ``default`` is what the command then uses (named in the help)."""
     from freespace.grid.spec import CELL_DEPTHS
 
+    names = {"mean": "the mean z of its points (the paper's)", "nearest": "the nearest (smallest) z of its points"}
+    other = next(c for c in CELL_DEPTHS if c != default)
     parser.add_argument(
         "--cell-depth",
         choices=CELL_DEPTHS,
         default=None,
-        help="channel 1 per cell: the mean z of its points (the paper's, default) or the nearest (smallest) z",
+        help=f"channel 1 per cell: {names[default]}, the default, or {other}: {names[other]}",
     )
 
 

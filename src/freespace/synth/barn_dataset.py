@@ -135,13 +135,21 @@ def _check_int(value: object, name: str, low: int, high: int | None = None) -> i
     return int(value)
 
 
+#: The grid of a barn data set when none is given: the paper's 150 x 100 cells of 0.01 m, channel 1 the nearest
+#: depth of each cell's points (``cell_depth="nearest"``) instead of their mean. On the mean, a cell that holds
+#: a nose tip and the rail or head behind it reads between them: the default CGMNet recipe reached 89.5 % on
+#: the paper-sized set of seed 2020 made of means against 95.0 % on the same frames made of nearest depths
+#: (seed 0, session 19; README). ``GridSpec()`` (the mean, as the paper) stays the default of ``cgm build``.
+BARN_SPEC: GridSpec = GridSpec(cell_depth="nearest")
+
+
 def generate_barn_dataset(
     out_dir: str | os.PathLike[str],
     per_class: int,
     seed: int,
     *,
     test_fraction: float = 0.1,
-    spec: GridSpec = GridSpec(),
+    spec: GridSpec = BARN_SPEC,
     voxel_size: int = 32,
     save_clouds: bool = False,
     workers: int = 1,
@@ -155,7 +163,7 @@ def generate_barn_dataset(
         per_class: frames per class, >= 1 (the paper: 2000).
         seed: integer >= 0; every frame's seed derives from it (module notes).
         test_fraction: share of each class in the test split, in [0, 1).
-        spec: the CGM grid; the voxel grid spans the same region.
+        spec: the CGM grid (:data:`BARN_SPEC`: channel 1 the nearest depth); the voxel grid spans its region.
         voxel_size: voxels per axis (VoxNet: 32).
         save_clouds: also write each frame's point cloud as ``clouds/<split>_<index>.ply``.
         workers: processes (spawned); the output does not depend on it.
