@@ -1,4 +1,4 @@
-"""The checkpoints shipped in weights/ load, are listed in weights/README.md, and still estimate depth."""
+"""The checkpoints shipped in weights/ load, are listed in weights/README.md, and still estimate depth or segment."""
 
 from __future__ import annotations
 
@@ -48,3 +48,15 @@ def test_shipped_depth_networks_estimate_depth(folder, roads, capsys):
     result = json.loads(capsys.readouterr().out)
     assert result["metric"]["abs_rel"] < 0.35
     assert result["metric"]["a1"] > 0.6
+
+
+@pytest.mark.parametrize("folder", [f for f in FOLDERS if f.parent.name == "drive"], ids=lambda f: f.name)
+def test_shipped_segmenters_segment(folder, roads, capsys):
+    """On fresh simulated frames: far above chance (an untrained network scores under 0.3 mIoU)."""
+    capsys.readouterr()
+    args = ["drive", "eval", "--checkpoint", str(folder), "--data", str(roads), "--split", "train", "--json"]
+    assert main(args) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["frames"] == 3
+    assert result["miou"] > 0.6
+    assert result["binary_drivable_iou"] > 0.7

@@ -70,6 +70,37 @@ def test_resume_bit_identical(tmp_path):
     assert h_a.test_loss == h_c.test_loss
 
 
+def test_ema_resume_bit_identical_and_saves_the_average(tmp_path):
+    train, test = _data(64, 4), _data(16, 5)
+    cfg = TrainConfig(epochs=4, batch_size=8, seed=7, ema=0.9)
+    a = _model()
+    h_a = train_classifier(a, train, test, cfg, tmp_path / "a", log=None)
+    b = _model()
+    _train_until(b, train, test, cfg, tmp_path / "b", stop_after=2)
+    c = _model()
+    h_c = train_classifier(c, train, test, cfg, tmp_path / "b", resume=True, log=None)
+    assert h_c.test_loss == h_a.test_loss
+    for pa, pc in zip(a.state_dict().values(), c.state_dict().values(), strict=True):
+        torch.testing.assert_close(pa, pc, rtol=0, atol=0)
+    # the checkpoint (and the model returned) is the average, not the trained weights of the last step
+    loaded, _ = load_checkpoint(tmp_path / "a")
+    np.testing.assert_array_equal(predict_proba(loaded, test[0]), predict_proba(a, test[0]))
+    from freespace.models.checkpoint import load_tensors
+
+    tensors, meta = load_tensors(tmp_path / "a" / "optimizer.safetensors")
+    assert meta["ema_steps"] == 4 * 8
+    trained = {k.split(".", 1)[1]: v for k, v in tensors.items() if k.startswith("trained_weights.")}
+    assert set(trained) == {k for k, v in a.state_dict().items() if v.is_floating_point()}
+    w = "fc1.weight" if "fc1.weight" in trained else next(k for k in trained if k.endswith("weight"))
+    assert not torch.equal(trained[w], a.state_dict()[w])
+    # without the average the same seed trains other weights
+    d = _model()
+    train_classifier(d, train, test, TrainConfig(epochs=4, batch_size=8, seed=7), tmp_path / "d", log=None)
+    assert torch.equal(dict(d.state_dict())[w], trained[w])
+    with pytest.raises(FreespaceInputError, match="ema"):
+        TrainConfig(ema=1.0)
+
+
 def _train_until(model, train, test, cfg, run_dir, stop_after):
     """Run train_classifier and interrupt it after `stop_after` epochs (as a crash would)."""
 

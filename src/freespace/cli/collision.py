@@ -66,6 +66,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
     t.add_argument(
+        "--ema",
+        type=float,
+        default=0.0,
+        metavar="D",
+        help="keep an exponential moving average of the weights, decay D per step, and save it (default 0: off)",
+    )
+    t.add_argument(
         "--fused-adam",
         action=argparse.BooleanOptionalAction,
         default=True,
@@ -216,6 +223,7 @@ def _run_train(args: argparse.Namespace) -> int:
         lr_schedule=args.lr_schedule,
         shift=args.shift,
         eval_train=args.eval_train,
+        ema=args.ema,
     )
     history = train_collision_model(
         args.model,

@@ -55,6 +55,11 @@ class TrainConfig:
             training loss and accuracy (a third of a CGMNet epoch). False (default): the mean over the epoch's
             batches as they were trained (train mode: dropout and augmentation on, weights changing), the
             figure most training logs show; it reads a little below the eval-mode one.
+        ema: decay per step of an exponential moving average of the weights (0: off). On, the checkpoint
+            holds the average (what is evaluated after each epoch and what ``predict`` runs) and the optimizer
+            state the trained weights and the step count, so that a resume continues both. The decay warms up
+            as min(ema, (1 + t) / (10 + t)) at step t, so that the first steps do not pin the average to the
+            initial weights.
     """
 
     epochs: int = 12
@@ -68,6 +73,7 @@ class TrainConfig:
     shift: float = 0.05
     fused_adam: bool = True
     eval_train: bool = False
+    ema: float = 0.0
 
     def __post_init__(self) -> None:
         for name in ("epochs", "batch_size"):
@@ -87,6 +93,8 @@ class TrainConfig:
                 raise FreespaceInputError(f"TrainConfig.{name} must be true or false, got {getattr(self, name)!r}")
         if not (isinstance(self.shift, int | float) and math.isfinite(self.shift) and 0 <= self.shift < 0.5):
             raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
+        if not (isinstance(self.ema, int | float) and math.isfinite(self.ema) and 0 <= self.ema < 1):
+            raise FreespaceInputError(f"TrainConfig.ema must be in [0, 1), got {self.ema!r}")
 
     def epoch_lr(self, epoch: int) -> float:
         """Learning rate of epoch ``epoch`` (0-based)."""
@@ -96,6 +104,9 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("cosine", "constant")
+
+#: prefix of the trained weights' tensors in the optimizer state of a run with TrainConfig.ema
+_TRAINED = "trained_weights."
 
 
 def shift_batch(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
@@ -164,6 +175,43 @@ def side_inputs(model: nn.Module, x: torch.Tensor, batch_size: int = 256) -> tor
 
 def _call(model: nn.Module, x: torch.Tensor, side: torch.Tensor | None) -> torch.Tensor:
     return model(x) if side is None else model(x, side)
+
+
+class WeightAverage:
+    """An exponential moving average of a model's floating-point parameters and buffers (TrainConfig.ema).
+
+    ``update`` after each optimizer step; ``swapped_in`` puts the average into the model for a block (evaluation,
+    saving) and the trained weights back afterwards.
+    """
+
+    def __init__(self, model: nn.Module, decay: float, steps: int = 0) -> None:
+        self.decay = decay
+        self.steps = steps
+        self.names = [k for k, v in model.state_dict().items() if v.is_floating_point()]
+        state = model.state_dict()
+        self.average = [state[k].detach().clone() for k in self.names]
+
+    @torch.no_grad()
+    def update(self, model: nn.Module) -> None:
+        self.steps += 1
+        d = min(self.decay, (1 + self.steps) / (10 + self.steps))
+        state = model.state_dict()
+        torch._foreach_lerp_(self.average, [state[k].detach() for k in self.names], 1.0 - d)
+
+    @contextlib.contextmanager
+    def swapped_in(self, model: nn.Module) -> Iterator[dict[str, torch.Tensor]]:
+        """Yields the trained weights (name -> tensor copy) while the model holds the average."""
+        state = model.state_dict()
+        trained = {k: state[k].detach().clone() for k in self.names}
+        with torch.no_grad():
+            for k, a in zip(self.names, self.average, strict=True):
+                state[k].copy_(a)
+        try:
+            yield trained
+        finally:
+            with torch.no_grad():
+                for k in self.names:
+                    state[k].copy_(trained[k])
 
 
 @torch.no_grad()
@@ -254,7 +302,8 @@ def train_classifier(
             here, once. They are mirrored and shifted with their frames.
 
     Returns:
-        The learning curves of the whole run (resumed epochs included).
+        The learning curves of the whole run (resumed epochs included). ``model`` ends with the weights of the
+        last checkpoint (with ``config.ema``: the average).
     """
     from freespace.models.checkpoint import (
         load_optimizer_state,
@@ -285,6 +334,8 @@ def train_classifier(
         saved, info = load_checkpoint(run_dir)
         model.load_state_dict(saved.state_dict())
         tensors, meta = load_tensors(state_path)
+        trained = {k[len(_TRAINED) :]: v for k, v in tensors.items() if k.startswith(_TRAINED)}
+        tensors = {k: v for k, v in tensors.items() if not k.startswith(_TRAINED)}
         load_optimizer_state(optimizer, tensors, meta["optimizer"])
         saved_cfg = dict(meta.get("train_config") or {})
         # only the number of epochs may grow (fields added since the run started take their defaults)
@@ -294,6 +345,16 @@ def train_classifier(
             )
         history = History.from_dict(info["metadata"]["history"])
         start = int(meta["epoch"])
+        if config.ema > 0:  # the checkpoint holds the average; the trained weights are in the optimizer state
+            average = WeightAverage(model, config.ema, steps=int(meta.get("ema_steps", 0)))
+            state = model.state_dict()
+            if sorted(trained) != sorted(average.names):
+                raise FreespaceInputError("the optimizer state lacks the trained weights of an ema run", state_path)
+            with torch.no_grad():
+                for k, v in trained.items():
+                    state[k].copy_(v)
+    if config.ema > 0 and not resume:
+        average = WeightAverage(model, config.ema)
     if side is None and start < config.epochs:
         t0 = time.perf_counter()
         side = (side_inputs(model, x_train), side_inputs(model, x_test))
@@ -326,35 +387,48 @@ def train_classifier(
             optimizer.zero_grad(set_to_none=True)
             loss.backward()
             optimizer.step()
+            if config.ema > 0:
+                average.update(model)
             run_loss += float(loss.detach()) * len(idx)
             run_correct += int((logits.detach().argmax(1) == y_train[idx]).sum())
-        if config.eval_train:
-            train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
-        else:
-            train_loss, train_acc = run_loss / len(order), run_correct / len(order)
-        test_loss, test_acc = _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
-        history.epoch.append(epoch + 1)
-        history.train_loss.append(train_loss)
-        history.train_accuracy.append(train_acc)
-        history.test_loss.append(test_loss)
-        history.test_accuracy.append(test_acc)
-        history.seconds.append(time.perf_counter() - t0)
-        meta = {
-            **(metadata or {}),
-            "history": history.to_dict(),
-            "train_config": asdict(config),
-            "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1},
-        }
-        save_checkpoint(run_dir, model, metadata=meta)
-        tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-        save_tensors(
-            run_dir / "optimizer.safetensors",
-            tensors,
-            {"optimizer": opt_meta, "epoch": epoch + 1, "train_config": asdict(config)},
-        )
+        with average.swapped_in(model) if config.ema > 0 else contextlib.nullcontext({}) as trained:
+            if config.eval_train:
+                train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
+            else:
+                train_loss, train_acc = run_loss / len(order), run_correct / len(order)
+            test_loss, test_acc = _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
+            history.epoch.append(epoch + 1)
+            history.train_loss.append(train_loss)
+            history.train_accuracy.append(train_acc)
+            history.test_loss.append(test_loss)
+            history.test_accuracy.append(test_acc)
+            history.seconds.append(time.perf_counter() - t0)
+            meta = {
+                **(metadata or {}),
+                "history": history.to_dict(),
+                "train_config": asdict(config),
+                "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1},
+            }
+            save_checkpoint(run_dir, model, metadata=meta)
+            tensors, opt_meta = optimizer_state_to_tensors(optimizer)
+            save_tensors(
+                run_dir / "optimizer.safetensors",
+                {**tensors, **{_TRAINED + k: v for k, v in trained.items()}},
+                {
+                    "optimizer": opt_meta,
+                    "epoch": epoch + 1,
+                    "train_config": asdict(config),
+                    **({"ema_steps": average.steps} if config.ema > 0 else {}),
+                },
+            )
         if log is not None:
             log(
                 f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
                 f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)"
             )
+    if config.ema > 0 and start < config.epochs:  # the model ends as the checkpoint holds it: the average
+        with torch.no_grad():
+            state = model.state_dict()
+            for k, a in zip(average.names, average.average, strict=True):
+                state[k].copy_(a)
     return history
