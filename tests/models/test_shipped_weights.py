@@ -39,13 +39,18 @@ def roads(tmp_path_factory):
     )
 
 
+def _scored(task: str, folder: Path, roads: Path, capsys: pytest.CaptureFixture[str]) -> dict:
+    """``freespace TASK eval`` of a shipped checkpoint on the fresh frames, as the JSON it prints."""
+    capsys.readouterr()
+    args = [task, "eval", "--checkpoint", str(folder), "--data", str(roads), "--split", "train", "--json"]
+    assert main(args) == 0
+    return json.loads(capsys.readouterr().out)
+
+
 @pytest.mark.parametrize("folder", [f for f in FOLDERS if f.parent.name == "depth"], ids=lambda f: f.name)
 def test_shipped_depth_networks_estimate_depth(folder, roads, capsys):
     """On fresh simulated frames: far better than a constant guess (an untrained or broken network scores ~1)."""
-    capsys.readouterr()
-    args = ["depth", "eval", "--checkpoint", str(folder), "--data", str(roads), "--split", "train", "--json"]
-    assert main(args) == 0
-    result = json.loads(capsys.readouterr().out)
+    result = _scored("depth", folder, roads, capsys)
     assert result["metric"]["abs_rel"] < 0.35
     assert result["metric"]["a1"] > 0.6
 
@@ -53,10 +58,7 @@ def test_shipped_depth_networks_estimate_depth(folder, roads, capsys):
 @pytest.mark.parametrize("folder", [f for f in FOLDERS if f.parent.name == "drive"], ids=lambda f: f.name)
 def test_shipped_segmenters_segment(folder, roads, capsys):
     """On fresh simulated frames: far above chance (an untrained network scores under 0.3 mIoU)."""
-    capsys.readouterr()
-    args = ["drive", "eval", "--checkpoint", str(folder), "--data", str(roads), "--split", "train", "--json"]
-    assert main(args) == 0
-    result = json.loads(capsys.readouterr().out)
+    result = _scored("drive", folder, roads, capsys)
     assert result["frames"] == 3
     assert result["miou"] > 0.6
     assert result["binary_drivable_iou"] > 0.7
