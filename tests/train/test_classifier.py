@@ -91,9 +91,9 @@ def test_ema_resume_bit_identical_and_saves_the_average(tmp_path):
     assert meta["ema_steps"] == 4 * 8
     trained = {k.split(".", 1)[1]: v for k, v in tensors.items() if k.startswith("trained_weights.")}
     assert set(trained) == {k for k, v in a.state_dict().items() if v.is_floating_point()}
-    w = "fc1.weight" if "fc1.weight" in trained else next(k for k in trained if k.endswith("weight"))
+    w = "fc1.weight"
     assert not torch.equal(trained[w], a.state_dict()[w])
-    # without the average the same seed trains other weights
+    # the average changes only what is saved: without it the same seed trains the same weights
     d = _model()
     train_classifier(d, train, test, TrainConfig(epochs=4, batch_size=8, seed=7), tmp_path / "d", log=None)
     assert torch.equal(dict(d.state_dict())[w], trained[w])

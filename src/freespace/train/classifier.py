@@ -177,6 +177,14 @@ def _call(model: nn.Module, x: torch.Tensor, side: torch.Tensor | None) -> torch
     return model(x) if side is None else model(x, side)
 
 
+@torch.no_grad()
+def _copy_into(model: nn.Module, tensors: dict[str, torch.Tensor]) -> None:
+    """Overwrite the model's state entries named in ``tensors`` (name -> tensor of the same shape) in place."""
+    state = model.state_dict()
+    for k, v in tensors.items():
+        state[k].copy_(v)
+
+
 class WeightAverage:
     """An exponential moving average of a model's floating-point parameters and buffers (TrainConfig.ema).
 
@@ -187,9 +195,13 @@ class WeightAverage:
     def __init__(self, model: nn.Module, decay: float, steps: int = 0) -> None:
         self.decay = decay
         self.steps = steps
-        self.names = [k for k, v in model.state_dict().items() if v.is_floating_point()]
         state = model.state_dict()
+        self.names = [k for k, v in state.items() if v.is_floating_point()]
         self.average = [state[k].detach().clone() for k in self.names]
+
+    def averaged(self) -> dict[str, torch.Tensor]:
+        """The average by name (the tensors themselves, not copies)."""
+        return dict(zip(self.names, self.average, strict=True))
 
     @torch.no_grad()
     def update(self, model: nn.Module) -> None:
@@ -203,15 +215,11 @@ class WeightAverage:
         """Yields the trained weights (name -> tensor copy) while the model holds the average."""
         state = model.state_dict()
         trained = {k: state[k].detach().clone() for k in self.names}
-        with torch.no_grad():
-            for k, a in zip(self.names, self.average, strict=True):
-                state[k].copy_(a)
+        _copy_into(model, self.averaged())
         try:
             yield trained
         finally:
-            with torch.no_grad():
-                for k in self.names:
-                    state[k].copy_(trained[k])
+            _copy_into(model, trained)
 
 
 @torch.no_grad()
@@ -347,12 +355,9 @@ def train_classifier(
         start = int(meta["epoch"])
         if config.ema > 0:  # the checkpoint holds the average; the trained weights are in the optimizer state
             average = WeightAverage(model, config.ema, steps=int(meta.get("ema_steps", 0)))
-            state = model.state_dict()
             if sorted(trained) != sorted(average.names):
                 raise FreespaceInputError("the optimizer state lacks the trained weights of an ema run", state_path)
-            with torch.no_grad():
-                for k, v in trained.items():
-                    state[k].copy_(v)
+            _copy_into(model, trained)
     if config.ema > 0 and not resume:
         average = WeightAverage(model, config.ema)
     if side is None and start < config.epochs:
@@ -427,8 +432,5 @@ def train_classifier(
                 f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)"
             )
     if config.ema > 0 and start < config.epochs:  # the model ends as the checkpoint holds it: the average
-        with torch.no_grad():
-            state = model.state_dict()
-            for k, a in zip(average.names, average.average, strict=True):
-                state[k].copy_(a)
+        _copy_into(model, average.averaged())
     return history
