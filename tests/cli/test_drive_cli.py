@@ -221,6 +221,26 @@ def test_eval_and_segment_flip_average(run, tiny, tmp_path, capsys):
     assert classes.shape == (H, W) and classes.max() < 4
 
 
+def test_eval_and_segment_scales(run, tiny, tmp_path, capsys):
+    capsys.readouterr()
+    argv = ["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--json", "--scales", "0.75", "1", "1.5"]
+    assert main([*argv, "--flip-average"]) == 0
+    result = json.loads(capsys.readouterr().out)
+    assert result["scales"] == [0.75, 1.0, 1.5] and result["flip_average"] is True and result["frames"] == 2
+    image = next((tiny / "images/100k/val").iterdir())
+    out = tmp_path / "seg"
+    assert main(["drive", "segment", "--checkpoint", str(run), str(image), "--out", str(out), "--scales", "1.25"]) == 0
+    assert np.asarray(Image.open(out / f"{image.stem}.png")).shape == (H, W)
+
+
+@pytest.mark.parametrize("bad", [["0"], ["1", "9"], ["nan"]])
+def test_bad_scales_exit_2_with_one_line(run, tiny, bad, capsys):
+    capsys.readouterr()
+    assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--scales", *bad]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "--scales" in err[0] and "Traceback" not in err[0]
+
+
 def test_eval_text_and_report(run, tiny, tmp_path, capsys):
     report = tmp_path / "report"
     assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--report", str(report)]) == 0

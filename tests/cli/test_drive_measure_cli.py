@@ -104,7 +104,7 @@ def test_out_writes_overlays_and_json(files, tmp_path, capsys):
     assert big["free_ahead_m"] == pytest.approx(json.loads((out / "a.json").read_text())["free_ahead_m"], rel=0.1)
 
 
-@pytest.mark.parametrize("flip", [(), ("--flip-average",)])
+@pytest.mark.parametrize("flip", [(), ("--flip-average",), ("--scales", "1", "1.5")])
 def test_checkpoint_json_schema(files, capsys, flip):
     args = _measure(files, "a.png", extra=("--checkpoint", str(files["run"]), "--json", "--device", "cpu", *flip))
     assert main(args) == 0
@@ -149,7 +149,8 @@ def test_kitti_calibration_text(files, tmp_path, capsys):
         ((), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
         (("--checkpoint", "RUN", "--onnx", "ONNX"), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
         (("--checkpoint", "RUN", "--onnx-kind", "binary"), "--onnx-kind only apply to --onnx models"),
-        (("--onnx", "ONNX", "--flip-average"), "--flip-average applies to a --checkpoint model"),
+        (("--onnx", "ONNX", "--flip-average"), "--flip-average and --scales apply to a --checkpoint model"),
+        (("--onnx", "ONNX", "--scales", "1", "1.25"), "--flip-average and --scales apply to a --checkpoint model"),
         (("--onnx", "MISSING"), "ONNX model not found"),
         (("--onnx", "ONNX", "--corridor-m", "0"), "--corridor-m must be a positive number"),
         (("--onnx", "ONNX", "--drivable-channels", "3"), "names channel 3"),

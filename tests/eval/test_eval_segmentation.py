@@ -15,6 +15,7 @@ from freespace.core.errors import FreespaceInputError
 from freespace.drive import SCHEMES, load_road_dataset
 from freespace.eval.segmentation import (
     Segmenter,
+    check_scales,
     drivable_ids,
     evaluate_segmentation,
     load_segmenter,
@@ -129,6 +130,76 @@ def test_flip_average_is_recorded(tiny):
     assert evaluate_segmentation(Segmenter(RedIsEgoLane(), data.scheme), data).to_dict()["flip_average"] is False
     with pytest.raises(FreespaceInputError, match="flip_average"):
         Segmenter(RedIsEgoLane(), data.scheme, flip_average="yes")
+
+
+class LikesHeight8(nn.Module):
+    """Logits (B, 2, h, w), the same everywhere: P(class 1) = 0.99 when fed 8 rows, 0.25 otherwise; records sizes."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.dummy = nn.Parameter(torch.zeros(1))
+        self.seen: list[tuple[int, int]] = []
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        self.seen.append(tuple(x.shape[-2:]))
+        p = 0.99 if x.shape[-2] == 8 else 0.25
+        logit = float(np.log(p / (1 - p)))
+        ones = torch.ones(x.shape[0], *x.shape[-2:])
+        return torch.stack([0 * ones, logit * ones], dim=1) + self.dummy
+
+
+def test_scales_average_the_probabilities_of_each_scale():
+    image = np.zeros((H, W, 3), np.uint8)
+    model = LikesHeight8()
+    # at input size (4, 6): scales 0.5, 1, 2 feed 2, 4 and 8 rows; P(1) = (0.25 + 0.25 + 0.99) / 3 = 0.497 -> 0
+    # (the mean of the logits, (-1.10 - 1.10 + 4.60) / 3 > 0, would say 1: probabilities are averaged)
+    out = segment_image(model, image, (4, 6), scales=(0.5, 1, 2))
+    assert model.seen == [(2, 3), (4, 6), (8, 12)] and out.shape == (H, W)
+    np.testing.assert_array_equal(out, 0)
+    model.seen.clear()
+    np.testing.assert_array_equal(segment_image(model, image, (4, 6), scales=(1, 2)), 1)  # (0.25 + 0.99) / 2
+    np.testing.assert_array_equal(segment_image(model, image, (4, 6), scales=(2,)), 1)
+    model.seen.clear()
+    segment_image(model, image, (4, 6), flip_average=True, scales=(1, 2))
+    assert model.seen == [(4, 6), (4, 6), (8, 12), (8, 12)]  # each scale and its mirror
+
+
+def test_scale_one_is_the_plain_pass():
+    image = np.random.default_rng(2).integers(0, 256, (H, W, 3), dtype=np.uint8)
+    model = FixedLogits()
+    plain = segment_image(model, image, (4, 6))
+    model.calls = 0
+    np.testing.assert_array_equal(segment_image(model, image, (4, 6), scales=(1.0,)), plain)
+    assert model.calls == 1
+
+
+@pytest.mark.parametrize(
+    ("scales", "needle"),
+    [
+        ((), "1 to 8 numbers"),
+        (tuple([1.0] * 9), "1 to 8 numbers"),
+        ((1.0, 0.0), r"in \[0.25, 4\], got 0.0"),
+        ((float("nan"),), "got nan"),
+        ((5,), "got 5.0"),
+        ("1", "1 to 8 numbers"),
+        ((1, "x"), "list of numbers"),
+        (None, "list of numbers"),
+    ],
+)
+def test_bad_scales_are_refused(scales, needle):
+    with pytest.raises(FreespaceInputError, match=needle):
+        check_scales(scales)
+    with pytest.raises(FreespaceInputError, match=needle):
+        segment_image(RedIsEgoLane(), np.zeros((H, W, 3), np.uint8), scales=scales)
+
+
+def test_scales_are_recorded(tiny):
+    data = load_road_dataset(tiny, "bdd100k", "val")
+    model = RedIsEgoLane()
+    result = evaluate_segmentation(Segmenter(model, data.scheme, scales=(1, 1.5)), data)
+    assert result.to_dict()["scales"] == [1.0, 1.5] and len(model.seen) == 4  # two frames, two scales each
+    assert "scales 1/1.5" in result.to_text() and "scales 1/1.5" in result.to_markdown()
+    assert evaluate_segmentation(Segmenter(RedIsEgoLane(), data.scheme), data).to_dict()["scales"] == [1.0]
 
 
 def test_drivable_ids_of_the_built_in_schemes():

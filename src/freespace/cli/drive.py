@@ -45,6 +45,10 @@ ONNX_ONLY = (
 
 
 FLIP_HELP = "also segment the left-right mirrored image and average the two (test-time flipping, twice the time)"
+SCALES_HELP = (
+    "segment at these factors of the model's input size and average the class probabilities (multi-scale "
+    "inference, e.g. 0.75 1 1.25 1.5; one forward pass each; default 1)"
+)
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -96,6 +100,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and overlay pictures into DIR")
     e.add_argument("--overlays", type=int, default=4, metavar="N", help="overlay pictures in the report (default 4)")
     e.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
+    e.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
     e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     e.set_defaults(run=run_eval)
@@ -107,6 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--out", required=True, metavar="DIR", help="<stem>.png (class ids) and <stem>_overlay.png land here"
     )
     s.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
+    s.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
     s.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     s.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     s.set_defaults(run=run_segment)
@@ -126,6 +132,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule)",
     )
     m.add_argument("--flip-average", action="store_true", help=FLIP_HELP + "; a --checkpoint model only")
+    m.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP + "; a --checkpoint model only")
     m.add_argument(
         "--depth-flip-average",
         action="store_true",
@@ -312,13 +319,21 @@ def run_train(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def _load_segmenter(args: argparse.Namespace):
+    """The ``--checkpoint`` segmenter with ``--flip-average`` and ``--scales`` (checked before the model loads)."""
+    from freespace.eval.segmentation import check_scales, load_segmenter
+
+    scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
+    return load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average, scales=scales)
+
+
 def run_eval(args: argparse.Namespace) -> int:
     from freespace.drive import load_road_dataset
-    from freespace.eval.segmentation import evaluate_segmentation, load_segmenter
+    from freespace.eval.segmentation import evaluate_segmentation
 
     _positive("--limit", args.limit)
     _positive("--overlays", args.overlays, 0)
-    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
+    segmenter = _load_segmenter(args)
     data = load_road_dataset(args.data, args.format, args.split, segmenter.scheme)
     result = evaluate_segmentation(
         segmenter,
@@ -340,9 +355,9 @@ def run_eval(args: argparse.Namespace) -> int:
 def run_segment(args: argparse.Namespace) -> int:
     from freespace.core.atomic import atomic_write
     from freespace.drive import overlay, read_rgb
-    from freespace.eval.segmentation import load_segmenter, png_bytes
+    from freespace.eval.segmentation import png_bytes
 
-    segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
+    segmenter = _load_segmenter(args)
     out = Path(args.out)
     failed, done, stems = 0, 0, set()
     for path in expand_inputs(args.images, IMAGE_SUFFIXES):
@@ -382,9 +397,7 @@ def _measure_segmenter(args: argparse.Namespace):
         given = [f"--{name.replace('_', '-')}" for name in ONNX_ONLY if getattr(args, name) is not None]
         if given:
             raise FreespaceInputError(f"{', '.join(given)} only apply to --onnx models")
-        from freespace.eval.segmentation import load_segmenter
-
-        segmenter = load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average)
+        segmenter = _load_segmenter(args)
 
         def segment_checkpoint(image):
             class_map, ego = standard_class_map(segmenter.segment(image), segmenter.scheme)
@@ -392,8 +405,8 @@ def _measure_segmenter(args: argparse.Namespace):
 
         return segment_checkpoint
 
-    if args.flip_average:
-        raise FreespaceInputError("--flip-average applies to a --checkpoint model, not to an --onnx one")
+    if args.flip_average or args.scales is not None:
+        raise FreespaceInputError("--flip-average and --scales apply to a --checkpoint model, not to an --onnx one")
     from freespace.eval.onnx_segmenter import load_onnx_segmenter
 
     onnx = load_onnx_segmenter(

@@ -102,24 +102,66 @@ def _sync(device: torch.device) -> None:
         torch.cuda.synchronize(device)
 
 
+def check_scales(scales: object, what: str = "scales") -> tuple[float, ...]:
+    """``scales`` as a tuple of 1-8 finite factors in [0.25, 4]; else FreespaceInputError saying what came."""
+    try:
+        values = tuple(float(v) for v in scales)  # type: ignore[union-attr]
+    except (TypeError, ValueError):
+        raise FreespaceInputError(f"{what} must be a list of numbers, got {scales!r}") from None
+    if isinstance(scales, str | bytes) or not 1 <= len(values) <= 8:
+        raise FreespaceInputError(f"{what} must be 1 to 8 numbers, got {scales!r}")
+    for v in values:
+        if not (math.isfinite(v) and 0.25 <= v <= 4.0):
+            raise FreespaceInputError(f"{what}: each scale must be a number in [0.25, 4], got {v!r}")
+    return values
+
+
+def _scaled(size: tuple[int, int], scale: float) -> tuple[int, int]:
+    """(h, w) times ``scale``, rounded, at least 1 pixel each."""
+    return max(1, round(size[0] * scale)), max(1, round(size[1] * scale))
+
+
 @torch.no_grad()
 def _predict(
-    model: nn.Module, image: np.ndarray, input_size: tuple[int, int] | None, flip_average: bool = False
+    model: nn.Module,
+    image: np.ndarray,
+    input_size: tuple[int, int] | None,
+    flip_average: bool = False,
+    scales: tuple[float, ...] = (1.0,),
 ) -> tuple[np.ndarray, float]:
-    """(class map (H, W) uint8 at the image's size, seconds of the forward pass(es))."""
+    """(class map (H, W) uint8 at the image's size, seconds of the forward pass(es)).
+
+    One plain pass (``scales`` (1.0,), no flip) argmaxes the logits; otherwise the class probabilities of every
+    pass (each scale of the input size, each mirrored too with ``flip_average``), resized to the input size,
+    are summed: DeepLab's multi-scale and flipped inference.
+    """
     h, w = image.shape[:2]
-    x = image if input_size is None else resize_image(image, input_size)
-    if not x.flags.writeable:  # torch wants writable memory (read-only arrays come from np.asarray(PIL image))
-        x = x.copy()
+    base = (h, w) if input_size is None else input_size
     device = _device_of(model)
-    t = torch.from_numpy(np.ascontiguousarray(x)).to(device).permute(2, 0, 1)[None].float().div_(255.0)
+
+    def tensor(size: tuple[int, int]) -> torch.Tensor:
+        x = resize_image(image, size)
+        if not x.flags.writeable:  # torch wants writable memory (read-only arrays come from np.asarray(PIL image))
+            x = x.copy()
+        return torch.from_numpy(np.ascontiguousarray(x)).to(device).permute(2, 0, 1)[None].float().div_(255.0)
+
+    inputs = [tensor(_scaled(base, s)) for s in scales]  # resizing is not timed
     model.eval()
     _sync(device)
     t0 = time.perf_counter()
-    logits = model(t)  # (1, C, h, w)
-    if flip_average:  # the mean of the class probabilities of the image and of its mirror, mirrored back
-        mirrored = model(torch.flip(t, dims=[-1]))
-        logits = (torch.softmax(logits, dim=1) + torch.flip(torch.softmax(mirrored, dim=1), dims=[-1])) / 2
+    if len(inputs) == 1 and not flip_average:
+        logits = model(inputs[0])  # (1, C, h, w)
+    else:
+        logits = None
+        for t in inputs:
+            passes = [torch.softmax(model(t), dim=1)]
+            if flip_average:  # the mirror's probabilities, mirrored back
+                passes.append(torch.flip(torch.softmax(model(torch.flip(t, dims=[-1])), dim=1), dims=[-1]))
+            for prob in passes:
+                if prob.shape[-2:] != base:
+                    prob = F.interpolate(prob, size=base, mode="bilinear", align_corners=False)
+                logits = prob if logits is None else logits + prob
+        logits = logits / (len(inputs) * (2 if flip_average else 1))
     _sync(device)
     seconds = time.perf_counter() - t0
     if logits.shape[-2:] != (h, w):  # boundaries at the image's resolution, not the model's
@@ -129,7 +171,11 @@ def _predict(
 
 
 def segment_image(
-    model: nn.Module, image: np.ndarray, input_size: Sequence[int] | None = None, flip_average: bool = False
+    model: nn.Module,
+    image: np.ndarray,
+    input_size: Sequence[int] | None = None,
+    flip_average: bool = False,
+    scales: Sequence[float] = (1.0,),
 ) -> np.ndarray:
     """The class map of one road image, at the image's size.
 
@@ -142,16 +188,20 @@ def segment_image(
         flip_average: also run the left-right mirrored image and take the class of the mean of the two
             softmaxes (the mirror's mirrored back): test-time flipping, twice the forward cost. A road mirrored
             is still a road (training mirrors too), and ego and other lanes keep their meaning.
+        scales: factors of the input size to segment at (DeepLab's multi-scale inference, e.g. 0.75, 1, 1.25,
+            1.5): the class probabilities of every scale (and of every mirror) are resized to the input size and
+            averaged; one forward pass per scale (two with ``flip_average``). (1.0,): one pass.
 
     Returns:
         (H, W) uint8 class ids 0..C-1.
 
     Raises:
-        FreespaceInputError: ``image`` is not (H, W, 3) uint8, or ``input_size`` is not two integers >= 1.
+        FreespaceInputError: ``image`` is not (H, W, 3) uint8, ``input_size`` is not two integers >= 1, or
+            ``scales`` not 1-8 numbers in [0.25, 4].
     """
     check_rgb(image)
     size = None if input_size is None else _check_size(input_size, "input_size")
-    return _predict(model, image, size, bool(flip_average))[0]
+    return _predict(model, image, size, bool(flip_average), check_scales(scales))[0]
 
 
 @dataclass(frozen=True)
@@ -165,6 +215,7 @@ class Segmenter:
         info: the checkpoint's JSON card (empty for a model not loaded from one).
         path: the checkpoint it came from, or None.
         flip_average: segment each image and its mirror and average (:func:`segment_image`).
+        scales: factors of the input size each image is segmented at, probabilities averaged (:func:`segment_image`).
     """
 
     model: nn.Module
@@ -173,6 +224,7 @@ class Segmenter:
     info: Mapping[str, Any] = field(default_factory=dict)
     path: Path | None = None
     flip_average: bool = False
+    scales: tuple[float, ...] = (1.0,)
 
     def __post_init__(self) -> None:
         classes = tuple(getattr(getattr(self.model, "config", None), "classes", ()) or ())
@@ -186,18 +238,26 @@ class Segmenter:
             object.__setattr__(self, "input_size", _check_size(self.input_size, "input_size"))
         if not isinstance(self.flip_average, bool):
             raise FreespaceInputError(f"flip_average must be true or false, got {self.flip_average!r}")
+        object.__setattr__(self, "scales", check_scales(self.scales))
 
     def segment(self, image: np.ndarray) -> np.ndarray:
         """(H, W) uint8 class ids of an (H, W, 3) uint8 RGB image; see :func:`segment_image`."""
-        return segment_image(self.model, image, self.input_size, self.flip_average)
+        return segment_image(self.model, image, self.input_size, self.flip_average, self.scales)
 
 
-def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu", flip_average: bool = False) -> Segmenter:
+def load_segmenter(
+    path: PathLike,
+    *,
+    device: str | torch.device = "cpu",
+    flip_average: bool = False,
+    scales: Sequence[float] = (1.0,),
+) -> Segmenter:
     """Load a segmentation checkpoint (a run folder, its ``model.json`` or ``model.safetensors``).
 
     The label scheme is the one training recorded (``metadata["scheme"]``); a checkpoint without one is matched
     with the built-in scheme of the same classes. The input size is ``metadata["input_size"]`` (None when absent).
-    ``flip_average``: the segmenter averages each image with its mirror (:func:`segment_image`).
+    ``flip_average``: the segmenter averages each image with its mirror; ``scales``: it segments each image at
+    these factors of the input size and averages (:func:`segment_image`).
 
     Raises:
         FreespaceInputError: naming the file: missing or malformed checkpoint, not a segmentation model, a
@@ -230,7 +290,9 @@ def load_segmenter(path: PathLike, *, device: str | torch.device = "cpu", flip_a
     size = meta.get("input_size")
     model = model.to(memory_format=torch.channels_last)  # the layout DeepLabV3Plus computes in (faster on a CPU)
     try:
-        return Segmenter(model, scheme, None if size is None else tuple(size), info, json_path, flip_average)
+        return Segmenter(
+            model, scheme, None if size is None else tuple(size), info, json_path, flip_average, tuple(scales)
+        )
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, json_path) from exc
 
@@ -267,6 +329,7 @@ class SegEvalResult:
         overlays: overlay pictures written, if any.
         overlay_conditions: the condition tags of each overlay's frame.
         flip_average: whether each frame was averaged with its mirror (frames/s then counts both passes).
+        scales: the factors of the input size each frame was segmented at (frames/s counts every pass).
     """
 
     classes: tuple[str, ...]
@@ -280,6 +343,7 @@ class SegEvalResult:
     overlays: list[Path] = field(default_factory=list)
     overlay_conditions: list[tuple[str, ...]] = field(default_factory=list)
     flip_average: bool = False
+    scales: tuple[float, ...] = (1.0,)
 
     @property
     def frames_per_second(self) -> float:
@@ -320,6 +384,7 @@ class SegEvalResult:
             "drivable_classes": [self.classes[i] for i in self.drivable],
             "frames_per_second": _clean(self.frames_per_second),
             "flip_average": self.flip_average,
+            "scales": list(self.scales),
             "conditions": {
                 tag: {"frames": self.condition_frames.get(tag, 0), **self.summary(cm)}
                 for tag, cm in sorted(self.conditions.items())
@@ -327,6 +392,13 @@ class SegEvalResult:
             "confusion": self.confusion.matrix.tolist(),
             "overlays": [str(p) for p in self.overlays],
         }
+
+    def _passes(self) -> str:
+        """How each frame was segmented when not by one plain pass, e.g. ", flipped, scales 0.75/1/1.25"."""
+        text = ", flipped" if self.flip_average else ""
+        if tuple(self.scales) != (1.0,):
+            text += ", scales " + "/".join(f"{s:g}" for s in self.scales)
+        return text
 
     def to_text(self) -> str:
         """A few readable lines: per-class IoU, the whole set's scores, per condition, frames/s."""
@@ -348,7 +420,7 @@ class SegEvalResult:
                 f"%, binary drivable IoU {pct(c['binary_drivable_iou'])} %"
             )
         fps = d["frames_per_second"]
-        lines.append(f"{'n/a' if fps is None else f'{fps:.1f}'} frames/s (model forward, batch 1)")
+        lines.append(f"{'n/a' if fps is None else f'{fps:.1f}'} frames/s (model forward, batch 1{self._passes()})")
         return "\n".join(lines)
 
     def to_markdown(self) -> str:
@@ -364,7 +436,7 @@ class SegEvalResult:
             "",
             f"{self.frames} frames; {pct(d['miou'])} % mIoU, {pct(d['pixel_accuracy'])} % pixel accuracy, "
             f"{pct(d['binary_drivable_iou'])} % binary drivable IoU; "
-            f"{fps} frames/s.",
+            f"{fps} frames/s{self._passes()}.",
             "",
             "| class | IoU % |",
             "|---|---:|",
@@ -439,12 +511,15 @@ def evaluate_segmentation(
         drivable=drivable_ids(scheme),
         frames=n,
         flip_average=segmenter.flip_average,
+        scales=segmenter.scales,
     )
     out = None if report_dir is None else Path(report_dir)
     pictured: set[str] = set()
     for i in range(n):
         sample = dataset[i]
-        pred, seconds = _predict(segmenter.model, sample.image, segmenter.input_size, segmenter.flip_average)
+        pred, seconds = _predict(
+            segmenter.model, sample.image, segmenter.input_size, segmenter.flip_average, segmenter.scales
+        )
         if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
             result.forward_seconds += seconds
             result.timed_frames += 1
