@@ -241,6 +241,38 @@ def test_bad_scales_exit_2_with_one_line(run, tiny, bad, capsys):
     assert len(err) == 1 and "--scales" in err[0] and "Traceback" not in err[0]
 
 
+def _write_kitti(training: Path) -> None:
+    """A KITTI road ``training`` folder of two H x W frames: road in the lower half, the ego lane's file for um."""
+    rng = np.random.default_rng(3)
+    (training / "image_2").mkdir(parents=True)
+    (training / "gt_image_2").mkdir()
+    road = np.zeros((H, W, 3), np.uint8)
+    road[:] = (255, 0, 0)
+    road[H // 2 :] = (255, 0, 255)
+    lane = road.copy()
+    lane[H // 2 :, : W // 3] = (255, 0, 0)
+    for name in ("um_000000", "umm_000001"):
+        Image.fromarray(rng.integers(0, 256, (H, W, 3), dtype=np.uint8)).save(training / "image_2" / f"{name}.png")
+        category, number = name.split("_")
+        Image.fromarray(road).save(training / "gt_image_2" / f"{category}_road_{number}.png")
+    Image.fromarray(lane).save(training / "gt_image_2" / "um_lane_000000.png")
+
+
+def test_eval_kitti_without_a_split_scores_its_training_folder(run, tmp_path, capsys):
+    _write_kitti(tmp_path / "data_road" / "training")
+    capsys.readouterr()
+    for data in (tmp_path / "data_road", tmp_path / "data_road" / "training"):  # the root or the split's folder
+        assert (
+            main(["drive", "eval", "--checkpoint", str(run), "--data", str(data), "--format", "kitti", "--json"]) == 0
+        )
+        result = json.loads(capsys.readouterr().out)
+        # only um has a lane file: its H/2 x W road pixels count; umm's road (lane unknown) is ignored
+        assert result["frames"] == 2 and result["pixels"] == 2 * H * W - H // 2 * W
+    argv = ["drive", "eval", "--checkpoint", str(run), "--data", str(tmp_path / "data_road"), "--format", "kitti"]
+    assert main([*argv, "--split", "val"]) == 2
+    assert "no ground truth; use 'training'" in _error_lines(capsys)[0]
+
+
 def test_eval_text_and_report(run, tiny, tmp_path, capsys):
     report = tmp_path / "report"
     assert main(["drive", "eval", "--checkpoint", str(run), "--data", str(tiny), "--report", str(report)]) == 0

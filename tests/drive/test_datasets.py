@@ -223,6 +223,8 @@ def test_kitti(kitti: Path) -> None:
     np.testing.assert_array_equal(binary[2:], [[ign, 1, 1, 1, 1, ign]] * 2)
     no_lane = load_kitti_road(kitti, with_lane=False)[0].labels
     np.testing.assert_array_equal(no_lane, load_kitti_road(kitti)[1].labels)
+    inner = load_road_dataset(kitti / "training", "kitti", "training")  # the split's folder itself
+    assert inner.names == data.names and inner[0].calib["P2"][1, 0] == 4.0
 
 
 def test_kitti_rejects(kitti: Path) -> None:

@@ -44,6 +44,9 @@ ONNX_ONLY = (
 )  # fmt: skip
 
 
+#: ``eval``'s split when none is given, per format: KITTI road has ground truth for ``training`` only.
+EVAL_SPLITS = {"bdd100k": "val", "kitti": "training", "cityscapes": "val"}
+
 FLIP_HELP = "also segment the left-right mirrored image and average the two (test-time flipping, twice the time)"
 SCALES_HELP = (
     "segment at these factors of the model's input size and average the class probabilities (multi-scale "
@@ -94,7 +97,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
     e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
     e.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
-    e.add_argument("--split", default="val", help="split to score (default val)")
+    e.add_argument(
+        "--split", help="split to score (default: val; training for KITTI road, the only split with ground truth)"
+    )
     e.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and overlay pictures into DIR")
@@ -334,7 +339,8 @@ def run_eval(args: argparse.Namespace) -> int:
     _positive("--limit", args.limit)
     _positive("--overlays", args.overlays, 0)
     segmenter = _load_segmenter(args)
-    data = load_road_dataset(args.data, args.format, args.split, segmenter.scheme)
+    split = args.split or EVAL_SPLITS[args.format]
+    data = load_road_dataset(args.data, args.format, split, segmenter.scheme)
     result = evaluate_segmentation(
         segmenter,
         data,

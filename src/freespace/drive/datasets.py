@@ -822,7 +822,8 @@ def load_kitti_road(
     """Find the KITTI road benchmark's images, road (and ego-lane) ground truth and calibration.
 
     Args:
-        root: the folder holding ``training/`` (``data_road``).
+        root: the folder holding ``training/`` (``data_road``), or that ``training`` folder itself (the one
+            holding ``image_2/`` and ``gt_image_2/``).
         split: ``training`` (``train`` is accepted); ``testing`` has no ground truth and is refused.
         scheme: a :class:`LabelScheme`, a built-in name, or a JSON file.
         with_lane: use ``<cat>_lane_<id>.png`` where it exists (``um``): the ego lane becomes ``ego_lane``, the
@@ -836,9 +837,12 @@ def load_kitti_road(
     split = {"train": "training", "test": "testing"}.get(split, split)
     if split != "training":
         raise FreespaceInputError(f"KITTI road split {split!r} has no ground truth; use 'training'", base)
-    images_dir = _require_dir(base / split / "image_2", "KITTI road images (image_2)")
-    gt_dir = _require_dir(base / split / "gt_image_2", "KITTI road ground truth (gt_image_2)")
-    calib_dir = base / split / "calib"
+    folder = base / split
+    if not folder.is_dir() and (base / "image_2").is_dir() and (base / "gt_image_2").is_dir():
+        folder = base  # the split's folder itself was given
+    images_dir = _require_dir(folder / "image_2", "KITTI road images (image_2)")
+    gt_dir = _require_dir(folder / "gt_image_2", "KITTI road ground truth (gt_image_2)")
+    calib_dir = folder / "calib"
     refs: list[SampleRef] = []
     unlabelled: list[str] = []
     for image in sorted(images_dir.glob("*.png")):
