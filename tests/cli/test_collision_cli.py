@@ -153,6 +153,36 @@ def test_predict_json_on_binary_ply_and_depth_png(runs, tmp_path, capsys, model)
     assert rows[0]["probability"] == pytest.approx(rows[1]["probability"], abs=0.01)
 
 
+def test_predict_reads_bare_depth_images_as_the_trained_camera(runs, tmp_path, capsys):
+    """A depth PNG without intrinsics (no flag, no sidecar) is read as the D435 the checkpoint's barn frames came
+    from, at the preset of the image's size; another size, or a model without a data card, is told what to give."""
+    from PIL import Image
+
+    frame = barn_frame(5, collision=True)
+    assert frame.depth.shape == (480, 848)
+    Image.fromarray(frame.depth).save(tmp_path / "bare.png")
+    Image.fromarray(np.full((480, 640), 900, np.uint16)).save(tmp_path / "vga.png")
+    Image.fromarray(np.full((720, 1280), 900, np.uint16)).save(tmp_path / "hd.png")
+    ckpt = str(runs / "cgmnet")
+    capsys.readouterr()
+    assert main(["collision", "predict", "--checkpoint", ckpt, str(tmp_path / "bare.png"), "--json"]) == 0
+    out = capsys.readouterr()
+    (bare,) = json.loads(out.out)
+    assert out.err.count("freespace: note:") == 1 and "d435-848x480" in out.err
+    argv = ["collision", "predict", "--checkpoint", ckpt, str(tmp_path / "bare.png"), "--json"]
+    assert main([*argv, "--intrinsics", "d435-848x480"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out) == [bare] and "note" not in out.err  # the same frame as with the preset named
+    argv = ["collision", "predict", "--checkpoint", ckpt, str(tmp_path / "vga.png"), str(tmp_path / "hd.png")]
+    assert main([*argv, "--json"]) == 2
+    out = capsys.readouterr()
+    assert [r["path"] for r in json.loads(out.out)] == [str(tmp_path / "hd.png")]  # d435-1280x720
+    (line,) = [x for x in out.err.splitlines() if x.startswith("freespace: error:")]
+    assert "vga.png" in line and "640 x 480" in line and "give --intrinsics" in line
+    assert main(["collision", "predict", "--checkpoint", str(runs / "rule"), str(tmp_path / "bare.png")]) == 2
+    assert "a depth image needs intrinsics" in capsys.readouterr().err
+
+
 def test_predict_bad_input(runs, tmp_path, capsys):
     bad = tmp_path / "bad.ply"
     bad.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 9\nproperty float x\nend_header\n")

@@ -136,7 +136,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--checkpoint", required=True, metavar="PATH")
     r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
     add_engine_option(r)
-    add_depth_options(r)
+    add_depth_options(r, "; else the D435 preset of the frames the checkpoint was trained on (barn data)")
     r.set_defaults(run=run_predict)
 
     from freespace.cli.barn import add_scene_options
@@ -275,18 +275,73 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def trained_sensor(info: dict) -> str | None:
+    """The intrinsics preset of the depth camera a checkpoint's training frames came from, or None.
+
+    ``barn generate`` records its D435 model's resolution in the data card (``camera.resolution``, e.g.
+    ``"848x480"``), which training copies into the checkpoint (``metadata.data_card``): "d435-848x480".
+    """
+    from freespace.core.camera import PRESETS
+
+    card = (info.get("metadata") or {}).get("data_card") if isinstance(info, dict) else None
+    camera = card.get("camera") if isinstance(card, dict) else None
+    resolution = camera.get("resolution") if isinstance(camera, dict) else None
+    name = f"d435-{resolution}" if isinstance(resolution, str) else None
+    return name if name in PRESETS else None
+
+
+def same_camera_preset(sensor: str, path: Path) -> str:
+    """The preset of ``sensor``'s camera (``d435-...``) at the size of the depth image ``path``, or ``sensor``
+    itself when none has that size or the size cannot be read (reading the image then says what is wrong)."""
+    from PIL import Image
+
+    from freespace.core.camera import PRESETS
+
+    family = sensor.rsplit("-", 1)[0] + "-"
+    try:
+        with Image.open(path) as image:
+            size = image.size  # (width, height), from the header
+    except Exception:  # not an image PIL reads: the depth reader gives the error
+        return sensor
+    for name, camera in PRESETS.items():
+        if name.startswith(family) and (camera.width, camera.height) == size:
+            return name
+    return sensor
+
+
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
     from freespace.eval.collision import load_collision_model
     from freespace.eval.intrusion import nearest_intrusion
     from freespace.grid import collision_grid_map
-    from freespace.io import read_points
+    from freespace.io import DEPTH_SUFFIXES, intrinsics_sidecar, read_points
 
     model = load_collision_model(args.checkpoint, engine=args.engine)
+    sensor, noted = trained_sensor(model.info), False
     rows, failed = [], 0
     for path in expand_inputs(args.inputs):
         try:
-            cloud = read_points(path, intrinsics=args.intrinsics, depth_encoding=_depth_encoding(args))
+            intrinsics = args.intrinsics
+            if intrinsics is None and sensor and path.suffix.lower() in DEPTH_SUFFIXES and not intrinsics_sidecar(path):
+                intrinsics = same_camera_preset(sensor, path)  # the camera the model's frames came from
+                if not noted:
+                    print(
+                        "freespace: note: depth images without intrinsics are read as frames of the camera this "
+                        f"model was trained on ({sensor}, or its preset of the image's size; --intrinsics to "
+                        "choose)",
+                        file=sys.stderr,
+                    )
+                    noted = True
+            try:
+                cloud = read_points(path, intrinsics=intrinsics, depth_encoding=_depth_encoding(args))
+            except FreespaceInputError as exc:
+                if intrinsics is not None and args.intrinsics is None and "intrinsics are for" in exc.reason:
+                    raise FreespaceInputError(
+                        f"{exc.reason}, the camera this model was trained on ({sensor}), at no resolution of its "
+                        "presets; give --intrinsics",
+                        path,
+                    ) from exc
+                raise
             if cloud.frame == "kitti_velodyne":
                 raise FreespaceInputError("a KITTI LiDAR cloud is not a depth-camera frame of the fence", path)
             x = model.inputs_from_points(cloud.points)

@@ -131,7 +131,9 @@ def folders_with_split(
     return found
 
 
-def add_depth_options(parser: argparse.ArgumentParser) -> None:
+def add_depth_options(parser: argparse.ArgumentParser, default_note: str = "") -> None:
+    """``--intrinsics``, ``--depth-encoding`` and ``--depth-scale``; ``default_note`` extends the intrinsics'
+    default (e.g. what ``collision predict`` falls back to)."""
     from freespace.core.camera import PRESETS
     from freespace.io import DEPTH_ENCODINGS
 
@@ -140,7 +142,7 @@ def add_depth_options(parser: argparse.ArgumentParser) -> None:
         "--intrinsics",
         metavar="NAME|JSON",
         help=f"a preset ({', '.join(PRESETS)}) or a JSON file {{fx, fy, cx, cy[, width, height, depth_scale]}}; "
-        "default: <stem>.json or intrinsics.json beside the image",
+        f"default: <stem>.json or intrinsics.json beside the image{default_note}",
     )
     g.add_argument(
         "--depth-encoding",

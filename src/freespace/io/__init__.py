@@ -112,6 +112,16 @@ def _read_depth_cloud(
     return PointCloud(points=points, fields={"u": u, "v": v}, path=str(p), frame="sensor")
 
 
+def intrinsics_sidecar(path: str | os.PathLike[str]) -> Path | None:
+    """The intrinsics JSON a depth image brings along: ``<stem>.json`` beside it, else ``intrinsics.json`` in its
+    folder; None when neither is there."""
+    p = Path(path)
+    for sidecar in (p.with_suffix(".json"), p.parent / "intrinsics.json"):
+        if sidecar.is_file():
+            return sidecar
+    return None
+
+
 def _resolve_intrinsics(p: Path, intrinsics: PinholeIntrinsics | str | None) -> tuple[PinholeIntrinsics, float | None]:
     if isinstance(intrinsics, PinholeIntrinsics):
         return intrinsics, None
@@ -128,9 +138,9 @@ def _resolve_intrinsics(p: Path, intrinsics: PinholeIntrinsics | str | None) -> 
             f"intrinsics must be PinholeIntrinsics, a preset name or a JSON path, got {type(intrinsics).__name__}",
             p,
         )
-    for sidecar in (p.with_suffix(".json"), p.parent / "intrinsics.json"):
-        if sidecar.is_file():
-            return read_intrinsics_json(sidecar)
+    sidecar = intrinsics_sidecar(p)
+    if sidecar is not None:
+        return read_intrinsics_json(sidecar)
     raise FreespaceInputError(
         f"a depth image needs intrinsics: give a preset such as 'primesense' or a JSON file (--intrinsics, or "
         f"intrinsics= in Python), or put {p.stem}.json or intrinsics.json beside it",
@@ -147,6 +157,7 @@ __all__ = [
     "PointCloud",
     "decode_depth",
     "depth_to_points",
+    "intrinsics_sidecar",
     "is_linear",
     "lzf_compress",
     "lzf_decompress",

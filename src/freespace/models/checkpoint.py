@@ -125,6 +125,8 @@ def _pair_paths(path: PathLike, name: str) -> tuple[Path, Path]:
     elif p.suffix == WEIGHTS_SUFFIX:
         p = p.with_suffix(".json")
     elif p.suffix != ".json":
+        if not p.exists():
+            raise FreespaceInputError("checkpoint not found (a run folder, or its .json / .safetensors file)", p)
         raise FreespaceInputError(f"expected a folder, a .json or a {WEIGHTS_SUFFIX} file, got {p.name!r}", p)
     return p, p.with_suffix(WEIGHTS_SUFFIX)
 
