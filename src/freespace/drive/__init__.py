@@ -41,6 +41,7 @@ from freespace.drive.labels import (
     rasterize_obstacles,
     standing_obstacles,
 )
+from freespace.drive.layouts import LayoutStats, compare_layouts, layout_prior, layout_statistics, read_layouts
 from freespace.drive.metrics import (
     ConditionalConfusion,
     ConfusionMatrix,
@@ -56,6 +57,7 @@ __all__ = [
     "ConditionalConfusion",
     "ConfusionMatrix",
     "LabelScheme",
+    "LayoutStats",
     "Obstacle",
     "RoadDataset",
     "RoadSample",
@@ -65,11 +67,14 @@ __all__ = [
     "binary_drivable_iou",
     "cityscapes_to_classes",
     "colorize",
+    "compare_layouts",
     "concat_road_datasets",
     "conditions",
     "evaluate_by_condition",
     "get_scheme",
     "kitti_to_classes",
+    "layout_prior",
+    "layout_statistics",
     "load_bdd100k",
     "load_cityscapes",
     "load_kitti_road",
@@ -82,6 +87,7 @@ __all__ = [
     "read_kitti_calib",
     "read_label_ids",
     "read_label_rgb",
+    "read_layouts",
     "read_rgb",
     "standing_obstacles",
 ]
