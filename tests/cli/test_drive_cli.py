@@ -351,3 +351,33 @@ def test_generate_writes_a_loadable_data_set_with_obstacles(tmp_path, capsys):
     assert len(load_road_dataset(out, "bdd100k", "val")) == 1
     assert main(["drive", "generate", "--n", "0", "--out", str(out)]) == 2
     assert "--n must be >= 1" in _error_lines(capsys)[0]
+
+
+def test_generate_takes_a_simulator_config(tmp_path, capsys):
+    from freespace.drive import load_road_dataset
+
+    config = tmp_path / "night_truck.toml"
+    config.write_text('camera_height_m = [2.4, 2.6]\nconditions = ["night"]\nwidth = 80\nheight = 48\n')
+    out = tmp_path / "roads"
+    argv = ["drive", "generate", "--n", "2", "--out", str(out), "--seed", "5", "--val-fraction", "0"]
+    assert main([*argv, "--config", str(config), "--width", "96"]) == 0  # --width wins over the file's
+    card = json.loads((out / "card.json").read_text())
+    assert card["config"]["camera_height_m"] == [2.4, 2.6] and card["config"]["conditions"] == ["night"]
+    assert card["config"]["width"] == 96 and card["config"]["p_rain"] == 0.15  # the rest: the defaults
+    frames = load_road_dataset(out, "bdd100k", "train")
+    assert frames[0].image.shape == (48, 96, 3) and all(f.conditions >= {"night"} for f in frames)
+    calib = json.loads(next((out / "calib").rglob("*.json")).read_text())
+    assert 2.4 <= calib["camera_height_m"] <= 2.6
+    capsys.readouterr()
+    for text, needle in (
+        ("camera_hieght_m = [2, 3]\n", "RoadConfig has no fields ['camera_hieght_m']"),
+        ("camera_height_m = [3, 2]\n", "camera_height_m must satisfy"),
+        ("p_rain = 2\n", "p_rain must be a probability"),
+        ("width = [\n", "not valid TOML"),
+    ):
+        config.write_text(text)
+        assert main([*argv, "--config", str(config)]) == 2
+        (line,) = _error_lines(capsys)
+        assert needle in line and str(config) in line
+    assert main([*argv, "--config", str(tmp_path / "cfg.yaml")]) == 2
+    assert "a simulator config is a .toml or .json file" in _error_lines(capsys)[0]

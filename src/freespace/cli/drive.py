@@ -189,30 +189,56 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes rendering frames")
     g.add_argument("--width", type=int, metavar="PX", help="image width (default: the simulator's)")
     g.add_argument("--height", type=int, metavar="PX", help="image height (default: the simulator's)")
+    g.add_argument(
+        "--config",
+        metavar="FILE",
+        help="simulator settings, .toml or .json: RoadConfig fields (camera height, pitch, field of view, lanes, "
+        "condition probabilities...; configs/road/); the rest keep their defaults",
+    )
     g.set_defaults(run=run_generate)
 
 
 # --------------------------------------------------------------------------------------------------- helpers
 
 
-def load_train_config(path: str | Path):
-    """A :class:`SegTrainConfig` from a ``.toml`` or ``.json`` file; errors name the file."""
-    from freespace.train.segmentation import SegTrainConfig
-
+def read_config_file(path: str | Path, what: str) -> dict:
+    """The table of a ``.toml`` or ``.json`` config file; errors name the file and say it is ``what``."""
     p = Path(path)
     if p.suffix.lower() not in (".toml", ".json"):
-        raise FreespaceInputError("a training config is a .toml or .json file", p)
+        raise FreespaceInputError(f"a {what} is a .toml or .json file", p)
     try:
         text = p.read_text(encoding="utf-8")
     except OSError as exc:
-        raise FreespaceInputError(f"cannot read the training config ({exc.strerror or exc})", p) from exc
+        raise FreespaceInputError(f"cannot read the {what} ({exc.strerror or exc})", p) from exc
     except UnicodeDecodeError as exc:
-        raise FreespaceInputError(f"the training config is not UTF-8 text ({exc})", p) from exc
+        raise FreespaceInputError(f"the {what} is not UTF-8 text ({exc})", p) from exc
     try:
         data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
     except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
         raise FreespaceInputError(f"not valid {p.suffix[1:].upper()}: {exc}", p) from exc
-    return SegTrainConfig.from_dict(data, p)
+    if not isinstance(data, dict):
+        raise FreespaceInputError(f"a {what} must hold a table of settings, got {type(data).__name__}", p)
+    return data
+
+
+def load_train_config(path: str | Path):
+    """A :class:`SegTrainConfig` from a ``.toml`` or ``.json`` file; errors name the file."""
+    from freespace.train.segmentation import SegTrainConfig
+
+    return SegTrainConfig.from_dict(read_config_file(path, "training config"), Path(path))
+
+
+def load_road_config(path: str | Path):
+    """A simulator :class:`~freespace.synth.road_scene.RoadConfig` from a ``.toml`` or ``.json`` file of its
+    fields (the others keep the data sets' defaults); errors name the file."""
+    from freespace.synth.road_dataset import DATASET_CONFIG
+    from freespace.synth.road_scene import RoadConfig
+
+    data = read_config_file(path, "simulator config")
+    try:
+        return RoadConfig.from_dict({**DATASET_CONFIG.to_dict(), **data})
+    except (FreespaceInputError, TypeError) as exc:
+        raise FreespaceInputError(str(getattr(exc, "reason", exc)), Path(path)) from exc
 
 
 def _positive(name: str, value: int | None, lo: int = 1) -> None:
@@ -543,7 +569,8 @@ def run_generate(args: argparse.Namespace) -> int:
     from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 
     sizes = {k: v for k, v in (("width", args.width), ("height", args.height)) if v is not None}
-    config = dataclasses.replace(DATASET_CONFIG, **sizes)
+    base = DATASET_CONFIG if args.config is None else load_road_config(args.config)
+    config = dataclasses.replace(base, **sizes)
     kwargs = {"val_fraction": args.val_fraction, "workers": args.workers, "progress": True, "config": config}
     root = generate_road_dataset(Path(args.out), args.n, args.seed, **kwargs)
     print(f"{args.n} road frames (seed {args.seed}) in {root}")
