@@ -1,4 +1,5 @@
-"""Every training config shipped in configs/ loads and names a model that can be built (without training it)."""
+"""Every config shipped in configs/ loads: training configs name a model that can be built (without training it),
+simulator configs are valid RoadConfigs."""
 
 from __future__ import annotations
 
@@ -25,6 +26,13 @@ def test_drive_configs_load(path):
 def test_depth_configs_load(path):
     config = depth_cli.load_train_config(path)
     assert isinstance(config.model, DepthNetConfig) and config.iterations >= 1
+
+
+@pytest.mark.parametrize("path", sorted((CONFIGS / "road").glob("*.toml")), ids=lambda p: p.name)
+def test_simulator_configs_load(path):
+    from freespace.synth.road_scene import RoadConfig
+
+    assert isinstance(drive_cli.load_road_config(path), RoadConfig)
 
 
 def test_the_thesis_backbone_config():

@@ -313,3 +313,37 @@ def test_alternative_labels_follow_what_the_image_shows():
             if b.material == "shoulder":
                 assert b.label == 0, (seed, b)
     assert {"median", "solid", "crossable"} <= seen  # every case was met
+
+
+def _parking_strips(road) -> list:
+    """Asphalt bands 2.1-2.6 m wide outside the lanes: the parking strips."""
+    lanes = [*road.lanes, *road.opposite_lanes]
+    lo, hi = min(a for a, _ in lanes), max(b for _, b in lanes)
+    return [
+        b
+        for b in road.bands
+        if b.material == "asphalt" and 2.1 <= b.d1 - b.d0 <= 2.6 and (b.d0 >= hi - 1e-9 or b.d1 <= lo + 1e-9)
+    ]
+
+
+def test_parking_knobs():
+    """parking_scale 0: no parking strips; p_parking_alternative 0: every strip is background; the default labels
+    the strips beside the ego direction's lanes alternative."""
+    base = dict(**SMALL, scene="city street", vehicle_density=0.0, pedestrian_density=0.0, conditions=())
+    default = [s for seed in range(40) for s in _parking_strips(road_scene(seed, RoadConfig(**base)).road)]
+    right = [s for s in default if s.d0 > 0]
+    assert right and {s.label for s in right} == {2}
+    assert not any(_parking_strips(road_scene(seed, RoadConfig(**base, parking_scale=0.0)).road) for seed in range(40))
+    never = RoadConfig(**base, p_parking_alternative=0.0)
+    strips = [s for seed in range(40) for s in _parking_strips(road_scene(seed, never).road)]
+    assert strips and {s.label for s in strips} == {0}
+    with pytest.raises(FreespaceInputError, match="parking_scale"):
+        RoadConfig(parking_scale=2.0)
+
+
+def test_lead_distance_is_drawn_from_its_range():
+    cfg = RoadConfig(**SMALL, p_lead_vehicle=1.0, lead_distance_m=(60.0, 70.0), vehicle_density=1e-3, conditions=())
+    for seed in range(6):
+        assert 60.0 <= road_scene(seed, cfg).road.lead_s <= 70.0
+    with pytest.raises(FreespaceInputError, match="lead_distance_m"):
+        RoadConfig(lead_distance_m=(1.0, 2.0))

@@ -101,6 +101,7 @@ class RoadConfig:
         p_hood: probability that the car's hood shows at the bottom (BDD100K: most frames).
         vehicle_density, pedestrian_density: multipliers of the numbers of vehicles and pedestrians (0: none).
         p_lead_vehicle: probability of a vehicle ahead in the ego lane.
+        lead_distance_m: how far ahead that vehicle's rear is, metres.
         Which road is ``alternative`` follows what the image shows (BDD100K's annotators mark the lanes one may
         move into): lanes of the ego direction beside the ego lane always; the opposite lanes when the centre
         line may be crossed (dashed, dashed on the ego side of a double line, no centre line, or no markings at
@@ -108,6 +109,10 @@ class RoadConfig:
         asphalt beyond the outer lane) when their side's lanes are alternative. Highway shoulders, the narrow
         asphalt strips at a kerb and everything off the road are background.
         p_intersection: probability of a crossing street (labelled ``alternative``) in city and residential scenes.
+        parking_scale: multiplies the probability of a parking strip on each side of a city street (0.7) or a
+            residential street (0.45); 0: none.
+        p_parking_alternative: probability that a parking strip beside alternative lanes is labelled
+            ``alternative`` (1: always, as the simulator has done; below 1 the rest are background).
         drivable_under_objects: False (BDD100K's convention, and the data sets' default): the drivable map holds
             the visible road only, objects occlude it, and the loader's default ``"standing"`` policy makes each
             object standing on the drivable area an obstacle (class 3). True: the road hidden by vehicles, people
@@ -145,7 +150,10 @@ class RoadConfig:
     vehicle_density: float = 1.0
     pedestrian_density: float = 1.0
     p_lead_vehicle: float = 0.6
+    lead_distance_m: Range = (7.0, 45.0)
     p_intersection: float = 0.15
+    parking_scale: float = 1.0
+    p_parking_alternative: float = 1.0
     drivable_under_objects: bool = False
     ego_stops_at_lead: bool = True
     jpeg_quality: tuple[int, int] = (75, 92)
@@ -176,12 +184,13 @@ class RoadConfig:
         set_(self, "yaw_deg", _range(self.yaw_deg, "RoadConfig.yaw_deg", -20.0, 20.0))
         set_(self, "lateral_offset_m", _range(self.lateral_offset_m, "RoadConfig.lateral_offset_m", -1.5, 1.5))
         set_(self, "lane_width_m", _range(self.lane_width_m, "RoadConfig.lane_width_m", 2.0, 6.0))
+        set_(self, "lead_distance_m", _range(self.lead_distance_m, "RoadConfig.lead_distance_m", 3.0, 200.0))
         set_(self, "lanes_ego_side", _range(self.lanes_ego_side, "RoadConfig.lanes_ego_side", 1, 6, integer=True))
         set_(self, "lanes_other_side", _range(self.lanes_other_side, "RoadConfig.lanes_other_side", 0, 6, integer=True))
         set_(self, "max_curvature", _nonneg(self.max_curvature, "RoadConfig.max_curvature", 0.05))
         for name in (
             "p_straight", "p_night", "p_glare", "p_rain", "p_unmarked", "p_construction", "p_hood",
-            "p_lead_vehicle", "p_intersection",
+            "p_lead_vehicle", "p_intersection", "p_parking_alternative",
         ):  # fmt: skip
             set_(self, name, _prob(getattr(self, name), f"RoadConfig.{name}"))
         w = self.scene_weights
@@ -206,6 +215,7 @@ class RoadConfig:
         set_(self, "vehicle_density", _nonneg(self.vehicle_density, "RoadConfig.vehicle_density", 10.0))
         set_(self, "pedestrian_density", _nonneg(self.pedestrian_density, "RoadConfig.pedestrian_density", 10.0))
         set_(self, "noise", _nonneg(self.noise, "RoadConfig.noise", 10.0))
+        set_(self, "parking_scale", _nonneg(self.parking_scale, "RoadConfig.parking_scale", 1.0 / 0.7))
         for name in ("drivable_under_objects", "ego_stops_at_lead"):
             if not isinstance(getattr(self, name), bool):
                 raise FreespaceInputError(f"RoadConfig.{name} must be True or False, got {getattr(self, name)!r}")
@@ -905,8 +915,12 @@ def _layout(
                 walls.append(Wall(d + sign * 0.6, -0.78, -0.45, "guardrail", 0.0, s_end, gaps))
             band(rng.uniform(2.0, 8.0), _choice(rng, ("grass", "dirt", "gravel"), (0.6, 0.25, 0.15)), BACKGROUND)
             return road_edge, d, parking, sidewalk
-        if rng.random() < (0.7 if scene == "city street" else 0.45):
-            parking = band(rng.uniform(2.1, 2.6), "asphalt", ALTERNATIVE if labelled else BACKGROUND)
+        if rng.random() < (0.7 if scene == "city street" else 0.45) * config.parking_scale:
+            width = rng.uniform(2.1, 2.6)
+            # the draw only when it can say no, so that the default config's frames stay the same bytes
+            if labelled and config.p_parking_alternative < 1.0:
+                labelled = rng.random() < config.p_parking_alternative
+            parking = band(width, "asphalt", ALTERNATIVE if labelled else BACKGROUND)
             if rng.random() < 0.5:
                 marks.append(Marking(parking[0] if sign > 0 else parking[1], line_w, "white"))
         else:
@@ -1149,7 +1163,8 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
     has_lead = density > 0 and rng.random() < config.p_lead_vehicle
     if has_lead:
         d_lead = (ego[0] + ego[1]) / 2.0 + float(rng.normal(0.0, 0.15))
-        add_vehicle(_choice(rng, vehicle_kinds, weights), float(rng.uniform(7.0, 45.0)), d_lead, False, rear=True)
+        kind = _choice(rng, vehicle_kinds, weights)  # before the distance: the draws' order is the frame's bytes
+        add_vehicle(kind, float(rng.uniform(*config.lead_distance_m)), d_lead, False, rear=True)
     # Traffic in every lane.
     spacing = {"highway": 35.0, "city street": 22.0, "residential": 45.0}[scene] / max(density, 1e-6)
     for lanes, oncoming in ((lay.ego_lanes, False), (lay.other_lanes, True)):
