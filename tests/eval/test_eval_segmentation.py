@@ -132,13 +132,8 @@ def test_flip_average_is_recorded(tiny):
         Segmenter(RedIsEgoLane(), data.scheme, flip_average="yes")
 
 
-class LikesHeight8(nn.Module):
+class LikesHeight8(RedIsEgoLane):
     """Logits (B, 2, h, w), the same everywhere: P(class 1) = 0.99 when fed 8 rows, 0.25 otherwise; records sizes."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        self.dummy = nn.Parameter(torch.zeros(1))
-        self.seen: list[tuple[int, int]] = []
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         self.seen.append(tuple(x.shape[-2:]))
