@@ -9,9 +9,9 @@ scores each set's *layout prior* (every cell's most frequent class, the same map
 frames with images (``bdd100k``, 7 frames): the floor a segmenter that reads the image has to clear.
 
 Usage: ``python benchmarks/compare_layouts.py [--sim DIR [--sim-split val]] [--n 200 --seed 77]
-[--real ../shared/data/bdd100k-layouts] [--score ../shared/data/bdd100k] [--json PATH]``. Without ``--sim`` it
-generates ``--n`` frames of ``--seed`` in a temporary folder first (``freespace drive generate``; about a minute
-for 200 on 2 cores). Prints a table; never asserts.
+[--real ../shared/data/bdd100k-layouts] [--score ../shared/data/bdd100k] [--json PATH] [--figure PNG]``.
+Without ``--sim`` it generates ``--n`` frames of ``--seed`` in a temporary folder first (``freespace drive
+generate``; about a minute for 200 on 2 cores). Prints a table; never asserts.
 """
 
 from __future__ import annotations
@@ -78,6 +78,7 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--score", type=Path, default=SHARED / "bdd100k", help="real frames to score the priors on")
     parser.add_argument("--score-split", default="train")
     parser.add_argument("--json", type=Path, help="also write the figures here")
+    parser.add_argument("--figure", type=Path, help="also draw both sets' class frequencies and priors (PNG)")
     args = parser.parse_args(argv)
     try:
         real = layout_statistics(m for _, m in read_layouts(args.real, args.real_split))
@@ -121,6 +122,11 @@ def main(argv: list[str] | None = None) -> int:
     for name, p in priors.items():
         cells = " | ".join(f"{100 * p[k]:.1f} %" for k in ("background", "direct", "alternative", "mean", "binary"))
         print(f"| {name} maps | {cells} |")
+    if args.figure:
+        from freespace.eval.figures import plot_layouts
+
+        plot_layouts({"real": real, "simulated": sim}, args.figure, "drivable maps: real BDD100K and simulated")
+        print(f"figure: {args.figure}")
     if args.json:
         doc = {"real": dr, "simulated": ds, "difference": diff, "priors_on_real_frames": priors}
         with atomic_write(args.json) as tmp_path:

@@ -153,3 +153,41 @@ def plot_depth(
     fig.colorbar(image, ax=ax, label="depth z [m]", shrink=0.9)
     ax.set_title(title or f"depth {w} x {h}, {100.0 * valid.mean():.1f}% valid")
     return _save(fig, path)
+
+
+def plot_layouts(sets: dict[str, object], path: str | os.PathLike[str], title: str = "") -> Path:
+    """Where each set of drivable maps puts the road: one row per set, the share of its maps holding the ego lane
+    and other lanes at each cell (0-1), and its layout prior (each cell's most frequent class).
+
+    Args:
+        sets: name -> :class:`~freespace.drive.layouts.LayoutStats` (all on one grid), e.g. real and simulated.
+        path: PNG file to write (folders are created).
+        title: figure title (optional).
+
+    Returns:
+        The path written.
+    """
+    from freespace.drive.layouts import LayoutStats, layout_prior
+
+    if not isinstance(sets, dict) or not sets or not all(isinstance(s, LayoutStats) for s in sets.values()):
+        raise FreespaceInputError("sets must be a non-empty dict of name -> LayoutStats")
+    grids = {s.frequency.shape for s in sets.values()}
+    if len(grids) != 1:
+        raise FreespaceInputError(f"the sets' grids differ: {sorted(g[1:] for g in grids)}")
+    _check_path(path)
+    fig = Figure(figsize=(12.0, 2.6 * len(sets) + (0.4 if title else 0.0)), layout="constrained")
+    axes = np.atleast_2d(fig.subplots(len(sets), 3))
+    palette = np.array([(40, 40, 40), (220, 50, 50), (50, 90, 220)], np.uint8)  # background, ego, other lanes
+    for row, (name, stats) in zip(axes, sets.items(), strict=True):
+        for ax, (what, layer) in zip(row[:2], (("ego lane", 1), ("other lanes", 2)), strict=True):
+            im = ax.imshow(stats.frequency[layer], cmap="magma", norm=Normalize(0.0, 1.0), interpolation="nearest")
+            ax.set_title(f"{name} ({stats.frames} maps): share of maps with {what}", fontsize=9)
+            fig.colorbar(im, ax=ax, shrink=0.85)
+        row[2].imshow(palette[layout_prior(stats)], interpolation="nearest")
+        row[2].set_title(f"{name}: layout prior (red ego lane, blue other lanes)", fontsize=9)
+        for ax in row:
+            ax.set_xticks([])
+            ax.set_yticks([])
+    if title:
+        fig.suptitle(title)
+    return _save(fig, path)
