@@ -1,4 +1,4 @@
-"""CGM and depth pictures: PNGs that open, of a sensible size, and refused inputs."""
+"""CGM, depth and layout pictures: PNGs that open, of a sensible size, and refused inputs."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ import pytest
 from PIL import Image
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.figures import plot_cgm, plot_depth
+from freespace.eval.figures import plot_cgm, plot_depth, plot_layouts
 from freespace.grid import GridSpec
 
 SPEC = GridSpec()
@@ -86,3 +86,21 @@ def test_plot_depth_refuses_bad_input(tmp_path: Path) -> None:
         plot_depth(np.ones((4, 4), np.uint16), tmp_path / "x.png", depth_scale=0.0)
     with pytest.raises(FreespaceInputError, match="path"):
         plot_depth(np.ones((4, 4)), 3)  # type: ignore[arg-type]
+
+
+def test_layout_figure(tmp_path: Path) -> None:
+    from freespace.drive.layouts import layout_statistics
+
+    road = np.zeros((20, 40), np.uint8)
+    road[10:, 10:30] = 1
+    road[10:, :10] = 2
+    a = layout_statistics([road, np.zeros_like(road)], size=(20, 40))
+    b = layout_statistics([road], size=(20, 40))
+    path = plot_layouts({"real": a, "simulated": b}, tmp_path / "fig" / "layouts.png", "title")
+    image = opened(path)
+    assert image.format == "PNG" and image.size[0] > image.size[1] > 200
+    with pytest.raises(FreespaceInputError, match="grids differ"):
+        plot_layouts({"a": a, "b": layout_statistics([road], size=(10, 20))}, tmp_path / "x.png")
+    with pytest.raises(FreespaceInputError, match="LayoutStats"):
+        plot_layouts({}, tmp_path / "x.png")
+    assert not (tmp_path / "x.png").exists()
