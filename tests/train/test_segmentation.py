@@ -142,6 +142,7 @@ def test_repo_config_file_is_the_built_in_default():
         ({"lr": -1}, "lr must be"),
         ({"hflip": "yes"}, "hflip must be true or false"),
         ({"model": {"output_stride": 4}}, "output_stride"),
+        ({"lovasz_weight": -0.5}, "lovasz_weight must be"),
     ],
 )
 def test_config_errors_name_the_field(data, needle):
@@ -291,6 +292,18 @@ def test_resume_continues_exactly(train_split, tmp_path):
     assert full.history == rest.history == again.history
     other = train_segmentation(train_split, replace(TINY, seed=1), tmp_path / "seed1", log=None)
     assert not torch.equal(other.model.state_dict()["decoder.classifier.weight"], a["decoder.classifier.weight"])
+
+
+def test_lovasz_term_changes_the_step_and_the_history_stays_cross_entropy(train_split, tmp_path):
+    """lovasz_weight > 0 adds the Lovász-softmax term: other weights after the same steps; the logged loss of the
+    first step (the same initial weights and batch) is the same cross-entropy."""
+    plain = train_segmentation(train_split, replace(TINY, iterations=2), tmp_path / "ce", log=None)
+    both = train_segmentation(train_split, replace(TINY, iterations=2, lovasz_weight=1.0), tmp_path / "lv", log=None)
+    assert both.history["loss"][0] == pytest.approx(plain.history["loss"][0], rel=1e-6)
+    a, b = _state(tmp_path / "ce"), _state(tmp_path / "lv")
+    assert not torch.equal(a["decoder.classifier.weight"], b["decoder.classifier.weight"])
+    saved = json.loads((tmp_path / "lv" / "optimizer.json").read_text())
+    assert saved["meta"]["train_config"]["lovasz_weight"] == 1.0
 
 
 def test_resume_of_a_run_saved_before_a_config_field_existed(train_split, tmp_path):

@@ -95,6 +95,7 @@ from freespace.train._common import (
     _size,
     load_resume_state,
 )
+from freespace.train.losses import lovasz_softmax
 
 PathLike = str | os.PathLike[str]
 
@@ -220,6 +221,10 @@ class SegTrainConfig:
         momentum: SGD momentum.
         weight_decay: L2 on convolution weights; None: 4e-5 for MobileNetV2, 1e-4 for ResNet.
         poly_power: exponent of the poly schedule.
+        lovasz_weight: w >= 0: the loss is the cross-entropy plus w times the Lovász-softmax loss of the batch
+            (:func:`freespace.train.losses.lovasz_softmax`, a surrogate of 1 - IoU per class: it weighs the small
+            classes as mIoU does); 0, the default, is cross-entropy alone. The history's ``loss`` stays the
+            cross-entropy either way, so that runs compare.
         amp: mixed precision on CUDA: ``auto`` (bf16 if supported, else fp16), ``bf16``, ``fp16``, ``off``;
             ignored on the CPU (float32).
         freeze_bn: BatchNorm in eval mode (running statistics, not updated); scale and shift still learn.
@@ -249,6 +254,7 @@ class SegTrainConfig:
     momentum: float = 0.9
     weight_decay: float | None = None
     poly_power: float = 0.9
+    lovasz_weight: float = 0.0
     amp: str = "auto"
     freeze_bn: bool = False
     sync_bn: bool = True
@@ -300,6 +306,11 @@ class SegTrainConfig:
             )
         object.__setattr__(
             self, "poly_power", _float(o, "poly_power", self.poly_power, 0.0, math.inf, lo_open=False, hi_open=True)
+        )
+        object.__setattr__(
+            self,
+            "lovasz_weight",
+            _float(o, "lovasz_weight", self.lovasz_weight, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         if self.amp not in AMP_MODES:
             raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
@@ -893,6 +904,8 @@ def train_segmentation(
                 dist.all_reduce(stats)  # global (loss sum, labelled pixels)
             count = float(stats[1].clamp_min(1.0))
             loss = ce_sum / (count / env.world_size)  # DDP averages over ranks: the global mean's gradient
+            if config.lovasz_weight > 0:  # each rank's batch: DDP averages the ranks' gradients
+                loss = loss + config.lovasz_weight * lovasz_softmax(logits, labels, ignore)
             optimizer.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
             scaler.step(optimizer)
