@@ -126,7 +126,9 @@ def _pair_paths(path: PathLike, name: str) -> tuple[Path, Path]:
         p = p.with_suffix(".json")
     elif p.suffix != ".json":
         if not p.exists():
-            raise FreespaceInputError("checkpoint not found (a run folder, or its .json / .safetensors file)", p)
+            raise FreespaceInputError(
+                f"checkpoint not found (expected a folder, a .json or a {WEIGHTS_SUFFIX} file)", p
+            )
         raise FreespaceInputError(f"expected a folder, a .json or a {WEIGHTS_SUFFIX} file, got {p.name!r}", p)
     return p, p.with_suffix(WEIGHTS_SUFFIX)
 
