@@ -291,8 +291,12 @@ def trained_sensor(info: dict) -> str | None:
 
 
 def same_camera_preset(sensor: str, path: Path) -> str:
-    """The preset of ``sensor``'s camera (``d435-...``) at the size of the depth image ``path``, or ``sensor``
-    itself when none has that size or the size cannot be read (reading the image then says what is wrong)."""
+    """The preset of ``sensor``'s camera (``d435-...``) at the size of the depth image ``path``; ``sensor`` itself
+    when the size cannot be read (reading the image then says what is wrong).
+
+    Raises:
+        FreespaceInputError: naming ``path``: no preset of that camera has the image's size.
+    """
     from PIL import Image
 
     from freespace.core.camera import PRESETS
@@ -306,7 +310,12 @@ def same_camera_preset(sensor: str, path: Path) -> str:
     for name, camera in PRESETS.items():
         if name.startswith(family) and (camera.width, camera.height) == size:
             return name
-    return sensor
+    trained = PRESETS[sensor]
+    raise FreespaceInputError(
+        f"depth image is {size[0]} x {size[1]} but the intrinsics are for {trained.width} x {trained.height}, the "
+        f"camera this model was trained on ({sensor}), at no resolution of its presets; give --intrinsics",
+        path,
+    )
 
 
 def run_predict(args: argparse.Namespace) -> int:
@@ -332,16 +341,7 @@ def run_predict(args: argparse.Namespace) -> int:
                         file=sys.stderr,
                     )
                     noted = True
-            try:
-                cloud = read_points(path, intrinsics=intrinsics, depth_encoding=_depth_encoding(args))
-            except FreespaceInputError as exc:
-                if intrinsics is not None and args.intrinsics is None and "intrinsics are for" in exc.reason:
-                    raise FreespaceInputError(
-                        f"{exc.reason}, the camera this model was trained on ({sensor}), at no resolution of its "
-                        "presets; give --intrinsics",
-                        path,
-                    ) from exc
-                raise
+            cloud = read_points(path, intrinsics=intrinsics, depth_encoding=_depth_encoding(args))
             if cloud.frame == "kitti_velodyne":
                 raise FreespaceInputError("a KITTI LiDAR cloud is not a depth-camera frame of the fence", path)
             x = model.inputs_from_points(cloud.points)

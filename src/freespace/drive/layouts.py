@@ -42,13 +42,16 @@ def _check_map(layout: object, what: str) -> np.ndarray:
     return layout
 
 
-def resize_layout(layout: np.ndarray, size: tuple[int, int] = LAYOUT_GRID) -> np.ndarray:
-    """(H, W) uint8 drivable ids -> (h, w), nearest neighbour (no new ids); ``size`` (h, w)."""
-    m = _check_map(layout, "layout")
+def _resize(m: np.ndarray, size: tuple[int, int]) -> np.ndarray:
     h, w = size
     if m.shape == (h, w):
         return m
     return np.asarray(Image.fromarray(m).resize((w, h), Image.Resampling.NEAREST), dtype=np.uint8)
+
+
+def resize_layout(layout: np.ndarray, size: tuple[int, int] = LAYOUT_GRID) -> np.ndarray:
+    """(H, W) uint8 drivable ids -> (h, w), nearest neighbour (no new ids); ``size`` (h, w)."""
+    return _resize(_check_map(layout, "layout"), size)
 
 
 def read_layouts(root: str | os.PathLike[str], split: str = "train") -> Iterator[tuple[Path, np.ndarray]]:
@@ -155,7 +158,7 @@ def layout_statistics(layouts: Iterable[np.ndarray], size: tuple[int, int] = LAY
     row = min(h - 1, int(0.85 * h))
     cols = (np.arange(w) + 0.5) / w - 0.5  # cell centres, fractions of the width from the image's centre
     for i, layout in enumerate(layouts):
-        m = resize_layout(_check_map(layout, f"layout {i}"), size)
+        m = _resize(_check_map(layout, f"layout {i}"), size)
         for c in range(3):
             counts[c] += m == c
         drivable_rows = np.flatnonzero((m > 0).any(axis=1))
