@@ -76,7 +76,15 @@ def test_a_signal_stops_a_generation_cleanly(tmp_path, signum, code, line):
     temporary file, no worker left."""
     out = tmp_path / "barn"
     cmd = [sys.executable, "-m", "freespace", "barn", "generate", "--per-class", "300", "--out", str(out)]
-    proc = subprocess.Popen([*cmd, "--seed", "1", "--workers", "2"], stderr=subprocess.PIPE, text=True)
+    # A shell that starts a command in the background (`cmd &` without job control, as CI scripts may) leaves
+    # SIGINT ignored, and an ignored signal stays ignored across exec: give the command the default disposition,
+    # as a terminal's foreground job has, or it never sees the Ctrl-C this test sends.
+    proc = subprocess.Popen(
+        [*cmd, "--seed", "1", "--workers", "2"],
+        stderr=subprocess.PIPE,
+        text=True,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
+    )
     try:
         end = time.monotonic() + 60
         workers: list[int] = []
