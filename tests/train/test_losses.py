@@ -47,7 +47,7 @@ def test_ignored_pixels_do_not_count_and_the_gradient_flows():
     kept = lovasz_softmax(logits[:, :, 2:].detach(), labels[:, 2:])
     assert float(loss.detach()) == pytest.approx(float(kept), rel=1e-6)
     none = lovasz_softmax(logits, torch.full((2, 5, 6), 255))
-    assert float(none) == 0.0
+    assert float(none.detach()) == 0.0
 
 
 def test_bad_inputs():
