@@ -114,8 +114,9 @@ __attribute__((always_inline)) inline void conv_windows(const float* p00, std::i
 // in_ch real channels, or channel-first (in_ch, rows, cols) when chw; w: [tap][out_p] with tap = (ky, kx, ci)
 // for channel-last input and (ci, ky, kx) for channel-first; out: (rows_out, cols_out, out_p) channel-last,
 // rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2; out_p a multiple of 8 (blocks of 16 channels, then one
-// of 8 where out_p leaves it). live (rows_out, cols_out), or null for all: where it is 0 the output's 4 x 4
-// input window holds only an empty map's values, and the output is empty_out (out_p), that window's result.
+// of 8 where out_p leaves it; on a CPU without AVX-512 blocks of 8 only). live (rows_out, cols_out), or null for
+// all: where it is 0 the output's 4 x 4 input window holds only an empty map's values, and the output is
+// empty_out (out_p), that window's result.
 FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows, std::int64_t cols,
                                    std::int64_t in_ch, std::int64_t in_stride, bool chw, const float* __restrict w,
                                    const float* __restrict bias, std::int64_t out_p, float* __restrict out,
@@ -135,7 +136,12 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
     }
     const std::int64_t px_step = chw ? 1 : in_stride;  // one column to the right
     const std::int64_t row_step = chw ? cols : cols * in_stride;
-    const std::int64_t full = out_p / kLanes * kLanes;
+    // Blocks of 16 channels (one AVX-512 register each) where the CPU has AVX-512, else of 8: as two AVX2
+    // registers, a 16-channel block's eight accumulators take all 16 YMM registers and spill on every tap (on
+    // an AMD EPYC without AVX-512 the conv stages ran 5.5 ms a map against 0.7 on an AVX-512 Xeon). The lanes
+    // are independent, so both give the same bits.
+    const bool wide = __builtin_cpu_supports("avx512f");
+    const std::int64_t full = wide ? out_p / kLanes * kLanes : 0;
     const auto one = [&](std::int64_t py, std::int64_t px) {
         float* o = out + (py * cols_out + px) * out_p;
         if (live != nullptr && !live[py * cols_out + px]) {
@@ -145,7 +151,8 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
         const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
         for (std::int64_t cb = 0; cb < full; cb += kLanes)
             conv_windows<VF, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
-        if (full < out_p) conv_windows<VF8, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
+        for (std::int64_t cb = full; cb < out_p; cb += 8)
+            conv_windows<VF8, 1>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
     };
     for (std::int64_t py = 0; py < rows_out; ++py) {
         std::int64_t px = 0;
@@ -159,7 +166,8 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
             float* o = out + (py * cols_out + px) * out_p;
             for (std::int64_t cb = 0; cb < full; cb += kLanes)
                 conv_windows<VF, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
-            if (full < out_p) conv_windows<VF8, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, full, bias, o);
+            for (std::int64_t cb = full; cb < out_p; cb += 8)
+                conv_windows<VF8, 2>(p00, px_step, row_step, off.data(), taps, w, out_p, cb, bias, o);
         }
         for (; px < cols_out; ++px) one(py, px);
     }
