@@ -238,3 +238,14 @@ def test_training_flushes_subnormals_and_restores_the_setting(tmp_path, monkeypa
     with pytest.raises(RuntimeError, match="boom"):
         train_classifier(_model(), train, test, TrainConfig(epochs=1, batch_size=16), tmp_path / "b", log=None)
     assert not _flushed()  # also after an error
+
+
+def test_training_keeps_freed_memory_unless_turned_off(tmp_path, monkeypatch):
+    """The Python API gets the command line's allocator setting (retain_unless_disabled reads the variable)."""
+    import freespace.core.memory as memory
+
+    calls = []
+    monkeypatch.setattr(memory, "retain_unless_disabled", lambda: calls.append(True) or True)
+    train, test = _data(16, 0), _data(8, 1)
+    train_classifier(_model(), train, test, TrainConfig(epochs=1, batch_size=8, seed=0), tmp_path, log=None)
+    assert calls == [True]

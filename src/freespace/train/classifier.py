@@ -312,7 +312,13 @@ def train_classifier(
     Returns:
         The learning curves of the whole run (resumed epochs included). ``model`` ends with the weights of the
         last checkpoint (with ``config.ema``: the average).
+
+    Keeps freed memory in the process, as the command line does (:func:`freespace.core.memory.
+    retain_unless_disabled`; ``FREESPACE_RETAIN_FREED_MEMORY=0`` leaves the allocator alone): without it each
+    CGMNet step page-faults its few hundred megabytes of fresh tensors in again, and a paper-sized epoch called
+    from Python took 56-60 s against the command's 33-38 s on a 2-core AMD EPYC VM (30 s with it).
     """
+    from freespace.core.memory import retain_unless_disabled
     from freespace.models.checkpoint import (
         load_optimizer_state,
         load_tensors,
@@ -326,6 +332,7 @@ def train_classifier(
     x_test, y_test = test
     if len(x_train) == 0:
         raise FreespaceInputError("the training split is empty")
+    retain_unless_disabled()
     if config.threads:
         torch.set_num_threads(config.threads)
     optimizer = torch.optim.Adam(
