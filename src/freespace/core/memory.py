@@ -10,7 +10,8 @@ its 0.15 s of system time as well (about 5 % of the step).
 
 The trade: the process's resident memory stays at its peak instead of shrinking between steps. The numbers a
 run computes do not change (torch aligns its tensors the same either way). The command line keeps freed memory
-for every command; ``FREESPACE_RETAIN_FREED_MEMORY=0`` turns that off. Elsewhere than glibc (macOS, Windows,
+for every command, and :func:`freespace.train.classifier.train_classifier` for a training run called from Python;
+``FREESPACE_RETAIN_FREED_MEMORY=0`` turns both off. Elsewhere than glibc (macOS, Windows,
 musl) nothing is done.
 """
 
