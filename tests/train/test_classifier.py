@@ -240,8 +240,8 @@ def test_training_flushes_subnormals_and_restores_the_setting(tmp_path, monkeypa
     assert not _flushed()  # also after an error
 
 
-def test_training_keeps_freed_memory_unless_turned_off(tmp_path, monkeypatch):
-    """The Python API gets the command line's allocator setting (retain_unless_disabled reads the variable)."""
+def test_training_asks_to_keep_freed_memory(tmp_path, monkeypatch):
+    """The Python API asks for the command line's allocator setting (the variable is tested in tests/core)."""
     import freespace.core.memory as memory
 
     calls = []
