@@ -21,6 +21,11 @@ each sorted into the first that holds of:
 - **no head**: a false alarm on a frame with no head seen in the label region (feed, floor, cows behind);
 - **other**: the map shows the head clearly on the other side of the line, the model still got it wrong.
 
+For a fence-plane CGMNet the script also prints what the bad planes cost it: its accuracy when each frame whose
+plane is off gets the simulator's true face as its reference instead (floor-like cells still read as behind; the
+other frames keep their fitted planes, which the network learned: the fitted planes sit a few millimetres nearer
+than the true face, so the face on every frame is no oracle).
+
 One row per error with the frame's index, truth, P(collision), protrusion (metadata), the map's reading against
 the true face and against the fitted plane, the plane's error, fence kind, distance
 and hard-case flag. Prints figures, never asserts. Usage:
@@ -34,11 +39,12 @@ import sys
 from collections import Counter
 
 import numpy as np
+import torch
 
 from freespace.core.errors import FreespaceError
 from freespace.eval.collision import load_collision_model
 from freespace.eval.collision_errors import head_reading, true_face_depth
-from freespace.grid.plane import FLOOR_CELLS_SLOPE, fit_fence_plane
+from freespace.grid.plane import FLOOR_BEHIND_M, FLOOR_CELLS_SLOPE, fit_fence_plane, floor_cells
 from freespace.io.barn import load_barn_dataset
 
 CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "at the line", "map misleads", "no head", "other")
@@ -59,6 +65,42 @@ def fitted_planes(cgms: np.ndarray, frames: list, spec: object) -> tuple[np.ndar
     return depth, err
 
 
+def reference_if_true_face(
+    cgms: np.ndarray,
+    plane_depth: np.ndarray,
+    face: np.ndarray,
+    bad: np.ndarray,
+    spec: object,
+    floor_slope: float | None,
+) -> np.ndarray:
+    """(N, 1, H, W) float32 reference depths, metres: the fitted plane's (what a fence-plane CGMNet is given,
+    :func:`freespace.grid.plane.reference_depth`), and the true face ``face`` on the frames where ``bad``
+    (N,) bool, with floor-like cells at their own depth minus ``FLOOR_BEHIND_M`` as the network's reference has
+    them."""
+    out = np.empty((len(cgms), 1, *spec.shape[1:]), dtype=np.float32)
+    for i, cgm in enumerate(cgms):
+        cgm = np.asarray(cgm)
+        ref = (face[i, 0] if bad[i] else plane_depth[i, 0]).astype(np.float64)
+        if bad[i] or plane_depth[i, 0].any():
+            ref = ref.copy()
+            if floor_slope is not None:
+                floor = floor_cells(cgm, spec, floor_slope)
+                ref[floor] = cgm[1].astype(np.float64)[floor] - FLOOR_BEHIND_M
+        out[i, 0] = ref
+    return out
+
+
+def proba_with_reference(net: torch.nn.Module, cgms: np.ndarray, reference: np.ndarray, batch: int = 100) -> np.ndarray:
+    """(N,) P(collision) of a fence-plane CGMNet given (N, 1, H, W) reference depths instead of its own fit."""
+    net.eval()
+    out = []
+    with torch.no_grad():
+        for i in range(0, len(cgms), batch):
+            x = torch.from_numpy(np.asarray(cgms[i : i + batch], dtype=np.float32))
+            out.append(torch.softmax(net(x, torch.from_numpy(reference[i : i + batch])), dim=1)[:, 1].numpy())
+    return np.concatenate(out)
+
+
 def at_edge(frames: list, spec: object, edge_m: float) -> np.ndarray:
     """(N,) bool: the head point lies within ``edge_m`` of the grid's border."""
     out = np.zeros(len(frames), dtype=bool)
@@ -77,7 +119,12 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     parser.add_argument("--data", required=True, help="a data set from `freespace barn generate`")
     parser.add_argument("--checkpoint", nargs="*", default=[], help="collision models whose errors to sort")
-    parser.add_argument("--split", default="test", choices=("test", "train"))
+    parser.add_argument(
+        "--split",
+        default="test",
+        choices=("test", "train", "all"),
+        help="frames to sort (default test; the oracle's threshold always comes from the training split)",
+    )
     parser.add_argument("--window", type=float, default=0.05, help="head window half-width, metres (0.05)")
     parser.add_argument("--tolerance", type=float, default=0.02, help="plane off beyond this, metres (0.02)")
     parser.add_argument("--edge", type=float, default=0.03, help="head point this near the border, metres (0.03)")
@@ -87,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         data = load_barn_dataset(args.data)
-        split = data.test if args.split == "test" else data.train
+        split = data.split(args.split)
         models = [load_collision_model(p) for p in args.checkpoint]
         frames = list(split.frames)
         face, known = true_face_depth(frames, data.spec)
@@ -159,6 +206,16 @@ def main(argv: list[str] | None = None) -> int:
             f"\n{model.kind} ({path}): {100 * right.mean():.1f} %, {len(wrong)} errors; good plane "
             f"{100 * right[good_plane].mean():.1f} %, plane off {100 * right[~good_plane].mean():.1f} %"
         )
+        config = getattr(model.net, "config", None)
+        if model.kind == "cgmnet" and getattr(config, "depth_reference", None) == "fence_plane":
+            bad = ~good_plane & known
+            ref = reference_if_true_face(split.cgm, plane_depth, face, bad, spec, config.floor_slope)
+            right_face = (proba_with_reference(model.net, split.cgm, ref) >= 0.5).astype(int) == labels
+            print(
+                f"with the true face as the reference of the {int(bad.sum())} frames whose plane is off (the rest as "
+                f"fitted): {100 * right_face.mean():.1f} % ({int(right_face.sum())} against {int(right.sum())} of "
+                f"{len(right)}); plane off {100 * right_face[bad].mean():.1f} %"
+            )
         count = Counter(cats)
         print(" · ".join(f"{c}: {count[c]}" for c in CATEGORIES))
         print(

@@ -5,6 +5,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from freespace.cli import main
 from freespace.io import write_ply
@@ -492,3 +493,42 @@ def test_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
     assert main(["collision", "predict", "--checkpoint", str(run), str(tmp_path / "f_depth.png"), "--json"]) == 0
     (row,) = json.loads(capsys.readouterr().out)
     assert row["probability"] == pytest.approx(expected, abs=1e-5)
+
+
+def _load_benchmark(name):
+    import importlib.util
+
+    path = Path(__file__).resolve().parents[2] / "benchmarks" / f"{name}.py"
+    spec = importlib.util.spec_from_file_location(name, path)
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+def test_error_benchmark_prices_the_bad_planes(runs, tiny, capsys):
+    from freespace.eval.collision import load_collision_model
+    from freespace.eval.collision_errors import true_face_depth
+    from freespace.io.barn import load_barn_dataset
+
+    bench = _load_benchmark("collision_errors")
+    data = load_barn_dataset(tiny)
+    split = data.test
+    model = load_collision_model(runs / "cgmnet")
+    planes, _ = bench.fitted_planes(split.cgm, list(split.frames), data.spec)
+    face, known = true_face_depth(list(split.frames), data.spec)
+    slope = model.net.config.floor_slope
+    # No frame swapped: the reference is the network's own fit, to the bit, and so are its probabilities.
+    none = np.zeros(len(split.labels), dtype=bool)
+    ref = bench.reference_if_true_face(split.cgm, planes, face, none, data.spec, slope)
+    own = model.net.side_input(torch.from_numpy(np.asarray(split.cgm, dtype=np.float32))).numpy()
+    assert np.array_equal(ref, own)
+    p = bench.proba_with_reference(model.net, split.cgm, ref, batch=3)
+    assert np.allclose(p, model.predict_proba(model.inputs_from_split(split)), atol=1e-6)
+    # Every frame swapped: the true face, with the floor-like cells still behind.
+    ref = bench.reference_if_true_face(split.cgm, planes, face, known, data.spec, slope)
+    floor = ref[:, 0] != face[:, 0]
+    assert known.all() and floor.any() and not floor.all()
+    assert np.allclose(ref[:, 0][floor], np.asarray(split.cgm)[:, 1][floor] - bench.FLOOR_BEHIND_M, atol=1e-6)
+    assert bench.main(["--data", str(tiny), "--checkpoint", str(runs / "cgmnet"), "--split", "all"]) == 0
+    out = capsys.readouterr().out
+    assert "head-point oracle" in out and "with the true face as the reference of the" in out
