@@ -44,49 +44,49 @@ import torch
 from freespace.core.errors import FreespaceError
 from freespace.eval.collision import load_collision_model
 from freespace.eval.collision_errors import head_reading, true_face_depth
-from freespace.grid.plane import FLOOR_BEHIND_M, FLOOR_CELLS_SLOPE, fit_fence_plane, floor_cells
+from freespace.grid.plane import FLOOR_CELLS_SLOPE, FencePlane, fit_fence_plane, reference_depth
 from freespace.io.barn import load_barn_dataset
 
 CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "at the line", "map misleads", "no head", "other")
 
 
-def fitted_planes(cgms: np.ndarray, frames: list, spec: object) -> tuple[np.ndarray, np.ndarray]:
-    """(N, 1, H, W) float32 depth of the plane fitted to each map (0 for an empty map), metres, and (N,) its
-    error on the optical axis against the true face (NaN: no plane or no truth)."""
+def fitted_planes(cgms: np.ndarray, frames: list, spec: object) -> tuple[np.ndarray, np.ndarray, list]:
+    """(N, 1, H, W) float32 depth of the plane fitted to each map (0 for an empty map), metres, (N,) its error
+    on the optical axis against the true face (NaN: no plane or no truth), and the N planes (None: empty map)."""
     depth = np.zeros((len(cgms), 1, *spec.shape[1:]), dtype=np.float32)
     err = np.full(len(cgms), np.nan)
+    planes = []
     for i, (cgm, frame) in enumerate(zip(cgms, frames, strict=True)):
         plane = fit_fence_plane(cgm, spec)
+        planes.append(plane)
         if plane is None:
             continue
         depth[i, 0] = plane.grid_depth(spec)
         if frame.get("fence_distance_m") is not None:
             err[i] = plane.a - float(frame["fence_distance_m"])
-    return depth, err
+    return depth, err, planes
+
+
+def true_face_plane(frame: dict) -> FencePlane:
+    """The simulator's fence face as a plane, ``z = d + tan(yaw) x + tan(pitch) y`` (as :func:`true_face_depth`)."""
+    return FencePlane(
+        float(frame["fence_distance_m"]),
+        float(np.tan(np.radians(float(frame["yaw_deg"])))),
+        float(np.tan(np.radians(float(frame["pitch_deg"])))),
+        0,
+        0,
+    )
 
 
 def reference_if_true_face(
-    cgms: np.ndarray,
-    plane_depth: np.ndarray,
-    face: np.ndarray,
-    bad: np.ndarray,
-    spec: object,
-    floor_slope: float | None,
+    cgms: np.ndarray, planes: list, frames: list, bad: np.ndarray, spec: object, floor_slope: float | None
 ) -> np.ndarray:
-    """(N, 1, H, W) float32 reference depths, metres: the fitted plane's (what a fence-plane CGMNet is given,
-    :func:`freespace.grid.plane.reference_depth`), and the true face ``face`` on the frames where ``bad``
-    (N,) bool, with floor-like cells at their own depth minus ``FLOOR_BEHIND_M`` as the network's reference has
-    them."""
+    """(N, 1, H, W) float32 reference depths, metres, as a fence-plane CGMNet is given them
+    (:func:`freespace.grid.plane.reference_depth`): of the fitted ``planes``, and of the true face on the frames
+    where ``bad`` (N,) bool (their metadata must hold the face)."""
     out = np.empty((len(cgms), 1, *spec.shape[1:]), dtype=np.float32)
-    for i, cgm in enumerate(cgms):
-        cgm = np.asarray(cgm)
-        ref = (face[i, 0] if bad[i] else plane_depth[i, 0]).astype(np.float64)
-        if bad[i] or plane_depth[i, 0].any():
-            ref = ref.copy()
-            if floor_slope is not None:
-                floor = floor_cells(cgm, spec, floor_slope)
-                ref[floor] = cgm[1].astype(np.float64)[floor] - FLOOR_BEHIND_M
-        out[i, 0] = ref
+    for i, (cgm, plane, frame) in enumerate(zip(cgms, planes, frames, strict=True)):
+        out[i, 0] = reference_depth(np.asarray(cgm), spec, true_face_plane(frame) if bad[i] else plane, floor_slope)
     return out
 
 
@@ -139,10 +139,10 @@ def main(argv: list[str] | None = None) -> int:
         frames = list(split.frames)
         face, known = true_face_depth(frames, data.spec)
         reading = head_reading(split.cgm, face, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
-        plane_depth, plane_err = fitted_planes(split.cgm, frames, data.spec)
+        plane_depth, plane_err, planes = fitted_planes(split.cgm, frames, data.spec)
         seen = head_reading(split.cgm, plane_depth, frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
         train_frames = list(data.train.frames)
-        train_planes, _ = fitted_planes(data.train.cgm, train_frames, data.spec)
+        train_planes, _, _ = fitted_planes(data.train.cgm, train_frames, data.spec)
         train_seen = head_reading(data.train.cgm, train_planes, train_frames, data.spec, args.window, FLOOR_CELLS_SLOPE)
     except FreespaceError as exc:
         print(f"collision_errors: error: {exc}", file=sys.stderr)
@@ -209,7 +209,7 @@ def main(argv: list[str] | None = None) -> int:
         config = getattr(model.net, "config", None)
         if model.kind == "cgmnet" and getattr(config, "depth_reference", None) == "fence_plane":
             bad = ~good_plane & known
-            ref = reference_if_true_face(split.cgm, plane_depth, face, bad, spec, config.floor_slope)
+            ref = reference_if_true_face(split.cgm, planes, frames, bad, spec, config.floor_slope)
             right_face = (proba_with_reference(model.net, split.cgm, ref) >= 0.5).astype(int) == labels
             print(
                 f"with the true face as the reference of the {int(bad.sum())} frames whose plane is off (the rest as "

@@ -508,27 +508,28 @@ def _load_benchmark(name):
 def test_error_benchmark_prices_the_bad_planes(runs, tiny, capsys):
     from freespace.eval.collision import load_collision_model
     from freespace.eval.collision_errors import true_face_depth
+    from freespace.grid.plane import FLOOR_BEHIND_M
     from freespace.io.barn import load_barn_dataset
 
     bench = _load_benchmark("collision_errors")
     data = load_barn_dataset(tiny)
     split = data.test
     model = load_collision_model(runs / "cgmnet")
-    planes, _ = bench.fitted_planes(split.cgm, list(split.frames), data.spec)
+    _, _, planes = bench.fitted_planes(split.cgm, list(split.frames), data.spec)
     face, known = true_face_depth(list(split.frames), data.spec)
     slope = model.net.config.floor_slope
     # No frame swapped: the reference is the network's own fit, to the bit, and so are its probabilities.
     none = np.zeros(len(split.labels), dtype=bool)
-    ref = bench.reference_if_true_face(split.cgm, planes, face, none, data.spec, slope)
+    ref = bench.reference_if_true_face(split.cgm, planes, list(split.frames), none, data.spec, slope)
     own = model.net.side_input(torch.from_numpy(np.asarray(split.cgm, dtype=np.float32))).numpy()
     assert np.array_equal(ref, own)
     p = bench.proba_with_reference(model.net, split.cgm, ref, batch=3)
     assert np.allclose(p, model.predict_proba(model.inputs_from_split(split)), atol=1e-6)
     # Every frame swapped: the true face, with the floor-like cells still behind.
-    ref = bench.reference_if_true_face(split.cgm, planes, face, known, data.spec, slope)
+    ref = bench.reference_if_true_face(split.cgm, planes, list(split.frames), known, data.spec, slope)
     floor = ref[:, 0] != face[:, 0]
     assert known.all() and floor.any() and not floor.all()
-    assert np.allclose(ref[:, 0][floor], np.asarray(split.cgm)[:, 1][floor] - bench.FLOOR_BEHIND_M, atol=1e-6)
+    assert np.allclose(ref[:, 0][floor], np.asarray(split.cgm)[:, 1][floor] - FLOOR_BEHIND_M, atol=1e-6)
     assert bench.main(["--data", str(tiny), "--checkpoint", str(runs / "cgmnet"), "--split", "all"]) == 0
     out = capsys.readouterr().out
     assert "head-point oracle" in out and "with the true face as the reference of the" in out
