@@ -1,4 +1,5 @@
-"""Road data set loaders on tiny files written here: both BDD100K layouts, KITTI road, Cityscapes, bad input."""
+"""Road data set loaders on tiny files written here: both BDD100K layouts, KITTI road, Cityscapes, CamVid, IDD,
+bad input."""
 
 from __future__ import annotations
 
@@ -14,7 +15,9 @@ from freespace.drive.datasets import (
     RoadDataset,
     conditions,
     load_bdd100k,
+    load_camvid,
     load_cityscapes,
+    load_idd,
     load_kitti_road,
     load_road_dataset,
     read_kitti_calib,
@@ -383,6 +386,139 @@ def test_bad_labels_json(bdd2018: Path, text: str, fragments: tuple[str, ...]) -
     path = bdd2018 / "labels" / "bdd100k_labels_images_train.json"
     path.write_text(text)
     _rejects(lambda: load_bdd100k(bdd2018), path, *fragments)
+
+
+# --- CamVid (SegNet tutorial layout) ---
+
+# CamVid ids by hand: sky 0, building 1, road 3, pavement 4, car 8, pedestrian 9, unlabelled 11.
+CAMVID = np.array(
+    [
+        [0, 0, 0, 1, 1, 1],
+        [1, 4, 4, 8, 8, 1],
+        [4, 3, 3, 3, 9, 4],
+        [3, 3, 3, 3, 3, 11],
+    ],
+    dtype=np.uint8,
+)
+# default scheme: road -> road_surface 4, unlabelled -> ignore, the rest -> not_drivable 5
+CAMVID_DEFAULT = np.where(CAMVID == 3, 4, np.where(CAMVID == 11, 255, 5)).astype(np.uint8)
+
+
+@pytest.fixture
+def camvid(tmp_path: Path) -> Path:
+    root = tmp_path / "CamVid"
+    for split, names in (("train", ("0001TP_006690", "Seq05VD_f00000")), ("val", ("0016E5_07959",))):
+        lines = []
+        for i, name in enumerate(names):
+            _save(root / split / f"{name}.png", _photo(i))
+            _save(root / f"{split}annot" / f"{name}.png", CAMVID)
+            lines.append(f"/SegNet/CamVid/{split}/{name}.png /SegNet/CamVid/{split}annot/{name}.png")
+        (root / f"{split}.txt").write_text("\n".join(reversed(lines)) + "\n")  # the list decides the order
+    return root
+
+
+def test_camvid(camvid: Path) -> None:
+    data = load_camvid(camvid)
+    assert data.names == ("Seq05VD_f00000", "0001TP_006690") and data.source == "camvid"
+    assert {r.kind for r in data.refs} == {"camvid"} and data.unlabelled == ()
+    sample = data[1]
+    assert sample.image.shape == (H, W, 3) and sample.labels.shape == (H, W) and sample.labels.dtype == np.uint8
+    np.testing.assert_array_equal(sample.labels, CAMVID_DEFAULT)
+    np.testing.assert_array_equal(sample.source_ids, CAMVID)
+    assert sample.attributes == {"sequence": "0001TP"} and data[0].attributes == {"sequence": "Seq05VD"}
+    assert sample.source == "camvid" and sample.label_path == camvid / "trainannot" / "0001TP_006690.png"
+    binary = load_road_dataset(camvid, "camvid", "val", "binary")
+    np.testing.assert_array_equal(binary[0].labels, np.where(CAMVID == 3, 2, np.where(CAMVID == 11, 255, 0)))
+    # Without the list file every image of the folder is taken, in name order; one without a map is unlabelled.
+    (camvid / "train.txt").unlink()
+    _save(camvid / "train" / "0001TP_006720.png", _photo(5))
+    plain = load_camvid(camvid)
+    assert plain.names == ("0001TP_006690", "Seq05VD_f00000") and plain.unlabelled == ("0001TP_006720",)
+
+
+def test_camvid_rejects(camvid: Path) -> None:
+    listed = camvid / "train.txt"
+    listed.write_text(listed.read_text() + "/SegNet/CamVid/train/0001TP_009999.png /x/trainannot/0001TP_009999.png\n")
+    _rejects(lambda: load_camvid(camvid), listed, "lists 2 files that are missing", "train/0001TP_009999.png")
+    listed.write_text("a.png b.png c.png\n")
+    _rejects(lambda: load_camvid(camvid), listed, "line 1", "two paths")
+    listed.write_text("")
+    _rejects(lambda: load_camvid(camvid), listed, "no labelled CamVid samples")
+    label = _save(camvid / "valannot" / "0016E5_07959.png", np.full((H, W), 12, np.uint8))
+    _rejects(lambda: load_camvid(camvid, "val")[0], label, "values [12] outside 0..11")
+    _save(camvid / "valannot" / "0016E5_07959.png", np.zeros((H + 1, W), np.uint8))
+    _rejects(lambda: load_camvid(camvid, "val")[0], label, "must match")
+    _rejects(lambda: load_camvid(camvid, "test"), camvid / "test", "missing folder")
+    (camvid / "val").rename(camvid / "valimages")
+    _rejects(lambda: load_camvid(camvid, "val"), camvid / "val", "missing folder")
+    (camvid / "trainannot").rename(camvid / "labels")
+    _rejects(lambda: load_camvid(camvid), camvid / "trainannot", "missing folder", "trainannot")
+
+
+# --- IDD ---
+
+# IDD level-1 ids by hand: 0 drivable, 1 non-drivable, 2 living things, 3 vehicles, 6 sky, 255 ignore.
+IDD = np.array(
+    [
+        [6, 6, 6, 6, 6, 6],
+        [1, 3, 3, 2, 1, 1],
+        [0, 0, 3, 0, 0, 1],
+        [0, 0, 0, 0, 255, 255],
+    ],
+    dtype=np.uint8,
+)
+IDD_DEFAULT = np.where(IDD == 0, 4, np.where(IDD == 255, 255, 5)).astype(np.uint8)
+
+
+@pytest.fixture
+def idd_lite(tmp_path: Path) -> Path:
+    lite = tmp_path / "idd-lite" / "idd20k_lite"
+    for split, frames in (("train", (("0", "024541"), ("1", "024541"), ("0", "024703"))), ("test", (("3", "1"),))):
+        for i, (seq, frame) in enumerate(frames):
+            _save(lite / "leftImg8bit" / split / seq / f"{frame}_image.jpg", _photo(i), quality=95)
+            if split != "test":
+                _save(lite / "gtFine" / split / seq / f"{frame}_label.png", IDD)
+    (lite / "leftImg8bit" / "train" / "0" / "notes.txt").write_text("not an image")
+    return lite.parent
+
+
+def test_idd_lite(idd_lite: Path) -> None:
+    data = load_idd(idd_lite)
+    # IDD repeats frame ids across sequences: names carry the sequence.
+    assert data.names == ("0_024541", "0_024703", "1_024541") and data.source == "idd"
+    sample = data[2]
+    assert sample.image.shape == (H, W, 3) and sample.attributes == {"sequence": "1"}
+    np.testing.assert_array_equal(sample.labels, IDD_DEFAULT)
+    np.testing.assert_array_equal(sample.source_ids, IDD)
+    assert load_idd(idd_lite / "idd20k_lite").names == data.names  # the idd20k_lite folder itself
+    assert load_road_dataset(idd_lite, "idd", "train").names == data.names
+    obstacles = load_idd(idd_lite, scheme="drivable_obstacles")[0]
+    np.testing.assert_array_equal(obstacles.labels, np.where(IDD == 0, 3, np.where(IDD == 255, 255, 4)))
+    # The test split has no labels.
+    _rejects(lambda: load_idd(idd_lite, "test"), idd_lite / "idd20k_lite" / "leftImg8bit" / "test", "1 images")
+    _rejects(lambda: load_idd(idd_lite, "val"), idd_lite / "idd20k_lite" / "leftImg8bit" / "val", "missing folder")
+    label = _save(
+        idd_lite / "idd20k_lite" / "gtFine" / "train" / "0" / "024541_label.png", np.full((H, W), 7, np.uint8)
+    )
+    _rejects(lambda: load_idd(idd_lite)[0], label, "values [7] outside 0..6 and 255")
+    _save(label, np.zeros((H, W + 1), np.uint8))
+    _rejects(lambda: load_idd(idd_lite)[0], label, "must match")
+
+
+def test_idd_full_layout(tmp_path: Path) -> None:
+    root = tmp_path / "IDD_Segmentation"
+    _save(root / "leftImg8bit" / "val" / "119" / "903127_leftImg8bit.png", _photo())
+    _save(root / "gtFine" / "val" / "119" / "903127_gtFine_labellevel1Ids.png", IDD)
+    _save(root / "gtFine" / "val" / "119" / "903127_gtFine_labellevel3Ids.png", IDD)  # other levels: not read
+    _save(root / "leftImg8bit" / "val" / "120" / "000001_leftImg8bit.png", _photo(1))  # no level-1 map
+    data = load_idd(root, "val")
+    assert data.names == ("119_903127",) and data.unlabelled == ("120_000001",)
+    np.testing.assert_array_equal(data[0].labels, IDD_DEFAULT)
+
+
+def test_other_formats_have_no_source_ids(camvid: Path, bdd2018: Path) -> None:
+    assert load_bdd100k(bdd2018)[0].source_ids is None
+    assert load_camvid(camvid)[0].source_ids is not None
 
 
 @pytest.mark.shared

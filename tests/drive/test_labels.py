@@ -12,15 +12,21 @@ from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import (
     BDD_2018_COLORS,
     BDD_LATER_COLORS,
+    CAMVID_OBSTACLE_IDS,
     DEFAULT_SCHEME,
+    IDD_LITE_OBSTACLE_IDS,
     SCHEMES,
     LabelScheme,
     Obstacle,
     bdd_color_to_drivable_id,
     bdd_mask_to_drivable_id,
+    camvid_to_classes,
     cityscapes_to_classes,
     colorize,
+    default_camvid_table,
+    default_idd_table,
     get_scheme,
+    idd_to_classes,
     kitti_to_classes,
     merge_bdd,
     overlay,
@@ -300,3 +306,169 @@ def test_real_bdd_maps(shared_data: Path) -> None:
         np.testing.assert_array_equal(stood == 3, masks[0])
         np.testing.assert_array_equal(stood[~masks[0]], ids[~masks[0]])
     assert saw_alternative
+
+
+# --- partial ("set-valued") labels, CamVid and IDD ---
+
+
+def test_partial_ids_of_the_builtin_schemes() -> None:
+    d, b, o = SCHEMES["default"], SCHEMES["binary"], SCHEMES["drivable_obstacles"]
+    assert dict(d.partial) == {"road_surface": (0, 1, 2), "not_drivable": (0, 3)}
+    assert (d.partial_id("road_surface"), d.partial_id("not_drivable"), d.num_labels) == (4, 5, 6)
+    assert dict(b.partial) == {"road_surface": (0, 1)} and b.partial_id("road_surface") == 2
+    assert dict(o.partial) == {"road_surface": (0, 1), "not_drivable": (0, 2)}
+    assert (o.partial_id("road_surface"), o.partial_id("not_drivable")) == (3, 4)
+    with pytest.raises(FreespaceInputError, match="no class 'road_surface'"):
+        d.class_id("road_surface")  # a partial set is not a class
+    with pytest.raises(FreespaceInputError, match="no partial label set 'not_drivable'; partial sets: road_surface"):
+        b.partial_id("not_drivable")
+    with pytest.raises(FreespaceInputError, match="no partial label set 'ego_lane'"):
+        d.partial_id("ego_lane")
+
+
+def test_allowed_matrix_rows() -> None:
+    a = DEFAULT_SCHEME.allowed_matrix()
+    assert a.shape == (256, 4) and a.dtype == np.bool_ and not a.flags.writeable
+    np.testing.assert_array_equal(a[:4], np.eye(4, dtype=bool))  # classes: one-hot
+    np.testing.assert_array_equal(a[4], [True, True, True, False])  # road_surface
+    np.testing.assert_array_equal(a[5], [True, False, False, True])  # not_drivable
+    assert not a[6:].any()  # unused values and the ignore index 255: no supervision
+    b = SCHEMES["binary"].allowed_matrix()
+    np.testing.assert_array_equal(b[:3], [[True, False], [False, True], [True, True]])
+    assert not b[3:].any()
+
+
+def test_drivable_target_lut() -> None:
+    lut = DEFAULT_SCHEME.drivable_target_lut()
+    assert lut.shape == (256,) and lut.dtype == np.uint8 and not lut.flags.writeable
+    # background 0, ego 1, other lanes 1, obstacle 0, road_surface 1, not_drivable 0, the rest not counted
+    assert lut[:6].tolist() == [0, 1, 1, 0, 1, 0] and set(lut[6:].tolist()) == {255}
+    assert SCHEMES["binary"].drivable_target_lut()[:4].tolist() == [0, 1, 1, 255]
+    assert SCHEMES["drivable_obstacles"].drivable_target_lut()[:6].tolist() == [0, 1, 0, 1, 0, 255]
+    # Other sets: all drivable -> 1, none drivable -> 0, mixed under another name -> not counted.
+    data = _base()
+    data["partial"] = {"any_lane": ["ego_lane", "other_lanes"], "maybe": ["background", "ego_lane"]}
+    s = LabelScheme.from_dict(data)
+    assert s.drivable_target_lut()[4:7].tolist() == [1, 255, 255]
+
+
+def test_camvid_and_idd_merges_by_hand() -> None:
+    camvid = np.array([[3, 8, 11], [0, 4, 9]], np.uint8)  # road, car, unlabelled / sky, pavement, pedestrian
+    np.testing.assert_array_equal(camvid_to_classes(camvid), [[4, 5, 255], [5, 5, 5]])
+    np.testing.assert_array_equal(camvid_to_classes(camvid, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
+    np.testing.assert_array_equal(camvid_to_classes(camvid, SCHEMES["drivable_obstacles"]), [[3, 4, 255], [4, 4, 4]])
+    idd = np.array([[0, 1, 255], [2, 3, 6]], np.uint8)  # drivable, non-drivable, ignore / living, vehicle, sky
+    np.testing.assert_array_equal(idd_to_classes(idd), [[4, 5, 255], [5, 5, 5]])
+    np.testing.assert_array_equal(idd_to_classes(idd, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
+    assert camvid_to_classes(camvid).dtype == np.uint8 and idd_to_classes(idd).dtype == np.uint8
+    with pytest.raises(FreespaceInputError, match=r"CamVid label map holds values \[12, 255\] outside 0..11"):
+        camvid_to_classes(np.array([[12, 255, 3]], np.uint8))
+    with pytest.raises(FreespaceInputError, match=r"IDD level-1 label map holds values \[7\] outside 0..6 and 255"):
+        idd_to_classes(np.array([[0, 7]], np.uint8))
+    with pytest.raises(FreespaceInputError, match="must be an"):
+        camvid_to_classes(np.zeros((2, 3), np.int32))
+    assert CAMVID_OBSTACLE_IDS == (8, 9, 10) and IDD_LITE_OBSTACLE_IDS == (2, 3)
+
+
+def test_source_tables_derived_for_json_schemes() -> None:
+    """A scheme without camvid / idd tables gets them from its names; the built-ins' are those defaults."""
+    for s in SCHEMES.values():
+        assert dict(s.camvid) == default_camvid_table(s) and dict(s.idd) == default_idd_table(s)
+        assert "camvid" not in s.to_dict() and "idd" not in s.to_dict()
+    data = _base()
+    del data["partial"]  # an old four-class scheme: road has no lane, cars are obstacles, the rest background
+    old = LabelScheme.from_dict(data)
+    assert old.partial == {} and "partial" not in old.to_dict()
+    camvid = np.array([[3, 8, 11], [0, 4, 9]], np.uint8)
+    np.testing.assert_array_equal(camvid_to_classes(camvid, old), [[255, 3, 255], [0, 0, 3]])
+    one_road = {
+        "classes": ["bg", "road", "thing"],
+        "obstacle": "thing",
+        "bdd_drivable": {"background": 0, "direct": 1, "alternative": 1},
+        "kitti": {"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": "ignore"},
+    }
+    s = LabelScheme.from_dict(one_road)  # one drivable class: CamVid road becomes it
+    np.testing.assert_array_equal(camvid_to_classes(camvid, s), [[1, 2, 255], [0, 0, 2]])
+    np.testing.assert_array_equal(idd_to_classes(np.array([[0, 3, 4, 255]], np.uint8), s), [[1, 2, 0, 255]])
+    # An explicit table wins where it speaks, by names (partial sets too) or ids.
+    s = LabelScheme.from_dict(
+        {**one_road, "partial": {"maybe_road": ["bg", "road"]}, "camvid": {"3": "maybe_road", "4": "ignore"}}
+    )
+    assert s.camvid[3] == 3 and s.camvid[4] == 255 and s.camvid[8] == 2
+    assert s.to_dict()["camvid"] == {str(k): v for k, v in s.camvid.items()}
+
+
+def test_partial_json_round_trip_and_hash(tmp_path: Path) -> None:
+    d = DEFAULT_SCHEME.to_dict()
+    assert d["partial"] == {"road_surface": [0, 1, 2], "not_drivable": [0, 3]}
+    named = {**d, "partial": {"not_drivable": ["obstacle", "background"], "road_surface": [2, "ego_lane", 0]}}
+    swapped = LabelScheme.from_dict(named)  # same sets, the other order: other ids
+    assert swapped.partial_id("not_drivable") == 4 and swapped.partial["not_drivable"] == (0, 3)
+    assert swapped != DEFAULT_SCHEME
+    assert hash(swapped) != hash(DEFAULT_SCHEME)  # the same dict under sort_keys: the order is hashed too
+    swapped.save_json(tmp_path / "s.json")
+    back = LabelScheme.from_json(tmp_path / "s.json")
+    assert back == swapped and back.partial_id("road_surface") == 5
+    # Without partial sets the dict is the one of before: no key added.
+    plain = {k: v for k, v in d.items() if k != "partial"}
+    assert LabelScheme.from_dict(plain).to_dict() == plain
+
+
+def test_colorize_partial_ids() -> None:
+    labels = np.array([[4, 5], [1, 255]], np.uint8)
+    rgb = colorize(labels)
+    assert tuple(rgb[0, 0]) == DEFAULT_SCHEME.palette[1]  # road_surface: ego lane's colour
+    assert tuple(rgb[0, 1]) == DEFAULT_SCHEME.palette[3]  # not_drivable: obstacle's colour
+    assert tuple(rgb[1, 1]) == (128, 128, 128)
+    data = _base()
+    data["partial"] = {"bg_or_bg": [0, 0]}
+    with pytest.raises(FreespaceInputError, match="names a class twice"):
+        LabelScheme.from_dict(data)
+    with pytest.raises(FreespaceInputError, match=r"neither class ids 0..3, partial ids 4..5, nor the ignore"):
+        colorize(np.array([[6]], np.uint8))
+    out = overlay(np.full((2, 2, 3), 100, np.uint8), labels, alpha=1.0)
+    assert tuple(out[0, 0]) == DEFAULT_SCHEME.palette[1] and tuple(out[1, 1]) == (100, 100, 100)
+    grey = LabelScheme.from_dict({**_base(), "partial": {"a": [0, 1], "b": [0, 3]}, "background": 1})
+    assert grey.partial_palette_array.tolist() == [list(DEFAULT_SCHEME.palette[0]), list(DEFAULT_SCHEME.palette[0])]
+
+
+@pytest.mark.parametrize(
+    ("partial", "fragment"),
+    [
+        ({"road_surface": [1]}, "at least 2 class ids"),
+        ({"road_surface": []}, "at least 2 class ids"),
+        ({"road_surface": [0, 7]}, "holds 7, not a class id"),
+        ({"road_surface": [0, "ignore"]}, "unknown class 'ignore'"),
+        ({"road_surface": [0, "lane"]}, "unknown class 'lane'"),
+        ({"road_surface": "0, 1"}, "must be a list"),
+        ({"ego_lane": [0, 1]}, "partial set 'ego_lane' has the name of a class"),
+        ({"ignore": [0, 1]}, "has the name of the ignore index"),
+        ({"": [0, 1]}, "non-empty strings"),
+        ([0, 1], "'partial' must be an object"),
+    ],
+)
+def test_bad_partial_sets_refused(tmp_path: Path, partial, fragment: str) -> None:
+    data = _base()
+    data["partial"] = partial
+    path = tmp_path / "scheme.json"
+    path.write_text(json.dumps(data))
+    with pytest.raises(FreespaceInputError) as info:
+        LabelScheme.from_json(path)
+    assert fragment in str(info.value) and "scheme.json" in str(info.value)
+
+
+def test_bad_source_tables_refused() -> None:
+    with pytest.raises(FreespaceInputError, match=r"need ids 0\.\.5, which must stay below ignore_index 5"):
+        LabelScheme.from_dict({**_base(), "ignore_index": 5})  # 4 classes + 2 sets need ids 0..5
+    with pytest.raises(FreespaceInputError, match=r"camvid id 12 is outside 0\.\.11"):
+        LabelScheme.from_dict({**_base(), "camvid": {"12": 0}})
+    with pytest.raises(FreespaceInputError, match=r"idd id 7 is outside 0\.\.6 or 255"):
+        LabelScheme.from_dict({**_base(), "idd": {"7": 0}})
+    with pytest.raises(FreespaceInputError, match=r"camvid\[3\] is 6, not a class id \(0..3, a partial id \(4..5\)"):
+        LabelScheme.from_dict({**_base(), "camvid": {"3": 6}})
+    with pytest.raises(FreespaceInputError, match="keys must be CamVid ids"):
+        LabelScheme.from_dict({**_base(), "camvid": {"road": 0}})
+    with pytest.raises(FreespaceInputError, match="obstacle: unknown class 'road_surface'"):
+        LabelScheme.from_dict({**_base(), "obstacle": "road_surface"})  # background / obstacle: classes only
+    with pytest.raises(FreespaceInputError, match="obstacle is 4, not a class id"):
+        LabelScheme.from_dict({**_base(), "obstacle": 4})

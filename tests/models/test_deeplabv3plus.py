@@ -24,6 +24,7 @@ TINY = {
     "mobilenetv2": {"backbone": "mobilenetv2", "width": 0.5},
     "resnet": {"backbone": "resnet", "resnet_depth": 18, "resnet_layers": (1, 1, 1, 1)},
     "xception": {"backbone": "xception", "xception_middle_blocks": 1},
+    "efficientnet_lite": {"backbone": "efficientnet_lite"},
 }
 BACKBONE_NAMES = list(TINY)
 HEAD = {"aspp_channels": 32, "decoder_channels": 32, "low_level_channels": 16}

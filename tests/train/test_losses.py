@@ -1,12 +1,14 @@
-"""The Lovász-softmax loss against IoU worked by hand, its gradient, and the ignore index."""
+"""The Lovász-softmax loss against IoU worked by hand, its gradient, and the ignore index; the partial-label loss."""
 
 from __future__ import annotations
+
+import math
 
 import pytest
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.train.losses import lovasz_softmax
+from freespace.train.losses import lovasz_softmax, partial_label_cross_entropy
 
 
 def _one_hot_logits(pred: list[int], classes: int, scale: float = 60.0) -> torch.Tensor:
@@ -55,3 +57,66 @@ def test_bad_inputs():
         lovasz_softmax(torch.zeros(1, 2, 3), torch.zeros(1, 3, dtype=torch.long))
     with pytest.raises(FreespaceInputError, match=r"class ids 0\.\.1"):
         lovasz_softmax(torch.zeros(1, 2, 2, 2), torch.full((1, 2, 2), 5))
+
+
+# --- set-valued (partial) labels ---
+
+
+def _allowed() -> torch.Tensor:
+    """Values 0..3 the classes themselves; 4 "road surface" = {0, 1, 2}; 5 "not road" = {0, 3}; the rest none."""
+    allowed = torch.zeros(256, 4, dtype=torch.bool)
+    allowed[torch.arange(4), torch.arange(4)] = True
+    allowed[4, :3] = True
+    allowed[5, [0, 3]] = True
+    return allowed
+
+
+def test_partial_ce_is_cross_entropy_for_class_labels():
+    torch.manual_seed(0)
+    logits = torch.randn(2, 4, 5, 6)
+    labels = torch.randint(0, 4, (2, 5, 6))
+    labels[0, 0, :3] = 255
+    loss, count = partial_label_cross_entropy(logits, labels, _allowed())
+    ref = torch.nn.functional.cross_entropy(logits, labels, ignore_index=255, reduction="sum")
+    assert torch.allclose(loss, ref, atol=1e-5) and int(count) == 2 * 5 * 6 - 3
+
+
+def test_partial_ce_of_a_set_by_hand():
+    logits = torch.log(torch.tensor([0.1, 0.2, 0.3, 0.4])).view(1, 4, 1, 1)
+    road = partial_label_cross_entropy(logits, torch.full((1, 1, 1), 4), _allowed())[0]
+    not_road = partial_label_cross_entropy(logits, torch.full((1, 1, 1), 5), _allowed())[0]
+    assert abs(float(road) + math.log(0.6)) < 1e-6  # -log(p0 + p1 + p2)
+    assert abs(float(not_road) + math.log(0.5)) < 1e-6  # -log(p0 + p3)
+
+
+def test_partial_ce_ignores_the_lane_split():
+    """A road-surface pixel's loss and gradient do not care how ego and other lanes share the probability."""
+    a = torch.tensor([0.0, 2.0, -1.0, 0.5]).view(1, 4, 1, 1).requires_grad_(True)
+    b = torch.tensor([0.0, -1.0, 2.0, 0.5]).view(1, 4, 1, 1)  # ego and other lanes swapped
+    label = torch.full((1, 1, 1), 4)
+    la = partial_label_cross_entropy(a, label, _allowed())[0]
+    lb = partial_label_cross_entropy(b, label, _allowed())[0]
+    assert torch.allclose(la, lb)
+    la.backward()
+    g = a.grad.view(4)
+    # the gradient moves the set's classes together against the excluded class, never one lane against the other:
+    # d loss / d z_c = p_c - p_c / P(set) for c in the set, so ego and other lanes keep their ratio
+    p = torch.softmax(a.detach().view(4), 0)
+    expected = p - torch.cat([p[:3] / p[:3].sum(), torch.zeros(1)])
+    assert torch.allclose(g, expected, atol=1e-6)
+
+
+def test_partial_ce_unsupervised_values_give_no_loss_and_finite_gradients():
+    logits = torch.randn(1, 4, 2, 2, requires_grad=True)
+    labels = torch.tensor([[[255, 200], [255, 4]]])
+    loss, count = partial_label_cross_entropy(logits, labels, _allowed())
+    loss.backward()
+    assert int(count) == 1 and torch.isfinite(logits.grad).all()
+    assert torch.count_nonzero(logits.grad[0, :, 0, 0]) == 0
+
+
+def test_partial_ce_bad_shapes():
+    with pytest.raises(FreespaceInputError):
+        partial_label_cross_entropy(torch.zeros(1, 4, 2, 2), torch.zeros(1, 3, 2, dtype=torch.long), _allowed())
+    with pytest.raises(FreespaceInputError):
+        partial_label_cross_entropy(torch.zeros(1, 3, 2, 2), torch.zeros(1, 2, 2, dtype=torch.long), _allowed())

@@ -30,7 +30,7 @@ from freespace.cli.options import (
 )
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
-FORMATS = ("bdd100k", "kitti", "cityscapes")
+FORMATS = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")
 #: The choices of ``measure``'s ONNX options (as in :mod:`freespace.eval.onnx_segmenter`, not imported here: the
 #: CLI starts without torch and onnxruntime).
 ONNX_LAYOUTS = ("nchw", "nhwc")
@@ -45,7 +45,7 @@ ONNX_ONLY = (
 
 
 #: ``eval``'s split when none is given, per format: KITTI road has ground truth for ``training`` only.
-EVAL_SPLITS = {"bdd100k": "val", "kitti": "training", "cityscapes": "val"}
+EVAL_SPLITS = {"bdd100k": "val", "kitti": "training", "cityscapes": "val", "camvid": "val", "idd": "val"}
 
 FLIP_HELP = "also segment the left-right mirrored image and average the two (test-time flipping, twice the time)"
 SCALES_HELP = (
@@ -63,10 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
     t.add_argument(
         "--data",
-        required=True,
         nargs="+",
         metavar="DIR",
-        help="the data set's root folder; several (of one format) train on all their frames together",
+        help="the data set's root folder; several (of one format) train on all their frames together "
+        "(required unless the config lists its [[sources]])",
     )
     t.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
     t.add_argument("--split", default="train", help="training split (default train)")
@@ -252,6 +252,11 @@ def _has_split(root: Path, fmt: str, split: str) -> bool:
         return (root / "images" / "100k" / split).is_dir()
     if fmt == "cityscapes":
         return (root / "leftImg8bit" / split).is_dir()
+    if fmt == "camvid":
+        return (root / split).is_dir() and (root / f"{split}annot").is_dir()
+    if fmt == "idd":
+        lite = root / "idd20k_lite" if (root / "idd20k_lite").is_dir() else root
+        return (lite / "gtFine" / split).is_dir()
     return False
 
 
@@ -274,10 +279,65 @@ def _eval_device(args: argparse.Namespace):
 # --------------------------------------------------------------------------------------------------- commands
 
 
+def _load_folders(args: argparse.Namespace, scheme, log):
+    """(train, val or None, metadata) of ``--data`` folders of one ``--format``."""
+    from freespace.drive import concat_road_datasets, load_road_dataset
+
+    roots = [Path(d) for d in args.data]
+    refuse_repeated_folders(roots)
+    train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
+    with_val = (
+        []
+        if args.no_val
+        else folders_with_split(roots, args.val_split, lambda r: _has_split(r, args.format, args.val_split), log)
+    )
+    val = None
+    if with_val:
+        val = concat_road_datasets([load_road_dataset(r, args.format, args.val_split, scheme) for r in with_val])
+    metadata = {
+        "data": {
+            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+            "format": args.format,
+            "split": args.split,
+            "frames": len(train),
+            "val_split": None if val is None else args.val_split,
+            "val_frames": 0 if val is None else len(val),
+        }
+    }
+    return train, val, metadata
+
+
+def _load_sources(config, scheme):
+    """(train sources, val or None, metadata) of a config's ``[[sources]]``."""
+    from freespace.drive import concat_road_datasets, load_road_dataset
+    from freespace.train.segmentation import TrainSource
+
+    train, vals = [], []
+    for spec in config.sources:
+        root = Path(spec.path)
+        if not root.is_dir():
+            raise FreespaceInputError(f"source {spec.name!r}: no such folder", root)
+        train.append(TrainSource(spec.name, load_road_dataset(root, spec.format, spec.split, scheme), spec.weight))
+        if spec.val_split is not None:
+            vals.append(load_road_dataset(root, spec.format, spec.val_split, scheme))
+    val = concat_road_datasets(vals) if vals else None
+    metadata = {
+        "data": {
+            "sources": [
+                {**dataclasses.asdict(spec), "frames": len(src.data)}
+                for spec, src in zip(config.sources, train, strict=True)
+            ],
+            "frames": sum(len(src.data) for src in train),
+            "val_frames": 0 if val is None else len(val),
+        }
+    }
+    return train, val, metadata
+
+
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
-    from freespace.drive import concat_road_datasets, get_scheme, load_road_dataset
+    from freespace.drive import get_scheme
     from freespace.train.segmentation import SegTrainConfig, distributed_env, train_segmentation
 
     config = load_train_config(args.config) if args.config else SegTrainConfig()
@@ -301,30 +361,17 @@ def run_train(args: argparse.Namespace) -> int:
         raise FreespaceInputError("--init checkpoint not found", args.init)
 
     scheme = get_scheme(config.scheme)
-    roots = [Path(d) for d in args.data]
-    refuse_repeated_folders(roots)
-    train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
     env = distributed_env()
     log = _stderr if env.is_main else None
-    with_val = (
-        []
-        if args.no_val
-        else folders_with_split(roots, args.val_split, lambda r: _has_split(r, args.format, args.val_split), log)
-    )
-    val = None
-    if with_val:
-        val = concat_road_datasets([load_road_dataset(r, args.format, args.val_split, scheme) for r in with_val])
-    metadata = {
-        "data": {
-            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
-            "format": args.format,
-            "split": args.split,
-            "frames": len(train),
-            "val_split": None if val is None else args.val_split,
-            "val_frames": 0 if val is None else len(val),
-        },
-        "config_file": args.config,
-    }
+    if config.sources:
+        if args.data:
+            raise FreespaceInputError("the config lists its [[sources]]: leave out --data", args.config)
+        train, val, metadata = _load_sources(config, scheme)
+    else:
+        if not args.data:
+            raise FreespaceInputError("give --data DIR [DIR ...], or a --config that lists [[sources]]")
+        train, val, metadata = _load_folders(args, scheme, log)
+    metadata["config_file"] = args.config
     result = train_segmentation(
         train,
         config,

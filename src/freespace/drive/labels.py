@@ -19,10 +19,24 @@ Source label spaces (the names the tables use):
   ``invalid``.
 * Cityscapes ``gtFine_labelIds``: ids 0..33 (7 road, 24 person, 26 car, ...); ids a table leaves out become the
   scheme's ``background`` class.
+* CamVid, 12-class ids of the SegNet tutorial's ``*annot`` maps: 0 Sky, 1 Building, 2 Pole, 3 Road, 4 Pavement,
+  5 Tree, 6 SignSymbol, 7 Fence, 8 Car, 9 Pedestrian, 10 Bicyclist, 11 Unlabelled (:data:`CAMVID_NAMES`).
+* IDD level-1 ids (IDD-Lite ``*_label.png``; full IDD ``*_gtFine_labellevel1Ids.png``, the same ids): 0 drivable,
+  1 non-drivable, 2 living things, 3 vehicles, 4 roadside objects, 5 far objects, 6 sky, 255 ignore
+  (:data:`IDD_NAMES`).
 
 A source that does not say which lane a road pixel belongs to (Cityscapes, KITTI without a lane file) maps its
 road to the ignore index in the four-class ``default`` scheme: neither lane class would be true. Use ``binary`` or
 ``drivable_obstacles`` to train or evaluate drivable area on such sources.
+
+Partial ("set-valued") labels say what a pixel may be where a source knows less than our classes: CamVid and IDD
+mark road surface, but not whether it is the ego lane, another lane, or road that is not drivable (a parking deck,
+the far side of a divider), nor whether a car stands on the drivable area (an obstacle) or beside it (background).
+A scheme's ``partial`` table names such sets of class ids; their label ids follow the classes
+(``num_classes + i`` for the i-th set) and stay below the ignore index. A loss learns from a partial pixel through
+the sum of the probabilities of the classes it allows (:meth:`LabelScheme.allowed_matrix`); a binary drivable
+evaluation reads them through :meth:`LabelScheme.drivable_target_lut`. The built-in schemes name two sets,
+``road_surface`` (background or any drivable class) and ``not_drivable`` (background or obstacle).
 """
 
 from __future__ import annotations
@@ -76,15 +90,40 @@ CITYSCAPES_OBSTACLE_IDS: tuple[int, ...] = (5, 24, 25, 26, 27, 28, 29, 30, 31, 3
 CITYSCAPES_IGNORE_IDS: tuple[int, ...] = (0, 1, 2, 3, 9, 10)
 CITYSCAPES_ROAD_ID = 7
 
+#: CamVid 12-class ids (SegNet tutorial), in id order; 11 is Unlabelled.
+CAMVID_NAMES: tuple[str, ...] = (
+    "sky", "building", "pole", "road", "pavement", "tree", "sign_symbol", "fence", "car", "pedestrian", "bicyclist",
+    "unlabelled",
+)  # fmt: skip
+CAMVID_MAX_ID = 11
+CAMVID_ROAD_ID = 3
+CAMVID_UNLABELLED_ID = 11
+#: CamVid obstacle ids: Car, Pedestrian, Bicyclist (for an obstacle IoU where the source labels them).
+CAMVID_OBSTACLE_IDS: tuple[int, ...] = (8, 9, 10)
+#: IDD level-1 ids 0..6 in id order (IDD-Lite's labels; the full IDD's ``level1Id`` column of ``anue_labels.py``
+#: has the same ids: road, parking and drivable fallback are 0, the void labels 255).
+IDD_NAMES: tuple[str, ...] = (
+    "drivable", "non_drivable", "living_things", "vehicles", "roadside_objects", "far_objects", "sky",
+)  # fmt: skip
+IDD_MAX_ID = 6
+IDD_DRIVABLE_ID = 0
+IDD_IGNORE_ID = 255
+#: IDD level-1 obstacle ids: living things, vehicles (IDD-Lite and full IDD alike).
+IDD_LITE_OBSTACLE_IDS: tuple[int, ...] = (2, 3)
+
 #: What "ignore" is called where a table may name classes (JSON).
 IGNORE_NAME = "ignore"
+#: Names of the partial label sets the built-in schemes define and the CamVid / IDD defaults look for.
+ROAD_SURFACE = "road_surface"
+NOT_DRIVABLE = "not_drivable"
 
 
 @dataclass(frozen=True)
 class LabelScheme:
     """Our classes and the tables that map every source label space onto them.
 
-    Class ids are the positions in ``classes``; every table value is a class id or ``ignore_index``.
+    Class ids are the positions in ``classes``; partial label ids follow them (``num_classes + i`` for the i-th
+    entry of ``partial``); every source table value is a class id, a partial id or ``ignore_index``.
 
     Attributes:
         name: the scheme's name (``"default"``, ``"binary"``, ... or a user's).
@@ -97,6 +136,13 @@ class LabelScheme:
         bdd_obstacle_categories: BDD100K label categories that are obstacles (case-insensitive).
         kitti: KITTI source name (see :data:`KITTI_SOURCE_NAMES`) -> class.
         cityscapes: Cityscapes labelId (0..33) -> class; ids left out become ``background``.
+        partial: named sets of class ids a pixel may be (partial labels), in id order: each of at least 2 distinct
+            class ids, its name neither a class name nor ``"ignore"``; stored sorted. Empty: no partial labels.
+        camvid: CamVid id (0..11) -> class or partial id; ids left out take the default of
+            :func:`default_camvid_table` (road to ``road_surface``, the rest to ``not_drivable``, 11 ignored, for
+            the built-in schemes).
+        idd: IDD level-1 id (0..6, 255) -> class or partial id; ids left out take the default of
+            :func:`default_idd_table`.
     """
 
     name: str
@@ -109,6 +155,11 @@ class LabelScheme:
     background: int = 0
     ignore_index: int = 255
     bdd_obstacle_categories: tuple[str, ...] = BDD_OBSTACLE_CATEGORIES
+    partial: Mapping[str, tuple[int, ...]] = field(default_factory=dict)
+    camvid: Mapping[int, int] = field(default_factory=dict)
+    idd: Mapping[int, int] = field(default_factory=dict)
+    # The partial sets' order gives their ids; mappings compare equal in any order, so equality needs it too.
+    _partial_order: tuple[str, ...] = field(default=(), init=False, repr=False)
     _hash: int = field(default=0, init=False, repr=False, compare=False)
 
     def __post_init__(self) -> None:
@@ -125,7 +176,18 @@ class LabelScheme:
         object.__setattr__(
             self, "bdd_obstacle_categories", tuple(sorted({c.strip().lower() for c in self.bdd_obstacle_categories}))
         )
-        object.__setattr__(self, "_hash", hash(json.dumps(self.to_dict(), sort_keys=True)))
+        partial = {str(k): tuple(sorted(int(i) for i in v)) for k, v in self.partial.items()}
+        object.__setattr__(self, "partial", MappingProxyType(partial))
+        object.__setattr__(self, "_partial_order", tuple(partial))
+        camvid, idd = default_camvid_table(self), default_idd_table(self)
+        camvid.update({int(k): int(v) for k, v in self.camvid.items()})
+        idd.update({int(k): int(v) for k, v in self.idd.items()})
+        object.__setattr__(self, "camvid", MappingProxyType(dict(sorted(camvid.items()))))
+        object.__setattr__(self, "idd", MappingProxyType(dict(sorted(idd.items()))))
+        key = json.dumps(self.to_dict(), sort_keys=True)
+        if partial:  # sort_keys loses the sets' order, which gives their ids
+            key += json.dumps(list(partial))
+        object.__setattr__(self, "_hash", hash(key))
 
     def __hash__(self) -> int:
         return self._hash
@@ -139,11 +201,16 @@ class LabelScheme:
         """Number of classes (the ignore index excluded)."""
         return len(self.classes)
 
+    @property
+    def num_labels(self) -> int:
+        """Number of label ids below the ignore index in use: the classes, then the partial sets."""
+        return len(self.classes) + len(self.partial)
+
     def class_id(self, name: str) -> int:
         """The id of class ``name``; ``"ignore"`` gives ``ignore_index``.
 
         Raises:
-            FreespaceInputError: no class of that name.
+            FreespaceInputError: no class of that name (partial sets are not classes: see :meth:`partial_id`).
         """
         if name == IGNORE_NAME:
             return self.ignore_index
@@ -153,6 +220,67 @@ class LabelScheme:
             raise FreespaceInputError(
                 f"scheme {self.name!r} has no class {name!r}; classes: {', '.join(self.classes)}"
             ) from None
+
+    def partial_id(self, name: str) -> int:
+        """The label id of partial set ``name``: ``num_classes + `` its position in ``partial``.
+
+        Raises:
+            FreespaceInputError: no partial set of that name.
+        """
+        try:
+            return self.num_classes + self._partial_order.index(name)
+        except ValueError:
+            sets = ", ".join(self._partial_order) or "none"
+            raise FreespaceInputError(
+                f"scheme {self.name!r} has no partial label set {name!r}; partial sets: {sets}"
+            ) from None
+
+    @cached_property
+    def drivable_classes(self) -> tuple[int, ...]:
+        """Class ids that are drivable: every class but ``background`` and ``obstacle``."""
+        return tuple(i for i in range(self.num_classes) if i not in (self.background, self.obstacle))
+
+    def allowed_matrix(self) -> np.ndarray:
+        """Which classes each label value allows, for a loss over partial labels.
+
+        Returns:
+            (256, num_classes) bool, read-only: row v is one-hot for a class id v, the set's classes for a partial
+            id v, and all False (no supervision) for the ignore index and every unused value. A partial-label loss
+            is ``-log(sum(softmax(logits)[allowed[v]]))``.
+        """
+        return self._allowed
+
+    @cached_property
+    def _allowed(self) -> np.ndarray:
+        allowed = np.zeros((256, self.num_classes), dtype=bool)
+        allowed[np.arange(self.num_classes), np.arange(self.num_classes)] = True
+        for i, ids in enumerate(self.partial.values()):
+            allowed[self.num_classes + i, list(ids)] = True
+        allowed.setflags(write=False)
+        return allowed
+
+    def drivable_target_lut(self) -> np.ndarray:
+        """Label value -> binary drivable target, for evaluating drivable area on any source.
+
+        Returns:
+            (256,) uint8, read-only: 1 for a drivable class (:attr:`drivable_classes`), for the partial set named
+            ``road_surface`` and for a partial set of drivable classes only; 0 for ``background``, ``obstacle``
+            and a partial set without a drivable class (``not_drivable``); 255 (not counted) for the ignore index,
+            unused values and a partial set that mixes drivable and other classes under another name.
+        """
+        return self._drivable_target
+
+    @cached_property
+    def _drivable_target(self) -> np.ndarray:
+        lut = np.full(256, 255, dtype=np.uint8)
+        drivable = set(self.drivable_classes)
+        for c in range(self.num_classes):
+            lut[c] = 1 if c in drivable else 0
+        for i, (name, ids) in enumerate(self.partial.items()):
+            n = len(drivable.intersection(ids))
+            lut[self.num_classes + i] = 1 if name == ROAD_SURFACE or n == len(ids) else 0 if n == 0 else 255
+        lut.setflags(write=False)
+        return lut
 
     # --- lookup tables (256 entries, uint8; a source value with no entry maps to UNMAPPED) ---
 
@@ -169,9 +297,29 @@ class LabelScheme:
         return _lut(table)
 
     @cached_property
+    def camvid_lut(self) -> np.ndarray:
+        """(256,) int16: CamVid id -> class or partial id; -1 for values outside 0..11."""
+        return _lut(self.camvid)
+
+    @cached_property
+    def idd_lut(self) -> np.ndarray:
+        """(256,) int16: IDD level-1 id -> class or partial id; -1 for values outside 0..6 and 255."""
+        return _lut(self.idd)
+
+    @cached_property
     def palette_array(self) -> np.ndarray:
         """(num_classes, 3) uint8 RGB colour per class."""
         return np.asarray(self.palette, dtype=np.uint8).reshape(-1, 3)
+
+    @cached_property
+    def partial_palette_array(self) -> np.ndarray:
+        """(len(partial), 3) uint8 RGB colour per partial set: its first class other than ``background``; grey
+        (128, 128, 128) for a set without one."""
+        colours = [
+            next((self.palette[c] for c in ids if c != self.background), (128, 128, 128))
+            for ids in self.partial.values()
+        ]
+        return np.asarray(colours, dtype=np.uint8).reshape(-1, 3)
 
     @cached_property
     def _obstacle_set(self) -> frozenset[str]:
@@ -184,8 +332,12 @@ class LabelScheme:
     # --- JSON ---
 
     def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready dict :meth:`from_dict` reads back to an equal scheme (class ids, not names, as values)."""
-        return {
+        """A JSON-ready dict :meth:`from_dict` reads back to an equal scheme (class ids, not names, as values).
+
+        ``partial`` is left out when empty, ``camvid`` and ``idd`` when they are the defaults the scheme's names
+        give: a scheme of before partial labels keeps its dict (and JSON, and hash) byte for byte.
+        """
+        out: dict[str, Any] = {
             "name": self.name,
             "classes": list(self.classes),
             "palette": [list(rgb) for rgb in self.palette],
@@ -197,15 +349,24 @@ class LabelScheme:
             "kitti": dict(self.kitti),
             "cityscapes": {str(k): v for k, v in self.cityscapes.items()},
         }
+        if self.partial:
+            out["partial"] = {k: list(v) for k, v in self.partial.items()}
+        if dict(self.camvid) != default_camvid_table(self):
+            out["camvid"] = {str(k): v for k, v in self.camvid.items()}
+        if dict(self.idd) != default_idd_table(self):
+            out["idd"] = {str(k): v for k, v in self.idd.items()}
+        return out
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> LabelScheme:
         """Build a scheme from a dict like :meth:`to_dict`'s.
 
         Table values and ``background`` / ``obstacle`` may be class ids or class names (``"ignore"`` for the
-        ignore index). ``palette`` defaults to a grey ramp, ``bdd_obstacle_categories`` to
-        :data:`BDD_OBSTACLE_CATEGORIES`, ``cityscapes`` to ``{}`` (all background), ``ignore_index`` to 255,
-        ``background`` to 0.
+        ignore index); source table values may also name partial sets. ``partial`` maps set names to lists of
+        class ids or names. ``palette`` defaults to a grey ramp, ``bdd_obstacle_categories`` to
+        :data:`BDD_OBSTACLE_CATEGORIES`, ``cityscapes`` to ``{}`` (all background), ``partial`` to ``{}`` (none),
+        ``camvid`` and ``idd`` to ``{}`` (the defaults of :func:`default_camvid_table` and
+        :func:`default_idd_table`), ``ignore_index`` to 255, ``background`` to 0.
 
         Raises:
             FreespaceInputError: naming ``path`` when given: unknown keys, missing keys, wrong types, unknown
@@ -215,7 +376,7 @@ class LabelScheme:
             raise FreespaceInputError(f"a label scheme must be a JSON object, got {type(data).__name__}", path)
         known = {
             "name", "classes", "palette", "ignore_index", "background", "obstacle", "bdd_drivable",
-            "bdd_obstacle_categories", "kitti", "cityscapes",
+            "bdd_obstacle_categories", "kitti", "cityscapes", "partial", "camvid", "idd",
         }  # fmt: skip
         unknown = sorted(set(data) - known)
         if unknown:
@@ -233,15 +394,24 @@ class LabelScheme:
             if isinstance(ignore_index, bool) or not isinstance(ignore_index, int):
                 raise FreespaceInputError(f"'ignore_index' must be an integer, got {ignore_index!r}")
 
-            def resolve(value: object, where: str) -> int:
+            raw_partial = data.get("partial", {})
+            if not isinstance(raw_partial, Mapping):
+                raise FreespaceInputError(f"'partial' must be an object (set name -> class list), got {raw_partial!r}")
+            partial_names = [str(k) for k in raw_partial]
+
+            def resolve(value: object, where: str, *, ignore: bool = True, sets: bool = False) -> int:
                 if isinstance(value, str):
-                    if value == IGNORE_NAME:
+                    if ignore and value == IGNORE_NAME:
                         return ignore_index
-                    if value not in classes:
-                        raise FreespaceInputError(
-                            f"{where}: unknown class {value!r}; classes: {', '.join(classes)} (or 'ignore')"
-                        )
-                    return list(classes).index(value)
+                    if value in classes:
+                        return list(classes).index(value)
+                    if sets and value in partial_names:
+                        return len(classes) + partial_names.index(value)
+                    known = ", ".join(classes)
+                    if sets and partial_names:
+                        known += f"; partial sets: {', '.join(partial_names)}"
+                    extra = " (or 'ignore')" if ignore else ""
+                    raise FreespaceInputError(f"{where}: unknown class {value!r}; classes: {known}{extra}")
                 if isinstance(value, bool) or not isinstance(value, int):
                     raise FreespaceInputError(f"{where}: expected a class id or name, got {value!r}")
                 return value
@@ -250,16 +420,27 @@ class LabelScheme:
                 raw = data.get(key, {})
                 if not isinstance(raw, Mapping):
                     raise FreespaceInputError(f"{key!r} must be an object (source label -> class), got {raw!r}")
-                return {str(k): resolve(v, f"{key}[{k!r}]") for k, v in raw.items()}
+                return {str(k): resolve(v, f"{key}[{k!r}]", sets=True) for k, v in raw.items()}
 
-            cityscapes: dict[int, int] = {}
-            for key, value in table("cityscapes").items():
-                try:
-                    cityscapes[int(key)] = value
-                except ValueError:
+            def id_table(key: str, valid: str) -> dict[int, int]:
+                out: dict[int, int] = {}
+                for k, value in table(key).items():
+                    try:
+                        out[int(k)] = value
+                    except ValueError:
+                        raise FreespaceInputError(f"{key}: keys must be {valid}, got {k!r}") from None
+                return out
+
+            partial: dict[str, tuple[int, ...]] = {}
+            for set_name, members in raw_partial.items():
+                if not isinstance(members, list | tuple):
                     raise FreespaceInputError(
-                        f"cityscapes: keys must be labelIds 0..{CITYSCAPES_MAX_ID}, got {key!r}"
-                    ) from None
+                        f"partial[{set_name!r}] must be a list of class ids or names, got {members!r}"
+                    )
+                partial[str(set_name)] = tuple(resolve(m, f"partial[{set_name!r}]", ignore=False) for m in members)
+            cityscapes = id_table("cityscapes", f"labelIds 0..{CITYSCAPES_MAX_ID}")
+            camvid = id_table("camvid", f"CamVid ids 0..{CAMVID_MAX_ID}")
+            idd = id_table("idd", f"IDD level-1 ids 0..{IDD_MAX_ID} or {IDD_IGNORE_ID}")
             categories = data.get("bdd_obstacle_categories", BDD_OBSTACLE_CATEGORIES)
             if not isinstance(categories, list | tuple) or not all(isinstance(c, str) for c in categories):
                 raise FreespaceInputError(f"'bdd_obstacle_categories' must be a list of names, got {categories!r}")
@@ -281,6 +462,9 @@ class LabelScheme:
                 bdd_obstacle_categories=tuple(categories),
                 kitti=table("kitti"),
                 cityscapes=cityscapes,
+                partial=partial,
+                camvid=camvid,
+                idd=idd,
             )
         except FreespaceInputError as exc:
             if path is None:
@@ -348,30 +532,74 @@ def _validate(s: LabelScheme) -> None:
         if not isinstance(rgb, tuple | list) or len(rgb) != 3 or not all(_is_int(c) and 0 <= c <= 255 for c in rgb):
             raise FreespaceInputError(f"{where}: palette[{i}] must be 3 integers in 0..255, got {rgb!r}")
 
-    def check_id(value: object, what: str, allow_ignore: bool = True) -> None:
-        ok = _is_int(value) and (0 <= value < len(classes) or (allow_ignore and value == s.ignore_index))
+    n_partial = _validate_partial(s, classes, where)
+
+    def check_id(value: object, what: str, allow_ignore: bool = True, allow_partial: bool = False) -> None:
+        top = len(classes) + (n_partial if allow_partial else 0)
+        ok = _is_int(value) and (0 <= value < top or (allow_ignore and value == s.ignore_index))
         if not ok:
-            extra = f" or the ignore index {s.ignore_index}" if allow_ignore else ""
+            extra = f", a partial id ({len(classes)}..{top - 1})" if allow_partial and n_partial else ""
+            extra += f" or the ignore index {s.ignore_index}" if allow_ignore else ""
             raise FreespaceInputError(f"{where}: {what} is {value!r}, not a class id (0..{len(classes) - 1}{extra})")
 
     check_id(s.background, "background", allow_ignore=False)
     check_id(s.obstacle, "obstacle")
     _check_table(s.bdd_drivable, BDD_DRIVABLE_NAMES, "bdd_drivable", where)
     for k, v in s.bdd_drivable.items():
-        check_id(v, f"bdd_drivable[{k!r}]")
+        check_id(v, f"bdd_drivable[{k!r}]", allow_partial=True)
     _check_table(s.kitti, KITTI_SOURCE_NAMES, "kitti", where)
     for k, v in s.kitti.items():
-        check_id(v, f"kitti[{k!r}]")
-    if not isinstance(s.cityscapes, Mapping):
-        raise FreespaceInputError(f"{where}: cityscapes must be a mapping labelId -> class id")
-    for k, v in s.cityscapes.items():
-        if not _is_int(k) or not 0 <= k <= CITYSCAPES_MAX_ID:
-            raise FreespaceInputError(f"{where}: cityscapes labelId {k!r} is outside 0..{CITYSCAPES_MAX_ID}")
-        check_id(v, f"cityscapes[{k}]")
+        check_id(v, f"kitti[{k!r}]", allow_partial=True)
+    sources = (
+        ("cityscapes", s.cityscapes, range(CITYSCAPES_MAX_ID + 1), f"0..{CITYSCAPES_MAX_ID}"),
+        ("camvid", s.camvid, range(CAMVID_MAX_ID + 1), f"0..{CAMVID_MAX_ID}"),
+        ("idd", s.idd, (*range(IDD_MAX_ID + 1), IDD_IGNORE_ID), f"0..{IDD_MAX_ID} or {IDD_IGNORE_ID}"),
+    )
+    for key, table, valid, text in sources:
+        if not isinstance(table, Mapping):
+            raise FreespaceInputError(f"{where}: {key} must be a mapping source id -> class id")
+        label = "labelId" if key == "cityscapes" else "id"
+        for k, v in table.items():
+            if not _is_int(k) or k not in valid:
+                raise FreespaceInputError(f"{where}: {key} {label} {k!r} is outside {text}")
+            check_id(v, f"{key}[{k}]", allow_partial=True)
     if isinstance(s.bdd_obstacle_categories, str) or not all(
         isinstance(c, str) and c.strip() for c in s.bdd_obstacle_categories
     ):
         raise FreespaceInputError(f"{where}: bdd_obstacle_categories must be a sequence of non-empty names")
+
+
+def _validate_partial(s: LabelScheme, classes: tuple[str, ...], where: str) -> int:
+    """Check ``s.partial`` (sets of at least 2 distinct class ids, fresh names, ids below the ignore index)."""
+    if not isinstance(s.partial, Mapping):
+        raise FreespaceInputError(f"{where}: partial must be a mapping set name -> class ids")
+    for name, ids in s.partial.items():
+        if not isinstance(name, str) or not name.strip():
+            raise FreespaceInputError(f"{where}: partial set names must be non-empty strings, got {name!r}")
+        if name == IGNORE_NAME or name in classes:
+            what = "the ignore index" if name == IGNORE_NAME else "a class"
+            raise FreespaceInputError(f"{where}: partial set {name!r} has the name of {what}")
+        if isinstance(ids, str) or not isinstance(ids, Iterable):
+            raise FreespaceInputError(f"{where}: partial[{name!r}] must be a sequence of class ids, got {ids!r}")
+        ids = tuple(ids)
+        for i in ids:
+            if not _is_int(i) or not 0 <= i < len(classes):
+                raise FreespaceInputError(
+                    f"{where}: partial[{name!r}] holds {i!r}, not a class id (0..{len(classes) - 1})"
+                )
+        if len(set(ids)) != len(ids):
+            raise FreespaceInputError(f"{where}: partial[{name!r}] names a class twice: {list(ids)}")
+        if len(ids) < 2:
+            raise FreespaceInputError(
+                f"{where}: partial[{name!r}] must hold at least 2 class ids, got {list(ids)} (one class is a class)"
+            )
+    top = len(classes) + len(s.partial)
+    if top > s.ignore_index:
+        raise FreespaceInputError(
+            f"{where}: {len(classes)} classes and {len(s.partial)} partial sets need ids 0..{top - 1}, which must "
+            f"stay below ignore_index {s.ignore_index}"
+        )
+    return len(s.partial)
 
 
 def _check_table(table: object, names: tuple[str, ...], key: str, where: str) -> None:
@@ -393,6 +621,68 @@ def _lut(table: Mapping[int, int]) -> np.ndarray:
     return lut
 
 
+def _road_targets(scheme: LabelScheme) -> tuple[int, int, int]:
+    """(road, obstacle, rest) label ids a source that marks only road surface gets by default.
+
+    road: the ``road_surface`` partial set if there is one, else the only drivable class, else (several drivable
+    classes: the lane is unknown; or none) the ignore index. obstacle: ``not_drivable`` if there is one, else
+    ``obstacle``. rest: ``not_drivable`` if there is one, else ``background``.
+    """
+    names = tuple(scheme.partial)
+    drivable = tuple(i for i in range(len(scheme.classes)) if i not in (scheme.background, scheme.obstacle))
+    if ROAD_SURFACE in names:
+        road = len(scheme.classes) + names.index(ROAD_SURFACE)
+    else:
+        road = drivable[0] if len(drivable) == 1 else scheme.ignore_index
+    if NOT_DRIVABLE in names:
+        obstacle = rest = len(scheme.classes) + names.index(NOT_DRIVABLE)
+    else:
+        obstacle, rest = scheme.obstacle, scheme.background
+    return road, obstacle, rest
+
+
+def _camvid_table(road: int, obstacle: int, rest: int, ignore: int) -> dict[int, int]:
+    table = dict.fromkeys(range(CAMVID_MAX_ID + 1), rest)
+    table.update(dict.fromkeys(CAMVID_OBSTACLE_IDS, obstacle))
+    table[CAMVID_ROAD_ID] = road
+    table[CAMVID_UNLABELLED_ID] = ignore
+    return table
+
+
+def _idd_table(road: int, obstacle: int, rest: int, ignore: int) -> dict[int, int]:
+    table = dict.fromkeys(range(IDD_MAX_ID + 1), rest)
+    table.update(dict.fromkeys(IDD_LITE_OBSTACLE_IDS, obstacle))
+    table[IDD_DRIVABLE_ID] = road
+    table[IDD_IGNORE_ID] = ignore
+    return table
+
+
+def default_camvid_table(scheme: LabelScheme) -> dict[int, int]:
+    """The CamVid table a scheme gets for the ids its ``camvid`` leaves out, from its classes and partial sets.
+
+    3 Road -> ``road_surface`` (a partial set, if the scheme names one; else its only drivable class; else
+    ignore); 8 Car, 9 Pedestrian, 10 Bicyclist -> ``not_drivable`` (else the ``obstacle`` class); every other id
+    -> ``not_drivable`` (else ``background``); 11 Unlabelled -> the ignore index.
+
+    Returns:
+        CamVid id (0..11) -> label id.
+    """
+    return _camvid_table(*_road_targets(scheme), scheme.ignore_index)
+
+
+def default_idd_table(scheme: LabelScheme) -> dict[int, int]:
+    """The IDD level-1 table a scheme gets for the ids its ``idd`` leaves out (as :func:`default_camvid_table`).
+
+    0 drivable -> ``road_surface``; 2 living things, 3 vehicles -> ``not_drivable`` (else ``obstacle``); 1, 4, 5, 6
+    -> ``not_drivable`` (else ``background``); 255 -> the ignore index. Only the drivable id 0 and the ignore id
+    255 matter to the built-in schemes, whose obstacles and rest are one ``not_drivable`` set.
+
+    Returns:
+        IDD level-1 id (0..6, 255) -> label id.
+    """
+    return _idd_table(*_road_targets(scheme), scheme.ignore_index)
+
+
 # --- built-in schemes ---
 
 
@@ -408,6 +698,9 @@ _BLACK, _GREEN, _BLUE, _ORANGE = (0, 0, 0), (0, 200, 83), (41, 121, 255), (255, 
 
 def _builtin() -> dict[str, LabelScheme]:
     ign = 255
+    # CamVid and IDD mark road surface only: road_surface (4) may be background (road that is not drivable) or
+    # either lane; everything else, cars included (on the road or beside it), not_drivable (5): background or
+    # obstacle.
     default = LabelScheme(
         name="default",
         classes=("background", "ego_lane", "other_lanes", "obstacle"),
@@ -416,7 +709,11 @@ def _builtin() -> dict[str, LabelScheme]:
         kitti={"not_road": 0, "road": ign, "ego_lane": 1, "other_road": 2, "invalid": ign},
         cityscapes=_cityscapes_table(road=ign, obstacle=3, ignore=ign),
         obstacle=3,
+        partial={ROAD_SURFACE: (0, 1, 2), NOT_DRIVABLE: (0, 3)},
+        camvid=_camvid_table(road=4, obstacle=5, rest=5, ignore=ign),
+        idd=_idd_table(road=4, obstacle=5, rest=5, ignore=ign),
     )
+    # binary: not drivable is background, a class; obstacles are cut out to background too.
     binary = LabelScheme(
         name="binary",
         classes=("background", "drivable"),
@@ -425,6 +722,9 @@ def _builtin() -> dict[str, LabelScheme]:
         kitti={"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": ign},
         cityscapes=_cityscapes_table(road=1, obstacle=0, ignore=ign),
         obstacle=0,
+        partial={ROAD_SURFACE: (0, 1)},
+        camvid=_camvid_table(road=2, obstacle=0, rest=0, ignore=ign),
+        idd=_idd_table(road=2, obstacle=0, rest=0, ignore=ign),
     )
     drivable_obstacles = LabelScheme(
         name="drivable_obstacles",
@@ -434,13 +734,18 @@ def _builtin() -> dict[str, LabelScheme]:
         kitti={"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": ign},
         cityscapes=_cityscapes_table(road=1, obstacle=2, ignore=ign),
         obstacle=2,
+        partial={ROAD_SURFACE: (0, 1), NOT_DRIVABLE: (0, 2)},
+        camvid=_camvid_table(road=3, obstacle=4, rest=4, ignore=ign),
+        idd=_idd_table(road=3, obstacle=4, rest=4, ignore=ign),
     )
     return {s.name: s for s in (default, binary, drivable_obstacles)}
 
 
-#: Built-in schemes by name (read-only): ``default`` (background, ego_lane, other_lanes, obstacle), ``binary``
-#: (background, drivable = direct + alternative; obstacles cut out to background), ``drivable_obstacles``
-#: (background, drivable, obstacle).
+#: Built-in schemes by name (read-only): ``default`` (background, ego_lane, other_lanes, obstacle; partial sets
+#: 4 road_surface = {background, ego_lane, other_lanes}, 5 not_drivable = {background, obstacle}), ``binary``
+#: (background, drivable = direct + alternative; obstacles cut out to background; 2 road_surface = {background,
+#: drivable}), ``drivable_obstacles`` (background, drivable, obstacle; 3 road_surface = {background, drivable},
+#: 4 not_drivable = {background, obstacle}).
 SCHEMES: Mapping[str, LabelScheme] = MappingProxyType(_builtin())
 DEFAULT_SCHEME = SCHEMES["default"]
 
@@ -728,13 +1033,50 @@ def cityscapes_to_classes(label_ids: np.ndarray, scheme: LabelScheme = DEFAULT_S
     return _apply_lut(label_ids, scheme.cityscapes_lut, "Cityscapes labelIds map", f"0..{CITYSCAPES_MAX_ID}")
 
 
+def camvid_to_classes(ids: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME) -> np.ndarray:
+    """Map a CamVid 12-class id map (SegNet tutorial ``*annot``) to the scheme's class and partial ids.
+
+    Args:
+        ids: (H, W) uint8 CamVid ids 0..11 (:data:`CAMVID_NAMES`; 11 Unlabelled).
+        scheme: the label scheme (``camvid`` table; built-in: 3 Road -> ``road_surface``, 11 -> ignore, the rest
+            -> ``not_drivable``).
+
+    Returns:
+        (H, W) uint8 class ids, partial ids or the ignore index.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, or ids above 11.
+    """
+    _check_map(ids, "CamVid label map")
+    return _apply_lut(ids, scheme.camvid_lut, "CamVid label map", f"0..{CAMVID_MAX_ID}")
+
+
+def idd_to_classes(ids: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME) -> np.ndarray:
+    """Map an IDD level-1 id map (IDD-Lite ``*_label.png``, IDD ``*_gtFine_labellevel1Ids.png``) to the scheme.
+
+    Args:
+        ids: (H, W) uint8 level-1 ids 0..6 (:data:`IDD_NAMES`) or 255 (ignore).
+        scheme: the label scheme (``idd`` table; built-in: 0 drivable -> ``road_surface``, 255 -> ignore, the rest
+            -> ``not_drivable``).
+
+    Returns:
+        (H, W) uint8 class ids, partial ids or the ignore index.
+
+    Raises:
+        FreespaceInputError: wrong shape or dtype, or ids other than 0..6 and 255.
+    """
+    _check_map(ids, "IDD level-1 label map")
+    return _apply_lut(ids, scheme.idd_lut, "IDD level-1 label map", f"0..{IDD_MAX_ID} and {IDD_IGNORE_ID}")
+
+
 def colorize(
     class_map: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME, ignore_color: tuple[int, int, int] = (128, 128, 128)
 ) -> np.ndarray:
     """Paint a class map with the scheme's palette.
 
     Args:
-        class_map: (H, W) uint8 class ids or the ignore index.
+        class_map: (H, W) uint8 class ids, partial ids (painted in :attr:`LabelScheme.partial_palette_array`'s
+            colour: the set's first class other than background, else grey) or the ignore index.
         scheme: the label scheme.
         ignore_color: RGB of ignored pixels.
 
@@ -742,17 +1084,20 @@ def colorize(
         (H, W, 3) uint8 RGB.
 
     Raises:
-        FreespaceInputError: wrong shape or dtype, or values that are neither class ids nor the ignore index.
+        FreespaceInputError: wrong shape or dtype, or values that are neither class ids, partial ids nor the
+            ignore index.
     """
     _check_map(class_map, "class map")
     lut = np.full((256, 3), -1, dtype=np.int16)
     lut[: scheme.num_classes] = scheme.palette_array
+    lut[scheme.num_classes : scheme.num_labels] = scheme.partial_palette_array
     lut[scheme.ignore_index] = ignore_color
     out = lut[class_map]
     if out.size and int(out.min()) < 0:
         bad = np.unique(class_map[out[..., 0] < 0])[:8].tolist()
+        partial = f", partial ids {scheme.num_classes}..{scheme.num_labels - 1}," if scheme.partial else ""
         raise FreespaceInputError(
-            f"class map holds values {bad} that are neither class ids 0..{scheme.num_classes - 1} nor the "
+            f"class map holds values {bad} that are neither class ids 0..{scheme.num_classes - 1}{partial} nor the "
             f"ignore index {scheme.ignore_index}"
         )
     return out.astype(np.uint8)
@@ -765,7 +1110,7 @@ def overlay(
 
     Args:
         image: (H, W, 3) uint8 RGB.
-        class_map: (H, W) uint8 class ids or the ignore index.
+        class_map: (H, W) uint8 class ids, partial ids (see :func:`colorize`) or the ignore index.
         scheme: the label scheme.
         alpha: weight of the class colour, 0..1.
 

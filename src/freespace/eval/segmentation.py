@@ -330,6 +330,10 @@ class SegEvalResult:
         overlay_conditions: the condition tags of each overlay's frame.
         flip_average: whether each frame was averaged with its mirror (frames/s then counts both passes).
         scales: the factors of the input size each frame was segmented at (frames/s counts every pass).
+        binary: the whole set's 2 x 2 matrix of drivable (1) against the rest (0): predicted drivable classes
+            against the labels' drivable classes, or road surface where a source labels only that (CamVid, IDD:
+            their partial labels, which the class matrix leaves out).
+        condition_binary: condition tag -> its frames' binary matrix.
     """
 
     classes: tuple[str, ...]
@@ -344,23 +348,29 @@ class SegEvalResult:
     overlay_conditions: list[tuple[str, ...]] = field(default_factory=list)
     flip_average: bool = False
     scales: tuple[float, ...] = (1.0,)
+    binary: ConfusionMatrix | None = None
+    condition_binary: dict[str, ConfusionMatrix] = field(default_factory=dict)
 
     @property
     def frames_per_second(self) -> float:
         """Model forward passes per second at batch 1 (NaN when nothing was timed)."""
         return self.timed_frames / self.forward_seconds if self.forward_seconds > 0 else float("nan")
 
-    def _binary(self, cm: ConfusionMatrix) -> float:
+    def _binary(self, cm: ConfusionMatrix, binary: ConfusionMatrix | None = None) -> float:
+        if binary is not None:
+            return binary_drivable_iou(binary, (1,))
         return binary_drivable_iou(cm, self.drivable) if self.drivable else float("nan")
 
-    def summary(self, cm: ConfusionMatrix) -> dict[str, Any]:
-        """Per-class IoU, mIoU, pixel accuracy and binary drivable IoU of one matrix (NaN as None)."""
+    def summary(self, cm: ConfusionMatrix, binary: ConfusionMatrix | None = None) -> dict[str, Any]:
+        """Per-class IoU, mIoU, pixel accuracy and binary drivable IoU of one matrix (NaN as None); the binary
+        figure from ``binary`` when given (partial labels), else from merging the drivable classes of ``cm``."""
         return {
             "iou": {n: _clean(v) for n, v in zip(self.classes, cm.iou(), strict=True)},
             "miou": _clean(cm.miou()),
             "pixel_accuracy": _clean(cm.pixel_accuracy()),
-            "binary_drivable_iou": _clean(self._binary(cm)),
+            "binary_drivable_iou": _clean(self._binary(cm, binary)),
             "pixels": cm.total,
+            **({} if binary is None else {"binary_pixels": binary.total}),
         }
 
     @property
@@ -373,20 +383,20 @@ class SegEvalResult:
 
     @property
     def binary_drivable_iou(self) -> float:
-        return self._binary(self.confusion)
+        return self._binary(self.confusion, self.binary)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready summary: the whole set's scores, frames/s, then per condition (NaN as None)."""
         return {
             "frames": self.frames,
             "classes": list(self.classes),
-            **self.summary(self.confusion),
+            **self.summary(self.confusion, self.binary),
             "drivable_classes": [self.classes[i] for i in self.drivable],
             "frames_per_second": _clean(self.frames_per_second),
             "flip_average": self.flip_average,
             "scales": list(self.scales),
             "conditions": {
-                tag: {"frames": self.condition_frames.get(tag, 0), **self.summary(cm)}
+                tag: {"frames": self.condition_frames.get(tag, 0), **self.summary(cm, self.condition_binary.get(tag))}
                 for tag, cm in sorted(self.conditions.items())
             },
             "confusion": self.confusion.matrix.tolist(),
@@ -513,6 +523,12 @@ def evaluate_segmentation(
         flip_average=segmenter.flip_average,
         scales=segmenter.scales,
     )
+    partial = bool(getattr(ds, "partial", None))
+    if partial:  # partial labels (road surface only): the binary figure from its own matrix
+        result.binary = ConfusionMatrix(2, 255)
+        binary_target = ds.drivable_target_lut()  # (256,) 1 drivable / road surface, 0 not, 255 unknown
+        binary_pred = np.zeros(256, dtype=np.uint8)
+        binary_pred[list(result.drivable)] = 1
     out = None if report_dir is None else Path(report_dir)
     pictured: set[str] = set()
     for i in range(n):
@@ -523,7 +539,13 @@ def evaluate_segmentation(
         if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
             result.forward_seconds += seconds
             result.timed_frames += 1
-        frame = ConfusionMatrix(c, ign).update(pred, sample.labels)
+        labels = sample.labels
+        frame_binary = None
+        if partial:
+            frame_binary = ConfusionMatrix(2, 255).update(binary_pred[pred], binary_target[labels])
+            result.binary += frame_binary
+            labels = np.where(labels >= c, np.uint8(ign), labels)  # sets are no class: out of the class matrix
+        frame = ConfusionMatrix(c, ign).update(pred, labels)
         result.confusion += frame
         for tag in sorted(sample.conditions):
             if tag == ALL:
@@ -531,8 +553,12 @@ def evaluate_segmentation(
             if tag not in result.conditions:
                 result.conditions[tag] = ConfusionMatrix(c, ign)
                 result.condition_frames[tag] = 0
+                if partial:
+                    result.condition_binary[tag] = ConfusionMatrix(2, 255)
             result.conditions[tag] += frame
             result.condition_frames[tag] += 1
+            if frame_binary is not None:
+                result.condition_binary[tag] += frame_binary
         # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
         # figures: night, glare, rain, unmarked roads, construction...).
         new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)

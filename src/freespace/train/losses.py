@@ -65,3 +65,38 @@ def lovasz_softmax(logits: torch.Tensor, labels: torch.Tensor, ignore_index: int
     if not losses:
         return logits.sum() * 0.0
     return torch.stack(losses).mean()
+
+
+def partial_label_cross_entropy(
+    logits: torch.Tensor, labels: torch.Tensor, allowed: torch.Tensor
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """Cross-entropy of set-valued labels: ``-log sum_{c in S(y)} softmax(logits)_c`` per pixel, summed.
+
+    A label value names the set of classes a pixel may be (``allowed[y]``): a class id its own class alone (the
+    plain cross-entropy), a partial label of a source that knows less (CamVid's "road surface": background, ego
+    lane or other lanes; "not road": background or obstacle) the classes it does not rule out, so the loss pushes
+    probability out of the excluded classes only and leaves the split inside the set alone. A value whose row is
+    all False (the ignore index) is not supervised and not counted.
+
+    Args:
+        logits: (B, C, H, W) float.
+        labels: (B, H, W) int64 label values 0..V-1.
+        allowed: (V, C) bool, the classes each label value allows (``LabelScheme.allowed_matrix()``).
+
+    Returns:
+        (summed loss over supervised pixels (scalar), number of supervised pixels (scalar, float)).
+    """
+    if logits.ndim != 4 or labels.shape != (logits.shape[0], *logits.shape[2:]):
+        raise FreespaceInputError(
+            f"partial_label_cross_entropy needs logits (B, C, H, W) and labels (B, H, W), got "
+            f"{tuple(logits.shape)} and {tuple(labels.shape)}"
+        )
+    if allowed.ndim != 2 or allowed.shape[1] != logits.shape[1] or allowed.dtype != torch.bool:
+        raise FreespaceInputError(f"allowed must be (V, {logits.shape[1]}) bool, got {tuple(allowed.shape)}")
+    sets = allowed.to(logits.device)[labels.clamp(0, allowed.shape[0] - 1)]  # (B, H, W, C)
+    supervised = sets.any(dim=-1)  # (B, H, W)
+    sets = sets | ~supervised[..., None]  # unsupervised pixels: every class (finite, then masked out; no NaN grads)
+    log_p = torch.log_softmax(logits.float(), dim=1).permute(0, 2, 3, 1)  # (B, H, W, C)
+    kept = log_p.masked_fill(~sets, float("-inf")).logsumexp(dim=-1)  # (B, H, W): log P(class in the set)
+    loss = -(kept.masked_fill(~supervised, 0.0)).sum()
+    return loss, supervised.sum().to(torch.float32)
