@@ -353,3 +353,32 @@ def test_weights_layout_does_not_change_the_output(tmp_path):
     a = save_checkpoint(tmp_path / "cl", cl)
     b = save_checkpoint(tmp_path / "plain", cl.to(memory_format=torch.contiguous_format))
     assert a.with_suffix(".safetensors").read_bytes() == b.with_suffix(".safetensors").read_bytes()
+
+
+def test_road_factored_composition_by_hand():
+    from freespace.models.deeplabv3plus import compose_road_factored
+
+    # P(road) = 0.8; on road: background 0.25, ego 0.5, other 0.25; off road: background 0.75, obstacle 0.25
+    on = torch.log(torch.tensor([0.25, 0.5, 0.25]))
+    off = torch.log(torch.tensor([0.75, 0.25]))
+    conditional = torch.cat([on, off]).view(1, 5, 1, 1)
+    road = torch.logit(torch.tensor(0.8)).view(1, 1, 1, 1)
+    p = compose_road_factored(conditional, road, ("background", "ego_lane", "other_lanes", "obstacle")).exp().view(4)
+    expected = torch.tensor([0.8 * 0.25 + 0.2 * 0.75, 0.8 * 0.5, 0.8 * 0.25, 0.2 * 0.25])
+    assert torch.allclose(p, expected, atol=1e-6)
+    # another class order: the output follows it
+    q = compose_road_factored(conditional, road, ("obstacle", "background", "ego_lane", "other_lanes")).exp().view(4)
+    assert torch.allclose(q, expected[[3, 0, 1, 2]], atol=1e-6)
+
+
+def test_road_factored_needs_its_classes_and_the_road_head():
+    with pytest.raises(FreespaceInputError, match="road_head"):
+        DeepLabV3PlusConfig(road_factored=True)
+    with pytest.raises(FreespaceInputError, match="background, obstacle"):
+        DeepLabV3PlusConfig(road_head=True, road_factored=True, classes=("background", "drivable"))
+    model = tiny("mobilenetv2", road_head=True, road_factored=True).eval()
+    with torch.no_grad():
+        logits, road = model.forward_with_road(images(1))
+    assert torch.allclose(logits.exp().sum(1), torch.ones(1), atol=1e-5)
+    # P(ego) + P(other) <= P(road): drivable lies on road surface
+    assert bool(((logits[:, 1].exp() + logits[:, 2].exp()) <= torch.sigmoid(road[:, 0]) + 1e-6).all())

@@ -148,6 +148,27 @@ def test_xception_deeplab_exports(tmp_path):
         np.testing.assert_allclose(got, model(x).numpy(), atol=1e-4, rtol=0)
 
 
+@pytest.mark.parametrize("factored", [False, True])
+def test_efficientnet_lite_deeplab_exports(tmp_path, factored):
+    """TF "same" padding (an asymmetric Pad before each strided convolution) and the road-factored head's
+    composition (log-sigmoid, log-softmax, a stable log-add-exp) are standard ONNX ops, at odd and even sizes."""
+    torch.manual_seed(0)
+    head = {"aspp_channels": 8, "low_level_channels": 8, "decoder_channels": 8, "aspp_rates": [1, 2]}
+    model = create_model(
+        "deeplabv3plus", backbone="efficientnet_lite", road_head=factored, road_factored=factored, **head
+    ).eval()
+    for h, w in ((H, W), (H + 3, W + 1)):
+        path = tmp_path / f"e{h}x{w}.onnx"
+        result = export_onnx(model, path, (1, 3, h, w))
+        assert result.max_abs_diff is not None and result.max_abs_diff <= 1e-4
+        x = torch.rand(2, 3, h, w, generator=torch.Generator().manual_seed(7))
+        (got,) = _session(path).run(None, {"input": x.numpy()})
+        with torch.no_grad():
+            np.testing.assert_allclose(got, model(x).numpy(), atol=1e-4, rtol=0)
+        if factored:  # log-probabilities: they sum to one
+            np.testing.assert_allclose(np.exp(got).sum(axis=1), 1.0, atol=1e-5)
+
+
 def test_static_batch(tmp_path):
     model = _deeplab()
     path = tmp_path / "static.onnx"

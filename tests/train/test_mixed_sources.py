@@ -145,3 +145,23 @@ def test_sources_in_a_config_file_round_trip(tmp_path):
         SegTrainConfig.from_dict({"sources": [{"name": "a", "path": "x"}, {"name": "a", "path": "y"}]})
     with pytest.raises(FreespaceInputError, match="weight"):
         TrainSourceSpec("a", "x", weight=float("nan"))
+
+
+def test_road_factored_training_carries_road_into_the_drivable_classes(sources, tmp_path):
+    """Trained on road-surface labels alone, a road-factored model's drivable classes come to tell road from the
+    rest, though no pixel was labelled with a lane class: P(ego) + P(other) = P(road) P(drivable | road)."""
+    _, camvid = sources
+    model = replace(TINY_MODEL, road_head=True, road_factored=True)
+    config = replace(
+        TINY, model=model, road_weight=1.0, iterations=24, lr=0.05, hflip=False, color_jitter=0.0,
+        scale_range=(1.0, 1.0),
+    )  # fmt: skip
+    before = train_segmentation([TrainSource("camvid", camvid)], config, tmp_path / "a", stop_after=0, log=None)
+    after = train_segmentation([TrainSource("camvid", camvid)], config, tmp_path / "b", log=None)
+    x = torch.from_numpy(np.array(camvid[0].image)).permute(2, 0, 1)[None].float() / 255
+    with torch.no_grad():
+        p0, p1 = before.model(x).exp()[0], after.model(x).exp()[0]
+    road = torch.from_numpy(camvid[0].labels == get_scheme("default").partial_id("road_surface"))
+    drivable0, drivable1 = p0[1] + p0[2], p1[1] + p1[2]
+    assert abs(float(drivable0[road].mean()) - float(drivable0[~road].mean())) < 0.03
+    assert float(drivable1[road].mean()) > float(drivable1[~road].mean()) + 0.08

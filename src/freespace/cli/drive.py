@@ -407,13 +407,13 @@ def _load_segmenter(args: argparse.Namespace):
 
 def run_eval(args: argparse.Namespace) -> int:
     from freespace.drive import load_road_dataset
-    from freespace.eval.segmentation import evaluate_segmentation
+    from freespace.eval.segmentation import evaluate_segmentation, evaluation_scheme
 
     _positive("--limit", args.limit)
     _positive("--overlays", args.overlays, 0)
     segmenter = _load_segmenter(args)
     split = args.split or EVAL_SPLITS[args.format]
-    data = load_road_dataset(args.data, args.format, split, segmenter.scheme)
+    data = load_road_dataset(args.data, args.format, split, evaluation_scheme(segmenter.scheme))
     result = evaluate_segmentation(
         segmenter,
         data,

@@ -40,7 +40,7 @@ from torch import nn
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import RoadDataset
-from freespace.drive.labels import SCHEMES, LabelScheme, overlay
+from freespace.drive.labels import CAMVID_OBSTACLE_IDS, IDD_LITE_OBSTACLE_IDS, SCHEMES, LabelScheme, overlay
 from freespace.drive.metrics import ALL, ConfusionMatrix, binary_drivable_iou
 
 PathLike = str | os.PathLike[str]
@@ -300,6 +300,20 @@ def load_segmenter(
 # --------------------------------------------------------------------------------------------------- data sets
 
 
+#: The source label ids of vehicles and people, by source (for the obstacle IoU where a source labels them).
+SOURCE_OBSTACLE_IDS: dict[str, tuple[int, ...]] = {"camvid": CAMVID_OBSTACLE_IDS, "idd": IDD_LITE_OBSTACLE_IDS}
+
+
+def evaluation_scheme(scheme: LabelScheme) -> LabelScheme:
+    """The scheme to read evaluation data in for a model of ``scheme``: its own, or, when it has no partial labels
+    (a checkpoint saved before they existed), the built-in scheme of the same classes, in which CamVid's and IDD's
+    road surface is a partial label the binary drivable IoU counts (in the old one it is ignored)."""
+    if scheme.partial:
+        return scheme
+    same = [s for s in SCHEMES.values() if (s.classes, s.ignore_index) == (scheme.classes, scheme.ignore_index)]
+    return same[0] if same else scheme
+
+
 def drivable_ids(scheme: LabelScheme) -> tuple[int, ...]:
     """The classes that are drivable: those BDD100K's ``direct`` and ``alternative`` areas map to (ignore left out).
 
@@ -334,6 +348,11 @@ class SegEvalResult:
             against the labels' drivable classes, or road surface where a source labels only that (CamVid, IDD:
             their partial labels, which the class matrix leaves out).
         condition_binary: condition tag -> its frames' binary matrix.
+        obstacle: where the source labels its own vehicles and people (CamVid, IDD: ``RoadSample.source_ids``),
+            the 2 x 2 matrix of the obstacle class against them; None elsewhere. BDD100K's obstacle is a vehicle
+            or person on the drivable area, theirs any vehicle or person: a parked car beside the road is theirs
+            and not ours, so this IoU is bounded well below 1 by the definitions.
+        frame_binary_iou: frame name -> its binary drivable IoU (NaN where it has no drivable pixel either way).
     """
 
     classes: tuple[str, ...]
@@ -350,6 +369,8 @@ class SegEvalResult:
     scales: tuple[float, ...] = (1.0,)
     binary: ConfusionMatrix | None = None
     condition_binary: dict[str, ConfusionMatrix] = field(default_factory=dict)
+    obstacle: ConfusionMatrix | None = None
+    frame_binary_iou: dict[str, float] = field(default_factory=dict)
 
     @property
     def frames_per_second(self) -> float:
@@ -392,6 +413,7 @@ class SegEvalResult:
             "classes": list(self.classes),
             **self.summary(self.confusion, self.binary),
             "drivable_classes": [self.classes[i] for i in self.drivable],
+            "obstacle_iou": None if self.obstacle is None else _clean(float(self.obstacle.iou()[1])),
             "frames_per_second": _clean(self.frames_per_second),
             "flip_average": self.flip_average,
             "scales": list(self.scales),
@@ -424,6 +446,10 @@ class SegEvalResult:
             f"mIoU {pct(d['miou'])} %, pixel accuracy {pct(d['pixel_accuracy'])} %, "
             f"binary drivable IoU {pct(d['binary_drivable_iou'])} % ({' + '.join(d['drivable_classes']) or 'none'})"
         )
+        if d["obstacle_iou"] is not None:
+            lines.append(
+                f"obstacle IoU {pct(d['obstacle_iou'])} % (against every vehicle and person the source labels)"
+            )
         for tag, c in d["conditions"].items():
             lines.append(
                 f"  {tag}: {c['frames']} frames, mIoU {pct(c['miou'])} %, pixel accuracy {pct(c['pixel_accuracy'])} "
@@ -547,6 +573,14 @@ def evaluate_segmentation(
             labels = np.where(labels >= c, np.uint8(ign), labels)  # sets are no class: out of the class matrix
         frame = ConfusionMatrix(c, ign).update(pred, labels)
         result.confusion += frame
+        result.frame_binary_iou[sample.name] = result._binary(frame, frame_binary)
+        obstacle_ids = SOURCE_OBSTACLE_IDS.get(sample.source)
+        if sample.source_ids is not None and obstacle_ids is not None:
+            if result.obstacle is None:
+                result.obstacle = ConfusionMatrix(2, 255)
+            target = np.isin(sample.source_ids, obstacle_ids).astype(np.uint8)
+            target[sample.labels == ign] = 255  # the source's unlabelled pixels
+            result.obstacle.update((pred == scheme.obstacle).astype(np.uint8), target)
         for tag in sorted(sample.conditions):
             if tag == ALL:
                 continue

@@ -109,6 +109,12 @@ class DeepLabV3PlusConfig:
         road_head: an auxiliary road-surface logit (one channel) beside the class logits, on the decoder's
             features, for sources that label road surface but not the classes (CamVid, IDD);
             :meth:`DeepLabV3Plus.forward_with_road` returns it, ``forward`` (and ONNX) only the class logits.
+        road_factored: with ``road_head``, the classes are factored through the road surface (see
+            :func:`compose_road_factored`): P(drivable class) = P(road) P(class | road), P(obstacle) =
+            P(not road) P(obstacle | not road), background from both; ``forward`` returns the log-probabilities
+            (softmax and argmax read them as logits). The classes must be ``background``, ``obstacle`` and one or
+            more drivable ones. What teaches "road" (real frames of road surface) then carries into the drivable
+            classes, while only fully labelled frames teach P(class | road).
     """
 
     backbone: BackboneName = "mobilenetv2"
@@ -130,6 +136,7 @@ class DeepLabV3PlusConfig:
     mean: tuple[float, float, float] = IMAGENET_MEAN
     std: tuple[float, float, float] = IMAGENET_STD
     road_head: bool = False
+    road_factored: bool = False
 
     def __post_init__(self) -> None:
         owner = "DeepLabV3PlusConfig"
@@ -142,6 +149,10 @@ class DeepLabV3PlusConfig:
             )
         if not isinstance(self.road_head, bool):
             raise FreespaceInputError(f"{owner}.road_head must be true or false, got {self.road_head!r}")
+        if not isinstance(self.road_factored, bool):
+            raise FreespaceInputError(f"{owner}.road_factored must be true or false, got {self.road_factored!r}")
+        if self.road_factored and not self.road_head:
+            raise FreespaceInputError(f"{owner}.road_factored needs road_head = true")
         object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
         if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
             raise FreespaceInputError(
@@ -186,6 +197,10 @@ class DeepLabV3PlusConfig:
             raise FreespaceInputError(f"{owner}.num_classes is {n} but classes names {len(classes)}: {classes}")
         object.__setattr__(self, "classes", classes)
         object.__setattr__(self, "num_classes", len(classes))
+        if self.road_factored and not ({"background", "obstacle"} <= set(classes) and len(classes) >= 3):
+            raise FreespaceInputError(
+                f"{owner}.road_factored needs the classes background, obstacle and drivable ones, got {classes}"
+            )
         object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 3))
         object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 3, positive=True))
 
@@ -311,22 +326,28 @@ class DeepLabV3Plus(nn.Module):
         backbones.init_weights(self.aspp)
         backbones.init_weights(self.decoder)
         self.road = nn.Conv2d(c.decoder_channels, 1, 1) if c.road_head else None
+        if c.road_factored:  # the class logits become conditionals: (1 + drivable) on road, 2 off road
+            self.decoder.classifier = nn.Conv2d(c.decoder_channels, c.num_classes + 1, 1)
+            backbones.init_weights(self.decoder.classifier)
 
     def normalize(self, x: torch.Tensor) -> torch.Tensor:
         """(x - mean) / std per RGB channel of ``x`` (B, 3, H, W) in [0, 1], cast to the model's float dtype."""
         return (x.to(self.mean.dtype) - self.mean) / self.std
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        """Logits (B, num_classes, H, W) of RGB images ``x`` (B, 3, H, W), float in [0, 1], any H and W."""
-        size = x.shape[-2:]
-        return _resize(self.decoder.classifier(self._features(x)), size)  # (B, num_classes, H, W)
+        """Logits (B, num_classes, H, W) of RGB images ``x`` (B, 3, H, W), float in [0, 1], any H and W
+        (``road_factored``: log-probabilities)."""
+        return self.forward_with_road(x)[0]
 
     def forward_with_road(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor | None]:
         """(class logits (B, num_classes, H, W), road-surface logit (B, 1, H, W) or None without ``road_head``)."""
         size = x.shape[-2:]
         features = self._features(x)  # (B, decoder_channels, H/4, W/4)
         logits = _resize(self.decoder.classifier(features), size)
-        return logits, None if self.road is None else _resize(self.road(features), size)
+        road = None if self.road is None else _resize(self.road(features), size)
+        if self.config.road_factored:
+            logits = compose_road_factored(logits, road, self.config.classes)
+        return logits, road
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
         """The decoder's fused features (B, decoder_channels, H/4, W/4) of images (B, 3, H, W) in [0, 1]."""
@@ -363,6 +384,34 @@ class DeepLabV3Plus(nn.Module):
                 )
             return load_pretrained_backbone(self.backbone)
         return backbones.load_backbone_weights(self.backbone, path, strict=strict)
+
+
+def compose_road_factored(conditional: torch.Tensor, road: torch.Tensor, classes: tuple[str, ...]) -> torch.Tensor:
+    """Class log-probabilities of a road-factored head.
+
+    ``conditional`` (B, C + 1, H, W) holds, in order, the logits of P(. | road) over background-on-road and the
+    drivable classes (C - 1 channels), then of P(. | not road) over background-off-road and obstacle (2); ``road``
+    (B, 1, H, W) the road-surface logit a, P(road) = sigmoid(a)::
+
+        log P(drivable class k) = log sigmoid(a) + log_softmax(on road)_k
+        log P(obstacle)         = log sigmoid(-a) + log_softmax(off road)_obstacle
+        log P(background)       = logaddexp(log sigmoid(a) + log_softmax(on road)_bg,
+                                            log sigmoid(-a) + log_softmax(off road)_bg)
+
+    Returns (B, C, H, W) log-probabilities in ``classes`` order (they sum to 1 in probability over C).
+    """
+    drivable = [i for i, n in enumerate(classes) if n not in ("background", "obstacle")]
+    n_on = len(drivable) + 1
+    on = torch.log_softmax(conditional[:, :n_on], dim=1)  # (B, 1 + D, H, W): background, drivable...
+    off = torch.log_softmax(conditional[:, n_on : n_on + 2], dim=1)  # (B, 2, H, W): background, obstacle
+    log_road, log_not = F.logsigmoid(road), F.logsigmoid(-road)  # (B, 1, H, W)
+    bg_on, bg_off = log_road + on[:, :1], log_not + off[:, :1]
+    top = torch.maximum(bg_on, bg_off)  # log(e^a + e^b), stable; torch.logaddexp has no ONNX export
+    background = top + torch.log(torch.exp(bg_on - top) + torch.exp(bg_off - top))
+    by_name = {"background": background, "obstacle": log_not + off[:, 1:]}
+    for j, i in enumerate(drivable):
+        by_name[classes[i]] = log_road + on[:, 1 + j : 2 + j]
+    return torch.cat([by_name[n] for n in classes], dim=1)
 
 
 def _check_image(x: object) -> None:

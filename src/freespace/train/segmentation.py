@@ -304,7 +304,10 @@ class SegTrainConfig:
             (:func:`~freespace.train.losses.partial_label_cross_entropy`).
         road_weight: w >= 0: with the model's ``road_head``, the loss adds w times the binary cross-entropy of the
             road-surface logit where the label says road or not (every source's drivable classes and
-            ``road_surface`` are road; obstacles and ``not_drivable`` are not; background is unknown).
+            ``road_surface`` are road; obstacles and ``not_drivable`` are not; background is unknown). With a
+            ``road_factored`` model the partial labels teach only this term (its classes are P(road) times
+            P(class | road), so "road" from real frames reaches the drivable classes), and the class loss is the
+            cross-entropy of the fully labelled pixels.
         seed: seeds initialisation, frame order, augmentation and dropout.
         checkpoint_every: write the checkpoint every this many iterations (and at the end).
         log_every: record the mean loss in the history (and log a line) every this many iterations.
@@ -1024,6 +1027,7 @@ def train_segmentation(
         allowed_np = scheme.allowed_matrix() if hasattr(scheme, "allowed_matrix") else None
         allowed = None if allowed_np is None else torch.from_numpy(np.array(allowed_np, dtype=bool)).to(dev)
         road_lut = torch.from_numpy(road_target_lut(scheme).astype(np.int64)).to(dev)
+        factored = model.config.road_factored
         run_meta = {
             **(metadata or {}),
             "scheme": scheme.to_dict(),
@@ -1095,8 +1099,11 @@ def train_segmentation(
             with autocast:
                 out = net(images)
             logits, road = out if use_road else (out, None)  # (b, C, h, w), (b, 1, h, w)
+            road_labels = labels
             partial = labels >= scheme.num_classes
-            if allowed is not None and bool((partial & (labels != ignore)).any()):
+            if factored:  # partial labels teach the road head alone (below); the classes only the full ones
+                labels = labels.masked_fill(partial, ignore)
+            if allowed is not None and not factored and bool((partial & (labels != ignore)).any()):
                 ce_sum, labelled = partial_label_cross_entropy(logits, labels, allowed)  # set-valued labels
             else:  # every label a class or ignored: the plain cross-entropy (bit for bit as before)
                 ce_sum = F.cross_entropy(logits.float(), labels, ignore_index=ignore, reduction="sum")
@@ -1109,7 +1116,7 @@ def train_segmentation(
             if config.lovasz_weight > 0:  # each rank's batch: DDP averages the ranks' gradients
                 loss = loss + config.lovasz_weight * lovasz_softmax(logits, labels.masked_fill(partial, ignore), ignore)
             if road is not None:
-                target = road_lut[labels]  # (b, h, w): 1 road, 0 not road, 255 unknown
+                target = road_lut[road_labels]  # (b, h, w): 1 road, 0 not road, 255 unknown
                 known = target != 255
                 if bool(known.any()):
                     bce = F.binary_cross_entropy_with_logits(
