@@ -146,8 +146,7 @@ def test_kitti_calibration_text(files, tmp_path, capsys):
 @pytest.mark.parametrize(
     ("extra", "needle"),
     [
-        ((), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
-        (("--checkpoint", "RUN", "--onnx", "ONNX"), "give exactly one of --checkpoint PATH or --onnx MODEL.onnx"),
+        (("--checkpoint", "RUN", "--onnx", "ONNX"), "give one of --checkpoint PATH or --onnx MODEL.onnx, not both"),
         (("--checkpoint", "RUN", "--onnx-kind", "binary"), "--onnx-kind only apply to --onnx models"),
         (("--onnx", "ONNX", "--flip-average"), "--flip-average and --scales apply to a --checkpoint model"),
         (("--onnx", "ONNX", "--scales", "1", "1.25"), "--flip-average and --scales apply to a --checkpoint model"),

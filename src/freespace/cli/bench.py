@@ -51,6 +51,16 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--all-cores", action="store_true", help="do not pin to one core and one torch thread")
     r.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     r.set_defaults(run=run_predict)
+    g = bs.add_parser("segment", help="frames/s of a road segmenter on whole frames: torch and ONNX Runtime")
+    g.add_argument(
+        "--checkpoint", metavar="PATH", help="a segmentation run or checkpoint (default: the shipped drive/default)"
+    )
+    g.add_argument("--size", nargs=2, type=int, default=(360, 640), metavar=("H", "W"), help="frame size (360 640)")
+    g.add_argument("--threads", type=int, default=2, metavar="T", help="intra-op threads of both runtimes (2)")
+    g.add_argument("--frames", type=int, default=30, metavar="N", help="timed frames per variant (30)")
+    g.add_argument("--no-onnx", action="store_true", help="torch only")
+    g.add_argument("--json", action="store_true", help="print the figures as one JSON object")
+    g.set_defaults(run=run_segment)
 
 
 def best_time(fn: Callable[[], object], min_time: float) -> float:
@@ -364,3 +374,51 @@ def run_predict(args: argparse.Namespace) -> int:
             f"{'met' if ms <= TARGET_PREDICT_MS else 'NOT met'}"
         )
     return EXIT_OK
+
+
+def run_segment(args: argparse.Namespace) -> int:
+    from freespace.core.errors import FreespaceInputError
+    from freespace.eval.segmentation import load_segmenter
+    from freespace.eval.speed import segmentation_speed
+    from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+
+    if args.threads < 1 or args.frames < 1:
+        raise FreespaceInputError(f"--threads and --frames must be >= 1, got {args.threads} and {args.frames}")
+    checkpoint = args.checkpoint or pretrained_path(DEFAULT_SEGMENTER)
+    segmenter = load_segmenter(checkpoint)
+    result = segmentation_speed(
+        segmenter, tuple(args.size), threads=args.threads, frames=args.frames, onnx=not args.no_onnx
+    )
+    result["checkpoint"] = str(checkpoint)
+    result["cpu"] = _cpu_name()
+    if args.json:
+        print(json.dumps(result))
+        return EXIT_OK
+    h, w = result["frame_size"]
+    size = result["input_size"]
+    inside = "its own size" if size is None else f"{size[0]} x {size[1]}"
+    print(
+        f"freespace bench segment: {checkpoint}, {w} x {h} frames (model input {inside}), "
+        f"{result['threads']} thread(s), batch 1, on {result['cpu']}"
+    )
+    base = result["variants"]["torch"]["median_ms"]
+    for name, v in result["variants"].items():
+        print(
+            f"{name:<12}{v['median_ms']:>8.1f} ms median ({v['p90_ms']:.1f} p90), {v['fps']:>6.1f} frames/s, "
+            f"{base / v['median_ms']:.2f}x torch"
+        )
+    return EXIT_OK
+
+
+def _cpu_name() -> str:
+    """The CPU model from /proc/cpuinfo (Linux), else the platform's processor string."""
+    import platform
+
+    try:
+        with open("/proc/cpuinfo", encoding="utf-8") as f:
+            for line in f:
+                if line.startswith("model name"):
+                    return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()

@@ -76,6 +76,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="split scored at the end when the data set has it (default val; KITTI road has none)",
     )
     t.add_argument("--no-val", action="store_true", help="do not score a validation split")
+    t.add_argument(
+        "--drop-source",
+        nargs="+",
+        metavar="NAME",
+        help="leave these of the config's [[sources]] out (a held-out-source run; the rest keep their weights)",
+    )
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument("--init", metavar="CKPT", help="start from this local checkpoint (fine-tuning, same classes)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
@@ -112,7 +118,11 @@ def register(sub: argparse._SubParsersAction) -> None:
 
     s = ds.add_parser("segment", help="class map and overlay of each image, at the image's size")
     s.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
-    s.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
+    s.add_argument(
+        "--checkpoint",
+        metavar="PATH",
+        help="run folder or checkpoint file (default: the shipped real-road model, weights/drive/default)",
+    )
     s.add_argument(
         "--out", required=True, metavar="DIR", help="<stem>.png (class ids) and <stem>_overlay.png land here"
     )
@@ -129,7 +139,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.add_argument(
         "--calib", required=True, metavar="FILE", help="road camera calibration: freespace JSON, or a KITTI calib .txt"
     )
-    m.add_argument("--checkpoint", metavar="PATH", help="a freespace segmentation checkpoint (run folder or file)")
+    m.add_argument(
+        "--checkpoint",
+        metavar="PATH",
+        help="a freespace segmentation checkpoint, run folder or file (default, without --onnx: the shipped "
+        "real-road model, weights/drive/default)",
+    )
     m.add_argument("--onnx", metavar="MODEL.onnx", help="any segmentation ONNX model, run with onnxruntime (CPU)")
     m.add_argument(
         "--depth-checkpoint",
@@ -363,6 +378,15 @@ def run_train(args: argparse.Namespace) -> int:
     scheme = get_scheme(config.scheme)
     env = distributed_env()
     log = _stderr if env.is_main else None
+    if args.drop_source:
+        known = [spec.name for spec in config.sources]
+        unknown = sorted(set(args.drop_source) - set(known))
+        if unknown:
+            raise FreespaceInputError(f"--drop-source {unknown}: the config's sources are {known}", args.config)
+        kept = tuple(spec for spec in config.sources if spec.name not in args.drop_source)
+        if not kept:
+            raise FreespaceInputError("--drop-source leaves no source to train on", args.config)
+        config = dataclasses.replace(config, sources=kept)
     if config.sources:
         if args.data:
             raise FreespaceInputError("the config lists its [[sources]]: leave out --data", args.config)
@@ -402,7 +426,13 @@ def _load_segmenter(args: argparse.Namespace):
     from freespace.eval.segmentation import check_scales, load_segmenter
 
     scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
-    return load_segmenter(args.checkpoint, device=_eval_device(args), flip_average=args.flip_average, scales=scales)
+    checkpoint = args.checkpoint
+    if checkpoint is None:
+        from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+
+        checkpoint = pretrained_path(DEFAULT_SEGMENTER)
+        _stderr(f"note: no --checkpoint: the shipped model {DEFAULT_SEGMENTER} ({checkpoint})")
+    return load_segmenter(checkpoint, device=_eval_device(args), flip_average=args.flip_average, scales=scales)
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -470,8 +500,8 @@ def _measure_segmenter(args: argparse.Namespace):
     from freespace.drive import SCHEMES
     from freespace.eval.measure import standard_class_map
 
-    if (args.checkpoint is None) == (args.onnx is None):
-        raise FreespaceInputError("give exactly one of --checkpoint PATH or --onnx MODEL.onnx")
+    if args.checkpoint is not None and args.onnx is not None:
+        raise FreespaceInputError("give one of --checkpoint PATH or --onnx MODEL.onnx, not both")
     if args.onnx is None:
         given = [f"--{name.replace('_', '-')}" for name in ONNX_ONLY if getattr(args, name) is not None]
         if given:
