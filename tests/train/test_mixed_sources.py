@@ -165,3 +165,27 @@ def test_road_factored_training_carries_road_into_the_drivable_classes(sources, 
     drivable0, drivable1 = p0[1] + p0[2], p1[1] + p1[2]
     assert abs(float(drivable0[road].mean()) - float(drivable0[~road].mean())) < 0.03
     assert float(drivable1[road].mean()) > float(drivable1[~road].mean()) + 0.08
+
+
+def test_road_drivable_prior_raises_the_drivable_share_of_road(sources, tmp_path):
+    """With the prior, road-surface pixels learn P(drivable | road) towards 1; without it that share is untaught."""
+    _, camvid = sources
+    model = replace(TINY_MODEL, road_head=True, road_factored=True)
+    config = replace(
+        TINY, model=model, road_weight=1.0, iterations=12, lr=0.05, hflip=False, color_jitter=0.0,
+        scale_range=(1.0, 1.0),
+    )  # fmt: skip
+    x = torch.from_numpy(np.array(camvid[0].image)).permute(2, 0, 1)[None].float() / 255
+    road = torch.from_numpy(camvid[0].labels == get_scheme("default").partial_id("road_surface"))
+    share = {}
+    for w in (0.0, 1.0):
+        net = train_segmentation(
+            [TrainSource("camvid", camvid)], replace(config, road_drivable_prior=w), tmp_path / f"w{w}", log=None
+        ).model
+        with torch.no_grad():
+            logits, r = net.forward_with_road(x)
+        p = logits.exp()[0]
+        share[w] = float(((p[1] + p[2]) / torch.sigmoid(r[0, 0]))[road].mean())  # P(drivable | road)
+    assert share[1.0] > share[0.0] + 0.1
+    with pytest.raises(FreespaceInputError, match="road_drivable_prior"):
+        SegTrainConfig(road_drivable_prior=-1.0)

@@ -12,9 +12,10 @@
    score it on the simulated validation frames (per-class IoU, mIoU, binary drivable IoU, per condition; overlays
    in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
    calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K
-   sample is there (``bdd100k/`` in the sample data), the model segments and measures those frames too, with the
-   assumed dashcam :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays,
-   a measurement picture per frame): after minutes of training on simulated frames only, expect low scores there.
+   sample is there (``bdd100k/`` in the sample data), the shipped real-road model (``weights/drive/default``,
+   :mod:`freespace.models.pretrained`) segments and measures those frames, with the assumed dashcam
+   :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays, a measurement
+   picture per frame); it never trained on them.
    ``drive/summary.json`` holds every score and measurement. Default size: 56 frames at 320 x 180 and 150
    iterations of batch 8, about 2 minutes on 2 idle cores; ``--full``: 700 frames at 640 x 360 and 2000
    iterations (a checkpoint at the real input size, hours on 2 cores).
@@ -434,9 +435,13 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
     bdd_lines: list[str] = []
     bdd = None if data is None else data / "bdd100k"
     if bdd is not None and bdd.is_dir():
-        real = load_road_dataset(bdd, "bdd100k", "train")
+        # the real frames go to the shipped real-road model, not to the toy one trained above on simulated frames
+        from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+
+        segmenter = load_segmenter(pretrained_path(DEFAULT_SEGMENTER))
+        real = load_road_dataset(bdd, "bdd100k", "train", segmenter.scheme)
         scored = evaluate_segmentation(segmenter, real, report_dir=out / "bdd", overlays=min(4, len(real)))
-        rows += _score_rows("BDD100K sample", scored.to_dict())
+        rows += _score_rows(f"BDD100K sample, shipped {DEFAULT_SEGMENTER}", scored.to_dict())
         records["bdd100k_sample"] = _scores(scored)
         records["bdd100k_measurements"] = []
         for sample in real:
@@ -456,8 +461,8 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
             )
         bdd_lines.insert(
             0,
-            f"BDD100K sample, assumed dashcam (RoadCamera.bdd_default, bottom {BDD_HOOD_FRACTION:.0%} of the rows "
-            f"skipped as the hood); pictures in {out / 'bdd'}/:",
+            f"BDD100K sample, the shipped model {DEFAULT_SEGMENTER}, assumed dashcam (RoadCamera.bdd_default, bottom "
+            f"{BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood); pictures in {out / 'bdd'}/:",
         )
     else:
         bdd_lines.append("BDD100K sample: not found (looked for bdd100k/ in the sample data); skipped")

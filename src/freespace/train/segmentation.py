@@ -308,6 +308,11 @@ class SegTrainConfig:
             ``road_factored`` model the partial labels teach only this term (its classes are P(road) times
             P(class | road), so "road" from real frames reaches the drivable classes), and the class loss is the
             cross-entropy of the fully labelled pixels.
+        road_drivable_prior: w >= 0: on pixels labelled ``road_surface`` (CamVid, IDD), add w times
+            -log P(drivable | road), the prior that road surface in a dash camera's view is mostly drivable
+            (a model's own lane or one it could change to). Without it the drivable share of real road is
+            learnt from the simulator alone, which calls too much real road background; the fully labelled
+            frames (weight 1 a pixel) keep teaching where road is not drivable (parking, divided carriageways).
         seed: seeds initialisation, frame order, augmentation and dropout.
         checkpoint_every: write the checkpoint every this many iterations (and at the end).
         log_every: record the mean loss in the history (and log a line) every this many iterations.
@@ -344,6 +349,7 @@ class SegTrainConfig:
     workers: int = 4
     sources: tuple[TrainSourceSpec, ...] = ()
     road_weight: float = 0.0
+    road_drivable_prior: float = 0.0
 
     def __post_init__(self) -> None:
         o = "SegTrainConfig"
@@ -370,9 +376,10 @@ class SegTrainConfig:
         for name in ("blur_prob", "jpeg_prob"):
             object.__setattr__(self, name, _float(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False))
         object.__setattr__(self, "sources", _sources(o, self.sources))
-        object.__setattr__(
-            self, "road_weight", _float(o, "road_weight", self.road_weight, 0.0, math.inf, lo_open=False, hi_open=True)
-        )
+        for name in ("road_weight", "road_drivable_prior"):
+            object.__setattr__(
+                self, name, _float(o, name, getattr(self, name), 0.0, math.inf, lo_open=False, hi_open=True)
+            )
         _int(o, "batch_size", self.batch_size, 1)
         for name in ("iterations", "epochs"):
             if getattr(self, name) is not None:
@@ -1005,8 +1012,8 @@ def train_segmentation(
             metrics = dict(saved_meta.get("metrics") or {})
         if env.distributed and dev.type == "cuda" and config.sync_bn and not config.freeze_bn:
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
-        use_road = config.road_weight > 0
-        if use_road and model.road is None:
+        use_road = config.road_weight > 0 or (model.config.road_factored and config.road_drivable_prior > 0)
+        if config.road_weight > 0 and model.road is None:
             raise FreespaceInputError("road_weight > 0 needs a model with road_head = true")
         net: nn.Module = _WithRoad(model) if use_road else model
         if env.distributed:
@@ -1028,6 +1035,13 @@ def train_segmentation(
         allowed = None if allowed_np is None else torch.from_numpy(np.array(allowed_np, dtype=bool)).to(dev)
         road_lut = torch.from_numpy(road_target_lut(scheme).astype(np.int64)).to(dev)
         factored = model.config.road_factored
+        partial_names = list(getattr(scheme, "partial", {}) or {})
+        road_surface = scheme.partial_id("road_surface") if "road_surface" in partial_names else None
+        drivable = [i for i in range(scheme.num_classes) if i not in (scheme.background, scheme.obstacle)]
+        if config.road_drivable_prior > 0 and road_surface is None:
+            raise FreespaceInputError(
+                f"road_drivable_prior needs a scheme with a road_surface set, {scheme.name!r} has none"
+            )
         run_meta = {
             **(metadata or {}),
             "scheme": scheme.to_dict(),
@@ -1115,7 +1129,15 @@ def train_segmentation(
             loss = ce_sum / (count / env.world_size)  # DDP averages over ranks: the global mean's gradient
             if config.lovasz_weight > 0:  # each rank's batch: DDP averages the ranks' gradients
                 loss = loss + config.lovasz_weight * lovasz_softmax(logits, labels.masked_fill(partial, ignore), ignore)
-            if road is not None:
+            if config.road_drivable_prior > 0 and road_surface is not None:
+                on_road = road_labels == road_surface  # (b, h, w)
+                if bool(on_road.any()):
+                    log_p = logits.float() if factored else torch.log_softmax(logits.float(), dim=1)
+                    log_drivable = log_p[:, drivable].logsumexp(dim=1)  # (b, h, w): log P(ego or other lanes)
+                    if factored:  # the conditional: log P(drivable | road) = log P(drivable) - log P(road)
+                        log_drivable = log_drivable - F.logsigmoid(road[:, 0].float())
+                    loss = loss - config.road_drivable_prior * log_drivable[on_road].clamp(max=0.0).mean()
+            if road is not None and config.road_weight > 0:
                 target = road_lut[road_labels]  # (b, h, w): 1 road, 0 not road, 255 unknown
                 known = target != 255
                 if bool(known.any()):
