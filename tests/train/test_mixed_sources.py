@@ -189,3 +189,21 @@ def test_road_drivable_prior_raises_the_drivable_share_of_road(sources, tmp_path
     assert share[1.0] > share[0.0] + 0.1
     with pytest.raises(FreespaceInputError, match="road_drivable_prior"):
         SegTrainConfig(road_drivable_prior=-1.0)
+
+
+def test_paste_hood_covers_the_bottom_and_labels_it():
+    from freespace.train.segmentation import paste_hood
+
+    rng = np.random.default_rng(0)
+    image = rng.random((60, 80, 3), dtype=np.float32)
+    labels = np.full((60, 80), 4, np.uint8)  # road surface everywhere
+    out, lab = paste_hood(image, labels, np.random.default_rng(1), 5)
+    hood = lab == 5
+    assert hood[-1].all() and not hood[:40].any()  # the bottom row is hood, the top two thirds never
+    rows = np.flatnonzero(hood.any(axis=1))
+    assert np.all(np.diff(rows) == 1)  # one band from its edge down
+    unchanged = np.abs(out - image).max(axis=2) == 0
+    assert unchanged[:40].all() and not unchanged[-1].any()
+    again = paste_hood(image, labels, np.random.default_rng(1), 5)
+    assert np.array_equal(again[0], out) and np.array_equal(again[1], lab)  # seeded
+    assert out.dtype == np.float32 and 0 <= out.min() and out.max() <= 1

@@ -278,6 +278,8 @@ class SegTrainConfig:
         color_jitter: j: brightness, contrast and saturation each scaled by U(1 - j, 1 + j); 0 for none.
         blur_prob: share of crops blurred (Gaussian, radius U(0.3, 1.5) px: defocus, motion, a dirty windscreen).
         jpeg_prob: share of crops re-encoded as JPEG at quality U(30, 90) (dash cameras' compression).
+        hood_prob: share of crops with a car's hood painted over their bottom (:func:`paste_hood`), labelled
+            ``not_drivable`` (neither road nor drivable; background where the scheme has no such set).
         batch_size: global batch (crops per iteration over all processes); a multiple of the world size.
         iterations: SGD steps (max_iter of the poly schedule); None with ``epochs`` None: 30 000.
         epochs: instead of ``iterations``: ceil(epochs * frames / batch_size) steps.
@@ -329,6 +331,7 @@ class SegTrainConfig:
     color_jitter: float = 0.2
     blur_prob: float = 0.0
     jpeg_prob: float = 0.0
+    hood_prob: float = 0.0
     batch_size: int = 8
     iterations: int | None = None
     epochs: int | None = None
@@ -373,7 +376,7 @@ class SegTrainConfig:
         object.__setattr__(
             self, "color_jitter", _float(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True)
         )
-        for name in ("blur_prob", "jpeg_prob"):
+        for name in ("blur_prob", "jpeg_prob", "hood_prob"):
             object.__setattr__(self, name, _float(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False))
         object.__setattr__(self, "sources", _sources(o, self.sources))
         for name in ("road_weight", "road_drivable_prior"):
@@ -521,6 +524,8 @@ def augment_sample(
     fill: Sequence[float] = (0.485, 0.456, 0.406),
     blur_prob: float = 0.0,
     jpeg_prob: float = 0.0,
+    hood_prob: float = 0.0,
+    hood_label: int = 0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One training crop of a frame: random scale, colour jitter (image only), random crop, random mirror, then
     (image only, each with its probability) Gaussian blur and JPEG re-encoding.
@@ -539,6 +544,9 @@ def augment_sample(
         blur_prob: probability of a Gaussian blur of radius U(0.3, 1.5) pixels (drawn after the flip; nothing is
             drawn when 0, so older recipes keep their crops bit for bit).
         jpeg_prob: probability of a JPEG round trip at quality U(30, 90) (after the blur).
+        hood_prob: probability of painting a car's hood over the bottom of the crop (drawn after the flip,
+            before blur and JPEG; :func:`paste_hood`), its pixels labelled ``hood_label``.
+        hood_label: the label of hood pixels (the scheme's ``not_drivable`` set: neither road nor drivable).
 
     Returns:
         (image (3, h, w) float32 in [0, 1], labels (h, w) int64), aligned pixel for pixel.
@@ -578,11 +586,61 @@ def augment_sample(
         x, lab = out_x, out_l
     if hflip and rng.random() < 0.5:
         x, lab = x[:, ::-1], lab[:, ::-1]
+    if hood_prob > 0 and rng.random() < hood_prob:
+        x, lab = paste_hood(x, lab, rng, hood_label)
     if blur_prob > 0 and rng.random() < blur_prob:
         x = _pil_round_trip(x, blur=float(rng.uniform(0.3, 1.5)))
     if jpeg_prob > 0 and rng.random() < jpeg_prob:
         x = _pil_round_trip(x, quality=int(rng.integers(30, 91)))
     return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32), lab.astype(np.int64)
+
+
+#: Hood paints (linear RGB in [0, 1] before the frame's exposure): black, graphite, grey, navy, silver, white.
+_HOOD_PAINTS = np.array(
+    [[0.02, 0.02, 0.025], [0.05, 0.05, 0.06], [0.15, 0.15, 0.16], [0.04, 0.05, 0.09], [0.35, 0.35, 0.36],
+     [0.6, 0.6, 0.6]], dtype=np.float32,
+)  # fmt: skip
+
+
+def paste_hood(
+    image: np.ndarray, labels: np.ndarray, rng: np.random.Generator, label: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Paint a car's hood over the bottom of a crop, as dash cameras see their own car.
+
+    The hood's top edge is a parabola across the image (its top U(0.72, 0.95) of the height down, its sides
+    U(0, 0.10) of the height lower, its apex shifted up to 15 % of the width); below it, paint of a random colour
+    (scaled by the frame's mean brightness) darkening towards the bottom, plus a blurred, squashed mirror image of
+    the scene above the edge weighted by a Fresnel-like term, as the simulator draws its hoods
+    (:func:`freespace.synth.road_post.draw_hood`). Real frames of road-surface data sets (CamVid, IDD) have no
+    hood; with it they teach what BDD100K's labels say of a hood: it is not drivable.
+
+    Args:
+        image: (h, w, 3) float32 RGB in [0, 1].
+        labels: (h, w) uint8.
+        rng: draws the shape, paint and shine, in that order.
+        label: the label of the hood's pixels.
+
+    Returns:
+        (image (h, w, 3) float32, labels (h, w) uint8), new arrays.
+    """
+    h, w = labels.shape
+    top, drop, asym = rng.uniform(0.72, 0.95), rng.uniform(0.0, 0.10), rng.uniform(-0.3, 0.3)
+    paint = _HOOD_PAINTS[int(rng.integers(len(_HOOD_PAINTS)))] * np.float32(np.clip(2.0 * image.mean(), 0.3, 1.5))
+    shade = np.float32(rng.uniform(0.4, 1.0))
+    u = (np.arange(w, dtype=np.float32) - np.float32(w / 2.0 * (1.0 + 0.3 * asym))) / np.float32(w / 2.0)
+    edge = np.float32(h * top) + np.float32(h * drop) * u * u  # (w,) rows of the hood's top edge
+    v = np.arange(h, dtype=np.float32)[:, None]
+    cover = np.clip(v - edge[None, :] + 0.5, 0.0, 1.0)[..., None]  # (h, w, 1) edge coverage
+    below = np.maximum(v - edge[None, :], 0.0)  # (h, w) rows under the edge
+    src = np.clip(np.rint(edge[None, :] - 1.0 - 2.2 * below), 0, h - 1).astype(np.intp)  # the mirrored rows
+    mirror = _pil_round_trip(image[src, np.arange(w)[None, :]], blur=max(w / 160.0, 1.0))
+    depth = np.clip(below / max(h * (1.0 - top), 1.0), 0.0, 1.0)[..., None]
+    fresnel = (0.55 * np.exp(-5.0 * depth) + 0.06) * shade
+    hood = paint * (1.0 - 0.5 * depth) + fresnel * mirror
+    out = (image * (1.0 - cover) + hood * cover).astype(np.float32)
+    lab = labels.copy()
+    lab[cover[..., 0] >= 0.5] = label
+    return np.clip(out, 0.0, 1.0), lab
 
 
 def _pil_round_trip(x: np.ndarray, *, blur: float | None = None, quality: int | None = None) -> np.ndarray:
@@ -635,6 +693,9 @@ class SlotData(torch.utils.data.Dataset):
         self.config = config
         self.fill = tuple(float(v) for v in fill)
         self._perms: dict[int, np.ndarray] = {}
+        scheme = self.data.scheme
+        partial = getattr(scheme, "partial", {}) or {}
+        self.hood_label = scheme.partial_id("not_drivable") if "not_drivable" in partial else scheme.background
 
     def __len__(self) -> int:  # the stream is endless; a sampler picks the slots
         return 2**62
@@ -675,6 +736,8 @@ class SlotData(torch.utils.data.Dataset):
             fill=self.fill,
             blur_prob=c.blur_prob,
             jpeg_prob=c.jpeg_prob,
+            hood_prob=c.hood_prob,
+            hood_label=self.hood_label,
         )
         return torch.from_numpy(image), torch.from_numpy(labels)
 
