@@ -13,7 +13,8 @@ from freespace.models.checkpoint import load_checkpoint
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 WEIGHTS = Path(__file__).resolve().parents[2] / "weights"
-FOLDERS = sorted(p.parent for p in WEIGHTS.rglob("model.json"))
+# <task>/<name>/model.json; a pattern of fixed depth follows links (weights/drive/default is one, into the package)
+FOLDERS = sorted(p.parent for p in WEIGHTS.glob("*/*/model.json"))
 
 
 def test_every_shipped_checkpoint_is_documented_and_loads():
@@ -62,3 +63,52 @@ def test_shipped_segmenters_segment(folder, roads, capsys):
     assert result["frames"] == 3
     assert result["miou"] > 0.6
     assert result["binary_drivable_iou"] > 0.7
+
+
+def test_the_default_segmenter_is_the_packaged_one_and_is_linked_from_weights():
+    from freespace.models.pretrained import DEFAULT_SEGMENTER, PRETRAINED, pretrained_path
+
+    path = pretrained_path(DEFAULT_SEGMENTER)
+    assert path.parent.name == "pretrained" and path.parent.parent.name == "freespace"  # inside the package
+    assert (WEIGHTS / "drive" / "default").resolve() == path.resolve()
+    assert set(PRETRAINED) == {"drive/default"}
+    from freespace.core.errors import FreespaceInputError
+
+    with pytest.raises(FreespaceInputError, match="no shipped model"):
+        pretrained_path("drive/none")
+
+
+def test_segment_and_measure_use_the_default_model_without_a_checkpoint(tmp_path, capsys):
+    import numpy as np
+    from PIL import Image
+
+    rng = np.random.default_rng(0)
+    image = tmp_path / "frame.png"
+    Image.fromarray(rng.integers(0, 256, (90, 160, 3), dtype=np.uint8)).save(image)
+    assert main(["drive", "segment", str(image), "--out", str(tmp_path / "seg")]) == 0
+    captured = capsys.readouterr()
+    assert "the shipped model drive/default" in captured.err
+    assert (tmp_path / "seg" / "frame.png").is_file() and (tmp_path / "seg" / "frame_overlay.png").is_file()
+    from freespace.geometry import RoadCamera
+
+    calib = RoadCamera.bdd_default(160, 90).to_json(tmp_path / "calib.json")
+    assert main(["drive", "measure", str(image), "--calib", str(calib), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "the shipped model drive/default" in captured.err
+    (record,) = json.loads(captured.out)
+    assert len(record["boundary"]) == 160
+
+
+@pytest.mark.shared
+@pytest.mark.parametrize(("folder", "fmt", "floor"), [("camvid", "camvid", 0.85), ("idd-lite", "idd", 0.80)])
+def test_default_segmenter_on_real_held_out_frames(shared_data, folder, fmt, floor):
+    """The shipped model on real frames it never trained on (the val splits): road surface against the rest.
+    Its figures on the whole splits are 92.6 and 88.8 %; the floors guard against a broken model or loader."""
+    from freespace.drive import load_road_dataset
+    from freespace.eval.segmentation import evaluate_segmentation, load_segmenter
+    from freespace.models.pretrained import pretrained_path
+
+    segmenter = load_segmenter(pretrained_path())
+    data = load_road_dataset(shared_data / folder, fmt, "val", segmenter.scheme)
+    result = evaluate_segmentation(segmenter, data, limit=24)
+    assert result.binary_drivable_iou > floor

@@ -80,6 +80,10 @@ BACKBONES: tuple[str, ...] = ("mobilenetv2", "resnet", "xception", "efficientnet
 DEFAULT_CLASSES: tuple[str, ...] = ("background", "ego_lane", "other_lanes", "obstacle")
 IMAGENET_MEAN: tuple[float, float, float] = (0.485, 0.456, 0.406)
 IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
+#: |road-surface logit| beyond which a road-factored head's P(road) saturates (sigmoid(15) = 1 - 3e-7).
+ROAD_LOGIT_LIMIT = 15.0
+#: Smallest log-probability a road-factored head returns (P = 2e-9).
+LOG_P_FLOOR = -20.0
 
 
 @dataclass(frozen=True)
@@ -386,6 +390,12 @@ class DeepLabV3Plus(nn.Module):
         return backbones.load_backbone_weights(self.backbone, path, strict=strict)
 
 
+def _log_sigmoid(x: torch.Tensor) -> torch.Tensor:
+    """log sigmoid(x) = min(x, 0) - log(1 + exp(-|x|)), in ops every runtime computes stably (torch's logsigmoid
+    exports as Log(Sigmoid(x)), which ONNX Runtime's fast sigmoid gets wrong by a tenth at sigmoid(x) ~ 1e-7)."""
+    return torch.clamp(x, max=0.0) - torch.log(1.0 + torch.exp(-x.abs()))
+
+
 def compose_road_factored(conditional: torch.Tensor, road: torch.Tensor, classes: tuple[str, ...]) -> torch.Tensor:
     """Class log-probabilities of a road-factored head.
 
@@ -398,20 +408,24 @@ def compose_road_factored(conditional: torch.Tensor, road: torch.Tensor, classes
         log P(background)       = logaddexp(log sigmoid(a) + log_softmax(on road)_bg,
                                             log sigmoid(-a) + log_softmax(off road)_bg)
 
-    Returns (B, C, H, W) log-probabilities in ``classes`` order (they sum to 1 in probability over C).
+    Returns (B, C, H, W) log-probabilities in ``classes`` order (they sum to 1 in probability over C), each at
+    least ``LOG_P_FLOOR``; P(road) is kept within sigmoid(+-``ROAD_LOGIT_LIMIT``).
     """
     drivable = [i for i, n in enumerate(classes) if n not in ("background", "obstacle")]
     n_on = len(drivable) + 1
     on = torch.log_softmax(conditional[:, :n_on], dim=1)  # (B, 1 + D, H, W): background, drivable...
     off = torch.log_softmax(conditional[:, n_on : n_on + 2], dim=1)  # (B, 2, H, W): background, obstacle
-    log_road, log_not = F.logsigmoid(road), F.logsigmoid(-road)  # (B, 1, H, W)
+    road = road.clamp(-ROAD_LOGIT_LIMIT, ROAD_LOGIT_LIMIT)  # P(road) in [3e-7, 1 - 3e-7]
+    log_road, log_not = _log_sigmoid(road), _log_sigmoid(-road)  # (B, 1, H, W)
     bg_on, bg_off = log_road + on[:, :1], log_not + off[:, :1]
     top = torch.maximum(bg_on, bg_off)  # log(e^a + e^b), stable; torch.logaddexp has no ONNX export
     background = top + torch.log(torch.exp(bg_on - top) + torch.exp(bg_off - top))
     by_name = {"background": background, "obstacle": log_not + off[:, 1:]}
     for j, i in enumerate(drivable):
         by_name[classes[i]] = log_road + on[:, 1 + j : 2 + j]
-    return torch.cat([by_name[n] for n in classes], dim=1)
+    # floored at LOG_P_FLOOR: below it float32 kernels of different runtimes disagree by a tenth and more (the
+    # probabilities, under 2e-9, do not matter); the argmax and the softmax are unchanged
+    return torch.cat([by_name[n] for n in classes], dim=1).clamp(min=LOG_P_FLOOR)
 
 
 def _check_image(x: object) -> None:
