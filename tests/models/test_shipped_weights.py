@@ -70,7 +70,9 @@ def test_the_default_segmenter_is_the_packaged_one_and_is_linked_from_weights():
 
     path = pretrained_path(DEFAULT_SEGMENTER)
     assert path.parent.name == "pretrained" and path.parent.parent.name == "freespace"  # inside the package
-    assert (WEIGHTS / "drive" / "default").resolve() == path.resolve()
+    linked = WEIGHTS / "drive" / "default"  # the source tree's link; the installed package holds the same files
+    for name in ("model.json", "model.safetensors"):
+        assert (linked / name).read_bytes() == (path / name).read_bytes()
     assert set(PRETRAINED) == {"drive/default"}
     from freespace.core.errors import FreespaceInputError
 
