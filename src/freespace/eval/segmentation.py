@@ -549,7 +549,7 @@ def evaluate_segmentation(
         flip_average=segmenter.flip_average,
         scales=segmenter.scales,
     )
-    partial = bool(getattr(ds, "partial", None))
+    partial = bool(ds.partial)
     if partial:  # partial labels (road surface only): the binary figure from its own matrix
         result.binary = ConfusionMatrix(2, 255)
         binary_target = ds.drivable_target_lut()  # (256,) 1 drivable / road surface, 0 not, 255 unknown

@@ -694,8 +694,7 @@ class SlotData(torch.utils.data.Dataset):
         self.fill = tuple(float(v) for v in fill)
         self._perms: dict[int, np.ndarray] = {}
         scheme = self.data.scheme
-        partial = getattr(scheme, "partial", {}) or {}
-        self.hood_label = scheme.partial_id("not_drivable") if "not_drivable" in partial else scheme.background
+        self.hood_label = scheme.partial_id("not_drivable") if "not_drivable" in scheme.partial else scheme.background
 
     def __len__(self) -> int:  # the stream is endless; a sampler picks the slots
         return 2**62
@@ -937,7 +936,7 @@ def road_target_lut(scheme: LabelScheme) -> np.ndarray:
         if i == scheme.background:
             continue
         lut[i] = 0 if i == scheme.obstacle else 1
-    for j, name in enumerate(getattr(scheme, "partial", {}) or {}):
+    for j, name in enumerate(scheme.partial):
         lut[scheme.num_classes + j] = 1 if name == "road_surface" else 0
     return lut
 
@@ -1094,12 +1093,10 @@ def train_segmentation(
             pin_memory=dev.type == "cuda",
         )
         ignore = scheme.ignore_index
-        allowed_np = scheme.allowed_matrix() if hasattr(scheme, "allowed_matrix") else None
-        allowed = None if allowed_np is None else torch.from_numpy(np.array(allowed_np, dtype=bool)).to(dev)
+        allowed = torch.from_numpy(np.array(scheme.allowed_matrix(), dtype=bool)).to(dev)  # (256, C)
         road_lut = torch.from_numpy(road_target_lut(scheme).astype(np.int64)).to(dev)
         factored = model.config.road_factored
-        partial_names = list(getattr(scheme, "partial", {}) or {})
-        road_surface = scheme.partial_id("road_surface") if "road_surface" in partial_names else None
+        road_surface = scheme.partial_id("road_surface") if "road_surface" in scheme.partial else None
         drivable = [i for i in range(scheme.num_classes) if i not in (scheme.background, scheme.obstacle)]
         if config.road_drivable_prior > 0 and road_surface is None:
             raise FreespaceInputError(
@@ -1180,7 +1177,7 @@ def train_segmentation(
             partial = labels >= scheme.num_classes
             if factored:  # partial labels teach the road head alone (below); the classes only the full ones
                 labels = labels.masked_fill(partial, ignore)
-            if allowed is not None and not factored and bool((partial & (labels != ignore)).any()):
+            if not factored and bool((partial & (labels != ignore)).any()):
                 ce_sum, labelled = partial_label_cross_entropy(logits, labels, allowed)  # set-valued labels
             else:  # every label a class or ignored: the plain cross-entropy (bit for bit as before)
                 ce_sum = F.cross_entropy(logits.float(), labels, ignore_index=ignore, reduction="sum")
