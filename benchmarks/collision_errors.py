@@ -42,10 +42,10 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceError
-from freespace.eval.collision import load_collision_model
 from freespace.eval.collision_errors import head_reading, true_face_depth
 from freespace.grid.plane import FLOOR_CELLS_SLOPE, FencePlane, fit_fence_plane, reference_depth
 from freespace.io.barn import load_barn_dataset
+from freespace.predict.collision import load_collision_model
 
 CATEGORIES: tuple[str, ...] = ("plane off", "head at the edge", "at the line", "map misleads", "no head", "other")
 

@@ -25,10 +25,10 @@ from collections import Counter
 import numpy as np
 
 from freespace.core.errors import FreespaceError
-from freespace.eval.collision import load_collision_model
 from freespace.eval.collision_errors import true_face_depth
 from freespace.grid.plane import FLOOR_BEHIND_M, fit_fence_plane, floor_cells
 from freespace.io.barn import load_barn_dataset
+from freespace.predict.collision import load_collision_model
 
 #: fit_fence_plane options of the plain vote (the baseline).
 PLAIN_VOTE: dict[str, float] = {"max_slope_x": float("inf"), "max_slope_y": float("inf"), "candidates": 1}

@@ -35,9 +35,9 @@ def median_ms(fn: Callable[[int], object], n_frames: int, iters: int) -> float:
 
 
 def main() -> None:
-    from freespace.eval.collision import load_collision_model
     from freespace.grid import depth_to_cgm
     from freespace.models import NativeCGMNet
+    from freespace.predict.collision import load_collision_model
     from freespace.synth.barn import BarnConfig, barn_frame
 
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])

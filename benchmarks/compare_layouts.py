@@ -28,7 +28,7 @@ from PIL import Image
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.layouts import LayoutStats, compare_layouts, layout_prior, layout_statistics, read_layouts
-from freespace.drive.metrics import ConfusionMatrix, binary_drivable_iou
+from freespace.eval.metrics.segmentation import ConfusionMatrix, binary_drivable_iou
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 ROWS = (

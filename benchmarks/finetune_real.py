@@ -30,9 +30,10 @@ import numpy as np
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import load_road_dataset
-from freespace.drive.metrics import ConfusionMatrix, binary_drivable_iou
-from freespace.eval.segmentation import evaluate_segmentation, load_segmenter
+from freespace.eval.metrics.segmentation import ConfusionMatrix, binary_drivable_iou
+from freespace.eval.segmentation import evaluate_segmentation
 from freespace.models.checkpoint import load_checkpoint
+from freespace.predict.segmentation import load_segmenter
 from freespace.train.segmentation import SegTrainConfig, train_segmentation
 
 DEFAULT_DATA = Path(__file__).resolve().parents[1].parent / "shared" / "data" / "bdd100k"

@@ -34,14 +34,9 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import RoadDataset, load_road_dataset
 from freespace.drive.labels import overlay
-from freespace.eval.segmentation import (
-    SegEvalResult,
-    evaluate_segmentation,
-    evaluation_scheme,
-    load_segmenter,
-    png_bytes,
-    segment_image,
-)
+from freespace.eval.segmentation import SegEvalResult, evaluate_segmentation, evaluation_scheme
+from freespace.io.images import png_bytes
+from freespace.predict.segmentation import load_segmenter, segment_image
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
 #: name -> (folder under shared/data, format, split, what its "drivable" is)

@@ -484,7 +484,7 @@ def test_cell_depth_from_generate_to_predict(tiny, tmp_path, capsys):
     (tmp_path / "f_depth.json").write_text(
         json.dumps({"fx": intr.fx, "fy": intr.fy, "cx": intr.cx, "cy": intr.cy, "depth_scale": 0.001})
     )
-    from freespace.eval.collision import load_collision_model
+    from freespace.predict.collision import load_collision_model
 
     model = load_collision_model(run)
     cgm = depth_to_cgm(frame.depth, intr, GridSpec(cell_depth="nearest"), 0.001)
@@ -506,10 +506,10 @@ def _load_benchmark(name):
 
 
 def test_error_benchmark_prices_the_bad_planes(runs, tiny, capsys):
-    from freespace.eval.collision import load_collision_model
     from freespace.eval.collision_errors import true_face_depth
     from freespace.grid.plane import FLOOR_BEHIND_M
     from freespace.io.barn import load_barn_dataset
+    from freespace.predict.collision import load_collision_model
 
     bench = _load_benchmark("collision_errors")
     data = load_barn_dataset(tiny)

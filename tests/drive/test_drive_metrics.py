@@ -10,7 +10,7 @@ import pytest
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.drive.metrics import (
+from freespace.eval.metrics.segmentation import (
     ALL,
     ConditionalConfusion,
     ConfusionMatrix,

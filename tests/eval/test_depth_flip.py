@@ -10,8 +10,8 @@ import torch
 from torch import nn
 
 from freespace.core.camera import PinholeIntrinsics
-from freespace.eval.depth_eval import DepthPredictor, predict_depth
 from freespace.geometry import RoadCamera, ground_inverse_depth
+from freespace.predict.depth import DepthPredictor, predict_depth
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.depth_metrics import (
+from freespace.eval.metrics.depth import (
     METRIC_NAMES,
     depth_metrics,
     evaluate_depth,

@@ -306,9 +306,9 @@ def test_evaluate_and_summarize() -> None:
 def test_depth_network_and_fused_estimates(tmp_path) -> None:
     import torch
 
-    from freespace.eval.measure import FusionRule, fuse_distances
     from freespace.models import save_checkpoint
     from freespace.models.depthnet import DepthNet, DepthNetConfig
+    from freespace.predict.measure import FusionRule, fuse_distances
 
     torch.manual_seed(0)
     save_checkpoint(tmp_path / "depth", DepthNet(DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8))),

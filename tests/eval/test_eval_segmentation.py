@@ -13,18 +13,11 @@ from torch import nn
 
 from freespace.core.errors import FreespaceInputError
 from freespace.drive import SCHEMES, load_road_dataset
-from freespace.eval.segmentation import (
-    Segmenter,
-    check_scales,
-    drivable_ids,
-    evaluate_segmentation,
-    load_segmenter,
-    resize_image,
-    resize_labels,
-    segment_image,
-)
+from freespace.eval.segmentation import evaluate_segmentation
+from freespace.io.images import resize_image, resize_labels
 from freespace.models import create_model
 from freespace.models.checkpoint import save_checkpoint
+from freespace.predict.segmentation import Segmenter, check_scales, drivable_ids, load_segmenter, segment_image
 
 H, W = 8, 12
 

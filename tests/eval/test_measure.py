@@ -11,7 +11,8 @@ import pytest
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import SCHEMES
-from freespace.eval.measure import (
+from freespace.geometry import RoadCamera, pixel_to_ground
+from freespace.predict.measure import (
     BOUNDARY_COLOUR,
     RING_COLOUR,
     FusionRule,
@@ -24,7 +25,6 @@ from freespace.eval.measure import (
     ring_points,
     standard_class_map,
 )
-from freespace.geometry import RoadCamera, pixel_to_ground
 
 # A level camera 1.5 m over the road, 40 x 48 pixels, horizon at row 9.5: row v sees the road at h fy / (v - cy);
 # its pixels' footprints start at their near edge, row v + 0.5 (free_ahead stops there at a non-free pixel).

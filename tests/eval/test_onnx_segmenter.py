@@ -15,9 +15,9 @@ from torch import nn
 from freespace.cli import main
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.onnx_segmenter import ClassMapping, OnnxSegmenter, OnnxSegmenterConfig, load_onnx_segmenter
-from freespace.eval.segmentation import segment_image
 from freespace.geometry import RoadCamera
+from freespace.predict.onnx_segmenter import ClassMapping, OnnxSegmenter, OnnxSegmenterConfig, load_onnx_segmenter
+from freespace.predict.segmentation import segment_image
 
 pytest.importorskip("onnx")
 pytest.importorskip("onnxruntime")

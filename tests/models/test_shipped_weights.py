@@ -107,8 +107,9 @@ def test_default_segmenter_on_real_held_out_frames(shared_data, folder, fmt, flo
     """The shipped model on real frames it never trained on (the val splits): road surface against the rest.
     Its figures on the whole splits are 93.2 and 89.4 %; the floors guard against a broken model or loader."""
     from freespace.drive import load_road_dataset
-    from freespace.eval.segmentation import evaluate_segmentation, load_segmenter
+    from freespace.eval.segmentation import evaluate_segmentation
     from freespace.models.pretrained import pretrained_path
+    from freespace.predict.segmentation import load_segmenter
 
     segmenter = load_segmenter(pretrained_path())
     data = load_road_dataset(shared_data / folder, fmt, "val", segmenter.scheme)

@@ -16,12 +16,13 @@ import torch
 from freespace.cli import main
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.depth_eval import evaluate_depth_model, load_depth_model, predict_depth
-from freespace.eval.measure import measure_free_space
+from freespace.eval.depth import evaluate_depth_model
 from freespace.geometry import RoadCamera, ground_distance, ground_inverse_depth
 from freespace.io.depth_maps import load_depth_dataset
 from freespace.models import create_model, save_checkpoint
 from freespace.models.depthnet import DepthNet, DepthNetConfig
+from freespace.predict.depth import load_depth_model, predict_depth
+from freespace.predict.measure import measure_free_space
 from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 from freespace.train.depth import DepthSlots, DepthTrainConfig, augment_depth_sample, train_depth
 

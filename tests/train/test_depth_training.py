@@ -314,7 +314,7 @@ def test_concat_depth_datasets_keeps_order_files_and_calibrations(sim):
 
 
 def test_predict_depth_resizes_in_and_out(sim):
-    from freespace.eval.depth_eval import depth_picture, predict_depth
+    from freespace.predict.depth import depth_picture, predict_depth
 
     seen = []
 

@@ -248,9 +248,9 @@ def measure_predict(
     import torch
 
     from freespace.core.errors import FreespaceInputError
-    from freespace.eval.collision import CollisionModel, load_collision_model
     from freespace.grid import depth_to_cgm
     from freespace.models import CGMNet, CGMNetConfig, NativeCGMNet, quantize_dynamic_int8
+    from freespace.predict.collision import CollisionModel, load_collision_model
     from freespace.synth.barn import BarnConfig, barn_frame
 
     if n_frames < 1 or iters < 1:
@@ -378,9 +378,9 @@ def run_predict(args: argparse.Namespace) -> int:
 
 def run_segment(args: argparse.Namespace) -> int:
     from freespace.core.errors import FreespaceInputError
-    from freespace.eval.segmentation import load_segmenter
     from freespace.eval.speed import segmentation_speed
     from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+    from freespace.predict.segmentation import load_segmenter
 
     if args.threads < 1 or args.frames < 1:
         raise FreespaceInputError(f"--threads and --frames must be >= 1, got {args.threads} and {args.frames}")

@@ -17,7 +17,7 @@ MODELS = ("cgmnet", "voxnet", "rule")
 
 def add_engine_option(p: argparse.ArgumentParser) -> None:
     """``--engine``: what runs a CGMNet checkpoint (VoxNet and the rule run as they are)."""
-    from freespace.eval.collision import ENGINES
+    from freespace.predict.collision import ENGINES
 
     p.add_argument(
         "--engine",
@@ -247,9 +247,10 @@ def _run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    from freespace.eval.collision import evaluate, load_collision_model
+    from freespace.eval.collision import evaluate
     from freespace.eval.metrics import markdown_confusion
     from freespace.io.barn import load_barn_dataset
+    from freespace.predict.collision import load_collision_model
 
     data = load_barn_dataset(args.data)
     split = data.split(args.split)
@@ -320,10 +321,10 @@ def same_camera_preset(sensor: str, path: Path) -> str:
 
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
-    from freespace.eval.collision import load_collision_model
     from freespace.eval.intrusion import nearest_intrusion
     from freespace.grid import collision_grid_map
     from freespace.io import DEPTH_SUFFIXES, intrinsics_sidecar, read_points
+    from freespace.predict.collision import load_collision_model
 
     model = load_collision_model(args.checkpoint, engine=args.engine)
     sensor, noted = trained_sensor(model.info), False
@@ -381,8 +382,8 @@ def run_predict(args: argparse.Namespace) -> int:
 def run_robustness(args: argparse.Namespace) -> int:
     from freespace.cli.barn import scene_config
     from freespace.core.atomic import atomic_write
-    from freespace.eval.collision import load_collision_model
     from freespace.eval.robustness import markdown_sweep, sweep
+    from freespace.predict.collision import load_collision_model
 
     models = {}
     for path in args.checkpoint:

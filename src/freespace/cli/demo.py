@@ -40,8 +40,9 @@ from freespace.grid import FusedCGM, GridSpec, LogOddsConfig, depth_to_cgm, save
 from freespace.grid.storage import SUFFIX, encode_cgm
 
 if TYPE_CHECKING:
-    from freespace.eval.segmentation import SegEvalResult, Segmenter
+    from freespace.eval.segmentation import SegEvalResult
     from freespace.geometry import RoadCamera
+    from freespace.predict.segmentation import Segmenter
 
 #: Grid for room-sized RGB-D frames (the real samples are 2-4 m away, beyond the paper's 2 m grid).
 ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_max=5.0, resolution=0.02)
@@ -210,9 +211,10 @@ def collision_slice(out: Path, seed: int, per_class: int, epochs: int | None, wo
     Each model trains with ``freespace collision train``'s defaults (:data:`freespace.train.collision.RECIPES`),
     ``epochs`` (None: the model's default) and ``seed``.
     """
-    from freespace.eval.collision import evaluate, load_collision_model
+    from freespace.eval.collision import evaluate
     from freespace.eval.report_collision import write_report
     from freespace.io.barn import load_barn_dataset
+    from freespace.predict.collision import load_collision_model
     from freespace.synth.barn_dataset import generate_barn_dataset
     from freespace.train.classifier import TrainConfig
     from freespace.train.collision import resolve_recipe, train_collision_model
@@ -294,13 +296,13 @@ def _measure(
         labels: (H, W) uint8 ids of the segmenter's scheme (its ignore index counts as not free).
         camera: the road camera.
         draw_labels: also draw the labels' measurement (the prediction's is always drawn).
-        options: for :func:`~freespace.eval.measure.measure_free_space` (``ignore_mask``, ``bottom_ignore_rows``).
+        options: for :func:`~freespace.predict.measure.measure_free_space` (``ignore_mask``, ``bottom_ignore_rows``).
 
     Returns:
         ``{"prediction": {"record", "picture"}, "labels": {"record"[, "picture"]}}``; pictures (H, W, 3) uint8.
     """
     from freespace.drive import SCHEMES
-    from freespace.eval.measure import draw_measurement, measure_free_space, standard_class_map
+    from freespace.predict.measure import draw_measurement, measure_free_space, standard_class_map
 
     out: dict[str, dict[str, Any]] = {}
     for key, ids in (("prediction", segmenter.segment(image)), ("labels", labels)):
@@ -314,7 +316,7 @@ def _measure(
 
 
 def _ahead(record: dict[str, Any]) -> str:
-    from freespace.eval.measure import format_free_ahead
+    from freespace.predict.measure import format_free_ahead
 
     return format_free_ahead(record["free_ahead_m"], record["free_ahead_ended"])
 
@@ -349,9 +351,11 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
         FreespaceInputError: a size :func:`check_drive_size` refuses.
     """
     from freespace.drive import load_road_dataset
-    from freespace.eval.segmentation import evaluate_segmentation, load_segmenter, png_bytes
+    from freespace.eval.segmentation import evaluate_segmentation
     from freespace.geometry import RoadCamera
     from freespace.io import read_depth_raw
+    from freespace.io.images import png_bytes
+    from freespace.predict.segmentation import load_segmenter
     from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
     from freespace.train.segmentation import SegTrainConfig, train_segmentation
 

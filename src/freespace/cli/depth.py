@@ -230,7 +230,8 @@ def run_train(args: argparse.Namespace) -> int:
 
 
 def run_eval(args: argparse.Namespace) -> int:
-    from freespace.eval.depth_eval import evaluate_depth_model, load_depth_model
+    from freespace.eval.depth import evaluate_depth_model
+    from freespace.predict.depth import load_depth_model
 
     _positive("--limit", args.limit)
     _positive("--pictures", args.pictures, 0)
@@ -260,9 +261,9 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.options import CalibrationCameras
-    from freespace.drive import read_rgb
-    from freespace.eval.depth_eval import colorize_depth, load_depth_model, write_png
     from freespace.io.depth_maps import write_depth_png
+    from freespace.io.images import read_rgb, write_png
+    from freespace.predict.depth import colorize_depth, load_depth_model
 
     predictor = load_depth_model(args.checkpoint, device=_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:

@@ -6,7 +6,7 @@ stride 16, 360 x 640 frames). Under ``torchrun`` the same ``train`` command runs
 
 ``measure`` turns a segmentation (a freespace checkpoint, or any segmentation ONNX model through onnxruntime) and a
 camera calibration into metres: the free distance ahead in the ego lane (or a vehicle-wide corridor of a binary
-drivable map) and the free-space boundary's distance per image column (:mod:`freespace.eval.measure`). With
+drivable map) and the free-space boundary's distance per image column (:mod:`freespace.predict.measure`). With
 ``--depth-checkpoint`` a depth network's map adds the depth and the fused distances (``FusionRule``); a
 ground-prior DepthNet is fed the same ``--calib``.
 """
@@ -31,7 +31,7 @@ from freespace.cli.options import (
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 FORMATS = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")
-#: The choices of ``measure``'s ONNX options (as in :mod:`freespace.eval.onnx_segmenter`, not imported here: the
+#: The choices of ``measure``'s ONNX options (as in :mod:`freespace.predict.onnx_segmenter`, not imported here: the
 #: CLI starts without torch and onnxruntime).
 ONNX_LAYOUTS = ("nchw", "nhwc")
 ONNX_KINDS = ("logits", "probabilities", "binary", "ids")
@@ -423,7 +423,7 @@ def run_train(args: argparse.Namespace) -> int:
 
 def _load_segmenter(args: argparse.Namespace):
     """The ``--checkpoint`` segmenter with ``--flip-average`` and ``--scales`` (checked before the model loads)."""
-    from freespace.eval.segmentation import check_scales, load_segmenter
+    from freespace.predict.segmentation import check_scales, load_segmenter
 
     scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
     checkpoint = args.checkpoint
@@ -463,8 +463,8 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_segment(args: argparse.Namespace) -> int:
     from freespace.core.atomic import atomic_write
-    from freespace.drive import overlay, read_rgb
-    from freespace.eval.segmentation import png_bytes
+    from freespace.drive import overlay
+    from freespace.io.images import png_bytes, read_rgb
 
     segmenter = _load_segmenter(args)
     out = Path(args.out)
@@ -498,7 +498,7 @@ def run_segment(args: argparse.Namespace) -> int:
 def _measure_segmenter(args: argparse.Namespace):
     """A function image (H, W, 3) uint8 -> (class map in measure's ids, ego_available, scheme for the colours)."""
     from freespace.drive import SCHEMES
-    from freespace.eval.measure import standard_class_map
+    from freespace.predict.measure import standard_class_map
 
     if args.checkpoint is not None and args.onnx is not None:
         raise FreespaceInputError("give one of --checkpoint PATH or --onnx MODEL.onnx, not both")
@@ -516,7 +516,7 @@ def _measure_segmenter(args: argparse.Namespace):
 
     if args.flip_average or args.scales is not None:
         raise FreespaceInputError("--flip-average and --scales apply to a --checkpoint model, not to an --onnx one")
-    from freespace.eval.onnx_segmenter import load_onnx_segmenter
+    from freespace.predict.onnx_segmenter import load_onnx_segmenter
 
     onnx = load_onnx_segmenter(
         args.onnx,
@@ -545,7 +545,7 @@ def _measure_segmenter(args: argparse.Namespace):
 
 
 def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
-    from freespace.eval.measure import format_free_ahead
+    from freespace.predict.measure import format_free_ahead
 
     where = "in ego lane" if record["ego_available"] else f"in a {record['corridor_m']:g} m corridor"
     text = f"{path}: free ahead {where}: " + format_free_ahead(record["free_ahead_m"], record["free_ahead_ended"])
@@ -562,9 +562,8 @@ def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
 
 def run_measure(args: argparse.Namespace) -> int:
     from freespace.core.atomic import atomic_write
-    from freespace.drive import read_rgb
-    from freespace.eval.measure import draw_measurement, measure_free_space
-    from freespace.eval.segmentation import png_bytes
+    from freespace.io.images import png_bytes, read_rgb
+    from freespace.predict.measure import draw_measurement, measure_free_space
 
     _positive("--threads", args.threads)
     _positive("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
@@ -579,7 +578,7 @@ def run_measure(args: argparse.Namespace) -> int:
     cameras = CalibrationCameras(args.calib)
     depth_model = None
     if args.depth_checkpoint is not None:
-        from freespace.eval.depth_eval import load_depth_model
+        from freespace.predict.depth import load_depth_model
 
         depth_model = load_depth_model(
             args.depth_checkpoint, device=_eval_device(args), flip_average=args.depth_flip_average

@@ -1,9 +1,9 @@
-"""Drivable free-space segmentation data: the class merge table, road data set readers, segmentation metrics.
+"""Drivable free-space segmentation data: the class merge table, road data set readers, layout statistics.
 
 scheme = get_scheme("default")              # background, ego_lane, other_lanes, obstacle (255 ignore)
 data = load_road_dataset("bdd100k", "bdd100k", "val", scheme)
 sample = data[0]                            # RoadSample: image (H, W, 3) uint8, labels (H, W) uint8
-cm = ConfusionMatrix(scheme.num_classes, scheme.ignore_index).update(pred, sample.labels)
+# metrics: freespace.eval.metrics (ConfusionMatrix, binary_drivable_iou); image readers: freespace.io.images
 """
 
 from freespace.drive.datasets import (
@@ -22,10 +22,6 @@ from freespace.drive.datasets import (
     load_road_dataset,
     load_sample,
     read_bdd_labels,
-    read_kitti_calib,
-    read_label_ids,
-    read_label_rgb,
-    read_rgb,
 )
 from freespace.drive.labels import (
     DEFAULT_SCHEME,
@@ -46,20 +42,12 @@ from freespace.drive.labels import (
     standing_obstacles,
 )
 from freespace.drive.layouts import LayoutStats, compare_layouts, layout_prior, layout_statistics, read_layouts
-from freespace.drive.metrics import (
-    ConditionalConfusion,
-    ConfusionMatrix,
-    binary_drivable_iou,
-    evaluate_by_condition,
-)
 
 __all__ = [
     "CONDITIONS",
     "DEFAULT_SCHEME",
     "FORMATS",
     "SCHEMES",
-    "ConditionalConfusion",
-    "ConfusionMatrix",
     "LabelScheme",
     "LayoutStats",
     "Obstacle",
@@ -68,14 +56,12 @@ __all__ = [
     "SampleRef",
     "bdd_color_to_drivable_id",
     "bdd_mask_to_drivable_id",
-    "binary_drivable_iou",
     "camvid_to_classes",
     "cityscapes_to_classes",
     "colorize",
     "compare_layouts",
     "concat_road_datasets",
     "conditions",
-    "evaluate_by_condition",
     "get_scheme",
     "idd_to_classes",
     "kitti_to_classes",
@@ -92,10 +78,6 @@ __all__ = [
     "overlay",
     "rasterize_obstacles",
     "read_bdd_labels",
-    "read_kitti_calib",
-    "read_label_ids",
-    "read_label_rgb",
     "read_layouts",
-    "read_rgb",
     "standing_obstacles",
 ]

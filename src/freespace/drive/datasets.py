@@ -55,11 +55,8 @@ things: :data:`~freespace.drive.labels.CAMVID_OBSTACLE_IDS`, :data:`~freespace.d
 
 from __future__ import annotations
 
-import io
-import json
 import math
 import os
-import zlib
 from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -85,12 +82,9 @@ from freespace.drive.labels import (
     merge_bdd,
     rasterize_obstacles,
 )
-
-#: Largest image accepted, pixels per side and in all.
-MAX_SIDE = 16_384
-MAX_PIXELS = 1 << 27
-#: Largest single labels JSON read (the 2018 BDD100K train file is about 1.1 GB; leave room).
-MAX_JSON_BYTES = 4 << 30
+from freespace.io.images import open_image, read_label_ids, read_label_rgb, read_rgb
+from freespace.io.jsonfile import read_json
+from freespace.io.kitti import read_kitti_calib
 
 RoadFormat = Literal["bdd100k", "kitti", "cityscapes", "camvid", "idd"]
 FORMATS: tuple[str, ...] = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")
@@ -415,143 +409,6 @@ def _check_same_size(label_shape: tuple[int, ...], image_shape: tuple[int, ...],
 # --- file readers ---
 
 
-_PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
-
-
-def _check_png_chunks(data: bytes, path: Path) -> None:
-    """Walk a PNG's chunks: each must fit the file and match its CRC, and IEND must end it.
-
-    Pillow decodes a PNG cut after its last complete IDAT without complaint, and does not check IDAT CRCs; a
-    label cut short or bit-flipped must not pass as a valid map.
-    """
-    pos = len(_PNG_MAGIC)
-    while pos + 12 <= len(data):
-        length = int.from_bytes(data[pos : pos + 4], "big")
-        kind = data[pos + 4 : pos + 8]
-        end = pos + 12 + length
-        if end > len(data):
-            raise FreespaceInputError(
-                f"PNG is truncated: chunk {kind.decode('latin-1')!r} at byte {pos} needs {length} bytes, "
-                f"the file ends first",
-                path,
-            )
-        crc = int.from_bytes(data[end - 4 : end], "big")
-        if zlib.crc32(data[pos + 4 : end - 4]) != crc:
-            raise FreespaceInputError(f"PNG is corrupt: CRC mismatch in chunk {kind.decode('latin-1')!r}", path)
-        if kind == b"IEND":
-            return
-        pos = end
-    raise FreespaceInputError("PNG is truncated: no IEND chunk", path)
-
-
-def _open_image(path: Path) -> Any:
-    """Read the file, check a PNG's chunks, open it with Pillow and check the size; the caller loads it."""
-    from PIL import Image
-
-    if not path.exists():
-        raise FreespaceInputError("no such file", path)
-    if not path.is_file():
-        raise FreespaceInputError("is not a regular file", path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", path) from exc
-    if not data:
-        raise FreespaceInputError("file is empty", path)
-    if data.startswith(_PNG_MAGIC):
-        _check_png_chunks(data, path)
-    try:
-        image = Image.open(io.BytesIO(data))
-    except Exception as exc:  # UnidentifiedImageError, OSError, ...
-        reason = f"cannot read image: not an image, or corrupt or truncated ({type(exc).__name__}: {exc})"
-        raise FreespaceInputError(reason, path) from exc
-    width, height = image.size
-    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE) or width * height > MAX_PIXELS:
-        image.close()
-        raise FreespaceInputError(
-            f"image of {width} x {height} pixels is empty or absurdly large (at most {MAX_SIDE} per side)", path
-        )
-    return image
-
-
-def _decode(path: Path, convert: Callable[[Any], np.ndarray]) -> np.ndarray:
-    image = _open_image(path)
-    try:
-        with image:
-            image.load()
-            return convert(image)
-    except FreespaceInputError:
-        raise
-    except Exception as exc:  # Pillow raises OSError (truncated), SyntaxError, ValueError, zlib errors, ...
-        reason = f"cannot decode image, corrupt or truncated ({type(exc).__name__}: {exc})"
-        raise FreespaceInputError(reason, path) from exc
-
-
-def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read a photo (JPEG, PNG, ...) as RGB.
-
-    8-bit greyscale, palette and CMYK images are converted to RGB, an alpha channel is dropped.
-
-    Returns:
-        (H, W, 3) uint8 RGB.
-
-    Raises:
-        FreespaceInputError: naming the file: missing, empty, not an image, corrupt or truncated, absurd
-            dimensions, or more than 8 bits per sample (16-bit PNG, float TIFF).
-    """
-    p = Path(path)
-
-    def convert(image: Any) -> np.ndarray:
-        if image.mode not in ("RGB", "RGBA", "L", "LA", "P", "PA", "CMYK", "YCbCr", "1"):
-            raise FreespaceInputError(f"image mode {image.mode} is not 8-bit; expected an 8-bit RGB photo", p)
-        return np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
-
-    return _decode(p, convert)
-
-
-def read_label_ids(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read an 8-bit single-channel label PNG (greyscale, or palette whose indices are the labels).
-
-    Returns:
-        (H, W) uint8 label values, as stored.
-
-    Raises:
-        FreespaceInputError: naming the file: missing, not a PNG, corrupt or truncated, colour, or not 8-bit.
-    """
-    p = Path(path)
-
-    def convert(image: Any) -> np.ndarray:
-        if image.format != "PNG":
-            raise FreespaceInputError(f"label must be a PNG file, got {image.format or 'an unknown format'}", p)
-        if image.mode not in ("L", "P"):
-            what = "colour (RGB)" if image.mode in ("RGB", "RGBA") else f"mode {image.mode}, not 8-bit"
-            raise FreespaceInputError(f"label image is {what}; expected an 8-bit single-channel PNG of label values", p)
-        return np.ascontiguousarray(np.asarray(image, dtype=np.uint8))
-
-    return _decode(p, convert)
-
-
-def read_label_rgb(path: str | os.PathLike[str]) -> np.ndarray:
-    """Read an 8-bit colour label PNG (RGB, RGBA with the alpha dropped, or palette converted to RGB).
-
-    Returns:
-        (H, W, 3) uint8 RGB.
-
-    Raises:
-        FreespaceInputError: naming the file: missing, not a PNG, corrupt or truncated, or not 8-bit RGB.
-    """
-    p = Path(path)
-
-    def convert(image: Any) -> np.ndarray:
-        if image.format != "PNG":
-            raise FreespaceInputError(f"label must be a PNG file, got {image.format or 'an unknown format'}", p)
-        if image.mode not in ("RGB", "RGBA", "P"):
-            raise FreespaceInputError(f"colour label image is mode {image.mode}; expected an 8-bit RGB PNG", p)
-        return np.ascontiguousarray(np.asarray(image.convert("RGB"), dtype=np.uint8))
-
-    return _decode(p, convert)
-
-
 def _read_bdd_drivable(path: Path, kind: LabelKind) -> np.ndarray:
     """Read any BDD100K drivable label as (H, W) uint8 2018 ids (0 background, 1 direct, 2 alternative)."""
     try:
@@ -568,7 +425,7 @@ def _read_bdd_drivable(path: Path, kind: LabelKind) -> np.ndarray:
         if kind == "bdd_mask":
             return bdd_mask_to_drivable_id(read_label_ids(path))
         if kind == "bdd_colormap":
-            with _open_image(path) as probe:
+            with open_image(path) as probe:
                 palette_mode = probe.mode == "P"
             if palette_mode:  # the toolkit's to_color: a palette put on the mask, indices = mask values
                 return bdd_mask_to_drivable_id(read_label_ids(path))
@@ -580,76 +437,6 @@ def _read_bdd_drivable(path: Path, kind: LabelKind) -> np.ndarray:
     except Exception as exc:
         raise FreespaceInputError(f"cannot read image ({type(exc).__name__}: {exc})", path) from exc
     raise FreespaceInputError(f"unknown BDD100K label kind {kind!r}", path)
-
-
-def read_json(path: str | os.PathLike[str]) -> Any:
-    """Read a JSON file.
-
-    Raises:
-        FreespaceInputError: naming the file: missing, empty, too large, not UTF-8, or not valid JSON.
-    """
-    p = Path(path)
-    try:
-        if not p.is_file():
-            raise FreespaceInputError("no such file", p)
-        size = p.stat().st_size
-        if size == 0:
-            raise FreespaceInputError("JSON file is empty", p)
-        if size > MAX_JSON_BYTES:
-            raise FreespaceInputError(f"JSON file of {size} bytes is larger than {MAX_JSON_BYTES}", p)
-        with p.open("rb") as f:
-            return json.load(f)
-    except FreespaceInputError:
-        raise
-    except json.JSONDecodeError as exc:
-        raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from exc
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError(f"JSON is not UTF-8 text: {exc.reason}", p) from exc
-    except (OSError, ValueError, RecursionError) as exc:
-        raise FreespaceInputError(f"cannot read JSON ({type(exc).__name__}: {exc})", p) from exc
-
-
-def read_kitti_calib(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
-    """Read a KITTI calibration text file (``P0: v v v ...`` lines) into matrices.
-
-    Twelve values become a (3, 4) matrix (``P0``..``P3``, ``Tr_velo_to_cam``, ``Tr_imu_to_velo``,
-    ``Tr_cam_to_road``), nine a (3, 3) (``R0_rect``), anything else a flat vector. Projection matrices are in
-    pixels, transforms in metres.
-
-    Returns:
-        name -> float64 array.
-
-    Raises:
-        FreespaceInputError: naming the file: missing, not text, a line without ``name:``, non-numeric values,
-            a duplicate name, or no matrices at all.
-    """
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except FileNotFoundError:
-        raise FreespaceInputError("no such file", p) from None
-    except (OSError, UnicodeDecodeError) as exc:
-        raise FreespaceInputError(f"cannot read calibration text ({type(exc).__name__}: {exc})", p) from exc
-    out: dict[str, np.ndarray] = {}
-    for number, line in enumerate(text.splitlines(), start=1):
-        if not line.strip():
-            continue
-        name, sep, rest = line.partition(":")
-        name = name.strip()
-        if not sep or not name or " " in name:
-            raise FreespaceInputError(f"line {number}: expected 'NAME: numbers', got {line.strip()[:60]!r}", p)
-        try:
-            values = np.array([float(v) for v in rest.split()], dtype=np.float64)
-        except ValueError:
-            raise FreespaceInputError(f"line {number} ({name}): values must be numbers", p) from None
-        if not np.isfinite(values).all():
-            raise FreespaceInputError(f"line {number} ({name}): values must be finite", p)
-        if name in out:
-            raise FreespaceInputError(f"line {number}: {name} appears twice", p)
-        out[name] = values.reshape(3, 4) if values.size == 12 else values.reshape(3, 3) if values.size == 9 else values
-    if not out:
-        raise FreespaceInputError("calibration file holds no matrices", p)
-    return out
 
 
 # --- BDD100K labels JSON ---

@@ -1,130 +1,20 @@
-"""Collision models behind one interface (CGMNet, VoxNet, the fence rule), their evaluation on a data set split.
+"""Collision models scored on a data set split: accuracy with its interval, the confusion matrix, calibration.
 
-A :class:`CollisionModel` knows what its model reads (a CGM or a voxel grid on a given GridSpec) and turns a
-point cloud or a data set split into that input, so that ``predict`` and ``eval`` treat every model alike.
+The models come through :class:`freespace.predict.collision.CollisionModel`.
 """
 
 from __future__ import annotations
 
 import time
-from dataclasses import dataclass, field
-from os import PathLike
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Literal
 
 import numpy as np
-import torch
 
-from freespace.core.errors import FreespaceInputError
 from freespace.eval.metrics import Accuracy, accuracy, confusion_figure13, expected_calibration_error
-from freespace.grid import GridSpec, collision_grid_map
-from freespace.models.rule import FenceRule
+from freespace.predict.collision import CollisionModel
 
 Kind = Literal["cgmnet", "voxnet", "rule"]
-Engine = Literal["torch", "native", "native-int8"]
-ENGINES: tuple[str, ...] = ("torch", "native", "native-int8")
-RULE_FILE = "rule.json"
-
-
-@dataclass
-class CollisionModel:
-    """A loaded collision model.
-
-    Attributes:
-        kind: "cgmnet", "voxnet" or "rule".
-        spec: the grid its input is built on (metres, sensor frame).
-        net: the torch module (None for the rule).
-        rule: the fence rule (None for the networks).
-        info: the checkpoint's JSON (metadata, metrics, history).
-        voxel_size: voxels per edge (VoxNet).
-        path: where it was loaded from.
-        engine: what runs a CGMNet: "torch" (the module), "native" (the C++ batch-1 kernel,
-            :class:`~freespace.models.NativeCGMNet`, FC 1 in float32) or "native-int8" (FC 1 in int8). VoxNet and
-            the rule always run as they are.
-    """
-
-    kind: Kind
-    spec: GridSpec
-    net: torch.nn.Module | None = None
-    rule: FenceRule | None = None
-    info: dict[str, Any] = field(default_factory=dict)
-    voxel_size: int = 32
-    path: str = ""
-    engine: Engine = "torch"
-    _runner: Any = field(default=None, repr=False, compare=False)
-
-    def __post_init__(self) -> None:
-        if self.engine not in ENGINES:
-            raise FreespaceInputError(f"engine must be one of {ENGINES}, got {self.engine!r}")
-        if self.engine != "torch" and self.kind == "cgmnet" and self.net is not None:
-            from freespace.models import NativeCGMNet
-
-            self._runner = NativeCGMNet(self.net, weights="int8" if self.engine == "native-int8" else "float32")
-
-    def inputs_from_points(self, points: np.ndarray) -> np.ndarray:
-        """The model's input for one cloud: a CGM (2, H, W) or a voxel grid (D, D, D)."""
-        if self.kind == "voxnet":
-            from freespace.grid.voxel import voxel_grid
-
-            return voxel_grid(points, self.spec, self.voxel_size)
-        return collision_grid_map(points, self.spec)
-
-    def inputs_from_split(self, split: Any) -> np.ndarray:
-        """The stored inputs of a data set split: its CGMs or its voxel grids."""
-        arr = split.voxels if self.kind == "voxnet" else split.cgm
-        expect = (self.voxel_size,) * 3 if self.kind == "voxnet" else self.spec.shape
-        if arr.shape[1:] != expect:
-            raise FreespaceInputError(
-                f"the data set's {'voxel grids' if self.kind == 'voxnet' else 'CGMs'} are {arr.shape[1:]}, "
-                f"but the model {self.path or self.kind} reads {expect}"
-            )
-        return arr
-
-    def predict_proba(self, inputs: np.ndarray, batch_size: int = 128) -> np.ndarray:
-        """(N,) P(collision) of a batch of inputs (N, 2, H, W) or (N, D, D, D)."""
-        if self.kind == "rule":
-            assert self.rule is not None
-            return self.rule.predict(inputs).astype(np.float64)
-        assert self.net is not None
-        x = torch.from_numpy(np.ascontiguousarray(inputs, dtype=np.float32))
-        if self.kind == "voxnet":
-            x = x[:, None]
-        net = self._runner if self._runner is not None else self.net.eval()
-        out = []
-        with torch.no_grad():
-            for i in range(0, len(x), batch_size):
-                out.append(torch.softmax(net(x[i : i + batch_size]), dim=1)[:, 1].double().numpy())
-        return np.concatenate(out) if out else np.zeros(0)
-
-
-def load_collision_model(path: str | PathLike[str], engine: Engine = "torch") -> CollisionModel:
-    """Load a run folder, a checkpoint file (.json / .safetensors) or a rule file (rule.json).
-
-    ``engine`` chooses what runs a CGMNet ("torch", "native", "native-int8"; see :class:`CollisionModel`).
-    """
-    from freespace.models import load_checkpoint
-
-    if engine not in ENGINES:
-        raise FreespaceInputError(f"engine must be one of {ENGINES}, got {engine!r}")
-
-    p = Path(path)
-    rule_path = p / RULE_FILE if p.is_dir() else p
-    if rule_path.name == RULE_FILE and rule_path.is_file():
-        rule = FenceRule.load(rule_path)
-        return CollisionModel("rule", rule.spec, rule=rule, path=str(rule_path))
-    net, info = load_checkpoint(p)
-    arch = info.get("architecture")
-    meta = info.get("metadata") or {}
-    if arch == "cgmnet":
-        return CollisionModel("cgmnet", net.config.grid, net=net, info=info, path=str(p), engine=engine)
-    if arch == "voxnet":
-        spec_dict = meta.get("grid_spec")
-        if not isinstance(spec_dict, dict):
-            raise FreespaceInputError("VoxNet checkpoint lacks metadata.grid_spec (the voxel grid's region)", p)
-        return CollisionModel(
-            "voxnet", GridSpec.from_dict(spec_dict), net=net, info=info, voxel_size=net.config.grid_size, path=str(p)
-        )
-    raise FreespaceInputError(f"checkpoint architecture {arch!r} is not a collision model", p)
 
 
 @dataclass(frozen=True)

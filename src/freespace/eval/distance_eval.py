@@ -35,7 +35,7 @@ deployed system knows from its fixed mount):
 
 * ``"geometry"``: ``free_ahead(camera, class_map, {1}, corridor_m, ignore_mask=hood)``, the camera read from the
   frame's calibration with :meth:`freespace.geometry.camera.RoadCamera.from_dict`; what
-  :func:`freespace.eval.measure.measure_free_space` reports as ``free_ahead_m``;
+  :func:`freespace.predict.measure.measure_free_space` reports as ``free_ahead_m``;
 * ``"pitch+0.5"``, ``"pitch-0.5"``, ``"pitch+1.0"``, ``"pitch-1.0"``: the same with the pitch believed off by that
   many degrees (+: the camera believed to look further down, so distances shrink), the sensitivity that
   :func:`~freespace.geometry.ground.pitch_error_sensitivity` predicts;
@@ -43,7 +43,7 @@ deployed system knows from its fixed mount):
   true depth, which needs no road plane: an upper bound for what a depth network could do;
 * with a depth checkpoint (``depth_checkpoint``): ``"depthnet"``, :func:`depth_free_ahead` with the network's
   depth map of the rendered image (the hood masked out, as the true depth map has no depth there), and
-  ``"fused"``, the geometry and the depth network combined by :class:`~freespace.eval.measure.FusionRule`
+  ``"fused"``, the geometry and the depth network combined by :class:`~freespace.predict.measure.FusionRule`
   (geometry up to 20 m where the two agree within 25 %, the depth network otherwise), the rule
   ``freespace drive measure`` applies per column; and for every pitch error, ``"depthnet pitch+1.0"`` and
   ``"fused pitch+1.0"``: the same with the whole system believing the wrong pitch (the geometry, the depth
@@ -83,10 +83,10 @@ import numpy as np
 
 from freespace.core.errors import FreespaceInputError
 from freespace.core.pool import process_pool
-from freespace.eval.measure import DEPTH_MAX_HEIGHT_M, depth_free_ahead, fuse_distance
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import DEFAULT_CORRIDOR_M, free_ahead
 from freespace.geometry.ground import ground_distance, ground_to_pixel, pixel_to_ground
+from freespace.predict.measure import DEPTH_MAX_HEIGHT_M, depth_free_ahead, fuse_distance
 from freespace.synth.road import OBSTACLE_CATEGORIES, render_frame
 from freespace.synth.road_dataset import DATASET_CONFIG
 from freespace.synth.road_post import hood_mask
@@ -412,7 +412,7 @@ def estimate_free_ahead(
 @functools.lru_cache(maxsize=2)
 def _depth_predictor(path: str) -> Any:
     """The depth checkpoint at ``path``, loaded once per process (one CPU thread per evaluating process)."""
-    from freespace.eval.depth_eval import load_depth_model
+    from freespace.predict.depth import load_depth_model
 
     return load_depth_model(path)
 

@@ -13,10 +13,11 @@ import numpy as np
 import torch
 
 from freespace.core.atomic import atomic_write
-from freespace.eval.collision import CollisionModel, Evaluation
+from freespace.eval.collision import Evaluation
 from freespace.eval.figures import plot_cgm
 from freespace.eval.figures_training import plot_confusion, plot_feature_maps, plot_filters, plot_learning_curves
 from freespace.eval.metrics import accuracy, markdown_confusion
+from freespace.predict.collision import CollisionModel
 
 PAPER_ACCURACY = {"cgmnet": 0.931, "voxnet": 0.739}
 PAPER_BYTES = {"raw cloud": 4508.9e3, "CGM": 5.7e3}

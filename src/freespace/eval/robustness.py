@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.collision import CollisionModel, Evaluation, evaluate
+from freespace.eval.collision import Evaluation, evaluate
+from freespace.predict.collision import CollisionModel
 from freespace.synth.barn import BarnConfig
 
 #: Settings a sweep can fix: name -> (BarnConfig field, unit).

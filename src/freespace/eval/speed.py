@@ -3,7 +3,7 @@
 Each variant segments the same frame end to end: resize to the model's input size, the network, the logits
 resized back to the frame (bilinear), argmax. ONNX Runtime runs the model exported by
 :func:`~freespace.models.onnx_export.export_onnx` (verified against torch) with the same resizing in NumPy
-(:class:`~freespace.eval.onnx_segmenter.OnnxSegmenter`). The figure is the median of the timed frames after a
+(:class:`~freespace.predict.onnx_segmenter.OnnxSegmenter`). The figure is the median of the timed frames after a
 warm-up, on ``threads`` intra-op threads. Nothing is asserted: :func:`segmentation_speed` returns figures.
 """
 
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.segmentation import Segmenter
+from freespace.predict.segmentation import Segmenter
 
 
 def _median_ms(fn, frames: int, warmup: int) -> dict[str, float]:
@@ -71,8 +71,8 @@ def segmentation_speed(
         torch.set_num_threads(before)
     if onnx and segmenter.input_size is not None:
         try:
-            from freespace.eval.onnx_segmenter import load_onnx_segmenter
             from freespace.models.onnx_export import export_onnx
+            from freespace.predict.onnx_segmenter import load_onnx_segmenter
         except ImportError:  # the onnx extra is not installed
             export_onnx = None
         if export_onnx is not None:

@@ -58,7 +58,8 @@ import numpy as np
 from freespace.core.atomic import atomic_write
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.drive.datasets import read_json, read_kitti_calib
+from freespace.io.jsonfile import read_json
+from freespace.io.kitti import read_kitti_calib
 
 #: The ``format`` tag of our calibration JSON, and its version.
 JSON_FORMAT = "freespace.road_camera"
@@ -492,7 +493,7 @@ def kitti_matrices(calib: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndar
     printed precision) and then made exactly so (nearest rotation, by SVD).
 
     Args:
-        calib: name -> matrix, as :func:`~freespace.drive.datasets.read_kitti_calib` returns; ``R_rect`` and
+        calib: name -> matrix, as :func:`~freespace.io.kitti.read_kitti_calib` returns; ``R_rect`` and
             ``Tr_velo_cam`` (KITTI tracking names) are accepted for ``R0_rect`` and ``Tr_velo_to_cam``.
 
     Raises:

@@ -25,7 +25,7 @@ def kitti_velo_to_image(calib: Mapping[str, np.ndarray]) -> np.ndarray:
     """The (3, 4) matrix ``P2 @ R0_rect @ Tr_velo_to_cam`` taking homogeneous velodyne points (metres) to pixels.
 
     Args:
-        calib: name -> matrix from :func:`~freespace.drive.datasets.read_kitti_calib` (``P2``, ``R0_rect`` or
+        calib: name -> matrix from :func:`~freespace.io.kitti.read_kitti_calib` (``P2``, ``R0_rect`` or
             ``R_rect``, ``Tr_velo_to_cam`` or ``Tr_velo_cam``).
 
     Raises:

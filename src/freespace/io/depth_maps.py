@@ -186,7 +186,7 @@ class DepthDataset(Sequence[DepthFrame]):
         return len(self.pairs)
 
     def __getitem__(self, index: int) -> DepthFrame:  # type: ignore[override]
-        from freespace.drive.datasets import read_rgb
+        from freespace.io.images import read_rgb
 
         if isinstance(index, bool) or not isinstance(index, int | np.integer):
             raise TypeError(f"DepthDataset indices must be integers, got {type(index).__name__}")

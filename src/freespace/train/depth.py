@@ -77,9 +77,9 @@ import torch
 from PIL import Image
 
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.segmentation import resize_image
 from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
+from freespace.io.images import resize_image
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
 from freespace.train._common import (
@@ -685,7 +685,7 @@ def train_depth(
         FreespaceInputError: empty training data, nothing to resume, a run folder already in use, a resumed run
             of another config, a checkpoint that does not fit, an unreadable frame.
     """
-    from freespace.eval.depth_eval import evaluate_depth_model
+    from freespace.eval.depth import evaluate_depth_model
     from freespace.models.checkpoint import (
         load_optimizer_state,
         optimizer_state_to_tensors,

@@ -83,9 +83,11 @@ from torch import nn
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import RoadDataset
 from freespace.drive.labels import LabelScheme, get_scheme
-from freespace.eval.segmentation import Segmenter, evaluate_segmentation, resize_image, resize_labels
+from freespace.eval.segmentation import evaluate_segmentation
+from freespace.io.images import resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
+from freespace.predict.segmentation import Segmenter
 from freespace.train._common import (
     _float,
     _int,

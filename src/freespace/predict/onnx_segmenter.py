@@ -3,7 +3,7 @@
 One road image in, one class map out, at the image's size::
 
     image (H, W, 3) uint8 RGB
-    resize to the model's input size (h, w)      bilinear (as :func:`~freespace.eval.segmentation.resize_image`)
+    resize to the model's input size (h, w)      bilinear (as :func:`~freespace.io.images.resize_image`)
     x = pixel / scale                            scale 255: [0, 1]; scale 1: raw 0..255
     x = (x - mean) / std                         per channel, only when mean / std are given (outside the model)
     (1, 3, h, w) NCHW or (1, h, w, 3) NHWC       float32 (float16 / float64 when the model's input is;
@@ -46,7 +46,7 @@ import numpy as np
 
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.drive.labels import SCHEMES, LabelScheme
-from freespace.eval.segmentation import _check_size, check_rgb, resize_image, resize_labels
+from freespace.io.images import check_image_size, check_rgb, resize_image, resize_labels
 
 PathLike = str | os.PathLike[str]
 Layout = Literal["nchw", "nhwc"]
@@ -201,7 +201,7 @@ class OnnxSegmenterConfig:
 
     def __post_init__(self) -> None:
         if self.input_size is not None:
-            object.__setattr__(self, "input_size", _check_size(self.input_size, "the ONNX input size"))
+            object.__setattr__(self, "input_size", check_image_size(self.input_size, "the ONNX input size"))
         for name, value in (("layout", self.layout), ("output_layout", self.output_layout)):
             if value is not None and value not in LAYOUTS:
                 raise FreespaceInputError(f"{name} must be one of {LAYOUTS}, got {value!r}")

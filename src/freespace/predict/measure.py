@@ -49,8 +49,6 @@ from PIL import Image, ImageDraw, ImageFont
 
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import LabelScheme, overlay
-from freespace.eval.onnx_segmenter import ClassMapping
-from freespace.eval.segmentation import check_rgb, drivable_ids
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.freespace import (
     DEFAULT_CORRIDOR_M,
@@ -60,6 +58,9 @@ from freespace.geometry.freespace import (
     free_boundary,
 )
 from freespace.geometry.ground import _check_max_distance, ground_to_pixel
+from freespace.io.images import check_rgb
+from freespace.predict.onnx_segmenter import ClassMapping
+from freespace.predict.segmentation import drivable_ids
 
 #: The ego-lane id (``default`` scheme) and the drivable id (``binary``): the class free_ahead counts as free.
 EGO_OR_DRIVABLE = 1

@@ -1,4 +1,4 @@
-"""Metric monocular depth at inference and its scores: one road image in, one depth map in metres out.
+"""Metric monocular depth at inference: one road image in, one depth map in metres out; depth pictures.
 
 A depth network is fed the way it was trained (``freespace.train.depth``)::
 
@@ -10,23 +10,15 @@ A depth network is fed the way it was trained (``freespace.train.depth``)::
 
 Resizing the whole frame keeps the field of view, so metric depth is unchanged: every pixel still sees what it saw,
 only coarser. The input size comes from the checkpoint (``metadata["input_size"]``); a model without one sees each
-image at its own size.
-
-:func:`evaluate_depth_model` scores a model on a depth data set split (:func:`freespace.io.depth_maps.
-load_depth_dataset`) at the ground truth's resolution with the Eigen et al. metrics of
-:mod:`freespace.eval.depth_metrics`, twice: as metric depth (no scaling: what a metric network is for) and with
-per-image median scaling (monodepth2's protocol for scale-less methods: what the network knows about shape alone).
-Valid ground truth is ``min_depth < gt < max_depth`` (defaults 1e-3 and 80 m, KITTI's), so 0 (sky, hood) never
-counts. Optionally it writes a report folder with pictures: image | ground truth | prediction | AbsRel error.
+image at its own size. Scores on a data set: :mod:`freespace.eval.depth`.
 """
 
 from __future__ import annotations
 
-import json
 import math
 import os
 import time
-from collections.abc import Callable, Mapping, Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -36,47 +28,29 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
-from freespace.eval.depth_metrics import (
-    METRIC_NAMES,
-    DepthEvaluation,
-    DepthMetrics,
-    depth_metrics,
-    format_depth_metrics,
-    mean_depth_metrics,
-)
-from freespace.eval.segmentation import check_rgb, png_bytes, resize_image
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.ground import ground_inverse_depth
-from freespace.io.depth_maps import DepthDataset, load_depth_dataset
+from freespace.io.images import check_image_size, check_rgb, resize_image
 
 PathLike = str | os.PathLike[str]
 
+
 #: Colour map of the depth pictures (matplotlib's name); near is bright.
 DEPTH_CMAP = "magma"
+
+
 #: Colour map of the AbsRel error picture, and the error shown at its top colour.
 ERROR_CMAP = "inferno"
+
+
 ERROR_MAX = 0.5
-
-
-def _check_size(size: object, what: str) -> tuple[int, int]:
-    if (
-        not isinstance(size, tuple | list)
-        or len(size) != 2
-        or not all(isinstance(v, int | np.integer) and not isinstance(v, bool) and v >= 1 for v in size)
-    ):
-        raise FreespaceInputError(f"{what} must be (height, width) in pixels, two integers >= 1, got {size!r}")
-    return int(size[0]), int(size[1])
 
 
 def _device_of(model: nn.Module) -> torch.device:
     for p in model.parameters():
         return p.device
     return torch.device("cpu")
-
-
-# --------------------------------------------------------------------------------------------------- one image
 
 
 def needs_ground_prior(model: nn.Module) -> bool:
@@ -113,7 +87,7 @@ def _forward(model: nn.Module, t: torch.Tensor, ground: torch.Tensor | None, fli
 
 
 @torch.no_grad()
-def _predict(
+def predict_depth_timed(
     model: nn.Module,
     image: np.ndarray,
     input_size: tuple[int, int] | None,
@@ -172,8 +146,8 @@ def predict_depth(
             ground-prior model has no camera (or one of another aspect ratio).
     """
     check_rgb(image)
-    size = None if input_size is None else _check_size(input_size, "input_size")
-    return _predict(model, image, size, camera, bool(flip_average))[0]
+    size = None if input_size is None else check_image_size(input_size, "input_size")
+    return predict_depth_timed(model, image, size, camera, bool(flip_average))[0]
 
 
 @dataclass(frozen=True)
@@ -196,7 +170,7 @@ class DepthPredictor:
 
     def __post_init__(self) -> None:
         if self.input_size is not None:
-            object.__setattr__(self, "input_size", _check_size(self.input_size, "input_size"))
+            object.__setattr__(self, "input_size", check_image_size(self.input_size, "input_size"))
 
     @property
     def depth_range(self) -> tuple[float, float] | None:
@@ -246,9 +220,6 @@ def load_depth_model(
         return DepthPredictor(model, None if size is None else tuple(size), info, json_path, bool(flip_average))
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, json_path) from exc
-
-
-# --------------------------------------------------------------------------------------------------- pictures
 
 
 def _lut(name: str) -> np.ndarray:
@@ -326,202 +297,15 @@ def depth_picture(
     return np.ascontiguousarray(np.concatenate(panels, axis=1))
 
 
-def write_png(path: PathLike, picture: np.ndarray) -> Path:
-    """Write an (H, W, 3) or (H, W) uint8 picture as PNG, atomically; returns the path."""
-    final = Path(path)
-    data = png_bytes(picture)
-    with atomic_write(final) as tmp:
-        tmp.write_bytes(data)
-    return final
-
-
-# --------------------------------------------------------------------------------------------------- data sets
-
-
-def _clean(x: float) -> float | None:
-    return None if x is None or (isinstance(x, float) and not math.isfinite(x)) else float(x)
-
-
-def _metrics_dict(m: DepthMetrics) -> dict[str, Any]:
-    return {
-        **{k: _clean(v) for k, v in m.as_dict().items()},
-        "n_valid": m.n_valid,
-        "n_images": m.n_images,
-        "scale": _clean(m.scale),
-    }
-
-
-@dataclass
-class DepthEvalResult:
-    """What :func:`evaluate_depth_model` found.
-
-    Attributes:
-        metric: Eigen metrics of the depth as predicted (metres), mean over frames.
-        median_scaled: the same after per-frame median scaling (``scale_std``: how stable the scale is).
-        names: the frames scored, in order.
-        min_depth, max_depth: the valid ground-truth range, metres.
-        forward_seconds, timed_frames: the forward passes timed (the first, a warm-up, left out when there are
-            more), for frames per second.
-        pictures: the pictures written.
-    """
-
-    metric: DepthEvaluation
-    median_scaled: DepthEvaluation
-    names: tuple[str, ...]
-    min_depth: float
-    max_depth: float | None
-    forward_seconds: float = 0.0
-    timed_frames: int = 0
-    pictures: list[Path] = field(default_factory=list)
-
-    @property
-    def frames_per_second(self) -> float:
-        """Forward passes per second at batch 1 (NaN when none was timed)."""
-        return self.timed_frames / self.forward_seconds if self.forward_seconds > 0 else float("nan")
-
-    def to_dict(self) -> dict[str, Any]:
-        """A JSON-ready summary: ``metric`` and ``median_scaled`` (the seven metrics, n_valid, scale), frames..."""
-        return {
-            "frames": len(self.names),
-            "min_depth": self.min_depth,
-            "max_depth": self.max_depth,
-            "metric": _metrics_dict(self.metric.mean),
-            "median_scaled": {
-                **_metrics_dict(self.median_scaled.mean),
-                "scale_std": _clean(self.median_scaled.scale_std),
-            },
-            "frames_per_second": _clean(self.frames_per_second),
-            "per_frame": [
-                {"name": n, "metric": _metrics_dict(a), "median_scaled": _metrics_dict(b)}
-                for n, a, b in zip(self.names, self.metric.per_image, self.median_scaled.per_image, strict=True)
-            ],
-            "pictures": [str(p) for p in self.pictures],
-        }
-
-    def to_text(self) -> str:
-        """The two tables (metric, median-scaled) as papers print them, and the frame rate."""
-        m, s = self.median_scaled.mean, self.median_scaled
-        return (
-            f"{len(self.names)} frames, valid depth {self.min_depth:g}..{self.max_depth} m, "
-            f"{self.frames_per_second:.1f} frames/s (forward, batch 1)\n"
-            f"metric depth (no scaling):\n{format_depth_metrics(self.metric.mean)}\n"
-            f"median scaling (scale {m.scale:.3f} +- {s.scale_std:.3f}):\n{format_depth_metrics(m)}"
-        )
-
-    def to_markdown(self) -> str:
-        """A Markdown report: both tables and the pictures."""
-        head = "| | " + " | ".join(METRIC_NAMES) + " |\n|---|" + "---|" * len(METRIC_NAMES) + "\n"
-        rows = "".join(
-            f"| {label} | " + " | ".join(f"{getattr(ev.mean, k):.3f}" for k in METRIC_NAMES) + " |\n"
-            for label, ev in (("metric", self.metric), ("median scaled", self.median_scaled))
-        )
-        pics = "".join(f"![{p.stem}](pictures/{p.name})\n" for p in self.pictures)
-        return (
-            f"# Depth evaluation\n\n{len(self.names)} frames; valid ground truth {self.min_depth:g} .. "
-            f"{self.max_depth} m; {self.frames_per_second:.1f} frames/s (forward, batch 1).\n\n{head}{rows}\n"
-            + (f"Image, ground truth, prediction, AbsRel error (0 .. {ERROR_MAX}):\n\n{pics}" if pics else "")
-        )
-
-
-def evaluate_depth_model(
-    model: nn.Module | DepthPredictor,
-    data: DepthDataset | PathLike,
-    split: str = "val",
-    *,
-    input_size: Sequence[int] | None = None,
-    min_depth: float = 1e-3,
-    max_depth: float | None = 80.0,
-    limit: int | None = None,
-    report_dir: PathLike | None = None,
-    pictures: int = 4,
-    log: Callable[[str], None] | None = None,
-) -> DepthEvalResult:
-    """Score a depth model on a split, at the ground truth's resolution, with and without median scaling.
-
-    Args:
-        model: a depth network (then ``input_size`` applies) or a :class:`DepthPredictor` (its own input size
-            unless ``input_size`` is given).
-        data: a :class:`DepthDataset`, or a data set folder whose ``split`` is read with ``load_depth_dataset``.
-        split: the split of a folder (ignored for a DepthDataset).
-        input_size: (h, w) frames are resized to for the model; None: the predictor's, or each frame's own size.
-        min_depth, max_depth: valid ground truth lies strictly between them (metres; max None: no cap); the
-            prediction is clipped to the same range (monodepth2's protocol).
-        limit: only the first ``limit`` frames (None: all).
-        report_dir: when given, ``report.json``, ``report.md`` and ``pictures/<name>.png`` for the first
-            ``pictures`` frames are written there.
-        pictures: number of pictures (0: none).
-        log: progress lines (None: silent).
-
-    Raises:
-        FreespaceInputError: an empty data set, a frame that cannot be read, or no valid ground-truth pixel.
-    """
-    if isinstance(model, DepthPredictor):
-        size = model.input_size if input_size is None else _check_size(input_size, "input_size")
-        net, depth_range, flip = model.model, model.depth_range, model.flip_average
-    else:
-        size = None if input_size is None else _check_size(input_size, "input_size")
-        net, depth_range, flip = model, DepthPredictor(model).depth_range, False
-    dataset = data if isinstance(data, DepthDataset) else load_depth_dataset(data, split)
-    n = len(dataset) if limit is None else min(len(dataset), max(int(limit), 0))
-    if n == 0:
-        raise FreespaceInputError("nothing to evaluate: the data set is empty")
-    lo_c, hi_c = depth_range if depth_range is not None else (0.5, 80.0)
-    out = None if report_dir is None else Path(report_dir)
-    metric, scaled, names, pics = [], [], [], []
-    seconds, timed = 0.0, 0
-    for i in range(n):
-        frame = dataset[i]
-        camera = frame.camera() if needs_ground_prior(net) else None
-        pred, dt = _predict(net, frame.image, size, camera, flip)
-        if i > 0 or n == 1:  # the first forward pass warms up
-            seconds += dt
-            timed += 1
-        kwargs = {"min_depth": min_depth, "max_depth": max_depth}
-        try:
-            metric.append(depth_metrics(pred, frame.depth, **kwargs))
-            scaled.append(depth_metrics(pred, frame.depth, median_scaling=True, **kwargs))
-        except FreespaceInputError as exc:
-            raise FreespaceInputError(f"frame {frame.name}: {exc.reason}", frame.depth_path) from None
-        names.append(frame.name)
-        if out is not None and i < pictures:
-            picture = depth_picture(frame.image, pred, frame.depth, min_depth=lo_c, max_depth=hi_c)
-            pics.append(write_png(out / "pictures" / f"{frame.name}.png", picture))
-        if log is not None and (i + 1) % 100 == 0:
-            log(f"evaluated {i + 1}/{n} frames")
-
-    def summary(per_image: list[DepthMetrics]) -> DepthEvaluation:
-        scales = [m.scale for m in per_image if m.n_valid > 0]
-        return DepthEvaluation(
-            tuple(per_image), mean_depth_metrics(per_image), float(np.std(scales)) if scales else 0.0
-        )
-
-    result = DepthEvalResult(
-        metric=summary(metric),
-        median_scaled=summary(scaled),
-        names=tuple(names),
-        min_depth=float(min_depth),
-        max_depth=None if max_depth is None else float(max_depth),
-        forward_seconds=seconds,
-        timed_frames=timed,
-        pictures=pics,
-    )
-    if out is not None:
-        write_bytes = (json.dumps(result.to_dict(), indent=2) + "\n").encode("utf-8")
-        with atomic_write(out / "report.json") as tmp:
-            tmp.write_bytes(write_bytes)
-        with atomic_write(out / "report.md") as tmp:
-            tmp.write_text(result.to_markdown(), encoding="utf-8")
-    return result
-
-
 __all__ = [
-    "DepthEvalResult",
+    "DEPTH_CMAP",
+    "ERROR_CMAP",
+    "ERROR_MAX",
     "DepthPredictor",
     "colorize_depth",
     "depth_picture",
-    "evaluate_depth_model",
     "load_depth_model",
     "needs_ground_prior",
     "predict_depth",
-    "write_png",
+    "predict_depth_timed",
 ]
