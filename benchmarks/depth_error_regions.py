@@ -18,8 +18,8 @@ import sys
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.drive.depth_maps import load_depth_dataset
 from freespace.geometry import ground_inverse_depth
-from freespace.io.depth_maps import load_depth_dataset
 from freespace.predict.depth import load_depth_model
 
 RANGES_M: tuple[tuple[float, float], ...] = ((0, 5), (5, 10), (10, 20), (20, 40), (40, 80))

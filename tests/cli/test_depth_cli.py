@@ -11,7 +11,7 @@ import pytest
 from PIL import Image
 
 from freespace.cli import main
-from freespace.io.depth_maps import read_depth_png
+from freespace.drive.depth_maps import read_depth_png
 from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 
 TINY_TOML = """\

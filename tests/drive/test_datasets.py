@@ -22,8 +22,8 @@ from freespace.drive.datasets import (
     load_road_dataset,
 )
 from freespace.drive.labels import BDD_LATER_COLORS, SCHEMES
+from freespace.io.calib import read_kitti_calib
 from freespace.io.images import read_rgb
-from freespace.io.kitti import read_kitti_calib
 
 H, W = 4, 6
 MAGENTA, RED, BLACK = (255, 0, 255), (255, 0, 0), (0, 0, 0)
@@ -358,9 +358,7 @@ def test_bad_files(bdd2018: Path) -> None:
     _save(colour, np.zeros((H, W), np.uint16) + 9)
     _rejects(lambda: load_bdd100k(bdd2018)[1], colour, "mode I")
     jpeg_label = _save(bdd2018 / "x.png", _photo(), format="JPEG")
-    _rejects(
-        lambda: __import__("freespace.io.images").io.images.read_label_ids(jpeg_label), jpeg_label, "PNG"
-    )
+    _rejects(lambda: __import__("freespace.io.images").io.images.read_label_ids(jpeg_label), jpeg_label, "PNG")
 
 
 @pytest.mark.parametrize(

@@ -303,12 +303,13 @@ def test_simulator_form(tmp_path: Path) -> None:
 
 
 def test_simulator_camera_agrees() -> None:
-    road_scene = pytest.importorskip("freespace.synth.road_scene")
-    sim = road_scene.RoadCamera(640, 360, 500.0, 505.0, 319.5, 181.0, 1.35, 3.0, 1.5)
-    c = RoadCamera.from_dict(json.loads(json.dumps(sim.to_dict())))  # world_from_camera checked on the way
+    intrinsics = PinholeIntrinsics(500.0, 505.0, 319.5, 181.0, 640, 360)
+    sim = RoadCamera(intrinsics, 1.35, math.radians(3.0), math.radians(1.5))
+    c = RoadCamera.from_dict(json.loads(json.dumps(sim.to_simulator_dict())))  # world_from_camera checked on the way
+    assert c == sim or np.allclose(c.rotation, sim.rotation, atol=1e-12)
     # Ground points: the simulator's world (x right, y down, z forward; ground y = 0) is our (X, -Z, Y).
     pts = np.array([[0.0, 0.0, 10.0], [2.5, 0.0, 7.0], [-4.0, 0.0, 33.0]])
-    u_sim, v_sim, _ = sim.project(pts)
+    u_sim, v_sim, _ = sim.project_world(pts)
     u, v = ground_to_pixel(c, pts[:, 0], pts[:, 2])
     np.testing.assert_allclose(u, u_sim, atol=1e-9)
     np.testing.assert_allclose(v, v_sim, atol=1e-9)

@@ -15,7 +15,8 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.geometry.lidar import kitti_velo_to_image, project_velodyne
-from freespace.io.kitti import read_kitti_bin, read_kitti_calib
+from freespace.io.calib import read_kitti_calib
+from freespace.io.kitti import read_kitti_bin
 
 CALIB_TEXT = """\
 P0: 500 0 320 0 0 500 240 0 0 0 1 0

@@ -80,7 +80,7 @@ def test_horizon_ground_depth_and_projection_by_hand(flat: RoadFrame) -> None:
     np.testing.assert_allclose(flat.depth[ground], FX * h / (rows - CY), rtol=1e-5)
     # A ground point at distance Z projects to row cy + fy h / Z, on the optical axis' column.
     for z in (5.0, 12.5, 40.0):
-        u, vv, depth = cam.project(np.array([[0.0, 0.0, z]]))
+        u, vv, depth = cam.project_world(np.array([[0.0, 0.0, z]]))
         assert u[0] == pytest.approx(CX) and vv[0] == pytest.approx(CY + FX * h / z) and depth[0] == pytest.approx(z)
 
 

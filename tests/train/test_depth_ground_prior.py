@@ -16,9 +16,9 @@ import torch
 from freespace.cli import main
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
+from freespace.drive.depth_maps import load_depth_dataset
 from freespace.eval.depth import evaluate_depth_model
 from freespace.geometry import RoadCamera, ground_distance, ground_inverse_depth
-from freespace.io.depth_maps import load_depth_dataset
 from freespace.models import create_model, save_checkpoint
 from freespace.models.depthnet import DepthNet, DepthNetConfig
 from freespace.predict.depth import load_depth_model, predict_depth

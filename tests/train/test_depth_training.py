@@ -13,7 +13,7 @@ import pytest
 import torch
 
 from freespace.core.errors import FreespaceInputError
-from freespace.io.depth_maps import DepthDataset, concat_depth_datasets, load_depth_dataset
+from freespace.drive.depth_maps import DepthDataset, concat_depth_datasets, load_depth_dataset
 from freespace.models import save_checkpoint
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.depthnet import DepthNetConfig
@@ -264,7 +264,7 @@ def test_config_round_trip_and_errors():
 def test_depth_png_round_trip_and_errors(tmp_path):
     from PIL import Image
 
-    from freespace.io.depth_maps import encode_depth_png, read_depth_png, write_depth_png
+    from freespace.drive.depth_maps import encode_depth_png, read_depth_png, write_depth_png
 
     depth = np.array([[0.0, 1.0, 12.34], [80.0, float("nan"), 300.0]], dtype=np.float32)
     assert encode_depth_png(depth).tolist() == [[0, 256, 3159], [20480, 0, 0]]  # NaN and > 256 m: no depth

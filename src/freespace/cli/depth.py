@@ -155,7 +155,7 @@ def _saved_config(run_dir: Path):
 
 
 def run_train(args: argparse.Namespace) -> int:
-    from freespace.io.depth_maps import concat_depth_datasets, load_depth_dataset
+    from freespace.drive.depth_maps import concat_depth_datasets, load_depth_dataset
     from freespace.train.depth import DepthTrainConfig, train_depth
 
     for name in ("iterations", "batch_size", "height", "width"):
@@ -261,7 +261,7 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.options import CalibrationCameras
-    from freespace.io.depth_maps import write_depth_png
+    from freespace.drive.depth_maps import write_depth_png
     from freespace.io.images import read_rgb, write_png
     from freespace.predict.depth import colorize_depth, load_depth_model
 

@@ -82,9 +82,9 @@ from freespace.drive.labels import (
     merge_bdd,
     rasterize_obstacles,
 )
+from freespace.io.calib import read_kitti_calib
 from freespace.io.images import open_image, read_label_ids, read_label_rgb, read_rgb
 from freespace.io.jsonfile import read_json
-from freespace.io.kitti import read_kitti_calib
 
 RoadFormat = Literal["bdd100k", "kitti", "cityscapes", "camvid", "idd"]
 FORMATS: tuple[str, ...] = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")

@@ -1,6 +1,6 @@
 """Metric monocular depth scores on a data set (predicting one image: :mod:`freespace.predict.depth`).
 
-:func:`evaluate_depth_model` scores a model on a depth data set split (:func:`freespace.io.depth_maps.
+:func:`evaluate_depth_model` scores a model on a depth data set split (:func:`freespace.drive.depth_maps.
 load_depth_dataset`) at the ground truth's resolution with the Eigen et al. metrics of
 :mod:`freespace.eval.metrics.depth`, twice: as metric depth (no scaling: what a metric network is for) and with
 per-image median scaling (monodepth2's protocol for scale-less methods: what the network knows about shape alone).
@@ -23,6 +23,7 @@ from torch import nn
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.drive.depth_maps import DepthDataset, load_depth_dataset
 from freespace.eval.metrics.depth import (
     METRIC_NAMES,
     DepthEvaluation,
@@ -31,7 +32,6 @@ from freespace.eval.metrics.depth import (
     format_depth_metrics,
     mean_depth_metrics,
 )
-from freespace.io.depth_maps import DepthDataset, load_depth_dataset
 from freespace.io.images import check_image_size, write_png
 from freespace.predict.depth import ERROR_MAX, DepthPredictor, depth_picture, needs_ground_prior, predict_depth_timed
 

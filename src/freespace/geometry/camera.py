@@ -34,7 +34,7 @@ Instead of ``"intrinsics"`` the file may give ``"K"`` (3x3, zero skew, last row 
 ``"comment"`` are accepted and ignored; any other key is an error (a misspelt ``"roll_dg"`` must not silently
 become roll 0).
 
-The road simulator's calibration (``freespace.synth.road_scene.RoadCamera.to_dict``) is read as well, told apart
+The road simulator's calibration (:meth:`RoadCamera.to_simulator_dict`) is read as well, told apart
 by its ``"camera_height_m"`` key: ``"width"``, ``"height"``, ``"fx"``, ``"fy"``, ``"cx"``, ``"cy"`` (pixels),
 ``"camera_height_m"``, ``"pitch_deg"``, ``"roll_deg"``, and the redundant ``"intrinsics"`` (3x3) and
 ``"world_from_camera"`` (4x4, its world frame x right, y down, z forward: our road frame is ``R_LEVEL`` of it),
@@ -58,8 +58,8 @@ import numpy as np
 from freespace.core.atomic import atomic_write
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
+from freespace.io.calib import read_kitti_calib
 from freespace.io.jsonfile import read_json
-from freespace.io.kitti import read_kitti_calib
 
 #: The ``format`` tag of our calibration JSON, and its version.
 JSON_FORMAT = "freespace.road_camera"
@@ -91,7 +91,7 @@ R_LEVEL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
 R_ROAD_FROM_VELO = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 _META_KEYS = frozenset({"format", "version", "name", "source", "comment", "seed"})  # "seed": the simulator writes it
-#: Keys of the road simulator's camera calibration (``freespace.synth.road_scene.RoadCamera.to_dict``).
+#: Keys of the road simulator's camera calibration (:meth:`RoadCamera.to_simulator_dict`).
 _SIM_KEYS = frozenset(
     {"width", "height", "intrinsics", "fx", "fy", "cx", "cy", "camera_height_m", "pitch_deg", "roll_deg", "yaw_deg",
      "world_from_camera", "pixel_convention", "camera_frame", "world_frame", "distortion"}
@@ -232,6 +232,101 @@ class RoadCamera:
             raise FreespaceInputError(f"the image is {w} x {h}, the calibration is for {cw} x {ch} images")
         return camera
 
+    @property
+    def fx(self) -> float:
+        """Focal length along x, pixels."""
+        return self.intrinsics.fx
+
+    @property
+    def fy(self) -> float:
+        """Focal length along y, pixels."""
+        return self.intrinsics.fy
+
+    @property
+    def cx(self) -> float:
+        """Principal point x, pixels."""
+        return self.intrinsics.cx
+
+    @property
+    def cy(self) -> float:
+        """Principal point y, pixels."""
+        return self.intrinsics.cy
+
+    @property
+    def width(self) -> int:
+        """Image width, pixels."""
+        return self.intrinsics.width
+
+    @property
+    def height(self) -> int:
+        """Image height, pixels."""
+        return self.intrinsics.height
+
+    # ------------------------------------------------------------------- the road simulator's world frame
+
+    @property
+    def world_rotation(self) -> np.ndarray:
+        """(3, 3) float64 world-from-camera rotation in the road simulator's world frame (x right, y down, z
+        forward along the car's heading; the road frame is ``R_LEVEL`` of it): its columns are the camera's x, y,
+        z axes. The simulator's cameras have no yaw (the scene turns the road instead)."""
+        p, r = self.pitch_rad, self.roll_rad
+        x = np.array([1.0, 0.0, 0.0])
+        y = np.array([0.0, math.cos(p), -math.sin(p)])
+        z = np.array([0.0, math.sin(p), math.cos(p)])
+        rot = np.stack([math.cos(r) * x + math.sin(r) * y, -math.sin(r) * x + math.cos(r) * y, z], axis=1)
+        return rot if self.yaw_rad == 0.0 else R_LEVEL.T @ _rot_yaw(self.yaw_rad) @ R_LEVEL @ rot
+
+    @property
+    def world_centre(self) -> np.ndarray:
+        """(3,) float64 optical centre in the simulator's world frame, metres: (0, -height_m, 0)."""
+        return np.array([0.0, -self.height_m, 0.0])
+
+    @property
+    def world_from_camera(self) -> np.ndarray:
+        """(4, 4) float64 homogeneous transform taking camera-frame points to the simulator's world frame."""
+        t = np.eye(4)
+        t[:3, :3] = self.world_rotation
+        t[:3, 3] = self.world_centre
+        return t
+
+    def project_world(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Simulator-world points (N, 3), metres -> pixel u (N,), v (N,) and depth z (N,) along the optical axis,
+        metres (u, v are inf or nan for z <= 0)."""
+        pc = (np.asarray(points, dtype=np.float64) - self.world_centre) @ self.world_rotation
+        z = pc[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            u = self.fx * pc[:, 0] / z + self.cx
+            v = self.fy * pc[:, 1] / z + self.cy
+        return u, v, z
+
+    def to_simulator_dict(self) -> dict[str, Any]:
+        """The road simulator's calibration JSON (what its ``calib/`` files hold; :meth:`from_dict` reads it)."""
+        out: dict[str, Any] = {
+            "width": self.width,
+            "height": self.height,
+            "intrinsics": self.K.tolist(),
+            "fx": self.fx,
+            "fy": self.fy,
+            "cx": self.cx,
+            "cy": self.cy,
+            "camera_height_m": self.height_m,
+            "pitch_deg": math.degrees(self.pitch_rad),
+            "roll_deg": math.degrees(self.roll_rad),
+        }
+        if self.yaw_rad:
+            out["yaw_deg"] = math.degrees(self.yaw_rad)
+        out.update(
+            {
+                "world_from_camera": self.world_from_camera.tolist(),
+                "pixel_convention": "pixel centres at integer (u, v); ray ((u - cx) / fx, (v - cy) / fy, 1)",
+                "camera_frame": "x right, y down, z forward (optical axis), metres",
+                "world_frame": "origin on the ground below the camera, x right, y down, z forward (car heading); "
+                "ground plane y = 0",
+                "distortion": "none",
+            }
+        )
+        return out
+
     # ----------------------------------------------------------------------------------------------- loaders
 
     @classmethod
@@ -283,7 +378,7 @@ class RoadCamera:
 
     @classmethod
     def _from_simulator_dict(cls, data: Mapping[str, Any]) -> RoadCamera:
-        """``freespace.synth.road_scene.RoadCamera.to_dict``'s form (world frame x right, y down, z forward)."""
+        """:meth:`RoadCamera.to_simulator_dict`'s form (world frame x right, y down, z forward)."""
         _reject_unknown(data, _SIM_KEYS | _META_KEYS)
         missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy", "pitch_deg") if k not in data]
         if missing:
@@ -493,7 +588,7 @@ def kitti_matrices(calib: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndar
     printed precision) and then made exactly so (nearest rotation, by SVD).
 
     Args:
-        calib: name -> matrix, as :func:`~freespace.io.kitti.read_kitti_calib` returns; ``R_rect`` and
+        calib: name -> matrix, as :func:`~freespace.io.calib.read_kitti_calib` returns; ``R_rect`` and
             ``Tr_velo_cam`` (KITTI tracking names) are accepted for ``R0_rect`` and ``Tr_velo_to_cam``.
 
     Raises:

@@ -13,19 +13,19 @@ up. This is the projection KITTI's devkit and the depth benchmarks use, minus MA
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
 from freespace.geometry.camera import kitti_matrices
-from freespace.io.cloud import PointCloud
 
 
 def kitti_velo_to_image(calib: Mapping[str, np.ndarray]) -> np.ndarray:
     """The (3, 4) matrix ``P2 @ R0_rect @ Tr_velo_to_cam`` taking homogeneous velodyne points (metres) to pixels.
 
     Args:
-        calib: name -> matrix from :func:`~freespace.io.kitti.read_kitti_calib` (``P2``, ``R0_rect`` or
+        calib: name -> matrix from :func:`~freespace.io.calib.read_kitti_calib` (``P2``, ``R0_rect`` or
             ``R_rect``, ``Tr_velo_to_cam`` or ``Tr_velo_cam``).
 
     Raises:
@@ -38,7 +38,7 @@ def kitti_velo_to_image(calib: Mapping[str, np.ndarray]) -> np.ndarray:
 
 
 def project_velodyne(
-    points: np.ndarray | PointCloud,
+    points: np.ndarray | Any,
     calib: Mapping[str, np.ndarray],
     image_shape: tuple[int, int],
     *,
@@ -62,8 +62,8 @@ def project_velodyne(
             matrices missing or malformed.
     """
     path = None
-    if isinstance(points, PointCloud):
-        path = points.path or None
+    if not isinstance(points, np.ndarray) and hasattr(points, "points") and hasattr(points, "frame"):
+        path = getattr(points, "path", None) or None  # a PointCloud (not imported: geometry sits below io)
         if points.frame not in ("kitti_velodyne", "file"):
             raise FreespaceInputError(f"points must be in KITTI's velodyne frame, got frame {points.frame!r}", path)
         points = points.points

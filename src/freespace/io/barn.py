@@ -21,12 +21,13 @@ import numpy as np
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 from freespace.grid.storage import load_cgm
-from freespace.synth.barn import CLASSES
 
 #: The data set's format name and version in ``card.json`` (the generator writes these).
 FORMAT = "freespace-barn"
 VERSION = 1
 SPLITS: tuple[str, ...] = ("train", "test")
+#: Class names by label: ``CLASSES[label]`` (0 no collision, 1 collision).
+CLASSES: tuple[str, ...] = ("no_collision", "collision")
 CARD = "card.json"
 #: The data files of a set, each listed in the card with its size and SHA-256.
 DATA_FILES: tuple[str, ...] = tuple(f"{split}.{kind}.npz" for split in SPLITS for kind in ("cgm", "vox"))

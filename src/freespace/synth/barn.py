@@ -50,6 +50,7 @@ import numpy as np
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
+from freespace.io.barn import CLASSES
 from freespace.synth.depth_camera import D435Config, render_depth, stereo_occlusion
 from freespace.synth.raycast import (
     Box,
@@ -66,8 +67,6 @@ from freespace.synth.raycast import (
 Range = tuple[float, float]
 
 FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock")
-#: Class names by label: ``CLASSES[label]``.
-CLASSES: tuple[str, ...] = ("no_collision", "collision")
 COLLISION_THRESHOLD_M = 0.05
 #: Pixels that must see a protrusion >= the threshold for a collision (a few pixels are one random dropout away
 #: from nothing; 10 pixels are about 2 x 2 cm at 1.5 m).

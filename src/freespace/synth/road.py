@@ -93,7 +93,7 @@ class RoadFrame:
         objects: BDD100K-style object labels (module notes), in instance-map order.
         depth: (H, W) float32 metres along the optical axis; 0 = no surface (sky, hood).
         calibration: intrinsics (3x3), ``camera_height_m``, ``pitch_deg``, ``roll_deg``, ``world_from_camera``
-            (4x4), frames and conventions (see :meth:`freespace.synth.road_scene.RoadCamera.to_dict`).
+            (4x4), frames and conventions (see :meth:`freespace.geometry.camera.RoadCamera.to_simulator_dict`).
         attributes: BDD100K frame attributes ``weather``, ``scene``, ``timeofday``, ``tags`` (list).
         metadata: seed, conditions, road geometry, JPEG quality, ... (JSON-ready).
         instance_map: (H, W) int16 index into ``objects``, -1 where no object is seen.
@@ -281,7 +281,7 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
         drivable_id=drivable,
         objects=objects,
         depth=depth,
-        calibration=cam.to_dict(),
+        calibration=cam.to_simulator_dict(),
         attributes=scene.attributes,
         metadata=metadata,
         instance_map=instance,

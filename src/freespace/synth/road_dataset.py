@@ -14,7 +14,7 @@ with ``format="bdd100k"`` reads), for each split ``train`` and ``val`` and each 
   ``box2d`` is the polygons' pixel extent and is not written: a box would make the loader cut the whole box out);
 * ``depth/{split}/<name>_depth.png``: uint16 PNG, metres * 256 rounded (KITTI's depth encoding), 0 = no depth
   (sky, hood, and anything beyond 65535 / 256 = 256 m);
-* ``calib/{split}/<name>.json``: the camera (:meth:`~freespace.synth.road_scene.RoadCamera.to_dict`);
+* ``calib/{split}/<name>.json``: the camera (:meth:`~freespace.geometry.camera.RoadCamera.to_simulator_dict`);
 * ``card.json``: what the set is: format, seed, n, split rule, counts, the config, and every other file with its
   size and SHA-256. It is removed first and written last, so a folder holds a complete data set exactly when its
   card is there.

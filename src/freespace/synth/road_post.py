@@ -125,7 +125,7 @@ def draw_hood(scene: RoadScene, img: np.ndarray, cover: np.ndarray) -> np.ndarra
 
 def _sun_pixel(scene: RoadScene) -> tuple[float, float] | None:
     cam = scene.camera
-    d = np.asarray(scene.look.sun_dir) @ cam.rotation  # camera frame
+    d = np.asarray(scene.look.sun_dir) @ cam.world_rotation  # camera frame
     if d[2] <= 0.05:
         return None
     return cam.fx * d[0] / d[2] + cam.cx, cam.fy * d[1] / d[2] + cam.cy

@@ -128,7 +128,7 @@ def pixel_directions(scene: RoadScene) -> np.ndarray:
     cam = scene.camera
     u = (np.arange(cam.width, dtype=np.float64) - cam.cx) / cam.fx
     v = (np.arange(cam.height, dtype=np.float64) - cam.cy) / cam.fy
-    r = cam.rotation
+    r = cam.world_rotation
     d = r[:, 0][None, None, :] * u[None, :, None] + r[:, 1][None, None, :] * v[:, None, None] + r[:, 2][None, None, :]
     return d.astype(F32)
 
@@ -163,7 +163,7 @@ def _screen_rect(scene: RoadScene, corners: np.ndarray) -> tuple[int, int, int, 
 def _screen_rect_depth(scene: RoadScene, corners: np.ndarray) -> tuple[tuple[int, int, int, int], float] | None:
     """:func:`_screen_rect` and the smallest depth (metres) of the points' hull in front of the near plane."""
     cam = scene.camera
-    pc = (corners - cam.center) @ cam.rotation  # (N, 3) camera frame
+    pc = (corners - cam.world_centre) @ cam.world_rotation  # (N, 3) camera frame
     z = pc[:, 2]
     front = z >= NEAR
     if not front.any():
@@ -442,7 +442,7 @@ def cast(scene: RoadScene, dirs: np.ndarray) -> tuple[Hits, np.ndarray]:
     """Z-buffer all walls and parts; returns the hits and the ground depth (H, W) float32 (inf above the horizon)."""
     cam = scene.camera
     H, W = cam.height, cam.width
-    origin = cam.center
+    origin = cam.world_centre
     with np.errstate(divide="ignore"):
         t_ground = np.where(dirs[..., 1] > 1e-7, F32(cam.height_m) / dirs[..., 1], np.inf).astype(F32)
     t = np.full((H, W), np.inf, dtype=F32)
@@ -531,7 +531,7 @@ def ground_coords(scene: RoadScene, dirs: np.ndarray, t_ground: np.ndarray) -> G
     """Ground and road coordinates of each pixel's ground hit (depth ``t_ground``, inf for none)."""
     hit = np.isfinite(t_ground)
     tg = np.where(hit, t_ground, 0.0).astype(np.float64)
-    c = scene.camera.center
+    c = scene.camera.world_centre
     x = c[0] + tg * dirs[..., 0]
     z = c[2] + tg * dirs[..., 2]
     s, d = scene.road.to_road(x, z)
@@ -1096,7 +1096,7 @@ def shade(
     sun = np.asarray(look.sun_dir, dtype=F32)
     sun_col = np.asarray(look.sun_color, dtype=F32)
     amb = np.asarray(look.ambient, dtype=F32)
-    origin = cam.center.astype(F32)
+    origin = cam.world_centre.astype(F32)
     flat_dirs = dirs.reshape(-1, 3)
     kind = hits.kind.reshape(-1)
     t = hits.t.reshape(-1)

@@ -27,7 +27,9 @@ from typing import Any
 
 import numpy as np
 
+from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
+from freespace.geometry.camera import RoadCamera
 
 #: BDD100K ``scene`` values the simulator draws.
 SCENES: tuple[str, ...] = ("city street", "highway", "residential")
@@ -247,88 +249,6 @@ class RoadConfig:
 
 
 # --- camera ---
-
-
-@dataclass(frozen=True)
-class RoadCamera:
-    """A pinhole camera over the ground (world frame in the module notes).
-
-    Attributes:
-        width, height: image size, pixels.
-        fx, fy, cx, cy: intrinsics, pixels; a pixel (u, v) centre is at integer coordinates, its ray direction in
-            the camera frame is ``((u - cx) / fx, (v - cy) / fy, 1)``.
-        height_m: camera height above the ground, metres.
-        pitch_deg, roll_deg: orientation, degrees (module notes).
-    """
-
-    width: int
-    height: int
-    fx: float
-    fy: float
-    cx: float
-    cy: float
-    height_m: float
-    pitch_deg: float
-    roll_deg: float
-
-    @property
-    def K(self) -> np.ndarray:
-        """(3, 3) float64 intrinsic matrix."""
-        return np.array([[self.fx, 0.0, self.cx], [0.0, self.fy, self.cy], [0.0, 0.0, 1.0]])
-
-    @property
-    def rotation(self) -> np.ndarray:
-        """(3, 3) float64 world-from-camera rotation: its columns are the camera's x, y, z axes in the world."""
-        p, r = math.radians(self.pitch_deg), math.radians(self.roll_deg)
-        x = np.array([1.0, 0.0, 0.0])
-        y = np.array([0.0, math.cos(p), -math.sin(p)])
-        z = np.array([0.0, math.sin(p), math.cos(p)])
-        xr = math.cos(r) * x + math.sin(r) * y
-        yr = -math.sin(r) * x + math.cos(r) * y
-        return np.stack([xr, yr, z], axis=1)
-
-    @property
-    def center(self) -> np.ndarray:
-        """(3,) camera centre in the world, metres: (0, -h, 0)."""
-        return np.array([0.0, -self.height_m, 0.0])
-
-    @property
-    def world_from_camera(self) -> np.ndarray:
-        """(4, 4) float64 homogeneous transform taking camera-frame points to the world frame."""
-        t = np.eye(4)
-        t[:3, :3] = self.rotation
-        t[:3, 3] = self.center
-        return t
-
-    def project(self, points: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """World points (N, 3) -> pixel u (N,), v (N,) and depth z (N,) along the optical axis, metres."""
-        pc = (np.asarray(points, dtype=np.float64) - self.center) @ self.rotation
-        z = pc[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            u = self.fx * pc[:, 0] / z + self.cx
-            v = self.fy * pc[:, 1] / z + self.cy
-        return u, v, z
-
-    def to_dict(self) -> dict[str, Any]:
-        """The calibration as JSON-ready data (intrinsics 3x3, height, pitch, roll, world-from-camera 4x4)."""
-        return {
-            "width": self.width,
-            "height": self.height,
-            "intrinsics": self.K.tolist(),
-            "fx": self.fx,
-            "fy": self.fy,
-            "cx": self.cx,
-            "cy": self.cy,
-            "camera_height_m": self.height_m,
-            "pitch_deg": self.pitch_deg,
-            "roll_deg": self.roll_deg,
-            "world_from_camera": self.world_from_camera.tolist(),
-            "pixel_convention": "pixel centres at integer (u, v); ray ((u - cx) / fx, (v - cy) / fy, 1)",
-            "camera_frame": "x right, y down, z forward (optical axis), metres",
-            "world_frame": "origin on the ground below the camera, x right, y down, z forward (car heading); "
-            "ground plane y = 0",
-            "distortion": "none",
-        }
 
 
 # --- road geometry ---
@@ -667,17 +587,10 @@ def sample_camera(rng: np.random.Generator, config: RoadConfig) -> RoadCamera:
     else:
         fx = fy = (w / 2.0) / math.tan(hfov / 2.0)
         cx, cy = (w - 1) / 2.0, (h - 1) / 2.0
-    return RoadCamera(
-        width=w,
-        height=h,
-        fx=float(fx),
-        fy=float(fy),
-        cx=float(cx),
-        cy=float(cy),
-        height_m=_u(rng, config.camera_height_m),
-        pitch_deg=_u(rng, config.pitch_deg),
-        roll_deg=_u(rng, config.roll_deg),
-    )
+    height_m = _u(rng, config.camera_height_m)
+    pitch_deg, roll_deg = _u(rng, config.pitch_deg), _u(rng, config.roll_deg)
+    intrinsics = PinholeIntrinsics(float(fx), float(fy), float(cx), float(cy), w, h)
+    return RoadCamera(intrinsics, height_m, math.radians(pitch_deg), math.radians(roll_deg))
 
 
 def sample_conditions(rng: np.random.Generator, config: RoadConfig) -> tuple[str, ...]:

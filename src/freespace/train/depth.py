@@ -27,7 +27,7 @@ bounded output could never remove, and the loss stays finite.
     horizontal flip with probability 1/2         both arrays: a mirrored scene is as deep
 
 **Ground prior** (a DepthNet with ``ground_prior``): each frame's camera comes from ``calib/<split>/<name>.json``
-(:meth:`freespace.io.depth_maps.DepthFrame.camera`); its flat-ground inverse depth is evaluated at the resized
+(:meth:`freespace.drive.depth_maps.DepthFrame.camera`); its flat-ground inverse depth is evaluated at the resized
 frame's pixel centres (:func:`freespace.geometry.ground_inverse_depth`) and cropped (padding 0: no ground) and
 mirrored with the image, which keeps it exact (it is affine in the pixel coordinates). With
 ``prior_pitch_jitter_deg`` / ``prior_height_jitter`` the prior is computed from a camera whose pitch is off by
@@ -77,8 +77,8 @@ import torch
 from PIL import Image
 
 from freespace.core.errors import FreespaceInputError
+from freespace.drive.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.geometry.ground import ground_inverse_depth
-from freespace.io.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.io.images import resize_image
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
