@@ -533,3 +533,73 @@ def test_error_benchmark_prices_the_bad_planes(runs, tiny, capsys):
     assert bench.main(["--data", str(tiny), "--checkpoint", str(runs / "cgmnet"), "--split", "all"]) == 0
     out = capsys.readouterr().out
     assert "head-point oracle" in out and "with the true face as the reference of the" in out
+
+
+def test_train_reads_a_config_file_and_flags_override_it(tiny, tmp_path, capsys):
+    cfg = tmp_path / "cgmnet.toml"
+    cfg.write_text(
+        'epochs = 1\nbatch_size = 4\nseed = 3\nlr = 0.002\nlr_schedule = "constant"\nshift = 0.0\n'
+        'depth_reference = "sensor"\ndepth_clip = false\n'
+    )
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--config", str(cfg)]
+    assert main([*args, "--out", str(tmp_path / "a")]) == 0
+    info = json.loads((tmp_path / "a" / "model.json").read_text())
+    train = info["metadata"]["train_config"]
+    assert (train["epochs"], train["batch_size"], train["seed"], train["lr"]) == (1, 4, 3, 0.002)
+    assert train["lr_schedule"] == "constant" and train["shift"] == 0.0
+    assert info["config"]["depth_reference"] == "sensor" and info["config"]["depth_clip"] is None
+    assert main([*args, "--out", str(tmp_path / "b"), "--seed", "5", "--depth-clip", "-0.2", "0.2"]) == 0
+    info = json.loads((tmp_path / "b" / "model.json").read_text())
+    assert info["metadata"]["train_config"]["seed"] == 5 and info["config"]["depth_clip"] == [-0.2, 0.2]
+
+
+@pytest.mark.parametrize(
+    ("text", "fragment"),
+    [
+        ("epochz = 3\n", "unknown training config key(s) ['epochz']"),
+        ("batch_size = 0\n", "batch_size must be an integer >= 1"),
+        ('depth_reference = "lidar"\n', "depth_reference must be sensor, frame_mean or fence_plane"),
+        ("depth_clip = [0.1, -0.1]\n", "depth_clip must be [lo, hi] metres"),
+        ("epochs = [\n", "not valid TOML"),
+    ],
+)
+def test_train_refuses_a_bad_config_file_naming_it(tiny, tmp_path, capsys, text, fragment):
+    cfg = tmp_path / "bad.toml"
+    cfg.write_text(text)
+    rc = main(
+        [
+            "collision",
+            "train",
+            "--model",
+            "cgmnet",
+            "--data",
+            str(tiny),
+            "--out",
+            str(tmp_path / "r"),
+            "--config",
+            str(cfg),
+        ]
+    )
+    err = capsys.readouterr().err
+    assert rc == 2 and str(cfg) in err and fragment in err
+    assert not (tmp_path / "r" / "model.json").exists()
+
+
+def test_train_refuses_depth_settings_in_a_voxnet_config(tiny, tmp_path, capsys):
+    cfg = tmp_path / "voxnet.toml"
+    cfg.write_text('epochs = 1\ndepth_reference = "sensor"\n')
+    rc = main(
+        [
+            "collision",
+            "train",
+            "--model",
+            "voxnet",
+            "--data",
+            str(tiny),
+            "--out",
+            str(tmp_path / "v"),
+            "--config",
+            str(cfg),
+        ]
+    )
+    assert rc == 2 and "CGMNet's options" in capsys.readouterr().err

@@ -46,21 +46,28 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument(
+        "--config",
+        metavar="FILE",
+        help="training config, .toml or .json: TrainConfig fields (epochs, batch_size, lr, lr_schedule, "
+        "weight_decay, seed, threads, hflip, shift, fused_adam, eval_train, ema) and CGMNet's depth_reference, "
+        "depth_clip ([lo, hi] or false), floor_slope (a slope or false); the flags below override it",
+    )
+    t.add_argument(
         "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 16, VoxNet 12)"
     )
-    t.add_argument("--batch-size", type=int, default=32)
-    t.add_argument("--lr", type=float, default=1e-3, help="Adam learning rate")
+    t.add_argument("--batch-size", type=int, default=None, help="frames per step (default 32)")
+    t.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 0.001)")
     t.add_argument("--weight-decay", type=float, default=None, help="Adam L2 term (default: CGMNet 1e-4, VoxNet 5e-4)")
     t.add_argument(
         "--lr-schedule",
-        default="cosine",
+        default=None,
         choices=("cosine", "constant"),
         help="learning rate per epoch (default cosine: from --lr down to 0)",
     )
     t.add_argument(
         "--shift",
         type=float,
-        default=0.05,
+        default=None,
         metavar="F",
         help="shift augmentation: up to this share of the grid per batch (default 0.05; 0 = off)",
     )
@@ -68,14 +75,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--ema",
         type=float,
-        default=0.0,
+        default=None,
         metavar="D",
         help="keep an exponential moving average of the weights, decay D per step, and save it (default 0: off)",
     )
     t.add_argument(
         "--fused-adam",
         action=argparse.BooleanOptionalAction,
-        default=True,
+        default=None,
         help="Adam as one fused kernel (default; CGMNet steps about 2.5x faster on a CPU); --no-fused-adam: the loop",
     )
     t.add_argument(
@@ -112,7 +119,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--no-floor-slope", action="store_true", help="CGMNet: measure every cell from the fence plane, floor included"
     )
-    t.add_argument("--seed", type=int, default=0)
+    t.add_argument("--seed", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)")
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     t.set_defaults(run=run_train)
@@ -180,12 +187,16 @@ def run_train(args: argparse.Namespace) -> int:
 def _run_train(args: argparse.Namespace) -> int:
     from freespace.cli.options import refuse_repeated_folders
     from freespace.io.barn import concat_barn_datasets, load_barn_dataset
+    from freespace.io.configfile import read_config_file
     from freespace.train.classifier import TrainConfig
-    from freespace.train.collision import AUTO, resolve_recipe, train_collision_model
+    from freespace.train.collision import AUTO, read_collision_config, resolve_recipe, train_collision_model
 
+    settings, file_recipe = {}, {}
+    if args.config:
+        settings, file_recipe = read_collision_config(read_config_file(args.config, "training config"), args.config)
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
-        any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope
+        any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
     ):
         error(
             f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
@@ -197,33 +208,44 @@ def _run_train(args: argparse.Namespace) -> int:
     if args.floor_slope is not None and args.no_floor_slope:
         error("--floor-slope and --no-floor-slope exclude each other")
         return EXIT_USAGE
-    floor_slope = None if args.no_floor_slope else (AUTO if args.floor_slope is None else args.floor_slope)
+    if args.no_floor_slope:
+        floor_slope = None
+    else:
+        floor_slope = args.floor_slope if args.floor_slope is not None else file_recipe.get("floor_slope", AUTO)
+    if args.no_depth_clip:
+        depth_clip = None
+    else:
+        depth_clip = tuple(args.depth_clip) if args.depth_clip is not None else file_recipe.get("depth_clip", AUTO)
+    flags = {
+        "epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "seed": args.seed,
+        "threads": args.threads,
+        "weight_decay": args.weight_decay,
+        "hflip": False if args.no_hflip else None,
+        "fused_adam": args.fused_adam,
+        "lr_schedule": args.lr_schedule,
+        "shift": args.shift,
+        "eval_train": True if args.eval_train else None,
+        "ema": args.ema,
+    }
+    settings.update({k: v for k, v in flags.items() if v is not None})  # a flag given wins over the file
     recipe = resolve_recipe(
         args.model,
         args.out,
         resume=args.resume,
-        epochs=args.epochs,
-        weight_decay=args.weight_decay,
-        depth_reference=args.depth_reference,
-        depth_clip=None if args.no_depth_clip else (AUTO if args.depth_clip is None else tuple(args.depth_clip)),
+        epochs=settings.pop("epochs", None),
+        weight_decay=settings.pop("weight_decay", None),
+        depth_reference=args.depth_reference or file_recipe.get("depth_reference"),
+        depth_clip=depth_clip,
         floor_slope=floor_slope,
     )
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
     data = concat_barn_datasets([load_barn_dataset(r) for r in roots])
-    config = TrainConfig(
-        epochs=recipe["epochs"],
-        batch_size=args.batch_size,
-        lr=args.lr,
-        seed=args.seed,
-        threads=args.threads,
-        weight_decay=recipe["weight_decay"],
-        hflip=not args.no_hflip,
-        fused_adam=args.fused_adam,
-        lr_schedule=args.lr_schedule,
-        shift=args.shift,
-        eval_train=args.eval_train,
-        ema=args.ema,
+    config = TrainConfig.from_dict(
+        {**settings, "epochs": recipe["epochs"], "weight_decay": recipe["weight_decay"]}, args.config
     )
     history = train_collision_model(
         args.model,

@@ -13,12 +13,12 @@ import argparse
 import dataclasses
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, folders_with_split, refuse_repeated_folders
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.io.configfile import read_config_file
 
 FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inverse depth; twice the time)"
 
@@ -115,21 +115,10 @@ def _device(args: argparse.Namespace):
 
 
 def load_train_config(path: str | Path):
-    """A DepthTrainConfig from a TOML or JSON file."""
+    """A DepthTrainConfig from a ``.toml`` or ``.json`` file; errors name the file."""
     from freespace.train.depth import DepthTrainConfig
 
-    p = Path(path)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read the training config ({exc.strerror or exc})", p) from exc
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError(f"the training config is not UTF-8 text ({exc})", p) from exc
-    try:
-        data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise FreespaceInputError(f"not valid {p.suffix[1:].upper() or 'JSON'}: {exc}", p) from exc
-    return DepthTrainConfig.from_dict(data, p)
+    return DepthTrainConfig.from_dict(read_config_file(path, "training config"), Path(path))
 
 
 def _saved_config(run_dir: Path):

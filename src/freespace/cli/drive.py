@@ -17,7 +17,6 @@ import argparse
 import dataclasses
 import json
 import sys
-import tomllib
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
@@ -29,6 +28,7 @@ from freespace.cli.options import (
     refuse_repeated_folders,
 )
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.io.configfile import read_config_file
 
 FORMATS = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")
 #: The choices of ``measure``'s ONNX options (as in :mod:`freespace.predict.onnx_segmenter`, not imported here: the
@@ -214,26 +214,6 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 # --------------------------------------------------------------------------------------------------- helpers
-
-
-def read_config_file(path: str | Path, what: str) -> dict:
-    """The table of a ``.toml`` or ``.json`` config file; errors name the file and say it is ``what``."""
-    p = Path(path)
-    if p.suffix.lower() not in (".toml", ".json"):
-        raise FreespaceInputError(f"a {what} is a .toml or .json file", p)
-    try:
-        text = p.read_text(encoding="utf-8")
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read the {what} ({exc.strerror or exc})", p) from exc
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError(f"the {what} is not UTF-8 text ({exc})", p) from exc
-    try:
-        data = tomllib.loads(text) if p.suffix.lower() == ".toml" else json.loads(text)
-    except (tomllib.TOMLDecodeError, json.JSONDecodeError) as exc:
-        raise FreespaceInputError(f"not valid {p.suffix[1:].upper()}: {exc}", p) from exc
-    if not isinstance(data, dict):
-        raise FreespaceInputError(f"a {what} must hold a table of settings, got {type(data).__name__}", p)
-    return data
 
 
 def load_train_config(path: str | Path):

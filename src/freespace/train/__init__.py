@@ -1,1 +1,1 @@
-"""Training loops: schedules, resumable runs (and, in later issues, distributed set-up)."""
+"""Training: the collision classifiers, the segmenter and the depth network, on one engine (:mod:`.engine`)."""

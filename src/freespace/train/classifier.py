@@ -13,9 +13,10 @@ from __future__ import annotations
 import contextlib
 import functools
 import math
+import os
 import time
-from collections.abc import Callable, Iterator
-from dataclasses import asdict, dataclass, field
+from collections.abc import Callable, Iterator, Mapping
+from dataclasses import asdict, dataclass, field, fields
 from pathlib import Path
 from typing import Any
 
@@ -24,6 +25,7 @@ import torch
 from torch import nn
 
 from freespace.core.errors import FreespaceInputError
+from freespace.train.engine import STATE_FILE, load_optimizer_tensors, save_run_state, set_lr
 
 
 @dataclass(frozen=True)
@@ -80,6 +82,12 @@ class TrainConfig:
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, int) or v < 1:
                 raise FreespaceInputError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise FreespaceInputError(f"TrainConfig.seed must be an integer >= 0, got {self.seed!r}")
+        if self.threads is not None and (
+            isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 1024
+        ):
+            raise FreespaceInputError(f"TrainConfig.threads must be an integer in 1..1024, got {self.threads!r}")
         if not (math.isfinite(self.lr) and self.lr > 0):
             raise FreespaceInputError(f"TrainConfig.lr must be > 0, got {self.lr}")
         if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
@@ -95,6 +103,29 @@ class TrainConfig:
             raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
         if not (isinstance(self.ema, int | float) and math.isfinite(self.ema) and 0 <= self.ema < 1):
             raise FreespaceInputError(f"TrainConfig.ema must be in [0, 1), got {self.ema!r}")
+
+    @classmethod
+    def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> TrainConfig:
+        """A config from a dict (a parsed TOML / JSON file, or a checkpoint's ``train_config``); keys left out
+        keep their defaults.
+
+        Raises:
+            FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones) or bad values.
+        """
+        try:
+            if not isinstance(data, Mapping):
+                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
+            known = [f.name for f in fields(cls)]
+            unknown = sorted(set(data) - set(known))
+            if unknown:
+                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
+            return cls(**data)
+        except FreespaceInputError as exc:
+            if path is None or exc.path is not None:
+                raise
+            raise FreespaceInputError(exc.reason, path) from None
+        except TypeError as exc:  # a value of a type the checks do not reach (e.g. a table for a number)
+            raise FreespaceInputError(f"bad training config value: {exc}", path) from None
 
     def epoch_lr(self, epoch: int) -> float:
         """Learning rate of epoch ``epoch`` (0-based)."""
@@ -319,13 +350,7 @@ def train_classifier(
     from Python took 56-60 s against the command's 33-38 s on a 2-core AMD EPYC VM (30 s with it).
     """
     from freespace.core.memory import retain_unless_disabled
-    from freespace.models.checkpoint import (
-        load_optimizer_state,
-        load_tensors,
-        optimizer_state_to_tensors,
-        save_checkpoint,
-        save_tensors,
-    )
+    from freespace.models.checkpoint import load_tensors
 
     run_dir = Path(run_dir)
     x_train, y_train = train
@@ -341,7 +366,7 @@ def train_classifier(
     history = History()
     start = 0
     if resume:
-        state_path = run_dir / "optimizer.safetensors"
+        state_path = run_dir / STATE_FILE
         if not state_path.is_file():
             raise FreespaceInputError("no optimizer state to resume from", state_path)
         from freespace.models.checkpoint import load_checkpoint
@@ -351,7 +376,7 @@ def train_classifier(
         tensors, meta = load_tensors(state_path)
         trained = {k[len(_TRAINED) :]: v for k, v in tensors.items() if k.startswith(_TRAINED)}
         tensors = {k: v for k, v in tensors.items() if not k.startswith(_TRAINED)}
-        load_optimizer_state(optimizer, tensors, meta["optimizer"])
+        load_optimizer_tensors(optimizer, tensors, meta)
         saved_cfg = dict(meta.get("train_config") or {})
         # only the number of epochs may grow (fields added since the run started take their defaults)
         if {**asdict(TrainConfig()), **saved_cfg, "epochs": config.epochs} != asdict(config):
@@ -385,8 +410,7 @@ def train_classifier(
         max_dy, max_dx = round(config.shift * h), round(config.shift * w)
         dys = torch.randint(-max_dy, max_dy + 1, (n_batches,), generator=shuffle).tolist()
         dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
-        for group in optimizer.param_groups:
-            group["lr"] = config.epoch_lr(epoch)
+        set_lr(optimizer, config.epoch_lr(epoch))
         run_loss, run_correct = 0.0, 0
         for i in range(0, len(order), config.batch_size):
             idx = order[i : i + config.batch_size]
@@ -421,18 +445,13 @@ def train_classifier(
                 "train_config": asdict(config),
                 "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1},
             }
-            save_checkpoint(run_dir, model, metadata=meta)
-            tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-            save_tensors(
-                run_dir / "optimizer.safetensors",
-                {**tensors, **{_TRAINED + k: v for k, v in trained.items()}},
-                {
-                    "optimizer": opt_meta,
-                    "epoch": epoch + 1,
-                    "train_config": asdict(config),
-                    **({"ema_steps": average.steps} if config.ema > 0 else {}),
-                },
-            )
+            state = {
+                "epoch": epoch + 1,
+                "train_config": asdict(config),
+                **({"ema_steps": average.steps} if config.ema > 0 else {}),
+            }
+            extra = {_TRAINED + k: v for k, v in trained.items()}
+            save_run_state(run_dir, model, optimizer, metadata=meta, state=state, extra_tensors=extra)
         if log is not None:
             log(
                 f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "

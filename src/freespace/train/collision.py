@@ -44,6 +44,58 @@ DEFAULT_DEPTH_CLIP: dict[str, tuple[float, float] | None] = {
 #: ``depth_clip`` of :func:`resolve_recipe`: the depth reference's default clamp.
 AUTO = "auto"
 
+#: Keys of a collision training config beside :class:`TrainConfig`'s: CGMNet's depth input.
+RECIPE_KEYS: tuple[str, ...] = ("depth_reference", "depth_clip", "floor_slope")
+
+
+def read_collision_config(
+    data: dict[str, Any], path: str | Path | None = None
+) -> tuple[dict[str, Any], dict[str, Any]]:
+    """Split a collision training config (a parsed ``--config`` file) into (:class:`TrainConfig` fields, recipe).
+
+    The recipe holds what :func:`resolve_recipe` takes: ``depth_reference`` ("sensor", "frame_mean",
+    "fence_plane"), ``depth_clip`` ([lo, hi] metres, or false: no clamp) and ``floor_slope`` (a slope, or false:
+    none); a key left out takes the model's default. TOML has no null, hence false.
+
+    Raises:
+        FreespaceInputError: naming ``path``: unknown keys or bad values.
+    """
+    train = {k: v for k, v in data.items() if k not in RECIPE_KEYS}
+    TrainConfig.from_dict(train, path)  # checks the keys and values now, naming the file
+    recipe: dict[str, Any] = {}
+    try:
+        if "depth_reference" in data:
+            ref = data["depth_reference"]
+            if ref not in ("sensor", "frame_mean", "fence_plane"):
+                raise FreespaceInputError(f"depth_reference must be sensor, frame_mean or fence_plane, got {ref!r}")
+            recipe["depth_reference"] = ref
+        if "depth_clip" in data:
+            clip = data["depth_clip"]
+            if clip is False or clip is None:
+                recipe["depth_clip"] = None
+            elif (
+                isinstance(clip, list | tuple)
+                and len(clip) == 2
+                and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in clip)
+                and clip[0] < clip[1]
+            ):
+                recipe["depth_clip"] = (float(clip[0]), float(clip[1]))
+            else:
+                raise FreespaceInputError(f"depth_clip must be [lo, hi] metres, lo < hi, or false; got {clip!r}")
+        if "floor_slope" in data:
+            slope = data["floor_slope"]
+            if slope is False or slope is None:
+                recipe["floor_slope"] = None
+            elif isinstance(slope, bool) or not isinstance(slope, int | float) or not np.isfinite(slope) or slope <= 0:
+                raise FreespaceInputError(f"floor_slope must be a slope > 0, or false; got {slope!r}")
+            else:
+                recipe["floor_slope"] = float(slope)
+    except FreespaceInputError as exc:
+        if path is None or exc.path is not None:
+            raise
+        raise FreespaceInputError(exc.reason, path) from None
+    return train, recipe
+
 
 def _saved_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
     """(model config, training config) of the run in ``run_dir``, from its JSON files (no weights read)."""

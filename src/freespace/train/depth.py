@@ -66,7 +66,6 @@ import dataclasses
 import json
 import math
 import os
-import time
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -89,9 +88,16 @@ from freespace.train._common import (
     _param_groups,
     _seed,
     _size,
-    load_resume_state,
 )
-from freespace.train.segmentation import poly_lr, resolve_device
+from freespace.train.engine import (
+    IterationRun,
+    check_stop_after,
+    cosine_lr,
+    poly_lr,
+    prepare_cuda,
+    resolve_device,
+    set_lr,
+)
 
 if TYPE_CHECKING:
     from freespace.geometry.camera import RoadCamera
@@ -346,13 +352,6 @@ def gate_loss(
     bce = torch.nn.functional.binary_cross_entropy_with_logits(gate_logits, right, reduction="none")
     n = valid.sum()
     return torch.where(valid, bce, torch.zeros_like(bce)).sum() / torch.clamp(n, min=1)
-
-
-def cosine_lr(base_lr: float, iteration: int, max_iter: int) -> float:
-    """``base_lr * (1 + cos(pi * iteration / max_iter)) / 2`` (0 from max_iter on), iteration 0-based."""
-    if max_iter < 1 or iteration < 0:
-        raise FreespaceInputError(f"cosine_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
-    return base_lr * 0.5 * (1.0 + math.cos(math.pi * min(iteration, max_iter) / max_iter))
 
 
 def learning_rate(config: DepthTrainConfig, iteration: int) -> float:
@@ -686,12 +685,6 @@ def train_depth(
             of another config, a checkpoint that does not fit, an unreadable frame.
     """
     from freespace.eval.depth import evaluate_depth_model
-    from freespace.models.checkpoint import (
-        load_optimizer_state,
-        optimizer_state_to_tensors,
-        save_checkpoint,
-        save_tensors,
-    )
 
     if not isinstance(config, DepthTrainConfig):
         raise FreespaceInputError(f"config must be a DepthTrainConfig, got {type(config).__name__}")
@@ -699,41 +692,19 @@ def train_depth(
     if len(frames) == 0:
         raise FreespaceInputError("the training data holds no frame")
     val_data = None if val is None else (val if isinstance(val, DepthDataset) else load_depth_dataset(val, "val"))
-    if stop_after is not None and (isinstance(stop_after, bool) or not isinstance(stop_after, int) or stop_after < 0):
-        raise FreespaceInputError(f"stop_after must be an integer >= 0, got {stop_after!r}")
+    check_stop_after(stop_after)
     dev = resolve_device(device)
-    run_dir = Path(run_dir)
-    state_path = run_dir / "optimizer.safetensors"
-    if resume and not (run_dir / "model.json").is_file():
-        raise FreespaceInputError(
-            "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
-        )
-    if not resume and (run_dir / "model.json").exists():
-        raise FreespaceInputError(
-            "the run folder already holds a run; add --resume to continue it, or choose another", run_dir
-        )
-    if dev.type == "cuda":
-        torch.backends.cudnn.deterministic = True
-        torch.backends.cudnn.benchmark = False
+    max_iter = config.iterations
+    run = IterationRun(
+        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init, log=log
+    )
+    prepare_cuda(dev, deterministic=True)
 
     # weights channels-last like the activations (DepthNet.logits)
     model = build_model(config, init=None if resume else init).to(dev, memory_format=torch.channels_last)
     optimizer = torch.optim.AdamW(_param_groups(model, config.weight_decay), lr=config.lr)
-    history: dict[str, list[float]] = {"iteration": [], "loss": [], "lr": []}
-    loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
-    start, init_used, metrics = 0, None if init is None else str(init), {}
-    if resume:
-        saved, saved_meta, tensors, meta = load_resume_state(run_dir, state_path, config, RESUMABLE_CHANGES)
-        model.load_state_dict(saved.state_dict())
-        load_optimizer_state(optimizer, tensors, meta["optimizer"])
-        start = int(meta["iteration"])
-        history = {k: list(v) for k, v in (saved_meta.get("history") or history).items()}
-        loss_acc = list(meta.get("loss_acc") or loss_acc)
-        init_used = saved_meta.get("init")
-        metrics = dict(saved_meta.get("metrics") or {})
-
-    max_iter = config.iterations
-    end = max_iter if stop_after is None else min(max_iter, max(stop_after, start))
+    start = run.restore(model, optimizer)
+    end = run.end
     slots = DepthSlots(frames, config, model.config.mean, ground_prior=model.config.ground_prior)
     mc = model.config
     run_meta = {
@@ -767,7 +738,7 @@ def train_depth(
         ),
         "frames": len(frames),
         "max_iterations": max_iter,
-        "init": init_used,
+        "init": run.init,
     }
 
     def evaluate() -> dict[str, Any]:
@@ -782,69 +753,40 @@ def train_depth(
             )
         return summary
 
-    def save(iteration: int) -> None:
-        meta = {**run_meta, "train_config": config.to_dict(), "iteration": iteration, "history": history}
-        save_checkpoint(run_dir, model, metadata={**meta, "metrics": metrics})
-        tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-        save_tensors(
-            state_path,
-            tensors,
-            {"optimizer": opt_meta, "iteration": iteration, "train_config": config.to_dict(), "loss_acc": loss_acc},
-        )
-
     if log is not None:
         log(
             f"training depthnet ({mc.backbone}) on {len(frames)} frames, iterations {start}..{end} of {max_iter}, "
             f"batch {config.batch_size}, {dev}"
         )
-    t0 = time.perf_counter()
     it = start
     model.train()
+    clip = (mc.min_depth_m, mc.max_depth_m)
     while it < end:
         lr = learning_rate(config, it)
-        for group in optimizer.param_groups:
-            group["lr"] = lr
+        set_lr(optimizer, lr)
         images, depths, *grounds = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)[, (B, 1, h, w)]
         images, depths = images.to(dev), depths.to(dev)
         ground = grounds[0].to(dev) if grounds else None
         out = model.logits(images, ground)  # (B, 1 or 2, h, w)
         pred = model.decode(out, ground)  # (B, 1, h, w) metres
-        loss = silog_loss(
-            pred,
-            depths,
-            si_lambda=config.si_lambda,
-            l1_log_weight=config.l1_log_weight,
-            clip=(mc.min_depth_m, mc.max_depth_m),
-        )
+        loss = silog_loss(pred, depths, si_lambda=config.si_lambda, l1_log_weight=config.l1_log_weight, clip=clip)
         if ground is not None and config.gate_weight > 0:
             loss = loss + config.gate_weight * gate_loss(
-                out[:, 1:2], ground, depths, tolerance=config.gate_tolerance, clip=(mc.min_depth_m, mc.max_depth_m)
+                out[:, 1:2], ground, depths, tolerance=config.gate_tolerance, clip=clip
             )
         optimizer.zero_grad(set_to_none=True)
         loss.backward()
         optimizer.step()
         it += 1
-        loss_acc[0] += float(loss.detach())
-        loss_acc[1] += 1
-        if it % config.log_every == 0 or it == end:
-            mean = loss_acc[0] / max(loss_acc[1], 1)
-            history["iteration"].append(it)
-            history["loss"].append(mean)
-            history["lr"].append(lr)
-            loss_acc = [0.0, 0]
-            metrics["train_loss"] = mean
-            metrics["iteration"] = it
-            if log is not None:
-                log(f"iteration {it}/{max_iter}: loss {mean:.4f}, lr {lr:.3g} ({time.perf_counter() - t0:.1f} s)")
-        if val_data is not None and (it == max_iter or (config.eval_every and it % config.eval_every == 0)):
-            metrics["val"] = evaluate()
-            metrics["val_iteration"] = it
-        if it % config.checkpoint_every == 0 or it == end:
-            save(it)
-    if it == start and not (run_dir / "model.json").is_file():
-        save(it)  # stop_after 0 on a fresh run: the initial weights
+        run.step(it, float(loss.detach()), lr)
+        if run.due_eval(it, val_data is not None):
+            run.metrics["val"] = evaluate()
+            run.metrics["val_iteration"] = it
+        if run.due_save(it):
+            run.save(it, model, optimizer, run_meta)
+    run.finish(it, model, optimizer, run_meta)
     model.eval()
-    return DepthTrainResult(model, it, max_iter, history, metrics)
+    return DepthTrainResult(model, it, max_iter, run.history, run.metrics)
 
 
 __all__ = [

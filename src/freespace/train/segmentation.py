@@ -66,7 +66,6 @@ import dataclasses
 import json
 import math
 import os
-import time
 from collections.abc import Callable, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
@@ -88,21 +87,24 @@ from freespace.io.images import resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
 from freespace.predict.segmentation import Segmenter
-from freespace.train._common import (
-    _float,
-    _int,
-    _is_local_path,
-    _param_groups,
-    _seed,
-    _size,
-    load_resume_state,
+from freespace.train._common import _float, _int, _is_local_path, _param_groups, _seed, _size
+from freespace.train.engine import (
+    AMP_MODES,
+    DistEnv,
+    IterationRun,
+    distributed_env,
+    poly_lr,
+    prepare_cuda,
+    process_group,
+    resolve_amp,
+    resolve_device,
+    set_lr,
 )
 from freespace.train.losses import lovasz_softmax, partial_label_cross_entropy
 
 PathLike = str | os.PathLike[str]
 
 DEFAULT_ITERATIONS = 30_000
-AMP_MODES: tuple[str, ...] = ("auto", "bf16", "fp16", "off")
 #: Weight decay by backbone when ``weight_decay`` is None (DeepLab: 4e-5 for MobileNetV2 and Xception, 1e-4 for ResNet;
 #: EfficientNet-Lite as MobileNetV2, its TF training used 1e-5).
 DEFAULT_WEIGHT_DECAY: Mapping[str, float] = {
@@ -492,23 +494,6 @@ class SegTrainConfig:
             raise FreespaceInputError(exc.reason, path) from exc
 
 
-# --------------------------------------------------------------------------------------------------- schedule
-
-
-def poly_lr(base_lr: float, iteration: int, max_iter: int, power: float = 0.9) -> float:
-    """DeepLab's poly learning rate ``base_lr * (1 - iteration / max_iter) ** power`` (0 from max_iter on).
-
-    Args:
-        base_lr: learning rate at iteration 0.
-        iteration: 0-based step index.
-        max_iter: the run's number of steps (>= 1).
-        power: the exponent (0.9).
-    """
-    if max_iter < 1 or iteration < 0:
-        raise FreespaceInputError(f"poly_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
-    return base_lr * max(0.0, 1.0 - iteration / max_iter) ** power
-
-
 # --------------------------------------------------------------------------------------------------- augmentation
 
 
@@ -765,81 +750,6 @@ class RankSlots(Sequence[int]):
             yield from range(base, base + self.per_rank)
 
 
-# --------------------------------------------------------------------------------------------------- devices
-
-
-@dataclass(frozen=True)
-class DistEnv:
-    """Where this process stands in a ``torchrun`` launch (rank 0 of 1 when not launched by it)."""
-
-    rank: int = 0
-    world_size: int = 1
-    local_rank: int = 0
-
-    @property
-    def distributed(self) -> bool:
-        return self.world_size > 1
-
-    @property
-    def is_main(self) -> bool:
-        """Rank 0: the process that logs, evaluates and writes."""
-        return self.rank == 0
-
-
-def distributed_env(environ: Mapping[str, str] | None = None) -> DistEnv:
-    """The launch's ``RANK``, ``WORLD_SIZE``, ``LOCAL_RANK`` (torchrun sets them; absent: one process).
-
-    Raises:
-        FreespaceInputError: values that are not integers, or a rank outside 0..WORLD_SIZE-1.
-    """
-    env = os.environ if environ is None else environ
-    values = {}
-    for key, default in (("RANK", 0), ("WORLD_SIZE", 1), ("LOCAL_RANK", 0)):
-        raw = env.get(key)
-        try:
-            values[key] = default if raw in (None, "") else int(raw)
-        except ValueError:
-            raise FreespaceInputError(f"environment variable {key} must be an integer, got {raw!r}") from None
-    rank, world, local = values["RANK"], values["WORLD_SIZE"], values["LOCAL_RANK"]
-    if world < 1 or not 0 <= rank < world or local < 0:
-        raise FreespaceInputError(f"bad distributed launch: RANK {rank}, WORLD_SIZE {world}, LOCAL_RANK {local}")
-    return DistEnv(rank, world, local)
-
-
-def resolve_device(device: str | torch.device | None, env: DistEnv | None = None) -> torch.device:
-    """The training device: ``device`` as given, else CUDA when there is one (``cuda:LOCAL_RANK`` under DDP).
-
-    Raises:
-        FreespaceInputError: an unknown device name, or CUDA asked for where there is none.
-    """
-    env = DistEnv() if env is None else env
-    if device is None:
-        device = "cuda" if torch.cuda.is_available() else "cpu"
-    try:
-        dev = torch.device(device)
-    except (RuntimeError, TypeError) as exc:
-        raise FreespaceInputError(f"unknown device {str(device)!r} (cpu, cuda, cuda:N)") from exc
-    if dev.type == "cuda":
-        if not torch.cuda.is_available():
-            raise FreespaceInputError(f"device {str(device)!r} asked for, but no CUDA device is available")
-        if dev.index is None:
-            dev = torch.device("cuda", env.local_rank if env.distributed else torch.cuda.current_device())
-    elif dev.type != "cpu":
-        raise FreespaceInputError(f"training runs on cpu or cuda, got {str(device)!r}")
-    return dev
-
-
-def resolve_amp(amp: str, device: torch.device) -> torch.dtype | None:
-    """The autocast dtype of ``amp`` on ``device``: None (float32) on the CPU or with ``off``."""
-    if amp not in AMP_MODES:
-        raise FreespaceInputError(f"amp must be one of {AMP_MODES}, got {amp!r}")
-    if device.type != "cuda" or amp == "off":
-        return None
-    if amp == "bf16" or (amp == "auto" and torch.cuda.is_bf16_supported()):
-        return torch.bfloat16
-    return torch.float16
-
-
 # --------------------------------------------------------------------------------------------------- model
 
 
@@ -943,6 +853,67 @@ def road_target_lut(scheme: LabelScheme) -> np.ndarray:
     return lut
 
 
+class _SegLoss:
+    """The training loss of one batch: cross-entropy over the labelled pixels (set-valued labels through
+    :func:`~freespace.train.losses.partial_label_cross_entropy`, or, with a road-factored head, through the road
+    head alone), plus the optional Lovasz, road-head and drivable-prior terms of the config."""
+
+    def __init__(self, scheme: LabelScheme, config: SegTrainConfig, factored: bool, device: torch.device) -> None:
+        self.scheme, self.config, self.factored = scheme, config, factored
+        self.ignore = scheme.ignore_index
+        self.allowed = torch.from_numpy(np.array(scheme.allowed_matrix(), dtype=bool)).to(device)  # (256, C)
+        self.road_lut = torch.from_numpy(road_target_lut(scheme).astype(np.int64)).to(device)
+        self.road_surface = scheme.partial_id("road_surface") if "road_surface" in scheme.partial else None
+        self.drivable = [i for i in range(scheme.num_classes) if i not in (scheme.background, scheme.obstacle)]
+        if config.road_drivable_prior > 0 and self.road_surface is None:
+            raise FreespaceInputError(
+                f"road_drivable_prior needs a scheme with a road_surface set, {scheme.name!r} has none"
+            )
+
+    def __call__(
+        self, logits: torch.Tensor, road: torch.Tensor | None, labels: torch.Tensor, env: DistEnv
+    ) -> tuple[torch.Tensor, float]:
+        """(the loss to back-propagate, the batch's mean cross-entropy over every process's labelled pixels).
+
+        ``logits`` (b, C, h, w) (log-probabilities with a factored head), ``road`` (b, 1, h, w) road-surface
+        logits or None, ``labels`` (b, h, w) class, partial or ignore ids.
+        """
+        config, ignore = self.config, self.ignore
+        road_labels = labels
+        partial = labels >= self.scheme.num_classes
+        if self.factored:  # partial labels teach the road head alone (below); the classes only the full ones
+            labels = labels.masked_fill(partial, ignore)
+        if not self.factored and bool((partial & (labels != ignore)).any()):
+            ce_sum, labelled = partial_label_cross_entropy(logits, labels, self.allowed)  # set-valued labels
+        else:  # every label a class or ignored: the plain cross-entropy
+            ce_sum = F.cross_entropy(logits.float(), labels, ignore_index=ignore, reduction="sum")
+            labelled = (labels != ignore).sum()
+        stats = torch.stack([ce_sum.detach().double(), labelled.double()])
+        if env.distributed:
+            dist.all_reduce(stats)  # global (loss sum, labelled pixels)
+        count = float(stats[1].clamp_min(1.0))
+        loss = ce_sum / (count / env.world_size)  # DDP averages over ranks: the global mean's gradient
+        if config.lovasz_weight > 0:  # each rank's batch: DDP averages the ranks' gradients
+            loss = loss + config.lovasz_weight * lovasz_softmax(logits, labels.masked_fill(partial, ignore), ignore)
+        if config.road_drivable_prior > 0 and self.road_surface is not None:
+            on_road = road_labels == self.road_surface  # (b, h, w)
+            if bool(on_road.any()):
+                log_p = logits.float() if self.factored else torch.log_softmax(logits.float(), dim=1)
+                log_drivable = log_p[:, self.drivable].logsumexp(dim=1)  # (b, h, w): log P(ego or other lanes)
+                if self.factored:  # the conditional: log P(drivable | road) = log P(drivable) - log P(road)
+                    log_drivable = log_drivable - F.logsigmoid(road[:, 0].float())
+                loss = loss - config.road_drivable_prior * log_drivable[on_road].clamp(max=0.0).mean()
+        if road is not None and config.road_weight > 0:
+            target = self.road_lut[road_labels]  # (b, h, w): 1 road, 0 not road, 255 unknown
+            known = target != 255
+            if bool(known.any()):
+                bce = F.binary_cross_entropy_with_logits(
+                    road[:, 0].float()[known], target[known].float(), reduction="mean"
+                )
+                loss = loss + config.road_weight * bce
+        return loss, float(stats[0]) / count
+
+
 class _WithRoad(nn.Module):
     """Training view of a DeepLabV3+ whose forward returns (class logits, road logit): what DDP wraps."""
 
@@ -1002,17 +973,9 @@ def train_segmentation(
         FreespaceInputError: an empty split, a scheme other than the config's, a batch that does not split over
             the processes, nothing to resume, a run folder already in use, a checkpoint that does not fit.
     """
-    from freespace.models.checkpoint import (
-        load_optimizer_state,
-        optimizer_state_to_tensors,
-        save_checkpoint,
-        save_tensors,
-    )
-
     env = distributed_env()
     dev = resolve_device(device, env)
     log = log if env.is_main else None
-    run_dir = Path(run_dir)
     if isinstance(train, RoadDataset) and len(train) == 0:
         raise FreespaceInputError("the training split is empty")
     sources = _as_sources(train)
@@ -1029,29 +992,14 @@ def train_segmentation(
         raise FreespaceInputError(
             f"batch_size {config.batch_size} does not split over {env.world_size} processes; use a multiple"
         )
-    if stop_after is not None and (isinstance(stop_after, bool) or not isinstance(stop_after, int) or stop_after < 0):
-        raise FreespaceInputError(f"stop_after must be an integer >= 0, got {stop_after!r}")
     max_iter = config.max_iterations(frames)
-    state_path = run_dir / "optimizer.safetensors"
-    if resume and not (run_dir / "model.json").is_file():
-        raise FreespaceInputError(
-            "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
-        )
-    if not resume and (run_dir / "model.json").exists():
-        raise FreespaceInputError(
-            "the run folder already holds a run; add --resume to continue it, or choose another", run_dir
-        )
+    run = IterationRun(
+        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init,
+        log=log, is_main=env.is_main,
+    )  # fmt: skip
 
-    if dev.type == "cuda":
-        torch.cuda.set_device(dev)
-        torch.backends.cudnn.deterministic = config.deterministic
-        torch.backends.cudnn.benchmark = not config.deterministic
-    started_group = False
-    if env.distributed and not dist.is_initialized():
-        backend = "nccl" if dev.type == "cuda" else "gloo"
-        dist.init_process_group(backend, rank=env.rank, world_size=env.world_size)
-        started_group = True
-    try:
+    prepare_cuda(dev, config.deterministic)
+    with process_group(env, dev):
         # On the device before the optimizer exists: a loaded optimizer state follows its parameters' device.
         # weights channels-last like the activations (DeepLabV3Plus.forward): a third off a CPU step
         model = build_model(config, scheme, init=None if resume else init).to(dev, memory_format=torch.channels_last)
@@ -1060,20 +1008,7 @@ def train_segmentation(
         )
         amp_dtype = resolve_amp(config.amp, dev)
         scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
-        history: dict[str, list[float]] = {"iteration": [], "loss": [], "lr": []}
-        loss_acc = [0.0, 0]  # (sum of iteration losses, iterations) since the last history entry
-        start, init_used, metrics = 0, None if init is None else str(init), {}
-        if resume:
-            saved, saved_meta, tensors, meta = load_resume_state(run_dir, state_path, config, RESUMABLE_CHANGES)
-            model.load_state_dict(saved.state_dict())
-            load_optimizer_state(optimizer, tensors, meta["optimizer"])
-            if scaler.is_enabled() and meta.get("scaler"):
-                scaler.load_state_dict(meta["scaler"])
-            start = int(meta["iteration"])
-            history = {k: list(v) for k, v in (saved_meta.get("history") or history).items()}
-            loss_acc = list(meta.get("loss_acc") or loss_acc)
-            init_used = saved_meta.get("init")
-            metrics = dict(saved_meta.get("metrics") or {})
+        start = run.restore(model, optimizer, scaler)
         if env.distributed and dev.type == "cuda" and config.sync_bn and not config.freeze_bn:
             model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
         use_road = config.road_weight > 0 or (model.config.road_factored and config.road_drivable_prior > 0)
@@ -1083,10 +1018,9 @@ def train_segmentation(
         if env.distributed:
             net = nn.parallel.DistributedDataParallel(net, device_ids=[dev.index] if dev.type == "cuda" else None)
 
-        end = max_iter if stop_after is None else min(max_iter, max(stop_after, start))
+        end = run.end
         per_rank = config.batch_size // env.world_size
-        first = env.rank * per_rank
-        slots = RankSlots(start, end, config.batch_size, first, per_rank)
+        slots = RankSlots(start, end, config.batch_size, env.rank * per_rank, per_rank)
         loader = torch.utils.data.DataLoader(
             SlotData(sources, config, model.config.mean),
             batch_size=per_rank,
@@ -1094,16 +1028,7 @@ def train_segmentation(
             num_workers=config.workers,
             pin_memory=dev.type == "cuda",
         )
-        ignore = scheme.ignore_index
-        allowed = torch.from_numpy(np.array(scheme.allowed_matrix(), dtype=bool)).to(dev)  # (256, C)
-        road_lut = torch.from_numpy(road_target_lut(scheme).astype(np.int64)).to(dev)
-        factored = model.config.road_factored
-        road_surface = scheme.partial_id("road_surface") if "road_surface" in scheme.partial else None
-        drivable = [i for i in range(scheme.num_classes) if i not in (scheme.background, scheme.obstacle)]
-        if config.road_drivable_prior > 0 and road_surface is None:
-            raise FreespaceInputError(
-                f"road_drivable_prior needs a scheme with a road_surface set, {scheme.name!r} has none"
-            )
+        loss_fn = _SegLoss(scheme, config, model.config.road_factored, dev)
         run_meta = {
             **(metadata or {}),
             "scheme": scheme.to_dict(),
@@ -1120,38 +1045,9 @@ def train_segmentation(
             },
             "max_iterations": max_iter,
             "world_size": env.world_size,
-            "init": init_used,
+            "init": run.init,
             "sources": [{"name": src.name, "frames": len(src.data), "weight": src.weight} for src in sources],
         }
-
-        def evaluate() -> dict[str, Any]:
-            result = evaluate_segmentation(Segmenter(model, scheme, config.base_size), val)
-            summary = {k: v for k, v in result.to_dict().items() if k not in ("confusion", "overlays")}
-            if log is not None:
-                log(f"val: {result.to_text()}")
-            return summary
-
-        def save(iteration: int) -> None:
-            meta = {
-                **run_meta,
-                "train_config": config.to_dict(),
-                "iteration": iteration,
-                "history": history,
-                "metrics": metrics,
-            }
-            save_checkpoint(run_dir, model, metadata=meta)
-            tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-            save_tensors(
-                state_path,
-                tensors,
-                {
-                    "optimizer": opt_meta,
-                    "iteration": iteration,
-                    "train_config": config.to_dict(),
-                    "scaler": scaler.state_dict() if scaler.is_enabled() else {},
-                    "loss_acc": loss_acc,
-                },
-            )
 
         if log is not None:
             where = f"{env.world_size} processes" if env.distributed else "1 process"
@@ -1161,13 +1057,11 @@ def train_segmentation(
                 + f", iterations {start}..{end} of {max_iter}, "
                 f"batch {config.batch_size} ({where}, {dev}), amp {amp_dtype or 'off'}"
             )
-        t0 = time.perf_counter()
         it = start
         for images, labels in loader:
             torch.manual_seed(_seed(config.seed, _DROPOUT, it, env.rank))
             lr = poly_lr(config.lr, it, max_iter, config.poly_power)
-            for group in optimizer.param_groups:
-                group["lr"] = lr
+            set_lr(optimizer, lr)
             images = images.to(dev, non_blocking=True)  # (b, 3, h, w)
             labels = labels.to(dev, non_blocking=True)  # (b, h, w)
             _train_mode(net, config.freeze_bn)
@@ -1175,71 +1069,23 @@ def train_segmentation(
             with autocast:
                 out = net(images)
             logits, road = out if use_road else (out, None)  # (b, C, h, w), (b, 1, h, w)
-            road_labels = labels
-            partial = labels >= scheme.num_classes
-            if factored:  # partial labels teach the road head alone (below); the classes only the full ones
-                labels = labels.masked_fill(partial, ignore)
-            if not factored and bool((partial & (labels != ignore)).any()):
-                ce_sum, labelled = partial_label_cross_entropy(logits, labels, allowed)  # set-valued labels
-            else:  # every label a class or ignored: the plain cross-entropy (bit for bit as before)
-                ce_sum = F.cross_entropy(logits.float(), labels, ignore_index=ignore, reduction="sum")
-                labelled = (labels != ignore).sum()
-            stats = torch.stack([ce_sum.detach().double(), labelled.double()])
-            if env.distributed:
-                dist.all_reduce(stats)  # global (loss sum, labelled pixels)
-            count = float(stats[1].clamp_min(1.0))
-            loss = ce_sum / (count / env.world_size)  # DDP averages over ranks: the global mean's gradient
-            if config.lovasz_weight > 0:  # each rank's batch: DDP averages the ranks' gradients
-                loss = loss + config.lovasz_weight * lovasz_softmax(logits, labels.masked_fill(partial, ignore), ignore)
-            if config.road_drivable_prior > 0 and road_surface is not None:
-                on_road = road_labels == road_surface  # (b, h, w)
-                if bool(on_road.any()):
-                    log_p = logits.float() if factored else torch.log_softmax(logits.float(), dim=1)
-                    log_drivable = log_p[:, drivable].logsumexp(dim=1)  # (b, h, w): log P(ego or other lanes)
-                    if factored:  # the conditional: log P(drivable | road) = log P(drivable) - log P(road)
-                        log_drivable = log_drivable - F.logsigmoid(road[:, 0].float())
-                    loss = loss - config.road_drivable_prior * log_drivable[on_road].clamp(max=0.0).mean()
-            if road is not None and config.road_weight > 0:
-                target = road_lut[road_labels]  # (b, h, w): 1 road, 0 not road, 255 unknown
-                known = target != 255
-                if bool(known.any()):
-                    bce = F.binary_cross_entropy_with_logits(
-                        road[:, 0].float()[known], target[known].float(), reduction="mean"
-                    )
-                    loss = loss + config.road_weight * bce
+            loss, mean_ce = loss_fn(logits, road, labels, env)
             optimizer.zero_grad(set_to_none=True)
             scaler.scale(loss).backward()
             scaler.step(optimizer)
             scaler.update()
             it += 1
-            loss_acc[0] += float(stats[0]) / count
-            loss_acc[1] += 1
-            if it % config.log_every == 0 or it == end:
-                mean = loss_acc[0] / max(loss_acc[1], 1)
-                history["iteration"].append(it)
-                history["loss"].append(mean)
-                history["lr"].append(lr)
-                loss_acc = [0.0, 0]
-                metrics["train_loss"] = mean
-                metrics["iteration"] = it
+            run.step(it, mean_ce, lr)
+            if run.due_eval(it, val is not None):
+                result = evaluate_segmentation(Segmenter(model, scheme, config.base_size), val)
                 if log is not None:
-                    log(f"iteration {it}/{max_iter}: loss {mean:.4f}, lr {lr:.3g} ({time.perf_counter() - t0:.1f} s)")
-            evaluating = (
-                val is not None
-                and env.is_main
-                and (it == max_iter or (config.eval_every and it % config.eval_every == 0))
-            )
-            if evaluating:
-                metrics["val"] = evaluate()
-                metrics["val_iteration"] = it
-            if env.is_main and (it % config.checkpoint_every == 0 or it == end):
-                save(it)
-        if it == start and env.is_main and not (run_dir / "model.json").is_file():
-            save(it)  # stop_after 0 on a fresh run: the initial weights
+                    log(f"val: {result.to_text()}")
+                run.metrics["val"] = {k: v for k, v in result.to_dict().items() if k not in ("confusion", "overlays")}
+                run.metrics["val_iteration"] = it
+            if run.due_save(it):
+                run.save(it, model, optimizer, run_meta, scaler)
+        run.finish(it, model, optimizer, run_meta, scaler)
         if env.distributed:
             dist.barrier()  # every rank leaves once rank 0 has written
         model.eval()
-        return SegTrainResult(model, it, max_iter, history, metrics)
-    finally:
-        if started_group:
-            dist.destroy_process_group()
+        return SegTrainResult(model, it, max_iter, run.history, run.metrics)
