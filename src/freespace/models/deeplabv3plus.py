@@ -50,6 +50,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
 from freespace.models._checks import (
@@ -151,10 +152,8 @@ class DeepLabV3PlusConfig:
                 f"{owner}.efficientnet_variant must be one of {EFFICIENTNET_LITE_VARIANTS}, "
                 f"got {self.efficientnet_variant!r}"
             )
-        if not isinstance(self.road_head, bool):
-            raise FreespaceInputError(f"{owner}.road_head must be true or false, got {self.road_head!r}")
-        if not isinstance(self.road_factored, bool):
-            raise FreespaceInputError(f"{owner}.road_factored must be true or false, got {self.road_factored!r}")
+        validate.boolean(owner, "road_head", self.road_head)
+        validate.boolean(owner, "road_factored", self.road_factored)
         if self.road_factored and not self.road_head:
             raise FreespaceInputError(f"{owner}.road_factored needs road_head = true")
         object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
@@ -187,8 +186,7 @@ class DeepLabV3PlusConfig:
         )
         for name in ("aspp_channels", "low_level_channels", "decoder_channels"):
             positive_int(owner, name, getattr(self, name))
-        if not isinstance(self.separable, bool):
-            raise FreespaceInputError(f"{owner}.separable must be true or false, got {self.separable!r}")
+        validate.boolean(owner, "separable", self.separable)
         object.__setattr__(self, "dropout", probability(owner, "dropout", self.dropout))
 
         n, classes = self.num_classes, self.classes

@@ -74,6 +74,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
 from freespace.models._checks import check_normalisation_buffers, finite_float, float_tuple, positive_int
@@ -124,8 +125,7 @@ class DepthNetConfig:
 
     def __post_init__(self) -> None:
         owner = "DepthNetConfig"
-        if not isinstance(self.ground_prior, bool):
-            raise FreespaceInputError(f"{owner}.ground_prior must be true or false, got {self.ground_prior!r}")
+        validate.boolean(owner, "ground_prior", self.ground_prior)
         if self.backbone not in BACKBONES:
             raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
         object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))

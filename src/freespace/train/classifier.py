@@ -24,6 +24,7 @@ import numpy as np
 import torch
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.train.engine import STATE_FILE, load_optimizer_tensors, save_run_state, set_lr
 
@@ -78,31 +79,19 @@ class TrainConfig:
     ema: float = 0.0
 
     def __post_init__(self) -> None:
-        for name in ("epochs", "batch_size"):
-            v = getattr(self, name)
-            if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-                raise FreespaceInputError(f"TrainConfig.{name} must be an integer >= 1, got {v!r}")
-        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
-            raise FreespaceInputError(f"TrainConfig.seed must be an integer >= 0, got {self.seed!r}")
-        if self.threads is not None and (
-            isinstance(self.threads, bool) or not isinstance(self.threads, int) or not 1 <= self.threads <= 1024
-        ):
-            raise FreespaceInputError(f"TrainConfig.threads must be an integer in 1..1024, got {self.threads!r}")
-        if not (math.isfinite(self.lr) and self.lr > 0):
-            raise FreespaceInputError(f"TrainConfig.lr must be > 0, got {self.lr}")
-        if not (math.isfinite(self.weight_decay) and self.weight_decay >= 0):
-            raise FreespaceInputError(f"TrainConfig.weight_decay must be >= 0, got {self.weight_decay}")
-        if self.lr_schedule not in LR_SCHEDULES:
-            raise FreespaceInputError(
-                f"TrainConfig.lr_schedule must be one of {LR_SCHEDULES}, got {self.lr_schedule!r}"
-            )
+        o, put = "TrainConfig", lambda name, value: object.__setattr__(self, name, value)
+        put("epochs", validate.integer(o, "epochs", self.epochs, 1))
+        put("batch_size", validate.integer(o, "batch_size", self.batch_size, 1))
+        put("seed", validate.integer(o, "seed", self.seed, 0))
+        if self.threads is not None:
+            put("threads", validate.integer(o, "threads", self.threads, 1, 1024))
+        put("lr", validate.number(o, "lr", self.lr, 0.0, lo_open=True))
+        put("weight_decay", validate.number(o, "weight_decay", self.weight_decay, 0.0))
+        validate.choice(o, "lr_schedule", self.lr_schedule, LR_SCHEDULES)
         for name in ("fused_adam", "eval_train", "hflip"):
-            if not isinstance(getattr(self, name), bool):
-                raise FreespaceInputError(f"TrainConfig.{name} must be true or false, got {getattr(self, name)!r}")
-        if not (isinstance(self.shift, int | float) and math.isfinite(self.shift) and 0 <= self.shift < 0.5):
-            raise FreespaceInputError(f"TrainConfig.shift must be in [0, 0.5), got {self.shift!r}")
-        if not (isinstance(self.ema, int | float) and math.isfinite(self.ema) and 0 <= self.ema < 1):
-            raise FreespaceInputError(f"TrainConfig.ema must be in [0, 1), got {self.ema!r}")
+            validate.boolean(o, name, getattr(self, name))
+        put("shift", validate.number(o, "shift", self.shift, 0.0, 0.5, hi_open=True))
+        put("ema", validate.number(o, "ema", self.ema, 0.0, 1.0, hi_open=True))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> TrainConfig:

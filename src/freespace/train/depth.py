@@ -75,20 +75,14 @@ import numpy as np
 import torch
 from PIL import Image
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.images import resize_image
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
-from freespace.train._common import (
-    _float,
-    _int,
-    _is_local_path,
-    _param_groups,
-    _seed,
-    _size,
-)
+from freespace.train._common import _is_local_path, _param_groups, _seed
 from freespace.train.engine import (
     IterationRun,
     check_stop_after,
@@ -177,29 +171,30 @@ class DepthTrainConfig:
             raise FreespaceInputError(f"{o}.model must be a DepthNetConfig, got {type(self.model).__name__}")
         for name in ("input_size", "crop_size"):
             if getattr(self, name) is not None:
-                object.__setattr__(self, name, _size(o, name, getattr(self, name)))
-        if not isinstance(self.hflip, bool):
-            raise FreespaceInputError(f"{o}.hflip must be true or false, got {self.hflip!r}")
+                object.__setattr__(self, name, validate.size(o, name, getattr(self, name)))
+        validate.boolean(o, "hflip", self.hflip)
         object.__setattr__(
-            self, "color_jitter", _float(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True)
+            self,
+            "color_jitter",
+            validate.number(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
         )
-        _int(o, "batch_size", self.batch_size, 1)
-        _int(o, "iterations", self.iterations, 1)
-        object.__setattr__(self, "lr", _float(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
+        validate.integer(o, "batch_size", self.batch_size, 1)
+        validate.integer(o, "iterations", self.iterations, 1)
+        object.__setattr__(self, "lr", validate.number(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
         object.__setattr__(
             self,
             "weight_decay",
-            _float(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
+            validate.number(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         if self.schedule not in SCHEDULES:
             raise FreespaceInputError(f"{o}.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         object.__setattr__(
-            self, "si_lambda", _float(o, "si_lambda", self.si_lambda, 0.0, 1.0, lo_open=False, hi_open=False)
+            self, "si_lambda", validate.number(o, "si_lambda", self.si_lambda, 0.0, 1.0, lo_open=False, hi_open=False)
         )
         object.__setattr__(
             self,
             "l1_log_weight",
-            _float(o, "l1_log_weight", self.l1_log_weight, 0.0, math.inf, lo_open=False, hi_open=True),
+            validate.number(o, "l1_log_weight", self.l1_log_weight, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         if self.backbone_weights is not None and (
             not isinstance(self.backbone_weights, str) or not self.backbone_weights
@@ -207,27 +202,31 @@ class DepthTrainConfig:
             raise FreespaceInputError(
                 f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
             )
-        _int(o, "seed", self.seed, 0)
-        _int(o, "checkpoint_every", self.checkpoint_every, 1)
-        _int(o, "log_every", self.log_every, 1)
-        _int(o, "eval_every", self.eval_every, 0)
+        validate.integer(o, "seed", self.seed, 0)
+        validate.integer(o, "checkpoint_every", self.checkpoint_every, 1)
+        validate.integer(o, "log_every", self.log_every, 1)
+        validate.integer(o, "eval_every", self.eval_every, 0)
         object.__setattr__(
             self,
             "prior_pitch_jitter_deg",
-            _float(o, "prior_pitch_jitter_deg", self.prior_pitch_jitter_deg, 0.0, 10.0, lo_open=False, hi_open=False),
+            validate.number(
+                o, "prior_pitch_jitter_deg", self.prior_pitch_jitter_deg, 0.0, 10.0, lo_open=False, hi_open=False
+            ),
         )
         object.__setattr__(
             self,
             "prior_height_jitter",
-            _float(o, "prior_height_jitter", self.prior_height_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
+            validate.number(o, "prior_height_jitter", self.prior_height_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
         )
         object.__setattr__(
-            self, "gate_weight", _float(o, "gate_weight", self.gate_weight, 0.0, math.inf, lo_open=False, hi_open=True)
+            self,
+            "gate_weight",
+            validate.number(o, "gate_weight", self.gate_weight, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         object.__setattr__(
             self,
             "gate_tolerance",
-            _float(o, "gate_tolerance", self.gate_tolerance, 0.0, 1.0, lo_open=True, hi_open=True),
+            validate.number(o, "gate_tolerance", self.gate_tolerance, 0.0, 1.0, lo_open=True, hi_open=True),
         )
 
     def to_dict(self) -> dict[str, Any]:

@@ -79,6 +79,7 @@ import torch.distributed as dist
 import torch.nn.functional as F
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import RoadDataset
 from freespace.drive.labels import LabelScheme, get_scheme
@@ -87,7 +88,7 @@ from freespace.io.images import resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
 from freespace.predict.segmentation import Segmenter
-from freespace.train._common import _float, _int, _is_local_path, _param_groups, _seed, _size
+from freespace.train._common import _is_local_path, _param_groups, _seed
 from freespace.train.engine import (
     AMP_MODES,
     DistEnv,
@@ -203,12 +204,6 @@ def _light_model() -> DeepLabV3PlusConfig:
 # --------------------------------------------------------------------------------------------------- config
 
 
-def _bool(owner: str, name: str, value: object) -> bool:
-    if not isinstance(value, bool):
-        raise FreespaceInputError(f"{owner}.{name} must be true or false, got {value!r}")
-    return value
-
-
 @dataclass(frozen=True)
 class TrainSourceSpec:
     """One data source of a mixed training run, as a config file names it (``[[sources]]`` tables).
@@ -235,7 +230,9 @@ class TrainSourceSpec:
             value = getattr(self, key)
             if not isinstance(value, str) or not value:
                 raise FreespaceInputError(f"{o}.{key} must be a non-empty string, got {value!r}")
-        object.__setattr__(self, "weight", _float(o, "weight", self.weight, 0.0, math.inf, lo_open=True, hi_open=True))
+        object.__setattr__(
+            self, "weight", validate.number(o, "weight", self.weight, 0.0, math.inf, lo_open=True, hi_open=True)
+        )
         if self.val_split is not None and (not isinstance(self.val_split, str) or not self.val_split):
             raise FreespaceInputError(f"{o}.val_split must be a split name or absent, got {self.val_split!r}")
 
@@ -365,51 +362,57 @@ class SegTrainConfig:
         if not isinstance(self.scheme, str) or not self.scheme:
             raise FreespaceInputError(f"{o}.scheme must be a scheme name or a JSON file path, got {self.scheme!r}")
         if self.base_size is not None:
-            object.__setattr__(self, "base_size", _size(o, "base_size", self.base_size))
-        object.__setattr__(self, "crop_size", _size(o, "crop_size", self.crop_size))
+            object.__setattr__(self, "base_size", validate.size(o, "base_size", self.base_size))
+        object.__setattr__(self, "crop_size", validate.size(o, "crop_size", self.crop_size))
         sr = self.scale_range
         if not isinstance(sr, tuple | list) or len(sr) != 2:
             raise FreespaceInputError(f"{o}.scale_range must be [min, max], got {sr!r}")
-        lo = _float(o, "scale_range[0]", sr[0], 0.0, 8.0, lo_open=True, hi_open=False)
-        hi = _float(o, "scale_range[1]", sr[1], 0.0, 8.0, lo_open=True, hi_open=False)
+        lo = validate.number(o, "scale_range[0]", sr[0], 0.0, 8.0, lo_open=True, hi_open=False)
+        hi = validate.number(o, "scale_range[1]", sr[1], 0.0, 8.0, lo_open=True, hi_open=False)
         if hi < lo:
             raise FreespaceInputError(f"{o}.scale_range must have min <= max, got {list(sr)}")
         object.__setattr__(self, "scale_range", (lo, hi))
         for name in ("hflip", "freeze_bn", "sync_bn", "deterministic"):
-            _bool(o, name, getattr(self, name))
+            validate.boolean(o, name, getattr(self, name))
         object.__setattr__(
-            self, "color_jitter", _float(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True)
+            self,
+            "color_jitter",
+            validate.number(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
         )
         for name in ("blur_prob", "jpeg_prob", "hood_prob"):
-            object.__setattr__(self, name, _float(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False))
+            object.__setattr__(
+                self, name, validate.number(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False)
+            )
         object.__setattr__(self, "sources", _sources(o, self.sources))
         for name in ("road_weight", "road_drivable_prior"):
             object.__setattr__(
-                self, name, _float(o, name, getattr(self, name), 0.0, math.inf, lo_open=False, hi_open=True)
+                self, name, validate.number(o, name, getattr(self, name), 0.0, math.inf, lo_open=False, hi_open=True)
             )
-        _int(o, "batch_size", self.batch_size, 1)
+        validate.integer(o, "batch_size", self.batch_size, 1)
         for name in ("iterations", "epochs"):
             if getattr(self, name) is not None:
-                _int(o, name, getattr(self, name), 1)
+                validate.integer(o, name, getattr(self, name), 1)
         if self.iterations is not None and self.epochs is not None:
             raise FreespaceInputError(f"{o}: give iterations or epochs, not both")
-        object.__setattr__(self, "lr", _float(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
+        object.__setattr__(self, "lr", validate.number(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
         object.__setattr__(
-            self, "momentum", _float(o, "momentum", self.momentum, 0.0, 1.0, lo_open=False, hi_open=True)
+            self, "momentum", validate.number(o, "momentum", self.momentum, 0.0, 1.0, lo_open=False, hi_open=True)
         )
         if self.weight_decay is not None:
             object.__setattr__(
                 self,
                 "weight_decay",
-                _float(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
+                validate.number(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
             )
         object.__setattr__(
-            self, "poly_power", _float(o, "poly_power", self.poly_power, 0.0, math.inf, lo_open=False, hi_open=True)
+            self,
+            "poly_power",
+            validate.number(o, "poly_power", self.poly_power, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         object.__setattr__(
             self,
             "lovasz_weight",
-            _float(o, "lovasz_weight", self.lovasz_weight, 0.0, math.inf, lo_open=False, hi_open=True),
+            validate.number(o, "lovasz_weight", self.lovasz_weight, 0.0, math.inf, lo_open=False, hi_open=True),
         )
         if self.amp not in AMP_MODES:
             raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
@@ -419,11 +422,11 @@ class SegTrainConfig:
             raise FreespaceInputError(
                 f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
             )
-        _int(o, "seed", self.seed, 0)
-        _int(o, "checkpoint_every", self.checkpoint_every, 1)
-        _int(o, "log_every", self.log_every, 1)
-        _int(o, "eval_every", self.eval_every, 0)
-        _int(o, "workers", self.workers, 0)
+        validate.integer(o, "seed", self.seed, 0)
+        validate.integer(o, "checkpoint_every", self.checkpoint_every, 1)
+        validate.integer(o, "log_every", self.log_every, 1)
+        validate.integer(o, "eval_every", self.eval_every, 0)
+        validate.integer(o, "workers", self.workers, 0)
 
     # --- derived values ---
 

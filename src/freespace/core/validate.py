@@ -1,0 +1,72 @@
+"""Checks of settings read from configs, checkpoints and options: one wording, every error a FreespaceInputError.
+
+Each check takes the owner (``"SegTrainConfig"``, ``"BarnConfig"``) and the field's name, returns the value in
+its canonical type, and refuses booleans where numbers are meant (``True`` is an int in Python), NaN and
+infinities (a NaN compares false with every bound, so it would pass a plain range test)::
+
+    lr = number("SegTrainConfig", "lr", value, 0.0, math.inf, lo_open=True)      # (0, inf)
+    workers = integer("SegTrainConfig", "workers", value, 0)                       # >= 0
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Collection
+
+from freespace.core.errors import FreespaceInputError
+
+
+def _where(owner: str, name: str) -> str:
+    return f"{owner}.{name}" if owner else name
+
+
+def integer(owner: str, name: str, value: object, lo: int, hi: int | None = None) -> int:
+    """``value`` as an int in [lo, hi] (no upper bound when ``hi`` is None)."""
+    if isinstance(value, bool) or not isinstance(value, int) or value < lo or (hi is not None and value > hi):
+        bound = f">= {lo}" if hi is None else f"in [{lo}, {hi}]"
+        raise FreespaceInputError(f"{_where(owner, name)} must be an integer {bound}, got {value!r}")
+    return int(value)
+
+
+def number(
+    owner: str,
+    name: str,
+    value: object,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """``value`` as a finite float in the interval from ``lo`` to ``hi`` (each end open or closed)."""
+    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    if ok:
+        ok = (value > lo if lo_open else value >= lo) and (value < hi if hi_open else value <= hi)
+    if not ok:
+        interval = f"{'(' if lo_open else '['}{lo}, {hi}{')' if hi_open else ']'}"
+        raise FreespaceInputError(f"{_where(owner, name)} must be a number in {interval}, got {value!r}")
+    return float(value)
+
+
+def boolean(owner: str, name: str, value: object) -> bool:
+    """``value`` if it is True or False (not 0 / 1, not a string)."""
+    if not isinstance(value, bool):
+        raise FreespaceInputError(f"{_where(owner, name)} must be true or false, got {value!r}")
+    return value
+
+
+def size(owner: str, name: str, value: object) -> tuple[int, int]:
+    """``value`` as (height, width) in pixels, two integers >= 1."""
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise FreespaceInputError(f"{_where(owner, name)} must be [height, width] in pixels, got {value!r}")
+    return integer(owner, f"{name}[0]", value[0], 1), integer(owner, f"{name}[1]", value[1], 1)
+
+
+def choice(owner: str, name: str, value: object, choices: Collection[str]) -> str:
+    """``value`` if it is one of ``choices``."""
+    if not isinstance(value, str) or value not in choices:
+        raise FreespaceInputError(f"{_where(owner, name)} must be one of {tuple(choices)}, got {value!r}")
+    return value
+
+
+__all__ = ["boolean", "choice", "integer", "number", "size"]
