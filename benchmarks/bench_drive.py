@@ -2,11 +2,11 @@
 
 Times, at 640 x 360 (W x H) on ``--threads`` torch threads (2 by default, the target machine's cores):
 
-* the light default, whatever ``SegTrainConfig()``'s model is (the ``light`` preset of ``MODEL_PRESETS``);
+* the light default, whatever ``SegTrainConfig()``'s model is (the ``deeplabv3plus_light`` variant);
 * light variants: MobileNetV2 at widths 0.35 / 0.5 / 0.75 / 1.0 with the paper's 256-channel ASPP and decoder,
   the same with 128 and (from width 0.5) 96 channels, and the light default on a 512 x 288 input; the light
   default again with its BatchNorm folded into the convolutions (what an inference runtime does);
-* ResNet-50 at output stride 16 and 8 (``MODEL_PRESETS["heavy"]``, marked "(heavy)"), and Xception-65 (the
+* ResNet-50 at output stride 16 and 8 (the ``deeplabv3plus_heavy`` variant, marked "(heavy)"), and Xception-65 (the
   thesis's backbone, ``configs/drive/xception65_os16.toml``) at output stride 16;
 * with ``onnxruntime`` installed, the light default exported by :func:`freespace.models.onnx_export.export_onnx`
   and run by onnxruntime on the same number of threads.
@@ -47,7 +47,8 @@ import numpy as np
 import torch
 
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
-from freespace.train.segmentation import MODEL_PRESETS, SegTrainConfig
+from freespace.models.variants import variant_config
+from freespace.train.segmentation import SegTrainConfig
 
 TARGET_FPS = 10.0
 #: (W, H) of the target input.
@@ -88,7 +89,7 @@ def variants(heavy: bool = True) -> list[tuple[str, dict[str, Any], tuple[int, i
             if DeepLabV3PlusConfig(**fields) != DeepLabV3PlusConfig(**light):  # the light default is timed above
                 out.append((f"mnv2 x{width:g} aspp/dec {channels}", fields, FULL))
     if heavy:
-        heavy_preset = DeepLabV3PlusConfig(**MODEL_PRESETS["heavy"])
+        heavy_preset = variant_config("deeplabv3plus_heavy")
         for stride in (16, 8):
             fields = {"backbone": "resnet", "resnet_depth": 50, "output_stride": stride}
             name = f"resnet-50 os{stride}" + (" (heavy)" if DeepLabV3PlusConfig(**fields) == heavy_preset else "")

@@ -66,14 +66,18 @@ def test_shipped_segmenters_segment(folder, roads, capsys):
 
 
 def test_the_default_segmenter_is_the_packaged_one_and_is_linked_from_weights():
-    from freespace.models.pretrained import DEFAULT_SEGMENTER, PRETRAINED, pretrained_path
+    from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path, pretrained_weights
 
     path = pretrained_path(DEFAULT_SEGMENTER)
     assert path.parent.name == "pretrained" and path.parent.parent.name == "freespace"  # inside the package
     linked = WEIGHTS / "drive" / "default"  # the source tree's link; the installed package holds the same files
     for name in ("model.json", "model.safetensors"):
         assert (linked / name).read_bytes() == (path / name).read_bytes()
-    assert set(PRETRAINED) == {"drive/default"}
+    assert pretrained_weights() == {
+        "deeplabv3plus_efficientnet_lite0_road.real_roads": pretrained_weights()["drive/default"],
+        "drive/default": pretrained_weights()["drive/default"],
+    }
+    assert pretrained_path("deeplabv3plus_efficientnet_lite0_road.real_roads") == path
     from freespace.core.errors import FreespaceInputError
 
     with pytest.raises(FreespaceInputError, match="no shipped model"):
@@ -108,7 +112,7 @@ def test_default_segmenter_on_real_held_out_frames(shared_data, folder, fmt, flo
     Its figures on the whole splits are 93.2 and 89.4 %; the floors guard against a broken model or loader."""
     from freespace.drive import load_road_dataset
     from freespace.eval.segmentation import evaluate_segmentation
-    from freespace.models.pretrained import pretrained_path
+    from freespace.models.variants import pretrained_path
     from freespace.predict.segmentation import load_segmenter
 
     segmenter = load_segmenter(pretrained_path())

@@ -379,7 +379,7 @@ def run_predict(args: argparse.Namespace) -> int:
 def run_segment(args: argparse.Namespace) -> int:
     from freespace.core.errors import FreespaceInputError
     from freespace.eval.speed import segmentation_speed
-    from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+    from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
     from freespace.predict.segmentation import load_segmenter
 
     if args.threads < 1 or args.frames < 1:

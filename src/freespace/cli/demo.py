@@ -13,7 +13,7 @@
    in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
    calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K
    sample is there (``bdd100k/`` in the sample data), the shipped real-road model (``weights/drive/default``,
-   :mod:`freespace.models.pretrained`) segments and measures those frames, with the assumed dashcam
+   :mod:`freespace.models.variants`) segments and measures those frames, with the assumed dashcam
    :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays, a measurement
    picture per frame); it never trained on them.
    ``drive/summary.json`` holds every score and measurement. Default size: 56 frames at 320 x 180 and 150
@@ -440,7 +440,7 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
     bdd = None if data is None else data / "bdd100k"
     if bdd is not None and bdd.is_dir():
         # the real frames go to the shipped real-road model, not to the toy one trained above on simulated frames
-        from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+        from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
 
         segmenter = load_segmenter(pretrained_path(DEFAULT_SEGMENTER))
         real = load_road_dataset(bdd, "bdd100k", "train", segmenter.scheme)

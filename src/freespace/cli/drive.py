@@ -408,7 +408,7 @@ def _load_segmenter(args: argparse.Namespace):
     scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
     checkpoint = args.checkpoint
     if checkpoint is None:
-        from freespace.models.pretrained import DEFAULT_SEGMENTER, pretrained_path
+        from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
 
         checkpoint = pretrained_path(DEFAULT_SEGMENTER)
         _stderr(f"note: no --checkpoint: the shipped model {DEFAULT_SEGMENTER} ({checkpoint})")

@@ -13,6 +13,7 @@ import torch
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.plane import FLOOR_CELLS_SLOPE
 from freespace.models.cgmnet import check_floor_slope
+from freespace.models.variants import get_variant
 from freespace.train.classifier import History, TrainConfig, train_classifier
 
 if TYPE_CHECKING:
@@ -30,8 +31,8 @@ KINDS = ("cgmnet", "voxnet", "rule")
 #: 95.0 % against 94.0 % on the nearest-depth data set with seed 0, 93.2 % for both with seed 1
 #: (docs/collision-experiments.md).
 RECIPES: dict[str, dict[str, Any]] = {
-    "cgmnet": {"epochs": 16, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
-    "voxnet": {"epochs": 12, "weight_decay": 5e-4},
+    "cgmnet": dict(get_variant("cgmnet").recipe),
+    "voxnet": dict(get_variant("voxnet").recipe),
     "rule": {},
 }
 #: CGMNet's clamp of channel 1 (metres, after its reference) when none is given, per depth reference: a head

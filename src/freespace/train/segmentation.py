@@ -70,7 +70,6 @@ from collections.abc import Callable, Mapping, Sequence
 from contextlib import nullcontext
 from dataclasses import dataclass, field
 from pathlib import Path
-from types import MappingProxyType
 from typing import Any
 
 import numpy as np
@@ -87,6 +86,7 @@ from freespace.eval.segmentation import evaluate_segmentation
 from freespace.io.images import resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
+from freespace.models.variants import variant_config
 from freespace.predict.segmentation import Segmenter
 from freespace.train._common import _is_local_path, _param_groups, _seed
 from freespace.train.engine import (
@@ -124,55 +124,6 @@ _LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _MODEL_FIELDS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(DeepLabV3PlusConfig) if f.name not in ("classes", "num_classes")
 )
-#: Named DeepLabV3+ architectures: DeepLabV3PlusConfig fields (the classes come from the scheme), read-only.
-#:
-#: ``light`` is ``SegTrainConfig()``'s model, picked for real time (10 frames/s) on a 2-core CPU: MobileNetV2 width
-#: 0.5 at output stride 16 with a 128-channel ASPP and decoder (the paper has 256), separable 3x3s: 0.72 M
-#: parameters, 1.38 G multiply-accumulates per 640 x 360 frame. ``benchmarks/bench_drive.py`` (batch-1 eval
-#: forward, torch 2.13 eager, channels_last, untrained weights, 2 threads) on this project's 2-core Xeon VM, whose
-#: speed wandered by up to 2x between runs (other load, the host): 52 to 67 ms in five runs, 14.9 to 19.3 frames/s,
-#: 1.5x the target or more (1 thread: 73 to 96 ms). In the same runs width 0.75 with the same head (2.18 G) ran at
-#: 9.2 to 16.9 frames/s, too close to the target to hold it, and 10.3 to 14.2 with a 96-channel head; width 1.0 with
-#: the paper's head (the previous default, 4.91 G) at 6.5 to 8.9; width 0.5 with it (3.23 G) at 10.8 to 13.5. The
-#: 128-channel head is the cheap lever: the decoder's 256-channel convolutions at stride 4 are two thirds of the
-#: width-0.5 network's multiply-accumulates, and halving the head cuts 57 % of them while the backbone keeps its
-#: features. Deployment gains on top (one run): BatchNorm folded into the convolutions 19.7 frames/s (1.3x),
-#: onnxruntime 43.5 frames/s (2.9x).
-#:
-#: ``heavy`` is for a GPU: ResNet-50 at output stride 8 (atrous rates 12, 24, 36) with the paper's 256 / 48 / 256
-#: head, 26.7 M parameters, 98.9 G multiply-accumulates per 640 x 360 frame, 1.1 to 1.2 s a frame on the same CPU
-#: (output stride 16: 33.6 G, 0.44 s). ``configs/drive/resnet101_os8.toml`` goes one step further (ResNet-101,
-#: full-resolution crops).
-MODEL_PRESETS: Mapping[str, Mapping[str, Any]] = MappingProxyType(
-    {
-        "light": MappingProxyType(
-            {
-                "backbone": "mobilenetv2",
-                "width": 0.5,
-                "output_stride": 16,
-                "aspp_rates": (6, 12, 18),
-                "aspp_channels": 128,
-                "low_level_channels": 48,
-                "decoder_channels": 128,
-                "separable": True,
-                "dropout": 0.1,
-            }
-        ),
-        "heavy": MappingProxyType(
-            {
-                "backbone": "resnet",
-                "resnet_depth": 50,
-                "output_stride": 8,
-                "aspp_rates": (6, 12, 18),
-                "aspp_channels": 256,
-                "low_level_channels": 48,
-                "decoder_channels": 256,
-                "separable": True,
-                "dropout": 0.1,
-            }
-        ),
-    }
-)
 
 
 def _backbone_facts(model: DeepLabV3PlusConfig) -> dict[str, Any]:
@@ -186,19 +137,8 @@ def _backbone_facts(model: DeepLabV3PlusConfig) -> dict[str, Any]:
     return {"depth": model.xception_depth, "middle_blocks": model.xception_middle_blocks}
 
 
-def preset_model(name: str) -> DeepLabV3PlusConfig:
-    """The DeepLabV3+ config of a :data:`MODEL_PRESETS` entry (default classes; training replaces them).
-
-    Raises:
-        FreespaceInputError: an unknown preset name.
-    """
-    if name not in MODEL_PRESETS:
-        raise FreespaceInputError(f"unknown model preset {name!r}; known: {sorted(MODEL_PRESETS)}")
-    return DeepLabV3PlusConfig(**MODEL_PRESETS[name])
-
-
 def _light_model() -> DeepLabV3PlusConfig:
-    return preset_model("light")
+    return variant_config("deeplabv3plus_light")
 
 
 # --------------------------------------------------------------------------------------------------- config
@@ -266,10 +206,10 @@ class SegTrainConfig:
 
     Attributes:
         model: the architecture (backbone, width, output_stride, aspp_channels, dropout, mean, std...); its
-            classes are replaced by the scheme's (:meth:`model_config`). Default: the ``light`` preset of
-            :data:`MODEL_PRESETS` (MobileNetV2 x0.5, 128-channel ASPP and decoder: real time on 2 CPU cores).
-            A ``[model]`` table in a file starts from DeepLabV3PlusConfig's own defaults (the paper's 256-channel
-            head), not from the preset: write every field that differs from those.
+            classes are replaced by the scheme's (:meth:`model_config`). Default: the ``deeplabv3plus_light``
+            variant (:data:`freespace.models.variants.VARIANTS`: MobileNetV2 x0.5, 128-channel ASPP and decoder,
+            real time on 2 CPU cores). A ``[model]`` table in a file starts from DeepLabV3PlusConfig's own
+            defaults (the paper's 256-channel head), not from the variant: write every field that differs.
         scheme: the label scheme: a built-in name (``default``, ``binary``, ``drivable_obstacles``) or a JSON file.
         base_size: (height, width) in pixels frames are resized to before the random scale, and the input size
             recorded for inference; None: each frame at its own size.

@@ -1,0 +1,194 @@
+"""Named model variants: an architecture with its settings, the training recipe it is meant with, shipped weights.
+
+A variant's name reads as timm's do, architecture first and then what sets it apart
+(``deeplabv3plus_light``, ``deeplabv3plus_efficientnet_lite0_road``); ``<variant>.<tag>`` names a set of shipped
+weights of it (the checkpoint folders inside the installed package, ``freespace/pretrained/<folder>``, so a
+``pip install`` carries them; nothing is downloaded). The model cards are ``weights/README.md``.
+
+    config = variant_config("deeplabv3plus_light")            # a DeepLabV3PlusConfig
+    path = pretrained_path("drive/default")                   # the shipped real-road segmenter's folder
+    recipe = get_variant("cgmnet").recipe                      # collision train's defaults for CGMNet
+
+The registry of architectures (``@register_model``) is :mod:`freespace.models.registry`; this module names
+configurations of them and is read-only (MappingProxyType).
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass, field
+from pathlib import Path
+from types import MappingProxyType
+from typing import Any
+
+from freespace.core.errors import FreespaceInputError
+
+_ROOT = Path(__file__).resolve().parents[1] / "pretrained"
+
+
+@dataclass(frozen=True)
+class Variant:
+    """One named configuration of a registered architecture.
+
+    Attributes:
+        name: the variant's name.
+        architecture: the registry name it builds (``freespace.models.registry``).
+        config: its config fields that differ from the architecture's defaults (JSON forms).
+        recipe: the training settings it is meant with (what a training command uses where none is given).
+        pretrained: tag -> folder under ``freespace/pretrained`` of shipped weights.
+        summary: one line on what it is for.
+    """
+
+    name: str
+    architecture: str
+    config: Mapping[str, Any] = field(default_factory=dict)
+    recipe: Mapping[str, Any] = field(default_factory=dict)
+    pretrained: Mapping[str, str] = field(default_factory=dict)
+    summary: str = ""
+
+
+def _frozen(v: Variant) -> Variant:
+    return Variant(
+        v.name,
+        v.architecture,
+        MappingProxyType(dict(v.config)),
+        MappingProxyType(dict(v.recipe)),
+        MappingProxyType(dict(v.pretrained)),
+        v.summary,
+    )
+
+
+_LIGHT = {
+    "backbone": "mobilenetv2",
+    "width": 0.5,
+    "output_stride": 16,
+    "aspp_rates": (6, 12, 18),
+    "aspp_channels": 128,
+    "low_level_channels": 48,
+    "decoder_channels": 128,
+    "separable": True,
+    "dropout": 0.1,
+}
+
+#: name -> variant.
+VARIANTS: Mapping[str, Variant] = MappingProxyType(
+    {
+        v.name: _frozen(v)
+        for v in (
+            Variant(
+                "deeplabv3plus_light",
+                "deeplabv3plus",
+                _LIGHT,
+                summary="MobileNetV2 x0.5 at output stride 16 under a 128-channel ASPP and decoder, separable "
+                "3x3s (0.72 M parameters, 1.38 G multiply-accumulates per 640 x 360 frame): real time on 2 CPU "
+                "cores; the training default",
+            ),
+            Variant(
+                "deeplabv3plus_heavy",
+                "deeplabv3plus",
+                {
+                    **_LIGHT,
+                    "backbone": "resnet",
+                    "resnet_depth": 50,
+                    "output_stride": 8,
+                    "aspp_channels": 256,
+                    "decoder_channels": 256,
+                },
+                summary="ResNet-50 at output stride 8 under the paper's 256-channel head (26.7 M parameters, "
+                "98.9 G multiply-accumulates per 640 x 360 frame): for a GPU",
+            ),
+            Variant(
+                "deeplabv3plus_efficientnet_lite0_road",
+                "deeplabv3plus",
+                {
+                    **_LIGHT,
+                    "backbone": "efficientnet_lite",
+                    "efficientnet_variant": "lite0",
+                    "width": 1.0,
+                    "mean": (0.498, 0.498, 0.498),
+                    "std": (0.502, 0.502, 0.502),
+                    "road_head": True,
+                    "road_factored": True,
+                },
+                recipe={"config": "configs/drive/real_roads.toml", "backbone_weights": "imagenet"},
+                pretrained={"real_roads": "drive_default"},
+                summary="EfficientNet-Lite0 (ImageNet weights) under a 128-channel head whose classes are factored "
+                "through a road-surface head: the real-road segmenter",
+            ),
+            Variant(
+                "cgmnet",
+                "cgmnet",
+                recipe={"epochs": 16, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
+                summary="the paper's CGM classifier, depth channel from each map's fitted fence plane",
+            ),
+            Variant("voxnet", "voxnet", recipe={"epochs": 12, "weight_decay": 5e-4}, summary="the VoxNet baseline"),
+        )
+    }
+)
+#: Short names of shipped weights -> ``<variant>.<tag>``.
+ALIASES: Mapping[str, str] = MappingProxyType({"drive/default": "deeplabv3plus_efficientnet_lite0_road.real_roads"})
+#: The segmenter ``drive segment``, ``drive measure``, ``bench segment`` and the demo use without ``--checkpoint``.
+DEFAULT_SEGMENTER = "drive/default"
+
+
+def get_variant(name: str) -> Variant:
+    """The variant called ``name``; FreespaceInputError listing the choices when there is none."""
+    if not isinstance(name, str) or name not in VARIANTS:
+        raise FreespaceInputError(f"unknown model variant {name!r}; variants: {sorted(VARIANTS)}")
+    return VARIANTS[name]
+
+
+def list_variants(architecture: str | None = None) -> list[str]:
+    """Sorted variant names, optionally only those of one ``architecture``."""
+    return sorted(n for n, v in VARIANTS.items() if architecture is None or v.architecture == architecture)
+
+
+def variant_config(name: str, **overrides: Any) -> Any:
+    """The config object of variant ``name``, with ``overrides`` applied (JSON forms accepted).
+
+    Raises:
+        FreespaceInputError: an unknown variant, or an unknown or invalid field.
+    """
+    from freespace.models.registry import build_config
+
+    v = get_variant(name)
+    return build_config(v.architecture, **{**v.config, **overrides})
+
+
+def pretrained_weights() -> dict[str, str]:
+    """Every shipped set of weights: ``<variant>.<tag>`` (and each alias) -> the variant's summary."""
+    out = {f"{v.name}.{tag}": v.summary for v in VARIANTS.values() for tag in v.pretrained}
+    out.update({alias: out[target] for alias, target in ALIASES.items()})
+    return dict(sorted(out.items()))
+
+
+def pretrained_path(name: str = DEFAULT_SEGMENTER) -> Path:
+    """The checkpoint folder of shipped weights ``name`` (``<variant>.<tag>`` or an alias such as
+    ``drive/default``).
+
+    Raises:
+        FreespaceInputError: an unknown name (the message lists the shipped ones), or a package installed
+            without its weights.
+    """
+    full = ALIASES.get(name, name) if isinstance(name, str) else ""
+    variant, _, tag = full.partition(".")
+    folder = VARIANTS[variant].pretrained.get(tag) if variant in VARIANTS else None
+    if folder is None:
+        raise FreespaceInputError(f"no shipped model {name!r}; shipped: {', '.join(pretrained_weights())}")
+    path = _ROOT / folder
+    if not (path / "model.json").is_file() or not (path / "model.safetensors").is_file():
+        raise FreespaceInputError(f"the shipped model {name!r} is missing from this installation", path)
+    return path
+
+
+__all__ = [
+    "ALIASES",
+    "DEFAULT_SEGMENTER",
+    "VARIANTS",
+    "Variant",
+    "get_variant",
+    "list_variants",
+    "pretrained_path",
+    "pretrained_weights",
+    "variant_config",
+]

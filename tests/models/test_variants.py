@@ -1,0 +1,44 @@
+"""Named model variants: each builds its architecture, recipes feed the training defaults, shipped weights match."""
+
+import json
+
+import pytest
+
+from freespace.core.errors import FreespaceInputError
+from freespace.models.registry import config_to_dict, create_model
+from freespace.models.variants import VARIANTS, get_variant, list_variants, pretrained_path, variant_config
+from freespace.train.collision import RECIPES
+from freespace.train.segmentation import SegTrainConfig
+
+
+@pytest.mark.parametrize("name", sorted(VARIANTS))
+def test_every_variant_builds_its_architecture(name):
+    v = get_variant(name)
+    config = variant_config(name)
+    for key, value in v.config.items():
+        got = getattr(config, key)
+        assert (list(got) if isinstance(got, tuple) else got) == (list(value) if isinstance(value, tuple) else value)
+    if v.architecture != "deeplabv3plus" or config.backbone != "resnet":  # ResNet-50 at OS 8 is slow to build
+        assert type(create_model(v.architecture, config)).__name__.lower() == v.architecture
+
+
+def test_the_training_defaults_come_from_the_variants():
+    assert SegTrainConfig().model == variant_config("deeplabv3plus_light")
+    assert RECIPES["cgmnet"] == dict(get_variant("cgmnet").recipe) and RECIPES["voxnet"]["epochs"] == 12
+    assert list_variants("cgmnet") == ["cgmnet"]
+
+
+def test_the_shipped_weights_are_their_variants_config():
+    info = json.loads((pretrained_path("drive/default") / "model.json").read_text())
+    config = json.loads(json.dumps(config_to_dict(variant_config("deeplabv3plus_efficientnet_lite0_road"))))
+    keep = set(config) - {"classes", "num_classes"}
+    assert {k: info["config"][k] for k in keep} == {k: config[k] for k in keep}
+
+
+def test_unknown_names_list_the_choices():
+    with pytest.raises(FreespaceInputError, match="deeplabv3plus_light"):
+        get_variant("deeplab_tiny")
+    with pytest.raises(FreespaceInputError, match="drive/default"):
+        pretrained_path("deeplabv3plus_light.real_roads")
+    with pytest.raises(FreespaceInputError, match="unknown config field"):
+        variant_config("deeplabv3plus_light", widht=0.5)
