@@ -22,8 +22,8 @@ output stride 8 does not take minutes. Untrained weights: speed does not depend 
 Timings on a shared machine are noisy. While another job keeps a 2-core machine busy, 2 torch threads can run 10
 to 30 times slower than on an idle one (every parallel region waits for a thread the OS has descheduled: ``cpu
 ms`` about equal to the wall time instead of twice it gives it away), whereas ``--threads 1`` only loses its
-share of the core; on an idle machine 2 threads ran about 1.3 times faster than 1 here. Even idle, this VM's
-speed wandered by up to 2x between runs; compare variants within one run, and trust the MAC column across runs.
+share of the core; on an idle machine 2 threads ran about 1.3 times faster than 1. Even idle, a 2-core Intel
+Xeon's speed wandered by up to 2x between runs; compare variants within one run, and trust the MAC column across runs.
 
 Usage: ``python benchmarks/bench_drive.py [--threads 2] [--iters 15] [--only x0.5] [--no-heavy] [--no-onnx]
 [--json]``.

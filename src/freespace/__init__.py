@@ -3,7 +3,8 @@
 Two halves share this package:
 
 * collision prediction from depth-camera point clouds through the Collision Grid Map (CGM), ``freespace.grid``;
-* free drivable space from a monocular road camera (later issues).
+* free drivable space from a monocular road camera: segmentation (``freespace.drive``, ``freespace.models``) and
+  metres (``freespace.geometry``).
 """
 
 from importlib.metadata import PackageNotFoundError, version

@@ -3,7 +3,7 @@
 glibc's ``malloc`` serves a block above its mmap threshold (at most 32 MiB, however it adapts) with a fresh
 ``mmap`` and returns it with ``munmap`` on ``free``. torch allocates each step's large tensors anew: CGMNet's
 FC 1024 gradient alone is 135 MB (34 M float32 weights), so every training step maps, page-faults (zero-fills)
-and unmaps a few hundred megabytes. Measured on this project's 2-core VM, batch 32 of paper-sized CGMs with fused
+and unmaps a few hundred megabytes. Measured on 2 cores of an Intel Xeon, batch 32 of paper-sized CGMs with fused
 Adam: 83,000 page faults and 0.18-0.23 s of system time a step, 0.29-0.36 s a step in all; with the freed blocks
 kept (:func:`retain_freed_memory`): no page faults, 0.21 s a step. A DeepLabV3+ step at 320 x 180, batch 8, loses
 its 0.15 s of system time as well (about 5 % of the step).

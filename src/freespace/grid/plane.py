@@ -32,11 +32,10 @@ on the optical axis in 6.8 % of frames (27 of 400), against 10.5 % for the large
 fence, towards the sensor).
 
 The fit runs in the C++ kernel (``backend="native"``, all three steps: 0.9 ms a frame on that test split, against
-6.9 ms in NumPy, ``benchmarks/collision_plane_errors.py``; 2.5 ms with the 2048 voting cells and 8 candidates of
-session 15, 8.6 ms for the first code with
-only the vote in C++) or in NumPy (``"reference"``, the oracle). Both vote on the same residuals with the same
-float64 operations, so they find the same candidates; the least squares of the refinement sums in another order,
-so the planes agree to rounding (about 1e-13 m), not to the bit.
+6.9 ms in NumPy, ``benchmarks/collision_plane_errors.py``; 2.5 ms with 2048 voting cells and 8 candidates,
+8.6 ms with only the vote in C++) or in NumPy (``"reference"``, the oracle). Both vote on the same residuals with
+the same float64 operations, so they find the same candidates; the least squares of the refinement sums in another
+order, so the planes agree to rounding (about 1e-13 m), not to the bit.
 """
 
 from __future__ import annotations
@@ -59,12 +58,12 @@ BIN_M: float = 0.02
 #: Largest local |dz/dx| and |dz/dy| of a cell that votes (step 1 of the module notes).
 MAX_SLOPE_X: float = 0.6
 MAX_SLOPE_Y: float = 0.8
-#: Candidate planes scored (step 2). 8 until session 16: on the paper-sized nearest-depth data set's 3600
+#: Candidate planes scored (step 2). 2 rather than 8: on the paper-sized nearest-depth data set's 3600
 #: training frames, planes more than 2 cm off the true face (or none) for 1, 2, 3, 4, 8 candidates: 324, 327,
 #: 337, 352, 366 (test split: 36, 27, 26, 28, 31 of 400; ``benchmarks/collision_plane_errors.py --candidates``).
 #: 2 is a quarter of the refinement's work.
 CANDIDATES: int = 2
-#: Most cells that vote (step 2; every k-th surface cell). 2048 until session 16: 512 finds as many good planes
+#: Most cells that vote (step 2; every k-th surface cell). 512 rather than 2048: 512 finds as many good planes
 #: on that data set (327 bad of 3600 training planes against 331, 27 of 400 test ones against 28;
 #: ``--max-votes``) at a quarter of the vote's cost; the refinement uses every surface cell.
 MAX_VOTES: int = 512

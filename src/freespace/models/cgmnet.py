@@ -180,8 +180,8 @@ class CGMNetConfig:
         conv1_channels, conv2_channels: filters of the two 3x3 convolutions (paper: 20 and 40).
         hidden: units of the first fully connected layer (paper: 1024).
         dropout: dropout probability after FC 1024 during training. The paper names none; that layer holds 34 M
-            of the 34 M weights and the data sets are a few thousand frames, so some is ours. 0.25 since session
-            19 (0.5, AlexNet's, before): with the default recipe on the paper-sized nearest-depth set, seeds 0, 1
+            of the 34 M weights and the data sets are a few thousand frames, so some is ours. 0.25 rather than
+            AlexNet's 0.5: with the default recipe on the paper-sized nearest-depth set, seeds 0, 1
             and 2 each got 5-6 more of 1400 held-out frames right (its 400 test frames and 1000 of a set of
             another seed), 95.1 / 94.2 / 94.8 % against 94.8 / 93.8 / 94.4 %; 0.0 gave 94.4 % for seed 0.
             0.0 reproduces the paper's figure literally; inference is unaffected either way.

@@ -2,7 +2,7 @@
 
 Each name is a freespace checkpoint folder (``model.safetensors`` + ``model.json``) inside the installed package
 (``freespace/pretrained/<name>/``), so a ``pip install`` carries it; in the source tree ``weights/<name>`` links to
-the same folder. The model card of each is ``weights/README.md``. Nothing is downloaded.
+the same folder. Each has a model card in ``docs/models/`` (index: ``weights/README.md``). Nothing is downloaded.
 """
 
 from __future__ import annotations

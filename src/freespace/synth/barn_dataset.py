@@ -139,7 +139,7 @@ def _check_int(value: object, name: str, low: int, high: int | None = None) -> i
 #: depth of each cell's points (``cell_depth="nearest"``) instead of their mean. On the mean, a cell that holds
 #: a nose tip and the rail or head behind it reads between them: the default CGMNet recipe reached 89.5 % on
 #: the paper-sized set of seed 2020 made of means against 95.0 % on the same frames made of nearest depths
-#: (seed 0, session 19; docs/collision-experiments.md). ``GridSpec()`` (the mean, as the paper) stays the default
+#: (seed 0; docs/collision-experiments.md). ``GridSpec()`` (the mean, as the paper) stays the default
 #: of ``cgm build``.
 BARN_SPEC: GridSpec = GridSpec(cell_depth="nearest")
 

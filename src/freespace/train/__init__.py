@@ -1,1 +1,1 @@
-"""Training loops: schedules, resumable runs (and, in later issues, distributed set-up)."""
+"""Training loops: schedules, resumable runs and data-parallel set-up (torchrun)."""

@@ -264,7 +264,7 @@ def _flushing_denormals(fn: Callable[..., History]) -> Callable[..., History]:
 
     Adam's first moment of an FC 1024 weight whose input feature stays 0 (most of CGMNet's 33,120 features are
     0 after ReLU and max-pooling in most frames) decays by beta1 = 0.9 a step into the subnormal range after
-    about 800 steps, and arithmetic on subnormals is many times slower: on this project's VM 19 % of FC 1's
+    about 800 steps, and arithmetic on subnormals is many times slower: on an Intel Xeon 19 % of FC 1's
     first moments were subnormal after 14 epochs, and a step took 0.41 s against 0.18 s with them flushed (a
     paper-sized run's epochs grew from 21 s to 65 s from epoch 11 on). A moment below 1.2e-38 moves its weight
     by about lr * 1e-30; flushed, the run is the same to that.
@@ -316,7 +316,7 @@ def train_classifier(
     Keeps freed memory in the process, as the command line does (:func:`freespace.core.memory.
     retain_unless_disabled`; ``FREESPACE_RETAIN_FREED_MEMORY=0`` leaves the allocator alone): without it each
     CGMNet step page-faults its few hundred megabytes of fresh tensors in again, and a paper-sized epoch called
-    from Python took 56-60 s against the command's 33-38 s on a 2-core AMD EPYC VM (30 s with it).
+    from Python took 56-60 s against the command's 33-38 s on 2 cores of an AMD EPYC (30 s with it).
     """
     from freespace.core.memory import retain_unless_disabled
     from freespace.models.checkpoint import (

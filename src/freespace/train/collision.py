@@ -24,9 +24,9 @@ KINDS = ("cgmnet", "voxnet", "rule")
 #: measures its depth channel from each map's fitted fence plane, clamped to [-0.3, 0.1] m, with Adam weight decay
 #: 1e-4 over 16 epochs: 89.5 % on the paper-sized test split, against 89.8-90.2 % with 20 epochs (two runs; one
 #: frame of 400 apart from the first, at four fifths of the time) and 78.5 % for the paper's depth from the sensor
-#: with 5e-4 and 12 epochs (docs/collision-experiments.md, "Collision prediction at the paper's size").
-#: ``depth_reference="sensor"`` gives the paper's CGM. VoxNet keeps 12 epochs and 5e-4. Since session 17 the
-#: fence-plane channel also reads floor-like cells as behind the fence (``floor_slope``, :data:`FLOOR_CELLS_SLOPE`):
+#: with 5e-4 and 12 epochs (docs/collision-experiments.md, the records of 2026-12-18).
+#: ``depth_reference="sensor"`` gives the paper's CGM. VoxNet keeps 12 epochs and 5e-4. The fence-plane channel
+#: also reads floor-like cells as behind the fence (``floor_slope``, :data:`FLOOR_CELLS_SLOPE`):
 #: 95.0 % against 94.0 % on the nearest-depth data set with seed 0, 93.2 % for both with seed 1
 #: (docs/collision-experiments.md).
 RECIPES: dict[str, dict[str, Any]] = {

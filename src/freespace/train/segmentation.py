@@ -124,11 +124,11 @@ _MODEL_FIELDS: tuple[str, ...] = tuple(
 #: ``light`` is ``SegTrainConfig()``'s model, picked for real time (10 frames/s) on a 2-core CPU: MobileNetV2 width
 #: 0.5 at output stride 16 with a 128-channel ASPP and decoder (the paper has 256), separable 3x3s: 0.72 M
 #: parameters, 1.38 G multiply-accumulates per 640 x 360 frame. ``benchmarks/bench_drive.py`` (batch-1 eval
-#: forward, torch 2.13 eager, channels_last, untrained weights, 2 threads) on this project's 2-core Xeon VM, whose
-#: speed wandered by up to 2x between runs (other load, the host): 52 to 67 ms in five runs, 14.9 to 19.3 frames/s,
+#: forward, torch 2.13 eager, channels_last, untrained weights, 2 threads) on 2 cores of an Intel Xeon, whose
+#: speed wandered by up to 2x between runs (other load): 52 to 67 ms in five runs, 14.9 to 19.3 frames/s,
 #: 1.5x the target or more (1 thread: 73 to 96 ms). In the same runs width 0.75 with the same head (2.18 G) ran at
 #: 9.2 to 16.9 frames/s, too close to the target to hold it, and 10.3 to 14.2 with a 96-channel head; width 1.0 with
-#: the paper's head (the previous default, 4.91 G) at 6.5 to 8.9; width 0.5 with it (3.23 G) at 10.8 to 13.5. The
+#: the paper's head (4.91 G) at 6.5 to 8.9; width 0.5 with it (3.23 G) at 10.8 to 13.5. The
 #: 128-channel head is the cheap lever: the decoder's 256-channel convolutions at stride 4 are two thirds of the
 #: width-0.5 network's multiply-accumulates, and halving the head cuts 57 % of them while the backbone keeps its
 #: features. Deployment gains on top (one run): BatchNorm folded into the convolutions 19.7 frames/s (1.3x),
