@@ -7,8 +7,8 @@
    rule, evaluate all three on held-out frames and write the report (``collision/report/report.md``).
    ``--full`` runs the paper-sized reproduction instead (2000 frames per class).
 3. The drive slice (``drive/``; ``--skip-drive`` leaves it out): simulate road frames in the BDD100K layout
-   (``--drive-frames``, 1 in 7 for validation, at ``--drive-size``), train the light DeepLabV3+ (the ``light``
-   preset of :data:`~freespace.train.segmentation.MODEL_PRESETS`) for ``--drive-iterations`` seeded iterations,
+   (``--drive-frames``, 1 in 7 for validation, at ``--drive-size``), train the light DeepLabV3+ (the
+   ``deeplabv3plus_light`` variant of :data:`~freespace.models.variants.VARIANTS`) for ``--drive-iterations`` seeded iterations,
    score it on the simulated validation frames (per-class IoU, mIoU, binary drivable IoU, per condition; overlays
    in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
    calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K

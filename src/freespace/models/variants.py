@@ -3,7 +3,8 @@
 A variant's name reads as timm's do, architecture first and then what sets it apart
 (``deeplabv3plus_light``, ``deeplabv3plus_efficientnet_lite0_road``); ``<variant>.<tag>`` names a set of shipped
 weights of it (the checkpoint folders inside the installed package, ``freespace/pretrained/<folder>``, so a
-``pip install`` carries them; nothing is downloaded). The model cards are ``weights/README.md``.
+``pip install`` carries them; in the source tree ``weights/<name>`` links to the same folder; nothing is
+downloaded). Each has a model card in ``docs/models/`` (index: ``weights/README.md``).
 
     config = variant_config("deeplabv3plus_light")            # a DeepLabV3PlusConfig
     path = pretrained_path("drive/default")                   # the shipped real-road segmenter's folder
@@ -71,6 +72,17 @@ _LIGHT = {
 }
 
 #: name -> variant.
+#:
+#: ``deeplabv3plus_light`` is picked for real time (10 frames/s) on a 2-core CPU. ``benchmarks/bench_drive.py``
+#: (batch-1 eval forward, torch 2.13 eager, channels_last, untrained weights, 2 threads, 2 cores of an Intel Xeon
+#: whose speed wandered by up to 2x between runs): 52 to 67 ms in five runs, 14.9 to 19.3 frames/s (1 thread: 73 to
+#: 96 ms). In the same runs width 0.75 with the same head (2.18 G) ran at 9.2 to 16.9 frames/s, and 10.3 to 14.2 with
+#: a 96-channel head; width 1.0 with the paper's 256-channel head (4.91 G) at 6.5 to 8.9; width 0.5 with it (3.23 G)
+#: at 10.8 to 13.5. The 128-channel head is the cheap lever: the decoder's 256-channel convolutions at stride 4 are
+#: two thirds of the width-0.5 network's multiply-accumulates. Deployment gains on top (one run): BatchNorm folded
+#: into the convolutions 19.7 frames/s (1.3x), onnxruntime 43.5 frames/s (2.9x). ``deeplabv3plus_heavy`` runs 1.1 to
+#: 1.2 s a frame on the same CPU (output stride 16: 33.6 G, 0.44 s); ``configs/drive/resnet101_os8.toml`` goes one
+#: step further (ResNet-101, full-resolution crops).
 VARIANTS: Mapping[str, Variant] = MappingProxyType(
     {
         v.name: _frozen(v)
