@@ -8,14 +8,14 @@
    ``--full`` runs the paper-sized reproduction instead (2000 frames per class).
 3. The drive slice (``drive/``; ``--skip-drive`` leaves it out): simulate road frames in the BDD100K layout
    (``--drive-frames``, 1 in 7 for validation, at ``--drive-size``), train the light DeepLabV3+ (the
-   ``deeplabv3plus_light`` variant of :data:`~freespace.models.variants.VARIANTS`) for ``--drive-iterations`` seeded iterations,
-   score it on the simulated validation frames (per-class IoU, mIoU, binary drivable IoU, per condition; overlays
-   in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
-   calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K
-   sample is there (``bdd100k/`` in the sample data), the shipped real-road model (``weights/drive/default``,
+   ``deeplabv3plus_light`` variant of :data:`~freespace.models.variants.VARIANTS`) for ``--drive-iterations`` seeded
+   iterations, score it on the simulated validation frames (per-class IoU, mIoU, binary drivable IoU, per condition;
+   overlays in ``drive/report/``) and measure the free distance ahead of one validation frame with the simulator's
+   calibration (``drive/measure_<frame>.png``, beside the same measurement on its labels). When the real BDD100K sample
+   is there (``bdd100k/`` in the sample data), the shipped real-road model (``weights/drive/default``,
    :mod:`freespace.models.variants`) segments and measures those frames, with the assumed dashcam
-   :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays, a measurement
-   picture per frame); it never trained on them.
+   :meth:`~freespace.geometry.camera.RoadCamera.bdd_default` (``drive/bdd/``: scores, 4 overlays, a measurement picture
+   per frame); it never trained on them.
    ``drive/summary.json`` holds every score and measurement. Default size: 56 frames at 320 x 180 and 150
    iterations of batch 8, about 2 minutes on 2 idle cores; ``--full``: 700 frames at 640 x 360 and 2000
    iterations (a checkpoint at the real input size, hours on 2 cores).

@@ -7,6 +7,7 @@ point cloud or a data set split into that input, so that ``collision predict`` a
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -128,3 +129,46 @@ def load_collision_model(path: str | PathLike[str], engine: Engine = "torch") ->
             "voxnet", GridSpec.from_dict(spec_dict), net=net, info=info, voxel_size=net.config.grid_size, path=str(p)
         )
     raise FreespaceInputError(f"checkpoint architecture {arch!r} is not a collision model", p)
+
+
+def trained_sensor(info: Mapping[str, Any]) -> str | None:
+    """The intrinsics preset of the depth camera a checkpoint's training frames came from, or None.
+
+    ``barn generate`` records its D435 model's resolution in the data card (``camera.resolution``, e.g.
+    ``"848x480"``), which training copies into the checkpoint (``metadata.data_card``): "d435-848x480".
+    """
+    from freespace.core.camera import PRESETS
+
+    card = (info.get("metadata") or {}).get("data_card") if isinstance(info, Mapping) else None
+    camera = card.get("camera") if isinstance(card, dict) else None
+    resolution = camera.get("resolution") if isinstance(camera, dict) else None
+    name = f"d435-{resolution}" if isinstance(resolution, str) else None
+    return name if name in PRESETS else None
+
+
+def same_camera_preset(sensor: str, path: str | PathLike[str]) -> str:
+    """The preset of ``sensor``'s camera (``d435-...``) at the size of the depth image ``path``; ``sensor`` itself
+    when the size cannot be read (reading the image then says what is wrong).
+
+    Raises:
+        FreespaceInputError: naming ``path``: no preset of that camera has the image's size.
+    """
+    from PIL import Image
+
+    from freespace.core.camera import PRESETS
+
+    family = sensor.rsplit("-", 1)[0] + "-"
+    try:
+        with Image.open(path) as image:
+            size = image.size  # (width, height), from the header
+    except Exception:  # not an image PIL reads: the depth reader gives the error
+        return sensor
+    for name, camera in PRESETS.items():
+        if name.startswith(family) and (camera.width, camera.height) == size:
+            return name
+    trained = PRESETS[sensor]
+    raise FreespaceInputError(
+        f"depth image is {size[0]} x {size[1]} but the intrinsics are for {trained.width} x {trained.height}, the "
+        f"camera this model was trained on ({sensor}), at no resolution of its presets; give --intrinsics",
+        path,
+    )
