@@ -12,11 +12,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import IMAGE_SUFFIXES, expand_inputs, folders_with_split, refuse_repeated_folders
+from freespace.cli.options import (
+    IMAGE_SUFFIXES,
+    check_at_least,
+    expand_inputs,
+    folders_with_split,
+    note,
+    refuse_repeated_folders,
+    torch_device,
+)
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.io.configfile import read_config_file
 
@@ -93,27 +100,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.set_defaults(run=run_predict)
 
 
-def _positive(name: str, value: float | None, lo: float = 1) -> None:
-    if value is not None and value < lo:
-        raise FreespaceInputError(f"{name} must be >= {lo}, got {value}")
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
-def _device(args: argparse.Namespace):
-    """The device of ``--device`` (after ``--threads``, which sets torch's CPU threads)."""
-    import torch
-
-    from freespace.train.segmentation import resolve_device
-
-    _positive("--threads", args.threads)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    return resolve_device(args.device)
-
-
 def load_train_config(path: str | Path):
     """A DepthTrainConfig from a ``.toml`` or ``.json`` file; errors name the file."""
     from freespace.train.depth import DepthTrainConfig
@@ -148,8 +134,8 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.depth import DepthTrainConfig, train_depth
 
     for name in ("iterations", "batch_size", "height", "width"):
-        _positive(f"--{name.replace('_', '-')}", getattr(args, name))
-    _positive("--seed", args.seed, 0)
+        check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
+    check_at_least("--seed", args.seed, 0)
     if args.lr is not None and not args.lr > 0:
         raise FreespaceInputError(f"--lr must be > 0, got {args.lr}")
     if (args.height is None) != (args.width is None):
@@ -175,7 +161,7 @@ def run_train(args: argparse.Namespace) -> int:
     if args.ground_prior:
         changes["model"] = dataclasses.replace(config.model, ground_prior=True)
     config = dataclasses.replace(config, **changes)
-    device = _device(args)
+    device = torch_device(args)
 
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
@@ -183,7 +169,7 @@ def run_train(args: argparse.Namespace) -> int:
     with_val = (
         []
         if args.no_val
-        else folders_with_split(roots, args.val_split, lambda r: (r / "depth" / args.val_split).is_dir(), _stderr)
+        else folders_with_split(roots, args.val_split, lambda r: (r / "depth" / args.val_split).is_dir(), note)
     )
     val = concat_depth_datasets([load_depth_dataset(r, args.val_split) for r in with_val]) if with_val else None
     metadata = {
@@ -205,7 +191,7 @@ def run_train(args: argparse.Namespace) -> int:
         init=args.init,
         device=device,
         metadata=metadata,
-        log=_stderr,
+        log=note,
     )
     val_metrics = (result.metrics.get("val") or {}).get("metric") or {}
     abs_rel = val_metrics.get("abs_rel")
@@ -222,11 +208,11 @@ def run_eval(args: argparse.Namespace) -> int:
     from freespace.eval.depth import evaluate_depth_model
     from freespace.predict.depth import load_depth_model
 
-    _positive("--limit", args.limit)
-    _positive("--pictures", args.pictures, 0)
+    check_at_least("--limit", args.limit)
+    check_at_least("--pictures", args.pictures, 0)
     if not args.max_depth > 0:
         raise FreespaceInputError(f"--max-depth must be > 0, got {args.max_depth}")
-    predictor = load_depth_model(args.checkpoint, device=_device(args), flip_average=args.flip_average)
+    predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
     result = evaluate_depth_model(
         predictor,
         args.data,
@@ -235,10 +221,10 @@ def run_eval(args: argparse.Namespace) -> int:
         limit=args.limit,
         report_dir=args.report,
         pictures=args.pictures if args.report else 0,
-        log=None if args.json else _stderr,
+        log=None if args.json else note,
     )
     if args.report:
-        _stderr(f"report: {Path(args.report) / 'report.md'}")
+        note(f"report: {Path(args.report) / 'report.md'}")
     if args.json:
         doc = {**result.to_dict(), "flip_average": bool(args.flip_average)}
         doc.pop("per_frame")
@@ -254,7 +240,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.io.images import read_rgb, write_png
     from freespace.predict.depth import colorize_depth, load_depth_model
 
-    predictor = load_depth_model(args.checkpoint, device=_device(args), flip_average=args.flip_average)
+    predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:
         raise FreespaceInputError(
             "this depth model takes the flat road's depth from the camera calibration (ground prior); give --calib",

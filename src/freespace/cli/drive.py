@@ -16,16 +16,18 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import sys
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import (
     IMAGE_SUFFIXES,
     CalibrationCameras,
+    check_at_least,
     expand_inputs,
     folders_with_split,
+    note,
     refuse_repeated_folders,
+    torch_device,
 )
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.io.configfile import read_config_file
@@ -236,11 +238,6 @@ def load_road_config(path: str | Path):
         raise FreespaceInputError(str(getattr(exc, "reason", exc)), Path(path)) from exc
 
 
-def _positive(name: str, value: int | None, lo: int = 1) -> None:
-    if value is not None and value < lo:
-        raise FreespaceInputError(f"{name} must be >= {lo}, got {value}")
-
-
 def _has_split(root: Path, fmt: str, split: str) -> bool:
     """Whether a data set folder has images of a split (KITTI road has only 'training', with labels)."""
     if fmt == "bdd100k":
@@ -253,22 +250,6 @@ def _has_split(root: Path, fmt: str, split: str) -> bool:
         lite = root / "idd20k_lite" if (root / "idd20k_lite").is_dir() else root
         return (lite / "gtFine" / split).is_dir()
     return False
-
-
-def _stderr(line: str) -> None:
-    print(line, file=sys.stderr, flush=True)
-
-
-def _eval_device(args: argparse.Namespace):
-    """The device of ``--device`` (after ``--threads``, which sets torch's CPU threads)."""
-    import torch
-
-    from freespace.train.segmentation import resolve_device
-
-    _positive("--threads", args.threads)
-    if args.threads:
-        torch.set_num_threads(args.threads)
-    return resolve_device(args.device)
 
 
 # --------------------------------------------------------------------------------------------------- commands
@@ -337,9 +318,9 @@ def run_train(args: argparse.Namespace) -> int:
 
     config = load_train_config(args.config) if args.config else SegTrainConfig()
     for name in ("iterations", "batch_size", "threads", "stop_after"):
-        _positive(f"--{name.replace('_', '-')}", getattr(args, name))
-    _positive("--workers", args.workers, 0)
-    _positive("--seed", args.seed, 0)
+        check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
+    check_at_least("--workers", args.workers, 0)
+    check_at_least("--seed", args.seed, 0)
     changes = {}
     if args.iterations is not None:
         changes.update(iterations=args.iterations, epochs=None)
@@ -357,7 +338,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     scheme = get_scheme(config.scheme)
     env = distributed_env()
-    log = _stderr if env.is_main else None
+    log = note if env.is_main else None
     if args.drop_source:
         known = [spec.name for spec in config.sources]
         unknown = sorted(set(args.drop_source) - set(known))
@@ -411,16 +392,16 @@ def _load_segmenter(args: argparse.Namespace):
         from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
 
         checkpoint = pretrained_path(DEFAULT_SEGMENTER)
-        _stderr(f"note: no --checkpoint: the shipped model {DEFAULT_SEGMENTER} ({checkpoint})")
-    return load_segmenter(checkpoint, device=_eval_device(args), flip_average=args.flip_average, scales=scales)
+        note(f"note: no --checkpoint: the shipped model {DEFAULT_SEGMENTER} ({checkpoint})")
+    return load_segmenter(checkpoint, device=torch_device(args), flip_average=args.flip_average, scales=scales)
 
 
 def run_eval(args: argparse.Namespace) -> int:
     from freespace.drive import load_road_dataset
     from freespace.eval.segmentation import evaluate_segmentation, evaluation_scheme
 
-    _positive("--limit", args.limit)
-    _positive("--overlays", args.overlays, 0)
+    check_at_least("--limit", args.limit)
+    check_at_least("--overlays", args.overlays, 0)
     segmenter = _load_segmenter(args)
     split = args.split or EVAL_SPLITS[args.format]
     data = load_road_dataset(args.data, args.format, split, evaluation_scheme(segmenter.scheme))
@@ -430,10 +411,10 @@ def run_eval(args: argparse.Namespace) -> int:
         report_dir=args.report,
         overlays=args.overlays if args.report else 0,
         limit=args.limit,
-        log=None if args.json else _stderr,
+        log=None if args.json else note,
     )
     if args.report:
-        _stderr(f"report: {Path(args.report) / 'report.md'}")
+        note(f"report: {Path(args.report) / 'report.md'}")
     if args.json:
         print(json.dumps(result.to_dict()))
     else:
@@ -545,8 +526,8 @@ def run_measure(args: argparse.Namespace) -> int:
     from freespace.io.images import png_bytes, read_rgb
     from freespace.predict.measure import draw_measurement, measure_free_space
 
-    _positive("--threads", args.threads)
-    _positive("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
+    check_at_least("--threads", args.threads)
+    check_at_least("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
     if not args.corridor_m > 0 or args.corridor_m == float("inf"):
         raise FreespaceInputError(f"--corridor-m must be a positive number of metres, got {args.corridor_m}")
     if not args.max_distance_m > 0:  # NaN fails too
@@ -561,7 +542,7 @@ def run_measure(args: argparse.Namespace) -> int:
         from freespace.predict.depth import load_depth_model
 
         depth_model = load_depth_model(
-            args.depth_checkpoint, device=_eval_device(args), flip_average=args.depth_flip_average
+            args.depth_checkpoint, device=torch_device(args), flip_average=args.depth_flip_average
         )
     out = None if args.out is None else Path(args.out)
     records: list[dict] = []
@@ -615,11 +596,11 @@ def run_measure(args: argparse.Namespace) -> int:
 
 
 def run_generate(args: argparse.Namespace) -> int:
-    _positive("--n", args.n)
-    _positive("--workers", args.workers)
-    _positive("--width", args.width)
-    _positive("--height", args.height)
-    _positive("--seed", args.seed, 0)
+    check_at_least("--n", args.n)
+    check_at_least("--workers", args.workers)
+    check_at_least("--width", args.width)
+    check_at_least("--height", args.height)
+    check_at_least("--seed", args.seed, 0)
     if not 0.0 <= args.val_fraction < 1.0:
         raise FreespaceInputError(f"--val-fraction must be in [0, 1), got {args.val_fraction}")
     from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset

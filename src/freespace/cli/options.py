@@ -4,9 +4,10 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from collections.abc import Callable, Iterable
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec
@@ -181,3 +182,31 @@ class CalibrationCameras:
                 raise FreespaceInputError(exc.reason, self.path) from None
         self._by_size[shape] = camera
         return camera
+
+
+def check_at_least(option: str, value: float | None, lo: float = 1) -> None:
+    """Refuse an option's value below ``lo`` (None: not given, fine)."""
+    if value is not None and value < lo:
+        raise FreespaceInputError(f"{option} must be >= {lo}, got {value}")
+
+
+def note(line: str) -> None:
+    """A line for the user on stderr (stdout stays for results and ``--json``), flushed at once."""
+    print(line, file=sys.stderr, flush=True)
+
+
+def torch_device(args: argparse.Namespace) -> Any:
+    """The torch device of ``--device`` (cpu, cuda, cuda:N; default CUDA when there is one), after ``--threads``
+    (torch's CPU threads) is applied.
+
+    Raises:
+        FreespaceInputError: ``--threads`` below 1, an unknown device, CUDA asked for where there is none.
+    """
+    import torch
+
+    from freespace.train.engine import resolve_device
+
+    check_at_least("--threads", args.threads)
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    return resolve_device(args.device)
