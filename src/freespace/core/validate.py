@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection
+from typing import Any
 
 from freespace.core.errors import FreespaceInputError
 
@@ -48,6 +49,13 @@ def number(
     return float(value)
 
 
+def probability(owner: str, name: str, value: object) -> float:
+    """``value`` as a float in [0, 1]."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
+        raise FreespaceInputError(f"{_where(owner, name)} must be a probability in [0, 1], got {value!r}")
+    return float(value)
+
+
 def boolean(owner: str, name: str, value: object) -> bool:
     """``value`` if it is True or False (not 0 / 1, not a string)."""
     if not isinstance(value, bool):
@@ -62,6 +70,27 @@ def size(owner: str, name: str, value: object) -> tuple[int, int]:
     return integer(owner, f"{name}[0]", value[0], 1), integer(owner, f"{name}[1]", value[1], 1)
 
 
+def pair(owner: str, name: str, value: object, lo: float, hi: float, *, integer: bool = False) -> tuple[Any, Any]:
+    """``value`` as a (low, high) range of finite numbers (whole numbers with ``integer``), lo <= low <= high <= hi."""
+    ok = isinstance(value, tuple | list) and len(value) == 2
+    if ok:
+        for v in value:  # type: ignore[union-attr]
+            if (
+                isinstance(v, bool)
+                or not isinstance(v, int | float)
+                or not math.isfinite(v)
+                or (integer and v != int(v))
+            ):
+                ok = False
+    if not ok:
+        kind = "integers" if integer else "finite numbers"
+        raise FreespaceInputError(f"{_where(owner, name)} must be a (low, high) pair of {kind}, got {value!r}")
+    low, high = value  # type: ignore[misc]
+    if not lo <= low <= high <= hi:
+        raise FreespaceInputError(f"{_where(owner, name)} must satisfy {lo} <= low <= high <= {hi}, got {value!r}")
+    return (int(low), int(high)) if integer else (float(low), float(high))
+
+
 def choice(owner: str, name: str, value: object, choices: Collection[str]) -> str:
     """``value`` if it is one of ``choices``."""
     if not isinstance(value, str) or value not in choices:
@@ -69,4 +98,4 @@ def choice(owner: str, name: str, value: object, choices: Collection[str]) -> st
     return value
 
 
-__all__ = ["boolean", "choice", "integer", "number", "size"]
+__all__ = ["boolean", "choice", "integer", "number", "pair", "probability", "size"]

@@ -27,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from freespace.core import validate
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.geometry.camera import RoadCamera
@@ -48,32 +49,15 @@ Range = tuple[float, float]
 
 
 def _range(value: object, name: str, low: float, high: float, *, integer: bool = False) -> tuple[Any, Any]:
-    ok = isinstance(value, tuple | list) and len(value) == 2
-    if ok:
-        for v in value:  # type: ignore[union-attr]
-            if isinstance(v, bool) or not isinstance(v, int | float) or not math.isfinite(v):
-                ok = False
-            elif integer and int(v) != v:
-                ok = False
-    if not ok:
-        kind = "integers" if integer else "finite numbers"
-        raise FreespaceInputError(f"{name} must be a (low, high) pair of {kind}, got {value!r}")
-    lo, hi = value  # type: ignore[misc]
-    if not low <= lo <= hi <= high:
-        raise FreespaceInputError(f"{name} must satisfy {low} <= low <= high <= {high}, got {value!r}")
-    return (int(lo), int(hi)) if integer else (float(lo), float(hi))
+    return validate.pair("", name, value, low, high, integer=integer)
 
 
 def _prob(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
-        raise FreespaceInputError(f"{name} must be a probability in [0, 1], got {value!r}")
-    return float(value)
+    return validate.probability("", name, value)
 
 
 def _nonneg(value: object, name: str, high: float) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= high:
-        raise FreespaceInputError(f"{name} must be a number in [0, {high}], got {value!r}")
-    return float(value)
+    return validate.number("", name, value, 0.0, high)
 
 
 @dataclass(frozen=True)
