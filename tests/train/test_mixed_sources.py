@@ -207,3 +207,34 @@ def test_paste_hood_covers_the_bottom_and_labels_it():
     again = paste_hood(image, labels, np.random.default_rng(1), 5)
     assert np.array_equal(again[0], out) and np.array_equal(again[1], lab)  # seeded
     assert out.dtype == np.float32 and 0 <= out.min() and out.max() <= 1
+
+
+def test_paste_dashboard_covers_the_bottom_and_labels_it():
+    from freespace.train.segmentation import paste_dashboard
+
+    rng = np.random.default_rng(0)
+    image = rng.random((100, 160, 3), dtype=np.float32)
+    labels = np.full((100, 160), 4, np.uint8)
+    for seed in range(20):
+        out, lab = paste_dashboard(image, labels, np.random.default_rng(seed), 5)
+        dash = lab == 5
+        assert dash[-1].all() and not dash[:70].any()  # the bottom row always, never above 0.75 of the height
+        assert np.array_equal(lab[~dash], labels[~dash])  # the rest keeps its labels
+        assert np.abs(out - image)[:50].max() == 0  # the windscreen glow stays near the edge
+        assert out.dtype == np.float32 and 0 <= out.min() and out.max() <= 1
+    again = paste_dashboard(image, labels, np.random.default_rng(19), 5)
+    assert np.array_equal(again[0], out) and np.array_equal(again[1], lab)  # seeded
+
+
+def test_dashboard_prob_zero_draws_nothing_so_older_recipes_keep_their_crops():
+    from freespace.train.segmentation import augment_sample
+
+    rng = np.random.default_rng(0)
+    image = rng.integers(0, 256, (90, 160, 3), dtype=np.uint8)
+    labels = rng.integers(0, 4, (90, 160), dtype=np.uint8)
+    kw = {"crop_size": (64, 96), "hood_prob": 0.5, "blur_prob": 0.3, "jpeg_prob": 0.3}
+    a = augment_sample(image, labels, np.random.default_rng(3), **kw)
+    b = augment_sample(image, labels, np.random.default_rng(3), **kw, dashboard_prob=0.0)
+    assert np.array_equal(a[0], b[0]) and np.array_equal(a[1], b[1])
+    c = augment_sample(image, labels, np.random.default_rng(3), **kw, dashboard_prob=1.0, hood_label=5)
+    assert (c[1][-1] == 5).all()

@@ -221,6 +221,8 @@ class SegTrainConfig:
         jpeg_prob: share of crops re-encoded as JPEG at quality U(30, 90) (dash cameras' compression).
         hood_prob: share of crops with a car's hood painted over their bottom (:func:`paste_hood`), labelled
             ``not_drivable`` (neither road nor drivable; background where the scheme has no such set).
+        dashboard_prob: share of crops with a dashboard painted over their bottom, in front of any hood
+            (:func:`paste_dashboard`), labelled as the hood.
         batch_size: global batch (crops per iteration over all processes); a multiple of the world size.
         iterations: SGD steps (max_iter of the poly schedule); None with ``epochs`` None: 30 000.
         epochs: instead of ``iterations``: ceil(epochs * frames / batch_size) steps.
@@ -273,6 +275,7 @@ class SegTrainConfig:
     blur_prob: float = 0.0
     jpeg_prob: float = 0.0
     hood_prob: float = 0.0
+    dashboard_prob: float = 0.0
     batch_size: int = 8
     iterations: int | None = None
     epochs: int | None = None
@@ -319,7 +322,7 @@ class SegTrainConfig:
             "color_jitter",
             validate.number(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
         )
-        for name in ("blur_prob", "jpeg_prob", "hood_prob"):
+        for name in ("blur_prob", "jpeg_prob", "hood_prob", "dashboard_prob"):
             object.__setattr__(
                 self, name, validate.number(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False)
             )
@@ -456,6 +459,7 @@ def augment_sample(
     jpeg_prob: float = 0.0,
     hood_prob: float = 0.0,
     hood_label: int = 0,
+    dashboard_prob: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """One training crop of a frame: random scale, colour jitter (image only), random crop, random mirror, then
     (image only, each with its probability) Gaussian blur and JPEG re-encoding.
@@ -477,6 +481,8 @@ def augment_sample(
         hood_prob: probability of painting a car's hood over the bottom of the crop (drawn after the flip,
             before blur and JPEG; :func:`paste_hood`), its pixels labelled ``hood_label``.
         hood_label: the label of hood pixels (the scheme's ``not_drivable`` set: neither road nor drivable).
+        dashboard_prob: probability of painting a dashboard over the bottom of the crop, in front of any hood
+            (after the hood, before blur and JPEG; :func:`paste_dashboard`), labelled ``hood_label`` too.
 
     Returns:
         (image (3, h, w) float32 in [0, 1], labels (h, w) int64), aligned pixel for pixel.
@@ -518,6 +524,8 @@ def augment_sample(
         x, lab = x[:, ::-1], lab[:, ::-1]
     if hood_prob > 0 and rng.random() < hood_prob:
         x, lab = paste_hood(x, lab, rng, hood_label)
+    if dashboard_prob > 0 and rng.random() < dashboard_prob:
+        x, lab = paste_dashboard(x, lab, rng, hood_label)
     if blur_prob > 0 and rng.random() < blur_prob:
         x = _pil_round_trip(x, blur=float(rng.uniform(0.3, 1.5)))
     if jpeg_prob > 0 and rng.random() < jpeg_prob:
@@ -571,6 +579,54 @@ def paste_hood(
     lab = labels.copy()
     lab[cover[..., 0] >= 0.5] = label
     return np.clip(out, 0.0, 1.0), lab
+
+
+def paste_dashboard(
+    image: np.ndarray, labels: np.ndarray, rng: np.random.Generator, label: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """Paint a car's dashboard over the bottom of a crop, as a dash camera behind the windscreen sees it.
+
+    The dashboard's top edge is a shallow curve (its top U(0.80, 0.97) of the height down, bowed by up to 4 % of
+    the height, with a gentle wave); below it, a dark plastic of one of a few greys (scaled by the frame's mean
+    brightness) with a vertical shading and fine grain, and up to three light patches lying on it (papers, a parking
+    permit, a phone holder). A faint reflection of the dashboard on the windscreen brightens the rows just above
+    its edge. Dash cameras often see their dashboard instead of, or in front of, the hood (BDD100K's frames do);
+    it is never drivable.
+
+    Args:
+        image: (h, w, 3) float32 RGB in [0, 1].
+        labels: (h, w) uint8.
+        rng: draws the shape, plastic, patches and reflection, in that order.
+        label: the label of the dashboard's pixels.
+
+    Returns:
+        (image (h, w, 3) float32, labels (h, w) uint8), new arrays.
+    """
+    h, w = labels.shape
+    top, bow = rng.uniform(0.80, 0.97), rng.uniform(-0.04, 0.04)
+    wave_amp, wave_freq, wave_phase = rng.uniform(0.0, 0.01), rng.uniform(1.0, 3.0), rng.uniform(0.0, 2 * np.pi)
+    u = np.linspace(-1.0, 1.0, w, dtype=np.float32)
+    edge = np.float32(h) * (top + bow * (1.0 - u * u) + wave_amp * np.sin(wave_freq * np.pi * u + wave_phase))
+    v = np.arange(h, dtype=np.float32)[:, None]
+    cover = np.clip(v - edge[None, :] + 0.5, 0.0, 1.0)  # (h, w)
+    grey = np.float32(rng.choice([0.015, 0.03, 0.06, 0.12])) * np.float32(np.clip(2.0 * image.mean(), 0.4, 1.5))
+    tint = np.asarray(rng.uniform(0.9, 1.1, size=3), dtype=np.float32)
+    below = np.clip((v - edge[None, :]) / max(h * 0.2, 1.0), 0.0, 1.0)  # 0 at the edge, 1 well below it
+    grain = rng.normal(0.0, 0.25, size=(h, w)).astype(np.float32)
+    plastic = (grey * (1.2 - 0.5 * below) * (1.0 + grain))[..., None] * tint  # (h, w, 3)
+    for _ in range(int(rng.integers(0, 4))):  # light patches lying on the dashboard
+        pw, ph = int(rng.uniform(0.04, 0.18) * w), int(rng.uniform(0.02, 0.06) * h)
+        px = int(rng.integers(0, max(w - pw, 1)))
+        py = int(min(edge[min(px + pw // 2, w - 1)] + rng.uniform(0.0, 0.04) * h, h - 1))
+        colour = np.asarray(rng.uniform(0.5, 1.0, size=3), dtype=np.float32) * np.float32(rng.uniform(0.3, 1.0))
+        plastic[py : py + ph, px : px + pw] = colour
+    glow = np.float32(rng.uniform(0.0, 0.12))  # the dashboard's reflection on the windscreen
+    above = np.clip(1.0 - (edge[None, :] - v) / max(h * 0.15, 1.0), 0.0, 1.0) * (v < edge[None, :])
+    out = image + (glow * above)[..., None]
+    out = out * (1.0 - cover[..., None]) + plastic * cover[..., None]
+    lab = labels.copy()
+    lab[cover >= 0.5] = label
+    return np.clip(out, 0.0, 1.0).astype(np.float32), lab
 
 
 def _pil_round_trip(x: np.ndarray, *, blur: float | None = None, quality: int | None = None) -> np.ndarray:
@@ -666,6 +722,7 @@ class SlotData(torch.utils.data.Dataset):
             blur_prob=c.blur_prob,
             jpeg_prob=c.jpeg_prob,
             hood_prob=c.hood_prob,
+            dashboard_prob=c.dashboard_prob,
             hood_label=self.hood_label,
         )
         return torch.from_numpy(image), torch.from_numpy(labels)
