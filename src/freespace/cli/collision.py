@@ -34,6 +34,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     cs = p.add_subparsers(dest="collision_command", metavar="SUBCOMMAND")
     cs.required = True
 
+    _add_train(cs)
+    _add_eval(cs)
+    _add_predict(cs)
+    _add_robustness(cs)
+
+
+def _add_train(cs: argparse._SubParsersAction) -> None:
     t = cs.add_parser("train", help="train CGMNet or VoxNet, or tune the geometric rule, on a barn data set")
     t.add_argument("--model", required=True, choices=MODELS)
     t.add_argument(
@@ -124,6 +131,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     t.set_defaults(run=run_train)
 
+
+def _add_eval(cs: argparse._SubParsersAction) -> None:
     e = cs.add_parser("eval", help="accuracy (95 %% interval), Figure 13 confusion matrix, calibration")
     e.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
     e.add_argument("--data", required=True, metavar="DIR")
@@ -138,6 +147,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_engine_option(e)
     e.set_defaults(run=run_eval)
 
+
+def _add_predict(cs: argparse._SubParsersAction) -> None:
     r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
     r.add_argument("inputs", nargs="+", metavar="INPUT", help="clouds, depth images or folders of them")
     r.add_argument("--checkpoint", required=True, metavar="PATH")
@@ -146,6 +157,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_depth_options(r, "; else the D435 preset of the frames the checkpoint was trained on (barn data)")
     r.set_defaults(run=run_predict)
 
+
+def _add_robustness(cs: argparse._SubParsersAction) -> None:
     from freespace.cli.barn import add_scene_options
     from freespace.eval.robustness import SWEEPS
 

@@ -61,6 +61,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     ds = p.add_subparsers(dest="drive_command", metavar="SUBCOMMAND")
     ds.required = True
 
+    _add_train(ds)
+    _add_eval(ds)
+    _add_segment(ds)
+    _add_measure(ds)
+    _add_generate(ds)
+
+
+def _add_train(ds: argparse._SubParsersAction) -> None:
     t = ds.add_parser("train", help="train DeepLabV3+ on a road data set (resumable; data-parallel under torchrun)")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
     t.add_argument(
@@ -101,6 +109,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
     t.set_defaults(run=run_train)
 
+
+def _add_eval(ds: argparse._SubParsersAction) -> None:
     e = ds.add_parser("eval", help="per-class IoU, mIoU, pixel accuracy, binary drivable IoU, per condition, frames/s")
     e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
     e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
@@ -118,6 +128,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     e.set_defaults(run=run_eval)
 
+
+def _add_segment(ds: argparse._SubParsersAction) -> None:
     s = ds.add_parser("segment", help="class map and overlay of each image, at the image's size")
     s.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
     s.add_argument(
@@ -134,6 +146,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     s.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
     s.set_defaults(run=run_segment)
 
+
+def _add_measure(ds: argparse._SubParsersAction) -> None:
     m = ds.add_parser(
         "measure", help="free distance ahead and the free-space boundary in metres, from a calibrated camera"
     )
@@ -198,6 +212,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--obstacle-channels", nargs="+", type=int, metavar="K", help="obstacle channels")
     m.set_defaults(run=run_measure)
 
+
+def _add_generate(ds: argparse._SubParsersAction) -> None:
     g = ds.add_parser("generate", help="simulated road frames with drivable labels, in the BDD100K 2018 layout")
     g.add_argument("--n", required=True, type=int, metavar="N", help="number of frames")
     g.add_argument("--out", required=True, metavar="DIR", help="the data set's root folder")

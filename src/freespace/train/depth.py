@@ -649,6 +649,51 @@ def _as_frames(data: DepthDataset | Sequence[DepthFrame] | PathLike, split: str)
     return data
 
 
+def _run_metadata(
+    metadata: Mapping[str, Any] | None,
+    config: DepthTrainConfig,
+    mc: DepthNetConfig,
+    frames: int,
+    max_iter: int,
+    init: str | None,
+) -> dict[str, Any]:
+    """What a depth checkpoint records of its run beside the weights: the caller's provenance, the input size and
+    normalisation, the depth range and encoding, the backbone, the loss, the ground prior and the schedule."""
+    return {
+        **(metadata or {}),
+        "input_size": None if config.input_size is None else list(config.input_size),
+        "normalisation": {"input": "RGB float in [0, 1] (uint8 / 255)", "mean": list(mc.mean), "std": list(mc.std)},
+        "depth": {
+            "unit": "metres",
+            "min_depth_m": mc.min_depth_m,
+            "max_depth_m": mc.max_depth_m,
+            "output": mc.output,
+            "png_encoding": "uint16, metres * 256, 0 = no depth",
+        },
+        "backbone": {
+            "name": mc.backbone,
+            **({"width": mc.width} if mc.backbone == "mobilenetv2" else {"depth": mc.resnet_depth}),
+            "output_stride": mc.output_stride,
+        },
+        "loss": {"name": "silog", "lambda": config.si_lambda, "l1_log_weight": config.l1_log_weight},
+        "ground_prior": (
+            {
+                "input": "flat-ground inverse depth, 1 / metres (freespace.geometry.ground_inverse_depth)",
+                "calibration": "calib/<split>/<name>.json per frame",
+                "pitch_jitter_deg": config.prior_pitch_jitter_deg,
+                "height_jitter": config.prior_height_jitter,
+                "gate_weight": config.gate_weight,
+                "gate_tolerance": config.gate_tolerance,
+            }
+            if mc.ground_prior
+            else None
+        ),
+        "frames": frames,
+        "max_iterations": max_iter,
+        "init": init,
+    }
+
+
 def train_depth(
     train: DepthDataset | Sequence[DepthFrame] | PathLike,
     config: DepthTrainConfig,
@@ -706,39 +751,7 @@ def train_depth(
     end = run.end
     slots = DepthSlots(frames, config, model.config.mean, ground_prior=model.config.ground_prior)
     mc = model.config
-    run_meta = {
-        **(metadata or {}),
-        "input_size": None if config.input_size is None else list(config.input_size),
-        "normalisation": {"input": "RGB float in [0, 1] (uint8 / 255)", "mean": list(mc.mean), "std": list(mc.std)},
-        "depth": {
-            "unit": "metres",
-            "min_depth_m": mc.min_depth_m,
-            "max_depth_m": mc.max_depth_m,
-            "output": mc.output,
-            "png_encoding": "uint16, metres * 256, 0 = no depth",
-        },
-        "backbone": {
-            "name": mc.backbone,
-            **({"width": mc.width} if mc.backbone == "mobilenetv2" else {"depth": mc.resnet_depth}),
-            "output_stride": mc.output_stride,
-        },
-        "loss": {"name": "silog", "lambda": config.si_lambda, "l1_log_weight": config.l1_log_weight},
-        "ground_prior": (
-            {
-                "input": "flat-ground inverse depth, 1 / metres (freespace.geometry.ground_inverse_depth)",
-                "calibration": "calib/<split>/<name>.json per frame",
-                "pitch_jitter_deg": config.prior_pitch_jitter_deg,
-                "height_jitter": config.prior_height_jitter,
-                "gate_weight": config.gate_weight,
-                "gate_tolerance": config.gate_tolerance,
-            }
-            if mc.ground_prior
-            else None
-        ),
-        "frames": len(frames),
-        "max_iterations": max_iter,
-        "init": run.init,
-    }
+    run_meta = _run_metadata(metadata, config, mc, len(frames), max_iter, run.init)
 
     def evaluate() -> dict[str, Any]:
         result = evaluate_depth_model(model, val_data, input_size=config.input_size, max_depth=mc.max_depth_m)

@@ -941,6 +941,35 @@ def _as_sources(train: RoadDataset | Sequence[TrainSource]) -> tuple[TrainSource
     return sources
 
 
+def _run_metadata(
+    metadata: Mapping[str, Any] | None,
+    scheme: LabelScheme,
+    config: SegTrainConfig,
+    model: DeepLabV3PlusConfig,
+    max_iter: int,
+    env: DistEnv,
+    init: str | None,
+    sources: Sequence[TrainSource],
+) -> dict[str, Any]:
+    """What a segmentation checkpoint records of its run beside the weights: the caller's provenance, the label
+    scheme, the input size and normalisation, the backbone, the schedule, the processes and the sources."""
+    return {
+        **(metadata or {}),
+        "scheme": scheme.to_dict(),
+        "input_size": None if config.base_size is None else list(config.base_size),
+        "normalisation": {
+            "input": "RGB float in [0, 1] (uint8 / 255)",
+            "mean": list(model.mean),
+            "std": list(model.std),
+        },
+        "backbone": {"name": model.backbone, **_backbone_facts(model), "output_stride": model.output_stride},
+        "max_iterations": max_iter,
+        "world_size": env.world_size,
+        "init": init,
+        "sources": [{"name": src.name, "frames": len(src.data), "weight": src.weight} for src in sources],
+    }
+
+
 def train_segmentation(
     train: RoadDataset | Sequence[TrainSource],
     config: SegTrainConfig,
@@ -1029,25 +1058,7 @@ def train_segmentation(
             pin_memory=dev.type == "cuda",
         )
         loss_fn = _SegLoss(scheme, config, model.config.road_factored, dev)
-        run_meta = {
-            **(metadata or {}),
-            "scheme": scheme.to_dict(),
-            "input_size": None if config.base_size is None else list(config.base_size),
-            "normalisation": {
-                "input": "RGB float in [0, 1] (uint8 / 255)",
-                "mean": list(model.config.mean),
-                "std": list(model.config.std),
-            },
-            "backbone": {
-                "name": model.config.backbone,
-                **_backbone_facts(model.config),
-                "output_stride": model.config.output_stride,
-            },
-            "max_iterations": max_iter,
-            "world_size": env.world_size,
-            "init": run.init,
-            "sources": [{"name": src.name, "frames": len(src.data), "weight": src.weight} for src in sources],
-        }
+        run_meta = _run_metadata(metadata, scheme, config, model.config, max_iter, env, run.init, sources)
 
         if log is not None:
             where = f"{env.world_size} processes" if env.distributed else "1 process"
