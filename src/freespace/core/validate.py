@@ -49,6 +49,43 @@ def number(
     return float(value)
 
 
+def finite(owner: str, name: str, value: object, *, positive: bool = False) -> float:
+    """``value`` as a float if it is a finite number (and > 0 with ``positive``)."""
+    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
+    if not ok or (positive and value <= 0):
+        kind = "a positive finite number" if positive else "a finite number"
+        raise FreespaceInputError(f"{_where(owner, name)} must be {kind}, got {value!r}")
+    return float(value)
+
+
+def numbers(owner: str, name: str, value: object, n: int, *, positive: bool = False) -> tuple[float, ...]:
+    """``value`` (a tuple or JSON list of ``n`` finite numbers, each > 0 with ``positive``) as a tuple of floats."""
+    if not isinstance(value, tuple | list) or len(value) != n:
+        raise FreespaceInputError(f"{_where(owner, name)} must be {n} numbers, got {value!r}")
+    return tuple(finite(owner, f"{name}[{i}]", v, positive=positive) for i, v in enumerate(value))
+
+
+def dropout(owner: str, name: str, value: object) -> float:
+    """``value`` as a float if it is a dropout probability in [0, 1)."""
+    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value < 1.0:
+        raise FreespaceInputError(f"{_where(owner, name)} must be a probability in [0, 1), got {value!r}")
+    return float(value)
+
+
+def class_names(owner: str, value: object) -> tuple[str, ...]:
+    """``value`` as a tuple of at least two distinct non-empty class names."""
+    if (
+        not isinstance(value, tuple | list)
+        or len(value) < 2
+        or not all(isinstance(c, str) and c for c in value)
+        or len(set(value)) != len(value)
+    ):
+        raise FreespaceInputError(
+            f"{_where(owner, 'classes')} must be at least two distinct non-empty names, got {value!r}"
+        )
+    return tuple(value)
+
+
 def probability(owner: str, name: str, value: object) -> float:
     """``value`` as a float in [0, 1]."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value <= 1.0:
@@ -98,4 +135,16 @@ def choice(owner: str, name: str, value: object, choices: Collection[str]) -> st
     return value
 
 
-__all__ = ["boolean", "choice", "integer", "number", "pair", "probability", "size"]
+__all__ = [
+    "boolean",
+    "choice",
+    "class_names",
+    "dropout",
+    "finite",
+    "integer",
+    "number",
+    "numbers",
+    "pair",
+    "probability",
+    "size",
+]

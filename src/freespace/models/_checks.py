@@ -1,54 +1,10 @@
-"""Validators shared by the model configs' ``__post_init__``; each raises FreespaceInputError naming the field."""
+"""Tensor checks shared by the models (settings are checked with :mod:`freespace.core.validate`)."""
 
 from __future__ import annotations
-
-import math
 
 import torch
 
 from freespace.core.errors import FreespaceInputError
-
-
-def positive_int(owner: str, name: str, value: object) -> int:
-    """``value`` if it is an int >= 1 (bools refused)."""
-    if isinstance(value, bool) or not isinstance(value, int) or value < 1:
-        raise FreespaceInputError(f"{owner}.{name} must be an integer >= 1, got {value!r}")
-    return value
-
-
-def finite_float(owner: str, name: str, value: object, *, positive: bool = False) -> float:
-    """``value`` as a float if it is a finite number (and > 0 with ``positive``)."""
-    ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)
-    if not ok or (positive and value <= 0):
-        kind = "a positive finite number" if positive else "a finite number"
-        raise FreespaceInputError(f"{owner}.{name} must be {kind}, got {value!r}")
-    return float(value)
-
-
-def probability(owner: str, name: str, value: object) -> float:
-    """``value`` as a float if it is a dropout probability in [0, 1)."""
-    if isinstance(value, bool) or not isinstance(value, int | float) or not 0.0 <= value < 1.0:
-        raise FreespaceInputError(f"{owner}.{name} must be a probability in [0, 1), got {value!r}")
-    return float(value)
-
-
-def float_tuple(owner: str, name: str, value: object, n: int, *, positive: bool = False) -> tuple[float, ...]:
-    """``value`` (a tuple or JSON list of ``n`` finite numbers) as a tuple of floats."""
-    if not isinstance(value, tuple | list) or len(value) != n:
-        raise FreespaceInputError(f"{owner}.{name} must be {n} numbers, got {value!r}")
-    return tuple(finite_float(owner, f"{name}[{i}]", v, positive=positive) for i, v in enumerate(value))
-
-
-def class_names(owner: str, value: object) -> tuple[str, ...]:
-    """``value`` as a tuple of at least two distinct non-empty class names."""
-    if (
-        not isinstance(value, tuple | list)
-        or len(value) < 2
-        or not all(isinstance(c, str) and c for c in value)
-        or len(set(value)) != len(value)
-    ):
-        raise FreespaceInputError(f"{owner}.classes must be at least two distinct non-empty names, got {value!r}")
-    return tuple(value)
 
 
 def check_input(owner: str, x: object, shape: tuple[int, ...]) -> None:

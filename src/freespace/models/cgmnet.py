@@ -32,16 +32,10 @@ import numpy as np
 import torch
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
-from freespace.models._checks import (
-    check_input,
-    check_normalisation_buffers,
-    class_names,
-    float_tuple,
-    positive_int,
-    probability,
-)
+from freespace.models._checks import check_input, check_normalisation_buffers
 from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
@@ -153,7 +147,7 @@ def check_depth_clip(owner: str, value: object) -> tuple[float, float] | None:
     """
     if value is None:
         return None
-    lo, hi = float_tuple(owner, "depth_clip", value, 2)
+    lo, hi = validate.numbers(owner, "depth_clip", value, 2)
     if not lo < hi:
         raise FreespaceInputError(f"{owner}.depth_clip must be lo < hi (metres), got {value!r}")
     return (lo, hi)
@@ -239,12 +233,12 @@ class CGMNetConfig:
         if transform == "log1p" and self.input_kind == "log_odds":
             raise FreespaceInputError(f"{owner}: count_transform 'log1p' needs counts; log-odds go below -1")
         object.__setattr__(self, "count_transform", transform)
-        object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 2))
-        object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 2, positive=True))
+        object.__setattr__(self, "mean", validate.numbers(owner, "mean", self.mean, 2))
+        object.__setattr__(self, "std", validate.numbers(owner, "std", self.std, 2, positive=True))
         for name in ("conv1_channels", "conv2_channels", "hidden"):
-            positive_int(owner, name, getattr(self, name))
-        object.__setattr__(self, "dropout", probability(owner, "dropout", self.dropout))
-        object.__setattr__(self, "classes", class_names(owner, self.classes))
+            validate.integer(owner, name, getattr(self, name), 1)
+        object.__setattr__(self, "dropout", validate.dropout(owner, "dropout", self.dropout))
+        object.__setattr__(self, "classes", validate.class_names(owner, self.classes))
         if min(self.feature_shape) < 1:
             raise FreespaceInputError(
                 f"{owner}: a {grid.height} x {grid.width} cell grid is too small for CGMNet's two conv + pool "

@@ -53,14 +53,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import (
-    check_normalisation_buffers,
-    class_names,
-    finite_float,
-    float_tuple,
-    positive_int,
-    probability,
-)
+from freespace.models._checks import check_normalisation_buffers
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
     RESNET_PRESETS,
@@ -156,7 +149,7 @@ class DeepLabV3PlusConfig:
         validate.boolean(owner, "road_factored", self.road_factored)
         if self.road_factored and not self.road_head:
             raise FreespaceInputError(f"{owner}.road_factored needs road_head = true")
-        object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
+        object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
         if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
             raise FreespaceInputError(
                 f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {self.resnet_depth!r}"
@@ -165,7 +158,9 @@ class DeepLabV3PlusConfig:
         if not isinstance(layers, tuple | list) or len(layers) != 4:
             raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
         object.__setattr__(
-            self, "resnet_layers", tuple(positive_int(owner, f"resnet_layers[{i}]", n) for i, n in enumerate(layers))
+            self,
+            "resnet_layers",
+            tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers)),
         )
         if isinstance(self.xception_depth, bool) or self.xception_depth not in XCEPTION_PRESETS:
             raise FreespaceInputError(
@@ -173,7 +168,7 @@ class DeepLabV3PlusConfig:
             )
         middle = self.xception_middle_blocks
         middle = XCEPTION_PRESETS[self.xception_depth] if middle is None else middle
-        object.__setattr__(self, "xception_middle_blocks", positive_int(owner, "xception_middle_blocks", middle))
+        object.__setattr__(self, "xception_middle_blocks", validate.integer(owner, "xception_middle_blocks", middle, 1))
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
                 f"{owner}.output_stride must be one of {OUTPUT_STRIDES}, got {self.output_stride!r}"
@@ -182,19 +177,19 @@ class DeepLabV3PlusConfig:
         if not isinstance(rates, tuple | list) or not rates:
             raise FreespaceInputError(f"{owner}.aspp_rates must be one or more integers >= 1, got {rates!r}")
         object.__setattr__(
-            self, "aspp_rates", tuple(positive_int(owner, f"aspp_rates[{i}]", r) for i, r in enumerate(rates))
+            self, "aspp_rates", tuple(validate.integer(owner, f"aspp_rates[{i}]", r, 1) for i, r in enumerate(rates))
         )
         for name in ("aspp_channels", "low_level_channels", "decoder_channels"):
-            positive_int(owner, name, getattr(self, name))
+            validate.integer(owner, name, getattr(self, name), 1)
         validate.boolean(owner, "separable", self.separable)
-        object.__setattr__(self, "dropout", probability(owner, "dropout", self.dropout))
+        object.__setattr__(self, "dropout", validate.dropout(owner, "dropout", self.dropout))
 
         n, classes = self.num_classes, self.classes
-        if n is not None and positive_int(owner, "num_classes", n) < 2:
+        if n is not None and validate.integer(owner, "num_classes", n, 1) < 2:
             raise FreespaceInputError(f"{owner}.num_classes must be at least 2, got {n}")
         if classes is None:
             classes = DEFAULT_CLASSES if n in (None, len(DEFAULT_CLASSES)) else tuple(f"class_{i}" for i in range(n))
-        classes = class_names(owner, classes)
+        classes = validate.class_names(owner, classes)
         if n is not None and n != len(classes):
             raise FreespaceInputError(f"{owner}.num_classes is {n} but classes names {len(classes)}: {classes}")
         object.__setattr__(self, "classes", classes)
@@ -203,8 +198,8 @@ class DeepLabV3PlusConfig:
             raise FreespaceInputError(
                 f"{owner}.road_factored needs the classes background, obstacle and drivable ones, got {classes}"
             )
-        object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 3))
-        object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 3, positive=True))
+        object.__setattr__(self, "mean", validate.numbers(owner, "mean", self.mean, 3))
+        object.__setattr__(self, "std", validate.numbers(owner, "std", self.std, 3, positive=True))
 
     @property
     def atrous_rates(self) -> tuple[int, ...]:

@@ -77,7 +77,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_normalisation_buffers, finite_float, float_tuple, positive_int
+from freespace.models._checks import check_normalisation_buffers
 from freespace.models.backbones import OUTPUT_STRIDES, RESNET_PRESETS, MobileNetV2Backbone, ResNetBackbone
 from freespace.models.registry import register_model
 
@@ -128,7 +128,7 @@ class DepthNetConfig:
         validate.boolean(owner, "ground_prior", self.ground_prior)
         if self.backbone not in BACKBONES:
             raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
-        object.__setattr__(self, "width", finite_float(owner, "width", self.width, positive=True))
+        object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
         if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
             raise FreespaceInputError(
                 f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {self.resnet_depth!r}"
@@ -137,7 +137,9 @@ class DepthNetConfig:
         if not isinstance(layers, tuple | list) or len(layers) != 4:
             raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
         object.__setattr__(
-            self, "resnet_layers", tuple(positive_int(owner, f"resnet_layers[{i}]", n) for i, n in enumerate(layers))
+            self,
+            "resnet_layers",
+            tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers)),
         )
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
@@ -149,18 +151,20 @@ class DepthNetConfig:
                 f"{owner}.decoder_channels must be 3 integers (strides 8, 4, 2) or 4 (and full resolution), got {ch!r}"
             )
         object.__setattr__(
-            self, "decoder_channels", tuple(positive_int(owner, f"decoder_channels[{i}]", c) for i, c in enumerate(ch))
+            self,
+            "decoder_channels",
+            tuple(validate.integer(owner, f"decoder_channels[{i}]", c, 1) for i, c in enumerate(ch)),
         )
-        lo = finite_float(owner, "min_depth_m", self.min_depth_m, positive=True)
-        hi = finite_float(owner, "max_depth_m", self.max_depth_m, positive=True)
+        lo = validate.finite(owner, "min_depth_m", self.min_depth_m, positive=True)
+        hi = validate.finite(owner, "max_depth_m", self.max_depth_m, positive=True)
         if not lo < hi:
             raise FreespaceInputError(f"{owner} needs min_depth_m < max_depth_m, got {lo} and {hi}")
         object.__setattr__(self, "min_depth_m", lo)
         object.__setattr__(self, "max_depth_m", hi)
         if self.output not in OUTPUTS:
             raise FreespaceInputError(f"{owner}.output must be one of {OUTPUTS}, got {self.output!r}")
-        object.__setattr__(self, "mean", float_tuple(owner, "mean", self.mean, 3))
-        object.__setattr__(self, "std", float_tuple(owner, "std", self.std, 3, positive=True))
+        object.__setattr__(self, "mean", validate.numbers(owner, "mean", self.mean, 3))
+        object.__setattr__(self, "std", validate.numbers(owner, "std", self.std, 3, positive=True))
 
 
 # --------------------------------------------------------------------------------------------------- activation

@@ -21,15 +21,9 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
-from freespace.models._checks import (
-    check_input,
-    check_normalisation_buffers,
-    class_names,
-    finite_float,
-    positive_int,
-    probability,
-)
+from freespace.models._checks import check_input, check_normalisation_buffers
 from freespace.models.registry import register_model
 
 
@@ -62,7 +56,7 @@ class VoxNetConfig:
     def __post_init__(self) -> None:
         owner = "VoxNetConfig"
         for name in ("grid_size", "conv_channels", "hidden"):
-            positive_int(owner, name, getattr(self, name))
+            validate.integer(owner, name, getattr(self, name), 1)
         if self.grid_size < 11:
             raise FreespaceInputError(
                 f"{owner}.grid_size must be >= 11 for two convolutions and a pool, got {self.grid_size}"
@@ -70,10 +64,10 @@ class VoxNetConfig:
         d = self.dropout
         if not isinstance(d, tuple | list) or len(d) != 3:
             raise FreespaceInputError(f"{owner}.dropout must be three probabilities in [0, 1), got {d!r}")
-        object.__setattr__(self, "dropout", tuple(probability(owner, f"dropout[{i}]", p) for i, p in enumerate(d)))
-        object.__setattr__(self, "mean", finite_float(owner, "mean", self.mean))
-        object.__setattr__(self, "std", finite_float(owner, "std", self.std, positive=True))
-        object.__setattr__(self, "classes", class_names(owner, self.classes))
+        object.__setattr__(self, "dropout", tuple(validate.dropout(owner, f"dropout[{i}]", p) for i, p in enumerate(d)))
+        object.__setattr__(self, "mean", validate.finite(owner, "mean", self.mean))
+        object.__setattr__(self, "std", validate.finite(owner, "std", self.std, positive=True))
+        object.__setattr__(self, "classes", validate.class_names(owner, self.classes))
 
     @property
     def input_shape(self) -> tuple[int, int, int, int]:
