@@ -10,11 +10,49 @@ infinities (a NaN compares false with every bound, so it would pass a plain rang
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from collections.abc import Collection
-from typing import Any
+import os
+from collections.abc import Callable, Collection, Mapping
+from typing import Any, TypeVar
 
 from freespace.core.errors import FreespaceInputError
+
+T = TypeVar("T")
+
+
+def from_table(
+    cls: type[T],
+    data: object,
+    path: str | os.PathLike[str] | None = None,
+    *,
+    what: str = "training config",
+    prepare: Callable[[dict[str, Any]], dict[str, Any]] | None = None,
+) -> T:
+    """A frozen settings dataclass ``cls`` from a table (a parsed TOML / JSON file, or a checkpoint's copy of it).
+
+    Keys left out keep their defaults; ``prepare`` turns the table's values into the fields' (nested tables into
+    their dataclasses, ``[]`` into None: TOML has no null) before ``cls`` checks them.
+
+    Raises:
+        FreespaceInputError: naming ``path`` when given: not a table, unknown keys (listing the known ones), or
+            a value ``prepare`` or ``cls`` refuses.
+    """
+    try:
+        if not isinstance(data, Mapping):
+            raise FreespaceInputError(f"a {what} must be a table / object, got {type(data).__name__}")
+        known = [f.name for f in dataclasses.fields(cls)]  # type: ignore[arg-type]
+        unknown = sorted(set(data) - set(known))
+        if unknown:
+            raise FreespaceInputError(f"unknown {what} key(s) {unknown}; known keys: {known}")
+        kwargs = dict(data)
+        return cls(**(prepare(kwargs) if prepare is not None else kwargs))
+    except FreespaceInputError as exc:
+        if path is None or exc.path is not None:
+            raise
+        raise FreespaceInputError(exc.reason, path) from exc
+    except TypeError as exc:  # a value of a type no check reaches (e.g. a table for a number)
+        raise FreespaceInputError(f"bad {what} value: {exc}", path) from None
 
 
 def _where(owner: str, name: str) -> str:
@@ -141,6 +179,7 @@ __all__ = [
     "class_names",
     "dropout",
     "finite",
+    "from_table",
     "integer",
     "number",
     "numbers",

@@ -16,7 +16,7 @@ import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -101,20 +101,7 @@ class TrainConfig:
         Raises:
             FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones) or bad values.
         """
-        try:
-            if not isinstance(data, Mapping):
-                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
-            known = [f.name for f in fields(cls)]
-            unknown = sorted(set(data) - set(known))
-            if unknown:
-                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
-            return cls(**data)
-        except FreespaceInputError as exc:
-            if path is None or exc.path is not None:
-                raise
-            raise FreespaceInputError(exc.reason, path) from None
-        except TypeError as exc:  # a value of a type the checks do not reach (e.g. a table for a number)
-            raise FreespaceInputError(f"bad training config value: {exc}", path) from None
+        return validate.from_table(cls, data, path)
 
     def epoch_lr(self, epoch: int) -> float:
         """Learning rate of epoch ``epoch`` (0-based)."""

@@ -244,14 +244,8 @@ class DepthTrainConfig:
         Raises:
             FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones) or bad values.
         """
-        try:
-            if not isinstance(data, Mapping):
-                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
-            known = [f.name for f in dataclasses.fields(cls)]
-            unknown = sorted(set(data) - set(known))
-            if unknown:
-                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
-            kwargs = dict(data)
+
+        def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
             for key in ("input_size", "crop_size"):
                 if kwargs.get(key) == []:
                     kwargs[key] = None
@@ -260,11 +254,9 @@ class DepthTrainConfig:
                 if not isinstance(table, Mapping):
                     raise FreespaceInputError(f"'model' must be a table of DepthNet fields, got {table!r}")
                 kwargs["model"] = build_config("depthnet", **table)
-            return cls(**kwargs)
-        except FreespaceInputError as exc:
-            if path is None:
-                raise
-            raise FreespaceInputError(exc.reason, path) from exc
+            return kwargs
+
+        return validate.from_table(cls, data, path, prepare=prepare)
 
 
 # --------------------------------------------------------------------------------------------------- loss

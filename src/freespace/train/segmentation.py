@@ -412,14 +412,8 @@ class SegTrainConfig:
             FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones), a model table
                 naming the classes, or any invalid value.
         """
-        try:
-            if not isinstance(data, Mapping):
-                raise FreespaceInputError(f"a training config must be a table / object, got {type(data).__name__}")
-            known = [f.name for f in dataclasses.fields(cls)]
-            unknown = sorted(set(data) - set(known))
-            if unknown:
-                raise FreespaceInputError(f"unknown training config key(s) {unknown}; known keys: {known}")
-            kwargs = dict(data)
+
+        def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
             if kwargs.get("base_size") == []:  # TOML has no null: an empty list means each frame at its own size
                 kwargs["base_size"] = None
             if "model" in kwargs:
@@ -433,11 +427,9 @@ class SegTrainConfig:
                 if unknown:
                     raise FreespaceInputError(f"unknown model key(s) {unknown}; known: {list(_MODEL_FIELDS)}")
                 kwargs["model"] = build_config("deeplabv3plus", **table)
-            return cls(**kwargs)
-        except FreespaceInputError as exc:
-            if path is None:
-                raise
-            raise FreespaceInputError(exc.reason, path) from exc
+            return kwargs
+
+        return validate.from_table(cls, data, path, prepare=prepare)
 
 
 # --------------------------------------------------------------------------------------------------- augmentation
