@@ -157,3 +157,12 @@ def test_eval_refuses_a_depth_png_that_is_not_16_bit(run, sim, tmp_path, capsys)
     assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(bad)]) == 2
     (line,) = _error_lines(capsys)
     assert "16-bit" in line and f"{image.stem}_depth.png" in line
+
+
+def test_train_stops_after_n_steps_and_resumes(sim, config, tmp_path):
+    out = tmp_path / "run"
+    args = ["depth", "train", "--config", str(config), "--data", str(sim), "--out", str(out), "--no-val"]
+    assert main([*args, "--iterations", "3", "--stop-after", "1"]) == 0
+    assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 1
+    assert main([*args, "--iterations", "3", "--resume"]) == 0
+    assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 3

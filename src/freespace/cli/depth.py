@@ -17,6 +17,8 @@ from pathlib import Path
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import (
     IMAGE_SUFFIXES,
+    add_device_options,
+    add_run_options,
     check_at_least,
     expand_inputs,
     folders_with_split,
@@ -43,7 +45,6 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="the data set's root folder; several train on all their frames together",
     )
-    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
     t.add_argument("--split", default="train", help="training split (default train)")
     t.add_argument("--val-split", default="val", help="split scored at the end when present (default val)")
@@ -59,10 +60,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the model takes each frame's flat-ground depth from calib/<split>/<name>.json (model.ground_prior)",
     )
-    t.add_argument("--init", metavar="CKPT", help="start from a local depthnet (or deeplabv3plus backbone) checkpoint")
-    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
-    t.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
-    t.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    add_run_options(t, "start from a local depthnet (or deeplabv3plus backbone) checkpoint")
+    add_device_options(t)
     t.set_defaults(run=run_train)
 
     e = ds.add_parser("eval", help="AbsRel, SqRel, RMSE, RMSE log, delta 1-3, metric and median-scaled")
@@ -79,8 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR")
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
-    e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
-    e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    add_device_options(e)
     e.set_defaults(run=run_eval)
 
     r = ds.add_parser("predict", help="depth map (uint16 PNG, metres * 256) and a colour picture of each image")
@@ -95,8 +93,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help=FLIP_AVERAGE_HELP,
     )
-    r.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
-    r.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    add_device_options(r)
     r.set_defaults(run=run_predict)
 
 
@@ -136,6 +133,7 @@ def run_train(args: argparse.Namespace) -> int:
     for name in ("iterations", "batch_size", "height", "width"):
         check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
     check_at_least("--seed", args.seed, 0)
+    check_at_least("--stop-after", args.stop_after, 0)
     if args.lr is not None and not args.lr > 0:
         raise FreespaceInputError(f"--lr must be > 0, got {args.lr}")
     if (args.height is None) != (args.width is None):
@@ -190,6 +188,7 @@ def run_train(args: argparse.Namespace) -> int:
         resume=args.resume,
         init=args.init,
         device=device,
+        stop_after=args.stop_after,
         metadata=metadata,
         log=note,
     )

@@ -22,6 +22,8 @@ from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import (
     IMAGE_SUFFIXES,
     CalibrationCameras,
+    add_device_options,
+    add_run_options,
     check_at_least,
     expand_inputs,
     folders_with_split,
@@ -92,21 +94,12 @@ def _add_train(ds: argparse._SubParsersAction) -> None:
         metavar="NAME",
         help="leave these of the config's [[sources]] out (a held-out-source run; the rest keep their weights)",
     )
-    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
-    t.add_argument("--init", metavar="CKPT", help="start from this local checkpoint (fine-tuning, same classes)")
-    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
+    add_run_options(t, "start from this local checkpoint (fine-tuning, same classes)")
     t.add_argument("--iterations", type=int, metavar="N", help="SGD steps (overrides the config's iterations/epochs)")
-    t.add_argument(
-        "--stop-after",
-        type=int,
-        metavar="N",
-        help="stop with a checkpoint once N steps of the schedule are done (--resume goes on; for long runs in parts)",
-    )
     t.add_argument("--batch-size", type=int, metavar="B", help="global batch (overrides the config)")
     t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
     t.add_argument("--workers", type=int, metavar="W", help="DataLoader workers (overrides the config)")
-    t.add_argument("--threads", type=int, metavar="T", help="torch CPU threads per process (default: torch's choice)")
-    t.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    add_device_options(t, "torch CPU threads per process")
     t.set_defaults(run=run_train)
 
 
@@ -124,8 +117,7 @@ def _add_eval(ds: argparse._SubParsersAction) -> None:
     e.add_argument("--overlays", type=int, default=4, metavar="N", help="overlay pictures in the report (default 4)")
     e.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
     e.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
-    e.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
-    e.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    add_device_options(e)
     e.set_defaults(run=run_eval)
 
 
@@ -142,8 +134,7 @@ def _add_segment(ds: argparse._SubParsersAction) -> None:
     )
     s.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
     s.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
-    s.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
-    s.add_argument("--threads", type=int, metavar="T", help="torch CPU threads (default: torch's choice)")
+    add_device_options(s)
     s.set_defaults(run=run_segment)
 
 

@@ -184,6 +184,25 @@ class CalibrationCameras:
         return camera
 
 
+def add_device_options(parser: argparse.ArgumentParser, threads_help: str = "torch CPU threads") -> None:
+    """``--device`` (cpu, cuda, cuda:N) and ``--threads`` (read back by :func:`torch_device`)."""
+    parser.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    parser.add_argument("--threads", type=int, metavar="T", help=f"{threads_help} (default: torch's choice)")
+
+
+def add_run_options(parser: argparse.ArgumentParser, init_help: str) -> None:
+    """A training run's folder and how it starts: ``--out``, ``--init``, ``--resume``, ``--stop-after``."""
+    parser.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
+    parser.add_argument("--init", metavar="CKPT", help=init_help)
+    parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
+    parser.add_argument(
+        "--stop-after",
+        type=int,
+        metavar="N",
+        help="stop with a checkpoint once N steps of the schedule are done (--resume goes on; for long runs in parts)",
+    )
+
+
 def check_at_least(option: str, value: float | None, lo: float = 1) -> None:
     """Refuse an option's value below ``lo`` (None: not given, fine)."""
     if value is not None and value < lo:
