@@ -42,3 +42,15 @@ def test_unknown_names_list_the_choices():
         pretrained_path("deeplabv3plus_light.real_roads")
     with pytest.raises(FreespaceInputError, match="unknown config field"):
         variant_config("deeplabv3plus_light", widht=0.5)
+
+
+def test_the_real_road_recipes_stages_are_shipped_configs():
+    from pathlib import Path
+
+    from freespace.cli.drive import load_train_config
+
+    root = Path(__file__).resolve().parents[2]
+    stages = get_variant("deeplabv3plus_efficientnet_lite0_road").recipe["stages"]
+    for stage in stages:
+        config = load_train_config(root / stage)
+        assert config.model == variant_config("deeplabv3plus_efficientnet_lite0_road", classes=config.model.classes)

@@ -122,7 +122,14 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                     "road_head": True,
                     "road_factored": True,
                 },
-                recipe={"config": "configs/drive/real_roads.toml", "backbone_weights": "imagenet"},
+                recipe={
+                    "backbone_weights": "imagenet",
+                    "stages": (
+                        "configs/drive/real_roads.toml",
+                        "configs/drive/real_roads_finetune.toml",
+                        "configs/drive/real_roads_dashboard.toml",
+                    ),
+                },
                 pretrained={"real_roads": "drive_default"},
                 summary="EfficientNet-Lite0 (ImageNet weights) under a 128-channel head whose classes are factored "
                 "through a road-surface head: the real-road segmenter",
