@@ -12,7 +12,7 @@ import numpy as np
 from tqdm import tqdm
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, add_grid_options, expand_inputs, grid_from_args
+from freespace.cli.options import add_depth_options, add_grid_options, expand_inputs, grid_from_args, input_failed
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map, load_cgm, save_cgm
 from freespace.grid.storage import SUFFIX
@@ -107,8 +107,7 @@ def run_build(args: argparse.Namespace) -> int:
         try:
             result = build_one(path, out_dir, spec, args)
         except FreespaceError as exc:
-            message = str(exc)
-            error(message if str(path) in message else f"{path}: {message}")
+            input_failed(path, exc)
             failed += 1
             continue
         print(

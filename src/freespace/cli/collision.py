@@ -9,7 +9,7 @@ from dataclasses import replace
 from pathlib import Path
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, expand_inputs
+from freespace.cli.options import add_depth_options, expand_inputs, input_failed
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 MODELS = ("cgmnet", "voxnet", "rule")
@@ -342,8 +342,7 @@ def run_predict(args: argparse.Namespace) -> int:
             cgm = x if model.kind != "voxnet" else collision_grid_map(cloud.points, model.spec)
             hit = nearest_intrusion(cloud.points, cgm, model.spec)
         except FreespaceError as exc:
-            message = str(exc)
-            error(message if str(path) in message else f"{path}: {message}")
+            input_failed(path, exc)
             failed += 1
             continue
         rows.append(

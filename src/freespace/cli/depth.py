@@ -14,7 +14,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli import EXIT_OK, EXIT_USAGE
 from freespace.cli.options import (
     IMAGE_SUFFIXES,
     add_device_options,
@@ -22,6 +22,7 @@ from freespace.cli.options import (
     check_at_least,
     expand_inputs,
     folders_with_split,
+    input_failed,
     note,
     refuse_repeated_folders,
     torch_device,
@@ -260,8 +261,7 @@ def run_predict(args: argparse.Namespace) -> int:
             camera = None if cameras is None or not predictor.needs_camera else cameras.for_size(image.shape[:2])
             depth = predictor.predict(image, camera)  # (H, W) float32 metres
         except FreespaceError as exc:
-            message = str(exc)
-            error(message if str(path) in message else f"{path}: {message}")
+            input_failed(path, exc)
             failed += 1
             continue
         stems.add(path.stem)

@@ -18,7 +18,7 @@ import dataclasses
 import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli import EXIT_OK, EXIT_USAGE
 from freespace.cli.options import (
     IMAGE_SUFFIXES,
     CalibrationCameras,
@@ -27,9 +27,11 @@ from freespace.cli.options import (
     check_at_least,
     expand_inputs,
     folders_with_split,
+    input_failed,
     note,
     refuse_repeated_folders,
     torch_device,
+    write_outputs,
 )
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.io.configfile import read_config_file
@@ -430,7 +432,6 @@ def run_eval(args: argparse.Namespace) -> int:
 
 
 def run_segment(args: argparse.Namespace) -> int:
-    from freespace.core.atomic import atomic_write
     from freespace.drive import overlay
     from freespace.io.images import png_bytes, read_rgb
 
@@ -448,14 +449,11 @@ def run_segment(args: argparse.Namespace) -> int:
             classes = segmenter.segment(image)  # (H, W) uint8, the image's size
             blobs = (png_bytes(classes), png_bytes(overlay(image, classes, segmenter.scheme)))
         except FreespaceError as exc:
-            message = str(exc)
-            error(message if str(path) in message else f"{path}: {message}")
+            input_failed(path, exc)
             failed += 1
             continue
         stems.add(path.stem)
-        for target, blob in zip(targets, blobs, strict=True):
-            with atomic_write(target) as tmp:
-                tmp.write_bytes(blob)
+        write_outputs(targets, blobs)
         done += 1
         print(f"{path}: {targets[0]} ({image.shape[1]} x {image.shape[0]}), {targets[1].name}")
     if done == 0 and failed == 0:
@@ -529,7 +527,6 @@ def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
 
 
 def run_measure(args: argparse.Namespace) -> int:
-    from freespace.core.atomic import atomic_write
     from freespace.io.images import png_bytes, read_rgb
     from freespace.predict.measure import draw_measurement, measure_free_space
 
@@ -584,14 +581,11 @@ def run_measure(args: argparse.Namespace) -> int:
                 picture = draw_measurement(image, class_map, measurement, camera, scheme)
                 blobs = (png_bytes(picture), (json.dumps(record, indent=2) + "\n").encode())
         except FreespaceError as exc:
-            message = str(exc)
-            error(message if str(path) in message else f"{path}: {message}")
+            input_failed(path, exc)
             failed += 1
             continue
         stems.add(path.stem)
-        for target, blob in zip(targets, blobs, strict=True):
-            with atomic_write(target) as tmp:
-                tmp.write_bytes(blob)
+        write_outputs(targets, blobs)
         records.append(record)
         if not args.json:
             print(_measure_line(path, record, targets), flush=True)

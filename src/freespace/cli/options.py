@@ -229,3 +229,21 @@ def torch_device(args: argparse.Namespace) -> Any:
     if args.threads:
         torch.set_num_threads(args.threads)
     return resolve_device(args.device)
+
+
+def input_failed(path: Path, exc: Exception) -> None:
+    """Report one input of many that could not be processed (the command goes on with the others): one
+    ``freespace: error:`` line naming the file."""
+    from freespace.cli import error
+
+    message = str(exc)
+    error(message if str(path) in message else f"{path}: {message}")
+
+
+def write_outputs(targets: Iterable[Path], blobs: Iterable[bytes]) -> None:
+    """Write each encoded output to its file, each under a temporary name and then renamed."""
+    from freespace.core.atomic import atomic_write
+
+    for target, blob in zip(targets, blobs, strict=True):
+        with atomic_write(target) as tmp:
+            tmp.write_bytes(blob)
