@@ -275,6 +275,30 @@ def load_checkpoint(
 # --------------------------------------------------------------------------------------------------- tensor dicts
 
 
+def load_task_checkpoint(
+    path: PathLike, task: str, *, device: str | torch.device = "cpu"
+) -> tuple[nn.Module, dict[str, Any], Path]:
+    """:func:`load_checkpoint` of a run folder, its ``model.json`` or ``model.safetensors``, for a model of ``task``.
+
+    Returns:
+        (model, its JSON card, the card's path: what errors about the checkpoint name).
+
+    Raises:
+        FreespaceInputError: the path is missing, the checkpoint is malformed, or its model is for another task.
+    """
+    p = Path(path)
+    if not p.exists():
+        raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
+    model, info = load_checkpoint(p, device=device)
+    json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
+    if info.get("task") != task:
+        raise FreespaceInputError(
+            f"expected a {task} checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",
+            json_path,
+        )
+    return model, info, json_path
+
+
 def save_tensors(path: PathLike, tensors: Mapping[str, torch.Tensor], meta: dict[str, Any]) -> Path:
     """Save a flat dict of tensors as ``path`` (``.safetensors``) with ``meta`` in the JSON beside it.
 

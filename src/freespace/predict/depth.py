@@ -203,18 +203,9 @@ def load_depth_model(
         FreespaceInputError: naming the file: missing or malformed checkpoint, or not a depth model.
     """
     import freespace.models.depthnet  # noqa: F401  (registers "depthnet" for the loader)
-    from freespace.models.checkpoint import load_checkpoint
+    from freespace.models.checkpoint import load_task_checkpoint
 
-    p = Path(path)
-    if not p.exists():
-        raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
-    model, info = load_checkpoint(p, device=device)
-    json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
-    if info.get("task") != "depth":
-        raise FreespaceInputError(
-            f"expected a depth checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",
-            json_path,
-        )
+    model, info, json_path = load_task_checkpoint(path, "depth", device=device)
     size = (info.get("metadata") or {}).get("input_size")
     try:
         return DepthPredictor(model, None if size is None else tuple(size), info, json_path, bool(flip_average))

@@ -208,18 +208,9 @@ def load_segmenter(
         FreespaceInputError: naming the file: missing or malformed checkpoint, not a segmentation model, a
             scheme that does not describe its classes.
     """
-    from freespace.models.checkpoint import load_checkpoint
+    from freespace.models.checkpoint import load_task_checkpoint
 
-    p = Path(path)
-    if not p.exists():
-        raise FreespaceInputError("checkpoint not found (a run folder, or its model.json / model.safetensors)", p)
-    model, info = load_checkpoint(p, device=device)
-    json_path = p / "model.json" if p.is_dir() else p.with_suffix(".json")
-    if info.get("task") != "segmentation":
-        raise FreespaceInputError(
-            f"expected a segmentation checkpoint, got a {info.get('architecture')!r} for task {info.get('task')!r}",
-            json_path,
-        )
+    model, info, json_path = load_task_checkpoint(path, "segmentation", device=device)
     meta = info.get("metadata") or {}
     classes = tuple(info.get("classes") or ())
     if isinstance(meta.get("scheme"), Mapping):

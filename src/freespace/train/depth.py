@@ -788,7 +788,8 @@ def train_depth(
             run.metrics["val_iteration"] = it
         if run.due_save(it):
             run.save(it, model, optimizer, run_meta)
-    run.finish(it, model, optimizer, run_meta)
+    if run.due_initial_save(it):
+        run.save(it, model, optimizer, run_meta)
     model.eval()
     return DepthTrainResult(model, it, max_iter, run.history, run.metrics)
 

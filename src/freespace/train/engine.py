@@ -16,7 +16,7 @@ An iteration-based loop (segmentation, depth) reads::
         run.step(it + 1, loss_value, lr)                  # history and the progress line every log_every
         if run.due_eval(it + 1, val is not None): run.metrics["val"] = ...
         if run.due_save(it + 1): run.save(it + 1, model, optimizer, run_meta, scaler)
-    run.finish(model, optimizer, run_meta, scaler)        # stop_after 0 on a fresh run: the initial weights
+    if run.due_initial_save(it): run.save(it, model, optimizer, run_meta, scaler)   # stop_after 0, fresh run
 
 The epoch-based collision loop (:mod:`freespace.train.classifier`) keeps its own record (per-epoch test scores,
 the weight average) and shares :func:`save_run_state` / :func:`load_optimizer_tensors`, the schedules and
@@ -391,17 +391,10 @@ class IterationRun:
         state["loss_acc"] = self.loss_acc
         save_run_state(self.run_dir, model, optimizer, metadata={**meta, "metrics": self.metrics}, state=state)
 
-    def finish(
-        self,
-        iteration: int,
-        model: nn.Module,
-        optimizer: torch.optim.Optimizer,
-        run_meta: Mapping[str, Any],
-        scaler: torch.amp.GradScaler | None = None,
-    ) -> None:
-        """After the loop: a fresh run stopped before its first step (``stop_after`` 0) saves its initial weights."""
-        if iteration == self.start and self.is_main and not (self.run_dir / "model.json").is_file():
-            self.save(iteration, model, optimizer, run_meta, scaler)
+    def due_initial_save(self, iteration: int) -> bool:
+        """After the loop: a fresh run stopped before its first step (``stop_after`` 0) still saves its initial
+        weights."""
+        return iteration == self.start and self.is_main and not (self.run_dir / "model.json").is_file()
 
 
 __all__ = [

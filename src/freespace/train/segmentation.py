@@ -1087,7 +1087,8 @@ def train_segmentation(
                 run.metrics["val_iteration"] = it
             if run.due_save(it):
                 run.save(it, model, optimizer, run_meta, scaler)
-        run.finish(it, model, optimizer, run_meta, scaler)
+        if run.due_initial_save(it):
+            run.save(it, model, optimizer, run_meta, scaler)
         if env.distributed:
             dist.barrier()  # every rank leaves once rank 0 has written
         model.eval()
