@@ -1015,6 +1015,8 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
 
     Raises:
         FreespaceInputError: bad arguments, or no scene of the class in ``config.max_tries`` draws.
+
+    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")

@@ -107,6 +107,8 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
         ``fence_yaw_rad``, ``fence_back_m`` (fence thickness), ``floor_y_m``, ``head`` (1.0 or 0.0),
         ``head_protrusion_m`` (signed: > 0 in front of the face, < 0 behind it), ``head_min_z_m`` (smallest
         depth of the cow), ``head_x_m`` and ``head_y_m`` (skull centre, sensor frame).
+
+    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")

@@ -182,7 +182,10 @@ def road_frame(seed: int, config: RoadConfig = RoadConfig()) -> RoadFrame:  # no
 
 
 def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFrame:  # noqa: B008
-    """Render a drawn scene into a :class:`RoadFrame` (see :func:`road_frame`)."""
+    """Render a drawn scene into a :class:`RoadFrame` (see :func:`road_frame`).
+
+    Long on purpose: one pass over the frame whose steps share their per-pixel arrays.
+    """
     cam = scene.camera
     H, W = cam.height, cam.width
     dirs = pixel_directions(scene)

@@ -582,7 +582,10 @@ def ground_labels(scene: RoadScene, s: np.ndarray, d: np.ndarray, *, stop_at_lea
 def _ground_albedo(
     scene: RoadScene, s: np.ndarray, d: np.ndarray, fp: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (N, 3), gloss (N,) 0..1 and asphalt-ness (N,) of ground points; fp: footprint, metres."""
+    """Albedo (N, 3), gloss (N,) 0..1 and asphalt-ness (N,) of ground points; fp: footprint, metres.
+
+    Long on purpose: one material model whose terms share their per-point arrays.
+    """
     road = scene.road
     look = scene.look
     seed = look.seed
@@ -922,7 +925,10 @@ def _rect(u: np.ndarray, v: np.ndarray, u0: float, u1: float, v0: float, v1: flo
 def part_albedo(
     scene: RoadScene, part: Part, p: np.ndarray, face: np.ndarray, night: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (N, 3), emission (N, 3) and glass-ness (N,) 0..1 at local hit points p (N, 3) of a part."""
+    """Albedo (N, 3), emission (N, 3) and glass-ness (N,) 0..1 at local hit points p (N, 3) of a part.
+
+    Long on purpose: one material model whose terms share their per-point arrays.
+    """
     n = p.shape[0]
     base = np.asarray(part.color, dtype=F32)
     alb = np.broadcast_to(base, (n, 3)).copy()
@@ -1085,6 +1091,8 @@ def shade(
         hits: from :func:`cast`.
         dirs: (H, W, 3) ray directions (:func:`pixel_directions`).
         coords: :func:`ground_coords` of the ground depth, when already computed.
+
+    Long on purpose: one pass over the frame whose steps share their per-pixel arrays.
     """
     cam = scene.camera
     look = scene.look

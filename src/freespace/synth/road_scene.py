@@ -594,6 +594,10 @@ def sample_conditions(rng: np.random.Generator, config: RoadConfig) -> tuple[str
 
 
 def _look(rng: np.random.Generator, config: RoadConfig, scene: str, conditions: tuple[str, ...]) -> Look:
+    """The frame's look: time of day, sun, sky, weather and colours, drawn for its conditions.
+
+    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
+    """
     night = "night" in conditions
     glare = "glare" in conditions
     rain = "rain" in conditions
@@ -709,7 +713,10 @@ class _Layout:
 def _layout(
     rng: np.random.Generator, config: RoadConfig, scene: str, unmarked: bool, s_end: float, gaps: tuple
 ) -> _Layout:
-    """Lanes, shoulders, kerbs, sidewalks and markings, outwards from the reference line."""
+    """Lanes, shoulders, kerbs, sidewalks and markings, outwards from the reference line.
+
+    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
+    """
     lane_w = _u(rng, config.lane_width_m)
     lo_e, hi_e = config.lanes_ego_side
     lo_o, hi_o = config.lanes_other_side
@@ -934,6 +941,8 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
 
     Raises:
         FreespaceInputError: a seed that is not an integer >= 0, or a config that is not a RoadConfig.
+
+    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
