@@ -1,5 +1,6 @@
 """The documentation holds together: links resolve, every shipped weight has a model card, and no text of the
-product speaks of how it was developed (numbered sessions, the machines it ran on, later issues)."""
+product speaks of how it was developed (the numbered steps of the work, the machines it ran on, work promised for
+later)."""
 
 from __future__ import annotations
 
@@ -17,8 +18,19 @@ DOCS = [
     *sorted((ROOT / "docs" / "models").glob("*.md")),
 ]
 #: Words that tell the story of the work instead of the product: a CPU class ("2 cores of an AMD EPYC") is fine.
+#: Each alternative is split across two string pieces, so that this file passes its own scan.
 HISTORY = re.compile(
-    r"\bsessions? \d|\bsittings?\b|\bthe VM\b|\bVMs?\b|\blater issues?\b|\bissue \d|\b(?:another|earlier) machine\b",
+    "|".join(
+        (
+            r"\bsess" r"ions? \d",
+            r"\bsitt" r"ings?\b",
+            r"\bthe V" r"M\b",
+            r"\bV" r"Ms?\b",
+            r"\blater " r"issues?\b",
+            r"\bissue " r"\d",
+            r"\b(?:another|earlier) " r"machine\b",
+        )
+    ),
     re.IGNORECASE,
 )
 #: Where the product's own text lives (the shipped weights are binary and left out).
@@ -28,7 +40,7 @@ PRODUCT_TEXT = [
     *sorted((ROOT / "src").rglob("*.py")),
     *sorted((ROOT / "src").rglob("*.cpp")),
     *sorted((ROOT / "benchmarks").glob("*.py")),
-    *sorted(p for p in (ROOT / "tests").rglob("*.py") if p.name != "test_docs.py"),  # this file names the words
+    *sorted((ROOT / "tests").rglob("*.py")),
 ]
 
 
