@@ -19,6 +19,7 @@ from PIL import Image
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.io.cloud import read_file_bytes
 
 PathLike = str | os.PathLike[str]
 
@@ -62,16 +63,7 @@ def open_image(path: Path) -> Any:
     The file is read whole, a PNG's chunks are checked, and an image over :data:`MAX_SIDE` a side or
     :data:`MAX_PIXELS` in all is refused before any pixel is decoded.
     """
-    if not path.exists():
-        raise FreespaceInputError("no such file", path)
-    if not path.is_file():
-        raise FreespaceInputError("is not a regular file", path)
-    try:
-        data = path.read_bytes()
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", path) from exc
-    if not data:
-        raise FreespaceInputError("file is empty", path)
+    path, data = read_file_bytes(path)  # missing, a folder, not a regular file, unreadable, empty: refused
     if data.startswith(_PNG_MAGIC):
         _check_png_chunks(data, path)
     try:

@@ -85,7 +85,6 @@ from freespace.models.registry import build_config, config_to_dict
 from freespace.train._common import _is_local_path, _param_groups, _seed
 from freespace.train.engine import (
     IterationRun,
-    check_stop_after,
     cosine_lr,
     poly_lr,
     prepare_cuda,
@@ -728,7 +727,6 @@ def train_depth(
     if len(frames) == 0:
         raise FreespaceInputError("the training data holds no frame")
     val_data = None if val is None else (val if isinstance(val, DepthDataset) else load_depth_dataset(val, "val"))
-    check_stop_after(stop_after)
     dev = resolve_device(device)
     max_iter = config.iterations
     run = IterationRun(

@@ -26,6 +26,7 @@ the weight average) and shares :func:`save_run_state` / :func:`load_optimizer_te
 from __future__ import annotations
 
 import contextlib
+import math
 import os
 import time
 from collections.abc import Callable, Iterator, Mapping
@@ -163,8 +164,6 @@ def poly_lr(base_lr: float, iteration: int, max_iter: int, power: float = 0.9) -
 
 def cosine_lr(base_lr: float, iteration: int, max_iter: int) -> float:
     """``base_lr * (1 + cos(pi * iteration / max_iter)) / 2`` (0 from max_iter on), iteration 0-based."""
-    import math
-
     if max_iter < 1 or iteration < 0:
         raise FreespaceInputError(f"cosine_lr needs iteration >= 0 and max_iter >= 1, got {iteration} and {max_iter}")
     return base_lr * 0.5 * (1.0 + math.cos(math.pi * min(iteration, max_iter) / max_iter))
@@ -331,7 +330,8 @@ class IterationRun:
         self, model: nn.Module, optimizer: torch.optim.Optimizer, scaler: torch.amp.GradScaler | None = None
     ) -> int:
         """Load a resumed run's weights, optimizer (and gradient scaler) state, history and metrics into place;
-        returns the iteration to start at (0 for a fresh run)."""
+        returns the iteration to start at (0 for a fresh run). The progress lines' clock starts here."""
+        self._t0 = time.perf_counter()
         if not self.resume:
             return self.start
         saved, saved_meta, tensors, meta = load_resume_state(self.run_dir, self.state_path, self.config, self.resumable)
