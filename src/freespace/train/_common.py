@@ -6,11 +6,18 @@ The loops' shared machinery (devices, processes, run folders, checkpoints, sched
 
 from __future__ import annotations
 
+from collections.abc import Callable, Iterable
 from os import PathLike
-from typing import Any
+from typing import Any, TypeVar
 
 import numpy as np
+import torch
 from torch import nn
+
+from freespace.core import validate
+from freespace.core.errors import FreespaceInputError
+
+_Model = TypeVar("_Model", bound=nn.Module)
 
 
 def _seed(*words: int) -> int:
@@ -27,3 +34,47 @@ def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]
     decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
     rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
     return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
+def _seeded_model(build: Callable[[], _Model], *words: int) -> _Model:
+    """``build()`` with torch's generator seeded from the stream ``words`` (seed, stream), in a forked generator:
+    the caller's random state is left alone."""
+    with torch.random.fork_rng(devices=[]):
+        torch.manual_seed(_seed(*words))
+        return build()
+
+
+def _load_backbone_file(model: nn.Module, path: str) -> None:
+    """The backbone weights of a local ``.safetensors`` file into ``model`` (keys it lacks stay as they are).
+
+    Raises:
+        FreespaceInputError: a URL, or a file that is missing, malformed or does not fit.
+    """
+    if not _is_local_path(path):
+        raise FreespaceInputError("backbone_weights must be a local .safetensors file", path)
+    model.load_backbone_weights(path, strict=False)
+
+
+def _config_differences(saved: Any, want: Any, names: Iterable[str]) -> list[str]:
+    """``"name saved (config: wanted)"`` for each of the model-config fields ``names`` the two configs differ in."""
+    return [
+        f"{name} {getattr(saved, name)!r} (config: {getattr(want, name)!r})"
+        for name in names
+        if getattr(saved, name) != getattr(want, name)
+    ]
+
+
+def _check_run_settings(owner: str, config: Any) -> None:
+    """The settings of an iteration-based training config: ``backbone_weights`` a file path or None, ``seed`` >= 0,
+    ``checkpoint_every`` and ``log_every`` >= 1, ``eval_every`` >= 0 (0: only at the end).
+
+    Raises:
+        FreespaceInputError: naming ``owner`` and the field.
+    """
+    weights = config.backbone_weights
+    if weights is not None and (not isinstance(weights, str) or not weights):
+        raise FreespaceInputError(f"{owner}.backbone_weights must be a file path or null, got {weights!r}")
+    validate.integer(owner, "seed", config.seed, 0)
+    validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1)
+    validate.integer(owner, "log_every", config.log_every, 1)
+    validate.integer(owner, "eval_every", config.eval_every, 0)

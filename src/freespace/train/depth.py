@@ -82,7 +82,16 @@ from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.images import resize_image
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
-from freespace.train._common import _is_local_path, _param_groups, _seed
+from freespace.train._common import (
+    _check_run_settings,
+    _config_differences,
+    _is_local_path,
+    _load_backbone_file,
+    _param_groups,
+    _seed,
+    _seeded_model,
+)
+from freespace.train.augment import crop_offsets, jitter_color, pad_to
 from freespace.train.engine import (
     IterationRun,
     cosine_lr,
@@ -102,8 +111,6 @@ SCHEDULES: tuple[str, ...] = ("cosine", "poly")
 RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "checkpoint_every", "log_every", "eval_every")
 #: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
 _INIT, _SHUFFLE, _AUGMENT, _PRIOR = 0, 1, 2, 3
-#: Luma weights of the saturation and contrast jitter (ITU-R BT.601).
-_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 _MODEL_FIELDS: tuple[str, ...] = tuple(f.name for f in dataclasses.fields(DepthNetConfig))
 #: Frames kept decoded (and resized) in memory by a run; 1000 frames of 320 x 180 are about 400 MB.
 FRAME_CACHE = 1000
@@ -195,16 +202,7 @@ class DepthTrainConfig:
             "l1_log_weight",
             validate.number(o, "l1_log_weight", self.l1_log_weight, 0.0, math.inf, lo_open=False, hi_open=True),
         )
-        if self.backbone_weights is not None and (
-            not isinstance(self.backbone_weights, str) or not self.backbone_weights
-        ):
-            raise FreespaceInputError(
-                f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
-            )
-        validate.integer(o, "seed", self.seed, 0)
-        validate.integer(o, "checkpoint_every", self.checkpoint_every, 1)
-        validate.integer(o, "log_every", self.log_every, 1)
-        validate.integer(o, "eval_every", self.eval_every, 0)
+        _check_run_settings(o, self)
         object.__setattr__(
             self,
             "prior_pitch_jitter_deg",
@@ -416,30 +414,15 @@ def augment_depth_sample(
     d, gp = depth, ground
     if crop_size is not None:
         ch, cw = int(crop_size[0]), int(crop_size[1])
-        h, w = d.shape
-        y0 = int(rng.integers(0, h - ch + 1)) if h > ch else 0
-        x0 = int(rng.integers(0, w - cw + 1)) if w > cw else 0
+        y0, x0 = crop_offsets(rng, d.shape, (ch, cw))
         x, d = x[y0 : y0 + ch, x0 : x0 + cw], d[y0 : y0 + ch, x0 : x0 + cw]
         if gp is not None:
             gp = gp[y0 : y0 + ch, x0 : x0 + cw]
         if d.shape != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
-            px = np.empty((ch, cw, 3), dtype=np.float32)
-            px[...] = np.asarray(fill, dtype=np.float32)
-            px[: x.shape[0], : x.shape[1]] = x
-            pd = np.zeros((ch, cw), dtype=np.float32)
-            pd[: d.shape[0], : d.shape[1]] = d
+            x, d = pad_to(x, (ch, cw), fill), pad_to(d, (ch, cw), 0.0)
             if gp is not None:
-                pg = np.zeros((ch, cw), dtype=np.float32)
-                pg[: gp.shape[0], : gp.shape[1]] = gp
-                gp = pg
-            x, d = px, pd
-    if color_jitter > 0:
-        b, c, sat = rng.uniform(1.0 - color_jitter, 1.0 + color_jitter, size=3)
-        x = x * np.float32(b)
-        grey = x @ _LUMA  # (h, w)
-        x = (x - grey.mean()) * np.float32(c) + grey.mean()
-        grey = (x @ _LUMA)[..., None]
-        x = np.clip(grey + (x - grey) * np.float32(sat), 0.0, 1.0)
+                gp = pad_to(gp, (ch, cw), 0.0)
+    x = jitter_color(x, rng, color_jitter)
     if hflip and rng.random() < 0.5:
         x, d = x[:, ::-1], d[:, ::-1]
         if gp is not None:
@@ -564,11 +547,7 @@ def _load_init(model: DepthNet, path: PathLike) -> str:
     arch = info.get("architecture")
     want = model.config
     if arch == "depthnet":
-        differ = [
-            f"{f.name} {getattr(saved.config, f.name)!r} (config: {getattr(want, f.name)!r})"
-            for f in dataclasses.fields(want)
-            if getattr(saved.config, f.name) != getattr(want, f.name)
-        ]
+        differ = _config_differences(saved.config, want, (f.name for f in dataclasses.fields(want)))
         if differ:
             raise FreespaceInputError(
                 "the checkpoint's DepthNet differs from the training config's model: " + ", ".join(differ), path
@@ -576,12 +555,7 @@ def _load_init(model: DepthNet, path: PathLike) -> str:
         model.load_state_dict(saved.state_dict())
         return "depthnet"
     if arch == "deeplabv3plus":
-        keys = _BACKBONE_FIELDS[want.backbone]
-        differ = [
-            f"{k} {getattr(saved.config, k)!r} (config: {getattr(want, k)!r})"
-            for k in keys
-            if getattr(saved.config, k) != getattr(want, k)
-        ]
+        differ = _config_differences(saved.config, want, _BACKBONE_FIELDS[want.backbone])
         if differ:
             raise FreespaceInputError(
                 "the segmentation checkpoint's backbone differs from the DepthNet's: " + ", ".join(differ), path
@@ -597,13 +571,9 @@ def build_model(config: DepthTrainConfig, *, init: PathLike | None = None) -> De
     Raises:
         FreespaceInputError: a checkpoint or weights file that is missing, malformed, or does not fit.
     """
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(_seed(config.seed, _INIT))
-        model = DepthNet(config.model)
+    model = _seeded_model(lambda: DepthNet(config.model), config.seed, _INIT)
     if config.backbone_weights is not None:
-        if not _is_local_path(config.backbone_weights):
-            raise FreespaceInputError("backbone_weights must be a local .safetensors file", config.backbone_weights)
-        model.load_backbone_weights(config.backbone_weights, strict=False)
+        _load_backbone_file(model, config.backbone_weights)
     if init is not None:
         _load_init(model, init)
     return model
@@ -719,8 +689,6 @@ def train_depth(
         FreespaceInputError: empty training data, nothing to resume, a run folder already in use, a resumed run
             of another config, a checkpoint that does not fit, an unreadable frame.
     """
-    from freespace.eval.depth import evaluate_depth_model
-
     if not isinstance(config, DepthTrainConfig):
         raise FreespaceInputError(f"config must be a DepthTrainConfig, got {type(config).__name__}")
     frames = _as_frames(train, "train")
@@ -738,58 +706,73 @@ def train_depth(
     model = build_model(config, init=None if resume else init).to(dev, memory_format=torch.channels_last)
     optimizer = torch.optim.AdamW(_param_groups(model, config.weight_decay), lr=config.lr)
     start = run.restore(model, optimizer)
-    end = run.end
     slots = DepthSlots(frames, config, model.config.mean, ground_prior=model.config.ground_prior)
-    mc = model.config
-    run_meta = _run_metadata(metadata, config, mc, len(frames), max_iter, run.init)
+    run_meta = _run_metadata(metadata, config, model.config, len(frames), max_iter, run.init)
 
     def evaluate() -> dict[str, Any]:
-        result = evaluate_depth_model(model, val_data, input_size=config.input_size, max_depth=mc.max_depth_m)
-        summary = {k: result.to_dict()[k] for k in ("frames", "metric", "median_scaled", "min_depth", "max_depth")}
-        model.train()
-        if log is not None:
-            m, s = result.metric.mean, result.median_scaled.mean
-            log(
-                f"val: AbsRel {m.abs_rel:.4f}, RMSE {m.rmse:.3f} m, d1 {m.a1:.3f} "
-                f"(median-scaled AbsRel {s.abs_rel:.4f})"
-            )
-        return summary
+        return _score_val(model, val_data, config, log)
 
     if log is not None:
         log(
-            f"training depthnet ({mc.backbone}) on {len(frames)} frames, iterations {start}..{end} of {max_iter}, "
-            f"batch {config.batch_size}, {dev}"
+            f"training depthnet ({model.config.backbone}) on {len(frames)} frames, iterations {start}..{run.end} "
+            f"of {max_iter}, batch {config.batch_size}, {dev}"
         )
     it = start
     model.train()
-    clip = (mc.min_depth_m, mc.max_depth_m)
-    while it < end:
+    while it < run.end:
         lr = learning_rate(config, it)
         set_lr(optimizer, lr)
-        images, depths, *grounds = slots.batch(it)  # (B, 3, h, w), (B, 1, h, w)[, (B, 1, h, w)]
-        images, depths = images.to(dev), depths.to(dev)
-        ground = grounds[0].to(dev) if grounds else None
-        out = model.logits(images, ground)  # (B, 1 or 2, h, w)
-        pred = model.decode(out, ground)  # (B, 1, h, w) metres
-        loss = silog_loss(pred, depths, si_lambda=config.si_lambda, l1_log_weight=config.l1_log_weight, clip=clip)
-        if ground is not None and config.gate_weight > 0:
-            loss = loss + config.gate_weight * gate_loss(
-                out[:, 1:2], ground, depths, tolerance=config.gate_tolerance, clip=clip
-            )
-        optimizer.zero_grad(set_to_none=True)
-        loss.backward()
-        optimizer.step()
+        loss = _depth_step(model, optimizer, slots.batch(it), config, dev)
         it += 1
-        run.step(it, float(loss.detach()), lr)
-        if run.due_eval(it, val_data is not None):
-            run.metrics["val"] = evaluate()
-            run.metrics["val_iteration"] = it
-        if run.due_save(it):
-            run.save(it, model, optimizer, run_meta)
+        run.after_step(it, loss, lr, model, optimizer, run_meta, evaluate=None if val_data is None else evaluate)
     if run.due_initial_save(it):
         run.save(it, model, optimizer, run_meta)
     model.eval()
     return DepthTrainResult(model, it, max_iter, run.history, run.metrics)
+
+
+def _depth_step(
+    model: DepthNet,
+    optimizer: torch.optim.Optimizer,
+    batch: Sequence[torch.Tensor],
+    config: DepthTrainConfig,
+    device: torch.device,
+) -> float:
+    """One AdamW step on a batch (images (B, 3, h, w), depths (B, 1, h, w) metres[, grounds (B, 1, h, w)
+    1 / metres], :meth:`DepthSlots.batch`): the SILog loss (and the gate's, with a ground prior and
+    ``gate_weight``), backward, the step; returns the loss."""
+    images, depths, *grounds = batch
+    images, depths = images.to(device), depths.to(device)
+    ground = grounds[0].to(device) if grounds else None
+    mc = model.config
+    clip = (mc.min_depth_m, mc.max_depth_m)
+    out = model.logits(images, ground)  # (B, 1 or 2, h, w)
+    pred = model.decode(out, ground)  # (B, 1, h, w) metres
+    loss = silog_loss(pred, depths, si_lambda=config.si_lambda, l1_log_weight=config.l1_log_weight, clip=clip)
+    if ground is not None and config.gate_weight > 0:
+        loss = loss + config.gate_weight * gate_loss(
+            out[:, 1:2], ground, depths, tolerance=config.gate_tolerance, clip=clip
+        )
+    optimizer.zero_grad(set_to_none=True)
+    loss.backward()
+    optimizer.step()
+    return float(loss.detach())
+
+
+def _score_val(
+    model: DepthNet, val: DepthDataset, config: DepthTrainConfig, log: Callable[[str], None] | None
+) -> dict[str, Any]:
+    """The validation scores (:func:`~freespace.eval.depth.evaluate_depth_model` at the training input size:
+    frames, metric and median-scaled means, the depth range), logged; the model is back in training mode after."""
+    from freespace.eval.depth import evaluate_depth_model
+
+    result = evaluate_depth_model(model, val, input_size=config.input_size, max_depth=model.config.max_depth_m)
+    summary = {k: result.to_dict()[k] for k in ("frames", "metric", "median_scaled", "min_depth", "max_depth")}
+    model.train()
+    if log is not None:
+        m, s = result.metric.mean, result.median_scaled.mean
+        log(f"val: AbsRel {m.abs_rel:.4f}, RMSE {m.rmse:.3f} m, d1 {m.a1:.3f} (median-scaled AbsRel {s.abs_rel:.4f})")
+    return summary
 
 
 __all__ = [

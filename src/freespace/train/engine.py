@@ -13,10 +13,11 @@ An iteration-based loop (segmentation, depth) reads::
     for it in range(start, run.end):
         set_lr(optimizer, poly_lr(config.lr, it, max_iter))
         ...                                               # forward, loss, backward, step
-        run.step(it + 1, loss_value, lr)                  # history and the progress line every log_every
-        if run.due_eval(it + 1, val is not None): run.metrics["val"] = ...
-        if run.due_save(it + 1): run.save(it + 1, model, optimizer, run_meta, scaler)
+        run.after_step(it + 1, loss_value, lr, model, optimizer, run_meta, evaluate=..., scaler=scaler)
     if run.due_initial_save(it): run.save(it, model, optimizer, run_meta, scaler)   # stop_after 0, fresh run
+
+``after_step`` is :meth:`IterationRun.step` (history and the progress line every log_every), the validation
+scores when :meth:`IterationRun.due_eval`, and :meth:`IterationRun.save` when :meth:`IterationRun.due_save`.
 
 The epoch-based collision loop (:mod:`freespace.train.classifier`) keeps its own record (per-epoch test scores,
 the weight average) and shares :func:`save_run_state` / :func:`load_optimizer_tensors`, the schedules and
@@ -395,6 +396,28 @@ class IterationRun:
         """After the loop: a fresh run stopped before its first step (``stop_after`` 0) still saves its initial
         weights."""
         return iteration == self.start and self.is_main and not (self.run_dir / "model.json").is_file()
+
+    def after_step(
+        self,
+        iteration: int,
+        loss: float,
+        lr: float,
+        model: nn.Module,
+        optimizer: torch.optim.Optimizer,
+        run_meta: Mapping[str, Any],
+        *,
+        evaluate: Callable[[], Any] | None = None,
+        scaler: torch.amp.GradScaler | None = None,
+    ) -> None:
+        """What follows step ``iteration`` (1-based: steps done): :meth:`step`; when :meth:`due_eval`, the
+        validation scores ``evaluate()`` in ``metrics["val"]`` (``evaluate`` None: no validation split); when
+        :meth:`due_save`, the checkpoint (:meth:`save`)."""
+        self.step(iteration, loss, lr)
+        if evaluate is not None and self.due_eval(iteration, True):
+            self.metrics["val"] = evaluate()
+            self.metrics["val_iteration"] = iteration
+        if self.due_save(iteration):
+            self.save(iteration, model, optimizer, run_meta, scaler)
 
 
 __all__ = [

@@ -88,7 +88,16 @@ from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.registry import build_config, config_to_dict
 from freespace.models.variants import variant_config
 from freespace.predict.segmentation import Segmenter
-from freespace.train._common import _is_local_path, _param_groups, _seed
+from freespace.train._common import (
+    _check_run_settings,
+    _config_differences,
+    _is_local_path,
+    _load_backbone_file,
+    _param_groups,
+    _seed,
+    _seeded_model,
+)
+from freespace.train.augment import crop_offsets, jitter_color, pad_to
 from freespace.train.engine import (
     AMP_MODES,
     DistEnv,
@@ -118,8 +127,6 @@ DEFAULT_WEIGHT_DECAY: Mapping[str, float] = {
 RESUMABLE_CHANGES: tuple[str, ...] = ("iterations", "epochs", "checkpoint_every", "log_every", "eval_every", "workers")
 #: Random streams: SeedSequence([seed, stream, ...]) keeps them independent.
 _INIT, _SHUFFLE, _AUGMENT, _DROPOUT, _SOURCE = 0, 1, 2, 3, 4
-#: Luma weights of the saturation and contrast jitter (ITU-R BT.601).
-_LUMA = np.array([0.299, 0.587, 0.114], dtype=np.float32)
 #: The fields of DeepLabV3PlusConfig a training config may set (the classes come from the scheme).
 _MODEL_FIELDS: tuple[str, ...] = tuple(
     f.name for f in dataclasses.fields(DeepLabV3PlusConfig) if f.name not in ("classes", "num_classes")
@@ -359,16 +366,7 @@ class SegTrainConfig:
         )
         if self.amp not in AMP_MODES:
             raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
-        if self.backbone_weights is not None and (
-            not isinstance(self.backbone_weights, str) or not self.backbone_weights
-        ):
-            raise FreespaceInputError(
-                f"{o}.backbone_weights must be a file path or null, got {self.backbone_weights!r}"
-            )
-        validate.integer(o, "seed", self.seed, 0)
-        validate.integer(o, "checkpoint_every", self.checkpoint_every, 1)
-        validate.integer(o, "log_every", self.log_every, 1)
-        validate.integer(o, "eval_every", self.eval_every, 0)
+        _check_run_settings(o, self)
         validate.integer(o, "workers", self.workers, 0)
 
     # --- derived values ---
@@ -483,46 +481,57 @@ def augment_sample(
         raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
     if labels.shape != image.shape[:2] or labels.dtype != np.uint8:
         raise FreespaceInputError(f"labels must be (H, W) uint8 of the image's size, got {labels.shape} {labels.dtype}")
+    img, lab = _random_scale(image, labels, rng, base_size, scale_range)
+    x = jitter_color(img.astype(np.float32) / 255.0, rng, color_jitter)  # (h, w, 3)
     ch, cw = int(crop_size[0]), int(crop_size[1])
+    y0, x0 = crop_offsets(rng, lab.shape, (ch, cw))
+    x = x[y0 : y0 + ch, x0 : x0 + cw]
+    lab = lab[y0 : y0 + ch, x0 : x0 + cw]
+    if x.shape[:2] != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
+        x, lab = pad_to(x, (ch, cw), fill), pad_to(lab, (ch, cw), ignore_index)
+    if hflip and rng.random() < 0.5:
+        x, lab = x[:, ::-1], lab[:, ::-1]
+    x, lab = _paint_car(x, lab, rng, hood_prob, dashboard_prob, hood_label)
+    x = _degrade(x, rng, blur_prob, jpeg_prob)
+    return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32), lab.astype(np.int64)
+
+
+def _random_scale(
+    image: np.ndarray,
+    labels: np.ndarray,
+    rng: np.random.Generator,
+    base_size: Sequence[int] | None,
+    scale_range: Sequence[float],
+) -> tuple[np.ndarray, np.ndarray]:
+    """The frame at ``s * base_size``, s ~ U(scale_range) (one draw; none when the range is one value): image
+    (H, W, 3) uint8 bilinear, labels (H, W) uint8 nearest."""
     bh, bw = image.shape[:2] if base_size is None else (int(base_size[0]), int(base_size[1]))
     lo, hi = float(scale_range[0]), float(scale_range[1])
     s = float(rng.uniform(lo, hi)) if hi > lo else lo
     size = (max(1, round(bh * s)), max(1, round(bw * s)))
-    img = resize_image(image, size)
-    lab = resize_labels(labels, size)
+    return resize_image(image, size), resize_labels(labels, size)
 
-    x = img.astype(np.float32) / 255.0  # (h, w, 3)
-    if color_jitter > 0:
-        b, c, sat = rng.uniform(1.0 - color_jitter, 1.0 + color_jitter, size=3)
-        x = x * np.float32(b)
-        grey = x @ _LUMA  # (h, w)
-        x = (x - grey.mean()) * np.float32(c) + grey.mean()
-        grey = (x @ _LUMA)[..., None]
-        x = np.clip(grey + (x - grey) * np.float32(sat), 0.0, 1.0)
 
-    h, w = size
-    y0 = int(rng.integers(0, h - ch + 1)) if h > ch else 0
-    x0 = int(rng.integers(0, w - cw + 1)) if w > cw else 0
-    x = x[y0 : y0 + ch, x0 : x0 + cw]
-    lab = lab[y0 : y0 + ch, x0 : x0 + cw]
-    if x.shape[:2] != (ch, cw):  # the frame is smaller than the crop: pad bottom / right
-        out_x = np.empty((ch, cw, 3), dtype=np.float32)
-        out_x[...] = np.asarray(fill, dtype=np.float32)
-        out_x[: x.shape[0], : x.shape[1]] = x
-        out_l = np.full((ch, cw), ignore_index, dtype=np.uint8)
-        out_l[: lab.shape[0], : lab.shape[1]] = lab
-        x, lab = out_x, out_l
-    if hflip and rng.random() < 0.5:
-        x, lab = x[:, ::-1], lab[:, ::-1]
+def _paint_car(
+    x: np.ndarray, lab: np.ndarray, rng: np.random.Generator, hood_prob: float, dashboard_prob: float, label: int
+) -> tuple[np.ndarray, np.ndarray]:
+    """The crop (h, w, 3) float32, (h, w) uint8 with, each with its probability, a hood and then a dashboard
+    painted over its bottom (:func:`paste_hood`, :func:`paste_dashboard`); nothing is drawn for a probability 0."""
     if hood_prob > 0 and rng.random() < hood_prob:
-        x, lab = paste_hood(x, lab, rng, hood_label)
+        x, lab = paste_hood(x, lab, rng, label)
     if dashboard_prob > 0 and rng.random() < dashboard_prob:
-        x, lab = paste_dashboard(x, lab, rng, hood_label)
+        x, lab = paste_dashboard(x, lab, rng, label)
+    return x, lab
+
+
+def _degrade(x: np.ndarray, rng: np.random.Generator, blur_prob: float, jpeg_prob: float) -> np.ndarray:
+    """The crop (h, w, 3) float32 in [0, 1], each with its probability Gaussian-blurred (radius U(0.3, 1.5)
+    pixels) and then JPEG-coded (quality U(30, 90)); nothing is drawn for a probability 0."""
     if blur_prob > 0 and rng.random() < blur_prob:
         x = _pil_round_trip(x, blur=float(rng.uniform(0.3, 1.5)))
     if jpeg_prob > 0 and rng.random() < jpeg_prob:
         x = _pil_round_trip(x, quality=int(rng.integers(30, 91)))
-    return np.ascontiguousarray(x.transpose(2, 0, 1), dtype=np.float32), lab.astype(np.int64)
+    return x
 
 
 #: Hood paints (linear RGB in [0, 1] before the frame's exposure): black, graphite, grey, navy, silver, white.
@@ -761,11 +770,7 @@ def _load_init(model: DeepLabV3Plus, path: PathLike) -> None:
             "fine-tuning needs the same classes in the same order (train with the checkpoint's scheme)",
             path,
         )
-    differ = [
-        f"{f.name} {getattr(got, f.name)!r} (config: {getattr(want, f.name)!r})"
-        for f in dataclasses.fields(want)
-        if f.name != "dropout" and getattr(got, f.name) != getattr(want, f.name)
-    ]
+    differ = _config_differences(got, want, (f.name for f in dataclasses.fields(want) if f.name != "dropout"))
     if differ:
         raise FreespaceInputError(
             "the checkpoint's architecture differs from the training config's model: " + ", ".join(differ), path
@@ -784,15 +789,11 @@ def build_model(config: SegTrainConfig, scheme: LabelScheme, *, init: PathLike |
     Raises:
         FreespaceInputError: a checkpoint or weights file that is missing, malformed, or does not fit.
     """
-    with torch.random.fork_rng(devices=[]):
-        torch.manual_seed(_seed(config.seed, _INIT))
-        model = DeepLabV3Plus(config.model_config(scheme))
+    model = _seeded_model(lambda: DeepLabV3Plus(config.model_config(scheme)), config.seed, _INIT)
     if config.backbone_weights == "imagenet":
         model.load_backbone_weights("imagenet")
     elif config.backbone_weights is not None:
-        if not _is_local_path(config.backbone_weights):
-            raise FreespaceInputError("backbone_weights must be a local .safetensors file", config.backbone_weights)
-        model.load_backbone_weights(config.backbone_weights, strict=False)
+        _load_backbone_file(model, config.backbone_weights)
     if init is not None:
         _load_init(model, init)
     return model
@@ -997,10 +998,83 @@ def train_segmentation(
     env = distributed_env()
     dev = resolve_device(device, env)
     log = log if env.is_main else None
+    sources, scheme = _check_data(train, val, config, env)
+    frames = sum(len(src.data) for src in sources)
+    max_iter = config.max_iterations(frames)
+    run = IterationRun(
+        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init,
+        log=log, is_main=env.is_main,
+    )  # fmt: skip
+
+    prepare_cuda(dev, config.deterministic)
+    with process_group(env, dev):
+        model, optimizer, scaler, amp_dtype = _start_model(config, scheme, None if resume else init, dev)
+        start = run.restore(model, optimizer, scaler)
+        model, net, use_road = _training_view(model, config, env, dev)
+        loader = _slot_loader(sources, config, model.config.mean, start, run.end, env, dev)
+        step = _SegStep(
+            net,
+            optimizer,
+            scaler,
+            _SegLoss(scheme, config, model.config.road_factored, dev),
+            config,
+            env,
+            dev,
+            amp_dtype,
+            use_road,
+            max_iter,
+        )
+        run_meta = _run_metadata(metadata, scheme, config, model.config, max_iter, env, run.init, sources)
+
+        def evaluate() -> dict[str, Any]:
+            return _score_val(model, scheme, config, val, log)
+
+        if log is not None:
+            log(_start_line(model.config, sources, start, run.end, max_iter, config, env, dev, amp_dtype))
+        it = start
+        for images, labels in loader:
+            mean_ce, lr = step(it, images, labels)
+            it += 1
+            run.after_step(
+                it, mean_ce, lr, model, optimizer, run_meta, evaluate=None if val is None else evaluate, scaler=scaler
+            )
+        if run.due_initial_save(it):
+            run.save(it, model, optimizer, run_meta, scaler)
+        if env.distributed:
+            dist.barrier()  # every rank leaves once rank 0 has written
+        model.eval()
+        return SegTrainResult(model, it, max_iter, run.history, run.metrics)
+
+
+def _start_model(
+    config: SegTrainConfig, scheme: LabelScheme, init: PathLike | None, device: torch.device
+) -> tuple[DeepLabV3Plus, torch.optim.SGD, torch.amp.GradScaler, torch.dtype | None]:
+    """(the network on ``device`` (:func:`build_model`), its SGD with the decay groups, the gradient scaler (on
+    with float16 only), the autocast dtype (None: float32)) of a run before it is restored."""
+    # On the device before the optimizer exists: a loaded optimizer state follows its parameters' device.
+    # weights channels-last like the activations (DeepLabV3Plus.forward): a third off a CPU step
+    model = build_model(config, scheme, init=init).to(device, memory_format=torch.channels_last)
+    optimizer = torch.optim.SGD(
+        _param_groups(model, config.resolved_weight_decay), lr=config.lr, momentum=config.momentum
+    )
+    amp_dtype = resolve_amp(config.amp, device)
+    scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
+    return model, optimizer, scaler, amp_dtype
+
+
+def _check_data(
+    train: RoadDataset | Sequence[TrainSource], val: RoadDataset | None, config: SegTrainConfig, env: DistEnv
+) -> tuple[tuple[TrainSource, ...], LabelScheme]:
+    """The training sources and their label scheme, checked against the config, the validation split and the
+    number of processes.
+
+    Raises:
+        FreespaceInputError: an empty split, a scheme other than the config's, a validation split of other
+            classes, a batch that does not split over the processes.
+    """
     if isinstance(train, RoadDataset) and len(train) == 0:
         raise FreespaceInputError("the training split is empty")
     sources = _as_sources(train)
-    frames = sum(len(src.data) for src in sources)
     scheme = sources[0].data.scheme
     expected = get_scheme(config.scheme)
     if expected != scheme:
@@ -1013,83 +1087,123 @@ def train_segmentation(
         raise FreespaceInputError(
             f"batch_size {config.batch_size} does not split over {env.world_size} processes; use a multiple"
         )
-    max_iter = config.max_iterations(frames)
-    run = IterationRun(
-        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init,
-        log=log, is_main=env.is_main,
-    )  # fmt: skip
+    return sources, scheme
 
-    prepare_cuda(dev, config.deterministic)
-    with process_group(env, dev):
-        # On the device before the optimizer exists: a loaded optimizer state follows its parameters' device.
-        # weights channels-last like the activations (DeepLabV3Plus.forward): a third off a CPU step
-        model = build_model(config, scheme, init=None if resume else init).to(dev, memory_format=torch.channels_last)
-        optimizer = torch.optim.SGD(
-            _param_groups(model, config.resolved_weight_decay), lr=config.lr, momentum=config.momentum
-        )
-        amp_dtype = resolve_amp(config.amp, dev)
-        scaler = torch.amp.GradScaler("cuda", enabled=amp_dtype == torch.float16)
-        start = run.restore(model, optimizer, scaler)
-        if env.distributed and dev.type == "cuda" and config.sync_bn and not config.freeze_bn:
-            model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
-        use_road = config.road_weight > 0 or (model.config.road_factored and config.road_drivable_prior > 0)
-        if config.road_weight > 0 and model.road is None:
-            raise FreespaceInputError("road_weight > 0 needs a model with road_head = true")
-        net: nn.Module = _WithRoad(model) if use_road else model
-        if env.distributed:
-            net = nn.parallel.DistributedDataParallel(net, device_ids=[dev.index] if dev.type == "cuda" else None)
 
-        end = run.end
-        per_rank = config.batch_size // env.world_size
-        slots = RankSlots(start, end, config.batch_size, env.rank * per_rank, per_rank)
-        loader = torch.utils.data.DataLoader(
-            SlotData(sources, config, model.config.mean),
-            batch_size=per_rank,
-            sampler=slots,
-            num_workers=config.workers,
-            pin_memory=dev.type == "cuda",
-        )
-        loss_fn = _SegLoss(scheme, config, model.config.road_factored, dev)
-        run_meta = _run_metadata(metadata, scheme, config, model.config, max_iter, env, run.init, sources)
+def _training_view(
+    model: DeepLabV3Plus, config: SegTrainConfig, env: DistEnv, device: torch.device
+) -> tuple[DeepLabV3Plus, nn.Module, bool]:
+    """(the model, with SyncBatchNorm under DDP on CUDA; the module the loop calls: the model, or its view giving
+    the road logit too, wrapped in DistributedDataParallel when there are several processes; whether it gives
+    the road logit).
 
-        if log is not None:
-            where = f"{env.world_size} processes" if env.distributed else "1 process"
-            log(
-                f"training {model.config.backbone} on {frames} frames"
-                + ("" if len(sources) == 1 else " (" + ", ".join(f"{x.name} {len(x.data)}" for x in sources) + ")")
-                + f", iterations {start}..{end} of {max_iter}, "
-                f"batch {config.batch_size} ({where}, {dev}), amp {amp_dtype or 'off'}"
-            )
-        it = start
-        for images, labels in loader:
-            torch.manual_seed(_seed(config.seed, _DROPOUT, it, env.rank))
-            lr = poly_lr(config.lr, it, max_iter, config.poly_power)
-            set_lr(optimizer, lr)
-            images = images.to(dev, non_blocking=True)  # (b, 3, h, w)
-            labels = labels.to(dev, non_blocking=True)  # (b, h, w)
-            _train_mode(net, config.freeze_bn)
-            autocast = nullcontext() if amp_dtype is None else torch.autocast(dev.type, dtype=amp_dtype)
-            with autocast:
-                out = net(images)
-            logits, road = out if use_road else (out, None)  # (b, C, h, w), (b, 1, h, w)
-            loss, mean_ce = loss_fn(logits, road, labels, env)
-            optimizer.zero_grad(set_to_none=True)
-            scaler.scale(loss).backward()
-            scaler.step(optimizer)
-            scaler.update()
-            it += 1
-            run.step(it, mean_ce, lr)
-            if run.due_eval(it, val is not None):
-                result = evaluate_segmentation(Segmenter(model, scheme, config.base_size), val)
-                if log is not None:
-                    log(f"val: {result.to_text()}")
-                run.metrics["val"] = {k: v for k, v in result.to_dict().items() if k not in ("confusion", "overlays")}
-                run.metrics["val_iteration"] = it
-            if run.due_save(it):
-                run.save(it, model, optimizer, run_meta, scaler)
-        if run.due_initial_save(it):
-            run.save(it, model, optimizer, run_meta, scaler)
-        if env.distributed:
-            dist.barrier()  # every rank leaves once rank 0 has written
-        model.eval()
-        return SegTrainResult(model, it, max_iter, run.history, run.metrics)
+    Raises:
+        FreespaceInputError: ``road_weight`` > 0 for a model without a road head.
+    """
+    if env.distributed and device.type == "cuda" and config.sync_bn and not config.freeze_bn:
+        model = nn.SyncBatchNorm.convert_sync_batchnorm(model)
+    use_road = config.road_weight > 0 or (model.config.road_factored and config.road_drivable_prior > 0)
+    if config.road_weight > 0 and model.road is None:
+        raise FreespaceInputError("road_weight > 0 needs a model with road_head = true")
+    net: nn.Module = _WithRoad(model) if use_road else model
+    if env.distributed:
+        net = nn.parallel.DistributedDataParallel(net, device_ids=[device.index] if device.type == "cuda" else None)
+    return model, net, use_road
+
+
+def _slot_loader(
+    sources: Sequence[TrainSource],
+    config: SegTrainConfig,
+    fill: Sequence[float],
+    start: int,
+    end: int,
+    env: DistEnv,
+    device: torch.device,
+) -> torch.utils.data.DataLoader:
+    """The batches of this process for iterations ``start .. end - 1``: its share of each global batch's slots
+    (:class:`RankSlots`), augmented by ``config.workers`` workers (:class:`SlotData`, padding ``fill``)."""
+    per_rank = config.batch_size // env.world_size
+    slots = RankSlots(start, end, config.batch_size, env.rank * per_rank, per_rank)
+    return torch.utils.data.DataLoader(
+        SlotData(sources, config, fill),
+        batch_size=per_rank,
+        sampler=slots,
+        num_workers=config.workers,
+        pin_memory=device.type == "cuda",
+    )
+
+
+@dataclass
+class _SegStep:
+    """One training iteration: dropout seeded by (seed, iteration, rank), the poly learning rate, the forward pass
+    (under autocast with mixed precision), the loss (:class:`_SegLoss`), backward and the SGD step (through the
+    gradient scaler)."""
+
+    net: nn.Module
+    optimizer: torch.optim.Optimizer
+    scaler: torch.amp.GradScaler
+    loss_fn: _SegLoss
+    config: SegTrainConfig
+    env: DistEnv
+    device: torch.device
+    amp_dtype: torch.dtype | None
+    use_road: bool
+    max_iter: int
+
+    def __call__(self, it: int, images: torch.Tensor, labels: torch.Tensor) -> tuple[float, float]:
+        """Train on the batch of iteration ``it`` (0-based): images (b, 3, h, w), labels (b, h, w); returns (the
+        batch's mean cross-entropy over every process's labelled pixels, the learning rate)."""
+        config, dev = self.config, self.device
+        torch.manual_seed(_seed(config.seed, _DROPOUT, it, self.env.rank))
+        lr = poly_lr(config.lr, it, self.max_iter, config.poly_power)
+        set_lr(self.optimizer, lr)
+        images = images.to(dev, non_blocking=True)  # (b, 3, h, w)
+        labels = labels.to(dev, non_blocking=True)  # (b, h, w)
+        _train_mode(self.net, config.freeze_bn)
+        autocast = nullcontext() if self.amp_dtype is None else torch.autocast(dev.type, dtype=self.amp_dtype)
+        with autocast:
+            out = self.net(images)
+        logits, road = out if self.use_road else (out, None)  # (b, C, h, w), (b, 1, h, w)
+        loss, mean_ce = self.loss_fn(logits, road, labels, self.env)
+        self.optimizer.zero_grad(set_to_none=True)
+        self.scaler.scale(loss).backward()
+        self.scaler.step(self.optimizer)
+        self.scaler.update()
+        return mean_ce, lr
+
+
+def _score_val(
+    model: DeepLabV3Plus,
+    scheme: LabelScheme,
+    config: SegTrainConfig,
+    val: RoadDataset,
+    log: Callable[[str], None] | None,
+) -> dict[str, Any]:
+    """The validation split's scores (:func:`evaluate_segmentation` at the training input size, without the
+    confusion matrix and overlays), logged."""
+    result = evaluate_segmentation(Segmenter(model, scheme, config.base_size), val)
+    if log is not None:
+        log(f"val: {result.to_text()}")
+    return {k: v for k, v in result.to_dict().items() if k not in ("confusion", "overlays")}
+
+
+def _start_line(
+    model: DeepLabV3PlusConfig,
+    sources: Sequence[TrainSource],
+    start: int,
+    end: int,
+    max_iter: int,
+    config: SegTrainConfig,
+    env: DistEnv,
+    device: torch.device,
+    amp_dtype: torch.dtype | None,
+) -> str:
+    """The run's first progress line: backbone, frames by source, iterations, batch, processes, device, amp."""
+    frames = sum(len(src.data) for src in sources)
+    where = f"{env.world_size} processes" if env.distributed else "1 process"
+    return (
+        f"training {model.backbone} on {frames} frames"
+        + ("" if len(sources) == 1 else " (" + ", ".join(f"{x.name} {len(x.data)}" for x in sources) + ")")
+        + f", iterations {start}..{end} of {max_iter}, "
+        f"batch {config.batch_size} ({where}, {device}), amp {amp_dtype or 'off'}"
+    )
