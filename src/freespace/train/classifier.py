@@ -151,6 +151,23 @@ class History:
     def to_dict(self) -> dict[str, list]:
         return asdict(self)
 
+    def append(
+        self,
+        epoch: int,
+        train_loss: float,
+        train_accuracy: float,
+        test_loss: float,
+        test_accuracy: float,
+        seconds: float,
+    ) -> None:
+        """One epoch's figures (``epoch`` 1-based, seconds of wall time)."""
+        self.epoch.append(epoch)
+        self.train_loss.append(train_loss)
+        self.train_accuracy.append(train_accuracy)
+        self.test_loss.append(test_loss)
+        self.test_accuracy.append(test_accuracy)
+        self.seconds.append(seconds)
+
     @classmethod
     def from_dict(cls, data: dict[str, list]) -> History:
         return cls(**{k: list(v) for k, v in data.items() if k in cls.__dataclass_fields__})
@@ -326,7 +343,6 @@ def train_classifier(
     from Python took 56-60 s against the command's 33-38 s on 2 cores of an AMD EPYC (30 s with it).
     """
     from freespace.core.memory import retain_unless_disabled
-    from freespace.models.checkpoint import load_tensors
 
     run_dir = Path(run_dir)
     x_train, y_train = train
@@ -339,34 +355,10 @@ def train_classifier(
     optimizer = torch.optim.Adam(
         model.parameters(), lr=config.lr, weight_decay=config.weight_decay, fused=True if config.fused_adam else None
     )
-    history = History()
-    start = 0
+    history, start, average = History(), 0, None
     if resume:
-        state_path = run_dir / STATE_FILE
-        if not state_path.is_file():
-            raise FreespaceInputError("no optimizer state to resume from", state_path)
-        from freespace.models.checkpoint import load_checkpoint
-
-        saved, info = load_checkpoint(run_dir)
-        model.load_state_dict(saved.state_dict())
-        tensors, meta = load_tensors(state_path)
-        trained = {k[len(_TRAINED) :]: v for k, v in tensors.items() if k.startswith(_TRAINED)}
-        tensors = {k: v for k, v in tensors.items() if not k.startswith(_TRAINED)}
-        load_optimizer_tensors(optimizer, tensors, meta)
-        saved_cfg = dict(meta.get("train_config") or {})
-        # only the number of epochs may grow (fields added since the run started take their defaults)
-        if {**asdict(TrainConfig()), **saved_cfg, "epochs": config.epochs} != asdict(config):
-            raise FreespaceInputError(
-                "resume needs the same training config as the run it continues (only --epochs may change)", state_path
-            )
-        history = History.from_dict(info["metadata"]["history"])
-        start = int(meta["epoch"])
-        if config.ema > 0:  # the checkpoint holds the average; the trained weights are in the optimizer state
-            average = WeightAverage(model, config.ema, steps=int(meta.get("ema_steps", 0)))
-            if sorted(trained) != sorted(average.names):
-                raise FreespaceInputError("the optimizer state lacks the trained weights of an ema run", state_path)
-            _copy_into(model, trained)
-    if config.ema > 0 and not resume:
+        history, start, average = _resume(model, optimizer, config, run_dir)
+    elif config.ema > 0:
         average = WeightAverage(model, config.ema)
     if side is None and start < config.epochs:
         t0 = time.perf_counter()
@@ -376,63 +368,150 @@ def train_classifier(
     s_train, s_test = side if side is not None else (None, None)
     for epoch in range(start, config.epochs):
         t0 = time.perf_counter()
-        torch.manual_seed(_epoch_seed(config.seed, epoch, 0))  # dropout of this epoch
-        shuffle = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch, 1))
-        order = torch.randperm(len(x_train), generator=shuffle)
-        model.train()
-        flips = torch.rand(len(order), generator=shuffle) < 0.5
-        n_batches = -(-len(order) // config.batch_size)
-        h, w = x_train.shape[-2:]
-        max_dy, max_dx = round(config.shift * h), round(config.shift * w)
-        dys = torch.randint(-max_dy, max_dy + 1, (n_batches,), generator=shuffle).tolist()
-        dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
+        draws = _EpochDraws.of(config, epoch, x_train.shape, model)
         set_lr(optimizer, config.epoch_lr(epoch))
-        run_loss, run_correct = 0.0, 0
-        for i in range(0, len(order), config.batch_size):
-            idx = order[i : i + config.batch_size]
-            b = i // config.batch_size
-            flip = flips[i : i + config.batch_size] if config.hflip else None
-            xb = _augment(x_train[idx], flip, dys[b], dxs[b])
-            sb = None if s_train is None else _augment(s_train[idx], flip, dys[b], dxs[b])  # moves with its frame
-            logits = _call(model, xb, sb)
-            loss = nn.functional.cross_entropy(logits, y_train[idx])
-            optimizer.zero_grad(set_to_none=True)
-            loss.backward()
-            optimizer.step()
-            if config.ema > 0:
-                average.update(model)
-            run_loss += float(loss.detach()) * len(idx)
-            run_correct += int((logits.detach().argmax(1) == y_train[idx]).sum())
-        with average.swapped_in(model) if config.ema > 0 else contextlib.nullcontext({}) as trained:
+        run_loss, run_correct = _train_epoch(model, optimizer, average, (x_train, y_train, s_train), config, draws)
+        with average.swapped_in(model) if average is not None else contextlib.nullcontext({}) as trained:
             if config.eval_train:
                 train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
             else:
-                train_loss, train_acc = run_loss / len(order), run_correct / len(order)
+                train_loss, train_acc = run_loss / len(draws.order), run_correct / len(draws.order)
             test_loss, test_acc = _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
-            history.epoch.append(epoch + 1)
-            history.train_loss.append(train_loss)
-            history.train_accuracy.append(train_acc)
-            history.test_loss.append(test_loss)
-            history.test_accuracy.append(test_acc)
-            history.seconds.append(time.perf_counter() - t0)
-            meta = {
-                **(metadata or {}),
-                "history": history.to_dict(),
-                "train_config": asdict(config),
-                "metrics": {"test_accuracy": test_acc, "train_accuracy": train_acc, "epochs": epoch + 1},
-            }
-            state = {
-                "epoch": epoch + 1,
-                "train_config": asdict(config),
-                **({"ema_steps": average.steps} if config.ema > 0 else {}),
-            }
-            extra = {_TRAINED + k: v for k, v in trained.items()}
-            save_run_state(run_dir, model, optimizer, metadata=meta, state=state, extra_tensors=extra)
+            history.append(epoch + 1, train_loss, train_acc, test_loss, test_acc, time.perf_counter() - t0)
+            _save_epoch(run_dir, model, optimizer, config, history, metadata, epoch + 1, average, trained)
         if log is not None:
             log(
                 f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
                 f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)"
             )
-    if config.ema > 0 and start < config.epochs:  # the model ends as the checkpoint holds it: the average
+    if average is not None and start < config.epochs:  # the model ends as the checkpoint holds it: the average
         _copy_into(model, average.averaged())
     return history
+
+
+def _resume(
+    model: nn.Module, optimizer: torch.optim.Optimizer, config: TrainConfig, run_dir: Path
+) -> tuple[History, int, WeightAverage | None]:
+    """Load the run in ``run_dir`` into ``model`` and ``optimizer``: (its history, the epoch it reached, the
+    weight average with ``config.ema``; the model then holds the trained weights, the average is apart).
+
+    Raises:
+        FreespaceInputError: no optimizer state, a training config that differs in more than ``epochs``, an ema
+            run whose optimizer state lacks the trained weights.
+    """
+    from freespace.models.checkpoint import load_checkpoint, load_tensors
+
+    state_path = run_dir / STATE_FILE
+    if not state_path.is_file():
+        raise FreespaceInputError("no optimizer state to resume from", state_path)
+    saved, info = load_checkpoint(run_dir)
+    model.load_state_dict(saved.state_dict())
+    tensors, meta = load_tensors(state_path)
+    trained = {k[len(_TRAINED) :]: v for k, v in tensors.items() if k.startswith(_TRAINED)}
+    tensors = {k: v for k, v in tensors.items() if not k.startswith(_TRAINED)}
+    load_optimizer_tensors(optimizer, tensors, meta)
+    saved_cfg = dict(meta.get("train_config") or {})
+    # only the number of epochs may grow (fields added since the run started take their defaults)
+    if {**asdict(TrainConfig()), **saved_cfg, "epochs": config.epochs} != asdict(config):
+        raise FreespaceInputError(
+            "resume needs the same training config as the run it continues (only --epochs may change)", state_path
+        )
+    history = History.from_dict(info["metadata"]["history"])
+    average = None
+    if config.ema > 0:  # the checkpoint holds the average; the trained weights are in the optimizer state
+        average = WeightAverage(model, config.ema, steps=int(meta.get("ema_steps", 0)))
+        if sorted(trained) != sorted(average.names):
+            raise FreespaceInputError("the optimizer state lacks the trained weights of an ema run", state_path)
+        _copy_into(model, trained)
+    return history, int(meta["epoch"]), average
+
+
+@dataclass(frozen=True)
+class _EpochDraws:
+    """One epoch's random draws, from a generator seeded by (seed, epoch): the order of the frames, which are
+    mirrored, and each batch's shift (rows, columns)."""
+
+    order: torch.Tensor  # (N,) int64
+    flips: torch.Tensor  # (N,) bool, by position in ``order``
+    dys: list[int]  # (batches,)
+    dxs: list[int]  # (batches,)
+
+    @classmethod
+    def of(cls, config: TrainConfig, epoch: int, shape: torch.Size, model: nn.Module) -> _EpochDraws:
+        """The draws of ``epoch`` for a training split of ``shape`` (N, ..., H, W); reseeds torch's global
+        generator for the epoch's dropout and puts ``model`` in training mode on the way."""
+        torch.manual_seed(_epoch_seed(config.seed, epoch, 0))  # dropout of this epoch
+        shuffle = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch, 1))
+        order = torch.randperm(shape[0], generator=shuffle)
+        model.train()
+        flips = torch.rand(len(order), generator=shuffle) < 0.5
+        n_batches = -(-len(order) // config.batch_size)
+        h, w = shape[-2:]
+        max_dy, max_dx = round(config.shift * h), round(config.shift * w)
+        dys = torch.randint(-max_dy, max_dy + 1, (n_batches,), generator=shuffle).tolist()
+        dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
+        return cls(order, flips, dys, dxs)
+
+
+def _train_epoch(
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    average: WeightAverage | None,
+    train: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None],
+    config: TrainConfig,
+    draws: _EpochDraws,
+) -> tuple[float, int]:
+    """One pass over ``train`` (inputs (N, ...), labels (N,), side inputs or None) in ``draws``' order and
+    batches, each mirrored and shifted as drawn, an Adam step each (and the weight average's update); returns
+    (the sum of the batches' losses times their sizes, the frames classified right), as they were trained."""
+    x_train, y_train, s_train = train
+    run_loss, run_correct = 0.0, 0
+    for i in range(0, len(draws.order), config.batch_size):
+        idx = draws.order[i : i + config.batch_size]
+        b = i // config.batch_size
+        flip = draws.flips[i : i + config.batch_size] if config.hflip else None
+        xb = _augment(x_train[idx], flip, draws.dys[b], draws.dxs[b])
+        sb = None if s_train is None else _augment(s_train[idx], flip, draws.dys[b], draws.dxs[b])  # with its frame
+        logits = _call(model, xb, sb)
+        loss = nn.functional.cross_entropy(logits, y_train[idx])
+        optimizer.zero_grad(set_to_none=True)
+        loss.backward()
+        optimizer.step()
+        if average is not None:
+            average.update(model)
+        run_loss += float(loss.detach()) * len(idx)
+        run_correct += int((logits.detach().argmax(1) == y_train[idx]).sum())
+    return run_loss, run_correct
+
+
+def _save_epoch(
+    run_dir: Path,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    config: TrainConfig,
+    history: History,
+    metadata: Mapping[str, Any] | None,
+    epochs: int,
+    average: WeightAverage | None,
+    trained: Mapping[str, torch.Tensor],
+) -> None:
+    """The checkpoint after ``epochs`` epochs: the model as it is (the average with ema) with the history, the
+    config and the last epoch's accuracies; the optimizer state with the epoch, the average's step count and the
+    trained weights (ema)."""
+    meta = {
+        **(metadata or {}),
+        "history": history.to_dict(),
+        "train_config": asdict(config),
+        "metrics": {
+            "test_accuracy": history.test_accuracy[-1],
+            "train_accuracy": history.train_accuracy[-1],
+            "epochs": epochs,
+        },
+    }
+    state = {
+        "epoch": epochs,
+        "train_config": asdict(config),
+        **({"ema_steps": average.steps} if average is not None else {}),
+    }
+    extra = {_TRAINED + k: v for k, v in trained.items()}
+    save_run_state(run_dir, model, optimizer, metadata=meta, state=state, extra_tensors=extra)

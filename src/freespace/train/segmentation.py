@@ -1012,18 +1012,8 @@ def train_segmentation(
         start = run.restore(model, optimizer, scaler)
         model, net, use_road = _training_view(model, config, env, dev)
         loader = _slot_loader(sources, config, model.config.mean, start, run.end, env, dev)
-        step = _SegStep(
-            net,
-            optimizer,
-            scaler,
-            _SegLoss(scheme, config, model.config.road_factored, dev),
-            config,
-            env,
-            dev,
-            amp_dtype,
-            use_road,
-            max_iter,
-        )
+        loss_fn = _SegLoss(scheme, config, model.config.road_factored, dev)
+        step = _SegStep(net, optimizer, scaler, loss_fn, config, env, dev, amp_dtype, use_road, max_iter)
         run_meta = _run_metadata(metadata, scheme, config, model.config, max_iter, env, run.init, sources)
 
         def evaluate() -> dict[str, Any]:
