@@ -155,12 +155,7 @@ def evaluate_depth_model(
     Raises:
         FreespaceInputError: an empty data set, a frame that cannot be read, or no valid ground-truth pixel.
     """
-    if isinstance(model, DepthPredictor):
-        size = model.input_size if input_size is None else check_image_size(input_size, "input_size")
-        net, depth_range, flip = model.model, model.depth_range, model.flip_average
-    else:
-        size = None if input_size is None else check_image_size(input_size, "input_size")
-        net, depth_range, flip = model, DepthPredictor(model).depth_range, False
+    net, size, depth_range, flip = _resolve_model(model, input_size)
     dataset = data if isinstance(data, DepthDataset) else load_depth_dataset(data, split)
     n = len(dataset) if limit is None else min(len(dataset), max(int(limit), 0))
     if n == 0:
@@ -188,16 +183,9 @@ def evaluate_depth_model(
             pics.append(write_png(out / "pictures" / f"{frame.name}.png", picture))
         if log is not None and (i + 1) % 100 == 0:
             log(f"evaluated {i + 1}/{n} frames")
-
-    def summary(per_image: list[DepthMetrics]) -> DepthEvaluation:
-        scales = [m.scale for m in per_image if m.n_valid > 0]
-        return DepthEvaluation(
-            tuple(per_image), mean_depth_metrics(per_image), float(np.std(scales)) if scales else 0.0
-        )
-
     result = DepthEvalResult(
-        metric=summary(metric),
-        median_scaled=summary(scaled),
+        metric=_summary(metric),
+        median_scaled=_summary(scaled),
         names=tuple(names),
         min_depth=float(min_depth),
         max_depth=None if max_depth is None else float(max_depth),
@@ -206,12 +194,35 @@ def evaluate_depth_model(
         pictures=pics,
     )
     if out is not None:
-        write_bytes = (json.dumps(result.to_dict(), indent=2) + "\n").encode("utf-8")
-        with atomic_write(out / "report.json") as tmp:
-            tmp.write_bytes(write_bytes)
-        with atomic_write(out / "report.md") as tmp:
-            tmp.write_text(result.to_markdown(), encoding="utf-8")
+        _write_report(out, result)
     return result
+
+
+def _resolve_model(
+    model: nn.Module | DepthPredictor, input_size: Sequence[int] | None
+) -> tuple[nn.Module, tuple[int, int] | None, tuple[float, float] | None, bool]:
+    """(the network, the (h, w) frames are resized to (None: each at its own size), its output range in metres
+    (None: unbounded), whether each frame is averaged with its mirror) of a network or a predictor."""
+    if isinstance(model, DepthPredictor):
+        size = model.input_size if input_size is None else check_image_size(input_size, "input_size")
+        return model.model, size, model.depth_range, model.flip_average
+    size = None if input_size is None else check_image_size(input_size, "input_size")
+    return model, size, DepthPredictor(model).depth_range, False
+
+
+def _summary(per_image: list[DepthMetrics]) -> DepthEvaluation:
+    """The per-image metrics, their mean and the spread of the median scales over the images with valid pixels."""
+    scales = [m.scale for m in per_image if m.n_valid > 0]
+    return DepthEvaluation(tuple(per_image), mean_depth_metrics(per_image), float(np.std(scales)) if scales else 0.0)
+
+
+def _write_report(out: Path, result: DepthEvalResult) -> None:
+    """``report.json`` and ``report.md`` in ``out``, each atomically."""
+    write_bytes = (json.dumps(result.to_dict(), indent=2) + "\n").encode("utf-8")
+    with atomic_write(out / "report.json") as tmp:
+        tmp.write_bytes(write_bytes)
+    with atomic_write(out / "report.md") as tmp:
+        tmp.write_text(result.to_markdown(), encoding="utf-8")
 
 
 __all__ = ["DepthEvalResult", "evaluate_depth_model"]

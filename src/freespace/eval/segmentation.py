@@ -21,7 +21,7 @@ import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
-from freespace.drive.datasets import RoadDataset
+from freespace.drive.datasets import RoadDataset, RoadSample
 from freespace.drive.labels import CAMVID_OBSTACLE_IDS, IDD_LITE_OBSTACLE_IDS, SCHEMES, LabelScheme, overlay
 from freespace.eval.metrics.segmentation import ALL, ConfusionMatrix, binary_drivable_iou
 from freespace.io.images import png_bytes
@@ -254,21 +254,15 @@ def evaluate_segmentation(
     n = len(dataset) if limit is None else min(len(dataset), max(int(limit), 0))
     if n == 0:
         raise FreespaceInputError("nothing to evaluate: the data set is empty")
-    c, ign = scheme.num_classes, scheme.ignore_index
     result = SegEvalResult(
         classes=scheme.classes,
-        confusion=ConfusionMatrix(c, ign),
+        confusion=ConfusionMatrix(scheme.num_classes, scheme.ignore_index),
         drivable=drivable_ids(scheme),
         frames=n,
         flip_average=segmenter.flip_average,
         scales=segmenter.scales,
     )
-    partial = bool(ds.partial)
-    if partial:  # partial labels (road surface only): the binary figure from its own matrix
-        result.binary = ConfusionMatrix(2, 255)
-        binary_target = ds.drivable_target_lut()  # (256,) 1 drivable / road surface, 0 not, 255 unknown
-        binary_pred = np.zeros(256, dtype=np.uint8)
-        binary_pred[list(result.drivable)] = 1
+    counter = _FrameCounter(result, scheme, ds)
     out = None if report_dir is None else Path(report_dir)
     pictured: set[str] = set()
     for i in range(n):
@@ -279,10 +273,43 @@ def evaluate_segmentation(
         if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
             result.forward_seconds += seconds
             result.timed_frames += 1
+        counter.count(sample, pred)
+        # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
+        # figures: night, glare, rain, unmarked roads, construction...).
+        new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)
+        if out is not None and overlays > 0 and (i < overlays or new_tags):
+            _picture(result, out, sample, pred, scheme)
+            pictured.update(new_tags)
+        if log is not None and (i + 1) % 100 == 0:
+            log(f"evaluated {i + 1}/{n} frames")
+    if out is not None:
+        _write_bytes(out / "report.json", (json.dumps(result.to_dict(), indent=2) + "\n").encode())
+        _write_bytes(out / "report.md", result.to_markdown().encode())
+    return result
+
+
+class _FrameCounter:
+    """Adds one frame's prediction to a :class:`SegEvalResult`: the class matrix, the binary drivable matrix of
+    a data set with partial labels (road surface only), the frame's binary IoU, the obstacle matrix where the
+    source labels its own vehicles and people, and the matrices of the frame's conditions."""
+
+    def __init__(self, result: SegEvalResult, scheme: LabelScheme, ds: LabelScheme) -> None:
+        self.result, self.scheme = result, scheme
+        self.partial = bool(ds.partial)
+        if self.partial:  # partial labels (road surface only): the binary figure from its own matrix
+            result.binary = ConfusionMatrix(2, 255)
+            self.binary_target = ds.drivable_target_lut()  # (256,) 1 drivable / road surface, 0 not, 255 unknown
+            self.binary_pred = np.zeros(256, dtype=np.uint8)
+            self.binary_pred[list(result.drivable)] = 1
+
+    def count(self, sample: RoadSample, pred: np.ndarray) -> None:
+        """Count ``pred`` (H, W) uint8 class ids against ``sample``'s labels (H, W)."""
+        result, scheme = self.result, self.scheme
+        c, ign = scheme.num_classes, scheme.ignore_index
         labels = sample.labels
         frame_binary = None
-        if partial:
-            frame_binary = ConfusionMatrix(2, 255).update(binary_pred[pred], binary_target[labels])
+        if self.partial:
+            frame_binary = ConfusionMatrix(2, 255).update(self.binary_pred[pred], self.binary_target[labels])
             result.binary += frame_binary
             labels = np.where(labels >= c, np.uint8(ign), labels)  # sets are no class: out of the class matrix
         frame = ConfusionMatrix(c, ign).update(pred, labels)
@@ -301,27 +328,21 @@ def evaluate_segmentation(
             if tag not in result.conditions:
                 result.conditions[tag] = ConfusionMatrix(c, ign)
                 result.condition_frames[tag] = 0
-                if partial:
+                if self.partial:
                     result.condition_binary[tag] = ConfusionMatrix(2, 255)
             result.conditions[tag] += frame
             result.condition_frames[tag] += 1
             if frame_binary is not None:
                 result.condition_binary[tag] += frame_binary
-        # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
-        # figures: night, glare, rain, unmarked roads, construction...).
-        new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)
-        if out is not None and overlays > 0 and (i < overlays or new_tags):
-            picture = np.concatenate(
-                [overlay(sample.image, sample.labels, scheme), overlay(sample.image, pred, scheme)], axis=1
-            )
-            path = out / "overlays" / f"{sample.name}.png"
-            _write_bytes(path, png_bytes(picture))
-            result.overlays.append(path)
-            result.overlay_conditions.append(tuple(sorted(t for t in sample.conditions if t != ALL)))
-            pictured.update(new_tags)
-        if log is not None and (i + 1) % 100 == 0:
-            log(f"evaluated {i + 1}/{n} frames")
-    if out is not None:
-        _write_bytes(out / "report.json", (json.dumps(result.to_dict(), indent=2) + "\n").encode())
-        _write_bytes(out / "report.md", result.to_markdown().encode())
-    return result
+
+
+def _picture(result: SegEvalResult, out: Path, sample: RoadSample, pred: np.ndarray, scheme: LabelScheme) -> None:
+    """Write ``overlays/<name>.png`` (labels | prediction, each blended over the image) and list it in
+    ``result`` with the frame's condition tags."""
+    picture = np.concatenate(
+        [overlay(sample.image, sample.labels, scheme), overlay(sample.image, pred, scheme)], axis=1
+    )
+    path = out / "overlays" / f"{sample.name}.png"
+    _write_bytes(path, png_bytes(picture))
+    result.overlays.append(path)
+    result.overlay_conditions.append(tuple(sorted(t for t in sample.conditions if t != ALL)))
