@@ -402,6 +402,59 @@ def measure_free_space(
     Raises:
         FreespaceInputError: a class map, mask or depth map of the wrong shape or type, bad corridor or rows.
     """
+    fusion = _check_measure_inputs(class_map, camera, ego_available, fusion)
+    max_distance_m = _check_max_distance(max_distance_m)
+    ahead, ended = free_ahead_extent(
+        camera,
+        class_map,
+        {EGO_OR_DRIVABLE},
+        corridor_m,
+        bottom_ignore_rows=bottom_ignore_rows,
+        ignore_mask=ignore_mask,
+        max_distance_m=max_distance_m,
+    )
+    free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
+    rows = free_boundary(class_map, free_ids, bottom_ignore_rows, ignore_mask)
+    geometry = boundary_distances(camera, rows)
+    depth = None
+    if depth_m is not None:
+        z = np.array(depth_m, dtype=np.float64)  # the ignored pixels (hood) carry no depth
+        if bottom_ignore_rows:
+            z[z.shape[0] - bottom_ignore_rows :] = 0.0
+        if ignore_mask is not None:
+            z[np.asarray(ignore_mask, dtype=bool)] = 0.0
+        ahead_depth = depth_free_ahead(
+            camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m, max_distance_m=max_distance_m
+        )
+        depth = _DepthDistances.of(camera, depth_m, rows, geometry, (ahead, ahead_depth), fusion)
+    return FreeSpaceMeasurement(
+        free_ahead_m=ahead,
+        ego_available=bool(ego_available),
+        corridor_m=float(corridor_m),
+        image_size=camera.shape,
+        boundary_rows=rows,
+        geometry_m=geometry,
+        depth_distance_m=None if depth is None else depth.boundary_m,
+        fused_m=None if depth is None else depth.fused_m,
+        fused_source=None if depth is None else depth.source,
+        fusion=None if depth is None else fusion,
+        free_ids=free_ids,
+        free_ahead_depth_m=None if depth is None else depth.ahead_m,
+        free_ahead_fused_m=None if depth is None else depth.ahead_fused_m,
+        free_ahead_ended=bool(ended),
+        max_distance_m=max_distance_m,
+    )
+
+
+def _check_measure_inputs(
+    class_map: np.ndarray, camera: RoadCamera, ego_available: object, fusion: FusionRule | None
+) -> FusionRule:
+    """The fusion rule to use (``FusionRule()`` for None), once the class map fits the camera.
+
+    Raises:
+        FreespaceInputError: a camera that is not a RoadCamera, a class map that is not an (H, W) integer array of
+            the camera's image size, an ``ego_available`` that is not a bool, a fusion that is not a FusionRule.
+    """
     if not isinstance(camera, RoadCamera):
         raise FreespaceInputError(f"camera must be a RoadCamera, got {type(camera).__name__}")
     if not isinstance(class_map, np.ndarray) or class_map.ndim != 2 or not np.issubdtype(class_map.dtype, np.integer):
@@ -417,53 +470,40 @@ def measure_free_space(
     fusion = FusionRule() if fusion is None else fusion
     if not isinstance(fusion, FusionRule):
         raise FreespaceInputError(f"fusion must be a FusionRule, got {type(fusion).__name__}")
-    max_distance_m = _check_max_distance(max_distance_m)
-    ahead, ended = free_ahead_extent(
-        camera,
-        class_map,
-        {EGO_OR_DRIVABLE},
-        corridor_m,
-        bottom_ignore_rows=bottom_ignore_rows,
-        ignore_mask=ignore_mask,
-        max_distance_m=max_distance_m,
-    )
-    free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
-    rows = free_boundary(class_map, free_ids, bottom_ignore_rows, ignore_mask)
-    geometry = boundary_distances(camera, rows)
-    depth_d = fused = source = ahead_depth = ahead_fused = None
-    if depth_m is not None:
+    return fusion
+
+
+@dataclass(frozen=True)
+class _DepthDistances:
+    """What a depth map adds to a measurement: the free distance ahead by depth and fused with the geometric one,
+    and per column (W,) the boundary's ground distance by depth (NaN where a column has no boundary), fused,
+    and which of the two each fused value came from."""
+
+    ahead_m: float | None
+    ahead_fused_m: float | None
+    boundary_m: np.ndarray
+    fused_m: np.ndarray
+    source: np.ndarray
+
+    @classmethod
+    def of(
+        cls,
+        camera: RoadCamera,
+        depth_m: np.ndarray,
+        rows: np.ndarray,
+        geometry: np.ndarray,
+        ahead: tuple[float | None, float | None],
+        fusion: FusionRule,
+    ) -> _DepthDistances:
+        """The distances of ``depth_m`` (H, W) metres at the boundary ``rows`` (W,) whose geometric distances are
+        ``geometry`` (W,) metres, with ``ahead`` the free distance ahead (geometric, by depth)."""
         ground = depth_ground_distance(camera, depth_m)
-        z = np.array(depth_m, dtype=np.float64)  # the ignored pixels (hood) carry no depth
-        if bottom_ignore_rows:
-            z[z.shape[0] - bottom_ignore_rows :] = 0.0
-        if ignore_mask is not None:
-            z[np.asarray(ignore_mask, dtype=bool)] = 0.0
-        ahead_depth = depth_free_ahead(
-            camera, class_map, z, {EGO_OR_DRIVABLE}, corridor_m, max_distance_m=max_distance_m
-        )
-        ahead_fused = fuse_distance(ahead, ahead_depth, fusion)
         height, width = camera.shape
         has = rows < height
         depth_d = np.full(width, np.nan)
         depth_d[has] = ground[rows[has], np.arange(width)[has]]
         fused, source = fuse_distances(geometry, depth_d, fusion)
-    return FreeSpaceMeasurement(
-        free_ahead_m=ahead,
-        ego_available=bool(ego_available),
-        corridor_m=float(corridor_m),
-        image_size=camera.shape,
-        boundary_rows=rows,
-        geometry_m=geometry,
-        depth_distance_m=depth_d,
-        fused_m=fused,
-        fused_source=source,
-        fusion=None if depth_m is None else fusion,
-        free_ids=free_ids,
-        free_ahead_depth_m=ahead_depth,
-        free_ahead_fused_m=ahead_fused,
-        free_ahead_ended=bool(ended),
-        max_distance_m=max_distance_m,
-    )
+        return cls(ahead[1], fuse_distance(ahead[0], ahead[1], fusion), depth_d, fused, source)
 
 
 def format_free_ahead(distance_m: float | None, ended: bool = True) -> str:
@@ -555,12 +595,26 @@ def draw_measurement(
         font = ImageFont.load_default(size=max(10, height // 40))
     except TypeError:  # older Pillow: its fixed bitmap font
         font = ImageFont.load_default()
+    _draw_rings(draw, font, camera, ring_step_m, math.floor(max_ring_m / ring_step_m + 1e-9))
+    rows = measurement.boundary_rows
+    has = rows < height
+    _polyline(draw, np.arange(width, dtype=np.float64), rows.astype(np.float64), has, BOUNDARY_COLOUR, 2)
+    caption = _caption(measurement)
+    left, top, right, bottom = draw.textbbox((4, 4), caption, font=font)
+    draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=CAPTION_BACKGROUND)
+    draw.text((4, 4), caption, fill=CAPTION_COLOUR, font=font)
+    return np.asarray(picture, dtype=np.uint8).copy()
 
-    n_rings = math.floor(max_ring_m / ring_step_m + 1e-9)
+
+def _draw_rings(draw: ImageDraw.ImageDraw, font: Any, camera: RoadCamera, step_m: float, n_rings: int) -> None:
+    """Distance rings every ``step_m`` metres (up to ``n_rings``), each labelled next to its straight-ahead point
+    or the visible point nearest to it; a ring closer than :data:`MIN_RING_GAP_PX` to the previous one straight
+    ahead ends the rings, and a label that would overlap a nearer ring's is left out."""
+    height, width = camera.shape
     labels: list[tuple[int, int, int, int]] = []
     last_mid: float | None = None
     for i in range(1, n_rings + 1):
-        radius = i * ring_step_m
+        radius = i * step_m
         u, v = ring_points(camera, radius)
         mid = len(u) // 2
         # Rings crowd toward the horizon: stop once the next one is closer than MIN_RING_GAP_PX straight ahead.
@@ -586,10 +640,10 @@ def draw_measurement(
         labels.append(box)
         draw.text((x, y), label, fill=RING_COLOUR, font=font)
 
-    rows = measurement.boundary_rows
-    has = rows < height
-    _polyline(draw, np.arange(width, dtype=np.float64), rows.astype(np.float64), has, BOUNDARY_COLOUR, 2)
 
+def _caption(measurement: FreeSpaceMeasurement) -> str:
+    """ "free ahead in ego lane: 23.4 m" (with the corridor's width where there is no ego lane, and the depth and
+    fused figures where a depth map was measured)."""
     caption = f"free ahead in ego lane: {format_free_ahead(measurement.free_ahead_m, measurement.free_ahead_ended)}"
     if not measurement.ego_available:
         caption += f" ({measurement.corridor_m:g} m corridor)"
@@ -597,10 +651,7 @@ def draw_measurement(
         depth_ahead, fused_ahead = measurement.free_ahead_depth_m, measurement.free_ahead_fused_m
         caption += f"; depth {'none' if depth_ahead is None else f'{depth_ahead:.1f} m'}"
         caption += f", fused {'none' if fused_ahead is None else f'{fused_ahead:.1f} m'}"
-    left, top, right, bottom = draw.textbbox((4, 4), caption, font=font)
-    draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=CAPTION_BACKGROUND)
-    draw.text((4, 4), caption, fill=CAPTION_COLOUR, font=font)
-    return np.asarray(picture, dtype=np.uint8).copy()
+    return caption
 
 
 __all__ = [
