@@ -252,6 +252,32 @@ def _first_line(exc: BaseException) -> str:
     return f"{type(exc).__name__}: {text[0] if text else ''}"
 
 
+def _open_session(path: Path, threads: int | None) -> Any:
+    """An onnxruntime session of ``path`` on the CPU provider (errors only in its log; ``threads`` intra-op
+    threads and one inter-op thread when given)."""
+    ort = _onnxruntime()
+    options = ort.SessionOptions()
+    options.log_severity_level = 3  # errors only: onnxruntime's warnings are not the user's business here
+    if threads is not None:
+        options.intra_op_num_threads = threads
+        options.inter_op_num_threads = 1
+    try:
+        return ort.InferenceSession(str(path), options, providers=["CPUExecutionProvider"])
+    except Exception as exc:  # InvalidProtobuf, Fail, NoSuchFile, ... from the pybind layer
+        raise FreespaceInputError(f"not a readable ONNX model ({_first_line(exc)})", path) from exc
+
+
+def _input_dtype(node: Any, config: OnnxSegmenterConfig, path: Path) -> type | None:
+    """The float dtype the input ``node`` takes, or None for raw uint8 pixels (which take no mean / std)."""
+    if node.type == "tensor(uint8)":
+        if config.mean is not None or config.std is not None:
+            raise FreespaceInputError(f"input {node.name!r} is uint8: it takes raw pixels, no mean/std", path)
+        return None
+    if node.type in _FLOAT_TYPES:
+        return _FLOAT_TYPES[node.type]
+    raise FreespaceInputError(f"input {node.name!r} is {node.type}; expected float or uint8 images", path)
+
+
 class OnnxSegmenter:
     """A segmentation ONNX model on onnxruntime's CPU provider, giving free-space class maps.
 
@@ -285,16 +311,7 @@ class OnnxSegmenter:
             raise FreespaceInputError("ONNX model not found", p)
         if not p.is_file():
             raise FreespaceInputError("is not a file; expected an .onnx model", p)
-        ort = _onnxruntime()
-        options = ort.SessionOptions()
-        options.log_severity_level = 3  # errors only: onnxruntime's warnings are not the user's business here
-        if config.threads is not None:
-            options.intra_op_num_threads = config.threads
-            options.inter_op_num_threads = 1
-        try:
-            self.session = ort.InferenceSession(str(p), options, providers=["CPUExecutionProvider"])
-        except Exception as exc:  # InvalidProtobuf, Fail, NoSuchFile, ... from the pybind layer
-            raise FreespaceInputError(f"not a readable ONNX model ({_first_line(exc)})", p) from exc
+        self.session = _open_session(p, config.threads)
         self.metadata: dict[str, str] = dict(self.session.get_modelmeta().custom_metadata_map or {})
         freespace_model = self.metadata.get("freespace.format") == "freespace-onnx"
         if freespace_model and self.metadata.get("freespace.task", "segmentation") != "segmentation":
@@ -303,61 +320,18 @@ class OnnxSegmenter:
                 f"{self.metadata.get('freespace.task')!r}, not a segmentation model",
                 p,
             )
-
-        inputs = {i.name: i for i in self.session.get_inputs()}
-        outputs = [o.name for o in self.session.get_outputs()]
-        name = config.input_name or next(iter(inputs))
-        if name not in inputs:
-            raise FreespaceInputError(f"the model has no input {name!r}; inputs: {list(inputs)}", p)
-        out_name = config.output_name or outputs[0]
-        if out_name not in outputs:
-            raise FreespaceInputError(f"the model has no output {out_name!r}; outputs: {outputs}", p)
-        self.input_name, self.output_name = name, out_name
-        node = inputs[name]
+        node = self._pick_io(config)
         shape = list(node.shape)
         if len(shape) != 4:
             raise FreespaceInputError(
-                f"input {name!r} has rank {len(shape)} (shape {shape}); a segmentation model takes an image batch "
-                "(1, 3, H, W) or (1, H, W, 3)",
+                f"input {node.name!r} has rank {len(shape)} (shape {shape}); a segmentation model takes an image "
+                "batch (1, 3, H, W) or (1, H, W, 3)",
                 p,
             )
-        if node.type == "tensor(uint8)":
-            self._dtype: type | None = None  # raw uint8 pixels
-            if config.mean is not None or config.std is not None:
-                raise FreespaceInputError(f"input {name!r} is uint8: it takes raw pixels, no mean/std", p)
-        elif node.type in _FLOAT_TYPES:
-            self._dtype = _FLOAT_TYPES[node.type]
-        else:
-            raise FreespaceInputError(f"input {name!r} is {node.type}; expected float or uint8 images", p)
-
-        layout = config.layout
-        if layout is None and freespace_model:
-            layout = self.metadata.get("freespace.input_layout", "NCHW").lower()
-        if layout is None:
-            layout = "nhwc" if shape[3] == 3 and shape[1] != 3 else "nchw"
-        if layout not in LAYOUTS:
-            raise FreespaceInputError(f"the model's metadata names layout {layout!r}; give the layout", p)
-        self.layout: str = layout
-        self.output_layout: str = config.output_layout or layout
-        c_dim, h_dim, w_dim = (1, 2, 3) if layout == "nchw" else (3, 1, 2)
-        if isinstance(shape[c_dim], int) and shape[c_dim] != 3:
-            raise FreespaceInputError(
-                f"input {name!r} {shape} has {shape[c_dim]} channels in {layout.upper()}; an RGB image has 3 "
-                f"(another layout? --onnx-layout {'nhwc' if layout == 'nchw' else 'nchw'})",
-                p,
-            )
-        if isinstance(shape[0], int) and shape[0] != 1:
-            raise FreespaceInputError(f"input {name!r} {shape} has a fixed batch of {shape[0]}; one image is fed", p)
-        static = (shape[h_dim], shape[w_dim])
-        static_size = (int(static[0]), int(static[1])) if all(isinstance(v, int) and v > 0 for v in static) else None
-        if config.input_size is not None and static_size is not None and config.input_size != static_size:
-            raise FreespaceInputError(
-                f"input {name!r} is fixed at {static_size[0]} x {static_size[1]} (H x W); got input size "
-                f"{config.input_size[0]} x {config.input_size[1]}",
-                p,
-            )
-        self.input_size: tuple[int, int] | None = config.input_size or static_size
-
+        self._dtype: type | None = _input_dtype(node, config, p)
+        self.layout: str = self._layout(config, shape, freespace_model)
+        self.output_layout: str = config.output_layout or self.layout
+        self.input_size: tuple[int, int] | None = self._input_size(config, shape)
         scale = config.scale
         if scale is None and freespace_model:
             try:
@@ -366,20 +340,72 @@ class OnnxSegmenter:
                 scale = 255.0
         self.scale: float = 255.0 if scale is None else scale
         self.mean, self.std = config.mean, config.std
-
-        mapping = config.mapping
-        if mapping is None and freespace_model:
-            try:
-                classes = json.loads(self.metadata.get("freespace.classes", "[]"))
-            except json.JSONDecodeError as exc:
-                raise FreespaceInputError(f"metadata freespace.classes is not JSON: {exc}", p) from exc
-            mapping = ClassMapping.from_classes(classes) if isinstance(classes, list) else None
-            if mapping is None:
-                raise FreespaceInputError(
-                    f"no class among {classes} is drivable or the ego lane; give the drivable channels", p
-                )
-        self.mapping: ClassMapping | None = mapping
+        self.mapping: ClassMapping | None = config.mapping
+        if self.mapping is None and freespace_model:
+            self.mapping = self._metadata_mapping()
         self.output_kind: str | None = config.output_kind or ("logits" if freespace_model else None)
+
+    def _pick_io(self, config: OnnxSegmenterConfig) -> Any:
+        """Set ``input_name`` and ``output_name`` (the config's, else the graph's first); returns the input node."""
+        inputs = {i.name: i for i in self.session.get_inputs()}
+        outputs = [o.name for o in self.session.get_outputs()]
+        name = config.input_name or next(iter(inputs))
+        if name not in inputs:
+            raise FreespaceInputError(f"the model has no input {name!r}; inputs: {list(inputs)}", self.path)
+        out_name = config.output_name or outputs[0]
+        if out_name not in outputs:
+            raise FreespaceInputError(f"the model has no output {out_name!r}; outputs: {outputs}", self.path)
+        self.input_name, self.output_name = name, out_name
+        return inputs[name]
+
+    def _layout(self, config: OnnxSegmenterConfig, shape: list[Any], freespace_model: bool) -> str:
+        """The input layout: the config's, a freespace model's metadata, else NHWC when the static shape has 3
+        channels last and not first; checked against a static channel count and batch."""
+        layout = config.layout
+        if layout is None and freespace_model:
+            layout = self.metadata.get("freespace.input_layout", "NCHW").lower()
+        if layout is None:
+            layout = "nhwc" if shape[3] == 3 and shape[1] != 3 else "nchw"
+        if layout not in LAYOUTS:
+            raise FreespaceInputError(f"the model's metadata names layout {layout!r}; give the layout", self.path)
+        c_dim = 1 if layout == "nchw" else 3
+        if isinstance(shape[c_dim], int) and shape[c_dim] != 3:
+            raise FreespaceInputError(
+                f"input {self.input_name!r} {shape} has {shape[c_dim]} channels in {layout.upper()}; an RGB image "
+                f"has 3 (another layout? --onnx-layout {'nhwc' if layout == 'nchw' else 'nchw'})",
+                self.path,
+            )
+        if isinstance(shape[0], int) and shape[0] != 1:
+            raise FreespaceInputError(
+                f"input {self.input_name!r} {shape} has a fixed batch of {shape[0]}; one image is fed", self.path
+            )
+        return layout
+
+    def _input_size(self, config: OnnxSegmenterConfig, shape: list[Any]) -> tuple[int, int] | None:
+        """(h, w) images are resized to: the config's or the model's static one (they must agree), else None."""
+        h_dim, w_dim = (2, 3) if self.layout == "nchw" else (1, 2)
+        static = (shape[h_dim], shape[w_dim])
+        static_size = (int(static[0]), int(static[1])) if all(isinstance(v, int) and v > 0 for v in static) else None
+        if config.input_size is not None and static_size is not None and config.input_size != static_size:
+            raise FreespaceInputError(
+                f"input {self.input_name!r} is fixed at {static_size[0]} x {static_size[1]} (H x W); got input "
+                f"size {config.input_size[0]} x {config.input_size[1]}",
+                self.path,
+            )
+        return config.input_size or static_size
+
+    def _metadata_mapping(self) -> ClassMapping:
+        """The class mapping of a freespace model's ``freespace.classes`` metadata (by class name)."""
+        try:
+            classes = json.loads(self.metadata.get("freespace.classes", "[]"))
+        except json.JSONDecodeError as exc:
+            raise FreespaceInputError(f"metadata freespace.classes is not JSON: {exc}", self.path) from exc
+        mapping = ClassMapping.from_classes(classes) if isinstance(classes, list) else None
+        if mapping is None:
+            raise FreespaceInputError(
+                f"no class among {classes} is drivable or the ego lane; give the drivable channels", self.path
+            )
+        return mapping
 
     # ----------------------------------------------------------------------------------------------- properties
 
