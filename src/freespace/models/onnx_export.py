@@ -284,6 +284,14 @@ def _check_target(path: PathLike) -> Path:
     return p
 
 
+def _check_options(opset: object, atol: object) -> None:
+    """``opset`` an integer in [11, 23], ``atol`` a number >= 0; else FreespaceInputError."""
+    if isinstance(opset, bool) or not isinstance(opset, int) or not 11 <= opset <= 23:
+        raise FreespaceInputError(f"opset must be an integer in [11, 23], got {opset!r}")
+    if isinstance(atol, bool) or not isinstance(atol, int | float) or not atol >= 0:
+        raise FreespaceInputError(f"atol must be a number >= 0, got {atol!r}")
+
+
 def _run_onnxruntime(ort: Any, path: Path, feed: Mapping[str, np.ndarray]) -> np.ndarray:
     options = ort.SessionOptions()
     options.intra_op_num_threads = max(1, torch.get_num_threads())
@@ -331,10 +339,7 @@ def export_onnx(
     onnx, ort = _onnx_modules()
     entry = entry_of(model)
     target = _check_target(path)
-    if isinstance(opset, bool) or not isinstance(opset, int) or not 11 <= opset <= 23:
-        raise FreespaceInputError(f"opset must be an integer in [11, 23], got {opset!r}")
-    if isinstance(atol, bool) or not isinstance(atol, int | float) or not atol >= 0:
-        raise FreespaceInputError(f"atol must be a number >= 0, got {atol!r}")
+    _check_options(opset, atol)
     shape = _check_shape(input_shape, model)
     props = _metadata(model, shape, dynamic_batch, metadata)
     device = next((p.device for p in model.parameters()), torch.device("cpu"))
@@ -351,51 +356,15 @@ def export_onnx(
         if not isinstance(reference, torch.Tensor):
             raise FreespaceInputError(f"{entry.name} returns a {type(reference).__name__}; one tensor is exported")
         with atomic_write(target) as tmp:
-            with warnings.catch_warnings():
-                # The legacy exporter warns that it is deprecated, and tracing warns about Python-side shape checks
-                # (constants in the trace, which is right for our fixed-size inputs).
-                warnings.simplefilter("ignore", DeprecationWarning)
-                warnings.simplefilter("ignore", torch.jit.TracerWarning)
-                warnings.simplefilter("ignore", UserWarning)
-                try:
-                    torch.onnx.export(
-                        model if len(args) == 1 else _WithSide(model).eval(),  # eval: the exporter restores it
-                        args,
-                        str(tmp),
-                        dynamo=False,
-                        opset_version=opset,
-                        input_names=names,
-                        output_names=[OUTPUT_NAME],
-                        dynamic_axes=dynamic_axes,
-                        do_constant_folding=True,
-                    )
-                except FreespaceError:
-                    raise
-                except Exception as exc:  # torch raises RuntimeError, torch.onnx.errors.*, TypeError, ...
-                    raise FreespaceInputError(
-                        f"torch cannot export {entry.name} to ONNX opset {opset}: {type(exc).__name__}: {exc}", target
-                    ) from exc
-            proto = onnx.load(str(tmp))
-            del proto.metadata_props[:]
-            for key, value in props.items():
-                entry_prop = proto.metadata_props.add()
-                entry_prop.key, entry_prop.value = key, value
-            proto.producer_name = "freespace"
-            proto.producer_version = freespace.__version__
-            proto.doc_string = f"freespace {entry.name} ({entry.task}); {props[META_PREFIX + 'normalisation']}"
-            try:
-                onnx.checker.check_model(proto)
-            except onnx.checker.ValidationError as exc:
-                raise FreespaceInputError(f"the exported graph is not valid ONNX: {exc}", target) from exc
-            onnx.save(proto, str(tmp))
-            max_diff = None
-            if verify:
-                max_diff = _verify(model, ort, tmp, names, x, reference, dynamic_batch, target)
-                if not max_diff <= atol:
-                    raise FreespaceInputError(
-                        f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} (> {atol:g}); not written",
-                        target,
-                    )
+            module = model if len(args) == 1 else _WithSide(model).eval()  # eval: the exporter restores it
+            _trace(module, args, tmp, names, dynamic_axes, opset, f"{entry.name} to ONNX opset {opset}", target)
+            _stamp(onnx, tmp, props, entry, target)
+            max_diff = _verify(model, ort, tmp, names, x, reference, dynamic_batch, target) if verify else None
+            if max_diff is not None and not max_diff <= atol:
+                raise FreespaceInputError(
+                    f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} (> {atol:g}); not written",
+                    target,
+                )
     finally:
         model.train(was_training)
     return OnnxExport(
@@ -411,6 +380,68 @@ def export_onnx(
         metadata=props,
         max_abs_diff=max_diff,
     )
+
+
+def _trace(
+    module: nn.Module,
+    args: tuple[torch.Tensor, ...],
+    tmp: Path,
+    names: Sequence[str],
+    dynamic_axes: Mapping[str, Mapping[int, str]] | None,
+    opset: int,
+    what: str,
+    target: Path,
+) -> None:
+    """Trace ``module`` on ``args`` into the ONNX file ``tmp`` at ``opset``, with the torch exporter's deprecation
+    and tracer warnings silenced.
+
+    Raises:
+        FreespaceInputError: naming ``target``: torch cannot export ``what`` (the model, the opset).
+    """
+    with warnings.catch_warnings():
+        # The legacy exporter warns that it is deprecated, and tracing warns about Python-side shape checks
+        # (constants in the trace, which is right for our fixed-size inputs).
+        warnings.simplefilter("ignore", DeprecationWarning)
+        warnings.simplefilter("ignore", torch.jit.TracerWarning)
+        warnings.simplefilter("ignore", UserWarning)
+        try:
+            torch.onnx.export(
+                module,
+                args,
+                str(tmp),
+                dynamo=False,
+                opset_version=opset,
+                input_names=list(names),
+                output_names=[OUTPUT_NAME],
+                dynamic_axes=dynamic_axes,
+                do_constant_folding=True,
+            )
+        except FreespaceError:
+            raise
+        except Exception as exc:  # torch raises RuntimeError, torch.onnx.errors.*, TypeError, ...
+            raise FreespaceInputError(f"torch cannot export {what}: {type(exc).__name__}: {exc}", target) from exc
+
+
+def _stamp(onnx: Any, tmp: Path, props: Mapping[str, str], entry: Any, target: Path) -> None:
+    """Rewrite the ONNX file ``tmp`` with the freespace metadata ``props``, producer and doc string, once the
+    checker passes it.
+
+    Raises:
+        FreespaceInputError: naming ``target``: the graph is not valid ONNX.
+    """
+    proto = onnx.load(str(tmp))
+    del proto.metadata_props[:]
+    for key, value in props.items():
+        entry_prop = proto.metadata_props.add()
+        entry_prop.key, entry_prop.value = key, value
+    proto.producer_name = "freespace"
+    proto.producer_version = freespace.__version__
+    proto.doc_string = f"freespace {entry.name} ({entry.task}); {props[META_PREFIX + 'normalisation']}"
+    try:
+        onnx.checker.check_model(proto)
+    except onnx.checker.ValidationError as exc:
+        raise FreespaceInputError(f"the exported graph is not valid ONNX: {exc}", target) from exc
+    onnx.save(proto, str(tmp))
 
 
 def _verify(
