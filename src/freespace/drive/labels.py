@@ -118,6 +118,84 @@ ROAD_SURFACE = "road_surface"
 NOT_DRIVABLE = "not_drivable"
 
 
+#: The keys of a label scheme's dict (:meth:`LabelScheme.to_dict`).
+_SCHEME_KEYS = frozenset({
+    "name", "classes", "palette", "ignore_index", "background", "obstacle", "bdd_drivable",
+    "bdd_obstacle_categories", "kitti", "cityscapes", "partial", "camvid", "idd",
+})  # fmt: skip
+
+
+@dataclass(frozen=True)
+class _SchemeNames:
+    """The names a scheme's dict may use for its values (:meth:`LabelScheme.from_dict`): class names, partial set
+    names and ``"ignore"``, read into ids."""
+
+    classes: Sequence[str]
+    ignore_index: int
+    partial_names: tuple[str, ...]
+
+    @classmethod
+    def of(cls, data: Mapping[str, Any]) -> _SchemeNames:
+        """The classes, ignore index and partial set names of a scheme's dict, checked."""
+        classes = data["classes"]
+        if not isinstance(classes, list | tuple) or not all(isinstance(c, str) for c in classes):
+            raise FreespaceInputError(f"'classes' must be a list of names, got {classes!r}")
+        ignore_index = data.get("ignore_index", 255)
+        if isinstance(ignore_index, bool) or not isinstance(ignore_index, int):
+            raise FreespaceInputError(f"'ignore_index' must be an integer, got {ignore_index!r}")
+        raw_partial = data.get("partial", {})
+        if not isinstance(raw_partial, Mapping):
+            raise FreespaceInputError(f"'partial' must be an object (set name -> class list), got {raw_partial!r}")
+        return cls(classes, ignore_index, tuple(str(k) for k in raw_partial))
+
+    def resolve(self, value: object, where: str, *, ignore: bool = True, sets: bool = False) -> int:
+        """The id of a class id or name (``"ignore"`` with ``ignore``; a partial set's name with ``sets``)."""
+        classes, partial_names = self.classes, self.partial_names
+        if isinstance(value, str):
+            if ignore and value == IGNORE_NAME:
+                return self.ignore_index
+            if value in classes:
+                return list(classes).index(value)
+            if sets and value in partial_names:
+                return len(classes) + partial_names.index(value)
+            known = ", ".join(classes)
+            if sets and partial_names:
+                known += f"; partial sets: {', '.join(partial_names)}"
+            extra = " (or 'ignore')" if ignore else ""
+            raise FreespaceInputError(f"{where}: unknown class {value!r}; classes: {known}{extra}")
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise FreespaceInputError(f"{where}: expected a class id or name, got {value!r}")
+        return value
+
+    def table(self, data: Mapping[str, Any], key: str) -> dict[str, int]:
+        """The source table ``data[key]`` (source label -> class, partial set or ignore), values as ids."""
+        raw = data.get(key, {})
+        if not isinstance(raw, Mapping):
+            raise FreespaceInputError(f"{key!r} must be an object (source label -> class), got {raw!r}")
+        return {str(k): self.resolve(v, f"{key}[{k!r}]", sets=True) for k, v in raw.items()}
+
+    def id_table(self, data: Mapping[str, Any], key: str, valid: str) -> dict[int, int]:
+        """:meth:`table` of a source whose labels are integer ids (``valid`` says which, for the error)."""
+        out: dict[int, int] = {}
+        for k, value in self.table(data, key).items():
+            try:
+                out[int(k)] = value
+            except ValueError:
+                raise FreespaceInputError(f"{key}: keys must be {valid}, got {k!r}") from None
+        return out
+
+    def partial_sets(self, raw_partial: Mapping[str, Any]) -> dict[str, tuple[int, ...]]:
+        """``partial``: set name -> its class ids (names or ids in the dict; not ``"ignore"``)."""
+        partial: dict[str, tuple[int, ...]] = {}
+        for set_name, members in raw_partial.items():
+            if not isinstance(members, list | tuple):
+                raise FreespaceInputError(
+                    f"partial[{set_name!r}] must be a list of class ids or names, got {members!r}"
+                )
+            partial[str(set_name)] = tuple(self.resolve(m, f"partial[{set_name!r}]", ignore=False) for m in members)
+        return partial
+
+
 @dataclass(frozen=True)
 class LabelScheme:
     """Our classes and the tables that map every source label space onto them.
@@ -374,76 +452,24 @@ class LabelScheme:
         """
         if not isinstance(data, Mapping):
             raise FreespaceInputError(f"a label scheme must be a JSON object, got {type(data).__name__}", path)
-        known = {
-            "name", "classes", "palette", "ignore_index", "background", "obstacle", "bdd_drivable",
-            "bdd_obstacle_categories", "kitti", "cityscapes", "partial", "camvid", "idd",
-        }  # fmt: skip
-        unknown = sorted(set(data) - known)
+        unknown = sorted(set(data) - _SCHEME_KEYS)
         if unknown:
             raise FreespaceInputError(
-                f"label scheme has unknown keys {unknown}; expected some of {sorted(known)}", path
+                f"label scheme has unknown keys {unknown}; expected some of {sorted(_SCHEME_KEYS)}", path
             )
         for key in ("classes", "bdd_drivable", "kitti", "obstacle"):
             if key not in data:
                 raise FreespaceInputError(f"label scheme lacks {key!r}", path)
         try:
-            classes = data["classes"]
-            if not isinstance(classes, list | tuple) or not all(isinstance(c, str) for c in classes):
-                raise FreespaceInputError(f"'classes' must be a list of names, got {classes!r}")
-            ignore_index = data.get("ignore_index", 255)
-            if isinstance(ignore_index, bool) or not isinstance(ignore_index, int):
-                raise FreespaceInputError(f"'ignore_index' must be an integer, got {ignore_index!r}")
-
-            raw_partial = data.get("partial", {})
-            if not isinstance(raw_partial, Mapping):
-                raise FreespaceInputError(f"'partial' must be an object (set name -> class list), got {raw_partial!r}")
-            partial_names = [str(k) for k in raw_partial]
-
-            def resolve(value: object, where: str, *, ignore: bool = True, sets: bool = False) -> int:
-                if isinstance(value, str):
-                    if ignore and value == IGNORE_NAME:
-                        return ignore_index
-                    if value in classes:
-                        return list(classes).index(value)
-                    if sets and value in partial_names:
-                        return len(classes) + partial_names.index(value)
-                    known = ", ".join(classes)
-                    if sets and partial_names:
-                        known += f"; partial sets: {', '.join(partial_names)}"
-                    extra = " (or 'ignore')" if ignore else ""
-                    raise FreespaceInputError(f"{where}: unknown class {value!r}; classes: {known}{extra}")
-                if isinstance(value, bool) or not isinstance(value, int):
-                    raise FreespaceInputError(f"{where}: expected a class id or name, got {value!r}")
-                return value
-
-            def table(key: str) -> dict[str, int]:
-                raw = data.get(key, {})
-                if not isinstance(raw, Mapping):
-                    raise FreespaceInputError(f"{key!r} must be an object (source label -> class), got {raw!r}")
-                return {str(k): resolve(v, f"{key}[{k!r}]", sets=True) for k, v in raw.items()}
-
-            def id_table(key: str, valid: str) -> dict[int, int]:
-                out: dict[int, int] = {}
-                for k, value in table(key).items():
-                    try:
-                        out[int(k)] = value
-                    except ValueError:
-                        raise FreespaceInputError(f"{key}: keys must be {valid}, got {k!r}") from None
-                return out
-
-            partial: dict[str, tuple[int, ...]] = {}
-            for set_name, members in raw_partial.items():
-                if not isinstance(members, list | tuple):
-                    raise FreespaceInputError(
-                        f"partial[{set_name!r}] must be a list of class ids or names, got {members!r}"
-                    )
-                partial[str(set_name)] = tuple(resolve(m, f"partial[{set_name!r}]", ignore=False) for m in members)
-            cityscapes = id_table("cityscapes", f"labelIds 0..{CITYSCAPES_MAX_ID}")
-            camvid = id_table("camvid", f"CamVid ids 0..{CAMVID_MAX_ID}")
-            idd = id_table("idd", f"IDD level-1 ids 0..{IDD_MAX_ID} or {IDD_IGNORE_ID}")
+            names = _SchemeNames.of(data)
+            partial = names.partial_sets(data.get("partial", {}))
+            cityscapes = names.id_table(data, "cityscapes", f"labelIds 0..{CITYSCAPES_MAX_ID}")
+            camvid = names.id_table(data, "camvid", f"CamVid ids 0..{CAMVID_MAX_ID}")
+            idd = names.id_table(data, "idd", f"IDD level-1 ids 0..{IDD_MAX_ID} or {IDD_IGNORE_ID}")
             categories = data.get("bdd_obstacle_categories", BDD_OBSTACLE_CATEGORIES)
             if not isinstance(categories, list | tuple) or not all(isinstance(c, str) for c in categories):
                 raise FreespaceInputError(f"'bdd_obstacle_categories' must be a list of names, got {categories!r}")
+            classes = names.classes
             palette = data.get("palette")
             if palette is None:
                 n = max(len(classes), 1)
@@ -455,12 +481,12 @@ class LabelScheme:
                 name=name,
                 classes=tuple(classes),
                 palette=tuple(tuple(rgb) if isinstance(rgb, list | tuple) else rgb for rgb in palette),
-                ignore_index=ignore_index,
-                background=resolve(data.get("background", 0), "background"),
-                obstacle=resolve(data["obstacle"], "obstacle"),
-                bdd_drivable=table("bdd_drivable"),
+                ignore_index=names.ignore_index,
+                background=names.resolve(data.get("background", 0), "background"),
+                obstacle=names.resolve(data["obstacle"], "obstacle"),
+                bdd_drivable=names.table(data, "bdd_drivable"),
                 bdd_obstacle_categories=tuple(categories),
-                kitti=table("kitti"),
+                kitti=names.table(data, "kitti"),
                 cityscapes=cityscapes,
                 partial=partial,
                 camvid=camvid,
