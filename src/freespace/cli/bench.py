@@ -23,6 +23,10 @@ from freespace.cli.options import add_cell_depth_option
 if TYPE_CHECKING:
     import torch
 
+    from freespace.grid import GridSpec
+    from freespace.predict.collision import CollisionModel
+    from freespace.synth.barn import BarnFrame
+
 TARGET_POINTS_RATIO = 10.0
 TARGET_DEPTH_FPS = 1000.0
 
@@ -248,61 +252,21 @@ def measure_predict(
     import torch
 
     from freespace.core.errors import FreespaceInputError
-    from freespace.grid import depth_to_cgm
-    from freespace.models import CGMNet, CGMNetConfig, NativeCGMNet, quantize_dynamic_int8
-    from freespace.predict.collision import CollisionModel, load_collision_model
+    from freespace.models import NativeCGMNet, quantize_dynamic_int8
     from freespace.synth.barn import BarnConfig, barn_frame
 
     if n_frames < 1 or iters < 1:
         raise FreespaceInputError("--frames and --iters must be >= 1")
-    if checkpoint:
-        model = load_collision_model(checkpoint)
-        if model.kind != "cgmnet":
-            raise FreespaceInputError(f"bench predict times CGMNet; this checkpoint is a {model.kind}", checkpoint)
-    else:
-        torch.manual_seed(seed)
-        net = CGMNet(CGMNetConfig()).eval()
-        model = CollisionModel("cgmnet", net.config.grid, net=net)
+    model = _bench_model(checkpoint, seed)
     config = BarnConfig(label_region=model.spec)
     shots = [barn_frame(seed * 1_000_003 + i, collision=bool(i % 2), config=config) for i in range(n_frames)]
-    intr, scale = shots[0].camera.intrinsics, shots[0].camera.depth_scale
     variants = {"float32": model.net.eval(), "int8": quantize_dynamic_int8(model.net)}
     variants.update(_onnxruntime_variants(model.net, tmp_dir))
     variants["native float32"] = NativeCGMNet(model.net, weights="float32")
     variants["native int8"] = NativeCGMNet(model.net, weights="int8")
-    rows = []
     with torch.inference_mode():
-        for name, net in variants.items():
-
-            def classify(cgm: np.ndarray, net=net) -> float:
-                if isinstance(net, NativeCGMNet):  # numpy in and out, one map, as collision predict calls it
-                    return float(net.predict_proba(cgm)[1])
-                return float(torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)[0, 1])
-
-            def predict(depth: np.ndarray) -> float:
-                return classify(depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec))
-
-            for shot in shots[: min(5, n_frames)]:  # warm up
-                predict(shot.depth)
-            build, total = [], []
-            for i in range(iters):
-                depth = shots[i % n_frames].depth
-                t0 = time.perf_counter()
-                cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=model.spec)
-                t1 = time.perf_counter()
-                classify(cgm)
-                t2 = time.perf_counter()
-                build.append(t1 - t0)
-                total.append(t2 - t0)
-            row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
-            if isinstance(net, NativeCGMNet):
-                rows_read = []
-                for shot in shots:
-                    net.logits(depth_to_cgm(shot.depth, intr, depth_scale=scale, spec=model.spec))
-                    rows_read.append(net.rows_read)
-                row["fc1_rows_read"] = float(np.median(rows_read))
-                row["fc1_rows"] = net.feature_count
-            rows.append(row)
+        rows = [_time_variant(name, net, shots, model.spec, iters) for name, net in variants.items()]
+    intr = shots[0].camera.intrinsics
     result: dict = {
         "frame": f"{intr.width}x{intr.height}",
         "rows": rows,
@@ -310,22 +274,96 @@ def measure_predict(
         "torch_threads": torch.get_num_threads(),
     }
     if data:
-        from freespace.io.barn import load_barn_dataset
-
-        split = load_barn_dataset(data).test
-        x = torch.from_numpy(np.ascontiguousarray(model.inputs_from_split(split), dtype=np.float32))
-        y = np.asarray(split.labels, dtype=np.int64)
-        preds = {}
-        with torch.inference_mode():
-            for name, net in variants.items():
-                preds[name] = torch.cat([net(x[i : i + 128]).argmax(1) for i in range(0, len(x), 128)]).numpy()
-        for row in rows:
-            row["test_accuracy"] = float((preds[row["variant"]] == y).mean())
-        result["test_frames"] = len(y)
-        result["int8_disagreements"] = int((preds["int8"] != preds["float32"]).sum())
-        for row in rows:
-            row["disagreements"] = int((preds[row["variant"]] != preds["float32"]).sum())
+        _score_variants(result, variants, model, data)
     return result
+
+
+def _bench_model(checkpoint: str | None, seed: int) -> CollisionModel:
+    """The CGMNet to time: the checkpoint's (a CGMNet run), else the paper's network with weights seeded by
+    ``seed`` (speed does not depend on them)."""
+    import torch
+
+    from freespace.core.errors import FreespaceInputError
+    from freespace.models import CGMNet, CGMNetConfig
+    from freespace.predict.collision import CollisionModel, load_collision_model
+
+    if checkpoint:
+        model = load_collision_model(checkpoint)
+        if model.kind != "cgmnet":
+            raise FreespaceInputError(f"bench predict times CGMNet; this checkpoint is a {model.kind}", checkpoint)
+        return model
+    torch.manual_seed(seed)
+    net = CGMNet(CGMNetConfig()).eval()
+    return CollisionModel("cgmnet", net.config.grid, net=net)
+
+
+def _time_variant(
+    name: str, net: Callable[[torch.Tensor], torch.Tensor], shots: list[BarnFrame], spec: GridSpec, iters: int
+) -> dict:
+    """One variant's row: per-frame milliseconds of the CGM build and of the whole prediction over ``iters``
+    predictions cycling through ``shots`` (after five warm-up ones), and for the native kernel the FC 1 weight
+    rows it read per frame (median) of its features."""
+    import torch
+
+    from freespace.grid import depth_to_cgm
+    from freespace.models import NativeCGMNet
+
+    intr, scale = shots[0].camera.intrinsics, shots[0].camera.depth_scale
+
+    def classify(cgm: np.ndarray) -> float:
+        if isinstance(net, NativeCGMNet):  # numpy in and out, one map, as collision predict calls it
+            return float(net.predict_proba(cgm)[1])
+        return float(torch.softmax(net(torch.from_numpy(cgm)[None]), dim=1)[0, 1])
+
+    def predict(depth: np.ndarray) -> float:
+        return classify(depth_to_cgm(depth, intr, depth_scale=scale, spec=spec))
+
+    n_frames = len(shots)
+    for shot in shots[: min(5, n_frames)]:  # warm up
+        predict(shot.depth)
+    build, total = [], []
+    for i in range(iters):
+        depth = shots[i % n_frames].depth
+        t0 = time.perf_counter()
+        cgm = depth_to_cgm(depth, intr, depth_scale=scale, spec=spec)
+        t1 = time.perf_counter()
+        classify(cgm)
+        t2 = time.perf_counter()
+        build.append(t1 - t0)
+        total.append(t2 - t0)
+    row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
+    if isinstance(net, NativeCGMNet):
+        rows_read = []
+        for shot in shots:
+            net.logits(depth_to_cgm(shot.depth, intr, depth_scale=scale, spec=spec))
+            rows_read.append(net.rows_read)
+        row["fc1_rows_read"] = float(np.median(rows_read))
+        row["fc1_rows"] = net.feature_count
+    return row
+
+
+def _score_variants(
+    result: dict, variants: dict[str, Callable[[torch.Tensor], torch.Tensor]], model: CollisionModel, data: str
+) -> None:
+    """Add each variant's accuracy on the barn data set ``data``'s test split to its row of ``result``, and how
+    often it disagrees with torch float32."""
+    import torch
+
+    from freespace.io.barn import load_barn_dataset
+
+    split = load_barn_dataset(data).test
+    x = torch.from_numpy(np.ascontiguousarray(model.inputs_from_split(split), dtype=np.float32))
+    y = np.asarray(split.labels, dtype=np.int64)
+    preds = {}
+    with torch.inference_mode():
+        for name, net in variants.items():
+            preds[name] = torch.cat([net(x[i : i + 128]).argmax(1) for i in range(0, len(x), 128)]).numpy()
+    for row in result["rows"]:
+        row["test_accuracy"] = float((preds[row["variant"]] == y).mean())
+    result["test_frames"] = len(y)
+    result["int8_disagreements"] = int((preds["int8"] != preds["float32"]).sum())
+    for row in result["rows"]:
+        row["disagreements"] = int((preds[row["variant"]] != preds["float32"]).sum())
 
 
 def run_predict(args: argparse.Namespace) -> int:
