@@ -55,9 +55,29 @@ SCENE_RANGES: tuple[tuple[str, str, str], ...] = (
 
 
 def add_scene_options(parser: argparse.ArgumentParser) -> None:
-    """``--distance LO HI`` etc.: ranges the scenes are drawn from (default: ``BarnConfig``'s)."""
+    """``--distance LO HI`` etc.: ranges the scenes are drawn from (default: ``BarnConfig``'s); ``--families``
+    and ``--hold-out``: the scene families drawn (:mod:`freespace.synth.barn_families`)."""
     from freespace.synth.barn import BarnConfig
+    from freespace.synth.barn_families import FAMILY_AXES
 
+    axes = "; ".join(f"{a}: {', '.join(v)}" for a, v in FAMILY_AXES.items())
+    parser.add_argument(
+        "--families",
+        nargs="+",
+        default=None,
+        metavar="SPEC",
+        help=f"scene families to draw: 'all', 'classic' (the default: the classic scenes, no families) or "
+        f"AXIS=F1,F2 items restricting one axis each (the others keep all their families). Axes and families: "
+        f"{axes}",
+    )
+    parser.add_argument(
+        "--hold-out",
+        nargs="+",
+        default=(),
+        metavar="AXIS=F",
+        help="families left out (the rest of every axis is drawn; with no --families, from all of them): "
+        "a training set for a held-out family",
+    )
     defaults = BarnConfig()
     for name, option, text in SCENE_RANGES:
         lo, hi = getattr(defaults, name)
@@ -74,13 +94,15 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
 def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
     """The BarnConfig of the parsed scene options (FreespaceInputError on a bad range)."""
     from freespace.synth.barn import BarnConfig
+    from freespace.synth.barn_families import parse_families
 
     fields = {
         name: tuple(getattr(args, option[2:]))
         for name, option, _ in SCENE_RANGES
         if getattr(args, option[2:], None) is not None
     }
-    return BarnConfig(**fields, **overrides)
+    families = parse_families(getattr(args, "families", None), getattr(args, "hold_out", ()))
+    return BarnConfig(**fields, families=families, **overrides)
 
 
 def run(args: argparse.Namespace) -> int:

@@ -66,7 +66,18 @@ from freespace.synth.raycast import (
 
 Range = tuple[float, float]
 
-FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock")
+#: Every fence design the simulator builds.
+FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock", "diagonal", "cable")
+#: The designs :class:`BarnConfig` draws by default (its first data sets were drawn from these alone).
+CLASSIC_FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock")
+#: Rail heights each fence kind needs: (fewest, most).
+RAIL_COUNTS: dict[str, tuple[int, int]] = {
+    "post_and_rail": (3, 3),
+    "neck_rail": (1, 1),
+    "headlock": (2, 2),
+    "diagonal": (2, 2),
+    "cable": (3, 6),
+}
 COLLISION_THRESHOLD_M = 0.05
 #: Pixels that must see a protrusion >= the threshold for a collision (a few pixels are one random dropout away
 #: from nothing; 10 pixels are about 2 x 2 cm at 1.5 m).
@@ -106,9 +117,12 @@ class Fence:
 
     Attributes:
         kind: ``"post_and_rail"`` (posts, bottom/neck/top rail; heads pass between bottom and neck rail),
-            ``"neck_rail"`` (posts far apart and one high rail, often over a concrete curb) or ``"headlock"``
-            (bottom and top rail with a fixed vertical bar and a vertical or diagonal locking bar per stall).
-        rail_heights_m: rail centres above the floor, ascending (post_and_rail: 3; neck_rail: 1; headlock: 2).
+            ``"neck_rail"`` (posts far apart and one high rail, often over a concrete curb), ``"headlock"``
+            (bottom and top rail with a fixed vertical bar and a vertical or diagonal locking bar per stall),
+            ``"diagonal"`` (bottom and top rail with parallel leaning bars, one per stall: a diagonal feed
+            barrier) or ``"cable"`` (posts far apart and 3-6 tensioned cables; heads pass between two).
+        rail_heights_m: rail centres above the floor, ascending (post_and_rail: 3; neck_rail: 1; headlock and
+            diagonal: 2; cable: 3 to 6).
         rail_radius_m: pipe radius of the rails.
         post_spacing_m, post_phase_m: posts stand at ``x_F = phase + k * spacing``.
         post_size_m: post width (along x) and depth (along z).
@@ -117,6 +131,7 @@ class Fence:
         bar_radius_m: headlock bar radius.
         lock_width_m: headlock: opening between the fixed and the locking bar at the bottom and the top rail
             (equal: a vertical locking bar; the top wider: a diagonal one).
+        bar_lean_m: diagonal: how far along x_F a bar's top end lies from its bottom end, metres.
     """
 
     kind: str = "post_and_rail"
@@ -131,13 +146,15 @@ class Fence:
     stall_phase_m: float = 0.0
     bar_radius_m: float = 0.024
     lock_width_m: tuple[float, float] = (0.19, 0.33)
+    bar_lean_m: float = 0.3
 
     def __post_init__(self) -> None:
         if self.kind not in FENCE_KINDS:
             raise FreespaceInputError(f"Fence.kind must be one of {FENCE_KINDS}, got {self.kind!r}")
         heights = _positive_tuple(self.rail_heights_m, None, "Fence.rail_heights_m")
-        need = {"post_and_rail": 3, "neck_rail": 1, "headlock": 2}[self.kind]
-        if len(heights) != need or list(heights) != sorted(heights):
+        fewest, most = RAIL_COUNTS[self.kind]
+        if not fewest <= len(heights) <= most or list(heights) != sorted(heights):
+            need = str(fewest) if fewest == most else f"{fewest} to {most}"
             raise FreespaceInputError(
                 f"Fence.rail_heights_m for {self.kind} must be {need} ascending heights, got {self.rail_heights_m}"
             )
@@ -148,7 +165,7 @@ class Fence:
             if _finite(getattr(self, name), f"Fence.{name}") <= 0:
                 raise FreespaceInputError(f"Fence.{name} must be > 0 m, got {getattr(self, name)}")
             object.__setattr__(self, name, float(getattr(self, name)))
-        for name in ("post_phase_m", "curb_height_m", "stall_phase_m"):
+        for name in ("post_phase_m", "curb_height_m", "stall_phase_m", "bar_lean_m"):
             object.__setattr__(self, name, _finite(getattr(self, name), f"Fence.{name}"))
         if self.curb_height_m < 0:
             raise FreespaceInputError(f"Fence.curb_height_m must be >= 0, got {self.curb_height_m}")
@@ -163,7 +180,7 @@ class Fence:
     def back_m(self) -> float:
         """Thickness of the fence: the largest z_F of any part, metres."""
         parts = [self.post_size_m[1], 2 * self.rail_radius_m]
-        if self.kind == "headlock":
+        if self.kind in ("headlock", "diagonal"):
             parts.append(2 * self.bar_radius_m)
         if self.curb_height_m > 0:
             parts.append(self.curb_depth_m)
@@ -176,6 +193,8 @@ class Fence:
             return h[0] + 0.12, h[1] - 0.12
         if self.kind == "neck_rail":
             return max(self.curb_height_m, 0.15) + 0.12, h[0] - 0.15
+        if self.kind == "cable":
+            return h[0] + 0.1, h[-1] - 0.1
         return h[0] + 0.15, h[1] - 0.25
 
     def head_x(self, x_m: float, height_m: float) -> float:
@@ -187,6 +206,11 @@ class Fence:
             half = (self.lock_width_m[0] + t * (self.lock_width_m[1] - self.lock_width_m[0])) / 2
             k = round((x_m - self.stall_phase_m - half) / self.stall_width_m)
             return self.stall_phase_m + k * self.stall_width_m + half
+        if self.kind == "diagonal":  # midway between two bars at this height
+            bottom, top = self.rail_heights_m
+            t = min(max((height_m - bottom) / (top - bottom), 0.0), 1.0)
+            centre = self.stall_phase_m + t * self.bar_lean_m + self.stall_width_m / 2
+            return centre + round((x_m - centre) / self.stall_width_m) * self.stall_width_m
         post = self.post_phase_m + round((x_m - self.post_phase_m) / self.post_spacing_m) * self.post_spacing_m
         margin = 0.2
         if abs(x_m - post) < margin:
@@ -274,6 +298,89 @@ class FeedPile:
 
 
 @dataclass(frozen=True)
+class Floor:
+    """The alley floor in front of the fence: flat by default.
+
+    Attributes:
+        slope_deg: the floor rises toward the fence (> 0) or falls (< 0), degrees; heights are measured at the
+            face line (z_F = 0).
+        cross_slope_deg: the floor rises toward +x_F, degrees.
+        step_height_m: a feed table raised this much above the alley, from ``step_from_m`` in front of the face
+            to the face (0: none), metres.
+        step_from_m: where the feed table's edge lies in front of the face, metres (> 0).
+        dirt: lumps of dirt or manure on the floor (``FeedPile`` solids, named ``dirt``).
+        wet: wet patches ``(x_F, z_F, radius)`` (metres) where the floor shines and the sensor reads no depth.
+    """
+
+    slope_deg: float = 0.0
+    cross_slope_deg: float = 0.0
+    step_height_m: float = 0.0
+    step_from_m: float = 0.6
+    dirt: tuple[FeedPile, ...] = ()
+    wet: tuple[tuple[float, float, float], ...] = ()
+
+    def __post_init__(self) -> None:
+        for name in ("slope_deg", "cross_slope_deg", "step_height_m", "step_from_m"):
+            object.__setattr__(self, name, _finite(getattr(self, name), f"Floor.{name}"))
+        if not (abs(self.slope_deg) <= 15 and abs(self.cross_slope_deg) <= 15):
+            raise FreespaceInputError(
+                f"Floor slopes must lie in [-15, 15] degrees, got {self.slope_deg}, {self.cross_slope_deg}"
+            )
+        if self.step_height_m < 0 or self.step_from_m <= 0:
+            raise FreespaceInputError(
+                f"Floor needs step_height_m >= 0 and step_from_m > 0, got {self.step_height_m}, {self.step_from_m}"
+            )
+        dirt = tuple(self.dirt)
+        if not all(isinstance(d, FeedPile) for d in dirt):
+            raise FreespaceInputError("Floor.dirt must hold FeedPile objects only")
+        object.__setattr__(self, "dirt", dirt)
+        wet = []
+        for patch in self.wet:
+            x, z, r = (_finite(v, "Floor.wet") for v in patch)
+            if r <= 0:
+                raise FreespaceInputError(f"Floor.wet radius must be > 0 m, got {patch!r}")
+            wet.append((x, z, r))
+        object.__setattr__(self, "wet", tuple(wet))
+
+    def ground_y(self, floor_y: float, x_m: float, z_m: float) -> float:
+        """y_F (down) of the floor's surface at (x_F, z_F), metres, with the feed table on it."""
+        y = floor_y - math.tan(math.radians(self.slope_deg)) * z_m - math.tan(math.radians(self.cross_slope_deg)) * x_m
+        if self.step_height_m > 0 and -self.step_from_m <= z_m <= 0:
+            y -= self.step_height_m
+        return y
+
+
+#: What :class:`Clutter` can be.
+CLUTTER_KINDS: tuple[str, ...] = ("trough", "post", "legs", "gripper")
+
+
+@dataclass(frozen=True)
+class Clutter:
+    """Something in view that is neither fence, feed nor cow; it never makes a collision.
+
+    Attributes:
+        kind: ``"trough"`` (a water trough on the floor), ``"post"`` (a standing pipe), ``"legs"`` (a person
+            standing in the alley) or ``"gripper"`` (the robot's own tool at the bottom of the view).
+        position_m: (x_F, unused, z_F) on the floor; for the gripper (x, y, z) in the sensor frame, metres.
+        size_m: trough (length, height, width); post (radius, height, unused); legs (leg radius, hip height,
+            stance width); gripper (width, height, depth), metres.
+    """
+
+    kind: str
+    position_m: tuple[float, float, float]
+    size_m: tuple[float, float, float]
+
+    def __post_init__(self) -> None:
+        if self.kind not in CLUTTER_KINDS:
+            raise FreespaceInputError(f"Clutter.kind must be one of {CLUTTER_KINDS}, got {self.kind!r}")
+        position = tuple(_finite(v, "Clutter.position_m") for v in self.position_m)
+        if len(position) != 3:
+            raise FreespaceInputError(f"Clutter.position_m must be 3 numbers, got {self.position_m!r}")
+        object.__setattr__(self, "position_m", position)
+        object.__setattr__(self, "size_m", _positive_tuple(self.size_m, 3, "Clutter.size_m"))
+
+
+@dataclass(frozen=True)
 class BarnLayout:
     """Everything :func:`barn_scene` builds a scene from (the sensor pose, fence, cows, feed).
 
@@ -285,6 +392,10 @@ class BarnLayout:
         fence: the feed fence.
         cows: the cows behind it (any number).
         feed: heaps of feed on the floor.
+        roll_deg: sensor roll about its optical axis (> 0 turns its x axis toward its y axis), degrees, in
+            [-45, 45].
+        floor: slope, feed table, dirt and wet patches of the floor.
+        clutter: other things in view.
     """
 
     distance_m: float = 1.0
@@ -295,22 +406,28 @@ class BarnLayout:
     fence: Fence = Fence()
     cows: tuple[Cow, ...] = ()
     feed: tuple[FeedPile, ...] = ()
+    roll_deg: float = 0.0
+    floor: Floor = Floor()
+    clutter: tuple[Clutter, ...] = ()
 
     def __post_init__(self) -> None:
-        for name in ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m"):
+        for name in ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m", "roll_deg"):
             object.__setattr__(self, name, _finite(getattr(self, name), f"BarnLayout.{name}"))
         if self.distance_m <= 0.1 or self.sensor_height_m <= 0 or self.wall_behind_m <= 0.5:
             raise FreespaceInputError(
                 "BarnLayout needs distance_m > 0.1, sensor_height_m > 0 and wall_behind_m > 0.5, got "
                 f"{self.distance_m}, {self.sensor_height_m}, {self.wall_behind_m}"
             )
-        if not (-45 <= self.yaw_deg <= 45 and -45 <= self.pitch_deg <= 45):
+        if not all(-45 <= a <= 45 for a in (self.yaw_deg, self.pitch_deg, self.roll_deg)):
             raise FreespaceInputError(
-                f"BarnLayout yaw_deg and pitch_deg must lie in [-45, 45], got {self.yaw_deg}, {self.pitch_deg}"
+                "BarnLayout yaw_deg, pitch_deg and roll_deg must lie in [-45, 45], got "
+                f"{self.yaw_deg}, {self.pitch_deg}, {self.roll_deg}"
             )
         if not isinstance(self.fence, Fence):
             raise FreespaceInputError(f"BarnLayout.fence must be a Fence, got {type(self.fence).__name__}")
-        for name, kind in (("cows", Cow), ("feed", FeedPile)):
+        if not isinstance(self.floor, Floor):
+            raise FreespaceInputError(f"BarnLayout.floor must be a Floor, got {type(self.floor).__name__}")
+        for name, kind in (("cows", Cow), ("feed", FeedPile), ("clutter", Clutter)):
             items = tuple(getattr(self, name))
             if not all(isinstance(i, kind) for i in items):
                 raise FreespaceInputError(f"BarnLayout.{name} must hold {kind.__name__} objects only")
@@ -323,10 +440,16 @@ class BarnLayout:
 class _Pose:
     """Sensor pose in the fence frame and the F -> S transform of points, rotations and the face plane."""
 
-    def __init__(self, distance_m: float, yaw_deg: float, pitch_deg: float, sensor_height_m: float) -> None:
+    def __init__(
+        self, distance_m: float, yaw_deg: float, pitch_deg: float, sensor_height_m: float, roll_deg: float = 0.0
+    ) -> None:
         yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
         axis = np.array([math.sin(yaw) * math.cos(pitch), math.sin(pitch), math.cos(yaw) * math.cos(pitch)])
         self.rot = frame_from_axis(axis)  # (3, 3) columns: sensor x, y, z in F
+        if roll_deg != 0:  # turn x toward y about the optical axis
+            c, s = math.cos(math.radians(roll_deg)), math.sin(math.radians(roll_deg))
+            x, y = self.rot[:, 0].copy(), self.rot[:, 1].copy()
+            self.rot[:, 0], self.rot[:, 1] = c * x + s * y, -s * x + c * y
         self.centre = -distance_m * axis  # (3,) sensor centre in F
         self.floor_y = sensor_height_m + float(self.centre[1])
         self.normal = self.rot[2, :].copy()  # F's +z (face normal, away from the sensor) in S
@@ -335,6 +458,10 @@ class _Pose:
     def point(self, p_f: Sequence[float] | np.ndarray) -> np.ndarray:
         """(3,) F point -> (3,) S point, metres."""
         return self.rot.T @ (np.asarray(p_f, dtype=np.float64) - self.centre)
+
+    def point_f(self, p_s: Sequence[float] | np.ndarray) -> np.ndarray:
+        """(3,) S point -> (3,) F point, metres."""
+        return self.centre + self.rot @ np.asarray(p_s, dtype=np.float64)
 
     def rotation(self, r_f: np.ndarray) -> np.ndarray:
         return self.rot.T @ r_f
@@ -428,6 +555,11 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
     if fence.curb_height_m > 0:
         ch, cd = fence.curb_height_m, fence.curb_depth_m
         parts.box("curb", ((x_lo + x_hi) / 2, fy - ch / 2, cd / 2), ((x_hi - x_lo) / 2, ch / 2, cd / 2))
+    if fence.kind == "diagonal":
+        bottom, top = fence.rail_heights_m
+        br, lean = fence.bar_radius_m, fence.bar_lean_m
+        for x in at_x(fence.stall_phase_m, fence.stall_width_m):
+            parts.cylinder("bar", (x, fy - bottom, br), (x + lean, fy - top, br), br)
     if fence.kind == "headlock":
         bottom, top = fence.rail_heights_m
         br = fence.bar_radius_m
@@ -485,6 +617,31 @@ def _cow_parts(cow: Cow, fence_back: float, parts: _Parts) -> None:
                 parts.cylinder("cow_leg", top, (top[0], pose.floor_y, top[2]), 0.06 * s)
 
 
+def _pose(layout: BarnLayout) -> _Pose:
+    return _Pose(layout.distance_m, layout.yaw_deg, layout.pitch_deg, layout.sensor_height_m, layout.roll_deg)
+
+
+def _clutter_parts(item: Clutter, floor: Floor, parts: _Parts) -> None:
+    """Append the solids of one thing in view (names ``clutter_<kind>``)."""
+    pose, name = parts.pose, f"clutter_{item.kind}"
+    a, b, c = item.size_m
+    if item.kind == "gripper":  # a tool plate and a wrist running back out of the view's bottom
+        p = pose.point_f(item.position_m)
+        parts.box(name, p, (a / 2, b / 2, c / 2))
+        parts.cylinder(name, p, pose.point_f((item.position_m[0], item.position_m[1] + 0.3, 0.05)), 0.35 * a)
+        return
+    x, _, z = item.position_m
+    ground = floor.ground_y(pose.floor_y, x, z)
+    if item.kind == "trough":
+        parts.box(name, (x, ground - b / 2, z), (a / 2, b / 2, c / 2))
+    elif item.kind == "post":
+        parts.cylinder(name, (x, ground, z), (x, ground - b, z), a)
+    else:  # legs: two legs, hips and a torso
+        for side in (-1.0, 1.0):
+            parts.cylinder(name, (x + side * c / 2, ground, z), (x + side * c / 2, ground - b, z), a)
+        parts.box(name, (x, ground - b - 0.3, z), (c / 2 + a + 0.04, 0.32, 0.13))
+
+
 def barn_scene(layout: BarnLayout, intrinsics: PinholeIntrinsics | None = None) -> Scene:
     """Build the scene of ``layout`` in the sensor frame (x right, y down, z forward, metres).
 
@@ -494,24 +651,44 @@ def barn_scene(layout: BarnLayout, intrinsics: PinholeIntrinsics | None = None) 
             as it sees (faster to render); default the D435 at 848x480. Pass the camera you render with.
 
     Returns:
-        A :class:`~freespace.synth.raycast.Scene` with primitives named ``floor``, ``back_wall``, ``post``,
-        ``rail``, ``curb``, ``bar``, ``feed`` and ``cow_skull``, ``cow_muzzle``, ``cow_ear``, ``cow_neck``,
-        ``cow_body``, ``cow_leg``, and ``info``: ``fence_distance_m``, ``fence_yaw_rad``, ``fence_pitch_rad``,
-        ``sensor_height_m``, ``fence_back_m``, the face plane ``face_nx``, ``face_ny``, ``face_nz`` (unit normal
-        in S, away from the sensor) and ``face_offset_m`` (``n . p`` on the face), ``n_cows``,
+        A :class:`~freespace.synth.raycast.Scene` with primitives named ``floor``, ``floor_step``, ``dirt``,
+        ``back_wall``, ``post``, ``rail``, ``curb``, ``bar``, ``clutter_<kind>``, ``feed`` and ``cow_skull``,
+        ``cow_muzzle``, ``cow_ear``, ``cow_neck``, ``cow_body``, ``cow_leg``, and ``info``: ``fence_distance_m``,
+        ``fence_yaw_rad``, ``fence_pitch_rad``, ``sensor_roll_rad``, ``sensor_height_m``, ``fence_back_m``, the
+        face plane ``face_nx``, ``face_ny``, ``face_nz`` (unit normal in S, away from the sensor) and
+        ``face_offset_m`` (``n . p`` on the face), ``n_cows``,
         ``protrusion_all_m`` (analytic largest protrusion of any cow part, -inf without cows) and
         ``feed_protrusion_m`` (the same for the feed, -inf without feed), metres.
     """
     if not isinstance(layout, BarnLayout):
         raise FreespaceInputError(f"layout must be a BarnLayout, got {type(layout).__name__}")
-    pose = _Pose(layout.distance_m, layout.yaw_deg, layout.pitch_deg, layout.sensor_height_m)
+    pose = _pose(layout)
     parts = _Parts(pose)
-    parts.plane("floor", (0.0, pose.floor_y, 0.0), (0.0, -1.0, 0.0))
+    floor = layout.floor
+    a, b = math.tan(math.radians(floor.slope_deg)), math.tan(math.radians(floor.cross_slope_deg))
+    parts.plane(
+        "floor", (0.0, pose.floor_y, 0.0), (-b if b else 0.0, -1.0, -a if a else 0.0)
+    )  # y = floor_y - a z - b x
     parts.plane("back_wall", (0.0, 0.0, layout.wall_behind_m), (0.0, 0.0, 1.0))
-    _fence_parts(layout.fence, parts, intrinsics if intrinsics is not None else D435Config().intrinsics)
+    k = intrinsics if intrinsics is not None else D435Config().intrinsics
+    if floor.step_height_m > 0:
+        x_lo, x_hi = _visible_x(pose, k, 0.0)
+        top, depth = floor.ground_y(pose.floor_y, 0.0, -floor.step_from_m / 2), floor.step_from_m
+        parts.box(
+            "floor_step",
+            ((x_lo + x_hi) / 2, top + 0.5, -depth / 2),
+            ((x_hi - x_lo) / 2 + 0.5, 0.5, depth / 2),
+        )
+    for lump in floor.dirt:
+        centre = (lump.x_m, floor.ground_y(pose.floor_y, lump.x_m, lump.z_m) + lump.sink * lump.radii_m[1], lump.z_m)
+        parts.ellipsoid("dirt", centre, lump.radii_m, axis_angle(_EY, math.radians(lump.yaw_deg)))
+    _fence_parts(layout.fence, parts, k)
+    for item in layout.clutter:
+        _clutter_parts(item, floor, parts)
     first_feed = len(parts.prims)
     for pile in layout.feed:
-        centre = (pile.x_m, pose.floor_y + pile.sink * pile.radii_m[1], pile.z_m)
+        ground = floor.ground_y(pose.floor_y, pile.x_m, pile.z_m)
+        centre = (pile.x_m, ground + pile.sink * pile.radii_m[1], pile.z_m)
         parts.ellipsoid("feed", centre, pile.radii_m, axis_angle(_EY, math.radians(pile.yaw_deg)))
     feed_protrusion = parts.max_protrusion(first_feed)
     first_cow = len(parts.prims)
@@ -522,6 +699,7 @@ def barn_scene(layout: BarnLayout, intrinsics: PinholeIntrinsics | None = None) 
         "fence_distance_m": layout.distance_m,
         "fence_yaw_rad": math.radians(layout.yaw_deg),
         "fence_pitch_rad": math.radians(layout.pitch_deg),
+        "sensor_roll_rad": math.radians(layout.roll_deg),
         "sensor_height_m": layout.sensor_height_m,
         "fence_back_m": layout.fence.back_m,
         "face_nx": float(n[0]),
@@ -678,9 +856,14 @@ class BarnConfig:
         max_tries: scenes drawn at most before giving up on a frame.
         label_region: the region a collision must be seen in (sensor frame); the default GridSpec's.
         camera: the D435 model (its subpixel and dropout_fraction are replaced per frame).
+        families: None (the classic scenes) or ``{axis: families}`` to draw from
+            (:mod:`freespace.synth.barn_families`; a missing axis draws all its families). With families the
+            fence kind, camera height, pitch and roll, the feed and the sensor noise come from the families'
+            ranges; ``fence_kinds``, ``sensor_height_m``, ``pitch_deg``, ``subpixel`` and ``dropout_fraction``
+            are not used.
     """
 
-    fence_kinds: tuple[str, ...] = FENCE_KINDS
+    fence_kinds: tuple[str, ...] = CLASSIC_FENCE_KINDS
     distance_m: Range = (0.4, 1.5)
     yaw_deg: Range = (-15.0, 15.0)
     pitch_deg: Range = (-5.0, 30.0)
@@ -701,8 +884,13 @@ class BarnConfig:
     max_tries: int = 40
     label_region: GridSpec = GridSpec()
     camera: D435Config = field(default_factory=D435Config)
+    families: dict[str, tuple[str, ...]] | None = None
 
     def __post_init__(self) -> None:
+        if self.families is not None:
+            from freespace.synth.barn_families import check_families
+
+            object.__setattr__(self, "families", check_families(self.families))
         kinds = tuple(self.fence_kinds) if isinstance(self.fence_kinds, tuple | list) else ()
         if not kinds or any(k not in FENCE_KINDS for k in kinds):
             raise FreespaceInputError(f"BarnConfig.fence_kinds must be some of {FENCE_KINDS}, got {self.fence_kinds!r}")
@@ -772,6 +960,10 @@ class BarnConfig:
         """JSON-ready fields except ``camera`` (ranges as lists, label_region as GridSpec fields)."""
         out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "camera"}
         out["label_region"] = self.label_region.to_dict()
+        if self.families is None:
+            del out["families"]  # the classic scenes: the card reads as before families existed
+        else:
+            out["families"] = {axis: list(f) for axis, f in self.families.items()}
         return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
 
 
@@ -822,6 +1014,36 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
             post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
             curb_height_m=curb,
             curb_depth_m=u(0.12, 0.25),
+        )
+    if kind == "cable":
+        spacing, n = u(2.0, 3.5), int(rng.integers(3, 7))
+        low, high = u(0.25, 0.45), u(1.10, 1.40)
+        gaps = rng.uniform(0.7, 1.3, size=n - 1)
+        heights = low + (high - low) * np.concatenate([[0.0], np.cumsum(gaps) / gaps.sum()])
+        return Fence(
+            kind=kind,
+            rail_heights_m=tuple(float(h) for h in heights),
+            rail_radius_m=u(0.004, 0.010),
+            post_spacing_m=spacing,
+            post_phase_m=u(0.0, spacing),
+            post_size_m=(u(0.06, 0.12), u(0.06, 0.12)),
+        )
+    if kind == "diagonal":
+        stall = u(0.55, 0.75)
+        bottom, top = u(0.35, 0.55), u(1.20, 1.45)
+        return Fence(
+            kind=kind,
+            rail_heights_m=(bottom, top),
+            rail_radius_m=u(0.025, 0.045),
+            post_spacing_m=stall * int(rng.integers(3, 6)),
+            post_phase_m=u(0.0, stall),
+            post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+            curb_height_m=u(0.10, bottom - 0.05) if rng.random() < 0.4 else 0.0,
+            curb_depth_m=u(0.12, 0.25),
+            stall_width_m=stall,
+            stall_phase_m=u(0.0, stall),
+            bar_radius_m=u(0.020, 0.032),
+            bar_lean_m=float(rng.choice([-1.0, 1.0])) * (top - bottom) * math.tan(math.radians(u(15.0, 30.0))),
         )
     stall = u(0.60, 0.76)
     phase = u(0.0, stall)
@@ -886,10 +1108,12 @@ def _place_cow(
     target: Range,
     in_view: bool,
     config: BarnConfig,
+    shape: dict[str, Any] | None = None,
 ) -> Cow | None:
     """A cow at a free place in the fence with protrusion drawn from ``target``; with ``in_view`` its most
-    protruding head point lies (analytically) inside the label region. None when no place is found."""
-    shape = _draw_cow_shape(rng)
+    protruding head point lies (analytically) inside the label region. None when no place is found.
+    ``shape``: the cow's other fields (default drawn by :func:`_draw_cow_shape`)."""
+    shape = _draw_cow_shape(rng) if shape is None else shape
     lo_h, hi_h = fence.head_heights()
     region, margin = config.label_region, 0.02
     for _ in range(12):
@@ -1037,10 +1261,15 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
             raise FreespaceInputError(
                 f"no {CLASSES[int(collision)]} scene in {config.max_tries} draws for seed {seed}; widen the BarnConfig"
             )
-        drawn = _draw_layout(rng, collision, config)
+        if config.families is None:
+            drawn = _draw_layout(rng, collision, config)
+        else:
+            from freespace.synth.barn_families import draw_family_layout
+
+            drawn = draw_family_layout(rng, collision, config)
         if drawn is None:
             continue
-        layout, hard = drawn
+        layout, hard = drawn[0], drawn[1]
         scene = barn_scene(layout, intrinsics)
         if not collision and scene.info["protrusion_all_m"] >= config.threshold_m:
             continue
@@ -1059,12 +1288,20 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
             break
 
     noise = np.random.default_rng(noise_seq)
-    camera = dataclasses.replace(
-        config.camera,
-        subpixel=float(noise.uniform(*config.subpixel)),
-        dropout_fraction=float(noise.uniform(*config.dropout_fraction)),
-    )
-    depth = render_depth(ideal, camera, noise)
+    families: dict[str, str] | None = drawn[2] if len(drawn) > 2 else None  # type: ignore[misc]
+    if families is None:
+        camera = dataclasses.replace(
+            config.camera,
+            subpixel=float(noise.uniform(*config.subpixel)),
+            dropout_fraction=float(noise.uniform(*config.dropout_fraction)),
+        )
+        depth = render_depth(ideal, camera, noise)
+    else:
+        from freespace.synth.barn_families import apply_artefacts, sensor_camera
+
+        camera = sensor_camera(families["sensor"], noise, config)
+        depth = render_depth(ideal, camera, noise)
+        depth = apply_artefacts(depth, ideal, ids, scene, layout, families["sensor"], camera, noise)
     point: Sequence[float | None] = seen.point_m if seen.point_m is not None else (None, None, None)
     metadata: dict[str, Any] = {
         "seed": int(seed),
@@ -1092,4 +1329,7 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
         "dropout_fraction": camera.dropout_fraction,
         "tries": tries,
     }
+    if families is not None:
+        metadata["families"] = dict(families)
+        metadata["roll_deg"] = layout.roll_deg
     return BarnFrame(scene=scene, depth=depth, label=seen.label, metadata=metadata, camera=camera, layout=layout)
