@@ -27,7 +27,6 @@ from freespace.synth.barn_families import (
     all_families,
     check_families,
     describe,
-    near_fence_free,
     parse_families,
     wet_mask,
 )
@@ -153,13 +152,6 @@ def test_family_frames_are_deterministic_and_the_sensor_stream_is_separate() -> 
     a, b = barn_frame(9, True, config), barn_frame(9, True, config)
     assert hashlib.sha256(a.depth.tobytes()).digest() == hashlib.sha256(b.depth.tobytes()).digest()
     assert a.metadata == b.metadata
-
-
-def test_near_fence_free_selects_clear_negatives() -> None:
-    assert near_fence_free({"label": 0, "protrusion_all_m": None})
-    assert near_fence_free({"label": 0, "protrusion_all_m": -0.2})
-    assert not near_fence_free({"label": 0, "protrusion_all_m": -0.02})
-    assert not near_fence_free({"label": 1, "protrusion_all_m": 0.2})
 
 
 def test_hold_out_never_draws_the_held_family() -> None:

@@ -13,7 +13,7 @@ import numpy as np
 import torch
 
 from freespace.core.atomic import atomic_write
-from freespace.eval.collision import Evaluation
+from freespace.eval.collision import CLEAR_MARGIN_M, Evaluation, markdown_families
 from freespace.eval.figures import plot_cgm
 from freespace.eval.figures_training import plot_confusion, plot_feature_maps, plot_filters, plot_learning_curves
 from freespace.eval.metrics import accuracy, markdown_confusion
@@ -156,6 +156,13 @@ def write_report(
             f"| {name} | {100 * e.accuracy.value:.1f} % | {100 * lo:.1f}-{100 * hi:.1f} % | {e.ece:.3f} | "
             f"{1000 * e.seconds_per_frame:.2f} | {'' if paper is None else f'{100 * paper:.1f} %'} |"
         )
+    for name, e in evaluations.items():
+        alarms, clear = e.false_alarms
+        if clear:
+            md.append(
+                f"| {name}: false alarms on {clear} frames with no head within {100 * CLEAR_MARGIN_M:.0f} cm | "
+                f"{100 * alarms / clear:.1f} % | | | | |"
+            )
     md += [
         "",
         "ECE: expected calibration error of the predicted class's probability (10 bins). "
@@ -212,6 +219,17 @@ def write_report(
     for key in ("fence_kind", "feed", "hard_case"):
         if any(isinstance(f, dict) and key in f for f in frames):
             md += [robustness_by_kind(evs, frames, key), ""]
+    families = markdown_families(evs)
+    if families:
+        md += [
+            "### Scene families",
+            "",
+            "False alarms: frames called collisions among the no-collision frames with no cow part within "
+            f"{100 * CLEAR_MARGIN_M:.0f} cm of the fence's face.",
+            "",
+            families,
+            "",
+        ]
     md += list(extra_sections)
     path = out / "report.md"
     with atomic_write(path) as tmp:

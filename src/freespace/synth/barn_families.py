@@ -438,12 +438,6 @@ def apply_artefacts(
     return out
 
 
-def near_fence_free(metadata: Mapping[str, Any], margin_m: float = 0.05) -> bool:
-    """Whether a no-collision frame has no cow part within ``margin_m`` of the face (or no cow at all)."""
-    p = metadata.get("protrusion_all_m")
-    return int(metadata.get("label", 0)) == 0 and (p is None or (isinstance(p, int | float) and p <= -margin_m))
-
-
 def family_of(metadata: Mapping[str, Any], axis: str) -> str | None:
     """The family a frame drew on ``axis`` (None for classic frames)."""
     families = metadata.get("families")
@@ -459,7 +453,6 @@ __all__ = [
     "describe",
     "draw_family_layout",
     "family_of",
-    "near_fence_free",
     "parse_families",
     "sensor_camera",
     "wet_mask",
