@@ -12,7 +12,8 @@ from pathlib import Path
 
 import pytest
 
-from freespace.core.pool import process_pool
+from freespace.core.errors import FreespaceError
+from freespace.core.pool import map_jobs, optional_pool, process_pool
 
 
 def _alive(pid: int) -> bool:
@@ -103,3 +104,25 @@ def test_a_signal_stops_a_generation_cleanly(tmp_path, signum, code, line):
     assert not (out / "card.json").exists()
     assert not [p for p in out.rglob(".*") if p.is_file()]  # atomic_write's temporary names start with "."
     assert _wait_gone(workers) == []
+
+
+def _square(x: int) -> int:
+    return x * x
+
+
+def _die(x: int) -> int:
+    os._exit(3)
+
+
+def test_map_jobs_in_order_here_and_in_workers():
+    with optional_pool(1) as none:
+        assert none is None
+        assert list(map_jobs(none, _square, [3, 1, 2])) == [9, 1, 4]
+    with optional_pool(2) as pool:
+        assert pool is not None
+        assert list(map_jobs(pool, _square, range(5), chunksize=2)) == [0, 1, 4, 9, 16]
+
+
+def test_map_jobs_names_a_dead_worker():
+    with optional_pool(2) as pool, pytest.raises(FreespaceError, match="worker process died"):
+        list(map_jobs(pool, _die, [1, 2]))

@@ -9,13 +9,19 @@ and the parent alone decides (it shuts the pool down) instead of every worker pr
 
 from __future__ import annotations
 
+import contextlib
 import multiprocessing
 import os
 import signal
 import threading
 import time
+from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.context import BaseContext
+from typing import Any
+
+from freespace.core.errors import FreespaceError
 
 #: Seconds between the watchdog's looks at the parent.
 WATCH_INTERVAL_S: float = 0.5
@@ -44,4 +50,34 @@ def process_pool(workers: int, context: BaseContext | None = None) -> ProcessPoo
     return ProcessPoolExecutor(workers, mp_context=ctx, initializer=_watch_parent, initargs=(os.getpid(),))
 
 
-__all__ = ["WATCH_INTERVAL_S", "process_pool"]
+@contextlib.contextmanager
+def optional_pool(workers: int) -> Iterator[ProcessPoolExecutor | None]:
+    """:func:`process_pool` of ``workers`` processes for the block, or None for one worker (the work then runs
+    in this process); on exit the pool is shut down, work not started yet cancelled."""
+    pool = process_pool(workers) if workers > 1 else None
+    try:
+        yield pool
+    finally:
+        if pool is not None:
+            pool.shutdown(wait=True, cancel_futures=True)
+
+
+def map_jobs(
+    pool: ProcessPoolExecutor | None, fn: Callable[[Any], Any], jobs: Iterable[Any], chunksize: int = 1
+) -> Iterator[Any]:
+    """``fn(job)`` for each of ``jobs``, in their order: in ``pool``'s workers, or here when it is None.
+
+    Raises:
+        FreespaceError: a worker process died (out of memory, or a script without a ``__main__`` guard).
+    """
+    stream = pool.map(fn, jobs, chunksize=chunksize) if pool is not None else map(fn, jobs)
+    try:
+        yield from stream
+    except BrokenProcessPool as exc:
+        raise FreespaceError(
+            'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` '
+            "guard, which spawned workers need); try workers=1"
+        ) from exc
+
+
+__all__ = ["WATCH_INTERVAL_S", "map_jobs", "optional_pool", "process_pool"]

@@ -34,7 +34,6 @@ import io
 import json
 import os
 import sys
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -45,8 +44,8 @@ from tqdm import tqdm
 
 from freespace import __version__
 from freespace.core.atomic import atomic_write
-from freespace.core.errors import FreespaceError, FreespaceInputError
-from freespace.core.pool import process_pool
+from freespace.core.errors import FreespaceInputError
+from freespace.core.pool import map_jobs, optional_pool
 from freespace.synth.road import RoadFrame, road_frame
 from freespace.synth.road_scene import RoadConfig
 
@@ -228,27 +227,7 @@ def generate_road_dataset(
         for folder in ("images/100k", "drivable_maps/labels", "drivable_maps/color_labels", "depth", "calib"):
             if counts[split]:
                 (out / folder / split).mkdir(parents=True, exist_ok=True)
-    make = functools.partial(_make_frame, config)
-    bar = tqdm(total=n, desc="road frames", unit="frame", file=sys.stderr, disable=None if progress else True)
-    files: dict[str, dict[str, Any]] = {}
-    entries: dict[str, list[dict[str, Any]]] = {split: [] for split in SPLITS}
-    pool = process_pool(workers) if workers > 1 else None
-    try:
-        stream = pool.map(make, jobs, chunksize=2) if pool is not None else map(make, jobs)
-        try:
-            for job, (entry, records) in zip(jobs, stream, strict=True):
-                entries[job.split].append(entry)
-                files.update(records)
-                bar.update(1)
-        except BrokenProcessPool as exc:
-            raise FreespaceError(
-                'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` '
-                "guard, which spawned workers need); try workers=1"
-            ) from exc
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
+    entries, files = _render(jobs, config, workers, progress)
     for split in SPLITS:
         if counts[split]:
             rel = f"labels/bdd100k_labels_images_{split}.json"
@@ -271,3 +250,20 @@ def generate_road_dataset(
     }
     _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     return out
+
+
+def _render(
+    jobs: list[_Job], config: RoadConfig, workers: int, progress: bool
+) -> tuple[dict[str, list[dict[str, Any]]], dict[str, dict[str, Any]]]:
+    """Render and write every job's frame (in ``workers`` processes; a progress bar on a terminal): returns
+    ({split: the frames' BDD100K labels entries, in job order}, {relative path: {"bytes", "sha256"}})."""
+    make = functools.partial(_make_frame, config)
+    files: dict[str, dict[str, Any]] = {}
+    entries: dict[str, list[dict[str, Any]]] = {split: [] for split in SPLITS}
+    bar = tqdm(total=len(jobs), desc="road frames", unit="frame", file=sys.stderr, disable=None if progress else True)
+    with bar, optional_pool(workers) as pool:
+        for job, (entry, records) in zip(jobs, map_jobs(pool, make, jobs, chunksize=2), strict=True):
+            entries[job.split].append(entry)
+            files.update(records)
+            bar.update(1)
+    return entries, files
