@@ -47,7 +47,17 @@ import numpy as np
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import standing_obstacles
 from freespace.synth.road_post import develop, draw_hood, hood_mask, mask_polygons
-from freespace.synth.road_render import GROUND, PART, cast, ground_coords, ground_labels, pixel_directions, shade
+from freespace.synth.road_render import (
+    GROUND,
+    PART,
+    GroundCoords,
+    Hits,
+    cast,
+    ground_coords,
+    ground_labels,
+    pixel_directions,
+    shade,
+)
 from freespace.synth.road_scene import (
     ALTERNATIVE,
     BACKGROUND,
@@ -182,18 +192,47 @@ def road_frame(seed: int, config: RoadConfig = RoadConfig()) -> RoadFrame:  # no
 
 
 def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFrame:  # noqa: B008
-    """Render a drawn scene into a :class:`RoadFrame` (see :func:`road_frame`).
-
-    Long on purpose: one pass over the frame whose steps share their per-pixel arrays.
-    """
+    """Render a drawn scene into a :class:`RoadFrame` (see :func:`road_frame`)."""
     cam = scene.camera
-    H, W = cam.height, cam.width
     dirs = pixel_directions(scene)
     hits, t_ground = cast(scene, dirs)
     hood, cover = hood_mask(scene)
-
-    # Labels of the ground each pixel sees, and of the ground behind objects.
     coords = ground_coords(scene, dirs, t_ground)
+    drivable, road_hidden, obj_of_pixel = _drivable_truth(scene, config, hits, t_ground, coords, hood)
+    # Depth: z along the optical axis; 0 for sky and hood.
+    depth = np.where(np.isfinite(hits.t) & ~hood, hits.t, 0.0).astype(np.float32)
+    # Image.
+    radiance, emissive, wet = shade(scene, hits, dirs, coords)
+    radiance = draw_hood(scene, radiance, cover)
+    emissive = emissive * (1.0 - cover[..., None])
+    wet = wet * (1.0 - cover)
+    image = develop(scene, radiance, emissive, wet)
+    objects, instance = _object_labels(scene, obj_of_pixel)
+    return RoadFrame(
+        image=image,
+        drivable_id=drivable,
+        objects=objects,
+        depth=depth,
+        calibration=cam.to_simulator_dict(),
+        attributes=scene.attributes,
+        metadata=_frame_metadata(scene, config),
+        instance_map=instance,
+        road_hidden=road_hidden,
+    )
+
+
+def _drivable_truth(
+    scene: RoadScene,
+    config: RoadConfig,
+    hits: Hits,
+    t_ground: np.ndarray,
+    coords: GroundCoords,
+    hood: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the drivable ids (H, W) uint8 of the road each pixel sees (and behind objects, with
+    ``drivable_under_objects``), the drivable ids (H, W) uint8 of the road behind objects, the index (H, W) int32
+    into ``scene.objects`` of the object each pixel sees, -1 elsewhere and on the hood)."""
+    H, W = scene.camera.height, scene.camera.width
     finite = coords.hit
     labels = np.zeros((H, W), dtype=np.uint8)
     labels_under = np.zeros((H, W), dtype=np.uint8)  # the road under objects: the ego lane does not stop there
@@ -209,18 +248,13 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
     road_hidden = np.where(behind, labels_under, BACKGROUND).astype(np.uint8)
     if config.drivable_under_objects:
         drivable = np.where(behind, labels_under, drivable).astype(np.uint8)
+    return drivable, road_hidden, obj_of_pixel
 
-    # Depth: z along the optical axis; 0 for sky and hood.
-    depth = np.where(np.isfinite(hits.t) & ~hood, hits.t, 0.0).astype(np.float32)
 
-    # Image.
-    radiance, emissive, wet = shade(scene, hits, dirs, coords)
-    radiance = draw_hood(scene, radiance, cover)
-    emissive = emissive * (1.0 - cover[..., None])
-    wet = wet * (1.0 - cover)
-    image = develop(scene, radiance, emissive, wet)
-
-    # Objects: the visible ones, in scene order, with exact outlines.
+def _object_labels(scene: RoadScene, obj_of_pixel: np.ndarray) -> tuple[list[dict[str, Any]], np.ndarray]:
+    """(the BDD100K-style labels of the visible objects, in scene order, with exact outlines; the instance map
+    (H, W) int16 into that list, -1 where no object is seen) of the object index map ``obj_of_pixel`` (H, W)."""
+    H, W = obj_of_pixel.shape
     objects: list[dict[str, Any]] = []
     instance = np.full((H, W), -1, dtype=np.int16)
     seen = np.unique(obj_of_pixel[obj_of_pixel >= 0])
@@ -234,8 +268,7 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
         rows = np.flatnonzero(mask.any(axis=1))
         cols = np.flatnonzero(mask.any(axis=0))
         polys = mask_polygons(mask)
-        index = len(objects)
-        instance[mask] = index
+        instance[mask] = len(objects)
         x, z = scene.road.to_world(ob.s, ob.d)
         truncated = bool(rows[0] == 0 or cols[0] == 0 or rows[-1] == H - 1 or cols[-1] == W - 1)
         objects.append(
@@ -257,8 +290,13 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
                 },
             }
         )
+    return objects, instance
+
+
+def _frame_metadata(scene: RoadScene, config: RoadConfig) -> dict[str, Any]:
+    """The frame's JSON-ready metadata: seed, scene, conditions, look, road geometry, hood, JPEG quality."""
     road = scene.road
-    metadata = {
+    return {
         "seed": scene.seed,
         "scene": scene.scene,
         "conditions": list(scene.conditions),
@@ -279,14 +317,3 @@ def render_frame(scene: RoadScene, config: RoadConfig = RoadConfig()) -> RoadFra
         "drivable_under_objects": config.drivable_under_objects,
         "objects_in_scene": len(scene.objects),
     }
-    return RoadFrame(
-        image=image,
-        drivable_id=drivable,
-        objects=objects,
-        depth=depth,
-        calibration=cam.to_simulator_dict(),
-        attributes=scene.attributes,
-        metadata=metadata,
-        instance_map=instance,
-        road_hidden=road_hidden,
-    )
