@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from freespace.synth.road_scene import ALTERNATIVE, BACKGROUND, DIRECT, Part, RoadScene, Wall
+from freespace.synth.road_scene import ALTERNATIVE, BACKGROUND, DIRECT, Part, Road, RoadScene, Wall
 
 F32 = np.float32
 #: Hits nearer than this depth (metres) are ignored (the camera's own glass).
@@ -582,45 +582,15 @@ def ground_labels(scene: RoadScene, s: np.ndarray, d: np.ndarray, *, stop_at_lea
 def _ground_albedo(
     scene: RoadScene, s: np.ndarray, d: np.ndarray, fp: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (N, 3), gloss (N,) 0..1 and asphalt-ness (N,) of ground points; fp: footprint, metres.
-
-    Long on purpose: one material model whose terms share their per-point arrays.
-    """
+    """Albedo (N, 3), gloss (N,) 0..1 and asphalt-ness (N,) of ground points; fp: footprint, metres."""
     road = scene.road
-    look = scene.look
-    seed = look.seed
-    n = s.shape[0]
-    edges = np.array([b.d0 for b in road.bands] + [road.bands[-1].d1], dtype=F32)
-    mats = [road.outside] + [b.material for b in road.bands] + [road.outside]
-    band = np.searchsorted(edges, d, side="right")
-    asphalt = np.array(look.asphalt, dtype=F32)
-    table = []
-    for m in mats:
-        if m in ("asphalt", "median_asphalt"):
-            table.append(asphalt)
-        elif m == "shoulder":
-            table.append(asphalt * F32(1.1))
-        elif m == "median":
-            table.append(np.array(_MATERIAL_ALBEDO["grass"], dtype=F32))
-        else:
-            table.append(np.array(_MATERIAL_ALBEDO.get(m, _MATERIAL_ALBEDO["grass"]), dtype=F32))
-    table_a = np.stack(table)
-    is_asphalt = np.array([m in ("asphalt", "shoulder") for m in mats])[band]
-    is_grass = np.array([m in ("grass", "median") for m in mats])[band]
-    is_walk = np.array([m in ("sidewalk", "gutter") for m in mats])[band]
-    if road.crossing is not None:
-        c0, c1 = road.crossing
-        cross = (s >= c0) & (s <= c1)
-        is_asphalt = is_asphalt | cross
-        is_grass &= ~cross
-        is_walk &= ~cross
-        band = np.where(cross, 1 + int(np.argmax([b.material == "asphalt" for b in road.bands])), band)
-    alb = table_a[band]
+    seed = scene.look.seed
+    alb, is_asphalt, is_grass, is_walk = _ground_materials(scene, s, d)
     # Texture: large patches, mid mottling, fine grain.
     big = fbm(s / F32(23.0), d / F32(7.0), seed, 2, fp / 20.0)
     mid = fbm(s / F32(2.1), d / F32(1.3), seed + 11, 2, fp / 1.5)
     fine = fbm(s / F32(0.25), d / F32(0.25), seed + 23, 1, fp / 0.2)
-    var = F32(look.asphalt_var)
+    var = F32(scene.look.asphalt_var)
     tex = F32(1.0) + var * (F32(1.2) * big + F32(0.8) * mid) + F32(0.35) * fine
     # Repaired patches (a darker or lighter shade with sharp edges) and sealed cracks along the lanes.
     patch = _stripe(big - F32(0.17), 0.06, np.maximum(fp / F32(20.0), F32(0.01)))
@@ -649,6 +619,53 @@ def _ground_albedo(
         joint = _stripe(((s + F32(0.75)) % F32(1.5)) - F32(0.75), 0.02, fp)
         alb = alb * (F32(1.0) - F32(0.35) * joint * is_walk)[:, None]
     # Painted lines.
+    paint, paint_col = _road_paint(road, s, d, fp)
+    wear = np.clip(F32(0.8) + F32(1.1) * mid - F32(0.6) * fine, 0.2, 1.0)  # worn paint, from the asphalt's noise
+    col_avg = paint_col / np.maximum(paint, F32(1e-6))[:, None]
+    cover = (np.clip(paint, 0.0, 1.0) * wear)[:, None]
+    alb = alb * (F32(1.0) - cover) + col_avg * cover * (F32(1.0) + F32(0.3) * mid)[:, None]
+    gloss = np.where(is_asphalt, F32(1.0), F32(0.25)).astype(F32)
+    return np.clip(alb, 0.0, 1.0).astype(F32), gloss, is_asphalt
+
+
+def _ground_materials(
+    scene: RoadScene, s: np.ndarray, d: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(base albedo (N, 3) of each ground point's band, and (N,) bool: asphalt, grass, sidewalk) at road
+    coordinates ``s``, ``d`` (N,) metres; a crossing street is asphalt."""
+    road = scene.road
+    edges = np.array([b.d0 for b in road.bands] + [road.bands[-1].d1], dtype=F32)
+    mats = [road.outside] + [b.material for b in road.bands] + [road.outside]
+    band = np.searchsorted(edges, d, side="right")
+    asphalt = np.array(scene.look.asphalt, dtype=F32)
+    table = []
+    for m in mats:
+        if m in ("asphalt", "median_asphalt"):
+            table.append(asphalt)
+        elif m == "shoulder":
+            table.append(asphalt * F32(1.1))
+        elif m == "median":
+            table.append(np.array(_MATERIAL_ALBEDO["grass"], dtype=F32))
+        else:
+            table.append(np.array(_MATERIAL_ALBEDO.get(m, _MATERIAL_ALBEDO["grass"]), dtype=F32))
+    table_a = np.stack(table)
+    is_asphalt = np.array([m in ("asphalt", "shoulder") for m in mats])[band]
+    is_grass = np.array([m in ("grass", "median") for m in mats])[band]
+    is_walk = np.array([m in ("sidewalk", "gutter") for m in mats])[band]
+    if road.crossing is not None:
+        c0, c1 = road.crossing
+        cross = (s >= c0) & (s <= c1)
+        is_asphalt = is_asphalt | cross
+        is_grass &= ~cross
+        is_walk &= ~cross
+        band = np.where(cross, 1 + int(np.argmax([b.material == "asphalt" for b in road.bands])), band)
+    return table_a[band], is_asphalt, is_grass, is_walk
+
+
+def _road_paint(road: Road, s: np.ndarray, d: np.ndarray, fp: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(paint coverage (N,), its colour times coverage (N, 3)) of the markings and the crosswalk at road
+    coordinates ``s``, ``d`` (N,) metres, each blurred over the point's footprint ``fp`` (N,) metres."""
+    n = s.shape[0]
     paint = np.zeros(n, dtype=F32)
     paint_col = np.zeros((n, 3), dtype=F32)
     fp_d = fp
@@ -656,7 +673,6 @@ def _ground_albedo(
     in_cross = np.zeros(n, dtype=bool)
     if road.crossing is not None:
         in_cross = (s >= road.crossing[0]) & (s <= road.crossing[1])
-    wear = np.clip(F32(0.8) + F32(1.1) * mid - F32(0.6) * fine, 0.2, 1.0)  # worn paint, from the asphalt's noise
     for m in road.markings:
         # Only pixels whose footprint reaches the line: a thin set.
         near = np.flatnonzero((np.abs(d - F32(m.d)) < F32(m.width / 2.0) + fp_d) & ~in_cross)
@@ -677,11 +693,7 @@ def _ground_albedo(
         zebra = zebra * _stripe(s - F32((a0 + a1) / 2.0), (a1 - a0) / 2.0, fp_s) * (d > lo) * (d < hi)
         paint_col += zebra[:, None] * np.array(_MARK["white"], dtype=F32)
         paint += zebra
-    col_avg = paint_col / np.maximum(paint, F32(1e-6))[:, None]
-    cover = (np.clip(paint, 0.0, 1.0) * wear)[:, None]
-    alb = alb * (F32(1.0) - cover) + col_avg * cover * (F32(1.0) + F32(0.3) * mid)[:, None]
-    gloss = np.where(is_asphalt, F32(1.0), F32(0.25)).astype(F32)
-    return np.clip(alb, 0.0, 1.0).astype(F32), gloss, is_asphalt
+    return paint, paint_col
 
 
 def _convex_hull(points: np.ndarray) -> np.ndarray:
@@ -925,10 +937,7 @@ def _rect(u: np.ndarray, v: np.ndarray, u0: float, u1: float, v0: float, v1: flo
 def part_albedo(
     scene: RoadScene, part: Part, p: np.ndarray, face: np.ndarray, night: bool
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Albedo (N, 3), emission (N, 3) and glass-ness (N,) 0..1 at local hit points p (N, 3) of a part.
-
-    Long on purpose: one material model whose terms share their per-point arrays.
-    """
+    """Albedo (N, 3), emission (N, 3) and glass-ness (N,) 0..1 at local hit points p (N, 3) of a part."""
     n = p.shape[0]
     base = np.asarray(part.color, dtype=F32)
     alb = np.broadcast_to(base, (n, 3)).copy()
@@ -940,76 +949,14 @@ def part_albedo(
     ux = p[:, 0] / F32(max(sx / 2, 1e-6))
     uy = p[:, 1] / F32(max(sy / 2, 1e-6))
     uz = p[:, 2] / F32(max(sz / 2, 1e-6))
-    lit = part.lights > 0
     if mat == "body":
-        rear = (face == 4) | (face == 8) | (face == 10)
-        front = (face == 5) | (face == 9) | (face == 11)
-        side = face <= 1
-        corner = face >= 8
-        band = (uy < -0.3) & (uy > -0.8)
-        tail = ((face == 4) | (face == 5)) & (np.abs(ux) > 0.62) & band | corner & band
-        plate = ((face == 4) | (face == 5)) & (np.abs(ux) < 0.22) & (uy > 0.05) & (uy < 0.6)
-        grille = (face == 5) & (np.abs(ux) < 0.5) & (uy > -0.4) & (uy < 0.3)
-        bumper = (rear | front) & (uy > 0.55)
-        alb[bumper] *= 0.35
-        alb[grille & ~plate] = (0.02, 0.02, 0.02)
-        alb[plate] = (0.55, 0.55, 0.5)
-        red = tail & rear
-        white = tail & front
-        alb[red] = (0.35, 0.02, 0.02)
-        alb[white] = (0.5, 0.5, 0.48)
-        if lit:
-            emit[red] = (1.2, 0.03, 0.02) if night else (0.8, 0.03, 0.02)
-            if night:
-                emit[white] = (12.0, 11.5, 10.0)
-        sill = side & (uy > 0.55)
-        alb[sill] *= 0.45
-        alb[face == 3] = (0.01, 0.01, 0.01)
+        _paint_body(part, face, ux, uy, alb, emit, night)
     elif mat == "cabin":
-        m = 0.06  # metres of frame around the glass
-        if part.shape == "hull":
-            normals, offsets = hull_planes(part)
-            dist = p.astype(np.float64) @ normals.T - offsets  # (N, K) <= 0 inside
-            inset = dist[:, [6, 7, 8, 9, 10, 11]].max(axis=1)
-        else:
-            inset = np.full(n, -1.0)
-        side = face <= 1
-        win_side = side & (inset < -m) & (uy > -0.82) & (uy < 0.7) & (np.abs(uz) < 0.9)
-        pillar = side & (np.abs(uz + 0.05) < 0.04)
-        screens = (face == 6) | (face == 7) | (face == 4) | (face == 5)
-        win_screen = screens & (np.abs(ux) < 0.86) & (uy > -0.85) & (uy < 0.75)
-        g = (win_side & ~pillar) | win_screen
-        glass[g] = 1.0
-        alb[g] = (0.015, 0.017, 0.02)
-        if sz > 1.8 and sy > 1.5:  # a truck's cab: lamps low on its front
-            lamp = ((face == 5) | (face == 6)) & (np.abs(ux) > 0.7) & (uy > 0.6)
-            alb[lamp] = (0.5, 0.45, 0.4)
-            if lit and night:
-                emit[lamp] = (10.0, 9.5, 8.0)
+        _paint_cabin(part, p, face, (ux, uy, uz), alb, emit, glass, night)
     elif mat == "cargo":
-        panel = _stripe((p[:, 2] % F32(1.2)) - F32(0.6), 0.02, np.full(n, F32(0.01)))
-        alb *= (F32(1.0) - F32(0.25) * panel)[:, None]
-        rear = face == 4
-        tail = rear & (np.abs(ux) > 0.75) & (uy > 0.7)
-        alb[tail] = (0.35, 0.02, 0.02)
-        if lit:
-            emit[tail] = (1.2, 0.03, 0.02)
-        alb[rear & (np.abs(ux) < 0.02)] *= 0.3
+        _paint_cargo(part, p, face, ux, uy, alb, emit)
     elif mat == "bus":
-        side, rear, front = face <= 1, face == 4, face == 5
-        band = side & (uy > -0.75) & (uy < -0.05) & (np.abs(uz) < 0.95)
-        frame_ = side & (np.abs(((p[:, 2] + F32(sz / 2)) % F32(1.6)) - F32(0.8)) > 0.72)
-        glass[band & ~frame_] = 1.0
-        wind = (front | rear) & (np.abs(ux) < 0.85) & (uy > -0.8) & (uy < 0.1)
-        glass[wind] = 1.0
-        alb[glass > 0] = (0.015, 0.017, 0.02)
-        lamp = (rear | front) & (np.abs(ux) > 0.7) & (uy > 0.6)
-        alb[lamp & rear] = (0.35, 0.02, 0.02)
-        if lit:
-            emit[lamp & rear] = (1.2, 0.03, 0.02)
-            if night:
-                emit[lamp & front] = (10.0, 9.5, 8.0)
-                emit[glass > 0] = (0.03, 0.03, 0.025)
+        _paint_bus(part, p, face, (ux, uy, uz), alb, emit, glass, night)
     elif mat in ("building", "house"):
         alb, emit, glass = _facade(scene, part, p, face, alb, emit, glass, night)
     elif mat == "foliage":
@@ -1038,6 +985,119 @@ def part_albedo(
         dirt = fbm(p[:, 0] * F32(2.0) + p[:, 2] * F32(1.3), p[:, 1] * F32(2.0), part.seed, 1)
         alb *= (F32(1.0) + F32(0.15) * dirt)[:, None]
     return alb, emit, glass
+
+
+def _paint_body(
+    part: Part, face: np.ndarray, ux: np.ndarray, uy: np.ndarray, alb: np.ndarray, emit: np.ndarray, night: bool
+) -> None:
+    """A vehicle body's bumpers, grille, number plate, tail and head lamps (lit when the part's lights are on,
+    headlamps at night only), sills and underside, into ``alb`` and ``emit`` (N, 3) in place; ``face`` (N,) the
+    hit faces, ``ux``, ``uy`` (N,) box coordinates in -1..1."""
+    rear = (face == 4) | (face == 8) | (face == 10)
+    front = (face == 5) | (face == 9) | (face == 11)
+    side = face <= 1
+    corner = face >= 8
+    band = (uy < -0.3) & (uy > -0.8)
+    tail = ((face == 4) | (face == 5)) & (np.abs(ux) > 0.62) & band | corner & band
+    plate = ((face == 4) | (face == 5)) & (np.abs(ux) < 0.22) & (uy > 0.05) & (uy < 0.6)
+    grille = (face == 5) & (np.abs(ux) < 0.5) & (uy > -0.4) & (uy < 0.3)
+    bumper = (rear | front) & (uy > 0.55)
+    alb[bumper] *= 0.35
+    alb[grille & ~plate] = (0.02, 0.02, 0.02)
+    alb[plate] = (0.55, 0.55, 0.5)
+    red = tail & rear
+    white = tail & front
+    alb[red] = (0.35, 0.02, 0.02)
+    alb[white] = (0.5, 0.5, 0.48)
+    if part.lights > 0:
+        emit[red] = (1.2, 0.03, 0.02) if night else (0.8, 0.03, 0.02)
+        if night:
+            emit[white] = (12.0, 11.5, 10.0)
+    sill = side & (uy > 0.55)
+    alb[sill] *= 0.45
+    alb[face == 3] = (0.01, 0.01, 0.01)
+
+
+def _paint_cabin(
+    part: Part,
+    p: np.ndarray,
+    face: np.ndarray,
+    u: tuple[np.ndarray, np.ndarray, np.ndarray],
+    alb: np.ndarray,
+    emit: np.ndarray,
+    glass: np.ndarray,
+    night: bool,
+) -> None:
+    """A cabin's side windows (framed, split by a pillar) and screens, and a truck cab's lamps, into ``alb``,
+    ``emit`` (N, 3) and ``glass`` (N,) in place; ``p`` (N, 3) local points, ``u`` their box coordinates."""
+    ux, uy, uz = u
+    n = p.shape[0]
+    _, sy, sz = part.size
+    m = 0.06  # metres of frame around the glass
+    if part.shape == "hull":
+        normals, offsets = hull_planes(part)
+        dist = p.astype(np.float64) @ normals.T - offsets  # (N, K) <= 0 inside
+        inset = dist[:, [6, 7, 8, 9, 10, 11]].max(axis=1)
+    else:
+        inset = np.full(n, -1.0)
+    side = face <= 1
+    win_side = side & (inset < -m) & (uy > -0.82) & (uy < 0.7) & (np.abs(uz) < 0.9)
+    pillar = side & (np.abs(uz + 0.05) < 0.04)
+    screens = (face == 6) | (face == 7) | (face == 4) | (face == 5)
+    win_screen = screens & (np.abs(ux) < 0.86) & (uy > -0.85) & (uy < 0.75)
+    g = (win_side & ~pillar) | win_screen
+    glass[g] = 1.0
+    alb[g] = (0.015, 0.017, 0.02)
+    if sz > 1.8 and sy > 1.5:  # a truck's cab: lamps low on its front
+        lamp = ((face == 5) | (face == 6)) & (np.abs(ux) > 0.7) & (uy > 0.6)
+        alb[lamp] = (0.5, 0.45, 0.4)
+        if part.lights > 0 and night:
+            emit[lamp] = (10.0, 9.5, 8.0)
+
+
+def _paint_cargo(
+    part: Part, p: np.ndarray, face: np.ndarray, ux: np.ndarray, uy: np.ndarray, alb: np.ndarray, emit: np.ndarray
+) -> None:
+    """A cargo box's panel seams every 1.2 m, tail lamps and rear door gap, into ``alb`` and ``emit`` in place."""
+    n = p.shape[0]
+    panel = _stripe((p[:, 2] % F32(1.2)) - F32(0.6), 0.02, np.full(n, F32(0.01)))
+    alb *= (F32(1.0) - F32(0.25) * panel)[:, None]
+    rear = face == 4
+    tail = rear & (np.abs(ux) > 0.75) & (uy > 0.7)
+    alb[tail] = (0.35, 0.02, 0.02)
+    if part.lights > 0:
+        emit[tail] = (1.2, 0.03, 0.02)
+    alb[rear & (np.abs(ux) < 0.02)] *= 0.3
+
+
+def _paint_bus(
+    part: Part,
+    p: np.ndarray,
+    face: np.ndarray,
+    u: tuple[np.ndarray, np.ndarray, np.ndarray],
+    alb: np.ndarray,
+    emit: np.ndarray,
+    glass: np.ndarray,
+    night: bool,
+) -> None:
+    """A bus's window band (framed every 1.6 m), windscreens and lamps (and its lit interior at night), into
+    ``alb``, ``emit`` and ``glass`` in place."""
+    ux, uy, uz = u
+    sz = part.size[2]
+    side, rear, front = face <= 1, face == 4, face == 5
+    band = side & (uy > -0.75) & (uy < -0.05) & (np.abs(uz) < 0.95)
+    frame_ = side & (np.abs(((p[:, 2] + F32(sz / 2)) % F32(1.6)) - F32(0.8)) > 0.72)
+    glass[band & ~frame_] = 1.0
+    wind = (front | rear) & (np.abs(ux) < 0.85) & (uy > -0.8) & (uy < 0.1)
+    glass[wind] = 1.0
+    alb[glass > 0] = (0.015, 0.017, 0.02)
+    lamp = (rear | front) & (np.abs(ux) > 0.7) & (uy > 0.6)
+    alb[lamp & rear] = (0.35, 0.02, 0.02)
+    if part.lights > 0:
+        emit[lamp & rear] = (1.2, 0.03, 0.02)
+        if night:
+            emit[lamp & front] = (10.0, 9.5, 8.0)
+            emit[glass > 0] = (0.03, 0.03, 0.025)
 
 
 def _facade(
@@ -1091,26 +1151,16 @@ def shade(
         hits: from :func:`cast`.
         dirs: (H, W, 3) ray directions (:func:`pixel_directions`).
         coords: :func:`ground_coords` of the ground depth, when already computed.
-
-    Long on purpose: one pass over the frame whose steps share their per-pixel arrays.
     """
     cam = scene.camera
-    look = scene.look
     H, W = cam.height, cam.width
-    night = look.timeofday == "night"
     img = np.zeros((H, W, 3), dtype=F32)
     emissive = np.zeros((H, W, 3), dtype=F32)
     wet_mask = np.zeros((H, W), dtype=F32)
-    sun = np.asarray(look.sun_dir, dtype=F32)
-    sun_col = np.asarray(look.sun_color, dtype=F32)
-    amb = np.asarray(look.ambient, dtype=F32)
-    origin = cam.world_centre.astype(F32)
     flat_dirs = dirs.reshape(-1, 3)
     kind = hits.kind.reshape(-1)
     t = hits.t.reshape(-1)
     out = img.reshape(-1, 3)
-    emit_out = emissive.reshape(-1, 3)
-    wet_out = wet_mask.reshape(-1)
 
     # Sky.
     sky = kind == SKY
@@ -1122,44 +1172,7 @@ def shade(
     g = np.flatnonzero(ground)
     if g.size:
         gc = coords if coords is not None else ground_coords(scene, dirs, np.where(ground, hits.t, np.inf))
-        vis = ground_shadow(scene, gc.x, gc.z, gc.s, gc.d, ground).reshape(-1)[g]
-        ao = vehicle_ao(scene, gc.x, gc.z, ground).reshape(-1)[g]
-        tg = t[g]
-        dg = flat_dirs[g]
-        s, d = gc.s.reshape(-1)[g], gc.d.reshape(-1)[g]
-        # Footprint: a pixel's size on the ground across the view, metres.
-        fp = tg / F32(cam.fx)
-        alb, gloss, asphalt = _ground_albedo(scene, s, d, fp)
-        irr = (
-            sun_col * np.clip(-sun[1], 0.0, 1.0) * vis[:, None] * ao[:, None]
-            + amb * (F32(0.35) + F32(0.65) * ao)[:, None]
-        )
-        if scene.lights:
-            irr = irr + ground_lights(scene, gc).reshape(-1, 3)[g] * ao[:, None]
-        col = alb * irr
-        # Gloss: asphalt reflects the sky at grazing angles (wet: a mirror); also the low sun's glare streak.
-        wet = F32(look.wet)
-        nd = dg / np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2 + dg[:, 2] ** 2)[:, None]
-        cos_i = np.clip(nd[:, 1], 0.0, 1.0)
-        c1 = F32(1.0) - cos_i
-        c2 = c1 * c1
-        fres = F32(0.04) + F32(0.96) * c2 * c2 * c1  # Schlick
-        refl = nd * np.array([1.0, -1.0, 1.0], dtype=F32)
-        k_refl = (F32(0.035) + F32(0.85) * wet) * gloss * fres * (asphalt * F32(0.8) + F32(0.2))
-        if night:
-            k_refl = k_refl * F32(0.5)
-        if wet > 0:
-            col = col * (F32(1.0) - F32(0.55) * wet * asphalt)[:, None]
-        shiny = np.flatnonzero(k_refl > F32(0.003))  # the sky's reflection matters at grazing angles only
-        if shiny.size:
-            sky_r = sky_color(scene, refl[shiny], clouds=wet > 0.3)
-            col[shiny] += (k_refl[shiny] * np.sqrt(vis[shiny]))[:, None] * sky_r
-        if sun_col.max() > 0 and look.glare > 0:
-            cosang = np.clip(refl @ sun, -1.0, 1.0)
-            streak = np.exp((cosang - 1.0) * F32(25.0)) * F32(0.6 + 2.0 * wet) * gloss
-            col = col + streak[:, None] * sun_col * vis[:, None]
-        out[g] = col
-        wet_out[g] = wet * asphalt
+        out[g], wet_mask.reshape(-1)[g] = _shade_ground(scene, gc, ground, g, t[g], flat_dirs[g])
 
     # Walls.
     wmask = np.flatnonzero(kind == WALL)
@@ -1176,57 +1189,14 @@ def shade(
     # Parts.
     pmask = np.flatnonzero(kind == PART)
     if pmask.size:
-        idx = hits.index.reshape(-1)[pmask]
-        loc = hits.local.reshape(-1, 3)[pmask]
-        face = hits.face.reshape(-1)[pmask]
-        order = np.argsort(idx, kind="stable")
-        idx_sorted = idx[order]
-        starts = np.flatnonzero(np.r_[True, idx_sorted[1:] != idx_sorted[:-1]])
-        ends = np.r_[starts[1:], idx_sorted.size]
-        m = pmask.size
-        alb = np.empty((m, 3), dtype=F32)
-        emit = np.empty((m, 3), dtype=F32)
-        glass = np.empty(m, dtype=F32)
-        normal = np.empty((m, 3), dtype=F32)
-        paint = np.zeros(m, dtype=bool)
-        for a, b in zip(starts, ends, strict=True):
-            sel = order[a:b]
-            part = scene.parts[int(idx_sorted[a])]
-            p = loc[sel]
-            fc = face[sel]
-            alb[sel], emit[sel], glass[sel] = part_albedo(scene, part, p, fc, night)
-            if part.shape == "box":
-                n_local = _box_normals(fc)
-            elif part.shape == "hull":
-                n_local = hull_planes(part)[0].astype(F32)[fc.astype(np.int64)]
-            else:
-                n_local = _round_normals(part, p, fc)
-            normal[sel] = n_local @ _part_axes(part).T.astype(F32)
-            paint[sel] = part.material in ("body", "cabin", "bus", "cargo")
-        # Lighting, all part pixels at once.
-        dd = flat_dirs[pmask]
-        pts = origin + t[pmask, None] * dd
-        lam = np.clip(normal @ sun, 0.0, 1.0)
-        sky_vis = F32(0.55) - F32(0.45) * np.clip(normal[:, 1], -1.0, 1.0)
-        low = np.clip(-pts[:, 1] / F32(0.6), 0.25, 1.0)  # the lowest 0.6 m of a solid sees less sky
-        irr = sun_col * (lam * low)[:, None] + amb * (sky_vis * low)[:, None]
-        if scene.lights:
-            irr = irr + _light_on_points(scene, pts, normal)
-        col = alb * irr
-        nd = dd / np.sqrt(dd[:, 0] ** 2 + dd[:, 1] ** 2 + dd[:, 2] ** 2)[:, None]
-        cos_n = nd[:, 0] * normal[:, 0] + nd[:, 1] * normal[:, 1] + nd[:, 2] * normal[:, 2]
-        refl = nd - F32(2.0) * cos_n[:, None] * normal
-        gl = glass > 0
-        if gl.any():
-            fres = F32(0.06) + F32(0.94) * (F32(1.0) - np.clip(-cos_n[gl], 0.0, 1.0)) ** 5
-            col[gl] += (fres[:, None] * F32(0.4) + F32(0.025)) * sky_color(scene, refl[gl], clouds=False)
-        if sun_col.max() > 0 and paint.any():
-            spec = np.exp((np.clip(refl[paint] @ sun, -1, 1) - F32(1.0)) * F32(60.0)) * F32(0.4)
-            col[paint] += spec[:, None] * sun_col
-        out[pmask] = col + emit
-        emit_out[pmask] = emit
+        alb, emit, glass, normal, paint = _part_surfaces(scene, hits, pmask)
+        out[pmask] = _shade_parts(scene, flat_dirs[pmask], t[pmask], alb, glass, normal, paint) + emit
+        emissive.reshape(-1, 3)[pmask] = emit
 
     # Haze (aerial perspective) over everything but the sky, on whole images (no gathers).
+    look = scene.look
+    sun = np.asarray(look.sun_dir, dtype=F32)
+    sun_col = np.asarray(look.sun_color, dtype=F32)
     sky_img = hits.kind == SKY
     trans = np.exp(-np.where(sky_img, F32(0.0), hits.t) / F32(look.haze_m)).astype(F32)[..., None]
     air = np.asarray(look.sky_horizon, dtype=F32) * F32(0.95)
@@ -1236,6 +1206,127 @@ def shade(
         haze = air + (F32(0.08) * np.exp((cosang - F32(1.0)) * F32(6.0)))[..., None] * sun_col
     img = img * trans + haze * (F32(1.0) - trans)
     return img, emissive, wet_mask
+
+
+def _shade_ground(
+    scene: RoadScene, gc: GroundCoords, ground: np.ndarray, g: np.ndarray, tg: np.ndarray, dg: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """(linear radiance (N, 3), wetness (N,)) of the ground pixels ``g`` (N,) (flat indices into the (H, W)
+    mask ``ground``), at depths ``tg`` (N,) metres along directions ``dg`` (N, 3): sun (with shadows and the
+    vehicles' occlusion), ambient and street lights on the ground's albedo, the sky's reflection on gloss (wet:
+    a mirror) and the low sun's glare streak."""
+    look = scene.look
+    night = look.timeofday == "night"
+    sun = np.asarray(look.sun_dir, dtype=F32)
+    sun_col = np.asarray(look.sun_color, dtype=F32)
+    amb = np.asarray(look.ambient, dtype=F32)
+    vis = ground_shadow(scene, gc.x, gc.z, gc.s, gc.d, ground).reshape(-1)[g]
+    ao = vehicle_ao(scene, gc.x, gc.z, ground).reshape(-1)[g]
+    s, d = gc.s.reshape(-1)[g], gc.d.reshape(-1)[g]
+    # Footprint: a pixel's size on the ground across the view, metres.
+    fp = tg / F32(scene.camera.fx)
+    alb, gloss, asphalt = _ground_albedo(scene, s, d, fp)
+    irr = (
+        sun_col * np.clip(-sun[1], 0.0, 1.0) * vis[:, None] * ao[:, None] + amb * (F32(0.35) + F32(0.65) * ao)[:, None]
+    )
+    if scene.lights:
+        irr = irr + ground_lights(scene, gc).reshape(-1, 3)[g] * ao[:, None]
+    col = alb * irr
+    # Gloss: asphalt reflects the sky at grazing angles (wet: a mirror); also the low sun's glare streak.
+    wet = F32(look.wet)
+    nd = dg / np.sqrt(dg[:, 0] ** 2 + dg[:, 1] ** 2 + dg[:, 2] ** 2)[:, None]
+    cos_i = np.clip(nd[:, 1], 0.0, 1.0)
+    c1 = F32(1.0) - cos_i
+    c2 = c1 * c1
+    fres = F32(0.04) + F32(0.96) * c2 * c2 * c1  # Schlick
+    refl = nd * np.array([1.0, -1.0, 1.0], dtype=F32)
+    k_refl = (F32(0.035) + F32(0.85) * wet) * gloss * fres * (asphalt * F32(0.8) + F32(0.2))
+    if night:
+        k_refl = k_refl * F32(0.5)
+    if wet > 0:
+        col = col * (F32(1.0) - F32(0.55) * wet * asphalt)[:, None]
+    shiny = np.flatnonzero(k_refl > F32(0.003))  # the sky's reflection matters at grazing angles only
+    if shiny.size:
+        sky_r = sky_color(scene, refl[shiny], clouds=wet > 0.3)
+        col[shiny] += (k_refl[shiny] * np.sqrt(vis[shiny]))[:, None] * sky_r
+    if sun_col.max() > 0 and look.glare > 0:
+        cosang = np.clip(refl @ sun, -1.0, 1.0)
+        streak = np.exp((cosang - 1.0) * F32(25.0)) * F32(0.6 + 2.0 * wet) * gloss
+        col = col + streak[:, None] * sun_col * vis[:, None]
+    return col, wet * asphalt
+
+
+def _part_surfaces(
+    scene: RoadScene, hits: Hits, pmask: np.ndarray
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """(albedo (M, 3), emission (M, 3), glass-ness (M,), world normal (M, 3), painted (M,) bool) of the part
+    pixels ``pmask`` (M,) (flat indices), part by part (:func:`part_albedo`)."""
+    night = scene.look.timeofday == "night"
+    idx = hits.index.reshape(-1)[pmask]
+    loc = hits.local.reshape(-1, 3)[pmask]
+    face = hits.face.reshape(-1)[pmask]
+    order = np.argsort(idx, kind="stable")
+    idx_sorted = idx[order]
+    starts = np.flatnonzero(np.r_[True, idx_sorted[1:] != idx_sorted[:-1]])
+    ends = np.r_[starts[1:], idx_sorted.size]
+    m = pmask.size
+    alb = np.empty((m, 3), dtype=F32)
+    emit = np.empty((m, 3), dtype=F32)
+    glass = np.empty(m, dtype=F32)
+    normal = np.empty((m, 3), dtype=F32)
+    paint = np.zeros(m, dtype=bool)
+    for a, b in zip(starts, ends, strict=True):
+        sel = order[a:b]
+        part = scene.parts[int(idx_sorted[a])]
+        p = loc[sel]
+        fc = face[sel]
+        alb[sel], emit[sel], glass[sel] = part_albedo(scene, part, p, fc, night)
+        if part.shape == "box":
+            n_local = _box_normals(fc)
+        elif part.shape == "hull":
+            n_local = hull_planes(part)[0].astype(F32)[fc.astype(np.int64)]
+        else:
+            n_local = _round_normals(part, p, fc)
+        normal[sel] = n_local @ _part_axes(part).T.astype(F32)
+        paint[sel] = part.material in ("body", "cabin", "bus", "cargo")
+    return alb, emit, glass, normal, paint
+
+
+def _shade_parts(
+    scene: RoadScene,
+    dd: np.ndarray,
+    tp: np.ndarray,
+    alb: np.ndarray,
+    glass: np.ndarray,
+    normal: np.ndarray,
+    paint: np.ndarray,
+) -> np.ndarray:
+    """Linear radiance (M, 3), emission left out, of part pixels at depths ``tp`` (M,) metres along ``dd``
+    (M, 3), all at once: sun, sky (less of it low down) and street lights on the albedo, the sky's Fresnel
+    reflection on glass and the sun's highlight on paint."""
+    look = scene.look
+    sun = np.asarray(look.sun_dir, dtype=F32)
+    sun_col = np.asarray(look.sun_color, dtype=F32)
+    amb = np.asarray(look.ambient, dtype=F32)
+    pts = scene.camera.world_centre.astype(F32) + tp[:, None] * dd
+    lam = np.clip(normal @ sun, 0.0, 1.0)
+    sky_vis = F32(0.55) - F32(0.45) * np.clip(normal[:, 1], -1.0, 1.0)
+    low = np.clip(-pts[:, 1] / F32(0.6), 0.25, 1.0)  # the lowest 0.6 m of a solid sees less sky
+    irr = sun_col * (lam * low)[:, None] + amb * (sky_vis * low)[:, None]
+    if scene.lights:
+        irr = irr + _light_on_points(scene, pts, normal)
+    col = alb * irr
+    nd = dd / np.sqrt(dd[:, 0] ** 2 + dd[:, 1] ** 2 + dd[:, 2] ** 2)[:, None]
+    cos_n = nd[:, 0] * normal[:, 0] + nd[:, 1] * normal[:, 1] + nd[:, 2] * normal[:, 2]
+    refl = nd - F32(2.0) * cos_n[:, None] * normal
+    gl = glass > 0
+    if gl.any():
+        fres = F32(0.06) + F32(0.94) * (F32(1.0) - np.clip(-cos_n[gl], 0.0, 1.0)) ** 5
+        col[gl] += (fres[:, None] * F32(0.4) + F32(0.025)) * sky_color(scene, refl[gl], clouds=False)
+    if sun_col.max() > 0 and paint.any():
+        spec = np.exp((np.clip(refl[paint] @ sun, -1, 1) - F32(1.0)) * F32(60.0)) * F32(0.4)
+        col[paint] += spec[:, None] * sun_col
+    return col
 
 
 def _wall_radiance(
