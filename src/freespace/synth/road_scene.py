@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, fields, replace
+from dataclasses import asdict, dataclass, field, fields, replace
 from typing import Any
 
 import numpy as np
@@ -43,6 +43,8 @@ CATEGORIES: tuple[str, ...] = ("car", "truck", "bus", "person", "traffic cone", 
 BACKGROUND, DIRECT, ALTERNATIVE = 0, 1, 2
 
 Range = tuple[float, float]
+#: A linear RGB colour (or light), each channel >= 0.
+RGB = tuple[float, float, float]
 
 
 # --- configuration ---
@@ -596,61 +598,16 @@ def sample_conditions(rng: np.random.Generator, config: RoadConfig) -> tuple[str
 def _look(rng: np.random.Generator, config: RoadConfig, scene: str, conditions: tuple[str, ...]) -> Look:
     """The frame's look: time of day, sun, sky, weather and colours, drawn for its conditions.
 
-    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
+    The draws come in one order (the helpers' and then the rest, top to bottom, the ``Look`` fields included):
+    the same-seed-same-bytes guarantee rests on it.
     """
     night = "night" in conditions
     glare = "glare" in conditions
     rain = "rain" in conditions
-    if night:
-        timeofday = "night"
-    elif glare:
-        timeofday = "dawn/dusk"
-    else:
-        timeofday = _choice(rng, ("daytime", "dawn/dusk"), (0.93, 0.07))
-    if rain:
-        weather = "rainy"
-    elif glare:  # the sun must shine
-        weather = _choice(rng, ("clear", "partly cloudy"), (0.8, 0.2))
-    else:
-        weather = _choice(rng, ("clear", "overcast", "partly cloudy"), (0.6, 0.25, 0.15))
-    # Sun: elevation and azimuth (from +z towards +x). Glare: low and within the view ahead.
-    if glare:
-        elev = math.radians(rng.uniform(2.0, 9.0))
-        azim = math.radians(rng.uniform(-16.0, 16.0))
-    elif timeofday == "dawn/dusk":
-        elev = math.radians(rng.uniform(3.0, 12.0))
-        azim = math.radians(rng.uniform(-180.0, 180.0))
-    else:
-        elev = math.radians(rng.uniform(20.0, 70.0))
-        azim = math.radians(rng.uniform(-180.0, 180.0))
-    sun_dir = (math.cos(elev) * math.sin(azim), -math.sin(elev), math.cos(elev) * math.cos(azim))
-    low = timeofday == "dawn/dusk"
+    timeofday, weather = _time_and_weather(rng, night, glare, rain)
+    sun_dir = _sun_direction(rng, glare, timeofday)
     overcast = weather in ("overcast", "rainy")
-    if night:
-        sun_color = (0.0, 0.0, 0.0)
-        sky_zenith = _jitter(rng, (0.0004, 0.0005, 0.0008), 0.3)
-        glow = rng.uniform(0.5, 2.0)  # city light pollution near the horizon
-        sky_horizon = _jitter(rng, (0.0025 * glow, 0.002 * glow, 0.0014 * glow), 0.2)
-        ambient = _jitter(rng, (0.004, 0.0037, 0.0033), 0.3)
-    else:
-        if low:
-            sun_color = _jitter(rng, (2.4, 1.5, 0.8), 0.1)
-            sky_zenith = _jitter(rng, (0.12, 0.2, 0.42), 0.15)
-            sky_horizon = _jitter(rng, (0.85, 0.62, 0.42), 0.12)
-        else:
-            sun_color = _jitter(rng, (2.6, 2.45, 2.2), 0.05)
-            sky_zenith = _jitter(rng, (0.06, 0.2, 0.62), 0.15)
-            sky_horizon = _jitter(rng, (0.45, 0.62, 0.85), 0.08)
-        # Sky light, less blue than the sky itself: the camera's white balance takes some of it out.
-        sky_mean = [0.22 * z + 0.28 * h for z, h in zip(sky_zenith, sky_horizon, strict=True)]
-        grey = sum(sky_mean) / 3.0
-        ambient = tuple(0.5 * c + 0.5 * grey + 0.03 for c in sky_mean)  # type: ignore[assignment]
-        if overcast:
-            grey = rng.uniform(0.45, 0.75) * (0.7 if rain else 1.0)
-            sun_color = tuple(0.15 * c for c in sun_color)  # type: ignore[assignment]
-            sky_zenith = _jitter(rng, (grey * 0.85, grey * 0.9, grey), 0.04)
-            sky_horizon = _jitter(rng, (grey * 1.05, grey * 1.07, grey * 1.1), 0.04)
-            ambient = (grey * 1.2, grey * 1.22, grey * 1.28)
+    sun_color, sky_zenith, sky_horizon, ambient = _sky_light(rng, night, timeofday == "dawn/dusk", overcast, rain)
     if overcast or night:
         clouds = 0.0
     else:
@@ -691,6 +648,71 @@ def _look(rng: np.random.Generator, config: RoadConfig, scene: str, conditions: 
     )
 
 
+def _time_and_weather(rng: np.random.Generator, night: bool, glare: bool, rain: bool) -> tuple[str, str]:
+    """(time of day, weather) for the conditions: BDD100K's names, drawn where the conditions leave a choice."""
+    if night:
+        timeofday = "night"
+    elif glare:
+        timeofday = "dawn/dusk"
+    else:
+        timeofday = _choice(rng, ("daytime", "dawn/dusk"), (0.93, 0.07))
+    if rain:
+        weather = "rainy"
+    elif glare:  # the sun must shine
+        weather = _choice(rng, ("clear", "partly cloudy"), (0.8, 0.2))
+    else:
+        weather = _choice(rng, ("clear", "overcast", "partly cloudy"), (0.6, 0.25, 0.15))
+    return timeofday, weather
+
+
+def _sun_direction(rng: np.random.Generator, glare: bool, timeofday: str) -> tuple[float, float, float]:
+    """The unit vector towards the sun (road frame, y down): its elevation and azimuth (from +z towards +x) drawn
+    for the time of day; with glare low and within the view ahead."""
+    if glare:
+        elev = math.radians(rng.uniform(2.0, 9.0))
+        azim = math.radians(rng.uniform(-16.0, 16.0))
+    elif timeofday == "dawn/dusk":
+        elev = math.radians(rng.uniform(3.0, 12.0))
+        azim = math.radians(rng.uniform(-180.0, 180.0))
+    else:
+        elev = math.radians(rng.uniform(20.0, 70.0))
+        azim = math.radians(rng.uniform(-180.0, 180.0))
+    return (math.cos(elev) * math.sin(azim), -math.sin(elev), math.cos(elev) * math.cos(azim))
+
+
+def _sky_light(
+    rng: np.random.Generator, night: bool, low: bool, overcast: bool, rain: bool
+) -> tuple[RGB, RGB, RGB, RGB]:
+    """(sun colour, sky at the zenith, sky at the horizon, ambient light), linear RGB, for night, a low sun
+    (dawn or dusk) or day, under an overcast sky when ``overcast``."""
+    if night:
+        sun_color = (0.0, 0.0, 0.0)
+        sky_zenith = _jitter(rng, (0.0004, 0.0005, 0.0008), 0.3)
+        glow = rng.uniform(0.5, 2.0)  # city light pollution near the horizon
+        sky_horizon = _jitter(rng, (0.0025 * glow, 0.002 * glow, 0.0014 * glow), 0.2)
+        ambient = _jitter(rng, (0.004, 0.0037, 0.0033), 0.3)
+        return sun_color, sky_zenith, sky_horizon, ambient
+    if low:
+        sun_color = _jitter(rng, (2.4, 1.5, 0.8), 0.1)
+        sky_zenith = _jitter(rng, (0.12, 0.2, 0.42), 0.15)
+        sky_horizon = _jitter(rng, (0.85, 0.62, 0.42), 0.12)
+    else:
+        sun_color = _jitter(rng, (2.6, 2.45, 2.2), 0.05)
+        sky_zenith = _jitter(rng, (0.06, 0.2, 0.62), 0.15)
+        sky_horizon = _jitter(rng, (0.45, 0.62, 0.85), 0.08)
+    # Sky light, less blue than the sky itself: the camera's white balance takes some of it out.
+    sky_mean = [0.22 * z + 0.28 * h for z, h in zip(sky_zenith, sky_horizon, strict=True)]
+    grey = sum(sky_mean) / 3.0
+    ambient = tuple(0.5 * c + 0.5 * grey + 0.03 for c in sky_mean)  # type: ignore[assignment]
+    if overcast:
+        grey = rng.uniform(0.45, 0.75) * (0.7 if rain else 1.0)
+        sun_color = tuple(0.15 * c for c in sun_color)  # type: ignore[assignment]
+        sky_zenith = _jitter(rng, (grey * 0.85, grey * 0.9, grey), 0.04)
+        sky_horizon = _jitter(rng, (grey * 1.05, grey * 1.07, grey * 1.1), 0.04)
+        ambient = (grey * 1.2, grey * 1.22, grey * 1.28)
+    return sun_color, sky_zenith, sky_horizon, ambient
+
+
 @dataclass
 class _Layout:
     """Lateral layout while it is being built (right-hand traffic)."""
@@ -715,8 +737,94 @@ def _layout(
 ) -> _Layout:
     """Lanes, shoulders, kerbs, sidewalks and markings, outwards from the reference line.
 
-    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
+    The draws come in one order (lanes, line style, median, centre line, the right side, the left side): the
+    same-seed-same-bytes guarantee rests on it.
     """
+    lane_w, n_ego, n_other = _lane_counts(rng, config, scene)
+    # Two draws that once picked the opposite lanes' and shoulders' labels at random, kept so that a seed's
+    # scenes stay as they were; the labels now follow the markings (below).
+    rng.random()
+    rng.random()
+    pieces = _Pieces(s_end, gaps)
+    lines = _LineStyle.draw(rng, scene)
+    median_kind, median = _median(rng, scene, n_other)
+    half = median / 2.0
+    # Ego direction (right side).
+    ego_lanes = [(half + i * lane_w, half + (i + 1) * lane_w) for i in range(n_ego)]
+    other_lanes = [(-half - (i + 1) * lane_w, -half - i * lane_w) for i in range(n_other)]
+    for i, (a, b) in enumerate(ego_lanes):
+        pieces.bands.append(Band(a, b, "asphalt", ALTERNATIVE))  # the ego lane is relabelled below
+        if i > 0:
+            pieces.marks.append(Marking(a, lines.width, "white", lines.dash, lines.gap, lines.phase))
+    if median > 0:
+        _median_pieces(pieces, median_kind, half, n_other, unmarked, lines)
+    centre = _centre_line(rng, pieces, lines) if median == 0 and n_other > 0 else "none"
+    # The opposite lanes are alternative where the image shows that one may cross into them.
+    crossable = n_other > 0 and (
+        (median == 0 and centre in ("dashed", "double_dashed", "none"))
+        or (unmarked and median_kind in ("none", "painted"))
+    )
+    opp_label = ALTERNATIVE if crossable else BACKGROUND
+    for i, (a, b) in enumerate(other_lanes):
+        pieces.bands.append(Band(a, b, "asphalt", opp_label))
+        if i > 0:
+            pieces.marks.append(Marking(b, lines.width, "white", lines.dash, lines.gap, lines.phase + 3.0))
+    right = ego_lanes[-1][1]
+    left = other_lanes[-1][0] if other_lanes else (ego_lanes[0][0] if median == 0 else -half)
+    if not other_lanes and median == 0:
+        left = 0.0
+    r_edge, r_far, park_r, walk_r = _roadside(rng, config, scene, pieces, lines, +1, right, True)
+    l_edge, l_far, park_l, walk_l = _roadside(
+        rng, config, scene, pieces, lines, -1, left, opp_label == ALTERNATIVE or n_other == 0
+    )
+    bands = sorted(pieces.bands, key=lambda b: b.d0)
+    marks = [] if unmarked else pieces.marks
+    return _Layout(bands, marks, pieces.walls, ego_lanes, other_lanes, r_edge, l_edge, r_far, l_far, park_r, park_l,
+                   walk_r, walk_l)  # fmt: skip
+
+
+@dataclass
+class _Pieces:
+    """The bands, markings and walls of a layout being built; its walls run to ``s_end`` but for ``gaps``."""
+
+    s_end: float
+    gaps: tuple
+    bands: list[Band] = field(default_factory=list)
+    marks: list[Marking] = field(default_factory=list)
+    walls: list[Wall] = field(default_factory=list)
+
+    def wall(self, d: float, y_top: float, y_bottom: float, material: str) -> None:
+        """A wall along the whole road at lateral offset ``d`` (metres; :class:`Wall`)."""
+        self.walls.append(Wall(d, y_top, y_bottom, material, 0.0, self.s_end, self.gaps))
+
+
+@dataclass(frozen=True)
+class _LineStyle:
+    """The frame's painted lines: yellow centre lines (else white), dash and gap lengths and the ego side's dash
+    phase, metres, and the line width, metres."""
+
+    yellow: bool
+    dash: float
+    gap: float
+    phase: float
+    width: float
+
+    @classmethod
+    def draw(cls, rng: np.random.Generator, scene: str) -> _LineStyle:
+        """Draw the style (colour, dashes but on highways, phase, width, in that order)."""
+        yellow = rng.random() < 0.85  # US-style yellow centre lines
+        dash, gap = (3.0, 9.0) if scene == "highway" else _choice(rng, ((3.0, 9.0), (3.0, 6.0), (2.0, 4.0)))
+        phase = float(rng.uniform(0.0, dash + gap))
+        return cls(yellow, dash, gap, phase, float(rng.uniform(0.1, 0.16)))
+
+    @property
+    def centre_color(self) -> str:
+        return "yellow" if self.yellow else "white"
+
+
+def _lane_counts(rng: np.random.Generator, config: RoadConfig, scene: str) -> tuple[float, int, int]:
+    """(lane width, metres; lanes in the ego direction; opposite lanes) for the scene: highways have at least two
+    ego lanes of 3.5 m where the config allows, residential streets the fewest lanes, city streets up to two."""
     lane_w = _u(rng, config.lane_width_m)
     lo_e, hi_e = config.lanes_ego_side
     lo_o, hi_o = config.lanes_other_side
@@ -730,124 +838,105 @@ def _layout(
     else:
         n_ego = int(rng.integers(lo_e, min(hi_e, 2) + 1)) if hi_e >= lo_e else lo_e
         n_other = int(rng.integers(lo_o, min(hi_o, 2) + 1)) if hi_o >= lo_o else lo_o
-    # Two draws that once picked the opposite lanes' and shoulders' labels at random, kept so that a seed's
-    # scenes stay as they were; the labels now follow the markings (below).
-    rng.random()
-    rng.random()
-    bands: list[Band] = []
-    marks: list[Marking] = []
-    walls: list[Wall] = []
-    yellow = rng.random() < 0.85  # US-style yellow centre lines
-    dash, gap = (3.0, 9.0) if scene == "highway" else _choice(rng, ((3.0, 9.0), (3.0, 6.0), (2.0, 4.0)))
-    phase_e = float(rng.uniform(0.0, dash + gap))
-    line_w = float(rng.uniform(0.1, 0.16))
+    return lane_w, n_ego, n_other
 
-    # Median between the directions.
-    median = 0.0
-    median_kind = "none"
+
+def _median(rng: np.random.Generator, scene: str, n_other: int) -> tuple[str, float]:
+    """(kind, width in metres) of the median between the directions: on highways with opposite lanes a barrier,
+    grass or a painted one; elsewhere none (0 m)."""
     if scene == "highway" and n_other > 0:
-        median_kind = _choice(rng, ("barrier", "grass", "painted"), (0.45, 0.35, 0.2))
-        median = {"barrier": rng.uniform(1.2, 3.0), "grass": rng.uniform(6.0, 16.0), "painted": rng.uniform(0.5, 1.5)}[
-            median_kind
-        ]
-    half = median / 2.0
-    # Ego direction (right side).
-    ego_lanes = [(half + i * lane_w, half + (i + 1) * lane_w) for i in range(n_ego)]
-    other_lanes = [(-half - (i + 1) * lane_w, -half - i * lane_w) for i in range(n_other)]
-    for i, (a, b) in enumerate(ego_lanes):
-        bands.append(Band(a, b, "asphalt", ALTERNATIVE))  # the ego lane is relabelled below
-        if i > 0:
-            marks.append(Marking(a, line_w, "white", dash, gap, phase_e))
-    if median > 0:
-        mat = {"barrier": "shoulder", "grass": "grass", "painted": "asphalt"}[median_kind]
-        # unmarked, a painted median is asphalt like the lanes either side of it
-        bands.append(Band(-half, half, mat, ALTERNATIVE if unmarked and median_kind == "painted" else BACKGROUND))
-        if median_kind == "barrier":
-            walls.append(Wall(0.0, -0.81, 0.0, "barrier", 0.0, s_end, gaps))
-        if median_kind != "grass":
-            marks.append(Marking(half + 0.25, line_w, "yellow" if yellow else "white"))
-            if n_other:
-                marks.append(Marking(-half - 0.25, line_w, "yellow" if yellow else "white"))
-        else:
-            marks.append(Marking(half + 0.3, line_w, "yellow" if yellow else "white"))
-            marks.append(Marking(-half - 0.3, line_w, "yellow" if yellow else "white"))
-    centre = "none"  # the centre line of a road without a median
-    if median == 0 and n_other > 0:
-        centre = _choice(rng, ("double", "dashed", "none", "double_dashed"), (0.55, 0.25, 0.12, 0.08))
-        color = "yellow" if yellow else "white"
-        if centre == "double":
-            marks += [Marking(-0.1 - line_w / 2, line_w, color), Marking(0.1 + line_w / 2, line_w, color)]
-        elif centre == "dashed":
-            marks.append(Marking(0.0, line_w, color, dash, gap, phase_e))
-        elif centre == "double_dashed":
-            marks += [Marking(-0.1 - line_w / 2, line_w, color), Marking(0.1 + line_w / 2, line_w, color, dash, gap)]
-    # The opposite lanes are alternative where the image shows that one may cross into them.
-    crossable = n_other > 0 and (
-        (median == 0 and centre in ("dashed", "double_dashed", "none"))
-        or (unmarked and median_kind in ("none", "painted"))
-    )
-    opp_label = ALTERNATIVE if crossable else BACKGROUND
-    for i, (a, b) in enumerate(other_lanes):
-        bands.append(Band(a, b, "asphalt", opp_label))
-        if i > 0:
-            marks.append(Marking(b, line_w, "white", dash, gap, phase_e + 3.0))
-    right = ego_lanes[-1][1]
-    left = other_lanes[-1][0] if other_lanes else (ego_lanes[0][0] if median == 0 else -half)
-    if not other_lanes and median == 0:
-        left = 0.0
+        kind = _choice(rng, ("barrier", "grass", "painted"), (0.45, 0.35, 0.2))
+        width = {"barrier": rng.uniform(1.2, 3.0), "grass": rng.uniform(6.0, 16.0), "painted": rng.uniform(0.5, 1.5)}
+        return kind, width[kind]
+    return "none", 0.0
 
-    def side(sign: int, edge: float, labelled: bool) -> tuple[float, float, tuple | None, tuple | None]:
-        """Shoulder or parking strip, kerb, sidewalk, verge, outwards from ``edge``; returns (road edge, far)."""
-        d = edge
-        parking = None
-        sidewalk = None
 
-        def band(width: float, material: str, label: int) -> tuple[float, float]:
-            nonlocal d
-            a, b = (d, d + width) if sign > 0 else (d - width, d)
-            bands.append(Band(a, b, material, label))
-            d = d + sign * width
-            return (a, b)
+def _median_pieces(pieces: _Pieces, kind: str, half: float, n_other: int, unmarked: bool, lines: _LineStyle) -> None:
+    """The median's band (``half`` its half width, metres), its barrier, and the lines along its edges."""
+    mat = {"barrier": "shoulder", "grass": "grass", "painted": "asphalt"}[kind]
+    # unmarked, a painted median is asphalt like the lanes either side of it
+    pieces.bands.append(Band(-half, half, mat, ALTERNATIVE if unmarked and kind == "painted" else BACKGROUND))
+    if kind == "barrier":
+        pieces.wall(0.0, -0.81, 0.0, "barrier")
+    color = lines.centre_color
+    if kind != "grass":
+        pieces.marks.append(Marking(half + 0.25, lines.width, color))
+        if n_other:
+            pieces.marks.append(Marking(-half - 0.25, lines.width, color))
+    else:
+        pieces.marks.append(Marking(half + 0.3, lines.width, color))
+        pieces.marks.append(Marking(-half - 0.3, lines.width, color))
 
-        if scene == "highway":
-            edge_line = (line_w + 0.05, "white" if sign > 0 or not yellow else "yellow")
-            marks.append(Marking(d - sign * 0.15 - sign * edge_line[0] / 2, edge_line[0], edge_line[1]))
-            sh = rng.uniform(2.4, 3.6) if sign > 0 else rng.uniform(0.8, 2.0)
-            band(sh, "shoulder", BACKGROUND)
-            road_edge = d
-            if rng.random() < 0.5:
-                walls.append(Wall(d + sign * 0.6, -0.78, -0.45, "guardrail", 0.0, s_end, gaps))
-            band(rng.uniform(2.0, 8.0), _choice(rng, ("grass", "dirt", "gravel"), (0.6, 0.25, 0.15)), BACKGROUND)
-            return road_edge, d, parking, sidewalk
-        if rng.random() < (0.7 if scene == "city street" else 0.45) * config.parking_scale:
-            width = rng.uniform(2.1, 2.6)
-            # the draw only when it can say no, so that the default config's frames stay the same bytes
-            if labelled and config.p_parking_alternative < 1.0:
-                labelled = rng.random() < config.p_parking_alternative
-            parking = band(width, "asphalt", ALTERNATIVE if labelled else BACKGROUND)
-            if rng.random() < 0.5:
-                marks.append(Marking(parking[0] if sign > 0 else parking[1], line_w, "white"))
-        else:
-            band(rng.uniform(0.2, 0.8), "asphalt", BACKGROUND)
+
+def _centre_line(rng: np.random.Generator, pieces: _Pieces, lines: _LineStyle) -> str:
+    """Draw the centre line of a road without a median (``double``, ``dashed``, ``none``, ``double_dashed``: a
+    dashed line on the ego side of a solid one) and paint it; returns its kind."""
+    centre = _choice(rng, ("double", "dashed", "none", "double_dashed"), (0.55, 0.25, 0.12, 0.08))
+    color, w = lines.centre_color, lines.width
+    if centre == "double":
+        pieces.marks += [Marking(-0.1 - w / 2, w, color), Marking(0.1 + w / 2, w, color)]
+    elif centre == "dashed":
+        pieces.marks.append(Marking(0.0, w, color, lines.dash, lines.gap, lines.phase))
+    elif centre == "double_dashed":
+        pieces.marks += [Marking(-0.1 - w / 2, w, color), Marking(0.1 + w / 2, w, color, lines.dash, lines.gap)]
+    return centre
+
+
+def _roadside(
+    rng: np.random.Generator,
+    config: RoadConfig,
+    scene: str,
+    pieces: _Pieces,
+    lines: _LineStyle,
+    sign: int,
+    edge: float,
+    labelled: bool,
+) -> tuple[float, float, tuple | None, tuple | None]:
+    """Shoulder or parking strip, kerb, sidewalk, verge, outwards from ``edge`` on the right (``sign`` +1) or the
+    left (-1); ``labelled``: a parking strip here may be alternative. Returns (road edge, far edge, the parking
+    strip's (d0, d1) or None, the sidewalk's or None)."""
+    d = edge
+    parking = None
+    sidewalk = None
+
+    def band(width: float, material: str, label: int) -> tuple[float, float]:
+        nonlocal d
+        a, b = (d, d + width) if sign > 0 else (d - width, d)
+        pieces.bands.append(Band(a, b, material, label))
+        d = d + sign * width
+        return (a, b)
+
+    if scene == "highway":
+        edge_line = (lines.width + 0.05, "white" if sign > 0 or not lines.yellow else "yellow")
+        pieces.marks.append(Marking(d - sign * 0.15 - sign * edge_line[0] / 2, edge_line[0], edge_line[1]))
+        sh = rng.uniform(2.4, 3.6) if sign > 0 else rng.uniform(0.8, 2.0)
+        band(sh, "shoulder", BACKGROUND)
         road_edge = d
-        band(0.3, "gutter", BACKGROUND)
-        walls.append(Wall(d - sign * 0.3, -rng.uniform(0.12, 0.18), 0.0, "kerb", 0.0, s_end, gaps))
-        if scene == "residential" and rng.random() < 0.7:
-            band(rng.uniform(1.0, 3.0), "grass", BACKGROUND)
-        sidewalk = band(rng.uniform(1.5, 4.0), "sidewalk", BACKGROUND)
-        if scene == "residential":
-            band(rng.uniform(3.0, 10.0), _choice(rng, ("grass", "dirt"), (0.8, 0.2)), BACKGROUND)
-        else:
-            band(rng.uniform(0.0, 2.0), "sidewalk", BACKGROUND)
+        if rng.random() < 0.5:
+            pieces.wall(d + sign * 0.6, -0.78, -0.45, "guardrail")
+        band(rng.uniform(2.0, 8.0), _choice(rng, ("grass", "dirt", "gravel"), (0.6, 0.25, 0.15)), BACKGROUND)
         return road_edge, d, parking, sidewalk
-
-    r_edge, r_far, park_r, walk_r = side(+1, right, True)
-    l_edge, l_far, park_l, walk_l = side(-1, left, opp_label == ALTERNATIVE or n_other == 0)
-    bands.sort(key=lambda b: b.d0)
-    if unmarked:
-        marks = []
-    return _Layout(bands, marks, walls, ego_lanes, other_lanes, r_edge, l_edge, r_far, l_far, park_r, park_l, walk_r,
-                   walk_l)  # fmt: skip
+    if rng.random() < (0.7 if scene == "city street" else 0.45) * config.parking_scale:
+        width = rng.uniform(2.1, 2.6)
+        # the draw only when it can say no, so that the default config's frames stay the same bytes
+        if labelled and config.p_parking_alternative < 1.0:
+            labelled = rng.random() < config.p_parking_alternative
+        parking = band(width, "asphalt", ALTERNATIVE if labelled else BACKGROUND)
+        if rng.random() < 0.5:
+            pieces.marks.append(Marking(parking[0] if sign > 0 else parking[1], lines.width, "white"))
+    else:
+        band(rng.uniform(0.2, 0.8), "asphalt", BACKGROUND)
+    road_edge = d
+    band(0.3, "gutter", BACKGROUND)
+    pieces.wall(d - sign * 0.3, -rng.uniform(0.12, 0.18), 0.0, "kerb")
+    if scene == "residential" and rng.random() < 0.7:
+        band(rng.uniform(1.0, 3.0), "grass", BACKGROUND)
+    sidewalk = band(rng.uniform(1.5, 4.0), "sidewalk", BACKGROUND)
+    if scene == "residential":
+        band(rng.uniform(3.0, 10.0), _choice(rng, ("grass", "dirt"), (0.8, 0.2)), BACKGROUND)
+    else:
+        band(rng.uniform(0.0, 2.0), "sidewalk", BACKGROUND)
+    return road_edge, d, parking, sidewalk
 
 
 def _vehicle_parts(
