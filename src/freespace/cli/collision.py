@@ -324,7 +324,9 @@ def run_predict(args: argparse.Namespace) -> int:
     for path in expand_inputs(args.inputs):
         try:
             intrinsics = args.intrinsics
-            if intrinsics is None and sensor and path.suffix.lower() in DEPTH_SUFFIXES and not intrinsics_sidecar(path):
+            # a RealSense CSV without intrinsics reads as the D435 preset of its own size, whatever the model
+            raw_image = path.suffix.lower() in DEPTH_SUFFIXES and path.suffix.lower() != ".csv"
+            if intrinsics is None and sensor and raw_image and not intrinsics_sidecar(path):
                 intrinsics = same_camera_preset(sensor, path)  # the camera the model's frames came from
                 if not noted:
                     print(

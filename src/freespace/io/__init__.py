@@ -33,6 +33,7 @@ from freespace.io.lzf import lzf_compress, lzf_decompress
 from freespace.io.npy import read_npy
 from freespace.io.pcd import read_pcd, write_pcd
 from freespace.io.ply import read_ply, write_ply
+from freespace.io.realsense_csv import read_realsense_csv, read_realsense_csv_z16, write_realsense_csv
 
 #: Point cloud suffix -> reader (read-only).
 CLOUD_READERS: Mapping[str, Callable[[Path], PointCloud]] = MappingProxyType(
@@ -46,7 +47,8 @@ CLOUD_READERS: Mapping[str, Callable[[Path], PointCloud]] = MappingProxyType(
         ".laz": read_las,
     }
 )
-DEPTH_SUFFIXES = (".png", ".pgm")
+#: Depth images: 16-bit PNG and PGM (raw samples and an encoding), and the RealSense Viewer's CSV (metres).
+DEPTH_SUFFIXES = (".png", ".pgm", ".csv")
 
 
 def read_points(
@@ -61,6 +63,8 @@ def read_points(
       :func:`read_kitti_bin` (KITTI frame, not re-axed: see ``frame``), :func:`read_las`.
     * ``.png .pgm``: a depth image, back-projected with the intrinsics into the sensor frame (x right, y down,
       z forward, metres); ``points`` float64, fields ``u``, ``v`` (int32 pixel column and row).
+    * ``.csv``: a RealSense Viewer depth CSV (:func:`read_realsense_csv`, metres), back-projected the same way;
+      without intrinsics or a sidecar, through the D435 preset of its size (``d435-848x480``, ``d435-1280x720``).
 
     Args:
         path: the file.
@@ -69,6 +73,7 @@ def read_points(
             sidecar ``<stem>.json``, else ``intrinsics.json``, in the image's folder.
         depth_encoding: depth images only: a :class:`DepthEncoding` or a name in :data:`DEPTH_ENCODINGS`;
             default: linear with the JSON's ``depth_scale`` when it has one, else ``"z16"`` (millimetres).
+            A CSV holds metres: it takes no encoding (and a sidecar's ``depth_scale`` does not apply to it).
 
     Raises:
         FreespaceInputError: naming the file: missing, a directory, an unknown suffix, no intrinsics for a
@@ -79,6 +84,8 @@ def read_points(
     reader = CLOUD_READERS.get(suffix)
     if reader is not None:
         return reader(p)
+    if suffix == ".csv":
+        return _read_csv_cloud(p, intrinsics, depth_encoding)
     if suffix in DEPTH_SUFFIXES:
         return _read_depth_cloud(p, intrinsics, depth_encoding)
     known = " ".join((*CLOUD_READERS, *DEPTH_SUFFIXES))
@@ -110,6 +117,40 @@ def _read_depth_cloud(
     except FreespaceInputError as exc:
         raise FreespaceInputError(exc.reason, p) from exc
     return PointCloud(points=points, fields={"u": u, "v": v}, path=str(p), frame="sensor")
+
+
+def _read_csv_cloud(
+    p: Path, intrinsics: PinholeIntrinsics | str | None, depth_encoding: DepthEncoding | str | None
+) -> PointCloud:
+    if depth_encoding is not None:
+        raise FreespaceInputError(
+            "a RealSense CSV holds depths in metres: a depth encoding or depth scale does not apply to it", p
+        )
+    metres = read_realsense_csv(p, dtype=np.float64)
+    if intrinsics is None and intrinsics_sidecar(p) is None:
+        camera = _d435_preset(p, metres.shape)
+    else:
+        camera, _ = _resolve_intrinsics(p, intrinsics)  # a sidecar's depth_scale is for raw samples, not metres
+    try:
+        points, u, v = _back_project(metres, camera)
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(exc.reason, p) from exc
+    return PointCloud(points=points, fields={"u": u, "v": v}, path=str(p), frame="sensor")
+
+
+def _d435_preset(p: Path, shape: tuple[int, int]) -> PinholeIntrinsics:
+    """The D435 preset of a (H, W) frame: RealSense Viewer CSVs carry no intrinsics, and the D435 is the camera
+    freespace models; its presets are near any D43x unit's depth stream."""
+    height, width = shape
+    for name, camera in PRESETS.items():
+        if name.startswith("d435-") and (camera.width, camera.height) == (width, height):
+            return camera
+    sizes = ", ".join(f"{c.width} x {c.height}" for n, c in PRESETS.items() if n.startswith("d435-"))
+    raise FreespaceInputError(
+        f"a RealSense CSV of {width} x {height} has no D435 preset (those are {sizes}); give intrinsics "
+        f"(--intrinsics, or intrinsics= in Python), or put {p.stem}.json or intrinsics.json beside it",
+        p,
+    )
 
 
 def intrinsics_sidecar(path: str | os.PathLike[str]) -> Path | None:
@@ -169,7 +210,10 @@ __all__ = [
     "read_pcd",
     "read_ply",
     "read_points",
+    "read_realsense_csv",
+    "read_realsense_csv_z16",
     "to_z16",
     "write_pcd",
     "write_ply",
+    "write_realsense_csv",
 ]
