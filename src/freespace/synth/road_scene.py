@@ -1021,6 +1021,10 @@ def _vehicle_dims(rng: np.random.Generator, category: str) -> tuple[float, float
 def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
     """Draw one road scene: camera, road layout, vehicles, people, cones, scenery, lights and appearance.
 
+    The scene draws from five streams of the seed (camera, conditions, road, objects, look), the objects' stream
+    in one order: cones, traffic, people, buildings and tree lines, trees, poles and lamps, signs. The
+    same-seed-same-bytes guarantee rests on that order.
+
     Args:
         seed: integer >= 0; the same seed and config give the same scene.
         config: the distributions.
@@ -1030,8 +1034,6 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
 
     Raises:
         FreespaceInputError: a seed that is not an integer >= 0, or a config that is not a RoadConfig.
-
-    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
@@ -1042,32 +1044,55 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
     camera = sample_camera(rng_cam, config)
     conditions = sample_conditions(rng_cond, config)
     scene = config.scene if config.scene is not None else _choice(rng_cond, SCENES, config.scene_weights)
-    night = "night" in conditions
     look = _look(rng_look, config, scene, conditions)
+    road, lay, ego_index = _road(rng_road, config, scene, conditions)
+    pl = _Placer(rng_obj, road, "night" in conditions)
+    if "construction" in conditions:
+        _place_cones(pl, lay, ego_index)
+    _place_traffic(pl, config, scene, lay)
+    if config.ego_stops_at_lead:  # the rear of the nearest vehicle in the ego lane
+        ego = road.ego_lane
+        rears = [ob.s - ob.length / 2.0 for ob in pl.objects if ego[0] < ob.d < ego[1] and ob.s > 0.0]
+        pl.road = replace(pl.road, lead_s=min(rears, default=math.inf))
+    _place_people(pl, config, scene, lay)
+    walls = [*lay.walls, *_place_buildings(pl, scene, lay)]
+    _place_trees(pl, scene, lay)
+    _place_lamps(pl, scene, lay)
+    _place_signs(pl, lay)
+    if look.headlights:
+        pl.lights.append(Light((0.0, -0.7, 1.8), (1.0, 0.97, 0.9), 14.0, (0.0, 0.06, 1.0), 0.3))
+    road = replace(pl.road, walls=tuple(walls))
+    return RoadScene(
+        camera, road, tuple(pl.parts), tuple(pl.objects), tuple(pl.lights), look, scene, conditions, int(seed)
+    )
 
-    # Road geometry.
-    if rng_road.random() < config.p_straight or config.max_curvature == 0.0:
+
+def _road(
+    rng: np.random.Generator, config: RoadConfig, scene: str, conditions: tuple[str, ...]
+) -> tuple[Road, _Layout, int]:
+    """(the road: curvature, crossing street, layout, the camera's lane, offset and yaw, crosswalk; its layout;
+    the index of the ego lane among the layout's ego-direction lanes), drawn from the road's stream."""
+    if rng.random() < config.p_straight or config.max_curvature == 0.0:
         kappa = 0.0
     else:
         kmin = min(1.0 / 2000.0, config.max_curvature)
-        kappa = float(rng_road.uniform(kmin, config.max_curvature)) * (1.0 if rng_road.random() < 0.5 else -1.0)
+        kappa = float(rng.uniform(kmin, config.max_curvature)) * (1.0 if rng.random() < 0.5 else -1.0)
     s_end = config.max_distance_m
     if kappa != 0.0:
         s_end = min(s_end, 0.5 * math.pi / abs(kappa))
     crossing = None
-    if scene != "highway" and rng_road.random() < config.p_intersection:
-        s0 = float(rng_road.uniform(15.0, 70.0))
-        crossing = (s0, s0 + float(rng_road.uniform(9.0, 16.0)))
+    if scene != "highway" and rng.random() < config.p_intersection:
+        s0 = float(rng.uniform(15.0, 70.0))
+        crossing = (s0, s0 + float(rng.uniform(9.0, 16.0)))
     gaps = ((crossing[0] - 1.0, crossing[1] + 1.0),) if crossing else ()
-    lay = _layout(rng_road, config, scene, "unmarked" in conditions, s_end, gaps)
-    ego_index = int(rng_road.integers(len(lay.ego_lanes)))
+    lay = _layout(rng, config, scene, "unmarked" in conditions, s_end, gaps)
+    ego_index = int(rng.integers(len(lay.ego_lanes)))
     ego = lay.ego_lanes[ego_index]
-    d_cam = (ego[0] + ego[1]) / 2.0 + _u(rng_road, config.lateral_offset_m)
-    yaw = math.radians(_u(rng_road, config.yaw_deg))
+    d_cam = (ego[0] + ego[1]) / 2.0 + _u(rng, config.lateral_offset_m)
+    yaw = math.radians(_u(rng, config.yaw_deg))
     crosswalk = None
-    if crossing is not None and "unmarked" not in conditions and rng_road.random() < 0.7:
+    if crossing is not None and "unmarked" not in conditions and rng.random() < 0.7:
         crosswalk = (crossing[0] - 4.0, crossing[0] - 1.0)
-
     road = Road(
         curvature=kappa,
         d_cam=d_cam,
@@ -1084,83 +1109,104 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
         lanes=tuple(lay.ego_lanes),
         opposite_lanes=tuple(lay.other_lanes),
     )
+    return road, lay, ego_index
 
-    parts: list[Part] = []
-    objects: list[SceneObject] = []
-    lights: list[Light] = []
-    rng = rng_obj
-    occupied: list[tuple[float, float, float, float]] = []  # (s0, s1, d0, d1) footprints, with margins
 
-    def free(s0: float, s1: float, d0: float, d1: float) -> bool:
-        return all(s1 < a or s0 > b or d1 < c or d0 > e for a, b, c, e in occupied)
+@dataclass
+class _Placer:
+    """What a scene's objects are placed into, with the objects' random stream: parts, objects, lights, and the
+    footprints taken so far ``(s0, s1, d0, d1)`` (road metres, with margins) that later objects keep out of."""
 
-    def in_crossing(s0: float, s1: float) -> bool:
+    rng: np.random.Generator
+    road: Road
+    night: bool
+    parts: list[Part] = field(default_factory=list)
+    objects: list[SceneObject] = field(default_factory=list)
+    lights: list[Light] = field(default_factory=list)
+    occupied: list[tuple[float, float, float, float]] = field(default_factory=list)
+
+    def free(self, s0: float, s1: float, d0: float, d1: float) -> bool:
+        """Whether the footprint overlaps none taken so far."""
+        return all(s1 < a or s0 > b or d1 < c or d0 > e for a, b, c, e in self.occupied)
+
+    def in_crossing(self, s0: float, s1: float) -> bool:
+        """Whether the stretch ``s0 .. s1`` reaches the crossing street (1 m around it)."""
+        crossing = self.road.crossing
         return crossing is not None and not (s1 < crossing[0] - 1.0 or s0 > crossing[1] + 1.0)
 
     def add_vehicle(
-        category: str, s: float, d: float, oncoming: bool, yaw_off: float = 0.0, rear: bool = False
+        self, category: str, s: float, d: float, oncoming: bool, yaw_off: float = 0.0, rear: bool = False
     ) -> float | None:
         """Place a vehicle centred at (s, d), or with its rear at s; returns its rear's arc length or None."""
+        rng, road, objects, night = self.rng, self.road, self.objects, self.night
         dims = _vehicle_dims(rng, category)
         length, width = dims[0], dims[1]
         if rear:
             s = s + length / 2.0
         s0, s1 = s - length / 2.0, s + length / 2.0
-        if not free(s0 - 1.0, s1 + 1.0, d - width / 2.0, d + width / 2.0) or in_crossing(s0, s1) or s1 > s_end:
+        taken = not self.free(s0 - 1.0, s1 + 1.0, d - width / 2.0, d + width / 2.0)
+        if taken or self.in_crossing(s0, s1) or s1 > road.s_end:
             return None
-        occupied.append((s0 - 1.0, s1 + 1.0, d - width / 2.0 - 0.2, d + width / 2.0 + 0.2))
+        self.occupied.append((s0 - 1.0, s1 + 1.0, d - width / 2.0 - 0.2, d + width / 2.0 + 0.2))
         lit = 1.0 if night or (not oncoming and rng.random() < 0.2) else 0.0
         p, ob = _vehicle_parts(rng, road, len(objects), category, s, d, oncoming, lit, dims, yaw_off)
-        parts.extend(p)
+        self.parts.extend(p)
         objects.append(ob)
         if night and oncoming and s0 < 120.0:  # oncoming head lamps light the road in front of them
             hx, hz = road.to_world(s0 - 0.3, d)
-            lights.append(Light((float(hx), -0.7, float(hz)), (1.0, 0.95, 0.85), 8.0,
-                                (-math.sin(ob.yaw + math.pi), 0.12, -math.cos(ob.yaw + math.pi)), 0.35))  # fmt: skip
+            self.lights.append(Light((float(hx), -0.7, float(hz)), (1.0, 0.95, 0.85), 8.0,
+                               (-math.sin(ob.yaw + math.pi), 0.12, -math.cos(ob.yaw + math.pi)), 0.35))  # fmt: skip
         return s0
 
-    # Construction: a line of cones along a lane boundary (closing the lane beside the ego lane, or the shoulder).
-    if "construction" in conditions:
-        lanes = lay.ego_lanes
-        choices = [i for i in range(len(lanes)) if i != ego_index]
-        closed = None
-        if choices:
-            k = choices[int(rng.integers(len(choices)))]
-            closed = lanes[k]
-            d_line = lanes[k][1] if k < ego_index else lanes[k][0]
-            d_line += 0.3 if k < ego_index else -0.3
-        else:
-            d_line = ego[1] + 0.35
-        s = s_first = float(rng.uniform(6.0, 15.0))
-        step = float(rng.uniform(3.0, 6.0))
-        while s < min(90.0, s_end - 5.0):
-            d = d_line + float(rng.normal(0.0, 0.05))
-            if free(s - 0.3, s + 0.3, d - 0.3, d + 0.3):
-                x, z = road.to_world(s, d)
-                obj = len(objects)
-                h_c = float(rng.uniform(0.7, 0.9))
-                orange = _jitter(rng, (0.85, 0.18, 0.02), 0.08)
-                parts.append(Part("cone", (float(x), -0.04, float(z)), 0.0, (0.17, h_c - 0.04, 0.03), "cone", orange,
-                                  obj, int(rng.integers(1 << 30))))  # fmt: skip
-                yaw_c = float(road.heading(s))
-                parts.append(Part("box", (float(x), -0.02, float(z)), yaw_c, (0.42, 0.04, 0.42), "base",
-                                  (0.02, 0.02, 0.02), obj))  # fmt: skip
-                objects.append(SceneObject("traffic cone", s, d, 0.42, 0.42, h_c, yaw_c))
-                occupied.append((s - 0.3, s + 0.3, d - 0.3, d + 0.3))
-            s += step
-        if closed is not None:  # no traffic in the closed lane
-            occupied.append((s_first - 8.0, s, closed[0], closed[1]))
 
+def _place_cones(pl: _Placer, lay: _Layout, ego_index: int) -> None:
+    """Construction: a line of cones along a lane boundary (closing the lane beside the ego lane, or the
+    shoulder)."""
+    rng, road, parts, objects, occupied = pl.rng, pl.road, pl.parts, pl.objects, pl.occupied
+    s_end, ego = road.s_end, road.ego_lane
+    lanes = lay.ego_lanes
+    choices = [i for i in range(len(lanes)) if i != ego_index]
+    closed = None
+    if choices:
+        k = choices[int(rng.integers(len(choices)))]
+        closed = lanes[k]
+        d_line = lanes[k][1] if k < ego_index else lanes[k][0]
+        d_line += 0.3 if k < ego_index else -0.3
+    else:
+        d_line = ego[1] + 0.35
+    s = s_first = float(rng.uniform(6.0, 15.0))
+    step = float(rng.uniform(3.0, 6.0))
+    while s < min(90.0, s_end - 5.0):
+        d = d_line + float(rng.normal(0.0, 0.05))
+        if pl.free(s - 0.3, s + 0.3, d - 0.3, d + 0.3):
+            x, z = road.to_world(s, d)
+            obj = len(objects)
+            h_c = float(rng.uniform(0.7, 0.9))
+            orange = _jitter(rng, (0.85, 0.18, 0.02), 0.08)
+            parts.append(Part("cone", (float(x), -0.04, float(z)), 0.0, (0.17, h_c - 0.04, 0.03), "cone", orange,
+                              obj, int(rng.integers(1 << 30))))  # fmt: skip
+            yaw_c = float(road.heading(s))
+            parts.append(Part("box", (float(x), -0.02, float(z)), yaw_c, (0.42, 0.04, 0.42), "base",
+                              (0.02, 0.02, 0.02), obj))  # fmt: skip
+            objects.append(SceneObject("traffic cone", s, d, 0.42, 0.42, h_c, yaw_c))
+            occupied.append((s - 0.3, s + 0.3, d - 0.3, d + 0.3))
+        s += step
+    if closed is not None:  # no traffic in the closed lane
+        occupied.append((s_first - 8.0, s, closed[0], closed[1]))
+
+
+def _place_traffic(pl: _Placer, config: RoadConfig, scene: str, lay: _Layout) -> None:
+    """The vehicle ahead (without one, the ego lane is clear for the first 50 m), traffic in every lane, and
+    cars parked along the kerbs."""
+    rng, ego, s_end = pl.rng, pl.road.ego_lane, pl.road.s_end
     density = config.vehicle_density
     vehicle_kinds = ("car", "truck", "bus")
     weights = {"highway": (0.8, 0.17, 0.03), "city street": (0.86, 0.08, 0.06), "residential": (0.95, 0.05, 0.0)}[scene]
-    # The vehicle ahead; without one, the ego lane is clear for the first 50 m.
     has_lead = density > 0 and rng.random() < config.p_lead_vehicle
     if has_lead:
         d_lead = (ego[0] + ego[1]) / 2.0 + float(rng.normal(0.0, 0.15))
         kind = _choice(rng, vehicle_kinds, weights)  # before the distance: the draws' order is the frame's bytes
-        add_vehicle(kind, float(rng.uniform(*config.lead_distance_m)), d_lead, False, rear=True)
-    # Traffic in every lane.
+        pl.add_vehicle(kind, float(rng.uniform(*config.lead_distance_m)), d_lead, False, rear=True)
     spacing = {"highway": 35.0, "city street": 22.0, "residential": 45.0}[scene] / max(density, 1e-6)
     for lanes, oncoming in ((lay.ego_lanes, False), (lay.other_lanes, True)):
         for a, b in lanes:
@@ -1171,9 +1217,8 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
                 cat = _choice(rng, vehicle_kinds, weights)
                 d = (a + b) / 2.0 + float(rng.normal(0.0, 0.15))
                 if (a, b) != ego or has_lead or s > 50.0:
-                    add_vehicle(cat, s, d, oncoming)
+                    pl.add_vehicle(cat, s, d, oncoming)
                 s += float(rng.exponential(spacing)) + 8.0
-    # Parked cars along the kerbs.
     for strip in (lay.parking_right, lay.parking_left):
         if strip is None or density <= 0:
             continue
@@ -1181,14 +1226,15 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
         while s < min(90.0, s_end - 10.0):
             if rng.random() < 0.75:
                 oncoming = strip is lay.parking_left and rng.random() < 0.8
-                add_vehicle("car", s, (strip[0] + strip[1]) / 2.0 + float(rng.normal(0, 0.1)), oncoming,
-                            float(rng.normal(0.0, 0.02)))  # fmt: skip
+                pl.add_vehicle("car", s, (strip[0] + strip[1]) / 2.0 + float(rng.normal(0, 0.1)), oncoming,
+                               float(rng.normal(0.0, 0.02)))  # fmt: skip
             s += float(rng.uniform(5.2, 9.0))
-    if config.ego_stops_at_lead:  # the rear of the nearest vehicle in the ego lane
-        rears = [ob.s - ob.length / 2.0 for ob in objects if ego[0] < ob.d < ego[1] and ob.s > 0.0]
-        road = replace(road, lead_s=min(rears, default=math.inf))
 
-    # People.
+
+def _place_people(pl: _Placer, config: RoadConfig, scene: str, lay: _Layout) -> None:
+    """Pedestrians on the sidewalks, and some crossing the road (on the crosswalk where there is one)."""
+    rng, road, parts, objects, occupied = pl.rng, pl.road, pl.parts, pl.objects, pl.occupied
+    crosswalk = road.crosswalk
     n_people = 0
     if config.pedestrian_density > 0:
         rate = {"city street": 4.0, "residential": 1.0, "highway": 0.0}[scene] * config.pedestrian_density
@@ -1203,7 +1249,7 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
             w = walks[int(rng.integers(len(walks)))]
             s = float(rng.uniform(3.0, 70.0))
             d = float(rng.uniform(w[0] + 0.3, w[1] - 0.3))
-        if not free(s - 0.5, s + 0.5, d - 0.5, d + 0.5) or s > s_end:
+        if not pl.free(s - 0.5, s + 0.5, d - 0.5, d + 0.5) or s > road.s_end:
             continue
         occupied.append((s - 0.5, s + 0.5, d - 0.5, d + 0.5))
         height = float(rng.uniform(1.55, 1.9))
@@ -1223,8 +1269,13 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
                           head_r * 0.9), "skin", skin, obj, seed_p))  # fmt: skip
         objects.append(SceneObject("person", s, d, 0.4, 0.4, height, yaw_p))
 
-    # Scenery: buildings, houses, trees, poles, lamps, signs, tree lines.
-    walls = list(lay.walls)
+
+def _place_buildings(pl: _Placer, scene: str, lay: _Layout) -> list[Wall]:
+    """Buildings or houses along both sides (a tree line and maybe a noise wall beside a highway); returns the
+    scenery's walls (tree lines, noise walls)."""
+    rng, road, parts = pl.rng, pl.road, pl.parts
+    s_end, crossing = road.s_end, road.crossing
+    walls: list[Wall] = []
     for sign, far in ((1, lay.right_far), (-1, lay.left_far)):
         if scene == "highway":
             dist = far + sign * float(rng.uniform(4.0, 40.0))
@@ -1238,7 +1289,7 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
         house = scene == "residential"
         while s < min(s_end, 250.0):
             length = float(rng.uniform(8.0, 14.0) if house else rng.uniform(8.0, 35.0))
-            if in_crossing(s, s + length):
+            if pl.in_crossing(s, s + length):
                 s = crossing[1] + 2.0  # type: ignore[index]
                 continue
             setback = float(rng.uniform(4.0, 14.0) if house else rng.uniform(0.0, 2.0))
@@ -1255,7 +1306,12 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
             s += length + float(rng.uniform(1.0, 8.0) if house else rng.uniform(0.0, 3.0))
         walls.append(Wall(far + sign * 40.0, -float(rng.uniform(8.0, 20.0)), 0.0, "treeline", 0.0, s_end, (),
                           float(rng.uniform(3.0, 6.0)), int(rng.integers(1 << 30))))  # fmt: skip
-    # Trees near the road.
+    return walls
+
+
+def _place_trees(pl: _Placer, scene: str, lay: _Layout) -> None:
+    """Trees near the road: beside the highway's verges, else along the sidewalks' outer edges."""
+    rng, road, parts, occupied = pl.rng, pl.road, pl.parts, pl.occupied
     n_trees = {"highway": 4, "city street": 6, "residential": 14}[scene]
     for _ in range(int(rng.poisson(n_trees))):
         sign = 1 if rng.random() < 0.5 else -1
@@ -1266,7 +1322,7 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
             base = walk[1] - 0.6 if (walk and sign > 0) else walk[0] + 0.6 if walk else lay.right_far
             d = base + sign * float(rng.uniform(0.0, 4.0 if scene == "residential" else 0.5))
         s = float(rng.uniform(-5.0, 120.0))
-        if in_crossing(s - 3.0, s + 3.0) or not free(s - 1.0, s + 1.0, d - 1.0, d + 1.0) or s > s_end:
+        if pl.in_crossing(s - 3.0, s + 3.0) or not pl.free(s - 1.0, s + 1.0, d - 1.0, d + 1.0) or s > road.s_end:
             continue
         x, z = road.to_world(s, d)
         trunk_h = float(rng.uniform(2.0, 4.0))
@@ -1280,16 +1336,20 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
                           (r, r * float(rng.uniform(0.8, 1.2)), r * float(rng.uniform(0.85, 1.15))), "foliage", green,
                           -1, int(rng.integers(1 << 30))))  # fmt: skip
         occupied.append((s - 1.0, s + 1.0, d - 1.0, d + 1.0))
-    # Poles and street lamps along the right or both kerbs.
+
+
+def _place_lamps(pl: _Placer, scene: str, lay: _Layout) -> None:
+    """Poles and street lamps along the right or both kerbs (lit, with a light each, at night)."""
+    rng, road, parts, occupied, night = pl.rng, pl.road, pl.parts, pl.occupied, pl.night
     spacing_p = float(rng.uniform(25.0, 45.0))
     lamp_color = _choice(rng, ((1.0, 0.62, 0.28), (0.95, 0.95, 1.0), (1.0, 0.85, 0.6)))
     lamp_sides = (1, -1) if scene == "city street" else (1,) if rng.random() < 0.6 else (-1,)
     for sign in lamp_sides:
         edge = lay.right_edge if sign > 0 else lay.left_edge
         s = float(rng.uniform(0.0, spacing_p))
-        while s < min(s_end, 220.0):
+        while s < min(road.s_end, 220.0):
             d = edge + sign * float(rng.uniform(0.6, 1.2))
-            if not in_crossing(s - 1.0, s + 1.0) and free(s - 0.4, s + 0.4, d - 0.4, d + 0.4):
+            if not pl.in_crossing(s - 1.0, s + 1.0) and pl.free(s - 0.4, s + 0.4, d - 0.4, d + 0.4):
                 x, z = road.to_world(s, d)
                 h_p = float(rng.uniform(7.0, 10.0))
                 wood = scene == "residential" and rng.random() < 0.6
@@ -1302,16 +1362,20 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
                 parts.append(Part("box", (float(hx), -h_p + 0.05, float(hz)), float(road.heading(s)), (0.7, 0.18, 0.35),
                                   "lamp", (0.3, 0.3, 0.3), -1, 0, 1, 1.0 if night else 0.0))  # fmt: skip
                 if night and s < 160.0:
-                    lights.append(Light((float(hx), -h_p + 0.2, float(hz)), lamp_color, float(rng.uniform(15, 45)),
-                                        (0.0, 1.0, 0.0), 0.9))  # fmt: skip
+                    pl.lights.append(Light((float(hx), -h_p + 0.2, float(hz)), lamp_color, float(rng.uniform(15, 45)),
+                                           (0.0, 1.0, 0.0), 0.9))  # fmt: skip
                 occupied.append((s - 0.4, s + 0.4, d - 0.4, d + 0.4))
             s += spacing_p
-    # Traffic signs on posts.
+
+
+def _place_signs(pl: _Placer, lay: _Layout) -> None:
+    """Traffic signs on posts beside the road, most on the right."""
+    rng, road, parts, objects, occupied = pl.rng, pl.road, pl.parts, pl.objects, pl.occupied
     for _ in range(int(rng.poisson(1.2))):
         sign = 1 if rng.random() < 0.75 else -1
         s = float(rng.uniform(10.0, 80.0))
         d = (lay.right_edge if sign > 0 else lay.left_edge) + sign * float(rng.uniform(0.8, 2.0))
-        if in_crossing(s - 1.0, s + 1.0) or not free(s - 0.4, s + 0.4, d - 0.4, d + 0.4) or s > s_end:
+        if pl.in_crossing(s - 1.0, s + 1.0) or not pl.free(s - 0.4, s + 0.4, d - 0.4, d + 0.4) or s > road.s_end:
             continue
         x, z = road.to_world(s, d)
         obj = len(objects)
@@ -1324,7 +1388,3 @@ def road_scene(seed: int, config: RoadConfig = RoadConfig()) -> RoadScene:
                           color, obj, int(rng.integers(1 << 30))))  # fmt: skip
         objects.append(SceneObject("traffic sign", s, d, 0.04, plate, post_h + plate, yaw_s))
         occupied.append((s - 0.4, s + 0.4, d - 0.4, d + 0.4))
-    if look.headlights:
-        lights.append(Light((0.0, -0.7, 1.8), (1.0, 0.97, 0.9), 14.0, (0.0, 0.06, 1.0), 0.3))
-    road = replace(road, walls=tuple(walls))
-    return RoadScene(camera, road, tuple(parts), tuple(objects), tuple(lights), look, scene, conditions, int(seed))
