@@ -16,6 +16,17 @@ def check_input(owner: str, x: object, shape: tuple[int, ...]) -> None:
     raise FreespaceInputError(f"{owner} input must be a float tensor (B, {', '.join(map(str, shape))}), got {got}")
 
 
+def check_rgb_batch(owner: str, x: object) -> None:
+    """Raise unless ``x`` is a non-empty float tensor (B, 3, H, W): an RGB batch in [0, 1] for ``owner``."""
+    if isinstance(x, torch.Tensor) and x.ndim == 4 and x.shape[1] == 3 and x.numel() > 0 and x.is_floating_point():
+        return
+    got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
+    raise FreespaceInputError(
+        f"{owner} input must be a non-empty float tensor (B, 3, H, W) of RGB in [0, 1] (uint8 images: "
+        f"x.float() / 255), got {got}"
+    )
+
+
 def check_normalisation_buffers(module: torch.nn.Module, state_dict: dict, prefix: str, *args: object) -> None:
     """``load_state_dict`` pre-hook: incoming ``mean``/``std`` buffers must be the module config's values.
 

@@ -42,6 +42,23 @@ OUTPUT_STRIDES: tuple[int, ...] = (8, 16)
 #: Xception depth -> middle-flow blocks (DeepLab's xception_41 and xception_65; the entry and exit flows are shared).
 XCEPTION_PRESETS: dict[int, int] = {41: 8, 65: 16}
 
+
+def check_resnet(owner: str, depth: object, layers: object) -> tuple[int, ...]:
+    """The blocks per stage of a config's ResNet: ``layers`` (4 integers >= 1), or ``depth``'s preset when None.
+
+    Raises:
+        FreespaceInputError: naming ``owner``: a depth not in :data:`RESNET_PRESETS`, or bad layers.
+    """
+    from freespace.core import validate
+
+    if isinstance(depth, bool) or depth not in RESNET_PRESETS:
+        raise FreespaceInputError(f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {depth!r}")
+    layers = RESNET_PRESETS[depth][1] if layers is None else layers
+    if not isinstance(layers, tuple | list) or len(layers) != 4:
+        raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
+    return tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers))
+
+
 #: MobileNetV2's inverted-residual stages (Sandler et al. 2018, Table 2): expansion t, channels c, blocks n, stride s.
 MOBILENETV2_STAGES: tuple[tuple[int, int, int, int], ...] = (
     (1, 16, 1, 1),

@@ -53,14 +53,14 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_normalisation_buffers
+from freespace.models._checks import check_normalisation_buffers, check_rgb_batch
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
-    RESNET_PRESETS,
     XCEPTION_PRESETS,
     MobileNetV2Backbone,
     ResNetBackbone,
     XceptionBackbone,
+    check_resnet,
 )
 from freespace.models.efficientnet_lite import (
     EFFICIENTNET_LITE_VARIANTS,
@@ -150,18 +150,7 @@ class DeepLabV3PlusConfig:
         if self.road_factored and not self.road_head:
             raise FreespaceInputError(f"{owner}.road_factored needs road_head = true")
         object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
-        if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
-            raise FreespaceInputError(
-                f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {self.resnet_depth!r}"
-            )
-        layers = RESNET_PRESETS[self.resnet_depth][1] if self.resnet_layers is None else self.resnet_layers
-        if not isinstance(layers, tuple | list) or len(layers) != 4:
-            raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
-        object.__setattr__(
-            self,
-            "resnet_layers",
-            tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers)),
-        )
+        object.__setattr__(self, "resnet_layers", check_resnet(owner, self.resnet_depth, self.resnet_layers))
         if isinstance(self.xception_depth, bool) or self.xception_depth not in XCEPTION_PRESETS:
             raise FreespaceInputError(
                 f"{owner}.xception_depth must be one of {sorted(XCEPTION_PRESETS)}, got {self.xception_depth!r}"
@@ -348,7 +337,7 @@ class DeepLabV3Plus(nn.Module):
 
     def _features(self, x: torch.Tensor) -> torch.Tensor:
         """The decoder's fused features (B, decoder_channels, H/4, W/4) of images (B, 3, H, W) in [0, 1]."""
-        _check_image(x)
+        check_rgb_batch("DeepLabV3Plus", x)
         if self.training and x.shape[0] == 1:
             os_ = self.config.output_stride
             if -(-x.shape[2] // os_) * -(-x.shape[3] // os_) == 1:
@@ -419,13 +408,3 @@ def compose_road_factored(conditional: torch.Tensor, road: torch.Tensor, classes
     # floored at LOG_P_FLOOR: below it float32 kernels of different runtimes disagree by a tenth and more (the
     # probabilities, under 2e-9, do not matter); the argmax and the softmax are unchanged
     return torch.cat([by_name[n] for n in classes], dim=1).clamp(min=LOG_P_FLOOR)
-
-
-def _check_image(x: object) -> None:
-    if isinstance(x, torch.Tensor) and x.ndim == 4 and x.shape[1] == 3 and x.numel() > 0 and x.is_floating_point():
-        return
-    got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
-    raise FreespaceInputError(
-        f"DeepLabV3Plus input must be a non-empty float tensor (B, 3, H, W) of RGB in [0, 1] (uint8 images: "
-        f"x.float() / 255), got {got}"
-    )

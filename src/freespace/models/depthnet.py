@@ -77,8 +77,8 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_normalisation_buffers
-from freespace.models.backbones import OUTPUT_STRIDES, RESNET_PRESETS, MobileNetV2Backbone, ResNetBackbone
+from freespace.models._checks import check_normalisation_buffers, check_rgb_batch
+from freespace.models.backbones import OUTPUT_STRIDES, MobileNetV2Backbone, ResNetBackbone, check_resnet
 from freespace.models.registry import register_model
 
 BackboneName = Literal["mobilenetv2", "resnet"]
@@ -129,18 +129,7 @@ class DepthNetConfig:
         if self.backbone not in BACKBONES:
             raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
         object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
-        if isinstance(self.resnet_depth, bool) or self.resnet_depth not in RESNET_PRESETS:
-            raise FreespaceInputError(
-                f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {self.resnet_depth!r}"
-            )
-        layers = RESNET_PRESETS[self.resnet_depth][1] if self.resnet_layers is None else self.resnet_layers
-        if not isinstance(layers, tuple | list) or len(layers) != 4:
-            raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
-        object.__setattr__(
-            self,
-            "resnet_layers",
-            tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers)),
-        )
+        object.__setattr__(self, "resnet_layers", check_resnet(owner, self.resnet_depth, self.resnet_layers))
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
                 f"{owner}.output_stride must be one of {OUTPUT_STRIDES}, got {self.output_stride!r}"
@@ -359,7 +348,7 @@ class DepthNet(nn.Module):
     def logits(self, x: torch.Tensor, ground: torch.Tensor | None = None) -> torch.Tensor:
         """Pre-activation output of RGB images ``x`` (B, 3, H, W), float in [0, 1]: (B, 1, H, W) free depth
         logits, or with the ground prior ``ground`` (B, 1, H, W) 1 / metres, (B, 2, H, W): free depth and gate."""
-        _check_image(x)
+        check_rgb_batch("DepthNet", x)
         q = self._prior_feature(x, ground)
         if self.training and x.shape[0] == 1:
             os_ = self.config.output_stride
@@ -440,16 +429,6 @@ class DepthNet(nn.Module):
         """Fill the encoder from a local ``.safetensors`` file (ImageNet or a DeepLabV3+ model's ``backbone.*``);
         see ``freespace.models.backbones.load_backbone_weights``. Returns the names it skipped."""
         return backbones.load_backbone_weights(self.backbone, path, strict=strict)
-
-
-def _check_image(x: object) -> None:
-    if isinstance(x, torch.Tensor) and x.ndim == 4 and x.shape[1] == 3 and x.numel() > 0 and x.is_floating_point():
-        return
-    got = f"{tuple(x.shape)} {x.dtype}" if isinstance(x, torch.Tensor) else type(x).__name__
-    raise FreespaceInputError(
-        f"DepthNet input must be a non-empty float tensor (B, 3, H, W) of RGB in [0, 1] (uint8 images: "
-        f"x.float() / 255), got {got}"
-    )
 
 
 __all__ = [
