@@ -47,3 +47,12 @@ def check_normalisation_buffers(module: torch.nn.Module, state_dict: dict, prefi
                 f"{type(module).__name__} normalisation buffer {name!r} = {incoming.flatten().tolist()} differs from "
                 f"the config's {name} = {getattr(config, name)}; build the model from the matching config"
             )
+
+
+def register_normalisation(module: torch.nn.Module, channels: int) -> None:
+    """Give ``module`` its config's ``mean`` and ``std`` as (1, channels, 1, 1) float32 buffers, and the
+    :func:`check_normalisation_buffers` pre-hook that keeps loaded buffers equal to the config."""
+    config = module.config
+    module.register_buffer("mean", torch.tensor(config.mean, dtype=torch.float32).view(1, channels, 1, 1))
+    module.register_buffer("std", torch.tensor(config.std, dtype=torch.float32).view(1, channels, 1, 1))
+    module.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config

@@ -53,7 +53,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_normalisation_buffers, check_rgb_batch
+from freespace.models._checks import check_rgb_batch, register_normalisation
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
     XCEPTION_PRESETS,
@@ -289,9 +289,7 @@ class DeepLabV3Plus(nn.Module):
         if not isinstance(config, DeepLabV3PlusConfig):
             raise FreespaceInputError(f"DeepLabV3Plus needs a DeepLabV3PlusConfig, got {type(config).__name__}")
         self.config = c = config
-        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32).view(1, 3, 1, 1))
-        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32).view(1, 3, 1, 1))
-        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        register_normalisation(self, 3)
         if c.backbone == "mobilenetv2":
             self.backbone = MobileNetV2Backbone(c.width, c.output_stride)
         elif c.backbone == "resnet":

@@ -77,7 +77,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_normalisation_buffers, check_rgb_batch
+from freespace.models._checks import check_rgb_batch, register_normalisation
 from freespace.models.backbones import OUTPUT_STRIDES, MobileNetV2Backbone, ResNetBackbone, check_resnet
 from freespace.models.registry import register_model
 
@@ -304,9 +304,7 @@ class DepthNet(nn.Module):
         if not isinstance(config, DepthNetConfig):
             raise FreespaceInputError(f"DepthNet needs a DepthNetConfig, got {type(config).__name__}")
         self.config = c = config
-        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32).view(1, 3, 1, 1))
-        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32).view(1, 3, 1, 1))
-        self.register_load_state_dict_pre_hook(check_normalisation_buffers)
+        register_normalisation(self, 3)
         if c.backbone == "mobilenetv2":
             backbone: MobileNetV2Backbone | ResNetBackbone = MobileNetV2Backbone(c.width, c.output_stride)
         else:
