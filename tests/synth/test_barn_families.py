@@ -21,6 +21,7 @@ from freespace.synth.barn import (
     barn_scene,
     measurable,
     visible_protrusion,
+    wet_mask,
 )
 from freespace.synth.barn_families import (
     FAMILY_AXES,
@@ -28,7 +29,6 @@ from freespace.synth.barn_families import (
     check_families,
     describe,
     parse_families,
-    wet_mask,
 )
 from freespace.synth.depth_camera import D435Config
 from freespace.synth.raycast import render_scene_ids

@@ -71,6 +71,12 @@ class CollisionModel:
             from freespace.grid.voxel import voxel_grid
 
             return voxel_grid(points, self.spec, self.voxel_size)
+        if getattr(getattr(self.net, "config", None), "input_kind", "counts") == "log_odds":
+            from freespace.grid.fusion import FusedCGM
+
+            fused = FusedCGM(self.spec)  # a model of fused approaches, given one frame: a map of one frame
+            fused.integrate(points)
+            return fused.cgm()
         return collision_grid_map(points, self.spec)
 
     def inputs_from_split(self, split: Any) -> np.ndarray:

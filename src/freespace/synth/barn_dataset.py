@@ -99,17 +99,36 @@ class _Settings:
     voxel_size: int
     config: BarnConfig
     clouds_dir: str | None
+    sequence: int = 1
+    step_m: float = 0.08
 
 
 def _make_frame(settings: _Settings, job: tuple[str, int, int, int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
-    """One frame's CGM (2, H, W) float32, voxels (D, D, D) uint8 and metadata; top level, so spawn can pickle it."""
+    """One frame's CGM (2, H, W) float32, voxels (D, D, D) uint8 and metadata; top level, so spawn can pickle it.
+
+    With ``settings.sequence`` K > 1 the CGM is the fused map of an approach of K frames ending on the frame
+    (:mod:`freespace.synth.barn_sequence`); the voxels and the cloud are the last frame's."""
     split, index, seed, label = job
-    frame = barn_frame(seed, bool(label), settings.config)
+    extra: dict[str, Any] = {}
+    if settings.sequence > 1:
+        from freespace.synth.barn_sequence import barn_approach, fuse_approach
+
+        approach = barn_approach(seed, bool(label), settings.config, settings.sequence, settings.step_m)
+        frame = approach.last
+        cgm = fuse_approach(approach, settings.spec)
+        extra["approach"] = {
+            "frames": settings.sequence,
+            "distances_m": list(approach.distances_m),
+            "world_from_sensor": [p.tolist() for p in approach.poses],
+        }
+    else:
+        frame = barn_frame(seed, bool(label), settings.config)
     camera = frame.camera
-    cgm = depth_to_cgm(frame.depth, camera.intrinsics, settings.spec, camera.depth_scale)
+    if settings.sequence == 1:
+        cgm = depth_to_cgm(frame.depth, camera.intrinsics, settings.spec, camera.depth_scale)
     points = depth_to_points(frame.depth.astype(np.float64) * camera.depth_scale, camera.intrinsics)
     voxels = voxel_grid(points, settings.spec, settings.voxel_size).astype(np.uint8)
-    meta = {**frame.metadata, "split": split, "index": index}
+    meta = {**frame.metadata, **extra, "split": split, "index": index}
     if settings.clouds_dir is not None:
         name = f"{split}_{index}.ply"
         write_ply(Path(settings.clouds_dir) / name, points.astype(np.float32))
@@ -156,6 +175,8 @@ def generate_barn_dataset(
     workers: int = 1,
     progress: bool = True,
     config: BarnConfig = DEFAULT_CONFIG,
+    sequence: int = 1,
+    step_m: float = 0.08,
 ) -> Path:
     """Generate ``per_class`` frames of each class, split into train and test, and write them to ``out_dir``.
 
@@ -170,6 +191,10 @@ def generate_barn_dataset(
         workers: processes (spawned); the output does not depend on it.
         progress: a tqdm bar on stderr (shown only on a terminal).
         config: how scenes are drawn and the D435 model.
+        sequence: 1 (single frames, CGMs of hit counts) or K > 1: each sample is the fused log-odds CGM of an
+            approach of K frames ``step_m`` metres apart (:mod:`freespace.synth.barn_sequence`), labelled by
+            its last frame; the card then says ``"input_kind": "log_odds"`` and ``"approach"``.
+        step_m: the approach's step, metres.
 
     Returns:
         ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``per_class``,
@@ -182,6 +207,9 @@ def generate_barn_dataset(
     seed = _check_int(seed, "seed", 0)
     voxel_size = _check_int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS)
     workers = _check_int(workers, "workers", 1)
+    sequence = _check_int(sequence, "sequence", 1, 32)
+    if isinstance(step_m, bool) or not isinstance(step_m, int | float) or not 0 < step_m <= 0.5:
+        raise FreespaceInputError(f"step_m must be a number in (0, 0.5] metres, got {step_m!r}")
     if isinstance(test_fraction, bool) or not isinstance(test_fraction, int | float) or not 0 <= test_fraction < 1:
         raise FreespaceInputError(f"test_fraction must be a number in [0, 1), got {test_fraction!r}")
     if not isinstance(spec, GridSpec):
@@ -207,7 +235,8 @@ def generate_barn_dataset(
     if clouds_dir is not None:
         clouds_dir.mkdir(exist_ok=True)
     make = functools.partial(
-        _make_frame, _Settings(spec, voxel_size, config, None if clouds_dir is None else str(clouds_dir))
+        _make_frame,
+        _Settings(spec, voxel_size, config, None if clouds_dir is None else str(clouds_dir), sequence, float(step_m)),
     )
     bar = tqdm(total=len(seeds), desc="barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
     files: dict[str, dict[str, Any]] = {}
@@ -261,5 +290,8 @@ def generate_barn_dataset(
         "clouds": bool(save_clouds),
         "files": files,
     }
+    if sequence > 1:  # single-frame cards read as before
+        card["input_kind"] = "log_odds"
+        card["approach"] = {"frames": sequence, "step_m": float(step_m)}
     _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
     return out

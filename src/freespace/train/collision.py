@@ -281,8 +281,10 @@ def train_collision_model(
             )
             if log is not None:
                 log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
+        input_kind = data.card.get("input_kind", "counts")  # fused sets: log-odds in channel 0
         mean, std = channel_statistics(
             x_train,
+            count_transform="log1p" if input_kind == "counts" else "none",
             depth_reference=depth_reference,
             grid=data.spec,
             depth_clip=depth_clip,
@@ -292,6 +294,7 @@ def train_collision_model(
         model = create_model(
             "cgmnet",
             grid=data.spec,
+            input_kind=input_kind,
             mean=mean,
             std=std,
             depth_reference=depth_reference,

@@ -1,0 +1,130 @@
+"""Leave-one-family-out: how a collision recipe does on kinds of barn it never trained on.
+
+Fold k holds out the k-th family of every axis at once (:data:`freespace.synth.barn_families.FAMILY_AXES`; an
+axis with fewer families holds none out in the later folds), trains the recipe on a set drawn from the other
+families (``barn generate --hold-out ...``), then measures it on one test set per axis whose frames all show
+that axis's held-out family, the other axes drawn from the families it trained on: each family is held out and
+measured exactly once over the folds. Also measures every fold's model on the classic scenes and, with
+``--extra-data``, on other sets (a second generator's). Prints, per held-out family, the accuracy and the
+false alarms on clear no-collision frames (no cow part within 5 cm of the face), then the worst family.
+
+Everything goes through the command line a user has (``barn generate``, ``collision train``, ``collision eval
+--json``), so the figures are the commands' own. Runs resume: a fold whose checkpoint exists is not trained again,
+a set whose card exists is not generated again. Usage (sizes of the README's figure)::
+
+    python benchmarks/collision_families.py --out families --per-class 1000 --test-per-class 100 --workers 2 \\
+        --threads 2 -- --epochs 16
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+from freespace.synth.barn_families import FAMILY_AXES
+
+
+def _run(cmd: list[str]) -> str:
+    print("$ freespace " + " ".join(cmd), file=sys.stderr, flush=True)
+    done = subprocess.run([sys.executable, "-m", "freespace", *cmd], capture_output=True, text=True, check=False)
+    if done.returncode != 0:
+        sys.exit(f"freespace {' '.join(cmd)} failed ({done.returncode}):\n{done.stderr[-2000:]}")
+    return done.stdout
+
+
+def held_out(fold: int) -> dict[str, str]:
+    """The family of each axis that fold ``fold`` holds out (axes with too few families: none)."""
+    return {axis: families[fold] for axis, families in FAMILY_AXES.items() if fold < len(families)}
+
+
+def _generate(out: Path, per_class: int, seed: int, workers: int, families: list[str], hold: list[str]) -> Path:
+    if not (out / "card.json").is_file():
+        cmd = ["barn", "generate", "--per-class", str(per_class), "--out", str(out), "--seed", str(seed)]
+        cmd += ["--workers", str(workers), "--test-fraction", "0"]
+        if families:
+            cmd += ["--families", *families]
+        if hold:
+            cmd += ["--hold-out", *hold]
+        _run(cmd)
+    return out
+
+
+def _eval(checkpoint: Path, data: Path) -> dict:
+    return json.loads(
+        _run(["collision", "eval", "--checkpoint", str(checkpoint), "--data", str(data), "--split", "all", "--json"])
+    )[0]
+
+
+def main(argv: list[str] | None = None) -> int:
+    p = argparse.ArgumentParser(description=__doc__.split("\n\n")[0], formatter_class=argparse.RawTextHelpFormatter)
+    p.add_argument("--out", required=True, type=Path, help="working folder (sets, runs, results.json)")
+    p.add_argument("--per-class", type=int, default=1000, help="training frames per class and fold")
+    p.add_argument("--test-per-class", type=int, default=100, help="test frames per class, axis and fold")
+    p.add_argument("--folds", type=int, nargs="+", default=None, help="folds to run (default all)")
+    p.add_argument("--model", default="cgmnet", help="collision train --model (default cgmnet)")
+    p.add_argument("--seed", type=int, default=500, help="seed of fold 0's training set (fold k: seed + k)")
+    p.add_argument("--workers", type=int, default=1)
+    p.add_argument("--threads", type=int, default=1)
+    p.add_argument(
+        "--extra-data", type=Path, nargs="*", default=[], help="other sets every fold's model is measured on"
+    )
+    p.add_argument("train_options", nargs="*", help="after --: options for collision train (e.g. --epochs 16)")
+    args = p.parse_args(argv)
+    n_folds = max(len(f) for f in FAMILY_AXES.values())
+    folds = args.folds if args.folds is not None else list(range(n_folds))
+    args.out.mkdir(parents=True, exist_ok=True)
+    results_path = args.out / "results.json"
+    results = json.loads(results_path.read_text()) if results_path.is_file() else {}
+    for fold in folds:
+        held = held_out(fold)
+        hold = [f"{axis}={family}" for axis, family in held.items()]
+        train = _generate(args.out / f"fold{fold}_train", args.per_class, args.seed + fold, args.workers, [], hold)
+        run = args.out / f"fold{fold}_{args.model}"
+        if not (run / "model.json").is_file():
+            cmd = ["collision", "train", "--model", args.model, "--data", str(train), "--out", str(run)]
+            _run([*cmd, "--threads", str(args.threads), *args.train_options])
+        for i, (axis, family) in enumerate(held.items()):
+            key = f"{axis}={family}"
+            if key in results:
+                continue
+            # This axis: the held-out family alone; the other axes: the families fold `fold` trained on.
+            test = _generate(
+                args.out / f"fold{fold}_test_{axis}_{family}",
+                args.test_per_class,
+                args.seed + 1000 + 10 * fold + i,
+                args.workers,
+                [key],
+                [h for h in hold if not h.startswith(f"{axis}=")],
+            )
+            results[key] = {"fold": fold, **_eval(run, test)}
+            results_path.write_text(json.dumps(results, indent=1))
+        for name, data in [("classic", None), *((d.name, d) for d in args.extra_data)]:
+            key = f"fold{fold}:{name}"
+            if key in results:
+                continue
+            if data is None:
+                data = args.out / "classic_test"
+                if not (data / "card.json").is_file():
+                    _generate(data, args.test_per_class, args.seed + 999, args.workers, ["classic"], [])
+            results[key] = {"fold": fold, **_eval(run, data)}
+            results_path.write_text(json.dumps(results, indent=1))
+
+    print("| held-out family | fold | frames | accuracy | false alarms (clear frames) |")
+    print("|---|---:|---:|---:|---:|")
+    worst = None
+    for key, r in results.items():
+        fa = r.get("false_alarms", {})
+        alarms = f"{100 * fa['rate']:.1f} % ({fa['frames']} / {fa['clear_frames']})" if fa else "-"
+        print(f"| {key} | {r['fold']} | {r['n']} | {100 * r['accuracy']:.1f} % | {alarms} |")
+        if "=" in key and (worst is None or r["accuracy"] < worst[1]):
+            worst = (key, r["accuracy"])
+    if worst:
+        print(f"\nworst held-out family: {worst[0]} at {100 * worst[1]:.1f} %")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
