@@ -32,3 +32,15 @@ def one_torch_thread():
     torch.set_num_threads(1)
     yield
     torch.set_num_threads(before)
+
+
+@pytest.fixture(scope="session")
+def road_sim(tmp_path_factory) -> Path:
+    """Four simulated 64 x 48 road frames (three train, one val) with depth maps and calibrations, written once for
+    the session: read it, copy it to change it."""
+    import dataclasses
+
+    from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
+
+    config = dataclasses.replace(DATASET_CONFIG, width=64, height=48)
+    return generate_road_dataset(tmp_path_factory.mktemp("sim"), n=4, seed=1, config=config, progress=False)

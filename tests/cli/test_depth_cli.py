@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from _helpers import error_lines, train_run, write_config
 from freespace.cli import main
 from freespace.drive.depth_maps import read_depth_png
 from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
@@ -29,28 +30,13 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
-def sim(tmp_path_factory) -> Path:
-    root = tmp_path_factory.mktemp("sim")
-    config = dataclasses.replace(DATASET_CONFIG, width=64, height=48)
-    return generate_road_dataset(root, n=4, seed=1, config=config, progress=False)
-
-
-@pytest.fixture(scope="module")
 def config(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("cfg") / "tiny.toml"
-    path.write_text(TINY_TOML)
-    return path
+    return write_config(tmp_path_factory, TINY_TOML)
 
 
 @pytest.fixture(scope="module")
-def run(sim, config, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "depth"
-    assert main(["depth", "train", "--config", str(config), "--data", str(sim), "--out", str(out)]) == 0
-    return out
-
-
-def _error_lines(capsys) -> list[str]:
-    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+def run(road_sim, config, tmp_path_factory) -> Path:
+    return train_run(tmp_path_factory, "depth", config, road_sim)
 
 
 def test_train_writes_the_checkpoint(run):
@@ -62,38 +48,38 @@ def test_train_writes_the_checkpoint(run):
     assert meta["metrics"]["val"]["metric"]["abs_rel"] > 0
 
 
-def test_train_resume_and_flags(sim, config, tmp_path, capsys):
+def test_train_resume_and_flags(road_sim, config, tmp_path, capsys):
     out = tmp_path / "run"
-    args = ["depth", "train", "--data", str(sim), "--out", str(out), "--no-val", "--threads", "1"]
+    args = ["depth", "train", "--data", str(road_sim), "--out", str(out), "--no-val", "--threads", "1"]
     assert (
         main([*args, "--config", str(config), "--iterations", "1", "--seed", "3", "--height", "40", "--width", "56"])
         == 0
     )
     assert main([*args, "--config", str(config), "--iterations", "1"]) == 2
-    assert "already holds a run" in _error_lines(capsys)[0]
+    assert "already holds a run" in error_lines(capsys)[0]
     assert main([*args, "--resume", "--iterations", "2"]) == 0  # the run's own config, extended
     meta = json.loads((out / "model.json").read_text())["metadata"]
     assert meta["iteration"] == 2 and meta["input_size"] == [40, 56] and meta["train_config"]["seed"] == 3
     assert "2/2 iterations" in capsys.readouterr().out
 
 
-def test_train_on_two_folders_reads_every_frame(sim, config, tmp_path, capsys):
+def test_train_on_two_folders_reads_every_frame(road_sim, config, tmp_path, capsys):
     other = generate_road_dataset(
         tmp_path / "sim2", n=3, seed=2, config=dataclasses.replace(DATASET_CONFIG, width=64, height=48), progress=False
     )
     out = tmp_path / "run"
-    args = ["depth", "train", "--config", str(config), "--data", str(sim), str(other), "--out", str(out)]
+    args = ["depth", "train", "--config", str(config), "--data", str(road_sim), str(other), "--out", str(out)]
     assert main(args) == 0
     data = json.loads((out / "model.json").read_text())["metadata"]["data"]
-    assert data["root"] == [str(sim), str(other)]
+    assert data["root"] == [str(road_sim), str(other)]
     assert data["frames"] == 3 + 2 and data["val_frames"] == 1 + 1
-    assert main([*args[:6], str(sim), "--out", str(tmp_path / "twice")]) == 2
-    assert "names this folder twice" in _error_lines(capsys)[0]
+    assert main([*args[:6], str(road_sim), "--out", str(tmp_path / "twice")]) == 2
+    assert "names this folder twice" in error_lines(capsys)[0]
     assert not (tmp_path / "twice").exists()
 
 
-def test_eval_json_prints_both_protocols(run, sim, capsys):
-    assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--json"]) == 0
+def test_eval_json_prints_both_protocols(run, road_sim, capsys):
+    assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(road_sim), "--json"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["frames"] == 1
     for key in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
@@ -101,9 +87,20 @@ def test_eval_json_prints_both_protocols(run, sim, capsys):
     assert doc["metric"]["scale"] == 1.0
 
 
-def test_eval_text_and_report(run, sim, tmp_path, capsys):
+def test_eval_text_and_report(run, road_sim, tmp_path, capsys):
     report = tmp_path / "report"
-    args = ["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--split", "train", "--report", str(report)]
+    args = [
+        "depth",
+        "eval",
+        "--checkpoint",
+        str(run),
+        "--data",
+        str(road_sim),
+        "--split",
+        "train",
+        "--report",
+        str(report),
+    ]
     assert main([*args, "--pictures", "2"]) == 0
     out = capsys.readouterr().out
     assert "abs_rel" in out and "median scaling" in out
@@ -114,8 +111,8 @@ def test_eval_text_and_report(run, sim, tmp_path, capsys):
     assert np.asarray(Image.open(pictures[0])).shape == (48, 4 * 64, 3)
 
 
-def test_predict_writes_depth_png_and_colour(run, sim, tmp_path, capsys):
-    images = sorted((sim / "images" / "100k" / "train").glob("*.jpg"))[:2]
+def test_predict_writes_depth_png_and_colour(run, road_sim, tmp_path, capsys):
+    images = sorted((road_sim / "images" / "100k" / "train").glob("*.jpg"))[:2]
     out = tmp_path / "pred"
     assert main(["depth", "predict", "--checkpoint", str(run), *map(str, images), "--out", str(out)]) == 0
     for image in images:
@@ -140,28 +137,28 @@ def test_predict_writes_depth_png_and_colour(run, sim, tmp_path, capsys):
         (["depth", "predict", "--checkpoint", "{run}", "{tmp}/missing.jpg", "--out", "{tmp}/p"], "missing.jpg"),
     ],
 )
-def test_user_mistakes_exit_2_with_one_line(argv, needle, run, sim, tmp_path, capsys):
-    args = [a.format(tmp=tmp_path, sim=sim, run=run) for a in argv]
+def test_user_mistakes_exit_2_with_one_line(argv, needle, run, road_sim, tmp_path, capsys):
+    args = [a.format(tmp=tmp_path, sim=road_sim, run=run) for a in argv]
     assert main(args) == 2
-    lines = _error_lines(capsys)
+    lines = error_lines(capsys)
     assert len(lines) == 1 and needle in lines[0]
 
 
-def test_eval_refuses_a_depth_png_that_is_not_16_bit(run, sim, tmp_path, capsys):
+def test_eval_refuses_a_depth_png_that_is_not_16_bit(run, road_sim, tmp_path, capsys):
     bad = tmp_path / "bad"
     for folder in ("images/100k/val", "depth/val"):
         (bad / folder).mkdir(parents=True)
-    image = next((sim / "images" / "100k" / "val").glob("*.jpg"))
+    image = next((road_sim / "images" / "100k" / "val").glob("*.jpg"))
     (bad / "images/100k/val" / image.name).write_bytes(image.read_bytes())
     Image.fromarray(np.zeros((48, 64), np.uint8)).save(bad / "depth/val" / f"{image.stem}_depth.png")
     assert main(["depth", "eval", "--checkpoint", str(run), "--data", str(bad)]) == 2
-    (line,) = _error_lines(capsys)
+    (line,) = error_lines(capsys)
     assert "16-bit" in line and f"{image.stem}_depth.png" in line
 
 
-def test_train_stops_after_n_steps_and_resumes(sim, config, tmp_path):
+def test_train_stops_after_n_steps_and_resumes(road_sim, config, tmp_path):
     out = tmp_path / "run"
-    args = ["depth", "train", "--config", str(config), "--data", str(sim), "--out", str(out), "--no-val"]
+    args = ["depth", "train", "--config", str(config), "--data", str(road_sim), "--out", str(out), "--no-val"]
     assert main([*args, "--iterations", "3", "--stop-after", "1"]) == 0
     assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 1
     assert main([*args, "--iterations", "3", "--resume"]) == 0

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from _helpers import error_lines, train_run, write_bdd, write_config
 from freespace.cli import main
 
 H, W = 32, 48
@@ -29,53 +30,22 @@ aspp_rates = [1, 2, 3]
 """
 
 
-def write_bdd(root: Path, n_train: int = 4, n_val: int = 2, seed: int = 0) -> Path:
-    """A BDD100K 2018 layout of H x W frames: road below a horizon, ego lane in the middle, other lane left."""
-    rng = np.random.default_rng(seed)
-    for split, n in (("train", n_train), ("val", n_val)):
-        (root / "images" / "100k" / split).mkdir(parents=True, exist_ok=True)
-        (root / "drivable_maps" / "labels" / split).mkdir(parents=True, exist_ok=True)
-        frames = []
-        for i in range(n):
-            name = f"{split}{i}"
-            ids = np.zeros((H, W), np.uint8)
-            ids[H // 2 :, W // 3 : 2 * W // 3] = 1
-            ids[H // 2 :, : W // 3] = 2
-            image = np.stack([ids * 80, 255 - ids * 60, np.full_like(ids, 100)], -1).astype(np.int16)
-            image = np.clip(image + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
-            Image.fromarray(image).save(root / "images" / "100k" / split / f"{name}.jpg", quality=95)
-            Image.fromarray(ids).save(root / "drivable_maps" / "labels" / split / f"{name}_drivable_id.png")
-            night = split == "val" and i == 0
-            frames.append({"name": f"{name}.jpg", "attributes": {"timeofday": "night" if night else "daytime"}})
-        (root / "labels").mkdir(exist_ok=True)
-        (root / "labels" / f"bdd100k_labels_images_{split}.json").write_text(json.dumps(frames))
-    return root
-
-
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> Path:
-    return write_bdd(tmp_path_factory.mktemp("bdd"))
+    return write_bdd(tmp_path_factory.mktemp("bdd"), n_train=4, horizon_jitter=0)
 
 
 @pytest.fixture(scope="module")
 def config(tmp_path_factory) -> Path:
-    path = tmp_path_factory.mktemp("cfg") / "tiny.toml"
-    path.write_text(TINY_TOML)
-    return path
+    return write_config(tmp_path_factory, TINY_TOML)
 
 
 @pytest.fixture(scope="module")
 def run(tiny, config, tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("runs") / "tiny"
-    assert main(["drive", "train", "--config", str(config), "--data", str(tiny), "--out", str(out)]) == 0
-    return out
-
-
-def _error_lines(capsys) -> list[str]:
-    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+    return train_run(tmp_path_factory, "drive", config, tiny)
 
 
 # --------------------------------------------------------------------------------------------------- train
@@ -97,7 +67,7 @@ def test_train_resume_continues_the_run(tiny, config, tmp_path, capsys):
     args = ["drive", "train", "--config", str(config), "--data", str(tiny), "--out", str(out), "--no-val"]
     assert main([*args, "--iterations", "1"]) == 0
     assert main([*args, "--iterations", "1"]) == 2  # a fresh run does not overwrite one
-    assert "already holds a run" in _error_lines(capsys)[0]
+    assert "already holds a run" in error_lines(capsys)[0]
     assert main([*args, "--iterations", "3", "--resume"]) == 0
     assert json.loads((out / "model.json").read_text())["metadata"]["iteration"] == 3
     assert "3/3 iterations" in capsys.readouterr().out
@@ -117,7 +87,7 @@ def test_train_stop_after_then_resume_keeps_the_schedule(tiny, config, tmp_path,
 
 
 def test_train_on_two_folders_reads_every_frame(tiny, config, tmp_path, capsys):
-    other = write_bdd(tmp_path / "other", n_train=3, n_val=0, seed=1)
+    other = write_bdd(tmp_path / "other", n_train=3, n_val=0, seed=1, horizon_jitter=0)
     for split in ("val",):  # a folder without a val split: the first folder's val frames are scored
         for sub in ("images/100k", "drivable_maps/labels"):
             (other / sub / split).rmdir()
@@ -128,7 +98,7 @@ def test_train_on_two_folders_reads_every_frame(tiny, config, tmp_path, capsys):
     data = json.loads((out / "model.json").read_text())["metadata"]["data"]
     assert data["root"] == [str(tiny), str(other)] and data["frames"] == 4 + 3 and data["val_frames"] == 2
     assert main([*args[:6], str(tiny), "--out", str(tmp_path / "twice")]) == 2
-    assert "names this folder twice" in _error_lines(capsys)[0]
+    assert "names this folder twice" in error_lines(capsys)[0]
     assert not (tmp_path / "twice").exists()
 
 
@@ -151,7 +121,7 @@ def test_train_init_needs_the_same_classes(run, tiny, config, tmp_path, capsys):
     binary.write_text('scheme = "binary"\n' + TINY_TOML)
     args = ["drive", "train", "--data", str(tiny), "--out", str(tmp_path / "fine"), "--no-val", "--init", str(run)]
     assert main([*args, "--config", str(binary)]) == 2
-    (line,) = _error_lines(capsys)
+    (line,) = error_lines(capsys)
     assert "classes" in line and "'drivable'" in line and str(run) in line
     assert main([*args, "--config", str(config), "--iterations", "1"]) == 0
     assert json.loads((tmp_path / "fine" / "model.json").read_text())["metadata"]["init"] == str(run)
@@ -188,7 +158,7 @@ def test_train_user_mistakes_exit_2_with_one_line(setup, needle, tiny, config, t
         extra = ["--init", str(tmp_path / "no_such_run")]
     rc = main(["drive", "train", "--config", str(cfg), "--data", str(data), "--out", str(tmp_path / "o"), *extra])
     assert rc == 2
-    (line,) = _error_lines(capsys)
+    (line,) = error_lines(capsys)
     assert needle in line
     assert not (tmp_path / "o" / "model.json").exists()
 
@@ -270,7 +240,7 @@ def test_eval_kitti_without_a_split_scores_its_training_folder(run, tmp_path, ca
         assert result["frames"] == 2 and result["pixels"] == 2 * H * W - H // 2 * W
     argv = ["drive", "eval", "--checkpoint", str(run), "--data", str(tmp_path / "data_road"), "--format", "kitti"]
     assert main([*argv, "--split", "val"]) == 2
-    assert "no ground truth; use 'training'" in _error_lines(capsys)[0]
+    assert "no ground truth; use 'training'" in error_lines(capsys)[0]
 
 
 def test_eval_text_and_report(run, tiny, tmp_path, capsys):
@@ -287,7 +257,7 @@ def test_eval_text_and_report(run, tiny, tmp_path, capsys):
 
 def test_eval_missing_checkpoint_exits_2(tiny, tmp_path, capsys):
     assert main(["drive", "eval", "--checkpoint", str(tmp_path / "none"), "--data", str(tiny)]) == 2
-    (line,) = _error_lines(capsys)
+    (line,) = error_lines(capsys)
     assert "checkpoint not found" in line and str(tmp_path / "none") in line
 
 
@@ -309,7 +279,7 @@ def test_segment_writes_maps_at_the_input_size_and_reports_bad_images(run, tmp_p
     args = ["drive", "segment", "--checkpoint", str(run), str(good_png), str(bad), str(missing), str(good_jpg)]
     rc = main([*args, "--out", str(out)])
     assert rc == 2
-    lines = _error_lines(capsys)
+    lines = error_lines(capsys)
     assert len(lines) == 2 and str(bad) in lines[0] and str(missing) in lines[1]
     for path, (h, w) in ((good_png, (50, 70)), (good_jpg, (20, 30))):
         classes = Image.open(out / f"{path.stem}.png")
@@ -333,7 +303,7 @@ def test_segment_refuses_to_overwrite_its_input(run, tmp_path, capsys):
     Image.fromarray(np.zeros((H, W, 3), np.uint8)).save(image)
     before = image.read_bytes()
     assert main(["drive", "segment", "--checkpoint", str(run), str(image), "--out", str(tmp_path)]) == 2
-    assert "overwrite" in _error_lines(capsys)[0] and image.read_bytes() == before
+    assert "overwrite" in error_lines(capsys)[0] and image.read_bytes() == before
 
 
 # --------------------------------------------------------------------------------------------------- generate
@@ -350,7 +320,7 @@ def test_generate_writes_a_loadable_data_set_with_obstacles(tmp_path, capsys):
     assert len(train) == 2 and train[0].image.shape == (64, 96, 3) and train[0].labels.shape == (64, 96)
     assert len(load_road_dataset(out, "bdd100k", "val")) == 1
     assert main(["drive", "generate", "--n", "0", "--out", str(out)]) == 2
-    assert "--n must be >= 1" in _error_lines(capsys)[0]
+    assert "--n must be >= 1" in error_lines(capsys)[0]
 
 
 def test_generate_takes_a_simulator_config(tmp_path, capsys):
@@ -377,7 +347,7 @@ def test_generate_takes_a_simulator_config(tmp_path, capsys):
     ):
         config.write_text(text)
         assert main([*argv, "--config", str(config)]) == 2
-        (line,) = _error_lines(capsys)
+        (line,) = error_lines(capsys)
         assert needle in line and str(config) in line
     assert main([*argv, "--config", str(tmp_path / "cfg.yaml")]) == 2
-    assert "a simulator config is a .toml or .json file" in _error_lines(capsys)[0]
+    assert "a simulator config is a .toml or .json file" in error_lines(capsys)[0]

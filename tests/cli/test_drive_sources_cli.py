@@ -9,8 +9,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 from PIL import Image
-from test_drive_cli import TINY_TOML, H, W, write_bdd
+from test_drive_cli import TINY_TOML, H, W
 
+from _helpers import write_bdd
 from freespace.cli import main
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
@@ -33,7 +34,7 @@ def write_camvid(root: Path, n: int = 3) -> Path:
 @pytest.fixture(scope="module")
 def sources_config(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("data")
-    bdd, camvid = write_bdd(root / "bdd"), write_camvid(root / "camvid")
+    bdd, camvid = write_bdd(root / "bdd", n_train=4, horizon_jitter=0), write_camvid(root / "camvid")
     text = TINY_TOML.replace("[model]", "road_weight = 1.0\n[model]") + "road_head = true\nroad_factored = true\n"
     text += (
         f'\n[[sources]]\nname = "sim"\npath = "{bdd}"\nformat = "bdd100k"\nweight = 2.0\nval_split = "val"\n'

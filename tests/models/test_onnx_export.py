@@ -10,6 +10,7 @@ import pytest
 import torch
 from torch import nn
 
+from _helpers import error_lines
 from freespace.cli import main
 from freespace.core.errors import FreespaceInputError
 from freespace.models import create_model, save_checkpoint
@@ -223,10 +224,6 @@ def test_read_metadata_of_a_bad_file(tmp_path):
 # --------------------------------------------------------------------------------------------------- CLI
 
 
-def _error_lines(capsys) -> list[str]:
-    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
-
-
 def test_cli_exports_a_checkpoint(tmp_path, capsys):
     save_checkpoint(tmp_path / "run", _deeplab(), metadata={"input_size": [16, 24]})
     out = tmp_path / "m.onnx"
@@ -236,19 +233,19 @@ def test_cli_exports_a_checkpoint(tmp_path, capsys):
     meta = read_onnx_metadata(out)
     assert meta["checkpoint"] == str(tmp_path / "run") and json.loads(meta["training_input_size"]) == [16, 24]
     assert main(["export", "onnx", "--checkpoint", str(tmp_path / "run"), "--out", str(out), "--height", "8"]) == 2
-    assert "give both --height and --width" in _error_lines(capsys)[0]
+    assert "give both --height and --width" in error_lines(capsys)[0]
 
 
 def test_cli_user_mistakes(tmp_path, make_cgmnet, capsys):
     assert main(["export", "onnx", "--checkpoint", str(tmp_path / "none"), "--out", str(tmp_path / "m.onnx")]) == 2
-    (line,) = _error_lines(capsys)
+    (line,) = error_lines(capsys)
     assert "checkpoint not found" in line and str(tmp_path / "none") in line
     save_checkpoint(tmp_path / "plain", _deeplab())  # no input size recorded
     assert main(["export", "onnx", "--checkpoint", str(tmp_path / "plain"), "--out", str(tmp_path / "m.onnx")]) == 2
-    assert "give --height and --width" in _error_lines(capsys)[0]
+    assert "give --height and --width" in error_lines(capsys)[0]
     save_checkpoint(tmp_path / "cgm", make_cgmnet())
     args = ["export", "onnx", "--checkpoint", str(tmp_path / "cgm"), "--out", str(tmp_path / "c.onnx")]
     assert main([*args, "--height", "10"]) == 2
-    assert "16 x 20" in _error_lines(capsys)[0]
+    assert "16 x 20" in error_lines(capsys)[0]
     assert main(args) == 0
     assert "cgmnet" in capsys.readouterr().out

@@ -23,7 +23,6 @@ from freespace.models import create_model, save_checkpoint
 from freespace.models.depthnet import DepthNet, DepthNetConfig
 from freespace.predict.depth import load_depth_model, predict_depth
 from freespace.predict.measure import measure_free_space
-from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 from freespace.train.depth import DepthSlots, DepthTrainConfig, augment_depth_sample, train_depth
 
 PRIOR_MODEL = DepthNetConfig(width=0.25, decoder_channels=(8, 8, 8), ground_prior=True)
@@ -31,14 +30,6 @@ PRIOR = DepthTrainConfig(model=PRIOR_MODEL, input_size=(24, 32), batch_size=2, i
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory) -> Path:
-    """Four simulated 64 x 48 road frames (three train, one val) with depth maps and calibrations."""
-    root = tmp_path_factory.mktemp("sim")
-    config = dataclasses.replace(DATASET_CONFIG, width=64, height=48)
-    return generate_road_dataset(root, n=4, seed=1, config=config, progress=False)
 
 
 def _camera(pitch_deg: float = 0.0, roll_deg: float = 0.0, height_m: float = 1.5) -> RoadCamera:
@@ -155,8 +146,8 @@ def test_augmentation_keeps_the_prior_aligned():
         augment_depth_sample(image, depth, rng, ground=ground[:5])
 
 
-def test_slots_give_the_resized_prior_and_seeded_calibration_noise(sim):
-    frames = load_depth_dataset(sim, "train")
+def test_slots_give_the_resized_prior_and_seeded_calibration_noise(road_sim):
+    frames = load_depth_dataset(road_sim, "train")
     assert all(p is not None for p in frames.calibs)
     slots = DepthSlots(frames, dataclasses.replace(PRIOR, hflip=False), (0.5, 0.5, 0.5), ground_prior=True)
     images, _, grounds = slots.batch(0)
@@ -172,17 +163,17 @@ def test_slots_give_the_resized_prior_and_seeded_calibration_noise(sim):
     assert torch.equal(noisy.batch(0)[0], images)  # the noise touches the prior only
 
 
-def test_train_and_evaluate_with_calibrations(sim, tmp_path):
-    result = train_depth(sim, PRIOR, tmp_path / "run", val=sim, log=None)
+def test_train_and_evaluate_with_calibrations(road_sim, tmp_path):
+    result = train_depth(road_sim, PRIOR, tmp_path / "run", val=road_sim, log=None)
     assert result.iteration == 3 and result.model.needs_ground_prior
     card = json.loads((tmp_path / "run" / "model.json").read_text())
     assert card["config"]["ground_prior"] is True
     assert card["metadata"]["ground_prior"]["pitch_jitter_deg"] == 0.0
     predictor = load_depth_model(tmp_path / "run")
     assert predictor.needs_camera
-    scores = evaluate_depth_model(predictor, sim, "val")
+    scores = evaluate_depth_model(predictor, road_sim, "val")
     assert math.isfinite(scores.metric.mean.abs_rel)
-    frame = load_depth_dataset(sim, "val")[0]
+    frame = load_depth_dataset(road_sim, "val")[0]
     with pytest.raises(FreespaceInputError, match="calibration"):
         predict_depth(predictor.model, frame.image, (24, 32))
     depth = predictor.predict(frame.image, frame.camera())
@@ -197,9 +188,9 @@ def test_train_and_evaluate_with_calibrations(sim, tmp_path):
         predictor.predict(frame.image, other)
 
 
-def test_a_frame_without_calibration_is_named(sim, tmp_path):
+def test_a_frame_without_calibration_is_named(road_sim, tmp_path):
     copy = tmp_path / "sim"
-    shutil.copytree(sim, copy)
+    shutil.copytree(road_sim, copy)
     victim = sorted((copy / "calib" / "train").glob("*.json"))[0]
     victim.unlink()
     with pytest.raises(FreespaceInputError, match="no camera calibration") as info:
@@ -210,13 +201,15 @@ def test_a_frame_without_calibration_is_named(sim, tmp_path):
 # --------------------------------------------------------------------------------------------------- CLI
 
 
-def test_cli_train_predict_and_measure_with_the_prior(sim, tmp_path, capsys):
+def test_cli_train_predict_and_measure_with_the_prior(road_sim, tmp_path, capsys):
     run = tmp_path / "run"
     config = tmp_path / "tiny.json"
     config.write_text(json.dumps({**PRIOR.to_dict(), "iterations": 2}))
-    assert main(["depth", "train", "--config", str(config), "--data", str(sim), "--out", str(run), "--no-val"]) == 0
-    image = sorted((sim / "images" / "100k" / "val").glob("*.jpg"))[0]
-    calib = sim / "calib" / "val" / f"{image.stem}.json"
+    assert (
+        main(["depth", "train", "--config", str(config), "--data", str(road_sim), "--out", str(run), "--no-val"]) == 0
+    )
+    image = sorted((road_sim / "images" / "100k" / "val").glob("*.jpg"))[0]
+    calib = road_sim / "calib" / "val" / f"{image.stem}.json"
     capsys.readouterr()
     assert main(["depth", "predict", "--checkpoint", str(run), str(image), "--out", str(tmp_path / "o")]) == 2
     assert "--calib" in capsys.readouterr().err
@@ -237,7 +230,7 @@ def test_cli_train_predict_and_measure_with_the_prior(sim, tmp_path, capsys):
     assert "free_ahead_depth_m" in record and "free_ahead_fused_m" in record
     assert all("fused_distance_m" in column for column in record["boundary"])
     # flip averaging: in eval's JSON, in predict, in measure; refused without a depth network
-    eval_args = ["depth", "eval", "--checkpoint", str(run), "--data", str(sim), "--json"]
+    eval_args = ["depth", "eval", "--checkpoint", str(run), "--data", str(road_sim), "--json"]
     assert main(eval_args) == 0 and json.loads(capsys.readouterr().out)["flip_average"] is False
     assert main([*eval_args, "--flip-average"]) == 0
     doc = json.loads(capsys.readouterr().out)
@@ -264,7 +257,7 @@ def test_measure_with_the_true_depth_agrees_with_flat_ground():
     assert plain.free_ahead_depth_m is None and "free_ahead_depth_m" not in plain.to_dict()
 
 
-def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
+def test_gate_loss_by_hand_and_in_training(road_sim, tmp_path):
     from freespace.train.depth import gate_loss
 
     ground = torch.tensor([[[[0.1, 0.1, 0.0, 0.05]]]])  # the road at 10 m, 10 m, none, 20 m
@@ -280,7 +273,7 @@ def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
     with pytest.raises(FreespaceInputError, match="match"):
         gate_loss(logits, ground[..., :2], target)
     config = dataclasses.replace(PRIOR, gate_weight=0.5, iterations=2)
-    result = train_depth(sim, config, tmp_path / "gated", log=None)
+    result = train_depth(road_sim, config, tmp_path / "gated", log=None)
     card = json.loads((tmp_path / "gated" / "model.json").read_text())
     assert card["metadata"]["ground_prior"]["gate_weight"] == 0.5
     assert math.isfinite(result.metrics["train_loss"])
@@ -288,7 +281,7 @@ def test_gate_loss_by_hand_and_in_training(sim, tmp_path):
         DepthTrainConfig(gate_weight=-1.0)
 
 
-def test_error_regions_benchmark_runs(sim, tmp_path, capsys):
+def test_error_regions_benchmark_runs(road_sim, tmp_path, capsys):
     import importlib.util
 
     path = Path(__file__).resolve().parents[2] / "benchmarks" / "depth_error_regions.py"
@@ -297,9 +290,9 @@ def test_error_regions_benchmark_runs(sim, tmp_path, capsys):
     spec.loader.exec_module(module)
     torch.manual_seed(0)
     save_checkpoint(tmp_path / "prior", DepthNet(PRIOR_MODEL), metadata={"input_size": [24, 32]})
-    assert module.main(["--checkpoint", str(tmp_path / "prior"), "--data", str(sim), "--split", "train"]) == 0
+    assert module.main(["--checkpoint", str(tmp_path / "prior"), "--data", str(road_sim), "--split", "train"]) == 0
     out = capsys.readouterr().out
     assert "| flat road" in out and "| the rest |" in out
-    regions = module.region_errors(str(tmp_path / "prior"), str(sim), "train", 1, 80.0)
+    regions = module.region_errors(str(tmp_path / "prior"), str(road_sim), "train", 1, 80.0)
     assert regions["flat"].any() and (~regions["flat"]).any()  # the simulator's road is the calibrated plane
-    assert module.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(sim)]) == 2
+    assert module.main(["--checkpoint", str(tmp_path / "missing"), "--data", str(road_sim)]) == 2

@@ -17,7 +17,6 @@ from freespace.drive.depth_maps import DepthDataset, concat_depth_datasets, load
 from freespace.models import save_checkpoint
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.depthnet import DepthNetConfig
-from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
 from freespace.train.depth import (
     DepthSlots,
     DepthTrainConfig,
@@ -42,14 +41,6 @@ TINY = DepthTrainConfig(
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-@pytest.fixture(scope="module")
-def sim(tmp_path_factory) -> Path:
-    """Four simulated 64 x 48 road frames (three train, one val) with depth maps."""
-    root = tmp_path_factory.mktemp("sim")
-    config = dataclasses.replace(DATASET_CONFIG, width=64, height=48)
-    return generate_road_dataset(root, n=4, seed=1, config=config, progress=False)
 
 
 def _weights(model) -> dict[str, torch.Tensor]:
@@ -153,8 +144,8 @@ def test_colour_jitter_leaves_depth_alone():
     assert 0.0 <= x.min() and x.max() <= 1.0
 
 
-def test_slots_are_deterministic_and_cover_each_epoch(sim):
-    frames = load_depth_dataset(sim, "train")
+def test_slots_are_deterministic_and_cover_each_epoch(road_sim):
+    frames = load_depth_dataset(road_sim, "train")
     a, b = DepthSlots(frames, TINY, (0.5, 0.5, 0.5)), DepthSlots(frames, TINY, (0.5, 0.5, 0.5))
     assert sorted(a.frame_of(k) for k in range(3)) == [0, 1, 2]
     for slot in (0, 5, 7):
@@ -168,8 +159,10 @@ def test_slots_are_deterministic_and_cover_each_epoch(sim):
 # --------------------------------------------------------------------------------------------------- training
 
 
-def test_train_on_simulated_frames(sim, tmp_path):
-    result = train_depth(sim, TINY, tmp_path / "run", val=sim, log=None, metadata={"data": {"root": str(sim)}})
+def test_train_on_simulated_frames(road_sim, tmp_path):
+    result = train_depth(
+        road_sim, TINY, tmp_path / "run", val=road_sim, log=None, metadata={"data": {"root": str(road_sim)}}
+    )
     assert result.iteration == 4 and len(result.history["loss"]) == 4
     assert all(math.isfinite(v) for v in result.history["loss"])
     card = json.loads((tmp_path / "run" / "model.json").read_text())
@@ -178,7 +171,7 @@ def test_train_on_simulated_frames(sim, tmp_path):
     assert meta["input_size"] == [48, 64]
     assert meta["depth"]["min_depth_m"] == 0.5 and meta["depth"]["max_depth_m"] == 80.0
     assert meta["normalisation"]["mean"] == [0.485, 0.456, 0.406]
-    assert meta["data"]["root"] == str(sim)
+    assert meta["data"]["root"] == str(road_sim)
     val = meta["metrics"]["val"]
     assert val["frames"] == 1
     for key in ("abs_rel", "sq_rel", "rmse", "rmse_log", "a1", "a2", "a3"):
@@ -186,8 +179,8 @@ def test_train_on_simulated_frames(sim, tmp_path):
     assert (tmp_path / "run" / "optimizer.safetensors").is_file()
 
 
-def test_overfits_a_single_frame(sim, tmp_path):
-    frame = load_depth_dataset(sim, "train")[0]
+def test_overfits_a_single_frame(road_sim, tmp_path):
+    frame = load_depth_dataset(road_sim, "train")[0]
     config = dataclasses.replace(TINY, iterations=20, lr=5e-3, hflip=False, color_jitter=0.0, checkpoint_every=20)
     result = train_depth([frame], config, tmp_path / "run", log=None)
     loss = result.history["loss"]
@@ -195,38 +188,38 @@ def test_overfits_a_single_frame(sim, tmp_path):
     assert np.mean(loss[-3:]) < np.mean(loss[:3])
 
 
-def test_resume_continues_exactly(sim, tmp_path):
-    straight = train_depth(sim, TINY, tmp_path / "straight", log=None)
-    first = train_depth(sim, TINY, tmp_path / "paused", stop_after=2, log=None)
+def test_resume_continues_exactly(road_sim, tmp_path):
+    straight = train_depth(road_sim, TINY, tmp_path / "straight", log=None)
+    first = train_depth(road_sim, TINY, tmp_path / "paused", stop_after=2, log=None)
     assert first.iteration == 2
-    resumed = train_depth(sim, TINY, tmp_path / "paused", resume=True, log=None)
+    resumed = train_depth(road_sim, TINY, tmp_path / "paused", resume=True, log=None)
     assert resumed.iteration == 4
     assert _same(_weights(straight.model), _weights(resumed.model))
     assert resumed.history == straight.history
 
 
-def test_same_seed_same_weights_other_seed_other_weights(sim, tmp_path):
-    a = train_depth(sim, dataclasses.replace(TINY, iterations=2), tmp_path / "a", log=None)
-    b = train_depth(sim, dataclasses.replace(TINY, iterations=2), tmp_path / "b", log=None)
-    c = train_depth(sim, dataclasses.replace(TINY, iterations=2, seed=1), tmp_path / "c", log=None)
+def test_same_seed_same_weights_other_seed_other_weights(road_sim, tmp_path):
+    a = train_depth(road_sim, dataclasses.replace(TINY, iterations=2), tmp_path / "a", log=None)
+    b = train_depth(road_sim, dataclasses.replace(TINY, iterations=2), tmp_path / "b", log=None)
+    c = train_depth(road_sim, dataclasses.replace(TINY, iterations=2, seed=1), tmp_path / "c", log=None)
     assert _same(_weights(a.model), _weights(b.model))
     assert not _same(_weights(a.model), _weights(c.model))
 
 
-def test_run_folder_errors(sim, tmp_path):
+def test_run_folder_errors(road_sim, tmp_path):
     with pytest.raises(FreespaceInputError, match="nothing to resume"):
-        train_depth(sim, TINY, tmp_path / "none", resume=True, log=None)
-    train_depth(sim, dataclasses.replace(TINY, iterations=1), tmp_path / "run", log=None)
+        train_depth(road_sim, TINY, tmp_path / "none", resume=True, log=None)
+    train_depth(road_sim, dataclasses.replace(TINY, iterations=1), tmp_path / "run", log=None)
     with pytest.raises(FreespaceInputError, match="already holds a run"):
-        train_depth(sim, TINY, tmp_path / "run", log=None)
+        train_depth(road_sim, TINY, tmp_path / "run", log=None)
     with pytest.raises(FreespaceInputError, match="lr"):
-        train_depth(sim, dataclasses.replace(TINY, lr=0.5), tmp_path / "run", resume=True, log=None)
+        train_depth(road_sim, dataclasses.replace(TINY, lr=0.5), tmp_path / "run", resume=True, log=None)
     with pytest.raises(FreespaceInputError, match="no folder of depth maps"):
         train_depth(tmp_path, TINY, tmp_path / "other", log=None)
 
 
-def test_init_from_depthnet_and_from_a_segmentation_backbone(sim, tmp_path):
-    trained = train_depth(sim, dataclasses.replace(TINY, iterations=1), tmp_path / "run", log=None)
+def test_init_from_depthnet_and_from_a_segmentation_backbone(road_sim, tmp_path):
+    trained = train_depth(road_sim, dataclasses.replace(TINY, iterations=1), tmp_path / "run", log=None)
     fine = build_model(dataclasses.replace(TINY, seed=5), init=tmp_path / "run")
     assert _same(_weights(fine), _weights(trained.model))
 
@@ -283,8 +276,8 @@ def test_depth_png_round_trip_and_errors(tmp_path):
         read_depth_png(tmp_path / "photo.jpg")
 
 
-def test_depth_dataset_pairs_and_errors(sim, tmp_path):
-    data = load_depth_dataset(sim, "train")
+def test_depth_dataset_pairs_and_errors(road_sim, tmp_path):
+    data = load_depth_dataset(road_sim, "train")
     assert data.names == ("sim-000000", "sim-000001", "sim-000002")
     frame = data[1]
     assert frame.image.shape == (48, 64, 3) and frame.depth.shape == (48, 64) and frame.depth.dtype == np.float32
@@ -293,16 +286,18 @@ def test_depth_dataset_pairs_and_errors(sim, tmp_path):
     (tmp_path / "images" / "100k" / "val").mkdir(parents=True)
     with pytest.raises(FreespaceInputError, match="no depth maps"):
         load_depth_dataset(tmp_path, "val")
-    (tmp_path / "depth" / "val" / "x_depth.png").write_bytes((sim / "depth/train/sim-000000_depth.png").read_bytes())
+    (tmp_path / "depth" / "val" / "x_depth.png").write_bytes(
+        (road_sim / "depth/train/sim-000000_depth.png").read_bytes()
+    )
     with pytest.raises(FreespaceInputError, match="without an image"):
         load_depth_dataset(tmp_path, "val")
 
 
-def test_concat_depth_datasets_keeps_order_files_and_calibrations(sim):
-    train, val = load_depth_dataset(sim, "train"), load_depth_dataset(sim, "val")
+def test_concat_depth_datasets_keeps_order_files_and_calibrations(road_sim):
+    train, val = load_depth_dataset(road_sim, "train"), load_depth_dataset(road_sim, "val")
     both = concat_depth_datasets([train, val])
     assert len(both) == len(train) + len(val) and both.names == train.names + val.names
-    assert both.root == sim and both.split is None
+    assert both.root == road_sim and both.split is None
     assert both.calibs == train.calibs + val.calibs and all(c is not None for c in both.calibs)
     assert np.array_equal(both[len(train)].depth, val[0].depth)
     assert concat_depth_datasets([train]) is train
@@ -313,7 +308,7 @@ def test_concat_depth_datasets_keeps_order_files_and_calibrations(sim):
         concat_depth_datasets([train, other])
 
 
-def test_predict_depth_resizes_in_and_out(sim):
+def test_predict_depth_resizes_in_and_out(road_sim):
     from freespace.predict.depth import depth_picture, predict_depth
 
     seen = []
@@ -323,13 +318,13 @@ def test_predict_depth_resizes_in_and_out(sim):
             seen.append(tuple(x.shape))
             return torch.full((x.shape[0], 1, *x.shape[-2:]), 7.5)
 
-    image = load_depth_dataset(sim, "train")[0].image
+    image = load_depth_dataset(road_sim, "train")[0].image
     depth = predict_depth(Probe(), image, (24, 40))
     assert seen == [(1, 3, 24, 40)]
     assert depth.shape == (48, 64) and depth.dtype == np.float32 and np.allclose(depth, 7.5)
     model = build_model(TINY)
     assert predict_depth(model, image).shape == (48, 64)
-    picture = depth_picture(image, depth, load_depth_dataset(sim, "train")[0].depth)
+    picture = depth_picture(image, depth, load_depth_dataset(road_sim, "train")[0].depth)
     assert picture.shape == (48, 256, 3) and picture.dtype == np.uint8
     with pytest.raises(FreespaceInputError, match="uint8"):
         predict_depth(model, image.astype(np.float32))

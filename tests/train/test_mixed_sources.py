@@ -11,8 +11,9 @@ import pytest
 import torch
 from PIL import Image
 from safetensors.torch import load_file
-from test_segmentation import TINY, TINY_MODEL, H, W, write_bdd
+from test_segmentation import TINY, TINY_MODEL, H, W
 
+from _helpers import write_bdd
 from freespace.core.errors import FreespaceInputError
 from freespace.drive import get_scheme, load_road_dataset
 from freespace.train.segmentation import (

@@ -15,9 +15,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
-from PIL import Image
 from safetensors.torch import load_file
 
+from _helpers import write_bdd
 from freespace.core.errors import FreespaceInputError
 from freespace.drive import load_road_dataset
 from freespace.models.deeplabv3plus import DeepLabV3PlusConfig
@@ -51,30 +51,6 @@ TINY = SegTrainConfig(
     checkpoint_every=2,
     log_every=1,
 )
-
-
-def write_bdd(root: Path, n_train: int = 6, n_val: int = 2, seed: int = 0) -> Path:
-    """A BDD100K 2018 layout of H x W frames: a road below a horizon, ego lane in the middle, other lane left."""
-    rng = np.random.default_rng(seed)
-    for split, n in (("train", n_train), ("val", n_val)):
-        (root / "images" / "100k" / split).mkdir(parents=True, exist_ok=True)
-        (root / "drivable_maps" / "labels" / split).mkdir(parents=True, exist_ok=True)
-        frames = []
-        for i in range(n):
-            name = f"{split}{i}"
-            ids = np.zeros((H, W), np.uint8)
-            horizon = H // 2 + int(rng.integers(-3, 4))
-            ids[horizon:, W // 3 : 2 * W // 3] = 1
-            ids[horizon:, : W // 3] = 2
-            image = np.stack([ids * 80, 255 - ids * 60, np.full_like(ids, 100)], -1).astype(np.int16)
-            image = np.clip(image + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
-            Image.fromarray(image).save(root / "images" / "100k" / split / f"{name}.jpg", quality=95)
-            Image.fromarray(ids).save(root / "drivable_maps" / "labels" / split / f"{name}_drivable_id.png")
-            night = split == "val" and i == 0
-            frames.append({"name": f"{name}.jpg", "attributes": {"timeofday": "night" if night else "daytime"}})
-        (root / "labels").mkdir(exist_ok=True)
-        (root / "labels" / f"bdd100k_labels_images_{split}.json").write_text(json.dumps(frames))
-    return root
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

@@ -1,0 +1,62 @@
+"""Data writers and small readers the test modules share (import as ``from _helpers import ...``: the test tree's
+root is on ``sys.path`` through its conftest)."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+from PIL import Image
+
+#: Frame size (H, W) of :func:`write_bdd`'s data sets.
+BDD_SIZE = (32, 48)
+
+
+def write_bdd(root: Path, n_train: int = 6, n_val: int = 2, seed: int = 0, *, horizon_jitter: int = 3) -> Path:
+    """A BDD100K 2018 layout of 32 x 48 frames: a road below a horizon (the middle row, moved by up to
+    ``horizon_jitter`` rows at random; 0: no draw), ego lane in the middle, other lane left; the first val frame
+    is tagged night."""
+    h, w = BDD_SIZE
+    rng = np.random.default_rng(seed)
+    for split, n in (("train", n_train), ("val", n_val)):
+        (root / "images" / "100k" / split).mkdir(parents=True, exist_ok=True)
+        (root / "drivable_maps" / "labels" / split).mkdir(parents=True, exist_ok=True)
+        frames = []
+        for i in range(n):
+            name = f"{split}{i}"
+            ids = np.zeros((h, w), np.uint8)
+            horizon = h // 2 + (int(rng.integers(-horizon_jitter, horizon_jitter + 1)) if horizon_jitter else 0)
+            ids[horizon:, w // 3 : 2 * w // 3] = 1
+            ids[horizon:, : w // 3] = 2
+            image = np.stack([ids * 80, 255 - ids * 60, np.full_like(ids, 100)], -1).astype(np.int16)
+            image = np.clip(image + rng.integers(-20, 21, image.shape), 0, 255).astype(np.uint8)
+            Image.fromarray(image).save(root / "images" / "100k" / split / f"{name}.jpg", quality=95)
+            Image.fromarray(ids).save(root / "drivable_maps" / "labels" / split / f"{name}_drivable_id.png")
+            night = split == "val" and i == 0
+            frames.append({"name": f"{name}.jpg", "attributes": {"timeofday": "night" if night else "daytime"}})
+        (root / "labels").mkdir(exist_ok=True)
+        (root / "labels" / f"bdd100k_labels_images_{split}.json").write_text(json.dumps(frames))
+    return root
+
+
+def error_lines(capsys: pytest.CaptureFixture[str]) -> list[str]:
+    """The ``freespace: error:`` lines a command wrote to stderr since the last read."""
+    return [line for line in capsys.readouterr().err.splitlines() if line.startswith("freespace: error:")]
+
+
+def write_config(tmp_path_factory: pytest.TempPathFactory, text: str, name: str = "tiny.toml") -> Path:
+    """A settings file of ``text`` in a fresh folder."""
+    path = tmp_path_factory.mktemp("cfg") / name
+    path.write_text(text)
+    return path
+
+
+def train_run(tmp_path_factory: pytest.TempPathFactory, command: str, config: Path, data: Path) -> Path:
+    """The run folder of ``freespace <command> train --config config --data data``, which must succeed."""
+    from freespace.cli import main
+
+    out = tmp_path_factory.mktemp("runs") / command
+    assert main([command, "train", "--config", str(config), "--data", str(data), "--out", str(out)]) == 0
+    return out
