@@ -39,6 +39,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
+    g.add_argument(
+        "--generator",
+        choices=("barn", "mesh"),
+        default="barn",
+        help="barn: the simulator the collision networks train on (default); mesh: a second, independent one "
+        "for testing only (triangle-mesh barns, every frame in the test split; docs/meshbarn.md)",
+    )
     add_cell_depth_option(g, default=BARN_CELL_DEPTH)
     add_scene_options(g)
     g.set_defaults(run=run)
@@ -111,17 +118,20 @@ def run(args: argparse.Namespace) -> int:
     from freespace.synth.barn_dataset import generate_barn_dataset
 
     t0 = time.perf_counter()
-    out = generate_barn_dataset(
-        Path(args.out),
-        args.per_class,
-        args.seed,
-        test_fraction=args.test_fraction,
-        voxel_size=args.voxel_size,
-        save_clouds=args.save_clouds,
-        workers=args.workers,
-        config=scene_config(args),
-        spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
-    )
+    if getattr(args, "generator", "barn") == "mesh":
+        out = _generate_mesh(args)
+    else:
+        out = generate_barn_dataset(
+            Path(args.out),
+            args.per_class,
+            args.seed,
+            test_fraction=args.test_fraction,
+            voxel_size=args.voxel_size,
+            save_clouds=args.save_clouds,
+            workers=args.workers,
+            config=scene_config(args),
+            spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
+        )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)
     total = len(data.train) + len(data.test)
@@ -142,3 +152,31 @@ def run(args: argparse.Namespace) -> int:
         f"labels: 0 no_collision, 1 collision)"
     )
     return EXIT_OK
+
+
+def _generate_mesh(args: argparse.Namespace) -> Path:
+    """``--generator mesh``: the test-only mesh barns (:mod:`freespace.synth.meshbarn`); the barn simulator's
+    scene options and split do not apply to it."""
+    from freespace.core.errors import FreespaceInputError
+    from freespace.grid import GridSpec
+    from freespace.synth.meshbarn import generate_mesh_barn_dataset
+
+    barn_only = [option for _, option, _ in SCENE_RANGES if getattr(args, option[2:], None) is not None]
+    barn_only += ["--families"] if getattr(args, "families", None) is not None else []
+    barn_only += ["--hold-out"] if getattr(args, "hold_out", ()) else []
+    barn_only += ["--test-fraction"] if args.test_fraction != 0.1 else []
+    barn_only += ["--sequence"] if getattr(args, "sequence", 1) != 1 else []
+    if barn_only:
+        raise FreespaceInputError(
+            f"--generator mesh takes no {', '.join(barn_only)}: those shape the barn simulator's scenes and split; "
+            "a mesh set draws its own scenes and puts every frame in the test split"
+        )
+    return generate_mesh_barn_dataset(
+        Path(args.out),
+        args.per_class,
+        args.seed,
+        voxel_size=args.voxel_size,
+        save_clouds=args.save_clouds,
+        workers=args.workers,
+        spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
+    )
