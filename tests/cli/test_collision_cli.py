@@ -603,3 +603,53 @@ def test_train_refuses_depth_settings_in_a_voxnet_config(tiny, tmp_path, capsys)
         ]
     )
     assert rc == 2 and "CGMNet's options" in capsys.readouterr().err
+
+
+def test_predict_and_eval_take_the_sensor_pose(runs, tiny, tmp_path, capsys):
+    frame = barn_frame(5, collision=True)
+    from freespace.grid.reference import reference_depth_points
+
+    pts = reference_depth_points(frame.depth, frame.camera.intrinsics, frame.camera.depth_scale).astype(np.float32)
+    write_ply(tmp_path / "frame.ply", pts)
+    m = frame.metadata
+    pose = ["--pitch", str(m["pitch_deg"]), "--height", str(m["sensor_height_m"])]
+    for extra in ([], pose):
+        capsys.readouterr()
+        rc = main(
+            [
+                "collision",
+                "predict",
+                str(tmp_path / "frame.ply"),
+                "--checkpoint",
+                str(runs / "cgmnet"),
+                "--json",
+                *extra,
+            ]
+        )
+        assert rc == 0
+        row = json.loads(capsys.readouterr().out)[0]
+        assert 0 <= row["probability"] <= 1
+    rc = main(
+        ["collision", "predict", str(tmp_path / "frame.ply"), "--checkpoint", str(runs / "cgmnet"), "--pitch", "10"]
+    )
+    assert rc != 0 and "--height" in capsys.readouterr().err
+    capsys.readouterr()
+    assert (
+        main(
+            [
+                "collision",
+                "eval",
+                "--checkpoint",
+                str(runs / "cgmnet"),
+                "--data",
+                str(tiny),
+                "--json",
+                "--pose",
+                "--split",
+                "all",
+            ]
+        )
+        == 0
+    )
+    with_pose = json.loads(capsys.readouterr().out)[0]
+    assert with_pose["n"] == 8 and 0 <= with_pose["accuracy"] <= 1

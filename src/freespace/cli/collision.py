@@ -7,10 +7,14 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import add_depth_options, expand_inputs, input_failed
 from freespace.core.errors import FreespaceError, FreespaceInputError
+
+if TYPE_CHECKING:
+    from freespace.grid.pose import SensorPose
 
 MODELS = ("cgmnet", "voxnet", "rule")
 
@@ -144,8 +148,33 @@ def _add_eval(cs: argparse._SubParsersAction) -> None:
     )
     e.add_argument("--json", action="store_true", help="print one JSON array")
     e.add_argument("--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR")
+    e.add_argument(
+        "--pose",
+        action="store_true",
+        help="give a fence-plane CGMNet each frame's sensor pose from the data set (pitch, roll, height above the "
+        "floor): the floor is then known, not guessed",
+    )
     add_engine_option(e)
     e.set_defaults(run=run_eval)
+
+
+def add_pose_options(parser: argparse.ArgumentParser) -> None:
+    """``--pitch``, ``--roll``, ``--height``: the sensor's pose, as the robot's kinematics give it."""
+    g = parser.add_argument_group("sensor pose (from the robot's kinematics; optional)")
+    g.add_argument("--pitch", type=float, metavar="DEG", help="sensor pitch, degrees (> 0 looks down)")
+    g.add_argument("--roll", type=float, default=0.0, metavar="DEG", help="sensor roll, degrees (default 0)")
+    g.add_argument("--height", type=float, metavar="M", help="sensor height above the floor, metres")
+
+
+def pose_from_args(args: argparse.Namespace) -> SensorPose | None:
+    """The pose the options give (None without ``--pitch`` and ``--height``); FreespaceInputError for half a pose."""
+    from freespace.grid.pose import SensorPose
+
+    if args.pitch is None and args.height is None:
+        return None
+    if args.pitch is None or args.height is None:
+        raise FreespaceInputError("a sensor pose needs both --pitch and --height (and --roll if the sensor is rolled)")
+    return SensorPose(pitch_deg=args.pitch, height_m=args.height, roll_deg=args.roll)
 
 
 def _add_predict(cs: argparse._SubParsersAction) -> None:
@@ -155,6 +184,7 @@ def _add_predict(cs: argparse._SubParsersAction) -> None:
     r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
     add_engine_option(r)
     add_depth_options(r, "; else the D435 preset of the frames the checkpoint was trained on (barn data)")
+    add_pose_options(r)
     r.set_defaults(run=run_predict)
 
 
@@ -294,7 +324,7 @@ def run_eval(args: argparse.Namespace) -> int:
         model = load_collision_model(path, engine=args.engine)
         name = model.kind if model.kind not in models else f"{model.kind} ({path})"
         models[name] = model
-        results.append(evaluate(model, split, name=name))
+        results.append(evaluate(model, split, name=name, pose=args.pose))
     if args.report:
         from freespace.eval.report_collision import write_report
 
@@ -319,6 +349,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.predict.collision import load_collision_model, same_camera_preset, trained_sensor
 
     model = load_collision_model(args.checkpoint, engine=args.engine)
+    pose = pose_from_args(args)
     sensor, noted = trained_sensor(model.info), False
     rows, failed = [], 0
     for path in expand_inputs(args.inputs):
@@ -340,7 +371,7 @@ def run_predict(args: argparse.Namespace) -> int:
             if cloud.frame == "kitti_velodyne":
                 raise FreespaceInputError("a KITTI LiDAR cloud is not a depth-camera frame of the fence", path)
             x = model.inputs_from_points(cloud.points)
-            p = float(model.predict_proba(x[None])[0])
+            p = float(model.predict_proba(x[None], poses=None if pose is None else [pose])[0])
             cgm = x if model.kind != "voxnet" else collision_grid_map(cloud.points, model.spec)
             hit = nearest_intrusion(cloud.points, cgm, model.spec)
         except FreespaceError as exc:

@@ -13,6 +13,7 @@ from typing import Any, Literal
 
 import numpy as np
 
+from freespace.core.errors import FreespaceInputError
 from freespace.eval.metrics import Accuracy, accuracy, confusion_figure13, expected_calibration_error
 from freespace.predict.collision import CollisionModel
 
@@ -131,21 +132,28 @@ def markdown_families(evaluations: Sequence[Evaluation]) -> str:
     return "\n".join(lines)
 
 
-def evaluate(model: CollisionModel, split: Any, name: str | None = None) -> Evaluation:
+def evaluate(model: CollisionModel, split: Any, name: str | None = None, pose: bool = False) -> Evaluation:
     """Accuracy (95 % interval), Figure 13 confusion matrix and calibration of ``model`` on a split.
 
     ``seconds_per_frame`` is the mean over the split after one warm-up frame (first-call costs: buffers, page
-    faults), of the stored inputs (no CGM build).
+    faults), of the stored inputs (no CGM build). ``pose``: give the model each frame's sensor pose from the
+    frames' metadata (:meth:`~freespace.grid.pose.SensorPose.from_metadata`; a model that does not use one
+    ignores it).
     """
+    from freespace.grid.pose import SensorPose
+
     inputs = model.inputs_from_split(split)
+    frames = list(getattr(split, "frames", ()) or ())
+    poses = [SensorPose.from_metadata(f) for f in frames] if pose and len(frames) == len(inputs) else None
+    if pose and poses is None:
+        raise FreespaceInputError("pose: the split's frames carry no metadata to read the sensor poses from")
     if len(inputs):
-        model.predict_proba(inputs[:1])  # warm-up, not timed
+        model.predict_proba(inputs[:1], poses=None if poses is None else poses[:1])  # warm-up, not timed
     t0 = time.perf_counter()
-    p = model.predict_proba(inputs)
+    p = model.predict_proba(inputs, poses=poses)
     dt = (time.perf_counter() - t0) / max(len(inputs), 1)
     y = np.asarray(split.labels, dtype=np.int64)
     pred = (p >= 0.5).astype(np.int64)
-    frames = list(getattr(split, "frames", ()) or ())
     return Evaluation(
         name or model.kind,
         accuracy(y, pred),

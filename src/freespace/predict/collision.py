@@ -7,7 +7,7 @@ point cloud or a data set split into that input, so that ``collision predict`` a
 
 from __future__ import annotations
 
-from collections.abc import Mapping
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from os import PathLike
 from pathlib import Path
@@ -18,6 +18,7 @@ import torch
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map
+from freespace.grid.pose import SensorPose
 from freespace.models.rule import FenceRule
 
 Kind = Literal["cgmnet", "voxnet", "rule"]
@@ -90,8 +91,38 @@ class CollisionModel:
             )
         return arr
 
-    def predict_proba(self, inputs: np.ndarray, batch_size: int = 128) -> np.ndarray:
-        """(N,) P(collision) of a batch of inputs (N, 2, H, W) or (N, D, D, D)."""
+    @property
+    def uses_pose(self) -> bool:
+        """Whether a sensor pose changes what the model reads: a fence-plane CGMNet (its reference depth)."""
+        return self.kind == "cgmnet" and getattr(getattr(self.net, "config", None), "depth_reference", "") == (
+            "fence_plane"
+        )
+
+    def pose_references(self, inputs: np.ndarray, poses: Sequence[SensorPose | None]) -> torch.Tensor:
+        """(N, 1, H, W) reference depths of a fence-plane CGMNet's maps, metres: with the frame's pose where one
+        is given (:func:`freespace.grid.pose.pose_reference_depth`), else the map's own fit."""
+        from freespace.grid.plane import fence_depth_f32
+        from freespace.grid.pose import pose_reference_depth
+
+        if len(poses) != len(inputs):
+            raise FreespaceInputError(f"{len(poses)} poses for {len(inputs)} maps")
+        assert self.net is not None
+        slope = self.net.config.floor_slope
+        out = np.zeros((len(inputs), 1, *inputs.shape[2:]), dtype=np.float32)
+        for i, (cgm, pose) in enumerate(zip(inputs, poses, strict=True)):
+            if pose is None:
+                out[i, 0] = fence_depth_f32(cgm, self.spec, slope)
+            else:
+                out[i, 0] = pose_reference_depth(cgm, self.spec, pose, slope)
+        return torch.from_numpy(out)
+
+    def predict_proba(
+        self, inputs: np.ndarray, batch_size: int = 128, poses: Sequence[SensorPose | None] | None = None
+    ) -> np.ndarray:
+        """(N,) P(collision) of a batch of inputs (N, 2, H, W) or (N, D, D, D).
+
+        ``poses``: the sensor's pose of each input (None where not known), for a model that :attr:`uses_pose`;
+        ignored by the others."""
         if self.kind == "rule":
             assert self.rule is not None
             return self.rule.predict(inputs).astype(np.float64)
@@ -99,11 +130,14 @@ class CollisionModel:
         x = torch.from_numpy(np.ascontiguousarray(inputs, dtype=np.float32))
         if self.kind == "voxnet":
             x = x[:, None]
+        side = self.pose_references(inputs, poses) if poses is not None and self.uses_pose else None
         net = self._runner if self._runner is not None else self.net.eval()
         out = []
         with torch.no_grad():
             for i in range(0, len(x), batch_size):
-                out.append(torch.softmax(net(x[i : i + batch_size]), dim=1)[:, 1].double().numpy())
+                batch = x[i : i + batch_size]
+                logits = net(batch) if side is None else net(batch, side[i : i + batch_size])
+                out.append(torch.softmax(logits, dim=1)[:, 1].double().numpy())
         return np.concatenate(out) if out else np.zeros(0)
 
 
