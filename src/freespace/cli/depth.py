@@ -14,20 +14,18 @@ import dataclasses
 import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK, EXIT_USAGE
+from freespace.cli import EXIT_OK
 from freespace.cli.options import (
-    IMAGE_SUFFIXES,
+    EachImage,
     add_device_options,
     add_run_options,
     check_at_least,
-    expand_inputs,
     folders_with_split,
-    input_failed,
     note,
     refuse_repeated_folders,
     torch_device,
 )
-from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
 
 FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inverse depth; twice the time)"
@@ -236,8 +234,8 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.options import CalibrationCameras
-    from freespace.drive.depth_maps import write_depth_png
-    from freespace.io.images import read_rgb, write_png
+    from freespace.drive.depth_maps import encode_depth_png
+    from freespace.io.images import png_bytes, read_rgb
     from freespace.predict.depth import colorize_depth, load_depth_model
 
     predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
@@ -248,30 +246,15 @@ def run_predict(args: argparse.Namespace) -> int:
         )
     cameras = None if args.calib is None else CalibrationCameras(args.calib)
     lo, hi = predictor.depth_range or (0.5, 80.0)
-    out = Path(args.out)
-    failed, done, stems = 0, 0, set()
-    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
-        try:
-            if path.stem in stems:
-                raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
-            targets = (out / f"{path.stem}_depth.png", out / f"{path.stem}_depth_color.png")
-            if path.exists() and any(t.exists() and t.resolve() == path.resolve() for t in targets):
-                raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
-            image = read_rgb(path)
-            camera = None if cameras is None or not predictor.needs_camera else cameras.for_size(image.shape[:2])
-            depth = predictor.predict(image, camera)  # (H, W) float32 metres
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
-        stems.add(path.stem)
-        write_depth_png(targets[0], depth)
-        write_png(targets[1], colorize_depth(depth, lo, hi))
-        done += 1
-        print(
-            f"{path}: {targets[0]} ({image.shape[1]} x {image.shape[0]}, {float(depth.min()):.1f}..."
-            f"{float(depth.max()):.1f} m), {targets[1].name}"
-        )
-    if done == 0 and failed == 0:
-        raise FreespaceInputError("no images found", " ".join(args.images))
-    return EXIT_USAGE if failed else EXIT_OK
+    images = EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"))
+
+    def predict(path: Path) -> tuple[tuple[bytes, ...], tuple[tuple[int, ...], float, float]]:
+        image = read_rgb(path)
+        camera = None if cameras is None or not predictor.needs_camera else cameras.for_size(image.shape[:2])
+        depth = predictor.predict(image, camera)  # (H, W) float32 metres
+        blobs = (png_bytes(encode_depth_png(depth)), png_bytes(colorize_depth(depth, lo, hi)))
+        return blobs, (image.shape, float(depth.min()), float(depth.max()))
+
+    for path, targets, (shape, near, far) in images.each(predict):
+        print(f"{path}: {targets[0]} ({shape[1]} x {shape[0]}, {near:.1f}...{far:.1f} m), {targets[1].name}")
+    return images.exit_code()

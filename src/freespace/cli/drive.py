@@ -18,22 +18,19 @@ import dataclasses
 import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK, EXIT_USAGE
+from freespace.cli import EXIT_OK
 from freespace.cli.options import (
-    IMAGE_SUFFIXES,
     CalibrationCameras,
+    EachImage,
     add_device_options,
     add_run_options,
     check_at_least,
-    expand_inputs,
     folders_with_split,
-    input_failed,
     note,
     refuse_repeated_folders,
     torch_device,
-    write_outputs,
 )
-from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
 
 FORMATS = ("bdd100k", "kitti", "cityscapes", "camvid", "idd")
@@ -436,29 +433,16 @@ def run_segment(args: argparse.Namespace) -> int:
     from freespace.io.images import png_bytes, read_rgb
 
     segmenter = _load_segmenter(args)
-    out = Path(args.out)
-    failed, done, stems = 0, 0, set()
-    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
-        try:
-            if path.stem in stems:
-                raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
-            targets = (out / f"{path.stem}.png", out / f"{path.stem}_overlay.png")
-            if any(t.resolve() == path.resolve() for t in targets):
-                raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
-            image = read_rgb(path)
-            classes = segmenter.segment(image)  # (H, W) uint8, the image's size
-            blobs = (png_bytes(classes), png_bytes(overlay(image, classes, segmenter.scheme)))
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
-        stems.add(path.stem)
-        write_outputs(targets, blobs)
-        done += 1
-        print(f"{path}: {targets[0]} ({image.shape[1]} x {image.shape[0]}), {targets[1].name}")
-    if done == 0 and failed == 0:
-        raise FreespaceInputError("no images found", " ".join(args.images))
-    return EXIT_USAGE if failed else EXIT_OK
+    images = EachImage(args.images, Path(args.out), (".png", "_overlay.png"))
+
+    def segment(path: Path) -> tuple[tuple[bytes, ...], tuple[int, ...]]:
+        image = read_rgb(path)
+        classes = segmenter.segment(image)  # (H, W) uint8, the image's size
+        return (png_bytes(classes), png_bytes(overlay(image, classes, segmenter.scheme))), image.shape
+
+    for path, targets, shape in images.each(segment):
+        print(f"{path}: {targets[0]} ({shape[1]} x {shape[0]}), {targets[1].name}")
+    return images.exit_code()
 
 
 def _measure_segmenter(args: argparse.Namespace):
@@ -548,52 +532,37 @@ def run_measure(args: argparse.Namespace) -> int:
         depth_model = load_depth_model(
             args.depth_checkpoint, device=torch_device(args), flip_average=args.depth_flip_average
         )
-    out = None if args.out is None else Path(args.out)
+    images = EachImage(args.images, None if args.out is None else Path(args.out), ("_measure.png", ".json"))
+
+    def measure(path: Path) -> tuple[tuple[bytes, ...], dict]:
+        image = read_rgb(path)
+        camera = cameras.for_size(image.shape[:2])
+        class_map, ego, scheme = segment(image)
+        depth_m = None if depth_model is None else depth_model.predict(image, camera)  # (H, W) metres
+        measurement = measure_free_space(
+            class_map,
+            camera,
+            ego_available=ego,
+            corridor_m=args.corridor_m,
+            bottom_ignore_rows=args.bottom_ignore_rows,
+            max_distance_m=max_distance_m,
+            depth_m=depth_m,
+        )
+        record = {"path": str(path), **measurement.to_dict()}
+        if images.out is None:
+            return (), record
+        picture = draw_measurement(image, class_map, measurement, camera, scheme)
+        return (png_bytes(picture), (json.dumps(record, indent=2) + "\n").encode()), record
+
     records: list[dict] = []
-    failed, stems = 0, set()
-    for path in expand_inputs(args.images, IMAGE_SUFFIXES):
-        targets: tuple[Path, ...] = ()
-        try:
-            if out is not None:
-                if path.stem in stems:
-                    raise FreespaceInputError(
-                        f"another input is also named {path.stem!r}; its outputs would collide", path
-                    )
-                targets = (out / f"{path.stem}_measure.png", out / f"{path.stem}.json")
-                if any(t.resolve() == path.resolve() for t in targets):
-                    raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
-            image = read_rgb(path)
-            camera = cameras.for_size(image.shape[:2])
-            class_map, ego, scheme = segment(image)
-            depth_m = None if depth_model is None else depth_model.predict(image, camera)  # (H, W) metres
-            measurement = measure_free_space(
-                class_map,
-                camera,
-                ego_available=ego,
-                corridor_m=args.corridor_m,
-                bottom_ignore_rows=args.bottom_ignore_rows,
-                max_distance_m=max_distance_m,
-                depth_m=depth_m,
-            )
-            record = {"path": str(path), **measurement.to_dict()}
-            blobs: tuple[bytes, ...] = ()
-            if out is not None:
-                picture = draw_measurement(image, class_map, measurement, camera, scheme)
-                blobs = (png_bytes(picture), (json.dumps(record, indent=2) + "\n").encode())
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
-        stems.add(path.stem)
-        write_outputs(targets, blobs)
+    for path, targets, record in images.each(measure):
         records.append(record)
         if not args.json:
             print(_measure_line(path, record, targets), flush=True)
-    if not records and failed == 0:
-        raise FreespaceInputError("no images found", " ".join(args.images))
+    code = images.exit_code()
     if args.json:
         print(json.dumps(records))
-    return EXIT_USAGE if failed else EXIT_OK
+    return code
 
 
 def run_generate(args: argparse.Namespace) -> int:

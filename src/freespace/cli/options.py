@@ -5,11 +5,11 @@ from __future__ import annotations
 import argparse
 import json
 import sys
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from freespace.core.errors import FreespaceInputError
+from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec
 
 if TYPE_CHECKING:
@@ -238,6 +238,68 @@ def input_failed(path: Path, exc: Exception) -> None:
 
     message = str(exc)
     error(message if str(path) in message else f"{path}: {message}")
+
+
+class EachImage:
+    """The images of a command that takes them one by one (``drive segment | measure``, ``depth predict``).
+
+    Iterating over ``each(make)`` runs ``make(path)`` on every input (files, folders of images, as
+    :func:`expand_inputs` gives them), writes the encoded outputs it returns to ``out/<stem><suffix>`` for the
+    ``suffixes`` (nothing without ``out``) and yields ``(path, output paths, what make returned beside them)``.
+    An input that fails (a :class:`~freespace.core.errors.FreespaceError`, or outputs that would collide with an
+    earlier input's or overwrite the input itself) is reported in one line (:func:`input_failed`) and skipped.
+
+    Args:
+        inputs: the command's image arguments.
+        out: the output folder, or None.
+        suffixes: the outputs' names after the input's stem, e.g. ``(".png", "_overlay.png")``.
+    """
+
+    def __init__(self, inputs: list[str], out: Path | None, suffixes: tuple[str, ...]) -> None:
+        self.inputs, self.out, self.suffixes = inputs, out, suffixes
+        self.failed = 0
+        self.done = 0
+
+    def _targets(self, path: Path, stems: set[str]) -> tuple[Path, ...]:
+        if self.out is None:
+            return ()
+        if path.stem in stems:
+            raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
+        targets = tuple(self.out / f"{path.stem}{suffix}" for suffix in self.suffixes)
+        if any(t.resolve() == path.resolve() for t in targets):
+            raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
+        return targets
+
+    def each(
+        self, make: Callable[[Path], tuple[tuple[bytes, ...], Any]]
+    ) -> Iterator[tuple[Path, tuple[Path, ...], Any]]:
+        """``(path, output paths, result)`` of each input that ``make`` (path -> (encoded outputs, result))
+        processed, its outputs written."""
+        stems: set[str] = set()
+        for path in expand_inputs(self.inputs, IMAGE_SUFFIXES):
+            try:
+                targets = self._targets(path, stems)
+                blobs, result = make(path)
+            except FreespaceError as exc:
+                input_failed(path, exc)
+                self.failed += 1
+                continue
+            stems.add(path.stem)
+            write_outputs(targets, blobs)
+            self.done += 1
+            yield path, targets, result
+
+    def exit_code(self) -> int:
+        """The command's exit status once every input was taken: 2 when one failed, else 0.
+
+        Raises:
+            FreespaceInputError: there was no image at all.
+        """
+        from freespace.cli import EXIT_OK, EXIT_USAGE
+
+        if self.done == 0 and self.failed == 0:
+            raise FreespaceInputError("no images found", " ".join(self.inputs))
+        return EXIT_USAGE if self.failed else EXIT_OK
 
 
 def write_outputs(targets: Iterable[Path], blobs: Iterable[bytes]) -> None:
