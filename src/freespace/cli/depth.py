@@ -21,9 +21,11 @@ from freespace.cli.options import (
     add_run_options,
     check_at_least,
     folders_with_split,
+    given,
     note,
     refuse_repeated_folders,
     torch_device,
+    trained_line,
 )
 from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
@@ -144,15 +146,7 @@ def run_train(args: argparse.Namespace) -> int:
         config = _saved_config(run_dir)
     else:
         config = load_train_config(args.config) if args.config else DepthTrainConfig()
-    changes: dict = {}
-    if args.iterations is not None:
-        changes["iterations"] = args.iterations
-    if args.batch_size is not None:
-        changes["batch_size"] = args.batch_size
-    if args.lr is not None:
-        changes["lr"] = args.lr
-    if args.seed is not None:
-        changes["seed"] = args.seed
+    changes = given(args, "iterations", "batch_size", "lr", "seed")
     if args.height is not None:
         changes["input_size"] = (args.height, args.width)
     if args.ground_prior:
@@ -193,12 +187,7 @@ def run_train(args: argparse.Namespace) -> int:
     )
     val_metrics = (result.metrics.get("val") or {}).get("metric") or {}
     abs_rel = val_metrics.get("abs_rel")
-    score = "" if abs_rel is None else f", val AbsRel {abs_rel:.4f}"
-    loss = result.metrics.get("train_loss")
-    loss_text = "" if loss is None else f", loss {loss:.4f}"
-    print(
-        f"depthnet: {result.iteration}/{result.max_iterations} iterations{loss_text}{score}, checkpoint in {run_dir}/"
-    )
+    print(trained_line("depthnet", result, "" if abs_rel is None else f", val AbsRel {abs_rel:.4f}", run_dir))
     return EXIT_OK
 
 

@@ -26,9 +26,11 @@ from freespace.cli.options import (
     add_run_options,
     check_at_least,
     folders_with_split,
+    given,
     note,
     refuse_repeated_folders,
     torch_device,
+    trained_line,
 )
 from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
@@ -327,15 +329,9 @@ def run_train(args: argparse.Namespace) -> int:
         check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
     check_at_least("--workers", args.workers, 0)
     check_at_least("--seed", args.seed, 0)
-    changes = {}
+    changes = given(args, "batch_size", "seed", "workers")
     if args.iterations is not None:
         changes.update(iterations=args.iterations, epochs=None)
-    if args.batch_size is not None:
-        changes["batch_size"] = args.batch_size
-    if args.seed is not None:
-        changes["seed"] = args.seed
-    if args.workers is not None:
-        changes["workers"] = args.workers
     config = dataclasses.replace(config, **changes)
     if args.threads:
         torch.set_num_threads(args.threads)
@@ -378,13 +374,7 @@ def run_train(args: argparse.Namespace) -> int:
     if env.is_main:
         val_metrics = result.metrics.get("val") or {}
         miou = val_metrics.get("miou")
-        score = "" if miou is None else f", val mIoU {100 * miou:.1f} %"
-        loss = result.metrics.get("train_loss")
-        loss_text = "" if loss is None else f", loss {loss:.4f}"
-        print(
-            f"deeplabv3plus: {result.iteration}/{result.max_iterations} iterations{loss_text}{score}, "
-            f"checkpoint in {args.out}/"
-        )
+        print(trained_line("deeplabv3plus", result, "" if miou is None else f", val mIoU {100 * miou:.1f} %", args.out))
     return EXIT_OK
 
 

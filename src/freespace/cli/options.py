@@ -209,6 +209,20 @@ def check_at_least(option: str, value: float | None, lo: float = 1) -> None:
         raise FreespaceInputError(f"{option} must be >= {lo}, got {value}")
 
 
+def given(args: argparse.Namespace, *names: str) -> dict[str, Any]:
+    """``{name: value}`` of the options ``names`` (argparse destinations) given on the command line (not None)."""
+    return {name: getattr(args, name) for name in names if getattr(args, name) is not None}
+
+
+def trained_line(architecture: str, result: Any, score: str, run_dir: str | Path) -> str:
+    """The line a training command ends with: ``"<architecture>: i/n iterations, loss L<score>, checkpoint in
+    <run_dir>/"`` of a run's result (``iteration``, ``max_iterations``, ``metrics["train_loss"]``)."""
+    loss = result.metrics.get("train_loss")
+    loss_text = "" if loss is None else f", loss {loss:.4f}"
+    done = f"{result.iteration}/{result.max_iterations} iterations"
+    return f"{architecture}: {done}{loss_text}{score}, checkpoint in {run_dir}/"
+
+
 def note(line: str) -> None:
     """A line for the user on stderr (stdout stays for results and ``--json``), flushed at once."""
     print(line, file=sys.stderr, flush=True)
