@@ -653,3 +653,32 @@ def test_predict_and_eval_take_the_sensor_pose(runs, tiny, tmp_path, capsys):
     )
     with_pose = json.loads(capsys.readouterr().out)[0]
     assert with_pose["n"] == 8 and 0 <= with_pose["accuracy"] <= 1
+
+
+def test_hidden_makes_a_small_cgmnet_and_resumes_with_it(tiny, tmp_path, capsys):
+    out = tmp_path / "small"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
+    assert main([*args, "--epochs", "1", "--hidden", "16"]) == 0
+    info = json.loads((out / "model.json").read_text())
+    assert info["config"]["hidden"] == 16
+    assert (out / "model.safetensors").stat().st_size < 3_000_000  # the paper's FC 1024 alone is 135 MB
+    assert main([*args, "--epochs", "2", "--resume"]) == 0  # the saved width, not the default's
+    assert json.loads((out / "model.json").read_text())["config"]["hidden"] == 16
+    assert (
+        main(
+            [
+                "collision",
+                "train",
+                "--model",
+                "voxnet",
+                "--data",
+                str(tiny),
+                "--out",
+                str(tmp_path / "v"),
+                "--hidden",
+                "8",
+            ]
+        )
+        != 0
+    )
+    assert "--hidden" in capsys.readouterr().err

@@ -130,6 +130,13 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--no-floor-slope", action="store_true", help="CGMNet: measure every cell from the fence plane, floor included"
     )
+    t.add_argument(
+        "--hidden",
+        type=int,
+        default=None,
+        metavar="N",
+        help="CGMNet: units of the first fully connected layer (default 1024, the paper's: 135 MB; 32: 4 MB)",
+    )
     t.add_argument("--seed", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)")
     t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
@@ -237,6 +244,9 @@ def _run_train(args: argparse.Namespace) -> int:
     settings, file_recipe = {}, {}
     if args.config:
         settings, file_recipe = read_collision_config(read_config_file(args.config, "training config"), args.config)
+    if args.model != "cgmnet" and args.hidden is not None:
+        error(f"--hidden is CGMNet's option; {args.model} has no such layer")
+        return EXIT_USAGE
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
@@ -300,6 +310,7 @@ def _run_train(args: argparse.Namespace) -> int:
         depth_reference=recipe.get("depth_reference"),
         depth_clip=recipe.get("depth_clip", AUTO),
         floor_slope=recipe.get("floor_slope", AUTO),
+        hidden=args.hidden,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

@@ -232,6 +232,7 @@ def train_collision_model(
     depth_reference: DepthReference | None = None,
     depth_clip: tuple[float, float] | str | None = AUTO,
     floor_slope: float | str | None = AUTO,
+    hidden: int | None = None,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -241,7 +242,8 @@ def train_collision_model(
     (:class:`~freespace.models.cgmnet.CGMNetConfig`): "sensor" (the paper's), "frame_mean" or "fence_plane";
     ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none). What is not given
     comes from :func:`resolve_recipe`: :data:`RECIPES` for a fresh run (``config`` None: its epochs and weight
-    decay), the run's own settings when resuming.
+    decay), the run's own settings when resuming. ``hidden``: CGMNet's fully connected width (None: the paper's
+    1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB.
     """
     from freespace.models import channel_statistics, create_model
     from freespace.models.rule import FenceRule
@@ -290,9 +292,12 @@ def train_collision_model(
             depth_clip=depth_clip,
             reference=None if side is None else side[0],
         )
+        if hidden is None and resume:
+            hidden = _saved_run(run_dir)[0].get("hidden")
         torch.manual_seed(config.seed)  # initial weights
         model = create_model(
             "cgmnet",
+            **({} if hidden is None else {"hidden": hidden}),
             grid=data.spec,
             input_kind=input_kind,
             mean=mean,
