@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import add_cell_depth_option
+from freespace.cli.options import add_cell_depth_option, command_group
 
 if TYPE_CHECKING:
     import torch
@@ -32,9 +32,7 @@ TARGET_DEPTH_FPS = 1000.0
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("bench", help="benchmarks that print figures")
-    bs = p.add_subparsers(dest="bench_command", metavar="BENCHMARK")
-    bs.required = True
+    bs = command_group(sub, "bench", "benchmarks that print figures", "BENCHMARK")
     c = bs.add_parser("cgm", help="points/s and frames/s of the CGM kernels vs the NumPy reference")
     c.add_argument("--seed", type=int, default=0)
     c.add_argument("--min-time", type=float, default=0.4, metavar="S", help="seconds per measurement")

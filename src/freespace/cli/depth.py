@@ -20,6 +20,7 @@ from freespace.cli.options import (
     add_device_options,
     add_run_options,
     check_at_least,
+    command_group,
     folders_with_split,
     given,
     note,
@@ -34,9 +35,7 @@ FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inver
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("depth", help="metric monocular depth of road images: train, evaluate, predict")
-    ds = p.add_subparsers(dest="depth_command", metavar="SUBCOMMAND")
-    ds.required = True
+    ds = command_group(sub, "depth", "metric monocular depth of road images: train, evaluate, predict")
 
     t = ds.add_parser("train", help="train DepthNet on a simulated road data set with depth maps (resumable)")
     t.add_argument(

@@ -25,6 +25,7 @@ from freespace.cli.options import (
     add_device_options,
     add_run_options,
     check_at_least,
+    command_group,
     folders_with_split,
     given,
     note,
@@ -60,9 +61,7 @@ SCALES_HELP = (
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("drive", help="drivable-space segmentation of road images: train, evaluate, segment, generate")
-    ds = p.add_subparsers(dest="drive_command", metavar="SUBCOMMAND")
-    ds.required = True
+    ds = command_group(sub, "drive", "drivable-space segmentation of road images: train, evaluate, segment, generate")
 
     _add_train(ds)
     _add_eval(ds)

@@ -12,13 +12,12 @@ import json
 from pathlib import Path
 
 from freespace.cli import EXIT_OK
+from freespace.cli.options import command_group
 from freespace.core.errors import FreespaceInputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("export", help="export a checkpoint to another format (ONNX)")
-    es = p.add_subparsers(dest="export_command", metavar="FORMAT")
-    es.required = True
+    es = command_group(sub, "export", "export a checkpoint to another format (ONNX)", "FORMAT")
     o = es.add_parser("onnx", help="a checkpoint as ONNX (opset 17), metadata inside, verified with onnxruntime")
     o.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
     o.add_argument("--out", required=True, metavar="MODEL.onnx", help="the ONNX file to write")

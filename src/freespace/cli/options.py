@@ -16,6 +16,15 @@ if TYPE_CHECKING:
     from freespace.geometry import RoadCamera
 
 
+def command_group(
+    sub: argparse._SubParsersAction, name: str, help: str, metavar: str = "SUBCOMMAND"
+) -> argparse._SubParsersAction:
+    """The subcommands of a new command ``name`` (one of them required; ``args.<name>_command`` names it)."""
+    group = sub.add_parser(name, help=help).add_subparsers(dest=f"{name}_command", metavar=metavar)
+    group.required = True
+    return group
+
+
 def add_grid_options(parser: argparse.ArgumentParser) -> None:
     d = GridSpec()
     g = parser.add_argument_group("grid (sensor frame: x right, y down, z forward, metres)")
