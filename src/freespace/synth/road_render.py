@@ -949,14 +949,15 @@ def part_albedo(
     ux = p[:, 0] / F32(max(sx / 2, 1e-6))
     uy = p[:, 1] / F32(max(sy / 2, 1e-6))
     uz = p[:, 2] / F32(max(sz / 2, 1e-6))
+    surface = _PartSurface(p, face, ux, uy, uz, alb, emit, glass)
     if mat == "body":
-        _paint_body(part, face, ux, uy, alb, emit, night)
+        _paint_body(part, surface, night)
     elif mat == "cabin":
-        _paint_cabin(part, p, face, (ux, uy, uz), alb, emit, glass, night)
+        _paint_cabin(part, surface, night)
     elif mat == "cargo":
-        _paint_cargo(part, p, face, ux, uy, alb, emit)
+        _paint_cargo(part, surface)
     elif mat == "bus":
-        _paint_bus(part, p, face, (ux, uy, uz), alb, emit, glass, night)
+        _paint_bus(part, surface, night)
     elif mat in ("building", "house"):
         alb, emit, glass = _facade(scene, part, p, face, alb, emit, glass, night)
     elif mat == "foliage":
@@ -987,12 +988,26 @@ def part_albedo(
     return alb, emit, glass
 
 
-def _paint_body(
-    part: Part, face: np.ndarray, ux: np.ndarray, uy: np.ndarray, alb: np.ndarray, emit: np.ndarray, night: bool
-) -> None:
+@dataclass
+class _PartSurface:
+    """The hit points of one part being painted: local points ``p`` (N, 3) metres, hit faces ``face`` (N,), box
+    coordinates ``ux``, ``uy``, ``uz`` (N,) in -1..1 (y: -1 top, +1 bottom); the painters fill ``alb`` and
+    ``emit`` (N, 3) and ``glass`` (N,) 0..1 in place."""
+
+    p: np.ndarray
+    face: np.ndarray
+    ux: np.ndarray
+    uy: np.ndarray
+    uz: np.ndarray
+    alb: np.ndarray
+    emit: np.ndarray
+    glass: np.ndarray
+
+
+def _paint_body(part: Part, sf: _PartSurface, night: bool) -> None:
     """A vehicle body's bumpers, grille, number plate, tail and head lamps (lit when the part's lights are on,
-    headlamps at night only), sills and underside, into ``alb`` and ``emit`` (N, 3) in place; ``face`` (N,) the
-    hit faces, ``ux``, ``uy`` (N,) box coordinates in -1..1."""
+    headlamps at night only), sills and underside."""
+    face, ux, uy, alb, emit = sf.face, sf.ux, sf.uy, sf.alb, sf.emit
     rear = (face == 4) | (face == 8) | (face == 10)
     front = (face == 5) | (face == 9) | (face == 11)
     side = face <= 1
@@ -1018,19 +1033,9 @@ def _paint_body(
     alb[face == 3] = (0.01, 0.01, 0.01)
 
 
-def _paint_cabin(
-    part: Part,
-    p: np.ndarray,
-    face: np.ndarray,
-    u: tuple[np.ndarray, np.ndarray, np.ndarray],
-    alb: np.ndarray,
-    emit: np.ndarray,
-    glass: np.ndarray,
-    night: bool,
-) -> None:
-    """A cabin's side windows (framed, split by a pillar) and screens, and a truck cab's lamps, into ``alb``,
-    ``emit`` (N, 3) and ``glass`` (N,) in place; ``p`` (N, 3) local points, ``u`` their box coordinates."""
-    ux, uy, uz = u
+def _paint_cabin(part: Part, sf: _PartSurface, night: bool) -> None:
+    """A cabin's side windows (framed, split by a pillar) and screens, and a truck cab's lamps."""
+    p, face, ux, uy, uz, alb, emit, glass = sf.p, sf.face, sf.ux, sf.uy, sf.uz, sf.alb, sf.emit, sf.glass
     n = p.shape[0]
     _, sy, sz = part.size
     m = 0.06  # metres of frame around the glass
@@ -1055,10 +1060,9 @@ def _paint_cabin(
             emit[lamp] = (10.0, 9.5, 8.0)
 
 
-def _paint_cargo(
-    part: Part, p: np.ndarray, face: np.ndarray, ux: np.ndarray, uy: np.ndarray, alb: np.ndarray, emit: np.ndarray
-) -> None:
-    """A cargo box's panel seams every 1.2 m, tail lamps and rear door gap, into ``alb`` and ``emit`` in place."""
+def _paint_cargo(part: Part, sf: _PartSurface) -> None:
+    """A cargo box's panel seams every 1.2 m, tail lamps and rear door gap."""
+    p, face, ux, uy, alb, emit = sf.p, sf.face, sf.ux, sf.uy, sf.alb, sf.emit
     n = p.shape[0]
     panel = _stripe((p[:, 2] % F32(1.2)) - F32(0.6), 0.02, np.full(n, F32(0.01)))
     alb *= (F32(1.0) - F32(0.25) * panel)[:, None]
@@ -1070,19 +1074,9 @@ def _paint_cargo(
     alb[rear & (np.abs(ux) < 0.02)] *= 0.3
 
 
-def _paint_bus(
-    part: Part,
-    p: np.ndarray,
-    face: np.ndarray,
-    u: tuple[np.ndarray, np.ndarray, np.ndarray],
-    alb: np.ndarray,
-    emit: np.ndarray,
-    glass: np.ndarray,
-    night: bool,
-) -> None:
-    """A bus's window band (framed every 1.6 m), windscreens and lamps (and its lit interior at night), into
-    ``alb``, ``emit`` and ``glass`` in place."""
-    ux, uy, uz = u
+def _paint_bus(part: Part, sf: _PartSurface, night: bool) -> None:
+    """A bus's window band (framed every 1.6 m), windscreens and lamps (and its lit interior at night)."""
+    p, face, ux, uy, uz, alb, emit, glass = sf.p, sf.face, sf.ux, sf.uy, sf.uz, sf.alb, sf.emit, sf.glass
     sz = part.size[2]
     side, rear, front = face <= 1, face == 4, face == 5
     band = side & (uy > -0.75) & (uy < -0.05) & (np.abs(uz) < 0.95)
