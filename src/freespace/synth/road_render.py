@@ -766,6 +766,16 @@ def _in_convex(px: np.ndarray, pz: np.ndarray, hull: np.ndarray) -> np.ndarray:
     return inside
 
 
+def _ground_rect(scene: RoadScene, corners: np.ndarray, ground: np.ndarray) -> tuple[int, int, int, int] | None:
+    """The screen rectangle (r0, r1, c0, c1) of world points ``corners`` (K, 3) on the ground, or None where it is
+    off screen or holds no pixel of the (H, W) bool mask ``ground``."""
+    rect = _screen_rect(scene, corners)
+    if rect is None:
+        return None
+    r0, r1, c0, c1 = rect
+    return rect if ground[r0:r1, c0:c1].any() else None
+
+
 def ground_shadow(
     scene: RoadScene, gx: np.ndarray, gz: np.ndarray, s: np.ndarray, d: np.ndarray, ground: np.ndarray
 ) -> np.ndarray:
@@ -781,14 +791,11 @@ def ground_shadow(
         return vis
     sun = np.asarray(scene.look.sun_dir)
     for hull in _shadow_casters(scene):
-        rect = _screen_rect(scene, np.stack([hull[:, 0], np.zeros(len(hull)), hull[:, 1]], axis=1))
+        rect = _ground_rect(scene, np.stack([hull[:, 0], np.zeros(len(hull)), hull[:, 1]], axis=1), ground)
         if rect is None:
             continue
         r0, r1, c0, c1 = rect
-        sub = ground[r0:r1, c0:c1]
-        if not sub.any():
-            continue
-        inside = _in_convex(gx[r0:r1, c0:c1], gz[r0:r1, c0:c1], hull) & sub
+        inside = _in_convex(gx[r0:r1, c0:c1], gz[r0:r1, c0:c1], hull) & ground[r0:r1, c0:c1]
         vis[r0:r1, c0:c1][inside] = 0.0
     # Walls: the ray to the sun crosses d = d_w at horizontal distance (d_w - d) / (sun_h . normal).
     road = scene.road
@@ -827,13 +834,11 @@ def vehicle_ao(scene: RoadScene, gx: np.ndarray, gz: np.ndarray, ground: np.ndar
         corners = np.array(
             [[x0 + a * hw * c + b * hl * s, 0.0, z0 - a * hw * s + b * hl * c] for a in (-1, 1) for b in (-1, 1)]
         )
-        rect = _screen_rect(scene, corners)
+        rect = _ground_rect(scene, corners, ground)
         if rect is None:
             continue
         r0, r1, c0, c1 = rect
         sub = ground[r0:r1, c0:c1]
-        if not sub.any():
-            continue
         dx, dz = gx[r0:r1, c0:c1] - F32(x0), gz[r0:r1, c0:c1] - F32(z0)
         lat = np.abs(dx * F32(c) - dz * F32(s)) - F32(ob.width / 2.0)
         lon = np.abs(dx * F32(s) + dz * F32(c)) - F32(ob.length / 2.0)
