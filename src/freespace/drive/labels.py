@@ -667,20 +667,30 @@ def _road_targets(scheme: LabelScheme) -> tuple[int, int, int]:
     return road, obstacle, rest
 
 
-def _camvid_table(road: int, obstacle: int, rest: int, ignore: int) -> dict[int, int]:
-    table = dict.fromkeys(range(CAMVID_MAX_ID + 1), rest)
-    table.update(dict.fromkeys(CAMVID_OBSTACLE_IDS, obstacle))
-    table[CAMVID_ROAD_ID] = road
-    table[CAMVID_UNLABELLED_ID] = ignore
+#: (largest id, vehicle and people ids, road id, unlabelled id) of CamVid's 12 classes and IDD's level-1 ids.
+_CAMVID_IDS = (CAMVID_MAX_ID, CAMVID_OBSTACLE_IDS, CAMVID_ROAD_ID, CAMVID_UNLABELLED_ID)
+_IDD_IDS = (IDD_MAX_ID, IDD_LITE_OBSTACLE_IDS, IDD_DRIVABLE_ID, IDD_IGNORE_ID)
+
+
+def _source_table(
+    source: tuple[int, Iterable[int], int, int], road: int, obstacle: int, rest: int, ignore: int
+) -> dict[int, int]:
+    """A road-surface source's table: its ids 0..max to ``rest``, then its vehicles and people to ``obstacle``,
+    its road to ``road`` and its unlabelled id to ``ignore`` (``source``: :data:`_CAMVID_IDS`, :data:`_IDD_IDS`)."""
+    max_id, obstacle_ids, road_id, unlabelled_id = source
+    table = dict.fromkeys(range(max_id + 1), rest)
+    table.update(dict.fromkeys(obstacle_ids, obstacle))
+    table[road_id] = road
+    table[unlabelled_id] = ignore
     return table
+
+
+def _camvid_table(road: int, obstacle: int, rest: int, ignore: int) -> dict[int, int]:
+    return _source_table(_CAMVID_IDS, road, obstacle, rest, ignore)
 
 
 def _idd_table(road: int, obstacle: int, rest: int, ignore: int) -> dict[int, int]:
-    table = dict.fromkeys(range(IDD_MAX_ID + 1), rest)
-    table.update(dict.fromkeys(IDD_LITE_OBSTACLE_IDS, obstacle))
-    table[IDD_DRIVABLE_ID] = road
-    table[IDD_IGNORE_ID] = ignore
-    return table
+    return _source_table(_IDD_IDS, road, obstacle, rest, ignore)
 
 
 def default_camvid_table(scheme: LabelScheme) -> dict[int, int]:
@@ -816,7 +826,10 @@ def _check_map(array: object, what: str, shape: tuple[int, ...] | None = None) -
     return array
 
 
-def _apply_lut(values: np.ndarray, lut: np.ndarray, what: str, valid: str) -> np.ndarray:
+def _apply_lut(values: object, lut: np.ndarray, what: str, valid: str) -> np.ndarray:
+    """``lut`` (256,) int of an (H, W) uint8 map (:func:`_check_map`) as (H, W) uint8; a value the table maps
+    below 0 is an error naming the ``valid`` ones."""
+    values = _check_map(values, what)
     out = lut[values]
     if out.size and int(out.min()) < 0:
         bad = np.unique(values[out < 0])
@@ -864,7 +877,6 @@ def merge_bdd(
     """
     if policy not in OBSTACLE_POLICIES:
         raise FreespaceInputError(f"obstacle policy must be one of {OBSTACLE_POLICIES}, got {policy!r}")
-    _check_map(drivable_id, "BDD100K drivable id map")
     out = _apply_lut(drivable_id, scheme.bdd_lut, "BDD100K drivable id map", "0 background, 1 direct, 2 alternative")
     if obstacle_mask is None or policy == "none":
         return out
@@ -964,7 +976,6 @@ def bdd_mask_to_drivable_id(mask: np.ndarray) -> np.ndarray:
     Raises:
         FreespaceInputError: wrong shape or dtype, values outside 0..2.
     """
-    _check_map(mask, "BDD100K drivable mask")
     lut = _lut(dict(enumerate(BDD_MASK_TO_ID)))
     return _apply_lut(mask, lut, "BDD100K drivable mask", "0 direct, 1 alternative, 2 background")
 
@@ -1055,7 +1066,6 @@ def cityscapes_to_classes(label_ids: np.ndarray, scheme: LabelScheme = DEFAULT_S
     Raises:
         FreespaceInputError: wrong shape or dtype, or ids above 33.
     """
-    _check_map(label_ids, "Cityscapes labelIds map")
     return _apply_lut(label_ids, scheme.cityscapes_lut, "Cityscapes labelIds map", f"0..{CITYSCAPES_MAX_ID}")
 
 
@@ -1073,7 +1083,6 @@ def camvid_to_classes(ids: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME) -> 
     Raises:
         FreespaceInputError: wrong shape or dtype, or ids above 11.
     """
-    _check_map(ids, "CamVid label map")
     return _apply_lut(ids, scheme.camvid_lut, "CamVid label map", f"0..{CAMVID_MAX_ID}")
 
 
@@ -1091,7 +1100,6 @@ def idd_to_classes(ids: np.ndarray, scheme: LabelScheme = DEFAULT_SCHEME) -> np.
     Raises:
         FreespaceInputError: wrong shape or dtype, or ids other than 0..6 and 255.
     """
-    _check_map(ids, "IDD level-1 label map")
     return _apply_lut(ids, scheme.idd_lut, "IDD level-1 label map", f"0..{IDD_MAX_ID} and {IDD_IGNORE_ID}")
 
 
