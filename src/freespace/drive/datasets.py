@@ -551,10 +551,24 @@ def _require_dir(path: Path, what: str) -> Path:
     return path
 
 
-def _finish(refs: list[SampleRef], unlabelled: list[str], folder: Path, what: str) -> None:
+def _finish(
+    refs: list[SampleRef],
+    unlabelled: list[str],
+    folder: Path,
+    what: str,
+    scheme: LabelScheme,
+    source: str,
+    **options: Any,
+) -> RoadDataset:
+    """The loader's data set of ``refs`` (``unlabelled``: the images without a label), once it holds a sample.
+
+    Raises:
+        FreespaceInputError: naming ``folder``: no labelled ``what`` sample.
+    """
     if not refs:
         detail = f" ({len(unlabelled)} images, none with a label)" if unlabelled else " (no images found)"
         raise FreespaceInputError(f"no labelled {what} samples{detail}", folder)
+    return RoadDataset(refs, scheme, source, unlabelled=unlabelled, **options)
 
 
 def load_bdd100k(
@@ -627,8 +641,7 @@ def load_bdd100k(
         if per_image_dir is not None and (per_image_dir / f"{name}.json").is_file():
             meta_json = per_image_dir / f"{name}.json"
         refs.append(SampleRef(name=name, image=image, label=label, kind=kind, meta=frame_meta, meta_json=meta_json))
-    _finish(refs, unlabelled, images_dir, "BDD100K")
-    return RoadDataset(refs, s, "bdd100k", obstacle_policy=obstacle_policy, unlabelled=unlabelled)
+    return _finish(refs, unlabelled, images_dir, "BDD100K", s, "bdd100k", obstacle_policy=obstacle_policy)
 
 
 def load_kitti_road(
@@ -686,8 +699,7 @@ def load_kitti_road(
                 attributes={"category": category},
             )
         )
-    _finish(refs, unlabelled, images_dir, "KITTI road")
-    return RoadDataset(refs, s, "kitti", unlabelled=unlabelled)
+    return _finish(refs, unlabelled, images_dir, "KITTI road", s, "kitti")
 
 
 def load_cityscapes(
@@ -718,8 +730,7 @@ def load_cityscapes(
             unlabelled.append(name)
             continue
         refs.append(SampleRef(name=name, image=image, label=label, kind="cityscapes", attributes={"city": city}))
-    _finish(refs, unlabelled, images_dir, "Cityscapes")
-    return RoadDataset(refs, s, "cityscapes", unlabelled=unlabelled)
+    return _finish(refs, unlabelled, images_dir, "Cityscapes", s, "cityscapes")
 
 
 def _read_camvid_list(path: Path) -> list[tuple[str, str | None]]:
@@ -796,17 +807,15 @@ def load_camvid(
         if missing:
             shown = ", ".join(missing[:4]) + (" ..." if len(missing) > 4 else "")
             raise FreespaceInputError(f"lists {len(missing)} files that are missing: {shown}", list_file)
-        _finish(refs, unlabelled, list_file, "CamVid")
-    else:
-        suffixes = {".png", ".jpg", ".jpeg"}
-        for image in sorted(p for p in images_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file()):
-            label = labels_dir / f"{image.stem}.png"
-            if label.is_file():
-                refs.append(ref(image, label))
-            else:
-                unlabelled.append(image.stem)
-        _finish(refs, unlabelled, images_dir, "CamVid")
-    return RoadDataset(refs, s, "camvid", unlabelled=unlabelled)
+        return _finish(refs, unlabelled, list_file, "CamVid", s, "camvid")
+    suffixes = {".png", ".jpg", ".jpeg"}
+    for image in sorted(p for p in images_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file()):
+        label = labels_dir / f"{image.stem}.png"
+        if label.is_file():
+            refs.append(ref(image, label))
+        else:
+            unlabelled.append(image.stem)
+    return _finish(refs, unlabelled, images_dir, "CamVid", s, "camvid")
 
 
 #: IDD layouts: (image suffix, label suffix) of IDD-Lite and of the full IDD's level-1 maps.
@@ -857,8 +866,7 @@ def load_idd(root: str | os.PathLike[str], split: str = "train", scheme: LabelSc
             unlabelled.append(name)
             continue
         refs.append(SampleRef(name=name, image=image, label=label, kind="idd", attributes={"sequence": sequence}))
-    _finish(refs, unlabelled, images_dir, "IDD")
-    return RoadDataset(refs, s, "idd", unlabelled=unlabelled)
+    return _finish(refs, unlabelled, images_dir, "IDD", s, "idd")
 
 
 def load_road_dataset(
