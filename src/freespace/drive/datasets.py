@@ -551,6 +551,14 @@ def _require_dir(path: Path, what: str) -> Path:
     return path
 
 
+def _collect(refs: list[SampleRef], unlabelled: list[str], ref: SampleRef) -> None:
+    """``ref`` among the samples where its label file exists, else its name among the images without a label."""
+    if ref.label.is_file():
+        refs.append(ref)
+    else:
+        unlabelled.append(ref.name)
+
+
 def _finish(
     refs: list[SampleRef],
     unlabelled: list[str],
@@ -726,10 +734,7 @@ def load_cityscapes(
         city = image.parent.name
         name = image.name[: -len(suffix)]
         label = gt_dir / city / f"{name}_gtFine_labelIds.png"
-        if not label.is_file():
-            unlabelled.append(name)
-            continue
-        refs.append(SampleRef(name=name, image=image, label=label, kind="cityscapes", attributes={"city": city}))
+        _collect(refs, unlabelled, SampleRef(name, image, label, "cityscapes", attributes={"city": city}))
     return _finish(refs, unlabelled, images_dir, "Cityscapes", s, "cityscapes")
 
 
@@ -810,11 +815,7 @@ def load_camvid(
         return _finish(refs, unlabelled, list_file, "CamVid", s, "camvid")
     suffixes = {".png", ".jpg", ".jpeg"}
     for image in sorted(p for p in images_dir.iterdir() if p.suffix.lower() in suffixes and p.is_file()):
-        label = labels_dir / f"{image.stem}.png"
-        if label.is_file():
-            refs.append(ref(image, label))
-        else:
-            unlabelled.append(image.stem)
+        _collect(refs, unlabelled, ref(image, labels_dir / f"{image.stem}.png"))
     return _finish(refs, unlabelled, images_dir, "CamVid", s, "camvid")
 
 
@@ -862,10 +863,7 @@ def load_idd(root: str | os.PathLike[str], split: str = "train", scheme: LabelSc
         frame = image.name[: -len(image_suffix)]
         name = f"{sequence}_{frame}"
         label = gt_dir / sequence / f"{frame}{label_suffix}"
-        if not label.is_file():
-            unlabelled.append(name)
-            continue
-        refs.append(SampleRef(name=name, image=image, label=label, kind="idd", attributes={"sequence": sequence}))
+        _collect(refs, unlabelled, SampleRef(name, image, label, "idd", attributes={"sequence": sequence}))
     return _finish(refs, unlabelled, images_dir, "IDD", s, "idd")
 
 
