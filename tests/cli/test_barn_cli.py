@@ -33,3 +33,24 @@ def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys: pytest.Captu
     assert main(["barn", "generate", "--out", str(tmp_path / "x"), *argv]) == 2
     err = capsys.readouterr().err
     assert err.startswith("freespace: error: ") and err.count("\n") == 1
+
+
+def test_generate_families_hold_out_and_sequences(tmp_path, capsys):
+    import json
+
+    from freespace.cli import main
+    from freespace.io.barn import load_barn_dataset
+
+    out = tmp_path / "fam"
+    args = ["barn", "generate", "--per-class", "2", "--out", str(out), "--seed", "3", "--test-fraction", "0"]
+    assert main([*args, "--families", "all", "fence=cable", "--hold-out", "sensor=noisy"]) == 0
+    frames = load_barn_dataset(out).train.frames
+    assert {f["families"]["fence"] for f in frames} == {"cable"}
+    assert all(f["families"]["sensor"] != "noisy" for f in frames)
+    card = json.loads((out / "card.json").read_text())
+    assert card["scene_config"]["families"]["fence"] == ["cable"]
+    assert main([*args[:5], str(tmp_path / "seq"), *args[6:], "--sequence", "2"]) == 0
+    assert json.loads((tmp_path / "seq" / "card.json").read_text())["input_kind"] == "log_odds"
+    capsys.readouterr()
+    assert main([*args[:5], str(tmp_path / "bad"), *args[6:], "--families", "fence=wooden"]) != 0
+    assert "fence families" in capsys.readouterr().err

@@ -40,6 +40,17 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
     g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
     g.add_argument(
+        "--sequence",
+        type=int,
+        default=1,
+        metavar="K",
+        help="frames per sample: K > 1 renders an approach of K frames toward the fence, fused into one log-odds "
+        "CGM in the last frame (the paper's Eq. 4), with every frame's sensor pose (default 1: single frames)",
+    )
+    g.add_argument(
+        "--step", type=float, default=0.08, metavar="M", help="with --sequence: metres between frames (default 0.08)"
+    )
+    g.add_argument(
         "--generator",
         choices=("barn", "mesh"),
         default="barn",
@@ -131,6 +142,8 @@ def run(args: argparse.Namespace) -> int:
             workers=args.workers,
             config=scene_config(args),
             spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
+            sequence=args.sequence,
+            step_m=args.step,
         )
     seconds = time.perf_counter() - t0
     data = load_barn_dataset(out)
