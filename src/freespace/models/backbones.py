@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections.abc import Iterable
 from pathlib import Path
 
 import torch
@@ -57,6 +58,19 @@ def check_resnet(owner: str, depth: object, layers: object) -> tuple[int, ...]:
     if not isinstance(layers, tuple | list) or len(layers) != 4:
         raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
     return tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers))
+
+
+def low_and_high(
+    layers: Iterable[nn.Module], x: torch.Tensor, low_level_index: int
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """(the output of layer ``low_level_index``: DeepLab's low-level features, the last layer's) of ``x`` run
+    through ``layers`` in turn (``x`` itself as the low-level features when the index is below 0)."""
+    low = x
+    for i, layer in enumerate(layers):
+        x = layer(x)
+        if i == low_level_index:
+            low = x
+    return low, x
 
 
 #: MobileNetV2's inverted-residual stages (Sandler et al. 2018, Table 2): expansion t, channels c, blocks n, stride s.
@@ -175,12 +189,7 @@ class MobileNetV2Backbone(nn.Module):
 
     def forward(self, x: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """(low (B, C_low, H/4, W/4), high (B, C_out, H/os, W/os)) of a normalised image ``x`` (B, 3, H, W)."""
-        low = x
-        for i, layer in enumerate(self.features):
-            x = layer(x)
-            if i == self.low_level_index:
-                low = x
-        return low, x
+        return low_and_high(self.features, x, self.low_level_index)
 
 
 # --------------------------------------------------------------------------------------------------- ResNet
