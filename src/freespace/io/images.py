@@ -189,13 +189,23 @@ def resize_image(image: np.ndarray, size: Sequence[int]) -> np.ndarray:
 
 def resize_labels(labels: np.ndarray, size: Sequence[int]) -> np.ndarray:
     """(H, W) uint8 class ids -> (h, w), nearest neighbour (no new values appear); ``size`` (h, w)."""
-    h, w = check_image_size(size, "size")
-    if not isinstance(labels, np.ndarray) or labels.ndim != 2 or labels.dtype != np.uint8:
-        got = f"{labels.shape} {labels.dtype}" if isinstance(labels, np.ndarray) else type(labels).__name__
-        raise FreespaceInputError(f"labels must be an (H, W) uint8 class map, got {got}")
-    if labels.shape == (h, w):
-        return labels
-    return np.asarray(Image.fromarray(labels).resize((w, h), Image.Resampling.NEAREST), dtype=np.uint8)
+    return resize_nearest(labels, check_image_size(size, "size"), np.uint8, "labels must be an (H, W) uint8 class map")
+
+
+def resize_nearest(array: object, size: tuple[int, int], dtype: type, expected: str) -> np.ndarray:
+    """An (H, W) map of ``dtype`` (class ids, metres...) at ``size`` (h, w), nearest neighbour: no value is made
+    up between two neighbours (the array itself when it has that size already).
+
+    Raises:
+        FreespaceInputError: ``array`` is not an (H, W) array of ``dtype``; ``expected`` says what it must be.
+    """
+    if not isinstance(array, np.ndarray) or array.ndim != 2 or array.dtype != dtype:
+        got = f"{array.shape} {array.dtype}" if isinstance(array, np.ndarray) else type(array).__name__
+        raise FreespaceInputError(f"{expected}, got {got}")
+    h, w = size
+    if array.shape == (h, w):
+        return array
+    return np.asarray(Image.fromarray(array).resize((w, h), Image.Resampling.NEAREST), dtype=dtype)
 
 
 def png_bytes(array: np.ndarray) -> bytes:

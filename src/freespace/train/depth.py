@@ -73,13 +73,12 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 import torch
-from PIL import Image
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.depth_maps import DepthDataset, DepthFrame, load_depth_dataset
 from freespace.geometry.ground import ground_inverse_depth
-from freespace.io.images import resize_image
+from freespace.io.images import resize_image, resize_nearest
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import build_config, config_to_dict
 from freespace.train._common import (
@@ -354,13 +353,8 @@ def learning_rate(config: DepthTrainConfig, iteration: int) -> float:
 
 def resize_depth(depth: np.ndarray, size: Sequence[int]) -> np.ndarray:
     """(H, W) float32 metres -> (h, w), nearest neighbour: no depth is invented between a car and the sky."""
-    h, w = int(size[0]), int(size[1])
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.float32:
-        got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
-        raise FreespaceInputError(f"depth must be an (H, W) float32 map of metres, got {got}")
-    if depth.shape == (h, w):
-        return depth
-    return np.asarray(Image.fromarray(depth).resize((w, h), Image.Resampling.NEAREST), dtype=np.float32)
+    size = (int(size[0]), int(size[1]))
+    return resize_nearest(depth, size, np.float32, "depth must be an (H, W) float32 map of metres")
 
 
 def resize_frame(image: np.ndarray, depth: np.ndarray, size: Sequence[int] | None) -> tuple[np.ndarray, np.ndarray]:
