@@ -59,7 +59,7 @@ from freespace.synth.barn_families import (
     flying_pixels,
     speckle,
 )
-from freespace.synth.depth_camera import D435Config, render_depth, stereo_occlusion
+from freespace.synth.depth_camera import TUNED_TO_REAL, D435Config, render_depth, stereo_occlusion
 from freespace.synth.raycast import (
     Box,
     Cylinder,
@@ -1504,6 +1504,15 @@ def family_camera(family: str, rng: np.random.Generator, config: BarnConfig) -> 
     base = config.camera
     if family == "noisy":
         return dataclasses.replace(base, subpixel=_u(rng, (0.12, 0.25)), dropout_fraction=_u(rng, (0.003, 0.012)))
+    if family == "real":  # fitted to real D435 frames, with its correlated noise and dropouts varied a little
+        return dataclasses.replace(
+            base,
+            **{
+                **TUNED_TO_REAL,
+                "correlated_subpixel": _u(rng, (0.02, 0.045)),
+                "dropout_fraction": _u(rng, (0.01, 0.03)),
+            },
+        )
     if family == "holes":
         return dataclasses.replace(
             base,

@@ -22,7 +22,8 @@ clutter    ``none``, ``trough``, ``post`` (a standing pipe), ``legs`` (a person 
            (the robot's own tool at the bottom of the view); clutter never makes a collision
 sensor     ``standard`` (the classic D435 model), ``noisy`` (2-3 x the depth noise), ``holes`` (wide edge
            holes and dropouts), ``speckle`` (blotches without depth, as the IR pattern fails on dark or shiny
-           hide), ``flying`` (flying pixels mixing the near and far depth across edges)
+           hide), ``flying`` (flying pixels mixing the near and far depth across edges), ``real`` (the
+           D435 model fitted to real D435 frames, :meth:`~freespace.synth.depth_camera.D435Config.tuned_to_real`)
 =========  ================================================================================================
 
 A :class:`~freespace.synth.barn.BarnConfig` without families (``families=None``, the default) draws the
@@ -53,7 +54,7 @@ FAMILY_AXES: dict[str, tuple[str, ...]] = {
     "feed": ("none", "heaps", "windrow", "spread"),
     "cows": ("standard", "small", "large", "crowd"),
     "clutter": ("none", "trough", "post", "legs", "gripper"),
-    "sensor": ("standard", "noisy", "holes", "speckle", "flying"),
+    "sensor": ("standard", "noisy", "holes", "speckle", "flying", "real"),
 }
 
 Families = dict[str, tuple[str, ...]]
