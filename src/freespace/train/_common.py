@@ -6,7 +6,7 @@ The loops' shared machinery (devices, processes, run folders, checkpoints, sched
 
 from __future__ import annotations
 
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Mapping
 from os import PathLike
 from typing import Any, TypeVar
 
@@ -78,3 +78,19 @@ def _check_run_settings(owner: str, config: Any) -> None:
     validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1)
     validate.integer(owner, "log_every", config.log_every, 1)
     validate.integer(owner, "eval_every", config.eval_every, 0)
+
+
+def _prepare_table(kwargs: dict[str, Any], empty_is_none: Iterable[str], model: str) -> Mapping[str, Any] | None:
+    """Turn a training config table's ``[]`` values of ``empty_is_none`` into None (TOML has no null) in place;
+    returns its ``model`` table (None when it has none).
+
+    Raises:
+        FreespaceInputError: ``model`` is not a table (of ``model``'s fields: "DepthNet", "DeepLabV3+").
+    """
+    for key in empty_is_none:
+        if kwargs.get(key) == []:
+            kwargs[key] = None
+    table = kwargs.get("model")
+    if "model" in kwargs and not isinstance(table, Mapping):
+        raise FreespaceInputError(f"'model' must be a table of {model} fields, got {table!r}")
+    return table

@@ -87,6 +87,7 @@ from freespace.train._common import (
     _is_local_path,
     _load_backbone_file,
     _param_groups,
+    _prepare_table,
     _seed,
     _seeded_model,
 )
@@ -242,13 +243,8 @@ class DepthTrainConfig:
         """
 
         def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
-            for key in ("input_size", "crop_size"):
-                if kwargs.get(key) == []:
-                    kwargs[key] = None
-            if "model" in kwargs:
-                table = kwargs["model"]
-                if not isinstance(table, Mapping):
-                    raise FreespaceInputError(f"'model' must be a table of DepthNet fields, got {table!r}")
+            table = _prepare_table(kwargs, ("input_size", "crop_size"), "DepthNet")
+            if table is not None:
                 kwargs["model"] = build_config("depthnet", **table)
             return kwargs
 

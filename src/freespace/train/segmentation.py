@@ -94,6 +94,7 @@ from freespace.train._common import (
     _is_local_path,
     _load_backbone_file,
     _param_groups,
+    _prepare_table,
     _seed,
     _seeded_model,
 )
@@ -412,12 +413,8 @@ class SegTrainConfig:
         """
 
         def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
-            if kwargs.get("base_size") == []:  # TOML has no null: an empty list means each frame at its own size
-                kwargs["base_size"] = None
-            if "model" in kwargs:
-                table = kwargs["model"]
-                if not isinstance(table, Mapping):
-                    raise FreespaceInputError(f"'model' must be a table of DeepLabV3+ fields, got {table!r}")
+            table = _prepare_table(kwargs, ("base_size",), "DeepLabV3+")  # base_size []: each frame at its own size
+            if table is not None:
                 named = sorted({"classes", "num_classes"} & set(table))
                 if named:
                     raise FreespaceInputError(f"model.{named[0]}: the classes come from 'scheme', not the model table")
