@@ -12,6 +12,15 @@ from PIL import Image
 
 #: Frame size (H, W) of :func:`write_bdd`'s data sets.
 BDD_SIZE = (32, 48)
+#: The tiny DeepLabV3+ of the segmentation tests, as a training config's ``[model]`` table.
+TINY_DEEPLAB_TOML = """\
+[model]
+width = 0.25
+aspp_channels = 8
+low_level_channels = 8
+decoder_channels = 8
+aspp_rates = [1, 2, 3]
+"""
 
 
 def write_bdd(root: Path, n_train: int = 6, n_val: int = 2, seed: int = 0, *, horizon_jitter: int = 3) -> Path:

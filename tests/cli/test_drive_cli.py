@@ -9,11 +9,12 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _helpers import error_lines, train_run, write_bdd, write_config
+from _helpers import TINY_DEEPLAB_TOML, error_lines, train_run, write_bdd, write_config
 from freespace.cli import main
 
 H, W = 32, 48
-TINY_TOML = """\
+TINY_TOML = (
+    """\
 base_size = [32, 48]
 crop_size = [24, 40]
 scale_range = [0.75, 1.25]
@@ -21,13 +22,9 @@ batch_size = 4
 iterations = 2
 workers = 0
 log_every = 1
-[model]
-width = 0.25
-aspp_channels = 8
-low_level_channels = 8
-decoder_channels = 8
-aspp_rates = [1, 2, 3]
 """
+    + TINY_DEEPLAB_TOML
+)
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")

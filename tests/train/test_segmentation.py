@@ -17,7 +17,7 @@ import pytest
 import torch
 from safetensors.torch import load_file
 
-from _helpers import write_bdd
+from _helpers import TINY_DEEPLAB_TOML, write_bdd
 from freespace.core.errors import FreespaceInputError
 from freespace.drive import load_road_dataset
 from freespace.models.deeplabv3plus import DeepLabV3PlusConfig
@@ -338,7 +338,8 @@ def test_scheme_must_be_the_configs(train_split, tmp_path):
 # --------------------------------------------------------------------------------------------------- DDP
 
 
-DDP_CONFIG = """\
+DDP_CONFIG = (
+    """\
 base_size = [32, 48]
 crop_size = [32, 48]
 scale_range = [0.75, 1.25]   # crops of the smaller scales are padded with ignore: ranks count different pixels
@@ -350,14 +351,12 @@ workers = 0
 checkpoint_every = 10
 log_every = 1
 freeze_bn = true              # per-rank BatchNorm statistics would differ from one process's (no SyncBN on CPU)
-[model]
-width = 0.25
-aspp_channels = 8
-low_level_channels = 8
-decoder_channels = 8
-aspp_rates = [1, 2, 3]
+"""
+    + TINY_DEEPLAB_TOML
+    + """\
 dropout = 0.0                 # dropout masks are drawn per rank
 """
+)
 
 
 def test_ddp_on_two_cpu_processes_equals_one_process(data_root, tmp_path):
