@@ -148,15 +148,20 @@ def test_sources_in_a_config_file_round_trip(tmp_path):
         TrainSourceSpec("a", "x", weight=float("nan"))
 
 
+def _road_factored(iterations: int) -> SegTrainConfig:
+    """The tiny recipe with a road-factored head taught by its road head, on whole unmirrored frames."""
+    model = replace(TINY_MODEL, road_head=True, road_factored=True)
+    return replace(
+        TINY, model=model, road_weight=1.0, iterations=iterations, lr=0.05, hflip=False, color_jitter=0.0,
+        scale_range=(1.0, 1.0),
+    )  # fmt: skip
+
+
 def test_road_factored_training_carries_road_into_the_drivable_classes(sources, tmp_path):
     """Trained on road-surface labels alone, a road-factored model's drivable classes come to tell road from the
     rest, though no pixel was labelled with a lane class: P(ego) + P(other) = P(road) P(drivable | road)."""
     _, camvid = sources
-    model = replace(TINY_MODEL, road_head=True, road_factored=True)
-    config = replace(
-        TINY, model=model, road_weight=1.0, iterations=24, lr=0.05, hflip=False, color_jitter=0.0,
-        scale_range=(1.0, 1.0),
-    )  # fmt: skip
+    config = _road_factored(iterations=24)
     before = train_segmentation([TrainSource("camvid", camvid)], config, tmp_path / "a", stop_after=0, log=None)
     after = train_segmentation([TrainSource("camvid", camvid)], config, tmp_path / "b", log=None)
     x = torch.from_numpy(np.array(camvid[0].image)).permute(2, 0, 1)[None].float() / 255
@@ -171,11 +176,7 @@ def test_road_factored_training_carries_road_into_the_drivable_classes(sources, 
 def test_road_drivable_prior_raises_the_drivable_share_of_road(sources, tmp_path):
     """With the prior, road-surface pixels learn P(drivable | road) towards 1; without it that share is untaught."""
     _, camvid = sources
-    model = replace(TINY_MODEL, road_head=True, road_factored=True)
-    config = replace(
-        TINY, model=model, road_weight=1.0, iterations=12, lr=0.05, hflip=False, color_jitter=0.0,
-        scale_range=(1.0, 1.0),
-    )  # fmt: skip
+    config = _road_factored(iterations=12)
     x = torch.from_numpy(np.array(camvid[0].image)).permute(2, 0, 1)[None].float() / 255
     road = torch.from_numpy(camvid[0].labels == get_scheme("default").partial_id("road_surface"))
     share = {}
