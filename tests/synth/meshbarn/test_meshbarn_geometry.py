@@ -1,5 +1,6 @@
 """The mesh barn's building blocks: outward winding of the meshes, the rasteriser against hand-worked depths,
-near-plane clipping and culling, and the stereo model's right-imager visibility."""
+near-plane clipping and culling, and the stereo model's right-imager visibility (which agrees with the training
+simulator's stereo shadow)."""
 
 from __future__ import annotations
 
@@ -10,6 +11,7 @@ import pytest
 
 from freespace.core.camera import PRESETS, PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
+from freespace.synth.depth_camera import stereo_occlusion
 from freespace.synth.meshbarn.mesh import Mesh, box, height_field, loft, merge, superquadric, tube
 from freespace.synth.meshbarn.raster import clip_near, rasterize
 from freespace.synth.meshbarn.stereo import StereoParams, measurable, right_visible, stereo_depth
@@ -143,3 +145,16 @@ def test_stereo_params_refuse_nonsense() -> None:
         StereoParams(speckle_fraction=1.0)
     with pytest.raises(FreespaceInputError):
         StereoParams(left_band_px=-1)
+
+
+def test_right_visibility_agrees_with_the_training_simulators_stereo_shadow() -> None:
+    k = PRESETS["d435-848x480"]
+    rng = np.random.default_rng(3)
+    depth = np.full((k.height, k.width), 2.5)
+    for _ in range(12):  # boxes at random depths in front of a wall
+        v0, u0 = rng.integers(0, k.height - 60), rng.integers(0, k.width - 80)
+        depth[v0 : v0 + rng.integers(10, 60), u0 : u0 + rng.integers(10, 80)] = rng.uniform(0.4, 2.0)
+    fb = k.fx * 0.05
+    ours = right_visible(fb / depth, 0.5)
+    theirs = ~stereo_occlusion(depth, k.fx, 0.05)
+    assert np.mean(ours == theirs) > 0.995
