@@ -26,11 +26,8 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import hashlib
-import json
 import os
-import sys
-from concurrent.futures.process import BrokenProcessPool
+from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -39,17 +36,26 @@ import numpy as np
 from tqdm import tqdm
 
 from freespace import __version__
-from freespace.core.atomic import atomic_write
-from freespace.core.errors import FreespaceError, FreespaceInputError
-from freespace.core.pool import process_pool
+from freespace.core.camera import PinholeIntrinsics
+from freespace.core.errors import FreespaceInputError
+from freespace.core.pool import map_jobs, optional_pool
 from freespace.grid import storage
 from freespace.grid.cgm import depth_to_cgm
 from freespace.grid.spec import GridSpec
 from freespace.grid.voxel import MAX_VOXELS_PER_AXIS, voxel_grid
-from freespace.io.barn import CARD, FORMAT, SPLITS, VERSION
+from freespace.io.barn import FORMAT, SPLITS, VERSION
 from freespace.io.depth import depth_to_points
 from freespace.io.ply import write_ply
 from freespace.synth.barn import CLASSES, BarnConfig, barn_frame
+from freespace.synth.dataset_files import (
+    check_fraction,
+    check_int,
+    check_type,
+    prepare_folder,
+    progress_bar,
+    write_card,
+    write_recorded,
+)
 
 LABEL_RULE = (
     "label 1 (collision) iff at least min_pixels (10) pixels of the ideal, noise-free depth image see a cow part "
@@ -71,6 +77,9 @@ SPLIT_RULE = (
 #: The scene configuration used when none is given.
 DEFAULT_CONFIG = BarnConfig()
 
+#: A frame's job: (split, position in the split, frame seed, label).
+Job = tuple[str, int, int, int]
+
 
 def split_counts(per_class: int, test_fraction: float) -> dict[str, int]:
     """Frames per class in each split: ``{"train": n, "test": n}`` (rule in the module notes)."""
@@ -86,24 +95,63 @@ def frame_seed(seed: int, split: str, label: int, index: int) -> int:
     return int(np.random.SeedSequence(int(seed), spawn_key=key).generate_state(1, np.uint64)[0] >> np.uint64(11))
 
 
-def _order(seed: int, split: str, n_per_class: int) -> list[tuple[int, int]]:
-    """(label, class index) of each position of the split, classes interleaved by a seeded shuffle."""
+def split_jobs(seed: int, split: str, n_per_class: int) -> list[Job]:
+    """The jobs of a split of ``n_per_class`` frames of each class, in the split's order: the classes interleaved
+    by a shuffle seeded with ``SeedSequence(seed, spawn_key=(split_id, 2, 0))``."""
     items = [(label, i) for label in (0, 1) for i in range(n_per_class)]
     rng = np.random.default_rng(np.random.SeedSequence(int(seed), spawn_key=(SPLITS.index(split), 2, 0)))
-    return [items[k] for k in rng.permutation(len(items))]
+    order = [items[k] for k in rng.permutation(len(items))]
+    return [(split, pos, frame_seed(seed, split, label, i), label) for pos, (label, i) in enumerate(order)]
+
+
+def check_distinct_seeds(jobs: dict[str, list[Job]], seed: int) -> None:
+    """Refuse a ``seed`` that gives two frames the same frame seed (53-bit hashes: astronomically unlikely, but
+    never silently)."""
+    seeds = [job[2] for listed in jobs.values() for job in listed]
+    if len(set(seeds)) != len(seeds):
+        raise FreespaceInputError(f"seed {seed} gives two frames the same frame seed; choose another seed")
+
+
+@dataclass(frozen=True)
+class FrameFiles:
+    """What every frame's files need: the CGM grid, voxels per axis, and the clouds folder (None: no clouds)."""
+
+    spec: GridSpec
+    voxel_size: int
+    clouds_dir: str | None
+
+    @classmethod
+    def create(cls, out: Path, spec: GridSpec, voxel_size: int, save_clouds: bool) -> FrameFiles:
+        """The frame files of a data set in ``out``; with ``save_clouds`` its ``clouds/`` folder is made."""
+        if not save_clouds:
+            return cls(spec, voxel_size, None)
+        (out / "clouds").mkdir(exist_ok=True)
+        return cls(spec, voxel_size, str(out / "clouds"))
+
+    def voxels_and_cloud(
+        self, depth_m: np.ndarray, intrinsics: PinholeIntrinsics, meta: dict[str, Any]
+    ) -> tuple[np.ndarray, dict[str, Any]]:
+        """The voxels (D, D, D) uint8 of a depth image (H, W) metres; with a clouds folder the back-projected
+        cloud of its valid pixels is written as ``<split>_<index>.ply`` and named in the returned copy of
+        ``meta`` (which holds ``split`` and ``index``)."""
+        points = depth_to_points(depth_m, intrinsics)
+        voxels = voxel_grid(points, self.spec, self.voxel_size).astype(np.uint8)
+        if self.clouds_dir is not None:
+            name = f"{meta['split']}_{meta['index']}.ply"
+            write_ply(Path(self.clouds_dir) / name, points.astype(np.float32))
+            meta = {**meta, "cloud": f"clouds/{name}"}
+        return voxels, meta
 
 
 @dataclass(frozen=True)
 class _Settings:
-    spec: GridSpec
-    voxel_size: int
+    files: FrameFiles
     config: BarnConfig
-    clouds_dir: str | None
     sequence: int = 1
     step_m: float = 0.08
 
 
-def _make_frame(settings: _Settings, job: tuple[str, int, int, int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+def _make_frame(settings: _Settings, job: Job) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """One frame's CGM (2, H, W) float32, voxels (D, D, D) uint8 and metadata; top level, so spawn can pickle it.
 
     With ``settings.sequence`` K > 1 the CGM is the fused map of an approach of K frames ending on the frame
@@ -115,7 +163,7 @@ def _make_frame(settings: _Settings, job: tuple[str, int, int, int]) -> tuple[np
 
         approach = barn_approach(seed, bool(label), settings.config, settings.sequence, settings.step_m)
         frame = approach.last
-        cgm = fuse_approach(approach, settings.spec)
+        cgm = fuse_approach(approach, settings.files.spec)
         extra["approach"] = {
             "frames": settings.sequence,
             "distances_m": list(approach.distances_m),
@@ -125,33 +173,73 @@ def _make_frame(settings: _Settings, job: tuple[str, int, int, int]) -> tuple[np
         frame = barn_frame(seed, bool(label), settings.config)
     camera = frame.camera
     if settings.sequence == 1:
-        cgm = depth_to_cgm(frame.depth, camera.intrinsics, settings.spec, camera.depth_scale)
-    points = depth_to_points(frame.depth.astype(np.float64) * camera.depth_scale, camera.intrinsics)
-    voxels = voxel_grid(points, settings.spec, settings.voxel_size).astype(np.uint8)
+        cgm = depth_to_cgm(frame.depth, camera.intrinsics, settings.files.spec, camera.depth_scale)
     meta = {**frame.metadata, **extra, "split": split, "index": index}
-    if settings.clouds_dir is not None:
-        name = f"{split}_{index}.ply"
-        write_ply(Path(settings.clouds_dir) / name, points.astype(np.float32))
-        meta["cloud"] = f"clouds/{name}"
+    voxels, meta = settings.files.voxels_and_cloud(
+        frame.depth.astype(np.float64) * camera.depth_scale, camera.intrinsics, meta
+    )
     return cgm, voxels, meta
 
 
-def _write(path: Path, data: bytes) -> dict[str, Any]:
-    with atomic_write(path) as tmp:
-        tmp.write_bytes(data)
-    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
+def write_splits(
+    out: Path,
+    jobs: dict[str, list[Job]],
+    make: Callable[[Job], tuple[np.ndarray, np.ndarray, dict[str, Any]]],
+    files: FrameFiles,
+    *,
+    workers: int,
+    bar: tqdm,
+    chunksize: int,
+) -> dict[str, dict[str, Any]]:
+    """Make every split's frames (``make(job)``: CGM, voxels, metadata; in ``workers`` spawned processes) and
+    write ``<split>.cgm.npz`` and ``<split>.vox.npz`` for each split of :data:`SPLITS`, an empty one too.
+
+    Returns:
+        ``{file name: {"bytes", "sha256"}}`` of the four files.
+
+    Raises:
+        FreespaceError: a worker process died.
+    """
+    spec, shape = files.spec, (files.voxel_size,) * 3
+    records: dict[str, dict[str, Any]] = {}
+    with bar, optional_pool(workers) as pool:
+        for split in SPLITS:
+            n = len(jobs[split])
+            cgm = np.empty((n, *spec.shape), dtype=np.float32)  # filled in place: the train split is ~0.5 GB
+            voxels = np.empty((n, *shape), dtype=np.uint8)
+            frames = []
+            for i, (frame_cgm, frame_voxels, frame_meta) in enumerate(map_jobs(pool, make, jobs[split], chunksize)):
+                cgm[i], voxels[i] = frame_cgm, frame_voxels
+                frames.append(frame_meta)
+                bar.update(1)
+            labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)
+            meta = {"labels": labels.tolist(), "frames": frames}
+            cgm_bytes = storage.encode_cgm(cgm, spec, meta=meta)
+            records[f"{split}.cgm.npz"] = write_recorded(out / f"{split}.cgm.npz", cgm_bytes)
+            vox_bytes = storage.npz_bytes({"voxels": voxels, "labels": labels})
+            records[f"{split}.vox.npz"] = write_recorded(out / f"{split}.vox.npz", vox_bytes)
+    return records
 
 
-def _check_int(value: object, name: str, low: int, high: int | None = None) -> int:
-    if (
-        isinstance(value, bool)
-        or not isinstance(value, int | np.integer)
-        or value < low
-        or (high is not None and value > high)
-    ):
-        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise FreespaceInputError(f"{name} must be an integer {bound}, got {value!r}")
-    return int(value)
+def barn_card(
+    frame_files: FrameFiles, seed: int, per_class: int, per_split: dict[str, int], **entries: Any
+) -> dict[str, Any]:
+    """A barn data set's card: ``format``, ``version``, ``seed``, ``per_class``, ``counts`` (``per_split``
+    frames of each class in each split), ``spec``, ``voxel_size``, ``classes``, ``created_with``, ``clouds``,
+    and the writer's ``entries`` (its ``camera``, ``scene_config``, rules, ``files``...)."""
+    return {
+        "format": FORMAT,
+        "version": VERSION,
+        "seed": seed,
+        "per_class": per_class,
+        "counts": {split: {name: per_split[split] for name in CLASSES} for split in SPLITS},
+        "spec": frame_files.spec.to_dict(),
+        "voxel_size": frame_files.voxel_size,
+        "classes": list(CLASSES),
+        "created_with": __version__,
+        "clouds": frame_files.clouds_dir is not None,
+        **entries,
+    }
 
 
 #: The grid of a barn data set when none is given: the paper's 150 x 100 cells of 0.01 m, channel 1 the nearest
@@ -161,6 +249,19 @@ def _check_int(value: object, name: str, low: int, high: int | None = None) -> i
 #: (seed 0; docs/collision-experiments.md). ``GridSpec()`` (the mean, as the paper) stays the default
 #: of ``cgm build``.
 BARN_SPEC: GridSpec = GridSpec(cell_depth="nearest")
+
+
+def check_barn_counts(
+    per_class: object, seed: object, voxel_size: object, workers: object
+) -> tuple[int, int, int, int]:
+    """``per_class`` (>= 1), ``seed`` (>= 0), ``voxel_size`` (1 to MAX_VOXELS_PER_AXIS) and ``workers`` (>= 1) as
+    ints: the counts every barn data-set writer takes."""
+    return (
+        check_int(per_class, "per_class", 1),
+        check_int(seed, "seed", 0),
+        check_int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS),
+        check_int(workers, "workers", 1),
+    )
 
 
 def generate_barn_dataset(
@@ -203,95 +304,37 @@ def generate_barn_dataset(
         ``label_rule``, ``split_rule``, ``created_with`` (freespace version), ``clouds`` (bool) and ``files``
         ({name: {"bytes", "sha256"}}).
     """
-    per_class = _check_int(per_class, "per_class", 1)
-    seed = _check_int(seed, "seed", 0)
-    voxel_size = _check_int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS)
-    workers = _check_int(workers, "workers", 1)
-    sequence = _check_int(sequence, "sequence", 1, 32)
+    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, voxel_size, workers)
+    sequence = check_int(sequence, "sequence", 1, 32)
     if isinstance(step_m, bool) or not isinstance(step_m, int | float) or not 0 < step_m <= 0.5:
         raise FreespaceInputError(f"step_m must be a number in (0, 0.5] metres, got {step_m!r}")
-    if isinstance(test_fraction, bool) or not isinstance(test_fraction, int | float) or not 0 <= test_fraction < 1:
-        raise FreespaceInputError(f"test_fraction must be a number in [0, 1), got {test_fraction!r}")
-    if not isinstance(spec, GridSpec):
-        raise FreespaceInputError(f"spec must be a GridSpec, got {type(spec).__name__}")
-    if not isinstance(config, BarnConfig):
-        raise FreespaceInputError(f"config must be a BarnConfig, got {type(config).__name__}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FreespaceInputError("not a folder", out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / CARD).unlink(missing_ok=True)  # until the new card is written, the folder is no data set
+    test_fraction = check_fraction(test_fraction, "test_fraction")
+    check_type(spec, GridSpec, "spec")
+    check_type(config, BarnConfig, "config")
+    out = prepare_folder(out_dir)
 
-    counts = split_counts(per_class, float(test_fraction))
-    jobs: dict[str, list[tuple[str, int, int, int]]] = {}
-    for split in SPLITS:
-        order = _order(seed, split, counts[split])
-        jobs[split] = [(split, pos, frame_seed(seed, split, label, i), label) for pos, (label, i) in enumerate(order)]
-    seeds = [job[2] for split in SPLITS for job in jobs[split]]
-    if len(set(seeds)) != len(seeds):  # 53-bit hashes: astronomically unlikely, but never silently
-        raise FreespaceInputError(f"seed {seed} gives two frames the same frame seed; choose another seed")
+    counts = split_counts(per_class, test_fraction)
+    jobs = {split: split_jobs(seed, split, counts[split]) for split in SPLITS}
+    check_distinct_seeds(jobs, seed)
+    frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+    make = functools.partial(_make_frame, _Settings(frame_files, config, sequence, float(step_m)))
+    bar = progress_bar(sum(map(len, jobs.values())), "barn frames", progress)
+    files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=4)
 
-    clouds_dir = out / "clouds" if save_clouds else None
-    if clouds_dir is not None:
-        clouds_dir.mkdir(exist_ok=True)
-    make = functools.partial(
-        _make_frame,
-        _Settings(spec, voxel_size, config, None if clouds_dir is None else str(clouds_dir), sequence, float(step_m)),
+    card = barn_card(
+        frame_files,
+        seed,
+        per_class,
+        counts,
+        test_fraction=test_fraction,
+        camera=dataclasses.asdict(config.camera),
+        scene_config=config.to_dict(),
+        label_rule=LABEL_RULE,
+        split_rule=SPLIT_RULE,
+        files=files,
     )
-    bar = tqdm(total=len(seeds), desc="barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
-    files: dict[str, dict[str, Any]] = {}
-    # A pool of spawned processes (fork is unsafe with threads); unlike multiprocessing.Pool it raises
-    # BrokenProcessPool instead of hanging when a worker dies, and its workers end with this process
-    # (freespace.core.pool).
-    pool = process_pool(workers) if workers > 1 else None
-    try:
-        for split in SPLITS:
-            n = len(jobs[split])
-            cgm = np.empty((n, *spec.shape), dtype=np.float32)  # filled in place: the train split is ~0.5 GB
-            voxels = np.empty((n, *(voxel_size,) * 3), dtype=np.uint8)
-            frames = []
-            stream = pool.map(make, jobs[split], chunksize=4) if pool is not None else map(make, jobs[split])
-            try:
-                for i, (frame_cgm, frame_voxels, frame_meta) in enumerate(stream):
-                    cgm[i], voxels[i] = frame_cgm, frame_voxels
-                    frames.append(frame_meta)
-                    bar.update(1)
-            except BrokenProcessPool as exc:
-                raise FreespaceError(
-                    'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` '
-                    "guard, which spawned workers need); try workers=1"
-                ) from exc
-            labels = np.array([job[3] for job in jobs[split]], dtype=np.int64)
-            meta = {"labels": labels.tolist(), "frames": frames}
-            cgm_bytes = storage.encode_cgm(cgm, spec, meta=meta)
-            files[f"{split}.cgm.npz"] = _write(out / f"{split}.cgm.npz", cgm_bytes)
-            vox_bytes = storage.npz_bytes({"voxels": voxels, "labels": labels})
-            files[f"{split}.vox.npz"] = _write(out / f"{split}.vox.npz", vox_bytes)
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
-
-    card = {
-        "format": FORMAT,
-        "version": VERSION,
-        "seed": seed,
-        "per_class": per_class,
-        "test_fraction": float(test_fraction),
-        "counts": {split: {name: counts[split] for name in CLASSES} for split in SPLITS},
-        "spec": spec.to_dict(),
-        "voxel_size": voxel_size,
-        "camera": dataclasses.asdict(config.camera),
-        "scene_config": config.to_dict(),
-        "classes": list(CLASSES),
-        "label_rule": LABEL_RULE,
-        "split_rule": SPLIT_RULE,
-        "created_with": __version__,
-        "clouds": bool(save_clouds),
-        "files": files,
-    }
     if sequence > 1:  # single-frame cards read as before
         card["input_kind"] = "log_odds"
         card["approach"] = {"frames": sequence, "step_m": float(step_m)}
-    _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    write_card(out, card)
     return out

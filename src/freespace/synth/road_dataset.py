@@ -29,29 +29,32 @@ seed only and every file is written from it alone, so ``workers`` changes no byt
 from __future__ import annotations
 
 import functools
-import hashlib
 import io
 import json
 import os
-import sys
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 from PIL import Image
-from tqdm import tqdm
 
 from freespace import __version__
-from freespace.core.atomic import atomic_write
-from freespace.core.errors import FreespaceInputError
 from freespace.core.pool import map_jobs, optional_pool
+from freespace.synth.dataset_files import (
+    check_fraction,
+    check_int,
+    check_type,
+    prepare_folder,
+    progress_bar,
+    write_card,
+    write_recorded,
+)
 from freespace.synth.road import RoadFrame, road_frame
 from freespace.synth.road_scene import RoadConfig
 
 FORMAT = "freespace-road-bdd100k"
 VERSION = 1
-CARD = "card.json"
 SPLITS: tuple[str, ...] = ("train", "val")
 #: 2018 BDD100K drivable colours by id.
 DRIVABLE_COLORS = np.array([(0, 0, 0), (255, 0, 0), (0, 0, 255)], dtype=np.uint8)
@@ -121,12 +124,6 @@ def bdd_labels(frame: RoadFrame) -> list[dict[str, Any]]:
     return out
 
 
-def _write(path: Path, data: bytes) -> dict[str, Any]:
-    with atomic_write(path) as tmp:
-        tmp.write_bytes(data)
-    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-
-
 @dataclass(frozen=True)
 class _Job:
     out: str
@@ -154,7 +151,7 @@ def _make_frame(config: RoadConfig, job: _Job) -> tuple[dict[str, Any], dict[str
         f"depth/{s}/{name}_depth.png": encode_png(depth_png(frame.depth)),
         f"calib/{s}/{name}.json": (json.dumps(calib, indent=1, sort_keys=True) + "\n").encode("utf-8"),
     }
-    records = {rel: _write(root / rel, data) for rel, data in files.items()}
+    records = {rel: write_recorded(root / rel, data) for rel, data in files.items()}
     entry = {
         "name": f"{name}.jpg",
         "attributes": dict(frame.attributes),
@@ -163,12 +160,6 @@ def _make_frame(config: RoadConfig, job: _Job) -> tuple[dict[str, Any], dict[str
         "simulation": {**frame.metadata, "seed": job.seed},
     }
     return entry, records
-
-
-def _check_int(value: object, name: str, low: int) -> int:
-    if isinstance(value, bool) or not isinstance(value, int | np.integer) or value < low:
-        raise FreespaceInputError(f"{name} must be an integer >= {low}, got {value!r}")
-    return int(value)
 
 
 #: What :func:`generate_road_dataset` draws by default: the simulator's defaults, BDD100K's convention (the drivable
@@ -208,20 +199,14 @@ def generate_road_dataset(
         FreespaceInputError: bad arguments, or ``out_dir`` is a file.
         FreespaceError: a worker process died.
     """
-    n = _check_int(n, "n", 1)
-    seed = _check_int(seed, "seed", 0)
-    workers = _check_int(workers, "workers", 1)
-    if isinstance(val_fraction, bool) or not isinstance(val_fraction, int | float) or not 0 <= val_fraction < 1:
-        raise FreespaceInputError(f"val_fraction must be a number in [0, 1), got {val_fraction!r}")
-    if not isinstance(config, RoadConfig):
-        raise FreespaceInputError(f"config must be a RoadConfig, got {type(config).__name__}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FreespaceInputError("not a folder", out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / CARD).unlink(missing_ok=True)  # until the new card is written, the folder is no data set
+    n = check_int(n, "n", 1)
+    seed = check_int(seed, "seed", 0)
+    workers = check_int(workers, "workers", 1)
+    val_fraction = check_fraction(val_fraction, "val_fraction")
+    check_type(config, RoadConfig, "config")
+    out = prepare_folder(out_dir)
 
-    counts = split_counts(n, float(val_fraction))
+    counts = split_counts(n, val_fraction)
     jobs = [_Job(str(out), "train" if i < counts["train"] else "val", i, frame_seed(seed, i)) for i in range(n)]
     for split in SPLITS:  # the loader needs every folder of a split it is asked for, even an empty one
         for folder in ("images/100k", "drivable_maps/labels", "drivable_maps/color_labels", "depth", "calib"):
@@ -231,13 +216,14 @@ def generate_road_dataset(
     for split in SPLITS:
         if counts[split]:
             rel = f"labels/bdd100k_labels_images_{split}.json"
-            files[rel] = _write(out / rel, (json.dumps(entries[split], separators=(",", ":")) + "\n").encode("utf-8"))
+            text = json.dumps(entries[split], separators=(",", ":")) + "\n"
+            files[rel] = write_recorded(out / rel, text.encode("utf-8"))
     card = {
         "format": FORMAT,
         "version": VERSION,
         "seed": seed,
         "n": n,
-        "val_fraction": float(val_fraction),
+        "val_fraction": val_fraction,
         "split_rule": SPLIT_RULE,
         "counts": counts,
         "names": {split: [e["name"][: -len(".jpg")] for e in entries[split]] for split in SPLITS},
@@ -248,7 +234,7 @@ def generate_road_dataset(
         "created_with": __version__,
         "files": dict(sorted(files.items())),
     }
-    _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    write_card(out, card)
     return out
 
 
@@ -260,7 +246,7 @@ def _render(
     make = functools.partial(_make_frame, config)
     files: dict[str, dict[str, Any]] = {}
     entries: dict[str, list[dict[str, Any]]] = {split: [] for split in SPLITS}
-    bar = tqdm(total=len(jobs), desc="road frames", unit="frame", file=sys.stderr, disable=None if progress else True)
+    bar = progress_bar(len(jobs), "road frames", progress)
     with bar, optional_pool(workers) as pool:
         for job, (entry, records) in zip(jobs, map_jobs(pool, make, jobs, chunksize=2), strict=True):
             entries[job.split].append(entry)

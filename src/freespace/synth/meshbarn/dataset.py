@@ -15,30 +15,26 @@ arguments give the same bytes whatever ``workers`` is.
 from __future__ import annotations
 
 import functools
-import hashlib
-import json
 import os
-import sys
-from concurrent.futures.process import BrokenProcessPool
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-from tqdm import tqdm
 
-from freespace import __version__
-from freespace.core.atomic import atomic_write
-from freespace.core.errors import FreespaceError, FreespaceInputError
-from freespace.core.pool import process_pool
-from freespace.grid import storage
 from freespace.grid.cgm import depth_to_cgm
 from freespace.grid.spec import GridSpec
-from freespace.grid.voxel import MAX_VOXELS_PER_AXIS, voxel_grid
-from freespace.io.barn import CARD, CLASSES, FORMAT, SPLITS, VERSION
-from freespace.io.depth import depth_to_points
-from freespace.io.ply import write_ply
-from freespace.synth.barn_dataset import BARN_SPEC, frame_seed
+from freespace.synth.barn_dataset import (
+    BARN_SPEC,
+    FrameFiles,
+    Job,
+    barn_card,
+    check_barn_counts,
+    check_distinct_seeds,
+    split_jobs,
+    write_splits,
+)
+from freespace.synth.dataset_files import check_type, prepare_folder, progress_bar, write_card
 from freespace.synth.meshbarn.scene import MeshBarnConfig, mesh_barn_frame
 from freespace.synth.meshbarn.stereo import StereoParams
 
@@ -64,40 +60,33 @@ SPLIT_RULE = (
 
 @dataclass(frozen=True)
 class _Settings:
-    spec: GridSpec
-    voxel_size: int
+    files: FrameFiles
     config: MeshBarnConfig
-    clouds_dir: str | None
 
 
-def _make_frame(settings: _Settings, job: tuple[int, int, int]) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
+def _make_frame(settings: _Settings, job: Job) -> tuple[np.ndarray, np.ndarray, dict[str, Any]]:
     """One frame's CGM (2, H, W) float32, voxels (D, D, D) uint8 and metadata; top level, so spawn can pickle it."""
-    index, seed, label = job
+    split, index, seed, label = job
     frame = mesh_barn_frame(seed, bool(label), settings.config)
     scale = frame.params.depth_scale
-    cgm = depth_to_cgm(frame.depth, frame.intrinsics, settings.spec, scale)
-    points = depth_to_points(frame.depth.astype(np.float64) * scale, frame.intrinsics)
-    voxels = voxel_grid(points, settings.spec, settings.voxel_size).astype(np.uint8)
-    meta = {**frame.metadata, "split": "test", "index": index}
-    if settings.clouds_dir is not None:
-        name = f"test_{index}.ply"
-        write_ply(Path(settings.clouds_dir) / name, points.astype(np.float32))
-        meta["cloud"] = f"clouds/{name}"
+    cgm = depth_to_cgm(frame.depth, frame.intrinsics, settings.files.spec, scale)
+    meta = {**frame.metadata, "split": split, "index": index}
+    voxels, meta = settings.files.voxels_and_cloud(frame.depth.astype(np.float64) * scale, frame.intrinsics, meta)
     return cgm, voxels, meta
 
 
-def _write(path: Path, data: bytes) -> dict[str, Any]:
-    with atomic_write(path) as tmp:
-        tmp.write_bytes(data)
-    return {"bytes": len(data), "sha256": hashlib.sha256(data).hexdigest()}
-
-
-def _int(value: object, name: str, low: int, high: int | None = None) -> int:
-    bad = isinstance(value, bool) or not isinstance(value, int | np.integer)
-    if bad or value < low or (high is not None and value > high):  # type: ignore[operator]
-        bound = f">= {low}" if high is None else f"in [{low}, {high}]"
-        raise FreespaceInputError(f"{name} must be an integer {bound}, got {value!r}")
-    return int(value)  # type: ignore[arg-type]
+def _camera_card() -> dict[str, Any]:
+    """The card's ``camera``: the stereo model's fixed settings."""
+    sensor = StereoParams()
+    return {
+        "resolution": "848x480",
+        "model": "meshbarn stereo (disparity noise, flying pixels, speckle, left band)",
+        "baseline_m": sensor.baseline_m,
+        "min_range_m": sensor.min_range_m,
+        "max_range_m": sensor.max_range_m,
+        "subpixel_steps": sensor.subpixel_steps,
+        "depth_scale": sensor.depth_scale,
+    }
 
 
 def generate_mesh_barn_dataset(
@@ -134,95 +123,31 @@ def generate_mesh_barn_dataset(
     Raises:
         FreespaceInputError: a bad argument, or ``out_dir`` is a file.
     """
-    per_class = _int(per_class, "per_class", 1)
-    seed = _int(seed, "seed", 0)
-    voxel_size = _int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS)
-    workers = _int(workers, "workers", 1)
-    if not isinstance(spec, GridSpec):
-        raise FreespaceInputError(f"spec must be a GridSpec, got {type(spec).__name__}")
-    if not isinstance(config, MeshBarnConfig):
-        raise FreespaceInputError(f"config must be a MeshBarnConfig, got {type(config).__name__}")
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FreespaceInputError("not a folder", out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / CARD).unlink(missing_ok=True)  # until the new card is written, the folder is no data set
+    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, voxel_size, workers)
+    check_type(spec, GridSpec, "spec")
+    check_type(config, MeshBarnConfig, "config")
+    out = prepare_folder(out_dir)
 
-    items = [(label, i) for label in (0, 1) for i in range(per_class)]
-    order = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(1, 2, 0))).permutation(len(items))
-    jobs = [(pos, frame_seed(seed, "test", items[k][0], items[k][1]), items[k][0]) for pos, k in enumerate(order)]
-    if len({job[1] for job in jobs}) != len(jobs):
-        raise FreespaceInputError(f"seed {seed} gives two frames the same frame seed; choose another seed")
+    jobs = {"train": [], "test": split_jobs(seed, "test", per_class)}
+    check_distinct_seeds(jobs, seed)
+    frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+    make = functools.partial(_make_frame, _Settings(frame_files, config))
+    bar = progress_bar(2 * per_class, "mesh barn frames", progress)
+    files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=2)
 
-    clouds_dir = out / "clouds" if save_clouds else None
-    if clouds_dir is not None:
-        clouds_dir.mkdir(exist_ok=True)
-    make = functools.partial(
-        _make_frame, _Settings(spec, voxel_size, config, None if clouds_dir is None else str(clouds_dir))
+    card = barn_card(
+        frame_files,
+        seed,
+        per_class,
+        {"train": 0, "test": per_class},
+        generator=GENERATOR,
+        test_only=True,
+        test_fraction=1.0,
+        camera=_camera_card(),
+        scene_config=config.to_dict(),
+        label_rule=LABEL_RULE,
+        split_rule=SPLIT_RULE,
+        files=files,
     )
-    n = len(jobs)
-    cgm = np.empty((n, *spec.shape), dtype=np.float32)
-    voxels = np.empty((n, *(voxel_size,) * 3), dtype=np.uint8)
-    frames: list[dict[str, Any]] = []
-    bar = tqdm(total=n, desc="mesh barn frames", unit="frame", file=sys.stderr, disable=None if progress else True)
-    pool = process_pool(workers) if workers > 1 else None
-    try:
-        stream = pool.map(make, jobs, chunksize=2) if pool is not None else map(make, jobs)
-        for i, (frame_cgm, frame_voxels, frame_meta) in enumerate(stream):
-            cgm[i], voxels[i] = frame_cgm, frame_voxels
-            frames.append(frame_meta)
-            bar.update(1)
-    except BrokenProcessPool as exc:
-        raise FreespaceError(
-            'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` guard, '
-            "which spawned workers need); try workers=1"
-        ) from exc
-    finally:
-        bar.close()
-        if pool is not None:
-            pool.shutdown(wait=True, cancel_futures=True)
-
-    files: dict[str, dict[str, Any]] = {}
-    labels = np.array([job[2] for job in jobs], dtype=np.int64)
-    splits = {
-        "train": (np.empty((0, *spec.shape), np.float32), np.empty((0, *(voxel_size,) * 3), np.uint8), [], []),
-        "test": (cgm, voxels, labels, frames),
-    }
-    for split in SPLITS:
-        maps, vox, lab, meta_frames = splits[split]
-        lab = np.asarray(lab, dtype=np.int64)
-        meta = {"labels": lab.tolist(), "frames": meta_frames}
-        files[f"{split}.cgm.npz"] = _write(out / f"{split}.cgm.npz", storage.encode_cgm(maps, spec, meta=meta))
-        files[f"{split}.vox.npz"] = _write(out / f"{split}.vox.npz", storage.npz_bytes({"voxels": vox, "labels": lab}))
-
-    sensor = StereoParams()
-    card = {
-        "format": FORMAT,
-        "version": VERSION,
-        "generator": GENERATOR,
-        "test_only": True,
-        "seed": seed,
-        "per_class": per_class,
-        "test_fraction": 1.0,
-        "counts": {"train": {name: 0 for name in CLASSES}, "test": {name: per_class for name in CLASSES}},
-        "spec": spec.to_dict(),
-        "voxel_size": voxel_size,
-        "camera": {
-            "resolution": "848x480",
-            "model": "meshbarn stereo (disparity noise, flying pixels, speckle, left band)",
-            "baseline_m": sensor.baseline_m,
-            "min_range_m": sensor.min_range_m,
-            "max_range_m": sensor.max_range_m,
-            "subpixel_steps": sensor.subpixel_steps,
-            "depth_scale": sensor.depth_scale,
-        },
-        "scene_config": config.to_dict(),
-        "classes": list(CLASSES),
-        "label_rule": LABEL_RULE,
-        "split_rule": SPLIT_RULE,
-        "created_with": __version__,
-        "clouds": bool(save_clouds),
-        "files": files,
-    }
-    _write(out / CARD, (json.dumps(card, indent=2, sort_keys=True) + "\n").encode("utf-8"))
+    write_card(out, card)
     return out
