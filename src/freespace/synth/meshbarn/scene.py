@@ -415,6 +415,16 @@ class _Cow:
     protrusion_m: float
     perpendicular_m: float
 
+    def info(self) -> dict[str, Any]:
+        """What :attr:`MeshScene.cows` holds of the cow (JSON-ready)."""
+        return {
+            "x_m": self.x_m,
+            "state": self.state,
+            "protrusion_m": self.protrusion_m,
+            "perpendicular_m": self.perpendicular_m,
+            "shape": self.shape.to_dict(),
+        }
+
 
 def _cow_extremes(pose: Pose, meshes: list[Mesh]) -> tuple[float, float, np.ndarray]:
     """(largest protrusion along the sensor's z, largest perpendicular protrusion, the vertex (S) of the first)."""
@@ -442,30 +452,12 @@ def _place_cow(
     place is found in a few draws."""
     shape = draw_shape(rng)
     lean = lean_rotation(fence.lean_deg)
-    region = config.label_region
     for _ in range(8):
         pitch, yaw, roll = rng.uniform(-10.0, 75.0), rng.uniform(-40.0, 40.0), rng.uniform(-15.0, 15.0)
         aim = rng.uniform(size=4)
         if not fence.openings:
             return None
-        if key:  # the face point the grid sees at an aimed (x, y); the poll goes somewhat above it
-            n = pose.normal_s
-            xs = region.x_min + (0.2 + 0.6 * aim[0]) * (region.x_max - region.x_min)
-            ys = region.y_min + (0.2 + 0.6 * aim[1]) * (region.y_max - region.y_min)
-            zs = (pose.offset_s - n[0] * xs - n[1] * ys) / n[2]
-            p = pose.to_world(np.array([xs, ys, zs]))
-            local = lean.T @ p
-            x_t, z_t = (
-                float(local[0]),
-                float(local[2]) + 0.25 * shape.head_length * math.sin(math.radians(max(pitch, 0))),
-            )
-            choice = min(fence.openings, key=lambda o: _opening_distance(o, x_t, z_t))
-        else:
-            choice = fence.openings[int(aim[0] * len(fence.openings)) % len(fence.openings)]
-            x_t, z_t = None, choice.z0 + aim[1] * (choice.z1 - choice.z0)
-        z_q = float(np.clip(z_t, choice.z0, choice.z1))
-        left, right = choice.span(z_q)
-        x_q = float(np.clip(x_t, left, right)) if x_t is not None else float(left + aim[2] * (right - left))
+        x_q, z_q = _poll_point(pose, fence, config.label_region, shape, pitch, aim, key)
         if any(abs(x_q - o.x_m) < 0.3 * (o.shape.scale + shape.scale) + 0.05 for o in others):
             continue
         poll0 = lean @ np.array([x_q, 0.0, z_q])
@@ -478,40 +470,91 @@ def _place_cow(
             target = float(rng.uniform(COLLISION_BAND_M[0] + 0.01, COLLISION_BAND_M[1] - 0.02))
         else:
             target = float(rng.uniform(-0.40, -(BEHIND_M + 0.01)))
-        # Moving the head by -delta along y changes each protrusion by delta cos(lean) / n_z (along the sensor's
-        # z) or delta cos(lean) (perpendicular): the neck bends, so a few steps close in on the target.
-        n_z = float(pose.normal_s[2])
-        gain = math.cos(math.radians(fence.lean_deg)) / (n_z if state == "through" else 1.0)
-        delta = 0.0
-        for _ in range(4):
-            front, back = cow_mesh(shape, poll0 - [0.0, delta, 0.0], frame, shoulder, body_yaw, pen_z, _part)
-            prot, perp, tip = _cow_extremes(pose, [front, back])
-            got = prot if state == "through" else perp
-            if abs(got - target) < 0.002:
-                break
-            delta += (target - got) / gain
+        front, back, prot, perp, tip = _reach(
+            pose, fence, shape, poll0, frame, shoulder, body_yaw, pen_z, state, target
+        )
         if not (COLLISION_BAND_M[0] <= prot <= COLLISION_BAND_M[1] if state == "through" else perp <= -BEHIND_M):
             continue
         head_z = front.vertices[:, 2].min()
         if head_z < 0.03 or (head_z < pen_z + 0.03 and front.vertices[:, 1].min() > 0.05):
             continue  # the head would be under the floor
-        if key:
-            k = intrinsics
-            u_tip = k.cx + k.fx * tip[0] / tip[2]
-            margin = 0.03
-            if not (
-                region.x_min + margin <= tip[0] < region.x_max - margin
-                and region.y_min + margin <= tip[1] < region.y_max - margin
-                and config.min_head_depth_m <= tip[2] <= region.z_max - 0.05
-                and u_tip > k.fx * params.baseline_m / tip[2] + params.left_band_px + 8
-                and u_tip < k.width - 8
-            ):
-                continue
+        if key and not _tip_in_view(tip, config, intrinsics, params):
+            continue
         near = pose.to_sensor(front.vertices)[:, 2].min()
         if near < config.min_head_depth_m - 0.05:
             continue
         return _Cow(x_q, state, front, back, shape, prot, perp)
     return None
+
+
+def _poll_point(
+    pose: Pose, fence: FenceBuild, region: GridSpec, shape: CowShape, pitch: float, aim: np.ndarray, key: bool
+) -> tuple[float, float]:
+    """(x, z) in the fence's unleant frame, metres, of a cow's poll in one of the fence's openings. With ``key``:
+    the opening nearest to the face point the grid sees at an (x, y) drawn by ``aim`` inside the label region,
+    the poll somewhat above it; else an opening and a point in it drawn by ``aim``."""
+    if key:
+        n = pose.normal_s
+        xs = region.x_min + (0.2 + 0.6 * aim[0]) * (region.x_max - region.x_min)
+        ys = region.y_min + (0.2 + 0.6 * aim[1]) * (region.y_max - region.y_min)
+        zs = (pose.offset_s - n[0] * xs - n[1] * ys) / n[2]
+        local = lean_rotation(fence.lean_deg).T @ pose.to_world(np.array([xs, ys, zs]))
+        x_t = float(local[0])
+        z_t = float(local[2]) + 0.25 * shape.head_length * math.sin(math.radians(max(pitch, 0)))
+        choice = min(fence.openings, key=lambda o: _opening_distance(o, x_t, z_t))
+    else:
+        choice = fence.openings[int(aim[0] * len(fence.openings)) % len(fence.openings)]
+        x_t, z_t = None, choice.z0 + aim[1] * (choice.z1 - choice.z0)
+    z_q = float(np.clip(z_t, choice.z0, choice.z1))
+    left, right = choice.span(z_q)
+    x_q = float(np.clip(x_t, left, right)) if x_t is not None else float(left + aim[2] * (right - left))
+    return x_q, z_q
+
+
+def _reach(
+    pose: Pose,
+    fence: FenceBuild,
+    shape: CowShape,
+    poll0: np.ndarray,
+    frame: np.ndarray,
+    shoulder: np.ndarray,
+    body_yaw: float,
+    pen_z: float,
+    state: str,
+    target: float,
+) -> tuple[Mesh, Mesh, float, float, np.ndarray]:
+    """The cow's meshes (front, back) with its head moved along y to bring its protrusion ("through": along the
+    sensor's z; else perpendicular to the face) to ``target`` metres, and (protrusion, perpendicular, tip) of
+    the last try (:func:`_cow_extremes`).
+
+    Moving the head by -delta along y changes each protrusion by delta cos(lean) / n_z (along the sensor's z) or
+    delta cos(lean) (perpendicular): the neck bends, so a few steps close in on the target."""
+    n_z = float(pose.normal_s[2])
+    gain = math.cos(math.radians(fence.lean_deg)) / (n_z if state == "through" else 1.0)
+    delta = 0.0
+    for _ in range(4):
+        front, back = cow_mesh(shape, poll0 - [0.0, delta, 0.0], frame, shoulder, body_yaw, pen_z, _part)
+        prot, perp, tip = _cow_extremes(pose, [front, back])
+        got = prot if state == "through" else perp
+        if abs(got - target) < 0.002:
+            break
+        delta += (target - got) / gain
+    return front, back, prot, perp, tip
+
+
+def _tip_in_view(tip: np.ndarray, config: MeshBarnConfig, intrinsics: PinholeIntrinsics, params: StereoParams) -> bool:
+    """Whether a key cow's most protruding point (3,) sensor frame, metres, lies 3 cm inside the label region, at
+    a depth it may be seen at, and where the right imager and the left band let the sensor measure it."""
+    region, k = config.label_region, intrinsics
+    u_tip = k.cx + k.fx * tip[0] / tip[2]
+    margin = 0.03
+    return bool(
+        region.x_min + margin <= tip[0] < region.x_max - margin
+        and region.y_min + margin <= tip[1] < region.y_max - margin
+        and config.min_head_depth_m <= tip[2] <= region.z_max - 0.05
+        and u_tip > k.fx * params.baseline_m / tip[2] + params.left_band_px + 8
+        and u_tip < k.width - 8
+    )
 
 
 def _part(name: str) -> int:
@@ -534,24 +577,15 @@ def draw_scene(
     """One random scene for the class (its label still to be checked on the render); None when the draw does
     not fit (camera looking past the fence, a key cow that finds no place).
 
-    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
+    The draws come in a fixed order (the same-seed-same-bytes guarantee rests on it): the fence design, the
+    camera, the fence, the pen, the feed and floor, the clutter, the cows.
     """
-
-    def u(r: Range) -> float:
-        return float(rng.uniform(r[0], r[1]))
-
     design = config.designs[int(rng.integers(len(config.designs)))]
-    standoff, height, yaw, roll = u(config.standoff_m), u(config.camera_height_m), u(config.camera_yaw_deg), 0.0
-    roll = float(np.clip(rng.normal(0.0, 0.5 * max(abs(v) for v in config.camera_roll_deg)), *config.camera_roll_deg))
-    aim = u(config.aim_height_m)
-    pitch = float(np.clip(math.degrees(math.atan2(height - aim, standoff)) + rng.uniform(-4.0, 4.0), -15.0, 45.0))
-    x_c = float(rng.uniform(-1.0, 1.0))
-    centre = np.array([x_c, -standoff, height])
-    rot = camera_rotation(yaw, pitch, roll)
-    pose0 = Pose(centre, rot, 0.0)
-    x_lo, x_hi = _visible_x(pose0, intrinsics, x_c)
+    camera = _draw_camera(rng, config)
+    x_c = camera.x_c
+    x_lo, x_hi = _visible_x(Pose(camera.centre, camera.rotation, 0.0), intrinsics, x_c)
     fence = build_fence(rng, design, x_lo, x_hi, _part)
-    pose = Pose(centre, rot, fence.lean_deg)
+    pose = Pose(camera.centre, camera.rotation, fence.lean_deg)
     n = pose.normal_s
     if n[2] < 0.5:
         return None
@@ -560,6 +594,80 @@ def draw_scene(
         return None
 
     meshes: list[Mesh] = [fence.mesh.transformed(lean_rotation(fence.lean_deg), (0.0, 0.0, 0.0))]
+    pen, pen_z = _pen(rng, x_lo, x_hi, x_c)
+    meshes += pen
+    feed_kind = _draw_feed_kind(rng, config)
+    floor, floor_facts = _floor_and_feed(rng, x_lo, x_hi, -camera.standoff_m - 0.1, feed_kind, x_c)
+    meshes.append(floor)
+    clutter = CLUTTER_KINDS[1 + int(rng.integers(4))] if rng.random() < config.clutter_probability else "none"
+    if clutter != "none":
+        meshes += _clutter(rng, clutter, pose, fence.back_m, pen_z, x_c)
+    cows = _draw_cows(rng, collision, pose, fence, pen_z, config, intrinsics, params)
+    if cows is None:
+        return None
+    for cow in cows:
+        meshes += [cow.front, cow.back]
+
+    world = merge(meshes)
+    mesh = Mesh(pose.to_sensor(world.vertices), world.faces, world.parts)
+    facts = {
+        "fence_design": design,
+        "fence_lean_deg": fence.lean_deg,
+        "fence_back_m": fence.back_m,
+        "fence": fence.facts,
+        "curb_height_m": pen_z,
+        **floor_facts,
+        "clutter": clutter,
+        "n_cows": len(cows),
+        "bare_fence": not cows,
+        "camera_height_m": camera.height_m,
+        "camera_pitch_deg": camera.pitch_deg,
+        "camera_roll_deg": camera.roll_deg,
+        "camera_yaw_deg": camera.yaw_deg,
+        "standoff_m": camera.standoff_m,
+        "fence_distance_m": float(face_distance),
+    }
+    return MeshScene(mesh, pose, tuple(cow.info() for cow in cows), facts)
+
+
+@dataclass(frozen=True)
+class _Camera:
+    """A drawn camera (W, metres and degrees): ``standoff_m`` in front of the face's foot, ``height_m`` above
+    the alley floor, at ``x_c`` along the fence; yaw, roll and pitch (down) as :func:`camera_rotation` takes
+    them, and that rotation (3, 3)."""
+
+    standoff_m: float
+    height_m: float
+    yaw_deg: float
+    roll_deg: float
+    pitch_deg: float
+    x_c: float
+    rotation: np.ndarray
+
+    @property
+    def centre(self) -> np.ndarray:
+        """(3,) W, metres."""
+        return np.array([self.x_c, -self.standoff_m, self.height_m])
+
+
+def _draw_camera(rng: np.random.Generator, config: MeshBarnConfig) -> _Camera:
+    """A camera pose from ``config``'s ranges, pitched down to look at a drawn aim height (to +-4 degrees)."""
+
+    def u(r: Range) -> float:
+        return float(rng.uniform(r[0], r[1]))
+
+    standoff, height, yaw = u(config.standoff_m), u(config.camera_height_m), u(config.camera_yaw_deg)
+    roll = float(np.clip(rng.normal(0.0, 0.5 * max(abs(v) for v in config.camera_roll_deg)), *config.camera_roll_deg))
+    aim = u(config.aim_height_m)
+    pitch = float(np.clip(math.degrees(math.atan2(height - aim, standoff)) + rng.uniform(-4.0, 4.0), -15.0, 45.0))
+    x_c = float(rng.uniform(-1.0, 1.0))
+    return _Camera(standoff, height, yaw, roll, pitch, x_c, camera_rotation(yaw, pitch, roll))
+
+
+def _pen(rng: np.random.Generator, x_lo: float, x_hi: float, x_c: float) -> tuple[list[Mesh], float]:
+    """The pen behind the fence (W): a curb under the fence (half the time), the barn wall and the pen floor;
+    with the pen floor's height above the alley floor, metres (0 without a curb)."""
+    meshes = []
     curb = bool(rng.random() < 0.5)
     pen_z = float(rng.uniform(0.08, 0.3)) if curb else 0.0
     if curb:
@@ -576,22 +684,31 @@ def draw_scene(
             np.eye(3), (x_c, 0.1 + (wall_y - 0.1) / 2, pen_z - 0.05)
         )
     )
+    return meshes, pen_z
 
-    heavy = rng.random() < config.feed_heavy_fraction
-    feed_kind = (
-        "heavy"
-        if heavy
-        else (
-            ("spread", "windrow", "heaps")[int(rng.integers(3))] if rng.random() < config.feed_probability else "none"
-        )
-    )
-    floor, floor_facts = _floor_and_feed(rng, x_lo, x_hi, -standoff - 0.1, feed_kind, x_c)
-    meshes.append(floor)
 
-    clutter = CLUTTER_KINDS[1 + int(rng.integers(4))] if rng.random() < config.clutter_probability else "none"
-    if clutter != "none":
-        meshes += _clutter(rng, clutter, pose, fence.back_m, pen_z, x_c)
+def _draw_feed_kind(rng: np.random.Generator, config: MeshBarnConfig) -> str:
+    """One of :data:`FEED_KINDS`: "heavy" with ``feed_heavy_fraction``, else spread, windrow or heaps with
+    ``feed_probability``, else "none"."""
+    if rng.random() < config.feed_heavy_fraction:
+        return "heavy"
+    return ("spread", "windrow", "heaps")[int(rng.integers(3))] if rng.random() < config.feed_probability else "none"
 
+
+def _draw_cows(
+    rng: np.random.Generator,
+    collision: bool,
+    pose: Pose,
+    fence: FenceBuild,
+    pen_z: float,
+    config: MeshBarnConfig,
+    intrinsics: PinholeIntrinsics,
+    params: StereoParams,
+) -> list[_Cow] | None:
+    """The cows at the fence: in a collision frame 1 to ``max_cows``, the first (the key cow) reaching through
+    and the others through or inside; in a no-collision frame none (``bare_fraction``) or 1 to ``max_cows``
+    inside. None when the key cow finds no place, or a frame meant to have cows gets none (it must not fall
+    into the bare subset)."""
     if collision:
         n_cows = int(rng.integers(1, config.max_cows + 1))
         states = ["through"] + ["through" if rng.random() < 0.3 else "inside" for _ in range(n_cows - 1)]
@@ -606,40 +723,8 @@ def draw_scene(
         if cow is not None:
             cows.append(cow)
     if not collision and n_cows > 0 and not cows:
-        return None  # a frame meant to have cows: do not let it fall into the bare subset
-    for cow in cows:
-        meshes += [cow.front, cow.back]
-
-    world = merge(meshes)
-    mesh = Mesh(pose.to_sensor(world.vertices), world.faces, world.parts)
-    facts = {
-        "fence_design": design,
-        "fence_lean_deg": fence.lean_deg,
-        "fence_back_m": fence.back_m,
-        "fence": fence.facts,
-        "curb_height_m": pen_z,
-        **floor_facts,
-        "clutter": clutter,
-        "n_cows": len(cows),
-        "bare_fence": not cows,
-        "camera_height_m": height,
-        "camera_pitch_deg": pitch,
-        "camera_roll_deg": roll,
-        "camera_yaw_deg": yaw,
-        "standoff_m": standoff,
-        "fence_distance_m": float(face_distance),
-    }
-    cow_info = tuple(
-        {
-            "x_m": c.x_m,
-            "state": c.state,
-            "protrusion_m": c.protrusion_m,
-            "perpendicular_m": c.perpendicular_m,
-            "shape": c.shape.to_dict(),
-        }
-        for c in cows
-    )
-    return MeshScene(mesh, pose, cow_info, facts)
+        return None
+    return cows
 
 
 @dataclass(frozen=True)
@@ -754,6 +839,44 @@ def _sensor_draw(rng: np.random.Generator, left_band: int) -> StereoParams:
     )
 
 
+def _frame_metadata(
+    seed: int, scene: MeshScene, seen: Seen, params: StereoParams, depth: np.ndarray, tries: int
+) -> dict[str, Any]:
+    """A frame's ``metadata`` (the keys :func:`mesh_barn_frame` lists) from its scene, what the label rule saw,
+    the sensor, the z16 depth (H, W) and the scenes drawn."""
+    n = scene.pose.normal_s
+    point = seen.point_m if seen.point_m is not None else (None, None, None)
+    cows = scene.cows
+    return {
+        "seed": seed,
+        "label": seen.label,
+        "class": CLASSES[seen.label],
+        "generator": "mesh",
+        "families": family_tags(scene.facts),
+        **scene.facts,
+        "fence_kind": scene.facts["fence_design"],
+        "yaw_deg": math.degrees(math.atan2(-n[0], n[2])),
+        "pitch_deg": math.degrees(math.atan2(-n[1], n[2])),
+        "sensor_height_m": scene.facts["camera_height_m"],
+        "protrusion_m": seen.protrusion_m,
+        "head_x_m": point[0],
+        "head_y_m": point[1],
+        "head_z_m": point[2],
+        "collision_pixels": seen.pixels,
+        "margin_pixels": seen.margin_pixels,
+        "protrusion_all_m": max((c["protrusion_m"] for c in cows), default=None),
+        "cow_protrusions_m": [c["protrusion_m"] for c in cows],
+        "cow_perpendicular_m": [c["perpendicular_m"] for c in cows],
+        "hard_case": False,
+        "sigma_px": params.sigma_px,
+        "speckle_fraction": params.speckle_fraction,
+        "flying_prob": params.flying_prob,
+        "left_band_px": params.left_band_px,
+        "valid_pixels": int(np.count_nonzero(depth)),
+        "tries": tries,
+    }
+
+
 def mesh_barn_frame(seed: int, collision: bool, config: MeshBarnConfig = MeshBarnConfig()) -> MeshBarnFrame:
     """A random mesh-barn frame of the requested class at the D435's 848x480.
 
@@ -813,37 +936,6 @@ def mesh_barn_frame(seed: int, collision: bool, config: MeshBarnConfig = MeshBar
             break
         if not collision and seen.label == 0:
             break
-    material = _PART_MATERIAL[np.maximum(parts, 0)]
-    depth = stereo_depth(ideal, material, intrinsics, params, noise)
-    n = scene.pose.normal_s
-    point = seen.point_m if seen.point_m is not None else (None, None, None)
-    cows = scene.cows
-    metadata: dict[str, Any] = {
-        "seed": int(seed),
-        "label": seen.label,
-        "class": CLASSES[seen.label],
-        "generator": "mesh",
-        "families": family_tags(scene.facts),
-        **scene.facts,
-        "fence_kind": scene.facts["fence_design"],
-        "yaw_deg": math.degrees(math.atan2(-n[0], n[2])),
-        "pitch_deg": math.degrees(math.atan2(-n[1], n[2])),
-        "sensor_height_m": scene.facts["camera_height_m"],
-        "protrusion_m": seen.protrusion_m,
-        "head_x_m": point[0],
-        "head_y_m": point[1],
-        "head_z_m": point[2],
-        "collision_pixels": seen.pixels,
-        "margin_pixels": seen.margin_pixels,
-        "protrusion_all_m": max((c["protrusion_m"] for c in cows), default=None),
-        "cow_protrusions_m": [c["protrusion_m"] for c in cows],
-        "cow_perpendicular_m": [c["perpendicular_m"] for c in cows],
-        "hard_case": False,
-        "sigma_px": params.sigma_px,
-        "speckle_fraction": params.speckle_fraction,
-        "flying_prob": params.flying_prob,
-        "left_band_px": params.left_band_px,
-        "valid_pixels": int(np.count_nonzero(depth)),
-        "tries": tries,
-    }
+    depth = stereo_depth(ideal, _PART_MATERIAL[np.maximum(parts, 0)], intrinsics, params, noise)
+    metadata = _frame_metadata(int(seed), scene, seen, params, depth, tries)
     return MeshBarnFrame(depth, seen.label, metadata, scene, ideal, parts, params, intrinsics)
