@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Literal
@@ -174,6 +175,26 @@ def checked_fields(
 def float_tokens(values: np.ndarray) -> list[str]:
     """Decimal strings that read back to exactly these float32 / float64 values (shortest float64 repr)."""
     return [repr(v) for v in values.astype(np.float64).tolist()]
+
+
+def ascii_rows(columns: Sequence[np.ndarray]) -> bytes:
+    """The ascii body of a cloud file: a line per point of the (N,) ``columns``, values separated by spaces
+    (floats as :func:`float_tokens`, integers in decimal)."""
+    text = [float_tokens(c) if c.dtype.kind == "f" else [str(i) for i in c.tolist()] for c in columns]
+    return "".join(" ".join(row) + "\n" for row in zip(*text, strict=True)).encode("ascii")
+
+
+def packed_rows(columns: Sequence[np.ndarray], endian: str) -> bytes:
+    """The binary body of a cloud file: a packed record per point of the (N,) or (N, k) ``columns``, each value in
+    its column's dtype with byte order ``endian`` ("<" or ">")."""
+    n = len(columns[0])
+    dtype = np.dtype(
+        [(f"p{i}", endian + c.dtype.str[1:], (1 if c.ndim == 1 else c.shape[1],)) for i, c in enumerate(columns)]
+    )
+    table = np.empty(n, dtype=dtype)
+    for i, c in enumerate(columns):
+        table[f"p{i}"] = c.reshape(n, -1)
+    return table.tobytes()
 
 
 def stack_xyz(x: np.ndarray, y: np.ndarray, z: np.ndarray, float64: bool) -> np.ndarray:

@@ -24,10 +24,11 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.io.cloud import (
     PointCloud,
+    ascii_rows,
     check_trailing,
     checked_fields,
     checked_points,
-    float_tokens,
+    packed_rows,
     read_file_bytes,
 )
 from freespace.io.lzf import MAX_RATIO, lzf_compress, lzf_decompress
@@ -391,17 +392,9 @@ def write_pcd(
         + "\n"
     )
     if data == "ascii":
-        text_columns = []
-        for v in columns.values():
-            for c in (v[:, None] if v.ndim == 1 else v).T:
-                text_columns.append(float_tokens(c) if c.dtype.kind == "f" else [str(i) for i in c.tolist()])
-        body = "".join(" ".join(row) + "\n" for row in zip(*text_columns, strict=True)).encode("ascii")
+        body = ascii_rows([c for v in columns.values() for c in (v[:, None] if v.ndim == 1 else v).T])
     elif data == "binary":
-        dtype = np.dtype([(name, "<" + code, (count,)) for name, code, count in specs])
-        table = np.empty(n, dtype=dtype)
-        for name, v in columns.items():
-            table[name] = v.reshape(n, -1)
-        body = table.tobytes()
+        body = packed_rows(list(columns.values()), "<")
     else:
         raw = b"".join(np.ascontiguousarray(v, dtype="<" + v.dtype.str[1:]).tobytes() for v in columns.values())
         compressed = lzf_compress(raw)

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import os
 import re
+from collections.abc import Iterator
 from dataclasses import dataclass
 from typing import Literal
 
@@ -17,10 +18,11 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.io.cloud import (
     PointCloud,
+    ascii_rows,
     check_trailing,
     checked_fields,
     checked_points,
-    float_tokens,
+    packed_rows,
     read_file_bytes,
     stack_xyz,
 )
@@ -104,38 +106,15 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> tuple[str, list[_Eleme
     fmt: str | None = None
     elements: list[_Element] = []
     props: list[_Property] = []
-    pos = 0
-    line_no = 0
-    while True:
-        nl = data.find(b"\n", pos, _MAX_HEADER)
-        if nl < 0:
-            raise FreespaceInputError(
-                f"PLY header has no 'end_header' line within the first {min(len(data), _MAX_HEADER)} bytes "
-                "(truncated file?)",
-                path,
-            )
-        raw = data[pos:nl].rstrip(b"\r")
-        pos = nl + 1
-        line_no += 1
-        try:
-            line = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise FreespaceInputError(f"PLY header line {line_no} is not UTF-8 text", path) from exc
-        tokens = line.split()
-        if line_no == 1 or not tokens:
-            continue
+    body = 0  # set at end_header: _header_lines raises when the header has none
+    for line_no, line, tokens, end in _header_lines(data, path):
         key = tokens[0]
         if key in ("comment", "obj_info"):
             continue
         if key == "format":
             if fmt is not None:
                 raise FreespaceInputError(f"PLY header line {line_no}: a second 'format' line", path)
-            if len(tokens) != 3 or tokens[1] not in _FORMATS or tokens[2] not in ("1.0", "1"):
-                raise FreespaceInputError(
-                    f"PLY header line {line_no}: expected 'format <{'|'.join(_FORMATS)}> 1.0', got {line!r}",
-                    path,
-                )
-            fmt = tokens[1]
+            fmt = _parse_format(tokens, line, line_no, path)
         elif key == "element":
             if len(tokens) != 3 or not _COUNT.fullmatch(tokens[2]):
                 raise FreespaceInputError(
@@ -157,6 +136,7 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> tuple[str, list[_Eleme
                 )
             props.append(prop)
         elif key == "end_header":
+            body = end
             break
         else:
             raise FreespaceInputError(f"PLY header line {line_no}: unknown keyword {key!r}", path)
@@ -165,6 +145,51 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> tuple[str, list[_Eleme
     if not elements:
         raise FreespaceInputError("PLY header declares no elements", path)
     elements[-1] = _close_element(elements[-1], props, path)
+    _check_vertex(elements, path)
+    return fmt, elements, body
+
+
+def _header_lines(data: bytes, path: os.PathLike[str]) -> Iterator[tuple[int, str, list[str], int]]:
+    """The header's lines after the first that hold a token: (line number from 1, the line, its tokens, offset
+    of the next line's first byte), until the caller stops at ``end_header``.
+
+    Raises:
+        FreespaceInputError: a line that is not UTF-8, or no line end within the header's bytes.
+    """
+    pos = 0
+    line_no = 0
+    while True:
+        nl = data.find(b"\n", pos, _MAX_HEADER)
+        if nl < 0:
+            raise FreespaceInputError(
+                f"PLY header has no 'end_header' line within the first {min(len(data), _MAX_HEADER)} bytes "
+                "(truncated file?)",
+                path,
+            )
+        raw = data[pos:nl].rstrip(b"\r")
+        pos = nl + 1
+        line_no += 1
+        try:
+            line = raw.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise FreespaceInputError(f"PLY header line {line_no} is not UTF-8 text", path) from exc
+        tokens = line.split()
+        if line_no > 1 and tokens:
+            yield line_no, line, tokens, pos
+
+
+def _parse_format(tokens: list[str], line: str, line_no: int, path: os.PathLike[str]) -> str:
+    """The format named by a ``format <ascii|binary_little_endian|binary_big_endian> 1.0`` line."""
+    if len(tokens) != 3 or tokens[1] not in _FORMATS or tokens[2] not in ("1.0", "1"):
+        raise FreespaceInputError(
+            f"PLY header line {line_no}: expected 'format <{'|'.join(_FORMATS)}> 1.0', got {line!r}",
+            path,
+        )
+    return tokens[1]
+
+
+def _check_vertex(elements: list[_Element], path: os.PathLike[str]) -> None:
+    """Refuse a header without a ``vertex`` element holding scalar properties x, y and z."""
     vertex = [e for e in elements if e.name == "vertex"]
     if not vertex:
         raise FreespaceInputError(
@@ -178,7 +203,6 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> tuple[str, list[_Eleme
             f"(has {', '.join(q.name for q in vertex[0].properties)})",
             path,
         )
-    return fmt, elements, pos
 
 
 def _parse_property(tokens: list[str], line: str, line_no: int, path: os.PathLike[str]) -> _Property:
@@ -457,17 +481,9 @@ def write_ply(
     lines.append("end_header")
     header = ("\n".join(lines) + "\n").encode("ascii")
     if format == "ascii":
-        text_columns = [
-            float_tokens(v) if v.dtype.kind == "f" else [str(i) for i in v.tolist()] for v in columns.values()
-        ]
-        body = "".join(" ".join(row) + "\n" for row in zip(*text_columns, strict=True)).encode("ascii")
+        body = ascii_rows(list(columns.values()))
     else:
-        endian = "<" if format == "binary_little_endian" else ">"
-        dtype = np.dtype([(f"p{i}", endian + v.dtype.str[1:]) for i, v in enumerate(columns.values())])
-        table = np.empty(len(pts), dtype=dtype)
-        for i, values in enumerate(columns.values()):
-            table[f"p{i}"] = values
-        body = table.tobytes()
+        body = packed_rows(list(columns.values()), "<" if format == "binary_little_endian" else ">")
     with atomic_write(path) as tmp:
         tmp.write_bytes(header + body)
 
