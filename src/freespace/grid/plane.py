@@ -282,43 +282,25 @@ def fit_fence_plane(
         return None
     if not np.isfinite(cgm[1][occupied]).all():
         raise FreespaceInputError(NOT_FINITE)
-    gx, gy = local_slopes(cgm, spec)
-    with np.errstate(invalid="ignore"):
-        surface = occupied & ~(np.abs(gx) > max_slope_x) & ~(np.abs(gy) > max_slope_y)  # NaN: unknown, votes
-        neighbours = occupied & ~(np.abs(gy) > FLOOR_SLOPE_Y)  # every occupied cell but floor-like ones
-    if int(surface.sum()) < 3 or (np.isinf(max_slope_x) and np.isinf(max_slope_y)):
-        surface = occupied
+    surface, neighbours = _voting_cells(cgm, spec, occupied, max_slope_x, max_slope_y)
     xs, ys = spec.cell_centers()
     iy, ix = np.nonzero(surface)
     x, y = xs[ix], ys[iy]
     z = cgm[1][surface].astype(np.float64)
     b = np.asarray(slopes_x, dtype=np.float64)
     c = np.asarray(slopes_y, dtype=np.float64)
-    bb, cc = (v.reshape(-1) for v in np.meshgrid(b, c, indexing="ij"))  # (S,)
-    # The vote runs on at most max_votes cells (every k-th, row-major: deterministic); the refinement uses all.
-    step = max(1, -(-len(z) // max_votes))
-    xv, yv, zv = x[::step], y[::step], z[::step]
-    lo = float(zv.min()) - np.abs(b).max() * np.abs(xv).max() - np.abs(c).max() * np.abs(yv).max()
-    hi = float(zv.max()) + np.abs(b).max() * np.abs(xv).max() + np.abs(c).max() * np.abs(yv).max()
-    n_bins = int((hi - lo) / bin_m) + 2
-    votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, "reference")
-    # Candidates: local maxima of the best vote over the offset, strongest first (ties: nearest first).
-    left = np.concatenate([[-1], votes[:-1]])
-    right = np.concatenate([votes[1:], [-1]])
-    peaks = np.nonzero((votes > 0) & (votes >= left) & (votes >= right))[0]
-    peaks = peaks[np.argsort(-votes[peaks], kind="stable")][: max(1, int(candidates))]
+    lo, peaks = _vote_peaks(x, y, z, b, c, bin_m, max_votes, candidates)
     depth = cgm[1].astype(np.float64)
     max_b, max_c = 2 * np.abs(b).max() + 1e-9, 2 * np.abs(c).max() + 1e-9  # bounds of a refined slope
     corners = _corners(spec)
     seen: list[np.ndarray] = []  # corner depths of the candidates refined so far
     best: tuple[float, FencePlane] | None = None  # score, plane
-    for k in peaks:
-        s = int(slope[k])
-        r = z - bb[s] * x - cc[s] * y
+    for k, b0, c0 in peaks:
+        r = z - b0 * x - c0 * y
         idx = ((r - lo) / bin_m).astype(np.int64)
         inliers = (idx == k) | (idx == k + 1)
         a0 = float(np.median(r[inliers])) if inliers.any() else float(lo + (k + 1) * bin_m)
-        a_k, b_k, c_k = _refine(x, y, z, a0, float(bb[s]), float(cc[s]), bin_m, max_b, max_c)
+        a_k, b_k, c_k = _refine(x, y, z, a0, float(b0), float(c0), bin_m, max_b, max_c)
         at_corners = a_k + b_k * corners[:, 0] + c_k * corners[:, 1]
         if any(np.abs(at_corners - other).max() <= 2 * bin_m for other in seen):
             continue  # the same plane as a stronger candidate, refined to slightly other slopes
@@ -331,6 +313,48 @@ def fit_fence_plane(
     plane = best[1]
     support = int((np.abs(depth - plane.grid_depth(spec))[occupied] <= bin_m).sum())
     return FencePlane(plane.a, plane.b, plane.c, support, n)
+
+
+def _voting_cells(
+    cgm: np.ndarray, spec: GridSpec, occupied: np.ndarray, max_slope_x: float, max_slope_y: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """Step 1 of the module notes: the (H, W) bool surface cells that vote (every occupied cell when fewer than
+    3 pass, or both bounds are infinite), and the occupied cells that are not floor-like (step 3's neighbours)."""
+    gx, gy = local_slopes(cgm, spec)
+    with np.errstate(invalid="ignore"):
+        surface = occupied & ~(np.abs(gx) > max_slope_x) & ~(np.abs(gy) > max_slope_y)  # NaN: unknown, votes
+        neighbours = occupied & ~(np.abs(gy) > FLOOR_SLOPE_Y)  # every occupied cell but floor-like ones
+    if int(surface.sum()) < 3 or (np.isinf(max_slope_x) and np.isinf(max_slope_y)):
+        surface = occupied
+    return surface, neighbours
+
+
+def _vote_peaks(
+    x: np.ndarray,
+    y: np.ndarray,
+    z: np.ndarray,
+    b: np.ndarray,
+    c: np.ndarray,
+    bin_m: float,
+    max_votes: int,
+    candidates: int,
+) -> tuple[float, list[tuple[int, np.float64, np.float64]]]:
+    """Step 2's vote of the surface cells x, y, z (N,) metres over the slope grid ``b`` x ``c``: the offset of
+    bin 0, metres, and the candidates, strongest first (ties: nearest first), each as (its first bin, the
+    (b, c) of its best slope pair): local maxima of the best vote over the offset."""
+    bb, cc = (v.reshape(-1) for v in np.meshgrid(b, c, indexing="ij"))  # (S,)
+    # The vote runs on at most max_votes cells (every k-th, row-major: deterministic); the refinement uses all.
+    step = max(1, -(-len(z) // max_votes))
+    xv, yv, zv = x[::step], y[::step], z[::step]
+    lo = float(zv.min()) - np.abs(b).max() * np.abs(xv).max() - np.abs(c).max() * np.abs(yv).max()
+    hi = float(zv.max()) + np.abs(b).max() * np.abs(xv).max() + np.abs(c).max() * np.abs(yv).max()
+    n_bins = int((hi - lo) / bin_m) + 2
+    votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, "reference")
+    left = np.concatenate([[-1], votes[:-1]])
+    right = np.concatenate([votes[1:], [-1]])
+    peaks = np.nonzero((votes > 0) & (votes >= left) & (votes >= right))[0]
+    peaks = peaks[np.argsort(-votes[peaks], kind="stable")][: max(1, int(candidates))]
+    return lo, [(int(k), bb[int(slope[k])], cc[int(slope[k])]) for k in peaks]
 
 
 def _corners(spec: GridSpec) -> np.ndarray:
