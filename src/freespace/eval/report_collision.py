@@ -123,16 +123,33 @@ def write_report(
     """
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    md: list[str] = ["# Collision prediction report", ""]
     card = data.card
-    counts = card.get("counts", {})
-    md += [
+    md: list[str] = [
+        "# Collision prediction report",
+        "",
         f"Data set: `{card.get('format', '?')}` seed {card.get('seed')}, per class {card.get('per_class')}; "
-        f"counts {json.dumps(counts)}. Test frames come from seeds never used for training.",
+        f"counts {json.dumps(card.get('counts', {}))}. Test frames come from seeds never used for training.",
         "",
     ]
+    md += _table1_section(data)
+    md += _table2_section(models, evaluations, split_name)
+    md += _confusion_section(out, evaluations, split_name)
+    md += _learning_curves_section(out, models)
+    labels = np.asarray(data.test.labels)
+    examples = {"collision": int(np.argmax(labels == 1)), "no_collision": int(np.argmax(labels == 0))}
+    md += _cgm_section(out, data, examples, split_name)
+    md += _cgmnet_section(out, data, models, examples)
+    md += _robustness_section(list(evaluations.values()), data.test.frames)
+    md += list(extra_sections)
+    path = out / "report.md"
+    with atomic_write(path) as tmp:
+        tmp.write_text("\n".join(md) + "\n", encoding="utf-8")
+    return path
 
-    md += ["## Table 1: bytes per frame", "", "| representation | KB per frame | measured as |", "|---|---:|---|"]
+
+def _table1_section(data: Any) -> list[str]:
+    """Table 1 (bytes per frame, :func:`table1`) beside the paper's."""
+    md = ["## Table 1: bytes per frame", "", "| representation | KB per frame | measured as |", "|---|---:|---|"]
     for name, nbytes, how in table1(data):
         md.append(f"| {name} | {_kb(nbytes)} | {how} |")
     md += [
@@ -142,8 +159,15 @@ def write_report(
         "KB = 1000 bytes.",
         "",
     ]
+    return md
 
-    md += [
+
+def _table2_section(
+    models: dict[str, CollisionModel], evaluations: dict[str, Evaluation], split_name: str
+) -> list[str]:
+    """Table 2: each model's accuracy with its interval, calibration, speed and the paper's figure, then its
+    false alarms on the clear frames."""
+    md = [
         f"## Table 2: accuracy on the {split_name}",
         "",
         "| model | accuracy | 95 % interval | ECE | ms per frame | paper |",
@@ -169,24 +193,35 @@ def write_report(
         f"ms per frame: batched inference on the stored inputs of the {split_name}.",
         "",
     ]
+    return md
 
-    md += ["## Figure 13: confusion matrices (rows: detected; columns: true situation)", ""]
+
+def _confusion_section(out: Path, evaluations: dict[str, Evaluation], split_name: str) -> list[str]:
+    """Figure 13: each model's confusion matrix as a table and a picture."""
+    md = ["## Figure 13: confusion matrices (rows: detected; columns: true situation)", ""]
     for name, e in evaluations.items():
         png = plot_confusion(e.confusion, out / f"confusion_{name}.png", title=f"{name}: {split_name}")
         md += [f"### {name}", "", markdown_confusion(e.confusion), "", f"![{name}]({png.name})", ""]
+    return md
 
+
+def _learning_curves_section(out: Path, models: dict[str, CollisionModel]) -> list[str]:
+    """Figure 12: the learning curves of the trained models that kept their history (none: no section)."""
     histories = {
         n: m.info["metadata"]["history"]
         for n, m in models.items()
         if m.net is not None and "history" in (m.info.get("metadata") or {})
     }
-    if histories:
-        png = plot_learning_curves(histories, out / "learning_curves.png", title="Figure 12: learning curves")
-        md += ["## Figure 12: learning curves", "", f"![learning curves]({png.name})", ""]
+    if not histories:
+        return []
+    png = plot_learning_curves(histories, out / "learning_curves.png", title="Figure 12: learning curves")
+    return ["## Figure 12: learning curves", "", f"![learning curves]({png.name})", ""]
 
+
+def _cgm_section(out: Path, data: Any, examples: dict[str, int], split_name: str) -> list[str]:
+    """Figures 6 and 7: the CGM channels of the ``examples`` frame of each class the split holds."""
     labels = np.asarray(data.test.labels)
-    examples = {"collision": int(np.argmax(labels == 1)), "no_collision": int(np.argmax(labels == 0))}
-    md += [f"## Figures 6 and 7: CGM channels of a frame of each class ({split_name})", ""]
+    md = [f"## Figures 6 and 7: CGM channels of a frame of each class ({split_name})", ""]
     for cls, i in examples.items():
         if not (labels == (1 if cls == "collision" else 0)).any():
             continue
@@ -194,22 +229,31 @@ def write_report(
             data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"frame {i}: {cls}", count_scale="log"
         )
         md += [f"![{cls}]({png.name})", ""]
+    return md
 
+
+def _cgmnet_section(out: Path, data: Any, models: dict[str, CollisionModel], examples: dict[str, int]) -> list[str]:
+    """Figures 9, 10 and 11 of the first trained CGMNet: its first-layer filters and the maps after its first two
+    convolutions for the ``examples`` frames (no CGMNet: no section)."""
     cgmnet = next((m for m in models.values() if m.kind == "cgmnet"), None)
-    if cgmnet is not None and cgmnet.net is not None:
-        w = cgmnet.net.conv1.weight.detach().numpy()
-        png = plot_filters(w, out / "filters_conv1.png", title="Figure 9: CGMNet's 20 first-layer filters")
-        md += ["## Figure 9: learned filters", "", f"![filters]({png.name})", ""]
-        md += ["## Figures 10 and 11: filtered maps", ""]
-        for cls, i in examples.items():
-            a1, a2 = _cgmnet_maps(cgmnet, data.test.cgm[i])
-            p1 = plot_feature_maps(a1, out / f"maps_conv1_{cls}.png", title=f"{cls}: after conv 1 (20 maps)")
-            p2 = plot_feature_maps(a2, out / f"maps_conv2_{cls}.png", title=f"{cls}: after conv 2 (40 maps)")
-            md += [f"![{cls} conv1]({p1.name})", "", f"![{cls} conv2]({p2.name})", ""]
+    if cgmnet is None or cgmnet.net is None:
+        return []
+    w = cgmnet.net.conv1.weight.detach().numpy()
+    png = plot_filters(w, out / "filters_conv1.png", title="Figure 9: CGMNet's 20 first-layer filters")
+    md = ["## Figure 9: learned filters", "", f"![filters]({png.name})", ""]
+    md += ["## Figures 10 and 11: filtered maps", ""]
+    for cls, i in examples.items():
+        a1, a2 = _cgmnet_maps(cgmnet, data.test.cgm[i])
+        p1 = plot_feature_maps(a1, out / f"maps_conv1_{cls}.png", title=f"{cls}: after conv 1 (20 maps)")
+        p2 = plot_feature_maps(a2, out / f"maps_conv2_{cls}.png", title=f"{cls}: after conv 2 (40 maps)")
+        md += [f"![{cls} conv1]({p1.name})", "", f"![{cls} conv2]({p2.name})", ""]
+    return md
 
-    frames = data.test.frames
-    evs = list(evaluations.values())
-    md += ["## Robustness", ""]
+
+def _robustness_section(evs: list[Evaluation], frames: Sequence[dict]) -> list[str]:
+    """Accuracy per bin of fence distance and protrusion, per fence kind, feed and hard case (where the frames
+    say), and per scene family."""
+    md = ["## Robustness", ""]
     for key, edges, unit in (
         ("fence_distance_m", (0.4, 0.6, 0.8, 1.0, 1.2, 1.5001), "m"),
         ("protrusion_m", (-1.0, 0.0, 0.05, 0.1, 0.2, 1.0), "m"),
@@ -230,8 +274,4 @@ def write_report(
             families,
             "",
         ]
-    md += list(extra_sections)
-    path = out / "report.md"
-    with atomic_write(path) as tmp:
-        tmp.write_text("\n".join(md) + "\n", encoding="utf-8")
-    return path
+    return md
