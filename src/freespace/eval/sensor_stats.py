@@ -46,6 +46,7 @@ import itertools
 import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass
+from typing import Any
 
 import numpy as np
 
@@ -238,61 +239,137 @@ def sensor_stats(
         SensorStats (counts pooled over the frames).
     """
     frames = _checked_frames(depth_m)
-    edges = np.asarray(range_edges_m, dtype=np.float64)
-    if edges.ndim != 1 or edges.size < 2 or not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
-        raise FreespaceInputError(f"range_edges_m must be at least 2 increasing finite metres, got {range_edges_m!r}")
-    radii = {"edge_radius_px": edge_radius_px, "hole_radius_px": hole_radius_px, "flying_radius_px": flying_radius_px}
-    for name, r in radii.items():
-        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 32:
-            raise FreespaceInputError(f"{name} must be an integer in [1, 32], got {r!r}")
-    positive = {
+    settings = {
         "jump_rel": jump_rel,
+        "edge_radius_px": edge_radius_px,
+        "hole_radius_px": hole_radius_px,
+        "flying_radius_px": flying_radius_px,
         "flying_margin": flying_margin,
         "flying_min_offset_rel": flying_min_offset_rel,
         "fx": fx,
         "baseline_m": baseline_m,
     }
-    for name, value in positive.items():
+    edges = _checked_settings(range_edges_m, settings)
+    px = _pixel_classes(frames, settings)
+    noise = _noise_samples(frames, px.valid, jump_rel)
+    scale = fx * baseline_m
+    bins = tuple(_range_bin(float(lo), float(hi), px, noise, scale) for lo, hi in itertools.pairwise(edges))
+    in_bins = (noise.patch_z >= edges[0]) & (noise.patch_z < edges[-1])
+    fitted = _binned_sigma(noise.patch_r[in_bins] * scale / np.square(noise.patch_z[in_bins]), noise.patch_z[in_bins])
+    pairs_in = (noise.pair_z >= edges[0]) & (noise.pair_z < edges[-1])
+    fitted_temporal = _binned_sigma(
+        noise.pair_d[pairs_in] * scale / np.square(noise.pair_z[pairs_in]), noise.pair_z[pairs_in]
+    )
+    valid, holes = px.valid, ~px.valid
+    n_valid = int(valid.sum())
+    return SensorStats(
+        frames=int(frames.shape[0]),
+        pixels=int(valid.size),
+        valid_pixels=n_valid,
+        valid_fraction=n_valid / valid.size,
+        median_depth_m=float(np.median(frames[valid])) if n_valid else math.nan,
+        unassigned_hole_fraction=float(np.count_nonzero(holes & ~px.near_valid)) / valid.size,
+        edge_zone_fraction=float(px.edge_zone.mean()),
+        edge_hole_fraction=_share(holes, px.edge_zone),
+        other_hole_fraction=_share(holes, ~px.edge_zone & px.near_valid),
+        flying_pixels=int(np.count_nonzero(px.flying)),
+        flying_fraction=_share(px.flying, valid),
+        flying_edge_fraction=_share(px.flying, valid & px.edge_zone),
+        fitted_subpixel=fitted[0],
+        fitted_temporal_subpixel=fitted_temporal[0],
+        bins=bins,
+        settings={k: v if k.endswith("_px") else float(v) for k, v in settings.items()},
+    )
+
+
+def _checked_settings(range_edges_m: Sequence[float], settings: Mapping[str, float]) -> np.ndarray:
+    """The range bin edges (B + 1,) float64 metres, with every setting of :func:`sensor_stats` checked.
+
+    Raises:
+        FreespaceInputError: edges not increasing and finite, a radius not in [1, 32], a threshold or the camera
+            not a finite number > 0, or ``flying_margin`` >= 0.5.
+    """
+    edges = np.asarray(range_edges_m, dtype=np.float64)
+    if edges.ndim != 1 or edges.size < 2 or not np.all(np.isfinite(edges)) or np.any(np.diff(edges) <= 0):
+        raise FreespaceInputError(f"range_edges_m must be at least 2 increasing finite metres, got {range_edges_m!r}")
+    for name in ("edge_radius_px", "hole_radius_px", "flying_radius_px"):
+        r = settings[name]
+        if isinstance(r, bool) or not isinstance(r, int) or not 1 <= r <= 32:
+            raise FreespaceInputError(f"{name} must be an integer in [1, 32], got {r!r}")
+    for name in ("jump_rel", "flying_margin", "flying_min_offset_rel", "fx", "baseline_m"):
+        value = settings[name]
         if isinstance(value, bool) or not isinstance(value, int | float) or not (math.isfinite(value) and value > 0):
             raise FreespaceInputError(f"{name} must be a finite number > 0, got {value!r}")
-    if flying_margin >= 0.5:
+    if settings["flying_margin"] >= 0.5:
         raise FreespaceInputError(
-            f"flying_margin must be < 0.5 (a share of the jump on each side), got {flying_margin}"
+            f"flying_margin must be < 0.5 (a share of the jump on each side), got {settings['flying_margin']}"
         )
+    return edges
 
+
+@dataclass(frozen=True)
+class _PixelClasses:
+    """Per pixel of the (N, H, W) frames (module notes): ``valid`` (has depth), ``z`` (its depth, metres, NaN for
+    a hole), ``edge_zone``, ``hole_range`` (a hole's neighbourhood depth, metres, NaN with no valid pixel near),
+    ``near_valid`` (a valid pixel within ``hole_radius_px``) and ``flying``."""
+
+    valid: np.ndarray
+    z: np.ndarray
+    edge_zone: np.ndarray
+    hole_range: np.ndarray
+    near_valid: np.ndarray
+    flying: np.ndarray
+
+
+def _pixel_classes(frames: np.ndarray, settings: Mapping[str, Any]) -> _PixelClasses:
+    """The edge zone, the holes' ranges and the flying pixels of (N, H, W) depth frames, metres."""
+    jump_rel = settings["jump_rel"]
     with np.errstate(invalid="ignore"):
         valid = np.isfinite(frames) & (frames > 0)
     z = np.where(valid, frames, np.nan)  # (N, H, W) metres
     z_lo = np.where(valid, frames, np.inf)
     z_hi = np.where(valid, frames, -np.inf)
-    holes = ~valid
 
     # Edge zone: the window's valid depths spread over jump_rel of the nearer one.
-    near = _windowed(z_lo, edge_radius_px, np.minimum, np.inf)
-    far = _windowed(z_hi, edge_radius_px, np.maximum, -np.inf)
+    near = _windowed(z_lo, settings["edge_radius_px"], np.minimum, np.inf)
+    far = _windowed(z_hi, settings["edge_radius_px"], np.maximum, -np.inf)
     with np.errstate(invalid="ignore"):
         edge_zone = np.isfinite(near) & (far - near > jump_rel * near)
 
     # Hole ranges: the mean depth of the valid pixels within hole_radius_px.
-    count = _box_sum(valid, hole_radius_px)
+    hole_radius = settings["hole_radius_px"]
+    count = _box_sum(valid, hole_radius)
     with np.errstate(invalid="ignore", divide="ignore"):
-        hole_range = np.where(count > 0, _box_sum(np.where(valid, frames, 0.0), hole_radius_px) / count, np.nan)
-    near_valid = count > 0
-    elsewhere = ~edge_zone & near_valid
+        hole_range = np.where(count > 0, _box_sum(np.where(valid, frames, 0.0), hole_radius) / count, np.nan)
 
     # Flying pixels: between the two depth levels of a jump, clear of both.
-    f_near = _windowed(z_lo, flying_radius_px, np.minimum, np.inf)
-    f_far = _windowed(z_hi, flying_radius_px, np.maximum, -np.inf)
+    f_near = _windowed(z_lo, settings["flying_radius_px"], np.minimum, np.inf)
+    f_far = _windowed(z_hi, settings["flying_radius_px"], np.maximum, -np.inf)
     with np.errstate(invalid="ignore"):
         gap = f_far - f_near
         clearance = np.minimum(z - f_near, f_far - z)
-        keep_clear = np.maximum(flying_margin * gap, flying_min_offset_rel * z)
+        keep_clear = np.maximum(settings["flying_margin"] * gap, settings["flying_min_offset_rel"] * z)
         flying = valid & (gap > jump_rel * f_near) & (clearance > keep_clear)
+    return _PixelClasses(valid, z, edge_zone, hole_range, count > 0, flying)
 
+
+@dataclass(frozen=True)
+class _NoiseSamples:
+    """The spatial noise's patch centres (depth ``patch_z``, metres; residual ``patch_r`` scaled to the noise's
+    RMS, metres) and the temporal noise's pixel pairs (mean depth ``pair_z``, change over sqrt(2) ``pair_d``)."""
+
+    patch_z: np.ndarray
+    patch_r: np.ndarray
+    pair_z: np.ndarray
+    pair_d: np.ndarray
+
+
+def _noise_samples(frames: np.ndarray, valid: np.ndarray, jump_rel: float) -> _NoiseSamples:
+    """The noise samples of (N, H, W) depth frames, metres: smooth, all-valid 5 x 5 windows (module notes)."""
     # Noise: centre residual of the plane fit on smooth, all-valid 5 x 5 windows.
     full = _box_sum(valid, 2) == 25
-    s_near = _windowed(z_lo, 2, np.minimum, np.inf)
-    s_far = _windowed(z_hi, 2, np.maximum, -np.inf)
+    s_near = _windowed(np.where(valid, frames, np.inf), 2, np.minimum, np.inf)
+    s_far = _windowed(np.where(valid, frames, -np.inf), 2, np.maximum, -np.inf)
     with np.errstate(invalid="ignore"):
         smooth = full & (s_far - s_near <= jump_rel * s_near)
     residual = frames - _box_sum(np.where(valid, frames, 0.0), 2) / 25.0
@@ -303,68 +380,35 @@ def sensor_stats(
     both = smooth[1:] & smooth[:-1]
     pair_z = (0.5 * (frames[1:] + frames[:-1]))[both]
     pair_d = (frames[1:] - frames[:-1])[both] / math.sqrt(2.0)
+    return _NoiseSamples(patch_z, patch_r, pair_z, pair_d)
 
-    scale = fx * baseline_m
-    bins = []
-    for lo, hi in itertools.pairwise(edges):
-        with np.errstate(invalid="ignore"):
-            valid_in = valid & (z >= lo) & (z < hi)
-            holes_in = holes & (hole_range >= lo) & (hole_range < hi)
-        n_valid_in, n_holes_in = int(np.count_nonzero(valid_in)), int(np.count_nonzero(holes_in))
-        other_valid = int(np.count_nonzero(valid_in & ~edge_zone))
-        other_holes = int(np.count_nonzero(holes_in & ~edge_zone))
-        sel = (patch_z >= lo) & (patch_z < hi)
-        sigma, median_z = _binned_sigma(patch_r[sel], patch_z[sel])
-        pair = (pair_z >= lo) & (pair_z < hi)
-        t_sigma, t_z = _binned_sigma(pair_d[pair], pair_z[pair])
-        bins.append(
-            RangeBin(
-                lo_m=float(lo),
-                hi_m=float(hi),
-                valid_pixels=n_valid_in,
-                hole_pixels=n_holes_in,
-                hole_fraction=_ratio(n_holes_in, n_holes_in + n_valid_in),
-                other_hole_fraction=_ratio(other_holes, other_holes + other_valid),
-                noise_patches=int(np.count_nonzero(sel)),
-                median_depth_m=median_z,
-                noise_sigma_m=sigma,
-                implied_subpixel=sigma * scale / median_z**2,
-                temporal_pairs=int(np.count_nonzero(pair)),
-                temporal_sigma_m=t_sigma,
-                temporal_subpixel=t_sigma * scale / t_z**2,
-            )
-        )
-    in_bins = (patch_z >= edges[0]) & (patch_z < edges[-1])
-    fitted = _binned_sigma(patch_r[in_bins] * scale / np.square(patch_z[in_bins]), patch_z[in_bins])[0]
-    pairs_in = (pair_z >= edges[0]) & (pair_z < edges[-1])
-    fitted_temporal = _binned_sigma(pair_d[pairs_in] * scale / np.square(pair_z[pairs_in]), pair_z[pairs_in])[0]
-    n_valid = int(valid.sum())
-    return SensorStats(
-        frames=int(frames.shape[0]),
-        pixels=int(valid.size),
-        valid_pixels=n_valid,
-        valid_fraction=n_valid / valid.size,
-        median_depth_m=float(np.median(frames[valid])) if n_valid else math.nan,
-        unassigned_hole_fraction=float(np.count_nonzero(holes & ~near_valid)) / valid.size,
-        edge_zone_fraction=float(edge_zone.mean()),
-        edge_hole_fraction=_share(holes, edge_zone),
-        other_hole_fraction=_share(holes, elsewhere),
-        flying_pixels=int(np.count_nonzero(flying)),
-        flying_fraction=_share(flying, valid),
-        flying_edge_fraction=_share(flying, valid & edge_zone),
-        fitted_subpixel=fitted,
-        fitted_temporal_subpixel=fitted_temporal,
-        bins=tuple(bins),
-        settings={
-            "jump_rel": float(jump_rel),
-            "edge_radius_px": edge_radius_px,
-            "hole_radius_px": hole_radius_px,
-            "flying_radius_px": flying_radius_px,
-            "flying_margin": float(flying_margin),
-            "flying_min_offset_rel": float(flying_min_offset_rel),
-            "fx": float(fx),
-            "baseline_m": float(baseline_m),
-        },
+
+def _range_bin(lo: float, hi: float, px: _PixelClasses, noise: _NoiseSamples, scale: float) -> RangeBin:
+    """The holes and noise of the range bin [lo, hi) metres; ``scale`` is fx * baseline (pixels x metres)."""
+    with np.errstate(invalid="ignore"):
+        valid_in = px.valid & (px.z >= lo) & (px.z < hi)
+        holes_in = ~px.valid & (px.hole_range >= lo) & (px.hole_range < hi)
+    n_valid_in, n_holes_in = int(np.count_nonzero(valid_in)), int(np.count_nonzero(holes_in))
+    other_valid = int(np.count_nonzero(valid_in & ~px.edge_zone))
+    other_holes = int(np.count_nonzero(holes_in & ~px.edge_zone))
+    sel = (noise.patch_z >= lo) & (noise.patch_z < hi)
+    sigma, median_z = _binned_sigma(noise.patch_r[sel], noise.patch_z[sel])
+    pair = (noise.pair_z >= lo) & (noise.pair_z < hi)
+    t_sigma, t_z = _binned_sigma(noise.pair_d[pair], noise.pair_z[pair])
+    return RangeBin(
+        lo_m=lo,
+        hi_m=hi,
+        valid_pixels=n_valid_in,
+        hole_pixels=n_holes_in,
+        hole_fraction=_ratio(n_holes_in, n_holes_in + n_valid_in),
+        other_hole_fraction=_ratio(other_holes, other_holes + other_valid),
+        noise_patches=int(np.count_nonzero(sel)),
+        median_depth_m=median_z,
+        noise_sigma_m=sigma,
+        implied_subpixel=sigma * scale / median_z**2,
+        temporal_pairs=int(np.count_nonzero(pair)),
+        temporal_sigma_m=t_sigma,
+        temporal_subpixel=t_sigma * scale / t_z**2,
     )
 
 
