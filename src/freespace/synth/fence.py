@@ -107,8 +107,6 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
         ``fence_yaw_rad``, ``fence_back_m`` (fence thickness), ``floor_y_m``, ``head`` (1.0 or 0.0),
         ``head_protrusion_m`` (signed: > 0 in front of the face, < 0 behind it), ``head_min_z_m`` (smallest
         depth of the cow), ``head_x_m`` and ``head_y_m`` (skull centre, sensor frame).
-
-    Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
     if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
         raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
@@ -116,129 +114,184 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
         raise FreespaceInputError(f"head must be True or False, got {head!r}")
     if not isinstance(config, FenceConfig):
         raise FreespaceInputError(f"config must be a FenceConfig, got {type(config).__name__}")
-    rng = np.random.default_rng(int(seed))
+    p = _draw(np.random.default_rng(int(seed)), config)
+    f = _FenceFrame(axis_angle((0.0, 1.0, 0.0), p.yaw_rad), np.array([0.0, 0.0, p.distance_m]))
+    # Skull centre x: where the D435 sees it (87 x 58 deg: |x| < 0.95 z, |y| < 0.53 z) and inside the default
+    # CGM (|x| < 0.75 m); posts stand half a spacing (+- jitter) to either side of it.
+    head_x = p.head_x_t * min(0.40, 0.45 * p.distance_m)
+    parts: list[tuple[str, Primitive]] = [
+        ("floor", Plane(point=(0.0, p.floor_y_m, 0.0), normal=(0.0, -1.0, 0.0))),
+        ("back_wall", Plane(point=f.place([0.0, 0.0, p.wall_m]), normal=tuple(f.normal))),  # type: ignore[arg-type]
+        *_fence_parts(p, f, head_x),
+    ]
+    fence_back = max(p.post_d_m, 2 * p.rail_r_m)
+    target = -p.protrusion_m if head else fence_back + p.behind_m
+    cow = _cow_parts(p, f, head_x, target)
+    parts += cow
+    ez = np.array([0.0, 0.0, 1.0])
+    skull_c = cow[0][1].center  # type: ignore[attr-defined]
+    info = {
+        "fence_distance_m": p.distance_m,
+        "fence_yaw_rad": p.yaw_rad,
+        "fence_back_m": fence_back,
+        "floor_y_m": p.floor_y_m,
+        "head": 1.0 if head else 0.0,
+        "head_protrusion_m": -target,
+        "head_min_z_m": min(-q.support(-ez) for _, q in cow[:3]),
+        "head_x_m": skull_c[0],
+        "head_y_m": skull_c[1],
+    }
+    return Scene(primitives=tuple(q for _, q in parts), names=tuple(n for n, _ in parts), info=info)
+
+
+@dataclass(frozen=True)
+class _Draws:
+    """A scene's numbers (metres; heights above the floor; angles in radians), drawn in this order."""
+
+    distance_m: float
+    yaw_rad: float
+    floor_y_m: float
+    top_h_m: float
+    neck_h_m: float
+    bottom_h_m: float
+    rail_r_m: float
+    post_w_m: float
+    post_d_m: float
+    spacing_m: float
+    post_jitter_m: float
+    head_x_t: float  # in [-1, 1]: the skull centre across the view
+    head_y_t: float  # in [0, 1]: the skull centre in the gap it may take
+    pitch_rad: float
+    head_yaw_rad: float
+    skull_r_m: tuple[float, float, float]
+    muzzle_r_m: tuple[float, float, float]
+    neck_r_m: float
+    neck_len_m: float
+    body_r_m: tuple[float, float, float]
+    body_dx_m: float
+    protrusion_m: float
+    behind_m: float
+    wall_m: float
+
+
+def _draw(rng: np.random.Generator, config: FenceConfig) -> _Draws:
+    """Every number of a scene, in a fixed order (the same-seed-same-scene guarantee rests on it), whether or
+    not the head reaches through."""
 
     def draw(r: Range) -> float:
         return float(rng.uniform(r[0], r[1]))
 
-    # --- Draws, in a fixed order. Heights are above the floor, metres.
-    d = draw(config.distance_m)
-    yaw = math.radians(draw(config.yaw_deg))
-    floor_y = draw(config.floor_below_m)
-    top_h, neck_h, bottom_h = draw((1.30, 1.45)), draw((1.05, 1.20)), draw((0.35, 0.50))
-    rail_r = draw((0.024, 0.045))  # 48-89 mm steel pipe
-    post_w, post_d = draw((0.06, 0.10)), draw((0.06, 0.10))
-    spacing = draw(config.post_spacing_m)
-    post_jitter = draw((-0.12, 0.12))
-    head_x_t, head_y_t = draw((-1.0, 1.0)), draw((0.0, 1.0))
-    pitch = math.radians(draw((10.0, 40.0)))  # snout down toward the feed
-    head_yaw = math.radians(draw((-20.0, 20.0)))
-    skull_r = (draw((0.10, 0.12)), draw((0.12, 0.14)), draw((0.19, 0.23)))
-    muzzle_r = (draw((0.07, 0.085)), draw((0.06, 0.075)), draw((0.09, 0.11)))
-    neck_r, neck_len = draw((0.13, 0.17)), draw((0.45, 0.60))
-    body_r = (draw((0.30, 0.38)), draw((0.35, 0.45)), draw((0.80, 1.00)))
-    body_dx = draw((-0.10, 0.10))
-    protrusion = draw(config.protrusion_m)
-    behind = draw(config.behind_m)
-    wall = draw(config.wall_behind_m)
+    def draw3(a: Range, b: Range, c: Range) -> tuple[float, float, float]:
+        return draw(a), draw(b), draw(c)
 
-    # Skull centre x: where the D435 sees it (87 x 58 deg: |x| < 0.95 z, |y| < 0.53 z) and inside the default
-    # CGM (|x| < 0.75 m); posts stand half a spacing (+- jitter) to either side of it.
-    head_x = head_x_t * min(0.40, 0.45 * d)
+    return _Draws(
+        distance_m=draw(config.distance_m),
+        yaw_rad=math.radians(draw(config.yaw_deg)),
+        floor_y_m=draw(config.floor_below_m),
+        top_h_m=draw((1.30, 1.45)),
+        neck_h_m=draw((1.05, 1.20)),
+        bottom_h_m=draw((0.35, 0.50)),
+        rail_r_m=draw((0.024, 0.045)),  # 48-89 mm steel pipe
+        post_w_m=draw((0.06, 0.10)),
+        post_d_m=draw((0.06, 0.10)),
+        spacing_m=draw(config.post_spacing_m),
+        post_jitter_m=draw((-0.12, 0.12)),
+        head_x_t=draw((-1.0, 1.0)),
+        head_y_t=draw((0.0, 1.0)),
+        pitch_rad=math.radians(draw((10.0, 40.0))),  # snout down toward the feed
+        head_yaw_rad=math.radians(draw((-20.0, 20.0))),
+        skull_r_m=draw3((0.10, 0.12), (0.12, 0.14), (0.19, 0.23)),
+        muzzle_r_m=draw3((0.07, 0.085), (0.06, 0.075), (0.09, 0.11)),
+        neck_r_m=draw((0.13, 0.17)),
+        neck_len_m=draw((0.45, 0.60)),
+        body_r_m=draw3((0.30, 0.38), (0.35, 0.45), (0.80, 1.00)),
+        body_dx_m=draw((-0.10, 0.10)),
+        protrusion_m=draw(config.protrusion_m),
+        behind_m=draw(config.behind_m),
+        wall_m=draw(config.wall_behind_m),
+    )
 
-    rot = axis_angle((0.0, 1.0, 0.0), yaw)  # F -> sensor
-    origin = np.array([0.0, 0.0, d])
-    normal = rot[:, 2]
 
-    def place(p_f: np.ndarray) -> tuple[float, float, float]:
-        p = origin + rot @ np.asarray(p_f, dtype=np.float64)
+@dataclass(frozen=True)
+class _FenceFrame:
+    """The fence frame F in the sensor frame: ``p_sensor = origin + rotation p_F`` (module notes)."""
+
+    rotation: np.ndarray  # (3, 3), R_y(yaw)
+    origin: np.ndarray  # (3,), metres: where the optical axis meets the front face
+
+    @property
+    def normal(self) -> np.ndarray:
+        """The front face's normal (3,), away from the sensor, sensor frame."""
+        return self.rotation[:, 2]
+
+    def place(self, p_f: np.ndarray | list[float]) -> tuple[float, float, float]:
+        """A point of F (3,), metres, in the sensor frame."""
+        p = self.origin + self.rotation @ np.asarray(p_f, dtype=np.float64)
         return (float(p[0]), float(p[1]), float(p[2]))
 
-    prims: list[Primitive] = []
-    names: list[str] = []
 
-    def add(name: str, prim: Primitive) -> None:
-        names.append(name)
-        prims.append(prim)
-
-    add("floor", Plane(point=(0.0, floor_y, 0.0), normal=(0.0, -1.0, 0.0)))
-    add("back_wall", Plane(point=place([0.0, 0.0, wall]), normal=tuple(normal)))  # type: ignore[arg-type]
-    post_top = top_h + rail_r
+def _fence_parts(p: _Draws, f: _FenceFrame, head_x: float) -> list[tuple[str, Primitive]]:
+    """The posts (every ``spacing`` along the rails, half a spacing to either side of ``head_x``) and the top,
+    neck and bottom rails, sensor frame."""
+    parts: list[tuple[str, Primitive]] = []
+    post_top = p.top_h_m + p.rail_r_m
     for k in range(-6, 6):
-        x_k = head_x + spacing * (k + 0.5) + post_jitter
+        x_k = head_x + p.spacing_m * (k + 0.5) + p.post_jitter_m
         if abs(x_k) > RAIL_HALF_LENGTH_M:
             continue
-        add(
-            "post",
-            Box(
-                center=place([x_k, floor_y - post_top / 2, post_d / 2]),
-                half_size=(post_w / 2, post_top / 2, post_d / 2),
-                rotation=rot,  # type: ignore[arg-type]
-            ),
+        box = Box(
+            center=f.place([x_k, p.floor_y_m - post_top / 2, p.post_d_m / 2]),
+            half_size=(p.post_w_m / 2, post_top / 2, p.post_d_m / 2),
+            rotation=f.rotation,  # type: ignore[arg-type]
         )
-    for name, height in (("rail_top", top_h), ("rail_neck", neck_h), ("rail_bottom", bottom_h)):
-        y = floor_y - height
-        add(
-            name,
-            Cylinder.between(place([-RAIL_HALF_LENGTH_M, y, rail_r]), place([RAIL_HALF_LENGTH_M, y, rail_r]), rail_r),
+        parts.append(("post", box))
+    for name, height in (("rail_top", p.top_h_m), ("rail_neck", p.neck_h_m), ("rail_bottom", p.bottom_h_m)):
+        y, r = p.floor_y_m - height, p.rail_r_m
+        parts.append(
+            (name, Cylinder.between(f.place([-RAIL_HALF_LENGTH_M, y, r]), f.place([RAIL_HALF_LENGTH_M, y, r]), r))
         )
-    fence_back = max(post_d, 2 * rail_r)
+    return parts
 
-    # --- The cow. Skull centre height: in view (see head_x) and inside the gap between neck and bottom rail
-    # (0.17 m: the skull's half height plus a margin); the rails win where both cannot hold.
-    y_lim = min(0.35, 0.30 * d)
-    y_lo, y_hi = floor_y - neck_h + 0.17, floor_y - bottom_h - 0.17
+
+def _cow_parts(p: _Draws, f: _FenceFrame, head_x: float, target: float) -> list[tuple[str, Primitive]]:
+    """The cow's skull, muzzle, neck and body (sensor frame), placed so that the nearest of skull, muzzle and
+    neck lies at z_F = ``target`` (negative: in front of the face).
+
+    Skull centre height: in view (see ``head_x``) and inside the gap between neck and bottom rail (0.17 m: the
+    skull's half height plus a margin); the rails win where both cannot hold."""
+    y_lim = min(0.35, 0.30 * p.distance_m)
+    y_lo, y_hi = p.floor_y_m - p.neck_h_m + 0.17, p.floor_y_m - p.bottom_h_m - 0.17
     if max(y_lo, -y_lim) < min(y_hi, y_lim):
         y_lo, y_hi = max(y_lo, -y_lim), min(y_hi, y_lim)
-    head_y = y_lo + head_y_t * (y_hi - y_lo)
+    head_y = y_lo + p.head_y_t * (y_hi - y_lo)
     snout = np.array(
         [  # unit, F frame: toward the sensor (-z_F), pitched down (+y), turned by head_yaw
-            math.sin(head_yaw) * math.cos(pitch),
-            math.sin(pitch),
-            -math.cos(head_yaw) * math.cos(pitch),
+            math.sin(p.head_yaw_rad) * math.cos(p.pitch_rad),
+            math.sin(p.pitch_rad),
+            -math.cos(p.head_yaw_rad) * math.cos(p.pitch_rad),
         ]
     )
     head_rot_f = frame_from_axis(snout)
-    head_rot = rot @ head_rot_f
+    head_rot = f.rotation @ head_rot_f
 
     def cow(z_c: float) -> list[tuple[str, Primitive]]:
         """Skull, muzzle, neck and body with the skull centre at z_F = z_c."""
         c = np.array([head_x, head_y, z_c])
-        muzzle_c = c + snout * (0.75 * skull_r[2] + 0.4 * muzzle_r[2]) + head_rot_f[:, 1] * 0.02
-        neck_end = c + np.array([0.0, -0.12, neck_len])
-        body_c = np.array([head_x + body_dx, floor_y - 1.05, neck_end[2] + 0.8 * body_r[2]])
+        muzzle_c = c + snout * (0.75 * p.skull_r_m[2] + 0.4 * p.muzzle_r_m[2]) + head_rot_f[:, 1] * 0.02
+        neck_end = c + np.array([0.0, -0.12, p.neck_len_m])
+        body_c = np.array([head_x + p.body_dx_m, p.floor_y_m - 1.05, neck_end[2] + 0.8 * p.body_r_m[2]])
         return [
-            ("skull", Ellipsoid(center=place(c), radii=skull_r, rotation=head_rot)),  # type: ignore[arg-type]
-            ("muzzle", Ellipsoid(center=place(muzzle_c), radii=muzzle_r, rotation=head_rot)),  # type: ignore[arg-type]
-            ("neck", Cylinder.between(place(c - 0.05 * snout), place(neck_end), neck_r)),
-            ("body", Ellipsoid(center=place(body_c), radii=body_r, rotation=rot)),  # type: ignore[arg-type]
+            ("skull", Ellipsoid(center=f.place(c), radii=p.skull_r_m, rotation=head_rot)),  # type: ignore[arg-type]
+            ("muzzle", Ellipsoid(center=f.place(muzzle_c), radii=p.muzzle_r_m, rotation=head_rot)),  # type: ignore[arg-type]
+            ("neck", Cylinder.between(f.place(c - 0.05 * snout), f.place(neck_end), p.neck_r_m)),
+            ("body", Ellipsoid(center=f.place(body_c), radii=p.body_r_m, rotation=f.rotation)),  # type: ignore[arg-type]
         ]
 
     def nearest_zf(parts: list[tuple[str, Primitive]]) -> float:
         """Smallest z_F over skull, muzzle and neck: min of n . (p - origin) = -support(-n) - n . origin."""
-        return min(-p.support(-normal) for _, p in parts[:3]) - float(normal @ origin)
+        return min(-q.support(-f.normal) for _, q in parts[:3]) - float(f.normal @ f.origin)
 
-    target = -protrusion if head else fence_back + behind
-    parts = cow(0.0)
-    parts = cow(target - nearest_zf(parts))  # z_F is linear in z_c: one shift is exact
-    for name, prim in parts:
-        add(name, prim)
-    ez = np.array([0.0, 0.0, 1.0])
-    head_min_z = min(-p.support(-ez) for _, p in parts[:3])
-    skull_c = parts[0][1].center  # type: ignore[attr-defined]
-
-    info = {
-        "fence_distance_m": d,
-        "fence_yaw_rad": yaw,
-        "fence_back_m": fence_back,
-        "floor_y_m": floor_y,
-        "head": 1.0 if head else 0.0,
-        "head_protrusion_m": -target,
-        "head_min_z_m": head_min_z,
-        "head_x_m": skull_c[0],
-        "head_y_m": skull_c[1],
-    }
-    return Scene(primitives=tuple(prims), names=tuple(names), info=info)
+    return cow(target - nearest_zf(cow(0.0)))  # z_F is linear in z_c: one shift is exact
 
 
 def fence_face_z(scene: Scene, x_m: np.ndarray | float) -> np.ndarray:
