@@ -350,17 +350,40 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
     Raises:
         FreespaceInputError: a size :func:`check_drive_size` refuses.
     """
-    from freespace.drive import load_road_dataset
     from freespace.eval.segmentation import evaluate_segmentation
-    from freespace.geometry import RoadCamera
-    from freespace.io import read_depth_raw
-    from freespace.io.images import png_bytes
-    from freespace.predict.segmentation import load_segmenter
-    from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
-    from freespace.train.segmentation import SegTrainConfig, train_segmentation
 
     check_drive_size(size)
     out.mkdir(parents=True, exist_ok=True)
+    root, train, val = _simulate_roads(out, seed, size, workers)
+    segmenter = _train_light_model(out, seed, size, root, train)
+
+    t0 = time.perf_counter()
+    sim = evaluate_segmentation(segmenter, val, report_dir=out / "report", overlays=min(4, len(val)))
+    rows = _score_rows("simulated val", sim.to_dict())
+    records: dict[str, Any] = {"simulated_val": _scores(sim)}
+    records["measurement"], measure_line = _measure_simulated(out, root, segmenter, val[0], size)
+    bdd = None if data is None else data / "bdd100k"
+    if bdd is not None and bdd.is_dir():
+        segmenter, bdd_rows, bdd_records, bdd_lines = _bdd_sample(out, bdd)
+        rows += bdd_rows
+        records.update(bdd_records)
+    else:
+        bdd_lines = ["BDD100K sample: not found (looked for bdd100k/ in the sample data); skipped"]
+    lines = [f"scored and measured in {time.perf_counter() - t0:.0f} s (pixel IoU at the labels' resolution):"]
+    lines += _score_table(rows, segmenter.scheme.classes)
+    lines.append(measure_line)
+    lines += bdd_lines
+    _write(out / "summary.json", (json.dumps(records, indent=2) + "\n").encode())
+    lines.append(f"drive report: {out / 'report' / 'report.md'}, summary: {out / 'summary.json'}")
+    return lines
+
+
+def _simulate_roads(out: Path, seed: int, size: DriveSize, workers: int) -> tuple[Path, Any, Any]:
+    """Simulate ``size.frames`` road frames (1 in 7 for validation) into ``out/data``; returns the data set's
+    folder and its train and val RoadDatasets."""
+    from freespace.drive import load_road_dataset
+    from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
+
     t0 = time.perf_counter()
     n_val = max(1, round(size.frames / 7))
     config = dataclasses.replace(DATASET_CONFIG, width=size.width, height=size.height)
@@ -379,6 +402,14 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
         f"({time.perf_counter() - t0:.0f} s)",
         flush=True,
     )
+    return root, train, val
+
+
+def _train_light_model(out: Path, seed: int, size: DriveSize, root: Path, train: Any) -> Segmenter:
+    """Train the light DeepLabV3+ afresh in ``out/model`` on the simulated ``train`` frames at their size
+    (:data:`DRIVE_LR`, ``size.iterations`` of ``size.batch``); returns it loaded as a Segmenter."""
+    from freespace.predict.segmentation import load_segmenter
+    from freespace.train.segmentation import SegTrainConfig, train_segmentation
 
     t0 = time.perf_counter()
     hw = (size.height, size.width)
@@ -408,17 +439,24 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
         f"{time.perf_counter() - t0:.0f} s, final loss {result.metrics['train_loss']:.3f}",
         flush=True,
     )
+    return segmenter
 
-    t0 = time.perf_counter()
-    sim = evaluate_segmentation(segmenter, val, report_dir=out / "report", overlays=min(4, len(val)))
-    rows = _score_rows("simulated val", sim.to_dict())
-    records: dict[str, Any] = {"simulated_val": _scores(sim)}
 
-    # One validation frame measured with the simulator's own calibration. Its hood is skipped, as a real system masks
-    # its car: the pixels without depth (0 in the depth PNG) in the lower half of the image (above, they are sky),
-    # grown by HOOD_MARGIN_PX rows upwards: the model's stride-4 logits blur the hood's edge over about 4 pixels,
-    # and one blurred background pixel in the corridor would end the free space at the hood.
-    sample = val[0]
+def _measure_simulated(
+    out: Path, root: Path, segmenter: Segmenter, sample: Any, size: DriveSize
+) -> tuple[dict[str, Any], str]:
+    """One validation frame measured with the simulator's own calibration (pictures ``measure_<frame>.png`` and
+    ``measure_<frame>_labels.png``); returns its summary record and its summary line.
+
+    Its hood is skipped, as a real system masks its car: the pixels without depth (0 in the depth PNG) in the
+    lower half of the image (above, they are sky), grown by HOOD_MARGIN_PX rows upwards: the model's stride-4
+    logits blur the hood's edge over about 4 pixels, and one blurred background pixel in the corridor would end
+    the free space at the hood.
+    """
+    from freespace.geometry import RoadCamera
+    from freespace.io import read_depth_raw
+    from freespace.io.images import png_bytes
+
     calib = root / "calib" / "val" / f"{sample.name}.json"
     camera_dict = json.loads(calib.read_text())
     camera_dict.pop("seed", None)  # the frame's seed, provenance the camera reader does not take
@@ -430,53 +468,56 @@ def drive_slice(out: Path, seed: int, size: DriveSize, workers: int, data: Path 
     measured = _measure(segmenter, sample.image, sample.labels, camera, draw_labels=True, ignore_mask=hood)
     for key, stem in (("prediction", f"measure_{sample.name}"), ("labels", f"measure_{sample.name}_labels")):
         _write(out / f"{stem}.png", png_bytes(measured[key]["picture"]))
-    records["measurement"] = {"frame": sample.name, **{k: v["record"] for k, v in measured.items()}}
-    measure_line = (
+    record = {"frame": sample.name, **{k: v["record"] for k, v in measured.items()}}
+    line = (
         f"free ahead in ego lane ({sample.name}, simulator calibration): {_ahead(measured['prediction']['record'])} "
         f"predicted, {_ahead(measured['labels']['record'])} from the labels; drive/measure_{sample.name}.png"
     )
+    return record, line
 
-    bdd_lines: list[str] = []
-    bdd = None if data is None else data / "bdd100k"
-    if bdd is not None and bdd.is_dir():
-        # the real frames go to the shipped real-road model, not to the toy one trained above on simulated frames
-        from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
 
-        segmenter = load_segmenter(pretrained_path(DEFAULT_SEGMENTER))
-        real = load_road_dataset(bdd, "bdd100k", "train", segmenter.scheme)
-        scored = evaluate_segmentation(segmenter, real, report_dir=out / "bdd", overlays=min(4, len(real)))
-        rows += _score_rows(f"BDD100K sample, shipped {DEFAULT_SEGMENTER}", scored.to_dict())
-        records["bdd100k_sample"] = _scores(scored)
-        records["bdd100k_measurements"] = []
-        for sample in real:
-            h, w = sample.image.shape[:2]
-            hood_rows = round(BDD_HOOD_FRACTION * h)
-            camera = RoadCamera.bdd_default(w, h)
-            measured = _measure(
-                segmenter, sample.image, sample.labels, camera, draw_labels=False, bottom_ignore_rows=hood_rows
-            )
-            _write(out / "bdd" / f"{sample.name}_measure.png", png_bytes(measured["prediction"]["picture"]))
-            records["bdd100k_measurements"].append(
-                {"frame": sample.name, "bottom_ignore_rows": hood_rows, **{k: v["record"] for k, v in measured.items()}}
-            )
-            bdd_lines.append(
-                f"  {sample.name}: free ahead {_ahead(measured['prediction']['record'])} predicted, "
-                f"{_ahead(measured['labels']['record'])} from the labels"
-            )
-        bdd_lines.insert(
-            0,
-            f"BDD100K sample, the shipped model {DEFAULT_SEGMENTER}, assumed dashcam (RoadCamera.bdd_default, bottom "
-            f"{BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood); pictures in {out / 'bdd'}/:",
+def _bdd_sample(
+    out: Path, bdd: Path
+) -> tuple[Segmenter, list[tuple[str, int, dict[str, Any]]], dict[str, Any], list[str]]:
+    """The real BDD100K sample in ``bdd`` scored and measured by the shipped real-road model (not the toy one
+    trained on simulated frames), with the assumed dashcam and its hood skipped (``out/bdd/``).
+
+    Returns:
+        The shipped segmenter, its score rows, the summary's ``bdd100k_sample`` and ``bdd100k_measurements``,
+        and the summary lines.
+    """
+    from freespace.drive import load_road_dataset
+    from freespace.eval.segmentation import evaluate_segmentation
+    from freespace.geometry import RoadCamera
+    from freespace.io.images import png_bytes
+    from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
+    from freespace.predict.segmentation import load_segmenter
+
+    segmenter = load_segmenter(pretrained_path(DEFAULT_SEGMENTER))
+    real = load_road_dataset(bdd, "bdd100k", "train", segmenter.scheme)
+    scored = evaluate_segmentation(segmenter, real, report_dir=out / "bdd", overlays=min(4, len(real)))
+    rows = _score_rows(f"BDD100K sample, shipped {DEFAULT_SEGMENTER}", scored.to_dict())
+    measurements = []
+    lines = [
+        f"BDD100K sample, the shipped model {DEFAULT_SEGMENTER}, assumed dashcam (RoadCamera.bdd_default, bottom "
+        f"{BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood); pictures in {out / 'bdd'}/:"
+    ]
+    for sample in real:
+        h, w = sample.image.shape[:2]
+        hood_rows = round(BDD_HOOD_FRACTION * h)
+        camera = RoadCamera.bdd_default(w, h)
+        measured = _measure(
+            segmenter, sample.image, sample.labels, camera, draw_labels=False, bottom_ignore_rows=hood_rows
         )
-    else:
-        bdd_lines.append("BDD100K sample: not found (looked for bdd100k/ in the sample data); skipped")
-    lines = [f"scored and measured in {time.perf_counter() - t0:.0f} s (pixel IoU at the labels' resolution):"]
-    lines += _score_table(rows, segmenter.scheme.classes)
-    lines.append(measure_line)
-    lines += bdd_lines
-    _write(out / "summary.json", (json.dumps(records, indent=2) + "\n").encode())
-    lines.append(f"drive report: {out / 'report' / 'report.md'}, summary: {out / 'summary.json'}")
-    return lines
+        _write(out / "bdd" / f"{sample.name}_measure.png", png_bytes(measured["prediction"]["picture"]))
+        measurements.append(
+            {"frame": sample.name, "bottom_ignore_rows": hood_rows, **{k: v["record"] for k, v in measured.items()}}
+        )
+        lines.append(
+            f"  {sample.name}: free ahead {_ahead(measured['prediction']['record'])} predicted, "
+            f"{_ahead(measured['labels']['record'])} from the labels"
+        )
+    return segmenter, rows, {"bdd100k_sample": _scores(scored), "bdd100k_measurements": measurements}, lines
 
 
 def run(args: argparse.Namespace) -> int:
