@@ -34,6 +34,8 @@ from freespace.synth.raycast import (
 )
 
 Range = tuple[float, float]
+#: An ellipsoid's semi-axes (x, y, z of its own frame), metres.
+Radii = tuple[float, float, float]
 
 #: Half length of the rails along the fence, metres (wider than the D435 sees at 1.5 m + yaw).
 RAIL_HALF_LENGTH_M = 4.0
@@ -163,11 +165,11 @@ class _Draws:
     head_y_t: float  # in [0, 1]: the skull centre in the gap it may take
     pitch_rad: float
     head_yaw_rad: float
-    skull_r_m: tuple[float, float, float]
-    muzzle_r_m: tuple[float, float, float]
+    skull_r_m: Radii
+    muzzle_r_m: Radii
     neck_r_m: float
     neck_len_m: float
-    body_r_m: tuple[float, float, float]
+    body_r_m: Radii
     body_dx_m: float
     protrusion_m: float
     behind_m: float
@@ -181,7 +183,7 @@ def _draw(rng: np.random.Generator, config: FenceConfig) -> _Draws:
     def draw(r: Range) -> float:
         return float(rng.uniform(r[0], r[1]))
 
-    def draw3(a: Range, b: Range, c: Range) -> tuple[float, float, float]:
+    def draw3(a: Range, b: Range, c: Range) -> Radii:
         return draw(a), draw(b), draw(c)
 
     return _Draws(
