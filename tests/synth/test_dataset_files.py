@@ -1,0 +1,71 @@
+"""The data-set writers' shared pieces: argument checks, the output folder, recorded files and the card."""
+
+from __future__ import annotations
+
+import hashlib
+import json
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from freespace.core.errors import FreespaceInputError
+from freespace.grid.spec import GridSpec
+from freespace.synth.dataset_files import (
+    CARD,
+    check_fraction,
+    check_int,
+    check_type,
+    prepare_folder,
+    write_card,
+    write_recorded,
+)
+
+
+def test_check_int_takes_python_and_numpy_integers_in_range() -> None:
+    assert check_int(3, "n", 1) == 3 and type(check_int(np.int64(3), "n", 1)) is int
+    assert check_int(32, "voxel_size", 1, 32) == 32
+
+
+@pytest.mark.parametrize(
+    ("value", "high", "match"),
+    [(0, None, "n must be an integer >= 1, got 0"), (True, None, ">= 1"), (2.0, None, "2.0"), (5, 4, r"in \[1, 4\]")],
+)
+def test_check_int_refuses(value: object, high: int | None, match: str) -> None:
+    with pytest.raises(FreespaceInputError, match=match):
+        check_int(value, "n", 1, high)
+
+
+def test_check_fraction() -> None:
+    assert check_fraction(0, "val_fraction") == 0.0 and isinstance(check_fraction(0, "val_fraction"), float)
+    for bad in (1.0, -0.1, True, "0.5"):
+        with pytest.raises(FreespaceInputError, match=r"val_fraction must be a number in \[0, 1\)"):
+            check_fraction(bad, "val_fraction")
+
+
+def test_check_type_names_the_class_wanted_and_given() -> None:
+    check_type(GridSpec(), GridSpec, "spec")
+    with pytest.raises(FreespaceInputError, match="spec must be a GridSpec, got dict"):
+        check_type({}, GridSpec, "spec")
+
+
+def test_prepare_folder_makes_it_and_removes_an_earlier_card(tmp_path: Path) -> None:
+    out = prepare_folder(tmp_path / "a" / "b")
+    assert out.is_dir()
+    (out / CARD).write_text("{}")
+    (out / "keep.npz").write_bytes(b"x")
+    assert prepare_folder(out) == out
+    assert sorted(p.name for p in out.iterdir()) == ["keep.npz"]
+    (tmp_path / "file").write_text("")
+    with pytest.raises(FreespaceInputError, match="not a folder"):
+        prepare_folder(tmp_path / "file")
+
+
+def test_write_recorded_and_write_card(tmp_path: Path) -> None:
+    record = write_recorded(tmp_path / "sub" / "x.bin", b"abc")
+    assert record == {"bytes": 3, "sha256": hashlib.sha256(b"abc").hexdigest()}
+    assert (tmp_path / "sub" / "x.bin").read_bytes() == b"abc"
+    write_card(tmp_path, {"b": 1, "a": [1, 2]})
+    text = (tmp_path / CARD).read_text()
+    assert text.endswith("\n") and text.index('"a"') < text.index('"b"')  # sorted keys
+    assert json.loads(text) == {"a": [1, 2], "b": 1}
