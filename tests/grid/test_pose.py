@@ -87,3 +87,13 @@ def test_a_leaning_plane_is_made_vertical() -> None:
     cgm[1] = leaning.grid_depth(SPEC)
     fixed = vertical_plane(leaning, cgm, SPEC, pose)
     assert lean_deg(fixed, pose) == pytest.approx(0.0, abs=1e-9) and fixed.c == pytest.approx(0.0)
+
+
+def test_pose_slopes_span_the_vertical_plane_of_the_pitch() -> None:
+    from freespace.grid.pose import pose_slopes_y
+
+    slopes = pose_slopes_y(SensorPose(30.0, 1.0), lean_deg=20.0, n=5)
+    assert slopes[2] == pytest.approx(math.tan(math.radians(30.0)))  # a vertical face: dz/dy = tan(pitch)
+    assert slopes[0] == pytest.approx(math.tan(math.radians(10.0))) and slopes[-1] == pytest.approx(
+        math.tan(math.radians(50.0))
+    )

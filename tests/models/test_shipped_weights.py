@@ -76,6 +76,8 @@ def test_the_default_segmenter_is_the_packaged_one_and_is_linked_from_weights():
     assert pretrained_weights() == {
         "deeplabv3plus_efficientnet_lite0_road.real_roads": pretrained_weights()["drive/default"],
         "drive/default": pretrained_weights()["drive/default"],
+        "cgmnet_small.barn_families": pretrained_weights()["collision/default"],
+        "collision/default": pretrained_weights()["collision/default"],
     }
     assert pretrained_path("deeplabv3plus_efficientnet_lite0_road.real_roads") == path
     from freespace.core.errors import FreespaceInputError
@@ -119,3 +121,31 @@ def test_default_segmenter_on_real_held_out_frames(shared_data, folder, fmt, flo
     data = load_road_dataset(shared_data / folder, fmt, "val", segmenter.scheme)
     result = evaluate_segmentation(segmenter, data, limit=24)
     assert result.binary_drivable_iou > floor
+
+
+def test_the_default_collision_model_is_packaged_small_and_used_without_a_checkpoint(tmp_path, capsys):
+    import numpy as np
+
+    from freespace.io import write_ply
+    from freespace.models.variants import DEFAULT_COLLISION_MODEL, pretrained_path
+    from freespace.predict.collision import load_collision_model
+    from freespace.synth.barn import barn_frame
+
+    path = pretrained_path(DEFAULT_COLLISION_MODEL)
+    assert path.parent.name == "pretrained" and path == pretrained_path("cgmnet_small.barn_families")
+    linked = WEIGHTS / "collision" / "default"
+    assert (linked / "model.safetensors").read_bytes() == (path / "model.safetensors").read_bytes()
+    assert (path / "model.safetensors").stat().st_size < 8_000_000  # a few MB, not the paper's 135 MB
+    model = load_collision_model(path)
+    assert model.kind == "cgmnet" and model.net.config.hidden == 32 and model.uses_pose
+    frame = barn_frame(5, collision=True)
+    from freespace.grid.reference import reference_depth_points
+
+    pts = reference_depth_points(frame.depth, frame.camera.intrinsics, frame.camera.depth_scale)
+    write_ply(tmp_path / "frame.ply", pts.astype(np.float32))
+    capsys.readouterr()
+    assert main(["collision", "predict", str(tmp_path / "frame.ply"), "--json"]) == 0
+    captured = capsys.readouterr()
+    assert "the shipped model collision/default" in captured.err
+    (row,) = json.loads(captured.out)
+    assert row["label"] in ("collision", "no_collision") and 0 <= row["probability"] <= 1

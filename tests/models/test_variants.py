@@ -25,7 +25,12 @@ def test_every_variant_builds_its_architecture(name):
 def test_the_training_defaults_come_from_the_variants():
     assert SegTrainConfig().model == variant_config("deeplabv3plus_light")
     assert RECIPES["cgmnet"] == dict(get_variant("cgmnet").recipe) and RECIPES["voxnet"]["epochs"] == 12
-    assert list_variants("cgmnet") == ["cgmnet"]
+    assert list_variants("cgmnet") == ["cgmnet", "cgmnet_small"]
+
+
+def test_the_shipped_collision_model_is_its_variants_config():
+    info = json.loads((pretrained_path("collision/default") / "model.json").read_text())
+    assert info["architecture"] == "cgmnet" and info["config"]["hidden"] == variant_config("cgmnet_small").hidden == 32
 
 
 def test_the_shipped_weights_are_their_variants_config():

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, expand_inputs, input_failed
+from freespace.cli.options import add_depth_options, expand_inputs, input_failed, note
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 if TYPE_CHECKING:
@@ -145,7 +145,13 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
 
 def _add_eval(cs: argparse._SubParsersAction) -> None:
     e = cs.add_parser("eval", help="accuracy (95 %% interval), Figure 13 confusion matrix, calibration")
-    e.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
+    e.add_argument(
+        "--checkpoint",
+        nargs="+",
+        default=None,
+        metavar="PATH",
+        help="run folders or checkpoint files (default: the shipped model collision/default)",
+    )
     e.add_argument("--data", required=True, metavar="DIR")
     e.add_argument(
         "--split",
@@ -187,7 +193,9 @@ def pose_from_args(args: argparse.Namespace) -> SensorPose | None:
 def _add_predict(cs: argparse._SubParsersAction) -> None:
     r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
     r.add_argument("inputs", nargs="+", metavar="INPUT", help="clouds, depth images or folders of them")
-    r.add_argument("--checkpoint", required=True, metavar="PATH")
+    r.add_argument(
+        "--checkpoint", default=None, metavar="PATH", help="run folder or checkpoint (default: the shipped model)"
+    )
     r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
     add_engine_option(r)
     add_depth_options(r, "; else the D435 preset of the frames the checkpoint was trained on (barn data)")
@@ -331,7 +339,7 @@ def run_eval(args: argparse.Namespace) -> int:
     data = load_barn_dataset(args.data)
     split = data.split(args.split)
     results, models = [], {}
-    for path in args.checkpoint:
+    for path in args.checkpoint or [default_checkpoint(None)]:
         model = load_collision_model(path, engine=args.engine)
         name = model.kind if model.kind not in models else f"{model.kind} ({path})"
         models[name] = model
@@ -352,6 +360,17 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
+def default_checkpoint(checkpoint: str | None) -> str:
+    """``checkpoint``, or the shipped collision model's folder (with a note on stderr)."""
+    if checkpoint is not None:
+        return checkpoint
+    from freespace.models.variants import DEFAULT_COLLISION_MODEL, pretrained_path
+
+    path = pretrained_path(DEFAULT_COLLISION_MODEL)
+    note(f"note: no --checkpoint: the shipped model {DEFAULT_COLLISION_MODEL} ({path})")
+    return str(path)
+
+
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
     from freespace.eval.intrusion import nearest_intrusion
@@ -359,7 +378,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.io import DEPTH_SUFFIXES, intrinsics_sidecar, read_points
     from freespace.predict.collision import load_collision_model, same_camera_preset, trained_sensor
 
-    model = load_collision_model(args.checkpoint, engine=args.engine)
+    model = load_collision_model(default_checkpoint(args.checkpoint), engine=args.engine)
     pose = pose_from_args(args)
     sensor, noted = trained_sensor(model.info), False
     rows, failed = [], 0

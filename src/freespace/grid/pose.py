@@ -139,3 +139,15 @@ def pose_reference_depth(
         floor = floor_cells_from_pose(cgm, spec, pose, margin_m)
         out[floor] = np.asarray(cgm[1], dtype=np.float64)[floor] - FLOOR_BEHIND_M
     return out
+
+
+def pose_slopes_y(pose: SensorPose, lean_deg: float = 20.0, n: int = 17) -> np.ndarray:
+    """(n,) the fence plane's dz/dy the pose allows: a face within ``lean_deg`` of the vertical.
+
+    A vertical plane's normal is horizontal; seen by a sensor pitched by theta (no roll, no yaw) its depth grows
+    down the map as ``dz/dy = tan(theta)``; leaning by phi it is ``tan(theta + phi)``. Roll and yaw mix x into
+    it a little; the grid of dz/dx stays the default's.
+    """
+    g = pose.gravity()
+    tilt = math.degrees(math.atan2(g[2], math.hypot(g[0], g[1])))  # the optical axis below the horizontal
+    return np.tan(np.radians(np.linspace(tilt - lean_deg, tilt + lean_deg, n)))

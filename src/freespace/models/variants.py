@@ -140,14 +140,35 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                 recipe={"epochs": 16, "weight_decay": 1e-4, "depth_reference": "fence_plane"},
                 summary="the paper's CGM classifier, depth channel from each map's fitted fence plane",
             ),
+            Variant(
+                "cgmnet_small",
+                "cgmnet",
+                config={"hidden": 32},
+                recipe={
+                    "epochs": 24,
+                    "weight_decay": 1e-4,
+                    "depth_reference": "fence_plane",
+                    "data": "barn generate --families all",
+                },
+                pretrained={"barn_families": "collision_default"},
+                summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB), trained on every scene "
+                "family: the shipped collision model",
+            ),
             Variant("voxnet", "voxnet", recipe={"epochs": 12, "weight_decay": 5e-4}, summary="the VoxNet baseline"),
         )
     }
 )
 #: Short names of shipped weights -> ``<variant>.<tag>``.
-ALIASES: Mapping[str, str] = MappingProxyType({"drive/default": "deeplabv3plus_efficientnet_lite0_road.real_roads"})
+ALIASES: Mapping[str, str] = MappingProxyType(
+    {
+        "drive/default": "deeplabv3plus_efficientnet_lite0_road.real_roads",
+        "collision/default": "cgmnet_small.barn_families",
+    }
+)
 #: The segmenter ``drive segment``, ``drive measure``, ``bench segment`` and the demo use without ``--checkpoint``.
 DEFAULT_SEGMENTER = "drive/default"
+#: The collision model ``collision predict`` and ``collision eval`` use without ``--checkpoint``.
+DEFAULT_COLLISION_MODEL = "collision/default"
 
 
 def get_variant(name: str) -> Variant:
@@ -202,6 +223,7 @@ def pretrained_path(name: str = DEFAULT_SEGMENTER) -> Path:
 
 __all__ = [
     "ALIASES",
+    "DEFAULT_COLLISION_MODEL",
     "DEFAULT_SEGMENTER",
     "VARIANTS",
     "Variant",
