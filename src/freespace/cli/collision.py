@@ -63,6 +63,16 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
         "weight_decay, seed, threads, hflip, shift, fused_adam, eval_train, ema) and CGMNet's depth_reference, "
         "depth_clip ([lo, hi] or false), floor_slope (a slope or false); the flags below override it",
     )
+    _add_schedule_options(t)
+    _add_cgmnet_options(t)
+    t.add_argument("--seed", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)")
+    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    t.set_defaults(run=run_train)
+
+
+def _add_schedule_options(t: argparse.ArgumentParser) -> None:
+    """Epochs, batch, learning rate and its schedule, augmentation, the Adam kernel, the learning curve."""
     t.add_argument(
         "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 16, VoxNet 12)"
     )
@@ -102,6 +112,10 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
         help="learning curve: evaluate the whole training split after each epoch (costs a third of an epoch); "
         "default: the mean over the epoch's training batches",
     )
+
+
+def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
+    """CGMNet's input (depth reference, clamp, floor cells) and its fully connected width."""
     t.add_argument(
         "--depth-reference",
         choices=("sensor", "frame_mean", "fence_plane"),
@@ -137,10 +151,6 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
         metavar="N",
         help="CGMNet: units of the first fully connected layer (default 1024, the paper's: 135 MB; 32: 4 MB)",
     )
-    t.add_argument("--seed", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)")
-    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
-    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
-    t.set_defaults(run=run_train)
 
 
 def _add_eval(cs: argparse._SubParsersAction) -> None:
@@ -242,42 +252,28 @@ def run_train(args: argparse.Namespace) -> int:
         return _run_train(args)
 
 
-def _run_train(args: argparse.Namespace) -> int:
-    from freespace.cli.options import refuse_repeated_folders
-    from freespace.io.barn import concat_barn_datasets, load_barn_dataset
-    from freespace.io.configfile import read_config_file
-    from freespace.train.classifier import TrainConfig
-    from freespace.train.collision import AUTO, read_collision_config, resolve_recipe, train_collision_model
-
-    settings, file_recipe = {}, {}
-    if args.config:
-        settings, file_recipe = read_collision_config(read_config_file(args.config, "training config"), args.config)
+def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str | None:
+    """Why the training options do not go together (CGMNet's options for another model, a flag and its
+    negation), or None."""
     if args.model != "cgmnet" and args.hidden is not None:
-        error(f"--hidden is CGMNet's option; {args.model} has no such layer")
-        return EXIT_USAGE
+        return f"--hidden is CGMNet's option; {args.model} has no such layer"
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
     ):
-        error(
+        return (
             f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
         )
-        return EXIT_USAGE
     if args.depth_clip is not None and args.no_depth_clip:
-        error("--depth-clip and --no-depth-clip exclude each other")
-        return EXIT_USAGE
+        return "--depth-clip and --no-depth-clip exclude each other"
     if args.floor_slope is not None and args.no_floor_slope:
-        error("--floor-slope and --no-floor-slope exclude each other")
-        return EXIT_USAGE
-    if args.no_floor_slope:
-        floor_slope = None
-    else:
-        floor_slope = args.floor_slope if args.floor_slope is not None else file_recipe.get("floor_slope", AUTO)
-    if args.no_depth_clip:
-        depth_clip = None
-    else:
-        depth_clip = tuple(args.depth_clip) if args.depth_clip is not None else file_recipe.get("depth_clip", AUTO)
-    flags = {
+        return "--floor-slope and --no-floor-slope exclude each other"
+    return None
+
+
+def _train_flags(args: argparse.Namespace) -> dict:
+    """TrainConfig fields the flags give (None: not given)."""
+    return {
         "epochs": args.epochs,
         "batch_size": args.batch_size,
         "lr": args.lr,
@@ -291,7 +287,31 @@ def _run_train(args: argparse.Namespace) -> int:
         "eval_train": True if args.eval_train else None,
         "ema": args.ema,
     }
-    settings.update({k: v for k, v in flags.items() if v is not None})  # a flag given wins over the file
+
+
+def _run_train(args: argparse.Namespace) -> int:
+    from freespace.cli.options import refuse_repeated_folders
+    from freespace.io.barn import concat_barn_datasets, load_barn_dataset
+    from freespace.io.configfile import read_config_file
+    from freespace.train.classifier import TrainConfig
+    from freespace.train.collision import AUTO, read_collision_config, resolve_recipe, train_collision_model
+
+    settings, file_recipe = {}, {}
+    if args.config:
+        settings, file_recipe = read_collision_config(read_config_file(args.config, "training config"), args.config)
+    refused = _refused_train_options(args, file_recipe)
+    if refused:
+        error(refused)
+        return EXIT_USAGE
+    if args.no_floor_slope:
+        floor_slope = None
+    else:
+        floor_slope = args.floor_slope if args.floor_slope is not None else file_recipe.get("floor_slope", AUTO)
+    if args.no_depth_clip:
+        depth_clip = None
+    else:
+        depth_clip = tuple(args.depth_clip) if args.depth_clip is not None else file_recipe.get("depth_clip", AUTO)
+    settings.update({k: v for k, v in _train_flags(args).items() if v is not None})  # a flag wins over the file
     recipe = resolve_recipe(
         args.model,
         args.out,

@@ -128,6 +128,53 @@ def _as_clip(clip: Any) -> Any:
         return clip
 
 
+def _resumed_recipe(
+    kind: str, run_dir: Path, depth_reference: str | None, depth_clip: Any, floor_slope: Any
+) -> dict[str, Any]:
+    """The recipe of the run in ``run_dir``; a depth input other than its own is refused."""
+    model_cfg, train_cfg = _saved_run(run_dir)
+    base: dict[str, Any] = {
+        "epochs": train_cfg.get("epochs", RECIPES[kind]["epochs"]),
+        "weight_decay": train_cfg.get("weight_decay", RECIPES[kind]["weight_decay"]),
+    }
+    if kind != "cgmnet":
+        return base
+    saved_ref = model_cfg.get("depth_reference", "sensor")
+    saved_clip, given_clip = _as_clip(model_cfg.get("depth_clip")), _as_clip(depth_clip)
+    if (depth_reference is not None and depth_reference != saved_ref) or (
+        depth_clip != AUTO and given_clip != saved_clip
+    ):
+        raise FreespaceInputError(
+            f"resume needs the run's own depth input: depth reference {saved_ref!r}, depth clip "
+            f"{saved_clip} (its weights were trained on it)",
+            run_dir / "model.json",
+        )
+    saved_floor = model_cfg.get("floor_slope")
+    if floor_slope != AUTO and floor_slope != saved_floor:
+        raise FreespaceInputError(
+            f"resume needs the run's own depth input: floor slope {saved_floor} (its weights were trained on it)",
+            run_dir / "model.json",
+        )
+    base.update(depth_reference=saved_ref, depth_clip=saved_clip, floor_slope=saved_floor)
+    return base
+
+
+def _fresh_recipe(kind: str, depth_reference: str | None, depth_clip: Any, floor_slope: Any) -> dict[str, Any]:
+    """:data:`RECIPES`' settings of ``kind`` with the depth input given (AUTO: the reference's default)."""
+    plain = TrainConfig()
+    base: dict[str, Any] = {"epochs": plain.epochs, "weight_decay": plain.weight_decay}
+    base.update({k: v for k, v in RECIPES[kind].items() if k in base})
+    if kind == "cgmnet":
+        ref = depth_reference if depth_reference is not None else RECIPES["cgmnet"]["depth_reference"]
+        if ref not in DEFAULT_DEPTH_CLIP:
+            raise FreespaceInputError(f"depth reference must be one of {tuple(DEFAULT_DEPTH_CLIP)}, got {ref!r}")
+        base.update(depth_reference=ref, depth_clip=DEFAULT_DEPTH_CLIP[ref] if depth_clip == AUTO else depth_clip)
+        if floor_slope == AUTO:
+            floor_slope = FLOOR_CELLS_SLOPE if ref == "fence_plane" else None
+        base["floor_slope"] = check_floor_slope("resolve_recipe", floor_slope, ref)
+    return base
+
+
 def resolve_recipe(
     kind: str,
     run_dir: str | Path | None = None,
@@ -172,42 +219,9 @@ def resolve_recipe(
     if resume and kind != "rule":
         if run_dir is None:
             raise FreespaceInputError("resume needs the run folder")
-        model_cfg, train_cfg = _saved_run(Path(run_dir))
-        base: dict[str, Any] = {
-            "epochs": train_cfg.get("epochs", RECIPES[kind]["epochs"]),
-            "weight_decay": train_cfg.get("weight_decay", RECIPES[kind]["weight_decay"]),
-        }
-        if kind == "cgmnet":
-            saved_ref = model_cfg.get("depth_reference", "sensor")
-            saved_clip, given_clip = _as_clip(model_cfg.get("depth_clip")), _as_clip(depth_clip)
-            if (depth_reference is not None and depth_reference != saved_ref) or (
-                depth_clip != AUTO and given_clip != saved_clip
-            ):
-                raise FreespaceInputError(
-                    f"resume needs the run's own depth input: depth reference {saved_ref!r}, depth clip "
-                    f"{saved_clip} (its weights were trained on it)",
-                    Path(run_dir) / "model.json",
-                )
-            saved_floor = model_cfg.get("floor_slope")
-            if floor_slope != AUTO and floor_slope != saved_floor:
-                raise FreespaceInputError(
-                    f"resume needs the run's own depth input: floor slope {saved_floor} (its weights were trained "
-                    "on it)",
-                    Path(run_dir) / "model.json",
-                )
-            base.update(depth_reference=saved_ref, depth_clip=saved_clip, floor_slope=saved_floor)
+        base = _resumed_recipe(kind, Path(run_dir), depth_reference, depth_clip, floor_slope)
     else:
-        plain = TrainConfig()
-        base = {"epochs": plain.epochs, "weight_decay": plain.weight_decay}
-        base.update({k: v for k, v in RECIPES[kind].items() if k in base})
-        if kind == "cgmnet":
-            ref = depth_reference if depth_reference is not None else RECIPES["cgmnet"]["depth_reference"]
-            if ref not in DEFAULT_DEPTH_CLIP:
-                raise FreespaceInputError(f"depth reference must be one of {tuple(DEFAULT_DEPTH_CLIP)}, got {ref!r}")
-            base.update(depth_reference=ref, depth_clip=DEFAULT_DEPTH_CLIP[ref] if depth_clip == AUTO else depth_clip)
-            if floor_slope == AUTO:
-                floor_slope = FLOOR_CELLS_SLOPE if ref == "fence_plane" else None
-            base["floor_slope"] = check_floor_slope("resolve_recipe", floor_slope, ref)
+        base = _fresh_recipe(kind, depth_reference, depth_clip, floor_slope)
     if epochs is not None:
         base["epochs"] = epochs
     if weight_decay is not None:
@@ -219,6 +233,71 @@ def split_tensors(kind: str, split: Any) -> tuple[torch.Tensor, torch.Tensor]:
     """(inputs, labels) of a data set split as the model reads them: CGMs (N, 2, H, W) or voxels (N, 1, D, D, D)."""
     x = torch.from_numpy(split.voxels.astype(np.float32))[:, None] if kind == "voxnet" else torch.from_numpy(split.cgm)
     return x, torch.from_numpy(np.asarray(split.labels, dtype=np.int64))
+
+
+def _tune_rule(data: Any, run_dir: Path, log: Callable[[str], None] | None) -> None:
+    """Tune the fence rule on the training split and save it as ``rule.json``."""
+    from freespace.models.rule import FenceRule
+
+    rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
+    rule.save(run_dir / "rule.json")
+    if log is not None:
+        acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
+        log(
+            f"rule: margin {rule.margin} m, max_front {rule.max_front} m, min_cells {rule.min_cells}, "
+            f"training accuracy {100 * acc:.1f} %"
+        )
+
+
+def _fence_planes(
+    x_train: torch.Tensor, x_test: torch.Tensor, spec: Any, floor_slope: float | None, log: Callable[[str], None] | None
+) -> tuple[torch.Tensor, torch.Tensor]:
+    """The model's side input (CGMNet.side_input) of both splits, once per frame: for the statistics and every
+    epoch, (N, 1, H, W) metres each."""
+    from freespace.models.cgmnet import fence_plane_depth
+
+    t0 = time.perf_counter()
+    side = fence_plane_depth(x_train, spec, floor_slope), fence_plane_depth(x_test, spec, floor_slope)
+    if log is not None:
+        log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
+    return side
+
+
+def _new_cgmnet(
+    data: Any,
+    x_train: torch.Tensor,
+    reference: torch.Tensor | None,
+    recipe: dict[str, Any],
+    seed: int,
+    hidden: int | None,
+) -> torch.nn.Module:
+    """A fresh CGMNet for ``data``: its input kind (a fused set's log-odds or counts), the training split's
+    channel statistics under the recipe's depth input, seeded initial weights."""
+    from freespace.models import channel_statistics, create_model
+
+    depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
+    floor_slope = recipe.get("floor_slope")
+    input_kind = data.card.get("input_kind", "counts")  # fused sets: log-odds in channel 0
+    mean, std = channel_statistics(
+        x_train,
+        count_transform="log1p" if input_kind == "counts" else "none",
+        depth_reference=depth_reference,
+        grid=data.spec,
+        depth_clip=depth_clip,
+        reference=reference,
+    )
+    torch.manual_seed(seed)  # initial weights
+    return create_model(
+        "cgmnet",
+        **({} if hidden is None else {"hidden": hidden}),
+        grid=data.spec,
+        input_kind=input_kind,
+        mean=mean,
+        std=std,
+        depth_reference=depth_reference,
+        depth_clip=depth_clip,
+        floor_slope=floor_slope,
+    )
 
 
 def train_collision_model(
@@ -245,8 +324,7 @@ def train_collision_model(
     decay), the run's own settings when resuming. ``hidden``: CGMNet's fully connected width (None: the paper's
     1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB.
     """
-    from freespace.models import channel_statistics, create_model
-    from freespace.models.rule import FenceRule
+    from freespace.models import create_model
 
     if kind not in KINDS:
         raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
@@ -256,56 +334,19 @@ def train_collision_model(
     )
     if config is None:
         config = TrainConfig(epochs=recipe["epochs"], weight_decay=recipe["weight_decay"])
-    depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
-    floor_slope = recipe.get("floor_slope")
+    depth_reference, floor_slope = recipe.get("depth_reference", "sensor"), recipe.get("floor_slope")
     if kind == "rule":
-        rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
-        rule.save(run_dir / "rule.json")
-        if log is not None:
-            acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
-            log(
-                f"rule: margin {rule.margin} m, max_front {rule.max_front} m, min_cells {rule.min_cells}, "
-                f"training accuracy {100 * acc:.1f} %"
-            )
+        _tune_rule(data, run_dir, log)
         return None
     x_train, y_train = split_tensors(kind, data.train)
     x_test, y_test = split_tensors(kind, data.test)
     side = None
     if kind == "cgmnet":
         if depth_reference == "fence_plane":
-            # the model's side input (CGMNet.side_input), once per frame: for the statistics and every epoch
-            from freespace.models.cgmnet import fence_plane_depth
-
-            t0 = time.perf_counter()
-            side = (
-                fence_plane_depth(x_train, data.spec, floor_slope),
-                fence_plane_depth(x_test, data.spec, floor_slope),
-            )
-            if log is not None:
-                log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
-        input_kind = data.card.get("input_kind", "counts")  # fused sets: log-odds in channel 0
-        mean, std = channel_statistics(
-            x_train,
-            count_transform="log1p" if input_kind == "counts" else "none",
-            depth_reference=depth_reference,
-            grid=data.spec,
-            depth_clip=depth_clip,
-            reference=None if side is None else side[0],
-        )
+            side = _fence_planes(x_train, x_test, data.spec, floor_slope, log)
         if hidden is None and resume:
             hidden = _saved_run(run_dir)[0].get("hidden")
-        torch.manual_seed(config.seed)  # initial weights
-        model = create_model(
-            "cgmnet",
-            **({} if hidden is None else {"hidden": hidden}),
-            grid=data.spec,
-            input_kind=input_kind,
-            mean=mean,
-            std=std,
-            depth_reference=depth_reference,
-            depth_clip=depth_clip,
-            floor_slope=floor_slope,
-        )
+        model = _new_cgmnet(data, x_train, None if side is None else side[0], recipe, config.seed, hidden)
     else:
         torch.manual_seed(config.seed)  # initial weights
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
