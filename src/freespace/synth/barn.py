@@ -41,7 +41,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field, fields
 from typing import Any
 
@@ -1159,6 +1159,58 @@ def _place_cow(
     return None
 
 
+def _draw_cows(
+    rng: np.random.Generator,
+    pose: _Pose,
+    fence: Fence,
+    collision: bool,
+    hard: bool,
+    max_cows: int,
+    config: BarnConfig,
+    shape: Callable[[], dict[str, Any]],
+) -> list[Cow] | None:
+    """The cows of a frame of the class: a collision frame's first cow reaches through (a hard one just past the
+    threshold), a hard no-collision frame's first is slightly out, the rest inside, at random places; None when
+    the deciding cow cannot be placed. ``shape`` draws each cow's fields other than its placement."""
+    if collision:
+        n_cows = int(rng.integers(1, max(max_cows, 1) + 1))
+        others = rng.choice(["inside", "slight", "through"], size=n_cows - 1, p=[0.5, 0.2, 0.3]).tolist()
+        states = ["through", *others]
+    else:
+        n_cows = int(rng.integers(0, max_cows + 1))
+        if hard:
+            n_cows = max(n_cows, 1)
+        states = (["slight"] if hard else []) + ["inside"] * (n_cows - int(hard))
+    ranges = {"through": config.through_m, "slight": config.slight_m, "inside": config.inside_m}
+    cows: list[Cow] = []
+    for i, state in enumerate(states):
+        key = i == 0 and (collision or hard)
+        target = config.hard_through_m if (key and collision and hard) else ranges[state]
+        cow = _place_cow(rng, pose, fence, cows, target, key, config, shape=shape())
+        if cow is None and key:
+            return None
+        if cow is not None:
+            cows.append(cow)
+    return cows
+
+
+def _draw_heaps(rng: np.random.Generator, pose: _Pose) -> tuple[FeedPile, ...]:
+    """1-6 heaps of feed around one place in front of the face, never under the sensor."""
+
+    def u(r: Range) -> float:
+        return float(rng.uniform(r[0], r[1]))
+
+    feed = []
+    centre = u((-0.6, 0.6))
+    for _ in range(int(rng.integers(1, 7))):
+        radii = (u((0.15, 0.50)), u((0.05, 0.25)), u((0.12, 0.30)))
+        z = max(u((-0.45, -0.05)), float(pose.centre[2]) + 0.15 + radii[2])  # not under the sensor
+        feed.append(
+            FeedPile(x_m=centre + u((-1.2, 1.2)), z_m=z, radii_m=radii, sink=u((0.2, 0.6)), yaw_deg=u((-30.0, 30.0)))
+        )
+    return tuple(feed)
+
+
 def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) -> tuple[BarnLayout, bool] | None:
     """One random layout for the class and whether it is a hard case; None when the draw cannot be placed."""
 
@@ -1173,36 +1225,10 @@ def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) 
     if pose.floor_y <= 0.05:  # the floor would be above the sensor
         return None
     hard = bool(rng.random() < config.hard_fraction) and config.max_cows >= 1
-    if collision:
-        n_cows = int(rng.integers(1, max(config.max_cows, 1) + 1))
-        others = rng.choice(["inside", "slight", "through"], size=n_cows - 1, p=[0.5, 0.2, 0.3]).tolist()
-        states = ["through", *others]
-    else:
-        n_cows = int(rng.integers(0, config.max_cows + 1))
-        if hard:
-            n_cows = max(n_cows, 1)
-        states = (["slight"] if hard else []) + ["inside"] * (n_cows - int(hard))
-    ranges = {"through": config.through_m, "slight": config.slight_m, "inside": config.inside_m}
-    cows: list[Cow] = []
-    for i, state in enumerate(states):
-        key = i == 0 and (collision or hard)
-        target = config.hard_through_m if (key and collision and hard) else ranges[state]
-        cow = _place_cow(rng, pose, fence, cows, target, key, config)
-        if cow is None and key:
-            return None
-        if cow is not None:
-            cows.append(cow)
-    feed: list[FeedPile] = []
-    if rng.random() < config.feed_probability:
-        centre = u((-0.6, 0.6))
-        for _ in range(int(rng.integers(1, 7))):
-            radii = (u((0.15, 0.50)), u((0.05, 0.25)), u((0.12, 0.30)))
-            z = max(u((-0.45, -0.05)), float(pose.centre[2]) + 0.15 + radii[2])  # not under the sensor
-            feed.append(
-                FeedPile(
-                    x_m=centre + u((-1.2, 1.2)), z_m=z, radii_m=radii, sink=u((0.2, 0.6)), yaw_deg=u((-30.0, 30.0))
-                )
-            )
+    cows = _draw_cows(rng, pose, fence, collision, hard, config.max_cows, config, lambda: _draw_cow_shape(rng))
+    if cows is None:
+        return None
+    feed = _draw_heaps(rng, pose) if rng.random() < config.feed_probability else ()
     layout = BarnLayout(
         distance_m=distance,
         yaw_deg=yaw,
@@ -1370,19 +1396,7 @@ def _draw_feed(rng: np.random.Generator, family: str, pose: _Pose) -> tuple[Feed
     near = float(pose.centre[2]) + 0.15
     piles: list[FeedPile] = []
     if family == "heaps":  # the classic heaps
-        centre = _u(rng, (-0.6, 0.6))
-        for _ in range(int(rng.integers(1, 7))):
-            radii = (_u(rng, (0.15, 0.50)), _u(rng, (0.05, 0.25)), _u(rng, (0.12, 0.30)))
-            z = max(_u(rng, (-0.45, -0.05)), near + radii[2])
-            piles.append(
-                FeedPile(
-                    x_m=centre + _u(rng, (-1.2, 1.2)),
-                    z_m=z,
-                    radii_m=radii,
-                    sink=_u(rng, (0.2, 0.6)),
-                    yaw_deg=_u(rng, (-30.0, 30.0)),
-                )
-            )
+        piles.extend(_draw_heaps(rng, pose))
     elif family == "windrow":  # the ridge a feed pusher leaves against the fence
         for _ in range(int(rng.integers(1, 3))):
             radii = (_u(rng, (1.5, 3.5)), _u(rng, (0.08, 0.22)), _u(rng, (0.15, 0.35)))
@@ -1462,25 +1476,9 @@ def draw_family_layout(
     floor = _draw_floor(rng, chosen["floor"], pose)
     max_cows = COW_RANGES[chosen["cows"]][1] or config.max_cows
     hard = bool(rng.random() < config.hard_fraction) and max_cows >= 1
-    if collision:
-        n_cows = int(rng.integers(1, max(max_cows, 1) + 1))
-        states = ["through", *rng.choice(["inside", "slight", "through"], size=n_cows - 1, p=[0.5, 0.2, 0.3])]
-    else:
-        n_cows = int(rng.integers(0, max_cows + 1))
-        if hard:
-            n_cows = max(n_cows, 1)
-        states = (["slight"] if hard else []) + ["inside"] * (n_cows - int(hard))
-    ranges = {"through": config.through_m, "slight": config.slight_m, "inside": config.inside_m}
-    cows: list[Cow] = []
-    for i, state in enumerate(states):
-        key = i == 0 and (collision or hard)
-        target = config.hard_through_m if (key and collision and hard) else ranges[str(state)]
-        shape = _cow_shape(rng, chosen["cows"])
-        cow = _place_cow(rng, pose, fence, cows, target, key, config, shape=shape)
-        if cow is None and key:
-            return None
-        if cow is not None:
-            cows.append(cow)
+    cows = _draw_cows(rng, pose, fence, collision, hard, max_cows, config, lambda: _cow_shape(rng, chosen["cows"]))
+    if cows is None:
+        return None
     feed = _draw_feed(rng, chosen["feed"], pose)
     clutter = _draw_clutter(rng, chosen["clutter"], pose)
     layout = BarnLayout(
