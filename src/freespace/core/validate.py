@@ -87,6 +87,22 @@ def number(
     return float(value)
 
 
+def number_field(
+    config: object,
+    owner: str,
+    name: str,
+    lo: float = -math.inf,
+    hi: float = math.inf,
+    *,
+    lo_open: bool = False,
+    hi_open: bool = False,
+) -> float:
+    """:func:`number` on ``config.<name>``, stored back as a float on the (frozen) dataclass ``config``."""
+    value = number(owner, name, getattr(config, name), lo, hi, lo_open=lo_open, hi_open=hi_open)
+    object.__setattr__(config, name, value)
+    return value
+
+
 def finite(owner: str, name: str, value: object, *, positive: bool = False) -> float:
     """``value`` as a float if it is a finite number (and > 0 with ``positive``)."""
     ok = not isinstance(value, bool) and isinstance(value, int | float) and math.isfinite(value)

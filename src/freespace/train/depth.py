@@ -179,52 +179,20 @@ class DepthTrainConfig:
             if getattr(self, name) is not None:
                 object.__setattr__(self, name, validate.size(o, name, getattr(self, name)))
         validate.boolean(o, "hflip", self.hflip)
-        object.__setattr__(
-            self,
-            "color_jitter",
-            validate.number(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
-        )
+        validate.number_field(self, o, "color_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
         validate.integer(o, "batch_size", self.batch_size, 1)
         validate.integer(o, "iterations", self.iterations, 1)
-        object.__setattr__(self, "lr", validate.number(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
-        object.__setattr__(
-            self,
-            "weight_decay",
-            validate.number(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
-        )
+        validate.number_field(self, o, "lr", 0.0, math.inf, lo_open=True, hi_open=True)
+        validate.number_field(self, o, "weight_decay", 0.0, math.inf, lo_open=False, hi_open=True)
         if self.schedule not in SCHEDULES:
             raise FreespaceInputError(f"{o}.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
-        object.__setattr__(
-            self, "si_lambda", validate.number(o, "si_lambda", self.si_lambda, 0.0, 1.0, lo_open=False, hi_open=False)
-        )
-        object.__setattr__(
-            self,
-            "l1_log_weight",
-            validate.number(o, "l1_log_weight", self.l1_log_weight, 0.0, math.inf, lo_open=False, hi_open=True),
-        )
+        validate.number_field(self, o, "si_lambda", 0.0, 1.0, lo_open=False, hi_open=False)
+        validate.number_field(self, o, "l1_log_weight", 0.0, math.inf, lo_open=False, hi_open=True)
         _check_run_settings(o, self)
-        object.__setattr__(
-            self,
-            "prior_pitch_jitter_deg",
-            validate.number(
-                o, "prior_pitch_jitter_deg", self.prior_pitch_jitter_deg, 0.0, 10.0, lo_open=False, hi_open=False
-            ),
-        )
-        object.__setattr__(
-            self,
-            "prior_height_jitter",
-            validate.number(o, "prior_height_jitter", self.prior_height_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
-        )
-        object.__setattr__(
-            self,
-            "gate_weight",
-            validate.number(o, "gate_weight", self.gate_weight, 0.0, math.inf, lo_open=False, hi_open=True),
-        )
-        object.__setattr__(
-            self,
-            "gate_tolerance",
-            validate.number(o, "gate_tolerance", self.gate_tolerance, 0.0, 1.0, lo_open=True, hi_open=True),
-        )
+        validate.number_field(self, o, "prior_pitch_jitter_deg", 0.0, 10.0, lo_open=False, hi_open=False)
+        validate.number_field(self, o, "prior_height_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
+        validate.number_field(self, o, "gate_weight", 0.0, math.inf, lo_open=False, hi_open=True)
+        validate.number_field(self, o, "gate_tolerance", 0.0, 1.0, lo_open=True, hi_open=True)
 
     def to_dict(self) -> dict[str, Any]:
         """A JSON-ready dict (``model`` a dict, tuples as lists) that :meth:`from_dict` reads back."""

@@ -178,9 +178,7 @@ class TrainSourceSpec:
             value = getattr(self, key)
             if not isinstance(value, str) or not value:
                 raise FreespaceInputError(f"{o}.{key} must be a non-empty string, got {value!r}")
-        object.__setattr__(
-            self, "weight", validate.number(o, "weight", self.weight, 0.0, math.inf, lo_open=True, hi_open=True)
-        )
+        validate.number_field(self, o, "weight", 0.0, math.inf, lo_open=True, hi_open=True)
         if self.val_split is not None and (not isinstance(self.val_split, str) or not self.val_split):
             raise FreespaceInputError(f"{o}.val_split must be a split name or absent, got {self.val_split!r}")
 
@@ -325,46 +323,24 @@ class SegTrainConfig:
         object.__setattr__(self, "scale_range", (lo, hi))
         for name in ("hflip", "freeze_bn", "sync_bn", "deterministic"):
             validate.boolean(o, name, getattr(self, name))
-        object.__setattr__(
-            self,
-            "color_jitter",
-            validate.number(o, "color_jitter", self.color_jitter, 0.0, 1.0, lo_open=False, hi_open=True),
-        )
+        validate.number_field(self, o, "color_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
         for name in ("blur_prob", "jpeg_prob", "hood_prob", "dashboard_prob"):
-            object.__setattr__(
-                self, name, validate.number(o, name, getattr(self, name), 0.0, 1.0, lo_open=False, hi_open=False)
-            )
+            validate.number_field(self, o, name, 0.0, 1.0, lo_open=False, hi_open=False)
         object.__setattr__(self, "sources", _sources(o, self.sources))
         for name in ("road_weight", "road_drivable_prior"):
-            object.__setattr__(
-                self, name, validate.number(o, name, getattr(self, name), 0.0, math.inf, lo_open=False, hi_open=True)
-            )
+            validate.number_field(self, o, name, 0.0, math.inf, lo_open=False, hi_open=True)
         validate.integer(o, "batch_size", self.batch_size, 1)
         for name in ("iterations", "epochs"):
             if getattr(self, name) is not None:
                 validate.integer(o, name, getattr(self, name), 1)
         if self.iterations is not None and self.epochs is not None:
             raise FreespaceInputError(f"{o}: give iterations or epochs, not both")
-        object.__setattr__(self, "lr", validate.number(o, "lr", self.lr, 0.0, math.inf, lo_open=True, hi_open=True))
-        object.__setattr__(
-            self, "momentum", validate.number(o, "momentum", self.momentum, 0.0, 1.0, lo_open=False, hi_open=True)
-        )
+        validate.number_field(self, o, "lr", 0.0, math.inf, lo_open=True, hi_open=True)
+        validate.number_field(self, o, "momentum", 0.0, 1.0, lo_open=False, hi_open=True)
         if self.weight_decay is not None:
-            object.__setattr__(
-                self,
-                "weight_decay",
-                validate.number(o, "weight_decay", self.weight_decay, 0.0, math.inf, lo_open=False, hi_open=True),
-            )
-        object.__setattr__(
-            self,
-            "poly_power",
-            validate.number(o, "poly_power", self.poly_power, 0.0, math.inf, lo_open=False, hi_open=True),
-        )
-        object.__setattr__(
-            self,
-            "lovasz_weight",
-            validate.number(o, "lovasz_weight", self.lovasz_weight, 0.0, math.inf, lo_open=False, hi_open=True),
-        )
+            validate.number_field(self, o, "weight_decay", 0.0, math.inf, lo_open=False, hi_open=True)
+        validate.number_field(self, o, "poly_power", 0.0, math.inf, lo_open=False, hi_open=True)
+        validate.number_field(self, o, "lovasz_weight", 0.0, math.inf, lo_open=False, hi_open=True)
         if self.amp not in AMP_MODES:
             raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
         _check_run_settings(o, self)
