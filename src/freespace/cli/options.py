@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -11,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec
+from freespace.io.jsonfile import read_json
 
 if TYPE_CHECKING:
     from freespace.geometry import RoadCamera
@@ -55,14 +55,7 @@ def grid_from_args(args: argparse.Namespace) -> GridSpec:
     """GridSpec from --grid JSON, then the range flags on top."""
     fields: dict[str, float | str] = {}
     if args.grid:
-        path = Path(args.grid)
-        try:
-            data = json.loads(path.read_text(encoding="utf-8"))
-        except OSError as exc:
-            raise FreespaceInputError(f"cannot read grid spec ({exc.strerror})", path) from exc
-        except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-            raise FreespaceInputError(f"grid spec is not JSON ({exc})", path) from exc
-        fields.update(GridSpec.from_dict(data).to_dict())
+        fields.update(GridSpec.from_dict(read_json(args.grid)).to_dict())
     for axis in ("x", "y", "z"):
         pair = getattr(args, f"{axis}_range")
         if pair is not None:
