@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from typing import Any
+
 import torch
 
 from freespace.core.errors import FreespaceInputError
@@ -25,6 +27,13 @@ def check_rgb_batch(owner: str, x: object) -> None:
         f"{owner} input must be a non-empty float tensor (B, 3, H, W) of RGB in [0, 1] (uint8 images: "
         f"x.float() / 255), got {got}"
     )
+
+
+def checked_config(owner: str, config: object, expected: type) -> Any:
+    """``config`` if it is an ``expected`` instance (a model's config dataclass), else raise naming ``owner``."""
+    if not isinstance(config, expected):
+        raise FreespaceInputError(f"{owner} needs a {expected.__name__}, got {type(config).__name__}")
+    return config
 
 
 def check_normalisation_buffers(module: torch.nn.Module, state_dict: dict, prefix: str, *args: object) -> None:

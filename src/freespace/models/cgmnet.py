@@ -35,7 +35,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
-from freespace.models._checks import check_input, check_normalisation_buffers
+from freespace.models._checks import check_input, checked_config, register_normalisation
 from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
@@ -276,13 +276,8 @@ class CGMNet(nn.Module):
 
     def __init__(self, config: CGMNetConfig = CGMNetConfig()) -> None:
         super().__init__()
-        if not isinstance(config, CGMNetConfig):
-            raise FreespaceInputError(f"CGMNet needs a CGMNetConfig, got {type(config).__name__}")
-        self.config = config
-        c = config
-        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32).view(1, 2, 1, 1))
-        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32).view(1, 2, 1, 1))
-        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        self.config = c = checked_config("CGMNet", config, CGMNetConfig)
+        register_normalisation(self, 2)
         self.conv1 = nn.Conv2d(2, c.conv1_channels, kernel_size=3)
         self.conv2 = nn.Conv2d(c.conv1_channels, c.conv2_channels, kernel_size=3)
         self.pool = nn.MaxPool2d(2)

@@ -53,7 +53,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_rgb_batch, register_normalisation
+from freespace.models._checks import check_rgb_batch, checked_config, register_normalisation
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
     XCEPTION_PRESETS,
@@ -286,9 +286,7 @@ class DeepLabV3Plus(nn.Module):
 
     def __init__(self, config: DeepLabV3PlusConfig = DeepLabV3PlusConfig()) -> None:
         super().__init__()
-        if not isinstance(config, DeepLabV3PlusConfig):
-            raise FreespaceInputError(f"DeepLabV3Plus needs a DeepLabV3PlusConfig, got {type(config).__name__}")
-        self.config = c = config
+        self.config = c = checked_config("DeepLabV3Plus", config, DeepLabV3PlusConfig)
         register_normalisation(self, 3)
         if c.backbone == "mobilenetv2":
             self.backbone = MobileNetV2Backbone(c.width, c.output_stride)

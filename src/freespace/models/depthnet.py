@@ -77,7 +77,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_rgb_batch, register_normalisation
+from freespace.models._checks import check_rgb_batch, checked_config, register_normalisation
 from freespace.models.backbones import OUTPUT_STRIDES, MobileNetV2Backbone, ResNetBackbone, check_resnet
 from freespace.models.registry import register_model
 
@@ -301,9 +301,7 @@ class DepthNet(nn.Module):
 
     def __init__(self, config: DepthNetConfig = DepthNetConfig()) -> None:
         super().__init__()
-        if not isinstance(config, DepthNetConfig):
-            raise FreespaceInputError(f"DepthNet needs a DepthNetConfig, got {type(config).__name__}")
-        self.config = c = config
+        self.config = c = checked_config("DepthNet", config, DepthNetConfig)
         register_normalisation(self, 3)
         if c.backbone == "mobilenetv2":
             backbone: MobileNetV2Backbone | ResNetBackbone = MobileNetV2Backbone(c.width, c.output_stride)

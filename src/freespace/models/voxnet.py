@@ -23,7 +23,7 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
-from freespace.models._checks import check_input, check_normalisation_buffers
+from freespace.models._checks import check_input, check_normalisation_buffers, checked_config
 from freespace.models.registry import register_model
 
 
@@ -97,10 +97,7 @@ class VoxNet(nn.Module):
 
     def __init__(self, config: VoxNetConfig = VoxNetConfig()) -> None:
         super().__init__()
-        if not isinstance(config, VoxNetConfig):
-            raise FreespaceInputError(f"VoxNet needs a VoxNetConfig, got {type(config).__name__}")
-        self.config = config
-        c = config
+        self.config = c = checked_config("VoxNet", config, VoxNetConfig)
         self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32))
         self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32))
         self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
