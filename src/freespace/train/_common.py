@@ -16,8 +16,10 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
+from freespace.models.registry import build_config
 
 _Model = TypeVar("_Model", bound=nn.Module)
+_Config = TypeVar("_Config")
 
 
 def _seed(*words: int) -> int:
@@ -94,3 +96,40 @@ def _prepare_table(kwargs: dict[str, Any], empty_is_none: Iterable[str], model: 
     if "model" in kwargs and not isinstance(table, Mapping):
         raise FreespaceInputError(f"'model' must be a table of {model} fields, got {table!r}")
     return table
+
+
+def _config_from_table(
+    cls: type[_Config],
+    data: Mapping[str, Any],
+    path: PathLike | None,
+    empty_is_none: Iterable[str],
+    model: tuple[str, str],
+    check_table: Callable[[Mapping[str, Any]], None] | None = None,
+) -> _Config:
+    """A training config ``cls`` from a table (:func:`freespace.core.validate.from_table`): ``[]`` values of
+    ``empty_is_none`` read as None, and a ``model`` table (checked by ``check_table`` when given) built as the
+    registered architecture ``model[1]`` (``model[0]`` names its fields in errors: "DepthNet", "DeepLabV3+").
+    """
+
+    def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
+        table = _prepare_table(kwargs, empty_is_none, model[0])
+        if table is not None:
+            if check_table is not None:
+                check_table(table)
+            kwargs["model"] = build_config(model[1], **table)
+        return kwargs
+
+    return validate.from_table(cls, data, path, prepare=prepare)
+
+
+def _read_init(path: PathLike, flag: str) -> tuple[nn.Module, dict[str, Any]]:
+    """The model and metadata of the starting checkpoint ``path`` (given as ``flag``: "init", "--init").
+
+    Raises:
+        FreespaceInputError: ``path`` is a URL, or not a readable checkpoint.
+    """
+    from freespace.models.checkpoint import load_checkpoint
+
+    if not _is_local_path(path):
+        raise FreespaceInputError(f"{flag} takes a local checkpoint (folder, .json or .safetensors), not a URL", path)
+    return load_checkpoint(path)

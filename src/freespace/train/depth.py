@@ -80,20 +80,21 @@ from freespace.drive.depth_maps import DepthDataset, DepthFrame, load_depth_data
 from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.images import resize_image, resize_nearest
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
-from freespace.models.registry import build_config, config_to_dict
+from freespace.models.registry import config_to_dict
 from freespace.train._common import (
     _check_run_settings,
     _config_differences,
-    _is_local_path,
+    _config_from_table,
     _load_backbone_file,
     _param_groups,
-    _prepare_table,
+    _read_init,
     _seed,
     _seeded_model,
 )
 from freespace.train.augment import crop_offsets, jitter_color, pad_to
 from freespace.train.engine import (
     IterationRun,
+    TrainResult,
     cosine_lr,
     poly_lr,
     prepare_cuda,
@@ -209,14 +210,7 @@ class DepthTrainConfig:
         Raises:
             FreespaceInputError: naming ``path`` when given: unknown keys (listing the known ones) or bad values.
         """
-
-        def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
-            table = _prepare_table(kwargs, ("input_size", "crop_size"), "DepthNet")
-            if table is not None:
-                kwargs["model"] = build_config("depthnet", **table)
-            return kwargs
-
-        return validate.from_table(cls, data, path, prepare=prepare)
+        return _config_from_table(cls, data, path, ("input_size", "crop_size"), ("DepthNet", "depthnet"))
 
 
 # --------------------------------------------------------------------------------------------------- loss
@@ -497,11 +491,7 @@ _BACKBONE_FIELDS = {
 
 def _load_init(model: DepthNet, path: PathLike) -> str:
     """Copy checkpoint ``path`` into ``model``: all of a DepthNet's, or a DeepLabV3+'s backbone; returns which."""
-    from freespace.models.checkpoint import load_checkpoint
-
-    if not _is_local_path(path):
-        raise FreespaceInputError("init takes a local checkpoint (folder, .json or .safetensors), not a URL", path)
-    saved, info = load_checkpoint(path)
+    saved, info = _read_init(path, "init")
     arch = info.get("architecture")
     want = model.config
     if arch == "depthnet":
@@ -541,23 +531,11 @@ def build_model(config: DepthTrainConfig, *, init: PathLike | None = None) -> De
 
 
 @dataclass
-class DepthTrainResult:
-    """What a run reached.
-
-    Attributes:
-        model: the trained network (eval mode).
-        iteration: steps done (resumed ones included).
-        max_iterations: the schedule's max_iter.
-        history: ``iteration``, ``loss`` (mean over the logging interval), ``lr`` lists.
-        metrics: ``train_loss`` and, when a validation split was scored, ``val`` (metric and median-scaled Eigen
-            metrics).
-    """
+class DepthTrainResult(TrainResult):
+    """What a DepthNet run reached (:class:`~freespace.train.engine.TrainResult`); ``metrics["val"]``: the metric
+    and median-scaled Eigen metrics."""
 
     model: DepthNet
-    iteration: int
-    max_iterations: int
-    history: dict[str, list[float]]
-    metrics: dict[str, Any]
 
 
 def _as_frames(data: DepthDataset | Sequence[DepthFrame] | PathLike, split: str) -> Sequence[DepthFrame]:

@@ -281,6 +281,25 @@ def load_resume_state(
 
 
 @dataclass
+class TrainResult:
+    """What an iteration-based run reached.
+
+    Attributes:
+        model: the trained network (eval mode, unwrapped from DDP).
+        iteration: steps done (resumed ones included).
+        max_iterations: the schedule's max_iter.
+        history: ``iteration``, ``loss`` (mean over the logging interval), ``lr`` lists.
+        metrics: ``train_loss`` and, when a validation split was scored, ``val``.
+    """
+
+    model: nn.Module
+    iteration: int
+    max_iterations: int
+    history: dict[str, list[float]]
+    metrics: dict[str, Any]
+
+
+@dataclass
 class IterationRun:
     """An iteration-based run in a folder: where it starts and ends, its loss history, metrics and checkpoints.
 
@@ -425,6 +444,7 @@ __all__ = [
     "STATE_FILE",
     "DistEnv",
     "IterationRun",
+    "TrainResult",
     "check_run_folder",
     "check_stop_after",
     "cosine_lr",

@@ -85,16 +85,16 @@ from freespace.drive.labels import LabelScheme, get_scheme
 from freespace.eval.segmentation import evaluate_segmentation
 from freespace.io.images import resize_image, resize_labels
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
-from freespace.models.registry import build_config, config_to_dict
+from freespace.models.registry import config_to_dict
 from freespace.models.variants import variant_config
 from freespace.predict.segmentation import Segmenter
 from freespace.train._common import (
     _check_run_settings,
     _config_differences,
-    _is_local_path,
+    _config_from_table,
     _load_backbone_file,
     _param_groups,
-    _prepare_table,
+    _read_init,
     _seed,
     _seeded_model,
 )
@@ -103,6 +103,7 @@ from freespace.train.engine import (
     AMP_MODES,
     DistEnv,
     IterationRun,
+    TrainResult,
     distributed_env,
     poly_lr,
     prepare_cuda,
@@ -388,19 +389,16 @@ class SegTrainConfig:
                 naming the classes, or any invalid value.
         """
 
-        def prepare(kwargs: dict[str, Any]) -> dict[str, Any]:
-            table = _prepare_table(kwargs, ("base_size",), "DeepLabV3+")  # base_size []: each frame at its own size
-            if table is not None:
-                named = sorted({"classes", "num_classes"} & set(table))
-                if named:
-                    raise FreespaceInputError(f"model.{named[0]}: the classes come from 'scheme', not the model table")
-                unknown = sorted(set(table) - set(_MODEL_FIELDS))
-                if unknown:
-                    raise FreespaceInputError(f"unknown model key(s) {unknown}; known: {list(_MODEL_FIELDS)}")
-                kwargs["model"] = build_config("deeplabv3plus", **table)
-            return kwargs
+        def check_table(table: Mapping[str, Any]) -> None:
+            named = sorted({"classes", "num_classes"} & set(table))
+            if named:
+                raise FreespaceInputError(f"model.{named[0]}: the classes come from 'scheme', not the model table")
+            unknown = sorted(set(table) - set(_MODEL_FIELDS))
+            if unknown:
+                raise FreespaceInputError(f"unknown model key(s) {unknown}; known: {list(_MODEL_FIELDS)}")
 
-        return validate.from_table(cls, data, path, prepare=prepare)
+        # base_size []: each frame at its own size
+        return _config_from_table(cls, data, path, ("base_size",), ("DeepLabV3+", "deeplabv3plus"), check_table)
 
 
 # --------------------------------------------------------------------------------------------------- augmentation
@@ -729,11 +727,7 @@ class RankSlots(Sequence[int]):
 
 def _load_init(model: DeepLabV3Plus, path: PathLike) -> None:
     """Copy the weights of checkpoint ``path`` into ``model`` (same architecture and classes)."""
-    from freespace.models.checkpoint import load_checkpoint
-
-    if not _is_local_path(path):
-        raise FreespaceInputError("--init takes a local checkpoint (folder, .json or .safetensors), not a URL", path)
-    saved, info = load_checkpoint(path)
+    saved, info = _read_init(path, "--init")
     if info.get("architecture") != "deeplabv3plus":
         raise FreespaceInputError(f"--init needs a deeplabv3plus checkpoint, got {info.get('architecture')!r}", path)
     want, got = model.config, saved.config
@@ -784,22 +778,11 @@ def _train_mode(model: nn.Module, freeze_bn: bool) -> None:
 
 
 @dataclass
-class SegTrainResult:
-    """What a run reached.
-
-    Attributes:
-        model: the trained network (eval mode, unwrapped from DDP).
-        iteration: steps done (resumed ones included).
-        max_iterations: the poly schedule's max_iter.
-        history: ``iteration``, ``loss`` (mean over the logging interval), ``lr`` lists.
-        metrics: ``train_loss`` and, when a validation split was scored, ``val`` (its summary dict).
-    """
+class SegTrainResult(TrainResult):
+    """What a DeepLabV3+ run reached (:class:`~freespace.train.engine.TrainResult`; the poly schedule's
+    ``max_iterations``); ``metrics["val"]``: the validation summary dict."""
 
     model: DeepLabV3Plus
-    iteration: int
-    max_iterations: int
-    history: dict[str, list[float]]
-    metrics: dict[str, Any]
 
 
 def road_target_lut(scheme: LabelScheme) -> np.ndarray:
