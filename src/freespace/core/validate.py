@@ -87,18 +87,10 @@ def number(
     return float(value)
 
 
-def number_field(
-    config: object,
-    owner: str,
-    name: str,
-    lo: float,
-    hi: float,
-    *,
-    lo_open: bool = False,
-    hi_open: bool = False,
-) -> float:
-    """:func:`number` on ``config.<name>``, stored back as a float on the (frozen) dataclass ``config``."""
-    value = number(owner, name, getattr(config, name), lo, hi, lo_open=lo_open, hi_open=hi_open)
+def number_field(config: object, owner: str, name: str, lo: float, hi: float, **open_ends: bool) -> float:
+    """:func:`number` on ``config.<name>`` (``open_ends``: its ``lo_open``, ``hi_open``), stored back as a float
+    on the (frozen) dataclass ``config``."""
+    value = number(owner, name, getattr(config, name), lo, hi, **open_ends)
     object.__setattr__(config, name, value)
     return value
 
