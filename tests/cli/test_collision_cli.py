@@ -92,24 +92,13 @@ def test_eval_all_frames_is_both_splits_and_the_report_says_so(runs, tiny, tmp_p
     assert "Table 2: accuracy on the whole set (test and training splits)" in page
 
 
+def _train(model, data, out, *extra):
+    """``freespace collision train --model MODEL --data DATA --out OUT EXTRA...``; the exit code."""
+    return main(["collision", "train", "--model", model, "--data", str(data), "--out", str(out), *extra])
+
+
 def test_resume_extends_the_run(runs, tiny):
-    rc = main(
-        [
-            "collision",
-            "train",
-            "--model",
-            "cgmnet",
-            "--data",
-            str(tiny),
-            "--out",
-            str(runs / "cgmnet"),
-            "--epochs",
-            "3",
-            "--batch-size",
-            "4",
-            "--resume",
-        ]
-    )
+    rc = _train("cgmnet", tiny, runs / "cgmnet", "--epochs", "3", "--batch-size", "4", "--resume")
     assert rc == 0
     info = json.loads((runs / "cgmnet" / "model.json").read_text())
     assert info["metadata"]["history"]["epoch"] == [1, 2, 3]
@@ -566,20 +555,7 @@ def test_train_reads_a_config_file_and_flags_override_it(tiny, tmp_path, capsys)
 def test_train_refuses_a_bad_config_file_naming_it(tiny, tmp_path, capsys, text, fragment):
     cfg = tmp_path / "bad.toml"
     cfg.write_text(text)
-    rc = main(
-        [
-            "collision",
-            "train",
-            "--model",
-            "cgmnet",
-            "--data",
-            str(tiny),
-            "--out",
-            str(tmp_path / "r"),
-            "--config",
-            str(cfg),
-        ]
-    )
+    rc = _train("cgmnet", tiny, tmp_path / "r", "--config", str(cfg))
     err = capsys.readouterr().err
     assert rc == 2 and str(cfg) in err and fragment in err
     assert not (tmp_path / "r" / "model.json").exists()
@@ -588,20 +564,7 @@ def test_train_refuses_a_bad_config_file_naming_it(tiny, tmp_path, capsys, text,
 def test_train_refuses_depth_settings_in_a_voxnet_config(tiny, tmp_path, capsys):
     cfg = tmp_path / "voxnet.toml"
     cfg.write_text('epochs = 1\ndepth_reference = "sensor"\n')
-    rc = main(
-        [
-            "collision",
-            "train",
-            "--model",
-            "voxnet",
-            "--data",
-            str(tiny),
-            "--out",
-            str(tmp_path / "v"),
-            "--config",
-            str(cfg),
-        ]
-    )
+    rc = _train("voxnet", tiny, tmp_path / "v", "--config", str(cfg))
     assert rc == 2 and "CGMNet's options" in capsys.readouterr().err
 
 
