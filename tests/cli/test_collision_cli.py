@@ -302,47 +302,11 @@ def test_robustness_refuses_the_training_seed(runs, capsys):
 
 def test_generate_with_fixed_noise(tmp_path, capsys):
     out = tmp_path / "noisy"
-    assert (
-        main(
-            [
-                "barn",
-                "generate",
-                "--per-class",
-                "2",
-                "--out",
-                str(out),
-                "--seed",
-                "4",
-                "--subpixel",
-                "0.3",
-                "0.3",
-                "--distance",
-                "0.9",
-                "0.9",
-            ]
-        )
-        == 0
-    )
+    generate = ["barn", "generate", "--per-class", "2", "--seed", "4"]
+    assert main([*generate, "--out", str(out), "--subpixel", "0.3", "0.3", "--distance", "0.9", "0.9"]) == 0
     card = json.loads((out / "card.json").read_text())
     assert card["scene_config"]["subpixel"] == [0.3, 0.3] and card["scene_config"]["distance_m"] == [0.9, 0.9]
-    assert (
-        main(
-            [
-                "barn",
-                "generate",
-                "--per-class",
-                "2",
-                "--out",
-                str(tmp_path / "bad"),
-                "--seed",
-                "4",
-                "--distance",
-                "1.0",
-                "0.5",
-            ]
-        )
-        == 2
-    )
+    assert main([*generate, "--out", str(tmp_path / "bad"), "--distance", "1.0", "0.5"]) == 2
     assert "distance_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()
 
 
