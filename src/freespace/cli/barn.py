@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import add_cell_depth_option
+from freespace.cli.options import add_cell_depth_option, command_group
 
 #: ``freespace.synth.barn_dataset.BARN_SPEC.cell_depth``, named here so that building the parser imports no
 #: simulator (a test keeps the two the same).
@@ -19,9 +19,7 @@ if TYPE_CHECKING:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("barn", help="barn feed-fence data sets for collision prediction")
-    bs = p.add_subparsers(dest="barn_command", metavar="ACTION")
-    bs.required = True
+    bs = command_group(sub, "barn", "barn feed-fence data sets for collision prediction", metavar="ACTION")
     g = bs.add_parser(
         "generate",
         help="generate a data set: CGMs and voxel grids of collision / no-collision frames, train and test splits",

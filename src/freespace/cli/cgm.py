@@ -12,7 +12,14 @@ import numpy as np
 from tqdm import tqdm
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, add_grid_options, expand_inputs, grid_from_args, input_failed
+from freespace.cli.options import (
+    add_depth_options,
+    add_grid_options,
+    command_group,
+    expand_inputs,
+    grid_from_args,
+    input_failed,
+)
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map, load_cgm, save_cgm
 from freespace.grid.storage import SUFFIX
@@ -22,9 +29,7 @@ KITTI_TO_SENSOR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]]
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("cgm", help="Collision Grid Maps: build from clouds and depth images, inspect files")
-    cg = p.add_subparsers(dest="cgm_command", metavar="SUBCOMMAND")
-    cg.required = True
+    cg = command_group(sub, "cgm", "Collision Grid Maps: build from clouds and depth images, inspect files")
 
     b = cg.add_parser(
         "build",

@@ -10,7 +10,7 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, expand_inputs, input_failed, note
+from freespace.cli.options import add_depth_options, command_group, expand_inputs, input_failed, note
 from freespace.core.errors import FreespaceError, FreespaceInputError
 
 if TYPE_CHECKING:
@@ -34,9 +34,7 @@ def add_engine_option(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("collision", help="collision prediction: train, evaluate, predict")
-    cs = p.add_subparsers(dest="collision_command", metavar="SUBCOMMAND")
-    cs.required = True
+    cs = command_group(sub, "collision", "collision prediction: train, evaluate, predict")
 
     _add_train(cs)
     _add_eval(cs)
