@@ -111,6 +111,19 @@ def read_file_bytes(path: str | os.PathLike[str]) -> tuple[Path, bytes]:
     return p, data
 
 
+def header_line(raw: bytes, line_no: int, path: os.PathLike[str], fmt: str, hint: str = "") -> tuple[str, list[str]]:
+    """Header line ``line_no`` of a ``fmt`` ("PLY", "PCD") file (``raw``: its bytes, no newline): text and tokens.
+
+    Raises:
+        FreespaceInputError: the line is not UTF-8 text (``hint`` ends the message).
+    """
+    try:
+        line = raw.rstrip(b"\r").decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise FreespaceInputError(f"{fmt} header line {line_no} is not UTF-8 text{hint}", path) from exc
+    return line, line.split()
+
+
 def check_trailing(data: bytes, end: int, path: Path, what: str) -> None:
     """Reject bytes after ``end`` unless they are a short run of zeros (page padding some writers add)."""
     extra = len(data) - end

@@ -28,6 +28,7 @@ from freespace.io.cloud import (
     check_trailing,
     checked_fields,
     checked_points,
+    header_line,
     packed_rows,
     read_file_bytes,
 )
@@ -131,14 +132,10 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> _Header:
                     path,
                 )
             nl = len(data)  # last line without a newline
-        raw = data[pos:nl].rstrip(b"\r")
+        raw = data[pos:nl]
         pos = nl + 1
         line_no += 1
-        try:
-            line = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise FreespaceInputError(f"PCD header line {line_no} is not UTF-8 text (not a PCD file?)", path) from exc
-        tokens = line.split()
+        _, tokens = header_line(raw, line_no, path, "PCD", " (not a PCD file?)")
         if not tokens or tokens[0].startswith("#"):
             continue
         key = tokens[0].upper()

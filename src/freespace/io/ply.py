@@ -22,6 +22,7 @@ from freespace.io.cloud import (
     check_trailing,
     checked_fields,
     checked_points,
+    header_line,
     packed_rows,
     read_file_bytes,
     stack_xyz,
@@ -166,14 +167,10 @@ def _header_lines(data: bytes, path: os.PathLike[str]) -> Iterator[tuple[int, st
                 "(truncated file?)",
                 path,
             )
-        raw = data[pos:nl].rstrip(b"\r")
+        raw = data[pos:nl]
         pos = nl + 1
         line_no += 1
-        try:
-            line = raw.decode("utf-8")
-        except UnicodeDecodeError as exc:
-            raise FreespaceInputError(f"PLY header line {line_no} is not UTF-8 text", path) from exc
-        tokens = line.split()
+        line, tokens = header_line(raw, line_no, path, "PLY")
         if line_no > 1 and tokens:
             yield line_no, line, tokens, pos
 
