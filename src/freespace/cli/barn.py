@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from freespace.cli import EXIT_OK
 from freespace.cli.options import add_cell_depth_option, command_group
@@ -122,7 +122,6 @@ def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
 
 
 def run(args: argparse.Namespace) -> int:
-    from freespace.grid import GridSpec
     from freespace.io.barn import load_barn_dataset
     from freespace.synth.barn_dataset import generate_barn_dataset
 
@@ -131,15 +130,9 @@ def run(args: argparse.Namespace) -> int:
         out = _generate_mesh(args)
     else:
         out = generate_barn_dataset(
-            Path(args.out),
-            args.per_class,
-            args.seed,
+            **_generate_options(args),
             test_fraction=args.test_fraction,
-            voxel_size=args.voxel_size,
-            save_clouds=args.save_clouds,
-            workers=args.workers,
             config=scene_config(args),
-            spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
             sequence=args.sequence,
             step_m=args.step,
         )
@@ -169,7 +162,6 @@ def _generate_mesh(args: argparse.Namespace) -> Path:
     """``--generator mesh``: the test-only mesh barns (:mod:`freespace.synth.meshbarn`); the barn simulator's
     scene options and split do not apply to it."""
     from freespace.core.errors import FreespaceInputError
-    from freespace.grid import GridSpec
     from freespace.synth.meshbarn import generate_mesh_barn_dataset
 
     barn_only = [option for _, option, _ in SCENE_RANGES if getattr(args, option[2:], None) is not None]
@@ -182,12 +174,19 @@ def _generate_mesh(args: argparse.Namespace) -> Path:
             f"--generator mesh takes no {', '.join(barn_only)}: those shape the barn simulator's scenes and split; "
             "a mesh set draws its own scenes and puts every frame in the test split"
         )
-    return generate_mesh_barn_dataset(
-        Path(args.out),
-        args.per_class,
-        args.seed,
-        voxel_size=args.voxel_size,
-        save_clouds=args.save_clouds,
-        workers=args.workers,
-        spec=GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
-    )
+    return generate_mesh_barn_dataset(**_generate_options(args))
+
+
+def _generate_options(args: argparse.Namespace) -> dict[str, Any]:
+    """What both generators take: the folder, the size and seed of the set, voxels, clouds, workers, the grid."""
+    from freespace.grid import GridSpec
+
+    return {
+        "out_dir": Path(args.out),
+        "per_class": args.per_class,
+        "seed": args.seed,
+        "voxel_size": args.voxel_size,
+        "save_clouds": args.save_clouds,
+        "workers": args.workers,
+        "spec": GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
+    }
