@@ -55,6 +55,12 @@ def from_table(
         raise FreespaceInputError(f"bad {what} value: {exc}", path) from None
 
 
+def unknown_keys(cls: type, data: Mapping[str, Any]) -> tuple[list[str], list[str]]:
+    """The keys of ``data`` that are no field of the dataclass ``cls``, and its fields, both sorted."""
+    known = {f.name for f in dataclasses.fields(cls)}
+    return sorted(set(data) - known), sorted(known)
+
+
 def _where(owner: str, name: str) -> str:
     return f"{owner}.{name}" if owner else name
 

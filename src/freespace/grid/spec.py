@@ -17,6 +17,7 @@ import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 
 #: Cells per axis above which a spec is refused (a 1e5 x 1e5 map would be 80 GB).
@@ -109,10 +110,9 @@ class GridSpec:
         """Build from a dict of the fields above (unknown keys are an error, missing ones take defaults)."""
         if not isinstance(data, dict):
             raise FreespaceInputError(f"a grid spec must be a JSON object, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown, known = validate.unknown_keys(cls, data)
         if unknown:
-            raise FreespaceInputError(f"unknown grid spec keys {unknown}; known: {sorted(known)}")
+            raise FreespaceInputError(f"unknown grid spec keys {unknown}; known: {known}")
         return cls(**data)
 
     def contains(self, points: Any) -> Any:

@@ -22,7 +22,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Mapping
-from dataclasses import asdict, dataclass, field, fields, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import Any
 
 import numpy as np
@@ -227,10 +227,9 @@ class RoadConfig:
         """
         if not isinstance(data, Mapping):
             raise FreespaceInputError(f"a RoadConfig must be given as an object, got {type(data).__name__}")
-        known = {f.name for f in fields(cls)}
-        unknown = sorted(set(data) - known)
+        unknown, known = validate.unknown_keys(cls, data)
         if unknown:
-            raise FreespaceInputError(f"RoadConfig has no fields {unknown}; known: {sorted(known)}")
+            raise FreespaceInputError(f"RoadConfig has no fields {unknown}; known: {known}")
         return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in data.items()})
 
 
