@@ -69,3 +69,10 @@ def train_run(tmp_path_factory: pytest.TempPathFactory, command: str, config: Pa
     out = tmp_path_factory.mktemp("runs") / command
     assert main([command, "train", "--config", str(config), "--data", str(data), "--out", str(out)]) == 0
     return out
+
+
+def checkpoint_info(run: Path) -> dict:
+    """The parsed ``model.json`` of run folder ``run``, once its four checkpoint files are there."""
+    for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
+        assert (run / name).is_file(), name
+    return json.loads((run / "model.json").read_text())

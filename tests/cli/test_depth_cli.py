@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _helpers import error_lines, train_run, write_config
+from _helpers import checkpoint_info, error_lines, train_run, write_config
 from freespace.cli import main
 from freespace.drive.depth_maps import read_depth_png
 from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
@@ -40,9 +40,7 @@ def run(road_sim, config, tmp_path_factory) -> Path:
 
 
 def test_train_writes_the_checkpoint(run):
-    for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
-        assert (run / name).is_file()
-    meta = json.loads((run / "model.json").read_text())["metadata"]
+    meta = checkpoint_info(run)["metadata"]
     assert meta["input_size"] == [48, 64] and meta["iteration"] == 2
     assert meta["data"]["frames"] == 3 and meta["data"]["val_frames"] == 1
     assert meta["metrics"]["val"]["metric"]["abs_rel"] > 0

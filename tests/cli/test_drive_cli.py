@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _helpers import TINY_DEEPLAB_TOML, error_lines, train_run, write_bdd, write_config
+from _helpers import TINY_DEEPLAB_TOML, checkpoint_info, error_lines, train_run, write_bdd, write_config
 from freespace.cli import main
 
 H, W = 32, 48
@@ -49,9 +49,7 @@ def run(tiny, config, tmp_path_factory) -> Path:
 
 
 def test_train_writes_the_checkpoint(run):
-    for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
-        assert (run / name).is_file()
-    info = json.loads((run / "model.json").read_text())
+    info = checkpoint_info(run)
     meta = info["metadata"]
     assert info["classes"] == ["background", "ego_lane", "other_lanes", "obstacle"]
     assert meta["input_size"] == [H, W] and meta["iteration"] == 2
