@@ -10,8 +10,9 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, command_group, expand_inputs, input_failed, note
+from freespace.cli.options import add_depth_options, checkpoint_or_shipped, command_group, expand_inputs, input_failed
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.models.variants import DEFAULT_COLLISION_MODEL
 
 if TYPE_CHECKING:
     from freespace.grid.pose import SensorPose
@@ -357,7 +358,7 @@ def run_eval(args: argparse.Namespace) -> int:
     data = load_barn_dataset(args.data)
     split = data.split(args.split)
     results, models = [], {}
-    for path in args.checkpoint or [default_checkpoint(None)]:
+    for path in args.checkpoint or [checkpoint_or_shipped(None, DEFAULT_COLLISION_MODEL)]:
         model = load_collision_model(path, engine=args.engine)
         name = model.kind if model.kind not in models else f"{model.kind} ({path})"
         models[name] = model
@@ -378,17 +379,6 @@ def run_eval(args: argparse.Namespace) -> int:
     return EXIT_OK
 
 
-def default_checkpoint(checkpoint: str | None) -> str:
-    """``checkpoint``, or the shipped collision model's folder (with a note on stderr)."""
-    if checkpoint is not None:
-        return checkpoint
-    from freespace.models.variants import DEFAULT_COLLISION_MODEL, pretrained_path
-
-    path = pretrained_path(DEFAULT_COLLISION_MODEL)
-    note(f"note: no --checkpoint: the shipped model {DEFAULT_COLLISION_MODEL} ({path})")
-    return str(path)
-
-
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
     from freespace.eval.intrusion import nearest_intrusion
@@ -396,7 +386,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.io import DEPTH_SUFFIXES, intrinsics_sidecar, read_points
     from freespace.predict.collision import load_collision_model, same_camera_preset, trained_sensor
 
-    model = load_collision_model(default_checkpoint(args.checkpoint), engine=args.engine)
+    model = load_collision_model(checkpoint_or_shipped(args.checkpoint, DEFAULT_COLLISION_MODEL), engine=args.engine)
     pose = pose_from_args(args)
     sensor, noted = trained_sensor(model.info), False
     rows, failed = [], 0

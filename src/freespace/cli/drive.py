@@ -25,6 +25,7 @@ from freespace.cli.options import (
     add_device_options,
     add_run_options,
     check_at_least,
+    checkpoint_or_shipped,
     command_group,
     folders_with_split,
     given,
@@ -382,12 +383,9 @@ def _load_segmenter(args: argparse.Namespace):
     from freespace.predict.segmentation import check_scales, load_segmenter
 
     scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
-    checkpoint = args.checkpoint
-    if checkpoint is None:
-        from freespace.models.variants import DEFAULT_SEGMENTER, pretrained_path
+    from freespace.models.variants import DEFAULT_SEGMENTER
 
-        checkpoint = pretrained_path(DEFAULT_SEGMENTER)
-        note(f"note: no --checkpoint: the shipped model {DEFAULT_SEGMENTER} ({checkpoint})")
+    checkpoint = checkpoint_or_shipped(args.checkpoint, DEFAULT_SEGMENTER)
     return load_segmenter(checkpoint, device=torch_device(args), flip_average=args.flip_average, scales=scales)
 
 

@@ -230,6 +230,18 @@ def note(line: str) -> None:
     print(line, file=sys.stderr, flush=True)
 
 
+def checkpoint_or_shipped(checkpoint: str | None, shipped: str) -> str:
+    """``checkpoint``, or the folder of the shipped model ``shipped`` (``drive/default``, ...) with a note on
+    stderr saying so."""
+    if checkpoint is not None:
+        return checkpoint
+    from freespace.models.variants import pretrained_path
+
+    path = pretrained_path(shipped)
+    note(f"note: no --checkpoint: the shipped model {shipped} ({path})")
+    return str(path)
+
+
 def torch_device(args: argparse.Namespace) -> Any:
     """The torch device of ``--device`` (cpu, cuda, cuda:N; default CUDA when there is one), after ``--threads``
     (torch's CPU threads) is applied.

@@ -114,14 +114,14 @@ def family_scores(evaluation: Evaluation, frames: Sequence[Mapping[str, Any]]) -
 
 def markdown_families(evaluations: Sequence[Evaluation]) -> str:
     """A Markdown table: accuracy (and false alarms / clear frames) per scene family, a column per model."""
-    if not evaluations or not evaluations[0].families():
+    by_model = [{(r["axis"], r["family"]): r for r in e.families()} for e in evaluations]
+    if not by_model or not by_model[0]:
         return ""
-    keys = [(r["axis"], r["family"]) for r in evaluations[0].families()]
+    keys = list(by_model[0])
     lines = [
         "| axis | family | frames | " + " | ".join(f"{e.name}: accuracy, false alarms" for e in evaluations) + " |",
         "|---|---|---:|" + "---:|" * len(evaluations),
     ]
-    by_model = [{(r["axis"], r["family"]): r for r in e.families()} for e in evaluations]
     for key in keys:
         cells = []
         for rows in by_model:

@@ -39,7 +39,6 @@ the scenes of a family are drawn in :mod:`freespace.synth.barn` (``draw_family_l
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from typing import Any
 
 import numpy as np
 
@@ -205,12 +204,6 @@ def flying_pixels(depth: np.ndarray, ideal_m: np.ndarray, scale: float, rng: np.
     depth[pick] = np.clip(np.rint(mixed[pick] / scale), 0, 65535).astype(np.uint16)
 
 
-def family_of(metadata: Mapping[str, Any], axis: str) -> str | None:
-    """The family a frame drew on ``axis`` (None for classic frames)."""
-    families = metadata.get("families")
-    return str(families[axis]) if isinstance(families, Mapping) and axis in families else None
-
-
 __all__ = [
     "CAMERA_RANGES",
     "COW_RANGES",
@@ -218,7 +211,6 @@ __all__ = [
     "all_families",
     "check_families",
     "describe",
-    "family_of",
     "flying_pixels",
     "parse_families",
     "speckle",
