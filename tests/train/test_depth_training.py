@@ -325,6 +325,6 @@ def test_predict_depth_resizes_in_and_out(road_sim):
     model = build_model(TINY)
     assert predict_depth(model, image).shape == (48, 64)
     picture = depth_picture(image, depth, load_depth_dataset(road_sim, "train")[0].depth)
-    assert picture.shape == (48, 256, 3) and picture.dtype == np.uint8
+    assert picture.shape[0] > 48 and picture.shape[1:] == (256, 3) and picture.dtype == np.uint8  # titles, bars
     with pytest.raises(FreespaceInputError, match="uint8"):
         predict_depth(model, image.astype(np.float32))

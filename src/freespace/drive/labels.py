@@ -1121,20 +1121,27 @@ def colorize(
         FreespaceInputError: wrong shape or dtype, or values that are neither class ids, partial ids nor the
             ignore index.
     """
-    _check_map(class_map, "class map")
-    lut = np.full((256, 3), -1, dtype=np.int16)
+    _check_ids(_check_map(class_map, "class map"), scheme)
+    lut = np.zeros((256, 3), dtype=np.uint8)
     lut[: scheme.num_classes] = scheme.palette_array
     lut[scheme.num_classes : scheme.num_labels] = scheme.partial_palette_array
     lut[scheme.ignore_index] = ignore_color
-    out = lut[class_map]
-    if out.size and int(out.min()) < 0:
-        bad = np.unique(class_map[out[..., 0] < 0])[:8].tolist()
+    return np.take(lut, class_map, axis=0)  # np.take: several times faster than lut[class_map]
+
+
+def _check_ids(class_map: np.ndarray, scheme: LabelScheme) -> None:
+    """Refuse an (H, W) uint8 map holding values that are neither class ids, partial ids nor the ignore index."""
+    valid = np.zeros(256, dtype=bool)
+    valid[: scheme.num_labels] = True
+    valid[scheme.ignore_index] = True
+    present = np.bincount(class_map.ravel(), minlength=256) > 0
+    if (present & ~valid).any():
+        bad = np.flatnonzero(present & ~valid)[:8].tolist()
         partial = f", partial ids {scheme.num_classes}..{scheme.num_labels - 1}," if scheme.partial else ""
         raise FreespaceInputError(
             f"class map holds values {bad} that are neither class ids 0..{scheme.num_classes - 1}{partial} nor the "
             f"ignore index {scheme.ignore_index}"
         )
-    return out.astype(np.uint8)
 
 
 def overlay(
@@ -1155,12 +1162,20 @@ def overlay(
         raise FreespaceInputError("image must be an (H, W, 3) uint8 RGB array")
     if not 0.0 <= alpha <= 1.0:
         raise FreespaceInputError(f"alpha must be in 0..1, got {alpha}")
-    colours = colorize(_check_map(class_map, "class map", image.shape[:2]), scheme)
-    paint = (class_map != scheme.background) & (class_map != scheme.ignore_index)
-    out = image.copy()
-    blended = (1.0 - alpha) * image[paint] + alpha * colours[paint]
-    out[paint] = np.clip(np.rint(blended), 0, 255).astype(np.uint8)
-    return out
+    _check_ids(_check_map(class_map, "class map", image.shape[:2]), scheme)
+    # Per label id, channel and image value, the blended value: (num_labels + 1, 3, 256), the last row (ignored
+    # pixels) and background's the value itself; then one np.take per pixel instead of float maths on each.
+    n = scheme.num_labels
+    colours = np.zeros((n + 1, 3), dtype=np.float64)
+    colours[: scheme.num_classes] = scheme.palette_array
+    colours[scheme.num_classes : n] = scheme.partial_palette_array
+    value = np.arange(256, dtype=np.float64)
+    table = np.clip(np.rint((1.0 - alpha) * value + alpha * colours[:, :, None]), 0, 255).astype(np.uint8)
+    table[[scheme.background, n]] = np.arange(256, dtype=np.uint8)
+    row = np.full(256, n * 768, dtype=np.int32)
+    row[:n] = np.arange(n, dtype=np.int32) * 768
+    index = np.take(row, class_map)[..., None] + (np.arange(3, dtype=np.int32) * 256 + image)
+    return np.take(table.reshape(-1), index)
 
 
 @dataclass(frozen=True)

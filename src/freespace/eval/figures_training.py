@@ -56,24 +56,31 @@ def plot_filters(weight: np.ndarray, path: str | os.PathLike[str], title: str = 
     if w.ndim != 4:
         raise FreespaceInputError(f"filters must be (F, C, k, k), got {w.shape}")
     f, c = w.shape[:2]
-    fig = Figure(figsize=(max(4.0, 0.6 * f), 0.8 * c + 0.8))
+    fig = Figure(figsize=(max(4.0, 0.6 * f) + 1.2, 0.8 * c + 0.8))
     axes = np.atleast_2d(fig.subplots(c, f, squeeze=False))
     lim = np.abs(w).max() or 1.0
+    image = None
     for j in range(c):
         for i in range(f):
             ax = axes[j, i]
-            ax.imshow(w[i, j], cmap="RdBu_r", vmin=-lim, vmax=lim)
+            image = ax.imshow(w[i, j], cmap="RdBu_r", vmin=-lim, vmax=lim)
             ax.set_xticks([])
             ax.set_yticks([])
             if j == 0:
                 ax.set_title(str(i + 1), fontsize=7)
         axes[j, 0].set_ylabel(f"ch {j}", fontsize=8)
-    fig.suptitle(title or f"{f} filters x {c} input channels (red > 0 > blue)", fontsize=10)
+    if image is not None:
+        bar = fig.colorbar(image, ax=axes.ravel().tolist(), shrink=0.9, fraction=0.04, pad=0.02)
+        bar.set_label("weight, linear", fontsize=7)
+        bar.ax.tick_params(labelsize=7)
+    note = "red > 0 > blue, one colour scale for all"
+    fig.suptitle(f"{title or f'{f} filters x {c} input channels'} ({note})", fontsize=10)
     return _save(fig, path)
 
 
 def plot_feature_maps(maps: np.ndarray, path: str | os.PathLike[str], title: str = "", limit: int = 40) -> Path:
-    """Feature maps (F, H, W) of one input, at most ``limit`` of them, each on its own colour scale."""
+    """Feature maps (F, H, W) of one input, at most ``limit`` of them, each on its own colour scale (dark: its
+    lowest activation, bright: its highest; the figure's note says so)."""
     m = np.asarray(maps, dtype=np.float64)
     if m.ndim != 3:
         raise FreespaceInputError(f"feature maps must be (F, H, W), got {m.shape}")
@@ -91,8 +98,8 @@ def plot_feature_maps(maps: np.ndarray, path: str | os.PathLike[str], title: str
             ax.set_title(str(k + 1), fontsize=7)
         else:
             ax.set_axis_off()
-    if title:
-        fig.suptitle(title, fontsize=10)
+    note = "each map on its own colour scale: dark = its lowest activation, yellow = its highest"
+    fig.suptitle(f"{title}\n{note}" if title else note, fontsize=10)
     return _save(fig, path)
 
 
@@ -101,9 +108,10 @@ def plot_confusion(matrix: np.ndarray, path: str | os.PathLike[str], title: str 
     m = np.asarray(matrix)
     if m.shape != (2, 2):
         raise FreespaceInputError(f"confusion matrix must be (2, 2), got {m.shape}")
-    fig = Figure(figsize=(4.2, 3.8))
+    fig = Figure(figsize=(5.0, 3.8))
     ax = fig.subplots()
-    ax.imshow(m, cmap="Blues")
+    image = ax.imshow(m, cmap="Blues", vmin=0)
+    fig.colorbar(image, ax=ax, label="frames, linear scale", shrink=0.9)
     total = max(int(m.sum()), 1)
     for r in range(2):
         for c in range(2):

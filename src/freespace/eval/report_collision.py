@@ -14,7 +14,7 @@ import torch
 
 from freespace.core.atomic import atomic_write
 from freespace.eval.collision import CLEAR_MARGIN_M, Evaluation, markdown_families
-from freespace.eval.figures import plot_cgm
+from freespace.eval.figures import cgm_input_kind, plot_cgm
 from freespace.eval.figures_training import plot_confusion, plot_feature_maps, plot_filters, plot_learning_curves
 from freespace.eval.metrics import accuracy, markdown_confusion
 from freespace.predict.collision import CollisionModel
@@ -219,15 +219,18 @@ def _learning_curves_section(out: Path, models: dict[str, CollisionModel]) -> li
 
 
 def _cgm_section(out: Path, data: Any, examples: dict[str, int], split_name: str) -> list[str]:
-    """Figures 6 and 7: the CGM channels of the ``examples`` frame of each class the split holds."""
+    """Figures 6 and 7: the CGM channels of the ``examples`` frame of each class the split holds, labelled by
+    what the data set's maps hold (its card's ``input_kind``: counts or fused log-odds; its spec's
+    ``cell_depth``: mean or nearest depth)."""
     labels = np.asarray(data.test.labels)
+    card = data.card if isinstance(getattr(data, "card", None), dict) else {}
     md = [f"## Figures 6 and 7: CGM channels of a frame of each class ({split_name})", ""]
     for cls, i in examples.items():
         if not (labels == (1 if cls == "collision" else 0)).any():
             continue
-        png = plot_cgm(
-            data.test.cgm[i], data.spec, out / f"cgm_{cls}.png", title=f"frame {i}: {cls}", count_scale="log"
-        )
+        cgm = data.test.cgm[i]
+        kind = cgm_input_kind(cgm, card)  # the card's input_kind; older cards (counts) have none
+        png = plot_cgm(cgm, data.spec, out / f"cgm_{cls}.png", title=f"frame {i}: {cls}", input_kind=kind)
         md += [f"![{cls}]({png.name})", ""]
     return md
 

@@ -28,6 +28,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from freespace.core.annotate import colour_bar, font_size, titled_panels
 from freespace.core.errors import FreespaceInputError
 from freespace.geometry.camera import RoadCamera
 from freespace.geometry.ground import ground_inverse_depth
@@ -245,6 +246,51 @@ def colorize_depth(depth: np.ndarray, min_depth: float = 0.5, max_depth: float =
     return out
 
 
+def _colorize_error(err: np.ndarray) -> np.ndarray:
+    """AbsRel errors (..., N) -> (..., N, 3) uint8 through :data:`ERROR_CMAP`, 0 dark .. :data:`ERROR_MAX` bright."""
+    return _lut(ERROR_CMAP)[np.clip(np.rint(err / ERROR_MAX * 255), 0, 255).astype(np.intp)]
+
+
+#: What the depth colours mean, for colour bars (the scale is added: log).
+DEPTH_BAR_LABEL = "depth [m], near bright"
+ERROR_BAR_LABEL = "AbsRel error |pred - gt| / gt"
+
+
+def depth_colour_bar(width: int, min_depth: float, max_depth: float, font_px: int | None = None) -> np.ndarray:
+    """A colour bar strip ``width`` wide for :func:`colorize_depth` over [min_depth, max_depth]: log-spaced
+    metres, labelled "depth [m], near bright, log scale" (:func:`~freespace.core.annotate.colour_bar`).
+
+    Returns:
+        (h, width, 3) uint8 RGB.
+    """
+    strip, _ = colour_bar(
+        width,
+        lambda v: colorize_depth(v, min_depth, max_depth),
+        min_depth,
+        max_depth,
+        DEPTH_BAR_LABEL,
+        scale="log",
+        font_px=font_px or 10,
+    )
+    return strip
+
+
+def depth_color_picture(depth: np.ndarray, min_depth: float = 0.5, max_depth: float = 80.0) -> np.ndarray:
+    """:func:`colorize_depth` with its colour bar under it (metres, log scale): what ``<stem>_depth_color.png``
+    shows.
+
+    Args:
+        depth: (H, W) metres; 0, negative or non-finite = no depth (black).
+        min_depth, max_depth: metres at the bright and the dark end (0 < min < max).
+
+    Returns:
+        (H + h, W, 3) uint8 RGB, h the colour bar's height.
+    """
+    colours = colorize_depth(depth, min_depth, max_depth)
+    bar = depth_colour_bar(depth.shape[1], min_depth, max_depth, font_size(depth.shape[0]))
+    return np.ascontiguousarray(np.concatenate([colours, bar], axis=0))
+
+
 def depth_picture(
     image: np.ndarray,
     pred: np.ndarray,
@@ -253,7 +299,9 @@ def depth_picture(
     min_depth: float = 0.5,
     max_depth: float = 80.0,
 ) -> np.ndarray:
-    """Side by side: image | ground truth | prediction | AbsRel error (0 black .. :data:`ERROR_MAX` bright).
+    """Side by side: image | ground truth | prediction | AbsRel error (0 black .. :data:`ERROR_MAX` bright),
+    under a strip titling each panel and over colour bars (depth in metres, log scale, under ground truth and
+    prediction; the AbsRel error, linear, under the error).
 
     Ground truth and prediction share one colour scale (:func:`colorize_depth`), so equal colours are equal
     depths. Without ``gt`` the picture is image | prediction.
@@ -265,7 +313,8 @@ def depth_picture(
         min_depth, max_depth: the colour range, metres.
 
     Returns:
-        (H, 4 W, 3) uint8 RGB ((H, 2 W, 3) without ``gt``).
+        (T + H + B, 4 W, 3) uint8 RGB ((T + H + B, 2 W, 3) without ``gt``), T the title strip's and B the colour
+        bars' height.
     """
     check_rgb(image)
     shape = image.shape[:2]
@@ -273,27 +322,40 @@ def depth_picture(
         if arr is not None and (not isinstance(arr, np.ndarray) or arr.shape != shape):
             got = arr.shape if isinstance(arr, np.ndarray) else type(arr).__name__
             raise FreespaceInputError(f"{name} must be an {shape} depth map (the image's size), got {got}")
-    panels = [image]
+    height, width = shape
+    font_px = font_size(height)
+    panels, titles = [image], ["image"]
     if gt is not None:
         panels.append(colorize_depth(gt, min_depth, max_depth))
+        titles.append("ground truth depth")
     panels.append(colorize_depth(pred, min_depth, max_depth))
+    titles.append("predicted depth")
+    depth_bar = depth_colour_bar(width * (len(panels) - 1), min_depth, max_depth, font_px)
+    bars = [np.full((depth_bar.shape[0], width, 3), 255, dtype=np.uint8), depth_bar]
     if gt is not None:
         g = gt.astype(np.float64)
         with np.errstate(invalid="ignore", divide="ignore"):
             valid = np.isfinite(g) & (g > 0)
             err = np.where(valid, np.abs(pred - g) / np.where(valid, g, 1.0), 0.0)
-        panel = _lut(ERROR_CMAP)[np.clip(np.rint(err / ERROR_MAX * 255), 0, 255).astype(np.intp)]
+        panel = _colorize_error(err)
         panel[~valid] = 0
         panels.append(panel)
-    return np.ascontiguousarray(np.concatenate(panels, axis=1))
+        titles.append("AbsRel error")
+        bars.append(colour_bar(width, _colorize_error, 0.0, ERROR_MAX, ERROR_BAR_LABEL, font_px=font_px)[0])
+    body = titled_panels(panels, titles, font_px)
+    return np.ascontiguousarray(np.concatenate([body, np.concatenate(bars, axis=1)], axis=0))
 
 
 __all__ = [
+    "DEPTH_BAR_LABEL",
     "DEPTH_CMAP",
+    "ERROR_BAR_LABEL",
     "ERROR_CMAP",
     "ERROR_MAX",
     "DepthPredictor",
     "colorize_depth",
+    "depth_color_picture",
+    "depth_colour_bar",
     "depth_picture",
     "load_depth_model",
     "needs_ground_prior",
