@@ -169,9 +169,9 @@ _RAW_MALFORMED = [
     ("eight.pgm", _pgm(2, 1, 255, b"\x01\x02"), "8-bit"),
     ("short.pgm", _pgm(3, 2, 65535, bytes(11)), "truncated"),
     ("long.pgm", _pgm(3, 2, 65535, bytes(13)), "extra bytes"),
-    ("absurd.pgm", _pgm(1_000_000, 1_000_000, 65535, bytes(12)), "absurdly large"),
-    ("many.pgm", _pgm(90_000, 90_000, 65535, bytes(12)), "absurdly large"),
-    ("zero.pgm", _pgm(0, 5, 65535, b""), "absurdly large"),
+    ("absurd.pgm", _pgm(1_000_000, 1_000_000, 65535, bytes(12)), "truncated"),
+    ("many.pgm", _pgm(90_000, 90_000, 65535, bytes(12)), "truncated"),
+    ("zero.pgm", _pgm(0, 5, 65535, b""), "empty"),
     ("digits.pgm", b"P5\n12345678901234567890 1\n65535\n", "width"),
     ("overmax.pgm", _pgm(1, 1, 1000, (4000).to_bytes(2, "big")), "exceeds maxval"),
     ("nowhite.pgm", b"P5\n1 1\n65535", "whitespace"),
@@ -210,7 +210,26 @@ def test_png_absurd_dimensions_fail_before_decoding(tmp_path: Path, rejects, sid
     data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")  # a valid IHDR checksum
     path = tmp_path / "huge.png"
     path.write_bytes(bytes(data))
-    rejects(read_depth_raw, path, "absurdly large" if side == 9000 else "decompression bomb")
+    rejects(read_depth_raw, path, f"{side} x {side} depth image", "over the limit", "FREESPACE_MAX_DEPTH_PIXELS=")
+
+
+def test_png_limit_raised_by_the_environment(tmp_path: Path, rejects, monkeypatch: pytest.MonkeyPatch) -> None:
+    data = bytearray(_png16(tmp_path / "ok.png", RAW).read_bytes())
+    data[16:24] = (9000).to_bytes(4, "big") * 2
+    data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")
+    path = tmp_path / "huge.png"
+    path.write_bytes(bytes(data))
+    monkeypatch.setenv("FREESPACE_MAX_DEPTH_PIXELS", str(9000 * 9000))
+    rejects(read_depth_raw, path, "cannot decode PNG")  # past the limit: Pillow finds the pixels missing
+    data[16:24] = (20_000).to_bytes(4, "big") * 2
+    data[29:33] = zlib.crc32(bytes(data[12:29])).to_bytes(4, "big")
+    path.write_bytes(bytes(data))
+    monkeypatch.setenv("FREESPACE_MAX_DEPTH_PIXELS", str(20_000 * 20_000))
+    message = rejects(read_depth_raw, path, "decompression-bomb limit")  # Pillow's own, as one line
+    assert "\n" not in message
+    monkeypatch.setenv("FREESPACE_MAX_DEPTH_PIXELS", "many")
+    with pytest.raises(FreespaceInputError, match="FREESPACE_MAX_DEPTH_PIXELS='many' must be a positive integer"):
+        read_depth_raw(path)
 
 
 def test_bad_byte_order_argument(tmp_path: Path) -> None:

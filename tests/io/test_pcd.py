@@ -233,7 +233,7 @@ _MALFORMED = [
     (_ASCII.replace(b"0 -1 2.5", b"0 -1 \xff"), "not text"),
     (_header("ascii", size="4 4 1", type_="F F U") + b"1 2 3\n1 2 256\n1 2 0\n", "outside"),
     (_header("ascii", size="4 4 1", type_="F F I") + b"1 2 3\n1 2 1.5\n1 2 0\n", "not a number"),
-    (_header("ascii", size="4 4 8", type_="F F U") + b"1 2 3\n1 2 -1\n1 2 0\n", "not a number"),
+    (_header("ascii", size="4 4 8", type_="F F U") + b"1 2 3\n1 2 -1\n1 2 0\n", "outside [0, 18446744073709551615]"),
     (_COMPRESSED[:-1], "corrupt"),
     (_COMPRESSED[: len(_header("binary_compressed")) + 5], "truncated"),
     (_COMPRESSED + b"\x07" * 3, "unexpected bytes"),

@@ -124,13 +124,17 @@ def test_missing_and_directory(tmp_path: Path, rejects) -> None:
     rejects(read_realsense_csv, tmp_path / "dir.csv", "directory")
 
 
-def test_absurd_sizes_are_refused_before_parsing(tmp_path: Path, rejects, monkeypatch: pytest.MonkeyPatch) -> None:
-    wide = _write(tmp_path / "wide.csv", ",".join(["0"] * (rs.MAX_CSV_SIDE + 1)) + "\n")
-    rejects(read_realsense_csv, wide, "absurdly large", f"{rs.MAX_CSV_SIDE + 1} x 1")
-    monkeypatch.setattr(rs, "MAX_CSV_PIXELS", 6)
-    rejects(read_realsense_csv, _write(tmp_path / "many.csv", "0,0,0\n" * 3), "absurdly large")
-    monkeypatch.setattr(rs, "MAX_CSV_BYTES", 10)
-    rejects(read_realsense_csv, _write(tmp_path / "big.csv", "0,0,0\n" * 3), "18 bytes", "too large")
+def test_sizes_over_the_limit_are_refused_before_parsing(
+    tmp_path: Path, rejects, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    monkeypatch.setenv("FREESPACE_MAX_DEPTH_PIXELS", "8")
+    wide = _write(tmp_path / "wide.csv", ",".join(["0"] * 9) + "\n")
+    rejects(read_realsense_csv, wide, "9 x 1 depth frame of 9 pixels", "over the limit of 8", "FREESPACE_MAX_DEPTH")
+    rejects(read_realsense_csv, _write(tmp_path / "many.csv", "0,0,0\n" * 3), "3 x 3 depth frame")
+    big = _write(tmp_path / "big.csv", "0" * (rs.MAX_CSV_BYTES_PER_VALUE * 8) + "0\n")
+    rejects(read_realsense_csv, big, f"{rs.MAX_CSV_BYTES_PER_VALUE * 8 + 2} bytes", "too large")
+    monkeypatch.setenv("FREESPACE_MAX_DEPTH_PIXELS", "9")
+    assert read_realsense_csv(wide).shape == (1, 9)
 
 
 def test_z16_overflow_and_bad_arguments(tmp_path: Path, rejects) -> None:

@@ -2,15 +2,18 @@
 
 from __future__ import annotations
 
+import io
 import os
-from collections.abc import Sequence
+import re
+from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Literal
+from typing import BinaryIO, Literal
 
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import check_input_file, one_line, read_input_bytes
 
 #: What a reader knows about the frame of the coordinates it returns.
 #: ``sensor``: freespace's sensor frame, x right, y down, z forward, metres (depth images, by construction).
@@ -81,34 +84,15 @@ def check_file(path: str | os.PathLike[str]) -> Path:
     """Return ``path`` as a Path after checking it is a non-empty regular file.
 
     Raises:
-        FreespaceInputError: missing, a directory, not a regular file (a FIFO would block), or empty.
+        FreespaceInputError: missing, a broken symbolic link or a loop of them, not readable, a directory, not a
+            regular file (a FIFO would block), or empty.
     """
-    p = Path(path)
-    try:
-        if not p.exists():
-            raise FreespaceInputError("no such file", p)
-        if p.is_dir():
-            raise FreespaceInputError("is a directory, expected a file", p)
-        if not p.is_file():
-            raise FreespaceInputError("is not a regular file", p)
-        size = p.stat().st_size
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot access: {exc.strerror or exc}", p) from exc
-    if size == 0:
-        raise FreespaceInputError("file is empty", p)
-    return p
+    return check_input_file(path)
 
 
-def read_file_bytes(path: str | os.PathLike[str]) -> tuple[Path, bytes]:
-    """Check ``path`` with :func:`check_file` and return it with its whole content."""
-    p = check_file(path)
-    try:
-        data = p.read_bytes()
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", p) from exc
-    if not data:
-        raise FreespaceInputError("file is empty", p)
-    return p, data
+def read_file_bytes(path: str | os.PathLike[str], max_bytes: int | None = None) -> tuple[Path, bytes]:
+    """Check ``path`` with :func:`check_file` and return it with its whole content (refused over ``max_bytes``)."""
+    return read_input_bytes(path, max_bytes)
 
 
 def header_line(raw: bytes, line_no: int, path: os.PathLike[str], fmt: str, hint: str = "") -> tuple[str, list[str]]:
@@ -217,3 +201,134 @@ def stack_xyz(x: np.ndarray, y: np.ndarray, z: np.ndarray, float64: bool) -> np.
     points[:, 1] = y
     points[:, 2] = z
     return points
+
+
+#: Bytes of an ascii body read at a time: the parse keeps one block and its (rows, columns) table in memory.
+ASCII_BLOCK = 1 << 22
+#: Longest line of an ascii payload, bytes (a row of a few dozen values takes a few hundred).
+MAX_ASCII_LINE = 1 << 20
+_BLANK_LINES = re.compile(rb"(?m)^[ \t\r\x0b\x0c]*\n")
+
+
+class AsciiLines:
+    """The non-blank lines of an ascii payload (PLY, PCD), read from an open file in blocks of whole lines.
+
+    Args:
+        f: the file, positioned at the payload's first byte.
+        path: the file's name, for the messages.
+        what: how messages name the payload ("PLY ascii body").
+        block_bytes: bytes read at a time.
+
+    Attributes:
+        rows: lines handed out so far.
+    """
+
+    def __init__(self, f: BinaryIO, path: os.PathLike[str], what: str, block_bytes: int = ASCII_BLOCK) -> None:
+        self._f = f
+        self._path = path
+        self._what = what
+        self._block = block_bytes
+        self._offset = f.tell()  # file offset of the next byte read
+        self._carry = b""
+        self._pending = b""  # whole non-blank lines, each ending with a newline
+        self._eof = False
+        self.rows = 0
+
+    def _fill(self) -> bool:
+        """Read the next block of lines into ``_pending``; False once the file is exhausted."""
+        while not self._pending:
+            if self._eof:
+                return False
+            chunk = self._f.read(self._block)
+            start = self._offset - len(self._carry)  # file offset of data[0]
+            self._offset += len(chunk)
+            data = self._carry + chunk
+            if chunk:
+                cut = data.rfind(b"\n") + 1
+                data, self._carry = data[:cut], data[cut:]
+                if len(self._carry) > MAX_ASCII_LINE:
+                    raise FreespaceInputError(
+                        f"{self._what} has a line of more than {MAX_ASCII_LINE} bytes at byte {start + cut} "
+                        "(binary data, or not one row a line?)",
+                        self._path,
+                    )
+            else:
+                self._eof = True
+                self._carry = b""
+                if data and not data.endswith(b"\n"):
+                    data += b"\n"
+            if not data.isascii():
+                self._check_text(data, start)
+            self._pending = _BLANK_LINES.sub(b"", data)
+        return True
+
+    def _check_text(self, data: bytes, start: int) -> None:
+        try:
+            data.decode("utf-8")
+        except UnicodeDecodeError as exc:
+            raise FreespaceInputError(
+                f"{self._what} is not text (byte {start + exc.start} is not UTF-8); is it binary data?", self._path
+            ) from exc
+
+    def take(self, count: int) -> Iterator[bytes]:
+        """Blocks of the next ``count`` lines (fewer where the payload ends first: compare :attr:`rows`)."""
+        left = count
+        while left > 0 and self._fill():
+            block = self._pending
+            n = block.count(b"\n")
+            if n > left:
+                ends = np.flatnonzero(np.frombuffer(block, dtype=np.uint8) == 10)
+                cut = int(ends[left - 1]) + 1
+                block, self._pending = block[:cut], block[cut:]
+                n = left
+            else:
+                self._pending = b""
+            left -= n
+            self.rows += n
+            yield block
+
+    def rest(self) -> int:
+        """How many lines are left (reads them all, keeping none)."""
+        left = 0
+        while self._fill():
+            left += self._pending.count(b"\n")
+            self._pending = b""
+        return left
+
+
+def parse_block(
+    block: bytes,
+    dtype: np.dtype | type,
+    columns: int,
+    diagnose: Callable[[int, list[bytes]], None],
+    path: os.PathLike[str],
+    what: str,
+) -> np.ndarray:
+    """The table of one block of ascii rows, parsed by NumPy's C reader.
+
+    Args:
+        block: whole lines, each ending with a newline, none blank.
+        dtype: float64 for a (rows, ``columns``) table, or a structured dtype for (rows,) records.
+        columns: values per row.
+        diagnose: called with (row in the block, its tokens) for each row when the fast parse fails, to raise the
+            reader's own message for the first bad row; if it finds none, NumPy's message is raised.
+        path: the file, for the messages.
+        what: how messages name the values ("PLY ascii vertex data").
+
+    Raises:
+        FreespaceInputError: a row with another number of values, or a value that does not parse (NumPy's
+            message, as one line, when ``diagnose`` names nothing).
+    """
+    try:
+        table = np.loadtxt(io.BytesIO(block), dtype=dtype, ndmin=2 if np.dtype(dtype).names is None else 1,
+                           comments=None)  # fmt: skip
+    except ValueError as exc:
+        error: Exception = exc
+    else:
+        width = table.shape[1] if table.ndim == 2 else columns
+        if width == columns and len(table) == block.count(b"\n"):
+            return table
+        error = ValueError(f"{width} values a row, expected {columns}")
+    for k, line in enumerate(block.split(b"\n")[:-1]):
+        diagnose(k, line.split())
+    raise FreespaceInputError(f"{what} does not parse ({type(error).__name__}: {one_line(error)})", path)

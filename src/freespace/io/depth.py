@@ -13,7 +13,7 @@ kernel consumes directly.
 
 from __future__ import annotations
 
-import json
+import io
 import math
 import os
 from collections.abc import Mapping
@@ -25,15 +25,17 @@ import numpy as np
 
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.io.cloud import read_file_bytes
+from freespace.core.inputs import one_line
+from freespace.core.limits import MAX_DEPTH_PIXELS
+from freespace.io.cloud import check_file, read_file_bytes
+from freespace.io.jsonfile import parse_settings
 
 DepthModel = Literal["linear", "inverse"]
 ByteOrder = Literal["native", "little", "big"]
 
-#: Largest depth image accepted: pixels per side, and pixels in all (2^26, e.g. 8192 x 8192).
-MAX_SIDE = 100_000
-MAX_PIXELS = 1 << 26
 _MAX_JSON = 1 << 20  # bytes
+#: Pixels decoded into metres or points at a time (bounds the float64 temporaries to a few megabytes).
+_CHUNK_PIXELS = 1 << 18
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 _WHITESPACE = b" \t\r\n\x0b\x0c"
 
@@ -143,17 +145,23 @@ def decode_depth(raw: np.ndarray, encoding: DepthEncoding, dtype: type[np.floati
     raw = _checked_raw(raw)
     if np.dtype(dtype) not in (np.float32, np.float64):
         raise FreespaceInputError(f"decode_depth dtype must be float32 or float64, got {dtype!r}")
-    v = _rotated(raw, encoding.rotate_right_bits).astype(np.float64)
-    if encoding.model == "linear":
-        metres = v * encoding.scale
-    else:
-        denominator = encoding.b - v
-        with np.errstate(divide="ignore", invalid="ignore"):
-            metres = encoding.a / denominator
-        metres[denominator <= 0] = np.nan
-    if encoding.invalid:
-        metres[np.isin(raw, np.asarray(encoding.invalid, dtype=np.uint16))] = np.nan
-    return metres.astype(dtype)
+    out = np.empty(raw.shape, dtype=dtype)
+    invalid = np.asarray(encoding.invalid, dtype=np.uint16)
+    flat_raw, flat_out = raw.reshape(-1), out.reshape(-1)
+    for start in range(0, raw.size, _CHUNK_PIXELS):  # float64 temporaries of one chunk, not of the image
+        part = flat_raw[start : start + _CHUNK_PIXELS]
+        v = _rotated(part, encoding.rotate_right_bits).astype(np.float64)
+        if encoding.model == "linear":
+            metres = v * encoding.scale
+        else:
+            denominator = encoding.b - v
+            with np.errstate(divide="ignore", invalid="ignore"):
+                metres = encoding.a / denominator
+            metres[denominator <= 0] = np.nan
+        if encoding.invalid:
+            metres[np.isin(part, invalid)] = np.nan
+        flat_out[start : start + _CHUNK_PIXELS] = metres
+    return out
 
 
 def to_z16(raw: np.ndarray, encoding: DepthEncoding) -> tuple[np.ndarray, float]:
@@ -198,14 +206,14 @@ def read_depth_raw(path: str | os.PathLike[str], byte_order: ByteOrder = "native
 
     Raises:
         FreespaceInputError: naming the file, for 8-bit or colour images, other formats, truncated or
-            oversized payloads, absurd dimensions (> :data:`MAX_SIDE` per side or :data:`MAX_PIXELS` in
-            all), samples above a PGM's maxval, or anything the PNG decoder rejects.
+            oversized payloads, no pixels, more than :data:`~freespace.core.limits.MAX_DEPTH_PIXELS` (read from
+            the header, before decoding), samples above a PGM's maxval, or anything the PNG decoder rejects.
     """
     if byte_order not in ("native", "little", "big"):
         raise FreespaceInputError(f"byte_order must be 'native', 'little' or 'big', got {byte_order!r}", path)
     p, data = read_file_bytes(path)
     if data.startswith(_PNG_MAGIC):
-        raw = _read_png16(p)
+        raw = _read_png16(data, p)
         return raw.byteswap() if byte_order == "little" else raw
     if data[:2] == b"P5":
         return _read_pgm16(data, p, byte_order)
@@ -216,22 +224,28 @@ def read_depth_raw(path: str | os.PathLike[str], byte_order: ByteOrder = "native
 
 
 def _check_dimensions(width: int, height: int, p: os.PathLike[str]) -> None:
-    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE) or width * height > MAX_PIXELS:
-        raise FreespaceInputError(
-            f"depth image of {width} x {height} pixels is empty or absurdly large "
-            f"(at most {MAX_SIDE} per side, {MAX_PIXELS} pixels)",
-            p,
-        )
+    if width < 1 or height < 1:
+        raise FreespaceInputError(f"depth image of {width} x {height} pixels is empty", p)
+    MAX_DEPTH_PIXELS.check(width * height, p, f"{width} x {height} depth image")
 
 
-def _read_png16(p: os.PathLike[str]) -> np.ndarray:
+def _read_png16(data: bytes, p: os.PathLike[str]) -> np.ndarray:
+    import warnings
+
     from PIL import Image
 
+    if len(data) < 33 or data[12:16] != b"IHDR":
+        raise FreespaceInputError("PNG is truncated or corrupt: no IHDR chunk after the signature", p)
+    width, height = int.from_bytes(data[16:20], "big"), int.from_bytes(data[20:24], "big")
+    _check_dimensions(width, height, p)  # before Pillow allocates anything
     try:
-        with Image.open(p) as image:
-            width, height = image.size
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # the limit above is ours
+            image = Image.open(io.BytesIO(data))
+        with image:
+            if image.size != (width, height):
+                raise FreespaceInputError(f"PNG size {image.size} differs from its IHDR ({width}, {height})", p)
             mode = image.mode
-            _check_dimensions(width, height, p)
             if mode not in ("I;16", "I;16B", "I;16L", "I"):
                 what = "an 8-bit greyscale" if mode in ("L", "1") else f"a colour or 8-bit (mode {mode})"
                 raise FreespaceInputError(
@@ -242,8 +256,12 @@ def _read_png16(p: os.PathLike[str]) -> np.ndarray:
             array = np.array(image)
     except FreespaceInputError:
         raise
-    except Exception as exc:  # Pillow raises OSError, SyntaxError, ValueError, DecompressionBombError, ...
-        raise FreespaceInputError(f"cannot decode PNG ({type(exc).__name__}: {exc})", p) from exc
+    except Image.DecompressionBombError as exc:
+        raise FreespaceInputError(
+            f"PNG of {width} x {height} pixels is over Pillow's decompression-bomb limit ({one_line(exc)})", p
+        ) from exc
+    except Exception as exc:  # Pillow raises OSError, SyntaxError, ValueError, zlib.error, struct.error, ...
+        raise FreespaceInputError(f"cannot decode PNG ({type(exc).__name__}: {one_line(exc)})", p) from exc
     if array.shape != (height, width):
         raise FreespaceInputError(f"PNG decoded to shape {array.shape}, expected ({height}, {width})", p)
     if array.dtype.kind not in "ui" or (array.size and (array.min() < 0 or array.max() > 0xFFFF)):
@@ -274,7 +292,8 @@ def _read_pgm16(data: bytes, p: os.PathLike[str], byte_order: ByteOrder) -> np.n
     if pos >= len(data) or data[pos] not in _WHITESPACE:
         raise FreespaceInputError("PGM header: maxval must be followed by one whitespace byte", p)
     pos += 1
-    _check_dimensions(width, height, p)
+    if width < 1 or height < 1:
+        raise FreespaceInputError(f"depth image of {width} x {height} pixels is empty", p)
     if not 1 <= maxval <= 0xFFFF:
         raise FreespaceInputError(f"PGM maxval {maxval} is outside 1..65535", p)
     if maxval <= 0xFF:
@@ -290,6 +309,7 @@ def _read_pgm16(data: bytes, p: os.PathLike[str], byte_order: ByteOrder) -> np.n
             f"the header ({problem})",
             p,
         )
+    _check_dimensions(width, height, p)
     order = "<" if byte_order == "little" else ">"
     raw = np.frombuffer(data, dtype=order + "u2", count=width * height, offset=pos).reshape(height, width)
     raw = raw.astype(np.uint16)
@@ -314,15 +334,12 @@ def read_intrinsics_json(path: str | os.PathLike[str]) -> tuple[PinholeIntrinsic
         FreespaceInputError: naming the file, for bad JSON, a missing key, a value that is not a finite number
             (or, for width/height, not an integer), fx/fy <= 0, or depth_scale <= 0.
     """
-    p, data = read_file_bytes(path)
-    if len(data) > _MAX_JSON:
-        raise FreespaceInputError(f"{len(data)} bytes is too large for an intrinsics JSON file", p)
-    try:
-        obj = json.loads(data.decode("utf-8"))
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError("intrinsics file is not UTF-8 text", p) from exc
-    except json.JSONDecodeError as exc:
-        raise FreespaceInputError(f"intrinsics file is not valid JSON: {exc}", p) from exc
+    p = check_file(path)
+    size = p.stat().st_size
+    if size > _MAX_JSON:  # refused before reading
+        raise FreespaceInputError(f"{size} bytes is too large for an intrinsics JSON file", p)
+    p, data = read_file_bytes(p, _MAX_JSON)
+    obj = parse_settings(data, p, what="intrinsics file")  # no NaN / Infinity, not too deep, 64-bit integers
     if not isinstance(obj, dict):
         raise FreespaceInputError(f"intrinsics JSON must be an object, got {type(obj).__name__}", p)
     inner = obj.get("intrinsics", obj)
@@ -382,25 +399,37 @@ def _back_project(depth_m: np.ndarray, intrinsics: PinholeIntrinsics) -> tuple[n
         raise FreespaceInputError(
             f"depth image is {width} x {height} but the intrinsics are for {intrinsics.width} x {intrinsics.height}"
         )
-    z = depth_m.astype(np.float64, copy=False)
-    with np.errstate(invalid="ignore"):
-        valid = np.isfinite(z) & (z > 0)
-    v, u = np.nonzero(valid)
-    zs = z[v, u]
     # Per-column and per-row factors: the same float64 operations as per pixel, computed once.
     x_factor = (np.arange(width, dtype=np.float64) - float(intrinsics.cx)) / float(intrinsics.fx)
     y_factor = (np.arange(height, dtype=np.float64) - float(intrinsics.cy)) / float(intrinsics.fy)
-    points = np.empty((len(zs), 3), dtype=np.float64)
-    points[:, 0] = zs * x_factor[u]
-    points[:, 1] = zs * y_factor[v]
-    points[:, 2] = zs
-    return points, u.astype(np.int32), v.astype(np.int32)
+    rows = max(1, _CHUNK_PIXELS // max(width, 1))  # image rows per chunk: temporaries of one chunk only
+    with np.errstate(invalid="ignore"):
+        n = sum(
+            int(np.count_nonzero(np.isfinite(part) & (part > 0)))
+            for part in (depth_m[r : r + rows] for r in range(0, height, rows))
+        )
+    points = np.empty((n, 3), dtype=np.float64)
+    u_out = np.empty(n, dtype=np.int32)
+    v_out = np.empty(n, dtype=np.int32)
+    k = 0
+    for r in range(0, height, rows):
+        z = depth_m[r : r + rows].astype(np.float64, copy=False)
+        with np.errstate(invalid="ignore"):
+            v, u = np.nonzero(np.isfinite(z) & (z > 0))
+        zs = z[v, u]
+        m = len(zs)
+        v += r
+        points[k : k + m, 0] = zs * x_factor[u]
+        points[k : k + m, 1] = zs * y_factor[v]
+        points[k : k + m, 2] = zs
+        u_out[k : k + m] = u
+        v_out[k : k + m] = v
+        k += m
+    return points, u_out, v_out
 
 
 __all__ = [
     "DEPTH_ENCODINGS",
-    "MAX_PIXELS",
-    "MAX_SIDE",
     "ByteOrder",
     "DepthEncoding",
     "DepthModel",

@@ -2,13 +2,15 @@
 
 Readers return uint8 arrays, (H, W, 3) RGB or (H, W) ids, and refuse, with a FreespaceInputError naming the file,
 what is missing, empty, corrupt, truncated (a PNG's chunks and CRCs are walked: Pillow alone accepts a PNG cut
-after its last complete IDAT), not 8-bit, or larger than :data:`MAX_SIDE` / :data:`MAX_PIXELS`.
+after its last complete IDAT), not 8-bit, or over :data:`~freespace.core.limits.MAX_PIXELS` (read from the
+header, before any pixel is decoded).
 """
 
 from __future__ import annotations
 
 import io
 import os
+import warnings
 import zlib
 from collections.abc import Callable, Sequence
 from pathlib import Path
@@ -19,14 +21,11 @@ from PIL import Image
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import one_line
+from freespace.core.limits import MAX_PIXELS
 from freespace.io.cloud import read_file_bytes
 
 PathLike = str | os.PathLike[str]
-
-#: Largest image accepted, pixels per side and in all.
-MAX_SIDE = 16_384
-MAX_PIXELS = 1 << 27
-
 
 _PNG_MAGIC = b"\x89PNG\r\n\x1a\n"
 
@@ -60,23 +59,29 @@ def _check_png_chunks(data: bytes, path: Path) -> None:
 def open_image(path: Path) -> Any:
     """The Pillow image of ``path``, opened and size-checked but not loaded (the caller loads and closes it).
 
-    The file is read whole, a PNG's chunks are checked, and an image over :data:`MAX_SIDE` a side or
-    :data:`MAX_PIXELS` in all is refused before any pixel is decoded.
+    The file is read whole, a PNG's chunks are checked, and an image with no pixels or over
+    :data:`~freespace.core.limits.MAX_PIXELS` is refused before any pixel is decoded.
     """
     path, data = read_file_bytes(path)  # missing, a folder, not a regular file, unreadable, empty: refused
     if data.startswith(_PNG_MAGIC):
         _check_png_chunks(data, path)
     try:
-        image = Image.open(io.BytesIO(data))
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore", Image.DecompressionBombWarning)  # MAX_PIXELS is checked below
+            image = Image.open(io.BytesIO(data))
+    except Image.DecompressionBombError as exc:
+        raise FreespaceInputError(f"image is over Pillow's decompression-bomb limit ({one_line(exc)})", path) from exc
     except Exception as exc:  # UnidentifiedImageError, OSError, ...
-        reason = f"cannot read image: not an image, or corrupt or truncated ({type(exc).__name__}: {exc})"
+        reason = f"cannot read image: not an image, or corrupt or truncated ({type(exc).__name__}: {one_line(exc)})"
         raise FreespaceInputError(reason, path) from exc
     width, height = image.size
-    if not (1 <= width <= MAX_SIDE and 1 <= height <= MAX_SIDE) or width * height > MAX_PIXELS:
+    try:
+        if width < 1 or height < 1:
+            raise FreespaceInputError(f"image of {width} x {height} pixels is empty", path)
+        MAX_PIXELS.check(width * height, path, f"{width} x {height} image")
+    except FreespaceInputError:
         image.close()
-        raise FreespaceInputError(
-            f"image of {width} x {height} pixels is empty or absurdly large (at most {MAX_SIDE} per side)", path
-        )
+        raise
     return image
 
 
@@ -89,7 +94,7 @@ def _decode(path: Path, convert: Callable[[Any], np.ndarray]) -> np.ndarray:
     except FreespaceInputError:
         raise
     except Exception as exc:  # Pillow raises OSError (truncated), SyntaxError, ValueError, zlib errors, ...
-        reason = f"cannot decode image, corrupt or truncated ({type(exc).__name__}: {exc})"
+        reason = f"cannot decode image, corrupt or truncated ({type(exc).__name__}: {one_line(exc)})"
         raise FreespaceInputError(reason, path) from exc
 
 
@@ -102,8 +107,8 @@ def read_rgb(path: str | os.PathLike[str]) -> np.ndarray:
         (H, W, 3) uint8 RGB.
 
     Raises:
-        FreespaceInputError: naming the file: missing, empty, not an image, corrupt or truncated, absurd
-            dimensions, or more than 8 bits per sample (16-bit PNG, float TIFF).
+        FreespaceInputError: naming the file: missing, empty, not an image, corrupt or truncated, over
+            :data:`~freespace.core.limits.MAX_PIXELS`, or more than 8 bits per sample (16-bit PNG, float TIFF).
     """
     p = Path(path)
 

@@ -10,7 +10,9 @@ import os
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
-from freespace.io.cloud import PointCloud, read_file_bytes
+from freespace.core.inputs import input_errors
+from freespace.core.limits import MAX_POINTS
+from freespace.io.cloud import PointCloud, check_file, read_file_bytes
 
 _RECORD = 16  # bytes: 4 x float32
 #: No LiDAR return is 100 km away; random bytes read as float32 are, or are NaN/inf, almost surely.
@@ -33,9 +35,14 @@ def read_kitti_bin(path: str | os.PathLike[str]) -> PointCloud:
     Raises:
         FreespaceInputError: naming the file, when it is empty, its size is not a multiple of 16 bytes (not a
             KITTI scan; nuScenes ``.pcd.bin`` files have 5 floats per point, for instance), or it holds
-            non-finite values or coordinates beyond :data:`MAX_RANGE_M` (not float32 point records).
+            non-finite values or coordinates beyond :data:`MAX_RANGE_M` (not float32 point records), or holds
+            more than :data:`~freespace.core.limits.MAX_POINTS` records.
     """
-    p, data = read_file_bytes(path)
+    p = check_file(path)
+    with input_errors(p):
+        size = p.stat().st_size
+    MAX_POINTS.check(size // _RECORD, p, "KITTI scan")
+    p, data = read_file_bytes(p)
     if len(data) % _RECORD:
         raise FreespaceInputError(
             f"KITTI velodyne file size {len(data)} is not a multiple of {_RECORD} bytes "

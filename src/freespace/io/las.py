@@ -9,6 +9,8 @@ from typing import BinaryIO
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import input_errors, one_line
+from freespace.core.limits import MAX_POINTS
 from freespace.io.cloud import PointCloud, check_file
 
 _INSTALL = "install freespace[las] (laspy and lazrs)"
@@ -56,8 +58,20 @@ def _check_header(f: BinaryIO, size: int, p: os.PathLike[str]) -> None:
             raise FreespaceInputError(
                 f"LAS header claims {n_evlrs} extended VLRs from byte {evlr_start} in a {size}-byte file", p
             )
+    (record,) = struct.unpack_from("<H", head, 105)
     if format_id & 0xC0:  # LAZ: laszip sets the top bits of the point format id
         _check_laz(f, header_size, n_vlrs, point_offset, count, size, p)
+        if count * record > _LAZ_MAX_RATIO * size:
+            raise FreespaceInputError(
+                f"LAZ header claims {count} points ({count * record} bytes) in a {size}-byte file", p
+            )
+    elif count * record > size - point_offset:
+        raise FreespaceInputError(
+            f"LAS header claims {count} points of {record} bytes from byte {point_offset} but the file has "
+            f"{size} bytes (truncated file or wrong count)",
+            p,
+        )
+    MAX_POINTS.check(count, p, "LAS cloud")
 
 
 def _check_laz(
@@ -122,7 +136,8 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
 
     Raises:
         FreespaceInputError: naming the file, when laspy (or a LAZ backend) is not installed, or the
-            file is not a readable LAS/LAZ file, or its header claims more points than the file holds.
+            file is not a readable LAS/LAZ file, or its header claims more points than the file holds or more
+            than :data:`~freespace.core.limits.MAX_POINTS`.
     """
     p = check_file(path)
     try:
@@ -130,11 +145,8 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
     except ImportError as exc:
         raise FreespaceInputError(f"reading LAS/LAZ files needs laspy: {_INSTALL}", p) from exc
     size = p.stat().st_size
-    try:
-        with open(p, "rb") as f:
-            _check_header(f, size, p)
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", p) from exc
+    with input_errors(p), open(p, "rb") as f:
+        _check_header(f, size, p)
     try:
         with laspy.open(p) as reader:
             header = reader.header
@@ -155,9 +167,9 @@ def read_las(path: str | os.PathLike[str]) -> PointCloud:
     except FreespaceInputError:
         raise
     except laspy.errors.LazError as exc:
-        raise FreespaceInputError(f"cannot decompress LAZ ({exc}); {_INSTALL}", p) from exc
+        raise FreespaceInputError(f"cannot decompress LAZ ({one_line(exc)}); {_INSTALL}", p) from exc
     except Exception as exc:  # laspy raises many types (struct, ValueError, its own) on malformed files
-        raise FreespaceInputError(f"not a readable LAS/LAZ file ({type(exc).__name__}: {exc})", p) from exc
+        raise FreespaceInputError(f"not a readable LAS/LAZ file ({type(exc).__name__}: {one_line(exc)})", p) from exc
     if len(las.points) != n:
         raise FreespaceInputError(f"LAS header claims {n} points but {len(las.points)} were read", p)
     points = np.empty((n, 3), dtype=np.float64)

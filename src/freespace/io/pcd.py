@@ -16,21 +16,25 @@ import os
 import re
 import struct
 from dataclasses import dataclass
-from typing import Literal
+from typing import BinaryIO, Literal
 
 import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import input_errors
+from freespace.core.limits import MAX_POINTS
 from freespace.io.cloud import (
+    AsciiLines,
     PointCloud,
     ascii_rows,
+    check_file,
     check_trailing,
     checked_fields,
     checked_points,
     header_line,
     packed_rows,
-    read_file_bytes,
+    parse_block,
 )
 from freespace.io.lzf import MAX_RATIO, lzf_compress, lzf_decompress
 
@@ -50,6 +54,7 @@ _MAX_HEADER = 1 << 20
 _MAX_COUNT = 1 << 20  # values per field; PCL's largest descriptors hold a few thousand
 _MAX_RECORD = 1 << 24  # bytes per point
 _UINT = re.compile(r"[0-9]{1,19}")
+_INT = re.compile(r"[+-]?[0-9]{1,40}")
 
 
 @dataclass(frozen=True)
@@ -93,13 +98,22 @@ def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
             different lengths, no x/y/z, WIDTH x HEIGHT != POINTS, non-UTF-8), a payload that does not
             match it (truncated, extra rows or bytes), non-numeric ascii values, or a corrupt LZF stream.
     """
-    p, data = read_file_bytes(path)
-    header = _parse_header(data, p)
-    if header.data == "ascii":
-        columns = _read_ascii(data, header, p)
-    elif header.data == "binary":
+    p = check_file(path)
+    with input_errors(p), open(p, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        header = _parse_header(f.read(_MAX_HEADER), size, p)
+        _check_room(header, size - header.body, p)
+        if header.data == "ascii":
+            MAX_POINTS.check(header.points, p, "PCD cloud")
+            f.seek(header.body)
+            columns = _read_ascii(f, header, p)
+        else:
+            f.seek(0)
+            data = f.read()
+    if header.data == "binary":
+        MAX_POINTS.check(header.points, p, "PCD cloud")
         columns = _read_binary(data, header, p)
-    else:
+    elif header.data == "binary_compressed":
         columns = _read_compressed(data, header, p)
     codes = {f.name: f.code for f in header.fields}
     float64 = "f8" in (codes["x"], codes["y"], codes["z"])
@@ -117,7 +131,8 @@ def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
     return PointCloud(points=points, fields=fields, path=str(p), organized=organized)
 
 
-def _parse_header(data: bytes, path: os.PathLike[str]) -> _Header:
+def _parse_header(data: bytes, size: int, path: os.PathLike[str]) -> _Header:
+    """The header at the start of ``data`` (the file's first bytes; ``size``: the whole file's)."""
     entries: dict[str, list[str]] = {}
     pos = 0
     line_no = 0
@@ -126,7 +141,7 @@ def _parse_header(data: bytes, path: os.PathLike[str]) -> _Header:
             raise FreespaceInputError("PCD header has no DATA line (truncated file, or not a PCD file)", path)
         nl = data.find(b"\n", pos, _MAX_HEADER)
         if nl < 0:
-            if len(data) > _MAX_HEADER:
+            if size > len(data):
                 raise FreespaceInputError(
                     f"PCD header has no DATA line within the first {_MAX_HEADER} bytes (not a PCD file?)",
                     path,
@@ -216,6 +231,26 @@ def _build_header(entries: dict[str, list[str]], body: int, path: os.PathLike[st
     return _Header(tuple(fields), width, height, data[0].lower(), body)
 
 
+def _check_room(header: _Header, remaining: int, path: os.PathLike[str]) -> None:
+    """Refuse a POINTS the payload has no room for, before anything is read or allocated: binary records take
+    their bytes; an ascii row at least two (a digit and a line end)."""
+    if header.data == "binary":
+        record = sum(f.nbytes for f in header.fields)
+        needed = header.points * record
+        if needed > remaining:
+            raise FreespaceInputError(
+                f"PCD binary payload needs {needed} bytes ({header.points} points of {record}) but only "
+                f"{remaining} follow the header (truncated file or wrong POINTS)",
+                path,
+            )
+    elif header.data == "ascii" and 2 * header.points > remaining:
+        raise FreespaceInputError(
+            f"PCD header declares POINTS {header.points} but the {remaining}-byte ascii payload holds at most "
+            f"{remaining // 2} rows (truncated file or wrong POINTS)",
+            path,
+        )
+
+
 def _uint(token: str, key: str, path: os.PathLike[str]) -> int:
     if not _UINT.fullmatch(token):
         raise FreespaceInputError(f"PCD {key} value {token!r} is not a non-negative integer", path)
@@ -280,6 +315,7 @@ def _read_compressed(data: bytes, header: _Header, path: os.PathLike[str]) -> di
             f"PCD binary_compressed payload: {compressed} LZF bytes cannot expand to {uncompressed}", path
         )
     check_trailing(data, start + 8 + compressed, path, "PCD binary_compressed payload")
+    MAX_POINTS.check(header.points, path, "PCD cloud")
     try:
         raw = lzf_decompress(data[start + 8 : start + 8 + compressed], uncompressed)
     except FreespaceInputError as exc:
@@ -293,50 +329,69 @@ def _read_compressed(data: bytes, header: _Header, path: os.PathLike[str]) -> di
     return columns
 
 
-def _read_ascii(data: bytes, header: _Header, path: os.PathLike[str]) -> dict[str, np.ndarray]:
-    try:
-        text = data[header.body :].decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError("PCD ascii payload is not text (binary data after DATA ascii?)", path) from exc
-    rows = [line.split() for line in text.split("\n") if line.strip()]
-    if len(rows) != header.points:
+def _read_ascii(f: BinaryIO, header: _Header, path: os.PathLike[str]) -> dict[str, np.ndarray]:
+    """The columns of an ascii payload, parsed block by block into a table of POINTS records (padding fields
+    ``_`` are parsed as numbers and dropped)."""
+    parts: list[tuple[str, str] | tuple[str, str, tuple[int]]] = []
+    for i, fld in enumerate(header.fields):
+        name, code = (f" pad{i}", "f8") if fld.name == "_" else (fld.name, fld.code)
+        parts.append((name, code) if fld.count == 1 else (name, code, (fld.count,)))
+    dtype = np.dtype(parts)
+    width = sum(fld.count for fld in header.fields)
+    table = np.empty(header.points, dtype=dtype)
+    lines = AsciiLines(f, path, "PCD ascii payload")
+    row = 0
+    for block in lines.take(header.points):
+
+        def diagnose(k: int, tokens: list[bytes], row: int = row) -> None:
+            _diagnose_row(tokens, row + k, header.fields, width, path)
+
+        rows = parse_block(block, dtype, width, diagnose, path, "PCD ascii payload")
+        table[row : row + len(rows)] = rows
+        row += len(rows)
+    extra = lines.rest()
+    if row != header.points or extra:
         raise FreespaceInputError(
-            f"PCD ascii payload has {len(rows)} rows but the header declares POINTS {header.points}", path
+            f"PCD ascii payload has {row + extra} rows but the header declares POINTS {header.points}", path
         )
-    width = sum(f.count for f in header.fields)
-    for k, row in enumerate(rows):
-        if len(row) != width:
-            raise FreespaceInputError(f"PCD ascii row {k + 1} has {len(row)} values, expected {width}", path)
-    table = np.array(rows, dtype=str).reshape(header.points, width)
-    columns = {}
+    return {fld.name: table[fld.name] for fld in header.fields if fld.name != "_"}
+
+
+def _diagnose_row(
+    tokens: list[bytes], row: int, fields: tuple[_Field, ...], width: int, path: os.PathLike[str]
+) -> None:
+    """Raise for an ascii row (0-based ``row``) with the wrong number of values, or a value its field's type
+    cannot hold."""
+    if len(tokens) != width:
+        raise FreespaceInputError(f"PCD ascii row {row + 1} has {len(tokens)} values, expected {width}", path)
     col = 0
-    for f in header.fields:
-        block = table[:, col : col + f.count]
-        col += f.count
-        if f.name == "_":
-            continue
-        columns[f.name] = _parse_column(block, f, path)
-    return columns
+    for fld in fields:
+        for token in tokens[col : col + fld.count]:
+            _check_token(token.decode("latin-1"), fld, row, path)
+        col += fld.count
 
 
-def _parse_column(block: np.ndarray, field: _Field, path: os.PathLike[str]) -> np.ndarray:
-    dtype = np.dtype(field.code)
-    try:
-        if dtype.kind == "f":
-            return block.astype(np.float64).astype(dtype)
-        values = block.astype(np.uint64 if dtype == np.uint64 else np.int64)
-    except (ValueError, OverflowError) as exc:
-        raise FreespaceInputError(
-            f"PCD ascii field {field.name!r} ({field.code}) holds a value that is not a number of that type ({exc})",
-            path,
-        ) from exc
-    info = np.iinfo(dtype)
-    if values.size and (values.min() < info.min or values.max() > info.max):
-        raise FreespaceInputError(
-            f"PCD ascii field {field.name!r} ({field.code}) holds values outside [{info.min}, {info.max}]",
-            path,
-        )
-    return values.astype(dtype)
+def _check_token(token: str, fld: _Field, row: int, path: os.PathLike[str]) -> None:
+    dtype = np.dtype("f8" if fld.name == "_" else fld.code)
+    if dtype.kind in "iu" and _INT.fullmatch(token):
+        info = np.iinfo(dtype)
+        if not info.min <= int(token) <= info.max:
+            raise FreespaceInputError(
+                f"PCD ascii field {fld.name!r} ({fld.code}) holds {token[:40]!r} in row {row + 1}, outside "
+                f"[{info.min}, {info.max}]",
+                path,
+            )
+        return
+    if dtype.kind == "f":
+        try:
+            float(token)
+            return
+        except ValueError:
+            pass
+    raise FreespaceInputError(
+        f"PCD ascii field {fld.name!r} ({fld.code}) holds {token[:40]!r} in row {row + 1}: not a number of that type",
+        path,
+    )
 
 
 # --- writer -------------------------------------------------------------------------------------------------

@@ -10,21 +10,25 @@ import os
 import re
 from collections.abc import Iterator
 from dataclasses import dataclass
-from typing import Literal
+from typing import BinaryIO, Literal
 
 import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import input_errors
+from freespace.core.limits import MAX_POINTS
 from freespace.io.cloud import (
+    AsciiLines,
     PointCloud,
     ascii_rows,
+    check_file,
     check_trailing,
     checked_fields,
     checked_points,
     header_line,
     packed_rows,
-    read_file_bytes,
+    parse_block,
     stack_xyz,
 )
 
@@ -82,15 +86,22 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
             or type, no ``vertex`` element or no x/y/z, non-UTF-8 header, counts that do not match the payload
             (truncated, or extra rows/bytes), non-numeric or out-of-range ascii values.
     """
-    p, data = read_file_bytes(path)
-    fmt, elements, body = _parse_header(data, p)
-    if fmt == "ascii":
-        columns = _read_ascii_body(data, body, elements, p)
-    else:
-        columns = _read_binary_body(data, body, elements, "<" if fmt == "binary_little_endian" else ">", p)
-    vertex = next(e for e in elements if e.name == "vertex")
-    codes = {prop.name: prop.code for prop in vertex.properties}
-    float64 = any(codes[c] == "f8" for c in "xyz")
+    p = check_file(path)
+    with input_errors(p), open(p, "rb") as f:
+        size = os.fstat(f.fileno()).st_size
+        fmt, elements, body = _parse_header(f.read(_MAX_HEADER), p)
+        _check_room(elements, fmt, size - body, p)
+        vertex = next(e for e in elements if e.name == "vertex")
+        MAX_POINTS.check(vertex.count, p, "PLY vertex element")
+        codes = {prop.name: prop.code for prop in vertex.properties}
+        float64 = any(codes[c] == "f8" for c in "xyz")
+        if fmt == "ascii":
+            f.seek(body)
+            points, fields = _read_ascii_body(f, elements, float64, p)
+            return PointCloud(points=points, fields=fields, path=str(p))
+        f.seek(0)
+        data = f.read()
+    columns = _read_binary_body(data, body, elements, "<" if fmt == "binary_little_endian" else ">", p)
     points = stack_xyz(columns["x"], columns["y"], columns["z"], float64)
     fields = {  # copies: never a view that keeps the whole file's bytes alive
         name: np.array(values, dtype=values.dtype.newbyteorder("="), order="C")
@@ -230,6 +241,42 @@ def _close_element(element: _Element, props: list[_Property], path: os.PathLike[
     return _Element(element.name, element.count, tuple(props))
 
 
+def _check_room(elements: list[_Element], fmt: str, remaining: int, path: os.PathLike[str]) -> None:
+    """Refuse counts the file has no room for, before anything is read or allocated.
+
+    Binary rows take their properties' bytes (list properties at least their count's); an ascii row at least
+    two bytes (a digit and a line end): a count far past what the file holds is refused here, a row or two short
+    is found (and named) by the parse.
+    """
+    left = remaining
+    for element in elements:
+        if fmt == "ascii":
+            min_row = 2
+        else:
+            min_row = sum(np.dtype(q.count_code or q.code).itemsize for q in element.properties)
+        needed = element.count * min_row
+        if needed <= left:
+            left -= needed
+            continue
+        if fmt == "ascii":
+            raise FreespaceInputError(
+                f"PLY element {element.name!r} declares {element.count} rows but the {remaining} bytes after the "
+                f"header hold at most {remaining // min_row} (truncated file or wrong count)",
+                path,
+            )
+        if element.has_lists:
+            raise FreespaceInputError(
+                f"PLY element {element.name!r} declares {element.count} rows of at least {min_row} bytes but only "
+                f"{left} bytes remain (truncated file or wrong count)",
+                path,
+            )
+        raise FreespaceInputError(
+            f"PLY element {element.name!r} needs {needed} bytes ({element.count} rows of {min_row}) but only "
+            f"{left} remain (truncated file or wrong count)",
+            path,
+        )
+
+
 # --- binary -------------------------------------------------------------------------------------------------
 
 
@@ -358,71 +405,97 @@ def _walk_row(
 # --- ascii --------------------------------------------------------------------------------------------------
 
 
-def _read_ascii_body(data: bytes, pos: int, elements: list[_Element], path: os.PathLike[str]) -> dict[str, np.ndarray]:
-    try:
-        text = data[pos:].decode("utf-8")
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError(
-            f"PLY ascii body is not text (byte {pos + exc.start} is not UTF-8); is it binary data?", path
-        ) from exc
-    lines = [line for line in text.split("\n") if line.strip()]
-    row = 0
-    columns: dict[str, np.ndarray] = {}
+def _read_ascii_body(
+    f: BinaryIO, elements: list[_Element], float64: bool, path: os.PathLike[str]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """(points (N, 3), fields) of an ascii body, read in blocks of lines into arrays sized from the header."""
+    lines = AsciiLines(f, path, "PLY ascii body")
+    points = np.empty((0, 3), np.float64 if float64 else np.float32)
+    fields: dict[str, np.ndarray] = {}
     for element in elements:
-        if element.count > len(lines) - row:
+        first = lines.rows
+        if element.name == "vertex":
+            points, fields = _ascii_vertex(lines, element, float64, path)
+        else:
+            for _ in lines.take(element.count):
+                pass
+        got = lines.rows - first
+        if got < element.count:
             raise FreespaceInputError(
-                f"PLY element {element.name!r} declares {element.count} rows but only {len(lines) - row} "
-                "data lines remain (truncated file or wrong count)",
+                f"PLY element {element.name!r} declares {element.count} rows but only {got} data lines remain "
+                "(truncated file or wrong count)",
                 path,
             )
-        rows = lines[row : row + element.count]
-        if element.name == "vertex":
-            columns = _ascii_vertex(rows, row, element, path)
-        row += element.count
-    if row < len(lines):
-        raise FreespaceInputError(
-            f"{len(lines) - row} data lines after the last PLY element (header counts too small?)", path
-        )
-    return columns
+    extra = lines.rest()
+    if extra:
+        raise FreespaceInputError(f"{extra} data lines after the last PLY element (header counts too small?)", path)
+    return points, fields
 
 
-def _ascii_vertex(rows: list[str], first_row: int, element: _Element, path: os.PathLike[str]) -> dict[str, np.ndarray]:
+def _ascii_vertex(
+    lines: AsciiLines, element: _Element, float64: bool, path: os.PathLike[str]
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """Parse the vertex rows block by block into points (N, 3) and scalar fields of their own dtypes."""
+    n = element.count
+    scalars = [q for q in element.properties if q.count_code is None]
+    points = np.empty((n, 3), dtype=np.float64 if float64 else np.float32)
+    fields = {q.name: np.empty(n, dtype=q.code) for q in scalars if q.name not in ("x", "y", "z")}
+    targets = {**{axis: points[:, i] for i, axis in enumerate("xyz")}, **fields}
+    row = 0
+    for block in lines.take(n):
+        if element.has_lists:
+            table = _ascii_list_rows(block, row, element, path)
+        else:
+
+            def diagnose(k: int, tokens: list[bytes], row: int = row) -> None:
+                _diagnose_row(tokens, row + k, len(element.properties), path)
+
+            table = parse_block(block, np.float64, len(scalars), diagnose, path, "PLY ascii vertex data")
+        for i, q in enumerate(scalars):
+            targets[q.name][row : row + len(table)] = _cast_column(table[:, i], q.code, q.name, row, path)
+        row += len(table)
+    return points, fields
+
+
+def _diagnose_row(tokens: list[bytes], row: int, expected: int, path: os.PathLike[str]) -> None:
+    """Raise for a vertex row (0-based ``row``) with the wrong number of values or a non-numeric one."""
+    if len(tokens) != expected:
+        raise FreespaceInputError(f"PLY ascii vertex row {row + 1} has {len(tokens)} values, expected {expected}", path)
+    for token in tokens:
+        try:
+            float(token)
+        except ValueError:
+            text = token[:40].decode("latin-1")
+            raise FreespaceInputError(
+                f"PLY ascii vertex data holds a non-numeric value {text!r} in vertex row {row + 1}", path
+            ) from None
+
+
+def _ascii_list_rows(block: bytes, first_row: int, element: _Element, path: os.PathLike[str]) -> np.ndarray:
+    """(rows, scalar properties) float64 of vertex rows that hold list properties too (walked over)."""
     props = element.properties
-    tokens = [r.split() for r in rows]
-    if element.has_lists:
-        # Keep the scalar tokens of each row, walking over its lists.
-        scalar_tokens = []
-        for k, toks in enumerate(tokens):
-            kept, i = [], 0
-            for q in props:
-                if i >= len(toks):
-                    raise FreespaceInputError(f"PLY ascii vertex row {first_row + k + 1} is short", path)
-                if q.count_code is None:
-                    kept.append(toks[i])
-                    i += 1
-                else:
-                    count = _parse_int_token(toks[i], path, first_row + k)
-                    i += 1 + count
-            if i != len(toks):
-                raise FreespaceInputError(
-                    f"PLY ascii vertex row {first_row + k + 1} has {len(toks)} values, its properties need {i}",
-                    path,
-                )
-            scalar_tokens.append(kept)
-        tokens = scalar_tokens
-        props = tuple(q for q in props if q.count_code is None)
-    else:
-        for k, toks in enumerate(tokens):
-            if len(toks) != len(props):
-                raise FreespaceInputError(
-                    f"PLY ascii vertex row {first_row + k + 1} has {len(toks)} values, expected {len(props)}",
-                    path,
-                )
+    kept_rows = []
+    for k, line in enumerate(block.split(b"\n")[:-1]):
+        toks = line.split()
+        kept, i = [], 0
+        for q in props:
+            if i >= len(toks):
+                raise FreespaceInputError(f"PLY ascii vertex row {first_row + k + 1} is short", path)
+            if q.count_code is None:
+                kept.append(toks[i])
+                i += 1
+            else:
+                count = _parse_int_token(toks[i].decode("latin-1"), path, first_row + k)
+                i += 1 + count
+        if i != len(toks):
+            raise FreespaceInputError(
+                f"PLY ascii vertex row {first_row + k + 1} has {len(toks)} values, its properties need {i}", path
+            )
+        kept_rows.append(kept)
     try:
-        table = np.array(tokens, dtype=np.float64).reshape(len(tokens), len(props))
+        return np.array([[float(t) for t in r] for r in kept_rows], dtype=np.float64).reshape(len(kept_rows), -1)
     except ValueError as exc:
-        raise FreespaceInputError(f"PLY ascii vertex data holds a non-numeric value ({exc})", path) from exc
-    return {q.name: _cast_column(table[:, i], q.code, q.name, path) for i, q in enumerate(props)}
+        raise FreespaceInputError("PLY ascii vertex data holds a non-numeric value", path) from exc
 
 
 def _parse_int_token(token: str, path: os.PathLike[str], row: int) -> int:
@@ -431,8 +504,9 @@ def _parse_int_token(token: str, path: os.PathLike[str], row: int) -> int:
     return int(token)
 
 
-def _cast_column(values: np.ndarray, code: str, name: str, path: os.PathLike[str]) -> np.ndarray:
-    """float64 values parsed from ascii -> the property's dtype, rejecting fractions and out-of-range ints."""
+def _cast_column(values: np.ndarray, code: str, name: str, first_row: int, path: os.PathLike[str]) -> np.ndarray:
+    """float64 values parsed from ascii (vertex rows from ``first_row``, 0-based) -> the property's dtype,
+    rejecting fractions and out-of-range ints."""
     dtype = np.dtype(code)
     if dtype.kind == "f":
         return values.astype(dtype)
@@ -441,7 +515,7 @@ def _cast_column(values: np.ndarray, code: str, name: str, path: os.PathLike[str
     if bad.any():
         k = int(np.argmax(bad))
         raise FreespaceInputError(
-            f"PLY ascii property {name!r} ({code}) holds {float(values[k])!r} in vertex row {k + 1}, "
+            f"PLY ascii property {name!r} ({code}) holds {float(values[k])!r} in vertex row {first_row + k + 1}, "
             f"not an integer in [{info.min}, {info.max}]",
             path,
         )

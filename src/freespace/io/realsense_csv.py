@@ -23,13 +23,12 @@ import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.limits import MAX_DEPTH_PIXELS
 from freespace.io.cloud import check_file
 
-#: Largest CSV file read, bytes: a 1280 x 720 frame at 7 bytes a value is 6.5 MB; checked before reading.
-MAX_CSV_BYTES = 64 << 20
-#: Largest frame accepted: pixels per side, and pixels in all (16.7 M: twice a 4K frame).
-MAX_CSV_SIDE = 16_384
-MAX_CSV_PIXELS = 1 << 24
+#: Bytes a value may take on average, with its comma: the Viewer writes at most 8 ("100.000,"); a file larger
+#: than this many bytes per pixel of :data:`~freespace.core.limits.MAX_DEPTH_PIXELS` is refused before reading.
+MAX_CSV_BYTES_PER_VALUE = 16
 #: Depths above this many metres are refused: the Viewer writes metres, and a file in millimetres (1304 for
 #: 1.304 m) would otherwise read as a scene a kilometre away.
 MAX_DEPTH_M = 100.0
@@ -60,9 +59,10 @@ def read_realsense_csv(
 
     Raises:
         FreespaceInputError: naming the file, and the line and value (1-based) where it applies: an empty or
-            blank file, a file over :data:`MAX_CSV_BYTES`, not ASCII text, an empty line, ragged rows, a value
-            that is not a decimal number (NaN, inf, a header line, an empty field), a negative depth or one over
-            ``max_depth_m``, or more than :data:`MAX_CSV_SIDE` rows or columns (:data:`MAX_CSV_PIXELS` in all).
+            blank file, not ASCII text, an empty line, ragged rows, a value that is not a decimal number (NaN,
+            inf, a header line, an empty field), a negative depth or one over ``max_depth_m``, or more values than
+            :data:`~freespace.core.limits.MAX_DEPTH_PIXELS` (or more than :data:`MAX_CSV_BYTES_PER_VALUE` bytes
+            for each of them, checked before reading).
     """
     if np.dtype(dtype) not in (np.float32, np.float64):
         raise FreespaceInputError(f"read_realsense_csv dtype must be float32 or float64, got {dtype!r}", path)
@@ -164,36 +164,37 @@ def _read_metres(path: str | os.PathLike[str], max_depth_m: float) -> tuple[Path
     if isinstance(max_depth_m, bool) or not isinstance(max_depth_m, int | float) or not max_depth_m > 0:
         raise FreespaceInputError(f"max_depth_m must be a number > 0 (metres), got {max_depth_m!r}", path)
     p = check_file(path)
+    limit = MAX_DEPTH_PIXELS.value()
+    most = MAX_CSV_BYTES_PER_VALUE * limit
     try:
         size = p.stat().st_size
-        if size > MAX_CSV_BYTES:
+        if size > most:
             raise FreespaceInputError(
-                f"is {size} bytes, too large for a RealSense depth CSV (at most {MAX_CSV_BYTES}; a 1280 x 720 frame "
-                "is under 10 MB)",
+                f"is {size:,} bytes, too large for a RealSense depth CSV (at most {most:,}: "
+                f"{MAX_CSV_BYTES_PER_VALUE} bytes a value of {MAX_DEPTH_PIXELS.amount(limit)}; raise it with "
+                f"{MAX_DEPTH_PIXELS.env}=<pixels> if the file is genuine)",
                 p,
             )
         with open(p, "rb") as f:
-            data = f.read(MAX_CSV_BYTES + 1)
+            data = f.read(most + 1)
     except OSError as exc:
         raise FreespaceInputError(f"cannot read: {exc.strerror or exc}", p) from exc
-    if len(data) > MAX_CSV_BYTES:
-        raise FreespaceInputError(f"grew past {MAX_CSV_BYTES} bytes while being read", p)
+    if len(data) > most:
+        raise FreespaceInputError(f"grew past {most:,} bytes while being read", p)
     if data.startswith(_BOM):  # a spreadsheet's UTF-8 byte-order mark
         data = data[len(_BOM) :]
-    data = data.replace(b"\r\n", b"\n").rstrip(b"\n")
-    if not data:
-        raise FreespaceInputError("holds no depth values (only line ends)", p)
+    if b"\r" in data:
+        data = data.replace(b"\r\n", b"\n")
     lines = data.split(b"\n")
+    while lines and not lines[-1]:  # final line ends
+        lines.pop()
+    if not lines:
+        raise FreespaceInputError("holds no depth values (only line ends)", p)
     if all(line.endswith(b",") for line in lines):  # a writer that ends every value with a comma
         lines = [line[:-1] for line in lines]
     counts = [line.count(b",") + 1 for line in lines]
     height, width = len(lines), counts[0]
-    if height > MAX_CSV_SIDE or width > MAX_CSV_SIDE or height * width > MAX_CSV_PIXELS:
-        raise FreespaceInputError(
-            f"a depth frame of {width} x {height} values is absurdly large (at most {MAX_CSV_SIDE} per side, "
-            f"{MAX_CSV_PIXELS} in all)",
-            p,
-        )
+    MAX_DEPTH_PIXELS.check(height * width, p, f"{width} x {height} depth frame")
     stray = data.translate(None, _ALLOWED)
     if stray:
         offset = data.index(stray[:1])
@@ -244,9 +245,7 @@ def _token(line: bytes, column: int) -> str:
 
 
 __all__ = [
-    "MAX_CSV_BYTES",
-    "MAX_CSV_PIXELS",
-    "MAX_CSV_SIDE",
+    "MAX_CSV_BYTES_PER_VALUE",
     "MAX_DEPTH_M",
     "read_realsense_csv",
     "read_realsense_csv_z16",
