@@ -117,7 +117,7 @@ def test_missing_folder_and_card(tmp_path: Path) -> None:
             "test.vox.npz",
             "labels differ",
         ),
-        (lambda d: rewrite(d, "test.cgm.npz", b"PK\x03\x04 not a zip"), "test.cgm.npz", "unreadable CGM"),
+        (lambda d: rewrite(d, "test.cgm.npz", b"PK\x03\x04 not a zip"), "test.cgm.npz", "CGM file is corrupt"),
         (
             lambda d: edit_card(d, counts={"train": {"collision": 2, "no_collision": 0}, "test": {}}),
             "train.vox.npz",
