@@ -250,7 +250,7 @@ def test_from_kitti_errors(tmp_path: Path) -> None:
     with pytest.raises(FreespaceInputError, match="not a rotation"):
         RoadCamera.from_kitti(path)
     path.write_text(
-        "P2: 1 0 0 0 0 1 0 0 0 0 1 0\nR0_rect: 1 0 0 0 1 0 0 0 1\nTr_velo_to_cam: 1 0 0 0 0 1 0 0 0 0 1 0\n"
+        "P2: 721 0 609 0 0 721 172 0 0 0 1 0\nR0_rect: 1 0 0 0 1 0 0 0 1\nTr_velo_to_cam: 1 0 0 0 0 1 0 0 0 0 1 0\n"
     )
     with pytest.raises(FreespaceInputError, match="pitch"):  # velodyne axes taken as the camera's: 90 deg off
         RoadCamera.from_kitti(path)

@@ -16,23 +16,33 @@ toward the camera's positive x or y axis. As a matrix (road from camera)::
 
     R = R_yaw(yaw) @ R_LEVEL @ R_x(pitch) @ R_z(roll),    p_road = R @ p_cam + (0, 0, height_m)
 
+The car's hood: ``hood_rows`` is how many bottom rows of the image the car's own hood covers (0: none), or
+``"auto"``: found in each frame's segmentation (:func:`freespace.predict.measure.detect_hood_rows`). Measurements
+skip those rows.
+
 Loaders: :meth:`RoadCamera.from_json` (our calibration JSON, below), :meth:`RoadCamera.from_kitti` (a KITTI
-calibration text file), :meth:`RoadCamera.bdd_default` (assumed BDD100K dashcam). Every loader validates what it
-reads and raises :class:`~freespace.core.errors.FreespaceInputError` naming the file.
+calibration text file), :meth:`RoadCamera.preset` (a named camera: ``bdd100k``, ``kitti``, ``sim``;
+:data:`PRESETS`), and :class:`CalibrationSource`, which takes any of them by name or path and fits it to each
+image's size. Every loader checks every number it reads (finite, in range, plausible for the image: see
+:func:`check_intrinsics`) and raises :class:`~freespace.core.errors.FreespaceInputError` naming the file and the
+field. The user's guide is ``docs/calibration.md``.
 
 Calibration JSON (``format`` ``"freespace.road_camera"``, version 1; what :meth:`RoadCamera.to_json` writes)::
 
     {
       "format": "freespace.road_camera", "version": 1,           (optional on input)
-      "intrinsics": {"fx": 1000.0, "fy": 1000.0, "cx": 639.5, "cy": 359.5, "width": 1280, "height": 720},
+      "width": 1280, "height": 720,                              (image size, pixels)
+      "fx": 1000.0, "fy": 1000.0, "cx": 639.5, "cy": 359.5,      (pixels)
       "height_m": 1.5,                                           (camera over the road, metres)
-      "pitch_deg": 2.0, "roll_deg": 0.0, "yaw_deg": 0.0          (or pitch_rad, roll_rad, yaw_rad; roll, yaw
-    }                                                            optional, default 0)
+      "pitch_deg": 2.0, "roll_deg": 0.0, "yaw_deg": 0.0,         (or pitch_rad, roll_rad, yaw_rad; roll, yaw
+      "hood_rows": 0                                             optional, default 0; hood_rows optional, 0)
+    }
 
-Instead of ``"intrinsics"`` the file may give ``"K"`` (3x3, zero skew, last row 0 0 1) with ``"image_size"``:
-``[width, height]`` (or top-level ``"width"`` and ``"height"``, image pixels). ``"name"``, ``"source"`` and
-``"comment"`` are accepted and ignored; any other key is an error (a misspelt ``"roll_dg"`` must not silently
-become roll 0).
+Instead of the four numbers the file may give ``"intrinsics": {"fx", "fy", "cx", "cy", "width", "height"}`` or
+``"K"`` (3x3, zero skew, last row 0 0 1); the image size may be ``"image_size": [width, height]``, and may be left
+out when the caller knows it (``image_size=`` of :meth:`RoadCamera.from_dict`: the commands take each image's
+own). ``"name"``, ``"source"`` and ``"comment"`` are accepted and ignored; any other key is an error (a misspelt
+``"roll_dg"`` must not silently become roll 0).
 
 The road simulator's calibration (:meth:`RoadCamera.to_simulator_dict`) is read as well, told apart
 by its ``"camera_height_m"`` key: ``"width"``, ``"height"``, ``"fx"``, ``"fy"``, ``"cx"``, ``"cy"`` (pixels),
@@ -51,15 +61,15 @@ import os
 from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
-from typing import Any
+from types import MappingProxyType
+from typing import Any, Literal
 
 import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
-from freespace.io.calib import read_kitti_calib
-from freespace.io.jsonfile import read_json
+from freespace.io.calib import calib_number, read_calibration_json, read_kitti_calib, shown_value
 
 #: The ``format`` tag of our calibration JSON, and its version.
 JSON_FORMAT = "freespace.road_camera"
@@ -72,6 +82,23 @@ MAX_ROLL_DEG = 45.0
 MAX_YAW_DEG = 90.0
 #: Largest camera height accepted, metres.
 MAX_HEIGHT_M = 100.0
+#: Field of view accepted along each image axis, degrees (exclusive): outside it a focal length is not in pixels
+#: of this image (a normalised K, millimetres, another resolution's pixels).
+MIN_FOV_DEG = 2.0
+MAX_FOV_DEG = 175.0
+#: Largest fy / fx (and fx / fy) accepted: road cameras have near-square pixels.
+MAX_PIXEL_ASPECT = 2.0
+#: How far outside the image the principal point may lie, as a fraction of the image's width (cx) or height (cy):
+#: a crop moves it off centre, but 1e6 pixels is a typing error.
+PRINCIPAL_POINT_MARGIN = 0.5
+#: Largest image side accepted, pixels.
+MAX_IMAGE_SIDE = 100_000
+#: ``hood_rows`` may cover at most this share of the image's rows.
+MAX_HOOD_FRACTION = 0.5
+#: ``hood_rows`` value meaning "find the hood in each frame's segmentation".
+HOOD_AUTO = "auto"
+#: Largest relative aspect-ratio difference a preset is fitted across (KITTI's drives crop 1224..1242 x 370..376).
+PRESET_ASPECT_TOLERANCE = 0.05
 
 #: KITTI's recording set-up (Geiger et al., "Vision meets Robotics: The KITTI Dataset", IJRR 2013, Fig. 3):
 #: the Velodyne HDL-64E is mounted 1.73 m above the road, the cameras 1.65 m.
@@ -94,8 +121,13 @@ _META_KEYS = frozenset({"format", "version", "name", "source", "comment", "seed"
 #: Keys of the road simulator's camera calibration (:meth:`RoadCamera.to_simulator_dict`).
 _SIM_KEYS = frozenset(
     {"width", "height", "intrinsics", "fx", "fy", "cx", "cy", "camera_height_m", "pitch_deg", "roll_deg", "yaw_deg",
-     "world_from_camera", "pixel_convention", "camera_frame", "world_frame", "distortion"}
+     "world_from_camera", "pixel_convention", "camera_frame", "world_frame", "distortion", "hood_rows"}
 )  # fmt: skip
+#: How a KITTI file's intrinsics are named in messages.
+_P2_NAMES = {"fx": "P2[0][0] (fx)", "fy": "P2[1][1] (fy)", "cx": "P2[0][2] (cx)", "cy": "P2[1][2] (cy)",
+             "width": "image width", "height": "image height"}  # fmt: skip
+#: The four intrinsic numbers, pixels, as top-level keys (our flat form and the simulator's).
+_FLAT_INTRINSICS = ("fx", "fy", "cx", "cy")
 _ANGLE_NAMES = ("pitch", "roll", "yaw")
 
 
@@ -137,9 +169,79 @@ def angles_from_rotation(rotation: np.ndarray) -> tuple[float, float, float]:
 
 
 def _finite_number(value: object, what: str, path: str | os.PathLike[str] | None) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-        raise FreespaceInputError(f"{what} must be a finite number, got {value!r}", path)
-    return float(value)
+    try:
+        return calib_number(value, what)
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(exc.reason, path) from None
+
+
+HoodRows = int | Literal["auto"]
+
+
+def check_intrinsics(intrinsics: PinholeIntrinsics, names: Mapping[str, str] | None = None) -> None:
+    """Refuse intrinsics no road camera has: an image side of 0 or over 100000 pixels, a field of view outside
+    (2, 175) degrees along either axis, fy / fx beyond 2 (or below 1/2), a principal point more than half the
+    image outside it.
+
+    Args:
+        intrinsics: fx, fy, cx, cy (pixels) and the image size (pixels).
+        names: the fields' names as a file spells them (``{"fx": "intrinsics.fx"}``), for the message.
+
+    Raises:
+        FreespaceInputError: ``"<field> ..."``, one line naming the field.
+    """
+    names = names or {}
+    k = intrinsics
+
+    def name(key: str) -> str:
+        return names.get(key, key)
+
+    for key, side in (("width", k.width), ("height", k.height)):
+        if not 0 < side <= MAX_IMAGE_SIDE:
+            raise FreespaceInputError(f"{name(key)} must be an image size of 1..{MAX_IMAGE_SIDE} pixels, got {side}")
+    for key, focal, side in (("fx", k.fx, k.width), ("fy", k.fy, k.height)):
+        calib_number(focal, name(key), 0.0, None, low_open=True, unit="pixels")
+        fov = math.degrees(2.0 * math.atan(side / (2.0 * focal)))
+        if not MIN_FOV_DEG < fov < MAX_FOV_DEG:
+            raise FreespaceInputError(
+                f"{name(key)} = {focal:g} pixels gives a {fov:.3g} degree field of view over {side} pixels "
+                f"(accepted: {MIN_FOV_DEG:g}..{MAX_FOV_DEG:g}): a focal length in pixels of this image size expected"
+            )
+    if not 1.0 / MAX_PIXEL_ASPECT <= k.fy / k.fx <= MAX_PIXEL_ASPECT:
+        raise FreespaceInputError(
+            f"{name('fy')} / {name('fx')} = {k.fy / k.fx:.3g}; pixels that far from square are not a road camera's"
+        )
+    for key, centre, side in (("cx", k.cx, k.width), ("cy", k.cy, k.height)):
+        margin = PRINCIPAL_POINT_MARGIN * side
+        calib_number(centre, name(key), -0.5 - margin, side - 0.5 + margin, unit=f"pixels (a {side}-pixel image)")
+
+
+def check_hood_rows(value: object, image_rows: int, field: str = "hood_rows") -> HoodRows:
+    """``value`` as bottom rows of an ``image_rows``-row image the hood covers (0..half the rows), or ``"auto"``.
+
+    Raises:
+        FreespaceInputError: ``"<field> must be ..."``: not an integer (integral floats pass) nor ``"auto"``,
+            negative, or more than half the image.
+    """
+    if isinstance(value, str) and value == HOOD_AUTO:
+        return HOOD_AUTO
+    limit = int(MAX_HOOD_FRACTION * image_rows)
+    if isinstance(value, float) and math.isfinite(value) and value == int(value):
+        value = int(value)
+    if isinstance(value, bool) or not isinstance(value, int) or not 0 <= value <= limit:
+        raise FreespaceInputError(
+            f'{field} must be "auto" or an integer number of bottom rows in 0..{limit} (half of the image\'s '
+            f"{image_rows}), got {shown_value(value)}"
+        )
+    return value
+
+
+def _scaled_hood(hood: HoodRows, factor: float, rows: int) -> HoodRows:
+    """Hood rows at ``factor`` times the resolution of an image now ``rows`` high, rounded up (the hood stays
+    covered) and at most half of it."""
+    if hood == HOOD_AUTO:
+        return hood
+    return min(math.ceil(hood * factor - 1e-9), int(MAX_HOOD_FRACTION * rows))
 
 
 @dataclass(frozen=True)
@@ -152,6 +254,8 @@ class RoadCamera:
         pitch_rad: tilt of the optical axis below the horizontal, radians (> 0 looks down; |pitch| < 45 deg).
         roll_rad: rotation about the optical axis, radians (> 0 lowers the camera's right side; |roll| < 45 deg).
         yaw_rad: heading of the optical axis relative to road Y, radians (> 0 looks right; |yaw| < 90 deg).
+        hood_rows: bottom image rows the car's hood covers (0..H / 2), or ``"auto"``: found per frame in its
+            segmentation (:func:`freespace.predict.measure.detect_hood_rows`).
     """
 
     intrinsics: PinholeIntrinsics
@@ -159,6 +263,7 @@ class RoadCamera:
     pitch_rad: float = 0.0
     roll_rad: float = 0.0
     yaw_rad: float = 0.0
+    hood_rows: HoodRows = 0
 
     def __post_init__(self) -> None:
         k = self.intrinsics
@@ -168,6 +273,8 @@ class RoadCamera:
             raise FreespaceInputError(
                 f"RoadCamera intrinsics need the image size (width, height > 0), got {k.width}x{k.height}"
             )
+        check_intrinsics(k, {n: f"RoadCamera intrinsics {n}" for n in ("fx", "fy", "cx", "cy", "width", "height")})
+        object.__setattr__(self, "hood_rows", check_hood_rows(self.hood_rows, k.height, "RoadCamera hood_rows"))
         h = _finite_number(self.height_m, "RoadCamera height_m", None)
         if not 0.0 < h <= MAX_HEIGHT_M:
             raise FreespaceInputError(f"RoadCamera height_m must be in (0, {MAX_HEIGHT_M:g}] metres, got {h}")
@@ -209,8 +316,35 @@ class RoadCamera:
         return replace(self, pitch_rad=pitch_rad)
 
     def scaled(self, factor: float) -> RoadCamera:
-        """The same camera at ``factor`` times the image resolution (pose unchanged)."""
-        return replace(self, intrinsics=self.intrinsics.scaled(factor))
+        """The same camera at ``factor`` times the image resolution (pose unchanged; hood rows rounded up)."""
+        intrinsics = self.intrinsics.scaled(factor)
+        return replace(self, intrinsics=intrinsics, hood_rows=_scaled_hood(self.hood_rows, factor, intrinsics.height))
+
+    def with_hood_rows(self, hood_rows: HoodRows) -> RoadCamera:
+        """The same camera with another hood (bottom rows, or ``"auto"``)."""
+        return replace(self, hood_rows=hood_rows)
+
+    def fitted(self, shape: tuple[int, int], tolerance: float = PRESET_ASPECT_TOLERANCE) -> RoadCamera:
+        """This camera for images of ``shape`` (H, W) pixels of about the same aspect ratio (a preset's way):
+        focal lengths scaled by the width ratio, the principal point at the same place relative to the image,
+        hood rows scaled by the height ratio (rounded up); itself when the size is its own.
+
+        Raises:
+            FreespaceInputError: aspect ratios that differ by more than ``tolerance`` (relative).
+        """
+        h, w = int(shape[0]), int(shape[1])
+        if self.shape == (h, w):
+            return self
+        ch, cw = self.shape
+        if h <= 0 or w <= 0 or abs((w / h) / (cw / ch) - 1.0) > tolerance:
+            raise FreespaceInputError(
+                f"the image is {w} x {h}, the camera is for {cw} x {ch} images (aspect {cw / ch:.3g}, the image's "
+                f"{w / max(h, 1):.3g}): give a calibration of this camera"
+            )
+        sx, sy = w / cw, h / ch
+        k = self.intrinsics
+        intrinsics = PinholeIntrinsics(k.fx * sx, k.fy * sx, (k.cx + 0.5) * sx - 0.5, (k.cy + 0.5) * sy - 0.5, w, h)
+        return replace(self, intrinsics=intrinsics, hood_rows=_scaled_hood(self.hood_rows, sy, h))
 
     def for_image_size(self, shape: tuple[int, int]) -> RoadCamera:
         """This camera for images of ``shape`` (H, W) pixels: itself, or rescaled (same field of view and pose)
@@ -315,6 +449,8 @@ class RoadCamera:
         }
         if self.yaw_rad:
             out["yaw_deg"] = math.degrees(self.yaw_rad)
+        if self.hood_rows:
+            out["hood_rows"] = self.hood_rows
         out.update(
             {
                 "world_from_camera": self.world_from_camera.tolist(),
@@ -330,11 +466,26 @@ class RoadCamera:
     # ----------------------------------------------------------------------------------------------- loaders
 
     @classmethod
-    def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> RoadCamera:
+    def from_dict(
+        cls,
+        data: Mapping[str, Any],
+        path: str | os.PathLike[str] | None = None,
+        *,
+        image_size: tuple[int, int] | None = None,
+    ) -> RoadCamera:
         """Build from a calibration JSON object: ours or the road simulator's (module docstring).
 
         An object without a camera height of its own but with a ``"camera"`` object (a frame's metadata) is read
         from that member. ``path`` only names the source in errors.
+
+        Args:
+            data: the JSON object.
+            path: the file it came from (named in errors), or None.
+            image_size: (width, height) pixels, used when the object gives no image size; None: it must give one.
+
+        Raises:
+            FreespaceInputError: ``"<path>: <field> ..."``: unknown or missing keys, a number that is not finite,
+                out of range or implausible (:func:`check_intrinsics`), contradicting redundant matrices.
         """
         if not isinstance(data, Mapping):
             raise FreespaceInputError(f"road camera calibration must be a JSON object, got {type(data).__name__}", path)
@@ -342,56 +493,58 @@ class RoadCamera:
             data = data["camera"]
         try:
             if "camera_height_m" in data:
-                return cls._from_simulator_dict(data)
-            return cls._from_our_dict(data)
+                return cls._from_simulator_dict(data, image_size)
+            return cls._from_our_dict(data, image_size)
         except FreespaceInputError as exc:
             if path is None or exc.path is not None:
                 raise
-            raise FreespaceInputError(exc.reason, path) from None
+            raise type(exc)(exc.reason, path) from None
 
     @classmethod
-    def _from_our_dict(cls, data: Mapping[str, Any]) -> RoadCamera:
-        accepted = {"intrinsics", "K", "image_size", "width", "height", "height_m"}
+    def _from_our_dict(cls, data: Mapping[str, Any], image_size: tuple[int, int] | None) -> RoadCamera:
+        accepted = {"intrinsics", "K", "image_size", "width", "height", "height_m", "hood_rows", *_FLAT_INTRINSICS}
         accepted |= {f"{n}_{u}" for n in _ANGLE_NAMES for u in ("deg", "rad")}
         _reject_unknown(data, accepted | _META_KEYS)
         if "format" in data and data["format"] != JSON_FORMAT:
             raise FreespaceInputError(f"format must be {JSON_FORMAT!r}, got {data['format']!r}")
         if "version" in data and data["version"] != JSON_VERSION:
             raise FreespaceInputError(f"version {data['version']!r} is not supported (expected {JSON_VERSION})")
-        intrinsics = _intrinsics_from(data)
+        intrinsics = _intrinsics_from(data, image_size)
         if "height_m" not in data:
             raise FreespaceInputError("road camera calibration lacks 'height_m' (camera over the road, metres)")
+        height_m = calib_number(data["height_m"], "height_m", 0.0, MAX_HEIGHT_M, low_open=True, unit="metres")
         angles = {}
         for name in _ANGLE_NAMES:
             deg, rad = f"{name}_deg", f"{name}_rad"
             if deg in data and rad in data:
                 raise FreespaceInputError(f"give {deg!r} or {rad!r}, not both")
-            if deg in data:
-                angles[name] = math.radians(_finite_number(data[deg], deg, None))
-            elif rad in data:
-                angles[name] = _finite_number(data[rad], rad, None)
+            if deg in data or rad in data:
+                angles[name] = _angle(data, name)
             elif name == "pitch":
                 raise FreespaceInputError("road camera calibration lacks 'pitch_deg' (or 'pitch_rad')")
             else:
                 angles[name] = 0.0
-        return cls(intrinsics, data["height_m"], angles["pitch"], angles["roll"], angles["yaw"])
+        hood = check_hood_rows(data.get("hood_rows", 0), intrinsics.height)
+        return cls(intrinsics, height_m, angles["pitch"], angles["roll"], angles["yaw"], hood)
 
     @classmethod
-    def _from_simulator_dict(cls, data: Mapping[str, Any]) -> RoadCamera:
+    def _from_simulator_dict(cls, data: Mapping[str, Any], image_size: tuple[int, int] | None) -> RoadCamera:
         """:meth:`RoadCamera.to_simulator_dict`'s form (world frame x right, y down, z forward)."""
         _reject_unknown(data, _SIM_KEYS | _META_KEYS)
-        missing = [k for k in ("width", "height", "fx", "fy", "cx", "cy", "pitch_deg") if k not in data]
+        missing = [k for k in ("fx", "fy", "cx", "cy", "pitch_deg") if k not in data]
         if missing:
             raise FreespaceInputError(f"simulator camera calibration lacks {', '.join(missing)}")
         if data.get("distortion", "none") != "none":
             raise FreespaceInputError(f"lens distortion is not modelled, got distortion {data['distortion']!r}")
-        intrinsics = PinholeIntrinsics.from_dict({k: data[k] for k in ("fx", "fy", "cx", "cy", "width", "height")})
+        numbers = {k: data[k] for k in _FLAT_INTRINSICS}
+        intrinsics = _checked_intrinsics(numbers, _image_size(data, image_size))
         camera = cls(
             intrinsics,
-            data["camera_height_m"],
-            math.radians(_finite_number(data["pitch_deg"], "pitch_deg", None)),
-            math.radians(_finite_number(data.get("roll_deg", 0.0), "roll_deg", None)),
-            math.radians(_finite_number(data.get("yaw_deg", 0.0), "yaw_deg", None)),
+            calib_number(data["camera_height_m"], "camera_height_m", 0.0, MAX_HEIGHT_M, low_open=True, unit="metres"),
+            _angle(data, "pitch"),
+            _angle(data, "roll") if "roll_deg" in data else 0.0,
+            _angle(data, "yaw") if "yaw_deg" in data else 0.0,
+            check_hood_rows(data.get("hood_rows", 0), intrinsics.height),
         )
         # The redundant matrices must agree with the numbers (a hand-edited file could contradict itself).
         if "intrinsics" in data:
@@ -409,24 +562,33 @@ class RoadCamera:
         return camera
 
     @classmethod
-    def from_json(cls, path: str | os.PathLike[str]) -> RoadCamera:
-        """Read our calibration JSON (module docstring).
+    def from_json(cls, path: str | os.PathLike[str], *, image_size: tuple[int, int] | None = None) -> RoadCamera:
+        """Read our calibration JSON or the simulator's (module docstring); ``image_size`` (width, height) pixels
+        stands in for a size the file does not give.
 
         Raises:
-            FreespaceInputError: naming the file: missing, not JSON, unknown or missing keys, values out of range.
+            FreespaceInputError: naming the file and the field: missing, not JSON, unknown or missing keys, values
+                that are not finite, out of range or implausible.
         """
-        return cls.from_dict(read_json(path), path)
+        return cls.from_dict(read_calibration_json(path), path, image_size=image_size)
 
     def to_dict(self) -> dict[str, Any]:
-        """Our calibration JSON object (angles in degrees)."""
+        """Our calibration JSON object (the flat form of the module docstring; angles in degrees)."""
+        k = self.intrinsics
         return {
             "format": JSON_FORMAT,
             "version": JSON_VERSION,
-            "intrinsics": self.intrinsics.to_dict(),
+            "width": k.width,
+            "height": k.height,
+            "fx": k.fx,
+            "fy": k.fy,
+            "cx": k.cx,
+            "cy": k.cy,
             "height_m": self.height_m,
             "pitch_deg": math.degrees(self.pitch_rad),
             "roll_deg": math.degrees(self.roll_rad),
             "yaw_deg": math.degrees(self.yaw_rad),
+            "hood_rows": self.hood_rows,
         }
 
     def to_json(self, path: str | os.PathLike[str]) -> Path:
@@ -484,6 +646,7 @@ class RoadCamera:
                 fx=float(k3[0, 0]), fy=float(k3[1, 1]), cx=float(k3[0, 2]), cy=float(k3[1, 2]),
                 width=width, height=height,
             )  # fmt: skip
+            check_intrinsics(intrinsics, _P2_NAMES)
             return cls(
                 intrinsics=intrinsics,
                 height_m=derived_height if height_m is None else height_m,
@@ -523,6 +686,174 @@ class RoadCamera:
         intrinsics = PinholeIntrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
         return cls(intrinsics=intrinsics, height_m=BDD_HEIGHT_M)
 
+    @classmethod
+    def preset(cls, name: str, shape: tuple[int, int] | None = None) -> RoadCamera:
+        """A named camera of :data:`PRESETS` (``bdd100k``, ``kitti``, ``sim``), at its own image size or fitted
+        to images of ``shape`` (H, W) pixels (:meth:`fitted`: focal lengths scaled by the width, aspect ratios
+        within 5 %).
+
+        Raises:
+            FreespaceInputError: an unknown name (the message lists the presets), or an image of another shape.
+        """
+        if name not in PRESETS:
+            raise FreespaceInputError(f"no camera preset {name!r}; presets: {', '.join(PRESETS)}")
+        camera = PRESETS[name].camera
+        if shape is None:
+            return camera
+        try:
+            return camera.fitted(shape)
+        except FreespaceInputError as exc:
+            raise FreespaceInputError(f"camera preset {name!r}: {exc.reason}") from None
+
+
+@dataclass(frozen=True)
+class CameraPreset:
+    """A named road camera (:meth:`RoadCamera.preset`).
+
+    Attributes:
+        name: what ``--calib`` takes.
+        camera: the camera at its own image size, with its hood.
+        summary: one line: whose camera it is and where the numbers come from.
+    """
+
+    name: str
+    camera: RoadCamera
+    summary: str
+
+
+def _kitti_preset() -> RoadCamera:
+    # P_rect_02 of KITTI's 2011_09_26 calibration (the colour camera of the raw, object and road data sets):
+    # fx = fy = 721.5377, cx = 609.5593, cy = 172.854 at 1242 x 375; 1.65 m over the road (Geiger et al. 2013);
+    # level, as KITTI's set-up assumes the velodyne; mounted on the roof: no hood.
+    k = PinholeIntrinsics(721.5377, 721.5377, 609.5593, 172.854, *KITTI_IMAGE_SIZE)
+    return RoadCamera(k, KITTI_CAMERA_HEIGHT_M)
+
+
+def _sim_preset() -> RoadCamera:
+    # The middle of the road simulator's ranges (freespace.synth.road_scene.RoadConfig; tests/geometry checks
+    # the two agree): 640 x 360, 65 degrees horizontal field of view, square pixels, the principal point at the
+    # image centre, 1.4 m over the road, pitch 1.5 degrees; its hood differs frame to frame: found per frame.
+    f = 320.0 / math.tan(math.radians(SIM_HFOV_DEG / 2.0))
+    k = PinholeIntrinsics(f, f, 319.5, 179.5, 640, 360)
+    return RoadCamera(k, SIM_HEIGHT_M, math.radians(SIM_PITCH_DEG), hood_rows=HOOD_AUTO)
+
+
+#: The road simulator's camera, the middle of its ranges (``RoadConfig``: 60-70 deg, 1.2-1.6 m, -1..4 deg).
+SIM_HFOV_DEG = 65.0
+SIM_HEIGHT_M = 1.4
+SIM_PITCH_DEG = 1.5
+
+#: Named cameras for ``--calib NAME`` (:meth:`RoadCamera.preset`); every one an assumption where the frames'
+#: own calibration is unknown.
+PRESETS: Mapping[str, CameraPreset] = MappingProxyType(
+    {
+        "bdd100k": CameraPreset(
+            "bdd100k",
+            replace(RoadCamera.bdd_default(), hood_rows=HOOD_AUTO),
+            "assumed BDD100K dash camera (none is published): fx = fy = 1000 px at 1280 x 720, 1.3 m, level; "
+            "the hood, different in every car, found per frame",
+        ),
+        "kitti": CameraPreset(
+            "kitti",
+            _kitti_preset(),
+            "KITTI's colour camera (P_rect_02 of 2011_09_26) at 1242 x 375, 1.65 m, level; no hood",
+        ),
+        "sim": CameraPreset(
+            "sim",
+            _sim_preset(),
+            "the road simulator's camera, the middle of its ranges: 640 x 360, 65 deg field of view, 1.4 m, "
+            "pitch 1.5 deg; the hood found per frame",
+        ),
+    }
+)
+
+
+class CalibrationSource:
+    """The road camera of a calibration given by name or path, for each image size.
+
+    ``spec`` is a preset name (:data:`PRESETS`, unless a file of that name exists), a KITTI calibration text file
+    (``.txt``: the image size is each image's own), or a calibration JSON (ours or the simulator's). A JSON file
+    made for another image size is scaled to the image when the aspect ratio matches; a preset is fitted to it
+    (:meth:`RoadCamera.fitted`); a JSON file without an image size takes the image's.
+
+    Attributes:
+        spec: what was given.
+        kind: ``"preset"``, ``"kitti"`` or ``"json"``.
+        path: the file, or None for a preset.
+        camera: the camera at its own image size (a KITTI file's at KITTI's usual size; a size-less JSON file's:
+            None until an image is seen).
+    """
+
+    def __init__(self, spec: str | os.PathLike[str]) -> None:
+        self.spec = str(spec)
+        path = Path(spec)
+        self._by_size: dict[tuple[int, int], tuple[RoadCamera, str | None]] = {}
+        self.camera: RoadCamera | None
+        if self.spec in PRESETS and not path.is_file():
+            self.kind, self.path = "preset", None
+            self.camera = PRESETS[self.spec].camera
+        elif not path.exists() and not path.suffix:
+            raise FreespaceInputError(f"no such file, nor a camera preset (presets: {', '.join(PRESETS)})", path)
+        elif path.suffix.lower() == ".txt":
+            self.kind, self.path = "kitti", path
+            self.camera = RoadCamera.from_kitti(path)
+        else:
+            self.kind, self.path = "json", path
+            data = read_calibration_json(path)
+            self._data = data
+            try:
+                self.camera = RoadCamera.from_dict(data, path)
+            except _NoImageSize:
+                self.camera = None  # the size comes from each image
+        if self.camera is not None:
+            self._by_size[self.camera.shape] = (self.camera, None)
+
+    @property
+    def hood_auto(self) -> bool:
+        """Whether the calibration's hood is ``"auto"`` (found per frame in a segmentation)."""
+        if self.camera is not None:
+            return self.camera.hood_rows == HOOD_AUTO
+        inner = self._data.get("camera", self._data) if isinstance(self._data, Mapping) else {}
+        return isinstance(inner, Mapping) and inner.get("hood_rows") == HOOD_AUTO
+
+    @property
+    def label(self) -> str:
+        """How messages name it: ``camera preset 'bdd100k'`` or the file's path."""
+        return f"camera preset {self.spec!r}" if self.kind == "preset" else str(self.path)
+
+    def fit(self, shape: tuple[int, int]) -> tuple[RoadCamera, str | None]:
+        """The camera for images of ``shape`` (H, W) pixels, and a note the first time it had to be rescaled to
+        that size (None otherwise).
+
+        Raises:
+            FreespaceInputError: naming the file (or preset): an image the calibration cannot be fitted to.
+        """
+        h, w = int(shape[0]), int(shape[1])
+        if (h, w) in self._by_size:
+            return self._by_size[(h, w)][0], None
+        note = None
+        if self.kind == "kitti":
+            camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
+        elif self.camera is None:
+            camera = RoadCamera.from_dict(self._data, self.path, image_size=(w, h))
+        elif self.kind == "preset":
+            camera = RoadCamera.preset(self.spec, (h, w))
+            ch, cw = self.camera.shape
+            note = f"{self.label} is for {cw} x {ch} images: fitted to {w} x {h} (focal x {w / cw:.4g})"
+        else:
+            try:
+                camera = self.camera.for_image_size((h, w))
+            except FreespaceInputError as exc:
+                raise FreespaceInputError(exc.reason, self.path) from None
+            ch, cw = self.camera.shape
+            note = f"{self.label} is for {cw} x {ch} images: scaled to {w} x {h}"
+        self._by_size[(h, w)] = (camera, note)
+        return camera, note
+
+    def for_size(self, shape: tuple[int, int]) -> RoadCamera:
+        """:meth:`fit` without the note."""
+        return self.fit(shape)[0]
+
 
 def _reject_unknown(data: Mapping[str, Any], accepted: frozenset[str] | set[str]) -> None:
     unknown = sorted(set(data) - set(accepted))
@@ -543,29 +874,104 @@ def _matrix(value: object, shape: tuple[int, int], name: str) -> np.ndarray:
     return mat
 
 
-def _intrinsics_from(data: Mapping[str, Any]) -> PinholeIntrinsics:
-    if ("intrinsics" in data) == ("K" in data):
-        raise FreespaceInputError("road camera calibration needs exactly one of 'intrinsics' or 'K'")
-    if "intrinsics" in data:
-        if any(k in data for k in ("image_size", "width", "height")):
-            raise FreespaceInputError("give the image size inside 'intrinsics' (width, height), not beside it")
-        k = PinholeIntrinsics.from_dict(data["intrinsics"])
-        return k
-    mat = _matrix(data["K"], (3, 3), "K")
-    if mat[0, 1] != 0 or mat[1, 0] != 0 or mat[2].tolist() != [0.0, 0.0, 1.0]:
-        raise FreespaceInputError(f"'K' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (zero skew), got {mat.tolist()}")
+def _angle(data: Mapping[str, Any], name: str) -> float:
+    """The angle ``name`` (pitch, roll, yaw) of a calibration object, radians, from ``<name>_deg`` or
+    ``<name>_rad``, checked against its limit in the file's own unit."""
+    limit = {"pitch": MAX_PITCH_DEG, "roll": MAX_ROLL_DEG, "yaw": MAX_YAW_DEG}[name]
+    if f"{name}_deg" in data:
+        key = f"{name}_deg"
+        return math.radians(calib_number(data[key], key, -limit, limit, low_open=True, high_open=True, unit="degrees"))
+    key, lim = f"{name}_rad", math.radians(limit)
+    try:
+        return calib_number(data[key], key, -lim, lim, low_open=True, high_open=True, unit="radians")
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(f"{exc.reason} (+-{limit:g} degrees; radians expected)") from None
+
+
+def _size_number(value: object, field: str) -> int:
+    """An image side, pixels: an integer (an integral float passes) in 1..MAX_IMAGE_SIDE."""
+    x = calib_number(value, field, 1, MAX_IMAGE_SIDE, unit="pixels")
+    if x != int(x):
+        raise FreespaceInputError(f"{field} must be a whole number of pixels, got {value!r}")
+    return int(x)
+
+
+class _NoImageSize(FreespaceInputError):
+    """A calibration without an image size, read without the image's (:class:`CalibrationSource` then takes each
+    image's own)."""
+
+
+def _image_size(data: Mapping[str, Any], fallback: tuple[int, int] | None) -> tuple[int, int]:
+    """(width, height) pixels of a calibration object: ``width`` and ``height``, or ``image_size``, else
+    ``fallback`` (the image's own), else an error."""
     if "image_size" in data:
         if "width" in data or "height" in data:
             raise FreespaceInputError("give 'image_size' or 'width' and 'height', not both")
         size = data["image_size"]
         if not isinstance(size, list | tuple) or len(size) != 2:
             raise FreespaceInputError(f"'image_size' must be [width, height] in pixels, got {size!r}")
-        width, height = size
-    elif "width" in data and "height" in data:
-        width, height = data["width"], data["height"]
-    else:
+        return _size_number(size[0], "image_size[0] (width)"), _size_number(size[1], "image_size[1] (height)")
+    if "width" in data and "height" in data:
+        return _size_number(data["width"], "width"), _size_number(data["height"], "height")
+    if "width" in data or "height" in data:
+        raise FreespaceInputError("give both 'width' and 'height' (image size, pixels)")
+    if fallback is None:
+        raise _NoImageSize("give the image size: 'width' and 'height' (pixels)")
+    return _size_number(fallback[0], "image width"), _size_number(fallback[1], "image height")
+
+
+def _checked_intrinsics(
+    numbers: Mapping[str, object], size: tuple[int, int], names: Mapping[str, str] | None = None
+) -> PinholeIntrinsics:
+    """fx, fy, cx, cy (pixels) of a file, each a finite number, plausible for an image of ``size`` (width,
+    height); ``names`` spells the fields as the file does."""
+    names = names or {}
+    values = {k: calib_number(numbers[k], names.get(k, k)) for k in _FLAT_INTRINSICS}
+    for k in ("fx", "fy"):
+        calib_number(values[k], names.get(k, k), 0.0, None, low_open=True, unit="pixels")
+    intrinsics = PinholeIntrinsics(values["fx"], values["fy"], values["cx"], values["cy"], size[0], size[1])
+    check_intrinsics(intrinsics, names)
+    return intrinsics
+
+
+def _intrinsics_from(data: Mapping[str, Any], image_size: tuple[int, int] | None) -> PinholeIntrinsics:
+    """The intrinsics of our calibration object: top-level fx, fy, cx, cy, an ``intrinsics`` object, or ``K``."""
+    flat = [k for k in _FLAT_INTRINSICS if k in data]
+    forms = [form for form, given in (("fx/fy/cx/cy", flat), ("intrinsics", "intrinsics" in data), ("K", "K" in data))
+             if given]  # fmt: skip
+    if len(forms) != 1:
+        raise FreespaceInputError(
+            "road camera calibration needs exactly one of 'fx', 'fy', 'cx', 'cy' (pixels), 'intrinsics' or 'K'"
+            + (f"; got {' and '.join(forms)}" if forms else "")
+        )
+    if flat:
+        missing = [k for k in _FLAT_INTRINSICS if k not in data]
+        if missing:
+            raise FreespaceInputError(f"road camera calibration lacks {', '.join(map(repr, missing))} (pixels)")
+        return _checked_intrinsics(data, _image_size(data, image_size))
+    if "intrinsics" in data:
+        if any(k in data for k in ("image_size", "width", "height")):
+            raise FreespaceInputError("give the image size inside 'intrinsics' (width, height), not beside it")
+        inner = data["intrinsics"]
+        if not isinstance(inner, Mapping):
+            raise FreespaceInputError(f"'intrinsics' must be a JSON object, got {type(inner).__name__}")
+        missing = [k for k in _FLAT_INTRINSICS if k not in inner]
+        if missing:
+            raise FreespaceInputError(f"intrinsics lack {', '.join(missing)}")
+        unknown = sorted(set(inner) - {*_FLAT_INTRINSICS, "width", "height"})
+        if unknown:
+            raise FreespaceInputError(f"unknown key(s) {', '.join(map(repr, unknown))} in 'intrinsics'")
+        names = {k: f"intrinsics.{k}" for k in (*_FLAT_INTRINSICS, "width", "height")}
+        size = _image_size(inner, image_size)
+        return _checked_intrinsics(inner, size, names)
+    mat = _matrix(data["K"], (3, 3), "K")
+    if mat[0, 1] != 0 or mat[1, 0] != 0 or mat[2].tolist() != [0.0, 0.0, 1.0]:
+        raise FreespaceInputError(f"'K' must be [[fx, 0, cx], [0, fy, cy], [0, 0, 1]] (zero skew), got {mat.tolist()}")
+    if "image_size" not in data and not ("width" in data or "height" in data) and image_size is None:
         raise FreespaceInputError("with 'K' give the image size: 'image_size': [width, height] (pixels)")
-    return PinholeIntrinsics(float(mat[0, 0]), float(mat[1, 1]), float(mat[0, 2]), float(mat[1, 2]), width, height)
+    numbers = {"fx": float(mat[0, 0]), "fy": float(mat[1, 1]), "cx": float(mat[0, 2]), "cy": float(mat[1, 2])}
+    names = {"fx": "K[0][0] (fx)", "fy": "K[1][1] (fy)", "cx": "K[0][2] (cx)", "cy": "K[1][2] (cy)"}
+    return _checked_intrinsics(numbers, _image_size(data, image_size), names)
 
 
 def _calib_matrix(calib: Mapping[str, np.ndarray], names: tuple[str, ...], shape: tuple[int, int]) -> np.ndarray:
@@ -607,6 +1013,7 @@ def kitti_matrices(calib: Mapping[str, np.ndarray]) -> tuple[np.ndarray, np.ndar
 __all__ = [
     "BDD_FOCAL_PX_AT_1280",
     "BDD_HEIGHT_M",
+    "HOOD_AUTO",
     "JSON_FORMAT",
     "JSON_VERSION",
     "KITTI_CAMERA_HEIGHT_M",
@@ -615,8 +1022,13 @@ __all__ = [
     "MAX_PITCH_DEG",
     "MAX_ROLL_DEG",
     "MAX_YAW_DEG",
+    "PRESETS",
+    "CalibrationSource",
+    "CameraPreset",
     "RoadCamera",
     "angles_from_rotation",
+    "check_hood_rows",
+    "check_intrinsics",
     "kitti_matrices",
     "rotation_road_from_camera",
 ]

@@ -11,8 +11,11 @@ One road image in, one class map out, at the image's size::
     output (1, C, h', w') / (1, h', w', C)       "logits" / "probabilities": argmax over C;
                                                  "binary": one channel, > 0.5 (after a sigmoid when logits);
                                                  "ids": integer class ids (1, h', w')
+    scores resized to (H, W)                     bilinear, half-pixel centres (as torch's ``F.interpolate(...,
+                                                 align_corners=False)``), before the argmax or the threshold: the
+                                                 torch segmenter's way, so both backends draw the same boundaries
+                                                 (:func:`resize_scores`); "ids" outputs: nearest
     channel -> our class                         ClassMapping: drivable / ego lane / other lanes / obstacle
-    resize back to (H, W)                        nearest: class ids stay class ids
 
 The class map comes out in one of two forms, told by :attr:`OnnxSegmenter.ego_available`:
 
@@ -61,6 +64,39 @@ BACKGROUND, EGO_LANE, OTHER_LANES, OBSTACLE = 0, 1, 2, 3
 #: Class names (freespace's schemes) -> role, for models exported by freespace.
 _NAME_ROLES = {"ego_lane": "ego", "other_lanes": "other", "obstacle": "obstacle", "drivable": "drivable"}
 _FLOAT_TYPES = {"tensor(float)": np.float32, "tensor(float16)": np.float16, "tensor(double)": np.float64}
+
+
+def _axis_weights(n_in: int, n_out: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Linear interpolation along one axis with half-pixel centres, as torch's bilinear ``align_corners=False``:
+    source ``(i + 0.5) * n_in / n_out - 0.5`` clamped at 0; returns (lower index, upper index, upper weight)."""
+    # float32 throughout, as torch computes it on the CPU: the same weights to the last bit or two
+    scale = np.float32(n_in) / np.float32(n_out)
+    src = np.maximum((np.arange(n_out, dtype=np.float32) + np.float32(0.5)) * scale - np.float32(0.5), 0)
+    lo = np.minimum(np.floor(src).astype(np.int64), n_in - 1)
+    hi = np.minimum(lo + 1, n_in - 1)
+    return lo, hi, (src - lo).astype(np.float32)
+
+
+def resize_scores(scores: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """(C, h, w) float scores (logits or probabilities) -> (C, H, W) float32, bilinear with half-pixel centres,
+    no antialiasing: what :func:`torch.nn.functional.interpolate` with ``mode="bilinear", align_corners=False``
+    gives, which the torch segmenter (:mod:`freespace.predict.segmentation`) applies to its logits.
+
+    Args:
+        scores: (C, h, w) floats.
+        size: (H, W) pixels.
+    """
+    s = np.asarray(scores, dtype=np.float32)
+    if s.ndim != 3:
+        raise FreespaceInputError(f"scores must be (C, h, w), got shape {s.shape}")
+    out_h, out_w = check_image_size(size, "size")
+    _, in_h, in_w = s.shape
+    if (in_h, in_w) == (out_h, out_w):
+        return s
+    lo, hi, t = _axis_weights(in_h, out_h)
+    rows = s[:, lo, :] * (1.0 - t)[None, :, None] + s[:, hi, :] * t[None, :, None]  # (C, H, w)
+    lo, hi, t = _axis_weights(in_w, out_w)
+    return rows[:, :, lo] * (1.0 - t)[None, None, :] + rows[:, :, hi] * t[None, None, :]  # (C, H, W)
 
 
 def _channel(value: object, what: str) -> int:
@@ -507,8 +543,10 @@ class OnnxSegmenter:
             )
         return kind, mapping
 
-    def classify(self, out: np.ndarray) -> np.ndarray:
-        """(h', w') uint8 class map (``default`` ids or binary) of a raw output at the output's resolution."""
+    def classify(self, out: np.ndarray, size: tuple[int, int] | None = None) -> np.ndarray:
+        """The uint8 class map (``default`` ids or binary) of a raw output: at the output's resolution (h', w'),
+        or at ``size`` (H, W), the scores resized bilinearly before they are classified (:func:`resize_scores`;
+        class ids by nearest neighbour)."""
         scores = self._scores(out)
         kind, mapping = self._resolve(scores)
         if self.output_kind is None or self.mapping is None:  # resolved once, from the first output
@@ -519,7 +557,10 @@ class OnnxSegmenter:
         if kind == "ids":
             ids = scores[0].astype(np.int64)
             inside = (ids >= 0) & (ids < lut.size)
-            return np.where(inside, lut[np.clip(ids, 0, lut.size - 1)], BACKGROUND).astype(np.uint8)
+            classes = np.where(inside, lut[np.clip(ids, 0, lut.size - 1)], BACKGROUND).astype(np.uint8)
+            return classes if size is None else resize_labels(np.ascontiguousarray(classes), size)
+        if size is not None:
+            scores = resize_scores(scores, size)
         if scores.shape[0] == 1:
             s = scores[0].astype(np.float64)
             logits = kind == "logits" or (
@@ -541,8 +582,7 @@ class OnnxSegmenter:
         After the first call, ``output_kind`` and ``mapping`` hold what was resolved from the output.
         """
         check_rgb(image)
-        classes = self.classify(self.run(image))
-        return resize_labels(np.ascontiguousarray(classes), image.shape[:2])
+        return self.classify(self.run(image), image.shape[:2])
 
     def info(self) -> dict[str, Any]:
         """JSON-ready description of how the model is fed and read."""
@@ -596,4 +636,5 @@ __all__ = [
     "OnnxSegmenter",
     "OnnxSegmenterConfig",
     "load_onnx_segmenter",
+    "resize_scores",
 ]
