@@ -29,10 +29,10 @@ def test_build_writes_one_cgm_per_input(tmp_path, cloud, capsys):
     write_pcd(b, cloud.astype(np.float64), data="binary_compressed")
     out = tmp_path / "out"
     assert main(["cgm", "build", str(a), str(b), "--out", str(out)]) == 0
-    expected = collision_grid_map(cloud)
+    expected = collision_grid_map(cloud, GridSpec(cell_depth="nearest"))  # the commands' default channel 1
     for stem in ("a", "b"):
         f = load_cgm(out / f"{stem}.cgm.npz")
-        assert f.spec == GridSpec()
+        assert f.spec == GridSpec(cell_depth="nearest")
         np.testing.assert_array_equal(f.cgm[0], expected[0])
         np.testing.assert_allclose(f.cgm[1], expected[1], rtol=1e-6)
         assert f.meta["points"] == 3000 and f.meta["points_in_grid"] == int(expected[0].sum())
@@ -153,17 +153,32 @@ def test_info(tmp_path, cloud, capsys):
     assert main(["cgm", "info", str(src)]) == 2
 
 
-def test_build_nearest_cell_depth_and_info(tmp_path, cloud, capsys):
+def test_build_cell_depth_and_info(tmp_path, cloud, capsys):
+    """The nearest z by default (as barn data sets and the shipped collision model), the mean with
+    ``--cell-depth mean``; a --grid file without cell_depth means the paper's mean (the file contract)."""
+    from freespace.cli.barn import BARN_CELL_DEPTH
+    from freespace.models.variants import DEFAULT_COLLISION_MODEL, pretrained_path
+    from freespace.predict.collision import load_collision_model
+
     write_ply(tmp_path / "a.ply", cloud)
     out = tmp_path / "out"
-    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "nearest"]) == 0
-    f = load_cgm(out / "a.cgm.npz")
+    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out)]) == 0
     spec = GridSpec(cell_depth="nearest")
-    assert f.spec == spec
-    np.testing.assert_array_equal(f.cgm, collision_grid_map(cloud, spec, backend="reference"))
+    assert (
+        load_cgm(out / "a.cgm.npz").spec == spec == load_collision_model(pretrained_path(DEFAULT_COLLISION_MODEL)).spec
+    )
+    assert BARN_CELL_DEPTH == "nearest"
+    np.testing.assert_array_equal(load_cgm(out / "a.cgm.npz").cgm, collision_grid_map(cloud, spec, backend="reference"))
     capsys.readouterr()
     assert main(["cgm", "info", str(out / "a.cgm.npz")]) == 0
     assert "the nearest (smallest) z of each cell" in capsys.readouterr().out
+    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "mean"]) == 0
+    assert load_cgm(out / "a.cgm.npz").spec == GridSpec()
+    (tmp_path / "grid.json").write_text(json.dumps({"resolution": 0.02}))
+    assert (
+        main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--grid", str(tmp_path / "grid.json")]) == 0
+    )
+    assert load_cgm(out / "a.cgm.npz").spec == GridSpec(resolution=0.02)
     with pytest.raises(SystemExit) as info:
         main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "median"])
     assert info.value.code == 2

@@ -27,6 +27,13 @@ from freespace.core.errors import FreespaceError
 WATCH_INTERVAL_S: float = 0.5
 
 
+def usable_cpus() -> int:
+    """The CPUs this process may run on (its affinity mask, as torch's DataLoader counts them), at least 1."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(1, len(os.sched_getaffinity(0)))
+    return max(1, os.cpu_count() or 1)
+
+
 def _watch_parent(parent_pid: int) -> None:
     """Worker initializer: ignore SIGINT, and end this process once ``parent_pid`` is no longer its parent."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)
