@@ -35,7 +35,7 @@ def test_values_come_back_in_their_canonical_types():
         (lambda: validate.probability("C", "p", math.nan), "probability"),
         (lambda: validate.boolean("C", "b", 1), "C.b must be true or false, got 1"),
         (lambda: validate.size("C", "s", [360]), "must be [height, width] in pixels"),
-        (lambda: validate.size("C", "s", [360, 0]), "C.s[1] must be an integer >= 1"),
+        (lambda: validate.size("C", "s", [360, 0]), "C.s[1] must be an integer in [1, 8192] (MAX_IMAGE_SIDE)"),
         (lambda: validate.pair("C", "r", [2, 1], 0, 5), "must satisfy 0 <= low <= high <= 5"),
         (lambda: validate.pair("C", "r", [1, math.nan], 0, 5), "pair of finite numbers"),
         (lambda: validate.pair("C", "r", [1, 2.5], 0, 5, integer=True), "pair of integers"),
