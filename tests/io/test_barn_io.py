@@ -76,7 +76,7 @@ def test_missing_folder_and_card(tmp_path: Path) -> None:
 @pytest.mark.parametrize(
     ("damage", "file", "message"),
     [
-        (lambda d: (d / "card.json").write_text("{not json"), "card.json", "not JSON"),
+        (lambda d: (d / "card.json").write_text("{not json"), "card.json", "not valid JSON"),
         (lambda d: edit_card(d, format="something"), "card.json", "format"),
         (lambda d: edit_card(d, version=2), "card.json", "version 2"),
         (lambda d: edit_card(d, classes=["collision", "no_collision"]), "card.json", "classes"),

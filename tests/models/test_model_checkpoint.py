@@ -37,10 +37,11 @@ def read_weights(path):
 
 
 def rewrite_weights(json_path, tensors):
-    """Replace a checkpoint's weights and re-sign them in the JSON: a consistent but wrong checkpoint."""
+    """Replace a checkpoint's weights and re-sign them in the JSON (and the card's digest in the weights): a
+    consistent but wrong checkpoint."""
     doc = json.loads(json_path.read_text())
     weights = json_path.parent / doc["weights"]
-    save_file(tensors, weights)
+    save_file(tensors, weights, metadata=ckpt.read_weights_header(weights).metadata)
     doc["sha256"] = hashlib.sha256(weights.read_bytes()).hexdigest()
     json_path.write_text(json.dumps(doc))
 
@@ -59,7 +60,7 @@ def test_files_and_card(saved, tmp_path):
     assert path == tmp_path / "run" / "model.json"
     assert sorted(os.listdir(path.parent)) == ["model.json", "model.safetensors"]
     doc = json.loads(path.read_text())
-    assert doc["format"] == "freespace-checkpoint" and doc["version"] == 1
+    assert doc["format"] == "freespace-checkpoint" and doc["version"] == 2
     assert doc["architecture"] == "cgmnet" and doc["task"] == "collision"
     assert doc["classes"] == ["no_collision", "collision"]
     assert doc["config"]["grid"] == model.config.grid.to_dict()
@@ -71,6 +72,8 @@ def test_files_and_card(saved, tmp_path):
     assert weights.stat().st_mode & 0o777 == path.stat().st_mode & 0o777  # the usual permissions, not 0600
     tensors = read_weights(weights)
     assert set(tensors) == set(model.state_dict())
+    info = json.loads(ckpt.read_weights_header(weights).metadata["freespace"])
+    assert info == {"format": "freespace-checkpoint", "card_sha256": ckpt.card_digest(doc)}
     assert torch.equal(tensors["mean"], model.mean) and torch.equal(tensors["std"], model.std)
 
 
@@ -199,7 +202,7 @@ def test_missing_files(saved, tmp_path):
         ("{not json", "not valid JSON"),
         ("[1, 2]", "expected a JSON object"),
         ('{"format": "freespace-cgm", "version": 1}', "format 'freespace-checkpoint'"),
-        ("\udcff", "not valid JSON"),
+        ("\udcff", "not UTF-8"),
     ],
 )
 def test_bad_json(saved, text, match):
@@ -213,7 +216,7 @@ def test_bad_json(saved, text, match):
 @pytest.mark.parametrize(
     ("changes", "match"),
     [
-        ({"version": 2}, "unsupported freespace-checkpoint version 2"),
+        ({"version": 3}, "unsupported freespace-checkpoint version 3"),
         ({"architecture": "resnet50"}, r"unknown architecture 'resnet50'; known: \[.*'cgmnet'"),
         ({"architecture": None}, "unknown architecture None"),
         ({"task": "segmentation"}, "task 'segmentation' does not match"),

@@ -13,7 +13,6 @@ tip keeps its depth where the mean would blend it with the rail or the head behi
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass, fields
 from typing import Any
 
@@ -22,6 +21,8 @@ from freespace.core.errors import FreespaceInputError
 
 #: Cells per axis above which a spec is refused (a 1e5 x 1e5 map would be 80 GB).
 MAX_CELLS_PER_AXIS = 20_000
+#: Cells of a whole map above which a spec is refused: 2**26, a CGM of 512 MiB in float32 (the paper's: 15,000).
+MAX_CELLS = 2**26
 
 #: What channel 1 of a CGM holds per cell (module docstring).
 CELL_DEPTHS: tuple[str, ...] = ("mean", "nearest")
@@ -54,10 +55,7 @@ class GridSpec:
         for f in fields(self):
             if f.name == "cell_depth":
                 continue
-            value = getattr(self, f.name)
-            if isinstance(value, bool) or not isinstance(value, int | float) or not math.isfinite(value):
-                raise FreespaceInputError(f"GridSpec.{f.name} must be a finite number, got {value!r}")
-            object.__setattr__(self, f.name, float(value))
+            object.__setattr__(self, f.name, validate.finite("GridSpec", f.name, getattr(self, f.name)))
         if self.resolution <= 0:
             raise FreespaceInputError(f"GridSpec.resolution must be > 0 m, got {self.resolution}")
         for lo, hi in (("x_min", "x_max"), ("y_min", "y_max"), ("z_min", "z_max")):
@@ -67,6 +65,10 @@ class GridSpec:
                 )
         for axis in ("x", "y"):
             span = (getattr(self, f"{axis}_max") - getattr(self, f"{axis}_min")) / self.resolution
+            if not span <= 2 * MAX_CELLS_PER_AXIS:  # also inf, before round() would overflow
+                raise FreespaceInputError(
+                    f"GridSpec has {span:.3g} cells along {axis}; at most {MAX_CELLS_PER_AXIS} are allowed"
+                )
             cells = round(span)
             if cells < 1 or abs(span - cells) > 1e-6 * max(1.0, span):
                 raise FreespaceInputError(
@@ -76,6 +78,11 @@ class GridSpec:
                 raise FreespaceInputError(
                     f"GridSpec has {cells} cells along {axis}; at most {MAX_CELLS_PER_AXIS} are allowed"
                 )
+        if self.width * self.height > MAX_CELLS:
+            raise FreespaceInputError(
+                f"GridSpec has {self.width * self.height:,} cells ({self.height} x {self.width} of "
+                f"{self.resolution} m); at most {MAX_CELLS:,} are allowed (MAX_CELLS)"
+            )
 
     @property
     def width(self) -> int:

@@ -18,9 +18,11 @@ from typing import Any
 
 import numpy as np
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 from freespace.grid.storage import load_cgm
+from freespace.io.jsonfile import read_settings
 
 #: The data set's format name and version in ``card.json`` (the generator writes these).
 FORMAT = "freespace-barn"
@@ -29,6 +31,8 @@ SPLITS: tuple[str, ...] = ("train", "test")
 #: Class names by label: ``CLASSES[label]`` (0 no collision, 1 collision).
 CLASSES: tuple[str, ...] = ("no_collision", "collision")
 CARD = "card.json"
+#: Voxels per edge of the largest voxel grid a card may name (VoxNet's largest input).
+MAX_VOXEL_SIZE = 512
 #: The data files of a set, each listed in the card with its size and SHA-256.
 DATA_FILES: tuple[str, ...] = tuple(f"{split}.{kind}.npz" for split in SPLITS for kind in ("cgm", "vox"))
 
@@ -112,23 +116,33 @@ def _read_card(path: Path) -> dict[str, Any]:
             "no such file: not a barn data set, or its generation did not finish (card.json is written last)",
             path,
         )
-    try:
-        card = json.loads(path.read_text(encoding="utf-8"))
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read ({exc.strerror})", path) from exc
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FreespaceInputError(f"not JSON ({exc})", path) from exc
+    card = read_settings(path, "data set card")  # no NaN, no infinity, not too deep, 64-bit integers
     if not isinstance(card, dict) or card.get("format") != FORMAT:
         raise FreespaceInputError(f"not a barn data set card (format is not {FORMAT!r})", path)
     if card.get("version") != VERSION:
         raise FreespaceInputError(
-            f"barn data set version {card.get('version')!r}; this freespace reads {VERSION}", path
+            f"barn data set version {validate.show(card.get('version'))}; this freespace reads {VERSION}", path
         )
     missing = [k for k in ("counts", "spec", "voxel_size", "classes", "files") if k not in card]
     if missing:
         raise FreespaceInputError(f"card lacks {', '.join(missing)}", path)
     if card["classes"] != list(CLASSES):
-        raise FreespaceInputError(f"classes must be {list(CLASSES)}, got {card['classes']!r}", path)
+        raise FreespaceInputError(f"classes must be {list(CLASSES)}, got {validate.show(card['classes'])}", path)
+    counts = card["counts"]
+    if not isinstance(counts, dict) or not set(counts) <= set(SPLITS):
+        raise FreespaceInputError(
+            f"counts must map {list(SPLITS)} to counts per class, got {validate.show(counts)}", path
+        )
+    for split, per_class in counts.items():
+        if not isinstance(per_class, dict) or not set(per_class) <= set(CLASSES):
+            raise FreespaceInputError(
+                f"counts.{split} must map {list(CLASSES)} to frames, got {validate.show(per_class)}", path
+            )
+        for name, n in per_class.items():
+            if isinstance(n, bool) or not isinstance(n, int) or n < 0:
+                raise FreespaceInputError(
+                    f"counts.{split}.{name} must be an integer >= 0, got {validate.show(n)}", path
+                )
     return card
 
 
@@ -137,7 +151,9 @@ def _check_file(folder: Path, name: str, entry: object, card_path: Path) -> None
     if not path.is_file():
         raise FreespaceInputError("no such file (listed in card.json)", path)
     if not (isinstance(entry, dict) and isinstance(entry.get("bytes"), int) and isinstance(entry.get("sha256"), str)):
-        raise FreespaceInputError(f"files entry for {name} must be {{bytes, sha256}}, got {entry!r}", card_path)
+        raise FreespaceInputError(
+            f"files entry for {name} must be {{bytes, sha256}}, got {validate.show(entry)}", card_path
+        )
     if path.stat().st_size != entry["bytes"]:
         raise FreespaceInputError(
             f"{path.stat().st_size} bytes, card.json says {entry['bytes']}: changed or half-written", path
@@ -220,8 +236,11 @@ def load_barn_dataset(path: str | os.PathLike[str]) -> BarnDataset:
     except FreespaceInputError as exc:
         raise FreespaceInputError(f"bad grid spec: {exc}", card_path) from exc
     size = card["voxel_size"]
-    if isinstance(size, bool) or not isinstance(size, int) or size < 1:
-        raise FreespaceInputError(f"voxel_size must be an integer >= 1, got {size!r}", card_path)
+    if isinstance(size, bool) or not isinstance(size, int) or not 1 <= size <= MAX_VOXEL_SIZE:
+        raise FreespaceInputError(
+            f"voxel_size must be an integer in [1, {MAX_VOXEL_SIZE}] (MAX_VOXEL_SIZE), got {validate.show(size)}",
+            card_path,
+        )
     if not isinstance(card["files"], dict):
         raise FreespaceInputError("files must be a JSON object", card_path)
     for name in DATA_FILES:  # only these names: a card cannot point the reader elsewhere

@@ -1,4 +1,5 @@
-"""Tensor checks shared by the models (settings are checked with :mod:`freespace.core.validate`)."""
+"""Tensor checks shared by the models (settings are checked with :mod:`freespace.core.validate`), and the limits on
+a model's size that are checked before anything is allocated."""
 
 from __future__ import annotations
 
@@ -7,6 +8,36 @@ from typing import Any
 import torch
 
 from freespace.core.errors import FreespaceInputError
+
+#: Most parameters and buffers a model may hold: 2**28, 1 GiB of float32 (the paper's CGMNet has 34 M, the
+#: Xception-65 DeepLabV3+ 41 M).
+MAX_PARAMETERS = 2**28
+#: Most elements of one layer's output for one input frame: 2**28, 1 GiB of float32 (the paper's CGMNet: 0.29 M).
+MAX_ACTIVATIONS = 2**28
+
+
+def check_model_size(owner: str, parameters: int, activations: int = 0, detail: str = "") -> None:
+    """Refuse a model of more than :data:`MAX_PARAMETERS` parameters, or whose largest layer output for one frame
+    exceeds :data:`MAX_ACTIVATIONS` elements, before it is built.
+
+    Args:
+        owner: the config that asks for it ("CGMNetConfig").
+        parameters: parameters (and buffers) the config implies.
+        activations: elements of its largest activation for one input (0: not known from the config alone).
+        detail: the fields the counts come from, for the message ("hidden 20000 on a 100 x 150 grid").
+
+    Raises:
+        FreespaceInputError: naming the limit and ``detail``.
+    """
+    why = f" ({detail})" if detail else ""
+    if parameters > MAX_PARAMETERS:
+        raise FreespaceInputError(
+            f"{owner}: {parameters:,} parameters{why}, more than MAX_PARAMETERS = {MAX_PARAMETERS:,}"
+        )
+    if activations > MAX_ACTIVATIONS:
+        raise FreespaceInputError(
+            f"{owner}: {activations:,} activations per frame{why}, more than MAX_ACTIVATIONS = {MAX_ACTIVATIONS:,}"
+        )
 
 
 def check_input(owner: str, x: object, shape: tuple[int, ...]) -> None:

@@ -40,8 +40,26 @@ RESNET_PRESETS: dict[int, tuple[str, tuple[int, int, int, int]]] = {
     101: ("bottleneck", (3, 4, 23, 3)),
 }
 OUTPUT_STRIDES: tuple[int, ...] = (8, 16)
+#: Most blocks in one stage of a config's backbone (ResNet-152 has 36, Xception-65's middle flow 16).
+MAX_BLOCKS = 64
+#: Largest width multiplier of a MobileNetV2 backbone (the paper's network is 1.0).
+MAX_WIDTH = 8.0
 #: Xception depth -> middle-flow blocks (DeepLab's xception_41 and xception_65; the entry and exit flows are shared).
 XCEPTION_PRESETS: dict[int, int] = {41: 8, 65: 16}
+
+
+def check_width(owner: str, value: object) -> float:
+    """``owner``'s MobileNetV2 width multiplier as a float in (0, :data:`MAX_WIDTH`].
+
+    Raises:
+        FreespaceInputError: naming ``owner``: not a positive finite number, or above MAX_WIDTH.
+    """
+    from freespace.core import validate
+
+    width = validate.finite(owner, "width", value, positive=True)
+    if width > MAX_WIDTH:
+        raise FreespaceInputError(f"{owner}.width must be at most {MAX_WIDTH} (MAX_WIDTH), got {width}")
+    return width
 
 
 def check_resnet(owner: str, depth: object, layers: object) -> tuple[int, ...]:
@@ -56,8 +74,11 @@ def check_resnet(owner: str, depth: object, layers: object) -> tuple[int, ...]:
         raise FreespaceInputError(f"{owner}.resnet_depth must be one of {sorted(RESNET_PRESETS)}, got {depth!r}")
     layers = RESNET_PRESETS[depth][1] if layers is None else layers
     if not isinstance(layers, tuple | list) or len(layers) != 4:
-        raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {layers!r}")
-    return tuple(validate.integer(owner, f"resnet_layers[{i}]", n, 1) for i, n in enumerate(layers))
+        raise FreespaceInputError(f"{owner}.resnet_layers must be 4 integers >= 1 or None, got {validate.show(layers)}")
+    return tuple(
+        validate.integer(owner, f"resnet_layers[{i}]", n, 1, MAX_BLOCKS, limit="MAX_BLOCKS")
+        for i, n in enumerate(layers)
+    )
 
 
 def low_and_high(

@@ -35,7 +35,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
-from freespace.models._checks import check_input, checked_config, register_normalisation
+from freespace.models._checks import check_input, check_model_size, checked_config, register_normalisation
 from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
@@ -236,7 +236,7 @@ class CGMNetConfig:
         object.__setattr__(self, "mean", validate.numbers(owner, "mean", self.mean, 2))
         object.__setattr__(self, "std", validate.numbers(owner, "std", self.std, 2, positive=True))
         for name in ("conv1_channels", "conv2_channels", "hidden"):
-            validate.integer(owner, name, getattr(self, name), 1)
+            validate.integer(owner, name, getattr(self, name), 1, validate.MAX_CHANNELS, limit="MAX_CHANNELS")
         object.__setattr__(self, "dropout", validate.dropout(owner, "dropout", self.dropout))
         object.__setattr__(self, "classes", validate.class_names(owner, self.classes))
         if min(self.feature_shape) < 1:
@@ -244,6 +244,14 @@ class CGMNetConfig:
                 f"{owner}: a {grid.height} x {grid.width} cell grid is too small for CGMNet's two conv + pool "
                 "stages; it needs at least 10 x 10 cells"
             )
+        c1, c2, (fh, fw) = self.conv1_channels, self.conv2_channels, self.feature_shape
+        weights = 19 * c1 + (9 * c1 + 1) * c2 + (c2 * fh * fw + 1) * self.hidden + (self.hidden + 1) * len(self.classes)
+        check_model_size(
+            owner,
+            weights,
+            c1 * (grid.height - 2) * (grid.width - 2),  # conv 1's output, the largest
+            f"conv1_channels {c1}, conv2_channels {c2}, hidden {self.hidden} on a {grid.height} x {grid.width} grid",
+        )
 
     @property
     def input_shape(self) -> tuple[int, int, int]:

@@ -1,29 +1,48 @@
-"""Weights are data: checkpoints as safetensors + a JSON card, never pickles.
+"""Weights are data: checkpoints as safetensors + a JSON card, never pickles, and checked before they are believed.
 
 A checkpoint is two files in one folder:
 
-* ``<name>.safetensors``: the state dict (parameters and buffers, the input normalisation included);
-* ``<name>.json``: ``{"format": "freespace-checkpoint", "version": 1, "architecture": registry name, "task",
+* ``<name>.safetensors``: the state dict (parameters and buffers, the input normalisation included); its header's
+  metadata entry ``freespace`` holds ``{"card_sha256": the SHA-256 of the card's content (:func:`card_digest`),
+  "format"}``;
+* ``<name>.json``: ``{"format": "freespace-checkpoint", "version": 2, "architecture": registry name, "task",
   "config": the model config as a dict (GridSpec as a dict), "classes": logit order, "metadata": {metrics,
   training info...}, "weights": "<name>.safetensors", "sha256": hex digest of that file, "freespace_version",
   "torch_version"}``.
 
 Each file is written atomically (temporary name, then rename), the weights first. The JSON names the weights'
-SHA-256, so a crash between the two renames, which leaves a new ``.safetensors`` beside the old ``.json``, is
-detected on load instead of pairing a config with weights it does not describe.
+SHA-256 and the weights name the JSON's, so a crash between the two renames (a new ``.safetensors`` beside the
+old ``.json``) and an edit of either file are detected on load instead of pairing a config with weights it does
+not describe. Version 1 files (the same, without ``card_sha256``) are still read, with every other check.
+
+Loading believes nothing before it is checked, and allocates nothing before the sizes are known:
+
+1. the card: at most :data:`~freespace.io.jsonfile.MAX_SETTINGS_BYTES`, nested at most
+   :data:`~freespace.core.validate.MAX_NESTING` deep, known keys of the right types, no NaN or infinity outside
+   its ``metadata``;
+2. the config: its fields' types and ranges (the config dataclass), then the model's size from a build on the
+   meta device (:func:`freespace.models.registry.state_shapes`; :data:`~freespace.models._checks.MAX_PARAMETERS`);
+   the metadata inference reads (``input_size``: at most MAX_IMAGE_SIDE pixels a side);
+3. the weights' header (8 bytes of length, at most :data:`MAX_HEADER_BYTES` of JSON): every tensor's dtype,
+   shape and byte range, compared with the config's before the tensors are read;
+4. the weights' SHA-256 against the card, the card's against the weights' header, the tensors' values (finite);
+5. only then the model is built and the tensors loaded into it.
 
 The same layout (``save_tensors`` / ``load_tensors``) holds any dict of tensors with JSON metadata, e.g. an
 optimizer's state for resumable training (``optimizer_state_to_tensors`` / ``load_optimizer_state``).
 
-Metadata is JSON as Python writes it: NaN and infinities are allowed (written ``NaN``, ``Infinity``).
+Metadata is JSON as Python writes it: NaN and infinities are allowed there (written ``NaN``, ``Infinity``), and
+only there.
 """
 
 from __future__ import annotations
 
 import hashlib
 import json
+import math
 import os
 from collections.abc import Mapping
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -34,16 +53,70 @@ from safetensors.torch import save as save_safetensors_bytes
 from torch import nn
 
 import freespace
+from freespace.core import validate
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
-from freespace.models.registry import MODELS, config_to_dict, create_model, entry_of
+from freespace.io.jsonfile import parse_settings, read_settings
+from freespace.models.registry import MODELS, build_config, config_to_dict, entry_of, state_shapes
 
 FORMAT = "freespace-checkpoint"
 TENSORS_FORMAT = "freespace-tensors"
 OPTIMIZER_FORMAT = "freespace-optimizer-state"
-VERSION = 1
+#: The version written; :data:`READ_VERSIONS` are read (1: no digest of the card in the weights).
+VERSION = 2
+READ_VERSIONS: tuple[int, ...] = (1, 2)
 WEIGHTS_SUFFIX = ".safetensors"
+#: The weights' header metadata entry that holds {"format", "card_sha256"} (as JSON).
+HEADER_KEY = "freespace"
+#: Largest safetensors header read (a few hundred bytes per tensor; a DeepLabV3+ has about 400 tensors).
+MAX_HEADER_BYTES = 16 << 20
 PathLike = str | os.PathLike[str]
+
+#: The keys of a card and the JSON types of their values; ``None`` marks those that every card must have.
+_CARD_KEYS: dict[str, dict[str, tuple[type, ...]]] = {
+    FORMAT: {
+        "format": (str,),
+        "version": (int,),
+        "architecture": (str,),
+        "task": (str,),
+        "config": (dict,),
+        "classes": (list,),
+        "metadata": (dict,),
+        "weights": (str,),
+        "sha256": (str,),
+        "freespace_version": (str,),
+        "torch_version": (str,),
+    },
+    TENSORS_FORMAT: {"format": (str,), "version": (int,), "meta": (dict,), "weights": (str,), "sha256": (str,)},
+}
+_REQUIRED: dict[str, tuple[str, ...]] = {
+    FORMAT: ("architecture", "config", "weights", "sha256"),
+    TENSORS_FORMAT: ("meta", "weights", "sha256"),
+}
+#: Where a card may hold NaN and infinities (metrics that were undefined), per format.
+_LENIENT: dict[str, tuple[str, ...]] = {FORMAT: ("metadata",), TENSORS_FORMAT: ("meta",)}
+#: safetensors dtype names -> torch dtypes (those this torch has).
+_DTYPES: dict[str, torch.dtype] = {
+    name: getattr(torch, attr)
+    for name, attr in {
+        "F64": "float64",
+        "F32": "float32",
+        "F16": "float16",
+        "BF16": "bfloat16",
+        "I64": "int64",
+        "I32": "int32",
+        "I16": "int16",
+        "I8": "int8",
+        "U64": "uint64",
+        "U32": "uint32",
+        "U16": "uint16",
+        "U8": "uint8",
+        "BOOL": "bool",
+        "F8_E4M3": "float8_e4m3fn",
+        "F8_E5M2": "float8_e5m2",
+    }.items()
+    if hasattr(torch, attr)
+}
 
 
 # --------------------------------------------------------------------------------------------------- file pairs
@@ -61,6 +134,15 @@ def _dump_json(doc: dict[str, Any], what: str) -> str:
         raise FreespaceInputError(
             f"{what} must be JSON-serialisable (dicts, lists, str, numbers, bool, None): {exc}"
         ) from exc
+
+
+def card_digest(doc: Mapping[str, Any]) -> str:
+    """SHA-256 of a card's content as parsed from its file: every key but "weights" and "sha256", written
+    canonically (sorted keys, no spaces, ASCII), so that the weights' header can name it and any edit of the card
+    changes it."""
+    body = {k: v for k, v in doc.items() if k not in ("weights", "sha256")}
+    text = json.dumps(body, sort_keys=True, separators=(",", ":"), ensure_ascii=True, allow_nan=True)
+    return hashlib.sha256(text.encode("ascii")).hexdigest()
 
 
 def _plain_tensors(tensors: Mapping[str, Any], what: str) -> dict[str, torch.Tensor]:
@@ -97,13 +179,17 @@ def _all_finite(t: torch.Tensor) -> bool:
 
 
 def _write_pair(weights_path: Path, tensors: dict[str, torch.Tensor], doc: dict[str, Any], what: str) -> Path:
-    """Write ``tensors`` to ``weights_path`` then ``doc`` (+ weights name and SHA-256) beside it, each atomically."""
-    _dump_json(doc, what)  # refuse bad metadata before anything is written
+    """Write ``tensors`` (with the card's digest) to ``weights_path``, then ``doc`` (+ weights name and SHA-256)
+    beside it, each atomically."""
+    text = _dump_json(doc, what)  # refuse bad metadata before anything is written
     json_path = weights_path.with_suffix(".json")
     try:
         # Serialised in memory so that the bytes hashed are the bytes written (and the file gets atomic_write's
-        # permissions; safetensors' own writer makes a 0600 file).
-        data = save_safetensors_bytes(tensors, metadata={"format": str(doc["format"])})
+        # permissions; safetensors' own writer makes a 0600 file). The digest is of the card as it will be read.
+        # One metadata entry: safetensors writes several in no fixed order, and the same model must give the same
+        # bytes.
+        info = {"format": str(doc["format"]), "card_sha256": card_digest(json.loads(text))}
+        data = save_safetensors_bytes(tensors, metadata={HEADER_KEY: json.dumps(info, sort_keys=True)})
     except (SafetensorError, ValueError, RuntimeError) as exc:
         raise FreespaceInputError(f"cannot serialise the tensors: {exc}", weights_path) from exc
     digest = hashlib.sha256(data).hexdigest()
@@ -133,36 +219,190 @@ def _pair_paths(path: PathLike, name: str) -> tuple[Path, Path]:
     return p, p.with_suffix(WEIGHTS_SUFFIX)
 
 
-def _read_pair(path: PathLike, name: str, fmt: str) -> tuple[dict, dict, Path, Path]:
-    """Read and verify a JSON card and its weights: (doc, CPU tensors, json_path, weights_path)."""
-    json_path, _ = _pair_paths(path, name)
-    if not json_path.is_file():
-        raise FreespaceInputError("file not found (a checkpoint is <name>.json + <name>.safetensors)", json_path)
-    try:
-        doc = json.loads(json_path.read_text(encoding="utf-8"))
-    except (UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FreespaceInputError(f"not valid JSON: {exc}", json_path) from exc
+def read_card(path: PathLike, fmt: str = FORMAT) -> dict[str, Any]:
+    """A checkpoint's (or tensor file's) JSON card, checked against its schema; nothing else is read.
+
+    Raises:
+        FreespaceInputError: naming the card: missing, too large, not JSON, nested too deep, NaN or infinity
+            outside its metadata, another format, an unsupported version, unknown keys, a value of the wrong type.
+    """
+    p = Path(path)
+    if not p.is_file():
+        raise FreespaceInputError("file not found (a checkpoint is <name>.json + <name>.safetensors)", p)
+    doc = read_settings(p, "checkpoint card", allow_nonfinite=_LENIENT[fmt])
     if not isinstance(doc, dict) or doc.get("format") != fmt:
         got = doc.get("format") if isinstance(doc, dict) else type(doc).__name__
-        raise FreespaceInputError(f"expected a JSON object with format {fmt!r}, got {got!r}", json_path)
-    if doc.get("version") != VERSION:
-        raise FreespaceInputError(f"unsupported {fmt} version {doc.get('version')!r}; this reads {VERSION}", json_path)
-    weights = doc.get("weights")
-    if not isinstance(weights, str) or Path(weights).name != weights or not weights.endswith(WEIGHTS_SUFFIX):
-        raise FreespaceInputError(f"'weights' must name a {WEIGHTS_SUFFIX} file beside it, got {weights!r}", json_path)
-    weights_path = json_path.parent / weights
-    if not weights_path.is_file():
-        raise FreespaceInputError(f"weights file missing (named by {json_path.name})", weights_path)
-    data = weights_path.read_bytes()  # hash and parse the same bytes: no window for a concurrent rewrite
-    if hashlib.sha256(data).hexdigest() != doc.get("sha256"):
+        raise FreespaceInputError(f"expected a JSON object with format {fmt!r}, got {validate.show(got)}", p)
+    if isinstance(doc.get("version"), bool) or doc.get("version") not in READ_VERSIONS:
         raise FreespaceInputError(
-            f"SHA-256 differs from the one in {json_path.name}: the weights were changed or the save was cut short",
+            f"unsupported {fmt} version {validate.show(doc.get('version'))}; this reads {list(READ_VERSIONS)}", p
+        )
+    types = _CARD_KEYS[fmt]
+    unknown = sorted(set(doc) - set(types))
+    if unknown:
+        raise FreespaceInputError(f"unknown key(s) {validate.show(unknown)}; a {fmt} card has {sorted(types)}", p)
+    for key in _REQUIRED[fmt]:
+        if key not in doc:
+            raise FreespaceInputError(f"the card lacks {key!r}", p)
+    for key, value in doc.items():
+        if not isinstance(value, types[key]):
+            if key == "weights":  # the message the file-name check gives
+                raise FreespaceInputError(
+                    f"'weights' must name a {WEIGHTS_SUFFIX} file beside it, got {validate.show(value)}", p
+                )
+            if key == "architecture":
+                raise FreespaceInputError(f"unknown architecture {validate.show(value)}; known: {sorted(MODELS)}", p)
+            kind = {dict: "object", str: "string", list: "array", int: "integer"}[types[key][0]]
+            raise FreespaceInputError(
+                f"{key!r} must be a JSON {kind}, got {type(value).__name__} {validate.show(value)}", p
+            )
+    weights = doc["weights"]
+    if Path(weights).name != weights or not weights.endswith(WEIGHTS_SUFFIX) or weights.startswith("."):
+        raise FreespaceInputError(f"'weights' must name a {WEIGHTS_SUFFIX} file beside it, got {weights!r}", p)
+    sha = doc["sha256"]
+    if len(sha) != 64 or any(c not in "0123456789abcdef" for c in sha):
+        raise FreespaceInputError(f"'sha256' must be 64 lower-case hex digits, got {validate.show(sha)}", p)
+    return doc
+
+
+@dataclass(frozen=True)
+class WeightsHeader:
+    """What a ``.safetensors`` file's header says, read without its tensors.
+
+    Attributes:
+        tensors: name -> (safetensors dtype name, shape).
+        metadata: the header's ``__metadata__`` (str -> str).
+        size: bytes the file must have: 8 + header + tensor data.
+    """
+
+    tensors: dict[str, tuple[str, tuple[int, ...]]]
+    metadata: dict[str, str]
+    size: int
+
+
+def read_weights_header(path: PathLike) -> WeightsHeader:
+    """The header of a ``.safetensors`` file (8 bytes of little-endian length, then that much JSON), checked: known
+    dtypes, shapes of non-negative integers, byte ranges that tile the data exactly and match the shapes.
+
+    Raises:
+        FreespaceInputError: naming the file: shorter than its header, a header longer than
+            :data:`MAX_HEADER_BYTES` or than the file, not JSON, or inconsistent.
+    """
+    p = Path(path)
+    try:
+        file_size = p.stat().st_size
+        with p.open("rb") as f:
+            head = f.read(8)
+            length = int.from_bytes(head, "little") if len(head) == 8 else -1
+            if length < 2 or length > MAX_HEADER_BYTES or 8 + length > file_size:
+                raise FreespaceInputError(
+                    f"not a readable safetensors file: header length {length} in a file of {file_size} bytes "
+                    f"(at most MAX_HEADER_BYTES = {MAX_HEADER_BYTES})",
+                    p,
+                )
+            raw = f.read(length)
+    except OSError as exc:
+        raise FreespaceInputError(f"cannot read the weights ({exc.strerror or exc})", p) from None
+    try:
+        header = parse_settings(raw, p, what="safetensors header")
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(f"not a readable safetensors file: {exc.reason}", p) from None
+
+    def bad(why: str) -> FreespaceInputError:
+        return FreespaceInputError(f"not a readable safetensors file: {why}", p)
+
+    if not isinstance(header, dict):
+        raise bad("the header is not a JSON object")
+    metadata = header.pop("__metadata__", {})
+    if not isinstance(metadata, dict) or not all(isinstance(v, str) for v in metadata.values()):
+        raise bad("__metadata__ must map names to strings")
+    tensors: dict[str, tuple[str, tuple[int, ...]]] = {}
+    ranges: list[tuple[int, int, str]] = []
+    for name, entry in header.items():
+        if not isinstance(entry, dict) or set(entry) != {"dtype", "shape", "data_offsets"}:
+            raise bad(f"tensor {validate.show(name)} must have dtype, shape and data_offsets")
+        dtype, shape, offsets = entry["dtype"], entry["shape"], entry["data_offsets"]
+        if not isinstance(dtype, str) or dtype not in _DTYPES:
+            raise bad(f"tensor {validate.show(name)} has dtype {validate.show(dtype)}; known: {sorted(_DTYPES)}")
+        if not isinstance(shape, list) or not all(
+            isinstance(n, int) and not isinstance(n, bool) and n >= 0 for n in shape
+        ):
+            raise bad(f"tensor {validate.show(name)} has shape {validate.show(shape)}")
+        if (
+            not isinstance(offsets, list)
+            or len(offsets) != 2
+            or not all(isinstance(n, int) and not isinstance(n, bool) for n in offsets)
+            or not 0 <= offsets[0] <= offsets[1]
+        ):
+            raise bad(f"tensor {validate.show(name)} has data_offsets {validate.show(offsets)}")
+        nbytes = math.prod(shape) * _DTYPES[dtype].itemsize
+        if offsets[1] - offsets[0] != nbytes:
+            raise bad(f"tensor {validate.show(name)} of shape {shape} {dtype} needs {nbytes} bytes, got {offsets}")
+        tensors[name] = (dtype, tuple(shape))
+        ranges.append((offsets[0], offsets[1], name))
+    end = 0
+    for begin, stop, name in sorted(ranges):
+        if begin != end:
+            raise bad(f"tensor {validate.show(name)}'s data starts at byte {begin}, expected {end}")
+        end = stop
+    if 8 + length + end != file_size:
+        raise bad(f"the header describes {8 + length + end} bytes, the file has {file_size}")
+    return WeightsHeader(tensors, metadata, file_size)
+
+
+def _check_card_digest(doc: dict[str, Any], header: WeightsHeader, json_path: Path, weights_path: Path) -> None:
+    """Version 2: the weights' header must name the card's digest (version 1 files carry none)."""
+    if doc["version"] < 2:
+        return
+    try:
+        info = json.loads(header.metadata.get(HEADER_KEY, "{}"))
+    except (json.JSONDecodeError, RecursionError):
+        info = None
+    named = info.get("card_sha256") if isinstance(info, dict) else None
+    if not isinstance(named, str):
+        raise FreespaceInputError(
+            f"the weights carry no card_sha256 of {json_path.name} (a version 2 checkpoint has it)", weights_path
+        )
+    if named != card_digest(doc):
+        raise FreespaceInputError(
+            f"the content differs from the one {weights_path.name} was saved with (card_sha256): the card was "
+            "edited, or belongs to other weights",
+            json_path,
+        )
+
+
+def _read_tensors(
+    doc: dict[str, Any], weights_path: Path, header: WeightsHeader | None = None
+) -> dict[str, torch.Tensor]:
+    """The tensors of ``weights_path``, after its SHA-256 matches the card's (and its size the header's)."""
+    data = weights_path.read_bytes()  # hash and parse the same bytes: no window for a concurrent rewrite
+    if (header is not None and len(data) != header.size) or hashlib.sha256(data).hexdigest() != doc["sha256"]:
+        raise FreespaceInputError(
+            "SHA-256 differs from the one in the card: the weights were changed or the save was cut short",
             weights_path,
         )
     try:
-        tensors = load_safetensors_bytes(data)
+        return load_safetensors_bytes(data)
     except (SafetensorError, ValueError, RuntimeError) as exc:
         raise FreespaceInputError(f"not a readable safetensors file: {exc}", weights_path) from exc
+
+
+def _open_pair(path: PathLike, name: str, fmt: str) -> tuple[dict[str, Any], Path, Path]:
+    """(checked card, json_path, weights_path) of a pair; the weights file must exist."""
+    json_path, _ = _pair_paths(path, name)
+    doc = read_card(json_path, fmt)
+    weights_path = json_path.parent / doc["weights"]
+    if not weights_path.is_file():
+        raise FreespaceInputError(f"weights file missing (named by {json_path.name})", weights_path)
+    return doc, json_path, weights_path
+
+
+def _read_pair(path: PathLike, name: str, fmt: str) -> tuple[dict, dict, Path, Path]:
+    """Read and verify a card and its weights (no model to compare them with): (doc, CPU tensors, json_path,
+    weights_path)."""
+    doc, json_path, weights_path = _open_pair(path, name, fmt)
+    tensors = _read_tensors(doc, weights_path)  # no model to size: its SHA-256 first
+    _check_card_digest(doc, read_weights_header(weights_path), json_path, weights_path)
     return doc, tensors, json_path, weights_path
 
 
@@ -209,10 +449,62 @@ def save_checkpoint(
     return _write_pair(Path(directory) / f"{name}{WEIGHTS_SUFFIX}", tensors, doc, "checkpoint metadata")
 
 
+def _checked_config(
+    doc: dict[str, Any], json_path: Path
+) -> tuple[str, Any, dict[str, tuple[tuple[int, ...], torch.dtype]]]:
+    """(architecture, config object, the state dict's shapes and dtypes) of a card, all checked; nothing allocated."""
+    arch = doc["architecture"]
+    if arch not in MODELS:
+        raise FreespaceInputError(f"unknown architecture {validate.show(arch)}; known: {sorted(MODELS)}", json_path)
+    entry = MODELS[arch]
+    if doc.get("task", entry.task) != entry.task:
+        raise FreespaceInputError(
+            f"task {validate.show(doc.get('task'))} does not match {arch!r}'s task {entry.task!r}", json_path
+        )
+    try:
+        config = build_config(arch, **doc["config"])
+        shapes = state_shapes(arch, config)
+    except FreespaceInputError as exc:
+        raise FreespaceInputError(f"config: {exc.reason}", json_path) from None
+    size = doc.get("metadata", {}).get("input_size")
+    if size is not None:  # what inference resizes every image to
+        try:
+            validate.size("metadata", "input_size", size)
+        except FreespaceInputError as exc:
+            raise FreespaceInputError(exc.reason, json_path) from None
+    classes = list(getattr(config, "classes", ()))
+    if "classes" in doc and doc["classes"] != classes:
+        raise FreespaceInputError(
+            f"'classes' {validate.show(doc['classes'])} differ from the config's {classes!r}", json_path
+        )
+    return arch, config, shapes
+
+
+def _compare_header(
+    arch: str, shapes: dict[str, tuple[tuple[int, ...], torch.dtype]], header: WeightsHeader, weights_path: Path
+) -> None:
+    """The weights' header must hold exactly the config's tensors, each of its shape and dtype."""
+    missing = sorted(set(shapes) - set(header.tensors))
+    unexpected = sorted(set(header.tensors) - set(shapes))
+    if missing or unexpected:
+        raise FreespaceInputError(
+            f"tensors do not match {arch!r} with this config: missing {missing[:8]}, unexpected "
+            f"{[k[:80] for k in unexpected[:8]]}",
+            weights_path,
+        )
+    for key, (want_shape, want_dtype) in shapes.items():
+        dtype, shape = header.tensors[key]
+        if shape != want_shape:
+            raise FreespaceInputError(f"{key!r} has shape {shape}, the config needs {want_shape}", weights_path)
+        if _DTYPES[dtype] != want_dtype:
+            raise FreespaceInputError(f"{key!r} is {_DTYPES[dtype]}, the model needs {want_dtype}", weights_path)
+
+
 def load_checkpoint(
     path: PathLike, *, name: str = "model", device: str | torch.device = "cpu"
 ) -> tuple[nn.Module, dict[str, Any]]:
-    """Rebuild a model from its JSON card through the factory and load its weights (safetensors only).
+    """Check a checkpoint's card and weights against each other (module docstring), then rebuild the model through
+    the factory and load its weights (safetensors only).
 
     Args:
         path: the checkpoint folder (then ``<name>.json`` in it), its ``.json`` or its ``.safetensors``.
@@ -223,46 +515,24 @@ def load_checkpoint(
         (model in eval mode, the JSON card as a dict: "architecture", "task", "config", "classes", "metadata"...).
 
     Raises:
-        FreespaceInputError, naming the file: missing files, bad JSON, wrong format or version, unknown
-        architecture, invalid config, checksum mismatch, unreadable safetensors, missing or unexpected tensors,
-        wrong shape or dtype, non-finite values, normalisation buffers that differ from the config.
+        FreespaceInputError, naming the file (and the field): missing files, bad JSON, wrong format or version,
+        unknown keys or architecture, an invalid config or one over the size limits, a weights header that does
+        not match the config (missing or unexpected tensors, wrong shape or dtype), checksum or card digest
+        mismatch, unreadable safetensors, non-finite values, normalisation buffers that differ from the config.
     """
-    doc, tensors, json_path, weights_path = _read_pair(path, name, FORMAT)
-    arch = doc.get("architecture")
-    if not isinstance(arch, str) or arch not in MODELS:
-        raise FreespaceInputError(f"unknown architecture {arch!r}; known: {sorted(MODELS)}", json_path)
-    entry = MODELS[arch]
-    if doc.get("task", entry.task) != entry.task:
-        raise FreespaceInputError(f"task {doc.get('task')!r} does not match {arch!r}'s task {entry.task!r}", json_path)
-    config = doc.get("config")
-    if not isinstance(config, dict):
-        raise FreespaceInputError(f"'config' must be a JSON object, got {type(config).__name__}", json_path)
-    try:
-        model = create_model(arch, **config)
-    except FreespaceInputError as exc:
-        raise FreespaceInputError(exc.reason, json_path) from exc
-    classes = list(getattr(model.config, "classes", ()))
-    if "classes" in doc and doc["classes"] != classes:
-        raise FreespaceInputError(f"'classes' {doc['classes']!r} differ from the config's {classes!r}", json_path)
-
-    expected = model.state_dict()
-    missing = sorted(set(expected) - set(tensors))
-    unexpected = sorted(set(tensors) - set(expected))
-    if missing or unexpected:
-        raise FreespaceInputError(
-            f"tensors do not match {arch!r} with this config: missing {missing[:8]}, unexpected {unexpected[:8]}",
-            weights_path,
-        )
-    for key, want in expected.items():
+    doc, json_path, weights_path = _open_pair(path, name, FORMAT)
+    arch, config, shapes = _checked_config(doc, json_path)
+    header = read_weights_header(weights_path)
+    _compare_header(arch, shapes, header, weights_path)
+    tensors = _read_tensors(doc, weights_path, header)
+    _check_card_digest(doc, header, json_path, weights_path)
+    for key, (want_shape, want_dtype) in shapes.items():
         got = tensors[key]
-        if got.shape != want.shape:
-            raise FreespaceInputError(
-                f"{key!r} has shape {tuple(got.shape)}, the config needs {tuple(want.shape)}", weights_path
-            )
-        if got.dtype != want.dtype:
-            raise FreespaceInputError(f"{key!r} is {got.dtype}, the model needs {want.dtype}", weights_path)
+        if tuple(got.shape) != want_shape or got.dtype != want_dtype:  # the bytes read are the header's
+            raise FreespaceInputError(f"{key!r} is not what the header says", weights_path)
         if not _all_finite(got):
             raise FreespaceInputError(f"{key!r} holds NaN or infinity", weights_path)
+    model = MODELS[arch].model_cls(config)  # its size was checked by state_shapes
     try:
         model.load_state_dict(tensors, strict=True)
     except FreespaceInputError as exc:  # e.g. normalisation buffers that disagree with the config in the JSON

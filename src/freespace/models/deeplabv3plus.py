@@ -78,6 +78,10 @@ IMAGENET_STD: tuple[float, float, float] = (0.229, 0.224, 0.225)
 ROAD_LOGIT_LIMIT = 15.0
 #: Smallest log-probability a road-factored head returns (P = 2e-9).
 LOG_P_FLOOR = -20.0
+#: Most classes (logits) of a segmenter.
+MAX_CLASSES = 1024
+#: Most ASPP 3x3 branches, and the largest dilation rate of one (the paper's: 6, 12, 18).
+MAX_ASPP_RATES, MAX_ASPP_RATE = 16, 1024
 
 
 @dataclass(frozen=True)
@@ -149,7 +153,7 @@ class DeepLabV3PlusConfig:
         validate.boolean(owner, "road_factored", self.road_factored)
         if self.road_factored and not self.road_head:
             raise FreespaceInputError(f"{owner}.road_factored needs road_head = true")
-        object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
+        object.__setattr__(self, "width", backbones.check_width(owner, self.width))
         object.__setattr__(self, "resnet_layers", check_resnet(owner, self.resnet_depth, self.resnet_layers))
         if isinstance(self.xception_depth, bool) or self.xception_depth not in XCEPTION_PRESETS:
             raise FreespaceInputError(
@@ -157,28 +161,44 @@ class DeepLabV3PlusConfig:
             )
         middle = self.xception_middle_blocks
         middle = XCEPTION_PRESETS[self.xception_depth] if middle is None else middle
-        object.__setattr__(self, "xception_middle_blocks", validate.integer(owner, "xception_middle_blocks", middle, 1))
+        object.__setattr__(
+            self,
+            "xception_middle_blocks",
+            validate.integer(owner, "xception_middle_blocks", middle, 1, backbones.MAX_BLOCKS, limit="MAX_BLOCKS"),
+        )
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
                 f"{owner}.output_stride must be one of {OUTPUT_STRIDES}, got {self.output_stride!r}"
             )
         rates = self.aspp_rates
-        if not isinstance(rates, tuple | list) or not rates:
-            raise FreespaceInputError(f"{owner}.aspp_rates must be one or more integers >= 1, got {rates!r}")
+        if not isinstance(rates, tuple | list) or not 1 <= len(rates) <= MAX_ASPP_RATES:
+            raise FreespaceInputError(
+                f"{owner}.aspp_rates must be one or more integers >= 1 (at most {MAX_ASPP_RATES}, MAX_ASPP_RATES), "
+                f"got {validate.show(rates)}"
+            )
         object.__setattr__(
-            self, "aspp_rates", tuple(validate.integer(owner, f"aspp_rates[{i}]", r, 1) for i, r in enumerate(rates))
+            self,
+            "aspp_rates",
+            tuple(
+                validate.integer(owner, f"aspp_rates[{i}]", r, 1, MAX_ASPP_RATE, limit="MAX_ASPP_RATE")
+                for i, r in enumerate(rates)
+            ),
         )
         for name in ("aspp_channels", "low_level_channels", "decoder_channels"):
-            validate.integer(owner, name, getattr(self, name), 1)
+            validate.integer(owner, name, getattr(self, name), 1, validate.MAX_CHANNELS, limit="MAX_CHANNELS")
         validate.boolean(owner, "separable", self.separable)
         object.__setattr__(self, "dropout", validate.dropout(owner, "dropout", self.dropout))
 
         n, classes = self.num_classes, self.classes
-        if n is not None and validate.integer(owner, "num_classes", n, 1) < 2:
+        if n is not None and validate.integer(owner, "num_classes", n, 1, MAX_CLASSES, limit="MAX_CLASSES") < 2:
             raise FreespaceInputError(f"{owner}.num_classes must be at least 2, got {n}")
         if classes is None:
             classes = DEFAULT_CLASSES if n in (None, len(DEFAULT_CLASSES)) else tuple(f"class_{i}" for i in range(n))
         classes = validate.class_names(owner, classes)
+        if len(classes) > MAX_CLASSES:
+            raise FreespaceInputError(
+                f"{owner}.classes names {len(classes)} classes; at most {MAX_CLASSES} (MAX_CLASSES)"
+            )
         if n is not None and n != len(classes):
             raise FreespaceInputError(f"{owner}.num_classes is {n} but classes names {len(classes)}: {classes}")
         object.__setattr__(self, "classes", classes)

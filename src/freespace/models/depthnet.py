@@ -78,7 +78,13 @@ from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
 from freespace.models._checks import check_rgb_batch, checked_config, register_normalisation
-from freespace.models.backbones import OUTPUT_STRIDES, MobileNetV2Backbone, ResNetBackbone, check_resnet
+from freespace.models.backbones import (
+    OUTPUT_STRIDES,
+    MobileNetV2Backbone,
+    ResNetBackbone,
+    check_resnet,
+    check_width,
+)
 from freespace.models.registry import register_model
 
 BackboneName = Literal["mobilenetv2", "resnet"]
@@ -128,7 +134,7 @@ class DepthNetConfig:
         validate.boolean(owner, "ground_prior", self.ground_prior)
         if self.backbone not in BACKBONES:
             raise FreespaceInputError(f"{owner}.backbone must be one of {BACKBONES}, got {self.backbone!r}")
-        object.__setattr__(self, "width", validate.finite(owner, "width", self.width, positive=True))
+        object.__setattr__(self, "width", check_width(owner, self.width))
         object.__setattr__(self, "resnet_layers", check_resnet(owner, self.resnet_depth, self.resnet_layers))
         if isinstance(self.output_stride, bool) or self.output_stride not in OUTPUT_STRIDES:
             raise FreespaceInputError(
@@ -142,7 +148,10 @@ class DepthNetConfig:
         object.__setattr__(
             self,
             "decoder_channels",
-            tuple(validate.integer(owner, f"decoder_channels[{i}]", c, 1) for i, c in enumerate(ch)),
+            tuple(
+                validate.integer(owner, f"decoder_channels[{i}]", c, 1, validate.MAX_CHANNELS, limit="MAX_CHANNELS")
+                for i, c in enumerate(ch)
+            ),
         )
         lo = validate.finite(owner, "min_depth_m", self.min_depth_m, positive=True)
         hi = validate.finite(owner, "max_depth_m", self.max_depth_m, positive=True)

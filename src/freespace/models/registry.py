@@ -7,6 +7,10 @@ FreespaceInputError: that is how a checkpoint's JSON rebuilds the model.
 
 The registry dict is filled only by the decorator, when a model module is imported (``freespace.models`` imports
 them all), and is exposed read-only through ``MODELS`` (a MappingProxyType): nothing at run time edits it.
+
+Before a model is built for real it is built on torch's meta device (shapes, no memory: :func:`state_shapes`), so
+that a config asking for more than :data:`~freespace.models._checks.MAX_PARAMETERS` is refused before anything is
+allocated, and a checkpoint's weights can be compared with the config's shapes before either is believed.
 """
 
 from __future__ import annotations
@@ -17,9 +21,12 @@ from dataclasses import dataclass
 from types import MappingProxyType
 from typing import Any, TypeVar
 
+import torch
 from torch import nn
+from torch.overrides import TorchFunctionMode
 
 from freespace.core.errors import FreespaceInputError
+from freespace.models._checks import check_model_size
 
 #: Tasks a registered model may declare; the checkpoint records it, so a loader can tell what the outputs mean.
 TASKS: tuple[str, ...] = ("collision", "segmentation", "depth")
@@ -125,8 +132,47 @@ def build_config(name: str, **overrides: Any) -> Any:
         return entry.config_cls(**overrides)
     except FreespaceInputError:
         raise
-    except (TypeError, ValueError) as exc:
-        raise FreespaceInputError(f"invalid config for model {name!r}: {exc}") from exc
+    except (TypeError, ValueError, OverflowError, RecursionError) as exc:
+        raise FreespaceInputError(f"invalid config for model {name!r}: {str(exc)[:200]}") from None
+
+
+class _ShapesOnly(TorchFunctionMode):
+    """Inside ``torch.device("meta")``: in-place operations on meta tensors (the weight initialisers' ``normal_``,
+    ``uniform_``, ``zero_``...) return their tensor untouched. Only the shapes are wanted, and ``normal_`` has no
+    meta kernel: torch would run a Python decomposition that first imports its compiler (seconds)."""
+
+    def __torch_function__(self, func: Any, types: Any, args: tuple = (), kwargs: dict | None = None) -> Any:
+        kwargs = kwargs or {}
+        name = getattr(func, "__name__", "")
+        if name.endswith("_") and not name.startswith("__"):
+            target = args[0] if args else kwargs.get("tensor")
+            if isinstance(target, torch.Tensor) and target.is_meta:
+                return target
+        return func(*args, **kwargs)
+
+
+def state_shapes(name: str, config: Any) -> dict[str, tuple[tuple[int, ...], torch.dtype]]:
+    """Shape and dtype of every tensor in the state dict of model ``name`` built with ``config`` (a config object),
+    from a build on the meta device: nothing is allocated.
+
+    Raises:
+        FreespaceInputError: the model would hold more than MAX_PARAMETERS parameters and buffers, or its
+            constructor refuses the config.
+    """
+    entry = get_entry(name)
+    try:
+        with torch.device("meta"), _ShapesOnly():
+            model = entry.model_cls(config)
+    except FreespaceInputError:
+        raise
+    except (RuntimeError, TypeError, ValueError, OverflowError, IndexError, MemoryError) as exc:
+        first = (str(exc).splitlines() or [""])[0][:200]
+        raise FreespaceInputError(
+            f"model {name!r} cannot be built with this config ({type(exc).__name__}: {first})"
+        ) from None
+    shapes = {key: (tuple(t.shape), t.dtype) for key, t in model.state_dict().items()}
+    check_model_size(entry.config_cls.__qualname__, sum(t.numel() for t in model.state_dict().values()))
+    return shapes
 
 
 def create_model(name: str, config: Any = None, **overrides: Any) -> nn.Module:
@@ -138,7 +184,8 @@ def create_model(name: str, config: Any = None, **overrides: Any) -> nn.Module:
         **overrides: config fields to change from the defaults, e.g. ``create_model("cgmnet", dropout=0.0)``.
 
     Raises:
-        FreespaceInputError: unknown name, unknown config field or invalid value (messages list the choices).
+        FreespaceInputError: unknown name, unknown config field or invalid value (messages list the choices), or a
+            model larger than MAX_PARAMETERS (checked on the meta device before anything is allocated).
     """
     entry = get_entry(name)
     if config is not None:
@@ -150,6 +197,7 @@ def create_model(name: str, config: Any = None, **overrides: Any) -> nn.Module:
             )
     else:
         config = build_config(name, **overrides)
+    state_shapes(name, config)
     return entry.model_cls(config)
 
 

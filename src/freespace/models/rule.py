@@ -10,6 +10,10 @@ It tells whether the networks earn their keep. From a CGM alone:
    plane (``max_front`` keeps out the floor near the sensor, which lies far in front of the fence).
 3. Collision when the score reaches ``min_cells``. ``margin``, ``max_front`` and ``min_cells`` are tuned on the
    training split only (:meth:`FenceRule.fit`), by grid search for the best training accuracy.
+
+The rule is saved as one JSON file (``rule.json``, no weights). Its parameters are checked when it is made or read,
+since a NaN ``margin`` would compare false with every depth and quietly call every frame "no collision":
+``0 <= margin < max_front <= MAX_FRONT_M`` metres, ``1 <= min_cells <=`` the grid's cells.
 """
 
 from __future__ import annotations
@@ -21,13 +25,19 @@ from pathlib import Path
 
 import numpy as np
 
+from freespace.core import validate
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.plane import FencePlane, fit_fence_plane
 from freespace.grid.spec import GridSpec
+from freespace.io.jsonfile import read_settings
 
 MARGINS: tuple[float, ...] = (0.02, 0.03, 0.04, 0.05, 0.06, 0.08)
 MAX_FRONTS: tuple[float, ...] = (0.15, 0.25, 0.35, 0.5, 2.0)
+#: Largest ``max_front``, metres: farther in front of the fence than any depth camera on a feed fence sees.
+MAX_FRONT_M = 100.0
+FORMAT = "freespace-rule"
+VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -45,6 +55,18 @@ class FenceRule:
     margin: float = 0.04
     min_cells: int = 5
     max_front: float = 2.0
+
+    def __post_init__(self) -> None:
+        owner = "FenceRule"
+        spec = GridSpec.from_dict(self.spec) if isinstance(self.spec, dict) else self.spec
+        if not isinstance(spec, GridSpec):
+            raise FreespaceInputError(f"{owner}.spec must be a GridSpec or its dict, got {type(spec).__name__}")
+        object.__setattr__(self, "spec", spec)
+        max_front = validate.number(owner, "max_front", self.max_front, 0.0, MAX_FRONT_M, lo_open=True)
+        object.__setattr__(self, "max_front", max_front)
+        object.__setattr__(self, "margin", validate.number(owner, "margin", self.margin, 0.0, max_front, hi_open=True))
+        cells = spec.height * spec.width
+        object.__setattr__(self, "min_cells", validate.integer(owner, "min_cells", self.min_cells, 1, cells + 1))
 
     def fence_plane(self, cgm: np.ndarray) -> FencePlane | None:
         """The fence plane of ``cgm`` (metres, sensor frame), or None when the map is empty."""
@@ -105,30 +127,45 @@ class FenceRule:
     def save(self, path: str | PathLike[str]) -> Path:
         """Write the rule as JSON (it has no weights)."""
         data = {
-            "format": "freespace-rule",
-            "version": 1,
+            "format": FORMAT,
+            "version": VERSION,
             "architecture": "fence_rule",
             "config": {**asdict(self), "spec": self.spec.to_dict()},
         }
         with atomic_write(path) as tmp:
-            tmp.write_text(json.dumps(data, indent=2), encoding="utf-8")
+            tmp.write_text(json.dumps(data, indent=2, allow_nan=False), encoding="utf-8")
         return Path(path)
 
     @classmethod
     def load(cls, path: str | PathLike[str]) -> FenceRule:
+        """Read a rule that :meth:`save` wrote.
+
+        Raises:
+            FreespaceInputError: naming the file and the field: not a rule file (format, version, keys), NaN or
+                infinity anywhere, a parameter out of range (class docstring, module docstring).
+        """
         p = Path(path)
+        data = read_settings(p, "rule file")
         try:
-            data = json.loads(p.read_text(encoding="utf-8"))
-            cfg = data["config"]
-            if data.get("format") != "freespace-rule":
-                raise KeyError("format")
-            return cls(
-                spec=GridSpec.from_dict(cfg["spec"]),
-                margin=float(cfg["margin"]),
-                min_cells=int(cfg["min_cells"]),
-                max_front=float(cfg.get("max_front", 2.0)),
-            )
-        except OSError as exc:
-            raise FreespaceInputError(f"cannot read rule ({exc.strerror})", p) from exc
-        except (ValueError, KeyError, TypeError) as exc:
-            raise FreespaceInputError(f"not a freespace rule file ({exc})", p) from exc
+            if not isinstance(data, dict) or data.get("format") != FORMAT:
+                got = data.get("format") if isinstance(data, dict) else type(data).__name__
+                raise FreespaceInputError(f"not a freespace rule file (format {validate.show(got)}, not {FORMAT!r})")
+            if isinstance(data.get("version"), bool) or data.get("version") != VERSION:
+                raise FreespaceInputError(f"unsupported rule version {validate.show(data.get('version'))}; reads 1")
+            unknown = sorted(set(data) - {"format", "version", "architecture", "config"})
+            if unknown or data.get("architecture", "fence_rule") != "fence_rule":
+                raise FreespaceInputError(
+                    f"a rule file has format, version, architecture 'fence_rule' and config; got keys {sorted(data)} "
+                    f"and architecture {validate.show(data.get('architecture'))}"
+                )
+            cfg = data.get("config")
+            if not isinstance(cfg, dict):
+                raise FreespaceInputError(f"config must be a JSON object, got {type(cfg).__name__}")
+            known = {"spec", "margin", "min_cells", "max_front"}
+            if sorted(set(cfg) - known) or not {"spec", "margin", "min_cells"} <= set(cfg):
+                raise FreespaceInputError(
+                    f"config has keys {validate.show(sorted(cfg))}; a rule's are spec, margin, min_cells[, max_front]"
+                )
+            return cls(**cfg)
+        except FreespaceInputError as exc:
+            raise FreespaceInputError(exc.reason, p) from None

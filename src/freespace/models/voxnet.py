@@ -23,8 +23,11 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
-from freespace.models._checks import check_input, check_normalisation_buffers, checked_config
+from freespace.models._checks import check_input, check_model_size, check_normalisation_buffers, checked_config
 from freespace.models.registry import register_model
+
+#: Voxels per edge of the largest VoxNet input grid (the paper's is 32).
+MAX_GRID_SIZE = 512
 
 
 def _feature_size(n: int) -> int:
@@ -55,12 +58,21 @@ class VoxNetConfig:
 
     def __post_init__(self) -> None:
         owner = "VoxNetConfig"
-        for name in ("grid_size", "conv_channels", "hidden"):
-            validate.integer(owner, name, getattr(self, name), 1)
+        validate.integer(owner, "grid_size", self.grid_size, 1, MAX_GRID_SIZE, limit="MAX_GRID_SIZE")
+        for name in ("conv_channels", "hidden"):
+            validate.integer(owner, name, getattr(self, name), 1, validate.MAX_CHANNELS, limit="MAX_CHANNELS")
         if self.grid_size < 11:
             raise FreespaceInputError(
                 f"{owner}.grid_size must be >= 11 for two convolutions and a pool, got {self.grid_size}"
             )
+        c, n, f = self.conv_channels, self.grid_size, self.feature_size
+        conv1 = (n - 5) // 2 + 1
+        check_model_size(
+            owner,
+            (125 + 1) * c + (27 * c + 1) * c + (c * f**3 + 1) * self.hidden + (self.hidden + 1) * 2,
+            c * conv1**3,  # conv 1's output, the largest
+            f"conv_channels {c}, hidden {self.hidden} on a {n}^3 voxel grid",
+        )
         d = self.dropout
         if not isinstance(d, tuple | list) or len(d) != 3:
             raise FreespaceInputError(f"{owner}.dropout must be three probabilities in [0, 1), got {d!r}")

@@ -67,8 +67,9 @@ def _config_differences(saved: Any, want: Any, names: Iterable[str]) -> list[str
 
 
 def _check_run_settings(owner: str, config: Any) -> None:
-    """The settings of an iteration-based training config: ``backbone_weights`` a file path or None, ``seed`` >= 0,
-    ``checkpoint_every`` and ``log_every`` >= 1, ``eval_every`` >= 0 (0: only at the end).
+    """The settings of an iteration-based training config: ``backbone_weights`` a file path or None, ``seed`` in
+    [0, 2**63 - 1], ``checkpoint_every`` and ``log_every`` in [1, MAX_STEPS], ``eval_every`` in [0, MAX_STEPS] (0:
+    only at the end).
 
     Raises:
         FreespaceInputError: naming ``owner`` and the field.
@@ -76,10 +77,10 @@ def _check_run_settings(owner: str, config: Any) -> None:
     weights = config.backbone_weights
     if weights is not None and (not isinstance(weights, str) or not weights):
         raise FreespaceInputError(f"{owner}.backbone_weights must be a file path or null, got {weights!r}")
-    validate.integer(owner, "seed", config.seed, 0)
-    validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1)
-    validate.integer(owner, "log_every", config.log_every, 1)
-    validate.integer(owner, "eval_every", config.eval_every, 0)
+    validate.integer(owner, "seed", config.seed, 0, validate.MAX_FILE_INT, limit="MAX_FILE_INT")
+    validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
+    validate.integer(owner, "log_every", config.log_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
+    validate.integer(owner, "eval_every", config.eval_every, 0, validate.MAX_STEPS, limit="MAX_STEPS")
 
 
 def _prepare_table(kwargs: dict[str, Any], empty_is_none: Iterable[str], model: str) -> Mapping[str, Any] | None:

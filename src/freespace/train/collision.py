@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.plane import FLOOR_CELLS_SLOPE
 from freespace.models.cgmnet import check_floor_slope
@@ -77,7 +78,7 @@ def read_collision_config(
             elif (
                 isinstance(clip, list | tuple)
                 and len(clip) == 2
-                and all(isinstance(v, int | float) and not isinstance(v, bool) and np.isfinite(v) for v in clip)
+                and all(validate.is_finite_number(v) for v in clip)
                 and clip[0] < clip[1]
             ):
                 recipe["depth_clip"] = (float(clip[0]), float(clip[1]))
@@ -87,7 +88,7 @@ def read_collision_config(
             slope = data["floor_slope"]
             if slope is False or slope is None:
                 recipe["floor_slope"] = None
-            elif isinstance(slope, bool) or not isinstance(slope, int | float) or not np.isfinite(slope) or slope <= 0:
+            elif not validate.is_finite_number(slope) or slope <= 0:
                 raise FreespaceInputError(f"floor_slope must be a slope > 0, or false; got {slope!r}")
             else:
                 recipe["floor_slope"] = float(slope)
@@ -99,8 +100,9 @@ def read_collision_config(
 
 
 def _saved_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
-    """(model config, training config) of the run in ``run_dir``, from its JSON files (no weights read)."""
-    import json
+    """(model config, training config) of the run in ``run_dir``, from its JSON files (no weights read; each file
+    read by :func:`freespace.io.jsonfile.read_settings`: no NaN, nothing nested deep, 64-bit integers)."""
+    from freespace.io.jsonfile import read_settings
 
     found = []
     for name, key in (("model.json", "config"), ("optimizer.json", "meta")):
@@ -110,9 +112,12 @@ def _saved_run(run_dir: Path) -> tuple[dict[str, Any], dict[str, Any]]:
                 f"nothing to resume: no {name} (a run folder holds model.* and optimizer.*)", path
             )
         try:
-            doc = json.loads(path.read_text(encoding="utf-8"))
+            doc = read_settings(path, "run file", allow_nonfinite=("metadata", "meta"))
+        except FreespaceInputError as exc:
+            raise FreespaceInputError(f"not a readable run file: {exc.reason}", path) from None
+        try:
             part = doc[key] if key == "config" else doc[key].get("train_config") or {}
-        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError, AttributeError) as exc:
+        except (KeyError, TypeError, AttributeError) as exc:
             raise FreespaceInputError(f"not a readable run file ({exc.__class__.__name__})", path) from None
         if not isinstance(part, dict):
             raise FreespaceInputError(f"'{key}' must be a JSON object", path)
