@@ -182,7 +182,8 @@ def main() -> None:
     for label, summary in (("onnxruntime, pipelined", piped), ("onnxruntime, one frame at a time", split)):
         ratio = summary.fps / TARGET_FPS
         print(f"{label}: {summary.frames} frames in {summary.wall_s:.1f} s, {summary.fps:.1f} frames/s "
-              f"({ratio:.2f} x the {TARGET_FPS:g} frames/s target)")  # fmt: skip
+              f"({ratio:.2f} x the {TARGET_FPS:g} frames/s target), CPU {summary.to_dict()['cpu_ms_per_frame']} ms "
+              "a frame (all threads)")  # fmt: skip
         print(f"    {summary.stages_text()}")
     if "torch_pipelined" in result:
         t = result["torch_pipelined"]

@@ -229,5 +229,6 @@ def test_live_realsense_needs_the_package_and_a_camera(barn, capsys, monkeypatch
     assert "no RealSense camera found" in line
     assert main(["cgm", "build", "--realsense", "--out", "x"]) == 2
     assert "--max-frames" in _errors(capsys.readouterr().err)[0]
-    assert main([*predict[:-1], str(barn["bag"]), "--realsense"]) == 2
-    assert "no input files" in _errors(capsys.readouterr().err)[0]
+    for files in ([str(barn["bag"]), "--realsense"], ["--realsense", str(barn["bag"])]):
+        assert main([*predict[:-1], *files]) == 2
+        assert "no input files" in _errors(capsys.readouterr().err)[0]

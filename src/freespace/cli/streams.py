@@ -59,8 +59,8 @@ def add_engine_option(parser: argparse.ArgumentParser) -> None:
         default="torch",
         help="what runs a checkpoint model: its torch module (default), or its graph in ONNX Runtime (the same "
         "class maps to float rounding, several times faster on a CPU; exported once into the cache folder, "
-        "$FREESPACE_CACHE or ~/.cache/freespace; needs onnx and onnxruntime; one pass: no --flip-average, "
-        "--scales)",
+        "$FREESPACE_CACHE or ~/.cache/freespace; on videos one thread unless --threads; needs onnx and "
+        "onnxruntime; one pass: no --flip-average, --scales)",
     )
 
 
@@ -123,13 +123,18 @@ def check_engine_options(args: argparse.Namespace) -> None:
 
 
 def segment_engine(segmenter: Any, args: argparse.Namespace) -> Any:
-    """``segmenter`` as ``--engine`` runs it: itself (torch) or on ONNX Runtime with ``--threads`` threads."""
+    """``segmenter`` as ``--engine`` runs it: itself (torch) or on ONNX Runtime with ``--threads`` threads (on
+    videos, one by default: the stream's other stages run beside it, and a second thread that waits for a busy core
+    costs more than it gives)."""
     if getattr(args, "engine", "torch") != "onnxruntime":
         return segmenter
     from freespace.predict.onnx_engine import onnxruntime_segmenter
 
+    threads = args.threads
+    if threads is None and any(is_video(i) for i in getattr(args, "images", ())):
+        threads = 1
     try:
-        return onnxruntime_segmenter(segmenter, threads=args.threads)
+        return onnxruntime_segmenter(segmenter, threads=threads)
     except FreespaceInputError as exc:
         raise FreespaceInputError(f"--engine onnxruntime: {exc.reason}") from None
 
@@ -163,6 +168,18 @@ def _remove_if_empty(out: Path | None, created: bool) -> None:
         out.rmdir()
 
 
+def _engine_note(args: argparse.Namespace) -> None:
+    """On videos with the torch engine (a checkpoint model), say that ONNX Runtime is faster, where it is installed."""
+    import importlib.util
+
+    if getattr(args, "engine", "torch") == "torch" and getattr(args, "onnx", None) is None:
+        if importlib.util.find_spec("onnxruntime") is not None:
+            note(
+                "note: --engine onnxruntime runs this model several times faster (the same class maps, to float "
+                "rounding)"
+            )
+
+
 def _stages_note(summary: Any) -> None:
     text = summary.stages_text()
     if text:
@@ -177,6 +194,7 @@ def segment_videos(args: argparse.Namespace, videos: list[Path], segmenter: Any,
     from freespace.predict.stream import VideoOutputs, segment_video
 
     options = frame_options(args)
+    _engine_note(args)
     out = Path(args.out)
     created, failed = not out.exists(), 0
     for path, targets in zip(videos, _targets(videos, out, SEGMENT_VIDEO_SUFFIXES), strict=True):
@@ -227,6 +245,7 @@ def measure_videos(
     from freespace.predict.stream import VideoOutputs, measure_video
 
     options = frame_options(args)
+    _engine_note(args)
     out = None if args.out is None else Path(args.out)
     depth = None if depth_model is None else depth_model.predict
     created, failed = out is not None and not out.exists(), 0
@@ -274,8 +293,8 @@ def split_bags(args: argparse.Namespace) -> tuple[list[Path], list[str]]:
     options need a bag or ``--realsense``, and ``--realsense`` takes no inputs."""
     bags = [Path(i) for i in args.inputs if is_bag(i)]
     others = [i for i in args.inputs if not is_bag(i)]
-    if args.realsense is not None and args.inputs:
-        raise FreespaceInputError("--realsense reads a live camera: give no input files with it")
+    if args.realsense is not None and (args.inputs or (args.realsense and Path(args.realsense).exists())):
+        raise FreespaceInputError("--realsense [SERIAL] reads a live camera: give no input files with it")
     if not bags and args.realsense is None:
         if args.topic is not None:
             raise FreespaceInputError("--topic applies to bags (.bag, ROS 2 bag folders)")
