@@ -18,6 +18,8 @@ An iteration-based loop (segmentation, depth) reads::
 
 ``after_step`` is :meth:`IterationRun.step` (history and the progress line every log_every), the validation
 scores when :meth:`IterationRun.due_eval`, and :meth:`IterationRun.save` when :meth:`IterationRun.due_save`.
+With ``progress``, the first step opens a tqdm bar of the iterations on stderr (shown only on a terminal),
+which each step moves on and :meth:`IterationRun.close` closes (the loop calls it in ``finally``).
 
 The epoch-based collision loop (:mod:`freespace.train.classifier`) keeps its own record (per-epoch test scores,
 the weight average) and shares :func:`save_run_state` / :func:`load_optimizer_tensors`, the schedules and
@@ -29,6 +31,7 @@ from __future__ import annotations
 import contextlib
 import math
 import os
+import sys
 import time
 from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
@@ -38,6 +41,7 @@ from typing import Any
 import torch
 import torch.distributed as dist
 from torch import nn
+from tqdm import tqdm
 
 from freespace.core.errors import FreespaceInputError
 
@@ -174,6 +178,30 @@ def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
     """Every parameter group of ``optimizer`` at learning rate ``lr``."""
     for group in optimizer.param_groups:
         group["lr"] = lr
+
+
+# --------------------------------------------------------------------------------------------------- progress
+
+
+def progress_bar(total: int, desc: str, *, unit: str = "it", initial: int = 0, enabled: bool = True) -> tqdm:
+    """A tqdm bar of ``total`` steps (``initial`` of them done) on stderr, shown only on a terminal and never when
+    not ``enabled``; it clears its line when closed."""
+    return tqdm(
+        total=total,
+        initial=initial,
+        desc=desc,
+        unit=unit,
+        file=sys.stderr,
+        disable=None if enabled else True,
+        leave=False,
+        dynamic_ncols=True,
+    )
+
+
+def log_above_bars(log: Callable[[str], None], line: str) -> None:
+    """``log(line)`` with the progress bars on the terminal cleared first and drawn again after it."""
+    with tqdm.external_write_mode():
+        log(line)
 
 
 # --------------------------------------------------------------------------------------------------- run folders
@@ -314,6 +342,8 @@ class IterationRun:
         init: the checkpoint a fresh run was started from (provenance), or None.
         log: where progress lines go (None: silent; pass None on every rank but the main one).
         is_main: this process writes checkpoints (rank 0).
+        progress: a tqdm bar of the iterations on stderr from the first :meth:`step` to :meth:`close` (only on
+            a terminal, only on the main process).
     """
 
     run_dir: Path
@@ -325,11 +355,13 @@ class IterationRun:
     init: str | None = None
     log: Callable[[str], None] | None = None
     is_main: bool = True
+    progress: bool = False
     start: int = 0
     history: dict[str, list[float]] = field(default_factory=lambda: {"iteration": [], "loss": [], "lr": []})
     loss_acc: list[float] = field(default_factory=lambda: [0.0, 0])  # (sum of losses, iterations) since the last entry
     metrics: dict[str, Any] = field(default_factory=dict)
     _t0: float = field(default_factory=time.perf_counter, repr=False)
+    _bar: tqdm | None = field(default=None, repr=False)
 
     def __post_init__(self) -> None:
         self.run_dir = Path(self.run_dir)
@@ -366,11 +398,21 @@ class IterationRun:
         self.metrics = dict(saved_meta.get("metrics") or {})
         return self.start
 
+    def close(self) -> None:
+        """Close the progress bar (if one is open)."""
+        if self._bar is not None:
+            self._bar.close()
+            self._bar = None
+
     def step(self, iteration: int, loss: float, lr: float) -> None:
         """Count one iteration's loss; every ``log_every`` iterations (and at the end) append the mean since the
         last entry to the history and log the progress line."""
         self.loss_acc[0] += loss
         self.loss_acc[1] += 1
+        if self._bar is None and self.progress and self.is_main:
+            self._bar = progress_bar(self.end, "training", unit="iter", initial=iteration - 1)
+        if self._bar is not None:
+            self._bar.update(1)
         if iteration % self.config.log_every == 0 or iteration == self.end:
             mean = self.loss_acc[0] / max(self.loss_acc[1], 1)
             self.history["iteration"].append(iteration)
@@ -379,10 +421,13 @@ class IterationRun:
             self.loss_acc = [0.0, 0]
             self.metrics["train_loss"] = mean
             self.metrics["iteration"] = iteration
+            if self._bar is not None:
+                self._bar.set_postfix_str(f"loss {mean:.4f}", refresh=False)
             if self.log is not None:
-                self.log(
+                log_above_bars(
+                    self.log,
                     f"iteration {iteration}/{self.max_iter}: loss {mean:.4f}, lr {lr:.3g} "
-                    f"({time.perf_counter() - self._t0:.1f} s)"
+                    f"({time.perf_counter() - self._t0:.1f} s)",
                 )
 
     def due_eval(self, iteration: int, has_val: bool) -> bool:
@@ -451,9 +496,11 @@ __all__ = [
     "distributed_env",
     "load_optimizer_tensors",
     "load_resume_state",
+    "log_above_bars",
     "poly_lr",
     "prepare_cuda",
     "process_group",
+    "progress_bar",
     "resolve_amp",
     "resolve_device",
     "save_run_state",
