@@ -37,6 +37,7 @@ GUIDES = [
     ROOT / "docs" / "collision.md",
     ROOT / "docs" / "drivable-space.md",
     ROOT / "docs" / "metres.md",
+    ROOT / "docs" / "calibration.md",
     ROOT / "docs" / "formats.md",
     ROOT / "weights" / "README.md",
     ROOT / "checkpoints" / "README.md",
@@ -181,7 +182,7 @@ def test_quick_tour_runs(tour_dir):
     failed = [line for line, rc in codes.items() if rc != 0]
     assert not failed, f"README tour lines that failed: {failed}"
     assert (clone / "cgms" / "test_0.cgm.npz").is_file() and (clone / "seg.onnx").is_file()
-    assert (clone / "runs" / "cgmnet" / "model.json").is_file() and (clone / "bdd.json").is_file()
+    assert (clone / "runs" / "cgmnet" / "model.json").is_file()
 
 
 @pytest.mark.shared

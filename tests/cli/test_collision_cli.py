@@ -510,7 +510,7 @@ def test_train_reads_a_config_file_and_flags_override_it(tiny, tmp_path, capsys)
     ("text", "fragment"),
     [
         ("epochz = 3\n", "unknown training config key(s) ['epochz']"),
-        ("batch_size = 0\n", "batch_size must be an integer >= 1"),
+        ("batch_size = 0\n", "batch_size must be an integer in [1, 4096] (MAX_BATCH)"),
         ('depth_reference = "lidar"\n', "depth_reference must be sensor, frame_mean or fence_plane"),
         ("depth_clip = [0.1, -0.1]\n", "depth_clip must be [lo, hi] metres"),
         ("epochs = [\n", "not valid TOML"),

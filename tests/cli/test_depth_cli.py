@@ -106,7 +106,9 @@ def test_eval_text_and_report(run, road_sim, tmp_path, capsys):
     assert "AbsRel error" in (report / "report.md").read_text()
     pictures = sorted((report / "pictures").glob("*.png"))
     assert len(pictures) == 2
-    assert np.asarray(Image.open(pictures[0])).shape == (48, 4 * 64, 3)
+    height, width, channels = np.asarray(Image.open(pictures[0])).shape
+    # four 64 x 48 panels side by side, with a strip of panel titles above and the colour bars below
+    assert (width, channels) == (4 * 64, 3) and height > 48
 
 
 def test_predict_writes_depth_png_and_colour(run, road_sim, tmp_path, capsys):
@@ -118,7 +120,8 @@ def test_predict_writes_depth_png_and_colour(run, road_sim, tmp_path, capsys):
         assert raw.mode.startswith("I;16") and raw.size == (64, 48)
         depth = read_depth_png(out / f"{image.stem}_depth.png")
         assert depth.min() >= 0.5 - 1 / 256 and depth.max() <= 80.0 + 1 / 256
-        assert np.asarray(Image.open(out / f"{image.stem}_depth_color.png")).shape == (48, 64, 3)
+        colour = np.asarray(Image.open(out / f"{image.stem}_depth_color.png"))
+        assert colour.shape[0] > 48 and colour.shape[1:] == (64, 3)  # the depth colours over their colour bar
     assert capsys.readouterr().out.count("_depth.png") == 2
 
 

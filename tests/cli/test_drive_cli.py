@@ -247,7 +247,8 @@ def test_eval_text_and_report(run, tiny, tmp_path, capsys):
     assert "| condition |" in (report / "report.md").read_text()
     pictures = sorted((report / "overlays").glob("*.png"))
     assert [p.stem for p in pictures] == ["val0", "val1"]
-    assert Image.open(pictures[0]).size == (2 * W, H)  # labels | prediction
+    width, height = Image.open(pictures[0]).size
+    assert width == 2 * W and height > H  # labels | prediction under a strip of titles
 
 
 def test_eval_missing_checkpoint_exits_2(tiny, tmp_path, capsys):

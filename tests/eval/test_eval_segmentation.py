@@ -231,7 +231,8 @@ def test_evaluate_by_hand(tiny, tmp_path):
     saved = json.loads((tmp_path / "r" / "report.json").read_text())
     assert saved["iou"] == d["iou"] and saved["frames"] == 2
     assert [p.name for p in result.overlays] == ["a.png", "b.png"]
-    assert Image.open(result.overlays[0]).size == (2 * W, H)
+    width, height = Image.open(result.overlays[0]).size
+    assert width == 2 * W and height > H  # labels | prediction under a strip of titles
 
 
 def test_evaluate_refuses_another_scheme(tiny):

@@ -8,6 +8,7 @@ import math
 import numpy as np
 import pytest
 
+from freespace.core.annotate import font_size
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import SCHEMES
@@ -22,6 +23,7 @@ from freespace.predict.measure import (
     format_free_ahead,
     fuse_distances,
     measure_free_space,
+    ring_labels,
     ring_points,
     standard_class_map,
 )
@@ -225,8 +227,10 @@ def test_rings_are_drawn_at_their_rows_for_a_level_camera():
     picture = draw_measurement(image, cmap, m, camera, SCHEMES["default"])
     assert picture.shape == (120, 160, 3) and picture.dtype == np.uint8
     white = (picture == RING_COLOUR).all(axis=2)
-    assert white[60, 80] and white[50, 80]  # 10 m, 20 m
-    assert not white[55, 80] and not white[70, 80]
+    assert white[60, 80] and not white[55, 80] and not white[70, 80]  # 10 m
+    # 20 m (row 50) is left out: its label finds no room between it and the 10 m ring (10 px)
+    assert [r for r, _ in ring_labels(camera, 10.0, 100.0, font_size(120))] == [10.0]
+    assert not white[50, 80]
     # off the centre line: the 10 m ring at X = 5 m, Y = 8.66 m
     u, v = ring_points(camera, 10.0)
     uu, vv = 80 + 100 * 5 / math.sqrt(75), 40 + 200 / math.sqrt(75)

@@ -7,6 +7,8 @@ one line ``freespace: error: ...`` on stderr without a traceback.
 from __future__ import annotations
 
 import argparse
+import os
+import select
 import signal
 import sys
 import threading
@@ -48,8 +50,41 @@ def _on_sigterm(signum: int, frame: object) -> None:
     raise Terminated
 
 
+def _stdout_closed() -> bool:
+    """Whether stdout is a pipe whose reader has gone (``freespace ... --json | head``)."""
+    try:
+        poller = select.poll()
+        poller.register(sys.stdout.fileno(), select.POLLOUT)
+        return any(events & (select.POLLERR | select.POLLHUP) for _, events in poller.poll(0))
+    except (AttributeError, OSError, ValueError):  # no poll, or no real stdout (a test's capture)
+        return False
+
+
+def _discard_stdout() -> None:
+    """Point stdout at /dev/null, so that the interpreter's last flush of what is left in its buffer does not
+    fail on the closed pipe once more."""
+    devnull = os.open(os.devnull, os.O_WRONLY)
+    os.dup2(devnull, sys.stdout.fileno())
+    os.close(devnull)
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Run the command line; returns the exit code (130 after Ctrl-C, 143 after SIGTERM)."""
+    """Run the command line; returns the exit code (130 after Ctrl-C, 143 after SIGTERM, 141 when the reader of
+    stdout went away, as for a process that SIGPIPE ended: ``freespace ... --json | head`` ends quietly)."""
+    try:
+        code = _main(argv)
+        sys.stdout.flush()  # a closed pipe shows here, not in the interpreter's last flush
+        return code
+    except BrokenPipeError:
+        if not _stdout_closed():
+            raise
+        _discard_stdout()
+        return 141
+
+
+def _main(argv: Sequence[str] | None) -> int:
+    from freespace.cli.options import protect_inputs
+
     parser = build_parser()
     args = parser.parse_args(argv)
     from freespace.core.memory import retain_unless_disabled
@@ -59,7 +94,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if installed:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.run(args) or EXIT_OK)
+        with protect_inputs(parser, args):  # no output may replace an input
+            return int(args.run(args) or EXIT_OK)
     except FreespaceError as exc:
         error(str(exc))
         return EXIT_USAGE

@@ -8,11 +8,11 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import add_cell_depth_option, command_group
+from freespace.cli.options import DEFAULT_CELL_DEPTH, OUTPUT_DIR, add_cell_depth_option, command_group, path_roles
 
 #: ``freespace.synth.barn_dataset.BARN_SPEC.cell_depth``, named here so that building the parser imports no
-#: simulator (a test keeps the two the same).
-BARN_CELL_DEPTH = "nearest"
+#: simulator (a test keeps the two the same): the commands' default.
+BARN_CELL_DEPTH = DEFAULT_CELL_DEPTH
 
 if TYPE_CHECKING:
     from freespace.synth.barn import BarnConfig
@@ -24,29 +24,37 @@ def register(sub: argparse._SubParsersAction) -> None:
         "generate",
         help="generate a data set: CGMs and voxel grids of collision / no-collision frames, train and test splits",
     )
-    g.add_argument("--per-class", type=int, required=True, metavar="N", help="frames per class (the paper: 2000)")
-    g.add_argument("--out", required=True, metavar="DIR", help="output folder")
-    g.add_argument("--seed", type=int, required=True, metavar="S", help="seed of the whole set (integer >= 0)")
+    g.add_argument(
+        "--per-class", type=int, required=True, metavar="N", help="frames per class (required; the paper: 2000)"
+    )
+    g.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
+    g.add_argument(
+        "--seed", type=int, required=True, metavar="SEED", help="seed of the whole set, an integer >= 0 (required)"
+    )
     g.add_argument(
         "--test-fraction",
         type=float,
         default=0.1,
-        metavar="F",
+        metavar="FRACTION",
         help="share of each class in the test split (default 0.1: 1800 + 200 per class at N=2000)",
     )
-    g.add_argument("--voxel-size", type=int, default=32, metavar="D", help="voxels per axis (default 32)")
+    g.add_argument("--voxel-size", type=int, default=32, metavar="N", help="voxels per axis (default 32)")
     g.add_argument("--save-clouds", action="store_true", help="also write each frame's cloud as clouds/*.ply")
-    g.add_argument("--workers", type=int, default=1, metavar="W", help="processes (default 1; same bytes)")
+    g.add_argument("--workers", type=int, default=1, metavar="N", help="processes (default 1; same bytes)")
     g.add_argument(
         "--sequence",
         type=int,
         default=1,
-        metavar="K",
-        help="frames per sample: K > 1 renders an approach of K frames toward the fence, fused into one log-odds "
+        metavar="N",
+        help="frames per sample: N > 1 renders an approach of N frames toward the fence, fused into one log-odds "
         "CGM in the last frame (the paper's Eq. 4), with every frame's sensor pose (default 1: single frames)",
     )
     g.add_argument(
-        "--step", type=float, default=0.08, metavar="M", help="with --sequence: metres between frames (default 0.08)"
+        "--step",
+        type=float,
+        default=0.08,
+        metavar="METRES",
+        help="with --sequence: metres between frames (default 0.08)",
     )
     g.add_argument(
         "--generator",
@@ -55,9 +63,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="barn: the simulator the collision networks train on (default); mesh: a second, independent one "
         "for testing only (triangle-mesh barns, every frame in the test split; docs/meshbarn.md)",
     )
-    add_cell_depth_option(g, default=BARN_CELL_DEPTH)
+    add_cell_depth_option(g)
     add_scene_options(g)
     g.set_defaults(run=run)
+    path_roles(g, out=OUTPUT_DIR)
 
 
 #: Scene ranges that the command line can change: (BarnConfig field, option, what it is).
@@ -90,9 +99,9 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         "--hold-out",
         nargs="+",
         default=(),
-        metavar="AXIS=F",
+        metavar="SPEC",
         help="families left out (the rest of every axis is drawn; with no --families, from all of them): "
-        "a training set for a held-out family",
+        "a training set for a held-out family (default: none)",
     )
     defaults = BarnConfig()
     for name, option, text in SCENE_RANGES:

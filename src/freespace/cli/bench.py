@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import add_cell_depth_option, command_group
+from freespace.cli.options import (
+    DEFAULT_CELL_DEPTH,
+    INPUT,
+    INPUT_TREE,
+    add_cell_depth_option,
+    command_group,
+    path_roles,
+)
 
 if TYPE_CHECKING:
     import torch
@@ -27,15 +34,14 @@ if TYPE_CHECKING:
     from freespace.predict.collision import CollisionModel
     from freespace.synth.barn import BarnFrame
 
-TARGET_POINTS_RATIO = 10.0
-TARGET_DEPTH_FPS = 1000.0
-
 
 def register(sub: argparse._SubParsersAction) -> None:
     bs = command_group(sub, "bench", "benchmarks that print figures", "BENCHMARK")
     c = bs.add_parser("cgm", help="points/s and frames/s of the CGM kernels vs the NumPy reference")
-    c.add_argument("--seed", type=int, default=0)
-    c.add_argument("--min-time", type=float, default=0.4, metavar="S", help="seconds per measurement")
+    c.add_argument("--seed", type=int, default=0, metavar="SEED", help="seeds the simulated frames (default 0)")
+    c.add_argument(
+        "--min-time", type=float, default=0.4, metavar="SECONDS", help="seconds per measurement (default 0.4)"
+    )
     c.add_argument("--all-cores", action="store_true", help="do not pin the process to one core")
     c.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     add_cell_depth_option(c)
@@ -46,23 +52,44 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="PATH",
         help="a trained CGMNet run (default: the paper's network, untrained weights: speed does not depend on them)",
     )
-    r.add_argument("--data", metavar="DIR", help="a barn data set: also report test accuracy of float32 and int8")
-    r.add_argument("--frames", type=int, default=20, metavar="N", help="simulated 848x480 frames to cycle through")
-    r.add_argument("--iters", type=int, default=200, metavar="N", help="timed predictions per variant")
-    r.add_argument("--seed", type=int, default=0)
+    r.add_argument(
+        "--data",
+        metavar="DIR",
+        help="a barn data set: also report test accuracy of float32 and int8 (default: speed only)",
+    )
+    r.add_argument(
+        "--frames", type=int, default=20, metavar="N", help="simulated 848x480 frames to cycle through (default 20)"
+    )
+    r.add_argument("--iters", type=int, default=200, metavar="N", help="timed predictions per variant (default 200)")
+    r.add_argument(
+        "--seed",
+        type=int,
+        default=0,
+        metavar="SEED",
+        help="seeds the simulated frames and untrained weights (default 0)",
+    )
     r.add_argument("--all-cores", action="store_true", help="do not pin to one core and one torch thread")
     r.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     r.set_defaults(run=run_predict)
+    path_roles(r, checkpoint=INPUT, data=INPUT_TREE)
     g = bs.add_parser("segment", help="frames/s of a road segmenter on whole frames: torch and ONNX Runtime")
     g.add_argument(
         "--checkpoint", metavar="PATH", help="a segmentation run or checkpoint (default: the shipped drive/default)"
     )
-    g.add_argument("--size", nargs=2, type=int, default=(360, 640), metavar=("H", "W"), help="frame size (360 640)")
-    g.add_argument("--threads", type=int, default=2, metavar="T", help="intra-op threads of both runtimes (2)")
-    g.add_argument("--frames", type=int, default=30, metavar="N", help="timed frames per variant (30)")
+    g.add_argument(
+        "--size",
+        nargs=2,
+        type=int,
+        default=(360, 640),
+        metavar=("HEIGHT", "WIDTH"),
+        help="frame size, pixels (default 360 640)",
+    )
+    g.add_argument("--threads", type=int, default=2, metavar="N", help="intra-op threads of both runtimes (default 2)")
+    g.add_argument("--frames", type=int, default=30, metavar="N", help="timed frames per variant (default 30)")
     g.add_argument("--no-onnx", action="store_true", help="torch only")
     g.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     g.set_defaults(run=run_segment)
+    path_roles(g, checkpoint=INPUT)
 
 
 def best_time(fn: Callable[[], object], min_time: float) -> float:
@@ -140,7 +167,7 @@ def _pin(all_cores: bool) -> int | None:
 
 def run_cgm(args: argparse.Namespace) -> int:
     pinned = _pin(args.all_cores)
-    result = measure(args.seed, args.min_time, args.cell_depth or "mean")
+    result = measure(args.seed, args.min_time, args.cell_depth or DEFAULT_CELL_DEPTH)
     result["pinned_cpu"] = pinned
     if args.json:
         print(json.dumps(result))
@@ -160,18 +187,7 @@ def run_cgm(args: argparse.Namespace) -> int:
             f"{'':<16}{'z16 depth -> CGM':<20}{r['reference_depth_fps']:>12.0f} fps"
             f"{r['native_depth_fps']:>12.0f} fps{r['depth_ratio']:>8.1f}x"
         )
-    worst_ratio = min(r["points_ratio"] for r in result["rows"])
-    worst_fps = min(r["native_depth_fps"] for r in result["rows"])
-    print(
-        f"targets: native >= {TARGET_POINTS_RATIO:.0f}x reference on clouds: worst {worst_ratio:.1f}x "
-        f"({'met' if worst_ratio >= TARGET_POINTS_RATIO else 'NOT met'}); depth -> CGM >= "
-        f"{TARGET_DEPTH_FPS:.0f} fps: worst {worst_fps:.0f} fps "
-        f"({'met' if worst_fps >= TARGET_DEPTH_FPS else 'NOT met'})"
-    )
     return EXIT_OK
-
-
-TARGET_PREDICT_MS = 5.0
 
 
 def _percentiles_ms(times_s: list[float]) -> dict[str, float]:
@@ -405,10 +421,7 @@ def run_predict(args: argparse.Namespace) -> int:
             )
     for r in result["rows"]:
         ms = r["total"]["median_ms"]
-        print(
-            f"{r['variant']}: {f32 / ms:.2f}x torch float32; target <= {TARGET_PREDICT_MS:.0f} ms per frame "
-            f"{'met' if ms <= TARGET_PREDICT_MS else 'NOT met'}"
-        )
+        print(f"{r['variant']}: {f32 / ms:.2f}x the speed of torch float32 ({ms:.2f} ms against {f32:.2f} ms a frame)")
     return EXIT_OK
 
 

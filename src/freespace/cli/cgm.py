@@ -13,16 +13,22 @@ from tqdm import tqdm
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import (
+    INPUT,
+    INPUT_CLOUDS,
+    OUTPUT_DIR,
     add_depth_options,
     add_grid_options,
     command_group,
     expand_inputs,
     grid_from_args,
     input_failed,
+    path_roles,
 )
+from freespace.cli.streams import add_bag_options, build_streams, split_bags
 from freespace.core.errors import FreespaceError, FreespaceInputError
-from freespace.grid import GridSpec, collision_grid_map, load_cgm, save_cgm
-from freespace.grid.storage import SUFFIX
+from freespace.grid import GridSpec, collision_grid_map, save_cgm
+from freespace.grid.storage import SUFFIX, read_cgm_header
+from freespace.io.bags import bag_path
 
 #: KITTI velodyne (x forward, y left, z up) -> sensor frame (x right, y down, z forward).
 KITTI_TO_SENSOR = np.array([[0.0, -1.0, 0.0], [0.0, 0.0, -1.0], [1.0, 0.0, 0.0]])
@@ -35,10 +41,12 @@ def register(sub: argparse._SubParsersAction) -> None:
         "build",
         help="one CGM per input cloud or depth image",
         description="Build one CGM (<stem>.cgm.npz) per input: PLY, PCD, NPY/NPZ, KITTI .bin, LAS/LAZ, or a 16-bit "
-        "depth image (PNG, PGM) with intrinsics. Folders are expanded to the supported files inside them.",
+        "depth image (PNG, PGM) with intrinsics. Folders are expanded to the supported files inside them. A bag "
+        "(ROS 1 .bag, RealSense recordings too, or a ROS 2 bag folder) or a live RealSense camera (--realsense) "
+        "gives one <stem>.cgm.npz holding a CGM per frame.",
     )
-    b.add_argument("inputs", nargs="+", metavar="INPUT", help="files or folders")
-    b.add_argument("--out", required=True, metavar="DIR", help="output folder")
+    b.add_argument("inputs", nargs="*", metavar="INPUT", help="files, folders or bags")
+    b.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
     b.add_argument("--plot", action="store_true", help="also write <stem>.png with both channels")
     b.add_argument("--float16", action="store_true", help="store float16 (half the bytes)")
     b.add_argument(
@@ -48,12 +56,15 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_grid_options(b)
     add_depth_options(b)
+    add_bag_options(b)
     b.set_defaults(run=run_build)
+    path_roles(b, inputs=INPUT_CLOUDS, out=OUTPUT_DIR)
 
     i = cg.add_parser("info", help="spec and bytes per frame of CGM files")
-    i.add_argument("files", nargs="+", metavar="FILE")
+    i.add_argument("files", nargs="+", metavar="FILE", help="CGM files (.cgm.npz)")
     i.add_argument("--json", action="store_true", help="one JSON object per file")
     i.set_defaults(run=run_info)
+    path_roles(i, files=INPUT)
 
 
 def _depth_encoding(args: argparse.Namespace):
@@ -65,6 +76,28 @@ def _depth_encoding(args: argparse.Namespace):
     return dataclasses.replace(base, scale=args.depth_scale)
 
 
+def _targets(path: Path, out_dir: Path, plot: bool) -> tuple[Path, ...]:
+    """The files ``cgm build`` writes for the input ``path``: ``<stem>.cgm.npz`` and, with ``--plot``,
+    ``<stem>.png``."""
+    stem = path.name.split(".")[0]
+    return (out_dir / f"{stem}{SUFFIX}", *((out_dir / f"{stem}.png",) if plot else ()))
+
+
+def _refuse_overwriting_inputs(paths: list[Path], out_dir: Path, plot: bool) -> None:
+    """Refuse the run, before anything is written, when an output would replace an input (a depth image
+    ``x.png`` and its picture ``x.png`` in the same folder), naming the input."""
+    from freespace.core.atomic import is_input
+
+    for path in paths:
+        for target, what in zip(_targets(path, out_dir, plot), ("CGM", "picture (--plot)"), strict=False):
+            itself = target.exists() and target.samefile(path)
+            if itself or is_input(target):
+                whose = "its" if itself else f"{path.name}'s"
+                raise FreespaceInputError(
+                    f"{whose} {what} {target.name} would overwrite this input; choose another --out", target
+                )
+
+
 def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespace) -> dict:
     """Read one input, write its CGM (and picture); returns what was written."""
     from freespace.io import read_points
@@ -74,7 +107,7 @@ def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespac
     if cloud.frame == "kitti_velodyne" and not args.keep_kitti_frame:
         points = points.astype(np.float64) @ KITTI_TO_SENSOR.T
     cgm = collision_grid_map(points, spec)
-    target = out_dir / f"{path.name.split('.')[0]}{SUFFIX}"
+    target = _targets(path, out_dir, plot=False)[0]
     meta = {
         "source": str(path),
         "points": len(cloud),
@@ -86,7 +119,7 @@ def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespac
         from freespace.eval.figures import plot_cgm
 
         try:
-            written.append(plot_cgm(cgm, spec, target.with_name(target.name.replace(SUFFIX, ".png")), title=path.name))
+            written.append(plot_cgm(cgm, spec, _targets(path, out_dir, plot=True)[1], title=path.name))
         except BaseException:
             written[0].unlink(missing_ok=True)  # all or nothing for this input
             raise
@@ -98,13 +131,15 @@ def run_build(args: argparse.Namespace) -> int:
     out_dir = Path(args.out)
     if out_dir.exists() and not out_dir.is_dir():
         raise FreespaceInputError("--out must be a folder, it is a file", out_dir)
-    paths = expand_inputs(args.inputs)
+    bags, files = split_bags(args)
+    paths = expand_inputs(files) if files else []
     stems: dict[str, Path] = {}
-    for p in paths:
-        stem = p.name.split(".")[0]
+    for p in [*paths, *bags]:
+        stem = (p if p in paths else bag_path(p)).name.split(".")[0]
         if stem in stems and stems[stem] != p:
             raise FreespaceInputError(f"{p} and {stems[stem]} would both write {stem}{SUFFIX}")
         stems[stem] = p
+    _refuse_overwriting_inputs(paths, out_dir, args.plot)
     created = not out_dir.exists()
     out_dir.mkdir(parents=True, exist_ok=True)
     failed = 0
@@ -119,6 +154,7 @@ def run_build(args: argparse.Namespace) -> int:
             f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
             "points in the grid)"
         )
+    failed += build_streams(args, bags, out_dir, spec)  # one file of every frame's CGM per bag or camera
     if created and failed and not any(out_dir.iterdir()):
         out_dir.rmdir()  # every input failed: leave no empty folder behind
     return EXIT_USAGE if failed else EXIT_OK
@@ -126,7 +162,7 @@ def run_build(args: argparse.Namespace) -> int:
 
 def describe(path: Path) -> dict:
     """What `cgm info` reports of one file (sizes in bytes)."""
-    f = load_cgm(path)
+    f = read_cgm_header(path)  # the whole file checked, its maps never held in memory
     on_disk = path.stat().st_size
     s = f.spec
     info = {

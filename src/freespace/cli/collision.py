@@ -10,7 +10,20 @@ from pathlib import Path
 from typing import TYPE_CHECKING
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
-from freespace.cli.options import add_depth_options, checkpoint_or_shipped, command_group, expand_inputs, input_failed
+from freespace.cli.options import (
+    INPUT,
+    INPUT_CLOUDS,
+    INPUT_TREE,
+    OUTPUT_DIR,
+    OUTPUT_RUN,
+    add_depth_options,
+    checkpoint_or_shipped,
+    command_group,
+    expand_inputs,
+    input_failed,
+    path_roles,
+)
+from freespace.cli.streams import add_bag_options
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.models.variants import DEFAULT_COLLISION_MODEL
 
@@ -45,39 +58,53 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _add_train(cs: argparse._SubParsersAction) -> None:
     t = cs.add_parser("train", help="train CGMNet or VoxNet, or tune the geometric rule, on a barn data set")
-    t.add_argument("--model", required=True, choices=MODELS)
+    t.add_argument("--model", required=True, choices=MODELS, help="the classifier (required)")
     t.add_argument(
         "--data",
         required=True,
         nargs="+",
         metavar="DIR",
         help="a data set from `freespace barn generate`; several (of one grid) train on all their training frames "
-        "and score the learning curve on all their test frames",
+        "and score the learning curve on all their test frames (required)",
     )
-    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
+    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here (required)")
     t.add_argument(
         "--config",
         metavar="FILE",
         help="training config, .toml or .json: TrainConfig fields (epochs, batch_size, lr, lr_schedule, "
         "weight_decay, seed, threads, hflip, shift, fused_adam, eval_train, ema) and CGMNet's depth_reference, "
-        "depth_clip ([lo, hi] or false), floor_slope (a slope or false); the flags below override it",
+        "depth_clip ([lo, hi] or false), floor_slope (a slope or false); the flags below override it (default: "
+        "the model's recipe)",
     )
     _add_schedule_options(t)
     _add_cgmnet_options(t)
-    t.add_argument("--seed", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)")
-    t.add_argument("--threads", type=int, default=None, help="torch threads (default: torch's choice)")
+    t.add_argument(
+        "--seed", metavar="SEED", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)"
+    )
+    t.add_argument("--threads", metavar="N", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
     t.set_defaults(run=run_train)
+    path_roles(t, data=INPUT_TREE, out=OUTPUT_RUN, config=INPUT)
 
 
 def _add_schedule_options(t: argparse.ArgumentParser) -> None:
     """Epochs, batch, learning rate and its schedule, augmentation, the Adam kernel, the learning curve."""
     t.add_argument(
-        "--epochs", type=int, default=None, help="passes over the training split (default: CGMNet 16, VoxNet 12)"
+        "--epochs",
+        metavar="N",
+        type=int,
+        default=None,
+        help="passes over the training split (default: CGMNet 16, VoxNet 12)",
     )
-    t.add_argument("--batch-size", type=int, default=None, help="frames per step (default 32)")
-    t.add_argument("--lr", type=float, default=None, help="Adam learning rate (default 0.001)")
-    t.add_argument("--weight-decay", type=float, default=None, help="Adam L2 term (default: CGMNet 1e-4, VoxNet 5e-4)")
+    t.add_argument("--batch-size", metavar="N", type=int, default=None, help="frames per step (default 32)")
+    t.add_argument("--lr", metavar="LR", type=float, default=None, help="Adam learning rate (default 0.001)")
+    t.add_argument(
+        "--weight-decay",
+        metavar="DECAY",
+        type=float,
+        default=None,
+        help="Adam L2 term (default: CGMNet 1e-4, VoxNet 5e-4)",
+    )
     t.add_argument(
         "--lr-schedule",
         default=None,
@@ -88,7 +115,7 @@ def _add_schedule_options(t: argparse.ArgumentParser) -> None:
         "--shift",
         type=float,
         default=None,
-        metavar="F",
+        metavar="FRACTION",
         help="shift augmentation: up to this share of the grid per batch (default 0.05; 0 = off)",
     )
     t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
@@ -96,8 +123,8 @@ def _add_schedule_options(t: argparse.ArgumentParser) -> None:
         "--ema",
         type=float,
         default=None,
-        metavar="D",
-        help="keep an exponential moving average of the weights, decay D per step, and save it (default 0: off)",
+        metavar="DECAY",
+        help="keep an exponential moving average of the weights, decay DECAY per step, and save it (default 0: off)",
     )
     t.add_argument(
         "--fused-adam",
@@ -136,8 +163,8 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         "--floor-slope",
         type=float,
         default=None,
-        metavar="S",
-        help="CGMNet with fence_plane: cells whose local dz/dy is below -S (the floor and feed on it, seen from "
+        metavar="SLOPE",
+        help="CGMNet with fence_plane: cells whose local dz/dy is below -SLOPE (the floor and feed on it, seen from "
         "above) read as behind the fence (default 1.3)",
     )
     t.add_argument(
@@ -161,7 +188,7 @@ def _add_eval(cs: argparse._SubParsersAction) -> None:
         metavar="PATH",
         help="run folders or checkpoint files (default: the shipped model collision/default)",
     )
-    e.add_argument("--data", required=True, metavar="DIR")
+    e.add_argument("--data", required=True, metavar="DIR", help="a barn data set folder (required)")
     e.add_argument(
         "--split",
         default="test",
@@ -169,7 +196,9 @@ def _add_eval(cs: argparse._SubParsersAction) -> None:
         help="frames to evaluate (default test; all: both splits, for a set generated only to evaluate on)",
     )
     e.add_argument("--json", action="store_true", help="print one JSON array")
-    e.add_argument("--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR")
+    e.add_argument(
+        "--report", metavar="DIR", help="also write the report (Tables 1-2, Figures 6-13) into DIR (default: no report)"
+    )
     e.add_argument(
         "--pose",
         action="store_true",
@@ -178,14 +207,25 @@ def _add_eval(cs: argparse._SubParsersAction) -> None:
     )
     add_engine_option(e)
     e.set_defaults(run=run_eval)
+    path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
 
 
 def add_pose_options(parser: argparse.ArgumentParser) -> None:
     """``--pitch``, ``--roll``, ``--height``: the sensor's pose, as the robot's kinematics give it."""
     g = parser.add_argument_group("sensor pose (from the robot's kinematics; optional)")
-    g.add_argument("--pitch", type=float, metavar="DEG", help="sensor pitch, degrees (> 0 looks down)")
-    g.add_argument("--roll", type=float, default=0.0, metavar="DEG", help="sensor roll, degrees (default 0)")
-    g.add_argument("--height", type=float, metavar="M", help="sensor height above the floor, metres")
+    g.add_argument(
+        "--pitch",
+        type=float,
+        metavar="DEGREES",
+        help="sensor pitch, degrees (> 0 looks down; default: none, the floor is guessed)",
+    )
+    g.add_argument("--roll", type=float, default=0.0, metavar="DEGREES", help="sensor roll, degrees (default 0)")
+    g.add_argument(
+        "--height",
+        type=float,
+        metavar="METRES",
+        help="sensor height above the floor, metres (default: none, with --pitch)",
+    )
 
 
 def pose_from_args(args: argparse.Namespace) -> SensorPose | None:
@@ -201,15 +241,27 @@ def pose_from_args(args: argparse.Namespace) -> SensorPose | None:
 
 def _add_predict(cs: argparse._SubParsersAction) -> None:
     r = cs.add_parser("predict", help="label and P(collision) per frame, and the nearest intruding point")
-    r.add_argument("inputs", nargs="+", metavar="INPUT", help="clouds, depth images or folders of them")
+    r.add_argument(
+        "inputs",
+        nargs="*",
+        metavar="INPUT",
+        help="clouds, depth images or folders of them; or bags: ROS 1 .bag files (RealSense recordings too) and "
+        "ROS 2 bag folders, one result per frame",
+    )
     r.add_argument(
         "--checkpoint", default=None, metavar="PATH", help="run folder or checkpoint (default: the shipped model)"
     )
-    r.add_argument("--json", action="store_true", help="print one JSON array with an object per frame")
+    r.add_argument(
+        "--json",
+        action="store_true",
+        help="print one JSON array with an object per frame (bags, --realsense: one JSON object a line, per frame)",
+    )
     add_engine_option(r)
     add_depth_options(r, "; else the D435 preset of the frames the checkpoint was trained on (barn data)")
     add_pose_options(r)
+    add_bag_options(r)
     r.set_defaults(run=run_predict)
+    path_roles(r, inputs=INPUT_CLOUDS, checkpoint=INPUT)
 
 
 def _add_robustness(cs: argparse._SubParsersAction) -> None:
@@ -220,7 +272,9 @@ def _add_robustness(cs: argparse._SubParsersAction) -> None:
         "robustness",
         help="accuracy against sensor noise (or fence distance) on freshly generated frames, one data set per level",
     )
-    s.add_argument("--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files")
+    s.add_argument(
+        "--checkpoint", required=True, nargs="+", metavar="PATH", help="run folders or checkpoint files (required)"
+    )
     s.add_argument(
         "--sweep",
         default="subpixel",
@@ -232,16 +286,25 @@ def _add_robustness(cs: argparse._SubParsersAction) -> None:
         type=float,
         nargs="+",
         default=[0.05, 0.1, 0.2, 0.3],
-        metavar="V",
+        metavar="VALUE",
         help="values of the setting (default 0.05 0.1 0.2 0.3; training draws subpixel in 0.05..0.1)",
     )
-    s.add_argument("--per-class", type=int, default=100, metavar="N", help="frames per class per level")
-    s.add_argument("--seed", type=int, default=90_000, help="seed of the first level's frames (level k: seed + k)")
-    s.add_argument("--workers", type=int, default=1, metavar="W", help="processes generating frames")
-    s.add_argument("--out", metavar="DIR", help="also write robustness.md and robustness.json into DIR")
+    s.add_argument("--per-class", type=int, default=100, metavar="N", help="frames per class per level (default 100)")
+    s.add_argument(
+        "--seed",
+        metavar="SEED",
+        type=int,
+        default=90_000,
+        help="seed of the first level's frames, level k: SEED + k (default 90000)",
+    )
+    s.add_argument("--workers", type=int, default=1, metavar="N", help="processes generating frames (default 1)")
+    s.add_argument(
+        "--out", metavar="DIR", help="also write robustness.md and robustness.json into DIR (default: print only)"
+    )
     s.add_argument("--json", action="store_true", help="print one JSON object")
     add_scene_options(s)
     s.set_defaults(run=run_robustness)
+    path_roles(s, checkpoint=INPUT, out=OUTPUT_DIR)
 
 
 def run_train(args: argparse.Namespace) -> int:
@@ -381,16 +444,20 @@ def run_eval(args: argparse.Namespace) -> int:
 
 def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.cgm import _depth_encoding
-    from freespace.eval.intrusion import nearest_intrusion
-    from freespace.grid import collision_grid_map
+    from freespace.cli.streams import collision_result, predict_streams, split_bags
     from freespace.io import DEPTH_SUFFIXES, intrinsics_sidecar, read_points
     from freespace.predict.collision import load_collision_model, same_camera_preset, trained_sensor
 
+    bags, files = split_bags(args)
+    if files and (bags or args.realsense is not None):
+        raise FreespaceInputError(f"give bags (or --realsense) or files, not both in one call: {files[0]}")
     model = load_collision_model(checkpoint_or_shipped(args.checkpoint, DEFAULT_COLLISION_MODEL), engine=args.engine)
     pose = pose_from_args(args)
+    if not files:
+        return predict_streams(args, bags, model, pose)  # a result per frame, as the frames come
     sensor, noted = trained_sensor(model.info), False
     rows, failed = [], 0
-    for path in expand_inputs(args.inputs):
+    for path in expand_inputs(files):
         try:
             intrinsics = args.intrinsics
             # a RealSense CSV without intrinsics reads as the D435 preset of its own size, whatever the model
@@ -408,10 +475,7 @@ def run_predict(args: argparse.Namespace) -> int:
             cloud = read_points(path, intrinsics=intrinsics, depth_encoding=_depth_encoding(args))
             if cloud.frame == "kitti_velodyne":
                 raise FreespaceInputError("a KITTI LiDAR cloud is not a depth-camera frame of the fence", path)
-            x = model.inputs_from_points(cloud.points)
-            p = float(model.predict_proba(x[None], poses=None if pose is None else [pose])[0])
-            cgm = x if model.kind != "voxnet" else collision_grid_map(cloud.points, model.spec)
-            hit = nearest_intrusion(cloud.points, cgm, model.spec)
+            p, hit = collision_result(model, cloud.points, pose)
         except FreespaceError as exc:
             input_failed(path, exc)
             failed += 1

@@ -16,6 +16,10 @@ from pathlib import Path
 
 from freespace.cli import EXIT_OK
 from freespace.cli.options import (
+    INPUT,
+    INPUT_IMAGES,
+    INPUT_TREE,
+    OUTPUT_DIR,
     EachImage,
     add_device_options,
     add_run_options,
@@ -24,6 +28,7 @@ from freespace.cli.options import (
     folders_with_split,
     given,
     note,
+    path_roles,
     refuse_repeated_folders,
     torch_device,
     trained_line,
@@ -43,18 +48,41 @@ def register(sub: argparse._SubParsersAction) -> None:
         required=True,
         nargs="+",
         metavar="DIR",
-        help="the data set's root folder; several train on all their frames together",
+        help="the data set's root folder; several train on all their frames together (required)",
     )
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
-    t.add_argument("--split", default="train", help="training split (default train)")
-    t.add_argument("--val-split", default="val", help="split scored at the end when present (default val)")
+    t.add_argument("--split", metavar="NAME", default="train", help="training split (default train)")
+    t.add_argument(
+        "--val-split", metavar="NAME", default="val", help="split scored at the end when present (default val)"
+    )
     t.add_argument("--no-val", action="store_true", help="do not score a validation split")
-    t.add_argument("--iterations", type=int, metavar="N", help="optimiser steps (overrides the config)")
-    t.add_argument("--batch-size", type=int, metavar="B", help="frames per step (overrides the config)")
-    t.add_argument("--lr", type=float, metavar="LR", help="base learning rate (overrides the config)")
-    t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
-    t.add_argument("--height", type=int, metavar="H", help="input height frames are resized to (with --width)")
-    t.add_argument("--width", type=int, metavar="W", help="input width frames are resized to (with --height)")
+    t.add_argument(
+        "--iterations", type=int, metavar="N", help="optimiser steps (default: the config's, 2000 in the built-in one)"
+    )
+    t.add_argument(
+        "--batch-size", type=int, metavar="N", help="frames per step (default: the config's, 8 in the built-in one)"
+    )
+    t.add_argument(
+        "--lr", type=float, metavar="LR", help="base learning rate (default: the config's, 0.001 in the built-in one)"
+    )
+    t.add_argument(
+        "--seed",
+        type=int,
+        metavar="SEED",
+        help="seeds initialisation, frame order and augmentation (default: the config's seed, 0 in the built-in one)",
+    )
+    t.add_argument(
+        "--height",
+        type=int,
+        metavar="PIXELS",
+        help="input height frames are resized to, with --width (default: the config's, 180 in the built-in one)",
+    )
+    t.add_argument(
+        "--width",
+        type=int,
+        metavar="PIXELS",
+        help="input width frames are resized to, with --height (default: the config's, 320 in the built-in one)",
+    )
     t.add_argument(
         "--ground-prior",
         action="store_true",
@@ -63,30 +91,52 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_run_options(t, "start from a local depthnet (or deeplabv3plus backbone) checkpoint")
     add_device_options(t)
     t.set_defaults(run=run_train)
+    path_roles(t, data=INPUT_TREE, config=INPUT)
 
     e = ds.add_parser("eval", help="AbsRel, SqRel, RMSE, RMSE log, delta 1-3, metric and median-scaled")
-    e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
-    e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
-    e.add_argument("--split", default="val", help="split to score (default val)")
-    e.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
-    e.add_argument("--max-depth", type=float, default=80.0, metavar="M", help="valid ground truth below M (80 m)")
+    e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
+    e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder (required)")
+    e.add_argument("--split", metavar="NAME", default="val", help="split to score (default val)")
+    e.add_argument("--limit", type=int, metavar="N", help="only the first N frames (default: all)")
+    e.add_argument(
+        "--max-depth",
+        type=float,
+        default=80.0,
+        metavar="METRES",
+        help="valid ground truth below this depth, metres (default 80)",
+    )
     e.add_argument("--json", action="store_true", help="print one JSON object")
     e.add_argument(
         "--flip-average",
         action="store_true",
         help=FLIP_AVERAGE_HELP,
     )
-    e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR")
+    e.add_argument(
+        "--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR (default: no report)"
+    )
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
     add_device_options(e)
     e.set_defaults(run=run_eval)
+    path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
 
     r = ds.add_parser("predict", help="depth map (uint16 PNG, metres * 256) and a colour picture of each image")
-    r.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
+    r.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
     r.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
-    r.add_argument("--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here")
     r.add_argument(
-        "--calib", metavar="FILE", help="road camera calibration (JSON or KITTI .txt); a ground-prior model needs it"
+        "--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here (required)"
+    )
+    r.add_argument(
+        "--calib",
+        metavar="PRESET_OR_FILE",
+        help="road camera calibration: a preset (bdd100k, kitti, sim), a calibration JSON or a KITTI calib .txt "
+        "(docs/calibration.md); a ground-prior model needs it (default: none)",
+    )
+    r.add_argument(
+        "--hood-rows",
+        type=int,
+        metavar="ROWS",
+        help="bottom image rows the car's hood covers: written as 0 (no depth); default: the calibration's "
+        "hood_rows when it is a number, else 0",
     )
     r.add_argument(
         "--flip-average",
@@ -95,6 +145,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_device_options(r)
     r.set_defaults(run=run_predict)
+    path_roles(r, checkpoint=INPUT, images=INPUT_IMAGES, out=OUTPUT_DIR, calib=INPUT)
 
 
 def load_train_config(path: str | Path):
@@ -113,11 +164,10 @@ def _saved_config(run_dir: Path):
         raise FreespaceInputError(
             "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
         )
-    try:
-        doc = json.loads(card.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError, json.JSONDecodeError) as exc:
-        raise FreespaceInputError(f"cannot read the run's checkpoint card: {exc}", card) from exc
-    saved = (doc.get("metadata") or {}).get("train_config") if isinstance(doc, dict) else None
+    from freespace.models.checkpoint import read_card
+
+    doc = read_card(card)  # checked: its schema, no NaN outside the metrics, nothing nested deep
+    saved = doc.get("metadata", {}).get("train_config")
     if not isinstance(saved, dict):
         raise FreespaceInputError("the checkpoint records no training config to resume with", card)
     return DepthTrainConfig.from_dict(saved, card)
@@ -224,7 +274,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.cli.options import CalibrationCameras
     from freespace.drive.depth_maps import encode_depth_png
     from freespace.io.images import png_bytes, read_rgb
-    from freespace.predict.depth import colorize_depth, load_depth_model
+    from freespace.predict.depth import depth_color_picture, load_depth_model
 
     predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:
@@ -233,15 +283,27 @@ def run_predict(args: argparse.Namespace) -> int:
             predictor.path,
         )
     cameras = None if args.calib is None else CalibrationCameras(args.calib)
+    if args.hood_rows is not None and args.hood_rows < 0:
+        raise FreespaceInputError(f"--hood-rows must be >= 0, got {args.hood_rows}")
+    if args.hood_rows is None and cameras is not None and cameras.source.hood_auto:
+        note(f"note: {cameras.source.label} finds the hood in each frame's segmentation, which depth predict does "
+             "not run: the hood is not masked (--hood-rows N masks N rows)")  # fmt: skip
     lo, hi = predictor.depth_range or (0.5, 80.0)
     images = EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"))
 
     def predict(path: Path) -> tuple[tuple[bytes, ...], tuple[tuple[int, ...], float, float]]:
         image = read_rgb(path)
-        camera = None if cameras is None or not predictor.needs_camera else cameras.for_size(image.shape[:2])
-        depth = predictor.predict(image, camera)  # (H, W) float32 metres
-        blobs = (png_bytes(encode_depth_png(depth)), png_bytes(colorize_depth(depth, lo, hi)))
-        return blobs, (image.shape, float(depth.min()), float(depth.max()))
+        camera = None if cameras is None else cameras.for_size(image.shape[:2])
+        depth = predictor.predict(image, camera if predictor.needs_camera else None)  # (H, W) float32 metres
+        hood = args.hood_rows if args.hood_rows is not None else 0 if camera is None else camera.hood_rows
+        if isinstance(hood, int) and hood > 0:
+            if hood >= depth.shape[0]:
+                raise FreespaceInputError(f"--hood-rows {hood} covers the whole {depth.shape[0]}-row image", path)
+            depth = depth.copy()
+            depth[depth.shape[0] - hood :] = 0.0  # the car's hood: no depth, as in the depth PNGs' convention
+        blobs = (png_bytes(encode_depth_png(depth)), png_bytes(depth_color_picture(depth, lo, hi)))
+        seen = depth[depth > 0]  # the hood's rows hold 0
+        return blobs, (image.shape, float(seen.min()) if seen.size else 0.0, float(depth.max()))
 
     for path, targets, (shape, near, far) in images.each(predict):
         print(f"{path}: {targets[0]} ({shape[1]} x {shape[0]}, {near:.1f}...{far:.1f} m), {targets[1].name}")

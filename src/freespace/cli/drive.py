@@ -18,8 +18,12 @@ import dataclasses
 import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK
+from freespace.cli import EXIT_OK, streams
 from freespace.cli.options import (
+    INPUT,
+    INPUT_IMAGES,
+    INPUT_TREE,
+    OUTPUT_DIR,
     CalibrationCameras,
     EachImage,
     add_device_options,
@@ -30,10 +34,12 @@ from freespace.cli.options import (
     folders_with_split,
     given,
     note,
+    path_roles,
     refuse_repeated_folders,
     torch_device,
     trained_line,
 )
+from freespace.cli.streams import add_engine_option, add_frame_options, check_engine_options, segment_engine
 from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
 
@@ -54,6 +60,14 @@ ONNX_ONLY = (
 #: ``eval``'s split when none is given, per format: KITTI road has ground truth for ``training`` only.
 EVAL_SPLITS = {"bdd100k": "val", "kitti": "training", "cityscapes": "val", "camvid": "val", "idd": "val"}
 
+CALIB_HELP = (
+    "road camera calibration: a preset (bdd100k, kitti, sim: fitted to the image's size, with a note), a "
+    "calibration JSON or a KITTI calib .txt (docs/calibration.md)"
+)
+HOOD_HELP = (
+    "bottom image rows the car's hood covers, skipped: a number, or auto (found in each frame's segmentation); "
+    "default: the calibration's hood_rows (0 when it has none; auto for the bdd100k and sim presets)"
+)
 FLIP_HELP = "also segment the left-right mirrored image and average the two (test-time flipping, twice the time)"
 SCALES_HELP = (
     "segment at these factors of the model's input size and average the class probabilities (multi-scale "
@@ -79,12 +93,13 @@ def _add_train(ds: argparse._SubParsersAction) -> None:
         nargs="+",
         metavar="DIR",
         help="the data set's root folder; several (of one format) train on all their frames together "
-        "(required unless the config lists its [[sources]])",
+        "(required unless the config lists its [[sources]]; default: those sources)",
     )
     t.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
-    t.add_argument("--split", default="train", help="training split (default train)")
+    t.add_argument("--split", metavar="NAME", default="train", help="training split (default train)")
     t.add_argument(
         "--val-split",
+        metavar="NAME",
         default="val",
         help="split scored at the end when the data set has it (default val; KITTI road has none)",
     )
@@ -93,101 +108,170 @@ def _add_train(ds: argparse._SubParsersAction) -> None:
         "--drop-source",
         nargs="+",
         metavar="NAME",
-        help="leave these of the config's [[sources]] out (a held-out-source run; the rest keep their weights)",
+        help="leave these of the config's [[sources]] out (a held-out-source run; the rest keep their weights; "
+        "default: none)",
     )
     add_run_options(t, "start from this local checkpoint (fine-tuning, same classes)")
-    t.add_argument("--iterations", type=int, metavar="N", help="SGD steps (overrides the config's iterations/epochs)")
-    t.add_argument("--batch-size", type=int, metavar="B", help="global batch (overrides the config)")
-    t.add_argument("--seed", type=int, metavar="S", help="overrides the config's seed")
-    t.add_argument("--workers", type=int, metavar="W", help="DataLoader workers (overrides the config)")
+    t.add_argument("--iterations", type=int, metavar="N", help="SGD steps (default: the config's iterations or epochs)")
+    t.add_argument(
+        "--batch-size", type=int, metavar="N", help="global batch (default: the config's, 8 in the built-in one)"
+    )
+    t.add_argument(
+        "--seed",
+        type=int,
+        metavar="SEED",
+        help="seeds initialisation, frame order, augmentation and dropout (default: the config's seed, 0 in the "
+        "built-in one)",
+    )
+    t.add_argument(
+        "--workers",
+        type=int,
+        metavar="N",
+        help="DataLoader worker processes, at most one per CPU (default: the config's, 4 in the built-in one)",
+    )
     add_device_options(t, "torch CPU threads per process")
     t.set_defaults(run=run_train)
+    path_roles(t, config=INPUT, data=INPUT_TREE)
 
 
 def _add_eval(ds: argparse._SubParsersAction) -> None:
     e = ds.add_parser("eval", help="per-class IoU, mIoU, pixel accuracy, binary drivable IoU, per condition, frames/s")
-    e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
-    e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder")
+    e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
+    e.add_argument("--data", required=True, metavar="DIR", help="the data set's root folder (required)")
     e.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
     e.add_argument(
-        "--split", help="split to score (default: val; training for KITTI road, the only split with ground truth)"
+        "--split",
+        metavar="NAME",
+        help="split to score (default: val; training for KITTI road, the only split with ground truth)",
     )
-    e.add_argument("--limit", type=int, metavar="N", help="only the first N frames")
+    e.add_argument("--limit", type=int, metavar="N", help="only the first N frames (default: all)")
     e.add_argument("--json", action="store_true", help="print one JSON object")
-    e.add_argument("--report", metavar="DIR", help="also write report.json, report.md and overlay pictures into DIR")
+    e.add_argument(
+        "--report",
+        metavar="DIR",
+        help="also write report.json, report.md and overlay pictures into DIR (default: no report)",
+    )
     e.add_argument("--overlays", type=int, default=4, metavar="N", help="overlay pictures in the report (default 4)")
     e.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
-    e.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
+    e.add_argument("--scales", type=float, nargs="+", metavar="FACTOR", help=SCALES_HELP)
     add_device_options(e)
     e.set_defaults(run=run_eval)
+    path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
 
 
 def _add_segment(ds: argparse._SubParsersAction) -> None:
     s = ds.add_parser("segment", help="class map and overlay of each image, at the image's size")
-    s.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
+    s.add_argument(
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="road images (or folders of them), or videos (.mp4, .mkv, .avi, .mov...: <stem>_overlay.mp4 and "
+        "<stem>.jsonl, one JSON line of class shares per frame, land in --out)",
+    )
     s.add_argument(
         "--checkpoint",
         metavar="PATH",
         help="run folder or checkpoint file (default: the shipped real-road model, weights/drive/default)",
     )
     s.add_argument(
-        "--out", required=True, metavar="DIR", help="<stem>.png (class ids) and <stem>_overlay.png land here"
+        "--out", required=True, metavar="DIR", help="<stem>.png (class ids) and <stem>_overlay.png land here (required)"
     )
     s.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
-    s.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP)
+    s.add_argument("--scales", type=float, nargs="+", metavar="FACTOR", help=SCALES_HELP)
     add_device_options(s)
+    add_engine_option(s)
+    add_frame_options(s, "videos")
     s.set_defaults(run=run_segment)
+    path_roles(s, images=INPUT_IMAGES, checkpoint=INPUT, out=OUTPUT_DIR)
 
 
 def _add_measure(ds: argparse._SubParsersAction) -> None:
     m = ds.add_parser(
         "measure", help="free distance ahead and the free-space boundary in metres, from a calibrated camera"
     )
-    m.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
     m.add_argument(
-        "--calib", required=True, metavar="FILE", help="road camera calibration: freespace JSON, or a KITTI calib .txt"
+        "images",
+        nargs="+",
+        metavar="IMAGE",
+        help="road images (or folders of them), or videos (.mp4, .mkv, .avi, .mov...: with --out, "
+        "<stem>_measure.mp4 and <stem>.jsonl, one JSON line per frame; with --json, those lines on stdout)",
     )
+    m.add_argument("--calib", required=True, metavar="PRESET_OR_FILE", help=CALIB_HELP + " (required)")
     m.add_argument(
         "--checkpoint",
         metavar="PATH",
         help="a freespace segmentation checkpoint, run folder or file (default, without --onnx: the shipped "
         "real-road model, weights/drive/default)",
     )
-    m.add_argument("--onnx", metavar="MODEL.onnx", help="any segmentation ONNX model, run with onnxruntime (CPU)")
+    m.add_argument(
+        "--onnx",
+        metavar="FILE",
+        help="any segmentation ONNX model, run with onnxruntime (CPU), instead of --checkpoint (default: none)",
+    )
     m.add_argument(
         "--depth-checkpoint",
         metavar="PATH",
-        help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule)",
+        help="a freespace depth checkpoint: adds the depth network's and the fused distances (FusionRule; "
+        "default: none, the flat-ground distances only)",
     )
     m.add_argument("--flip-average", action="store_true", help=FLIP_HELP + "; a --checkpoint model only")
-    m.add_argument("--scales", type=float, nargs="+", metavar="S", help=SCALES_HELP + "; a --checkpoint model only")
+    m.add_argument(
+        "--scales", type=float, nargs="+", metavar="FACTOR", help=SCALES_HELP + "; a --checkpoint model only"
+    )
     m.add_argument(
         "--depth-flip-average",
         action="store_true",
         help="average the depth network's map with the mirrored image's (twice its time)",
     )
     m.add_argument(
-        "--corridor-m", type=float, default=1.8, metavar="M", help="width of the corridor ahead, metres (1.8)"
+        "--corridor-m",
+        type=float,
+        default=1.8,
+        metavar="METRES",
+        help="width of the corridor ahead, metres (default 1.8)",
     )
-    m.add_argument("--bottom-ignore-rows", type=int, default=0, metavar="N", help="bottom rows to skip (the hood)")
+    m.add_argument("--hood-rows", "--bottom-ignore-rows", type=hood_rows_option, metavar="ROWS", help=HOOD_HELP)
     m.add_argument(
         "--max-distance-m",
         type=float,
         default=100.0,
-        metavar="M",
-        help="range limit of free ahead, metres (100; inf: to the horizon); free that far reads 'at least M'",
+        metavar="METRES",
+        help="range limit of free ahead, metres (default 100; inf: to the horizon); free that far reads 'at least "
+        "METRES'",
     )
-    m.add_argument("--out", metavar="DIR", help="write <stem>_measure.png (overlay) and <stem>.json here")
+    m.add_argument(
+        "--out", metavar="DIR", help="write <stem>_measure.png (overlay) and <stem>.json here (default: print only)"
+    )
     m.add_argument("--json", action="store_true", help="print one JSON array, one object per image")
-    m.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N, for --checkpoint (default: cuda if any)")
-    m.add_argument("--threads", type=int, metavar="T", help="torch / onnxruntime CPU threads")
+    m.add_argument("--device", metavar="DEVICE", help="cpu, cuda or cuda:N, for --checkpoint (default: cuda if any)")
+    m.add_argument(
+        "--threads", type=int, metavar="N", help="torch / onnxruntime CPU threads (default: the runtime's choice)"
+    )
+    add_engine_option(m)
+    add_frame_options(m, "videos")
     o = m.add_argument_group("ONNX model (with --onnx; defaults from a freespace-exported model's metadata)")
-    o.add_argument("--onnx-input-size", nargs=2, type=int, metavar=("H", "W"), help="default: the model's static size")
+    o.add_argument(
+        "--onnx-input-size", nargs=2, type=int, metavar=("HEIGHT", "WIDTH"), help="default: the model's static size"
+    )
     o.add_argument("--onnx-layout", choices=ONNX_LAYOUTS, help="input layout (default nchw, or nhwc by its shape)")
     o.add_argument("--onnx-output-layout", choices=ONNX_LAYOUTS, help="layout of a 4-D output (default: the input's)")
-    o.add_argument("--onnx-scale", type=float, metavar="S", help="pixels are divided by S: 255 -> [0, 1] (default), 1")
-    o.add_argument("--onnx-mean", nargs="+", type=float, metavar="M", help="mean per RGB channel, after the scaling")
-    o.add_argument("--onnx-std", nargs="+", type=float, metavar="S", help="std per RGB channel, after the scaling")
+    o.add_argument(
+        "--onnx-scale", type=float, metavar="DIVISOR", help="pixels are divided by DIVISOR: 255 -> [0, 1] (default), 1"
+    )
+    o.add_argument(
+        "--onnx-mean",
+        nargs="+",
+        type=float,
+        metavar="MEAN",
+        help="mean per RGB channel, after the scaling (default: none; freespace models normalise inside)",
+    )
+    o.add_argument(
+        "--onnx-std",
+        nargs="+",
+        type=float,
+        metavar="STD",
+        help="std per RGB channel, after the scaling (default: none; freespace models normalise inside)",
+    )
     o.add_argument("--onnx-input", metavar="NAME", help="graph input (default: the first)")
     o.add_argument("--onnx-output", metavar="NAME", help="graph output (default: the first)")
     o.add_argument(
@@ -198,29 +282,59 @@ def _add_measure(ds: argparse._SubParsersAction) -> None:
         choices=ONNX_ACTIVATIONS,
         help="one-channel output: sigmoid (logits), none (probabilities), auto (by its range; the default)",
     )
-    o.add_argument("--drivable-channels", nargs="+", type=int, metavar="K", help="output channels that are drivable")
-    o.add_argument("--ego-channel", type=int, metavar="K", help="the ego-lane channel (then lanes are told apart)")
-    o.add_argument("--other-channel", type=int, metavar="K", help="the other-lanes channel")
-    o.add_argument("--obstacle-channels", nargs="+", type=int, metavar="K", help="obstacle channels")
+    o.add_argument(
+        "--drivable-channels",
+        nargs="+",
+        type=int,
+        metavar="INDEX",
+        help="output channels that are drivable (default: from the metadata's class names)",
+    )
+    o.add_argument(
+        "--ego-channel",
+        type=int,
+        metavar="INDEX",
+        help="the ego-lane channel, then lanes are told apart (default: from the metadata's class names)",
+    )
+    o.add_argument(
+        "--other-channel",
+        type=int,
+        metavar="INDEX",
+        help="the other-lanes channel (default: from the metadata's class names)",
+    )
+    o.add_argument(
+        "--obstacle-channels",
+        nargs="+",
+        type=int,
+        metavar="INDEX",
+        help="obstacle channels (default: from the metadata's class names)",
+    )
     m.set_defaults(run=run_measure)
+    path_roles(
+        m, images=INPUT_IMAGES, calib=INPUT, checkpoint=INPUT, onnx=INPUT, depth_checkpoint=INPUT, out=OUTPUT_DIR
+    )
 
 
 def _add_generate(ds: argparse._SubParsersAction) -> None:
     g = ds.add_parser("generate", help="simulated road frames with drivable labels, in the BDD100K 2018 layout")
-    g.add_argument("--n", required=True, type=int, metavar="N", help="number of frames")
-    g.add_argument("--out", required=True, metavar="DIR", help="the data set's root folder")
-    g.add_argument("--seed", type=int, default=0, metavar="S")
-    g.add_argument("--val-fraction", type=float, default=0.1, metavar="F", help="share of frames in val (0.1)")
-    g.add_argument("--workers", type=int, default=1, metavar="W", help="processes rendering frames")
-    g.add_argument("--width", type=int, metavar="PX", help="image width (default: the simulator's)")
-    g.add_argument("--height", type=int, metavar="PX", help="image height (default: the simulator's)")
+    g.add_argument("--n", required=True, type=int, metavar="N", help="number of frames (required)")
+    g.add_argument("--out", required=True, metavar="DIR", help="the data set's root folder (required)")
+    g.add_argument("--seed", type=int, default=0, metavar="SEED", help="seeds every frame (default 0)")
+    g.add_argument(
+        "--val-fraction", type=float, default=0.1, metavar="FRACTION", help="share of frames in val (default 0.1)"
+    )
+    g.add_argument(
+        "--workers", type=int, default=1, metavar="N", help="processes rendering frames (default 1; the same frames)"
+    )
+    g.add_argument("--width", type=int, metavar="PIXELS", help="image width (default: the simulator's)")
+    g.add_argument("--height", type=int, metavar="PIXELS", help="image height (default: the simulator's)")
     g.add_argument(
         "--config",
         metavar="FILE",
         help="simulator settings, .toml or .json: RoadConfig fields (camera height, pitch, field of view, lanes, "
-        "condition probabilities...; configs/road/); the rest keep their defaults",
+        "condition probabilities...; configs/road/); the rest keep their defaults (default: the simulator's)",
     )
     g.set_defaults(run=run_generate)
+    path_roles(g, out=OUTPUT_DIR, config=INPUT)
 
 
 # --------------------------------------------------------------------------------------------------- helpers
@@ -321,6 +435,7 @@ def _load_sources(config, scheme):
 def run_train(args: argparse.Namespace) -> int:
     import torch
 
+    from freespace.core.atomic import inputs_protected
     from freespace.drive import get_scheme
     from freespace.train.segmentation import SegTrainConfig, distributed_env, train_segmentation
 
@@ -350,6 +465,10 @@ def run_train(args: argparse.Namespace) -> int:
         if not kept:
             raise FreespaceInputError("--drop-source leaves no source to train on", args.config)
         config = dataclasses.replace(config, sources=kept)
+    sources = [Path(spec.path) for spec in config.sources]  # data set folders the config names: inputs too
+    for root in sources:
+        if Path(args.out).resolve() == root.resolve():
+            raise FreespaceInputError("--out is the folder of one of the config's [[sources]]; choose another", root)
     if config.sources:
         if args.data:
             raise FreespaceInputError("the config lists its [[sources]]: leave out --data", args.config)
@@ -359,18 +478,19 @@ def run_train(args: argparse.Namespace) -> int:
             raise FreespaceInputError("give --data DIR [DIR ...], or a --config that lists [[sources]]")
         train, val, metadata = _load_folders(args, scheme, log)
     metadata["config_file"] = args.config
-    result = train_segmentation(
-        train,
-        config,
-        args.out,
-        val=val,
-        resume=args.resume,
-        init=args.init,
-        device=args.device,
-        metadata=metadata,
-        log=log,
-        stop_after=args.stop_after,
-    )
+    with inputs_protected([], sources, [args.out]):
+        result = train_segmentation(
+            train,
+            config,
+            args.out,
+            val=val,
+            resume=args.resume,
+            init=args.init,
+            device=args.device,
+            metadata=metadata,
+            log=log,
+            stop_after=args.stop_after,
+        )
     if env.is_main:
         val_metrics = result.metrics.get("val") or {}
         miou = val_metrics.get("miou")
@@ -385,8 +505,10 @@ def _load_segmenter(args: argparse.Namespace):
     scales = check_scales((1.0,) if args.scales is None else args.scales, "--scales")
     from freespace.models.variants import DEFAULT_SEGMENTER
 
+    check_engine_options(args)
     checkpoint = checkpoint_or_shipped(args.checkpoint, DEFAULT_SEGMENTER)
-    return load_segmenter(checkpoint, device=torch_device(args), flip_average=args.flip_average, scales=scales)
+    segmenter = load_segmenter(checkpoint, device=torch_device(args), flip_average=args.flip_average, scales=scales)
+    return segment_engine(segmenter, args)  # --engine onnxruntime: the same checkpoint on ONNX Runtime
 
 
 def run_eval(args: argparse.Namespace) -> int:
@@ -416,16 +538,19 @@ def run_eval(args: argparse.Namespace) -> int:
 
 
 def run_segment(args: argparse.Namespace) -> int:
-    from freespace.drive import overlay
+    from freespace.drive.pictures import overlay_picture
     from freespace.io.images import png_bytes, read_rgb
 
+    videos = streams.videos_or_images(args)
     segmenter = _load_segmenter(args)
+    if videos:
+        return streams.segment_videos(args, videos, segmenter, overlay_picture)
     images = EachImage(args.images, Path(args.out), (".png", "_overlay.png"))
 
     def segment(path: Path) -> tuple[tuple[bytes, ...], tuple[int, ...]]:
         image = read_rgb(path)
         classes = segmenter.segment(image)  # (H, W) uint8, the image's size
-        return (png_bytes(classes), png_bytes(overlay(image, classes, segmenter.scheme))), image.shape
+        return (png_bytes(classes), png_bytes(overlay_picture(image, classes, segmenter.scheme))), image.shape
 
     for path, targets, shape in images.each(segment):
         print(f"{path}: {targets[0]} ({shape[1]} x {shape[0]}), {targets[1].name}")
@@ -453,6 +578,8 @@ def _measure_segmenter(args: argparse.Namespace):
 
     if args.flip_average or args.scales is not None:
         raise FreespaceInputError("--flip-average and --scales apply to a --checkpoint model, not to an --onnx one")
+    if args.engine != "torch":
+        raise FreespaceInputError("--engine applies to a --checkpoint model; an --onnx model runs in ONNX Runtime")
     from freespace.predict.onnx_segmenter import load_onnx_segmenter
 
     onnx = load_onnx_segmenter(
@@ -481,6 +608,19 @@ def _measure_segmenter(args: argparse.Namespace):
     return segment_onnx
 
 
+def hood_rows_option(text: str) -> int | str:
+    """``--hood-rows``: ``auto`` or an integer >= 0 (argparse type)."""
+    if text == "auto":
+        return text
+    try:
+        rows = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number of rows or auto, got {text!r}") from None
+    if rows < 0:
+        raise argparse.ArgumentTypeError(f"expected a number of rows >= 0 or auto, got {text!r}")
+    return rows
+
+
 def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
     from freespace.predict.measure import format_free_ahead
 
@@ -492,6 +632,10 @@ def _measure_line(path: Path, record: dict, written: tuple[Path, ...]) -> str:
     text += f"; boundary in {seen}/{len(columns)} columns"
     if nearest is not None:
         text += f", nearest {nearest:.1f} m"
+    if record["hood_rows"]:
+        text += f"; hood {record['hood_rows']} rows ({record['hood_source']})"
+    if record["reason"] is not None:
+        text += f"; why: {record['reason']['message']}"
     if written:
         text += f"; {', '.join(str(p) for p in written)}"
     return text
@@ -502,7 +646,6 @@ def run_measure(args: argparse.Namespace) -> int:
     from freespace.predict.measure import draw_measurement, measure_free_space
 
     check_at_least("--threads", args.threads)
-    check_at_least("--bottom-ignore-rows", args.bottom_ignore_rows, 0)
     if not args.corridor_m > 0 or args.corridor_m == float("inf"):
         raise FreespaceInputError(f"--corridor-m must be a positive number of metres, got {args.corridor_m}")
     if not args.max_distance_m > 0:  # NaN fails too
@@ -510,6 +653,7 @@ def run_measure(args: argparse.Namespace) -> int:
     max_distance_m = None if args.max_distance_m == float("inf") else args.max_distance_m
     if args.depth_flip_average and args.depth_checkpoint is None:
         raise FreespaceInputError("--depth-flip-average applies to a depth network: give --depth-checkpoint too")
+    videos = streams.videos_or_images(args)
     segment = _measure_segmenter(args)
     cameras = CalibrationCameras(args.calib)
     depth_model = None
@@ -518,6 +662,17 @@ def run_measure(args: argparse.Namespace) -> int:
 
         depth_model = load_depth_model(
             args.depth_checkpoint, device=torch_device(args), flip_average=args.depth_flip_average
+        )
+    if videos:
+        return streams.measure_videos(
+            args,
+            videos,
+            segment,
+            cameras,
+            depth_model,
+            corridor_m=args.corridor_m,
+            hood_rows=args.hood_rows,
+            max_distance_m=max_distance_m,
         )
     images = EachImage(args.images, None if args.out is None else Path(args.out), ("_measure.png", ".json"))
 
@@ -531,7 +686,7 @@ def run_measure(args: argparse.Namespace) -> int:
             camera,
             ego_available=ego,
             corridor_m=args.corridor_m,
-            bottom_ignore_rows=args.bottom_ignore_rows,
+            hood_rows=args.hood_rows,
             max_distance_m=max_distance_m,
             depth_m=depth_m,
         )

@@ -12,23 +12,26 @@ import json
 from pathlib import Path
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import command_group
+from freespace.cli.options import INPUT, OUTPUT, command_group, path_roles
 from freespace.core.errors import FreespaceInputError
 
 
 def register(sub: argparse._SubParsersAction) -> None:
     es = command_group(sub, "export", "export a checkpoint to another format (ONNX)", "FORMAT")
     o = es.add_parser("onnx", help="a checkpoint as ONNX (opset 17), metadata inside, verified with onnxruntime")
-    o.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file")
-    o.add_argument("--out", required=True, metavar="MODEL.onnx", help="the ONNX file to write")
-    o.add_argument("--height", type=int, metavar="H", help="input height, pixels (default: the checkpoint's)")
-    o.add_argument("--width", type=int, metavar="W", help="input width, pixels (default: the checkpoint's)")
+    o.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
+    o.add_argument("--out", required=True, metavar="FILE", help="the ONNX file to write (required)")
+    o.add_argument("--height", type=int, metavar="PIXELS", help="input height, pixels (default: the checkpoint's)")
+    o.add_argument("--width", type=int, metavar="PIXELS", help="input width, pixels (default: the checkpoint's)")
     o.add_argument("--opset", type=int, default=17, metavar="N", help="ONNX opset version (default 17)")
     o.add_argument("--static-batch", action="store_true", help="fix the batch at 1 (default: dynamic)")
     o.add_argument("--no-verify", action="store_true", help="do not compare onnxruntime's outputs with torch's")
-    o.add_argument("--atol", type=float, default=1e-4, metavar="X", help="largest accepted |diff| (1e-4)")
+    o.add_argument(
+        "--atol", type=float, default=1e-4, metavar="TOLERANCE", help="largest accepted |diff| (default 1e-4)"
+    )
     o.add_argument("--json", action="store_true", help="print one JSON object")
     o.set_defaults(run=run_onnx)
+    path_roles(o, checkpoint=INPUT, out=OUTPUT)
 
 
 def _input_shape(model, info: dict, args: argparse.Namespace, source: Path) -> tuple[int, ...]:

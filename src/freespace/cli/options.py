@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -10,7 +11,7 @@ from typing import TYPE_CHECKING, Any
 
 from freespace.core.errors import FreespaceError, FreespaceInputError
 from freespace.grid import GridSpec
-from freespace.io.jsonfile import read_json
+from freespace.io.jsonfile import read_settings_as
 
 if TYPE_CHECKING:
     from freespace.geometry import RoadCamera
@@ -25,37 +26,169 @@ def command_group(
     return group
 
 
+#: Path roles of a command's arguments (:func:`path_roles`): what ``freespace.cli.main`` protects and checks.
+#: An input: a file, or a folder whose files are the inputs (a run folder of checkpoint files).
+INPUT = "input"
+#: Inputs of clouds and depth images: files, and folders of them (:func:`expand_inputs`).
+INPUT_CLOUDS = "input clouds"
+#: Inputs of road images: files, and folders of them (:data:`IMAGE_SUFFIXES`).
+INPUT_IMAGES = "input images"
+#: A data set folder: every file under it is an input.
+INPUT_TREE = "input tree"
+#: An output file.
+OUTPUT = "output"
+#: An output folder (files the command names itself).
+OUTPUT_DIR = "output folder"
+#: A training run's folder: :data:`RUN_FILES` land in it (with ``--resume`` they are read first).
+OUTPUT_RUN = "run folder"
+PATH_ROLES: tuple[str, ...] = (INPUT, INPUT_CLOUDS, INPUT_IMAGES, INPUT_TREE, OUTPUT, OUTPUT_DIR, OUTPUT_RUN)
+#: The files a training run writes into its folder.
+RUN_FILES: tuple[str, ...] = ("model.json", "model.safetensors", "optimizer.json", "optimizer.safetensors", "rule.json")
+
+
+def path_roles(parser: argparse.ArgumentParser | argparse._ArgumentGroup, **roles: str) -> None:
+    """Mark arguments of ``parser`` (by destination) as inputs or outputs (:data:`PATH_ROLES`), e.g.
+    ``path_roles(p, inputs=INPUT_CLOUDS, out=OUTPUT_DIR)``: no output may then replace an input
+    (:func:`protect_inputs`)."""
+    actions = {a.dest: a for a in parser._actions}
+    for dest, role in roles.items():
+        if role not in PATH_ROLES or dest not in actions:
+            raise ValueError(f"path_roles: no argument {dest!r} or no role {role!r}")
+        actions[dest].path_role = role  # type: ignore[attr-defined]
+
+
+def chosen_parsers(parser: argparse.ArgumentParser, args: argparse.Namespace) -> list[argparse.ArgumentParser]:
+    """The root parser and the sub-parsers of the command ``args`` was parsed for, root first."""
+    chain = [parser]
+    while True:
+        subs = [a for a in chain[-1]._actions if isinstance(a, argparse._SubParsersAction)]
+        name = getattr(args, subs[0].dest, None) if subs else None
+        if name is None:
+            return chain
+        chain.append(subs[0].choices[name])
+
+
+def _values(args: argparse.Namespace, dest: str) -> list[str]:
+    value = getattr(args, dest, None)
+    if value is None:
+        return []
+    return [str(v) for v in value] if isinstance(value, list | tuple) else [str(value)]
+
+
+def _input_files(role: str, value: str) -> list[Path]:
+    p = Path(value)
+    if role in (INPUT_CLOUDS, INPUT_IMAGES):
+        try:
+            return expand_inputs([value], IMAGE_SUFFIXES if role == INPUT_IMAGES else None)
+        except FreespaceError:
+            return []  # the command reports the folder itself
+    if p.is_dir():
+        return sorted(q for q in p.iterdir() if q.is_file())
+    return [p] if p.is_file() else []
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        return a.samefile(b)
+    except OSError:
+        return False
+
+
+def protect_inputs(parser: argparse.ArgumentParser, args: argparse.Namespace):
+    """Check the command's outputs against its inputs (the arguments :func:`path_roles` marked) before it runs,
+    and return the context (:func:`freespace.core.atomic.inputs_protected`) in which no file it writes may
+    replace an input: a file given (or found in a folder given), the same file through a symlink or a hard link,
+    or a file of a data set folder (outside the command's own output folders in there).
+
+    Raises:
+        FreespaceInputError: an output file is an input, an output folder is an input data set folder, or a run
+            folder holds an input checkpoint it would overwrite.
+    """
+    from freespace.core.atomic import inputs_protected, is_input
+
+    marked = [
+        (a, a.path_role) for p in chosen_parsers(parser, args) for a in p._actions if getattr(a, "path_role", None)
+    ]
+    files: list[tuple[str, Path]] = []  # (option, file)
+    trees: list[tuple[str, Path]] = []
+    outputs: list[tuple[str, str, Path]] = []  # (option, role, path)
+    for action, role in marked:
+        option = action.option_strings[0] if action.option_strings else action.metavar or action.dest
+        for value in _values(args, action.dest):
+            if role == INPUT_TREE:
+                if Path(value).is_dir():
+                    trees.append((option, Path(value)))
+            elif role.startswith("input"):
+                files += [(option, f) for f in _input_files(role, value)]
+            else:
+                outputs.append((option, role, Path(value)))
+    for option, role, out in outputs:
+        for tree_option, tree in trees:
+            if role != OUTPUT and out.resolve() == tree.resolve():
+                raise FreespaceInputError(
+                    f"{option} is the data set folder of {tree_option}: its files would mix with (and could "
+                    f"overwrite) the data set's; choose another {option}",
+                    out,
+                )
+        targets = [out] if role == OUTPUT else [out / name for name in RUN_FILES] if role == OUTPUT_RUN else []
+        for target in targets:
+            for input_option, f in files:
+                if _same_file(target, f):
+                    raise FreespaceInputError(
+                        f"{option} would overwrite this input of {input_option}; choose another {option}", f
+                    )
+    protected = ([f for _, f in files], [t for _, t in trees], [out for _, role, out in outputs if role != OUTPUT])
+    with inputs_protected(*protected):
+        for option, role, out in outputs:
+            if role == OUTPUT and is_input(out):
+                raise FreespaceInputError(f"{option} would overwrite a file of an input data set", out)
+    return inputs_protected(*protected)
+
+
 def add_grid_options(parser: argparse.ArgumentParser) -> None:
     d = GridSpec()
     g = parser.add_argument_group("grid (sensor frame: x right, y down, z forward, metres)")
-    g.add_argument("--grid", metavar="JSON", help="grid spec as a JSON file with GridSpec's fields")
+    g.add_argument(
+        "--grid",
+        metavar="FILE",
+        help="grid spec as a JSON file with GridSpec's fields (a missing cell_depth is the paper's mean; default: "
+        "the paper's grid, the flags below on top)",
+    )
     g.add_argument("--x-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.x_min} {d.x_max}")
     g.add_argument("--y-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.y_min} {d.y_max}")
     g.add_argument("--z-range", nargs=2, type=float, metavar=("MIN", "MAX"), help=f"default {d.z_min} {d.z_max}")
-    g.add_argument("--resolution", type=float, metavar="M", help=f"cell size, default {d.resolution} m")
+    g.add_argument("--resolution", type=float, metavar="METRES", help=f"cell size, default {d.resolution} m")
     add_cell_depth_option(g)
+    path_roles(g, grid=INPUT)
 
 
-def add_cell_depth_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup, default: str = "mean") -> None:
-    """``--cell-depth mean|nearest``: what channel 1 of a CGM holds (GridSpec.cell_depth); the parsed value is
-    None when not given, and ``default`` is what the command then uses (named in the help)."""
+#: Channel 1 of the CGMs the commands make when no ``--cell-depth`` is given: each cell's nearest z, as in the barn
+#: data sets (``freespace.synth.barn_dataset.BARN_SPEC``) and the shipped collision model, so that a map made by
+#: ``cgm build`` is the map that model reads. GridSpec's own default, and that of a grid file without the field,
+#: stays the paper's mean (the CGM file contract).
+DEFAULT_CELL_DEPTH = "nearest"
+
+
+def add_cell_depth_option(parser: argparse.ArgumentParser | argparse._ArgumentGroup) -> None:
+    """``--cell-depth nearest|mean``: what channel 1 of a CGM holds (GridSpec.cell_depth); the parsed value is
+    None when not given, and the command then uses :data:`DEFAULT_CELL_DEPTH` (named in the help)."""
     from freespace.grid.spec import CELL_DEPTHS
 
-    names = {"mean": "the mean z of its points (the paper's)", "nearest": "the nearest (smallest) z of its points"}
-    other = next(c for c in CELL_DEPTHS if c != default)
     parser.add_argument(
         "--cell-depth",
         choices=CELL_DEPTHS,
         default=None,
-        help=f"channel 1 per cell: {names[default]}, the default, or {other}: {names[other]}",
+        help="channel 1 per cell: nearest, the nearest (smallest) z of its points, or mean, their mean z (the "
+        f"paper's CGM); default {DEFAULT_CELL_DEPTH}, as in barn data sets and the shipped collision model",
     )
 
 
 def grid_from_args(args: argparse.Namespace) -> GridSpec:
-    """GridSpec from --grid JSON, then the range flags on top."""
-    fields: dict[str, float | str] = {}
+    """GridSpec from --grid JSON (its cell_depth, the paper's mean where it has none) or
+    :data:`DEFAULT_CELL_DEPTH`, then the range flags on top."""
+    fields: dict[str, float | str] = {"cell_depth": DEFAULT_CELL_DEPTH}
     if args.grid:
-        fields.update(GridSpec.from_dict(read_json(args.grid)).to_dict())
+        fields = dataclasses.asdict(read_settings_as(args.grid, GridSpec.from_dict, "grid spec"))
     for axis in ("x", "y", "z"):
         pair = getattr(args, f"{axis}_range")
         if pair is not None:
@@ -143,7 +276,7 @@ def add_depth_options(parser: argparse.ArgumentParser, default_note: str = "") -
     g = parser.add_argument_group("depth images (.png, .pgm)")
     g.add_argument(
         "--intrinsics",
-        metavar="NAME|JSON",
+        metavar="PRESET_OR_FILE",
         help=f"a preset ({', '.join(PRESETS)}) or a JSON file {{fx, fy, cx, cy[, width, height, depth_scale]}}; "
         f"default: <stem>.json or intrinsics.json beside the image{default_note}",
     )
@@ -153,56 +286,55 @@ def add_depth_options(parser: argparse.ArgumentParser, default_note: str = "") -
         choices=sorted(DEPTH_ENCODINGS),
         help=f"how raw samples become metres: {', '.join(DEPTH_ENCODINGS)}; default z16 (mm) or the JSON's depth_scale",
     )
-    g.add_argument("--depth-scale", type=float, metavar="M", help="linear encoding: metres per unit")
+    g.add_argument(
+        "--depth-scale",
+        type=float,
+        metavar="METRES",
+        help="linear encoding: metres per unit (default: the encoding's own)",
+    )
+    path_roles(g, intrinsics=INPUT)
 
 
 class CalibrationCameras:
-    """The road camera of ``--calib`` for each image size (a KITTI calibration holds no image size; a JSON one is
-    rescaled to an image of the same aspect ratio). ``drive measure`` and ``depth predict`` share it."""
+    """The road camera of ``--calib`` for each image size: a camera preset, a calibration JSON or a KITTI .txt
+    (:class:`~freespace.geometry.camera.CalibrationSource`), with a note on stderr naming the preset, and each time
+    the calibration is fitted to another image size. ``drive measure`` and ``depth predict`` share it."""
 
     def __init__(self, calib: str) -> None:
-        from freespace.geometry import RoadCamera
+        from freespace.geometry.camera import PRESETS, CalibrationSource
 
-        self.path = Path(calib)
-        self.kitti = self.path.suffix.lower() == ".txt"
-        self.camera = RoadCamera.from_kitti(self.path) if self.kitti else RoadCamera.from_json(self.path)
-        self._by_size = {self.camera.shape: self.camera}
+        self.source = CalibrationSource(calib)
+        self.camera = self.source.camera
+        if self.source.kind == "preset":
+            note(f"note: --calib {calib}: {PRESETS[calib].summary}")
 
     def for_size(self, shape: tuple[int, int]) -> RoadCamera:
-        """The camera for images of ``shape`` (H, W); FreespaceInputError when the aspect ratio differs."""
-        from freespace.geometry import RoadCamera
-
-        if shape in self._by_size:
-            return self._by_size[shape]
-        h, w = shape
-        if self.kitti:
-            camera = RoadCamera.from_kitti(self.path, image_size=(w, h))
-        else:
-            try:
-                camera = self.camera.for_image_size(shape)
-            except FreespaceInputError as exc:
-                raise FreespaceInputError(exc.reason, self.path) from None
-        self._by_size[shape] = camera
+        """The camera for images of ``shape`` (H, W); FreespaceInputError naming the file when it cannot fit."""
+        camera, fitted = self.source.fit(shape)
+        if fitted is not None:
+            note(f"note: {fitted}")
         return camera
 
 
 def add_device_options(parser: argparse.ArgumentParser, threads_help: str = "torch CPU threads") -> None:
     """``--device`` (cpu, cuda, cuda:N) and ``--threads`` (read back by :func:`torch_device`)."""
-    parser.add_argument("--device", metavar="DEV", help="cpu, cuda or cuda:N (default: cuda when there is one)")
-    parser.add_argument("--threads", type=int, metavar="T", help=f"{threads_help} (default: torch's choice)")
+    parser.add_argument("--device", metavar="DEVICE", help="cpu, cuda or cuda:N (default: cuda when there is one)")
+    parser.add_argument("--threads", type=int, metavar="N", help=f"{threads_help} (default: torch's choice)")
 
 
 def add_run_options(parser: argparse.ArgumentParser, init_help: str) -> None:
     """A training run's folder and how it starts: ``--out``, ``--init``, ``--resume``, ``--stop-after``."""
-    parser.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here")
-    parser.add_argument("--init", metavar="CKPT", help=init_help)
+    parser.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here (required)")
+    parser.add_argument("--init", metavar="PATH", help=f"{init_help} (default: a fresh start)")
     parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
     parser.add_argument(
         "--stop-after",
         type=int,
         metavar="N",
-        help="stop with a checkpoint once N steps of the schedule are done (--resume goes on; for long runs in parts)",
+        help="stop with a checkpoint once N steps of the schedule are done (--resume goes on; for long runs in parts; "
+        "default: the whole schedule)",
     )
+    path_roles(parser, out=OUTPUT_RUN, init=INPUT)
 
 
 def check_at_least(option: str, value: float | None, lo: float = 1) -> None:
@@ -293,9 +425,14 @@ class EachImage:
             return ()
         if path.stem in stems:
             raise FreespaceInputError(f"another input is also named {path.stem!r}; its outputs would collide", path)
+        from freespace.core.atomic import is_input
+
         targets = tuple(self.out / f"{path.stem}{suffix}" for suffix in self.suffixes)
-        if any(t.resolve() == path.resolve() for t in targets):
-            raise FreespaceInputError("the output would overwrite this input; choose another --out", path)
+        for t in targets:
+            if is_input(t) or _same_file(t, path):
+                raise FreespaceInputError(
+                    f"an output of {path.name} would overwrite this input; choose another --out", t
+                )
         return targets
 
     def each(

@@ -78,7 +78,9 @@ def render_reference(parser: argparse.ArgumentParser | None = None) -> str:
         "",
         f"Written from the argument parsers by `{REGENERATE}`: do not edit it by hand",
         "(`tests/cli/test_reference.py` fails when it is out of date). Every command exits with 0 when done, 2 on",
-        "a user mistake (printed as one line `freespace: error: ...`), 130 after Ctrl-C and 143 after SIGTERM.",
+        "a user mistake (printed as one line `freespace: error: ...`), 130 after Ctrl-C, 143 after SIGTERM and",
+        "141, quietly, when the reader of its output goes away (`freespace ... --json | head`). No command writes",
+        "over one of its inputs (a file given, or one of a data set folder given): it refuses, naming the file.",
         "`python -m freespace` is the same command line as `freespace`.",
         "",
     ]

@@ -34,6 +34,7 @@ from freespace.eval.metrics.depth import (
 )
 from freespace.io.images import check_image_size, write_png
 from freespace.predict.depth import ERROR_MAX, DepthPredictor, depth_picture, needs_ground_prior, predict_depth_timed
+from freespace.synth.dataset_files import progress_bar
 
 PathLike = str | os.PathLike[str]
 
@@ -135,6 +136,7 @@ def evaluate_depth_model(
     report_dir: PathLike | None = None,
     pictures: int = 4,
     log: Callable[[str], None] | None = None,
+    progress: bool = True,
 ) -> DepthEvalResult:
     """Score a depth model on a split, at the ground truth's resolution, with and without median scaling.
 
@@ -151,6 +153,7 @@ def evaluate_depth_model(
             ``pictures`` frames are written there.
         pictures: number of pictures (0: none).
         log: progress lines (None: silent).
+        progress: a tqdm bar of the frames on stderr (only on a terminal).
 
     Raises:
         FreespaceInputError: an empty data set, a frame that cannot be read, or no valid ground-truth pixel.
@@ -164,25 +167,27 @@ def evaluate_depth_model(
     out = None if report_dir is None else Path(report_dir)
     metric, scaled, names, pics = [], [], [], []
     seconds, timed = 0.0, 0
-    for i in range(n):
-        frame = dataset[i]
-        camera = frame.camera() if needs_ground_prior(net) else None
-        pred, dt = predict_depth_timed(net, frame.image, size, camera, flip)
-        if i > 0 or n == 1:  # the first forward pass warms up
-            seconds += dt
-            timed += 1
-        kwargs = {"min_depth": min_depth, "max_depth": max_depth}
-        try:
-            metric.append(depth_metrics(pred, frame.depth, **kwargs))
-            scaled.append(depth_metrics(pred, frame.depth, median_scaling=True, **kwargs))
-        except FreespaceInputError as exc:
-            raise FreespaceInputError(f"frame {frame.name}: {exc.reason}", frame.depth_path) from None
-        names.append(frame.name)
-        if out is not None and i < pictures:
-            picture = depth_picture(frame.image, pred, frame.depth, min_depth=lo_c, max_depth=hi_c)
-            pics.append(write_png(out / "pictures" / f"{frame.name}.png", picture))
-        if log is not None and (i + 1) % 100 == 0:
-            log(f"evaluated {i + 1}/{n} frames")
+    with progress_bar(n, "depth eval", progress) as bar:
+        for i in range(n):
+            frame = dataset[i]
+            camera = frame.camera() if needs_ground_prior(net) else None
+            pred, dt = predict_depth_timed(net, frame.image, size, camera, flip)
+            if i > 0 or n == 1:  # the first forward pass warms up
+                seconds += dt
+                timed += 1
+            kwargs = {"min_depth": min_depth, "max_depth": max_depth}
+            try:
+                metric.append(depth_metrics(pred, frame.depth, **kwargs))
+                scaled.append(depth_metrics(pred, frame.depth, median_scaling=True, **kwargs))
+            except FreespaceInputError as exc:
+                raise FreespaceInputError(f"frame {frame.name}: {exc.reason}", frame.depth_path) from None
+            names.append(frame.name)
+            if out is not None and i < pictures:
+                picture = depth_picture(frame.image, pred, frame.depth, min_depth=lo_c, max_depth=hi_c)
+                pics.append(write_png(out / "pictures" / f"{frame.name}.png", picture))
+            if log is not None and (i + 1) % 100 == 0:
+                log(f"evaluated {i + 1}/{n} frames")
+            bar.update(1)
     result = DepthEvalResult(
         metric=_summary(metric),
         median_scaled=_summary(scaled),

@@ -22,10 +22,12 @@ import numpy as np
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.datasets import RoadDataset, RoadSample
-from freespace.drive.labels import CAMVID_OBSTACLE_IDS, IDD_LITE_OBSTACLE_IDS, SCHEMES, LabelScheme, overlay
+from freespace.drive.labels import CAMVID_OBSTACLE_IDS, IDD_LITE_OBSTACLE_IDS, SCHEMES, LabelScheme
+from freespace.drive.pictures import labels_and_prediction
 from freespace.eval.metrics.segmentation import ALL, ConfusionMatrix, binary_drivable_iou
 from freespace.io.images import png_bytes
 from freespace.predict.segmentation import Segmenter, drivable_ids, predict_timed
+from freespace.synth.dataset_files import progress_bar
 
 PathLike = str | os.PathLike[str]
 
@@ -228,6 +230,8 @@ def evaluate_segmentation(
     overlays: int = 4,
     limit: int | None = None,
     log: Callable[[str], None] | None = None,
+    progress: bool = True,
+    on_frame: Callable[[RoadSample, np.ndarray], None] | None = None,
 ) -> SegEvalResult:
     """Score a segmenter on a road data set split; optionally write a report folder.
 
@@ -235,11 +239,15 @@ def evaluate_segmentation(
         segmenter: the model and its scheme; the data set's scheme must have the same classes and ignore index.
         dataset: the frames, labels (H, W) uint8 in the scheme's ids with ``ignore_index`` not counted.
         report_dir: when given, ``report.json``, ``report.md`` and ``overlays/<name>.png`` (labels | prediction
-            blended over the image) for the first ``overlays`` frames are written there.
+            blended over the image, titled, with a legend of the class colours) for the first ``overlays`` frames
+            are written there.
         overlays: overlay pictures of the first frames (0: none); with any, the first frame of every condition
             (night, glare, rain, unmarked, construction...) is pictured as well.
         limit: evaluate only the first ``limit`` frames (None: all).
         log: progress lines (None: silent).
+        progress: a tqdm bar of the frames on stderr (only on a terminal).
+        on_frame: called with each frame and its prediction ((H, W) uint8 class ids of the model's scheme), for
+            a caller that uses the prediction further (measuring it, drawing it) without segmenting again.
 
     Raises:
         FreespaceInputError: schemes that disagree, an empty data set, or a frame that cannot be read.
@@ -265,23 +273,27 @@ def evaluate_segmentation(
     counter = _FrameCounter(result, scheme, ds)
     out = None if report_dir is None else Path(report_dir)
     pictured: set[str] = set()
-    for i in range(n):
-        sample = dataset[i]
-        pred, seconds = predict_timed(
-            segmenter.model, sample.image, segmenter.input_size, segmenter.flip_average, segmenter.scales
-        )
-        if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
-            result.forward_seconds += seconds
-            result.timed_frames += 1
-        counter.count(sample, pred)
-        # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
-        # figures: night, glare, rain, unmarked roads, construction...).
-        new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)
-        if out is not None and overlays > 0 and (i < overlays or new_tags):
-            _picture(result, out, sample, pred, scheme)
-            pictured.update(new_tags)
-        if log is not None and (i + 1) % 100 == 0:
-            log(f"evaluated {i + 1}/{n} frames")
+    with progress_bar(n, "segmentation eval", progress) as bar:
+        for i in range(n):
+            sample = dataset[i]
+            pred, seconds = predict_timed(
+                segmenter.model, sample.image, segmenter.input_size, segmenter.flip_average, segmenter.scales
+            )
+            if i > 0 or n == 1:  # the first forward pass warms up (allocations, kernel selection)
+                result.forward_seconds += seconds
+                result.timed_frames += 1
+            counter.count(sample, pred)
+            # The first ``overlays`` frames, then the first frame of each condition not pictured yet (the thesis's
+            # figures: night, glare, rain, unmarked roads, construction...).
+            new_tags = sorted(t for t in sample.conditions if t != ALL and t not in pictured)
+            if out is not None and overlays > 0 and (i < overlays or new_tags):
+                _picture(result, out, sample, pred, scheme)
+                pictured.update(new_tags)
+            if on_frame is not None:
+                on_frame(sample, pred)
+            bar.update(1)
+            if log is not None and (i + 1) % 100 == 0:
+                log(f"evaluated {i + 1}/{n} frames")
     if out is not None:
         _write_bytes(out / "report.json", (json.dumps(result.to_dict(), indent=2) + "\n").encode())
         _write_bytes(out / "report.md", result.to_markdown().encode())
@@ -337,11 +349,9 @@ class _FrameCounter:
 
 
 def _picture(result: SegEvalResult, out: Path, sample: RoadSample, pred: np.ndarray, scheme: LabelScheme) -> None:
-    """Write ``overlays/<name>.png`` (labels | prediction, each blended over the image) and list it in
-    ``result`` with the frame's condition tags."""
-    picture = np.concatenate(
-        [overlay(sample.image, sample.labels, scheme), overlay(sample.image, pred, scheme)], axis=1
-    )
+    """Write ``overlays/<name>.png`` (labels | prediction, each blended over the image with its legend, under a
+    strip titling the panels) and list it in ``result`` with the frame's condition tags."""
+    picture = labels_and_prediction(sample.image, sample.labels, pred, scheme)
     path = out / "overlays" / f"{sample.name}.png"
     _write_bytes(path, png_bytes(picture))
     result.overlays.append(path)

@@ -4,7 +4,8 @@ Frames: camera x right, y down, z forward; road X right (lateral), Y forward (lo
 road below the camera (see :mod:`freespace.geometry.camera`). Distances in metres, angles in radians unless a
 name ends in ``_deg``.
 
-camera = RoadCamera.from_json("calib.json")            # or RoadCamera.from_kitti(...), RoadCamera.bdd_default()
+camera = RoadCamera.from_json("calib.json")            # or RoadCamera.from_kitti(...), RoadCamera.preset("bdd100k")
+camera = CalibrationSource("bdd100k").for_size((H, W))  # a preset, JSON or KITTI .txt, fitted to the image
 longitudinal, lateral = ground_distance(camera)         # (H, W) metres, NaN at or above the horizon
 boundary = free_boundary(class_map, {1, 2})             # (W,) last free row per column (H: none)
 metres = boundary_distances(camera, boundary)           # (W,) metres
@@ -12,7 +13,7 @@ ahead = free_ahead(camera, class_map, {1})              # float metres or None
 ahead, ended = free_ahead_extent(camera, class_map, {1}, max_distance_m=100.0)  # ended: False = lower bound
 """
 
-from freespace.geometry.camera import RoadCamera, angles_from_rotation, rotation_road_from_camera
+from freespace.geometry.camera import CalibrationSource, RoadCamera, angles_from_rotation, rotation_road_from_camera
 from freespace.geometry.freespace import (
     DEFAULT_CORRIDOR_M,
     DEFAULT_MAX_DISTANCE_M,
@@ -38,6 +39,7 @@ from freespace.geometry.lidar import kitti_velo_to_image, project_velodyne
 __all__ = [
     "DEFAULT_CORRIDOR_M",
     "DEFAULT_MAX_DISTANCE_M",
+    "CalibrationSource",
     "GroundDistance",
     "PitchErrorRow",
     "RoadCamera",

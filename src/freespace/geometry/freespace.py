@@ -18,6 +18,7 @@ right; Y longitudinal, forward); pixels at or above the horizon have none (NaN).
 
 from __future__ import annotations
 
+import functools
 import warnings
 from collections.abc import Iterable
 
@@ -234,7 +235,7 @@ def free_ahead_extent(
     free, ignored = _free_and_ignored(class_map, free_ids, bottom_ignore_rows, ignore_mask)
     if free.shape != camera.shape:
         raise FreespaceInputError(f"class_map is {free.shape}, the camera's image (H, W) is {camera.shape}")
-    longitudinal, lateral = ground_distance(camera, _check_max_distance(max_distance_m))
+    longitudinal, lateral = _ground_grid(camera, _check_max_distance(max_distance_m))
     near, lat_lo, lat_hi = _footprints(camera)
     with np.errstate(invalid="ignore"):
         half = width_m / 2.0
@@ -255,6 +256,20 @@ def free_ahead_extent(
     return (float(longitudinal[inside].max()) if inside.any() else float(near[open_].max())), False
 
 
+@functools.lru_cache(maxsize=4)
+def _ground_grid(camera: RoadCamera, max_distance_m: float | None) -> tuple[np.ndarray, np.ndarray]:
+    """:func:`ground_distance`'s (H, W) longitudinal and lateral metres, kept for the last few cameras (the
+    frames of a video share one): read-only arrays."""
+    longitudinal, lateral = ground_distance(camera, max_distance_m)
+    return _read_only(longitudinal), _read_only(lateral)
+
+
+def _read_only(array: np.ndarray) -> np.ndarray:
+    array.setflags(write=False)
+    return array
+
+
+@functools.lru_cache(maxsize=4)
 def _footprints(camera: RoadCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """(H, W) near-edge longitudinal distance and lateral extent (low, high) of each pixel's ground footprint.
 
@@ -272,7 +287,8 @@ def _footprints(camera: RoadCamera) -> tuple[np.ndarray, np.ndarray, np.ndarray]
     corners_y = np.stack([y[:-1, :-1], y[:-1, 1:], y[1:, :-1], y[1:, 1:], centre_y])
     with np.errstate(invalid="ignore"), warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN pixels above the horizon
-        return np.nanmin(corners_y, axis=0), np.nanmin(corners_x, axis=0), np.nanmax(corners_x, axis=0)
+        near = np.nanmin(corners_y, axis=0)
+        return _read_only(near), _read_only(np.nanmin(corners_x, axis=0)), _read_only(np.nanmax(corners_x, axis=0))
 
 
 def birdseye_polygon(

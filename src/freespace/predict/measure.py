@@ -21,6 +21,12 @@ From a class map (what a segmenter says each pixel is) and a calibrated road cam
                                 fx, (v - cy) / fy, 1)``, moved to the road frame, ``p_road = R p_cam + (0, 0, h)``,
                                 and its Y is the column's depth distance; unlike flat ground it needs no road plane
     fused (with depth)          per column, :class:`FusionRule`
+    hood                        the bottom rows the car's hood covers are skipped by all of the above: the
+                                camera's ``hood_rows``, or found in the class map (``"auto"``,
+                                :func:`~freespace.predict.diagnosis.detect_hood_rows`)
+    reason                      when free ahead or every column's boundary is missing, why
+                                (:func:`~freespace.predict.diagnosis.explain_empty`: the hood, no drivable pixel,
+                                the horizon, ...)
 
 Fusion rule (:class:`FusionRule`, defaults 20 m and 25 %): flat-ground geometry is exact on a flat road and its
 error grows with the square of the distance (a pitch error e moves a point at Y by about ``Y^2 e / h``: 1 degree at
@@ -45,11 +51,22 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
-from PIL import Image, ImageDraw, ImageFont
+from PIL import Image, ImageDraw
 
+from freespace.core.annotate import (
+    Box,
+    LegendEntry,
+    Placer,
+    draw_label,
+    font_size,
+    label_box,
+    paint_legend,
+    place_legend,
+)
 from freespace.core.errors import FreespaceInputError
 from freespace.drive.labels import LabelScheme, overlay
-from freespace.geometry.camera import RoadCamera
+from freespace.drive.pictures import class_legend
+from freespace.geometry.camera import HOOD_AUTO, RoadCamera, check_hood_rows
 from freespace.geometry.freespace import (
     DEFAULT_CORRIDOR_M,
     DEFAULT_MAX_DISTANCE_M,
@@ -59,6 +76,7 @@ from freespace.geometry.freespace import (
 )
 from freespace.geometry.ground import _check_max_distance, ground_to_pixel
 from freespace.io.images import check_rgb
+from freespace.predict.diagnosis import Reason, detect_hood_rows, explain_empty
 from freespace.predict.onnx_segmenter import ClassMapping
 from freespace.predict.segmentation import drivable_ids
 
@@ -77,6 +95,9 @@ _DECIMALS = 3  # JSON distances to the millimetre
 DEPTH_MAX_HEIGHT_M = 2.0
 #: Rings closer than this to the previous one straight ahead (pixels) are not drawn, nor any beyond them.
 MIN_RING_GAP_PX = 4.0
+#: Legend entries of the lines drawn over the class colours.
+BOUNDARY_ENTRY = LegendEntry("free-space boundary", BOUNDARY_COLOUR, "line")
+RING_ENTRY = LegendEntry("distance rings on the road", RING_COLOUR, "line")
 
 
 @dataclass(frozen=True)
@@ -290,6 +311,12 @@ class FreeSpaceMeasurement:
         free_ahead_ended: whether the corridor's free space was seen to end within range (a non-free pixel in it);
             False: ``free_ahead_m`` is a lower bound (free up to the range limit, the horizon or the image edge).
         max_distance_m: the range limit of ``free_ahead_m`` (and of the depth free distance), metres; None: none.
+        hood_rows: the bottom rows skipped as the car's hood.
+        hood_source: where they came from: ``"calibration"`` (the camera's ``hood_rows``), ``"detected"``
+            (:func:`~freespace.predict.diagnosis.detect_hood_rows`, ``"auto"``), ``"given"`` (the caller's), or
+            ``"none"`` (no hood).
+        reason: why ``free_ahead_m`` is None or no column has a boundary
+            (:func:`~freespace.predict.diagnosis.explain_empty`); None when both were measured.
     """
 
     free_ahead_m: float | None
@@ -307,6 +334,9 @@ class FreeSpaceMeasurement:
     free_ahead_fused_m: float | None = None
     free_ahead_ended: bool = True
     max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M
+    hood_rows: int = 0
+    hood_source: str = "none"
+    reason: Reason | None = None
 
     @property
     def distances_m(self) -> np.ndarray:
@@ -322,8 +352,9 @@ class FreeSpaceMeasurement:
         """JSON-ready: ``free_ahead_m``, basis, corridor, image size, per-column ``boundary`` entries
         ``{"column", "row", "distance_m", "beyond_range"}`` (plus ``depth_distance_m``, ``fused_distance_m``,
         ``fused_source`` with a depth map; ``beyond_range``: the column's free space reaches past
-        ``max_distance_m``, its best distance farther or its row above the horizon); NaN and missing rows as
-        null, metres to the millimetre."""
+        ``max_distance_m``, its best distance farther or its row above the horizon); ``hood_rows`` and
+        ``hood_source``; ``reason`` (``{"code", "message"}``: why free ahead or every boundary row is null;
+        null when both were measured); NaN and missing rows as null, metres to the millimetre."""
         height, _ = self.image_size
         columns = []
         best = self.distances_m
@@ -353,6 +384,9 @@ class FreeSpaceMeasurement:
             "corridor_m": self.corridor_m,
             "image_size": list(self.image_size),
             "nearest_boundary_m": None if nearest is None else _clean(nearest),
+            "hood_rows": self.hood_rows,
+            "hood_source": self.hood_source,
+            "reason": None if self.reason is None else self.reason.to_dict(),
             "fusion": None if self.fusion is None else self.fusion.to_dict(),
             **(
                 {}
@@ -377,6 +411,7 @@ def measure_free_space(
     depth_m: np.ndarray | None = None,
     max_distance_m: float | None = DEFAULT_MAX_DISTANCE_M,
     fusion: FusionRule | None = None,
+    hood_rows: int | str | None = None,
 ) -> FreeSpaceMeasurement:
     """Free distance ahead and the per-column free-space boundary of one class map (module docstring).
 
@@ -386,7 +421,7 @@ def measure_free_space(
         camera: the road camera.
         ego_available: whether the map distinguishes the ego lane.
         corridor_m: width of the straight corridor ahead (the vehicle's), metres.
-        bottom_ignore_rows: bottom rows to skip (the car's hood).
+        bottom_ignore_rows: bottom rows to skip besides the hood (the larger of the two counts is skipped).
         ignore_mask: (H, W) bool, True where a pixel is skipped; None: none.
         depth_m: (H, W) float metric depth, metres along the optical axis, for the depth and fused distances;
             None: geometry only.
@@ -395,32 +430,42 @@ def measure_free_space(
             ``free_ahead_ended`` False. Default 100 m (:data:`DEFAULT_MAX_DISTANCE_M`); None: all below the
             horizon, where the rows next to it reach hundreds of metres on flat ground.
         fusion: the rule of the fused distance; None: ``FusionRule()`` (20 m, 25 %).
+        hood_rows: the car's hood: bottom rows skipped (0..H / 2), or ``"auto"``: found in this class map
+            (:func:`~freespace.predict.diagnosis.detect_hood_rows`); None: the camera's ``hood_rows``.
 
     Returns:
-        :class:`FreeSpaceMeasurement`.
+        :class:`FreeSpaceMeasurement`, with the hood it skipped and, when it found nothing, the reason.
 
     Raises:
         FreespaceInputError: a class map, mask or depth map of the wrong shape or type, bad corridor or rows.
     """
     fusion = _check_measure_inputs(class_map, camera, ego_available, fusion)
     max_distance_m = _check_max_distance(max_distance_m)
+    free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
+    hood = camera.hood_rows if hood_rows is None else check_hood_rows(hood_rows, camera.height)
+    if hood == HOOD_AUTO:
+        hood, hood_source = detect_hood_rows(class_map, free_ids), "detected"
+    else:
+        hood_source = "none" if not hood else "calibration" if hood_rows is None else "given"
+    if isinstance(bottom_ignore_rows, bool) or not isinstance(bottom_ignore_rows, int | np.integer):
+        raise FreespaceInputError(f"bottom_ignore_rows must be an integer, got {bottom_ignore_rows!r}")
+    skipped = max(int(bottom_ignore_rows), int(hood))
     ahead, ended = free_ahead_extent(
         camera,
         class_map,
         {EGO_OR_DRIVABLE},
         corridor_m,
-        bottom_ignore_rows=bottom_ignore_rows,
+        bottom_ignore_rows=skipped,
         ignore_mask=ignore_mask,
         max_distance_m=max_distance_m,
     )
-    free_ids = DRIVABLE_WITH_EGO if ego_available else DRIVABLE_BINARY
-    rows = free_boundary(class_map, free_ids, bottom_ignore_rows, ignore_mask)
+    rows = free_boundary(class_map, free_ids, skipped, ignore_mask)
     geometry = boundary_distances(camera, rows)
     depth = None
     if depth_m is not None:
         z = np.array(depth_m, dtype=np.float64)  # the ignored pixels (hood) carry no depth
-        if bottom_ignore_rows:
-            z[z.shape[0] - bottom_ignore_rows :] = 0.0
+        if skipped:
+            z[z.shape[0] - skipped :] = 0.0
         if ignore_mask is not None:
             z[np.asarray(ignore_mask, dtype=bool)] = 0.0
         ahead_depth = depth_free_ahead(
@@ -443,6 +488,18 @@ def measure_free_space(
         free_ahead_fused_m=None if depth is None else depth.ahead_fused_m,
         free_ahead_ended=bool(ended),
         max_distance_m=max_distance_m,
+        hood_rows=int(hood),
+        hood_source=hood_source,
+        reason=explain_empty(
+            class_map,
+            camera,
+            ego_available=bool(ego_available),
+            free_ahead_m=ahead,
+            boundary_rows=rows,
+            skipped_rows=skipped,
+            ignore_mask=ignore_mask,
+            corridor_m=float(corridor_m),
+        ),
     )
 
 
@@ -538,7 +595,8 @@ def ring_points(camera: RoadCamera, radius_m: float, samples: int = 721) -> tupl
 
 def _polyline(draw: ImageDraw.ImageDraw, u: np.ndarray, v: np.ndarray, keep: np.ndarray, colour, width: int) -> None:
     for start, stop in _runs(keep):
-        pts = [(round(float(x)), round(float(y))) for x, y in zip(u[start:stop], v[start:stop], strict=True)]
+        xy = np.rint(np.stack([u[start:stop], v[start:stop]], axis=1)).astype(np.int64)  # half to even, as round()
+        pts = [tuple(p) for p in xy.tolist()]
         if len(pts) == 1:
             draw.point(pts, fill=colour)
         else:
@@ -555,17 +613,18 @@ def draw_measurement(
     ring_step_m: float = 10.0,
     max_ring_m: float = 100.0,
 ) -> np.ndarray:
-    """A picture of a measurement: class colours, the boundary, distance rings and the free distance.
+    """A picture of a measurement: class colours, the boundary, distance rings, the free distance and a legend.
 
-    Drawn over ``overlay(image, class_map, scheme)``: distance rings every ``ring_step_m`` (ground circles
-    around the point below the camera, 1 px white, labelled "10 m", "20 m"... next to their straight-ahead point
-    or the visible point nearest to it; rings crowding the horizon, closer than :data:`MIN_RING_GAP_PX` to the
-    previous one, are left out, and labels that would overlap a nearer one),
-    the free-space boundary (2 px red polyline through each column's last free row, broken where a column has
-    none), and the caption "free ahead in ego lane: 23.4 m" (or "...: none", or "...: at least 100.0 m" where
-    the corridor is free to the range limit, :func:`format_free_ahead`; measured with a depth map, followed
-    by "; depth 22.9 m, fused 23.4 m") in the top-left corner, in Pillow's default font (H / 40 pixels high, at
-    least 10).
+    Drawn over ``overlay(image, class_map, scheme)``: the caption "free ahead in ego lane: 23.4 m" (or "...:
+    none", or "...: at least 100.0 m" where the corridor is free to the range limit, :func:`format_free_ahead`;
+    measured with a depth map, followed by "; depth 22.9 m, fused 23.4 m") in the top-left corner, white on
+    black; a legend naming each class colour, the boundary and the rings (top right, or below the caption where
+    the caption leaves no room); distance rings every ``ring_step_m`` (ground circles around the point below
+    the camera, 1 px white), each labelled "10 m", "20 m"... (:func:`ring_labels`: a ring whose label finds no
+    place clear of the caption, the legend, the other rings and their labels is not drawn; rings crowding the
+    horizon, closer than :data:`MIN_RING_GAP_PX` to the previous one, end the rings); and the free-space
+    boundary (2 px red polyline through each column's last free row, broken where a column has none). Text is
+    Pillow's default font, :func:`~freespace.core.annotate.font_size` (H / 40 pixels, at least 10).
 
     Args:
         image: (H, W, 3) uint8 RGB, the camera's image size.
@@ -590,55 +649,109 @@ def draw_measurement(
         raise FreespaceInputError(f"max_ring_m must be a positive number of metres, got {max_ring_m!r}")
     height, width = camera.shape
     picture = Image.fromarray(overlay(image, class_map, scheme))
-    draw = ImageDraw.Draw(picture)
-    try:  # Pillow >= 10.1: the default (FreeType) font at a size that reads at this resolution
-        font = ImageFont.load_default(size=max(10, height // 40))
-    except TypeError:  # older Pillow: its fixed bitmap font
-        font = ImageFont.load_default()
-    _draw_rings(draw, font, camera, ring_step_m, math.floor(max_ring_m / ring_step_m + 1e-9))
+    draw = ImageDraw.Draw(picture, "RGBA")
+    font_px = font_size(height)
+    # Place the words first (caption, legend, ring labels: none overlaps another), then draw lines, then words.
+    placer = Placer(width, height)
+    caption = _caption(measurement)
+    caption_box = placer.take(label_box(4, 4, caption, font_px, pad=3))
+    legend = place_legend(
+        picture.size, [*class_legend(scheme, [class_map]), BOUNDARY_ENTRY, RING_ENTRY], font_px, placer
+    )
+    rings = ring_labels(camera, ring_step_m, max_ring_m, font_px, placer)
+    for radius, _ in rings:
+        u, v = ring_points(camera, radius)
+        with np.errstate(invalid="ignore"):
+            near = np.isfinite(u) & np.isfinite(v) & (u > -width) & (u < 2 * width) & (v > -height) & (v < 2 * height)
+        _polyline(draw, u, v, near, RING_COLOUR, 1)
     rows = measurement.boundary_rows
     has = rows < height
     _polyline(draw, np.arange(width, dtype=np.float64), rows.astype(np.float64), has, BOUNDARY_COLOUR, 2)
-    caption = _caption(measurement)
-    left, top, right, bottom = draw.textbbox((4, 4), caption, font=font)
-    draw.rectangle((left - 3, top - 3, right + 3, bottom + 3), fill=CAPTION_BACKGROUND)
-    draw.text((4, 4), caption, fill=CAPTION_COLOUR, font=font)
+    draw_label(draw, caption_box, caption, font_px, fill=CAPTION_COLOUR, backing=(*CAPTION_BACKGROUND, 255), pad=3)
+    if legend is not None:
+        paint_legend(picture, legend, font_px)
+    for radius, box in rings:
+        draw_label(draw, box, f"{radius:g} m", font_px, fill=RING_COLOUR)
     return np.asarray(picture, dtype=np.uint8).copy()
 
 
-def _draw_rings(draw: ImageDraw.ImageDraw, font: Any, camera: RoadCamera, step_m: float, n_rings: int) -> None:
-    """Distance rings every ``step_m`` metres (up to ``n_rings``), each labelled next to its straight-ahead point
-    or the visible point nearest to it; a ring closer than :data:`MIN_RING_GAP_PX` to the previous one straight
-    ahead ends the rings, and a label that would overlap a nearer ring's is left out."""
+def ring_labels(
+    camera: RoadCamera, step_m: float, max_ring_m: float, font_px: int, placer: Placer | None = None
+) -> list[tuple[float, Box]]:
+    """Which distance rings are drawn and where their labels go: ``[(radius in metres, label box), ...]``,
+    nearest ring first.
+
+    Rings every ``step_m`` up to ``max_ring_m``. A label ("10 m") sits just below and right of a point of its
+    ring, between it and the nearer ring (farther apart in the image than the next ring out): at the
+    straight-ahead point, else the visible point nearest to it, else points farther along the ring (about 1.5
+    label heights apart, alternately right and left); the first place that lies in the image, crosses no ring
+    line drawn (its own included) and keeps clear of every box ``placer`` holds (the caption, the legend, nearer
+    rings' labels) is taken. A ring with no such place is not drawn, so every ring drawn is labelled and rings
+    near the horizon thin out instead of piling up. A ring closer than :data:`MIN_RING_GAP_PX` to the previous
+    one straight ahead ends the rings.
+
+    Args:
+        camera: the road camera.
+        step_m, max_ring_m: ring spacing and the farthest ring, metres.
+        font_px: label text size, pixels.
+        placer: boxes already drawn (default: none); the labels' boxes are added to it.
+
+    Returns:
+        The rings to draw and their labels' :data:`~freespace.core.annotate.Box` in pixels: no two labels
+        overlap, and no label crosses a ring drawn.
+    """
     height, width = camera.shape
-    labels: list[tuple[int, int, int, int]] = []
+    placer = placer if placer is not None else Placer(width, height)
+    lines = Image.new("L", (width, height), 0)  # the rings taken so far, 1 px
+    pen = ImageDraw.Draw(lines)
+    out: list[tuple[float, Box]] = []
     last_mid: float | None = None
-    for i in range(1, n_rings + 1):
+    for i in range(1, math.floor(max_ring_m / step_m + 1e-9) + 1):
         radius = i * step_m
         u, v = ring_points(camera, radius)
         mid = len(u) // 2
         # Rings crowd toward the horizon: stop once the next one is closer than MIN_RING_GAP_PX straight ahead.
         if last_mid is not None and np.isfinite(v[mid]) and abs(v[mid] - last_mid) < MIN_RING_GAP_PX:
             break
+        if np.isfinite(v[mid]):
+            last_mid = float(v[mid])
         with np.errstate(invalid="ignore"):
             near = np.isfinite(u) & np.isfinite(v) & (u > -width) & (u < 2 * width) & (v > -height) & (v < 2 * height)
             inside = near & (u >= 0) & (u <= width - 1) & (v >= 0) & (v <= height - 1)
-        if np.isfinite(v[mid]):
-            last_mid = float(v[mid])
-        if not inside.any():
-            continue
-        _polyline(draw, u, v, near, RING_COLOUR, 1)
         visible = np.flatnonzero(inside)
-        at = mid if inside[mid] else int(visible[np.argmin(np.abs(visible - mid))])
+        if not len(visible):
+            continue
+        trial = lines.copy()
+        _polyline(ImageDraw.Draw(trial), u, v, near, 255, 1)
+        mask = np.asarray(trial) > 0  # (H, W): the rings so far and this one
         label = f"{radius:g} m"
-        left, top, right, bottom = draw.textbbox((0, 0), label, font=font)
-        x = min(max(round(float(u[at])) + 3, 0), max(width - (right - left), 0))
-        y = min(max(round(float(v[at])) - (bottom - top) - 3, 0), max(height - (bottom - top), 0))
-        box = (x + left, y + top, x + right, y + bottom)
-        if any(box[0] < b[2] and b[0] < box[2] and box[1] < b[3] and b[1] < box[3] for b in labels):
-            continue  # would overwrite a nearer ring's label
-        labels.append(box)
-        draw.text((x, y), label, fill=RING_COLOUR, font=font)
+        first = int(visible[np.argmin(np.abs(visible - mid))])
+        spots = _label_spots(u, v, visible, first, label, font_px)
+        box = placer.place(b for b in spots if placer.inside(b) and not mask[b[1] : b[3], b[0] : b[2]].any())
+        if box is not None:
+            out.append((radius, box))
+            _polyline(pen, u, v, near, 255, 1)
+    return out
+
+
+def _label_spots(u: np.ndarray, v: np.ndarray, visible: np.ndarray, first: int, label: str, font_px: int):
+    """Label boxes just below and right of points of a ring, best first: at sample ``first``, then at points
+    about 1.5 label heights apart along the ring, alternately right and left of it (lazily: most rings take one
+    of the first few)."""
+    left, top, right, bottom = label_box(0, 0, label, font_px)
+    x = np.round(u[visible]).astype(np.int64)
+    y = np.round(v[visible]).astype(np.int64)
+    start = int(np.searchsorted(visible, first))
+    step = max(1.5 * (bottom - top), 1.0)
+    along = np.concatenate([[0.0], np.cumsum(np.hypot(np.diff(x), np.diff(y)))])  # pixels along the ring
+    offsets = np.stack([np.arange(64), -np.arange(64)], axis=1).reshape(-1)[1:] * step  # 0, +1, -1, +2, -2...
+    spots = np.searchsorted(along, along[start] + offsets)
+    spots[0] = start
+    spots = spots[(spots >= 0) & (spots < len(along))]
+    _, first_seen = np.unique(spots, return_index=True)
+    for j in spots[np.sort(first_seen)].tolist():
+        ox, oy = int(x[j]) + 3 - left, int(y[j]) + 3 - top  # the box's top-left corner 3 px right of and below
+        yield (ox + left, oy + top, ox + right, oy + bottom)
 
 
 def _caption(measurement: FreeSpaceMeasurement) -> str:
@@ -667,6 +780,7 @@ __all__ = [
     "fuse_distance",
     "fuse_distances",
     "measure_free_space",
+    "ring_labels",
     "ring_points",
     "standard_class_map",
 ]

@@ -26,7 +26,14 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
-from freespace.train.engine import STATE_FILE, load_optimizer_tensors, save_run_state, set_lr
+from freespace.train.engine import (
+    STATE_FILE,
+    load_optimizer_tensors,
+    log_above_bars,
+    progress_bar,
+    save_run_state,
+    set_lr,
+)
 
 
 @dataclass(frozen=True)
@@ -80,11 +87,11 @@ class TrainConfig:
 
     def __post_init__(self) -> None:
         o, put = "TrainConfig", lambda name, value: object.__setattr__(self, name, value)
-        put("epochs", validate.integer(o, "epochs", self.epochs, 1))
-        put("batch_size", validate.integer(o, "batch_size", self.batch_size, 1))
-        put("seed", validate.integer(o, "seed", self.seed, 0))
+        put("epochs", validate.integer(o, "epochs", self.epochs, 1, validate.MAX_STEPS, limit="MAX_STEPS"))
+        put("batch_size", validate.integer(o, "batch_size", self.batch_size, 1, validate.MAX_BATCH, limit="MAX_BATCH"))
+        put("seed", validate.integer(o, "seed", self.seed, 0, validate.MAX_FILE_INT, limit="MAX_FILE_INT"))
         if self.threads is not None:
-            put("threads", validate.integer(o, "threads", self.threads, 1, 1024))
+            put("threads", validate.integer(o, "threads", self.threads, 1, validate.MAX_WORKERS, limit="MAX_WORKERS"))
         put("lr", validate.number(o, "lr", self.lr, 0.0, lo_open=True))
         put("weight_decay", validate.number(o, "weight_decay", self.weight_decay, 0.0))
         validate.choice(o, "lr_schedule", self.lr_schedule, LR_SCHEDULES)
@@ -319,6 +326,7 @@ def train_classifier(
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
     side: tuple[torch.Tensor | None, torch.Tensor | None] | None = None,
+    progress: bool = True,
 ) -> History:
     """Train ``model`` and write its checkpoint to ``run_dir`` after every epoch.
 
@@ -332,6 +340,7 @@ def train_classifier(
         log: where one line per epoch goes (None: silent).
         side: (train, test) side inputs of the model (:func:`side_inputs`), computed before; None computes them
             here, once. They are mirrored and shifted with their frames.
+        progress: a tqdm bar of the batches of every epoch on stderr (only on a terminal).
 
     Returns:
         The learning curves of the whole run (resumed epochs included). ``model`` ends with the weights of the
@@ -366,24 +375,37 @@ def train_classifier(
         if side[0] is not None and log is not None:
             log(f"side inputs of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
     s_train, s_test = side if side is not None else (None, None)
-    for epoch in range(start, config.epochs):
-        t0 = time.perf_counter()
-        draws = _EpochDraws.of(config, epoch, x_train.shape, model)
-        set_lr(optimizer, config.epoch_lr(epoch))
-        run_loss, run_correct = _train_epoch(model, optimizer, average, (x_train, y_train, s_train), config, draws)
-        with average.swapped_in(model) if average is not None else contextlib.nullcontext({}) as trained:
-            if config.eval_train:
-                train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
-            else:
-                train_loss, train_acc = run_loss / len(draws.order), run_correct / len(draws.order)
-            test_loss, test_acc = _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
-            history.append(epoch + 1, train_loss, train_acc, test_loss, test_acc, time.perf_counter() - t0)
-            _save_epoch(run_dir, model, optimizer, config, history, metadata, epoch + 1, average, trained)
-        if log is not None:
-            log(
-                f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
-                f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)"
+    batches = -(-len(x_train) // config.batch_size)  # in an epoch
+    bar = progress_bar(
+        config.epochs * batches, "training", unit="batch", initial=min(start, config.epochs) * batches, enabled=progress
+    )
+    try:
+        for epoch in range(start, config.epochs):
+            t0 = time.perf_counter()
+            draws = _EpochDraws.of(config, epoch, x_train.shape, model)
+            set_lr(optimizer, config.epoch_lr(epoch))
+            bar.set_postfix_str(f"epoch {epoch + 1}/{config.epochs}", refresh=False)
+            run_loss, run_correct = _train_epoch(
+                model, optimizer, average, (x_train, y_train, s_train), config, draws, bar
             )
+            with average.swapped_in(model) if average is not None else contextlib.nullcontext({}) as trained:
+                if config.eval_train:
+                    train_loss, train_acc = _evaluate(model, x_train, y_train, 256, s_train)
+                else:
+                    train_loss, train_acc = run_loss / len(draws.order), run_correct / len(draws.order)
+                test_loss, test_acc = (
+                    _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
+                )
+                history.append(epoch + 1, train_loss, train_acc, test_loss, test_acc, time.perf_counter() - t0)
+                _save_epoch(run_dir, model, optimizer, config, history, metadata, epoch + 1, average, trained)
+            if log is not None:
+                log_above_bars(
+                    log,
+                    f"epoch {epoch + 1}/{config.epochs}: train loss {train_loss:.4f} acc {100 * train_acc:.1f} %, "
+                    f"test loss {test_loss:.4f} acc {100 * test_acc:.1f} % ({history.seconds[-1]:.1f} s)",
+                )
+    finally:
+        bar.close()
     if average is not None and start < config.epochs:  # the model ends as the checkpoint holds it: the average
         _copy_into(model, average.averaged())
     return history
@@ -460,10 +482,12 @@ def _train_epoch(
     train: tuple[torch.Tensor, torch.Tensor, torch.Tensor | None],
     config: TrainConfig,
     draws: _EpochDraws,
+    bar: Any = None,
 ) -> tuple[float, int]:
     """One pass over ``train`` (inputs (N, ...), labels (N,), side inputs or None) in ``draws``' order and
     batches, each mirrored and shifted as drawn, an Adam step each (and the weight average's update); returns
-    (the sum of the batches' losses times their sizes, the frames classified right), as they were trained."""
+    (the sum of the batches' losses times their sizes, the frames classified right), as they were trained.
+    ``bar``: a progress bar moved on a step a batch (None: none)."""
     x_train, y_train, s_train = train
     run_loss, run_correct = 0.0, 0
     for i in range(0, len(draws.order), config.batch_size):
@@ -481,6 +505,8 @@ def _train_epoch(
             average.update(model)
         run_loss += float(loss.detach()) * len(idx)
         run_correct += int((logits.detach().argmax(1) == y_train[idx]).sum())
+        if bar is not None:
+            bar.update(1)
     return run_loss, run_correct
 
 

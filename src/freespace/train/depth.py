@@ -181,8 +181,11 @@ class DepthTrainConfig:
                 object.__setattr__(self, name, validate.size(o, name, getattr(self, name)))
         validate.boolean(o, "hflip", self.hflip)
         validate.number_field(self, o, "color_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
-        validate.integer(o, "batch_size", self.batch_size, 1)
-        validate.integer(o, "iterations", self.iterations, 1)
+        validate.integer(o, "batch_size", self.batch_size, 1, validate.MAX_BATCH, limit="MAX_BATCH")
+        for name in ("crop_size", "input_size"):
+            if getattr(self, name) is not None:
+                validate.batch_pixels(o, self.batch_size, getattr(self, name), name)
+        validate.integer(o, "iterations", self.iterations, 1, validate.MAX_STEPS, limit="MAX_STEPS")
         validate.number_field(self, o, "lr", 0.0, math.inf, lo_open=True, hi_open=True)
         validate.number_field(self, o, "weight_decay", 0.0, math.inf, lo_open=False, hi_open=True)
         if self.schedule not in SCHEDULES:
@@ -603,6 +606,7 @@ def train_depth(
     stop_after: int | None = None,
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
+    progress: bool = True,
 ) -> DepthTrainResult:
     """Train a DepthNet; checkpoints land in ``run_dir`` (see the module docstring).
 
@@ -620,6 +624,7 @@ def train_depth(
         stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
         metadata: extra provenance for the checkpoint (data set root, splits...).
         log: where progress lines go (None: silent).
+        progress: a tqdm bar of the iterations on stderr (only on a terminal).
 
     Raises:
         FreespaceInputError: empty training data, nothing to resume, a run folder already in use, a resumed run
@@ -634,8 +639,9 @@ def train_depth(
     dev = resolve_device(device)
     max_iter = config.iterations
     run = IterationRun(
-        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init, log=log
-    )
+        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init, log=log,
+        progress=progress,
+    )  # fmt: skip
     prepare_cuda(dev, deterministic=True)
 
     # weights channels-last like the activations (DepthNet.logits)
@@ -655,12 +661,15 @@ def train_depth(
         )
     it = start
     model.train()
-    while it < run.end:
-        lr = learning_rate(config, it)
-        set_lr(optimizer, lr)
-        loss = _depth_step(model, optimizer, slots.batch(it), config, dev)
-        it += 1
-        run.after_step(it, loss, lr, model, optimizer, run_meta, evaluate=None if val_data is None else evaluate)
+    try:
+        while it < run.end:
+            lr = learning_rate(config, it)
+            set_lr(optimizer, lr)
+            loss = _depth_step(model, optimizer, slots.batch(it), config, dev)
+            it += 1
+            run.after_step(it, loss, lr, model, optimizer, run_meta, evaluate=None if val_data is None else evaluate)
+    finally:
+        run.close()
     if run.due_initial_save(it):
         run.save(it, model, optimizer, run_meta)
     model.eval()

@@ -330,10 +330,11 @@ class SegTrainConfig:
         object.__setattr__(self, "sources", _sources(o, self.sources))
         for name in ("road_weight", "road_drivable_prior"):
             validate.number_field(self, o, name, 0.0, math.inf, lo_open=False, hi_open=True)
-        validate.integer(o, "batch_size", self.batch_size, 1)
+        validate.integer(o, "batch_size", self.batch_size, 1, validate.MAX_BATCH, limit="MAX_BATCH")
+        validate.batch_pixels(o, self.batch_size, self.crop_size)
         for name in ("iterations", "epochs"):
             if getattr(self, name) is not None:
-                validate.integer(o, name, getattr(self, name), 1)
+                validate.integer(o, name, getattr(self, name), 1, validate.MAX_STEPS, limit="MAX_STEPS")
         if self.iterations is not None and self.epochs is not None:
             raise FreespaceInputError(f"{o}: give iterations or epochs, not both")
         validate.number_field(self, o, "lr", 0.0, math.inf, lo_open=True, hi_open=True)
@@ -345,7 +346,7 @@ class SegTrainConfig:
         if self.amp not in AMP_MODES:
             raise FreespaceInputError(f"{o}.amp must be one of {AMP_MODES}, got {self.amp!r}")
         _check_run_settings(o, self)
-        validate.integer(o, "workers", self.workers, 0)
+        validate.integer(o, "workers", self.workers, 0, validate.MAX_WORKERS, limit="MAX_WORKERS")
 
     # --- derived values ---
 
@@ -931,6 +932,7 @@ def train_segmentation(
     stop_after: int | None = None,
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
+    progress: bool = True,
 ) -> SegTrainResult:
     """Train a DeepLabV3+ on a road data set split; checkpoints land in ``run_dir`` (see the module docstring).
 
@@ -946,6 +948,7 @@ def train_segmentation(
         stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
         metadata: extra provenance for the checkpoint (data set root, format, splits...).
         log: where progress lines go (rank 0 only; None: silent).
+        progress: a tqdm bar of the iterations on stderr (rank 0, only on a terminal).
 
     Raises:
         FreespaceInputError: an empty split, a scheme other than the config's, a batch that does not split over
@@ -959,7 +962,7 @@ def train_segmentation(
     max_iter = config.max_iterations(frames)
     run = IterationRun(
         Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init,
-        log=log, is_main=env.is_main,
+        log=log, is_main=env.is_main, progress=progress,
     )  # fmt: skip
 
     prepare_cuda(dev, config.deterministic)
@@ -967,7 +970,7 @@ def train_segmentation(
         model, optimizer, scaler, amp_dtype = _start_model(config, scheme, None if resume else init, dev)
         start = run.restore(model, optimizer, scaler)
         model, net, use_road = _training_view(model, config, env, dev)
-        loader = _slot_loader(sources, config, model.config.mean, start, run.end, env, dev)
+        loader = _slot_loader(sources, config, model.config.mean, start, run.end, env, dev, log)
         loss_fn = _SegLoss(scheme, config, model.config.road_factored, dev)
         step = _SegStep(net, optimizer, scaler, loss_fn, config, env, dev, amp_dtype, use_road, max_iter)
         run_meta = _run_metadata(metadata, scheme, config, model.config, max_iter, env, run.init, sources)
@@ -978,12 +981,16 @@ def train_segmentation(
         if log is not None:
             log(_start_line(model.config, sources, start, run.end, max_iter, config, env, dev, amp_dtype))
         it = start
-        for images, labels in loader:
-            mean_ce, lr = step(it, images, labels)
-            it += 1
-            run.after_step(
-                it, mean_ce, lr, model, optimizer, run_meta, evaluate=None if val is None else evaluate, scaler=scaler
-            )
+        try:
+            for images, labels in loader:
+                mean_ce, lr = step(it, images, labels)
+                it += 1
+                run.after_step(
+                    it, mean_ce, lr, model, optimizer, run_meta, evaluate=None if val is None else evaluate,
+                    scaler=scaler,
+                )  # fmt: skip
+        finally:
+            run.close()
         if run.due_initial_save(it):
             run.save(it, model, optimizer, run_meta, scaler)
         if env.distributed:
@@ -1065,18 +1072,33 @@ def _slot_loader(
     end: int,
     env: DistEnv,
     device: torch.device,
+    log: Callable[[str], None] | None = None,
 ) -> torch.utils.data.DataLoader:
     """The batches of this process for iterations ``start .. end - 1``: its share of each global batch's slots
-    (:class:`RankSlots`), augmented by ``config.workers`` workers (:class:`SlotData`, padding ``fill``)."""
+    (:class:`RankSlots`), augmented by ``config.workers`` workers (:class:`SlotData`, padding ``fill``; at most
+    one per CPU, :func:`loader_workers`)."""
     per_rank = config.batch_size // env.world_size
     slots = RankSlots(start, end, config.batch_size, env.rank * per_rank, per_rank)
     return torch.utils.data.DataLoader(
         SlotData(sources, config, fill),
         batch_size=per_rank,
         sampler=slots,
-        num_workers=config.workers,
+        num_workers=loader_workers(config.workers, log),
         pin_memory=device.type == "cuda",
     )
+
+
+def loader_workers(asked: int, log: Callable[[str], None] | None) -> int:
+    """``asked`` DataLoader workers, clipped to the CPUs this process may use (more only wait on each other, and
+    torch warns about them); the weights do not depend on the count. A clip is said in one line on ``log``."""
+    from freespace.core.pool import usable_cpus
+
+    cpus = usable_cpus()
+    if asked <= cpus:
+        return asked
+    if log is not None:
+        log(f"note: {asked} DataLoader workers asked for, {cpus} CPUs available: using {cpus}")
+    return cpus
 
 
 @dataclass
