@@ -264,7 +264,7 @@ def test_from_kitti_errors(tmp_path: Path) -> None:
 def test_bdd_default() -> None:
     c = RoadCamera.bdd_default()
     assert c.intrinsics == PinholeIntrinsics(1000.0, 1000.0, 639.5, 359.5, 1280, 720)
-    assert c.height_m == 1.3 and c.pitch_rad == 0.0
+    assert c.height_m == 1.3 and c.pitch_rad == pytest.approx(math.radians(4.0))
     small = RoadCamera.bdd_default(640, 360)
     assert small.intrinsics.fx == 500.0 and small.intrinsics.cx == 319.5
     with pytest.raises(FreespaceInputError, match="positive"):

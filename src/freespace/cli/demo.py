@@ -61,7 +61,7 @@ ROOM_SPEC = GridSpec(x_min=-2.0, x_max=2.0, y_min=-1.5, y_max=1.5, z_min=0.0, z_
 #: Share of the bottom rows skipped as the car's hood in the BDD100K sample, at least: the hood and dashboard cover
 #: the bottom 10 to 25 % of its frames and are labelled background, which would end the free space a few metres
 #: ahead. The camera preset ``bdd100k`` also finds the hood in each class map; the larger of the two is skipped.
-#: With the assumed camera (1.3 m high, level) the nearest ground seen is then about 7 m ahead.
+#: With the assumed camera (1.3 m high, pitched 4 deg down) the nearest ground seen is then about 5 m ahead.
 BDD_HOOD_FRACTION = 0.25
 #: Rows the simulated frame's hood mask grows upwards before measuring (one cell of the decoder's stride-4 map).
 HOOD_MARGIN_PX = 4
@@ -631,14 +631,14 @@ def road_showcase(
                 f"road/bdd_{f['frame']}.png",
                 f"{f['frame']} (BDD100K, real): left the official drivable map, right the model; drivable IoU "
                 f"{_pct(f['binary_drivable_iou'])}; free ahead {_ahead_why(f['prediction'])} predicted, "
-                f"{_ahead(f['labels'])} from the map (assumed camera: 1.3 m high, level; at least the bottom "
+                f"{_ahead(f['labels'])} from the map (assumed camera: 1.3 m high, pitched 4 deg down; at least the bottom "
                 f"{BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood, more where a class map shows more)",
             )
             for f in bdd_frames
         ] + pictures
         blocks.append(
             "On the real frames the camera is not calibrated (BDD100K publishes no calibration): the metres use an "
-            "assumed phone camera 1.3 m high, so they are approximate; the drivable IoU needs no calibration."
+            "assumed phone camera 1.3 m high pitched 4 deg down (the horizon above the drivable area of 90 % of real BDD100K maps), so they are approximate and err short; the drivable IoU needs no calibration."
         )
     else:
         blocks.append(_not_found("bdd100k", data))

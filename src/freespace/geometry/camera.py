@@ -111,6 +111,9 @@ KITTI_IMAGE_SIZE = (1242, 375)
 #: Assumed BDD100K dashcam (no calibration is published; see :meth:`RoadCamera.bdd_default`).
 BDD_FOCAL_PX_AT_1280 = 1000.0
 BDD_HEIGHT_M = 1.3
+#: Its pitch, degrees down: the horizon 0.40 of the height from the top, above every drivable pixel in 90 % of
+#: 1,923 real BDD100K drivable maps (a level camera, the horizon at mid-height, is contradicted by 40 % of them).
+BDD_PITCH_DEG = 4.0
 
 #: Level camera -> road: X = x, Y = z, Z = -y (rows of the matrix).
 R_LEVEL = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])
@@ -670,8 +673,13 @@ class RoadCamera:
           1160 px if video used the full sensor width, so the true value is likely 1000-1160 px: a 16 %
           spread in every flat-ground distance;
         * principal point at the image centre ((width - 1) / 2, (height - 1) / 2);
-        * height 1.3 m (a phone behind the windscreen of a passenger car), pitch, roll and yaw 0 (the horizon
-          near the image centre, as in most frames; the hood shows in the bottom rows of many frames).
+        * height 1.3 m (a phone behind the windscreen of a passenger car); roll and yaw 0;
+        * pitch :data:`BDD_PITCH_DEG` (4 deg) down, the horizon 0.40 of the height from the top: in 90 % of 1,923
+          real BDD100K drivable maps every drivable pixel lies below that row, while 40 % of them reach above
+          the image centre (where a level camera's horizon would be). Where a frame's horizon is lower the
+          flat-ground distances come out short, never long (about 30 % short at 15 m for a horizon at 0.45).
+
+        The hood shows in the bottom rows of many frames; the ``bdd100k`` preset finds it per frame.
         """
         if (
             isinstance(width, bool)
@@ -684,7 +692,7 @@ class RoadCamera:
             raise FreespaceInputError(f"image size must be positive, got {width}x{height}")
         f = BDD_FOCAL_PX_AT_1280 * width / 1280.0
         intrinsics = PinholeIntrinsics(f, f, (width - 1) / 2.0, (height - 1) / 2.0, width, height)
-        return cls(intrinsics=intrinsics, height_m=BDD_HEIGHT_M)
+        return cls(intrinsics=intrinsics, height_m=BDD_HEIGHT_M, pitch_rad=math.radians(BDD_PITCH_DEG))
 
     @classmethod
     def preset(cls, name: str, shape: tuple[int, int] | None = None) -> RoadCamera:
@@ -750,7 +758,8 @@ PRESETS: Mapping[str, CameraPreset] = MappingProxyType(
         "bdd100k": CameraPreset(
             "bdd100k",
             replace(RoadCamera.bdd_default(), hood_rows=HOOD_AUTO),
-            "assumed BDD100K dash camera (none is published): fx = fy = 1000 px at 1280 x 720, 1.3 m, level; "
+            "assumed BDD100K dash camera (none is published): fx = fy = 1000 px at 1280 x 720, 1.3 m, pitched 4 deg "
+            "down (the horizon above the drivable area of 90 % of real BDD100K maps); "
             "the hood, different in every car, found per frame",
         ),
         "kitti": CameraPreset(
