@@ -26,4 +26,14 @@ set_source_files_properties(src/native/cgmnet.cpp PROPERTIES COMPILE_OPTIONS "-f
 # The plane fit's selects between slopes (NaN tests) vectorise only when FP operations are known not to trap;
 # that changes no result (same operations, same rounding, no contraction).
 set_source_files_properties(src/native/plane.cpp PROPERTIES COMPILE_OPTIONS "-fno-trapping-math")
+# A test build under AddressSanitizer and UndefinedBehaviorSanitizer (scripts/sanitize.sh builds it apart from the
+# installed extension and runs the native tests against it). GCC leaves float-cast-overflow (a float cast to an
+# integer that cannot hold it) out of "undefined", so it is named. Nothing recovers: the first report aborts.
+option(FREESPACE_SANITIZE "Build _native with -fsanitize=address,undefined (tests only, never shipped)" OFF)
+if(FREESPACE_SANITIZE)
+  set(FREESPACE_SANITIZE_FLAGS -fsanitize=address,undefined,float-cast-overflow -fno-sanitize-recover=all
+      -fno-omit-frame-pointer -g)
+  target_compile_options(_native PRIVATE ${FREESPACE_SANITIZE_FLAGS})
+  target_link_options(_native PRIVATE ${FREESPACE_SANITIZE_FLAGS})
+endif()
 install(TARGETS _native LIBRARY DESTINATION freespace)

@@ -306,7 +306,7 @@ std::int64_t accumulate_depth(const std::uint16_t* depth, std::int64_t rows, std
     const std::int64_t cells = g.width * g.height;
     Scratch& s = scratch_for(cells, g, count, sum_z, min_z, out);
     const Binner b(g);
-    const std::int64_t n_u = (cols + stride - 1) / stride;
+    const std::int64_t n_u = cols > 0 ? (cols - 1) / stride + 1 : 0;  // ceil(cols / stride); cols + stride overflows
     std::vector<double> ax(static_cast<std::size_t>(n_u));
     for (std::int64_t k = 0; k < n_u; ++k) ax[k] = (static_cast<double>(k * stride) - cx) / fx;
     std::vector<std::uint16_t> d_row(static_cast<std::size_t>(n_u));

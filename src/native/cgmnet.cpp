@@ -407,10 +407,12 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
 
 void CGMNetEngine::set_reference(const float* r) {
     const std::int64_t nf = feature_count();
+    // All checked before any is stored: a refused vector leaves the engine as it was (r and W r together).
+    for (std::int64_t j = 0; j < nf; ++j)
+        if (!std::isfinite(r[j])) throw std::invalid_argument("CGMNetEngine: the reference vector must be finite");
     std::vector<double> b(fc1_b_.begin(), fc1_b_.end());
     for (std::int64_t j = 0; j < nf; ++j) {
         const float v = r[to_torch_[j]];
-        if (!std::isfinite(v)) throw std::invalid_argument("CGMNetEngine: the reference vector must be finite");
         ref_hwc_[j] = v;
         if (v == 0.0f) continue;
         for (std::int64_t o = 0; o < hidden_; ++o) {

@@ -54,6 +54,8 @@ std::string shape_str(const nb::ndarray<nb::ro, nb::device::cpu>& a) {
 }
 
 bool c_contiguous(std::size_t ndim, const std::int64_t* strides, const std::size_t* shape) {
+    for (std::size_t i = 0; i < ndim; ++i)
+        if (shape[i] == 0) return true;  // nothing to read, whatever the strides (NumPy calls it contiguous too)
     std::int64_t expect = 1;
     for (std::size_t i = ndim; i-- > 0;) {
         if (shape[i] != 1 && strides[i] != expect) return false;
@@ -62,8 +64,19 @@ bool c_contiguous(std::size_t ndim, const std::int64_t* strides, const std::size
     return true;
 }
 
+// Whether a's data pointer is a multiple of its element size: NumPy arrays over a byte buffer at an odd offset
+// are not, and reading a double or float through a misaligned pointer is undefined behaviour (the vectorised
+// loops assume natural alignment).
+template <typename A>
+bool is_aligned(const A& a) {
+    const std::size_t item = (a.dtype().bits + 7) / 8;
+    return item <= 1 || a.size() == 0 || reinterpret_cast<std::uintptr_t>(a.data()) % item == 0;
+}
+
+// C-contiguous and aligned (is_aligned): what every kernel reads and writes.
 template <typename A>
 bool is_c_contig(const A& a) {
+    if (!is_aligned(a)) return false;
     std::int64_t strides[8];
     std::size_t shape[8];
     if (a.ndim() > 8) return false;
@@ -82,7 +95,7 @@ void check_accumulators(const AnyOut& count, const AnyOut& sum_z, const AnyOut& 
             throw std::invalid_argument(std::string(name) + " must have shape (H, W) = (" +
                                         std::to_string(g.height) + ", " + std::to_string(g.width) + ")");
         if (a.dtype() != dt) throw nb::type_error((std::string(name) + " must be " + dts).c_str());
-        if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+        if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous and aligned");
     };
     check(count, "count", nb::dtype<std::uint32_t>(), "uint32");
     check(sum_z, "sum_z", nb::dtype<double>(), "float64");
@@ -95,7 +108,7 @@ void check_out(const AnyOut& out, const GridParams& g) {
         throw std::invalid_argument("out must have shape (2, H, W) = (2, " + std::to_string(g.height) + ", " +
                                     std::to_string(g.width) + ")");
     if (out.dtype() != nb::dtype<float>()) throw nb::type_error("out must be float32");
-    if (!is_c_contig(out)) throw std::invalid_argument("out must be C-contiguous");
+    if (!is_c_contig(out)) throw std::invalid_argument("out must be C-contiguous and aligned");
 }
 
 // Checked view of an (N, 3) float32 / float64 C-contiguous cloud.
@@ -111,7 +124,7 @@ Points check_points(const AnyIn& points) {
     const bool f32 = points.dtype() == nb::dtype<float>();
     if (!f32 && points.dtype() != nb::dtype<double>()) throw nb::type_error("points must be float32 or float64");
     const auto n = static_cast<std::int64_t>(points.shape(0));
-    if (n > 0 && !is_c_contig(points)) throw std::invalid_argument("points must be C-contiguous");
+    if (n > 0 && !is_c_contig(points)) throw std::invalid_argument("points must be C-contiguous and aligned");
     return {points.data(), n, f32};
 }
 
@@ -145,7 +158,7 @@ struct DepthArgs {
 void check_depth(const AnyIn& depth, const DepthArgs& a) {
     if (depth.ndim() != 2) throw std::invalid_argument("depth must have shape (H, W), got " + shape_str(depth));
     if (depth.dtype() != nb::dtype<std::uint16_t>()) throw nb::type_error("depth must be uint16 (z16)");
-    if (!is_c_contig(depth)) throw std::invalid_argument("depth must be C-contiguous");
+    if (!is_c_contig(depth)) throw std::invalid_argument("depth must be C-contiguous and aligned");
     const double vals[] = {a.scale, a.fx, a.fy, a.cx, a.cy};
     for (double v : vals)
         if (!std::isfinite(v)) throw std::invalid_argument("depth scale and intrinsics must be finite");
@@ -208,9 +221,14 @@ nb::bytes py_lzf_decompress(nb::bytes data, std::int64_t expected_size) {
     // Callers check expected_size against the file before asking; the cap is a second guard.
     if (expected_size < 0 || expected_size > (std::int64_t{1} << 34))
         throw std::invalid_argument("lzf: expected size out of range");
-    std::string out(static_cast<std::size_t>(expected_size), '\0');
     const auto* in = reinterpret_cast<const std::uint8_t*>(data.c_str());
     const std::size_t in_len = data.size();
+    // A 3-byte back-reference yields at most 264 bytes (freespace.io.lzf.MAX_RATIO): refuse a size no stream of
+    // this length can reach before allocating it (and zeroing up to 16 GiB).
+    if (static_cast<std::uint64_t>(expected_size) > 88 * static_cast<std::uint64_t>(in_len))
+        throw std::invalid_argument("lzf: a stream of " + std::to_string(in_len) + " bytes cannot expand to " +
+                                    std::to_string(expected_size));
+    std::string out(static_cast<std::size_t>(expected_size), '\0');
     std::int64_t written;
     {
         nb::gil_scoped_release release;
@@ -227,7 +245,8 @@ nb::bytes py_lzf_decompress(nb::bytes data, std::int64_t expected_size) {
 const double* vector_f64(const AnyIn& a, const char* name, std::int64_t* n) {
     if (a.ndim() != 1) throw std::invalid_argument(std::string(name) + " must be 1-D, got " + shape_str(a));
     if (a.dtype() != nb::dtype<double>()) throw nb::type_error((std::string(name) + " must be float64").c_str());
-    if (a.shape(0) > 1 && a.stride(0) != 1) throw std::invalid_argument(std::string(name) + " must be contiguous");
+    if ((a.shape(0) > 1 && a.stride(0) != 1) || !is_aligned(a))
+        throw std::invalid_argument(std::string(name) + " must be contiguous and aligned");
     *n = static_cast<std::int64_t>(a.shape(0));
     return static_cast<const double*>(a.data());
 }
@@ -268,7 +287,7 @@ const T* array_of(const AnyIn& a, const char* name, std::size_t ndim, const char
     if (a.ndim() != ndim)
         throw std::invalid_argument(std::string(name) + " must be " + std::to_string(ndim) + "-D, got " + shape_str(a));
     if (a.dtype() != nb::dtype<T>()) throw nb::type_error((std::string(name) + " must be " + dtype_name).c_str());
-    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous and aligned");
     return static_cast<const T*>(a.data());
 }
 
@@ -354,13 +373,13 @@ nb::object py_fence_depth(AnyIn cgm, AnyIn xs, AnyIn ys, AnyIn slopes_x, AnyIn s
                           double resolution, double floor_cells_slope, double floor_behind_m, AnyOut out) {
     if (cgm.ndim() != 3 || cgm.shape(0) != 2) throw std::invalid_argument("cgm must have shape (2, H, W), got " + shape_str(cgm));
     if (cgm.dtype() != nb::dtype<float>()) throw nb::type_error("cgm must be float32");
-    if (!is_c_contig(cgm)) throw std::invalid_argument("cgm must be C-contiguous");
+    if (!is_c_contig(cgm)) throw std::invalid_argument("cgm must be C-contiguous and aligned");
     const auto h = static_cast<std::int64_t>(cgm.shape(1)), w = static_cast<std::int64_t>(cgm.shape(2));
     if (!std::isfinite(floor_behind_m))
         throw std::invalid_argument("fence_depth: floor_behind_m must be finite (floor_cells_slope NaN: no floor)");
     if (out.ndim() != 2 || static_cast<std::int64_t>(out.shape(0)) != h || static_cast<std::int64_t>(out.shape(1)) != w ||
         out.dtype() != nb::dtype<float>() || !is_c_contig(out))
-        throw std::invalid_argument("out must be a C-contiguous float32 array of the map's (H, W)");
+        throw std::invalid_argument("out must be an aligned C-contiguous float32 array of the map's (H, W)");
     const PlaneInputs in = plane_inputs(h, w, xs, ys, slopes_x, slopes_y, corners, bin_m, max_votes, max_slope_x,
                                         max_slope_y, floor_slope_y, front_m, front_weight, candidates, resolution);
     const auto* c = static_cast<const float*>(cgm.data());
@@ -401,7 +420,7 @@ const float* f32_array(const AnyIn& a, const char* name, std::initializer_list<s
     want += shape.size() == 1 ? ",)" : ")";
     if (!ok) throw std::invalid_argument(std::string(name) + " must have shape " + want + ", got " + shape_str(a));
     if (a.dtype() != nb::dtype<float>()) throw nb::type_error((std::string(name) + " must be float32").c_str());
-    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous");
+    if (!is_c_contig(a)) throw std::invalid_argument(std::string(name) + " must be C-contiguous and aligned");
     return static_cast<const float*>(a.data());
 }
 

@@ -242,7 +242,8 @@ FREESPACE_VOTE_CLONES int fit_plane(const double* depth, const std::uint8_t* occ
     const double* z = t.z.data();
     const std::int64_t n = n_surf;
     // 2. the vote, on every step-th cell
-    const std::int64_t step = std::max<std::int64_t>(1, (n + p.max_votes - 1) / p.max_votes);
+    // ceil(n / max_votes), n >= 1; n + max_votes - 1 overflows for a max_votes near 2^63
+    const std::int64_t step = n <= p.max_votes ? 1 : (n - 1) / p.max_votes + 1;
     std::vector<double> xv, yv, zv;
     for (std::int64_t i = 0; i < n; i += step) {
         xv.push_back(x[i]);

@@ -20,6 +20,9 @@ from freespace.grid.spec import GridSpec
 
 Backend = Literal["native", "reference"]
 BACKENDS: tuple[str, ...] = ("native", "reference")
+#: Largest |(u - cx) / fx|, |(v - cy) / fy| and 65535 * depth_scale of a depth image the kernel bins (its rule):
+#: beyond, x = z * slope may overflow to inf.
+MAX_RAY_SLOPE = 1e12
 
 
 def _native():
@@ -52,27 +55,34 @@ def _grid_tuple(spec: GridSpec) -> tuple[float, float, float, float, float, floa
     )
 
 
+def _native_array(a: np.ndarray) -> np.ndarray:
+    """``a`` as the kernel reads it: C-contiguous, aligned, native byte order (a copy only where it is not)."""
+    return np.require(a, dtype=a.dtype.newbyteorder("="), requirements=["C", "A"])
+
+
 def _depth_args(
     depth: np.ndarray, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int
 ) -> tuple[np.ndarray, float, float, float, float, float, int]:
-    """The kernel's leading depth arguments: image, scale, fx, fy, cx, cy, stride."""
+    """The kernel's leading depth arguments: image, scale, fx, fy, cx, cy, stride (a stride beyond the image
+    picks its first row and column alone, as any larger one does: clamped so that it fits int64)."""
     i = intrinsics
     return (
-        np.ascontiguousarray(depth),
+        _native_array(depth),
         float(depth_scale),
         float(i.fx),
         float(i.fy),
         float(i.cx),
         float(i.cy),
-        int(stride),
+        min(int(stride), max(*depth.shape, 1)),
     )
 
 
 def check_points(points: object, name: str = "points") -> np.ndarray:
-    """Return ``points`` as an (N, 3) float32/float64 array, or raise FreespaceInputError saying what came."""
+    """Return ``points`` as an (N, 3) float32/float64 array (either byte order, any strides), or raise
+    FreespaceInputError saying what came."""
     if not isinstance(points, np.ndarray):
         raise FreespaceInputError(f"{name} must be a NumPy array (N, 3), got {type(points).__name__}")
-    if points.ndim != 2 or points.shape[1] != 3 or points.dtype not in (np.float32, np.float64):
+    if points.ndim != 2 or points.shape[1] != 3 or points.dtype.kind != "f" or points.dtype.itemsize not in (4, 8):
         raise FreespaceInputError(f"{name} must be (N, 3) float32 or float64, got {points.shape} {points.dtype}")
     return points
 
@@ -103,7 +113,7 @@ class Accumulator:
             self.sum_z += sum_z
             np.minimum(self.min_z, min_z, out=self.min_z)
             return int(count.sum())
-        pts = np.ascontiguousarray(points)
+        pts = _native_array(points)
         return int(_native().accumulate_points(pts, _grid_tuple(self.spec), self.count, self.sum_z, self.min_z))
 
     def add_depth(
@@ -120,20 +130,34 @@ class Accumulator:
 
     def finalize(self, out: np.ndarray | None = None) -> np.ndarray:
         """(2, H, W) float32 CGM: count and mean z (nearest z by the spec's ``cell_depth``); written into ``out``
-        when given."""
-        if out is None:
-            out = np.empty(self.spec.shape, dtype=np.float32)
+        when given (a writable (2, H, W) float32 array, any strides)."""
+        if out is not None:
+            _check_out(out, self.spec)
         nearest = self.spec.nearest
         if self.backend == "reference":
-            out[...] = reference.reference_finalize(self.count, self.sum_z, self.min_z, nearest)
+            cgm = reference.reference_finalize(self.count, self.sum_z, self.min_z, nearest)
         else:
-            _native().finalize(self.count, self.sum_z, self.min_z, out, nearest)
+            dense = out is not None and out.dtype == np.float32 and out.flags.c_contiguous and out.flags.aligned
+            cgm = out if dense else np.empty(self.spec.shape, dtype=np.float32)
+            _native().finalize(self.count, self.sum_z, self.min_z, cgm, nearest)
+        if out is None:
+            return cgm
+        if cgm is not out:
+            out[...] = cgm
         return out
 
 
+def _check_out(out: object, spec: GridSpec) -> None:
+    if not isinstance(out, np.ndarray) or out.shape != spec.shape or out.dtype.kind != "f" or out.dtype.itemsize != 4:
+        got = f"{out.shape} {out.dtype}" if isinstance(out, np.ndarray) else type(out).__name__
+        raise FreespaceInputError(f"out must be a {spec.shape} float32 array, got {got}")
+    if not out.flags.writeable:
+        raise FreespaceInputError("out must be writable, got a read-only array")
+
+
 def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: float, stride: int) -> np.ndarray:
-    """Validate a z16 depth image and its parameters; returns the array."""
-    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype != np.uint16:
+    """Validate a z16 depth image (either byte order, any strides) and its parameters; returns the array."""
+    if not isinstance(depth, np.ndarray) or depth.ndim != 2 or depth.dtype.kind != "u" or depth.dtype.itemsize != 2:
         got = f"{depth.shape} {depth.dtype}" if isinstance(depth, np.ndarray) else type(depth).__name__
         raise FreespaceInputError(f"depth must be a (H, W) uint16 z16 image, got {got}")
     if not isinstance(intrinsics, PinholeIntrinsics):
@@ -143,10 +167,19 @@ def check_depth_z16(depth: object, intrinsics: PinholeIntrinsics, depth_scale: f
             f"depth image is {depth.shape[1]}x{depth.shape[0]} but the intrinsics are for "
             f"{intrinsics.width}x{intrinsics.height}"
         )
-    if not (np.isfinite(depth_scale) and depth_scale > 0):
+    number = isinstance(depth_scale, int | float | np.integer | np.floating) and not isinstance(depth_scale, bool)
+    if not (number and np.isfinite(depth_scale) and depth_scale > 0):
         raise FreespaceInputError(f"depth_scale must be a finite number > 0 (metres per unit), got {depth_scale}")
     if isinstance(stride, bool) or not isinstance(stride, int | np.integer) or stride < 1:
         raise FreespaceInputError(f"stride must be an integer >= 1, got {stride!r}")
+    # x = z * (u - cx) / fx must stay finite for every pixel and depth (the kernel's rule, for both backends)
+    i, (rows, cols) = intrinsics, depth.shape
+    extremes = (-i.cx / i.fx, (cols - i.cx) / i.fx, -i.cy / i.fy, (rows - i.cy) / i.fy, 65535.0 * float(depth_scale))
+    if not all(abs(v) <= MAX_RAY_SLOPE for v in extremes):  # (NaN and inf fail the compare)
+        raise FreespaceInputError(
+            f"depth_scale {depth_scale} and intrinsics fx={i.fx}, fy={i.fy}, cx={i.cx}, cy={i.cy} give ray slopes "
+            f"or depths beyond {MAX_RAY_SLOPE:g} on a {cols}x{rows} image"
+        )
     return depth
 
 
@@ -169,7 +202,7 @@ def collision_grid_map(points: np.ndarray, spec: GridSpec = GridSpec(), backend:
     if backend == "reference":
         return reference.reference_cgm(points, spec)
     out = np.empty(spec.shape, dtype=np.float32)
-    _native().cgm_points(np.ascontiguousarray(points), _grid_tuple(spec), out)
+    _native().cgm_points(_native_array(points), _grid_tuple(spec), out)
     return out
 
 
@@ -217,5 +250,5 @@ def collision_grid_maps(
         if backend == "reference":
             out[i] = reference.reference_cgm(points, spec)
         else:
-            _native().cgm_points(np.ascontiguousarray(points), _grid_tuple(spec), out[i])
+            _native().cgm_points(_native_array(points), _grid_tuple(spec), out[i])
     return out

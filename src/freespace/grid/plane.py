@@ -116,7 +116,55 @@ def _check_cgm(cgm: np.ndarray, spec: GridSpec) -> np.ndarray:
     if not isinstance(cgm, np.ndarray) or cgm.shape != spec.shape:
         got = cgm.shape if isinstance(cgm, np.ndarray) else type(cgm).__name__
         raise FreespaceInputError(f"expected a CGM of shape {spec.shape}, got {got}")
+    if cgm.dtype.kind not in "biuf":
+        raise FreespaceInputError(f"expected a CGM of real numbers, got dtype {cgm.dtype}")
     return cgm
+
+
+def _dense(a: np.ndarray, dtype: type) -> np.ndarray:
+    """``a`` as ``dtype``, C-contiguous and aligned, as the kernel reads it (a copy only where it is not)."""
+    return np.require(a, dtype=dtype, requirements=["C", "A"])
+
+
+#: Most histogram bins of the vote (the kernel's limit): finer bins over the map's depths are refused.
+MAX_BINS = 1 << 24
+#: Histogram cells (slopes x bins) the NumPy vote holds at once, 32 MiB: it runs over blocks of slopes.
+_VOTE_HIST_CELLS = 1 << 22
+#: ``candidates`` and ``max_votes`` above these mean "all" (so that they fit the kernel's integers).
+_MAX_CANDIDATES = 1 << 31
+_MAX_VOTES = 1 << 62
+
+
+def _fit_options(
+    slopes_x: object, slopes_y: object, bin_m: object, max_slope_x: object, max_slope_y: object, candidates: object
+) -> tuple[np.ndarray, np.ndarray, float, float, float, int]:
+    """The fit's options checked for both backends: slopes (n,) float64 finite and non-empty, ``bin_m`` finite
+    and > 0, slope limits not NaN (inf: no limit), ``candidates`` an integer (clamped to [1, 2^31])."""
+    slopes = []
+    for name, value in (("slopes_x", slopes_x), ("slopes_y", slopes_y)):
+        v = np.asarray(value)
+        if v.dtype.kind not in "biuf" or v.size == 0:
+            raise FreespaceInputError(f"{name} must be a non-empty array of real numbers, got {v.shape} {v.dtype}")
+        v = v.astype(np.float64).reshape(-1)
+        if not np.isfinite(v).all():
+            raise FreespaceInputError(f"{name} must be finite")
+        slopes.append(v)
+    real = (int, float, np.integer, np.floating)
+    if isinstance(bin_m, bool) or not isinstance(bin_m, real) or not (np.isfinite(bin_m) and bin_m > 0):
+        raise FreespaceInputError(f"bin_m must be a finite number > 0 (metres), got {bin_m!r}")
+    for name, value in (("max_slope_x", max_slope_x), ("max_slope_y", max_slope_y)):
+        if isinstance(value, bool) or not isinstance(value, real) or np.isnan(value):
+            raise FreespaceInputError(f"{name} must be a number (inf: no limit), got {value!r}")
+    if isinstance(candidates, bool) or not isinstance(candidates, int | np.integer):
+        raise FreespaceInputError(f"candidates must be an integer, got {candidates!r}")
+    return (
+        slopes[0],
+        slopes[1],
+        float(bin_m),
+        float(max_slope_x),
+        float(max_slope_y),
+        min(max(1, int(candidates)), _MAX_CANDIDATES),
+    )
 
 
 def local_slopes(cgm: np.ndarray, spec: GridSpec = GridSpec()) -> tuple[np.ndarray, np.ndarray]:
@@ -228,15 +276,24 @@ def _vote(
 ) -> tuple[np.ndarray, np.ndarray]:
     """(n_bins - 1,) int64 best votes per pair of adjacent bins and the slope index that gives them."""
     if backend == "native":
-        votes, slope = _native().plane_vote(*(np.ascontiguousarray(v) for v in (xv, yv, zv, b, c)), lo, bin_m, n_bins)
+        votes, slope = _native().plane_vote(*(_dense(v, np.float64) for v in (xv, yv, zv, b, c)), lo, bin_m, n_bins)
         return np.asarray(votes), np.asarray(slope)
     bb, cc = (v.reshape(-1) for v in np.meshgrid(b, c, indexing="ij"))  # (S,)
-    r = zv[None, :] - bb[:, None] * xv[None, :] - cc[:, None] * yv[None, :]  # (S, n) residual depth, metres
-    idx = ((r - lo) / bin_m).astype(np.int64)  # >= 0 by construction of lo
-    flat = idx + (np.arange(len(bb)) * n_bins)[:, None]
-    hist = np.bincount(flat.reshape(-1), minlength=len(bb) * n_bins).reshape(len(bb), n_bins)
-    pairs = hist[:, :-1] + hist[:, 1:]  # two adjacent bins: a plane on a bin edge still wins
-    return pairs.max(axis=0), pairs.argmax(axis=0)
+    best = np.full(n_bins - 1, -1, dtype=np.int64)
+    arg = np.zeros(n_bins - 1, dtype=np.int64)
+    block = max(1, _VOTE_HIST_CELLS // n_bins)  # slopes per histogram block: memory bounded for fine bins
+    for s0 in range(0, len(bb), block):
+        sb, sc = bb[s0 : s0 + block], cc[s0 : s0 + block]
+        r = zv[None, :] - sb[:, None] * xv[None, :] - sc[:, None] * yv[None, :]  # (S', n) residual depth, metres
+        idx = ((r - lo) / bin_m).astype(np.int64)  # >= 0 by construction of lo
+        flat = idx + (np.arange(len(sb)) * n_bins)[:, None]
+        hist = np.bincount(flat.reshape(-1), minlength=len(sb) * n_bins).reshape(len(sb), n_bins)
+        pairs = hist[:, :-1] + hist[:, 1:]  # two adjacent bins: a plane on a bin edge still wins
+        top = pairs.max(axis=0)
+        better = top > best  # strictly: the first slope wins a tie, as one argmax over all of them
+        best[better] = top[better]
+        arg[better] = pairs.argmax(axis=0)[better] + s0
+    return best, arg
 
 
 def fit_fence_plane(
@@ -272,10 +329,14 @@ def fit_fence_plane(
     _check_backend(backend)
     if isinstance(max_votes, bool) or not isinstance(max_votes, int | np.integer) or max_votes < 1:
         raise FreespaceInputError(f"max_votes must be an integer >= 1, got {max_votes!r}")
+    max_votes = min(int(max_votes), _MAX_VOTES)
+    slopes_x, slopes_y, bin_m, max_slope_x, max_slope_y, candidates = _fit_options(
+        slopes_x, slopes_y, bin_m, max_slope_x, max_slope_y, candidates
+    )
     occupied = cgm[0] > 0
     if backend == "native":  # the kernel tests for no occupied cell and for depths that are not finite itself
         return _fit_native(
-            cgm, spec, occupied, slopes_x, slopes_y, bin_m, int(max_votes), max_slope_x, max_slope_y, candidates
+            cgm, spec, occupied, slopes_x, slopes_y, bin_m, max_votes, max_slope_x, max_slope_y, candidates
         )
     n = int(occupied.sum())
     if n == 0:
@@ -348,7 +409,12 @@ def _vote_peaks(
     xv, yv, zv = x[::step], y[::step], z[::step]
     lo = float(zv.min()) - np.abs(b).max() * np.abs(xv).max() - np.abs(c).max() * np.abs(yv).max()
     hi = float(zv.max()) + np.abs(b).max() * np.abs(xv).max() + np.abs(c).max() * np.abs(yv).max()
-    n_bins = int((hi - lo) / bin_m) + 2
+    span = (hi - lo) / bin_m
+    if not span <= MAX_BINS:  # (NaN and inf fail the compare, as in the kernel)
+        raise FreespaceInputError(
+            f"cannot fit a fence plane: the vote would need {span:.3g} bins of {bin_m} m; at most {MAX_BINS}"
+        )
+    n_bins = int(span) + 2
     votes, slope = _vote(xv, yv, zv, b, c, lo, n_bins, bin_m, "reference")
     left = np.concatenate([[-1], votes[:-1]])
     right = np.concatenate([votes[1:], [-1]])
@@ -388,12 +454,12 @@ def _fit_native(
     xs, ys = spec.cell_centers()
     try:
         fit = _native().fit_plane(
-            np.ascontiguousarray(cgm[1], dtype=np.float64),
-            np.ascontiguousarray(occupied, dtype=np.uint8),
-            np.ascontiguousarray(xs, dtype=np.float64),
-            np.ascontiguousarray(ys, dtype=np.float64),
-            np.ascontiguousarray(slopes_x, dtype=np.float64).reshape(-1),
-            np.ascontiguousarray(slopes_y, dtype=np.float64).reshape(-1),
+            _dense(cgm[1], np.float64),
+            _dense(occupied, np.uint8),
+            _dense(xs, np.float64),
+            _dense(ys, np.float64),
+            _dense(slopes_x, np.float64),
+            _dense(slopes_y, np.float64),
             _corners(spec).reshape(-1),
             float(bin_m),
             max_votes,
@@ -467,11 +533,14 @@ def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: f
         FreespaceInputError: a map of the wrong shape, or an occupied cell whose depth is not finite.
     """
     _check_cgm(cgm, spec)
+    real = (int, float, np.integer, np.floating)
+    if floor_slope is not None and (isinstance(floor_slope, bool) or not isinstance(floor_slope, real)):
+        raise FreespaceInputError(f"floor_slope must be None or a number, got {floor_slope!r}")
     out = np.empty(spec.shape[1:], dtype=np.float32)
     xs, ys, sx, sy, corners = _fit_vectors(spec)
     try:
         _native().fence_depth(
-            np.ascontiguousarray(cgm, dtype=np.float32),
+            _dense(cgm, np.float32),
             xs,
             ys,
             sx,

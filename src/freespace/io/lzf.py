@@ -41,6 +41,8 @@ def lzf_decompress(data: bytes, expected_size: int) -> bytes:
             would write past ``expected_size``, ends short of it, or ``expected_size`` is more than any
             stream of this length can produce (checked before any output is allocated).
     """
+    if not isinstance(data, bytes | bytearray | memoryview):
+        raise FreespaceInputError(f"LZF data must be bytes, got {type(data).__name__}")
     data = bytes(data)
     if isinstance(expected_size, bool) or not isinstance(expected_size, int) or expected_size < 0:
         raise FreespaceInputError(f"LZF expected size must be an integer >= 0, got {expected_size!r}")

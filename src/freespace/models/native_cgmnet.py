@@ -36,6 +36,18 @@ REFERENCES: tuple[str, ...] = ("empty", "zero")
 _DEPTH_REFERENCE_CODES = {"sensor": 0, "frame_mean": 1, "fence_plane": 2}
 
 
+def _finite_f32(values: object, name: str) -> np.ndarray:
+    """``values`` as the kernel reads them: float32, C-contiguous, aligned; real and finite, or
+    FreespaceInputError (NaN would pass the kernel's ReLU and max-pool as 0 where torch propagates it)."""
+    a = np.asarray(values)
+    if a.dtype.kind not in "biuf":
+        raise FreespaceInputError(f"NativeCGMNet reads real numbers, got a {name} of dtype {a.dtype}")
+    a = np.require(a, dtype=np.float32, requirements=["C", "A"])
+    if not np.isfinite(a).all():
+        raise FreespaceInputError(f"NativeCGMNet reads finite values, got a {name} with NaN or inf")
+    return a
+
+
 class NativeCGMNet:
     """A trained :class:`CGMNet` compiled into the C++ batch-1 kernel (inference only, CPU).
 
@@ -155,11 +167,11 @@ class NativeCGMNet:
         return fence_depth_f32(np.asarray(cgm, dtype=np.float32), self.config.grid, self.config.floor_slope)
 
     def _check(self, cgm: np.ndarray, side: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
-        cgm = np.ascontiguousarray(cgm, dtype=np.float32)
+        cgm = _finite_f32(cgm, "CGM")
         if cgm.shape != self.config.input_shape:
             raise FreespaceInputError(f"NativeCGMNet reads one CGM {self.config.input_shape}, got {cgm.shape}")
         if self.config.depth_reference == "fence_plane":
-            side = self.side_input(cgm) if side is None else np.ascontiguousarray(side, dtype=np.float32)
+            side = self.side_input(cgm) if side is None else _finite_f32(side, "fence-plane depth")
             if side.shape != cgm.shape[1:]:
                 raise FreespaceInputError(f"the fence-plane depth must be {cgm.shape[1:]}, got {side.shape}")
         else:
