@@ -94,10 +94,13 @@ def test_two_workers_give_the_same_bytes(tmp_path: Path) -> None:
     assert contents(one) == contents(two)
 
 
-def test_interrupted_generation_leaves_no_card(small: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+def test_an_interrupted_overwrite_leaves_the_earlier_set_whole(
+    small: Path, tmp_path: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
     out = tmp_path / "set"
     out.mkdir()
     (out / "card.json").write_bytes((small / "card.json").read_bytes())  # an earlier, finished set
+    before = contents(out)
     calls = []
 
     def flaky(settings: object, job: tuple) -> object:
@@ -109,9 +112,24 @@ def test_interrupted_generation_leaves_no_card(small: Path, tmp_path: Path, monk
     real = barn_dataset._make_frame
     monkeypatch.setattr(barn_dataset, "_make_frame", flaky)
     with pytest.raises(KeyboardInterrupt):
-        generate_barn_dataset(out, 3, 5, progress=False)
-    assert not (out / "card.json").exists()  # the folder no longer claims to be a data set
-    assert [p.name for p in out.iterdir()] == []  # and holds no file, whole or half
+        generate_barn_dataset(out, 3, 5, progress=False, overwrite=True)
+    assert contents(out) == before  # the new set was written beside it, and is gone
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["set"]  # no temporary folder left
+
+
+def test_a_set_is_not_written_over_another_without_overwrite(small: Path, tmp_path: Path) -> None:
+    out = tmp_path / "set"
+    generate_barn_dataset(out, 2, 1, save_clouds=True, progress=False)
+    with pytest.raises(FreespaceInputError, match="--overwrite") as info:
+        generate_barn_dataset(out, 2, 2, progress=False)
+    assert info.value.path == str(out)
+    generate_barn_dataset(out, 2, 2, progress=False, overwrite=True)  # replaced whole: no clouds of seed 1
+    assert (
+        sorted(p.name for p in out.iterdir()) == sorted(FILES)
+        and json.loads((out / "card.json").read_text())["seed"] == 2
+    )
+    (tmp_path / "empty").mkdir()
+    generate_barn_dataset(tmp_path / "empty", 1, 1, progress=False)  # an empty folder is fine
 
 
 def test_npz_bytes_are_stable_and_loadable() -> None:

@@ -16,7 +16,7 @@ from freespace.synth.dataset_files import (
     check_fraction,
     check_int,
     check_type,
-    prepare_folder,
+    dataset_folder,
     write_card,
     write_recorded,
 )
@@ -49,16 +49,20 @@ def test_check_type_names_the_class_wanted_and_given() -> None:
         check_type({}, GridSpec, "spec")
 
 
-def test_prepare_folder_makes_it_and_removes_an_earlier_card(tmp_path: Path) -> None:
-    out = prepare_folder(tmp_path / "a" / "b")
-    assert out.is_dir()
-    (out / CARD).write_text("{}")
-    (out / "keep.npz").write_bytes(b"x")
-    assert prepare_folder(out) == out
-    assert sorted(p.name for p in out.iterdir()) == ["keep.npz"]
+def test_dataset_folder_appears_whole_and_replaces_only_with_overwrite(tmp_path: Path) -> None:
+    out = tmp_path / "a" / "b"
+    with dataset_folder(out) as tmp:
+        assert not out.exists() and tmp.parent == out.parent
+        write_card(tmp, {"n": 1})
+    assert sorted(p.name for p in out.iterdir()) == [CARD]
+    with pytest.raises(FreespaceInputError, match="--overwrite"), dataset_folder(out):
+        pass
+    with dataset_folder(out, overwrite=True) as tmp:
+        (tmp / "keep.npz").write_bytes(b"x")
+    assert sorted(p.name for p in out.iterdir()) == ["keep.npz"]  # the earlier card went with the earlier set
     (tmp_path / "file").write_text("")
-    with pytest.raises(FreespaceInputError, match="not a folder"):
-        prepare_folder(tmp_path / "file")
+    with pytest.raises(FreespaceInputError, match="not a folder"), dataset_folder(tmp_path / "file"):
+        pass
 
 
 def test_write_recorded_and_write_card(tmp_path: Path) -> None:

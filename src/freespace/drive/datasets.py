@@ -66,6 +66,7 @@ from typing import Any, Literal, overload
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import refuse_unfinished
 from freespace.drive.labels import (
     DEFAULT_SCHEME,
     OBSTACLE_POLICIES,
@@ -603,6 +604,7 @@ def load_bdd100k(
     s = get_scheme(scheme)
     base = Path(root)
     _require_dir(base, "the BDD100K root folder")
+    refuse_unfinished(base, "road data set")  # a generation cut short
     images_dir = _require_dir(base / "images" / "100k" / split, f"the BDD100K {split} images")
     folders: list[tuple[LabelKind, Path, str]] = [
         ("bdd_id", base / "drivable_maps" / "labels" / split, "{}_drivable_id.png"),

@@ -29,6 +29,7 @@ import numpy as np
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import refuse_unfinished
 from freespace.io.depth import read_depth_raw
 
 if TYPE_CHECKING:
@@ -261,6 +262,7 @@ def load_depth_dataset(
     base = Path(root)
     if not base.is_dir():
         raise FreespaceInputError("depth data set folder not found", base)
+    refuse_unfinished(base, "depth data set")  # a generation cut short
     if not isinstance(split, str) or not split or "/" in split or split.startswith("."):
         raise FreespaceInputError(f"split must be a plain folder name such as 'train', got {split!r}", base)
     image_dir = base / images.format(split=split)

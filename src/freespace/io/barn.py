@@ -20,6 +20,7 @@ import numpy as np
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import refuse_unfinished
 from freespace.grid.spec import GridSpec
 from freespace.grid.storage import load_cgm
 from freespace.io.jsonfile import read_settings
@@ -229,6 +230,7 @@ def load_barn_dataset(path: str | os.PathLike[str]) -> BarnDataset:
     folder = Path(path)
     if not folder.is_dir():
         raise FreespaceInputError("no such folder" if not folder.exists() else "not a folder", folder)
+    refuse_unfinished(folder, "barn data set")  # a generation cut short: its temporary folder
     card_path = folder / CARD
     card = _read_card(card_path)
     try:

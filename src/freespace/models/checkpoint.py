@@ -56,6 +56,7 @@ import freespace
 from freespace.core import validate
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import refuse_unfinished
 from freespace.io.jsonfile import parse_settings, read_settings
 from freespace.models.registry import MODELS, build_config, config_to_dict, entry_of, state_shapes
 
@@ -501,7 +502,7 @@ def _compare_header(
 
 
 def load_checkpoint(
-    path: PathLike, *, name: str = "model", device: str | torch.device = "cpu"
+    path: PathLike, *, name: str = "model", device: str | torch.device = "cpu", unfinished: bool = False
 ) -> tuple[nn.Module, dict[str, Any]]:
     """Check a checkpoint's card and weights against each other (module docstring), then rebuild the model through
     the factory and load its weights (safetensors only).
@@ -510,6 +511,9 @@ def load_checkpoint(
         path: the checkpoint folder (then ``<name>.json`` in it), its ``.json`` or its ``.safetensors``.
         name: file stem used when ``path`` is a folder.
         device: where the model's tensors go.
+        unfinished: also read the checkpoint of a training run short of its schedule's end (its folder holds the
+            :data:`~freespace.core.outputs.UNFINISHED` marker): the run resuming itself. Else such a folder (and a
+            temporary ``.<name>.partial-XXXX`` one) is refused, naming ``--resume``.
 
     Returns:
         (model in eval mode, the JSON card as a dict: "architecture", "task", "config", "classes", "metadata"...).
@@ -518,8 +522,11 @@ def load_checkpoint(
         FreespaceInputError, naming the file (and the field): missing files, bad JSON, wrong format or version,
         unknown keys or architecture, an invalid config or one over the size limits, a weights header that does
         not match the config (missing or unexpected tensors, wrong shape or dtype), checksum or card digest
-        mismatch, unreadable safetensors, non-finite values, normalisation buffers that differ from the config.
+        mismatch, unreadable safetensors, non-finite values, normalisation buffers that differ from the config;
+        an unfinished run.
     """
+    if not unfinished:
+        refuse_unfinished(_pair_paths(path, name)[0].parent, "checkpoint")
     doc, json_path, weights_path = _open_pair(path, name, FORMAT)
     arch, config, shapes = _checked_config(doc, json_path)
     header = read_weights_header(weights_path)

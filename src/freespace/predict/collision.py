@@ -17,6 +17,7 @@ import numpy as np
 import torch
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import refuse_unfinished
 from freespace.grid import GridSpec, collision_grid_map
 from freespace.grid.pose import SensorPose
 from freespace.models.rule import FenceRule
@@ -154,6 +155,7 @@ def load_collision_model(path: str | PathLike[str], engine: Engine = "torch") ->
     p = Path(path)
     rule_path = p / RULE_FILE if p.is_dir() else p
     if rule_path.name == RULE_FILE and rule_path.is_file():
+        refuse_unfinished(rule_path.parent, "rule")  # a temporary folder of a tuning cut short
         rule = FenceRule.load(rule_path)
         return CollisionModel("rule", rule.spec, rule=rule, path=str(rule_path))
     net, info = load_checkpoint(p)

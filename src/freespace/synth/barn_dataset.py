@@ -8,8 +8,9 @@ bits: exact in any JSON reader), split_id 0 train, 1 test: train and test seeds 
 (and are checked to differ). Each split is then shuffled with ``SeedSequence(seed, spawn_key=(split_id, 2, 0))``
 so the classes interleave. A frame depends on its seed only, so ``workers`` does not change any byte.
 
-Files in ``out_dir`` (each written atomically; ``card.json`` is removed first and written last, with the size and
-SHA-256 of every other file, so a folder holds a complete data set exactly when its card is there and matches):
+Files in ``out_dir`` (written whole or not at all: into a temporary sibling folder renamed onto ``out_dir`` once
+``card.json`` is written, last, with the size and SHA-256 of every other file; an ``out_dir`` that holds anything
+is refused unless ``overwrite``, which replaces it whole; :func:`freespace.synth.dataset_files.dataset_folder`):
 
 * ``card.json``: what the set is (format ``freespace-barn`` version 1; see :func:`generate_barn_dataset`).
 * ``train.cgm.npz``, ``test.cgm.npz``: CGM files (:mod:`freespace.grid.storage`) of the (B, 2, H, W) float32
@@ -51,7 +52,7 @@ from freespace.synth.dataset_files import (
     check_fraction,
     check_int,
     check_type,
-    prepare_folder,
+    dataset_folder,
     progress_bar,
     write_card,
     write_recorded,
@@ -278,11 +279,12 @@ def generate_barn_dataset(
     config: BarnConfig = DEFAULT_CONFIG,
     sequence: int = 1,
     step_m: float = 0.08,
+    overwrite: bool = False,
 ) -> Path:
     """Generate ``per_class`` frames of each class, split into train and test, and write them to ``out_dir``.
 
     Args:
-        out_dir: output folder (created); an earlier data set there is replaced file by file.
+        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
         per_class: frames per class, >= 1 (the paper: 2000).
         seed: integer >= 0; every frame's seed derives from it (module notes).
         test_fraction: share of each class in the test split, in [0, 1).
@@ -296,6 +298,7 @@ def generate_barn_dataset(
             approach of K frames ``step_m`` metres apart (:mod:`freespace.synth.barn_sequence`), labelled by
             its last frame; the card then says ``"input_kind": "log_odds"`` and ``"approach"``.
         step_m: the approach's step, metres.
+        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
 
     Returns:
         ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``per_class``,
@@ -311,30 +314,29 @@ def generate_barn_dataset(
     test_fraction = check_fraction(test_fraction, "test_fraction")
     check_type(spec, GridSpec, "spec")
     check_type(config, BarnConfig, "config")
-    out = prepare_folder(out_dir)
-
     counts = split_counts(per_class, test_fraction)
     jobs = {split: split_jobs(seed, split, counts[split]) for split in SPLITS}
     check_distinct_seeds(jobs, seed)
-    frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
-    make = functools.partial(_make_frame, _Settings(frame_files, config, sequence, float(step_m)))
-    bar = progress_bar(sum(map(len, jobs.values())), "barn frames", progress)
-    files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=4)
+    with dataset_folder(out_dir, overwrite) as out:
+        frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+        make = functools.partial(_make_frame, _Settings(frame_files, config, sequence, float(step_m)))
+        bar = progress_bar(sum(map(len, jobs.values())), "barn frames", progress)
+        files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=4)
 
-    card = barn_card(
-        frame_files,
-        seed,
-        per_class,
-        counts,
-        test_fraction=test_fraction,
-        camera=dataclasses.asdict(config.camera),
-        scene_config=config.to_dict(),
-        label_rule=LABEL_RULE,
-        split_rule=SPLIT_RULE,
-        files=files,
-    )
-    if sequence > 1:  # single-frame cards read as before
-        card["input_kind"] = "log_odds"
-        card["approach"] = {"frames": sequence, "step_m": float(step_m)}
-    write_card(out, card)
-    return out
+        card = barn_card(
+            frame_files,
+            seed,
+            per_class,
+            counts,
+            test_fraction=test_fraction,
+            camera=dataclasses.asdict(config.camera),
+            scene_config=config.to_dict(),
+            label_rule=LABEL_RULE,
+            split_rule=SPLIT_RULE,
+            files=files,
+        )
+        if sequence > 1:  # single-frame cards read as before
+            card["input_kind"] = "log_odds"
+            card["approach"] = {"frames": sequence, "step_m": float(step_m)}
+        write_card(out, card)
+    return Path(out_dir)

@@ -1,15 +1,19 @@
 """What the data-set writers share: their argument checks, the output folder, files recorded by size and SHA-256,
 the card and the progress bar.
 
-A data set's folder holds a complete set exactly when its ``card.json`` is there and matches: the writers call
-:func:`prepare_folder` first (which removes an earlier card), write every other file through
-:func:`write_recorded` (atomically, keeping each file's ``{"bytes", "sha256"}`` for the card) and the card last
-(:func:`write_card`). Used by :mod:`freespace.synth.barn_dataset`, :mod:`freespace.synth.meshbarn.dataset` and
+A data set is written whole or not at all (:func:`dataset_folder`): into a temporary sibling folder
+``.<name>.partial-XXXX`` (:func:`freespace.core.outputs.staged_folder`) that is renamed onto the output folder once
+its card is written, and removed on an error, Ctrl-C or SIGTERM. An output folder that holds anything is refused
+unless ``overwrite``, which replaces it whole (no file of the earlier set survives, its ``clouds/`` neither).
+Inside, every file but the card goes through :func:`write_recorded` (keeping each file's ``{"bytes", "sha256"}``
+for the card) and the card comes last (:func:`write_card`): a folder holds a complete set exactly when its card is
+there and matches. Used by :mod:`freespace.synth.barn_dataset`, :mod:`freespace.synth.meshbarn.dataset` and
 :mod:`freespace.synth.road_dataset`.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import json
 import os
@@ -22,6 +26,7 @@ from tqdm import tqdm
 
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import staged_folder
 
 #: The card's file name.
 CARD = "card.json"
@@ -49,19 +54,14 @@ def check_type(value: object, cls: type, name: str) -> None:
         raise FreespaceInputError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
 
 
-def prepare_folder(out_dir: str | os.PathLike[str]) -> Path:
-    """Create ``out_dir`` (and its parents) and remove its card: until the new card is written, the folder is no
-    data set.
+def dataset_folder(out_dir: str | os.PathLike[str], overwrite: bool = False) -> contextlib.AbstractContextManager[Path]:
+    """The temporary folder to write a data set into, renamed onto ``out_dir`` when the block ends well (module
+    notes).
 
     Raises:
-        FreespaceInputError: ``out_dir`` is a file.
+        FreespaceInputError: ``out_dir`` is a file, or holds anything and not ``overwrite``.
     """
-    out = Path(out_dir)
-    if out.exists() and not out.is_dir():
-        raise FreespaceInputError("not a folder", out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / CARD).unlink(missing_ok=True)
-    return out
+    return staged_folder(out_dir, overwrite=overwrite)
 
 
 def write_recorded(path: Path, data: bytes) -> dict[str, Any]:
@@ -86,7 +86,7 @@ __all__ = [
     "check_fraction",
     "check_int",
     "check_type",
-    "prepare_folder",
+    "dataset_folder",
     "progress_bar",
     "write_card",
     "write_recorded",

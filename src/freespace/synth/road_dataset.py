@@ -16,8 +16,9 @@ with ``format="bdd100k"`` reads), for each split ``train`` and ``val`` and each 
   (sky, hood, and anything beyond 65535 / 256 = 256 m);
 * ``calib/{split}/<name>.json``: the camera (:meth:`~freespace.geometry.camera.RoadCamera.to_simulator_dict`);
 * ``card.json``: what the set is: format, seed, n, split rule, counts, the config, and every other file with its
-  size and SHA-256. It is removed first and written last, so a folder holds a complete data set exactly when its
-  card is there.
+  size and SHA-256. It is written last, and the whole set is written into a temporary sibling folder renamed onto
+  ``out_dir`` once complete (:func:`freespace.synth.dataset_files.dataset_folder`): a folder holds a complete data
+  set exactly when its card is there.
 
 Frame ``i`` (0-based) is named ``sim-{i:06d}`` and has the seed
 ``SeedSequence(seed, spawn_key=(i,)).generate_state(1, uint64)[0] >> 11`` (53 bits: exact in any JSON reader).
@@ -45,7 +46,7 @@ from freespace.synth.dataset_files import (
     check_fraction,
     check_int,
     check_type,
-    prepare_folder,
+    dataset_folder,
     progress_bar,
     write_card,
     write_recorded,
@@ -177,17 +178,19 @@ def generate_road_dataset(
     config: RoadConfig = DATASET_CONFIG,
     workers: int = 1,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> Path:
     """Simulate ``n`` road frames and write them as a BDD100K-layout data set (module notes).
 
     Args:
-        out_dir: output folder (created); files of an earlier set there are replaced one by one.
+        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
         n: number of frames, >= 1.
         seed: integer >= 0; every frame's seed derives from it.
         val_fraction: share of frames in ``val``, in [0, 1).
         config: how frames are drawn (default :data:`DATASET_CONFIG`).
         workers: processes (spawned); the output does not depend on it.
         progress: a tqdm bar on stderr (shown only on a terminal).
+        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
 
     Returns:
         ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``n``, ``val_fraction``,
@@ -196,7 +199,7 @@ def generate_road_dataset(
         "sha256"}}).
 
     Raises:
-        FreespaceInputError: bad arguments, or ``out_dir`` is a file.
+        FreespaceInputError: bad arguments, or ``out_dir`` is a file or holds anything without ``overwrite``.
         FreespaceError: a worker process died.
     """
     n = check_int(n, "n", 1)
@@ -204,38 +207,37 @@ def generate_road_dataset(
     workers = check_int(workers, "workers", 1)
     val_fraction = check_fraction(val_fraction, "val_fraction")
     check_type(config, RoadConfig, "config")
-    out = prepare_folder(out_dir)
-
     counts = split_counts(n, val_fraction)
-    jobs = [_Job(str(out), "train" if i < counts["train"] else "val", i, frame_seed(seed, i)) for i in range(n)]
-    for split in SPLITS:  # the loader needs every folder of a split it is asked for, even an empty one
-        for folder in ("images/100k", "drivable_maps/labels", "drivable_maps/color_labels", "depth", "calib"):
+    with dataset_folder(out_dir, overwrite) as out:
+        jobs = [_Job(str(out), "train" if i < counts["train"] else "val", i, frame_seed(seed, i)) for i in range(n)]
+        for split in SPLITS:  # the loader needs every folder of a split it is asked for, even an empty one
+            for folder in ("images/100k", "drivable_maps/labels", "drivable_maps/color_labels", "depth", "calib"):
+                if counts[split]:
+                    (out / folder / split).mkdir(parents=True, exist_ok=True)
+        entries, files = _render(jobs, config, workers, progress)
+        for split in SPLITS:
             if counts[split]:
-                (out / folder / split).mkdir(parents=True, exist_ok=True)
-    entries, files = _render(jobs, config, workers, progress)
-    for split in SPLITS:
-        if counts[split]:
-            rel = f"labels/bdd100k_labels_images_{split}.json"
-            text = json.dumps(entries[split], separators=(",", ":")) + "\n"
-            files[rel] = write_recorded(out / rel, text.encode("utf-8"))
-    card = {
-        "format": FORMAT,
-        "version": VERSION,
-        "seed": seed,
-        "n": n,
-        "val_fraction": val_fraction,
-        "split_rule": SPLIT_RULE,
-        "counts": counts,
-        "names": {split: [e["name"][: -len(".jpg")] for e in entries[split]] for split in SPLITS},
-        "config": config.to_dict(),
-        "depth_scale": DEPTH_SCALE,
-        "depth_encoding": "uint16 PNG, metres * 256, 0 = no depth (sky, hood, beyond 256 m)",
-        "drivable_ids": {"0": "background", "1": "direct", "2": "alternative"},
-        "created_with": __version__,
-        "files": dict(sorted(files.items())),
-    }
-    write_card(out, card)
-    return out
+                rel = f"labels/bdd100k_labels_images_{split}.json"
+                text = json.dumps(entries[split], separators=(",", ":")) + "\n"
+                files[rel] = write_recorded(out / rel, text.encode("utf-8"))
+        card = {
+            "format": FORMAT,
+            "version": VERSION,
+            "seed": seed,
+            "n": n,
+            "val_fraction": val_fraction,
+            "split_rule": SPLIT_RULE,
+            "counts": counts,
+            "names": {split: [e["name"][: -len(".jpg")] for e in entries[split]] for split in SPLITS},
+            "config": config.to_dict(),
+            "depth_scale": DEPTH_SCALE,
+            "depth_encoding": "uint16 PNG, metres * 256, 0 = no depth (sky, hood, beyond 256 m)",
+            "drivable_ids": {"0": "background", "1": "direct", "2": "alternative"},
+            "created_with": __version__,
+            "files": dict(sorted(files.items())),
+        }
+        write_card(out, card)
+    return Path(out_dir)
 
 
 def _render(

@@ -28,6 +28,7 @@ from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.train.engine import (
     STATE_FILE,
+    check_run_folder,
     load_optimizer_tensors,
     log_above_bars,
     progress_bar,
@@ -327,6 +328,7 @@ def train_classifier(
     log: Callable[[str], None] | None = print,
     side: tuple[torch.Tensor | None, torch.Tensor | None] | None = None,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> History:
     """Train ``model`` and write its checkpoint to ``run_dir`` after every epoch.
 
@@ -334,13 +336,15 @@ def train_classifier(
         model: a registered freespace model (its config is what the checkpoint records).
         train, test: (inputs (N, ...) float32, labels (N,) int64 class indices: 0 no_collision, 1 collision).
         config: epochs, batch size, learning rate, seed.
-        run_dir: folder of the checkpoint.
+        run_dir: folder of the checkpoint: absent or empty for a fresh run (or ``overwrite``); it appears with
+            the first epoch's checkpoint, marked unfinished until the last epoch's (:func:`save_run_state`).
         resume: continue from the checkpoint in ``run_dir`` (same config) instead of starting over.
         metadata: extra provenance saved in the checkpoint (data set card, grid spec...).
         log: where one line per epoch goes (None: silent).
         side: (train, test) side inputs of the model (:func:`side_inputs`), computed before; None computes them
             here, once. They are mirrored and shifted with their frames.
         progress: a tqdm bar of the batches of every epoch on stderr (only on a terminal).
+        overwrite: a fresh run may replace what ``run_dir`` holds (whole, at its first checkpoint).
 
     Returns:
         The learning curves of the whole run (resumed epochs included). ``model`` ends with the weights of the
@@ -358,6 +362,7 @@ def train_classifier(
     x_test, y_test = test
     if len(x_train) == 0:
         raise FreespaceInputError("the training split is empty")
+    check_run_folder(run_dir, resume, overwrite)
     retain_unless_disabled()
     if config.threads:
         torch.set_num_threads(config.threads)
@@ -397,7 +402,18 @@ def train_classifier(
                     _evaluate(model, x_test, y_test, 256, s_test) if len(x_test) else (float("nan"),) * 2
                 )
                 history.append(epoch + 1, train_loss, train_acc, test_loss, test_acc, time.perf_counter() - t0)
-                _save_epoch(run_dir, model, optimizer, config, history, metadata, epoch + 1, average, trained)
+                _save_epoch(
+                    run_dir,
+                    model,
+                    optimizer,
+                    config,
+                    history,
+                    metadata,
+                    epoch + 1,
+                    average,
+                    trained,
+                    not resume and epoch == start,
+                )
             if log is not None:
                 log_above_bars(
                     log,
@@ -426,7 +442,7 @@ def _resume(
     state_path = run_dir / STATE_FILE
     if not state_path.is_file():
         raise FreespaceInputError("no optimizer state to resume from", state_path)
-    saved, info = load_checkpoint(run_dir)
+    saved, info = load_checkpoint(run_dir, unfinished=True)  # the run resuming itself
     model.load_state_dict(saved.state_dict())
     tensors, meta = load_tensors(state_path)
     trained = {k[len(_TRAINED) :]: v for k, v in tensors.items() if k.startswith(_TRAINED)}
@@ -520,10 +536,11 @@ def _save_epoch(
     epochs: int,
     average: WeightAverage | None,
     trained: Mapping[str, torch.Tensor],
+    first: bool,
 ) -> None:
     """The checkpoint after ``epochs`` epochs: the model as it is (the average with ema) with the history, the
     config and the last epoch's accuracies; the optimizer state with the epoch, the average's step count and the
-    trained weights (ema)."""
+    trained weights (ema). ``first``: the first checkpoint of a fresh run (it makes the folder)."""
     meta = {
         **(metadata or {}),
         "history": history.to_dict(),
@@ -540,4 +557,13 @@ def _save_epoch(
         **({"ema_steps": average.steps} if average is not None else {}),
     }
     extra = {_TRAINED + k: v for k, v in trained.items()}
-    save_run_state(run_dir, model, optimizer, metadata=meta, state=state, extra_tensors=extra)
+    save_run_state(
+        run_dir,
+        model,
+        optimizer,
+        metadata=meta,
+        state=state,
+        extra_tensors=extra,
+        first=first,
+        finished=epochs >= config.epochs,
+    )

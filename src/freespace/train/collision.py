@@ -16,6 +16,7 @@ from freespace.grid.plane import FLOOR_CELLS_SLOPE
 from freespace.models.cgmnet import check_floor_slope
 from freespace.models.variants import get_variant
 from freespace.train.classifier import History, TrainConfig, train_classifier
+from freespace.train.engine import check_run_folder
 
 if TYPE_CHECKING:
     from freespace.models.cgmnet import DepthReference
@@ -240,12 +241,16 @@ def split_tensors(kind: str, split: Any) -> tuple[torch.Tensor, torch.Tensor]:
     return x, torch.from_numpy(np.asarray(split.labels, dtype=np.int64))
 
 
-def _tune_rule(data: Any, run_dir: Path, log: Callable[[str], None] | None) -> None:
-    """Tune the fence rule on the training split and save it as ``rule.json``."""
+def _tune_rule(data: Any, run_dir: Path, log: Callable[[str], None] | None, overwrite: bool) -> None:
+    """Tune the fence rule on the training split and save it as ``rule.json``, alone in ``run_dir`` (absent or
+    empty, or replaced whole with ``overwrite``: never beside a network's checkpoint)."""
+    from freespace.core.outputs import staged_folder
     from freespace.models.rule import FenceRule
 
+    check_run_folder(run_dir, False, overwrite)
     rule = FenceRule(spec=data.spec).fit(data.train.cgm, data.train.labels)
-    rule.save(run_dir / "rule.json")
+    with staged_folder(run_dir, overwrite=overwrite) as tmp:
+        rule.save(tmp / "rule.json")
     if log is not None:
         acc = float((rule.predict(data.train.cgm) == data.train.labels).mean())
         log(
@@ -317,6 +322,7 @@ def train_collision_model(
     depth_clip: tuple[float, float] | str | None = AUTO,
     floor_slope: float | str | None = AUTO,
     hidden: int | None = None,
+    overwrite: bool = False,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -327,13 +333,16 @@ def train_collision_model(
     ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none). What is not given
     comes from :func:`resolve_recipe`: :data:`RECIPES` for a fresh run (``config`` None: its epochs and weight
     decay), the run's own settings when resuming. ``hidden``: CGMNet's fully connected width (None: the paper's
-    1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB.
+    1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB. ``run_dir`` must be absent or empty
+    for a fresh run, unless ``overwrite`` (it is then replaced whole); a rule is tuned in one go (no ``resume``).
     """
     from freespace.models import create_model
 
     if kind not in KINDS:
         raise FreespaceInputError(f"model must be one of {KINDS}, got {kind!r}")
     run_dir = Path(run_dir)
+    if kind != "rule":
+        check_run_folder(run_dir, resume, overwrite)  # before minutes of fence planes
     recipe = resolve_recipe(
         kind, run_dir, resume=resume, depth_reference=depth_reference, depth_clip=depth_clip, floor_slope=floor_slope
     )
@@ -341,7 +350,11 @@ def train_collision_model(
         config = TrainConfig(epochs=recipe["epochs"], weight_decay=recipe["weight_decay"])
     depth_reference, floor_slope = recipe.get("depth_reference", "sensor"), recipe.get("floor_slope")
     if kind == "rule":
-        _tune_rule(data, run_dir, log)
+        if resume:
+            raise FreespaceInputError(
+                "nothing to resume: a rule is tuned in one go; use --overwrite to tune it again", run_dir
+            )
+        _tune_rule(data, run_dir, log, overwrite)
         return None
     x_train, y_train = split_tensors(kind, data.train)
     x_test, y_test = split_tensors(kind, data.test)
@@ -368,4 +381,5 @@ def train_collision_model(
         metadata=metadata,
         log=log,
         side=side,
+        overwrite=overwrite,
     )

@@ -607,6 +607,7 @@ def train_depth(
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> DepthTrainResult:
     """Train a DepthNet; checkpoints land in ``run_dir`` (see the module docstring).
 
@@ -624,6 +625,7 @@ def train_depth(
         stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
         metadata: extra provenance for the checkpoint (data set root, splits...).
         log: where progress lines go (None: silent).
+        overwrite: a fresh run may replace what ``run_dir`` holds (whole, at its first checkpoint).
         progress: a tqdm bar of the iterations on stderr (only on a terminal).
 
     Raises:
@@ -640,7 +642,7 @@ def train_depth(
     max_iter = config.iterations
     run = IterationRun(
         Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init, log=log,
-        progress=progress,
+        progress=progress, overwrite=overwrite,
     )  # fmt: skip
     prepare_cuda(dev, deterministic=True)
 

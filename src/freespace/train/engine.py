@@ -6,6 +6,12 @@ at and the training config). Both are rewritten together at every checkpoint, ea
 refuses a pair saved at different points (a save cut short) and a config that differs in a key the loop does not
 let change.
 
+The folder (:func:`check_run_folder`): a fresh run needs it absent or empty, or ``overwrite``; nothing is written
+before the first checkpoint, which makes the folder whole (written beside it, then renamed onto it: a run replaced
+with ``overwrite`` keeps no file of the old one). Until the checkpoint at the schedule's end the folder holds the
+:data:`~freespace.core.outputs.UNFINISHED` marker, so that a run stopped (``stop_after``, Ctrl-C, a kill) is
+continued by ``resume`` and refused by the checkpoint loaders meanwhile.
+
 An iteration-based loop (segmentation, depth) reads::
 
     run = IterationRun(run_dir, config, RESUMABLE_CHANGES, max_iter, resume=..., stop_after=..., init=..., log=...)
@@ -44,6 +50,7 @@ from torch import nn
 from tqdm import tqdm
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.outputs import RUN_UNFINISHED, check_output_folder, recover_replaced, staged_folder
 
 PathLike = str | os.PathLike[str]
 #: Mixed-precision modes of a training config (CUDA only; the CPU trains in float32).
@@ -214,20 +221,30 @@ def check_stop_after(stop_after: object) -> int | None:
     return stop_after
 
 
-def check_run_folder(run_dir: Path, resume: bool) -> None:
-    """A resumed run needs a checkpoint in ``run_dir``; a fresh one refuses a folder that already holds one.
+def check_run_folder(run_dir: Path, resume: bool, overwrite: bool = False) -> None:
+    """A resumed run needs a checkpoint in ``run_dir``; a fresh one needs an absent or empty folder, unless
+    ``overwrite`` (the folder is then replaced whole at the run's first checkpoint).
 
     Raises:
         FreespaceInputError: naming the folder.
     """
+    if resume and overwrite:
+        raise FreespaceInputError(
+            "--resume continues the run in this folder, --overwrite replaces it: give one", run_dir
+        )
+    recover_replaced(run_dir)  # a kill between the two renames of a checkpoint
     if resume and not (run_dir / "model.json").is_file():
         raise FreespaceInputError(
             "nothing to resume: no model.json (a run folder holds model.* and optimizer.*)", run_dir
         )
-    if not resume and (run_dir / "model.json").exists():
+    if not resume and not overwrite and any((run_dir / name).exists() for name in ("model.json", "rule.json")):
         raise FreespaceInputError(
-            "the run folder already holds a run; add --resume to continue it, or choose another", run_dir
+            "the run folder already holds a run; add --resume to continue it or --overwrite to replace it, or "
+            "choose another",
+            run_dir,
         )
+    if not resume:
+        check_output_folder(run_dir, overwrite, resume=False)
 
 
 def save_run_state(
@@ -238,14 +255,32 @@ def save_run_state(
     metadata: Mapping[str, Any],
     state: Mapping[str, Any],
     extra_tensors: Mapping[str, torch.Tensor] | None = None,
+    first: bool = False,
+    finished: bool = False,
 ) -> None:
     """Write the checkpoint (``model.*``, with ``metadata`` in its card) and ``optimizer.safetensors`` (the
-    optimizer's tensors and ``extra_tensors``; ``state`` and the optimizer's layout in its header)."""
+    optimizer's tensors and ``extra_tensors``; ``state`` and the optimizer's layout in its header).
+
+    Each checkpoint is written whole into a folder beside ``run_dir`` and renamed onto it
+    (:func:`~freespace.core.outputs.staged_folder`): a kill during a save leaves the previous checkpoint, never
+    a model of one step beside the optimizer state of another. While the run is short of its schedule's end the
+    folder holds the :data:`~freespace.core.outputs.UNFINISHED` marker: the checkpoint loaders refuse it,
+    ``--resume`` continues it.
+
+    Args:
+        first: the first checkpoint of a fresh run: what ``run_dir`` held is replaced whole
+            (:func:`check_run_folder` allowed it); later ones keep the folder's other files.
+        finished: the run reached the end of its schedule: no marker.
+    """
     from freespace.models.checkpoint import optimizer_state_to_tensors, save_checkpoint, save_tensors
 
-    save_checkpoint(run_dir, model, metadata=dict(metadata))
-    tensors, opt_meta = optimizer_state_to_tensors(optimizer)
-    save_tensors(run_dir / STATE_FILE, {**tensors, **(extra_tensors or {})}, {"optimizer": opt_meta, **state})
+    staged = staged_folder(
+        run_dir, overwrite=True, keep_unfinished=not finished, reason=RUN_UNFINISHED, carry=not first
+    )
+    with staged as folder:
+        save_checkpoint(folder, model, metadata=dict(metadata))
+        tensors, opt_meta = optimizer_state_to_tensors(optimizer)
+        save_tensors(folder / STATE_FILE, {**tensors, **(extra_tensors or {})}, {"optimizer": opt_meta, **state})
 
 
 def load_optimizer_tensors(
@@ -281,7 +316,7 @@ def load_resume_state(
 
     if not Path(state_path).is_file():
         raise FreespaceInputError("nothing to resume: the optimizer state is missing", state_path)
-    saved, info = load_checkpoint(run_dir)
+    saved, info = load_checkpoint(run_dir, unfinished=True)  # the run resuming itself
     tensors, meta = load_tensors(state_path)
     saved_meta = info.get("metadata") or {}
     if meta.get("iteration") != saved_meta.get("iteration"):
@@ -338,6 +373,7 @@ class IterationRun:
         resumable: config keys a resumed run may change.
         max_iter: the schedule's length, iterations.
         resume: continue the run in ``run_dir`` (:meth:`restore` loads it).
+        overwrite: a fresh run may replace what ``run_dir`` holds (whole, at its first checkpoint).
         stop_after: stop, with a checkpoint, once this many iterations are done (None: at ``max_iter``).
         init: the checkpoint a fresh run was started from (provenance), or None.
         log: where progress lines go (None: silent; pass None on every rank but the main one).
@@ -353,6 +389,7 @@ class IterationRun:
     resume: bool = False
     stop_after: int | None = None
     init: str | None = None
+    overwrite: bool = False
     log: Callable[[str], None] | None = None
     is_main: bool = True
     progress: bool = False
@@ -362,11 +399,12 @@ class IterationRun:
     metrics: dict[str, Any] = field(default_factory=dict)
     _t0: float = field(default_factory=time.perf_counter, repr=False)
     _bar: tqdm | None = field(default=None, repr=False)
+    _saved: bool = field(default=False, repr=False)  # this call has written a checkpoint
 
     def __post_init__(self) -> None:
         self.run_dir = Path(self.run_dir)
         check_stop_after(self.stop_after)
-        check_run_folder(self.run_dir, self.resume)
+        check_run_folder(self.run_dir, self.resume, self.overwrite)
         self.init = None if self.init is None else str(self.init)
 
     @property
@@ -447,19 +485,29 @@ class IterationRun:
         run_meta: Mapping[str, Any],
         scaler: torch.amp.GradScaler | None = None,
     ) -> None:
-        """The checkpoint at ``iteration``: ``run_meta`` with the config, iteration, history and metrics."""
+        """The checkpoint at ``iteration``: ``run_meta`` with the config, iteration, history and metrics. The
+        first of a fresh run makes the folder (:func:`save_run_state`); the one at ``max_iter`` finishes it."""
         config = self.config.to_dict()
         meta = {**run_meta, "train_config": config, "iteration": iteration, "history": self.history}
         state: dict[str, Any] = {"iteration": iteration, "train_config": config}
         if scaler is not None:
             state["scaler"] = scaler.state_dict() if scaler.is_enabled() else {}
         state["loss_acc"] = self.loss_acc
-        save_run_state(self.run_dir, model, optimizer, metadata={**meta, "metrics": self.metrics}, state=state)
+        save_run_state(
+            self.run_dir,
+            model,
+            optimizer,
+            metadata={**meta, "metrics": self.metrics},
+            state=state,
+            first=not self.resume and not self._saved,
+            finished=iteration >= self.max_iter,
+        )
+        self._saved = True
 
     def due_initial_save(self, iteration: int) -> bool:
         """After the loop: a fresh run stopped before its first step (``stop_after`` 0) still saves its initial
         weights."""
-        return iteration == self.start and self.is_main and not (self.run_dir / "model.json").is_file()
+        return iteration == self.start and self.is_main and not self.resume and not self._saved
 
     def after_step(
         self,

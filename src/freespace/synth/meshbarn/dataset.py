@@ -2,7 +2,8 @@
 
 The set is for evaluation only: every frame is in the test split, the training split is empty, and the card
 says ``"generator": "mesh"`` and ``"test_only": true``. Files as :mod:`freespace.synth.barn_dataset` writes
-them: ``card.json`` (removed first, written last, with the size and SHA-256 of every other file),
+them, whole or not at all (:func:`freespace.synth.dataset_files.dataset_folder`): ``card.json`` (written last,
+with the size and SHA-256 of every other file),
 ``{train,test}.cgm.npz`` (CGM batches with per-frame metadata), ``{train,test}.vox.npz`` (VoxNet occupancy),
 and with ``save_clouds`` ``clouds/test_<index>.ply`` (binary PLY, float32 x, y, z, sensor frame, metres).
 
@@ -34,7 +35,7 @@ from freespace.synth.barn_dataset import (
     split_jobs,
     write_splits,
 )
-from freespace.synth.dataset_files import check_type, prepare_folder, progress_bar, write_card
+from freespace.synth.dataset_files import check_type, dataset_folder, progress_bar, write_card
 from freespace.synth.meshbarn.scene import MeshBarnConfig, mesh_barn_frame
 from freespace.synth.meshbarn.stereo import StereoParams
 
@@ -100,11 +101,12 @@ def generate_mesh_barn_dataset(
     workers: int = 1,
     progress: bool = True,
     config: MeshBarnConfig = DEFAULT_CONFIG,
+    overwrite: bool = False,
 ) -> Path:
     """Generate ``per_class`` mesh-barn frames of each class into ``out_dir`` as a test-only barn data set.
 
     Args:
-        out_dir: output folder (created); an earlier data set there is replaced file by file.
+        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
         per_class: frames per class, >= 1.
         seed: integer >= 0; every frame's seed derives from it.
         spec: the CGM grid (default the barn data set's: channel 1 the nearest depth); the voxels span its region.
@@ -113,6 +115,7 @@ def generate_mesh_barn_dataset(
         workers: processes (spawned); the bytes do not depend on it.
         progress: a tqdm bar on stderr (only on a terminal).
         config: what the scenes draw from.
+        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
 
     Returns:
         ``out_dir`` as a Path. The card holds what a ``barn generate`` card holds (``format``, ``version``,
@@ -121,33 +124,32 @@ def generate_mesh_barn_dataset(
         and ``generator`` "mesh", ``test_only`` true.
 
     Raises:
-        FreespaceInputError: a bad argument, or ``out_dir`` is a file.
+        FreespaceInputError: a bad argument, or ``out_dir`` is a file or holds anything without ``overwrite``.
     """
     per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, voxel_size, workers)
     check_type(spec, GridSpec, "spec")
     check_type(config, MeshBarnConfig, "config")
-    out = prepare_folder(out_dir)
-
     jobs = {"train": [], "test": split_jobs(seed, "test", per_class)}
     check_distinct_seeds(jobs, seed)
-    frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
-    make = functools.partial(_make_frame, _Settings(frame_files, config))
-    bar = progress_bar(2 * per_class, "mesh barn frames", progress)
-    files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=2)
+    with dataset_folder(out_dir, overwrite) as out:
+        frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+        make = functools.partial(_make_frame, _Settings(frame_files, config))
+        bar = progress_bar(2 * per_class, "mesh barn frames", progress)
+        files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=2)
 
-    card = barn_card(
-        frame_files,
-        seed,
-        per_class,
-        {"train": 0, "test": per_class},
-        generator=GENERATOR,
-        test_only=True,
-        test_fraction=1.0,
-        camera=_camera_card(),
-        scene_config=config.to_dict(),
-        label_rule=LABEL_RULE,
-        split_rule=SPLIT_RULE,
-        files=files,
-    )
-    write_card(out, card)
-    return out
+        card = barn_card(
+            frame_files,
+            seed,
+            per_class,
+            {"train": 0, "test": per_class},
+            generator=GENERATOR,
+            test_only=True,
+            test_fraction=1.0,
+            camera=_camera_card(),
+            scene_config=config.to_dict(),
+            label_rule=LABEL_RULE,
+            split_rule=SPLIT_RULE,
+            files=files,
+        )
+        write_card(out, card)
+    return Path(out_dir)
