@@ -126,3 +126,38 @@ def test_map_jobs_in_order_here_and_in_workers():
 def test_map_jobs_names_a_dead_worker():
     with optional_pool(2) as pool, pytest.raises(FreespaceError, match="worker process died"):
         list(map_jobs(pool, _die, [1, 2]))
+
+
+def _dispositions(_: int) -> tuple[bool, bool, bool]:
+    """(SIGINT ignored, SIGTERM ignored, neither blocked) in a worker."""
+    blocked = signal.pthread_sigmask(signal.SIG_BLOCK, set())
+    return (
+        signal.getsignal(signal.SIGINT) == signal.SIG_IGN,
+        signal.getsignal(signal.SIGTERM) == signal.SIG_IGN,
+        not ({signal.SIGINT, signal.SIGTERM} & blocked),
+    )
+
+
+def test_workers_leave_sigint_and_sigterm_to_the_parent():
+    with process_pool(2) as pool:
+        assert set(pool.map(_dispositions, range(4))) == {(True, True, True)}
+    assert not {signal.SIGINT, signal.SIGTERM} & signal.pthread_sigmask(signal.SIG_BLOCK, set())  # restored here
+
+
+def _sleep(seconds: float) -> int:
+    time.sleep(seconds)
+    return os.getpid()
+
+
+@pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+def test_an_error_in_the_block_kills_busy_workers_instead_of_waiting():
+    """Ctrl-C (any exception) while workers are busy on long jobs: the block ends at once and they are gone."""
+    with pytest.raises(KeyboardInterrupt), optional_pool(2) as pool:
+        busy = [pool.submit(_sleep, 60) for _ in range(2)]
+        time.sleep(0.5)
+        pids = list(pool._processes)  # every worker, busy on a minute's job
+        assert len(pids) == 2 and not any(f.done() for f in busy)
+        start = time.monotonic()
+        raise KeyboardInterrupt
+    assert time.monotonic() - start < 2.5
+    assert _wait_gone(pids, 2.0) == []

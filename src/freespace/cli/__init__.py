@@ -1,24 +1,51 @@
 """The ``freespace`` command line: one module per command group; the only place that reads argv.
 
-Every command returns an exit code: 0 on success, 2 on a user mistake (bad argument or input file), printed as
-one line ``freespace: error: ...`` on stderr without a traceback.
+Every command returns an exit code, and a failure is one line ``freespace: error: ...`` on stderr without a
+traceback (docs/reliability.md, "Errors and exit codes"):
+
+* 0: success;
+* 1: the machine refused (disk full, a file over ``ulimit -f``, permission denied, a read-only file system, an
+  I/O error, out of memory): :class:`~freespace.core.errors.FreespaceEnvironmentError`, and the OSErrors of
+  :data:`~freespace.core.errors.ENVIRONMENT_ERRNOS`;
+* 2: a user mistake (a bad argument or input file, a path that does not exist or is too long):
+  :class:`~freespace.core.errors.FreespaceInputError`, and the OSErrors of
+  :data:`~freespace.core.errors.USER_ERRNOS`;
+* 130 after Ctrl-C (SIGINT), 143 after SIGTERM, 141 when the reader of stdout went away (as SIGPIPE).
+
+Any other exception is a bug and keeps its traceback.
 """
 
 from __future__ import annotations
 
+import _thread
 import argparse
 import os
+import re
 import select
 import signal
 import sys
 import threading
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
+from typing import Any, NoReturn
 
 from freespace import __version__
-from freespace.core.errors import FreespaceError
+from freespace.core.errors import (
+    FreespaceEnvironmentError,
+    FreespaceError,
+    FreespaceInputError,
+    environment_cause,
+    from_os_error,
+)
 
 EXIT_OK = 0
+#: The machine refused (disk full, permissions, ...): the command was right.
+EXIT_ENVIRONMENT = 1
+#: A user mistake: a bad argument or input file.
 EXIT_USAGE = 2
+EXIT_INTERRUPTED = 130
+EXIT_TERMINATED = 143
+#: Seconds after a signal was lost in a finalizer that it is delivered again (:class:`_Redeliver`).
+REDELIVER_S = 0.02
 
 
 def error(message: str) -> None:
@@ -26,10 +53,21 @@ def error(message: str) -> None:
     print(f"freespace: error: {message}", file=sys.stderr)
 
 
+class _Parser(argparse.ArgumentParser):
+    """An argument parser whose refusal is one line, as every other refusal of the command line: ``freespace:
+    error: cgm build: the following arguments are required: --out (see freespace cgm build --help)``, exit 2
+    (argparse prints the whole usage first; ``--help`` still does). Sub-parsers are of this class too."""
+
+    def error(self, message: str) -> NoReturn:
+        command = self.prog.removeprefix("freespace").strip()
+        where = f"{command}: " if command else ""
+        self.exit(EXIT_USAGE, f"freespace: error: {where}{' '.join(message.split())} (see {self.prog} --help)\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
     from freespace.cli import barn, bench, cgm, collision, demo, depth, drive, export
 
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="freespace",
         description="Where a machine that moves can go without hitting something, and how far.",
     )
@@ -82,29 +120,111 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 141
 
 
+def _check_path_lengths(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
+    """Refuse a path argument (those :func:`freespace.cli.options.path_roles` marks) that the file system cannot
+    take: a name over NAME_MAX bytes, or the whole over PATH_MAX; before anything is read or written.
+
+    Raises:
+        FreespaceInputError: naming the path, the limit and the option.
+    """
+    from freespace.cli.options import chosen_parsers
+    from freespace.core.errors import name_too_long
+
+    for p in chosen_parsers(parser, args):
+        for action in p._actions:
+            if not getattr(action, "path_role", None):
+                continue
+            value = getattr(args, action.dest, None)
+            for v in value if isinstance(value, list | tuple) else [value]:
+                reason = name_too_long(str(v)) if v is not None else None
+                if reason:
+                    option = action.option_strings[0] if action.option_strings else action.metavar or action.dest
+                    raise FreespaceInputError(f"{reason} ({option})", str(v))
+
+
+#: A staged output folder's temporary name inside a path (freespace.core.outputs.staged_folder).
+_STAGED = re.compile(r"(^|/)\.([^/]+)\.partial-[^/]+(?=/)")
+
+
+def _as_output(message: str) -> str:
+    """``message`` with a staged output folder's temporary name (``.barn.partial-x1y2/train.cgm.npz``) shown as
+    the output's own (``barn/train.cgm.npz``): the temporary folder is gone by the time the line is read."""
+    return _STAGED.sub(r"\1\2", message)
+
+
+def _refusal(exc: BaseException) -> tuple[int, str] | None:
+    """(exit code, message) of an exception the command line reports in one line, or None for a bug."""
+    if isinstance(exc, FreespaceEnvironmentError):
+        return EXIT_ENVIRONMENT, _as_output(str(exc))
+    if isinstance(exc, FreespaceError):  # a reader's refusal, unless the machine's OSError is behind it
+        return (EXIT_ENVIRONMENT if environment_cause(exc) else EXIT_USAGE), _as_output(str(exc))
+    if isinstance(exc, OSError):
+        mapped = from_os_error(exc)
+        return None if mapped is None else _refusal(mapped)
+    if isinstance(exc, MemoryError):
+        from freespace.core.limits import memory_advice
+
+        return EXIT_ENVIRONMENT, f"out of memory; {memory_advice()}"
+    if isinstance(exc, RecursionError):
+        return EXIT_USAGE, "an input is nested too deeply to read (RecursionError)"
+    return None
+
+
+class _Redeliver:
+    """``sys.unraisablehook`` while a command runs: a Ctrl-C (or SIGTERM) whose exception is raised while Python
+    runs a ``__del__`` or a weakref callback (the garbage collector, at any moment) is "ignored" there, printed as a
+    traceback and lost, and the command would go on. This hook delivers the signal to the main thread again, where
+    it stops the command as any other; everything else goes to the hook that was there before."""
+
+    def __init__(self, previous: Callable[[Any], object]) -> None:
+        self.previous = previous
+
+    def __call__(self, unraisable: Any) -> None:
+        exc = unraisable.exc_value
+        if isinstance(exc, KeyboardInterrupt | Terminated):
+            signum = signal.SIGINT if isinstance(exc, KeyboardInterrupt) else signal.SIGTERM
+            # From another thread, a moment later: raised in this hook, it would be ignored once more.
+            again = threading.Timer(REDELIVER_S, _thread.interrupt_main, args=(signum,))
+            again.daemon = True
+            again.start()
+            return
+        self.previous(unraisable)
+
+
 def _main(argv: Sequence[str] | None) -> int:
-    from freespace.cli.options import protect_inputs
-
-    parser = build_parser()
-    args = parser.parse_args(argv)
-    from freespace.core.memory import retain_unless_disabled
-
-    retain_unless_disabled()  # training steps reuse their large blocks instead of page-faulting them in anew
     installed, previous = threading.current_thread() is threading.main_thread(), None
+    hook = sys.unraisablehook
     if installed:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
+        sys.unraisablehook = _Redeliver(hook)
     try:
-        with protect_inputs(parser, args):  # no output may replace an input
-            return int(args.run(args) or EXIT_OK)
-    except FreespaceError as exc:
-        error(str(exc))
-        return EXIT_USAGE
+        return _run(argv)
     except KeyboardInterrupt:
         error("interrupted")
-        return 130
+        return EXIT_INTERRUPTED
     except Terminated:
         error("terminated")
-        return 143
+        return EXIT_TERMINATED
+    except (FreespaceError, OSError, MemoryError, RecursionError) as exc:
+        refusal = _refusal(exc)
+        if refusal is None:
+            raise  # an errno no list holds: a surprise worth its traceback
+        code, message = refusal
+        error(message)
+        return code
     finally:
         if installed:
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
+            sys.unraisablehook = hook
+
+
+def _run(argv: Sequence[str] | None) -> int:
+    from freespace.cli.options import protect_inputs
+    from freespace.core.memory import retain_unless_disabled
+
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _check_path_lengths(parser, args)
+    retain_unless_disabled()  # training steps reuse their large blocks instead of page-faulting them in anew
+    with protect_inputs(parser, args):  # no output may replace an input
+        return int(args.run(args) or EXIT_OK)

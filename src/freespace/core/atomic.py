@@ -10,7 +10,7 @@ import tempfile
 from collections.abc import Iterable, Iterator
 from pathlib import Path
 
-from freespace.core.errors import FreespaceInputError
+from freespace.core.errors import FreespaceEnvironmentError, FreespaceInputError, from_os_error
 
 
 @dataclasses.dataclass(frozen=True)
@@ -119,21 +119,50 @@ def atomic_write(path: str | os.PathLike[str], suffix: str | None = None) -> Ite
             default: the final name's own suffix.
 
     Raises:
-        FreespaceInputError: ``path`` is an input of the running command (:func:`check_not_input`).
+        FreespaceInputError: ``path`` is an input of the running command (:func:`check_not_input`), or its folder
+            cannot be made (a part of it is a file).
+        FreespaceEnvironmentError: the write failed: disk full, file too large, permission denied, ... (an
+            OSError of the block as :func:`write_error` names it).
     """
     final = Path(path)
     check_not_input(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp_name = tempfile.mkstemp(
-        prefix=f".{final.name}.", suffix=final.suffix if suffix is None else suffix, dir=final.parent
-    )
+    try:
+        final.parent.mkdir(parents=True, exist_ok=True)
+        fd, tmp_name = tempfile.mkstemp(
+            prefix=f".{final.name}.", suffix=final.suffix if suffix is None else suffix, dir=final.parent
+        )
+    except OSError as exc:  # the folder cannot be made or written in
+        mapped = write_error(exc, final)
+        if mapped is None:
+            raise
+        raise mapped from exc
     os.close(fd)
     tmp = Path(tmp_name)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
     try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; outputs get the usual permissions
         yield tmp
         os.replace(tmp, final)
-    except BaseException:
-        with contextlib.suppress(FileNotFoundError):
+    except BaseException as exc:
+        with contextlib.suppress(OSError):
             tmp.unlink()
-        raise
+        mapped = write_error(exc, final, tmp) if isinstance(exc, OSError) else None
+        if mapped is None:
+            raise
+        raise mapped from exc
+
+
+def write_error(
+    exc: OSError, final: Path, tmp: Path | None = None
+) -> FreespaceInputError | FreespaceEnvironmentError | None:
+    """The freespace error for an OSError while writing ``final`` (through its temporary file ``tmp``): one line
+    naming ``final`` (disk full, file too large, permission denied: exit 1 or 2), or naming the other path the
+    error is about (a parent that is a file, an input read inside the block); None for an errno that stays an
+    OSError (:func:`~freespace.core.errors.from_os_error`)."""
+    named = exc.filename
+    if named is None or isinstance(named, int):
+        return from_os_error(exc, final, "cannot write")
+    text = os.fsdecode(named)
+    temporary = os.path.dirname(text) == str(final.parent) and os.path.basename(text).startswith(f".{final.name}.")
+    if text in (str(final), str(tmp)) or temporary:
+        return from_os_error(exc, final, "cannot write")
+    return from_os_error(exc)

@@ -33,8 +33,15 @@ from typing import IO
 
 import numpy as np
 
-from freespace.core.errors import FreespaceError, FreespaceInputError
-from freespace.core.limits import check_inflation
+from freespace.core.errors import (
+    ENVIRONMENT_ERRNOS,
+    FreespaceEnvironmentError,
+    FreespaceError,
+    FreespaceInputError,
+    from_os_error,
+    name_too_long,
+)
+from freespace.core.limits import check_inflation, memory_advice
 
 #: What the standard library, NumPy and Pillow raise on a malformed file; :func:`input_errors` turns them into a
 #: FreespaceInputError. Programming errors (TypeError, KeyError, IndexError, AttributeError) are not among them.
@@ -85,8 +92,19 @@ def os_reason(exc: OSError) -> str:
     if code == errno.EISDIR:
         return "is a directory, expected a file"
     if code == errno.ENAMETOOLONG:
-        return "file name too long"
+        return (name_too_long(exc.filename) if isinstance(exc.filename, str) else None) or "file name too long"
     return f"cannot read: {one_line(exc.strerror or exc)}"
+
+
+def input_os_error(exc: OSError, path: str | os.PathLike[str] | None, what: str = "cannot read") -> FreespaceError:
+    """The error to raise for an OSError reading the input ``path``: the machine's refusals (permissions, an I/O
+    error: :data:`~freespace.core.errors.ENVIRONMENT_ERRNOS`) as a FreespaceEnvironmentError, the rest as a
+    FreespaceInputError saying what the error means (:func:`os_reason`)."""
+    if exc.errno in ENVIRONMENT_ERRNOS:
+        mapped = from_os_error(exc, path, what)
+        if mapped is not None:
+            return mapped
+    return FreespaceInputError(os_reason(exc) if exc.errno else f"{what} ({_describe(exc)})", path)
 
 
 def check_input_file(path: str | os.PathLike[str]) -> Path:
@@ -100,10 +118,10 @@ def check_input_file(path: str | os.PathLike[str]) -> Path:
     try:
         st = os.stat(p)
     except OSError as exc:
-        reason = os_reason(exc)
         if exc.errno == errno.ENOENT and os.path.islink(p):
             reason = f"broken symbolic link (to {one_line(os.readlink(p), 120)!r}, which does not exist)"
-        raise FreespaceInputError(reason, p) from exc
+            raise FreespaceInputError(reason, p) from exc
+        raise input_os_error(exc, p) from exc
     except ValueError as exc:  # an embedded NUL byte
         raise FreespaceInputError(f"invalid file name ({one_line(exc)})", p) from exc
     if stat.S_ISDIR(st.st_mode):
@@ -139,15 +157,21 @@ def read_input_bytes(path: str | os.PathLike[str], max_bytes: int | None = None)
 @contextmanager
 def input_errors(path: str | os.PathLike[str] | None, what: str = "cannot read") -> Iterator[None]:
     """Turn the foreign errors (:data:`FOREIGN_ERRORS`) raised inside the block into one FreespaceInputError line
-    naming ``path``: ``<what> (<type>: <message>)``; an OSError says what it means (:func:`os_reason`)."""
+    naming ``path``: ``<what> (<type>: <message>)``; an OSError says what it means (:func:`os_reason`). The
+    machine's refusals (permissions, an I/O error) and running out of memory become a FreespaceEnvironmentError
+    instead (:func:`input_os_error`; the limit to lower: :func:`~freespace.core.limits.memory_advice`)."""
     try:
         yield
     except FreespaceError:
         raise
     except OSError as exc:
-        raise FreespaceInputError(os_reason(exc) if exc.errno else f"{what} ({_describe(exc)})", path) from exc
+        raise input_os_error(exc, path, what) from exc
     except MemoryError as exc:
-        raise FreespaceInputError(f"{what}: not enough memory for what the file claims to hold", path) from exc
+        raise FreespaceEnvironmentError(
+            f"{what}: not enough memory for what the file claims to hold; {memory_advice(path)}", path
+        ) from exc
+    except RecursionError as exc:
+        raise FreespaceInputError(f"{what}: nested too deeply to read (RecursionError)", path) from exc
     except FOREIGN_ERRORS as exc:
         raise FreespaceInputError(f"{what} ({_describe(exc)})", path) from exc
 

@@ -119,6 +119,37 @@ MAX_CGM_CELLS = Limit("FREESPACE_MAX_CGM_CELLS", 1 << 28, "cells", "in a CGM fil
 LIMITS: tuple[Limit, ...] = (MAX_POINTS, MAX_PIXELS, MAX_DEPTH_PIXELS, MAX_NPZ_BYTES, MAX_INFLATE_RATIO, MAX_CGM_CELLS)
 
 
+_POINT_SUFFIXES = (".ply", ".pcd", ".npy", ".las", ".laz", ".bin", ".xyz")
+_PHOTO_SUFFIXES = (".jpg", ".jpeg", ".bmp", ".webp")
+
+
+def limits_for(path: str | PathLike[str] | None) -> tuple[Limit, ...]:
+    """The limits that bound what a reader takes from a file named ``path`` (by its suffix; every limit when
+    the name says nothing, or there is no file)."""
+    name = os.fspath(path).lower() if path is not None else ""
+    if name.endswith(".cgm.npz"):
+        return (MAX_CGM_CELLS, MAX_NPZ_BYTES)
+    if name.endswith(".npz"):
+        return (MAX_NPZ_BYTES, MAX_POINTS)
+    if name.endswith(_POINT_SUFFIXES):
+        return (MAX_POINTS,)
+    if name.endswith(_PHOTO_SUFFIXES):
+        return (MAX_PIXELS,)
+    if name.endswith((".png", ".pgm", ".tif", ".tiff", ".csv")):
+        return (MAX_DEPTH_PIXELS, MAX_PIXELS)
+    return (MAX_POINTS, MAX_DEPTH_PIXELS, MAX_PIXELS, MAX_NPZ_BYTES, MAX_CGM_CELLS)
+
+
+def memory_advice(path: str | PathLike[str] | None = None) -> str:
+    """What to do when memory ran out reading ``path`` (or anything): lower the limit that would have refused
+    the file before it was read (each with its value now), or free memory."""
+    try:
+        named = ", ".join(f"{limit.env} (now {limit.value():,})" for limit in limits_for(path))
+    except FreespaceInputError:  # a variable set to nonsense: name them without values
+        named = ", ".join(limit.env for limit in limits_for(path))
+    return f"lower {named} to refuse such inputs before they are read, or free memory"
+
+
 def check_inflation(expanded: int, on_disk: int, path: str | PathLike[str] | None, what: str) -> None:
     """Refuse an archive that would expand past :data:`MAX_NPZ_BYTES`, or past :data:`MAX_INFLATE_RATIO` times its
     size on disk once over :data:`INFLATE_GRACE_BYTES`.
@@ -157,4 +188,6 @@ __all__ = [
     "MAX_POINTS",
     "Limit",
     "check_inflation",
+    "limits_for",
+    "memory_advice",
 ]

@@ -515,6 +515,8 @@ class LabelScheme:
             data = json.loads(text)
         except json.JSONDecodeError as exc:
             raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from exc
+        except (RecursionError, ValueError) as exc:  # absurd nesting; an integer of more than 4300 digits
+            raise FreespaceInputError(f"not valid JSON: {type(exc).__name__}: {str(exc)[:160]}", p) from exc
         return cls.from_dict(data, p)
 
     def save_json(self, path: str | os.PathLike[str]) -> None:

@@ -19,6 +19,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import input_os_error
 
 
 def shown_value(value: object) -> str:
@@ -106,10 +107,14 @@ def read_calibration_json(path: str | os.PathLike[str]) -> Any:
         raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from None
     except UnicodeDecodeError as exc:
         raise FreespaceInputError(f"JSON is not UTF-8 text: {exc.reason}", p) from None
-    except (ValueError, RecursionError) as exc:  # an integer of more than 4300 digits; absurd nesting
+    except RecursionError:
+        raise FreespaceInputError(
+            "not valid JSON: nested too deeply to parse (a calibration is a flat object)", p
+        ) from None
+    except ValueError as exc:  # an integer of more than 4300 digits
         raise FreespaceInputError(f"not valid JSON: {str(exc)[:200]}", p) from None
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read the calibration ({exc.strerror or exc})", p) from None
+    except OSError as exc:  # permissions, an I/O error: the machine's refusal (exit 1); else a bad path
+        raise input_os_error(exc, p, "cannot read the calibration") from None
 
 
 def read_kitti_calib(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

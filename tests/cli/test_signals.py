@@ -1,0 +1,198 @@
+"""Ctrl-C stops every long-running command within :data:`BOUND_S`, workers included, and leaves no partial output
+(docs/reliability.md, "Signals").
+
+Each command runs in a process group of its own and gets SIGINT (or SIGTERM) there, as a terminal's Ctrl-C (a
+``docker stop``) reaches a command and its workers together, once it is at work; the test times the exit from the
+signal, then checks the exit code (130, 143), the one line on stderr, that no process of the group is left, and
+that no temporary file or half-made output is.
+"""
+
+from __future__ import annotations
+
+import os
+import shutil
+import signal
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from _faults import popen_cli, temporary_files
+from _helpers import TINY_DEEPLAB_TOML
+from freespace.cli import main
+
+pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
+
+#: Seconds from the signal to the command's exit. Measured on 2 shared cores (AMD EPYC): 0.3-0.9 s for every
+#: command below (most of it the interpreter's teardown after torch); before the workers were killed instead of
+#: waited for, `barn generate --workers 2` took 3-8 s.
+BOUND_S = 2.0
+#: Seconds of work before the signal (after the workers are up, for the commands that have them).
+AT_WORK_S = 1.0
+
+
+def _group(pgid: int) -> list[int]:
+    """Live (not zombie) processes of process group ``pgid``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            fields = (entry / "stat").read_text().rsplit(")", 1)[1].split()
+        except OSError:
+            continue
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            found.append(int(entry.name))
+    return found
+
+
+def _workers(pid: int) -> list[int]:
+    return [p for p in _group(pid) if p != pid]
+
+
+@pytest.fixture(scope="module")
+def work(tmp_path_factory, road_sim) -> dict[str, Path]:
+    """Inputs of a few seconds' work for each command: a barn data set and a run trained on it, a road data set,
+    a folder of 200 road frames, a folder of 200 clouds, a tiny segmenter config."""
+    root = tmp_path_factory.mktemp("signals")
+    barn = root / "barn"
+    assert main(["barn", "generate", "--per-class", "12", "--seed", "3", "--out", str(barn)]) == 0
+    run = root / "run"
+    argv = ["collision", "train", "--model", "cgmnet", "--epochs", "1", "--hidden", "8", "--data", str(barn)]
+    assert main([*argv, "--out", str(run)]) == 0
+    frames = root / "frames"
+    frames.mkdir()
+    image = next((road_sim / "images" / "100k" / "train").glob("*.jpg"))
+    for i in range(200):
+        shutil.copy(image, frames / f"f{i:03d}.jpg")
+    clouds = root / "clouds"
+    clouds.mkdir()
+    pts = np.random.default_rng(0).uniform([-0.7, -0.4, 0.2], [0.7, 0.4, 1.9], (3000, 3)).astype("<f4")
+    header = b"ply\nformat binary_little_endian 1.0\nelement vertex 3000\n"
+    header += b"property float x\nproperty float y\nproperty float z\nend_header\n"
+    for i in range(200):
+        (clouds / f"c{i:03d}.ply").write_bytes(header + pts.tobytes())
+    config = root / "tiny.toml"
+    config.write_text("batch_size = 2\n" + TINY_DEEPLAB_TOML)
+    calib = road_sim / "calib" / "train" / f"{image.stem}.json"
+    return {"barn": barn, "run": run, "roads": road_sim, "frames": frames, "calib": calib, "clouds": clouds,
+            "config": config}  # fmt: skip
+
+
+#: (id, argv with O for the output and {name} for an input of :func:`work`, worker processes it starts)
+COMMANDS = [
+    ("barn generate --workers 2", ["barn", "generate", "--per-class", "300", "--seed", "5", "--workers", "2",
+        "--out", "O"], 2),
+    ("drive generate --workers 2", ["drive", "generate", "--n", "300", "--workers", "2", "--out", "O"], 2),
+    ("collision train", ["collision", "train", "--model", "cgmnet", "--epochs", "500", "--threads", "1", "--data",
+        "{barn}", "--out", "O"], 0),
+    ("drive train --workers 2", ["drive", "train", "--config", "{config}", "--data", "{roads}", "--iterations",
+        "100000", "--workers", "2", "--threads", "1", "--out", "O"], 2),
+    ("drive measure", ["drive", "measure", "{frames}", "--calib", "{calib}", "--threads", "1", "--out", "O"], 0),
+    ("cgm build", ["cgm", "build", "{clouds}", "--plot", "--out", "O"], 0),
+    ("collision eval", ["collision", "eval", "--checkpoint", "{run}", "{run}", "{run}", "{run}", "{run}", "--data",
+        "{barn}", "--split", "all", "--report", "O"], 0),
+]  # fmt: skip
+
+
+def _start(template: list[str], work: dict[str, Path], out: Path, workers: int):
+    names = {k: str(v) for k, v in work.items()}
+    proc = popen_cli([str(out) if a == "O" else a.format(**names) for a in template])
+    end = time.monotonic() + 90
+    while workers and len(_workers(proc.pid)) < workers and time.monotonic() < end and proc.poll() is None:
+        time.sleep(0.1)
+    time.sleep(AT_WORK_S if workers else 2.5)
+    assert proc.poll() is None, f"the command ended before the signal: {proc.communicate()[1][-2000:]}"
+    return proc
+
+
+def _stop(proc, signum: int) -> tuple[float, str]:
+    """Send ``signum`` to the command's process group; (seconds until it exited, its stderr)."""
+    seen = _workers(proc.pid)
+    start = time.monotonic()
+    os.killpg(proc.pid, signum)
+    try:
+        _, err = proc.communicate(timeout=60)
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGKILL)
+    elapsed = time.monotonic() - start
+    deadline = time.monotonic() + 1.0  # a worker killed just now may still be on its way out
+    while _group(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.05)
+    left = _group(proc.pid)
+    for pid in left:
+        os.kill(pid, signal.SIGKILL)
+    assert left == [], f"processes left behind: {left} (workers seen: {seen})"
+    return elapsed, err
+
+
+def _no_partial_output(out: Path) -> None:
+    """Nothing half-made: no temporary file or staged folder anywhere near ``out``; a data set or report is not
+    there at all; a training run is there only whole (a checkpoint, marked unfinished, that --resume takes up);
+    per-input outputs only as complete files."""
+    assert temporary_files(out.parent) == []
+    if not out.exists():
+        return
+    names = {p.name for p in out.iterdir()}
+    if "model.json" in names or "unfinished.json" in names:
+        assert {"model.json", "model.safetensors", "unfinished.json"} <= names, names
+    else:
+        assert not (out / "card.json").exists()
+        assert all(p.stat().st_size > 0 for p in out.iterdir())
+
+
+@pytest.mark.parametrize(("template", "workers"), [c[1:] for c in COMMANDS], ids=[c[0] for c in COMMANDS])
+def test_ctrl_c_stops_the_command_and_its_workers_quickly(work, tmp_path, template, workers):
+    out = tmp_path / "out"
+    proc = _start(template, work, out, workers)
+    elapsed, err = _stop(proc, signal.SIGINT)
+    assert proc.returncode == 130, err[-3000:]
+    assert err.rstrip().endswith("freespace: error: interrupted") and "Traceback" not in err, err[-3000:]
+    assert elapsed < BOUND_S, f"{elapsed:.2f} s from Ctrl-C to exit"
+    _no_partial_output(out)
+
+
+@pytest.mark.parametrize(("template", "workers"), [COMMANDS[0][1:], COMMANDS[3][1:]], ids=["pool", "DataLoader"])
+def test_sigterm_to_the_whole_group_stops_it_cleanly(work, tmp_path, template, workers):
+    """SIGTERM to the command and its workers at once (``docker stop``, systemd): the workers leave it to the
+    parent, which exits 143 instead of reporting a dead worker."""
+    out = tmp_path / "out"
+    proc = _start(template, work, out, workers)
+    elapsed, err = _stop(proc, signal.SIGTERM)
+    assert proc.returncode == 143, err[-3000:]
+    assert err.rstrip().endswith("freespace: error: terminated") and "Traceback" not in err, err[-3000:]
+    assert elapsed < BOUND_S, f"{elapsed:.2f} s from SIGTERM to exit"
+    _no_partial_output(out)
+
+
+def test_a_ctrl_c_swallowed_by_a_finalizer_still_stops_the_command(monkeypatch, capsys):
+    """Ctrl-C landing while the garbage collector runs a ``__del__`` is "ignored" by Python (printed, lost): the
+    command line delivers it again and the command stops with 130, without the ignored traceback."""
+    import freespace.cli
+    from freespace.cli.reference import walk_parsers
+
+    class Finalized:
+        def __del__(self):
+            raise KeyboardInterrupt  # as the signal handler does when Ctrl-C comes during a finalizer
+
+    def run(args):
+        Finalized()  # dropped at once: its __del__ raises, and Python ignores that
+        end = time.monotonic() + 5
+        while time.monotonic() < end:
+            time.sleep(0.01)
+        raise AssertionError("the Ctrl-C was lost")
+
+    build = freespace.cli.build_parser
+
+    def parser():
+        p = build()
+        for sub, _ in walk_parsers(p):
+            if "run" in sub._defaults:
+                sub.set_defaults(run=run)
+        return p
+
+    monkeypatch.setattr(freespace.cli, "build_parser", parser)
+    assert main(["cgm", "info", "x.cgm.npz"]) == 130
+    assert capsys.readouterr().err == "freespace: error: interrupted\n"
