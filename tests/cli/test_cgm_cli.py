@@ -172,12 +172,15 @@ def test_build_cell_depth_and_info(tmp_path, cloud, capsys):
     capsys.readouterr()
     assert main(["cgm", "info", str(out / "a.cgm.npz")]) == 0
     assert "the nearest (smallest) z of each cell" in capsys.readouterr().out
-    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "mean"]) == 0
+    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "mean"]) == 2  # exists
+    assert "--overwrite" in capsys.readouterr().err
+    assert (
+        main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "mean", "--overwrite"]) == 0
+    )
     assert load_cgm(out / "a.cgm.npz").spec == GridSpec()
     (tmp_path / "grid.json").write_text(json.dumps({"resolution": 0.02}))
-    assert (
-        main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--grid", str(tmp_path / "grid.json")]) == 0
-    )
+    grid = ["--grid", str(tmp_path / "grid.json"), "--overwrite"]
+    assert main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), *grid]) == 0
     assert load_cgm(out / "a.cgm.npz").spec == GridSpec(resolution=0.02)
     with pytest.raises(SystemExit) as info:
         main(["cgm", "build", str(tmp_path / "a.ply"), "--out", str(out), "--cell-depth", "median"])

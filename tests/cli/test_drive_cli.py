@@ -315,7 +315,7 @@ def test_generate_writes_a_loadable_data_set_with_obstacles(tmp_path, capsys):
     train = load_road_dataset(out, "bdd100k", "train")
     assert len(train) == 2 and train[0].image.shape == (64, 96, 3) and train[0].labels.shape == (64, 96)
     assert len(load_road_dataset(out, "bdd100k", "val")) == 1
-    assert main(["drive", "generate", "--n", "0", "--out", str(out)]) == 2
+    assert main(["drive", "generate", "--n", "0", "--out", str(tmp_path / "other")]) == 2
     assert "--n must be >= 1" in error_lines(capsys)[0]
 
 
@@ -342,8 +342,8 @@ def test_generate_takes_a_simulator_config(tmp_path, capsys):
         ("width = [\n", "not valid TOML"),
     ):
         config.write_text(text)
-        assert main([*argv, "--config", str(config)]) == 2
+        assert main([*argv, "--config", str(config), "--overwrite"]) == 2
         (line,) = error_lines(capsys)
         assert needle in line and str(config) in line
-    assert main([*argv, "--config", str(tmp_path / "cfg.yaml")]) == 2
+    assert main([*argv, "--config", str(tmp_path / "cfg.yaml"), "--overwrite"]) == 2
     assert "a simulator config is a .toml or .json file" in error_lines(capsys)[0]

@@ -54,10 +54,12 @@ def test_plot_never_replaces_the_depth_image(tmp_path, monkeypatch, capsys):
 
 
 def test_building_beside_the_inputs_runs_again(tmp_path, capsys):
-    """Outputs beside the inputs are fine, also the second time (the first run's CGMs are not inputs)."""
-    _depth_png(tmp_path / "d" / "a.png")
+    """Outputs beside the inputs are fine, also the second time with --overwrite (the first run's CGMs are not
+    inputs; the depth image x.png is no stale picture of x)."""
+    image = _depth_png(tmp_path / "d" / "a.png")
     argv = ["cgm", "build", str(tmp_path / "d" / "a.png"), "--intrinsics", "primesense", "--out", str(tmp_path / "d")]
-    assert main(argv) == 0 and main(argv) == 0
+    assert main(argv) == 0 and main(argv) == 2 and main([*argv, "--overwrite"]) == 0
+    assert sorted(p.name for p in image.parent.iterdir()) == ["a.cgm.npz", "a.png"]
 
 
 def _run_folder(path: Path) -> Path:

@@ -94,11 +94,14 @@ def test_onnxruntime_engine_gives_the_torch_records(road, tmp_path: Path, capsys
     pytest.importorskip("onnxruntime")
     monkeypatch.setenv("FREESPACE_CACHE", str(tmp_path / "cache"))
     args = [*_measure(road, str(road["video"])), "--json", "--max-frames", "3", "--threads", "1"]
-    assert main(args) == 0
+    assert main([*args, "--engine", "torch"]) == 0
     torch_records = _lines(capsys.readouterr().out)
     assert main([*args, "--engine", "onnxruntime"]) == 0
     assert _lines(capsys.readouterr().out) == torch_records
     assert len(list((tmp_path / "cache" / "onnx").glob("*.onnx"))) == 1  # exported once, then read
+    assert main(args) == 0  # the default, auto: ONNX Runtime for a video on the CPU, from the same cache
+    assert _lines(capsys.readouterr().out) == torch_records
+    assert len(list((tmp_path / "cache" / "onnx").glob("*.onnx"))) == 1
     assert main([*args, "--engine", "onnxruntime", "--flip-average"]) == 2
     assert "leave out --flip-average" in _errors(capsys.readouterr().err)[0]
 
@@ -232,3 +235,24 @@ def test_live_realsense_needs_the_package_and_a_camera(barn, capsys, monkeypatch
     for files in ([str(barn["bag"]), "--realsense"], ["--realsense", str(barn["bag"])]):
         assert main([*predict[:-1], *files]) == 2
         assert "no input files" in _errors(capsys.readouterr().err)[0]
+
+
+def test_auto_engine_is_onnxruntime_for_videos_only() -> None:
+    import argparse
+
+    from freespace.cli.streams import resolve_engine
+
+    pytest.importorskip("onnxruntime")
+
+    def args(images: list[str], **kw) -> argparse.Namespace:
+        base = {"engine": "auto", "images": images, "flip_average": False, "scales": None, "device": None}
+        return argparse.Namespace(**{**base, "onnx": None, **kw})
+
+    assert resolve_engine(args(["drive.mp4"])) == "onnxruntime"
+    assert resolve_engine(args(["frame.png"])) == "torch"  # single images: the torch module, as trained
+    assert resolve_engine(args(["drive.mp4"], flip_average=True)) == "torch"  # two passes: torch only
+    assert resolve_engine(args(["drive.mp4"], device="cuda")) == "torch"
+    assert resolve_engine(args(["drive.mp4"], engine="torch")) == "torch"
+    stored = args(["drive.mkv"])
+    resolve_engine(stored)
+    assert stored.engine == "onnxruntime"

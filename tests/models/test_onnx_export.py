@@ -233,6 +233,9 @@ def test_cli_exports_a_checkpoint(tmp_path, capsys):
     meta = read_onnx_metadata(out)
     assert meta["checkpoint"] == str(tmp_path / "run") and json.loads(meta["training_input_size"]) == [16, 24]
     assert main(["export", "onnx", "--checkpoint", str(tmp_path / "run"), "--out", str(out), "--height", "8"]) == 2
+    assert "--overwrite" in error_lines(capsys)[0]  # the file exists
+    argv = ["export", "onnx", "--checkpoint", str(tmp_path / "run"), "--out", str(out), "--overwrite"]
+    assert main([*argv, "--height", "8"]) == 2
     assert "give both --height and --width" in error_lines(capsys)[0]
 
 

@@ -235,7 +235,7 @@ def test_cli_train_predict_and_measure_with_the_prior(road_sim, tmp_path, capsys
     assert main([*eval_args, "--flip-average"]) == 0
     doc = json.loads(capsys.readouterr().out)
     assert doc["flip_average"] is True and math.isfinite(doc["metric"]["abs_rel"])
-    assert main([*argv, str(calib), "--flip-average"]) == 0
+    assert main([*argv, str(calib), "--flip-average", "--overwrite"]) == 0  # the same outputs again
     capsys.readouterr()
     assert main([*measure, "--depth-checkpoint", str(run), "--depth-flip-average"]) == 0
     (flipped,) = json.loads(capsys.readouterr().out)

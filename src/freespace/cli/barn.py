@@ -8,7 +8,14 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import DEFAULT_CELL_DEPTH, OUTPUT_DIR, add_cell_depth_option, command_group, path_roles
+from freespace.cli.options import (
+    DEFAULT_CELL_DEPTH,
+    OUTPUT_DIR,
+    add_cell_depth_option,
+    add_overwrite_option,
+    command_group,
+    path_roles,
+)
 
 #: ``freespace.synth.barn_dataset.BARN_SPEC.cell_depth``, named here so that building the parser imports no
 #: simulator (a test keeps the two the same): the commands' default.
@@ -27,7 +34,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     g.add_argument(
         "--per-class", type=int, required=True, metavar="N", help="frames per class (required; the paper: 2000)"
     )
-    g.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
+    g.add_argument(
+        "--out",
+        required=True,
+        metavar="DIR",
+        help="output folder, absent or empty: the set appears in it whole once complete (required)",
+    )
     g.add_argument(
         "--seed", type=int, required=True, metavar="SEED", help="seed of the whole set, an integer >= 0 (required)"
     )
@@ -65,6 +77,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     add_cell_depth_option(g)
     add_scene_options(g)
+    add_overwrite_option(g, "the data set folder (clouds/ too)")
     g.set_defaults(run=run)
     path_roles(g, out=OUTPUT_DIR)
 
@@ -187,7 +200,8 @@ def _generate_mesh(args: argparse.Namespace) -> Path:
 
 
 def _generate_options(args: argparse.Namespace) -> dict[str, Any]:
-    """What both generators take: the folder, the size and seed of the set, voxels, clouds, workers, the grid."""
+    """What both generators take: the folder, the size and seed of the set, voxels, clouds, workers, the grid,
+    --overwrite."""
     from freespace.grid import GridSpec
 
     return {
@@ -198,4 +212,5 @@ def _generate_options(args: argparse.Namespace) -> dict[str, Any]:
         "save_clouds": args.save_clouds,
         "workers": args.workers,
         "spec": GridSpec(cell_depth=args.cell_depth or BARN_CELL_DEPTH),
+        "overwrite": args.overwrite,
     }

@@ -11,21 +11,24 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from freespace.cli import EXIT_OK, EXIT_USAGE, error
+from freespace.cli import EXIT_OK, EXIT_USAGE
 from freespace.cli.options import (
     INPUT,
     INPUT_CLOUDS,
-    OUTPUT_DIR,
+    OUTPUT_FILES,
     add_depth_options,
     add_grid_options,
+    add_overwrite_files_option,
     command_group,
     expand_inputs,
     grid_from_args,
     input_failed,
     path_roles,
+    refuse_existing_outputs,
 )
 from freespace.cli.streams import add_bag_options, build_streams, split_bags
 from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.outputs import created_folder
 from freespace.grid import GridSpec, collision_grid_map, save_cgm
 from freespace.grid.storage import SUFFIX, read_cgm_header
 from freespace.io.bags import bag_path
@@ -46,7 +49,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         "gives one <stem>.cgm.npz holding a CGM per frame.",
     )
     b.add_argument("inputs", nargs="*", metavar="INPUT", help="files, folders or bags")
-    b.add_argument("--out", required=True, metavar="DIR", help="output folder (required)")
+    b.add_argument(
+        "--out", required=True, metavar="DIR", help="output folder, made if missing; may hold other files (required)"
+    )
     b.add_argument("--plot", action="store_true", help="also write <stem>.png with both channels")
     b.add_argument("--float16", action="store_true", help="store float16 (half the bytes)")
     b.add_argument(
@@ -57,8 +62,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     add_grid_options(b)
     add_depth_options(b)
     add_bag_options(b)
+    add_overwrite_files_option(b)
     b.set_defaults(run=run_build)
-    path_roles(b, inputs=INPUT_CLOUDS, out=OUTPUT_DIR)
+    path_roles(b, inputs=INPUT_CLOUDS, out=OUTPUT_FILES)
 
     i = cg.add_parser("info", help="spec and bytes per frame of CGM files")
     i.add_argument("files", nargs="+", metavar="FILE", help="CGM files (.cgm.npz)")
@@ -76,10 +82,19 @@ def _depth_encoding(args: argparse.Namespace):
     return dataclasses.replace(base, scale=args.depth_scale)
 
 
+#: What ``cgm build`` can write for an input's name: its CGM and its picture (``--plot``).
+OUTPUT_SUFFIXES: tuple[str, ...] = (SUFFIX, ".png")
+
+
+def _stem(path: Path) -> str:
+    """The name of an input's outputs: ``scan`` of ``scan.ply`` and of ``scan.cgm.npz``."""
+    return path.name.split(".")[0]
+
+
 def _targets(path: Path, out_dir: Path, plot: bool) -> tuple[Path, ...]:
     """The files ``cgm build`` writes for the input ``path``: ``<stem>.cgm.npz`` and, with ``--plot``,
     ``<stem>.png``."""
-    stem = path.name.split(".")[0]
+    stem = _stem(path)
     return (out_dir / f"{stem}{SUFFIX}", *((out_dir / f"{stem}.png",) if plot else ()))
 
 
@@ -99,7 +114,9 @@ def _refuse_overwriting_inputs(paths: list[Path], out_dir: Path, plot: bool) -> 
 
 
 def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespace) -> dict:
-    """Read one input, write its CGM (and picture); returns what was written."""
+    """Read one input, write its CGM (and picture; an earlier picture of its name goes when there is none now:
+    ``--overwrite`` allowed it); returns what was written."""
+    from freespace.core.outputs import remove_stale
     from freespace.io import read_points
 
     cloud = read_points(path, intrinsics=args.intrinsics, depth_encoding=_depth_encoding(args))
@@ -114,12 +131,15 @@ def build_one(path: Path, out_dir: Path, spec: GridSpec, args: argparse.Namespac
         "points_in_grid": int(cgm[0].sum()),
         "raw_cloud_bytes": 12 * len(cloud),  # float32 x, y, z per point
     }
+    picture = _targets(path, out_dir, plot=True)[1]
+    if not args.plot:
+        remove_stale([picture])  # never an old picture beside a new map (remove_stale keeps inputs: x.png)
     written = [save_cgm(target, cgm, spec, float16=args.float16, meta=meta)]
     if args.plot:
         from freespace.eval.figures import plot_cgm
 
         try:
-            written.append(plot_cgm(cgm, spec, _targets(path, out_dir, plot=True)[1], title=path.name))
+            written.append(plot_cgm(cgm, spec, picture, title=path.name))
         except BaseException:
             written[0].unlink(missing_ok=True)  # all or nothing for this input
             raise
@@ -140,23 +160,22 @@ def run_build(args: argparse.Namespace) -> int:
             raise FreespaceInputError(f"{p} and {stems[stem]} would both write {stem}{SUFFIX}")
         stems[stem] = p
     _refuse_overwriting_inputs(paths, out_dir, args.plot)
-    created = not out_dir.exists()
-    out_dir.mkdir(parents=True, exist_ok=True)
+    named = {p: _stem(p) for p in paths} | {b: _stem(bag_path(b)) for b in bags}
+    refuse_existing_outputs(named, out_dir, OUTPUT_SUFFIXES, args.overwrite, stem=named.__getitem__)
     failed = 0
-    for path in tqdm(paths, desc="cgm build", unit="file", disable=None, file=sys.stderr, leave=False):
-        try:
-            result = build_one(path, out_dir, spec, args)
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
-        print(
-            f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
-            "points in the grid)"
-        )
-    failed += build_streams(args, bags, out_dir, spec)  # one file of every frame's CGM per bag or camera
-    if created and failed and not any(out_dir.iterdir()):
-        out_dir.rmdir()  # every input failed: leave no empty folder behind
+    with created_folder(out_dir):  # removed again when nothing lands in it (every input failed, Ctrl-C)
+        for path in tqdm(paths, desc="cgm build", unit="file", disable=None, file=sys.stderr, leave=False):
+            try:
+                result = build_one(path, out_dir, spec, args)
+            except FreespaceError as exc:
+                input_failed(path, exc)
+                failed += 1
+                continue
+            print(
+                f"{path} -> {', '.join(result['outputs'])} ({result['points_in_grid']} of {result['points']} "
+                "points in the grid)"
+            )
+        failed += build_streams(args, bags, out_dir, spec)  # one file of every frame's CGM per bag or camera
     return EXIT_USAGE if failed else EXIT_OK
 
 
@@ -190,7 +209,7 @@ def run_info(args: argparse.Namespace) -> int:
         try:
             info = describe(Path(name))
         except FreespaceError as exc:
-            error(str(exc))
+            input_failed(Path(name), exc)  # the machine's refusal (an unreadable file) ends the command: exit 1
             failed += 1
             continue
         if args.json:

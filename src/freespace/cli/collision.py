@@ -17,11 +17,13 @@ from freespace.cli.options import (
     OUTPUT_DIR,
     OUTPUT_RUN,
     add_depth_options,
+    add_overwrite_option,
     checkpoint_or_shipped,
     command_group,
     expand_inputs,
     input_failed,
     path_roles,
+    staged_output,
 )
 from freespace.cli.streams import add_bag_options
 from freespace.core.errors import FreespaceError, FreespaceInputError
@@ -67,7 +69,13 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
         help="a data set from `freespace barn generate`; several (of one grid) train on all their training frames "
         "and score the learning curve on all their test frames (required)",
     )
-    t.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here (required)")
+    t.add_argument(
+        "--out",
+        required=True,
+        metavar="RUN_DIR",
+        help="the checkpoint (or rule.json) lands here: an absent or empty folder, made at the first checkpoint "
+        "(required)",
+    )
     t.add_argument(
         "--config",
         metavar="FILE",
@@ -82,7 +90,8 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
         "--seed", metavar="SEED", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)"
     )
     t.add_argument("--threads", metavar="N", type=int, default=None, help="torch threads (default: torch's choice)")
-    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR")
+    t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR (default: a fresh run)")
+    add_overwrite_option(t, "RUN_DIR (an earlier run)")
     t.set_defaults(run=run_train)
     path_roles(t, data=INPUT_TREE, out=OUTPUT_RUN, config=INPUT)
 
@@ -205,6 +214,7 @@ def _add_eval(cs: argparse._SubParsersAction) -> None:
         help="give a fence-plane CGMNet each frame's sensor pose from the data set (pitch, roll, height above the "
         "floor): the floor is then known, not guessed",
     )
+    add_overwrite_option(e, "the --report folder")
     add_engine_option(e)
     e.set_defaults(run=run_eval)
     path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
@@ -302,6 +312,7 @@ def _add_robustness(cs: argparse._SubParsersAction) -> None:
         "--out", metavar="DIR", help="also write robustness.md and robustness.json into DIR (default: print only)"
     )
     s.add_argument("--json", action="store_true", help="print one JSON object")
+    add_overwrite_option(s, "the --out folder")
     add_scene_options(s)
     s.set_defaults(run=run_robustness)
     path_roles(s, checkpoint=INPUT, out=OUTPUT_DIR)
@@ -357,7 +368,10 @@ def _run_train(args: argparse.Namespace) -> int:
     from freespace.io.configfile import read_config_file
     from freespace.train.classifier import TrainConfig
     from freespace.train.collision import AUTO, read_collision_config, resolve_recipe, train_collision_model
+    from freespace.train.engine import check_run_folder
 
+    if args.model != "rule" or not args.resume:  # a rule has nothing to resume: train_collision_model says so
+        check_run_folder(Path(args.out), args.resume, args.overwrite)  # before the data loads
     settings, file_recipe = {}, {}
     if args.config:
         settings, file_recipe = read_collision_config(read_config_file(args.config, "training config"), args.config)
@@ -401,6 +415,7 @@ def _run_train(args: argparse.Namespace) -> int:
         depth_clip=recipe.get("depth_clip", AUTO),
         floor_slope=recipe.get("floor_slope", AUTO),
         hidden=args.hidden,
+        overwrite=args.overwrite,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")
@@ -431,8 +446,9 @@ def run_eval(args: argparse.Namespace) -> int:
 
         view = data if args.split == "test" else replace(data, test=split)  # the report shows what was evaluated
         where = {"test": "test split", "train": "training split", "all": "whole set (test and training splits)"}
-        report = write_report(args.report, view, models, {r.name: r for r in results}, split_name=where[args.split])
-        print(f"report: {report}", file=sys.stderr)
+        with staged_output(args.report, args.overwrite) as folder:  # the report appears whole, or not at all
+            report = write_report(folder, view, models, {r.name: r for r in results}, split_name=where[args.split])
+        print(f"report: {Path(args.report) / report.relative_to(folder)}", file=sys.stderr)
     if args.json:
         print(json.dumps([r.to_dict() for r in results]))
         return EXIT_OK
@@ -535,11 +551,10 @@ def run_robustness(args: argparse.Namespace) -> int:
     table = markdown_sweep(args.sweep, rows)
     result = {"sweep": args.sweep, "per_class": args.per_class, "seed": args.seed, "rows": [r.to_dict() for r in rows]}
     if args.out:
-        out = Path(args.out)
-        out.mkdir(parents=True, exist_ok=True)
-        with atomic_write(out / "robustness.md") as tmp:
-            tmp.write_text(f"# Robustness: accuracy against {args.sweep}\n\n{table}\n", encoding="utf-8")
-        with atomic_write(out / "robustness.json") as tmp:
-            tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
+        with staged_output(args.out, args.overwrite) as out:  # both files appear together, or neither
+            with atomic_write(out / "robustness.md") as tmp:
+                tmp.write_text(f"# Robustness: accuracy against {args.sweep}\n\n{table}\n", encoding="utf-8")
+            with atomic_write(out / "robustness.json") as tmp:
+                tmp.write_text(json.dumps(result, indent=2) + "\n", encoding="utf-8")
     print(json.dumps(result) if args.json else table)
     return EXIT_OK

@@ -42,7 +42,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import INPUT_TREE, OUTPUT_DIR, path_roles
+from freespace.cli.options import INPUT_TREE, OUTPUT_DIR, add_overwrite_option, path_roles, staged_output
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.eval.html_page import Figure, Figures, Gallery, Page, Picture, Section, Table, write_page
@@ -291,6 +291,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "CGMNet, VoxNet and the rule with each one's default epochs, and their report (about 30 minutes on 2 "
         "cores; --per-class and --epochs are then ignored; the road training stays reduced)",
     )
+    add_overwrite_option(p, "the --out folder (an earlier demo)")
     p.set_defaults(run=run)
     path_roles(p, out=OUTPUT_DIR, data=INPUT_TREE)
 
@@ -631,14 +632,15 @@ def road_showcase(
                 f"road/bdd_{f['frame']}.png",
                 f"{f['frame']} (BDD100K, real): left the official drivable map, right the model; drivable IoU "
                 f"{_pct(f['binary_drivable_iou'])}; free ahead {_ahead_why(f['prediction'])} predicted, "
-                f"{_ahead(f['labels'])} from the map (assumed camera: 1.3 m high, pitched 4 deg down; at least the bottom "
-                f"{BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood, more where a class map shows more)",
+                f"{_ahead(f['labels'])} from the map (assumed camera: 1.3 m high, pitched 4 deg down; at least the "
+                f"bottom {BDD_HOOD_FRACTION:.0%} of the rows skipped as the hood, more where a class map shows more)",
             )
             for f in bdd_frames
         ] + pictures
         blocks.append(
             "On the real frames the camera is not calibrated (BDD100K publishes no calibration): the metres use an "
-            "assumed phone camera 1.3 m high pitched 4 deg down (the horizon above the drivable area of 90 % of real BDD100K maps), so they are approximate and err short; the drivable IoU needs no calibration."
+            "assumed phone camera 1.3 m high pitched 4 deg down (the horizon above the drivable area of 90 % of real "
+            "BDD100K maps), so they are approximate and err short; the drivable IoU needs no calibration."
         )
     else:
         blocks.append(_not_found("bdd100k", data))
@@ -978,7 +980,8 @@ def road_reduced(out: Path, seed: int, drive: Any, workers: int, clock: _Clock) 
     """The light DeepLabV3+ trained afresh on simulated frames for ``drive.iterations`` and scored on their
     validation split beside the full recipe's model (``weights/drive/light320_long``, when the repository's
     weights are there); returns the page's blocks and the summary's record."""
-    from freespace.drive import load_road_dataset, overlay
+    from freespace.drive import load_road_dataset
+    from freespace.drive.pictures import overlay_picture
     from freespace.eval.segmentation import evaluate_segmentation
     from freespace.predict.segmentation import load_segmenter
     from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
@@ -1008,7 +1011,11 @@ def road_reduced(out: Path, seed: int, drive: Any, workers: int, clock: _Clock) 
     )
     run_dir = _fresh(out / "road" / "model")
     trained = train_segmentation(
-        train, train_config, run_dir, metadata={"data": str(root), "format": "bdd100k"}, log=None
+        train,
+        train_config,
+        run_dir,
+        metadata={"data": str(root.relative_to(out.parent)), "format": "bdd100k"},
+        log=None,
     )
     losses = trained.history["loss"]
     clock.step(f"light DeepLabV3+ trained {_n(drive.iterations, 'iteration')} of batch {drive.batch}", t0)
@@ -1022,8 +1029,8 @@ def road_reduced(out: Path, seed: int, drive: Any, workers: int, clock: _Clock) 
         models["full"] = load_segmenter(full_path)
         scores["full"] = evaluate_segmentation(models["full"], val)
     sample = val[0]
-    panels = [overlay(sample.image, sample.labels, val.scheme)]
-    panels += [overlay(sample.image, m.segment(sample.image), m.scheme) for m in models.values()]
+    panels = [overlay_picture(sample.image, sample.labels, val.scheme)]
+    panels += [overlay_picture(sample.image, m.segment(sample.image), m.scheme) for m in models.values()]
     _png(out / "road_overlay.png", np.concatenate(panels, axis=1))
     clock.step("light DeepLabV3+ scored", t0)
     record = {
@@ -1115,12 +1122,24 @@ def _run(args: argparse.Namespace) -> int:
         )
     )  # before minutes of work
     clock = _Clock()
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
+    final = Path(args.out)
     data = find_sample_data(args.data)
-    print(f"freespace demo -> {out}/index.html")
+    print(f"freespace demo -> {final}/index.html")
     if data is None:
         print("real samples: not found (looked for shared/data beside the project; pass --data DIR); built-in only")
+    with staged_output(final, args.overwrite) as out:  # the page and its pictures appear together, or not at all
+        page, sections = _run_into(out, args, size, data, clock)
+    page = final / page.relative_to(out)
+    for line in _figure_lines(sections):
+        print(line)
+    print(f"demo done in {clock.total:.0f} s ({clock.cpu_total:.0f} CPU seconds); open {page} in a browser")
+    return EXIT_OK
+
+
+def _run_into(
+    out: Path, args: argparse.Namespace, size: DemoSize, data: Path | None, clock: _Clock
+) -> tuple[Path, list[Section]]:
+    """Every part of the demo written into ``out``: (the page's path, its sections)."""
     sections, summary = [], {"seed": args.seed, "sample_data": None if data is None else str(data)}
     if not args.skip_drive:
         section, summary["road"] = road_showcase(out, args.seed, size, args.workers, data, clock)
@@ -1130,16 +1149,14 @@ def _run(args: argparse.Namespace) -> int:
     if not args.skip_training:
         shipped = summary["collision"]["barn_test"]["accuracy"]
         options = (args.full, not args.skip_drive)
+        # the checkpoints name their frames relative to the demo's folder: it is written aside, then renamed
+        barn = dataclasses.replace(barn, path=barn.path.relative_to(out))
         section, summary["training"] = training_showcase(
             out, args.seed, size, args.workers, barn, shipped, options, clock
         )
         sections.append(section)
     _write(out / "summary.json", (json.dumps(summary, indent=2, default=float) + "\n").encode())
-    page = write_page(_page(args, data, sections, clock), out / "index.html")
-    for line in _figure_lines(sections):
-        print(line)
-    print(f"demo done in {clock.total:.0f} s ({clock.cpu_total:.0f} CPU seconds); open {page} in a browser")
-    return EXIT_OK
+    return write_page(_page(args, data, sections, clock), out / "index.html"), sections
 
 
 def _page(args: argparse.Namespace, data: Path | None, sections: list[Section], clock: _Clock) -> Page:

@@ -20,8 +20,11 @@ from freespace.cli.options import (
     INPUT_IMAGES,
     INPUT_TREE,
     OUTPUT_DIR,
+    OUTPUT_FILES,
     EachImage,
     add_device_options,
+    add_overwrite_files_option,
+    add_overwrite_option,
     add_run_options,
     check_at_least,
     command_group,
@@ -30,6 +33,7 @@ from freespace.cli.options import (
     note,
     path_roles,
     refuse_repeated_folders,
+    staged_output,
     torch_device,
     trained_line,
 )
@@ -115,6 +119,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR (default: no report)"
     )
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
+    add_overwrite_option(e, "the --report folder")
     add_device_options(e)
     e.set_defaults(run=run_eval)
     path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
@@ -144,8 +149,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=FLIP_AVERAGE_HELP,
     )
     add_device_options(r)
+    add_overwrite_files_option(r)
     r.set_defaults(run=run_predict)
-    path_roles(r, checkpoint=INPUT, images=INPUT_IMAGES, out=OUTPUT_DIR, calib=INPUT)
+    path_roles(r, checkpoint=INPUT, images=INPUT_IMAGES, out=OUTPUT_FILES, calib=INPUT)
 
 
 def load_train_config(path: str | Path):
@@ -179,6 +185,7 @@ def _saved_config(run_dir: Path):
 def run_train(args: argparse.Namespace) -> int:
     from freespace.drive.depth_maps import concat_depth_datasets, load_depth_dataset
     from freespace.train.depth import DepthTrainConfig, train_depth
+    from freespace.train.engine import check_run_folder
 
     for name in ("iterations", "batch_size", "height", "width"):
         check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
@@ -191,6 +198,7 @@ def run_train(args: argparse.Namespace) -> int:
     if args.init is not None and not Path(args.init).exists():
         raise FreespaceInputError("--init checkpoint not found", args.init)
     run_dir = Path(args.out)
+    check_run_folder(run_dir, args.resume, args.overwrite)  # before the data loads
     if args.resume and args.config is None:
         config = _saved_config(run_dir)
     else:
@@ -233,6 +241,7 @@ def run_train(args: argparse.Namespace) -> int:
         stop_after=args.stop_after,
         metadata=metadata,
         log=note,
+        overwrite=args.overwrite,
     )
     val_metrics = (result.metrics.get("val") or {}).get("metric") or {}
     abs_rel = val_metrics.get("abs_rel")
@@ -249,16 +258,17 @@ def run_eval(args: argparse.Namespace) -> int:
     if not args.max_depth > 0:
         raise FreespaceInputError(f"--max-depth must be > 0, got {args.max_depth}")
     predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
-    result = evaluate_depth_model(
-        predictor,
-        args.data,
-        args.split,
-        max_depth=args.max_depth,
-        limit=args.limit,
-        report_dir=args.report,
-        pictures=args.pictures if args.report else 0,
-        log=None if args.json else note,
-    )
+    with staged_output(args.report, args.overwrite) as report_dir:  # the report appears whole, or not at all
+        result = evaluate_depth_model(
+            predictor,
+            args.data,
+            args.split,
+            max_depth=args.max_depth,
+            limit=args.limit,
+            report_dir=report_dir,
+            pictures=args.pictures if args.report else 0,
+            log=None if args.json else note,
+        )
     if args.report:
         note(f"report: {Path(args.report) / 'report.md'}")
     if args.json:
@@ -276,6 +286,7 @@ def run_predict(args: argparse.Namespace) -> int:
     from freespace.io.images import png_bytes, read_rgb
     from freespace.predict.depth import depth_color_picture, load_depth_model
 
+    images = EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"), args.overwrite)
     predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:
         raise FreespaceInputError(
@@ -289,7 +300,6 @@ def run_predict(args: argparse.Namespace) -> int:
         note(f"note: {cameras.source.label} finds the hood in each frame's segmentation, which depth predict does "
              "not run: the hood is not masked (--hood-rows N masks N rows)")  # fmt: skip
     lo, hi = predictor.depth_range or (0.5, 80.0)
-    images = EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"))
 
     def predict(path: Path) -> tuple[tuple[bytes, ...], tuple[tuple[int, ...], float, float]]:
         image = read_rgb(path)

@@ -24,9 +24,12 @@ from freespace.cli.options import (
     INPUT_IMAGES,
     INPUT_TREE,
     OUTPUT_DIR,
+    OUTPUT_FILES,
     CalibrationCameras,
     EachImage,
     add_device_options,
+    add_overwrite_files_option,
+    add_overwrite_option,
     add_run_options,
     check_at_least,
     checkpoint_or_shipped,
@@ -36,10 +39,20 @@ from freespace.cli.options import (
     note,
     path_roles,
     refuse_repeated_folders,
+    staged_output,
     torch_device,
     trained_line,
 )
-from freespace.cli.streams import add_engine_option, add_frame_options, check_engine_options, segment_engine
+from freespace.cli.streams import (
+    MEASURE_IMAGE_SUFFIXES,
+    MEASURE_OUTPUTS,
+    SEGMENT_IMAGE_SUFFIXES,
+    SEGMENT_OUTPUTS,
+    add_engine_option,
+    add_frame_options,
+    check_engine_options,
+    segment_engine,
+)
 from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
 
@@ -152,6 +165,7 @@ def _add_eval(ds: argparse._SubParsersAction) -> None:
         help="also write report.json, report.md and overlay pictures into DIR (default: no report)",
     )
     e.add_argument("--overlays", type=int, default=4, metavar="N", help="overlay pictures in the report (default 4)")
+    add_overwrite_option(e, "the --report folder")
     e.add_argument("--flip-average", action="store_true", help=FLIP_HELP)
     e.add_argument("--scales", type=float, nargs="+", metavar="FACTOR", help=SCALES_HELP)
     add_device_options(e)
@@ -181,8 +195,9 @@ def _add_segment(ds: argparse._SubParsersAction) -> None:
     add_device_options(s)
     add_engine_option(s)
     add_frame_options(s, "videos")
+    add_overwrite_files_option(s)
     s.set_defaults(run=run_segment)
-    path_roles(s, images=INPUT_IMAGES, checkpoint=INPUT, out=OUTPUT_DIR)
+    path_roles(s, images=INPUT_IMAGES, checkpoint=INPUT, out=OUTPUT_FILES)
 
 
 def _add_measure(ds: argparse._SubParsersAction) -> None:
@@ -249,6 +264,7 @@ def _add_measure(ds: argparse._SubParsersAction) -> None:
     )
     add_engine_option(m)
     add_frame_options(m, "videos")
+    add_overwrite_files_option(m)
     o = m.add_argument_group("ONNX model (with --onnx; defaults from a freespace-exported model's metadata)")
     o.add_argument(
         "--onnx-input-size", nargs=2, type=int, metavar=("HEIGHT", "WIDTH"), help="default: the model's static size"
@@ -310,7 +326,7 @@ def _add_measure(ds: argparse._SubParsersAction) -> None:
     )
     m.set_defaults(run=run_measure)
     path_roles(
-        m, images=INPUT_IMAGES, calib=INPUT, checkpoint=INPUT, onnx=INPUT, depth_checkpoint=INPUT, out=OUTPUT_DIR
+        m, images=INPUT_IMAGES, calib=INPUT, checkpoint=INPUT, onnx=INPUT, depth_checkpoint=INPUT, out=OUTPUT_FILES
     )
 
 
@@ -333,6 +349,7 @@ def _add_generate(ds: argparse._SubParsersAction) -> None:
         help="simulator settings, .toml or .json: RoadConfig fields (camera height, pitch, field of view, lanes, "
         "condition probabilities...; configs/road/); the rest keep their defaults (default: the simulator's)",
     )
+    add_overwrite_option(g, "the data set folder")
     g.set_defaults(run=run_generate)
     path_roles(g, out=OUTPUT_DIR, config=INPUT)
 
@@ -437,6 +454,7 @@ def run_train(args: argparse.Namespace) -> int:
 
     from freespace.core.atomic import inputs_protected
     from freespace.drive import get_scheme
+    from freespace.train.engine import check_run_folder
     from freespace.train.segmentation import SegTrainConfig, distributed_env, train_segmentation
 
     config = load_train_config(args.config) if args.config else SegTrainConfig()
@@ -469,6 +487,7 @@ def run_train(args: argparse.Namespace) -> int:
     for root in sources:
         if Path(args.out).resolve() == root.resolve():
             raise FreespaceInputError("--out is the folder of one of the config's [[sources]]; choose another", root)
+    check_run_folder(Path(args.out), args.resume, args.overwrite)  # before the data loads
     if config.sources:
         if args.data:
             raise FreespaceInputError("the config lists its [[sources]]: leave out --data", args.config)
@@ -490,6 +509,7 @@ def run_train(args: argparse.Namespace) -> int:
             metadata=metadata,
             log=log,
             stop_after=args.stop_after,
+            overwrite=args.overwrite,
         )
     if env.is_main:
         val_metrics = result.metrics.get("val") or {}
@@ -520,14 +540,15 @@ def run_eval(args: argparse.Namespace) -> int:
     segmenter = _load_segmenter(args)
     split = args.split or EVAL_SPLITS[args.format]
     data = load_road_dataset(args.data, args.format, split, evaluation_scheme(segmenter.scheme))
-    result = evaluate_segmentation(
-        segmenter,
-        data,
-        report_dir=args.report,
-        overlays=args.overlays if args.report else 0,
-        limit=args.limit,
-        log=None if args.json else note,
-    )
+    with staged_output(args.report, args.overwrite) as report_dir:  # the report appears whole, or not at all
+        result = evaluate_segmentation(
+            segmenter,
+            data,
+            report_dir=report_dir,
+            overlays=args.overlays if args.report else 0,
+            limit=args.limit,
+            log=None if args.json else note,
+        )
     if args.report:
         note(f"report: {Path(args.report) / 'report.md'}")
     if args.json:
@@ -542,10 +563,11 @@ def run_segment(args: argparse.Namespace) -> int:
     from freespace.io.images import png_bytes, read_rgb
 
     videos = streams.videos_or_images(args)
+    if videos:  # outputs that exist are refused before the model loads
+        streams.refuse_existing_video_outputs(args, videos, SEGMENT_OUTPUTS)
+        return streams.segment_videos(args, videos, _load_segmenter(args), overlay_picture)
+    images = EachImage(args.images, Path(args.out), SEGMENT_IMAGE_SUFFIXES, args.overwrite, SEGMENT_OUTPUTS)
     segmenter = _load_segmenter(args)
-    if videos:
-        return streams.segment_videos(args, videos, segmenter, overlay_picture)
-    images = EachImage(args.images, Path(args.out), (".png", "_overlay.png"))
 
     def segment(path: Path) -> tuple[tuple[bytes, ...], tuple[int, ...]]:
         image = read_rgb(path)
@@ -578,7 +600,7 @@ def _measure_segmenter(args: argparse.Namespace):
 
     if args.flip_average or args.scales is not None:
         raise FreespaceInputError("--flip-average and --scales apply to a --checkpoint model, not to an --onnx one")
-    if args.engine != "torch":
+    if args.engine == "onnxruntime":
         raise FreespaceInputError("--engine applies to a --checkpoint model; an --onnx model runs in ONNX Runtime")
     from freespace.predict.onnx_segmenter import load_onnx_segmenter
 
@@ -654,6 +676,11 @@ def run_measure(args: argparse.Namespace) -> int:
     if args.depth_flip_average and args.depth_checkpoint is None:
         raise FreespaceInputError("--depth-flip-average applies to a depth network: give --depth-checkpoint too")
     videos = streams.videos_or_images(args)
+    out = None if args.out is None else Path(args.out)
+    if videos:  # outputs that exist are refused before the model loads
+        streams.refuse_existing_video_outputs(args, videos, MEASURE_OUTPUTS)
+    else:
+        images = EachImage(args.images, out, MEASURE_IMAGE_SUFFIXES, args.overwrite, MEASURE_OUTPUTS)
     segment = _measure_segmenter(args)
     cameras = CalibrationCameras(args.calib)
     depth_model = None
@@ -674,7 +701,6 @@ def run_measure(args: argparse.Namespace) -> int:
             hood_rows=args.hood_rows,
             max_distance_m=max_distance_m,
         )
-    images = EachImage(args.images, None if args.out is None else Path(args.out), ("_measure.png", ".json"))
 
     def measure(path: Path) -> tuple[tuple[bytes, ...], dict]:
         image = read_rgb(path)
@@ -721,6 +747,7 @@ def run_generate(args: argparse.Namespace) -> int:
     base = DATASET_CONFIG if args.config is None else load_road_config(args.config)
     config = dataclasses.replace(base, **sizes)
     kwargs = {"val_fraction": args.val_fraction, "workers": args.workers, "progress": True, "config": config}
+    kwargs["overwrite"] = args.overwrite
     root = generate_road_dataset(Path(args.out), args.n, args.seed, **kwargs)
     print(f"{args.n} road frames (seed {args.seed}) in {root}")
     return EXIT_OK

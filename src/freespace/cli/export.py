@@ -12,7 +12,7 @@ import json
 from pathlib import Path
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import INPUT, OUTPUT, command_group, path_roles
+from freespace.cli.options import INPUT, OUTPUT, add_overwrite_option, command_group, path_roles
 from freespace.core.errors import FreespaceInputError
 
 
@@ -30,6 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--atol", type=float, default=1e-4, metavar="TOLERANCE", help="largest accepted |diff| (default 1e-4)"
     )
     o.add_argument("--json", action="store_true", help="print one JSON object")
+    add_overwrite_option(o, "the --out file")
     o.set_defaults(run=run_onnx)
     path_roles(o, checkpoint=INPUT, out=OUTPUT)
 

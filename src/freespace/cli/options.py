@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import argparse
+import contextlib
 import dataclasses
+import os
 import sys
 from collections.abc import Callable, Iterable, Iterator
 from pathlib import Path
@@ -37,11 +39,16 @@ INPUT_IMAGES = "input images"
 INPUT_TREE = "input tree"
 #: An output file.
 OUTPUT = "output"
-#: An output folder (files the command names itself).
+#: An output folder the command writes whole (a data set, a report): absent or empty, or ``--overwrite``.
 OUTPUT_DIR = "output folder"
 #: A training run's folder: :data:`RUN_FILES` land in it (with ``--resume`` they are read first).
 OUTPUT_RUN = "run folder"
-PATH_ROLES: tuple[str, ...] = (INPUT, INPUT_CLOUDS, INPUT_IMAGES, INPUT_TREE, OUTPUT, OUTPUT_DIR, OUTPUT_RUN)
+#: A folder of per-input outputs (``<stem>.cgm.npz``, ...) that may hold other files: the command refuses an
+#: existing output of an input's name unless ``--overwrite`` (:func:`freespace.core.outputs.refuse_existing`).
+OUTPUT_FILES = "output files"
+PATH_ROLES: tuple[str, ...] = (
+    INPUT, INPUT_CLOUDS, INPUT_IMAGES, INPUT_TREE, OUTPUT, OUTPUT_DIR, OUTPUT_RUN, OUTPUT_FILES
+)  # fmt: skip
 #: The files a training run writes into its folder.
 RUN_FILES: tuple[str, ...] = ("model.json", "model.safetensors", "optimizer.json", "optimizer.safetensors", "rule.json")
 
@@ -100,9 +107,11 @@ def protect_inputs(parser: argparse.ArgumentParser, args: argparse.Namespace):
     replace an input: a file given (or found in a folder given), the same file through a symlink or a hard link,
     or a file of a data set folder (outside the command's own output folders in there).
 
+    The output policy is checked here too, before the command starts (:func:`check_output_policy`).
+
     Raises:
         FreespaceInputError: an output file is an input, an output folder is an input data set folder, or a run
-            folder holds an input checkpoint it would overwrite.
+            folder holds an input checkpoint it would overwrite; an output that exists without ``--overwrite``.
     """
     from freespace.core.atomic import inputs_protected, is_input
 
@@ -142,7 +151,63 @@ def protect_inputs(parser: argparse.ArgumentParser, args: argparse.Namespace):
         for option, role, out in outputs:
             if role == OUTPUT and is_input(out):
                 raise FreespaceInputError(f"{option} would overwrite a file of an input data set", out)
+        check_output_policy(args, [(role, out) for _, role, out in outputs])
     return inputs_protected(*protected)
+
+
+def check_output_policy(args: argparse.Namespace, outputs: list[tuple[str, Path]]) -> None:
+    """The output policy (docs/reliability.md), before any work: an output file or a folder the command writes
+    whole must not hold anything yet, unless ``--overwrite`` (and then no input may be in it). A run folder
+    (:data:`OUTPUT_RUN`) is checked by its training command once it knows its data sources
+    (:func:`freespace.train.engine.check_run_folder`, before the data loads), per-input files
+    (:data:`OUTPUT_FILES`) by their command, which knows their names.
+
+    Raises:
+        FreespaceInputError: naming the output, and the option that allows it.
+    """
+    from freespace.core.outputs import check_output_file, check_output_folder
+
+    overwrite = bool(getattr(args, "overwrite", False))
+    for role, out in outputs:
+        if role == OUTPUT:
+            check_output_file(out, overwrite)
+        elif role == OUTPUT_DIR:
+            check_output_folder(out, overwrite)
+        elif role in (OUTPUT_FILES, OUTPUT_RUN) and out.exists() and not out.is_dir():
+            raise FreespaceInputError("not a folder (a file); name a folder for the output", out)
+
+
+def staged_output(path: str | Path | None, overwrite: bool) -> contextlib.AbstractContextManager[Path | None]:
+    """The folder to write a whole-folder output into (``--report DIR``, ``--out DIR``): a temporary sibling that
+    is renamed onto ``path`` when the block ends well, removed on an error or Ctrl-C
+    (:func:`freespace.core.outputs.staged_folder`); None without ``path``."""
+    from freespace.core.outputs import staged_folder
+
+    return contextlib.nullcontext() if path is None else staged_folder(path, overwrite=overwrite)
+
+
+def add_overwrite_option(parser: argparse.ArgumentParser, what: str = "the output folder") -> None:
+    """``--overwrite``: replace ``what`` (a folder, or a file when ``what`` says so) whole when it holds anything
+    (default: refuse it)."""
+    is_file = what.endswith("file")
+    kept = "" if is_file else "whole: nothing of its old content is kept; "
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help=f"replace {what} if it exists, {kept}default: refuse an existing one"
+        + ("" if is_file else " (an empty folder is fine)"),
+    )
+
+
+def add_overwrite_files_option(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite`` of a command writing per-input files: replace an input's outputs, and remove those of its
+    name this run does not write (default: refuse existing ones)."""
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing outputs of an input's name, and remove the outputs of its name this run does not "
+        "write (a picture without --plot now); default: refuse to write over any",
+    )
 
 
 def add_grid_options(parser: argparse.ArgumentParser) -> None:
@@ -323,10 +388,19 @@ def add_device_options(parser: argparse.ArgumentParser, threads_help: str = "tor
 
 
 def add_run_options(parser: argparse.ArgumentParser, init_help: str) -> None:
-    """A training run's folder and how it starts: ``--out``, ``--init``, ``--resume``, ``--stop-after``."""
-    parser.add_argument("--out", required=True, metavar="RUN_DIR", help="the checkpoint lands here (required)")
+    """A training run's folder and how it starts: ``--out``, ``--init``, ``--resume``, ``--overwrite``,
+    ``--stop-after``."""
+    parser.add_argument(
+        "--out",
+        required=True,
+        metavar="RUN_DIR",
+        help="the checkpoint lands here: an absent or empty folder, made at the first checkpoint (required)",
+    )
     parser.add_argument("--init", metavar="PATH", help=f"{init_help} (default: a fresh start)")
-    parser.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR exactly")
+    parser.add_argument(
+        "--resume", action="store_true", help="continue the run in RUN_DIR exactly (default: a fresh run)"
+    )
+    add_overwrite_option(parser, "RUN_DIR (an earlier run)")
     parser.add_argument(
         "--stop-after",
         type=int,
@@ -393,9 +467,14 @@ def torch_device(args: argparse.Namespace) -> Any:
 
 def input_failed(path: Path, exc: Exception) -> None:
     """Report one input of many that could not be processed (the command goes on with the others): one
-    ``freespace: error:`` line naming the file."""
+    ``freespace: error:`` line naming the file. A refusal of the machine (disk full, permission denied: a
+    :class:`~freespace.core.errors.FreespaceEnvironmentError`) is raised again instead: the other inputs would
+    fail the same way, and the command ends with exit 1."""
     from freespace.cli import error
+    from freespace.core.errors import FreespaceEnvironmentError, environment_cause
 
+    if isinstance(exc, FreespaceEnvironmentError) or environment_cause(exc):
+        raise exc
     message = str(exc)
     error(message if str(path) in message else f"{path}: {message}")
 
@@ -409,16 +488,39 @@ class EachImage:
     An input that fails (a :class:`~freespace.core.errors.FreespaceError`, or outputs that would collide with an
     earlier input's or overwrite the input itself) is reported in one line (:func:`input_failed`) and skipped.
 
+    The output policy of per-input files: when it is made (before the command loads its model), an existing
+    output of any input's name (of ``family``) refuses the command unless ``overwrite``; with it, an input's
+    outputs of ``family`` that this run does not write are removed before its own are written. The folder ``out``
+    is made if missing, and removed again if nothing landed in it.
+
     Args:
         inputs: the command's image arguments.
         out: the output folder, or None.
         suffixes: the outputs' names after the input's stem, e.g. ``(".png", "_overlay.png")``.
+        overwrite: ``--overwrite``.
+        family: every output name after a stem the command can write (its video outputs too); default
+            ``suffixes``.
+
+    Raises:
+        FreespaceInputError: a folder of inputs holds no image; an output of an input's name exists and not
+            ``overwrite``.
     """
 
-    def __init__(self, inputs: list[str], out: Path | None, suffixes: tuple[str, ...]) -> None:
+    def __init__(
+        self,
+        inputs: list[str],
+        out: Path | None,
+        suffixes: tuple[str, ...],
+        overwrite: bool = False,
+        family: tuple[str, ...] = (),
+    ) -> None:
         self.inputs, self.out, self.suffixes = inputs, out, suffixes
+        self.overwrite, self.family = overwrite, tuple(dict.fromkeys((*suffixes, *family)))
         self.failed = 0
         self.done = 0
+        self.paths = expand_inputs(inputs, IMAGE_SUFFIXES)
+        if out is not None:
+            refuse_existing_outputs(self.paths, out, self.family, overwrite)
 
     def _targets(self, path: Path, stems: set[str]) -> tuple[Path, ...]:
         if self.out is None:
@@ -440,19 +542,24 @@ class EachImage:
     ) -> Iterator[tuple[Path, tuple[Path, ...], Any]]:
         """``(path, output paths, result)`` of each input that ``make`` (path -> (encoded outputs, result))
         processed, its outputs written."""
+        from freespace.core.outputs import created_folder, remove_stale
+
         stems: set[str] = set()
-        for path in expand_inputs(self.inputs, IMAGE_SUFFIXES):
-            try:
-                targets = self._targets(path, stems)
-                blobs, result = make(path)
-            except FreespaceError as exc:
-                input_failed(path, exc)
-                self.failed += 1
-                continue
-            stems.add(path.stem)
-            write_outputs(targets, blobs)
-            self.done += 1
-            yield path, targets, result
+        with created_folder(self.out) if self.out is not None else contextlib.nullcontext():
+            for path in self.paths:
+                try:
+                    targets = self._targets(path, stems)
+                    blobs, result = make(path)
+                except FreespaceError as exc:
+                    input_failed(path, exc)
+                    self.failed += 1
+                    continue
+                stems.add(path.stem)
+                if self.out is not None:
+                    remove_stale(self.out / f"{path.stem}{s}" for s in self.family if s not in self.suffixes)
+                write_outputs(targets, blobs)
+                self.done += 1
+                yield path, targets, result
 
     def exit_code(self) -> int:
         """The command's exit status once every input was taken: 2 when one failed, else 0.
@@ -468,9 +575,39 @@ class EachImage:
 
 
 def write_outputs(targets: Iterable[Path], blobs: Iterable[bytes]) -> None:
-    """Write each encoded output to its file, each under a temporary name and then renamed."""
+    """Write each encoded output to its file, each under a temporary name and then renamed; all or none: when one
+    fails (or Ctrl-C comes between them), those written are removed again."""
     from freespace.core.atomic import atomic_write
 
-    for target, blob in zip(targets, blobs, strict=True):
-        with atomic_write(target) as tmp:
-            tmp.write_bytes(blob)
+    written: list[Path] = []
+    try:
+        for target, blob in zip(targets, blobs, strict=True):
+            with atomic_write(target) as tmp:
+                tmp.write_bytes(blob)
+            written.append(target)
+    except BaseException:
+        for w in written:
+            w.unlink(missing_ok=True)
+        raise
+
+
+def refuse_existing_outputs(
+    paths: Iterable[Path],
+    out: Path,
+    family: Iterable[str],
+    overwrite: bool,
+    stem: Callable[[Path], str] = lambda p: p.stem,
+) -> None:
+    """Refuse, before anything is written, an existing output ``out/<stem><suffix>`` of one of the inputs
+    ``paths`` for any suffix of ``family`` (unless ``overwrite``); an input itself is no output (a depth image
+    ``x.png`` beside its ``x.cgm.npz``).
+
+    Raises:
+        FreespaceInputError: naming the file and ``--overwrite``.
+    """
+    from freespace.core.atomic import is_input
+    from freespace.core.outputs import refuse_existing
+
+    suffixes = tuple(family)
+    outputs = (out / f"{stem(p)}{s}" for p in paths for s in suffixes)
+    refuse_existing((t for t in outputs if os.path.lexists(t) and not is_input(t)), overwrite)  # inputs: marked

@@ -28,9 +28,16 @@ from freespace.io.video import VIDEO_SUFFIXES, is_video
 #: ``drive segment | measure`` outputs per video, after its stem.
 SEGMENT_VIDEO_SUFFIXES = ("_overlay.mp4", ".jsonl")
 MEASURE_VIDEO_SUFFIXES = ("_measure.mp4", ".jsonl")
+#: ... and per image (:class:`freespace.cli.options.EachImage`).
+SEGMENT_IMAGE_SUFFIXES = (".png", "_overlay.png")
+MEASURE_IMAGE_SUFFIXES = ("_measure.png", ".json")
+#: Every output of an input's name: an existing one is refused without ``--overwrite``, and with it those of the
+#: name a run does not write are removed (an image's outputs beside a video's of the same name).
+SEGMENT_OUTPUTS = (*SEGMENT_IMAGE_SUFFIXES, *SEGMENT_VIDEO_SUFFIXES)
+MEASURE_OUTPUTS = (*MEASURE_IMAGE_SUFFIXES, *MEASURE_VIDEO_SUFFIXES)
 #: ``--engine``'s choices (:data:`freespace.predict.onnx_engine.ENGINES`, not imported here: the CLI starts without
 #: torch).
-SEGMENT_ENGINES = ("torch", "onnxruntime")
+SEGMENT_ENGINES = ("auto", "torch", "onnxruntime")
 #: The destinations of the frame options (``args``), for refusing them where no stream is given.
 FRAME_OPTIONS = ("start", "stride", "max_frames")
 
@@ -52,15 +59,16 @@ def add_frame_options(parser: argparse.ArgumentParser, what: str) -> None:
 
 
 def add_engine_option(parser: argparse.ArgumentParser) -> None:
-    """``--engine torch|onnxruntime``: what runs a segmentation checkpoint."""
+    """``--engine auto|torch|onnxruntime``: what runs a segmentation checkpoint."""
     parser.add_argument(
         "--engine",
         choices=SEGMENT_ENGINES,
-        default="torch",
-        help="what runs a checkpoint model: its torch module (default), or its graph in ONNX Runtime (the same "
-        "class maps to float rounding, several times faster on a CPU; exported once into the cache folder, "
-        "$FREESPACE_CACHE or ~/.cache/freespace; on videos one thread unless --threads; needs onnx and "
-        "onnxruntime; one pass: no --flip-average, --scales)",
+        default="auto",
+        help="what runs a checkpoint model: its torch module, or its graph in ONNX Runtime (the same class maps to "
+        "float rounding, several times faster on a CPU; exported once into the cache folder, $FREESPACE_CACHE or "
+        "~/.cache/freespace; on videos one thread unless --threads; needs onnx and onnxruntime; one pass: no "
+        "--flip-average, --scales); default auto: ONNX Runtime for videos on the CPU where it is installed, "
+        "torch otherwise",
     )
 
 
@@ -116,8 +124,26 @@ def videos_or_images(args: argparse.Namespace) -> list[Path]:
     return videos
 
 
+def resolve_engine(args: argparse.Namespace) -> str:
+    """``args.engine`` made concrete (and stored back): ``auto`` is ``onnxruntime`` for videos on the CPU with a
+    one-pass checkpoint model where onnx and onnxruntime are installed, ``torch`` otherwise."""
+    import importlib.util
+
+    engine = getattr(args, "engine", "torch")
+    if engine == "auto":
+        videos = any(is_video(i) for i in getattr(args, "images", ()))
+        one_pass = not getattr(args, "flip_average", False) and getattr(args, "scales", None) is None
+        cpu = getattr(args, "device", None) in (None, "cpu")
+        installed = all(importlib.util.find_spec(m) is not None for m in ("onnx", "onnxruntime"))
+        checkpoint = getattr(args, "onnx", None) is None
+        engine = "onnxruntime" if videos and one_pass and cpu and installed and checkpoint else "torch"
+        args.engine = engine
+    return engine
+
+
 def check_engine_options(args: argparse.Namespace) -> None:
     """Refuse ``--engine onnxruntime`` with what it cannot do (flip averaging, scales), before a model loads."""
+    resolve_engine(args)
     if getattr(args, "engine", "torch") == "onnxruntime" and (args.flip_average or args.scales is not None):
         raise FreespaceInputError("--engine onnxruntime runs one pass per image: leave out --flip-average and --scales")
 
@@ -162,10 +188,34 @@ def _targets(paths: list[Path], out: Path | None, suffixes: tuple[str, ...]) -> 
     return [tuple(out / f"{p.stem}{s}" for s in suffixes) for p in paths]
 
 
-def _remove_if_empty(out: Path | None, created: bool) -> None:
-    """Remove the output folder this command created when nothing landed in it (every input failed)."""
-    if created and out is not None and out.is_dir() and not any(out.iterdir()):
-        out.rmdir()
+def refuse_existing_video_outputs(args: argparse.Namespace, videos: list[Path], family: tuple[str, ...]) -> None:
+    """Refuse, before a model loads, an existing output of a video's name in ``--out`` (unless ``--overwrite``)."""
+    from freespace.cli.options import refuse_existing_outputs
+
+    if getattr(args, "out", None) is not None:
+        refuse_existing_outputs(videos, Path(args.out), family, bool(getattr(args, "overwrite", False)))
+
+
+def _claim(videos: list[Path], out: Path | None, family: tuple[str, ...], args: argparse.Namespace) -> Any:
+    """The context of a run writing per-video outputs into ``out``: an existing output of a video's name is
+    refused first (unless ``--overwrite``); the folder is made, and removed again if nothing landed in it."""
+    import contextlib
+
+    from freespace.cli.options import refuse_existing_outputs
+    from freespace.core.outputs import created_folder
+
+    if out is None:
+        return contextlib.nullcontext()
+    refuse_existing_outputs(videos, out, family, bool(getattr(args, "overwrite", False)))
+    return created_folder(out)
+
+
+def _remove_stale(path: Path, out: Path | None, suffixes: tuple[str, ...], family: tuple[str, ...]) -> None:
+    """Before a video's outputs are written: remove its name's outputs this run does not write (``--overwrite``)."""
+    from freespace.core.outputs import remove_stale
+
+    if out is not None:
+        remove_stale(out / f"{path.stem}{s}" for s in family if s not in suffixes)
 
 
 def _engine_note(args: argparse.Namespace) -> None:
@@ -191,14 +241,25 @@ def _stages_note(summary: Any) -> None:
 
 def segment_videos(args: argparse.Namespace, videos: list[Path], segmenter: Any, draw: Callable[..., Any]) -> int:
     """``drive segment`` on videos: ``<stem>_overlay.mp4`` and ``<stem>.jsonl`` in ``--out`` per video."""
-    from freespace.predict.stream import VideoOutputs, segment_video
 
     options = frame_options(args)
     _engine_note(args)
     out = Path(args.out)
-    created, failed = not out.exists(), 0
+    with _claim(videos, out, SEGMENT_OUTPUTS, args):
+        failed = _segment_each(args, videos, segmenter, draw, out, options)
+    return EXIT_USAGE if failed else EXIT_OK
+
+
+def _segment_each(
+    args: argparse.Namespace, videos: list[Path], segmenter: Any, draw: Callable[..., Any], out: Path, options: dict
+) -> int:
+    """:func:`segment_videos` of each video in turn; returns the number that failed."""
+    from freespace.predict.stream import VideoOutputs, segment_video
+
+    failed = 0
     for path, targets in zip(videos, _targets(videos, out, SEGMENT_VIDEO_SUFFIXES), strict=True):
         try:
+            _remove_stale(path, out, SEGMENT_VIDEO_SUFFIXES, SEGMENT_OUTPUTS)
             summary = segment_video(
                 path,
                 segmenter.segment,
@@ -214,8 +275,7 @@ def segment_videos(args: argparse.Namespace, videos: list[Path], segmenter: Any,
             continue
         print(f"{summary.to_text()}; {', '.join(str(t) for t in targets)}", flush=True)
         _stages_note(summary)
-    _remove_if_empty(out, created)
-    return EXIT_USAGE if failed else EXIT_OK
+    return failed
 
 
 def _free_ahead_text(records: list[dict[str, Any]]) -> str:
@@ -242,13 +302,30 @@ def measure_videos(
 ) -> int:
     """``drive measure`` on videos: ``<stem>_measure.mp4`` and ``<stem>.jsonl`` per video with ``--out``, a JSON
     line per frame on stdout with ``--json``, a summary line per video otherwise."""
-    from freespace.predict.stream import VideoOutputs, measure_video
 
     options = frame_options(args)
     _engine_note(args)
     out = None if args.out is None else Path(args.out)
+    with _claim(videos, out, MEASURE_OUTPUTS, args):
+        failed = _measure_each(args, videos, segment, cameras, depth_model, out, options, measure_options)
+    return EXIT_USAGE if failed else EXIT_OK
+
+
+def _measure_each(
+    args: argparse.Namespace,
+    videos: list[Path],
+    segment: Callable[..., Any],
+    cameras: Any,
+    depth_model: Any,
+    out: Path | None,
+    options: dict,
+    measure_options: dict,
+) -> int:
+    """:func:`measure_videos` of each video in turn; returns the number that failed."""
+    from freespace.predict.stream import VideoOutputs, measure_video
+
     depth = None if depth_model is None else depth_model.predict
-    created, failed = out is not None and not out.exists(), 0
+    failed = 0
     for path, targets in zip(videos, _targets(videos, out, MEASURE_VIDEO_SUFFIXES), strict=True):
         records: list[dict[str, Any]] = []
 
@@ -258,6 +335,7 @@ def measure_videos(
             records.append({k: record[k] for k in ("frame", "free_ahead_m", "ego_available")})
 
         try:
+            _remove_stale(path, out, MEASURE_VIDEO_SUFFIXES, MEASURE_OUTPUTS)
             summary = measure_video(
                 path,
                 segment,
@@ -281,8 +359,7 @@ def measure_videos(
         else:
             print(line, flush=True)
         _stages_note(summary)
-    _remove_if_empty(out, created)
-    return EXIT_USAGE if failed else EXIT_OK
+    return failed
 
 
 # --------------------------------------------------------------------------------------------------- bags
@@ -522,12 +599,17 @@ def _build_source(
         "points_in_grid": sum(f["points_in_grid"] for f in frames),
         "raw_cloud_bytes": round(12 * points / len(frames)),  # float32 x, y, z per point, per frame
     }
+    from freespace.core.outputs import refuse_existing, remove_stale
+
     target = out_dir / file_name
+    picture = target.with_name(target.name.replace(SUFFIX, ".png"))
+    refuse_existing([target, picture], args.overwrite)  # a camera's name is known once it is open
+    if not args.plot:
+        remove_stale([picture])  # never an old picture beside a new map
     written = [save_cgm(target, np.stack(cgms), spec, float16=args.float16, meta=meta)]
     if args.plot:
         from freespace.eval.figures import plot_cgm
 
-        picture = target.with_name(target.name.replace(SUFFIX, ".png"))
         try:
             title = f"{Path(name).name} frame {frames[0]['frame']}"
             written.append(plot_cgm(cgms[0], spec, picture, title=title))
@@ -552,7 +634,9 @@ __all__ = [
     "measure_videos",
     "nearest_text",
     "predict_streams",
+    "refuse_existing_video_outputs",
     "refuse_frame_options",
+    "resolve_engine",
     "segment_engine",
     "segment_videos",
     "split_bags",

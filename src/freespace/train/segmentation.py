@@ -80,6 +80,7 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
+from freespace.core.pool import ignore_parent_signals, worker_batches
 from freespace.drive.datasets import RoadDataset
 from freespace.drive.labels import LabelScheme, get_scheme
 from freespace.eval.segmentation import evaluate_segmentation
@@ -933,6 +934,7 @@ def train_segmentation(
     metadata: dict[str, Any] | None = None,
     log: Callable[[str], None] | None = print,
     progress: bool = True,
+    overwrite: bool = False,
 ) -> SegTrainResult:
     """Train a DeepLabV3+ on a road data set split; checkpoints land in ``run_dir`` (see the module docstring).
 
@@ -948,6 +950,7 @@ def train_segmentation(
         stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
         metadata: extra provenance for the checkpoint (data set root, format, splits...).
         log: where progress lines go (rank 0 only; None: silent).
+        overwrite: a fresh run may replace what ``run_dir`` holds (whole, at its first checkpoint).
         progress: a tqdm bar of the iterations on stderr (rank 0, only on a terminal).
 
     Raises:
@@ -962,7 +965,7 @@ def train_segmentation(
     max_iter = config.max_iterations(frames)
     run = IterationRun(
         Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init,
-        log=log, is_main=env.is_main, progress=progress,
+        log=log, is_main=env.is_main, progress=progress, overwrite=overwrite,
     )  # fmt: skip
 
     prepare_cuda(dev, config.deterministic)
@@ -982,13 +985,14 @@ def train_segmentation(
             log(_start_line(model.config, sources, start, run.end, max_iter, config, env, dev, amp_dtype))
         it = start
         try:
-            for images, labels in loader:
-                mean_ce, lr = step(it, images, labels)
-                it += 1
-                run.after_step(
-                    it, mean_ce, lr, model, optimizer, run_meta, evaluate=None if val is None else evaluate,
-                    scaler=scaler,
-                )  # fmt: skip
+            with worker_batches(loader) as batches:  # its workers stopped at once on Ctrl-C
+                for images, labels in batches:
+                    mean_ce, lr = step(it, images, labels)
+                    it += 1
+                    run.after_step(
+                        it, mean_ce, lr, model, optimizer, run_meta, evaluate=None if val is None else evaluate,
+                        scaler=scaler,
+                    )  # fmt: skip
         finally:
             run.close()
         if run.due_initial_save(it):
@@ -1076,7 +1080,7 @@ def _slot_loader(
 ) -> torch.utils.data.DataLoader:
     """The batches of this process for iterations ``start .. end - 1``: its share of each global batch's slots
     (:class:`RankSlots`), augmented by ``config.workers`` workers (:class:`SlotData`, padding ``fill``; at most
-    one per CPU, :func:`loader_workers`)."""
+    one per CPU, :func:`loader_workers`; deaf to Ctrl-C and SIGTERM, which the training process handles)."""
     per_rank = config.batch_size // env.world_size
     slots = RankSlots(start, end, config.batch_size, env.rank * per_rank, per_rank)
     return torch.utils.data.DataLoader(
@@ -1085,6 +1089,7 @@ def _slot_loader(
         sampler=slots,
         num_workers=loader_workers(config.workers, log),
         pin_memory=device.type == "cuda",
+        worker_init_fn=ignore_parent_signals,  # Ctrl-C and SIGTERM are the training process's to handle
     )
 
 
