@@ -542,11 +542,15 @@ class EachImage:
     ) -> Iterator[tuple[Path, tuple[Path, ...], Any]]:
         """``(path, output paths, result)`` of each input that ``make`` (path -> (encoded outputs, result))
         processed, its outputs written."""
+        from tqdm import tqdm
+
         from freespace.core.outputs import created_folder, remove_stale
 
         stems: set[str] = set()
+        # a progress bar on stderr for several images (on a terminal only: disable=None)
+        paths = tqdm(self.paths, unit="image", disable=None if len(self.paths) > 1 else True, leave=False)
         with created_folder(self.out) if self.out is not None else contextlib.nullcontext():
-            for path in self.paths:
+            for path in paths:
                 try:
                     targets = self._targets(path, stems)
                     blobs, result = make(path)
