@@ -97,11 +97,11 @@ MAX_POINTS = Limit("FREESPACE_MAX_POINTS", 100_000_000, "points", "per cloud")
 #: phone photo, a 4K frame (8.3 MP) and every road data set here (BDD100K 1280 x 720) fit; decoding one costs
 #: about 11 bytes a pixel.
 MAX_PIXELS = Limit("FREESPACE_MAX_PIXELS", 1 << 24, "pixels", "per image")
-#: Pixels per depth image (16-bit PNG, PGM, RealSense CSV), from its header. 2^23 = 8.4 M (4096 x 2048): 9x a
-#: D435 frame at its largest (1280 x 720), a 4K (3840 x 2160) depth map, a 5 MP structured-light frame. A depth
-#: image becomes up to one point a pixel (about 42 bytes a pixel while reading), so this is lower than
-#: :data:`MAX_PIXELS`.
-MAX_DEPTH_PIXELS = Limit("FREESPACE_MAX_DEPTH_PIXELS", 1 << 23, "pixels", "per depth image")
+#: Pixels per depth image (16-bit PNG, PGM, RealSense CSV), from its header. 3 x 2^21 = 6.3 M (3072 x 2048):
+#: 6.8x a D435 frame at its largest (1280 x 720), a 5 MP structured-light frame (2448 x 2048). A depth image
+#: becomes up to one point a pixel (about 40 bytes a pixel while reading), so this is lower than
+#: :data:`MAX_PIXELS`, and a depth image at the limit stays within 300 MB.
+MAX_DEPTH_PIXELS = Limit("FREESPACE_MAX_DEPTH_PIXELS", 3 << 21, "pixels", "per depth image")
 #: Bytes of the arrays read from one .npz archive (a point cloud's or a CGM file's), decompressed, from the
 #: sizes in its zip directory. 4 GiB: 100 M float64 points with a few fields.
 MAX_NPZ_BYTES = Limit("FREESPACE_MAX_NPZ_BYTES", 1 << 32, "bytes", "decompressed from one .npz archive")
