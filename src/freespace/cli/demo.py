@@ -231,40 +231,31 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--data", metavar="DIR", help="sample data folder (default: ../shared/data if found)")
     p.add_argument("--workers", type=int, default=2, metavar="N", help="processes generating frames (default 2)")
-    p.add_argument(
-        "--per-class",
-        type=int,
-        default=d.per_class,
-        metavar="N",
-        help=f"barn frames a class, half of them the test frames (default {d.per_class}; --full: {FULL_PER_CLASS})",
+    sizes = (  # (flag, default, help): the step sizes, each a count
+        (
+            "--per-class",
+            d.per_class,
+            f"barn frames a class, half of them the test frames (default {d.per_class}; --full: {FULL_PER_CLASS})",
+        ),
+        (
+            "--road-frames",
+            d.road_frames,
+            f"simulated road frames the shipped segmenter measures (default {d.road_frames})",
+        ),
+        (
+            "--real-frames",
+            None,
+            "at most N real frames of each sample folder (default: all, 7 BDD100K and 6 RealSense frames)",
+        ),
+        ("--epochs", d.epochs, f"epochs of the reduced CGMNet run (default {d.epochs})"),
+        (
+            "--drive-frames",
+            r.frames,
+            f"simulated road frames of the reduced road training, 1 in 7 for validation (default {r.frames})",
+        ),
     )
-    p.add_argument(
-        "--road-frames",
-        type=int,
-        default=d.road_frames,
-        metavar="N",
-        help=f"simulated road frames the shipped segmenter measures (default {d.road_frames})",
-    )
-    p.add_argument(
-        "--real-frames",
-        type=int,
-        metavar="N",
-        help="at most N real frames of each sample folder (default: all, 7 BDD100K and 6 RealSense frames)",
-    )
-    p.add_argument(
-        "--epochs",
-        type=int,
-        default=d.epochs,
-        metavar="N",
-        help=f"epochs of the reduced CGMNet run (default {d.epochs})",
-    )
-    p.add_argument(
-        "--drive-frames",
-        type=int,
-        default=r.frames,
-        metavar="N",
-        help=f"simulated road frames of the reduced road training, 1 in 7 for validation (default {r.frames})",
-    )
+    for flag, default, text in sizes:
+        p.add_argument(flag, type=int, default=default, metavar="N", help=text)
     p.add_argument(
         "--drive-size",
         type=_size,
