@@ -51,8 +51,11 @@ def test_the_environment_is_read_at_every_check(monkeypatch: pytest.MonkeyPatch)
 def test_inflation_grace_ratio_and_bytes(monkeypatch: pytest.MonkeyPatch) -> None:
     grace = limits.INFLATE_GRACE_BYTES
     check_inflation(grace, 1, "a.npz", "npz archive")  # anything up to the grace, whatever the ratio
-    check_inflation(100 * (grace // 50), grace // 50, "a.npz", "npz archive")  # 100x past the grace: accepted
-    with pytest.raises(FreespaceInputError, match=r"a\.npz: .*\(1,000x\).*FREESPACE_MAX_INFLATE_RATIO=<ratio>"):
+    size = 100 << 20
+    check_inflation(3 * size + grace, size, "a.npz", "npz archive")  # 3x its size plus the grace: accepted
+    with pytest.raises(FreespaceInputError, match=r"a\.npz: .*\(5x\).*FREESPACE_MAX_INFLATE_RATIO=<ratio>"):
+        check_inflation(3 * size + grace + 1, size, "a.npz", "npz archive")
+    with pytest.raises(FreespaceInputError, match=r"\(1,000x\)"):
         check_inflation(1000 * (grace // 100), grace // 100, "a.npz", "npz archive")
     monkeypatch.setenv(MAX_INFLATE_RATIO.env, "1000")
     check_inflation(1000 * (grace // 100), grace // 100, "a.npz", "npz archive")

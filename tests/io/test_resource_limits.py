@@ -159,9 +159,9 @@ def test_png_bomb_is_refused_from_its_header(tmp_path: Path) -> None:
 
 
 def test_npz_bomb_is_refused_from_its_zip_directory(tmp_path: Path) -> None:
-    n = (96 * MB) // 12
+    n = (300 * MB) // 12  # past the 256 MiB any archive may expand to
     path = zip_members(tmp_path / "bomb.npz", {"points.npy": (npy_header((n, 3)), 12 * n)})
-    assert path.stat().st_size < 200_000
+    assert path.stat().st_size < 400_000  # 300 MB in 300 KB
     result = _read_points_probe(path)
     assert result["outcome"].startswith("FreespaceInputError: "), result
     assert "bomb.npz" in result["outcome"] and "FREESPACE_MAX_INFLATE_RATIO" in result["outcome"]
@@ -181,7 +181,7 @@ def test_npz_lying_about_its_size_reads_no_more_than_it_claims(tmp_path: Path) -
 
 
 def test_cgm_bomb_is_refused_by_cgm_info(tmp_path: Path) -> None:
-    path = cgm_zeros(tmp_path / "bomb.cgm.npz", frames=1200)  # 144 MB of maps
+    path = cgm_zeros(tmp_path / "bomb.cgm.npz", frames=2400)  # 288 MB of maps, past the 256 MiB grace
     assert path.stat().st_size < 400_000
     result = _probe(
         "import argparse, contextlib, io\nfrom freespace.cli.cgm import run_info",

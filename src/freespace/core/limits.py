@@ -105,12 +105,16 @@ MAX_DEPTH_PIXELS = Limit("FREESPACE_MAX_DEPTH_PIXELS", 3 << 21, "pixels", "per d
 #: Bytes of the arrays read from one .npz archive (a point cloud's or a CGM file's), decompressed, from the
 #: sizes in its zip directory. 4 GiB: 100 M float64 points with a few fields.
 MAX_NPZ_BYTES = Limit("FREESPACE_MAX_NPZ_BYTES", 1 << 32, "bytes", "decompressed from one .npz archive")
-#: How many times its size on disk an .npz archive may expand to, beyond :data:`INFLATE_GRACE_BYTES`: deflate
-#: reaches 1032x on constant data, real arrays 1-7x (point clouds about 1.1x; the CGM data sets here 5-7x).
-MAX_INFLATE_RATIO = Limit("FREESPACE_MAX_INFLATE_RATIO", 100, "x", "expansion of an .npz archive past 64 MiB")
-#: An .npz archive may expand to this many bytes whatever its size on disk (a single CGM, mostly empty cells,
-#: compresses 100x and more).
-INFLATE_GRACE_BYTES = 64 << 20
+#: An .npz archive may expand to this many times its size on disk plus :data:`INFLATE_GRACE_BYTES`: 3, so that
+#: reading it stays within 3x its size plus a fixed allowance. Deflate reaches 1032x on constant data, real arrays
+#: 1-7x (point clouds about 1.1x; the CGM data sets here 5-7x, whose largest, 64 MB on disk, expands to 432 MB of
+#: the 460 MB it may).
+MAX_INFLATE_RATIO = Limit(
+    "FREESPACE_MAX_INFLATE_RATIO", 3, "x", "expansion of an .npz archive (times its size, past 256 MiB)"
+)
+#: An .npz archive may expand to this many bytes more than :data:`MAX_INFLATE_RATIO` times its size on disk (a
+#: single CGM, mostly empty cells, compresses 100x and more).
+INFLATE_GRACE_BYTES = 256 << 20
 #: Grid cells of a CGM file, all frames together (frames x H x W; each cell holds 2 float32). 2^28 = 268 M:
 #: 5x the largest data set here (3,600 frames of 150 x 100 cells), 2 GiB in memory.
 MAX_CGM_CELLS = Limit("FREESPACE_MAX_CGM_CELLS", 1 << 28, "cells", "in a CGM file, all frames together")
@@ -152,7 +156,7 @@ def memory_advice(path: str | PathLike[str] | None = None) -> str:
 
 def check_inflation(expanded: int, on_disk: int, path: str | PathLike[str] | None, what: str) -> None:
     """Refuse an archive that would expand past :data:`MAX_NPZ_BYTES`, or past :data:`MAX_INFLATE_RATIO` times its
-    size on disk once over :data:`INFLATE_GRACE_BYTES`.
+    size on disk plus :data:`INFLATE_GRACE_BYTES`.
 
     Args:
         expanded: bytes it claims to expand to (the sum of the members to be read).
@@ -165,10 +169,8 @@ def check_inflation(expanded: int, on_disk: int, path: str | PathLike[str] | Non
         raise FreespaceInputError(
             f"{what} expands to {expanded:,} bytes, over the limit {MAX_NPZ_BYTES.advice(limit)}", path
         )
-    if expanded <= INFLATE_GRACE_BYTES:
-        return
     ratio = MAX_INFLATE_RATIO.value()
-    if expanded > ratio * max(on_disk, 1):
+    if expanded > ratio * on_disk + INFLATE_GRACE_BYTES:
         factor = expanded // max(on_disk, 1)
         raise FreespaceInputError(
             f"{what} of {on_disk:,} bytes expands to {expanded:,} bytes ({factor:,}x), over the limit "
