@@ -178,6 +178,12 @@ class _Redeliver:
 
     def __init__(self, previous: Callable[[Any], object]) -> None:
         self.previous = previous
+        self.timers: list[threading.Timer] = []
+
+    def cancel(self) -> None:
+        """Drop the deliveries still to come: the command has ended (one would otherwise interrupt the exit)."""
+        for timer in self.timers:
+            timer.cancel()
 
     def __call__(self, unraisable: Any) -> None:
         exc = unraisable.exc_value
@@ -186,6 +192,7 @@ class _Redeliver:
             # From another thread, a moment later: raised in this hook, it would be ignored once more.
             again = threading.Timer(REDELIVER_S, _thread.interrupt_main, args=(signum,))
             again.daemon = True
+            self.timers.append(again)
             again.start()
             return
         self.previous(unraisable)
@@ -196,7 +203,8 @@ def _main(argv: Sequence[str] | None) -> int:
     hook = sys.unraisablehook
     if installed:
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
-        sys.unraisablehook = _Redeliver(hook)
+        redeliver = _Redeliver(hook)
+        sys.unraisablehook = redeliver
     try:
         return _run(argv)
     except KeyboardInterrupt:
@@ -214,6 +222,7 @@ def _main(argv: Sequence[str] | None) -> int:
         return code
     finally:
         if installed:
+            redeliver.cancel()
             signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
             sys.unraisablehook = hook
 

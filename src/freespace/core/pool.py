@@ -16,6 +16,8 @@ command with its workers in a fraction of a second.
 from __future__ import annotations
 
 import contextlib
+import functools
+import itertools
 import multiprocessing
 import os
 import signal
@@ -23,6 +25,7 @@ import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
 from concurrent.futures import Future, ProcessPoolExecutor
+from concurrent.futures import TimeoutError as FutureTimeout
 from concurrent.futures.process import BrokenProcessPool
 from multiprocessing.context import BaseContext
 from typing import Any, TypeVar
@@ -152,6 +155,25 @@ def optional_pool(workers: int) -> Iterator[ProcessPoolExecutor | None]:
         yield pool
 
 
+#: Seconds between the main thread's looks at a pending signal while it waits for a worker's result.
+POLL_S: float = 0.2
+
+
+def _run_chunk(fn: Callable[[Any], Any], chunk: list[Any]) -> list[Any]:
+    return [fn(job) for job in chunk]
+
+
+def _result(future: Future) -> Any:
+    """``future.result()``, waited for in steps of :data:`POLL_S`: a SIGINT or SIGTERM that another thread of this
+    process took (the kernel hands a process's signal to any thread not blocking it) then raises here within a
+    step, where a wait without a timeout would sleep through it until the result came."""
+    while True:
+        try:
+            return future.result(timeout=POLL_S)
+        except FutureTimeout:
+            continue
+
+
 def map_jobs(
     pool: ProcessPoolExecutor | None, fn: Callable[[Any], Any], jobs: Iterable[Any], chunksize: int = 1
 ) -> Iterator[Any]:
@@ -160,9 +182,15 @@ def map_jobs(
     Raises:
         FreespaceError: a worker process died (out of memory, or a script without a ``__main__`` guard).
     """
-    stream = pool.map(fn, jobs, chunksize=chunksize) if pool is not None else map(fn, jobs)
+    if pool is None:
+        yield from map(fn, jobs)
+        return
+    run = functools.partial(_run_chunk, fn)
+    it = iter(jobs)
+    futures = [pool.submit(run, chunk) for chunk in iter(lambda: list(itertools.islice(it, chunksize)), [])]
     try:
-        yield from stream
+        for future in futures:
+            yield from _result(future)
     except BrokenProcessPool as exc:
         raise FreespaceError(
             'a worker process died (out of memory, or a script without an `if __name__ == "__main__":` '
@@ -172,6 +200,7 @@ def map_jobs(
 
 __all__ = [
     "KILL_WAIT_S",
+    "POLL_S",
     "WATCH_INTERVAL_S",
     "WorkerPool",
     "ignore_parent_signals",
