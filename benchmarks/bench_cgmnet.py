@@ -7,31 +7,12 @@ too, to show that split. Usage: ``python benchmarks/bench_cgmnet.py [--threads 1
 
 from __future__ import annotations
 
-import argparse
 import platform
-import statistics
-import time
 
 import torch
 
+from _timing import forward_times_ms, median_p10_p90, timing_parser
 from freespace.models import CGMNet, CGMNetConfig, quantize_dynamic_int8
-
-
-def _times_ms(fn, x: torch.Tensor, iters: int, warmup: int) -> list[float]:
-    with torch.inference_mode():
-        for _ in range(warmup):
-            fn(x)
-        out = []
-        for _ in range(iters):
-            t0 = time.perf_counter_ns()
-            fn(x)
-            out.append((time.perf_counter_ns() - t0) / 1e6)
-    return out
-
-
-def _summary(ms: list[float]) -> tuple[float, float, float]:
-    q = statistics.quantiles(ms, n=10)
-    return statistics.median(ms), q[0], q[-1]
 
 
 def _cgms(n: int, h: int, w: int) -> torch.Tensor:
@@ -50,10 +31,7 @@ def _convs(model: CGMNet):
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=1, help="torch intra-op threads (default 1)")
-    parser.add_argument("--iters", type=int, default=200, help="timed forwards per variant")
-    parser.add_argument("--warmup", type=int, default=20, help="untimed forwards first")
+    parser = timing_parser(__doc__, threads=1, iters=200, warmup=20)
     parser.add_argument("--batch", type=int, default=1, help="CGMs per forward")
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
@@ -74,7 +52,7 @@ def main() -> None:
     # Interleave two rounds so that a drifting clock or a noisy neighbour shows up as a round-to-round spread.
     for round_ in (1, 2):
         for name, fn in (("float32", model), ("int8", int8), ("convs only", _convs(model))):
-            med, p10, p90 = _summary(_times_ms(fn, x, args.iters, args.warmup))
+            med, p10, p90 = median_p10_p90(forward_times_ms(fn, x, args.iters, args.warmup))
             results.setdefault(name, []).append(med)
             print(f"round {round_} {name:>10}: median {med:6.2f} ms  (p10 {p10:6.2f}, p90 {p90:6.2f})")
     f32, i8, conv = (min(results[k]) for k in ("float32", "int8", "convs only"))

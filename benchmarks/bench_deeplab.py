@@ -8,13 +8,11 @@ never asserts. Untrained weights (speed does not depend on them). Usage:
 
 from __future__ import annotations
 
-import argparse
 import platform
-import statistics
-import time
 
 import torch
 
+from _timing import forward_times_ms, median_p10_p90, timing_parser
 from freespace.models import create_model
 
 #: (label, config overrides) of the variants timed.
@@ -29,23 +27,8 @@ VARIANTS: tuple[tuple[str, dict], ...] = (
 )
 
 
-def _times_ms(model: torch.nn.Module, x: torch.Tensor, iters: int, warmup: int) -> list[float]:
-    with torch.inference_mode():
-        for _ in range(warmup):
-            model(x)
-        out = []
-        for _ in range(iters):
-            t0 = time.perf_counter_ns()
-            model(x)
-            out.append((time.perf_counter_ns() - t0) / 1e6)
-    return out
-
-
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2, help="torch intra-op threads (default 2)")
-    parser.add_argument("--iters", type=int, default=20, help="timed forwards per variant")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed forwards first")
+    parser = timing_parser(__doc__, threads=2, iters=20, warmup=3)
     parser.add_argument("--size", default="640x360", help="W x H of the input image (default 640x360)")
     parser.add_argument("--only", default="", help="time only the variants whose label contains this text")
     args = parser.parse_args()
@@ -63,10 +46,8 @@ def main() -> None:
             continue
         model = create_model("deeplabv3plus", **overrides).eval()
         params = sum(p.numel() for p in model.parameters()) / 1e6
-        ms = _times_ms(model, x, args.iters, args.warmup)
-        q = statistics.quantiles(ms, n=10) if len(ms) > 1 else [ms[0]] * 9
-        med = statistics.median(ms)
-        print(f"{label:<24}{params:>9.2f}M{med:>12.1f}{q[0]:>9.1f}{q[-1]:>9.1f}{1000 / med:>10.2f}")
+        med, p10, p90 = median_p10_p90(forward_times_ms(model, x, args.iters, args.warmup))
+        print(f"{label:<24}{params:>9.2f}M{med:>12.1f}{p10:>9.1f}{p90:>9.1f}{1000 / med:>10.2f}")
 
 
 if __name__ == "__main__":

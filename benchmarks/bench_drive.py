@@ -31,7 +31,6 @@ Usage: ``python benchmarks/bench_drive.py [--threads 2] [--iters 15] [--only x0.
 
 from __future__ import annotations
 
-import argparse
 import copy
 import dataclasses
 import json
@@ -46,6 +45,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from _timing import timing_parser
 from freespace.models.deeplabv3plus import DeepLabV3Plus, DeepLabV3PlusConfig
 from freespace.models.variants import variant_config
 from freespace.train.segmentation import SegTrainConfig
@@ -197,10 +197,15 @@ def time_onnx(
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--threads", type=int, default=2, help="torch (and onnxruntime) intra-op threads (default 2)")
-    parser.add_argument("--iters", type=int, default=15, help="timed forwards per variant and layout (default 15)")
-    parser.add_argument("--warmup", type=int, default=3, help="untimed forwards first (default 3)")
+    parser = timing_parser(
+        __doc__,
+        threads=2,
+        iters=15,
+        warmup=3,
+        threads_help="torch (and onnxruntime) intra-op threads (default 2)",
+        iters_help="timed forwards per variant and layout (default 15)",
+        warmup_help="untimed forwards first (default 3)",
+    )
     parser.add_argument("--max-seconds", type=float, default=15.0, help="per variant and layout (default 15)")
     parser.add_argument("--only", default="", help="time only the variants whose label contains this text")
     parser.add_argument("--no-heavy", action="store_true", help="skip the ResNet-50 and Xception-65 variants")

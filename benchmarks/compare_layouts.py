@@ -31,16 +31,21 @@ from freespace.drive.layouts import LayoutStats, compare_layouts, layout_prior, 
 from freespace.eval.metrics.segmentation import ConfusionMatrix, binary_drivable_iou
 
 SHARED = Path(__file__).resolve().parents[1].parent / "shared" / "data"
-ROWS = (
-    ("share_direct", "ego-lane pixels", "%"),
-    ("share_alternative", "other-lane pixels", "%"),
-    ("with_direct", "frames with an ego lane", "%"),
-    ("with_alternative", "frames with other lanes", "%"),
-    ("background_only", "frames without drivable area", "%"),
-    ("top_row_median", "road's top edge, median (fraction of the height from the top)", ""),
-    ("bottom_direct_width_median", "ego-lane width 85 % down, median (fraction of the width)", ""),
-    ("bottom_direct_offset_median", "ego-lane offset from the centre there, median |.|", ""),
-)
+#: The figures of the first table, by unit: shares in per cent ("%") and fractions of the image's size ("").
+ROWS: dict[str, dict[str, str]] = {
+    "%": {
+        "share_direct": "ego-lane pixels",
+        "share_alternative": "other-lane pixels",
+        "with_direct": "frames with an ego lane",
+        "with_alternative": "frames with other lanes",
+        "background_only": "frames without drivable area",
+    },
+    "": {
+        "top_row_median": "road's top edge, median (fraction of the height from the top)",
+        "bottom_direct_width_median": "ego-lane width 85 % down, median (fraction of the width)",
+        "bottom_direct_offset_median": "ego-lane offset from the centre there, median |.|",
+    },
+}
 
 
 def prior_scores(stats: LayoutStats, frames: list[np.ndarray]) -> dict[str, float]:
@@ -99,10 +104,11 @@ def main(argv: list[str] | None = None) -> int:
     print(f"real: {real.frames} maps ({args.real}); simulated: {sim.frames} maps; grid {dr['grid']}")
     print("| figure | real | simulated | simulated - real |")
     print("|---|---:|---:|---:|")
-    for key, name, unit in ROWS:
-        d = diff.get(key)
-        delta = "n/a" if d is None else (f"{100 * d:+.1f} points" if unit == "%" else f"{d:+.3f}")
-        print(f"| {name} | {_fmt(dr[key], unit)} | {_fmt(ds[key], unit)} | {delta} |")
+    for unit, names in ROWS.items():
+        for key, name in names.items():
+            d = diff.get(key)
+            delta = "n/a" if d is None else (f"{100 * d:+.1f} points" if unit == "%" else f"{d:+.3f}")
+            print(f"| {name} | {_fmt(dr[key], unit)} | {_fmt(ds[key], unit)} | {delta} |")
     print(f"| per-cell class frequencies, mean L1 distance (0 same, 2 disjoint) | | | {diff['frequency_l1']:.3f} |")
     print()
     print(

@@ -3,12 +3,19 @@ root is on ``sys.path`` through its conftest)."""
 
 from __future__ import annotations
 
+import argparse
 import json
+import warnings
+from collections.abc import Callable
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 import pytest
 from PIL import Image
+
+if TYPE_CHECKING:
+    import torch
 
 #: Frame size (H, W) of :func:`write_bdd`'s data sets.
 BDD_SIZE = (32, 48)
@@ -76,3 +83,48 @@ def checkpoint_info(run: Path) -> dict:
     for name in ("model.safetensors", "model.json", "optimizer.safetensors", "optimizer.json"):
         assert (run / name).is_file(), name
     return json.loads((run / "model.json").read_text())
+
+
+def every_command_runs(monkeypatch: pytest.MonkeyPatch, run: Callable[[argparse.Namespace], object]) -> None:
+    """Make ``run`` the run of every ``freespace`` command (through ``freespace.cli.build_parser``), for tests of
+    what ``main`` does before and around a command."""
+    import freespace.cli
+    from freespace.cli.reference import walk_parsers
+
+    build = freespace.cli.build_parser
+
+    def parser() -> argparse.ArgumentParser:
+        p = build()
+        for sub, _ in walk_parsers(p):
+            if "run" in sub._defaults:
+                sub.set_defaults(run=run)
+        return p
+
+    monkeypatch.setattr(freespace.cli, "build_parser", parser)
+
+
+def export_onnx(module: torch.nn.Module, path: Path, size: tuple[int, int]) -> Path:
+    """``module`` in eval mode exported to ONNX at ``path`` (opset 17, the TorchScript exporter, its warnings
+    silenced) for a (1, 3, H, W) input of ``size`` (H, W)."""
+    import torch
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        torch.onnx.export(module.eval(), (torch.zeros(1, 3, *size),), str(path), dynamo=False, opset_version=17)
+    return path
+
+
+def fixed_logits_model(logits: torch.Tensor) -> torch.nn.Module:
+    """A segmentation network that ignores its image: its output is ``logits`` (C, H, W) as (1, C, H, W) for a
+    (1, 3, H, W) input (which stays in the graph, times 0, so that an ONNX export keeps its input)."""
+    from torch import nn
+
+    class FixedLogits(nn.Module):
+        def __init__(self) -> None:
+            super().__init__()
+            self.register_buffer("logits", logits.unsqueeze(0).contiguous())
+
+        def forward(self, x: torch.Tensor) -> torch.Tensor:
+            return self.logits + 0.0 * x[:, :1]
+
+    return FixedLogits()

@@ -264,41 +264,31 @@ FREESPACE_NN_CLONES __attribute__((flatten)) void fc_rows_f32(const float* wmat,
 // floats to one scalar conversion per element, which made the int8 path slower than float32.
 #define FREESPACE_HAVE_X86_I8 1
 
-struct Avx512Quad {
-    __attribute__((target("avx512f,avx512bw,fma"))) std::int64_t operator()(
-        float* acc, std::int64_t o, std::int64_t hidden, const std::int8_t* w0, const std::int8_t* w1,
-        const std::int8_t* w2, const std::int8_t* w3, float v0, float v1, float v2, float v3) const {
-        if (o + 16 > hidden) return 0;
-        auto load = [](const std::int8_t* p) __attribute__((target("avx512f,avx512bw"), always_inline)) {
-            return _mm512_cvtepi32_ps(_mm512_cvtepi8_epi32(_mm_loadu_si128(reinterpret_cast<const __m128i*>(p))));
-        };
-        __m512 a = _mm512_loadu_ps(acc + o);
-        a = _mm512_fmadd_ps(_mm512_set1_ps(v0), load(w0 + o), a);
-        a = _mm512_fmadd_ps(_mm512_set1_ps(v1), load(w1 + o), a);
-        a = _mm512_fmadd_ps(_mm512_set1_ps(v2), load(w2 + o), a);
-        a = _mm512_fmadd_ps(_mm512_set1_ps(v3), load(w3 + o), a);
-        _mm512_storeu_ps(acc + o, a);
-        return 16;
-    }
-};
+// The x86 int8 quads, one per instruction set: blocks of LANES floats in one VEC register (PREFIX: its
+// intrinsics, _mm512 or _mm256; TARGET: its features, with FMA), each row's LANES int8 weights read by LOAD_I8
+// and widened to float32; 0 when no whole block is left (the scalar loop finishes).
+#define FREESPACE_X86_I8_QUAD(NAME, TARGET, LANES, VEC, PREFIX, LOAD_I8)                                               \
+    struct NAME {                                                                                                      \
+        __attribute__((target(TARGET ",fma"))) std::int64_t operator()(                                                \
+            float* acc, std::int64_t o, std::int64_t hidden, const std::int8_t* w0, const std::int8_t* w1,             \
+            const std::int8_t* w2, const std::int8_t* w3, float v0, float v1, float v2, float v3) const {              \
+            if (o + LANES > hidden) return 0;                                                                          \
+            auto load = [](const std::int8_t* p) __attribute__((target(TARGET), always_inline)) {                      \
+                return PREFIX##_cvtepi32_ps(PREFIX##_cvtepi8_epi32(LOAD_I8(reinterpret_cast<const __m128i*>(p))));     \
+            };                                                                                                         \
+            VEC a = PREFIX##_loadu_ps(acc + o);                                                                        \
+            a = PREFIX##_fmadd_ps(PREFIX##_set1_ps(v0), load(w0 + o), a);                                              \
+            a = PREFIX##_fmadd_ps(PREFIX##_set1_ps(v1), load(w1 + o), a);                                              \
+            a = PREFIX##_fmadd_ps(PREFIX##_set1_ps(v2), load(w2 + o), a);                                              \
+            a = PREFIX##_fmadd_ps(PREFIX##_set1_ps(v3), load(w3 + o), a);                                              \
+            PREFIX##_storeu_ps(acc + o, a);                                                                            \
+            return LANES;                                                                                              \
+        }                                                                                                              \
+    };
 
-struct Avx2Quad {
-    __attribute__((target("avx2,fma"))) std::int64_t operator()(
-        float* acc, std::int64_t o, std::int64_t hidden, const std::int8_t* w0, const std::int8_t* w1,
-        const std::int8_t* w2, const std::int8_t* w3, float v0, float v1, float v2, float v3) const {
-        if (o + 8 > hidden) return 0;
-        auto load = [](const std::int8_t* p) __attribute__((target("avx2"), always_inline)) {
-            return _mm256_cvtepi32_ps(_mm256_cvtepi8_epi32(_mm_loadl_epi64(reinterpret_cast<const __m128i*>(p))));
-        };
-        __m256 a = _mm256_loadu_ps(acc + o);
-        a = _mm256_fmadd_ps(_mm256_set1_ps(v0), load(w0 + o), a);
-        a = _mm256_fmadd_ps(_mm256_set1_ps(v1), load(w1 + o), a);
-        a = _mm256_fmadd_ps(_mm256_set1_ps(v2), load(w2 + o), a);
-        a = _mm256_fmadd_ps(_mm256_set1_ps(v3), load(w3 + o), a);
-        _mm256_storeu_ps(acc + o, a);
-        return 8;
-    }
-};
+FREESPACE_X86_I8_QUAD(Avx512Quad, "avx512f,avx512bw", 16, __m512, _mm512, _mm_loadu_si128)
+FREESPACE_X86_I8_QUAD(Avx2Quad, "avx2", 8, __m256, _mm256, _mm_loadl_epi64)
+#undef FREESPACE_X86_I8_QUAD
 
 __attribute__((target("avx512f,avx512bw,fma"), flatten)) void fc_rows_i8_avx512(const std::int8_t* wmat, std::int64_t hidden,
                                                                           const std::int32_t* idx, const float* val,

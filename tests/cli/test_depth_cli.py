@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _helpers import checkpoint_info, error_lines, train_run, write_config
+from _helpers import checkpoint_info, error_lines, train_run
 from freespace.cli import main
 from freespace.drive.depth_maps import read_depth_png
 from freespace.synth.road_dataset import DATASET_CONFIG, generate_road_dataset
@@ -27,11 +27,6 @@ decoder_channels = [8, 8, 8]
 
 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
-
-
-@pytest.fixture(scope="module")
-def config(tmp_path_factory) -> Path:
-    return write_config(tmp_path_factory, TINY_TOML)
 
 
 @pytest.fixture(scope="module")

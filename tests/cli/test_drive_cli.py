@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from _helpers import TINY_DEEPLAB_TOML, checkpoint_info, error_lines, train_run, write_bdd, write_config
+from _helpers import TINY_DEEPLAB_TOML, checkpoint_info, error_lines, train_run, write_bdd
 from freespace.cli import main
 
 H, W = 32, 48
@@ -33,11 +33,6 @@ pytestmark = pytest.mark.usefixtures("one_torch_thread")
 @pytest.fixture(scope="module")
 def tiny(tmp_path_factory) -> Path:
     return write_bdd(tmp_path_factory.mktemp("bdd"), n_train=4, horizon_jitter=0)
-
-
-@pytest.fixture(scope="module")
-def config(tmp_path_factory) -> Path:
-    return write_config(tmp_path_factory, TINY_TOML)
 
 
 @pytest.fixture(scope="module")

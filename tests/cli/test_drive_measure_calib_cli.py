@@ -13,6 +13,7 @@ import torch
 from PIL import Image
 from torch import nn
 
+from _helpers import export_onnx, fixed_logits_model
 from freespace.cli import main
 from freespace.core.camera import PinholeIntrinsics
 from freespace.geometry import RoadCamera
@@ -30,27 +31,17 @@ H, W, HOOD = 36, 64, 8  # 16:9 frames whose bottom 8 rows are a hood
 F, CAM_H = 50.0, 1.5
 
 
-class RoadWithHood(nn.Module):
+def road_with_hood() -> nn.Module:
     """One logit channel: positive (drivable) from the middle row down to the hood, negative elsewhere."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        ramp = torch.full((H, W), -4.0)
-        ramp[H // 2 : H - HOOD] = 4.0
-        self.register_buffer("ramp", ramp.view(1, 1, H, W))
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.ramp + 0.0 * x[:, :1]
+    ramp = torch.full((H, W), -4.0)
+    ramp[H // 2 : H - HOOD] = 4.0
+    return fixed_logits_model(ramp.view(1, H, W))
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("calib_measure")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            RoadWithHood().eval(), (torch.zeros(1, 3, H, W),), str(d / "hood.onnx"), dynamo=False, opset_version=17
-        )
+    export_onnx(road_with_hood(), d / "hood.onnx", (H, W))
     camera = RoadCamera(PinholeIntrinsics(F, F, (W - 1) / 2, (H - 1) / 2, W, H), height_m=CAM_H)
     camera.to_json(d / "calib.json")
     camera.with_hood_rows(HOOD).to_json(d / "hooded.json")

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import warnings
 from pathlib import Path
 
 import numpy as np
@@ -12,6 +11,7 @@ import torch
 from PIL import Image
 from torch import nn
 
+from _helpers import export_onnx, fixed_logits_model
 from freespace.cli import main
 from freespace.core.camera import PinholeIntrinsics
 from freespace.geometry import RoadCamera
@@ -28,26 +28,16 @@ F, CY, CAM_H = 40.0, 7.5, 1.5  # level camera: row v sees the road at CAM_H * F 
 pytestmark = pytest.mark.usefixtures("one_torch_thread")
 
 
-class BottomHalf(nn.Module):
+def bottom_half() -> nn.Module:
     """One logit channel, positive in the bottom half of the image (rows >= H / 2), negative above."""
-
-    def __init__(self) -> None:
-        super().__init__()
-        ramp = torch.arange(H, dtype=torch.float32) - (H / 2 - 0.5)
-        self.register_buffer("ramp", ramp.view(1, 1, H, 1).expand(1, 1, H, W).contiguous())
-
-    def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return self.ramp + 0.0 * x[:, :1]
+    ramp = torch.arange(H, dtype=torch.float32) - (H / 2 - 0.5)
+    return fixed_logits_model(ramp.view(1, H, 1).expand(1, H, W))
 
 
 @pytest.fixture(scope="module")
 def files(tmp_path_factory) -> dict[str, Path]:
     d = tmp_path_factory.mktemp("measure")
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(
-            BottomHalf().eval(), (torch.zeros(1, 3, H, W),), str(d / "half.onnx"), dynamo=False, opset_version=17
-        )
+    export_onnx(bottom_half(), d / "half.onnx", (H, W))
     torch.manual_seed(0)
     model = create_model(
         "deeplabv3plus", width=0.25, aspp_channels=8, low_level_channels=8, decoder_channels=8, aspp_rates=[1, 2]
@@ -172,9 +162,7 @@ class AllFree(nn.Module):
 
 def test_free_to_the_range_limit_reads_as_a_lower_bound(files, tmp_path, capsys):
     onnx_path = tmp_path / "free.onnx"
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        torch.onnx.export(AllFree().eval(), (torch.zeros(1, 3, H, W),), str(onnx_path), dynamo=False, opset_version=17)
+    export_onnx(AllFree(), onnx_path, (H, W))
     wide = ("--corridor-m", "3.2")  # |X| <= 1.6 m holds row 8's centres (X = +-1.5 m at 120 m)
     base = _measure(files, "a.png", extra=("--onnx", str(onnx_path), "--onnx-kind", "binary", *wide))
     # rows 8, 9, 10 see the road at 120, 40 and 24 m: the default 100 m limit leaves row 9's 40 m the farthest

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from _helpers import every_command_runs
 from freespace.cli import main
 
 
@@ -103,22 +104,11 @@ CASES = [
 @pytest.fixture
 def commands_never_start(monkeypatch):
     """``main`` with every command's run replaced by a failure: a refusal must come before the command starts."""
-    import freespace.cli
-    from freespace.cli.reference import walk_parsers
-
-    build = freespace.cli.build_parser
 
     def started(args):
         raise AssertionError("the command started: its outputs were not refused")
 
-    def parser_that_never_runs():
-        parser = build()
-        for sub, _ in walk_parsers(parser):
-            if "run" in sub._defaults:
-                sub.set_defaults(run=started)
-        return parser
-
-    monkeypatch.setattr(freespace.cli, "build_parser", parser_that_never_runs)
+    every_command_runs(monkeypatch, started)
 
 
 @pytest.mark.usefixtures("commands_never_start")

@@ -19,7 +19,7 @@ import numpy as np
 import pytest
 
 from _faults import popen_cli, temporary_files
-from _helpers import TINY_DEEPLAB_TOML
+from _helpers import TINY_DEEPLAB_TOML, every_command_runs
 from freespace.cli import main
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
@@ -143,35 +143,37 @@ def _no_partial_output(out: Path) -> None:
         assert all(p.stat().st_size > 0 for p in out.iterdir())
 
 
+#: How a command ends on each stop signal: (exit status, its last line's word, the signal's name in messages).
+STOPS = {signal.SIGINT: (130, "interrupted", "Ctrl-C"), signal.SIGTERM: (143, "terminated", "SIGTERM")}
+
+
+def _stops_cleanly(template: list[str], work: dict[str, Path], out: Path, workers: int, signum: int) -> None:
+    """Start the command, send ``signum`` once it is at work, and check that it ends as :data:`STOPS` says,
+    within :data:`BOUND_S`, without a traceback or a partial output in ``out``."""
+    code, word, name = STOPS[signum]
+    proc = _start(template, work, out, workers)
+    elapsed, err = _stop(proc, signum)
+    assert proc.returncode == code, err[-3000:]
+    assert err.rstrip().endswith(f"freespace: error: {word}") and "Traceback" not in err, err[-3000:]
+    assert elapsed < BOUND_S, f"{elapsed:.2f} s from {name} to exit"
+    _no_partial_output(out)
+
+
 @pytest.mark.parametrize(("template", "workers"), [c[1:] for c in COMMANDS], ids=[c[0] for c in COMMANDS])
 def test_ctrl_c_stops_the_command_and_its_workers_quickly(work, tmp_path, template, workers):
-    out = tmp_path / "out"
-    proc = _start(template, work, out, workers)
-    elapsed, err = _stop(proc, signal.SIGINT)
-    assert proc.returncode == 130, err[-3000:]
-    assert err.rstrip().endswith("freespace: error: interrupted") and "Traceback" not in err, err[-3000:]
-    assert elapsed < BOUND_S, f"{elapsed:.2f} s from Ctrl-C to exit"
-    _no_partial_output(out)
+    _stops_cleanly(template, work, tmp_path / "out", workers, signal.SIGINT)
 
 
 @pytest.mark.parametrize(("template", "workers"), [COMMANDS[0][1:], COMMANDS[3][1:]], ids=["pool", "DataLoader"])
 def test_sigterm_to_the_whole_group_stops_it_cleanly(work, tmp_path, template, workers):
     """SIGTERM to the command and its workers at once (``docker stop``, systemd): the workers leave it to the
     parent, which exits 143 instead of reporting a dead worker."""
-    out = tmp_path / "out"
-    proc = _start(template, work, out, workers)
-    elapsed, err = _stop(proc, signal.SIGTERM)
-    assert proc.returncode == 143, err[-3000:]
-    assert err.rstrip().endswith("freespace: error: terminated") and "Traceback" not in err, err[-3000:]
-    assert elapsed < BOUND_S, f"{elapsed:.2f} s from SIGTERM to exit"
-    _no_partial_output(out)
+    _stops_cleanly(template, work, tmp_path / "out", workers, signal.SIGTERM)
 
 
 def test_a_ctrl_c_swallowed_by_a_finalizer_still_stops_the_command(monkeypatch, capsys):
     """Ctrl-C landing while the garbage collector runs a ``__del__`` is "ignored" by Python (printed, lost): the
     command line delivers it again and the command stops with 130, without the ignored traceback."""
-    import freespace.cli
-    from freespace.cli.reference import walk_parsers
 
     class Finalized:
         def __del__(self):
@@ -184,15 +186,6 @@ def test_a_ctrl_c_swallowed_by_a_finalizer_still_stops_the_command(monkeypatch, 
             time.sleep(0.01)
         raise AssertionError("the Ctrl-C was lost")
 
-    build = freespace.cli.build_parser
-
-    def parser():
-        p = build()
-        for sub, _ in walk_parsers(p):
-            if "run" in sub._defaults:
-                sub.set_defaults(run=run)
-        return p
-
-    monkeypatch.setattr(freespace.cli, "build_parser", parser)
+    every_command_runs(monkeypatch, run)
     assert main(["cgm", "info", "x.cgm.npz"]) == 130
     assert capsys.readouterr().err == "freespace: error: interrupted\n"

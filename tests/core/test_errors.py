@@ -8,6 +8,7 @@ import os
 
 import pytest
 
+from _helpers import every_command_runs
 from freespace.core.errors import (
     ENVIRONMENT_ERRNOS,
     USER_ERRNOS,
@@ -79,22 +80,11 @@ def test_a_readers_refusal_caused_by_the_machine_is_found():
 
 def _raising(monkeypatch, exc: BaseException) -> None:
     """Every command of ``main`` raises ``exc`` when it runs."""
-    import freespace.cli
-    from freespace.cli.reference import walk_parsers
-
-    build = freespace.cli.build_parser
 
     def run(args):
         raise exc
 
-    def parser():
-        p = build()
-        for sub, _ in walk_parsers(p):
-            if "run" in sub._defaults:
-                sub.set_defaults(run=run)
-        return p
-
-    monkeypatch.setattr(freespace.cli, "build_parser", parser)
+    every_command_runs(monkeypatch, run)
 
 
 @pytest.mark.parametrize(

@@ -426,6 +426,26 @@ def _accumulators(h: int, w: int, rng: np.random.Generator) -> dict[str, np.ndar
     return {"count": count, "sum_z": count * 0.75, "min_z": np.where(count > 0, 0.5, np.inf)}
 
 
+def _check_binned(
+    got: object,
+    args: dict[str, np.ndarray],
+    before: dict[str, np.ndarray],
+    points: np.ndarray,
+    g: tuple,
+    finalized: bool,
+) -> None:
+    """An accepted binning call against the tuple reference: ``got`` the points binned; the CGM in ``out`` where the
+    call ``finalized``, else the accumulators grown from their ``before`` copies by the points' count, z sum, z min."""
+    count, sum_z, min_z = tuple_reference(points, g)
+    assert got == count.sum()
+    if finalized:
+        np.testing.assert_array_equal(args["out"], reference.reference_finalize(count, sum_z, min_z, bool(g[9])))
+    else:
+        np.testing.assert_array_equal(args["count"], before["count"] + count)
+        np.testing.assert_array_equal(args["sum_z"], before["sum_z"] + sum_z)
+        np.testing.assert_array_equal(args["min_z"], np.minimum(before["min_z"], min_z))
+
+
 @fuzz(fast_examples=100, data=st.data())
 def _native_cgm_entry_points(data):
     which = data.draw(st.sampled_from(["cgm_points", "accumulate_points", "finalize"]))
@@ -470,14 +490,7 @@ def _native_cgm_entry_points(data):
         want = reference.reference_finalize(before["count"], before["sum_z"], before["min_z"], nearest)
         np.testing.assert_array_equal(args["out"], want)
         return
-    count, sum_z, min_z = tuple_reference(p, grid)
-    assert got == count.sum()
-    if which == "cgm_points":
-        np.testing.assert_array_equal(args["out"], reference.reference_finalize(count, sum_z, min_z, bool(grid[9])))
-    else:
-        np.testing.assert_array_equal(args["count"], before["count"] + count)
-        np.testing.assert_array_equal(args["sum_z"], before["sum_z"] + sum_z)
-        np.testing.assert_array_equal(args["min_z"], np.minimum(before["min_z"], min_z))
+    _check_binned(got, args, before, p, grid, finalized=which == "cgm_points")
 
 
 test_native_cgm_entry_points, test_native_cgm_entry_points_long = _native_cgm_entry_points
@@ -537,14 +550,7 @@ def _native_depth_entry_points(data):
         return
     intr = PinholeIntrinsics(fx=numbers["fx"], fy=numbers["fy"], cx=numbers["cx"], cy=numbers["cy"])
     pts = reference.reference_depth_points(np.array(d), intr, numbers["scale"], numbers["stride"])
-    count, sum_z, min_z = tuple_reference(pts, grid)
-    assert got == count.sum()
-    if which == "cgm_depth":
-        np.testing.assert_array_equal(args["out"], reference.reference_finalize(count, sum_z, min_z, bool(grid[9])))
-    else:
-        np.testing.assert_array_equal(args["count"], before["count"] + count)
-        np.testing.assert_array_equal(args["sum_z"], before["sum_z"] + sum_z)
-        np.testing.assert_array_equal(args["min_z"], np.minimum(before["min_z"], min_z))
+    _check_binned(got, args, before, pts, grid, finalized=which == "cgm_depth")
 
 
 test_native_depth_entry_points, test_native_depth_entry_points_long = _native_depth_entry_points

@@ -11,16 +11,8 @@ import pytest
 from PIL import Image
 
 from freespace.core.errors import FreespaceInputError
-from freespace.drive.datasets import (
-    RoadDataset,
-    conditions,
-    load_bdd100k,
-    load_camvid,
-    load_cityscapes,
-    load_idd,
-    load_kitti_road,
-    load_road_dataset,
-)
+from freespace.drive import datasets
+from freespace.drive.datasets import RoadDataset
 from freespace.drive.labels import BDD_LATER_COLORS, SCHEMES
 from freespace.io.calib import read_kitti_calib
 from freespace.io.images import read_rgb
@@ -92,7 +84,7 @@ def bdd2018(tmp_path: Path) -> Path:
 
 
 def test_bdd2018(bdd2018: Path) -> None:
-    data = load_bdd100k(bdd2018, "train")
+    data = datasets.load_bdd100k(bdd2018, "train")
     assert isinstance(data, RoadDataset) and len(data) == 2
     assert data.names == ("a", "b") and data.unlabelled == ("c",)
     a, b = data[0], data[1]
@@ -103,17 +95,17 @@ def test_bdd2018(bdd2018: Path) -> None:
     box[1:3, 1:4] = True
     expected[box] = 3  # the car stands on the road (row 3 under it is drivable): all of it is an obstacle
     np.testing.assert_array_equal(a.labels, expected)
-    cut = load_bdd100k(bdd2018, obstacle_policy="drivable")[0].labels
+    cut = datasets.load_bdd100k(bdd2018, obstacle_policy="drivable")[0].labels
     np.testing.assert_array_equal(cut, np.where(box & (IDS > 0), 3, IDS))  # only the drivable pixels it covers
     assert a.attributes["timeofday"] == "night" and a.conditions == {"night", "rain"}
     assert a.source == "bdd100k" and a.label_path.name == "a_drivable_id.png"
     np.testing.assert_array_equal(b.labels, IDS)  # read from the colour label, no obstacles
     assert b.conditions == {"glare", "construction"}
     # Policies and schemes.
-    whole = load_bdd100k(bdd2018, obstacle_policy="box")[0].labels
+    whole = datasets.load_bdd100k(bdd2018, obstacle_policy="box")[0].labels
     assert (whole[box] == 3).all()
-    np.testing.assert_array_equal(load_bdd100k(bdd2018, obstacle_policy="none")[0].labels, IDS)
-    binary = load_bdd100k(bdd2018, scheme="binary")[0].labels
+    np.testing.assert_array_equal(datasets.load_bdd100k(bdd2018, obstacle_policy="none")[0].labels, IDS)
+    binary = datasets.load_bdd100k(bdd2018, scheme="binary")[0].labels
     np.testing.assert_array_equal(binary, np.where(box, 0, IDS > 0).astype(np.uint8))
     # Slicing keeps the set lazy and the names.
     assert data[1:].names == ("b",) and len(list(data)) == 2
@@ -125,11 +117,13 @@ def test_on_drivable_attribute_decides(bdd2018: Path) -> None:
     frames = json.loads(path.read_text())
     frames[0]["labels"][0]["attributes"] = {"onDrivable": False}
     path.write_text(json.dumps(frames))
-    np.testing.assert_array_equal(load_bdd100k(bdd2018)[0].labels, IDS)  # the map alone would make it an obstacle
+    np.testing.assert_array_equal(
+        datasets.load_bdd100k(bdd2018)[0].labels, IDS
+    )  # the map alone would make it an obstacle
     frames[0]["labels"][0]["attributes"] = {"onDrivable": "yes"}
     path.write_text(json.dumps(frames))
     with pytest.raises(FreespaceInputError, match="onDrivable") as info:
-        load_bdd100k(bdd2018)[0]
+        datasets.load_bdd100k(bdd2018)[0]
     assert "bdd100k_labels_images_train.json" in str(info.value)
 
 
@@ -137,7 +131,7 @@ def test_pickles(bdd2018: Path) -> None:
     """DataLoader workers pickle the data set and the samples they return."""
     import pickle
 
-    data = pickle.loads(pickle.dumps(load_bdd100k(bdd2018, scheme="binary")))
+    data = pickle.loads(pickle.dumps(datasets.load_bdd100k(bdd2018, scheme="binary")))
     assert data.scheme == SCHEMES["binary"] and data.names == ("a", "b")
     sample = pickle.loads(pickle.dumps(data[0]))
     np.testing.assert_array_equal(sample.labels, data[0].labels)
@@ -156,7 +150,7 @@ def test_bdd2018_per_image_json(bdd2018: Path) -> None:
         ],
     }
     (per_image / "a.json").write_text(json.dumps(frame))
-    a = load_bdd100k(bdd2018)[0]
+    a = datasets.load_bdd100k(bdd2018)[0]
     assert a.conditions == {"snow"}
     np.testing.assert_array_equal(a.labels[2:4, 0:2], [[3, 3], [3, 3]])
     np.testing.assert_array_equal(a.labels[:, 2:], IDS[:, 2:])
@@ -180,7 +174,7 @@ def test_bdd_later_layout(tmp_path: Path) -> None:
     det = [{"name": "x.jpg", "attributes": {"weather": "foggy"}, "labels": []}]
     (root / "labels" / "det_20").mkdir(parents=True)
     (root / "labels" / "det_20" / "det_val.json").write_text(json.dumps(det))
-    data = load_road_dataset(root, "bdd100k", "val")
+    data = datasets.load_road_dataset(root, "bdd100k", "val")
     assert data.names == ("x", "y", "z")
     kinds = [r.kind for r in data.refs]
     assert kinds == ["bdd_mask", "bdd_colormap", "bdd_colormap"]
@@ -212,7 +206,7 @@ def kitti(tmp_path: Path) -> Path:
 
 
 def test_kitti(kitti: Path) -> None:
-    data = load_road_dataset(kitti, "kitti", "train")
+    data = datasets.load_road_dataset(kitti, "kitti", "train")
     assert data.names == ("um_000000", "uu_000001")
     um, uu = data[0], data[1]
     ign = 255
@@ -222,23 +216,23 @@ def test_kitti(kitti: Path) -> None:
     assert um.attributes == {"category": "um"} and um.source == "kitti"
     assert um.calib["P2"].shape == (3, 4) and um.calib["R0_rect"].shape == (3, 3)
     assert um.calib["P2"][1, 0] == 4.0 and dict(uu.calib) == {}
-    binary = load_kitti_road(kitti, scheme="binary")[1].labels
+    binary = datasets.load_kitti_road(kitti, scheme="binary")[1].labels
     np.testing.assert_array_equal(binary[2:], [[ign, 1, 1, 1, 1, ign]] * 2)
-    no_lane = load_kitti_road(kitti, with_lane=False)[0].labels
-    np.testing.assert_array_equal(no_lane, load_kitti_road(kitti)[1].labels)
-    inner = load_road_dataset(kitti / "training", "kitti", "training")  # the split's folder itself
+    no_lane = datasets.load_kitti_road(kitti, with_lane=False)[0].labels
+    np.testing.assert_array_equal(no_lane, datasets.load_kitti_road(kitti)[1].labels)
+    inner = datasets.load_road_dataset(kitti / "training", "kitti", "training")  # the split's folder itself
     assert inner.names == data.names and inner[0].calib["P2"][1, 0] == 4.0
 
 
 def test_kitti_rejects(kitti: Path) -> None:
     gt = kitti / "training" / "gt_image_2"
-    _rejects(lambda: load_kitti_road(kitti, "testing"), kitti, "no ground truth")
+    _rejects(lambda: datasets.load_kitti_road(kitti, "testing"), kitti, "no ground truth")
     green = np.zeros((H, W, 3), np.uint8)
     green[0, 0] = (0, 255, 0)
     _save(gt / "um_lane_000000.png", green)
-    _rejects(lambda: load_kitti_road(kitti)[0], gt / "um_lane_000000.png", "colours outside")
+    _rejects(lambda: datasets.load_kitti_road(kitti)[0], gt / "um_lane_000000.png", "colours outside")
     _save(gt / "um_lane_000000.png", np.zeros((H + 1, W, 3), np.uint8))
-    _rejects(lambda: load_kitti_road(kitti)[0], gt / "um_lane_000000.png", "must match")
+    _rejects(lambda: datasets.load_kitti_road(kitti)[0], gt / "um_lane_000000.png", "must match")
     calib = kitti / "training" / "calib" / "um_000000.txt"
     calib.write_text("P2 1 2 3\n")
     _rejects(lambda: read_kitti_calib(calib), calib, "line 1", "NAME: numbers")
@@ -259,7 +253,7 @@ def test_cityscapes(tmp_path: Path) -> None:
     ids[3, :] = 1  # ego vehicle
     _save(root / "gtFine" / "train" / "aachen" / f"{name}_gtFine_labelIds.png", ids)
     _save(root / "leftImg8bit" / "train" / "aachen" / "aachen_000001_000019_leftImg8bit.png", _photo())
-    data = load_cityscapes(root, "train", "drivable_obstacles")
+    data = datasets.load_cityscapes(root, "train", "drivable_obstacles")
     assert data.names == (name,) and data.unlabelled == ("aachen_000001_000019",)
     sample = data[0]
     expected = np.zeros((H, W), np.uint8)
@@ -270,47 +264,55 @@ def test_cityscapes(tmp_path: Path) -> None:
     assert sample.attributes == {"city": "aachen"} and sample.source == "cityscapes"
     ids[0, 0] = 40
     label = _save(root / "gtFine" / "train" / "aachen" / f"{name}_gtFine_labelIds.png", ids)
-    _rejects(lambda: load_cityscapes(root)[0], label, "[40] outside 0..33")
+    _rejects(lambda: datasets.load_cityscapes(root)[0], label, "[40] outside 0..33")
 
 
 # --- conditions and the dispatcher ---
 
 
 def test_conditions() -> None:
-    assert conditions({"timeofday": "Night", "weather": "rainy", "scene": "highway"}) == {"night", "rain"}
-    assert conditions({"timeofday": "daytime", "weather": "clear"}) == frozenset()
-    assert conditions({"weather": "snowy", "tags": "unmarked, construction"}) == {"snow", "unmarked", "construction"}
-    assert conditions({"weather": "foggy", "unmarked": True, "scene": "tunnel"}) == {"fog", "unmarked", "tunnel"}
-    assert conditions({"timeofday": "dawn/dusk"}) == {"glare"}
+    assert datasets.conditions({"timeofday": "Night", "weather": "rainy", "scene": "highway"}) == {"night", "rain"}
+    assert datasets.conditions({"timeofday": "daytime", "weather": "clear"}) == frozenset()
+    assert datasets.conditions({"weather": "snowy", "tags": "unmarked, construction"}) == {
+        "snow",
+        "unmarked",
+        "construction",
+    }
+    assert datasets.conditions({"weather": "foggy", "unmarked": True, "scene": "tunnel"}) == {
+        "fog",
+        "unmarked",
+        "tunnel",
+    }
+    assert datasets.conditions({"timeofday": "dawn/dusk"}) == {"glare"}
 
 
 def test_dispatcher_rejects(tmp_path: Path, bdd2018: Path) -> None:
     with pytest.raises(FreespaceInputError, match="unknown road data set format 'nuscenes'"):
-        load_road_dataset(tmp_path, "nuscenes")
+        datasets.load_road_dataset(tmp_path, "nuscenes")
     with pytest.raises(FreespaceInputError, match=r"unknown \['with_lane'\]"):
-        load_road_dataset(bdd2018, "bdd100k", with_lane=True)
+        datasets.load_road_dataset(bdd2018, "bdd100k", with_lane=True)
     with pytest.raises(FreespaceInputError, match="policy"):
-        load_bdd100k(bdd2018, obstacle_policy="sometimes")  # type: ignore[arg-type]
+        datasets.load_bdd100k(bdd2018, obstacle_policy="sometimes")  # type: ignore[arg-type]
 
 
 # --- malformed input: always a FreespaceInputError naming the file ---
 
 
 def test_missing_folders(tmp_path: Path, bdd2018: Path) -> None:
-    _rejects(lambda: load_bdd100k(tmp_path / "nowhere"), tmp_path / "nowhere", "missing folder")
-    _rejects(lambda: load_bdd100k(bdd2018, "val"), bdd2018 / "images" / "100k" / "val", "missing folder")
-    _rejects(lambda: load_kitti_road(tmp_path), tmp_path / "training" / "image_2", "missing folder")
-    _rejects(lambda: load_cityscapes(tmp_path), tmp_path / "leftImg8bit" / "train", "missing folder")
+    _rejects(lambda: datasets.load_bdd100k(tmp_path / "nowhere"), tmp_path / "nowhere", "missing folder")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018, "val"), bdd2018 / "images" / "100k" / "val", "missing folder")
+    _rejects(lambda: datasets.load_kitti_road(tmp_path), tmp_path / "training" / "image_2", "missing folder")
+    _rejects(lambda: datasets.load_cityscapes(tmp_path), tmp_path / "leftImg8bit" / "train", "missing folder")
     import shutil
 
     shutil.rmtree(bdd2018 / "drivable_maps")
-    _rejects(lambda: load_bdd100k(bdd2018), bdd2018, "no drivable labels")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018), bdd2018, "no drivable labels")
 
 
 def test_no_labelled_images(bdd2018: Path) -> None:
     for f in (bdd2018 / "drivable_maps").rglob("*.png"):
         f.unlink()
-    _rejects(lambda: load_bdd100k(bdd2018), bdd2018 / "images" / "100k" / "train", "no labelled", "3 images")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018), bdd2018 / "images" / "100k" / "train", "no labelled", "3 images")
 
 
 def _id_map(root: Path) -> Path:
@@ -329,7 +331,7 @@ def _id_map(root: Path) -> Path:
 )
 def test_bad_id_map(bdd2018: Path, label: np.ndarray, fragments: tuple[str, ...]) -> None:
     _save(_id_map(bdd2018), label)
-    data = load_bdd100k(bdd2018)
+    data = datasets.load_bdd100k(bdd2018)
     _rejects(lambda: data[0], _id_map(bdd2018), *fragments)
 
 
@@ -337,7 +339,7 @@ def test_bad_files(bdd2018: Path) -> None:
     image = bdd2018 / "images" / "100k" / "train" / "a.jpg"
     whole = image.read_bytes()
     image.write_bytes(whole[: len(whole) // 2])
-    _rejects(lambda: load_bdd100k(bdd2018)[0], image, "corrupt or truncated")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018)[0], image, "corrupt or truncated")
     image.write_bytes(b"this is not a jpeg at all")
     _rejects(lambda: read_rgb(image), image, "cannot read image")
     image.write_bytes(b"")
@@ -346,17 +348,17 @@ def test_bad_files(bdd2018: Path) -> None:
     label = _id_map(bdd2018)
     png = label.read_bytes()
     label.write_bytes(png[: len(png) - 20])
-    _rejects(lambda: load_bdd100k(bdd2018)[0], label, "truncated")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018)[0], label, "truncated")
     flipped = bytearray(png)
     flipped[png.index(b"IDAT") + 6] ^= 0xFF  # a bit error in the pixel data
     label.write_bytes(bytes(flipped))
-    _rejects(lambda: load_bdd100k(bdd2018)[0], label, "corrupt")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018)[0], label, "corrupt")
     _save(label, IDS)
     colour = bdd2018 / "drivable_maps" / "color_labels" / "train" / "b_drivable_color.png"
     _save(colour, np.full((H, W, 3), 7, np.uint8))
-    _rejects(lambda: load_bdd100k(bdd2018)[1], colour, "colours outside")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018)[1], colour, "colours outside")
     _save(colour, np.zeros((H, W), np.uint16) + 9)
-    _rejects(lambda: load_bdd100k(bdd2018)[1], colour, "mode I")
+    _rejects(lambda: datasets.load_bdd100k(bdd2018)[1], colour, "mode I")
     jpeg_label = _save(bdd2018 / "x.png", _photo(), format="JPEG")
     _rejects(lambda: __import__("freespace.io.images").io.images.read_label_ids(jpeg_label), jpeg_label, "PNG")
 
@@ -383,18 +385,19 @@ def test_bad_files(bdd2018: Path) -> None:
 def test_bad_labels_json(bdd2018: Path, text: str, fragments: tuple[str, ...]) -> None:
     path = bdd2018 / "labels" / "bdd100k_labels_images_train.json"
     path.write_text(text)
-    _rejects(lambda: load_bdd100k(bdd2018), path, *fragments)
+    _rejects(lambda: datasets.load_bdd100k(bdd2018), path, *fragments)
 
 
 # --- CamVid (SegNet tutorial layout) ---
 
-# CamVid ids by hand: sky 0, building 1, road 3, pavement 4, car 8, pedestrian 9, unlabelled 11.
+# CamVid ids by hand: sky 0, building 1, road 3, pavement 4, car 8, pedestrian 9, unlabelled 11 (UNLABELLED).
+UNLABELLED = 11
 CAMVID = np.array(
     [
         [0, 0, 0, 1, 1, 1],
         [1, 4, 4, 8, 8, 1],
         [4, 3, 3, 3, 9, 4],
-        [3, 3, 3, 3, 3, 11],
+        [3, 3, 3, 3, 3, UNLABELLED],
     ],
     dtype=np.uint8,
 )
@@ -416,7 +419,7 @@ def camvid(tmp_path: Path) -> Path:
 
 
 def test_camvid(camvid: Path) -> None:
-    data = load_camvid(camvid)
+    data = datasets.load_camvid(camvid)
     assert data.names == ("Seq05VD_f00000", "0001TP_006690") and data.source == "camvid"
     assert {r.kind for r in data.refs} == {"camvid"} and data.unlabelled == ()
     sample = data[1]
@@ -425,43 +428,44 @@ def test_camvid(camvid: Path) -> None:
     np.testing.assert_array_equal(sample.source_ids, CAMVID)
     assert sample.attributes == {"sequence": "0001TP"} and data[0].attributes == {"sequence": "Seq05VD"}
     assert sample.source == "camvid" and sample.label_path == camvid / "trainannot" / "0001TP_006690.png"
-    binary = load_road_dataset(camvid, "camvid", "val", "binary")
+    binary = datasets.load_road_dataset(camvid, "camvid", "val", "binary")
     np.testing.assert_array_equal(binary[0].labels, np.where(CAMVID == 3, 2, np.where(CAMVID == 11, 255, 0)))
     # Without the list file every image of the folder is taken, in name order; one without a map is unlabelled.
     (camvid / "train.txt").unlink()
     _save(camvid / "train" / "0001TP_006720.png", _photo(5))
-    plain = load_camvid(camvid)
+    plain = datasets.load_camvid(camvid)
     assert plain.names == ("0001TP_006690", "Seq05VD_f00000") and plain.unlabelled == ("0001TP_006720",)
 
 
 def test_camvid_rejects(camvid: Path) -> None:
     listed = camvid / "train.txt"
     listed.write_text(listed.read_text() + "/SegNet/CamVid/train/0001TP_009999.png /x/trainannot/0001TP_009999.png\n")
-    _rejects(lambda: load_camvid(camvid), listed, "lists 2 files that are missing", "train/0001TP_009999.png")
+    _rejects(lambda: datasets.load_camvid(camvid), listed, "lists 2 files that are missing", "train/0001TP_009999.png")
     listed.write_text("a.png b.png c.png\n")
-    _rejects(lambda: load_camvid(camvid), listed, "line 1", "two paths")
+    _rejects(lambda: datasets.load_camvid(camvid), listed, "line 1", "two paths")
     listed.write_text("")
-    _rejects(lambda: load_camvid(camvid), listed, "no labelled CamVid samples")
+    _rejects(lambda: datasets.load_camvid(camvid), listed, "no labelled CamVid samples")
     label = _save(camvid / "valannot" / "0016E5_07959.png", np.full((H, W), 12, np.uint8))
-    _rejects(lambda: load_camvid(camvid, "val")[0], label, "values [12] outside 0..11")
+    _rejects(lambda: datasets.load_camvid(camvid, "val")[0], label, "values [12] outside 0..11")
     _save(camvid / "valannot" / "0016E5_07959.png", np.zeros((H + 1, W), np.uint8))
-    _rejects(lambda: load_camvid(camvid, "val")[0], label, "must match")
-    _rejects(lambda: load_camvid(camvid, "test"), camvid / "test", "missing folder")
+    _rejects(lambda: datasets.load_camvid(camvid, "val")[0], label, "must match")
+    _rejects(lambda: datasets.load_camvid(camvid, "test"), camvid / "test", "missing folder")
     (camvid / "val").rename(camvid / "valimages")
-    _rejects(lambda: load_camvid(camvid, "val"), camvid / "val", "missing folder")
+    _rejects(lambda: datasets.load_camvid(camvid, "val"), camvid / "val", "missing folder")
     (camvid / "trainannot").rename(camvid / "labels")
-    _rejects(lambda: load_camvid(camvid), camvid / "trainannot", "missing folder", "trainannot")
+    _rejects(lambda: datasets.load_camvid(camvid), camvid / "trainannot", "missing folder", "trainannot")
 
 
 # --- IDD ---
 
-# IDD level-1 ids by hand: 0 drivable, 1 non-drivable, 2 living things, 3 vehicles, 6 sky, 255 ignore.
+# IDD level-1 ids by hand: 0 drivable, 1 non-drivable, 2 living things, 3 vehicles, 6 sky, 255 ignore (VOID).
+VOID = 255
 IDD = np.array(
     [
         [6, 6, 6, 6, 6, 6],
         [1, 3, 3, 2, 1, 1],
         [0, 0, 3, 0, 0, 1],
-        [0, 0, 0, 0, 255, 255],
+        [0, 0, 0, 0, VOID, VOID],
     ],
     dtype=np.uint8,
 )
@@ -481,26 +485,28 @@ def idd_lite(tmp_path: Path) -> Path:
 
 
 def test_idd_lite(idd_lite: Path) -> None:
-    data = load_idd(idd_lite)
+    data = datasets.load_idd(idd_lite)
     # IDD repeats frame ids across sequences: names carry the sequence.
     assert data.names == ("0_024541", "0_024703", "1_024541") and data.source == "idd"
     sample = data[2]
     assert sample.image.shape == (H, W, 3) and sample.attributes == {"sequence": "1"}
     np.testing.assert_array_equal(sample.labels, IDD_DEFAULT)
     np.testing.assert_array_equal(sample.source_ids, IDD)
-    assert load_idd(idd_lite / "idd20k_lite").names == data.names  # the idd20k_lite folder itself
-    assert load_road_dataset(idd_lite, "idd", "train").names == data.names
-    obstacles = load_idd(idd_lite, scheme="drivable_obstacles")[0]
+    assert datasets.load_idd(idd_lite / "idd20k_lite").names == data.names  # the idd20k_lite folder itself
+    assert datasets.load_road_dataset(idd_lite, "idd", "train").names == data.names
+    obstacles = datasets.load_idd(idd_lite, scheme="drivable_obstacles")[0]
     np.testing.assert_array_equal(obstacles.labels, np.where(IDD == 0, 3, np.where(IDD == 255, 255, 4)))
     # The test split has no labels.
-    _rejects(lambda: load_idd(idd_lite, "test"), idd_lite / "idd20k_lite" / "leftImg8bit" / "test", "1 images")
-    _rejects(lambda: load_idd(idd_lite, "val"), idd_lite / "idd20k_lite" / "leftImg8bit" / "val", "missing folder")
+    _rejects(lambda: datasets.load_idd(idd_lite, "test"), idd_lite / "idd20k_lite" / "leftImg8bit" / "test", "1 images")
+    _rejects(
+        lambda: datasets.load_idd(idd_lite, "val"), idd_lite / "idd20k_lite" / "leftImg8bit" / "val", "missing folder"
+    )
     label = _save(
         idd_lite / "idd20k_lite" / "gtFine" / "train" / "0" / "024541_label.png", np.full((H, W), 7, np.uint8)
     )
-    _rejects(lambda: load_idd(idd_lite)[0], label, "values [7] outside 0..6 and 255")
+    _rejects(lambda: datasets.load_idd(idd_lite)[0], label, "values [7] outside 0..6 and 255")
     _save(label, np.zeros((H, W + 1), np.uint8))
-    _rejects(lambda: load_idd(idd_lite)[0], label, "must match")
+    _rejects(lambda: datasets.load_idd(idd_lite)[0], label, "must match")
 
 
 def test_idd_full_layout(tmp_path: Path) -> None:
@@ -509,20 +515,20 @@ def test_idd_full_layout(tmp_path: Path) -> None:
     _save(root / "gtFine" / "val" / "119" / "903127_gtFine_labellevel1Ids.png", IDD)
     _save(root / "gtFine" / "val" / "119" / "903127_gtFine_labellevel3Ids.png", IDD)  # other levels: not read
     _save(root / "leftImg8bit" / "val" / "120" / "000001_leftImg8bit.png", _photo(1))  # no level-1 map
-    data = load_idd(root, "val")
+    data = datasets.load_idd(root, "val")
     assert data.names == ("119_903127",) and data.unlabelled == ("120_000001",)
     np.testing.assert_array_equal(data[0].labels, IDD_DEFAULT)
 
 
 def test_other_formats_have_no_source_ids(camvid: Path, bdd2018: Path) -> None:
-    assert load_bdd100k(bdd2018)[0].source_ids is None
-    assert load_camvid(camvid)[0].source_ids is not None
+    assert datasets.load_bdd100k(bdd2018)[0].source_ids is None
+    assert datasets.load_camvid(camvid)[0].source_ids is not None
 
 
 @pytest.mark.shared
 def test_real_bdd100k(shared_data: Path) -> None:
     """The 7 real frames load through the 2018 layout, id maps preferred over colour labels."""
-    data = load_road_dataset(shared_data / "bdd100k", "bdd100k", "train")
+    data = datasets.load_road_dataset(shared_data / "bdd100k", "bdd100k", "train")
     assert len(data) == 7 and data.unlabelled == ()
     assert {r.kind for r in data.refs} == {"bdd_id"}
     for sample in data:
@@ -530,5 +536,5 @@ def test_real_bdd100k(shared_data: Path) -> None:
         assert sample.labels.shape == (720, 1280) and set(np.unique(sample.labels).tolist()) <= {0, 1, 2}
         assert (sample.labels == 1).any()
         assert sample.attributes == {} and sample.conditions == frozenset()  # no labels JSON in the sample
-    binary = load_bdd100k(shared_data / "bdd100k", scheme=SCHEMES["binary"])
+    binary = datasets.load_bdd100k(shared_data / "bdd100k", scheme=SCHEMES["binary"])
     np.testing.assert_array_equal(binary[0].labels, (data[0].labels > 0).astype(np.uint8))

@@ -9,6 +9,7 @@ import numpy as np
 import pytest
 
 from freespace.core.errors import FreespaceInputError
+from freespace.drive import labels as drive_labels
 from freespace.drive.labels import (
     BDD_2018_COLORS,
     BDD_LATER_COLORS,
@@ -18,20 +19,6 @@ from freespace.drive.labels import (
     SCHEMES,
     LabelScheme,
     Obstacle,
-    bdd_color_to_drivable_id,
-    bdd_mask_to_drivable_id,
-    camvid_to_classes,
-    cityscapes_to_classes,
-    colorize,
-    default_camvid_table,
-    default_idd_table,
-    get_scheme,
-    idd_to_classes,
-    kitti_to_classes,
-    merge_bdd,
-    overlay,
-    rasterize_obstacles,
-    standing_obstacles,
 )
 
 MAGENTA, RED, BLACK = (255, 0, 255), (255, 0, 0), (0, 0, 0)
@@ -53,28 +40,30 @@ def test_builtin_schemes() -> None:
     assert d.cityscapes[7] == 255 and d.kitti["road"] == 255
     assert SCHEMES["binary"].cityscapes[7] == 1 and SCHEMES["drivable_obstacles"].cityscapes[7] == 1
     assert d.is_bdd_obstacle("Car") and d.is_bdd_obstacle("pedestrian") and not d.is_bdd_obstacle("traffic sign")
-    assert get_scheme("binary") is SCHEMES["binary"] and get_scheme(d) is d
+    assert drive_labels.get_scheme("binary") is SCHEMES["binary"] and drive_labels.get_scheme(d) is d
 
 
 def test_merge_bdd_by_hand() -> None:
     drivable = np.array([[0, 1, 2], [1, 1, 2]], dtype=np.uint8)
-    np.testing.assert_array_equal(merge_bdd(drivable), drivable)  # default: ids coincide
-    np.testing.assert_array_equal(merge_bdd(drivable, None, SCHEMES["binary"]), [[0, 1, 1], [1, 1, 1]])
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable), drivable)  # default: ids coincide
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable, None, SCHEMES["binary"]), [[0, 1, 1], [1, 1, 1]])
     obstacle = np.array([[True, True, False], [False, False, True]])
     # "drivable": only where the obstacle covers direct or alternative; the background pixel stays background.
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="drivable"), [[0, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable, obstacle, policy="drivable"), [[0, 3, 2], [1, 1, 3]])
     # "standing" (default), a 2-D mask being one object: under its lowest pixels (row 1 under (0, 0) and (0, 1);
     # nothing under (1, 2)) 2 of 2 probe pixels are drivable, so the whole mask is an obstacle.
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle), [[3, 3, 2], [1, 1, 3]])
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="box"), [[3, 3, 2], [1, 1, 3]])
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, policy="none"), drivable)
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable, obstacle), [[3, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable, obstacle, policy="box"), [[3, 3, 2], [1, 1, 3]])
+    np.testing.assert_array_equal(drive_labels.merge_bdd(drivable, obstacle, policy="none"), drivable)
     # binary cuts obstacles out to background, drivable_obstacles to its class 2.
     cut = {"policy": "drivable"}
-    np.testing.assert_array_equal(merge_bdd(drivable, obstacle, SCHEMES["binary"], **cut), [[0, 0, 1], [1, 1, 0]])
     np.testing.assert_array_equal(
-        merge_bdd(drivable, obstacle, SCHEMES["drivable_obstacles"], **cut), [[0, 2, 1], [1, 1, 2]]
+        drive_labels.merge_bdd(drivable, obstacle, SCHEMES["binary"], **cut), [[0, 0, 1], [1, 1, 0]]
     )
-    assert merge_bdd(drivable).dtype == np.uint8
+    np.testing.assert_array_equal(
+        drive_labels.merge_bdd(drivable, obstacle, SCHEMES["drivable_obstacles"], **cut), [[0, 2, 1], [1, 1, 2]]
+    )
+    assert drive_labels.merge_bdd(drivable).dtype == np.uint8
 
 
 def test_standing_obstacles_by_hand() -> None:
@@ -89,49 +78,49 @@ def test_standing_obstacles_by_hand() -> None:
     masks[3, 7:10, 4:6] = True  # cut by the bottom edge: the probe looks beside its lowest rows (columns 2, 3, 6, 7)
     masks[4, 1:4, 5:7] = True  # floating over background (a sign): rows 4, 5 under it are background
     # Reach: 1 % of 10 rows, at least 2 rows.
-    got = standing_obstacles(drivable, masks)
+    got = drive_labels.standing_obstacles(drivable, masks)
     np.testing.assert_array_equal(got, masks[0] | masks[1] | masks[3])
     # The order of the list does not matter: the queue stands whichever comes first.
-    np.testing.assert_array_equal(standing_obstacles(drivable, masks[::-1]), got)
+    np.testing.assert_array_equal(drive_labels.standing_obstacles(drivable, masks[::-1]), got)
     # Half of the probe on the road is enough, less is not.
     half = np.zeros((1, 10, 12), bool)
     half[0, 3:6, 6:10] = True  # columns 6, 7 over road, 8, 9 over pavement: 4 of 8 probe pixels drivable
-    assert standing_obstacles(drivable, half).sum() == 12
+    assert drive_labels.standing_obstacles(drivable, half).sum() == 12
     half[0, 3:6, 10] = True  # now 4 of 10
-    assert not standing_obstacles(drivable, half).any()
+    assert not drive_labels.standing_obstacles(drivable, half).any()
     # Through merge_bdd: whole objects become class 3, the rest keeps the map's class.
-    out = merge_bdd(drivable, masks)
+    out = drive_labels.merge_bdd(drivable, masks)
     assert (out[masks[0] | masks[1] | masks[3]] == 3).all() and (out[masks[2]] == 0).all()
-    assert not standing_obstacles(drivable, np.zeros((0, 10, 12), bool)).any()
+    assert not drive_labels.standing_obstacles(drivable, np.zeros((0, 10, 12), bool)).any()
     # rasterize_obstacles(separate=True) gives one mask per object.
     obs = [Obstacle("car", box=(1.0, 2.0, 3.0, 6.0)), Obstacle("car", box=(1.0, 0.0, 3.0, 2.0))]
-    sep = rasterize_obstacles((10, 12), obs, separate=True)
+    sep = drive_labels.rasterize_obstacles((10, 12), obs, separate=True)
     np.testing.assert_array_equal(sep, masks[:2])
-    assert rasterize_obstacles((10, 12), [], separate=True).shape == (0, 10, 12)
+    assert drive_labels.rasterize_obstacles((10, 12), [], separate=True).shape == (0, 10, 12)
 
 
 def test_merge_bdd_rejects() -> None:
     with pytest.raises(FreespaceInputError, match=r"values \[3, 7\] outside"):
-        merge_bdd(np.array([[0, 3, 7]], dtype=np.uint8))
+        drive_labels.merge_bdd(np.array([[0, 3, 7]], dtype=np.uint8))
     with pytest.raises(FreespaceInputError, match="uint8"):
-        merge_bdd(np.zeros((2, 2), dtype=np.int32))
+        drive_labels.merge_bdd(np.zeros((2, 2), dtype=np.int32))
     with pytest.raises(FreespaceInputError, match="must match"):
-        merge_bdd(np.zeros((2, 2), np.uint8), np.zeros((2, 3), bool))
+        drive_labels.merge_bdd(np.zeros((2, 2), np.uint8), np.zeros((2, 3), bool))
     with pytest.raises(FreespaceInputError, match="policy"):
-        merge_bdd(np.zeros((2, 2), np.uint8), policy="everywhere")  # type: ignore[arg-type]
+        drive_labels.merge_bdd(np.zeros((2, 2), np.uint8), policy="everywhere")  # type: ignore[arg-type]
 
 
 def test_bdd_mask_and_colors() -> None:
     # Later masks: 0 direct, 1 alternative, 2 background -> 2018 ids 1, 2, 0.
-    np.testing.assert_array_equal(bdd_mask_to_drivable_id(np.array([[0, 1, 2]], np.uint8)), [[1, 2, 0]])
+    np.testing.assert_array_equal(drive_labels.bdd_mask_to_drivable_id(np.array([[0, 1, 2]], np.uint8)), [[1, 2, 0]])
     with pytest.raises(FreespaceInputError, match="outside"):
-        bdd_mask_to_drivable_id(np.array([[255]], np.uint8))
+        drive_labels.bdd_mask_to_drivable_id(np.array([[255]], np.uint8))
     rgb = np.array([[BDD_2018_COLORS[0], BDD_2018_COLORS[1], BDD_2018_COLORS[2]]], np.uint8)
-    np.testing.assert_array_equal(bdd_color_to_drivable_id(rgb), [[0, 1, 2]])
+    np.testing.assert_array_equal(drive_labels.bdd_color_to_drivable_id(rgb), [[0, 1, 2]])
     later = np.array([[BDD_LATER_COLORS[2], BDD_LATER_COLORS[1], BDD_LATER_COLORS[0]]], np.uint8)
-    np.testing.assert_array_equal(bdd_color_to_drivable_id(later, later=True), [[2, 1, 0]])
+    np.testing.assert_array_equal(drive_labels.bdd_color_to_drivable_id(later, later=True), [[2, 1, 0]])
     with pytest.raises(FreespaceInputError, match=r"1 pixels have colours outside.*\(0, 255, 0\)"):
-        bdd_color_to_drivable_id(np.array([[[0, 255, 0], [0, 0, 0]]], np.uint8))
+        drive_labels.bdd_color_to_drivable_id(np.array([[[0, 255, 0], [0, 0, 0]]], np.uint8))
 
 
 def test_kitti_by_hand() -> None:
@@ -139,46 +128,48 @@ def test_kitti_by_hand() -> None:
     lane = np.array([[MAGENTA, RED, RED, BLACK]], np.uint8)
     d = DEFAULT_SCHEME
     # No lane file: road's lane is unknown -> ignore in the 4-class scheme, drivable in binary.
-    np.testing.assert_array_equal(kitti_to_classes(road, None, d), [[255, 255, 0, 255]])
-    np.testing.assert_array_equal(kitti_to_classes(road, lane, d), [[1, 2, 0, 255]])
-    np.testing.assert_array_equal(kitti_to_classes(road, None, SCHEMES["binary"]), [[1, 1, 0, 255]])
+    np.testing.assert_array_equal(drive_labels.kitti_to_classes(road, None, d), [[255, 255, 0, 255]])
+    np.testing.assert_array_equal(drive_labels.kitti_to_classes(road, lane, d), [[1, 2, 0, 255]])
+    np.testing.assert_array_equal(drive_labels.kitti_to_classes(road, None, SCHEMES["binary"]), [[1, 1, 0, 255]])
     with pytest.raises(FreespaceInputError, match="KITTI road ground truth"):
-        kitti_to_classes(np.array([[[0, 128, 0]]], np.uint8), None, d)
+        drive_labels.kitti_to_classes(np.array([[[0, 128, 0]]], np.uint8), None, d)
 
 
 def test_cityscapes_by_hand() -> None:
     ids = np.array([[7, 26, 24, 0, 1, 3, 8, 23, 33]], np.uint8)
-    np.testing.assert_array_equal(cityscapes_to_classes(ids), [[255, 3, 3, 255, 255, 255, 0, 0, 3]])
-    np.testing.assert_array_equal(cityscapes_to_classes(ids, SCHEMES["binary"]), [[1, 0, 0, 255, 255, 255, 0, 0, 0]])
+    np.testing.assert_array_equal(drive_labels.cityscapes_to_classes(ids), [[255, 3, 3, 255, 255, 255, 0, 0, 3]])
     np.testing.assert_array_equal(
-        cityscapes_to_classes(ids, SCHEMES["drivable_obstacles"]), [[1, 2, 2, 255, 255, 255, 0, 0, 2]]
+        drive_labels.cityscapes_to_classes(ids, SCHEMES["binary"]), [[1, 0, 0, 255, 255, 255, 0, 0, 0]]
+    )
+    np.testing.assert_array_equal(
+        drive_labels.cityscapes_to_classes(ids, SCHEMES["drivable_obstacles"]), [[1, 2, 2, 255, 255, 255, 0, 0, 2]]
     )
     with pytest.raises(FreespaceInputError, match=r"\[34\] outside 0..33"):
-        cityscapes_to_classes(np.array([[34]], np.uint8))
+        drive_labels.cityscapes_to_classes(np.array([[34]], np.uint8))
 
 
 def test_rasterize_obstacles() -> None:
     # Box (1, 0)-(3, 2): pixel centres x in {1.5, 2.5}, y in {0.5, 1.5}.
-    mask = rasterize_obstacles((3, 5), [Obstacle("car", box=(1.0, 0.0, 3.0, 2.0))])
+    mask = drive_labels.rasterize_obstacles((3, 5), [Obstacle("car", box=(1.0, 0.0, 3.0, 2.0))])
     expected = np.zeros((3, 5), bool)
     expected[0:2, 1:3] = True
     np.testing.assert_array_equal(mask, expected)
     # Off-image boxes are clipped; a triangle covers the pixels whose centres it holds.
-    assert not rasterize_obstacles((3, 5), [Obstacle("car", box=(10, 10, 20, 20))]).any()
+    assert not drive_labels.rasterize_obstacles((3, 5), [Obstacle("car", box=(10, 10, 20, 20))]).any()
     square = np.array([[0.0, 0.0], [2.0, 0.0], [2.0, 2.0], [0.0, 2.0]])
-    poly = rasterize_obstacles((3, 3), [Obstacle("person", polygons=(square,))])
+    poly = drive_labels.rasterize_obstacles((3, 3), [Obstacle("person", polygons=(square,))])
     assert poly[:2, :2].all() and poly.dtype == bool
 
 
 def test_colorize_and_overlay() -> None:
     classes = np.array([[0, 1], [3, 255]], np.uint8)
-    rgb = colorize(classes)
+    rgb = drive_labels.colorize(classes)
     assert rgb.shape == (2, 2, 3) and rgb.dtype == np.uint8
     assert tuple(rgb[0, 1]) == DEFAULT_SCHEME.palette[1] and tuple(rgb[1, 1]) == (128, 128, 128)
     with pytest.raises(FreespaceInputError, match="neither class ids"):
-        colorize(np.array([[9]], np.uint8))
+        drive_labels.colorize(np.array([[9]], np.uint8))
     image = np.full((2, 2, 3), 100, np.uint8)
-    out = overlay(image, classes, alpha=1.0)
+    out = drive_labels.overlay(image, classes, alpha=1.0)
     assert tuple(out[0, 0]) == (100, 100, 100) and tuple(out[1, 1]) == (100, 100, 100)  # background, ignore
     assert tuple(out[0, 1]) == DEFAULT_SCHEME.palette[1]
 
@@ -189,7 +180,7 @@ def test_json_round_trip(tmp_path: Path) -> None:
         scheme.save_json(path)
         back = LabelScheme.from_json(path)
         assert back == scheme and hash(back) == hash(scheme)
-        assert get_scheme(path) == scheme
+        assert drive_labels.get_scheme(path) == scheme
 
 
 def test_from_dict_accepts_names() -> None:
@@ -203,7 +194,7 @@ def test_from_dict_accepts_names() -> None:
     }
     s = LabelScheme.from_dict(data)
     assert s.obstacle == 2 and s.bdd_drivable["alternative"] == 255 and s.cityscapes == {7: 1, 26: 2}
-    np.testing.assert_array_equal(cityscapes_to_classes(np.array([[7, 26, 11]], np.uint8), s), [[1, 2, 0]])
+    np.testing.assert_array_equal(drive_labels.cityscapes_to_classes(np.array([[7, 26, 11]], np.uint8), s), [[1, 2, 0]])
     assert s.palette_array.shape == (3, 3)
 
 
@@ -255,7 +246,7 @@ def test_bad_json_files(tmp_path: Path) -> None:
     with pytest.raises(FreespaceInputError, match="no such label scheme file"):
         LabelScheme.from_json(tmp_path / "missing.json")
     with pytest.raises(FreespaceInputError, match="unknown label scheme 'fancy'"):
-        get_scheme("fancy")
+        drive_labels.get_scheme("fancy")
 
 
 def test_scheme_is_immutable() -> None:
@@ -284,14 +275,14 @@ def test_real_bdd_maps(shared_data: Path) -> None:
         color_file = root / "color_labels" / "train" / id_file.name.replace("_drivable_id", "_drivable_color")
         with Image.open(color_file) as im:
             colour = np.asarray(im.convert("RGB"))
-        np.testing.assert_array_equal(bdd_color_to_drivable_id(colour), ids)
-        merged = merge_bdd(ids, None, DEFAULT_SCHEME)
+        np.testing.assert_array_equal(drive_labels.bdd_color_to_drivable_id(colour), ids)
+        merged = drive_labels.merge_bdd(ids, None, DEFAULT_SCHEME)
         np.testing.assert_array_equal(merged, ids)
-        binary = merge_bdd(ids, None, SCHEMES["binary"])
+        binary = drive_labels.merge_bdd(ids, None, SCHEMES["binary"])
         np.testing.assert_array_equal(binary, (ids > 0).astype(np.uint8))
         # A box over the bottom rows (the hood and the road ahead): "drivable" cuts only drivable pixels out.
-        box = rasterize_obstacles(ids.shape, [Obstacle("car", box=(400, 500, 900, 720))])
-        cut = merge_bdd(ids, box, DEFAULT_SCHEME, policy="drivable")
+        box = drive_labels.rasterize_obstacles(ids.shape, [Obstacle("car", box=(400, 500, 900, 720))])
+        cut = drive_labels.merge_bdd(ids, box, DEFAULT_SCHEME, policy="drivable")
         assert set(np.unique(cut).tolist()) <= {0, 1, 2, 3}
         np.testing.assert_array_equal(cut == 3, box & (ids > 0))
         np.testing.assert_array_equal(cut[~box], ids[~box])
@@ -301,8 +292,8 @@ def test_real_bdd_maps(shared_data: Path) -> None:
         c = int(np.median(cols[rows < top + 10]))
         car = Obstacle("car", box=(c - 30, top - 40, c + 30, top + 2))
         sky = Obstacle("car", box=(c - 30, 0, c + 30, 40))
-        masks = rasterize_obstacles(ids.shape, [car, sky], separate=True)
-        stood = merge_bdd(ids, masks, DEFAULT_SCHEME)
+        masks = drive_labels.rasterize_obstacles(ids.shape, [car, sky], separate=True)
+        stood = drive_labels.merge_bdd(ids, masks, DEFAULT_SCHEME)
         np.testing.assert_array_equal(stood == 3, masks[0])
         np.testing.assert_array_equal(stood[~masks[0]], ids[~masks[0]])
     assert saw_alternative
@@ -354,33 +345,39 @@ def test_drivable_target_lut() -> None:
 
 def test_camvid_and_idd_merges_by_hand() -> None:
     camvid = np.array([[3, 8, 11], [0, 4, 9]], np.uint8)  # road, car, unlabelled / sky, pavement, pedestrian
-    np.testing.assert_array_equal(camvid_to_classes(camvid), [[4, 5, 255], [5, 5, 5]])
-    np.testing.assert_array_equal(camvid_to_classes(camvid, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
-    np.testing.assert_array_equal(camvid_to_classes(camvid, SCHEMES["drivable_obstacles"]), [[3, 4, 255], [4, 4, 4]])
+    np.testing.assert_array_equal(drive_labels.camvid_to_classes(camvid), [[4, 5, 255], [5, 5, 5]])
+    np.testing.assert_array_equal(drive_labels.camvid_to_classes(camvid, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
+    np.testing.assert_array_equal(
+        drive_labels.camvid_to_classes(camvid, SCHEMES["drivable_obstacles"]), [[3, 4, 255], [4, 4, 4]]
+    )
     idd = np.array([[0, 1, 255], [2, 3, 6]], np.uint8)  # drivable, non-drivable, ignore / living, vehicle, sky
-    np.testing.assert_array_equal(idd_to_classes(idd), [[4, 5, 255], [5, 5, 5]])
-    np.testing.assert_array_equal(idd_to_classes(idd, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
-    assert camvid_to_classes(camvid).dtype == np.uint8 and idd_to_classes(idd).dtype == np.uint8
+    np.testing.assert_array_equal(drive_labels.idd_to_classes(idd), [[4, 5, 255], [5, 5, 5]])
+    np.testing.assert_array_equal(drive_labels.idd_to_classes(idd, SCHEMES["binary"]), [[2, 0, 255], [0, 0, 0]])
+    assert (
+        drive_labels.camvid_to_classes(camvid).dtype == np.uint8 and drive_labels.idd_to_classes(idd).dtype == np.uint8
+    )
     with pytest.raises(FreespaceInputError, match=r"CamVid label map holds values \[12, 255\] outside 0..11"):
-        camvid_to_classes(np.array([[12, 255, 3]], np.uint8))
+        drive_labels.camvid_to_classes(np.array([[12, 255, 3]], np.uint8))
     with pytest.raises(FreespaceInputError, match=r"IDD level-1 label map holds values \[7\] outside 0..6 and 255"):
-        idd_to_classes(np.array([[0, 7]], np.uint8))
+        drive_labels.idd_to_classes(np.array([[0, 7]], np.uint8))
     with pytest.raises(FreespaceInputError, match="must be an"):
-        camvid_to_classes(np.zeros((2, 3), np.int32))
+        drive_labels.camvid_to_classes(np.zeros((2, 3), np.int32))
     assert CAMVID_OBSTACLE_IDS == (8, 9, 10) and IDD_LITE_OBSTACLE_IDS == (2, 3)
 
 
 def test_source_tables_derived_for_json_schemes() -> None:
     """A scheme without camvid / idd tables gets them from its names; the built-ins' are those defaults."""
     for s in SCHEMES.values():
-        assert dict(s.camvid) == default_camvid_table(s) and dict(s.idd) == default_idd_table(s)
+        assert dict(s.camvid) == drive_labels.default_camvid_table(s) and dict(s.idd) == drive_labels.default_idd_table(
+            s
+        )
         assert "camvid" not in s.to_dict() and "idd" not in s.to_dict()
     data = _base()
     del data["partial"]  # an old four-class scheme: road has no lane, cars are obstacles, the rest background
     old = LabelScheme.from_dict(data)
     assert old.partial == {} and "partial" not in old.to_dict()
     camvid = np.array([[3, 8, 11], [0, 4, 9]], np.uint8)
-    np.testing.assert_array_equal(camvid_to_classes(camvid, old), [[255, 3, 255], [0, 0, 3]])
+    np.testing.assert_array_equal(drive_labels.camvid_to_classes(camvid, old), [[255, 3, 255], [0, 0, 3]])
     one_road = {
         "classes": ["bg", "road", "thing"],
         "obstacle": "thing",
@@ -388,8 +385,10 @@ def test_source_tables_derived_for_json_schemes() -> None:
         "kitti": {"not_road": 0, "road": 1, "ego_lane": 1, "other_road": 1, "invalid": "ignore"},
     }
     s = LabelScheme.from_dict(one_road)  # one drivable class: CamVid road becomes it
-    np.testing.assert_array_equal(camvid_to_classes(camvid, s), [[1, 2, 255], [0, 0, 2]])
-    np.testing.assert_array_equal(idd_to_classes(np.array([[0, 3, 4, 255]], np.uint8), s), [[1, 2, 0, 255]])
+    np.testing.assert_array_equal(drive_labels.camvid_to_classes(camvid, s), [[1, 2, 255], [0, 0, 2]])
+    np.testing.assert_array_equal(
+        drive_labels.idd_to_classes(np.array([[0, 3, 4, 255]], np.uint8), s), [[1, 2, 0, 255]]
+    )
     # An explicit table wins where it speaks, by names (partial sets too) or ids.
     s = LabelScheme.from_dict(
         {**one_road, "partial": {"maybe_road": ["bg", "road"]}, "camvid": {"3": "maybe_road", "4": "ignore"}}
@@ -416,7 +415,7 @@ def test_partial_json_round_trip_and_hash(tmp_path: Path) -> None:
 
 def test_colorize_partial_ids() -> None:
     labels = np.array([[4, 5], [1, 255]], np.uint8)
-    rgb = colorize(labels)
+    rgb = drive_labels.colorize(labels)
     assert tuple(rgb[0, 0]) == DEFAULT_SCHEME.palette[1]  # road_surface: ego lane's colour
     assert tuple(rgb[0, 1]) == DEFAULT_SCHEME.palette[3]  # not_drivable: obstacle's colour
     assert tuple(rgb[1, 1]) == (128, 128, 128)
@@ -425,8 +424,8 @@ def test_colorize_partial_ids() -> None:
     with pytest.raises(FreespaceInputError, match="names a class twice"):
         LabelScheme.from_dict(data)
     with pytest.raises(FreespaceInputError, match=r"neither class ids 0..3, partial ids 4..5, nor the ignore"):
-        colorize(np.array([[6]], np.uint8))
-    out = overlay(np.full((2, 2, 3), 100, np.uint8), labels, alpha=1.0)
+        drive_labels.colorize(np.array([[6]], np.uint8))
+    out = drive_labels.overlay(np.full((2, 2, 3), 100, np.uint8), labels, alpha=1.0)
     assert tuple(out[0, 0]) == DEFAULT_SCHEME.palette[1] and tuple(out[1, 1]) == (100, 100, 100)
     grey = LabelScheme.from_dict({**_base(), "partial": {"a": [0, 1], "b": [0, 3]}, "background": 1})
     assert grey.partial_palette_array.tolist() == [list(DEFAULT_SCHEME.palette[0]), list(DEFAULT_SCHEME.palette[0])]

@@ -9,13 +9,13 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, depth_to_cgm
+from freespace.synth import barn
 from freespace.synth.barn import (
     CLASSES,
     FENCE_KINDS,
     BarnConfig,
     BarnLayout,
     Cow,
-    FeedPile,
     Fence,
     barn_frame,
     barn_scene,
@@ -76,7 +76,7 @@ def test_head_3_cm_out_is_no_collision() -> None:
 
 
 def test_feed_in_front_of_the_fence_is_no_collision() -> None:
-    feed = (FeedPile(x_m=0.0, z_m=-0.3, radii_m=(0.5, 0.25, 0.2), sink=0.0),)
+    feed = (barn.FeedPile(x_m=0.0, z_m=-0.3, radii_m=(0.5, 0.25, 0.2), sink=0.0),)
     layout = BarnLayout(distance_m=1.2, sensor_height_m=0.5, pitch_deg=10.0, feed=feed)
     scene, depth, seen = look(layout)
     assert scene.info["feed_protrusion_m"] > 0.4  # the heap is half a metre in front of the face...
@@ -254,9 +254,9 @@ def test_impossible_class_gives_up() -> None:
         lambda: Fence(rail_heights_m=(1.2, 0.4, 1.4)),
         lambda: Cow(scale=0.0),
         lambda: Cow(skull_m=(0.1, -0.1, 0.2)),
-        lambda: FeedPile(sink=1.0),
+        lambda: barn.FeedPile(sink=1.0),
         lambda: BarnLayout(distance_m=0.05),
-        lambda: BarnLayout(cows=(FeedPile(),)),  # type: ignore[arg-type]
+        lambda: BarnLayout(cows=(barn.FeedPile(),)),  # type: ignore[arg-type]
         lambda: barn_scene(None),  # type: ignore[arg-type]
         lambda: face_depth(Scene(primitives=()), 0.0, 0.0),
         lambda: protrusion(barn_scene(SQUARE), np.zeros((2, 2))),

@@ -115,6 +115,10 @@ def test_family_parameters_show_in_the_layout() -> None:
     windrow = barn_frame(2, False, only("feed", "windrow")).layout.feed
     assert windrow and all(p.radii_m[0] >= 1.5 for p in windrow)
     assert len(barn_frame(2, False, only("feed", "spread")).layout.feed) >= 20
+    heavy = barn_frame(2, False, only("feed", "heavy")).layout.feed
+    standing = [p.radii_m[1] * (1 - p.sink) for p in heavy]
+    assert len(heavy) >= 2 and 0.1 <= max(standing) <= 0.42
+    assert max(p.radii_m[2] - p.z_m for p in heavy) >= 0.15  # reaching well out from the face
     small = barn_frame(2, True, only("cows", "small")).layout.cows
     assert small and all(0.65 <= c.scale <= 0.85 for c in small)
     for kind in ("trough", "post", "legs", "gripper"):

@@ -13,6 +13,7 @@ from freespace.cli.options import (
     OUTPUT_DIR,
     add_cell_depth_option,
     add_overwrite_option,
+    add_seed_option,
     command_group,
     path_roles,
 )
@@ -40,9 +41,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="DIR",
         help="output folder, absent or empty: the set appears in it whole once complete (required)",
     )
-    g.add_argument(
-        "--seed", type=int, required=True, metavar="SEED", help="seed of the whole set, an integer >= 0 (required)"
-    )
+    add_seed_option(g, "seed of the whole set, an integer >= 0 (required)", required=True)
     g.add_argument(
         "--test-fraction",
         type=float,

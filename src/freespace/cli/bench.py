@@ -23,6 +23,7 @@ from freespace.cli.options import (
     INPUT,
     INPUT_TREE,
     add_cell_depth_option,
+    add_seed_option,
     command_group,
     path_roles,
 )
@@ -38,7 +39,7 @@ if TYPE_CHECKING:
 def register(sub: argparse._SubParsersAction) -> None:
     bs = command_group(sub, "bench", "benchmarks that print figures", "BENCHMARK")
     c = bs.add_parser("cgm", help="points/s and frames/s of the CGM kernels vs the NumPy reference")
-    c.add_argument("--seed", type=int, default=0, metavar="SEED", help="seeds the simulated frames (default 0)")
+    add_seed_option(c, "seeds the simulated frames (default 0)", default=0)
     c.add_argument(
         "--min-time", type=float, default=0.4, metavar="SECONDS", help="seconds per measurement (default 0.4)"
     )
@@ -61,13 +62,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--frames", type=int, default=20, metavar="N", help="simulated 848x480 frames to cycle through (default 20)"
     )
     r.add_argument("--iters", type=int, default=200, metavar="N", help="timed predictions per variant (default 200)")
-    r.add_argument(
-        "--seed",
-        type=int,
-        default=0,
-        metavar="SEED",
-        help="seeds the simulated frames and untrained weights (default 0)",
-    )
+    add_seed_option(r, "seeds the simulated frames and untrained weights (default 0)", default=0)
     r.add_argument("--all-cores", action="store_true", help="do not pin to one core and one torch thread")
     r.add_argument("--json", action="store_true", help="print the figures as one JSON object")
     r.set_defaults(run=run_predict)

@@ -7,7 +7,7 @@ import json
 import sys
 from dataclasses import replace
 from pathlib import Path
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Any
 
 from freespace.cli import EXIT_OK, EXIT_USAGE, error
 from freespace.cli.options import (
@@ -18,6 +18,8 @@ from freespace.cli.options import (
     OUTPUT_RUN,
     add_depth_options,
     add_overwrite_option,
+    add_seed_option,
+    add_training_data,
     checkpoint_or_shipped,
     command_group,
     expand_inputs,
@@ -33,6 +35,8 @@ if TYPE_CHECKING:
     from freespace.grid.pose import SensorPose
 
 MODELS = ("cgmnet", "voxnet", "rule")
+#: CGMNet's recipe values that have a ``--no-`` option, switching them off (argparse destinations).
+SWITCHABLE = ("depth_clip", "floor_slope")
 
 
 def add_engine_option(p: argparse.ArgumentParser) -> None:
@@ -50,24 +54,17 @@ def add_engine_option(p: argparse.ArgumentParser) -> None:
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    cs = command_group(sub, "collision", "collision prediction: train, evaluate, predict")
-
-    _add_train(cs)
-    _add_eval(cs)
-    _add_predict(cs)
-    _add_robustness(cs)
+    parts = (_add_train, _add_eval, _add_predict, _add_robustness)
+    command_group(sub, "collision", "collision prediction: train, evaluate, predict", parts=parts)
 
 
 def _add_train(cs: argparse._SubParsersAction) -> None:
     t = cs.add_parser("train", help="train CGMNet or VoxNet, or tune the geometric rule, on a barn data set")
     t.add_argument("--model", required=True, choices=MODELS, help="the classifier (required)")
-    t.add_argument(
-        "--data",
-        required=True,
-        nargs="+",
-        metavar="DIR",
-        help="a data set from `freespace barn generate`; several (of one grid) train on all their training frames "
-        "and score the learning curve on all their test frames (required)",
+    add_training_data(
+        t,
+        "a data set from `freespace barn generate`; several (of one grid) train on all their training frames and "
+        "score the learning curve on all their test frames (required)",
     )
     t.add_argument(
         "--out",
@@ -86,14 +83,12 @@ def _add_train(cs: argparse._SubParsersAction) -> None:
     )
     _add_schedule_options(t)
     _add_cgmnet_options(t)
-    t.add_argument(
-        "--seed", metavar="SEED", type=int, default=None, help="seeds initialisation, order, augmentation (default 0)"
-    )
+    add_seed_option(t, "seeds initialisation, order, augmentation (default 0)")
     t.add_argument("--threads", metavar="N", type=int, default=None, help="torch threads (default: torch's choice)")
     t.add_argument("--resume", action="store_true", help="continue the run in RUN_DIR (default: a fresh run)")
     add_overwrite_option(t, "RUN_DIR (an earlier run)")
     t.set_defaults(run=run_train)
-    path_roles(t, data=INPUT_TREE, out=OUTPUT_RUN, config=INPUT)
+    path_roles(t, out=OUTPUT_RUN, config=INPUT)
 
 
 def _add_schedule_options(t: argparse.ArgumentParser) -> None:
@@ -158,26 +153,24 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         help="CGMNet: depth channel from each map's fitted fence plane (default; its ONNX file takes the plane as "
         "a second input), from the sensor (the paper's CGM) or from each map's mean depth",
     )
-    t.add_argument(
+    _add_switchable(
+        t,
         "--depth-clip",
+        "CGMNet: no clamp of the depth channel",
         type=float,
         nargs=2,
         metavar=("LO", "HI"),
-        default=None,
         help="CGMNet: clamp the depth channel to [LO, HI] metres after its reference (default -0.3 0.1 with "
         "fence_plane: heads up to 30 cm out, everything 10 cm behind the face alike; none with the others)",
     )
-    t.add_argument("--no-depth-clip", action="store_true", help="CGMNet: no clamp of the depth channel")
-    t.add_argument(
+    _add_switchable(
+        t,
         "--floor-slope",
+        "CGMNet: measure every cell from the fence plane, floor included",
         type=float,
-        default=None,
         metavar="SLOPE",
         help="CGMNet with fence_plane: cells whose local dz/dy is below -SLOPE (the floor and feed on it, seen from "
         "above) read as behind the fence (default 1.3)",
-    )
-    t.add_argument(
-        "--no-floor-slope", action="store_true", help="CGMNet: measure every cell from the fence plane, floor included"
     )
     t.add_argument(
         "--hidden",
@@ -186,6 +179,13 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         metavar="N",
         help="CGMNet: units of the first fully connected layer (default 1024, the paper's: 135 MB; 32: 4 MB)",
     )
+
+
+def _add_switchable(t: argparse.ArgumentParser, option: str, off_help: str, **value: Any) -> None:
+    """A recipe value of CGMNet that can be switched off: ``option VALUE`` (``value``: its ``add_argument``
+    settings) and ``--no-<name>`` (:data:`SWITCHABLE`), which exclude each other."""
+    t.add_argument(option, default=None, **value)
+    t.add_argument(f"--no-{option[2:]}", action="store_true", help=off_help)
 
 
 def _add_eval(cs: argparse._SubParsersAction) -> None:
@@ -300,13 +300,7 @@ def _add_robustness(cs: argparse._SubParsersAction) -> None:
         help="values of the setting (default 0.05 0.1 0.2 0.3; training draws subpixel in 0.05..0.1)",
     )
     s.add_argument("--per-class", type=int, default=100, metavar="N", help="frames per class per level (default 100)")
-    s.add_argument(
-        "--seed",
-        metavar="SEED",
-        type=int,
-        default=90_000,
-        help="seed of the first level's frames, level k: SEED + k (default 90000)",
-    )
+    add_seed_option(s, "seed of the first level's frames, level k: SEED + k (default 90000)", default=90_000)
     s.add_argument("--workers", type=int, default=1, metavar="N", help="processes generating frames (default 1)")
     s.add_argument(
         "--out", metavar="DIR", help="also write robustness.md and robustness.json into DIR (default: print only)"
@@ -337,11 +331,22 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return (
             f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
         )
-    if args.depth_clip is not None and args.no_depth_clip:
-        return "--depth-clip and --no-depth-clip exclude each other"
-    if args.floor_slope is not None and args.no_floor_slope:
-        return "--floor-slope and --no-floor-slope exclude each other"
+    for name in SWITCHABLE:
+        if getattr(args, name) is not None and getattr(args, f"no_{name}"):
+            option = name.replace("_", "-")
+            return f"--{option} and --no-{option} exclude each other"
     return None
+
+
+def _switchable(args: argparse.Namespace, name: str, file_recipe: dict, auto: Any) -> Any:
+    """A :data:`SWITCHABLE` recipe value: None with ``--no-<name>``, else the flag's (a tuple of several), else
+    the config file's, else ``auto``."""
+    if getattr(args, f"no_{name}"):
+        return None
+    value = getattr(args, name)
+    if value is None:
+        return file_recipe.get(name, auto)
+    return tuple(value) if isinstance(value, list) else value
 
 
 def _train_flags(args: argparse.Namespace) -> dict:
@@ -379,14 +384,6 @@ def _run_train(args: argparse.Namespace) -> int:
     if refused:
         error(refused)
         return EXIT_USAGE
-    if args.no_floor_slope:
-        floor_slope = None
-    else:
-        floor_slope = args.floor_slope if args.floor_slope is not None else file_recipe.get("floor_slope", AUTO)
-    if args.no_depth_clip:
-        depth_clip = None
-    else:
-        depth_clip = tuple(args.depth_clip) if args.depth_clip is not None else file_recipe.get("depth_clip", AUTO)
     settings.update({k: v for k, v in _train_flags(args).items() if v is not None})  # a flag wins over the file
     recipe = resolve_recipe(
         args.model,
@@ -395,8 +392,8 @@ def _run_train(args: argparse.Namespace) -> int:
         epochs=settings.pop("epochs", None),
         weight_decay=settings.pop("weight_decay", None),
         depth_reference=args.depth_reference or file_recipe.get("depth_reference"),
-        depth_clip=depth_clip,
-        floor_slope=floor_slope,
+        depth_clip=_switchable(args, "depth_clip", file_recipe, AUTO),
+        floor_slope=_switchable(args, "floor_slope", file_recipe, AUTO),
     )
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)

@@ -42,7 +42,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from freespace.cli import EXIT_OK
-from freespace.cli.options import INPUT_TREE, OUTPUT_DIR, add_overwrite_option, path_roles, staged_output
+from freespace.cli.options import (
+    INPUT_TREE,
+    OUTPUT_DIR,
+    add_overwrite_option,
+    add_seed_option,
+    path_roles,
+    staged_output,
+)
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.eval.html_page import Figure, Figures, Gallery, Page, Picture, Section, Table, write_page
@@ -222,13 +229,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="the main job: the shipped models on built-in and real frames, training at small scale, one HTML page",
     )
     p.add_argument("--out", default="demo_out", metavar="DIR", help="output folder (default demo_out)")
-    p.add_argument(
-        "--seed",
-        metavar="SEED",
-        type=int,
-        default=0,
-        help="seed of every simulated frame and both training runs (default 0)",
-    )
+    add_seed_option(p, "seed of every simulated frame and both training runs (default 0)", default=0)
     p.add_argument("--data", metavar="DIR", help="sample data folder (default: ../shared/data if found)")
     p.add_argument("--workers", type=int, default=2, metavar="N", help="processes generating frames (default 2)")
     sizes = (  # (flag, default, help): the step sizes, each a count

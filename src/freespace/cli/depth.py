@@ -11,32 +11,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 from pathlib import Path
 
-from freespace.cli import EXIT_OK
-from freespace.cli.options import (
-    INPUT,
-    INPUT_IMAGES,
-    INPUT_TREE,
-    OUTPUT_DIR,
-    OUTPUT_FILES,
-    EachImage,
-    add_device_options,
-    add_overwrite_files_option,
-    add_overwrite_option,
-    add_run_options,
-    check_at_least,
-    command_group,
-    folders_with_split,
-    given,
-    note,
-    path_roles,
-    refuse_repeated_folders,
-    staged_output,
-    torch_device,
-    trained_line,
-)
+from freespace.cli import EXIT_OK, options
 from freespace.core.errors import FreespaceInputError
 from freespace.io.configfile import read_config_file
 
@@ -44,22 +21,12 @@ FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inver
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    ds = command_group(sub, "depth", "metric monocular depth of road images: train, evaluate, predict")
+    ds = options.command_group(sub, "depth", "metric monocular depth of road images: train, evaluate, predict")
 
     t = ds.add_parser("train", help="train DepthNet on a simulated road data set with depth maps (resumable)")
-    t.add_argument(
-        "--data",
-        required=True,
-        nargs="+",
-        metavar="DIR",
-        help="the data set's root folder; several train on all their frames together (required)",
-    )
+    options.add_training_data(t, "the data set's root folder; several train on all their frames together (required)")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
-    t.add_argument("--split", metavar="NAME", default="train", help="training split (default train)")
-    t.add_argument(
-        "--val-split", metavar="NAME", default="val", help="split scored at the end when present (default val)"
-    )
-    t.add_argument("--no-val", action="store_true", help="do not score a validation split")
+    options.add_split_options(t, "split scored at the end when present (default val)")
     t.add_argument(
         "--iterations", type=int, metavar="N", help="optimiser steps (default: the config's, 2000 in the built-in one)"
     )
@@ -69,11 +36,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--lr", type=float, metavar="LR", help="base learning rate (default: the config's, 0.001 in the built-in one)"
     )
-    t.add_argument(
-        "--seed",
-        type=int,
-        metavar="SEED",
-        help="seeds initialisation, frame order and augmentation (default: the config's seed, 0 in the built-in one)",
+    options.add_seed_option(
+        t, "seeds initialisation, frame order and augmentation (default: the config's seed, 0 in the built-in one)"
     )
     t.add_argument(
         "--height",
@@ -92,10 +56,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help="the model takes each frame's flat-ground depth from calib/<split>/<name>.json (model.ground_prior)",
     )
-    add_run_options(t, "start from a local depthnet (or deeplabv3plus backbone) checkpoint")
-    add_device_options(t)
+    options.add_run_options(t, "start from a local depthnet (or deeplabv3plus backbone) checkpoint")
+    options.add_device_options(t)
     t.set_defaults(run=run_train)
-    path_roles(t, data=INPUT_TREE, config=INPUT)
+    options.path_roles(t, config=options.INPUT)
 
     e = ds.add_parser("eval", help="AbsRel, SqRel, RMSE, RMSE log, delta 1-3, metric and median-scaled")
     e.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
@@ -119,14 +83,14 @@ def register(sub: argparse._SubParsersAction) -> None:
         "--report", metavar="DIR", help="also write report.json, report.md and pictures into DIR (default: no report)"
     )
     e.add_argument("--pictures", type=int, default=4, metavar="N", help="pictures in the report (default 4)")
-    add_overwrite_option(e, "the --report folder")
-    add_device_options(e)
+    options.add_overwrite_option(e, "the --report folder")
+    options.add_device_options(e)
     e.set_defaults(run=run_eval)
-    path_roles(e, checkpoint=INPUT, data=INPUT_TREE, report=OUTPUT_DIR)
+    options.path_roles(e, checkpoint=options.INPUT, data=options.INPUT_TREE, report=options.OUTPUT_DIR)
 
     r = ds.add_parser("predict", help="depth map (uint16 PNG, metres * 256) and a colour picture of each image")
     r.add_argument("--checkpoint", required=True, metavar="PATH", help="run folder or checkpoint file (required)")
-    r.add_argument("images", nargs="+", metavar="IMAGE", help="road images (or folders of them)")
+    options.add_image_inputs(r)
     r.add_argument(
         "--out", required=True, metavar="DIR", help="<stem>_depth.png and <stem>_depth_color.png go here (required)"
     )
@@ -148,10 +112,10 @@ def register(sub: argparse._SubParsersAction) -> None:
         action="store_true",
         help=FLIP_AVERAGE_HELP,
     )
-    add_device_options(r)
-    add_overwrite_files_option(r)
+    options.add_device_options(r)
+    options.add_overwrite_files_option(r)
     r.set_defaults(run=run_predict)
-    path_roles(r, checkpoint=INPUT, images=INPUT_IMAGES, out=OUTPUT_FILES, calib=INPUT)
+    options.path_roles(r, checkpoint=options.INPUT, out=options.OUTPUT_FILES, calib=options.INPUT)
 
 
 def load_train_config(path: str | Path):
@@ -188,9 +152,9 @@ def run_train(args: argparse.Namespace) -> int:
     from freespace.train.engine import check_run_folder
 
     for name in ("iterations", "batch_size", "height", "width"):
-        check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
-    check_at_least("--seed", args.seed, 0)
-    check_at_least("--stop-after", args.stop_after, 0)
+        options.check_at_least(f"--{name.replace('_', '-')}", getattr(args, name))
+    options.check_at_least("--seed", args.seed, 0)
+    options.check_at_least("--stop-after", args.stop_after, 0)
     if args.lr is not None and not args.lr > 0:
         raise FreespaceInputError(f"--lr must be > 0, got {args.lr}")
     if (args.height is None) != (args.width is None):
@@ -203,49 +167,26 @@ def run_train(args: argparse.Namespace) -> int:
         config = _saved_config(run_dir)
     else:
         config = load_train_config(args.config) if args.config else DepthTrainConfig()
-    changes = given(args, "iterations", "batch_size", "lr", "seed")
+    changes = options.given(args, "iterations", "batch_size", "lr", "seed")
     if args.height is not None:
         changes["input_size"] = (args.height, args.width)
     if args.ground_prior:
         changes["model"] = dataclasses.replace(config.model, ground_prior=True)
     config = dataclasses.replace(config, **changes)
-    device = torch_device(args)
+    device = options.torch_device(args)
 
-    roots = [Path(d) for d in args.data]
-    refuse_repeated_folders(roots)
-    train = concat_depth_datasets([load_depth_dataset(r, args.split) for r in roots])
-    with_val = (
-        []
-        if args.no_val
-        else folders_with_split(roots, args.val_split, lambda r: (r / "depth" / args.val_split).is_dir(), note)
+    def has_val_split(root: Path) -> bool:
+        return (root / "depth" / args.val_split).is_dir()
+
+    train, val, metadata = options.load_training_folders(
+        args, load_depth_dataset, concat_depth_datasets, has_val_split, options.note
     )
-    val = concat_depth_datasets([load_depth_dataset(r, args.val_split) for r in with_val]) if with_val else None
-    metadata = {
-        "data": {
-            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
-            "split": args.split,
-            "frames": len(train),
-            "val_split": None if val is None else args.val_split,
-            "val_frames": 0 if val is None else len(val),
-        },
-        "config_file": args.config,
-    }
-    result = train_depth(
-        train,
-        config,
-        run_dir,
-        val=val,
-        resume=args.resume,
-        init=args.init,
-        device=device,
-        stop_after=args.stop_after,
-        metadata=metadata,
-        log=note,
-        overwrite=args.overwrite,
-    )
+    metadata["config_file"] = args.config
+    run = options.run_options(args)
+    result = train_depth(train, config, run_dir, val=val, device=device, metadata=metadata, log=options.note, **run)
     val_metrics = (result.metrics.get("val") or {}).get("metric") or {}
     abs_rel = val_metrics.get("abs_rel")
-    print(trained_line("depthnet", result, "" if abs_rel is None else f", val AbsRel {abs_rel:.4f}", run_dir))
+    print(options.trained_line("depthnet", result, "" if abs_rel is None else f", val AbsRel {abs_rel:.4f}", run_dir))
     return EXIT_OK
 
 
@@ -253,12 +194,12 @@ def run_eval(args: argparse.Namespace) -> int:
     from freespace.eval.depth import evaluate_depth_model
     from freespace.predict.depth import load_depth_model
 
-    check_at_least("--limit", args.limit)
-    check_at_least("--pictures", args.pictures, 0)
+    options.check_at_least("--limit", args.limit)
+    options.check_at_least("--pictures", args.pictures, 0)
     if not args.max_depth > 0:
         raise FreespaceInputError(f"--max-depth must be > 0, got {args.max_depth}")
-    predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
-    with staged_output(args.report, args.overwrite) as report_dir:  # the report appears whole, or not at all
+    predictor = load_depth_model(args.checkpoint, device=options.torch_device(args), flip_average=args.flip_average)
+    with options.staged_output(args.report, args.overwrite) as report_dir:  # the report appears whole, or not at all
         result = evaluate_depth_model(
             predictor,
             args.data,
@@ -267,38 +208,36 @@ def run_eval(args: argparse.Namespace) -> int:
             limit=args.limit,
             report_dir=report_dir,
             pictures=args.pictures if args.report else 0,
-            log=None if args.json else note,
+            log=None if args.json else options.note,
         )
-    if args.report:
-        note(f"report: {Path(args.report) / 'report.md'}")
+    doc = None
     if args.json:
         doc = {**result.to_dict(), "flip_average": bool(args.flip_average)}
         doc.pop("per_frame")
-        print(json.dumps(doc))
-    else:
-        print(result.to_text())
+    options.print_evaluation(args, result, doc)
     return EXIT_OK
 
 
 def run_predict(args: argparse.Namespace) -> int:
-    from freespace.cli.options import CalibrationCameras
     from freespace.drive.depth_maps import encode_depth_png
     from freespace.io.images import png_bytes, read_rgb
     from freespace.predict.depth import depth_color_picture, load_depth_model
 
-    images = EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"), args.overwrite)
-    predictor = load_depth_model(args.checkpoint, device=torch_device(args), flip_average=args.flip_average)
+    images = options.EachImage(args.images, Path(args.out), ("_depth.png", "_depth_color.png"), args.overwrite)
+    predictor = load_depth_model(args.checkpoint, device=options.torch_device(args), flip_average=args.flip_average)
     if predictor.needs_camera and args.calib is None:
         raise FreespaceInputError(
             "this depth model takes the flat road's depth from the camera calibration (ground prior); give --calib",
             predictor.path,
         )
-    cameras = None if args.calib is None else CalibrationCameras(args.calib)
+    cameras = None if args.calib is None else options.CalibrationCameras(args.calib)
     if args.hood_rows is not None and args.hood_rows < 0:
         raise FreespaceInputError(f"--hood-rows must be >= 0, got {args.hood_rows}")
     if args.hood_rows is None and cameras is not None and cameras.source.hood_auto:
-        note(f"note: {cameras.source.label} finds the hood in each frame's segmentation, which depth predict does "
-             "not run: the hood is not masked (--hood-rows N masks N rows)")  # fmt: skip
+        options.note(
+            f"note: {cameras.source.label} finds the hood in each frame's segmentation, which depth predict does "
+            "not run: the hood is not masked (--hood-rows N masks N rows)"
+        )
     lo, hi = predictor.depth_range or (0.5, 80.0)
 
     def predict(path: Path) -> tuple[tuple[bytes, ...], tuple[tuple[int, ...], float, float]]:

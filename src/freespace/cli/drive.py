@@ -21,24 +21,28 @@ from pathlib import Path
 from freespace.cli import EXIT_OK, streams
 from freespace.cli.options import (
     INPUT,
-    INPUT_IMAGES,
     INPUT_TREE,
     OUTPUT_DIR,
     OUTPUT_FILES,
     CalibrationCameras,
     EachImage,
     add_device_options,
+    add_image_inputs,
     add_overwrite_files_option,
     add_overwrite_option,
     add_run_options,
+    add_seed_option,
+    add_split_options,
+    add_training_data,
     check_at_least,
     checkpoint_or_shipped,
     command_group,
-    folders_with_split,
     given,
+    load_training_folders,
     note,
     path_roles,
-    refuse_repeated_folders,
+    print_evaluation,
+    run_options,
     staged_output,
     torch_device,
     trained_line,
@@ -89,34 +93,23 @@ SCALES_HELP = (
 
 
 def register(sub: argparse._SubParsersAction) -> None:
-    ds = command_group(sub, "drive", "drivable-space segmentation of road images: train, evaluate, segment, generate")
-
-    _add_train(ds)
-    _add_eval(ds)
-    _add_segment(ds)
-    _add_measure(ds)
-    _add_generate(ds)
+    parts = (_add_train, _add_eval, _add_segment, _add_measure, _add_generate)
+    command_group(
+        sub, "drive", "drivable-space segmentation of road images: train, evaluate, segment, generate", parts=parts
+    )
 
 
 def _add_train(ds: argparse._SubParsersAction) -> None:
     t = ds.add_parser("train", help="train DeepLabV3+ on a road data set (resumable; data-parallel under torchrun)")
     t.add_argument("--config", metavar="FILE", help="training config, .toml or .json (default: the built-in one)")
-    t.add_argument(
-        "--data",
-        nargs="+",
-        metavar="DIR",
-        help="the data set's root folder; several (of one format) train on all their frames together "
-        "(required unless the config lists its [[sources]]; default: those sources)",
+    add_training_data(
+        t,
+        "the data set's root folder; several (of one format) train on all their frames together (required unless "
+        "the config lists its [[sources]]; default: those sources)",
+        required=False,
     )
     t.add_argument("--format", default="bdd100k", choices=FORMATS, help="data set layout (default bdd100k)")
-    t.add_argument("--split", metavar="NAME", default="train", help="training split (default train)")
-    t.add_argument(
-        "--val-split",
-        metavar="NAME",
-        default="val",
-        help="split scored at the end when the data set has it (default val; KITTI road has none)",
-    )
-    t.add_argument("--no-val", action="store_true", help="do not score a validation split")
+    add_split_options(t, "split scored at the end when the data set has it (default val; KITTI road has none)")
     t.add_argument(
         "--drop-source",
         nargs="+",
@@ -129,11 +122,9 @@ def _add_train(ds: argparse._SubParsersAction) -> None:
     t.add_argument(
         "--batch-size", type=int, metavar="N", help="global batch (default: the config's, 8 in the built-in one)"
     )
-    t.add_argument(
-        "--seed",
-        type=int,
-        metavar="SEED",
-        help="seeds initialisation, frame order, augmentation and dropout (default: the config's seed, 0 in the "
+    add_seed_option(
+        t,
+        "seeds initialisation, frame order, augmentation and dropout (default: the config's seed, 0 in the "
         "built-in one)",
     )
     t.add_argument(
@@ -144,7 +135,7 @@ def _add_train(ds: argparse._SubParsersAction) -> None:
     )
     add_device_options(t, "torch CPU threads per process")
     t.set_defaults(run=run_train)
-    path_roles(t, config=INPUT, data=INPUT_TREE)
+    path_roles(t, config=INPUT)
 
 
 def _add_eval(ds: argparse._SubParsersAction) -> None:
@@ -175,13 +166,7 @@ def _add_eval(ds: argparse._SubParsersAction) -> None:
 
 def _add_segment(ds: argparse._SubParsersAction) -> None:
     s = ds.add_parser("segment", help="class map and overlay of each image, at the image's size")
-    s.add_argument(
-        "images",
-        nargs="+",
-        metavar="IMAGE",
-        help="road images (or folders of them), or videos (.mp4, .mkv, .avi, .mov...: <stem>_overlay.mp4 and "
-        "<stem>.jsonl, one JSON line of class shares per frame, land in --out)",
-    )
+    add_image_inputs(s, "<stem>_overlay.mp4 and <stem>.jsonl, one JSON line of class shares per frame, land in --out")
     s.add_argument(
         "--checkpoint",
         metavar="PATH",
@@ -197,19 +182,16 @@ def _add_segment(ds: argparse._SubParsersAction) -> None:
     add_frame_options(s, "videos")
     add_overwrite_files_option(s)
     s.set_defaults(run=run_segment)
-    path_roles(s, images=INPUT_IMAGES, checkpoint=INPUT, out=OUTPUT_FILES)
+    path_roles(s, checkpoint=INPUT, out=OUTPUT_FILES)
 
 
 def _add_measure(ds: argparse._SubParsersAction) -> None:
     m = ds.add_parser(
         "measure", help="free distance ahead and the free-space boundary in metres, from a calibrated camera"
     )
-    m.add_argument(
-        "images",
-        nargs="+",
-        metavar="IMAGE",
-        help="road images (or folders of them), or videos (.mp4, .mkv, .avi, .mov...: with --out, "
-        "<stem>_measure.mp4 and <stem>.jsonl, one JSON line per frame; with --json, those lines on stdout)",
+    add_image_inputs(
+        m,
+        "with --out, <stem>_measure.mp4 and <stem>.jsonl, one JSON line per frame; with --json, those lines on stdout",
     )
     m.add_argument("--calib", required=True, metavar="PRESET_OR_FILE", help=CALIB_HELP + " (required)")
     m.add_argument(
@@ -325,16 +307,14 @@ def _add_measure(ds: argparse._SubParsersAction) -> None:
         help="obstacle channels (default: from the metadata's class names)",
     )
     m.set_defaults(run=run_measure)
-    path_roles(
-        m, images=INPUT_IMAGES, calib=INPUT, checkpoint=INPUT, onnx=INPUT, depth_checkpoint=INPUT, out=OUTPUT_FILES
-    )
+    path_roles(m, calib=INPUT, checkpoint=INPUT, onnx=INPUT, depth_checkpoint=INPUT, out=OUTPUT_FILES)
 
 
 def _add_generate(ds: argparse._SubParsersAction) -> None:
     g = ds.add_parser("generate", help="simulated road frames with drivable labels, in the BDD100K 2018 layout")
     g.add_argument("--n", required=True, type=int, metavar="N", help="number of frames (required)")
     g.add_argument("--out", required=True, metavar="DIR", help="the data set's root folder (required)")
-    g.add_argument("--seed", type=int, default=0, metavar="SEED", help="seeds every frame (default 0)")
+    add_seed_option(g, "seeds every frame (default 0)", default=0)
     g.add_argument(
         "--val-fraction", type=float, default=0.1, metavar="FRACTION", help="share of frames in val (default 0.1)"
     )
@@ -398,28 +378,13 @@ def _load_folders(args: argparse.Namespace, scheme, log):
     """(train, val or None, metadata) of ``--data`` folders of one ``--format``."""
     from freespace.drive import concat_road_datasets, load_road_dataset
 
-    roots = [Path(d) for d in args.data]
-    refuse_repeated_folders(roots)
-    train = concat_road_datasets([load_road_dataset(r, args.format, args.split, scheme) for r in roots])
-    with_val = (
-        []
-        if args.no_val
-        else folders_with_split(roots, args.val_split, lambda r: _has_split(r, args.format, args.val_split), log)
-    )
-    val = None
-    if with_val:
-        val = concat_road_datasets([load_road_dataset(r, args.format, args.val_split, scheme) for r in with_val])
-    metadata = {
-        "data": {
-            "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
-            "format": args.format,
-            "split": args.split,
-            "frames": len(train),
-            "val_split": None if val is None else args.val_split,
-            "val_frames": 0 if val is None else len(val),
-        }
-    }
-    return train, val, metadata
+    def load(root: Path, split: str):
+        return load_road_dataset(root, args.format, split, scheme)
+
+    def has_val_split(root: Path) -> bool:
+        return _has_split(root, args.format, args.val_split)
+
+    return load_training_folders(args, load, concat_road_datasets, has_val_split, log, format=args.format)
 
 
 def _load_sources(config, scheme):
@@ -498,18 +463,9 @@ def run_train(args: argparse.Namespace) -> int:
         train, val, metadata = _load_folders(args, scheme, log)
     metadata["config_file"] = args.config
     with inputs_protected([], sources, [args.out]):
+        run = run_options(args)
         result = train_segmentation(
-            train,
-            config,
-            args.out,
-            val=val,
-            resume=args.resume,
-            init=args.init,
-            device=args.device,
-            metadata=metadata,
-            log=log,
-            stop_after=args.stop_after,
-            overwrite=args.overwrite,
+            train, config, args.out, val=val, device=args.device, metadata=metadata, log=log, **run
         )
     if env.is_main:
         val_metrics = result.metrics.get("val") or {}
@@ -549,12 +505,7 @@ def run_eval(args: argparse.Namespace) -> int:
             limit=args.limit,
             log=None if args.json else note,
         )
-    if args.report:
-        note(f"report: {Path(args.report) / 'report.md'}")
-    if args.json:
-        print(json.dumps(result.to_dict()))
-    else:
-        print(result.to_text())
+    print_evaluation(args, result)
     return EXIT_OK
 
 
@@ -673,6 +624,7 @@ def run_measure(args: argparse.Namespace) -> int:
     if not args.max_distance_m > 0:  # NaN fails too
         raise FreespaceInputError(f"--max-distance-m must be a positive number of metres, got {args.max_distance_m}")
     max_distance_m = None if args.max_distance_m == float("inf") else args.max_distance_m
+    measure_options = {"corridor_m": args.corridor_m, "hood_rows": args.hood_rows, "max_distance_m": max_distance_m}
     if args.depth_flip_average and args.depth_checkpoint is None:
         raise FreespaceInputError("--depth-flip-average applies to a depth network: give --depth-checkpoint too")
     videos = streams.videos_or_images(args)
@@ -691,31 +643,14 @@ def run_measure(args: argparse.Namespace) -> int:
             args.depth_checkpoint, device=torch_device(args), flip_average=args.depth_flip_average
         )
     if videos:
-        return streams.measure_videos(
-            args,
-            videos,
-            segment,
-            cameras,
-            depth_model,
-            corridor_m=args.corridor_m,
-            hood_rows=args.hood_rows,
-            max_distance_m=max_distance_m,
-        )
+        return streams.measure_videos(args, videos, segment, cameras, depth_model, **measure_options)
 
     def measure(path: Path) -> tuple[tuple[bytes, ...], dict]:
         image = read_rgb(path)
         camera = cameras.for_size(image.shape[:2])
         class_map, ego, scheme = segment(image)
         depth_m = None if depth_model is None else depth_model.predict(image, camera)  # (H, W) metres
-        measurement = measure_free_space(
-            class_map,
-            camera,
-            ego_available=ego,
-            corridor_m=args.corridor_m,
-            hood_rows=args.hood_rows,
-            max_distance_m=max_distance_m,
-            depth_m=depth_m,
-        )
+        measurement = measure_free_space(class_map, camera, ego_available=ego, depth_m=depth_m, **measure_options)
         record = {"path": str(path), **measurement.to_dict()}
         if images.out is None:
             return (), record

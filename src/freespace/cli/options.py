@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import dataclasses
+import json
 import os
 import sys
 from collections.abc import Callable, Iterable, Iterator
@@ -20,11 +21,18 @@ if TYPE_CHECKING:
 
 
 def command_group(
-    sub: argparse._SubParsersAction, name: str, help: str, metavar: str = "SUBCOMMAND"
+    sub: argparse._SubParsersAction,
+    name: str,
+    help: str,
+    metavar: str = "SUBCOMMAND",
+    parts: Iterable[Callable[[argparse._SubParsersAction], None]] = (),
 ) -> argparse._SubParsersAction:
-    """The subcommands of a new command ``name`` (one of them required; ``args.<name>_command`` names it)."""
+    """The subcommands of a new command ``name`` (one of them required; ``args.<name>_command`` names it), with
+    those that each of ``parts`` adds to it, in order."""
     group = sub.add_parser(name, help=help).add_subparsers(dest=f"{name}_command", metavar=metavar)
     group.required = True
+    for add in parts:
+        add(group)
     return group
 
 
@@ -199,17 +207,6 @@ def add_overwrite_option(parser: argparse.ArgumentParser, what: str = "the outpu
     )
 
 
-def add_overwrite_files_option(parser: argparse.ArgumentParser) -> None:
-    """``--overwrite`` of a command writing per-input files: replace an input's outputs, and remove those of its
-    name this run does not write (default: refuse existing ones)."""
-    parser.add_argument(
-        "--overwrite",
-        action="store_true",
-        help="replace existing outputs of an input's name, and remove the outputs of its name this run does not "
-        "write (a picture without --plot now); default: refuse to write over any",
-    )
-
-
 def add_grid_options(parser: argparse.ArgumentParser) -> None:
     d = GridSpec()
     g = parser.add_argument_group("grid (sensor frame: x right, y down, z forward, metres)")
@@ -267,6 +264,17 @@ def grid_from_args(args: argparse.Namespace) -> GridSpec:
 
 #: Suffixes of the road images that `drive segment | measure` and `depth predict` take from a folder.
 IMAGE_SUFFIXES: tuple[str, ...] = (".jpg", ".jpeg", ".png", ".bmp", ".ppm", ".tif", ".tiff", ".webp")
+
+
+def add_image_inputs(parser: argparse.ArgumentParser, videos: str | None = None) -> None:
+    """The arguments ``IMAGE ...`` of a command that takes road images (files, or folders of them: see
+    :data:`IMAGE_SUFFIXES`), marked :data:`INPUT_IMAGES`; ``videos``: the command takes videos too, and this is
+    what it makes of one (the end of the help)."""
+    what = "road images (or folders of them)"
+    if videos is not None:
+        what += f", or videos (.mp4, .mkv, .avi, .mov...: {videos})"
+    parser.add_argument("images", nargs="+", metavar="IMAGE", help=what)
+    path_roles(parser, images=INPUT_IMAGES)
 
 
 def expand_inputs(inputs: list[str], suffixes: Iterable[str] | None = None) -> list[Path]:
@@ -330,6 +338,50 @@ def folders_with_split(
                 if r not in found:
                     log(f"no {split!r} split in {r}: the other folders' are scored")
     return found
+
+
+def load_training_folders(
+    args: argparse.Namespace,
+    load: Callable[[Path, str], Any],
+    concat: Callable[[list[Any]], Any],
+    has_val_split: Callable[[Path], bool],
+    log: Callable[[str], None] | None,
+    **about: Any,
+) -> tuple[Any, Any | None, dict[str, Any]]:
+    """(train, val or None, metadata) of a training command's ``--data`` folders (:func:`add_training_data`, with
+    :func:`add_split_options`): the ``--split`` of each folder, read by ``load(folder, split)`` and joined by
+    ``concat``, and the ``--val-split`` of those that have it (``has_val_split(folder)``; none with ``--no-val``),
+    saying on ``log`` which do not. ``metadata["data"]`` records the folders, ``about`` (the data set format...),
+    the splits and their frame counts.
+
+    Raises:
+        FreespaceInputError: a folder given twice; what ``load`` raises.
+    """
+    roots = [Path(d) for d in args.data]
+    refuse_repeated_folders(roots)
+    train = concat([load(r, args.split) for r in roots])
+    with_val = [] if args.no_val else folders_with_split(roots, args.val_split, has_val_split, log)
+    val = concat([load(r, args.val_split) for r in with_val]) if with_val else None
+    data = {
+        "root": str(roots[0]) if len(roots) == 1 else [str(r) for r in roots],
+        **about,
+        "split": args.split,
+        "frames": len(train),
+        "val_split": None if val is None else args.val_split,
+        "val_frames": 0 if val is None else len(val),
+    }
+    return train, val, {"data": data}
+
+
+def print_evaluation(args: argparse.Namespace, result: Any, doc: dict[str, Any] | None = None) -> None:
+    """The end of an ``eval`` command: a note naming the report (with ``--report``), then ``result`` on stdout:
+    one JSON object with ``--json`` (``doc``, by default ``result.to_dict()``), else ``result.to_text()``."""
+    if args.report:
+        note(f"report: {Path(args.report) / 'report.md'}")
+    if args.json:
+        print(json.dumps(result.to_dict() if doc is None else doc))
+    else:
+        print(result.to_text())
 
 
 def add_depth_options(parser: argparse.ArgumentParser, default_note: str = "") -> None:
@@ -409,6 +461,33 @@ def add_run_options(parser: argparse.ArgumentParser, init_help: str) -> None:
         "default: the whole schedule)",
     )
     path_roles(parser, out=OUTPUT_RUN, init=INPUT)
+
+
+def add_training_data(parser: argparse.ArgumentParser, help: str, required: bool = True) -> None:
+    """``--data DIR [DIR ...]``: the data set folders a training command reads (all their files are inputs:
+    :data:`INPUT_TREE`); ``help`` says what they hold."""
+    parser.add_argument("--data", required=required, nargs="+", metavar="DIR", help=help)
+    path_roles(parser, data=INPUT_TREE)
+
+
+def add_split_options(parser: argparse.ArgumentParser, val_help: str) -> None:
+    """``--split`` (the training split, default train), ``--val-split`` (the split scored at the end, default val;
+    ``val_help`` says when it is) and ``--no-val``: the splits of :func:`add_training_data`'s folders."""
+    parser.add_argument("--split", metavar="NAME", default="train", help="training split (default train)")
+    parser.add_argument("--val-split", metavar="NAME", default="val", help=val_help)
+    parser.add_argument("--no-val", action="store_true", help="do not score a validation split")
+
+
+def add_seed_option(parser: argparse.ArgumentParser, help: str, **kwargs: Any) -> None:
+    """``--seed SEED``, an integer (the command refuses one below 0: :func:`check_at_least`); ``help`` says what it
+    seeds and its default, ``kwargs`` (``default``, ``required``) go to ``add_argument``."""
+    parser.add_argument("--seed", type=int, metavar="SEED", help=help, **kwargs)
+
+
+def run_options(args: argparse.Namespace) -> dict[str, Any]:
+    """What :func:`add_run_options` gives (``--init``, ``--resume``, ``--overwrite``, ``--stop-after``), as the
+    keyword arguments of a training function (``freespace.train.depth.train_depth``, ...)."""
+    return {"init": args.init, "resume": args.resume, "overwrite": args.overwrite, "stop_after": args.stop_after}
 
 
 def check_at_least(option: str, value: float | None, lo: float = 1) -> None:
@@ -615,3 +694,14 @@ def refuse_existing_outputs(
     suffixes = tuple(family)
     outputs = (out / f"{stem(p)}{s}" for p in paths for s in suffixes)
     refuse_existing((t for t in outputs if os.path.lexists(t) and not is_input(t)), overwrite)  # inputs: marked
+
+
+def add_overwrite_files_option(parser: argparse.ArgumentParser) -> None:
+    """``--overwrite`` of a command writing per-input files: replace an input's outputs, and remove those of its
+    name this run does not write (default: refuse existing ones)."""
+    parser.add_argument(
+        "--overwrite",
+        action="store_true",
+        help="replace existing outputs of an input's name, and remove the outputs of its name this run does not "
+        "write (a picture without --plot now); default: refuse to write over any",
+    )

@@ -13,7 +13,7 @@ import argparse
 import dataclasses
 import json
 import statistics
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 from pathlib import Path
 from typing import Any
 
@@ -239,43 +239,56 @@ def _stages_note(summary: Any) -> None:
 # --------------------------------------------------------------------------------------------------- videos
 
 
-def segment_videos(args: argparse.Namespace, videos: list[Path], segmenter: Any, draw: Callable[..., Any]) -> int:
-    """``drive segment`` on videos: ``<stem>_overlay.mp4`` and ``<stem>.jsonl`` in ``--out`` per video."""
+def _count_failed(inputs: Iterable[tuple[str | Path, Any]], work: Callable[[Any, Any], None]) -> int:
+    """``work(name, item)`` for each ``(name, item)`` of ``inputs`` (an input's path or name, and what to work on);
+    one that fails with a :class:`~freespace.core.errors.FreespaceError` is reported in one line naming it
+    (:func:`~freespace.cli.options.input_failed`) and the others go on. Returns how many failed."""
+    failed = 0
+    for name, item in inputs:
+        try:
+            work(name, item)
+        except FreespaceError as exc:
+            input_failed(Path(name), exc)
+            failed += 1
+    return failed
 
-    options = frame_options(args)
+
+def _each_video(
+    args: argparse.Namespace,
+    videos: list[Path],
+    out: Path | None,
+    suffixes: tuple[str, ...],
+    family: tuple[str, ...],
+    work: Callable[[Path, tuple[Path, ...]], None],
+) -> int:
+    """A command on videos, each in turn: ``work(video, its outputs)`` (``out/<stem><suffix>`` of ``suffixes``;
+    none without ``out``) once the outputs of its name (of ``family``) that this run does not write are removed.
+    The outputs are claimed first (:func:`_claim`); a video that fails is reported and the others go on. Returns
+    the exit status: 2 when one failed, else 0."""
+
+    def each(path: Path, targets: tuple[Path, ...]) -> None:
+        _remove_stale(path, out, suffixes, family)
+        work(path, targets)
+
     _engine_note(args)
-    out = Path(args.out)
-    with _claim(videos, out, SEGMENT_OUTPUTS, args):
-        failed = _segment_each(args, videos, segmenter, draw, out, options)
+    with _claim(videos, out, family, args):
+        failed = _count_failed(zip(videos, _targets(videos, out, suffixes), strict=True), each)
     return EXIT_USAGE if failed else EXIT_OK
 
 
-def _segment_each(
-    args: argparse.Namespace, videos: list[Path], segmenter: Any, draw: Callable[..., Any], out: Path, options: dict
-) -> int:
-    """:func:`segment_videos` of each video in turn; returns the number that failed."""
+def segment_videos(args: argparse.Namespace, videos: list[Path], segmenter: Any, draw: Callable[..., Any]) -> int:
+    """``drive segment`` on videos: ``<stem>_overlay.mp4`` and ``<stem>.jsonl`` in ``--out`` per video."""
     from freespace.predict.stream import VideoOutputs, segment_video
 
-    failed = 0
-    for path, targets in zip(videos, _targets(videos, out, SEGMENT_VIDEO_SUFFIXES), strict=True):
-        try:
-            _remove_stale(path, out, SEGMENT_VIDEO_SUFFIXES, SEGMENT_OUTPUTS)
-            summary = segment_video(
-                path,
-                segmenter.segment,
-                segmenter.scheme,
-                VideoOutputs(*targets),
-                draw=draw,
-                progress=True,
-                **options,
-            )
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
+    options = frame_options(args)
+
+    def segment(path: Path, targets: tuple[Path, ...]) -> None:
+        outputs = VideoOutputs(*targets)
+        summary = segment_video(path, segmenter.segment, segmenter.scheme, outputs, draw=draw, progress=True, **options)
         print(f"{summary.to_text()}; {', '.join(str(t) for t in targets)}", flush=True)
         _stages_note(summary)
-    return failed
+
+    return _each_video(args, videos, Path(args.out), SEGMENT_VIDEO_SUFFIXES, SEGMENT_OUTPUTS, segment)
 
 
 def _free_ahead_text(records: list[dict[str, Any]]) -> str:
@@ -302,55 +315,21 @@ def measure_videos(
 ) -> int:
     """``drive measure`` on videos: ``<stem>_measure.mp4`` and ``<stem>.jsonl`` per video with ``--out``, a JSON
     line per frame on stdout with ``--json``, a summary line per video otherwise."""
-
-    options = frame_options(args)
-    _engine_note(args)
-    out = None if args.out is None else Path(args.out)
-    with _claim(videos, out, MEASURE_OUTPUTS, args):
-        failed = _measure_each(args, videos, segment, cameras, depth_model, out, options, measure_options)
-    return EXIT_USAGE if failed else EXIT_OK
-
-
-def _measure_each(
-    args: argparse.Namespace,
-    videos: list[Path],
-    segment: Callable[..., Any],
-    cameras: Any,
-    depth_model: Any,
-    out: Path | None,
-    options: dict,
-    measure_options: dict,
-) -> int:
-    """:func:`measure_videos` of each video in turn; returns the number that failed."""
     from freespace.predict.stream import VideoOutputs, measure_video
 
+    options = {**frame_options(args), **measure_options, "progress": True}
     depth = None if depth_model is None else depth_model.predict
-    failed = 0
-    for path, targets in zip(videos, _targets(videos, out, MEASURE_VIDEO_SUFFIXES), strict=True):
+
+    def measure(path: Path, targets: tuple[Path, ...]) -> None:
         records: list[dict[str, Any]] = []
 
-        def on_record(record: dict[str, Any], records: list[dict[str, Any]] = records) -> None:
+        def on_record(record: dict[str, Any]) -> None:
             if args.json:
                 print(json.dumps(record), flush=True)
             records.append({k: record[k] for k in ("frame", "free_ahead_m", "ego_available")})
 
-        try:
-            _remove_stale(path, out, MEASURE_VIDEO_SUFFIXES, MEASURE_OUTPUTS)
-            summary = measure_video(
-                path,
-                segment,
-                cameras.for_size,
-                VideoOutputs(*targets) if targets else None,
-                depth=depth,
-                on_record=on_record,
-                progress=True,
-                **options,
-                **measure_options,
-            )
-        except FreespaceError as exc:
-            input_failed(path, exc)
-            failed += 1
-            continue
+        outputs = VideoOutputs(*targets) if targets else None
+        summary = measure_video(path, segment, cameras.for_size, outputs, depth=depth, on_record=on_record, **options)
         line = f"{summary.to_text()}; {_free_ahead_text(records)}"
         if targets:
             line += f"; {', '.join(str(t) for t in targets)}"
@@ -359,7 +338,9 @@ def _measure_each(
         else:
             print(line, flush=True)
         _stages_note(summary)
-    return failed
+
+    out = None if args.out is None else Path(args.out)
+    return _each_video(args, videos, out, MEASURE_VIDEO_SUFFIXES, MEASURE_OUTPUTS, measure)
 
 
 # --------------------------------------------------------------------------------------------------- bags
@@ -449,6 +430,17 @@ def _total(reader: Any, options: dict[str, Any]) -> int | None:
     return kept if options["max_frames"] is None else min(kept, options["max_frames"])
 
 
+def _run_on_frames(reader: Any, name: str, stages: list[Callable[..., Any]], options: dict[str, Any]) -> Any:
+    """The stages run on the frames of an open bag or camera ``reader`` (source ``name``; the frame options
+    ``options``), with a progress bar, once a note says what is read: the run's summary
+    (:func:`freespace.predict.stream.run_stages`)."""
+    from freespace.predict.stream import run_stages
+
+    note(_describe_source(reader))
+    frames = reader.frames(**options)
+    return run_stages(frames, stages, source=name, total=_total(reader, options), progress=True, read_stage="read")
+
+
 def collision_result(model: Any, points: np.ndarray, pose: Any) -> tuple[float, Any]:
     """(P(collision), the nearest intruding point or None) of one cloud (N, 3), sensor frame, metres."""
     from freespace.eval.intrusion import nearest_intrusion
@@ -474,21 +466,16 @@ def predict_streams(args: argparse.Namespace, bags: list[Path], model: Any, pose
     """``collision predict`` on bags or a live camera: one result per frame, printed as it comes (a JSON line
     each with ``--json``), and frames/s per source."""
     options = frame_options(args)
-    failed = 0
-    for name, open_source in _Sources(args, bags).each():
-        try:
-            _predict_source(args, name, open_source, model, pose, options)
-        except FreespaceError as exc:
-            input_failed(Path(name), exc)
-            failed += 1
-    return EXIT_USAGE if failed else EXIT_OK
+
+    def predict(name: str, open_source: Callable[[], Any]) -> None:
+        _predict_source(args, name, open_source, model, pose, options)
+
+    return EXIT_USAGE if _count_failed(_Sources(args, bags).each(), predict) else EXIT_OK
 
 
 def _predict_source(
     args: argparse.Namespace, name: str, open_source: Callable[[], Any], model: Any, pose: Any, options: dict
 ) -> None:
-    from freespace.predict.stream import run_stages
-
     collisions = 0
 
     def predict(frame: Any, times: Any) -> dict[str, Any]:
@@ -517,15 +504,7 @@ def _predict_source(
             )
 
     with open_source() as reader:
-        note(_describe_source(reader))
-        summary = run_stages(
-            reader.frames(**options),
-            [predict, emit],
-            source=name,
-            total=_total(reader, options),
-            progress=True,
-            read_stage="read",
-        )
+        summary = _run_on_frames(reader, name, [predict, emit], options)
     note(f"{summary.to_text()}; collision in {collisions} of {summary.frames} frames")
     _stages_note(summary)
 
@@ -544,14 +523,11 @@ def build_streams(args: argparse.Namespace, bags: list[Path], out_dir: Path, spe
     options = frame_options(args)
     if args.realsense is not None and options["max_frames"] is None:
         raise FreespaceInputError("cgm build --realsense writes its frames into one file: give --max-frames N")
-    failed = 0
-    for name, open_source in _Sources(args, bags).each():
-        try:
-            _build_source(args, name, open_source, out_dir, spec, options)
-        except FreespaceError as exc:
-            input_failed(Path(name), exc)
-            failed += 1
-    return failed
+
+    def build(name: str, open_source: Callable[[], Any]) -> None:
+        _build_source(args, name, open_source, out_dir, spec, options)
+
+    return _count_failed(_Sources(args, bags).each(), build)
 
 
 def _build_source(
@@ -559,7 +535,6 @@ def _build_source(
 ) -> None:
     from freespace.grid import collision_grid_map, save_cgm
     from freespace.grid.storage import SUFFIX
-    from freespace.predict.stream import run_stages
 
     cgms: list[np.ndarray] = []
     frames: list[dict[str, Any]] = []
@@ -579,15 +554,7 @@ def _build_source(
         )
 
     with open_source() as reader:
-        note(_describe_source(reader))
-        summary = run_stages(
-            reader.frames(**options),
-            [build],
-            source=name,
-            total=_total(reader, options),
-            progress=True,
-            read_stage="read",
-        )
+        summary = _run_on_frames(reader, name, [build], options)
         file_name = bag_cgm_name(Path(name)) if args.realsense is None else f"realsense-{reader.serial}{SUFFIX}"
     if not cgms:
         raise FreespaceInputError("no frame to build a CGM of (check --start)", name)

@@ -330,26 +330,24 @@ def tick_text(value: float) -> str:
 
 @dataclass(frozen=True)
 class ColourBar:
-    """What a colour bar strip shows, and where (pixels in the strip, :data:`Box`).
-
-    Attributes:
-        label: what the colours mean, with the unit and the scale, e.g. "depth [m], log scale".
-        scale: ``"linear"`` or ``"log"``.
-        lo, hi: the values at the bar's left and right end.
-        bar: the colour ramp's box.
-        ticks: the tick values labelled.
-        tick_boxes: each tick label's box.
-        label_box: the label's box.
-    """
+    """What a colour bar strip shows, and where (pixels in the strip, :data:`Box`)."""
 
     label: str
+    """What the colours mean, with the unit and the scale, e.g. "depth [m], log scale"."""
     scale: Scale
+    """``"linear"`` or ``"log"``."""
     lo: float
+    """The value at the bar's left end (the data's unit)."""
     hi: float
+    """The value at the bar's right end (the data's unit)."""
     bar: Box
+    """The colour ramp's box."""
     ticks: tuple[float, ...]
+    """The tick values labelled."""
     tick_boxes: tuple[Box, ...]
+    """Each tick label's box."""
     label_box: Box
+    """The label's box."""
 
 
 def bar_values(lo: float, hi: float, n: int, scale: Scale) -> np.ndarray:

@@ -15,8 +15,10 @@ Two kinds, two exit codes of the command line:
 from __future__ import annotations
 
 import errno
+import importlib
 import os
 from os import PathLike
+from types import ModuleType
 
 #: Paths longer than this many characters are shown in messages by their head and tail.
 MAX_SHOWN_PATH = 240
@@ -68,10 +70,19 @@ class FreespaceEnvironmentError(FreespaceError):
         super().__init__(message if path is None else f"{show_path(path)}: {message}")
 
 
+#: What ``ELOOP`` means for a path.
+LINK_LOOP = "symbolic link loop (following the links never reaches a file)"
+#: errnos of a path the user gave wrong, and what each means (a name too long says which: :func:`name_too_long`).
+_USER_REASONS: dict[int, str] = {
+    errno.ENOENT: "no such file or folder",
+    errno.ENOTDIR: "a part of the path is a file, not a folder",
+    errno.EISDIR: "is a folder, expected a file",
+    errno.ENAMETOOLONG: "file name too long",
+    errno.ELOOP: LINK_LOOP,
+    errno.EEXIST: "exists, and is not a folder",
+}
 #: errnos of a path the user gave wrong: exit 2.
-USER_ERRNOS: frozenset[int] = frozenset(
-    {errno.ENOENT, errno.ENOTDIR, errno.EISDIR, errno.ENAMETOOLONG, errno.ELOOP, errno.EEXIST}
-)
+USER_ERRNOS: frozenset[int] = frozenset(_USER_REASONS)
 #: errnos of the machine refusing: exit 1. What each means, before the system's own words.
 ENVIRONMENT_ERRNOS: dict[int, str] = {
     errno.EACCES: "not allowed by the permissions of the file or its folder",
@@ -118,17 +129,9 @@ def name_too_long(path: str | PathLike[str]) -> str | None:
 
 
 def _user_reason(code: int, path: str | None) -> str:
-    if code == errno.ENOENT:
-        return "no such file or folder"
-    if code == errno.ENOTDIR:
-        return "a part of the path is a file, not a folder"
-    if code == errno.EISDIR:
-        return "is a folder, expected a file"
-    if code == errno.ELOOP:
-        return "symbolic link loop (following the links never reaches a file)"
-    if code == errno.EEXIST:
-        return "exists, and is not a folder"
-    return (name_too_long(path) if path else None) or "file name too long"
+    if code == errno.ENAMETOOLONG:
+        return (name_too_long(path) if path else None) or _USER_REASONS[code]
+    return _USER_REASONS[code]
 
 
 def from_os_error(
@@ -168,8 +171,26 @@ def environment_cause(exc: BaseException) -> OSError | None:
     return None
 
 
+def optional_module(name: str, need: str) -> ModuleType:
+    """The optional package ``name`` (an extra of freespace), imported; its absence as one line.
+
+    Args:
+        name: the module ("av").
+        need: what needs it and how to install it, the message's start: "videos need PyAV (pip install
+            'freespace[video]')".
+
+    Raises:
+        FreespaceError: ``"<need>: <the ImportError>"`` when it cannot be imported.
+    """
+    try:
+        return importlib.import_module(name)
+    except ImportError as exc:
+        raise FreespaceError(f"{need}: {exc}") from exc
+
+
 __all__ = [
     "ENVIRONMENT_ERRNOS",
+    "LINK_LOOP",
     "USER_ERRNOS",
     "FreespaceEnvironmentError",
     "FreespaceError",
@@ -177,5 +198,6 @@ __all__ = [
     "environment_cause",
     "from_os_error",
     "name_too_long",
+    "optional_module",
     "show_path",
 ]

@@ -35,6 +35,7 @@ import numpy as np
 
 from freespace.core.errors import (
     ENVIRONMENT_ERRNOS,
+    LINK_LOOP,
     FreespaceEnvironmentError,
     FreespaceError,
     FreespaceInputError,
@@ -78,22 +79,24 @@ def one_line(text: object, limit: int = MAX_REASON) -> str:
     return flat if len(flat) <= limit else flat[: limit - 3] + "..."
 
 
+#: What an OSError means for an input file, by errno (a name too long says which: :func:`name_too_long`).
+_INPUT_REASONS: dict[int, str] = {
+    errno.ENOENT: "no such file",
+    errno.ELOOP: LINK_LOOP,
+    errno.EACCES: "permission denied",
+    errno.EPERM: "permission denied",
+    errno.ENOTDIR: "no such file (a part of the path is not a folder)",
+    errno.EISDIR: "is a directory, expected a file",
+}
+
+
 def os_reason(exc: OSError) -> str:
     """What an OSError means for an input file, in a few words ("no such file", "symbolic link loop", ...)."""
     code = exc.errno
-    if code == errno.ENOENT:
-        return "no such file"
-    if code == errno.ELOOP:
-        return "symbolic link loop (following the links never reaches a file)"
-    if code in (errno.EACCES, errno.EPERM):
-        return "permission denied"
-    if code == errno.ENOTDIR:
-        return "no such file (a part of the path is not a folder)"
-    if code == errno.EISDIR:
-        return "is a directory, expected a file"
     if code == errno.ENAMETOOLONG:
         return (name_too_long(exc.filename) if isinstance(exc.filename, str) else None) or "file name too long"
-    return f"cannot read: {one_line(exc.strerror or exc)}"
+    reason = _INPUT_REASONS.get(code) if code is not None else None
+    return reason if reason is not None else f"cannot read: {one_line(exc.strerror or exc)}"
 
 
 def input_os_error(exc: OSError, path: str | os.PathLike[str] | None, what: str = "cannot read") -> FreespaceError:

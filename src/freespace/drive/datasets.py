@@ -61,7 +61,7 @@ from collections.abc import Callable, Iterable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal, overload
+from typing import Any, ClassVar, Generic, Literal, TypeVar, overload
 
 import numpy as np
 
@@ -208,7 +208,32 @@ class SampleRef:
     attributes: Mapping[str, Any] = field(default_factory=dict)
 
 
-class RoadDataset(Sequence[RoadSample]):
+ItemT = TypeVar("ItemT")
+
+
+class LazySequence(Sequence[ItemT], Generic[ItemT]):
+    """A sequence whose items are read from their files when indexed (a split of a data set): iterating reads
+    them one at a time, never all at once.
+
+    Subclasses give ``__len__`` and ``__getitem__``, which places its integer index with :meth:`_position`.
+    """
+
+    #: What an item is called in messages ("sample", "frame").
+    _item: ClassVar[str] = "item"
+
+    def _position(self, index: int) -> int:
+        """``index`` (negative: from the end) as an int, or IndexError when there is no such item."""
+        n = len(self)
+        if not -n <= index < n:
+            raise IndexError(f"{self._item} index {index} out of range for {n} {self._item}s")
+        return int(index)
+
+    def __iter__(self) -> Iterator[ItemT]:
+        for i in range(len(self)):
+            yield self[i]
+
+
+class RoadDataset(LazySequence[RoadSample]):
     """A split of a road data set: the samples' file references, read into :class:`RoadSample` on indexing.
 
     Args:
@@ -219,6 +244,8 @@ class RoadDataset(Sequence[RoadSample]):
             :func:`~freespace.drive.labels.merge_bdd`).
         unlabelled: names of the split's images left out for lack of a label file.
     """
+
+    _item = "sample"
 
     def __init__(
         self,
@@ -251,15 +278,8 @@ class RoadDataset(Sequence[RoadSample]):
             return self.subset(range(len(self))[index])
         if not isinstance(index, int | np.integer) or isinstance(index, bool):
             raise TypeError(f"RoadDataset indices must be integers or slices, got {type(index).__name__}")
-        n = len(self.refs)
-        if not -n <= index < n:
-            raise IndexError(f"sample index {index} out of range for {n} samples")
-        ref = self.refs[int(index)]
+        ref = self.refs[self._position(index)]
         return load_sample(ref, self.scheme, obstacle_policy=self.obstacle_policy, source=self.source)
-
-    def __iter__(self) -> Iterator[RoadSample]:
-        for i in range(len(self)):
-            yield self[i]
 
     def __repr__(self) -> str:
         return f"RoadDataset({self.source!r}, {len(self)} samples, scheme {self.scheme.name!r})"

@@ -20,7 +20,7 @@ Frames are read on indexing (:class:`DepthDataset`), nothing is loaded up front.
 from __future__ import annotations
 
 import os
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -30,6 +30,7 @@ import numpy as np
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.core.outputs import refuse_unfinished
+from freespace.drive.datasets import LazySequence
 from freespace.io.depth import read_depth_raw
 
 if TYPE_CHECKING:
@@ -158,7 +159,7 @@ class DepthFrame:
         return camera
 
 
-class DepthDataset(Sequence[DepthFrame]):
+class DepthDataset(LazySequence[DepthFrame]):
     """A split's (image, depth map) file pairs, read into :class:`DepthFrame` on indexing.
 
     Args:
@@ -168,6 +169,8 @@ class DepthDataset(Sequence[DepthFrame]):
         root: the data set folder (recorded in checkpoints and reports), or None.
         split: the split name, or None.
     """
+
+    _item = "frame"
 
     def __init__(
         self,
@@ -191,10 +194,8 @@ class DepthDataset(Sequence[DepthFrame]):
 
         if isinstance(index, bool) or not isinstance(index, int | np.integer):
             raise TypeError(f"DepthDataset indices must be integers, got {type(index).__name__}")
-        n = len(self.pairs)
-        if not -n <= index < n:
-            raise IndexError(f"frame index {index} out of range for {n} frames")
-        name, image_path, depth_path = self.pairs[int(index)]
+        position = self._position(index)
+        name, image_path, depth_path = self.pairs[position]
         image = read_rgb(image_path)
         depth = read_depth_png(depth_path, self.scale)
         if depth.shape != image.shape[:2]:
@@ -209,12 +210,8 @@ class DepthDataset(Sequence[DepthFrame]):
             name=name,
             image_path=image_path,
             depth_path=depth_path,
-            calib_path=self.calibs[int(index)],
+            calib_path=self.calibs[position],
         )
-
-    def __iter__(self) -> Iterator[DepthFrame]:
-        for i in range(len(self)):
-            yield self[i]
 
     def __repr__(self) -> str:
         return f"DepthDataset({len(self)} frames, split {self.split!r}, root {str(self.root)!r})"

@@ -77,7 +77,7 @@ import os
 from collections import Counter
 from collections.abc import Iterable, Mapping, Sequence
 from dataclasses import dataclass, field
-from typing import Any
+from typing import Any, TypedDict, Unpack
 
 import numpy as np
 
@@ -417,14 +417,22 @@ def _depth_predictor(path: str) -> Any:
     return load_depth_model(path)
 
 
+class EstimateOptions(TypedDict, total=False):
+    """The keywords of :func:`evaluate_frame` (those of :func:`estimate_free_ahead`, with its defaults)."""
+
+    pitch_errors_deg: Sequence[float]
+    """Pitch errors of the sensitivity estimates, degrees; default :data:`PITCH_ERRORS_DEG`."""
+    depth: bool
+    """Whether to add the true-depth estimate; default True."""
+    depth_checkpoint: str | None
+    """A local depth-network checkpoint for the ``"depthnet"`` and ``"fused"`` estimates; default None."""
+
+
 def evaluate_frame(
     seed: int,
     config: RoadConfig = EVAL_CONFIG,
     corridor_m: float | None = None,
-    *,
-    pitch_errors_deg: Sequence[float] = PITCH_ERRORS_DEG,
-    depth: bool = True,
-    depth_checkpoint: str | None = None,
+    **options: Unpack[EstimateOptions],
 ) -> FrameDistances:
     """Simulate frame ``seed`` and compare its estimates with its ground truth (module docstring).
 
@@ -441,9 +449,7 @@ def evaluate_frame(
     """
     scene = road_scene(seed, config)
     truth = ground_truth_free_ahead(scene, corridor_m)
-    estimates, camera, hood = estimate_free_ahead(
-        scene, config, corridor_m, pitch_errors_deg=pitch_errors_deg, depth=depth, depth_checkpoint=depth_checkpoint
-    )
+    estimates, camera, hood = estimate_free_ahead(scene, config, corridor_m, **options)
     footprint = None if truth.distance_m is None else row_footprint_m(camera, truth.distance_m)
     return FrameDistances(
         seed=int(seed),

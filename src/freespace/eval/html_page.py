@@ -15,7 +15,7 @@ from __future__ import annotations
 import html
 import os
 import re
-from collections.abc import Iterator
+from collections.abc import Iterable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path, PurePosixPath
 
@@ -187,6 +187,23 @@ def _check_path(path: str) -> str:
     return path
 
 
+#: The columns of a :class:`Figures` table.
+_FIGURES_HEADER = ("figure", "this run", "what it means", "the full evaluation")
+
+
+def _table(header: Sequence[str], rows: Iterable[Sequence[str]], value_column: int | None = None) -> str:
+    """An HTML table of ``header`` and ``rows`` of cell texts (:func:`_text`); the cells of ``value_column`` in
+    class ``value``."""
+    head = "<tr>" + "".join(f"<th>{_text(h)}</th>" for h in header) + "</tr>"
+    body = "".join("<tr>" + "".join(_cell(c, i == value_column) for i, c in enumerate(row)) + "</tr>" for row in rows)
+    return f"<table>{head}{body}</table>"
+
+
+def _cell(text: str, value: bool) -> str:
+    attributes = ' class="value"' if value else ""
+    return f"<td{attributes}>{_text(text)}</td>"
+
+
 def _block(block: Block) -> str:
     if isinstance(block, str):
         return f"<p>{_text(block)}</p>"
@@ -198,18 +215,11 @@ def _block(block: Block) -> str:
         )
         return f'<div class="gallery{" wide" if block.wide else ""}">{figures}</div>'
     if isinstance(block, Figures):
-        head = "<tr><th>figure</th><th>this run</th><th>what it means</th><th>the full evaluation</th></tr>"
-        rows = "".join(
-            f'<tr><td>{_text(f.name)}</td><td class="value">{_text(f.value)}</td><td>{_text(f.meaning)}</td>'
-            f"<td>{_text(f.reference)}</td></tr>"
-            for f in block.rows
-        )
-        return f"<table>{head}{rows}</table>"
+        rows = [(f.name, f.value, f.meaning, f.reference) for f in block.rows]
+        return _table(_FIGURES_HEADER, rows, value_column=1)
     if isinstance(block, Table):
         caption = f"<p>{_text(block.caption)}</p>" if block.caption else ""
-        head = "<tr>" + "".join(f"<th>{_text(h)}</th>" for h in block.header) + "</tr>"
-        rows = "".join("<tr>" + "".join(f"<td>{_text(c)}</td>" for c in row) + "</tr>" for row in block.rows)
-        return f"{caption}<table>{head}{rows}</table>"
+        return caption + _table(block.header, block.rows)
     raise FreespaceInputError(f"a section block must be a str, Gallery, Figures or Table, got {type(block).__name__}")
 
 

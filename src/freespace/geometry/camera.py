@@ -62,7 +62,7 @@ from collections.abc import Mapping
 from dataclasses import dataclass, replace
 from pathlib import Path
 from types import MappingProxyType
-from typing import Any, Literal
+from typing import Any, Generic, Literal, TypeVar, overload
 
 import numpy as np
 
@@ -70,6 +70,8 @@ from freespace.core.atomic import atomic_write
 from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.io.calib import calib_number, read_calibration_json, read_kitti_calib, shown_value
+
+_T = TypeVar("_T")
 
 #: The ``format`` tag of our calibration JSON, and its version.
 JSON_FORMAT = "freespace.road_camera"
@@ -247,6 +249,25 @@ def _scaled_hood(hood: HoodRows, factor: float, rows: int) -> HoodRows:
     return min(math.ceil(hood * factor - 1e-9), int(MAX_HOOD_FRACTION * rows))
 
 
+class _FromIntrinsics(Generic[_T]):
+    """A read-only attribute of :class:`RoadCamera` that is its intrinsics' attribute of the same name (typed
+    by its parameter: ``_FromIntrinsics[float]`` reads as a float)."""
+
+    def __init__(self, doc: str) -> None:
+        self.__doc__ = doc
+        self.name = ""
+
+    def __set_name__(self, owner: type, name: str) -> None:
+        self.name = name
+
+    @overload
+    def __get__(self, obj: None, owner: type | None = None) -> _FromIntrinsics[_T]: ...
+    @overload
+    def __get__(self, obj: object, owner: type | None = None) -> _T: ...
+    def __get__(self, obj: object | None, owner: type | None = None) -> _T | _FromIntrinsics[_T]:
+        return self if obj is None else getattr(obj.intrinsics, self.name)  # type: ignore[attr-defined]
+
+
 @dataclass(frozen=True)
 class RoadCamera:
     """A pinhole camera over a flat road; frames and angle signs in the module docstring.
@@ -369,35 +390,12 @@ class RoadCamera:
             raise FreespaceInputError(f"the image is {w} x {h}, the calibration is for {cw} x {ch} images")
         return camera
 
-    @property
-    def fx(self) -> float:
-        """Focal length along x, pixels."""
-        return self.intrinsics.fx
-
-    @property
-    def fy(self) -> float:
-        """Focal length along y, pixels."""
-        return self.intrinsics.fy
-
-    @property
-    def cx(self) -> float:
-        """Principal point x, pixels."""
-        return self.intrinsics.cx
-
-    @property
-    def cy(self) -> float:
-        """Principal point y, pixels."""
-        return self.intrinsics.cy
-
-    @property
-    def width(self) -> int:
-        """Image width, pixels."""
-        return self.intrinsics.width
-
-    @property
-    def height(self) -> int:
-        """Image height, pixels."""
-        return self.intrinsics.height
+    fx = _FromIntrinsics[float]("Focal length along x, pixels.")
+    fy = _FromIntrinsics[float]("Focal length along y, pixels.")
+    cx = _FromIntrinsics[float]("Principal point x, pixels.")
+    cy = _FromIntrinsics[float]("Principal point y, pixels.")
+    width = _FromIntrinsics[int]("Image width, pixels.")
+    height = _FromIntrinsics[int]("Image height, pixels.")
 
     # ------------------------------------------------------------------- the road simulator's world frame
 

@@ -21,6 +21,7 @@ from __future__ import annotations
 import functools
 import warnings
 from collections.abc import Iterable
+from typing import TypedDict, Unpack
 
 import numpy as np
 
@@ -144,16 +145,25 @@ def boundary_distances(camera: RoadCamera, boundary: np.ndarray) -> np.ndarray:
     return np.where(valid, y, np.nan)
 
 
+class FreeAheadOptions(TypedDict, total=False):
+    """The keywords of :func:`free_ahead` (those of :func:`free_ahead_extent`, with its defaults)."""
+
+    corridor_offset_m: float
+    """Lateral position of the corridor's centre line, metres (> 0: right of the camera); default 0."""
+    bottom_ignore_rows: int
+    """Bottom rows to skip (the hood), as in :func:`free_boundary`; default 0."""
+    ignore_mask: np.ndarray | None
+    """(H, W) bool, pixels to skip, as in :func:`free_boundary`; default None."""
+    max_distance_m: float | None
+    """Ground points farther than this are ignored, metres; None (default): all below the horizon."""
+
+
 def free_ahead(
     camera: RoadCamera,
     class_map: np.ndarray,
     free_ids: Iterable[int],
     corridor_m: float | None = None,
-    *,
-    corridor_offset_m: float = 0.0,
-    bottom_ignore_rows: int = 0,
-    ignore_mask: np.ndarray | None = None,
-    max_distance_m: float | None = None,
+    **options: Unpack[FreeAheadOptions],
 ) -> float | None:
     """Free distance straight ahead, metres: how far the ego corridor is free before the first non-free point.
 
@@ -192,16 +202,7 @@ def free_ahead(
         None when nothing is free: no free corridor pixel nearer than the nearest non-free one (including a
         corridor that is not visible at all).
     """
-    return free_ahead_extent(
-        camera,
-        class_map,
-        free_ids,
-        corridor_m,
-        corridor_offset_m=corridor_offset_m,
-        bottom_ignore_rows=bottom_ignore_rows,
-        ignore_mask=ignore_mask,
-        max_distance_m=max_distance_m,
-    )[0]
+    return free_ahead_extent(camera, class_map, free_ids, corridor_m, **options)[0]
 
 
 def free_ahead_extent(

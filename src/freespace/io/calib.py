@@ -10,7 +10,6 @@ Kept apart from the point-cloud readers: :mod:`freespace.geometry` reads calibra
 
 from __future__ import annotations
 
-import json
 import math
 import os
 from pathlib import Path
@@ -19,7 +18,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
-from freespace.core.inputs import input_os_error
+from freespace.io.jsonfile import read_json
 
 
 def shown_value(value: object) -> str:
@@ -91,30 +90,7 @@ def read_calibration_json(path: str | os.PathLike[str]) -> Any:
         FreespaceInputError: naming the file: missing, empty, larger than :data:`MAX_CALIBRATION_BYTES`, not UTF-8,
             not valid JSON.
     """
-    p = Path(path)
-    try:
-        if not p.is_file():
-            raise FreespaceInputError("no such file", p)
-        size = p.stat().st_size
-        if size == 0:
-            raise FreespaceInputError("JSON file is empty", p)
-        if size > MAX_CALIBRATION_BYTES:
-            raise FreespaceInputError(f"a calibration of {size} bytes is larger than {MAX_CALIBRATION_BYTES}", p)
-        return json.loads(p.read_bytes().decode("utf-8"))
-    except FreespaceInputError:
-        raise
-    except json.JSONDecodeError as exc:
-        raise FreespaceInputError(f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}", p) from None
-    except UnicodeDecodeError as exc:
-        raise FreespaceInputError(f"JSON is not UTF-8 text: {exc.reason}", p) from None
-    except RecursionError:
-        raise FreespaceInputError(
-            "not valid JSON: nested too deeply to parse (a calibration is a flat object)", p
-        ) from None
-    except ValueError as exc:  # an integer of more than 4300 digits
-        raise FreespaceInputError(f"not valid JSON: {str(exc)[:200]}", p) from None
-    except OSError as exc:  # permissions, an I/O error: the machine's refusal (exit 1); else a bad path
-        raise input_os_error(exc, p, "cannot read the calibration") from None
+    return read_json(path, what="calibration", max_bytes=MAX_CALIBRATION_BYTES, allow_constants=True)
 
 
 def read_kitti_calib(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:

@@ -169,6 +169,20 @@ def checked_fields(
     return out
 
 
+def writer_columns(
+    points: object, fields: dict[str, np.ndarray] | None, allowed: frozenset[str], format_name: str, allow_2d: bool
+) -> dict[str, np.ndarray]:
+    """What a writer stores, checked: ``x``, ``y``, ``z`` (N,) columns of :func:`checked_points`, then the extra
+    fields of :func:`checked_fields` (arguments as there), in order.
+
+    Returns:
+        name -> (N,) (or (N, k)) native-order contiguous array; the coordinates in metres.
+    """
+    pts = checked_points(points)
+    extra = checked_fields(fields, len(pts), allowed, format_name, allow_2d)
+    return {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], **extra}
+
+
 def float_tokens(values: np.ndarray) -> list[str]:
     """Decimal strings that read back to exactly these float32 / float64 values (shortest float64 repr)."""
     return [repr(v) for v in values.astype(np.float64).tolist()]

@@ -4,7 +4,8 @@ Two readers:
 
 * :func:`read_json` for data files that may be large (a data set's labels, up to :data:`MAX_JSON_BYTES`):
   JSON as Python reads it, but the ``NaN`` / ``Infinity`` literals (not JSON) and nesting deeper than the parser
-  can follow are refused with the file's name.
+  can follow are refused with the file's name. A calibration (:func:`freespace.io.calib.read_calibration_json`) is
+  read by it too, smaller, with the literals parsed for the camera's checks to refuse naming the field.
 * :func:`read_settings` (and :func:`parse_settings` for text in hand) for everything a number is believed from:
   grid specs, intrinsics, checkpoint cards, data set cards, configs. On top of the above it bounds the size
   (:data:`MAX_SETTINGS_BYTES`) and runs :func:`freespace.core.validate.check_tree`: nesting at most
@@ -22,6 +23,7 @@ from typing import Any, TypeVar
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
+from freespace.core.inputs import input_os_error
 
 #: Largest single labels JSON read (the 2018 BDD100K train file is about 1.1 GB; leave room).
 MAX_JSON_BYTES = 4 << 30
@@ -47,12 +49,26 @@ def _decode_error(exc: Exception, what: str) -> str:
     return f"not valid JSON: {str(exc)[:200]}"
 
 
-def read_json(path: str | os.PathLike[str]) -> Any:
+def read_json(
+    path: str | os.PathLike[str],
+    *,
+    what: str = "JSON file",
+    max_bytes: int = MAX_JSON_BYTES,
+    allow_constants: bool = False,
+) -> Any:
     """Read a JSON file.
 
+    Args:
+        path: the file.
+        what: what the file is, for the messages about its size and reading it ("calibration").
+        max_bytes: largest file read, bytes (default :data:`MAX_JSON_BYTES`).
+        allow_constants: parse the ``NaN`` and ``Infinity`` literals (as floats) for the caller's own checks to
+            refuse naming the field they are in, rather than refusing the file as "not JSON".
+
     Raises:
-        FreespaceInputError: naming the file: missing, empty, too large, not UTF-8, not valid JSON (the ``NaN``
-            and ``Infinity`` literals included), or nested too deep to parse.
+        FreespaceInputError: naming the file: missing, empty, larger than ``max_bytes``, not UTF-8, not valid
+            JSON (the ``NaN`` and ``Infinity`` literals included unless ``allow_constants``), or nested too deep
+            to parse. The machine's refusal to read it (permissions, an I/O error) is a FreespaceEnvironmentError.
     """
     p = Path(path)
     try:
@@ -61,18 +77,18 @@ def read_json(path: str | os.PathLike[str]) -> Any:
         size = p.stat().st_size
         if size == 0:
             raise FreespaceInputError("JSON file is empty", p)
-        if size > MAX_JSON_BYTES:
-            raise FreespaceInputError(f"JSON file of {size} bytes is larger than {MAX_JSON_BYTES}", p)
+        if size > max_bytes:
+            raise FreespaceInputError(f"a {what} of {size} bytes is larger than {max_bytes}", p)
         with p.open("rb") as f:
-            return json.load(f, parse_constant=_refuse_constant)
+            return json.load(f, parse_constant=None if allow_constants else _refuse_constant)
     except FreespaceInputError:
         raise
     except (json.JSONDecodeError, UnicodeDecodeError, RecursionError) as exc:
         raise FreespaceInputError(_decode_error(exc, "JSON"), p) from None
     except ValueError as exc:  # _refuse_constant; an integer of more than 4300 digits
         raise FreespaceInputError(f"not valid JSON: {str(exc)[:200]}", p) from None
-    except OSError as exc:
-        raise FreespaceInputError(f"cannot read JSON ({type(exc).__name__}: {exc.strerror or exc})", p) from None
+    except OSError as exc:  # permissions, an I/O error: the machine's refusal (exit 1); else a bad path
+        raise input_os_error(exc, p, f"cannot read the {what}") from None
 
 
 def parse_settings(

@@ -24,18 +24,8 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.core.inputs import input_errors
 from freespace.core.limits import MAX_POINTS
-from freespace.io.cloud import (
-    AsciiLines,
-    PointCloud,
-    ascii_rows,
-    check_file,
-    check_trailing,
-    checked_fields,
-    checked_points,
-    header_line,
-    packed_rows,
-    parse_block,
-)
+from freespace.io import cloud
+from freespace.io.cloud import AsciiLines, PointCloud
 from freespace.io.lzf import MAX_RATIO, lzf_compress, lzf_decompress
 
 PcdData = Literal["ascii", "binary", "binary_compressed"]
@@ -98,7 +88,7 @@ def read_pcd(path: str | os.PathLike[str]) -> PointCloud:
             different lengths, no x/y/z, WIDTH x HEIGHT != POINTS, non-UTF-8), a payload that does not
             match it (truncated, extra rows or bytes), non-numeric ascii values, or a corrupt LZF stream.
     """
-    p = check_file(path)
+    p = cloud.check_file(path)
     with input_errors(p), open(p, "rb") as f:
         size = os.fstat(f.fileno()).st_size
         header = _parse_header(f.read(_MAX_HEADER), size, p)
@@ -150,7 +140,7 @@ def _parse_header(data: bytes, size: int, path: os.PathLike[str]) -> _Header:
         raw = data[pos:nl]
         pos = nl + 1
         line_no += 1
-        _, tokens = header_line(raw, line_no, path, "PCD", " (not a PCD file?)")
+        _, tokens = cloud.header_line(raw, line_no, path, "PCD", " (not a PCD file?)")
         if not tokens or tokens[0].startswith("#"):
             continue
         key = tokens[0].upper()
@@ -283,7 +273,7 @@ def _read_binary(data: bytes, header: _Header, path: os.PathLike[str]) -> dict[s
             f"{remaining} follow the header (truncated file or wrong POINTS)",
             path,
         )
-    check_trailing(data, header.body + needed, path, f"{header.points} PCD points")
+    cloud.check_trailing(data, header.body + needed, path, f"{header.points} PCD points")
     table = np.frombuffer(data, dtype=dtype, count=header.points, offset=header.body)
     return {f.name: table[f.name] for f in header.fields if f.name != "_"}
 
@@ -314,7 +304,7 @@ def _read_compressed(data: bytes, header: _Header, path: os.PathLike[str]) -> di
         raise FreespaceInputError(
             f"PCD binary_compressed payload: {compressed} LZF bytes cannot expand to {uncompressed}", path
         )
-    check_trailing(data, start + 8 + compressed, path, "PCD binary_compressed payload")
+    cloud.check_trailing(data, start + 8 + compressed, path, "PCD binary_compressed payload")
     MAX_POINTS.check(header.points, path, "PCD cloud")
     try:
         raw = lzf_decompress(data[start + 8 : start + 8 + compressed], uncompressed)
@@ -346,7 +336,7 @@ def _read_ascii(f: BinaryIO, header: _Header, path: os.PathLike[str]) -> dict[st
         def diagnose(k: int, tokens: list[bytes], row: int = row) -> None:
             _diagnose_row(tokens, row + k, header.fields, width, path)
 
-        rows = parse_block(block, dtype, width, diagnose, path, "PCD ascii payload")
+        rows = cloud.parse_block(block, dtype, width, diagnose, path, "PCD ascii payload")
         table[row : row + len(rows)] = rows
         row += len(rows)
     extra = lines.rest()
@@ -417,13 +407,11 @@ def write_pcd(
     """
     if data not in _DATA:
         raise FreespaceInputError(f"PCD data must be one of {', '.join(_DATA)}, got {data!r}")
-    pts = checked_points(points)
-    n = len(pts)
-    extra = checked_fields(fields, n, frozenset(_CODE_TO_TYPE), "PCD", allow_2d=True)
+    columns = cloud.writer_columns(points, fields, frozenset(_CODE_TO_TYPE), "PCD", allow_2d=True)
+    n = len(columns["x"])
     height, width = (1, n) if organized is None else organized
     if height < 0 or width < 0 or height * width != n:
         raise FreespaceInputError(f"PCD organized (height, width) = {organized} does not hold {n} points")
-    columns = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], **extra}
     specs = [(name, v.dtype.str[1:], 1 if v.ndim == 1 else v.shape[1]) for name, v in columns.items()]
     header = (
         "\n".join(
@@ -444,9 +432,9 @@ def write_pcd(
         + "\n"
     )
     if data == "ascii":
-        body = ascii_rows([c for v in columns.values() for c in (v[:, None] if v.ndim == 1 else v).T])
+        body = cloud.ascii_rows([c for v in columns.values() for c in (v[:, None] if v.ndim == 1 else v).T])
     elif data == "binary":
-        body = packed_rows(list(columns.values()), "<")
+        body = cloud.packed_rows(list(columns.values()), "<")
     else:
         raw = b"".join(np.ascontiguousarray(v, dtype="<" + v.dtype.str[1:]).tobytes() for v in columns.values())
         compressed = lzf_compress(raw)

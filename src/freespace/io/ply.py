@@ -18,19 +18,8 @@ from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.core.inputs import input_errors
 from freespace.core.limits import MAX_POINTS
-from freespace.io.cloud import (
-    AsciiLines,
-    PointCloud,
-    ascii_rows,
-    check_file,
-    check_trailing,
-    checked_fields,
-    checked_points,
-    header_line,
-    packed_rows,
-    parse_block,
-    stack_xyz,
-)
+from freespace.io import cloud
+from freespace.io.cloud import AsciiLines, PointCloud
 
 PlyFormat = Literal["ascii", "binary_little_endian", "binary_big_endian"]
 
@@ -86,7 +75,7 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
             or type, no ``vertex`` element or no x/y/z, non-UTF-8 header, counts that do not match the payload
             (truncated, or extra rows/bytes), non-numeric or out-of-range ascii values.
     """
-    p = check_file(path)
+    p = cloud.check_file(path)
     with input_errors(p), open(p, "rb") as f:
         size = os.fstat(f.fileno()).st_size
         fmt, elements, body = _parse_header(f.read(_MAX_HEADER), p)
@@ -102,7 +91,7 @@ def read_ply(path: str | os.PathLike[str]) -> PointCloud:
         f.seek(0)
         data = f.read()
     columns = _read_binary_body(data, body, elements, "<" if fmt == "binary_little_endian" else ">", p)
-    points = stack_xyz(columns["x"], columns["y"], columns["z"], float64)
+    points = cloud.stack_xyz(columns["x"], columns["y"], columns["z"], float64)
     fields = {  # copies: never a view that keeps the whole file's bytes alive
         name: np.array(values, dtype=values.dtype.newbyteorder("="), order="C")
         for name, values in columns.items()
@@ -181,7 +170,7 @@ def _header_lines(data: bytes, path: os.PathLike[str]) -> Iterator[tuple[int, st
         raw = data[pos:nl]
         pos = nl + 1
         line_no += 1
-        line, tokens = header_line(raw, line_no, path, "PLY")
+        line, tokens = cloud.header_line(raw, line_no, path, "PLY")
         if line_no > 1 and tokens:
             yield line_no, line, tokens, pos
 
@@ -301,7 +290,7 @@ def _read_binary_body(
             pos += needed
             values = {q.name: rows[f"p{i}"] for i, q in enumerate(element.properties)} if keep else {}
         columns.update(values)
-    check_trailing(data, pos, path, "last PLY element")
+    cloud.check_trailing(data, pos, path, "last PLY element")
     return columns
 
 
@@ -450,7 +439,7 @@ def _ascii_vertex(
             def diagnose(k: int, tokens: list[bytes], row: int = row) -> None:
                 _diagnose_row(tokens, row + k, len(element.properties), path)
 
-            table = parse_block(block, np.float64, len(scalars), diagnose, path, "PLY ascii vertex data")
+            table = cloud.parse_block(block, np.float64, len(scalars), diagnose, path, "PLY ascii vertex data")
         for i, q in enumerate(scalars):
             targets[q.name][row : row + len(table)] = _cast_column(table[:, i], q.code, q.name, row, path)
         row += len(table)
@@ -543,18 +532,16 @@ def write_ply(
     """
     if format not in _FORMATS:
         raise FreespaceInputError(f"PLY format must be one of {', '.join(_FORMATS)}, got {format!r}")
-    pts = checked_points(points)
-    extra = checked_fields(fields, len(pts), frozenset(_WRITE_NAMES), "PLY", allow_2d=False)
-    columns = {"x": pts[:, 0], "y": pts[:, 1], "z": pts[:, 2], **extra}
-    lines = ["ply", f"format {format} 1.0", "comment written by freespace", f"element vertex {len(pts)}"]
+    columns = cloud.writer_columns(points, fields, frozenset(_WRITE_NAMES), "PLY", allow_2d=False)
+    lines = ["ply", f"format {format} 1.0", "comment written by freespace", f"element vertex {len(columns['x'])}"]
     for name, values in columns.items():
         lines.append(f"property {_WRITE_NAMES[values.dtype.str[1:]]} {name}")
     lines.append("end_header")
     header = ("\n".join(lines) + "\n").encode("ascii")
     if format == "ascii":
-        body = ascii_rows(list(columns.values()))
+        body = cloud.ascii_rows(list(columns.values()))
     else:
-        body = packed_rows(list(columns.values()), "<" if format == "binary_little_endian" else ">")
+        body = cloud.packed_rows(list(columns.values()), "<" if format == "binary_little_endian" else ">")
     with atomic_write(path) as tmp:
         tmp.write_bytes(header + body)
 

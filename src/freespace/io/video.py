@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 
 from freespace.core.atomic import atomic_write
-from freespace.core.errors import FreespaceError, FreespaceInputError
+from freespace.core.errors import FreespaceError, FreespaceInputError, optional_module
 from freespace.io.cloud import check_file
 
 PathLike = str | os.PathLike[str]
@@ -53,11 +53,7 @@ MAX_SIDE = 16_384
 
 
 def _av() -> Any:
-    try:
-        import av
-    except ImportError as exc:
-        raise FreespaceError(f"videos need PyAV (pip install 'freespace[video]'): {exc}") from exc
-    return av
+    return optional_module("av", "videos need PyAV (pip install 'freespace[video]')")
 
 
 def is_video(path: PathLike) -> bool:

@@ -1,9 +1,10 @@
-"""Tensor checks shared by the models (settings are checked with :mod:`freespace.core.validate`), and the limits on
-a model's size that are checked before anything is allocated."""
+"""Tensor checks shared by the models (settings are checked with :mod:`freespace.core.validate`), the limits on
+a model's size that are checked before anything is allocated, and the base the networks and their configs share
+(:class:`ConfiguredModel`, :class:`ClassifierConfig`)."""
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import torch
 
@@ -60,6 +61,17 @@ def check_rgb_batch(owner: str, x: object) -> None:
     )
 
 
+def check_batchnorm_batch(owner: str, module: torch.nn.Module, x: torch.Tensor, output_stride: int, what: str) -> None:
+    """In training mode, refuse a batch of one image (B = 1, 3, H, W) whose ``what`` ("features", "deepest
+    features") at ``output_stride`` are 1 x 1: BatchNorm cannot train on one value per channel."""
+    if module.training and x.shape[0] == 1:
+        if -(-x.shape[2] // output_stride) * -(-x.shape[3] // output_stride) == 1:
+            raise FreespaceInputError(
+                f"{owner} cannot train BatchNorm on one {x.shape[2]} x {x.shape[3]} image: its {what} are 1 x 1 at "
+                f"output stride {output_stride}; use a larger image, a larger batch or eval mode"
+            )
+
+
 def checked_config(owner: str, config: object, expected: type) -> Any:
     """``config`` if it is an ``expected`` instance (a model's config dataclass), else raise naming ``owner``."""
     if not isinstance(config, expected):
@@ -89,10 +101,42 @@ def check_normalisation_buffers(module: torch.nn.Module, state_dict: dict, prefi
             )
 
 
-def register_normalisation(module: torch.nn.Module, channels: int) -> None:
-    """Give ``module`` its config's ``mean`` and ``std`` as (1, channels, 1, 1) float32 buffers, and the
-    :func:`check_normalisation_buffers` pre-hook that keeps loaded buffers equal to the config."""
+def register_normalisation(module: torch.nn.Module, shape: tuple[int, ...]) -> None:
+    """Give ``module`` its config's ``mean`` and ``std`` as float32 buffers of ``shape`` ((1, C, 1, 1) for C
+    channels, () for one scalar), and the :func:`check_normalisation_buffers` pre-hook that keeps loaded buffers
+    equal to the config."""
     config = module.config
-    module.register_buffer("mean", torch.tensor(config.mean, dtype=torch.float32).view(1, channels, 1, 1))
-    module.register_buffer("std", torch.tensor(config.std, dtype=torch.float32).view(1, channels, 1, 1))
+    module.register_buffer("mean", torch.tensor(config.mean, dtype=torch.float32).view(shape))
+    module.register_buffer("std", torch.tensor(config.std, dtype=torch.float32).view(shape))
     module.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+
+
+class ConfiguredModel(torch.nn.Module):
+    """A registered network built from its config (``Model(config)``, :mod:`freespace.models.registry`):
+    ``config`` must be an instance of the class's ``Config`` and is kept as ``self.config``.
+
+    With a ``normalisation`` shape, the config's ``mean`` and ``std`` become float32 buffers of that shape
+    (:func:`register_normalisation`): they are in the state dict, so a checkpoint carries them with the weights as
+    well as in its config, and ``load_state_dict`` refuses a state dict whose buffers differ from the config:
+    change normalisation through the config, never by editing the buffers.
+    """
+
+    Config: ClassVar[type]
+
+    def __init__(self, config: object, normalisation: tuple[int, ...] | None = None) -> None:
+        super().__init__()
+        self.config = checked_config(type(self).__name__, config, self.Config)
+        if normalisation is not None:
+            register_normalisation(self, normalisation)
+
+
+class ClassifierConfig:
+    """What the config of a network that gives one logit per class (CGMNet, VoxNet) adds to its fields: the class
+    count of its ``classes`` (output class names, in logit order)."""
+
+    classes: tuple[str, ...]
+
+    @property
+    def num_classes(self) -> int:
+        """Logits per input: one per name in ``classes``."""
+        return len(self.classes)

@@ -24,6 +24,7 @@ import math
 import os
 from collections.abc import Iterable
 from pathlib import Path
+from typing import Any
 
 import torch
 from safetensors import SafetensorError
@@ -471,6 +472,15 @@ class XceptionBackbone(nn.Module):
         x, low = self.entry_flow[3].forward_mid(x)  # low: the 2nd block's stride-4 map, before its strided conv
         x = self.entry_flow[4](x)
         return low, self.exit_flow(self.middle_flow(x))
+
+
+def mobilenet_or_resnet(config: Any) -> MobileNetV2Backbone | ResNetBackbone:
+    """The backbone a model config names when its ``backbone`` is "mobilenetv2" (of ``width``) or "resnet" (of
+    ``resnet_depth`` and ``resnet_layers``), at the config's ``output_stride``; DeepLabV3+ and DepthNet take it so.
+    """
+    if config.backbone == "mobilenetv2":
+        return MobileNetV2Backbone(config.width, config.output_stride)
+    return ResNetBackbone(config.resnet_depth, config.resnet_layers, config.output_stride)
 
 
 # --------------------------------------------------------------------------------------------------- weights

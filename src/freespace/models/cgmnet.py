@@ -35,7 +35,7 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
-from freespace.models._checks import check_input, check_model_size, checked_config, register_normalisation
+from freespace.models._checks import ClassifierConfig, ConfiguredModel, check_input, check_model_size
 from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
@@ -159,7 +159,7 @@ def _feature_size(n: int) -> int:
 
 
 @dataclass(frozen=True)
-class CGMNetConfig:
+class CGMNetConfig(ClassifierConfig):
     """What a CGMNet is and what it expects to be fed.
 
     Attributes:
@@ -263,29 +263,24 @@ class CGMNetConfig:
         """(H', W') of the feature map entering FC 1024: (23, 36) for the paper's grid."""
         return (_feature_size(self.grid.height), _feature_size(self.grid.width))
 
-    @property
-    def num_classes(self) -> int:
-        return len(self.classes)
-
 
 @register_model("cgmnet", task="collision")
-class CGMNet(nn.Module):
+class CGMNet(ConfiguredModel):
     """CGMNet (Jo & Moon 2020): two valid 3x3 conv + 2x2 max-pool stages, FC 1024, FC 2 over a (2, H, W) CGM.
 
     Args:
         config: the architecture and its input contract; ``CGMNetConfig()`` is the paper's network.
 
-    Buffers ``mean`` and ``std`` (1, 2, 1, 1) hold the normalisation; they are in the state dict, so a checkpoint
-    carries them with the weights as well as in its config. ``load_state_dict`` refuses a state dict whose buffers
-    differ from this model's config: change normalisation through the config, never by editing the buffers.
+    Buffers ``mean`` and ``std`` (1, 2, 1, 1) hold the normalisation of the channels after the count transform
+    and the depth reference (:meth:`normalize`); they stay equal to the config
+    (:class:`~freespace.models._checks.ConfiguredModel`).
     """
 
     Config = CGMNetConfig
 
     def __init__(self, config: CGMNetConfig = CGMNetConfig()) -> None:
-        super().__init__()
-        self.config = c = checked_config("CGMNet", config, CGMNetConfig)
-        register_normalisation(self, 2)
+        super().__init__(config, normalisation=(1, 2, 1, 1))
+        c = self.config
         self.conv1 = nn.Conv2d(2, c.conv1_channels, kernel_size=3)
         self.conv2 = nn.Conv2d(c.conv1_channels, c.conv2_channels, kernel_size=3)
         self.pool = nn.MaxPool2d(2)

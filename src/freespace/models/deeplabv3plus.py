@@ -53,14 +53,13 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_rgb_batch, checked_config, register_normalisation
+from freespace.models._checks import ConfiguredModel, check_batchnorm_batch, check_rgb_batch
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
     XCEPTION_PRESETS,
-    MobileNetV2Backbone,
-    ResNetBackbone,
     XceptionBackbone,
     check_resnet,
+    mobilenet_or_resnet,
 )
 from freespace.models.efficientnet_lite import (
     EFFICIENTNET_LITE_VARIANTS,
@@ -290,32 +289,28 @@ class Decoder(nn.Module):
 
 
 @register_model("deeplabv3plus", task="segmentation")
-class DeepLabV3Plus(nn.Module):
+class DeepLabV3Plus(ConfiguredModel):
     """DeepLabV3+ (Chen et al. 2018): atrous backbone, ASPP and a stride-4 decoder; per-pixel class logits.
 
     Args:
         config: the architecture and its input contract; ``DeepLabV3PlusConfig()`` is MobileNetV2 1.0 at
             output stride 16 with the paper's head, for the four drivable-space classes.
 
-    Buffers ``mean`` and ``std`` (1, 3, 1, 1) hold the normalisation; they are in the state dict, so a checkpoint
-    carries them with the weights as well as in its config. ``load_state_dict`` refuses a state dict whose buffers
-    differ from this model's config: change normalisation through the config, never by editing the buffers.
+    Buffers ``mean`` and ``std`` (1, 3, 1, 1) hold the normalisation, kept equal to the config
+    (:class:`~freespace.models._checks.ConfiguredModel`).
     """
 
     Config = DeepLabV3PlusConfig
 
     def __init__(self, config: DeepLabV3PlusConfig = DeepLabV3PlusConfig()) -> None:
-        super().__init__()
-        self.config = c = checked_config("DeepLabV3Plus", config, DeepLabV3PlusConfig)
-        register_normalisation(self, 3)
-        if c.backbone == "mobilenetv2":
-            self.backbone = MobileNetV2Backbone(c.width, c.output_stride)
-        elif c.backbone == "resnet":
-            self.backbone = ResNetBackbone(c.resnet_depth, c.resnet_layers, c.output_stride)
-        elif c.backbone == "xception":
+        super().__init__(config, normalisation=(1, 3, 1, 1))
+        c = self.config
+        if c.backbone == "xception":
             self.backbone = XceptionBackbone(c.xception_depth, c.xception_middle_blocks, c.output_stride)
-        else:
+        elif c.backbone == "efficientnet_lite":
             self.backbone = EfficientNetLiteBackbone(c.efficientnet_variant, c.output_stride)
+        else:
+            self.backbone = mobilenet_or_resnet(c)
         self.aspp = ASPP(self.backbone.out_channels, c.aspp_channels, c.atrous_rates, c.separable, c.dropout)
         self.decoder = Decoder(
             self.backbone.low_level_channels,
@@ -354,13 +349,7 @@ class DeepLabV3Plus(nn.Module):
     def _features(self, x: torch.Tensor) -> torch.Tensor:
         """The decoder's fused features (B, decoder_channels, H/4, W/4) of images (B, 3, H, W) in [0, 1]."""
         check_rgb_batch("DeepLabV3Plus", x)
-        if self.training and x.shape[0] == 1:
-            os_ = self.config.output_stride
-            if -(-x.shape[2] // os_) * -(-x.shape[3] // os_) == 1:
-                raise FreespaceInputError(
-                    f"DeepLabV3Plus cannot train BatchNorm on one {x.shape[2]} x {x.shape[3]} image: its features "
-                    f"are 1 x 1 at output stride {os_}; use a larger image, a larger batch or eval mode"
-                )
+        check_batchnorm_batch("DeepLabV3Plus", self, x, self.config.output_stride, "features")
         # channels-last: the same values; on a CPU the depthwise convolutions and BatchNorms run faster in this
         # layout (a light training step at 8 x 180 x 320: 1.49 s -> 1.13 s, 1.00 s with the weights channels-last
         # too, as training and load_segmenter keep them); on a GPU it is the layout AMP prefers

@@ -77,13 +77,14 @@ from torch import nn
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.models import backbones
-from freespace.models._checks import check_rgb_batch, checked_config, register_normalisation
+from freespace.models._checks import ConfiguredModel, check_batchnorm_batch, check_rgb_batch
 from freespace.models.backbones import (
     OUTPUT_STRIDES,
     MobileNetV2Backbone,
     ResNetBackbone,
     check_resnet,
     check_width,
+    mobilenet_or_resnet,
 )
 from freespace.models.registry import register_model
 
@@ -295,7 +296,7 @@ class UpStage(nn.Module):
 
 
 @register_model("depthnet", task="depth")
-class DepthNet(nn.Module):
+class DepthNet(ConfiguredModel):
     """DepthNet: a MobileNetV2 / ResNet encoder and a U-Net decoder (skips at strides 8, 4, 2); metric depth.
 
     Args:
@@ -309,14 +310,9 @@ class DepthNet(nn.Module):
     Config = DepthNetConfig
 
     def __init__(self, config: DepthNetConfig = DepthNetConfig()) -> None:
-        super().__init__()
-        self.config = c = checked_config("DepthNet", config, DepthNetConfig)
-        register_normalisation(self, 3)
-        if c.backbone == "mobilenetv2":
-            backbone: MobileNetV2Backbone | ResNetBackbone = MobileNetV2Backbone(c.width, c.output_stride)
-        else:
-            backbone = ResNetBackbone(c.resnet_depth, c.resnet_layers, c.output_stride)
-        self.encoder = Encoder(backbone)
+        super().__init__(config, normalisation=(1, 3, 1, 1))
+        c = self.config
+        self.encoder = Encoder(mobilenet_or_resnet(c))
         c2, c4, c8, deep = self.encoder.channels
         ch = c.decoder_channels
         e = 1 if c.ground_prior else 0  # the prior feature joins every stage
@@ -355,13 +351,7 @@ class DepthNet(nn.Module):
         logits, or with the ground prior ``ground`` (B, 1, H, W) 1 / metres, (B, 2, H, W): free depth and gate."""
         check_rgb_batch("DepthNet", x)
         q = self._prior_feature(x, ground)
-        if self.training and x.shape[0] == 1:
-            os_ = self.config.output_stride
-            if -(-x.shape[2] // os_) * -(-x.shape[3] // os_) == 1:
-                raise FreespaceInputError(
-                    f"DepthNet cannot train BatchNorm on one {x.shape[2]} x {x.shape[3]} image: its deepest features "
-                    f"are 1 x 1 at output stride {os_}; use a larger image, a larger batch or eval mode"
-                )
+        check_batchnorm_batch("DepthNet", self, x, self.config.output_stride, "deepest features")
         size = x.shape[-2:]
         # channels-last, as in DeepLabV3+ (same backbone; measured there: a third off a CPU training step)
         s2, s4, s8, deep = self.encoder(self.normalize(x).contiguous(memory_format=torch.channels_last))

@@ -68,33 +68,32 @@ DEFAULT_ATOL = 1e-4
 
 @dataclass(frozen=True)
 class OnnxExport:
-    """What :func:`export_onnx` wrote.
-
-    Attributes:
-        path: the ONNX file.
-        architecture: registry name of the model.
-        input_name, output_name: graph input and output names.
-        input_shape: the traced input shape, batch first (the batch is dynamic when ``dynamic_batch``).
-        output_shape: torch's output shape for that input.
-        opset: ONNX opset version.
-        dynamic_batch: whether the batch dimension is symbolic.
-        side_inputs: names of the graph's inputs after ``input_name`` (a fence-plane CGMNet's
-            ``fence_plane_depth``; empty for the other models).
-        metadata: every metadata_props entry written (key -> string).
-        max_abs_diff: largest |onnxruntime - torch| over the verification batches; None when not verified.
-    """
+    """What :func:`export_onnx` wrote."""
 
     path: Path
+    """The ONNX file."""
     architecture: str
+    """Registry name of the model; the file's doc string names it too, with its task and input
+    normalisation."""
     input_name: str
+    """The graph's (first) input name: :data:`INPUT_NAME`."""
     output_name: str
+    """The graph's output name: :data:`OUTPUT_NAME`, the logits."""
     input_shape: tuple[int, ...]
+    """The traced input shape, batch first (the batch is dynamic when ``dynamic_batch``)."""
     output_shape: tuple[int, ...]
+    """Torch's output shape for that input."""
     opset: int
+    """ONNX opset version."""
     dynamic_batch: bool
+    """Whether the batch dimension is symbolic."""
     side_inputs: tuple[str, ...] = ()
+    """Names of the graph's inputs after ``input_name`` (a fence-plane CGMNet's ``fence_plane_depth``; empty for
+    the other models)."""
     metadata: Mapping[str, str] = field(default_factory=dict)
+    """Every metadata_props entry written (key -> string)."""
     max_abs_diff: float | None = None
+    """Largest |onnxruntime - torch| over the verification batches; None when not verified."""
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready summary."""

@@ -23,7 +23,7 @@ from torch import nn
 
 from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
-from freespace.models._checks import check_input, check_model_size, check_normalisation_buffers, checked_config
+from freespace.models._checks import ClassifierConfig, ConfiguredModel, check_input, check_model_size
 from freespace.models.registry import register_model
 
 #: Voxels per edge of the largest VoxNet input grid (the paper's is 32).
@@ -36,25 +36,24 @@ def _feature_size(n: int) -> int:
 
 
 @dataclass(frozen=True)
-class VoxNetConfig:
-    """What a VoxNet is and what it expects to be fed.
-
-    Attributes:
-        grid_size: voxels per edge of the cubic input grid (paper: 32; at least 11).
-        conv_channels: filters of both 3D convolutions (paper: 32).
-        hidden: units of the first fully connected layer (paper: 128).
-        dropout: the three dropout probabilities (after conv 1, after the pool, after FC 128); paper 0.2, 0.3, 0.4.
-        mean, std: scalar standardisation of the input, applied in ``forward``.
-        classes: output class names, in logit order.
-    """
+class VoxNetConfig(ClassifierConfig):
+    """What a VoxNet is and what it expects to be fed."""
 
     grid_size: int = 32
+    """Voxels per edge of the cubic input grid (paper: 32; at least 11)."""
     conv_channels: int = 32
+    """Filters of both 3D convolutions (paper: 32)."""
     hidden: int = 128
+    """Units of the first fully connected layer (paper: 128)."""
     dropout: tuple[float, float, float] = (0.2, 0.3, 0.4)
+    """The three dropout probabilities, each in [0, 1): after conv 1, after the pool and after FC 128 (paper: 0.2,
+    0.3, 0.4)."""
     mean: float = 0.0
+    """Scalar standardisation of the input, applied in ``forward``: subtracted from every voxel first."""
     std: float = 1.0
+    """Then every voxel divided by it (> 0)."""
     classes: tuple[str, ...] = ("no_collision", "collision")
+    """Output class names, in logit order."""
 
     def __post_init__(self) -> None:
         owner = "VoxNetConfig"
@@ -92,13 +91,9 @@ class VoxNetConfig:
         """Voxels per edge entering FC 128: 6 for the paper's 32."""
         return _feature_size(self.grid_size)
 
-    @property
-    def num_classes(self) -> int:
-        return len(self.classes)
-
 
 @register_model("voxnet", task="collision")
-class VoxNet(nn.Module):
+class VoxNet(ConfiguredModel):
     """VoxNet (Maturana & Scherer 2015): conv3d 5^3/2, conv3d 3^3, max-pool, FC 128, FC 2 over a (1, n, n, n) grid.
 
     Args:
@@ -108,11 +103,8 @@ class VoxNet(nn.Module):
     Config = VoxNetConfig
 
     def __init__(self, config: VoxNetConfig = VoxNetConfig()) -> None:
-        super().__init__()
-        self.config = c = checked_config("VoxNet", config, VoxNetConfig)
-        self.register_buffer("mean", torch.tensor(c.mean, dtype=torch.float32))
-        self.register_buffer("std", torch.tensor(c.std, dtype=torch.float32))
-        self.register_load_state_dict_pre_hook(check_normalisation_buffers)  # buffers stay equal to the config
+        super().__init__(config, normalisation=())  # scalar buffers mean and std, kept equal to the config
+        c = self.config
         self.conv1 = nn.Conv3d(1, c.conv_channels, kernel_size=5, stride=2)
         self.drop1 = nn.Dropout(c.dropout[0])
         self.conv2 = nn.Conv3d(c.conv_channels, c.conv_channels, kernel_size=3)

@@ -37,6 +37,7 @@ A one-channel "binary" output in ``binary_activation="auto"`` is taken as logits
 
 from __future__ import annotations
 
+import importlib
 import json
 import math
 import os
@@ -276,11 +277,11 @@ class OnnxSegmenterConfig:
 
 
 def _onnxruntime() -> Any:
+    """The onnxruntime module (imported on first use: it is the ``onnx`` extra)."""
     try:
-        import onnxruntime
+        return importlib.import_module("onnxruntime")
     except ImportError as exc:
         raise FreespaceError(f"ONNX models need onnxruntime (pip install 'freespace[onnx]'): {exc}") from exc
-    return onnxruntime
 
 
 def _first_line(exc: BaseException) -> str:

@@ -27,7 +27,7 @@ import sys
 import threading
 import time
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, fields
 from pathlib import Path
 from typing import Any, TypeVar
 
@@ -169,14 +169,12 @@ class _Chain:
         return False
 
     def _read(self, items: Iterator[Any], times: StageTimes, stage: str) -> None:
+        frames = _timed(items, times, stage)
         try:
             while not self._halted(-1):
-                t0 = time.perf_counter()
-                try:
-                    item = next(items)
-                except StopIteration:
+                item = next(frames, _END)
+                if item is _END:
                     break
-                times.add(stage, time.perf_counter() - t0)
                 if not self._put(-1, item):
                     return
             self._put(-1, _END)
@@ -184,9 +182,8 @@ class _Chain:
             self._put(-1, _Failure(exc))
             self._fail(-1)
         finally:
-            close = getattr(items, "close", None)
-            if close is not None:
-                close()  # a generator's files are closed in the thread that ran it
+            frames.close()
+            _close(items)  # a generator's files are closed in the thread that ran it (also when none was read)
 
     def _work(self, i: int, stage: Stage, times: StageTimes) -> None:
         last = i == len(self._queues) - 1
@@ -300,9 +297,14 @@ def _timed(frames: Iterable[T], times: StageTimes, stage: str) -> Iterator[T]:
             times.add(stage, time.perf_counter() - t0)
             yield item
     finally:
-        close = getattr(items, "close", None)
-        if close is not None:
-            close()
+        _close(items)
+
+
+def _close(items: Any) -> None:
+    """Close ``items`` where it can be closed (a generator: its files)."""
+    close = getattr(items, "close", None)
+    if close is not None:
+        close()
 
 
 @dataclass(frozen=True)
@@ -315,6 +317,35 @@ class VideoOutputs:
     @property
     def paths(self) -> tuple[Path, ...]:
         return tuple(p for p in (self.video, self.jsonl) if p is not None)
+
+
+@dataclass(frozen=True)
+class StreamOptions:
+    """Which frames of a video a stream takes and how it runs: the keyword options :func:`measure_video` and
+    :func:`segment_video` share (checked when the stream starts)."""
+
+    start_s: float = 0.0
+    """Skip the frames before this time, seconds after the first frame (:func:`~freespace.io.video.read_video`
+    seeks to the key frame before it)."""
+    stride: int = 1
+    """Keep every ``stride``-th frame from the first kept one (1: every frame)."""
+    max_frames: int | None = None
+    """Stop after this many frames kept; None: to the end."""
+    on_record: Callable[[dict[str, Any]], None] | None = None
+    """Called with each frame's record (``path``, ``frame``, ``time_s``, then the image path's record), in frame
+    order, from the last stage's thread."""
+    progress: bool = False
+    """A progress bar with frames/s on stderr."""
+    pipeline: bool = True
+    """Run the stages in threads (the same results and files)."""
+
+    @classmethod
+    def split(cls, options: dict[str, Any]) -> tuple[StreamOptions, dict[str, Any]]:
+        """(the stream options among keyword ``options``, the others)."""
+        names = {f.name for f in fields(cls)}
+        return cls(**{k: v for k, v in options.items() if k in names}), {
+            k: v for k, v in options.items() if k not in names
+        }
 
 
 @contextlib.contextmanager
@@ -343,16 +374,11 @@ def _stream_video(
     stages: list[Stage],
     draw: Callable[[VideoFrame, Any], np.ndarray],
     outputs: VideoOutputs | None,
-    *,
-    start_s: float,
-    stride: int,
-    max_frames: int | None,
-    on_record: Callable[[dict[str, Any]], None] | None,
-    progress: bool,
-    pipeline: bool,
+    options: StreamOptions,
 ) -> StreamSummary:
     """Frames of ``path`` through ``stages`` (the last gives ``(frame, record, state)``), then a stage that draws
     ``draw(frame, state)`` into the overlay video, writes the record's JSON line and calls ``on_record``."""
+    start_s, stride, max_frames, on_record = options.start_s, options.stride, options.max_frames, options.on_record
     check_stream_options(start_s, stride, max_frames)
     outputs = VideoOutputs() if outputs is None else outputs
     info = probe_video(path)
@@ -377,8 +403,8 @@ def _stream_video(
             [*stages, write],
             source=str(path),
             total=_frame_count(info, start_s, stride, max_frames),
-            progress=progress,
-            pipeline=pipeline,
+            progress=options.progress,
+            pipeline=options.pipeline,
             outputs=outputs.paths,
         )
     return summary
@@ -392,13 +418,7 @@ def measure_video(
     *,
     depth: Callable[[np.ndarray, RoadCamera], np.ndarray] | None = None,
     draw: Callable[..., np.ndarray] = draw_measurement,
-    start_s: float = 0.0,
-    stride: int = 1,
-    max_frames: int | None = None,
-    on_record: Callable[[dict[str, Any]], None] | None = None,
-    progress: bool = False,
-    pipeline: bool = True,
-    **measure_options: Any,
+    **options: Any,
 ) -> StreamSummary:
     """``drive measure`` on every frame of a road video: the free distance ahead and the boundary, in metres.
 
@@ -414,14 +434,11 @@ def measure_video(
             lines (module docstring); None: neither.
         depth: (frame, camera) -> (H, W) metric depth, metres, for the depth and fused distances; None: geometry.
         draw: (frame, class map, measurement, camera, scheme) -> (H, W, 3) uint8 picture of a frame.
-        start_s, stride, max_frames: which frames (:func:`~freespace.io.video.read_video`).
-        on_record: called with each frame's record (``path``, ``frame``, ``time_s``, then
-            :meth:`~freespace.predict.measure.FreeSpaceMeasurement.to_dict`), in frame order, from the last
-            stage's thread.
-        progress: a progress bar with frames/s on stderr.
-        pipeline: run the stages in threads (the same results and files).
-        measure_options: :func:`~freespace.predict.measure.measure_free_space`'s options (``corridor_m``,
-            ``hood_rows``, ``max_distance_m``...), the same for every frame.
+        options: the stream's (:class:`StreamOptions`: ``start_s``, ``stride``, ``max_frames`` pick the frames;
+            ``on_record`` is called with each frame's record, its image part
+            :meth:`~freespace.predict.measure.FreeSpaceMeasurement.to_dict`; ``progress``, ``pipeline``), and
+            :func:`~freespace.predict.measure.measure_free_space`'s (``corridor_m``, ``hood_rows``,
+            ``max_distance_m``...), the same for every frame.
 
     Returns:
         :class:`StreamSummary` with the stages ``decode``, ``segment``, (``depth``,) ``measure``, ``overlay``,
@@ -432,6 +449,7 @@ def measure_video(
             calibration; outputs that cannot be written.
     """
     path = Path(path)
+    stream, measure_options = StreamOptions.split(options)
 
     def segment_stage(frame: VideoFrame, times: StageTimes) -> tuple[Any, ...]:
         image = frame.image
@@ -458,18 +476,7 @@ def measure_video(
         class_map, measurement, camera, scheme = state
         return draw(frame.image, class_map, measurement, camera, scheme)
 
-    return _stream_video(
-        path,
-        [segment_stage, measure_stage],
-        picture,
-        outputs,
-        start_s=start_s,
-        stride=stride,
-        max_frames=max_frames,
-        on_record=on_record,
-        progress=progress,
-        pipeline=pipeline,
-    )
+    return _stream_video(path, [segment_stage, measure_stage], picture, outputs, stream)
 
 
 def class_fractions(class_map: np.ndarray, scheme: LabelScheme) -> dict[str, float]:
@@ -487,12 +494,7 @@ def segment_video(
     outputs: VideoOutputs | None = None,
     *,
     draw: Callable[[np.ndarray, np.ndarray, LabelScheme], np.ndarray] = overlay,
-    start_s: float = 0.0,
-    stride: int = 1,
-    max_frames: int | None = None,
-    on_record: Callable[[dict[str, Any]], None] | None = None,
-    progress: bool = False,
-    pipeline: bool = True,
+    **options: Any,
 ) -> StreamSummary:
     """``drive segment`` on every frame of a road video: the class overlay video and each frame's class shares.
 
@@ -505,12 +507,14 @@ def segment_video(
             None: neither.
         draw: (frame, class ids, scheme) -> (H, W, 3) uint8 picture; default
             :func:`~freespace.drive.labels.overlay`.
-        start_s, stride, max_frames, on_record, progress, pipeline: as :func:`measure_video`.
+        options: the stream's (:class:`StreamOptions`: ``start_s``, ``stride``, ``max_frames``, ``on_record``,
+            ``progress``, ``pipeline``).
 
     Returns:
         :class:`StreamSummary` with the stages ``decode``, ``segment``, ``overlay``, ``encode``, ``json``.
     """
     path = Path(path)
+    stream = StreamOptions(**options)
 
     def segment_stage(frame: VideoFrame, times: StageTimes) -> tuple[VideoFrame, dict[str, Any], Any]:
         with times.stage("segment"):
@@ -520,24 +524,14 @@ def segment_video(
     def picture(frame: VideoFrame, classes: Any) -> np.ndarray:
         return draw(frame.image, classes, scheme)
 
-    return _stream_video(
-        path,
-        [segment_stage],
-        picture,
-        outputs,
-        start_s=start_s,
-        stride=stride,
-        max_frames=max_frames,
-        on_record=on_record,
-        progress=progress,
-        pipeline=pipeline,
-    )
+    return _stream_video(path, [segment_stage], picture, outputs, stream)
 
 
 __all__ = [
     "QUEUE_DEPTH",
     "Stage",
     "StageTimes",
+    "StreamOptions",
     "StreamSummary",
     "VideoOutputs",
     "class_fractions",

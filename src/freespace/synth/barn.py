@@ -51,6 +51,7 @@ from freespace.core.camera import PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 from freespace.io.barn import CLASSES
+from freespace.synth import raycast
 from freespace.synth.barn_families import (
     CAMERA_RANGES,
     COW_RANGES,
@@ -59,18 +60,16 @@ from freespace.synth.barn_families import (
     flying_pixels,
     speckle,
 )
-from freespace.synth.depth_camera import TUNED_TO_REAL, D435Config, render_depth, stereo_occlusion
-from freespace.synth.raycast import (
-    Box,
-    Cylinder,
-    Ellipsoid,
-    Plane,
-    Primitive,
-    Scene,
-    axis_angle,
-    frame_from_axis,
-    render_scene_ids,
+from freespace.synth.dataset_files import (
+    check_config,
+    check_finite,
+    check_frame_args,
+    check_int,
+    check_range,
+    config_record,
 )
+from freespace.synth.depth_camera import TUNED_TO_REAL, D435Config, render_depth, stereo_occlusion
+from freespace.synth.raycast import Primitive, Scene, axis_angle, frame_from_axis, render_scene_ids
 
 Range = tuple[float, float]
 
@@ -80,11 +79,11 @@ FENCE_KINDS: tuple[str, ...] = FAMILY_AXES["fence"]
 CLASSIC_FENCE_KINDS: tuple[str, ...] = ("post_and_rail", "neck_rail", "headlock")
 #: Rail heights each fence kind needs: (fewest, most).
 RAIL_COUNTS: dict[str, tuple[int, int]] = {
-    "post_and_rail": (3, 3),
-    "neck_rail": (1, 1),
-    "headlock": (2, 2),
-    "diagonal": (2, 2),
-    "cable": (3, 6),
+    "post_and_rail": (3, 3),  # bottom, neck and top rail
+    "neck_rail": (1, 1),  # the neck rail
+    "headlock": (2, 2),  # bottom and top rail, bars between them
+    "diagonal": (2, 2),  # bottom and top rail, bars between them
+    "cable": (3, 6),  # the cables
 }
 COLLISION_THRESHOLD_M = 0.05
 #: Pixels that must see a protrusion >= the threshold for a collision (a few pixels are one random dropout away
@@ -98,17 +97,9 @@ FENCE_HALF_LENGTH_M = 4.0
 _EY = np.array([0.0, 1.0, 0.0])
 
 
-def _finite(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise FreespaceInputError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise FreespaceInputError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
 def _positive_tuple(value: object, n: int | None, name: str) -> tuple[float, ...]:
     try:
-        items = tuple(_finite(v, name) for v in value)  # type: ignore[union-attr]
+        items = tuple(check_finite(v, name) for v in value)  # type: ignore[union-attr]
     except TypeError:
         raise FreespaceInputError(f"{name} must be a tuple of numbers, got {value!r}") from None
     if (n is not None and len(items) != n) or not items or min(items) <= 0:
@@ -170,11 +161,11 @@ class Fence:
         object.__setattr__(self, "post_size_m", _positive_tuple(self.post_size_m, 2, "Fence.post_size_m"))
         object.__setattr__(self, "lock_width_m", _positive_tuple(self.lock_width_m, 2, "Fence.lock_width_m"))
         for name in ("rail_radius_m", "post_spacing_m", "curb_depth_m", "stall_width_m", "bar_radius_m"):
-            if _finite(getattr(self, name), f"Fence.{name}") <= 0:
+            if check_finite(getattr(self, name), f"Fence.{name}") <= 0:
                 raise FreespaceInputError(f"Fence.{name} must be > 0 m, got {getattr(self, name)}")
             object.__setattr__(self, name, float(getattr(self, name)))
         for name in ("post_phase_m", "curb_height_m", "stall_phase_m", "bar_lean_m"):
-            object.__setattr__(self, name, _finite(getattr(self, name), f"Fence.{name}"))
+            object.__setattr__(self, name, check_finite(getattr(self, name), f"Fence.{name}"))
         if self.curb_height_m < 0:
             raise FreespaceInputError(f"Fence.curb_height_m must be >= 0, got {self.curb_height_m}")
         if self.post_spacing_m < 0.5:
@@ -228,43 +219,43 @@ class Fence:
 
 @dataclass(frozen=True)
 class Cow:
-    """A cow behind the fence. The head is placed exactly; neck, body and legs follow it.
-
-    Attributes:
-        x_m: skull centre along the fence (x_F), metres.
-        height_m: skull centre above the floor, metres.
-        protrusion_m: protrusion of the head's (skull, muzzle, ears, neck) most protruding point, metres along
-            the sensor's z axis (see the module notes); < 0 behind the face.
-        scale: size factor of every part (a heifer ~0.85, a big cow ~1.15).
-        head_pitch_deg: snout below the horizontal, degrees (eating: 30-60).
-        head_yaw_deg: snout turned toward +x_F, degrees.
-        head_roll_deg: head turned about the snout, degrees.
-        skull_m, muzzle_m: ellipsoid semi-axes (across, up-down, along the snout) at scale 1, metres.
-        ear_m: ear semi-axes (width, thickness, length) at scale 1, metres.
-        neck_radius_m, neck_length_m: at scale 1; the neck runs back from the skull, rising ``neck_rise_m``.
-        body_m: body semi-axes (half width, half height, half length) at scale 1, metres.
-        body_height_m: body centre above the floor at scale 1, metres.
-        body_dx_m: body centre offset along x_F from the skull, metres.
-        body_yaw_deg: body turned about the vertical, degrees.
-    """
+    """A cow behind the fence. The head is placed exactly; neck, body and legs follow it."""
 
     x_m: float = 0.0
+    """Skull centre along the fence (x_F), metres."""
     height_m: float = 0.8
+    """Skull centre above the floor, metres."""
     protrusion_m: float = 0.1
+    """Protrusion of the head's (skull, muzzle, ears, neck) most protruding point, metres along the sensor's z
+    axis (see the module notes); < 0 behind the face."""
     scale: float = 1.0
+    """Size factor of every part (a heifer ~0.85, a big cow ~1.15)."""
     head_pitch_deg: float = 30.0
+    """Snout below the horizontal, degrees (eating: 30-60)."""
     head_yaw_deg: float = 0.0
+    """Snout turned toward +x_F, degrees."""
     head_roll_deg: float = 0.0
+    """Head turned about the snout, degrees."""
     skull_m: tuple[float, float, float] = (0.11, 0.13, 0.21)
+    """Skull ellipsoid semi-axes (across, up-down, along the snout) at scale 1, metres."""
     muzzle_m: tuple[float, float, float] = (0.078, 0.068, 0.10)
+    """Muzzle ellipsoid semi-axes (across, up-down, along the snout) at scale 1, metres."""
     ear_m: tuple[float, float, float] = (0.045, 0.015, 0.085)
+    """Ear semi-axes (width, thickness, length) at scale 1, metres."""
     neck_radius_m: float = 0.14
+    """Neck cylinder radius at scale 1, metres."""
     neck_length_m: float = 0.55
+    """Neck length at scale 1, metres: the neck runs back from the skull."""
     neck_rise_m: float = 0.15
+    """How much the neck rises from the skull to its far end at scale 1, metres."""
     body_m: tuple[float, float, float] = (0.34, 0.40, 0.90)
+    """Body semi-axes (half width, half height, half length) at scale 1, metres."""
     body_height_m: float = 1.08
+    """Body centre above the floor at scale 1, metres."""
     body_dx_m: float = 0.0
+    """Body centre offset along x_F from the skull, metres."""
     body_yaw_deg: float = 0.0
+    """Body turned about the vertical, degrees."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
@@ -272,7 +263,7 @@ class Cow:
             if isinstance(value, tuple):
                 object.__setattr__(self, f.name, _positive_tuple(value, 3, f"Cow.{f.name}"))
             else:
-                object.__setattr__(self, f.name, _finite(value, f"Cow.{f.name}"))
+                object.__setattr__(self, f.name, check_finite(value, f"Cow.{f.name}"))
         for name in ("scale", "neck_radius_m", "neck_length_m", "body_height_m"):
             if getattr(self, name) <= 0:
                 raise FreespaceInputError(f"Cow.{name} must be > 0, got {getattr(self, name)}")
@@ -299,7 +290,7 @@ class FeedPile:
 
     def __post_init__(self) -> None:
         for name in ("x_m", "z_m", "sink", "yaw_deg"):
-            object.__setattr__(self, name, _finite(getattr(self, name), f"FeedPile.{name}"))
+            object.__setattr__(self, name, check_finite(getattr(self, name), f"FeedPile.{name}"))
         object.__setattr__(self, "radii_m", _positive_tuple(self.radii_m, 3, "FeedPile.radii_m"))
         if not 0 <= self.sink < 1:
             raise FreespaceInputError(f"FeedPile.sink must lie in [0, 1), got {self.sink}")
@@ -329,7 +320,7 @@ class Floor:
 
     def __post_init__(self) -> None:
         for name in ("slope_deg", "cross_slope_deg", "step_height_m", "step_from_m"):
-            object.__setattr__(self, name, _finite(getattr(self, name), f"Floor.{name}"))
+            object.__setattr__(self, name, check_finite(getattr(self, name), f"Floor.{name}"))
         if not (abs(self.slope_deg) <= 15 and abs(self.cross_slope_deg) <= 15):
             raise FreespaceInputError(
                 f"Floor slopes must lie in [-15, 15] degrees, got {self.slope_deg}, {self.cross_slope_deg}"
@@ -344,7 +335,7 @@ class Floor:
         object.__setattr__(self, "dirt", dirt)
         wet = []
         for patch in self.wet:
-            x, z, r = (_finite(v, "Floor.wet") for v in patch)
+            x, z, r = (check_finite(v, "Floor.wet") for v in patch)
             if r <= 0:
                 raise FreespaceInputError(f"Floor.wet radius must be > 0 m, got {patch!r}")
             wet.append((x, z, r))
@@ -381,7 +372,7 @@ class Clutter:
     def __post_init__(self) -> None:
         if self.kind not in CLUTTER_KINDS:
             raise FreespaceInputError(f"Clutter.kind must be one of {CLUTTER_KINDS}, got {self.kind!r}")
-        position = tuple(_finite(v, "Clutter.position_m") for v in self.position_m)
+        position = tuple(check_finite(v, "Clutter.position_m") for v in self.position_m)
         if len(position) != 3:
             raise FreespaceInputError(f"Clutter.position_m must be 3 numbers, got {self.position_m!r}")
         object.__setattr__(self, "position_m", position)
@@ -420,7 +411,7 @@ class BarnLayout:
 
     def __post_init__(self) -> None:
         for name in ("distance_m", "yaw_deg", "pitch_deg", "sensor_height_m", "wall_behind_m", "roll_deg"):
-            object.__setattr__(self, name, _finite(getattr(self, name), f"BarnLayout.{name}"))
+            object.__setattr__(self, name, check_finite(getattr(self, name), f"BarnLayout.{name}"))
         if self.distance_m <= 0.1 or self.sensor_height_m <= 0 or self.wall_behind_m <= 0.5:
             raise FreespaceInputError(
                 "BarnLayout needs distance_m > 0.1, sensor_height_m > 0 and wall_behind_m > 0.5, got "
@@ -451,6 +442,14 @@ class _Pose:
     def __init__(
         self, distance_m: float, yaw_deg: float, pitch_deg: float, sensor_height_m: float, roll_deg: float = 0.0
     ) -> None:
+        #: The pose as :class:`BarnLayout` fields (metres, degrees).
+        self.fields = {
+            "distance_m": distance_m,
+            "yaw_deg": yaw_deg,
+            "pitch_deg": pitch_deg,
+            "sensor_height_m": sensor_height_m,
+            "roll_deg": roll_deg,
+        }
         yaw, pitch = math.radians(yaw_deg), math.radians(pitch_deg)
         axis = np.array([math.sin(yaw) * math.cos(pitch), math.sin(pitch), math.cos(yaw) * math.cos(pitch)])
         self.rot = frame_from_axis(axis)  # (3, 3) columns: sensor x, y, z in F
@@ -499,12 +498,12 @@ class _Parts:
 
     def plane(self, name: str, point_f: Sequence[float], normal_f: Sequence[float]) -> None:
         n = self.pose.rotation(np.asarray(normal_f, dtype=np.float64))
-        self._add(name, Plane(point=tuple(self.pose.point(point_f)), normal=tuple(n)))  # type: ignore[arg-type]
+        self._add(name, raycast.Plane(point=tuple(self.pose.point(point_f)), normal=tuple(n)))  # type: ignore[arg-type]
 
     def box(self, name: str, centre_f: Sequence[float], half: Sequence[float]) -> None:
         self._add(
             name,
-            Box(
+            raycast.Box(
                 center=tuple(self.pose.point(centre_f)),
                 half_size=tuple(half),  # type: ignore[arg-type]
                 rotation=self.pose.rotation(np.eye(3)),
@@ -512,12 +511,12 @@ class _Parts:
         )  # type: ignore[arg-type]
 
     def cylinder(self, name: str, p0_f: Sequence[float], p1_f: Sequence[float], radius: float) -> None:
-        self._add(name, Cylinder.between(self.pose.point(p0_f), self.pose.point(p1_f), radius))
+        self._add(name, raycast.Cylinder.between(self.pose.point(p0_f), self.pose.point(p1_f), radius))
 
     def ellipsoid(self, name: str, centre_f: Sequence[float], radii: Sequence[float], rot_f: np.ndarray) -> None:
         self._add(
             name,
-            Ellipsoid(
+            raycast.Ellipsoid(
                 center=tuple(self.pose.point(centre_f)),
                 radii=tuple(radii),  # type: ignore[arg-type]
                 rotation=self.pose.rotation(rot_f),
@@ -818,14 +817,7 @@ def visible_protrusion(
     z = depth_m[v, u]
     x = z * ((u - intrinsics.cx) / intrinsics.fx)
     y = z * ((v - intrinsics.cy) / intrinsics.fy)
-    inside = (
-        (x >= region.x_min)
-        & (x < region.x_max)
-        & (y >= region.y_min)
-        & (y < region.y_max)
-        & (z > region.z_min)
-        & (z <= region.z_max)
-    )
+    inside = region.contains(np.stack([x, y, z], axis=-1))
     x, y, z = x[inside], y[inside], z[inside]
     if z.size == 0:
         return Visibility(0, None, None, 0)
@@ -843,56 +835,62 @@ def visible_protrusion(
 class BarnConfig:
     """How :func:`barn_frame` draws scenes: ranges ``(low, high)`` drawn uniformly (low == high fixes one).
 
-    Attributes:
-        fence_kinds: the fence kinds drawn from, uniformly.
-        distance_m: depth of the fence's front face on the optical axis, metres.
-        yaw_deg, pitch_deg: sensor yaw and pitch relative to the fence (pitch > 0 looks down), degrees.
-        sensor_height_m: sensor above the alley floor, metres.
-        wall_behind_m: barn wall behind the fence's face, metres.
-        max_cows: 0..max_cows cows (collision frames: at least 1).
-        feed_probability: chance of feed heaped on the floor in front of the fence.
-        through_m: protrusion of a head through the fence (>= threshold_m), metres.
-        hard_through_m: the same for the hard positives, just past the threshold.
-        slight_m: protrusion of a head slightly past the face (< threshold_m): the hard negatives.
-        inside_m: protrusion of a head inside the fence (< 0: behind the face).
-        hard_fraction: share of frames of each class that are hard cases: a collision frame's head in
-            ``hard_through_m``; a no-collision frame with a head in view in ``slight_m``.
-        threshold_m: protrusion that is a collision, metres (the paper's 5 cm).
-        min_pixels: measurable pixels that must see a protrusion >= threshold_m for a collision.
-        min_head_depth_m: no cow comes nearer the sensor than this depth, metres (the D435 sees from 0.28 m).
-        subpixel, dropout_fraction: per-frame ranges of the D435 model's noise and dropout parameters.
-        max_tries: scenes drawn at most before giving up on a frame.
-        label_region: the region a collision must be seen in (sensor frame); the default GridSpec's.
-        camera: the D435 model (its subpixel and dropout_fraction are replaced per frame).
-        families: None (the classic scenes) or ``{axis: families}`` to draw from
-            (:mod:`freespace.synth.barn_families`; a missing axis draws all its families). With families the
-            fence kind, camera height, pitch and roll, the feed and the sensor noise come from the families'
-            ranges; ``fence_kinds``, ``sensor_height_m``, ``pitch_deg``, ``subpixel`` and ``dropout_fraction``
-            are not used.
+    With ``families`` the fence kind, camera height, pitch and roll, the feed and the sensor noise come from the
+    families' ranges; ``fence_kinds``, ``sensor_height_m``, ``pitch_deg``, ``subpixel`` and ``dropout_fraction``
+    are not used.
     """
 
     fence_kinds: tuple[str, ...] = CLASSIC_FENCE_KINDS
+    """The fence kinds drawn from, uniformly: some of :data:`FENCE_KINDS` (by default the classic ones,
+    :data:`CLASSIC_FENCE_KINDS`)."""
     distance_m: Range = (0.4, 1.5)
+    """Depth of the fence's front face on the optical axis, metres; it starts beyond ``min_head_depth_m`` +
+    0.05."""
     yaw_deg: Range = (-15.0, 15.0)
+    """Sensor yaw relative to the fence, degrees, in [-45, 45]."""
     pitch_deg: Range = (-5.0, 30.0)
+    """Sensor pitch relative to the fence (> 0 looks down), degrees, in [-45, 45]."""
     sensor_height_m: Range = (0.4, 1.1)
+    """Sensor above the alley floor, metres (> 0)."""
     wall_behind_m: Range = (3.0, 6.0)
+    """Barn wall behind the fence's face, metres (> 2.5: behind the cows)."""
     max_cows: int = 3
+    """0..max_cows cows (collision frames: at least 1); with families the cow family may set its own most
+    (:data:`~freespace.synth.barn_families.COW_RANGES`)."""
     feed_probability: float = 0.7
+    """Chance of feed heaped on the floor in front of the fence (0-1)."""
     through_m: Range = (0.05, 0.30)
+    """Protrusion of a head through the fence (>= threshold_m), metres."""
     hard_through_m: Range = (0.05, 0.07)
+    """The same for the hard positives, just past the threshold, metres."""
     slight_m: Range = (0.0, 0.045)
+    """Protrusion of a head slightly past the face (< threshold_m): the hard negatives, metres."""
     inside_m: Range = (-0.40, -0.005)
+    """Protrusion of a head inside the fence (< 0: behind the face), metres; like ``slight_m``, it ends below
+    ``threshold_m``."""
     hard_fraction: float = 0.2
+    """Share of frames of each class that are hard cases (0-1): a collision frame's head in ``hard_through_m``;
+    a no-collision frame with a head in view in ``slight_m``."""
     threshold_m: float = COLLISION_THRESHOLD_M
+    """Protrusion that is a collision, metres (the paper's 5 cm)."""
     min_pixels: int = COLLISION_MIN_PIXELS
+    """Measurable pixels that must see a protrusion >= threshold_m for a collision."""
     min_head_depth_m: float = 0.32
+    """No cow comes nearer the sensor than this depth, metres (the D435 sees from 0.28 m)."""
     subpixel: Range = (0.05, 0.10)
+    """Per-frame range of the D435 model's subpixel disparity error, pixels (>= 0; depth noise sigma =
+    subpixel * z^2 / (f * b))."""
     dropout_fraction: Range = (0.0, 0.004)
+    """Per-frame range of the D435 model's share of pixels dropped at random (0-1)."""
     max_tries: int = 40
+    """Scenes drawn at most before giving up on a frame."""
     label_region: GridSpec = GridSpec()
+    """The region a collision must be seen in (sensor frame); the default GridSpec's."""
     camera: D435Config = field(default_factory=D435Config)
+    """The D435 model (its subpixel and dropout_fraction are replaced per frame)."""
     families: dict[str, tuple[str, ...]] | None = None
+    """None (the classic scenes) or ``{axis: families}`` to draw from (:mod:`freespace.synth.barn_families`; a
+    missing axis draws all its families)."""
 
     def __post_init__(self) -> None:
         if self.families is not None:
@@ -915,21 +913,12 @@ class BarnConfig:
             "dropout_fraction",
         )
         for name in ranges:
-            value = getattr(self, name)
-            try:
-                lo, hi = (_finite(v, f"BarnConfig.{name}") for v in value)
-            except (TypeError, ValueError):
-                raise FreespaceInputError(f"BarnConfig.{name} must be a (low, high) pair, got {value!r}") from None
-            if lo > hi:
-                raise FreespaceInputError(f"BarnConfig.{name} must have low <= high, got {value!r}")
-            object.__setattr__(self, name, (lo, hi))
+            object.__setattr__(self, name, check_range(getattr(self, name), f"BarnConfig.{name}"))
         for name in ("feed_probability", "hard_fraction", "threshold_m", "min_head_depth_m"):
-            object.__setattr__(self, name, _finite(getattr(self, name), f"BarnConfig.{name}"))
+            object.__setattr__(self, name, check_finite(getattr(self, name), f"BarnConfig.{name}"))
         for name in ("max_cows", "max_tries", "min_pixels"):
-            value = getattr(self, name)
             low = 0 if name == "max_cows" else 1
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise FreespaceInputError(f"BarnConfig.{name} must be an integer >= {low}, got {value!r}")
+            object.__setattr__(self, name, check_int(getattr(self, name), f"BarnConfig.{name}", low))
         t = self.threshold_m
         checks = [
             (self.distance_m[0] > self.min_head_depth_m + 0.05, "distance_m must start beyond min_head_depth_m + 0.05"),
@@ -956,21 +945,16 @@ class BarnConfig:
                 "subpixel must be >= 0 and dropout_fraction in [0, 1]",
             ),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise FreespaceInputError(f"BarnConfig: {message}")
-        if not isinstance(self.label_region, GridSpec):
-            raise FreespaceInputError(f"BarnConfig.label_region must be a GridSpec, got {self.label_region!r}")
+        check_config("BarnConfig", checks, self.label_region)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields except ``camera`` (ranges as lists, label_region as GridSpec fields)."""
-        out = {f.name: getattr(self, f.name) for f in fields(self) if f.name != "camera"}
-        out["label_region"] = self.label_region.to_dict()
+        out = config_record(self, exclude=("camera",))
         if self.families is None:
             del out["families"]  # the classic scenes: the card reads as before families existed
         else:
             out["families"] = {axis: list(f) for axis, f in self.families.items()}
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+        return out
 
 
 @dataclass(frozen=True)
@@ -998,15 +982,17 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
     def u(lo: float, hi: float) -> float:
         return float(rng.uniform(lo, hi))
 
+    def posts(spacing: float, phase: float, lo: float, hi: float) -> dict[str, Any]:
+        """Posts every ``spacing`` metres from ``phase`` on, their width and then their depth drawn in [lo, hi]."""
+        return {"post_spacing_m": spacing, "post_phase_m": phase, "post_size_m": (u(lo, hi), u(lo, hi))}
+
     if kind == "post_and_rail":
         spacing = u(0.9, 1.3)
         return Fence(
             kind=kind,
             rail_heights_m=(u(0.35, 0.50), u(1.05, 1.20), u(1.30, 1.45)),
             rail_radius_m=u(0.024, 0.045),
-            post_spacing_m=spacing,
-            post_phase_m=u(0.0, spacing),
-            post_size_m=(u(0.06, 0.10), u(0.06, 0.10)),
+            **posts(spacing, u(0.0, spacing), 0.06, 0.10),
         )
     if kind == "neck_rail":
         spacing = u(2.0, 3.0)
@@ -1015,9 +1001,7 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
             kind=kind,
             rail_heights_m=(u(1.10, 1.30),),
             rail_radius_m=u(0.03, 0.05),
-            post_spacing_m=spacing,
-            post_phase_m=u(0.0, spacing),
-            post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+            **posts(spacing, u(0.0, spacing), 0.08, 0.12),
             curb_height_m=curb,
             curb_depth_m=u(0.12, 0.25),
         )
@@ -1030,9 +1014,7 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
             kind=kind,
             rail_heights_m=tuple(float(h) for h in heights),
             rail_radius_m=u(0.004, 0.010),
-            post_spacing_m=spacing,
-            post_phase_m=u(0.0, spacing),
-            post_size_m=(u(0.06, 0.12), u(0.06, 0.12)),
+            **posts(spacing, u(0.0, spacing), 0.06, 0.12),
         )
     if kind == "diagonal":
         stall = u(0.55, 0.75)
@@ -1041,9 +1023,7 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
             kind=kind,
             rail_heights_m=(bottom, top),
             rail_radius_m=u(0.025, 0.045),
-            post_spacing_m=stall * int(rng.integers(3, 6)),
-            post_phase_m=u(0.0, stall),
-            post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+            **posts(stall * int(rng.integers(3, 6)), u(0.0, stall), 0.08, 0.12),
             curb_height_m=u(0.10, bottom - 0.05) if rng.random() < 0.4 else 0.0,
             curb_depth_m=u(0.12, 0.25),
             stall_width_m=stall,
@@ -1061,9 +1041,7 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
         kind=kind,
         rail_heights_m=(bottom, top),
         rail_radius_m=u(0.025, 0.04),
-        post_spacing_m=stall * post_every,
-        post_phase_m=phase + (lock[1] + stall) / 2,
-        post_size_m=(u(0.08, 0.12), u(0.08, 0.12)),
+        **posts(stall * post_every, phase + (lock[1] + stall) / 2, 0.08, 0.12),
         curb_height_m=curb,
         curb_depth_m=u(0.12, 0.25),
         stall_width_m=stall,
@@ -1099,7 +1077,7 @@ def _draw_cow_shape(rng: np.random.Generator) -> dict[str, Any]:
 
 def _extreme_point(prim: Primitive, direction: np.ndarray) -> np.ndarray | None:
     """The point of an ellipsoid furthest along ``direction`` (S, metres); None for other solids."""
-    if not isinstance(prim, Ellipsoid):
+    if not isinstance(prim, raycast.Ellipsoid):
         return None
     rot, radii = np.asarray(prim.rotation), np.asarray(prim.radii)
     local = rot.T @ direction
@@ -1229,17 +1207,7 @@ def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) 
     if cows is None:
         return None
     feed = _draw_heaps(rng, pose) if rng.random() < config.feed_probability else ()
-    layout = BarnLayout(
-        distance_m=distance,
-        yaw_deg=yaw,
-        pitch_deg=pitch,
-        sensor_height_m=height,
-        wall_behind_m=wall,
-        fence=fence,
-        cows=tuple(cows),
-        feed=tuple(feed),
-    )
-    return layout, hard
+    return BarnLayout(**pose.fields, wall_behind_m=wall, fence=fence, cows=tuple(cows), feed=tuple(feed)), hard
 
 
 def _none_if_inf(value: float) -> float | None:
@@ -1274,13 +1242,7 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
 
     Long on purpose: one seeded sequence of draws, whose order the same-seed-same-bytes guarantee rests on.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
-    if not isinstance(collision, bool | np.bool_):
-        raise FreespaceInputError(f"collision must be True or False, got {collision!r}")
-    if not isinstance(config, BarnConfig):
-        raise FreespaceInputError(f"config must be a BarnConfig, got {type(config).__name__}")
-    collision = bool(collision)
+    collision = check_frame_args(seed, collision, config, BarnConfig)
     if collision and config.max_cows < 1:
         raise FreespaceInputError("collision frames need BarnConfig.max_cows >= 1")
     scene_seq, noise_seq = np.random.SeedSequence(int(seed)).spawn(2)
@@ -1406,6 +1368,23 @@ def _draw_feed(rng: np.random.Generator, family: str, pose: _Pose) -> tuple[Feed
                     x_m=_u(rng, (-0.5, 0.5)), z_m=z, radii_m=radii, sink=_u(rng, (0.3, 0.6)), yaw_deg=_u(rng, (-5, 5))
                 )
             )
+    elif family == "heavy":  # a tall ridge or heap of fresh feed, pushed up to the fence or left out in the alley
+        height = _u(rng, (0.18, 0.42))
+        reach = _u(rng, (0.35, 0.85))
+        n = int(rng.integers(2, 7))
+        length = _u(rng, (0.5, 3.0))
+        x0 = _u(rng, (-0.6, 0.6))
+        gap = _u(rng, (0.0, 0.25)) if rng.random() < 0.4 else 0.0  # off the fence by this much
+        for i in range(n):
+            sink = _u(rng, (0.1, 0.45))
+            radii = (
+                length / n * _u(rng, (0.6, 1.3)),
+                height / (1.0 - sink) * _u(rng, (0.6, 1.0)),
+                reach / 2.0 * _u(rng, (0.7, 1.2)),
+            )
+            z = max(-gap - radii[2] * _u(rng, (0.6, 1.05)), near + radii[2])
+            x = x0 + (i - (n - 1) / 2.0) * length / n + _u(rng, (-0.1, 0.1))
+            piles.append(FeedPile(x_m=x, z_m=z, radii_m=radii, sink=sink, yaw_deg=_u(rng, (-20.0, 20.0))))
     elif family == "spread":
         for _ in range(int(rng.integers(20, 61))):
             radii = (_u(rng, (0.04, 0.18)), _u(rng, (0.01, 0.05)), _u(rng, (0.04, 0.15)))
@@ -1482,17 +1461,7 @@ def draw_family_layout(
     feed = _draw_feed(rng, chosen["feed"], pose)
     clutter = _draw_clutter(rng, chosen["clutter"], pose)
     layout = BarnLayout(
-        distance_m=distance,
-        yaw_deg=yaw,
-        pitch_deg=pitch,
-        sensor_height_m=height,
-        wall_behind_m=wall,
-        fence=fence,
-        cows=tuple(cows),
-        feed=feed,
-        roll_deg=roll,
-        floor=floor,
-        clutter=clutter,
+        **pose.fields, wall_behind_m=wall, fence=fence, cows=tuple(cows), feed=feed, floor=floor, clutter=clutter
     )
     return layout, hard, chosen
 

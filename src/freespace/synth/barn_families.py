@@ -15,7 +15,8 @@ camera     ``low`` (0.3-0.6 m above the floor), ``mid`` (0.6-0.95 m), ``high`` (
 floor      ``flat``, ``sloped`` (up to 5 degrees each way), ``step`` (a raised feed table before the fence),
            ``rough`` (lumps of dirt), ``wet`` (shiny patches without depth)
 feed       ``none``, ``heaps`` (the classic heaps), ``windrow`` (a long ridge pushed against the fence),
-           ``spread`` (many thin patches)
+           ``spread`` (many thin patches), ``heavy`` (a tall ridge or heap of fresh feed, 0.18-0.42 m high,
+           reaching 0.35-0.85 m out, against the fence or off it)
 cows       ``standard``, ``small`` (calves and heifers), ``large``, ``crowd`` (up to 5 cows, heads lowered
            and turned further)
 clutter    ``none``, ``trough``, ``post`` (a standing pipe), ``legs`` (a person in the alley), ``gripper``
@@ -50,7 +51,7 @@ FAMILY_AXES: dict[str, tuple[str, ...]] = {
     "fence": ("post_and_rail", "neck_rail", "headlock", "diagonal", "cable"),
     "camera": ("low", "mid", "high"),
     "floor": ("flat", "sloped", "step", "rough", "wet"),
-    "feed": ("none", "heaps", "windrow", "spread"),
+    "feed": ("none", "heaps", "windrow", "spread", "heavy"),
     "cows": ("standard", "small", "large", "crowd"),
     "clutter": ("none", "trough", "post", "legs", "gripper"),
     "sensor": ("standard", "noisy", "holes", "speckle", "flying", "real"),

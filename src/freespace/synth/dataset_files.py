@@ -14,8 +14,10 @@ there and matches. Used by :mod:`freespace.synth.barn_dataset`, :mod:`freespace.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import hashlib
 import json
+import math
 import os
 import sys
 from pathlib import Path
@@ -27,6 +29,7 @@ from tqdm import tqdm
 from freespace.core.atomic import atomic_write
 from freespace.core.errors import FreespaceInputError
 from freespace.core.outputs import staged_folder
+from freespace.grid.spec import GridSpec
 
 #: The card's file name.
 CARD = "card.json"
@@ -41,6 +44,44 @@ def check_int(value: object, name: str, low: int, high: int | None = None) -> in
     return int(value)  # type: ignore[arg-type]
 
 
+def check_finite(value: object, name: str) -> float:
+    """``value`` (a Python or NumPy number, not a bool) as a finite float."""
+    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
+        raise FreespaceInputError(f"{name} must be a number, got {value!r}")
+    if not math.isfinite(value):
+        raise FreespaceInputError(f"{name} must be finite, got {value!r}")
+    return float(value)
+
+
+def check_range(value: object, name: str) -> tuple[float, float]:
+    """``value`` as a ``(low, high)`` pair of finite floats with low <= high: a scene configuration's range."""
+    try:
+        lo, hi = (check_finite(v, name) for v in value)  # type: ignore[attr-defined]
+    except (TypeError, ValueError):
+        raise FreespaceInputError(f"{name} must be a (low, high) pair, got {value!r}") from None
+    if lo > hi:
+        raise FreespaceInputError(f"{name} must have low <= high, got {value!r}")
+    return lo, hi
+
+
+def check_config(owner: str, checks: list[tuple[bool, str]], label_region: object) -> None:
+    """Refuse a scene configuration ``owner`` whose first failed check says why (``(ok, message)`` pairs), or
+    whose ``label_region`` is not a GridSpec."""
+    for ok, message in checks:
+        if not ok:
+            raise FreespaceInputError(f"{owner}: {message}")
+    if not isinstance(label_region, GridSpec):
+        raise FreespaceInputError(f"{owner}.label_region must be a GridSpec, got {label_region!r}")
+
+
+def config_record(config: Any, exclude: tuple[str, ...] = ()) -> dict[str, Any]:
+    """A scene configuration's fields but ``exclude`` as the card records them: JSON-ready, tuples as lists,
+    ``label_region`` as GridSpec fields."""
+    out = {f.name: getattr(config, f.name) for f in dataclasses.fields(config) if f.name not in exclude}
+    out["label_region"] = config.label_region.to_dict()
+    return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+
+
 def check_fraction(value: object, name: str) -> float:
     """``value`` as a float if it is a number in [0, 1) (a split's share of the frames)."""
     if isinstance(value, bool) or not isinstance(value, int | float) or not 0 <= value < 1:
@@ -52,6 +93,16 @@ def check_type(value: object, cls: type, name: str) -> None:
     """Refuse ``value`` unless it is a ``cls`` (a GridSpec, a scene configuration)."""
     if not isinstance(value, cls):
         raise FreespaceInputError(f"{name} must be a {cls.__name__}, got {type(value).__name__}")
+
+
+def check_frame_args(seed: object, collision: object, config: object, cls: type) -> bool:
+    """Refuse a frame generator's arguments unless ``seed`` is an integer >= 0, ``collision`` True or False (a
+    NumPy bool too) and ``config`` a ``cls``, checked in that order; returns ``collision`` as a bool."""
+    check_int(seed, "seed", 0)
+    if not isinstance(collision, bool | np.bool_):
+        raise FreespaceInputError(f"collision must be True or False, got {collision!r}")
+    check_type(config, cls, "config")
+    return bool(collision)
 
 
 def dataset_folder(out_dir: str | os.PathLike[str], overwrite: bool = False) -> contextlib.AbstractContextManager[Path]:
@@ -83,9 +134,14 @@ def progress_bar(total: int, desc: str, progress: bool) -> tqdm:
 
 __all__ = [
     "CARD",
+    "check_config",
+    "check_finite",
     "check_fraction",
+    "check_frame_args",
     "check_int",
+    "check_range",
     "check_type",
+    "config_record",
     "dataset_folder",
     "progress_bar",
     "write_card",

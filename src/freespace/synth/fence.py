@@ -22,16 +22,8 @@ from dataclasses import dataclass, fields
 import numpy as np
 
 from freespace.core.errors import FreespaceInputError
-from freespace.synth.raycast import (
-    Box,
-    Cylinder,
-    Ellipsoid,
-    Plane,
-    Primitive,
-    Scene,
-    axis_angle,
-    frame_from_axis,
-)
+from freespace.synth import raycast
+from freespace.synth.raycast import Primitive, Scene, axis_angle, frame_from_axis
 
 Range = tuple[float, float]
 #: An ellipsoid's semi-axes (x, y, z of its own frame), metres.
@@ -122,8 +114,8 @@ def fence_scene(seed: int, *, head: bool, config: FenceConfig = FenceConfig()) -
     # CGM (|x| < 0.75 m); posts stand half a spacing (+- jitter) to either side of it.
     head_x = p.head_x_t * min(0.40, 0.45 * p.distance_m)
     parts: list[tuple[str, Primitive]] = [
-        ("floor", Plane(point=(0.0, p.floor_y_m, 0.0), normal=(0.0, -1.0, 0.0))),
-        ("back_wall", Plane(point=f.place([0.0, 0.0, p.wall_m]), normal=tuple(f.normal))),  # type: ignore[arg-type]
+        ("floor", raycast.Plane(point=(0.0, p.floor_y_m, 0.0), normal=(0.0, -1.0, 0.0))),
+        ("back_wall", raycast.Plane(point=f.place([0.0, 0.0, p.wall_m]), normal=tuple(f.normal))),  # type: ignore[arg-type]
         *_fence_parts(p, f, head_x),
     ]
     fence_back = max(p.post_d_m, 2 * p.rail_r_m)
@@ -241,7 +233,7 @@ def _fence_parts(p: _Draws, f: _FenceFrame, head_x: float) -> list[tuple[str, Pr
         x_k = head_x + p.spacing_m * (k + 0.5) + p.post_jitter_m
         if abs(x_k) > RAIL_HALF_LENGTH_M:
             continue
-        box = Box(
+        box = raycast.Box(
             center=f.place([x_k, p.floor_y_m - post_top / 2, p.post_d_m / 2]),
             half_size=(p.post_w_m / 2, post_top / 2, p.post_d_m / 2),
             rotation=f.rotation,  # type: ignore[arg-type]
@@ -250,7 +242,10 @@ def _fence_parts(p: _Draws, f: _FenceFrame, head_x: float) -> list[tuple[str, Pr
     for name, height in (("rail_top", p.top_h_m), ("rail_neck", p.neck_h_m), ("rail_bottom", p.bottom_h_m)):
         y, r = p.floor_y_m - height, p.rail_r_m
         parts.append(
-            (name, Cylinder.between(f.place([-RAIL_HALF_LENGTH_M, y, r]), f.place([RAIL_HALF_LENGTH_M, y, r]), r))
+            (
+                name,
+                raycast.Cylinder.between(f.place([-RAIL_HALF_LENGTH_M, y, r]), f.place([RAIL_HALF_LENGTH_M, y, r]), r),
+            )
         )
     return parts
 
@@ -283,10 +278,10 @@ def _cow_parts(p: _Draws, f: _FenceFrame, head_x: float, target: float) -> list[
         neck_end = c + np.array([0.0, -0.12, p.neck_len_m])
         body_c = np.array([head_x + p.body_dx_m, p.floor_y_m - 1.05, neck_end[2] + 0.8 * p.body_r_m[2]])
         return [
-            ("skull", Ellipsoid(center=f.place(c), radii=p.skull_r_m, rotation=head_rot)),  # type: ignore[arg-type]
-            ("muzzle", Ellipsoid(center=f.place(muzzle_c), radii=p.muzzle_r_m, rotation=head_rot)),  # type: ignore[arg-type]
-            ("neck", Cylinder.between(f.place(c - 0.05 * snout), f.place(neck_end), p.neck_r_m)),
-            ("body", Ellipsoid(center=f.place(body_c), radii=p.body_r_m, rotation=f.rotation)),  # type: ignore[arg-type]
+            ("skull", raycast.Ellipsoid(center=f.place(c), radii=p.skull_r_m, rotation=head_rot)),  # type: ignore[arg-type]
+            ("muzzle", raycast.Ellipsoid(center=f.place(muzzle_c), radii=p.muzzle_r_m, rotation=head_rot)),  # type: ignore[arg-type]
+            ("neck", raycast.Cylinder.between(f.place(c - 0.05 * snout), f.place(neck_end), p.neck_r_m)),
+            ("body", raycast.Ellipsoid(center=f.place(body_c), radii=p.body_r_m, rotation=f.rotation)),  # type: ignore[arg-type]
         ]
 
     def nearest_zf(parts: list[tuple[str, Primitive]]) -> float:

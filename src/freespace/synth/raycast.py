@@ -14,7 +14,7 @@ the renderer uses to cast only the pixels a bounded primitive can cover.
 from __future__ import annotations
 
 import math
-from collections.abc import Mapping, Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
 from types import MappingProxyType
 from typing import Protocol, runtime_checkable
@@ -56,6 +56,10 @@ def _positive(value: object, name: str) -> float:
     return float(value)
 
 
+def _positive_vec3(value: object, name: str) -> Vec3:
+    return _vec3(value, name, positive=True)
+
+
 def _rotation(value: object, name: str) -> Mat3:
     arr = np.asarray(value, dtype=np.float64) if not isinstance(value, str) else None
     if arr is None or arr.shape != (3, 3) or not np.all(np.isfinite(arr)):
@@ -63,6 +67,14 @@ def _rotation(value: object, name: str) -> Mat3:
     if not np.allclose(arr @ arr.T, np.eye(3), atol=1e-6) or np.linalg.det(arr) < 0:
         raise FreespaceInputError(f"{name} must be orthonormal with determinant +1, got {arr.tolist()}")
     return tuple(tuple(float(v) for v in row) for row in arr)  # type: ignore[return-value]
+
+
+def _check_oriented(solid: object, **sizes: Callable[[object, str], object]) -> None:
+    """Check and store an oriented solid's fields, in this order: ``center``, its ``sizes`` (each by its check)
+    and ``rotation`` (FreespaceInputError naming the first bad one)."""
+    owner = type(solid).__name__
+    for name, check in {"center": _vec3, **sizes, "rotation": _rotation}.items():
+        object.__setattr__(solid, name, check(getattr(solid, name), f"{owner}.{name}"))
 
 
 def axis_angle(axis: Sequence[float], angle_rad: float) -> np.ndarray:
@@ -165,9 +177,7 @@ class Box:
     rotation: Mat3 = IDENTITY
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec3(self.center, "Box.center"))
-        object.__setattr__(self, "half_size", _vec3(self.half_size, "Box.half_size", positive=True))
-        object.__setattr__(self, "rotation", _rotation(self.rotation, "Box.rotation"))
+        _check_oriented(self, half_size=_positive_vec3)
 
     def intersect(self, origin: np.ndarray, directions: np.ndarray) -> np.ndarray:
         o, d = _to_local(self.center, self.rotation, origin, directions)
@@ -196,9 +206,7 @@ class Ellipsoid:
     rotation: Mat3 = IDENTITY
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec3(self.center, "Ellipsoid.center"))
-        object.__setattr__(self, "radii", _vec3(self.radii, "Ellipsoid.radii", positive=True))
-        object.__setattr__(self, "rotation", _rotation(self.rotation, "Ellipsoid.rotation"))
+        _check_oriented(self, radii=_positive_vec3)
 
     @classmethod
     def sphere(cls, center: Sequence[float], radius: float) -> Ellipsoid:
@@ -239,10 +247,7 @@ class Cylinder:
     rotation: Mat3 = IDENTITY
 
     def __post_init__(self) -> None:
-        object.__setattr__(self, "center", _vec3(self.center, "Cylinder.center"))
-        object.__setattr__(self, "radius", _positive(self.radius, "Cylinder.radius"))
-        object.__setattr__(self, "half_length", _positive(self.half_length, "Cylinder.half_length"))
-        object.__setattr__(self, "rotation", _rotation(self.rotation, "Cylinder.rotation"))
+        _check_oriented(self, radius=_positive, half_length=_positive)
 
     @classmethod
     def between(cls, p0: Sequence[float], p1: Sequence[float], radius: float) -> Cylinder:

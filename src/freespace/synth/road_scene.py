@@ -23,7 +23,7 @@ from __future__ import annotations
 import math
 from collections.abc import Mapping
 from dataclasses import asdict, dataclass, field, replace
-from typing import Any
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -606,7 +606,7 @@ def _look(rng: np.random.Generator, config: RoadConfig, scene: str, conditions: 
     timeofday, weather = _time_and_weather(rng, night, glare, rain)
     sun_dir = _sun_direction(rng, glare, timeofday)
     overcast = weather in ("overcast", "rainy")
-    sun_color, sky_zenith, sky_horizon, ambient = _sky_light(rng, night, timeofday == "dawn/dusk", overcast, rain)
+    light = _sky_light(rng, night, timeofday == "dawn/dusk", overcast, rain)
     if overcast or night:
         clouds = 0.0
     else:
@@ -623,10 +623,7 @@ def _look(rng: np.random.Generator, config: RoadConfig, scene: str, conditions: 
         timeofday=timeofday,
         weather=weather,
         sun_dir=sun_dir,
-        sun_color=sun_color,
-        sky_zenith=sky_zenith,
-        sky_horizon=sky_horizon,
-        ambient=ambient,  # type: ignore[arg-type]
+        **light._asdict(),
         clouds=float(clouds),
         haze_m=float(haze),
         asphalt=asphalt,
@@ -679,10 +676,17 @@ def _sun_direction(rng: np.random.Generator, glare: bool, timeofday: str) -> tup
     return (math.cos(elev) * math.sin(azim), -math.sin(elev), math.cos(elev) * math.cos(azim))
 
 
-def _sky_light(
-    rng: np.random.Generator, night: bool, low: bool, overcast: bool, rain: bool
-) -> tuple[RGB, RGB, RGB, RGB]:
-    """(sun colour, sky at the zenith, sky at the horizon, ambient light), linear RGB, for night, a low sun
+class _SkyLight(NamedTuple):
+    """A frame's light from the sun and the sky, linear RGB (the :class:`Look` fields of the same names)."""
+
+    sun_color: RGB
+    sky_zenith: RGB
+    sky_horizon: RGB
+    ambient: RGB
+
+
+def _sky_light(rng: np.random.Generator, night: bool, low: bool, overcast: bool, rain: bool) -> _SkyLight:
+    """The sun colour, the sky at the zenith and at the horizon and the ambient light for night, a low sun
     (dawn or dusk) or day, under an overcast sky when ``overcast``."""
     if night:
         sun_color = (0.0, 0.0, 0.0)
@@ -690,7 +694,7 @@ def _sky_light(
         glow = rng.uniform(0.5, 2.0)  # city light pollution near the horizon
         sky_horizon = _jitter(rng, (0.0025 * glow, 0.002 * glow, 0.0014 * glow), 0.2)
         ambient = _jitter(rng, (0.004, 0.0037, 0.0033), 0.3)
-        return sun_color, sky_zenith, sky_horizon, ambient
+        return _SkyLight(sun_color, sky_zenith, sky_horizon, ambient)
     if low:
         sun_color = _jitter(rng, (2.4, 1.5, 0.8), 0.1)
         sky_zenith = _jitter(rng, (0.12, 0.2, 0.42), 0.15)
@@ -709,7 +713,7 @@ def _sky_light(
         sky_zenith = _jitter(rng, (grey * 0.85, grey * 0.9, grey), 0.04)
         sky_horizon = _jitter(rng, (grey * 1.05, grey * 1.07, grey * 1.1), 0.04)
         ambient = (grey * 1.2, grey * 1.22, grey * 1.28)
-    return sun_color, sky_zenith, sky_horizon, ambient
+    return _SkyLight(sun_color, sky_zenith, sky_horizon, ambient)
 
 
 @dataclass
@@ -729,6 +733,16 @@ class _Layout:
     parking_left: tuple[float, float] | None
     sidewalk_right: tuple[float, float] | None
     sidewalk_left: tuple[float, float] | None
+
+    def road_fields(self) -> dict[str, Any]:
+        """The layout's part of a :class:`Road`: its bands, markings, ego-direction and opposite lanes, as tuples
+        (the road's walls come with the buildings)."""
+        return {
+            "bands": tuple(self.bands),
+            "markings": tuple(self.markings),
+            "lanes": tuple(self.ego_lanes),
+            "opposite_lanes": tuple(self.other_lanes),
+        }
 
 
 def _layout(
@@ -1096,17 +1110,14 @@ def _road(
         curvature=kappa,
         d_cam=d_cam,
         yaw=yaw,
-        bands=tuple(lay.bands),
         outside="grass",
-        markings=tuple(lay.markings),
-        walls=(),
+        walls=(),  # road_scene sets them once the buildings are placed
         ego_lane=ego,
-        lead_s=math.inf,
+        lead_s=math.inf,  # road_scene sets it once the traffic is placed (ego_stops_at_lead)
         crossing=crossing,
         s_end=s_end,
         crosswalk=crosswalk,
-        lanes=tuple(lay.ego_lanes),
-        opposite_lanes=tuple(lay.other_lanes),
+        **lay.road_fields(),
     )
     return road, lay, ego_index
 

@@ -1,5 +1,5 @@
-"""Small helpers shared by the training loops: random streams, local paths, parameter groups (settings are
-checked with :mod:`freespace.core.validate`).
+"""Small helpers shared by the iteration-based training loops: random streams, the starting weights, starting
+checkpoints, config tables (settings are checked with :mod:`freespace.core.validate`).
 
 The loops' shared machinery (devices, processes, run folders, checkpoints, schedules): :mod:`freespace.train.engine`.
 """
@@ -31,13 +31,6 @@ def _is_local_path(path: PathLike) -> bool:
     return "://" not in str(path)
 
 
-def _param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
-    """Convolution weights decay; BatchNorm scale / shift and biases (1-D tensors) do not."""
-    decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
-    rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
-    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
-
-
 def _seeded_model(build: Callable[[], _Model], *words: int) -> _Model:
     """``build()`` with torch's generator seeded from the stream ``words`` (seed, stream), in a forked generator:
     the caller's random state is left alone."""
@@ -47,40 +40,35 @@ def _seeded_model(build: Callable[[], _Model], *words: int) -> _Model:
 
 
 def _load_backbone_file(model: nn.Module, path: str) -> None:
-    """The backbone weights of a local ``.safetensors`` file into ``model`` (keys it lacks stay as they are).
+    """The backbone weights of a local ``.safetensors`` file into ``model`` (keys it lacks stay as they are), or
+    with ``"imagenet"`` the model's packaged ones (DeepLabV3+'s EfficientNet-Lite backbone).
 
     Raises:
-        FreespaceInputError: a URL, or a file that is missing, malformed or does not fit.
+        FreespaceInputError: a URL, a file that is missing, malformed or does not fit, packaged weights the model
+            has not.
     """
+    if path == "imagenet":
+        model.load_backbone_weights("imagenet")
+        return
     if not _is_local_path(path):
         raise FreespaceInputError("backbone_weights must be a local .safetensors file", path)
     model.load_backbone_weights(path, strict=False)
 
 
-def _config_differences(saved: Any, want: Any, names: Iterable[str]) -> list[str]:
-    """``"name saved (config: wanted)"`` for each of the model-config fields ``names`` the two configs differ in."""
-    return [
+def _check_same_config(saved: Any, want: Any, names: Iterable[str], what: str, path: PathLike) -> None:
+    """Refuse a checkpoint whose model config ``saved`` differs from ``want`` in one of the fields ``names``.
+
+    Raises:
+        FreespaceInputError: naming ``path``: ``what`` (the first words of the message), then ``"name saved
+            (config: wanted)"`` for each field that differs.
+    """
+    differ = [
         f"{name} {getattr(saved, name)!r} (config: {getattr(want, name)!r})"
         for name in names
         if getattr(saved, name) != getattr(want, name)
     ]
-
-
-def _check_run_settings(owner: str, config: Any) -> None:
-    """The settings of an iteration-based training config: ``backbone_weights`` a file path or None, ``seed`` in
-    [0, 2**63 - 1], ``checkpoint_every`` and ``log_every`` in [1, MAX_STEPS], ``eval_every`` in [0, MAX_STEPS] (0:
-    only at the end).
-
-    Raises:
-        FreespaceInputError: naming ``owner`` and the field.
-    """
-    weights = config.backbone_weights
-    if weights is not None and (not isinstance(weights, str) or not weights):
-        raise FreespaceInputError(f"{owner}.backbone_weights must be a file path or null, got {weights!r}")
-    validate.integer(owner, "seed", config.seed, 0, validate.MAX_FILE_INT, limit="MAX_FILE_INT")
-    validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
-    validate.integer(owner, "log_every", config.log_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
-    validate.integer(owner, "eval_every", config.eval_every, 0, validate.MAX_STEPS, limit="MAX_STEPS")
+    if differ:
+        raise FreespaceInputError(f"{what}: " + ", ".join(differ), path)
 
 
 def _prepare_table(kwargs: dict[str, Any], empty_is_none: Iterable[str], model: str) -> Mapping[str, Any] | None:
@@ -121,6 +109,24 @@ def _config_from_table(
         return kwargs
 
     return validate.from_table(cls, data, path, prepare=prepare)
+
+
+def _initial_model(
+    build: Callable[[], _Model],
+    config: Any,
+    stream: int,
+    init: PathLike | None,
+    load_init: Callable[[_Model, PathLike], object],
+) -> _Model:
+    """The network a run starts from: ``build()`` seeded from the random stream (``config.seed``, ``stream``),
+    then the config's ``backbone_weights`` (:func:`_load_backbone_file`, when not None), then the checkpoint
+    ``init`` (``load_init(model, init)``, when not None)."""
+    model = _seeded_model(build, config.seed, stream)
+    if config.backbone_weights is not None:
+        _load_backbone_file(model, config.backbone_weights)
+    if init is not None:
+        load_init(model, init)
+    return model
 
 
 def _read_init(path: PathLike, flag: str) -> tuple[nn.Module, dict[str, Any]]:

@@ -68,7 +68,6 @@ import math
 import os
 from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -81,24 +80,19 @@ from freespace.geometry.ground import ground_inverse_depth
 from freespace.io.images import resize_image, resize_nearest
 from freespace.models.depthnet import DepthNet, DepthNetConfig, road_depth
 from freespace.models.registry import config_to_dict
-from freespace.train._common import (
-    _check_run_settings,
-    _config_differences,
-    _config_from_table,
-    _load_backbone_file,
-    _param_groups,
-    _read_init,
-    _seed,
-    _seeded_model,
-)
+from freespace.train._common import _check_same_config, _config_from_table, _initial_model, _read_init, _seed
 from freespace.train.augment import crop_offsets, jitter_color, pad_to
 from freespace.train.engine import (
     IterationRun,
+    RunOptions,
     TrainResult,
+    check_run_settings,
     cosine_lr,
+    param_groups,
     poly_lr,
     prepare_cuda,
     resolve_device,
+    run_iterations,
     set_lr,
 )
 
@@ -122,55 +116,54 @@ FRAME_CACHE = 1000
 
 @dataclass(frozen=True)
 class DepthTrainConfig:
-    """How to train a DepthNet; JSON through :meth:`to_dict` / :meth:`from_dict` (``model`` a table).
-
-    Attributes:
-        model: the architecture and its depth range (:class:`~freespace.models.depthnet.DepthNetConfig`).
-        input_size: (height, width) pixels every frame is resized to, whole (training and inference); None: each
-            frame at its own size (then every frame of a batch must have one size, or ``crop_size`` set).
-        crop_size: (height, width) of random crops of the resized frame, without rescaling; None: the whole frame.
-        hflip: mirror half the frames left-right.
-        color_jitter: j: brightness, contrast and saturation each scaled by U(1 - j, 1 + j); 0 for none.
-        batch_size: frames per iteration.
-        iterations: optimiser steps (the schedule's max_iter).
-        lr: AdamW's base learning rate (the schedule's value at iteration 0).
-        weight_decay: AdamW's decoupled weight decay on convolution weights.
-        schedule: "cosine" (default) or "poly" (power 0.9).
-        si_lambda: lambda of the scale-invariant log loss, in [0, 1] (0.85; 1: blind to a global scale).
-        l1_log_weight: weight of the extra L1 loss on log depth (0: none).
-        backbone_weights: a LOCAL ``.safetensors`` of ImageNet backbone weights (torchvision names), or None.
-        seed: seeds initialisation, frame order and augmentation.
-        checkpoint_every: write the checkpoint every this many iterations (and at the end).
-        log_every: record the mean loss in the history (and log a line) every this many iterations.
-        eval_every: score the validation split every this many iterations (0: only at the end).
-        prior_pitch_jitter_deg: a ground-prior model's training prior comes from a camera pitched off by
-            U(-j, j) degrees (0: the true calibration).
-        prior_height_jitter: ... and at a height off by a factor U(1 - k, 1 + k), 0 <= k < 1 (0: the true one).
-        gate_weight: weight of the supervised gate loss of a ground-prior model (0: none; module docstring).
-        gate_tolerance: relative depth difference within which the prior counts as right, for that loss.
-    """
+    """How to train a DepthNet; JSON through :meth:`to_dict` / :meth:`from_dict` (``model`` a table)."""
 
     model: DepthNetConfig = field(default_factory=DepthNetConfig)
+    """The architecture and its depth range (:class:`~freespace.models.depthnet.DepthNetConfig`)."""
     input_size: tuple[int, int] | None = (180, 320)
+    """(height, width) pixels every frame is resized to, whole (training and inference); None: each frame at its own
+    size (then every frame of a batch must have one size, or ``crop_size`` set)."""
     crop_size: tuple[int, int] | None = None
+    """(height, width) pixels of random crops of the resized frame, without rescaling; None: the whole frame."""
     hflip: bool = True
+    """Mirror half the frames left-right."""
     color_jitter: float = 0.2
+    """j in [0, 1): brightness, contrast and saturation each scaled by U(1 - j, 1 + j); 0 for none."""
     batch_size: int = 8
+    """Frames per iteration (1 to MAX_BATCH)."""
     iterations: int = 2000
+    """Optimiser steps, the schedule's max_iter (1 to MAX_STEPS)."""
     lr: float = 1e-3
+    """AdamW's base learning rate, > 0: the schedule's value at iteration 0, falling to 0 at ``iterations``
+    (:func:`learning_rate`)."""
     weight_decay: float = 1e-4
+    """AdamW's decoupled weight decay on convolution weights, >= 0 (BatchNorm scale / shift and biases: none)."""
     schedule: str = "cosine"
+    """The learning-rate schedule, one of :data:`SCHEDULES`: "cosine" (default) or "poly" (power 0.9)."""
     si_lambda: float = 0.85
+    """Lambda of the scale-invariant log loss, in [0, 1] (0.85; 1: blind to a global scale)."""
     l1_log_weight: float = 0.0
+    """Weight of the extra L1 loss on log depth, >= 0 (0: none)."""
     backbone_weights: str | None = None
+    """A LOCAL ``.safetensors`` of ImageNet backbone weights (torchvision names), or None: the backbone starts from
+    its seeded initialisation."""
     seed: int = 0
+    """Seeds initialisation, frame order and augmentation (0 to 2**63 - 1)."""
     checkpoint_every: int = 500
+    """Write the checkpoint every this many iterations (and at the end)."""
     log_every: int = 50
+    """Record the mean loss in the history (and log a line) every this many iterations."""
     eval_every: int = 0
+    """Score the validation split every this many iterations (0: only at the end)."""
     prior_pitch_jitter_deg: float = 0.0
+    """j, degrees in [0, 10]: a ground-prior model's training prior comes from a camera pitched off by U(-j, j)
+    degrees (0: the true calibration)."""
     prior_height_jitter: float = 0.0
+    """k: ... and at a height off by a factor U(1 - k, 1 + k), 0 <= k < 1 (0: the true one)."""
     gate_weight: float = 0.0
+    """Weight of the supervised gate loss of a ground-prior model, >= 0 (0: none; module docstring)."""
     gate_tolerance: float = 0.02
+    """Relative depth difference in (0, 1) within which the prior counts as right, for that loss."""
 
     def __post_init__(self) -> None:
         o = "DepthTrainConfig"
@@ -192,7 +185,7 @@ class DepthTrainConfig:
             raise FreespaceInputError(f"{o}.schedule must be one of {SCHEDULES}, got {self.schedule!r}")
         validate.number_field(self, o, "si_lambda", 0.0, 1.0, lo_open=False, hi_open=False)
         validate.number_field(self, o, "l1_log_weight", 0.0, math.inf, lo_open=False, hi_open=True)
-        _check_run_settings(o, self)
+        check_run_settings(o, self)
         validate.number_field(self, o, "prior_pitch_jitter_deg", 0.0, 10.0, lo_open=False, hi_open=False)
         validate.number_field(self, o, "prior_height_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
         validate.number_field(self, o, "gate_weight", 0.0, math.inf, lo_open=False, hi_open=True)
@@ -498,19 +491,13 @@ def _load_init(model: DepthNet, path: PathLike) -> str:
     arch = info.get("architecture")
     want = model.config
     if arch == "depthnet":
-        differ = _config_differences(saved.config, want, (f.name for f in dataclasses.fields(want)))
-        if differ:
-            raise FreespaceInputError(
-                "the checkpoint's DepthNet differs from the training config's model: " + ", ".join(differ), path
-            )
+        what = "the checkpoint's DepthNet differs from the training config's model"
+        _check_same_config(saved.config, want, (f.name for f in dataclasses.fields(want)), what, path)
         model.load_state_dict(saved.state_dict())
         return "depthnet"
     if arch == "deeplabv3plus":
-        differ = _config_differences(saved.config, want, _BACKBONE_FIELDS[want.backbone])
-        if differ:
-            raise FreespaceInputError(
-                "the segmentation checkpoint's backbone differs from the DepthNet's: " + ", ".join(differ), path
-            )
+        what = "the segmentation checkpoint's backbone differs from the DepthNet's"
+        _check_same_config(saved.config, want, _BACKBONE_FIELDS[want.backbone], what, path)
         model.backbone.load_state_dict(saved.backbone.state_dict())
         return "deeplabv3plus backbone"
     raise FreespaceInputError(f"init needs a depthnet or deeplabv3plus checkpoint, got {arch!r}", path)
@@ -522,12 +509,7 @@ def build_model(config: DepthTrainConfig, *, init: PathLike | None = None) -> De
     Raises:
         FreespaceInputError: a checkpoint or weights file that is missing, malformed, or does not fit.
     """
-    model = _seeded_model(lambda: DepthNet(config.model), config.seed, _INIT)
-    if config.backbone_weights is not None:
-        _load_backbone_file(model, config.backbone_weights)
-    if init is not None:
-        _load_init(model, init)
-    return model
+    return _initial_model(lambda: DepthNet(config.model), config, _INIT, init, _load_init)
 
 
 # --------------------------------------------------------------------------------------------------- the loop
@@ -550,15 +532,11 @@ def _as_frames(data: DepthDataset | Sequence[DepthFrame] | PathLike, split: str)
 
 
 def _run_metadata(
-    metadata: Mapping[str, Any] | None,
-    config: DepthTrainConfig,
-    mc: DepthNetConfig,
-    frames: int,
-    max_iter: int,
-    init: str | None,
+    metadata: Mapping[str, Any] | None, config: DepthTrainConfig, mc: DepthNetConfig, frames: int, run: IterationRun
 ) -> dict[str, Any]:
     """What a depth checkpoint records of its run beside the weights: the caller's provenance, the input size and
-    normalisation, the depth range and encoding, the backbone, the loss, the ground prior and the schedule."""
+    normalisation, the depth range and encoding, the backbone, the loss, the ground prior and the schedule (of
+    ``run``, with the checkpoint it started from)."""
     return {
         **(metadata or {}),
         "input_size": None if config.input_size is None else list(config.input_size),
@@ -589,8 +567,8 @@ def _run_metadata(
             else None
         ),
         "frames": frames,
-        "max_iterations": max_iter,
-        "init": init,
+        "max_iterations": run.max_iter,
+        "init": run.init,
     }
 
 
@@ -600,14 +578,7 @@ def train_depth(
     run_dir: PathLike,
     *,
     val: DepthDataset | PathLike | None = None,
-    resume: bool = False,
-    init: PathLike | None = None,
-    device: str | torch.device | None = None,
-    stop_after: int | None = None,
-    metadata: dict[str, Any] | None = None,
-    log: Callable[[str], None] | None = print,
-    progress: bool = True,
-    overwrite: bool = False,
+    **options: Any,
 ) -> DepthTrainResult:
     """Train a DepthNet; checkpoints land in ``run_dir`` (see the module docstring).
 
@@ -618,62 +589,54 @@ def train_depth(
         run_dir: folder of the checkpoint; a fresh run refuses a folder that already holds one.
         val: frames to score at the end (and every ``eval_every`` iterations): a DepthDataset or a folder (its
             ``val`` split).
-        resume: continue the run in ``run_dir`` exactly (same config but for :data:`RESUMABLE_CHANGES`).
-        init: a local DepthNet checkpoint (fine-tuning) or DeepLabV3+ checkpoint (its backbone) to start from;
-            ignored when resuming.
-        device: ``cpu``, ``cuda``, ``cuda:N``; None: CUDA when there is one.
-        stop_after: stop (with a checkpoint) once this many iterations are done, as if pre-empted.
-        metadata: extra provenance for the checkpoint (data set root, splits...).
-        log: where progress lines go (None: silent).
-        overwrite: a fresh run may replace what ``run_dir`` holds (whole, at its first checkpoint).
-        progress: a tqdm bar of the iterations on stderr (only on a terminal).
+        options: how the run goes (:class:`~freespace.train.engine.RunOptions`): ``resume`` (the same config but
+            for :data:`RESUMABLE_CHANGES`), ``init`` (a local DepthNet checkpoint to fine-tune, or a DeepLabV3+
+            checkpoint: its backbone; ignored when resuming), ``device``, ``stop_after``, ``metadata`` (data set
+            root, splits...), ``log``, ``progress``, ``overwrite``.
 
     Raises:
         FreespaceInputError: empty training data, nothing to resume, a run folder already in use, a resumed run
             of another config, a checkpoint that does not fit, an unreadable frame.
     """
+    opts = RunOptions(**options)
     if not isinstance(config, DepthTrainConfig):
         raise FreespaceInputError(f"config must be a DepthTrainConfig, got {type(config).__name__}")
     frames = _as_frames(train, "train")
     if len(frames) == 0:
         raise FreespaceInputError("the training data holds no frame")
     val_data = None if val is None else (val if isinstance(val, DepthDataset) else load_depth_dataset(val, "val"))
-    dev = resolve_device(device)
+    dev = resolve_device(opts.device)
     max_iter = config.iterations
-    run = IterationRun(
-        Path(run_dir), config, RESUMABLE_CHANGES, max_iter, resume=resume, stop_after=stop_after, init=init, log=log,
-        progress=progress, overwrite=overwrite,
-    )  # fmt: skip
+    run = IterationRun.from_options(run_dir, config, RESUMABLE_CHANGES, max_iter, opts)
+    log = opts.log
     prepare_cuda(dev, deterministic=True)
 
     # weights channels-last like the activations (DepthNet.logits)
-    model = build_model(config, init=None if resume else init).to(dev, memory_format=torch.channels_last)
-    optimizer = torch.optim.AdamW(_param_groups(model, config.weight_decay), lr=config.lr)
+    model = build_model(config, init=None if opts.resume else opts.init).to(dev, memory_format=torch.channels_last)
+    optimizer = torch.optim.AdamW(param_groups(model, config.weight_decay), lr=config.lr)
     start = run.restore(model, optimizer)
     slots = DepthSlots(frames, config, model.config.mean, ground_prior=model.config.ground_prior)
-    run_meta = _run_metadata(metadata, config, model.config, len(frames), max_iter, run.init)
+    run_meta = _run_metadata(opts.metadata, config, model.config, len(frames), run)
 
     def evaluate() -> dict[str, Any]:
         return _score_val(model, val_data, config, log)
+
+    def step(it: int, batch: Sequence[torch.Tensor]) -> tuple[float, float]:
+        lr = learning_rate(config, it)
+        set_lr(optimizer, lr)
+        return _depth_step(model, optimizer, batch, config, dev), lr
 
     if log is not None:
         log(
             f"training depthnet ({model.config.backbone}) on {len(frames)} frames, iterations {start}..{run.end} "
             f"of {max_iter}, batch {config.batch_size}, {dev}"
         )
-    it = start
     model.train()
-    try:
-        while it < run.end:
-            lr = learning_rate(config, it)
-            set_lr(optimizer, lr)
-            loss = _depth_step(model, optimizer, slots.batch(it), config, dev)
-            it += 1
-            run.after_step(it, loss, lr, model, optimizer, run_meta, evaluate=None if val_data is None else evaluate)
-    finally:
-        run.close()
-    if run.due_initial_save(it):
-        run.save(it, model, optimizer, run_meta)
+    batches = (slots.batch(it) for it in range(start, run.end))
+    it = run_iterations(
+        run, batches, step, model=model, optimizer=optimizer, run_meta=run_meta,
+        evaluate=None if val_data is None else evaluate,
+    )  # fmt: skip
     model.eval()
     return DepthTrainResult(model, it, max_iter, run.history, run.metrics)
 

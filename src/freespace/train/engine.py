@@ -14,18 +14,23 @@ continued by ``resume`` and refused by the checkpoint loaders meanwhile.
 
 An iteration-based loop (segmentation, depth) reads::
 
-    run = IterationRun(run_dir, config, RESUMABLE_CHANGES, max_iter, resume=..., stop_after=..., init=..., log=...)
+    options = RunOptions(**keywords)                      # resume, init, device, stop_after, log, ...
+    run = IterationRun.from_options(run_dir, config, RESUMABLE_CHANGES, max_iter, options)
     start = run.restore(model, optimizer, scaler)         # 0, or where the resumed run stopped
-    for it in range(start, run.end):
-        set_lr(optimizer, poly_lr(config.lr, it, max_iter))
-        ...                                               # forward, loss, backward, step
-        run.after_step(it + 1, loss_value, lr, model, optimizer, run_meta, evaluate=..., scaler=scaler)
-    if run.due_initial_save(it): run.save(it, model, optimizer, run_meta, scaler)   # stop_after 0, fresh run
 
-``after_step`` is :meth:`IterationRun.step` (history and the progress line every log_every), the validation
-scores when :meth:`IterationRun.due_eval`, and :meth:`IterationRun.save` when :meth:`IterationRun.due_save`.
-With ``progress``, the first step opens a tqdm bar of the iterations on stderr (shown only on a terminal),
-which each step moves on and :meth:`IterationRun.close` closes (the loop calls it in ``finally``).
+    def step(it, batch):                                  # it: 0-based
+        lr = poly_lr(config.lr, it, max_iter)
+        set_lr(optimizer, lr)
+        ...                                               # forward, loss, backward, step
+        return loss_value, lr
+
+    it = run_iterations(run, batches, step, model=model, optimizer=optimizer, run_meta=run_meta, evaluate=...)
+
+:func:`run_iterations` follows each step with :meth:`IterationRun.step` (history and the progress line every
+log_every), the validation scores when :meth:`IterationRun.due_eval`, and :meth:`IterationRun.save` when
+:meth:`IterationRun.due_save`; a fresh run stopped before its first step (``stop_after`` 0) saves its initial
+weights. With ``progress``, the first step opens a tqdm bar of the iterations on stderr (shown only on a
+terminal), which each step moves on and :meth:`IterationRun.close` closes (the loop calls it in ``finally``).
 
 The epoch-based collision loop (:mod:`freespace.train.classifier`) keeps its own record (per-epoch test scores,
 the weight average) and shares :func:`save_run_state` / :func:`load_optimizer_tensors`, the schedules and
@@ -39,7 +44,7 @@ import math
 import os
 import sys
 import time
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -49,6 +54,7 @@ import torch.distributed as dist
 from torch import nn
 from tqdm import tqdm
 
+from freespace.core import validate
 from freespace.core.errors import FreespaceInputError
 from freespace.core.outputs import RUN_UNFINISHED, check_output_folder, recover_replaced, staged_folder
 
@@ -187,6 +193,14 @@ def set_lr(optimizer: torch.optim.Optimizer, lr: float) -> None:
         group["lr"] = lr
 
 
+def param_groups(model: nn.Module, weight_decay: float) -> list[dict[str, Any]]:
+    """The optimizer's parameter groups: convolution weights decay by ``weight_decay``; BatchNorm scale / shift and
+    biases (1-D tensors) do not."""
+    decay = [p for p in model.parameters() if p.requires_grad and p.ndim > 1]
+    rest = [p for p in model.parameters() if p.requires_grad and p.ndim <= 1]
+    return [{"params": decay, "weight_decay": weight_decay}, {"params": rest, "weight_decay": 0.0}]
+
+
 # --------------------------------------------------------------------------------------------------- progress
 
 
@@ -212,6 +226,23 @@ def log_above_bars(log: Callable[[str], None], line: str) -> None:
 
 
 # --------------------------------------------------------------------------------------------------- run folders
+
+
+def check_run_settings(owner: str, config: Any) -> None:
+    """The settings of an iteration-based training config: ``backbone_weights`` a file path or None, ``seed`` in
+    [0, 2**63 - 1], ``checkpoint_every`` and ``log_every`` in [1, MAX_STEPS], ``eval_every`` in [0, MAX_STEPS] (0:
+    only at the end).
+
+    Raises:
+        FreespaceInputError: naming ``owner`` and the field.
+    """
+    weights = config.backbone_weights
+    if weights is not None and (not isinstance(weights, str) or not weights):
+        raise FreespaceInputError(f"{owner}.backbone_weights must be a file path or null, got {weights!r}")
+    validate.integer(owner, "seed", config.seed, 0, validate.MAX_FILE_INT, limit="MAX_FILE_INT")
+    validate.integer(owner, "checkpoint_every", config.checkpoint_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
+    validate.integer(owner, "log_every", config.log_every, 1, validate.MAX_STEPS, limit="MAX_STEPS")
+    validate.integer(owner, "eval_every", config.eval_every, 0, validate.MAX_STEPS, limit="MAX_STEPS")
 
 
 def check_stop_after(stop_after: object) -> int | None:
@@ -343,6 +374,31 @@ def load_resume_state(
 # --------------------------------------------------------------------------------------------------- one run
 
 
+@dataclass(frozen=True)
+class RunOptions:
+    """How an iteration-based run goes, beside its data and recipe: the keyword options of
+    :func:`~freespace.train.depth.train_depth` and :func:`~freespace.train.segmentation.train_segmentation`."""
+
+    resume: bool = False
+    """Continue the run in the run folder exactly (the same config but for the loop's ``RESUMABLE_CHANGES``);
+    the checkpoint's weights win over ``init``."""
+    init: PathLike | None = None
+    """A local checkpoint a fresh run starts from (fine-tuning; the loop says which it takes)."""
+    device: str | torch.device | None = None
+    """``cpu``, ``cuda``, ``cuda:N``; None: CUDA when there is one (:func:`resolve_device`)."""
+    stop_after: int | None = None
+    """Stop, with a checkpoint, once this many iterations are done, as if pre-empted; None: at the schedule's
+    end."""
+    metadata: Mapping[str, Any] | None = None
+    """Extra provenance for the checkpoint's card (data set root, format, splits...)."""
+    log: Callable[[str], None] | None = print
+    """Where progress lines go (the main process only; None: silent)."""
+    progress: bool = True
+    """A tqdm bar of the iterations on stderr (the main process, only on a terminal)."""
+    overwrite: bool = False
+    """A fresh run may replace what the run folder holds (whole, at its first checkpoint)."""
+
+
 @dataclass
 class TrainResult:
     """What an iteration-based run reached.
@@ -400,6 +456,32 @@ class IterationRun:
     _t0: float = field(default_factory=time.perf_counter, repr=False)
     _bar: tqdm | None = field(default=None, repr=False)
     _saved: bool = field(default=False, repr=False)  # this call has written a checkpoint
+
+    @classmethod
+    def from_options(
+        cls,
+        run_dir: PathLike,
+        config: Any,
+        resumable: tuple[str, ...],
+        max_iter: int,
+        options: RunOptions,
+        is_main: bool = True,
+    ) -> IterationRun:
+        """The run of ``options`` (its resume, stop, init, overwrite, log and progress; the log only where
+        ``is_main``)."""
+        return cls(
+            Path(run_dir),
+            config,
+            resumable,
+            max_iter,
+            resume=options.resume,
+            stop_after=options.stop_after,
+            init=None if options.init is None else str(options.init),
+            overwrite=options.overwrite,
+            log=options.log if is_main else None,
+            is_main=is_main,
+            progress=options.progress,
+        )
 
     def __post_init__(self) -> None:
         self.run_dir = Path(self.run_dir)
@@ -509,27 +591,43 @@ class IterationRun:
         weights."""
         return iteration == self.start and self.is_main and not self.resume and not self._saved
 
-    def after_step(
-        self,
-        iteration: int,
-        loss: float,
-        lr: float,
-        model: nn.Module,
-        optimizer: torch.optim.Optimizer,
-        run_meta: Mapping[str, Any],
-        *,
-        evaluate: Callable[[], Any] | None = None,
-        scaler: torch.amp.GradScaler | None = None,
-    ) -> None:
-        """What follows step ``iteration`` (1-based: steps done): :meth:`step`; when :meth:`due_eval`, the
-        validation scores ``evaluate()`` in ``metrics["val"]`` (``evaluate`` None: no validation split); when
-        :meth:`due_save`, the checkpoint (:meth:`save`)."""
-        self.step(iteration, loss, lr)
-        if evaluate is not None and self.due_eval(iteration, True):
-            self.metrics["val"] = evaluate()
-            self.metrics["val_iteration"] = iteration
-        if self.due_save(iteration):
-            self.save(iteration, model, optimizer, run_meta, scaler)
+
+def run_iterations(
+    run: IterationRun,
+    batches: Iterable[Any],
+    step: Callable[[int, Any], tuple[float, float]],
+    *,
+    model: nn.Module,
+    optimizer: torch.optim.Optimizer,
+    run_meta: Mapping[str, Any],
+    evaluate: Callable[[], Any] | None = None,
+    scaler: torch.amp.GradScaler | None = None,
+) -> int:
+    """The loop of an iteration-based run from ``run.start``: for each batch in turn ``step(iteration, batch)``
+    (0-based; it returns the loss and the learning rate), then what follows the step (``it`` steps done):
+    :meth:`IterationRun.step`; when :meth:`IterationRun.due_eval`, the validation scores ``evaluate()`` in
+    ``metrics["val"]`` (``evaluate`` None: no validation split); when :meth:`IterationRun.due_save`, the
+    checkpoint of ``model``, ``optimizer`` and ``scaler`` with ``run_meta`` (:meth:`IterationRun.save`).
+
+    The progress bar is closed at the end, also on an error or Ctrl-C; a fresh run stopped before its first step
+    (``stop_after`` 0) saves its initial weights. Returns the iterations done (resumed ones included).
+    """
+    it = run.start
+    try:
+        for batch in batches:
+            loss, lr = step(it, batch)
+            it += 1
+            run.step(it, loss, lr)
+            if evaluate is not None and run.due_eval(it, True):
+                run.metrics["val"] = evaluate()
+                run.metrics["val_iteration"] = it
+            if run.due_save(it):
+                run.save(it, model, optimizer, run_meta, scaler)
+    finally:
+        run.close()
+    if run.due_initial_save(it):
+        run.save(it, model, optimizer, run_meta, scaler)
+    return it
 
 
 __all__ = [
@@ -537,20 +635,24 @@ __all__ = [
     "STATE_FILE",
     "DistEnv",
     "IterationRun",
+    "RunOptions",
     "TrainResult",
     "check_run_folder",
+    "check_run_settings",
     "check_stop_after",
     "cosine_lr",
     "distributed_env",
     "load_optimizer_tensors",
     "load_resume_state",
     "log_above_bars",
+    "param_groups",
     "poly_lr",
     "prepare_cuda",
     "process_group",
     "progress_bar",
     "resolve_amp",
     "resolve_device",
+    "run_iterations",
     "save_run_state",
     "set_lr",
 ]

@@ -41,6 +41,7 @@ from freespace.core.camera import PRESETS, PinholeIntrinsics
 from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 from freespace.io.barn import CLASSES
+from freespace.synth import dataset_files
 from freespace.synth.meshbarn.cows import CowShape, cow_mesh, draw_shape, head_frame
 from freespace.synth.meshbarn.fences import FENCE_DESIGNS, FenceBuild, Opening, build_fence, lean_rotation
 from freespace.synth.meshbarn.mesh import Mesh, box, height_field, loft, merge, rotation_xyz, superquadric, tube
@@ -98,14 +99,6 @@ def part_index(name: str) -> int:
     return _PART_INDEX[name]
 
 
-def _finite(value: object, name: str) -> float:
-    if isinstance(value, bool) or not isinstance(value, int | float | np.integer | np.floating):
-        raise FreespaceInputError(f"{name} must be a number, got {value!r}")
-    if not math.isfinite(value):
-        raise FreespaceInputError(f"{name} must be finite, got {value!r}")
-    return float(value)
-
-
 @dataclass(frozen=True)
 class MeshBarnConfig:
     """How :func:`mesh_barn_frame` draws scenes; ranges ``(low, high)`` are drawn uniformly.
@@ -153,25 +146,15 @@ class MeshBarnConfig:
         for f in fields(self):
             value = getattr(self, f.name)
             if f.name.endswith(("_m", "_deg")) and f.name != "min_head_depth_m":
-                try:
-                    lo, hi = (_finite(v, f"MeshBarnConfig.{f.name}") for v in value)
-                except TypeError:
-                    raise FreespaceInputError(
-                        f"MeshBarnConfig.{f.name} must be a (low, high) pair, got {value!r}"
-                    ) from None
-                if lo > hi:
-                    raise FreespaceInputError(f"MeshBarnConfig.{f.name} must have low <= high, got {value!r}")
-                object.__setattr__(self, f.name, (lo, hi))
+                object.__setattr__(self, f.name, dataset_files.check_range(value, f"MeshBarnConfig.{f.name}"))
         for name in ("bare_fraction", "feed_heavy_fraction", "feed_probability", "clutter_probability"):
-            value = _finite(getattr(self, name), f"MeshBarnConfig.{name}")
+            value = dataset_files.check_finite(getattr(self, name), f"MeshBarnConfig.{name}")
             if not 0 <= value <= 1:
                 raise FreespaceInputError(f"MeshBarnConfig.{name} must lie in [0, 1], got {value}")
             object.__setattr__(self, name, value)
-        for name, low in (("max_cows", 1), ("max_tries", 1)):
-            value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, int) or value < low:
-                raise FreespaceInputError(f"MeshBarnConfig.{name} must be an integer >= {low}, got {value!r}")
-        depth = _finite(self.min_head_depth_m, "MeshBarnConfig.min_head_depth_m")
+        for name in ("max_cows", "max_tries"):
+            object.__setattr__(self, name, dataset_files.check_int(getattr(self, name), f"MeshBarnConfig.{name}", 1))
+        depth = dataset_files.check_finite(self.min_head_depth_m, "MeshBarnConfig.min_head_depth_m")
         checks = [
             (0.3 <= depth < self.face_distance_m[0], "min_head_depth_m must be >= 0.3 and below face_distance_m"),
             (self.standoff_m[0] > 0.2 and self.camera_height_m[0] > 0.1, "standoff_m > 0.2 and camera_height_m > 0.1"),
@@ -179,16 +162,11 @@ class MeshBarnConfig:
             (-30 <= self.camera_roll_deg[0] and self.camera_roll_deg[1] <= 30, "camera_roll_deg must lie in [-30, 30]"),
             (self.face_distance_m[1] <= 2.0, "face_distance_m must end by 2 m (the label region's depth)"),
         ]
-        for ok, message in checks:
-            if not ok:
-                raise FreespaceInputError(f"MeshBarnConfig: {message}")
-        if not isinstance(self.label_region, GridSpec):
-            raise FreespaceInputError(f"MeshBarnConfig.label_region must be a GridSpec, got {self.label_region!r}")
+        dataset_files.check_config("MeshBarnConfig", checks, self.label_region)
 
     def to_dict(self) -> dict[str, Any]:
-        out = {f.name: getattr(self, f.name) for f in fields(self)}
-        out["label_region"] = self.label_region.to_dict()
-        return {k: list(v) if isinstance(v, tuple) else v for k, v in out.items()}
+        """JSON-ready fields (ranges as lists, label_region as GridSpec fields)."""
+        return dataset_files.config_record(self)
 
 
 @dataclass(frozen=True)
@@ -908,13 +886,7 @@ def mesh_barn_frame(seed: int, collision: bool, config: MeshBarnConfig = MeshBar
     Raises:
         FreespaceInputError: bad arguments, or no scene of the class in ``config.max_tries`` draws.
     """
-    if isinstance(seed, bool) or not isinstance(seed, int | np.integer) or seed < 0:
-        raise FreespaceInputError(f"seed must be an integer >= 0, got {seed!r}")
-    if not isinstance(collision, bool | np.bool_):
-        raise FreespaceInputError(f"collision must be True or False, got {collision!r}")
-    if not isinstance(config, MeshBarnConfig):
-        raise FreespaceInputError(f"config must be a MeshBarnConfig, got {type(config).__name__}")
-    collision = bool(collision)
+    collision = dataset_files.check_frame_args(seed, collision, config, MeshBarnConfig)
     intrinsics = PRESETS["d435-848x480"]
     scene_seq, noise_seq = np.random.SeedSequence(int(seed)).spawn(2)
     rng, noise = np.random.default_rng(scene_seq), np.random.default_rng(noise_seq)

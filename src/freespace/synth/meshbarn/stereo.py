@@ -54,41 +54,46 @@ MATERIAL_NAMES: tuple[str, ...] = tuple(MATERIALS)
 
 @dataclass(frozen=True)
 class StereoParams:
-    """One frame's D435-like sensor: geometry fixed, noise drawn per frame by the scene generator.
-
-    Attributes:
-        baseline_m: left-to-right imager distance, metres (50 mm).
-        min_range_m, max_range_m: the depth range the disparity search covers, metres.
-        subpixel_steps: disparity quantum is 1 / this, pixels.
-        depth_scale: metres per z16 unit.
-        occlusion_tol_px: disparity margin of the right-imager visibility test, pixels.
-        left_band_px: extra invalid columns at the left border, pixels (>= 0).
-        sigma_px: RMS disparity noise on a well textured surface, pixels.
-        correlated_share: share of the noise variance that is spatially correlated, in [0, 1].
-        correlation_px: size of the correlated noise's cells, pixels.
-        edge_jump_px: disparity jump between 4-neighbours that makes an edge, pixels.
-        flying_prob, edge_hole_prob: per edge pixel: probability of a mixed (flying) disparity, of a hole.
-        speckle_fraction: share of the image in speckle holes, in [0, 1).
-        speckle_px: size of the speckle blobs, pixels.
-        dropout_fraction: probability of a single-pixel dropout, in [0, 1].
-    """
+    """One frame's D435-like sensor: geometry fixed, noise drawn per frame by the scene generator (the steps of
+    the model in the module notes)."""
 
     baseline_m: float = 0.050
+    """Left-to-right imager distance, metres (50 mm; > 0)."""
     min_range_m: float = 0.28
+    """Nearest depth the disparity search covers, metres (0 < min_range_m < max_range_m): disparities above
+    ``f B / min_range_m`` give no depth."""
     max_range_m: float = 10.0
+    """Farthest depth the disparity search covers, metres."""
     subpixel_steps: int = 32
+    """Disparity quantum is 1 / this, pixels (an integer >= 1)."""
     depth_scale: float = 0.001
+    """Metres per z16 unit (> 0)."""
     occlusion_tol_px: float = 0.5
+    """Disparity margin of the right-imager visibility test, pixels (>= 0): a pixel whose landing column holds a
+    disparity larger by more is in the stereo shadow."""
     left_band_px: int = 0
+    """Extra invalid columns at the left border, pixels (an integer >= 0)."""
     sigma_px: float = 0.08
+    """RMS disparity noise on a well textured surface, pixels (>= 0); the surface material's texture factor
+    scales it."""
     correlated_share: float = 0.5
+    """Share of the noise variance that is spatially correlated, in [0, 1]."""
     correlation_px: float = 8.0
+    """Size of the correlated noise's cells, pixels (>= 1; the size of the matching window)."""
     edge_jump_px: float = 1.0
+    """Disparity jump between 4-neighbours that makes an edge, pixels (>= 0): flying pixels and edge holes lie
+    next to one."""
     flying_prob: float = 0.15
+    """Per edge pixel: probability of a mixed (flying) disparity, in [0, 1]."""
     edge_hole_prob: float = 0.3
+    """Per edge pixel: probability of a hole, in [0, 1]."""
     speckle_fraction: float = 0.01
+    """Share of the image in speckle holes, in [0, 1): the pixels where a value-noise field over ``speckle_px``
+    lies above its matching quantile."""
     speckle_px: float = 5.0
+    """Size of the speckle blobs, pixels (>= 1)."""
     dropout_fraction: float = 0.002
+    """Probability of a single-pixel dropout, in [0, 1]."""
 
     def __post_init__(self) -> None:
         for f in fields(self):
