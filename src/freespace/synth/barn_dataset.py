@@ -28,10 +28,10 @@ from __future__ import annotations
 import dataclasses
 import functools
 import os
-from collections.abc import Callable
+from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from tqdm import tqdm
@@ -263,6 +263,49 @@ def check_barn_counts(
         check_int(voxel_size, "voxel_size", 1, MAX_VOXELS_PER_AXIS),
         check_int(workers, "workers", 1),
     )
+
+
+class BarnSetOutputs(TypedDict, total=False):
+    """What a barn-layout data set writes for each frame, and how: the keywords every barn data-set writer takes
+    (:func:`generate_barn_dataset` and :func:`freespace.synth.meshbarn.generate_mesh_barn_dataset`), with the
+    defaults :func:`barn_set_outputs` fills in."""
+
+    spec: GridSpec
+    """The CGM grid (:data:`BARN_SPEC`: channel 1 the nearest depth); the voxel grid spans its region. Default
+    :data:`BARN_SPEC`."""
+    voxel_size: int
+    """Voxels per axis (VoxNet: 32). Default 32."""
+    save_clouds: bool
+    """Also write each frame's point cloud as ``clouds/<split>_<index>.ply``. Default False."""
+    workers: int
+    """Processes (spawned); the output does not depend on it. Default 1."""
+    progress: bool
+    """A tqdm bar on stderr (shown only on a terminal). Default True."""
+    overwrite: bool
+    """``out_dir`` may hold anything, which the new set replaces whole once complete. Default False."""
+
+
+#: The defaults of :class:`BarnSetOutputs`.
+BARN_SET_OUTPUTS: BarnSetOutputs = {
+    "spec": BARN_SPEC,
+    "voxel_size": 32,
+    "save_clouds": False,
+    "workers": 1,
+    "progress": True,
+    "overwrite": False,
+}
+
+
+def barn_set_outputs(given: Mapping[str, Any], writer: str) -> BarnSetOutputs:
+    """``given`` over the defaults of :class:`BarnSetOutputs`.
+
+    Raises:
+        TypeError: a keyword that is not one of them (as Python does for a function ``writer``'s signature).
+    """
+    unknown = sorted(set(given) - set(BARN_SET_OUTPUTS))
+    if unknown:
+        raise TypeError(f"{writer}() got an unexpected keyword argument {unknown[0]!r}")
+    return BarnSetOutputs(**{**BARN_SET_OUTPUTS, **given})  # type: ignore[typeddict-item]
 
 
 def generate_barn_dataset(

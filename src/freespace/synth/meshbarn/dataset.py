@@ -19,17 +19,18 @@ import functools
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 
 from freespace.grid.cgm import depth_to_cgm
 from freespace.grid.spec import GridSpec
 from freespace.synth.barn_dataset import (
-    BARN_SPEC,
+    BarnSetOutputs,
     FrameFiles,
     Job,
     barn_card,
+    barn_set_outputs,
     check_barn_counts,
     check_distinct_seeds,
     split_jobs,
@@ -95,13 +96,8 @@ def generate_mesh_barn_dataset(
     per_class: int,
     seed: int,
     *,
-    spec: GridSpec = BARN_SPEC,
-    voxel_size: int = 32,
-    save_clouds: bool = False,
-    workers: int = 1,
-    progress: bool = True,
     config: MeshBarnConfig = DEFAULT_CONFIG,
-    overwrite: bool = False,
+    **outputs: Unpack[BarnSetOutputs],
 ) -> Path:
     """Generate ``per_class`` mesh-barn frames of each class into ``out_dir`` as a test-only barn data set.
 
@@ -109,13 +105,10 @@ def generate_mesh_barn_dataset(
         out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
         per_class: frames per class, >= 1.
         seed: integer >= 0; every frame's seed derives from it.
-        spec: the CGM grid (default the barn data set's: channel 1 the nearest depth); the voxels span its region.
-        voxel_size: voxels per axis.
-        save_clouds: also write each frame's cloud as ``clouds/test_<index>.ply``.
-        workers: processes (spawned); the bytes do not depend on it.
-        progress: a tqdm bar on stderr (only on a terminal).
         config: what the scenes draw from.
-        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
+        outputs: what each frame writes and how, as for every barn data set (:class:`BarnSetOutputs`:
+            ``spec``, ``voxel_size``, ``save_clouds`` (as ``clouds/test_<index>.ply``), ``workers``,
+            ``progress``, ``overwrite``).
 
     Returns:
         ``out_dir`` as a Path. The card holds what a ``barn generate`` card holds (``format``, ``version``,
@@ -126,16 +119,18 @@ def generate_mesh_barn_dataset(
     Raises:
         FreespaceInputError: a bad argument, or ``out_dir`` is a file or holds anything without ``overwrite``.
     """
-    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, voxel_size, workers)
+    out = barn_set_outputs(outputs, "generate_mesh_barn_dataset")
+    spec, save_clouds, progress = out["spec"], out["save_clouds"], out["progress"]
+    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, out["voxel_size"], out["workers"])
     check_type(spec, GridSpec, "spec")
     check_type(config, MeshBarnConfig, "config")
     jobs = {"train": [], "test": split_jobs(seed, "test", per_class)}
     check_distinct_seeds(jobs, seed)
-    with dataset_folder(out_dir, overwrite) as out:
-        frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+    with dataset_folder(out_dir, out["overwrite"]) as folder:
+        frame_files = FrameFiles.create(folder, spec, voxel_size, save_clouds)
         make = functools.partial(_make_frame, _Settings(frame_files, config))
         bar = progress_bar(2 * per_class, "mesh barn frames", progress)
-        files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=2)
+        files = write_splits(folder, jobs, make, frame_files, workers=workers, bar=bar, chunksize=2)
 
         card = barn_card(
             frame_files,
@@ -151,5 +146,5 @@ def generate_mesh_barn_dataset(
             split_rule=SPLIT_RULE,
             files=files,
         )
-        write_card(out, card)
+        write_card(folder, card)
     return Path(out_dir)
