@@ -523,7 +523,8 @@ def road_showcase(
     out: Path, seed: int, size: DemoSize, workers: int, data: Path | None, clock: _Clock
 ) -> tuple[Section, dict[str, Any]]:
     """The shipped segmenter on simulated frames and the real BDD100K sample (module docstring, 1); pictures in
-    ``out/road/``. Returns the page's section and the summary's figures."""
+    ``out/road/``. Returns the page's section and the summary's figures. Long because it is the page's script:
+    one step after another, each writing its picture and its lines."""
     from freespace.drive import load_road_dataset
     from freespace.eval.segmentation import evaluation_scheme
     from freespace.geometry import RoadCamera
@@ -808,7 +809,8 @@ def collision_showcase(
     out: Path, seed: int, size: DemoSize, workers: int, data: Path | None, full: bool, clock: _Clock
 ) -> tuple[Section, dict[str, Any], BarnDataset]:
     """The shipped collision model on simulated and real depth frames (module docstring, 2); pictures in
-    ``out/collision/``. Returns the page's section, the summary's figures and the barn set (for the training)."""
+    ``out/collision/``. Returns the page's section, the summary's figures and the barn set (for the training).
+    Long because it is the page's script: one step after another, each writing its picture and its lines."""
     from freespace.eval.collision import evaluate
     from freespace.io.barn import load_barn_dataset
     from freespace.models.variants import DEFAULT_COLLISION_MODEL, pretrained_path
@@ -971,7 +973,8 @@ def collision_full(out: Path, seed: int, barn: BarnDataset, clock: _Clock) -> tu
 def road_reduced(out: Path, seed: int, drive: Any, workers: int, clock: _Clock) -> tuple[list[Any], dict[str, Any]]:
     """The light DeepLabV3+ trained afresh on simulated frames for ``drive.iterations`` and scored on their
     validation split beside the full recipe's model (``weights/drive/light320_long``, when the repository's
-    weights are there); returns the page's blocks and the summary's record."""
+    weights are there); returns the page's blocks and the summary's record. Long because it is the page's script:
+    train, score, picture, one after another."""
     from freespace.drive import load_road_dataset
     from freespace.drive.pictures import overlay_picture
     from freespace.eval.segmentation import evaluate_segmentation

@@ -21,6 +21,8 @@ FLIP_AVERAGE_HELP = "average each prediction with the mirrored image's (in inver
 
 
 def register(sub: argparse._SubParsersAction) -> None:
+    """``depth train | eval | predict`` and their options. Long because it is a table: one call per option, each
+    with its help."""
     ds = options.command_group(sub, "depth", "metric monocular depth of road images: train, evaluate, predict")
 
     t = ds.add_parser("train", help="train DepthNet on a simulated road data set with depth maps (resumable)")

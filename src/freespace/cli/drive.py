@@ -186,6 +186,7 @@ def _add_segment(ds: argparse._SubParsersAction) -> None:
 
 
 def _add_measure(ds: argparse._SubParsersAction) -> None:
+    """``drive measure`` and its options. Long because it is a table: one call per option, each with its help."""
     m = ds.add_parser(
         "measure", help="free distance ahead and the free-space boundary in metres, from a calibrated camera"
     )

@@ -134,6 +134,7 @@ def explain_empty(
     corridor_m: float = DEFAULT_CORRIDOR_M,
 ) -> Reason | None:
     """Why a measurement has no free distance ahead, or no boundary in any column; None when it has both.
+    Long because its docstring lists every reason in the order they are tried; the body is 61 lines.
 
     The first of these that holds (codes of :data:`REASON_CODES`): the horizon lies at or below the bottom row
     (no pixel sees the road: the pitch is wrong); no drivable pixel at all; every drivable pixel in the skipped

@@ -354,6 +354,8 @@ def train_classifier(
     retain_unless_disabled`; ``FREESPACE_RETAIN_FREED_MEMORY=0`` leaves the allocator alone): without it each
     CGMNet step page-faults its few hundred megabytes of fresh tensors in again, and a paper-sized epoch called
     from Python took 56-60 s against the command's 33-38 s on 2 cores of an AMD EPYC (30 s with it).
+
+    Long because it is the epoch loop in one place (resume, draws, pass, evaluation, checkpoint), each a call.
     """
     from freespace.core.memory import retain_unless_disabled
 
