@@ -433,7 +433,9 @@ void CGMNetEngine::normalize(const float* cgm, const float* reference, float* x)
     const float inv0 = 1.0f / n.std_[0], inv1 = 1.0f / n.std_[1];
     for (std::int64_t i = 0; i < cells; ++i) {
         float v0 = c0[i];
-        if (n.log1p) {  // empty cells (most of a map) skip the call, and small whole counts read log1p_lut_
+        if (n.count_transform == 2) {
+            v0 = v0 > 0.0f ? 1.0f : 0.0f;
+        } else if (n.count_transform == 1) {  // empty cells skip the call; small whole counts read log1p_lut_
             const bool small = v0 > 0.0f && v0 < static_cast<float>(kLog1pLut);
             const auto k = static_cast<std::int32_t>(small ? v0 : 0.0f);
             if (small && static_cast<float>(k) == v0)

@@ -56,7 +56,7 @@ class HugeArray {
 };
 
 struct CGMNetNorm {
-    bool log1p = true;      // channel 0: log(1 + max(x, 0)), else as it is
+    int count_transform = 1;  // channel 0: 0 as it is, 1 log(1 + max(x, 0)), 2 occupancy (1 where x > 0, else 0)
     int depth_reference = 0;  // 0 sensor, 1 frame mean, 2 fence plane (a reference map is given per call)
     bool clip = false;      // clamp channel 1 of the cells with depth to [clip_lo, clip_hi]
     float clip_lo = 0.0f, clip_hi = 0.0f;

@@ -424,13 +424,15 @@ const float* f32_array(const AnyIn& a, const char* name, std::initializer_list<s
     return static_cast<const float*>(a.data());
 }
 
-// (log1p, depth_reference 0/1/2, clip, clip_lo, clip_hi, mean0, mean1, std0, std1)
-using NormTuple = std::tuple<bool, std::int64_t, bool, double, double, double, double, double, double>;
+// (count transform 0 none / 1 log1p / 2 occupancy, depth_reference 0/1/2, clip, clip_lo, clip_hi, mean0, mean1,
+// std0, std1)
+using NormTuple = std::tuple<std::int64_t, std::int64_t, bool, double, double, double, double, double, double>;
 
 CGMNetEngine* make_engine(std::int64_t height, std::int64_t width, const NormTuple& nt, AnyIn w1, AnyIn b1,
                           AnyIn w2, AnyIn b2, AnyIn fc1_w, AnyIn fc1_b, AnyIn fc2_w, AnyIn fc2_b, bool int8) {
     CGMNetNorm n;
-    n.log1p = std::get<0>(nt);
+    if (std::get<0>(nt) < 0 || std::get<0>(nt) > 2) throw std::invalid_argument("count transform must be 0, 1 or 2");
+    n.count_transform = static_cast<int>(std::get<0>(nt));
     n.depth_reference = static_cast<int>(std::get<1>(nt));
     n.clip = std::get<2>(nt);
     n.clip_lo = static_cast<float>(std::get<3>(nt));

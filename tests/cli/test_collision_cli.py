@@ -609,3 +609,38 @@ def test_hidden_makes_a_small_cgmnet_and_resumes_with_it(tiny, tmp_path, capsys)
         != 0
     )
     assert "--hidden" in capsys.readouterr().err
+
+
+def test_count_transform_occupancy_trains_resumes_and_predicts_alike_on_every_engine(tiny, tmp_path, capsys):
+    """channel 0 as occupancy: saved in the config, kept on resume, refused for another value or model; the torch
+    module and the C++ kernel give the same probabilities, and the count of hits in a cell no longer matters."""
+    import numpy as np
+    import torch
+
+    from freespace.models import load_checkpoint
+    from freespace.models.native_cgmnet import NativeCGMNet
+
+    out = tmp_path / "occ"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
+    assert main([*args, "--epochs", "1", "--hidden", "8", "--count-transform", "occupancy"]) == 0
+    assert json.loads((out / "model.json").read_text())["config"]["count_transform"] == "occupancy"
+    assert main([*args, "--epochs", "2", "--resume"]) == 0
+    assert json.loads((out / "model.json").read_text())["config"]["count_transform"] == "occupancy"
+    capsys.readouterr()
+    assert main([*args, "--epochs", "3", "--resume", "--count-transform", "log1p"]) == 2
+    assert "count transform" in capsys.readouterr().err
+    voxnet = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "v")]
+    assert main([*voxnet, "--count-transform", "occupancy"]) == 2
+    assert "--count-transform" in capsys.readouterr().err
+
+    model = load_checkpoint(out)[0].eval()
+    from freespace.io.barn import load_barn_dataset
+
+    x = torch.from_numpy(load_barn_dataset(tiny).test.cgm[:4])
+    denser = x.clone()
+    denser[:, 0] = torch.where(denser[:, 0] > 0, denser[:, 0] * 7, denser[:, 0])  # 7 x the hits, the same cells
+    with torch.no_grad():
+        want = torch.softmax(model(x), 1).numpy()
+        np.testing.assert_allclose(torch.softmax(model(denser), 1).numpy(), want, atol=1e-6)
+    got = torch.softmax(NativeCGMNet(model)(x), 1).numpy()
+    np.testing.assert_allclose(got, want, atol=1e-4)

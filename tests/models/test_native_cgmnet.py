@@ -28,6 +28,8 @@ CONFIGS = [
     {"mean": (0.5, -0.02), "std": (0.8, 0.07), "depth_reference": "fence_plane", "depth_clip": (-0.3, 0.1)},
     {"depth_clip": (0.5, 1.5)},  # a clamp of the sensor's depth
     {"input_kind": "log_odds", "mean": (-0.2, 0.5), "std": (1.5, 0.6)},
+    {"count_transform": "occupancy", "mean": (0.4, 0.0), "std": (0.5, 0.07), "depth_reference": "fence_plane"},
+    {"input_kind": "log_odds", "count_transform": "occupancy", "mean": (0.3, 0.5), "std": (0.5, 0.6)},
     # channel and unit counts that are not multiples of the kernel's 16 lanes
     {"conv1_channels": 5, "conv2_channels": 7, "hidden": 23, "classes": ("a", "b", "c")},
 ]
@@ -141,13 +143,15 @@ def test_native_kernel_checks_its_arrays():
     from freespace import _native
 
     z = np.zeros
-    norm = (True, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    norm = (1, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
     args = [z((4, 2, 3, 3), np.float32), z(4, np.float32), z((5, 4, 3, 3), np.float32), z(5, np.float32)]
     fc = [z((8, 5 * 2 * 3), np.float32), z(8, np.float32), z((2, 8), np.float32), z(2, np.float32)]
     e = _native.CGMNetEngine(16, 20, norm, *args, *fc, False)
     assert e.feature_count == 30
     with pytest.raises(ValueError, match="fc1 weight must have shape"):
         _native.CGMNetEngine(16, 20, norm, *args, z((8, 31), np.float32), *fc[1:], False)
+    with pytest.raises(ValueError, match="count transform must be 0, 1 or 2"):
+        _native.CGMNetEngine(16, 20, (3, *norm[1:]), *args, *fc, False)
     with pytest.raises(TypeError, match="conv1 weight must be float32"):
         _native.CGMNetEngine(16, 20, norm, z((4, 2, 3, 3)), *args[1:], *fc, False)
     with pytest.raises(ValueError, match="positive finite stds"):

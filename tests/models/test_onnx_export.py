@@ -87,10 +87,18 @@ def test_fence_plane_cgmnet_exports_with_its_plane_as_a_second_input(tmp_path, m
 
 
 @pytest.mark.parametrize(
-    ("depth_reference", "depth_clip"), [("sensor", None), ("frame_mean", None), ("frame_mean", (-0.3, 0.1))]
+    ("depth_reference", "depth_clip", "count_transform"),
+    [
+        ("sensor", None, "log1p"),
+        ("frame_mean", None, "log1p"),
+        ("frame_mean", (-0.3, 0.1), "log1p"),
+        ("frame_mean", (-0.3, 0.1), "occupancy"),
+    ],
 )
-def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference, depth_clip):
-    model = make_cgmnet(depth_reference=depth_reference, depth_clip=depth_clip).to(
+def test_cgmnet_export_matches_torch(
+    tmp_path, make_cgmnet, make_cgms, small_grid, device, depth_reference, depth_clip, count_transform
+):
+    model = make_cgmnet(depth_reference=depth_reference, depth_clip=depth_clip, count_transform=count_transform).to(
         device
     )  # exported on its own device, verified on onnxruntime's CPU
     model.train()
@@ -110,7 +118,7 @@ def test_cgmnet_export_matches_torch(tmp_path, make_cgmnet, make_cgms, small_gri
     assert meta["freespace.input_kind"] == "cgm_counts" and meta["freespace.input_scale"] == "1"
     assert json.loads(meta["freespace.grid"]) == small_grid.to_dict()
     assert json.loads(meta["freespace.input_shape"]) == [-1, 2, 16, 20]
-    assert "log1p" in meta["freespace.normalisation"]
+    assert count_transform in meta["freespace.normalisation"]
 
 
 def test_deeplab_export_matches_torch_and_carries_metadata(deeplab_onnx):

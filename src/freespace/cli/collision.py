@@ -179,6 +179,13 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         metavar="N",
         help="CGMNet: units of the first fully connected layer (default 1024, the paper's: 135 MB; 32: 4 MB)",
     )
+    t.add_argument(
+        "--count-transform",
+        choices=("log1p", "occupancy"),
+        default=None,
+        help="CGMNet on hit counts: what channel 0 reads, log1p: log(1 + hits per cell) (the default); occupancy: 1 "
+        "for a cell with a hit, 0 without (the same map from any camera's resolution and range; the shipped model's)",
+    )
 
 
 def _add_switchable(t: argparse.ArgumentParser, option: str, off_help: str, **value: Any) -> None:
@@ -324,6 +331,8 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
     negation), or None."""
     if args.model != "cgmnet" and args.hidden is not None:
         return f"--hidden is CGMNet's option; {args.model} has no such layer"
+    if args.model != "cgmnet" and args.count_transform is not None:
+        return f"--count-transform is CGMNet's option; {args.model} reads no hit counts"
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
@@ -412,6 +421,7 @@ def _run_train(args: argparse.Namespace) -> int:
         depth_clip=recipe.get("depth_clip", AUTO),
         floor_slope=recipe.get("floor_slope", AUTO),
         hidden=args.hidden,
+        count_transform=args.count_transform,
         overwrite=args.overwrite,
     )
     if history is None:

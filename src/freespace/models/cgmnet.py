@@ -16,7 +16,9 @@ The network returns logits; the softmax belongs to the loss (``cross_entropy``) 
 
 Input normalisation is part of the model, so a checkpoint cannot be fed the wrong scaling: channel 0 first goes
 through ``count_transform`` ("log1p" for hit counts, which span 1 to several hundred per cell, so that a near
-object's dense cells do not dwarf the rest; "none" for fused log-odds, which are already bounded), then both
+object's dense cells do not dwarf the rest; "occupancy", 1 for a cell with a hit and 0 for one without, so that
+the network sees where there is a surface and not how many of the sensor's pixels fell in the cell, which
+depends on the camera's resolution and range; "none" for fused log-odds, which are already bounded), then both
 channels are standardised with the config's ``mean`` and ``std``. The defaults (log1p, mean 0, std 1) take raw
 CGMs straight from ``collision_grid_map`` to values of order 1 (log1p counts 0..6, depth 0..2 m); a training run
 should set them to its training split's statistics (``channel_statistics``).
@@ -39,10 +41,10 @@ from freespace.models._checks import ClassifierConfig, ConfiguredModel, check_in
 from freespace.models.registry import register_model
 
 InputKind = Literal["counts", "log_odds"]
-CountTransform = Literal["none", "log1p"]
+CountTransform = Literal["none", "log1p", "occupancy"]
 DepthReference = Literal["sensor", "frame_mean", "fence_plane"]
 INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
-COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p")
+COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p", "occupancy")
 DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean", "fence_plane")
 
 
@@ -57,7 +59,8 @@ def cgm_features(
 ) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
-    Channel 0 goes through ``count_transform`` ("log1p": log(1 + max(x, 0)); "none"). Channel 1 (mean depth z,
+    Channel 0 goes through ``count_transform`` ("log1p": log(1 + max(x, 0)); "occupancy": 1 where x > 0, else 0;
+    "none"). Channel 1 (mean depth z,
     metres) stays as it is for ``depth_reference`` "sensor" (the paper's CGM); "frame_mean" subtracts each map's
     mean depth over its cells with depth (> 0), each cell one vote, and leaves empty cells at 0, so that the
     channel holds depth relative to the scene (a fence 0.4 m or 1.5 m away looks alike) and an empty cell reads
@@ -84,6 +87,8 @@ def cgm_features(
     if count_transform == "log1p":
         # clamp: a negative count is not a CGM; without it log1p would give NaN below -1
         c0 = torch.log1p(c0.clamp_min(0))
+    elif count_transform == "occupancy":
+        c0 = (c0 > 0).to(c0.dtype)
     if depth_reference == "sensor" and depth_clip is None:
         return torch.cat([c0, c1], dim=1)  # the paper's CGM
     seen = (c1 > 0).to(c1.dtype)  # cells with depth
@@ -166,7 +171,8 @@ class CGMNetConfig(ClassifierConfig):
         grid: the GridSpec of its input CGMs; (H, W) = (grid.height, grid.width). A dict is accepted (JSON form).
         input_kind: "counts" (single-frame CGM, channel 0 = hits per cell) or "log_odds" (fused CGM, channel 0 =
             clamped log-odds of occupancy).
-        count_transform: applied to channel 0 before normalisation: "log1p" (log(1 + x)) or "none". Default
+        count_transform: applied to channel 0 before normalisation: "log1p" (log(1 + x)), "occupancy" (1 where
+            x > 0: a cell with a hit, or fused log-odds above even; else 0) or "none". Default
             (None) resolves to "log1p" for counts and "none" for log-odds (log1p is refused there: log-odds
             go negative).
         mean, std: per-channel standardisation applied after the count transform, (channel 0, channel 1);
@@ -354,7 +360,7 @@ def channel_statistics(
 
     Args:
         cgms: (N, 2, H, W) float CGMs (every cell counts, empty ones included, as the network sees them).
-        count_transform: "log1p" or "none", as the config will use.
+        count_transform: "log1p", "occupancy" or "none", as the config will use.
         depth_reference: "sensor", "frame_mean" or "fence_plane", as the config will use.
         grid: the CGMs' grid ("fence_plane" needs it).
         depth_clip: channel 1's clamp (metres) or None, as the config will use.

@@ -34,6 +34,7 @@ WEIGHTS: tuple[str, ...] = ("float32", "int8")
 Reference = Literal["empty", "zero"]
 REFERENCES: tuple[str, ...] = ("empty", "zero")
 _DEPTH_REFERENCE_CODES = {"sensor": 0, "frame_mean": 1, "fence_plane": 2}
+_COUNT_TRANSFORM_CODES = {"none": 0, "log1p": 1, "occupancy": 2}
 
 
 def _finite_f32(values: object, name: str) -> np.ndarray:
@@ -86,7 +87,7 @@ class NativeCGMNet:
                 raise FreespaceInputError(f"CGMNet weight {name!r} holds non-finite values")
         clip = c.depth_clip
         norm = (
-            c.count_transform == "log1p",
+            _COUNT_TRANSFORM_CODES[c.count_transform],
             _DEPTH_REFERENCE_CODES[c.depth_reference],
             clip is not None,
             float(clip[0]) if clip else 0.0,

@@ -280,17 +280,23 @@ def _new_cgmnet(
     recipe: dict[str, Any],
     seed: int,
     hidden: int | None,
+    count_transform: str | None = None,
 ) -> torch.nn.Module:
     """A fresh CGMNet for ``data``: its input kind (a fused set's log-odds or counts), the training split's
-    channel statistics under the recipe's depth input, seeded initial weights."""
+    channel statistics under the recipe's depth input and ``count_transform`` (None: log1p for counts, none for
+    log-odds), seeded initial weights."""
     from freespace.models import channel_statistics, create_model
 
     depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
     floor_slope = recipe.get("floor_slope")
     input_kind = data.card.get("input_kind", "counts")  # fused sets: log-odds in channel 0
+    if count_transform is None:
+        count_transform = "log1p" if input_kind == "counts" else "none"
+    if count_transform == "log1p" and input_kind != "counts":
+        raise FreespaceInputError("count transform log1p needs hit counts; this data set holds fused log-odds")
     mean, std = channel_statistics(
         x_train,
-        count_transform="log1p" if input_kind == "counts" else "none",
+        count_transform=count_transform,
         depth_reference=depth_reference,
         grid=data.spec,
         depth_clip=depth_clip,
@@ -302,6 +308,7 @@ def _new_cgmnet(
         **({} if hidden is None else {"hidden": hidden}),
         grid=data.spec,
         input_kind=input_kind,
+        count_transform=count_transform,
         mean=mean,
         std=std,
         depth_reference=depth_reference,
@@ -322,6 +329,7 @@ def train_collision_model(
     depth_clip: tuple[float, float] | str | None = AUTO,
     floor_slope: float | str | None = AUTO,
     hidden: int | None = None,
+    count_transform: str | None = None,
     overwrite: bool = False,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
@@ -333,7 +341,9 @@ def train_collision_model(
     ``depth_clip`` (lo, hi), metres, its clamp of channel 1 after the reference (None: none). What is not given
     comes from :func:`resolve_recipe`: :data:`RECIPES` for a fresh run (``config`` None: its epochs and weight
     decay), the run's own settings when resuming. ``hidden``: CGMNet's fully connected width (None: the paper's
-    1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB. ``run_dir`` must be absent or empty
+    1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB. ``count_transform``: what CGMNet's
+    channel 0 reads (:class:`~freespace.models.cgmnet.CGMNetConfig`; None: log1p of the hit counts, or the resumed
+    run's). ``run_dir`` must be absent or empty
     for a fresh run, unless ``overwrite`` (it is then replaced whole); a rule is tuned in one go (no ``resume``).
     """
     from freespace.models import create_model
@@ -362,9 +372,19 @@ def train_collision_model(
     if kind == "cgmnet":
         if depth_reference == "fence_plane":
             side = _fence_planes(x_train, x_test, data.spec, floor_slope, log)
-        if hidden is None and resume:
-            hidden = _saved_run(run_dir)[0].get("hidden")
-        model = _new_cgmnet(data, x_train, None if side is None else side[0], recipe, config.seed, hidden)
+        if resume:
+            saved = _saved_run(run_dir)[0]
+            hidden = saved.get("hidden") if hidden is None else hidden
+            if count_transform is not None and count_transform != saved.get("count_transform"):
+                raise FreespaceInputError(
+                    f"resume needs the run's own count transform, {saved.get('count_transform')!r} (its weights were "
+                    "trained on it)",
+                    run_dir / "model.json",
+                )
+            count_transform = saved.get("count_transform")
+        model = _new_cgmnet(
+            data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform
+        )
     else:
         torch.manual_seed(config.seed)  # initial weights
         model = create_model("voxnet", grid_size=int(data.train.voxels.shape[1]))
