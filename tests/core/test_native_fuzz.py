@@ -886,6 +886,8 @@ def cgmnets(draw):
         "std": draw(st.sampled_from([(1.0, 1.0), (1.3, 0.07)])),
         "input_kind": draw(st.sampled_from(["counts", "log_odds"])),
     }
+    transforms = ["log1p", "occupancy", "none"] if overrides["input_kind"] == "counts" else ["none", "occupancy"]
+    overrides["count_transform"] = draw(st.sampled_from(transforms))
     if reference_kind == "fence_plane":
         overrides["floor_slope"] = draw(st.sampled_from([None, 1.3]))
     torch.manual_seed(draw(st.integers(0, 1000)))
@@ -958,19 +960,24 @@ def _native_cgmnet(data):
 test_native_cgmnet, test_native_cgmnet_long = _native_cgmnet
 
 
-ENGINE_NORMS = [  # (log1p, depth_reference, clip, lo, hi, mean0, mean1, std0, std1): accepted, then refused
+#: (count transform 0 none / 1 log1p / 2 occupancy, depth_reference, clip, lo, hi, mean0, mean1, std0, std1):
+#: accepted, then refused
+ENGINE_NORMS = [
     [
-        (True, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
-        (False, 1, True, -0.3, 0.1, 0.5, -0.02, 0.8, 0.07),
-        (True, 2, True, -0.3, 0.1, 0.0, 0.0, 1.0, 1.0),
+        (1, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+        (0, 1, True, -0.3, 0.1, 0.5, -0.02, 0.8, 0.07),
+        (2, 2, True, -0.3, 0.1, 0.4, 0.0, 0.5, 0.07),
+        (1, 2, True, -0.3, 0.1, 0.0, 0.0, 1.0, 1.0),
     ],
     [
-        (True, 2, True, 0.1, -0.3, 0.0, 0.0, 1.0, 1.0),
-        (True, 3, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
-        (True, -1, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
-        (True, 0, False, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
-        (True, 0, False, 0.0, 0.0, math.nan, 0.0, 1.0, 1.0),
-        (True, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, math.inf),
+        (1, 2, True, 0.1, -0.3, 0.0, 0.0, 1.0, 1.0),
+        (1, 3, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+        (3, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+        (-1, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+        (1, -1, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0),
+        (1, 0, False, 0.0, 0.0, 0.0, 0.0, 0.0, 1.0),
+        (1, 0, False, 0.0, 0.0, math.nan, 0.0, 1.0, 1.0),
+        (1, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, math.inf),
     ],
 ]
 
@@ -1140,7 +1147,7 @@ def test_a_refused_reference_vector_leaves_the_engine_as_it_was():
     """Fuzzing: set_reference stored the vector up to its first NaN before refusing it, and every later forward
     pass used that half-set reference with the old bias: wrong logits, silently (cgmnet.cpp)."""
     rng = np.random.default_rng(0)
-    norm = (True, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
+    norm = (1, 0, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0)
     shapes = [(4, 2, 3, 3), (4,), (5, 4, 3, 3), (5,), (8, 30), (8,), (2, 8), (2,)]
     engine = _native.CGMNetEngine(16, 20, norm, *(rng.normal(size=s).astype(np.float32) for s in shapes), False)
     x = np.abs(rng.normal(size=(2, 16, 20))).astype(np.float32)
