@@ -611,14 +611,13 @@ def test_hidden_makes_a_small_cgmnet_and_resumes_with_it(tiny, tmp_path, capsys)
     assert "--hidden" in capsys.readouterr().err
 
 
-def test_count_transform_occupancy_trains_resumes_and_predicts_alike_on_every_engine(tiny, tmp_path, capsys):
-    """channel 0 as occupancy: saved in the config, kept on resume, refused for another value or model; the torch
-    module and the C++ kernel give the same probabilities, and the count of hits in a cell no longer matters."""
+def test_count_transform_occupancy_trains_resumes_and_ignores_the_hit_count(tiny, tmp_path, capsys):
+    """channel 0 as occupancy: saved in the config, kept on resume, refused for another value or model; the count
+    of hits in a cell no longer matters (the C++ kernel's parity: tests/models/test_native_cgmnet.py)."""
     import numpy as np
     import torch
 
     from freespace.models import load_checkpoint
-    from freespace.models.native_cgmnet import NativeCGMNet
 
     out = tmp_path / "occ"
     args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
@@ -642,5 +641,3 @@ def test_count_transform_occupancy_trains_resumes_and_predicts_alike_on_every_en
     with torch.no_grad():
         want = torch.softmax(model(x), 1).numpy()
         np.testing.assert_allclose(torch.softmax(model(denser), 1).numpy(), want, atol=1e-6)
-    got = torch.softmax(NativeCGMNet(model)(x), 1).numpy()
-    np.testing.assert_allclose(got, want, atol=1e-4)

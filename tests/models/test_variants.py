@@ -31,6 +31,11 @@ def test_the_training_defaults_come_from_the_variants():
 def test_the_shipped_collision_model_is_its_variants_config():
     info = json.loads((pretrained_path("collision/default") / "model.json").read_text())
     assert info["architecture"] == "cgmnet" and info["config"]["hidden"] == variant_config("cgmnet_small").hidden == 32
+    shipped = variant_config("cgmnet_small")
+    assert info["config"]["count_transform"] == shipped.count_transform == "occupancy"
+    from freespace.cli import demo  # the demo's reduced run trains the same recipe
+
+    assert (demo.SHIPPED_HIDDEN, demo.SHIPPED_COUNT_TRANSFORM) == (shipped.hidden, shipped.count_transform)
 
 
 def test_the_shipped_weights_are_their_variants_config():

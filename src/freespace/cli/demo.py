@@ -84,6 +84,8 @@ DRIVE_LR = 0.05
 FULL_PER_CLASS, FULL_TEST_FRACTION = 2000, 0.1
 #: Fully connected width of the shipped collision model (``cgmnet_small``), which the reduced run trains.
 SHIPPED_HIDDEN = 32
+#: The shipped collision model's count transform (channel 0 as occupancy), which the reduced run trains with.
+SHIPPED_COUNT_TRANSFORM = "occupancy"
 #: Test share of the default barn set: half, so that the shipped model is scored on as many frames as can be.
 TEST_FRACTION = 0.5
 
@@ -131,30 +133,30 @@ REFERENCES: dict[str, Reference] = {
         "python benchmarks/eval_distance.py --n 200 --workers 2",
     ),
     "collision_classic": Reference(
-        "93.8 %",
+        "95.0 %",
         "400 classic test frames (table2/data)",
         "docs/models/collision-default.md",
         "freespace collision eval --data table2/data",
     ),
     "collision_mesh": Reference(
-        "75.0 %",
+        "77.8 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
     ),
     "native_int8": Reference(
-        "1.3 ms",
+        "1.5 ms",
         "a frame, CGM build included, one core of an AMD EPYC",
         "docs/models/collision-default.md",
         "freespace bench predict --checkpoint weights/collision/default",
     ),
     "shipped_recipe": Reference(
-        "93.8 %",
-        "400 classic test frames, with CGMNet (FC 32) trained on 6300 frames of every scene family and classic "
-        "scenes for 24 epochs: the shipped model",
+        "95.0 %",
+        "400 classic test frames, with CGMNet (FC 32, channel 0 as occupancy) trained on 6300 frames of the scene "
+        "families and classic scenes for 24 epochs: the shipped model",
         "docs/models/collision-default.md",
         "freespace collision train --model cgmnet --data barn_all table2/data --out runs/collision_default "
-        "--hidden 32 --epochs 24 --threads 2",
+        "--hidden 32 --epochs 24 --threads 2 --count-transform occupancy",
     ),
     "cgmnet_full": Reference(
         "96.0 %",
@@ -917,7 +919,15 @@ def cgmnet_reduced(
     t0 = time.perf_counter()
     recipe = resolve_recipe("cgmnet")
     config = TrainConfig(epochs=epochs, weight_decay=recipe["weight_decay"], seed=seed)
-    history = train_collision_model("cgmnet", barn, _fresh(out / "cgmnet"), config, log=None, hidden=SHIPPED_HIDDEN)
+    history = train_collision_model(
+        "cgmnet",
+        barn,
+        _fresh(out / "cgmnet"),
+        config,
+        log=None,
+        hidden=SHIPPED_HIDDEN,
+        count_transform=SHIPPED_COUNT_TRANSFORM,
+    )
     scored = evaluate(load_collision_model(out / "cgmnet"), barn.test, name="cgmnet")
     assert history is not None  # a network has a learning curve
     plot_learning_curves({"cgmnet": history.to_dict()}, out / "cgmnet_curves.png", title="CGMNet: a reduced run")

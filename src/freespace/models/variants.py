@@ -143,16 +143,17 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
             Variant(
                 "cgmnet_small",
                 "cgmnet",
-                config={"hidden": 32},
+                config={"hidden": 32, "count_transform": "occupancy"},
                 recipe={
                     "epochs": 24,
                     "weight_decay": 1e-4,
                     "depth_reference": "fence_plane",
-                    "data": "barn generate --families all",
+                    "data": "barn generate --families feed=none,heaps,windrow,spread "
+                    "sensor=standard,noisy,holes,speckle,flying, and the classic scenes",
                 },
                 pretrained={"barn_families": "collision_default"},
-                summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB), trained on every scene "
-                "family: the shipped collision model",
+                summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB) reading channel 0 as "
+                "occupancy, trained on the scene families: the shipped collision model",
             ),
             Variant("voxnet", "voxnet", recipe={"epochs": 12, "weight_decay": 5e-4}, summary="the VoxNet baseline"),
         )
