@@ -273,6 +273,29 @@ def _fence_planes(
     return side
 
 
+def _cgmnet_input(
+    data: Any, run_dir: Path, resume: bool, hidden: int | None, count_transform: str | None
+) -> tuple[int | None, str]:
+    """(hidden, count transform) of a CGMNet run: those given, or the resumed run's (another count transform than
+    its own is refused); the transform resolved and checked against the data's input kind by
+    :class:`~freespace.models.cgmnet.CGMNetConfig` (None: log1p for counts, none for log-odds)."""
+    from freespace.models.cgmnet import CGMNetConfig
+
+    if resume:
+        saved = _saved_run(run_dir)[0]
+        hidden = saved.get("hidden") if hidden is None else hidden
+        if count_transform is not None and count_transform != saved.get("count_transform"):
+            raise FreespaceInputError(
+                f"resume needs the run's own count transform, {saved.get('count_transform')!r} (its weights were "
+                "trained on it)",
+                run_dir / "model.json",
+            )
+        count_transform = saved.get("count_transform")
+    input_kind = data.card.get("input_kind", "counts")
+    resolved = CGMNetConfig(grid=data.spec, input_kind=input_kind, count_transform=count_transform).count_transform
+    return hidden, str(resolved)
+
+
 def _new_cgmnet(
     data: Any,
     x_train: torch.Tensor,
@@ -280,20 +303,16 @@ def _new_cgmnet(
     recipe: dict[str, Any],
     seed: int,
     hidden: int | None,
-    count_transform: str | None = None,
+    count_transform: str,
 ) -> torch.nn.Module:
     """A fresh CGMNet for ``data``: its input kind (a fused set's log-odds or counts), the training split's
-    channel statistics under the recipe's depth input and ``count_transform`` (None: log1p for counts, none for
-    log-odds), seeded initial weights."""
+    channel statistics under the recipe's depth input and ``count_transform`` (resolved by :func:`_cgmnet_input`),
+    seeded initial weights."""
     from freespace.models import channel_statistics, create_model
 
     depth_reference, depth_clip = recipe.get("depth_reference", "sensor"), recipe.get("depth_clip")
     floor_slope = recipe.get("floor_slope")
     input_kind = data.card.get("input_kind", "counts")  # fused sets: log-odds in channel 0
-    if count_transform is None:
-        count_transform = "log1p" if input_kind == "counts" else "none"
-    if count_transform == "log1p" and input_kind != "counts":
-        raise FreespaceInputError("count transform log1p needs hit counts; this data set holds fused log-odds")
     mean, std = channel_statistics(
         x_train,
         count_transform=count_transform,
@@ -370,18 +389,9 @@ def train_collision_model(
     x_test, y_test = split_tensors(kind, data.test)
     side = None
     if kind == "cgmnet":
+        hidden, count_transform = _cgmnet_input(data, run_dir, resume, hidden, count_transform)  # before the planes
         if depth_reference == "fence_plane":
             side = _fence_planes(x_train, x_test, data.spec, floor_slope, log)
-        if resume:
-            saved = _saved_run(run_dir)[0]
-            hidden = saved.get("hidden") if hidden is None else hidden
-            if count_transform is not None and count_transform != saved.get("count_transform"):
-                raise FreespaceInputError(
-                    f"resume needs the run's own count transform, {saved.get('count_transform')!r} (its weights were "
-                    "trained on it)",
-                    run_dir / "model.json",
-                )
-            count_transform = saved.get("count_transform")
         model = _new_cgmnet(
             data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform
         )
