@@ -13,13 +13,16 @@ from freespace.core.errors import FreespaceInputError
 from freespace.grid.spec import GridSpec
 from freespace.synth.dataset_files import (
     CARD,
+    SET_WRITING,
     check_fraction,
     check_int,
     check_type,
     dataset_folder,
     write_card,
     write_recorded,
+    writer_keywords,
 )
+from freespace.synth.road_dataset import generate_road_dataset
 
 
 def test_check_int_takes_python_and_numpy_integers_in_range() -> None:
@@ -73,3 +76,13 @@ def test_write_recorded_and_write_card(tmp_path: Path) -> None:
     text = (tmp_path / CARD).read_text()
     assert text.endswith("\n") and text.index('"a"') < text.index('"b"')  # sorted keys
     assert json.loads(text) == {"a": [1, 2], "b": 1}
+
+
+def test_writer_keywords_fill_the_defaults_and_refuse_an_unknown_keyword(tmp_path: Path) -> None:
+    assert writer_keywords({}, "w") == SET_WRITING == {"workers": 1, "progress": True, "overwrite": False}
+    assert writer_keywords({"workers": 2}, "w", {"spec": None}) == {**SET_WRITING, "workers": 2, "spec": None}
+    with pytest.raises(TypeError, match=r"w\(\) got an unexpected keyword argument 'spec'"):
+        writer_keywords({"spec": None}, "w")
+    with pytest.raises(TypeError, match=r"generate_road_dataset.*'worker'"):  # a typo is caught before any work
+        generate_road_dataset(tmp_path / "set", 1, 0, worker=2)  # type: ignore[call-arg]
+    assert not (tmp_path / "set").exists()

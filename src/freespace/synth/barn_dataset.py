@@ -31,7 +31,7 @@ import os
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, TypedDict
+from typing import Any, Unpack
 
 import numpy as np
 from tqdm import tqdm
@@ -49,6 +49,7 @@ from freespace.io.depth import depth_to_points
 from freespace.io.ply import write_ply
 from freespace.synth.barn import CLASSES, BarnConfig, barn_frame
 from freespace.synth.dataset_files import (
+    SetWriting,
     check_fraction,
     check_int,
     check_type,
@@ -56,6 +57,7 @@ from freespace.synth.dataset_files import (
     progress_bar,
     write_card,
     write_recorded,
+    writer_keywords,
 )
 
 LABEL_RULE = (
@@ -265,10 +267,10 @@ def check_barn_counts(
     )
 
 
-class BarnSetOutputs(TypedDict, total=False):
+class BarnSetOutputs(SetWriting, total=False):
     """What a barn-layout data set writes for each frame, and how: the keywords every barn data-set writer takes
-    (:func:`generate_barn_dataset` and :func:`freespace.synth.meshbarn.generate_mesh_barn_dataset`), with the
-    defaults :func:`barn_set_outputs` fills in."""
+    (:func:`generate_barn_dataset` and :func:`freespace.synth.meshbarn.generate_mesh_barn_dataset`): these and
+    :class:`~freespace.synth.dataset_files.SetWriting`'s, with the defaults :func:`barn_set_outputs` fills in."""
 
     spec: GridSpec
     """The CGM grid (:data:`BARN_SPEC`: channel 1 the nearest depth); the voxel grid spans its region. Default
@@ -277,23 +279,11 @@ class BarnSetOutputs(TypedDict, total=False):
     """Voxels per axis (VoxNet: 32). Default 32."""
     save_clouds: bool
     """Also write each frame's point cloud as ``clouds/<split>_<index>.ply``. Default False."""
-    workers: int
-    """Processes (spawned); the output does not depend on it. Default 1."""
-    progress: bool
-    """A tqdm bar on stderr (shown only on a terminal). Default True."""
-    overwrite: bool
-    """``out_dir`` may hold anything, which the new set replaces whole once complete. Default False."""
 
 
-#: The defaults of :class:`BarnSetOutputs`.
-BARN_SET_OUTPUTS: BarnSetOutputs = {
-    "spec": BARN_SPEC,
-    "voxel_size": 32,
-    "save_clouds": False,
-    "workers": 1,
-    "progress": True,
-    "overwrite": False,
-}
+#: The defaults of :class:`BarnSetOutputs`'s own keywords (those of
+#: :class:`~freespace.synth.dataset_files.SetWriting` come from :data:`~freespace.synth.dataset_files.SET_WRITING`).
+BARN_SET_OUTPUTS: BarnSetOutputs = {"spec": BARN_SPEC, "voxel_size": 32, "save_clouds": False}
 
 
 def barn_set_outputs(given: Mapping[str, Any], writer: str) -> BarnSetOutputs:
@@ -302,10 +292,7 @@ def barn_set_outputs(given: Mapping[str, Any], writer: str) -> BarnSetOutputs:
     Raises:
         TypeError: a keyword that is not one of them (as Python does for a function ``writer``'s signature).
     """
-    unknown = sorted(set(given) - set(BARN_SET_OUTPUTS))
-    if unknown:
-        raise TypeError(f"{writer}() got an unexpected keyword argument {unknown[0]!r}")
-    return BarnSetOutputs(**{**BARN_SET_OUTPUTS, **given})  # type: ignore[typeddict-item]
+    return BarnSetOutputs(**writer_keywords(given, writer, BARN_SET_OUTPUTS))  # type: ignore[typeddict-item]
 
 
 def generate_barn_dataset(
@@ -313,35 +300,27 @@ def generate_barn_dataset(
     per_class: int,
     seed: int,
     *,
-    test_fraction: float = 0.1,
-    spec: GridSpec = BARN_SPEC,
-    voxel_size: int = 32,
-    save_clouds: bool = False,
-    workers: int = 1,
-    progress: bool = True,
-    config: BarnConfig = DEFAULT_CONFIG,
     sequence: int = 1,
     step_m: float = 0.08,
-    overwrite: bool = False,
+    config: BarnConfig = DEFAULT_CONFIG,
+    test_fraction: float = 0.1,
+    **outputs: Unpack[BarnSetOutputs],
 ) -> Path:
     """Generate ``per_class`` frames of each class, split into train and test, and write them to ``out_dir``.
 
     Args:
-        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
+        out_dir, seed: as for every data-set writer (:mod:`freespace.synth.dataset_files`; frame seeds in the
+            module notes).
         per_class: frames per class, >= 1 (the paper: 2000).
-        seed: integer >= 0; every frame's seed derives from it (module notes).
-        test_fraction: share of each class in the test split, in [0, 1).
-        spec: the CGM grid (:data:`BARN_SPEC`: channel 1 the nearest depth); the voxel grid spans its region.
-        voxel_size: voxels per axis (VoxNet: 32).
-        save_clouds: also write each frame's point cloud as ``clouds/<split>_<index>.ply``.
-        workers: processes (spawned); the output does not depend on it.
-        progress: a tqdm bar on stderr (shown only on a terminal).
-        config: how scenes are drawn and the D435 model.
         sequence: 1 (single frames, CGMs of hit counts) or K > 1: each sample is the fused log-odds CGM of an
             approach of K frames ``step_m`` metres apart (:mod:`freespace.synth.barn_sequence`), labelled by
             its last frame; the card then says ``"input_kind": "log_odds"`` and ``"approach"``.
         step_m: the approach's step, metres.
-        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
+        config: how scenes are drawn and the D435 model.
+        test_fraction: share of each class in the test split, in [0, 1).
+        outputs: what each frame writes and how (:class:`BarnSetOutputs`: ``spec``, ``voxel_size``,
+            ``save_clouds``, and :class:`~freespace.synth.dataset_files.SetWriting`'s ``workers``,
+            ``progress``, ``overwrite``).
 
     Returns:
         ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``per_class``,
@@ -350,7 +329,9 @@ def generate_barn_dataset(
         ``label_rule``, ``split_rule``, ``created_with`` (freespace version), ``clouds`` (bool) and ``files``
         ({name: {"bytes", "sha256"}}).
     """
-    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, voxel_size, workers)
+    out = barn_set_outputs(outputs, "generate_barn_dataset")
+    spec, save_clouds, progress = out["spec"], out["save_clouds"], out["progress"]
+    per_class, seed, voxel_size, workers = check_barn_counts(per_class, seed, out["voxel_size"], out["workers"])
     sequence = check_int(sequence, "sequence", 1, 32)
     if isinstance(step_m, bool) or not isinstance(step_m, int | float) or not 0 < step_m <= 0.5:
         raise FreespaceInputError(f"step_m must be a number in (0, 0.5] metres, got {step_m!r}")
@@ -360,11 +341,11 @@ def generate_barn_dataset(
     counts = split_counts(per_class, test_fraction)
     jobs = {split: split_jobs(seed, split, counts[split]) for split in SPLITS}
     check_distinct_seeds(jobs, seed)
-    with dataset_folder(out_dir, overwrite) as out:
-        frame_files = FrameFiles.create(out, spec, voxel_size, save_clouds)
+    with dataset_folder(out_dir, out["overwrite"]) as folder:
+        frame_files = FrameFiles.create(folder, spec, voxel_size, save_clouds)
         make = functools.partial(_make_frame, _Settings(frame_files, config, sequence, float(step_m)))
         bar = progress_bar(sum(map(len, jobs.values())), "barn frames", progress)
-        files = write_splits(out, jobs, make, frame_files, workers=workers, bar=bar, chunksize=4)
+        files = write_splits(folder, jobs, make, frame_files, workers=workers, bar=bar, chunksize=4)
 
         card = barn_card(
             frame_files,
@@ -381,5 +362,5 @@ def generate_barn_dataset(
         if sequence > 1:  # single-frame cards read as before
             card["input_kind"] = "log_odds"
             card["approach"] = {"frames": sequence, "step_m": float(step_m)}
-        write_card(out, card)
+        write_card(folder, card)
     return Path(out_dir)

@@ -1,5 +1,16 @@
-"""What the data-set writers share: their argument checks, the output folder, files recorded by size and SHA-256,
-the card and the progress bar.
+"""What the data-set writers share: their arguments, their checks, the output folder, files recorded by size and
+SHA-256, the card and the progress bar.
+
+Every writer (:func:`~freespace.synth.barn_dataset.generate_barn_dataset`,
+:func:`~freespace.synth.meshbarn.generate_mesh_barn_dataset`,
+:func:`~freespace.synth.road_dataset.generate_road_dataset`) takes ``out_dir``, a frame count and ``seed`` first:
+
+* ``out_dir``: the output folder: absent or empty (created; the set appears in it whole once complete), or
+  anything with ``overwrite``;
+* ``seed``: an integer >= 0; every frame's seed derives from it (each writer's module notes say how), so the same
+  seed gives the same bytes;
+
+and how the set is written as the keywords of :class:`SetWriting` (``workers``, ``progress``, ``overwrite``).
 
 A data set is written whole or not at all (:func:`dataset_folder`): into a temporary sibling folder
 ``.<name>.partial-XXXX`` (:func:`freespace.core.outputs.staged_folder`) that is renamed onto the output folder once
@@ -20,8 +31,9 @@ import json
 import math
 import os
 import sys
+from collections.abc import Mapping
 from pathlib import Path
-from typing import Any
+from typing import Any, TypedDict
 
 import numpy as np
 from tqdm import tqdm
@@ -105,6 +117,36 @@ def check_frame_args(seed: object, collision: object, config: object, cls: type)
     return bool(collision)
 
 
+class SetWriting(TypedDict, total=False):
+    """How a data set is written: the keywords every data-set writer takes, with the defaults of
+    :data:`SET_WRITING`."""
+
+    workers: int
+    """Processes (spawned); the output does not depend on it. Default 1."""
+    progress: bool
+    """A tqdm bar on stderr (shown only on a terminal). Default True."""
+    overwrite: bool
+    """``out_dir`` may hold anything, which the new set replaces whole once complete. Default False."""
+
+
+#: The defaults of :class:`SetWriting`.
+SET_WRITING: SetWriting = {"workers": 1, "progress": True, "overwrite": False}
+
+
+def writer_keywords(given: Mapping[str, Any], writer: str, more: Mapping[str, Any] | None = None) -> dict[str, Any]:
+    """``given`` over the defaults of :data:`SET_WRITING` and ``more`` (a writer's own keywords and their defaults):
+    a writer's keyword TypedDict filled in.
+
+    Raises:
+        TypeError: a keyword that is not one of them (as Python does for a function ``writer``'s signature).
+    """
+    defaults = {**SET_WRITING, **(more or {})}
+    unknown = sorted(set(given) - set(defaults))
+    if unknown:
+        raise TypeError(f"{writer}() got an unexpected keyword argument {unknown[0]!r}")
+    return {**defaults, **given}
+
+
 def dataset_folder(out_dir: str | os.PathLike[str], overwrite: bool = False) -> contextlib.AbstractContextManager[Path]:
     """The temporary folder to write a data set into, renamed onto ``out_dir`` when the block ends well (module
     notes).
@@ -134,6 +176,8 @@ def progress_bar(total: int, desc: str, progress: bool) -> tqdm:
 
 __all__ = [
     "CARD",
+    "SET_WRITING",
+    "SetWriting",
     "check_config",
     "check_finite",
     "check_fraction",
@@ -146,4 +190,5 @@ __all__ = [
     "progress_bar",
     "write_card",
     "write_recorded",
+    "writer_keywords",
 ]

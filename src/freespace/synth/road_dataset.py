@@ -35,22 +35,15 @@ import json
 import os
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Unpack
 
 import numpy as np
 from PIL import Image
 
 from freespace import __version__
 from freespace.core.pool import map_jobs, optional_pool
-from freespace.synth.dataset_files import (
-    check_fraction,
-    check_int,
-    check_type,
-    dataset_folder,
-    progress_bar,
-    write_card,
-    write_recorded,
-)
+from freespace.synth import dataset_files
+from freespace.synth.dataset_files import SetWriting
 from freespace.synth.road import RoadFrame, road_frame
 from freespace.synth.road_scene import RoadConfig
 
@@ -152,7 +145,7 @@ def _make_frame(config: RoadConfig, job: _Job) -> tuple[dict[str, Any], dict[str
         f"depth/{s}/{name}_depth.png": encode_png(depth_png(frame.depth)),
         f"calib/{s}/{name}.json": (json.dumps(calib, indent=1, sort_keys=True) + "\n").encode("utf-8"),
     }
-    records = {rel: write_recorded(root / rel, data) for rel, data in files.items()}
+    records = {rel: dataset_files.write_recorded(root / rel, data) for rel, data in files.items()}
     entry = {
         "name": f"{name}.jpg",
         "attributes": dict(frame.attributes),
@@ -176,21 +169,18 @@ def generate_road_dataset(
     *,
     val_fraction: float = 0.1,
     config: RoadConfig = DATASET_CONFIG,
-    workers: int = 1,
-    progress: bool = True,
-    overwrite: bool = False,
+    **writing: Unpack[SetWriting],
 ) -> Path:
     """Simulate ``n`` road frames and write them as a BDD100K-layout data set (module notes).
 
     Args:
-        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
+        out_dir, seed: as for every data-set writer (:mod:`freespace.synth.dataset_files`; frame seeds in the
+            module notes).
         n: number of frames, >= 1.
-        seed: integer >= 0; every frame's seed derives from it.
         val_fraction: share of frames in ``val``, in [0, 1).
         config: how frames are drawn (default :data:`DATASET_CONFIG`).
-        workers: processes (spawned); the output does not depend on it.
-        progress: a tqdm bar on stderr (shown only on a terminal).
-        overwrite: ``out_dir`` may hold anything, which the new set replaces whole once complete.
+        writing: how the set is written (:class:`~freespace.synth.dataset_files.SetWriting`: ``workers``,
+            ``progress``, ``overwrite``).
 
     Returns:
         ``out_dir`` as a Path. ``card.json`` holds ``format``, ``version``, ``seed``, ``n``, ``val_fraction``,
@@ -202,13 +192,15 @@ def generate_road_dataset(
         FreespaceInputError: bad arguments, or ``out_dir`` is a file or holds anything without ``overwrite``.
         FreespaceError: a worker process died.
     """
-    n = check_int(n, "n", 1)
-    seed = check_int(seed, "seed", 0)
-    workers = check_int(workers, "workers", 1)
-    val_fraction = check_fraction(val_fraction, "val_fraction")
-    check_type(config, RoadConfig, "config")
+    how = dataset_files.writer_keywords(writing, "generate_road_dataset")
+    progress = how["progress"]
+    n = dataset_files.check_int(n, "n", 1)
+    seed = dataset_files.check_int(seed, "seed", 0)
+    workers = dataset_files.check_int(how["workers"], "workers", 1)
+    val_fraction = dataset_files.check_fraction(val_fraction, "val_fraction")
+    dataset_files.check_type(config, RoadConfig, "config")
     counts = split_counts(n, val_fraction)
-    with dataset_folder(out_dir, overwrite) as out:
+    with dataset_files.dataset_folder(out_dir, how["overwrite"]) as out:
         jobs = [_Job(str(out), "train" if i < counts["train"] else "val", i, frame_seed(seed, i)) for i in range(n)]
         for split in SPLITS:  # the loader needs every folder of a split it is asked for, even an empty one
             for folder in ("images/100k", "drivable_maps/labels", "drivable_maps/color_labels", "depth", "calib"):
@@ -219,7 +211,7 @@ def generate_road_dataset(
             if counts[split]:
                 rel = f"labels/bdd100k_labels_images_{split}.json"
                 text = json.dumps(entries[split], separators=(",", ":")) + "\n"
-                files[rel] = write_recorded(out / rel, text.encode("utf-8"))
+                files[rel] = dataset_files.write_recorded(out / rel, text.encode("utf-8"))
         card = {
             "format": FORMAT,
             "version": VERSION,
@@ -236,7 +228,7 @@ def generate_road_dataset(
             "created_with": __version__,
             "files": dict(sorted(files.items())),
         }
-        write_card(out, card)
+        dataset_files.write_card(out, card)
     return Path(out_dir)
 
 
@@ -248,7 +240,7 @@ def _render(
     make = functools.partial(_make_frame, config)
     files: dict[str, dict[str, Any]] = {}
     entries: dict[str, list[dict[str, Any]]] = {split: [] for split in SPLITS}
-    bar = progress_bar(len(jobs), "road frames", progress)
+    bar = dataset_files.progress_bar(len(jobs), "road frames", progress)
     with bar, optional_pool(workers) as pool:
         for job, (entry, records) in zip(jobs, map_jobs(pool, make, jobs, chunksize=2), strict=True):
             entries[job.split].append(entry)

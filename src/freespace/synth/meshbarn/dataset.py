@@ -102,13 +102,12 @@ def generate_mesh_barn_dataset(
     """Generate ``per_class`` mesh-barn frames of each class into ``out_dir`` as a test-only barn data set.
 
     Args:
-        out_dir: output folder: absent or empty (created; the set appears in it whole once complete).
+        out_dir, seed: as for every data-set writer (:mod:`freespace.synth.dataset_files`).
         per_class: frames per class, >= 1.
-        seed: integer >= 0; every frame's seed derives from it.
         config: what the scenes draw from.
         outputs: what each frame writes and how, as for every barn data set (:class:`BarnSetOutputs`:
-            ``spec``, ``voxel_size``, ``save_clouds`` (as ``clouds/test_<index>.ply``), ``workers``,
-            ``progress``, ``overwrite``).
+            ``spec``, ``voxel_size``, ``save_clouds`` (as ``clouds/test_<index>.ply``), and
+            :class:`~freespace.synth.dataset_files.SetWriting`'s ``workers``, ``progress``, ``overwrite``).
 
     Returns:
         ``out_dir`` as a Path. The card holds what a ``barn generate`` card holds (``format``, ``version``,
