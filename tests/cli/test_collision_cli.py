@@ -9,6 +9,7 @@ import torch
 
 from freespace.cli import main
 from freespace.io import write_ply
+from freespace.io.barn import load_barn_dataset
 from freespace.synth.barn import barn_frame
 from freespace.synth.barn_dataset import generate_barn_dataset
 
@@ -308,6 +309,27 @@ def test_generate_with_fixed_noise(tmp_path, capsys):
     assert card["scene_config"]["subpixel"] == [0.3, 0.3] and card["scene_config"]["distance_m"] == [0.9, 0.9]
     assert main([*generate, "--out", str(tmp_path / "bad"), "--distance", "1.0", "0.5"]) == 2
     assert "distance_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()
+
+
+def test_generate_with_a_margin_between_the_classes(tmp_path, capsys):
+    out = tmp_path / "margin"
+    generate = ["barn", "generate", "--per-class", "2", "--seed", "4", "--test-fraction", "0.5"]
+    margin = ["--through", "0.1", "0.45", "--hard-through", "0.1", "0.14", "--slight", "-0.05", "0", "--inside"]
+    assert main([*generate, "--out", str(out), *margin, "-0.4", "-0.05"]) == 0
+    card = json.loads((out / "card.json").read_text())
+    drawn = {k: card["scene_config"][k] for k in ("through_m", "hard_through_m", "slight_m", "inside_m")}
+    assert drawn == {
+        "through_m": [0.1, 0.45],
+        "hard_through_m": [0.1, 0.14],
+        "slight_m": [-0.05, 0.0],
+        "inside_m": [-0.4, -0.05],
+    }
+    frames = [f for split in ("train", "test") for f in load_barn_dataset(out).split(split).frames]
+    for f in frames:  # a collision frame's head is >= 10 cm out, no cow part of another frame past the face
+        assert f["protrusion_m"] >= 0.1 - 1e-3 if f["label"] == 1 else f["protrusion_all_m"] <= 1e-3
+    # a collision head nearer than the threshold (5 cm) is refused, naming the field
+    assert main([*generate, "--out", str(tmp_path / "bad"), "--through", "0.02", "0.3"]) == 2
+    assert "through_m" in capsys.readouterr().err and not (tmp_path / "bad").exists()
 
 
 @pytest.mark.parametrize("reference", ["frame_mean", "fence_plane"])

@@ -88,6 +88,10 @@ SCENE_RANGES: tuple[tuple[str, str, str], ...] = (
     ("dropout_fraction", "--dropout", "share of pixels dropped at random"),
     ("yaw_deg", "--yaw", "sensor yaw to the fence, degrees"),
     ("pitch_deg", "--pitch", "sensor pitch (> 0 looks down), degrees"),
+    ("through_m", "--through", "a collision frame's head out past the fence's face, metres (>= 0.05)"),
+    ("hard_through_m", "--hard-through", "the same for the hard collision frames (a share of 0.2), metres"),
+    ("slight_m", "--slight", "a hard no-collision frame's head past the face, metres (< 0.05)"),
+    ("inside_m", "--inside", "another no-collision frame's head past the face (< 0: behind it), metres"),
 )
 
 
@@ -128,15 +132,20 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         )
 
 
+def _dest(option: str) -> str:
+    """The argparse attribute of ``option`` (``--hard-through`` -> ``hard_through``)."""
+    return option[2:].replace("-", "_")
+
+
 def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
     """The BarnConfig of the parsed scene options (FreespaceInputError on a bad range)."""
     from freespace.synth.barn import BarnConfig
     from freespace.synth.barn_families import parse_families
 
     fields = {
-        name: tuple(getattr(args, option[2:]))
+        name: tuple(getattr(args, _dest(option)))
         for name, option, _ in SCENE_RANGES
-        if getattr(args, option[2:], None) is not None
+        if getattr(args, _dest(option), None) is not None
     }
     families = parse_families(getattr(args, "families", None), getattr(args, "hold_out", ()))
     return BarnConfig(**fields, families=families, **overrides)
@@ -185,7 +194,7 @@ def _generate_mesh(args: argparse.Namespace) -> Path:
     from freespace.core.errors import FreespaceInputError
     from freespace.synth.meshbarn import generate_mesh_barn_dataset
 
-    barn_only = [option for _, option, _ in SCENE_RANGES if getattr(args, option[2:], None) is not None]
+    barn_only = [option for _, option, _ in SCENE_RANGES if getattr(args, _dest(option), None) is not None]
     barn_only += ["--families"] if getattr(args, "families", None) is not None else []
     barn_only += ["--hold-out"] if getattr(args, "hold_out", ()) else []
     barn_only += ["--test-fraction"] if args.test_fraction != 0.1 else []
