@@ -14,12 +14,17 @@ a set whose card exists is not generated again. Usage (sizes of the README's fig
 
     python benchmarks/collision_families.py --out families --per-class 1000 --test-per-class 100 --workers 2 \\
         --threads 2 -- --epochs 16
+
+``--scene`` passes ``barn generate`` scene options to every set it draws, training and test alike (e.g. a margin
+between the classes: ``--scene="--through 0.1 0.45 --hard-through 0.1 0.14 --slight -0.05 0 --inside -0.4
+-0.05"``).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import shlex
 import subprocess
 import sys
 from pathlib import Path
@@ -40,10 +45,12 @@ def held_out(fold: int) -> dict[str, str]:
     return {axis: families[fold] for axis, families in FAMILY_AXES.items() if fold < len(families)}
 
 
-def _generate(out: Path, per_class: int, seed: int, workers: int, families: list[str], hold: list[str]) -> Path:
+def _generate(
+    out: Path, per_class: int, seed: int, workers: int, families: list[str], hold: list[str], scene: list[str]
+) -> Path:
     if not (out / "card.json").is_file():
         cmd = ["barn", "generate", "--per-class", str(per_class), "--out", str(out), "--seed", str(seed)]
-        cmd += ["--workers", str(workers), "--test-fraction", "0"]
+        cmd += ["--workers", str(workers), "--test-fraction", "0", *scene]
         if families:
             cmd += ["--families", *families]
         if hold:
@@ -71,8 +78,10 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--extra-data", type=Path, nargs="*", default=[], help="other sets every fold's model is measured on"
     )
+    p.add_argument("--scene", default="", help="barn generate scene options for every set, one string")
     p.add_argument("train_options", nargs="*", help="after --: options for collision train (e.g. --epochs 16)")
     args = p.parse_args(argv)
+    scene = shlex.split(args.scene)
     n_folds = max(len(f) for f in FAMILY_AXES.values())
     folds = args.folds if args.folds is not None else list(range(n_folds))
     args.out.mkdir(parents=True, exist_ok=True)
@@ -81,7 +90,9 @@ def main(argv: list[str] | None = None) -> int:
     for fold in folds:
         held = held_out(fold)
         hold = [f"{axis}={family}" for axis, family in held.items()]
-        train = _generate(args.out / f"fold{fold}_train", args.per_class, args.seed + fold, args.workers, [], hold)
+        train = _generate(
+            args.out / f"fold{fold}_train", args.per_class, args.seed + fold, args.workers, [], hold, scene
+        )
         run = args.out / f"fold{fold}_{args.model}"
         if not (run / "model.json").is_file():
             cmd = ["collision", "train", "--model", args.model, "--data", str(train), "--out", str(run)]
@@ -98,6 +109,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.workers,
                 [key],
                 [h for h in hold if not h.startswith(f"{axis}=")],
+                scene,
             )
             results[key] = {"fold": fold, **_eval(run, test)}
             results_path.write_text(json.dumps(results, indent=1))
@@ -108,7 +120,7 @@ def main(argv: list[str] | None = None) -> int:
             if data is None:
                 data = args.out / "classic_test"
                 if not (data / "card.json").is_file():
-                    _generate(data, args.test_per_class, args.seed + 999, args.workers, ["classic"], [])
+                    _generate(data, args.test_per_class, args.seed + 999, args.workers, ["classic"], [], scene)
             results[key] = {"fold": fold, **_eval(run, data)}
             results_path.write_text(json.dumps(results, indent=1))
 
