@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 
 import numpy as np
@@ -22,6 +23,7 @@ from freespace.synth.barn import (
     face_depth,
     measurable,
     protrusion,
+    set_back_fence,
     visible_protrusion,
 )
 from freespace.synth.depth_camera import D435Config, render_depth
@@ -222,6 +224,51 @@ def test_config_ranges_are_used() -> None:
     m = barn_frame(3, True, config).metadata
     assert m["fence_kind"] == "neck_rail" and m["fence_distance_m"] == 0.8 and m["yaw_deg"] == 5.0
     assert m["n_cows"] == 1 and not m["feed"] and m["subpixel"] == 0.07
+
+
+def test_set_back_rails_stand_behind_the_face_the_posts_on_it() -> None:
+    flush, back = Fence(), Fence(rail_setback_m=0.04)
+    assert back.back_m == pytest.approx(flush.back_m + 0.04 - (flush.post_size_m[1] - 2 * flush.rail_radius_m))
+    ahead = {}
+    for name, fence in (("flush", flush), ("back", back)):
+        scene, depth, _ = look(dataclasses.replace(SQUARE, fence=fence))
+        ahead[name] = nearer_than_face(scene, depth)
+    for a in ahead.values():
+        assert a.max() < 0.002  # nothing stands in front of the face: the posts are on it
+    near = {k: int(((a > -0.01) & np.isfinite(a)).sum()) for k, a in ahead.items()}
+    rails = {k: int(((a < -0.035) & (a > -0.05)).sum()) for k, a in ahead.items()}
+    assert near["back"] < 0.7 * near["flush"] and rails["back"] > 2 * rails["flush"]
+
+
+def test_setback_draws_keep_one_kind_of_part_on_the_face() -> None:
+    fence = Fence(kind="headlock", rail_heights_m=(0.5, 1.3), post_spacing_m=2.04, stall_width_m=0.68)
+    rng = np.random.default_rng(3)
+    assert set_back_fence(rng, fence, (0.0, 0.0)) is fence
+    assert rng.random() == np.random.default_rng(3).random()  # flush: nothing drawn
+    for seed in range(20):
+        for f in (fence, Fence()):
+            out = set_back_fence(np.random.default_rng(seed), f, (0.02, 0.08))
+            backs = [out.post_setback_m, out.rail_setback_m] + [out.bar_setback_m] * (f.kind == "headlock")
+            assert min(backs) == 0 and max(backs) <= 0.08 and (f.kind == "headlock" or out.bar_setback_m == 0)
+    cfg = BarnConfig(fence_setback_m=(0.02, 0.08))
+    m = barn_frame(5, True, cfg).metadata
+    assert min(m["fence_setbacks_m"]) == 0 and 0 < max(m["fence_setbacks_m"]) <= 0.08
+    assert "fence_setbacks_m" not in barn_frame(5, True, BarnConfig()).metadata
+    assert "fence_setback_m" not in BarnConfig().to_dict() and cfg.to_dict()["fence_setback_m"] == [0.02, 0.08]
+
+
+@pytest.mark.parametrize(
+    ("build", "match"),
+    [
+        (lambda: Fence(post_setback_m=0.01, rail_setback_m=0.02), "must stand at the front face"),
+        (lambda: Fence(rail_setback_m=-0.01), r"rail_setback_m must lie in \[0, 0.15\]"),
+        (lambda: Fence(post_setback_m=float("nan")), "post_setback_m"),
+        (lambda: BarnConfig(fence_setback_m=(0.0, 0.3)), "fence_setback_m must lie in"),
+    ],
+)
+def test_bad_setbacks_are_refused(build: object, match: str) -> None:
+    with pytest.raises(FreespaceInputError, match=match):
+        build()  # type: ignore[operator]
 
 
 def test_fence_alone() -> None:

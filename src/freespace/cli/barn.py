@@ -92,6 +92,7 @@ SCENE_RANGES: tuple[tuple[str, str, str], ...] = (
     ("hard_through_m", "--hard-through", "the same for the hard collision frames (a share of 0.2), metres"),
     ("slight_m", "--slight", "a hard no-collision frame's head past the face, metres (< 0.05)"),
     ("inside_m", "--inside", "another no-collision frame's head past the face (< 0: behind it), metres"),
+    ("fence_setback_m", "--setback", "the most a kind of fence part (posts, rails, bars) is set back, metres"),
 )
 
 

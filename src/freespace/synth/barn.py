@@ -93,6 +93,9 @@ COLLISION_MIN_PIXELS = 10
 COW_PREFIX = "cow_"
 #: Half length of rails, curbs and rows of posts along the fence, metres (more than a D435 sees at 1.5 m).
 FENCE_HALF_LENGTH_M = 4.0
+#: Most a kind of fence part may stand behind the front face, metres (a rail mounted on the far side of a
+#: 12 cm post, with a spacer).
+MAX_SETBACK_M = 0.15
 
 _EY = np.array([0.0, 1.0, 0.0])
 
@@ -131,6 +134,9 @@ class Fence:
         lock_width_m: headlock: opening between the fixed and the locking bar at the bottom and the top rail
             (equal: a vertical locking bar; the top wider: a diagonal one).
         bar_lean_m: diagonal: how far along x_F a bar's top end lies from its bottom end, metres.
+        post_setback_m, rail_setback_m, bar_setback_m: how far behind the front face the posts, the rails (and
+            cables) and the bars start, metres (>= 0; real fences mount rails on either side of their posts,
+            and bars behind their rails). The frontmost part defines the face, so at least one is 0.
     """
 
     kind: str = "post_and_rail"
@@ -146,6 +152,9 @@ class Fence:
     bar_radius_m: float = 0.024
     lock_width_m: tuple[float, float] = (0.19, 0.33)
     bar_lean_m: float = 0.3
+    post_setback_m: float = 0.0
+    rail_setback_m: float = 0.0
+    bar_setback_m: float = 0.0
 
     def __post_init__(self) -> None:
         if self.kind not in FENCE_KINDS:
@@ -168,6 +177,17 @@ class Fence:
             object.__setattr__(self, name, check_finite(getattr(self, name), f"Fence.{name}"))
         if self.curb_height_m < 0:
             raise FreespaceInputError(f"Fence.curb_height_m must be >= 0, got {self.curb_height_m}")
+        setbacks = []
+        for name in ("post_setback_m", "rail_setback_m", "bar_setback_m"):
+            value = check_finite(getattr(self, name), f"Fence.{name}")
+            if not 0 <= value <= MAX_SETBACK_M:
+                raise FreespaceInputError(f"Fence.{name} must lie in [0, {MAX_SETBACK_M}] m, got {value}")
+            object.__setattr__(self, name, value)
+            setbacks.append(value)
+        if min(setbacks[:2] + setbacks[2:] * (self.kind in ("headlock", "diagonal"))) != 0:
+            raise FreespaceInputError(
+                "Fence: one kind of part (posts, rails or bars) must stand at the front face: a setback of 0"
+            )
         if self.post_spacing_m < 0.5:
             raise FreespaceInputError(f"Fence.post_spacing_m must be >= 0.5 m, got {self.post_spacing_m}")
         if self.kind == "headlock" and max(self.lock_width_m) >= self.stall_width_m:
@@ -178,9 +198,9 @@ class Fence:
     @property
     def back_m(self) -> float:
         """Thickness of the fence: the largest z_F of any part, metres."""
-        parts = [self.post_size_m[1], 2 * self.rail_radius_m]
+        parts = [self.post_setback_m + self.post_size_m[1], self.rail_setback_m + 2 * self.rail_radius_m]
         if self.kind in ("headlock", "diagonal"):
-            parts.append(2 * self.bar_radius_m)
+            parts.append(self.bar_setback_m + 2 * self.bar_radius_m)
         if self.curb_height_m > 0:
             parts.append(self.curb_depth_m)
         return max(parts)
@@ -555,10 +575,11 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
     r = fence.rail_radius_m
     w, depth = fence.post_size_m
     post_top = fence.rail_heights_m[-1] + r
+    ps, rs, bs = fence.post_setback_m, fence.rail_setback_m, fence.bar_setback_m
     for x in at_x(fence.post_phase_m, fence.post_spacing_m):
-        parts.box("post", (x, fy - post_top / 2, depth / 2), (w / 2, post_top / 2, depth / 2))
+        parts.box("post", (x, fy - post_top / 2, ps + depth / 2), (w / 2, post_top / 2, depth / 2))
     for h in fence.rail_heights_m:
-        parts.cylinder("rail", (x_lo, fy - h, r), (x_hi, fy - h, r), r)
+        parts.cylinder("rail", (x_lo, fy - h, rs + r), (x_hi, fy - h, rs + r), r)
     if fence.curb_height_m > 0:
         ch, cd = fence.curb_height_m, fence.curb_depth_m
         parts.box("curb", ((x_lo + x_hi) / 2, fy - ch / 2, cd / 2), ((x_hi - x_lo) / 2, ch / 2, cd / 2))
@@ -566,14 +587,14 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
         bottom, top = fence.rail_heights_m
         br, lean = fence.bar_radius_m, fence.bar_lean_m
         for x in at_x(fence.stall_phase_m, fence.stall_width_m):
-            parts.cylinder("bar", (x, fy - bottom, br), (x + lean, fy - top, br), br)
+            parts.cylinder("bar", (x, fy - bottom, bs + br), (x + lean, fy - top, bs + br), br)
     if fence.kind == "headlock":
         bottom, top = fence.rail_heights_m
         br = fence.bar_radius_m
         wb, wt = fence.lock_width_m
         for x in at_x(fence.stall_phase_m, fence.stall_width_m):
-            parts.cylinder("bar", (x, fy - bottom, br), (x, fy - top, br), br)  # fixed bar
-            parts.cylinder("bar", (x + wb, fy - bottom, br), (x + wt, fy - top, br), br)  # locking bar
+            parts.cylinder("bar", (x, fy - bottom, bs + br), (x, fy - top, bs + br), br)  # fixed bar
+            parts.cylinder("bar", (x + wb, fy - bottom, bs + br), (x + wt, fy - top, bs + br), br)  # locking bar
 
 
 def _cow_parts(cow: Cow, fence_back: float, parts: _Parts) -> None:
@@ -891,6 +912,10 @@ class BarnConfig:
     families: dict[str, tuple[str, ...]] | None = None
     """None (the classic scenes) or ``{axis: families}`` to draw from (:mod:`freespace.synth.barn_families`; a
     missing axis draws all its families)."""
+    fence_setback_m: Range = (0.0, 0.0)
+    """Range of a frame's largest fence-part setback s, metres (in [0, MAX_SETBACK_M]): the posts, the rails and
+    the bars are each set back from the front face by a share of s drawn in [0, 1], the frontmost then moved
+    to the face (:func:`set_back_fence`). (0, 0): every part flush with the face, nothing drawn."""
 
     def __post_init__(self) -> None:
         if self.families is not None:
@@ -911,6 +936,7 @@ class BarnConfig:
             "inside_m",
             "subpixel",
             "dropout_fraction",
+            "fence_setback_m",
         )
         for name in ranges:
             object.__setattr__(self, name, check_range(getattr(self, name), f"BarnConfig.{name}"))
@@ -944,12 +970,18 @@ class BarnConfig:
                 0 <= self.subpixel[0] and 0 <= self.dropout_fraction[0] and self.dropout_fraction[1] <= 1,
                 "subpixel must be >= 0 and dropout_fraction in [0, 1]",
             ),
+            (
+                0 <= self.fence_setback_m[0] and self.fence_setback_m[1] <= MAX_SETBACK_M,
+                f"fence_setback_m must lie in [0, {MAX_SETBACK_M}] m",
+            ),
         ]
         check_config("BarnConfig", checks, self.label_region)
 
     def to_dict(self) -> dict[str, Any]:
         """JSON-ready fields except ``camera`` (ranges as lists, label_region as GridSpec fields)."""
         out = config_record(self, exclude=("camera",))
+        if self.fence_setback_m == (0.0, 0.0):
+            del out["fence_setback_m"]  # flush fences: the card reads as before setbacks existed
         if self.families is None:
             del out["families"]  # the classic scenes: the card reads as before families existed
         else:
@@ -976,6 +1008,28 @@ class BarnFrame:
     metadata: dict[str, Any]
     camera: D435Config
     layout: BarnLayout
+
+
+def _setback_record(fence: Fence) -> dict[str, list[float]]:
+    """A frame's ``fence_setbacks_m`` (posts, rails, bars; metres), only where a part is set back."""
+    back = [fence.post_setback_m, fence.rail_setback_m, fence.bar_setback_m]
+    return {"fence_setbacks_m": back} if any(back) else {}
+
+
+def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> Fence:
+    """``fence`` with its posts, rails and bars set back from the front face (:attr:`BarnConfig.fence_setback_m`):
+    the largest setback s drawn in ``setback_m``, each kind of part's a share of s drawn in [0, 1], the frontmost
+    then moved to the face. ``setback_m == (0, 0)``: ``fence`` itself, and nothing drawn from ``rng``."""
+    if setback_m == (0.0, 0.0):
+        return fence
+    s = float(rng.uniform(*setback_m))
+    share = rng.uniform(0.0, 1.0, size=3)
+    bars = fence.kind in ("headlock", "diagonal")
+    back = s * (share - (share if bars else share[:2]).min())
+    back[2] = back[2] if bars else 0.0  # a fence without bars: its third draw is unused
+    return dataclasses.replace(
+        fence, post_setback_m=float(back[0]), rail_setback_m=float(back[1]), bar_setback_m=float(back[2])
+    )
 
 
 def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
@@ -1198,7 +1252,7 @@ def _draw_layout(rng: np.random.Generator, collision: bool, config: BarnConfig) 
     kind = config.fence_kinds[int(rng.integers(len(config.fence_kinds)))]
     distance, yaw, pitch = u(config.distance_m), u(config.yaw_deg), u(config.pitch_deg)
     height, wall = u(config.sensor_height_m), u(config.wall_behind_m)
-    fence = _draw_fence(rng, kind)
+    fence = set_back_fence(rng, _draw_fence(rng, kind), config.fence_setback_m)
     pose = _Pose(distance, yaw, pitch, height)
     if pose.floor_y <= 0.05:  # the floor would be above the sensor
         return None
@@ -1303,6 +1357,7 @@ def barn_frame(seed: int, collision: bool, config: BarnConfig = BarnConfig()) ->
         "pitch_deg": layout.pitch_deg,
         "sensor_height_m": layout.sensor_height_m,
         "fence_back_m": layout.fence.back_m,
+        **_setback_record(layout.fence),
         "n_cows": len(layout.cows),
         "cow_protrusions_m": [c.protrusion_m for c in layout.cows],
         "protrusion_m": seen.protrusion_m,
@@ -1448,7 +1503,7 @@ def draw_family_layout(
     distance, yaw = _u(rng, config.distance_m), _u(rng, config.yaw_deg)
     pitch, roll, height = _u(rng, pitch_r), _u(rng, roll_r), _u(rng, height_r)
     wall = _u(rng, config.wall_behind_m)
-    fence = _draw_fence(rng, chosen["fence"])
+    fence = set_back_fence(rng, _draw_fence(rng, chosen["fence"]), config.fence_setback_m)
     pose = _Pose(distance, yaw, pitch, height, roll)
     if pose.floor_y <= 0.05:  # the floor would be above the sensor
         return None
