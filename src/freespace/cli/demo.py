@@ -139,7 +139,7 @@ REFERENCES: dict[str, Reference] = {
         "freespace collision eval --data table2/data",
     ),
     "collision_mesh": Reference(
-        "77.8 %",
+        "82.2 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
@@ -151,7 +151,7 @@ REFERENCES: dict[str, Reference] = {
         "freespace bench predict --checkpoint weights/collision/default",
     ),
     "shipped_recipe": Reference(
-        "95.0 %",
+        "92.8 %",
         "400 classic test frames, with CGMNet (FC 32, channel 0 as occupancy) trained on 6300 frames of the scene "
         "families and classic scenes for 24 epochs: the shipped model",
         "docs/models/collision-default.md",

@@ -149,7 +149,8 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                     "weight_decay": 1e-4,
                     "depth_reference": "fence_plane",
                     "data": "barn generate --families feed=none,heaps,windrow,spread "
-                    "sensor=standard,noisy,holes,speckle,flying, and the classic scenes",
+                    "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
+                    "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
                 },
                 pretrained={"barn_families": "collision_default"},
                 summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB) reading channel 0 as "
