@@ -227,7 +227,7 @@ def test_config_ranges_are_used() -> None:
 
 
 def test_set_back_rails_stand_behind_the_face_the_posts_on_it() -> None:
-    flush, back = Fence(), Fence(rail_setback_m=0.04)
+    flush, back = Fence(), Fence(setback_m=(0.0, 0.04, 0.0))
     assert back.back_m == pytest.approx(flush.back_m + 0.04 - (flush.post_size_m[1] - 2 * flush.rail_radius_m))
     ahead = {}
     for name, fence in (("flush", flush), ("back", back)):
@@ -248,8 +248,8 @@ def test_setback_draws_keep_one_kind_of_part_on_the_face() -> None:
     for seed in range(20):
         for f in (fence, Fence()):
             out = set_back_fence(np.random.default_rng(seed), f, (0.02, 0.08))
-            backs = [out.post_setback_m, out.rail_setback_m] + [out.bar_setback_m] * (f.kind == "headlock")
-            assert min(backs) == 0 and max(backs) <= 0.08 and (f.kind == "headlock" or out.bar_setback_m == 0)
+            backs = out.setback_m[: 3 if f.kind == "headlock" else 2]
+            assert min(backs) == 0 and max(backs) <= 0.08 and (f.kind == "headlock" or out.setback_m[2] == 0)
     cfg = BarnConfig(fence_setback_m=(0.02, 0.08))
     m = barn_frame(5, True, cfg).metadata
     assert min(m["fence_setbacks_m"]) == 0 and 0 < max(m["fence_setbacks_m"]) <= 0.08
@@ -260,9 +260,10 @@ def test_setback_draws_keep_one_kind_of_part_on_the_face() -> None:
 @pytest.mark.parametrize(
     ("build", "match"),
     [
-        (lambda: Fence(post_setback_m=0.01, rail_setback_m=0.02), "must stand at the front face"),
-        (lambda: Fence(rail_setback_m=-0.01), r"rail_setback_m must lie in \[0, 0.15\]"),
-        (lambda: Fence(post_setback_m=float("nan")), "post_setback_m"),
+        (lambda: Fence(setback_m=(0.01, 0.02, 0.0)), "must stand at the front face"),
+        (lambda: Fence(setback_m=(0.0, -0.01, 0.0)), r"setback_m must lie in \[0, 0.15\]"),
+        (lambda: Fence(setback_m=(float("nan"), 0.0, 0.0)), "Fence.setback_m must be finite"),
+        (lambda: Fence(setback_m=(0.0, 0.0)), "must be 3 numbers"),
         (lambda: BarnConfig(fence_setback_m=(0.0, 0.3)), "fence_setback_m must lie in"),
     ],
 )

@@ -81,19 +81,19 @@ def register(sub: argparse._SubParsersAction) -> None:
     path_roles(g, out=OUTPUT_DIR)
 
 
-#: Scene ranges that the command line can change: (BarnConfig field, option, what it is).
-SCENE_RANGES: tuple[tuple[str, str, str], ...] = (
-    ("distance_m", "--distance", "fence distance on the optical axis, metres"),
-    ("subpixel", "--subpixel", "D435 stereo subpixel error (depth noise sigma = subpixel * z^2 / (f * b))"),
-    ("dropout_fraction", "--dropout", "share of pixels dropped at random"),
-    ("yaw_deg", "--yaw", "sensor yaw to the fence, degrees"),
-    ("pitch_deg", "--pitch", "sensor pitch (> 0 looks down), degrees"),
-    ("through_m", "--through", "a collision frame's head out past the fence's face, metres (>= 0.05)"),
-    ("hard_through_m", "--hard-through", "the same for the hard collision frames (a share of 0.2), metres"),
-    ("slight_m", "--slight", "a hard no-collision frame's head past the face, metres (< 0.05)"),
-    ("inside_m", "--inside", "another no-collision frame's head past the face (< 0: behind it), metres"),
-    ("fence_setback_m", "--setback", "the most a kind of fence part (posts, rails, bars) is set back, metres"),
-)
+#: Scene ranges that the command line can change: option -> (BarnConfig field, what it is).
+SCENE_RANGES: dict[str, tuple[str, str]] = {
+    "--distance": ("distance_m", "fence distance on the optical axis, metres"),
+    "--subpixel": ("subpixel", "D435 stereo subpixel error (depth noise sigma = subpixel * z^2 / (f * b))"),
+    "--dropout": ("dropout_fraction", "share of pixels dropped at random"),
+    "--yaw": ("yaw_deg", "sensor yaw to the fence, degrees"),
+    "--pitch": ("pitch_deg", "sensor pitch (> 0 looks down), degrees"),
+    "--through": ("through_m", "a collision frame's head out past the fence's face, metres (>= 0.05)"),
+    "--hard-through": ("hard_through_m", "the same for the hard collision frames (a share of 0.2), metres"),
+    "--slight": ("slight_m", "a hard no-collision frame's head past the face, metres (< 0.05)"),
+    "--inside": ("inside_m", "another no-collision frame's head past the face (< 0: behind it), metres"),
+    "--setback": ("fence_setback_m", "the most a kind of fence part (posts, rails, bars) is set back, metres"),
+}
 
 
 def add_scene_options(parser: argparse.ArgumentParser) -> None:
@@ -121,7 +121,7 @@ def add_scene_options(parser: argparse.ArgumentParser) -> None:
         "a training set for a held-out family (default: none)",
     )
     defaults = BarnConfig()
-    for name, option, text in SCENE_RANGES:
+    for option, (name, text) in SCENE_RANGES.items():
         lo, hi = getattr(defaults, name)
         parser.add_argument(
             option,
@@ -145,7 +145,7 @@ def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
 
     fields = {
         name: tuple(getattr(args, _dest(option)))
-        for name, option, _ in SCENE_RANGES
+        for option, (name, _) in SCENE_RANGES.items()
         if getattr(args, _dest(option), None) is not None
     }
     families = parse_families(getattr(args, "families", None), getattr(args, "hold_out", ()))
@@ -195,7 +195,7 @@ def _generate_mesh(args: argparse.Namespace) -> Path:
     from freespace.core.errors import FreespaceInputError
     from freespace.synth.meshbarn import generate_mesh_barn_dataset
 
-    barn_only = [option for _, option, _ in SCENE_RANGES if getattr(args, _dest(option), None) is not None]
+    barn_only = [option for option in SCENE_RANGES if getattr(args, _dest(option), None) is not None]
     barn_only += ["--families"] if getattr(args, "families", None) is not None else []
     barn_only += ["--hold-out"] if getattr(args, "hold_out", ()) else []
     barn_only += ["--test-fraction"] if args.test_fraction != 0.1 else []

@@ -134,9 +134,9 @@ class Fence:
         lock_width_m: headlock: opening between the fixed and the locking bar at the bottom and the top rail
             (equal: a vertical locking bar; the top wider: a diagonal one).
         bar_lean_m: diagonal: how far along x_F a bar's top end lies from its bottom end, metres.
-        post_setback_m, rail_setback_m, bar_setback_m: how far behind the front face the posts, the rails (and
-            cables) and the bars start, metres (>= 0; real fences mount rails on either side of their posts,
-            and bars behind their rails). The frontmost part defines the face, so at least one is 0.
+        setback_m: how far behind the front face the posts, the rails (and cables) and the bars start, metres
+            (each >= 0; real fences mount rails on either side of their posts, and bars behind their rails). The
+            frontmost part defines the face, so the posts' or the rails' (or a barred fence's bars') is 0.
     """
 
     kind: str = "post_and_rail"
@@ -152,9 +152,7 @@ class Fence:
     bar_radius_m: float = 0.024
     lock_width_m: tuple[float, float] = (0.19, 0.33)
     bar_lean_m: float = 0.3
-    post_setback_m: float = 0.0
-    rail_setback_m: float = 0.0
-    bar_setback_m: float = 0.0
+    setback_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
 
     def __post_init__(self) -> None:
         if self.kind not in FENCE_KINDS:
@@ -177,13 +175,12 @@ class Fence:
             object.__setattr__(self, name, check_finite(getattr(self, name), f"Fence.{name}"))
         if self.curb_height_m < 0:
             raise FreespaceInputError(f"Fence.curb_height_m must be >= 0, got {self.curb_height_m}")
-        setbacks = []
-        for name in ("post_setback_m", "rail_setback_m", "bar_setback_m"):
-            value = check_finite(getattr(self, name), f"Fence.{name}")
-            if not 0 <= value <= MAX_SETBACK_M:
-                raise FreespaceInputError(f"Fence.{name} must lie in [0, {MAX_SETBACK_M}] m, got {value}")
-            object.__setattr__(self, name, value)
-            setbacks.append(value)
+        if not isinstance(self.setback_m, tuple | list) or len(self.setback_m) != 3:
+            raise FreespaceInputError(f"Fence.setback_m must be 3 numbers (posts, rails, bars), got {self.setback_m!r}")
+        setbacks = tuple(check_finite(v, "Fence.setback_m") for v in self.setback_m)
+        if not all(0 <= v <= MAX_SETBACK_M for v in setbacks):
+            raise FreespaceInputError(f"Fence.setback_m must lie in [0, {MAX_SETBACK_M}] m, got {self.setback_m}")
+        object.__setattr__(self, "setback_m", setbacks)
         if min(setbacks[:2] + setbacks[2:] * (self.kind in ("headlock", "diagonal"))) != 0:
             raise FreespaceInputError(
                 "Fence: one kind of part (posts, rails or bars) must stand at the front face: a setback of 0"
@@ -198,9 +195,10 @@ class Fence:
     @property
     def back_m(self) -> float:
         """Thickness of the fence: the largest z_F of any part, metres."""
-        parts = [self.post_setback_m + self.post_size_m[1], self.rail_setback_m + 2 * self.rail_radius_m]
+        post, rail, bar = self.setback_m
+        parts = [post + self.post_size_m[1], rail + 2 * self.rail_radius_m]
         if self.kind in ("headlock", "diagonal"):
-            parts.append(self.bar_setback_m + 2 * self.bar_radius_m)
+            parts.append(bar + 2 * self.bar_radius_m)
         if self.curb_height_m > 0:
             parts.append(self.curb_depth_m)
         return max(parts)
@@ -575,7 +573,7 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
     r = fence.rail_radius_m
     w, depth = fence.post_size_m
     post_top = fence.rail_heights_m[-1] + r
-    ps, rs, bs = fence.post_setback_m, fence.rail_setback_m, fence.bar_setback_m
+    ps, rs, bs = fence.setback_m
     for x in at_x(fence.post_phase_m, fence.post_spacing_m):
         parts.box("post", (x, fy - post_top / 2, ps + depth / 2), (w / 2, post_top / 2, depth / 2))
     for h in fence.rail_heights_m:
@@ -1012,8 +1010,7 @@ class BarnFrame:
 
 def _setback_record(fence: Fence) -> dict[str, list[float]]:
     """A frame's ``fence_setbacks_m`` (posts, rails, bars; metres), only where a part is set back."""
-    back = [fence.post_setback_m, fence.rail_setback_m, fence.bar_setback_m]
-    return {"fence_setbacks_m": back} if any(back) else {}
+    return {"fence_setbacks_m": list(fence.setback_m)} if any(fence.setback_m) else {}
 
 
 def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> Fence:
@@ -1027,9 +1024,7 @@ def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> 
     bars = fence.kind in ("headlock", "diagonal")
     back = s * (share - (share if bars else share[:2]).min())
     back[2] = back[2] if bars else 0.0  # a fence without bars: its third draw is unused
-    return dataclasses.replace(
-        fence, post_setback_m=float(back[0]), rail_setback_m=float(back[1]), bar_setback_m=float(back[2])
-    )
+    return dataclasses.replace(fence, setback_m=(float(back[0]), float(back[1]), float(back[2])))
 
 
 def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
