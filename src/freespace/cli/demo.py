@@ -145,7 +145,7 @@ REFERENCES: dict[str, Reference] = {
         "freespace collision eval --data meshbarn",
     ),
     "native_int8": Reference(
-        "1.5 ms",
+        "1.4-1.8 ms",
         "a frame, CGM build included, one core of an AMD EPYC",
         "docs/models/collision-default.md",
         "freespace bench predict --checkpoint weights/collision/default",
