@@ -1,6 +1,7 @@
 """`freespace collision train | eval | predict` on a tiny generated data set."""
 
 import json
+import os
 from pathlib import Path
 
 import numpy as np
@@ -261,7 +262,10 @@ def test_native_engines_agree_with_torch_in_predict_and_eval(runs, tiny, tmp_pat
 
 
 def test_bench_predict_refuses_a_voxnet(runs, capsys):
+    cpus, threads = os.sched_getaffinity(0), torch.get_num_threads()
     assert main(["bench", "predict", "--checkpoint", str(runs / "voxnet"), "--iters", "1", "--frames", "1"]) == 2
+    # pinned to one core and one torch thread while it ran, and back as it was after (later processes inherit it)
+    assert os.sched_getaffinity(0) == cpus and torch.get_num_threads() == threads
     assert "voxnet" in capsys.readouterr().err
 
 

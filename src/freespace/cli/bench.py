@@ -9,10 +9,11 @@ never asserted: this is a benchmark, not a test.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -151,18 +152,34 @@ def measure(seed: int, min_time: float, cell_depth: str = "mean") -> dict:
     return {"frame": f"{intr.width}x{intr.height}", "cell_depth": cell_depth, "rows": rows}
 
 
-def _pin(all_cores: bool) -> int | None:
-    """Pin the process to its lowest CPU (None when ``all_cores`` or the OS cannot)."""
-    if all_cores or not hasattr(os, "sched_setaffinity"):
-        return None
-    cpu = min(os.sched_getaffinity(0))
-    os.sched_setaffinity(0, {cpu})
-    return cpu
+@contextlib.contextmanager
+def _one_core(all_cores: bool, torch_threads: bool = False) -> Iterator[int | None]:
+    """Pin the process to its lowest CPU (and torch to one thread with ``torch_threads``) while the block runs,
+    and put both back after it: a command run from Python leaves its caller (and the processes it starts later)
+    as they were. Yields the CPU, or None when ``all_cores`` or the OS cannot pin."""
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") and not all_cores else None
+    threads = None
+    try:
+        if cpus is not None:
+            os.sched_setaffinity(0, {min(cpus)})
+        if torch_threads and not all_cores:
+            import torch
+
+            threads = torch.get_num_threads()
+            torch.set_num_threads(1)
+        yield None if cpus is None else min(cpus)
+    finally:
+        if cpus is not None:
+            os.sched_setaffinity(0, cpus)
+        if threads is not None:
+            import torch
+
+            torch.set_num_threads(threads)
 
 
 def run_cgm(args: argparse.Namespace) -> int:
-    pinned = _pin(args.all_cores)
-    result = measure(args.seed, args.min_time, args.cell_depth or DEFAULT_CELL_DEPTH)
+    with _one_core(args.all_cores) as pinned:
+        result = measure(args.seed, args.min_time, args.cell_depth or DEFAULT_CELL_DEPTH)
     result["pinned_cpu"] = pinned
     if args.json:
         print(json.dumps(result))
@@ -376,14 +393,12 @@ def _score_variants(
 
 
 def run_predict(args: argparse.Namespace) -> int:
-    import torch
-
-    pinned = _pin(args.all_cores)
-    if not args.all_cores:
-        torch.set_num_threads(1)
     import tempfile
 
-    with tempfile.TemporaryDirectory(prefix="freespace-bench-") as tmp:
+    with (
+        _one_core(args.all_cores, torch_threads=True) as pinned,
+        tempfile.TemporaryDirectory(prefix="freespace-bench-") as tmp,
+    ):
         result = measure_predict(args.checkpoint, args.data, args.frames, args.iters, args.seed, tmp)
     result["pinned_cpu"] = pinned
     if args.json:
