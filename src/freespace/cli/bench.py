@@ -158,16 +158,17 @@ def _one_core(all_cores: bool, torch_threads: bool = False) -> Iterator[int | No
     and put both back after it: a command run from Python leaves its caller (and the processes it starts later)
     as they were. Yields the CPU, or None when ``all_cores`` or the OS cannot pin."""
     cpus = os.sched_getaffinity(0) if hasattr(os, "sched_setaffinity") and not all_cores else None
+    pinned = None if cpus is None else min(cpus)
     threads = None
     try:
-        if cpus is not None:
-            os.sched_setaffinity(0, {min(cpus)})
+        if pinned is not None:
+            os.sched_setaffinity(0, {pinned})
         if torch_threads and not all_cores:
             import torch
 
             threads = torch.get_num_threads()
             torch.set_num_threads(1)
-        yield None if cpus is None else min(cpus)
+        yield pinned
     finally:
         if cpus is not None:
             os.sched_setaffinity(0, cpus)

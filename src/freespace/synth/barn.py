@@ -181,7 +181,7 @@ class Fence:
         if not all(0 <= v <= MAX_SETBACK_M for v in setbacks):
             raise FreespaceInputError(f"Fence.setback_m must lie in [0, {MAX_SETBACK_M}] m, got {self.setback_m}")
         object.__setattr__(self, "setback_m", setbacks)
-        if min(setbacks[:2] + setbacks[2:] * (self.kind in ("headlock", "diagonal"))) != 0:
+        if min(setbacks if self.has_bars else setbacks[:2]) != 0:
             raise FreespaceInputError(
                 "Fence: one kind of part (posts, rails or bars) must stand at the front face: a setback of 0"
             )
@@ -193,11 +193,16 @@ class Fence:
             )
 
     @property
+    def has_bars(self) -> bool:
+        """Whether the fence has bars between its rails (headlock, diagonal)."""
+        return self.kind in ("headlock", "diagonal")
+
+    @property
     def back_m(self) -> float:
         """Thickness of the fence: the largest z_F of any part, metres."""
         post, rail, bar = self.setback_m
         parts = [post + self.post_size_m[1], rail + 2 * self.rail_radius_m]
-        if self.kind in ("headlock", "diagonal"):
+        if self.has_bars:
             parts.append(bar + 2 * self.bar_radius_m)
         if self.curb_height_m > 0:
             parts.append(self.curb_depth_m)
@@ -1021,9 +1026,9 @@ def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> 
         return fence
     s = float(rng.uniform(*setback_m))
     share = rng.uniform(0.0, 1.0, size=3)
-    bars = fence.kind in ("headlock", "diagonal")
-    back = s * (share - (share if bars else share[:2]).min())
-    back[2] = back[2] if bars else 0.0  # a fence without bars: its third draw is unused
+    if not fence.has_bars:
+        share[2] = share[:2].min()  # no bars: the third draw is unused, their setback 0
+    back = s * (share - share.min())
     return dataclasses.replace(fence, setback_m=(float(back[0]), float(back[1]), float(back[2])))
 
 
