@@ -150,7 +150,11 @@ def test_every_reference_figure_is_in_the_docs_it_names() -> None:
         files = re.findall(r"docs/[\w/.-]+\.md", ref.source) + (["README.md"] if "README" in ref.source else [])
         assert files, f"{key}: {ref.source!r} names no document"
         for name in files:
-            assert ref.figure in (ROOT / name).read_text(encoding="utf-8"), f"{key}: {ref.figure} not in {name}"
+            text = (ROOT / name).read_text(encoding="utf-8")
+            assert ref.figure in text, f"{key}: {ref.figure} not in {name}"
+            if ref.row:  # on the shipped model's row, not only on an earlier model's
+                lines = [line for line in text.splitlines() if ref.figure in line]
+                assert any(r in line for line in lines for r in ref.row), f"{key}: {ref.figure} not on {ref.row}"
         if ref.command.startswith("freespace "):
             build_parser().parse_args(shlex.split(ref.command)[1:])  # the command still parses
         elif ref.command:

@@ -99,12 +99,15 @@ class Reference:
         on: what it was measured on.
         source: where it is written (README section, model card).
         command: how to run the full evaluation or training, or "".
+        row: texts of which one shares the figure's line in every document it names (its table row: a figure
+            found only on an earlier model's row is stale); () to skip that check.
     """
 
     figure: str
     on: str
     source: str
     command: str = ""
+    row: tuple[str, ...] = ()
 
     def text(self) -> str:
         """One line for the page: figure, what it is on, where it is written (and the command)."""
@@ -119,11 +122,13 @@ REFERENCES: dict[str, Reference] = {
         "the 7 BDD100K frames",
         "README, drivable space on real roads; docs/models/drive-default.md",
         "python benchmarks/real_roads.py --checkpoint weights/drive/default",
+        row=("`weights/drive/default`", "BDD100K, 7 frames"),
     ),
     "sim_miou": Reference(
         "77.8 %",
         "100 held-out simulated frames (segtest)",
         "docs/models/drive-default.md; the simulator-only w1_320 reaches 85.6 % there",
+        row=("`segtest` val",),
     ),
     "distance": Reference(
         "98.1 %",
@@ -133,16 +138,18 @@ REFERENCES: dict[str, Reference] = {
         "python benchmarks/eval_distance.py --n 200 --workers 2",
     ),
     "collision_classic": Reference(
-        "95.0 %",
+        "92.8 %",
         "400 classic test frames (table2/data)",
         "docs/models/collision-default.md",
         "freespace collision eval --data table2/data",
+        row=("classic scenes, test split",),
     ),
     "collision_mesh": Reference(
         "82.2 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
+        row=("`collision/default`",),
     ),
     "native_int8": Reference(
         "1.4-1.8 ms",
