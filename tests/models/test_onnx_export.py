@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+import math
 from pathlib import Path
 
 import numpy as np
@@ -15,7 +16,13 @@ from freespace.cli import main
 from freespace.core.errors import FreespaceInputError
 from freespace.models import create_model, save_checkpoint
 from freespace.models import onnx_export as onnx_export_module
-from freespace.models.onnx_export import export_onnx, read_onnx_metadata
+from freespace.models.onnx_export import (
+    DEFAULT_ATOL,
+    DEFAULT_RTOL,
+    export_onnx,
+    read_onnx_metadata,
+    tolerance_excess,
+)
 
 onnx = pytest.importorskip("onnx")
 ort = pytest.importorskip("onnxruntime")
@@ -213,11 +220,24 @@ def test_export_errors_name_the_problem(tmp_path, make_cgmnet):
 
 
 def test_a_failed_verification_leaves_nothing(tmp_path, make_cgmnet, monkeypatch):
-    monkeypatch.setattr(onnx_export_module, "_verify", lambda *args: 0.5)
+    monkeypatch.setattr(onnx_export_module, "_verify", lambda *args: (0.5, 0.5))
     with pytest.raises(FreespaceInputError, match=r"differ from torch's by up to 0\.5") as info:
         export_onnx(make_cgmnet(), tmp_path / "m.onnx")
     assert str(tmp_path / "m.onnx") in str(info.value)
     assert list(tmp_path.iterdir()) == []
+
+
+def test_tolerance_is_absolute_near_zero_and_relative_in_the_log_probabilities_tail():
+    want = np.array([-16.19, -0.5, 0.0], dtype=np.float32)
+    tail = want + np.array([1.45e-4, 0, 0], dtype=np.float32)  # what a deep net's float32 rounding gives there
+    worst, excess = tolerance_excess(tail, want, DEFAULT_RTOL)
+    assert worst == pytest.approx(1.45e-4, rel=0.01) and excess <= DEFAULT_ATOL  # accepted by default
+    assert tolerance_excess(tail, want, 0.0)[1] > DEFAULT_ATOL  # not by the absolute rule alone
+    near_zero = want + np.array([0, 0, 1.5e-4], dtype=np.float32)
+    assert tolerance_excess(near_zero, want, DEFAULT_RTOL)[1] > DEFAULT_ATOL  # near 0 the rule is absolute
+    assert tolerance_excess(np.array([np.nan]), np.array([1.0]), DEFAULT_RTOL) == (math.inf, math.inf)
+    with pytest.raises(FreespaceInputError, match="rtol must be a number >= 0"):
+        onnx_export_module._check_options(17, 1e-4, -1.0)
 
 
 def test_read_metadata_of_a_bad_file(tmp_path):

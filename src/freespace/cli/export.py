@@ -26,8 +26,13 @@ def register(sub: argparse._SubParsersAction) -> None:
     o.add_argument("--opset", type=int, default=17, metavar="N", help="ONNX opset version (default 17)")
     o.add_argument("--static-batch", action="store_true", help="fix the batch at 1 (default: dynamic)")
     o.add_argument("--no-verify", action="store_true", help="do not compare onnxruntime's outputs with torch's")
+    o.add_argument("--atol", type=float, default=1e-4, metavar="TOLERANCE", help="accepted |diff| (default 1e-4)")
     o.add_argument(
-        "--atol", type=float, default=1e-4, metavar="TOLERANCE", help="largest accepted |diff| (default 1e-4)"
+        "--rtol",
+        type=float,
+        default=1e-5,
+        metavar="TOLERANCE",
+        help="accepted |diff| per unit of |torch's value|, on top of --atol (default 1e-5)",
     )
     o.add_argument("--json", action="store_true", help="print one JSON object")
     add_overwrite_option(o, "the --out file")
@@ -87,6 +92,7 @@ def run_onnx(args: argparse.Namespace) -> int:
         metadata=extra,
         verify=not args.no_verify,
         atol=args.atol,
+        rtol=args.rtol,
     )
     if args.json:
         print(json.dumps(result.to_dict()))

@@ -64,6 +64,10 @@ SIDE_INPUT_NAME = "fence_plane_depth"
 DEFAULT_OPSET = 17
 #: Largest |onnxruntime - torch| accepted by ``verify`` (float32 convolutions reordered by onnxruntime).
 DEFAULT_ATOL = 1e-4
+#: Share of |torch| accepted on top of ``DEFAULT_ATOL`` (numpy.allclose's rule). Log-probabilities reach -20,
+#: where float32 keeps about 2e-6 and a deep net's rounding adds up to 1.5e-4 (the real-road segmenter at
+#: 288 x 512: up to 1.45e-4 at log-probabilities of -16 to -19, probabilities within 4e-6).
+DEFAULT_RTOL = 1e-5
 
 
 @dataclass(frozen=True)
@@ -283,12 +287,24 @@ def _check_target(path: PathLike) -> Path:
     return p
 
 
-def _check_options(opset: object, atol: object) -> None:
-    """``opset`` an integer in [11, 23], ``atol`` a number >= 0; else FreespaceInputError."""
+def _check_options(opset: object, atol: object, rtol: object = 0.0) -> None:
+    """``opset`` an integer in [11, 23], ``atol`` and ``rtol`` numbers >= 0; else FreespaceInputError."""
     if isinstance(opset, bool) or not isinstance(opset, int) or not 11 <= opset <= 23:
         raise FreespaceInputError(f"opset must be an integer in [11, 23], got {opset!r}")
-    if isinstance(atol, bool) or not isinstance(atol, int | float) or not atol >= 0:
-        raise FreespaceInputError(f"atol must be a number >= 0, got {atol!r}")
+    for name, value in (("atol", atol), ("rtol", rtol)):
+        if isinstance(value, bool) or not isinstance(value, int | float) or not value >= 0:
+            raise FreespaceInputError(f"{name} must be a number >= 0, got {value!r}")
+
+
+def tolerance_excess(got: np.ndarray, want: np.ndarray, rtol: float) -> tuple[float, float]:
+    """(largest |got - want|, largest |got - want| - rtol * |want|) over two arrays of one shape; NaN -> inf.
+
+    ``got`` agrees with ``want`` by numpy.allclose's rule when the second is at most ``atol``."""
+    if not want.size:
+        return 0.0, 0.0
+    diff = np.abs(got.astype(np.float64) - want.astype(np.float64))
+    worst, excess = float(diff.max()), float((diff - rtol * np.abs(want.astype(np.float64))).max())
+    return (worst, excess) if math.isfinite(worst) and math.isfinite(excess) else (math.inf, math.inf)
 
 
 def _run_onnxruntime(ort: Any, path: Path, feed: Mapping[str, np.ndarray]) -> np.ndarray:
@@ -309,6 +325,7 @@ def export_onnx(
     metadata: Mapping[str, Any] | None = None,
     verify: bool = True,
     atol: float = DEFAULT_ATOL,
+    rtol: float = DEFAULT_RTOL,
 ) -> OnnxExport:
     """Export a registered model to an ONNX file, atomically, with freespace metadata; optionally verified.
 
@@ -324,21 +341,23 @@ def export_onnx(
         metadata: extra metadata_props, key -> string (other values are stored as JSON); keys may not start
             with ``"freespace."``.
         verify: run the file with onnxruntime (CPU) on a seeded example input at batch B (and at B + 1 when the
-            batch is dynamic) and compare with torch; refuse to write it when they differ by more than ``atol``.
-        atol: the largest accepted absolute difference of any output value.
+            batch is dynamic) and compare with torch; refuse to write it when an output value differs by more
+            than ``atol + rtol * |torch's value|``.
+        atol: the accepted absolute difference of any output value.
+        rtol: the accepted difference per unit of |torch's value|, on top of ``atol``.
 
     Returns:
         :class:`OnnxExport` (with ``max_abs_diff`` when verified).
 
     Raises:
         FreespaceInputError: an unregistered model, a bad ``input_shape``, ``path`` or ``metadata``, a model
-            torch cannot export, or (``verify``) outputs that differ from torch's by more than ``atol``.
+            torch cannot export, or (``verify``) outputs that differ from torch's by more than that.
         FreespaceError: onnx or onnxruntime not installed.
     """
     onnx, ort = _onnx_modules()
     entry = entry_of(model)
     target = _check_target(path)
-    _check_options(opset, atol)
+    _check_options(opset, atol, rtol)
     shape = _check_shape(input_shape, model)
     props = _metadata(model, shape, dynamic_batch, metadata)
     device = next((p.device for p in model.parameters()), torch.device("cpu"))
@@ -358,10 +377,13 @@ def export_onnx(
             module = model if len(args) == 1 else _WithSide(model).eval()  # eval: the exporter restores it
             _trace(module, args, tmp, names, dynamic_axes, opset, f"{entry.name} to ONNX opset {opset}", target)
             _stamp(onnx, tmp, props, entry, target)
-            max_diff = _verify(model, ort, tmp, names, x, reference, dynamic_batch, target) if verify else None
-            if max_diff is not None and not max_diff <= atol:
+            max_diff, excess = (
+                _verify(model, ort, tmp, names, x, reference, dynamic_batch, target, rtol) if verify else (None, 0.0)
+            )
+            if not excess <= atol:
                 raise FreespaceInputError(
-                    f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} (> {atol:g}); not written",
+                    f"onnxruntime's outputs differ from torch's by up to {max_diff:.3g} "
+                    f"(> {atol:g} + {rtol:g} x |torch's value|); not written",
                     target,
                 )
     finally:
@@ -452,15 +474,17 @@ def _verify(
     reference: torch.Tensor,
     dynamic_batch: bool,
     target: Path,
-) -> float:
-    """Largest |onnxruntime - torch| at the traced batch and, with a dynamic batch, at one more (NaN -> inf)."""
+    rtol: float = 0.0,
+) -> tuple[float, float]:
+    """:func:`tolerance_excess` of onnxruntime against torch, worst of the traced batch and, with a dynamic batch,
+    one more."""
     batches = [(_inputs(model, x), reference)]
     if dynamic_batch:
         x2 = example_input(model, (x.shape[0] + 1, *x.shape[1:]), seed=1).to(x.device)
         args = _inputs(model, x2)
         with torch.no_grad():
             batches.append((args, model(*args)))
-    worst = 0.0
+    worst, excess = 0.0, 0.0
     for inp, ref in batches:
         feed = {n: t.detach().cpu().numpy().astype(np.float32) for n, t in zip(names, inp, strict=True)}
         try:
@@ -470,9 +494,9 @@ def _verify(
         want = ref.detach().float().cpu().numpy()
         if got.shape != want.shape:
             raise FreespaceInputError(f"onnxruntime gives shape {got.shape}, torch {want.shape}", target)
-        diff = float(np.abs(got.astype(np.float64) - want).max()) if want.size else 0.0
-        worst = max(worst, diff if math.isfinite(diff) else math.inf)
-    return worst
+        diff, over = tolerance_excess(got, want, rtol)
+        worst, excess = max(worst, diff), max(excess, over)
+    return worst, excess
 
 
 def read_onnx_metadata(path: PathLike) -> dict[str, str]:
