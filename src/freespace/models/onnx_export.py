@@ -287,7 +287,7 @@ def _check_target(path: PathLike) -> Path:
     return p
 
 
-def _check_options(opset: object, atol: object, rtol: object = 0.0) -> None:
+def _check_options(opset: object, atol: object, rtol: object) -> None:
     """``opset`` an integer in [11, 23], ``atol`` and ``rtol`` numbers >= 0; else FreespaceInputError."""
     if isinstance(opset, bool) or not isinstance(opset, int) or not 11 <= opset <= 23:
         raise FreespaceInputError(f"opset must be an integer in [11, 23], got {opset!r}")
@@ -302,8 +302,9 @@ def tolerance_excess(got: np.ndarray, want: np.ndarray, rtol: float) -> tuple[fl
     ``got`` agrees with ``want`` by numpy.allclose's rule when the second is at most ``atol``."""
     if not want.size:
         return 0.0, 0.0
-    diff = np.abs(got.astype(np.float64) - want.astype(np.float64))
-    worst, excess = float(diff.max()), float((diff - rtol * np.abs(want.astype(np.float64))).max())
+    ref = want.astype(np.float64)
+    diff = np.abs(got.astype(np.float64) - ref)
+    worst, excess = float(diff.max()), float((diff - rtol * np.abs(ref)).max())
     return (worst, excess) if math.isfinite(worst) and math.isfinite(excess) else (math.inf, math.inf)
 
 
@@ -474,7 +475,7 @@ def _verify(
     reference: torch.Tensor,
     dynamic_batch: bool,
     target: Path,
-    rtol: float = 0.0,
+    rtol: float,
 ) -> tuple[float, float]:
     """:func:`tolerance_excess` of onnxruntime against torch, worst of the traced batch and, with a dynamic batch,
     one more."""
