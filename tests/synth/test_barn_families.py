@@ -50,7 +50,7 @@ def test_parse_families_all_restrict_hold_out_and_classic() -> None:
     assert chosen["sensor"] == ("noisy",) and chosen["floor"] == FAMILY_AXES["floor"]
     held = parse_families([], ["fence=cable", "camera=high"])
     assert held is not None and "cable" not in held["fence"] and held["camera"] == ("low", "mid")
-    assert describe(held) == "fence=post_and_rail,neck_rail,headlock,diagonal; camera=low,mid"
+    assert describe(held) == "fence=post_and_rail,neck_rail,headlock,diagonal,mesh,gate; camera=low,mid"
     assert describe(None) == "classic" and describe(all_families()) == "all"
 
 
@@ -121,7 +121,7 @@ def test_family_parameters_show_in_the_layout() -> None:
     assert max(p.radii_m[2] - p.z_m for p in heavy) >= 0.15  # reaching well out from the face
     small = barn_frame(2, True, only("cows", "small")).layout.cows
     assert small and all(0.65 <= c.scale <= 0.85 for c in small)
-    for kind in ("trough", "post", "legs", "gripper"):
+    for kind in ("trough", "post", "legs", "gripper", "column"):
         clutter = barn_frame(2, False, only("clutter", kind)).layout.clutter
         assert [c.kind for c in clutter] == [kind]
     noisy = barn_frame(2, False, only("sensor", "noisy"))
@@ -202,3 +202,54 @@ def test_new_fence_kinds_by_hand() -> None:
     with pytest.raises(FreespaceInputError, match="3 to 6"):
         Fence(kind="cable", rail_heights_m=(0.5, 1.0))
     assert FeedPile()  # the feed solids are shared with the dirt lumps
+
+
+def test_mesh_and_gate_fences_by_hand() -> None:
+    mesh = Fence(
+        kind="mesh",
+        rail_heights_m=(0.1, 0.55, 1.2),
+        rail_radius_m=0.02,
+        bar_radius_m=0.003,
+        wire_spacing_m=(0.1, 0.15),
+        setback_m=(0.0, 0.0, 0.03),
+    )
+    assert mesh.has_bars and mesh.head_heights() == pytest.approx((0.67, 1.08))
+    assert mesh.back_m == pytest.approx(max(0.08, 0.04, 0.03 + 0.006))
+    scene = barn_scene(BarnLayout(fence=mesh, cows=(Cow(x_m=0.3, height_m=0.85),)), K)
+    wires = [p for n, p in zip(scene.names, scene.primitives, strict=True) if n == "bar"]
+    # Vertical wires every 0.1 m across the view, two horizontal ones (0.25 and 0.4 m up), all 3 cm back.
+    horizontal = [w for w in wires if abs(w.axis[0]) > 0.99]
+    assert len(wires) > 10 and len(horizontal) == 2 and all(w.radius == pytest.approx(0.003) for w in wires)
+    face = BarnLayout().distance_m  # no yaw or pitch: the face is the plane z = distance
+    assert all(w.center[2] == pytest.approx(face + 0.033) for w in wires)
+    floor = scene.primitives[scene.names.index("floor")].point[1]
+    assert sorted(round(floor - w.center[1], 6) for w in horizontal) == pytest.approx([0.25, 0.4])
+    _, ids = render_scene_ids(scene, K)
+    assert "bar" in {scene.names[i] for i in np.unique(ids[ids >= 0])}
+    gate = Fence(
+        kind="gate",
+        rail_heights_m=(0.15, 0.4, 0.85, 1.1),
+        rail_radius_m=0.025,
+        post_spacing_m=2.0,
+        post_phase_m=0.1,
+        post_size_m=(0.1, 0.1),
+        stall_width_m=0.5,
+        stall_phase_m=0.1,
+        bar_radius_m=0.02,
+    )
+    # Round hinge posts; the gate hangs at their axis: its rails' front 5 - 2.5 cm behind the face.
+    assert gate.round_posts and gate.back_m == pytest.approx(0.1)
+    assert gate.head_heights() == pytest.approx((0.52, 0.73)) and gate.head_x(0.2, 0.6) == pytest.approx(0.35)
+    gate_scene = barn_scene(BarnLayout(fence=gate), K)
+    posts = [p for n, p in zip(gate_scene.names, gate_scene.primitives, strict=True) if n == "post"]
+    assert posts and all(type(p).__name__ == "Cylinder" for p in posts)
+    with pytest.raises(FreespaceInputError, match="gate's posts"):
+        Fence(kind="gate", rail_heights_m=(0.15, 0.4, 0.85), setback_m=(0.02, 0.0, 0.0))
+    with pytest.raises(FreespaceInputError, match="wire_spacing"):
+        Fence(kind="mesh", rail_heights_m=(0.1, 0.5, 1.2), wire_spacing_m=(0.01, 0.1))
+    with pytest.raises(FreespaceInputError, match="must be 3 ascending"):
+        Fence(kind="mesh", rail_heights_m=(0.5, 1.2))
+    column = BarnLayout(clutter=(Clutter("column", (0.2, 0.0, -0.3), (0.25, 0.2, 3.0)),))
+    column_scene = barn_scene(column, K)
+    box = column_scene.primitives[column_scene.names.index("clutter_column")]
+    assert box.half_size == pytest.approx((0.125, 1.5, 0.1))

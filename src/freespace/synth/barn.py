@@ -84,6 +84,8 @@ RAIL_COUNTS: dict[str, tuple[int, int]] = {
     "headlock": (2, 2),  # bottom and top rail, bars between them
     "diagonal": (2, 2),  # bottom and top rail, bars between them
     "cable": (3, 6),  # the cables
+    "mesh": (3, 3),  # the wire panel's bottom and top rail, the neck rail
+    "gate": (3, 6),  # the gates' rails: bottom, the head gap's bottom and top, more up to the top
 }
 COLLISION_THRESHOLD_M = 0.05
 #: Pixels that must see a protrusion >= the threshold for a collision (a few pixels are one random dropout away
@@ -122,21 +124,29 @@ class Fence:
             ``"neck_rail"`` (posts far apart and one high rail, often over a concrete curb), ``"headlock"``
             (bottom and top rail with a fixed vertical bar and a vertical or diagonal locking bar per stall),
             ``"diagonal"`` (bottom and top rail with parallel leaning bars, one per stall: a diagonal feed
-            barrier) or ``"cable"`` (posts far apart and 3-6 tensioned cables; heads pass between two).
+            barrier), ``"cable"`` (posts far apart and 3-6 tensioned cables; heads pass between two), ``"mesh"``
+            (a welded wire panel between a bottom and a top rail, a neck rail above it; heads pass between the
+            panel and the neck rail) or ``"gate"`` (tubular gates hung at the axis of round hinge posts, so
+            that the gate stands behind the posts' front: rails and vertical stays; heads pass between the
+            second and the third rail, midway between two stays).
         rail_heights_m: rail centres above the floor, ascending (post_and_rail: 3; neck_rail: 1; headlock and
-            diagonal: 2; cable: 3 to 6).
+            diagonal: 2; cable: 3 to 6; mesh: 3, the panel's bottom and top and the neck rail; gate: 3 to 6).
         rail_radius_m: pipe radius of the rails.
         post_spacing_m, post_phase_m: posts stand at ``x_F = phase + k * spacing``.
         post_size_m: post width (along x) and depth (along z).
         curb_height_m, curb_depth_m: concrete curb under the fence, flush with the face; height 0 = none.
-        stall_width_m, stall_phase_m: headlock: the fixed bar of stall k at ``x_F = phase + k * width``.
-        bar_radius_m: headlock bar radius.
+        stall_width_m, stall_phase_m: headlock: the fixed bar of stall k at ``x_F = phase + k * width``; gate:
+            the vertical stays there.
+        bar_radius_m: headlock bar radius (mesh: the wires', gate: the stays').
         lock_width_m: headlock: opening between the fixed and the locking bar at the bottom and the top rail
             (equal: a vertical locking bar; the top wider: a diagonal one).
         bar_lean_m: diagonal: how far along x_F a bar's top end lies from its bottom end, metres.
         setback_m: how far behind the front face the posts, the rails (and cables) and the bars start, metres
             (each >= 0; real fences mount rails on either side of their posts, and bars behind their rails). The
-            frontmost part defines the face, so the posts' or the rails' (or a barred fence's bars') is 0.
+            frontmost part defines the face, so the posts' or the rails' (or a barred fence's bars') is 0
+            (a gate's posts': its rails and stays hang at the posts' axis and further back by their setback).
+        wire_spacing_m: mesh: the panel's wires, (between vertical wires, between horizontal wires), metres.
+        round_posts: posts as round tubes of diameter ``post_size_m[0]`` (gates always), else square boxes.
     """
 
     kind: str = "post_and_rail"
@@ -153,6 +163,8 @@ class Fence:
     lock_width_m: tuple[float, float] = (0.19, 0.33)
     bar_lean_m: float = 0.3
     setback_m: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    wire_spacing_m: tuple[float, float] = (0.1, 0.1)
+    round_posts: bool = False
 
     def __post_init__(self) -> None:
         if self.kind not in FENCE_KINDS:
@@ -167,6 +179,14 @@ class Fence:
         object.__setattr__(self, "rail_heights_m", heights)
         object.__setattr__(self, "post_size_m", _positive_tuple(self.post_size_m, 2, "Fence.post_size_m"))
         object.__setattr__(self, "lock_width_m", _positive_tuple(self.lock_width_m, 2, "Fence.lock_width_m"))
+        spacing = _positive_tuple(self.wire_spacing_m, 2, "Fence.wire_spacing_m")
+        if min(spacing) < 0.02:
+            raise FreespaceInputError(f"Fence.wire_spacing_m must be >= 0.02 m, got {self.wire_spacing_m}")
+        object.__setattr__(self, "wire_spacing_m", spacing)
+        if self.kind == "gate":
+            object.__setattr__(self, "round_posts", True)
+        elif not isinstance(self.round_posts, bool):
+            raise FreespaceInputError(f"Fence.round_posts must be true or false, got {self.round_posts!r}")
         for name in ("rail_radius_m", "post_spacing_m", "curb_depth_m", "stall_width_m", "bar_radius_m"):
             if check_finite(getattr(self, name), f"Fence.{name}") <= 0:
                 raise FreespaceInputError(f"Fence.{name} must be > 0 m, got {getattr(self, name)}")
@@ -185,6 +205,8 @@ class Fence:
             raise FreespaceInputError(
                 "Fence: one kind of part (posts, rails or bars) must stand at the front face: a setback of 0"
             )
+        if self.kind == "gate" and setbacks[0] != 0:
+            raise FreespaceInputError(f"Fence: a gate's posts stand at the front face (setback 0), got {setbacks}")
         if self.post_spacing_m < 0.5:
             raise FreespaceInputError(f"Fence.post_spacing_m must be >= 0.5 m, got {self.post_spacing_m}")
         if self.kind == "headlock" and max(self.lock_width_m) >= self.stall_width_m:
@@ -194,16 +216,23 @@ class Fence:
 
     @property
     def has_bars(self) -> bool:
-        """Whether the fence has bars between its rails (headlock, diagonal)."""
-        return self.kind in ("headlock", "diagonal")
+        """Whether the fence has bars between its rails (headlock, diagonal; a mesh's wires, a gate's stays)."""
+        return self.kind in ("headlock", "diagonal", "mesh", "gate")
+
+    @property
+    def hang_m(self) -> float:
+        """How far behind its setback a rail's or a bar's axis lies, less its radius, metres: a gate hangs at
+        the posts' axis (half their depth), every other kind's rails and bars touch their setback plane."""
+        return self.post_size_m[1] / 2 if self.kind == "gate" else 0.0
 
     @property
     def back_m(self) -> float:
         """Thickness of the fence: the largest z_F of any part, metres."""
         post, rail, bar = self.setback_m
-        parts = [post + self.post_size_m[1], rail + 2 * self.rail_radius_m]
+        hang = self.hang_m
+        parts = [post + self.post_size_m[1], rail + hang + (1 if hang else 2) * self.rail_radius_m]
         if self.has_bars:
-            parts.append(bar + 2 * self.bar_radius_m)
+            parts.append(bar + hang + (1 if hang else 2) * self.bar_radius_m)
         if self.curb_height_m > 0:
             parts.append(self.curb_depth_m)
         return max(parts)
@@ -217,6 +246,8 @@ class Fence:
             return max(self.curb_height_m, 0.15) + 0.12, h[0] - 0.15
         if self.kind == "cable":
             return h[0] + 0.1, h[-1] - 0.1
+        if self.kind in ("mesh", "gate"):  # above the panel or the gate's second rail, below the next
+            return h[1] + 0.12, h[2] - 0.12
         return h[0] + 0.15, h[1] - 0.25
 
     def head_x(self, x_m: float, height_m: float) -> float:
@@ -228,6 +259,9 @@ class Fence:
             half = (self.lock_width_m[0] + t * (self.lock_width_m[1] - self.lock_width_m[0])) / 2
             k = round((x_m - self.stall_phase_m - half) / self.stall_width_m)
             return self.stall_phase_m + k * self.stall_width_m + half
+        if self.kind == "gate":  # midway between two stays
+            centre = self.stall_phase_m + self.stall_width_m / 2
+            return centre + round((x_m - centre) / self.stall_width_m) * self.stall_width_m
         if self.kind == "diagonal":  # midway between two bars at this height
             bottom, top = self.rail_heights_m
             t = min(max((height_m - bottom) / (top - bottom), 0.0), 1.0)
@@ -373,7 +407,7 @@ class Floor:
 
 
 #: What :class:`Clutter` can be.
-CLUTTER_KINDS: tuple[str, ...] = ("trough", "post", "legs", "gripper")
+CLUTTER_KINDS: tuple[str, ...] = ("trough", "post", "legs", "gripper", "column")
 
 
 @dataclass(frozen=True)
@@ -382,10 +416,12 @@ class Clutter:
 
     Attributes:
         kind: ``"trough"`` (a water trough on the floor), ``"post"`` (a standing pipe), ``"legs"`` (a person
-            standing in the alley) or ``"gripper"`` (the robot's own tool at the bottom of the view).
+            standing in the alley), ``"gripper"`` (the robot's own tool at the bottom of the view) or ``"column"``
+            (a building's square column, at or in front of the fence line).
         position_m: (x_F, unused, z_F) on the floor; for the gripper (x, y, z) in the sensor frame, metres.
         size_m: trough (length, height, width); post (radius, height, unused); legs (leg radius, hip height,
-            stance width); gripper (width, height, depth), metres.
+            stance width); gripper (width, height, depth); column (width along x_F, depth along z_F, height),
+            metres.
     """
 
     kind: str
@@ -579,10 +615,15 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
     w, depth = fence.post_size_m
     post_top = fence.rail_heights_m[-1] + r
     ps, rs, bs = fence.setback_m
+    hang = fence.hang_m
     for x in at_x(fence.post_phase_m, fence.post_spacing_m):
-        parts.box("post", (x, fy - post_top / 2, ps + depth / 2), (w / 2, post_top / 2, depth / 2))
+        if fence.round_posts:
+            parts.cylinder("post", (x, fy, ps + w / 2), (x, fy - post_top, ps + w / 2), w / 2)
+        else:
+            parts.box("post", (x, fy - post_top / 2, ps + depth / 2), (w / 2, post_top / 2, depth / 2))
+    rail_z = rs + (hang or r)
     for h in fence.rail_heights_m:
-        parts.cylinder("rail", (x_lo, fy - h, rs + r), (x_hi, fy - h, rs + r), r)
+        parts.cylinder("rail", (x_lo, fy - h, rail_z), (x_hi, fy - h, rail_z), r)
     if fence.curb_height_m > 0:
         ch, cd = fence.curb_height_m, fence.curb_depth_m
         parts.box("curb", ((x_lo + x_hi) / 2, fy - ch / 2, cd / 2), ((x_hi - x_lo) / 2, ch / 2, cd / 2))
@@ -598,6 +639,19 @@ def _fence_parts(fence: Fence, parts: _Parts, intrinsics: PinholeIntrinsics) -> 
         for x in at_x(fence.stall_phase_m, fence.stall_width_m):
             parts.cylinder("bar", (x, fy - bottom, bs + br), (x, fy - top, bs + br), br)  # fixed bar
             parts.cylinder("bar", (x + wb, fy - bottom, bs + br), (x + wt, fy - top, bs + br), br)  # locking bar
+    if fence.kind == "mesh":  # the panel's wires, between its bottom and top rail
+        bottom, top = fence.rail_heights_m[:2]
+        br, z = fence.bar_radius_m, bs + fence.bar_radius_m
+        across, up = fence.wire_spacing_m
+        for x in at_x(fence.post_phase_m, across):
+            parts.cylinder("bar", (x, fy - bottom, z), (x, fy - top, z), br)
+        for h in np.arange(bottom + up, top - 0.01, up):
+            parts.cylinder("bar", (x_lo, fy - float(h), z), (x_hi, fy - float(h), z), br)
+    if fence.kind == "gate":  # vertical stays from the bottom to the top rail, at the posts' axis
+        bottom, top = fence.rail_heights_m[0], fence.rail_heights_m[-1]
+        br, z = fence.bar_radius_m, bs + hang
+        for x in at_x(fence.stall_phase_m, fence.stall_width_m):
+            parts.cylinder("bar", (x, fy - bottom, z), (x, fy - top, z), br)
 
 
 def _cow_parts(cow: Cow, fence_back: float, parts: _Parts) -> None:
@@ -667,6 +721,8 @@ def _clutter_parts(item: Clutter, floor: Floor, parts: _Parts) -> None:
         parts.box(name, (x, ground - b / 2, z), (a / 2, b / 2, c / 2))
     elif item.kind == "post":
         parts.cylinder(name, (x, ground, z), (x, ground - b, z), a)
+    elif item.kind == "column":
+        parts.box(name, (x, ground - c / 2, z), (a / 2, c / 2, b / 2))
     else:  # legs: two legs, hips and a torso
         for side in (-1.0, 1.0):
             parts.cylinder(name, (x + side * c / 2, ground, z), (x + side * c / 2, ground - b, z), a)
@@ -1029,6 +1085,8 @@ def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> 
     if not fence.has_bars:
         share[2] = share[:2].min()  # no bars: the third draw is unused, their setback 0
     back = s * (share - share.min())
+    if fence.kind == "gate":  # the hinge posts carry the gates: their front is the face
+        back[0] = 0.0
     return dataclasses.replace(fence, setback_m=(float(back[0]), float(back[1]), float(back[2])))
 
 
@@ -1084,6 +1142,38 @@ def _draw_fence(rng: np.random.Generator, kind: str) -> Fence:
             stall_phase_m=u(0.0, stall),
             bar_radius_m=u(0.020, 0.032),
             bar_lean_m=float(rng.choice([-1.0, 1.0])) * (top - bottom) * math.tan(math.radians(u(15.0, 30.0))),
+        )
+    if kind == "mesh":
+        spacing = u(1.8, 3.0)
+        round_posts = bool(rng.random() < 0.5)
+        return Fence(
+            kind=kind,
+            rail_heights_m=(u(0.05, 0.25), u(0.45, 0.65), u(1.05, 1.30)),
+            rail_radius_m=u(0.012, 0.035),
+            **posts(spacing, u(0.0, spacing), 0.06, 0.12),
+            bar_radius_m=u(0.002, 0.005),
+            wire_spacing_m=(u(0.05, 0.2), u(0.05, 0.2)),
+            round_posts=round_posts,
+        )
+    if kind == "gate":
+        stall = u(0.50, 0.80)
+        diameter = u(0.08, 0.14)
+        rails = [u(0.10, 0.25)]
+        rails.append(rails[-1] + u(0.20, 0.35))
+        rails.append(rails[-1] + u(0.40, 0.55))
+        while rails[-1] < 1.1:
+            rails.append(rails[-1] + u(0.15, 0.30))
+        phase = u(0.0, stall)
+        return Fence(
+            kind=kind,
+            rail_heights_m=tuple(rails),
+            rail_radius_m=u(0.018, 0.032),
+            post_spacing_m=stall * int(rng.integers(3, 6)),
+            post_phase_m=phase,
+            post_size_m=(diameter, diameter),
+            stall_width_m=stall,
+            stall_phase_m=phase,
+            bar_radius_m=u(0.014, 0.026),
         )
     stall = u(0.60, 0.76)
     phase = u(0.0, stall)
@@ -1469,6 +1559,10 @@ def _draw_clutter(rng: np.random.Generator, family: str, pose: _Pose) -> tuple[C
     if family == "post":
         z = max(-_u(rng, (0.2, 0.8)), near)
         return (Clutter("post", (_u(rng, (-0.6, 0.6)), 0.0, z), (_u(rng, (0.04, 0.08)), 2.0, 1.0)),)
+    if family == "column":  # its back at the fence line or up to 0.3 m in front of it
+        width, depth = _u(rng, (0.12, 0.35)), _u(rng, (0.12, 0.35))
+        z = max(-_u(rng, (0.0, 0.3)) - depth / 2, near + depth / 2)
+        return (Clutter("column", (_u(rng, (-0.6, 0.6)), 0.0, z), (width, depth, 3.0)),)
     if family == "legs":
         z = max(-_u(rng, (0.3, 0.9)), near)
         size = (_u(rng, (0.055, 0.08)), _u(rng, (0.80, 0.95)), _u(rng, (0.15, 0.30)))

@@ -9,7 +9,8 @@ so that a model trained without, say, cable fences is measured on cable fences a
 =========  ================================================================================================
 axis       families
 =========  ================================================================================================
-fence      ``post_and_rail``, ``neck_rail``, ``headlock``, ``diagonal`` (leaning bars), ``cable`` (3-6 wires)
+fence      ``post_and_rail``, ``neck_rail``, ``headlock``, ``diagonal`` (leaning bars), ``cable`` (3-6 wires),
+           ``mesh`` (a welded wire panel under a neck opening), ``gate`` (tubular gates hung between round posts)
 camera     ``low`` (0.3-0.6 m above the floor), ``mid`` (0.6-0.95 m), ``high`` (0.95-1.4 m, looking down
            more); every one rolled up to a few degrees
 floor      ``flat``, ``sloped`` (up to 5 degrees each way), ``step`` (a raised feed table before the fence),
@@ -20,7 +21,8 @@ feed       ``none``, ``heaps`` (the classic heaps), ``windrow`` (a long ridge pu
 cows       ``standard``, ``small`` (calves and heifers), ``large``, ``crowd`` (up to 5 cows, heads lowered
            and turned further)
 clutter    ``none``, ``trough``, ``post`` (a standing pipe), ``legs`` (a person in the alley), ``gripper``
-           (the robot's own tool at the bottom of the view); clutter never makes a collision
+           (the robot's own tool at the bottom of the view), ``column`` (a building column at or in front of the
+           fence line); clutter never makes a collision
 sensor     ``standard`` (the classic D435 model), ``noisy`` (2-3 x the depth noise), ``holes`` (wide edge
            holes and dropouts), ``speckle`` (blotches without depth, as the IR pattern fails on dark or shiny
            hide), ``flying`` (flying pixels mixing the near and far depth across edges), ``real`` (the
@@ -48,12 +50,12 @@ from freespace.synth.depth_camera import depth_edges
 
 #: The axes of a barn scene and the families of each, in draw order.
 FAMILY_AXES: dict[str, tuple[str, ...]] = {
-    "fence": ("post_and_rail", "neck_rail", "headlock", "diagonal", "cable"),
+    "fence": ("post_and_rail", "neck_rail", "headlock", "diagonal", "cable", "mesh", "gate"),
     "camera": ("low", "mid", "high"),
     "floor": ("flat", "sloped", "step", "rough", "wet"),
     "feed": ("none", "heaps", "windrow", "spread", "heavy"),
     "cows": ("standard", "small", "large", "crowd"),
-    "clutter": ("none", "trough", "post", "legs", "gripper"),
+    "clutter": ("none", "trough", "post", "legs", "gripper", "column"),
     "sensor": ("standard", "noisy", "holes", "speckle", "flying", "real"),
 }
 
