@@ -15,6 +15,10 @@ a set whose card exists is not generated again. Usage (sizes of the README's fig
     python benchmarks/collision_families.py --out families --per-class 1000 --test-per-class 100 --workers 2 \\
         --threads 2 -- --epochs 16
 
+``--families AXIS=F1,F2 ...`` restricts the families the folds draw from and hold out (as ``barn generate
+--families`` does; e.g. the five fence designs the simulator drew before ``mesh`` and ``gate`` existed:
+``--families fence=post_and_rail,neck_rail,headlock,diagonal,cable``); axes not named keep every family.
+
 ``--scene`` passes ``barn generate`` scene options to every set it draws, training and test alike (e.g. a margin
 between the classes: ``--scene="--through 0.1 0.45 --hard-through 0.1 0.14 --slight -0.05 0 --inside -0.4
 -0.05"``).
@@ -29,7 +33,8 @@ import subprocess
 import sys
 from pathlib import Path
 
-from freespace.synth.barn_families import FAMILY_AXES
+from freespace.core.errors import FreespaceInputError
+from freespace.synth.barn_families import FAMILY_AXES, Families, all_families, parse_families
 
 
 def _run(cmd: list[str]) -> str:
@@ -40,9 +45,17 @@ def _run(cmd: list[str]) -> str:
     return done.stdout
 
 
-def held_out(fold: int) -> dict[str, str]:
-    """The family of each axis that fold ``fold`` holds out (axes with too few families: none)."""
-    return {axis: families[fold] for axis, families in FAMILY_AXES.items() if fold < len(families)}
+def held_out(fold: int, axes: Families | None = None) -> dict[str, str]:
+    """The family of each axis that fold ``fold`` holds out (axes with too few families: none), from ``axes``
+    (default every family of :data:`FAMILY_AXES`)."""
+    axes = axes if axes is not None else all_families()
+    return {axis: families[fold] for axis, families in axes.items() if fold < len(families)}
+
+
+def restricted(axes: Families, skip: str = "") -> list[str]:
+    """``barn generate --families`` items for the axes of ``axes`` that keep fewer families than
+    :data:`FAMILY_AXES`, but ``skip``."""
+    return [f"{a}={','.join(f)}" for a, f in axes.items() if a != skip and tuple(f) != FAMILY_AXES[a]]
 
 
 def _generate(
@@ -78,21 +91,27 @@ def main(argv: list[str] | None = None) -> int:
     p.add_argument(
         "--extra-data", type=Path, nargs="*", default=[], help="other sets every fold's model is measured on"
     )
+    p.add_argument("--families", nargs="+", default=None, metavar="AXIS=F1,F2", help="the families the folds draw from")
     p.add_argument("--scene", default="", help="barn generate scene options for every set, one string")
     p.add_argument("train_options", nargs="*", help="after --: options for collision train (e.g. --epochs 16)")
     args = p.parse_args(argv)
     scene = shlex.split(args.scene)
-    n_folds = max(len(f) for f in FAMILY_AXES.values())
+    try:
+        axes = parse_families(args.families) if args.families else all_families()
+    except FreespaceInputError as e:
+        p.error(str(e))
+    if axes is None:
+        p.error("--families classic has no families to hold out")
+    n_folds = max(len(f) for f in axes.values())
     folds = args.folds if args.folds is not None else list(range(n_folds))
     args.out.mkdir(parents=True, exist_ok=True)
     results_path = args.out / "results.json"
     results = json.loads(results_path.read_text()) if results_path.is_file() else {}
     for fold in folds:
-        held = held_out(fold)
+        held = held_out(fold, axes)
         hold = [f"{axis}={family}" for axis, family in held.items()]
-        train = _generate(
-            args.out / f"fold{fold}_train", args.per_class, args.seed + fold, args.workers, [], hold, scene
-        )
+        train_dir = args.out / f"fold{fold}_train"
+        train = _generate(train_dir, args.per_class, args.seed + fold, args.workers, restricted(axes), hold, scene)
         run = args.out / f"fold{fold}_{args.model}"
         if not (run / "model.json").is_file():
             cmd = ["collision", "train", "--model", args.model, "--data", str(train), "--out", str(run)]
@@ -107,7 +126,7 @@ def main(argv: list[str] | None = None) -> int:
                 args.test_per_class,
                 args.seed + 1000 + 10 * fold + i,
                 args.workers,
-                [key],
+                [key, *restricted(axes, skip=axis)],
                 [h for h in hold if not h.startswith(f"{axis}=")],
                 scene,
             )

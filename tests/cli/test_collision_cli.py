@@ -667,3 +667,20 @@ def test_count_transform_occupancy_trains_resumes_and_ignores_the_hit_count(tiny
     with torch.no_grad():
         want = torch.softmax(model(x), 1).numpy()
         np.testing.assert_allclose(torch.softmax(model(denser), 1).numpy(), want, atol=1e-6)
+
+
+def test_family_benchmark_folds_keep_to_the_families_asked_for():
+    from freespace.synth.barn_families import FAMILY_AXES, all_families, parse_families
+
+    bench = _load_benchmark("collision_families")
+    # Every family: fold k holds out the k-th of every axis that has one, and nothing is restricted.
+    assert bench.held_out(0) == {axis: families[0] for axis, families in FAMILY_AXES.items()}
+    assert bench.restricted(all_families()) == []
+    five = "post_and_rail,neck_rail,headlock,diagonal,cable"
+    axes = parse_families([f"fence={five}"])
+    assert bench.held_out(5, axes) == {"clutter": "column", "sensor": "real"}  # no sixth fence family left
+    assert "fence" in bench.held_out(4, axes) and bench.held_out(4, axes)["fence"] == "cable"
+    assert bench.restricted(axes) == [f"fence={five}"]
+    assert bench.restricted(axes, skip="fence") == []
+    with pytest.raises(SystemExit):
+        bench.main(["--out", "unused", "--families", "fence=tractor"])

@@ -144,7 +144,8 @@ class Fence:
         setback_m: how far behind the front face the posts, the rails (and cables) and the bars start, metres
             (each >= 0; real fences mount rails on either side of their posts, and bars behind their rails). The
             frontmost part defines the face, so the posts' or the rails' (or a barred fence's bars') is 0
-            (a gate's posts': its rails and stays hang at the posts' axis and further back by their setback).
+            (a gate's rails and stays hang at its posts' axis and further back by their setback; drawn scenes
+            set nothing further back, :func:`set_back_fence`).
         wire_spacing_m: mesh: the panel's wires, (between vertical wires, between horizontal wires), metres.
         round_posts: posts as round tubes of diameter ``post_size_m[0]`` (gates always), else square boxes.
     """
@@ -1077,7 +1078,8 @@ def _setback_record(fence: Fence) -> dict[str, list[float]]:
 def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> Fence:
     """``fence`` with its posts, rails and bars set back from the front face (:attr:`BarnConfig.fence_setback_m`):
     the largest setback s drawn in ``setback_m``, each kind of part's a share of s drawn in [0, 1], the frontmost
-    then moved to the face. ``setback_m == (0, 0)``: ``fence`` itself, and nothing drawn from ``rng``."""
+    then moved to the face (a gate: nothing set back, it hangs behind its posts' front already). ``setback_m ==
+    (0, 0)``: ``fence`` itself, and nothing drawn from ``rng``."""
     if setback_m == (0.0, 0.0):
         return fence
     s = float(rng.uniform(*setback_m))
@@ -1085,8 +1087,8 @@ def set_back_fence(rng: np.random.Generator, fence: Fence, setback_m: Range) -> 
     if not fence.has_bars:
         share[2] = share[:2].min()  # no bars: the third draw is unused, their setback 0
     back = s * (share - share.min())
-    if fence.kind == "gate":  # the hinge posts carry the gates: their front is the face
-        back[0] = 0.0
+    if fence.kind == "gate":  # the gates hang at the hinge posts' axis (Fence.hang_m), nothing further back
+        back[:] = 0.0
     return dataclasses.replace(fence, setback_m=(float(back[0]), float(back[1]), float(back[2])))
 
 
