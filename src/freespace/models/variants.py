@@ -128,6 +128,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                         "configs/drive/real_roads.toml",
                         "configs/drive/real_roads_finetune.toml",
                         "configs/drive/real_roads_dashboard.toml",
+                        "configs/drive/real_roads_twosims.toml",
                     ),
                 },
                 pretrained={"real_roads": "drive_default"},
