@@ -142,11 +142,11 @@ def test_a_header_is_bounded_before_it_is_read(run: Path):
 
 
 def test_version_1_checkpoints_are_read(run: Path, tmp_path: Path):
-    """The shipped segmenter's checkpoint is version 1 (the collision model's is 2); a version 1 card is read with
-    every check but the card digest."""
-    for shipped, version in (("collision_default", 2), ("drive_default", 1)):
+    """The shipped checkpoints are the current version; a version 1 card (as written before the card digest) is
+    still read, with every check but the card digest."""
+    for shipped in ("collision_default", "drive_default"):
         card = json.loads((ROOT / "src/freespace/pretrained" / shipped / "model.json").read_text())
-        assert card["version"] == version
+        assert card["version"] == ckpt.VERSION
     old = tmp_path / "old"
     shutil.copytree(run, old)
     _edit(old / "model.json", version=1, metadata={"metrics": {"a": 0.99}})
