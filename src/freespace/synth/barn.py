@@ -222,8 +222,9 @@ class Fence:
 
     @property
     def hang_m(self) -> float:
-        """How far behind its setback a rail's or a bar's axis lies, less its radius, metres: a gate hangs at
-        the posts' axis (half their depth), every other kind's rails and bars touch their setback plane."""
+        """A gate's rails and stays: how far behind their setback their axes lie, metres (half the posts' depth:
+        the gate hangs at the posts' axis). 0 for every other kind, whose rails and bars touch their setback
+        plane (their axes one radius behind it)."""
         return self.post_size_m[1] / 2 if self.kind == "gate" else 0.0
 
     @property
