@@ -12,6 +12,8 @@ from __future__ import annotations
 import os
 import shutil
 import signal
+import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -189,3 +191,21 @@ def test_a_ctrl_c_swallowed_by_a_finalizer_still_stops_the_command(monkeypatch, 
     every_command_runs(monkeypatch, run)
     assert main(["cgm", "info", "x.cgm.npz"]) == 130
     assert capsys.readouterr().err == "freespace: error: interrupted\n"
+
+
+def test_a_ctrl_c_inside_code_run_from_a_string_still_exits_130(tmp_path):
+    """A Ctrl-C that lands in code made from a string (``exec(text)``: dataclasses, namedtuple; torch imports
+    hundreds lazily) is caught and reported as any other, and ``python -m freespace`` exits 130: CPython's note of
+    an unhandled KeyboardInterrupt, left by that ``exec``, would otherwise kill the process with SIGINT at exit."""
+    (tmp_path / "ctrl_c_in_exec.py").write_text(
+        "import sys\n"
+        "import freespace.cli as cli\n"
+        "def run(argv):\n"
+        "    exec('raise KeyboardInterrupt')\n"
+        "cli._run = run\n"
+        "sys.exit(cli.main(['cgm', 'info', 'x.cgm.npz']))\n"
+    )
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [str(tmp_path), os.environ.get("PYTHONPATH")]))}
+    done = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], env=env, capture_output=True, text=True,
+                          timeout=60)  # fmt: skip
+    assert (done.returncode, done.stderr) == (130, "freespace: error: interrupted\n")

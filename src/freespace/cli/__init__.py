@@ -198,6 +198,17 @@ class _Redeliver:
         self.previous(unraisable)
 
 
+def _forget_unhandled_interrupt() -> None:
+    """Clear CPython's note that a KeyboardInterrupt went unhandled, now that it is handled.
+
+    CPython (3.8-3.13) notes a KeyboardInterrupt that leaves code run from a string (``exec(text)``, as
+    ``dataclasses`` and ``namedtuple`` make their methods) and does not clear the note when the exception is caught
+    further up; under ``python -m`` the interpreter then kills itself with SIGINT at exit, so that a Ctrl-C during
+    a lazy import of such a module ended the command with the signal (status -2 to its parent) instead of 130.
+    Each run of code from a string clears the note first: an empty one does that and nothing else."""
+    exec("")  # a constant: see the docstring
+
+
 def _main(argv: Sequence[str] | None) -> int:
     installed, previous = threading.current_thread() is threading.main_thread(), None
     hook = sys.unraisablehook
@@ -208,6 +219,7 @@ def _main(argv: Sequence[str] | None) -> int:
     try:
         return _run(argv)
     except KeyboardInterrupt:
+        _forget_unhandled_interrupt()
         error("interrupted")
         return EXIT_INTERRUPTED
     except Terminated:
