@@ -16,6 +16,11 @@ Usage::
     python benchmarks/real_roads.py --checkpoint weights/drive/default weights/drive/w1_320 \\
         [--shared ../shared/data] [--sim segtest] [--figures DIR] [--worst 3] [--json PATH] [--threads 2]
 
+Cameras of other aspect ratios (``--band 3.3``): each real source is scored again on a horizontal band of every
+frame whose width is 3.3 times its height (KITTI's 1242 x 375), its bottom 85 % down the frame (the hood of a
+BDD100K frame stays out, the road ahead in). The model's fixed input size shows such a frame stretched, as it
+shows a wide camera's; the row's ``band`` cells give that score beside the whole frames'.
+
 Prints one markdown table, a row per checkpoint; never asserts. About 30 s a checkpoint on 2 cores (more with
 ``--sim`` or the flip).
 """
@@ -23,6 +28,7 @@ Prints one markdown table, a row per checkpoint; never asserts. About 30 s a che
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import math
 import sys
@@ -58,6 +64,35 @@ def pct(x: float | None) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.1f}"
 
 
+#: Where a ``--band`` ends, as a share of the frame's height from the top.
+BAND_BOTTOM = 0.85
+
+
+class Banded:
+    """A road data set whose frames (image, labels, source ids) are cut to a horizontal band of width / height
+    ``aspect``, its bottom :data:`BAND_BOTTOM` down the frame (the whole height where the frame is wider)."""
+
+    def __init__(self, data: RoadDataset, aspect: float) -> None:
+        self.data, self.aspect, self.scheme = data, aspect, data.scheme
+
+    def __len__(self) -> int:
+        return len(self.data)
+
+    def rows(self, h: int, w: int) -> tuple[int, int]:
+        """(first, end) rows of the band of an (h, w) frame."""
+        tall = min(h, max(1, round(w / self.aspect)))
+        end = max(tall, min(h, round(BAND_BOTTOM * h)))
+        return end - tall, end
+
+    def __getitem__(self, index: int):
+        sample = self.data[index]
+        top, end = self.rows(*sample.labels.shape)
+        cut = {"image": sample.image[top:end], "labels": sample.labels[top:end]}
+        if sample.source_ids is not None:
+            cut["source_ids"] = sample.source_ids[top:end]
+        return dataclasses.replace(sample, **cut)
+
+
 def worst_pictures(segmenter, data: RoadDataset, result: SegEvalResult, out: Path, worst: int, tag: str) -> None:
     """Labels | prediction over the image for the ``worst`` frames by binary drivable IoU."""
     scored = sorted((v, k) for k, v in result.frame_binary_iou.items() if not math.isnan(v))
@@ -86,7 +121,12 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--limit", type=int, help="only the first N frames of each source")
     parser.add_argument("--json", help="also write the figures as JSON here")
     parser.add_argument("--threads", type=int, help="torch CPU threads")
+    parser.add_argument(
+        "--band", type=float, metavar="ASPECT", help="also score a band of width / height ASPECT of every frame"
+    )
     args = parser.parse_args(argv)
+    if args.band is not None and not 0.5 <= args.band <= 10:
+        parser.error(f"--band must be a width / height between 0.5 and 10, got {args.band}")
     try:
         import torch
 
@@ -114,7 +154,12 @@ def main(argv: list[str] | None = None) -> int:
                 if args.figures:
                     tag = f"{Path(ckpt).name}_{name}"
                     worst_pictures(segmenter, data, result, Path(args.figures), args.worst, tag)
-                print(f"{ckpt}: {name} {pct(result.binary_drivable_iou)} %", file=sys.stderr, flush=True)
+                line = f"{ckpt}: {name} {pct(result.binary_drivable_iou)} %"
+                if args.band is not None:
+                    banded = evaluate_segmentation(segmenter, Banded(data, args.band), limit=args.limit)
+                    figures[name]["band"] = {"aspect": args.band, "binary_drivable_iou": banded.binary_drivable_iou}
+                    line += f", band {args.band:g}:1 {pct(banded.binary_drivable_iou)} %"
+                print(line, file=sys.stderr, flush=True)
             if args.sim:
                 data = load_road_dataset(args.sim, "bdd100k", "val", scheme)
                 result = evaluate_segmentation(segmenter, data, limit=args.limit)
@@ -122,13 +167,17 @@ def main(argv: list[str] | None = None) -> int:
             report[ckpt] = figures
             rows.append((ckpt, figures))
         header = ["checkpoint", *(f"{n} ({REAL_SOURCES[n][3]}), {REAL_SOURCES[n][2]}" for n in args.sources)]
+        if args.band is not None:
+            header += [f"{n}, band {args.band:g}:1" for n in args.sources]
         header += ["CamVid / IDD obstacle IoU"] + (["simulated 4-class mIoU"] if args.sim else [])
         print("| " + " | ".join(header) + " |")
         print("|" + "---|" + "---:|" * (len(header) - 1))
         for ckpt, f in rows:
             cells = [f"{pct(f[n]['binary_drivable_iou'])} %" for n in args.sources]
+            if args.band is not None:
+                cells += [f"{pct(f[n]['band']['binary_drivable_iou'])} %" for n in args.sources]
             obstacle = [pct(f[n]["obstacle_iou"]) for n in ("camvid", "idd") if n in f]
-            cells.append(" / ".join(obstacle) + " %")
+            cells.append(" / ".join(obstacle) + " %" if obstacle else "n/a")
             if args.sim:
                 cells.append(f"{pct(f['sim']['miou'])} %")
             print(f"| `{ckpt}` | " + " | ".join(cells) + " |")

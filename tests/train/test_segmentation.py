@@ -114,6 +114,8 @@ def test_repo_config_file_is_the_built_in_default():
         ({"iterations": 10, "epochs": 2}, "not both"),
         ({"crop_size": [0, 10]}, "crop_size[0]"),
         ({"scale_range": [2.0, 1.0]}, "min <= max"),
+        ({"stretch_range": [2.0, 1.0]}, "stretch_range must have min <= max"),
+        ({"stretch_range": [0.0, 1.0]}, "stretch_range[0]"),
         ({"amp": "fp8"}, "amp must be one of"),
         ({"lr": -1}, "lr must be"),
         ({"hflip": "yes"}, "hflip must be true or false"),
@@ -398,3 +400,26 @@ def test_ddp_on_two_cpu_processes_equals_one_process(data_root, tmp_path):
     assert moved > 10  # the weights did train
     card = json.loads((tmp_path / "two" / "model.json").read_text())["metadata"]
     assert card["world_size"] == 2 and card["iteration"] == 3
+
+
+def test_augment_stretches_the_height_only_and_draws_nothing_without_a_range():
+    """A vertical stretch v (another camera's aspect ratio, as the model's fixed input size shows it): rows are
+    resized by v, columns not; (1, 1), the default, draws nothing, so the same generator gives the same crop."""
+    image, labels = _coordinates(H, W)
+    kwargs = dict(crop_size=(H, W), scale_range=(1.0, 1.0), hflip=False)
+    plain = augment_sample(image, labels, np.random.default_rng(3), **kwargs)
+    same = augment_sample(image, labels, np.random.default_rng(3), stretch_range=(1.0, 1.0), **kwargs)
+    np.testing.assert_array_equal(plain[0], same[0])
+    tall, tall_labels = augment_sample(image, labels, np.random.default_rng(3), stretch_range=(2.0, 2.0), **kwargs)
+    rows = np.rint(tall[1] * 255)[:, 0]
+    cols = np.rint(tall[0] * 255)[0]
+    np.testing.assert_array_equal(cols, np.arange(W))  # the width is untouched
+    np.testing.assert_array_equal(tall_labels[0], np.arange(W))
+    # a crop of the frame at twice its height: its H rows show about H / 2 of the frame's, each about twice
+    assert np.diff(rows).min() >= 0 and np.diff(rows).max() <= 1 and H // 2 - 2 <= rows[-1] - rows[0] <= H // 2
+    heights = set()
+    for seed in range(6):  # a range: a draw per crop, every one inside it
+        x, _ = augment_sample(image, labels, np.random.default_rng(seed), stretch_range=(0.7, 2.0), **kwargs)
+        shown = np.rint(x[1] * 255)[:, 0]
+        heights.add(int(shown[-1] - shown[0]))
+    assert len(heights) > 1

@@ -8,7 +8,9 @@ skips the ignore label (255), on batches of random crops of randomly scaled, mir
 Augmentation, per frame (:func:`augment_sample`; image and labels always move together)::
 
     frame (H, W, 3) uint8, labels (H, W) uint8
-    resize to s * base_size, s ~ U(scale_range)     image bilinear, labels nearest (one resize, not two)
+    resize to s * base_size, s ~ U(scale_range)     image bilinear, labels nearest (one resize, not two); the
+                                                    height times v, log v ~ U(log stretch_range), when that range
+                                                    is not (1, 1): another camera's aspect ratio, stretched
     colour jitter (image only)                      brightness, contrast, saturation x U(1 - j, 1 + j)
     random crop of crop_size                        offsets uniform; where the frame is smaller than the crop it
                                                     is padded at the bottom / right: image with the model's mean
@@ -221,6 +223,11 @@ class SegTrainConfig:
     """(height, width) of the training crops (every crop of a batch has this size)."""
     scale_range: tuple[float, float] = (0.5, 2.0)
     """(min, max) of the random scale factor (DeepLab: 0.5 to 2.0); (1, 1) for none."""
+    stretch_range: tuple[float, float] = (1.0, 1.0)
+    """(min, max) of a random vertical stretch v, log-uniform: the frame is resized to (s v h, s w) instead of
+    s (h, w). Inference resizes every frame to the input size whatever its aspect ratio, so a camera of another
+    aspect is seen stretched: a 1242 x 375 KITTI frame at 216 x 384 is 1.86 times taller than a 16:9 frame's
+    content, a 4:3 frame 0.75 times. (1, 1): none (nothing is drawn: older recipes keep their crops)."""
     hflip: bool = True
     """Mirror half the crops left-right (see the module docstring for the right-hand-traffic trade-off)."""
     color_jitter: float = 0.2
@@ -313,6 +320,14 @@ class SegTrainConfig:
         if hi < lo:
             raise FreespaceInputError(f"{o}.scale_range must have min <= max, got {list(sr)}")
         object.__setattr__(self, "scale_range", (lo, hi))
+        st = self.stretch_range
+        if not isinstance(st, tuple | list) or len(st) != 2:
+            raise FreespaceInputError(f"{o}.stretch_range must be [min, max], got {st!r}")
+        slo = validate.number(o, "stretch_range[0]", st[0], 0.0, 8.0, lo_open=True, hi_open=False)
+        shi = validate.number(o, "stretch_range[1]", st[1], 0.0, 8.0, lo_open=True, hi_open=False)
+        if shi < slo:
+            raise FreespaceInputError(f"{o}.stretch_range must have min <= max, got {list(st)}")
+        object.__setattr__(self, "stretch_range", (slo, shi))
         for name in ("hflip", "freeze_bn", "sync_bn", "deterministic"):
             validate.boolean(o, name, getattr(self, name))
         validate.number_field(self, o, "color_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
@@ -406,6 +421,7 @@ def augment_sample(
     scale_range: Sequence[float] = (0.5, 2.0),
     hflip: bool = True,
     color_jitter: float = 0.0,
+    stretch_range: Sequence[float] = (1.0, 1.0),
     ignore_index: int = 255,
     fill: Sequence[float] = (0.485, 0.456, 0.406),
     blur_prob: float = 0.0,
@@ -424,6 +440,8 @@ def augment_sample(
         crop_size: (h, w) of the crop.
         base_size: (h, w) the frame is scaled from (None: its own size); the random scale multiplies it.
         scale_range: (min, max) of the uniform random scale.
+        stretch_range: (min, max) of the log-uniform vertical stretch, drawn after the scale (nothing is drawn
+            when min == max == 1).
         hflip: mirror left-right with probability 1/2.
         color_jitter: brightness, contrast, saturation factors drawn from U(1 - j, 1 + j).
         ignore_index: the label of padding.
@@ -444,7 +462,7 @@ def augment_sample(
         raise FreespaceInputError(f"image must be (H, W, 3) uint8, got {image.shape} {image.dtype}")
     if labels.shape != image.shape[:2] or labels.dtype != np.uint8:
         raise FreespaceInputError(f"labels must be (H, W) uint8 of the image's size, got {labels.shape} {labels.dtype}")
-    img, lab = _random_scale(image, labels, rng, base_size, scale_range)
+    img, lab = _random_scale(image, labels, rng, base_size, scale_range, stretch_range)
     x = jitter_color(img.astype(np.float32) / 255.0, rng, color_jitter)  # (h, w, 3)
     ch, cw = int(crop_size[0]), int(crop_size[1])
     y0, x0 = crop_offsets(rng, lab.shape, (ch, cw))
@@ -465,13 +483,21 @@ def _random_scale(
     rng: np.random.Generator,
     base_size: Sequence[int] | None,
     scale_range: Sequence[float],
+    stretch_range: Sequence[float] = (1.0, 1.0),
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The frame at ``s * base_size``, s ~ U(scale_range) (one draw; none when the range is one value): image
+    """The frame at ``s * base_size``, s ~ U(scale_range) (one draw; none when the range is one value), its
+    height times v, log v ~ U(log stretch_range) (drawn after s; none when the range is (1, 1)): image
     (H, W, 3) uint8 bilinear, labels (H, W) uint8 nearest."""
     bh, bw = image.shape[:2] if base_size is None else (int(base_size[0]), int(base_size[1]))
     lo, hi = float(scale_range[0]), float(scale_range[1])
     s = float(rng.uniform(lo, hi)) if hi > lo else lo
-    size = (max(1, round(bh * s)), max(1, round(bw * s)))
+    vlo, vhi = float(stretch_range[0]), float(stretch_range[1])
+    v = 1.0
+    if vhi > vlo:
+        v = float(math.exp(rng.uniform(math.log(vlo), math.log(vhi))))
+    elif vlo != 1.0:
+        v = vlo
+    size = (max(1, round(bh * s * v)), max(1, round(bw * s)))
     return resize_image(image, size), resize_labels(labels, size)
 
 
@@ -681,6 +707,7 @@ class SlotData(torch.utils.data.Dataset):
             scale_range=c.scale_range,
             hflip=c.hflip,
             color_jitter=c.color_jitter,
+            stretch_range=c.stretch_range,
             ignore_index=data.scheme.ignore_index,
             fill=self.fill,
             blur_prob=c.blur_prob,
