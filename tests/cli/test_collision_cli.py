@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from freespace.cli import main
+from freespace.core.errors import FreespaceInputError
 from freespace.io import write_ply
 from freespace.io.barn import load_barn_dataset
 from freespace.synth.barn import barn_frame
@@ -667,6 +668,41 @@ def test_count_transform_occupancy_trains_resumes_and_ignores_the_hit_count(tiny
     with torch.no_grad():
         want = torch.softmax(model(x), 1).numpy()
         np.testing.assert_allclose(torch.softmax(model(denser), 1).numpy(), want, atol=1e-6)
+
+
+def test_plane_candidates_are_the_models_and_reach_its_references(tiny, tmp_path, capsys):
+    """--plane-candidates: saved in the config, used for the side input the model reads (and for its ONNX
+    note), kept on resume, refused for another value, another model or out of range; a config without the
+    field (a checkpoint made before it) reads as 2 candidates."""
+    from freespace.grid.plane import fence_depth_f32
+    from freespace.models import load_checkpoint
+    from freespace.models.cgmnet import CGMNetConfig
+
+    out = tmp_path / "cand"
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
+    assert main([*args, "--epochs", "1", "--hidden", "8", "--plane-candidates", "8"]) == 0
+    assert json.loads((out / "model.json").read_text())["config"]["plane_candidates"] == 8
+    assert main([*args, "--epochs", "2", "--resume"]) == 0
+    assert json.loads((out / "model.json").read_text())["config"]["plane_candidates"] == 8
+    capsys.readouterr()
+    assert main([*args, "--epochs", "3", "--resume", "--plane-candidates", "2"]) == 2
+    assert "8 candidate planes" in capsys.readouterr().err
+    voxnet = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "v")]
+    assert main([*voxnet, "--plane-candidates", "8"]) == 2
+    assert "--plane-candidates is CGMNet's option" in capsys.readouterr().err
+    assert main([*args[:-4], "--out", str(tmp_path / "c0"), "--plane-candidates", "0"]) == 2
+    assert "--plane-candidates must be in [1, 64]" in capsys.readouterr().err
+
+    model = load_checkpoint(out)[0].eval()
+    cgm = load_barn_dataset(tiny).test.cgm[:3]
+    side = model.side_input(torch.from_numpy(cgm)).numpy()
+    for i in range(len(cgm)):
+        np.testing.assert_array_equal(side[i, 0], fence_depth_f32(cgm[i], model.config.grid, 1.3, 8))
+    saved = json.loads((out / "model.json").read_text())["config"]
+    del saved["plane_candidates"]
+    assert CGMNetConfig(**{**saved, "grid": model.config.grid}).plane_candidates == 2
+    with pytest.raises(FreespaceInputError, match="plane_candidates"):
+        CGMNetConfig(plane_candidates=0)
 
 
 def test_family_benchmark_folds_keep_to_the_families_asked_for():

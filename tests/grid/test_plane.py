@@ -3,7 +3,7 @@ import pytest
 
 from freespace.core.errors import FreespaceInputError
 from freespace.grid import GridSpec, collision_grid_map
-from freespace.grid.plane import fit_fence_plane, local_slopes, plane_relative_depth
+from freespace.grid.plane import fence_depth_f32, fit_fence_plane, local_slopes, plane_relative_depth
 
 SPEC = GridSpec()
 
@@ -103,6 +103,36 @@ def assert_same_plane(native, reference, context):
     assert (native.support, native.cells) == (reference.support, reference.cells), context
     for got, want in ((native.a, reference.a), (native.b, reference.b), (native.c, reference.c)):
         assert got == pytest.approx(want, abs=1e-10), context
+
+
+def fence_between_a_column_and_a_cow(d, rng, n=80_000):
+    """Three rails and a post at depth d, a building's column 40 cm wide 30 cm in front of them over the whole
+    height, and a cow's flank 0.5 m behind: the column and the flank each get more votes than the fence."""
+    x = rng.uniform(-0.75, 0.75, n)
+    y = rng.uniform(-0.5, 0.5, n)
+    column = np.abs(x + 0.35) <= 0.2
+    rail = np.zeros(n, bool)
+    for yc in (-0.35, -0.1, 0.15):
+        rail |= np.abs(y - yc) <= 0.02
+    fence = (rail | (np.abs(x - 0.6) <= 0.03)) & ~column
+    flank = ~fence & ~column & (np.abs(x - 0.25) <= 0.3)
+    z = np.where(column, d - 0.3, np.where(fence, d, d + 0.5))
+    keep = column | fence | flank
+    return np.stack([x[keep], y[keep], z[keep]], axis=1)
+
+
+def test_more_candidates_find_the_fence_between_clutter_in_front_and_a_cow_behind():
+    """With two candidates the vote offers the column and the flank, and the flank wins; eight reach the fence,
+    which the selection picks (CGMNetConfig.plane_candidates)."""
+    cgm = collision_grid_map(fence_between_a_column_and_a_cow(1.0, np.random.default_rng(4)), SPEC)
+    for backend in ("native", "reference"):
+        assert fit_fence_plane(cgm, SPEC, candidates=2, backend=backend).a == pytest.approx(1.5, abs=0.01)
+        plane = fit_fence_plane(cgm, SPEC, candidates=8, backend=backend)
+        assert plane.a == pytest.approx(1.0, abs=0.005) and abs(plane.b) < 0.01 and abs(plane.c) < 0.01
+    np.testing.assert_allclose(fence_depth_f32(cgm, SPEC, None, 8), 1.0, atol=0.01)
+    np.testing.assert_allclose(fence_depth_f32(cgm, SPEC, None, 2), 1.5, atol=0.02)
+    with pytest.raises(FreespaceInputError, match="candidates must be an integer"):
+        fence_depth_f32(cgm, SPEC, None, 2.5)
 
 
 def test_native_fit_picks_the_reference_plane():

@@ -96,8 +96,11 @@ def test_a_fence_plane_network_fits_its_plane_when_not_given_one(make_cgmnet, ma
     assert NativeCGMNet(make_cgmnet()).side_input(x[0].numpy()) is None
 
 
-def test_a_floor_slope_network_refers_the_floor_as_torch_does(make_cgmnet, make_cgms):
-    net = make_cgmnet(depth_reference="fence_plane", depth_clip=(-0.3, 0.1), floor_slope=1.3).eval()
+@pytest.mark.parametrize("candidates", [2, 8])
+def test_a_floor_slope_network_refers_the_floor_as_torch_does(make_cgmnet, make_cgms, candidates):
+    net = make_cgmnet(
+        depth_reference="fence_plane", depth_clip=(-0.3, 0.1), floor_slope=1.3, plane_candidates=candidates
+    ).eval()
     x = make_cgms(4, seed=10)
     fast = NativeCGMNet(net)
     np.testing.assert_allclose(fast(x).numpy(), torch_logits(net, x), rtol=1e-4, atol=1e-5)

@@ -186,6 +186,14 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         help="CGMNet on hit counts: what channel 0 reads, log1p: log(1 + hits per cell) (the default); occupancy: 1 "
         "for a cell with a hit, 0 without (the same map from any camera's resolution and range; the shipped model's)",
     )
+    t.add_argument(
+        "--plane-candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help="CGMNet with fence_plane: planes of the fence-plane vote that are refined and scored (default 2; 8 "
+        "finds the fence behind a column, a trough or a person's legs more often; the shipped model's)",
+    )
 
 
 def _add_switchable(t: argparse.ArgumentParser, option: str, off_help: str, **value: Any) -> None:
@@ -333,6 +341,10 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return f"--hidden is CGMNet's option; {args.model} has no such layer"
     if args.model != "cgmnet" and args.count_transform is not None:
         return f"--count-transform is CGMNet's option; {args.model} reads no hit counts"
+    if args.plane_candidates is not None and args.model != "cgmnet":
+        return f"--plane-candidates is CGMNet's option; {args.model} fits no fence plane"
+    if args.plane_candidates is not None and not 1 <= args.plane_candidates <= 64:
+        return f"--plane-candidates must be in [1, 64], got {args.plane_candidates}"
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
@@ -423,6 +435,7 @@ def _run_train(args: argparse.Namespace) -> int:
         hidden=args.hidden,
         count_transform=args.count_transform,
         overwrite=args.overwrite,
+        plane_candidates=args.plane_candidates,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

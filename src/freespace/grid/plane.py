@@ -517,22 +517,28 @@ def reference_depth(
     return out
 
 
-def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: float | None = None) -> np.ndarray:
+def fence_depth_f32(
+    cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: float | None = None, candidates: int = CANDIDATES
+) -> np.ndarray:
     """(H, W) float32 depth of a CGM's fence plane at the cell centres, metres; zeros for an empty map.
 
-    The same values as ``reference_depth(cgm, spec, fit_fence_plane(cgm, spec), floor_slope).astype(np.float32)``
-    with the default fit, in one C++ call (the fit, the plane's depth and the floor-like cells, no arrays between
-    them in Python): what a fence-plane CGMNet reads beside its map
+    The same values as ``reference_depth(cgm, spec, fit_fence_plane(cgm, spec, candidates=candidates),
+    floor_slope).astype(np.float32)``, in one C++ call (the fit, the plane's depth and the floor-like cells, no
+    arrays between them in Python): what a fence-plane CGMNet reads beside its map
     (:meth:`freespace.models.NativeCGMNet.side_input`).
 
     Args:
         cgm: (2, H, W) CGM on ``spec`` (float32 is read as it is, anything else is converted).
         floor_slope: None, or refer the floor-like cells behind the fence (:func:`reference_depth`).
+        candidates: the fit's candidate planes (:func:`fit_fence_plane`).
 
     Raises:
-        FreespaceInputError: a map of the wrong shape, or an occupied cell whose depth is not finite.
+        FreespaceInputError: a map of the wrong shape, an occupied cell whose depth is not finite, or
+            ``candidates`` not an integer.
     """
     _check_cgm(cgm, spec)
+    if isinstance(candidates, bool) or not isinstance(candidates, int | np.integer):
+        raise FreespaceInputError(f"candidates must be an integer, got {candidates!r}")
     real = (int, float, np.integer, np.floating)
     if floor_slope is not None and (isinstance(floor_slope, bool) or not isinstance(floor_slope, real)):
         raise FreespaceInputError(f"floor_slope must be None or a number, got {floor_slope!r}")
@@ -553,7 +559,7 @@ def fence_depth_f32(cgm: np.ndarray, spec: GridSpec = GridSpec(), floor_slope: f
             float(FLOOR_SLOPE_Y),
             float(FRONT_M),
             float(FRONT_WEIGHT),
-            int(CANDIDATES),
+            min(max(1, int(candidates)), _MAX_CANDIDATES),
             float(spec.resolution),
             float("nan") if floor_slope is None else float(floor_slope),
             float(FLOOR_BEHIND_M),

@@ -46,6 +46,10 @@ DepthReference = Literal["sensor", "frame_mean", "fence_plane"]
 INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
 COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p", "occupancy")
 DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean", "fence_plane")
+#: A fence-plane CGMNet's default candidate planes (:attr:`CGMNetConfig.plane_candidates`): the fit's default.
+PLANE_CANDIDATES: int = 2
+#: The most candidate planes a CGMNet may ask for.
+MAX_PLANE_CANDIDATES: int = 64
 
 
 def cgm_features(
@@ -56,6 +60,7 @@ def cgm_features(
     depth_clip: tuple[float, float] | None = None,
     reference: torch.Tensor | None = None,
     floor_slope: float | None = None,
+    plane_candidates: int = PLANE_CANDIDATES,
 ) -> torch.Tensor:
     """What CGMNet standardises: (B, 2, H, W) raw CGMs -> (B, 2, H, W) features, in the input's dtype.
 
@@ -104,14 +109,16 @@ def cgm_features(
         elif grid is None:
             raise FreespaceInputError("depth_reference 'fence_plane' needs the CGMs' grid")
         else:
-            ref = fence_plane_depth(x, grid, floor_slope)
+            ref = fence_plane_depth(x, grid, floor_slope, plane_candidates)
         c1 = (c1 - ref) * seen
     if depth_clip is not None:
         c1 = c1.clamp(depth_clip[0], depth_clip[1]) * seen
     return torch.cat([c0, c1], dim=1)
 
 
-def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec, floor_slope: float | None = None) -> torch.Tensor:
+def fence_plane_depth(
+    cgms: torch.Tensor, grid: GridSpec, floor_slope: float | None = None, candidates: int = PLANE_CANDIDATES
+) -> torch.Tensor:
     """Depth of each map's fence plane at its cell centres: (B, 2, H, W) CGMs -> (B, 1, H, W), metres.
 
     The plane is :func:`freespace.grid.plane.fit_fence_plane` (a Hough vote over the cells, C++, then a choice
@@ -119,13 +126,14 @@ def fence_plane_depth(cgms: torch.Tensor, grid: GridSpec, floor_slope: float | N
     to each map apart, outside autograd (it depends on the data only). A map without an occupied cell gets 0.
     With ``floor_slope`` (:attr:`CGMNetConfig.floor_slope`) the floor-like cells get their own depth minus
     :data:`~freespace.grid.plane.FLOOR_BEHIND_M` instead (:func:`freespace.grid.plane.reference_depth`).
+    ``candidates``: the fit's candidate planes (:attr:`CGMNetConfig.plane_candidates`).
     """
     from freespace.grid.plane import fit_fence_plane, reference_depth
 
     maps = cgms.detach().to("cpu", torch.float32).numpy()
     out = np.zeros((maps.shape[0], 1, *maps.shape[2:]), dtype=np.float64)
     for i, cgm in enumerate(maps):
-        out[i, 0] = reference_depth(cgm, grid, fit_fence_plane(cgm, grid), floor_slope)
+        out[i, 0] = reference_depth(cgm, grid, fit_fence_plane(cgm, grid, candidates=candidates), floor_slope)
     return torch.from_numpy(out).to(device=cgms.device, dtype=cgms.dtype)
 
 
@@ -199,6 +207,11 @@ class CGMNetConfig(ClassifierConfig):
             end), so that the floor in front of the fence, which crosses every depth from the face to the
             clamp, does not look like a head a few centimetres out. Part of the side input
             (:func:`fence_plane_depth`), so the ONNX file's caller computes it the same way.
+        plane_candidates: "fence_plane" only: how many of the vote's strongest planes the fit refines and scores
+            (:func:`freespace.grid.plane.fit_fence_plane`'s ``candidates``). 2, the default and what a
+            checkpoint without the field was made with, suits fences seen bare; clutter in front of the fence
+            (a column, a trough, a person's legs) often outvotes the fence, and 8 finds the fence behind it
+            more often (docs/collision-families-2026-12-24.md). Part of the side input, as ``floor_slope``.
     """
 
     grid: GridSpec = GridSpec()
@@ -214,9 +227,11 @@ class CGMNetConfig(ClassifierConfig):
     depth_reference: DepthReference = "sensor"
     depth_clip: tuple[float, float] | None = None
     floor_slope: float | None = None
+    plane_candidates: int = PLANE_CANDIDATES
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
+        validate.integer(owner, "plane_candidates", self.plane_candidates, 1, MAX_PLANE_CANDIDATES)
         object.__setattr__(self, "floor_slope", check_floor_slope(owner, self.floor_slope, self.depth_reference))
         object.__setattr__(self, "depth_clip", check_depth_clip(owner, self.depth_clip))
         if self.depth_reference not in DEPTH_REFERENCES:
@@ -307,7 +322,7 @@ class CGMNet(ConfiguredModel):
         if c.depth_reference != "fence_plane":
             return None
         check_input("CGMNet", x, c.input_shape)
-        return fence_plane_depth(x.to(self.mean.dtype), c.grid, c.floor_slope)
+        return fence_plane_depth(x.to(self.mean.dtype), c.grid, c.floor_slope, c.plane_candidates)
 
     def normalize(self, x: torch.Tensor, side: torch.Tensor | None = None) -> torch.Tensor:
         """:func:`cgm_features`, then per-channel (x - mean) / std; (B, 2, H, W) -> (B, 2, H, W).
@@ -324,6 +339,7 @@ class CGMNet(ConfiguredModel):
             c.depth_clip,
             reference=side,
             floor_slope=c.floor_slope,
+            plane_candidates=c.plane_candidates,
         )
         return (x - self.mean) / self.std
 

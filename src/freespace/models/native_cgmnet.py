@@ -165,7 +165,8 @@ class NativeCGMNet:
 
         # what CGMNet.side_input gives (fence_plane_depth), without its batch and tensor round trips: the fit
         # and the plane's depth in one C++ call
-        return fence_depth_f32(np.asarray(cgm, dtype=np.float32), self.config.grid, self.config.floor_slope)
+        c = self.config
+        return fence_depth_f32(np.asarray(cgm, dtype=np.float32), c.grid, c.floor_slope, c.plane_candidates)
 
     def _check(self, cgm: np.ndarray, side: np.ndarray | None) -> tuple[np.ndarray, np.ndarray | None]:
         cgm = _finite_f32(cgm, "CGM")

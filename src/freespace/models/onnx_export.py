@@ -152,6 +152,7 @@ def _input_kind(model: nn.Module) -> tuple[str, str, float, str]:
                 f"; feed '{SIDE_INPUT_NAME}' (B, 1, H, W) too: the depth in metres of each map's fence plane at its "
                 "cell centres (freespace.models.cgmnet.fence_plane_depth of the same CGMs"
                 + ("" if config.floor_slope is None else f", floor_slope={config.floor_slope:g}")
+                + f", candidates={config.plane_candidates}"
                 + "), which the graph subtracts from channel 1 where a cell is seen"
             )
         return kind, "NCHW", 1.0, note

@@ -102,19 +102,20 @@ class CollisionModel:
     def pose_references(self, inputs: np.ndarray, poses: Sequence[SensorPose | None]) -> torch.Tensor:
         """(N, 1, H, W) reference depths of a fence-plane CGMNet's maps, metres: with the frame's pose where one
         is given (:func:`freespace.grid.pose.pose_reference_depth`), else the map's own fit."""
-        from freespace.grid.plane import fence_depth_f32
+        from freespace.grid.plane import fence_depth_f32, fit_fence_plane
         from freespace.grid.pose import pose_reference_depth
 
         if len(poses) != len(inputs):
             raise FreespaceInputError(f"{len(poses)} poses for {len(inputs)} maps")
         assert self.net is not None
-        slope = self.net.config.floor_slope
+        slope, candidates = self.net.config.floor_slope, self.net.config.plane_candidates
         out = np.zeros((len(inputs), 1, *inputs.shape[2:]), dtype=np.float32)
         for i, (cgm, pose) in enumerate(zip(inputs, poses, strict=True)):
             if pose is None:
-                out[i, 0] = fence_depth_f32(cgm, self.spec, slope)
+                out[i, 0] = fence_depth_f32(cgm, self.spec, slope, candidates)
             else:
-                out[i, 0] = pose_reference_depth(cgm, self.spec, pose, slope)
+                plane = fit_fence_plane(cgm, self.spec, candidates=candidates)
+                out[i, 0] = pose_reference_depth(cgm, self.spec, pose, slope, plane=plane)
         return torch.from_numpy(out)
 
     def predict_proba(

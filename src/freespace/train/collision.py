@@ -260,26 +260,40 @@ def _tune_rule(data: Any, run_dir: Path, log: Callable[[str], None] | None, over
 
 
 def _fence_planes(
-    x_train: torch.Tensor, x_test: torch.Tensor, spec: Any, floor_slope: float | None, log: Callable[[str], None] | None
+    x_train: torch.Tensor,
+    x_test: torch.Tensor,
+    spec: Any,
+    floor_slope: float | None,
+    log: Callable[[str], None] | None,
+    candidates: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The model's side input (CGMNet.side_input) of both splits, once per frame: for the statistics and every
     epoch, (N, 1, H, W) metres each."""
     from freespace.models.cgmnet import fence_plane_depth
 
     t0 = time.perf_counter()
-    side = fence_plane_depth(x_train, spec, floor_slope), fence_plane_depth(x_test, spec, floor_slope)
+    side = (
+        fence_plane_depth(x_train, spec, floor_slope, candidates),
+        fence_plane_depth(x_test, spec, floor_slope, candidates),
+    )
     if log is not None:
         log(f"fence planes of {len(x_train) + len(x_test)} frames: {time.perf_counter() - t0:.1f} s")
     return side
 
 
 def _cgmnet_input(
-    data: Any, run_dir: Path, resume: bool, hidden: int | None, count_transform: str | None
-) -> tuple[int | None, str]:
-    """(hidden, count transform) of a CGMNet run: those given, or the resumed run's (another count transform than
-    its own is refused); the transform resolved and checked against the data's input kind by
-    :class:`~freespace.models.cgmnet.CGMNetConfig` (None: log1p for counts, none for log-odds)."""
-    from freespace.models.cgmnet import CGMNetConfig
+    data: Any,
+    run_dir: Path,
+    resume: bool,
+    hidden: int | None,
+    count_transform: str | None,
+    plane_candidates: int | None = None,
+) -> tuple[int | None, str, int]:
+    """(hidden, count transform, plane candidates) of a CGMNet run: those given, or the resumed run's (another
+    count transform or number of candidate planes than its own is refused); the transform resolved and checked
+    against the data's input kind by :class:`~freespace.models.cgmnet.CGMNetConfig` (None: log1p for counts,
+    none for log-odds), the candidates None: :data:`~freespace.models.cgmnet.PLANE_CANDIDATES`."""
+    from freespace.models.cgmnet import PLANE_CANDIDATES, CGMNetConfig
 
     if resume:
         saved = _saved_run(run_dir)[0]
@@ -291,9 +305,22 @@ def _cgmnet_input(
                 run_dir / "model.json",
             )
         count_transform = saved.get("count_transform")
+        own = saved.get("plane_candidates", PLANE_CANDIDATES)
+        if plane_candidates is not None and plane_candidates != own:
+            raise FreespaceInputError(
+                f"resume needs the run's own fence-plane fit, {own} candidate planes (its weights were trained on "
+                "its references)",
+                run_dir / "model.json",
+            )
+        plane_candidates = own
     input_kind = data.card.get("input_kind", "counts")
-    resolved = CGMNetConfig(grid=data.spec, input_kind=input_kind, count_transform=count_transform).count_transform
-    return hidden, str(resolved)
+    config = CGMNetConfig(
+        grid=data.spec,
+        input_kind=input_kind,
+        count_transform=count_transform,
+        plane_candidates=PLANE_CANDIDATES if plane_candidates is None else plane_candidates,
+    )
+    return hidden, str(config.count_transform), config.plane_candidates
 
 
 def _new_cgmnet(
@@ -304,6 +331,7 @@ def _new_cgmnet(
     seed: int,
     hidden: int | None,
     count_transform: str,
+    plane_candidates: int,
 ) -> torch.nn.Module:
     """A fresh CGMNet for ``data``: its input kind (a fused set's log-odds or counts), the training split's
     channel statistics under the recipe's depth input and ``count_transform`` (resolved by :func:`_cgmnet_input`),
@@ -333,6 +361,7 @@ def _new_cgmnet(
         depth_reference=depth_reference,
         depth_clip=depth_clip,
         floor_slope=floor_slope,
+        plane_candidates=plane_candidates,
     )
 
 
@@ -350,6 +379,7 @@ def train_collision_model(
     hidden: int | None = None,
     count_transform: str | None = None,
     overwrite: bool = False,
+    plane_candidates: int | None = None,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -362,7 +392,9 @@ def train_collision_model(
     decay), the run's own settings when resuming. ``hidden``: CGMNet's fully connected width (None: the paper's
     1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB. ``count_transform``: what CGMNet's
     channel 0 reads (:class:`~freespace.models.cgmnet.CGMNetConfig`; None: log1p of the hit counts, or the resumed
-    run's). ``run_dir`` must be absent or empty
+    run's). ``plane_candidates``: the fence-plane fit's candidate planes
+    (:attr:`~freespace.models.cgmnet.CGMNetConfig.plane_candidates`; None: 2, or the resumed run's). ``run_dir``
+    must be absent or empty
     for a fresh run, unless ``overwrite`` (it is then replaced whole); a rule is tuned in one go (no ``resume``).
     """
     from freespace.models import create_model
@@ -389,11 +421,13 @@ def train_collision_model(
     x_test, y_test = split_tensors(kind, data.test)
     side = None
     if kind == "cgmnet":
-        hidden, count_transform = _cgmnet_input(data, run_dir, resume, hidden, count_transform)  # before the planes
+        hidden, count_transform, candidates = _cgmnet_input(  # before the planes
+            data, run_dir, resume, hidden, count_transform, plane_candidates
+        )
         if depth_reference == "fence_plane":
-            side = _fence_planes(x_train, x_test, data.spec, floor_slope, log)
+            side = _fence_planes(x_train, x_test, data.spec, floor_slope, log, candidates)
         model = _new_cgmnet(
-            data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform
+            data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform, candidates
         )
     else:
         torch.manual_seed(config.seed)  # initial weights
