@@ -61,7 +61,11 @@ MAX_SLOPE_Y: float = 0.8
 #: Candidate planes scored (step 2). 2 rather than 8: on the paper-sized nearest-depth data set's 3600
 #: training frames, planes more than 2 cm off the true face (or none) for 1, 2, 3, 4, 8 candidates: 324, 327,
 #: 337, 352, 366 (test split: 36, 27, 26, 28, 31 of 400; ``benchmarks/collision_plane_errors.py --candidates``).
-#: 2 is a quarter of the refinement's work.
+#: 2 is a quarter of the refinement's work. On scenes with clutter in front of the fence (a column, a trough,
+#: a person's legs) the clutter and the cows behind often outvote the fence, and more candidates find it: on the
+#: 300 test frames of the scene families (``barn_v2b``, docs/collision-families-2026-12-24.md) 112 bad planes
+#: with 2, 92 with 4, 84 with 8, 86 with 16. A fence-plane CGMNet says how many it uses
+#: (:attr:`freespace.models.cgmnet.CGMNetConfig.plane_candidates`).
 CANDIDATES: int = 2
 #: Most cells that vote (step 2; every k-th surface cell). 512 rather than 2048: 512 finds as many good planes
 #: on that data set (327 bad of 3600 training planes against 331, 27 of 400 test ones against 28;
