@@ -692,6 +692,15 @@ def test_plane_candidates_are_the_models_and_reach_its_references(tiny, tmp_path
     assert "--plane-candidates is CGMNet's option" in capsys.readouterr().err
     assert main([*args[:-4], "--out", str(tmp_path / "c0"), "--plane-candidates", "0"]) == 2
     assert "--plane-candidates must be in [1, 64]" in capsys.readouterr().err
+    # The training split's references from other candidates: recorded, and kept when the run resumes.
+    mixed = [*args[:-4], "--out", str(tmp_path / "mixed"), "--batch-size", "4", "--hidden", "8"]
+    assert main([*mixed, "--epochs", "1", "--plane-candidates", "8", "--train-plane-candidates", "1"]) == 0
+    card = json.loads((tmp_path / "mixed" / "model.json").read_text())
+    assert (card["config"]["plane_candidates"], card["metadata"]["train_plane_candidates"]) == (8, 1)
+    assert main([*mixed, "--epochs", "2", "--resume"]) == 0
+    card = json.loads((tmp_path / "mixed" / "model.json").read_text())
+    assert (card["config"]["plane_candidates"], card["metadata"]["train_plane_candidates"]) == (8, 1)
+    assert json.loads((out / "model.json").read_text())["metadata"]["train_plane_candidates"] == 8
 
     model = load_checkpoint(out)[0].eval()
     cgm = load_barn_dataset(tiny).test.cgm[:3]

@@ -191,8 +191,17 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         type=int,
         default=None,
         metavar="N",
-        help="CGMNet with fence_plane: planes of the fence-plane vote that are refined and scored (default 2; 8 "
-        "finds the fence behind a column, a trough or a person's legs more often; the shipped model's)",
+        help="CGMNet with fence_plane: planes of the fence-plane vote that are refined and scored, at inference and "
+        "on the test split (default 2; 8 finds the fence behind a column, a trough or a person's legs more often; "
+        "the shipped model's)",
+    )
+    t.add_argument(
+        "--train-plane-candidates",
+        type=int,
+        default=None,
+        metavar="N",
+        help="CGMNet with fence_plane: the same for the training split's references (default: --plane-candidates; "
+        "the shipped model trained on 2)",
     )
 
 
@@ -341,10 +350,12 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return f"--hidden is CGMNet's option; {args.model} has no such layer"
     if args.model != "cgmnet" and args.count_transform is not None:
         return f"--count-transform is CGMNet's option; {args.model} reads no hit counts"
-    if args.plane_candidates is not None and args.model != "cgmnet":
-        return f"--plane-candidates is CGMNet's option; {args.model} fits no fence plane"
-    if args.plane_candidates is not None and not 1 <= args.plane_candidates <= 64:
-        return f"--plane-candidates must be in [1, 64], got {args.plane_candidates}"
+    for option in ("plane_candidates", "train_plane_candidates"):
+        value, flag = getattr(args, option), "--" + option.replace("_", "-")
+        if value is not None and args.model != "cgmnet":
+            return f"{flag} is CGMNet's option; {args.model} fits no fence plane"
+        if value is not None and not 1 <= value <= 64:
+            return f"{flag} must be in [1, 64], got {value}"
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe
@@ -436,6 +447,7 @@ def _run_train(args: argparse.Namespace) -> int:
         count_transform=args.count_transform,
         overwrite=args.overwrite,
         plane_candidates=args.plane_candidates,
+        train_plane_candidates=args.train_plane_candidates,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

@@ -259,6 +259,16 @@ def _tune_rule(data: Any, run_dir: Path, log: Callable[[str], None] | None, over
         )
 
 
+def _saved_train_candidates(run_dir: Path) -> int | None:
+    """The candidate planes of the training references of the run in ``run_dir`` (its metadata), or None (a run
+    made before they were recorded: its model's own)."""
+    from freespace.io.jsonfile import read_settings
+
+    doc = read_settings(run_dir / "model.json", "run file", allow_nonfinite=("metadata", "meta"))
+    value = (doc.get("metadata") or {}).get("train_plane_candidates")
+    return value if isinstance(value, int) and not isinstance(value, bool) else None
+
+
 def _fence_planes(
     x_train: torch.Tensor,
     x_test: torch.Tensor,
@@ -266,14 +276,16 @@ def _fence_planes(
     floor_slope: float | None,
     log: Callable[[str], None] | None,
     candidates: int,
+    train_candidates: int | None = None,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The model's side input (CGMNet.side_input) of both splits, once per frame: for the statistics and every
-    epoch, (N, 1, H, W) metres each."""
+    epoch, (N, 1, H, W) metres each. The test split's planes are fitted as the model fits them (``candidates``),
+    the training split's with ``train_candidates`` (None: the same)."""
     from freespace.models.cgmnet import fence_plane_depth
 
     t0 = time.perf_counter()
     side = (
-        fence_plane_depth(x_train, spec, floor_slope, candidates),
+        fence_plane_depth(x_train, spec, floor_slope, candidates if train_candidates is None else train_candidates),
         fence_plane_depth(x_test, spec, floor_slope, candidates),
     )
     if log is not None:
@@ -380,6 +392,7 @@ def train_collision_model(
     count_transform: str | None = None,
     overwrite: bool = False,
     plane_candidates: int | None = None,
+    train_plane_candidates: int | None = None,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -393,8 +406,11 @@ def train_collision_model(
     1024, or the resumed run's); 32 makes a 4 MB network instead of 135 MB. ``count_transform``: what CGMNet's
     channel 0 reads (:class:`~freespace.models.cgmnet.CGMNetConfig`; None: log1p of the hit counts, or the resumed
     run's). ``plane_candidates``: the fence-plane fit's candidate planes
-    (:attr:`~freespace.models.cgmnet.CGMNetConfig.plane_candidates`; None: 2, or the resumed run's). ``run_dir``
-    must be absent or empty
+    (:attr:`~freespace.models.cgmnet.CGMNetConfig.plane_candidates`; None: 2, or the resumed run's), what the
+    model fits at inference and on the test split; ``train_plane_candidates`` those of the training split's
+    references (None: the same). The shipped model trains on references of 2 candidates and runs with 8: its
+    network learns from planes that are wrong more often, and it is then given better ones
+    (docs/collision-families-2026-12-24.md). ``run_dir`` must be absent or empty
     for a fresh run, unless ``overwrite`` (it is then replaced whole); a rule is tuned in one go (no ``resume``).
     """
     from freespace.models import create_model
@@ -425,7 +441,9 @@ def train_collision_model(
             data, run_dir, resume, hidden, count_transform, plane_candidates
         )
         if depth_reference == "fence_plane":
-            side = _fence_planes(x_train, x_test, data.spec, floor_slope, log, candidates)
+            if train_plane_candidates is None:  # the run's own when resuming, else the model's
+                train_plane_candidates = (_saved_train_candidates(run_dir) if resume else None) or candidates
+            side = _fence_planes(x_train, x_test, data.spec, floor_slope, log, candidates, train_plane_candidates)
         model = _new_cgmnet(
             data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform, candidates
         )
@@ -435,6 +453,8 @@ def train_collision_model(
     sources = data.card.get("sources")
     where = [s["path"] for s in sources] if sources else str(data.path)  # several sets (concat_barn_datasets)
     metadata = {"grid_spec": data.spec.to_dict(), "data": where, "data_card": data.card}
+    if side is not None:
+        metadata["train_plane_candidates"] = train_plane_candidates
     return train_classifier(
         model,
         (x_train, y_train),
