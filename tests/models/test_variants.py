@@ -36,6 +36,10 @@ def test_the_shipped_collision_model_is_its_variants_config():
     from freespace.cli import demo  # the demo's reduced run trains the same recipe
 
     assert (demo.SHIPPED_HIDDEN, demo.SHIPPED_COUNT_TRANSFORM) == (shipped.hidden, shipped.count_transform)
+    assert info["config"]["plane_candidates"] == shipped.plane_candidates == demo.SHIPPED_PLANE_CANDIDATES == 8
+    recipe = get_variant("cgmnet_small").recipe
+    assert info["metadata"]["train_plane_candidates"] == recipe["train_plane_candidates"] == 2
+    assert demo.SHIPPED_TRAIN_PLANE_CANDIDATES == 2
 
 
 def test_the_shipped_weights_are_their_variants_config():

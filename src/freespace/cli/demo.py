@@ -86,6 +86,8 @@ FULL_PER_CLASS, FULL_TEST_FRACTION = 2000, 0.1
 SHIPPED_HIDDEN = 32
 #: The shipped collision model's count transform (channel 0 as occupancy), which the reduced run trains with.
 SHIPPED_COUNT_TRANSFORM = "occupancy"
+#: The shipped collision model's fence-plane candidates: 8 at inference, its training references fitted with 2.
+SHIPPED_PLANE_CANDIDATES, SHIPPED_TRAIN_PLANE_CANDIDATES = 8, 2
 #: Test share of the default barn set: half, so that the shipped model is scored on as many frames as can be.
 TEST_FRACTION = 0.5
 
@@ -138,14 +140,14 @@ REFERENCES: dict[str, Reference] = {
         "python benchmarks/eval_distance.py --n 200 --workers 2",
     ),
     "collision_classic": Reference(
-        "92.8 %",
+        "92.5 %",
         "400 classic test frames (table2/data)",
         "docs/models/collision-default.md",
         "freespace collision eval --data table2/data",
         row=("classic scenes, test split",),
     ),
     "collision_mesh": Reference(
-        "82.2 %",
+        "83.0 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
@@ -158,12 +160,13 @@ REFERENCES: dict[str, Reference] = {
         "freespace bench predict --checkpoint weights/collision/default",
     ),
     "shipped_recipe": Reference(
-        "92.8 %",
+        "92.5 %",
         "400 classic test frames, with CGMNet (FC 32, channel 0 as occupancy) trained on 6300 frames of the scene "
         "families and classic scenes for 24 epochs: the shipped model",
         "docs/models/collision-default.md",
         "freespace collision train --model cgmnet --data barn_all table2/data --out runs/collision_default "
-        "--hidden 32 --epochs 24 --threads 2 --count-transform occupancy",
+        "--hidden 32 --epochs 24 --threads 2 --count-transform occupancy --plane-candidates 8 "
+        "--train-plane-candidates 2",
     ),
     "cgmnet_full": Reference(
         "96.0 %",
@@ -934,6 +937,8 @@ def cgmnet_reduced(
         log=None,
         hidden=SHIPPED_HIDDEN,
         count_transform=SHIPPED_COUNT_TRANSFORM,
+        plane_candidates=SHIPPED_PLANE_CANDIDATES,
+        train_plane_candidates=SHIPPED_TRAIN_PLANE_CANDIDATES,
     )
     scored = evaluate(load_collision_model(out / "cgmnet"), barn.test, name="cgmnet")
     assert history is not None  # a network has a learning curve

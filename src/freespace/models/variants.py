@@ -144,18 +144,20 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
             Variant(
                 "cgmnet_small",
                 "cgmnet",
-                config={"hidden": 32, "count_transform": "occupancy"},
+                config={"hidden": 32, "count_transform": "occupancy", "plane_candidates": 8},
                 recipe={
                     "epochs": 24,
                     "weight_decay": 1e-4,
                     "depth_reference": "fence_plane",
+                    "train_plane_candidates": 2,
                     "data": "barn generate --families feed=none,heaps,windrow,spread "
                     "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
                     "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
                 },
                 pretrained={"barn_families": "collision_default"},
                 summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB) reading channel 0 as "
-                "occupancy, trained on the scene families: the shipped collision model",
+                "occupancy, its fence plane chosen among 8 candidates (trained on references of 2), trained on the "
+                "scene families: the shipped collision model",
             ),
             Variant("voxnet", "voxnet", recipe={"epochs": 12, "weight_decay": 5e-4}, summary="the VoxNet baseline"),
         )
