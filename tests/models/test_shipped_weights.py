@@ -111,7 +111,7 @@ def test_segment_and_measure_use_the_default_model_without_a_checkpoint(tmp_path
 @pytest.mark.parametrize(("folder", "fmt", "floor"), [("camvid", "camvid", 0.85), ("idd-lite", "idd", 0.80)])
 def test_default_segmenter_on_real_held_out_frames(shared_data, folder, fmt, floor):
     """The shipped model on real frames it never trained on (the val splits): road surface against the rest.
-    Its figures on the whole splits are 94.2 and 90.1 %; the floors guard against a broken model or loader."""
+    Its figures on the whole splits are 94.0 and 90.0 %; the floors guard against a broken model or loader."""
     from freespace.drive import load_road_dataset
     from freespace.eval.segmentation import evaluate_segmentation
     from freespace.models.variants import pretrained_path
