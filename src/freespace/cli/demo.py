@@ -154,7 +154,7 @@ REFERENCES: dict[str, Reference] = {
         row=("`collision/default`",),
     ),
     "native_int8": Reference(
-        "1.4-1.8 ms",
+        "1.5-1.7 ms",
         "a frame, CGM build included, one core of an AMD EPYC",
         "docs/models/collision-default.md",
         "freespace bench predict --checkpoint weights/collision/default",
