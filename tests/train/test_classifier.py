@@ -177,9 +177,9 @@ def test_fence_plane_planes_are_fitted_once_per_frame(tmp_path, monkeypatch):
     calls = []
     real = cgmnet_module.fence_plane_depth
 
-    def counting(cgms, grid, floor_slope=None):
+    def counting(cgms, grid, floor_slope=None, candidates=cgmnet_module.PLANE_CANDIDATES):
         calls.append(len(cgms))
-        return real(cgms, grid, floor_slope)
+        return real(cgms, grid, floor_slope, candidates)
 
     monkeypatch.setattr(cgmnet_module, "fence_plane_depth", counting)
     train, test = _data(24, 8), _data(8, 9)
