@@ -350,12 +350,14 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return f"--hidden is CGMNet's option; {args.model} has no such layer"
     if args.model != "cgmnet" and args.count_transform is not None:
         return f"--count-transform is CGMNet's option; {args.model} reads no hit counts"
+    from freespace.models.cgmnet import MAX_PLANE_CANDIDATES
+
     for option in ("plane_candidates", "train_plane_candidates"):
         value, flag = getattr(args, option), "--" + option.replace("_", "-")
         if value is not None and args.model != "cgmnet":
             return f"{flag} is CGMNet's option; {args.model} fits no fence plane"
-        if value is not None and not 1 <= value <= 64:
-            return f"{flag} must be in [1, 64], got {value}"
+        if value is not None and not 1 <= value <= MAX_PLANE_CANDIDATES:
+            return f"{flag} must be in [1, {MAX_PLANE_CANDIDATES}], got {value}"
     depth_options = (args.depth_reference, args.depth_clip, args.floor_slope)
     if args.model != "cgmnet" and (
         any(v is not None for v in depth_options) or args.no_depth_clip or args.no_floor_slope or file_recipe

@@ -276,16 +276,16 @@ def _fence_planes(
     floor_slope: float | None,
     log: Callable[[str], None] | None,
     candidates: int,
-    train_candidates: int | None = None,
+    train_candidates: int,
 ) -> tuple[torch.Tensor, torch.Tensor]:
     """The model's side input (CGMNet.side_input) of both splits, once per frame: for the statistics and every
     epoch, (N, 1, H, W) metres each. The test split's planes are fitted as the model fits them (``candidates``),
-    the training split's with ``train_candidates`` (None: the same)."""
+    the training split's with ``train_candidates``."""
     from freespace.models.cgmnet import fence_plane_depth
 
     t0 = time.perf_counter()
     side = (
-        fence_plane_depth(x_train, spec, floor_slope, candidates if train_candidates is None else train_candidates),
+        fence_plane_depth(x_train, spec, floor_slope, train_candidates),
         fence_plane_depth(x_test, spec, floor_slope, candidates),
     )
     if log is not None:

@@ -204,6 +204,21 @@ def _sources(owner: str, value: object) -> tuple[TrainSourceSpec, ...]:
     return tuple(out)
 
 
+def _factor_range(owner: str, name: str, value: object) -> tuple[float, float]:
+    """``owner.name``, a [min, max] of factors in (0, 8], as a tuple of floats.
+
+    Raises:
+        FreespaceInputError: not two numbers in (0, 8] with min <= max.
+    """
+    if not isinstance(value, tuple | list) or len(value) != 2:
+        raise FreespaceInputError(f"{owner}.{name} must be [min, max], got {value!r}")
+    lo = validate.number(owner, f"{name}[0]", value[0], 0.0, 8.0, lo_open=True, hi_open=False)
+    hi = validate.number(owner, f"{name}[1]", value[1], 0.0, 8.0, lo_open=True, hi_open=False)
+    if hi < lo:
+        raise FreespaceInputError(f"{owner}.{name} must have min <= max, got {list(value)}")
+    return lo, hi
+
+
 @dataclass(frozen=True)
 class SegTrainConfig:
     """How to train a DeepLabV3+ for drivable space; JSON / TOML through :meth:`from_dict` (``[model]`` a table)."""
@@ -312,22 +327,8 @@ class SegTrainConfig:
         if self.base_size is not None:
             object.__setattr__(self, "base_size", validate.size(o, "base_size", self.base_size))
         object.__setattr__(self, "crop_size", validate.size(o, "crop_size", self.crop_size))
-        sr = self.scale_range
-        if not isinstance(sr, tuple | list) or len(sr) != 2:
-            raise FreespaceInputError(f"{o}.scale_range must be [min, max], got {sr!r}")
-        lo = validate.number(o, "scale_range[0]", sr[0], 0.0, 8.0, lo_open=True, hi_open=False)
-        hi = validate.number(o, "scale_range[1]", sr[1], 0.0, 8.0, lo_open=True, hi_open=False)
-        if hi < lo:
-            raise FreespaceInputError(f"{o}.scale_range must have min <= max, got {list(sr)}")
-        object.__setattr__(self, "scale_range", (lo, hi))
-        st = self.stretch_range
-        if not isinstance(st, tuple | list) or len(st) != 2:
-            raise FreespaceInputError(f"{o}.stretch_range must be [min, max], got {st!r}")
-        slo = validate.number(o, "stretch_range[0]", st[0], 0.0, 8.0, lo_open=True, hi_open=False)
-        shi = validate.number(o, "stretch_range[1]", st[1], 0.0, 8.0, lo_open=True, hi_open=False)
-        if shi < slo:
-            raise FreespaceInputError(f"{o}.stretch_range must have min <= max, got {list(st)}")
-        object.__setattr__(self, "stretch_range", (slo, shi))
+        for name in ("scale_range", "stretch_range"):
+            object.__setattr__(self, name, _factor_range(o, name, getattr(self, name)))
         for name in ("hflip", "freeze_bn", "sync_bn", "deterministic"):
             validate.boolean(o, name, getattr(self, name))
         validate.number_field(self, o, "color_jitter", 0.0, 1.0, lo_open=False, hi_open=True)
