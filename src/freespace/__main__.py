@@ -1,7 +1,5 @@
 """``python -m freespace``: the same command line as ``freespace``."""
 
-import sys
+from freespace.cli import program
 
-from freespace.cli import main
-
-sys.exit(main())
+program()

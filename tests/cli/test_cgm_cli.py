@@ -23,6 +23,19 @@ def test_version_and_help_through_python_m():
     assert out.returncode == 0 and "build" in out.stdout and "info" in out.stdout
 
 
+def test_the_program_exits_with_the_commands_code_and_freezes_the_heap_first(monkeypatch):
+    """``freespace`` and ``python -m freespace`` run :func:`freespace.cli.program`: the command's exit code, with
+    what is alive frozen before the interpreter's teardown (its collections of torch's heap took 1-1.5 s)."""
+    import freespace.cli as cli
+
+    calls = []
+    monkeypatch.setattr(cli, "main", lambda: calls.append("main") or 2)
+    monkeypatch.setattr(cli.gc, "freeze", lambda: calls.append("freeze"))
+    with pytest.raises(SystemExit) as stop:
+        cli.program()
+    assert stop.value.code == 2 and calls == ["main", "freeze"]
+
+
 def test_build_writes_one_cgm_per_input(tmp_path, cloud, capsys):
     a, b = tmp_path / "a.ply", tmp_path / "b.pcd"
     write_ply(a, cloud)

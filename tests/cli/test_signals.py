@@ -26,9 +26,9 @@ from freespace.cli import main
 
 pytestmark = pytest.mark.skipif(not Path("/proc/self/stat").exists(), reason="needs /proc (Linux)")
 
-#: Seconds from the signal to the command's exit. Measured on 2 shared cores (AMD EPYC): 0.3-0.9 s for every
-#: command below (most of it the interpreter's teardown after torch); before the workers were killed instead of
-#: waited for, `barn generate --workers 2` took 3-8 s.
+#: Seconds from the signal to the command's exit. Measured on 2 shared cores (AMD EPYC): 0.15-0.55 s for every
+#: command below; 0.7-2.1 s while the interpreter's teardown still collected torch's heap (before
+#: ``freespace.cli.program`` froze it), and 3-8 s for `barn generate --workers 2` while its workers were waited for.
 BOUND_S = 2.0
 #: Seconds of work before the signal (after the workers are up, for the commands that have them).
 AT_WORK_S = 1.0

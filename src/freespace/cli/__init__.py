@@ -19,6 +19,7 @@ from __future__ import annotations
 
 import _thread
 import argparse
+import gc
 import os
 import re
 import select
@@ -118,6 +119,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             raise
         _discard_stdout()
         return 141
+
+
+def program() -> NoReturn:
+    """The ``freespace`` program (and ``python -m freespace``): :func:`main`, then exit with its code.
+
+    Before the interpreter's teardown, every object still alive moves to the collector's permanent generation
+    (:func:`gc.freeze`): the teardown's last collections would otherwise walk torch's whole heap, about 1-1.5 s on
+    2 shared cores after a training run, which every command's exit (a Ctrl-C's included) waited for. Nothing is
+    lost: the command's outputs are closed and in place by now, objects still die and finalise as their modules
+    are cleared, and the memory goes back with the process."""
+    code = main()
+    gc.freeze()
+    sys.exit(code)
 
 
 def _check_path_lengths(parser: argparse.ArgumentParser, args: argparse.Namespace) -> None:
