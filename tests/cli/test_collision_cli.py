@@ -670,6 +670,28 @@ def test_count_transform_occupancy_trains_resumes_and_ignores_the_hit_count(tiny
         np.testing.assert_allclose(torch.softmax(model(denser), 1).numpy(), want, atol=1e-6)
 
 
+def test_reference_jitter_is_a_training_setting_of_fence_plane_cgmnets(tiny, tmp_path, capsys):
+    """--reference-jitter LO HI: in the run's training config, which a resume must give again (as every training
+    setting); refused out of range and for a model that reads no fence plane."""
+    args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--batch-size", "4", "--hidden", "8"]
+    out = tmp_path / "jit"
+    assert main([*args, "--out", str(out), "--epochs", "1", "--reference-jitter", "0.01", "0.03"]) == 0
+    assert json.loads((out / "model.json").read_text())["metadata"]["train_config"]["reference_jitter"] == [0.01, 0.03]
+    capsys.readouterr()
+    assert main([*args, "--out", str(out), "--epochs", "2", "--resume"]) == 2
+    assert "resume needs the same training config" in capsys.readouterr().err
+    assert main([*args, "--out", str(out), "--epochs", "2", "--resume", "--reference-jitter", "0.01", "0.03"]) == 0
+    assert json.loads((out / "model.json").read_text())["metadata"]["train_config"]["reference_jitter"] == [0.01, 0.03]
+    assert main([*args, "--out", str(tmp_path / "far"), "--reference-jitter", "0", "0.5"]) == 2
+    assert "reference_jitter must be (lo, hi) metres" in capsys.readouterr().err
+    sensor = [*args, "--out", str(tmp_path / "s"), "--depth-reference", "sensor", "--reference-jitter", "0", "0.02"]
+    assert main(sensor) == 2
+    assert "--reference-jitter moves the fence plane" in capsys.readouterr().err
+    voxnet = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "v")]
+    assert main([*voxnet, "--reference-jitter", "0", "0.02"]) == 2
+    assert "--reference-jitter moves the fence plane" in capsys.readouterr().err
+
+
 def test_plane_candidates_are_the_models_and_reach_its_references(tiny, tmp_path, capsys):
     """--plane-candidates: saved in the config, used for the side input the model reads (and for its ONNX
     note), kept on resume, refused for another value, another model or out of range; a config without the

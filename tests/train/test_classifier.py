@@ -249,3 +249,40 @@ def test_training_asks_to_keep_freed_memory(tmp_path, monkeypatch):
     train, test = _data(16, 0), _data(8, 1)
     train_classifier(_model(), train, test, TrainConfig(epochs=1, batch_size=8, seed=0), tmp_path, log=None)
     assert calls == [True]
+
+
+def test_reference_jitter_moves_each_frames_plane_within_its_range(tmp_path, monkeypatch):
+    """``reference_jitter`` offsets each training frame's fence-plane reference by U(lo, hi) metres (the whole map
+    alike, mirrored and shifted with its frame); at (0, 0) nothing is drawn and the other draws keep their bytes."""
+    import freespace.train.classifier as classifier
+
+    for bad in ((0.05, 0.0), (-0.3, 0.0), (0.0, 0.25), ("a", 0.1), (0.1,)):
+        with pytest.raises(FreespaceInputError, match="reference_jitter"):
+            TrainConfig(reference_jitter=bad)  # type: ignore[arg-type]
+    plain, jittered = TrainConfig(seed=4), TrainConfig(seed=4, reference_jitter=(-0.01, 0.05))
+    a = classifier._EpochDraws.of(plain, 0, torch.Size((40, 2, 16, 20)), _model())
+    b = classifier._EpochDraws.of(jittered, 0, torch.Size((40, 2, 16, 20)), _model())
+    assert a.offsets is None and torch.equal(a.order, b.order) and torch.equal(a.flips, b.flips)
+    assert (a.dys, a.dxs) == (b.dys, b.dxs)
+    assert b.offsets is not None and b.offsets.shape == (40,)
+    assert float(b.offsets.min()) >= -0.01 and float(b.offsets.max()) <= 0.05 and float(b.offsets.std()) > 0.01
+
+    seen = []
+    real = classifier._call
+
+    def recording(model, x, side):
+        seen.append(side.clone())
+        return real(model, x, side)
+
+    monkeypatch.setattr(classifier, "_call", recording)
+    train, test = _data(16, 8), _data(8, 9)
+    reference = torch.full((16, 1, *SPEC.shape[1:]), 0.8)
+    config = TrainConfig(epochs=1, batch_size=8, seed=2, hflip=False, shift=0.0, reference_jitter=(0.02, 0.04))
+    torch.manual_seed(0)
+    model = create_model("cgmnet", grid=SPEC, hidden=16, depth_reference="fence_plane", depth_clip=(-0.3, 0.1))
+    train_classifier(model, train, test, config, tmp_path, side=(reference, reference[:8]), log=None)
+    moved = torch.cat(seen[:2]) - 0.8  # the two training batches (evaluation batches come after them)
+    per_frame = moved.flatten(1)
+    assert torch.allclose(per_frame, per_frame[:, :1].expand_as(per_frame), atol=1e-6)  # one offset per map
+    assert float(per_frame.min()) >= 0.02 - 1e-6 and float(per_frame.max()) <= 0.04 + 1e-6
+    assert len(torch.unique(per_frame[:, 0])) == 16  # each frame its own

@@ -124,6 +124,15 @@ def _add_schedule_options(t: argparse.ArgumentParser) -> None:
     )
     t.add_argument("--no-hflip", action="store_true", help="no left-right mirror augmentation")
     t.add_argument(
+        "--reference-jitter",
+        type=float,
+        nargs=2,
+        default=None,
+        metavar=("LO", "HI"),
+        help="fence-plane CGMNet: move each training frame's fence plane away from the sensor by U(LO, HI) metres "
+        "(negative: towards it), so that the network does not take the fit to the centimetre (default 0 0: off)",
+    )
+    t.add_argument(
         "--ema",
         type=float,
         default=None,
@@ -365,6 +374,9 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return (
             f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
         )
+    reference = args.depth_reference or file_recipe.get("depth_reference") or "fence_plane"
+    if args.reference_jitter is not None and (args.model != "cgmnet" or reference != "fence_plane"):
+        return "--reference-jitter moves the fence plane a fence-plane CGMNet reads; this model reads none"
     for name in SWITCHABLE:
         if getattr(args, name) is not None and getattr(args, f"no_{name}"):
             option = name.replace("_", "-")
@@ -398,6 +410,7 @@ def _train_flags(args: argparse.Namespace) -> dict:
         "shift": args.shift,
         "eval_train": True if args.eval_train else None,
         "ema": args.ema,
+        "reference_jitter": None if args.reference_jitter is None else tuple(args.reference_jitter),
     }
 
 

@@ -71,6 +71,13 @@ class TrainConfig:
             state the trained weights and the step count, so that a resume continues both. The decay warms up
             as min(ema, (1 + t) / (10 + t)) at step t, so that the first steps do not pin the average to the
             initial weights.
+        reference_jitter: (lo, hi) metres: augment a fence-plane CGMNet by moving each training frame's reference
+            depth (its side input, the fitted fence plane) away from the sensor by an offset drawn uniformly in
+            [lo, hi] (negative: towards it), so that the network does not take the fit to the centimetre: on
+            fences whose parts stand at several depths (posts, a frame or hinge posts in front of the rails, wire
+            or tubes) the fit lands a few centimetres behind the front, and the parts in front then read as
+            something out through the fence. (0, 0) (default): none, and nothing is drawn (earlier runs keep
+            their bytes). Frames without a side input are not touched.
     """
 
     epochs: int = 12
@@ -85,6 +92,7 @@ class TrainConfig:
     fused_adam: bool = True
     eval_train: bool = False
     ema: float = 0.0
+    reference_jitter: tuple[float, float] = (0.0, 0.0)
 
     def __post_init__(self) -> None:
         o, put = "TrainConfig", lambda name, value: object.__setattr__(self, name, value)
@@ -100,6 +108,13 @@ class TrainConfig:
             validate.boolean(o, name, getattr(self, name))
         put("shift", validate.number(o, "shift", self.shift, 0.0, 0.5, hi_open=True))
         put("ema", validate.number(o, "ema", self.ema, 0.0, 1.0, hi_open=True))
+        lo, hi = validate.numbers(o, "reference_jitter", self.reference_jitter, 2)
+        if not (-MAX_REFERENCE_JITTER_M <= lo <= hi <= MAX_REFERENCE_JITTER_M):
+            raise FreespaceInputError(
+                f"{o}.reference_jitter must be (lo, hi) metres with -{MAX_REFERENCE_JITTER_M} <= lo <= hi <= "
+                f"{MAX_REFERENCE_JITTER_M}, got {self.reference_jitter!r}"
+            )
+        put("reference_jitter", (lo, hi))
 
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], path: str | os.PathLike[str] | None = None) -> TrainConfig:
@@ -119,6 +134,10 @@ class TrainConfig:
 
 
 LR_SCHEDULES: tuple[str, ...] = ("cosine", "constant")
+#: Largest |offset| of :attr:`TrainConfig.reference_jitter`, metres: a fence-plane CGMNet clamps its depth channel
+#: to tens of centimetres around the plane (DEFAULT_DEPTH_CLIP), so that an offset beyond it would only move the
+#: cells out of the clamp.
+MAX_REFERENCE_JITTER_M: float = 0.2
 
 #: prefix of the trained weights' tensors in the optimizer state of a run with TrainConfig.ema
 _TRAINED = "trained_weights."
@@ -452,6 +471,8 @@ def _resume(
     load_optimizer_tensors(optimizer, tensors, meta)
     saved_cfg = dict(meta.get("train_config") or {})
     # only the number of epochs may grow (fields added since the run started take their defaults)
+    if "reference_jitter" in saved_cfg:  # JSON's list
+        saved_cfg["reference_jitter"] = tuple(saved_cfg["reference_jitter"])
     if {**asdict(TrainConfig()), **saved_cfg, "epochs": config.epochs} != asdict(config):
         raise FreespaceInputError(
             "resume needs the same training config as the run it continues (only --epochs may change)", state_path
@@ -475,6 +496,7 @@ class _EpochDraws:
     flips: torch.Tensor  # (N,) bool, by position in ``order``
     dys: list[int]  # (batches,)
     dxs: list[int]  # (batches,)
+    offsets: torch.Tensor | None = None  # (N,) float32 metres of TrainConfig.reference_jitter, by position; or None
 
     @classmethod
     def of(cls, config: TrainConfig, epoch: int, shape: torch.Size, model: nn.Module) -> _EpochDraws:
@@ -490,7 +512,12 @@ class _EpochDraws:
         max_dy, max_dx = round(config.shift * h), round(config.shift * w)
         dys = torch.randint(-max_dy, max_dy + 1, (n_batches,), generator=shuffle).tolist()
         dxs = torch.randint(-max_dx, max_dx + 1, (n_batches,), generator=shuffle).tolist()
-        return cls(order, flips, dys, dxs)
+        offsets = None
+        lo, hi = config.reference_jitter
+        if (lo, hi) != (0.0, 0.0):  # a stream of its own: the draws above stay what they were without it
+            jitter = torch.Generator().manual_seed(_epoch_seed(config.seed, epoch, 2))
+            offsets = lo + (hi - lo) * torch.rand(len(order), generator=jitter)
+        return cls(order, flips, dys, dxs, offsets)
 
 
 def _train_epoch(
@@ -514,6 +541,8 @@ def _train_epoch(
         flip = draws.flips[i : i + config.batch_size] if config.hflip else None
         xb = _augment(x_train[idx], flip, draws.dys[b], draws.dxs[b])
         sb = None if s_train is None else _augment(s_train[idx], flip, draws.dys[b], draws.dxs[b])  # with its frame
+        if sb is not None and draws.offsets is not None:
+            sb = sb + draws.offsets[i : i + config.batch_size].to(sb.dtype).view(-1, *([1] * (sb.ndim - 1)))
         logits = _call(model, xb, sb)
         loss = nn.functional.cross_entropy(logits, y_train[idx])
         optimizer.zero_grad(set_to_none=True)
