@@ -27,6 +27,8 @@ def test_generate_a_tiny_set(tmp_path: Path, capsys: pytest.CaptureFixture[str])
         ["--per-class", "0", "--seed", "1"],
         ["--per-class", "2", "--seed", "-1"],
         ["--per-class", "2", "--seed", "1", "--test-fraction", "1.5"],
+        ["--per-class", "2", "--seed", "1", "--families", "all", "--pitch", "0", "40"],  # a camera family's
+        ["--per-class", "2", "--seed", "1", "--hold-out", "camera=up", "--pitch", "0", "40"],
     ],
 )
 def test_bad_arguments_exit_2_with_one_line(tmp_path: Path, capsys: pytest.CaptureFixture[str], argv: list) -> None:

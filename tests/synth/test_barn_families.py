@@ -49,8 +49,8 @@ def test_parse_families_all_restrict_hold_out_and_classic() -> None:
     assert chosen["fence"] == ("headlock", "cable")  # canonical order
     assert chosen["sensor"] == ("noisy",) and chosen["floor"] == FAMILY_AXES["floor"]
     held = parse_families([], ["fence=cable", "camera=high"])
-    assert held is not None and "cable" not in held["fence"] and held["camera"] == ("low", "mid")
-    assert describe(held) == "fence=post_and_rail,neck_rail,headlock,diagonal,mesh,gate; camera=low,mid"
+    assert held is not None and "cable" not in held["fence"] and held["camera"] == ("low", "mid", "steep", "up")
+    assert describe(held) == "fence=post_and_rail,neck_rail,headlock,diagonal,mesh,gate; camera=low,mid,steep,up"
     assert describe(None) == "classic" and describe(all_families()) == "all"
 
 
@@ -108,6 +108,10 @@ def test_family_parameters_show_in_the_layout() -> None:
     high = barn_frame(2, True, only("camera", "high")).layout
     low = barn_frame(2, True, only("camera", "low")).layout
     assert 0.95 <= high.sensor_height_m <= 1.4 and 0.3 <= low.sensor_height_m <= 0.6
+    steep = barn_frame(2, True, only("camera", "steep")).layout
+    up = barn_frame(2, True, only("camera", "up")).layout
+    assert 1.0 <= steep.sensor_height_m <= 1.5 and 30 <= steep.pitch_deg <= 45 and abs(steep.roll_deg) <= 12
+    assert 0.25 <= up.sensor_height_m <= 0.6 and -20 <= up.pitch_deg <= -5 and abs(up.roll_deg) <= 12
     assert barn_frame(2, False, only("floor", "step")).layout.floor.step_height_m >= 0.05
     assert len(barn_frame(2, False, only("floor", "rough")).layout.floor.dirt) >= 10
     assert len(barn_frame(2, False, only("floor", "wet")).layout.floor.wet) >= 1

@@ -87,7 +87,7 @@ SCENE_RANGES: dict[str, tuple[str, str]] = {
     "--subpixel": ("subpixel", "D435 stereo subpixel error (depth noise sigma = subpixel * z^2 / (f * b))"),
     "--dropout": ("dropout_fraction", "share of pixels dropped at random"),
     "--yaw": ("yaw_deg", "sensor yaw to the fence, degrees"),
-    "--pitch": ("pitch_deg", "sensor pitch (> 0 looks down), degrees"),
+    "--pitch": ("pitch_deg", "sensor pitch (> 0 looks down), degrees; classic scenes (a camera family draws its own)"),
     "--through": ("through_m", "a collision frame's head out past the fence's face, metres (>= 0.05)"),
     "--hard-through": ("hard_through_m", "the same for the hard collision frames (a share of 0.2), metres"),
     "--slight": ("slight_m", "a hard no-collision frame's head past the face, metres (< 0.05)"),
@@ -140,6 +140,7 @@ def _dest(option: str) -> str:
 
 def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
     """The BarnConfig of the parsed scene options (FreespaceInputError on a bad range)."""
+    from freespace.core.errors import FreespaceInputError
     from freespace.synth.barn import BarnConfig
     from freespace.synth.barn_families import parse_families
 
@@ -149,6 +150,11 @@ def scene_config(args: argparse.Namespace, **overrides: object) -> BarnConfig:
         if getattr(args, _dest(option), None) is not None
     }
     families = parse_families(getattr(args, "families", None), getattr(args, "hold_out", ()))
+    if families is not None and "pitch_deg" in fields:
+        raise FreespaceInputError(
+            "--pitch does not apply to scene families: their camera family draws the pitch "
+            "(camera=low,mid,high,steep,up; see --help)"
+        )
     return BarnConfig(**fields, families=families, **overrides)
 
 

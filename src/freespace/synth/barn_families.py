@@ -12,7 +12,8 @@ axis       families
 fence      ``post_and_rail``, ``neck_rail``, ``headlock``, ``diagonal`` (leaning bars), ``cable`` (3-6 wires),
            ``mesh`` (a welded wire panel under a neck opening), ``gate`` (tubular gates hung between round posts)
 camera     ``low`` (0.3-0.6 m above the floor), ``mid`` (0.6-0.95 m), ``high`` (0.95-1.4 m, looking down
-           more); every one rolled up to a few degrees
+           more), every one rolled up to 6 degrees; ``steep`` (1.0-1.5 m, 30-45 degrees down: an arm reaching
+           over the feed) and ``up`` (0.25-0.6 m, 5-20 degrees up), both rolled up to 12 degrees
 floor      ``flat``, ``sloped`` (up to 5 degrees each way), ``step`` (a raised feed table before the fence),
            ``rough`` (lumps of dirt), ``wet`` (shiny patches without depth)
 feed       ``none``, ``heaps`` (the classic heaps), ``windrow`` (a long ridge pushed against the fence),
@@ -51,7 +52,7 @@ from freespace.synth.depth_camera import depth_edges
 #: The axes of a barn scene and the families of each, in draw order.
 FAMILY_AXES: dict[str, tuple[str, ...]] = {
     "fence": ("post_and_rail", "neck_rail", "headlock", "diagonal", "cable", "mesh", "gate"),
-    "camera": ("low", "mid", "high"),
+    "camera": ("low", "mid", "high", "steep", "up"),
     "floor": ("flat", "sloped", "step", "rough", "wet"),
     "feed": ("none", "heaps", "windrow", "spread", "heavy"),
     "cows": ("standard", "small", "large", "crowd"),
@@ -66,6 +67,8 @@ CAMERA_RANGES: dict[str, tuple[tuple[float, float], ...]] = {
     "low": ((0.30, 0.60), (-10.0, 12.0), (-6.0, 6.0)),
     "mid": ((0.60, 0.95), (-5.0, 30.0), (-6.0, 6.0)),
     "high": ((0.95, 1.40), (10.0, 35.0), (-6.0, 6.0)),
+    "steep": ((1.00, 1.50), (30.0, 45.0), (-12.0, 12.0)),
+    "up": ((0.25, 0.60), (-20.0, -5.0), (-12.0, 12.0)),
 }
 
 #: cows family -> (scale range, largest number of cows, head pitch range [deg], head yaw range [deg]);
