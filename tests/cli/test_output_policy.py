@@ -300,9 +300,15 @@ def test_training_ctrl_c_before_the_first_checkpoint_leaves_no_folder(tmp_path, 
 
 
 def _freespace(*argv: str) -> subprocess.Popen:
+    """``python -m freespace argv`` with Ctrl-C's default disposition: a test run started in the background has
+    SIGINT ignored, and an ignored signal stays ignored across exec."""
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen(
-        [sys.executable, "-m", "freespace", *argv], stdout=subprocess.PIPE, stderr=subprocess.PIPE, env=env
+        [sys.executable, "-m", "freespace", *argv],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        env=env,
+        preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL),
     )
 
 

@@ -189,7 +189,13 @@ def test_a_ctrl_c_swallowed_by_a_finalizer_still_stops_the_command(monkeypatch, 
         raise AssertionError("the Ctrl-C was lost")
 
     every_command_runs(monkeypatch, run)
-    assert main(["cgm", "info", "x.cgm.npz"]) == 130
+    # Python's Ctrl-C handler, as the program has it (a test run started in the background has SIGINT ignored,
+    # and a signal delivered again to an ignored handler does nothing)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        assert main(["cgm", "info", "x.cgm.npz"]) == 130
+    finally:
+        signal.signal(signal.SIGINT, previous)
     assert capsys.readouterr().err == "freespace: error: interrupted\n"
 
 
