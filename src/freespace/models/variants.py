@@ -151,7 +151,8 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                     "weight_decay": 1e-4,
                     "depth_reference": "fence_plane",
                     "train_plane_candidates": 2,
-                    "data": "barn generate --families feed=none,heaps,windrow,spread "
+                    "data": "barn generate --families fence=post_and_rail,neck_rail,headlock,diagonal,cable "
+                    "camera=low,mid,high clutter=none,trough,post,legs,gripper feed=none,heaps,windrow,spread "
                     "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
                     "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
                 },
