@@ -120,14 +120,14 @@ class Reference:
 #: The full evaluations' figures (``tests/cli/test_demo_page.py`` checks each against its source).
 REFERENCES: dict[str, Reference] = {
     "bdd_iou": Reference(
-        "61.3 %",
+        "64.4 %",
         "the 7 BDD100K frames",
         "README, drivable space on real roads; docs/models/drive-default.md",
         "python benchmarks/real_roads.py --checkpoint weights/drive/default",
         row=("`weights/drive/default`", "BDD100K, 7 frames"),
     ),
     "sim_miou": Reference(
-        "85.1 %",
+        "85.3 %",
         "100 held-out simulated frames (segtest)",
         "docs/models/drive-default.md; the simulator-only w1_320 reaches 85.6 % there",
         row=("`segtest` val",),

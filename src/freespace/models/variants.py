@@ -130,6 +130,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                         "configs/drive/real_roads_dashboard.toml",
                         "configs/drive/real_roads_twosims.toml",
                         "configs/drive/real_roads_stretch.toml",
+                        "configs/drive/real_roads_sixth.toml",
                     ),
                 },
                 pretrained={"real_roads": "drive_default"},
