@@ -374,9 +374,6 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
         return (
             f"--depth-reference, --depth-clip and --floor-slope are CGMNet's options; {args.model} has no depth channel"
         )
-    reference = args.depth_reference or file_recipe.get("depth_reference") or "fence_plane"
-    if args.reference_jitter is not None and (args.model != "cgmnet" or reference != "fence_plane"):
-        return "--reference-jitter moves the fence plane a fence-plane CGMNet reads; this model reads none"
     for name in SWITCHABLE:
         if getattr(args, name) is not None and getattr(args, f"no_{name}"):
             option = name.replace("_", "-")
@@ -442,6 +439,9 @@ def _run_train(args: argparse.Namespace) -> int:
         depth_clip=_switchable(args, "depth_clip", file_recipe, AUTO),
         floor_slope=_switchable(args, "floor_slope", file_recipe, AUTO),
     )
+    if args.reference_jitter is not None and recipe.get("depth_reference") != "fence_plane":  # a resumed run's too
+        error("--reference-jitter moves the fence plane a fence-plane CGMNet reads; this model reads none")
+        return EXIT_USAGE
     roots = [Path(d) for d in args.data]
     refuse_repeated_folders(roots)
     data = concat_barn_datasets([load_barn_dataset(r) for r in roots])
