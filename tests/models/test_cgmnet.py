@@ -311,3 +311,49 @@ def test_floor_cells_read_as_behind_the_fence(make_cgmnet):
     side = floored.side_input(x)
     with torch.no_grad():
         torch.testing.assert_close(floored(x, side), floored(x))
+
+
+#: 24 x 24 cells: the smallest kind of grid the pool head takes (a 4 x 4 map after the second pool).
+POOL_GRID = GridSpec(x_min=-0.12, x_max=0.12, y_min=-0.12, y_max=0.12)
+
+
+def test_pool_head_sizes_by_hand():
+    """The pool head on the default grid: three 3x3 convolutions of 64 (padding 1) after the second pool, two
+    further pools, each channel's max and mean into FC hidden; a few hundred thousand weights, none per cell."""
+    torch.manual_seed(0)
+    net = CGMNet(CGMNetConfig(hidden=32, head="pool")).eval()
+    assert net.config.feature_shape == (23, 36)
+    assert net.conv3.in_channels == 40 and net.conv3.padding == (1, 1)
+    assert (net.conv3.out_channels, net.conv4.out_channels, net.conv5.out_channels) == (64, 64, 64)
+    assert net.fc1.in_features == 2 * 64
+    total = (2 * 9 * 20 + 20) + (20 * 9 * 40 + 40) + (40 * 9 * 64 + 64) + 2 * (64 * 9 * 64 + 64) + (128 * 32 + 32)
+    total += 32 * 2 + 2
+    assert sum(p.numel() for p in net.parameters()) == total == 108_774
+    x = torch.zeros(2, 2, 100, 150)
+    assert net(x).shape == (2, 2)
+    with pytest.raises(FreespaceInputError, match="head must be one of"):
+        CGMNetConfig(head="gap")
+    with pytest.raises(FreespaceInputError, match="at least 22 x 22 cells"):
+        CGMNetConfig(grid=GridSpec(x_min=-0.1, x_max=0.1, y_min=-0.08, y_max=0.08), head="pool")
+    assert CGMNetConfig(grid=POOL_GRID, head="pool").feature_shape == (4, 4)
+
+
+def test_pool_head_reads_where_not_only_what():
+    """The pool head's answer does not depend on where in the grid a pattern lies (up to the edges), where the
+    paper's head, a weight per cell, does: a small blob moved by 16 and 32 cells (multiples of the network's stride,
+    16) gives the pool head the same logits but for the zero padding's reach (well under a thousandth), the paper's head
+    others; every parameter gets a gradient."""
+    torch.manual_seed(0)
+    net = CGMNet(CGMNetConfig(grid=GridSpec(), hidden=16, head="pool", dropout=0.0)).eval()
+    x = torch.zeros(2, 2, 100, 150)
+    x[0, 0, 40:52, 40:52], x[0, 1, 40:52, 40:52] = 5.0, 1.0
+    x[1, 0, 56:68, 72:84], x[1, 1, 56:68, 72:84] = 5.0, 1.0
+    with torch.no_grad():
+        a, b = net(x)
+        fa, fb = CGMNet(CGMNetConfig(hidden=16, dropout=0.0)).eval()(x)
+    np.testing.assert_allclose(a.numpy(), b.numpy(), atol=2e-4)
+    assert float((fa - fb).abs().max()) > 1e-2
+    net.train()
+    torch.nn.functional.cross_entropy(net(x), torch.tensor([0, 1])).backward()
+    for name, p in net.named_parameters():
+        assert p.grad is not None and bool(torch.isfinite(p.grad).all()), name

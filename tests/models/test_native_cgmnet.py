@@ -192,3 +192,15 @@ def test_calibration_reads_no_more_rows_than_either_reference(make_cgmnet, make_
     assert fraction == pytest.approx(sum(rows) / len(x) / fast.feature_count)
     with pytest.raises(FreespaceInputError, match="calibrate takes"):
         fast.calibrate(np.zeros((2, 16, 20), np.float32))
+
+
+def test_the_pool_head_is_refused_with_a_reason():
+    """The kernel runs the paper's head (FC 1 over the flattened map); a pool-head CGMNet is refused by name, and
+    so is the native engine of a collision model built on one."""
+    from freespace.predict.collision import CollisionModel
+
+    net = create_model("cgmnet", hidden=8, head="pool").eval()
+    with pytest.raises(FreespaceInputError, match="paper head \\(fc\\), not 'pool'"):
+        NativeCGMNet(net)
+    with pytest.raises(FreespaceInputError, match="use the torch engine"):
+        CollisionModel("cgmnet", net.config.grid, net=net, engine="native")

@@ -280,3 +280,28 @@ def test_cli_user_mistakes(tmp_path, make_cgmnet, capsys):
     assert "16 x 20" in error_lines(capsys)[0]
     assert main(args) == 0
     assert "cgmnet" in capsys.readouterr().out
+
+
+def test_pool_head_cgmnet_exports_with_its_plane(tmp_path):
+    """The pool head (three more convolutions, global max and mean) exports as the paper's head does: a dynamic
+    batch, the fence plane as a second input, the file's logits those of torch."""
+    from freespace.grid import GridSpec
+    from freespace.models import create_model
+    from freespace.models.cgmnet import fence_plane_depth
+
+    grid = GridSpec(x_min=-0.16, x_max=0.16, y_min=-0.12, y_max=0.12)  # 32 x 24 cells
+    torch.manual_seed(0)
+    model = create_model(
+        "cgmnet", grid=grid, hidden=8, head="pool", depth_reference="fence_plane", depth_clip=(-0.3, 0.1)
+    ).eval()
+    result = export_onnx(model, tmp_path / "pool.onnx")
+    assert result.side_inputs == ("fence_plane_depth",) and result.max_abs_diff <= 1e-4
+    x = _ramp_cgms(3, grid)
+    (got,) = _session(tmp_path / "pool.onnx").run(
+        None, {"input": x.numpy(), "fence_plane_depth": fence_plane_depth(x, grid).numpy()}
+    )
+    with torch.no_grad():
+        want = model(x).numpy()
+    assert got.shape == (3, 2)
+    np.testing.assert_allclose(got, want, atol=1e-4, rtol=0)
+    assert json.loads(read_onnx_metadata(tmp_path / "pool.onnx")["freespace.config"])["head"] == "pool"

@@ -189,6 +189,15 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         help="CGMNet: units of the first fully connected layer (default 1024, the paper's: 135 MB; 32: 4 MB)",
     )
     t.add_argument(
+        "--head",
+        choices=("fc", "pool"),
+        default=None,
+        help="CGMNet: what reads the second pool's map, fc: the flattened map into the fully connected layer (the "
+        "paper's; a weight per cell, tied to where the training scenes put things); pool: three more convolutions, "
+        "then each channel's maximum and mean over the map (wherever the pose puts the head) "
+        "(default fc)",
+    )
+    t.add_argument(
         "--count-transform",
         choices=("log1p", "occupancy"),
         default=None,
@@ -357,6 +366,8 @@ def _refused_train_options(args: argparse.Namespace, file_recipe: dict) -> str |
     negation), or None."""
     if args.model != "cgmnet" and args.hidden is not None:
         return f"--hidden is CGMNet's option; {args.model} has no such layer"
+    if args.model != "cgmnet" and args.head is not None:
+        return f"--head is CGMNet's option; {args.model} has no such layer"
     if args.model != "cgmnet" and args.count_transform is not None:
         return f"--count-transform is CGMNet's option; {args.model} reads no hit counts"
     from freespace.models.cgmnet import MAX_PLANE_CANDIDATES
@@ -463,6 +474,7 @@ def _run_train(args: argparse.Namespace) -> int:
         overwrite=args.overwrite,
         plane_candidates=args.plane_candidates,
         train_plane_candidates=args.train_plane_candidates,
+        head=args.head,
     )
     if history is None:
         print(f"rule tuned on the training split -> {Path(args.out) / 'rule.json'}")

@@ -12,6 +12,14 @@ As in the paper's network figure, for the default 150 x 100 grid (valid convolut
     FC 1024, ReLU, dropout (B, 1024)      33120 * 1024 = 33.9 M weights, the paper's "34 M"
     FC 2                   (B, 2)         logits of ("no_collision", "collision")
 
+``head="pool"`` replaces the flatten and FC 1024 (same grid)::
+
+    conv 3x3 pad 1, 64, ReLU, max-pool 2x2   (B, 64, 11, 18)
+    conv 3x3 pad 1, 64, ReLU, max-pool 2x2   (B, 64, 5, 9)
+    conv 3x3 pad 1, 64, ReLU                 (B, 64, 5, 9)     receptive field 78 x 78 cells
+    max and mean over the map, per channel   (B, 128)
+    FC hidden, ReLU, dropout; FC 2           (B, 2)
+
 The network returns logits; the softmax belongs to the loss (``cross_entropy``) or to ``predict_proba``.
 
 Input normalisation is part of the model, so a checkpoint cannot be fed the wrong scaling: channel 0 first goes
@@ -46,6 +54,10 @@ DepthReference = Literal["sensor", "frame_mean", "fence_plane"]
 INPUT_KINDS: tuple[str, ...] = ("counts", "log_odds")
 COUNT_TRANSFORMS: tuple[str, ...] = ("none", "log1p", "occupancy")
 DEPTH_REFERENCES: tuple[str, ...] = ("sensor", "frame_mean", "fence_plane")
+Head = Literal["fc", "pool"]
+#: What follows the two conv + pool stages: "fc" (the paper's: the flattened map into FC ``hidden``) or "pool"
+#: (three more 3x3 convolutions, two more max-pools, then the map's max and mean per channel into FC ``hidden``).
+HEADS: tuple[str, ...] = ("fc", "pool")
 #: A fence-plane CGMNet's default candidate planes (:attr:`CGMNetConfig.plane_candidates`): the fit's default.
 PLANE_CANDIDATES: int = 2
 #: The most candidate planes a CGMNet may ask for.
@@ -187,6 +199,13 @@ class CGMNetConfig(ClassifierConfig):
             channel 1 is in metres.
         conv1_channels, conv2_channels: filters of the two 3x3 convolutions (paper: 20 and 40).
         hidden: units of the first fully connected layer (paper: 1024).
+        head: what reads the (conv2_channels, 23, 36) map of the second pool. "fc" (the paper's): the flattened
+            map into FC ``hidden``, a weight per cell and channel, so that what it learns is tied to where in the
+            grid the simulator put it. "pool": three more 3x3 convolutions of ``head_channels`` (padding 1, ReLU),
+            a 2x2 max-pool after the first two (a receptive field of 78 cells, 0.78 m on the default grid), then
+            each channel's maximum and mean over the whole map into FC ``hidden``: "is there a head through the
+            fence anywhere", whatever the camera's pose puts it, with a few hundred thousand weights.
+        head_channels: filters of the "pool" head's convolutions.
         dropout: dropout probability after FC 1024 during training. The paper names none; that layer holds 34 M
             of the 34 M weights and the data sets are a few thousand frames, so some is ours. 0.25 rather than
             AlexNet's 0.5: with the default recipe on the paper-sized nearest-depth set, seeds 0, 1
@@ -228,9 +247,14 @@ class CGMNetConfig(ClassifierConfig):
     depth_clip: tuple[float, float] | None = None
     floor_slope: float | None = None
     plane_candidates: int = PLANE_CANDIDATES
+    head: Head = "fc"
+    head_channels: int = 64
 
     def __post_init__(self) -> None:
         owner = "CGMNetConfig"
+        if self.head not in HEADS:
+            raise FreespaceInputError(f"{owner}.head must be one of {HEADS}, got {self.head!r}")
+        validate.integer(owner, "head_channels", self.head_channels, 1, validate.MAX_CHANNELS, limit="MAX_CHANNELS")
         validate.integer(owner, "plane_candidates", self.plane_candidates, 1, MAX_PLANE_CANDIDATES)
         object.__setattr__(self, "floor_slope", check_floor_slope(owner, self.floor_slope, self.depth_reference))
         object.__setattr__(self, "depth_clip", check_depth_clip(owner, self.depth_clip))
@@ -265,8 +289,18 @@ class CGMNetConfig(ClassifierConfig):
                 f"{owner}: a {grid.height} x {grid.width} cell grid is too small for CGMNet's two conv + pool "
                 "stages; it needs at least 10 x 10 cells"
             )
+        if self.head == "pool" and min(self.feature_shape) < 4:
+            raise FreespaceInputError(
+                f"{owner}: a {grid.height} x {grid.width} cell grid is too small for the pool head's two further "
+                "pools; it needs at least 22 x 22 cells"
+            )
         c1, c2, (fh, fw) = self.conv1_channels, self.conv2_channels, self.feature_shape
-        weights = 19 * c1 + (9 * c1 + 1) * c2 + (c2 * fh * fw + 1) * self.hidden + (self.hidden + 1) * len(self.classes)
+        weights = 19 * c1 + (9 * c1 + 1) * c2 + (self.hidden + 1) * len(self.classes)
+        if self.head == "fc":
+            weights += (c2 * fh * fw + 1) * self.hidden
+        else:
+            c3 = self.head_channels
+            weights += (9 * c2 + 1) * c3 + 2 * (9 * c3 + 1) * c3 + (2 * c3 + 1) * self.hidden
         check_model_size(
             owner,
             weights,
@@ -306,7 +340,14 @@ class CGMNet(ConfiguredModel):
         self.conv2 = nn.Conv2d(c.conv1_channels, c.conv2_channels, kernel_size=3)
         self.pool = nn.MaxPool2d(2)
         fh, fw = c.feature_shape
-        self.fc1 = nn.Linear(c.conv2_channels * fh * fw, c.hidden)
+        if c.head == "pool":
+            c3 = c.head_channels
+            self.conv3 = nn.Conv2d(c.conv2_channels, c3, kernel_size=3, padding=1)
+            self.conv4 = nn.Conv2d(c3, c3, kernel_size=3, padding=1)
+            self.conv5 = nn.Conv2d(c3, c3, kernel_size=3, padding=1)
+            self.fc1 = nn.Linear(2 * c3, c.hidden)
+        else:
+            self.fc1 = nn.Linear(c.conv2_channels * fh * fw, c.hidden)
         self.dropout = nn.Dropout(c.dropout)
         self.fc2 = nn.Linear(c.hidden, c.num_classes)
 
@@ -354,7 +395,13 @@ class CGMNet(ConfiguredModel):
         x = self.normalize(x, side).contiguous(memory_format=torch.channels_last)
         x = self.pool(torch.relu(self.conv1(x)))  # (B, 20, (H-2)/2, (W-2)/2)
         x = self.pool(torch.relu(self.conv2(x)))  # (B, 40, H', W')
-        x = torch.flatten(x, 1)  # (B, 40 * H' * W')
+        if self.config.head == "pool":
+            x = self.pool(torch.relu(self.conv3(x)))  # (B, C3, H'/2, W'/2)
+            x = self.pool(torch.relu(self.conv4(x)))  # (B, C3, H'/4, W'/4)
+            x = torch.relu(self.conv5(x))
+            x = torch.cat([torch.amax(x, dim=(2, 3)), torch.mean(x, dim=(2, 3))], dim=1)  # (B, 2 C3)
+        else:
+            x = torch.flatten(x, 1)  # (B, 40 * H' * W')
         x = self.dropout(torch.relu(self.fc1(x)))  # (B, 1024)
         return self.fc2(x)  # (B, num_classes)
 

@@ -62,7 +62,8 @@ class NativeCGMNet:
     stands in for it wherever a batch is evaluated; :meth:`logits` takes one map.
 
     Raises:
-        FreespaceInputError: not a CGMNet, an unknown ``weights`` or ``reference``, or non-finite weights.
+        FreespaceInputError: not a CGMNet, a CGMNet whose head is not "fc", an unknown ``weights`` or
+            ``reference``, or non-finite weights.
     """
 
     def __init__(self, model: CGMNet, weights: Weights = "float32", reference: Reference = "empty") -> None:
@@ -70,6 +71,11 @@ class NativeCGMNet:
 
         if not isinstance(model, CGMNet):
             raise FreespaceInputError(f"NativeCGMNet compiles a CGMNet, got {type(model).__name__}")
+        if model.config.head != "fc":
+            raise FreespaceInputError(
+                f"the native kernel runs CGMNet's paper head (fc), not {model.config.head!r}; use the torch engine "
+                "or ONNX Runtime"
+            )
         if weights not in WEIGHTS:
             raise FreespaceInputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
         if reference not in REFERENCES:

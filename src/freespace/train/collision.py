@@ -300,11 +300,13 @@ def _cgmnet_input(
     hidden: int | None,
     count_transform: str | None,
     plane_candidates: int | None = None,
-) -> tuple[int | None, str, int]:
-    """(hidden, count transform, plane candidates) of a CGMNet run: those given, or the resumed run's (another
-    count transform or number of candidate planes than its own is refused); the transform resolved and checked
-    against the data's input kind by :class:`~freespace.models.cgmnet.CGMNetConfig` (None: log1p for counts,
-    none for log-odds), the candidates None: :data:`~freespace.models.cgmnet.PLANE_CANDIDATES`."""
+    head: str | None = None,
+) -> tuple[int | None, str, int, str]:
+    """(hidden, count transform, plane candidates, head) of a CGMNet run: those given, or the resumed run's
+    (another count transform, number of candidate planes or head than its own is refused); the transform resolved
+    and checked against the data's input kind by :class:`~freespace.models.cgmnet.CGMNetConfig` (None: log1p for
+    counts, none for log-odds), the candidates None: :data:`~freespace.models.cgmnet.PLANE_CANDIDATES`, the head
+    None: "fc"."""
     from freespace.models.cgmnet import PLANE_CANDIDATES, CGMNetConfig
 
     if resume:
@@ -325,14 +327,22 @@ def _cgmnet_input(
                 run_dir / "model.json",
             )
         plane_candidates = own
+        own_head = saved.get("head", "fc")
+        if head is not None and head != own_head:
+            raise FreespaceInputError(
+                f"resume needs the run's own head, {own_head!r} (its weights are that network's)",
+                run_dir / "model.json",
+            )
+        head = own_head
     input_kind = data.card.get("input_kind", "counts")
     config = CGMNetConfig(
         grid=data.spec,
         input_kind=input_kind,
         count_transform=count_transform,
         plane_candidates=PLANE_CANDIDATES if plane_candidates is None else plane_candidates,
+        head="fc" if head is None else head,
     )
-    return hidden, str(config.count_transform), config.plane_candidates
+    return hidden, str(config.count_transform), config.plane_candidates, config.head
 
 
 def _new_cgmnet(
@@ -344,6 +354,7 @@ def _new_cgmnet(
     hidden: int | None,
     count_transform: str,
     plane_candidates: int,
+    head: str = "fc",
 ) -> torch.nn.Module:
     """A fresh CGMNet for ``data``: its input kind (a fused set's log-odds or counts), the training split's
     channel statistics under the recipe's depth input and ``count_transform`` (resolved by :func:`_cgmnet_input`),
@@ -374,6 +385,7 @@ def _new_cgmnet(
         depth_clip=depth_clip,
         floor_slope=floor_slope,
         plane_candidates=plane_candidates,
+        head=head,
     )
 
 
@@ -393,6 +405,7 @@ def train_collision_model(
     overwrite: bool = False,
     plane_candidates: int | None = None,
     train_plane_candidates: int | None = None,
+    head: str | None = None,
 ) -> History | None:
     """Train ``kind`` on ``data.train`` (a loaded barn data set) and write it to ``run_dir``.
 
@@ -410,7 +423,9 @@ def train_collision_model(
     model fits at inference and on the test split; ``train_plane_candidates`` those of the training split's
     references (None: the same). The shipped model trains on references of 2 candidates and runs with 8: its
     network learns from planes that are wrong more often, and it is then given better ones
-    (docs/collision-families-2026-12-24.md). ``run_dir`` must be absent or empty
+    (docs/collision-families-2026-12-24.md). ``head``: what reads CGMNet's second pool
+    (:attr:`~freespace.models.cgmnet.CGMNetConfig.head`; None: "fc", the paper's, or the resumed run's).
+    ``run_dir`` must be absent or empty
     for a fresh run, unless ``overwrite`` (it is then replaced whole); a rule is tuned in one go (no ``resume``).
     """
     from freespace.models import create_model
@@ -437,15 +452,23 @@ def train_collision_model(
     x_test, y_test = split_tensors(kind, data.test)
     side = None
     if kind == "cgmnet":
-        hidden, count_transform, candidates = _cgmnet_input(  # before the planes
-            data, run_dir, resume, hidden, count_transform, plane_candidates
+        hidden, count_transform, candidates, head = _cgmnet_input(  # before the planes
+            data, run_dir, resume, hidden, count_transform, plane_candidates, head
         )
         if depth_reference == "fence_plane":
             if train_plane_candidates is None:  # the run's own when resuming, else the model's
                 train_plane_candidates = (_saved_train_candidates(run_dir) if resume else None) or candidates
             side = _fence_planes(x_train, x_test, data.spec, floor_slope, log, candidates, train_plane_candidates)
         model = _new_cgmnet(
-            data, x_train, None if side is None else side[0], recipe, config.seed, hidden, count_transform, candidates
+            data,
+            x_train,
+            None if side is None else side[0],
+            recipe,
+            config.seed,
+            hidden,
+            count_transform,
+            candidates,
+            head,
         )
     else:
         torch.manual_seed(config.seed)  # initial weights
