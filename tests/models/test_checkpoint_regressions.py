@@ -90,7 +90,7 @@ def test_a_card_that_fits_the_limits_but_not_the_weights(tmp_path, capsys, cloud
     _refused(
         capsys,
         ["collision", "predict", "--checkpoint", str(run), str(cloud)],
-        "model.safetensors: 'fc1.weight' has shape (32, 33120), the config needs (4096, 33120)",
+        "model.safetensors: 'fc1.weight' has shape (32, 128), the config needs (4096, 128)",
     )
 
 

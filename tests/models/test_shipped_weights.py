@@ -76,7 +76,7 @@ def test_the_default_segmenter_is_the_packaged_one_and_is_linked_from_weights():
     assert pretrained_weights() == {
         "deeplabv3plus_efficientnet_lite0_road.real_roads": pretrained_weights()["drive/default"],
         "drive/default": pretrained_weights()["drive/default"],
-        "cgmnet_small.barn_families": pretrained_weights()["collision/default"],
+        "cgmnet_pool.barn_families": pretrained_weights()["collision/default"],
         "collision/default": pretrained_weights()["collision/default"],
     }
     assert pretrained_path("deeplabv3plus_efficientnet_lite0_road.real_roads") == path
@@ -132,12 +132,13 @@ def test_the_default_collision_model_is_packaged_small_and_used_without_a_checkp
     from freespace.synth.barn import barn_frame
 
     path = pretrained_path(DEFAULT_COLLISION_MODEL)
-    assert path.parent.name == "pretrained" and path == pretrained_path("cgmnet_small.barn_families")
+    assert path.parent.name == "pretrained" and path == pretrained_path("cgmnet_pool.barn_families")
     linked = WEIGHTS / "collision" / "default"
     assert (linked / "model.safetensors").read_bytes() == (path / "model.safetensors").read_bytes()
     assert (path / "model.safetensors").stat().st_size < 8_000_000  # a few MB, not the paper's 135 MB
     model = load_collision_model(path)
     assert model.kind == "cgmnet" and model.net.config.hidden == 32 and model.uses_pose
+    assert model.net.config.head == "pool"
     frame = barn_frame(5, collision=True)
     from freespace.grid.reference import reference_depth_points
 

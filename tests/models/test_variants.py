@@ -25,19 +25,21 @@ def test_every_variant_builds_its_architecture(name):
 def test_the_training_defaults_come_from_the_variants():
     assert SegTrainConfig().model == variant_config("deeplabv3plus_light")
     assert RECIPES["cgmnet"] == dict(get_variant("cgmnet").recipe) and RECIPES["voxnet"]["epochs"] == 12
-    assert list_variants("cgmnet") == ["cgmnet", "cgmnet_small"]
+    assert list_variants("cgmnet") == ["cgmnet", "cgmnet_pool", "cgmnet_small"]
 
 
 def test_the_shipped_collision_model_is_its_variants_config():
     info = json.loads((pretrained_path("collision/default") / "model.json").read_text())
-    assert info["architecture"] == "cgmnet" and info["config"]["hidden"] == variant_config("cgmnet_small").hidden == 32
-    shipped = variant_config("cgmnet_small")
+    assert info["architecture"] == "cgmnet" and info["config"]["hidden"] == variant_config("cgmnet_pool").hidden == 32
+    shipped = variant_config("cgmnet_pool")
     assert info["config"]["count_transform"] == shipped.count_transform == "occupancy"
+    assert info["config"]["head"] == shipped.head == "pool"
     from freespace.cli import demo  # the demo's reduced run trains the same recipe
 
     assert (demo.SHIPPED_HIDDEN, demo.SHIPPED_COUNT_TRANSFORM) == (shipped.hidden, shipped.count_transform)
+    assert demo.SHIPPED_HEAD == shipped.head
     assert info["config"]["plane_candidates"] == shipped.plane_candidates == demo.SHIPPED_PLANE_CANDIDATES == 8
-    recipe = get_variant("cgmnet_small").recipe
+    recipe = get_variant("cgmnet_pool").recipe
     assert info["metadata"]["train_plane_candidates"] == recipe["train_plane_candidates"] == 2
     assert demo.SHIPPED_TRAIN_PLANE_CANDIDATES == 2
 

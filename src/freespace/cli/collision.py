@@ -194,7 +194,7 @@ def _add_cgmnet_options(t: argparse.ArgumentParser) -> None:
         default=None,
         help="CGMNet: what reads the second pool's map, fc: the flattened map into the fully connected layer (the "
         "paper's; a weight per cell, tied to where the training scenes put things); pool: three more convolutions, "
-        "then each channel's maximum and mean over the map (wherever the pose puts the head) "
+        "then each channel's maximum and mean over the map (wherever the pose puts the head; the shipped model's) "
         "(default fc)",
     )
     t.add_argument(

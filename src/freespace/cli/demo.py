@@ -13,8 +13,8 @@ HTML page (``<out>/index.html``, with its PNG pictures beside it).
    (single frames and 5 fused), a barn set of classic scenes (``--per-class`` frames a class; its test half
    scored), and with the real samples the RealSense D435 frames of a cow in a chute (outside what the model
    knows: no fence) and a real Kinect frame as a CGM; the bytes per frame of each (the paper's Table 1).
-3. **Training at small scale**, labelled as such: the shipped model's recipe (CGMNet with a 32-unit fully
-   connected layer) trained on the barn set's training half for ``--epochs`` and scored on the same test frames
+3. **Training at small scale**, labelled as such: the shipped model's recipe (CGMNet whose head pools over
+   the map) trained on the barn set's training half for ``--epochs`` and scored on the same test frames
    as the shipped model; the light DeepLabV3+ trained for ``--drive-iterations`` on
    ``--drive-frames`` simulated frames and scored beside the model of the full recipe. ``--full`` trains the
    collision models at the paper's size instead (2000 frames a class: CGMNet, VoxNet and the rule, with their
@@ -82,8 +82,11 @@ AGREE_M = 1.0
 DRIVE_LR = 0.05
 #: Barn frames a class and test share of ``--full``: the paper's data set size (README, "at the paper's size").
 FULL_PER_CLASS, FULL_TEST_FRACTION = 2000, 0.1
-#: Fully connected width of the shipped collision model (``cgmnet_small``), which the reduced run trains.
+#: Fully connected width of the shipped collision model (``cgmnet_pool``), which the reduced run trains.
 SHIPPED_HIDDEN = 32
+#: The shipped collision model's head (three more convolutions, max and mean over the map), which the reduced run
+#: trains.
+SHIPPED_HEAD = "pool"
 #: The shipped collision model's count transform (channel 0 as occupancy), which the reduced run trains with.
 SHIPPED_COUNT_TRANSFORM = "occupancy"
 #: The shipped collision model's fence-plane candidates: 8 at inference, its training references fitted with 2.
@@ -140,33 +143,33 @@ REFERENCES: dict[str, Reference] = {
         "python benchmarks/eval_distance.py --n 200 --workers 2",
     ),
     "collision_classic": Reference(
-        "92.5 %",
+        "96.2 %",
         "400 classic test frames (table2/data)",
         "docs/models/collision-default.md",
         "freespace collision eval --data table2/data",
         row=("classic scenes, test split",),
     ),
     "collision_mesh": Reference(
-        "83.0 %",
+        "89.8 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
         row=("`collision/default`",),
     ),
-    "native_int8": Reference(
-        "1.5-1.7 ms",
-        "a frame, CGM build included, one core of an AMD EPYC",
+    "predict_speed": Reference(
+        "3.6-3.9 ms",
+        "a frame, CGM build included, one core of an AMD EPYC, torch at batch 1",
         "docs/models/collision-default.md",
         "freespace bench predict --checkpoint weights/collision/default",
     ),
     "shipped_recipe": Reference(
-        "92.5 %",
-        "400 classic test frames, with CGMNet (FC 32, channel 0 as occupancy) trained on 6300 frames of the scene "
-        "families and classic scenes for 24 epochs: the shipped model",
+        "96.2 %",
+        "400 classic test frames, with CGMNet (pool head, FC 32, channel 0 as occupancy) trained on 6300 frames of "
+        "the scene families and classic scenes for 24 epochs: the shipped model",
         "docs/models/collision-default.md",
         "freespace collision train --model cgmnet --data barn_all table2/data --out runs/collision_default "
         "--hidden 32 --epochs 24 --threads 2 --count-transform occupancy --plane-candidates 8 "
-        "--train-plane-candidates 2",
+        "--train-plane-candidates 2 --head pool",
     ),
     "cgmnet_full": Reference(
         "96.0 %",
@@ -843,15 +846,9 @@ def collision_showcase(
     clock.step(f"barn set: {len(barn.train)} training and {len(barn.test)} test frames", t0)
     t0 = time.perf_counter()
     scored = evaluate(model, barn.test, name=DEFAULT_COLLISION_MODEL)
-    native = load_collision_model(pretrained_path(DEFAULT_COLLISION_MODEL), engine="native-int8")
-    fast = evaluate(native, barn.test, name=f"{DEFAULT_COLLISION_MODEL}, native-int8")
     test_pictures = _test_pictures(folder, barn.test, barn.spec, scored.probabilities)
     alarms, clear = scored.false_alarms
-    summary: dict[str, Any] = {
-        "model": DEFAULT_COLLISION_MODEL,
-        "barn_test": _collision_scores(scored),
-        "barn_test_native_int8": _collision_scores(fast),
-    }
+    summary: dict[str, Any] = {"model": DEFAULT_COLLISION_MODEL, "barn_test": _collision_scores(scored)}
     (tp, fp), (fn, tn) = scored.confusion.tolist()
     figures = [
         Figure(
@@ -862,11 +859,11 @@ def collision_showcase(
             REFERENCES["collision_classic"].text(),
         ),
         Figure(
-            "the same frames through the C++ kernel, FC 1 in int8 (`collision predict --engine native-int8`)",
-            f"{_pct(fast.accuracy.value)}, {1e3 * fast.seconds_per_frame:.1f} ms a map",
-            "what a robot would run: the network in C++ at batch 1 with its first fully connected layer in 8-bit "
-            "integers (the fence plane fit included, the CGM build not), timed here on this machine",
-            REFERENCES["native_int8"].text(),
+            "the network's time a map, here",
+            f"{1e3 * scored.seconds_per_frame:.1f} ms",
+            "the fence plane fit and the network in torch over the test maps (the CGM build not), timed on this "
+            "machine with whatever else it runs",
+            REFERENCES["predict_speed"].text(),
         ),
         Figure(
             "what counts: barns its simulator did not make",
@@ -877,8 +874,8 @@ def collision_showcase(
         ),
     ]
     blocks: list[Any] = [
-        f"The shipped collision model `{DEFAULT_COLLISION_MODEL}` (CGMNet with a 32-unit fully connected layer, "
-        "4.3 MB) reads a Collision Grid Map (CGM: points per cell and depth per cell over a 1.5 m x 1 m grid in "
+        f"The shipped collision model `{DEFAULT_COLLISION_MODEL}` (CGMNet whose head pools over the map, 0.44 MB) "
+        "reads a Collision Grid Map (CGM: points per cell and depth per cell over a 1.5 m x 1 m grid in "
         "front of the robot's D435 camera) and gives P(collision): a cow's head through the feed fence, in the "
         "robot's way. Its card: `docs/models/collision-default.md`.",
         Figures(tuple(figures)),
@@ -917,7 +914,8 @@ def _collision_scores(scored: Any) -> dict[str, Any]:
 def cgmnet_reduced(
     out: Path, seed: int, epochs: int, barn: BarnDataset, shipped_accuracy: float, clock: _Clock
 ) -> tuple[list[Any], dict[str, Any]]:
-    """The shipped model's recipe (CGMNet with a 32-unit FC layer, :data:`SHIPPED_HIDDEN`) for ``epochs`` on the
+    """The shipped model's recipe (CGMNet with the pool head and a 32-unit FC layer, :data:`SHIPPED_HEAD`,
+    :data:`SHIPPED_HIDDEN`) for ``epochs`` on the
     barn set's training split, scored on its test split (the frames the shipped model was scored on); returns the
     page's blocks and the summary's record."""
     from freespace.eval.collision import evaluate
@@ -939,13 +937,14 @@ def cgmnet_reduced(
         count_transform=SHIPPED_COUNT_TRANSFORM,
         plane_candidates=SHIPPED_PLANE_CANDIDATES,
         train_plane_candidates=SHIPPED_TRAIN_PLANE_CANDIDATES,
+        head=SHIPPED_HEAD,
     )
     scored = evaluate(load_collision_model(out / "cgmnet"), barn.test, name="cgmnet")
     assert history is not None  # a network has a learning curve
     plot_learning_curves({"cgmnet": history.to_dict()}, out / "cgmnet_curves.png", title="CGMNet: a reduced run")
     clock.step(f"CGMNet trained {_n(epochs, 'epoch')} on {_n(len(barn.train), 'frame')}", t0)
     figure = Figure(
-        f"CGMNet (FC {SHIPPED_HIDDEN}) accuracy, {_n(scored.accuracy.total, 'test frame')}",
+        f"CGMNet (pool head, FC {SHIPPED_HIDDEN}) accuracy, {_n(scored.accuracy.total, 'test frame')}",
         _pct(scored.accuracy.value),
         f"a reduced run of the shipped model's recipe: {_n(len(barn.train), 'training frame')} of classic scenes, "
         f"{_n(epochs, 'epoch')}: what training at this size gets, not the product's figure (the shipped model "

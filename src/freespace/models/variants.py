@@ -157,10 +157,28 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                     "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
                     "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
                 },
-                pretrained={"barn_families": "collision_default"},
                 summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB) reading channel 0 as "
                 "occupancy, its fence plane chosen among 8 candidates (trained on references of 2), trained on the "
-                "scene families: the shipped collision model",
+                "scene families",
+            ),
+            Variant(
+                "cgmnet_pool",
+                "cgmnet",
+                config={"hidden": 32, "head": "pool", "count_transform": "occupancy", "plane_candidates": 8},
+                recipe={
+                    "epochs": 24,
+                    "weight_decay": 1e-4,
+                    "depth_reference": "fence_plane",
+                    "train_plane_candidates": 2,
+                    "data": "barn generate --families fence=post_and_rail,neck_rail,headlock,diagonal,cable "
+                    "camera=low,mid,high clutter=none,trough,post,legs,gripper feed=none,heaps,windrow,spread "
+                    "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
+                    "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
+                },
+                pretrained={"barn_families": "collision_default"},
+                summary="CGMNet whose head pools over the map (three more convolutions, each channel's max and mean "
+                "into a 32-unit layer: 0.11 M parameters, no weight per cell) instead of a fully connected layer "
+                "over it, the small model's input and recipe otherwise: the shipped collision model",
             ),
             Variant("voxnet", "voxnet", recipe={"epochs": 12, "weight_decay": 5e-4}, summary="the VoxNet baseline"),
         )
@@ -170,7 +188,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
 ALIASES: Mapping[str, str] = MappingProxyType(
     {
         "drive/default": "deeplabv3plus_efficientnet_lite0_road.real_roads",
-        "collision/default": "cgmnet_small.barn_families",
+        "collision/default": "cgmnet_pool.barn_families",
     }
 )
 #: The segmenter ``drive segment``, ``drive measure``, ``bench segment`` and the demo use without ``--checkpoint``.
