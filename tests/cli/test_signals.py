@@ -93,8 +93,9 @@ COMMANDS = [
         "100000", "--workers", "2", "--threads", "1", "--out", "O"], 2),
     ("drive measure", ["drive", "measure", "{frames}", "--calib", "{calib}", "--threads", "1", "--out", "O"], 0),
     ("cgm build", ["cgm", "build", "{clouds}", "--plot", "--out", "O"], 0),
-    ("collision eval", ["collision", "eval", "--checkpoint", "{run}", "{run}", "{run}", "{run}", "{run}", "--data",
-        "{barn}", "--split", "all", "--report", "O"], 0),
+    # 40 checkpoints: the signal lands while they are scored (about 0.13 s each), not in the report's figures
+    ("collision eval", ["collision", "eval", "--checkpoint", *["{run}"] * 40, "--data", "{barn}", "--split", "all",
+        "--report", "O"], 0),
 ]  # fmt: skip
 
 
