@@ -82,6 +82,20 @@ _LIGHT = {
 #: two thirds of the width-0.5 network's multiply-accumulates. Deployment gains on top (one run): BatchNorm folded
 #: into the convolutions 19.7 frames/s (1.3x), onnxruntime 43.5 frames/s (2.9x). ``deeplabv3plus_heavy`` runs 1.1 to
 #: 1.2 s a frame on the same CPU (output stride 16: 33.6 G, 0.44 s); ``configs/drive/resnet101_os8.toml`` goes one
+#: The scene-family recipe of the small collision models (``cgmnet_small``, ``cgmnet_pool``): what they train on.
+_FAMILIES_RECIPE: Mapping[str, Any] = MappingProxyType(
+    {
+        "epochs": 24,
+        "weight_decay": 1e-4,
+        "depth_reference": "fence_plane",
+        "train_plane_candidates": 2,
+        "data": "barn generate --families fence=post_and_rail,neck_rail,headlock,diagonal,cable "
+        "camera=low,mid,high clutter=none,trough,post,legs,gripper feed=none,heaps,windrow,spread "
+        "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
+        "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
+    }
+)
+
 #: step further (ResNet-101, full-resolution crops).
 VARIANTS: Mapping[str, Variant] = MappingProxyType(
     {
@@ -147,16 +161,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                 "cgmnet_small",
                 "cgmnet",
                 config={"hidden": 32, "count_transform": "occupancy", "plane_candidates": 8},
-                recipe={
-                    "epochs": 24,
-                    "weight_decay": 1e-4,
-                    "depth_reference": "fence_plane",
-                    "train_plane_candidates": 2,
-                    "data": "barn generate --families fence=post_and_rail,neck_rail,headlock,diagonal,cable "
-                    "camera=low,mid,high clutter=none,trough,post,legs,gripper feed=none,heaps,windrow,spread "
-                    "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
-                    "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
-                },
+                recipe=_FAMILIES_RECIPE,
                 summary="CGMNet with a 32-unit fully connected layer (4 MB instead of 135 MB) reading channel 0 as "
                 "occupancy, its fence plane chosen among 8 candidates (trained on references of 2), trained on the "
                 "scene families",
@@ -165,16 +170,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                 "cgmnet_pool",
                 "cgmnet",
                 config={"hidden": 32, "head": "pool", "count_transform": "occupancy", "plane_candidates": 8},
-                recipe={
-                    "epochs": 24,
-                    "weight_decay": 1e-4,
-                    "depth_reference": "fence_plane",
-                    "train_plane_candidates": 2,
-                    "data": "barn generate --families fence=post_and_rail,neck_rail,headlock,diagonal,cable "
-                    "camera=low,mid,high clutter=none,trough,post,legs,gripper feed=none,heaps,windrow,spread "
-                    "sensor=standard,noisy,holes,speckle,flying --through 0.10 0.45 --hard-through 0.10 0.14 "
-                    "--slight -0.05 0 --inside -0.40 -0.05 --setback 0.02 0.08, and the classic scenes",
-                },
+                recipe=_FAMILIES_RECIPE,
                 pretrained={"barn_families": "collision_default"},
                 summary="CGMNet whose head pools over the map (three more convolutions, each channel's max and mean "
                 "into a 32-unit layer: 0.11 M parameters, no weight per cell) instead of a fully connected layer "
