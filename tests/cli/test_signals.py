@@ -216,3 +216,111 @@ def test_a_ctrl_c_inside_code_run_from_a_string_still_exits_130(tmp_path):
     done = subprocess.run([sys.executable, "-m", "ctrl_c_in_exec"], env=env, capture_output=True, text=True,
                           timeout=60)  # fmt: skip
     assert (done.returncode, done.stderr) == (130, "freespace: error: interrupted\n")
+
+
+def _run_with_handlers(monkeypatch, run) -> int:
+    """``main`` with ``run`` as every command's run, under Python's own Ctrl-C handler (as the program has it)."""
+    every_command_runs(monkeypatch, run)
+    previous = signal.signal(signal.SIGINT, signal.default_int_handler)
+    try:
+        return main(["cgm", "info", "x.cgm.npz"])
+    finally:
+        signal.signal(signal.SIGINT, previous)
+
+
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM], ids=["Ctrl-C", "SIGTERM"])
+def test_a_stop_signal_during_an_import_waits_for_the_import_to_end(monkeypatch, tmp_path, capsys, signum):
+    """A stop signal that comes while a module is being imported is raised once the import is over, not inside it:
+    inside torch's C++ start-up (which calls Python back) the exception aborted the process (status -6)."""
+    name = f"slow_import_{signum}"
+    (tmp_path / f"{name}.py").write_text(
+        "import os, signal, time\n"
+        f"os.kill(os.getpid(), {int(signum)})\n"
+        "end = time.monotonic() + 0.3\n"
+        "while time.monotonic() < end:\n"
+        "    pass\n"
+        "COMPLETE = True\n"
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    monkeypatch.delitem(sys.modules, name, raising=False)
+
+    def run(args):
+        __import__(name)
+        time.sleep(5)
+        raise AssertionError("the signal was lost")
+
+    code, word = STOPS[signum][:2]
+    assert _run_with_handlers(monkeypatch, run) == code
+    assert sys.modules[name].COMPLETE  # the import ran to its end
+    assert capsys.readouterr().err == f"freespace: error: {word}\n"
+
+
+def test_a_stop_signal_in_a_deferred_section_is_raised_after_it(monkeypatch, capsys):
+    """A section that starts worker processes (:func:`deferred_signals`) is not cut: Ctrl-C is raised after it."""
+    from freespace.core.signals import deferred_signals
+
+    done = []
+
+    def run(args):
+        with deferred_signals():
+            os.kill(os.getpid(), signal.SIGINT)
+            time.sleep(0.3)
+            done.append(True)
+        time.sleep(5)
+        raise AssertionError("the Ctrl-C was lost")
+
+    assert _run_with_handlers(monkeypatch, run) == 130
+    assert done == [True]
+    assert capsys.readouterr().err == "freespace: error: interrupted\n"
+
+
+def test_a_stop_signal_still_waiting_when_the_command_ends_is_raised(monkeypatch, capsys):
+    """A signal that came in a deferred section the command's last moment closed still stops it (143, not 0)."""
+    from freespace.core.signals import deferred_signals
+
+    def run(args):
+        with deferred_signals():
+            os.kill(os.getpid(), signal.SIGTERM)
+        return 0
+
+    assert _run_with_handlers(monkeypatch, run) == 143
+    assert capsys.readouterr().err == "freespace: error: terminated\n"
+
+
+def test_a_section_that_never_ends_does_not_hold_a_stop_signal_for_ever(monkeypatch, capsys):
+    """After :data:`MAX_DEFER_S` the signal is raised wherever the program is: a stuck section cannot make Ctrl-C
+    hang."""
+    from freespace.core import signals
+
+    monkeypatch.setattr(signals, "MAX_DEFER_S", 0.2)
+
+    def run(args):
+        with signals.deferred_signals():
+            os.kill(os.getpid(), signal.SIGINT)
+            end = time.monotonic() + 5
+            while time.monotonic() < end:
+                time.sleep(0.01)
+        raise AssertionError("the Ctrl-C waited for the whole section")
+
+    start = time.monotonic()
+    assert _run_with_handlers(monkeypatch, run) == 130
+    assert time.monotonic() - start < 3
+    assert capsys.readouterr().err == "freespace: error: interrupted\n"
+
+
+def test_the_handlers_are_put_back_after_a_command(monkeypatch):
+    """main leaves SIGINT's and SIGTERM's handlers and the unraisable hook as it found them, an ignored Ctrl-C
+    (a program started in the background) included."""
+
+    def run(args):
+        return 0
+
+    every_command_runs(monkeypatch, run)
+    before = signal.getsignal(signal.SIGTERM), sys.unraisablehook
+    previous = signal.signal(signal.SIGINT, signal.SIG_IGN)
+    try:
+        assert main(["cgm", "info", "x.cgm.npz"]) == 0
+        assert signal.getsignal(signal.SIGINT) is signal.SIG_IGN
+    finally:
+        signal.signal(signal.SIGINT, previous)
+    assert (signal.getsignal(signal.SIGTERM), sys.unraisablehook) == before

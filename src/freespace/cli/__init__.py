@@ -17,17 +17,14 @@ Any other exception is a bug and keeps its traceback.
 
 from __future__ import annotations
 
-import _thread
 import argparse
 import gc
 import os
 import re
 import select
-import signal
 import sys
-import threading
-from collections.abc import Callable, Sequence
-from typing import Any, NoReturn
+from collections.abc import Sequence
+from typing import NoReturn
 
 from freespace import __version__
 from freespace.core.errors import (
@@ -37,6 +34,7 @@ from freespace.core.errors import (
     environment_cause,
     from_os_error,
 )
+from freespace.core.signals import StopSignals, Terminated
 
 EXIT_OK = 0
 #: The machine refused (disk full, permissions, ...): the command was right.
@@ -45,8 +43,6 @@ EXIT_ENVIRONMENT = 1
 EXIT_USAGE = 2
 EXIT_INTERRUPTED = 130
 EXIT_TERMINATED = 143
-#: Seconds after a signal was lost in a finalizer that it is delivered again (:class:`_Redeliver`).
-REDELIVER_S = 0.02
 
 
 def error(message: str) -> None:
@@ -78,15 +74,6 @@ def build_parser() -> argparse.ArgumentParser:
     for module in (demo, cgm, collision, barn, bench, drive, depth, export):
         module.register(sub)
     return parser
-
-
-class Terminated(BaseException):
-    """SIGTERM, raised in the main thread so that ``finally`` blocks run: temporary files are removed and worker
-    pools shut down, as for Ctrl-C."""
-
-
-def _on_sigterm(signum: int, frame: object) -> None:
-    raise Terminated
 
 
 def _stdout_closed() -> bool:
@@ -184,34 +171,6 @@ def _refusal(exc: BaseException) -> tuple[int, str] | None:
     return None
 
 
-class _Redeliver:
-    """``sys.unraisablehook`` while a command runs: a Ctrl-C (or SIGTERM) whose exception is raised while Python
-    runs a ``__del__`` or a weakref callback (the garbage collector, at any moment) is "ignored" there, printed as a
-    traceback and lost, and the command would go on. This hook delivers the signal to the main thread again, where
-    it stops the command as any other; everything else goes to the hook that was there before."""
-
-    def __init__(self, previous: Callable[[Any], object]) -> None:
-        self.previous = previous
-        self.timers: list[threading.Timer] = []
-
-    def cancel(self) -> None:
-        """Drop the deliveries still to come: the command has ended (one would otherwise interrupt the exit)."""
-        for timer in self.timers:
-            timer.cancel()
-
-    def __call__(self, unraisable: Any) -> None:
-        exc = unraisable.exc_value
-        if isinstance(exc, KeyboardInterrupt | Terminated):
-            signum = signal.SIGINT if isinstance(exc, KeyboardInterrupt) else signal.SIGTERM
-            # From another thread, a moment later: raised in this hook, it would be ignored once more.
-            again = threading.Timer(REDELIVER_S, _thread.interrupt_main, args=(signum,))
-            again.daemon = True
-            self.timers.append(again)
-            again.start()
-            return
-        self.previous(unraisable)
-
-
 def _forget_unhandled_interrupt() -> None:
     """Clear CPython's note that a KeyboardInterrupt went unhandled, now that it is handled.
 
@@ -224,14 +183,11 @@ def _forget_unhandled_interrupt() -> None:
 
 
 def _main(argv: Sequence[str] | None) -> int:
-    installed, previous = threading.current_thread() is threading.main_thread(), None
-    hook = sys.unraisablehook
-    if installed:
-        previous = signal.signal(signal.SIGTERM, _on_sigterm)
-        redeliver = _Redeliver(hook)
-        sys.unraisablehook = redeliver
+    stops = StopSignals().install()
     try:
-        return _run(argv)
+        code = _run(argv)
+        stops.raise_waiting()  # a stop signal that came in the command's last moments, still waiting
+        return code
     except KeyboardInterrupt:
         _forget_unhandled_interrupt()
         error("interrupted")
@@ -247,10 +203,7 @@ def _main(argv: Sequence[str] | None) -> int:
         error(message)
         return code
     finally:
-        if installed:
-            redeliver.cancel()
-            signal.signal(signal.SIGTERM, previous if previous is not None else signal.SIG_DFL)
-            sys.unraisablehook = hook
+        stops.uninstall()
 
 
 def _run(argv: Sequence[str] | None) -> int:

@@ -31,6 +31,7 @@ from multiprocessing.context import BaseContext
 from typing import Any, TypeVar
 
 from freespace.core.errors import FreespaceError
+from freespace.core.signals import deferred_signals
 
 T = TypeVar("T")
 
@@ -93,15 +94,18 @@ def _watch_parent(parent_pid: int) -> None:
 def _parent_signals_blocked() -> Iterator[None]:
     """Block SIGINT and SIGTERM in this thread for the block: a process started in it (a worker) inherits the
     mask, so a Ctrl-C during its start-up (imports take a second or two) does not reach it. A signal that comes
-    meanwhile waits for the block's end (or is taken by another thread): none is lost."""
+    meanwhile waits for the block's end; one that another thread takes (the kernel hands a process's signal to
+    any thread not blocking it) waits too (:func:`~freespace.core.signals.deferred_signals`): raised between a
+    worker's spawn and the hand-over of its start-up data, it would leave that worker waiting for ever."""
     if threading.current_thread() is not threading.main_thread():
         yield
         return
-    previous = signal.pthread_sigmask(signal.SIG_BLOCK, _PARENT_SIGNALS)
-    try:
-        yield
-    finally:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+    with deferred_signals():
+        previous = signal.pthread_sigmask(signal.SIG_BLOCK, _PARENT_SIGNALS)
+        try:
+            yield
+        finally:
+            signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 class WorkerPool(ProcessPoolExecutor):
