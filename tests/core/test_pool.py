@@ -161,3 +161,40 @@ def test_an_error_in_the_block_kills_busy_workers_instead_of_waiting():
         raise KeyboardInterrupt
     assert time.monotonic() - start < 2.5
     assert _wait_gone(pids, 2.0) == []
+
+
+_BIG_RESULTS = textwrap.dedent(
+    """
+    import sys, time
+    from freespace.core.pool import process_pool
+
+    def big(i):
+        return b"x" * 4_000_000  # a chunk of frames: more than a pipe holds, so written in parts
+
+    if __name__ == "__main__":
+        for delay in (0.4, 0.7, 1.0):
+            pool = process_pool(2)
+            futures = [pool.submit(big, i) for i in range(100)]
+            time.sleep(delay)
+            start = time.monotonic()
+            pool.terminate()
+            print(f"{time.monotonic() - start:.2f}", flush=True)
+    """
+)
+
+
+def test_killing_workers_that_write_large_results_does_not_hang(tmp_path):
+    """Workers killed while they write a result of megabytes (often, with such results): the pool's manager thread
+    would read the rest of it for ever and terminate() wait for that thread (a Ctrl-C or SIGTERM to `barn generate
+    --workers 2` that never exited)."""
+    script = tmp_path / "big_results.py"
+    script.write_text(_BIG_RESULTS)
+    src = str(Path(__file__).resolve().parents[2] / "src")
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(filter(None, [src, os.environ.get("PYTHONPATH")]))}
+    try:
+        done = subprocess.run([sys.executable, str(script)], env=env, capture_output=True, text=True, timeout=60,
+                              start_new_session=True)  # fmt: skip
+    except subprocess.TimeoutExpired as exc:
+        raise AssertionError(f"terminate() hung: {exc.stdout!r}") from None
+    assert done.returncode == 0, done.stderr[-2000:]
+    assert len(done.stdout.split()) == 3 and all(float(t) < 10 for t in done.stdout.split()), done.stdout

@@ -123,10 +123,17 @@ class WorkerPool(ProcessPoolExecutor):
         for worker in workers:
             with contextlib.suppress(Exception):
                 worker.kill()
-        self.shutdown(wait=True, cancel_futures=True)
         for worker in workers:
             with contextlib.suppress(Exception):
                 worker.join(KILL_WAIT_S)
+        # A worker killed while it wrote a result (a chunk of frames is megabytes, more than a pipe holds) leaves
+        # the pool's manager thread reading the rest of it for ever, and shutdown() waiting for that thread: this
+        # process holds the pipe's writing end too. Closed, with the workers dead, the read ends (EOFError), the
+        # manager marks the pool broken and stops.
+        results = getattr(self, "_result_queue", None)
+        with contextlib.suppress(Exception):
+            results._writer.close()  # type: ignore[union-attr]
+        self.shutdown(wait=True, cancel_futures=True)
 
     def __exit__(self, exc_type: Any, exc_val: Any, exc_tb: Any) -> bool:
         if exc_type is None:
