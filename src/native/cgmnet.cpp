@@ -28,9 +28,9 @@ std::int64_t pad8(std::int64_t n) { return (n + 7) / 8 * 8; }
 // Buffers of one forward pass, kept per thread between calls: a fresh allocation of the 0.5 MB conv 1 map on
 // every call went to mmap and page faults.
 struct Scratch {
-    std::vector<float> x, mid, out2, f, val, acc;
+    std::vector<float> x, mid, out2, f, val, acc, pad, out3, out4, out5;
     std::vector<std::int32_t> idx;
-    std::vector<std::uint8_t> busy, live1, live2, row_any;
+    std::vector<std::uint8_t> busy, live1, live2, live3, live4, busy_pad, row_any;
 };
 
 Scratch& scratch() {
@@ -116,11 +116,12 @@ __attribute__((always_inline)) inline void conv_windows(const float* p00, std::i
 // rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2; out_p a multiple of 8 (blocks of 16 channels, then one
 // of 8 where out_p leaves it; on a CPU without AVX-512 blocks of 8 only). live (rows_out, cols_out), or null for
 // all: where it is 0 the output's 4 x 4 input window holds only an empty map's values, and the output is
-// empty_out (out_p), that window's result.
+// that window's result on the empty map: empty_out (out_p) for every window (empty_stride 0), or empty_out's
+// own cell (rows_out, cols_out, out_p; empty_stride out_p) where padding makes the windows differ.
 FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows, std::int64_t cols,
                                    std::int64_t in_ch, std::int64_t in_stride, bool chw, const float* __restrict w,
                                    const float* __restrict bias, std::int64_t out_p, float* __restrict out,
-                                   const std::uint8_t* live, const float* empty_out) {
+                                   const std::uint8_t* live, const float* empty_out, std::int64_t empty_stride = 0) {
     const std::int64_t rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2;
     const std::int64_t taps = 9 * in_ch;
     // offset of tap t from a window's top-left input, in floats
@@ -145,7 +146,7 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
     const auto one = [&](std::int64_t py, std::int64_t px) {
         float* o = out + (py * cols_out + px) * out_p;
         if (live != nullptr && !live[py * cols_out + px]) {
-            std::memcpy(o, empty_out, static_cast<std::size_t>(out_p) * sizeof(float));
+            std::memcpy(o, empty_out + (py * cols_out + px) * empty_stride, static_cast<std::size_t>(out_p) * sizeof(float));
             return;
         }
         const float* p00 = in + 2 * py * row_step + 2 * px * px_step;
@@ -189,6 +190,88 @@ void live_windows(const std::uint8_t* busy, std::int64_t rows, std::int64_t cols
             const std::uint8_t* a = row_any.data() + 2 * py * cols_out + px;
             out[py * cols_out + px] = a[0] | a[cols_out] | a[2 * cols_out] | a[3 * cols_out];
         }
+}
+
+// relu(conv + bias) of `count` (1 to 4) output cells side by side for the output channels [cb, cb + lanes of
+// V): four independent sums share each weight load.
+template <typename V, int kCount>
+__attribute__((always_inline)) inline void conv_cells(const float* p0, std::int64_t px_step, const std::int64_t* off,
+                                                      std::int64_t taps, const float* w, std::int64_t out_p,
+                                                      std::int64_t cb, const float* bias, float* o) {
+    V a0 = {}, a1 = {}, a2 = {}, a3 = {};
+    for (std::int64_t t = 0; t < taps; ++t) {
+        const V wt = load_v<V>(w + t * out_p + cb);
+        const std::int64_t k = off[t];
+        a0 += p0[k] * wt;
+        if constexpr (kCount > 1) a1 += p0[k + px_step] * wt;
+        if constexpr (kCount > 2) a2 += p0[k + 2 * px_step] * wt;
+        if constexpr (kCount > 3) a3 += p0[k + 3 * px_step] * wt;
+    }
+    const V bv = load_v<V>(bias + cb);
+    const V acc[4] = {a0, a1, a2, a3};
+    for (int j = 0; j < kCount; ++j) {
+        V m = acc[j] + bv;
+        m = m > 0.0f ? m : V{};
+        std::memcpy(o + j * out_p + cb, &m, sizeof(V));
+    }
+}
+
+// One conv 3x3 (valid) + bias + ReLU, no pool: in (rows, cols, in_stride) channel-last with in_ch real channels
+// (a map padded by one cell gives a "same" convolution), w [tap = (ky, kx, ci)][out_p]; out (rows - 2, cols - 2,
+// out_p).
+FREESPACE_NN_CLONES void conv_same(const float* __restrict in, std::int64_t rows, std::int64_t cols,
+                                   std::int64_t in_ch, std::int64_t in_stride, const float* __restrict w,
+                                   const float* __restrict bias, std::int64_t out_p, float* __restrict out) {
+    const std::int64_t rows_out = rows - 2, cols_out = cols - 2, taps = 9 * in_ch;
+    std::vector<std::int64_t> off(static_cast<std::size_t>(taps));
+    for (std::int64_t t = 0; t < taps; ++t) {
+        const std::int64_t ky = t / (3 * in_ch), kx = (t / in_ch) % 3, ci = t % in_ch;
+        off[t] = (ky * cols + kx) * in_stride + ci;
+    }
+    const bool wide = __builtin_cpu_supports("avx512f");
+    const std::int64_t full = wide ? out_p / kLanes * kLanes : 0;
+    for (std::int64_t y = 0; y < rows_out; ++y) {
+        std::int64_t x = 0;
+        for (; x + 4 <= cols_out; x += 4) {
+            const float* p0 = in + (y * cols + x) * in_stride;
+            float* o = out + (y * cols_out + x) * out_p;
+            for (std::int64_t cb = 0; cb < full; cb += kLanes)
+                conv_cells<VF, 4>(p0, in_stride, off.data(), taps, w, out_p, cb, bias, o);
+            for (std::int64_t cb = full; cb < out_p; cb += 8)
+                conv_cells<VF8, 4>(p0, in_stride, off.data(), taps, w, out_p, cb, bias, o);
+        }
+        for (; x < cols_out; ++x) {
+            const float* p0 = in + (y * cols + x) * in_stride;
+            float* o = out + (y * cols_out + x) * out_p;
+            for (std::int64_t cb = 0; cb < full; cb += kLanes)
+                conv_cells<VF, 1>(p0, in_stride, off.data(), taps, w, out_p, cb, bias, o);
+            for (std::int64_t cb = full; cb < out_p; cb += 8)
+                conv_cells<VF8, 1>(p0, in_stride, off.data(), taps, w, out_p, cb, bias, o);
+        }
+    }
+}
+
+// out (rows + 2, cols + 2, stride): in (rows, cols, stride) with a border of one cell of zeros (conv padding 1).
+template <typename T>
+void pad_map(const T* in, std::int64_t rows, std::int64_t cols, std::int64_t stride, T* out) {
+    const std::int64_t pc = cols + 2;
+    std::fill(out, out + (rows + 2) * pc * stride, T{});
+    for (std::int64_t r = 0; r < rows; ++r)
+        std::memcpy(out + ((r + 1) * pc + 1) * stride, in + r * cols * stride,
+                    static_cast<std::size_t>(cols * stride) * sizeof(T));
+}
+
+// torch's conv weight (co, ci, 3, 3) as [ky][kx][ci][out_p] (channel-last input), bias as (out_p); out_p >= co,
+// its padding channels 0.
+void repack_conv(const float* w, const float* b, std::int64_t co_n, std::int64_t ci_n, std::int64_t out_p,
+                 std::vector<float>& k, std::vector<float>& kb) {
+    k.assign(static_cast<std::size_t>(9 * ci_n * out_p), 0.0f);
+    kb.assign(static_cast<std::size_t>(out_p), 0.0f);
+    for (std::int64_t co = 0; co < co_n; ++co) {
+        kb[co] = b[co];
+        for (std::int64_t ci = 0; ci < ci_n; ++ci)
+            for (std::int64_t t = 0; t < 9; ++t) k[(t * ci_n + ci) * out_p + co] = w[(co * ci_n + ci) * 9 + t];
+    }
 }
 
 // acc[o] += sum over the n rows of val[r] * W[idx[r]][o], o < hidden; W row-major (features, hidden) of T.
@@ -320,7 +403,7 @@ void fc_rows_i8(const std::int8_t* wmat, std::int64_t hidden, const std::int32_t
 CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNetNorm& norm, std::int64_t c1,
                            const float* w1, const float* b1, std::int64_t c2, const float* w2, const float* b2,
                            std::int64_t hidden, const float* fc1_w, const float* fc1_b, std::int64_t classes,
-                           const float* fc2_w, const float* fc2_b, bool int8)
+                           const float* fc2_w, const float* fc2_b, bool int8, const CGMNetPoolHead* head)
     : h_(height), w_(width), norm_(norm), c1_(c1), c2_(c2), hidden_(hidden), classes_(classes), int8_(int8) {
     if (height < 10 || width < 10) throw std::invalid_argument("CGMNetEngine: the grid needs at least 10 x 10 cells");
     if (c1 < 1 || c2 < 1 || hidden < 1 || classes < 1)
@@ -342,13 +425,27 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
         for (std::int64_t t = 0; t < 18; ++t) k1_[t * c1p_ + co] = w1[co * 18 + t];
     }
     // conv2: torch (c2, c1, 3, 3) -> [ky, kx, ci][c2p] (channel-last input)
-    k2_.assign(static_cast<std::size_t>(9 * c1 * c2p_), 0.0f);
-    kb2_.assign(static_cast<std::size_t>(c2p_), 0.0f);
-    for (std::int64_t co = 0; co < c2; ++co) {
-        kb2_[co] = b2[co];
-        for (std::int64_t ci = 0; ci < c1; ++ci)
-            for (std::int64_t k = 0; k < 9; ++k)
-                k2_[(k * c1 + ci) * c2p_ + co] = w2[(co * c1 + ci) * 9 + k];
+    repack_conv(w2, b2, c2, c1, c2p_, k2_, kb2_);
+    fc2_w_.assign(fc2_w, fc2_w + classes * hidden);
+    fc2_b_.assign(fc2_b, fc2_b + classes);
+    if (head != nullptr) {
+        if (int8) throw std::invalid_argument("CGMNetEngine: the pool head's FC 1 is small and stays float32 (int8 = false)");
+        if (head->channels < 1) throw std::invalid_argument("CGMNetEngine: the pool head needs >= 1 channel");
+        pool_ = true;
+        c3_ = head->channels;
+        c3p_ = pad8(c3_);
+        h3_ = (h2_ + 2 - 2) / 2;  // conv 3x3 padding 1 keeps (h2, w2); the pool halves it (floor)
+        w3_ = (w2_ + 2 - 2) / 2;
+        h4_ = h3_ / 2;
+        w4_ = w3_ / 2;
+        if (h4_ < 1 || w4_ < 1) throw std::invalid_argument("CGMNetEngine: the grid is too small for the pool head");
+        repack_conv(head->w3, head->b3, c3_, c2_, c3p_, k3_, kb3_);
+        repack_conv(head->w4, head->b4, c3_, c3_, c3p_, k4_, kb4_);
+        repack_conv(head->w5, head->b5, c3_, c3_, c3p_, k5_, kb5_);
+        fcp_w_.assign(fc1_w, fc1_w + hidden * 2 * c3_);
+        fcp_b_.assign(fc1_b, fc1_b + hidden);
+        empty_outputs();
+        return;
     }
     // fc1: torch (hidden, c2 * h2 * w2), feature index c * h2 * w2 + y * w2 + x -> (features in HWC, hidden)
     const std::int64_t nf = feature_count();
@@ -390,12 +487,11 @@ CGMNetEngine::CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNet
     fc1_b_.assign(fc1_b, fc1_b + hidden);
     fc1_b_eff_ = fc1_b_;
     ref_hwc_.assign(static_cast<std::size_t>(nf), 0.0f);
-    fc2_w_.assign(fc2_w, fc2_w + classes * hidden);
-    fc2_b_.assign(fc2_b, fc2_b + classes);
     empty_outputs();
 }
 
 void CGMNetEngine::set_reference(const float* r) {
+    if (pool_) throw std::invalid_argument("CGMNetEngine: the pool head reads every feature; it has no reference vector");
     const std::int64_t nf = feature_count();
     // All checked before any is stored: a refused vector leaves the engine as it was (r and W r together).
     for (std::int64_t j = 0; j < nf; ++j)
@@ -470,9 +566,64 @@ void CGMNetEngine::empty_outputs() {
     conv_pool(mid.data(), h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2.data(), nullptr, nullptr);
     e1_.assign(mid.begin(), mid.begin() + c1p_);
     e2_.assign(out2.begin(), out2.begin() + c2p_);
+    if (!pool_) return;
+    // The head's convolutions pad with zeros, so an empty map's outputs differ near the border: kept per cell.
+    e3_map_.assign(static_cast<std::size_t>(h3_ * w3_ * c3p_), 0.0f);
+    e4_map_.assign(static_cast<std::size_t>(h4_ * w4_ * c3p_), 0.0f);
+    std::vector<float> feats(static_cast<std::size_t>(2 * c3_));
+    pool_features(out2.data(), nullptr, feats.data());  // fills the thread's out3, out4 with the empty map's
+    Scratch& sc = scratch();
+    std::copy(sc.out3.begin(), sc.out3.begin() + h3_ * w3_ * c3p_, e3_map_.begin());
+    std::copy(sc.out4.begin(), sc.out4.begin() + h4_ * w4_ * c3p_, e4_map_.begin());
 }
 
-void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float* out_hwc) const {
+void CGMNetEngine::pool_features(const float* out2, const std::uint8_t* live2, float* feats) const {
+    Scratch& sc = scratch();
+    const bool all = live2 == nullptr;
+    // conv3 + ReLU + pool over (h2, w2, c2p) padded by one cell
+    float* pad = sized(sc.pad, (h2_ + 2) * (w2_ + 2) * std::max(c2p_, c3p_));
+    pad_map(out2, h2_, w2_, c2p_, pad);
+    std::uint8_t* live3 = nullptr;
+    if (!all) {
+        std::uint8_t* busy = sized(sc.busy_pad, (h2_ + 2) * (w2_ + 2));
+        pad_map(live2, h2_, w2_, 1, busy);  // the border is padding: the same zeros in the empty map
+        live3 = sized(sc.live3, h3_ * w3_);
+        live_windows(busy, h2_ + 2, w2_ + 2, live3, sc.row_any);
+    }
+    float* out3 = sized(sc.out3, h3_ * w3_ * c3p_);
+    conv_pool(pad, h2_ + 2, w2_ + 2, c2_, c2p_, false, k3_.data(), kb3_.data(), c3p_, out3, live3,
+              all ? nullptr : e3_map_.data(), c3p_);
+    // conv4 + ReLU + pool
+    pad_map(out3, h3_, w3_, c3p_, pad);
+    std::uint8_t* live4 = nullptr;
+    if (!all) {
+        std::uint8_t* busy = sized(sc.busy_pad, (h3_ + 2) * (w3_ + 2));
+        pad_map(live3, h3_, w3_, 1, busy);
+        live4 = sized(sc.live4, h4_ * w4_);
+        live_windows(busy, h3_ + 2, w3_ + 2, live4, sc.row_any);
+    }
+    float* out4 = sized(sc.out4, h4_ * w4_ * c3p_);
+    conv_pool(pad, h3_ + 2, w3_ + 2, c3_, c3p_, false, k4_.data(), kb4_.data(), c3p_, out4, live4,
+              all ? nullptr : e4_map_.data(), c3p_);
+    // conv5 + ReLU (small: every cell computed), then each channel's max and mean
+    pad_map(out4, h4_, w4_, c3p_, pad);
+    float* out5 = sized(sc.out5, h4_ * w4_ * c3p_);
+    conv_same(pad, h4_ + 2, w4_ + 2, c3_, c3p_, k5_.data(), kb5_.data(), c3p_, out5);
+    const std::int64_t cells = h4_ * w4_;
+    for (std::int64_t c = 0; c < c3_; ++c) {
+        float m = out5[c];
+        double sum = 0.0;
+        for (std::int64_t p = 0; p < cells; ++p) {
+            const float v = out5[p * c3p_ + c];
+            m = std::max(m, v);
+            sum += v;
+        }
+        feats[c] = m;
+        feats[c3_ + c] = static_cast<float>(sum / static_cast<double>(cells));
+    }
+}
+
+const float* CGMNetEngine::stages12(const float* cgm, const float* reference, const std::uint8_t** live2_out) const {
     const std::int64_t cells = h_ * w_;
     Scratch& sc = scratch();
     float* x = sized(sc.x, 2 * cells);
@@ -490,11 +641,24 @@ void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float*
     conv_pool(x, h_, w_, 2, 1, true, k1_.data(), kb1_.data(), c1p_, mid, live1, e1_.data());
     float* out2 = sized(sc.out2, h2_ * w2_ * c2p_);
     conv_pool(mid, h1_, w1_, c1_, c1p_, false, k2_.data(), kb2_.data(), c2p_, out2, live2, e2_.data());
+    *live2_out = live2;
+    return out2;
+}
+
+void CGMNetEngine::features_hwc(const float* cgm, const float* reference, float* out_hwc) const {
+    const std::uint8_t* live2;
+    const float* out2 = stages12(cgm, reference, &live2);
     for (std::int64_t p = 0; p < h2_ * w2_; ++p)
         for (std::int64_t c = 0; c < c2_; ++c) out_hwc[p * c2_ + c] = out2[p * c2p_ + c];
 }
 
 void CGMNetEngine::features(const float* cgm, const float* reference, float* out) const {
+    if (pool_) {
+        const std::uint8_t* live2;
+        const float* out2 = stages12(cgm, reference, &live2);
+        pool_features(out2, live2, out);
+        return;
+    }
     const std::int64_t nf = feature_count();
     std::vector<float> f(static_cast<std::size_t>(nf));
     features_hwc(cgm, reference, f.data());
@@ -504,6 +668,23 @@ void CGMNetEngine::features(const float* cgm, const float* reference, float* out
 std::int64_t CGMNetEngine::forward(const float* cgm, const float* reference, float* logits) const {
     const std::int64_t nf = feature_count();
     Scratch& sc = scratch();
+    if (pool_) {
+        float* f = sized(sc.f, nf);
+        features(cgm, reference, f);
+        float* acc = sized(sc.acc, hidden_);
+        for (std::int64_t o = 0; o < hidden_; ++o) {
+            float v = fcp_b_[o];
+            const float* row = fcp_w_.data() + o * nf;
+            for (std::int64_t j = 0; j < nf; ++j) v += row[j] * f[j];
+            acc[o] = v > 0.0f ? v : 0.0f;
+        }
+        for (std::int64_t c = 0; c < classes_; ++c) {
+            double v = fc2_b_[c];
+            for (std::int64_t o = 0; o < hidden_; ++o) v += static_cast<double>(fc2_w_[c * hidden_ + o]) * acc[o];
+            logits[c] = static_cast<float>(v);
+        }
+        return nf;
+    }
     float* f = sized(sc.f, nf);
     features_hwc(cgm, reference, f);
     std::int32_t* idx = sized(sc.idx, nf);

@@ -64,26 +64,37 @@ struct CGMNetNorm {
     float std_[2] = {1.0f, 1.0f};
 };
 
+// The "pool" head (CGMNet head="pool") in torch's layout: conv3 (c3, c2, 3, 3), conv4 and conv5 (c3, c3, 3, 3),
+// each padding 1 + ReLU, a max-pool 2 after conv3 and conv4; then each channel's max and mean over the map
+// (2 c3 features) into a dense FC 1 (hidden, 2 c3).
+struct CGMNetPoolHead {
+    std::int64_t channels = 0;
+    const float *w3 = nullptr, *b3 = nullptr, *w4 = nullptr, *b4 = nullptr, *w5 = nullptr, *b5 = nullptr;
+};
+
 class CGMNetEngine {
    public:
     // conv1 (c1, 2, 3, 3), conv2 (c2, c1, 3, 3), fc1 (hidden, c2 * h2 * w2) in torch's layout and flatten order
     // (channel-major), fc2 (classes, hidden); all float32, row-major. fc1 is kept as float32 (int8 = false) or
-    // quantised to int8 with one symmetric scale per hidden unit (int8 = true).
+    // quantised to int8 with one symmetric scale per hidden unit (int8 = true). With a pool head, fc1 is
+    // (hidden, 2 c3), dense, float32 only, and there is no reference vector (every feature is read).
     CGMNetEngine(std::int64_t height, std::int64_t width, const CGMNetNorm& norm, std::int64_t c1, const float* w1,
                  const float* b1, std::int64_t c2, const float* w2, const float* b2, std::int64_t hidden,
                  const float* fc1_w, const float* fc1_b, std::int64_t classes, const float* fc2_w,
-                 const float* fc2_b, bool int8);
+                 const float* fc2_b, bool int8, const CGMNetPoolHead* head = nullptr);
 
     std::int64_t height() const { return h_; }
     std::int64_t width() const { return w_; }
-    std::int64_t feature_count() const { return static_cast<std::int64_t>(c2_ * h2_ * w2_); }
+    std::int64_t feature_count() const { return pool_ ? 2 * c3_ : static_cast<std::int64_t>(c2_ * h2_ * w2_); }
+    bool pool_head() const { return pool_; }
     std::int64_t classes() const { return classes_; }
     std::int64_t hidden() const { return hidden_; }
     bool int8() const { return int8_; }
     bool needs_reference() const { return norm_.depth_reference == 2; }
 
-    // Features entering FC 1 of one raw CGM (2, H, W), in torch's flatten order (c2, h2, w2); reference is the
-    // (H, W) fence-plane depth for depth_reference 2, else unused (may be null).
+    // Features entering FC 1 of one raw CGM (2, H, W), in torch's flatten order (c2, h2, w2), or with a pool
+    // head each channel's max then each channel's mean (2 c3); reference is the (H, W) fence-plane depth for
+    // depth_reference 2, else unused (may be null).
     void features(const float* cgm, const float* reference, float* out) const;
     // Sets FC 1's reference vector r (feature_count, torch order); folds W r into the bias.
     void set_reference(const float* r);
@@ -94,6 +105,10 @@ class CGMNetEngine {
     void normalize(const float* cgm, const float* reference, float* x) const;  // (2, H, W) -> x (2, H, W)
     void empty_outputs();  // x_empty_, e1_, e2_ from an empty map
     void features_hwc(const float* cgm, const float* reference, float* out_hwc) const;
+    // Stages 1 and 2 of one map into the thread's scratch: (h2, w2, c2p) outputs and their live mask (h2, w2).
+    const float* stages12(const float* cgm, const float* reference, const std::uint8_t** live2) const;
+    // The pool head from stage 2's outputs: its 2 c3 features (max, mean). live2 null: compute everything.
+    void pool_features(const float* out2, const std::uint8_t* live2, float* feats) const;
     std::int64_t h_, w_, h1_, w1_, h2_, w2_;
     CGMNetNorm norm_;
     std::int64_t c1_, c1p_, c2_, c2p_, hidden_, classes_;
@@ -110,6 +125,12 @@ class CGMNetEngine {
     std::vector<float> ref_hwc_;               // r in HWC order
     std::vector<float> fc2_w_, fc2_b_;
     std::vector<std::int64_t> to_torch_;       // HWC feature index -> torch flatten index
+    // pool head
+    bool pool_ = false;
+    std::int64_t c3_ = 0, c3p_ = 0, h3_ = 0, w3_ = 0, h4_ = 0, w4_ = 0;
+    std::vector<float> k3_, kb3_, k4_, kb4_, k5_, kb5_;  // repacked [ky][kx][ci][c3p]
+    std::vector<float> e3_map_, e4_map_;                 // an empty map's outputs of conv3 and conv4 stages, per cell
+    std::vector<float> fcp_w_, fcp_b_;                   // FC 1 of the pool head, (hidden, 2 c3)
 };
 
 }  // namespace freespace

@@ -428,8 +428,12 @@ const float* f32_array(const AnyIn& a, const char* name, std::initializer_list<s
 // std0, std1)
 using NormTuple = std::tuple<std::int64_t, std::int64_t, bool, double, double, double, double, double, double>;
 
+// The pool head's (conv3_w, conv3_b, conv4_w, conv4_b, conv5_w, conv5_b) in torch's layout.
+using PoolTuple = std::tuple<AnyIn, AnyIn, AnyIn, AnyIn, AnyIn, AnyIn>;
+
 CGMNetEngine* make_engine(std::int64_t height, std::int64_t width, const NormTuple& nt, AnyIn w1, AnyIn b1,
-                          AnyIn w2, AnyIn b2, AnyIn fc1_w, AnyIn fc1_b, AnyIn fc2_w, AnyIn fc2_b, bool int8) {
+                          AnyIn w2, AnyIn b2, AnyIn fc1_w, AnyIn fc1_b, AnyIn fc2_w, AnyIn fc2_b, bool int8,
+                          std::optional<PoolTuple> pool) {
     CGMNetNorm n;
     if (std::get<0>(nt) < 0 || std::get<0>(nt) > 2) throw std::invalid_argument("count transform must be 0, 1 or 2");
     n.count_transform = static_cast<int>(std::get<0>(nt));
@@ -459,13 +463,27 @@ CGMNetEngine* make_engine(std::int64_t height, std::int64_t width, const NormTup
     const float* pb1 = f32_array(b1, "conv1 bias", {c1});
     const float* pw2 = f32_array(w2, "conv2 weight", {c2, c1, 3, 3});
     const float* pb2 = f32_array(b2, "conv2 bias", {c2});
-    const float* pf1 = f32_array(fc1_w, "fc1 weight", {hidden, c2 * h2 * w2s});
+    CGMNetPoolHead head;
+    if (pool.has_value()) {
+        const AnyIn& w3 = std::get<0>(*pool);
+        if (w3.ndim() != 4) throw std::invalid_argument("conv3 weight must be 4-D");
+        const auto c3 = static_cast<std::int64_t>(w3.shape(0));
+        head.channels = c3;
+        head.w3 = f32_array(w3, "conv3 weight", {c3, c2, 3, 3});
+        head.b3 = f32_array(std::get<1>(*pool), "conv3 bias", {c3});
+        head.w4 = f32_array(std::get<2>(*pool), "conv4 weight", {c3, c3, 3, 3});
+        head.b4 = f32_array(std::get<3>(*pool), "conv4 bias", {c3});
+        head.w5 = f32_array(std::get<4>(*pool), "conv5 weight", {c3, c3, 3, 3});
+        head.b5 = f32_array(std::get<5>(*pool), "conv5 bias", {c3});
+    }
+    const std::int64_t fc1_in = pool.has_value() ? 2 * head.channels : c2 * h2 * w2s;
+    const float* pf1 = f32_array(fc1_w, "fc1 weight", {hidden, fc1_in});
     const float* pfb1 = f32_array(fc1_b, "fc1 bias", {hidden});
     const float* pf2 = f32_array(fc2_w, "fc2 weight", {classes, hidden});
     const float* pfb2 = f32_array(fc2_b, "fc2 bias", {classes});
     nb::gil_scoped_release release;
     return new CGMNetEngine(height, width, n, c1, pw1, pb1, c2, pw2, pb2, hidden, pf1, pfb1, classes, pf2, pfb2,
-                            int8);
+                            int8, pool.has_value() ? &head : nullptr);
 }
 
 const float* engine_inputs(const CGMNetEngine& e, const AnyIn& cgm, const std::optional<AnyIn>& reference,
@@ -515,8 +533,10 @@ NB_MODULE(_native, m) {
     nb::class_<CGMNetEngine>(m, "CGMNetEngine")
         .def(nb::new_(&make_engine), nb::arg("height"), nb::arg("width"), nb::arg("norm"), nb::arg("conv1_w"),
              nb::arg("conv1_b"), nb::arg("conv2_w"), nb::arg("conv2_b"), nb::arg("fc1_w"), nb::arg("fc1_b"),
-             nb::arg("fc2_w"), nb::arg("fc2_b"), nb::arg("int8"),
-             "CGMNet batch-1 inference from its float32 weights in torch's layout (fc1 kept float32 or int8).")
+             nb::arg("fc2_w"), nb::arg("fc2_b"), nb::arg("int8"), nb::arg("pool_head").none() = nb::none(),
+             "CGMNet batch-1 inference from its float32 weights in torch's layout (fc1 kept float32 or int8); "
+             "pool_head: the pool head's (conv3_w, conv3_b, conv4_w, conv4_b, conv5_w, conv5_b), fc1 then "
+             "(hidden, 2 c3)")
         .def("forward", &engine_forward, nb::arg("cgm"), nb::arg("reference").none() = nb::none(),
              "(logits, FC 1 weight rows read) of one raw (2, H, W) float32 CGM")
         .def("features", &engine_features, nb::arg("cgm"), nb::arg("reference").none(), nb::arg("out"),
@@ -524,7 +544,8 @@ NB_MODULE(_native, m) {
         .def("set_reference", &engine_set_reference, nb::arg("vector"),
              "FC 1's reference vector (features, torch order): rows where a feature equals it are skipped")
         .def_prop_ro("feature_count", &CGMNetEngine::feature_count)
-        .def_prop_ro("int8", &CGMNetEngine::int8);
+        .def_prop_ro("int8", &CGMNetEngine::int8)
+        .def_prop_ro("pool_head", &CGMNetEngine::pool_head);
     m.def("accumulate_points", &py_accumulate_points, nb::arg("points"), nb::arg("grid"), nb::arg("count"),
           nb::arg("sum_z"), nb::arg("min_z"),
           "Bin (N, 3) float32/float64 points into count (H, W) uint32, sum_z (H, W) float64 and min_z (H, W) "

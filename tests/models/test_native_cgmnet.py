@@ -163,6 +163,17 @@ def test_native_kernel_checks_its_arrays():
         _native.CGMNetEngine(8, 20, norm, *args, *fc, False)
     with pytest.raises(ValueError, match="cgm must have shape"):
         e.forward(z((2, 16, 21), np.float32))
+    head = [z((6, 5, 3, 3), np.float32), z(6, np.float32)] + [z((6, 6, 3, 3), np.float32), z(6, np.float32)] * 2
+    pooled = [z((8, 12), np.float32), *fc[1:]]
+    assert _native.CGMNetEngine(24, 24, norm, *args, *pooled, False, tuple(head)).feature_count == 12
+    with pytest.raises(ValueError, match="conv4 weight must have shape"):
+        _native.CGMNetEngine(24, 24, norm, *args, *pooled, False, (*head[:2], z((6, 5, 3, 3), np.float32), *head[3:]))
+    with pytest.raises(ValueError, match="fc1 weight must have shape \\(8, 12\\)"):
+        _native.CGMNetEngine(24, 24, norm, *args, *fc, False, tuple(head))
+    with pytest.raises(ValueError, match="too small for the pool head"):
+        _native.CGMNetEngine(16, 20, norm, *args, *pooled, False, tuple(head))
+    with pytest.raises(ValueError, match="no reference vector"):
+        _native.CGMNetEngine(24, 24, norm, *args, *pooled, False, tuple(head)).set_reference(z(12, np.float32))
     plane = _native.CGMNetEngine(16, 20, (True, 2, False, 0.0, 0.0, 0.0, 0.0, 1.0, 1.0), *args, *fc, False)
     with pytest.raises(ValueError, match="needs the fence-plane reference"):
         plane.forward(z((2, 16, 20), np.float32))
@@ -194,13 +205,77 @@ def test_calibration_reads_no_more_rows_than_either_reference(make_cgmnet, make_
         fast.calibrate(np.zeros((2, 16, 20), np.float32))
 
 
-def test_the_pool_head_is_refused_with_a_reason():
-    """The kernel runs the paper's head (FC 1 over the flattened map); a pool-head CGMNet is refused by name, and
-    so is the native engine of a collision model built on one."""
+def torch_pool_features(net: CGMNet, x: torch.Tensor, side: torch.Tensor | None = None) -> np.ndarray:
+    with torch.no_grad():
+        h = net.normalize(x, side)
+        h = net.pool(torch.relu(net.conv2(net.pool(torch.relu(net.conv1(h))))))
+        h = net.pool(torch.relu(net.conv3(h)))
+        h = torch.relu(net.conv5(net.pool(torch.relu(net.conv4(h)))))
+        return torch.cat([torch.amax(h, dim=(2, 3)), torch.mean(h, dim=(2, 3))], dim=1).numpy()
+
+
+def sparse_cgms(shape: tuple[int, int], seed: int) -> torch.Tensor:
+    """(6, 2, H, W) maps from empty to full: nothing, one corner, one edge strip, a blob, 30 % of cells, all of
+    them; the kernel writes an empty map's outputs where a window holds only empty cells, and near the border
+    the head's zero padding makes those differ from cell to cell."""
+    g = torch.Generator().manual_seed(seed)
+    h, w = shape
+    masks = torch.zeros(6, h, w, dtype=torch.bool)
+    masks[1, :4, :5] = True
+    masks[2, :, -3:] = True
+    masks[3, h // 3 : h // 2, w // 4 : w // 2] = True
+    masks[4] = torch.rand(h, w, generator=g) < 0.3
+    masks[5] = True
+    counts = torch.randint(1, 40, (6, h, w), generator=g).float() * masks
+    depth = (0.2 + 1.8 * torch.rand(6, h, w, generator=g)) * masks
+    return torch.stack([counts, depth], dim=1)
+
+
+POOL_CASES = [
+    ((-0.11, 0.11, -0.11, 0.11), {}),  # 22 x 22 cells: the smallest grid the head takes (a 1 x 1 last map)
+    ((-0.24, 0.25, -0.18, 0.19), {"head_channels": 20, "conv2_channels": 7, "hidden": 23, "classes": ("a", "b", "c")}),
+    ((-0.3, 0.3, -0.2, 0.2), {"count_transform": "occupancy", "depth_reference": "fence_plane",
+                              "depth_clip": (-0.3, 0.1), "mean": (0.4, 0.0), "std": (0.5, 0.07)}),
+    ((-0.75, 0.75, -0.5, 0.5), {"input_kind": "log_odds", "mean": (-0.2, 0.5), "std": (1.5, 0.6)}),  # the paper's
+]  # fmt: skip
+
+
+@pytest.mark.parametrize(("bounds", "overrides"), POOL_CASES, ids=["22x22", "odd", "plane", "paper"])
+def test_the_pool_head_matches_torch(bounds, overrides):
+    from freespace.grid import GridSpec
+
+    grid = GridSpec(x_min=bounds[0], x_max=bounds[1], y_min=bounds[2], y_max=bounds[3])
+    torch.manual_seed(1)
+    net = create_model("cgmnet", **{"grid": grid, "hidden": 16, "head": "pool", **overrides}).eval()
+    with torch.no_grad():  # biases that make an empty map's outputs differ from zero, and from cell to cell
+        for conv in (net.conv3, net.conv4, net.conv5):
+            conv.bias.uniform_(-0.2, 0.2)
+    x = sparse_cgms(grid.shape[1:], seed=4)
+    if net.config.input_kind == "log_odds":
+        x[:, 0] = x[:, 0] / 10 - 2.0
+    side = random_side(len(x), x.shape[2:]) if net.config.depth_reference == "fence_plane" else None
+    want_f, want = torch_pool_features(net, x, side), torch_logits(net, x, side)
+    fast = NativeCGMNet(net)
+    assert fast.feature_count == 2 * net.config.head_channels
+    for i in range(len(x)):
+        s = None if side is None else side[i, 0].numpy()
+        np.testing.assert_allclose(fast.features(x[i].numpy(), s), want_f[i], rtol=1e-5, atol=1e-5)
+        np.testing.assert_allclose(fast.logits(x[i].numpy(), s), want[i], rtol=1e-4, atol=1e-5)
+    np.testing.assert_allclose(fast(x, side).numpy(), want, rtol=1e-4, atol=1e-5)
+
+
+def test_the_pool_head_refuses_what_it_has_not():
+    """int8 (it quantises the paper head's large FC 1) and a reference vector's calibration: refused by name; the
+    native engine of a collision model on a pool head runs it."""
     from freespace.predict.collision import CollisionModel
 
     net = create_model("cgmnet", hidden=8, head="pool").eval()
-    with pytest.raises(FreespaceInputError, match="paper head \\(fc\\), not 'pool'"):
-        NativeCGMNet(net)
-    with pytest.raises(FreespaceInputError, match="use the torch engine"):
-        CollisionModel("cgmnet", net.config.grid, net=net, engine="native")
+    with pytest.raises(FreespaceInputError, match="pool head's FC 1 is small"):
+        NativeCGMNet(net, weights="int8")
+    fast = NativeCGMNet(net)
+    with pytest.raises(FreespaceInputError, match="the pool head has none"):
+        fast.calibrate(np.zeros((1, *net.config.input_shape), np.float32))
+    x = sparse_cgms(net.config.input_shape[1:], seed=5)
+    native = CollisionModel("cgmnet", net.config.grid, net=net, engine="native").predict_proba(x.numpy())
+    plain = CollisionModel("cgmnet", net.config.grid, net=net).predict_proba(x.numpy())
+    np.testing.assert_allclose(native, plain, rtol=1e-5, atol=1e-6)

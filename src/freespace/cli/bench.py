@@ -271,8 +271,8 @@ def measure_predict(
 
     Variants: torch float32, torch dynamic int8 (``quantize_dynamic_int8``), when onnxruntime is installed
     the network exported to ONNX, float32 and dynamically quantized int8 (one intra-op thread), and the C++
-    batch-1 kernel (:class:`~freespace.models.NativeCGMNet`, a CGMNet with the paper's head) with FC 1 in float32
-    and in int8. Each row also
+    batch-1 kernel (:class:`~freespace.models.NativeCGMNet`) with FC 1 in float32 and, for the paper's head, in
+    int8. Each row also
     gives the FC 1 weight rows the native kernel read per frame (median), of the features entering FC 1. Frames are
     simulated D435 barn frames (both classes). With ``data``, every variant is also evaluated on the data set's
     test split (accuracy, and how often each disagrees with torch float32).
@@ -290,8 +290,8 @@ def measure_predict(
     shots = [barn_frame(seed * 1_000_003 + i, collision=bool(i % 2), config=config) for i in range(n_frames)]
     variants = {"float32": model.net.eval(), "int8": quantize_dynamic_int8(model.net)}
     variants.update(_onnxruntime_variants(model.net, tmp_dir))
-    if model.net.config.head == "fc":  # the native kernel runs the paper's head only
-        variants["native float32"] = NativeCGMNet(model.net, weights="float32")
+    variants["native float32"] = NativeCGMNet(model.net, weights="float32")
+    if model.net.config.head == "fc":  # int8 quantises the paper head's large FC 1; the pool head's is small
         variants["native int8"] = NativeCGMNet(model.net, weights="int8")
     with torch.inference_mode():
         rows = [_time_variant(name, net, shots, model.spec, iters) for name, net in variants.items()]
@@ -361,7 +361,7 @@ def _time_variant(
         build.append(t1 - t0)
         total.append(t2 - t0)
     row = {"variant": name, "cgm_build": _percentiles_ms(build), "total": _percentiles_ms(total)}
-    if isinstance(net, NativeCGMNet):
+    if isinstance(net, NativeCGMNet) and net.config.head == "fc":  # the pool head's small FC 1 reads every row
         rows_read = []
         for shot in shots:
             net.logits(depth_to_cgm(shot.depth, intr, depth_scale=scale, spec=spec))

@@ -7,6 +7,9 @@ about 11 ms to read; 34 MB in int8). :class:`NativeCGMNet` runs the same network
     raw CGM (2, H, W) -> normalise (as CGMNet.normalize) -> conv 3x3 + ReLU + max-pool 2, twice, fused
     -> features f (C2 * H' * W') -> FC 1: y = W r + W (f - r) -> ReLU -> FC 2 -> logits
 
+or, for the pool head (``head="pool"``), after the two stages: conv 3x3 pad 1 + ReLU + max-pool 2, twice, fused,
+conv 3x3 pad 1 + ReLU, each channel's max and mean -> FC 1 (dense) -> ReLU -> FC 2 -> logits.
+
 FC 1 reads only the weight rows of the features that differ from a reference vector ``r``, whose product
 ``W r`` is folded into the bias once. Features are ReLU outputs, and every cell of an empty region of the grid
 (no points) gives the same features wherever it lies, so with ``r`` = the features of an empty map
@@ -56,14 +59,16 @@ class NativeCGMNet:
         model: the float network (read once; later changes to it are not seen).
         weights: FC 1's weights, "float32" (the network's own) or "int8" (per hidden unit scales).
         reference: FC 1's reference vector: "empty" (the features of a map with no points) or "zero" (skip only
-            the zero features).
+            the zero features). The pool head (``head="pool"``) has none: its FC 1 reads its 2 x head_channels
+            features, and the skipped work is elsewhere: its three convolutions write an empty map's outputs
+            wherever their windows hold only empty cells, as the first two stages do.
 
     Calling it on a batch (B, 2, H, W) of raw CGMs returns (B, classes) logits like the torch module, so that it
     stands in for it wherever a batch is evaluated; :meth:`logits` takes one map.
 
     Raises:
-        FreespaceInputError: not a CGMNet, a CGMNet whose head is not "fc", an unknown ``weights`` or
-            ``reference``, or non-finite weights.
+        FreespaceInputError: not a CGMNet, an unknown ``weights`` or ``reference``, int8 weights for the pool
+            head, or non-finite weights.
     """
 
     def __init__(self, model: CGMNet, weights: Weights = "float32", reference: Reference = "empty") -> None:
@@ -71,13 +76,14 @@ class NativeCGMNet:
 
         if not isinstance(model, CGMNet):
             raise FreespaceInputError(f"NativeCGMNet compiles a CGMNet, got {type(model).__name__}")
-        if model.config.head != "fc":
-            raise FreespaceInputError(
-                f"the native kernel runs CGMNet's paper head (fc), not {model.config.head!r}; use the torch engine "
-                "or ONNX Runtime"
-            )
         if weights not in WEIGHTS:
             raise FreespaceInputError(f"weights must be one of {WEIGHTS}, got {weights!r}")
+        pool = model.config.head == "pool"
+        if pool and weights == "int8":
+            raise FreespaceInputError(
+                "weights='int8' quantises the paper head's large FC 1; the pool head's FC 1 is small (2 x "
+                f"{model.config.head_channels} inputs) and runs in float32"
+            )
         if reference not in REFERENCES:
             raise FreespaceInputError(f"reference must be one of {REFERENCES}, got {reference!r}")
         c = model.config
@@ -117,11 +123,12 @@ class NativeCGMNet:
                 state["fc2.weight"],
                 state["fc2.bias"],
                 weights == "int8",
+                tuple(state[f"conv{i}.{p}"] for i in (3, 4, 5) for p in ("weight", "bias")) if pool else None,
             )
         except ValueError as exc:
             raise FreespaceInputError(f"NativeCGMNet: {exc}") from exc
         self.feature_count = int(self._engine.feature_count)
-        if reference == "empty":
+        if reference == "empty" and not pool:
             empty = np.zeros(c.input_shape, dtype=np.float32)
             side = np.zeros(c.input_shape[1:], dtype=np.float32) if c.depth_reference == "fence_plane" else None
             self._engine.set_reference(self.features(empty, side))
@@ -138,8 +145,11 @@ class NativeCGMNet:
         Returns:
             The mean fraction of FC 1's weight rows that the samples read with the chosen reference.
 
-        The result of every map stays the same linear map (only which rows are skipped changes).
+        The result of every map stays the same linear map (only which rows are skipped changes). The pool head
+        reads every feature of its small FC 1: FreespaceInputError.
         """
+        if self.config.head == "pool":
+            raise FreespaceInputError("calibrate chooses FC 1's reference of the paper head; the pool head has none")
         cgms = np.asarray(cgms, dtype=np.float32)
         if cgms.ndim != 4 or cgms.shape[0] < 1:
             raise FreespaceInputError(f"calibrate takes (N, 2, H, W) CGMs, N >= 1, got {cgms.shape}")
