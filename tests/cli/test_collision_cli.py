@@ -754,8 +754,9 @@ def test_family_benchmark_folds_keep_to_the_families_asked_for():
 
 
 def test_head_is_the_models_kept_on_resume_and_refused_elsewhere(tiny, tmp_path, capsys):
-    """--head pool: saved in the config and used by eval and predict (torch), kept on resume, another head on
-    resume refused, refused for VoxNet; the native engine refuses it with a reason, not a traceback."""
+    """--head pool: saved in the config and used by eval and predict, kept on resume, another head on resume
+    refused, refused for VoxNet; the native engine (the default) and torch agree on it, and native-int8 (the paper
+    head's FC 1 in int8) refuses it with a reason, not a traceback."""
     out = tmp_path / "pool"
     args = ["collision", "train", "--model", "cgmnet", "--data", str(tiny), "--out", str(out), "--batch-size", "4"]
     assert main([*args, "--epochs", "1", "--hidden", "8", "--head", "pool"]) == 0
@@ -766,12 +767,16 @@ def test_head_is_the_models_kept_on_resume_and_refused_elsewhere(tiny, tmp_path,
     capsys.readouterr()
     assert main([*args, "--epochs", "3", "--resume", "--head", "fc"]) == 2
     assert "resume needs the run's own head, 'pool'" in capsys.readouterr().err
-    assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--json"]) == 0
-    (row,) = json.loads(capsys.readouterr().out)
-    assert 0.0 <= row["accuracy"] <= 1.0
-    assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--engine", "native"]) == 2
+    scored = {}
+    for engine in ("native", "torch"):
+        assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--json", "--engine",
+                     engine]) == 0  # fmt: skip
+        (scored[engine],) = json.loads(capsys.readouterr().out)
+    assert 0.0 <= scored["native"]["accuracy"] <= 1.0
+    assert scored["native"]["accuracy"] == scored["torch"]["accuracy"]
+    assert main(["collision", "eval", "--checkpoint", str(out), "--data", str(tiny), "--engine", "native-int8"]) == 2
     err = capsys.readouterr().err
-    assert "not 'pool'" in err and "Traceback" not in err
+    assert "pool head's FC 1 is small" in err and "Traceback" not in err
     voxnet = ["collision", "train", "--model", "voxnet", "--data", str(tiny), "--out", str(tmp_path / "v")]
     assert main([*voxnet, "--head", "pool"]) == 2
     assert "--head is CGMNet's option" in capsys.readouterr().err

@@ -45,11 +45,12 @@ def add_engine_option(p: argparse.ArgumentParser) -> None:
 
     p.add_argument(
         "--engine",
-        default="torch",
+        default="native",
         choices=ENGINES,
-        help="what runs a CGMNet: its torch module (default), or the C++ batch-1 kernel with FC 1 in float32 "
-        "(native: the same results to float rounding, faster a frame) or in int8 (native-int8: the fastest; "
-        "bench predict reports its accuracy); VoxNet and the rule run as they are",
+        help="what runs a CGMNet: the C++ batch-1 kernel (native, the default: the torch module's results to "
+        "float rounding, faster a frame), the same with the paper head's FC 1 in int8 (native-int8: the fastest "
+        "for that head; bench predict reports its accuracy), or the torch module (torch); VoxNet and the rule "
+        "run as they are",
     )
 
 

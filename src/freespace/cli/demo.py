@@ -834,7 +834,7 @@ def collision_showcase(
 
     folder = out / "collision"
     folder.mkdir(parents=True, exist_ok=True)
-    model = load_collision_model(pretrained_path(DEFAULT_COLLISION_MODEL))
+    model = load_collision_model(pretrained_path(DEFAULT_COLLISION_MODEL), engine="native")
     t0 = time.perf_counter()
     fence_pictures, table1 = fence_frames(folder, seed, model)
     clock.step("fence frames", t0)
@@ -861,8 +861,8 @@ def collision_showcase(
         Figure(
             "the network's time a map, here",
             f"{1e3 * scored.seconds_per_frame:.1f} ms",
-            "the fence plane fit and the network in torch over the test maps (the CGM build not), timed on this "
-            "machine with whatever else it runs",
+            "the fence plane fit and the network in the C++ kernel over the test maps (the CGM build not), timed "
+            "on this machine with whatever else it runs",
             REFERENCES["predict_speed"].text(),
         ),
         Figure(
