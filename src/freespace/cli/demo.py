@@ -157,8 +157,8 @@ REFERENCES: dict[str, Reference] = {
         row=("`collision/default`",),
     ),
     "predict_speed": Reference(
-        "3.6-3.9 ms",
-        "a frame, CGM build included, one core of an AMD EPYC, torch at batch 1",
+        "2.0 ms",
+        "a frame, CGM build included, one core of an AMD EPYC, the C++ kernel at batch 1",
         "docs/models/collision-default.md",
         "freespace bench predict --checkpoint weights/collision/default",
     ),
