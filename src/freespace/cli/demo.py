@@ -143,14 +143,14 @@ REFERENCES: dict[str, Reference] = {
         "python benchmarks/eval_distance.py --n 200 --workers 2",
     ),
     "collision_classic": Reference(
-        "96.2 %",
+        "96.5 %",
         "400 classic test frames (table2/data)",
         "docs/models/collision-default.md",
         "freespace collision eval --data table2/data",
         row=("classic scenes, test split",),
     ),
     "collision_mesh": Reference(
-        "89.8 %",
+        "91.0 %",
         "400 frames of the mesh barns, a second simulator written apart",
         "README, collision prediction on barns it never saw",
         "freespace collision eval --data meshbarn",
@@ -163,12 +163,12 @@ REFERENCES: dict[str, Reference] = {
         "freespace bench predict --checkpoint weights/collision/default",
     ),
     "shipped_recipe": Reference(
-        "96.2 %",
+        "96.5 %",
         "400 classic test frames, with CGMNet (pool head, FC 32, channel 0 as occupancy) trained on 6300 frames of "
-        "the scene families and classic scenes for 24 epochs: the shipped model",
+        "the scene families and classic scenes for 48 epochs: the shipped model",
         "docs/models/collision-default.md",
         "freespace collision train --model cgmnet --data barn_all table2/data --out runs/collision_default "
-        "--hidden 32 --epochs 24 --threads 2 --count-transform occupancy --plane-candidates 8 "
+        "--hidden 32 --epochs 48 --threads 2 --count-transform occupancy --plane-candidates 8 "
         "--train-plane-candidates 2 --head pool",
     ),
     "cgmnet_full": Reference(

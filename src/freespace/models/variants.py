@@ -82,7 +82,7 @@ _LIGHT = {
 #: two thirds of the width-0.5 network's multiply-accumulates. Deployment gains on top (one run): BatchNorm folded
 #: into the convolutions 19.7 frames/s (1.3x), onnxruntime 43.5 frames/s (2.9x). ``deeplabv3plus_heavy`` runs 1.1 to
 #: 1.2 s a frame on the same CPU (output stride 16: 33.6 G, 0.44 s); ``configs/drive/resnet101_os8.toml`` goes one
-#: The scene-family recipe of the small collision models (``cgmnet_small``, ``cgmnet_pool``): what they train on.
+#: The scene-family recipe of the small collision models (``cgmnet_small``; ``cgmnet_pool`` for 48 epochs).
 _FAMILIES_RECIPE: Mapping[str, Any] = MappingProxyType(
     {
         "epochs": 24,
@@ -170,7 +170,7 @@ VARIANTS: Mapping[str, Variant] = MappingProxyType(
                 "cgmnet_pool",
                 "cgmnet",
                 config={"hidden": 32, "head": "pool", "count_transform": "occupancy", "plane_candidates": 8},
-                recipe=_FAMILIES_RECIPE,
+                recipe=MappingProxyType({**_FAMILIES_RECIPE, "epochs": 48}),  # still fitting the set at 24
                 pretrained={"barn_families": "collision_default"},
                 summary="CGMNet whose head pools over the map (three more convolutions, each channel's max and mean "
                 "into a 32-unit layer: 0.11 M parameters, no weight per cell) instead of a fully connected layer "
