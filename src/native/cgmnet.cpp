@@ -110,6 +110,23 @@ __attribute__((always_inline)) inline void conv_windows(const float* p00, std::i
     }
 }
 
+// The offset of each tap of a 3x3 kernel from its window's top-left input, in floats: tap t = (ci, ky, kx) for
+// channel-first input (in_ch, rows, cols), (ky, kx, ci) for channel-last (rows, cols, in_stride).
+std::vector<std::int64_t> tap_offsets(std::int64_t taps, std::int64_t rows, std::int64_t cols, std::int64_t in_ch,
+                                      std::int64_t in_stride, bool chw) {
+    std::vector<std::int64_t> off(static_cast<std::size_t>(taps));
+    for (std::int64_t t = 0; t < taps; ++t) {
+        if (chw) {
+            const std::int64_t ci = t / 9, ky = (t / 3) % 3, kx = t % 3;
+            off[t] = ci * rows * cols + ky * cols + kx;
+        } else {
+            const std::int64_t ky = t / (3 * in_ch), kx = (t / in_ch) % 3, ci = t % in_ch;
+            off[t] = (ky * cols + kx) * in_stride + ci;
+        }
+    }
+    return off;
+}
+
 // One fused conv 3x3 (valid) + max-pool 2x2 + bias + ReLU stage. in: (rows, cols, in_stride) channel-last with
 // in_ch real channels, or channel-first (in_ch, rows, cols) when chw; w: [tap][out_p] with tap = (ky, kx, ci)
 // for channel-last input and (ci, ky, kx) for channel-first; out: (rows_out, cols_out, out_p) channel-last,
@@ -124,17 +141,7 @@ FREESPACE_NN_CLONES void conv_pool(const float* __restrict in, std::int64_t rows
                                    const std::uint8_t* live, const float* empty_out, std::int64_t empty_stride = 0) {
     const std::int64_t rows_out = (rows - 2) / 2, cols_out = (cols - 2) / 2;
     const std::int64_t taps = 9 * in_ch;
-    // offset of tap t from a window's top-left input, in floats
-    std::vector<std::int64_t> off(static_cast<std::size_t>(taps));
-    for (std::int64_t t = 0; t < taps; ++t) {
-        if (chw) {
-            const std::int64_t ci = t / 9, ky = (t / 3) % 3, kx = t % 3;
-            off[t] = ci * rows * cols + ky * cols + kx;
-        } else {
-            const std::int64_t ky = t / (3 * in_ch), kx = (t / in_ch) % 3, ci = t % in_ch;
-            off[t] = (ky * cols + kx) * in_stride + ci;
-        }
-    }
+    const std::vector<std::int64_t> off = tap_offsets(taps, rows, cols, in_ch, in_stride, chw);
     const std::int64_t px_step = chw ? 1 : in_stride;  // one column to the right
     const std::int64_t row_step = chw ? cols : cols * in_stride;
     // Blocks of 16 channels (one AVX-512 register each) where the CPU has AVX-512, else of 8: as two AVX2
@@ -223,11 +230,7 @@ FREESPACE_NN_CLONES void conv_same(const float* __restrict in, std::int64_t rows
                                    std::int64_t in_ch, std::int64_t in_stride, const float* __restrict w,
                                    const float* __restrict bias, std::int64_t out_p, float* __restrict out) {
     const std::int64_t rows_out = rows - 2, cols_out = cols - 2, taps = 9 * in_ch;
-    std::vector<std::int64_t> off(static_cast<std::size_t>(taps));
-    for (std::int64_t t = 0; t < taps; ++t) {
-        const std::int64_t ky = t / (3 * in_ch), kx = (t / in_ch) % 3, ci = t % in_ch;
-        off[t] = (ky * cols + kx) * in_stride + ci;
-    }
+    const std::vector<std::int64_t> off = tap_offsets(taps, rows, cols, in_ch, in_stride, false);
     const bool wide = __builtin_cpu_supports("avx512f");
     const std::int64_t full = wide ? out_p / kLanes * kLanes : 0;
     for (std::int64_t y = 0; y < rows_out; ++y) {
@@ -568,44 +571,42 @@ void CGMNetEngine::empty_outputs() {
     e2_.assign(out2.begin(), out2.begin() + c2p_);
     if (!pool_) return;
     // The head's convolutions pad with zeros, so an empty map's outputs differ near the border: kept per cell.
-    e3_map_.assign(static_cast<std::size_t>(h3_ * w3_ * c3p_), 0.0f);
-    e4_map_.assign(static_cast<std::size_t>(h4_ * w4_ * c3p_), 0.0f);
     std::vector<float> feats(static_cast<std::size_t>(2 * c3_));
     pool_features(out2.data(), nullptr, feats.data());  // fills the thread's out3, out4 with the empty map's
+    const Scratch& sc = scratch();
+    e3_map_.assign(sc.out3.begin(), sc.out3.begin() + h3_ * w3_ * c3p_);
+    e4_map_.assign(sc.out4.begin(), sc.out4.begin() + h4_ * w4_ * c3p_);
+}
+
+std::uint8_t* CGMNetEngine::padded_stage(const float* in, std::int64_t rows, std::int64_t cols, std::int64_t in_ch,
+                                         std::int64_t in_stride, const std::uint8_t* live_in, const float* k,
+                                         const float* kb, const float* empty_map, std::vector<std::uint8_t>& live_out,
+                                         float* out) const {
     Scratch& sc = scratch();
-    std::copy(sc.out3.begin(), sc.out3.begin() + h3_ * w3_ * c3p_, e3_map_.begin());
-    std::copy(sc.out4.begin(), sc.out4.begin() + h4_ * w4_ * c3p_, e4_map_.begin());
+    float* pad = sized(sc.pad, (rows + 2) * (cols + 2) * in_stride);
+    pad_map(in, rows, cols, in_stride, pad);
+    std::uint8_t* live = nullptr;
+    if (live_in != nullptr) {
+        std::uint8_t* busy = sized(sc.busy_pad, (rows + 2) * (cols + 2));
+        pad_map(live_in, rows, cols, 1, busy);  // the border is padding: the same zeros in the empty map
+        live = sized(live_out, rows / 2 * (cols / 2));
+        live_windows(busy, rows + 2, cols + 2, live, sc.row_any);
+    }
+    conv_pool(pad, rows + 2, cols + 2, in_ch, in_stride, false, k, kb, c3p_, out, live,
+              live == nullptr ? nullptr : empty_map, c3p_);
+    return live;
 }
 
 void CGMNetEngine::pool_features(const float* out2, const std::uint8_t* live2, float* feats) const {
     Scratch& sc = scratch();
-    const bool all = live2 == nullptr;
-    // conv3 + ReLU + pool over (h2, w2, c2p) padded by one cell
-    float* pad = sized(sc.pad, (h2_ + 2) * (w2_ + 2) * std::max(c2p_, c3p_));
-    pad_map(out2, h2_, w2_, c2p_, pad);
-    std::uint8_t* live3 = nullptr;
-    if (!all) {
-        std::uint8_t* busy = sized(sc.busy_pad, (h2_ + 2) * (w2_ + 2));
-        pad_map(live2, h2_, w2_, 1, busy);  // the border is padding: the same zeros in the empty map
-        live3 = sized(sc.live3, h3_ * w3_);
-        live_windows(busy, h2_ + 2, w2_ + 2, live3, sc.row_any);
-    }
+    // conv3 and conv4, each + ReLU + pool over its input padded by one cell
     float* out3 = sized(sc.out3, h3_ * w3_ * c3p_);
-    conv_pool(pad, h2_ + 2, w2_ + 2, c2_, c2p_, false, k3_.data(), kb3_.data(), c3p_, out3, live3,
-              all ? nullptr : e3_map_.data(), c3p_);
-    // conv4 + ReLU + pool
-    pad_map(out3, h3_, w3_, c3p_, pad);
-    std::uint8_t* live4 = nullptr;
-    if (!all) {
-        std::uint8_t* busy = sized(sc.busy_pad, (h3_ + 2) * (w3_ + 2));
-        pad_map(live3, h3_, w3_, 1, busy);
-        live4 = sized(sc.live4, h4_ * w4_);
-        live_windows(busy, h3_ + 2, w3_ + 2, live4, sc.row_any);
-    }
+    const std::uint8_t* live3 =
+        padded_stage(out2, h2_, w2_, c2_, c2p_, live2, k3_.data(), kb3_.data(), e3_map_.data(), sc.live3, out3);
     float* out4 = sized(sc.out4, h4_ * w4_ * c3p_);
-    conv_pool(pad, h3_ + 2, w3_ + 2, c3_, c3p_, false, k4_.data(), kb4_.data(), c3p_, out4, live4,
-              all ? nullptr : e4_map_.data(), c3p_);
+    padded_stage(out3, h3_, w3_, c3_, c3p_, live3, k4_.data(), kb4_.data(), e4_map_.data(), sc.live4, out4);
     // conv5 + ReLU (small: every cell computed), then each channel's max and mean
+    float* pad = sized(sc.pad, (h4_ + 2) * (w4_ + 2) * c3p_);
     pad_map(out4, h4_, w4_, c3p_, pad);
     float* out5 = sized(sc.out5, h4_ * w4_ * c3p_);
     conv_same(pad, h4_ + 2, w4_ + 2, c3_, c3p_, k5_.data(), kb5_.data(), c3p_, out5);

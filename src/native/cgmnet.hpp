@@ -109,6 +109,12 @@ class CGMNetEngine {
     const float* stages12(const float* cgm, const float* reference, const std::uint8_t** live2) const;
     // The pool head from stage 2's outputs: its 2 c3 features (max, mean). live2 null: compute everything.
     void pool_features(const float* out2, const std::uint8_t* live2, float* feats) const;
+    // One of the head's conv 3x3 (padding 1) + ReLU + max-pool 2 stages: in (rows, cols, in_stride) channel-last
+    // -> out (rows / 2, cols / 2, c3p). live_in (rows, cols) null: every window computed, and null returned; else
+    // the stage's live windows (in live_out), the others given empty_map's own cell.
+    std::uint8_t* padded_stage(const float* in, std::int64_t rows, std::int64_t cols, std::int64_t in_ch,
+                               std::int64_t in_stride, const std::uint8_t* live_in, const float* k, const float* kb,
+                               const float* empty_map, std::vector<std::uint8_t>& live_out, float* out) const;
     std::int64_t h_, w_, h1_, w1_, h2_, w2_;
     CGMNetNorm norm_;
     std::int64_t c1_, c1p_, c2_, c2p_, hidden_, classes_;
